@@ -1,0 +1,30 @@
+//! The one IR of koopcert.
+//!
+//! An expression DAG, hash-consed, with nodes stored children-first (a node's
+//! children always have smaller ids). Everything downstream — the prover, the
+//! SMT-LIB writer, the Rust writer — reads the same graph, so the verified
+//! expression and the shipped expression cannot drift apart.
+//!
+//! * [`op`]: the one table of operations (value, partial derivatives, interval
+//!   extension, printed names) in exhaustive matches.
+//! * [`graph`]: the DAG, builders and f64 evaluation.
+//! * [`tape`]: a compiled instruction tape for batched evaluation in hot loops.
+//! * [`interval`]: interval arithmetic with outward rounding.
+//! * [`diff`]: gradients (reverse mode) and JVPs (forward mode) as new IR nodes.
+//! * [`parse`]: infix expression strings as used in spec files.
+//! * [`simplify`]: egg rewriting with sound real-arithmetic rules.
+//! * [`nn`]: network weights and builders for Φ, V, a, b from trained weights.
+
+pub mod diff;
+pub mod graph;
+pub mod interval;
+pub mod nn;
+pub mod op;
+pub mod parse;
+pub mod simplify;
+pub mod tape;
+
+pub use graph::{Graph, Id, Node};
+pub use interval::Interval;
+pub use op::Op;
+pub use tape::Tape;

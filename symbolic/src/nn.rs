@@ -1,0 +1,469 @@
+//! Network weights (plain data, serde) and the builders that turn trained
+//! weights into IR: the encoder Φ, the CLF V, and the decrease terms
+//! `a = ∇V·A z`, `b_i = ∇V·Q_i z` of the lifted bilinear model.
+//!
+//! Conventions (DESIGN.md): `Φ(x) = E(s ⊙ x) − E(0)` with `s` a per-state
+//! scale (never a shift, so Φ(0) = 0); in the IR, `E(0)` is the same network
+//! applied to constant-zero inputs, so Φ(0) = 0 holds exactly over the reals.
+//! `V = zᵀ(γI + W(z)ᵀW(z))z = γ‖z‖² + ‖W(z) z‖²` (quadratic, default) or
+//! `V = N(z) − N(0)` (mlp). `A = (K_d − I)/T`, `Q_i = B_i/T`.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::graph::{Graph, Id};
+
+/// Activation of a layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    /// `tanh`
+    Tanh,
+    /// identity (linear output)
+    Linear,
+}
+
+/// A dense layer `y = act(W x + b)`; `weight[o][i]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Dense {
+    /// Weights, one row per output.
+    pub weight: Vec<Vec<f64>>,
+    /// Biases, one per output.
+    pub bias: Vec<f64>,
+    /// Activation applied to the layer's output.
+    pub activation: Activation,
+}
+
+/// A multi-layer perceptron.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Mlp {
+    /// Layers, input first.
+    pub layers: Vec<Dense>,
+}
+
+/// Shape errors found when validating weights.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ShapeError {
+    /// A layer's shape does not match its neighbour or the declared size.
+    #[error("{what}: {detail}")]
+    Mismatch {
+        /// Which part of the model.
+        what: String,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+fn mismatch(what: &str, detail: String) -> ShapeError {
+    ShapeError::Mismatch {
+        what: what.to_string(),
+        detail,
+    }
+}
+
+impl Mlp {
+    /// Input dimension (0 for an empty network).
+    pub fn input_dim(&self) -> usize {
+        self.layers.first().and_then(|l| l.weight.first()).map_or(0, Vec::len)
+    }
+
+    /// Output dimension.
+    pub fn output_dim(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.bias.len())
+    }
+
+    /// Check that consecutive layers fit, that every value is finite, and the in/out sizes.
+    pub fn validate(&self, what: &str, input: usize, output: usize) -> Result<(), ShapeError> {
+        if self.layers.is_empty() {
+            return Err(mismatch(what, "no layers".into()));
+        }
+        let mut prev = input;
+        for (k, l) in self.layers.iter().enumerate() {
+            if l.weight.len() != l.bias.len() {
+                return Err(mismatch(
+                    what,
+                    format!("layer {k}: {} weight rows but {} biases", l.weight.len(), l.bias.len()),
+                ));
+            }
+            for (r, row) in l.weight.iter().enumerate() {
+                if row.len() != prev {
+                    return Err(mismatch(
+                        what,
+                        format!("layer {k} row {r}: {} inputs, expected {prev}", row.len()),
+                    ));
+                }
+                if row.iter().any(|v| !v.is_finite()) {
+                    return Err(mismatch(what, format!("layer {k} row {r}: non-finite weight")));
+                }
+            }
+            if l.bias.iter().any(|v| !v.is_finite()) {
+                return Err(mismatch(what, format!("layer {k}: non-finite bias")));
+            }
+            prev = l.bias.len();
+        }
+        if prev != output {
+            return Err(mismatch(what, format!("output size {prev}, expected {output}")));
+        }
+        Ok(())
+    }
+
+    /// Build the network's outputs as IR over `inputs`.
+    pub fn build(&self, g: &mut Graph, inputs: &[Id]) -> Vec<Id> {
+        let mut h: Vec<Id> = inputs.to_vec();
+        for l in &self.layers {
+            let mut next = Vec::with_capacity(l.bias.len());
+            for (row, &b) in l.weight.iter().zip(&l.bias) {
+                let mut terms: Vec<Id> = row
+                    .iter()
+                    .zip(&h)
+                    .map(|(&w, &x)| {
+                        let wc = g.constant(w);
+                        g.mul(wc, x)
+                    })
+                    .collect();
+                terms.push(g.constant(b));
+                let pre = g.sum(&terms);
+                next.push(match l.activation {
+                    Activation::Tanh => g.tanh(pre),
+                    Activation::Linear => pre,
+                });
+            }
+            h = next;
+        }
+        h
+    }
+
+    /// Evaluate in f64 (reference implementation, used by tests and the learner's checks).
+    pub fn eval(&self, x: &[f64]) -> Vec<f64> {
+        let mut h = x.to_vec();
+        for l in &self.layers {
+            h = l
+                .weight
+                .iter()
+                .zip(&l.bias)
+                .map(|(row, &b)| {
+                    let pre = row.iter().zip(&h).map(|(w, v)| w * v).sum::<f64>() + b;
+                    match l.activation {
+                        Activation::Tanh => pre.tanh(),
+                        Activation::Linear => pre,
+                    }
+                })
+                .collect();
+        }
+        h
+    }
+}
+
+/// The encoder `Φ(x) = E(s ⊙ x) − E(0)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Encoder {
+    /// The network E (n → N).
+    pub net: Mlp,
+    /// Per-state input scale `s` (positive; a scale, never a shift).
+    pub input_scale: Vec<f64>,
+}
+
+impl Encoder {
+    /// Lifted dimension N.
+    pub fn lifted_dim(&self) -> usize {
+        self.net.output_dim()
+    }
+
+    /// Build `z = Φ(x)` as IR.
+    pub fn build(&self, g: &mut Graph, x: &[Id]) -> Vec<Id> {
+        let scaled: Vec<Id> = x
+            .iter()
+            .zip(&self.input_scale)
+            .map(|(&xi, &s)| {
+                let sc = g.constant(s);
+                g.mul(sc, xi)
+            })
+            .collect();
+        let e_x = self.net.build(g, &scaled);
+        let zeros: Vec<Id> = x.iter().map(|_| g.constant(0.0)).collect();
+        let e_0 = self.net.build(g, &zeros);
+        e_x.iter().zip(&e_0).map(|(&a, &b)| g.sub(a, b)).collect()
+    }
+
+    /// Evaluate Φ(x) in f64.
+    pub fn eval(&self, x: &[f64]) -> Vec<f64> {
+        let scaled: Vec<f64> = x.iter().zip(&self.input_scale).map(|(a, s)| a * s).collect();
+        let e_x = self.net.eval(&scaled);
+        let e_0 = self.net.eval(&vec![0.0; x.len()]);
+        e_x.iter().zip(&e_0).map(|(a, b)| a - b).collect()
+    }
+}
+
+/// The control Lyapunov function candidate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum Clf {
+    /// `V = γ‖z‖² + ‖W(z) z‖²`, `W(z)` the `n_w × N` output (row-major) of `net`.
+    Quadratic {
+        /// γ > 0.
+        gamma: f64,
+        /// Rows of W.
+        n_w: usize,
+        /// The network N → n_w·N.
+        net: Mlp,
+    },
+    /// `V = N(z) − N(0)`, a tanh MLP with biases and scalar output.
+    Mlp {
+        /// The network N → 1.
+        net: Mlp,
+    },
+}
+
+impl Clf {
+    /// Build V over `z` as IR.
+    pub fn build(&self, g: &mut Graph, z: &[Id]) -> Id {
+        match self {
+            Clf::Quadratic { gamma, n_w, net } => {
+                let nz = z.len();
+                let w = net.build(g, z);
+                let sq: Vec<Id> = z.iter().map(|&zi| g.mul(zi, zi)).collect();
+                let zz = g.sum(&sq);
+                let gc = g.constant(*gamma);
+                let mut terms = vec![g.mul(gc, zz)];
+                for r in 0..*n_w {
+                    let row = &w[r * nz..(r + 1) * nz];
+                    let wz = g.dot(row, z);
+                    terms.push(g.mul(wz, wz));
+                }
+                g.sum(&terms)
+            }
+            Clf::Mlp { net } => {
+                let n_z = net.build(g, z)[0];
+                let zeros: Vec<Id> = z.iter().map(|_| g.constant(0.0)).collect();
+                let n_0 = net.build(g, &zeros)[0];
+                g.sub(n_z, n_0)
+            }
+        }
+    }
+
+    /// Evaluate V(z) in f64.
+    pub fn eval(&self, z: &[f64]) -> f64 {
+        match self {
+            Clf::Quadratic { gamma, n_w, net } => {
+                let nz = z.len();
+                let w = net.eval(z);
+                let mut v = gamma * z.iter().map(|a| a * a).sum::<f64>();
+                for r in 0..*n_w {
+                    let wz: f64 = w[r * nz..(r + 1) * nz].iter().zip(z).map(|(a, b)| a * b).sum();
+                    v += wz * wz;
+                }
+                v
+            }
+            Clf::Mlp { net } => net.eval(z)[0] - net.eval(&vec![0.0; z.len()])[0],
+        }
+    }
+}
+
+/// The lifted bilinear model `z⁺ = K_d z + Σ_i B_i z u_i` with sample time T.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LiftedModel {
+    /// K_d (N × N).
+    pub k_d: Vec<Vec<f64>>,
+    /// B_i (m matrices, N × N).
+    pub b: Vec<Vec<Vec<f64>>>,
+    /// Sample time T.
+    pub t: f64,
+}
+
+impl LiftedModel {
+    /// Continuous-time generator `A = (K_d − I)/T` (f64; these values define the certified model).
+    pub fn a_matrix(&self) -> Vec<Vec<f64>> {
+        self.k_d
+            .iter()
+            .enumerate()
+            .map(|(i, row)| {
+                row.iter()
+                    .enumerate()
+                    .map(|(j, &k)| (k - if i == j { 1.0 } else { 0.0 }) / self.t)
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// `Q_i = B_i / T`.
+    pub fn q_matrices(&self) -> Vec<Vec<Vec<f64>>> {
+        self.b
+            .iter()
+            .map(|bi| bi.iter().map(|row| row.iter().map(|v| v / self.t).collect()).collect())
+            .collect()
+    }
+
+    /// One discrete step `K_d z + Σ B_i z u_i`.
+    pub fn step(&self, z: &[f64], u: &[f64]) -> Vec<f64> {
+        let mut out = mat_vec(&self.k_d, z);
+        for (bi, &ui) in self.b.iter().zip(u) {
+            for (o, v) in out.iter_mut().zip(mat_vec(bi, z)) {
+                *o += ui * v;
+            }
+        }
+        out
+    }
+}
+
+/// `M v` for a row-major matrix.
+pub fn mat_vec(m: &[Vec<f64>], v: &[f64]) -> Vec<f64> {
+    m.iter().map(|row| row.iter().zip(v).map(|(a, b)| a * b).sum()).collect()
+}
+
+/// `M z` as IR with `M`'s entries as constants (zero entries are skipped).
+pub fn mat_vec_ir(g: &mut Graph, m: &[Vec<f64>], z: &[Id]) -> Vec<Id> {
+    m.iter()
+        .map(|row| {
+            let terms: Vec<Id> = row
+                .iter()
+                .zip(z)
+                .filter(|(w, _)| **w != 0.0)
+                .map(|(&w, &zi)| {
+                    let c = g.constant(w);
+                    g.mul(c, zi)
+                })
+                .collect();
+            g.sum(&terms)
+        })
+        .collect()
+}
+
+/// The CLF and its decrease terms, as IR over the lifted variables z.
+#[derive(Clone, Debug)]
+pub struct ClfTerms {
+    /// The graph; variables are `z0..z{N-1}`.
+    pub graph: Graph,
+    /// The lifted variables.
+    pub z: Vec<Id>,
+    /// V(z).
+    pub v: Id,
+    /// `a(z) = ∇V(z)·A z` (by JVP).
+    pub a: Id,
+    /// `b_i(z) = ∇V(z)·Q_i z` (by JVP).
+    pub b: Vec<Id>,
+}
+
+impl ClfTerms {
+    /// Build V, a, b over fresh lifted variables `z0..z{N-1}`.
+    pub fn build(clf: &Clf, lifted: &LiftedModel) -> Self {
+        let n = lifted.k_d.len();
+        let names: Vec<String> = (0..n).map(|i| format!("z{i}")).collect();
+        let mut g = Graph::with_vars(&names);
+        let z = g.vars();
+        let v = clf.build(&mut g, &z);
+        let az = mat_vec_ir(&mut g, &lifted.a_matrix(), &z);
+        let a = g.jvp(&[v], &z, &az)[0];
+        let b = lifted
+            .q_matrices()
+            .iter()
+            .map(|q| {
+                let qz = mat_vec_ir(&mut g, q, &z);
+                g.jvp(&[v], &z, &qz)[0]
+            })
+            .collect();
+        ClfTerms { graph: g, z, v, a, b }
+    }
+}
+
+/// What `model.json` needs to know of the system (the verifier and emitter
+/// read this, not the spec parser).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SystemSummary {
+    /// System name.
+    pub name: String,
+    /// State names (n).
+    pub states: Vec<String>,
+    /// Input names (m).
+    pub inputs: Vec<String>,
+    /// Sample time T.
+    pub t: f64,
+    /// State box lower corner.
+    pub x_lb: Vec<f64>,
+    /// State box upper corner.
+    pub x_ub: Vec<f64>,
+    /// Certified input bound ū (‖u‖₂ ≤ ū).
+    pub u_bar: f64,
+    /// Radius of the excluded ball around the origin.
+    pub r: f64,
+    /// The spec file's full text (so the true plant can be rebuilt).
+    pub spec_toml: String,
+}
+
+/// One epoch of training history.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochRecord {
+    /// Epoch number (global, across CEGIS rounds).
+    pub epoch: usize,
+    /// Loss terms by name (`total`, `recons`, `dyn`, `lyap`, `roa`, `edmd_residual`).
+    pub losses: BTreeMap<String, f64>,
+}
+
+/// Contents of `model.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelFile {
+    /// Format tag, `koopcert-model/1`.
+    pub format: String,
+    /// The system.
+    pub system: SystemSummary,
+    /// Encoder Φ.
+    pub encoder: Encoder,
+    /// Decoder Φ⁻¹ (N → n).
+    pub decoder: Mlp,
+    /// The CLF V.
+    pub clf: Clf,
+    /// The lifted model.
+    pub lifted: LiftedModel,
+    /// Seed used for training.
+    pub seed: u64,
+    /// Named quality metrics (prediction NRMSE, sampled CLF violation rate, EDMD rank...).
+    pub metrics: BTreeMap<String, f64>,
+    /// Training history.
+    pub history: Vec<EpochRecord>,
+}
+
+/// The format tag written into every model file.
+pub const MODEL_FORMAT: &str = "koopcert-model/1";
+
+impl ModelFile {
+    /// Validate every shape against n, m and N.
+    pub fn validate(&self) -> Result<(), ShapeError> {
+        let n = self.system.states.len();
+        let m = self.system.inputs.len();
+        if self.format != MODEL_FORMAT {
+            return Err(mismatch("format", format!("'{}', expected '{MODEL_FORMAT}'", self.format)));
+        }
+        if self.system.x_lb.len() != n || self.system.x_ub.len() != n {
+            return Err(mismatch("system.x_lb/x_ub", format!("expected {n} entries")));
+        }
+        let nz = self.encoder.lifted_dim();
+        self.encoder.net.validate("encoder.net", n, nz)?;
+        if self.encoder.input_scale.len() != n || self.encoder.input_scale.iter().any(|s| !(*s > 0.0)) {
+            return Err(mismatch("encoder.input_scale", format!("expected {n} positive entries")));
+        }
+        self.decoder.validate("decoder", nz, n)?;
+        match &self.clf {
+            Clf::Quadratic { gamma, n_w, net } => {
+                if !(*gamma > 0.0) {
+                    return Err(mismatch("clf.gamma", "must be > 0".into()));
+                }
+                net.validate("clf.net", nz, n_w * nz)?;
+            }
+            Clf::Mlp { net } => net.validate("clf.net", nz, 1)?,
+        }
+        let square = |what: &str, mat: &Vec<Vec<f64>>| -> Result<(), ShapeError> {
+            if mat.len() != nz || mat.iter().any(|r| r.len() != nz || r.iter().any(|v| !v.is_finite())) {
+                return Err(mismatch(what, format!("expected a finite {nz}×{nz} matrix")));
+            }
+            Ok(())
+        };
+        square("lifted.k_d", &self.lifted.k_d)?;
+        if self.lifted.b.len() != m {
+            return Err(mismatch("lifted.b", format!("{} matrices, expected {m}", self.lifted.b.len())));
+        }
+        for (i, bi) in self.lifted.b.iter().enumerate() {
+            square(&format!("lifted.b[{i}]"), bi)?;
+        }
+        Ok(())
+    }
+}

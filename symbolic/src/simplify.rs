@@ -1,0 +1,1 @@
+//! egg simplification (to be written).

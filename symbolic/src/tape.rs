@@ -1,0 +1,176 @@
+//! A compiled instruction tape: the reachable sub-DAG of some roots,
+//! renumbered into dense slots, evaluated by a flat loop (no tree walking).
+
+use crate::graph::{Graph, Id};
+use crate::interval::Interval;
+use crate::op::Op;
+
+/// One instruction: `slot[k] = op(slot[a], slot[b])`, with `k` the position in the tape.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Instr {
+    /// The op (`Var(i)` reads input `i`, `Const` loads the constant).
+    pub op: Op,
+    /// First child slot.
+    pub a: u32,
+    /// Second child slot.
+    pub b: u32,
+}
+
+/// A compiled tape for evaluating several roots at many points.
+#[derive(Clone, Debug)]
+pub struct Tape {
+    instrs: Vec<Instr>,
+    outputs: Vec<u32>,
+    num_vars: usize,
+}
+
+impl Tape {
+    /// Compile the roots of `g`.
+    pub fn new(g: &Graph, roots: &[Id]) -> Self {
+        let order = g.reachable(roots);
+        let mut slot = vec![u32::MAX; g.len()];
+        let mut instrs = Vec::with_capacity(order.len());
+        let mut num_vars = g.num_vars();
+        for (k, id) in order.iter().enumerate() {
+            let n = g.node(*id);
+            let ar = n.op.arity();
+            let a = if ar >= 1 { slot[n.args[0].index()] } else { 0 };
+            let b = if ar >= 2 { slot[n.args[1].index()] } else { 0 };
+            if let Op::Var(i) = n.op {
+                num_vars = num_vars.max(i as usize + 1);
+            }
+            instrs.push(Instr { op: n.op, a, b });
+            slot[id.index()] = k as u32;
+        }
+        let outputs = roots.iter().map(|r| slot[r.index()]).collect();
+        Tape {
+            instrs,
+            outputs,
+            num_vars,
+        }
+    }
+
+    /// Number of instructions.
+    pub fn len(&self) -> usize {
+        self.instrs.len()
+    }
+
+    /// True if there are no instructions.
+    pub fn is_empty(&self) -> bool {
+        self.instrs.is_empty()
+    }
+
+    /// Number of outputs.
+    pub fn num_outputs(&self) -> usize {
+        self.outputs.len()
+    }
+
+    /// Number of inputs the tape reads (at least the graph's variable count).
+    pub fn num_vars(&self) -> usize {
+        self.num_vars
+    }
+
+    /// The instructions.
+    pub fn instrs(&self) -> &[Instr] {
+        &self.instrs
+    }
+
+    /// A scratch buffer of the right size for [`Tape::eval_with`].
+    pub fn scratch(&self) -> Vec<f64> {
+        vec![0.0; self.instrs.len()]
+    }
+
+    /// Evaluate at `x`, writing the outputs to `out`, using `scratch`
+    /// (from [`Tape::scratch`]) so no allocation happens per call.
+    #[inline]
+    pub fn eval_with(&self, x: &[f64], scratch: &mut [f64], out: &mut [f64]) {
+        for (k, ins) in self.instrs.iter().enumerate() {
+            let v = match ins.op {
+                Op::Var(i) => x[i as usize],
+                op => op.eval(scratch[ins.a as usize], scratch[ins.b as usize]),
+            };
+            scratch[k] = v;
+        }
+        for (o, &s) in out.iter_mut().zip(&self.outputs) {
+            *o = scratch[s as usize];
+        }
+    }
+
+    /// Evaluate at `x` (allocates; for convenience).
+    pub fn eval(&self, x: &[f64]) -> Vec<f64> {
+        let mut s = self.scratch();
+        let mut out = vec![0.0; self.outputs.len()];
+        self.eval_with(x, &mut s, &mut out);
+        out
+    }
+
+    /// Evaluate at many points: `xs` is row-major (`points × num_vars`), the
+    /// result row-major (`points × num_outputs`). Instruction-major over
+    /// chunks of points so the inner loop is a straight vector loop.
+    pub fn eval_batch(&self, xs: &[f64], n_vars: usize) -> Vec<f64> {
+        const CHUNK: usize = 64;
+        let n_pts = if n_vars == 0 { 0 } else { xs.len() / n_vars };
+        let n_out = self.outputs.len();
+        let mut out = vec![0.0; n_pts * n_out];
+        let mut slots = vec![0.0; self.instrs.len() * CHUNK];
+        let mut start = 0;
+        while start < n_pts {
+            let c = CHUNK.min(n_pts - start);
+            for (k, ins) in self.instrs.iter().enumerate() {
+                let (before, rest) = slots.split_at_mut(k * CHUNK);
+                let dst = &mut rest[..c];
+                match ins.op {
+                    Op::Var(i) => {
+                        for (j, d) in dst.iter_mut().enumerate() {
+                            *d = xs[(start + j) * n_vars + i as usize];
+                        }
+                    }
+                    op => {
+                        let a = &before[ins.a as usize * CHUNK..][..CHUNK.min(before.len())];
+                        let b = &before[ins.b as usize * CHUNK..][..CHUNK.min(before.len())];
+                        for j in 0..c {
+                            dst[j] = op.eval(
+                                a.get(j).copied().unwrap_or(0.0),
+                                b.get(j).copied().unwrap_or(0.0),
+                            );
+                        }
+                    }
+                }
+            }
+            for j in 0..c {
+                for (o, &s) in self.outputs.iter().enumerate() {
+                    out[(start + j) * n_out + o] = slots[s as usize * CHUNK + j];
+                }
+            }
+            start += c;
+        }
+        out
+    }
+
+    /// Interval evaluation over the box `x` (outward rounded).
+    pub fn eval_interval_with(&self, x: &[Interval], scratch: &mut Vec<Interval>, out: &mut [Interval]) {
+        scratch.clear();
+        for ins in &self.instrs {
+            let v = match ins.op {
+                Op::Var(i) => x[i as usize],
+                op => {
+                    let a = scratch.get(ins.a as usize).copied().unwrap_or(Interval::ENTIRE);
+                    let b = scratch.get(ins.b as usize).copied().unwrap_or(Interval::ENTIRE);
+                    op.interval(a, b)
+                }
+            };
+            scratch.push(v);
+        }
+        for (o, &s) in out.iter_mut().zip(&self.outputs) {
+            *o = scratch[s as usize];
+        }
+    }
+
+    /// Interval evaluation over the box `x` (allocates).
+    pub fn eval_interval(&self, x: &[Interval]) -> Vec<Interval> {
+        let mut s = Vec::with_capacity(self.instrs.len());
+        let mut out = vec![Interval::ENTIRE; self.outputs.len()];
+        self.eval_interval_with(x, &mut s, &mut out);
+        out
+    }
+}
