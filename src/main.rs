@@ -1,1 +1,63 @@
-fn main() {}
+//! The `koopcert` command line: parses arguments, runs the pipeline, prints
+//! progress and results. Every subcommand lives in its own module under `cmd/`.
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+/// koopcert: from data to verified controllers (Neural Koopman Lyapunov Control).
+#[derive(Parser)]
+#[command(name = "koopcert", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the built-in benchmark systems (n, m, T, X).
+    Systems(cmd::systems::Args),
+    /// Parse and validate a system spec file.
+    CheckSpec(cmd::check_spec::Args),
+    /// Simulate a system (open loop, or closed loop with --controller).
+    Simulate(cmd::simulate::Args),
+    /// Generate a data set of random-input trajectories as CSV.
+    Data(cmd::data::Args),
+    /// Train the Koopman model and the neural CLF.
+    Train(cmd::train::Args),
+    /// Verify the CLF conditions of a trained model and write a certificate.
+    Verify(cmd::verify::Args),
+    /// Re-check a certificate folder.
+    Check(cmd::check::Args),
+    /// The whole pipeline: data → train → CEGIS → certificate → controller.
+    Run(cmd::run::Args),
+    /// Write SMT-LIB query files for a model.
+    Smt(cmd::smt::Args),
+    /// Print the closed-form expressions of a model (egg-simplified).
+    Audit(cmd::audit::Args),
+    /// Emit a standalone Rust controller crate.
+    Emit(cmd::emit::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Systems(a) => cmd::systems::run(a),
+        Command::CheckSpec(a) => cmd::check_spec::run(a),
+        Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Data(a) => cmd::data::run(a),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Verify(a) => cmd::verify::run(a),
+        Command::Check(a) => cmd::check::run(a),
+        Command::Run(a) => cmd::run::run(a),
+        Command::Smt(a) => cmd::smt::run(a),
+        Command::Audit(a) => cmd::audit::run(a),
+        Command::Emit(a) => cmd::emit::run(a),
+    };
+    if let Err(e) = result {
+        // one line: the cause chain joined
+        let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+        eprintln!("error: {}", msg.join(": "));
+        std::process::exit(1);
+    }
+}

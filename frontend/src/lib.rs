@@ -1,1 +1,6 @@
-//! placeholder
+//! koopcert inputs: system specs (TOML with symbolic dynamics, the built-in
+//! benchmarks), RK4 simulation on the compiled tape, data sets (generate,
+//! CSV write/read) and the dfdx learner (encoder, decoder, CLF, EDMD).
+
+pub mod data;
+pub mod spec;

@@ -1,0 +1,10 @@
+//! `koopcert simulate` (not implemented yet: it fails with a clear message).
+
+/// Arguments.
+#[derive(clap::Args)]
+pub struct Args {}
+
+/// Run the subcommand.
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'simulate' is not implemented yet")
+}
