@@ -1,0 +1,587 @@
+// koopcert runtime helpers: no_std, allocation-free.
+//
+// This file is compiled and tested as the `koopcert-runtime` crate and is
+// copied VERBATIM into every generated controller crate (as `src/runtime.rs`),
+// so it must only use `core` and must not depend on anything else.
+//
+// The elementary functions `exp`, `expm1`, `tanh`, `sin`, `cos` and `scalbn`
+// are ports of the FreeBSD msun / musl routines as found in rust-lang/libm
+// (MIT licence), which carry this notice:
+//
+//   Copyright (C) 1993, 2004 by Sun Microsystems, Inc. All rights reserved.
+//   Developed at SunPro, a Sun Microsystems, Inc. business.
+//   Permission to use, copy, modify, and distribute this software is freely
+//   granted, provided that this notice is preserved.
+//
+// Accuracy (measured against std in the runtime crate's tests): exp, expm1,
+// sin, cos within 1 ulp of std (glibc); tanh within 3 ulp; sqrt equals std
+// (correctly rounded) on every tested input. The argument
+// reduction of sin/cos is exact for |x| < 2^20·π/2 ≈ 1.6e6 and loses accuracy
+// beyond (the large-argument Payne–Hanek path of msun is not included).
+
+/// `|x|` (clears the sign bit).
+#[inline]
+pub fn abs(x: f64) -> f64 {
+    f64::from_bits(x.to_bits() & 0x7fff_ffff_ffff_ffff)
+}
+
+/// `x · 2^n` without overflow in the intermediate (msun `scalbn`).
+pub fn scalbn(x: f64, mut n: i32) -> f64 {
+    let x1p1023 = f64::from_bits(0x7fe0_0000_0000_0000);
+    let x1p53 = f64::from_bits(0x4340_0000_0000_0000);
+    let x1p_1022 = f64::from_bits(0x0010_0000_0000_0000);
+    let mut y = x;
+    if n > 1023 {
+        y *= x1p1023;
+        n -= 1023;
+        if n > 1023 {
+            y *= x1p1023;
+            n -= 1023;
+            if n > 1023 {
+                n = 1023;
+            }
+        }
+    } else if n < -1022 {
+        y *= x1p_1022 * x1p53;
+        n += 1022 - 53;
+        if n < -1022 {
+            y *= x1p_1022 * x1p53;
+            n += 1022 - 53;
+            if n < -1022 {
+                n = -1022;
+            }
+        }
+    }
+    y * f64::from_bits(((0x3ff + n) as u64) << 52)
+}
+
+/// Error-free product: `a·b = p + e` exactly (Dekker/Veltkamp, no FMA needed),
+/// valid while `a·b` neither overflows nor underflows.
+#[inline]
+fn two_prod(a: f64, b: f64) -> (f64, f64) {
+    const SPLIT: f64 = 134_217_729.0; // 2^27 + 1
+    let p = a * b;
+    let ca = SPLIT * a;
+    let a_hi = ca - (ca - a);
+    let a_lo = a - a_hi;
+    let cb = SPLIT * b;
+    let b_hi = cb - (cb - b);
+    let b_lo = b - b_hi;
+    let e = ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo;
+    (p, e)
+}
+
+/// Square root, correctly rounded (Newton iteration, then the last bit fixed
+/// with an exact residual). `sqrt(-0) = -0`, negative or NaN input gives NaN.
+pub fn sqrt(x: f64) -> f64 {
+    if x.is_nan() || x < 0.0 {
+        return f64::NAN;
+    }
+    if x == 0.0 || x == f64::INFINITY {
+        return x;
+    }
+    // Scale into [2^-2, 2^2) by an even power of two so every step stays normal.
+    let e = ((x.to_bits() >> 52) & 0x7ff) as i32;
+    let (m, half_shift) = if e == 0 {
+        // subnormal: bring into the normal range first
+        let m = x * f64::from_bits(0x4350_0000_0000_0000); // 2^54
+        let e2 = ((m.to_bits() >> 52) & 0x7ff) as i32 - 1023;
+        let k = e2 & !1;
+        (scalbn(m, -k), k / 2 - 27)
+    } else {
+        let k = (e - 1023) & !1;
+        (scalbn(x, -k), k / 2)
+    };
+    // m in [1, 4): initial guess from halving the exponent bits (< 7 % off), then Newton.
+    let mut y = f64::from_bits((m.to_bits() >> 1) + 0x1ff8_0000_0000_0000);
+    let mut i = 0;
+    while i < 6 {
+        y = 0.5 * (y + m / y);
+        i += 1;
+    }
+    // Pick the neighbour with the smallest exact residual |c^2 - m|.
+    let resid = |c: f64| -> f64 {
+        let (p, e) = two_prod(c, c);
+        abs((p - m) + e)
+    };
+    let down = f64::from_bits(y.to_bits() - 1);
+    let up = f64::from_bits(y.to_bits() + 1);
+    let mut best = y;
+    let mut best_r = resid(y);
+    let rd = resid(down);
+    if rd < best_r {
+        best = down;
+        best_r = rd;
+    }
+    if resid(up) < best_r {
+        best = up;
+    }
+    scalbn(best, half_shift)
+}
+
+/// `e^x` (msun `e_exp.c`, error < 1 ulp).
+pub fn exp(mut x: f64) -> f64 {
+    const HALF: [f64; 2] = [0.5, -0.5];
+    const LN2HI: f64 = 6.93147180369123816490e-01;
+    const LN2LO: f64 = 1.90821492927058770002e-10;
+    const INVLN2: f64 = 1.44269504088896338700e+00;
+    const P1: f64 = 1.66666666666666019037e-01;
+    const P2: f64 = -2.77777777770155933842e-03;
+    const P3: f64 = 6.61375632143793436117e-05;
+    const P4: f64 = -1.65339022054652515390e-06;
+    const P5: f64 = 4.13813679705723846039e-08;
+    let x1p1023 = f64::from_bits(0x7fe0_0000_0000_0000);
+
+    let hi: f64;
+    let lo: f64;
+    let k: i32;
+    let mut hx = (x.to_bits() >> 32) as u32;
+    let sign = (hx >> 31) as i32;
+    hx &= 0x7fff_ffff;
+
+    if hx >= 0x4086_232b {
+        if x.is_nan() {
+            return x;
+        }
+        if x > 709.782712893383973096 {
+            return x * x1p1023;
+        }
+        if x < -745.13321910194110842 {
+            return 0.0;
+        }
+    }
+    if hx > 0x3fd6_2e42 {
+        if hx >= 0x3ff0_a2b2 {
+            k = (INVLN2 * x + HALF[sign as usize]) as i32;
+        } else {
+            k = 1 - sign - sign;
+        }
+        hi = x - k as f64 * LN2HI;
+        lo = k as f64 * LN2LO;
+        x = hi - lo;
+    } else if hx > 0x3e30_0000 {
+        k = 0;
+        hi = x;
+        lo = 0.0;
+    } else {
+        return 1.0 + x;
+    }
+    let xx = x * x;
+    let c = x - xx * (P1 + xx * (P2 + xx * (P3 + xx * (P4 + xx * P5))));
+    let y = 1.0 + (x * c / (2.0 - c) - lo + hi);
+    if k == 0 {
+        y
+    } else {
+        scalbn(y, k)
+    }
+}
+
+/// `e^x − 1`, accurate near 0 (msun `s_expm1.c`, error < 1 ulp).
+pub fn expm1(mut x: f64) -> f64 {
+    const O_THRESHOLD: f64 = 7.09782712893383973096e+02;
+    const LN2_HI: f64 = 6.93147180369123816490e-01;
+    const LN2_LO: f64 = 1.90821492927058770002e-10;
+    const INVLN2: f64 = 1.44269504088896338700e+00;
+    const Q1: f64 = -3.33333333333331316428e-02;
+    const Q2: f64 = 1.58730158725481460165e-03;
+    const Q3: f64 = -7.93650757867487942473e-05;
+    const Q4: f64 = 4.00821782732936239552e-06;
+    const Q5: f64 = -2.01099218183624371326e-07;
+
+    let hi: f64;
+    let lo: f64;
+    let k: i32;
+    let c: f64;
+    let mut t: f64;
+    let mut y: f64;
+    let mut ui = x.to_bits();
+    let hx = ((ui >> 32) & 0x7fff_ffff) as u32;
+    let sign = (ui >> 63) as i32;
+
+    if hx >= 0x4043_687a {
+        if x.is_nan() {
+            return x;
+        }
+        if sign != 0 {
+            return -1.0;
+        }
+        if x > O_THRESHOLD {
+            return x * f64::from_bits(0x7fe0_0000_0000_0000);
+        }
+    }
+    if hx > 0x3fd6_2e42 {
+        if hx < 0x3ff0_a2b2 {
+            if sign == 0 {
+                hi = x - LN2_HI;
+                lo = LN2_LO;
+                k = 1;
+            } else {
+                hi = x + LN2_HI;
+                lo = -LN2_LO;
+                k = -1;
+            }
+        } else {
+            k = (INVLN2 * x + if sign != 0 { -0.5 } else { 0.5 }) as i32;
+            t = k as f64;
+            hi = x - t * LN2_HI;
+            lo = t * LN2_LO;
+        }
+        x = hi - lo;
+        c = (hi - x) - lo;
+    } else if hx < 0x3c90_0000 {
+        return x;
+    } else {
+        c = 0.0;
+        k = 0;
+    }
+    let hfx = 0.5 * x;
+    let hxs = x * hfx;
+    let r1 = 1.0 + hxs * (Q1 + hxs * (Q2 + hxs * (Q3 + hxs * (Q4 + hxs * Q5))));
+    t = 3.0 - r1 * hfx;
+    let mut e = hxs * ((r1 - t) / (6.0 - x * t));
+    if k == 0 {
+        return x - (x * e - hxs);
+    }
+    e = x * (e - c) - c;
+    e -= hxs;
+    if k == -1 {
+        return 0.5 * (x - e) - 0.5;
+    }
+    if k == 1 {
+        if x < -0.25 {
+            return -2.0 * (e - (x + 0.5));
+        }
+        return 1.0 + 2.0 * (x - e);
+    }
+    ui = ((0x3ff + k) as u64) << 52;
+    let twopk = f64::from_bits(ui);
+    if !(0..=56).contains(&k) {
+        y = x - e + 1.0;
+        if k == 1024 {
+            y = y * 2.0 * f64::from_bits(0x7fe0_0000_0000_0000);
+        } else {
+            y *= twopk;
+        }
+        return y - 1.0;
+    }
+    ui = ((0x3ff - k) as u64) << 52;
+    let uf = f64::from_bits(ui);
+    if k < 20 {
+        y = (x - e + (1.0 - uf)) * twopk;
+    } else {
+        y = (x - (e + uf) + 1.0) * twopk;
+    }
+    y
+}
+
+/// `tanh(x)` (musl `tanh.c` on top of [`expm1`], within 3 ulp of std).
+pub fn tanh(x: f64) -> f64 {
+    let bits = x.to_bits();
+    let sign = bits >> 63 != 0;
+    let ax = f64::from_bits(bits & 0x7fff_ffff_ffff_ffff);
+    let w = ((bits & 0x7fff_ffff_ffff_ffff) >> 32) as u32;
+    let t = if w > 0x3fe1_93ea {
+        if w > 0x4034_0000 {
+            // |x| > 20 or NaN
+            1.0 - 0.0 / ax
+        } else {
+            let t = expm1(2.0 * ax);
+            1.0 - 2.0 / (t + 2.0)
+        }
+    } else if w > 0x3fd0_58ae {
+        let t = expm1(2.0 * ax);
+        t / (t + 2.0)
+    } else if w >= 0x0010_0000 {
+        let t = expm1(-2.0 * ax);
+        -t / (t + 2.0)
+    } else {
+        ax
+    };
+    if sign {
+        -t
+    } else {
+        t
+    }
+}
+
+/// Argument reduction `x = n·π/2 + (y0 + y1)` (msun `__rem_pio2`, small and
+/// medium arguments; exact for |x| < 2^20·π/2).
+fn rem_pio2(x: f64) -> (i32, f64, f64) {
+    const TO_INT: f64 = 1.5 / 2.2204460492503131e-16;
+    const INV_PIO2: f64 = 6.36619772367581382433e-01;
+    const PIO2_1: f64 = 1.57079632673412561417e+00;
+    const PIO2_1T: f64 = 6.07710050650619224932e-11;
+    const PIO2_2: f64 = 6.07710050630396597660e-11;
+    const PIO2_2T: f64 = 2.02226624879595063154e-21;
+    const PIO2_3: f64 = 2.02226624871116645580e-21;
+    const PIO2_3T: f64 = 8.47842766036889956997e-32;
+
+    let sign = (x.to_bits() >> 63) as i32;
+    let ix = (x.to_bits() >> 32) as u32 & 0x7fff_ffff;
+
+    let medium = |x: f64, ix: u32| -> (i32, f64, f64) {
+        let f_n = (x * INV_PIO2 + TO_INT) - TO_INT;
+        let n = f_n as i32;
+        let mut r = x - f_n * PIO2_1;
+        let mut w = f_n * PIO2_1T;
+        let mut y0 = r - w;
+        let ey = (y0.to_bits() >> 52) as i32 & 0x7ff;
+        let ex = (ix >> 20) as i32;
+        if ex - ey > 16 {
+            let t = r;
+            w = f_n * PIO2_2;
+            r = t - w;
+            w = f_n * PIO2_2T - ((t - r) - w);
+            y0 = r - w;
+            let ey = (y0.to_bits() >> 52) as i32 & 0x7ff;
+            if ex - ey > 49 {
+                let t = r;
+                w = f_n * PIO2_3;
+                r = t - w;
+                w = f_n * PIO2_3T - ((t - r) - w);
+                y0 = r - w;
+            }
+        }
+        let y1 = (r - y0) - w;
+        (n, y0, y1)
+    };
+    let fixed = |k: f64, n: i32| -> (i32, f64, f64) {
+        if sign == 0 {
+            let z = x - k * PIO2_1;
+            let y0 = z - k * PIO2_1T;
+            (n, y0, (z - y0) - k * PIO2_1T)
+        } else {
+            let z = x + k * PIO2_1;
+            let y0 = z + k * PIO2_1T;
+            (-n, y0, (z - y0) + k * PIO2_1T)
+        }
+    };
+
+    if ix <= 0x400f_6a7a {
+        if (ix & 0xfffff) == 0x921fb {
+            return medium(x, ix);
+        }
+        if ix <= 0x4002_d97c {
+            return fixed(1.0, 1);
+        }
+        return fixed(2.0, 2);
+    }
+    if ix <= 0x401c_463b {
+        if ix <= 0x4015_fdbc {
+            if ix == 0x4012_d97c {
+                return medium(x, ix);
+            }
+            return fixed(3.0, 3);
+        }
+        if ix == 0x4019_21fb {
+            return medium(x, ix);
+        }
+        return fixed(4.0, 4);
+    }
+    if ix >= 0x7ff0_0000 {
+        let y0 = x - x;
+        return (0, y0, y0);
+    }
+    medium(x, ix)
+}
+
+/// sin kernel on [−π/4, π/4] (msun `__kernel_sin`).
+fn k_sin(x: f64, y: f64, iy: i32) -> f64 {
+    const S1: f64 = -1.66666666666666324348e-01;
+    const S2: f64 = 8.33333333332248946124e-03;
+    const S3: f64 = -1.98412698298579493134e-04;
+    const S4: f64 = 2.75573137070700676789e-06;
+    const S5: f64 = -2.50507602534068634195e-08;
+    const S6: f64 = 1.58969099521155010221e-10;
+    let z = x * x;
+    let w = z * z;
+    let r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
+    let v = z * x;
+    if iy == 0 {
+        x + v * (S1 + z * r)
+    } else {
+        x - ((z * (0.5 * y - v * r) - y) - v * S1)
+    }
+}
+
+/// cos kernel on [−π/4, π/4] (msun `__kernel_cos`).
+fn k_cos(x: f64, y: f64) -> f64 {
+    const C1: f64 = 4.16666666666666019037e-02;
+    const C2: f64 = -1.38888888888741095749e-03;
+    const C3: f64 = 2.48015872894767294178e-05;
+    const C4: f64 = -2.75573143513906633035e-07;
+    const C5: f64 = 2.08757232129817482790e-09;
+    const C6: f64 = -1.13596475577881948265e-11;
+    let z = x * x;
+    let w = z * z;
+    let r = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let w = 1.0 - hz;
+    w + (((1.0 - w) - hz) + (z * r - x * y))
+}
+
+/// `sin(x)` (msun `s_sin.c`; see the accuracy note at the top of the file).
+pub fn sin(x: f64) -> f64 {
+    let ix = (x.to_bits() >> 32) as u32 & 0x7fff_ffff;
+    if ix <= 0x3fe9_21fb {
+        if ix < 0x3e50_0000 {
+            return x;
+        }
+        return k_sin(x, 0.0, 0);
+    }
+    if ix >= 0x7ff0_0000 {
+        return x - x;
+    }
+    let (n, y0, y1) = rem_pio2(x);
+    match n & 3 {
+        0 => k_sin(y0, y1, 1),
+        1 => k_cos(y0, y1),
+        2 => -k_sin(y0, y1, 1),
+        _ => -k_cos(y0, y1),
+    }
+}
+
+/// `cos(x)` (msun `s_cos.c`; see the accuracy note at the top of the file).
+pub fn cos(x: f64) -> f64 {
+    let ix = (x.to_bits() >> 32) as u32 & 0x7fff_ffff;
+    if ix <= 0x3fe9_21fb {
+        if ix < 0x3e46_a09e && x as i32 == 0 {
+            return 1.0;
+        }
+        return k_cos(x, 0.0);
+    }
+    if ix >= 0x7ff0_0000 {
+        return x - x;
+    }
+    let (n, y0, y1) = rem_pio2(x);
+    match n & 3 {
+        0 => k_cos(y0, y1),
+        1 => -k_sin(y0, y1, 1),
+        2 => -k_cos(y0, y1),
+        _ => k_sin(y0, y1, 1),
+    }
+}
+
+/// `x^k` for an integer `k` by binary powering (`x^0 = 1`, negative `k` as `1/x^|k|`).
+pub fn powi(x: f64, k: i32) -> f64 {
+    let mut e = k.unsigned_abs();
+    let mut base = x;
+    let mut acc = 1.0;
+    while e > 0 {
+        if e & 1 == 1 {
+            acc *= base;
+        }
+        e >>= 1;
+        if e > 0 {
+            base *= base;
+        }
+    }
+    if k < 0 {
+        1.0 / acc
+    } else {
+        acc
+    }
+}
+
+/// `Σ_i a_i b_i`, summed left to right.
+#[inline]
+pub fn dot<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
+    let mut s = 0.0;
+    let mut i = 0;
+    while i < N {
+        s += a[i] * b[i];
+        i += 1;
+    }
+    s
+}
+
+/// `M v` for a row-major `R × C` matrix.
+pub fn mat_vec<const R: usize, const C: usize>(m: &[[f64; C]; R], v: &[f64; C]) -> [f64; R] {
+    let mut out = [0.0; R];
+    let mut i = 0;
+    while i < R {
+        out[i] = dot(&m[i], v);
+        i += 1;
+    }
+    out
+}
+
+/// Clamp every component to `[-limit, limit]`.
+pub fn saturate_box<const M: usize>(u: &[f64; M], limit: f64) -> [f64; M] {
+    let mut out = *u;
+    let mut i = 0;
+    while i < M {
+        if out[i] > limit {
+            out[i] = limit;
+        } else if out[i] < -limit {
+            out[i] = -limit;
+        }
+        i += 1;
+    }
+    out
+}
+
+/// Scale `u` onto the ball `‖u‖₂ ≤ limit` if it lies outside (direction kept).
+pub fn saturate_norm<const M: usize>(u: &[f64; M], limit: f64) -> [f64; M] {
+    let norm = sqrt(dot(u, u));
+    if norm <= limit {
+        return *u;
+    }
+    let k = limit / norm;
+    let mut out = [0.0; M];
+    let mut i = 0;
+    while i < M {
+        out[i] = u[i] * k;
+        i += 1;
+    }
+    out
+}
+
+/// Sontag's universal formula in its stable form, for `V̇ = a + b·u`
+/// (`s = ‖b‖²`): `s = 0 → u = 0`; `a ≤ 0 → u = −b·s/(√(a²+s²) − a)`;
+/// `a > 0 → u = −b·(a + √(a²+s²))/s`. The closed-loop derivative is then
+/// `a + b·u = −√(a²+s²)`.
+pub fn sontag<const M: usize>(a: f64, b: &[f64; M]) -> [f64; M] {
+    let s = dot(b, b);
+    let mut u = [0.0; M];
+    if s == 0.0 {
+        return u;
+    }
+    let r = sqrt(a * a + s * s);
+    let k = if a <= 0.0 { s / (r - a) } else { (a + r) / s };
+    let mut i = 0;
+    while i < M {
+        u[i] = -b[i] * k;
+        i += 1;
+    }
+    u
+}
+
+/// Lin–Sontag's bounded universal formula for `‖u‖₂ < ū` (`u_bar`): with
+/// `β = ū b` and `s = ‖β‖²`, `u = −ū β (a + √(a²+s²)) / (s (1 + √(1+s)))`,
+/// written stably for `a ≤ 0` as `−ū β s / ((√(a²+s²) − a)(1 + √(1+s)))`.
+/// Then `V̇ = a − (a + √(a²+s²))/(1 + √(1+s))`, negative wherever
+/// `a < ū‖b‖₂`, and `‖u‖ < ū` there. Outside that set the formula can exceed
+/// ū, so the result is finally projected onto the ball `‖u‖₂ ≤ ū`.
+pub fn lin_sontag<const M: usize>(a: f64, b: &[f64; M], u_bar: f64) -> [f64; M] {
+    let mut beta = [0.0; M];
+    let mut i = 0;
+    while i < M {
+        beta[i] = u_bar * b[i];
+        i += 1;
+    }
+    let s = dot(&beta, &beta);
+    let mut u = [0.0; M];
+    if s == 0.0 {
+        return u;
+    }
+    let r = sqrt(a * a + s * s);
+    let d = 1.0 + sqrt(1.0 + s);
+    let k = if a <= 0.0 { s / ((r - a) * d) } else { (a + r) / (s * d) };
+    i = 0;
+    while i < M {
+        u[i] = -u_bar * beta[i] * k;
+        i += 1;
+    }
+    saturate_norm(&u, u_bar)
+}
