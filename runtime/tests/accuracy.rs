@@ -82,7 +82,8 @@ fn sqrt_is_correctly_rounded() {
 
 #[test]
 fn exp_expm1_within_one_ulp_tanh_within_three_ulps_of_std() {
-    let cases: [(&str, fn(f64) -> f64, fn(f64) -> f64, f64, f64, u64); 8] = [
+    type Case = (&'static str, fn(f64) -> f64, fn(f64) -> f64, f64, f64, u64);
+    let cases: [Case; 8] = [
         ("exp", runtime::exp, f64::exp, -20.0, 20.0, 1),
         ("exp wide", runtime::exp, f64::exp, -740.0, 709.0, 1),
         ("expm1", runtime::expm1, f64::exp_m1, -2.0, 2.0, 1),
