@@ -86,10 +86,20 @@ impl Interval {
         up(self.hi - self.lo)
     }
 
-    /// Midpoint (not rounded outward; a point inside the interval).
+    /// Midpoint (not rounded outward; a point inside the interval). For an
+    /// unbounded interval, a finite point inside it (0 for the whole line).
+    /// NaN if an end point is NaN.
     pub fn mid(self) -> f64 {
-        let m = 0.5 * self.lo + 0.5 * self.hi;
-        m.clamp(self.lo, self.hi)
+        let (lo, hi) = (self.lo, self.hi);
+        if lo.is_nan() || hi.is_nan() {
+            return f64::NAN;
+        }
+        match (lo == f64::NEG_INFINITY, hi == f64::INFINITY) {
+            (true, true) => 0.0,
+            (true, false) => (if hi >= 0.0 { -1.0 } else { 2.0 * hi - 1.0 }).max(f64::MIN).min(hi),
+            (false, true) => (if lo <= 0.0 { 1.0 } else { 2.0 * lo + 1.0 }).min(f64::MAX).max(lo),
+            (false, false) => (0.5 * lo + 0.5 * hi).clamp(lo, hi),
+        }
     }
 
     /// True if `x` lies in the interval.
@@ -102,17 +112,32 @@ impl Interval {
         self.lo.is_finite() && self.hi.is_finite()
     }
 
-    /// Hull of two intervals.
+    /// Hull of two intervals. A NaN end point stays NaN (never provable);
+    /// `f64::min`/`max` alone would silently drop it.
     pub fn hull(self, o: Interval) -> Interval {
-        Interval {
-            lo: self.lo.min(o.lo),
-            hi: self.hi.max(o.hi),
-        }
+        let lo = if self.lo.is_nan() || o.lo.is_nan() {
+            f64::NAN
+        } else {
+            self.lo.min(o.lo)
+        };
+        let hi = if self.hi.is_nan() || o.hi.is_nan() {
+            f64::NAN
+        } else {
+            self.hi.max(o.hi)
+        };
+        Interval { lo, hi }
     }
 
-    /// Largest absolute value in the interval.
+    /// Largest absolute value in the interval (NaN if an end point is NaN).
     pub fn mag(self) -> f64 {
+        if self.lo.is_nan() || self.hi.is_nan() {
+            return f64::NAN;
+        }
         self.lo.abs().max(self.hi.abs())
+    }
+
+    fn has_nan(self) -> bool {
+        self.lo.is_nan() || self.hi.is_nan()
     }
 
     fn widened(lo: f64, hi: f64, ulps: u32) -> Interval {
@@ -122,8 +147,14 @@ impl Interval {
         }
     }
 
-    /// `|x|`
+    /// `|x|` (`[0, ∞)` if an end point is NaN, i.e. unknown).
     pub fn abs(self) -> Interval {
+        if self.has_nan() {
+            return Interval {
+                lo: 0.0,
+                hi: f64::INFINITY,
+            };
+        }
         if self.lo >= 0.0 {
             self
         } else if self.hi <= 0.0 {
@@ -136,7 +167,10 @@ impl Interval {
         }
     }
 
-    /// `x^k` for an integer `k`.
+    /// `x^k` for an integer `k`. `f64::powi` multiplies by repeated squaring
+    /// (at most `2·bits(k)` roundings, each within one ulp step), so the
+    /// end points are widened by [`LIBM_ULPS`] plus that many ulps; a
+    /// negative power is `1 / x^|k|` by interval division.
     pub fn powi(self, k: i32) -> Interval {
         if k == 0 {
             return Interval::point(1.0);
@@ -145,9 +179,31 @@ impl Interval {
             return self;
         }
         if k < 0 {
-            return Interval::point(1.0) / self.powi(-k);
+            return Interval::point(1.0) / self.powi_unsigned(k.unsigned_abs());
         }
-        let ulps = LIBM_ULPS + k.unsigned_abs();
+        self.powi_unsigned(k.unsigned_abs())
+    }
+
+    fn powi_unsigned(self, k: u32) -> Interval {
+        if k == 1 {
+            return self;
+        }
+        if self.has_nan() {
+            return if k % 2 == 0 {
+                Interval {
+                    lo: 0.0,
+                    hi: f64::INFINITY,
+                }
+            } else {
+                Interval::ENTIRE
+            };
+        }
+        // i32::MIN's magnitude does not fit an i32: go through 2^30 twice.
+        if k > i32::MAX as u32 {
+            return self.powi_unsigned(k / 2).powi_unsigned(2);
+        }
+        let ulps = LIBM_ULPS + 2 * (u32::BITS - k.leading_zeros()) + 1;
+        let k = k as i32;
         if k % 2 == 1 {
             Self::widened(self.lo.powi(k), self.hi.powi(k), ulps)
         } else {

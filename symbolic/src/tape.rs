@@ -104,12 +104,41 @@ impl Tape {
         out
     }
 
-    /// Evaluate at many points: `xs` is row-major (`points × num_vars`), the
+    /// Evaluate at many points: `xs` is row-major (`points × n_vars`), the
     /// result row-major (`points × num_outputs`). Instruction-major over
-    /// chunks of points so the inner loop is a straight vector loop.
+    /// chunks of points: the op is matched once per instruction and chunk, and
+    /// the inner loop is a straight loop over the chunk. Every value is
+    /// computed by the same f64 operation as [`Op::eval`], so results are
+    /// bit-for-bit those of [`Tape::eval`] and [`Graph::eval`].
+    ///
+    /// Panics if `n_vars` does not cover every variable the tape reads (a
+    /// variable would read another column) or `xs.len()` is not a multiple of
+    /// `n_vars`. With `n_vars == 0` there are no points and the result is empty.
     pub fn eval_batch(&self, xs: &[f64], n_vars: usize) -> Vec<f64> {
         const CHUNK: usize = 64;
-        let n_pts = if n_vars == 0 { 0 } else { xs.len() / n_vars };
+        if n_vars == 0 {
+            return Vec::new();
+        }
+        let reads = self
+            .instrs
+            .iter()
+            .filter_map(|i| match i.op {
+                Op::Var(v) => Some(v as usize + 1),
+                _ => None,
+            })
+            .max()
+            .unwrap_or(0);
+        assert!(
+            n_vars >= reads,
+            "eval_batch: {n_vars} columns but the tape reads variable {}",
+            reads.saturating_sub(1)
+        );
+        assert!(
+            xs.len() % n_vars == 0,
+            "eval_batch: {} values is not a multiple of {n_vars} columns",
+            xs.len()
+        );
+        let n_pts = xs.len() / n_vars;
         let n_out = self.outputs.len();
         let mut out = vec![0.0; n_pts * n_out];
         let mut slots = vec![0.0; self.instrs.len() * CHUNK];
@@ -119,22 +148,27 @@ impl Tape {
             for (k, ins) in self.instrs.iter().enumerate() {
                 let (before, rest) = slots.split_at_mut(k * CHUNK);
                 let dst = &mut rest[..c];
+                let arg = |s: u32| &before[s as usize * CHUNK..s as usize * CHUNK + c];
                 match ins.op {
                     Op::Var(i) => {
+                        let col = &xs[start * n_vars + i as usize..];
                         for (j, d) in dst.iter_mut().enumerate() {
-                            *d = xs[(start + j) * n_vars + i as usize];
+                            *d = col[j * n_vars];
                         }
                     }
-                    op => {
-                        let a = &before[ins.a as usize * CHUNK..][..CHUNK.min(before.len())];
-                        let b = &before[ins.b as usize * CHUNK..][..CHUNK.min(before.len())];
-                        for j in 0..c {
-                            dst[j] = op.eval(
-                                a.get(j).copied().unwrap_or(0.0),
-                                b.get(j).copied().unwrap_or(0.0),
-                            );
-                        }
-                    }
+                    Op::Const(bits) => dst.fill(f64::from_bits(bits)),
+                    Op::Add => binary(dst, arg(ins.a), arg(ins.b), |x, y| x + y),
+                    Op::Sub => binary(dst, arg(ins.a), arg(ins.b), |x, y| x - y),
+                    Op::Mul => binary(dst, arg(ins.a), arg(ins.b), |x, y| x * y),
+                    Op::Div => binary(dst, arg(ins.a), arg(ins.b), |x, y| x / y),
+                    Op::Neg => unary(dst, arg(ins.a), |x| -x),
+                    Op::Powi(p) => unary(dst, arg(ins.a), |x| x.powi(p)),
+                    Op::Sqrt => unary(dst, arg(ins.a), f64::sqrt),
+                    Op::Abs => unary(dst, arg(ins.a), f64::abs),
+                    Op::Tanh => unary(dst, arg(ins.a), f64::tanh),
+                    Op::Sin => unary(dst, arg(ins.a), f64::sin),
+                    Op::Cos => unary(dst, arg(ins.a), f64::cos),
+                    Op::Exp => unary(dst, arg(ins.a), f64::exp),
                 }
             }
             for j in 0..c {
@@ -172,5 +206,19 @@ impl Tape {
         let mut out = vec![Interval::ENTIRE; self.outputs.len()];
         self.eval_interval_with(x, &mut s, &mut out);
         out
+    }
+}
+
+#[inline(always)]
+fn unary(dst: &mut [f64], a: &[f64], f: impl Fn(f64) -> f64) {
+    for (d, &x) in dst.iter_mut().zip(a) {
+        *d = f(x);
+    }
+}
+
+#[inline(always)]
+fn binary(dst: &mut [f64], a: &[f64], b: &[f64], f: impl Fn(f64, f64) -> f64) {
+    for ((d, &x), &y) in dst.iter_mut().zip(a).zip(b) {
+        *d = f(x, y);
     }
 }
