@@ -1,0 +1,196 @@
+//! f64 evaluation of a trained model (independent of dfdx): forward-mode JVPs
+//! of the exported networks, the CLF decrease terms `a`, `b`, prediction NRMSE
+//! and the sampled CLF violation rate.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use symbolic::nn::{mat_vec, Activation, Clf, Encoder, LiftedModel, Mlp, ModelFile};
+
+use crate::data::Dataset;
+
+/// `y = N(x)` and, for each tangent `t`, the JVP `J_N(x) t`.
+pub fn mlp_jvp(net: &Mlp, x: &[f64], tangents: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let mut h = x.to_vec();
+    let mut ts: Vec<Vec<f64>> = tangents.to_vec();
+    for l in &net.layers {
+        let pre: Vec<f64> = l
+            .weight
+            .iter()
+            .zip(&l.bias)
+            .map(|(row, b)| row.iter().zip(&h).map(|(w, v)| w * v).sum::<f64>() + b)
+            .collect();
+        let tp: Vec<Vec<f64>> = ts.iter().map(|t| mat_vec(&l.weight, t)).collect();
+        match l.activation {
+            Activation::Tanh => {
+                h = pre.iter().map(|p| p.tanh()).collect();
+                ts = tp
+                    .iter()
+                    .map(|t| t.iter().zip(&h).map(|(d, y)| (1.0 - y * y) * d).collect())
+                    .collect();
+            }
+            Activation::Linear => {
+                h = pre;
+                ts = tp;
+            }
+        }
+    }
+    (h, ts)
+}
+
+/// `V(z)` and the JVPs `∇V(z)·v` for each `v` in `tangents`.
+pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
+    match clf {
+        Clf::Quadratic { gamma, n_w, net } => {
+            let nz = z.len();
+            let (w, wd) = mlp_jvp(net, z, tangents);
+            let wz: Vec<f64> = (0..*n_w)
+                .map(|r| w[r * nz..(r + 1) * nz].iter().zip(z).map(|(a, b)| a * b).sum())
+                .collect();
+            let v = gamma * z.iter().map(|a| a * a).sum::<f64>() + wz.iter().map(|a| a * a).sum::<f64>();
+            let d = tangents
+                .iter()
+                .zip(&wd)
+                .map(|(t, wdk)| {
+                    let mut s = 2.0 * gamma * z.iter().zip(t).map(|(a, b)| a * b).sum::<f64>();
+                    for r in 0..*n_w {
+                        let row = r * nz..(r + 1) * nz;
+                        let inner: f64 = wdk[row.clone()].iter().zip(z).map(|(a, b)| a * b).sum::<f64>()
+                            + w[row].iter().zip(t).map(|(a, b)| a * b).sum::<f64>();
+                        s += 2.0 * wz[r] * inner;
+                    }
+                    s
+                })
+                .collect();
+            (v, d)
+        }
+        Clf::Mlp { net } => {
+            let (o, od) = mlp_jvp(net, z, tangents);
+            let o0 = net.eval(&vec![0.0; z.len()]);
+            (o[0] - o0[0], od.iter().map(|d| d[0]).collect())
+        }
+    }
+}
+
+/// `V`, `a = ∇V·A z` and `b_i = ∇V·Q_i z` at `z`, with `A`, `Q_i` from the lifted model.
+pub fn clf_terms(clf: &Clf, a: &[Vec<f64>], q: &[Vec<Vec<f64>>], z: &[f64]) -> (f64, f64, Vec<f64>) {
+    let mut tans = vec![mat_vec(a, z)];
+    tans.extend(q.iter().map(|qi| mat_vec(qi, z)));
+    let (v, d) = clf_jvp(clf, z, &tans);
+    (v, d[0], d[1..].to_vec())
+}
+
+/// `n` points uniform in the box `[lb, ub]` with `‖x‖₂ ≥ r` (rejection sampling), seeded.
+pub fn sample_region(lb: &[f64], ub: &[f64], r: f64, n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(n);
+    let mut tries = 0usize;
+    while out.len() < n && tries < 1000 * n.max(1) {
+        tries += 1;
+        let x: Vec<f64> = lb.iter().zip(ub).map(|(l, u)| l + (u - l) * rng.random::<f64>()).collect();
+        if x.iter().map(|v| v * v).sum::<f64>().sqrt() >= r {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// Result of the sampled CLF check.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ViolationReport {
+    /// Points checked.
+    pub points: usize,
+    /// Fraction with `a − ū‖b‖₂ ≥ 0`.
+    pub decrease: f64,
+    /// Fraction with `V ≤ 0` (always 0 for the quadratic CLF up to rounding).
+    pub positivity: f64,
+    /// Fraction violating either condition.
+    pub any: f64,
+    /// Largest `(a − ū‖b‖₂)/‖z‖²` seen (negative means every point decreases with that margin).
+    pub worst_decrease: f64,
+}
+
+/// Check `V(Φ(x)) > 0` and `a − ū‖b‖₂ < 0` at the given states (f64, not a proof).
+pub fn clf_violations(encoder: &Encoder, clf: &Clf, lifted: &LiftedModel, u_bar: f64, xs: &[Vec<f64>]) -> ViolationReport {
+    let a = lifted.a_matrix();
+    let q = lifted.q_matrices();
+    let (mut dec, mut pos, mut any) = (0usize, 0usize, 0usize);
+    let mut worst = f64::NEG_INFINITY;
+    for x in xs {
+        let z = encoder.eval(x);
+        let (v, av, b) = clf_terms(clf, &a, &q, &z);
+        let cond = av - u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt();
+        let zz: f64 = z.iter().map(|t| t * t).sum();
+        if zz > 0.0 {
+            worst = worst.max(cond / zz);
+        }
+        let d = !(cond < 0.0);
+        let p = !(v > 0.0);
+        dec += d as usize;
+        pos += p as usize;
+        any += (d || p) as usize;
+    }
+    let n = xs.len().max(1) as f64;
+    ViolationReport {
+        points: xs.len(),
+        decrease: dec as f64 / n,
+        positivity: pos as f64 / n,
+        any: any as f64 / n,
+        worst_decrease: worst,
+    }
+}
+
+/// H-step prediction NRMSE of the decoded lifted model on `data`:
+/// from every `stride`-th start `x_k` of each trajectory, roll
+/// `z ← K_d z + Σ B_i z u_i` H times from `z = Φ(x_k)`, decode `x̂ = Φ⁻¹(z)`
+/// and compare with `x_{k+H}`. `NRMSE = sqrt((1/n) Σ_i MSE_i / Var_i)`, Var_i
+/// the variance of state i over all states of `data`. `None` if no trajectory
+/// is long enough.
+pub fn prediction_nrmse(model: &ModelFile, data: &Dataset, horizon: usize, stride: usize) -> Option<f64> {
+    let n = data.n;
+    let mut mean = vec![0.0; n];
+    let mut cnt = 0usize;
+    for tr in &data.trajectories {
+        for x in &tr.states {
+            mean.iter_mut().zip(x).for_each(|(m, v)| *m += v);
+            cnt += 1;
+        }
+    }
+    if cnt == 0 {
+        return None;
+    }
+    mean.iter_mut().for_each(|m| *m /= cnt as f64);
+    let mut var = vec![0.0; n];
+    for tr in &data.trajectories {
+        for x in &tr.states {
+            var.iter_mut().zip(x.iter().zip(&mean)).for_each(|(s, (v, m))| *s += (v - m) * (v - m));
+        }
+    }
+    var.iter_mut().for_each(|s| *s = (*s / cnt as f64).max(1e-300));
+    let mut mse = vec![0.0; n];
+    let mut samples = 0usize;
+    for tr in &data.trajectories {
+        let len = tr.inputs.len();
+        if len < horizon {
+            continue;
+        }
+        let mut k = 0;
+        while k + horizon <= len {
+            let mut z = model.encoder.eval(&tr.states[k]);
+            for j in 0..horizon {
+                z = model.lifted.step(&z, &tr.inputs[k + j]);
+            }
+            let xh = model.decoder.eval(&z);
+            for i in 0..n {
+                let e = xh[i] - tr.states[k + horizon][i];
+                mse[i] += e * e;
+            }
+            samples += 1;
+            k += stride.max(1);
+        }
+    }
+    if samples == 0 {
+        return None;
+    }
+    let s: f64 = mse.iter().zip(&var).map(|(e, v)| e / samples as f64 / v).sum();
+    Some((s / n as f64).sqrt())
+}

@@ -1,0 +1,621 @@
+//! The learner: encoder Φ, decoder Φ⁻¹ and CLF V trained with dfdx (f64,
+//! CPU), the bilinear lifted model `z⁺ = K_d z + Σ_i B_i z u_i` refitted by
+//! EDMD every epoch (DESIGN.md "Networks", "EDMD", "Losses").
+//!
+//! Choices written down here (DESIGN.md leaves them open):
+//! * States are scaled before the encoder, `x̃ = s ⊙ x` with
+//!   `s_i = 1 / max(|x_lb,i|, |x_ub,i|)` (a scale, never a shift, so Φ(0) = 0).
+//!   The decoder is trained to output x̃; on export its last (linear) layer is
+//!   multiplied by `1/s` so the stored decoder outputs x. `L_recons` is
+//!   therefore measured in scaled coordinates, so every state weighs the same.
+//! * Encoder: tanh hidden layers and a tanh output layer (as in the paper);
+//!   the activation of every layer is recorded in the model file.
+//!   CLF `quadratic`: the W-network has tanh hidden layers and a tanh output;
+//!   CLF `mlp`: tanh hidden layers, linear scalar output. Decoder: tanh hidden,
+//!   linear output.
+//! * Losses (per minibatch, means over the batch):
+//!   `L_recons = mean ‖x̃ − dec(Φ(x))‖²`,
+//!   `L_dyn = mean ‖Φ(x_{k+1}) − K_d Φ(x_k) − Σ_i u_i B_i Φ(x_k)‖²` with K_d, B_i
+//!   from the epoch's EDMD as constants (envelope theorem, see [`edmd`]),
+//!   `L_lyap = mean relu(a − ū‖b‖₂ + η‖z‖²)` (for the `mlp` CLF plus
+//!   `mean relu(η‖z‖² − V)`, since positivity is not built in),
+//!   `L_ROA = mean(‖z‖₂ − γ4 V(z))`. `a` and `b` come from forward-mode JVPs
+//!   written as tensor ops, so dfdx differentiates through them. `‖b‖` and
+//!   `‖z‖` use `sqrt(· + 1e-12)` in the loss only.
+//!   The pair terms run over minibatches of data pairs, the Lyapunov terms
+//!   over minibatches (same size) of the Lyapunov sample set: uniform points of
+//!   `R = X \ {‖x‖ < r}`, data states in R, and counterexamples added later.
+//! * Adam (β = 0.9, 0.999, ε = 1e-8) applied by hand to the dfdx gradients.
+//! * Stopping rule: stop at the epoch budget, or earlier when no training
+//!   Lyapunov point violates `a − ū‖b‖ + η‖z‖² < 0` (and `V > 0`) and the total
+//!   loss improved by less than `plateau_tol` (relative) over `patience` epochs.
+
+pub mod edmd;
+pub mod eval;
+pub mod net;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use symbolic::nn::{Activation, Clf, EpochRecord, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT};
+
+use crate::data::Dataset;
+use crate::spec::{ClfKind, SystemSpec};
+use edmd::{EdmdError, EdmdFit};
+use net::{Batch, ClfNet, LiftedConsts, LossParams, LossTerms, Net, Nets};
+
+/// Errors of the learner.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// The data set does not fit the spec, or is too small.
+    #[error("training data: {0}")]
+    Data(String),
+    /// EDMD failed.
+    #[error(transparent)]
+    Edmd(#[from] EdmdError),
+    /// Training diverged (a loss or weight became non-finite).
+    #[error("training diverged at epoch {epoch}: {what} is not finite")]
+    Diverged {
+        /// Epoch.
+        epoch: usize,
+        /// What became non-finite.
+        what: String,
+    },
+    /// Reading or writing a model file.
+    #[error("{path}: {msg}")]
+    Io {
+        /// File.
+        path: String,
+        /// What went wrong.
+        msg: String,
+    },
+    /// A model file's shapes are wrong.
+    #[error("{path}: field {field}")]
+    Shape {
+        /// File.
+        path: String,
+        /// Field and problem.
+        field: String,
+    },
+}
+
+/// Options of the trainer (defaults from the spec; the rest are ours).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainOptions {
+    /// Epoch budget of one [`Trainer::train`] call made by the CLI.
+    pub epochs: usize,
+    /// Minibatch size (pairs, and Lyapunov points).
+    pub batch_size: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// EDMD ridge λ (relative to the mean Gram matrix).
+    pub ridge: f64,
+    /// Seed for initialisation, minibatches and Lyapunov samples.
+    pub seed: u64,
+    /// Loss weights and parameters.
+    pub loss: LossParams,
+    /// Uniform samples of R in the Lyapunov set.
+    pub lyap_uniform: usize,
+    /// Data states (in R) added to the Lyapunov set (at most).
+    pub lyap_data: usize,
+    /// Stopping rule: epochs over which the loss must have plateaued.
+    pub patience: usize,
+    /// Stopping rule: relative improvement counted as a plateau.
+    pub plateau_tol: f64,
+    /// Max Adam steps per epoch (0 = one pass over the pairs).
+    pub steps_per_epoch: usize,
+}
+
+impl TrainOptions {
+    /// Options from a spec's `[loss]` and `[training]` sections.
+    pub fn from_spec(spec: &SystemSpec) -> Self {
+        let l = &spec.loss;
+        let t = &spec.training;
+        TrainOptions {
+            epochs: t.epochs,
+            batch_size: t.batch_size.max(1),
+            learning_rate: t.learning_rate,
+            ridge: t.ridge,
+            seed: t.train_seed,
+            loss: LossParams {
+                alpha: [l.recons, l.dynamics, l.lyap, l.roa],
+                eta: l.eta,
+                gamma4: l.gamma4,
+                u_bar: spec.u_bar,
+            },
+            lyap_uniform: 4000,
+            lyap_data: 2000,
+            patience: 50,
+            plateau_tol: 1e-3,
+            steps_per_epoch: 0,
+        }
+    }
+}
+
+/// Outcome of one [`Trainer::train`] call.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainReport {
+    /// Epochs run in this call.
+    pub epochs: usize,
+    /// Whether the stopping rule ended the call before the budget.
+    pub converged: bool,
+    /// Final loss terms (means over the last epoch).
+    pub last: LossTerms,
+    /// Final EDMD fit (refitted after the last step).
+    pub edmd: EdmdFit,
+}
+
+#[derive(Clone, Debug)]
+struct Adam {
+    m: Vec<Vec<f64>>,
+    v: Vec<Vec<f64>>,
+    t: i32,
+}
+
+/// Trains Φ, Φ⁻¹, V and the lifted model on a data set.
+pub struct Trainer {
+    summary: SystemSummary,
+    n: usize,
+    m: usize,
+    lifted_dim: usize,
+    scale: Vec<f64>,
+    r: f64,
+    opts: TrainOptions,
+    nets: Nets,
+    pairs_x: Vec<Vec<f64>>,
+    pairs_u: Vec<Vec<f64>>,
+    pairs_xn: Vec<Vec<f64>>,
+    lyap: Vec<Vec<f64>>,
+    adam: Adam,
+    rng: ChaCha8Rng,
+    fit: Option<EdmdFit>,
+    history: Vec<EpochRecord>,
+    epoch: usize,
+}
+
+impl Trainer {
+    /// A trainer with fresh (seeded Xavier) weights, training on `data`.
+    pub fn new(spec: &SystemSpec, data: &Dataset, opts: TrainOptions) -> Result<Self, LearnError> {
+        let n = spec.states.len();
+        let m = spec.inputs.len();
+        if data.n != n || data.m != m {
+            return Err(LearnError::Data(format!(
+                "data has n = {}, m = {}; the spec '{}' has n = {n}, m = {m}",
+                data.n, data.m, spec.name
+            )));
+        }
+        let net = &spec.network;
+        let nz = net.lifted_dim;
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        let sizes = |first: usize, hidden: &[usize], last: usize| -> Vec<usize> {
+            let mut s = vec![first];
+            s.extend_from_slice(hidden);
+            s.push(last);
+            s
+        };
+        let enc = Net::new(&sizes(n, &net.encoder_hidden, nz), !net.encoder_zero_bias, Activation::Tanh, &mut rng);
+        let dec = Net::new(&sizes(nz, &net.decoder_hidden, n), true, Activation::Linear, &mut rng);
+        let clf = match net.clf_kind {
+            ClfKind::Quadratic => ClfNet::Quadratic {
+                gamma: net.clf_gamma,
+                n_w: net.clf_rows,
+                net: Net::new(&sizes(nz, &net.clf_hidden, net.clf_rows * nz), true, Activation::Tanh, &mut rng),
+            },
+            ClfKind::Mlp => ClfNet::Mlp {
+                net: Net::new(&sizes(nz, &net.clf_hidden, 1), true, Activation::Linear, &mut rng),
+            },
+        };
+        let nets = Nets { enc, dec, clf };
+        Self::with_nets(spec, data, opts, nets, rng)
+    }
+
+    /// A trainer that continues from the weights of a saved model (the
+    /// Lyapunov set and Adam state start afresh).
+    pub fn from_model(spec: &SystemSpec, data: &Dataset, opts: TrainOptions, model: &ModelFile) -> Result<Self, LearnError> {
+        let bias = !spec.network.encoder_zero_bias;
+        let scale: Vec<f64> = model.encoder.input_scale.clone();
+        let enc = Net::from_mlp(&model.encoder.net, bias);
+        // undo the export scaling of the decoder's last layer
+        let mut dec = Net::from_mlp(&model.decoder, true);
+        if let Some(last) = dec.layers.last_mut() {
+            for o in 0..last.n_out {
+                for i in 0..last.n_in {
+                    last.w[i * last.n_out + o] *= scale[o];
+                }
+                if let Some(b) = &mut last.b {
+                    b[o] *= scale[o];
+                }
+            }
+        }
+        let clf = match &model.clf {
+            Clf::Quadratic { gamma, n_w, net } => ClfNet::Quadratic { gamma: *gamma, n_w: *n_w, net: Net::from_mlp(net, true) },
+            Clf::Mlp { net } => ClfNet::Mlp { net: Net::from_mlp(net, true) },
+        };
+        let rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x5eed);
+        let mut t = Self::with_nets(spec, data, opts, Nets { enc, dec, clf }, rng)?;
+        t.scale = scale;
+        t.history = model.history.clone();
+        t.epoch = model.history.last().map_or(0, |h| h.epoch + 1);
+        t.refit()?;
+        Ok(t)
+    }
+
+    fn with_nets(spec: &SystemSpec, data: &Dataset, opts: TrainOptions, nets: Nets, mut rng: ChaCha8Rng) -> Result<Self, LearnError> {
+        let n = spec.states.len();
+        let m = spec.inputs.len();
+        let scale: Vec<f64> = spec
+            .x_lb
+            .iter()
+            .zip(&spec.x_ub)
+            .map(|(l, u)| {
+                let b = l.abs().max(u.abs());
+                if b > 0.0 && b.is_finite() {
+                    1.0 / b
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let (mut px, mut pu, mut pxn) = (Vec::new(), Vec::new(), Vec::new());
+        for (ti, tr) in data.trajectories.iter().enumerate() {
+            if tr.states.len() != tr.inputs.len() + 1 {
+                return Err(LearnError::Data(format!(
+                    "trajectory {ti}: {} states but {} inputs (expected one more state)",
+                    tr.states.len(),
+                    tr.inputs.len()
+                )));
+            }
+            for k in 0..tr.inputs.len() {
+                px.push(tr.states[k].clone());
+                pu.push(tr.inputs[k].clone());
+                pxn.push(tr.states[k + 1].clone());
+            }
+        }
+        if px.is_empty() {
+            return Err(LearnError::Data("no (x_k, u_k, x_{k+1}) pairs".into()));
+        }
+        let sc = |x: &[f64]| -> Vec<f64> { x.iter().zip(&scale).map(|(a, s)| a * s).collect() };
+        // Lyapunov set: uniform samples of R, then data states in R
+        let mut lyap: Vec<Vec<f64>> = eval::sample_region(&spec.x_lb, &spec.x_ub, spec.r, opts.lyap_uniform, rng.random())
+            .iter()
+            .map(|x| sc(x))
+            .collect();
+        let in_r: Vec<&Vec<f64>> = px.iter().filter(|x| x.iter().map(|v| v * v).sum::<f64>().sqrt() >= spec.r).collect();
+        if !in_r.is_empty() && opts.lyap_data > 0 {
+            let step = (in_r.len() / opts.lyap_data).max(1);
+            lyap.extend(in_r.iter().step_by(step).take(opts.lyap_data).map(|x| sc(x)));
+        }
+        let pairs_x = px.iter().map(|x| sc(x)).collect();
+        let pairs_xn = pxn.iter().map(|x| sc(x)).collect();
+        let adam = Adam {
+            m: nets.params().iter().map(|p| vec![0.0; p.len()]).collect(),
+            v: nets.params().iter().map(|p| vec![0.0; p.len()]).collect(),
+            t: 0,
+        };
+        let mut t = Trainer {
+            summary: spec.summary(),
+            n,
+            m,
+            lifted_dim: spec.network.lifted_dim,
+            scale,
+            r: spec.r,
+            opts,
+            nets,
+            pairs_x,
+            pairs_u: pu,
+            pairs_xn,
+            lyap,
+            adam,
+            rng,
+            fit: None,
+            history: Vec::new(),
+            epoch: 0,
+        };
+        t.refit()?;
+        Ok(t)
+    }
+
+    /// The options in use.
+    pub fn options(&self) -> &TrainOptions {
+        &self.opts
+    }
+
+    /// Change the options (e.g. loss weights between CEGIS rounds).
+    pub fn options_mut(&mut self) -> &mut TrainOptions {
+        &mut self.opts
+    }
+
+    /// Number of points in the Lyapunov sample set.
+    pub fn lyapunov_points(&self) -> usize {
+        self.lyap.len()
+    }
+
+    /// Number of training pairs.
+    pub fn pairs(&self) -> usize {
+        self.pairs_x.len()
+    }
+
+    /// Add states (original coordinates, e.g. the verifier's counterexamples)
+    /// to the Lyapunov sample set; the next [`Trainer::train`] uses them.
+    pub fn add_lyapunov_points(&mut self, points: &[Vec<f64>]) {
+        for p in points {
+            if p.len() == self.n {
+                self.lyap.push(p.iter().zip(&self.scale).map(|(a, s)| a * s).collect());
+            }
+        }
+    }
+
+    /// The latest EDMD fit.
+    pub fn edmd(&self) -> &EdmdFit {
+        self.fit.as_ref().expect("EDMD is fitted at construction")
+    }
+
+    /// Refit K_d, B_i by EDMD on all training pairs with the current encoder.
+    pub fn refit(&mut self) -> Result<&EdmdFit, LearnError> {
+        let e0 = self.nets.e0();
+        let z: Vec<Vec<f64>> = self.pairs_x.iter().map(|x| self.nets.encode(x, &e0)).collect();
+        let zn: Vec<Vec<f64>> = self.pairs_xn.iter().map(|x| self.nets.encode(x, &e0)).collect();
+        let fit = edmd::fit(&z, &self.pairs_u, &zn, self.opts.ridge)?;
+        self.fit = Some(fit);
+        Ok(self.fit.as_ref().expect("just set"))
+    }
+
+    fn consts(&self) -> LiftedConsts {
+        let fit = self.edmd();
+        let lm = LiftedModel { k_d: fit.k_d.clone(), b: fit.b.clone(), t: self.summary.t };
+        LiftedConsts { k_d: fit.k_d.clone(), b: fit.b.clone(), a: lm.a_matrix(), q: lm.q_matrices() }
+    }
+
+    /// All trainable parameters, flattened (encoder, decoder, CLF; each layer
+    /// weights `(n_in, n_out)` row-major then biases).
+    pub fn parameters(&self) -> Vec<f64> {
+        self.nets.params().iter().flat_map(|p| p.iter().copied()).collect()
+    }
+
+    /// Overwrite the parameters (same layout as [`Trainer::parameters`]).
+    pub fn set_parameters(&mut self, flat: &[f64]) {
+        let mut it = flat.iter();
+        for p in self.nets.params_mut() {
+            for v in p.iter_mut() {
+                if let Some(x) = it.next() {
+                    *v = *x;
+                }
+            }
+        }
+    }
+
+    /// Loss terms on the given pairs and Lyapunov points (indices into the
+    /// training pairs and the Lyapunov set), with loss weights `alpha`, and
+    /// the dfdx gradient of `Σ α_j L_j` (layout of [`Trainer::parameters`]).
+    /// K_d, B_i are the current EDMD fit, held constant.
+    pub fn loss_and_gradient(&self, pairs: &[usize], lyap: &[usize], alpha: [f64; 4]) -> (LossTerms, Vec<f64>) {
+        let batch = self.batch(pairs, lyap);
+        let lp = LossParams { alpha, ..self.opts.loss };
+        let (terms, g) = net::loss(&self.nets, &self.consts(), &lp, &batch, true);
+        (terms, g.expect("requested").into_iter().flatten().collect())
+    }
+
+    fn batch(&self, pairs: &[usize], lyap: &[usize]) -> Batch {
+        Batch {
+            x: pairs.iter().map(|&i| self.pairs_x[i].clone()).collect(),
+            u: pairs.iter().map(|&i| self.pairs_u[i].clone()).collect(),
+            x_next: pairs.iter().map(|&i| self.pairs_xn[i].clone()).collect(),
+            lyap: lyap.iter().map(|&i| self.lyap[i].clone()).collect(),
+        }
+    }
+
+    fn adam_step(&mut self, grads: &[Vec<f64>]) {
+        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
+        self.adam.t += 1;
+        let lr = self.opts.learning_rate;
+        let c1 = 1.0 - b1.powi(self.adam.t);
+        let c2 = 1.0 - b2.powi(self.adam.t);
+        let Adam { m, v, .. } = &mut self.adam;
+        for (((p, g), mk), vk) in self.nets.params_mut().into_iter().zip(grads).zip(m.iter_mut()).zip(v.iter_mut()) {
+            for j in 0..p.len() {
+                mk[j] = b1 * mk[j] + (1.0 - b1) * g[j];
+                vk[j] = b2 * vk[j] + (1.0 - b2) * g[j] * g[j];
+                p[j] -= lr * (mk[j] / c1) / ((vk[j] / c2).sqrt() + eps);
+            }
+        }
+    }
+
+    /// Fraction of the training Lyapunov set violating the margined condition
+    /// `a − ū‖b‖ + η‖z‖² < 0` (or `V > η‖z‖²` for the mlp CLF).
+    pub fn training_violation_fraction(&self) -> f64 {
+        let c = self.consts();
+        let model_clf = self.export_clf();
+        let e0 = self.nets.e0();
+        let lp = &self.opts.loss;
+        let bad = self
+            .lyap
+            .iter()
+            .filter(|x| {
+                let z = self.nets.encode(x, &e0);
+                let (v, a, b) = eval::clf_terms(&model_clf, &c.a, &c.q, &z);
+                let zz: f64 = z.iter().map(|t| t * t).sum();
+                let cond = a - lp.u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt() + lp.eta * zz;
+                !(cond < 0.0) || !(v > 0.0)
+            })
+            .count();
+        bad as f64 / self.lyap.len().max(1) as f64
+    }
+
+    /// Train for up to `epochs` epochs from the current weights (EDMD refit at
+    /// the start of every epoch and once at the end). `progress` is called
+    /// after every epoch with its record.
+    pub fn train(&mut self, epochs: usize, progress: &mut dyn FnMut(&EpochRecord)) -> Result<TrainReport, LearnError> {
+        let np = self.pairs_x.len();
+        let nl = self.lyap.len();
+        let bs = self.opts.batch_size.max(1);
+        let mut steps = np.div_ceil(bs);
+        if self.opts.steps_per_epoch > 0 {
+            steps = steps.min(self.opts.steps_per_epoch);
+        }
+        let mut last = LossTerms::default();
+        let mut totals: Vec<f64> = Vec::new();
+        let mut run = 0;
+        let mut converged = false;
+        let mut lyap_cursor = nl; // forces a shuffle first
+        let mut lyap_perm: Vec<usize> = (0..nl).collect();
+        while run < epochs {
+            self.refit()?;
+            let consts = self.consts();
+            let mut perm: Vec<usize> = (0..np).collect();
+            shuffle(&mut perm, &mut self.rng);
+            let mut acc = LossTerms::default();
+            for s in 0..steps {
+                let pi: Vec<usize> = perm[(s * bs) % np..].iter().take(bs).copied().collect();
+                let mut li = Vec::with_capacity(bs);
+                while li.len() < bs.min(nl) {
+                    if lyap_cursor >= nl {
+                        shuffle(&mut lyap_perm, &mut self.rng);
+                        lyap_cursor = 0;
+                    }
+                    li.push(lyap_perm[lyap_cursor]);
+                    lyap_cursor += 1;
+                }
+                let batch = self.batch(&pi, &li);
+                let (terms, g) = net::loss(&self.nets, &consts, &self.opts.loss, &batch, true);
+                let g = g.expect("requested");
+                if !terms.total.is_finite() || g.iter().flatten().any(|v| !v.is_finite()) {
+                    return Err(LearnError::Diverged { epoch: self.epoch, what: "loss or gradient".into() });
+                }
+                self.adam_step(&g);
+                acc.total += terms.total / steps as f64;
+                acc.recons += terms.recons / steps as f64;
+                acc.dyn_ += terms.dyn_ / steps as f64;
+                acc.lyap += terms.lyap / steps as f64;
+                acc.roa += terms.roa / steps as f64;
+            }
+            last = acc;
+            let viol = self.training_violation_fraction();
+            let fit = self.edmd();
+            let mut losses = BTreeMap::new();
+            losses.insert("total".to_string(), acc.total);
+            losses.insert("recons".to_string(), acc.recons);
+            losses.insert("dyn".to_string(), acc.dyn_);
+            losses.insert("lyap".to_string(), acc.lyap);
+            losses.insert("roa".to_string(), acc.roa);
+            losses.insert("edmd_residual".to_string(), fit.residual);
+            losses.insert("edmd_rank".to_string(), fit.rank as f64);
+            losses.insert("edmd_condition".to_string(), fit.condition);
+            losses.insert("lyap_violation".to_string(), viol);
+            let rec = EpochRecord { epoch: self.epoch, losses };
+            progress(&rec);
+            self.history.push(rec);
+            self.epoch += 1;
+            run += 1;
+            totals.push(acc.total);
+            let p = self.opts.patience;
+            if viol == 0.0 && p > 0 && totals.len() > p {
+                let old = totals[totals.len() - 1 - p];
+                let now = acc.total;
+                if (old - now) <= self.opts.plateau_tol * old.abs().max(1e-12) {
+                    converged = true;
+                    break;
+                }
+            }
+        }
+        let edmd = self.refit()?.clone();
+        Ok(TrainReport { epochs: run, converged, last, edmd })
+    }
+
+    fn export_clf(&self) -> Clf {
+        match &self.nets.clf {
+            ClfNet::Quadratic { gamma, n_w, net } => Clf::Quadratic { gamma: *gamma, n_w: *n_w, net: net.to_mlp(None) },
+            ClfNet::Mlp { net } => Clf::Mlp { net: net.to_mlp(None) },
+        }
+    }
+
+    /// The trained model as `model.json` contents (metrics: EDMD figures only;
+    /// see [`evaluate`] for the prediction and CLF metrics).
+    pub fn model_file(&self) -> ModelFile {
+        let fit = self.edmd();
+        let inv: Vec<f64> = self.scale.iter().map(|s| 1.0 / s).collect();
+        let mut metrics = BTreeMap::new();
+        metrics.insert("edmd_rank".to_string(), fit.rank as f64);
+        metrics.insert("edmd_rows".to_string(), fit.rows as f64);
+        metrics.insert("edmd_condition".to_string(), if fit.condition.is_finite() { fit.condition } else { f64::MAX });
+        metrics.insert("edmd_residual".to_string(), fit.residual);
+        metrics.insert("edmd_relative_residual".to_string(), fit.relative_residual);
+        metrics.insert("lifted_dim".to_string(), self.lifted_dim as f64);
+        metrics.insert("epochs".to_string(), self.epoch as f64);
+        metrics.insert("excluded_radius".to_string(), self.r);
+        metrics.insert("inputs".to_string(), self.m as f64);
+        ModelFile {
+            format: MODEL_FORMAT.to_string(),
+            system: self.summary.clone(),
+            encoder: symbolic::nn::Encoder { net: self.nets.enc.to_mlp(None), input_scale: self.scale.clone() },
+            decoder: self.nets.dec.to_mlp(Some(&inv)),
+            clf: self.export_clf(),
+            lifted: LiftedModel { k_d: fit.k_d.clone(), b: fit.b.clone(), t: self.summary.t },
+            seed: self.opts.seed,
+            metrics,
+            history: self.history.clone(),
+        }
+    }
+}
+
+fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
+    for i in (1..v.len()).rev() {
+        let j = rng.random_range(0..=i);
+        v.swap(i, j);
+    }
+}
+
+/// Quality metrics of a model, stored into `model.metrics`:
+/// `nrmse_1step`, `nrmse_50step` on `held_out` (see
+/// [`eval::prediction_nrmse`]), and over `points` seeded uniform samples of R
+/// the fractions `clf_violation` (either condition), `clf_decrease_violation`,
+/// `clf_positivity_violation` and the worst `(a − ū‖b‖)/‖z‖²`.
+pub fn evaluate(model: &mut ModelFile, held_out: &Dataset, points: usize, seed: u64) {
+    let s = &model.system;
+    let xs = eval::sample_region(&s.x_lb, &s.x_ub, s.r, points, seed);
+    let rep = eval::clf_violations(&model.encoder, &model.clf, &model.lifted, s.u_bar, &xs);
+    let mut put = |k: &str, v: f64| {
+        model.metrics.insert(k.to_string(), v);
+    };
+    put("clf_points", rep.points as f64);
+    put("clf_violation", rep.any);
+    put("clf_decrease_violation", rep.decrease);
+    put("clf_positivity_violation", rep.positivity);
+    put("clf_worst_decrease_ratio", rep.worst_decrease);
+    let one = eval::prediction_nrmse(model, held_out, 1, 1);
+    let fifty = eval::prediction_nrmse(model, held_out, 50, 5);
+    if let Some(v) = one {
+        model.metrics.insert("nrmse_1step".into(), v);
+    }
+    if let Some(v) = fifty {
+        model.metrics.insert("nrmse_50step".into(), v);
+    }
+}
+
+/// Write `model` to `path` atomically (temp file in the same folder, then
+/// rename), as pretty JSON (deterministic: no hash maps).
+pub fn save_model(path: &Path, model: &ModelFile) -> Result<(), LearnError> {
+    let io = |msg: String| LearnError::Io { path: path.display().to_string(), msg };
+    let text = serde_json::to_string_pretty(model).map_err(|e| io(e.to_string()))?;
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "model.json".into());
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    std::fs::write(&tmp, text + "\n").map_err(|e| io(format!("writing {}: {e}", tmp.display())))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(format!("renaming {}: {e}", tmp.display()))
+    })
+}
+
+/// Read and validate a model file (errors name the file, and the field or line).
+pub fn load_model(path: &Path) -> Result<ModelFile, LearnError> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| LearnError::Io { path: p.clone(), msg: e.to_string() })?;
+    let model: ModelFile = serde_json::from_str(&text).map_err(|e| LearnError::Io {
+        path: p.clone(),
+        msg: format!("line {} column {}: {e}", e.line(), e.column()),
+    })?;
+    model.validate().map_err(|e| LearnError::Shape { path: p, field: e.to_string() })?;
+    Ok(model)
+}

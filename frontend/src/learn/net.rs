@@ -1,0 +1,596 @@
+//! Runtime-shaped networks on dfdx tensors, and the four loss terms.
+//!
+//! dfdx 0.13's `Linear<I, O>` is const-generic, so the networks here are raw
+//! tensors with runtime shapes (`Tensor<(usize, usize), f64, Cpu>`). Every
+//! parameter lives as a flat `Vec<f64>` (row-major `(n_in, n_out)` weights);
+//! each gradient step turns them into fresh tensors, traces them, builds the
+//! loss with dfdx ops and calls `backward()`.
+//!
+//! Reuse of an intermediate: dfdx moves the tape with the tensor, so a value
+//! used several times is split once ([`Ctx::keep`]): its tape goes into a bank
+//! that is merged into the final loss, and every use takes a freshly retaped
+//! copy with the same id. dfdx keys gradients by tensor id and sorts backward
+//! operations by creation order, so the merged tape is the exact reverse pass.
+
+use dfdx::prelude::{
+    Axis, Backward, BroadcastTo, Cpu, HasShape, Merge, OwnedTape, PutTape, ReshapeTo, SplitTape, SumTo,
+    Tensor, TensorFromVec, TryMatMul, ZerosTensor,
+};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use symbolic::nn::{Activation, Dense, Mlp};
+
+type Tp = OwnedTape<f64, Cpu>;
+type T2 = Tensor<(usize, usize), f64, Cpu, Tp>;
+type C2 = Tensor<(usize, usize), f64, Cpu>;
+type T1 = Tensor<(usize,), f64, Cpu, Tp>;
+type C1 = Tensor<(usize,), f64, Cpu>;
+type T0 = Tensor<(), f64, Cpu, Tp>;
+
+/// One dense layer `y = act(x W + b)` with `W` stored row-major as `(n_in, n_out)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layer {
+    /// Inputs.
+    pub n_in: usize,
+    /// Outputs.
+    pub n_out: usize,
+    /// Weights, `w[i * n_out + o]`.
+    pub w: Vec<f64>,
+    /// Biases (absent for zero-bias layers).
+    pub b: Option<Vec<f64>>,
+    /// Activation.
+    pub act: Activation,
+}
+
+/// A multilayer perceptron of [`Layer`]s.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Net {
+    /// Layers, input first.
+    pub layers: Vec<Layer>,
+}
+
+impl Net {
+    /// Xavier/Glorot-uniform weights from `rng`, zero biases; tanh on hidden
+    /// layers and `out_act` on the last.
+    pub fn new(
+        sizes: &[usize],
+        bias: bool,
+        out_act: Activation,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
+        let layers = sizes
+            .windows(2)
+            .enumerate()
+            .map(|(k, io)| {
+                let (n_in, n_out) = (io[0], io[1]);
+                let lim = (6.0 / (n_in + n_out) as f64).sqrt();
+                let w = (0..n_in * n_out).map(|_| rng.random_range(-lim..lim)).collect();
+                Layer {
+                    n_in,
+                    n_out,
+                    w,
+                    b: bias.then(|| vec![0.0; n_out]),
+                    act: if k + 2 == sizes.len() { out_act } else { Activation::Tanh },
+                }
+            })
+            .collect();
+        Net { layers }
+    }
+
+    /// Parameter count.
+    pub fn num_params(&self) -> usize {
+        self.layers.iter().map(|l| l.w.len() + l.b.as_ref().map_or(0, Vec::len)).sum()
+    }
+
+    /// All parameter vectors, in a fixed order.
+    pub fn params_mut(&mut self) -> Vec<&mut Vec<f64>> {
+        let mut out = Vec::new();
+        for l in &mut self.layers {
+            out.push(&mut l.w);
+            if let Some(b) = &mut l.b {
+                out.push(b);
+            }
+        }
+        out
+    }
+
+    /// All parameter vectors, in the order of [`Net::params_mut`].
+    pub fn params(&self) -> Vec<&Vec<f64>> {
+        let mut out = Vec::new();
+        for l in &self.layers {
+            out.push(&l.w);
+            if let Some(b) = &l.b {
+                out.push(b);
+            }
+        }
+        out
+    }
+
+    /// Evaluate in f64 (one input vector).
+    pub fn eval(&self, x: &[f64]) -> Vec<f64> {
+        let mut h = x.to_vec();
+        for l in &self.layers {
+            let mut y = l.b.clone().unwrap_or_else(|| vec![0.0; l.n_out]);
+            for (i, hi) in h.iter().enumerate() {
+                let row = &l.w[i * l.n_out..(i + 1) * l.n_out];
+                for (yo, w) in y.iter_mut().zip(row) {
+                    *yo += hi * w;
+                }
+            }
+            if l.act == Activation::Tanh {
+                y.iter_mut().for_each(|v| *v = v.tanh());
+            }
+            h = y;
+        }
+        h
+    }
+
+    /// Export as the IR's plain-data network (`weight[o][i]`), with the rows of
+    /// the last layer multiplied by `out_scale` (if given).
+    pub fn to_mlp(&self, out_scale: Option<&[f64]>) -> Mlp {
+        let nl = self.layers.len();
+        let layers = self
+            .layers
+            .iter()
+            .enumerate()
+            .map(|(k, l)| {
+                let sc = |o: usize| match out_scale {
+                    Some(s) if k + 1 == nl => s[o],
+                    _ => 1.0,
+                };
+                Dense {
+                    weight: (0..l.n_out)
+                        .map(|o| (0..l.n_in).map(|i| l.w[i * l.n_out + o] * sc(o)).collect())
+                        .collect(),
+                    bias: (0..l.n_out)
+                        .map(|o| l.b.as_ref().map_or(0.0, |b| b[o]) * sc(o))
+                        .collect(),
+                    activation: l.act,
+                }
+            })
+            .collect();
+        Mlp { layers }
+    }
+
+    /// Import from the IR's plain-data network (inverse of [`Net::to_mlp`]
+    /// without scaling). `bias` false drops the (then all-zero) biases.
+    pub fn from_mlp(mlp: &Mlp, bias: bool) -> Self {
+        let layers = mlp
+            .layers
+            .iter()
+            .map(|d| {
+                let n_out = d.bias.len();
+                let n_in = d.weight.first().map_or(0, Vec::len);
+                let mut w = vec![0.0; n_in * n_out];
+                for (o, row) in d.weight.iter().enumerate() {
+                    for (i, v) in row.iter().enumerate() {
+                        w[i * n_out + o] = *v;
+                    }
+                }
+                Layer { n_in, n_out, w, b: bias.then(|| d.bias.clone()), act: d.activation }
+            })
+            .collect();
+        Net { layers }
+    }
+}
+
+/// The CLF parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ClfNet {
+    /// `V = γ‖z‖² + ‖W(z) z‖²`.
+    Quadratic {
+        /// γ.
+        gamma: f64,
+        /// Rows of W.
+        n_w: usize,
+        /// N → n_w·N.
+        net: Net,
+    },
+    /// `V = N(z) − N(0)`.
+    Mlp {
+        /// N → 1.
+        net: Net,
+    },
+}
+
+impl ClfNet {
+    /// The network inside.
+    pub fn net(&self) -> &Net {
+        match self {
+            ClfNet::Quadratic { net, .. } | ClfNet::Mlp { net } => net,
+        }
+    }
+    /// The network inside, mutably.
+    pub fn net_mut(&mut self) -> &mut Net {
+        match self {
+            ClfNet::Quadratic { net, .. } | ClfNet::Mlp { net } => net,
+        }
+    }
+}
+
+/// All trainable networks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Nets {
+    /// Encoder E (n → N), applied to scaled states.
+    pub enc: Net,
+    /// Decoder (N → n), producing scaled states.
+    pub dec: Net,
+    /// CLF.
+    pub clf: ClfNet,
+}
+
+impl Nets {
+    /// Every parameter vector in a fixed order (encoder, decoder, CLF).
+    pub fn params_mut(&mut self) -> Vec<&mut Vec<f64>> {
+        let mut v = self.enc.params_mut();
+        v.extend(self.dec.params_mut());
+        v.extend(self.clf.net_mut().params_mut());
+        v
+    }
+    /// Every parameter vector in the order of [`Nets::params_mut`].
+    pub fn params(&self) -> Vec<&Vec<f64>> {
+        let mut v = self.enc.params();
+        v.extend(self.dec.params());
+        v.extend(self.clf.net().params());
+        v
+    }
+    /// Φ(x̃) = E(x̃) − E(0) in f64 (x̃ already scaled).
+    pub fn encode(&self, xs: &[f64], e0: &[f64]) -> Vec<f64> {
+        let mut z = self.enc.eval(xs);
+        z.iter_mut().zip(e0).for_each(|(a, b)| *a -= b);
+        z
+    }
+    /// E(0).
+    pub fn e0(&self) -> Vec<f64> {
+        self.enc.eval(&vec![0.0; self.enc.layers[0].n_in])
+    }
+}
+
+/// Loss weights and parameters used by [`loss`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LossParams {
+    /// α1..α4 (recons, dyn, lyap, roa).
+    pub alpha: [f64; 4],
+    /// η.
+    pub eta: f64,
+    /// γ4.
+    pub gamma4: f64,
+    /// ū.
+    pub u_bar: f64,
+}
+
+/// A minibatch (all states already scaled).
+#[derive(Clone, Debug, Default)]
+pub struct Batch {
+    /// `x_k` (rows).
+    pub x: Vec<Vec<f64>>,
+    /// `u_k`.
+    pub u: Vec<Vec<f64>>,
+    /// `x_{k+1}`.
+    pub x_next: Vec<Vec<f64>>,
+    /// Lyapunov sample points (scaled).
+    pub lyap: Vec<Vec<f64>>,
+}
+
+/// Values of the loss terms.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LossTerms {
+    /// Weighted total.
+    pub total: f64,
+    /// L_recons.
+    pub recons: f64,
+    /// L_dyn.
+    pub dyn_: f64,
+    /// L_lyap.
+    pub lyap: f64,
+    /// L_ROA.
+    pub roa: f64,
+}
+
+/// Constant inputs of the loss: the lifted model (from EDMD).
+#[derive(Clone, Debug)]
+pub struct LiftedConsts {
+    /// K_d (N×N, row-major rows).
+    pub k_d: Vec<Vec<f64>>,
+    /// B_i.
+    pub b: Vec<Vec<Vec<f64>>>,
+    /// A = (K_d − I)/T.
+    pub a: Vec<Vec<f64>>,
+    /// Q_i = B_i/T.
+    pub q: Vec<Vec<Vec<f64>>>,
+}
+
+struct Ctx {
+    dev: Cpu,
+    bank: Vec<Tp>,
+}
+
+struct LayerT {
+    w: C2,
+    b: Option<C1>,
+    act: Activation,
+    n_out: usize,
+}
+
+impl Ctx {
+    fn keep2(&mut self, t: T2) -> C2 {
+        let (v, tape) = t.split_tape();
+        self.bank.push(tape);
+        v
+    }
+    fn keep1(&mut self, t: T1) -> C1 {
+        let (v, tape) = t.split_tape();
+        self.bank.push(tape);
+        v
+    }
+    fn mat(&self, rows: &[Vec<f64>], ncols: usize) -> C2 {
+        let data: Vec<f64> = rows.iter().flat_map(|r| r.iter().copied()).collect();
+        self.dev.tensor_from_vec(data, (rows.len(), ncols))
+    }
+    /// `Mᵀ` as a constant tensor, so `z Mᵀ` has rows `M z`.
+    fn mat_t(&self, m: &[Vec<f64>]) -> C2 {
+        let r = m.len();
+        let c = m.first().map_or(0, Vec::len);
+        let mut data = vec![0.0; r * c];
+        for (i, row) in m.iter().enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                data[j * r + i] = *v;
+            }
+        }
+        self.dev.tensor_from_vec(data, (c, r))
+    }
+    fn net(&self, net: &Net) -> Vec<LayerT> {
+        net.layers
+            .iter()
+            .map(|l| LayerT {
+                w: self.dev.tensor_from_vec(l.w.clone(), (l.n_in, l.n_out)),
+                b: l.b.as_ref().map(|b| self.dev.tensor_from_vec(b.clone(), (l.n_out,))),
+                act: l.act,
+                n_out: l.n_out,
+            })
+            .collect()
+    }
+}
+
+fn tr2(c: &C2) -> T2 {
+    c.retaped::<Tp>()
+}
+
+fn row_sum(t: T2) -> T1 {
+    t.sum::<(usize,), Axis<1>>()
+}
+
+/// MLP forward with forward-mode tangents: returns the output and, for each
+/// tangent `ẋ`, the JVP `J(x) ẋ` (for `h = tanh(p)`, `ḣ = (1 − h²) ⊙ ṗ`).
+fn mlp_fwd(ctx: &mut Ctx, net: &[LayerT], x: &C2, tans: &[C2]) -> (C2, Vec<C2>) {
+    let bsz = x.shape().0;
+    let mut h = x.clone();
+    let mut ts: Vec<C2> = tans.to_vec();
+    for l in net {
+        let mut pre = tr2(&h).matmul(l.w.retaped::<Tp>());
+        if let Some(b) = &l.b {
+            pre = pre + b.retaped::<Tp>().broadcast_like::<(usize, usize), Axis<0>>(&(bsz, l.n_out));
+        }
+        let tpre: Vec<C2> = ts
+            .iter()
+            .map(|t| {
+                let p = tr2(t).matmul(l.w.retaped::<Tp>());
+                ctx.keep2(p)
+            })
+            .collect();
+        match l.act {
+            Activation::Tanh => {
+                let hn = ctx.keep2(pre.tanh());
+                let d = ctx.keep2(-tr2(&hn).square() + 1.0);
+                ts = tpre.iter().map(|t| ctx.keep2(tr2(t) * tr2(&d))).collect();
+                h = hn;
+            }
+            Activation::Linear => {
+                h = ctx.keep2(pre);
+                ts = tpre;
+            }
+        }
+    }
+    (h, ts)
+}
+
+/// `E(0)` (or `N(0)`) as a kept `(N,)` tensor.
+fn net_at_zero(ctx: &mut Ctx, net: &[LayerT], n_in: usize) -> C1 {
+    let zero: C2 = ctx.dev.zeros_like(&(1usize, n_in));
+    let (o, _) = mlp_fwd(ctx, net, &zero, &[]);
+    let n = o.shape().1;
+    let flat = tr2(&o).reshape_like(&(n,));
+    ctx.keep1(flat)
+}
+
+/// `N(0)` of a scalar-output network as a kept `()` tensor.
+fn scalar_at_zero(ctx: &mut Ctx, net: &[LayerT], n_in: usize) -> Tensor<(), f64, Cpu> {
+    let zero: C2 = ctx.dev.zeros_like(&(1usize, n_in));
+    let (o, _) = mlp_fwd(ctx, net, &zero, &[]);
+    let (v, tape) = tr2(&o).reshape_like(&()).split_tape();
+    ctx.bank.push(tape);
+    v
+}
+
+fn encode(ctx: &mut Ctx, enc: &[LayerT], e0: &Option<C1>, x: &C2) -> C2 {
+    let (e, _) = mlp_fwd(ctx, enc, x, &[]);
+    match e0 {
+        Some(e0) => {
+            let shape = *e.shape();
+            let z = tr2(&e) - e0.retaped::<Tp>().broadcast_like::<(usize, usize), Axis<0>>(&shape);
+            ctx.keep2(z)
+        }
+        None => e,
+    }
+}
+
+/// V(z) and the JVPs `∇V(z)·v_k` for each tangent batch `v_k`.
+fn clf_fwd(
+    ctx: &mut Ctx,
+    clf: &ClfNet,
+    clf_t: &[LayerT],
+    z: &C2,
+    tans: &[C2],
+) -> (C1, Vec<C1>) {
+    let (bsz, nz) = *z.shape();
+    match clf {
+        ClfNet::Quadratic { gamma, n_w, .. } => {
+            let n_w = *n_w;
+            // tile T (N × n_w N): (z T)[r N + j] = z_j ; group sum S (n_w N × n_w).
+            let mut tile = vec![0.0; nz * n_w * nz];
+            let mut group = vec![0.0; n_w * nz * n_w];
+            for r in 0..n_w {
+                for j in 0..nz {
+                    tile[j * (n_w * nz) + r * nz + j] = 1.0;
+                    group[(r * nz + j) * n_w + r] = 1.0;
+                }
+            }
+            let tile: C2 = ctx.dev.tensor_from_vec(tile, (nz, n_w * nz));
+            let group: C2 = ctx.dev.tensor_from_vec(group, (n_w * nz, n_w));
+            let (w, wdots) = mlp_fwd(ctx, clf_t, z, tans);
+            let zt = ctx.keep2(tr2(z).matmul(tile.clone()));
+            let wz = ctx.keep2((tr2(&w) * tr2(&zt)).matmul(group.clone()));
+            let v = row_sum(tr2(z).square()) * *gamma + row_sum(tr2(&wz).square());
+            let v = ctx.keep1(v);
+            let vdots = tans
+                .iter()
+                .zip(&wdots)
+                .map(|(t, wd)| {
+                    let vt = tr2(t).matmul(tile.clone());
+                    let inner = (tr2(wd) * tr2(&zt) + tr2(&w) * vt).matmul(group.clone());
+                    let d = row_sum(tr2(z) * tr2(t)) * (2.0 * gamma) + row_sum(tr2(&wz) * inner) * 2.0;
+                    ctx.keep1(d)
+                })
+                .collect();
+            let _ = bsz;
+            (v, vdots)
+        }
+        ClfNet::Mlp { .. } => {
+            let n0 = scalar_at_zero(ctx, clf_t, nz);
+            let (o, odots) = mlp_fwd(ctx, clf_t, z, tans);
+            let v = tr2(&o).reshape_like(&(bsz,)) - n0.retaped::<Tp>().broadcast_like::<(usize,), Axis<0>>(&(bsz,));
+            let v = ctx.keep1(v);
+            let vdots = odots
+                .iter()
+                .map(|d| {
+                    let r = tr2(d).reshape_like(&(bsz,));
+                    ctx.keep1(r)
+                })
+                .collect();
+            (v, vdots)
+        }
+    }
+}
+
+/// Smoothing constant inside `‖b‖ = sqrt(Σ b_i² + SMOOTH)` and `‖z‖` in the loss only.
+pub const SMOOTH: f64 = 1e-12;
+
+/// The loss on one batch, and (if `grad`) its gradient in the order of
+/// [`Nets::params`]. K_d, B_i enter as constants (envelope theorem).
+pub fn loss(
+    nets: &Nets,
+    lifted: &LiftedConsts,
+    lp: &LossParams,
+    batch: &Batch,
+    grad: bool,
+) -> (LossTerms, Option<Vec<Vec<f64>>>) {
+    let mut ctx = Ctx { dev: Cpu::default(), bank: Vec::new() };
+    let n = nets.enc.layers[0].n_in;
+    let nz = lifted.k_d.len();
+    let enc_t = ctx.net(&nets.enc);
+    let dec_t = ctx.net(&nets.dec);
+    let clf_t = ctx.net(nets.clf.net());
+    let has_bias = nets.enc.layers.iter().any(|l| l.b.is_some());
+    let e0 = has_bias.then(|| net_at_zero(&mut ctx, &enc_t, n));
+    let zero_t0 = || -> T0 {
+        let z: Tensor<(), f64, Cpu> = Cpu::default().zeros();
+        z.retaped::<Tp>()
+    };
+
+    // ---- pair terms: L_recons and L_dyn
+    let bp = batch.x.len();
+    let (recons_t, dyn_t) = if bp > 0 {
+        let x = ctx.mat(&batch.x, n);
+        let xn = ctx.mat(&batch.x_next, n);
+        let z = encode(&mut ctx, &enc_t, &e0, &x);
+        let zn = encode(&mut ctx, &enc_t, &e0, &xn);
+        let (xr, _) = mlp_fwd(&mut ctx, &dec_t, &z, &[]);
+        let recons = row_sum((tr2(&xr) - x.clone()).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
+        let mut pred = tr2(&z).matmul(ctx.mat_t(&lifted.k_d));
+        for (i, bi) in lifted.b.iter().enumerate() {
+            let ui: Vec<f64> = batch.u.iter().map(|u| u[i]).collect();
+            let ui: C1 = ctx.dev.tensor_from_vec(ui, (bp,));
+            let term = tr2(&z).matmul(ctx.mat_t(bi)) * ui.broadcast_like::<(usize, usize), Axis<1>>(&(bp, nz));
+            pred = pred + term;
+        }
+        let dynl = row_sum((tr2(&zn) - pred).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
+        (recons, dynl)
+    } else {
+        (zero_t0(), zero_t0())
+    };
+
+    // ---- Lyapunov terms: L_lyap and L_ROA
+    let bl = batch.lyap.len();
+    let (lyap_t, roa_t) = if bl > 0 {
+        let xl = ctx.mat(&batch.lyap, n);
+        let z = encode(&mut ctx, &enc_t, &e0, &xl);
+        let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
+        for q in &lifted.q {
+            let t = tr2(&z).matmul(ctx.mat_t(q));
+            tans.push(ctx.keep2(t));
+        }
+        let (v, d) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &tans);
+        let zz = ctx.keep1(row_sum(tr2(&z).square()));
+        let mut s = d[1].retaped::<Tp>().square();
+        for bi in &d[2..] {
+            s = s + bi.retaped::<Tp>().square();
+        }
+        let bnorm = (s + SMOOTH).sqrt();
+        let viol = d[0].retaped::<Tp>() - bnorm * lp.u_bar + zz.retaped::<Tp>() * lp.eta;
+        let mut lyap = viol.relu();
+        if matches!(nets.clf, ClfNet::Mlp { .. }) {
+            // V > 0 is a condition to prove for the mlp CLF: penalise V < η‖z‖².
+            lyap = lyap + (zz.retaped::<Tp>() * lp.eta - v.retaped::<Tp>()).relu();
+        }
+        let lyap = lyap.sum::<(), Axis<0>>() * (1.0 / bl as f64);
+        let roa = ((zz.retaped::<Tp>() + SMOOTH).sqrt() - v.retaped::<Tp>() * lp.gamma4)
+            .sum::<(), Axis<0>>()
+            * (1.0 / bl as f64);
+        (lyap, roa)
+    } else {
+        (zero_t0(), zero_t0())
+    };
+
+    let vals = [recons_t.as_vec()[0], dyn_t.as_vec()[0], lyap_t.as_vec()[0], roa_t.as_vec()[0]];
+    let terms = LossTerms {
+        total: vals.iter().zip(&lp.alpha).map(|(v, a)| v * a).sum(),
+        recons: vals[0],
+        dyn_: vals[1],
+        lyap: vals[2],
+        roa: vals[3],
+    };
+    if !grad {
+        return (terms, None);
+    }
+    let total = recons_t * lp.alpha[0] + dyn_t * lp.alpha[1] + lyap_t * lp.alpha[2] + roa_t * lp.alpha[3];
+    let (tv, mut tape) = total.split_tape();
+    for t in ctx.bank.drain(..) {
+        tape = tape.merge(t);
+    }
+    let grads = tv.put_tape(tape).backward();
+    let mut out = Vec::new();
+    for layers in [&enc_t, &dec_t, &clf_t] {
+        for l in layers.iter() {
+            out.push(grads.get(&l.w).as_vec());
+            if let Some(b) = &l.b {
+                out.push(grads.get(b).as_vec());
+            }
+        }
+    }
+    (terms, Some(out))
+}
+
+/// A seeded RNG for initialisation.
+pub fn init_rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
