@@ -1,1 +1,23 @@
-//! placeholder
+//! koopcert verification: the CLF conditions as IR, a sound branch-and-bound
+//! prover over boxes in x, the counterexample-guided loop, certificate files
+//! and an independent certificate checker.
+//!
+//! * [`conditions`]: `−V < 0`, `a < 0`, `a² − ū² s < 0` over x through Φ, simplified by egg.
+//! * [`prover`]: interval and mean-value branch-and-bound, parallel with rayon.
+//! * [`cegis`]: train → prove → add counterexamples → train … (learner is a trait).
+//! * [`certificate`]: `certificate.json` + the model copy, written atomically.
+//! * [`check`]: re-checks a certificate folder without the search code or egg.
+
+pub mod cegis;
+pub mod certificate;
+pub mod check;
+pub mod conditions;
+pub mod error;
+pub mod hash;
+pub mod prover;
+pub mod solver;
+
+pub use certificate::{load_model, Certificate};
+pub use conditions::{Conditions, Region};
+pub use error::VerifyError;
+pub use prover::{prove, ProofResult, ProverConfig, Verdict};

@@ -1,0 +1,218 @@
+//! The certificate folder: `certificate.json` plus a byte-exact copy of the
+//! model (`model.json`) whose SHA-256 the certificate records, so that
+//! `koopcert check` can re-check the folder on its own.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use symbolic::nn::ModelFile;
+
+use crate::conditions::{Conditions, Region, CONDITION_NAMES};
+use crate::error::VerifyError;
+use crate::hash::sha256_hex;
+use crate::prover::{Counterexample, Leaf, Margins, ProofResult, ProofStats, ProverConfig, Verdict};
+
+/// Format tag of `certificate.json`.
+pub const CERT_FORMAT: &str = "koopcert-certificate/1";
+/// File name of the certificate inside the folder.
+pub const CERT_FILE: &str = "certificate.json";
+/// File name of the model copy inside the folder.
+pub const MODEL_COPY: &str = "model.json";
+
+/// The solver that produced the verdict.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SolverInfo {
+    /// `builtin`.
+    pub name: String,
+    /// The verify crate's version.
+    pub version: String,
+    /// The method in words.
+    pub method: String,
+}
+
+/// Wall-clock times in seconds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Times {
+    /// Building and simplifying the conditions.
+    pub build_seconds: f64,
+    /// The branch-and-bound search.
+    pub prove_seconds: f64,
+}
+
+/// The prover settings used.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Settings {
+    /// Time limit in seconds, if any.
+    pub time_limit_seconds: Option<f64>,
+    /// Box budget.
+    pub max_boxes: usize,
+    /// Minimum box width.
+    pub min_width: f64,
+    /// Threads (0 = default).
+    pub threads: usize,
+}
+
+/// One egg run, as recorded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimplifyRecord {
+    /// egg's stop reason.
+    pub stop_reason: String,
+    /// Nodes before.
+    pub nodes_before: usize,
+    /// Nodes after.
+    pub nodes_after: usize,
+}
+
+/// Contents of `certificate.json` (DESIGN.md "Files").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Certificate {
+    /// `koopcert-certificate/1`.
+    pub format: String,
+    /// `proved`, `counterexample` or `unknown`.
+    pub verdict: String,
+    /// Why the verdict is `unknown` (empty otherwise).
+    pub reason: String,
+    /// System name.
+    pub system: String,
+    /// State names.
+    pub states: Vec<String>,
+    /// The region R = X \ {‖x‖ < r}.
+    pub region: Region,
+    /// The certified input bound ū.
+    pub u_bar: f64,
+    /// The claim in words.
+    pub claim: String,
+    /// Condition roots (each proved `< 0`).
+    pub conditions: Vec<String>,
+    /// Margins (extreme proved bounds).
+    pub margins: Margins,
+    /// Argument counts.
+    pub stats: ProofStats,
+    /// Boxes processed.
+    pub boxes: usize,
+    /// The solver.
+    pub solver: SolverInfo,
+    /// Times.
+    pub times: Times,
+    /// Prover settings.
+    pub settings: Settings,
+    /// egg runs on the conditions.
+    pub simplify: Vec<SimplifyRecord>,
+    /// Model file name inside the folder.
+    pub model_file: String,
+    /// SHA-256 of the model file's bytes.
+    pub model_sha256: String,
+    /// Re-checked counterexamples (verdict `counterexample`).
+    pub counterexamples: Vec<Counterexample>,
+    /// Every leaf box of the bisection tree with its status and argument.
+    pub leaves: Vec<Leaf>,
+}
+
+impl Certificate {
+    /// Assemble a certificate from a proof attempt.
+    pub fn new(
+        model: &ModelFile,
+        model_bytes: &[u8],
+        conditions: &Conditions,
+        result: &ProofResult,
+        cfg: &ProverConfig,
+        build_seconds: f64,
+    ) -> Self {
+        let (reason, cexs) = match &result.verdict {
+            Verdict::Proved => (String::new(), Vec::new()),
+            Verdict::Counterexample(c) => (String::new(), c.clone()),
+            Verdict::Unknown(r) => (r.clone(), Vec::new()),
+        };
+        let region = Region::from_model(model);
+        Certificate {
+            format: CERT_FORMAT.into(),
+            verdict: result.verdict.name().into(),
+            reason,
+            system: model.system.name.clone(),
+            states: model.system.states.clone(),
+            claim: format!(
+                "for every x in X = [x_lb, x_ub] with |x|_2 >= r = {}: V(Phi(x)) > 0 and \
+                 a(Phi(x)) - ubar*|b(Phi(x))|_2 < 0 with ubar = {}",
+                region.r, model.system.u_bar
+            ),
+            region,
+            u_bar: model.system.u_bar,
+            conditions: CONDITION_NAMES.iter().map(|s| format!("{s} < 0")).collect(),
+            margins: result.margins.clone(),
+            stats: result.stats.clone(),
+            boxes: result.boxes,
+            solver: SolverInfo {
+                name: "builtin".into(),
+                version: env!("CARGO_PKG_VERSION").into(),
+                method: "branch-and-bound over x: natural interval evaluation and the mean-value \
+                         form with the symbolic gradient, outward rounding"
+                    .into(),
+            },
+            times: Times {
+                build_seconds,
+                prove_seconds: result.seconds,
+            },
+            settings: Settings {
+                time_limit_seconds: cfg.time_limit.map(|t| t.as_secs_f64()),
+                max_boxes: cfg.max_boxes,
+                min_width: cfg.min_width,
+                threads: cfg.threads,
+            },
+            simplify: conditions
+                .simplify_reports
+                .iter()
+                .map(|r| SimplifyRecord {
+                    stop_reason: r.stop_reason.clone(),
+                    nodes_before: r.nodes_before,
+                    nodes_after: r.nodes_after,
+                })
+                .collect(),
+            model_file: MODEL_COPY.into(),
+            model_sha256: sha256_hex(model_bytes),
+            counterexamples: cexs,
+            leaves: result.leaves.clone(),
+        }
+    }
+}
+
+/// Write `bytes` to `path` atomically (temporary file in the same folder, then rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VerifyError> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    fs::write(&tmp, bytes).map_err(|e| VerifyError::io(&tmp, e))?;
+    fs::rename(&tmp, path).map_err(|e| VerifyError::io(path, e))
+}
+
+/// Read and validate a model file; returns the model and its exact bytes.
+pub fn load_model(path: &Path) -> Result<(ModelFile, Vec<u8>), VerifyError> {
+    let bytes = fs::read(path).map_err(|e| VerifyError::io(path, e))?;
+    let model: ModelFile = serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(path, &e))?;
+    model.validate().map_err(|source| VerifyError::Shape {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok((model, bytes))
+}
+
+/// Write the certificate folder: `model.json` (the given bytes) and `certificate.json`.
+pub fn write_certificate_dir(dir: &Path, cert: &Certificate, model_bytes: &[u8]) -> Result<PathBuf, VerifyError> {
+    fs::create_dir_all(dir).map_err(|e| VerifyError::io(dir, e))?;
+    write_atomic(&dir.join(MODEL_COPY), model_bytes)?;
+    let json = serde_json::to_vec(cert).map_err(|e| VerifyError::json(dir.join(CERT_FILE), &e))?;
+    let path = dir.join(CERT_FILE);
+    write_atomic(&path, &json)?;
+    Ok(path)
+}
+
+/// Read `certificate.json` from a folder.
+pub fn read_certificate(dir: &Path) -> Result<Certificate, VerifyError> {
+    let path = dir.join(CERT_FILE);
+    let bytes = fs::read(&path).map_err(|e| VerifyError::io(&path, e))?;
+    let cert: Certificate = serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&path, &e))?;
+    if cert.format != CERT_FORMAT {
+        return Err(VerifyError::field(&path, "format", format!("'{}', expected '{CERT_FORMAT}'", cert.format)));
+    }
+    Ok(cert)
+}

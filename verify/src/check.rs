@@ -1,0 +1,299 @@
+//! The independent checker behind `koopcert check`.
+//!
+//! It trusts only the symbolic layer's builders, its tape and its interval
+//! arithmetic, and re-derives everything else from `model.json` and the leaf
+//! boxes: it rebuilds the conditions itself **without egg** (so a wrong
+//! rewrite cannot hide a violation), checks that the leaves cover X, and
+//! re-proves every leaf. Nothing of the prover's search code is used.
+//!
+//! Cover argument: the leaves must form a guillotine partition of X. The
+//! checker rebuilds the tree top-down: a node box is either exactly one leaf,
+//! or there is a cut `x_d = m` strictly inside it such that every leaf inside
+//! the node lies on one side; the two closed halves `[lo, m]`, `[m, hi]` then
+//! cover the node and the leaves are partitioned between them. Any failure
+//! (a gap, an overlap across a cut, a leaf outside X) rejects the certificate.
+//! Each leaf is proved (or inside the ball), so every point of R is covered.
+//!
+//! Re-proof: for each proved leaf the stated argument (natural interval or
+//! mean-value form) is run on the raw conditions. If it fails on the raw
+//! form (possible: egg's form can give tighter enclosures), the checker
+//! bisects that leaf locally (up to [`LOCAL_SPLIT_DEPTH`] levels) and proves
+//! the pieces with either argument; such leaves are counted, not hidden.
+
+use std::path::Path;
+
+use symbolic::nn::{ClfTerms, ModelFile};
+use symbolic::{Graph, Id, Interval, Tape};
+
+use crate::certificate::{read_certificate, Certificate};
+use crate::error::VerifyError;
+use crate::hash::sha256_hex;
+use crate::prover::{Argument, Disjunct, Leaf, LeafStatus};
+
+/// Maximum depth of the checker's own local bisection of a leaf.
+pub const LOCAL_SPLIT_DEPTH: usize = 10;
+
+/// The outcome of re-checking a certificate.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CheckReport {
+    /// The certificate's verdict.
+    pub verdict: String,
+    /// True if the verdict was confirmed.
+    pub confirmed: bool,
+    /// Leaves checked.
+    pub leaves: usize,
+    /// Proved leaves re-proved with exactly the stated argument.
+    pub stated_argument_ok: usize,
+    /// Proved leaves that needed the checker's local bisection.
+    pub needed_local_split: usize,
+    /// Excluded leaves confirmed inside the ball.
+    pub excluded_ok: usize,
+    /// Counterexamples confirmed.
+    pub counterexamples_ok: usize,
+    /// Everything that failed (empty when confirmed).
+    pub problems: Vec<String>,
+}
+
+/// The checker's own copy of the conditions `[−V, a, a² − ū² s]` and gradients.
+struct Raw {
+    n: usize,
+    values: Tape,
+    grads: Tape,
+}
+
+fn build(model: &ModelFile) -> Raw {
+    let mut g = Graph::with_vars(&model.system.states);
+    let x = g.vars();
+    let z = model.encoder.build(&mut g, &x);
+    let t = ClfTerms::build(&model.clf, &model.lifted);
+    let mut r = vec![t.v, t.a];
+    r.extend_from_slice(&t.b);
+    let imp = g.import(&t.graph, &r, &z);
+    let neg_v = g.neg(imp[0]);
+    let a = imp[1];
+    let a2 = g.mul(a, a);
+    let bb: Vec<Id> = imp[2..].iter().map(|&b| g.mul(b, b)).collect();
+    let s = g.sum(&bb);
+    let u = g.constant(model.system.u_bar);
+    let u2 = g.mul(u, u);
+    let us = g.mul(u2, s);
+    let sq = g.sub(a2, us);
+    let roots = [neg_v, a, sq];
+    let mut flat = Vec::new();
+    for &root in &roots {
+        flat.extend(g.grad(root, &x));
+    }
+    Raw {
+        n: x.len(),
+        values: Tape::new(&g, &roots),
+        grads: Tape::new(&g, &flat),
+    }
+}
+
+impl Raw {
+    /// Upper bound of root `k` over `b` by the given argument.
+    fn upper(&self, k: usize, b: &[Interval], arg: Argument) -> f64 {
+        match arg {
+            Argument::Interval => self.values.eval_interval(b)[k].hi,
+            Argument::MeanValue => {
+                let c: Vec<f64> = b.iter().map(|i| (0.5 * i.lo + 0.5 * i.hi).clamp(i.lo, i.hi)).collect();
+                let pc: Vec<Interval> = c.iter().map(|&v| Interval::point(v)).collect();
+                let fc = self.values.eval_interval(&pc)[k];
+                let g = self.grads.eval_interval(b);
+                let mut acc = fc;
+                for i in 0..self.n {
+                    acc = acc + g[k * self.n + i] * (b[i] - Interval::point(c[i]));
+                }
+                acc.hi
+            }
+        }
+    }
+
+    fn proves(&self, k: usize, b: &[Interval], arg: Argument) -> bool {
+        self.upper(k, b, arg) < 0.0
+    }
+
+    /// Both conditions on `b` with any argument, bisecting up to `depth` levels.
+    fn prove_split(&self, b: &[Interval], depth: usize) -> bool {
+        let any = |k: usize| self.proves(k, b, Argument::Interval) || self.proves(k, b, Argument::MeanValue);
+        if any(0) && (any(1) || any(2)) {
+            return true;
+        }
+        if depth == 0 {
+            return false;
+        }
+        let d = (0..b.len())
+            .max_by(|&i, &j| (b[i].hi - b[i].lo).total_cmp(&(b[j].hi - b[j].lo)).then(j.cmp(&i)))
+            .unwrap_or(0);
+        let m = b[d].mid();
+        let mut l = b.to_vec();
+        let mut r = b.to_vec();
+        l[d].hi = m;
+        r[d].lo = m;
+        self.prove_split(&l, depth - 1) && self.prove_split(&r, depth - 1)
+    }
+}
+
+/// Sound: the whole box lies in the open ball of radius r.
+fn inside_ball(lo: &[f64], hi: &[f64], r: f64) -> bool {
+    let mut sup = Interval::point(0.0);
+    for (&l, &h) in lo.iter().zip(hi) {
+        let m = Interval::point(l.abs().max(h.abs()));
+        sup = sup + m * m;
+    }
+    let rr = Interval::point(r) * Interval::point(r);
+    sup.hi < rr.lo
+}
+
+/// Guillotine cover check of X by the leaves (see the module docs).
+fn cover(leaves: &[Leaf], x_lb: &[f64], x_ub: &[f64]) -> Result<(), String> {
+    let n = x_lb.len();
+    for (i, l) in leaves.iter().enumerate() {
+        if l.lo.len() != n || l.hi.len() != n {
+            return Err(format!("leaf {i}: dimension differs from X"));
+        }
+        for d in 0..n {
+            if !(l.lo[d] < l.hi[d]) || l.lo[d] < x_lb[d] || l.hi[d] > x_ub[d] {
+                return Err(format!("leaf {i}: side {d} [{}, {}] empty or outside X", l.lo[d], l.hi[d]));
+            }
+        }
+    }
+    // explicit stack of (node lo, node hi, leaf indices)
+    let mut stack = vec![(x_lb.to_vec(), x_ub.to_vec(), (0..leaves.len()).collect::<Vec<usize>>())];
+    while let Some((lo, hi, idx)) = stack.pop() {
+        if idx.is_empty() {
+            return Err(format!("the box {lo:?}..{hi:?} is covered by no leaf"));
+        }
+        if idx.len() == 1 {
+            let l = &leaves[idx[0]];
+            if l.lo == lo && l.hi == hi {
+                continue;
+            }
+            return Err(format!("leaf {} does not fill the box {lo:?}..{hi:?}", idx[0]));
+        }
+        let separates = |d: usize, m: f64| idx.iter().all(|&i| leaves[i].hi[d] <= m || leaves[i].lo[d] >= m);
+        let mut cut = None;
+        // try midpoints first (what a bisection produces), then any leaf boundary
+        'dims: for d in 0..n {
+            let m = 0.5 * lo[d] + 0.5 * hi[d];
+            if lo[d] < m && m < hi[d] && separates(d, m) {
+                cut = Some((d, m));
+                break 'dims;
+            }
+        }
+        if cut.is_none() {
+            'any: for d in 0..n {
+                for &i in &idx {
+                    let m = leaves[i].lo[d];
+                    if lo[d] < m && m < hi[d] && separates(d, m) {
+                        cut = Some((d, m));
+                        break 'any;
+                    }
+                }
+            }
+        }
+        let Some((d, m)) = cut else {
+            return Err(format!("the leaves in the box {lo:?}..{hi:?} do not form a guillotine partition"));
+        };
+        let (left, right): (Vec<usize>, Vec<usize>) = idx.iter().partition(|&&i| leaves[i].hi[d] <= m);
+        let mut lhi = hi.clone();
+        lhi[d] = m;
+        let mut rlo = lo.clone();
+        rlo[d] = m;
+        stack.push((lo, lhi, left));
+        stack.push((rlo, hi, right));
+    }
+    Ok(())
+}
+
+/// Re-check a certificate against a model and the model file's bytes.
+pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u8]) -> CheckReport {
+    let mut rep = CheckReport {
+        verdict: cert.verdict.clone(),
+        leaves: cert.leaves.len(),
+        ..CheckReport::default()
+    };
+    let hash = sha256_hex(model_bytes);
+    if hash != cert.model_sha256 {
+        rep.problems.push(format!("model hash {hash} differs from the certificate's {}", cert.model_sha256));
+    }
+    let s = &model.system;
+    if cert.region.x_lb != s.x_lb || cert.region.x_ub != s.x_ub || cert.region.r != s.r || cert.u_bar != s.u_bar {
+        rep.problems.push("region or u_bar differs from the model's".into());
+    }
+    if let Err(e) = model.validate() {
+        rep.problems.push(format!("model: {e}"));
+        return rep;
+    }
+    let raw = build(model);
+    match cert.verdict.as_str() {
+        "proved" => {
+            if let Err(e) = cover(&cert.leaves, &s.x_lb, &s.x_ub) {
+                rep.problems.push(format!("cover: {e}"));
+            }
+            for (i, l) in cert.leaves.iter().enumerate() {
+                let b: Vec<Interval> = l.lo.iter().zip(&l.hi).map(|(&a, &c)| Interval { lo: a, hi: c }).collect();
+                match l.status {
+                    LeafStatus::Excluded => {
+                        if inside_ball(&l.lo, &l.hi, s.r) {
+                            rep.excluded_ok += 1;
+                        } else {
+                            rep.problems.push(format!("leaf {i}: marked excluded but not inside the ball"));
+                        }
+                    }
+                    LeafStatus::Proved(p) => {
+                        let k = match p.dec {
+                            Disjunct::A => 1,
+                            Disjunct::Sq => 2,
+                        };
+                        if raw.proves(0, &b, p.pos) && raw.proves(k, &b, p.dec_arg) {
+                            rep.stated_argument_ok += 1;
+                        } else if raw.prove_split(&b, LOCAL_SPLIT_DEPTH) {
+                            rep.needed_local_split += 1;
+                        } else {
+                            rep.problems.push(format!("leaf {i}: {:?}..{:?} could not be re-proved", l.lo, l.hi));
+                        }
+                    }
+                    LeafStatus::Counterexample | LeafStatus::Unresolved => {
+                        rep.problems.push(format!("leaf {i}: status {:?} in a proved certificate", l.status));
+                    }
+                }
+            }
+        }
+        "counterexample" => {
+            if cert.counterexamples.is_empty() {
+                rep.problems.push("verdict counterexample without counterexamples".into());
+            }
+            for (i, cx) in cert.counterexamples.iter().enumerate() {
+                let in_x = cx.x.iter().zip(s.x_lb.iter().zip(&s.x_ub)).all(|(v, (l, h))| l <= v && v <= h);
+                let mut nn = Interval::point(0.0);
+                for &v in &cx.x {
+                    nn = nn + Interval::point(v) * Interval::point(v);
+                }
+                let outside_ball = nn.lo >= (Interval::point(s.r) * Interval::point(s.r)).hi;
+                let p: Vec<Interval> = cx.x.iter().map(|&v| Interval::point(v)).collect();
+                let f = raw.values.eval_interval(&p);
+                let pos = f[0].lo >= 0.0;
+                let dec = f[1].lo >= 0.0 && f[2].lo >= 0.0;
+                if in_x && outside_ball && (pos || dec) {
+                    rep.counterexamples_ok += 1;
+                } else {
+                    rep.problems.push(format!("counterexample {i} at {:?} is not confirmed", cx.x));
+                }
+            }
+        }
+        "unknown" => {}
+        other => rep.problems.push(format!("unknown verdict '{other}'")),
+    }
+    rep.confirmed = rep.problems.is_empty() && cert.verdict != "unknown";
+    rep
+}
+
+/// Re-check the certificate folder `dir` (reads `certificate.json` and the model copy it names).
+pub fn check_dir(dir: &Path) -> Result<CheckReport, VerifyError> {
+    let cert = read_certificate(dir)?;
+    let model_path = dir.join(&cert.model_file);
+    let bytes = std::fs::read(&model_path).map_err(|e| VerifyError::io(&model_path, e))?;
+    let model: ModelFile = serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&model_path, &e))?;
+    Ok(check_certificate(&cert, &model, &bytes))
+}

@@ -1,0 +1,209 @@
+//! The CLF conditions as IR over the state x (DESIGN.md "Verification region").
+//!
+//! For every `x ∈ R = X \ {‖x‖ < r}`, with `z = Φ(x)`:
+//! 1. positivity `V(z) > 0`, written as the condition `−V(Φ(x)) < 0`;
+//! 2. decrease `a − ū‖b‖₂ < 0`, proved as the disjunction
+//!    `a < 0  ∨  a² − ū²·s < 0` with `s = Σ_i b_i²`.
+//!
+//! Every condition is a root `f` of one graph over `x_0..x_{n-1}` and is
+//! proved in the form `f < 0`. `a` and `b_i` come from the symbolic layer's
+//! JVP ([`symbolic::nn::ClfTerms`]), composed with Φ by [`Graph::import`].
+//! `ū²` is the IR product `ū·ū` of two exact constants (never a rounded f64),
+//! so the proved formula is exactly the stated one over the reals.
+
+use symbolic::nn::{ClfTerms, ModelFile};
+use symbolic::simplify::{simplify, Limits, SimplifyReport};
+use symbolic::{Graph, Id, Interval, Tape};
+
+/// Index of the positivity condition `−V < 0`.
+pub const POS: usize = 0;
+/// Index of the first decrease disjunct `a < 0`.
+pub const DEC_A: usize = 1;
+/// Index of the second decrease disjunct `a² − ū² s < 0`.
+pub const DEC_SQ: usize = 2;
+/// Number of condition roots.
+pub const NUM_CONDITIONS: usize = 3;
+/// Names of the condition roots, by index.
+pub const CONDITION_NAMES: [&str; NUM_CONDITIONS] = ["-V", "a", "a^2-ubar^2*s"];
+
+/// The verification region `R = X \ {‖x‖ < r}`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Region {
+    /// Lower corner of X.
+    pub x_lb: Vec<f64>,
+    /// Upper corner of X.
+    pub x_ub: Vec<f64>,
+    /// Radius of the excluded open ball around the origin.
+    pub r: f64,
+}
+
+impl Region {
+    /// The region recorded in a model file.
+    pub fn from_model(m: &ModelFile) -> Self {
+        Region {
+            x_lb: m.system.x_lb.clone(),
+            x_ub: m.system.x_ub.clone(),
+            r: m.system.r,
+        }
+    }
+
+    /// The state box X as intervals.
+    pub fn root_box(&self) -> Vec<Interval> {
+        self.x_lb.iter().zip(&self.x_ub).map(|(&l, &h)| Interval::new(l, h)).collect()
+    }
+
+    /// Sound test that the whole box lies inside the open ball `‖x‖ < r`
+    /// (an upper bound of `‖x‖²` over the box, rounded up, is below `r²` rounded down).
+    pub fn box_inside_ball(&self, b: &[Interval]) -> bool {
+        let mut sup = Interval::point(0.0);
+        for &bi in b {
+            let a = bi.abs();
+            sup = sup + a * a;
+        }
+        let r = Interval::point(self.r);
+        sup.hi < (r * r).lo
+    }
+
+    /// Sound test that the point lies in R: `‖x‖² ≥ r²` (lower bound vs upper bound)
+    /// and `x ∈ X`.
+    pub fn point_in_region(&self, x: &[f64]) -> bool {
+        let inside_x = x
+            .iter()
+            .zip(self.x_lb.iter().zip(&self.x_ub))
+            .all(|(v, (l, h))| l <= v && v <= h);
+        let mut sq = Interval::point(0.0);
+        for &v in x {
+            let p = Interval::point(v);
+            sq = sq + p * p;
+        }
+        let r = Interval::point(self.r);
+        inside_x && sq.lo >= (r * r).hi
+    }
+}
+
+/// The raw (unsimplified) condition expressions of a model.
+#[derive(Clone, Debug)]
+pub struct RawConditions {
+    /// Graph over the state variables (names from the model).
+    pub graph: Graph,
+    /// The state variables.
+    pub x: Vec<Id>,
+    /// `z = Φ(x)`.
+    pub z: Vec<Id>,
+    /// `V(Φ(x))`.
+    pub v: Id,
+    /// `a(Φ(x))`.
+    pub a: Id,
+    /// `b_i(Φ(x))`.
+    pub b: Vec<Id>,
+    /// The condition roots `[−V, a, a² − ū² s]` (each to be proved `< 0`).
+    pub roots: [Id; NUM_CONDITIONS],
+}
+
+/// Build the conditions of `model` as IR (no simplification).
+pub fn build_raw(model: &ModelFile) -> RawConditions {
+    let mut g = Graph::with_vars(&model.system.states);
+    let x = g.vars();
+    let z = model.encoder.build(&mut g, &x);
+    let terms = ClfTerms::build(&model.clf, &model.lifted);
+    let mut roots = vec![terms.v, terms.a];
+    roots.extend_from_slice(&terms.b);
+    let imported = g.import(&terms.graph, &roots, &z);
+    let (v, a, b) = (imported[0], imported[1], imported[2..].to_vec());
+    let neg_v = g.neg(v);
+    let a2 = g.mul(a, a);
+    let sq_terms: Vec<Id> = b.iter().map(|&bi| g.mul(bi, bi)).collect();
+    let s = g.sum(&sq_terms);
+    let ub = g.constant(model.system.u_bar);
+    let ub2 = g.mul(ub, ub);
+    let us = g.mul(ub2, s);
+    let sq = g.sub(a2, us);
+    RawConditions {
+        graph: g,
+        x,
+        z,
+        v,
+        a,
+        b,
+        roots: [neg_v, a, sq],
+    }
+}
+
+/// The conditions ready for the prover: values and gradients, compiled.
+#[derive(Clone, Debug)]
+pub struct Conditions {
+    /// State dimension n.
+    pub n: usize,
+    /// The (simplified) graph holding the roots and their gradients.
+    pub graph: Graph,
+    /// Condition roots `[−V, a, a² − ū² s]` in `graph`.
+    pub roots: Vec<Id>,
+    /// `grads[k][i] = ∂ roots[k] / ∂ x_i` in `graph`.
+    pub grads: Vec<Vec<Id>>,
+    /// Tape of the three roots.
+    pub value_tape: Tape,
+    /// Tape of the `3n` gradient entries, condition-major.
+    pub grad_tape: Tape,
+    /// egg reports (values, then gradients), if simplification ran.
+    pub simplify_reports: Vec<SimplifyReport>,
+    /// DAG size of the raw condition roots.
+    pub raw_nodes: usize,
+}
+
+impl Conditions {
+    /// Build from a model. With `simplify_first`, the roots are simplified by
+    /// egg, differentiated on the simplified DAG, and the gradients simplified too.
+    pub fn build(model: &ModelFile, simplify_first: bool) -> Self {
+        let raw = build_raw(model);
+        let n = raw.x.len();
+        let raw_nodes = raw.graph.count_nodes(&raw.roots);
+        let mut reports = Vec::new();
+        let (mut graph, roots) = if simplify_first {
+            let s = simplify(&raw.graph, &raw.roots, &Limits::default());
+            reports.push(s.report);
+            (s.graph, s.roots)
+        } else {
+            (raw.graph, raw.roots.to_vec())
+        };
+        let x = graph.vars();
+        let mut grads: Vec<Vec<Id>> = roots.iter().map(|&r| graph.grad(r, &x)).collect();
+        let mut roots = roots;
+        if simplify_first {
+            let mut all = roots.clone();
+            all.extend(grads.iter().flatten().copied());
+            let s = simplify(&graph, &all, &Limits::default());
+            reports.push(s.report);
+            graph = s.graph;
+            roots = s.roots[..NUM_CONDITIONS].to_vec();
+            grads = s.roots[NUM_CONDITIONS..].chunks(n).map(<[Id]>::to_vec).collect();
+        }
+        let value_tape = Tape::new(&graph, &roots);
+        let flat: Vec<Id> = grads.iter().flatten().copied().collect();
+        let grad_tape = Tape::new(&graph, &flat);
+        Conditions {
+            n,
+            graph,
+            roots,
+            grads,
+            value_tape,
+            grad_tape,
+            simplify_reports: reports,
+            raw_nodes,
+        }
+    }
+
+    /// f64 values of the three condition roots at `x`.
+    pub fn values(&self, x: &[f64]) -> [f64; NUM_CONDITIONS] {
+        let v = self.value_tape.eval(x);
+        [v[0], v[1], v[2]]
+    }
+}
+
+/// Which conditions fail at a point, judged from the three root values
+/// `[−V, a, a² − ū² s]`: positivity fails if `−V ≥ 0`, decrease fails if
+/// `a ≥ 0` and `a² − ū² s ≥ 0` (i.e. `a − ū‖b‖ ≥ 0`). NaN counts as failing.
+pub fn failing(vals: &[f64; NUM_CONDITIONS]) -> (bool, bool) {
+    let pos_fails = !(vals[POS] < 0.0);
+    let dec_fails = !(vals[DEC_A] < 0.0) && !(vals[DEC_SQ] < 0.0);
+    (pos_fails, dec_fails)
+}

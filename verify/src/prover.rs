@@ -1,0 +1,537 @@
+//! The built-in branch-and-bound prover over boxes in x (dimension n, never z).
+//!
+//! Per box B (all three conditions are proved in the form `f < 0`):
+//! 1. if B lies inside the open ball `‖x‖ < r` (sound upper bound of `‖x‖²`) it is excluded;
+//! 2. natural interval evaluation of the compiled value tape over B;
+//! 3. for conditions still open, the mean-value (centred) form
+//!    `f(c) + ∇f(B)·(B − c)`, with `f(c)` enclosed by interval evaluation at
+//!    the point box `[c, c]` and `∇f(B)` by interval evaluation of the symbolic
+//!    gradient's tape over B (mean-value theorem: f is smooth, built from
+//!    `+ − × tanh` and friends; a gradient op that is not defined on B gives an
+//!    unbounded interval and so no proof);
+//! 4. positivity needs `−V < 0`; decrease needs `a < 0` or `a² − ū² s < 0` on
+//!    the whole box (one disjunct per box);
+//! 5. otherwise the centre is evaluated in f64; if a condition fails there and
+//!    interval evaluation at the point confirms it (and the point is soundly in R)
+//!    it is a counterexample; otherwise the box is bisected along its widest side,
+//!    or left unresolved below the minimum width.
+//!
+//! The frontier is processed level by level in chunks with a rayon parallel
+//! iterator whose results are collected in order, so the leaves (and the
+//! verdict) do not depend on the number of threads. Budgets (time, boxes)
+//! are checked between chunks.
+
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use symbolic::Interval;
+
+use crate::conditions::{failing, Conditions, Region, DEC_A, DEC_SQ, NUM_CONDITIONS, POS};
+
+/// Which argument proved a condition on a box.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Argument {
+    /// Natural interval evaluation.
+    #[serde(rename = "interval")]
+    Interval,
+    /// The mean-value (centred) form with the symbolic gradient.
+    #[serde(rename = "mean-value")]
+    MeanValue,
+}
+
+/// Which disjunct of the decrease condition holds on a box.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Disjunct {
+    /// `a < 0`.
+    #[serde(rename = "a<0")]
+    A,
+    /// `a² − ū² s < 0`.
+    #[serde(rename = "a^2-ubar^2*s<0")]
+    Sq,
+}
+
+impl Disjunct {
+    /// Index of the disjunct's root among the conditions.
+    pub fn index(self) -> usize {
+        match self {
+            Disjunct::A => DEC_A,
+            Disjunct::Sq => DEC_SQ,
+        }
+    }
+}
+
+/// How a leaf box was proved.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProvedLeaf {
+    /// Argument for positivity (`−V < 0`).
+    pub pos: Argument,
+    /// A proved lower bound of V on the box (> 0).
+    pub v_lower: f64,
+    /// The decrease disjunct that holds.
+    pub dec: Disjunct,
+    /// Argument for that disjunct.
+    pub dec_arg: Argument,
+    /// A proved upper bound of the disjunct's expression on the box (< 0).
+    pub dec_upper: f64,
+}
+
+/// The status of a leaf of the bisection tree.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "lowercase")]
+pub enum LeafStatus {
+    /// Both conditions proved on the whole box.
+    Proved(ProvedLeaf),
+    /// The box lies inside the excluded ball.
+    Excluded,
+    /// A re-checked counterexample lies at the box centre.
+    Counterexample,
+    /// Neither proved nor refuted (budget or minimum width).
+    Unresolved,
+}
+
+/// A leaf box of the bisection tree of X.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Leaf {
+    /// Lower corner.
+    pub lo: Vec<f64>,
+    /// Upper corner.
+    pub hi: Vec<f64>,
+    /// Status and proof.
+    #[serde(flatten)]
+    pub status: LeafStatus,
+}
+
+/// A re-checked counterexample.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Counterexample {
+    /// The point (in R).
+    pub x: Vec<f64>,
+    /// Positivity fails here (`V ≤ 0`).
+    pub positivity_fails: bool,
+    /// Decrease fails here (`a − ū‖b‖ ≥ 0`).
+    pub decrease_fails: bool,
+    /// f64 values of `[−V, a, a² − ū² s]`.
+    pub values: [f64; NUM_CONDITIONS],
+}
+
+/// The verdict of a proof attempt.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Verdict {
+    /// Every part of R was covered by a sound argument.
+    Proved,
+    /// Re-checked counterexamples.
+    Counterexample(Vec<Counterexample>),
+    /// Neither; the reason.
+    Unknown(String),
+}
+
+impl Verdict {
+    /// `proved`, `counterexample` or `unknown`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Verdict::Proved => "proved",
+            Verdict::Counterexample(_) => "counterexample",
+            Verdict::Unknown(_) => "unknown",
+        }
+    }
+}
+
+/// Budgets and settings of the prover.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProverConfig {
+    /// Wall-clock limit.
+    pub time_limit: Option<Duration>,
+    /// Maximum number of boxes processed (internal and leaf).
+    pub max_boxes: usize,
+    /// Boxes whose widest side is below this are not split further.
+    pub min_width: f64,
+    /// Worker threads (0 = rayon's default).
+    pub threads: usize,
+    /// Stop once this many re-checked counterexamples are found.
+    pub max_counterexamples: usize,
+    /// Boxes per parallel chunk (budgets and progress are checked between chunks).
+    pub chunk: usize,
+}
+
+impl Default for ProverConfig {
+    fn default() -> Self {
+        ProverConfig {
+            time_limit: Some(Duration::from_secs(600)),
+            max_boxes: 2_000_000,
+            min_width: 1e-6,
+            threads: 0,
+            max_counterexamples: 64,
+            chunk: 4096,
+        }
+    }
+}
+
+/// Progress of a running proof.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Progress {
+    /// Boxes processed so far.
+    pub boxes_done: usize,
+    /// Boxes waiting.
+    pub queue: usize,
+    /// Leaves found so far.
+    pub leaves: usize,
+    /// Re-checked counterexamples so far.
+    pub counterexamples: usize,
+    /// Seconds since the start.
+    pub elapsed: f64,
+}
+
+/// Counts of the arguments used on proved leaves.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ProofStats {
+    /// Proved leaves.
+    pub proved_leaves: usize,
+    /// Excluded leaves (inside the ball).
+    pub excluded_leaves: usize,
+    /// Unresolved leaves.
+    pub unresolved_leaves: usize,
+    /// Leaves with a counterexample.
+    pub counterexample_leaves: usize,
+    /// Positivity by natural intervals.
+    pub pos_interval: usize,
+    /// Positivity by the mean-value form.
+    pub pos_mean_value: usize,
+    /// Decrease by `a < 0`, natural intervals.
+    pub dec_a_interval: usize,
+    /// Decrease by `a < 0`, mean-value form.
+    pub dec_a_mean_value: usize,
+    /// Decrease by `a² − ū² s < 0`, natural intervals.
+    pub dec_sq_interval: usize,
+    /// Decrease by `a² − ū² s < 0`, mean-value form.
+    pub dec_sq_mean_value: usize,
+    /// Deepest level of the bisection tree.
+    pub max_depth: usize,
+}
+
+/// Margins: the extreme proved bounds over all proved leaves.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Margins {
+    /// Minimum over proved leaves of the proved lower bound of V (> 0 when proved).
+    pub v_lower_min: Option<f64>,
+    /// Maximum over leaves proved by `a < 0` of the proved upper bound of a (< 0).
+    pub a_upper_max: Option<f64>,
+    /// Maximum over leaves proved by `a² − ū² s < 0` of its proved upper bound (< 0).
+    pub sq_upper_max: Option<f64>,
+}
+
+/// Everything a proof attempt found.
+#[derive(Clone, Debug)]
+pub struct ProofResult {
+    /// The verdict.
+    pub verdict: Verdict,
+    /// Every leaf of the bisection tree, in a deterministic order.
+    pub leaves: Vec<Leaf>,
+    /// Boxes processed.
+    pub boxes: usize,
+    /// Points where a condition fails in f64 (not necessarily re-checked):
+    /// re-checked counterexamples first, then centres of unresolved boxes.
+    pub candidates: Vec<Vec<f64>>,
+    /// Argument counts.
+    pub stats: ProofStats,
+    /// Margins.
+    pub margins: Margins,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+enum Outcome {
+    Leaf(LeafStatus),
+    Cex(Counterexample),
+    Split(Vec<Interval>, Vec<Interval>),
+    Unresolved(Option<Vec<f64>>),
+}
+
+/// Mean-value enclosure `f(c) + Σ_i g_i (B_i − c_i)`.
+fn mean_value(fc: Interval, grad: &[Interval], b: &[Interval], c: &[f64]) -> Interval {
+    let mut acc = fc;
+    for ((&gi, &bi), &ci) in grad.iter().zip(b).zip(c) {
+        acc = acc + gi * (bi - Interval::point(ci));
+    }
+    acc
+}
+
+/// Bisect `b` at the midpoint of its widest side (lowest index on ties).
+pub fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
+    let mut k = 0;
+    for i in 1..b.len() {
+        if b[i].hi - b[i].lo > b[k].hi - b[k].lo {
+            k = i;
+        }
+    }
+    let m = b[k].mid();
+    let mut left = b.to_vec();
+    let mut right = b.to_vec();
+    left[k] = Interval { lo: b[k].lo, hi: m };
+    right[k] = Interval { lo: m, hi: b[k].hi };
+    (left, right)
+}
+
+struct Worker<'a> {
+    c: &'a Conditions,
+    region: &'a Region,
+    min_width: f64,
+}
+
+impl Worker<'_> {
+    fn process(&self, b: &[Interval]) -> Outcome {
+        if self.region.box_inside_ball(b) {
+            return Outcome::Leaf(LeafStatus::Excluded);
+        }
+        let n = self.c.n;
+        let mut scratch = Vec::with_capacity(self.c.value_tape.len());
+        let mut f = [Interval::ENTIRE; NUM_CONDITIONS];
+        self.c.value_tape.eval_interval_with(b, &mut scratch, &mut f);
+        let mut bound = [f[0].hi, f[1].hi, f[2].hi];
+        let mut arg = [Argument::Interval; NUM_CONDITIONS];
+        let decided = |bound: &[f64; NUM_CONDITIONS]| {
+            bound[POS] < 0.0 && (bound[DEC_A] < 0.0 || bound[DEC_SQ] < 0.0)
+        };
+        let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
+        let point: Vec<Interval> = centre.iter().map(|&v| Interval::point(v)).collect();
+        let mut fc = [Interval::ENTIRE; NUM_CONDITIONS];
+        self.c.value_tape.eval_interval_with(&point, &mut scratch, &mut fc);
+        if !decided(&bound) {
+            let mut g = vec![Interval::ENTIRE; NUM_CONDITIONS * n];
+            let mut gs = Vec::with_capacity(self.c.grad_tape.len());
+            self.c.grad_tape.eval_interval_with(b, &mut gs, &mut g);
+            for k in 0..NUM_CONDITIONS {
+                if bound[k] < 0.0 {
+                    continue;
+                }
+                let mv = mean_value(fc[k], &g[k * n..(k + 1) * n], b, &centre);
+                if mv.hi < bound[k] || bound[k].is_nan() {
+                    bound[k] = mv.hi;
+                    arg[k] = Argument::MeanValue;
+                }
+            }
+        }
+        if decided(&bound) {
+            let dec = if bound[DEC_A] < 0.0 { Disjunct::A } else { Disjunct::Sq };
+            let k = dec.index();
+            return Outcome::Leaf(LeafStatus::Proved(ProvedLeaf {
+                pos: arg[POS],
+                v_lower: -bound[POS],
+                dec,
+                dec_arg: arg[k],
+                dec_upper: bound[k],
+            }));
+        }
+        // Not proved: look at the centre.
+        let mut vals = [0.0; NUM_CONDITIONS];
+        let mut s = self.c.value_tape.scratch();
+        self.c.value_tape.eval_with(&centre, &mut s, &mut vals);
+        let (pf, df) = failing(&vals);
+        let in_region = self.region.point_in_region(&centre);
+        if in_region && (pf || df) {
+            let pos_sure = pf && fc[POS].lo >= 0.0;
+            let dec_sure = df && fc[DEC_A].lo >= 0.0 && fc[DEC_SQ].lo >= 0.0;
+            if pos_sure || dec_sure {
+                return Outcome::Cex(Counterexample {
+                    x: centre,
+                    positivity_fails: pos_sure,
+                    decrease_fails: dec_sure,
+                    values: vals,
+                });
+            }
+        }
+        let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
+        if !(widest >= self.min_width) {
+            let cand = (in_region && (pf || df)).then_some(centre);
+            return Outcome::Unresolved(cand);
+        }
+        let (l, r) = bisect(b);
+        Outcome::Split(l, r)
+    }
+
+    /// f64 failure test at the centre of an unprocessed box (for candidates).
+    fn candidate(&self, b: &[Interval]) -> Option<Vec<f64>> {
+        let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
+        if !self.region.point_in_region(&centre) {
+            return None;
+        }
+        let v = self.c.values(&centre);
+        let (pf, df) = failing(&v);
+        (pf || df).then_some(centre)
+    }
+}
+
+fn to_leaf(b: &[Interval], status: LeafStatus) -> Leaf {
+    Leaf {
+        lo: b.iter().map(|i| i.lo).collect(),
+        hi: b.iter().map(|i| i.hi).collect(),
+        status,
+    }
+}
+
+/// Prove the conditions on the region; see the module docs.
+pub fn prove(
+    c: &Conditions,
+    region: &Region,
+    cfg: &ProverConfig,
+    progress: Option<&(dyn Fn(&Progress) + Sync)>,
+) -> ProofResult {
+    let run = || prove_inner(c, region, cfg, progress);
+    if cfg.threads > 0 {
+        match rayon::ThreadPoolBuilder::new().num_threads(cfg.threads).build() {
+            Ok(pool) => pool.install(run),
+            Err(_) => run(),
+        }
+    } else {
+        run()
+    }
+}
+
+fn prove_inner(
+    c: &Conditions,
+    region: &Region,
+    cfg: &ProverConfig,
+    progress: Option<&(dyn Fn(&Progress) + Sync)>,
+) -> ProofResult {
+    let start = Instant::now();
+    let worker = Worker {
+        c,
+        region,
+        min_width: cfg.min_width,
+    };
+    let mut leaves: Vec<Leaf> = Vec::new();
+    let mut cexs: Vec<Counterexample> = Vec::new();
+    let mut cands: Vec<Vec<f64>> = Vec::new();
+    let mut stats = ProofStats::default();
+    let mut boxes = 0usize;
+    let mut level: Vec<Vec<Interval>> = vec![region.root_box()];
+    let mut depth = 0usize;
+    let mut stop_reason: Option<String> = None;
+    let chunk = cfg.chunk.max(1);
+    'outer: while !level.is_empty() {
+        stats.max_depth = depth;
+        let mut next: Vec<Vec<Interval>> = Vec::new();
+        let mut pos = 0;
+        while pos < level.len() {
+            if let Some(t) = cfg.time_limit {
+                if start.elapsed() > t {
+                    stop_reason = Some(format!("time limit of {:.1} s reached", t.as_secs_f64()));
+                }
+            }
+            if boxes >= cfg.max_boxes {
+                stop_reason = Some(format!("box budget of {} reached", cfg.max_boxes));
+            }
+            if cexs.len() >= cfg.max_counterexamples.max(1) {
+                stop_reason = Some(format!("{} counterexamples found", cexs.len()));
+            }
+            if stop_reason.is_some() {
+                // everything not processed becomes an unresolved leaf
+                let rest: Vec<Vec<Interval>> = level.drain(pos..).chain(next.drain(..)).collect();
+                let found: Vec<Option<Vec<f64>>> =
+                    rest.par_iter().map(|b| worker.candidate(b)).collect();
+                for (b, cand) in rest.iter().zip(found) {
+                    leaves.push(to_leaf(b, LeafStatus::Unresolved));
+                    stats.unresolved_leaves += 1;
+                    cands.extend(cand);
+                }
+                break 'outer;
+            }
+            let end = (pos + chunk).min(level.len()).min(pos + cfg.max_boxes - boxes);
+            let outcomes: Vec<Outcome> =
+                level[pos..end].par_iter().map(|b| worker.process(b)).collect();
+            for (b, o) in level[pos..end].iter().zip(outcomes) {
+                match o {
+                    Outcome::Leaf(status) => {
+                        match &status {
+                            LeafStatus::Proved(p) => {
+                                stats.proved_leaves += 1;
+                                match p.pos {
+                                    Argument::Interval => stats.pos_interval += 1,
+                                    Argument::MeanValue => stats.pos_mean_value += 1,
+                                }
+                                match (p.dec, p.dec_arg) {
+                                    (Disjunct::A, Argument::Interval) => stats.dec_a_interval += 1,
+                                    (Disjunct::A, Argument::MeanValue) => stats.dec_a_mean_value += 1,
+                                    (Disjunct::Sq, Argument::Interval) => stats.dec_sq_interval += 1,
+                                    (Disjunct::Sq, Argument::MeanValue) => {
+                                        stats.dec_sq_mean_value += 1
+                                    }
+                                }
+                            }
+                            LeafStatus::Excluded => stats.excluded_leaves += 1,
+                            LeafStatus::Counterexample | LeafStatus::Unresolved => {}
+                        }
+                        leaves.push(to_leaf(b, status));
+                    }
+                    Outcome::Cex(cx) => {
+                        stats.counterexample_leaves += 1;
+                        leaves.push(to_leaf(b, LeafStatus::Counterexample));
+                        cexs.push(cx);
+                    }
+                    Outcome::Unresolved(cand) => {
+                        stats.unresolved_leaves += 1;
+                        leaves.push(to_leaf(b, LeafStatus::Unresolved));
+                        cands.extend(cand);
+                    }
+                    Outcome::Split(l, r) => {
+                        next.push(l);
+                        next.push(r);
+                    }
+                }
+            }
+            boxes += end - pos;
+            pos = end;
+            if let Some(p) = progress {
+                p(&Progress {
+                    boxes_done: boxes,
+                    queue: level.len() - pos + next.len(),
+                    leaves: leaves.len(),
+                    counterexamples: cexs.len(),
+                    elapsed: start.elapsed().as_secs_f64(),
+                });
+            }
+        }
+        level = next;
+        depth += 1;
+    }
+    let margins = margins_of(&leaves);
+    let mut candidates: Vec<Vec<f64>> = cexs.iter().map(|c| c.x.clone()).collect();
+    candidates.extend(cands);
+    let verdict = if !cexs.is_empty() {
+        Verdict::Counterexample(cexs)
+    } else if let Some(r) = stop_reason {
+        Verdict::Unknown(r)
+    } else if stats.unresolved_leaves > 0 {
+        Verdict::Unknown(format!(
+            "{} boxes below the minimum width {:e} neither proved nor refuted",
+            stats.unresolved_leaves, cfg.min_width
+        ))
+    } else {
+        Verdict::Proved
+    };
+    ProofResult {
+        verdict,
+        leaves,
+        boxes,
+        candidates,
+        stats,
+        margins,
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+/// Margins from the proved leaves.
+pub fn margins_of(leaves: &[Leaf]) -> Margins {
+    let mut m = Margins::default();
+    for l in leaves {
+        if let LeafStatus::Proved(p) = l.status {
+            m.v_lower_min = Some(m.v_lower_min.map_or(p.v_lower, |v: f64| v.min(p.v_lower)));
+            let slot = match p.dec {
+                Disjunct::A => &mut m.a_upper_max,
+                Disjunct::Sq => &mut m.sq_upper_max,
+            };
+            *slot = Some(slot.map_or(p.dec_upper, |v: f64| v.max(p.dec_upper)));
+        }
+    }
+    m
+}

@@ -1,0 +1,384 @@
+//! Writing the query families into a certificate folder and re-running them.
+//!
+//! Layout under `<cert>/smt/`:
+//! * `falsify_dreal.smt2`, `falsify_cvc5.smt2`: whole-region queries;
+//! * `per_box/box_<leaf>[_<k>].smt2`: one lemma file per (refined) leaf box;
+//! * `per_box/manifest.json`: which file proves which box, the number of
+//!   `(check-sat)` commands in each, and the leaves that could not be written.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use symbolic::{Graph, Id, Interval};
+
+use super::lemmas::{bisect, box_lemmas, excluded_box_lemmas, BoxLemmas, LemmaError};
+use super::run::{Solver, SolverOutcome};
+
+/// Errors writing query files.
+#[derive(Debug, thiserror::Error)]
+pub enum CertifyError {
+    /// File I/O.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// SMT-LIB writer.
+    #[error("SMT-LIB writer: {0}")]
+    Smt(#[from] emit::smt::SmtError),
+    /// The manifest does not parse.
+    #[error("{path}: {detail}")]
+    Manifest {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+/// Write `text` to `path` atomically (temp file in the same folder + rename).
+pub fn write_atomic(path: &Path, text: &str) -> Result<(), CertifyError> {
+    let io = |source| CertifyError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    if let Some(dir) = path.parent() {
+        fs::create_dir_all(dir).map_err(io)?;
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    fs::write(&tmp, text).map_err(io)?;
+    fs::rename(&tmp, path).map_err(io)
+}
+
+/// One leaf box handed to the lemma writer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LeafBox {
+    /// Lower corner.
+    pub lo: Vec<f64>,
+    /// Upper corner.
+    pub hi: Vec<f64>,
+    /// True if the prover excluded it (inside the ball); it is re-checked as such.
+    pub excluded: bool,
+}
+
+impl LeafBox {
+    /// The box as intervals.
+    pub fn intervals(&self) -> Vec<Interval> {
+        self.lo.iter().zip(&self.hi).map(|(&l, &h)| Interval { lo: l, hi: h }).collect()
+    }
+}
+
+/// One lemma file in the manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LemmaFileEntry {
+    /// File name inside `per_box/`.
+    pub file: String,
+    /// Index of the prover's leaf it belongs to.
+    pub leaf: usize,
+    /// The (sub-)box the file proves.
+    pub lo: Vec<f64>,
+    /// Upper corner.
+    pub hi: Vec<f64>,
+    /// Number of `(check-sat)` commands; all must be `unsat`.
+    pub checks: usize,
+    /// End-point facts among them.
+    pub facts: usize,
+    /// What it proves.
+    pub claim: String,
+}
+
+/// `per_box/manifest.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Format tag.
+    pub format: String,
+    /// All files, in leaf order.
+    pub files: Vec<LemmaFileEntry>,
+    /// Leaves with no complete lemma family (index, reason).
+    pub not_written: Vec<(usize, String)>,
+    /// Lower corner of X.
+    pub x_lb: Vec<f64>,
+    /// Upper corner of X.
+    pub x_ub: Vec<f64>,
+    /// Excluded ball radius.
+    pub r: f64,
+}
+
+/// Manifest format tag.
+pub const MANIFEST_FORMAT: &str = "koopcert-per-box/1";
+
+/// Sound test that a box lies inside the open ball (same as the prover's).
+fn inside_ball(b: &[Interval], r: f64) -> bool {
+    let mut sup = Interval::point(0.0);
+    for &bi in b {
+        let a = bi.abs();
+        sup = sup + a * a;
+    }
+    let rr = Interval::point(r);
+    sup.hi < (rr * rr).lo
+}
+
+/// Lemmas for one box, refining by bisection (up to `max_depth` levels) where
+/// natural intervals do not prove it. Returns the sub-boxes with their lemma
+/// files, or the reason for failure.
+pub fn lemmas_for_box(
+    g: &Graph,
+    roots: &[Id; 3],
+    bx: &[Interval],
+    r: f64,
+    max_depth: usize,
+    comments: &[String],
+) -> Result<Vec<(Vec<Interval>, BoxLemmas)>, LemmaError> {
+    let mut out = Vec::new();
+    let mut stack = vec![(bx.to_vec(), 0usize)];
+    while let Some((b, depth)) = stack.pop() {
+        if inside_ball(&b, r) {
+            out.push((b.clone(), excluded_box_lemmas(g, &b, r, comments)));
+            continue;
+        }
+        let first = box_lemmas(g, roots, &[0, 1], &b, comments);
+        let res = match first {
+            Ok(l) => Ok(l),
+            Err(LemmaError::NotProved { root: 1, .. }) => box_lemmas(g, roots, &[0, 2], &b, comments),
+            Err(e) => Err(e),
+        };
+        match res {
+            Ok(l) => out.push((b, l)),
+            Err(LemmaError::NotProved { .. }) if depth < max_depth => {
+                let (l, rr) = bisect(&b);
+                stack.push((rr, depth + 1));
+                stack.push((l, depth + 1));
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    out.sort_by(|a, b| {
+        let ka: Vec<f64> = a.0.iter().map(|i| i.lo).collect();
+        let kb: Vec<f64> = b.0.iter().map(|i| i.lo).collect();
+        ka.partial_cmp(&kb).unwrap_or(std::cmp::Ordering::Equal)
+    });
+    Ok(out)
+}
+
+/// Write one lemma file per (refined) leaf into `dir` (usually `<cert>/smt/per_box`)
+/// and the manifest. Leaves are processed in parallel; output is deterministic.
+pub fn write_per_box(
+    dir: &Path,
+    g: &Graph,
+    roots: &[Id; 3],
+    x_lb: &[f64],
+    x_ub: &[f64],
+    r: f64,
+    leaves: &[LeafBox],
+    max_depth: usize,
+) -> Result<Manifest, CertifyError> {
+    let results: Vec<Result<Vec<(Vec<Interval>, BoxLemmas)>, LemmaError>> = leaves
+        .par_iter()
+        .enumerate()
+        .map(|(i, leaf)| {
+            let comments = vec![
+                format!("koopcert per-box lemmas for leaf {i}: x in {:?} .. {:?}", leaf.lo, leaf.hi),
+                "every (check-sat) below must answer unsat; see verify::solver docs for the argument".into(),
+            ];
+            lemmas_for_box(g, roots, &leaf.intervals(), r, max_depth, &comments)
+        })
+        .collect();
+    let mut files = Vec::new();
+    let mut not_written = Vec::new();
+    for (i, res) in results.into_iter().enumerate() {
+        match res {
+            Ok(parts) => {
+                let single = parts.len() == 1;
+                for (k, (b, l)) in parts.into_iter().enumerate() {
+                    let name = if single {
+                        format!("box_{i:05}.smt2")
+                    } else {
+                        format!("box_{i:05}_{k:03}.smt2")
+                    };
+                    write_atomic(&dir.join(&name), &l.text)?;
+                    files.push(LemmaFileEntry {
+                        file: name,
+                        leaf: i,
+                        lo: b.iter().map(|v| v.lo).collect(),
+                        hi: b.iter().map(|v| v.hi).collect(),
+                        checks: l.checks,
+                        facts: l.facts,
+                        claim: l.claim,
+                    });
+                }
+            }
+            Err(e) => not_written.push((i, e.to_string())),
+        }
+    }
+    let m = Manifest {
+        format: MANIFEST_FORMAT.into(),
+        files,
+        not_written,
+        x_lb: x_lb.to_vec(),
+        x_ub: x_ub.to_vec(),
+        r,
+    };
+    let text = serde_json::to_string_pretty(&m).map_err(|e| CertifyError::Manifest {
+        path: dir.join("manifest.json"),
+        detail: e.to_string(),
+    })?;
+    write_atomic(&dir.join("manifest.json"), &text)?;
+    Ok(m)
+}
+
+/// Read `per_box/manifest.json`.
+pub fn read_manifest(dir: &Path) -> Result<Manifest, CertifyError> {
+    let path = dir.join("manifest.json");
+    let text = fs::read_to_string(&path).map_err(|source| CertifyError::Io { path: path.clone(), source })?;
+    let m: Manifest = serde_json::from_str(&text).map_err(|e| CertifyError::Manifest {
+        path: path.clone(),
+        detail: format!("line {} column {}: {e}", e.line(), e.column()),
+    })?;
+    if m.format != MANIFEST_FORMAT {
+        return Err(CertifyError::Manifest {
+            path,
+            detail: format!("format '{}', expected '{MANIFEST_FORMAT}'", m.format),
+        });
+    }
+    Ok(m)
+}
+
+/// Exact check that `boxes` tile `[lo, hi]` as a guillotine partition
+/// (every bisection tree is one): recursively, either one box equals the
+/// region, or some axis-parallel cut at a box edge separates all boxes.
+/// No tolerance: end points are compared as f64 values, which are exact.
+pub fn check_tiling(lo: &[f64], hi: &[f64], boxes: &[(Vec<f64>, Vec<f64>)]) -> Result<(), String> {
+    let idx: Vec<usize> = (0..boxes.len()).collect();
+    tile_rec(lo.to_vec(), hi.to_vec(), &idx, boxes, 0)
+}
+
+fn tile_rec(lo: Vec<f64>, hi: Vec<f64>, idx: &[usize], boxes: &[(Vec<f64>, Vec<f64>)], depth: usize) -> Result<(), String> {
+    if idx.is_empty() {
+        return Err(format!("region {lo:?}..{hi:?} is not covered by any box"));
+    }
+    if depth > 4000 {
+        return Err("tiling recursion too deep".into());
+    }
+    if idx.len() == 1 {
+        let (bl, bh) = &boxes[idx[0]];
+        return if *bl == lo && *bh == hi {
+            Ok(())
+        } else {
+            Err(format!("box {bl:?}..{bh:?} does not fill region {lo:?}..{hi:?}"))
+        };
+    }
+    for k in 0..lo.len() {
+        // candidate cut: the smallest upper edge along k that lies strictly inside
+        let cut = idx
+            .iter()
+            .map(|&i| boxes[i].1[k])
+            .filter(|&c| c > lo[k] && c < hi[k])
+            .fold(f64::INFINITY, f64::min);
+        if !cut.is_finite() {
+            continue;
+        }
+        let (mut left, mut right) = (Vec::new(), Vec::new());
+        let mut ok = true;
+        for &i in idx {
+            if boxes[i].1[k] <= cut {
+                left.push(i);
+            } else if boxes[i].0[k] >= cut {
+                right.push(i);
+            } else {
+                ok = false;
+                break;
+            }
+        }
+        if ok && !left.is_empty() && !right.is_empty() {
+            let mut lh = hi.clone();
+            lh[k] = cut;
+            let mut rl = lo.clone();
+            rl[k] = cut;
+            tile_rec(lo.clone(), lh, &left, boxes, depth + 1)?;
+            return tile_rec(rl, hi, &right, boxes, depth + 1);
+        }
+    }
+    Err(format!("{} boxes in region {lo:?}..{hi:?} admit no separating cut (overlap or gap)", idx.len()))
+}
+
+/// Counts from re-running the per-box files.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RecheckSummary {
+    /// Solver and version.
+    pub solver: String,
+    /// Files whose every answer was `unsat`.
+    pub files_unsat: usize,
+    /// Files with at least one other answer.
+    pub files_other: usize,
+    /// `(check-sat)` answers that were `unsat`.
+    pub checks_unsat: usize,
+    /// Other answers, by outcome name.
+    pub checks_other: std::collections::BTreeMap<String, usize>,
+    /// Leaves with no lemma file (counted as not re-checked).
+    pub leaves_not_written: usize,
+    /// The leaves tile X exactly (guillotine check).
+    pub tiling_ok: bool,
+    /// Tiling problem, if any.
+    pub tiling_error: Option<String>,
+    /// Wall-clock seconds for all runs.
+    pub seconds: f64,
+    /// Sum of per-file solver seconds.
+    pub solver_seconds: f64,
+    /// Slowest file (seconds, name).
+    pub slowest: Option<(f64, String)>,
+    /// Files that were not all-unsat, with the first non-unsat outcome.
+    pub failures: Vec<(String, String)>,
+}
+
+impl RecheckSummary {
+    /// True if every leaf has files, every file is all-unsat and the leaves tile X.
+    pub fn all_rechecked(&self) -> bool {
+        self.files_other == 0 && self.leaves_not_written == 0 && self.tiling_ok && self.files_unsat > 0
+    }
+}
+
+/// Re-run every file of a per-box folder with `solver` (parallel, per-file timeout).
+pub fn recheck_per_box(dir: &Path, solver: &Solver, timeout: Duration) -> Result<RecheckSummary, CertifyError> {
+    let m = read_manifest(dir)?;
+    let start = Instant::now();
+    let jobs: Vec<(PathBuf, usize)> = m.files.iter().map(|f| (dir.join(&f.file), f.checks)).collect();
+    let reports = solver.run_files(&jobs, timeout);
+    let mut s = RecheckSummary {
+        solver: solver.describe(),
+        leaves_not_written: m.not_written.len(),
+        ..Default::default()
+    };
+    for (rep, entry) in reports.iter().zip(&m.files) {
+        s.solver_seconds += rep.seconds;
+        if s.slowest.as_ref().is_none_or(|(t, _)| rep.seconds > *t) {
+            s.slowest = Some((rep.seconds, entry.file.clone()));
+        }
+        let mut first_bad: Option<&SolverOutcome> = None;
+        for o in &rep.outcomes {
+            if o.is_unsat() {
+                s.checks_unsat += 1;
+            } else {
+                *s.checks_other.entry(o.name().to_string()).or_default() += 1;
+                first_bad.get_or_insert(o);
+            }
+        }
+        if rep.all_unsat() && rep.outcomes.len() == entry.checks {
+            s.files_unsat += 1;
+        } else {
+            s.files_other += 1;
+            s.failures.push((entry.file.clone(), first_bad.map_or("no answers".into(), |o| format!("{o:?}"))));
+        }
+    }
+    let boxes: Vec<(Vec<f64>, Vec<f64>)> = m.files.iter().map(|f| (f.lo.clone(), f.hi.clone())).collect();
+    match check_tiling(&m.x_lb, &m.x_ub, &boxes) {
+        Ok(()) => s.tiling_ok = true,
+        Err(e) => s.tiling_error = Some(e),
+    }
+    s.seconds = start.elapsed().as_secs_f64();
+    Ok(s)
+}

@@ -1,0 +1,87 @@
+//! External SMT solvers: query families, runs with our own watchdog, outcomes as data.
+//!
+//! * [`run`]: locating `z3`, `cvc5`, `yices-smt2`, `dreal` (PATH or
+//!   `$KOOPCERT_Z3` …), version detection, running a query file under a
+//!   wall-clock watchdog that kills the process group, parallel jobs, and
+//!   parsing answers into [`SolverOutcome`]s. A model becomes a
+//!   counterexample only through [`recheck_model`] (the caller's f64 check).
+//! * [`session`]: the interactive path through smtlib-lowlevel's `Driver`
+//!   (commands built in code), on top of our own watched backend.
+//! * [`queries`]: the falsification query over all of R (dReal syntax with δ
+//!   stated, and cvc5 syntax with tanh through exp).
+//! * [`lemmas`]: per leaf box, many tiny lemmas whose `unsat` answers together
+//!   re-prove the box; [`certify`] refines boxes that intervals cannot prove
+//!   and writes the whole family into a certificate folder.
+//!
+//! # Soundness of the per-box lemma files
+//!
+//! Fix a leaf box `B` and the condition graph (nodes `v_0, …, v_m` stored
+//! children first). The file states, for every node `v` reachable from the
+//! proved roots, an interval `I_v = [l_v, h_v]` with exact rational (f64)
+//! end points, namely the outward-rounded natural interval extension over
+//! `B` (the same arithmetic as the built-in prover). It contains one query per node:
+//!
+//! * **arithmetic node** `v = op(c, d)` (`+ − × ÷`, negation, integer power,
+//!   `abs`, `sqrt` through `s ≥ 0 ∧ s² = c`): hypotheses `c ∈ I_c`, `d ∈ I_d`
+//!   (constants are written as their exact values), negated goal
+//!   `¬(l_v ≤ op(c, d) ≤ h_v)`. `unsat` means: for all reals in the child
+//!   intervals the node lies in `I_v`. This is a closed statement of real
+//!   arithmetic, decided exactly by the solver.
+//! * **tanh / exp node** `v = f(c)` with `f` uninterpreted (`f_tanh`, `f_exp`):
+//!   hypotheses `c ∈ I_c`; the range fact (T0) `−1 < f(c) < 1` (tanh) or
+//!   `f(c) > 0` (exp); the end-point facts `f(p_lo) ≥ l_v`, `f(p_hi) ≤ h_v`
+//!   with rational `p_lo ≤ l_c`, `p_hi ≥ h_c`; and the two monotonicity
+//!   instances `p_lo ≤ c ⇒ f(p_lo) ≤ f(c)`, `c ≤ p_hi ⇒ f(c) ≤ f(p_hi)`.
+//!   `unsat` of `¬(l_v ≤ f(c) ≤ h_v)` shows that these hypotheses imply the
+//!   interval. The hypotheses are true of the real tanh/exp: (T0) and
+//!   monotonicity (M) are textbook facts (`tanh' = 1 − tanh² > 0`,
+//!   `exp' = exp > 0`); the end-point facts are checked by their own queries.
+//! * **end-point fact** `tanh(p) ≥ q` (or `≤`, or for exp): with `x = 2p`
+//!   (exact in f64) and `tanh(p) = 1 − 2/(e^{x} + 1)` (identity (T1)), the
+//!   query constrains `e = exp(x)` only by the written-down Taylor facts:
+//!   for `y ≥ 0` and any `n ≥ 0`, with `T_n(y) = Σ_{k≤n} y^k/k!` and
+//!   `R_n(y) = y^{n+1}/(n+1)!`,
+//!   - (E1) `T_n(y) ≤ exp(y)` (all terms of the series are ≥ 0);
+//!   - (E2) `exp(y)·(1 − R_n(y)) ≤ T_n(y)` (Lagrange: `exp(y) = T_n(y) +
+//!     exp(ξ) R_n(y)` with `0 ≤ ξ ≤ y`, and `exp(ξ) ≤ exp(y)`);
+//!   - (E3) `exp(−y)·exp(y) = 1` and `exp(−y) > 0` (for `x < 0`, `f = exp(|x|)`).
+//!     The negated goal `¬(1 − 2/(e+1) ≥ q)` being `unsat` under (E1)–(E3)
+//!   proves the fact. All numbers are exact decimals; nothing is rounded.
+//! * **condition**: `r ∈ I_r ⇒ r < 0` for each proved root (`−V`, and `a` or
+//!   `a² − ū²s`); for a box inside the excluded ball, `x ∈ B ⇒ ‖x‖² < r²`.
+//!
+//! By induction over the nodes in id order (children first), every node's
+//! real value over `B` lies in its interval, so each proved root is `< 0` on
+//! `B`. Which boxes must be covered (the leaves tile X) is checked by
+//! [`certify::check_tiling`]. Only `unsat` counts; `sat`, `unknown`,
+//! `delta-sat`, a timeout, a crash, an `(error …)` anywhere in a file, or
+//! output that does not parse leave the box not re-checked.
+//!
+//! sin and cos have no lemma form yet (they are not monotone on a box); a
+//! box whose proved roots depend on them is reported as not re-checkable.
+//! The CLF conditions (built along the lifted model) contain only tanh.
+
+pub mod certify;
+pub mod lemmas;
+pub mod queries;
+pub mod run;
+pub mod session;
+pub mod sexpr;
+
+pub use run::{recheck_model, Model, ModelValue, RunReport, Solver, SolverError, SolverKind, SolverOutcome};
+
+/// Outcome of requiring a solver in tests: `Ok(solver)`, or `Err(reason)`
+/// to skip. With `KOOPCERT_REQUIRE_SOLVERS=1` set, a missing solver panics
+/// (so CI fails instead of skipping) for z3 and cvc5; yices and dReal stay optional.
+pub fn solver_for_tests(kind: SolverKind) -> Result<Solver, String> {
+    match Solver::detect(kind) {
+        Ok(s) => Ok(s),
+        Err(e) => {
+            let required = std::env::var("KOOPCERT_REQUIRE_SOLVERS").is_ok_and(|v| v == "1");
+            if required && matches!(kind, SolverKind::Z3 | SolverKind::Cvc5) {
+                panic!("KOOPCERT_REQUIRE_SOLVERS=1 but {e}");
+            }
+            Err(format!("skipping: {e}"))
+        }
+    }
+}
