@@ -1,8 +1,48 @@
 //! System specs: TOML files with symbolic dynamics, parsed into the IR.
+//!
+//! # Schema (full reference with examples: `docs/spec-format.md`)
+//!
+//! ```toml
+//! name   = "pendulum"                  # required, string
+//! states = ["theta", "omega"]          # required, n ≥ 1 distinct identifiers
+//! inputs = ["u"]                       # required, m ≥ 1 distinct identifiers
+//! T      = 0.005                       # required, sample time > 0
+//! f      = ["omega", "-(m*g/l)*sin(theta)"]   # required, n expressions over states and params
+//! g      = [["0", "1"]]                # required, m columns; g[i] (n expressions) multiplies input i
+//! x_lb   = [-1, -1]                    # required, state box X (n numbers, x_lb < x_ub, 0 ∈ X)
+//! x_ub   = [1, 1]
+//! u_lb   = [-2]                        # required, input box U for data (m numbers, u_lb ≤ u_ub)
+//! u_ub   = [2]
+//! u_bar  = 2.0                         # optional, certified bound ‖u‖₂ ≤ ū; default min |U bound|
+//! r      = 0.1                         # optional, excluded ball radius; default 0.1
+//!
+//! [params]                             # optional: name = number | "expression over other params"
+//! m = 0.15
+//! n = "sqrt(mu / a^3)"
+//!
+//! [network]   # lifted_dim, encoder_hidden, encoder_zero_bias, decoder_hidden,
+//!             # clf ("quadratic" | "mlp"), clf_hidden, clf_rows, clf_gamma
+//! [loss]      # alpha1, alpha2, alpha3, alpha4, eta, gamma4
+//! [training]  # epochs, batch_size, learning_rate, ridge, trajectories, horizon, data_seed, train_seed
+//! ```
+//!
+//! Expressions use the infix syntax of [`symbolic::parse::parse_expr`]; an
+//! entry may also be a plain TOML number. Parameters are evaluated in f64
+//! (in dependency order) and enter f and g as constants. Inputs may not
+//! appear in f or g (the system is control-affine: the coefficient of input
+//! i is the column `g[i]`). Unknown keys, wrong types, wrong lengths and bad
+//! expressions are errors that name the origin, the line and column in the
+//! TOML text, and the field (`f[1]`, `g[0][1]`, `network.clf_rows`; indices
+//! are 0-based).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
+use std::ops::Range;
+use std::path::Path;
 
+use symbolic::nn::SystemSummary;
 use symbolic::{Graph, Id};
+use toml::de::{DeTable, DeValue};
+use toml::Spanned;
 
 /// Network sizes and kinds (DESIGN.md "Networks").
 #[derive(Clone, Debug, PartialEq)]
@@ -25,6 +65,25 @@ pub struct NetworkSettings {
     pub clf_gamma: f64,
 }
 
+impl NetworkSettings {
+    /// The paper's sizes for a system with `n` states: 1×6 encoder and CLF
+    /// for n ≤ 2 (pendulum, Van der Pol), 2×32 otherwise (cart-pole, HCW);
+    /// decoder 2×16; lifted dimension 2n; quadratic CLF with 2 rows, γ = 0.1.
+    pub fn paper_default(n: usize) -> Self {
+        let hidden = if n <= 2 { vec![6] } else { vec![32, 32] };
+        NetworkSettings {
+            lifted_dim: 2 * n,
+            encoder_hidden: hidden.clone(),
+            encoder_zero_bias: false,
+            decoder_hidden: vec![16, 16],
+            clf_kind: ClfKind::Quadratic,
+            clf_hidden: hidden,
+            clf_rows: 2,
+            clf_gamma: 0.1,
+        }
+    }
+}
+
 /// Which CLF form.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ClfKind {
@@ -32,6 +91,16 @@ pub enum ClfKind {
     Quadratic,
     /// `N(z) − N(0)`
     Mlp,
+}
+
+impl ClfKind {
+    /// The spelling used in spec files (`quadratic` or `mlp`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ClfKind::Quadratic => "quadratic",
+            ClfKind::Mlp => "mlp",
+        }
+    }
 }
 
 /// Loss weights and loss parameters (DESIGN.md "Losses").
@@ -49,6 +118,23 @@ pub struct LossWeights {
     pub eta: f64,
     /// γ4 in `L_ROA`.
     pub gamma4: f64,
+}
+
+impl LossWeights {
+    /// The paper's weights for a system with `n` states: α1 = α3 = 0.001,
+    /// α2 = 2, α4 = 1 for n ≤ 2; α1 = α3 = 0.05, α2 = 3, α4 = 1 otherwise.
+    /// η = 0.01 and γ4 = 0.1 are ours (the paper gives no values).
+    pub fn paper_default(n: usize) -> Self {
+        let (a13, a2) = if n <= 2 { (0.001, 2.0) } else { (0.05, 3.0) };
+        LossWeights {
+            recons: a13,
+            dynamics: a2,
+            lyap: a13,
+            roa: 1.0,
+            eta: 0.01,
+            gamma4: 0.1,
+        }
+    }
 }
 
 /// Training and data-generation settings.
@@ -70,6 +156,23 @@ pub struct TrainingSettings {
     pub data_seed: u64,
     /// Seed for network initialisation and minibatches.
     pub train_seed: u64,
+}
+
+impl Default for TrainingSettings {
+    /// Paper: 900 epochs of Adam with learning rate 1e-3. Ours: batch 256,
+    /// ridge 1e-6, 200 trajectories × 100 steps, seeds 0 and 0.
+    fn default() -> Self {
+        TrainingSettings {
+            epochs: 900,
+            batch_size: 256,
+            learning_rate: 1e-3,
+            ridge: 1e-6,
+            trajectories: 200,
+            horizon: 100,
+            data_seed: 0,
+            train_seed: 0,
+        }
+    }
 }
 
 /// A parsed system spec: `ẋ = f(x) + Σ_i g_i(x) u_i`.
@@ -113,4 +216,733 @@ pub struct SystemSpec {
     pub source: String,
     /// Where it came from (a path or `builtin:NAME`).
     pub origin: String,
+}
+
+/// Errors from reading a spec. Every message names the origin (file path or
+/// `builtin:NAME`), and, where there is one, the line and column (1-based)
+/// in the TOML text and the field.
+#[derive(Debug, thiserror::Error)]
+pub enum SpecError {
+    /// The file could not be read.
+    #[error("{path}: cannot read: {error}")]
+    Io {
+        /// The path.
+        path: String,
+        /// The I/O error.
+        error: std::io::Error,
+    },
+    /// [`load`] got something that is neither a built-in name nor a readable file.
+    #[error("'{name}' is neither a built-in system ({}) nor a readable file: {error}", builtin_names().join(", "))]
+    NotFound {
+        /// What was asked for.
+        name: String,
+        /// The I/O error from trying it as a path.
+        error: std::io::Error,
+    },
+    /// The text is not valid TOML.
+    #[error("{origin}: line {line}, column {column}: malformed TOML: {message}")]
+    Syntax {
+        /// File path or `builtin:NAME`.
+        origin: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The TOML parser's message (one line).
+        message: String,
+    },
+    /// A field is missing, unknown, of the wrong type or length, or has a bad value or expression.
+    #[error("{origin}: line {line}, column {column}: field `{field}`: {message}")]
+    Field {
+        /// File path or `builtin:NAME`.
+        origin: String,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The field, e.g. `f[1]`, `x_lb`, `network.clf_rows`.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+const FUNCTIONS: [&str; 6] = ["sin", "cos", "tanh", "exp", "sqrt", "abs"];
+const TOP_KEYS: [&str; 17] = [
+    "name", "states", "inputs", "params", "f", "g", "T", "x_lb", "x_ub", "u_lb", "u_ub", "u_bar", "r", "network",
+    "loss", "training", "description",
+];
+const NETWORK_KEYS: [&str; 8] = [
+    "lifted_dim",
+    "encoder_hidden",
+    "encoder_zero_bias",
+    "decoder_hidden",
+    "clf",
+    "clf_hidden",
+    "clf_rows",
+    "clf_gamma",
+];
+const LOSS_KEYS: [&str; 6] = ["alpha1", "alpha2", "alpha3", "alpha4", "eta", "gamma4"];
+const TRAINING_KEYS: [&str; 8] = [
+    "epochs",
+    "batch_size",
+    "learning_rate",
+    "ridge",
+    "trajectories",
+    "horizon",
+    "data_seed",
+    "train_seed",
+];
+
+/// 1-based (line, column) of byte `offset` in `src`; columns count characters.
+fn line_col(src: &str, offset: usize) -> (usize, usize) {
+    let mut off = offset.min(src.len());
+    while !src.is_char_boundary(off) {
+        off -= 1;
+    }
+    let before = &src[..off];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rfind('\n').map_or(before.chars().count(), |p| before[p + 1..].chars().count()) + 1;
+    (line, col)
+}
+
+type Val<'i> = Spanned<DeValue<'i>>;
+
+/// Reads typed values out of the spanned TOML tree, producing positioned errors.
+struct Reader<'s> {
+    src: &'s str,
+    origin: &'s str,
+}
+
+impl<'s> Reader<'s> {
+    fn err(&self, offset: usize, field: &str, message: impl Into<String>) -> SpecError {
+        let (line, column) = line_col(self.src, offset);
+        SpecError::Field {
+            origin: self.origin.to_string(),
+            line,
+            column,
+            field: field.to_string(),
+            message: message.into(),
+        }
+    }
+
+    fn check_keys(&self, table: &DeTable<'_>, allowed: &[&str], prefix: &str) -> Result<(), SpecError> {
+        for (k, _) in table.iter() {
+            let key: &str = k.get_ref();
+            if !allowed.contains(&key) {
+                let field = if prefix.is_empty() { key.to_string() } else { format!("{prefix}.{key}") };
+                let place = if prefix.is_empty() { "at the top level".to_string() } else { format!("in [{prefix}]") };
+                return Err(self.err(
+                    k.span().start,
+                    &field,
+                    format!("unknown key `{key}` {place} (known keys: {})", allowed.join(", ")),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn get<'t, 'i>(table: &'t DeTable<'i>, key: &str) -> Option<&'t Val<'i>> {
+        table.get(key)
+    }
+
+    fn require<'t, 'i>(&self, table: &'t DeTable<'i>, span: &Range<usize>, key: &str) -> Result<&'t Val<'i>, SpecError> {
+        Self::get(table, key).ok_or_else(|| self.err(span.start, key, "missing (this field is required)"))
+    }
+
+    fn number(&self, v: &Val<'_>, field: &str) -> Result<f64, SpecError> {
+        let x = match v.get_ref() {
+            DeValue::Integer(i) => {
+                i64::from_str_radix(i.as_str(), i.radix()).map(|x| x as f64).map_err(|_| {
+                    self.err(v.span().start, field, format!("integer {i} out of range"))
+                })?
+            }
+            DeValue::Float(fl) => {
+                let s = fl.as_str();
+                s.parse::<f64>().map_err(|_| self.err(v.span().start, field, format!("bad float '{s}'")))?
+            }
+            other => {
+                return Err(self.err(v.span().start, field, format!("expected a number, found {}", other.type_str())))
+            }
+        };
+        if !x.is_finite() {
+            return Err(self.err(v.span().start, field, format!("expected a finite number, found {x}")));
+        }
+        Ok(x)
+    }
+
+    fn uint(&self, v: &Val<'_>, field: &str) -> Result<u64, SpecError> {
+        match v.get_ref() {
+            DeValue::Integer(i) => u64::from_str_radix(i.as_str(), i.radix())
+                .map_err(|_| self.err(v.span().start, field, format!("expected a non-negative integer, found {i}"))),
+            other => Err(self.err(
+                v.span().start,
+                field,
+                format!("expected a non-negative integer, found {}", other.type_str()),
+            )),
+        }
+    }
+
+    fn positive_usize(&self, v: &Val<'_>, field: &str) -> Result<usize, SpecError> {
+        let x = self.uint(v, field)?;
+        if x == 0 {
+            return Err(self.err(v.span().start, field, "must be at least 1"));
+        }
+        usize::try_from(x).map_err(|_| self.err(v.span().start, field, "too large"))
+    }
+
+    fn boolean(&self, v: &Val<'_>, field: &str) -> Result<bool, SpecError> {
+        v.get_ref().as_bool().ok_or_else(|| {
+            self.err(v.span().start, field, format!("expected true or false, found {}", v.get_ref().type_str()))
+        })
+    }
+
+    fn string<'a>(&self, v: &'a Val<'_>, field: &str) -> Result<&'a str, SpecError> {
+        v.get_ref().as_str().ok_or_else(|| {
+            self.err(v.span().start, field, format!("expected a string, found {}", v.get_ref().type_str()))
+        })
+    }
+
+    fn array<'t, 'i>(&self, v: &'t Val<'i>, field: &str) -> Result<&'t [Val<'i>], SpecError> {
+        match v.get_ref() {
+            DeValue::Array(a) => Ok(a),
+            other => Err(self.err(v.span().start, field, format!("expected an array, found {}", other.type_str()))),
+        }
+    }
+
+    /// An array of exactly `len` entries (`what` says why, e.g. "one per state").
+    fn array_len<'t, 'i>(
+        &self,
+        v: &'t Val<'i>,
+        field: &str,
+        len: usize,
+        what: &str,
+    ) -> Result<&'t [Val<'i>], SpecError> {
+        let a = self.array(v, field)?;
+        if a.len() != len {
+            let s = if len == 1 { "entry" } else { "entries" };
+            return Err(self.err(
+                v.span().start,
+                field,
+                format!("expected {len} {s} ({what}), found {}", a.len()),
+            ));
+        }
+        Ok(a)
+    }
+
+    fn numbers(&self, v: &Val<'_>, field: &str, len: usize, what: &str) -> Result<Vec<f64>, SpecError> {
+        self.array_len(v, field, len, what)?
+            .iter()
+            .enumerate()
+            .map(|(i, e)| self.number(e, &format!("{field}[{i}]")))
+            .collect()
+    }
+
+    fn widths(&self, v: &Val<'_>, field: &str) -> Result<Vec<usize>, SpecError> {
+        self.array(v, field)?
+            .iter()
+            .enumerate()
+            .map(|(i, e)| self.positive_usize(e, &format!("{field}[{i}]")))
+            .collect()
+    }
+
+    fn names(&self, v: &Val<'_>, field: &str, reserved: &[String]) -> Result<Vec<String>, SpecError> {
+        let a = self.array(v, field)?;
+        if a.is_empty() {
+            return Err(self.err(v.span().start, field, "expected at least one name"));
+        }
+        let mut out: Vec<String> = Vec::new();
+        for (i, e) in a.iter().enumerate() {
+            let f = format!("{field}[{i}]");
+            let s = self.string(e, &f)?;
+            self.identifier(s, e.span().start, &f)?;
+            if out.iter().any(|o| o == s) || reserved.iter().any(|o| o == s) {
+                return Err(self.err(e.span().start, &f, format!("name '{s}' is used twice")));
+            }
+            out.push(s.to_string());
+        }
+        Ok(out)
+    }
+
+    fn identifier(&self, s: &str, offset: usize, field: &str) -> Result<(), SpecError> {
+        let mut chars = s.chars();
+        let ok = chars.next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && chars.all(|c| c.is_ascii_alphanumeric() || c == '_');
+        if !ok {
+            return Err(self.err(
+                offset,
+                field,
+                format!("'{s}' is not a valid name (letters, digits and '_', not starting with a digit)"),
+            ));
+        }
+        if FUNCTIONS.contains(&s) {
+            return Err(self.err(offset, field, format!("'{s}' is a function name and cannot be used as a name")));
+        }
+        Ok(())
+    }
+
+    /// Byte offset in the source where the decoded body of the string value
+    /// `v` starts, if the body appears verbatim (no escapes).
+    fn string_body_start(&self, v: &Val<'_>, decoded: &str) -> Option<usize> {
+        let span = v.span();
+        let raw = self.src.get(span.clone())?;
+        let open = if raw.starts_with("\"\"\"") || raw.starts_with("'''") {
+            3
+        } else if raw.starts_with('"') || raw.starts_with('\'') {
+            1
+        } else {
+            return None;
+        };
+        let mut start = open;
+        if open == 3 {
+            if raw[start..].starts_with("\r\n") {
+                start += 2;
+            } else if raw[start..].starts_with('\n') {
+                start += 1;
+            }
+        }
+        let body = raw.get(start..raw.len().checked_sub(open)?)?;
+        (body == decoded).then_some(span.start + start)
+    }
+
+    /// Parse an expression entry (a string or a number) into `graph`.
+    fn expression<F>(&self, v: &Val<'_>, field: &str, graph: &mut Graph, mut resolve: F) -> Result<Id, SpecError>
+    where
+        F: FnMut(&mut Graph, &str) -> Result<Option<Id>, String>,
+    {
+        if matches!(v.get_ref(), DeValue::Integer(_) | DeValue::Float(_)) {
+            let x = self.number(v, field)?;
+            return Ok(graph.constant(x));
+        }
+        let text = self.string(v, field).map_err(|_| {
+            self.err(
+                v.span().start,
+                field,
+                format!("expected an expression string or a number, found {}", v.get_ref().type_str()),
+            )
+        })?;
+        let mut special: Option<String> = None;
+        let result = symbolic::parse::parse_expr(graph, text, |g, name| match resolve(g, name) {
+            Ok(id) => id,
+            Err(msg) => {
+                special.get_or_insert(msg);
+                None
+            }
+        });
+        result.map_err(|e| {
+            let message = match (&special, e.message.starts_with("unknown symbol")) {
+                (Some(s), true) => s.clone(),
+                _ => e.message.clone(),
+            };
+            match self.string_body_start(v, text) {
+                Some(start) => {
+                    // byte offset of (line, column) inside the expression text
+                    let mut off = 0;
+                    for (i, l) in text.split('\n').enumerate() {
+                        if i + 1 == e.line {
+                            off += l.char_indices().nth(e.column - 1).map_or(l.len(), |(b, _)| b);
+                            break;
+                        }
+                        off += l.len() + 1;
+                    }
+                    self.err(start + off, field, message)
+                }
+                None => self.err(
+                    v.span().start,
+                    field,
+                    format!("{message} (at line {}, column {} of the expression)", e.line, e.column),
+                ),
+            }
+        })
+    }
+}
+
+impl SystemSpec {
+    /// Parse a spec from TOML text. `origin` (a path or `builtin:NAME`) is
+    /// used in error messages and stored in [`SystemSpec::origin`].
+    pub fn from_toml_str(src: &str, origin: &str) -> Result<SystemSpec, SpecError> {
+        let doc = DeTable::parse(src).map_err(|e| {
+            let (line, column) = line_col(src, e.span().map_or(0, |s| s.start));
+            let message = e.message().trim().lines().map(str::trim).collect::<Vec<_>>().join("; ");
+            SpecError::Syntax { origin: origin.to_string(), line, column, message }
+        })?;
+        let rd = Reader { src, origin };
+        let root_span = doc.span();
+        let root = doc.get_ref();
+        rd.check_keys(root, &TOP_KEYS, "")?;
+
+        let name_v = rd.require(root, &root_span, "name")?;
+        let name = rd.string(name_v, "name")?.to_string();
+        if name.trim().is_empty() {
+            return Err(rd.err(name_v.span().start, "name", "must not be empty"));
+        }
+        if let Some(d) = Reader::get(root, "description") {
+            rd.string(d, "description")?;
+        }
+        let states = rd.names(rd.require(root, &root_span, "states")?, "states", &[])?;
+        let inputs = rd.names(rd.require(root, &root_span, "inputs")?, "inputs", &states)?;
+        let (n, m) = (states.len(), inputs.len());
+
+        // parameters
+        let mut params: BTreeMap<String, f64> = BTreeMap::new();
+        if let Some(pv) = Reader::get(root, "params") {
+            let DeValue::Table(pt) = pv.get_ref() else {
+                return Err(rd.err(pv.span().start, "params", format!("expected a table, found {}", pv.get_ref().type_str())));
+            };
+            let entries: Vec<(String, &Val<'_>, usize)> =
+                pt.iter().map(|(k, v)| (k.get_ref().to_string(), v, k.span().start)).collect();
+            for (k, _, at) in &entries {
+                let field = format!("params.{k}");
+                rd.identifier(k, *at, &field)?;
+                if states.contains(k) || inputs.contains(k) {
+                    return Err(rd.err(*at, &field, format!("'{k}' is also a state or input name")));
+                }
+            }
+            let all: BTreeSet<String> = entries.iter().map(|(k, _, _)| k.clone()).collect();
+            let mut pending: Vec<&(String, &Val<'_>, usize)> = entries.iter().collect();
+            while !pending.is_empty() {
+                let mut progress = false;
+                let mut still = Vec::new();
+                for entry in pending {
+                    let (k, v, _) = entry;
+                    let field = format!("params.{k}");
+                    let mut waiting = false;
+                    let mut g = Graph::new();
+                    let id = rd.expression(v, &field, &mut g, |g, name| {
+                        if let Some(x) = params.get(name) {
+                            Ok(Some(g.constant(*x)))
+                        } else if all.contains(name) {
+                            waiting = true;
+                            Ok(Some(g.constant(0.0)))
+                        } else if states.iter().any(|s| s == name) || inputs.iter().any(|s| s == name) {
+                            Err(format!("parameters may only use other parameters, not the state or input '{name}'"))
+                        } else {
+                            Ok(None)
+                        }
+                    })?;
+                    if waiting {
+                        still.push(entry);
+                    } else {
+                        let x = g.eval(&[id], &[])[0];
+                        if !x.is_finite() {
+                            return Err(rd.err(v.span().start, &field, format!("evaluates to {x}, not a finite number")));
+                        }
+                        params.insert(k.clone(), x);
+                        progress = true;
+                    }
+                }
+                if !progress {
+                    let (k, v, _) = still[0];
+                    return Err(rd.err(
+                        v.span().start,
+                        &format!("params.{k}"),
+                        "circular definition (the parameters refer to each other)",
+                    ));
+                }
+                pending = still;
+            }
+        }
+
+        // dynamics
+        let mut graph = Graph::with_vars(&states);
+        let resolver = |g: &mut Graph, name: &str| -> Result<Option<Id>, String> {
+            if let Some(i) = states.iter().position(|s| s == name) {
+                Ok(Some(g.var(i as u32)))
+            } else if let Some(x) = params.get(name) {
+                Ok(Some(g.constant(*x)))
+            } else if inputs.iter().any(|s| s == name) {
+                Err(format!(
+                    "input '{name}' may not appear in f or g (the system is control-affine: put the coefficient of '{name}' in its column of g)"
+                ))
+            } else {
+                Err(format!("unknown symbol '{name}' (not a state or parameter)"))
+            }
+        };
+        let fv = rd.require(root, &root_span, "f")?;
+        let mut f = Vec::with_capacity(n);
+        for (i, e) in rd.array_len(fv, "f", n, "one per state")?.iter().enumerate() {
+            f.push(rd.expression(e, &format!("f[{i}]"), &mut graph, resolver)?);
+        }
+        let gv = rd.require(root, &root_span, "g")?;
+        let mut g = Vec::with_capacity(m);
+        for (i, col) in rd.array_len(gv, "g", m, "one column per input")?.iter().enumerate() {
+            let field = format!("g[{i}]");
+            let mut c = Vec::with_capacity(n);
+            for (j, e) in rd.array_len(col, &field, n, "one per state")?.iter().enumerate() {
+                c.push(rd.expression(e, &format!("g[{i}][{j}]"), &mut graph, resolver)?);
+            }
+            g.push(c);
+        }
+
+        // sample time and boxes
+        let tv = rd.require(root, &root_span, "T")?;
+        let t = rd.number(tv, "T")?;
+        if t <= 0.0 {
+            return Err(rd.err(tv.span().start, "T", format!("sample time must be > 0, found {t}")));
+        }
+        let x_lb = rd.numbers(rd.require(root, &root_span, "x_lb")?, "x_lb", n, "one per state")?;
+        let xubv = rd.require(root, &root_span, "x_ub")?;
+        let x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
+        for i in 0..n {
+            if x_lb[i] >= x_ub[i] {
+                return Err(rd.err(
+                    xubv.span().start,
+                    &format!("x_ub[{i}]"),
+                    format!("the box X must satisfy x_lb < x_ub, found x_lb[{i}] = {} and x_ub[{i}] = {}", x_lb[i], x_ub[i]),
+                ));
+            }
+            if x_lb[i] > 0.0 || x_ub[i] < 0.0 {
+                return Err(rd.err(
+                    xubv.span().start,
+                    &format!("x_ub[{i}]"),
+                    format!("the box X must contain the origin, found [{}, {}] for state {i}", x_lb[i], x_ub[i]),
+                ));
+            }
+        }
+        let u_lb = rd.numbers(rd.require(root, &root_span, "u_lb")?, "u_lb", m, "one per input")?;
+        let uubv = rd.require(root, &root_span, "u_ub")?;
+        let u_ub = rd.numbers(uubv, "u_ub", m, "one per input")?;
+        for i in 0..m {
+            if u_lb[i] > u_ub[i] {
+                return Err(rd.err(
+                    uubv.span().start,
+                    &format!("u_ub[{i}]"),
+                    format!("the box U must satisfy u_lb ≤ u_ub, found u_lb[{i}] = {} and u_ub[{i}] = {}", u_lb[i], u_ub[i]),
+                ));
+            }
+        }
+        let u_bar = match Reader::get(root, "u_bar") {
+            Some(v) => {
+                let x = rd.number(v, "u_bar")?;
+                if x <= 0.0 {
+                    return Err(rd.err(v.span().start, "u_bar", format!("must be > 0, found {x}")));
+                }
+                x
+            }
+            None => {
+                let x = u_lb.iter().chain(&u_ub).map(|b| b.abs()).fold(f64::INFINITY, f64::min);
+                if x <= 0.0 {
+                    return Err(rd.err(
+                        uubv.span().start,
+                        "u_bar",
+                        "cannot default to min |U bound| because a bound of U is 0; set u_bar explicitly",
+                    ));
+                }
+                x
+            }
+        };
+        let r = match Reader::get(root, "r") {
+            Some(v) => {
+                let x = rd.number(v, "r")?;
+                if x < 0.0 {
+                    return Err(rd.err(v.span().start, "r", format!("must be ≥ 0, found {x}")));
+                }
+                x
+            }
+            None => 0.1,
+        };
+
+        // [network]
+        let mut network = NetworkSettings::paper_default(n);
+        if let Some(tv) = Reader::get(root, "network") {
+            let tab = sub_table(&rd, tv, "network")?;
+            rd.check_keys(tab, &NETWORK_KEYS, "network")?;
+            for (k, v) in tab.iter() {
+                let field = format!("network.{}", k.get_ref());
+                match k.get_ref().as_ref() {
+                    "lifted_dim" => network.lifted_dim = rd.positive_usize(v, &field)?,
+                    "encoder_hidden" => network.encoder_hidden = rd.widths(v, &field)?,
+                    "encoder_zero_bias" => network.encoder_zero_bias = rd.boolean(v, &field)?,
+                    "decoder_hidden" => network.decoder_hidden = rd.widths(v, &field)?,
+                    "clf" => {
+                        network.clf_kind = match rd.string(v, &field)? {
+                            "quadratic" => ClfKind::Quadratic,
+                            "mlp" => ClfKind::Mlp,
+                            other => {
+                                return Err(rd.err(
+                                    v.span().start,
+                                    &field,
+                                    format!("expected \"quadratic\" or \"mlp\", found \"{other}\""),
+                                ))
+                            }
+                        }
+                    }
+                    "clf_hidden" => network.clf_hidden = rd.widths(v, &field)?,
+                    "clf_rows" => network.clf_rows = rd.positive_usize(v, &field)?,
+                    _ => {
+                        let x = rd.number(v, &field)?;
+                        if x <= 0.0 {
+                            return Err(rd.err(v.span().start, &field, format!("must be > 0, found {x}")));
+                        }
+                        network.clf_gamma = x;
+                    }
+                }
+            }
+        }
+
+        // [loss]
+        let mut loss = LossWeights::paper_default(n);
+        if let Some(tv) = Reader::get(root, "loss") {
+            let tab = sub_table(&rd, tv, "loss")?;
+            rd.check_keys(tab, &LOSS_KEYS, "loss")?;
+            for (k, v) in tab.iter() {
+                let field = format!("loss.{}", k.get_ref());
+                let x = rd.number(v, &field)?;
+                if x < 0.0 {
+                    return Err(rd.err(v.span().start, &field, format!("must be ≥ 0, found {x}")));
+                }
+                match k.get_ref().as_ref() {
+                    "alpha1" => loss.recons = x,
+                    "alpha2" => loss.dynamics = x,
+                    "alpha3" => loss.lyap = x,
+                    "alpha4" => loss.roa = x,
+                    "eta" => loss.eta = x,
+                    _ => loss.gamma4 = x,
+                }
+            }
+        }
+
+        // [training]
+        let mut training = TrainingSettings::default();
+        if let Some(tv) = Reader::get(root, "training") {
+            let tab = sub_table(&rd, tv, "training")?;
+            rd.check_keys(tab, &TRAINING_KEYS, "training")?;
+            for (k, v) in tab.iter() {
+                let field = format!("training.{}", k.get_ref());
+                match k.get_ref().as_ref() {
+                    "epochs" => training.epochs = rd.positive_usize(v, &field)?,
+                    "batch_size" => training.batch_size = rd.positive_usize(v, &field)?,
+                    "trajectories" => training.trajectories = rd.positive_usize(v, &field)?,
+                    "horizon" => training.horizon = rd.positive_usize(v, &field)?,
+                    "data_seed" => training.data_seed = rd.uint(v, &field)?,
+                    "train_seed" => training.train_seed = rd.uint(v, &field)?,
+                    key => {
+                        let x = rd.number(v, &field)?;
+                        let ok = if key == "ridge" { x >= 0.0 } else { x > 0.0 };
+                        if !ok {
+                            return Err(rd.err(v.span().start, &field, format!("out of range: {x}")));
+                        }
+                        if key == "ridge" {
+                            training.ridge = x;
+                        } else {
+                            training.learning_rate = x;
+                        }
+                    }
+                }
+            }
+        }
+
+        Ok(SystemSpec {
+            name,
+            states,
+            inputs,
+            params,
+            graph,
+            f,
+            g,
+            t,
+            x_lb,
+            x_ub,
+            u_lb,
+            u_ub,
+            u_bar,
+            r,
+            network,
+            loss,
+            training,
+            source: src.to_string(),
+            origin: origin.to_string(),
+        })
+    }
+
+    /// Read and parse a spec file; the path is the origin in error messages.
+    pub fn from_file(path: &Path) -> Result<SystemSpec, SpecError> {
+        let origin = path.display().to_string();
+        let src = std::fs::read_to_string(path).map_err(|error| SpecError::Io { path: origin.clone(), error })?;
+        Self::from_toml_str(&src, &origin)
+    }
+
+    /// State dimension n.
+    pub fn n(&self) -> usize {
+        self.states.len()
+    }
+
+    /// Input dimension m.
+    pub fn m(&self) -> usize {
+        self.inputs.len()
+    }
+
+    /// What `model.json` records of the system (including the full spec text).
+    pub fn summary(&self) -> SystemSummary {
+        SystemSummary {
+            name: self.name.clone(),
+            states: self.states.clone(),
+            inputs: self.inputs.clone(),
+            t: self.t,
+            x_lb: self.x_lb.clone(),
+            x_ub: self.x_ub.clone(),
+            u_bar: self.u_bar,
+            r: self.r,
+            spec_toml: self.source.clone(),
+        }
+    }
+
+    /// `f[i]` printed in infix over the state names.
+    pub fn f_infix(&self) -> Vec<String> {
+        self.f.iter().map(|&id| self.graph.to_infix(id)).collect()
+    }
+
+    /// `g[i][j]` printed in infix over the state names.
+    pub fn g_infix(&self) -> Vec<Vec<String>> {
+        self.g.iter().map(|c| c.iter().map(|&id| self.graph.to_infix(id)).collect()).collect()
+    }
+}
+
+fn sub_table<'t, 'i>(rd: &Reader<'_>, v: &'t Val<'i>, field: &str) -> Result<&'t DeTable<'i>, SpecError> {
+    match v.get_ref() {
+        DeValue::Table(t) => Ok(t),
+        other => Err(rd.err(v.span().start, field, format!("expected a table, found {}", other.type_str()))),
+    }
+}
+
+const BUILTIN_NAMES: [&str; 4] = ["pendulum", "vanderpol", "cartpole", "hcw"];
+
+/// Names of the built-in benchmark systems.
+pub fn builtin_names() -> &'static [&'static str] {
+    &BUILTIN_NAMES
+}
+
+/// The TOML text of a built-in system (embedded from `examples/systems/NAME.toml`).
+pub fn builtin_source(name: &str) -> Option<&'static str> {
+    Some(match name {
+        "pendulum" => include_str!("../../examples/systems/pendulum.toml"),
+        "vanderpol" => include_str!("../../examples/systems/vanderpol.toml"),
+        "cartpole" => include_str!("../../examples/systems/cartpole.toml"),
+        "hcw" => include_str!("../../examples/systems/hcw.toml"),
+        _ => return None,
+    })
+}
+
+/// A built-in benchmark spec (origin `builtin:NAME`), or `None` for an unknown name.
+///
+/// # Panics
+/// If an embedded spec does not parse (a test checks that all do).
+pub fn builtin(name: &str) -> Option<SystemSpec> {
+    let src = builtin_source(name)?;
+    Some(
+        SystemSpec::from_toml_str(src, &format!("builtin:{name}"))
+            .unwrap_or_else(|e| panic!("built-in spec '{name}' is invalid: {e}")),
+    )
+}
+
+/// A built-in system by name, otherwise the spec file at that path.
+pub fn load(name_or_path: &str) -> Result<SystemSpec, SpecError> {
+    if let Some(s) = builtin(name_or_path) {
+        return Ok(s);
+    }
+    let path = Path::new(name_or_path);
+    match std::fs::read_to_string(path) {
+        Ok(src) => SystemSpec::from_toml_str(&src, name_or_path),
+        Err(error) => Err(SpecError::NotFound { name: name_or_path.to_string(), error }),
+    }
 }
