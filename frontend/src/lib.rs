@@ -3,4 +3,5 @@
 //! CSV write/read) and the dfdx learner (encoder, decoder, CLF, EDMD).
 
 pub mod data;
+pub mod sim;
 pub mod spec;
