@@ -577,13 +577,15 @@ pub fn loss(
     for t in ctx.bank.drain(..) {
         tape = tape.merge(t);
     }
-    let grads = tv.put_tape(tape).backward();
+    let mut grads = tv.put_tape(tape).backward();
+    // parameters that did not enter this batch's loss (e.g. the decoder when
+    // there are no pairs) get a zero gradient
     let mut out = Vec::new();
     for layers in [&enc_t, &dec_t, &clf_t] {
         for l in layers.iter() {
-            out.push(grads.get(&l.w).as_vec());
+            out.push(grads.get_or_alloc_mut(&l.w).expect("cpu alloc").to_vec());
             if let Some(b) = &l.b {
-                out.push(grads.get(b).as_vec());
+                out.push(grads.get_or_alloc_mut(b).expect("cpu alloc").to_vec());
             }
         }
     }

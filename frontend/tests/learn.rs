@@ -1,0 +1,294 @@
+//! Learner tests: dfdx gradients vs finite differences, EDMD on a known
+//! bilinear system, f64 CLF terms vs the IR, determinism, model files.
+
+use frontend::data::{generate, Dataset, Trajectory};
+use frontend::learn::{self, edmd, eval, TrainOptions, Trainer};
+use frontend::spec::{builtin, ClfKind, SystemSpec};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use symbolic::nn::{Activation, Clf, ClfTerms, Dense, Mlp};
+
+fn tiny_spec(kind: ClfKind, zero_bias: bool) -> SystemSpec {
+    let mut s = builtin("pendulum").expect("builtin pendulum");
+    s.network.lifted_dim = 3;
+    s.network.encoder_hidden = vec![3];
+    s.network.encoder_zero_bias = zero_bias;
+    s.network.decoder_hidden = vec![4];
+    s.network.clf_kind = kind;
+    s.network.clf_hidden = vec![3];
+    s.network.clf_rows = 2;
+    s
+}
+
+fn tiny_trainer(kind: ClfKind, zero_bias: bool) -> Trainer {
+    let spec = tiny_spec(kind, zero_bias);
+    let data = generate(&spec, 3, 8, 7);
+    let mut opts = TrainOptions::from_spec(&spec);
+    opts.lyap_uniform = 10;
+    opts.lyap_data = 5;
+    opts.loss.eta = 0.5; // many active relu terms
+    opts.seed = 3;
+    let mut t = Trainer::new(&spec, &data, opts).expect("trainer");
+    // move off the zero-bias initialisation so biases matter
+    let mut p = t.parameters();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for v in &mut p {
+        *v += 0.3 * (rng.random::<f64>() - 0.5);
+    }
+    t.set_parameters(&p);
+    t.refit().expect("refit");
+    t
+}
+
+fn check_gradients(kind: ClfKind, zero_bias: bool) {
+    let mut t = tiny_trainer(kind, zero_bias);
+    let pairs: Vec<usize> = (0..t.pairs()).step_by(3).collect();
+    let lyap: Vec<usize> = (0..t.lyapunov_points()).collect();
+    let p0 = t.parameters();
+    for term in 0..4 {
+        let mut alpha = [0.0; 4];
+        alpha[term] = 1.0;
+        let (_, g) = t.loss_and_gradient(&pairs, &lyap, alpha);
+        assert_eq!(g.len(), p0.len());
+        let mut worst: f64 = 0.0;
+        let mut nonzero = 0;
+        for j in 0..p0.len() {
+            let h = 1e-6;
+            let mut p = p0.clone();
+            p[j] += h;
+            t.set_parameters(&p);
+            let up = t.loss_and_gradient(&pairs, &lyap, alpha).0.total;
+            p[j] -= 2.0 * h;
+            t.set_parameters(&p);
+            let dn = t.loss_and_gradient(&pairs, &lyap, alpha).0.total;
+            t.set_parameters(&p0);
+            let fd = (up - dn) / (2.0 * h);
+            let err = (fd - g[j]).abs() / (1e-6 + fd.abs().max(g[j].abs()));
+            if g[j].abs() > 1e-9 {
+                nonzero += 1;
+            }
+            worst = worst.max(err.min((fd - g[j]).abs() * 1e3));
+        }
+        assert!(worst < 1e-4, "{kind:?} zero_bias={zero_bias} term {term}: worst rel err {worst}");
+        assert!(nonzero > 0, "term {term}: gradient identically zero");
+    }
+}
+
+#[test]
+fn gradients_match_finite_differences_quadratic() {
+    check_gradients(ClfKind::Quadratic, false);
+}
+
+#[test]
+fn gradients_match_finite_differences_mlp_clf() {
+    check_gradients(ClfKind::Mlp, false);
+}
+
+#[test]
+fn gradients_match_finite_differences_zero_bias_encoder() {
+    check_gradients(ClfKind::Quadratic, true);
+}
+
+/// The dfdx loss values agree with an independent f64 computation (exported
+/// model, own forward-mode JVPs) of L_lyap and L_ROA.
+#[test]
+fn dfdx_lyapunov_terms_match_f64() {
+    for kind in [ClfKind::Quadratic, ClfKind::Mlp] {
+        let t = tiny_trainer(kind, false);
+        let model = t.model_file();
+        let spec = tiny_spec(kind, false);
+        // Lyapunov points of the trainer are scaled; rebuild them in x via a fresh sample
+        let xs = eval::sample_region(&spec.x_lb, &spec.x_ub, spec.r, 20, 5);
+        let mut t2 = t;
+        let before = t2.lyapunov_points();
+        t2.add_lyapunov_points(&xs);
+        let idx: Vec<usize> = (before..before + xs.len()).collect();
+        let (terms, _) = t2.loss_and_gradient(&[], &idx, [0.0, 0.0, 1.0, 1.0]);
+        let lp = t2.options().loss;
+        let (a_m, q_m) = (model.lifted.a_matrix(), model.lifted.q_matrices());
+        let (mut lyap, mut roa) = (0.0, 0.0);
+        for x in &xs {
+            let z = model.encoder.eval(x);
+            let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &z);
+            let zz: f64 = z.iter().map(|v| v * v).sum();
+            let bn = (b.iter().map(|v| v * v).sum::<f64>() + 1e-12).sqrt();
+            lyap += (a - lp.u_bar * bn + lp.eta * zz).max(0.0);
+            if kind == ClfKind::Mlp {
+                lyap += (lp.eta * zz - v).max(0.0);
+            }
+            roa += (zz + 1e-12).sqrt() - lp.gamma4 * v;
+        }
+        let k = xs.len() as f64;
+        assert!((terms.lyap - lyap / k).abs() < 1e-10 * (1.0 + lyap.abs()), "{kind:?} lyap {} vs {}", terms.lyap, lyap / k);
+        assert!((terms.roa - roa / k).abs() < 1e-10 * (1.0 + roa.abs()), "{kind:?} roa");
+    }
+}
+
+/// f64 V, a, b (own JVP code) agree with `ClfTerms::build` + `Encoder::build` on the IR.
+#[test]
+fn f64_clf_terms_match_ir() {
+    for kind in [ClfKind::Quadratic, ClfKind::Mlp] {
+        let t = tiny_trainer(kind, false);
+        let model = t.model_file();
+        let terms = ClfTerms::build(&model.clf, &model.lifted);
+        let mut roots = vec![terms.v, terms.a];
+        roots.extend(&terms.b);
+        let mut g = symbolic::Graph::with_vars(&["x0", "x1"]);
+        let xv = g.vars();
+        let zi = model.encoder.build(&mut g, &xv);
+        let (a_m, q_m) = (model.lifted.a_matrix(), model.lifted.q_matrices());
+        for x in eval::sample_region(&[-1.0, -1.0], &[1.0, 1.0], 0.1, 50, 9) {
+            let z = model.encoder.eval(&x);
+            let z_ir = g.eval(&zi, &x);
+            for (p, q) in z.iter().zip(&z_ir) {
+                assert!((p - q).abs() < 1e-12);
+            }
+            let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &z);
+            let ir = terms.graph.eval(&roots, &z);
+            let tol = |r: f64| 1e-9 * (1.0 + r.abs());
+            assert!((v - ir[0]).abs() < tol(v), "{kind:?} V {v} vs {}", ir[0]);
+            assert!((a - ir[1]).abs() < tol(a), "{kind:?} a {a} vs {}", ir[1]);
+            assert!((b[0] - ir[2]).abs() < tol(b[0]), "{kind:?} b {} vs {}", b[0], ir[2]);
+        }
+    }
+}
+
+fn random_mat(rng: &mut ChaCha8Rng, n: usize, s: f64) -> Vec<Vec<f64>> {
+    (0..n).map(|_| (0..n).map(|_| s * (rng.random::<f64>() - 0.5)).collect()).collect()
+}
+
+#[test]
+fn edmd_recovers_known_bilinear_system() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let nz = 3;
+    let k = random_mat(&mut rng, nz, 1.0);
+    let b = [random_mat(&mut rng, nz, 1.0), random_mat(&mut rng, nz, 1.0)];
+    let (mut zs, mut us, mut zn) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..500 {
+        let z: Vec<f64> = (0..nz).map(|_| 2.0 * rng.random::<f64>() - 1.0).collect();
+        let u: Vec<f64> = (0..2).map(|_| 2.0 * rng.random::<f64>() - 1.0).collect();
+        let mut next = symbolic::nn::mat_vec(&k, &z);
+        for (bi, ui) in b.iter().zip(&u) {
+            for (o, v) in next.iter_mut().zip(symbolic::nn::mat_vec(bi, &z)) {
+                *o += ui * v;
+            }
+        }
+        zs.push(z);
+        us.push(u);
+        zn.push(next);
+    }
+    let fit = edmd::fit(&zs, &us, &zn, 0.0).expect("fit");
+    assert!(fit.full_rank(), "rank {} of {}", fit.rank, fit.rows);
+    assert!(fit.condition.is_finite() && fit.condition > 1.0);
+    let mut worst: f64 = 0.0;
+    for i in 0..nz {
+        for j in 0..nz {
+            worst = worst.max((fit.k_d[i][j] - k[i][j]).abs());
+            for (bf, bt) in fit.b.iter().zip(&b) {
+                worst = worst.max((bf[i][j] - bt[i][j]).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-9, "max error {worst}");
+    assert!(fit.residual < 1e-20);
+}
+
+#[test]
+fn edmd_reports_rank_deficiency() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (mut zs, mut us, mut zn) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..100 {
+        let a = rng.random::<f64>();
+        zs.push(vec![a, 2.0 * a]); // second coordinate duplicates the first
+        us.push(vec![rng.random::<f64>()]);
+        zn.push(vec![a, a]);
+    }
+    let fit = edmd::fit(&zs, &us, &zn, 1e-8).expect("ridge makes it solvable");
+    assert_eq!(fit.rows, 4);
+    assert_eq!(fit.rank, 2);
+    assert!(!fit.full_rank());
+    assert!(fit.condition > 1e10);
+    assert!(matches!(edmd::fit(&zs, &us, &zn, 0.0), Err(edmd::EdmdError::Singular { .. }) | Ok(_)));
+}
+
+/// A tanh MLP without biases is odd, so `N(z) − N(0)` takes both signs: the
+/// paper's zero-bias CLF can never be positive definite.
+#[test]
+fn zero_bias_tanh_clf_is_odd_hence_not_positive_definite() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let layer = |rng: &mut ChaCha8Rng, i: usize, o: usize, act| Dense {
+        weight: (0..o).map(|_| (0..i).map(|_| rng.random::<f64>() - 0.5).collect()).collect(),
+        bias: vec![0.0; o],
+        activation: act,
+    };
+    let net = Mlp { layers: vec![layer(&mut rng, 3, 6, Activation::Tanh), layer(&mut rng, 6, 1, Activation::Tanh)] };
+    let clf = Clf::Mlp { net };
+    let mut negative = 0;
+    for _ in 0..100 {
+        let z: Vec<f64> = (0..3).map(|_| 2.0 * rng.random::<f64>() - 1.0).collect();
+        let mz: Vec<f64> = z.iter().map(|v| -v).collect();
+        let (v, vm) = (clf.eval(&z), clf.eval(&mz));
+        assert!((v + vm).abs() < 1e-15, "V(-z) = -V(z)");
+        if v < 0.0 || vm < 0.0 {
+            negative += 1;
+        }
+    }
+    assert_eq!(negative, 100, "one of V(z), V(-z) is negative at every sample");
+}
+
+#[test]
+fn same_seed_same_bytes_and_model_roundtrip() {
+    let spec = tiny_spec(ClfKind::Quadratic, false);
+    let data = generate(&spec, 4, 10, 2);
+    let mut opts = TrainOptions::from_spec(&spec);
+    opts.lyap_uniform = 50;
+    opts.batch_size = 16;
+    let run = || {
+        let mut t = Trainer::new(&spec, &data, opts.clone()).expect("trainer");
+        t.train(3, &mut |_| {}).expect("train");
+        t.add_lyapunov_points(&[vec![0.5, -0.5]]);
+        t.train(1, &mut |_| {}).expect("train more");
+        let mut m = t.model_file();
+        learn::evaluate(&mut m, &data, 200, 1);
+        m
+    };
+    let (a, b) = (run(), run());
+    let (ja, jb) = (serde_json::to_string_pretty(&a).unwrap(), serde_json::to_string_pretty(&b).unwrap());
+    assert_eq!(ja, jb);
+    assert_eq!(a.history.len(), 4);
+    a.validate().expect("valid");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model.json");
+    learn::save_model(&path, &a).unwrap();
+    let back = learn::load_model(&path).unwrap();
+    assert_eq!(back, a);
+    // decoder export: Φ⁻¹(Φ(x)) in original units matches the trainer's own scaled decoder
+    // (checked indirectly: one-step NRMSE is finite and recorded)
+    assert!(a.metrics["nrmse_1step"].is_finite());
+    // a wrong shape names the file and the field
+    let mut bad = a.clone();
+    bad.lifted.k_d.pop();
+    learn::save_model(&path, &bad).unwrap();
+    let err = learn::load_model(&path).unwrap_err().to_string();
+    assert!(err.contains("model.json") && err.contains("lifted.k_d"), "{err}");
+    // continuing from a saved model reproduces its weights
+    let t = Trainer::from_model(&spec, &data, opts.clone(), &a).expect("from model");
+    let m2 = t.model_file();
+    for (l1, l2) in m2.decoder.layers.iter().zip(&a.decoder.layers) {
+        for (r1, r2) in l1.weight.iter().zip(&l2.weight) {
+            for (p, q) in r1.iter().zip(r2) {
+                assert!((p - q).abs() < 1e-12 * (1.0 + q.abs()));
+            }
+        }
+    }
+    assert_eq!(m2.encoder, a.encoder);
+    assert_eq!(m2.clf, a.clf);
+}
+
+#[test]
+fn data_shape_mismatch_is_an_error() {
+    let spec = tiny_spec(ClfKind::Quadratic, false);
+    let data = Dataset { n: 3, m: 1, trajectories: vec![Trajectory { states: vec![vec![0.0; 3]; 2], inputs: vec![vec![0.0]] }] };
+    let err = Trainer::new(&spec, &data, TrainOptions::from_spec(&spec)).err().expect("error").to_string();
+    assert!(err.contains("n = 3"), "{err}");
+}
