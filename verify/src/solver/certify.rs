@@ -382,3 +382,77 @@ pub fn recheck_per_box(dir: &Path, solver: &Solver, timeout: Duration) -> Result
     s.seconds = start.elapsed().as_secs_f64();
     Ok(s)
 }
+
+/// The prover's leaves as lemma-writer input: proved and excluded leaves;
+/// `None` if some leaf is neither (then there is no proof to re-check).
+pub fn leaves_from_proof(leaves: &[crate::prover::Leaf]) -> Option<Vec<LeafBox>> {
+    use crate::prover::LeafStatus;
+    leaves
+        .iter()
+        .map(|l| match l.status {
+            LeafStatus::Proved(_) => Some(LeafBox {
+                lo: l.lo.clone(),
+                hi: l.hi.clone(),
+                excluded: false,
+            }),
+            LeafStatus::Excluded => Some(LeafBox {
+                lo: l.lo.clone(),
+                hi: l.hi.clone(),
+                excluded: true,
+            }),
+            LeafStatus::Counterexample | LeafStatus::Unresolved => None,
+        })
+        .collect()
+}
+
+/// What [`write_queries`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Written {
+    /// `smt/falsify_dreal.smt2`.
+    pub dreal: PathBuf,
+    /// `smt/falsify_cvc5.smt2`.
+    pub cvc5: PathBuf,
+    /// Per-box manifest (if leaves were given).
+    pub per_box: Option<Manifest>,
+}
+
+/// dReal's δ used in the falsification query.
+pub const DREAL_DELTA: f64 = 0.001;
+
+/// Write the query families into `<cert>/smt/`: the two falsification queries
+/// and, given leaves, the per-box lemma files (refining up to `max_depth`).
+pub fn write_queries(
+    cert_dir: &Path,
+    c: &crate::conditions::Conditions,
+    region: &crate::conditions::Region,
+    leaves: Option<&[LeafBox]>,
+    max_depth: usize,
+) -> Result<Written, CertifyError> {
+    let smt = cert_dir.join("smt");
+    let roots = [c.roots[0], c.roots[1], c.roots[2]];
+    let f = super::queries::Falsification {
+        graph: &c.graph,
+        roots,
+        x_lb: &region.x_lb,
+        x_ub: &region.x_ub,
+        r: region.r,
+    };
+    let dreal = smt.join("falsify_dreal.smt2");
+    write_atomic(&dreal, &f.dreal(DREAL_DELTA)?)?;
+    let cvc5 = smt.join("falsify_cvc5.smt2");
+    write_atomic(&cvc5, &f.cvc5()?)?;
+    let per_box = match leaves {
+        Some(l) => Some(write_per_box(
+            &smt.join("per_box"),
+            &c.graph,
+            &roots,
+            &region.x_lb,
+            &region.x_ub,
+            region.r,
+            l,
+            max_depth,
+        )?),
+        None => None,
+    };
+    Ok(Written { dreal, cvc5, per_box })
+}

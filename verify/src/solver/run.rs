@@ -579,24 +579,25 @@ pub fn interpret(kind: SolverKind, out: &Watched, expected: usize) -> Vec<Solver
             detail: format!("{} answers for {expected} (check-sat) commands", answers.len()),
         });
     }
-    let missing = if out.timed_out {
-        SolverOutcome::Timeout
-    } else if let Some(sig) = out.signal {
-        SolverOutcome::Crashed { detail: format!("killed by signal {sig}; stderr: {}", tail(&out.stderr, 2)) }
-    } else if out.code.is_some_and(|c| c != 0) && answers.len() < expected {
-        SolverOutcome::Crashed {
-            detail: format!("exit code {:?}; stderr: {}", out.code, tail(&out.stderr, 2)),
+    let died = out.signal.is_some() || out.code.is_some_and(|c| c != 0);
+    if out.timed_out {
+        // answers before the kill stand (each was complete); the rest timed out
+        while answers.len() < expected {
+            answers.push(SolverOutcome::Timeout);
         }
-    } else {
-        SolverOutcome::Garbage {
-            detail: format!("only {} answers for {expected} (check-sat) commands", answers.len()),
-        }
-    };
-    // a solver that died with an error code after answering everything: the
-    // answers stand only if the exit was clean
-    if answers.len() == expected && (out.signal.is_some() || out.code.is_some_and(|c| c != 0)) && kind != SolverKind::DReal {
-        return fill(missing);
+        return answers;
     }
+    if died {
+        // a solver that died (signal or error exit) is not trusted for any answer
+        let detail = match out.signal {
+            Some(sig) => format!("killed by signal {sig}; stderr: {}", tail(&out.stderr, 2)),
+            None => format!("exit code {:?}; stderr: {}", out.code, tail(&out.stderr, 2)),
+        };
+        return fill(SolverOutcome::Crashed { detail });
+    }
+    let missing = SolverOutcome::Garbage {
+        detail: format!("only {} answers for {expected} (check-sat) commands", answers.len()),
+    };
     while answers.len() < expected {
         answers.push(missing.clone());
     }
