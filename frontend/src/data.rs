@@ -134,6 +134,16 @@ pub fn generate(spec: &SystemSpec, trajectories: usize, horizon: usize, seed: u6
     Dataset { n, m, trajectories: out }
 }
 
+/// `steps` inputs drawn i.i.d. uniformly from the box `[u_lb, u_ub]`
+/// (ChaCha8 seeded with `seed`, components in order); for open-loop
+/// simulation with random excitation.
+pub fn random_inputs(u_lb: &[f64], u_ub: &[f64], steps: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..steps)
+        .map(|_| u_lb.iter().zip(u_ub).map(|(&lb, &ub)| uniform(&mut rng, lb, ub)).collect())
+        .collect()
+}
+
 fn uniform(rng: &mut ChaCha8Rng, lb: f64, ub: f64) -> f64 {
     let t: f64 = rng.random();
     lb + (ub - lb) * t

@@ -1,10 +1,70 @@
-//! `koopcert check_spec` (not implemented yet: it fails with a clear message).
+//! `koopcert check-spec FILE`: parse and validate a system spec, print what was understood.
+
+use anyhow::Context as _;
+use frontend::spec::{load, SystemSpec};
+
+use super::systems::format_box;
 
 /// Arguments.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Spec file (TOML, see docs/spec-format.md) or a built-in system name.
+    pub file: String,
+}
 
-/// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'check_spec' is not implemented yet")
+/// A human-readable summary of a parsed spec (f and g in infix, with parameters substituted).
+pub fn summary(s: &SystemSpec) -> String {
+    use std::fmt::Write as _;
+    let mut o = String::new();
+    let _ = writeln!(o, "name      {}", s.name);
+    let _ = writeln!(o, "states    {}  (n = {})", s.states.join(", "), s.n());
+    let _ = writeln!(o, "inputs    {}  (m = {})", s.inputs.join(", "), s.m());
+    let params: Vec<String> = s.params.iter().map(|(k, v)| format!("{k} = {v:?}")).collect();
+    let _ = writeln!(o, "params    {}", if params.is_empty() { "(none)".into() } else { params.join(", ") });
+    let _ = writeln!(o, "T         {}", s.t);
+    let _ = writeln!(o, "X         {}", format_box(&s.x_lb, &s.x_ub));
+    let _ = writeln!(o, "U         {}  (data excitation)", format_box(&s.u_lb, &s.u_ub));
+    let _ = writeln!(o, "u_bar     {}  (certified bound on ‖u‖₂)", s.u_bar);
+    let _ = writeln!(o, "r         {}  (excluded ball around the origin)", s.r);
+    let _ = writeln!(o, "dynamics  d{}/dt = f(x) + Σ_i g_i(x) u_i", "x");
+    for (i, e) in s.f_infix().iter().enumerate() {
+        let _ = writeln!(o, "  f[{i}]  d{}/dt = {e}", s.states[i]);
+    }
+    for (i, col) in s.g_infix().iter().enumerate() {
+        let _ = writeln!(o, "  g[{i}]  (multiplies {}) = [{}]", s.inputs[i], col.join(", "));
+    }
+    let nw = &s.network;
+    let _ = writeln!(
+        o,
+        "network   lifted_dim {}, encoder {:?}{}, decoder {:?}, clf {} {:?} (rows {}, gamma {})",
+        nw.lifted_dim,
+        nw.encoder_hidden,
+        if nw.encoder_zero_bias { " zero-bias" } else { "" },
+        nw.decoder_hidden,
+        nw.clf_kind.name(),
+        nw.clf_hidden,
+        nw.clf_rows,
+        nw.clf_gamma
+    );
+    let l = &s.loss;
+    let _ = writeln!(
+        o,
+        "loss      alpha1 {} alpha2 {} alpha3 {} alpha4 {}, eta {}, gamma4 {}",
+        l.recons, l.dynamics, l.lyap, l.roa, l.eta, l.gamma4
+    );
+    let t = &s.training;
+    let _ = writeln!(
+        o,
+        "training  {} epochs, batch {}, lr {}, ridge {}, {} trajectories × {} steps, data_seed {}, train_seed {}",
+        t.epochs, t.batch_size, t.learning_rate, t.ridge, t.trajectories, t.horizon, t.data_seed, t.train_seed
+    );
+    o
+}
+
+/// Parse the spec and print the summary; a bad spec is a one-line error.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let s = load(&args.file).context("invalid spec")?;
+    println!("{}: ok", s.origin);
+    print!("{}", summary(&s));
+    Ok(())
 }

@@ -1,10 +1,120 @@
-//! `koopcert simulate` (not implemented yet: it fails with a clear message).
+//! `koopcert simulate SYSTEM|FILE`: simulate the plant (RK4, zero-order hold)
+//! from one initial state and write the trajectory as CSV (the data format).
+//!
+//! The loop is written against an input *policy* `FnMut(step, &x) -> u`, so
+//! a closed-loop controller (e.g. `--controller model.json`) is one more
+//! policy; open loop uses `zero` or `random` inputs.
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use frontend::data::{random_inputs, Dataset, Trajectory};
+use frontend::sim::Plant;
+use frontend::spec::{load, SystemSpec};
+
+/// Open-loop input signal.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum InputKind {
+    /// u = 0 at every step.
+    Zero,
+    /// u ~ Uniform(U) i.i.d. per step (seeded).
+    Random,
+}
 
 /// Arguments.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Built-in system name (see `koopcert systems`) or spec file.
+    pub system: String,
+    /// Initial state, comma-separated (n values), e.g. `--x0 0.5,-0.2` or `--x0=-1,0`.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, required = true)]
+    pub x0: Vec<f64>,
+    /// Number of steps (of the spec's sample time T).
+    #[arg(long)]
+    pub steps: usize,
+    /// Open-loop input.
+    #[arg(long, value_enum, default_value_t = InputKind::Zero)]
+    pub input: InputKind,
+    /// Seed for `--input random` (default: the spec's `training.data_seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output CSV (header `traj,x1..xn,u1..um`, one trajectory with id 0).
+    #[arg(long)]
+    pub out: PathBuf,
+}
 
-/// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'simulate' is not implemented yet")
+/// Run `steps` RK4 steps from `x0`, asking `policy(k, x_k)` for each input.
+/// Stops early (returning what was simulated) if the state becomes non-finite.
+pub fn rollout(
+    plant: &Plant,
+    x0: &[f64],
+    steps: usize,
+    dt: f64,
+    mut policy: impl FnMut(usize, &[f64]) -> anyhow::Result<Vec<f64>>,
+) -> anyhow::Result<(Trajectory, bool)> {
+    let mut scratch = plant.scratch();
+    let mut states = vec![x0.to_vec()];
+    let mut inputs = Vec::with_capacity(steps);
+    for k in 0..steps {
+        let x = states.last().expect("non-empty");
+        let u = policy(k, x)?;
+        anyhow::ensure!(u.len() == plant.m(), "policy gave {} inputs, expected {}", u.len(), plant.m());
+        let mut next = vec![0.0; plant.n()];
+        plant.step_into(x, &u, dt, &mut scratch, &mut next);
+        if next.iter().any(|v| !v.is_finite()) {
+            return Ok((Trajectory { states, inputs }, false));
+        }
+        inputs.push(u);
+        states.push(next);
+    }
+    Ok((Trajectory { states, inputs }, true))
+}
+
+fn open_loop_policy(spec: &SystemSpec, args: &Args) -> impl FnMut(usize, &[f64]) -> anyhow::Result<Vec<f64>> {
+    let m = spec.m();
+    let signal = match args.input {
+        InputKind::Zero => vec![vec![0.0; m]; args.steps],
+        InputKind::Random => {
+            random_inputs(&spec.u_lb, &spec.u_ub, args.steps, args.seed.unwrap_or(spec.training.data_seed))
+        }
+    };
+    move |k, _x| Ok(signal[k].clone())
+}
+
+/// Simulate and write the trajectory.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let spec = load(&args.system)?;
+    anyhow::ensure!(
+        args.x0.len() == spec.n(),
+        "--x0 has {} values, but {} has n = {} states ({})",
+        args.x0.len(),
+        spec.name,
+        spec.n(),
+        spec.states.join(", ")
+    );
+    anyhow::ensure!(args.x0.iter().all(|v| v.is_finite()), "--x0 must be finite");
+    anyhow::ensure!(args.steps > 0, "--steps must be at least 1");
+    let plant = Plant::new(&spec);
+    let (traj, complete) = rollout(&plant, &args.x0, args.steps, spec.t, open_loop_policy(&spec, &args))?;
+    let final_state = traj.states.last().cloned().unwrap_or_default();
+    let simulated = traj.inputs.len();
+    anyhow::ensure!(simulated > 0, "the state became non-finite in the first step");
+    let data = Dataset { n: spec.n(), m: spec.m(), trajectories: vec![traj] };
+    data.write_csv(&args.out).context("cannot write the trajectory")?;
+    if !complete {
+        eprintln!("warning: the state became non-finite after {simulated} of {} steps; stopped there", args.steps);
+    }
+    let fs: Vec<String> = final_state.iter().map(|v| format!("{v:.6}")).collect();
+    println!(
+        "simulated {} for {simulated} steps of T = {} ({} input): final state [{}]; wrote {}",
+        spec.name,
+        spec.t,
+        match args.input {
+            InputKind::Zero => "zero",
+            InputKind::Random => "random",
+        },
+        fs.join(", "),
+        args.out.display()
+    );
+    Ok(())
 }
