@@ -1,10 +1,216 @@
-//! `koopcert run` (not implemented yet: it fails with a clear message).
+//! `koopcert run SYSTEM|FILE --out DIR`: the whole pipeline, as a sequence of
+//! steps (each a function below, so later steps slot in):
+//!
+//! 1. data: generate random-input trajectories from the spec (or read `--data`), write `DIR/data.csv`;
+//! 2. train + CEGIS: train the Koopman model and CLF, then prove → add
+//!    counterexamples (jittered) → train … until proved or the budget ends;
+//! 3. model: evaluate the metrics, write `DIR/model.json`;
+//! 4. certificate: write `DIR/cert/` (certificate.json + model copy).
+//!
+//! Exit status: 0 when `proved`, 2 for `counterexample`, 3 for `unknown`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use frontend::data::{self, Dataset};
+use frontend::learn::{self, TrainOptions, Trainer};
+use frontend::spec::SystemSpec;
+use symbolic::nn::ModelFile;
+use verify::cegis::{self, CegisConfig, Learner};
+use verify::certificate::write_certificate_dir;
+use verify::prover::Verdict;
+use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
 
 /// Arguments.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// A built-in system name or a spec file.
+    pub system: String,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Training seed (default: the spec's `train_seed`); also seeds the CEGIS jitter.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Training data CSV instead of generating data from the spec.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Epochs before the first proof attempt (default: the spec's `[training] epochs`).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Epochs after each failed proof attempt.
+    #[arg(long, default_value_t = 100)]
+    pub round_epochs: usize,
+    /// Maximum CEGIS rounds (proof attempts).
+    #[arg(long, default_value_t = 10)]
+    pub max_rounds: usize,
+    /// Wall-clock budget of the CEGIS loop, seconds.
+    #[arg(long, default_value_t = 3600.0)]
+    pub time_limit: f64,
+    /// Wall-clock limit of one proof attempt, seconds.
+    #[arg(long, default_value_t = 300.0)]
+    pub prove_time_limit: f64,
+    /// Box budget of one proof attempt.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub max_boxes: usize,
+    /// Prover threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// The frontend trainer as a CEGIS learner.
+struct TrainerLearner {
+    trainer: Trainer,
+}
+
+impl Learner for TrainerLearner {
+    fn train(&mut self, epochs: usize) -> Result<BTreeMap<String, f64>, String> {
+        let bar = indicatif::ProgressBar::new(epochs as u64);
+        let rep = self.trainer.train(epochs, &mut |_| bar.inc(1)).map_err(|e| e.to_string())?;
+        bar.finish_and_clear();
+        let mut l = BTreeMap::new();
+        l.insert("L".to_string(), rep.last.total);
+        l.insert("dyn".to_string(), rep.last.dyn_);
+        l.insert("lyap".to_string(), rep.last.lyap);
+        l.insert("roa".to_string(), rep.last.roa);
+        l.insert("epochs".to_string(), rep.epochs as f64);
+        Ok(l)
+    }
+
+    fn add_points(&mut self, points: &[Vec<f64>]) {
+        self.trainer.add_lyapunov_points(points);
+    }
+
+    fn model(&self) -> ModelFile {
+        self.trainer.model_file()
+    }
+}
+
+/// Step 1: the data set (generated or read) and its CSV copy in `out`.
+fn step_data(spec: &SystemSpec, args: &Args, out: &Path) -> anyhow::Result<Dataset> {
+    let ds = match &args.data {
+        Some(p) => Dataset::read_csv(p, spec.n(), spec.m()).with_context(|| format!("reading {}", p.display()))?,
+        None => data::generate(spec, spec.training.trajectories, spec.training.horizon, spec.training.data_seed),
+    };
+    ds.write_csv(&out.join("data.csv"))?;
+    eprintln!(
+        "[1/4] data: {} trajectories, {} pairs -> {}",
+        ds.trajectories.len(),
+        ds.num_pairs(),
+        out.join("data.csv").display()
+    );
+    Ok(ds)
+}
+
+/// The prover settings of one CEGIS round.
+fn prover_config(args: &Args, model: &ModelFile) -> ProverConfig {
+    let widest = model
+        .system
+        .x_lb
+        .iter()
+        .zip(&model.system.x_ub)
+        .map(|(l, h)| h - l)
+        .fold(0.0, f64::max);
+    ProverConfig {
+        time_limit: Some(Duration::from_secs_f64(args.prove_time_limit.max(0.0))),
+        max_boxes: args.max_boxes,
+        min_width: 1e-4 * widest,
+        threads: args.threads,
+        ..ProverConfig::default()
+    }
+}
+
+/// Step 2: train, then the counterexample-guided loop.
+fn step_cegis(spec: &SystemSpec, train: &Dataset, args: &Args) -> anyhow::Result<cegis::CegisOutcome> {
+    let mut opts = TrainOptions::from_spec(spec);
+    if let Some(s) = args.seed {
+        opts.seed = s;
+    }
+    if let Some(e) = args.epochs {
+        opts.epochs = e;
+    }
+    let trainer = Trainer::new(spec, train, opts.clone())?;
+    eprintln!(
+        "[2/4] train + CEGIS: {} pairs, N = {}, {} epochs, then up to {} rounds of {} epochs",
+        trainer.pairs(),
+        spec.network.lifted_dim,
+        opts.epochs,
+        args.max_rounds,
+        args.round_epochs
+    );
+    let mut learner = TrainerLearner { trainer };
+    let cfg = CegisConfig {
+        max_rounds: args.max_rounds.max(1),
+        epochs_first: opts.epochs,
+        epochs_per_round: args.round_epochs,
+        time_limit: Some(Duration::from_secs_f64(args.time_limit.max(0.0))),
+        seed: opts.seed,
+        ..CegisConfig::default()
+    };
+    let outcome = cegis::run(
+        &mut learner,
+        |m: &ModelFile| {
+            let c = Conditions::build(m, true);
+            prove(&c, &Region::from_model(m), &prover_config(args, m), None)
+        },
+        &cfg,
+        |r| eprintln!("{}", r.line()),
+    )
+    .map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+    Ok(outcome)
+}
+
+/// Step 3: metrics and `model.json`. Returns the file's bytes, after checking
+/// that reading them back gives exactly the proved model.
+fn step_model(model: &mut ModelFile, test: &Dataset, seed: u64, out: &Path) -> anyhow::Result<Vec<u8>> {
+    learn::evaluate(model, test, 10_000, seed.wrapping_add(0x9e37_79b9));
+    let path = out.join("model.json");
+    learn::save_model(&path, model)?;
+    let (back, bytes) = verify::load_model(&path)?;
+    anyhow::ensure!(
+        back.encoder == model.encoder && back.clf == model.clf && back.lifted == model.lifted && back.system == model.system,
+        "{} does not read back to the proved model",
+        path.display()
+    );
+    eprintln!("[3/4] model -> {}", path.display());
+    Ok(bytes)
+}
+
+/// Step 4: the certificate folder.
+fn step_certificate(model: &ModelFile, bytes: &[u8], proof: &ProofResult, args: &Args, out: &Path) -> anyhow::Result<PathBuf> {
+    let t0 = Instant::now();
+    let c = Conditions::build(model, true);
+    let cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model), t0.elapsed().as_secs_f64());
+    let dir = out.join("cert");
+    let path = write_certificate_dir(&dir, &cert, bytes)?;
+    eprintln!("[4/4] certificate ({}) -> {}", cert.verdict, path.display());
+    Ok(dir)
+}
 
 /// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'run' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let spec = frontend::spec::load(&args.system).with_context(|| format!("loading system '{}'", args.system))?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let all = step_data(&spec, &args, &args.out)?;
+    let seed = args.seed.unwrap_or(spec.training.train_seed);
+    let (train, test) = all.split(0.2, seed);
+    let outcome = step_cegis(&spec, &train, &args)?;
+    let mut model = outcome.model;
+    let bytes = step_model(&mut model, &test, seed, &args.out)?;
+    step_certificate(&model, &bytes, &outcome.proof, &args, &args.out)?;
+    // (emission of SMT-LIB files, the audit print-out and the controller crate,
+    // and the closed-loop check slot in here.)
+    println!("{:<28} {}", "system", spec.name);
+    println!("{:<28} {}", "seed", seed);
+    println!("{:<28} {}", "CEGIS rounds", outcome.rounds.len());
+    super::verify::print_summary(&outcome.proof);
+    println!("{:<28} {:.1}", "total time (s)", start.elapsed().as_secs_f64());
+    match outcome.proof.verdict {
+        Verdict::Proved => Ok(()),
+        Verdict::Counterexample(_) => std::process::exit(2),
+        Verdict::Unknown(_) => std::process::exit(3),
+    }
 }

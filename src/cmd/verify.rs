@@ -1,10 +1,188 @@
-//! `koopcert verify` (not implemented yet: it fails with a clear message).
+//! `koopcert verify`: prove the CLF conditions of a trained model with the
+//! built-in branch-and-bound prover and write a certificate folder.
+//!
+//! Exit status: 0 when `proved`, 2 for `counterexample`, 3 for `unknown`.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use symbolic::nn::ModelFile;
+use verify::certificate::write_certificate_dir;
+use verify::prover::{Progress, Verdict};
+use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
 
 /// Arguments.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The model file (`model.json`).
+    pub model: PathBuf,
+    /// Output certificate folder.
+    #[arg(long, required_unless_present = "bench")]
+    pub out: Option<PathBuf>,
+    /// Wall-clock limit of the search, seconds.
+    #[arg(long, default_value_t = 600.0)]
+    pub time_limit: f64,
+    /// Box budget.
+    #[arg(long, default_value_t = 2_000_000)]
+    pub max_boxes: usize,
+    /// Minimum box width (boxes below it are not split).
+    #[arg(long, default_value_t = 1e-6)]
+    pub min_width: f64,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Skip egg simplification of the conditions.
+    #[arg(long)]
+    pub no_simplify: bool,
+    /// Measure the prover (boxes/s, time to the verdict) with 1 and 2 threads; writes nothing.
+    #[arg(long)]
+    pub bench: bool,
+}
+
+impl Args {
+    fn config(&self) -> ProverConfig {
+        ProverConfig {
+            time_limit: Some(Duration::from_secs_f64(self.time_limit.max(0.0))),
+            max_boxes: self.max_boxes,
+            min_width: self.min_width,
+            threads: self.threads,
+            ..ProverConfig::default()
+        }
+    }
+}
+
+/// Print the summary of a proof attempt.
+pub fn print_summary(res: &ProofResult) {
+    let s = &res.stats;
+    println!("{:<28} {}", "verdict", res.verdict.name());
+    match &res.verdict {
+        Verdict::Unknown(r) => println!("{:<28} {r}", "reason"),
+        Verdict::Counterexample(c) => {
+            for cx in c.iter().take(5) {
+                println!(
+                    "{:<28} x = {:?} (positivity fails: {}, decrease fails: {})",
+                    "counterexample", cx.x, cx.positivity_fails, cx.decrease_fails
+                );
+            }
+            if c.len() > 5 {
+                println!("{:<28} … {} more", "", c.len() - 5);
+            }
+        }
+        Verdict::Proved => {}
+    }
+    println!("{:<28} {}", "boxes processed", res.boxes);
+    println!(
+        "{:<28} {} (proved {}, excluded {}, unresolved {}, counterexample {})",
+        "leaf boxes",
+        res.leaves.len(),
+        s.proved_leaves,
+        s.excluded_leaves,
+        s.unresolved_leaves,
+        s.counterexample_leaves
+    );
+    println!("{:<28} interval {} / mean-value {}", "V > 0 by", s.pos_interval, s.pos_mean_value);
+    println!(
+        "{:<28} a<0: interval {} / mean-value {};  a^2<ubar^2 s: interval {} / mean-value {}",
+        "decrease by", s.dec_a_interval, s.dec_a_mean_value, s.dec_sq_interval, s.dec_sq_mean_value
+    );
+    println!("{:<28} {}", "tree depth", s.max_depth);
+    let m = &res.margins;
+    let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4e}"));
+    println!(
+        "{:<28} min V >= {}, max a <= {}, max a^2-ubar^2 s <= {}",
+        "margins (proved bounds)",
+        f(m.v_lower_min),
+        f(m.a_upper_max),
+        f(m.sq_upper_max)
+    );
+    println!("{:<28} {:.2}", "search time (s)", res.seconds);
+}
+
+/// Prove a model and write its certificate folder into `out`. Returns the result.
+pub fn verify_model(
+    model: &ModelFile,
+    model_bytes: &[u8],
+    out: &Path,
+    cfg: &ProverConfig,
+    simplify: bool,
+    quiet: bool,
+) -> anyhow::Result<ProofResult> {
+    let t0 = Instant::now();
+    let c = Conditions::build(model, simplify);
+    let build_s = t0.elapsed().as_secs_f64();
+    if !quiet {
+        eprintln!(
+            "conditions: {} raw nodes; tapes: {} value / {} gradient instructions ({:.2} s)",
+            c.raw_nodes,
+            c.value_tape.len(),
+            c.grad_tape.len(),
+            build_s
+        );
+    }
+    let last = std::sync::Mutex::new(Instant::now());
+    let progress = |p: &Progress| {
+        let mut l = last.lock().expect("progress lock");
+        if !quiet && l.elapsed() > Duration::from_secs(2) {
+            *l = Instant::now();
+            eprintln!(
+                "  {:.1} s: {} boxes, queue {}, {} leaves, {} counterexamples",
+                p.elapsed, p.boxes_done, p.queue, p.leaves, p.counterexamples
+            );
+        }
+    };
+    let res = prove(&c, &Region::from_model(model), cfg, Some(&progress));
+    let cert = Certificate::new(model, model_bytes, &c, &res, cfg, build_s);
+    write_certificate_dir(out, &cert, model_bytes)?;
+    Ok(res)
+}
 
 /// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'verify' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (model, bytes) =
+        verify::load_model(&args.model).with_context(|| format!("loading {}", args.model.display()))?;
+    if args.bench {
+        return bench(&model, &args);
+    }
+    let out = args.out.clone().expect("clap requires --out");
+    let res = verify_model(&model, &bytes, &out, &args.config(), !args.no_simplify, false)?;
+    print_summary(&res);
+    println!("{:<28} {}", "certificate", out.join(verify::certificate::CERT_FILE).display());
+    match res.verdict {
+        Verdict::Proved => Ok(()),
+        Verdict::Counterexample(_) => std::process::exit(2),
+        Verdict::Unknown(_) => std::process::exit(3),
+    }
+}
+
+fn bench(model: &ModelFile, args: &Args) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let c = Conditions::build(model, !args.no_simplify);
+    println!("system              {}", model.system.name);
+    println!("build conditions    {:.3} s", t0.elapsed().as_secs_f64());
+    println!("tape sizes          {} value / {} gradient", c.value_tape.len(), c.grad_tape.len());
+    let region = Region::from_model(model);
+    for threads in [1usize, 2] {
+        let cfg = ProverConfig { threads, ..args.config() };
+        let mut times = Vec::new();
+        let mut last = None;
+        for _ in 0..3 {
+            let r = prove(&c, &region, &cfg, None);
+            times.push(r.seconds);
+            last = Some(r);
+        }
+        times.sort_by(f64::total_cmp);
+        let r = last.expect("three runs");
+        let med = times[1];
+        println!(
+            "threads {threads}: verdict {}, {} boxes, {} leaves, median {:.3} s of 3 (min {:.3}), {:.0} boxes/s",
+            r.verdict.name(),
+            r.boxes,
+            r.leaves.len(),
+            med,
+            times[0],
+            r.boxes as f64 / med
+        );
+    }
+    Ok(())
 }
