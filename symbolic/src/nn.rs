@@ -436,6 +436,26 @@ impl ModelFile {
         if self.system.x_lb.len() != n || self.system.x_ub.len() != n {
             return Err(mismatch("system.x_lb/x_ub", format!("expected {n} entries")));
         }
+        for (i, (lo, hi)) in self.system.x_lb.iter().zip(&self.system.x_ub).enumerate() {
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(mismatch(
+                    "system.x_lb/x_ub",
+                    format!("entry {i}: lower {lo} must be finite and below upper {hi}"),
+                ));
+            }
+        }
+        if !(self.system.t > 0.0 && self.system.t.is_finite()) {
+            return Err(mismatch("system.t", format!("{} must be positive", self.system.t)));
+        }
+        if !(self.system.u_bar >= 0.0 && self.system.u_bar.is_finite()) {
+            return Err(mismatch("system.u_bar", format!("{} must be finite and >= 0", self.system.u_bar)));
+        }
+        if !(self.system.r >= 0.0 && self.system.r.is_finite()) {
+            return Err(mismatch("system.r", format!("{} must be finite and >= 0", self.system.r)));
+        }
+        if !(self.lifted.t > 0.0 && self.lifted.t.is_finite()) {
+            return Err(mismatch("lifted.t", format!("{} must be positive", self.lifted.t)));
+        }
         let nz = self.encoder.lifted_dim();
         self.encoder.net.validate("encoder.net", n, nz)?;
         if self.encoder.input_scale.len() != n || self.encoder.input_scale.iter().any(|s| !(*s > 0.0)) {
