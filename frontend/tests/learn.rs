@@ -69,7 +69,10 @@ fn check_gradients(kind: ClfKind, zero_bias: bool) {
             }
             worst = worst.max(err.min((fd - g[j]).abs() * 1e3));
         }
-        assert!(worst < 1e-4, "{kind:?} zero_bias={zero_bias} term {term}: worst rel err {worst}");
+        assert!(
+            worst < 1e-4,
+            "{kind:?} zero_bias={zero_bias} term {term}: worst rel err {worst}"
+        );
         assert!(nonzero > 0, "term {term}: gradient identically zero");
     }
 }
@@ -119,8 +122,16 @@ fn dfdx_lyapunov_terms_match_f64() {
             roa += (zz + 1e-12).sqrt() - lp.gamma4 * v;
         }
         let k = xs.len() as f64;
-        assert!((terms.lyap - lyap / k).abs() < 1e-10 * (1.0 + lyap.abs()), "{kind:?} lyap {} vs {}", terms.lyap, lyap / k);
-        assert!((terms.roa - roa / k).abs() < 1e-10 * (1.0 + roa.abs()), "{kind:?} roa");
+        assert!(
+            (terms.lyap - lyap / k).abs() < 1e-10 * (1.0 + lyap.abs()),
+            "{kind:?} lyap {} vs {}",
+            terms.lyap,
+            lyap / k
+        );
+        assert!(
+            (terms.roa - roa / k).abs() < 1e-10 * (1.0 + roa.abs()),
+            "{kind:?} roa"
+        );
     }
 }
 
@@ -148,13 +159,20 @@ fn f64_clf_terms_match_ir() {
             let tol = |r: f64| 1e-9 * (1.0 + r.abs());
             assert!((v - ir[0]).abs() < tol(v), "{kind:?} V {v} vs {}", ir[0]);
             assert!((a - ir[1]).abs() < tol(a), "{kind:?} a {a} vs {}", ir[1]);
-            assert!((b[0] - ir[2]).abs() < tol(b[0]), "{kind:?} b {} vs {}", b[0], ir[2]);
+            assert!(
+                (b[0] - ir[2]).abs() < tol(b[0]),
+                "{kind:?} b {} vs {}",
+                b[0],
+                ir[2]
+            );
         }
     }
 }
 
 fn random_mat(rng: &mut ChaCha8Rng, n: usize, s: f64) -> Vec<Vec<f64>> {
-    (0..n).map(|_| (0..n).map(|_| s * (rng.random::<f64>() - 0.5)).collect()).collect()
+    (0..n)
+        .map(|_| (0..n).map(|_| s * (rng.random::<f64>() - 0.5)).collect())
+        .collect()
 }
 
 #[test]
@@ -208,7 +226,10 @@ fn edmd_reports_rank_deficiency() {
     assert_eq!(fit.rank, 2);
     assert!(!fit.full_rank());
     assert!(fit.condition > 1e10);
-    assert!(matches!(edmd::fit(&zs, &us, &zn, 0.0), Err(edmd::EdmdError::Singular { .. }) | Ok(_)));
+    assert!(matches!(
+        edmd::fit(&zs, &us, &zn, 0.0),
+        Err(edmd::EdmdError::Singular { .. }) | Ok(_)
+    ));
 }
 
 /// A tanh MLP without biases is odd, so `N(z) − N(0)` takes both signs: the
@@ -217,11 +238,18 @@ fn edmd_reports_rank_deficiency() {
 fn zero_bias_tanh_clf_is_odd_hence_not_positive_definite() {
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let layer = |rng: &mut ChaCha8Rng, i: usize, o: usize, act| Dense {
-        weight: (0..o).map(|_| (0..i).map(|_| rng.random::<f64>() - 0.5).collect()).collect(),
+        weight: (0..o)
+            .map(|_| (0..i).map(|_| rng.random::<f64>() - 0.5).collect())
+            .collect(),
         bias: vec![0.0; o],
         activation: act,
     };
-    let net = Mlp { layers: vec![layer(&mut rng, 3, 6, Activation::Tanh), layer(&mut rng, 6, 1, Activation::Tanh)] };
+    let net = Mlp {
+        layers: vec![
+            layer(&mut rng, 3, 6, Activation::Tanh),
+            layer(&mut rng, 6, 1, Activation::Tanh),
+        ],
+    };
     let clf = Clf::Mlp { net };
     let mut negative = 0;
     for _ in 0..100 {
@@ -233,7 +261,10 @@ fn zero_bias_tanh_clf_is_odd_hence_not_positive_definite() {
             negative += 1;
         }
     }
-    assert_eq!(negative, 100, "one of V(z), V(-z) is negative at every sample");
+    assert_eq!(
+        negative, 100,
+        "one of V(z), V(-z) is negative at every sample"
+    );
 }
 
 #[test]
@@ -253,7 +284,10 @@ fn same_seed_same_bytes_and_model_roundtrip() {
         m
     };
     let (a, b) = (run(), run());
-    let (ja, jb) = (serde_json::to_string_pretty(&a).unwrap(), serde_json::to_string_pretty(&b).unwrap());
+    let (ja, jb) = (
+        serde_json::to_string_pretty(&a).unwrap(),
+        serde_json::to_string_pretty(&b).unwrap(),
+    );
     assert_eq!(ja, jb);
     assert_eq!(a.history.len(), 4);
     a.validate().expect("valid");
@@ -270,7 +304,10 @@ fn same_seed_same_bytes_and_model_roundtrip() {
     bad.lifted.k_d.pop();
     learn::save_model(&path, &bad).unwrap();
     let err = learn::load_model(&path).unwrap_err().to_string();
-    assert!(err.contains("model.json") && err.contains("lifted.k_d"), "{err}");
+    assert!(
+        err.contains("model.json") && err.contains("lifted.k_d"),
+        "{err}"
+    );
     // continuing from a saved model reproduces its weights
     let t = Trainer::from_model(&spec, &data, opts.clone(), &a).expect("from model");
     let m2 = t.model_file();
@@ -288,7 +325,17 @@ fn same_seed_same_bytes_and_model_roundtrip() {
 #[test]
 fn data_shape_mismatch_is_an_error() {
     let spec = tiny_spec(ClfKind::Quadratic, false);
-    let data = Dataset { n: 3, m: 1, trajectories: vec![Trajectory { states: vec![vec![0.0; 3]; 2], inputs: vec![vec![0.0]] }] };
-    let err = Trainer::new(&spec, &data, TrainOptions::from_spec(&spec)).err().expect("error").to_string();
+    let data = Dataset {
+        n: 3,
+        m: 1,
+        trajectories: vec![Trajectory {
+            states: vec![vec![0.0; 3]; 2],
+            inputs: vec![vec![0.0]],
+        }],
+    };
+    let err = Trainer::new(&spec, &data, TrainOptions::from_spec(&spec))
+        .err()
+        .expect("error")
+        .to_string();
     assert!(err.contains("n = 3"), "{err}");
 }

@@ -40,10 +40,17 @@ pub struct Args {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let spec = frontend::spec::load(&args.system).with_context(|| format!("loading system '{}'", args.system))?;
+    let spec = frontend::spec::load(&args.system)
+        .with_context(|| format!("loading system '{}'", args.system))?;
     let all: Dataset = match &args.data {
-        Some(p) => Dataset::read_csv(p, spec.n(), spec.m()).with_context(|| format!("reading {}", p.display()))?,
-        None => data::generate(&spec, spec.training.trajectories, spec.training.horizon, spec.training.data_seed),
+        Some(p) => Dataset::read_csv(p, spec.n(), spec.m())
+            .with_context(|| format!("reading {}", p.display()))?,
+        None => data::generate(
+            &spec,
+            spec.training.trajectories,
+            spec.training.horizon,
+            spec.training.data_seed,
+        ),
     };
     let mut opts = TrainOptions::from_spec(&spec);
     if let Some(e) = args.epochs {
@@ -91,7 +98,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.finish();
     let train_secs = start.elapsed().as_secs_f64();
     let mut model = trainer.model_file();
-    learn::evaluate(&mut model, &test, args.check_points, opts.seed.wrapping_add(0x9e37_79b9));
+    learn::evaluate(
+        &mut model,
+        &test,
+        args.check_points,
+        opts.seed.wrapping_add(0x9e37_79b9),
+    );
     model.metrics.insert("train_seconds".into(), train_secs);
     learn::save_model(&out, &model)?;
     let fit = &report.edmd;
@@ -111,7 +123,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ] {
         println!("{k:<34} {v:.4e}");
     }
-    println!("{:<34} {} of {}{}", "EDMD rank", fit.rank, fit.rows, if fit.full_rank() { "" } else { "  (RANK DEFICIENT)" });
+    println!(
+        "{:<34} {} of {}{}",
+        "EDMD rank",
+        fit.rank,
+        fit.rows,
+        if fit.full_rank() {
+            ""
+        } else {
+            "  (RANK DEFICIENT)"
+        }
+    );
     for k in [
         "nrmse_1step",
         "nrmse_50step",
@@ -129,7 +151,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bench(spec: &frontend::spec::SystemSpec, train: &Dataset, mut opts: TrainOptions) -> anyhow::Result<()> {
+fn bench(
+    spec: &frontend::spec::SystemSpec,
+    train: &Dataset,
+    mut opts: TrainOptions,
+) -> anyhow::Result<()> {
     let epochs = 3;
     opts.patience = 0;
     let mut trainer = Trainer::new(spec, train, opts.clone())?;
@@ -150,7 +176,10 @@ fn bench(spec: &frontend::spec::SystemSpec, train: &Dataset, mut opts: TrainOpti
     println!("pairs           {}", trainer.pairs());
     println!("batch size      {}", opts.batch_size);
     println!("steps / epoch   {steps}");
-    println!("time / epoch    {:.4} s (mean of {epochs}, incl. EDMD and the violation check)", per_epoch);
+    println!(
+        "time / epoch    {:.4} s (mean of {epochs}, incl. EDMD and the violation check)",
+        per_epoch
+    );
     println!("time / step     {:.3} ms", 1e3 * per_epoch / steps as f64);
     Ok(())
 }

@@ -96,20 +96,28 @@ pub fn fit(
     let smin = sv.min();
     let tol = (k.max(p) as f64) * f64::EPSILON * smax;
     let rank = sv.iter().filter(|s| **s > tol).count();
-    let condition = if smin > 0.0 { smax / smin } else { f64::INFINITY };
+    let condition = if smin > 0.0 {
+        smax / smin
+    } else {
+        f64::INFINITY
+    };
     let mut gram = psi_t.transpose() * &psi_t;
     for i in 0..p {
         gram[(i, i)] += ridge;
     }
     let rhs = psi_t.transpose() * &beta_t;
-    let chol = gram.cholesky().ok_or(EdmdError::Singular { rank, rows: p })?;
+    let chol = gram
+        .cholesky()
+        .ok_or(EdmdError::Singular { rank, rows: p })?;
     let mt = chol.solve(&rhs); // p × N, = Mᵀ
     let m_mat = mt.transpose(); // N × p
     let resid = &beta_t - &psi_t * &mt;
     let residual = resid.norm_squared();
     let denom = beta_t.norm_squared();
     let block = |b: usize| -> Vec<Vec<f64>> {
-        (0..nz).map(|i| (0..nz).map(|j| m_mat[(i, b * nz + j)]).collect()).collect()
+        (0..nz)
+            .map(|i| (0..nz).map(|j| m_mat[(i, b * nz + j)]).collect())
+            .collect()
     };
     Ok(EdmdFit {
         k_d: block(0),

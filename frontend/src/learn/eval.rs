@@ -44,9 +44,16 @@ pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
             let nz = z.len();
             let (w, wd) = mlp_jvp(net, z, tangents);
             let wz: Vec<f64> = (0..*n_w)
-                .map(|r| w[r * nz..(r + 1) * nz].iter().zip(z).map(|(a, b)| a * b).sum())
+                .map(|r| {
+                    w[r * nz..(r + 1) * nz]
+                        .iter()
+                        .zip(z)
+                        .map(|(a, b)| a * b)
+                        .sum()
+                })
                 .collect();
-            let v = gamma * z.iter().map(|a| a * a).sum::<f64>() + wz.iter().map(|a| a * a).sum::<f64>();
+            let v = gamma * z.iter().map(|a| a * a).sum::<f64>()
+                + wz.iter().map(|a| a * a).sum::<f64>();
             let d = tangents
                 .iter()
                 .zip(&wd)
@@ -54,7 +61,11 @@ pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
                     let mut s = 2.0 * gamma * z.iter().zip(t).map(|(a, b)| a * b).sum::<f64>();
                     for r in 0..*n_w {
                         let row = r * nz..(r + 1) * nz;
-                        let inner: f64 = wdk[row.clone()].iter().zip(z).map(|(a, b)| a * b).sum::<f64>()
+                        let inner: f64 = wdk[row.clone()]
+                            .iter()
+                            .zip(z)
+                            .map(|(a, b)| a * b)
+                            .sum::<f64>()
                             + w[row].iter().zip(t).map(|(a, b)| a * b).sum::<f64>();
                         s += 2.0 * wz[r] * inner;
                     }
@@ -72,7 +83,12 @@ pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
 }
 
 /// `V`, `a = ∇V·A z` and `b_i = ∇V·Q_i z` at `z`, with `A`, `Q_i` from the lifted model.
-pub fn clf_terms(clf: &Clf, a: &[Vec<f64>], q: &[Vec<Vec<f64>>], z: &[f64]) -> (f64, f64, Vec<f64>) {
+pub fn clf_terms(
+    clf: &Clf,
+    a: &[Vec<f64>],
+    q: &[Vec<Vec<f64>>],
+    z: &[f64],
+) -> (f64, f64, Vec<f64>) {
     let mut tans = vec![mat_vec(a, z)];
     tans.extend(q.iter().map(|qi| mat_vec(qi, z)));
     let (v, d) = clf_jvp(clf, z, &tans);
@@ -86,7 +102,11 @@ pub fn sample_region(lb: &[f64], ub: &[f64], r: f64, n: usize, seed: u64) -> Vec
     let mut tries = 0usize;
     while out.len() < n && tries < 1000 * n.max(1) {
         tries += 1;
-        let x: Vec<f64> = lb.iter().zip(ub).map(|(l, u)| l + (u - l) * rng.random::<f64>()).collect();
+        let x: Vec<f64> = lb
+            .iter()
+            .zip(ub)
+            .map(|(l, u)| l + (u - l) * rng.random::<f64>())
+            .collect();
         if x.iter().map(|v| v * v).sum::<f64>().sqrt() >= r {
             out.push(x);
         }
@@ -110,7 +130,13 @@ pub struct ViolationReport {
 }
 
 /// Check `V(Φ(x)) > 0` and `a − ū‖b‖₂ < 0` at the given states (f64, not a proof).
-pub fn clf_violations(encoder: &Encoder, clf: &Clf, lifted: &LiftedModel, u_bar: f64, xs: &[Vec<f64>]) -> ViolationReport {
+pub fn clf_violations(
+    encoder: &Encoder,
+    clf: &Clf,
+    lifted: &LiftedModel,
+    u_bar: f64,
+    xs: &[Vec<f64>],
+) -> ViolationReport {
     let a = lifted.a_matrix();
     let q = lifted.q_matrices();
     let (mut dec, mut pos, mut any) = (0usize, 0usize, 0usize);
@@ -145,7 +171,12 @@ pub fn clf_violations(encoder: &Encoder, clf: &Clf, lifted: &LiftedModel, u_bar:
 /// and compare with `x_{k+H}`. `NRMSE = sqrt((1/n) Σ_i MSE_i / Var_i)`, Var_i
 /// the variance of state i over all states of `data`. `None` if no trajectory
 /// is long enough.
-pub fn prediction_nrmse(model: &ModelFile, data: &Dataset, horizon: usize, stride: usize) -> Option<f64> {
+pub fn prediction_nrmse(
+    model: &ModelFile,
+    data: &Dataset,
+    horizon: usize,
+    stride: usize,
+) -> Option<f64> {
     let n = data.n;
     let mut mean = vec![0.0; n];
     let mut cnt = 0usize;
@@ -162,10 +193,13 @@ pub fn prediction_nrmse(model: &ModelFile, data: &Dataset, horizon: usize, strid
     let mut var = vec![0.0; n];
     for tr in &data.trajectories {
         for x in &tr.states {
-            var.iter_mut().zip(x.iter().zip(&mean)).for_each(|(s, (v, m))| *s += (v - m) * (v - m));
+            var.iter_mut()
+                .zip(x.iter().zip(&mean))
+                .for_each(|(s, (v, m))| *s += (v - m) * (v - m));
         }
     }
-    var.iter_mut().for_each(|s| *s = (*s / cnt as f64).max(1e-300));
+    var.iter_mut()
+        .for_each(|s| *s = (*s / cnt as f64).max(1e-300));
     let mut mse = vec![0.0; n];
     let mut samples = 0usize;
     for tr in &data.trajectories {
@@ -191,6 +225,10 @@ pub fn prediction_nrmse(model: &ModelFile, data: &Dataset, horizon: usize, strid
     if samples == 0 {
         return None;
     }
-    let s: f64 = mse.iter().zip(&var).map(|(e, v)| e / samples as f64 / v).sum();
+    let s: f64 = mse
+        .iter()
+        .zip(&var)
+        .map(|(e, v)| e / samples as f64 / v)
+        .sum();
     Some((s / n as f64).sqrt())
 }

@@ -39,7 +39,9 @@ use std::path::Path;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{Activation, Clf, EpochRecord, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT};
+use symbolic::nn::{
+    Activation, Clf, EpochRecord, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT,
+};
 
 use crate::data::Dataset;
 use crate::spec::{ClfKind, SystemSpec};
@@ -127,8 +129,8 @@ impl TrainOptions {
             },
             lyap_uniform: 4000,
             lyap_data: 2000,
-            patience: 50,
-            plateau_tol: 1e-3,
+            patience: 100,
+            plateau_tol: 1e-4,
             steps_per_epoch: 0,
         }
     }
@@ -195,16 +197,36 @@ impl Trainer {
             s.push(last);
             s
         };
-        let enc = Net::new(&sizes(n, &net.encoder_hidden, nz), !net.encoder_zero_bias, Activation::Tanh, &mut rng);
-        let dec = Net::new(&sizes(nz, &net.decoder_hidden, n), true, Activation::Linear, &mut rng);
+        let enc = Net::new(
+            &sizes(n, &net.encoder_hidden, nz),
+            !net.encoder_zero_bias,
+            Activation::Tanh,
+            &mut rng,
+        );
+        let dec = Net::new(
+            &sizes(nz, &net.decoder_hidden, n),
+            true,
+            Activation::Linear,
+            &mut rng,
+        );
         let clf = match net.clf_kind {
             ClfKind::Quadratic => ClfNet::Quadratic {
                 gamma: net.clf_gamma,
                 n_w: net.clf_rows,
-                net: Net::new(&sizes(nz, &net.clf_hidden, net.clf_rows * nz), true, Activation::Tanh, &mut rng),
+                net: Net::new(
+                    &sizes(nz, &net.clf_hidden, net.clf_rows * nz),
+                    true,
+                    Activation::Tanh,
+                    &mut rng,
+                ),
             },
             ClfKind::Mlp => ClfNet::Mlp {
-                net: Net::new(&sizes(nz, &net.clf_hidden, 1), true, Activation::Linear, &mut rng),
+                net: Net::new(
+                    &sizes(nz, &net.clf_hidden, 1),
+                    true,
+                    Activation::Linear,
+                    &mut rng,
+                ),
             },
         };
         let nets = Nets { enc, dec, clf };
@@ -213,7 +235,12 @@ impl Trainer {
 
     /// A trainer that continues from the weights of a saved model (the
     /// Lyapunov set and Adam state start afresh).
-    pub fn from_model(spec: &SystemSpec, data: &Dataset, opts: TrainOptions, model: &ModelFile) -> Result<Self, LearnError> {
+    pub fn from_model(
+        spec: &SystemSpec,
+        data: &Dataset,
+        opts: TrainOptions,
+        model: &ModelFile,
+    ) -> Result<Self, LearnError> {
         let bias = !spec.network.encoder_zero_bias;
         let scale: Vec<f64> = model.encoder.input_scale.clone();
         let enc = Net::from_mlp(&model.encoder.net, bias);
@@ -230,8 +257,14 @@ impl Trainer {
             }
         }
         let clf = match &model.clf {
-            Clf::Quadratic { gamma, n_w, net } => ClfNet::Quadratic { gamma: *gamma, n_w: *n_w, net: Net::from_mlp(net, true) },
-            Clf::Mlp { net } => ClfNet::Mlp { net: Net::from_mlp(net, true) },
+            Clf::Quadratic { gamma, n_w, net } => ClfNet::Quadratic {
+                gamma: *gamma,
+                n_w: *n_w,
+                net: Net::from_mlp(net, true),
+            },
+            Clf::Mlp { net } => ClfNet::Mlp {
+                net: Net::from_mlp(net, true),
+            },
         };
         let rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x5eed);
         let mut t = Self::with_nets(spec, data, opts, Nets { enc, dec, clf }, rng)?;
@@ -242,7 +275,13 @@ impl Trainer {
         Ok(t)
     }
 
-    fn with_nets(spec: &SystemSpec, data: &Dataset, opts: TrainOptions, nets: Nets, mut rng: ChaCha8Rng) -> Result<Self, LearnError> {
+    fn with_nets(
+        spec: &SystemSpec,
+        data: &Dataset,
+        opts: TrainOptions,
+        nets: Nets,
+        mut rng: ChaCha8Rng,
+    ) -> Result<Self, LearnError> {
         let n = spec.states.len();
         let m = spec.inputs.len();
         let scale: Vec<f64> = spec
@@ -278,14 +317,28 @@ impl Trainer {
         }
         let sc = |x: &[f64]| -> Vec<f64> { x.iter().zip(&scale).map(|(a, s)| a * s).collect() };
         // Lyapunov set: uniform samples of R, then data states in R
-        let mut lyap: Vec<Vec<f64>> = eval::sample_region(&spec.x_lb, &spec.x_ub, spec.r, opts.lyap_uniform, rng.random())
+        let mut lyap: Vec<Vec<f64>> = eval::sample_region(
+            &spec.x_lb,
+            &spec.x_ub,
+            spec.r,
+            opts.lyap_uniform,
+            rng.random(),
+        )
+        .iter()
+        .map(|x| sc(x))
+        .collect();
+        let in_r: Vec<&Vec<f64>> = px
             .iter()
-            .map(|x| sc(x))
+            .filter(|x| x.iter().map(|v| v * v).sum::<f64>().sqrt() >= spec.r)
             .collect();
-        let in_r: Vec<&Vec<f64>> = px.iter().filter(|x| x.iter().map(|v| v * v).sum::<f64>().sqrt() >= spec.r).collect();
         if !in_r.is_empty() && opts.lyap_data > 0 {
             let step = (in_r.len() / opts.lyap_data).max(1);
-            lyap.extend(in_r.iter().step_by(step).take(opts.lyap_data).map(|x| sc(x)));
+            lyap.extend(
+                in_r.iter()
+                    .step_by(step)
+                    .take(opts.lyap_data)
+                    .map(|x| sc(x)),
+            );
         }
         let pairs_x = px.iter().map(|x| sc(x)).collect();
         let pairs_xn = pxn.iter().map(|x| sc(x)).collect();
@@ -342,7 +395,8 @@ impl Trainer {
     pub fn add_lyapunov_points(&mut self, points: &[Vec<f64>]) {
         for p in points {
             if p.len() == self.n {
-                self.lyap.push(p.iter().zip(&self.scale).map(|(a, s)| a * s).collect());
+                self.lyap
+                    .push(p.iter().zip(&self.scale).map(|(a, s)| a * s).collect());
             }
         }
     }
@@ -355,8 +409,16 @@ impl Trainer {
     /// Refit K_d, B_i by EDMD on all training pairs with the current encoder.
     pub fn refit(&mut self) -> Result<&EdmdFit, LearnError> {
         let e0 = self.nets.e0();
-        let z: Vec<Vec<f64>> = self.pairs_x.iter().map(|x| self.nets.encode(x, &e0)).collect();
-        let zn: Vec<Vec<f64>> = self.pairs_xn.iter().map(|x| self.nets.encode(x, &e0)).collect();
+        let z: Vec<Vec<f64>> = self
+            .pairs_x
+            .iter()
+            .map(|x| self.nets.encode(x, &e0))
+            .collect();
+        let zn: Vec<Vec<f64>> = self
+            .pairs_xn
+            .iter()
+            .map(|x| self.nets.encode(x, &e0))
+            .collect();
         let fit = edmd::fit(&z, &self.pairs_u, &zn, self.opts.ridge)?;
         self.fit = Some(fit);
         Ok(self.fit.as_ref().expect("just set"))
@@ -364,14 +426,27 @@ impl Trainer {
 
     fn consts(&self) -> LiftedConsts {
         let fit = self.edmd();
-        let lm = LiftedModel { k_d: fit.k_d.clone(), b: fit.b.clone(), t: self.summary.t };
-        LiftedConsts { k_d: fit.k_d.clone(), b: fit.b.clone(), a: lm.a_matrix(), q: lm.q_matrices() }
+        let lm = LiftedModel {
+            k_d: fit.k_d.clone(),
+            b: fit.b.clone(),
+            t: self.summary.t,
+        };
+        LiftedConsts {
+            k_d: fit.k_d.clone(),
+            b: fit.b.clone(),
+            a: lm.a_matrix(),
+            q: lm.q_matrices(),
+        }
     }
 
     /// All trainable parameters, flattened (encoder, decoder, CLF; each layer
     /// weights `(n_in, n_out)` row-major then biases).
     pub fn parameters(&self) -> Vec<f64> {
-        self.nets.params().iter().flat_map(|p| p.iter().copied()).collect()
+        self.nets
+            .params()
+            .iter()
+            .flat_map(|p| p.iter().copied())
+            .collect()
     }
 
     /// Overwrite the parameters (same layout as [`Trainer::parameters`]).
@@ -390,9 +465,17 @@ impl Trainer {
     /// training pairs and the Lyapunov set), with loss weights `alpha`, and
     /// the dfdx gradient of `Σ α_j L_j` (layout of [`Trainer::parameters`]).
     /// K_d, B_i are the current EDMD fit, held constant.
-    pub fn loss_and_gradient(&self, pairs: &[usize], lyap: &[usize], alpha: [f64; 4]) -> (LossTerms, Vec<f64>) {
+    pub fn loss_and_gradient(
+        &self,
+        pairs: &[usize],
+        lyap: &[usize],
+        alpha: [f64; 4],
+    ) -> (LossTerms, Vec<f64>) {
         let batch = self.batch(pairs, lyap);
-        let lp = LossParams { alpha, ..self.opts.loss };
+        let lp = LossParams {
+            alpha,
+            ..self.opts.loss
+        };
         let (terms, g) = net::loss(&self.nets, &self.consts(), &lp, &batch, true);
         (terms, g.expect("requested").into_iter().flatten().collect())
     }
@@ -413,7 +496,14 @@ impl Trainer {
         let c1 = 1.0 - b1.powi(self.adam.t);
         let c2 = 1.0 - b2.powi(self.adam.t);
         let Adam { m, v, .. } = &mut self.adam;
-        for (((p, g), mk), vk) in self.nets.params_mut().into_iter().zip(grads).zip(m.iter_mut()).zip(v.iter_mut()) {
+        for (((p, g), mk), vk) in self
+            .nets
+            .params_mut()
+            .into_iter()
+            .zip(grads)
+            .zip(m.iter_mut())
+            .zip(v.iter_mut())
+        {
             for j in 0..p.len() {
                 mk[j] = b1 * mk[j] + (1.0 - b1) * g[j];
                 vk[j] = b2 * vk[j] + (1.0 - b2) * g[j] * g[j];
@@ -446,7 +536,11 @@ impl Trainer {
     /// Train for up to `epochs` epochs from the current weights (EDMD refit at
     /// the start of every epoch and once at the end). `progress` is called
     /// after every epoch with its record.
-    pub fn train(&mut self, epochs: usize, progress: &mut dyn FnMut(&EpochRecord)) -> Result<TrainReport, LearnError> {
+    pub fn train(
+        &mut self,
+        epochs: usize,
+        progress: &mut dyn FnMut(&EpochRecord),
+    ) -> Result<TrainReport, LearnError> {
         let np = self.pairs_x.len();
         let nl = self.lyap.len();
         let bs = self.opts.batch_size.max(1);
@@ -481,7 +575,10 @@ impl Trainer {
                 let (terms, g) = net::loss(&self.nets, &consts, &self.opts.loss, &batch, true);
                 let g = g.expect("requested");
                 if !terms.total.is_finite() || g.iter().flatten().any(|v| !v.is_finite()) {
-                    return Err(LearnError::Diverged { epoch: self.epoch, what: "loss or gradient".into() });
+                    return Err(LearnError::Diverged {
+                        epoch: self.epoch,
+                        what: "loss or gradient".into(),
+                    });
                 }
                 self.adam_step(&g);
                 acc.total += terms.total / steps as f64;
@@ -503,7 +600,10 @@ impl Trainer {
             losses.insert("edmd_rank".to_string(), fit.rank as f64);
             losses.insert("edmd_condition".to_string(), fit.condition);
             losses.insert("lyap_violation".to_string(), viol);
-            let rec = EpochRecord { epoch: self.epoch, losses };
+            let rec = EpochRecord {
+                epoch: self.epoch,
+                losses,
+            };
             progress(&rec);
             self.history.push(rec);
             self.epoch += 1;
@@ -520,13 +620,24 @@ impl Trainer {
             }
         }
         let edmd = self.refit()?.clone();
-        Ok(TrainReport { epochs: run, converged, last, edmd })
+        Ok(TrainReport {
+            epochs: run,
+            converged,
+            last,
+            edmd,
+        })
     }
 
     fn export_clf(&self) -> Clf {
         match &self.nets.clf {
-            ClfNet::Quadratic { gamma, n_w, net } => Clf::Quadratic { gamma: *gamma, n_w: *n_w, net: net.to_mlp(None) },
-            ClfNet::Mlp { net } => Clf::Mlp { net: net.to_mlp(None) },
+            ClfNet::Quadratic { gamma, n_w, net } => Clf::Quadratic {
+                gamma: *gamma,
+                n_w: *n_w,
+                net: net.to_mlp(None),
+            },
+            ClfNet::Mlp { net } => Clf::Mlp {
+                net: net.to_mlp(None),
+            },
         }
     }
 
@@ -538,7 +649,14 @@ impl Trainer {
         let mut metrics = BTreeMap::new();
         metrics.insert("edmd_rank".to_string(), fit.rank as f64);
         metrics.insert("edmd_rows".to_string(), fit.rows as f64);
-        metrics.insert("edmd_condition".to_string(), if fit.condition.is_finite() { fit.condition } else { f64::MAX });
+        metrics.insert(
+            "edmd_condition".to_string(),
+            if fit.condition.is_finite() {
+                fit.condition
+            } else {
+                f64::MAX
+            },
+        );
         metrics.insert("edmd_residual".to_string(), fit.residual);
         metrics.insert("edmd_relative_residual".to_string(), fit.relative_residual);
         metrics.insert("lifted_dim".to_string(), self.lifted_dim as f64);
@@ -548,10 +666,17 @@ impl Trainer {
         ModelFile {
             format: MODEL_FORMAT.to_string(),
             system: self.summary.clone(),
-            encoder: symbolic::nn::Encoder { net: self.nets.enc.to_mlp(None), input_scale: self.scale.clone() },
+            encoder: symbolic::nn::Encoder {
+                net: self.nets.enc.to_mlp(None),
+                input_scale: self.scale.clone(),
+            },
             decoder: self.nets.dec.to_mlp(Some(&inv)),
             clf: self.export_clf(),
-            lifted: LiftedModel { k_d: fit.k_d.clone(), b: fit.b.clone(), t: self.summary.t },
+            lifted: LiftedModel {
+                k_d: fit.k_d.clone(),
+                b: fit.b.clone(),
+                t: self.summary.t,
+            },
             seed: self.opts.seed,
             metrics,
             history: self.history.clone(),
@@ -596,10 +721,19 @@ pub fn evaluate(model: &mut ModelFile, held_out: &Dataset, points: usize, seed: 
 /// Write `model` to `path` atomically (temp file in the same folder, then
 /// rename), as pretty JSON (deterministic: no hash maps).
 pub fn save_model(path: &Path, model: &ModelFile) -> Result<(), LearnError> {
-    let io = |msg: String| LearnError::Io { path: path.display().to_string(), msg };
+    let io = |msg: String| LearnError::Io {
+        path: path.display().to_string(),
+        msg,
+    };
     let text = serde_json::to_string_pretty(model).map_err(|e| io(e.to_string()))?;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "model.json".into());
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "model.json".into());
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     std::fs::write(&tmp, text + "\n").map_err(|e| io(format!("writing {}: {e}", tmp.display())))?;
     std::fs::rename(&tmp, path).map_err(|e| {
@@ -611,11 +745,17 @@ pub fn save_model(path: &Path, model: &ModelFile) -> Result<(), LearnError> {
 /// Read and validate a model file (errors name the file, and the field or line).
 pub fn load_model(path: &Path) -> Result<ModelFile, LearnError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| LearnError::Io { path: p.clone(), msg: e.to_string() })?;
+    let text = std::fs::read_to_string(path).map_err(|e| LearnError::Io {
+        path: p.clone(),
+        msg: e.to_string(),
+    })?;
     let model: ModelFile = serde_json::from_str(&text).map_err(|e| LearnError::Io {
         path: p.clone(),
         msg: format!("line {} column {}: {e}", e.line(), e.column()),
     })?;
-    model.validate().map_err(|e| LearnError::Shape { path: p, field: e.to_string() })?;
+    model.validate().map_err(|e| LearnError::Shape {
+        path: p,
+        field: e.to_string(),
+    })?;
     Ok(model)
 }

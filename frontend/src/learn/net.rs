@@ -13,8 +13,8 @@
 //! operations by creation order, so the merged tape is the exact reverse pass.
 
 use dfdx::prelude::{
-    Axis, Backward, BroadcastTo, Cpu, HasShape, Merge, OwnedTape, PutTape, ReshapeTo, SplitTape, SumTo,
-    Tensor, TensorFromVec, TryMatMul, ZerosTensor,
+    Axis, Backward, BroadcastTo, Cpu, HasShape, Merge, OwnedTape, PutTape, ReshapeTo, SplitTape,
+    SumTo, Tensor, TensorFromVec, TryMatMul, ZerosTensor,
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -52,25 +52,26 @@ pub struct Net {
 impl Net {
     /// Xavier/Glorot-uniform weights from `rng`, zero biases; tanh on hidden
     /// layers and `out_act` on the last.
-    pub fn new(
-        sizes: &[usize],
-        bias: bool,
-        out_act: Activation,
-        rng: &mut ChaCha8Rng,
-    ) -> Self {
+    pub fn new(sizes: &[usize], bias: bool, out_act: Activation, rng: &mut ChaCha8Rng) -> Self {
         let layers = sizes
             .windows(2)
             .enumerate()
             .map(|(k, io)| {
                 let (n_in, n_out) = (io[0], io[1]);
                 let lim = (6.0 / (n_in + n_out) as f64).sqrt();
-                let w = (0..n_in * n_out).map(|_| rng.random_range(-lim..lim)).collect();
+                let w = (0..n_in * n_out)
+                    .map(|_| rng.random_range(-lim..lim))
+                    .collect();
                 Layer {
                     n_in,
                     n_out,
                     w,
                     b: bias.then(|| vec![0.0; n_out]),
-                    act: if k + 2 == sizes.len() { out_act } else { Activation::Tanh },
+                    act: if k + 2 == sizes.len() {
+                        out_act
+                    } else {
+                        Activation::Tanh
+                    },
                 }
             })
             .collect();
@@ -79,7 +80,10 @@ impl Net {
 
     /// Parameter count.
     pub fn num_params(&self) -> usize {
-        self.layers.iter().map(|l| l.w.len() + l.b.as_ref().map_or(0, Vec::len)).sum()
+        self.layers
+            .iter()
+            .map(|l| l.w.len() + l.b.as_ref().map_or(0, Vec::len))
+            .sum()
     }
 
     /// All parameter vectors, in a fixed order.
@@ -167,7 +171,13 @@ impl Net {
                         w[i * n_out + o] = *v;
                     }
                 }
-                Layer { n_in, n_out, w, b: bias.then(|| d.bias.clone()), act: d.activation }
+                Layer {
+                    n_in,
+                    n_out,
+                    w,
+                    b: bias.then(|| d.bias.clone()),
+                    act: d.activation,
+                }
             })
             .collect();
         Net { layers }
@@ -344,7 +354,9 @@ impl Ctx {
             .iter()
             .map(|l| LayerT {
                 w: self.dev.tensor_from_vec(l.w.clone(), (l.n_in, l.n_out)),
-                b: l.b.as_ref().map(|b| self.dev.tensor_from_vec(b.clone(), (l.n_out,))),
+                b: l.b
+                    .as_ref()
+                    .map(|b| self.dev.tensor_from_vec(b.clone(), (l.n_out,))),
                 act: l.act,
                 n_out: l.n_out,
             })
@@ -369,7 +381,9 @@ fn mlp_fwd(ctx: &mut Ctx, net: &[LayerT], x: &C2, tans: &[C2]) -> (C2, Vec<C2>) 
     for l in net {
         let mut pre = tr2(&h).matmul(l.w.retaped::<Tp>());
         if let Some(b) = &l.b {
-            pre = pre + b.retaped::<Tp>().broadcast_like::<(usize, usize), Axis<0>>(&(bsz, l.n_out));
+            pre = pre
+                + b.retaped::<Tp>()
+                    .broadcast_like::<(usize, usize), Axis<0>>(&(bsz, l.n_out));
         }
         let tpre: Vec<C2> = ts
             .iter()
@@ -417,7 +431,9 @@ fn encode(ctx: &mut Ctx, enc: &[LayerT], e0: &Option<C1>, x: &C2) -> C2 {
     match e0 {
         Some(e0) => {
             let shape = *e.shape();
-            let z = tr2(&e) - e0.retaped::<Tp>().broadcast_like::<(usize, usize), Axis<0>>(&shape);
+            let z = tr2(&e)
+                - e0.retaped::<Tp>()
+                    .broadcast_like::<(usize, usize), Axis<0>>(&shape);
             ctx.keep2(z)
         }
         None => e,
@@ -425,13 +441,7 @@ fn encode(ctx: &mut Ctx, enc: &[LayerT], e0: &Option<C1>, x: &C2) -> C2 {
 }
 
 /// V(z) and the JVPs `∇V(z)·v_k` for each tangent batch `v_k`.
-fn clf_fwd(
-    ctx: &mut Ctx,
-    clf: &ClfNet,
-    clf_t: &[LayerT],
-    z: &C2,
-    tans: &[C2],
-) -> (C1, Vec<C1>) {
+fn clf_fwd(ctx: &mut Ctx, clf: &ClfNet, clf_t: &[LayerT], z: &C2, tans: &[C2]) -> (C1, Vec<C1>) {
     let (bsz, nz) = *z.shape();
     match clf {
         ClfNet::Quadratic { gamma, n_w, .. } => {
@@ -458,7 +468,8 @@ fn clf_fwd(
                 .map(|(t, wd)| {
                     let vt = tr2(t).matmul(tile.clone());
                     let inner = (tr2(wd) * tr2(&zt) + tr2(&w) * vt).matmul(group.clone());
-                    let d = row_sum(tr2(z) * tr2(t)) * (2.0 * gamma) + row_sum(tr2(&wz) * inner) * 2.0;
+                    let d =
+                        row_sum(tr2(z) * tr2(t)) * (2.0 * gamma) + row_sum(tr2(&wz) * inner) * 2.0;
                     ctx.keep1(d)
                 })
                 .collect();
@@ -468,7 +479,9 @@ fn clf_fwd(
         ClfNet::Mlp { .. } => {
             let n0 = scalar_at_zero(ctx, clf_t, nz);
             let (o, odots) = mlp_fwd(ctx, clf_t, z, tans);
-            let v = tr2(&o).reshape_like(&(bsz,)) - n0.retaped::<Tp>().broadcast_like::<(usize,), Axis<0>>(&(bsz,));
+            let v = tr2(&o).reshape_like(&(bsz,))
+                - n0.retaped::<Tp>()
+                    .broadcast_like::<(usize,), Axis<0>>(&(bsz,));
             let v = ctx.keep1(v);
             let vdots = odots
                 .iter()
@@ -494,7 +507,10 @@ pub fn loss(
     batch: &Batch,
     grad: bool,
 ) -> (LossTerms, Option<Vec<Vec<f64>>>) {
-    let mut ctx = Ctx { dev: Cpu::default(), bank: Vec::new() };
+    let mut ctx = Ctx {
+        dev: Cpu::default(),
+        bank: Vec::new(),
+    };
     let n = nets.enc.layers[0].n_in;
     let nz = lifted.k_d.len();
     let enc_t = ctx.net(&nets.enc);
@@ -515,12 +531,14 @@ pub fn loss(
         let z = encode(&mut ctx, &enc_t, &e0, &x);
         let zn = encode(&mut ctx, &enc_t, &e0, &xn);
         let (xr, _) = mlp_fwd(&mut ctx, &dec_t, &z, &[]);
-        let recons = row_sum((tr2(&xr) - x.clone()).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
+        let recons =
+            row_sum((tr2(&xr) - x.clone()).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
         let mut pred = tr2(&z).matmul(ctx.mat_t(&lifted.k_d));
         for (i, bi) in lifted.b.iter().enumerate() {
             let ui: Vec<f64> = batch.u.iter().map(|u| u[i]).collect();
             let ui: C1 = ctx.dev.tensor_from_vec(ui, (bp,));
-            let term = tr2(&z).matmul(ctx.mat_t(bi)) * ui.broadcast_like::<(usize, usize), Axis<1>>(&(bp, nz));
+            let term = tr2(&z).matmul(ctx.mat_t(bi))
+                * ui.broadcast_like::<(usize, usize), Axis<1>>(&(bp, nz));
             pred = pred + term;
         }
         let dynl = row_sum((tr2(&zn) - pred).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
@@ -561,7 +579,12 @@ pub fn loss(
         (zero_t0(), zero_t0())
     };
 
-    let vals = [recons_t.as_vec()[0], dyn_t.as_vec()[0], lyap_t.as_vec()[0], roa_t.as_vec()[0]];
+    let vals = [
+        recons_t.as_vec()[0],
+        dyn_t.as_vec()[0],
+        lyap_t.as_vec()[0],
+        roa_t.as_vec()[0],
+    ];
     let terms = LossTerms {
         total: vals.iter().zip(&lp.alpha).map(|(v, a)| v * a).sum(),
         recons: vals[0],
@@ -572,7 +595,8 @@ pub fn loss(
     if !grad {
         return (terms, None);
     }
-    let total = recons_t * lp.alpha[0] + dyn_t * lp.alpha[1] + lyap_t * lp.alpha[2] + roa_t * lp.alpha[3];
+    let total =
+        recons_t * lp.alpha[0] + dyn_t * lp.alpha[1] + lyap_t * lp.alpha[2] + roa_t * lp.alpha[3];
     let (tv, mut tape) = total.split_tape();
     for t in ctx.bank.drain(..) {
         tape = tape.merge(t);

@@ -1,0 +1,87 @@
+//! Training runs. The fast one runs in every `cargo test`; the full default
+//! runs (minutes in release mode) are `#[ignore]`d — run them with
+//! `cargo test --release -p koopcert-frontend --test learn_train -- --ignored`.
+
+use frontend::data::generate;
+use frontend::learn::{self, TrainOptions, Trainer};
+use frontend::spec::builtin;
+
+/// Train `name` with its spec defaults (optionally fewer epochs) and return the evaluated model.
+fn train(
+    name: &str,
+    epochs: Option<usize>,
+    trajectories: Option<usize>,
+) -> symbolic::nn::ModelFile {
+    let spec = builtin(name).expect("builtin");
+    let t = &spec.training;
+    let all = generate(
+        &spec,
+        trajectories.unwrap_or(t.trajectories),
+        t.horizon,
+        t.data_seed,
+    );
+    let mut opts = TrainOptions::from_spec(&spec);
+    let (train, test) = all.split(0.2, opts.seed);
+    if let Some(e) = epochs {
+        opts.epochs = e;
+    }
+    let mut tr = Trainer::new(&spec, &train, opts.clone()).expect("trainer");
+    tr.train(opts.epochs, &mut |_| {}).expect("train");
+    let mut m = tr.model_file();
+    learn::evaluate(&mut m, &test, 10_000, 12345);
+    m
+}
+
+/// A short pendulum run already beats the untrained model by far and keeps
+/// the sampled CLF violation rate low (the full bar is in the ignored test).
+#[test]
+fn short_pendulum_run_learns() {
+    let spec = builtin("pendulum").expect("builtin");
+    let all = generate(&spec, 40, 100, 1);
+    let (train, test) = all.split(0.25, 1);
+    let mut opts = TrainOptions::from_spec(&spec);
+    opts.lyap_uniform = 1000;
+    opts.lyap_data = 500;
+    let mut tr = Trainer::new(&spec, &train, opts).expect("trainer");
+    let mut before = tr.model_file();
+    learn::evaluate(&mut before, &test, 2000, 1);
+    tr.train(25, &mut |_| {}).expect("train");
+    let mut after = tr.model_file();
+    learn::evaluate(&mut after, &test, 2000, 1);
+    let (b, a) = (
+        before.metrics["nrmse_50step"],
+        after.metrics["nrmse_50step"],
+    );
+    assert!(a < 0.5 * b, "50-step NRMSE {b} -> {a}");
+    assert!(
+        after.metrics["clf_violation"] < 0.2,
+        "violation {}",
+        after.metrics["clf_violation"]
+    );
+    assert_eq!(after.history.len(), 25);
+}
+
+#[test]
+#[ignore = "minutes in release mode: the default pendulum training bar"]
+fn pendulum_default_training_meets_the_bar() {
+    let m = train("pendulum", None, None);
+    eprintln!("{:?}", m.metrics);
+    assert!(m.metrics["nrmse_50step"] < 0.05);
+    assert!(m.metrics["clf_violation"] < 0.01);
+}
+
+#[test]
+#[ignore = "minutes in release mode: HCW prediction bar"]
+fn hcw_prediction_bar() {
+    let m = train("hcw", Some(150), None);
+    eprintln!("{:?}", m.metrics);
+    assert!(m.metrics["nrmse_50step"] < 1e-2);
+}
+
+#[test]
+#[ignore = "minutes in release mode: Van der Pol prediction bar (not met by the defaults, see the report)"]
+fn vanderpol_prediction_bar() {
+    let m = train("vanderpol", None, None);
+    eprintln!("{:?}", m.metrics);
+    assert!(m.metrics["nrmse_50step"] < 0.05);
+}
