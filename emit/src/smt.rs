@@ -347,6 +347,12 @@ pub fn emit_terms(g: &Graph, roots: &[Id], dialect: Dialect, sharing: Sharing) -
                     (Dialect::Polynomial, _) => {
                         let s = node_symbol(id);
                         let _ = writeln!(fresh_decls, "(declare-fun {s} () Real)");
+                        // range facts: -1 < tanh < 1, -1 <= sin, cos <= 1, exp > 0
+                        side_f.push(match op {
+                            Op::Tanh => format!("(and (< (- 1.0) {s}) (< {s} 1.0))"),
+                            Op::Exp => format!("(< 0.0 {s})"),
+                            _ => format!("(and (<= (- 1.0) {s}) (<= {s} 1.0))"),
+                        });
                         uses[id.index()] = 1;
                         text[id.index()] = Some(s);
                         continue;

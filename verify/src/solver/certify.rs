@@ -272,14 +272,16 @@ fn tile_rec(lo: Vec<f64>, hi: Vec<f64>, idx: &[usize], boxes: &[(Vec<f64>, Vec<f
             Err(format!("box {bl:?}..{bh:?} does not fill region {lo:?}..{hi:?}"))
         };
     }
+    // candidate cuts: the region's midpoints first (bisection trees), then every box edge
+    let mut cands: Vec<(usize, f64)> = (0..lo.len()).map(|k| (k, Interval { lo: lo[k], hi: hi[k] }.mid())).collect();
     for k in 0..lo.len() {
-        // candidate cut: the smallest upper edge along k that lies strictly inside
-        let cut = idx
-            .iter()
-            .map(|&i| boxes[i].1[k])
-            .filter(|&c| c > lo[k] && c < hi[k])
-            .fold(f64::INFINITY, f64::min);
-        if !cut.is_finite() {
+        let mut edges: Vec<f64> = idx.iter().map(|&i| boxes[i].1[k]).filter(|&c| c > lo[k] && c < hi[k]).collect();
+        edges.sort_by(f64::total_cmp);
+        edges.dedup();
+        cands.extend(edges.into_iter().map(|c| (k, c)));
+    }
+    for (k, cut) in cands {
+        if !(cut > lo[k] && cut < hi[k]) {
             continue;
         }
         let (mut left, mut right) = (Vec::new(), Vec::new());

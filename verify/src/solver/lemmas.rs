@@ -83,22 +83,17 @@ pub struct BoxLemmas {
 }
 
 /// Degree `n` of the Taylor polynomial for `G = exp(x)`, `x ≥ 0`, such that
-/// both `G − T_n(x)` and the remainder `x^{n+1}/(n+1)!·G` are below `tol`
-/// (estimated in f64; the SMT check is what decides). Capped at 800.
+/// the remainder bound `x^{n+1}/(n+1)!·G` is below `tol/2` (estimated in
+/// f64; the SMT check is what decides). Capped at 800.
 fn taylor_degree(x: f64, tol: f64) -> usize {
+    // Lagrange: 0 <= G - T_n(x) <= G·R_n(x); stop when G·R_n(x) < tol/2
     let g = x.exp();
-    let mut term = 1.0f64; // x^k/k!
-    let mut sum = 1.0f64;
+    let mut r = 1.0f64; // R_{n}(x) = x^{n+1}/(n+1)!, starting at n = -1
     for n in 0..800usize {
-        let next = term * x / (n as f64 + 1.0);
-        if (g - sum) < tol * 0.5 && next * g < tol * 0.5 && (n as f64) > x {
+        r *= x / (n as f64 + 1.0);
+        if r * g < tol * 0.5 || r == 0.0 {
             return n;
         }
-        if next == 0.0 {
-            return n;
-        }
-        term = next;
-        sum += term;
     }
     800
 }

@@ -65,6 +65,21 @@ impl Falsification<'_> {
         )
     }
 
+    /// Purely polynomial relaxation (z3, yices): every tanh/exp value is a
+    /// fresh constant constrained only by its range (−1 < tanh < 1, exp > 0).
+    /// `unsat` still proves the conditions; a model is only a candidate.
+    pub fn polynomial(&self) -> Result<String, SmtError> {
+        self.render(
+            Dialect::Polynomial,
+            vec![],
+            vec![
+                "koopcert falsification query, polynomial relaxation (transcendental values free within their ranges)".into(),
+                "formula: |x|^2 >= r^2 and (-V >= 0 or (a >= 0 and a^2 - ubar^2 s >= 0))".into(),
+            ],
+            Sharing::DefineFun,
+        )
+    }
+
     /// cvc5 syntax: transcendental logic, tanh written through exp.
     pub fn cvc5(&self) -> Result<String, SmtError> {
         self.render(
