@@ -9,7 +9,10 @@ use frontend::sim::Plant;
 use frontend::spec::builtin;
 
 fn koopcert(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_koopcert")).args(args).output().expect("binary runs")
+    Command::new(env!("CARGO_BIN_EXE_koopcert"))
+        .args(args)
+        .output()
+        .expect("binary runs")
 }
 
 fn stdout(o: &Output) -> String {
@@ -29,7 +32,11 @@ fn every_foundation_command_has_help() {
     for cmd in ["systems", "check-spec", "simulate", "data"] {
         let o = koopcert(&[cmd, "--help"]);
         assert!(o.status.success(), "{cmd} --help: {}", stderr(&o));
-        assert!(stdout(&o).contains("Usage: koopcert"), "{cmd}: {}", stdout(&o));
+        assert!(
+            stdout(&o).contains("Usage: koopcert"),
+            "{cmd}: {}",
+            stdout(&o)
+        );
     }
 }
 
@@ -51,17 +58,29 @@ fn systems_lists_the_builtins() {
 
 #[test]
 fn check_spec_prints_summary_and_rejects_bad_files_in_one_line() {
-    let o = koopcert(&["check-spec", concat!(env!("CARGO_MANIFEST_DIR"), "/examples/systems/pendulum.toml")]);
+    let o = koopcert(&[
+        "check-spec",
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/examples/systems/pendulum.toml"
+        ),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
     assert!(out.contains("states    theta, omega  (n = 2)"), "{out}");
-    assert!(out.contains("f[1]  domega/dt = -(0.15 * 9.81 / 2.0) * sin(theta)"), "{out}");
+    assert!(
+        out.contains("f[1]  domega/dt = -(0.15 * 9.81 / 2.0) * sin(theta)"),
+        "{out}"
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/systems/pendulum.toml"))
-        .unwrap()
-        .replace("sin(theta)", "sin(thta)");
+    let src = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/systems/pendulum.toml"
+    ))
+    .unwrap()
+    .replace("sin(theta)", "sin(thta)");
     std::fs::write(&bad, &src).unwrap();
     let o = koopcert(&["check-spec", p(&bad)]);
     assert!(!o.status.success());
@@ -71,7 +90,9 @@ fn check_spec_prints_summary_and_rejects_bad_files_in_one_line() {
     let line = src.lines().position(|l| l.contains("thta")).unwrap() + 1;
     let col = src.lines().nth(line - 1).unwrap().find("thta").unwrap() + 1;
     assert!(
-        err.contains(&format!("bad.toml: line {line}, column {col}: field `f[1]`: unknown symbol 'thta'")),
+        err.contains(&format!(
+            "bad.toml: line {line}, column {col}: field `f[1]`: unknown symbol 'thta'"
+        )),
         "{err}"
     );
 
@@ -86,11 +107,30 @@ fn data_writes_a_readable_seeded_csv() {
     let a = dir.path().join("a.csv");
     let b = dir.path().join("b.csv");
     for out in [&a, &b] {
-        let o = koopcert(&["data", "hcw", "--trajectories", "6", "--horizon", "12", "--seed", "9", "--out", p(out)]);
+        let o = koopcert(&[
+            "data",
+            "hcw",
+            "--trajectories",
+            "6",
+            "--horizon",
+            "12",
+            "--seed",
+            "9",
+            "--out",
+            p(out),
+        ]);
         assert!(o.status.success(), "{}", stderr(&o));
-        assert!(stdout(&o).contains("6 trajectories × 12 steps (72 pairs)"), "{}", stdout(&o));
+        assert!(
+            stdout(&o).contains("6 trajectories × 12 steps (72 pairs)"),
+            "{}",
+            stdout(&o)
+        );
     }
-    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "same seed, same bytes");
+    assert_eq!(
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        "same seed, same bytes"
+    );
     let d = Dataset::read_csv(&a, 4, 2).unwrap();
     assert_eq!((d.trajectories.len(), d.num_pairs()), (6, 72));
     // the file holds the plant's own steps
@@ -111,14 +151,27 @@ fn data_writes_a_readable_seeded_csv() {
     let o = koopcert(&["data", "nosuchsystem", "--out", p(&c)]);
     assert!(!o.status.success());
     assert_eq!(stderr(&o).lines().count(), 1);
-    assert!(stderr(&o).contains("neither a built-in system"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("neither a built-in system"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
 fn simulate_open_loop_zero_and_random() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("traj.csv");
-    let o = koopcert(&["simulate", "pendulum", "--x0", "-1,0.5", "--steps", "200", "--out", p(&out)]);
+    let o = koopcert(&[
+        "simulate",
+        "pendulum",
+        "--x0",
+        "-1,0.5",
+        "--steps",
+        "200",
+        "--out",
+        p(&out),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let d = Dataset::read_csv(&out, 2, 1).unwrap();
     assert_eq!(d.trajectories.len(), 1);
@@ -134,19 +187,41 @@ fn simulate_open_loop_zero_and_random() {
     assert!(t.states.iter().all(|x| (e(x) - e0).abs() < 1e-9 * e0));
 
     let o = koopcert(&[
-        "simulate", "hcw", "--x0=1,-2,0,0.1", "--steps", "50", "--input", "random", "--seed", "4", "--out", p(&out),
+        "simulate",
+        "hcw",
+        "--x0=1,-2,0,0.1",
+        "--steps",
+        "50",
+        "--input",
+        "random",
+        "--seed",
+        "4",
+        "--out",
+        p(&out),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let d = Dataset::read_csv(&out, 4, 2).unwrap();
     let t = &d.trajectories[0];
     assert_eq!(t.inputs.len(), 50);
     assert!(t.inputs.iter().flatten().all(|u| (-1.0..=1.0).contains(u)));
-    assert!(t.inputs.windows(2).all(|w| w[0] != w[1]), "random inputs vary");
+    assert!(
+        t.inputs.windows(2).all(|w| w[0] != w[1]),
+        "random inputs vary"
+    );
     let plant = Plant::new(&builtin("hcw").unwrap());
     assert_eq!(plant.simulate(&t.states[0], &t.inputs, 0.005), t.states);
 
     // wrong x0 length: one-line error, non-zero exit
-    let o = koopcert(&["simulate", "hcw", "--x0", "1,2", "--steps", "3", "--out", p(&out)]);
+    let o = koopcert(&[
+        "simulate",
+        "hcw",
+        "--x0",
+        "1,2",
+        "--steps",
+        "3",
+        "--out",
+        p(&out),
+    ]);
     assert!(!o.status.success());
     assert_eq!(stderr(&o).lines().count(), 1);
     assert!(stderr(&o).contains("--x0 has 2 values"), "{}", stderr(&o));

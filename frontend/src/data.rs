@@ -111,15 +111,27 @@ pub fn generate(spec: &SystemSpec, trajectories: usize, horizon: usize, seed: u6
     let mut scratch = plant.scratch();
     let mut out = Vec::with_capacity(trajectories);
     for _ in 0..trajectories {
-        let x0: Vec<f64> = (0..n).map(|i| uniform(&mut rng, spec.x_lb[i], spec.x_ub[i])).collect();
+        let x0: Vec<f64> = (0..n)
+            .map(|i| uniform(&mut rng, spec.x_lb[i], spec.x_ub[i]))
+            .collect();
         let inputs: Vec<Vec<f64>> = (0..horizon)
-            .map(|_| (0..m).map(|i| uniform(&mut rng, spec.u_lb[i], spec.u_ub[i])).collect())
+            .map(|_| {
+                (0..m)
+                    .map(|i| uniform(&mut rng, spec.u_lb[i], spec.u_ub[i]))
+                    .collect()
+            })
             .collect();
         let mut states = Vec::with_capacity(horizon + 1);
         states.push(x0);
         for u in &inputs {
             let mut next = vec![0.0; n];
-            plant.step_into(states.last().expect("non-empty"), u, spec.t, &mut scratch, &mut next);
+            plant.step_into(
+                states.last().expect("non-empty"),
+                u,
+                spec.t,
+                &mut scratch,
+                &mut next,
+            );
             if next.iter().any(|v| !v.is_finite()) {
                 break;
             }
@@ -129,9 +141,16 @@ pub fn generate(spec: &SystemSpec, trajectories: usize, horizon: usize, seed: u6
             continue;
         }
         let used = states.len() - 1;
-        out.push(Trajectory { states, inputs: inputs[..used].to_vec() });
+        out.push(Trajectory {
+            states,
+            inputs: inputs[..used].to_vec(),
+        });
     }
-    Dataset { n, m, trajectories: out }
+    Dataset {
+        n,
+        m,
+        trajectories: out,
+    }
 }
 
 /// `steps` inputs drawn i.i.d. uniformly from the box `[u_lb, u_ub]`
@@ -140,7 +159,12 @@ pub fn generate(spec: &SystemSpec, trajectories: usize, horizon: usize, seed: u6
 pub fn random_inputs(u_lb: &[f64], u_ub: &[f64], steps: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..steps)
-        .map(|_| u_lb.iter().zip(u_ub).map(|(&lb, &ub)| uniform(&mut rng, lb, ub)).collect())
+        .map(|_| {
+            u_lb.iter()
+                .zip(u_ub)
+                .map(|(&lb, &ub)| uniform(&mut rng, lb, ub))
+                .collect()
+        })
         .collect()
 }
 
@@ -160,7 +184,11 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
     let file_name = path
         .file_name()
         .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path"))?;
-    let tmp = dir.join(format!(".{}.tmp{}", file_name.to_string_lossy(), std::process::id()));
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        file_name.to_string_lossy(),
+        std::process::id()
+    ));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(contents)?;
@@ -176,16 +204,22 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
 impl Dataset {
     /// Number of pairs `(x_k, u_k, x_{k+1})` over all trajectories.
     pub fn num_pairs(&self) -> usize {
-        self.trajectories.iter().map(|t| t.states.len().saturating_sub(1)).sum()
+        self.trajectories
+            .iter()
+            .map(|t| t.states.len().saturating_sub(1))
+            .sum()
     }
 
     /// All pairs `(x_k, u_k, x_{k+1})`, trajectory by trajectory.
     pub fn pairs(&self) -> impl Iterator<Item = (&[f64], &[f64], &[f64])> + '_ {
         self.trajectories.iter().flat_map(|t| {
-            t.inputs
-                .iter()
-                .enumerate()
-                .map(move |(k, u)| (t.states[k].as_slice(), u.as_slice(), t.states[k + 1].as_slice()))
+            t.inputs.iter().enumerate().map(move |(k, u)| {
+                (
+                    t.states[k].as_slice(),
+                    u.as_slice(),
+                    t.states[k + 1].as_slice(),
+                )
+            })
         })
     }
 
@@ -193,7 +227,10 @@ impl Dataset {
     pub fn validate(&self) -> Result<(), String> {
         for (j, t) in self.trajectories.iter().enumerate() {
             if t.states.len() < 2 {
-                return Err(format!("trajectory {j} has {} states, need at least 2", t.states.len()));
+                return Err(format!(
+                    "trajectory {j} has {} states, need at least 2",
+                    t.states.len()
+                ));
             }
             if t.inputs.len() + 1 != t.states.len() {
                 return Err(format!(
@@ -204,18 +241,30 @@ impl Dataset {
             }
             for (k, x) in t.states.iter().enumerate() {
                 if x.len() != self.n {
-                    return Err(format!("trajectory {j}, state {k}: {} values, expected n = {}", x.len(), self.n));
+                    return Err(format!(
+                        "trajectory {j}, state {k}: {} values, expected n = {}",
+                        x.len(),
+                        self.n
+                    ));
                 }
                 if let Some(v) = x.iter().find(|v| !v.is_finite()) {
-                    return Err(format!("trajectory {j}, state {k}: value {v} is not finite"));
+                    return Err(format!(
+                        "trajectory {j}, state {k}: value {v} is not finite"
+                    ));
                 }
             }
             for (k, u) in t.inputs.iter().enumerate() {
                 if u.len() != self.m {
-                    return Err(format!("trajectory {j}, input {k}: {} values, expected m = {}", u.len(), self.m));
+                    return Err(format!(
+                        "trajectory {j}, input {k}: {} values, expected m = {}",
+                        u.len(),
+                        self.m
+                    ));
                 }
                 if let Some(v) = u.iter().find(|v| !v.is_finite()) {
-                    return Err(format!("trajectory {j}, input {k}: value {v} is not finite"));
+                    return Err(format!(
+                        "trajectory {j}, input {k}: value {v} is not finite"
+                    ));
                 }
             }
         }
@@ -244,22 +293,37 @@ impl Dataset {
     /// set with wrong shapes or non-finite values.
     pub fn write_csv(&self, path: &Path) -> Result<(), DataError> {
         let p = path.display().to_string();
-        self.validate().map_err(|message| DataError::Invalid { path: p.clone(), message })?;
-        write_atomic(path, self.to_csv_string().as_bytes()).map_err(|error| DataError::Io { path: p, error })
+        self.validate().map_err(|message| DataError::Invalid {
+            path: p.clone(),
+            message,
+        })?;
+        write_atomic(path, self.to_csv_string().as_bytes())
+            .map_err(|error| DataError::Io { path: p, error })
     }
 
     /// Read and validate a CSV file for a system with `n` states and `m` inputs.
     pub fn read_csv(path: &Path, n: usize, m: usize) -> Result<Dataset, DataError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|error| DataError::Io { path: p.clone(), error })?;
+        let text = std::fs::read_to_string(path).map_err(|error| DataError::Io {
+            path: p.clone(),
+            error,
+        })?;
         Self::from_csv_str(&text, &p, n, m)
     }
 
     /// Parse CSV text; `origin` names the file in errors.
-    pub fn from_csv_str(text: &str, origin: &str, n: usize, m: usize) -> Result<Dataset, DataError> {
+    pub fn from_csv_str(
+        text: &str,
+        origin: &str,
+        n: usize,
+        m: usize,
+    ) -> Result<Dataset, DataError> {
         let header = csv_header(n, m);
         let cols = header.len();
-        let invalid = |message: String| DataError::Invalid { path: origin.to_string(), message };
+        let invalid = |message: String| DataError::Invalid {
+            path: origin.to_string(),
+            message,
+        };
         let cell_err = |row: usize, column: usize, message: String| DataError::Csv {
             path: origin.to_string(),
             row,
@@ -267,7 +331,10 @@ impl Dataset {
             column_name: header.get(column - 1).cloned().unwrap_or_default(),
             message,
         };
-        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
         let head = loop {
             match lines.next() {
                 Some((_, l)) if l.trim().is_empty() => continue,
@@ -286,7 +353,11 @@ impl Dataset {
         }
         for (c, (g, want)) in got.iter().zip(&header).enumerate() {
             if g != want {
-                return Err(cell_err(head.0, c + 1, format!("header is `{g}`, expected `{want}`")));
+                return Err(cell_err(
+                    head.0,
+                    c + 1,
+                    format!("header is `{g}`, expected `{want}`"),
+                ));
             }
         }
 
@@ -310,7 +381,10 @@ impl Dataset {
             }
             let mut inputs = o.inputs;
             inputs.pop(); // the last row's input is unused
-            done.push(Trajectory { states: o.states, inputs });
+            done.push(Trajectory {
+                states: o.states,
+                inputs,
+            });
             Ok(())
         };
         for (row, line) in lines {
@@ -319,7 +393,10 @@ impl Dataset {
             }
             let cells: Vec<&str> = line.split(',').map(str::trim).collect();
             if cells.len() != cols {
-                return Err(invalid(format!("row {row}: {} columns, expected {cols}", cells.len())));
+                return Err(invalid(format!(
+                    "row {row}: {} columns, expected {cols}",
+                    cells.len()
+                )));
             }
             let id = cells[0];
             if id.is_empty() {
@@ -327,9 +404,9 @@ impl Dataset {
             }
             let mut vals = Vec::with_capacity(n + m);
             for (c, cell) in cells[1..].iter().enumerate() {
-                let v: f64 = cell
-                    .parse()
-                    .map_err(|_| cell_err(row, c + 2, format!("cannot read '{cell}' as a number")))?;
+                let v: f64 = cell.parse().map_err(|_| {
+                    cell_err(row, c + 2, format!("cannot read '{cell}' as a number"))
+                })?;
                 if !v.is_finite() {
                     return Err(cell_err(row, c + 2, format!("value {v} is not finite")));
                 }
@@ -351,7 +428,12 @@ impl Dataset {
                     seen.insert(o.id.clone(), o.first_row);
                     finish(o, &mut done)?;
                 }
-                cur = Some(Open { id: id.to_string(), first_row: row, states: Vec::new(), inputs: Vec::new() });
+                cur = Some(Open {
+                    id: id.to_string(),
+                    first_row: row,
+                    states: Vec::new(),
+                    inputs: Vec::new(),
+                });
             }
             let o = cur.as_mut().expect("just set");
             o.states.push(vals);
@@ -361,7 +443,11 @@ impl Dataset {
             Some(o) => finish(o, &mut done)?,
             None => return Err(invalid("no data rows after the header".into())),
         }
-        Ok(Dataset { n, m, trajectories: done })
+        Ok(Dataset {
+            n,
+            m,
+            trajectories: done,
+        })
     }
 
     /// Split by trajectory into `(train, held_out)`: `round(fraction × count)`

@@ -41,11 +41,20 @@ impl Plant {
         let n = f.len();
         let mut roots = f.to_vec();
         for (i, col) in g.iter().enumerate() {
-            assert_eq!(col.len(), n, "column g[{i}] has {} entries, expected {n}", col.len());
+            assert_eq!(
+                col.len(),
+                n,
+                "column g[{i}] has {} entries, expected {n}",
+                col.len()
+            );
             roots.extend_from_slice(col);
         }
         let tape = Tape::new(graph, &roots);
-        Plant { tape, n, m: g.len() }
+        Plant {
+            tape,
+            n,
+            m: g.len(),
+        }
     }
 
     /// State dimension n.
@@ -97,8 +106,20 @@ impl Plant {
 
     /// One classical RK4 step of length `dt` with `u` held constant, written to `out`.
     pub fn step_into(&self, x: &[f64], u: &[f64], dt: f64, s: &mut Scratch, out: &mut [f64]) {
-        assert_eq!(x.len(), self.n, "state has {} entries, expected {}", x.len(), self.n);
-        assert_eq!(u.len(), self.m, "input has {} entries, expected {}", u.len(), self.m);
+        assert_eq!(
+            x.len(),
+            self.n,
+            "state has {} entries, expected {}",
+            x.len(),
+            self.n
+        );
+        assert_eq!(
+            u.len(),
+            self.m,
+            "input has {} entries, expected {}",
+            u.len(),
+            self.m
+        );
         let n = self.n;
         let Scratch { slots, fg, k, xt } = s;
         let [k1, k2, k3, k4] = k;

@@ -269,8 +269,23 @@ pub enum SpecError {
 
 const FUNCTIONS: [&str; 6] = ["sin", "cos", "tanh", "exp", "sqrt", "abs"];
 const TOP_KEYS: [&str; 17] = [
-    "name", "states", "inputs", "params", "f", "g", "T", "x_lb", "x_ub", "u_lb", "u_ub", "u_bar", "r", "network",
-    "loss", "training", "description",
+    "name",
+    "states",
+    "inputs",
+    "params",
+    "f",
+    "g",
+    "T",
+    "x_lb",
+    "x_ub",
+    "u_lb",
+    "u_ub",
+    "u_bar",
+    "r",
+    "network",
+    "loss",
+    "training",
+    "description",
 ];
 const NETWORK_KEYS: [&str; 8] = [
     "lifted_dim",
@@ -302,7 +317,10 @@ fn line_col(src: &str, offset: usize) -> (usize, usize) {
     }
     let before = &src[..off];
     let line = before.matches('\n').count() + 1;
-    let col = before.rfind('\n').map_or(before.chars().count(), |p| before[p + 1..].chars().count()) + 1;
+    let col = before
+        .rfind('\n')
+        .map_or(before.chars().count(), |p| before[p + 1..].chars().count())
+        + 1;
     (line, col)
 }
 
@@ -326,16 +344,32 @@ impl<'s> Reader<'s> {
         }
     }
 
-    fn check_keys(&self, table: &DeTable<'_>, allowed: &[&str], prefix: &str) -> Result<(), SpecError> {
+    fn check_keys(
+        &self,
+        table: &DeTable<'_>,
+        allowed: &[&str],
+        prefix: &str,
+    ) -> Result<(), SpecError> {
         for (k, _) in table.iter() {
             let key: &str = k.get_ref();
             if !allowed.contains(&key) {
-                let field = if prefix.is_empty() { key.to_string() } else { format!("{prefix}.{key}") };
-                let place = if prefix.is_empty() { "at the top level".to_string() } else { format!("in [{prefix}]") };
+                let field = if prefix.is_empty() {
+                    key.to_string()
+                } else {
+                    format!("{prefix}.{key}")
+                };
+                let place = if prefix.is_empty() {
+                    "at the top level".to_string()
+                } else {
+                    format!("in [{prefix}]")
+                };
                 return Err(self.err(
                     k.span().start,
                     &field,
-                    format!("unknown key `{key}` {place} (known keys: {})", allowed.join(", ")),
+                    format!(
+                        "unknown key `{key}` {place} (known keys: {})",
+                        allowed.join(", ")
+                    ),
                 ));
             }
         }
@@ -346,39 +380,62 @@ impl<'s> Reader<'s> {
         table.get(key)
     }
 
-    fn require<'t, 'i>(&self, table: &'t DeTable<'i>, span: &Range<usize>, key: &str) -> Result<&'t Val<'i>, SpecError> {
-        Self::get(table, key).ok_or_else(|| self.err(span.start, key, "missing (this field is required)"))
+    fn require<'t, 'i>(
+        &self,
+        table: &'t DeTable<'i>,
+        span: &Range<usize>,
+        key: &str,
+    ) -> Result<&'t Val<'i>, SpecError> {
+        Self::get(table, key)
+            .ok_or_else(|| self.err(span.start, key, "missing (this field is required)"))
     }
 
     fn number(&self, v: &Val<'_>, field: &str) -> Result<f64, SpecError> {
         let x = match v.get_ref() {
-            DeValue::Integer(i) => {
-                i64::from_str_radix(i.as_str(), i.radix()).map(|x| x as f64).map_err(|_| {
+            DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix())
+                .map(|x| x as f64)
+                .map_err(|_| {
                     self.err(v.span().start, field, format!("integer {i} out of range"))
-                })?
-            }
+                })?,
             DeValue::Float(fl) => {
                 let s = fl.as_str();
-                s.parse::<f64>().map_err(|_| self.err(v.span().start, field, format!("bad float '{s}'")))?
+                s.parse::<f64>()
+                    .map_err(|_| self.err(v.span().start, field, format!("bad float '{s}'")))?
             }
             other => {
-                return Err(self.err(v.span().start, field, format!("expected a number, found {}", other.type_str())))
+                return Err(self.err(
+                    v.span().start,
+                    field,
+                    format!("expected a number, found {}", other.type_str()),
+                ))
             }
         };
         if !x.is_finite() {
-            return Err(self.err(v.span().start, field, format!("expected a finite number, found {x}")));
+            return Err(self.err(
+                v.span().start,
+                field,
+                format!("expected a finite number, found {x}"),
+            ));
         }
         Ok(x)
     }
 
     fn uint(&self, v: &Val<'_>, field: &str) -> Result<u64, SpecError> {
         match v.get_ref() {
-            DeValue::Integer(i) => u64::from_str_radix(i.as_str(), i.radix())
-                .map_err(|_| self.err(v.span().start, field, format!("expected a non-negative integer, found {i}"))),
+            DeValue::Integer(i) => u64::from_str_radix(i.as_str(), i.radix()).map_err(|_| {
+                self.err(
+                    v.span().start,
+                    field,
+                    format!("expected a non-negative integer, found {i}"),
+                )
+            }),
             other => Err(self.err(
                 v.span().start,
                 field,
-                format!("expected a non-negative integer, found {}", other.type_str()),
+                format!(
+                    "expected a non-negative integer, found {}",
+                    other.type_str()
+                ),
             )),
         }
     }
@@ -393,20 +450,32 @@ impl<'s> Reader<'s> {
 
     fn boolean(&self, v: &Val<'_>, field: &str) -> Result<bool, SpecError> {
         v.get_ref().as_bool().ok_or_else(|| {
-            self.err(v.span().start, field, format!("expected true or false, found {}", v.get_ref().type_str()))
+            self.err(
+                v.span().start,
+                field,
+                format!("expected true or false, found {}", v.get_ref().type_str()),
+            )
         })
     }
 
     fn string<'a>(&self, v: &'a Val<'_>, field: &str) -> Result<&'a str, SpecError> {
         v.get_ref().as_str().ok_or_else(|| {
-            self.err(v.span().start, field, format!("expected a string, found {}", v.get_ref().type_str()))
+            self.err(
+                v.span().start,
+                field,
+                format!("expected a string, found {}", v.get_ref().type_str()),
+            )
         })
     }
 
     fn array<'t, 'i>(&self, v: &'t Val<'i>, field: &str) -> Result<&'t [Val<'i>], SpecError> {
         match v.get_ref() {
             DeValue::Array(a) => Ok(a),
-            other => Err(self.err(v.span().start, field, format!("expected an array, found {}", other.type_str()))),
+            other => Err(self.err(
+                v.span().start,
+                field,
+                format!("expected an array, found {}", other.type_str()),
+            )),
         }
     }
 
@@ -430,7 +499,13 @@ impl<'s> Reader<'s> {
         Ok(a)
     }
 
-    fn numbers(&self, v: &Val<'_>, field: &str, len: usize, what: &str) -> Result<Vec<f64>, SpecError> {
+    fn numbers(
+        &self,
+        v: &Val<'_>,
+        field: &str,
+        len: usize,
+        what: &str,
+    ) -> Result<Vec<f64>, SpecError> {
         self.array_len(v, field, len, what)?
             .iter()
             .enumerate()
@@ -446,7 +521,12 @@ impl<'s> Reader<'s> {
             .collect()
     }
 
-    fn names(&self, v: &Val<'_>, field: &str, reserved: &[String]) -> Result<Vec<String>, SpecError> {
+    fn names(
+        &self,
+        v: &Val<'_>,
+        field: &str,
+        reserved: &[String],
+    ) -> Result<Vec<String>, SpecError> {
         let a = self.array(v, field)?;
         if a.is_empty() {
             return Err(self.err(v.span().start, field, "expected at least one name"));
@@ -466,7 +546,9 @@ impl<'s> Reader<'s> {
 
     fn identifier(&self, s: &str, offset: usize, field: &str) -> Result<(), SpecError> {
         let mut chars = s.chars();
-        let ok = chars.next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        let ok = chars
+            .next()
+            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
             && chars.all(|c| c.is_ascii_alphanumeric() || c == '_');
         if !ok {
             return Err(self.err(
@@ -476,7 +558,11 @@ impl<'s> Reader<'s> {
             ));
         }
         if FUNCTIONS.contains(&s) {
-            return Err(self.err(offset, field, format!("'{s}' is a function name and cannot be used as a name")));
+            return Err(self.err(
+                offset,
+                field,
+                format!("'{s}' is a function name and cannot be used as a name"),
+            ));
         }
         Ok(())
     }
@@ -506,7 +592,13 @@ impl<'s> Reader<'s> {
     }
 
     /// Parse an expression entry (a string or a number) into `graph`.
-    fn expression<F>(&self, v: &Val<'_>, field: &str, graph: &mut Graph, mut resolve: F) -> Result<Id, SpecError>
+    fn expression<F>(
+        &self,
+        v: &Val<'_>,
+        field: &str,
+        graph: &mut Graph,
+        mut resolve: F,
+    ) -> Result<Id, SpecError>
     where
         F: FnMut(&mut Graph, &str) -> Result<Option<Id>, String>,
     {
@@ -518,7 +610,10 @@ impl<'s> Reader<'s> {
             self.err(
                 v.span().start,
                 field,
-                format!("expected an expression string or a number, found {}", v.get_ref().type_str()),
+                format!(
+                    "expected an expression string or a number, found {}",
+                    v.get_ref().type_str()
+                ),
             )
         })?;
         let mut special: Option<String> = None;
@@ -540,7 +635,10 @@ impl<'s> Reader<'s> {
                     let mut off = 0;
                     for (i, l) in text.split('\n').enumerate() {
                         if i + 1 == e.line {
-                            off += l.char_indices().nth(e.column - 1).map_or(l.len(), |(b, _)| b);
+                            off += l
+                                .char_indices()
+                                .nth(e.column - 1)
+                                .map_or(l.len(), |(b, _)| b);
                             break;
                         }
                         off += l.len() + 1;
@@ -550,7 +648,10 @@ impl<'s> Reader<'s> {
                 None => self.err(
                     v.span().start,
                     field,
-                    format!("{message} (at line {}, column {} of the expression)", e.line, e.column),
+                    format!(
+                        "{message} (at line {}, column {} of the expression)",
+                        e.line, e.column
+                    ),
                 ),
             }
         })
@@ -563,8 +664,19 @@ impl SystemSpec {
     pub fn from_toml_str(src: &str, origin: &str) -> Result<SystemSpec, SpecError> {
         let doc = DeTable::parse(src).map_err(|e| {
             let (line, column) = line_col(src, e.span().map_or(0, |s| s.start));
-            let message = e.message().trim().lines().map(str::trim).collect::<Vec<_>>().join("; ");
-            SpecError::Syntax { origin: origin.to_string(), line, column, message }
+            let message = e
+                .message()
+                .trim()
+                .lines()
+                .map(str::trim)
+                .collect::<Vec<_>>()
+                .join("; ");
+            SpecError::Syntax {
+                origin: origin.to_string(),
+                line,
+                column,
+                message,
+            }
         })?;
         let rd = Reader { src, origin };
         let root_span = doc.span();
@@ -587,15 +699,25 @@ impl SystemSpec {
         let mut params: BTreeMap<String, f64> = BTreeMap::new();
         if let Some(pv) = Reader::get(root, "params") {
             let DeValue::Table(pt) = pv.get_ref() else {
-                return Err(rd.err(pv.span().start, "params", format!("expected a table, found {}", pv.get_ref().type_str())));
+                return Err(rd.err(
+                    pv.span().start,
+                    "params",
+                    format!("expected a table, found {}", pv.get_ref().type_str()),
+                ));
             };
-            let entries: Vec<(String, &Val<'_>, usize)> =
-                pt.iter().map(|(k, v)| (k.get_ref().to_string(), v, k.span().start)).collect();
+            let entries: Vec<(String, &Val<'_>, usize)> = pt
+                .iter()
+                .map(|(k, v)| (k.get_ref().to_string(), v, k.span().start))
+                .collect();
             for (k, _, at) in &entries {
                 let field = format!("params.{k}");
                 rd.identifier(k, *at, &field)?;
                 if states.contains(k) || inputs.contains(k) {
-                    return Err(rd.err(*at, &field, format!("'{k}' is also a state or input name")));
+                    return Err(rd.err(
+                        *at,
+                        &field,
+                        format!("'{k}' is also a state or input name"),
+                    ));
                 }
             }
             let all: BTreeSet<String> = entries.iter().map(|(k, _, _)| k.clone()).collect();
@@ -625,7 +747,11 @@ impl SystemSpec {
                     } else {
                         let x = g.eval(&[id], &[])[0];
                         if !x.is_finite() {
-                            return Err(rd.err(v.span().start, &field, format!("evaluates to {x}, not a finite number")));
+                            return Err(rd.err(
+                                v.span().start,
+                                &field,
+                                format!("evaluates to {x}, not a finite number"),
+                            ));
                         }
                         params.insert(k.clone(), x);
                         progress = true;
@@ -655,20 +781,34 @@ impl SystemSpec {
                     "input '{name}' may not appear in f or g (the system is control-affine: put the coefficient of '{name}' in its column of g)"
                 ))
             } else {
-                Err(format!("unknown symbol '{name}' (not a state or parameter)"))
+                Err(format!(
+                    "unknown symbol '{name}' (not a state or parameter)"
+                ))
             }
         };
         let fv = rd.require(root, &root_span, "f")?;
         let mut f = Vec::with_capacity(n);
-        for (i, e) in rd.array_len(fv, "f", n, "one per state")?.iter().enumerate() {
+        for (i, e) in rd
+            .array_len(fv, "f", n, "one per state")?
+            .iter()
+            .enumerate()
+        {
             f.push(rd.expression(e, &format!("f[{i}]"), &mut graph, resolver)?);
         }
         let gv = rd.require(root, &root_span, "g")?;
         let mut g = Vec::with_capacity(m);
-        for (i, col) in rd.array_len(gv, "g", m, "one column per input")?.iter().enumerate() {
+        for (i, col) in rd
+            .array_len(gv, "g", m, "one column per input")?
+            .iter()
+            .enumerate()
+        {
             let field = format!("g[{i}]");
             let mut c = Vec::with_capacity(n);
-            for (j, e) in rd.array_len(col, &field, n, "one per state")?.iter().enumerate() {
+            for (j, e) in rd
+                .array_len(col, &field, n, "one per state")?
+                .iter()
+                .enumerate()
+            {
                 c.push(rd.expression(e, &format!("g[{i}][{j}]"), &mut graph, resolver)?);
             }
             g.push(c);
@@ -678,9 +818,18 @@ impl SystemSpec {
         let tv = rd.require(root, &root_span, "T")?;
         let t = rd.number(tv, "T")?;
         if t <= 0.0 {
-            return Err(rd.err(tv.span().start, "T", format!("sample time must be > 0, found {t}")));
+            return Err(rd.err(
+                tv.span().start,
+                "T",
+                format!("sample time must be > 0, found {t}"),
+            ));
         }
-        let x_lb = rd.numbers(rd.require(root, &root_span, "x_lb")?, "x_lb", n, "one per state")?;
+        let x_lb = rd.numbers(
+            rd.require(root, &root_span, "x_lb")?,
+            "x_lb",
+            n,
+            "one per state",
+        )?;
         let xubv = rd.require(root, &root_span, "x_ub")?;
         let x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
         for i in 0..n {
@@ -695,11 +844,19 @@ impl SystemSpec {
                 return Err(rd.err(
                     xubv.span().start,
                     &format!("x_ub[{i}]"),
-                    format!("the box X must contain the origin, found [{}, {}] for state {i}", x_lb[i], x_ub[i]),
+                    format!(
+                        "the box X must contain the origin, found [{}, {}] for state {i}",
+                        x_lb[i], x_ub[i]
+                    ),
                 ));
             }
         }
-        let u_lb = rd.numbers(rd.require(root, &root_span, "u_lb")?, "u_lb", m, "one per input")?;
+        let u_lb = rd.numbers(
+            rd.require(root, &root_span, "u_lb")?,
+            "u_lb",
+            m,
+            "one per input",
+        )?;
         let uubv = rd.require(root, &root_span, "u_ub")?;
         let u_ub = rd.numbers(uubv, "u_ub", m, "one per input")?;
         for i in 0..m {
@@ -720,7 +877,11 @@ impl SystemSpec {
                 x
             }
             None => {
-                let x = u_lb.iter().chain(&u_ub).map(|b| b.abs()).fold(f64::INFINITY, f64::min);
+                let x = u_lb
+                    .iter()
+                    .chain(&u_ub)
+                    .map(|b| b.abs())
+                    .fold(f64::INFINITY, f64::min);
                 if x <= 0.0 {
                     return Err(rd.err(
                         uubv.span().start,
@@ -772,7 +933,11 @@ impl SystemSpec {
                     _ => {
                         let x = rd.number(v, &field)?;
                         if x <= 0.0 {
-                            return Err(rd.err(v.span().start, &field, format!("must be > 0, found {x}")));
+                            return Err(rd.err(
+                                v.span().start,
+                                &field,
+                                format!("must be > 0, found {x}"),
+                            ));
                         }
                         network.clf_gamma = x;
                     }
@@ -820,7 +985,11 @@ impl SystemSpec {
                         let x = rd.number(v, &field)?;
                         let ok = if key == "ridge" { x >= 0.0 } else { x > 0.0 };
                         if !ok {
-                            return Err(rd.err(v.span().start, &field, format!("out of range: {x}")));
+                            return Err(rd.err(
+                                v.span().start,
+                                &field,
+                                format!("out of range: {x}"),
+                            ));
                         }
                         if key == "ridge" {
                             training.ridge = x;
@@ -858,7 +1027,10 @@ impl SystemSpec {
     /// Read and parse a spec file; the path is the origin in error messages.
     pub fn from_file(path: &Path) -> Result<SystemSpec, SpecError> {
         let origin = path.display().to_string();
-        let src = std::fs::read_to_string(path).map_err(|error| SpecError::Io { path: origin.clone(), error })?;
+        let src = std::fs::read_to_string(path).map_err(|error| SpecError::Io {
+            path: origin.clone(),
+            error,
+        })?;
         Self::from_toml_str(&src, &origin)
     }
 
@@ -894,14 +1066,25 @@ impl SystemSpec {
 
     /// `g[i][j]` printed in infix over the state names.
     pub fn g_infix(&self) -> Vec<Vec<String>> {
-        self.g.iter().map(|c| c.iter().map(|&id| self.graph.to_infix(id)).collect()).collect()
+        self.g
+            .iter()
+            .map(|c| c.iter().map(|&id| self.graph.to_infix(id)).collect())
+            .collect()
     }
 }
 
-fn sub_table<'t, 'i>(rd: &Reader<'_>, v: &'t Val<'i>, field: &str) -> Result<&'t DeTable<'i>, SpecError> {
+fn sub_table<'t, 'i>(
+    rd: &Reader<'_>,
+    v: &'t Val<'i>,
+    field: &str,
+) -> Result<&'t DeTable<'i>, SpecError> {
     match v.get_ref() {
         DeValue::Table(t) => Ok(t),
-        other => Err(rd.err(v.span().start, field, format!("expected a table, found {}", other.type_str()))),
+        other => Err(rd.err(
+            v.span().start,
+            field,
+            format!("expected a table, found {}", other.type_str()),
+        )),
     }
 }
 
@@ -943,6 +1126,9 @@ pub fn load(name_or_path: &str) -> Result<SystemSpec, SpecError> {
     let path = Path::new(name_or_path);
     match std::fs::read_to_string(path) {
         Ok(src) => SystemSpec::from_toml_str(&src, name_or_path),
-        Err(error) => Err(SpecError::NotFound { name: name_or_path.to_string(), error }),
+        Err(error) => Err(SpecError::NotFound {
+            name: name_or_path.to_string(),
+            error,
+        }),
     }
 }

@@ -16,8 +16,16 @@ fn spec(name: &str) -> SystemSpec {
 
 #[test]
 fn builtins_parse_with_expected_shapes() {
-    assert_eq!(builtin_names(), &["pendulum", "vanderpol", "cartpole", "hcw"]);
-    let dims = [("pendulum", 2, 1, 0.005), ("vanderpol", 2, 1, 0.01), ("cartpole", 4, 1, 0.005), ("hcw", 4, 2, 0.005)];
+    assert_eq!(
+        builtin_names(),
+        &["pendulum", "vanderpol", "cartpole", "hcw"]
+    );
+    let dims = [
+        ("pendulum", 2, 1, 0.005),
+        ("vanderpol", 2, 1, 0.01),
+        ("cartpole", 4, 1, 0.005),
+        ("hcw", 4, 2, 0.005),
+    ];
     for (name, n, m, t) in dims {
         let s = spec(name);
         assert_eq!((s.name.as_str(), s.n(), s.m(), s.t), (name, n, m, t));
@@ -45,7 +53,11 @@ fn builtins_parse_with_expected_shapes() {
     assert_eq!(c.loss.recons, 0.05);
     let h = spec("hcw");
     let n = (3.986e14f64 / 6793137f64.powi(3)).sqrt();
-    assert!((h.params["n"] - n).abs() <= 1e-15 * n, "{} vs {n}", h.params["n"]);
+    assert!(
+        (h.params["n"] - n).abs() <= 1e-15 * n,
+        "{} vs {n}",
+        h.params["n"]
+    );
 }
 
 const MINI: &str = r#"name = "mini"
@@ -73,11 +85,16 @@ fn minimal_spec_gets_defaults() {
     assert_eq!(s.loss.recons, 0.001);
     assert_eq!(s.training.epochs, 900);
     assert_eq!(s.training.learning_rate, 1e-3);
-    assert_eq!(s.f_infix(), vec!["q".to_string(), "-2.5 * sin(p)".to_string()]);
+    assert_eq!(
+        s.f_infix(),
+        vec!["q".to_string(), "-2.5 * sin(p)".to_string()]
+    );
 }
 
 fn err_of(src: &str) -> String {
-    SystemSpec::from_toml_str(src, "examples/x.toml").unwrap_err().to_string()
+    SystemSpec::from_toml_str(src, "examples/x.toml")
+        .unwrap_err()
+        .to_string()
 }
 
 /// 1-based (line, column) of the first occurrence of `needle` in `src`.
@@ -95,16 +112,22 @@ fn unknown_symbol_names_field_line_and_column() {
     let msg = err_of(&src);
     let (line, col) = pos_of(&src, "zeta");
     assert_eq!(line, 5);
-    let want = format!("examples/x.toml: line {line}, column {col}: field `f[1]`: unknown symbol 'zeta'");
+    let want =
+        format!("examples/x.toml: line {line}, column {col}: field `f[1]`: unknown symbol 'zeta'");
     assert!(msg.starts_with(&want), "{msg}\nwanted prefix: {want}");
     assert!(!msg.contains('\n'));
 
     // the same in a multi-line array and inside g
-    let src = MINI.replace("g = [[\"0\", \"1\"]]", "g = [\n  [\"0\",\n   \"1 + 2*omega\"],\n]");
+    let src = MINI.replace(
+        "g = [[\"0\", \"1\"]]",
+        "g = [\n  [\"0\",\n   \"1 + 2*omega\"],\n]",
+    );
     let msg = err_of(&src);
     let (line, col) = pos_of(&src, "omega");
     assert!(
-        msg.starts_with(&format!("examples/x.toml: line {line}, column {col}: field `g[0][1]`: unknown symbol 'omega'")),
+        msg.starts_with(&format!(
+            "examples/x.toml: line {line}, column {col}: field `g[0][1]`: unknown symbol 'omega'"
+        )),
         "{msg}"
     );
 }
@@ -114,7 +137,13 @@ fn input_in_f_is_rejected_with_reason() {
     let src = MINI.replace("\"-k * sin(p)\"", "\"-k * sin(p) + u\"");
     let msg = err_of(&src);
     let (line, col) = pos_of(&src, "+ u\"");
-    assert!(msg.contains(&format!("line {line}, column {}: field `f[1]`: input 'u' may not appear", col + 2)), "{msg}");
+    assert!(
+        msg.contains(&format!(
+            "line {line}, column {}: field `f[1]`: input 'u' may not appear",
+            col + 2
+        )),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -127,18 +156,28 @@ fn malformed_toml_names_position() {
 
     let src = MINI.replace("x_ub = [1, 1]", "x_ub = [1, 1");
     let msg = err_of(&src);
-    assert!(msg.contains("malformed TOML") && msg.contains("line "), "{msg}");
+    assert!(
+        msg.contains("malformed TOML") && msg.contains("line "),
+        "{msg}"
+    );
 
     // a bad expression (not a TOML error) names the field and the column inside the file
     let src = MINI.replace("\"-k * sin(p)\"", "\"-k * (sin(p)\"");
     let msg = err_of(&src);
     let (line, _) = pos_of(&src, "-k * (");
-    assert!(msg.contains(&format!("line {line}, column ")) && msg.contains("field `f[1]`: expected ')'"), "{msg}");
+    assert!(
+        msg.contains(&format!("line {line}, column "))
+            && msg.contains("field `f[1]`: expected ')'"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn wrong_dimensions_name_the_field() {
-    let src = MINI.replace("f = [\"q\", \"-k * sin(p)\"]", "f = [\"q\", \"-k * sin(p)\", \"p\"]");
+    let src = MINI.replace(
+        "f = [\"q\", \"-k * sin(p)\"]",
+        "f = [\"q\", \"-k * sin(p)\", \"p\"]",
+    );
     let msg = err_of(&src);
     let (line, col) = pos_of(&src, "[\"q\"");
     assert_eq!(
@@ -156,7 +195,10 @@ fn wrong_dimensions_name_the_field() {
 
     let src = MINI.replace("g = [[\"0\", \"1\"]]", "g = [[\"1\"]]");
     let msg = err_of(&src);
-    assert!(msg.contains("field `g[0]`: expected 2 entries (one per state), found 1"), "{msg}");
+    assert!(
+        msg.contains("field `g[0]`: expected 2 entries (one per state), found 1"),
+        "{msg}"
+    );
 
     let src = MINI.replace("u_ub = [2]", "u_ub = [2, 2]");
     assert!(err_of(&src).contains("field `u_ub`: expected 1 entry (one per input), found 2"));
@@ -174,19 +216,31 @@ fn other_field_errors() {
         "{msg}"
     );
     let msg = err_of(&format!("colour = 3\n{MINI}"));
-    assert!(msg.contains("line 1, column 1: field `colour`: unknown key"), "{msg}");
+    assert!(
+        msg.contains("line 1, column 1: field `colour`: unknown key"),
+        "{msg}"
+    );
     let msg = err_of(&MINI.replace("T = 0.01\n", ""));
     assert!(msg.contains("field `T`: missing"), "{msg}");
     let msg = err_of(&MINI.replace("T = 0.01", "T = \"fast\""));
-    assert!(msg.contains("line 4, column 5: field `T`: expected a number, found string"), "{msg}");
+    assert!(
+        msg.contains("line 4, column 5: field `T`: expected a number, found string"),
+        "{msg}"
+    );
     let msg = err_of(&MINI.replace("x_ub = [1, 1]", "x_ub = [1, -2]"));
     assert!(msg.contains("field `x_ub[1]`"), "{msg}");
     let msg = err_of(&format!("{MINI}\n[network]\nclf = \"cubic\"\n"));
-    assert!(msg.contains("field `network.clf`: expected \"quadratic\" or \"mlp\""), "{msg}");
+    assert!(
+        msg.contains("field `network.clf`: expected \"quadratic\" or \"mlp\""),
+        "{msg}"
+    );
     let msg = err_of(&MINI.replace("k = 2.5", "k = \"2 * j\"\nj = \"k + 1\""));
     assert!(msg.contains("circular definition"), "{msg}");
     let msg = err_of(&MINI.replace("states = [\"p\", \"q\"]", "states = [\"p\", \"p\"]"));
-    assert!(msg.contains("field `states[1]`: name 'p' is used twice"), "{msg}");
+    assert!(
+        msg.contains("field `states[1]`: name 'p' is used twice"),
+        "{msg}"
+    );
     // a file that does not exist, through load()
     let e = load("no/such/file.toml").unwrap_err();
     assert!(matches!(e, SpecError::NotFound { .. }));
@@ -195,7 +249,8 @@ fn other_field_errors() {
 
 #[test]
 fn params_may_be_expressions_over_params() {
-    let s = SystemSpec::from_toml_str(&MINI.replace("k = 2.5", "k = \"c^2 / 4\"\nc = 3"), "t").unwrap();
+    let s =
+        SystemSpec::from_toml_str(&MINI.replace("k = 2.5", "k = \"c^2 / 4\"\nc = 3"), "t").unwrap();
     assert_eq!(s.params["k"], 2.25);
 }
 
@@ -214,11 +269,18 @@ fn derivatives_match_hand_written_dynamics() {
         let (th, td) = (x[1], x[3]);
         let den = mc + mp * th.sin().powi(2);
         let xdd = (u + mp * th.sin() * (l * td * td - g * th.cos())) / den;
-        let tdd = (u * th.cos() + mp * l * td * td * th.cos() * th.sin() - (mc + mp) * g * th.sin()) / (l * den);
+        let tdd = (u * th.cos() + mp * l * td * td * th.cos() * th.sin()
+            - (mc + mp) * g * th.sin())
+            / (l * den);
         let d = cp.deriv(&x, &[u]);
         let want = [x[2], x[3], xdd, tdd];
         for j in 0..4 {
-            assert!((d[j] - want[j]).abs() <= 1e-12 * (1.0 + want[j].abs()), "cartpole {j}: {} vs {}", d[j], want[j]);
+            assert!(
+                (d[j] - want[j]).abs() <= 1e-12 * (1.0 + want[j].abs()),
+                "cartpole {j}: {} vs {}",
+                d[j],
+                want[j]
+            );
         }
         let d = pend.deriv(&x[..2], &[u]);
         let want = [x[1], -(0.15 * 9.81 / 2.0) * x[0].sin() + u];
@@ -242,12 +304,23 @@ fn hcw_exact(nn: f64, t: f64) -> (DMatrix<f64>, DMatrix<f64>) {
     m[(2, 4)] = 1.0;
     m[(3, 5)] = 1.0;
     let e = (m * t).exp();
-    (e.view((0, 0), (4, 4)).into_owned(), e.view((0, 4), (4, 2)).into_owned())
+    (
+        e.view((0, 0), (4, 4)).into_owned(),
+        e.view((0, 4), (4, 2)).into_owned(),
+    )
 }
 
 /// Max over the coarse grid of the relative error of RK4 (each coarse
 /// interval split into `sub` steps, input held) against the exact solution.
-fn hcw_error(plant: &Plant, nn: f64, coarse: f64, intervals: usize, sub: usize, x0: &[f64], us: &[Vec<f64>]) -> f64 {
+fn hcw_error(
+    plant: &Plant,
+    nn: f64,
+    coarse: f64,
+    intervals: usize,
+    sub: usize,
+    x0: &[f64],
+    us: &[Vec<f64>],
+) -> f64 {
     let (phi, gam) = hcw_exact(nn, coarse);
     let mut exact = nalgebra::DVector::from_column_slice(x0);
     let mut x = x0.to_vec();
@@ -273,17 +346,30 @@ fn rk4_matches_hcw_matrix_exponential_with_fourth_order_convergence() {
     let plant = Plant::new(&s);
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let x0 = [5.0, -3.0, 0.4, -0.2];
-    let us: Vec<Vec<f64>> = (0..20).map(|_| vec![rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)]).collect();
+    let us: Vec<Vec<f64>> = (0..20)
+        .map(|_| vec![rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+        .collect();
     // T = 100 s, 50 s, 25 s over 2000 s (n·T up to 0.11): large enough that
     // the RK4 error is far above rounding, so the order is visible.
-    let e: Vec<f64> = [1, 2, 4].iter().map(|&sub| hcw_error(&plant, nn, 100.0, 20, sub, &x0, &us)).collect();
+    let e: Vec<f64> = [1, 2, 4]
+        .iter()
+        .map(|&sub| hcw_error(&plant, nn, 100.0, 20, sub, &x0, &us))
+        .collect();
     let (r1, r2) = (e[0] / e[1], e[1] / e[2]);
     eprintln!("HCW RK4 relative errors at T = 100, 50, 25 s: {e:?}; ratios {r1:.2}, {r2:.2}");
     assert!(e[0] < 1e-4, "{e:?}");
     assert!(r1 > 10.0 && r1 < 22.0, "ratio {r1} not ≈ 16");
     assert!(r2 > 10.0 && r2 < 22.0, "ratio {r2} not ≈ 16");
     // at the benchmark's T = 0.005 s, 2000 steps (10 s): error at rounding level
-    let e_bench = hcw_error(&plant, nn, 0.005, 2000, 1, &x0, &vec![vec![0.3, -0.7]; 2000]);
+    let e_bench = hcw_error(
+        &plant,
+        nn,
+        0.005,
+        2000,
+        1,
+        &x0,
+        &vec![vec![0.3, -0.7]; 2000],
+    );
     eprintln!("HCW RK4 relative error at T = 0.005 s over 2000 steps: {e_bench:e}");
     assert!(e_bench < 1e-12, "{e_bench}");
 }
@@ -300,11 +386,17 @@ fn unforced_pendulum_energy_drift_is_bounded() {
     let x0 = [1.0, 1.0];
     let e0 = energy(&x0);
     let traj = plant.simulate(&x0, &vec![vec![0.0]; 20_000], s.t);
-    let drift = traj.iter().map(|x| (energy(x) - e0).abs() / e0).fold(0.0, f64::max);
+    let drift = traj
+        .iter()
+        .map(|x| (energy(x) - e0).abs() / e0)
+        .fold(0.0, f64::max);
     eprintln!("pendulum: max relative energy drift over 100 s at T = 0.005: {drift:e}");
     // stated bound: relative drift below 1e-10 over 100 s
     assert!(drift < 1e-10, "{drift}");
-    assert!(drift > 0.0, "RK4 is not exactly conservative; a zero drift means nothing was simulated");
+    assert!(
+        drift > 0.0,
+        "RK4 is not exactly conservative; a zero drift means nothing was simulated"
+    );
     // and it moved: the angle changed sign (a swing happened)
     assert!(traj.iter().any(|x| x[0] < -0.5));
 }
@@ -313,7 +405,9 @@ fn unforced_pendulum_energy_drift_is_bounded() {
 fn simulate_equals_repeated_steps() {
     let s = spec("vanderpol");
     let plant = Plant::new(&s);
-    let us: Vec<Vec<f64>> = (0..50).map(|k| vec![(k as f64 * 0.3).sin() * 5.0]).collect();
+    let us: Vec<Vec<f64>> = (0..50)
+        .map(|k| vec![(k as f64 * 0.3).sin() * 5.0])
+        .collect();
     let traj = plant.simulate(&[1.0, -2.0], &us, s.t);
     assert_eq!(traj.len(), 51);
     let mut x = vec![1.0, -2.0];
@@ -329,7 +423,10 @@ fn simulate_equals_repeated_steps() {
 fn generated_data_is_in_the_boxes_and_follows_the_plant() {
     let s = spec("hcw");
     let d = generate(&s, 5, 30, 99);
-    assert_eq!((d.n, d.m, d.trajectories.len(), d.num_pairs()), (4, 2, 5, 150));
+    assert_eq!(
+        (d.n, d.m, d.trajectories.len(), d.num_pairs()),
+        (4, 2, 5, 150)
+    );
     assert_eq!(d.pairs().count(), 150);
     let plant = Plant::new(&s);
     for t in &d.trajectories {
@@ -338,8 +435,8 @@ fn generated_data_is_in_the_boxes_and_follows_the_plant() {
             assert!(t.states[0][j] >= s.x_lb[j] && t.states[0][j] <= s.x_ub[j]);
         }
         for u in &t.inputs {
-            for i in 0..2 {
-                assert!(u[i] >= s.u_lb[i] && u[i] <= s.u_ub[i]);
+            for (i, ui) in u.iter().enumerate() {
+                assert!(*ui >= s.u_lb[i] && *ui <= s.u_ub[i]);
             }
         }
     }
@@ -371,11 +468,19 @@ fn csv_round_trip_is_bit_exact_and_seeded_bytes_repeat() {
     assert_eq!(text.lines().count(), 1 + 4 * 26);
 
     // same seed -> same bytes; another seed -> other bytes
-    let (a, b, c) = (dir.path().join("a.csv"), dir.path().join("b.csv"), dir.path().join("c.csv"));
+    let (a, b, c) = (
+        dir.path().join("a.csv"),
+        dir.path().join("b.csv"),
+        dir.path().join("c.csv"),
+    );
     generate(&s, 3, 10, 42).write_csv(&a).unwrap();
     generate(&s, 3, 10, 42).write_csv(&b).unwrap();
     generate(&s, 3, 10, 43).write_csv(&c).unwrap();
-    let (a, b, c) = (std::fs::read(a).unwrap(), std::fs::read(b).unwrap(), std::fs::read(c).unwrap());
+    let (a, b, c) = (
+        std::fs::read(a).unwrap(),
+        std::fs::read(b).unwrap(),
+        std::fs::read(c).unwrap(),
+    );
     assert_eq!(a, b);
     assert_ne!(a, c);
     // no temp files left behind
@@ -387,7 +492,8 @@ fn csv_round_trip_is_bit_exact_and_seeded_bytes_repeat() {
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
 
-const GOOD_CSV: &str = "traj,x1,x2,u1\n0,1,2,0.5\n0,1.1,2.1,0.25\n0,1.2,2.2,0\n7,0,0,1\n7,0.5,0.5,0\n";
+const GOOD_CSV: &str =
+    "traj,x1,x2,u1\n0,1,2,0.5\n0,1.1,2.1,0.25\n0,1.2,2.2,0\n7,0,0,1\n7,0.5,0.5,0\n";
 
 fn csv_err(text: &str) -> String {
     match Dataset::from_csv_str(text, "d.csv", 2, 1) {
@@ -402,7 +508,10 @@ fn csv_reader_semantics() {
     assert_eq!(d.trajectories.len(), 2);
     assert_eq!(
         d.trajectories[0],
-        Trajectory { states: vec![vec![1.0, 2.0], vec![1.1, 2.1], vec![1.2, 2.2]], inputs: vec![vec![0.5], vec![0.25]] }
+        Trajectory {
+            states: vec![vec![1.0, 2.0], vec![1.1, 2.1], vec![1.2, 2.2]],
+            inputs: vec![vec![0.5], vec![0.25]]
+        }
     );
     assert_eq!(d.num_pairs(), 3);
     // CRLF line endings and a trailing blank line are fine
@@ -415,30 +524,63 @@ fn csv_nan_rejected_with_row_number() {
     // the NaN is on the 4th line: row 4 (header = row 1)
     let text = GOOD_CSV.replace("0,1.2,2.2,0", "0,1.2,NaN,0");
     let msg = csv_err(&text);
-    assert_eq!(msg, "d.csv: row 4, column 3 (`x2`): value NaN is not finite");
+    assert_eq!(
+        msg,
+        "d.csv: row 4, column 3 (`x2`): value NaN is not finite"
+    );
     let msg = csv_err(&GOOD_CSV.replace("7,0,0,1", "7,0,inf,1"));
-    assert!(msg.starts_with("d.csv: row 5, column 3 (`x2`): value inf is not finite"), "{msg}");
+    assert!(
+        msg.starts_with("d.csv: row 5, column 3 (`x2`): value inf is not finite"),
+        "{msg}"
+    );
     let msg = csv_err(&GOOD_CSV.replace("7,0,0,1", "7,0,0,abc"));
-    assert!(msg.starts_with("d.csv: row 5, column 4 (`u1`): cannot read 'abc'"), "{msg}");
+    assert!(
+        msg.starts_with("d.csv: row 5, column 4 (`u1`): cannot read 'abc'"),
+        "{msg}"
+    );
     // and through a file
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.csv");
     std::fs::write(&p, &text).unwrap();
     let e = Dataset::read_csv(&p, 2, 1).unwrap_err();
-    assert!(matches!(e, DataError::Csv { row: 4, column: 3, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            DataError::Csv {
+                row: 4,
+                column: 3,
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert!(e.to_string().contains("bad.csv: row 4"), "{e}");
 }
 
 #[test]
 fn csv_structure_errors() {
     let msg = csv_err(&format!("{GOOD_CSV}0,3,3,0\n0,4,4,0\n"));
-    assert!(msg.starts_with("d.csv: row 7, column 1 (`traj`): trajectory '0' (first seen at row 2) reappears"), "{msg}");
+    assert!(
+        msg.starts_with(
+            "d.csv: row 7, column 1 (`traj`): trajectory '0' (first seen at row 2) reappears"
+        ),
+        "{msg}"
+    );
     let msg = csv_err(&format!("{GOOD_CSV}9,1,1,1\n"));
-    assert!(msg.contains("row 7: trajectory '9' has only 1 row(s)"), "{msg}");
+    assert!(
+        msg.contains("row 7: trajectory '9' has only 1 row(s)"),
+        "{msg}"
+    );
     let msg = csv_err(&GOOD_CSV.replace("traj,x1,x2,u1", "traj,x1,u1"));
-    assert!(msg.contains("row 1: header has 3 columns, expected 4 (`traj,x1,x2,u1`"), "{msg}");
+    assert!(
+        msg.contains("row 1: header has 3 columns, expected 4 (`traj,x1,x2,u1`"),
+        "{msg}"
+    );
     let msg = csv_err(&GOOD_CSV.replace("traj,x1,x2,u1", "traj,x1,theta,u1"));
-    assert_eq!(msg, "d.csv: row 1, column 3 (`x2`): header is `theta`, expected `x2`");
+    assert_eq!(
+        msg,
+        "d.csv: row 1, column 3 (`x2`): header is `theta`, expected `x2`"
+    );
     let msg = csv_err(&GOOD_CSV.replace("0,1.1,2.1,0.25", "0,1.1,2.1"));
     assert!(msg.contains("row 3: 3 columns, expected 4"), "{msg}");
     assert!(csv_err("traj,x1,x2,u1\n").contains("no data rows"));

@@ -19,22 +19,44 @@ pub fn summary(s: &SystemSpec) -> String {
     let _ = writeln!(o, "name      {}", s.name);
     let _ = writeln!(o, "states    {}  (n = {})", s.states.join(", "), s.n());
     let _ = writeln!(o, "inputs    {}  (m = {})", s.inputs.join(", "), s.m());
-    let params: Vec<String> = s.params.iter().map(|(k, v)| format!("{k} = {v:?}")).collect();
-    let _ = writeln!(o, "params    {}", if params.is_empty() { "(none)".into() } else { params.join(", ") });
+    let params: Vec<String> = s
+        .params
+        .iter()
+        .map(|(k, v)| format!("{k} = {v:?}"))
+        .collect();
+    let _ = writeln!(
+        o,
+        "params    {}",
+        if params.is_empty() {
+            "(none)".into()
+        } else {
+            params.join(", ")
+        }
+    );
     let _ = writeln!(o, "T         {}", s.t);
     let _ = writeln!(o, "X         {}", format_box(&s.x_lb, &s.x_ub));
-    let _ = writeln!(o, "U         {}  (data excitation)", format_box(&s.u_lb, &s.u_ub));
+    let _ = writeln!(
+        o,
+        "U         {}  (data excitation)",
+        format_box(&s.u_lb, &s.u_ub)
+    );
     let _ = writeln!(o, "u_bar     {}  (certified bound on ‖u‖₂)", s.u_bar);
     let _ = writeln!(o, "r         {}  (excluded ball around the origin)", s.r);
-    let _ = writeln!(o, "dynamics  d{}/dt = f(x) + Σ_i g_i(x) u_i", "x");
+    let _ = writeln!(o, "dynamics  dx/dt = f(x) + Σ_i g_i(x) u_i");
     for (i, e) in s.f_infix().iter().enumerate() {
         let _ = writeln!(o, "  f[{i}]  d{}/dt = {e}", s.states[i]);
     }
     for (i, col) in s.g_infix().iter().enumerate() {
-        let _ = writeln!(o, "  g[{i}]  (multiplies {}) = [{}]", s.inputs[i], col.join(", "));
+        let _ = writeln!(
+            o,
+            "  g[{i}]  (multiplies {}) = [{}]",
+            s.inputs[i],
+            col.join(", ")
+        );
     }
     let nw = &s.network;
-    let _ = writeln!(
+    let _ =
+        writeln!(
         o,
         "network   lifted_dim {}, encoder {:?}{}, decoder {:?}, clf {} {:?} (rows {}, gamma {})",
         nw.lifted_dim,

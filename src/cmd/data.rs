@@ -41,7 +41,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             trajectories * horizon
         );
     }
-    d.write_csv(&args.out).context("cannot write the data set")?;
+    d.write_csv(&args.out)
+        .context("cannot write the data set")?;
     println!(
         "wrote {} trajectories × {} steps ({} pairs) of {} to {} (seed {seed}, T = {})",
         d.trajectories.len(),

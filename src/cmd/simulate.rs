@@ -27,7 +27,12 @@ pub struct Args {
     /// Built-in system name (see `koopcert systems`) or spec file.
     pub system: String,
     /// Initial state, comma-separated (n values), e.g. `--x0 0.5,-0.2` or `--x0=-1,0`.
-    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, required = true)]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        required = true
+    )]
     pub x0: Vec<f64>,
     /// Number of steps (of the spec's sample time T).
     #[arg(long)]
@@ -58,7 +63,12 @@ pub fn rollout(
     for k in 0..steps {
         let x = states.last().expect("non-empty");
         let u = policy(k, x)?;
-        anyhow::ensure!(u.len() == plant.m(), "policy gave {} inputs, expected {}", u.len(), plant.m());
+        anyhow::ensure!(
+            u.len() == plant.m(),
+            "policy gave {} inputs, expected {}",
+            u.len(),
+            plant.m()
+        );
         let mut next = vec![0.0; plant.n()];
         plant.step_into(x, &u, dt, &mut scratch, &mut next);
         if next.iter().any(|v| !v.is_finite()) {
@@ -70,13 +80,19 @@ pub fn rollout(
     Ok((Trajectory { states, inputs }, true))
 }
 
-fn open_loop_policy(spec: &SystemSpec, args: &Args) -> impl FnMut(usize, &[f64]) -> anyhow::Result<Vec<f64>> {
+fn open_loop_policy(
+    spec: &SystemSpec,
+    args: &Args,
+) -> impl FnMut(usize, &[f64]) -> anyhow::Result<Vec<f64>> {
     let m = spec.m();
     let signal = match args.input {
         InputKind::Zero => vec![vec![0.0; m]; args.steps],
-        InputKind::Random => {
-            random_inputs(&spec.u_lb, &spec.u_ub, args.steps, args.seed.unwrap_or(spec.training.data_seed))
-        }
+        InputKind::Random => random_inputs(
+            &spec.u_lb,
+            &spec.u_ub,
+            args.steps,
+            args.seed.unwrap_or(spec.training.data_seed),
+        ),
     };
     move |k, _x| Ok(signal[k].clone())
 }
@@ -95,14 +111,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.x0.iter().all(|v| v.is_finite()), "--x0 must be finite");
     anyhow::ensure!(args.steps > 0, "--steps must be at least 1");
     let plant = Plant::new(&spec);
-    let (traj, complete) = rollout(&plant, &args.x0, args.steps, spec.t, open_loop_policy(&spec, &args))?;
+    let (traj, complete) = rollout(
+        &plant,
+        &args.x0,
+        args.steps,
+        spec.t,
+        open_loop_policy(&spec, &args),
+    )?;
     let final_state = traj.states.last().cloned().unwrap_or_default();
     let simulated = traj.inputs.len();
-    anyhow::ensure!(simulated > 0, "the state became non-finite in the first step");
-    let data = Dataset { n: spec.n(), m: spec.m(), trajectories: vec![traj] };
-    data.write_csv(&args.out).context("cannot write the trajectory")?;
+    anyhow::ensure!(
+        simulated > 0,
+        "the state became non-finite in the first step"
+    );
+    let data = Dataset {
+        n: spec.n(),
+        m: spec.m(),
+        trajectories: vec![traj],
+    };
+    data.write_csv(&args.out)
+        .context("cannot write the trajectory")?;
     if !complete {
-        eprintln!("warning: the state became non-finite after {simulated} of {} steps; stopped there", args.steps);
+        eprintln!(
+            "warning: the state became non-finite after {simulated} of {} steps; stopped there",
+            args.steps
+        );
     }
     let fs: Vec<String> = final_state.iter().map(|v| format!("{v:.6}")).collect();
     println!(

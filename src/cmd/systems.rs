@@ -18,7 +18,11 @@ pub fn format_box(lb: &[f64], ub: &[f64]) -> String {
             format!("[{}, {}]^{}", lb[0], ub[0], lb.len())
         }
     } else {
-        lb.iter().zip(ub).map(|(a, b)| format!("[{a}, {b}]")).collect::<Vec<_>>().join(" × ")
+        lb.iter()
+            .zip(ub)
+            .map(|(a, b)| format!("[{a}, {b}]"))
+            .collect::<Vec<_>>()
+            .join(" × ")
     }
 }
 
@@ -37,10 +41,13 @@ fn row(s: &SystemSpec) -> [String; 6] {
 pub fn run(_args: Args) -> anyhow::Result<()> {
     let mut rows = vec![["name", "n", "m", "T", "X", "U"].map(String::from)];
     for name in builtin_names() {
-        let s = builtin(name).ok_or_else(|| anyhow::anyhow!("built-in system '{name}' is missing"))?;
+        let s =
+            builtin(name).ok_or_else(|| anyhow::anyhow!("built-in system '{name}' is missing"))?;
         rows.push(row(&s));
     }
-    let widths: Vec<usize> = (0..6).map(|c| rows.iter().map(|r| r[c].chars().count()).max().unwrap_or(0)).collect();
+    let widths: Vec<usize> = (0..6)
+        .map(|c| rows.iter().map(|r| r[c].chars().count()).max().unwrap_or(0))
+        .collect();
     for r in &rows {
         let cells: Vec<String> = r
             .iter()
