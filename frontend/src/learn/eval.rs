@@ -37,6 +37,7 @@ pub fn mlp_jvp(net: &Mlp, x: &[f64], tangents: &[Vec<f64>]) -> (Vec<f64>, Vec<Ve
     (h, ts)
 }
 
+#[allow(clippy::needless_range_loop)]
 /// `V(z)` and the JVPs `∇V(z)·v` for each `v` in `tangents`.
 pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
     match clf {
@@ -129,6 +130,8 @@ pub struct ViolationReport {
     pub worst_decrease: f64,
 }
 
+// NaN must count as a violation, hence the negated comparisons.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 /// Check `V(Φ(x)) > 0` and `a − ū‖b‖₂ < 0` at the given states (f64, not a proof).
 pub fn clf_violations(
     encoder: &Encoder,

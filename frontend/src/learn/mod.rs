@@ -512,6 +512,8 @@ impl Trainer {
         }
     }
 
+    // NaN must count as a violation, hence the negated comparisons.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     /// Fraction of the training Lyapunov set violating the margined condition
     /// `a − ū‖b‖ + η‖z‖² < 0` (or `V > η‖z‖²` for the mlp CLF).
     pub fn training_violation_fraction(&self) -> f64 {
