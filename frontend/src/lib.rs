@@ -3,5 +3,6 @@
 //! CSV write/read) and the dfdx learner (encoder, decoder, CLF, EDMD).
 
 pub mod data;
+pub mod learn;
 pub mod sim;
 pub mod spec;
