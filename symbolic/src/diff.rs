@@ -24,9 +24,8 @@ impl Graph {
                 continue;
             }
             let parts = n.op.partials(self, id, n.args[0], n.args[1]);
-            for k in 0..ar {
-                let child = n.args[k];
-                let contrib = self.mul(g_id, parts[k]);
+            for (&child, &part) in n.args.iter().zip(&parts).take(ar) {
+                let contrib = self.mul(g_id, part);
                 let new = match adj.get(&child) {
                     Some(&prev) => self.add(prev, contrib),
                     None => contrib,
@@ -35,7 +34,9 @@ impl Graph {
             }
         }
         let zero = self.constant(0.0);
-        wrt.iter().map(|w| adj.get(w).copied().unwrap_or(zero)).collect()
+        wrt.iter()
+            .map(|w| adj.get(w).copied().unwrap_or(zero))
+            .collect()
     }
 
     /// Forward-mode directional derivative (JVP): for each root, the node
@@ -55,7 +56,11 @@ impl Graph {
                 continue;
             }
             let ta = tan.get(&n.args[0]).copied();
-            let tb = if ar == 2 { tan.get(&n.args[1]).copied() } else { None };
+            let tb = if ar == 2 {
+                tan.get(&n.args[1]).copied()
+            } else {
+                None
+            };
             if ta.is_none() && tb.is_none() {
                 continue;
             }
@@ -91,6 +96,9 @@ impl Graph {
             tan.insert(id, t);
         }
         let zero = self.constant(0.0);
-        roots.iter().map(|r| tan.get(r).copied().unwrap_or(zero)).collect()
+        roots
+            .iter()
+            .map(|r| tan.get(r).copied().unwrap_or(zero))
+            .collect()
     }
 }

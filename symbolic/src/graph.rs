@@ -123,7 +123,9 @@ impl Graph {
 
     /// All declared variables as nodes, in order.
     pub fn vars(&mut self) -> Vec<Id> {
-        (0..self.var_names.len() as u32).map(|i| self.var(i)).collect()
+        (0..self.var_names.len() as u32)
+            .map(|i| self.var(i))
+            .collect()
     }
 
     /// `a + b`
@@ -301,7 +303,11 @@ impl Graph {
                 self.write_infix(a, s, prec);
                 let _ = write!(s, " {} ", n.op.name());
                 // right operand of - and / binds tighter
-                let rp = if matches!(n.op, Op::Sub | Op::Div) { prec + 1 } else { prec };
+                let rp = if matches!(n.op, Op::Sub | Op::Div) {
+                    prec + 1
+                } else {
+                    prec
+                };
                 self.write_infix(b, s, rp);
             }
             Op::Neg => {

@@ -72,7 +72,10 @@ impl Interval {
 
     /// `[lo, hi]`; panics if `lo > hi`.
     pub fn new(lo: f64, hi: f64) -> Self {
-        assert!(lo <= hi || lo.is_nan() || hi.is_nan(), "empty interval [{lo}, {hi}]");
+        assert!(
+            lo <= hi || lo.is_nan() || hi.is_nan(),
+            "empty interval [{lo}, {hi}]"
+        );
         Interval { lo, hi }
     }
 
@@ -96,8 +99,12 @@ impl Interval {
         }
         match (lo == f64::NEG_INFINITY, hi == f64::INFINITY) {
             (true, true) => 0.0,
-            (true, false) => (if hi >= 0.0 { -1.0 } else { 2.0 * hi - 1.0 }).max(f64::MIN).min(hi),
-            (false, true) => (if lo <= 0.0 { 1.0 } else { 2.0 * lo + 1.0 }).min(f64::MAX).max(lo),
+            (true, false) => (if hi >= 0.0 { -1.0 } else { 2.0 * hi - 1.0 })
+                .max(f64::MIN)
+                .min(hi),
+            (false, true) => (if lo <= 0.0 { 1.0 } else { 2.0 * lo + 1.0 })
+                .min(f64::MAX)
+                .max(lo),
             (false, false) => (0.5 * lo + 0.5 * hi).clamp(lo, hi),
         }
     }
@@ -189,7 +196,7 @@ impl Interval {
             return self;
         }
         if self.has_nan() {
-            return if k % 2 == 0 {
+            return if k & 1 == 0 {
                 Interval {
                     lo: 0.0,
                     hi: f64::INFINITY,
@@ -282,7 +289,11 @@ impl Interval {
             f(self.lo).max(f(self.hi)),
             LIBM_ULPS,
         );
-        let hi = if contains_point(max_at) { 1.0 } else { r.hi.min(1.0) };
+        let hi = if contains_point(max_at) {
+            1.0
+        } else {
+            r.hi.min(1.0)
+        };
         let lo = if contains_point(max_at + PI) {
             -1.0
         } else {
@@ -332,7 +343,10 @@ impl Mul for Interval {
             }
             // exact point product needs no widening if it is exactly representable,
             // but we cannot cheaply tell; widen one ulp.
-            return Interval { lo: down(p), hi: up(p) };
+            return Interval {
+                lo: down(p),
+                hi: up(p),
+            };
         }
         let c = [
             mul_ep(self.lo, o.lo),

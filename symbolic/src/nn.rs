@@ -65,7 +65,10 @@ fn mismatch(what: &str, detail: String) -> ShapeError {
 impl Mlp {
     /// Input dimension (0 for an empty network).
     pub fn input_dim(&self) -> usize {
-        self.layers.first().and_then(|l| l.weight.first()).map_or(0, Vec::len)
+        self.layers
+            .first()
+            .and_then(|l| l.weight.first())
+            .map_or(0, Vec::len)
     }
 
     /// Output dimension.
@@ -83,7 +86,11 @@ impl Mlp {
             if l.weight.len() != l.bias.len() {
                 return Err(mismatch(
                     what,
-                    format!("layer {k}: {} weight rows but {} biases", l.weight.len(), l.bias.len()),
+                    format!(
+                        "layer {k}: {} weight rows but {} biases",
+                        l.weight.len(),
+                        l.bias.len()
+                    ),
                 ));
             }
             for (r, row) in l.weight.iter().enumerate() {
@@ -94,7 +101,10 @@ impl Mlp {
                     ));
                 }
                 if row.iter().any(|v| !v.is_finite()) {
-                    return Err(mismatch(what, format!("layer {k} row {r}: non-finite weight")));
+                    return Err(mismatch(
+                        what,
+                        format!("layer {k} row {r}: non-finite weight"),
+                    ));
                 }
             }
             if l.bias.iter().any(|v| !v.is_finite()) {
@@ -103,7 +113,10 @@ impl Mlp {
             prev = l.bias.len();
         }
         if prev != output {
-            return Err(mismatch(what, format!("output size {prev}, expected {output}")));
+            return Err(mismatch(
+                what,
+                format!("output size {prev}, expected {output}"),
+            ));
         }
         Ok(())
     }
@@ -188,7 +201,11 @@ impl Encoder {
 
     /// Evaluate Φ(x) in f64.
     pub fn eval(&self, x: &[f64]) -> Vec<f64> {
-        let scaled: Vec<f64> = x.iter().zip(&self.input_scale).map(|(a, s)| a * s).collect();
+        let scaled: Vec<f64> = x
+            .iter()
+            .zip(&self.input_scale)
+            .map(|(a, s)| a * s)
+            .collect();
         let e_x = self.net.eval(&scaled);
         let e_0 = self.net.eval(&vec![0.0; x.len()]);
         e_x.iter().zip(&e_0).map(|(a, b)| a - b).collect()
@@ -250,7 +267,11 @@ impl Clf {
                 let w = net.eval(z);
                 let mut v = gamma * z.iter().map(|a| a * a).sum::<f64>();
                 for r in 0..*n_w {
-                    let wz: f64 = w[r * nz..(r + 1) * nz].iter().zip(z).map(|(a, b)| a * b).sum();
+                    let wz: f64 = w[r * nz..(r + 1) * nz]
+                        .iter()
+                        .zip(z)
+                        .map(|(a, b)| a * b)
+                        .sum();
                     v += wz * wz;
                 }
                 v
@@ -290,7 +311,11 @@ impl LiftedModel {
     pub fn q_matrices(&self) -> Vec<Vec<Vec<f64>>> {
         self.b
             .iter()
-            .map(|bi| bi.iter().map(|row| row.iter().map(|v| v / self.t).collect()).collect())
+            .map(|bi| {
+                bi.iter()
+                    .map(|row| row.iter().map(|v| v / self.t).collect())
+                    .collect()
+            })
             .collect()
     }
 
@@ -308,7 +333,9 @@ impl LiftedModel {
 
 /// `M v` for a row-major matrix.
 pub fn mat_vec(m: &[Vec<f64>], v: &[f64]) -> Vec<f64> {
-    m.iter().map(|row| row.iter().zip(v).map(|(a, b)| a * b).sum()).collect()
+    m.iter()
+        .map(|row| row.iter().zip(v).map(|(a, b)| a * b).sum())
+        .collect()
 }
 
 /// `M z` as IR with `M`'s entries as constants (zero entries are skipped).
@@ -362,7 +389,13 @@ impl ClfTerms {
                 g.jvp(&[v], &z, &qz)[0]
             })
             .collect();
-        ClfTerms { graph: g, z, v, a, b }
+        ClfTerms {
+            graph: g,
+            z,
+            v,
+            a,
+            b,
+        }
     }
 }
 
@@ -431,10 +464,16 @@ impl ModelFile {
         let n = self.system.states.len();
         let m = self.system.inputs.len();
         if self.format != MODEL_FORMAT {
-            return Err(mismatch("format", format!("'{}', expected '{MODEL_FORMAT}'", self.format)));
+            return Err(mismatch(
+                "format",
+                format!("'{}', expected '{MODEL_FORMAT}'", self.format),
+            ));
         }
         if self.system.x_lb.len() != n || self.system.x_ub.len() != n {
-            return Err(mismatch("system.x_lb/x_ub", format!("expected {n} entries")));
+            return Err(mismatch(
+                "system.x_lb/x_ub",
+                format!("expected {n} entries"),
+            ));
         }
         for (i, (lo, hi)) in self.system.x_lb.iter().zip(&self.system.x_ub).enumerate() {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
@@ -445,26 +484,47 @@ impl ModelFile {
             }
         }
         if !(self.system.t > 0.0 && self.system.t.is_finite()) {
-            return Err(mismatch("system.t", format!("{} must be positive", self.system.t)));
+            return Err(mismatch(
+                "system.t",
+                format!("{} must be positive", self.system.t),
+            ));
         }
         if !(self.system.u_bar >= 0.0 && self.system.u_bar.is_finite()) {
-            return Err(mismatch("system.u_bar", format!("{} must be finite and >= 0", self.system.u_bar)));
+            return Err(mismatch(
+                "system.u_bar",
+                format!("{} must be finite and >= 0", self.system.u_bar),
+            ));
         }
         if !(self.system.r >= 0.0 && self.system.r.is_finite()) {
-            return Err(mismatch("system.r", format!("{} must be finite and >= 0", self.system.r)));
+            return Err(mismatch(
+                "system.r",
+                format!("{} must be finite and >= 0", self.system.r),
+            ));
         }
         if !(self.lifted.t > 0.0 && self.lifted.t.is_finite()) {
-            return Err(mismatch("lifted.t", format!("{} must be positive", self.lifted.t)));
+            return Err(mismatch(
+                "lifted.t",
+                format!("{} must be positive", self.lifted.t),
+            ));
         }
         let nz = self.encoder.lifted_dim();
         self.encoder.net.validate("encoder.net", n, nz)?;
-        if self.encoder.input_scale.len() != n || self.encoder.input_scale.iter().any(|s| !(*s > 0.0)) {
-            return Err(mismatch("encoder.input_scale", format!("expected {n} positive entries")));
+        if self.encoder.input_scale.len() != n
+            || self
+                .encoder
+                .input_scale
+                .iter()
+                .any(|s| s.is_nan() || *s <= 0.0)
+        {
+            return Err(mismatch(
+                "encoder.input_scale",
+                format!("expected {n} positive entries"),
+            ));
         }
         self.decoder.validate("decoder", nz, n)?;
         match &self.clf {
             Clf::Quadratic { gamma, n_w, net } => {
-                if !(*gamma > 0.0) {
+                if gamma.is_nan() || *gamma <= 0.0 {
                     return Err(mismatch("clf.gamma", "must be > 0".into()));
                 }
                 net.validate("clf.net", nz, n_w * nz)?;
@@ -472,14 +532,24 @@ impl ModelFile {
             Clf::Mlp { net } => net.validate("clf.net", nz, 1)?,
         }
         let square = |what: &str, mat: &Vec<Vec<f64>>| -> Result<(), ShapeError> {
-            if mat.len() != nz || mat.iter().any(|r| r.len() != nz || r.iter().any(|v| !v.is_finite())) {
-                return Err(mismatch(what, format!("expected a finite {nz}×{nz} matrix")));
+            if mat.len() != nz
+                || mat
+                    .iter()
+                    .any(|r| r.len() != nz || r.iter().any(|v| !v.is_finite()))
+            {
+                return Err(mismatch(
+                    what,
+                    format!("expected a finite {nz}×{nz} matrix"),
+                ));
             }
             Ok(())
         };
         square("lifted.k_d", &self.lifted.k_d)?;
         if self.lifted.b.len() != m {
-            return Err(mismatch("lifted.b", format!("{} matrices, expected {m}", self.lifted.b.len())));
+            return Err(mismatch(
+                "lifted.b",
+                format!("{} matrices, expected {m}", self.lifted.b.len()),
+            ));
         }
         for (i, bi) in self.lifted.b.iter().enumerate() {
             square(&format!("lifted.b[{i}]"), bi)?;

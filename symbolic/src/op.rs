@@ -61,7 +61,9 @@ impl Op {
     pub fn arity(self) -> usize {
         match self {
             Op::Const(_) | Op::Var(_) => 0,
-            Op::Neg | Op::Powi(_) | Op::Sqrt | Op::Abs | Op::Tanh | Op::Sin | Op::Cos | Op::Exp => 1,
+            Op::Neg | Op::Powi(_) | Op::Sqrt | Op::Abs | Op::Tanh | Op::Sin | Op::Cos | Op::Exp => {
+                1
+            }
             Op::Add | Op::Sub | Op::Mul | Op::Div => 2,
         }
     }

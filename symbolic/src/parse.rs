@@ -34,7 +34,10 @@ struct Lexer<'a> {
 fn position(src: &str, offset: usize) -> (usize, usize) {
     let before = &src[..offset.min(src.len())];
     let line = before.matches('\n').count() + 1;
-    let column = before.rfind('\n').map_or(before.chars().count(), |p| before[p + 1..].chars().count()) + 1;
+    let column = before
+        .rfind('\n')
+        .map_or(before.chars().count(), |p| before[p + 1..].chars().count())
+        + 1;
     (line, column)
 }
 
@@ -47,7 +50,9 @@ impl<'a> Lexer<'a> {
             let c = bytes[i] as char;
             if c.is_whitespace() {
                 i += 1;
-            } else if c.is_ascii_digit() || (c == '.' && bytes.get(i + 1).is_some_and(|b| b.is_ascii_digit())) {
+            } else if c.is_ascii_digit()
+                || (c == '.' && bytes.get(i + 1).is_some_and(|b| b.is_ascii_digit()))
+            {
                 let start = i;
                 while i < bytes.len() && (bytes[i].is_ascii_digit() || bytes[i] == b'.') {
                     i += 1;
@@ -67,7 +72,11 @@ impl<'a> Lexer<'a> {
                 let text = &src[start..i];
                 let v: f64 = text.parse().map_err(|_| {
                     let (line, column) = position(src, start);
-                    ParseError { line, column, message: format!("bad number '{text}'") }
+                    ParseError {
+                        line,
+                        column,
+                        message: format!("bad number '{text}'"),
+                    }
                 })?;
                 toks.push((Tok::Num(v), start));
             } else if c.is_ascii_alphabetic() || c == '_' {
@@ -82,7 +91,11 @@ impl<'a> Lexer<'a> {
             } else {
                 let (line, column) = position(src, i);
                 let ch = src[i..].chars().next().unwrap_or('?');
-                return Err(ParseError { line, column, message: format!("unexpected character '{ch}'") });
+                return Err(ParseError {
+                    line,
+                    column,
+                    message: format!("unexpected character '{ch}'"),
+                });
             }
         }
         toks.push((Tok::End, src.len()));
@@ -106,7 +119,11 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
 
     fn err_at(&self, pos: usize, message: String) -> ParseError {
         let (line, column) = position(self.lex.src, self.lex.toks[pos].1);
-        ParseError { line, column, message }
+        ParseError {
+            line,
+            column,
+            message,
+        }
     }
 
     fn err(&self, message: impl Into<String>) -> ParseError {
@@ -127,7 +144,10 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
             self.pos += 1;
             Ok(())
         } else {
-            Err(self.err(format!("expected '{c}', found {}", Self::describe(self.peek()))))
+            Err(self.err(format!(
+                "expected '{c}', found {}",
+                Self::describe(self.peek())
+            )))
         }
     }
 
@@ -199,9 +219,17 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
         let k = match self.peek().clone() {
             Tok::Num(v) if v.fract() == 0.0 && v.abs() <= 64.0 => v as i32,
             Tok::Num(v) => {
-                return Err(self.err_at(at, format!("exponent {v} is not an integer in [-64, 64]; use sqrt or exp")));
+                return Err(self.err_at(
+                    at,
+                    format!("exponent {v} is not an integer in [-64, 64]; use sqrt or exp"),
+                ));
             }
-            t => return Err(self.err_at(at, format!("expected an integer exponent, found {}", Self::describe(&t)))),
+            t => {
+                return Err(self.err_at(
+                    at,
+                    format!("expected an integer exponent, found {}", Self::describe(&t)),
+                ))
+            }
         };
         self.pos += 1;
         Ok(self.g.powi(base, sign * k))
@@ -238,12 +266,22 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
                         _ => self.g.abs(a),
                     })
                 } else if *self.peek() == Tok::Sym('(') {
-                    Err(self.err_at(at, format!("unknown function '{name}' (known: {})", FUNCTIONS.join(", "))))
+                    Err(self.err_at(
+                        at,
+                        format!(
+                            "unknown function '{name}' (known: {})",
+                            FUNCTIONS.join(", ")
+                        ),
+                    ))
                 } else {
-                    (self.resolve)(self.g, &name).ok_or_else(|| self.err_at(at, format!("unknown symbol '{name}'")))
+                    (self.resolve)(self.g, &name)
+                        .ok_or_else(|| self.err_at(at, format!("unknown symbol '{name}'")))
                 }
             }
-            t => Err(self.err(format!("expected a number, name or '(', found {}", Self::describe(&t)))),
+            t => Err(self.err(format!(
+                "expected a number, name or '(', found {}",
+                Self::describe(&t)
+            ))),
         }
     }
 }
@@ -256,13 +294,21 @@ where
     F: FnMut(&mut Graph, &str) -> Option<Id>,
 {
     let lex = Lexer::run(src)?;
-    let mut p = Parser { lex, pos: 0, g, resolve };
+    let mut p = Parser {
+        lex,
+        pos: 0,
+        g,
+        resolve,
+    };
     if *p.peek() == Tok::End {
         return Err(p.err("empty expression"));
     }
     let e = p.expr()?;
     if *p.peek() != Tok::End {
-        return Err(p.err(format!("unexpected {} after the expression", Parser::<F>::describe(p.peek()))));
+        return Err(p.err(format!(
+            "unexpected {} after the expression",
+            Parser::<F>::describe(p.peek())
+        )));
     }
     Ok(e)
 }

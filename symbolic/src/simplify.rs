@@ -27,8 +27,8 @@ use std::str::FromStr;
 use std::time::{Duration, Instant};
 
 use egg::{
-    rewrite as rw, Analysis, CostFunction, DidMerge, EGraph, Extractor, Id as EId,
-    Language, RecExpr, Rewrite, Runner, Subst, Var,
+    rewrite as rw, Analysis, CostFunction, DidMerge, EGraph, Extractor, Id as EId, Language,
+    RecExpr, Rewrite, Runner, Subst, Var,
 };
 
 use crate::graph::{Graph, Id};
@@ -315,9 +315,7 @@ impl Analysis<Math> for ConstFold {
             Math::Const(c) => c.value().is_finite(),
             Math::Var(_) | Math::Int(_) => true,
             Math::Add([a, b]) | Math::Sub([a, b]) | Math::Mul([a, b]) => d(a).total && d(b).total,
-            Math::Div([a, b]) => {
-                d(a).total && d(b).total && v(b).is_some_and(|y| y != 0.0)
-            }
+            Math::Div([a, b]) => d(a).total && d(b).total && v(b).is_some_and(|y| y != 0.0),
             Math::Sqrt(a) => d(a).total && v(a).is_some_and(|x| x >= 0.0),
             Math::Powi([a, k]) => {
                 d(a).total
@@ -333,7 +331,10 @@ impl Analysis<Math> for ConstFold {
             | Math::Cos(a)
             | Math::Exp(a) => d(a).total,
         };
-        Facts { value, total: total || value.is_some() }
+        Facts {
+            value,
+            total: total || value.is_some(),
+        }
     }
 
     fn merge(&mut self, to: &mut Facts, from: Facts) -> DidMerge {
@@ -573,7 +574,11 @@ impl CostFunction<Math> for TreeSize {
     where
         C: FnMut(EId) -> f64,
     {
-        let own = if matches!(enode, Math::Int(_)) { 0.0 } else { 1.0 };
+        let own = if matches!(enode, Math::Int(_)) {
+            0.0
+        } else {
+            1.0
+        };
         enode.fold(own, |sum, i| sum + costs(i))
     }
 }

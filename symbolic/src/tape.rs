@@ -134,7 +134,7 @@ impl Tape {
             reads.saturating_sub(1)
         );
         assert!(
-            xs.len() % n_vars == 0,
+            xs.len().checked_rem(n_vars) == Some(0),
             "eval_batch: {} values is not a multiple of {n_vars} columns",
             xs.len()
         );
@@ -182,14 +182,25 @@ impl Tape {
     }
 
     /// Interval evaluation over the box `x` (outward rounded).
-    pub fn eval_interval_with(&self, x: &[Interval], scratch: &mut Vec<Interval>, out: &mut [Interval]) {
+    pub fn eval_interval_with(
+        &self,
+        x: &[Interval],
+        scratch: &mut Vec<Interval>,
+        out: &mut [Interval],
+    ) {
         scratch.clear();
         for ins in &self.instrs {
             let v = match ins.op {
                 Op::Var(i) => x[i as usize],
                 op => {
-                    let a = scratch.get(ins.a as usize).copied().unwrap_or(Interval::ENTIRE);
-                    let b = scratch.get(ins.b as usize).copied().unwrap_or(Interval::ENTIRE);
+                    let a = scratch
+                        .get(ins.a as usize)
+                        .copied()
+                        .unwrap_or(Interval::ENTIRE);
+                    let b = scratch
+                        .get(ins.b as usize)
+                        .copied()
+                        .unwrap_or(Interval::ENTIRE);
                     op.interval(a, b)
                 }
             };

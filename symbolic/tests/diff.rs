@@ -13,7 +13,12 @@ use symbolic::{Graph, Id, Tape};
 /// Tolerance on the mixed relative error of derivatives.
 const TOL: f64 = 1e-6;
 
-fn check_grad_and_jvp(g: &mut Graph, root: Id, x: &[f64], dir: &[f64]) -> Result<(), TestCaseError> {
+fn check_grad_and_jvp(
+    g: &mut Graph,
+    root: Id,
+    x: &[f64],
+    dir: &[f64],
+) -> Result<(), TestCaseError> {
     let vars = g.vars();
     let grad = g.grad(root, &vars);
     let dir_ids: Vec<Id> = dir.iter().map(|&d| g.constant(d)).collect();
@@ -36,7 +41,11 @@ fn check_grad_and_jvp(g: &mut Graph, root: Id, x: &[f64], dir: &[f64]) -> Result
     }
     let jv = g.eval(&[jvp], x)[0];
     let fd = fd5(&f, x, dir, 1e-3);
-    prop_assert!(rel_err(jv, fd) < TOL, "jvp {jv} vs fd {fd} for {}", g.to_infix(root));
+    prop_assert!(
+        rel_err(jv, fd) < TOL,
+        "jvp {jv} vs fd {fd} for {}",
+        g.to_infix(root)
+    );
     let dot: f64 = gv.iter().zip(dir).map(|(a, b)| a * b).sum();
     prop_assert!(rel_err(jv, dot) < 1e-12, "jvp {jv} vs grad·dir {dot}");
     Ok(())

@@ -79,7 +79,10 @@ fn point_boxes_enclose_the_f64_value_tightly() {
     let r = Interval::new(-7.0, -6.0).cos();
     assert!(r.hi == 1.0 && r.lo <= (-7.0f64).cos());
     // division by an interval touching 0 is unbounded, never wrong
-    assert_eq!(Interval::new(1.0, 2.0) / Interval::new(0.0, 1.0), Interval::ENTIRE);
+    assert_eq!(
+        Interval::new(1.0, 2.0) / Interval::new(0.0, 1.0),
+        Interval::ENTIRE
+    );
     // negative powers of an interval containing 0
     assert_eq!(Interval::new(-1.0, 1.0).powi(-2), Interval::ENTIRE);
     assert!(Interval::new(2.0, 3.0).powi(-1).contains(1.0 / 3.0));
@@ -87,12 +90,25 @@ fn point_boxes_enclose_the_f64_value_tightly() {
     let r = Interval::new(0.5, 0.75).powi(i32::MIN);
     assert!(r.lo.is_infinite() || r.lo >= 1.0);
     // NaN end points are never silently dropped
-    let nan = Interval { lo: f64::NAN, hi: 2.0 };
-    assert_eq!(nan.abs(), Interval { lo: 0.0, hi: f64::INFINITY });
+    let nan = Interval {
+        lo: f64::NAN,
+        hi: 2.0,
+    };
+    assert_eq!(
+        nan.abs(),
+        Interval {
+            lo: 0.0,
+            hi: f64::INFINITY
+        }
+    );
     assert!(nan.hull(Interval::point(0.0)).lo.is_nan());
     assert!(nan.mag().is_nan());
     // midpoints of unbounded intervals are finite and inside
-    for i in [Interval::ENTIRE, Interval::new(f64::NEG_INFINITY, -5.0), Interval::new(3.0, f64::INFINITY)] {
+    for i in [
+        Interval::ENTIRE,
+        Interval::new(f64::NEG_INFINITY, -5.0),
+        Interval::new(3.0, f64::INFINITY),
+    ] {
         let m = i.mid();
         assert!(m.is_finite() && i.contains(m), "{i:?} mid {m}");
     }

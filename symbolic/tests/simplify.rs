@@ -7,7 +7,7 @@ mod common;
 
 use common::*;
 use proptest::prelude::*;
-use symbolic::nn::{ClfTerms, Clf};
+use symbolic::nn::{Clf, ClfTerms};
 use symbolic::simplify::{from_rec_expr, simplify, to_rec_expr, Limits, Simplified};
 use symbolic::{Graph, Id, Op};
 
@@ -23,15 +23,23 @@ fn assert_clean(g: &Graph, roots: &[Id], no_fn_of_const: bool) {
         let n = g.node(id);
         let [a, b] = n.args;
         match n.op {
-            Op::Add => assert!(!is_c(a, 0.0) && !is_c(b, 0.0), "x + 0 left: {}", g.to_infix(id)),
-            Op::Sub => assert!(!is_c(a, 0.0) && !is_c(b, 0.0), "x - 0 left: {}", g.to_infix(id)),
+            Op::Add => assert!(
+                !is_c(a, 0.0) && !is_c(b, 0.0),
+                "x + 0 left: {}",
+                g.to_infix(id)
+            ),
+            Op::Sub => assert!(
+                !is_c(a, 0.0) && !is_c(b, 0.0),
+                "x - 0 left: {}",
+                g.to_infix(id)
+            ),
             Op::Mul => assert!(
                 !is_c(a, 0.0) && !is_c(b, 0.0) && !is_c(a, 1.0) && !is_c(b, 1.0),
                 "x * 0 or x * 1 left: {}",
                 g.to_infix(id)
             ),
             Op::Tanh | Op::Sin | Op::Cos | Op::Exp => assert!(
-                !is_c(a, 0.0) && !(no_fn_of_const && g.node(a).op.const_value().is_some()),
+                !(is_c(a, 0.0) || no_fn_of_const && g.node(a).op.const_value().is_some()),
                 "function of a constant left: {}",
                 g.to_infix(id)
             ),
@@ -119,7 +127,10 @@ fn inexact_constants_are_not_folded_and_exact_ones_are() {
         .filter_map(|&i| out.graph.node(i).op.const_value())
         .collect();
     assert!(consts.contains(&0.75), "0.5 + 0.25 folded: {consts:?}");
-    assert!(!consts.contains(&(0.1 + 0.2)), "0.1 + 0.2 must stay a sum: {consts:?}");
+    assert!(
+        !consts.contains(&(0.1 + 0.2)),
+        "0.1 + 0.2 must stay a sum: {consts:?}"
+    );
     assert!(consts.contains(&0.1) && consts.contains(&0.2));
     let tanh_kept = out
         .graph
@@ -140,7 +151,11 @@ fn division_by_a_possibly_zero_term_is_not_dropped() {
     let inv = g.div(one, x);
     let r = g.mul(inv, zero);
     let out = simplify(&g, &[r], &Limits::default());
-    assert!(out.graph.reachable(&out.roots).iter().any(|&i| out.graph.node(i).op == Op::Div));
+    assert!(out
+        .graph
+        .reachable(&out.roots)
+        .iter()
+        .any(|&i| out.graph.node(i).op == Op::Div));
     // while (tanh x) * 0 is 0
     let t = g.tanh(x);
     let r2 = g.mul(t, zero);
@@ -194,7 +209,9 @@ fn zero_bias_encoder_loses_its_zero_terms() {
 fn zero_bias_mlp_clf_loses_n_of_zero() {
     let mut r = rng(5);
     let clf = random_mlp_clf(&mut r, 4, 6, 1, false);
-    let Clf::Mlp { net } = &clf else { unreachable!() };
+    let Clf::Mlp { net } = &clf else {
+        unreachable!()
+    };
     let mut g = Graph::with_vars(&["z0", "z1", "z2", "z3"]);
     let z = g.vars();
     let v = clf.build(&mut g, &z);
@@ -270,7 +287,13 @@ fn scale_figures() {
     let mut roots = vec![terms.v, terms.a];
     roots.extend(&terms.b);
     let roots = g.import(&terms.graph, &roots, &z);
-    for limits in [Limits::default(), Limits { iterations: 3, ..Limits::default() }] {
+    for limits in [
+        Limits::default(),
+        Limits {
+            iterations: 3,
+            ..Limits::default()
+        },
+    ] {
         let out = simplify(&g, &roots, &limits);
         eprintln!("cartpole-size condition, {limits:?}: {:?}", out.report);
         for xv in [[0.3, -0.7, 0.1, 0.2], [0.9, 0.1, -0.4, 0.0]] {

@@ -141,22 +141,74 @@ fn model_file_validation_names_the_field() {
         assert!(msg.starts_with(field), "{msg:?} should name {field}");
         assert!(msg.contains(detail), "{msg:?} should say {detail}");
     };
-    check(&|m| m.format = "other/0".into(), "format", "koopcert-model/1");
-    check(&|m| m.system.x_lb.pop().map_or((), |_| ()), "system.x_lb", "2 entries");
-    check(&|m| m.encoder.net.layers[0].weight[1].push(0.5), "encoder.net", "layer 0 row 1: 3 inputs, expected 2");
-    check(&|m| m.encoder.net.layers[0].bias.pop().map_or((), |_| ()), "encoder.net", "biases");
-    check(&|m| m.encoder.net.layers[1].weight[0][0] = f64::NAN, "encoder.net", "non-finite");
-    check(&|m| m.encoder.input_scale[0] = 0.0, "encoder.input_scale", "positive");
-    check(&|m| m.decoder.layers.pop().map_or((), |_| ()), "decoder", "output size 16, expected 2");
     check(
-        &|m| if let Clf::Quadratic { n_w, .. } = &mut m.clf { *n_w = 3 },
+        &|m| m.format = "other/0".into(),
+        "format",
+        "koopcert-model/1",
+    );
+    check(
+        &|m| m.system.x_lb.pop().map_or((), |_| ()),
+        "system.x_lb",
+        "2 entries",
+    );
+    check(
+        &|m| m.encoder.net.layers[0].weight[1].push(0.5),
+        "encoder.net",
+        "layer 0 row 1: 3 inputs, expected 2",
+    );
+    check(
+        &|m| m.encoder.net.layers[0].bias.pop().map_or((), |_| ()),
+        "encoder.net",
+        "biases",
+    );
+    check(
+        &|m| m.encoder.net.layers[1].weight[0][0] = f64::NAN,
+        "encoder.net",
+        "non-finite",
+    );
+    check(
+        &|m| m.encoder.input_scale[0] = 0.0,
+        "encoder.input_scale",
+        "positive",
+    );
+    check(
+        &|m| m.decoder.layers.pop().map_or((), |_| ()),
+        "decoder",
+        "output size 16, expected 2",
+    );
+    check(
+        &|m| {
+            if let Clf::Quadratic { n_w, .. } = &mut m.clf {
+                *n_w = 3
+            }
+        },
         "clf.net",
         "expected 18",
     );
-    check(&|m| if let Clf::Quadratic { gamma, .. } = &mut m.clf { *gamma = 0.0 }, "clf.gamma", "> 0");
-    check(&|m| m.lifted.k_d[2].pop().map_or((), |_| ()), "lifted.k_d", "6×6");
-    check(&|m| m.lifted.b.push(m.lifted.k_d.clone()), "lifted.b", "2 matrices, expected 1");
-    check(&|m| m.lifted.b[0][0][0] = f64::INFINITY, "lifted.b[0]", "finite");
+    check(
+        &|m| {
+            if let Clf::Quadratic { gamma, .. } = &mut m.clf {
+                *gamma = 0.0
+            }
+        },
+        "clf.gamma",
+        "> 0",
+    );
+    check(
+        &|m| m.lifted.k_d[2].pop().map_or((), |_| ()),
+        "lifted.k_d",
+        "6×6",
+    );
+    check(
+        &|m| m.lifted.b.push(m.lifted.k_d.clone()),
+        "lifted.b",
+        "2 matrices, expected 1",
+    );
+    check(
+        &|m| m.lifted.b[0][0][0] = f64::INFINITY,
+        "lifted.b[0]",
+        "finite",
+    );
     check(&|m| m.lifted.t = 0.0, "lifted.t", "positive");
     check(&|m| m.system.x_ub[1] = -2.0, "system.x_lb/x_ub", "below");
 }

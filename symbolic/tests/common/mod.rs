@@ -119,11 +119,25 @@ pub fn random_mlp(rng: &mut ChaCha8Rng, sizes: &[usize], biases: bool, tanh_out:
             .map(|_| (0..fan_in).map(|_| rng.random_range(-s..s)).collect())
             .collect();
         let bias = (0..fan_out)
-            .map(|_| if biases { rng.random_range(-0.5..0.5) } else { 0.0 })
+            .map(|_| {
+                if biases {
+                    rng.random_range(-0.5..0.5)
+                } else {
+                    0.0
+                }
+            })
             .collect();
         let last = layers.len() + 2 == sizes.len();
-        let activation = if last && !tanh_out { Activation::Linear } else { Activation::Tanh };
-        layers.push(Dense { weight, bias, activation });
+        let activation = if last && !tanh_out {
+            Activation::Linear
+        } else {
+            Activation::Tanh
+        };
+        layers.push(Dense {
+            weight,
+            bias,
+            activation,
+        });
     }
     Mlp { layers }
 }
@@ -134,7 +148,14 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
 }
 
 /// An encoder n → N with `hidden` tanh layers of width `width`.
-pub fn random_encoder(rng: &mut ChaCha8Rng, n: usize, nz: usize, width: usize, hidden: usize, biases: bool) -> Encoder {
+pub fn random_encoder(
+    rng: &mut ChaCha8Rng,
+    n: usize,
+    nz: usize,
+    width: usize,
+    hidden: usize,
+    biases: bool,
+) -> Encoder {
     let mut sizes = vec![n];
     sizes.extend(std::iter::repeat_n(width, hidden));
     sizes.push(nz);
@@ -158,7 +179,13 @@ pub fn random_quadratic_clf(rng: &mut ChaCha8Rng, nz: usize, width: usize, hidde
 }
 
 /// An MLP CLF `N(z) − N(0)`.
-pub fn random_mlp_clf(rng: &mut ChaCha8Rng, nz: usize, width: usize, hidden: usize, biases: bool) -> Clf {
+pub fn random_mlp_clf(
+    rng: &mut ChaCha8Rng,
+    nz: usize,
+    width: usize,
+    hidden: usize,
+    biases: bool,
+) -> Clf {
     let mut sizes = vec![nz];
     sizes.extend(std::iter::repeat_n(width, hidden));
     sizes.push(1);
