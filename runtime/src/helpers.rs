@@ -274,33 +274,41 @@ pub fn expm1(mut x: f64) -> f64 {
     y
 }
 
-/// `tanh(x)` (musl `tanh.c` on top of [`expm1`], within 3 ulp of std).
+/// `tanh(x)` (fdlibm `s_tanh.c` on top of [`expm1`], the branch structure
+/// glibc uses; within 3 ulp of std, and equal to it in most cases).
 pub fn tanh(x: f64) -> f64 {
     let bits = x.to_bits();
-    let sign = bits >> 63 != 0;
-    let ax = f64::from_bits(bits & 0x7fff_ffff_ffff_ffff);
-    let w = ((bits & 0x7fff_ffff_ffff_ffff) >> 32) as u32;
-    let t = if w > 0x3fe1_93ea {
-        if w > 0x4034_0000 {
-            // |x| > 20 or NaN
-            1.0 - 0.0 / ax
-        } else {
+    let negative = bits >> 63 != 0;
+    let ax = abs(x);
+    let ix = ((bits >> 32) & 0x7fff_ffff) as u32;
+    if ix >= 0x7ff0_0000 {
+        // NaN stays NaN; tanh(±inf) = ±1
+        if x.is_nan() {
+            return x;
+        }
+        return if negative { -1.0 } else { 1.0 };
+    }
+    let z = if ix < 0x4036_0000 {
+        // |x| < 22
+        if ix < 0x3c80_0000 {
+            // |x| < 2^-55
+            return x * (1.0 + x);
+        }
+        if ix >= 0x3ff0_0000 {
+            // |x| >= 1
             let t = expm1(2.0 * ax);
             1.0 - 2.0 / (t + 2.0)
+        } else {
+            let t = expm1(-2.0 * ax);
+            -t / (t + 2.0)
         }
-    } else if w > 0x3fd0_58ae {
-        let t = expm1(2.0 * ax);
-        t / (t + 2.0)
-    } else if w >= 0x0010_0000 {
-        let t = expm1(-2.0 * ax);
-        -t / (t + 2.0)
     } else {
-        ax
+        1.0
     };
-    if sign {
-        -t
+    if negative {
+        -z
     } else {
-        t
+        z
     }
 }
 
