@@ -9,16 +9,23 @@ use std::process::{Command, Output};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT};
+use symbolic::nn::{
+    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
+};
 use verify::solver::{solver_for_tests, SolverKind};
 
 fn koopcert(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_koopcert")).args(args).output().expect("run koopcert")
+    Command::new(env!("CARGO_BIN_EXE_koopcert"))
+        .args(args)
+        .output()
+        .expect("run koopcert")
 }
 
 fn dense(rng: &mut ChaCha8Rng, out: usize, inp: usize, scale: f64, act: Activation) -> Dense {
     Dense {
-        weight: (0..out).map(|_| (0..inp).map(|_| rng.random_range(-scale..scale)).collect()).collect(),
+        weight: (0..out)
+            .map(|_| (0..inp).map(|_| rng.random_range(-scale..scale)).collect())
+            .collect(),
         bias: (0..out).map(|_| rng.random_range(-scale..scale)).collect(),
         activation: act,
     }
@@ -31,17 +38,35 @@ fn model(seed: u64, r: f64) -> ModelFile {
     let nz = 2;
     let encoder = Encoder {
         net: Mlp {
-            layers: vec![dense(&mut rng, 3, 2, 1.0, Activation::Tanh), dense(&mut rng, nz, 3, 0.8, Activation::Linear)],
+            layers: vec![
+                dense(&mut rng, 3, 2, 1.0, Activation::Tanh),
+                dense(&mut rng, nz, 3, 0.8, Activation::Linear),
+            ],
         },
         input_scale: vec![1.0, 1.0],
     };
     let clf_net = Mlp {
-        layers: vec![dense(&mut rng, 3, nz, 0.5, Activation::Tanh), dense(&mut rng, nz, 3, 0.2, Activation::Linear)],
+        layers: vec![
+            dense(&mut rng, 3, nz, 0.5, Activation::Tanh),
+            dense(&mut rng, nz, 3, 0.2, Activation::Linear),
+        ],
     };
     let k_d = (0..nz)
-        .map(|i| (0..nz).map(|j| if i == j { 1.0 - t } else { t * rng.random_range(-0.1..0.1) }).collect())
+        .map(|i| {
+            (0..nz)
+                .map(|j| {
+                    if i == j {
+                        1.0 - t
+                    } else {
+                        t * rng.random_range(-0.1..0.1)
+                    }
+                })
+                .collect()
+        })
         .collect();
-    let b1 = (0..nz).map(|_| (0..nz).map(|_| t * rng.random_range(-0.3..0.3)).collect()).collect();
+    let b1 = (0..nz)
+        .map(|_| (0..nz).map(|_| t * rng.random_range(-0.3..0.3)).collect())
+        .collect();
     ModelFile {
         format: MODEL_FORMAT.into(),
         system: SystemSummary {
@@ -59,8 +84,16 @@ fn model(seed: u64, r: f64) -> ModelFile {
         decoder: Mlp {
             layers: vec![dense(&mut rng, 2, nz, 0.5, Activation::Linear)],
         },
-        clf: Clf::Quadratic { gamma: 0.1, n_w: 1, net: clf_net },
-        lifted: LiftedModel { k_d, b: vec![b1], t },
+        clf: Clf::Quadratic {
+            gamma: 0.1,
+            n_w: 1,
+            net: clf_net,
+        },
+        lifted: LiftedModel {
+            k_d,
+            b: vec![b1],
+            t,
+        },
         seed,
         metrics: BTreeMap::new(),
         history: Vec::new(),
@@ -97,12 +130,24 @@ fn smt_writes_queries_that_parse_and_z3_rechecks_every_box() {
     let d = tempfile::tempdir().unwrap();
     let mp = write_model(d.path(), &model(11, 0.3));
     let out = d.path().join("cert");
-    let o = koopcert(&["smt", mp.to_str().unwrap(), "--out", out.to_str().unwrap(), "--recheck", "z3", "--timeout", "30"]);
+    let o = koopcert(&[
+        "smt",
+        mp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--recheck",
+        "z3",
+        "--timeout",
+        "30",
+    ]);
     let stdout = String::from_utf8_lossy(&o.stdout);
     eprintln!("{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
     assert!(o.status.success(), "koopcert smt failed");
     assert!(stdout.contains("leaves tile X") && stdout.contains("yes"));
-    assert!(stdout.contains(" 0 other"), "some per-box file was not unsat");
+    assert!(
+        stdout.contains(" 0 other"),
+        "some per-box file was not unsat"
+    );
     // every emitted file parses: z3 and cvc5 in parse-only mode, and smtlib-lowlevel
     let mut files = Vec::new();
     smt_files(&out, &mut files);
@@ -133,13 +178,30 @@ fn smt_writes_queries_that_parse_and_z3_rechecks_every_box() {
 
 fn check_parses(z3: &Path, cvc5: &Path, f: &Path, text: &str) {
     {
-        verify::solver::session::parses(text).unwrap_or_else(|e| panic!("{}: smtlib-lowlevel: {e}", f.display()));
-        let r = Command::new(z3).args(["-smt2", "parse_only=true"]).arg(f).output().unwrap();
+        verify::solver::session::parses(text)
+            .unwrap_or_else(|e| panic!("{}: smtlib-lowlevel: {e}", f.display()));
+        let r = Command::new(z3)
+            .args(["-smt2", "parse_only=true"])
+            .arg(f)
+            .output()
+            .unwrap();
         let zo = String::from_utf8_lossy(&r.stdout);
         assert!(!zo.contains("error"), "{}: z3 parse: {zo}", f.display());
-        let r = Command::new(cvc5).args(["--lang", "smt2", "--parse-only", "--incremental"]).arg(f).output().unwrap();
-        let co = format!("{}{}", String::from_utf8_lossy(&r.stdout), String::from_utf8_lossy(&r.stderr));
-        assert!(r.status.success() && !co.contains("rror"), "{}: cvc5 parse: {co}", f.display());
+        let r = Command::new(cvc5)
+            .args(["--lang", "smt2", "--parse-only", "--incremental"])
+            .arg(f)
+            .output()
+            .unwrap();
+        let co = format!(
+            "{}{}",
+            String::from_utf8_lossy(&r.stdout),
+            String::from_utf8_lossy(&r.stderr)
+        );
+        assert!(
+            r.status.success() && !co.contains("rror"),
+            "{}: cvc5 parse: {co}",
+            f.display()
+        );
     }
 }
 
@@ -151,9 +213,24 @@ fn audit_prints_simplified_expressions_and_z3_validates_them() {
     let d = tempfile::tempdir().unwrap();
     let mp = write_model(d.path(), &model(11, 0.6));
     let out = d.path().join("audit");
-    let o = koopcert(&["audit", mp.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = koopcert(&[
+        "audit",
+        mp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let stdout = String::from_utf8_lossy(&o.stdout);
-    eprintln!("{}", stdout.lines().filter(|l| l.starts_with("==") || l.starts_with("nodes") || l.contains("unsat") || l.starts_with("##")).collect::<Vec<_>>().join("\n"));
+    eprintln!(
+        "{}",
+        stdout
+            .lines()
+            .filter(|l| l.starts_with("==")
+                || l.starts_with("nodes")
+                || l.contains("unsat")
+                || l.starts_with("##"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for name in ["phi_0", "phi_1", "V", "a", "b_0", "decrease"] {
         assert!(stdout.contains(&format!("## {name} ")), "missing {name}");

@@ -141,9 +141,13 @@ impl Audit {
     /// form and the SMT-LIB define-fun form of the simplified expression.
     pub fn render(&self) -> Result<String, SmtError> {
         let mut s = String::new();
-        let _ = writeln!(s, "koopcert audit: closed-form expressions after egg simplification");
+        let _ = writeln!(
+            s,
+            "koopcert audit: closed-form expressions after egg simplification"
+        );
         for (gi, g) in self.groups.iter().enumerate() {
-            let _ = writeln!(
+            let _ =
+                writeln!(
                 s,
                 "\n== group {gi} over {}: egg stop reason {}, {} iterations, DAG nodes {} -> {}{}",
                 g.over,
@@ -167,7 +171,12 @@ impl Audit {
                 let _ = writeln!(s, "  {line}");
             }
             s.push_str("smt-lib:\n");
-            let t = emit_terms(&g.simplified, &[rs], Dialect::Uninterpreted, Sharing::DefineFun)?;
+            let t = emit_terms(
+                &g.simplified,
+                &[rs],
+                Dialect::Uninterpreted,
+                Sharing::DefineFun,
+            )?;
             for line in t.decls.lines() {
                 let _ = writeln!(s, "  {line}");
             }
@@ -198,15 +207,27 @@ impl Audit {
 /// The query `original(v) ≠ simplified(v)` over unbounded variables, both
 /// expressions imported into one graph (so shared subterms are shared), with
 /// transcendental functions uninterpreted. `unsat` validates the rewrite.
-pub fn validation_query(original: &Graph, o: Id, simplified: &Graph, s: Id, name: &str) -> Result<String, SmtError> {
+pub fn validation_query(
+    original: &Graph,
+    o: Id,
+    simplified: &Graph,
+    s: Id,
+    name: &str,
+) -> Result<String, SmtError> {
     let mut g = Graph::with_vars(original.var_names());
     let vars = g.vars();
     let a = g.import(original, &[o], &vars)[0];
     let b = g.import(simplified, &[s], &vars)[0];
     let t = emit_terms(&g, &[a, b], Dialect::Uninterpreted, Sharing::DefineFun)?;
     let mut q = String::new();
-    let _ = writeln!(q, "; koopcert translation validation of '{name}': original != simplified must be unsat");
-    let _ = writeln!(q, "; tanh/sin/cos/exp/sqrt are uninterpreted; variables unbounded");
+    let _ = writeln!(
+        q,
+        "; koopcert translation validation of '{name}': original != simplified must be unsat"
+    );
+    let _ = writeln!(
+        q,
+        "; tanh/sin/cos/exp/sqrt are uninterpreted; variables unbounded"
+    );
     let _ = writeln!(q, "(set-logic {})", Dialect::Uninterpreted.logic());
     q.push_str(&t.var_decls);
     q.push_str(&t.decls);

@@ -186,7 +186,10 @@ pub fn exact_decimal(v: f64) -> Option<String> {
             let (a, b) = digits.split_at(digits.len() - k);
             (a.to_string(), b.to_string())
         } else {
-            ("0".to_string(), format!("{}{}", "0".repeat(k - digits.len()), digits))
+            (
+                "0".to_string(),
+                format!("{}{}", "0".repeat(k - digits.len()), digits),
+            )
         };
         out.push_str(&int);
         out.push('.');
@@ -221,11 +224,30 @@ fn plain_symbol(s: &str) -> bool {
     matches!(cs.next(), Some(c) if c.is_ascii_alphabetic())
         && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
         && !is_node_name(s)
-        && !matches!(s, "f_tanh" | "f_sin" | "f_cos" | "f_exp" | "f_sqrt" | "exp" | "sin" | "cos" | "tanh" | "sqrt" | "abs" | "ite" | "let" | "and" | "or" | "not")
+        && !matches!(
+            s,
+            "f_tanh"
+                | "f_sin"
+                | "f_cos"
+                | "f_exp"
+                | "f_sqrt"
+                | "exp"
+                | "sin"
+                | "cos"
+                | "tanh"
+                | "sqrt"
+                | "abs"
+                | "ite"
+                | "let"
+                | "and"
+                | "or"
+                | "not"
+        )
 }
 
 fn is_node_name(s: &str) -> bool {
-    s.strip_prefix("nd_").is_some_and(|r| !r.is_empty() && r.chars().all(|c| c.is_ascii_digit()))
+    s.strip_prefix("nd_")
+        .is_some_and(|r| !r.is_empty() && r.chars().all(|c| c.is_ascii_digit()))
 }
 
 /// The SMT-LIB symbol for variable `i` of `g`: its name when that is a plain
@@ -275,7 +297,12 @@ impl SmtTerms {
 /// Emit the roots of `g` in `dialect`. Nodes used more than once (or as the
 /// argument of `abs`, which repeats its argument) are bound to `nd_<id>`;
 /// nodes used once are written inline. Variables are all of `g`'s variables.
-pub fn emit_terms(g: &Graph, roots: &[Id], dialect: Dialect, sharing: Sharing) -> Result<SmtTerms, SmtError> {
+pub fn emit_terms(
+    g: &Graph,
+    roots: &[Id],
+    dialect: Dialect,
+    sharing: Sharing,
+) -> Result<SmtTerms, SmtError> {
     for r in roots {
         if r.index() >= g.len() {
             return Err(SmtError::BadRoot(r.0));
@@ -310,7 +337,10 @@ pub fn emit_terms(g: &Graph, roots: &[Id], dialect: Dialect, sharing: Sharing) -
         let t: String = match n.op {
             Op::Const(bits) => {
                 let v = f64::from_bits(bits);
-                real_literal(v).ok_or(SmtError::NonFinite { node: id.0, value: v })?
+                real_literal(v).ok_or(SmtError::NonFinite {
+                    node: id.0,
+                    value: v,
+                })?
             }
             Op::Var(i) => var_symbol(g, i),
             Op::Add => format!("(+ {} {})", arg(0), arg(1)),
@@ -327,7 +357,9 @@ pub fn emit_terms(g: &Graph, roots: &[Id], dialect: Dialect, sharing: Sharing) -
                 let a = arg(0);
                 match (dialect, op) {
                     (Dialect::DReal, _) => format!("({} {a})", op.smt_name().unwrap_or("?")),
-                    (Dialect::Cvc5, Op::Tanh) => format!("(- 1.0 (/ 2.0 (+ (exp (* 2.0 {a})) 1.0)))"),
+                    (Dialect::Cvc5, Op::Tanh) => {
+                        format!("(- 1.0 (/ 2.0 (+ (exp (* 2.0 {a})) 1.0)))")
+                    }
                     (Dialect::Cvc5, Op::Sin | Op::Cos | Op::Exp) => {
                         format!("({} {a})", op.smt_name().unwrap_or("?"))
                     }
@@ -389,7 +421,10 @@ pub fn emit_terms(g: &Graph, roots: &[Id], dialect: Dialect, sharing: Sharing) -
     }
     all_decls.push_str(&fresh_decls);
     all_decls.push_str(&decls);
-    let roots_t = roots.iter().map(|r| text[r.index()].clone().unwrap_or_default()).collect();
+    let roots_t = roots
+        .iter()
+        .map(|r| text[r.index()].clone().unwrap_or_default())
+        .collect();
     Ok(SmtTerms {
         var_decls,
         decls: all_decls,
@@ -417,9 +452,17 @@ pub fn power(a: &str, k: i32) -> String {
 
 /// A variable's bound `lo <= x <= hi` as an SMT-LIB assertion.
 pub fn bound_assertion(sym: &str, lo: f64, hi: f64) -> Result<String, SmtError> {
-    let l = real_literal(lo).ok_or(SmtError::NonFinite { node: u32::MAX, value: lo })?;
-    let h = real_literal(hi).ok_or(SmtError::NonFinite { node: u32::MAX, value: hi })?;
-    Ok(format!("(assert (<= {l} {sym}))\n(assert (<= {sym} {h}))\n"))
+    let l = real_literal(lo).ok_or(SmtError::NonFinite {
+        node: u32::MAX,
+        value: lo,
+    })?;
+    let h = real_literal(hi).ok_or(SmtError::NonFinite {
+        node: u32::MAX,
+        value: hi,
+    })?;
+    Ok(format!(
+        "(assert (<= {l} {sym}))\n(assert (<= {sym} {h}))\n"
+    ))
 }
 
 /// A complete script: header comments, logic, variable declarations with
@@ -443,7 +486,12 @@ pub struct Script<'a> {
 
 impl Script<'_> {
     /// Render `(assert body)` where `body` is produced from the root terms.
-    pub fn render(&self, roots: &[Id], sharing: Sharing, body: impl FnOnce(&[String]) -> String) -> Result<String, SmtError> {
+    pub fn render(
+        &self,
+        roots: &[Id],
+        sharing: Sharing,
+        body: impl FnOnce(&[String]) -> String,
+    ) -> Result<String, SmtError> {
         let t = emit_terms(self.graph, roots, self.dialect, sharing)?;
         let mut s = String::new();
         for c in &self.comments {
@@ -487,7 +535,7 @@ mod tests {
             exact_decimal(0.1).unwrap(),
             "0.1000000000000000055511151231257827021181583404541015625"
         );
-        assert_eq!(real_literal(-1.5e-5).unwrap().contains('e'), false);
+        assert!(!real_literal(-1.5e-5).unwrap().contains('e'));
         assert!(exact_decimal(f64::NAN).is_none());
     }
 

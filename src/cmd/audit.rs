@@ -45,7 +45,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.no_validate {
         return Ok(());
     }
-    let kind = SolverKind::from_name(&args.solver).ok_or_else(|| anyhow::anyhow!("--solver: unknown solver '{}'", args.solver))?;
+    let kind = SolverKind::from_name(&args.solver)
+        .ok_or_else(|| anyhow::anyhow!("--solver: unknown solver '{}'", args.solver))?;
     let solver = Solver::detect(kind)?;
     let dir = tempfile_dir()?;
     println!("\n== translation validation with {}", solver.describe());
@@ -62,7 +63,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let _ = std::fs::remove_dir_all(&dir);
     if bad > 0 {
-        anyhow::bail!("{bad} of {} simplifications were not validated (answer was not unsat)", queries.len());
+        anyhow::bail!(
+            "{bad} of {} simplifications were not validated (answer was not unsat)",
+            queries.len()
+        );
     }
     println!("all {} simplifications validated (unsat)", queries.len());
     Ok(())

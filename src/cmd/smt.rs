@@ -55,11 +55,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ..ProverConfig::default()
         };
         let res = prove(&c, &region, &cfg, None);
-        println!("{:<28} {} ({} leaves, {:.3} s)", "built-in prover", res.verdict.name(), res.leaves.len(), t0.elapsed().as_secs_f64());
+        println!(
+            "{:<28} {} ({} leaves, {:.3} s)",
+            "built-in prover",
+            res.verdict.name(),
+            res.leaves.len(),
+            t0.elapsed().as_secs_f64()
+        );
         match (&res.verdict, leaves_from_proof(&res.leaves)) {
             (Verdict::Proved, Some(l)) => Some(l),
             _ => {
-                println!("{:<28} not written: the built-in prover did not prove the model", "per-box lemmas");
+                println!(
+                    "{:<28} not written: the built-in prover did not prove the model",
+                    "per-box lemmas"
+                );
                 None
             }
         }
@@ -93,12 +102,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     if let Some(name) = &args.recheck {
-        let kind = SolverKind::from_name(name).with_context(|| format!("--recheck: unknown solver '{name}' (z3, cvc5, yices)"))?;
+        let kind = SolverKind::from_name(name)
+            .with_context(|| format!("--recheck: unknown solver '{name}' (z3, cvc5, yices)"))?;
         let solver = Solver::detect(kind)?;
-        let s = recheck_per_box(&args.out.join("smt/per_box"), &solver, Duration::from_secs_f64(args.timeout))?;
+        let s = recheck_per_box(
+            &args.out.join("smt/per_box"),
+            &solver,
+            Duration::from_secs_f64(args.timeout),
+        )?;
         print_recheck(&s);
         if !s.all_rechecked() {
-            anyhow::bail!("the per-box files were not all re-checked by {}", solver.describe());
+            anyhow::bail!(
+                "the per-box files were not all re-checked by {}",
+                solver.describe()
+            );
         }
     }
     Ok(())
@@ -107,14 +124,51 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// Print a re-check summary.
 pub fn print_recheck(s: &verify::solver::certify::RecheckSummary) {
     println!("{:<28} {}", "solver", s.solver);
-    println!("{:<28} {} unsat, {} other", "files", s.files_unsat, s.files_other);
-    println!("{:<28} {} unsat, other {:?}", "checks", s.checks_unsat, s.checks_other);
-    println!("{:<28} {}", "leaves tile X", if s.tiling_ok { "yes".to_string() } else { format!("no: {}", s.tiling_error.clone().unwrap_or_default()) });
-    println!("{:<28} {:.2} s wall, {:.2} s solver total", "time", s.seconds, s.solver_seconds);
+    println!(
+        "{:<28} {} unsat, {} other",
+        "files", s.files_unsat, s.files_other
+    );
+    println!(
+        "{:<28} {} unsat, other {:?}",
+        "checks", s.checks_unsat, s.checks_other
+    );
+    println!(
+        "{:<28} {}",
+        "leaves tile X",
+        if s.tiling_ok {
+            "yes".to_string()
+        } else {
+            format!("no: {}", s.tiling_error.clone().unwrap_or_default())
+        }
+    );
+    println!(
+        "{:<28} {:.2} s wall, {:.2} s solver total",
+        "time", s.seconds, s.solver_seconds
+    );
     if let Some((t, f)) = &s.slowest {
         println!("{:<28} {f} ({t:.3} s)", "slowest file");
     }
     for (f, o) in s.failures.iter().take(5) {
         println!("{:<28} {f}: {o}", "not re-checked");
     }
+}
+
+/// For `koopcert check --solver z3|cvc5` and `koopcert verify --solver ...`:
+/// re-run every per-box file under `<cert>/smt/per_box` with the named
+/// solver, print the counts, and return whether everything was re-checked.
+pub fn recheck_certificate(
+    cert_dir: &std::path::Path,
+    solver: &str,
+    timeout_seconds: f64,
+) -> anyhow::Result<bool> {
+    let kind = SolverKind::from_name(solver)
+        .with_context(|| format!("--solver: unknown solver '{solver}' (z3, cvc5, yices)"))?;
+    let solver = Solver::detect(kind)?;
+    let s = recheck_per_box(
+        &cert_dir.join("smt/per_box"),
+        &solver,
+        Duration::from_secs_f64(timeout_seconds),
+    )?;
+    print_recheck(&s);
+    Ok(s.all_rechecked())
 }

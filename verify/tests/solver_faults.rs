@@ -14,7 +14,8 @@ use verify::solver::run::{Solver, SolverKind, SolverOutcome};
 use verify::solver::{recheck_model, SolverError};
 
 fn query_file(dir: &tempfile::TempDir, checks: usize) -> PathBuf {
-    let mut s = String::from("(set-logic QF_NRA)\n(declare-fun x1 () Real)\n(declare-fun x2 () Real)\n");
+    let mut s =
+        String::from("(set-logic QF_NRA)\n(declare-fun x1 () Real)\n(declare-fun x2 () Real)\n");
     for _ in 0..checks {
         s.push_str("(push 1)\n(assert (> (* x1 x1) 2.0))\n(check-sat)\n(pop 1)\n");
     }
@@ -33,7 +34,13 @@ fn garbage_output_is_garbage_never_unsat() {
     let f = query_file(&d, 2);
     let r = fake_solver("garbage.sh").run_file(&f, 2, Duration::from_secs(5));
     assert_eq!(r.outcomes.len(), 2);
-    assert!(r.outcomes.iter().all(|o| matches!(o, SolverOutcome::Garbage { .. })), "{:?}", r.outcomes);
+    assert!(
+        r.outcomes
+            .iter()
+            .all(|o| matches!(o, SolverOutcome::Garbage { .. })),
+        "{:?}",
+        r.outcomes
+    );
     assert!(!r.all_unsat());
 }
 
@@ -44,7 +51,11 @@ fn a_solver_that_never_answers_is_killed_and_times_out() {
     let start = Instant::now();
     let r = fake_solver("sleeper.sh").run_file(&f, 3, Duration::from_secs(1));
     let took = start.elapsed();
-    assert!(r.outcomes.iter().all(|o| *o == SolverOutcome::Timeout), "{:?}", r.outcomes);
+    assert!(
+        r.outcomes.iter().all(|o| *o == SolverOutcome::Timeout),
+        "{:?}",
+        r.outcomes
+    );
     // watchdog: solver limit 1 s + 1 s grace, plus the kill; never the script's 1000 s
     assert!(took < Duration::from_secs(10), "watchdog took {took:?}");
 }
@@ -55,7 +66,13 @@ fn a_solver_that_kills_itself_is_crashed() {
     let f = query_file(&d, 3);
     let r = fake_solver("suicide.sh").run_file(&f, 3, Duration::from_secs(5));
     // even the one unsat printed before dying does not count
-    assert!(r.outcomes.iter().all(|o| matches!(o, SolverOutcome::Crashed { .. })), "{:?}", r.outcomes);
+    assert!(
+        r.outcomes
+            .iter()
+            .all(|o| matches!(o, SolverOutcome::Crashed { .. })),
+        "{:?}",
+        r.outcomes
+    );
 }
 
 #[test]
@@ -63,7 +80,11 @@ fn an_error_anywhere_invalidates_the_file() {
     let d = tempfile::tempdir().unwrap();
     let f = query_file(&d, 1);
     let r = fake_solver("error.sh").run_file(&f, 1, Duration::from_secs(5));
-    assert!(matches!(r.outcomes[0], SolverOutcome::Garbage { .. }), "{:?}", r.outcomes);
+    assert!(
+        matches!(r.outcomes[0], SolverOutcome::Garbage { .. }),
+        "{:?}",
+        r.outcomes
+    );
 }
 
 #[test]
@@ -71,7 +92,13 @@ fn answers_followed_by_an_error_exit_do_not_count() {
     let d = tempfile::tempdir().unwrap();
     let f = query_file(&d, 4);
     let r = fake_solver("all_unsat_then_crash.sh").run_file(&f, 4, Duration::from_secs(5));
-    assert!(r.outcomes.iter().all(|o| matches!(o, SolverOutcome::Crashed { .. })), "{:?}", r.outcomes);
+    assert!(
+        r.outcomes
+            .iter()
+            .all(|o| matches!(o, SolverOutcome::Crashed { .. })),
+        "{:?}",
+        r.outcomes
+    );
     // control: the same answers with a clean exit are all unsat
     let ok = fake_solver("all_unsat.sh").run_file(&f, 4, Duration::from_secs(5));
     assert!(ok.all_unsat(), "{:?}", ok.outcomes);
@@ -113,7 +140,10 @@ fn a_missing_binary_says_how_to_install() {
     let d = tempfile::tempdir().unwrap();
     let f = query_file(&d, 2);
     let r = gone.run_file(&f, 2, Duration::from_secs(2));
-    assert!(r.outcomes.iter().all(|o| matches!(o, SolverOutcome::Crashed { .. })));
+    assert!(r
+        .outcomes
+        .iter()
+        .all(|o| matches!(o, SolverOutcome::Crashed { .. })));
 }
 
 #[test]

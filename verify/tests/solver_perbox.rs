@@ -50,10 +50,17 @@ fn recheck_scenario(m: symbolic::nn::ModelFile) {
     let t0 = Instant::now();
     let res = prove(&c, &region, &cfg(), None);
     let t_builtin = t0.elapsed().as_secs_f64();
-    assert_eq!(res.verdict, Verdict::Proved, "the test model must be provable: {:?}", res.verdict);
+    assert_eq!(
+        res.verdict,
+        Verdict::Proved,
+        "the test model must be provable: {:?}",
+        res.verdict
+    );
     let leaves = leaves_from_proof(&res.leaves).expect("proved leaves");
     let tmp = tempfile::tempdir().unwrap();
-    let keep = std::env::var("KOOPCERT_KEEP_SMT").ok().map(std::path::PathBuf::from);
+    let keep = std::env::var("KOOPCERT_KEEP_SMT")
+        .ok()
+        .map(std::path::PathBuf::from);
     let dir = keep.unwrap_or_else(|| tmp.path().to_path_buf());
     let t1 = Instant::now();
     let w = write_queries(&dir, &c, &region, Some(&leaves), 12).unwrap();
@@ -96,7 +103,10 @@ fn wrong_clf_gives_a_rechecked_counterexample_from_z3() {
     // relaxation (tanh values free) is sat, the f64 re-check decides
     let bx = [Interval::new(0.5, 0.5625), Interval::new(0.5, 0.5625)];
     let vals = c.values(&[0.53, 0.53]);
-    assert!(failing(&vals).1, "the wrong CLF must fail at the probe point: {vals:?}");
+    assert!(
+        failing(&vals).1,
+        "the wrong CLF must fail at the probe point: {vals:?}"
+    );
     let lb: Vec<f64> = bx.iter().map(|i| i.lo).collect();
     let ub: Vec<f64> = bx.iter().map(|i| i.hi).collect();
     let f = Falsification {
@@ -111,7 +121,11 @@ fn wrong_clf_gives_a_rechecked_counterexample_from_z3() {
     let p = dir.path().join("box.smt2");
     std::fs::write(&p, &text).unwrap();
     let r = z3.run_file(&p, 1, Duration::from_secs(30));
-    eprintln!("z3 on the wrong box: {:?} in {:.2} s", r.outcomes[0].name(), r.seconds);
+    eprintln!(
+        "z3 on the wrong box: {:?} in {:.2} s",
+        r.outcomes[0].name(),
+        r.seconds
+    );
     let names: Vec<String> = c.graph.var_names().to_vec();
     match &r.outcomes[0] {
         SolverOutcome::Sat { model } => {
@@ -120,7 +134,10 @@ fn wrong_clf_gives_a_rechecked_counterexample_from_z3() {
                 failing(&v).0 || failing(&v).1
             });
             let x = cex.expect("z3's model must re-check as a counterexample");
-            assert!(Region::from_model(&m).point_in_region(&x) || x.iter().all(|v| (0.5..=0.5625).contains(v)));
+            assert!(
+                Region::from_model(&m).point_in_region(&x)
+                    || x.iter().all(|v| (0.5..=0.5625).contains(v))
+            );
         }
         o => panic!("expected sat on a failing box, got {o:?}"),
     }

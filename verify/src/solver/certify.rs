@@ -69,7 +69,11 @@ pub struct LeafBox {
 impl LeafBox {
     /// The box as intervals.
     pub fn intervals(&self) -> Vec<Interval> {
-        self.lo.iter().zip(&self.hi).map(|(&l, &h)| Interval { lo: l, hi: h }).collect()
+        self.lo
+            .iter()
+            .zip(&self.hi)
+            .map(|(&l, &h)| Interval { lo: l, hi: h })
+            .collect()
     }
 }
 
@@ -123,6 +127,9 @@ fn inside_ball(b: &[Interval], r: f64) -> bool {
     sup.hi < (rr * rr).lo
 }
 
+/// Lemma files of one leaf: its (sub-)boxes with their files, or why not.
+pub type BoxResult = Result<Vec<(Vec<Interval>, BoxLemmas)>, LemmaError>;
+
 /// Lemmas for one box, refining by bisection (up to `max_depth` levels) where
 /// natural intervals do not prove it. Returns the sub-boxes with their lemma
 /// files, or the reason for failure.
@@ -144,7 +151,9 @@ pub fn lemmas_for_box(
         let first = box_lemmas(g, roots, &[0, 1], &b, comments);
         let res = match first {
             Ok(l) => Ok(l),
-            Err(LemmaError::NotProved { root: 1, .. }) => box_lemmas(g, roots, &[0, 2], &b, comments),
+            Err(LemmaError::NotProved { root: 1, .. }) => {
+                box_lemmas(g, roots, &[0, 2], &b, comments)
+            }
             Err(e) => Err(e),
         };
         match res {
@@ -167,6 +176,7 @@ pub fn lemmas_for_box(
 
 /// Write one lemma file per (refined) leaf into `dir` (usually `<cert>/smt/per_box`)
 /// and the manifest. Leaves are processed in parallel; output is deterministic.
+#[allow(clippy::too_many_arguments)]
 pub fn write_per_box(
     dir: &Path,
     g: &Graph,
@@ -177,7 +187,7 @@ pub fn write_per_box(
     leaves: &[LeafBox],
     max_depth: usize,
 ) -> Result<Manifest, CertifyError> {
-    let results: Vec<Result<Vec<(Vec<Interval>, BoxLemmas)>, LemmaError>> = leaves
+    let results: Vec<BoxResult> = leaves
         .par_iter()
         .enumerate()
         .map(|(i, leaf)| {
@@ -234,7 +244,10 @@ pub fn write_per_box(
 /// Read `per_box/manifest.json`.
 pub fn read_manifest(dir: &Path) -> Result<Manifest, CertifyError> {
     let path = dir.join("manifest.json");
-    let text = fs::read_to_string(&path).map_err(|source| CertifyError::Io { path: path.clone(), source })?;
+    let text = fs::read_to_string(&path).map_err(|source| CertifyError::Io {
+        path: path.clone(),
+        source,
+    })?;
     let m: Manifest = serde_json::from_str(&text).map_err(|e| CertifyError::Manifest {
         path: path.clone(),
         detail: format!("line {} column {}: {e}", e.line(), e.column()),
@@ -257,7 +270,13 @@ pub fn check_tiling(lo: &[f64], hi: &[f64], boxes: &[(Vec<f64>, Vec<f64>)]) -> R
     tile_rec(lo.to_vec(), hi.to_vec(), &idx, boxes, 0)
 }
 
-fn tile_rec(lo: Vec<f64>, hi: Vec<f64>, idx: &[usize], boxes: &[(Vec<f64>, Vec<f64>)], depth: usize) -> Result<(), String> {
+fn tile_rec(
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    idx: &[usize],
+    boxes: &[(Vec<f64>, Vec<f64>)],
+    depth: usize,
+) -> Result<(), String> {
     if idx.is_empty() {
         return Err(format!("region {lo:?}..{hi:?} is not covered by any box"));
     }
@@ -269,13 +288,30 @@ fn tile_rec(lo: Vec<f64>, hi: Vec<f64>, idx: &[usize], boxes: &[(Vec<f64>, Vec<f
         return if *bl == lo && *bh == hi {
             Ok(())
         } else {
-            Err(format!("box {bl:?}..{bh:?} does not fill region {lo:?}..{hi:?}"))
+            Err(format!(
+                "box {bl:?}..{bh:?} does not fill region {lo:?}..{hi:?}"
+            ))
         };
     }
     // candidate cuts: the region's midpoints first (bisection trees), then every box edge
-    let mut cands: Vec<(usize, f64)> = (0..lo.len()).map(|k| (k, Interval { lo: lo[k], hi: hi[k] }.mid())).collect();
+    let mut cands: Vec<(usize, f64)> = (0..lo.len())
+        .map(|k| {
+            (
+                k,
+                Interval {
+                    lo: lo[k],
+                    hi: hi[k],
+                }
+                .mid(),
+            )
+        })
+        .collect();
     for k in 0..lo.len() {
-        let mut edges: Vec<f64> = idx.iter().map(|&i| boxes[i].1[k]).filter(|&c| c > lo[k] && c < hi[k]).collect();
+        let mut edges: Vec<f64> = idx
+            .iter()
+            .map(|&i| boxes[i].1[k])
+            .filter(|&c| c > lo[k] && c < hi[k])
+            .collect();
         edges.sort_by(f64::total_cmp);
         edges.dedup();
         cands.extend(edges.into_iter().map(|c| (k, c)));
@@ -305,7 +341,10 @@ fn tile_rec(lo: Vec<f64>, hi: Vec<f64>, idx: &[usize], boxes: &[(Vec<f64>, Vec<f
             return tile_rec(rl, hi, &right, boxes, depth + 1);
         }
     }
-    Err(format!("{} boxes in region {lo:?}..{hi:?} admit no separating cut (overlap or gap)", idx.len()))
+    Err(format!(
+        "{} boxes in region {lo:?}..{hi:?} admit no separating cut (overlap or gap)",
+        idx.len()
+    ))
 }
 
 /// Counts from re-running the per-box files.
@@ -340,15 +379,26 @@ pub struct RecheckSummary {
 impl RecheckSummary {
     /// True if every leaf has files, every file is all-unsat and the leaves tile X.
     pub fn all_rechecked(&self) -> bool {
-        self.files_other == 0 && self.leaves_not_written == 0 && self.tiling_ok && self.files_unsat > 0
+        self.files_other == 0
+            && self.leaves_not_written == 0
+            && self.tiling_ok
+            && self.files_unsat > 0
     }
 }
 
 /// Re-run every file of a per-box folder with `solver` (parallel, per-file timeout).
-pub fn recheck_per_box(dir: &Path, solver: &Solver, timeout: Duration) -> Result<RecheckSummary, CertifyError> {
+pub fn recheck_per_box(
+    dir: &Path,
+    solver: &Solver,
+    timeout: Duration,
+) -> Result<RecheckSummary, CertifyError> {
     let m = read_manifest(dir)?;
     let start = Instant::now();
-    let jobs: Vec<(PathBuf, usize)> = m.files.iter().map(|f| (dir.join(&f.file), f.checks)).collect();
+    let jobs: Vec<(PathBuf, usize)> = m
+        .files
+        .iter()
+        .map(|f| (dir.join(&f.file), f.checks))
+        .collect();
     let reports = solver.run_files(&jobs, timeout);
     let mut s = RecheckSummary {
         solver: solver.describe(),
@@ -373,10 +423,17 @@ pub fn recheck_per_box(dir: &Path, solver: &Solver, timeout: Duration) -> Result
             s.files_unsat += 1;
         } else {
             s.files_other += 1;
-            s.failures.push((entry.file.clone(), first_bad.map_or("no answers".into(), |o| format!("{o:?}"))));
+            s.failures.push((
+                entry.file.clone(),
+                first_bad.map_or("no answers".into(), |o| format!("{o:?}")),
+            ));
         }
     }
-    let boxes: Vec<(Vec<f64>, Vec<f64>)> = m.files.iter().map(|f| (f.lo.clone(), f.hi.clone())).collect();
+    let boxes: Vec<(Vec<f64>, Vec<f64>)> = m
+        .files
+        .iter()
+        .map(|f| (f.lo.clone(), f.hi.clone()))
+        .collect();
     match check_tiling(&m.x_lb, &m.x_ub, &boxes) {
         Ok(()) => s.tiling_ok = true,
         Err(e) => s.tiling_error = Some(e),
@@ -456,5 +513,9 @@ pub fn write_queries(
         )?),
         None => None,
     };
-    Ok(Written { dreal, cvc5, per_box })
+    Ok(Written {
+        dreal,
+        cvc5,
+        per_box,
+    })
 }

@@ -15,6 +15,9 @@
 //!
 //! Each query sits between `(push 1)` and `(pop 1)` and ends with `(check-sat)`.
 
+// negated comparisons are deliberate: a NaN bound must never count as proved
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -25,7 +28,9 @@ use symbolic::{Graph, Id, Interval, Op};
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum LemmaError {
     /// Natural interval evaluation does not prove the box (refine it).
-    #[error("natural interval evaluation does not prove the box (root {root}: upper bound {upper})")]
+    #[error(
+        "natural interval evaluation does not prove the box (root {root}: upper bound {upper})"
+    )]
     NotProved {
         /// Index of the failing condition root.
         root: usize,
@@ -163,14 +168,23 @@ impl Fact {
     /// As an assertion about the uninterpreted function.
     fn axiom(&self) -> String {
         let rel = if self.lower { ">=" } else { "<=" };
-        format!("(assert ({rel} ({} {}) {}))\n", self.uf(), lit(self.p), lit(self.q))
+        format!(
+            "(assert ({rel} ({} {}) {}))\n",
+            self.uf(),
+            lit(self.p),
+            lit(self.q)
+        )
     }
 
     /// The query that justifies it (unsat = the fact holds).
     fn query(&self) -> String {
         let rel = if self.lower { ">=" } else { "<=" };
         let (x, value, slack) = match self.op {
-            Op::Tanh => (2.0 * self.p, "(- 1.0 (/ 2.0 (+ e 1.0)))", (self.p.tanh() - self.q).abs()),
+            Op::Tanh => (
+                2.0 * self.p,
+                "(- 1.0 (/ 2.0 (+ e 1.0)))",
+                (self.p.tanh() - self.q).abs(),
+            ),
             _ => (self.p, "e", (self.p.exp() - self.q).abs()),
         };
         // x = 2p is exact (doubling an f64 is exact below overflow)
@@ -205,7 +219,11 @@ impl Fact {
 pub const TANH_CLAMP: f64 = 40.0;
 
 fn bounds_on(sym: &str, iv: Interval) -> String {
-    format!("(assert (<= {} {sym}))\n(assert (<= {sym} {}))\n", lit(iv.lo), lit(iv.hi))
+    format!(
+        "(assert (<= {} {sym}))\n(assert (<= {sym} {}))\n",
+        lit(iv.lo),
+        lit(iv.hi)
+    )
 }
 
 fn check_bounded(g: &Graph, id: Id, iv: Interval) -> Result<(), LemmaError> {
@@ -250,7 +268,12 @@ pub fn excluded_box_lemmas(g: &Graph, bx: &[Interval], r: f64, comments: &[Strin
     s.push_str(&decl);
     s.push_str("; lemma: the box lies inside the excluded ball\n(push 1)\n");
     s.push_str(&body);
-    let _ = writeln!(s, "(assert (>= (+ 0.0 {}) (* {r} {r})))", sq.join(" "), r = lit(r));
+    let _ = writeln!(
+        s,
+        "(assert (>= (+ 0.0 {}) (* {r} {r})))",
+        sq.join(" "),
+        r = lit(r)
+    );
     s.push_str("(check-sat)\n(pop 1)\n(exit)\n");
     BoxLemmas {
         text: s,
@@ -263,7 +286,14 @@ pub fn excluded_box_lemmas(g: &Graph, bx: &[Interval], r: f64, comments: &[Strin
 /// Lemma file proving `roots[k] < 0` for every `k` in `need` on the box by
 /// natural interval evaluation. Fails (so the caller refines) if the
 /// intervals do not prove it.
-pub fn box_lemmas(g: &Graph, roots: &[Id], need: &[usize], bx: &[Interval], comments: &[String]) -> Result<BoxLemmas, LemmaError> {
+#[allow(clippy::needless_late_init)]
+pub fn box_lemmas(
+    g: &Graph,
+    roots: &[Id],
+    need: &[usize],
+    bx: &[Interval],
+    comments: &[String],
+) -> Result<BoxLemmas, LemmaError> {
     let targets: Vec<Id> = need.iter().map(|&k| roots[k]).collect();
     let (order, iv) = node_intervals(g, &targets, bx);
     for &k in need {
@@ -317,7 +347,10 @@ pub fn box_lemmas(g: &Graph, roots: &[Id], need: &[usize], bx: &[Interval], comm
                 check_bounded(g, id, y)?;
                 let cv = iv[n.args[0].index()];
                 if !(cv.lo >= 0.0) {
-                    return Err(LemmaError::Unsupported { node: id.0, op: "sqrt" });
+                    return Err(LemmaError::Unsupported {
+                        node: id.0,
+                        op: "sqrt",
+                    });
                 }
                 let a = child(n.args[0], "c0", &mut hyp)?;
                 let _ = writeln!(hyp, "(assert (>= s 0.0))\n(assert (= (* s s) {a}))");
@@ -334,7 +367,10 @@ pub fn box_lemmas(g: &Graph, roots: &[Id], need: &[usize], bx: &[Interval], comm
                 // an end beyond ±40 uses the fact at ±40 (monotonicity carries it)
                 // or, on the far side, only the range fact -1 < tanh < 1.
                 if n.op == Op::Exp && (cv.lo.abs() > 700.0 || cv.hi.abs() > 700.0) {
-                    return Err(LemmaError::Unsupported { node: id.0, op: "exp" });
+                    return Err(LemmaError::Unsupported {
+                        node: id.0,
+                        op: "exp",
+                    });
                 }
                 let range = if n.op == Op::Tanh {
                     format!("(assert (< (- 1.0) ({f} {a})))\n(assert (< ({f} {a}) 1.0))\n")
@@ -342,12 +378,23 @@ pub fn box_lemmas(g: &Graph, roots: &[Id], need: &[usize], bx: &[Interval], comm
                     format!("(assert (< 0.0 ({f} {a})))\n")
                 };
                 hyp.push_str(&range);
-                let clamp = |p: f64| if n.op == Op::Tanh { p.clamp(-TANH_CLAMP, TANH_CLAMP) } else { p };
+                let clamp = |p: f64| {
+                    if n.op == Op::Tanh {
+                        p.clamp(-TANH_CLAMP, TANH_CLAMP)
+                    } else {
+                        p
+                    }
+                };
                 let lower_needed = !(n.op == Op::Tanh && cv.lo < -TANH_CLAMP);
                 let upper_needed = !(n.op == Op::Tanh && cv.hi > TANH_CLAMP);
                 if lower_needed {
                     let p = clamp(cv.lo);
-                    let fact = Fact { op: n.op, p, q: y.lo, lower: true };
+                    let fact = Fact {
+                        op: n.op,
+                        p,
+                        q: y.lo,
+                        lower: true,
+                    };
                     hyp.push_str(&fact.axiom());
                     let l = lit(p);
                     let _ = writeln!(hyp, "(assert (=> (<= {l} {a}) (<= ({f} {l}) ({f} {a}))))");
@@ -355,7 +402,12 @@ pub fn box_lemmas(g: &Graph, roots: &[Id], need: &[usize], bx: &[Interval], comm
                 }
                 if upper_needed {
                     let p = clamp(cv.hi);
-                    let fact = Fact { op: n.op, p, q: y.hi, lower: false };
+                    let fact = Fact {
+                        op: n.op,
+                        p,
+                        q: y.hi,
+                        lower: false,
+                    };
                     hyp.push_str(&fact.axiom());
                     let h = lit(p);
                     let _ = writeln!(hyp, "(assert (=> (<= {a} {h}) (<= ({f} {a}) ({f} {h}))))");
@@ -364,10 +416,20 @@ pub fn box_lemmas(g: &Graph, roots: &[Id], need: &[usize], bx: &[Interval], comm
                 expr = format!("({f} {a})");
             }
             Op::Sin | Op::Cos => {
-                return Err(LemmaError::Unsupported { node: id.0, op: n.op.name() });
+                return Err(LemmaError::Unsupported {
+                    node: id.0,
+                    op: n.op.name(),
+                });
             }
         }
-        let _ = writeln!(lemmas, "; node {} ({}) in [{}, {}]", id.0, n.op.name(), y.lo, y.hi);
+        let _ = writeln!(
+            lemmas,
+            "; node {} ({}) in [{}, {}]",
+            id.0,
+            n.op.name(),
+            y.lo,
+            y.hi
+        );
         lemmas.push_str("(push 1)\n");
         lemmas.push_str(&hyp);
         let _ = writeln!(
@@ -396,7 +458,11 @@ pub fn box_lemmas(g: &Graph, roots: &[Id], need: &[usize], bx: &[Interval], comm
     s.push_str("; ---- conditions\n");
     for &k in need {
         let r = iv[roots[k].index()];
-        let _ = writeln!(s, "; condition root {k} < 0 from its interval [{}, {}]", r.lo, r.hi);
+        let _ = writeln!(
+            s,
+            "; condition root {k} < 0 from its interval [{}, {}]",
+            r.lo, r.hi
+        );
         s.push_str("(push 1)\n");
         s.push_str(&bounds_on("c0", r));
         s.push_str("(assert (not (< c0 0.0)))\n(check-sat)\n(pop 1)\n");
@@ -413,10 +479,13 @@ pub fn box_lemmas(g: &Graph, roots: &[Id], need: &[usize], bx: &[Interval], comm
 
 /// Split a box along its widest side.
 pub fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
-    let (k, _) = b
-        .iter()
-        .enumerate()
-        .fold((0, -1.0), |(bk, bw), (i, iv)| if iv.hi - iv.lo > bw { (i, iv.hi - iv.lo) } else { (bk, bw) });
+    let (k, _) = b.iter().enumerate().fold((0, -1.0), |(bk, bw), (i, iv)| {
+        if iv.hi - iv.lo > bw {
+            (i, iv.hi - iv.lo)
+        } else {
+            (bk, bw)
+        }
+    });
     let m = b[k].mid();
     let mut l = b.to_vec();
     let mut r = b.to_vec();

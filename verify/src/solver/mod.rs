@@ -45,7 +45,8 @@
 //!   - (E2) `exp(y)·(1 − R_n(y)) ≤ T_n(y)` (Lagrange: `exp(y) = T_n(y) +
 //!     exp(ξ) R_n(y)` with `0 ≤ ξ ≤ y`, and `exp(ξ) ≤ exp(y)`);
 //!   - (E3) `exp(−y)·exp(y) = 1` and `exp(−y) > 0` (for `x < 0`, `f = exp(|x|)`).
-//!     The negated goal `¬(1 − 2/(e+1) ≥ q)` being `unsat` under (E1)–(E3)
+//!
+//!   The negated goal `¬(1 − 2/(e+1) ≥ q)` being `unsat` under (E1)–(E3)
 //!   proves the fact. All numbers are exact decimals; nothing is rounded.
 //! * **condition**: `r ∈ I_r ⇒ r < 0` for each proved root (`−V`, and `a` or
 //!   `a² − ū²s`); for a box inside the excluded ball, `x ∈ B ⇒ ‖x‖² < r²`.
@@ -68,7 +69,9 @@ pub mod run;
 pub mod session;
 pub mod sexpr;
 
-pub use run::{recheck_model, Model, ModelValue, RunReport, Solver, SolverError, SolverKind, SolverOutcome};
+pub use run::{
+    recheck_model, Model, ModelValue, RunReport, Solver, SolverError, SolverKind, SolverOutcome,
+};
 
 /// Outcome of requiring a solver in tests: `Ok(solver)`, or `Err(reason)`
 /// to skip. With `KOOPCERT_REQUIRE_SOLVERS=1` set, a missing solver panics

@@ -22,8 +22,19 @@ pub struct Falsification<'a> {
 }
 
 impl Falsification<'_> {
-    fn render(&self, dialect: Dialect, options: Vec<String>, comments: Vec<String>, sharing: Sharing) -> Result<String, SmtError> {
-        let bounds: Vec<(f64, f64)> = self.x_lb.iter().copied().zip(self.x_ub.iter().copied()).collect();
+    fn render(
+        &self,
+        dialect: Dialect,
+        options: Vec<String>,
+        comments: Vec<String>,
+        sharing: Sharing,
+    ) -> Result<String, SmtError> {
+        let bounds: Vec<(f64, f64)> = self
+            .x_lb
+            .iter()
+            .copied()
+            .zip(self.x_ub.iter().copied())
+            .collect();
         let script = Script {
             comments,
             dialect,

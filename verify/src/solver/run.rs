@@ -31,7 +31,12 @@ pub enum SolverKind {
 
 impl SolverKind {
     /// All kinds.
-    pub const ALL: [SolverKind; 4] = [SolverKind::Z3, SolverKind::Cvc5, SolverKind::Yices, SolverKind::DReal];
+    pub const ALL: [SolverKind; 4] = [
+        SolverKind::Z3,
+        SolverKind::Cvc5,
+        SolverKind::Yices,
+        SolverKind::DReal,
+    ];
 
     /// Lower-case name (`z3`, `cvc5`, `yices`, `dreal`).
     pub fn name(self) -> &'static str {
@@ -161,7 +166,9 @@ pub fn which(name: &str) -> Option<PathBuf> {
         return p.is_file().then(|| p.to_path_buf());
     }
     let path = std::env::var_os("PATH")?;
-    std::env::split_paths(&path).map(|d| d.join(name)).find(|c| c.is_file())
+    std::env::split_paths(&path)
+        .map(|d| d.join(name))
+        .find(|c| c.is_file())
 }
 
 impl Solver {
@@ -180,7 +187,13 @@ impl Solver {
     /// Use the binary at `path` and detect its version (5 s watchdog).
     pub fn at(kind: SolverKind, path: PathBuf) -> Result<Solver, SolverError> {
         let out = run_watched(&path, &["--version".to_string()], Duration::from_secs(5));
-        let line = out.stdout.lines().find(|l| !l.trim().is_empty()).unwrap_or("").trim().to_string();
+        let line = out
+            .stdout
+            .lines()
+            .find(|l| !l.trim().is_empty())
+            .unwrap_or("")
+            .trim()
+            .to_string();
         if out.timed_out || line.is_empty() {
             return Err(SolverError::Version {
                 kind: kind.name(),
@@ -192,7 +205,11 @@ impl Solver {
                 },
             });
         }
-        Ok(Solver { kind, path, version: line })
+        Ok(Solver {
+            kind,
+            path,
+            version: line,
+        })
     }
 
     /// `name version`, e.g. `z3 Z3 version 4.8.12 - 64 bit`.
@@ -220,7 +237,9 @@ impl Solver {
 
     /// Run many files in parallel (rayon); results in input order.
     pub fn run_files(&self, jobs: &[(PathBuf, usize)], timeout: Duration) -> Vec<RunReport> {
-        jobs.par_iter().map(|(f, k)| self.run_file(f, *k, timeout)).collect()
+        jobs.par_iter()
+            .map(|(f, k)| self.run_file(f, *k, timeout))
+            .collect()
     }
 }
 
@@ -265,7 +284,10 @@ pub struct Model {
 impl Model {
     /// The point `(values[names[0]], ...)` if every name has a numeric value.
     pub fn point(&self, names: &[String]) -> Option<Vec<f64>> {
-        names.iter().map(|n| self.values.get(n).and_then(|v| v.approx)).collect()
+        names
+            .iter()
+            .map(|n| self.values.get(n).and_then(|v| v.approx))
+            .collect()
     }
 }
 
@@ -334,7 +356,11 @@ impl SolverOutcome {
 
 /// A model turned into a counterexample only if the caller's f64 check
 /// confirms that the point violates the property. Returns the point.
-pub fn recheck_model(model: &Model, var_names: &[String], violates: impl Fn(&[f64]) -> bool) -> Option<Vec<f64>> {
+pub fn recheck_model(
+    model: &Model,
+    var_names: &[String],
+    violates: impl Fn(&[f64]) -> bool,
+) -> Option<Vec<f64>> {
     let p = model.point(var_names)?;
     violates(&p).then_some(p)
 }
@@ -516,7 +542,9 @@ fn parse_dreal(stdout: &str) -> Option<SolverOutcome> {
 pub fn interpret(kind: SolverKind, out: &Watched, expected: usize) -> Vec<SolverOutcome> {
     let fill = |o: SolverOutcome| vec![o; expected.max(1)];
     if let Some(e) = &out.spawn_error {
-        return fill(SolverOutcome::Crashed { detail: format!("could not start: {e}") });
+        return fill(SolverOutcome::Crashed {
+            detail: format!("could not start: {e}"),
+        });
     }
     let mut answers: Vec<SolverOutcome> = Vec::new();
     let mut problem: Option<String> = None;
@@ -541,7 +569,11 @@ pub fn interpret(kind: SolverKind, out: &Watched, expected: usize) -> Vec<Solver
                 Sexp::Atom(a) => match a.as_str() {
                     "unsat" => answers.push(SolverOutcome::Unsat),
                     "sat" => {
-                        let model = match items.get(k + 1).and_then(Sexp::list).and_then(parse_model_list) {
+                        let model = match items
+                            .get(k + 1)
+                            .and_then(Sexp::list)
+                            .and_then(parse_model_list)
+                        {
                             Some(m) => {
                                 k += 1;
                                 m
@@ -550,7 +582,9 @@ pub fn interpret(kind: SolverKind, out: &Watched, expected: usize) -> Vec<Solver
                         };
                         answers.push(SolverOutcome::Sat { model });
                     }
-                    "unknown" => answers.push(SolverOutcome::Unknown { reason: "unknown".into() }),
+                    "unknown" => answers.push(SolverOutcome::Unknown {
+                        reason: "unknown".into(),
+                    }),
                     "timeout" => answers.push(SolverOutcome::Timeout),
                     "success" => {}
                     other => problem = Some(format!("unexpected answer '{other}'")),
@@ -576,7 +610,10 @@ pub fn interpret(kind: SolverKind, out: &Watched, expected: usize) -> Vec<Solver
     }
     if answers.len() > expected {
         return fill(SolverOutcome::Garbage {
-            detail: format!("{} answers for {expected} (check-sat) commands", answers.len()),
+            detail: format!(
+                "{} answers for {expected} (check-sat) commands",
+                answers.len()
+            ),
         });
     }
     let died = out.signal.is_some() || out.code.is_some_and(|c| c != 0);
@@ -596,7 +633,10 @@ pub fn interpret(kind: SolverKind, out: &Watched, expected: usize) -> Vec<Solver
         return fill(SolverOutcome::Crashed { detail });
     }
     let missing = SolverOutcome::Garbage {
-        detail: format!("only {} answers for {expected} (check-sat) commands", answers.len()),
+        detail: format!(
+            "only {} answers for {expected} (check-sat) commands",
+            answers.len()
+        ),
     };
     while answers.len() < expected {
         answers.push(missing.clone());

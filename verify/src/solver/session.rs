@@ -58,8 +58,14 @@ impl WatchedBackend {
             .stderr(Stdio::null())
             .process_group(0)
             .spawn()?;
-        let stdin = child.stdin.take().ok_or_else(|| std::io::Error::other("no stdin"))?;
-        let stdout = child.stdout.take().ok_or_else(|| std::io::Error::other("no stdout"))?;
+        let stdin = child
+            .stdin
+            .take()
+            .ok_or_else(|| std::io::Error::other("no stdin"))?;
+        let stdout = child
+            .stdout
+            .take()
+            .ok_or_else(|| std::io::Error::other("no stdout"))?;
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines() {
@@ -115,11 +121,16 @@ fn balance(s: &str) -> i64 {
 impl Backend for WatchedBackend {
     fn exec(&mut self, cmd: ast::Command) -> Result<String, smtlib_lowlevel::Error> {
         if self.dead {
-            return Err(std::io::Error::new(std::io::ErrorKind::BrokenPipe, "solver is dead").into());
+            return Err(
+                std::io::Error::new(std::io::ErrorKind::BrokenPipe, "solver is dead").into(),
+            );
         }
         writeln!(self.stdin, "{cmd}")?;
         self.stdin.flush()?;
-        let deadline = *self.deadline.lock().map_err(|_| std::io::Error::other("poisoned"))?;
+        let deadline = *self
+            .deadline
+            .lock()
+            .map_err(|_| std::io::Error::other("poisoned"))?;
         let mut buf = String::new();
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -135,11 +146,19 @@ impl Backend for WatchedBackend {
                 }
                 Err(RecvTimeoutError::Timeout) => {
                     self.kill();
-                    return Err(std::io::Error::new(std::io::ErrorKind::TimedOut, "solver timed out").into());
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::TimedOut,
+                        "solver timed out",
+                    )
+                    .into());
                 }
                 Err(RecvTimeoutError::Disconnected) => {
                     self.kill();
-                    return Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "solver exited").into());
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::UnexpectedEof,
+                        "solver exited",
+                    )
+                    .into());
                 }
             }
         }
@@ -154,7 +173,12 @@ impl Backend for WatchedBackend {
 /// `(check-sat)`; after `sat` the model is fetched with `(get-model)`.
 /// `timeout` bounds each command. Commands in the text that set
 /// `:produce-models` are dropped (we set it in code).
-pub fn run_script(kind: SolverKind, program: &Path, script: &str, timeout: Duration) -> Vec<SolverOutcome> {
+pub fn run_script(
+    kind: SolverKind,
+    program: &Path,
+    script: &str,
+    timeout: Duration,
+) -> Vec<SolverOutcome> {
     let st = Storage::new();
     let parsed = match ast::Script::parse(&st, script) {
         Ok(s) => s,
@@ -182,9 +206,15 @@ pub fn run_script(kind: SolverKind, program: &Path, script: &str, timeout: Durat
     set_deadline();
     let io_outcome = |e: &smtlib_lowlevel::Error| -> SolverOutcome {
         match e {
-            smtlib_lowlevel::Error::IO(io) if io.kind() == std::io::ErrorKind::TimedOut => SolverOutcome::Timeout,
-            smtlib_lowlevel::Error::IO(io) => SolverOutcome::Crashed { detail: io.to_string() },
-            smtlib_lowlevel::Error::Parse(p) => SolverOutcome::Garbage { detail: p.to_string() },
+            smtlib_lowlevel::Error::IO(io) if io.kind() == std::io::ErrorKind::TimedOut => {
+                SolverOutcome::Timeout
+            }
+            smtlib_lowlevel::Error::IO(io) => SolverOutcome::Crashed {
+                detail: io.to_string(),
+            },
+            smtlib_lowlevel::Error::Parse(p) => SolverOutcome::Garbage {
+                detail: p.to_string(),
+            },
         }
     };
     let mut driver = match Driver::new(&st, backend) {
@@ -209,10 +239,14 @@ pub fn run_script(kind: SolverKind, program: &Path, script: &str, timeout: Durat
         let res = driver.exec(cmd);
         let is_check = matches!(cmd, ast::Command::CheckSat);
         match res {
-            Ok(GeneralResponse::SpecificSuccessResponse(SpecificSuccessResponse::CheckSatResponse(r))) if is_check => {
+            Ok(GeneralResponse::SpecificSuccessResponse(
+                SpecificSuccessResponse::CheckSatResponse(r),
+            )) if is_check => {
                 let o = match r {
                     CheckSatResponse::Unsat => SolverOutcome::Unsat,
-                    CheckSatResponse::Unknown => SolverOutcome::Unknown { reason: "unknown".into() },
+                    CheckSatResponse::Unknown => SolverOutcome::Unknown {
+                        reason: "unknown".into(),
+                    },
                     CheckSatResponse::Sat => {
                         set_deadline();
                         let model = match driver.exec(ast::Command::GetModel) {
@@ -241,12 +275,17 @@ pub fn run_script(kind: SolverKind, program: &Path, script: &str, timeout: Durat
                 let text = raw.lock().map(|r| r.clone()).unwrap_or_default();
                 let t = text.trim();
                 if is_check && t.starts_with("delta-sat") {
-                    out.push(SolverOutcome::DeltaSat { model: Model::default() });
+                    out.push(SolverOutcome::DeltaSat {
+                        model: Model::default(),
+                    });
                 } else if is_check && t == "timeout" {
                     out.push(SolverOutcome::Timeout);
                 } else {
                     out.push(SolverOutcome::Garbage {
-                        detail: format!("unparsable response: {}", t.chars().take(200).collect::<String>()),
+                        detail: format!(
+                            "unparsable response: {}",
+                            t.chars().take(200).collect::<String>()
+                        ),
                     });
                     break;
                 }
@@ -268,7 +307,10 @@ fn model_from_text(text: &str) -> Model {
     };
     for it in top {
         let Some(l) = it.list() else { continue };
-        if l.len() == 5 && l[0].atom() == Some("define-fun") && l[2].list().is_some_and(<[_]>::is_empty) {
+        if l.len() == 5
+            && l[0].atom() == Some("define-fun")
+            && l[2].list().is_some_and(<[_]>::is_empty)
+        {
             if let Some(name) = l[1].atom() {
                 m.values.insert(
                     name.to_string(),
@@ -286,5 +328,7 @@ fn model_from_text(text: &str) -> Model {
 /// Syntax check of an SMT-LIB script with smtlib-lowlevel's parser.
 pub fn parses(script: &str) -> Result<usize, String> {
     let st = Storage::new();
-    ast::Script::parse(&st, script).map(|s| s.0.len()).map_err(|e| e.to_string())
+    ast::Script::parse(&st, script)
+        .map(|s| s.0.len())
+        .map_err(|e| e.to_string())
 }

@@ -110,7 +110,10 @@ pub fn parse_all(text: &str) -> (Vec<Sexp>, Option<String>) {
             c if c.is_whitespace() => i += 1,
             _ => {
                 let start = i;
-                while i < chars.len() && !chars[i].is_whitespace() && !matches!(chars[i], '(' | ')' | ';' | '"') {
+                while i < chars.len()
+                    && !chars[i].is_whitespace()
+                    && !matches!(chars[i], '(' | ')' | ';' | '"')
+                {
                     i += 1;
                 }
                 let s: String = chars[start..i].iter().collect();
@@ -134,7 +137,9 @@ pub fn numeric_value(s: &Sexp) -> Option<f64> {
     match s {
         Sexp::Atom(a) => {
             let a = a.trim_end_matches('?');
-            if a.chars().all(|c| c.is_ascii_digit() || c == '.') && a.chars().any(|c| c.is_ascii_digit()) {
+            if a.chars().all(|c| c.is_ascii_digit() || c == '.')
+                && a.chars().any(|c| c.is_ascii_digit())
+            {
                 a.parse::<f64>().ok()
             } else {
                 None

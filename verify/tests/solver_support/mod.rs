@@ -9,11 +9,15 @@ use std::path::PathBuf;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT};
+use symbolic::nn::{
+    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
+};
 
 fn dense(rng: &mut ChaCha8Rng, out: usize, inp: usize, scale: f64, act: Activation) -> Dense {
     Dense {
-        weight: (0..out).map(|_| (0..inp).map(|_| rng.random_range(-scale..scale)).collect()).collect(),
+        weight: (0..out)
+            .map(|_| (0..inp).map(|_| rng.random_range(-scale..scale)).collect())
+            .collect(),
         bias: (0..out).map(|_| rng.random_range(-scale..scale)).collect(),
         activation: act,
     }
@@ -45,13 +49,19 @@ pub fn tanh_model(seed: u64, hidden: usize, nz: usize, r: f64) -> ModelFile {
         .map(|i| {
             (0..nz)
                 .map(|j| {
-                    let a = if i == j { -1.0 } else { rng.random_range(-0.1..0.1) };
+                    let a = if i == j {
+                        -1.0
+                    } else {
+                        rng.random_range(-0.1..0.1)
+                    };
                     (if i == j { 1.0 } else { 0.0 }) + t * a
                 })
                 .collect()
         })
         .collect();
-    let b1: Vec<Vec<f64>> = (0..nz).map(|_| (0..nz).map(|_| t * rng.random_range(-0.3..0.3)).collect()).collect();
+    let b1: Vec<Vec<f64>> = (0..nz)
+        .map(|_| (0..nz).map(|_| t * rng.random_range(-0.3..0.3)).collect())
+        .collect();
     ModelFile {
         format: MODEL_FORMAT.into(),
         system: SystemSummary {
@@ -74,7 +84,11 @@ pub fn tanh_model(seed: u64, hidden: usize, nz: usize, r: f64) -> ModelFile {
             n_w,
             net: clf_net,
         },
-        lifted: LiftedModel { k_d, b: vec![b1], t },
+        lifted: LiftedModel {
+            k_d,
+            b: vec![b1],
+            t,
+        },
         seed,
         metrics: BTreeMap::new(),
         history: Vec::new(),
@@ -96,5 +110,7 @@ pub fn wrong_clf(m: &ModelFile) -> ModelFile {
 
 /// Path of a fake solver script.
 pub fn fake(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fake_solvers").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fake_solvers")
+        .join(name)
 }
