@@ -4,6 +4,8 @@
 use clap::{Parser, Subcommand};
 
 mod cmd;
+mod plots;
+mod report;
 
 /// koopcert: from data to verified controllers (Neural Koopman Lyapunov Control).
 #[derive(Parser)]

@@ -2,6 +2,7 @@
 //! benchmarks), RK4 simulation on the compiled tape, data sets (generate,
 //! CSV write/read) and the dfdx learner (encoder, decoder, CLF, EDMD).
 
+pub mod closed_loop;
 pub mod data;
 pub mod learn;
 pub mod sim;

@@ -31,7 +31,7 @@ pub struct Args {
         long,
         value_delimiter = ',',
         allow_hyphen_values = true,
-        required = true
+        required_unless_present = "controller"
     )]
     pub x0: Vec<f64>,
     /// Number of steps (of the spec's sample time T).
@@ -46,6 +46,20 @@ pub struct Args {
     /// Output CSV (header `traj,x1..xn,u1..um`, one trajectory with id 0).
     #[arg(long)]
     pub out: PathBuf,
+    /// Closed loop: the Sontag controller of this trained model drives the
+    /// plant; without --x0 it runs the paper's 10 random initial states (or
+    /// --samples K) over X and reports convergence, max |u| and settling times.
+    #[arg(long)]
+    pub controller: Option<PathBuf>,
+    /// With --controller: this many random initial states over X.
+    #[arg(long, requires = "controller")]
+    pub samples: Option<usize>,
+    /// With --controller: the Lin–Sontag bounded law (‖u‖ ≤ ū).
+    #[arg(long, requires = "controller")]
+    pub saturate: bool,
+    /// With --controller: write figures (PNG and SVG) into this folder.
+    #[arg(long, requires = "controller")]
+    pub plots: Option<PathBuf>,
 }
 
 /// Run `steps` RK4 steps from `x0`, asking `policy(k, x_k)` for each input.
@@ -100,6 +114,19 @@ fn open_loop_policy(
 /// Simulate and write the trajectory.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let spec = load(&args.system)?;
+    if let Some(model) = &args.controller {
+        return crate::report::simulate_closed_loop(
+            &spec,
+            model,
+            &args.x0,
+            args.samples,
+            args.steps,
+            args.seed,
+            args.saturate,
+            &args.out,
+            args.plots.as_deref(),
+        );
+    }
     anyhow::ensure!(
         args.x0.len() == spec.n(),
         "--x0 has {} values, but {} has n = {} states ({})",

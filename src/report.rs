@@ -1,0 +1,366 @@
+//! The run report (`report.md` in a run folder) and the closed-loop runs
+//! behind it and behind `koopcert simulate --controller`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use frontend::closed_loop::{
+    check_fit, plant_of_model, sample_states, simulate, Controller, Run, Summary,
+};
+use frontend::sim::Plant;
+use symbolic::nn::ModelFile;
+
+/// Default closed-loop horizon in seconds (paper-style figures).
+#[allow(dead_code)]
+pub const DEFAULT_HORIZON_SECONDS: f64 = 20.0;
+
+/// Read and validate a `model.json`.
+pub fn read_model(path: &Path) -> anyhow::Result<ModelFile> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let model: ModelFile = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a koopcert model file", path.display()))?;
+    model
+        .validate()
+        .with_context(|| format!("{}", path.display()))?;
+    Ok(model)
+}
+
+/// A certificate's summary as Markdown lines: the verdict first, then every
+/// other top-level scalar field of `certificate.json` (the format belongs
+/// to the verifier; unknown fields are shown as they are).
+pub fn certificate_markdown(path: &Path) -> anyhow::Result<String> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let obj = v
+        .as_object()
+        .with_context(|| format!("{}: expected a JSON object", path.display()))?;
+    let mut s = String::new();
+    let verdict = obj
+        .get("verdict")
+        .and_then(|v| v.as_str())
+        .unwrap_or("(no verdict field)");
+    let _ = writeln!(s, "- verdict: **{verdict}** (from `{}`)", path.display());
+    for (k, val) in obj {
+        if k == "verdict" {
+            continue;
+        }
+        let shown = match val {
+            serde_json::Value::String(x) => Some(x.clone()),
+            serde_json::Value::Number(x) => Some(x.to_string()),
+            serde_json::Value::Bool(x) => Some(x.to_string()),
+            serde_json::Value::Object(o)
+                if o.len() <= 8 && o.values().all(|v| !v.is_object() && !v.is_array()) =>
+            {
+                Some(
+                    o.iter()
+                        .map(|(a, b)| format!("{a} = {b}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                )
+            }
+            serde_json::Value::Array(a) if a.len() <= 8 && a.iter().all(|v| v.is_number()) => {
+                Some(serde_json::to_string(a).unwrap_or_default())
+            }
+            _ => None,
+        };
+        if let Some(x) = shown {
+            let _ = writeln!(s, "- {k}: {x}");
+        }
+    }
+    Ok(s)
+}
+
+/// What a closed-loop study produced.
+pub struct Study {
+    /// The runs.
+    pub runs: Vec<Run>,
+    /// Their summary.
+    pub summary: Summary,
+}
+
+/// Run the closed loop from each initial state.
+pub fn study(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+) -> Study {
+    let runs: Vec<Run> = x0s
+        .iter()
+        .map(|x0| simulate(plant, ctrl, x0, steps, dt, r_goal))
+        .collect();
+    let summary = Summary::of(&runs, dt, steps, r_goal);
+    Study { runs, summary }
+}
+
+/// Draw the closed-loop figures of `runs` into `dir` (`closed_loop_states`,
+/// `closed_loop_inputs`, and `phase_portrait` for n = 2); returns the PNG paths.
+pub fn closed_loop_figures(
+    dir: &Path,
+    model: &ModelFile,
+    ctrl: &Controller,
+    runs: &[Run],
+    r_goal: f64,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let sys = &model.system;
+    let mut pngs = Vec::new();
+    let title = format!("{}: closed loop under Sontag's controller", sys.name);
+    pngs.push(
+        crate::plots::states_over_time(&dir.join("closed_loop_states"), &title, &sys.states, runs)?
+            [0]
+        .clone(),
+    );
+    pngs.push(
+        crate::plots::inputs_over_time(&dir.join("closed_loop_inputs"), &title, &sys.inputs, runs)?
+            [0]
+        .clone(),
+    );
+    if sys.states.len() == 2 {
+        let v = |x: &[f64]| ctrl.eval(x).1;
+        pngs.push(
+            crate::plots::phase_portrait(
+                &dir.join("phase_portrait"),
+                &format!("{}: phase portrait and level sets of V", sys.name),
+                &sys.states,
+                &sys.x_lb,
+                &sys.x_ub,
+                r_goal,
+                runs,
+                &v,
+            )?[0]
+                .clone(),
+        );
+    }
+    Ok(pngs)
+}
+
+/// Write the run's report artefacts into `dir`: closed-loop runs from the
+/// paper-style 10 random initial states (seeded by the model's seed) and
+/// 100 more over X, the figures (PNG + SVG), the training curves, and
+/// `report.md` with the certificate verdict (if `cert` names a
+/// `certificate.json`), training curves, model error and closed-loop figures.
+#[allow(dead_code)] // called by `koopcert run` (cmd/run.rs, owned by the verifier engineer)
+pub fn write_run_artifacts(
+    dir: &Path,
+    model: &ModelFile,
+    cert: Option<&Path>,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let sys = &model.system;
+    let (spec, plant) = plant_of_model(model)?;
+    check_fit(model, &plant)?;
+    let ctrl = Controller::from_model(model, false)?;
+    let dt = spec.t;
+    let steps = (DEFAULT_HORIZON_SECONDS / dt).ceil() as usize;
+    let r_goal = sys.r;
+    let x0s = sample_states(&sys.x_lb, &sys.x_ub, 10, model.seed);
+    let paper = study(&plant, &ctrl, &x0s, steps, dt, r_goal);
+    let wide = study(
+        &plant,
+        &ctrl,
+        &sample_states(&sys.x_lb, &sys.x_ub, 100, model.seed ^ 0x5eed),
+        steps,
+        dt,
+        r_goal,
+    );
+    let figs = closed_loop_figures(dir, model, &ctrl, &paper.runs, r_goal)?;
+    let training = if model.history.is_empty() {
+        None
+    } else {
+        Some(
+            crate::plots::training_curves(
+                &dir.join("training_curves"),
+                &format!("{}: training losses", sys.name),
+                &model.history,
+            )?[0]
+                .clone(),
+        )
+    };
+
+    let mut s = String::new();
+    let _ = writeln!(s, "# koopcert run report: `{}`\n", sys.name);
+    let _ = writeln!(
+        s,
+        "n = {}, m = {}, N = {}, T = {} s, X = {}, ū = {}, r = {}, seed {}.\n",
+        sys.states.len(),
+        sys.inputs.len(),
+        model.encoder.lifted_dim(),
+        sys.t,
+        sys.x_lb
+            .iter()
+            .zip(&sys.x_ub)
+            .map(|(l, u)| format!("[{l}, {u}]"))
+            .collect::<Vec<_>>()
+            .join(" × "),
+        sys.u_bar,
+        sys.r,
+        model.seed
+    );
+    let _ = writeln!(s, "## Certificate\n");
+    match cert {
+        Some(p) if p.exists() => s.push_str(&certificate_markdown(p)?),
+        Some(p) => {
+            let _ = writeln!(
+                s,
+                "No certificate at `{}`: the CLF conditions are **not verified**.",
+                p.display()
+            );
+        }
+        None => {
+            let _ = writeln!(
+                s,
+                "No certificate given: the CLF conditions are **not verified**."
+            );
+        }
+    }
+    let _ = writeln!(s, "\n## Training\n");
+    match &training {
+        Some(p) => {
+            let _ = writeln!(s, "![training curves]({})\n", file_name(p));
+            if let Some(last) = model.history.last() {
+                let terms: Vec<String> = last
+                    .losses
+                    .iter()
+                    .map(|(k, v)| format!("{k} = {v:.3e}"))
+                    .collect();
+                let _ = writeln!(s, "Last epoch ({}): {}.\n", last.epoch, terms.join(", "));
+            }
+        }
+        None => {
+            let _ = writeln!(s, "The model has no training history.\n");
+        }
+    }
+    let _ = writeln!(s, "## Model error and metrics\n");
+    if model.metrics.is_empty() {
+        let _ = writeln!(s, "No metrics recorded.");
+    } else {
+        let _ = writeln!(s, "| metric | value |\n|---|---|");
+        for (k, v) in &model.metrics {
+            let _ = writeln!(s, "| {k} | {v:.6e} |");
+        }
+    }
+    let _ = writeln!(s, "\n## Closed loop on the true plant\n");
+    let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, Sontag's formula (unbounded) evaluated in-tool, horizon {DEFAULT_HORIZON_SECONDS} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
+    let _ = writeln!(
+        s,
+        "- 10 random initial states (seed {}): {}",
+        model.seed, paper.summary
+    );
+    let _ = writeln!(s, "- 100 random initial states over X: {}\n", wide.summary);
+    for p in &figs {
+        let _ = writeln!(s, "![{}]({})\n", file_name(p), file_name(p));
+    }
+    let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
+    emit::rust::write_atomic(&dir.join("report.md"), s.as_bytes())?;
+    Ok(())
+}
+
+#[allow(dead_code)]
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// `koopcert simulate SYSTEM --controller model.json`: closed-loop runs from
+/// `x0` (if given), else from `samples` states over X (default: the paper's
+/// 10), printed as a summary; all trajectories go to `out` as CSV, figures to `plots`.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_closed_loop(
+    spec: &frontend::spec::SystemSpec,
+    model_path: &Path,
+    x0: &[f64],
+    samples: Option<usize>,
+    steps: usize,
+    seed: Option<u64>,
+    saturate: bool,
+    out: &Path,
+    plots: Option<&Path>,
+) -> anyhow::Result<()> {
+    let model = read_model(model_path)?;
+    let plant = Plant::new(spec);
+    check_fit(&model, &plant)?;
+    anyhow::ensure!(steps > 0, "--steps must be at least 1");
+    if model.system.name != spec.name {
+        eprintln!(
+            "warning: the model was trained for '{}', simulating '{}'",
+            model.system.name, spec.name
+        );
+    }
+    let ctrl = Controller::from_model(&model, saturate)?;
+    let seed = seed.unwrap_or(model.seed);
+    let x0s = if !x0.is_empty() {
+        anyhow::ensure!(
+            x0.len() == spec.n(),
+            "--x0 has {} values, expected n = {}",
+            x0.len(),
+            spec.n()
+        );
+        vec![x0.to_vec()]
+    } else {
+        sample_states(&spec.x_lb, &spec.x_ub, samples.unwrap_or(10), seed)
+    };
+    let r_goal = model.system.r;
+    let st = study(&plant, &ctrl, &x0s, steps, spec.t, r_goal);
+    let data = frontend::data::Dataset {
+        n: spec.n(),
+        m: spec.m(),
+        trajectories: st
+            .runs
+            .iter()
+            .map(|r| frontend::data::Trajectory {
+                states: r.x.clone(),
+                inputs: r.u.clone(),
+            })
+            .collect(),
+    };
+    data.write_csv(out)
+        .context("cannot write the trajectories")?;
+    println!(
+        "closed loop of {} under {} ({}, seed {seed}): {}",
+        spec.name,
+        model_path.display(),
+        if saturate {
+            "Lin–Sontag, ‖u‖ ≤ ū"
+        } else {
+            "Sontag"
+        },
+        st.summary
+    );
+    if st.runs.len() <= 20 {
+        for (k, r) in st.runs.iter().enumerate() {
+            let x0: Vec<String> = r.x[0].iter().map(|v| format!("{v:.3}")).collect();
+            let xe: Vec<String> =
+                r.x.last()
+                    .map(|x| x.iter().map(|v| format!("{v:.2e}")).collect())
+                    .unwrap_or_default();
+            println!(
+                "  run {:>2} from [{}]: {} (final [{}], max |u| {:.3})",
+                k + 1,
+                x0.join(", "),
+                match r.settled_at {
+                    Some(s) => format!("settled at {:.3} s", s as f64 * spec.t),
+                    None if r.diverged => "diverged".to_string(),
+                    None => "did not settle".to_string(),
+                },
+                xe.join(", "),
+                r.max_abs_u()
+            );
+        }
+    }
+    println!("wrote {}", out.display());
+    if let Some(dir) = plots {
+        let runs: Vec<Run> = st.runs.iter().take(20).cloned().collect();
+        let pngs = closed_loop_figures(dir, &model, &ctrl, &runs, r_goal)?;
+        for p in pngs {
+            println!("wrote {} (and .svg)", p.display());
+        }
+    }
+    Ok(())
+}
