@@ -68,7 +68,10 @@ struct TrainerLearner {
 impl Learner for TrainerLearner {
     fn train(&mut self, epochs: usize) -> Result<BTreeMap<String, f64>, String> {
         let bar = indicatif::ProgressBar::new(epochs as u64);
-        let rep = self.trainer.train(epochs, &mut |_| bar.inc(1)).map_err(|e| e.to_string())?;
+        let rep = self
+            .trainer
+            .train(epochs, &mut |_| bar.inc(1))
+            .map_err(|e| e.to_string())?;
         bar.finish_and_clear();
         let mut l = BTreeMap::new();
         l.insert("L".to_string(), rep.last.total);
@@ -91,8 +94,14 @@ impl Learner for TrainerLearner {
 /// Step 1: the data set (generated or read) and its CSV copy in `out`.
 fn step_data(spec: &SystemSpec, args: &Args, out: &Path) -> anyhow::Result<Dataset> {
     let ds = match &args.data {
-        Some(p) => Dataset::read_csv(p, spec.n(), spec.m()).with_context(|| format!("reading {}", p.display()))?,
-        None => data::generate(spec, spec.training.trajectories, spec.training.horizon, spec.training.data_seed),
+        Some(p) => Dataset::read_csv(p, spec.n(), spec.m())
+            .with_context(|| format!("reading {}", p.display()))?,
+        None => data::generate(
+            spec,
+            spec.training.trajectories,
+            spec.training.horizon,
+            spec.training.data_seed,
+        ),
     };
     ds.write_csv(&out.join("data.csv"))?;
     eprintln!(
@@ -123,7 +132,11 @@ fn prover_config(args: &Args, model: &ModelFile) -> ProverConfig {
 }
 
 /// Step 2: train, then the counterexample-guided loop.
-fn step_cegis(spec: &SystemSpec, train: &Dataset, args: &Args) -> anyhow::Result<cegis::CegisOutcome> {
+fn step_cegis(
+    spec: &SystemSpec,
+    train: &Dataset,
+    args: &Args,
+) -> anyhow::Result<cegis::CegisOutcome> {
     let mut opts = TrainOptions::from_spec(spec);
     if let Some(s) = args.seed {
         opts.seed = s;
@@ -164,13 +177,21 @@ fn step_cegis(spec: &SystemSpec, train: &Dataset, args: &Args) -> anyhow::Result
 
 /// Step 3: metrics and `model.json`. Returns the file's bytes, after checking
 /// that reading them back gives exactly the proved model.
-fn step_model(model: &mut ModelFile, test: &Dataset, seed: u64, out: &Path) -> anyhow::Result<Vec<u8>> {
+fn step_model(
+    model: &mut ModelFile,
+    test: &Dataset,
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<Vec<u8>> {
     learn::evaluate(model, test, 10_000, seed.wrapping_add(0x9e37_79b9));
     let path = out.join("model.json");
     learn::save_model(&path, model)?;
     let (back, bytes) = verify::load_model(&path)?;
     anyhow::ensure!(
-        back.encoder == model.encoder && back.clf == model.clf && back.lifted == model.lifted && back.system == model.system,
+        back.encoder == model.encoder
+            && back.clf == model.clf
+            && back.lifted == model.lifted
+            && back.system == model.system,
         "{} does not read back to the proved model",
         path.display()
     );
@@ -179,10 +200,23 @@ fn step_model(model: &mut ModelFile, test: &Dataset, seed: u64, out: &Path) -> a
 }
 
 /// Step 4: the certificate folder.
-fn step_certificate(model: &ModelFile, bytes: &[u8], proof: &ProofResult, args: &Args, out: &Path) -> anyhow::Result<PathBuf> {
+fn step_certificate(
+    model: &ModelFile,
+    bytes: &[u8],
+    proof: &ProofResult,
+    args: &Args,
+    out: &Path,
+) -> anyhow::Result<PathBuf> {
     let t0 = Instant::now();
     let c = Conditions::build(model, true);
-    let cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model), t0.elapsed().as_secs_f64());
+    let cert = Certificate::new(
+        model,
+        bytes,
+        &c,
+        proof,
+        &prover_config(args, model),
+        t0.elapsed().as_secs_f64(),
+    );
     let dir = out.join("cert");
     let path = write_certificate_dir(&dir, &cert, bytes)?;
     eprintln!("[4/4] certificate ({}) -> {}", cert.verdict, path.display());
@@ -192,8 +226,10 @@ fn step_certificate(model: &ModelFile, bytes: &[u8], proof: &ProofResult, args: 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
-    let spec = frontend::spec::load(&args.system).with_context(|| format!("loading system '{}'", args.system))?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let spec = frontend::spec::load(&args.system)
+        .with_context(|| format!("loading system '{}'", args.system))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let all = step_data(&spec, &args, &args.out)?;
     let seed = args.seed.unwrap_or(spec.training.train_seed);
     let (train, test) = all.split(0.2, seed);
@@ -207,7 +243,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("{:<28} {}", "seed", seed);
     println!("{:<28} {}", "CEGIS rounds", outcome.rounds.len());
     super::verify::print_summary(&outcome.proof);
-    println!("{:<28} {:.1}", "total time (s)", start.elapsed().as_secs_f64());
+    println!(
+        "{:<28} {:.1}",
+        "total time (s)",
+        start.elapsed().as_secs_f64()
+    );
     match outcome.proof.verdict {
         Verdict::Proved => Ok(()),
         Verdict::Counterexample(_) => std::process::exit(2),

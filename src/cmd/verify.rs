@@ -81,19 +81,18 @@ pub fn print_summary(res: &ProofResult) {
         s.unresolved_leaves,
         s.counterexample_leaves
     );
-    println!("{:<28} interval {} / mean-value {}", "V > 0 by", s.pos_interval, s.pos_mean_value);
-    println!(
-        "{:<28} a<0: interval {} / mean-value {};  a^2<ubar^2 s: interval {} / mean-value {}",
-        "decrease by", s.dec_a_interval, s.dec_a_mean_value, s.dec_sq_interval, s.dec_sq_mean_value
-    );
+    for (k, v) in &s.arguments {
+        println!("{:<28} {v}", k);
+    }
     println!("{:<28} {}", "tree depth", s.max_depth);
     let m = &res.margins;
     let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4e}"));
     println!(
-        "{:<28} min V >= {}, max a <= {}, max a^2-ubar^2 s <= {}",
+        "{:<28} min V >= {}, max a <= {}, max a-ubar|b| <= {}, max a^2-ubar^2 s <= {}",
         "margins (proved bounds)",
         f(m.v_lower_min),
         f(m.a_upper_max),
+        f(m.norm_upper_max),
         f(m.sq_upper_max)
     );
     println!("{:<28} {:.2}", "search time (s)", res.seconds);
@@ -139,15 +138,26 @@ pub fn verify_model(
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (model, bytes) =
-        verify::load_model(&args.model).with_context(|| format!("loading {}", args.model.display()))?;
+    let (model, bytes) = verify::load_model(&args.model)
+        .with_context(|| format!("loading {}", args.model.display()))?;
     if args.bench {
         return bench(&model, &args);
     }
     let out = args.out.clone().expect("clap requires --out");
-    let res = verify_model(&model, &bytes, &out, &args.config(), !args.no_simplify, false)?;
+    let res = verify_model(
+        &model,
+        &bytes,
+        &out,
+        &args.config(),
+        !args.no_simplify,
+        false,
+    )?;
     print_summary(&res);
-    println!("{:<28} {}", "certificate", out.join(verify::certificate::CERT_FILE).display());
+    println!(
+        "{:<28} {}",
+        "certificate",
+        out.join(verify::certificate::CERT_FILE).display()
+    );
     match res.verdict {
         Verdict::Proved => Ok(()),
         Verdict::Counterexample(_) => std::process::exit(2),
@@ -160,10 +170,17 @@ fn bench(model: &ModelFile, args: &Args) -> anyhow::Result<()> {
     let c = Conditions::build(model, !args.no_simplify);
     println!("system              {}", model.system.name);
     println!("build conditions    {:.3} s", t0.elapsed().as_secs_f64());
-    println!("tape sizes          {} value / {} gradient", c.value_tape.len(), c.grad_tape.len());
+    println!(
+        "tape sizes          {} value / {} gradient",
+        c.value_tape.len(),
+        c.grad_tape.len()
+    );
     let region = Region::from_model(model);
     for threads in [1usize, 2] {
-        let cfg = ProverConfig { threads, ..args.config() };
+        let cfg = ProverConfig {
+            threads,
+            ..args.config()
+        };
         let mut times = Vec::new();
         let mut last = None;
         for _ in 0..3 {

@@ -163,7 +163,14 @@ pub fn run<L: Learner>(
         let points = if done {
             Vec::new()
         } else {
-            let take: Vec<Vec<f64>> = proof.candidates.iter().take(cfg.max_points_per_round).cloned().collect();
+            // failures first, then the thinnest-margin points of unresolved boxes
+            let take: Vec<Vec<f64>> = proof
+                .candidates
+                .iter()
+                .chain(&proof.weak_points)
+                .take(cfg.max_points_per_round)
+                .cloned()
+                .collect();
             jitter(&take, cfg.jitter_copies, cfg.jitter_scale, &region, &mut rng)
         };
         let report = RoundReport {

@@ -1,7 +1,8 @@
 //! The independent checker behind `koopcert check`.
 //!
 //! It trusts only the symbolic layer's builders, its tape and its interval
-//! arithmetic, and re-derives everything else from `model.json` and the leaf
+//! arithmetic, and the affine evaluator [`crate::affine`] (an evaluation
+//! primitive like the interval type, used for leaves proved by `affine`), and re-derives everything else from `model.json` and the leaf
 //! boxes: it rebuilds the conditions itself **without egg** (so a wrong
 //! rewrite cannot hide a violation), checks that the leaves cover X, and
 //! re-proves every leaf. Nothing of the prover's search code is used.
@@ -25,6 +26,7 @@ use std::path::Path;
 use symbolic::nn::{ClfTerms, ModelFile};
 use symbolic::{Graph, Id, Interval, Tape};
 
+use crate::affine::{AffineScratch, AffineTape};
 use crate::certificate::{read_certificate, Certificate};
 use crate::error::VerifyError;
 use crate::hash::sha256_hex;
@@ -54,11 +56,12 @@ pub struct CheckReport {
     pub problems: Vec<String>,
 }
 
-/// The checker's own copy of the conditions `[−V, a, a² − ū² s]` and gradients.
+/// The checker's own copy of the conditions `[−V, a, a² − ū² s, a − ū‖b‖]` and gradients.
 struct Raw {
     n: usize,
     values: Tape,
     grads: Tape,
+    affine: AffineTape,
 }
 
 fn build(model: &ModelFile) -> Raw {
@@ -78,7 +81,10 @@ fn build(model: &ModelFile) -> Raw {
     let u2 = g.mul(u, u);
     let us = g.mul(u2, s);
     let sq = g.sub(a2, us);
-    let roots = [neg_v, a, sq];
+    let nb = if imp.len() == 3 { g.abs(imp[2]) } else { g.sqrt(s) };
+    let unb = g.mul(u, nb);
+    let norm = g.sub(a, unb);
+    let roots = [neg_v, a, sq, norm];
     let mut flat = Vec::new();
     for &root in &roots {
         flat.extend(g.grad(root, &x));
@@ -86,6 +92,7 @@ fn build(model: &ModelFile) -> Raw {
     Raw {
         n: x.len(),
         values: Tape::new(&g, &roots),
+        affine: AffineTape::new(&g, &roots, x.len()),
         grads: Tape::new(&g, &flat),
     }
 }
@@ -95,6 +102,11 @@ impl Raw {
     fn upper(&self, k: usize, b: &[Interval], arg: Argument) -> f64 {
         match arg {
             Argument::Interval => self.values.eval_interval(b)[k].hi,
+            Argument::Affine => {
+                let mut out = [Interval::ENTIRE; 4];
+                self.affine.eval(b, &mut AffineScratch::default(), &mut out);
+                out[k].hi
+            }
             Argument::MeanValue => {
                 let c: Vec<f64> = b.iter().map(|i| (0.5 * i.lo + 0.5 * i.hi).clamp(i.lo, i.hi)).collect();
                 let pc: Vec<Interval> = c.iter().map(|&v| Interval::point(v)).collect();
@@ -115,8 +127,12 @@ impl Raw {
 
     /// Both conditions on `b` with any argument, bisecting up to `depth` levels.
     fn prove_split(&self, b: &[Interval], depth: usize) -> bool {
-        let any = |k: usize| self.proves(k, b, Argument::Interval) || self.proves(k, b, Argument::MeanValue);
-        if any(0) && (any(1) || any(2)) {
+        let any = |k: usize| {
+            self.proves(k, b, Argument::Interval)
+                || self.proves(k, b, Argument::Affine)
+                || self.proves(k, b, Argument::MeanValue)
+        };
+        if any(0) && (any(1) || any(2) || any(3)) {
             return true;
         }
         if depth == 0 {
@@ -245,6 +261,7 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
                         let k = match p.dec {
                             Disjunct::A => 1,
                             Disjunct::Sq => 2,
+                            Disjunct::Norm => 3,
                         };
                         if raw.proves(0, &b, p.pos) && raw.proves(k, &b, p.dec_arg) {
                             rep.stated_argument_ok += 1;
@@ -274,7 +291,7 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
                 let p: Vec<Interval> = cx.x.iter().map(|&v| Interval::point(v)).collect();
                 let f = raw.values.eval_interval(&p);
                 let pos = f[0].lo >= 0.0;
-                let dec = f[1].lo >= 0.0 && f[2].lo >= 0.0;
+                let dec = f[3].lo >= 0.0 || (f[1].lo >= 0.0 && f[2].lo >= 0.0);
                 if in_x && outside_ball && (pos || dec) {
                     rep.counterexamples_ok += 1;
                 } else {

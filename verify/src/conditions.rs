@@ -3,7 +3,10 @@
 //! For every `x ∈ R = X \ {‖x‖ < r}`, with `z = Φ(x)`:
 //! 1. positivity `V(z) > 0`, written as the condition `−V(Φ(x)) < 0`;
 //! 2. decrease `a − ū‖b‖₂ < 0`, proved as the disjunction
-//!    `a < 0  ∨  a² − ū²·s < 0` with `s = Σ_i b_i²`.
+//!    `a < 0  ∨  a² − ū²·s < 0  ∨  a − ū‖b‖₂ < 0` with `s = Σ_i b_i²`
+//!    (on each box one disjunct suffices; the first two are DESIGN.md's form,
+//!    the third is the condition itself, whose interval and mean-value
+//!    enclosures are first order where `b ≠ 0`).
 //!
 //! Every condition is a root `f` of one graph over `x_0..x_{n-1}` and is
 //! proved in the form `f < 0`. `a` and `b_i` come from the symbolic layer's
@@ -15,16 +18,22 @@ use symbolic::nn::{ClfTerms, ModelFile};
 use symbolic::simplify::{simplify, Limits, SimplifyReport};
 use symbolic::{Graph, Id, Interval, Tape};
 
+use crate::affine::AffineTape;
+
 /// Index of the positivity condition `−V < 0`.
 pub const POS: usize = 0;
 /// Index of the first decrease disjunct `a < 0`.
 pub const DEC_A: usize = 1;
 /// Index of the second decrease disjunct `a² − ū² s < 0`.
 pub const DEC_SQ: usize = 2;
+/// Index of the third decrease disjunct `a − ū‖b‖₂ < 0` itself (`‖b‖ = |b_1|` for one input,
+/// `sqrt(s)` otherwise): first order near the origin, so its enclosures are much
+/// tighter than those of the squared form.
+pub const DEC_NORM: usize = 3;
 /// Number of condition roots.
-pub const NUM_CONDITIONS: usize = 3;
+pub const NUM_CONDITIONS: usize = 4;
 /// Names of the condition roots, by index.
-pub const CONDITION_NAMES: [&str; NUM_CONDITIONS] = ["-V", "a", "a^2-ubar^2*s"];
+pub const CONDITION_NAMES: [&str; NUM_CONDITIONS] = ["-V", "a", "a^2-ubar^2*s", "a-ubar*|b|"];
 
 /// The verification region `R = X \ {‖x‖ < r}`.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -96,7 +105,7 @@ pub struct RawConditions {
     pub a: Id,
     /// `b_i(Φ(x))`.
     pub b: Vec<Id>,
-    /// The condition roots `[−V, a, a² − ū² s]` (each to be proved `< 0`).
+    /// The condition roots `[−V, a, a² − ū² s, a − ū‖b‖]` (each to be proved `< 0`).
     pub roots: [Id; NUM_CONDITIONS],
 }
 
@@ -118,6 +127,9 @@ pub fn build_raw(model: &ModelFile) -> RawConditions {
     let ub2 = g.mul(ub, ub);
     let us = g.mul(ub2, s);
     let sq = g.sub(a2, us);
+    let norm_b = if b.len() == 1 { g.abs(b[0]) } else { g.sqrt(s) };
+    let un = g.mul(ub, norm_b);
+    let norm = g.sub(a, un);
     RawConditions {
         graph: g,
         x,
@@ -125,7 +137,7 @@ pub fn build_raw(model: &ModelFile) -> RawConditions {
         v,
         a,
         b,
-        roots: [neg_v, a, sq],
+        roots: [neg_v, a, sq, norm],
     }
 }
 
@@ -136,14 +148,16 @@ pub struct Conditions {
     pub n: usize,
     /// The (simplified) graph holding the roots and their gradients.
     pub graph: Graph,
-    /// Condition roots `[−V, a, a² − ū² s]` in `graph`.
+    /// Condition roots `[−V, a, a² − ū² s, a − ū‖b‖]` in `graph`.
     pub roots: Vec<Id>,
     /// `grads[k][i] = ∂ roots[k] / ∂ x_i` in `graph`.
     pub grads: Vec<Vec<Id>>,
-    /// Tape of the three roots.
+    /// Tape of the condition roots.
     pub value_tape: Tape,
-    /// Tape of the `3n` gradient entries, condition-major.
+    /// Tape of the `NUM_CONDITIONS · n` gradient entries, condition-major.
     pub grad_tape: Tape,
+    /// Affine-arithmetic evaluator of the condition roots.
+    pub affine_tape: AffineTape,
     /// egg reports (values, then gradients), if simplification ran.
     pub simplify_reports: Vec<SimplifyReport>,
     /// DAG size of the raw condition roots.
@@ -180,6 +194,7 @@ impl Conditions {
         let value_tape = Tape::new(&graph, &roots);
         let flat: Vec<Id> = grads.iter().flatten().copied().collect();
         let grad_tape = Tape::new(&graph, &flat);
+        let affine_tape = AffineTape::new(&graph, &roots, n);
         Conditions {
             n,
             graph,
@@ -187,23 +202,24 @@ impl Conditions {
             grads,
             value_tape,
             grad_tape,
+            affine_tape,
             simplify_reports: reports,
             raw_nodes,
         }
     }
 
-    /// f64 values of the three condition roots at `x`.
+    /// f64 values of the condition roots at `x`.
     pub fn values(&self, x: &[f64]) -> [f64; NUM_CONDITIONS] {
         let v = self.value_tape.eval(x);
-        [v[0], v[1], v[2]]
+        [v[0], v[1], v[2], v[3]]
     }
 }
 
-/// Which conditions fail at a point, judged from the three root values
-/// `[−V, a, a² − ū² s]`: positivity fails if `−V ≥ 0`, decrease fails if
-/// `a ≥ 0` and `a² − ū² s ≥ 0` (i.e. `a − ū‖b‖ ≥ 0`). NaN counts as failing.
+/// Which conditions fail at a point, judged from the root values
+/// `[−V, a, a² − ū² s, a − ū‖b‖]`: positivity fails if `−V ≥ 0`, decrease
+/// fails if no disjunct is negative. NaN counts as failing.
 pub fn failing(vals: &[f64; NUM_CONDITIONS]) -> (bool, bool) {
     let pos_fails = !(vals[POS] < 0.0);
-    let dec_fails = !(vals[DEC_A] < 0.0) && !(vals[DEC_SQ] < 0.0);
+    let dec_fails = !(vals[DEC_A] < 0.0) && !(vals[DEC_SQ] < 0.0) && !(vals[DEC_NORM] < 0.0);
     (pos_fails, dec_fails)
 }

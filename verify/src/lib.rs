@@ -3,11 +3,13 @@
 //! and an independent certificate checker.
 //!
 //! * [`conditions`]: `−V < 0`, `a < 0`, `a² − ū² s < 0` over x through Φ, simplified by egg.
-//! * [`prover`]: interval and mean-value branch-and-bound, parallel with rayon.
+//! * [`prover`]: interval, affine and mean-value branch-and-bound, parallel with rayon.
+//! * [`affine`]: first-order affine arithmetic over the state box (keeps the correlation of `z = Φ(x)`).
 //! * [`cegis`]: train → prove → add counterexamples → train … (learner is a trait).
 //! * [`certificate`]: `certificate.json` + the model copy, written atomically.
 //! * [`check`]: re-checks a certificate folder without the search code or egg.
 
+pub mod affine;
 pub mod cegis;
 pub mod certificate;
 pub mod check;

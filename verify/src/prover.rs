@@ -9,8 +9,8 @@
 //!    gradient's tape over B (mean-value theorem: f is smooth, built from
 //!    `+ − × tanh` and friends; a gradient op that is not defined on B gives an
 //!    unbounded interval and so no proof);
-//! 4. positivity needs `−V < 0`; decrease needs `a < 0` or `a² − ū² s < 0` on
-//!    the whole box (one disjunct per box);
+//! 4. positivity needs `−V < 0`; decrease needs `a < 0`, `a − ū‖b‖ < 0` or
+//!    `a² − ū² s < 0` on the whole box (one disjunct per box);
 //! 5. otherwise the centre is evaluated in f64; if a condition fails there and
 //!    interval evaluation at the point confirms it (and the point is soundly in R)
 //!    it is a counterexample; otherwise the box is bisected along its widest side,
@@ -27,7 +27,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use symbolic::Interval;
 
-use crate::conditions::{failing, Conditions, Region, DEC_A, DEC_SQ, NUM_CONDITIONS, POS};
+use crate::conditions::{failing, Conditions, Region, DEC_A, DEC_NORM, DEC_SQ, NUM_CONDITIONS, POS};
 
 /// Which argument proved a condition on a box.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -38,6 +38,9 @@ pub enum Argument {
     /// The mean-value (centred) form with the symbolic gradient.
     #[serde(rename = "mean-value")]
     MeanValue,
+    /// First-order affine arithmetic ([`crate::affine`]).
+    #[serde(rename = "affine")]
+    Affine,
 }
 
 /// Which disjunct of the decrease condition holds on a box.
@@ -49,14 +52,38 @@ pub enum Disjunct {
     /// `a² − ū² s < 0`.
     #[serde(rename = "a^2-ubar^2*s<0")]
     Sq,
+    /// `a − ū‖b‖ < 0`.
+    #[serde(rename = "a-ubar*|b|<0")]
+    Norm,
+}
+
+impl Argument {
+    /// The name used in certificates.
+    pub fn name(self) -> &'static str {
+        match self {
+            Argument::Interval => "interval",
+            Argument::MeanValue => "mean-value",
+            Argument::Affine => "affine",
+        }
+    }
 }
 
 impl Disjunct {
+    /// The name used in certificates.
+    pub fn name(self) -> &'static str {
+        match self {
+            Disjunct::A => "a<0",
+            Disjunct::Sq => "a^2-ubar^2*s<0",
+            Disjunct::Norm => "a-ubar*|b|<0",
+        }
+    }
+
     /// Index of the disjunct's root among the conditions.
     pub fn index(self) -> usize {
         match self {
             Disjunct::A => DEC_A,
             Disjunct::Sq => DEC_SQ,
+            Disjunct::Norm => DEC_NORM,
         }
     }
 }
@@ -111,7 +138,7 @@ pub struct Counterexample {
     pub positivity_fails: bool,
     /// Decrease fails here (`a − ū‖b‖ ≥ 0`).
     pub decrease_fails: bool,
-    /// f64 values of `[−V, a, a² − ū² s]`.
+    /// f64 values of `[−V, a, a² − ū² s, a − ū‖b‖]`.
     pub values: [f64; NUM_CONDITIONS],
 }
 
@@ -193,18 +220,9 @@ pub struct ProofStats {
     pub unresolved_leaves: usize,
     /// Leaves with a counterexample.
     pub counterexample_leaves: usize,
-    /// Positivity by natural intervals.
-    pub pos_interval: usize,
-    /// Positivity by the mean-value form.
-    pub pos_mean_value: usize,
-    /// Decrease by `a < 0`, natural intervals.
-    pub dec_a_interval: usize,
-    /// Decrease by `a < 0`, mean-value form.
-    pub dec_a_mean_value: usize,
-    /// Decrease by `a² − ū² s < 0`, natural intervals.
-    pub dec_sq_interval: usize,
-    /// Decrease by `a² − ū² s < 0`, mean-value form.
-    pub dec_sq_mean_value: usize,
+    /// Proved leaves by condition and argument, e.g. `"V>0 by interval"`,
+    /// `"a-ubar*|b|<0 by affine"`.
+    pub arguments: std::collections::BTreeMap<String, usize>,
     /// Deepest level of the bisection tree.
     pub max_depth: usize,
 }
@@ -218,6 +236,8 @@ pub struct Margins {
     pub a_upper_max: Option<f64>,
     /// Maximum over leaves proved by `a² − ū² s < 0` of its proved upper bound (< 0).
     pub sq_upper_max: Option<f64>,
+    /// Maximum over leaves proved by `a − ū‖b‖ < 0` of its proved upper bound (< 0).
+    pub norm_upper_max: Option<f64>,
 }
 
 /// Everything a proof attempt found.
@@ -232,6 +252,10 @@ pub struct ProofResult {
     /// Points where a condition fails in f64 (not necessarily re-checked):
     /// re-checked counterexamples first, then centres of unresolved boxes.
     pub candidates: Vec<Vec<f64>>,
+    /// Centres of unresolved boxes where the conditions hold in f64 but with
+    /// the thinnest margins relative to `‖x‖²` (at most [`WEAK_POINTS`]),
+    /// worst first: where a learner should widen its margins.
+    pub weak_points: Vec<Vec<f64>>,
     /// Argument counts.
     pub stats: ProofStats,
     /// Margins.
@@ -246,6 +270,9 @@ enum Outcome {
     Split(Vec<Interval>, Vec<Interval>),
     Unresolved(Option<Vec<f64>>),
 }
+
+/// Most weak points reported by [`prove`].
+pub const WEAK_POINTS: usize = 256;
 
 /// Mean-value enclosure `f(c) + Σ_i g_i (B_i − c_i)`.
 fn mean_value(fc: Interval, grad: &[Interval], b: &[Interval], c: &[f64]) -> Interval {
@@ -287,15 +314,26 @@ impl Worker<'_> {
         let mut scratch = Vec::with_capacity(self.c.value_tape.len());
         let mut f = [Interval::ENTIRE; NUM_CONDITIONS];
         self.c.value_tape.eval_interval_with(b, &mut scratch, &mut f);
-        let mut bound = [f[0].hi, f[1].hi, f[2].hi];
+        let mut bound = f.map(|i| i.hi);
         let mut arg = [Argument::Interval; NUM_CONDITIONS];
         let decided = |bound: &[f64; NUM_CONDITIONS]| {
-            bound[POS] < 0.0 && (bound[DEC_A] < 0.0 || bound[DEC_SQ] < 0.0)
+            bound[POS] < 0.0 && (bound[DEC_A] < 0.0 || bound[DEC_SQ] < 0.0 || bound[DEC_NORM] < 0.0)
         };
         let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
         let point: Vec<Interval> = centre.iter().map(|&v| Interval::point(v)).collect();
         let mut fc = [Interval::ENTIRE; NUM_CONDITIONS];
         self.c.value_tape.eval_interval_with(&point, &mut scratch, &mut fc);
+        if !decided(&bound) {
+            let mut sc = crate::affine::AffineScratch::default();
+            let mut fa = [Interval::ENTIRE; NUM_CONDITIONS];
+            self.c.affine_tape.eval(b, &mut sc, &mut fa);
+            for k in 0..NUM_CONDITIONS {
+                if !(bound[k] < 0.0) && (fa[k].hi < bound[k] || bound[k].is_nan()) {
+                    bound[k] = fa[k].hi;
+                    arg[k] = Argument::Affine;
+                }
+            }
+        }
         if !decided(&bound) {
             let mut g = vec![Interval::ENTIRE; NUM_CONDITIONS * n];
             let mut gs = Vec::with_capacity(self.c.grad_tape.len());
@@ -312,7 +350,13 @@ impl Worker<'_> {
             }
         }
         if decided(&bound) {
-            let dec = if bound[DEC_A] < 0.0 { Disjunct::A } else { Disjunct::Sq };
+            let dec = if bound[DEC_A] < 0.0 {
+                Disjunct::A
+            } else if bound[DEC_NORM] < 0.0 {
+                Disjunct::Norm
+            } else {
+                Disjunct::Sq
+            };
             let k = dec.index();
             return Outcome::Leaf(LeafStatus::Proved(ProvedLeaf {
                 pos: arg[POS],
@@ -330,7 +374,7 @@ impl Worker<'_> {
         let in_region = self.region.point_in_region(&centre);
         if in_region && (pf || df) {
             let pos_sure = pf && fc[POS].lo >= 0.0;
-            let dec_sure = df && fc[DEC_A].lo >= 0.0 && fc[DEC_SQ].lo >= 0.0;
+            let dec_sure = df && (fc[DEC_NORM].lo >= 0.0 || (fc[DEC_A].lo >= 0.0 && fc[DEC_SQ].lo >= 0.0));
             if pos_sure || dec_sure {
                 return Outcome::Cex(Counterexample {
                     x: centre,
@@ -445,18 +489,11 @@ fn prove_inner(
                         match &status {
                             LeafStatus::Proved(p) => {
                                 stats.proved_leaves += 1;
-                                match p.pos {
-                                    Argument::Interval => stats.pos_interval += 1,
-                                    Argument::MeanValue => stats.pos_mean_value += 1,
-                                }
-                                match (p.dec, p.dec_arg) {
-                                    (Disjunct::A, Argument::Interval) => stats.dec_a_interval += 1,
-                                    (Disjunct::A, Argument::MeanValue) => stats.dec_a_mean_value += 1,
-                                    (Disjunct::Sq, Argument::Interval) => stats.dec_sq_interval += 1,
-                                    (Disjunct::Sq, Argument::MeanValue) => {
-                                        stats.dec_sq_mean_value += 1
-                                    }
-                                }
+                                *stats.arguments.entry(format!("V>0 by {}", p.pos.name())).or_default() += 1;
+                                *stats
+                                    .arguments
+                                    .entry(format!("{} by {}", p.dec.name(), p.dec_arg.name()))
+                                    .or_default() += 1;
                             }
                             LeafStatus::Excluded => stats.excluded_leaves += 1,
                             LeafStatus::Counterexample | LeafStatus::Unresolved => {}
@@ -495,6 +532,7 @@ fn prove_inner(
         depth += 1;
     }
     let margins = margins_of(&leaves);
+    let weak_points = weak_points(c, region, &leaves);
     let mut candidates: Vec<Vec<f64>> = cexs.iter().map(|c| c.x.clone()).collect();
     candidates.extend(cands);
     let verdict = if !cexs.is_empty() {
@@ -514,10 +552,37 @@ fn prove_inner(
         leaves,
         boxes,
         candidates,
+        weak_points,
         stats,
         margins,
         seconds: start.elapsed().as_secs_f64(),
     }
+}
+
+/// Centres of unresolved leaves in R ranked by `max(−V, a − ū‖b‖)/‖x‖²`, largest first.
+fn weak_points(c: &Conditions, region: &Region, leaves: &[Leaf]) -> Vec<Vec<f64>> {
+    let centres: Vec<Vec<f64>> = leaves
+        .iter()
+        .filter(|l| l.status == LeafStatus::Unresolved)
+        .map(|l| l.lo.iter().zip(&l.hi).map(|(a, b)| Interval { lo: *a, hi: *b }.mid()).collect())
+        .filter(|x: &Vec<f64>| region.point_in_region(x))
+        .collect();
+    let scores: Vec<f64> = centres
+        .par_iter()
+        .map(|x| {
+            let v = c.values(x);
+            let nn: f64 = x.iter().map(|t| t * t).sum();
+            let s = v[POS].max(v[DEC_NORM]) / nn;
+            if s.is_nan() {
+                f64::INFINITY
+            } else {
+                s
+            }
+        })
+        .collect();
+    let mut idx: Vec<usize> = (0..centres.len()).collect();
+    idx.sort_by(|&i, &j| scores[j].total_cmp(&scores[i]).then(i.cmp(&j)));
+    idx.into_iter().take(WEAK_POINTS).map(|i| centres[i].clone()).collect()
 }
 
 /// Margins from the proved leaves.
@@ -529,6 +594,7 @@ pub fn margins_of(leaves: &[Leaf]) -> Margins {
             let slot = match p.dec {
                 Disjunct::A => &mut m.a_upper_max,
                 Disjunct::Sq => &mut m.sq_upper_max,
+                Disjunct::Norm => &mut m.norm_upper_max,
             };
             *slot = Some(slot.map_or(p.dec_upper, |v: f64| v.max(p.dec_upper)));
         }

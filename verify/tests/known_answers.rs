@@ -128,7 +128,11 @@ fn input_bound_matters_unstable_plant_with_bilinear_input() {
     let ok = linear_model(&a, &p, &eye(2), 1.0, 0.1);
     let res = prove(&Conditions::build(&ok, true), &Region::from_model(&ok), &cfg(), None);
     assert_eq!(res.verdict, Verdict::Proved, "{:?}", res.verdict);
-    assert!(res.stats.dec_sq_interval + res.stats.dec_sq_mean_value > 0, "needs the second disjunct");
+    assert!(
+        res.stats.arguments.keys().any(|k| !k.starts_with("V>0") && !k.starts_with("a<0")),
+        "needs a disjunct other than a < 0: {:?}",
+        res.stats.arguments
+    );
     assert_leaf_bounds_hold(&ok, &res, 3);
 
     let weak = linear_model(&a, &p, &eye(2), 0.2, 0.1);

@@ -1,0 +1,343 @@
+//! First-order affine arithmetic over the state box (a Taylor-model-like
+//! enclosure): every intermediate value is held as
+//! `c + Σ_i g_i ε_i + e·ε_*` with one noise symbol `ε_i ∈ [−1, 1]` per state
+//! variable and one accumulated error term `e ≥ 0`.
+//!
+//! Why: the conditions compute `A z` with `z = Φ(x)` — N correlated functions
+//! of n states multiplied by a matrix with large, cancelling entries. Natural
+//! interval evaluation treats the `z_j` as independent and overestimates by
+//! orders of magnitude (measured: ±0.5 for a true range of ~10⁻³ on a box of
+//! width 1/16); the affine form keeps the first-order correlation exactly,
+//! leaving a second-order remainder.
+//!
+//! Soundness: linear operations are exact over the reals up to f64 rounding,
+//! and every rounded f64 result `r` adds `|r|·1.2e-16 + 2^-1074` (more than
+//! half an ulp) to `e`; sums of error terms are rounded up with `next_up`.
+//! Products add `|c1|e2 + |c2|e1 + r1 r2` (`r = Σ|g| + e`); squares use the
+//! sign of `(L + E)² ∈ [0, r²]`. A smooth unary `f` is linearised at the
+//! centre `c` by the mean-value theorem: `f(x) = f(c) + α(x − c) + (f'(ξ) − α)(x − c)`
+//! with `α` the midpoint of an interval enclosure D of `f'` over
+//! `[c − r, c + r]` and `|f'(ξ) − α| ≤ rad(D)`; `f(c)` is enclosed by
+//! interval evaluation at the point. Where `f'` is unbounded on that range
+//! (division or sqrt near 0, `|x|` across 0) the node falls back to its
+//! interval enclosure `mid ± rad`. Each node's interval is also intersected
+//! with the natural interval of the same node (both enclose the same real).
+
+use symbolic::{Graph, Id, Interval, Op};
+
+/// A compiled affine evaluator for some roots of a graph over `n` state variables.
+#[derive(Clone, Debug)]
+pub struct AffineTape {
+    instrs: Vec<(Op, u32, u32)>,
+    outputs: Vec<u32>,
+    n: usize,
+}
+
+#[inline]
+fn eb(r: f64) -> f64 {
+    r.abs() * 1.2e-16 + f64::from_bits(1)
+}
+
+#[inline]
+fn add_up(a: f64, b: f64) -> f64 {
+    (a + b).next_up()
+}
+
+#[inline]
+fn mul_up(a: f64, b: f64) -> f64 {
+    (a * b).next_up()
+}
+
+/// Radius of an interval about its midpoint, rounded up.
+fn mid_rad(i: Interval) -> (f64, f64) {
+    let m = i.mid();
+    let r = ((i.hi - m).max(m - i.lo)).next_up();
+    (m, r)
+}
+
+/// Scratch storage: per slot, `n + 2` numbers `[c, g_0..g_{n-1}, e]` and the slot's interval.
+#[derive(Clone, Debug, Default)]
+pub struct AffineScratch {
+    aff: Vec<f64>,
+    iv: Vec<Interval>,
+}
+
+impl AffineTape {
+    /// Compile the roots of `g` (variables `0..n` are the state).
+    pub fn new(g: &Graph, roots: &[Id], n: usize) -> Self {
+        let order = g.reachable(roots);
+        let mut slot = vec![u32::MAX; g.len()];
+        let mut instrs = Vec::with_capacity(order.len());
+        for (k, id) in order.iter().enumerate() {
+            let node = g.node(*id);
+            let ar = node.op.arity();
+            let a = if ar >= 1 { slot[node.args[0].index()] } else { 0 };
+            let b = if ar >= 2 { slot[node.args[1].index()] } else { 0 };
+            instrs.push((node.op, a, b));
+            slot[id.index()] = k as u32;
+        }
+        AffineTape {
+            instrs,
+            outputs: roots.iter().map(|r| slot[r.index()]).collect(),
+            n,
+        }
+    }
+
+    /// Number of instructions.
+    pub fn len(&self) -> usize {
+        self.instrs.len()
+    }
+
+    /// True if empty.
+    pub fn is_empty(&self) -> bool {
+        self.instrs.is_empty()
+    }
+
+    /// Enclosures of the roots over the box `b` (one interval per root).
+    pub fn eval(&self, b: &[Interval], s: &mut AffineScratch, out: &mut [Interval]) {
+        let n = self.n;
+        let w = n + 2;
+        s.aff.clear();
+        s.aff.resize(self.instrs.len() * w, 0.0);
+        s.iv.clear();
+        let mut tmp = vec![0.0; w];
+        for (k, &(op, ia, ib)) in self.instrs.iter().enumerate() {
+            let (ia, ib) = (ia as usize, ib as usize);
+            let iva = s.iv.get(ia).copied().unwrap_or(Interval::ENTIRE);
+            let ivb = s.iv.get(ib).copied().unwrap_or(Interval::ENTIRE);
+            let nat = match op {
+                Op::Var(i) => b[i as usize],
+                _ => op.interval(iva, ivb),
+            };
+            tmp.iter_mut().for_each(|v| *v = 0.0);
+            let ok = {
+                let (done, _) = s.aff.split_at(k * w);
+                let xa = if op.arity() >= 1 { &done[ia * w..ia * w + w] } else { &[][..] };
+                let xb = if op.arity() >= 2 { &done[ib * w..ib * w + w] } else { &[][..] };
+                step(op, n, xa, xb, ia == ib, b, &mut tmp)
+            };
+            let finite = ok && tmp.iter().all(|v| v.is_finite());
+            if !finite {
+                interval_mode(nat, &mut tmp);
+            }
+            let r = range(&tmp);
+            let iv = intersect(nat, r);
+            s.aff[k * w..k * w + w].copy_from_slice(&tmp);
+            s.iv.push(iv);
+        }
+        for (o, &sl) in out.iter_mut().zip(&self.outputs) {
+            *o = s.iv[sl as usize];
+        }
+    }
+}
+
+fn intersect(a: Interval, b: Interval) -> Interval {
+    let lo = a.lo.max(b.lo);
+    let hi = a.hi.min(b.hi);
+    if lo <= hi {
+        Interval { lo, hi }
+    } else if a.lo.is_nan() || a.hi.is_nan() {
+        b
+    } else {
+        a
+    }
+}
+
+/// Interval enclosure of an affine form: `c ± (Σ|g| + e)`, outward rounded.
+fn range(x: &[f64]) -> Interval {
+    let r = radius(x);
+    if !r.is_finite() || !x[0].is_finite() {
+        return Interval::ENTIRE;
+    }
+    Interval {
+        lo: (x[0] - r).next_down(),
+        hi: (x[0] + r).next_up(),
+    }
+}
+
+/// `Σ|g_i| + e`, rounded up.
+fn radius(x: &[f64]) -> f64 {
+    let n = x.len() - 2;
+    let mut r = x[n + 1];
+    for &g in &x[1..=n] {
+        r = add_up(r, g.abs());
+    }
+    r
+}
+
+/// The form `mid ± rad` of an interval (unbounded: `0 ± ∞`).
+fn interval_mode(iv: Interval, out: &mut [f64]) {
+    out.iter_mut().for_each(|v| *v = 0.0);
+    let e = out.len() - 1;
+    if iv.is_bounded() {
+        let (m, r) = mid_rad(iv);
+        out[0] = m;
+        out[e] = r;
+    } else {
+        out[e] = f64::INFINITY;
+    }
+}
+
+/// One affine operation; returns false to request the interval fallback.
+fn step(op: Op, n: usize, xa: &[f64], xb: &[f64], same: bool, bx: &[Interval], out: &mut [f64]) -> bool {
+    let e = n + 1;
+    match op {
+        Op::Const(bits) => {
+            out[0] = f64::from_bits(bits);
+            true
+        }
+        Op::Var(i) => {
+            let (m, r) = mid_rad(bx[i as usize]);
+            out[0] = m;
+            out[1 + i as usize] = r;
+            true
+        }
+        Op::Add | Op::Sub => {
+            let sg = if op == Op::Add { 1.0 } else { -1.0 };
+            let mut err = add_up(xa[e], xb[e]);
+            for j in 0..=n {
+                let v = xa[j] + sg * xb[j];
+                err = add_up(err, eb(v));
+                out[j] = v;
+            }
+            out[e] = err;
+            true
+        }
+        Op::Neg => {
+            for j in 0..=e {
+                out[j] = if j == e { xa[j] } else { -xa[j] };
+            }
+            true
+        }
+        Op::Mul => {
+            if same {
+                square(n, xa, out);
+            } else {
+                mul(n, xa, xb, out);
+            }
+            true
+        }
+        Op::Powi(2) => {
+            square(n, xa, out);
+            true
+        }
+        Op::Div => {
+            // x / y = x · (1/y)
+            let mut r = vec![0.0; n + 2];
+            let ry = radius(xb);
+            let y = Interval {
+                lo: (xb[0] - ry).next_down(),
+                hi: (xb[0] + ry).next_up(),
+            };
+            if !(y.lo > 0.0 || y.hi < 0.0) {
+                return false;
+            }
+            let one = Interval::point(1.0);
+            let d = -(one / (y * y));
+            if !unary(n, xb, one / Interval::point(xb[0]), d, &mut r) {
+                return false;
+            }
+            mul(n, xa, &r, out);
+            true
+        }
+        Op::Powi(k) => {
+            let x = range(xa);
+            let d = Interval::point(k as f64) * x.powi(k - 1);
+            unary(n, xa, Interval::point(xa[0]).powi(k), d, out)
+        }
+        Op::Sqrt => {
+            let x = range(xa);
+            if !(x.lo > 0.0) {
+                return false;
+            }
+            let d = Interval::point(0.5) / x.sqrt();
+            unary(n, xa, Interval::point(xa[0]).sqrt(), d, out)
+        }
+        Op::Abs => {
+            let x = range(xa);
+            if x.lo > 0.0 {
+                out.copy_from_slice(xa);
+                true
+            } else if x.hi < 0.0 {
+                for j in 0..=e {
+                    out[j] = if j == e { xa[j] } else { -xa[j] };
+                }
+                true
+            } else {
+                false
+            }
+        }
+        Op::Tanh => {
+            let t = range(xa).tanh();
+            let d = Interval::point(1.0) - t * t;
+            let d = Interval {
+                lo: d.lo.max(0.0),
+                hi: d.hi.min(1.0),
+            };
+            unary(n, xa, Interval::point(xa[0]).tanh(), d, out)
+        }
+        Op::Sin => unary(n, xa, Interval::point(xa[0]).sin(), range(xa).cos(), out),
+        Op::Cos => unary(n, xa, Interval::point(xa[0]).cos(), -range(xa).sin(), out),
+        Op::Exp => unary(n, xa, Interval::point(xa[0]).exp(), range(xa).exp(), out),
+    }
+}
+
+/// `f(x)` from `f(c)` (enclosed by `fc`) and an enclosure `d` of `f'` over `[c − r, c + r]`.
+fn unary(n: usize, x: &[f64], fc: Interval, d: Interval, out: &mut [f64]) -> bool {
+    if !fc.is_bounded() || !d.is_bounded() {
+        return false;
+    }
+    let e = n + 1;
+    let (c, rc) = mid_rad(fc);
+    let (alpha, delta) = mid_rad(d);
+    let r = radius(x);
+    out[0] = c;
+    let mut err = add_up(rc, mul_up(delta, r));
+    err = add_up(err, mul_up(alpha.abs(), x[e]));
+    for j in 1..=n {
+        let v = alpha * x[j];
+        err = add_up(err, eb(v));
+        out[j] = v;
+    }
+    out[e] = err;
+    true
+}
+
+fn mul(n: usize, x: &[f64], y: &[f64], out: &mut [f64]) {
+    let e = n + 1;
+    let (c1, c2) = (x[0], y[0]);
+    let c = c1 * c2;
+    let mut err = eb(c);
+    out[0] = c;
+    for j in 1..=n {
+        let t1 = c1 * y[j];
+        let t2 = c2 * x[j];
+        let v = t1 + t2;
+        err = add_up(err, add_up(add_up(eb(t1), eb(t2)), eb(v)));
+        out[j] = v;
+    }
+    let (r1, r2) = (radius(x), radius(y));
+    err = add_up(err, mul_up(c1.abs(), y[e]));
+    err = add_up(err, mul_up(c2.abs(), x[e]));
+    err = add_up(err, mul_up(r1, r2));
+    out[e] = err;
+}
+
+fn square(n: usize, x: &[f64], out: &mut [f64]) {
+    let e = n + 1;
+    let c1 = x[0];
+    let r1 = radius(x);
+    // (L + E)² ∈ [0, r1²]: centre h ≥ r1²/2, half-width h
+    let h = (mul_up(r1, r1) * 0.5).next_up();
+    let cc = c1 * c1;
+    let c = cc + h;
+    let mut err = add_up(add_up(eb(cc), eb(c)), h);
+    out[0] = c;
+    for j in 1..=n {
+        let v = (2.0 * c1) * x[j];
+        err = add_up(err, eb(v));
+        out[j] = v;
+    }
+    err = add_up(err, mul_up((2.0 * c1).abs(), x[e]));
+    out[e] = err;
+}
