@@ -114,6 +114,7 @@ impl Figure for TimeSeries<'_> {
                 .map_err(err)?;
             chart
                 .configure_mesh()
+                .light_line_style(RGBColor(238, 238, 238))
                 .x_desc("time t [s]")
                 .y_desc(name.as_str())
                 .label_style(("sans-serif", 13))
@@ -254,6 +255,7 @@ impl Figure for Phase<'_> {
             .map_err(err)?;
         chart
             .configure_mesh()
+            .light_line_style(RGBColor(238, 238, 238))
             .x_desc(self.names[0].as_str())
             .y_desc(self.names[1].as_str())
             .label_style(("sans-serif", 14))
@@ -417,6 +419,7 @@ impl Figure for Curves {
             .map_err(err)?;
         chart
             .configure_mesh()
+            .light_line_style(RGBColor(238, 238, 238))
             .x_desc("epoch")
             .y_desc("loss (log scale)")
             .label_style(("sans-serif", 14))

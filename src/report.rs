@@ -364,3 +364,53 @@ pub fn simulate_closed_loop(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_artifacts_have_the_report_sections_and_figures() {
+        let mut m = emit::rust::synthetic_model(&emit::rust::benchmark_sized_specs()[0]);
+        m.system.spec_toml = frontend::spec::builtin_source("pendulum")
+            .unwrap()
+            .to_string();
+        m.history = (0..5)
+            .map(|e| symbolic::nn::EpochRecord {
+                epoch: e,
+                losses: [("total".to_string(), 1.0 / (e + 1) as f64)]
+                    .into_iter()
+                    .collect(),
+            })
+            .collect();
+        m.metrics.insert("nrmse_1step".into(), 0.01);
+        let tmp = tempfile::tempdir().unwrap();
+        let cert = tmp.path().join("certificate.json");
+        std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
+        write_run_artifacts(tmp.path(), &m, Some(&cert)).unwrap();
+        let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
+        for needle in [
+            "verdict: **unknown**",
+            "## Training",
+            "training_curves.png",
+            "nrmse_1step",
+            "## Closed loop on the true plant",
+            "10 random initial states",
+            "phase_portrait.png",
+            "closed_loop_inputs.png",
+        ] {
+            assert!(md.contains(needle), "report.md lacks {needle}:\n{md}");
+        }
+        for f in [
+            "training_curves",
+            "closed_loop_states",
+            "closed_loop_inputs",
+            "phase_portrait",
+        ] {
+            assert!(
+                tmp.path().join(format!("{f}.png")).exists()
+                    && tmp.path().join(format!("{f}.svg")).exists()
+            );
+        }
+    }
+}

@@ -1,0 +1,160 @@
+//! `koopcert emit` end to end, the closed-loop controller against the
+//! writer's evaluator, and the closed-loop simulate / report artefacts.
+
+use std::path::Path;
+use std::process::Command;
+
+use emit::rust::{benchmark_sized_specs, synthetic_model, ControllerIr, ControllerTapes};
+use frontend::closed_loop::{sample_states, Controller};
+
+fn koopcert(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_koopcert"))
+        .args(args)
+        .output()
+        .expect("run koopcert");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr),
+    )
+}
+
+fn pendulum_model() -> symbolic::nn::ModelFile {
+    let mut m = synthetic_model(&benchmark_sized_specs()[0]);
+    m.system.spec_toml = frontend::spec::builtin_source("pendulum")
+        .expect("builtin pendulum")
+        .to_string();
+    let spec =
+        frontend::spec::SystemSpec::from_toml_str(&m.system.spec_toml, "builtin:pendulum").unwrap();
+    m.system.states = spec.states.clone();
+    m.system.inputs = spec.inputs.clone();
+    m
+}
+
+fn write_model(dir: &Path, m: &symbolic::nn::ModelFile) -> std::path::PathBuf {
+    let p = dir.join("model.json");
+    std::fs::write(&p, serde_json::to_string(m).unwrap()).unwrap();
+    p
+}
+
+#[test]
+fn closed_loop_controller_equals_the_writers_evaluator_bit_for_bit() {
+    for spec in benchmark_sized_specs() {
+        let model = synthetic_model(&spec);
+        for saturate in [false, true] {
+            let ctrl = Controller::from_model(&model, saturate).unwrap();
+            let ir = ControllerIr::build(&model, &emit::rust::deterministic_limits()).unwrap();
+            let tapes = ControllerTapes::new(&ir, saturate);
+            for x in sample_states(&model.system.x_lb, &model.system.x_ub, 500, 3) {
+                let (u, v) = ctrl.eval(&x);
+                let e = tapes.eval(&x);
+                assert_eq!(u, e.u, "{} at {x:?}", spec.name);
+                assert_eq!(v.to_bits(), e.v.to_bits());
+            }
+        }
+    }
+}
+
+#[test]
+fn emit_writes_a_crate_with_the_certificate_summary() {
+    let tmp = tempfile::tempdir().unwrap();
+    let model = write_model(tmp.path(), &pendulum_model());
+    let cert = tmp.path().join("certificate.json");
+    std::fs::write(
+        &cert,
+        r#"{"verdict": "proved", "r": 0.1, "solver": "builtin"}"#,
+    )
+    .unwrap();
+    let out = tmp.path().join("controller");
+    let (ok, log) = koopcert(&[
+        "emit",
+        model.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--certificate",
+        cert.to_str().unwrap(),
+    ]);
+    assert!(ok, "{log}");
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(
+        readme.contains("verdict: **proved**") && readme.contains("- solver: builtin"),
+        "{readme}"
+    );
+    let lib = std::fs::read_to_string(out.join("src/lib.rs")).unwrap();
+    assert!(lib.contains("pub fn control(x: &[f64; N_STATE]) -> [f64; N_INPUT]"));
+    // a second emission gives the same bytes
+    let out2 = tmp.path().join("controller2");
+    let (ok, log) = koopcert(&[
+        "emit",
+        model.to_str().unwrap(),
+        "--out",
+        out2.to_str().unwrap(),
+        "--certificate",
+        cert.to_str().unwrap(),
+    ]);
+    assert!(ok, "{log}");
+    for f in ["Cargo.toml", "README.md", "src/lib.rs", "src/runtime.rs"] {
+        assert_eq!(
+            std::fs::read(out.join(f)).unwrap(),
+            std::fs::read(out2.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // a broken model is an error naming the file
+    let bad = tmp.path().join("bad.json");
+    std::fs::write(&bad, "{}").unwrap();
+    let (ok, log) = koopcert(&[
+        "emit",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok && log.contains("bad.json"), "{log}");
+}
+
+#[test]
+fn simulate_with_controller_reports_and_plots() {
+    let tmp = tempfile::tempdir().unwrap();
+    let model = write_model(tmp.path(), &pendulum_model());
+    let csv = tmp.path().join("cl.csv");
+    let plots = tmp.path().join("plots");
+    let (ok, log) = koopcert(&[
+        "simulate",
+        "pendulum",
+        "--controller",
+        model.to_str().unwrap(),
+        "--steps",
+        "400",
+        "--samples",
+        "12",
+        "--out",
+        csv.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
+    ]);
+    assert!(ok, "{log}");
+    assert!(
+        log.contains("runs converged") && log.contains("max |u|"),
+        "{log}"
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(
+        text.lines().count(),
+        1 + 12 * 401,
+        "12 trajectories of 401 states"
+    );
+    for f in ["closed_loop_states", "closed_loop_inputs", "phase_portrait"] {
+        let png = std::fs::read(plots.join(format!("{f}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        let svg = std::fs::read_to_string(plots.join(format!("{f}.svg"))).unwrap();
+        assert!(
+            svg.contains("<svg") && svg.contains("time t [s]") || f == "phase_portrait",
+            "{f}"
+        );
+        if f == "phase_portrait" {
+            assert!(
+                svg.contains("level sets of V") && svg.contains("theta"),
+                "legend and axis label"
+            );
+        }
+    }
+}
