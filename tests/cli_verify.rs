@@ -1,0 +1,177 @@
+//! End-to-end tests of `koopcert verify`, `koopcert check` and `koopcert run`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT};
+
+fn koopcert() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_koopcert"))
+}
+
+fn linear(weight: Vec<Vec<f64>>, bias: Vec<f64>) -> Mlp {
+    Mlp {
+        layers: vec![Dense {
+            weight,
+            bias,
+            activation: Activation::Linear,
+        }],
+    }
+}
+
+/// ẋ = A x with A = [[0, 1], [−2, −1]]; V = xᵀPx with `p = [p11, p12, p22]` via
+/// γ = 0.1 and L = chol(P − γI).
+fn model(p: [f64; 3]) -> ModelFile {
+    let t = 0.01;
+    let a = [[0.0, 1.0], [-2.0, -1.0]];
+    let gamma = 0.1;
+    let l11 = (p[0] - gamma).sqrt();
+    let l12 = p[1] / l11;
+    let l22 = (p[2] - gamma - l12 * l12).sqrt();
+    let k_d = (0..2)
+        .map(|i| (0..2).map(|j| if i == j { 1.0 } else { 0.0 } + t * a[i][j]).collect())
+        .collect();
+    ModelFile {
+        format: MODEL_FORMAT.into(),
+        system: SystemSummary {
+            name: "linear2".into(),
+            states: vec!["x1".into(), "x2".into()],
+            inputs: vec!["u".into()],
+            t,
+            x_lb: vec![-1.0, -1.0],
+            x_ub: vec![1.0, 1.0],
+            u_bar: 1.0,
+            r: 0.1,
+            spec_toml: String::new(),
+        },
+        encoder: Encoder {
+            net: linear(vec![vec![1.0, 0.0], vec![0.0, 1.0]], vec![0.0; 2]),
+            input_scale: vec![1.0, 1.0],
+        },
+        decoder: linear(vec![vec![1.0, 0.0], vec![0.0, 1.0]], vec![0.0; 2]),
+        clf: Clf::Quadratic {
+            gamma,
+            n_w: 2,
+            net: linear(vec![vec![0.0; 2]; 4], vec![l11, l12, 0.0, l22]),
+        },
+        lifted: LiftedModel {
+            k_d,
+            b: vec![vec![vec![0.0; 2]; 2]],
+            t,
+        },
+        seed: 0,
+        metrics: BTreeMap::new(),
+        history: Vec::new(),
+    }
+}
+
+/// The solution of AᵀP + PA = −I for A = [[0, 1], [−2, −1]]: P = [[1.75, 0.25], [0.25, 0.75]].
+fn good() -> ModelFile {
+    model([1.75, 0.25, 0.75])
+}
+
+fn write(dir: &Path, name: &str, m: &ModelFile) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, serde_json::to_vec_pretty(m).unwrap()).unwrap();
+    p
+}
+
+fn cert_json(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("certificate.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn verify_proves_and_check_confirms() {
+    // the hand-solved P really solves AᵀP + PA = −I
+    let a = [[0.0, 1.0], [-2.0, -1.0]];
+    let p = [[1.75, 0.25], [0.25, 0.75]];
+    for i in 0..2 {
+        for j in 0..2 {
+            let r: f64 = (0..2).map(|k| a[k][i] * p[k][j] + p[i][k] * a[k][j]).sum();
+            assert!((r + if i == j { 1.0 } else { 0.0 }).abs() < 1e-12, "({i},{j}): {r}");
+        }
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let mp = write(tmp.path(), "model.json", &good());
+    let cert = tmp.path().join("cert");
+    let out = koopcert().arg("verify").arg(&mp).arg("--out").arg(&cert).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("proved"));
+    let j = cert_json(&cert);
+    assert_eq!(j["verdict"], "proved");
+    assert_eq!(j["solver"]["name"], "builtin");
+    assert!(j["leaves"].as_array().unwrap().len() > 4);
+    assert!(j["margins"]["v_lower_min"].as_f64().unwrap() > 0.0);
+    assert_eq!(std::fs::read(cert.join("model.json")).unwrap(), std::fs::read(&mp).unwrap());
+
+    let out = koopcert().arg("check").arg(&cert).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("confirmed"));
+
+    // tamper: drop one leaf -> not confirmed
+    let mut j = cert_json(&cert);
+    j["leaves"].as_array_mut().unwrap().remove(3);
+    std::fs::write(cert.join("certificate.json"), serde_json::to_vec(&j).unwrap()).unwrap();
+    let out = koopcert().arg("check").arg(&cert).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("NOT confirmed"));
+}
+
+#[test]
+fn wrong_p_gives_counterexample_exit_2_and_check_confirms_it() {
+    // P = I is not a Lyapunov matrix for this A (a = 2xᵀAx = −2x2² − 2 x1 x2 + ..., indefinite)
+    let tmp = tempfile::tempdir().unwrap();
+    let mp = write(tmp.path(), "bad.json", &model([1.0, 0.0, 1.0]));
+    let cert = tmp.path().join("cert");
+    let out = koopcert().arg("verify").arg(&mp).arg("--out").arg(&cert).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stdout));
+    let j = cert_json(&cert);
+    assert_eq!(j["verdict"], "counterexample");
+    assert!(!j["counterexamples"].as_array().unwrap().is_empty());
+    let out = koopcert().arg("check").arg(&cert).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+}
+
+#[test]
+fn budget_gives_unknown_exit_3_and_bad_files_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mp = write(tmp.path(), "model.json", &good());
+    let cert = tmp.path().join("cert");
+    let out = koopcert().args(["verify"]).arg(&mp).arg("--out").arg(&cert).args(["--max-boxes", "3"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(3));
+    assert_eq!(cert_json(&cert)["verdict"], "unknown");
+
+    let broken = tmp.path().join("broken.json");
+    std::fs::write(&broken, b"{\"format\": \"koopcert-model/1\", \"system\": 3}").unwrap();
+    let out = koopcert().arg("verify").arg(&broken).arg("--out").arg(&cert).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("broken.json") && err.contains("1:"), "{err}");
+}
+
+#[test]
+fn run_writes_data_model_and_certificate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("out");
+    let out = koopcert()
+        .args(["run", "pendulum", "--epochs", "1", "--max-rounds", "1", "--max-boxes", "2000", "--seed", "3", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let code = out.status.code();
+    assert!(matches!(code, Some(0) | Some(2) | Some(3)), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(dir.join("data.csv").exists() && dir.join("model.json").exists());
+    let j = cert_json(&dir.join("cert"));
+    let expected = match code {
+        Some(0) => "proved",
+        Some(2) => "counterexample",
+        _ => "unknown",
+    };
+    assert_eq!(j["verdict"], expected);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("round  0"));
+    let out = koopcert().arg("check").arg(dir.join("cert")).output().unwrap();
+    assert_eq!(out.status.success(), expected != "unknown");
+}
