@@ -4,7 +4,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
 
-use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT};
+use symbolic::nn::{
+    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
+};
 
 fn koopcert() -> Command {
     Command::new(env!("CARGO_BIN_EXE_koopcert"))
@@ -30,7 +32,11 @@ fn model(p: [f64; 3]) -> ModelFile {
     let l12 = p[1] / l11;
     let l22 = (p[2] - gamma - l12 * l12).sqrt();
     let k_d = (0..2)
-        .map(|i| (0..2).map(|j| if i == j { 1.0 } else { 0.0 } + t * a[i][j]).collect())
+        .map(|i| {
+            (0..2)
+                .map(|j| if i == j { 1.0 } else { 0.0 } + t * a[i][j])
+                .collect()
+        })
         .collect();
     ModelFile {
         format: MODEL_FORMAT.into(),
@@ -89,22 +95,38 @@ fn verify_proves_and_check_confirms() {
     for i in 0..2 {
         for j in 0..2 {
             let r: f64 = (0..2).map(|k| a[k][i] * p[k][j] + p[i][k] * a[k][j]).sum();
-            assert!((r + if i == j { 1.0 } else { 0.0 }).abs() < 1e-12, "({i},{j}): {r}");
+            assert!(
+                (r + if i == j { 1.0 } else { 0.0 }).abs() < 1e-12,
+                "({i},{j}): {r}"
+            );
         }
     }
     let tmp = tempfile::tempdir().unwrap();
     let mp = write(tmp.path(), "model.json", &good());
     let cert = tmp.path().join("cert");
-    let out = koopcert().arg("verify").arg(&mp).arg("--out").arg(&cert).output().unwrap();
+    let out = koopcert()
+        .arg("verify")
+        .arg(&mp)
+        .arg("--out")
+        .arg(&cert)
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("proved"));
     let j = cert_json(&cert);
     assert_eq!(j["verdict"], "proved");
     assert_eq!(j["solver"]["name"], "builtin");
     assert!(j["leaves"].as_array().unwrap().len() > 4);
     assert!(j["margins"]["v_lower_min"].as_f64().unwrap() > 0.0);
-    assert_eq!(std::fs::read(cert.join("model.json")).unwrap(), std::fs::read(&mp).unwrap());
+    assert_eq!(
+        std::fs::read(cert.join("model.json")).unwrap(),
+        std::fs::read(&mp).unwrap()
+    );
 
     let out = koopcert().arg("check").arg(&cert).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -114,7 +136,11 @@ fn verify_proves_and_check_confirms() {
     // tamper: drop one leaf -> not confirmed
     let mut j = cert_json(&cert);
     j["leaves"].as_array_mut().unwrap().remove(3);
-    std::fs::write(cert.join("certificate.json"), serde_json::to_vec(&j).unwrap()).unwrap();
+    std::fs::write(
+        cert.join("certificate.json"),
+        serde_json::to_vec(&j).unwrap(),
+    )
+    .unwrap();
     let out = koopcert().arg("check").arg(&cert).output().unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("NOT confirmed"));
@@ -126,13 +152,28 @@ fn wrong_p_gives_counterexample_exit_2_and_check_confirms_it() {
     let tmp = tempfile::tempdir().unwrap();
     let mp = write(tmp.path(), "bad.json", &model([1.0, 0.0, 1.0]));
     let cert = tmp.path().join("cert");
-    let out = koopcert().arg("verify").arg(&mp).arg("--out").arg(&cert).output().unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stdout));
+    let out = koopcert()
+        .arg("verify")
+        .arg(&mp)
+        .arg("--out")
+        .arg(&cert)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
     let j = cert_json(&cert);
     assert_eq!(j["verdict"], "counterexample");
     assert!(!j["counterexamples"].as_array().unwrap().is_empty());
     let out = koopcert().arg("check").arg(&cert).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
 }
 
 #[test]
@@ -140,13 +181,30 @@ fn budget_gives_unknown_exit_3_and_bad_files_are_named() {
     let tmp = tempfile::tempdir().unwrap();
     let mp = write(tmp.path(), "model.json", &good());
     let cert = tmp.path().join("cert");
-    let out = koopcert().args(["verify"]).arg(&mp).arg("--out").arg(&cert).args(["--max-boxes", "3"]).output().unwrap();
+    let out = koopcert()
+        .args(["verify"])
+        .arg(&mp)
+        .arg("--out")
+        .arg(&cert)
+        .args(["--max-boxes", "3"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(3));
     assert_eq!(cert_json(&cert)["verdict"], "unknown");
 
     let broken = tmp.path().join("broken.json");
-    std::fs::write(&broken, b"{\"format\": \"koopcert-model/1\", \"system\": 3}").unwrap();
-    let out = koopcert().arg("verify").arg(&broken).arg("--out").arg(&cert).output().unwrap();
+    std::fs::write(
+        &broken,
+        b"{\"format\": \"koopcert-model/1\", \"system\": 3}",
+    )
+    .unwrap();
+    let out = koopcert()
+        .arg("verify")
+        .arg(&broken)
+        .arg("--out")
+        .arg(&cert)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("broken.json") && err.contains("1:"), "{err}");
@@ -157,12 +215,28 @@ fn run_writes_data_model_and_certificate() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("out");
     let out = koopcert()
-        .args(["run", "pendulum", "--epochs", "1", "--max-rounds", "1", "--max-boxes", "2000", "--seed", "3", "--out"])
+        .args([
+            "run",
+            "pendulum",
+            "--epochs",
+            "1",
+            "--max-rounds",
+            "1",
+            "--max-boxes",
+            "2000",
+            "--seed",
+            "3",
+            "--out",
+        ])
         .arg(&dir)
         .output()
         .unwrap();
     let code = out.status.code();
-    assert!(matches!(code, Some(0) | Some(2) | Some(3)), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        matches!(code, Some(0) | Some(2) | Some(3)),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(dir.join("data.csv").exists() && dir.join("model.json").exists());
     let j = cert_json(&dir.join("cert"));
     let expected = match code {
@@ -172,6 +246,10 @@ fn run_writes_data_model_and_certificate() {
     };
     assert_eq!(j["verdict"], expected);
     assert!(String::from_utf8_lossy(&out.stderr).contains("round  0"));
-    let out = koopcert().arg("check").arg(dir.join("cert")).output().unwrap();
+    let out = koopcert()
+        .arg("check")
+        .arg(dir.join("cert"))
+        .output()
+        .unwrap();
     assert_eq!(out.status.success(), expected != "unknown");
 }

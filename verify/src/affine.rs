@@ -71,8 +71,16 @@ impl AffineTape {
         for (k, id) in order.iter().enumerate() {
             let node = g.node(*id);
             let ar = node.op.arity();
-            let a = if ar >= 1 { slot[node.args[0].index()] } else { 0 };
-            let b = if ar >= 2 { slot[node.args[1].index()] } else { 0 };
+            let a = if ar >= 1 {
+                slot[node.args[0].index()]
+            } else {
+                0
+            };
+            let b = if ar >= 2 {
+                slot[node.args[1].index()]
+            } else {
+                0
+            };
             instrs.push((node.op, a, b));
             slot[id.index()] = k as u32;
         }
@@ -112,8 +120,16 @@ impl AffineTape {
             tmp.iter_mut().for_each(|v| *v = 0.0);
             let ok = {
                 let (done, _) = s.aff.split_at(k * w);
-                let xa = if op.arity() >= 1 { &done[ia * w..ia * w + w] } else { &[][..] };
-                let xb = if op.arity() >= 2 { &done[ib * w..ib * w + w] } else { &[][..] };
+                let xa = if op.arity() >= 1 {
+                    &done[ia * w..ia * w + w]
+                } else {
+                    &[][..]
+                };
+                let xb = if op.arity() >= 2 {
+                    &done[ib * w..ib * w + w]
+                } else {
+                    &[][..]
+                };
                 step(op, n, xa, xb, ia == ib, b, &mut tmp)
             };
             let finite = ok && tmp.iter().all(|v| v.is_finite());
@@ -179,7 +195,15 @@ fn interval_mode(iv: Interval, out: &mut [f64]) {
 }
 
 /// One affine operation; returns false to request the interval fallback.
-fn step(op: Op, n: usize, xa: &[f64], xb: &[f64], same: bool, bx: &[Interval], out: &mut [f64]) -> bool {
+fn step(
+    op: Op,
+    n: usize,
+    xa: &[f64],
+    xb: &[f64],
+    same: bool,
+    bx: &[Interval],
+    out: &mut [f64],
+) -> bool {
     let e = n + 1;
     match op {
         Op::Const(bits) => {

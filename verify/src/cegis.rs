@@ -85,7 +85,11 @@ pub struct RoundReport {
 impl RoundReport {
     /// The one-line summary printed per round.
     pub fn line(&self) -> String {
-        let losses: Vec<String> = self.losses.iter().map(|(k, v)| format!("{k}={v:.3e}")).collect();
+        let losses: Vec<String> = self
+            .losses
+            .iter()
+            .map(|(k, v)| format!("{k}={v:.3e}"))
+            .collect();
         format!(
             "round {:>2}  {}  verdict={} boxes={} leaves={} counterexamples={} added={}  t={:.1}s",
             self.round,
@@ -113,7 +117,13 @@ pub struct CegisOutcome {
 
 /// The points plus `copies` jittered copies of each, uniformly within
 /// `± scale·(x_ub − x_lb)`, clamped to X; only points in R are kept. Seeded.
-pub fn jitter(points: &[Vec<f64>], copies: usize, scale: f64, region: &Region, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
+pub fn jitter(
+    points: &[Vec<f64>],
+    copies: usize,
+    scale: f64,
+    region: &Region,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Vec<f64>> {
     let mut out = Vec::with_capacity(points.len() * (copies + 1));
     for p in points {
         if region.point_in_region(p) {
@@ -171,7 +181,13 @@ pub fn run<L: Learner>(
                 .take(cfg.max_points_per_round)
                 .cloned()
                 .collect();
-            jitter(&take, cfg.jitter_copies, cfg.jitter_scale, &region, &mut rng)
+            jitter(
+                &take,
+                cfg.jitter_copies,
+                cfg.jitter_scale,
+                &region,
+                &mut rng,
+            )
         };
         let report = RoundReport {
             round,
@@ -186,7 +202,11 @@ pub fn run<L: Learner>(
         on_round(&report);
         rounds.push(report);
         if done {
-            return Ok(CegisOutcome { model, proof, rounds });
+            return Ok(CegisOutcome {
+                model,
+                proof,
+                rounds,
+            });
         }
         if !points.is_empty() {
             learner.add_points(&points);

@@ -11,7 +11,9 @@ use symbolic::nn::ModelFile;
 use crate::conditions::{Conditions, Region, CONDITION_NAMES};
 use crate::error::VerifyError;
 use crate::hash::sha256_hex;
-use crate::prover::{Counterexample, Leaf, Margins, ProofResult, ProofStats, ProverConfig, Verdict};
+use crate::prover::{
+    Counterexample, Leaf, Margins, ProofResult, ProofStats, ProverConfig, Verdict,
+};
 
 /// Format tag of `certificate.json`.
 pub const CERT_FORMAT: &str = "koopcert-certificate/1";
@@ -178,8 +180,14 @@ impl Certificate {
 
 /// Write `bytes` to `path` atomically (temporary file in the same folder, then rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VerifyError> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     fs::write(&tmp, bytes).map_err(|e| VerifyError::io(&tmp, e))?;
     fs::rename(&tmp, path).map_err(|e| VerifyError::io(path, e))
@@ -188,7 +196,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VerifyError> {
 /// Read and validate a model file; returns the model and its exact bytes.
 pub fn load_model(path: &Path) -> Result<(ModelFile, Vec<u8>), VerifyError> {
     let bytes = fs::read(path).map_err(|e| VerifyError::io(path, e))?;
-    let model: ModelFile = serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(path, &e))?;
+    let model: ModelFile =
+        serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(path, &e))?;
     model.validate().map_err(|source| VerifyError::Shape {
         path: path.to_path_buf(),
         source,
@@ -197,7 +206,11 @@ pub fn load_model(path: &Path) -> Result<(ModelFile, Vec<u8>), VerifyError> {
 }
 
 /// Write the certificate folder: `model.json` (the given bytes) and `certificate.json`.
-pub fn write_certificate_dir(dir: &Path, cert: &Certificate, model_bytes: &[u8]) -> Result<PathBuf, VerifyError> {
+pub fn write_certificate_dir(
+    dir: &Path,
+    cert: &Certificate,
+    model_bytes: &[u8],
+) -> Result<PathBuf, VerifyError> {
     fs::create_dir_all(dir).map_err(|e| VerifyError::io(dir, e))?;
     write_atomic(&dir.join(MODEL_COPY), model_bytes)?;
     let json = serde_json::to_vec(cert).map_err(|e| VerifyError::json(dir.join(CERT_FILE), &e))?;
@@ -210,9 +223,14 @@ pub fn write_certificate_dir(dir: &Path, cert: &Certificate, model_bytes: &[u8])
 pub fn read_certificate(dir: &Path) -> Result<Certificate, VerifyError> {
     let path = dir.join(CERT_FILE);
     let bytes = fs::read(&path).map_err(|e| VerifyError::io(&path, e))?;
-    let cert: Certificate = serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&path, &e))?;
+    let cert: Certificate =
+        serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&path, &e))?;
     if cert.format != CERT_FORMAT {
-        return Err(VerifyError::field(&path, "format", format!("'{}', expected '{CERT_FORMAT}'", cert.format)));
+        return Err(VerifyError::field(
+            &path,
+            "format",
+            format!("'{}', expected '{CERT_FORMAT}'", cert.format),
+        ));
     }
     Ok(cert)
 }

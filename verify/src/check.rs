@@ -81,7 +81,11 @@ fn build(model: &ModelFile) -> Raw {
     let u2 = g.mul(u, u);
     let us = g.mul(u2, s);
     let sq = g.sub(a2, us);
-    let nb = if imp.len() == 3 { g.abs(imp[2]) } else { g.sqrt(s) };
+    let nb = if imp.len() == 3 {
+        g.abs(imp[2])
+    } else {
+        g.sqrt(s)
+    };
     let unb = g.mul(u, nb);
     let norm = g.sub(a, unb);
     let roots = [neg_v, a, sq, norm];
@@ -108,7 +112,10 @@ impl Raw {
                 out[k].hi
             }
             Argument::MeanValue => {
-                let c: Vec<f64> = b.iter().map(|i| (0.5 * i.lo + 0.5 * i.hi).clamp(i.lo, i.hi)).collect();
+                let c: Vec<f64> = b
+                    .iter()
+                    .map(|i| (0.5 * i.lo + 0.5 * i.hi).clamp(i.lo, i.hi))
+                    .collect();
                 let pc: Vec<Interval> = c.iter().map(|&v| Interval::point(v)).collect();
                 let fc = self.values.eval_interval(&pc)[k];
                 let g = self.grads.eval_interval(b);
@@ -139,7 +146,11 @@ impl Raw {
             return false;
         }
         let d = (0..b.len())
-            .max_by(|&i, &j| (b[i].hi - b[i].lo).total_cmp(&(b[j].hi - b[j].lo)).then(j.cmp(&i)))
+            .max_by(|&i, &j| {
+                (b[i].hi - b[i].lo)
+                    .total_cmp(&(b[j].hi - b[j].lo))
+                    .then(j.cmp(&i))
+            })
             .unwrap_or(0);
         let m = b[d].mid();
         let mut l = b.to_vec();
@@ -170,12 +181,19 @@ fn cover(leaves: &[Leaf], x_lb: &[f64], x_ub: &[f64]) -> Result<(), String> {
         }
         for d in 0..n {
             if !(l.lo[d] < l.hi[d]) || l.lo[d] < x_lb[d] || l.hi[d] > x_ub[d] {
-                return Err(format!("leaf {i}: side {d} [{}, {}] empty or outside X", l.lo[d], l.hi[d]));
+                return Err(format!(
+                    "leaf {i}: side {d} [{}, {}] empty or outside X",
+                    l.lo[d], l.hi[d]
+                ));
             }
         }
     }
     // explicit stack of (node lo, node hi, leaf indices)
-    let mut stack = vec![(x_lb.to_vec(), x_ub.to_vec(), (0..leaves.len()).collect::<Vec<usize>>())];
+    let mut stack = vec![(
+        x_lb.to_vec(),
+        x_ub.to_vec(),
+        (0..leaves.len()).collect::<Vec<usize>>(),
+    )];
     while let Some((lo, hi, idx)) = stack.pop() {
         if idx.is_empty() {
             return Err(format!("the box {lo:?}..{hi:?} is covered by no leaf"));
@@ -185,9 +203,15 @@ fn cover(leaves: &[Leaf], x_lb: &[f64], x_ub: &[f64]) -> Result<(), String> {
             if l.lo == lo && l.hi == hi {
                 continue;
             }
-            return Err(format!("leaf {} does not fill the box {lo:?}..{hi:?}", idx[0]));
+            return Err(format!(
+                "leaf {} does not fill the box {lo:?}..{hi:?}",
+                idx[0]
+            ));
         }
-        let separates = |d: usize, m: f64| idx.iter().all(|&i| leaves[i].hi[d] <= m || leaves[i].lo[d] >= m);
+        let separates = |d: usize, m: f64| {
+            idx.iter()
+                .all(|&i| leaves[i].hi[d] <= m || leaves[i].lo[d] >= m)
+        };
         let mut cut = None;
         // try midpoints first (what a bisection produces), then any leaf boundary
         'dims: for d in 0..n {
@@ -209,9 +233,12 @@ fn cover(leaves: &[Leaf], x_lb: &[f64], x_ub: &[f64]) -> Result<(), String> {
             }
         }
         let Some((d, m)) = cut else {
-            return Err(format!("the leaves in the box {lo:?}..{hi:?} do not form a guillotine partition"));
+            return Err(format!(
+                "the leaves in the box {lo:?}..{hi:?} do not form a guillotine partition"
+            ));
         };
-        let (left, right): (Vec<usize>, Vec<usize>) = idx.iter().partition(|&&i| leaves[i].hi[d] <= m);
+        let (left, right): (Vec<usize>, Vec<usize>) =
+            idx.iter().partition(|&&i| leaves[i].hi[d] <= m);
         let mut lhi = hi.clone();
         lhi[d] = m;
         let mut rlo = lo.clone();
@@ -231,11 +258,19 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
     };
     let hash = sha256_hex(model_bytes);
     if hash != cert.model_sha256 {
-        rep.problems.push(format!("model hash {hash} differs from the certificate's {}", cert.model_sha256));
+        rep.problems.push(format!(
+            "model hash {hash} differs from the certificate's {}",
+            cert.model_sha256
+        ));
     }
     let s = &model.system;
-    if cert.region.x_lb != s.x_lb || cert.region.x_ub != s.x_ub || cert.region.r != s.r || cert.u_bar != s.u_bar {
-        rep.problems.push("region or u_bar differs from the model's".into());
+    if cert.region.x_lb != s.x_lb
+        || cert.region.x_ub != s.x_ub
+        || cert.region.r != s.r
+        || cert.u_bar != s.u_bar
+    {
+        rep.problems
+            .push("region or u_bar differs from the model's".into());
     }
     if let Err(e) = model.validate() {
         rep.problems.push(format!("model: {e}"));
@@ -248,13 +283,18 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
                 rep.problems.push(format!("cover: {e}"));
             }
             for (i, l) in cert.leaves.iter().enumerate() {
-                let b: Vec<Interval> = l.lo.iter().zip(&l.hi).map(|(&a, &c)| Interval { lo: a, hi: c }).collect();
+                let b: Vec<Interval> =
+                    l.lo.iter()
+                        .zip(&l.hi)
+                        .map(|(&a, &c)| Interval { lo: a, hi: c })
+                        .collect();
                 match l.status {
                     LeafStatus::Excluded => {
                         if inside_ball(&l.lo, &l.hi, s.r) {
                             rep.excluded_ok += 1;
                         } else {
-                            rep.problems.push(format!("leaf {i}: marked excluded but not inside the ball"));
+                            rep.problems
+                                .push(format!("leaf {i}: marked excluded but not inside the ball"));
                         }
                     }
                     LeafStatus::Proved(p) => {
@@ -268,21 +308,31 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
                         } else if raw.prove_split(&b, LOCAL_SPLIT_DEPTH) {
                             rep.needed_local_split += 1;
                         } else {
-                            rep.problems.push(format!("leaf {i}: {:?}..{:?} could not be re-proved", l.lo, l.hi));
+                            rep.problems.push(format!(
+                                "leaf {i}: {:?}..{:?} could not be re-proved",
+                                l.lo, l.hi
+                            ));
                         }
                     }
                     LeafStatus::Counterexample | LeafStatus::Unresolved => {
-                        rep.problems.push(format!("leaf {i}: status {:?} in a proved certificate", l.status));
+                        rep.problems.push(format!(
+                            "leaf {i}: status {:?} in a proved certificate",
+                            l.status
+                        ));
                     }
                 }
             }
         }
         "counterexample" => {
             if cert.counterexamples.is_empty() {
-                rep.problems.push("verdict counterexample without counterexamples".into());
+                rep.problems
+                    .push("verdict counterexample without counterexamples".into());
             }
             for (i, cx) in cert.counterexamples.iter().enumerate() {
-                let in_x = cx.x.iter().zip(s.x_lb.iter().zip(&s.x_ub)).all(|(v, (l, h))| l <= v && v <= h);
+                let in_x =
+                    cx.x.iter()
+                        .zip(s.x_lb.iter().zip(&s.x_ub))
+                        .all(|(v, (l, h))| l <= v && v <= h);
                 let mut nn = Interval::point(0.0);
                 for &v in &cx.x {
                     nn = nn + Interval::point(v) * Interval::point(v);
@@ -295,7 +345,8 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
                 if in_x && outside_ball && (pos || dec) {
                     rep.counterexamples_ok += 1;
                 } else {
-                    rep.problems.push(format!("counterexample {i} at {:?} is not confirmed", cx.x));
+                    rep.problems
+                        .push(format!("counterexample {i} at {:?} is not confirmed", cx.x));
                 }
             }
         }
@@ -311,6 +362,7 @@ pub fn check_dir(dir: &Path) -> Result<CheckReport, VerifyError> {
     let cert = read_certificate(dir)?;
     let model_path = dir.join(&cert.model_file);
     let bytes = std::fs::read(&model_path).map_err(|e| VerifyError::io(&model_path, e))?;
-    let model: ModelFile = serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&model_path, &e))?;
+    let model: ModelFile =
+        serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&model_path, &e))?;
     Ok(check_certificate(&cert, &model, &bytes))
 }

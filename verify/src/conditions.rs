@@ -58,7 +58,11 @@ impl Region {
 
     /// The state box X as intervals.
     pub fn root_box(&self) -> Vec<Interval> {
-        self.x_lb.iter().zip(&self.x_ub).map(|(&l, &h)| Interval::new(l, h)).collect()
+        self.x_lb
+            .iter()
+            .zip(&self.x_ub)
+            .map(|(&l, &h)| Interval::new(l, h))
+            .collect()
     }
 
     /// Sound test that the whole box lies inside the open ball `‖x‖ < r`
@@ -189,7 +193,10 @@ impl Conditions {
             reports.push(s.report);
             graph = s.graph;
             roots = s.roots[..NUM_CONDITIONS].to_vec();
-            grads = s.roots[NUM_CONDITIONS..].chunks(n).map(<[Id]>::to_vec).collect();
+            grads = s.roots[NUM_CONDITIONS..]
+                .chunks(n)
+                .map(<[Id]>::to_vec)
+                .collect();
         }
         let value_tape = Tape::new(&graph, &roots);
         let flat: Vec<Id> = grads.iter().flatten().copied().collect();

@@ -9,6 +9,9 @@
 //! * [`certificate`]: `certificate.json` + the model copy, written atomically.
 //! * [`check`]: re-checks a certificate folder without the search code or egg.
 
+// `!(x < 0.0)` is deliberate throughout: a NaN bound must count as "not proved".
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod affine;
 pub mod cegis;
 pub mod certificate;

@@ -27,7 +27,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use symbolic::Interval;
 
-use crate::conditions::{failing, Conditions, Region, DEC_A, DEC_NORM, DEC_SQ, NUM_CONDITIONS, POS};
+use crate::conditions::{
+    failing, Conditions, Region, DEC_A, DEC_NORM, DEC_SQ, NUM_CONDITIONS, POS,
+};
 
 /// Which argument proved a condition on a box.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -313,7 +315,9 @@ impl Worker<'_> {
         let n = self.c.n;
         let mut scratch = Vec::with_capacity(self.c.value_tape.len());
         let mut f = [Interval::ENTIRE; NUM_CONDITIONS];
-        self.c.value_tape.eval_interval_with(b, &mut scratch, &mut f);
+        self.c
+            .value_tape
+            .eval_interval_with(b, &mut scratch, &mut f);
         let mut bound = f.map(|i| i.hi);
         let mut arg = [Argument::Interval; NUM_CONDITIONS];
         let decided = |bound: &[f64; NUM_CONDITIONS]| {
@@ -322,7 +326,9 @@ impl Worker<'_> {
         let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
         let point: Vec<Interval> = centre.iter().map(|&v| Interval::point(v)).collect();
         let mut fc = [Interval::ENTIRE; NUM_CONDITIONS];
-        self.c.value_tape.eval_interval_with(&point, &mut scratch, &mut fc);
+        self.c
+            .value_tape
+            .eval_interval_with(&point, &mut scratch, &mut fc);
         if !decided(&bound) {
             let mut sc = crate::affine::AffineScratch::default();
             let mut fa = [Interval::ENTIRE; NUM_CONDITIONS];
@@ -374,7 +380,8 @@ impl Worker<'_> {
         let in_region = self.region.point_in_region(&centre);
         if in_region && (pf || df) {
             let pos_sure = pf && fc[POS].lo >= 0.0;
-            let dec_sure = df && (fc[DEC_NORM].lo >= 0.0 || (fc[DEC_A].lo >= 0.0 && fc[DEC_SQ].lo >= 0.0));
+            let dec_sure =
+                df && (fc[DEC_NORM].lo >= 0.0 || (fc[DEC_A].lo >= 0.0 && fc[DEC_SQ].lo >= 0.0));
             if pos_sure || dec_sure {
                 return Outcome::Cex(Counterexample {
                     x: centre,
@@ -422,7 +429,10 @@ pub fn prove(
 ) -> ProofResult {
     let run = || prove_inner(c, region, cfg, progress);
     if cfg.threads > 0 {
-        match rayon::ThreadPoolBuilder::new().num_threads(cfg.threads).build() {
+        match rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.threads)
+            .build()
+        {
             Ok(pool) => pool.install(run),
             Err(_) => run(),
         }
@@ -480,16 +490,23 @@ fn prove_inner(
                 }
                 break 'outer;
             }
-            let end = (pos + chunk).min(level.len()).min(pos + cfg.max_boxes - boxes);
-            let outcomes: Vec<Outcome> =
-                level[pos..end].par_iter().map(|b| worker.process(b)).collect();
+            let end = (pos + chunk)
+                .min(level.len())
+                .min(pos + cfg.max_boxes - boxes);
+            let outcomes: Vec<Outcome> = level[pos..end]
+                .par_iter()
+                .map(|b| worker.process(b))
+                .collect();
             for (b, o) in level[pos..end].iter().zip(outcomes) {
                 match o {
                     Outcome::Leaf(status) => {
                         match &status {
                             LeafStatus::Proved(p) => {
                                 stats.proved_leaves += 1;
-                                *stats.arguments.entry(format!("V>0 by {}", p.pos.name())).or_default() += 1;
+                                *stats
+                                    .arguments
+                                    .entry(format!("V>0 by {}", p.pos.name()))
+                                    .or_default() += 1;
                                 *stats
                                     .arguments
                                     .entry(format!("{} by {}", p.dec.name(), p.dec_arg.name()))
@@ -564,7 +581,12 @@ fn weak_points(c: &Conditions, region: &Region, leaves: &[Leaf]) -> Vec<Vec<f64>
     let centres: Vec<Vec<f64>> = leaves
         .iter()
         .filter(|l| l.status == LeafStatus::Unresolved)
-        .map(|l| l.lo.iter().zip(&l.hi).map(|(a, b)| Interval { lo: *a, hi: *b }.mid()).collect())
+        .map(|l| {
+            l.lo.iter()
+                .zip(&l.hi)
+                .map(|(a, b)| Interval { lo: *a, hi: *b }.mid())
+                .collect()
+        })
         .filter(|x: &Vec<f64>| region.point_in_region(x))
         .collect();
     let scores: Vec<f64> = centres
@@ -582,7 +604,10 @@ fn weak_points(c: &Conditions, region: &Region, leaves: &[Leaf]) -> Vec<Vec<f64>
         .collect();
     let mut idx: Vec<usize> = (0..centres.len()).collect();
     idx.sort_by(|&i, &j| scores[j].total_cmp(&scores[i]).then(i.cmp(&j)));
-    idx.into_iter().take(WEAK_POINTS).map(|i| centres[i].clone()).collect()
+    idx.into_iter()
+        .take(WEAK_POINTS)
+        .map(|i| centres[i].clone())
+        .collect()
 }
 
 /// Margins from the proved leaves.

@@ -61,13 +61,19 @@ fn affine_enclosures_contain_sampled_values() {
         for _ in 0..4 {
             let c = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
             let w = 10f64.powf(rng.random_range(-4.0..0.0));
-            let b = [Interval::new(c[0] - w, c[0] + w), Interval::new(c[1] - w * 0.7, c[1] + w * 0.3)];
+            let b = [
+                Interval::new(c[0] - w, c[0] + w),
+                Interval::new(c[1] - w * 0.7, c[1] + w * 0.3),
+            ];
             let mut out = [Interval::ENTIRE];
             tape.eval(&b, &mut AffineScratch::default(), &mut out);
             let e = out[0];
-            assert!(!(e.lo > e.hi), "empty enclosure");
+            assert!(e.lo <= e.hi, "empty or NaN enclosure");
             for _ in 0..50 {
-                let x = [rng.random_range(b[0].lo..=b[0].hi), rng.random_range(b[1].lo..=b[1].hi)];
+                let x = [
+                    rng.random_range(b[0].lo..=b[0].hi),
+                    rng.random_range(b[1].lo..=b[1].hi),
+                ];
                 let v = g.eval(&[root], &x)[0];
                 if !v.is_finite() {
                     continue;

@@ -23,7 +23,10 @@ struct Scripted {
 impl Learner for Scripted {
     fn train(&mut self, epochs: usize) -> Result<BTreeMap<String, f64>, String> {
         self.epochs.push(epochs);
-        Ok(BTreeMap::from([("total".to_string(), 1.0 / (1 + self.at) as f64)]))
+        Ok(BTreeMap::from([(
+            "total".to_string(),
+            1.0 / (1 + self.at) as f64,
+        )]))
     }
     fn add_points(&mut self, points: &[Vec<f64>]) {
         self.added.extend_from_slice(points);
@@ -36,8 +39,14 @@ impl Learner for Scripted {
 
 fn models() -> Vec<ModelFile> {
     let a = vec![vec![-1.0, 3.0], vec![0.0, -1.0]];
-    let bad = linear_model(&a, &eye(2), &vec![vec![0.0; 2]; 2], 1.0, 0.1);
-    let good = linear_model(&a, &lyapunov(&a, &eye(2)), &vec![vec![0.0; 2]; 2], 1.0, 0.1);
+    let bad = linear_model(&a, &eye(2), &[vec![0.0; 2], vec![0.0; 2]], 1.0, 0.1);
+    let good = linear_model(
+        &a,
+        &lyapunov(&a, &eye(2)),
+        &[vec![0.0; 2], vec![0.0; 2]],
+        1.0,
+        0.1,
+    );
     vec![bad.clone(), bad, good]
 }
 
@@ -63,7 +72,14 @@ fn run_loop(seed: u64, max_rounds: usize) -> (cegis::CegisOutcome, Scripted, Vec
     let mut lines = Vec::new();
     let out = cegis::run(
         &mut l,
-        |m| prove(&Conditions::build(m, true), &Region::from_model(m), &pcfg, None),
+        |m| {
+            prove(
+                &Conditions::build(m, true),
+                &Region::from_model(m),
+                &pcfg,
+                None,
+            )
+        },
         &cfg,
         |r| lines.push(r.line()),
     )
@@ -81,8 +97,14 @@ fn loop_stops_when_proved_and_feeds_counterexamples() {
     assert_eq!(l.epochs, vec![30, 7, 7]);
     assert_eq!(lines.len(), 3);
     assert!(lines[0].contains("round  0") && lines[0].contains("verdict=counterexample"));
-    assert!(out.rounds[0].points_added > out.rounds[0].counterexamples, "jitter adds copies");
-    assert_eq!(l.added.len(), out.rounds[0].points_added + out.rounds[1].points_added);
+    assert!(
+        out.rounds[0].points_added > out.rounds[0].counterexamples,
+        "jitter adds copies"
+    );
+    assert_eq!(
+        l.added.len(),
+        out.rounds[0].points_added + out.rounds[1].points_added
+    );
     let m = &models()[0];
     assert!(l.added.iter().all(|x| in_region(m, x)));
 }

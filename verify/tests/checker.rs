@@ -14,18 +14,25 @@ use verify::{prove, Certificate, Conditions, ProverConfig, Region};
 
 fn proved() -> (ModelFile, Vec<u8>, Certificate) {
     let a = vec![vec![0.3, 1.0], vec![-1.0, 0.3]];
-    let p = lyapunov(&vec![vec![-0.7, 1.0], vec![-1.0, -0.7]], &eye(2));
+    let p = lyapunov(&[vec![-0.7, 1.0], vec![-1.0, -0.7]], &eye(2));
     let m = linear_model(&a, &p, &eye(2), 1.0, 0.1);
     let bytes = serde_json::to_vec_pretty(&m).unwrap();
     let cfg = ProverConfig::default();
     let c = Conditions::build(&m, true);
     let res = prove(&c, &Region::from_model(&m), &cfg, None);
     assert_eq!(res.verdict.name(), "proved");
-    (m.clone(), bytes.clone(), Certificate::new(&m, &bytes, &c, &res, &cfg, 0.0))
+    (
+        m.clone(),
+        bytes.clone(),
+        Certificate::new(&m, &bytes, &c, &res, &cfg, 0.0),
+    )
 }
 
 fn first_proved(cert: &Certificate) -> usize {
-    cert.leaves.iter().position(|l| matches!(l.status, LeafStatus::Proved(_))).unwrap()
+    cert.leaves
+        .iter()
+        .position(|l| matches!(l.status, LeafStatus::Proved(_)))
+        .unwrap()
 }
 
 #[test]
@@ -33,7 +40,11 @@ fn honest_certificate_folder_is_confirmed() {
     let (_, bytes, cert) = proved();
     let dir = tempfile::tempdir().unwrap();
     write_certificate_dir(dir.path(), &cert, &bytes).unwrap();
-    assert_eq!(read_certificate(dir.path()).unwrap(), cert, "JSON round trip is exact");
+    assert_eq!(
+        read_certificate(dir.path()).unwrap(),
+        cert,
+        "JSON round trip is exact"
+    );
     let rep = check_dir(dir.path()).unwrap();
     assert!(rep.confirmed, "{:?}", rep.problems);
     assert_eq!(rep.leaves, cert.leaves.len());
@@ -47,7 +58,11 @@ fn missing_shrunk_duplicated_or_relabelled_leaves_are_rejected() {
     let mut c = cert.clone();
     c.leaves.remove(k);
     let rep = check_certificate(&c, &m, &bytes);
-    assert!(!rep.confirmed && rep.problems.iter().any(|p| p.starts_with("cover")), "{:?}", rep.problems);
+    assert!(
+        !rep.confirmed && rep.problems.iter().any(|p| p.starts_with("cover")),
+        "{:?}",
+        rep.problems
+    );
 
     let mut c = cert.clone();
     c.leaves[k].hi[0] = (c.leaves[k].lo[0] + c.leaves[k].hi[0]) / 2.0;
@@ -62,11 +77,19 @@ fn missing_shrunk_duplicated_or_relabelled_leaves_are_rejected() {
     let far = c
         .leaves
         .iter()
-        .position(|l| matches!(l.status, LeafStatus::Proved(_)) && l.lo.iter().any(|v| v.abs() > 0.5))
+        .position(|l| {
+            matches!(l.status, LeafStatus::Proved(_)) && l.lo.iter().any(|v| v.abs() > 0.5)
+        })
         .unwrap();
     c.leaves[far].status = LeafStatus::Excluded;
     let rep = check_certificate(&c, &m, &bytes);
-    assert!(rep.problems.iter().any(|p| p.contains("not inside the ball")), "{:?}", rep.problems);
+    assert!(
+        rep.problems
+            .iter()
+            .any(|p| p.contains("not inside the ball")),
+        "{:?}",
+        rep.problems
+    );
 }
 
 #[test]
@@ -83,7 +106,13 @@ fn changed_model_or_foreign_leaves_are_rejected() {
     forged.model_sha256 = sha256_hex(&bytes2);
     let rep = check_certificate(&forged, &m2, &bytes2);
     assert!(!rep.confirmed);
-    assert!(rep.problems.iter().any(|p| p.contains("could not be re-proved")), "{:?}", rep.problems);
+    assert!(
+        rep.problems
+            .iter()
+            .any(|p| p.contains("could not be re-proved")),
+        "{:?}",
+        rep.problems
+    );
     // and an honest certificate still passes
     assert!(check_certificate(&cert, &m, &bytes).confirmed);
 }

@@ -37,10 +37,22 @@ fn assert_leaf_bounds_hold(m: &ModelFile, res: &verify::ProofResult, seed: u64) 
     for leaf in &res.leaves {
         if let LeafStatus::Proved(p) = leaf.status {
             for _ in 0..4 {
-                let x: Vec<f64> = leaf.lo.iter().zip(&leaf.hi).map(|(&l, &h)| rng.random_range(l..=h)).collect();
+                let x: Vec<f64> = leaf
+                    .lo
+                    .iter()
+                    .zip(&leaf.hi)
+                    .map(|(&l, &h)| rng.random_range(l..=h))
+                    .collect();
                 let (v, dec) = reference(m, &x);
-                assert!(v >= p.v_lower - 1e-9, "V = {v} below the proved bound {} at {x:?}", p.v_lower);
-                assert!(dec < 0.0, "decrease value {dec} >= 0 at {x:?} in a proved leaf");
+                assert!(
+                    v >= p.v_lower - 1e-9,
+                    "V = {v} below the proved bound {} at {x:?}",
+                    p.v_lower
+                );
+                assert!(
+                    dec < 0.0,
+                    "decrease value {dec} >= 0 at {x:?} in a proved leaf"
+                );
                 checked += 1;
             }
         }
@@ -55,7 +67,10 @@ fn stable_linear_plant_with_lyapunov_p_is_proved_and_rechecked() {
     // independent check of the solve: AᵀP + PA + I = 0
     for i in 0..2 {
         for j in 0..2 {
-            let r: f64 = (0..2).map(|k| a[k][i] * p[k][j] + p[i][k] * a[k][j]).sum::<f64>() + if i == j { 1.0 } else { 0.0 };
+            let r: f64 = (0..2)
+                .map(|k| a[k][i] * p[k][j] + p[i][k] * a[k][j])
+                .sum::<f64>()
+                + if i == j { 1.0 } else { 0.0 };
             assert!(r.abs() < 1e-12);
         }
     }
@@ -82,7 +97,10 @@ fn stable_linear_plant_with_lyapunov_p_is_proved_and_rechecked() {
     let cert = Certificate::new(&m, &bytes, &c, &res, &cfg(), 0.0);
     let rep = check_certificate(&cert, &m, &bytes);
     assert!(rep.confirmed, "{:?}", rep.problems);
-    assert_eq!(rep.stated_argument_ok + rep.needed_local_split + rep.excluded_ok, res.leaves.len());
+    assert_eq!(
+        rep.stated_argument_ok + rep.needed_local_split + rep.excluded_ok,
+        res.leaves.len()
+    );
 }
 
 #[test]
@@ -108,14 +126,23 @@ fn wrong_p_is_refuted_with_a_real_counterexample() {
     // the true Lyapunov matrix for the same A is proved
     let p = lyapunov(&a, &eye(2));
     let m2 = linear_model(&a, &p, &zero2(), 1.0, 0.1);
-    let res2 = prove(&Conditions::build(&m2, true), &Region::from_model(&m2), &cfg(), None);
+    let res2 = prove(
+        &Conditions::build(&m2, true),
+        &Region::from_model(&m2),
+        &cfg(),
+        None,
+    );
     assert_eq!(res2.verdict, Verdict::Proved);
 
     // and a counterexample certificate re-checks
     let bytes = serde_json::to_vec(&m).unwrap();
     let cert = Certificate::new(&m, &bytes, &c, &res, &cfg(), 0.0);
     let rep = check_certificate(&cert, &m, &bytes);
-    assert!(rep.confirmed && rep.counterexamples_ok == cexs.len(), "{:?}", rep.problems);
+    assert!(
+        rep.confirmed && rep.counterexamples_ok == cexs.len(),
+        "{:?}",
+        rep.problems
+    );
 }
 
 #[test]
@@ -126,18 +153,33 @@ fn input_bound_matters_unstable_plant_with_bilinear_input() {
     let shifted = vec![vec![-0.7, 1.0], vec![-1.0, -0.7]];
     let p = lyapunov(&shifted, &eye(2));
     let ok = linear_model(&a, &p, &eye(2), 1.0, 0.1);
-    let res = prove(&Conditions::build(&ok, true), &Region::from_model(&ok), &cfg(), None);
+    let res = prove(
+        &Conditions::build(&ok, true),
+        &Region::from_model(&ok),
+        &cfg(),
+        None,
+    );
     assert_eq!(res.verdict, Verdict::Proved, "{:?}", res.verdict);
     assert!(
-        res.stats.arguments.keys().any(|k| !k.starts_with("V>0") && !k.starts_with("a<0")),
+        res.stats
+            .arguments
+            .keys()
+            .any(|k| !k.starts_with("V>0") && !k.starts_with("a<0")),
         "needs a disjunct other than a < 0: {:?}",
         res.stats.arguments
     );
     assert_leaf_bounds_hold(&ok, &res, 3);
 
     let weak = linear_model(&a, &p, &eye(2), 0.2, 0.1);
-    let res = prove(&Conditions::build(&weak, true), &Region::from_model(&weak), &cfg(), None);
-    let Verdict::Counterexample(cexs) = &res.verdict else { panic!("{:?}", res.verdict) };
+    let res = prove(
+        &Conditions::build(&weak, true),
+        &Region::from_model(&weak),
+        &cfg(),
+        None,
+    );
+    let Verdict::Counterexample(cexs) = &res.verdict else {
+        panic!("{:?}", res.verdict)
+    };
     for cx in cexs {
         assert!(reference(&weak, &cx.x).1 >= -1e-9 && in_region(&weak, &cx.x));
     }
@@ -153,11 +195,23 @@ fn singular_encoder_is_never_proved() {
     // intervals (the enclosure always contains small positive values), so the
     // honest answer is `unknown` with f64 candidates on that line.
     m.encoder.net.layers[0].weight = vec![vec![1.0, 1.0], vec![1.0, 1.0]];
-    let budget = ProverConfig { max_boxes: 20_000, ..cfg() };
-    let res = prove(&Conditions::build(&m, true), &Region::from_model(&m), &budget, None);
+    let budget = ProverConfig {
+        max_boxes: 20_000,
+        ..cfg()
+    };
+    let res = prove(
+        &Conditions::build(&m, true),
+        &Region::from_model(&m),
+        &budget,
+        None,
+    );
     assert_ne!(res.verdict, Verdict::Proved);
     assert!(!res.candidates.is_empty());
-    let on_line = res.candidates.iter().filter(|x| reference(&m, x).0 <= 0.0).count();
+    let on_line = res
+        .candidates
+        .iter()
+        .filter(|x| reference(&m, x).0 <= 0.0)
+        .count();
     assert!(on_line > 0, "no candidate with V <= 0");
 }
 
@@ -184,8 +238,15 @@ fn odd_mlp_clf_is_never_proved() {
         },
     };
     m.metrics = BTreeMap::new();
-    let res = prove(&Conditions::build(&m, true), &Region::from_model(&m), &cfg(), None);
-    let Verdict::Counterexample(cexs) = &res.verdict else { panic!("{:?}", res.verdict) };
+    let res = prove(
+        &Conditions::build(&m, true),
+        &Region::from_model(&m),
+        &cfg(),
+        None,
+    );
+    let Verdict::Counterexample(cexs) = &res.verdict else {
+        panic!("{:?}", res.verdict)
+    };
     for cx in cexs {
         let (v, dec) = reference(&m, &cx.x);
         assert!(in_region(&m, &cx.x));
@@ -196,12 +257,30 @@ fn odd_mlp_clf_is_never_proved() {
 #[test]
 fn verdict_and_leaves_do_not_depend_on_threads() {
     let a = vec![vec![0.3, 1.0], vec![-1.0, 0.3]];
-    let p = lyapunov(&vec![vec![-0.7, 1.0], vec![-1.0, -0.7]], &eye(2));
+    let p = lyapunov(&[vec![-0.7, 1.0], vec![-1.0, -0.7]], &eye(2));
     let m = linear_model(&a, &p, &eye(2), 1.0, 0.1);
     let c = Conditions::build(&m, true);
     let r = Region::from_model(&m);
-    let one = prove(&c, &r, &ProverConfig { threads: 1, chunk: 7, ..cfg() }, None);
-    let two = prove(&c, &r, &ProverConfig { threads: 2, chunk: 1000, ..cfg() }, None);
+    let one = prove(
+        &c,
+        &r,
+        &ProverConfig {
+            threads: 1,
+            chunk: 7,
+            ..cfg()
+        },
+        None,
+    );
+    let two = prove(
+        &c,
+        &r,
+        &ProverConfig {
+            threads: 2,
+            chunk: 1000,
+            ..cfg()
+        },
+        None,
+    );
     assert_eq!(one.verdict, two.verdict);
     assert_eq!(one.leaves, two.leaves);
 }
@@ -212,7 +291,19 @@ fn box_budget_gives_unknown_with_candidates_never_proved() {
     let p = lyapunov(&a, &eye(2));
     let m = linear_model(&a, &p, &zero2(), 1.0, 0.1);
     let c = Conditions::build(&m, true);
-    let res = prove(&c, &Region::from_model(&m), &ProverConfig { max_boxes: 3, ..cfg() }, None);
-    assert!(matches!(res.verdict, Verdict::Unknown(_)), "{:?}", res.verdict);
+    let res = prove(
+        &c,
+        &Region::from_model(&m),
+        &ProverConfig {
+            max_boxes: 3,
+            ..cfg()
+        },
+        None,
+    );
+    assert!(
+        matches!(res.verdict, Verdict::Unknown(_)),
+        "{:?}",
+        res.verdict
+    );
     assert!(res.stats.unresolved_leaves > 0);
 }

@@ -19,7 +19,7 @@ fn base() -> ModelFile {
     // P solves the Lyapunov equation of A − 0.8 I with a small right-hand side,
     // so the proved margins are thin and many mutations break the conditions.
     let q = vec![vec![0.2, 0.0], vec![0.0, 0.2]];
-    let p = lyapunov(&vec![vec![-0.5, 1.0], vec![-1.0, -0.5]], &q);
+    let p = lyapunov(&[vec![-0.5, 1.0], vec![-1.0, -0.5]], &q);
     linear_model(&a, &p, &eye(2), 0.8, 0.1)
 }
 
@@ -89,7 +89,8 @@ fn sampled_violations(m: &ModelFile, seed: u64) -> usize {
                 let x = [rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0)];
                 if in_region(m, &x) {
                     let (v, dec) = reference(m, &x);
-                    if !(v > 0.0) || !(dec < 0.0) {
+                    let holds = v > 0.0 && dec < 0.0; // NaN counts as a violation
+                    if !holds {
                         bad += 1;
                     }
                 }
@@ -108,7 +109,12 @@ fn fifty_mutants_sound_and_mostly_refuted() {
         max_counterexamples: 8,
         ..ProverConfig::default()
     };
-    let res = prove(&Conditions::build(&b, true), &Region::from_model(&b), &cfg, None);
+    let res = prove(
+        &Conditions::build(&b, true),
+        &Region::from_model(&b),
+        &cfg,
+        None,
+    );
     assert_eq!(res.verdict, Verdict::Proved, "base model must be proved");
     assert_eq!(sampled_violations(&b, 7), 0);
 
@@ -116,13 +122,24 @@ fn fifty_mutants_sound_and_mostly_refuted() {
     let (mut proved, mut violating, mut refuted_violating, mut unknown) = (0, 0, 0, 0);
     for k in 0..50 {
         let (m, what) = mutate(&b, &mut rng);
-        let res = prove(&Conditions::build(&m, true), &Region::from_model(&m), &cfg, None);
+        let res = prove(
+            &Conditions::build(&m, true),
+            &Region::from_model(&m),
+            &cfg,
+            None,
+        );
         let bad = sampled_violations(&m, 100 + k);
-        println!("mutant {k:2}: {what:48} verdict={:14} violations={bad}", res.verdict.name());
+        println!(
+            "mutant {k:2}: {what:48} verdict={:14} violations={bad}",
+            res.verdict.name()
+        );
         match &res.verdict {
             Verdict::Proved => {
                 proved += 1;
-                assert_eq!(bad, 0, "mutant {k} ({what}) proved but violated at {bad} sampled points");
+                assert_eq!(
+                    bad, 0,
+                    "mutant {k} ({what}) proved but violated at {bad} sampled points"
+                );
             }
             Verdict::Counterexample(cexs) => {
                 for cx in cexs {
@@ -145,7 +162,10 @@ fn fifty_mutants_sound_and_mostly_refuted() {
         }
     }
     println!("proved={proved} violating={violating} refuted={refuted_violating} unknown={unknown}");
-    assert!(proved >= 5 && violating >= 5, "mutations should give both kinds");
+    assert!(
+        proved >= 5 && violating >= 5,
+        "mutations should give both kinds"
+    );
     assert!(
         refuted_violating * 10 >= violating * 8,
         "{refuted_violating}/{violating} violating mutants refuted"

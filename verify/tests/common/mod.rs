@@ -6,7 +6,9 @@
 
 use std::collections::BTreeMap;
 
-use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT};
+use symbolic::nn::{
+    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
+};
 
 /// Solve `AᵀP + PA = −Q` by the Kronecker form and Gaussian elimination with partial pivoting.
 pub fn lyapunov(a: &[Vec<f64>], q: &[Vec<f64>]) -> Vec<Vec<f64>> {
@@ -25,20 +27,29 @@ pub fn lyapunov(a: &[Vec<f64>], q: &[Vec<f64>]) -> Vec<Vec<f64>> {
         }
     }
     for col in 0..nn {
-        let piv = (col..nn).max_by(|&x, &y| m[x][col].abs().total_cmp(&m[y][col].abs())).unwrap();
+        let piv = (col..nn)
+            .max_by(|&x, &y| m[x][col].abs().total_cmp(&m[y][col].abs()))
+            .unwrap();
         m.swap(col, piv);
-        let d = m[col][col];
+        let pivot_row = m[col].clone();
+        let d = pivot_row[col];
         assert!(d.abs() > 1e-12, "singular Lyapunov system");
-        for r in 0..nn {
+        for (r, row) in m.iter_mut().enumerate() {
             if r != col {
-                let f = m[r][col] / d;
-                for c in col..=nn {
-                    m[r][c] -= f * m[col][c];
+                let f = row[col] / d;
+                for (v, p) in row.iter_mut().zip(&pivot_row).skip(col) {
+                    *v -= f * p;
                 }
             }
         }
     }
-    (0..n).map(|i| (0..n).map(|j| m[i * n + j][nn] / m[i * n + j][i * n + j]).collect()).collect()
+    (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| m[i * n + j][nn] / m[i * n + j][i * n + j])
+                .collect()
+        })
+        .collect()
 }
 
 /// Upper Cholesky-like factor of a symmetric positive definite 2×2 matrix: `M = RᵀR`.
@@ -61,12 +72,20 @@ fn linear_layer(weight: Vec<Vec<f64>>, bias: Vec<f64>) -> Mlp {
 
 /// Identity matrix.
 pub fn eye(n: usize) -> Vec<Vec<f64>> {
-    (0..n).map(|i| (0..n).map(|j| if i == j { 1.0 } else { 0.0 }).collect()).collect()
+    (0..n)
+        .map(|i| (0..n).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
+        .collect()
 }
 
 /// A 2-D model: identity encoder, lifted model `K_d = I + T·A`, `B_1 = T·Q1`,
 /// quadratic CLF with constant `W = L` so `V = zᵀ(γI + LᵀL)z = zᵀPz`.
-pub fn linear_model(a: &[Vec<f64>], p: &[Vec<f64>], q1: &[Vec<f64>], u_bar: f64, r: f64) -> ModelFile {
+pub fn linear_model(
+    a: &[Vec<f64>],
+    p: &[Vec<f64>],
+    q1: &[Vec<f64>],
+    u_bar: f64,
+    r: f64,
+) -> ModelFile {
     let t = 0.01;
     // γ = λ_min(P)/2, P − γI = LᵀL
     let tr = p[0][0] + p[1][1];
@@ -74,13 +93,23 @@ pub fn linear_model(a: &[Vec<f64>], p: &[Vec<f64>], q1: &[Vec<f64>], u_bar: f64,
     let lmin = tr / 2.0 - ((tr / 2.0).powi(2) - det).max(0.0).sqrt();
     assert!(lmin > 0.0, "P must be positive definite");
     let gamma = lmin / 2.0;
-    let shifted = vec![vec![p[0][0] - gamma, p[0][1]], vec![p[1][0], p[1][1] - gamma]];
+    let shifted = vec![
+        vec![p[0][0] - gamma, p[0][1]],
+        vec![p[1][0], p[1][1] - gamma],
+    ];
     let l = chol2(&shifted);
     let clf_net = linear_layer(vec![vec![0.0; 2]; 4], l.iter().flatten().copied().collect());
     let k_d: Vec<Vec<f64>> = (0..2)
-        .map(|i| (0..2).map(|j| if i == j { 1.0 } else { 0.0 } + t * a[i][j]).collect())
+        .map(|i| {
+            (0..2)
+                .map(|j| if i == j { 1.0 } else { 0.0 } + t * a[i][j])
+                .collect()
+        })
         .collect();
-    let b1: Vec<Vec<f64>> = q1.iter().map(|row| row.iter().map(|v| t * v).collect()).collect();
+    let b1: Vec<Vec<f64>> = q1
+        .iter()
+        .map(|row| row.iter().map(|v| t * v).collect())
+        .collect();
     ModelFile {
         format: MODEL_FORMAT.into(),
         system: SystemSummary {
@@ -104,7 +133,11 @@ pub fn linear_model(a: &[Vec<f64>], p: &[Vec<f64>], q1: &[Vec<f64>], u_bar: f64,
             n_w: 2,
             net: clf_net,
         },
-        lifted: LiftedModel { k_d, b: vec![b1], t },
+        lifted: LiftedModel {
+            k_d,
+            b: vec![b1],
+            t,
+        },
         seed: 0,
         metrics: BTreeMap::new(),
         history: Vec::new(),
@@ -126,7 +159,10 @@ pub fn reference(m: &ModelFile, x: &[f64]) -> (f64, f64) {
         grad[i] = (m.clf.eval(&zp) - m.clf.eval(&zm)) / (2.0 * h);
     }
     let dot = |mat: &[Vec<f64>]| -> f64 {
-        mat.iter().zip(&grad).map(|(row, g)| g * row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>()).sum()
+        mat.iter()
+            .zip(&grad)
+            .map(|(row, g)| g * row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>())
+            .sum()
     };
     let a = dot(&m.lifted.a_matrix());
     let s: f64 = m.lifted.q_matrices().iter().map(|q| dot(q).powi(2)).sum();
@@ -137,5 +173,7 @@ pub fn reference(m: &ModelFile, x: &[f64]) -> (f64, f64) {
 pub fn in_region(m: &ModelFile, x: &[f64]) -> bool {
     let nn: f64 = x.iter().map(|v| v * v).sum();
     nn >= m.system.r * m.system.r
-        && x.iter().zip(m.system.x_lb.iter().zip(&m.system.x_ub)).all(|(v, (l, h))| l <= v && v <= h)
+        && x.iter()
+            .zip(m.system.x_lb.iter().zip(&m.system.x_ub))
+            .all(|(v, (l, h))| l <= v && v <= h)
 }
