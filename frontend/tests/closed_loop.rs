@@ -1,0 +1,163 @@
+//! The closed loop's plumbing against independent references: zero-order
+//! hold (each state is one RK4 step of the plant under the controller's
+//! output at the previous state), the settling definition, and the
+//! dynamic-size Sontag formulas against the runtime's fixed-size ones.
+
+use frontend::closed_loop::{sample_states, simulate, sontag_into, Controller, Summary};
+use frontend::sim::Plant;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use symbolic::nn::{
+    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
+};
+
+/// A small pendulum-shaped model with fixed weights.
+fn model() -> ModelFile {
+    let dense = |w: Vec<Vec<f64>>, b: Vec<f64>, activation| Dense {
+        weight: w,
+        bias: b,
+        activation,
+    };
+    let enc = Mlp {
+        layers: vec![
+            dense(
+                vec![vec![0.8, -0.3], vec![0.2, 0.9], vec![-0.5, 0.4]],
+                vec![0.1, -0.2, 0.05],
+                Activation::Tanh,
+            ),
+            dense(
+                vec![
+                    vec![1.0, 0.2, -0.3],
+                    vec![-0.4, 0.8, 0.5],
+                    vec![0.3, -0.2, 0.9],
+                ],
+                vec![0.0, 0.1, -0.1],
+                Activation::Linear,
+            ),
+        ],
+    };
+    let clf_net = Mlp {
+        layers: vec![dense(
+            vec![vec![0.3, -0.1, 0.2]; 3],
+            vec![0.1, 0.0, -0.1],
+            Activation::Tanh,
+        )],
+    };
+    let t = 0.01;
+    let k_d = vec![
+        vec![1.0 - t, 0.5 * t, 0.0],
+        vec![-0.5 * t, 1.0 - t, 0.1 * t],
+        vec![0.0, -0.1 * t, 1.0 - 2.0 * t],
+    ];
+    let b = vec![vec![
+        vec![0.0, t, 0.0],
+        vec![-t, 0.0, 0.5 * t],
+        vec![0.2 * t, 0.0, 0.0],
+    ]];
+    let spec_toml = frontend::spec::builtin_source("pendulum")
+        .unwrap()
+        .to_string();
+    let spec = frontend::spec::SystemSpec::from_toml_str(&spec_toml, "builtin:pendulum").unwrap();
+    ModelFile {
+        format: MODEL_FORMAT.into(),
+        system: SystemSummary {
+            name: "pendulum".into(),
+            states: spec.states.clone(),
+            inputs: spec.inputs.clone(),
+            t: spec.t,
+            x_lb: spec.x_lb.clone(),
+            x_ub: spec.x_ub.clone(),
+            u_bar: 1.0,
+            r: 0.1,
+            spec_toml,
+        },
+        encoder: Encoder {
+            net: enc,
+            input_scale: vec![1.0, 1.0],
+        },
+        decoder: Mlp {
+            layers: vec![dense(
+                vec![vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0]],
+                vec![0.0, 0.0],
+                Activation::Linear,
+            )],
+        },
+        clf: Clf::Quadratic {
+            gamma: 0.5,
+            n_w: 1,
+            net: clf_net,
+        },
+        lifted: LiftedModel { k_d, b, t },
+        seed: 1,
+        metrics: Default::default(),
+        history: Vec::new(),
+    }
+}
+
+#[test]
+fn each_step_is_rk4_under_the_held_control() {
+    let m = model();
+    let (spec, plant) = frontend::closed_loop::plant_of_model(&m).unwrap();
+    let ctrl = Controller::from_model(&m, false).unwrap();
+    let run = simulate(&plant, &ctrl, &[0.6, -0.3], 200, spec.t, 0.1);
+    assert_eq!(run.x.len(), 201);
+    assert_eq!(run.u.len(), 200);
+    for k in 0..200 {
+        let (u, v) = ctrl.eval(&run.x[k]);
+        assert_eq!(u, run.u[k]);
+        assert_eq!(v, run.v[k]);
+        let next = Plant::new(&spec).step(&run.x[k], &u, spec.t);
+        assert_eq!(next, run.x[k + 1], "step {k}");
+    }
+    // V(Φ(0)) = 0 and the lifted origin is an equilibrium of the law
+    let (u0, v0) = ctrl.eval(&[0.0, 0.0]);
+    assert_eq!(v0, 0.0);
+    assert!(u0.iter().all(|u| *u == 0.0));
+}
+
+#[test]
+fn settling_is_the_last_entry_into_the_ball() {
+    let m = model();
+    let (spec, plant) = frontend::closed_loop::plant_of_model(&m).unwrap();
+    let ctrl = Controller::from_model(&m, true).unwrap();
+    for x0 in sample_states(&spec.x_lb, &spec.x_ub, 5, 9) {
+        // with a large goal radius every state is inside: settled at 0
+        let big = simulate(&plant, &ctrl, &x0, 50, spec.t, 1e3);
+        assert_eq!(big.settled_at, Some(0));
+        let r = 0.5;
+        let run = simulate(&plant, &ctrl, &x0, 300, spec.t, r);
+        let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let expected = (0..run.x.len())
+            .rev()
+            .take_while(|&k| norm(&run.x[k]) < r)
+            .last();
+        assert_eq!(run.settled_at, expected);
+        // saturated law: ‖u‖ ≤ ū everywhere
+        for u in &run.u {
+            assert!(norm(u) <= m.system.u_bar * (1.0 + 1e-15));
+        }
+        let s = Summary::of(std::slice::from_ref(&run), spec.t, 300, r);
+        assert_eq!(s.converged, usize::from(expected.is_some()));
+    }
+}
+
+#[test]
+fn dynamic_sontag_equals_the_runtime_bit_for_bit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for _ in 0..20_000 {
+        let a: f64 = rng.random_range(-2.0..2.0) * 10f64.powi(rng.random_range(-5..3));
+        let b = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0) * 1e-3,
+        ];
+        let u_bar: f64 = rng.random_range(0.1..5.0);
+        let mut u = [0.0; 2];
+        sontag_into(a, &b, u_bar, false, &mut u);
+        assert_eq!(u, runtime::sontag(a, &b));
+        sontag_into(a, &b, u_bar, true, &mut u);
+        assert_eq!(u, runtime::lin_sontag(a, &b, u_bar));
+        let mut u1 = [0.0; 1];
+        sontag_into(a, &b[..1], u_bar, false, &mut u1);
+        assert_eq!(u1, runtime::sontag(a, &[b[0]]));
+    }
+}
