@@ -161,3 +161,32 @@ fn dynamic_sontag_equals_the_runtime_bit_for_bit() {
         assert_eq!(u1, runtime::sontag(a, &[b[0]]));
     }
 }
+
+/// Diagnostic (run by hand): `KOOPCERT_MODEL=m.json cargo test -p
+/// koopcert-frontend --test closed_loop -- --ignored --nocapture` prints, at
+/// random states, the model's closed-loop V̇ = −√(a²+s²) next to the true
+/// plant's V̇ (finite difference over one step T under the held control).
+#[test]
+#[ignore]
+fn model_vs_plant_vdot() {
+    let Some(path) = std::env::var_os("KOOPCERT_MODEL") else {
+        return;
+    };
+    let m: ModelFile = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let (spec, plant) = frontend::closed_loop::plant_of_model(&m).unwrap();
+    let ctrl = Controller::from_model(&m, false).unwrap();
+    let (mut agree, mut total) = (0, 0);
+    for x in sample_states(&spec.x_lb, &spec.x_ub, 2000, 1) {
+        let (u, v) = ctrl.eval(&x);
+        let next = plant.step(&x, &u, spec.t);
+        let true_vdot = (ctrl.eval(&next).1 - v) / spec.t;
+        let zero_next = plant.step(&x, &vec![0.0; u.len()], spec.t);
+        let free_vdot = (ctrl.eval(&zero_next).1 - v) / spec.t;
+        total += 1;
+        agree += usize::from(true_vdot < 0.0);
+        if total <= 12 {
+            println!("x = {x:.3?}: u = {u:.3?}, V = {v:.4e}, plant V̇ with u {true_vdot:.3e}, with u = 0 {free_vdot:.3e}");
+        }
+    }
+    println!("true V̇ < 0 under the controller at {agree} of {total} random states");
+}
