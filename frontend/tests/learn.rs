@@ -21,9 +21,14 @@ fn tiny_spec(kind: ClfKind, zero_bias: bool) -> SystemSpec {
 }
 
 fn tiny_trainer(kind: ClfKind, zero_bias: bool) -> Trainer {
+    tiny_trainer_out(kind, zero_bias, Activation::Tanh)
+}
+
+fn tiny_trainer_out(kind: ClfKind, zero_bias: bool, enc_out: Activation) -> Trainer {
     let spec = tiny_spec(kind, zero_bias);
     let data = generate(&spec, 3, 8, 7);
     let mut opts = TrainOptions::from_spec(&spec);
+    opts.encoder_output = enc_out;
     opts.lyap_uniform = 10;
     opts.lyap_data = 5;
     opts.loss.eta = 0.5; // many active relu terms
@@ -41,7 +46,11 @@ fn tiny_trainer(kind: ClfKind, zero_bias: bool) -> Trainer {
 }
 
 fn check_gradients(kind: ClfKind, zero_bias: bool) {
-    let mut t = tiny_trainer(kind, zero_bias);
+    check_gradients_out(kind, zero_bias, Activation::Tanh);
+}
+
+fn check_gradients_out(kind: ClfKind, zero_bias: bool, enc_out: Activation) {
+    let mut t = tiny_trainer_out(kind, zero_bias, enc_out);
     let pairs: Vec<usize> = (0..t.pairs()).step_by(3).collect();
     let lyap: Vec<usize> = (0..t.lyapunov_points()).collect();
     let p0 = t.parameters();
@@ -90,6 +99,59 @@ fn gradients_match_finite_differences_mlp_clf() {
 #[test]
 fn gradients_match_finite_differences_zero_bias_encoder() {
     check_gradients(ClfKind::Quadratic, true);
+}
+
+#[test]
+fn gradients_match_finite_differences_linear_encoder_output() {
+    check_gradients_out(ClfKind::Quadratic, false, Activation::Linear);
+}
+
+/// The near-identity start: before any training, z_i equals the analytic
+/// `tanh(ε x̃_i)/ε` (one hidden layer, linear output) or `tanh(tanh(ε x̃_i))`
+/// (tanh output), Φ(0) = 0, and the linear-output model decodes x back to
+/// within the tanh curvature bound.
+#[test]
+fn identity_init_starts_near_the_state() {
+    let eps = learn::IDENTITY_INIT_GAIN;
+    for (roa, out) in [(0.0, Activation::Linear), (0.001, Activation::Tanh)] {
+        let mut spec = builtin("pendulum").expect("builtin");
+        spec.loss.roa = roa;
+        let data = generate(&spec, 4, 10, 1);
+        let opts = TrainOptions::from_spec(&spec);
+        assert_eq!(opts.encoder_output, out);
+        assert!(opts.identity_init);
+        let m = Trainer::new(&spec, &data, opts)
+            .expect("trainer")
+            .model_file();
+        assert_eq!(m.encoder.net.layers.last().unwrap().activation, out);
+        assert!(m.encoder.eval(&[0.0, 0.0]).iter().all(|v| *v == 0.0));
+        let s = m.encoder.input_scale.clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut worst_dec: f64 = 0.0;
+        for _ in 0..200 {
+            let x: Vec<f64> = (0..2).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let z = m.encoder.eval(&x);
+            for i in 0..2 {
+                let xt = x[i] * s[i];
+                let want = match out {
+                    Activation::Linear => (eps * xt).tanh() / eps,
+                    Activation::Tanh => (eps * xt).tanh().tanh(),
+                };
+                assert!((z[i] - want).abs() < 1e-12, "z_{i} = {} vs {want}", z[i]);
+            }
+            if out == Activation::Linear {
+                let xr = m.decoder.eval(&z);
+                for i in 0..2 {
+                    worst_dec = worst_dec.max((xr[i] - x[i]).abs() / s[i].recip());
+                }
+            }
+        }
+        // |tanh(ε y)/ε − y| ≤ ε² |y|³ / 3 per tanh layer (3 layers, |y| ≤ 1)
+        assert!(
+            worst_dec <= 3.0 * eps * eps / 3.0 + 1e-9,
+            "decoder {worst_dec}"
+        );
+    }
 }
 
 /// The dfdx loss values agree with an independent f64 computation (exported

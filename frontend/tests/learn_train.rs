@@ -71,9 +71,9 @@ fn pendulum_default_training_meets_the_bar() {
 }
 
 #[test]
-#[ignore = "minutes in release mode: HCW prediction bar"]
+#[ignore = "about 20 s in release mode: HCW prediction bar with the default training"]
 fn hcw_prediction_bar() {
-    let m = train("hcw", Some(150), None);
+    let m = train("hcw", None, None);
     eprintln!("{:?}", m.metrics);
     assert!(m.metrics["nrmse_50step"] < 1e-2);
 }

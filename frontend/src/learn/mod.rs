@@ -8,8 +8,25 @@
 //!   The decoder is trained to output x̃; on export its last (linear) layer is
 //!   multiplied by `1/s` so the stored decoder outputs x. `L_recons` is
 //!   therefore measured in scaled coordinates, so every state weighs the same.
-//! * Encoder: tanh hidden layers and a tanh output layer (as in the paper);
-//!   the activation of every layer is recorded in the model file.
+//! * Encoder: tanh hidden layers; the output layer is tanh (as in the paper)
+//!   when the ROA weight α4 > 0, and linear when α4 = 0: with a linear output,
+//!   z is unbounded and `L_ROA = mean(‖z‖ − γ4 V)` is unbounded below
+//!   (V ≥ γ‖z‖² grows faster than ‖z‖; measured on HCW: L_ROA → −7·10³ and
+//!   the model ruined within 30 epochs), while a tanh output bounds z.
+//!   The activation of every layer is recorded in the model file.
+//! * Initialisation (DESIGN.md leaves it open): Xavier-uniform weights, zero
+//!   biases, then a near-identity start ([`TrainOptions::identity_init`],
+//!   [`net::Net::identity_init`]): the first n lifted coordinates start as
+//!   `z_i = tanh(tanh(ε x̃_i))/ε ≈ x̃_i` (ε = [`IDENTITY_INIT_GAIN`]; with a
+//!   tanh output `z_i ≈ ε x̃_i`) and the decoder starts as the projection on
+//!   them, so training starts from (extended) DMD on the state instead of from
+//!   random features. Φ(0) = 0 is untouched (Φ = E − E(0) whatever the weights).
+//!   Measured (HCW, 30 epochs): 50-step NRMSE 0.0174 from Xavier init,
+//!   0.0056 from the near-identity start.
+//! * Learning rate: Adam's rate decays exponentially over each
+//!   [`Trainer::train`] call from `learning_rate` to
+//!   `lr_final · learning_rate` (default 0.05); each call (e.g. a CEGIS round)
+//!   starts again at `learning_rate`.
 //!   CLF `quadratic`: the W-network has tanh hidden layers and a tanh output;
 //!   CLF `mlp`: tanh hidden layers, linear scalar output. Decoder: tanh hidden,
 //!   linear output.
@@ -83,6 +100,10 @@ pub enum LearnError {
     },
 }
 
+/// Input gain ε of the near-identity encoder initialisation (see
+/// [`Net::identity_init`]): `tanh(ε x̃)/ε` deviates from `x̃` by < 0.4 % on |x̃| ≤ 1.
+pub const IDENTITY_INIT_GAIN: f64 = 0.1;
+
 /// Options of the trainer (defaults from the spec; the rest are ours).
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainOptions {
@@ -108,6 +129,14 @@ pub struct TrainOptions {
     pub plateau_tol: f64,
     /// Max Adam steps per epoch (0 = one pass over the pairs).
     pub steps_per_epoch: usize,
+    /// Activation of the encoder's output layer (hidden layers are tanh).
+    pub encoder_output: Activation,
+    /// Initialise the encoder so that its first `n` outputs are ≈ the scaled
+    /// state (needs every encoder width ≥ n, and a linear output layer).
+    pub identity_init: bool,
+    /// Learning rate at the end of a [`Trainer::train`] call, as a fraction
+    /// of `learning_rate` (exponential decay over the call; 1 = constant).
+    pub lr_final: f64,
 }
 
 impl TrainOptions {
@@ -132,6 +161,15 @@ impl TrainOptions {
             patience: 100,
             plateau_tol: 1e-4,
             steps_per_epoch: 0,
+            // a linear output makes L_ROA = mean(‖z‖ − γ4 V) unbounded below
+            // (V grows like ‖z‖²), so it is used only without the ROA term
+            encoder_output: if l.roa == 0.0 {
+                Activation::Linear
+            } else {
+                Activation::Tanh
+            },
+            identity_init: true,
+            lr_final: 0.05,
         }
     }
 }
@@ -175,6 +213,7 @@ pub struct Trainer {
     fit: Option<EdmdFit>,
     history: Vec<EpochRecord>,
     epoch: usize,
+    lr_now: f64,
 }
 
 impl Trainer {
@@ -197,18 +236,21 @@ impl Trainer {
             s.push(last);
             s
         };
-        let enc = Net::new(
+        let mut enc = Net::new(
             &sizes(n, &net.encoder_hidden, nz),
             !net.encoder_zero_bias,
-            Activation::Tanh,
+            opts.encoder_output,
             &mut rng,
         );
-        let dec = Net::new(
+        let mut dec = Net::new(
             &sizes(nz, &net.decoder_hidden, n),
             true,
             Activation::Linear,
             &mut rng,
         );
+        if opts.identity_init && enc.identity_init(n, IDENTITY_INIT_GAIN) {
+            dec.identity_init(n, IDENTITY_INIT_GAIN);
+        }
         let clf = match net.clf_kind {
             ClfKind::Quadratic => ClfNet::Quadratic {
                 gamma: net.clf_gamma,
@@ -342,6 +384,7 @@ impl Trainer {
         }
         let pairs_x = px.iter().map(|x| sc(x)).collect();
         let pairs_xn = pxn.iter().map(|x| sc(x)).collect();
+        let opts_lr = opts.learning_rate;
         let adam = Adam {
             m: nets.params().iter().map(|p| vec![0.0; p.len()]).collect(),
             v: nets.params().iter().map(|p| vec![0.0; p.len()]).collect(),
@@ -365,6 +408,7 @@ impl Trainer {
             fit: None,
             history: Vec::new(),
             epoch: 0,
+            lr_now: opts_lr,
         };
         t.refit()?;
         Ok(t)
@@ -492,7 +536,7 @@ impl Trainer {
     fn adam_step(&mut self, grads: &[Vec<f64>]) {
         let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
         self.adam.t += 1;
-        let lr = self.opts.learning_rate;
+        let lr = self.lr_now;
         let c1 = 1.0 - b1.powi(self.adam.t);
         let c2 = 1.0 - b2.powi(self.adam.t);
         let Adam { m, v, .. } = &mut self.adam;
@@ -556,7 +600,14 @@ impl Trainer {
         let mut converged = false;
         let mut lyap_cursor = nl; // forces a shuffle first
         let mut lyap_perm: Vec<usize> = (0..nl).collect();
+        let lr_final = self.opts.lr_final.clamp(1e-6, 1.0);
         while run < epochs {
+            let frac = if epochs > 1 {
+                run as f64 / (epochs - 1) as f64
+            } else {
+                0.0
+            };
+            self.lr_now = self.opts.learning_rate * lr_final.powf(frac);
             self.refit()?;
             let consts = self.consts();
             let mut perm: Vec<usize> = (0..np).collect();

@@ -78,6 +78,41 @@ impl Net {
         Net { layers }
     }
 
+    /// Near-identity initialisation mapping the first `n` inputs to the first
+    /// `n` outputs (every width, inputs included, ≥ n): unit `i < n` of the
+    /// first layer gets weight `gain` from input `i` only, unit `i` of each further
+    /// hidden layer weight 1 from unit `i` only, and output `i` weight `1/gain`
+    /// (linear output) or 1 (tanh output) from unit `i` only; biases of those
+    /// units are 0. So `z_i = tanh(…tanh(gain x_i)…)/gain ≈ x_i` for a linear
+    /// output. The remaining units keep their random weights (they still read
+    /// units `< n`). Returns false (and changes nothing) if a width is < n.
+    /// Used for the encoder (`x̃ → z`, so `z_{1..n} ≈ x̃`) and the decoder
+    /// (`z → x̃`, so the decoder starts as the projection on `z_{1..n}`).
+    pub fn identity_init(&mut self, n: usize, gain: f64) -> bool {
+        if self.layers.iter().any(|l| l.n_out < n || l.n_in < n) {
+            return false;
+        }
+        let nl = self.layers.len();
+        for (k, l) in self.layers.iter_mut().enumerate() {
+            let g = if k == 0 {
+                gain
+            } else if k + 1 == nl && l.act == Activation::Linear {
+                1.0 / gain
+            } else {
+                1.0
+            };
+            for o in 0..n {
+                for i in 0..l.n_in {
+                    l.w[i * l.n_out + o] = if i == o { g } else { 0.0 };
+                }
+                if let Some(b) = &mut l.b {
+                    b[o] = 0.0;
+                }
+            }
+        }
+        true
+    }
+
     /// Parameter count.
     pub fn num_params(&self) -> usize {
         self.layers
