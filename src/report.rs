@@ -107,10 +107,11 @@ pub fn closed_loop_figures(
     ctrl: &Controller,
     runs: &[Run],
     r_goal: f64,
+    law: &str,
 ) -> anyhow::Result<Vec<PathBuf>> {
     let sys = &model.system;
     let mut pngs = Vec::new();
-    let title = format!("{}: closed loop under Sontag's controller", sys.name);
+    let title = format!("{}: closed loop under the {law} controller", sys.name);
     pngs.push(
         crate::plots::states_over_time(&dir.join("closed_loop_states"), &title, &sys.states, runs)?
             [0]
@@ -169,7 +170,7 @@ pub fn write_run_artifacts(
         dt,
         r_goal,
     );
-    let figs = closed_loop_figures(dir, model, &ctrl, &paper.runs, r_goal)?;
+    let figs = closed_loop_figures(dir, model, &ctrl, &paper.runs, r_goal, "Sontag")?;
     let training = if model.history.is_empty() {
         None
     } else {
@@ -357,7 +358,14 @@ pub fn simulate_closed_loop(
     println!("wrote {}", out.display());
     if let Some(dir) = plots {
         let runs: Vec<Run> = st.runs.iter().take(20).cloned().collect();
-        let pngs = closed_loop_figures(dir, &model, &ctrl, &runs, r_goal)?;
+        let pngs = closed_loop_figures(
+            dir,
+            &model,
+            &ctrl,
+            &runs,
+            r_goal,
+            if saturate { "Lin–Sontag" } else { "Sontag" },
+        )?;
         for p in pngs {
             println!("wrote {} (and .svg)", p.display());
         }
