@@ -48,9 +48,9 @@ fn builtins_parse_with_expected_shapes() {
     assert_eq!(p.network.clf_kind, ClfKind::Quadratic);
     assert_eq!(p.loss.dynamics, 2.0);
     let c = spec("cartpole");
-    assert_eq!(c.network.encoder_hidden, vec![32, 32]);
-    assert_eq!(c.network.lifted_dim, 8);
-    assert_eq!(c.loss.recons, 0.05);
+    assert_eq!(c.network.encoder_hidden, vec![16]);
+    assert_eq!(c.network.lifted_dim, 6);
+    assert_eq!(c.loss.recons, 1.0);
     let h = spec("hcw");
     let n = (3.986e14f64 / 6793137f64.powi(3)).sqrt();
     assert!(

@@ -79,9 +79,18 @@ fn hcw_prediction_bar() {
 }
 
 #[test]
-#[ignore = "minutes in release mode: Van der Pol prediction bar (not met by the defaults, see the report)"]
+#[ignore = "about 15 s in release mode: Van der Pol prediction bar (NOT met: 0.26, see examples/systems/vanderpol.toml)"]
 fn vanderpol_prediction_bar() {
     let m = train("vanderpol", None, None);
     eprintln!("{:?}", m.metrics);
     assert!(m.metrics["nrmse_50step"] < 0.05);
+}
+
+#[test]
+#[ignore = "about 45 s in release mode: cart-pole default training (no NRMSE bar in the issue; measured 0.033, 0.19 %)"]
+fn cartpole_default_training() {
+    let m = train("cartpole", None, None);
+    eprintln!("{:?}", m.metrics);
+    assert!(m.metrics["nrmse_50step"] < 0.05);
+    assert!(m.metrics["clf_violation"] < 0.01);
 }
