@@ -32,6 +32,9 @@ fn tiny_trainer_out(kind: ClfKind, zero_bias: bool, enc_out: Activation) -> Trai
     opts.lyap_uniform = 10;
     opts.lyap_data = 5;
     opts.loss.eta = 0.5; // many active relu terms
+    // finite differences check the gradient of the total loss, which is the
+    // trainer's gradient only without the stop-gradient at z = Φ(x)
+    opts.loss.detach_encoder = false;
     opts.seed = 3;
     let mut t = Trainer::new(&spec, &data, opts).expect("trainer");
     // move off the zero-bias initialisation so biases matter
@@ -400,4 +403,28 @@ fn data_shape_mismatch_is_an_error() {
         .expect("error")
         .to_string();
     assert!(err.contains("n = 3"), "{err}");
+}
+
+/// With `detach_encoder`, L_lyap and L_ROA give the encoder no gradient and
+/// the CLF the same gradient as without it (z is the same value either way).
+#[test]
+fn detached_clf_terms_leave_the_encoder_alone() {
+    let mut t = tiny_trainer_out(ClfKind::Quadratic, false, Activation::Tanh);
+    let pairs: Vec<usize> = (0..t.pairs()).step_by(3).collect();
+    let lyap: Vec<usize> = (0..t.lyapunov_points()).collect();
+    let n_enc: usize = t.encoder_param_count();
+    for term in 2..4 {
+        let mut alpha = [0.0; 4];
+        alpha[term] = 1.0;
+        let (l0, g0) = t.loss_and_gradient(&pairs, &lyap, alpha);
+        t.options_mut().loss.detach_encoder = true;
+        let (l1, g1) = t.loss_and_gradient(&pairs, &lyap, alpha);
+        t.options_mut().loss.detach_encoder = false;
+        assert_eq!(l0, l1, "term {term}: loss values differ");
+        assert!(g0[..n_enc].iter().any(|v| v.abs() > 1e-8), "term {term}");
+        assert!(g1[..n_enc].iter().all(|v| *v == 0.0), "term {term}");
+        for (a, b) in g0[n_enc..].iter().zip(&g1[n_enc..]) {
+            assert!((a - b).abs() <= 1e-12 * (1.0 + a.abs()), "term {term}: {a} vs {b}");
+        }
+    }
 }

@@ -235,3 +235,89 @@ pub fn prediction_nrmse(
         .sum();
     Some((s / n as f64).sqrt())
 }
+
+/// Agreement of the lifted model's CLF decrease terms with the true plant's,
+/// from [`plant_agreement`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlantAgreement {
+    /// Number of states checked.
+    pub points: usize,
+    /// `sqrt(Σ (a_model − a_plant)² / Σ a_plant²)`.
+    pub a_rel_err: f64,
+    /// The same for `b` (all inputs pooled).
+    pub b_rel_err: f64,
+    /// Fraction of states where the plant's natural drift increases V (`a_plant > 0`).
+    pub plant_a_positive: f64,
+    /// Fraction of states where the model's natural drift increases V (`a_model > 0`).
+    pub model_a_positive: f64,
+    /// Fraction of states where `a_model` and `a_plant` have the same sign.
+    pub a_sign_agreement: f64,
+    /// Fraction of states where the CLF condition fails on the true plant:
+    /// `a_plant − ū‖b_plant‖₂ ≥ 0` (or NaN).
+    pub plant_violation: f64,
+}
+
+// NaN must count as a violation, hence the negated comparison.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
+/// Compare the lifted model's `a(z) = ∇V·A z`, `b_i(z) = ∇V·Q_i z` with the
+/// true plant's `a_plant = ∇V(Φ(x))·J_Φ(x) f(x)` and
+/// `b_plant,i = ∇V(Φ(x))·J_Φ(x) g_i(x)` (chain rule through Φ; `J_Φ v` by a
+/// central difference with step `1e-6`, `f`, `g_i` from `plant.deriv`) at
+/// the states `xs`. A diagnostic, not a proof: it says whether the CLF learned
+/// for the lifted model is a CLF of the plant.
+pub fn plant_agreement(
+    encoder: &Encoder,
+    clf: &Clf,
+    lifted: &LiftedModel,
+    plant: &crate::sim::Plant,
+    u_bar: f64,
+    xs: &[Vec<f64>],
+) -> PlantAgreement {
+    const H: f64 = 1e-6;
+    let a = lifted.a_matrix();
+    let q = lifted.q_matrices();
+    let m = plant.m();
+    let (mut ea, mut na, mut eb, mut nb) = (0.0, 0.0, 0.0, 0.0);
+    let (mut pa, mut ma, mut agree, mut viol) = (0usize, 0usize, 0usize, 0usize);
+    let dir = |x: &[f64], v: &[f64]| -> Vec<f64> {
+        let xp: Vec<f64> = x.iter().zip(v).map(|(a, b)| a + H * b).collect();
+        let xm: Vec<f64> = x.iter().zip(v).map(|(a, b)| a - H * b).collect();
+        let (zp, zm) = (encoder.eval(&xp), encoder.eval(&xm));
+        zp.iter().zip(&zm).map(|(p, q)| (p - q) / (2.0 * H)).collect()
+    };
+    for x in xs {
+        let z = encoder.eval(x);
+        let (_, am, bm) = clf_terms(clf, &a, &q, &z);
+        let f = plant.deriv(x, &vec![0.0; m]);
+        let mut tans = vec![dir(x, &f)];
+        for i in 0..m {
+            let mut e = vec![0.0; m];
+            e[i] = 1.0;
+            let gi: Vec<f64> = plant.deriv(x, &e).iter().zip(&f).map(|(p, q)| p - q).collect();
+            tans.push(dir(x, &gi));
+        }
+        let (_, d) = clf_jvp(clf, &z, &tans);
+        let at = d[0];
+        ea += (am - at) * (am - at);
+        na += at * at;
+        for (bmi, bti) in bm.iter().zip(&d[1..]) {
+            eb += (bmi - bti) * (bmi - bti);
+            nb += bti * bti;
+        }
+        pa += usize::from(at > 0.0);
+        ma += usize::from(am > 0.0);
+        agree += usize::from((at > 0.0) == (am > 0.0));
+        let bt = d[1..].iter().map(|t| t * t).sum::<f64>().sqrt();
+        viol += usize::from(!(at - u_bar * bt < 0.0));
+    }
+    let n = xs.len().max(1) as f64;
+    PlantAgreement {
+        points: xs.len(),
+        a_rel_err: (ea / na).sqrt(),
+        b_rel_err: (eb / nb).sqrt(),
+        plant_a_positive: pa as f64 / n,
+        model_a_positive: ma as f64 / n,
+        a_sign_agreement: agree as f64 / n,
+        plant_violation: viol as f64 / n,
+    }
+}

@@ -43,6 +43,14 @@
 //!   over minibatches (same size) of the Lyapunov sample set: uniform points of
 //!   `R = X \ {‖x‖ < r}`, data states in R, and counterexamples added later.
 //! * Adam (β = 0.9, 0.999, ε = 1e-8) applied by hand to the dfdx gradients.
+//! * Stop-gradient at z = Φ(x) in L_lyap and L_ROA ([`LossParams::detach_encoder`],
+//!   on by default): those terms train the CLF only, Φ is shaped by L_recons
+//!   and L_dyn. With gradients into Φ, the CLF terms make the lifted model
+//!   look more stable than the plant (the model's `a(z)` < 0 where the true
+//!   undamped pendulum's ∇V·f > 0), so Sontag's u ≈ 0 there. Measured on
+//!   pendulum (N = 6, α3 = 0.01, α4 = 0): closed loop 9/10 paper states and
+//!   978/1000 samples converge with the stop-gradient, 6/10 and 459/1000
+//!   without.
 //! * Stopping rule: stop at the epoch budget, or earlier when no training
 //!   Lyapunov point violates `a − ū‖b‖ + η‖z‖² < 0` (and `V > 0`) and the total
 //!   loss improved by less than `plateau_tol` (relative) over `patience` epochs.
@@ -155,6 +163,7 @@ impl TrainOptions {
                 eta: l.eta,
                 gamma4: l.gamma4,
                 u_bar: spec.u_bar,
+                detach_encoder: true,
             },
             lyap_uniform: 4000,
             lyap_data: 2000,
@@ -493,6 +502,11 @@ impl Trainer {
             .collect()
     }
 
+    /// Number of encoder parameters (the first entries of [`Trainer::parameters`]).
+    pub fn encoder_param_count(&self) -> usize {
+        self.nets.enc.num_params()
+    }
+
     /// Overwrite the parameters (same layout as [`Trainer::parameters`]).
     pub fn set_parameters(&mut self, flat: &[f64]) {
         let mut it = flat.iter();
@@ -748,7 +762,11 @@ fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
 /// `nrmse_1step`, `nrmse_50step` on `held_out` (see
 /// [`eval::prediction_nrmse`]), and over `points` seeded uniform samples of R
 /// the fractions `clf_violation` (either condition), `clf_decrease_violation`,
-/// `clf_positivity_violation` and the worst `(a − ū‖b‖)/‖z‖²`.
+/// `clf_positivity_violation` and the worst `(a − ū‖b‖)/‖z‖²`; on the same
+/// points, the agreement of the model's `a`, `b` with the true plant's
+/// ([`eval::plant_agreement`]): `plant_a_rel_err`, `plant_b_rel_err`,
+/// `plant_a_positive`, `model_a_positive`, `plant_a_sign_agreement` and
+/// `plant_clf_violation` (the CLF condition checked on the plant).
 pub fn evaluate(model: &mut ModelFile, held_out: &Dataset, points: usize, seed: u64) {
     let s = &model.system;
     let xs = eval::sample_region(&s.x_lb, &s.x_ub, s.r, points, seed);
@@ -761,6 +779,28 @@ pub fn evaluate(model: &mut ModelFile, held_out: &Dataset, points: usize, seed: 
     put("clf_decrease_violation", rep.decrease);
     put("clf_positivity_violation", rep.positivity);
     put("clf_worst_decrease_ratio", rep.worst_decrease);
+    // the same points on the true plant (chain rule through Φ), when the
+    // model's spec rebuilds
+    if let Ok((_, plant)) = crate::closed_loop::plant_of_model(model) {
+        let s = &model.system;
+        let ag = eval::plant_agreement(
+            &model.encoder,
+            &model.clf,
+            &model.lifted,
+            &plant,
+            s.u_bar,
+            &xs,
+        );
+        let mut put = |k: &str, v: f64| {
+            model.metrics.insert(k.to_string(), v);
+        };
+        put("plant_a_rel_err", ag.a_rel_err);
+        put("plant_b_rel_err", ag.b_rel_err);
+        put("plant_a_positive", ag.plant_a_positive);
+        put("model_a_positive", ag.model_a_positive);
+        put("plant_a_sign_agreement", ag.a_sign_agreement);
+        put("plant_clf_violation", ag.plant_violation);
+    }
     let one = eval::prediction_nrmse(model, held_out, 1, 1);
     let fifty = eval::prediction_nrmse(model, held_out, 50, 5);
     if let Some(v) = one {

@@ -302,6 +302,13 @@ pub struct LossParams {
     pub gamma4: f64,
     /// ū.
     pub u_bar: f64,
+    /// Stop the gradients of L_lyap and L_ROA at z = Φ(x): those terms then
+    /// train the CLF only, and Φ is shaped by L_recons and L_dyn alone (so
+    /// the CLF cannot make the lifted model look more stable than the plant;
+    /// see the module docs of [`crate::learn`]). The reported loss values are
+    /// unchanged; the gradient is no longer the gradient of the total loss
+    /// with respect to the encoder weights.
+    pub detach_encoder: bool,
 }
 
 /// A minibatch (all states already scaled).
@@ -586,7 +593,24 @@ pub fn loss(
     let bl = batch.lyap.len();
     let (lyap_t, roa_t) = if bl > 0 {
         let xl = ctx.mat(&batch.lyap, n);
-        let z = encode(&mut ctx, &enc_t, &e0, &xl);
+        let z = if lp.detach_encoder {
+            // z = Φ(x) as a constant: no gradient reaches the encoder
+            let e0v = nets.e0();
+            let zs: Vec<Vec<f64>> = batch
+                .lyap
+                .iter()
+                .map(|x| {
+                    if has_bias {
+                        nets.encode(x, &e0v)
+                    } else {
+                        nets.enc.eval(x)
+                    }
+                })
+                .collect();
+            ctx.mat(&zs, nz)
+        } else {
+            encode(&mut ctx, &enc_t, &e0, &xl)
+        };
         let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
         for q in &lifted.q {
             let t = tr2(&z).matmul(ctx.mat_t(q));
