@@ -44,7 +44,7 @@ fn builtins_parse_with_expected_shapes() {
     }
     let p = spec("pendulum");
     assert_eq!(p.network.encoder_hidden, vec![6]);
-    assert_eq!(p.network.lifted_dim, 4);
+    assert_eq!(p.network.lifted_dim, 6); // learner: N = 6 for the closed loop (pendulum.toml)
     assert_eq!(p.network.clf_kind, ClfKind::Quadratic);
     assert_eq!(p.loss.dynamics, 2.0);
     let c = spec("cartpole");

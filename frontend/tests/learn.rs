@@ -32,8 +32,8 @@ fn tiny_trainer_out(kind: ClfKind, zero_bias: bool, enc_out: Activation) -> Trai
     opts.lyap_uniform = 10;
     opts.lyap_data = 5;
     opts.loss.eta = 0.5; // many active relu terms
-    // finite differences check the gradient of the total loss, which is the
-    // trainer's gradient only without the stop-gradient at z = Φ(x)
+                         // finite differences check the gradient of the total loss, which is the
+                         // trainer's gradient only without the stop-gradient at z = Φ(x)
     opts.loss.detach_encoder = false;
     opts.seed = 3;
     let mut t = Trainer::new(&spec, &data, opts).expect("trainer");
@@ -420,11 +420,19 @@ fn detached_clf_terms_leave_the_encoder_alone() {
         t.options_mut().loss.detach_encoder = true;
         let (l1, g1) = t.loss_and_gradient(&pairs, &lyap, alpha);
         t.options_mut().loss.detach_encoder = false;
-        assert_eq!(l0, l1, "term {term}: loss values differ");
+        // z from the f64 encoder vs the tensor one: equal up to rounding
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + a.abs());
+        assert!(
+            close(l0.lyap, l1.lyap) && close(l0.roa, l1.roa),
+            "term {term}: {l0:?} vs {l1:?}"
+        );
         assert!(g0[..n_enc].iter().any(|v| v.abs() > 1e-8), "term {term}");
         assert!(g1[..n_enc].iter().all(|v| *v == 0.0), "term {term}");
         for (a, b) in g0[n_enc..].iter().zip(&g1[n_enc..]) {
-            assert!((a - b).abs() <= 1e-12 * (1.0 + a.abs()), "term {term}: {a} vs {b}");
+            assert!(
+                (a - b).abs() <= 1e-12 * (1.0 + a.abs()),
+                "term {term}: {a} vs {b}"
+            );
         }
     }
 }

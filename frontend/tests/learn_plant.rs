@@ -34,7 +34,11 @@ r = 0.1
     let t = spec.t;
     let a = [[0.0, 1.0], [-1.0, -0.5]];
     let k_d: Vec<Vec<f64>> = (0..2)
-        .map(|i| (0..2).map(|j| f64::from(u8::from(i == j)) + t * a[i][j]).collect())
+        .map(|i| {
+            (0..2)
+                .map(|j| f64::from(u8::from(i == j)) + t * a[i][j])
+                .collect()
+        })
         .collect();
     let b = vec![vec![vec![t, 0.0], vec![0.0, t]]];
     let lifted = LiftedModel { k_d, b, t };

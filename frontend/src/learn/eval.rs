@@ -283,7 +283,10 @@ pub fn plant_agreement(
         let xp: Vec<f64> = x.iter().zip(v).map(|(a, b)| a + H * b).collect();
         let xm: Vec<f64> = x.iter().zip(v).map(|(a, b)| a - H * b).collect();
         let (zp, zm) = (encoder.eval(&xp), encoder.eval(&xm));
-        zp.iter().zip(&zm).map(|(p, q)| (p - q) / (2.0 * H)).collect()
+        zp.iter()
+            .zip(&zm)
+            .map(|(p, q)| (p - q) / (2.0 * H))
+            .collect()
     };
     for x in xs {
         let z = encoder.eval(x);
@@ -293,7 +296,12 @@ pub fn plant_agreement(
         for i in 0..m {
             let mut e = vec![0.0; m];
             e[i] = 1.0;
-            let gi: Vec<f64> = plant.deriv(x, &e).iter().zip(&f).map(|(p, q)| p - q).collect();
+            let gi: Vec<f64> = plant
+                .deriv(x, &e)
+                .iter()
+                .zip(&f)
+                .map(|(p, q)| p - q)
+                .collect();
             tans.push(dir(x, &gi));
         }
         let (_, d) = clf_jvp(clf, &z, &tans);
