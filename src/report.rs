@@ -146,7 +146,6 @@ pub fn closed_loop_figures(
 /// 100 more over X, the figures (PNG + SVG), the training curves, and
 /// `report.md` with the certificate verdict (if `cert` names a
 /// `certificate.json`), training curves, model error and closed-loop figures.
-#[allow(dead_code)] // called by `koopcert run` (cmd/run.rs, owned by the verifier engineer)
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,

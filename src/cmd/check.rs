@@ -1,6 +1,8 @@
 //! `koopcert check`: re-check a certificate folder independently of the
 //! prover's search code (rebuilds the conditions from the model copy without
-//! egg, checks that the leaf boxes cover X, re-proves every leaf).
+//! egg, checks that the leaf boxes cover X, re-proves every leaf); with
+//! `--solver z3|cvc5|yices`, also writes the per-box SMT-LIB lemma files into
+//! `DIR/smt/per_box/` and has the external solver re-check every one of them.
 
 use std::path::PathBuf;
 
@@ -11,6 +13,65 @@ use anyhow::Context;
 pub struct Args {
     /// The certificate folder (holding `certificate.json` and `model.json`).
     pub dir: PathBuf,
+    /// Also re-check every leaf box with this external solver (z3, cvc5, yices).
+    #[arg(long)]
+    pub solver: Option<String>,
+    /// Per-file timeout of the external solver, seconds.
+    #[arg(long, default_value_t = 30.0)]
+    pub timeout: f64,
+    /// Bisection levels allowed to refine a leaf the lemmas cannot prove.
+    #[arg(long, default_value_t = 12)]
+    pub max_refine: usize,
+}
+
+/// Write the per-box lemma files of a proved certificate and re-run them with
+/// `solver`. Errors unless every check was answered `unsat`.
+pub fn recheck_with_solver(
+    dir: &std::path::Path,
+    solver: &str,
+    timeout: f64,
+    max_refine: usize,
+) -> anyhow::Result<()> {
+    let cert = verify::certificate::read_certificate(dir)?;
+    anyhow::ensure!(
+        cert.verdict == "proved",
+        "{}: verdict '{}': only a proved certificate can be re-checked box by box",
+        dir.display(),
+        cert.verdict
+    );
+    let (model, _) = verify::load_model(&dir.join(&cert.model_file))?;
+    // the lemmas re-prove the graph the prover proved (egg-simplified when the
+    // certificate records egg runs; `koopcert audit` validates that step)
+    let c = verify::Conditions::build(&model, !cert.simplify.is_empty());
+    let region = verify::Region::from_model(&model);
+    let leaves = verify::solver::certify::leaves_from_proof(&cert.leaves)
+        .context("the certificate's leaves do not form a proof")?;
+    let w = verify::solver::certify::write_queries(dir, &c, &region, Some(&leaves), max_refine)?;
+    if let Some(m) = &w.per_box {
+        let checks: usize = m.files.iter().map(|f| f.checks).sum();
+        println!(
+            "{:<30} {} files, {checks} checks, {} leaves not written",
+            "per-box lemma files",
+            m.files.len(),
+            m.not_written.len()
+        );
+    }
+    let t0 = std::time::Instant::now();
+    let ok = super::smt::recheck_certificate(dir, solver, timeout)?;
+    println!(
+        "{:<30} {:.1}",
+        "external re-check time (s)",
+        t0.elapsed().as_secs_f64()
+    );
+    anyhow::ensure!(
+        ok,
+        "{solver} did not answer unsat on every per-box check: NOT re-checked"
+    );
+    println!(
+        "{:<30} every per-box check unsat ({solver})",
+        "external re-check"
+    );
+    Ok(())
 }
 
 /// Run the subcommand.
@@ -37,7 +98,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if rep.confirmed {
         println!("{:<30} confirmed", "result");
-        Ok(())
+        match &args.solver {
+            Some(solver) if rep.verdict == "proved" => {
+                recheck_with_solver(&args.dir, solver, args.timeout, args.max_refine)
+            }
+            _ => Ok(()),
+        }
     } else if rep.verdict == "unknown" && rep.problems.is_empty() {
         anyhow::bail!("the certificate's verdict is 'unknown': nothing to confirm")
     } else {

@@ -5,7 +5,15 @@
 //! 2. train + CEGIS: train the Koopman model and CLF, then prove → add
 //!    counterexamples (jittered) → train … until proved or the budget ends;
 //! 3. model: evaluate the metrics, write `DIR/model.json`;
-//! 4. certificate: write `DIR/cert/` (certificate.json + model copy).
+//! 4. certificate: write `DIR/cert/` (certificate.json + model copy), the
+//!    audit print-out (`cert/audit.txt`, `cert/validate_*.smt2`) and the
+//!    whole-region SMT-LIB falsification queries (`cert/smt/`);
+//! 5. controller: the standalone Rust crate in `DIR/controller/`;
+//! 6. closed loop on the true plant, figures and `DIR/report.md`.
+//!
+//! Per-box SMT-LIB lemma files are large (hundreds of KB per leaf), so `run`
+//! does not write them; `koopcert check DIR/cert --solver z3` writes and
+//! re-runs them.
 //!
 //! Exit status: 0 when `proved`, 2 for `counterexample`, 3 for `unknown`.
 
@@ -105,7 +113,7 @@ fn step_data(spec: &SystemSpec, args: &Args, out: &Path) -> anyhow::Result<Datas
     };
     ds.write_csv(&out.join("data.csv"))?;
     eprintln!(
-        "[1/4] data: {} trajectories, {} pairs -> {}",
+        "[1/6] data: {} trajectories, {} pairs -> {}",
         ds.trajectories.len(),
         ds.num_pairs(),
         out.join("data.csv").display()
@@ -146,7 +154,7 @@ fn step_cegis(
     }
     let trainer = Trainer::new(spec, train, opts.clone())?;
     eprintln!(
-        "[2/4] train + CEGIS: {} pairs, N = {}, {} epochs, then up to {} rounds of {} epochs",
+        "[2/6] train + CEGIS: {} pairs, N = {}, {} epochs, then up to {} rounds of {} epochs",
         trainer.pairs(),
         spec.network.lifted_dim,
         opts.epochs,
@@ -195,7 +203,7 @@ fn step_model(
         "{} does not read back to the proved model",
         path.display()
     );
-    eprintln!("[3/4] model -> {}", path.display());
+    eprintln!("[3/6] model -> {}", path.display());
     Ok(bytes)
 }
 
@@ -219,8 +227,58 @@ fn step_certificate(
     );
     let dir = out.join("cert");
     let path = write_certificate_dir(&dir, &cert, bytes)?;
-    eprintln!("[4/4] certificate ({}) -> {}", cert.verdict, path.display());
+    eprintln!("[4/6] certificate ({}) -> {}", cert.verdict, path.display());
     Ok(dir)
+}
+
+/// Step 4b: the audit print-out with its translation-validation queries, and
+/// the whole-region falsification queries (dReal, cvc5, polynomial), in `cert/`.
+fn step_audit_and_queries(model: &ModelFile, cert_dir: &Path) -> anyhow::Result<()> {
+    let audit = emit::audit::audit(model, &symbolic::simplify::Limits::default());
+    let text = audit.render()?;
+    verify::solver::certify::write_atomic(&cert_dir.join("audit.txt"), &text)?;
+    for (name, q) in audit.validation_queries()? {
+        verify::solver::certify::write_atomic(&cert_dir.join(format!("validate_{name}.smt2")), &q)?;
+    }
+    let c = Conditions::build(model, true);
+    let region = Region::from_model(model);
+    let w = verify::solver::certify::write_queries(cert_dir, &c, &region, None, 0)?;
+    eprintln!(
+        "[4/6] audit -> {}, queries -> {}, {}",
+        cert_dir.join("audit.txt").display(),
+        w.dreal.display(),
+        w.cvc5.display()
+    );
+    Ok(())
+}
+
+/// Step 5: the controller crate (Sontag's formula) with the certificate summary.
+fn step_controller(model: &ModelFile, cert_dir: &Path, out: &Path) -> anyhow::Result<()> {
+    let opts = emit::rust::EmitOptions {
+        saturate: false,
+        certificate_summary: Some(crate::report::certificate_markdown(
+            &cert_dir.join("certificate.json"),
+        )?),
+        source_name: "model.json".into(),
+    };
+    let krate =
+        emit::rust::generate(model, &opts).context("cannot generate the controller crate")?;
+    let dir = out.join("controller");
+    krate
+        .write_to(&dir)
+        .with_context(|| format!("cannot write the crate to {}", dir.display()))?;
+    eprintln!("[5/6] controller crate -> {}", dir.display());
+    Ok(())
+}
+
+/// Step 6: closed loop on the true plant, figures and `report.md`.
+fn step_report(model: &ModelFile, cert_dir: &Path, out: &Path) -> anyhow::Result<()> {
+    crate::report::write_run_artifacts(out, model, Some(&cert_dir.join("certificate.json")))?;
+    eprintln!(
+        "[6/6] closed loop, figures, report -> {}",
+        out.join("report.md").display()
+    );
+    Ok(())
 }
 
 /// Run the subcommand.
@@ -236,9 +294,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = step_cegis(&spec, &train, &args)?;
     let mut model = outcome.model;
     let bytes = step_model(&mut model, &test, seed, &args.out)?;
-    step_certificate(&model, &bytes, &outcome.proof, &args, &args.out)?;
-    // (emission of SMT-LIB files, the audit print-out and the controller crate,
-    // and the closed-loop check slot in here.)
+    let cert_dir = step_certificate(&model, &bytes, &outcome.proof, &args, &args.out)?;
+    step_audit_and_queries(&model, &cert_dir)?;
+    step_controller(&model, &cert_dir, &args.out)?;
+    step_report(&model, &cert_dir, &args.out)?;
     println!("{:<28} {}", "system", spec.name);
     println!("{:<28} {}", "seed", seed);
     println!("{:<28} {}", "CEGIS rounds", outcome.rounds.len());

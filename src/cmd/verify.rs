@@ -35,6 +35,15 @@ pub struct Args {
     /// Skip egg simplification of the conditions.
     #[arg(long)]
     pub no_simplify: bool,
+    /// Solver: `builtin` (the branch-and-bound prover), or `z3`/`cvc5`/`yices`
+    /// (built-in proof, then every leaf box re-checked by that solver through
+    /// per-box lemma files), or `dreal` (built-in proof plus dReal on the
+    /// whole-region falsification query; δ-sat models are re-checked in f64).
+    #[arg(long, default_value = "builtin")]
+    pub solver: String,
+    /// Per-query timeout of an external solver, seconds.
+    #[arg(long, default_value_t = 60.0)]
+    pub solver_timeout: f64,
     /// Measure the prover (boxes/s, time to the verdict) with 1 and 2 threads; writes nothing.
     #[arg(long)]
     pub bench: bool,
@@ -144,6 +153,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return bench(&model, &args);
     }
     let out = args.out.clone().expect("clap requires --out");
+    let external = match args.solver.as_str() {
+        "builtin" => None,
+        name => Some(
+            verify::solver::SolverKind::from_name(name).with_context(|| {
+                format!("--solver: unknown solver '{name}' (builtin, z3, cvc5, yices, dreal)")
+            })?,
+        ),
+    };
+    // a missing binary is an error before any work is done
+    let external = match external {
+        Some(kind) => Some(verify::solver::Solver::detect(kind)?),
+        None => None,
+    };
     let res = verify_model(
         &model,
         &bytes,
@@ -158,11 +180,63 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "certificate",
         out.join(verify::certificate::CERT_FILE).display()
     );
+    if let Some(solver) = &external {
+        external_check(&model, &out, &res, solver, &args)?;
+    }
     match res.verdict {
         Verdict::Proved => Ok(()),
         Verdict::Counterexample(_) => std::process::exit(2),
         Verdict::Unknown(_) => std::process::exit(3),
     }
+}
+
+/// The external solver's part of `verify --solver`.
+fn external_check(
+    model: &ModelFile,
+    out: &Path,
+    res: &ProofResult,
+    solver: &verify::solver::Solver,
+    args: &Args,
+) -> anyhow::Result<()> {
+    use verify::solver::SolverKind;
+    if solver.kind != SolverKind::DReal {
+        if !matches!(res.verdict, Verdict::Proved) {
+            println!(
+                "{:<28} skipped: per-box re-check needs a proved certificate",
+                solver.describe()
+            );
+            return Ok(());
+        }
+        return super::check::recheck_with_solver(out, solver.kind.name(), args.solver_timeout, 12);
+    }
+    let c = Conditions::build(model, !args.no_simplify);
+    let region = Region::from_model(model);
+    let w = verify::solver::certify::write_queries(out, &c, &region, None, 0)?;
+    let rep = solver.run_file(&w.dreal, 1, Duration::from_secs_f64(args.solver_timeout));
+    let outcome = &rep.outcomes[0];
+    println!(
+        "{:<28} {} on {} ({:.2} s, δ = {})",
+        "dReal (whole region)",
+        outcome.name(),
+        w.dreal.display(),
+        rep.seconds,
+        verify::solver::certify::DREAL_DELTA
+    );
+    if let Some(m) = outcome.model() {
+        let names: Vec<String> = model.system.states.clone();
+        let cex = verify::solver::run::recheck_model(m, &names, |x| {
+            let (pf, df) = verify::conditions::failing(&c.values(x));
+            region.point_in_region(x) && (pf || df)
+        });
+        match cex {
+            Some(x) => println!("{:<28} re-checked in f64: x = {x:?}", "counterexample (dReal)"),
+            None => println!(
+                "{:<28} the δ-sat model does not violate the conditions in f64 (not a counterexample, not a proof)",
+                "dReal model"
+            ),
+        }
+    }
+    Ok(())
 }
 
 fn bench(model: &ModelFile, args: &Args) -> anyhow::Result<()> {
