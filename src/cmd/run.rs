@@ -36,9 +36,9 @@ use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
 pub struct Args {
     /// A built-in system name or a spec file.
     pub system: String,
-    /// Output folder.
+    /// Output folder (default: `runs/<system name>`).
     #[arg(long)]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
     /// Training seed (default: the spec's `train_seed`); also seeds the CEGIS jitter.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -286,18 +286,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
     let spec = frontend::spec::load(&args.system)
         .with_context(|| format!("loading system '{}'", args.system))?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let all = step_data(&spec, &args, &args.out)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&spec.name));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let all = step_data(&spec, &args, &out)?;
     let seed = args.seed.unwrap_or(spec.training.train_seed);
     let (train, test) = all.split(0.2, seed);
     let outcome = step_cegis(&spec, &train, &args)?;
     let mut model = outcome.model;
-    let bytes = step_model(&mut model, &test, seed, &args.out)?;
-    let cert_dir = step_certificate(&model, &bytes, &outcome.proof, &args, &args.out)?;
+    let bytes = step_model(&mut model, &test, seed, &out)?;
+    let cert_dir = step_certificate(&model, &bytes, &outcome.proof, &args, &out)?;
     step_audit_and_queries(&model, &cert_dir)?;
-    step_controller(&model, &cert_dir, &args.out)?;
-    step_report(&model, &cert_dir, &args.out)?;
+    step_controller(&model, &cert_dir, &out)?;
+    step_report(&model, &cert_dir, &out)?;
     println!("{:<28} {}", "system", spec.name);
     println!("{:<28} {}", "seed", seed);
     println!("{:<28} {}", "CEGIS rounds", outcome.rounds.len());

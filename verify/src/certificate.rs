@@ -147,8 +147,9 @@ impl Certificate {
             solver: SolverInfo {
                 name: "builtin".into(),
                 version: env!("CARGO_PKG_VERSION").into(),
-                method: "branch-and-bound over x: natural interval evaluation and the mean-value \
-                         form with the symbolic gradient, outward rounding"
+                method: "branch-and-bound over x: natural interval evaluation, first-order affine \
+                         arithmetic and the mean-value form with the symbolic gradient, all with \
+                         outward rounding"
                     .into(),
             },
             times: Times {
