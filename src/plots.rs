@@ -422,6 +422,8 @@ impl Figure for Curves {
             .light_line_style(RGBColor(238, 238, 238))
             .x_desc("epoch")
             .y_desc("loss (log scale)")
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{v:.0e}"))
             .label_style(("sans-serif", 14))
             .axis_desc_style(("sans-serif", 16))
             .draw()
@@ -451,6 +453,10 @@ impl Figure for Curves {
     }
 }
 
+/// History entries that are diagnostics, not losses (their scale would
+/// squash the loss curves): EDMD rank and condition number.
+const NOT_LOSSES: [&str; 2] = ["edmd_condition", "edmd_rank"];
+
 /// Training curves from a model's history (one line per loss term).
 #[allow(dead_code)] // used by report::write_run_artifacts
 pub fn training_curves(
@@ -461,6 +467,7 @@ pub fn training_curves(
     let mut names: Vec<String> = history
         .iter()
         .flat_map(|e| e.losses.keys().cloned())
+        .filter(|n| !NOT_LOSSES.contains(&n.as_str()))
         .collect();
     names.sort();
     names.dedup();
