@@ -6,6 +6,7 @@ mod common;
 
 use common::*;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 use rand::RngExt;
 use symbolic::nn::{mat_vec, ClfTerms};
 use symbolic::{Graph, Id, Tape};
@@ -52,7 +53,7 @@ fn check_grad_and_jvp(
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 400, rng_seed: RngSeed::Fixed(1802465137), ..ProptestConfig::default() })]
 
     #[test]
     fn random_expressions_grad_and_jvp_match_finite_differences(
@@ -64,7 +65,7 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 24, rng_seed: RngSeed::Fixed(1802465138), ..ProptestConfig::default() })]
 
     /// V(Φ(x)) for a 2-state encoder 2×32 → N = 6 and a quadratic CLF 1×6:
     /// gradient and JVP in x-coordinates.

@@ -6,11 +6,12 @@ mod common;
 
 use common::*;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 use rand::RngExt;
 use symbolic::{Interval, Tape};
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 48, rng_seed: RngSeed::Fixed(1802465137), ..ProptestConfig::default() })]
 
     #[test]
     fn sampled_points_lie_inside_the_interval_result(

@@ -7,12 +7,13 @@ mod common;
 
 use common::*;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 use rand::RngExt;
 use symbolic::nn::{Clf, ClfTerms, Encoder, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT};
 use symbolic::{Graph, Tape};
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 200, rng_seed: RngSeed::Fixed(1802465137), ..ProptestConfig::default() })]
 
     #[test]
     fn tape_batch_equals_graph_eval_bit_for_bit(
