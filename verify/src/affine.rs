@@ -365,3 +365,117 @@ fn square(n: usize, x: &[f64], out: &mut [f64]) {
     err = add_up(err, mul_up((2.0 * c1).abs(), x[e]));
     out[e] = err;
 }
+
+/// The affine form of one graph node over a box, as the prover computes it
+/// (exported for the external per-box re-check, [`crate::solver::lemmas`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeForm {
+    /// The graph node.
+    pub id: Id,
+    /// `[c, g_0, …, g_{n−1}, e]`: the value is `c + Σ g_i ε_i + η` with
+    /// `ε_i = (x_i − m_i)/r_i ∈ [−1, 1]` and `|η| ≤ e`.
+    pub form: Vec<f64>,
+    /// True if the node fell back to its interval enclosure `mid ± rad`
+    /// (that enclosure depends on the intersected intervals of the children).
+    pub fallback: bool,
+    /// The node's interval (natural interval ∩ range of the form), as the prover keeps it.
+    pub interval: Interval,
+}
+
+/// The affine forms of every node reachable from `roots` over the box `b`,
+/// children first, computed by exactly the arithmetic of [`AffineTape::eval`].
+pub fn node_forms(g: &Graph, roots: &[Id], b: &[Interval]) -> Vec<NodeForm> {
+    let n = b.len();
+    let tape = AffineTape::new(g, roots, n);
+    let ids = g.reachable(roots);
+    let w = n + 2;
+    let mut aff = vec![0.0; tape.instrs.len() * w];
+    let mut ivs: Vec<Interval> = Vec::with_capacity(tape.instrs.len());
+    let mut out = Vec::with_capacity(tape.instrs.len());
+    let mut tmp = vec![0.0; w];
+    for (k, &(op, ia, ib)) in tape.instrs.iter().enumerate() {
+        let (ia, ib) = (ia as usize, ib as usize);
+        let iva = ivs.get(ia).copied().unwrap_or(Interval::ENTIRE);
+        let ivb = ivs.get(ib).copied().unwrap_or(Interval::ENTIRE);
+        let nat = match op {
+            Op::Var(i) => b[i as usize],
+            _ => op.interval(iva, ivb),
+        };
+        tmp.iter_mut().for_each(|v| *v = 0.0);
+        let ok = {
+            let (done, _) = aff.split_at(k * w);
+            let xa = if op.arity() >= 1 {
+                &done[ia * w..ia * w + w]
+            } else {
+                &[][..]
+            };
+            let xb = if op.arity() >= 2 {
+                &done[ib * w..ib * w + w]
+            } else {
+                &[][..]
+            };
+            step(op, n, xa, xb, ia == ib, b, &mut tmp)
+        };
+        let finite = ok && tmp.iter().all(|v| v.is_finite());
+        if !finite {
+            interval_mode(nat, &mut tmp);
+        }
+        let iv = intersect(nat, range(&tmp));
+        aff[k * w..k * w + w].copy_from_slice(&tmp);
+        ivs.push(iv);
+        out.push(NodeForm {
+            id: ids[k],
+            form: tmp.clone(),
+            fallback: !finite,
+            interval: iv,
+        });
+    }
+    out
+}
+
+/// Interval enclosure `c ± (Σ|g| + e)` of an affine form, outward rounded
+/// (the range the prover uses).
+pub fn form_range(x: &[f64]) -> Interval {
+    range(x)
+}
+
+/// The centre and radius (rounded up) of an interval, as the affine step uses them.
+pub fn centre_radius(i: Interval) -> (f64, f64) {
+    mid_rad(i)
+}
+
+/// The pieces of the affine tanh step on an argument form `x`: the argument's
+/// range `R`, `t = tanh(R)`, the enclosure `fc` of `tanh(c)` at the centre,
+/// and `α ± δ` enclosing `tanh' = 1 − tanh²` over `R`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TanhStep {
+    /// Range of the argument form.
+    pub range: Interval,
+    /// `tanh` of that range (outward rounded).
+    pub t: Interval,
+    /// Enclosure of `tanh(c)`.
+    pub fc: Interval,
+    /// Midpoint of the derivative enclosure.
+    pub alpha: f64,
+    /// Its radius (rounded up).
+    pub delta: f64,
+}
+
+/// The tanh step's pieces for the argument form `x` (same arithmetic as the prover's step).
+pub fn tanh_step(x: &[f64]) -> TanhStep {
+    let r = range(x);
+    let t = r.tanh();
+    let d = Interval::point(1.0) - t * t;
+    let d = Interval {
+        lo: d.lo.max(0.0),
+        hi: d.hi.min(1.0),
+    };
+    let (alpha, delta) = mid_rad(d);
+    TanhStep {
+        range: r,
+        t,
+        fc: Interval::point(x[0]).tanh(),
+        alpha,
+        delta,
+    }
+}

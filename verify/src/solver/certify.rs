@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use symbolic::{Graph, Id, Interval};
 
-use super::lemmas::{bisect, box_lemmas, excluded_box_lemmas, BoxLemmas, LemmaError};
+use super::lemmas::{bisect, excluded_box_lemmas, BoxLemmas, LemmaError};
 use super::run::{Solver, SolverOutcome};
 
 /// Errors writing query files.
@@ -130,17 +130,32 @@ fn inside_ball(b: &[Interval], r: f64) -> bool {
 /// Lemma files of one leaf: its (sub-)boxes with their files, or why not.
 pub type BoxResult = Result<Vec<(Vec<Interval>, BoxLemmas)>, LemmaError>;
 
-/// Lemmas for one box, refining by bisection (up to `max_depth` levels) where
-/// natural intervals do not prove it. Returns the sub-boxes with their lemma
-/// files, or the reason for failure.
+/// Most bisection levels the lemma writer ever refines a leaf by,
+/// whatever the caller asks (deeper refinement blows up: each level doubles the files).
+pub const MAX_REFINE_CAP: usize = 3;
+
+/// Which condition sets prove a (non-excluded) box, tried in order:
+/// positivity with `a < 0`, with `a − ū‖b‖ < 0`, with `a² − ū² s < 0`.
+const NEEDS: [[usize; 2]; 3] = [
+    [crate::conditions::POS, crate::conditions::DEC_A],
+    [crate::conditions::POS, crate::conditions::DEC_NORM],
+    [crate::conditions::POS, crate::conditions::DEC_SQ],
+];
+
+/// Lemmas for one box (natural-interval lemmas per root where intervals
+/// prove it, affine-form lemmas otherwise), refining by bisection up to
+/// `min(max_depth, MAX_REFINE_CAP)` levels where neither proves it. `roots`
+/// are the condition roots by index ([`crate::conditions::NUM_CONDITIONS`]).
+/// Returns the sub-boxes with their lemma files, or the reason for failure.
 pub fn lemmas_for_box(
     g: &Graph,
-    roots: &[Id; 3],
+    roots: &[Id],
     bx: &[Interval],
     r: f64,
     max_depth: usize,
     comments: &[String],
 ) -> Result<Vec<(Vec<Interval>, BoxLemmas)>, LemmaError> {
+    let max_depth = max_depth.min(MAX_REFINE_CAP);
     let mut out = Vec::new();
     let mut stack = vec![(bx.to_vec(), 0usize)];
     while let Some((b, depth)) = stack.pop() {
@@ -148,17 +163,27 @@ pub fn lemmas_for_box(
             out.push((b.clone(), excluded_box_lemmas(g, &b, r, comments)));
             continue;
         }
-        let first = box_lemmas(g, roots, &[0, 1], &b, comments);
-        let res = match first {
-            Ok(l) => Ok(l),
-            Err(LemmaError::NotProved { root: 1, .. }) => {
-                box_lemmas(g, roots, &[0, 2], &b, comments)
+        let mut res = Err(LemmaError::NotProved {
+            root: 0,
+            upper: f64::NAN,
+        });
+        for need in NEEDS
+            .iter()
+            .filter(|nd| nd.iter().all(|&k| k < roots.len()))
+        {
+            res = super::lemmas::box_lemmas_mixed(g, roots, need, &b, comments).map(|(l, _)| l);
+            match &res {
+                Ok(_) => break,
+                Err(LemmaError::NotProved { .. }) => continue,
+                // an unsupported op on one disjunct may still leave another
+                Err(_) => continue,
             }
-            Err(e) => Err(e),
-        };
+        }
         match res {
             Ok(l) => out.push((b, l)),
-            Err(LemmaError::NotProved { .. }) if depth < max_depth => {
+            Err(LemmaError::NotProved { .. } | LemmaError::AffineFallback { .. })
+                if depth < max_depth =>
+            {
                 let (l, rr) = bisect(&b);
                 stack.push((rr, depth + 1));
                 stack.push((l, depth + 1));
@@ -174,55 +199,64 @@ pub fn lemmas_for_box(
     Ok(out)
 }
 
+/// Leaves processed (in parallel) per batch before their files are written
+/// and their text dropped, so memory stays bounded by one batch.
+const BATCH: usize = 64;
+
 /// Write one lemma file per (refined) leaf into `dir` (usually `<cert>/smt/per_box`)
-/// and the manifest. Leaves are processed in parallel; output is deterministic.
+/// and the manifest. Leaves are processed in parallel batches, each written
+/// out before the next starts; output is deterministic.
 #[allow(clippy::too_many_arguments)]
 pub fn write_per_box(
     dir: &Path,
     g: &Graph,
-    roots: &[Id; 3],
+    roots: &[Id],
     x_lb: &[f64],
     x_ub: &[f64],
     r: f64,
     leaves: &[LeafBox],
     max_depth: usize,
 ) -> Result<Manifest, CertifyError> {
-    let results: Vec<BoxResult> = leaves
-        .par_iter()
-        .enumerate()
-        .map(|(i, leaf)| {
-            let comments = vec![
-                format!("koopcert per-box lemmas for leaf {i}: x in {:?} .. {:?}", leaf.lo, leaf.hi),
-                "every (check-sat) below must answer unsat; see verify::solver docs for the argument".into(),
-            ];
-            lemmas_for_box(g, roots, &leaf.intervals(), r, max_depth, &comments)
-        })
-        .collect();
     let mut files = Vec::new();
     let mut not_written = Vec::new();
-    for (i, res) in results.into_iter().enumerate() {
-        match res {
-            Ok(parts) => {
-                let single = parts.len() == 1;
-                for (k, (b, l)) in parts.into_iter().enumerate() {
-                    let name = if single {
-                        format!("box_{i:05}.smt2")
-                    } else {
-                        format!("box_{i:05}_{k:03}.smt2")
-                    };
-                    write_atomic(&dir.join(&name), &l.text)?;
-                    files.push(LemmaFileEntry {
-                        file: name,
-                        leaf: i,
-                        lo: b.iter().map(|v| v.lo).collect(),
-                        hi: b.iter().map(|v| v.hi).collect(),
-                        checks: l.checks,
-                        facts: l.facts,
-                        claim: l.claim,
-                    });
+    for (c, chunk) in leaves.chunks(BATCH).enumerate() {
+        let results: Vec<BoxResult> = chunk
+            .par_iter()
+            .enumerate()
+            .map(|(j, leaf)| {
+                let i = c * BATCH + j;
+                let comments = vec![
+                    format!("koopcert per-box lemmas for leaf {i}: x in {:?} .. {:?}", leaf.lo, leaf.hi),
+                    "every (check-sat) below must answer unsat; see verify::solver docs for the argument".into(),
+                ];
+                lemmas_for_box(g, roots, &leaf.intervals(), r, max_depth, &comments)
+            })
+            .collect();
+        for (j, res) in results.into_iter().enumerate() {
+            let i = c * BATCH + j;
+            match res {
+                Ok(parts) => {
+                    let single = parts.len() == 1;
+                    for (k, (b, l)) in parts.into_iter().enumerate() {
+                        let name = if single {
+                            format!("box_{i:05}.smt2")
+                        } else {
+                            format!("box_{i:05}_{k:03}.smt2")
+                        };
+                        write_atomic(&dir.join(&name), &l.text)?;
+                        files.push(LemmaFileEntry {
+                            file: name,
+                            leaf: i,
+                            lo: b.iter().map(|v| v.lo).collect(),
+                            hi: b.iter().map(|v| v.hi).collect(),
+                            checks: l.checks,
+                            facts: l.facts,
+                            claim: l.claim,
+                        });
+                    }
                 }
+                Err(e) => not_written.push((i, e.to_string())),
             }
-            Err(e) => not_written.push((i, e.to_string())),
         }
     }
     let m = Manifest {
@@ -504,7 +538,7 @@ pub fn write_queries(
         Some(l) => Some(write_per_box(
             &smt.join("per_box"),
             &c.graph,
-            &roots,
+            &c.roots,
             &region.x_lb,
             &region.x_ub,
             region.r,

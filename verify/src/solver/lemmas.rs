@@ -49,6 +49,14 @@ pub enum LemmaError {
         /// Upper end.
         hi: f64,
     },
+    /// The affine form of a node fell back to an interval enclosure (no affine lemma form).
+    #[error("node {node} ({op}): affine form fell back to its interval enclosure")]
+    AffineFallback {
+        /// Node id.
+        node: u32,
+        /// Op name.
+        op: &'static str,
+    },
     /// An op with no lemma form (sin, cos; sqrt of a possibly negative argument).
     #[error("node {node}: no lemma form for '{op}' on this box")]
     Unsupported {
@@ -304,6 +312,55 @@ pub fn box_lemmas(
     }
     let mut facts: BTreeMap<(u8, u64, u64, bool), Fact> = BTreeMap::new();
     let mut lemmas = String::new();
+    let mut checks = interval_section(g, &order, &iv, &mut facts, &mut lemmas)?;
+    let mut s = header(comments);
+    for i in 0..g.num_vars() as u32 {
+        // variables only appear through c0/c1 bounds; declared for readability
+        let _ = writeln!(s, "; variable {} = {}", i, emit::smt::var_symbol(g, i));
+    }
+    let nfacts = facts.len();
+    if nfacts > 0 {
+        s.push_str("; ---- end-point facts about tanh/exp (justified by Taylor facts E1-E3)\n");
+        for f in facts.values() {
+            s.push_str(&f.query());
+        }
+    }
+    s.push_str("; ---- node lemmas (children in their intervals => node in its interval)\n");
+    s.push_str(&lemmas);
+    s.push_str("; ---- conditions\n");
+    for &k in need {
+        let r = iv[roots[k].index()];
+        let _ = writeln!(
+            s,
+            "; condition root {k} < 0 from its interval [{}, {}]",
+            r.lo, r.hi
+        );
+        s.push_str("(push 1)\n");
+        s.push_str(&bounds_on("c0", r));
+        s.push_str("(assert (not (< c0 0.0)))\n(check-sat)\n(pop 1)\n");
+        checks += 1;
+    }
+    s.push_str("(exit)\n");
+    Ok(BoxLemmas {
+        text: s,
+        checks: checks + nfacts,
+        facts: nfacts,
+        claim: format!("condition roots {need:?} < 0 on the box"),
+    })
+}
+
+type FactMap = BTreeMap<(u8, u64, u64, bool), Fact>;
+
+/// The natural-interval node lemmas for the nodes `order` with intervals
+/// `iv` (appended to `lemmas`, end-point facts collected in `facts`);
+/// returns the number of checks written.
+fn interval_section(
+    g: &Graph,
+    order: &[Id],
+    iv: &[Interval],
+    facts: &mut FactMap,
+    lemmas: &mut String,
+) -> Result<usize, LemmaError> {
     let mut checks = 0usize;
     // a child as a term: a constant's exact literal, or the generic constant `sym`
     let child = |c: Id, sym: &str, out: &mut String| -> Result<String, LemmaError> {
@@ -315,7 +372,7 @@ pub fn box_lemmas(
         out.push_str(&bounds_on(sym, iv[c.index()]));
         Ok(sym.to_string())
     };
-    for &id in &order {
+    for &id in order {
         let n = g.node(id);
         let y = iv[id.index()];
         let expr: String;
@@ -441,40 +498,7 @@ pub fn box_lemmas(
         lemmas.push_str("(check-sat)\n(pop 1)\n");
         checks += 1;
     }
-    let mut s = header(comments);
-    for i in 0..g.num_vars() as u32 {
-        // variables only appear through c0/c1 bounds; declared for readability
-        let _ = writeln!(s, "; variable {} = {}", i, emit::smt::var_symbol(g, i));
-    }
-    let nfacts = facts.len();
-    if nfacts > 0 {
-        s.push_str("; ---- end-point facts about tanh/exp (justified by Taylor facts E1-E3)\n");
-        for f in facts.values() {
-            s.push_str(&f.query());
-        }
-    }
-    s.push_str("; ---- node lemmas (children in their intervals => node in its interval)\n");
-    s.push_str(&lemmas);
-    s.push_str("; ---- conditions\n");
-    for &k in need {
-        let r = iv[roots[k].index()];
-        let _ = writeln!(
-            s,
-            "; condition root {k} < 0 from its interval [{}, {}]",
-            r.lo, r.hi
-        );
-        s.push_str("(push 1)\n");
-        s.push_str(&bounds_on("c0", r));
-        s.push_str("(assert (not (< c0 0.0)))\n(check-sat)\n(pop 1)\n");
-        checks += 1;
-    }
-    s.push_str("(exit)\n");
-    Ok(BoxLemmas {
-        text: s,
-        checks: checks + nfacts,
-        facts: nfacts,
-        claim: format!("condition roots {need:?} < 0 on the box"),
-    })
+    Ok(checks)
 }
 
 /// Split a box along its widest side.
@@ -497,4 +521,380 @@ pub fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
 /// `real_literal` re-exported for callers writing their own lemmas.
 pub fn literal(v: f64) -> Option<String> {
     real_literal(v)
+}
+
+// ------------------------------------------------------------ affine lemmas
+
+/// How a condition root is re-proved on a box.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RootArgument {
+    /// Natural interval lemmas.
+    Interval,
+    /// Affine-form lemmas ([`crate::affine`]).
+    Affine,
+}
+
+/// `c + Σ g_i ε_i` over the noise symbols `eps0 …` (exact literals; zero terms left out).
+fn lin_term(form: &[f64]) -> String {
+    let n = form.len() - 2;
+    let mut parts = vec![lit(form[0])];
+    for i in 0..n {
+        let gi = form[1 + i];
+        if gi != 0.0 {
+            parts.push(format!("(* {} eps{i})", lit(gi)));
+        }
+    }
+    if parts.len() == 1 {
+        parts.pop().unwrap_or_default()
+    } else {
+        format!("(+ {})", parts.join(" "))
+    }
+}
+
+fn form_finite(f: &[f64]) -> bool {
+    f.iter().all(|v| v.is_finite())
+}
+
+/// The affine node lemmas for every node reachable from `targets` (forms
+/// by node id in `forms`), appended to `lemmas`; end-point facts go to
+/// `facts`. Returns the number of checks written.
+fn affine_section(
+    g: &Graph,
+    targets: &[Id],
+    bx: &[Interval],
+    forms: &[Option<crate::affine::NodeForm>],
+    facts: &mut FactMap,
+    lemmas: &mut String,
+) -> Result<usize, LemmaError> {
+    let mut checks = 0usize;
+    let form_of = |id: Id| -> Result<&crate::affine::NodeForm, LemmaError> {
+        match forms[id.index()].as_ref() {
+            Some(f) if !f.fallback && form_finite(&f.form) => Ok(f),
+            _ => Err(LemmaError::AffineFallback {
+                node: id.0,
+                op: g.node(id).op.name(),
+            }),
+        }
+    };
+    // a child as a term: const/var forms are exact (e = 0); others get a noise h ∈ [−e, e]
+    let child = |c: Id, h: &str, out: &mut String| -> Result<String, LemmaError> {
+        let f = form_of(c)?;
+        let e = f.form[f.form.len() - 1];
+        let l = lin_term(&f.form);
+        if e == 0.0 {
+            return Ok(l);
+        }
+        let _ = writeln!(
+            out,
+            "(assert (<= (- {e}) {h}))\n(assert (<= {h} {e}))",
+            e = lit(e)
+        );
+        Ok(format!("(+ {l} {h})"))
+    };
+    // the noise symbols: x_i = m_i + r_i eps_i covers the box
+    for (i, b) in bx.iter().enumerate() {
+        let (m, r) = crate::affine::centre_radius(*b);
+        let _ = writeln!(lemmas, "; eps{i} = (x{i} - m)/r lies in [-1, 1] on the box");
+        let _ = writeln!(
+            lemmas,
+            "(push 1)\n(assert (not (and (<= (- {m} {r}) {lo}) (<= {hi} (+ {m} {r})))))\n(check-sat)\n(pop 1)",
+            m = lit(m),
+            r = lit(r),
+            lo = lit(b.lo),
+            hi = lit(b.hi)
+        );
+        checks += 1;
+    }
+    for id in g.reachable(targets) {
+        let n = g.node(id);
+        let fk = form_of(id)?;
+        let mut hyp = String::new();
+        let expr: String;
+        match n.op {
+            Op::Const(_) | Op::Var(_) => continue,
+            Op::Add | Op::Sub | Op::Mul => {
+                let a = child(n.args[0], "h0", &mut hyp)?;
+                let b = if n.args[1] == n.args[0] {
+                    a.clone()
+                } else {
+                    child(n.args[1], "h1", &mut hyp)?
+                };
+                expr = format!("({} {a} {b})", n.op.smt_name().unwrap_or("?"));
+            }
+            Op::Neg => {
+                let a = child(n.args[0], "h0", &mut hyp)?;
+                expr = format!("(- {a})");
+            }
+            Op::Powi(2) => {
+                let a = child(n.args[0], "h0", &mut hyp)?;
+                expr = format!("(* {a} {a})");
+            }
+            Op::Abs => {
+                let a = child(n.args[0], "h0", &mut hyp)?;
+                expr = format!("(ite (>= {a} 0.0) {a} (- {a}))");
+            }
+            Op::Tanh => {
+                let fa = form_of(n.args[0])?;
+                let st = crate::affine::tanh_step(&fa.form);
+                let ca = fa.form[0];
+                let ok = [
+                    st.range.lo,
+                    st.range.hi,
+                    st.t.lo,
+                    st.t.hi,
+                    st.fc.lo,
+                    st.fc.hi,
+                    st.alpha,
+                    st.delta,
+                ]
+                .iter()
+                .all(|v| v.is_finite());
+                if !ok || ca.abs() > TANH_CLAMP {
+                    return Err(LemmaError::Unsupported {
+                        node: id.0,
+                        op: "tanh (affine)",
+                    });
+                }
+                let a = child(n.args[0], "h0", &mut hyp)?;
+                // (D) the derivative enclosure over R, as its own check
+                let mut d = String::new();
+                let _ = writeln!(
+                    d,
+                    "; node {} tanh: (D) 1 - tanh(s)^2 in alpha +- delta for s in [{}, {}]",
+                    id.0, st.range.lo, st.range.hi
+                );
+                d.push_str("(push 1)\n");
+                d.push_str(&bounds_on("s", st.range));
+                d.push_str("(assert (< (- 1.0) (f_tanh s)))\n(assert (< (f_tanh s) 1.0))\n");
+                if !(st.range.lo < -TANH_CLAMP) {
+                    let fact = Fact {
+                        op: Op::Tanh,
+                        p: st.range.lo,
+                        q: st.t.lo,
+                        lower: true,
+                    };
+                    d.push_str(&fact.axiom());
+                    let l = lit(st.range.lo);
+                    let _ = writeln!(d, "(assert (=> (<= {l} s) (<= (f_tanh {l}) (f_tanh s))))");
+                    facts.insert(fact.key(), fact);
+                }
+                if !(st.range.hi > TANH_CLAMP) {
+                    let fact = Fact {
+                        op: Op::Tanh,
+                        p: st.range.hi,
+                        q: st.t.hi,
+                        lower: false,
+                    };
+                    d.push_str(&fact.axiom());
+                    let h = lit(st.range.hi);
+                    let _ = writeln!(d, "(assert (=> (<= s {h}) (<= (f_tanh s) (f_tanh {h}))))");
+                    facts.insert(fact.key(), fact);
+                }
+                let (al, de) = (lit(st.alpha), lit(st.delta));
+                let _ = writeln!(
+                    d,
+                    "(assert (not (and (<= (- {al} {de}) (- 1.0 (* (f_tanh s) (f_tanh s)))) (<= (- 1.0 (* (f_tanh s) (f_tanh s))) (+ {al} {de})))))\n(check-sat)\n(pop 1)"
+                );
+                lemmas.push_str(&d);
+                checks += 1;
+                // the centre value tanh(c_a) ∈ fc, and the mean-value instance (MVT)
+                let cl = lit(ca);
+                for (q, lower) in [(st.fc.lo, true), (st.fc.hi, false)] {
+                    let fact = Fact {
+                        op: Op::Tanh,
+                        p: ca,
+                        q,
+                        lower,
+                    };
+                    hyp.push_str(&fact.axiom());
+                    facts.insert(fact.key(), fact);
+                }
+                let dy = format!("(- {a} {cl})");
+                let ady = format!("(ite (>= {dy} 0.0) {dy} (- {dy}))");
+                let t = format!("(- (f_tanh {a}) (f_tanh {cl}) (* {al} {dy}))");
+                let _ = writeln!(
+                    hyp,
+                    "(assert (=> (and (<= {lo} {a}) (<= {a} {hi})) (and (<= {t} (* {de} {ady})) (<= (- (* {de} {ady})) {t}))))",
+                    lo = lit(st.range.lo),
+                    hi = lit(st.range.hi)
+                );
+                expr = format!("(f_tanh {a})");
+            }
+            _ => {
+                return Err(LemmaError::Unsupported {
+                    node: id.0,
+                    op: n.op.name(),
+                });
+            }
+        }
+        let ek = lit(fk.form[fk.form.len() - 1]);
+        let lk = lin_term(&fk.form);
+        let _ = writeln!(
+            lemmas,
+            "; node {} ({}) affine: |value - L| <= {:e}",
+            id.0,
+            n.op.name(),
+            fk.form[fk.form.len() - 1]
+        );
+        lemmas.push_str("(push 1)\n");
+        lemmas.push_str(&hyp);
+        let _ = writeln!(
+            lemmas,
+            "(assert (not (and (<= (- {expr} {lk}) {ek}) (<= (- {ek}) (- {expr} {lk})))))\n(check-sat)\n(pop 1)"
+        );
+        checks += 1;
+    }
+    Ok(checks)
+}
+
+/// Lemma file proving `roots[k] < 0` for every `k` in `need` on the box,
+/// each root by natural intervals if they prove it, else by its affine
+/// form (see the [module docs](super)). Fails (so the caller refines) if neither proves a root.
+pub fn box_lemmas_mixed(
+    g: &Graph,
+    roots: &[Id],
+    need: &[usize],
+    bx: &[Interval],
+    comments: &[String],
+) -> Result<(BoxLemmas, Vec<RootArgument>), LemmaError> {
+    let targets: Vec<Id> = need.iter().map(|&k| roots[k]).collect();
+    let (_, iv) = node_intervals(g, &targets, bx);
+    let mut how = Vec::new();
+    let mut forms: Option<Vec<Option<crate::affine::NodeForm>>> = None;
+    for &k in need {
+        let r = roots[k];
+        if iv[r.index()].hi < 0.0 {
+            how.push(RootArgument::Interval);
+            continue;
+        }
+        let fs = forms.get_or_insert_with(|| {
+            let mut v = vec![None; g.len()];
+            for f in crate::affine::node_forms(g, &targets, bx) {
+                let i = f.id.index();
+                v[i] = Some(f);
+            }
+            v
+        });
+        let hi = match fs[r.index()].as_ref() {
+            Some(f) if !f.fallback && form_finite(&f.form) => crate::affine::form_range(&f.form).hi,
+            _ => f64::NAN,
+        };
+        if !(hi < 0.0) {
+            return Err(LemmaError::NotProved {
+                root: k,
+                upper: iv[r.index()].hi.min(hi),
+            });
+        }
+        how.push(RootArgument::Affine);
+    }
+    let iv_roots: Vec<Id> = need
+        .iter()
+        .zip(&how)
+        .filter(|(_, h)| **h == RootArgument::Interval)
+        .map(|(&k, _)| roots[k])
+        .collect();
+    let af_roots: Vec<Id> = need
+        .iter()
+        .zip(&how)
+        .filter(|(_, h)| **h == RootArgument::Affine)
+        .map(|(&k, _)| roots[k])
+        .collect();
+    let mut facts = FactMap::new();
+    let mut lemmas = String::new();
+    let mut checks = 0;
+    if !iv_roots.is_empty() {
+        let (order, ivr) = node_intervals(g, &iv_roots, bx);
+        lemmas.push_str(
+            "; ---- interval node lemmas (children in their intervals => node in its interval)\n",
+        );
+        checks += interval_section(g, &order, &ivr, &mut facts, &mut lemmas)?;
+    }
+    if let Some(fs) = &forms {
+        if !af_roots.is_empty() {
+            lemmas.push_str("; ---- affine node lemmas (children within their affine forms => node within its form)\n");
+            checks += affine_section(g, &af_roots, bx, fs, &mut facts, &mut lemmas)?;
+        }
+    }
+    let mut s = header(comments);
+    for i in 0..bx.len() {
+        let _ = writeln!(
+            s,
+            "; variable {} = {}; eps{i} = (x - m)/r",
+            i,
+            emit::smt::var_symbol(g, i as u32)
+        );
+    }
+    if !af_roots.is_empty() {
+        for i in 0..bx.len() {
+            let _ = writeln!(
+                s,
+                "(declare-fun eps{i} () Real)\n(assert (<= (- 1.0) eps{i}))\n(assert (<= eps{i} 1.0))"
+            );
+        }
+        s.push_str("(declare-fun h0 () Real)\n(declare-fun h1 () Real)\n");
+    }
+    let nfacts = facts.len();
+    if nfacts > 0 {
+        s.push_str("; ---- end-point facts about tanh/exp (justified by Taylor facts E1-E3)\n");
+        for f in facts.values() {
+            s.push_str(&f.query());
+        }
+    }
+    s.push_str(&lemmas);
+    s.push_str("; ---- conditions\n");
+    for (&k, h) in need.iter().zip(&how) {
+        let r = roots[k];
+        s.push_str("(push 1)\n");
+        match h {
+            RootArgument::Interval => {
+                let ri = iv[r.index()];
+                let _ = writeln!(
+                    s,
+                    "; condition root {k} < 0 from its interval [{}, {}]",
+                    ri.lo, ri.hi
+                );
+                s.push_str(&bounds_on("c0", ri));
+                s.push_str("(assert (not (< c0 0.0)))\n");
+            }
+            RootArgument::Affine => {
+                let f = forms
+                    .as_ref()
+                    .and_then(|v| v[r.index()].as_ref())
+                    .map(|f| &f.form);
+                let Some(f) = f else {
+                    return Err(LemmaError::AffineFallback {
+                        node: r.0,
+                        op: "root",
+                    });
+                };
+                let e = f[f.len() - 1];
+                let _ = writeln!(s, "; condition root {k} < 0 from its affine form");
+                let _ = writeln!(
+                    s,
+                    "(assert (<= (- {e}) h0))\n(assert (<= h0 {e}))\n(assert (not (< (+ {} h0) 0.0)))",
+                    lin_term(f),
+                    e = lit(e)
+                );
+            }
+        }
+        s.push_str("(check-sat)\n(pop 1)\n");
+        checks += 1;
+    }
+    s.push_str("(exit)\n");
+    let names: Vec<&str> = how
+        .iter()
+        .map(|h| match h {
+            RootArgument::Interval => "interval",
+            RootArgument::Affine => "affine",
+        })
+        .collect();
+    Ok((
+        BoxLemmas {
+            text: s,
+            checks: checks + nfacts,
+            facts: nfacts,
+            claim: format!("condition roots {need:?} < 0 on the box (by {names:?})"),
+        },
+        how,
+    ))
 }
