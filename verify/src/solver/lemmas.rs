@@ -551,6 +551,32 @@ fn lin_term(form: &[f64]) -> String {
     }
 }
 
+/// True if the node is linear in its operands: `+ − neg`, or `×` with a
+/// constant operand (so its lemma is a linear query).
+fn linear_node(g: &Graph, op: Op, a: Id, b: Id) -> bool {
+    let is_const = |i: Id| matches!(g.node(i).op, Op::Const(_));
+    match op {
+        Op::Add | Op::Sub | Op::Neg => true,
+        Op::Mul => a != b && (is_const(a) || is_const(b)),
+        _ => false,
+    }
+}
+
+/// The noise hypothesis `h ∈ [−e, e]` of a child form (appended to `out`),
+/// or `None` if `e = 0`.
+fn child_noise(form: &[f64], h: &str, out: &mut String) -> Option<String> {
+    let e = form[form.len() - 1];
+    if e == 0.0 {
+        return None;
+    }
+    let _ = writeln!(
+        out,
+        "(assert (<= (- {e}) {h}))\n(assert (<= {h} {e}))",
+        e = lit(e)
+    );
+    Some(h.to_string())
+}
+
 fn form_finite(f: &[f64]) -> bool {
     f.iter().all(|v| v.is_finite())
 }
@@ -612,7 +638,186 @@ fn affine_section(
         let expr: String;
         match n.op {
             Op::Const(_) | Op::Var(_) => continue,
-            Op::Add | Op::Sub | Op::Mul => {
+            Op::Add | Op::Sub | Op::Neg | Op::Mul if linear_node(g, n.op, n.args[0], n.args[1]) => {
+                // linear: write the difference op(children) − L_k with its
+                // coefficients per symbol as ground terms (z3 folds them: a linear query)
+                let fa = form_of(n.args[0])?;
+                let fb = if n.op.arity() >= 2 {
+                    Some(form_of(n.args[1])?)
+                } else {
+                    None
+                };
+                let w = fk.form.len();
+                let ha = child_noise(&fa.form, "h0", &mut hyp);
+                let hb = match (fb, n.args[1] == n.args[0]) {
+                    (Some(f), false) => child_noise(&f.form, "h1", &mut hyp),
+                    (Some(_), true) => ha.clone(),
+                    _ => None,
+                };
+                let coef = |j: usize| -> String {
+                    let a = lit(fa.form[j]);
+                    let b = fb.map(|f| lit(f.form[j]));
+                    match (n.op, b) {
+                        (Op::Add, Some(b)) => format!("(+ {a} {b})"),
+                        (Op::Sub, Some(b)) => format!("(- {a} {b})"),
+                        (Op::Neg, _) => format!("(- {a})"),
+                        // Mul with a constant operand: c_a c_b, and c_a g_b + c_b g_a per ε
+                        (_, Some(b)) if j == 0 => format!("(* {a} {b})"),
+                        (_, Some(_)) => {
+                            let (f, h) = (fa, fb.unwrap_or(fa));
+                            format!(
+                                "(+ (* {} {}) (* {} {}))",
+                                lit(f.form[0]),
+                                lit(h.form[j]),
+                                lit(h.form[0]),
+                                lit(f.form[j])
+                            )
+                        }
+                        _ => a,
+                    }
+                };
+                let mut parts = vec![format!("(- {} {})", coef(0), lit(fk.form[0]))];
+                for j in 1..w - 1 {
+                    let gk = fk.form[j];
+                    let (ga, gb) = (fa.form[j], fb.map_or(0.0, |f| f.form[j]));
+                    if ga == 0.0 && gb == 0.0 && gk == 0.0 {
+                        continue;
+                    }
+                    if n.op == Op::Mul && ga == 0.0 && gb == 0.0 {
+                        parts.push(format!("(* (- {}) eps{})", lit(gk), j - 1));
+                        continue;
+                    }
+                    parts.push(format!("(* (- {} {}) eps{})", coef(j), lit(gk), j - 1));
+                }
+                // noise symbols: +h (Add, or first of Sub), −h, or scaled by the constant
+                let ca = lit(fa.form[0]);
+                let cb = fb.map(|f| lit(f.form[0]));
+                if let Some(h) = &ha {
+                    parts.push(match (n.op, &cb) {
+                        (Op::Neg, _) => format!("(- {h})"),
+                        (Op::Mul, Some(cb)) => format!("(* {cb} {h})"),
+                        _ => h.clone(),
+                    });
+                }
+                if let Some(h) = &hb {
+                    if n.args[1] != n.args[0] {
+                        parts.push(match n.op {
+                            Op::Sub => format!("(- {h})"),
+                            Op::Mul => format!("(* {ca} {h})"),
+                            _ => h.clone(),
+                        });
+                    } else if n.op == Op::Add {
+                        parts.push(h.clone());
+                    } else if n.op == Op::Sub {
+                        parts.push(format!("(- {h})"));
+                    }
+                }
+                let dk = format!("(+ {})", parts.join(" "));
+                let ek = lit(fk.form[w - 1]);
+                let _ = writeln!(
+                    lemmas,
+                    "; node {} ({}) affine, linear: |value - L| <= {:e}",
+                    id.0,
+                    n.op.name(),
+                    fk.form[w - 1]
+                );
+                lemmas.push_str("(push 1)\n");
+                lemmas.push_str(&hyp);
+                let _ = writeln!(
+                    lemmas,
+                    "(assert (not (and (<= {dk} {ek}) (<= (- {ek}) {dk}))))\n(check-sat)\n(pop 1)"
+                );
+                checks += 1;
+                continue;
+            }
+            Op::Mul | Op::Powi(2) => {
+                // y_a y_b = (c_a + p)(c_b + q) = c_a c_b + c_a q + c_b p + w with
+                // w = p q; (R) |p| ≤ r_a, |q| ≤ r_b (linear checks) and (N) the
+                // product bound on w (a two-variable check) make the lemma linear.
+                let same = n.op == Op::Powi(2) || n.args[0] == n.args[1];
+                let fa = form_of(n.args[0])?;
+                let fb = if same { fa } else { form_of(n.args[1])? };
+                let w = fk.form.len();
+                let ha = child_noise(&fa.form, "h0", &mut hyp);
+                let hb = if same {
+                    ha.clone()
+                } else {
+                    child_noise(&fb.form, "h1", &mut hyp)
+                };
+                // p = L_a − c_a + h_a as a linear term
+                let dev = |f: &[f64], h: &Option<String>| -> String {
+                    let mut parts = vec!["0.0".to_string()];
+                    for j in 1..w - 1 {
+                        if f[j] != 0.0 {
+                            parts.push(format!("(* {} eps{})", lit(f[j]), j - 1));
+                        }
+                    }
+                    if let Some(h) = h {
+                        parts.push(h.clone());
+                    }
+                    format!("(+ {})", parts.join(" "))
+                };
+                // Σ|g| + e rounded up in the prover's order (start at e), so the
+                // product bound matches the one in the prover's error term
+                let rad = |f: &[f64]| -> f64 {
+                    f[1..w - 1]
+                        .iter()
+                        .fold(f[w - 1], |r, v| (r + v.abs()).next_up())
+                };
+                let (pa, pb) = (dev(&fa.form, &ha), dev(&fb.form, &hb));
+                let (ra, rb) = (rad(&fa.form), rad(&fb.form));
+                let (ca, cb) = (lit(fa.form[0]), lit(fb.form[0]));
+                // (R) checks, under the noise hypotheses
+                for (pterm, r) in [(&pa, ra), (&pb, rb)]
+                    .into_iter()
+                    .take(if same { 1 } else { 2 })
+                {
+                    let _ = writeln!(lemmas, "; node {} (R): |deviation| <= {r:e}", id.0);
+                    lemmas.push_str("(push 1)\n");
+                    lemmas.push_str(&hyp);
+                    let _ = writeln!(
+                        lemmas,
+                        "(assert (not (and (<= {pterm} {r}) (<= (- {r}) {pterm}))))\n(check-sat)\n(pop 1)",
+                        r = lit(r)
+                    );
+                    checks += 1;
+                }
+                // (N) the product bound
+                let (wl, wh) = if same {
+                    (0.0, (ra * ra).next_up())
+                } else {
+                    let m = (ra * rb).next_up();
+                    (-m, m)
+                };
+                let _ = writeln!(
+                    lemmas,
+                    "; node {} (N): product of deviations in [{wl:e}, {wh:e}]",
+                    id.0
+                );
+                lemmas.push_str("(push 1)\n");
+                let _ = writeln!(
+                    lemmas,
+                    "(assert (<= (- {ra}) c0))\n(assert (<= c0 {ra}))\n(assert (<= (- {rb}) c1))\n(assert (<= c1 {rb}))",
+                    ra = lit(ra),
+                    rb = lit(rb)
+                );
+                let q = if same { "c0" } else { "c1" };
+                let _ = writeln!(
+                    lemmas,
+                    "(assert (not (and (<= {wl} (* c0 {q})) (<= (* c0 {q}) {wh}))))\n(check-sat)\n(pop 1)",
+                    wl = lit(wl),
+                    wh = lit(wh)
+                );
+                checks += 1;
+                let _ = writeln!(
+                    hyp,
+                    "(assert (<= {} w))\n(assert (<= w {}))",
+                    lit(wl),
+                    lit(wh)
+                );
+                expr = format!("(+ (* {ca} {cb}) (* {ca} {pb}) (* {cb} {pa}) w)");
+            }
+            Op::Add | Op::Sub => {
                 let a = child(n.args[0], "h0", &mut hyp)?;
                 let b = if n.args[1] == n.args[0] {
                     a.clone()
@@ -624,10 +829,6 @@ fn affine_section(
             Op::Neg => {
                 let a = child(n.args[0], "h0", &mut hyp)?;
                 expr = format!("(- {a})");
-            }
-            Op::Powi(2) => {
-                let a = child(n.args[0], "h0", &mut hyp)?;
-                expr = format!("(* {a} {a})");
             }
             Op::Abs => {
                 let a = child(n.args[0], "h0", &mut hyp)?;
@@ -767,14 +968,7 @@ pub fn box_lemmas_mixed(
             how.push(RootArgument::Interval);
             continue;
         }
-        let fs = forms.get_or_insert_with(|| {
-            let mut v = vec![None; g.len()];
-            for f in crate::affine::node_forms(g, &targets, bx) {
-                let i = f.id.index();
-                v[i] = Some(f);
-            }
-            v
-        });
+        let fs = forms.get_or_insert_with(|| forms_by_id(g, &targets, bx));
         let hi = match fs[r.index()].as_ref() {
             Some(f) if !f.fallback && form_finite(&f.form) => crate::affine::form_range(&f.form).hi,
             _ => f64::NAN,
@@ -787,15 +981,59 @@ pub fn box_lemmas_mixed(
         }
         how.push(RootArgument::Affine);
     }
+    assemble(g, roots, need, &how, &iv, forms.as_deref(), bx, comments).map(|l| (l, how))
+}
+
+/// The affine forms of the nodes reachable from `targets` over `bx`, indexed by node id.
+pub fn forms_by_id(
+    g: &Graph,
+    targets: &[Id],
+    bx: &[Interval],
+) -> Vec<Option<crate::affine::NodeForm>> {
+    let mut v = vec![None; g.len()];
+    for f in crate::affine::node_forms(g, targets, bx) {
+        let i = f.id.index();
+        v[i] = Some(f);
+    }
+    v
+}
+
+/// Lemma file proving `roots[k] < 0` for every `k` in `need` by the given
+/// affine forms alone (by node id, as from [`forms_by_id`]); for tests and
+/// for callers that want the affine argument even where intervals suffice.
+/// The forms are taken as given: wrong forms give lemmas the solver refutes.
+pub fn box_lemmas_affine(
+    g: &Graph,
+    roots: &[Id],
+    need: &[usize],
+    bx: &[Interval],
+    forms: &[Option<crate::affine::NodeForm>],
+    comments: &[String],
+) -> Result<BoxLemmas, LemmaError> {
+    let how = vec![RootArgument::Affine; need.len()];
+    assemble(g, roots, need, &how, &[], Some(forms), bx, comments)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn assemble(
+    g: &Graph,
+    roots: &[Id],
+    need: &[usize],
+    how: &[RootArgument],
+    iv: &[Interval],
+    forms: Option<&[Option<crate::affine::NodeForm>]>,
+    bx: &[Interval],
+    comments: &[String],
+) -> Result<BoxLemmas, LemmaError> {
     let iv_roots: Vec<Id> = need
         .iter()
-        .zip(&how)
+        .zip(how)
         .filter(|(_, h)| **h == RootArgument::Interval)
         .map(|(&k, _)| roots[k])
         .collect();
     let af_roots: Vec<Id> = need
         .iter()
-        .zip(&how)
+        .zip(how)
         .filter(|(_, h)| **h == RootArgument::Affine)
         .map(|(&k, _)| roots[k])
         .collect();
@@ -809,7 +1047,7 @@ pub fn box_lemmas_mixed(
         );
         checks += interval_section(g, &order, &ivr, &mut facts, &mut lemmas)?;
     }
-    if let Some(fs) = &forms {
+    if let Some(fs) = forms {
         if !af_roots.is_empty() {
             lemmas.push_str("; ---- affine node lemmas (children within their affine forms => node within its form)\n");
             checks += affine_section(g, &af_roots, bx, fs, &mut facts, &mut lemmas)?;
@@ -831,7 +1069,7 @@ pub fn box_lemmas_mixed(
                 "(declare-fun eps{i} () Real)\n(assert (<= (- 1.0) eps{i}))\n(assert (<= eps{i} 1.0))"
             );
         }
-        s.push_str("(declare-fun h0 () Real)\n(declare-fun h1 () Real)\n");
+        s.push_str("(declare-fun h0 () Real)\n(declare-fun h1 () Real)\n(declare-fun w () Real)\n");
     }
     let nfacts = facts.len();
     if nfacts > 0 {
@@ -842,7 +1080,7 @@ pub fn box_lemmas_mixed(
     }
     s.push_str(&lemmas);
     s.push_str("; ---- conditions\n");
-    for (&k, h) in need.iter().zip(&how) {
+    for (&k, h) in need.iter().zip(how) {
         let r = roots[k];
         s.push_str("(push 1)\n");
         match h {
@@ -888,13 +1126,10 @@ pub fn box_lemmas_mixed(
             RootArgument::Affine => "affine",
         })
         .collect();
-    Ok((
-        BoxLemmas {
-            text: s,
-            checks: checks + nfacts,
-            facts: nfacts,
-            claim: format!("condition roots {need:?} < 0 on the box (by {names:?})"),
-        },
-        how,
-    ))
+    Ok(BoxLemmas {
+        text: s,
+        checks: checks + nfacts,
+        facts: nfacts,
+        claim: format!("condition roots {need:?} < 0 on the box (by {names:?})"),
+    })
 }
