@@ -354,6 +354,7 @@ type FactMap = BTreeMap<(u8, u64, u64, bool), Fact>;
 /// The natural-interval node lemmas for the nodes `order` with intervals
 /// `iv` (appended to `lemmas`, end-point facts collected in `facts`);
 /// returns the number of checks written.
+#[allow(clippy::needless_late_init)]
 fn interval_section(
     g: &Graph,
     order: &[Id],
@@ -584,6 +585,7 @@ fn form_finite(f: &[f64]) -> bool {
 /// The affine node lemmas for every node reachable from `targets` (forms
 /// by node id in `forms`), appended to `lemmas`; end-point facts go to
 /// `facts`. Returns the number of checks written.
+#[allow(clippy::needless_late_init, clippy::needless_range_loop)]
 fn affine_section(
     g: &Graph,
     targets: &[Id],

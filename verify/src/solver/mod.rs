@@ -58,6 +58,58 @@
 //! `delta-sat`, a timeout, a crash, an `(error …)` anywhere in a file, or
 //! output that does not parse leave the box not re-checked.
 //!
+//! ## Affine-form lemmas (leaves the prover proved by affine arithmetic)
+//!
+//! Natural intervals overestimate `a = ∇V·AΦ(x)` by orders of magnitude, so
+//! most leaves of a trained model are proved by [`crate::affine`]. For such
+//! a root the file re-proves the prover's affine forms instead of intervals
+//! ([`lemmas::box_lemmas_mixed`] picks, per root, intervals if they prove it,
+//! else affine forms; a box where neither does is bisected at most
+//! [`certify::MAX_REFINE_CAP`] levels, else counted as not written).
+//! Write `m_i ± r_i` for the centre/radius of the box in `x_i`
+//! ([`crate::affine::centre_radius`]) and `ε_i = (x_i − m_i)/r_i`. Each node
+//! `v` has the prover's form `L_v(ε) = c_v + Σ g_{v,i} ε_i` and error `e_v`
+//! ([`crate::affine::node_forms`], exact f64 constants printed exactly);
+//! the claim (A_v) is: for every `x ∈ B`, `|v(x) − L_v(ε(x))| ≤ e_v`.
+//! The file declares `eps_i ∈ [−1, 1]` and noise symbols `h0, h1`:
+//!
+//! * (ε) one ground check per variable, `m_i − r_i ≤ lo_i` and `hi_i ≤ m_i + r_i`,
+//!   so `ε(x) ∈ [−1, 1]ⁿ` on `B`; a variable node is `m_i + r_i ε_i` exactly
+//!   (`e = 0`), a constant is its value.
+//! * **linear node** (`+ −` negation, `×` by a constant): hypotheses
+//!   `h_a ∈ [−e_a, e_a]` (the child's value is `L_a(ε) + h_a` by (A_a)); negated
+//!   goal `|op(L_a + h_a, L_b + h_b) − L_v| > e_v`, written with its coefficients per symbol
+//!   as ground terms. `unsat` over all `ε ∈ [−1,1]ⁿ` and noises proves (A_v).
+//! * **product** `v = a·b` (or `a²`): with `p = y_a − c_a`, `q = y_b − c_b`,
+//!   `y_a y_b = c_a c_b + c_a q + c_b p + pq` (ring identity). Checks: (R)
+//!   `|Σ g_{a,i} ε_i + h_a| ≤ r_a` (linear), likewise `r_b`; (N) for all
+//!   `|p| ≤ r_a, |q| ≤ r_b`: `pq ∈ [−r_a r_b, r_a r_b]` (`p² ∈ [0, r_a²]` for a
+//!   square; a two-variable nonlinear check); and the node lemma: for all
+//!   noises and all `w` in that range, `|c_a c_b + c_a q + c_b p + w − L_v| ≤ e_v`
+//!   (linear). Instantiating `w = pq` gives (A_v).
+//! * **abs** (only when the child's range excludes 0, else the form fell back):
+//!   `ite` form of `|y|`, otherwise as above.
+//! * **tanh** `v = tanh(a)`, `R = [c_a − r_a, c_a + r_a]` (outward rounded), the
+//!   prover's `α ± δ` and `fc ∋ tanh(c_a)` ([`crate::affine::tanh_step`]):
+//!   - (D) a check: for `s ∈ R` and `u = f_tanh(s)` with the range fact (T0),
+//!     the monotonicity instances (M) towards the end points of `R` and the
+//!     end-point facts `tanh(R.lo) ≥ t_lo`, `tanh(R.hi) ≤ t_hi` (each proved by
+//!     its own Taylor query, E1–E3): `1 − u² ∈ [α − δ, α + δ]`. Since
+//!     `tanh' = 1 − tanh²` (textbook), this shows `tanh' ∈ [α − δ, α + δ]` on `R`;
+//!   - (MVT, **assumed textbook fact**, instantiated once per node): for `y ∈ R`,
+//!     `|tanh(y) − tanh(c_a) − α(y − c_a)| ≤ δ|y − c_a|` — the mean-value theorem
+//!     `tanh(y) − tanh(c_a) = tanh'(ξ)(y − c_a)` with `ξ ∈ R` and (D);
+//!   - the point facts `fc.lo ≤ tanh(c_a) ≤ fc.hi` (Taylor queries);
+//!   - node lemma: under these (and `h_a`), `|f_tanh(L_a + h_a) − L_v| ≤ e_v`
+//!     (linear in the UF terms). `unsat` proves (A_v) for the real tanh.
+//! * **condition**: `|h| ≤ e_r ⇒ L_r(ε) + h < 0` for the root `r`.
+//!
+//! Induction over nodes (children first) gives (A_v) for every node, so the
+//! root is `< 0` on `B`. A node whose form fell back to `mid ± rad` (division,
+//! sqrt, |x| across 0, non-finite) has no affine lemma: the box is refined or
+//! not written, never counted as proved. Facts assumed and not checked by the
+//! solver: (T0), (M), `tanh' = 1 − tanh²`, the mean-value theorem, (E1)–(E3).
+//!
 //! sin and cos have no lemma form yet (they are not monotone on a box); a
 //! box whose proved roots depend on them is reported as not re-checkable.
 //! The CLF conditions (built along the lifted model) contain only tanh.
