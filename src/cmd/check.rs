@@ -19,8 +19,9 @@ pub struct Args {
     /// Per-file timeout of the external solver, seconds.
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f64,
-    /// Bisection levels allowed to refine a leaf the lemmas cannot prove.
-    #[arg(long, default_value_t = 12)]
+    /// Bisection levels allowed to refine a leaf the lemmas cannot prove
+    /// (capped at `verify::solver::certify::MAX_REFINE_CAP` = 3).
+    #[arg(long, default_value_t = verify::solver::certify::MAX_REFINE_CAP)]
     pub max_refine: usize,
 }
 

@@ -24,8 +24,9 @@ pub struct Args {
     /// Do not run the built-in prover; write only the whole-region queries.
     #[arg(long)]
     pub no_per_box: bool,
-    /// Bisection levels allowed to refine a leaf the lemmas cannot prove.
-    #[arg(long, default_value_t = 12)]
+    /// Bisection levels allowed to refine a leaf the lemmas cannot prove
+    /// (capped at `verify::solver::certify::MAX_REFINE_CAP` = 3).
+    #[arg(long, default_value_t = verify::solver::certify::MAX_REFINE_CAP)]
     pub max_refine: usize,
     /// Skip egg simplification of the conditions.
     #[arg(long)]

@@ -207,7 +207,12 @@ fn external_check(
             );
             return Ok(());
         }
-        return super::check::recheck_with_solver(out, solver.kind.name(), args.solver_timeout, 12);
+        return super::check::recheck_with_solver(
+            out,
+            solver.kind.name(),
+            args.solver_timeout,
+            verify::solver::certify::MAX_REFINE_CAP,
+        );
     }
     let c = Conditions::build(model, !args.no_simplify);
     let region = Region::from_model(model);
