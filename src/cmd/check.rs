@@ -20,7 +20,7 @@ pub struct Args {
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f64,
     /// Bisection levels allowed to refine a leaf the lemmas cannot prove
-    /// (capped at `verify::solver::certify::MAX_REFINE_CAP` = 3).
+    /// (capped at `verify::solver::certify::MAX_REFINE_CAP` = 8).
     #[arg(long, default_value_t = verify::solver::certify::MAX_REFINE_CAP)]
     pub max_refine: usize,
 }

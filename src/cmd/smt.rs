@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long)]
     pub no_per_box: bool,
     /// Bisection levels allowed to refine a leaf the lemmas cannot prove
-    /// (capped at `verify::solver::certify::MAX_REFINE_CAP` = 3).
+    /// (capped at `verify::solver::certify::MAX_REFINE_CAP` = 8).
     #[arg(long, default_value_t = verify::solver::certify::MAX_REFINE_CAP)]
     pub max_refine: usize,
     /// Skip egg simplification of the conditions.

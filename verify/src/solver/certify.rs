@@ -132,7 +132,7 @@ pub type BoxResult = Result<Vec<(Vec<Interval>, BoxLemmas)>, LemmaError>;
 
 /// Most bisection levels the lemma writer ever refines a leaf by,
 /// whatever the caller asks (deeper refinement blows up: each level doubles the files).
-pub const MAX_REFINE_CAP: usize = 3;
+pub const MAX_REFINE_CAP: usize = 8;
 
 /// Which condition sets prove a (non-excluded) box, tried in order:
 /// positivity with `a < 0`, with `a − ū‖b‖ < 0`, with `a² − ū² s < 0`.
