@@ -90,6 +90,7 @@ fn model(seed: u64, r: f64) -> ModelFile {
             net: clf_net,
         },
         lifted: LiftedModel {
+            c: Vec::new(),
             k_d,
             b: vec![b1],
             t,

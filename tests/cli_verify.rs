@@ -62,6 +62,7 @@ fn model(p: [f64; 3]) -> ModelFile {
             net: linear(vec![vec![0.0; 2]; 4], vec![l11, l12, 0.0, l22]),
         },
         lifted: LiftedModel {
+            c: Vec::new(),
             k_d,
             b: vec![vec![vec![0.0; 2]; 2]],
             t,

@@ -709,10 +709,17 @@ fn lib_rs(
         header,
         " `control` applies {law} to the neural CLF V of the lifted model"
     );
-    let _ = writeln!(
-        header,
-        " z⁺ = K_d z + Σ B_i z u_i, with a = ∇V·A z, b_i = ∇V·Q_i z, A = (K_d − I)/T, Q_i = B_i/T."
-    );
+    if model.lifted.is_input_affine() {
+        let _ = writeln!(
+            header,
+            " z⁺ = K_d z + Σ (B_i z + c_i) u_i, with a = ∇V·A z, b_i = ∇V·(Q_i z + q_i), A = (K_d − I)/T, Q_i = B_i/T, q_i = c_i/T."
+        );
+    } else {
+        let _ = writeln!(
+            header,
+            " z⁺ = K_d z + Σ B_i z u_i, with a = ∇V·A z, b_i = ∇V·Q_i z, A = (K_d − I)/T, Q_i = B_i/T."
+        );
+    }
     let _ = writeln!(header);
     let _ = writeln!(
         header,
@@ -1029,7 +1036,12 @@ pub fn synthetic_model(spec: &SyntheticSpec) -> ModelFile {
         encoder,
         decoder,
         clf,
-        lifted: LiftedModel { k_d, b, t: spec.t },
+        lifted: LiftedModel {
+            k_d,
+            b,
+            c: Vec::new(),
+            t: spec.t,
+        },
         seed: spec.seed,
         metrics: Default::default(),
         history: Vec::new(),

@@ -21,7 +21,8 @@
 //! n = "sqrt(mu / a^3)"
 //!
 //! [network]   # lifted_dim, encoder_hidden, encoder_zero_bias, decoder_hidden,
-//!             # clf ("quadratic" | "mlp"), clf_hidden, clf_rows, clf_gamma
+//!             # clf ("quadratic" | "mlp"), clf_hidden, clf_rows, clf_gamma,
+//!             # input_affine (bool: z⁺ = K_d z + Σ (B_i z + c_i) u_i)
 //! [loss]      # alpha1, alpha2, alpha3, alpha4, eta, gamma4
 //! [training]  # epochs, batch_size, learning_rate, ridge, trajectories, horizon, data_seed, train_seed
 //! ```
@@ -63,6 +64,9 @@ pub struct NetworkSettings {
     pub clf_rows: usize,
     /// γ of the quadratic CLF.
     pub clf_gamma: f64,
+    /// Lifted model with input-affine columns, `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`,
+    /// instead of DESIGN.md's pure bilinear form (default `false`).
+    pub input_affine: bool,
 }
 
 impl NetworkSettings {
@@ -80,6 +84,7 @@ impl NetworkSettings {
             clf_hidden: hidden,
             clf_rows: 2,
             clf_gamma: 0.1,
+            input_affine: false,
         }
     }
 }
@@ -287,7 +292,7 @@ const TOP_KEYS: [&str; 17] = [
     "training",
     "description",
 ];
-const NETWORK_KEYS: [&str; 8] = [
+const NETWORK_KEYS: [&str; 9] = [
     "lifted_dim",
     "encoder_hidden",
     "encoder_zero_bias",
@@ -296,6 +301,7 @@ const NETWORK_KEYS: [&str; 8] = [
     "clf_hidden",
     "clf_rows",
     "clf_gamma",
+    "input_affine",
 ];
 const LOSS_KEYS: [&str; 6] = ["alpha1", "alpha2", "alpha3", "alpha4", "eta", "gamma4"];
 const TRAINING_KEYS: [&str; 8] = [
@@ -914,6 +920,7 @@ impl SystemSpec {
                     "lifted_dim" => network.lifted_dim = rd.positive_usize(v, &field)?,
                     "encoder_hidden" => network.encoder_hidden = rd.widths(v, &field)?,
                     "encoder_zero_bias" => network.encoder_zero_bias = rd.boolean(v, &field)?,
+                    "input_affine" => network.input_affine = rd.boolean(v, &field)?,
                     "decoder_hidden" => network.decoder_hidden = rd.widths(v, &field)?,
                     "clf" => {
                         network.clf_kind = match rd.string(v, &field)? {

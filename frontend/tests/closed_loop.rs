@@ -87,7 +87,12 @@ fn model() -> ModelFile {
             n_w: 1,
             net: clf_net,
         },
-        lifted: LiftedModel { k_d, b, t },
+        lifted: LiftedModel {
+            k_d,
+            b,
+            c: Vec::new(),
+            t,
+        },
         seed: 1,
         metrics: Default::default(),
         history: Vec::new(),

@@ -9,7 +9,12 @@ use rand_chacha::ChaCha8Rng;
 use symbolic::nn::{Activation, Clf, ClfTerms, Dense, Mlp};
 
 fn tiny_spec(kind: ClfKind, zero_bias: bool) -> SystemSpec {
+    tiny_spec_affine(kind, zero_bias, false)
+}
+
+fn tiny_spec_affine(kind: ClfKind, zero_bias: bool, affine: bool) -> SystemSpec {
     let mut s = builtin("pendulum").expect("builtin pendulum");
+    s.network.input_affine = affine;
     s.network.lifted_dim = 3;
     s.network.encoder_hidden = vec![3];
     s.network.encoder_zero_bias = zero_bias;
@@ -25,7 +30,11 @@ fn tiny_trainer(kind: ClfKind, zero_bias: bool) -> Trainer {
 }
 
 fn tiny_trainer_out(kind: ClfKind, zero_bias: bool, enc_out: Activation) -> Trainer {
-    let spec = tiny_spec(kind, zero_bias);
+    tiny_trainer_with(kind, zero_bias, enc_out, false)
+}
+
+fn tiny_trainer_with(kind: ClfKind, zero_bias: bool, enc_out: Activation, affine: bool) -> Trainer {
+    let spec = tiny_spec_affine(kind, zero_bias, affine);
     let data = generate(&spec, 3, 8, 7);
     let mut opts = TrainOptions::from_spec(&spec);
     opts.encoder_output = enc_out;
@@ -53,7 +62,10 @@ fn check_gradients(kind: ClfKind, zero_bias: bool) {
 }
 
 fn check_gradients_out(kind: ClfKind, zero_bias: bool, enc_out: Activation) {
-    let mut t = tiny_trainer_out(kind, zero_bias, enc_out);
+    check_gradients_with(tiny_trainer_out(kind, zero_bias, enc_out), kind, zero_bias);
+}
+
+fn check_gradients_with(mut t: Trainer, kind: ClfKind, zero_bias: bool) {
     let pairs: Vec<usize> = (0..t.pairs()).step_by(3).collect();
     let lyap: Vec<usize> = (0..t.lyapunov_points()).collect();
     let p0 = t.parameters();
@@ -109,6 +121,34 @@ fn gradients_match_finite_differences_linear_encoder_output() {
     check_gradients_out(ClfKind::Quadratic, false, Activation::Linear);
 }
 
+#[test]
+fn gradients_match_finite_differences_input_affine_model() {
+    let t = tiny_trainer_with(ClfKind::Quadratic, false, Activation::Tanh, true);
+    assert!(t.model_file().lifted.is_input_affine());
+    check_gradients_with(t, ClfKind::Quadratic, false);
+}
+
+/// The dfdx L_dyn over all pairs equals nalgebra's EDMD residual at the
+/// fitted K_d, B_i (and c_i): two independent codings of the prediction
+/// `K_d z + Σ (B_i z + c_i) u_i`.
+#[test]
+fn dfdx_dynamics_loss_equals_edmd_residual() {
+    for affine in [false, true] {
+        let t = tiny_trainer_with(ClfKind::Quadratic, false, Activation::Tanh, affine);
+        let all: Vec<usize> = (0..t.pairs()).collect();
+        let (terms, _) = t.loss_and_gradient(&all, &[], [0.0, 1.0, 0.0, 0.0]);
+        let fit = t.edmd();
+        assert_eq!(fit.c.len(), if affine { 1 } else { 0 });
+        assert_eq!(fit.rows, 3 * 2 + usize::from(affine));
+        assert!(
+            (terms.dyn_ - fit.residual).abs() < 1e-12 * (1.0 + fit.residual),
+            "affine={affine}: L_dyn {} vs EDMD residual {}",
+            terms.dyn_,
+            fit.residual
+        );
+    }
+}
+
 /// The near-identity start: before any training, z_i equals the analytic
 /// `tanh(ε x̃_i)/ε` (one hidden layer, linear output) or `tanh(tanh(ε x̃_i))`
 /// (tanh output), Φ(0) = 0, and the linear-output model decodes x back to
@@ -161,8 +201,12 @@ fn identity_init_starts_near_the_state() {
 /// model, own forward-mode JVPs) of L_lyap and L_ROA.
 #[test]
 fn dfdx_lyapunov_terms_match_f64() {
-    for kind in [ClfKind::Quadratic, ClfKind::Mlp] {
-        let t = tiny_trainer(kind, false);
+    for (kind, affine) in [
+        (ClfKind::Quadratic, false),
+        (ClfKind::Mlp, false),
+        (ClfKind::Quadratic, true),
+    ] {
+        let t = tiny_trainer_with(kind, false, Activation::Tanh, affine);
         let model = t.model_file();
         let spec = tiny_spec(kind, false);
         // Lyapunov points of the trainer are scaled; rebuild them in x via a fresh sample
@@ -177,7 +221,7 @@ fn dfdx_lyapunov_terms_match_f64() {
         let (mut lyap, mut roa) = (0.0, 0.0);
         for x in &xs {
             let z = model.encoder.eval(x);
-            let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &z);
+            let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &model.lifted.q_offsets(), &z);
             let zz: f64 = z.iter().map(|v| v * v).sum();
             let bn = (b.iter().map(|v| v * v).sum::<f64>() + 1e-12).sqrt();
             lyap += (a - lp.u_bar * bn + lp.eta * zz).max(0.0);
@@ -200,11 +244,17 @@ fn dfdx_lyapunov_terms_match_f64() {
     }
 }
 
-/// f64 V, a, b (own JVP code) agree with `ClfTerms::build` + `Encoder::build` on the IR.
+/// f64 V, a, b (own JVP code) agree with `ClfTerms::build` + `Encoder::build`
+/// on the IR, and b_i with a central difference of V along `Q_i z + q_i`.
 #[test]
 fn f64_clf_terms_match_ir() {
-    for kind in [ClfKind::Quadratic, ClfKind::Mlp] {
-        let t = tiny_trainer(kind, false);
+    for (kind, affine) in [
+        (ClfKind::Quadratic, false),
+        (ClfKind::Mlp, false),
+        (ClfKind::Quadratic, true),
+        (ClfKind::Mlp, true),
+    ] {
+        let t = tiny_trainer_with(kind, false, Activation::Tanh, affine);
         let model = t.model_file();
         let terms = ClfTerms::build(&model.clf, &model.lifted);
         let mut roots = vec![terms.v, terms.a];
@@ -219,7 +269,7 @@ fn f64_clf_terms_match_ir() {
             for (p, q) in z.iter().zip(&z_ir) {
                 assert!((p - q).abs() < 1e-12);
             }
-            let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &z);
+            let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &model.lifted.q_offsets(), &z);
             let ir = terms.graph.eval(&roots, &z);
             let tol = |r: f64| 1e-9 * (1.0 + r.abs());
             assert!((v - ir[0]).abs() < tol(v), "{kind:?} V {v} vs {}", ir[0]);
@@ -229,6 +279,24 @@ fn f64_clf_terms_match_ir() {
                 "{kind:?} b {} vs {}",
                 b[0],
                 ir[2]
+            );
+            let mut w = symbolic::nn::mat_vec(&q_m[0], &z);
+            if affine {
+                let c = &model.lifted.c[0];
+                w.iter_mut()
+                    .zip(c)
+                    .for_each(|(w, c)| *w += c / model.lifted.t);
+            }
+            let h = 1e-5;
+            let at = |s: f64| -> f64 {
+                let zs: Vec<f64> = z.iter().zip(&w).map(|(z, w)| z + s * w).collect();
+                model.clf.eval(&zs)
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * h);
+            assert!(
+                (fd - b[0]).abs() < 1e-6 * (1.0 + b[0].abs()),
+                "{kind:?} affine={affine}: b {} vs central difference {fd}",
+                b[0]
             );
         }
     }
@@ -260,7 +328,7 @@ fn edmd_recovers_known_bilinear_system() {
         us.push(u);
         zn.push(next);
     }
-    let fit = edmd::fit(&zs, &us, &zn, 0.0).expect("fit");
+    let fit = edmd::fit(&zs, &us, &zn, 0.0, false).expect("fit");
     assert!(fit.full_rank(), "rank {} of {}", fit.rank, fit.rows);
     assert!(fit.condition.is_finite() && fit.condition > 1.0);
     let mut worst: f64 = 0.0;
@@ -276,6 +344,61 @@ fn edmd_recovers_known_bilinear_system() {
     assert!(fit.residual < 1e-20);
 }
 
+/// Data from `z⁺ = K z + Σ_i (B_i z + c_i) u_i` (identity lifting): the
+/// input-affine fit returns K, B_i and c_i to 1e-9, and the pure bilinear
+/// fit of the same data cannot (its residual stays large).
+#[test]
+fn edmd_recovers_known_input_affine_system() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let nz = 3;
+    let k = random_mat(&mut rng, nz, 1.0);
+    let b = [random_mat(&mut rng, nz, 1.0), random_mat(&mut rng, nz, 1.0)];
+    let c: Vec<Vec<f64>> = (0..2)
+        .map(|_| (0..nz).map(|_| rng.random::<f64>() - 0.5).collect())
+        .collect();
+    let (mut zs, mut us, mut zn) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..500 {
+        let z: Vec<f64> = (0..nz).map(|_| 2.0 * rng.random::<f64>() - 1.0).collect();
+        let u: Vec<f64> = (0..2).map(|_| 2.0 * rng.random::<f64>() - 1.0).collect();
+        let mut next = symbolic::nn::mat_vec(&k, &z);
+        for ((bi, ci), ui) in b.iter().zip(&c).zip(&u) {
+            for (o, v) in next.iter_mut().zip(symbolic::nn::mat_vec(bi, &z)) {
+                *o += ui * v;
+            }
+            for (o, v) in next.iter_mut().zip(ci) {
+                *o += ui * v;
+            }
+        }
+        zs.push(z);
+        us.push(u);
+        zn.push(next);
+    }
+    let fit = edmd::fit(&zs, &us, &zn, 0.0, true).expect("fit");
+    assert_eq!(fit.rows, nz * 3 + 2);
+    assert!(fit.full_rank(), "rank {} of {}", fit.rank, fit.rows);
+    let mut worst: f64 = 0.0;
+    for i in 0..nz {
+        for (cf, ct) in fit.c.iter().zip(&c) {
+            worst = worst.max((cf[i] - ct[i]).abs());
+        }
+        for j in 0..nz {
+            worst = worst.max((fit.k_d[i][j] - k[i][j]).abs());
+            for (bf, bt) in fit.b.iter().zip(&b) {
+                worst = worst.max((bf[i][j] - bt[i][j]).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-9, "max error {worst}");
+    assert!(fit.residual < 1e-20);
+    let bilinear = edmd::fit(&zs, &us, &zn, 0.0, false).expect("fit");
+    assert!(bilinear.c.is_empty());
+    assert!(
+        bilinear.residual > 1e-3,
+        "bilinear residual {}",
+        bilinear.residual
+    );
+}
+
 #[test]
 fn edmd_reports_rank_deficiency() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
@@ -286,13 +409,13 @@ fn edmd_reports_rank_deficiency() {
         us.push(vec![rng.random::<f64>()]);
         zn.push(vec![a, a]);
     }
-    let fit = edmd::fit(&zs, &us, &zn, 1e-8).expect("ridge makes it solvable");
+    let fit = edmd::fit(&zs, &us, &zn, 1e-8, false).expect("ridge makes it solvable");
     assert_eq!(fit.rows, 4);
     assert_eq!(fit.rank, 2);
     assert!(!fit.full_rank());
     assert!(fit.condition > 1e10);
     assert!(matches!(
-        edmd::fit(&zs, &us, &zn, 0.0),
+        edmd::fit(&zs, &us, &zn, 0.0, false),
         Err(edmd::EdmdError::Singular { .. }) | Ok(_)
     ));
 }

@@ -41,7 +41,12 @@ r = 0.1
         })
         .collect();
     let b = vec![vec![vec![t, 0.0], vec![0.0, t]]];
-    let lifted = LiftedModel { k_d, b, t };
+    let lifted = LiftedModel {
+        k_d,
+        b,
+        c: Vec::new(),
+        t,
+    };
     let lin = |w: Vec<Vec<f64>>| Dense {
         bias: vec![0.0; w.len()],
         weight: w,
@@ -76,7 +81,13 @@ r = 0.1
         .count();
     assert_eq!(ag.plant_violation, viol as f64 / 500.0);
     // and the model's own terms agree with the closed forms
-    let (_, am, bm) = clf_terms(&clf, &lifted.a_matrix(), &lifted.q_matrices(), &xs[0]);
+    let (_, am, bm) = clf_terms(
+        &clf,
+        &lifted.a_matrix(),
+        &lifted.q_matrices(),
+        &lifted.q_offsets(),
+        &xs[0],
+    );
     let x = &xs[0];
     assert!((am + 0.5 * x[1] * x[1]).abs() < 1e-12);
     assert!((bm[0] - (x[0] * x[0] + x[1] * x[1])).abs() < 1e-12);

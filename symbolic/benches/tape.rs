@@ -44,6 +44,7 @@ fn bench(c: &mut Criterion) {
             .collect()
     };
     let lifted = LiftedModel {
+        c: Vec::new(),
         k_d: mat(&mut rng),
         b: vec![mat(&mut rng), mat(&mut rng)],
         t: 0.005,

@@ -281,13 +281,25 @@ impl Clf {
     }
 }
 
-/// The lifted bilinear model `z⁺ = K_d z + Σ_i B_i z u_i` with sample time T.
+/// The lifted model with sample time T: DESIGN.md's bilinear form
+/// `z⁺ = K_d z + Σ_i B_i z u_i`, or, when the input-affine columns `c_i` are
+/// present, `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`.
+///
+/// Why the optional `c_i`: with Φ(0) = 0 the bilinear term `B_i z u_i`
+/// vanishes at the origin, so a plant whose input acts additively there
+/// (`g(0) ≠ 0`, e.g. the pendulum) cannot be represented near the origin; the
+/// column `c_i` is the lifted image of that direct input action (see
+/// `docs/design-notes.md`). An empty `c` is the pure bilinear model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LiftedModel {
     /// K_d (N × N).
     pub k_d: Vec<Vec<f64>>,
     /// B_i (m matrices, N × N).
     pub b: Vec<Vec<Vec<f64>>>,
+    /// Input-affine columns c_i (m vectors of N), or empty for the pure
+    /// bilinear model.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub c: Vec<Vec<f64>>,
     /// Sample time T.
     pub t: f64,
 }
@@ -319,12 +331,33 @@ impl LiftedModel {
             .collect()
     }
 
-    /// One discrete step `K_d z + Σ B_i z u_i`.
+    /// `q_i = c_i / T` (m vectors of N; zeros for the pure bilinear model).
+    pub fn q_offsets(&self) -> Vec<Vec<f64>> {
+        let nz = self.k_d.len();
+        (0..self.b.len())
+            .map(|i| match self.c.get(i) {
+                Some(ci) => ci.iter().map(|v| v / self.t).collect(),
+                None => vec![0.0; nz],
+            })
+            .collect()
+    }
+
+    /// Whether the model has input-affine columns `c_i`.
+    pub fn is_input_affine(&self) -> bool {
+        !self.c.is_empty()
+    }
+
+    /// One discrete step `K_d z + Σ_i (B_i z + c_i) u_i`.
     pub fn step(&self, z: &[f64], u: &[f64]) -> Vec<f64> {
         let mut out = mat_vec(&self.k_d, z);
-        for (bi, &ui) in self.b.iter().zip(u) {
+        for (i, (bi, &ui)) in self.b.iter().zip(u).enumerate() {
             for (o, v) in out.iter_mut().zip(mat_vec(bi, z)) {
                 *o += ui * v;
+            }
+            if let Some(ci) = self.c.get(i) {
+                for (o, v) in out.iter_mut().zip(ci) {
+                    *o += ui * v;
+                }
             }
         }
         out
@@ -367,7 +400,8 @@ pub struct ClfTerms {
     pub v: Id,
     /// `a(z) = ∇V(z)·A z` (by JVP).
     pub a: Id,
-    /// `b_i(z) = ∇V(z)·Q_i z` (by JVP).
+    /// `b_i(z) = ∇V(z)·(Q_i z + q_i)` (by JVP; `q_i = c_i/T`, zero for the
+    /// pure bilinear model).
     pub b: Vec<Id>,
 }
 
@@ -381,11 +415,22 @@ impl ClfTerms {
         let v = clf.build(&mut g, &z);
         let az = mat_vec_ir(&mut g, &lifted.a_matrix(), &z);
         let a = g.jvp(&[v], &z, &az)[0];
+        let offsets = lifted.q_offsets();
         let b = lifted
             .q_matrices()
             .iter()
-            .map(|q| {
-                let qz = mat_vec_ir(&mut g, q, &z);
+            .zip(&offsets)
+            .map(|(q, q0)| {
+                let mut qz = mat_vec_ir(&mut g, q, &z);
+                if lifted.is_input_affine() {
+                    // Q_i z + q_i, skipping zero entries as mat_vec_ir does
+                    for (e, &w) in qz.iter_mut().zip(q0) {
+                        if w != 0.0 {
+                            let c = g.constant(w);
+                            *e = g.add(*e, c);
+                        }
+                    }
+                }
                 g.jvp(&[v], &z, &qz)[0]
             })
             .collect();
@@ -553,6 +598,22 @@ impl ModelFile {
         }
         for (i, bi) in self.lifted.b.iter().enumerate() {
             square(&format!("lifted.b[{i}]"), bi)?;
+        }
+        if self.lifted.is_input_affine() {
+            if self.lifted.c.len() != m {
+                return Err(mismatch(
+                    "lifted.c",
+                    format!("{} vectors, expected {m}", self.lifted.c.len()),
+                ));
+            }
+            for (i, ci) in self.lifted.c.iter().enumerate() {
+                if ci.len() != nz || ci.iter().any(|v| !v.is_finite()) {
+                    return Err(mismatch(
+                        &format!("lifted.c[{i}]"),
+                        format!("expected {nz} finite entries"),
+                    ));
+                }
+            }
         }
         Ok(())
     }

@@ -2,7 +2,9 @@
 //!
 //! With `Ψ = [[1; u_k] ⊗ Φ(x_k)]_k` (N(m+1) × K) and `β = [Φ(x_{k+1})]_k`
 //! (N × K), the ridge least-squares solution is
-//! `[K_d B_1 … B_m] = β Ψᵀ (Ψ Ψᵀ + λ K I)⁻¹`. The ridge is scaled by the
+//! `[K_d B_1 … B_m] = β Ψᵀ (Ψ Ψᵀ + λ K I)⁻¹`. For the input-affine model
+//! (`z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`, see `LiftedModel`) Ψ gets m more
+//! rows `u_k` and the solution is `[K_d B_1 … B_m c_1 … c_m]`. The ridge is scaled by the
 //! number of pairs K, i.e. we solve the normal equations
 //! `(Ψ Ψᵀ / K + λ I) Mᵀ = Ψ βᵀ / K`, so λ does not depend on the data size.
 //! They are solved by a Cholesky factorisation (never an explicit inverse);
@@ -26,13 +28,15 @@ pub struct EdmdFit {
     pub k_d: Vec<Vec<f64>>,
     /// B_i (m matrices, N × N).
     pub b: Vec<Vec<Vec<f64>>>,
+    /// Input-affine columns c_i (m vectors of N), empty unless fitted with `affine`.
+    pub c: Vec<Vec<f64>>,
     /// Numerical rank of Ψ (tolerance `max(K, p) · ε · σ_max`).
     pub rank: usize,
-    /// Number of rows of Ψ, `p = N(m+1)` (full rank means `rank == p`).
+    /// Number of rows of Ψ, `p = N(m+1)` (`+ m` when affine; full rank means `rank == p`).
     pub rows: usize,
     /// 2-norm condition number `σ_max / σ_min` of Ψ (infinite if σ_min = 0).
     pub condition: f64,
-    /// Mean squared residual `(1/K) Σ_k ‖Φ(x_{k+1}) − K_d z_k − Σ_i u_{k,i} B_i z_k‖²`.
+    /// Mean squared residual `(1/K) Σ_k ‖Φ(x_{k+1}) − K_d z_k − Σ_i u_{k,i} (B_i z_k + c_i)‖²`.
     pub residual: f64,
     /// Residual relative to `(1/K) Σ_k ‖Φ(x_{k+1})‖²`.
     pub relative_residual: f64,
@@ -61,12 +65,14 @@ pub enum EdmdError {
     },
 }
 
-/// Fit `[K_d B_1 … B_m]` from lifted pairs: `z[k]`, inputs `u[k]`, `z_next[k]`.
+/// Fit `[K_d B_1 … B_m]` (and `c_1 … c_m` when `affine`) from lifted pairs:
+/// `z[k]`, inputs `u[k]`, `z_next[k]`.
 pub fn fit(
     z: &[Vec<f64>],
     u: &[Vec<f64>],
     z_next: &[Vec<f64>],
     ridge: f64,
+    affine: bool,
 ) -> Result<EdmdFit, EdmdError> {
     let k = z.len();
     if k == 0 || u.len() != k || z_next.len() != k {
@@ -79,13 +85,16 @@ pub fn fit(
     }
     let nz = z[0].len();
     let m = u[0].len();
-    let p = nz * (m + 1);
+    let p = nz * (m + 1) + if affine { m } else { 0 };
     if z.iter().chain(z_next).any(|r| r.len() != nz) || u.iter().any(|r| r.len() != m) {
         return Err(EdmdError::Shape("ragged rows".into()));
     }
     let sk = 1.0 / (k as f64).sqrt();
     // Ψᵀ / √K (K × p) and βᵀ / √K (K × N)
     let psi_t = DMatrix::from_fn(k, p, |r, c| {
+        if c >= nz * (m + 1) {
+            return u[r][c - nz * (m + 1)] * sk;
+        }
         let (blk, j) = (c / nz, c % nz);
         let w = if blk == 0 { 1.0 } else { u[r][blk - 1] };
         w * z[r][j] * sk
@@ -122,6 +131,13 @@ pub fn fit(
     Ok(EdmdFit {
         k_d: block(0),
         b: (1..=m).map(block).collect(),
+        c: if affine {
+            (0..m)
+                .map(|i| (0..nz).map(|r| m_mat[(r, nz * (m + 1) + i)]).collect())
+                .collect()
+        } else {
+            Vec::new()
+        },
         rank,
         rows: p,
         condition,

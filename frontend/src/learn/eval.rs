@@ -83,15 +83,24 @@ pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
     }
 }
 
-/// `V`, `a = ∇V·A z` and `b_i = ∇V·Q_i z` at `z`, with `A`, `Q_i` from the lifted model.
+/// `V`, `a = ∇V·A z` and `b_i = ∇V·(Q_i z + q_i)` at `z`, with `A`, `Q_i`
+/// and the offsets `q_i = c_i/T` from the lifted model (`q0` empty for the
+/// pure bilinear model).
 pub fn clf_terms(
     clf: &Clf,
     a: &[Vec<f64>],
     q: &[Vec<Vec<f64>>],
+    q0: &[Vec<f64>],
     z: &[f64],
 ) -> (f64, f64, Vec<f64>) {
     let mut tans = vec![mat_vec(a, z)];
-    tans.extend(q.iter().map(|qi| mat_vec(qi, z)));
+    tans.extend(q.iter().enumerate().map(|(i, qi)| {
+        let mut t = mat_vec(qi, z);
+        if let Some(o) = q0.get(i) {
+            t.iter_mut().zip(o).for_each(|(t, o)| *t += o);
+        }
+        t
+    }));
     let (v, d) = clf_jvp(clf, z, &tans);
     (v, d[0], d[1..].to_vec())
 }
@@ -142,11 +151,12 @@ pub fn clf_violations(
 ) -> ViolationReport {
     let a = lifted.a_matrix();
     let q = lifted.q_matrices();
+    let q0 = lifted.q_offsets();
     let (mut dec, mut pos, mut any) = (0usize, 0usize, 0usize);
     let mut worst = f64::NEG_INFINITY;
     for x in xs {
         let z = encoder.eval(x);
-        let (v, av, b) = clf_terms(clf, &a, &q, &z);
+        let (v, av, b) = clf_terms(clf, &a, &q, &q0, &z);
         let cond = av - u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt();
         let zz: f64 = z.iter().map(|t| t * t).sum();
         if zz > 0.0 {
@@ -259,7 +269,7 @@ pub struct PlantAgreement {
 
 // NaN must count as a violation, hence the negated comparison.
 #[allow(clippy::neg_cmp_op_on_partial_ord)]
-/// Compare the lifted model's `a(z) = ∇V·A z`, `b_i(z) = ∇V·Q_i z` with the
+/// Compare the lifted model's `a(z) = ∇V·A z`, `b_i(z) = ∇V·(Q_i z + q_i)` with the
 /// true plant's `a_plant = ∇V(Φ(x))·J_Φ(x) f(x)` and
 /// `b_plant,i = ∇V(Φ(x))·J_Φ(x) g_i(x)` (chain rule through Φ; `J_Φ v` by a
 /// central difference with step `1e-6`, `f`, `g_i` from `plant.deriv`) at
@@ -276,6 +286,7 @@ pub fn plant_agreement(
     const H: f64 = 1e-6;
     let a = lifted.a_matrix();
     let q = lifted.q_matrices();
+    let q0 = lifted.q_offsets();
     let m = plant.m();
     let (mut ea, mut na, mut eb, mut nb) = (0.0, 0.0, 0.0, 0.0);
     let (mut pa, mut ma, mut agree, mut viol) = (0usize, 0usize, 0usize, 0usize);
@@ -290,7 +301,7 @@ pub fn plant_agreement(
     };
     for x in xs {
         let z = encoder.eval(x);
-        let (_, am, bm) = clf_terms(clf, &a, &q, &z);
+        let (_, am, bm) = clf_terms(clf, &a, &q, &q0, &z);
         let f = plant.deriv(x, &vec![0.0; m]);
         let mut tans = vec![dir(x, &f)];
         for i in 0..m {

@@ -145,6 +145,9 @@ pub struct TrainOptions {
     /// Learning rate at the end of a [`Trainer::train`] call, as a fraction
     /// of `learning_rate` (exponential decay over the call; 1 = constant).
     pub lr_final: f64,
+    /// Fit the input-affine lifted model `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`
+    /// (spec `network.input_affine`) instead of the pure bilinear one.
+    pub input_affine: bool,
 }
 
 impl TrainOptions {
@@ -179,6 +182,7 @@ impl TrainOptions {
             },
             identity_init: true,
             lr_final: 0.05,
+            input_affine: spec.network.input_affine,
         }
     }
 }
@@ -318,6 +322,9 @@ impl Trainer {
             },
         };
         let rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x5eed);
+        let mut opts = opts;
+        // the saved model's form wins over the spec's
+        opts.input_affine = model.lifted.is_input_affine();
         let mut t = Self::with_nets(spec, data, opts, Nets { enc, dec, clf }, rng)?;
         t.scale = scale;
         t.history = model.history.clone();
@@ -472,7 +479,13 @@ impl Trainer {
             .iter()
             .map(|x| self.nets.encode(x, &e0))
             .collect();
-        let fit = edmd::fit(&z, &self.pairs_u, &zn, self.opts.ridge)?;
+        let fit = edmd::fit(
+            &z,
+            &self.pairs_u,
+            &zn,
+            self.opts.ridge,
+            self.opts.input_affine,
+        )?;
         self.fit = Some(fit);
         Ok(self.fit.as_ref().expect("just set"))
     }
@@ -482,13 +495,20 @@ impl Trainer {
         let lm = LiftedModel {
             k_d: fit.k_d.clone(),
             b: fit.b.clone(),
+            c: fit.c.clone(),
             t: self.summary.t,
         };
         LiftedConsts {
             k_d: fit.k_d.clone(),
             b: fit.b.clone(),
+            c: fit.c.clone(),
             a: lm.a_matrix(),
             q: lm.q_matrices(),
+            q0: if lm.is_input_affine() {
+                lm.q_offsets()
+            } else {
+                Vec::new()
+            },
         }
     }
 
@@ -584,7 +604,7 @@ impl Trainer {
             .iter()
             .filter(|x| {
                 let z = self.nets.encode(x, &e0);
-                let (v, a, b) = eval::clf_terms(&model_clf, &c.a, &c.q, &z);
+                let (v, a, b) = eval::clf_terms(&model_clf, &c.a, &c.q, &c.q0, &z);
                 let zz: f64 = z.iter().map(|t| t * t).sum();
                 let cond = a - lp.u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt() + lp.eta * zz;
                 !(cond < 0.0) || !(v > 0.0)
@@ -742,6 +762,7 @@ impl Trainer {
             lifted: LiftedModel {
                 k_d: fit.k_d.clone(),
                 b: fit.b.clone(),
+                c: fit.c.clone(),
                 t: self.summary.t,
             },
             seed: self.opts.seed,

@@ -350,6 +350,10 @@ pub struct LiftedConsts {
     pub a: Vec<Vec<f64>>,
     /// Q_i = B_i/T.
     pub q: Vec<Vec<Vec<f64>>>,
+    /// Input-affine columns c_i (empty for the pure bilinear model).
+    pub c: Vec<Vec<f64>>,
+    /// q_i = c_i/T (empty for the pure bilinear model).
+    pub q0: Vec<Vec<f64>>,
 }
 
 struct Ctx {
@@ -582,6 +586,15 @@ pub fn loss(
             let term = tr2(&z).matmul(ctx.mat_t(bi))
                 * ui.broadcast_like::<(usize, usize), Axis<1>>(&(bp, nz));
             pred = pred + term;
+            if let Some(ci) = lifted.c.get(i) {
+                // u_i c_iᵀ for every row: a constant of the batch
+                let rows: Vec<Vec<f64>> = batch
+                    .u
+                    .iter()
+                    .map(|u| ci.iter().map(|c| c * u[i]).collect())
+                    .collect();
+                pred = pred + ctx.mat(&rows, nz);
+            }
         }
         let dynl = row_sum((tr2(&zn) - pred).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
         (recons, dynl)
@@ -612,8 +625,12 @@ pub fn loss(
             encode(&mut ctx, &enc_t, &e0, &xl)
         };
         let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
-        for q in &lifted.q {
-            let t = tr2(&z).matmul(ctx.mat_t(q));
+        for (i, q) in lifted.q.iter().enumerate() {
+            let mut t = tr2(&z).matmul(ctx.mat_t(q));
+            if let Some(q0) = lifted.q0.get(i) {
+                // Q_i z + q_i
+                t = t + ctx.mat(&vec![q0.clone(); bl], nz);
+            }
             tans.push(ctx.keep2(t));
         }
         let (v, d) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &tans);

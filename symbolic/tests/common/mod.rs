@@ -206,6 +206,7 @@ pub fn random_lifted(rng: &mut ChaCha8Rng, nz: usize, m: usize, t: f64) -> Lifte
             .collect()
     };
     LiftedModel {
+        c: Vec::new(),
         k_d: mat(rng, 1.0, 0.01),
         b: (0..m).map(|_| mat(rng, 0.0, 0.01)).collect(),
         t,

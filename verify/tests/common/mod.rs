@@ -134,6 +134,7 @@ pub fn linear_model(
             net: clf_net,
         },
         lifted: LiftedModel {
+            c: Vec::new(),
             k_d,
             b: vec![b1],
             t,

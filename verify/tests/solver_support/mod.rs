@@ -85,6 +85,7 @@ pub fn tanh_model(seed: u64, hidden: usize, nz: usize, r: f64) -> ModelFile {
             net: clf_net,
         },
         lifted: LiftedModel {
+            c: Vec::new(),
             k_d,
             b: vec![b1],
             t,
