@@ -23,7 +23,8 @@
 //! [network]   # lifted_dim, encoder_hidden, encoder_zero_bias, decoder_hidden,
 //!             # clf ("quadratic" | "mlp"), clf_hidden, clf_rows, clf_gamma,
 //!             # input_affine (bool: z⁺ = K_d z + Σ (B_i z + c_i) u_i)
-//! [loss]      # alpha1, alpha2, alpha3, alpha4, eta, gamma4
+//! [loss]      # alpha1, alpha2, alpha3, alpha4, eta, gamma4, dyn_steps (S-step L_dyn),
+//!             # dyn_weight ("uniform" | "relative")
 //! [training]  # epochs, batch_size, learning_rate, ridge, trajectories, horizon, data_seed, train_seed
 //! ```
 //!
@@ -123,6 +124,15 @@ pub struct LossWeights {
     pub eta: f64,
     /// γ4 in `L_ROA`.
     pub gamma4: f64,
+    /// Prediction steps S of L_dyn (default 1 = DESIGN.md's one-step loss):
+    /// the lifted model is rolled S steps from `Φ(x_k)` and compared with
+    /// `Φ(x_{k+1}) … Φ(x_{k+S})`.
+    pub dyn_steps: usize,
+    /// `"relative"` weighting of L_dyn and EDMD (`dyn_weight`): pair k gets
+    /// `w_k ∝ 1/(‖x̃_k‖² + δ²)` (x̃ the scaled state, δ the excluded radius
+    /// r in scaled units), so the one-step error counts relative to the
+    /// state's size; `false` = uniform (the paper's).
+    pub dyn_relative: bool,
 }
 
 impl LossWeights {
@@ -138,6 +148,8 @@ impl LossWeights {
             roa: 1.0,
             eta: 0.01,
             gamma4: 0.1,
+            dyn_steps: 1,
+            dyn_relative: false,
         }
     }
 }
@@ -303,7 +315,16 @@ const NETWORK_KEYS: [&str; 9] = [
     "clf_gamma",
     "input_affine",
 ];
-const LOSS_KEYS: [&str; 6] = ["alpha1", "alpha2", "alpha3", "alpha4", "eta", "gamma4"];
+const LOSS_KEYS: [&str; 8] = [
+    "alpha1",
+    "alpha2",
+    "alpha3",
+    "alpha4",
+    "eta",
+    "gamma4",
+    "dyn_steps",
+    "dyn_weight",
+];
 const TRAINING_KEYS: [&str; 8] = [
     "epochs",
     "batch_size",
@@ -959,6 +980,24 @@ impl SystemSpec {
             rd.check_keys(tab, &LOSS_KEYS, "loss")?;
             for (k, v) in tab.iter() {
                 let field = format!("loss.{}", k.get_ref());
+                if k.get_ref() == "dyn_steps" {
+                    loss.dyn_steps = rd.positive_usize(v, &field)?;
+                    continue;
+                }
+                if k.get_ref() == "dyn_weight" {
+                    loss.dyn_relative = match rd.string(v, &field)? {
+                        "uniform" => false,
+                        "relative" => true,
+                        other => {
+                            return Err(rd.err(
+                                v.span().start,
+                                &field,
+                                format!("expected \"uniform\" or \"relative\", found \"{other}\""),
+                            ))
+                        }
+                    };
+                    continue;
+                }
                 let x = rd.number(v, &field)?;
                 if x < 0.0 {
                     return Err(rd.err(v.span().start, &field, format!("must be ≥ 0, found {x}")));

@@ -229,6 +229,26 @@ fn other_field_errors() {
     );
     let msg = err_of(&MINI.replace("x_ub = [1, 1]", "x_ub = [1, -2]"));
     assert!(msg.contains("field `x_ub[1]`"), "{msg}");
+    let src = format!("{MINI}\n[loss]\ndyn_weight = \"inverse\"\n");
+    let msg = err_of(&src);
+    let (line, col) = pos_of(&src, "\"inverse\"");
+    assert!(
+        msg.contains(&format!(
+            "line {line}, column {col}: field `loss.dyn_weight`: expected \"uniform\" or \"relative\", found \"inverse\""
+        )),
+        "{msg}"
+    );
+    let msg = err_of(&format!("{MINI}\n[loss]\ndyn_steps = 0\n"));
+    assert!(msg.contains("field `loss.dyn_steps`"), "{msg}");
+    let msg = err_of(&format!("{MINI}\n[network]\ninput_affine = 1\n"));
+    assert!(msg.contains("field `network.input_affine`"), "{msg}");
+    let ok = SystemSpec::from_toml_str(
+        &format!("{MINI}\n[network]\ninput_affine = true\n[loss]\ndyn_steps = 5\ndyn_weight = \"relative\"\n"),
+        "examples/x.toml",
+    )
+    .expect("valid");
+    assert!(ok.network.input_affine && ok.loss.dyn_relative);
+    assert_eq!(ok.loss.dyn_steps, 5);
     let msg = err_of(&format!("{MINI}\n[network]\nclf = \"cubic\"\n"));
     assert!(
         msg.contains("field `network.clf`: expected \"quadratic\" or \"mlp\""),

@@ -25,16 +25,23 @@ fn tiny_spec_affine(kind: ClfKind, zero_bias: bool, affine: bool) -> SystemSpec 
     s
 }
 
-fn tiny_trainer(kind: ClfKind, zero_bias: bool) -> Trainer {
-    tiny_trainer_out(kind, zero_bias, Activation::Tanh)
-}
-
 fn tiny_trainer_out(kind: ClfKind, zero_bias: bool, enc_out: Activation) -> Trainer {
     tiny_trainer_with(kind, zero_bias, enc_out, false)
 }
 
 fn tiny_trainer_with(kind: ClfKind, zero_bias: bool, enc_out: Activation, affine: bool) -> Trainer {
-    let spec = tiny_spec_affine(kind, zero_bias, affine);
+    tiny_trainer_steps(kind, zero_bias, enc_out, affine, 1)
+}
+
+fn tiny_trainer_steps(
+    kind: ClfKind,
+    zero_bias: bool,
+    enc_out: Activation,
+    affine: bool,
+    dyn_steps: usize,
+) -> Trainer {
+    let mut spec = tiny_spec_affine(kind, zero_bias, affine);
+    spec.loss.dyn_steps = dyn_steps;
     let data = generate(&spec, 3, 8, 7);
     let mut opts = TrainOptions::from_spec(&spec);
     opts.encoder_output = enc_out;
@@ -128,13 +135,70 @@ fn gradients_match_finite_differences_input_affine_model() {
     check_gradients_with(t, ClfKind::Quadratic, false);
 }
 
+#[test]
+fn gradients_match_finite_differences_multi_step_dynamics_loss() {
+    let t = tiny_trainer_steps(ClfKind::Quadratic, false, Activation::Tanh, true, 3);
+    check_gradients_with(t, ClfKind::Quadratic, false);
+}
+
+/// The S-step L_dyn (S = 3) equals an independent f64 computation on the
+/// exported model: mean over all full windows of
+/// `(1/S) Σ_j ‖Φ(x_{k+j}) − ẑ_j‖²`, `ẑ_j` rolled by `LiftedModel::step`.
+#[test]
+fn multi_step_dynamics_loss_matches_f64_rollout() {
+    let steps = 3;
+    for affine in [false, true] {
+        let t = tiny_trainer_steps(ClfKind::Quadratic, false, Activation::Tanh, affine, steps);
+        let model = t.model_file();
+        let spec = tiny_spec_affine(ClfKind::Quadratic, false, affine);
+        let data = generate(&spec, 3, 8, 7);
+        let starts = t.window_starts();
+        // the trainer's pairs run through the trajectories in order
+        let mut windows = Vec::new();
+        for tr in &data.trajectories {
+            for k in 0..tr.inputs.len() {
+                if k + steps <= tr.inputs.len() {
+                    windows.push((tr, k));
+                }
+            }
+        }
+        assert_eq!(starts.len(), windows.len());
+        assert_eq!(windows.len(), 3 * (8 - steps + 1));
+        let (terms, _) = t.loss_and_gradient(&starts, &[], [0.0, 1.0, 0.0, 0.0]);
+        let mut sum = 0.0;
+        for (tr, k) in &windows {
+            let mut z = model.encoder.eval(&tr.states[*k]);
+            for j in 0..steps {
+                z = model.lifted.step(&z, &tr.inputs[k + j]);
+                let target = model.encoder.eval(&tr.states[k + j + 1]);
+                sum += z
+                    .iter()
+                    .zip(&target)
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>();
+            }
+        }
+        let expect = sum / (windows.len() * steps) as f64;
+        assert!(
+            (terms.dyn_ - expect).abs() < 1e-10 * (1.0 + expect),
+            "affine={affine}: dfdx {} vs f64 {expect}",
+            terms.dyn_
+        );
+    }
+}
+
 /// The dfdx L_dyn over all pairs equals nalgebra's EDMD residual at the
 /// fitted K_d, B_i (and c_i): two independent codings of the prediction
 /// `K_d z + Σ (B_i z + c_i) u_i`.
 #[test]
 fn dfdx_dynamics_loss_equals_edmd_residual() {
-    for affine in [false, true] {
-        let t = tiny_trainer_with(ClfKind::Quadratic, false, Activation::Tanh, affine);
+    for (affine, relative) in [(false, false), (true, false), (true, true)] {
+        let mut spec = tiny_spec_affine(ClfKind::Quadratic, false, affine);
+        spec.loss.dyn_relative = relative;
+        let data = generate(&spec, 3, 8, 7);
+        let mut opts = TrainOptions::from_spec(&spec);
+        opts.seed = 3;
+        let t = Trainer::new(&spec, &data, opts).expect("trainer");
         let all: Vec<usize> = (0..t.pairs()).collect();
         let (terms, _) = t.loss_and_gradient(&all, &[], [0.0, 1.0, 0.0, 0.0]);
         let fit = t.edmd();
@@ -142,7 +206,7 @@ fn dfdx_dynamics_loss_equals_edmd_residual() {
         assert_eq!(fit.rows, 3 * 2 + usize::from(affine));
         assert!(
             (terms.dyn_ - fit.residual).abs() < 1e-12 * (1.0 + fit.residual),
-            "affine={affine}: L_dyn {} vs EDMD residual {}",
+            "affine={affine} relative={relative}: L_dyn {} vs EDMD residual {}",
             terms.dyn_,
             fit.residual
         );
@@ -328,7 +392,7 @@ fn edmd_recovers_known_bilinear_system() {
         us.push(u);
         zn.push(next);
     }
-    let fit = edmd::fit(&zs, &us, &zn, 0.0, false).expect("fit");
+    let fit = edmd::fit(&zs, &us, &zn, &[], 0.0, false).expect("fit");
     assert!(fit.full_rank(), "rank {} of {}", fit.rank, fit.rows);
     assert!(fit.condition.is_finite() && fit.condition > 1.0);
     let mut worst: f64 = 0.0;
@@ -373,7 +437,7 @@ fn edmd_recovers_known_input_affine_system() {
         us.push(u);
         zn.push(next);
     }
-    let fit = edmd::fit(&zs, &us, &zn, 0.0, true).expect("fit");
+    let fit = edmd::fit(&zs, &us, &zn, &[], 0.0, true).expect("fit");
     assert_eq!(fit.rows, nz * 3 + 2);
     assert!(fit.full_rank(), "rank {} of {}", fit.rank, fit.rows);
     let mut worst: f64 = 0.0;
@@ -390,13 +454,60 @@ fn edmd_recovers_known_input_affine_system() {
     }
     assert!(worst < 1e-9, "max error {worst}");
     assert!(fit.residual < 1e-20);
-    let bilinear = edmd::fit(&zs, &us, &zn, 0.0, false).expect("fit");
+    let bilinear = edmd::fit(&zs, &us, &zn, &[], 0.0, false).expect("fit");
     assert!(bilinear.c.is_empty());
     assert!(
         bilinear.residual > 1e-3,
         "bilinear residual {}",
         bilinear.residual
     );
+}
+
+/// Weighted EDMD with integer weights equals unweighted EDMD on data where
+/// pair k is repeated w_k times (ridge 0): the same K_d, B_i, c_i to 1e-9.
+#[test]
+fn weighted_edmd_equals_repeated_rows() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let nz = 3;
+    let (mut zs, mut us, mut zn, mut ws) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut zr, mut ur, mut znr) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..200 {
+        let z: Vec<f64> = (0..nz).map(|_| 2.0 * rng.random::<f64>() - 1.0).collect();
+        let u = vec![2.0 * rng.random::<f64>() - 1.0];
+        // a nonlinear successor, so the fit is not exact and weights matter
+        let next: Vec<f64> = z.iter().map(|v| (v + 0.3 * u[0]).sin() + v * v).collect();
+        let w = 1 + k % 4;
+        for _ in 0..w {
+            zr.push(z.clone());
+            ur.push(u.clone());
+            znr.push(next.clone());
+        }
+        zs.push(z);
+        us.push(u);
+        zn.push(next);
+        ws.push(w as f64);
+    }
+    let weighted = edmd::fit(&zs, &us, &zn, &ws, 0.0, true).expect("weighted fit");
+    let repeated = edmd::fit(&zr, &ur, &znr, &[], 0.0, true).expect("repeated fit");
+    let uniform = edmd::fit(&zs, &us, &zn, &[], 0.0, true).expect("uniform fit");
+    let diff = |a: &edmd::EdmdFit, b: &edmd::EdmdFit| -> f64 {
+        let mut worst: f64 = 0.0;
+        for i in 0..nz {
+            worst = worst.max((a.c[0][i] - b.c[0][i]).abs());
+            for j in 0..nz {
+                worst = worst.max((a.k_d[i][j] - b.k_d[i][j]).abs());
+                worst = worst.max((a.b[0][i][j] - b.b[0][i][j]).abs());
+            }
+        }
+        worst
+    };
+    assert!(
+        diff(&weighted, &repeated) < 1e-9,
+        "{}",
+        diff(&weighted, &repeated)
+    );
+    assert!(diff(&weighted, &uniform) > 1e-4, "weights had no effect");
+    assert!(edmd::fit(&zs, &us, &zn, &ws[1..], 0.0, true).is_err());
 }
 
 #[test]
@@ -409,13 +520,13 @@ fn edmd_reports_rank_deficiency() {
         us.push(vec![rng.random::<f64>()]);
         zn.push(vec![a, a]);
     }
-    let fit = edmd::fit(&zs, &us, &zn, 1e-8, false).expect("ridge makes it solvable");
+    let fit = edmd::fit(&zs, &us, &zn, &[], 1e-8, false).expect("ridge makes it solvable");
     assert_eq!(fit.rows, 4);
     assert_eq!(fit.rank, 2);
     assert!(!fit.full_rank());
     assert!(fit.condition > 1e10);
     assert!(matches!(
-        edmd::fit(&zs, &us, &zn, 0.0, false),
+        edmd::fit(&zs, &us, &zn, &[], 0.0, false),
         Err(edmd::EdmdError::Singular { .. }) | Ok(_)
     ));
 }

@@ -36,7 +36,8 @@ pub struct EdmdFit {
     pub rows: usize,
     /// 2-norm condition number `σ_max / σ_min` of Ψ (infinite if σ_min = 0).
     pub condition: f64,
-    /// Mean squared residual `(1/K) Σ_k ‖Φ(x_{k+1}) − K_d z_k − Σ_i u_{k,i} (B_i z_k + c_i)‖²`.
+    /// Mean squared residual `(1/K) Σ_k w_k ‖Φ(x_{k+1}) − K_d z_k − Σ_i u_{k,i} (B_i z_k + c_i)‖²`
+    /// (`w_k = 1` without weights).
     pub residual: f64,
     /// Residual relative to `(1/K) Σ_k ‖Φ(x_{k+1})‖²`.
     pub relative_residual: f64,
@@ -66,11 +67,14 @@ pub enum EdmdError {
 }
 
 /// Fit `[K_d B_1 … B_m]` (and `c_1 … c_m` when `affine`) from lifted pairs:
-/// `z[k]`, inputs `u[k]`, `z_next[k]`.
+/// `z[k]`, inputs `u[k]`, `z_next[k]`. `weights` (one per pair, or empty for
+/// all 1) turn it into weighted least squares: pair k's row of Ψᵀ and βᵀ is
+/// multiplied by `√w_k`, and `residual` is the weighted mean.
 pub fn fit(
     z: &[Vec<f64>],
     u: &[Vec<f64>],
     z_next: &[Vec<f64>],
+    weights: &[f64],
     ridge: f64,
     affine: bool,
 ) -> Result<EdmdFit, EdmdError> {
@@ -89,17 +93,26 @@ pub fn fit(
     if z.iter().chain(z_next).any(|r| r.len() != nz) || u.iter().any(|r| r.len() != m) {
         return Err(EdmdError::Shape("ragged rows".into()));
     }
+    if !weights.is_empty()
+        && (weights.len() != k || weights.iter().any(|w| !(w.is_finite() && *w > 0.0)))
+    {
+        return Err(EdmdError::Shape(format!(
+            "{} weights for {k} pairs (each must be finite and > 0)",
+            weights.len()
+        )));
+    }
     let sk = 1.0 / (k as f64).sqrt();
+    let row_scale = |r: usize| -> f64 { sk * weights.get(r).map_or(1.0, |w| w.sqrt()) };
     // Ψᵀ / √K (K × p) and βᵀ / √K (K × N)
     let psi_t = DMatrix::from_fn(k, p, |r, c| {
         if c >= nz * (m + 1) {
-            return u[r][c - nz * (m + 1)] * sk;
+            return u[r][c - nz * (m + 1)] * row_scale(r);
         }
         let (blk, j) = (c / nz, c % nz);
         let w = if blk == 0 { 1.0 } else { u[r][blk - 1] };
-        w * z[r][j] * sk
+        w * z[r][j] * row_scale(r)
     });
-    let beta_t = DMatrix::from_fn(k, nz, |r, c| z_next[r][c] * sk);
+    let beta_t = DMatrix::from_fn(k, nz, |r, c| z_next[r][c] * row_scale(r));
     let sv = psi_t.clone().singular_values();
     let smax = sv.max();
     let smin = sv.min();

@@ -1,6 +1,7 @@
 //! The learner: encoder Φ, decoder Φ⁻¹ and CLF V trained with dfdx (f64,
-//! CPU), the bilinear lifted model `z⁺ = K_d z + Σ_i B_i z u_i` refitted by
-//! EDMD every epoch (DESIGN.md "Networks", "EDMD", "Losses").
+//! CPU), the bilinear lifted model `z⁺ = K_d z + Σ_i B_i z u_i` (or, with
+//! [`TrainOptions::input_affine`], `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`)
+//! refitted by EDMD every epoch (DESIGN.md "Networks", "EDMD", "Losses").
 //!
 //! Choices written down here (DESIGN.md leaves them open):
 //! * States are scaled before the encoder, `x̃ = s ⊙ x` with
@@ -33,7 +34,12 @@
 //! * Losses (per minibatch, means over the batch):
 //!   `L_recons = mean ‖x̃ − dec(Φ(x))‖²`,
 //!   `L_dyn = mean ‖Φ(x_{k+1}) − K_d Φ(x_k) − Σ_i u_i B_i Φ(x_k)‖²` with K_d, B_i
-//!   from the epoch's EDMD as constants (envelope theorem, see [`edmd`]),
+//!   from the epoch's EDMD as constants (envelope theorem, see [`edmd`]);
+//!   options: `+ u_i c_i` for the input-affine model, pair weights `w_k`
+//!   ([`TrainOptions::dyn_relative`], the same weights in EDMD so the
+//!   envelope argument holds) and an S-step roll-out
+//!   ([`TrainOptions::dyn_steps`], mean over the S steps; for S > 1 the
+//!   frozen-K_d gradient is no longer the exact total gradient),
 //!   `L_lyap = mean relu(a − ū‖b‖₂ + η‖z‖²)` (for the `mlp` CLF plus
 //!   `mean relu(η‖z‖² − V)`, since positivity is not built in),
 //!   `L_ROA = mean(‖z‖₂ − γ4 V(z))`. `a` and `b` come from forward-mode JVPs
@@ -148,6 +154,10 @@ pub struct TrainOptions {
     /// Fit the input-affine lifted model `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`
     /// (spec `network.input_affine`) instead of the pure bilinear one.
     pub input_affine: bool,
+    /// Prediction steps S of L_dyn (spec `loss.dyn_steps`; 1 = one-step).
+    pub dyn_steps: usize,
+    /// Relative weighting of L_dyn and EDMD (spec `loss.dyn_weight`).
+    pub dyn_relative: bool,
 }
 
 impl TrainOptions {
@@ -183,6 +193,8 @@ impl TrainOptions {
             identity_init: true,
             lr_final: 0.05,
             input_affine: spec.network.input_affine,
+            dyn_steps: l.dyn_steps.max(1),
+            dyn_relative: l.dyn_relative,
         }
     }
 }
@@ -220,6 +232,10 @@ pub struct Trainer {
     pairs_x: Vec<Vec<f64>>,
     pairs_u: Vec<Vec<f64>>,
     pairs_xn: Vec<Vec<f64>>,
+    /// Index of the pair that follows pair i in its trajectory.
+    pairs_next: Vec<Option<usize>>,
+    /// Weight of each pair in L_dyn and EDMD (mean 1; empty = all 1).
+    pairs_w: Vec<f64>,
     lyap: Vec<Vec<f64>>,
     adam: Adam,
     rng: ChaCha8Rng,
@@ -356,6 +372,7 @@ impl Trainer {
             })
             .collect();
         let (mut px, mut pu, mut pxn) = (Vec::new(), Vec::new(), Vec::new());
+        let mut pnext = Vec::new();
         for (ti, tr) in data.trajectories.iter().enumerate() {
             if tr.states.len() != tr.inputs.len() + 1 {
                 return Err(LearnError::Data(format!(
@@ -365,6 +382,7 @@ impl Trainer {
                 )));
             }
             for k in 0..tr.inputs.len() {
+                pnext.push((k + 1 < tr.inputs.len()).then(|| px.len() + 1));
                 px.push(tr.states[k].clone());
                 pu.push(tr.inputs[k].clone());
                 pxn.push(tr.states[k + 1].clone());
@@ -398,7 +416,19 @@ impl Trainer {
                     .map(|x| sc(x)),
             );
         }
-        let pairs_x = px.iter().map(|x| sc(x)).collect();
+        let pairs_x: Vec<Vec<f64>> = px.iter().map(|x| sc(x)).collect();
+        let pairs_w = if opts.dyn_relative {
+            // δ: the excluded radius r in scaled units (rms over the axes)
+            let d2 = scale.iter().map(|s| (spec.r * s).powi(2)).sum::<f64>() / n as f64;
+            let raw: Vec<f64> = pairs_x
+                .iter()
+                .map(|x| 1.0 / (x.iter().map(|v| v * v).sum::<f64>() + d2.max(1e-12)))
+                .collect();
+            let mean = raw.iter().sum::<f64>() / raw.len() as f64;
+            raw.iter().map(|w| w / mean).collect()
+        } else {
+            Vec::new()
+        };
         let pairs_xn = pxn.iter().map(|x| sc(x)).collect();
         let opts_lr = opts.learning_rate;
         let adam = Adam {
@@ -418,6 +448,8 @@ impl Trainer {
             pairs_x,
             pairs_u: pu,
             pairs_xn,
+            pairs_next: pnext,
+            pairs_w,
             lyap,
             adam,
             rng,
@@ -483,6 +515,7 @@ impl Trainer {
             &z,
             &self.pairs_u,
             &zn,
+            &self.pairs_w,
             self.opts.ridge,
             self.opts.input_affine,
         )?;
@@ -558,11 +591,55 @@ impl Trainer {
         (terms, g.expect("requested").into_iter().flatten().collect())
     }
 
+    /// The S − 1 pairs after pair `i` in its trajectory, if all exist.
+    fn window(&self, i: usize) -> Option<Vec<usize>> {
+        let mut out = Vec::with_capacity(self.opts.dyn_steps.saturating_sub(1));
+        let mut cur = i;
+        for _ in 1..self.opts.dyn_steps.max(1) {
+            cur = self.pairs_next[cur]?;
+            out.push(cur);
+        }
+        Some(out)
+    }
+
+    /// Pairs that start a full S-step window (all pairs when S = 1).
+    pub fn window_starts(&self) -> Vec<usize> {
+        (0..self.pairs_x.len())
+            .filter(|&i| self.window(i).is_some())
+            .collect()
+    }
+
+    /// The minibatch of the given pairs (those without a full S-step window
+    /// are skipped) and Lyapunov points.
     fn batch(&self, pairs: &[usize], lyap: &[usize]) -> Batch {
+        let rows: Vec<(usize, Vec<usize>)> = pairs
+            .iter()
+            .filter_map(|&i| self.window(i).map(|w| (i, w)))
+            .collect();
+        let steps = self.opts.dyn_steps.max(1);
         Batch {
-            x: pairs.iter().map(|&i| self.pairs_x[i].clone()).collect(),
-            u: pairs.iter().map(|&i| self.pairs_u[i].clone()).collect(),
-            x_next: pairs.iter().map(|&i| self.pairs_xn[i].clone()).collect(),
+            x: rows.iter().map(|(i, _)| self.pairs_x[*i].clone()).collect(),
+            u: rows.iter().map(|(i, _)| self.pairs_u[*i].clone()).collect(),
+            x_next: rows
+                .iter()
+                .map(|(i, _)| self.pairs_xn[*i].clone())
+                .collect(),
+            w: rows
+                .iter()
+                .map(|(i, _)| self.pairs_w.get(*i).copied().unwrap_or(1.0))
+                .collect(),
+            later: (0..steps - 1)
+                .map(|j| {
+                    (
+                        rows.iter()
+                            .map(|(_, w)| self.pairs_u[w[j]].clone())
+                            .collect(),
+                        rows.iter()
+                            .map(|(_, w)| self.pairs_xn[w[j]].clone())
+                            .collect(),
+                    )
+                })
+                .collect(),
             lyap: lyap.iter().map(|&i| self.lyap[i].clone()).collect(),
         }
     }
@@ -621,7 +698,14 @@ impl Trainer {
         epochs: usize,
         progress: &mut dyn FnMut(&EpochRecord),
     ) -> Result<TrainReport, LearnError> {
-        let np = self.pairs_x.len();
+        let starts = self.window_starts();
+        let np = starts.len();
+        if np == 0 {
+            return Err(LearnError::Data(format!(
+                "no trajectory has {} consecutive pairs (loss.dyn_steps)",
+                self.opts.dyn_steps
+            )));
+        }
         let nl = self.lyap.len();
         let bs = self.opts.batch_size.max(1);
         let mut steps = np.div_ceil(bs);
@@ -644,7 +728,7 @@ impl Trainer {
             self.lr_now = self.opts.learning_rate * lr_final.powf(frac);
             self.refit()?;
             let consts = self.consts();
-            let mut perm: Vec<usize> = (0..np).collect();
+            let mut perm: Vec<usize> = starts.clone();
             shuffle(&mut perm, &mut self.rng);
             let mut acc = LossTerms::default();
             for s in 0..steps {

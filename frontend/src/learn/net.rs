@@ -311,6 +311,9 @@ pub struct LossParams {
     pub detach_encoder: bool,
 }
 
+/// One later step of every row's L_dyn window: (`u_{k+j}` rows, `x_{k+j+1}` rows).
+pub type LaterStep = (Vec<Vec<f64>>, Vec<Vec<f64>>);
+
 /// A minibatch (all states already scaled).
 #[derive(Clone, Debug, Default)]
 pub struct Batch {
@@ -320,6 +323,11 @@ pub struct Batch {
     pub u: Vec<Vec<f64>>,
     /// `x_{k+1}`.
     pub x_next: Vec<Vec<f64>>,
+    /// Weight of each row in L_dyn (1 for uniform weighting).
+    pub w: Vec<f64>,
+    /// For an S-step L_dyn, steps j = 1..S−1 of each row's window:
+    /// (`u_{k+j}`, `x_{k+j+1}`); empty for the one-step loss.
+    pub later: Vec<LaterStep>,
     /// Lyapunov sample points (scaled).
     pub lyap: Vec<Vec<f64>>,
 }
@@ -579,24 +587,38 @@ pub fn loss(
         let (xr, _) = mlp_fwd(&mut ctx, &dec_t, &z, &[]);
         let recons =
             row_sum((tr2(&xr) - x.clone()).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
-        let mut pred = tr2(&z).matmul(ctx.mat_t(&lifted.k_d));
-        for (i, bi) in lifted.b.iter().enumerate() {
-            let ui: Vec<f64> = batch.u.iter().map(|u| u[i]).collect();
-            let ui: C1 = ctx.dev.tensor_from_vec(ui, (bp,));
-            let term = tr2(&z).matmul(ctx.mat_t(bi))
-                * ui.broadcast_like::<(usize, usize), Axis<1>>(&(bp, nz));
-            pred = pred + term;
-            if let Some(ci) = lifted.c.get(i) {
-                // u_i c_iᵀ for every row: a constant of the batch
-                let rows: Vec<Vec<f64>> = batch
-                    .u
-                    .iter()
-                    .map(|u| ci.iter().map(|c| c * u[i]).collect())
-                    .collect();
-                pred = pred + ctx.mat(&rows, nz);
+        // one lifted step from `from`: K_d z + Σ_i (B_i z + c_i) u_i
+        let step = |ctx: &mut Ctx, from: &C2, u: &[Vec<f64>]| -> C2 {
+            let mut pred = tr2(from).matmul(ctx.mat_t(&lifted.k_d));
+            for (i, bi) in lifted.b.iter().enumerate() {
+                let ui: Vec<f64> = u.iter().map(|u| u[i]).collect();
+                let ui: C1 = ctx.dev.tensor_from_vec(ui, (bp,));
+                let term = tr2(from).matmul(ctx.mat_t(bi))
+                    * ui.broadcast_like::<(usize, usize), Axis<1>>(&(bp, nz));
+                pred = pred + term;
+                if let Some(ci) = lifted.c.get(i) {
+                    // u_i c_iᵀ for every row: a constant of the batch
+                    let rows: Vec<Vec<f64>> = u
+                        .iter()
+                        .map(|u| ci.iter().map(|c| c * u[i]).collect())
+                        .collect();
+                    pred = pred + ctx.mat(&rows, nz);
+                }
             }
+            ctx.keep2(pred)
+        };
+        let mut pred = step(&mut ctx, &z, &batch.u);
+        let w: C1 = ctx.dev.tensor_from_vec(batch.w.clone(), (bp,));
+        let mut dynl = (row_sum((tr2(&zn) - tr2(&pred)).square()) * w.clone()).sum::<(), Axis<0>>();
+        // S-step loss: keep rolling the model (K_d, B_i, c_i constant)
+        for (u, x_target) in &batch.later {
+            pred = step(&mut ctx, &pred, u);
+            let xt = ctx.mat(x_target, n);
+            let zt = encode(&mut ctx, &enc_t, &e0, &xt);
+            dynl =
+                dynl + (row_sum((tr2(&zt) - tr2(&pred)).square()) * w.clone()).sum::<(), Axis<0>>();
         }
-        let dynl = row_sum((tr2(&zn) - pred).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
+        let dynl = dynl * (1.0 / (bp * (batch.later.len() + 1)) as f64);
         (recons, dynl)
     } else {
         (zero_t0(), zero_t0())
