@@ -949,6 +949,9 @@ pub struct SyntheticSpec {
     pub t: f64,
     /// Seed of the weights.
     pub seed: u64,
+    /// Give the lifted model input-affine columns `c_i` (drawn after all
+    /// other weights, so the rest of the model does not change).
+    pub input_affine: bool,
 }
 
 /// A model with pseudo-random weights (SplitMix64 from `seed`) and the
@@ -1020,6 +1023,13 @@ pub fn synthetic_model(spec: &SyntheticSpec) -> ModelFile {
                 .collect()
         })
         .collect();
+    let c = if spec.input_affine {
+        (0..m)
+            .map(|_| (0..nz).map(|_| spec.t * next()).collect())
+            .collect()
+    } else {
+        Vec::new()
+    };
     ModelFile {
         format: MODEL_FORMAT.into(),
         system: SystemSummary {
@@ -1039,7 +1049,7 @@ pub fn synthetic_model(spec: &SyntheticSpec) -> ModelFile {
         lifted: LiftedModel {
             k_d,
             b,
-            c: Vec::new(),
+            c,
             t: spec.t,
         },
         seed: spec.seed,
@@ -1062,6 +1072,7 @@ pub fn benchmark_sized_specs() -> Vec<SyntheticSpec> {
         half_width: w,
         t,
         seed: 7,
+        input_affine: false,
     };
     vec![
         s("pendulum", 2, 1, 6, vec![6], 1.0, 0.005),

@@ -1,7 +1,8 @@
 //! The generated controller crates: they build offline as `no_std` without
 //! warnings, their own recorded-pairs test passes, and a driver binary
 //! compiled against them reproduces the in-tool evaluator to 1e-12
-//! (relative) on 10⁴ random states, for every benchmark size.
+//! (relative) on 10⁴ random states, for every benchmark size (the pendulum
+//! size with an input-affine lifted model, `b_i = ∇V·(Q_i z + q_i)`).
 
 mod common;
 
@@ -11,6 +12,8 @@ use emit::rust::benchmark_sized_specs;
 #[test]
 fn pendulum_and_vanderpol_sizes() {
     let specs = benchmark_sized_specs();
-    check_spec(&specs[0], false, 10_000);
+    let mut affine = specs[0].clone();
+    affine.input_affine = true;
+    check_spec(&affine, false, 10_000);
     check_spec(&specs[1], true, 10_000);
 }

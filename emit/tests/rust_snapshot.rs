@@ -14,6 +14,7 @@ fn tiny() -> SyntheticSpec {
         half_width: 1.0,
         t: 0.01,
         seed: 1,
+        input_affine: false,
     }
 }
 
