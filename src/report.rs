@@ -11,9 +11,8 @@ use frontend::closed_loop::{
 use frontend::sim::Plant;
 use symbolic::nn::ModelFile;
 
-/// Default closed-loop horizon in seconds (paper-style figures).
-#[allow(dead_code)]
-pub const DEFAULT_HORIZON_SECONDS: f64 = 20.0;
+/// Random initial states over X in the run report (issue 6 asks for 1000).
+pub const DEFAULT_REPORT_SAMPLES: usize = 1000;
 
 /// Read and validate a `model.json`.
 pub fn read_model(path: &Path) -> anyhow::Result<ModelFile> {
@@ -143,13 +142,14 @@ pub fn closed_loop_figures(
 
 /// Write the run's report artefacts into `dir`: closed-loop runs from the
 /// paper-style 10 random initial states (seeded by the model's seed) and
-/// 100 more over X, the figures (PNG + SVG), the training curves, and
+/// `samples` more over X (horizon: the spec's `closed_loop_horizon`), the figures (PNG + SVG), the training curves, and
 /// `report.md` with the certificate verdict (if `cert` names a
 /// `certificate.json`), training curves, model error and closed-loop figures.
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,
     cert: Option<&Path>,
+    samples: usize,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let sys = &model.system;
@@ -157,14 +157,15 @@ pub fn write_run_artifacts(
     check_fit(model, &plant)?;
     let ctrl = Controller::from_model(model, false)?;
     let dt = spec.t;
-    let steps = (DEFAULT_HORIZON_SECONDS / dt).ceil() as usize;
+    let horizon = spec.closed_loop_horizon;
+    let steps = (horizon / dt).ceil() as usize;
     let r_goal = sys.r;
     let x0s = sample_states(&sys.x_lb, &sys.x_ub, 10, model.seed);
     let paper = study(&plant, &ctrl, &x0s, steps, dt, r_goal);
     let wide = study(
         &plant,
         &ctrl,
-        &sample_states(&sys.x_lb, &sys.x_ub, 100, model.seed ^ 0x5eed),
+        &sample_states(&sys.x_lb, &sys.x_ub, samples, model.seed ^ 0x5eed),
         steps,
         dt,
         r_goal,
@@ -246,13 +247,17 @@ pub fn write_run_artifacts(
         }
     }
     let _ = writeln!(s, "\n## Closed loop on the true plant\n");
-    let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, Sontag's formula (unbounded) evaluated in-tool, horizon {DEFAULT_HORIZON_SECONDS} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
+    let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, Sontag's formula (unbounded) evaluated in-tool, horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
     let _ = writeln!(
         s,
         "- 10 random initial states (seed {}): {}",
         model.seed, paper.summary
     );
-    let _ = writeln!(s, "- 100 random initial states over X: {}\n", wide.summary);
+    let _ = writeln!(
+        s,
+        "- {samples} random initial states over X: {}\n",
+        wide.summary
+    );
     for p in &figs {
         let _ = writeln!(s, "![{}]({})\n", file_name(p), file_name(p));
     }
@@ -394,7 +399,7 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let cert = tmp.path().join("certificate.json");
         std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
-        write_run_artifacts(tmp.path(), &m, Some(&cert)).unwrap();
+        write_run_artifacts(tmp.path(), &m, Some(&cert), 20).unwrap();
         let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
         for needle in [
             "verdict: **unknown**",

@@ -227,6 +227,8 @@ fn run_writes_data_model_and_certificate() {
             "2000",
             "--seed",
             "3",
+            "--samples",
+            "20",
             "--out",
         ])
         .arg(&dir)

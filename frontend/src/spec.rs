@@ -15,6 +15,7 @@
 //! u_ub   = [2]
 //! u_bar  = 2.0                         # optional, certified bound ‖u‖₂ ≤ ū; default min |U bound|
 //! r      = 0.1                         # optional, excluded ball radius; default 0.1
+//! closed_loop_horizon = 20.0          # optional, seconds of the run report's closed-loop runs; default 20
 //!
 //! [params]                             # optional: name = number | "expression over other params"
 //! m = 0.15
@@ -223,6 +224,9 @@ pub struct SystemSpec {
     pub u_bar: f64,
     /// Radius r of the excluded ball around the origin.
     pub r: f64,
+    /// Closed-loop horizon in seconds for the run report
+    /// (`closed_loop_horizon`, default 20).
+    pub closed_loop_horizon: f64,
     /// Networks.
     pub network: NetworkSettings,
     /// Loss weights.
@@ -285,7 +289,7 @@ pub enum SpecError {
 }
 
 const FUNCTIONS: [&str; 6] = ["sin", "cos", "tanh", "exp", "sqrt", "abs"];
-const TOP_KEYS: [&str; 17] = [
+const TOP_KEYS: [&str; 18] = [
     "name",
     "states",
     "inputs",
@@ -299,6 +303,7 @@ const TOP_KEYS: [&str; 17] = [
     "u_ub",
     "u_bar",
     "r",
+    "closed_loop_horizon",
     "network",
     "loss",
     "training",
@@ -929,6 +934,20 @@ impl SystemSpec {
             }
             None => 0.1,
         };
+        let closed_loop_horizon = match Reader::get(root, "closed_loop_horizon") {
+            Some(v) => {
+                let x = rd.number(v, "closed_loop_horizon")?;
+                if !(x > 0.0 && x.is_finite()) {
+                    return Err(rd.err(
+                        v.span().start,
+                        "closed_loop_horizon",
+                        format!("must be a positive number of seconds, found {x}"),
+                    ));
+                }
+                x
+            }
+            None => 20.0,
+        };
 
         // [network]
         let mut network = NetworkSettings::paper_default(n);
@@ -1062,6 +1081,7 @@ impl SystemSpec {
             u_ub,
             u_bar,
             r,
+            closed_loop_horizon,
             network,
             loss,
             training,

@@ -238,6 +238,11 @@ fn other_field_errors() {
         )),
         "{msg}"
     );
+    let msg = err_of(&format!("closed_loop_horizon = -4\n{MINI}"));
+    assert!(
+        msg.contains("line 1, column 23: field `closed_loop_horizon`: must be a positive number of seconds, found -4"),
+        "{msg}"
+    );
     let msg = err_of(&format!("{MINI}\n[loss]\ndyn_steps = 0\n"));
     assert!(msg.contains("field `loss.dyn_steps`"), "{msg}");
     let msg = err_of(&format!("{MINI}\n[network]\ninput_affine = 1\n"));
@@ -248,6 +253,7 @@ fn other_field_errors() {
     )
     .expect("valid");
     assert!(ok.network.input_affine && ok.loss.dyn_relative);
+    assert_eq!(ok.closed_loop_horizon, 20.0);
     assert_eq!(ok.loss.dyn_steps, 5);
     let msg = err_of(&format!("{MINI}\n[network]\nclf = \"cubic\"\n"));
     assert!(

@@ -66,15 +66,29 @@ pub struct Args {
     /// Prover threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Random initial states over X in the report's closed-loop study.
+    #[arg(long, default_value_t = crate::report::DEFAULT_REPORT_SAMPLES)]
+    pub samples: usize,
 }
 
 /// The frontend trainer as a CEGIS learner.
 struct TrainerLearner {
     trainer: Trainer,
+    /// Training calls made so far.
+    calls: usize,
 }
 
 impl Learner for TrainerLearner {
     fn train(&mut self, epochs: usize) -> Result<BTreeMap<String, f64>, String> {
+        if self.calls == 1 {
+            // CEGIS rounds fine-tune: they continue at the first call's final
+            // learning rate instead of restarting the decay at the full rate,
+            // which would re-train (and move) the converged lifted model.
+            let o = self.trainer.options_mut();
+            o.learning_rate *= o.lr_final;
+            o.lr_final = 1.0;
+        }
+        self.calls += 1;
         let bar = indicatif::ProgressBar::new(epochs as u64);
         let rep = self
             .trainer
@@ -161,7 +175,7 @@ fn step_cegis(
         args.max_rounds,
         args.round_epochs
     );
-    let mut learner = TrainerLearner { trainer };
+    let mut learner = TrainerLearner { trainer, calls: 0 };
     let cfg = CegisConfig {
         max_rounds: args.max_rounds.max(1),
         epochs_first: opts.epochs,
@@ -272,8 +286,18 @@ fn step_controller(model: &ModelFile, cert_dir: &Path, out: &Path) -> anyhow::Re
 }
 
 /// Step 6: closed loop on the true plant, figures and `report.md`.
-fn step_report(model: &ModelFile, cert_dir: &Path, out: &Path) -> anyhow::Result<()> {
-    crate::report::write_run_artifacts(out, model, Some(&cert_dir.join("certificate.json")))?;
+fn step_report(
+    model: &ModelFile,
+    cert_dir: &Path,
+    out: &Path,
+    samples: usize,
+) -> anyhow::Result<()> {
+    crate::report::write_run_artifacts(
+        out,
+        model,
+        Some(&cert_dir.join("certificate.json")),
+        samples,
+    )?;
     eprintln!(
         "[6/6] closed loop, figures, report -> {}",
         out.join("report.md").display()
@@ -300,7 +324,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cert_dir = step_certificate(&model, &bytes, &outcome.proof, &args, &out)?;
     step_audit_and_queries(&model, &cert_dir)?;
     step_controller(&model, &cert_dir, &out)?;
-    step_report(&model, &cert_dir, &out)?;
+    step_report(&model, &cert_dir, &out, args.samples)?;
     println!("{:<28} {}", "system", spec.name);
     println!("{:<28} {}", "seed", seed);
     println!("{:<28} {}", "CEGIS rounds", outcome.rounds.len());
