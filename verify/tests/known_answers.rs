@@ -185,6 +185,66 @@ fn input_bound_matters_unstable_plant_with_bilinear_input() {
     }
 }
 
+/// Input-affine lifted model `ż = A z + q u` with a saddle A (eigenvalues ±1)
+/// and q = e2: the Lyapunov matrix P of the closed loop `A − q K`
+/// (K = [3, 2]) is a CLF whenever ū ≥ max_X |Kz| = 5, since
+/// `a − ū|b| ≤ a + b·(−Kz) = −‖z‖²`. Proved with ū = 6 (leaf bounds checked
+/// by the independent reference, which applies the offset q itself);
+/// refuted with real counterexamples when ū = 0.05 or when the input-affine
+/// column is dropped (pure bilinear model with B = 0: the saddle's drift
+/// must then decrease V on its own).
+#[test]
+fn input_affine_model_known_answers() {
+    let a = vec![vec![0.0, 1.0], vec![1.0, 0.0]];
+    let a_cl = vec![vec![0.0, 1.0], vec![-2.0, -2.0]];
+    let p = lyapunov(&a_cl, &eye(2));
+    let with_offset = |u_bar: f64, affine: bool| -> ModelFile {
+        let mut m = linear_model(&a, &p, &zero2(), u_bar, 0.1);
+        if affine {
+            m.lifted.c = vec![vec![0.0, m.lifted.t]];
+        }
+        m.validate().unwrap();
+        m
+    };
+    let ok = with_offset(6.0, true);
+    let res = prove(
+        &Conditions::build(&ok, true),
+        &Region::from_model(&ok),
+        &cfg(),
+        None,
+    );
+    assert_eq!(res.verdict, Verdict::Proved, "{:?}", res.verdict);
+    assert_leaf_bounds_hold(&ok, &res, 4);
+    // the certificate re-checks from the model file, offsets included
+    let bytes = serde_json::to_vec(&ok).unwrap();
+    let c = Conditions::build(&ok, true);
+    let cert = Certificate::new(&ok, &bytes, &c, &res, &cfg(), 0.0);
+    let rep = check_certificate(&cert, &ok, &bytes);
+    assert!(rep.confirmed, "{:?}", rep.problems);
+
+    for (u_bar, affine) in [(0.05, true), (6.0, false)] {
+        let bad = with_offset(u_bar, affine);
+        let res = prove(
+            &Conditions::build(&bad, true),
+            &Region::from_model(&bad),
+            &cfg(),
+            None,
+        );
+        let Verdict::Counterexample(cexs) = &res.verdict else {
+            panic!("ū = {u_bar}, affine = {affine}: {:?}", res.verdict)
+        };
+        assert!(!cexs.is_empty());
+        for cx in cexs {
+            assert!(in_region(&bad, &cx.x));
+            assert!(
+                reference(&bad, &cx.x).1 >= -1e-9,
+                "ū = {u_bar}, affine = {affine}: not a violation at {:?}",
+                cx.x
+            );
+        }
+    }
+}
+
 #[test]
 fn singular_encoder_is_never_proved() {
     let a = stable_a();

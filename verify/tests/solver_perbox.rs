@@ -30,6 +30,16 @@ fn proved_tanh_model_is_rechecked_by_z3_box_by_box() {
     recheck_scenario(tanh_model(7, 3, 2, 0.5));
 }
 
+/// The same model with an input-affine column (`b = ∇V·(Q z + q)`): the
+/// offset constants reach the lemma files and z3 still re-proves every box.
+#[test]
+fn proved_input_affine_model_is_rechecked_by_z3_box_by_box() {
+    let mut m = tanh_model(7, 3, 2, 0.5);
+    m.lifted.c = vec![vec![0.3 * m.lifted.t, -0.2 * m.lifted.t]];
+    m.validate().unwrap();
+    recheck_scenario(m);
+}
+
 /// The larger figure for the notes (r = 0.3: ~580 leaves, ~93k checks, ~60 s on 2 cores).
 #[test]
 #[ignore]

@@ -145,7 +145,8 @@ pub fn linear_model(
     }
 }
 
-/// Independent f64 reference: `(V(Φ(x)), a − ū‖b‖₂)` with `∇V` by central differences.
+/// Independent f64 reference: `(V(Φ(x)), a − ū‖b‖₂)` with `∇V` by central
+/// differences and `b_i = ∇V·(Q_i z + q_i)`.
 pub fn reference(m: &ModelFile, x: &[f64]) -> (f64, f64) {
     let z = m.encoder.eval(x);
     let v = m.clf.eval(&z);
@@ -166,7 +167,18 @@ pub fn reference(m: &ModelFile, x: &[f64]) -> (f64, f64) {
             .sum()
     };
     let a = dot(&m.lifted.a_matrix());
-    let s: f64 = m.lifted.q_matrices().iter().map(|q| dot(q).powi(2)).sum();
+    // b_i = ∇V·(Q_i z + q_i), q_i = c_i/T (zero without input-affine columns)
+    let offsets = m.lifted.q_offsets();
+    let s: f64 = m
+        .lifted
+        .q_matrices()
+        .iter()
+        .zip(&offsets)
+        .map(|(q, q0)| {
+            let b = dot(q) + grad.iter().zip(q0).map(|(g, o)| g * o).sum::<f64>();
+            b * b
+        })
+        .sum();
     (v, a - m.system.u_bar * s.sqrt())
 }
 
