@@ -25,7 +25,7 @@
 //!             # clf ("quadratic" | "mlp"), clf_hidden, clf_rows, clf_gamma,
 //!             # input_affine (bool: z⁺ = K_d z + Σ (B_i z + c_i) u_i)
 //! [loss]      # alpha1, alpha2, alpha3, alpha4, eta, gamma4, dyn_steps (S-step L_dyn),
-//!             # dyn_weight ("uniform" | "relative")
+//!             # dyn_weight ("uniform" | "relative"), alpha_pred (decoded prediction loss)
 //! [training]  # epochs, batch_size, learning_rate, ridge, trajectories, horizon, data_seed, train_seed
 //! ```
 //!
@@ -129,6 +129,10 @@ pub struct LossWeights {
     /// the lifted model is rolled S steps from `Φ(x_k)` and compared with
     /// `Φ(x_{k+1}) … Φ(x_{k+S})`.
     pub dyn_steps: usize,
+    /// Weight of the decoded prediction loss `L_pred` (`alpha_pred`, default
+    /// 0 = off): `mean_j ‖x̃_{k+j} − Φ⁻¹(ẑ_j)‖²` over the same S-step windows
+    /// as L_dyn.
+    pub pred: f64,
     /// `"relative"` weighting of L_dyn and EDMD (`dyn_weight`): pair k gets
     /// `w_k ∝ 1/(‖x̃_k‖² + δ²)` (x̃ the scaled state, δ the excluded radius
     /// r in scaled units), so the one-step error counts relative to the
@@ -150,6 +154,7 @@ impl LossWeights {
             eta: 0.01,
             gamma4: 0.1,
             dyn_steps: 1,
+            pred: 0.0,
             dyn_relative: false,
         }
     }
@@ -320,7 +325,7 @@ const NETWORK_KEYS: [&str; 9] = [
     "clf_gamma",
     "input_affine",
 ];
-const LOSS_KEYS: [&str; 8] = [
+const LOSS_KEYS: [&str; 9] = [
     "alpha1",
     "alpha2",
     "alpha3",
@@ -329,6 +334,7 @@ const LOSS_KEYS: [&str; 8] = [
     "gamma4",
     "dyn_steps",
     "dyn_weight",
+    "alpha_pred",
 ];
 const TRAINING_KEYS: [&str; 8] = [
     "epochs",
@@ -1027,6 +1033,7 @@ impl SystemSpec {
                     "alpha3" => loss.lyap = x,
                     "alpha4" => loss.roa = x,
                     "eta" => loss.eta = x,
+                    "alpha_pred" => loss.pred = x,
                     _ => loss.gamma4 = x,
                 }
             }

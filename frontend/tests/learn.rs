@@ -141,14 +141,47 @@ fn gradients_match_finite_differences_multi_step_dynamics_loss() {
     check_gradients_with(t, ClfKind::Quadratic, false);
 }
 
-/// The S-step L_dyn (S = 3) equals an independent f64 computation on the
-/// exported model: mean over all full windows of
-/// `(1/S) Σ_j ‖Φ(x_{k+j}) − ẑ_j‖²`, `ẑ_j` rolled by `LiftedModel::step`.
+/// The decoded prediction loss alone (α = 0, `alpha_pred` = 1): dfdx
+/// gradient vs central differences, through encoder, lifted roll-out and
+/// decoder.
+#[test]
+fn gradients_match_finite_differences_decoded_prediction_loss() {
+    let mut t = tiny_trainer_steps(ClfKind::Quadratic, false, Activation::Tanh, true, 3);
+    t.options_mut().loss.alpha_pred = 1.0;
+    let pairs = t.window_starts();
+    let p0 = t.parameters();
+    let (terms, g) = t.loss_and_gradient(&pairs, &[], [0.0; 4]);
+    assert!(terms.pred > 0.0 && (terms.total - terms.pred).abs() < 1e-15);
+    let (mut worst, mut nonzero): (f64, usize) = (0.0, 0);
+    for j in 0..p0.len() {
+        let h = 1e-6;
+        let mut p = p0.clone();
+        p[j] += h;
+        t.set_parameters(&p);
+        let up = t.loss_and_gradient(&pairs, &[], [0.0; 4]).0.total;
+        p[j] -= 2.0 * h;
+        t.set_parameters(&p);
+        let dn = t.loss_and_gradient(&pairs, &[], [0.0; 4]).0.total;
+        t.set_parameters(&p0);
+        let fd = (up - dn) / (2.0 * h);
+        let err = (fd - g[j]).abs() / (1e-6 + fd.abs().max(g[j].abs()));
+        worst = worst.max(err.min((fd - g[j]).abs() * 1e3));
+        nonzero += usize::from(g[j].abs() > 1e-9);
+    }
+    assert!(worst < 1e-4, "worst rel err {worst}");
+    assert!(nonzero > 0);
+}
+
+/// The S-step L_dyn (S = 3) and the decoded L_pred equal an independent f64
+/// computation on the exported model: means over all full windows of
+/// `(1/S) Σ_j ‖Φ(x_{k+j}) − ẑ_j‖²` and `(1/S) Σ_j ‖s ⊙ (x_{k+j} − Φ⁻¹(ẑ_j))‖²`,
+/// `ẑ_j` rolled by `LiftedModel::step`.
 #[test]
 fn multi_step_dynamics_loss_matches_f64_rollout() {
     let steps = 3;
     for affine in [false, true] {
-        let t = tiny_trainer_steps(ClfKind::Quadratic, false, Activation::Tanh, affine, steps);
+        let mut t = tiny_trainer_steps(ClfKind::Quadratic, false, Activation::Tanh, affine, steps);
+        t.options_mut().loss.alpha_pred = 1.0;
         let model = t.model_file();
         let spec = tiny_spec_affine(ClfKind::Quadratic, false, affine);
         let data = generate(&spec, 3, 8, 7);
@@ -165,12 +198,22 @@ fn multi_step_dynamics_loss_matches_f64_rollout() {
         assert_eq!(starts.len(), windows.len());
         assert_eq!(windows.len(), 3 * (8 - steps + 1));
         let (terms, _) = t.loss_and_gradient(&starts, &[], [0.0, 1.0, 0.0, 0.0]);
+        let scale = &model.encoder.input_scale;
         let mut sum = 0.0;
+        let mut pred_sum = 0.0;
         for (tr, k) in &windows {
             let mut z = model.encoder.eval(&tr.states[*k]);
             for j in 0..steps {
                 z = model.lifted.step(&z, &tr.inputs[k + j]);
                 let target = model.encoder.eval(&tr.states[k + j + 1]);
+                // L_pred in scaled coordinates x̃ = s ⊙ x
+                let xh = model.decoder.eval(&z);
+                pred_sum += xh
+                    .iter()
+                    .zip(&tr.states[k + j + 1])
+                    .zip(scale)
+                    .map(|((a, b), s)| (s * (a - b)).powi(2))
+                    .sum::<f64>();
                 sum += z
                     .iter()
                     .zip(&target)
@@ -179,6 +222,17 @@ fn multi_step_dynamics_loss_matches_f64_rollout() {
             }
         }
         let expect = sum / (windows.len() * steps) as f64;
+        let expect_pred = pred_sum / (windows.len() * steps) as f64;
+        assert!(
+            (terms.pred - expect_pred).abs() < 1e-10 * (1.0 + expect_pred),
+            "affine={affine}: dfdx L_pred {} vs f64 {expect_pred}",
+            terms.pred
+        );
+        assert!(
+            (terms.total - (expect + expect_pred)).abs() < 1e-9 * (1.0 + expect + expect_pred),
+            "total {}",
+            terms.total
+        );
         assert!(
             (terms.dyn_ - expect).abs() < 1e-10 * (1.0 + expect),
             "affine={affine}: dfdx {} vs f64 {expect}",

@@ -40,6 +40,13 @@
 //!   envelope argument holds) and an S-step roll-out
 //!   ([`TrainOptions::dyn_steps`], mean over the S steps; for S > 1 the
 //!   frozen-K_d gradient is no longer the exact total gradient),
+//!   `L_pred = mean_j ‖x̃_{k+j} − Φ⁻¹(ẑ_j)‖²` (weight `alpha_pred`, default 0):
+//!   the decoded prediction over the same windows. Why: without it the
+//!   extra lifted coordinates have no reason to carry information (a zero
+//!   observable is perfectly predictable), and the learned model stays at
+//!   linear DMD on the state (measured: Van der Pol on [−1, 1]², 50-step
+//!   NRMSE 0.10 for the network, 0.102 for EDMD on the state, 0.013 for
+//!   EDMD on monomials ≤ 3),
 //!   `L_lyap = mean relu(a − ū‖b‖₂ + η‖z‖²)` (for the `mlp` CLF plus
 //!   `mean relu(η‖z‖² − V)`, since positivity is not built in),
 //!   `L_ROA = mean(‖z‖₂ − γ4 V(z))`. `a` and `b` come from forward-mode JVPs
@@ -173,6 +180,7 @@ impl TrainOptions {
             seed: t.train_seed,
             loss: LossParams {
                 alpha: [l.recons, l.dynamics, l.lyap, l.roa],
+                alpha_pred: l.pred,
                 eta: l.eta,
                 gamma4: l.gamma4,
                 u_bar: spec.u_bar,
@@ -757,6 +765,7 @@ impl Trainer {
                 acc.dyn_ += terms.dyn_ / steps as f64;
                 acc.lyap += terms.lyap / steps as f64;
                 acc.roa += terms.roa / steps as f64;
+                acc.pred += terms.pred / steps as f64;
             }
             last = acc;
             let viol = self.training_violation_fraction();
@@ -767,6 +776,9 @@ impl Trainer {
             losses.insert("dyn".to_string(), acc.dyn_);
             losses.insert("lyap".to_string(), acc.lyap);
             losses.insert("roa".to_string(), acc.roa);
+            if self.opts.loss.alpha_pred > 0.0 {
+                losses.insert("pred".to_string(), acc.pred);
+            }
             losses.insert("edmd_residual".to_string(), fit.residual);
             losses.insert("edmd_rank".to_string(), fit.rank as f64);
             losses.insert("edmd_condition".to_string(), fit.condition);

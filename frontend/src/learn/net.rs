@@ -296,6 +296,8 @@ impl Nets {
 pub struct LossParams {
     /// α1..α4 (recons, dyn, lyap, roa).
     pub alpha: [f64; 4],
+    /// Weight of the decoded prediction loss `L_pred` (0 = off).
+    pub alpha_pred: f64,
     /// η.
     pub eta: f64,
     /// γ4.
@@ -345,6 +347,9 @@ pub struct LossTerms {
     pub lyap: f64,
     /// L_ROA.
     pub roa: f64,
+    /// L_pred, the decoded S-step prediction error
+    /// `mean_j w_k ‖x̃_{k+j} − Φ⁻¹(ẑ_j)‖²`, j = 1..S.
+    pub pred: f64,
 }
 
 /// Constant inputs of the loss: the lifted model (from EDMD).
@@ -579,7 +584,7 @@ pub fn loss(
 
     // ---- pair terms: L_recons and L_dyn
     let bp = batch.x.len();
-    let (recons_t, dyn_t) = if bp > 0 {
+    let (recons_t, dyn_t, pred_t) = if bp > 0 {
         let x = ctx.mat(&batch.x, n);
         let xn = ctx.mat(&batch.x_next, n);
         let z = encode(&mut ctx, &enc_t, &e0, &x);
@@ -610,6 +615,16 @@ pub fn loss(
         let mut pred = step(&mut ctx, &z, &batch.u);
         let w: C1 = ctx.dev.tensor_from_vec(batch.w.clone(), (bp,));
         let mut dynl = (row_sum((tr2(&zn) - tr2(&pred)).square()) * w.clone()).sum::<(), Axis<0>>();
+        // decoded prediction: Φ⁻¹(ẑ_j) against x̃_{k+j}
+        let decoded = |ctx: &mut Ctx, pred: &C2, target: &C2| -> T0 {
+            let (xh, _) = mlp_fwd(ctx, &dec_t, pred, &[]);
+            (row_sum((tr2(&xh) - target.clone()).square()) * w.clone()).sum::<(), Axis<0>>()
+        };
+        let mut predl = if lp.alpha_pred > 0.0 {
+            decoded(&mut ctx, &pred, &xn)
+        } else {
+            zero_t0()
+        };
         // S-step loss: keep rolling the model (K_d, B_i, c_i constant)
         for (u, x_target) in &batch.later {
             pred = step(&mut ctx, &pred, u);
@@ -617,11 +632,16 @@ pub fn loss(
             let zt = encode(&mut ctx, &enc_t, &e0, &xt);
             dynl =
                 dynl + (row_sum((tr2(&zt) - tr2(&pred)).square()) * w.clone()).sum::<(), Axis<0>>();
+            if lp.alpha_pred > 0.0 {
+                predl = predl + decoded(&mut ctx, &pred, &xt);
+            }
         }
-        let dynl = dynl * (1.0 / (bp * (batch.later.len() + 1)) as f64);
-        (recons, dynl)
+        let per_row = 1.0 / (bp * (batch.later.len() + 1)) as f64;
+        let dynl = dynl * per_row;
+        let predl = predl * per_row;
+        (recons, dynl, predl)
     } else {
-        (zero_t0(), zero_t0())
+        (zero_t0(), zero_t0(), zero_t0())
     };
 
     // ---- Lyapunov terms: L_lyap and L_ROA
@@ -683,18 +703,23 @@ pub fn loss(
         lyap_t.as_vec()[0],
         roa_t.as_vec()[0],
     ];
+    let pred_v = pred_t.as_vec()[0];
     let terms = LossTerms {
-        total: vals.iter().zip(&lp.alpha).map(|(v, a)| v * a).sum(),
+        total: vals.iter().zip(&lp.alpha).map(|(v, a)| v * a).sum::<f64>() + lp.alpha_pred * pred_v,
         recons: vals[0],
         dyn_: vals[1],
         lyap: vals[2],
         roa: vals[3],
+        pred: pred_v,
     };
     if !grad {
         return (terms, None);
     }
-    let total =
-        recons_t * lp.alpha[0] + dyn_t * lp.alpha[1] + lyap_t * lp.alpha[2] + roa_t * lp.alpha[3];
+    let total = recons_t * lp.alpha[0]
+        + dyn_t * lp.alpha[1]
+        + lyap_t * lp.alpha[2]
+        + roa_t * lp.alpha[3]
+        + pred_t * lp.alpha_pred;
     let (tv, mut tape) = total.split_tape();
     for t in ctx.bank.drain(..) {
         tape = tape.merge(t);
