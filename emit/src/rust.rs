@@ -287,8 +287,9 @@ impl ControllerTapes {
         ControlEval { z, v, a, b, u }
     }
 
-    /// The control only, without allocation (scratch from [`ControllerTapes::scratch`]).
-    pub fn control_with(&self, x: &[f64], scratch: &mut TapeScratch, u: &mut [f64]) {
+    /// Write the control into `u` and return V(Φ(x)), without allocation
+    /// (scratch from [`ControllerTapes::scratch`]).
+    pub fn control_with(&self, x: &[f64], scratch: &mut TapeScratch, u: &mut [f64]) -> f64 {
         eval_tape(&self.phi, self.math, x, &mut scratch.phi, &mut scratch.z);
         eval_tape(
             &self.terms,
@@ -298,7 +299,18 @@ impl ControllerTapes {
             &mut scratch.out,
         );
         let (a, b) = (scratch.out[1], &scratch.out[2..]);
-        write_sontag(a, b, self.u_bar, self.saturate, u);
+        sontag_into(a, b, self.u_bar, self.saturate, u);
+        scratch.out[0]
+    }
+
+    /// n.
+    pub fn n_state(&self) -> usize {
+        self.n
+    }
+
+    /// m.
+    pub fn n_input(&self) -> usize {
+        self.m
     }
 
     /// Scratch buffers for [`ControllerTapes::control_with`].
@@ -321,9 +333,10 @@ pub struct TapeScratch {
     out: Vec<f64>,
 }
 
-/// Sontag (or Lin–Sontag) for a runtime-sized `b`, with the runtime crate's
-/// arithmetic replayed operation for operation (same order of sums).
-fn write_sontag(a: f64, b: &[f64], u_bar: f64, saturate: bool, u: &mut [f64]) {
+/// Sontag's formula (stable form) or, with `saturate`, Lin–Sontag's bounded
+/// formula for a runtime-sized `b`: the operations of `runtime::sontag` /
+/// `runtime::lin_sontag` in the same order, so the results are identical.
+pub fn sontag_into(a: f64, b: &[f64], u_bar: f64, saturate: bool, u: &mut [f64]) {
     let dot = |v: &[f64]| v.iter().fold(0.0, |s, x| s + x * x);
     if !saturate {
         let s = dot(b);
@@ -366,7 +379,7 @@ fn write_sontag(a: f64, b: &[f64], u_bar: f64, saturate: bool, u: &mut [f64]) {
 
 fn sontag_dyn(a: f64, b: &[f64], u_bar: f64, saturate: bool) -> Vec<f64> {
     let mut u = vec![0.0; b.len()];
-    write_sontag(a, b, u_bar, saturate, &mut u);
+    sontag_into(a, b, u_bar, saturate, &mut u);
     u
 }
 

@@ -1,22 +1,22 @@
 //! Closed loop on the true plant: RK4 at the sample time T with zero-order
 //! hold, the controller evaluated in-tool.
 //!
-//! The in-tool controller is the same simplified IR the Rust writer prints
+//! The in-tool controller is the Rust writer's own evaluator
+//! (`emit::rust::ControllerTapes`): the same simplified IR the writer prints
 //! (Φ over x; V, a, b over z; simplified under iteration/node limits only, so
 //! the result is deterministic), run on compiled tapes with the runtime
 //! crate's elementary functions and its Sontag / Lin–Sontag formulas, so it
-//! agrees bit for bit with a generated controller crate (checked by the CLI
-//! tests against `emit::rust`).
+//! agrees bit for bit with a generated controller crate (checked by the emit
+//! tests against the compiled crate).
 //!
 //! Convergence: a run *settles* at step k if `‖x_j‖₂ < r_goal` for every
 //! `j ≥ k` up to the horizon; it *converges* if it settles. The default
 //! `r_goal` is the certificate's excluded radius r.
 
+use emit::rust::{deterministic_limits, ControllerIr, ControllerTapes, TapeScratch};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{ClfTerms, ModelFile};
-use symbolic::simplify::{simplify, Limits};
-use symbolic::{Graph, Id, Op, Tape};
+use symbolic::nn::ModelFile;
 
 use crate::sim::Plant;
 use crate::spec::{SpecError, SystemSpec};
@@ -24,9 +24,9 @@ use crate::spec::{SpecError, SystemSpec};
 /// Errors of the closed loop.
 #[derive(Debug, thiserror::Error)]
 pub enum ClosedLoopError {
-    /// The model's shapes are inconsistent.
-    #[error("model: {0}")]
-    Shape(#[from] symbolic::nn::ShapeError),
+    /// The model's shapes are inconsistent, or its controller IR could not be built.
+    #[error("{0}")]
+    Controller(#[from] emit::rust::EmitError),
     /// The spec text stored in the model does not parse.
     #[error("model's system.spec_toml: {0}")]
     Spec(#[from] SpecError),
@@ -35,184 +35,57 @@ pub enum ClosedLoopError {
     Mismatch(String),
 }
 
-/// A tape and the slots of its outputs.
-#[derive(Clone, Debug)]
-struct SlotTape {
-    tape: Tape,
-    outputs: Vec<u32>,
-}
-
-impl SlotTape {
-    fn new(g: &Graph, roots: &[Id]) -> Self {
-        let order = g.reachable(roots);
-        let outputs = roots
-            .iter()
-            .map(|r| order.binary_search(r).expect("root is reachable") as u32)
-            .collect();
-        SlotTape {
-            tape: Tape::new(g, roots),
-            outputs,
-        }
-    }
-
-    fn eval(&self, x: &[f64], scratch: &mut [f64], out: &mut [f64]) {
-        for (k, ins) in self.tape.instrs().iter().enumerate() {
-            let (a, b) = (scratch[ins.a as usize], scratch[ins.b as usize]);
-            scratch[k] = match ins.op {
-                Op::Var(i) => x[i as usize],
-                Op::Powi(p) => runtime::powi(a, p),
-                Op::Sqrt => runtime::sqrt(a),
-                Op::Abs => runtime::abs(a),
-                Op::Tanh => runtime::tanh(a),
-                Op::Sin => runtime::sin(a),
-                Op::Cos => runtime::cos(a),
-                Op::Exp => runtime::exp(a),
-                op @ (Op::Const(_) | Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Neg) => {
-                    op.eval(a, b)
-                }
-            };
-        }
-        for (o, &s) in out.iter_mut().zip(&self.outputs) {
-            *o = scratch[s as usize];
-        }
-    }
-}
-
-/// Simplifier limits without a wall-clock limit (deterministic results);
-/// the same as `emit::rust::deterministic_limits`.
-pub fn deterministic_limits() -> Limits {
-    Limits {
-        iterations: 8,
-        nodes: 50_000,
-        seconds: 1.0e6,
-    }
-}
-
-/// The in-tool controller of a trained model.
-#[derive(Clone, Debug)]
-pub struct Controller {
-    phi: SlotTape,
-    terms: SlotTape,
-    n: usize,
-    m: usize,
-    n_lifted: usize,
-    u_bar: f64,
-    saturate: bool,
-}
+/// Sontag / Lin–Sontag for a runtime-sized `b`, as the in-tool controller
+/// applies it (`emit::rust::sontag_into`).
+pub use emit::rust::sontag_into;
 
 /// Reusable buffers of a [`Controller`].
+pub type ControllerScratch = TapeScratch;
+
+/// The in-tool controller of a trained model: the Rust writer's own
+/// evaluator ([`ControllerTapes`] over [`ControllerIr`], runtime math), so
+/// the closed loop runs exactly what the generated crate computes.
 #[derive(Clone, Debug)]
-pub struct ControllerScratch {
-    phi: Vec<f64>,
-    z: Vec<f64>,
-    terms: Vec<f64>,
-    out: Vec<f64>,
+pub struct Controller {
+    tapes: ControllerTapes,
 }
 
 impl Controller {
     /// Build the controller of a validated model (Sontag, or Lin–Sontag
     /// bounded by ū with `saturate`).
     pub fn from_model(model: &ModelFile, saturate: bool) -> Result<Self, ClosedLoopError> {
-        model.validate()?;
-        let limits = deterministic_limits();
-        let n = model.system.states.len();
-        let names: Vec<String> = (0..n).map(|i| format!("x{i}")).collect();
-        let mut g = Graph::with_vars(&names);
-        let x = g.vars();
-        let phi = model.encoder.build(&mut g, &x);
-        let phi_s = simplify(&g, &phi, &limits);
-        let terms = ClfTerms::build(&model.clf, &model.lifted);
-        let mut roots = vec![terms.v, terms.a];
-        roots.extend(&terms.b);
-        let terms_s = simplify(&terms.graph, &roots, &limits);
+        let ir = ControllerIr::build(model, &deterministic_limits())?;
         Ok(Controller {
-            phi: SlotTape::new(&phi_s.graph, &phi_s.roots),
-            terms: SlotTape::new(&terms_s.graph, &terms_s.roots),
-            n,
-            m: model.system.inputs.len(),
-            n_lifted: phi.len(),
-            u_bar: model.system.u_bar,
-            saturate,
+            tapes: ControllerTapes::new(&ir, saturate),
         })
     }
 
     /// n.
     pub fn n(&self) -> usize {
-        self.n
+        self.tapes.n_state()
     }
 
     /// m.
     pub fn m(&self) -> usize {
-        self.m
+        self.tapes.n_input()
     }
 
     /// Buffers for [`Controller::eval_into`].
     pub fn scratch(&self) -> ControllerScratch {
-        ControllerScratch {
-            phi: self.phi.tape.scratch(),
-            z: vec![0.0; self.n_lifted],
-            terms: self.terms.tape.scratch(),
-            out: vec![0.0; self.m + 2],
-        }
+        self.tapes.scratch()
     }
 
     /// Write u(x) into `u` and return V(Φ(x)), without allocation.
     pub fn eval_into(&self, x: &[f64], s: &mut ControllerScratch, u: &mut [f64]) -> f64 {
-        self.phi.eval(x, &mut s.phi, &mut s.z);
-        self.terms.eval(&s.z, &mut s.terms, &mut s.out);
-        sontag_into(s.out[1], &s.out[2..], self.u_bar, self.saturate, u);
-        s.out[0]
+        self.tapes.control_with(x, s, u)
     }
 
     /// `(u(x), V(Φ(x)))` (allocates).
     pub fn eval(&self, x: &[f64]) -> (Vec<f64>, f64) {
         let mut s = self.scratch();
-        let mut u = vec![0.0; self.m];
+        let mut u = vec![0.0; self.m()];
         let v = self.eval_into(x, &mut s, &mut u);
         (u, v)
-    }
-}
-
-/// Sontag's formula (stable form) or Lin–Sontag's bounded formula for a
-/// runtime-sized `b`: the operations of `runtime::sontag` /
-/// `runtime::lin_sontag`, in the same order, so results are identical.
-pub fn sontag_into(a: f64, b: &[f64], u_bar: f64, saturate: bool, u: &mut [f64]) {
-    let sq = |v: &[f64]| v.iter().fold(0.0, |s, x| s + x * x);
-    u.iter_mut().for_each(|v| *v = 0.0);
-    if !saturate {
-        let s = sq(b);
-        if s == 0.0 {
-            return;
-        }
-        let r = runtime::sqrt(a * a + s * s);
-        let k = if a <= 0.0 { s / (r - a) } else { (a + r) / s };
-        for (ui, bi) in u.iter_mut().zip(b) {
-            *ui = -bi * k;
-        }
-        return;
-    }
-    let mut s = 0.0;
-    for bi in b {
-        let beta = u_bar * bi;
-        s += beta * beta;
-    }
-    if s == 0.0 {
-        return;
-    }
-    let r = runtime::sqrt(a * a + s * s);
-    let d = 1.0 + runtime::sqrt(1.0 + s);
-    let k = if a <= 0.0 {
-        s / ((r - a) * d)
-    } else {
-        (a + r) / (s * d)
-    };
-    for (ui, bi) in u.iter_mut().zip(b) {
-        *ui = -u_bar * (u_bar * bi) * k;
-    }
-    let norm = runtime::sqrt(sq(u));
-    if norm > u_bar {
-        let f = u_bar / norm;
-        u.iter_mut().for_each(|v| *v *= f);
     }
 }
 
