@@ -110,41 +110,63 @@ impl AffineTape {
         s.iv.clear();
         let mut tmp = vec![0.0; w];
         for (k, &(op, ia, ib)) in self.instrs.iter().enumerate() {
-            let (ia, ib) = (ia as usize, ib as usize);
-            let iva = s.iv.get(ia).copied().unwrap_or(Interval::ENTIRE);
-            let ivb = s.iv.get(ib).copied().unwrap_or(Interval::ENTIRE);
-            let nat = match op {
-                Op::Var(i) => b[i as usize],
-                _ => op.interval(iva, ivb),
-            };
-            tmp.iter_mut().for_each(|v| *v = 0.0);
-            let ok = {
-                let (done, _) = s.aff.split_at(k * w);
-                let xa = if op.arity() >= 1 {
-                    &done[ia * w..ia * w + w]
-                } else {
-                    &[][..]
-                };
-                let xb = if op.arity() >= 2 {
-                    &done[ib * w..ib * w + w]
-                } else {
-                    &[][..]
-                };
-                step(op, n, xa, xb, ia == ib, b, &mut tmp)
-            };
-            let finite = ok && tmp.iter().all(|v| v.is_finite());
-            if !finite {
-                interval_mode(nat, &mut tmp);
-            }
-            let r = range(&tmp);
-            let iv = intersect(nat, r);
-            s.aff[k * w..k * w + w].copy_from_slice(&tmp);
+            let (iv, _) = forward_node(op, ia, ib, k, n, b, &mut s.aff, &s.iv, &mut tmp);
             s.iv.push(iv);
         }
         for (o, &sl) in out.iter_mut().zip(&self.outputs) {
             *o = s.iv[sl as usize];
         }
     }
+}
+
+/// One instruction `k` of the affine pass over the box `b` (shared by
+/// [`AffineTape::eval`] and [`node_forms`], so the lemma writer sees exactly
+/// the prover's arithmetic): writes node k's form into `aff[k·w..(k+1)·w]`
+/// (and `tmp`), falls back to the natural interval when the form is not
+/// finite, and returns the node's interval (natural ∩ form range) and
+/// whether it fell back. `ivs` holds the intervals of nodes `0..k`.
+#[allow(clippy::too_many_arguments)]
+fn forward_node(
+    op: Op,
+    ia: u32,
+    ib: u32,
+    k: usize,
+    n: usize,
+    b: &[Interval],
+    aff: &mut [f64],
+    ivs: &[Interval],
+    tmp: &mut [f64],
+) -> (Interval, bool) {
+    let w = n + 2;
+    let (ia, ib) = (ia as usize, ib as usize);
+    let iva = ivs.get(ia).copied().unwrap_or(Interval::ENTIRE);
+    let ivb = ivs.get(ib).copied().unwrap_or(Interval::ENTIRE);
+    let nat = match op {
+        Op::Var(i) => b[i as usize],
+        _ => op.interval(iva, ivb),
+    };
+    tmp.iter_mut().for_each(|v| *v = 0.0);
+    let ok = {
+        let (done, _) = aff.split_at(k * w);
+        let xa = if op.arity() >= 1 {
+            &done[ia * w..ia * w + w]
+        } else {
+            &[][..]
+        };
+        let xb = if op.arity() >= 2 {
+            &done[ib * w..ib * w + w]
+        } else {
+            &[][..]
+        };
+        step(op, n, xa, xb, ia == ib, b, tmp)
+    };
+    let finite = ok && tmp.iter().all(|v| v.is_finite());
+    if !finite {
+        interval_mode(nat, tmp);
+    }
+    let iv = intersect(nat, range(tmp));
+    aff[k * w..k * w + w].copy_from_slice(tmp);
+    (iv, !finite)
 }
 
 fn intersect(a: Interval, b: Interval) -> Interval {
@@ -394,39 +416,12 @@ pub fn node_forms(g: &Graph, roots: &[Id], b: &[Interval]) -> Vec<NodeForm> {
     let mut out = Vec::with_capacity(tape.instrs.len());
     let mut tmp = vec![0.0; w];
     for (k, &(op, ia, ib)) in tape.instrs.iter().enumerate() {
-        let (ia, ib) = (ia as usize, ib as usize);
-        let iva = ivs.get(ia).copied().unwrap_or(Interval::ENTIRE);
-        let ivb = ivs.get(ib).copied().unwrap_or(Interval::ENTIRE);
-        let nat = match op {
-            Op::Var(i) => b[i as usize],
-            _ => op.interval(iva, ivb),
-        };
-        tmp.iter_mut().for_each(|v| *v = 0.0);
-        let ok = {
-            let (done, _) = aff.split_at(k * w);
-            let xa = if op.arity() >= 1 {
-                &done[ia * w..ia * w + w]
-            } else {
-                &[][..]
-            };
-            let xb = if op.arity() >= 2 {
-                &done[ib * w..ib * w + w]
-            } else {
-                &[][..]
-            };
-            step(op, n, xa, xb, ia == ib, b, &mut tmp)
-        };
-        let finite = ok && tmp.iter().all(|v| v.is_finite());
-        if !finite {
-            interval_mode(nat, &mut tmp);
-        }
-        let iv = intersect(nat, range(&tmp));
-        aff[k * w..k * w + w].copy_from_slice(&tmp);
+        let (iv, fallback) = forward_node(op, ia, ib, k, n, b, &mut aff, &ivs, &mut tmp);
         ivs.push(iv);
         out.push(NodeForm {
             id: ids[k],
             form: tmp.clone(),
-            fallback: !finite,
+            fallback,
             interval: iv,
         });
     }
