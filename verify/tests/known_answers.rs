@@ -22,6 +22,16 @@ fn cfg() -> ProverConfig {
     }
 }
 
+/// Prove the conditions of `m` over its region with [`cfg`].
+fn prove_model(m: &ModelFile) -> verify::ProofResult {
+    prove(
+        &Conditions::build(m, true),
+        &Region::from_model(m),
+        &cfg(),
+        None,
+    )
+}
+
 fn stable_a() -> Vec<Vec<f64>> {
     vec![vec![0.0, 1.0], vec![-2.0, -1.0]]
 }
@@ -126,12 +136,7 @@ fn wrong_p_is_refuted_with_a_real_counterexample() {
     // the true Lyapunov matrix for the same A is proved
     let p = lyapunov(&a, &eye(2));
     let m2 = linear_model(&a, &p, &zero2(), 1.0, 0.1);
-    let res2 = prove(
-        &Conditions::build(&m2, true),
-        &Region::from_model(&m2),
-        &cfg(),
-        None,
-    );
+    let res2 = prove_model(&m2);
     assert_eq!(res2.verdict, Verdict::Proved);
 
     // and a counterexample certificate re-checks
@@ -153,12 +158,7 @@ fn input_bound_matters_unstable_plant_with_bilinear_input() {
     let shifted = vec![vec![-0.7, 1.0], vec![-1.0, -0.7]];
     let p = lyapunov(&shifted, &eye(2));
     let ok = linear_model(&a, &p, &eye(2), 1.0, 0.1);
-    let res = prove(
-        &Conditions::build(&ok, true),
-        &Region::from_model(&ok),
-        &cfg(),
-        None,
-    );
+    let res = prove_model(&ok);
     assert_eq!(res.verdict, Verdict::Proved, "{:?}", res.verdict);
     assert!(
         res.stats
@@ -171,12 +171,7 @@ fn input_bound_matters_unstable_plant_with_bilinear_input() {
     assert_leaf_bounds_hold(&ok, &res, 3);
 
     let weak = linear_model(&a, &p, &eye(2), 0.2, 0.1);
-    let res = prove(
-        &Conditions::build(&weak, true),
-        &Region::from_model(&weak),
-        &cfg(),
-        None,
-    );
+    let res = prove_model(&weak);
     let Verdict::Counterexample(cexs) = &res.verdict else {
         panic!("{:?}", res.verdict)
     };
@@ -207,12 +202,7 @@ fn input_affine_model_known_answers() {
         m
     };
     let ok = with_offset(6.0, true);
-    let res = prove(
-        &Conditions::build(&ok, true),
-        &Region::from_model(&ok),
-        &cfg(),
-        None,
-    );
+    let res = prove_model(&ok);
     assert_eq!(res.verdict, Verdict::Proved, "{:?}", res.verdict);
     assert_leaf_bounds_hold(&ok, &res, 4);
     // the certificate re-checks from the model file, offsets included
@@ -224,12 +214,7 @@ fn input_affine_model_known_answers() {
 
     for (u_bar, affine) in [(0.05, true), (6.0, false)] {
         let bad = with_offset(u_bar, affine);
-        let res = prove(
-            &Conditions::build(&bad, true),
-            &Region::from_model(&bad),
-            &cfg(),
-            None,
-        );
+        let res = prove_model(&bad);
         let Verdict::Counterexample(cexs) = &res.verdict else {
             panic!("ū = {u_bar}, affine = {affine}: {:?}", res.verdict)
         };
@@ -298,12 +283,7 @@ fn odd_mlp_clf_is_never_proved() {
         },
     };
     m.metrics = BTreeMap::new();
-    let res = prove(
-        &Conditions::build(&m, true),
-        &Region::from_model(&m),
-        &cfg(),
-        None,
-    );
+    let res = prove_model(&m);
     let Verdict::Counterexample(cexs) = &res.verdict else {
         panic!("{:?}", res.verdict)
     };
