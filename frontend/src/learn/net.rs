@@ -593,12 +593,15 @@ pub fn loss(
         let recons =
             row_sum((tr2(&xr) - x.clone()).square()).sum::<(), Axis<0>>() * (1.0 / bp as f64);
         // one lifted step from `from`: K_d z + Σ_i (B_i z + c_i) u_i
+        // K_dᵀ and B_iᵀ once per batch, not once per roll-out step
+        let k_t = ctx.mat_t(&lifted.k_d);
+        let b_t: Vec<C2> = lifted.b.iter().map(|bi| ctx.mat_t(bi)).collect();
         let step = |ctx: &mut Ctx, from: &C2, u: &[Vec<f64>]| -> C2 {
-            let mut pred = tr2(from).matmul(ctx.mat_t(&lifted.k_d));
-            for (i, bi) in lifted.b.iter().enumerate() {
+            let mut pred = tr2(from).matmul(k_t.clone());
+            for (i, bi) in b_t.iter().enumerate() {
                 let ui: Vec<f64> = u.iter().map(|u| u[i]).collect();
                 let ui: C1 = ctx.dev.tensor_from_vec(ui, (bp,));
-                let term = tr2(from).matmul(ctx.mat_t(bi))
+                let term = tr2(from).matmul(bi.clone())
                     * ui.broadcast_like::<(usize, usize), Axis<1>>(&(bp, nz));
                 pred = pred + term;
                 if let Some(ci) = lifted.c.get(i) {
