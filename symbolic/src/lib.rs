@@ -14,6 +14,8 @@
 //! * [`parse`]: infix expression strings as used in spec files.
 //! * [`simplify`]: egg rewriting with sound real-arithmetic rules.
 //! * [`nn`]: network weights and builders for Φ, V, a, b from trained weights.
+//! * [`plant`]: the true plant, the deployed feedback law and the closed-loop
+//!   expressions `W = V∘Φ`, `k(x)`, `Ẇ = ∇W·(f + G k)`.
 
 pub mod diff;
 pub mod graph;
@@ -21,6 +23,7 @@ pub mod interval;
 pub mod nn;
 pub mod op;
 pub mod parse;
+pub mod plant;
 pub mod simplify;
 pub mod tape;
 

@@ -5,6 +5,7 @@
 //! * [`conditions`]: `−V < 0`, `a < 0`, `a² − ū² s < 0` over x through Φ, simplified by egg.
 //! * [`prover`]: interval, affine and mean-value branch-and-bound, parallel with rayon.
 //! * [`affine`]: first-order affine arithmetic over the state box (keeps the correlation of `z = Φ(x)`).
+//! * [`closed_loop`]: the certified region of attraction of the deployed controller on the true plant.
 //! * [`cegis`]: train → prove → add counterexamples → train … (learner is a trait).
 //! * [`certificate`]: `certificate.json` + the model copy, written atomically.
 //! * [`check`]: re-checks a certificate folder without the search code or egg.
@@ -16,6 +17,7 @@ pub mod affine;
 pub mod cegis;
 pub mod certificate;
 pub mod check;
+pub mod closed_loop;
 pub mod conditions;
 pub mod error;
 pub mod hash;

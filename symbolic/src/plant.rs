@@ -1,0 +1,262 @@
+//! The true plant and the deployed feedback law as IR, and the closed-loop
+//! expressions built from them.
+//!
+//! * [`PlantIr`]: `ẋ = f(x) + Σ_i g_i(x) u_i` over the states (built by the
+//!   spec parser; this crate only holds it).
+//! * [`ControlLaw`]: Sontag's universal formula or Lin–Sontag's bounded one,
+//!   written as IR in the two algebraic forms of the runtime helpers
+//!   (`runtime::sontag`, `runtime::lin_sontag`): the *stable* form that the
+//!   runtime uses for `a ≤ 0` and the *direct* form it uses for `a > 0`.
+//! * [`ClosedLoopIr`]: `W = V∘Φ`, `∇ₓW`, the controller `k(x)` and
+//!   `Ẇ = ∇ₓW · (f + G k)` in both forms, plus the lifted-model decrease terms.
+//!
+//! Why two forms: over the reals both equal the runtime's gain wherever they
+//! are defined (the stable form `s/((r − a)d)` wherever `r ≠ a`, which
+//! includes the runtime's `s = 0, a < 0 → u = 0` case; the direct form
+//! `(a + r)/(s d)` wherever `s ≠ 0`, because `(r − a)(r + a) = s²`). Each
+//! form has a region where its interval enclosure is tight (stable for
+//! `a < 0`, direct for `a > 0`), so a box is proved with whichever form gives
+//! a finite enclosure below zero; a finite enclosure of a division implies its
+//! denominator has no zero on the box, i.e. the form is defined and equals
+//! the deployed law there.
+
+use serde::{Deserialize, Serialize};
+
+use crate::graph::{Graph, Id};
+use crate::nn::{ClfTerms, ModelFile};
+
+/// The plant `ẋ = f(x) + Σ_i g_i(x) u_i` as IR over the states.
+#[derive(Clone, Debug)]
+pub struct PlantIr {
+    /// Graph whose variables are the states `x_0..x_{n-1}`.
+    pub graph: Graph,
+    /// `f(x)`, n nodes.
+    pub f: Vec<Id>,
+    /// `g[i]` is the column `g_i(x)` (n nodes) multiplying input i.
+    pub g: Vec<Vec<Id>>,
+}
+
+/// The deployed feedback law `u = k(a, b)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Hash)]
+pub enum ControlLaw {
+    /// Sontag's universal formula (unbounded).
+    #[serde(rename = "sontag")]
+    Sontag,
+    /// Lin–Sontag's bounded formula, `‖u‖₂ < ū` where `a < ū‖b‖₂`, then
+    /// projected onto the ball `‖u‖₂ ≤ ū`.
+    #[serde(rename = "lin-sontag")]
+    LinSontag,
+}
+
+impl ControlLaw {
+    /// The name used in certificates and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControlLaw::Sontag => "sontag",
+            ControlLaw::LinSontag => "lin-sontag",
+        }
+    }
+
+    /// The law from its name.
+    pub fn from_name(s: &str) -> Option<Self> {
+        match s {
+            "sontag" => Some(ControlLaw::Sontag),
+            "lin-sontag" => Some(ControlLaw::LinSontag),
+            _ => None,
+        }
+    }
+
+    /// The law in words.
+    pub fn describe(self) -> &'static str {
+        match self {
+            ControlLaw::Sontag => "Sontag's universal formula (unbounded)",
+            ControlLaw::LinSontag => "Lin–Sontag's bounded formula (‖u‖₂ < ū)",
+        }
+    }
+
+    /// Whether the law needs the lifted decrease `a < ū‖b‖₂` to equal its IR
+    /// form: the runtime projects Lin–Sontag's output onto `‖u‖ ≤ ū`, and the
+    /// projection is the identity exactly where `a ≤ ū‖b‖₂`.
+    pub fn needs_lifted_decrease(self) -> bool {
+        match self {
+            ControlLaw::Sontag => false,
+            ControlLaw::LinSontag => true,
+        }
+    }
+
+    /// The inputs `u_i` in the stable and the direct form (see the module
+    /// docs), as IR over `a` and `b` with the certified bound `u_bar`.
+    pub fn build_forms(self, g: &mut Graph, a: Id, b: &[Id], u_bar: f64) -> [Vec<Id>; 2] {
+        let ub = g.constant(u_bar);
+        // the runtime's β: b itself for Sontag, ū b for Lin–Sontag
+        let beta: Vec<Id> = match self {
+            ControlLaw::Sontag => b.to_vec(),
+            ControlLaw::LinSontag => b.iter().map(|&bi| g.mul(ub, bi)).collect(),
+        };
+        let sq: Vec<Id> = beta.iter().map(|&x| g.mul(x, x)).collect();
+        let s = g.sum(&sq);
+        let a2 = g.mul(a, a);
+        let s2 = g.mul(s, s);
+        let rr = g.add(a2, s2);
+        let r = g.sqrt(rr);
+        let r_minus_a = g.sub(r, a);
+        let a_plus_r = g.add(a, r);
+        let (den_stable, den_direct) = match self {
+            ControlLaw::Sontag => (r_minus_a, s),
+            ControlLaw::LinSontag => {
+                let one = g.constant(1.0);
+                let one_s = g.add(one, s);
+                let sq1 = g.sqrt(one_s);
+                let d = g.add(one, sq1);
+                (g.mul(r_minus_a, d), g.mul(s, d))
+            }
+        };
+        let k_stable = g.div(s, den_stable);
+        let k_direct = g.div(a_plus_r, den_direct);
+        let scale: Vec<Id> = match self {
+            ControlLaw::Sontag => b.to_vec(),
+            ControlLaw::LinSontag => beta.iter().map(|&x| g.mul(ub, x)).collect(),
+        };
+        let mut forms = [Vec::new(), Vec::new()];
+        for (form, k) in forms.iter_mut().zip([k_stable, k_direct]) {
+            for &sc in &scale {
+                let p = g.mul(sc, k);
+                form.push(g.neg(p));
+            }
+        }
+        forms
+    }
+}
+
+/// Index of `W = V(Φ(x))` among [`ClosedLoopIr::roots`].
+pub const CL_W: usize = 0;
+/// Index of `−W` (positivity, proved `< 0`).
+pub const CL_NEG_W: usize = 1;
+/// Index of `Ẇ` with the controller in the stable form (proved `< 0`).
+pub const CL_WDOT_STABLE: usize = 2;
+/// Index of `Ẇ` with the controller in the direct form (proved `< 0`).
+pub const CL_WDOT_DIRECT: usize = 3;
+/// Index of the lifted `a` (the disjunct `a < 0`).
+pub const CL_LIFT_A: usize = 4;
+/// Index of the lifted `a² − ū² s` (the disjunct `a² − ū² s < 0`).
+pub const CL_LIFT_SQ: usize = 5;
+/// Index of the lifted `a − ū‖b‖₂` (the disjunct `a − ū‖b‖ < 0`).
+pub const CL_LIFT_NORM: usize = 6;
+/// Number of closed-loop roots.
+pub const CL_NUM: usize = 7;
+/// Names of the closed-loop roots, by index.
+pub const CL_NAMES: [&str; CL_NUM] = [
+    "W",
+    "-W",
+    "Wdot(stable form)",
+    "Wdot(direct form)",
+    "a",
+    "a^2-ubar^2*s",
+    "a-ubar*|b|",
+];
+
+/// The closed-loop expressions of a model on a plant, over the states.
+#[derive(Clone, Debug)]
+pub struct ClosedLoopIr {
+    /// Graph over the states.
+    pub graph: Graph,
+    /// The state variables.
+    pub x: Vec<Id>,
+    /// `∂W/∂x_j`.
+    pub grad_w: Vec<Id>,
+    /// The controller `k(x)` in the stable and the direct form.
+    pub control: [Vec<Id>; 2],
+    /// The roots, indexed by the `CL_*` constants.
+    pub roots: [Id; CL_NUM],
+    /// The deployed law.
+    pub law: ControlLaw,
+}
+
+/// Why a model and a plant do not fit together.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PlantMismatch {
+    /// Different state or input counts.
+    #[error(
+        "the plant has {plant_n} states and {plant_m} inputs, the model {model_n} and {model_m}"
+    )]
+    Dimensions {
+        /// Plant states.
+        plant_n: usize,
+        /// Plant inputs.
+        plant_m: usize,
+        /// Model states.
+        model_n: usize,
+        /// Model inputs.
+        model_m: usize,
+    },
+}
+
+impl ClosedLoopIr {
+    /// Build `W`, `∇W`, `k` and `Ẇ` (no simplification: this is the raw form
+    /// the prover and the independent checker both evaluate).
+    pub fn build(
+        model: &ModelFile,
+        plant: &PlantIr,
+        law: ControlLaw,
+    ) -> Result<Self, PlantMismatch> {
+        let n = model.system.states.len();
+        let m = model.system.inputs.len();
+        if plant.f.len() != n || plant.g.len() != m || plant.g.iter().any(|c| c.len() != n) {
+            return Err(PlantMismatch::Dimensions {
+                plant_n: plant.f.len(),
+                plant_m: plant.g.len(),
+                model_n: n,
+                model_m: m,
+            });
+        }
+        let mut g = Graph::with_vars(&model.system.states);
+        let x = g.vars();
+        let z = model.encoder.build(&mut g, &x);
+        let terms = ClfTerms::build(&model.clf, &model.lifted);
+        let mut tr = vec![terms.v, terms.a];
+        tr.extend_from_slice(&terms.b);
+        let imp = g.import(&terms.graph, &tr, &z);
+        let (w, a, b) = (imp[0], imp[1], imp[2..].to_vec());
+        let grad_w = g.grad(w, &x);
+
+        let mut pr: Vec<Id> = plant.f.clone();
+        for col in &plant.g {
+            pr.extend_from_slice(col);
+        }
+        let pimp = g.import(&plant.graph, &pr, &x);
+        let f = pimp[..n].to_vec();
+        let cols: Vec<Vec<Id>> = pimp[n..].chunks(n.max(1)).map(<[Id]>::to_vec).collect();
+        // α = ∇W·f, β_i = ∇W·g_i
+        let alpha = g.dot(&grad_w, &f);
+        let beta: Vec<Id> = cols.iter().map(|c| g.dot(&grad_w, c)).collect();
+        let control = law.build_forms(&mut g, a, &b, model.system.u_bar);
+        let mut wdot = [w, w];
+        for (k, form) in control.iter().enumerate() {
+            let mut terms = vec![alpha];
+            for (&bi, &ui) in beta.iter().zip(form) {
+                terms.push(g.mul(bi, ui));
+            }
+            wdot[k] = g.sum(&terms);
+        }
+        let neg_w = g.neg(w);
+        // the lifted decrease terms, as in the lifted-model conditions
+        let a2 = g.mul(a, a);
+        let bb: Vec<Id> = b.iter().map(|&bi| g.mul(bi, bi)).collect();
+        let s = g.sum(&bb);
+        let ub = g.constant(model.system.u_bar);
+        let ub2 = g.mul(ub, ub);
+        let us = g.mul(ub2, s);
+        let sq = g.sub(a2, us);
+        let norm_b = if b.len() == 1 { g.abs(b[0]) } else { g.sqrt(s) };
+        let un = g.mul(ub, norm_b);
+        let norm = g.sub(a, un);
+        Ok(ClosedLoopIr {
+            graph: g,
+            x,
+            grad_w,
+            control,
+            roots: [w, neg_w, wdot[0], wdot[1], a, sq, norm],
+            law,
+        })
+    }
+}

@@ -1,0 +1,905 @@
+//! The closed-loop certificate on the true plant: a certified region of
+//! attraction of the deployed controller, found in one branch-and-bound pass.
+//!
+//! With `W = V∘Φ`, the deployed law `k` (the emitted crate's `control`) and
+//! `Ẇ = ∇ₓW·(f + G k)` ([`symbolic::plant::ClosedLoopIr`]), the certificate
+//! states the largest level `c` found such that, with `Ω_c = {x ∈ X : W(x) ≤ c}`:
+//! 1. `W > c` on the boundary ∂X;
+//! 2. `W > 0` and `Ẇ < 0` on `Ω_c \ B_r` (for Lin–Sontag also the lifted decrease
+//!    `a < ū‖b‖₂`, which makes the runtime's projection onto `‖u‖ ≤ ū` the identity);
+//! 3. `c > c_r`, where `c_r` is a proved upper bound of W over the closed ball `B_r`.
+//!
+//! Then every trajectory of `ẋ = f(x) + G(x) k(x)` from Ω_c stays in Ω_c and
+//! enters `Ω_{c_r}` in finite time, and stays there (docs/closed-loop.md).
+//!
+//! Search: boxes of X are processed level by level. A box on which the
+//! obligations of 2 are proved needs nothing more; a box that is not proved
+//! bounds `c` from above by its proved lower bound of W (Ω_c must miss it), and
+//! a box that touches ∂X bounds `c` by its lower bound of W on the touching
+//! faces. An upper estimate `c_hi` of the achievable level (W at re-checked
+//! counterexamples and at face centres) tells which boxes can still raise `c`:
+//! an unproved box is refined only while its lower bound of W is below
+//! `(1 − rel_tol)·c_hi`. Boxes meeting `B_r` are refined to `ball_width` so the
+//! bound `c_r` is tight. The result is sound whatever the budget: a box left
+//! when the budget ends is a bounding box with its proved lower bound of W.
+//!
+//! Every enclosure is the intersection of natural interval evaluation and
+//! first-order affine arithmetic (both outward rounded), on the raw IR that
+//! the independent checker also builds.
+
+use std::time::{Duration, Instant};
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use symbolic::nn::ModelFile;
+use symbolic::plant::{
+    ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch, CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ,
+    CL_NEG_W, CL_NUM, CL_W, CL_WDOT_DIRECT, CL_WDOT_STABLE,
+};
+use symbolic::{Interval, Tape};
+
+use crate::affine::{AffineScratch, AffineTape};
+use crate::conditions::Region;
+use crate::prover::{bisect, Argument};
+
+/// The compiled closed-loop conditions of a model on a plant.
+#[derive(Clone, Debug)]
+pub struct ClosedLoopConditions {
+    /// State dimension n.
+    pub n: usize,
+    /// The deployed law.
+    pub law: ControlLaw,
+    /// The raw IR (no egg; the checker builds the same).
+    pub ir: ClosedLoopIr,
+    /// Tape of the [`CL_NUM`] roots.
+    pub value_tape: Tape,
+    /// Affine evaluator of the roots.
+    pub affine_tape: AffineTape,
+    /// Tape of W alone (faces, sampling).
+    pub w_tape: Tape,
+    /// Affine evaluator of W alone.
+    pub w_affine: AffineTape,
+    /// Tape of the controller in the stable and direct forms (2·m outputs) and the lifted a.
+    pub control_tape: Tape,
+}
+
+/// Enclosures of the closed-loop roots on a box, with the argument that gave each upper bound.
+#[derive(Clone, Copy, Debug)]
+pub struct Enclosure {
+    /// Natural ∩ affine enclosure per root.
+    pub iv: [Interval; CL_NUM],
+    /// The argument whose upper bound is `iv[k].hi`.
+    pub arg: [Argument; CL_NUM],
+}
+
+/// Intersection of two enclosures of the same real set (keeps the other if one is NaN).
+fn meet(a: Interval, b: Interval) -> Interval {
+    if a.lo.is_nan() || a.hi.is_nan() {
+        return b;
+    }
+    if b.lo.is_nan() || b.hi.is_nan() {
+        return a;
+    }
+    Interval {
+        lo: a.lo.max(b.lo),
+        hi: a.hi.min(b.hi),
+    }
+}
+
+impl ClosedLoopConditions {
+    /// Build and compile the closed-loop conditions.
+    pub fn build(
+        model: &ModelFile,
+        plant: &PlantIr,
+        law: ControlLaw,
+    ) -> Result<Self, PlantMismatch> {
+        let ir = ClosedLoopIr::build(model, plant, law)?;
+        let n = ir.x.len();
+        let value_tape = Tape::new(&ir.graph, &ir.roots);
+        let affine_tape = AffineTape::new(&ir.graph, &ir.roots, n);
+        let w_tape = Tape::new(&ir.graph, &[ir.roots[CL_W]]);
+        let w_affine = AffineTape::new(&ir.graph, &[ir.roots[CL_W]], n);
+        let mut ctl: Vec<_> = ir.control[0].clone();
+        ctl.extend(&ir.control[1]);
+        ctl.push(ir.roots[CL_LIFT_A]);
+        let control_tape = Tape::new(&ir.graph, &ctl);
+        Ok(ClosedLoopConditions {
+            n,
+            law,
+            ir,
+            value_tape,
+            affine_tape,
+            w_tape,
+            w_affine,
+            control_tape,
+        })
+    }
+
+    /// f64 values of the roots at `x`.
+    pub fn values(&self, x: &[f64]) -> [f64; CL_NUM] {
+        let v = self.value_tape.eval(x);
+        let mut out = [0.0; CL_NUM];
+        out.copy_from_slice(&v);
+        out
+    }
+
+    /// The deployed controller's value at `x` in f64, from the IR form the
+    /// runtime uses at this point (stable for `a ≤ 0`, direct otherwise; `u = 0`
+    /// when both forms are undefined, i.e. `b = 0`), before any projection.
+    pub fn control(&self, x: &[f64]) -> Vec<f64> {
+        let v = self.control_tape.eval(x);
+        let m = (v.len() - 1) / 2;
+        let a = v[2 * m];
+        let u = if a <= 0.0 { &v[..m] } else { &v[m..2 * m] };
+        if u.iter().all(|t| t.is_finite()) {
+            u.to_vec()
+        } else {
+            vec![0.0; m]
+        }
+    }
+
+    /// `Ẇ` at `x` in f64 with the form the runtime uses at this point.
+    pub fn wdot(&self, vals: &[f64; CL_NUM]) -> f64 {
+        if vals[CL_LIFT_A] <= 0.0 {
+            vals[CL_WDOT_STABLE]
+        } else {
+            vals[CL_WDOT_DIRECT]
+        }
+    }
+
+    /// Enclosures of every root on the box (natural ∩ affine).
+    pub fn enclose(&self, b: &[Interval]) -> Enclosure {
+        let mut nat = [Interval::ENTIRE; CL_NUM];
+        let mut scratch = Vec::with_capacity(self.value_tape.len());
+        self.value_tape
+            .eval_interval_with(b, &mut scratch, &mut nat);
+        let mut aff = [Interval::ENTIRE; CL_NUM];
+        self.affine_tape
+            .eval(b, &mut AffineScratch::default(), &mut aff);
+        let mut iv = [Interval::ENTIRE; CL_NUM];
+        let mut arg = [Argument::Interval; CL_NUM];
+        for k in 0..CL_NUM {
+            iv[k] = meet(nat[k], aff[k]);
+            if aff[k].hi < nat[k].hi || nat[k].hi.is_nan() {
+                arg[k] = Argument::Affine;
+            }
+        }
+        Enclosure { iv, arg }
+    }
+
+    /// Enclosure of W alone on a box (natural ∩ affine).
+    pub fn enclose_w(&self, b: &[Interval]) -> Interval {
+        let nat = self.w_tape.eval_interval(b)[0];
+        let mut aff = [Interval::ENTIRE];
+        self.w_affine
+            .eval(b, &mut AffineScratch::default(), &mut aff);
+        meet(nat, aff[0])
+    }
+
+    /// Which obligations hold on a box with enclosure `e`, if all do.
+    pub fn obligations(&self, e: &Enclosure) -> Option<ClProof> {
+        let pos = e.iv[CL_NEG_W].hi < 0.0;
+        let form = if e.iv[CL_WDOT_STABLE].hi < 0.0 {
+            Some(ClForm::Stable)
+        } else if e.iv[CL_WDOT_DIRECT].hi < 0.0 {
+            Some(ClForm::Direct)
+        } else {
+            None
+        };
+        let lifted = if self.law.needs_lifted_decrease() {
+            [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+                .into_iter()
+                .find(|&k| e.iv[k].hi < 0.0)
+                .map(|k| (LiftedDisjunct::of_root(k), e.arg[k]))
+        } else {
+            None
+        };
+        let lifted_ok = !self.law.needs_lifted_decrease() || lifted.is_some();
+        match (pos, form, lifted_ok) {
+            (true, Some(form), true) => Some(ClProof {
+                pos: e.arg[CL_NEG_W],
+                form,
+                dec_arg: e.arg[form.root()],
+                dec_upper: e.iv[form.root()].hi,
+                lifted,
+            }),
+            _ => None,
+        }
+    }
+}
+
+/// Which algebraic form of the controller proved the decrease on a box.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ClForm {
+    /// `s/((r − a)d)`.
+    #[serde(rename = "stable")]
+    Stable,
+    /// `(a + r)/(s d)`.
+    #[serde(rename = "direct")]
+    Direct,
+}
+
+impl ClForm {
+    /// The root index of `Ẇ` in this form.
+    pub fn root(self) -> usize {
+        match self {
+            ClForm::Stable => CL_WDOT_STABLE,
+            ClForm::Direct => CL_WDOT_DIRECT,
+        }
+    }
+}
+
+/// The lifted-decrease disjunct that holds on a box (Lin–Sontag only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LiftedDisjunct {
+    /// `a < 0`.
+    #[serde(rename = "a<0")]
+    A,
+    /// `a − ū‖b‖ < 0`.
+    #[serde(rename = "a-ubar*|b|<0")]
+    Norm,
+    /// `a² − ū² s < 0`.
+    #[serde(rename = "a^2-ubar^2*s<0")]
+    Sq,
+}
+
+impl LiftedDisjunct {
+    fn of_root(k: usize) -> Self {
+        if k == CL_LIFT_A {
+            LiftedDisjunct::A
+        } else if k == CL_LIFT_NORM {
+            LiftedDisjunct::Norm
+        } else {
+            LiftedDisjunct::Sq
+        }
+    }
+
+    /// The root index.
+    pub fn root(self) -> usize {
+        match self {
+            LiftedDisjunct::A => CL_LIFT_A,
+            LiftedDisjunct::Norm => CL_LIFT_NORM,
+            LiftedDisjunct::Sq => CL_LIFT_SQ,
+        }
+    }
+}
+
+/// How the obligations were proved on a leaf.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClProof {
+    /// Argument for `W > 0`.
+    pub pos: Argument,
+    /// The controller form of the decrease proof.
+    pub form: ClForm,
+    /// Argument for `Ẇ < 0`.
+    pub dec_arg: Argument,
+    /// Proved upper bound of `Ẇ` on the leaf (< 0).
+    pub dec_upper: f64,
+    /// The lifted-decrease disjunct and its argument (Lin–Sontag only).
+    pub lifted: Option<(LiftedDisjunct, Argument)>,
+}
+
+/// Why a leaf was not proved (it then bounds the level `c` by its lower bound of W).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BoundReason {
+    /// A re-checked counterexample lies at its centre.
+    #[serde(rename = "counterexample")]
+    Counterexample,
+    /// Its lower bound of W is high enough that proving it cannot raise `c` much.
+    #[serde(rename = "above-level")]
+    AboveLevel,
+    /// Below the minimum width, neither proved nor refuted.
+    #[serde(rename = "unresolved")]
+    Unresolved,
+    /// The budget ended before it was processed.
+    #[serde(rename = "budget")]
+    Budget,
+}
+
+/// The status of a leaf.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "lowercase")]
+pub enum ClLeafStatus {
+    /// The obligations hold on the whole leaf.
+    Proved(ClProof),
+    /// The leaf lies inside the open ball `B_r`.
+    Excluded,
+    /// Not proved: `W > c` must hold on it.
+    Bounding {
+        /// Why.
+        reason: BoundReason,
+    },
+}
+
+/// A leaf box of the closed-loop search.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClLeaf {
+    /// Lower corner.
+    pub lo: Vec<f64>,
+    /// Upper corner.
+    pub hi: Vec<f64>,
+    /// Proved lower bound of W on the leaf.
+    pub w_lo: f64,
+    /// Proved upper bound of W on the leaf.
+    pub w_hi: f64,
+    /// Proved lower bound of W on the faces of the leaf that lie on ∂X, if any.
+    pub face_lo: Option<f64>,
+    /// Status and proof.
+    #[serde(flatten)]
+    pub status: ClLeafStatus,
+}
+
+/// A re-checked closed-loop counterexample.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClCounterexample {
+    /// The point (outside B_r, in X).
+    pub x: Vec<f64>,
+    /// `W(x)` in f64.
+    pub w: f64,
+    /// `Ẇ(x)` in f64 under the deployed law.
+    pub wdot: f64,
+    /// `W ≤ 0` here (positivity fails) rather than `Ẇ ≥ 0`.
+    pub positivity_fails: bool,
+}
+
+/// Budgets and settings of the closed-loop search.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RoaConfig {
+    /// Wall-clock limit.
+    pub time_limit: Option<Duration>,
+    /// Maximum boxes processed.
+    pub max_boxes: usize,
+    /// Boxes whose widest side is below this are not split.
+    pub min_width: f64,
+    /// Boxes meeting the closed ball `B_r` are split until their widest side is below this.
+    pub ball_width: f64,
+    /// An unproved box is refined while its lower bound of W is below `c_hi − rel_tol·|c_hi|`.
+    pub rel_tol: f64,
+    /// Worker threads (0 = rayon's default).
+    pub threads: usize,
+    /// Boxes per parallel chunk.
+    pub chunk: usize,
+    /// At most this many counterexamples are kept.
+    pub max_counterexamples: usize,
+    /// Uniform samples of X for the sampled volume of Ω_c.
+    pub samples: usize,
+    /// Seed of those samples.
+    pub seed: u64,
+}
+
+impl RoaConfig {
+    /// Defaults for a region: `min_width = 1e-4·widest side`, `ball_width = r/8`
+    /// (`r/4` from 4 states on, where the ball's surface holds many more boxes).
+    pub fn for_region(region: &Region) -> Self {
+        let widest = region
+            .x_lb
+            .iter()
+            .zip(&region.x_ub)
+            .map(|(l, h)| h - l)
+            .fold(0.0, f64::max);
+        let n = region.x_lb.len();
+        RoaConfig {
+            time_limit: Some(Duration::from_secs(300)),
+            max_boxes: 2_000_000,
+            min_width: 1e-4 * widest,
+            ball_width: if n >= 4 {
+                region.r / 4.0
+            } else {
+                region.r / 8.0
+            },
+            rel_tol: 0.01,
+            threads: 0,
+            chunk: 4096,
+            max_counterexamples: 256,
+            samples: 100_000,
+            seed: 0,
+        }
+    }
+}
+
+/// Verdict of the closed-loop search.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RoaVerdict {
+    /// A level `c > c_r` was certified.
+    Proved,
+    /// No level above `c_r`, and re-checked counterexamples exist.
+    Counterexample,
+    /// No level above `c_r`; the reason.
+    Unknown(String),
+}
+
+impl RoaVerdict {
+    /// `proved`, `counterexample` or `unknown`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            RoaVerdict::Proved => "proved",
+            RoaVerdict::Counterexample => "counterexample",
+            RoaVerdict::Unknown(_) => "unknown",
+        }
+    }
+}
+
+/// Everything the closed-loop search found.
+#[derive(Clone, Debug)]
+pub struct RoaResult {
+    /// The verdict.
+    pub verdict: RoaVerdict,
+    /// The certified level c (strictly below every bound; `None` if no bound is finite).
+    pub c: Option<f64>,
+    /// Proved upper bound of W over the closed ball `B_r`.
+    pub c_r: f64,
+    /// Upper estimate of the achievable level (W at counterexamples and face centres).
+    pub c_hi: f64,
+    /// What limits c, in words.
+    pub limited_by: String,
+    /// Leaves in a deterministic order.
+    pub leaves: Vec<ClLeaf>,
+    /// Re-checked counterexamples (lowest W first).
+    pub counterexamples: Vec<ClCounterexample>,
+    /// Points where an obligation fails in f64 (counterexamples first), for the learner.
+    pub candidates: Vec<Vec<f64>>,
+    /// Certified volume of Ω_c (leaves with `W ≤ c` proved), fraction of X.
+    pub certified_fraction: f64,
+    /// Sampled volume of Ω_c, fraction of X.
+    pub sampled_fraction: f64,
+    /// Boxes processed.
+    pub boxes: usize,
+    /// Why the search stopped early, if it did.
+    pub stop_reason: Option<String>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+struct Processed {
+    enc: Enclosure,
+    inside: bool,
+    meets_ball: bool,
+    face_lo: Option<f64>,
+    /// Upper bound of W at the centres of the faces on ∂X.
+    face_point_hi: f64,
+    proof: Option<ClProof>,
+    cex: Option<(ClCounterexample, f64)>,
+    candidate: Option<Vec<f64>>,
+}
+
+/// Sound: the closed box meets the closed ball `‖x‖ ≤ r` is not excluded
+/// (a lower bound of `min ‖x‖²` over the box, rounded down, is at most `r²` rounded up).
+fn meets_ball(b: &[Interval], r: f64) -> bool {
+    let mut lo = Interval::point(0.0);
+    for &bi in b {
+        let m = if bi.lo > 0.0 {
+            bi.lo
+        } else if bi.hi < 0.0 {
+            -bi.hi
+        } else {
+            0.0
+        };
+        let p = Interval::point(m);
+        lo = lo + p * p;
+    }
+    let rr = Interval::point(r) * Interval::point(r);
+    lo.lo <= rr.hi
+}
+
+struct Worker<'a> {
+    c: &'a ClosedLoopConditions,
+    region: &'a Region,
+}
+
+impl Worker<'_> {
+    fn process(&self, b: &[Interval]) -> Processed {
+        let inside = self.region.box_inside_ball(b);
+        let enc = self.c.enclose(b);
+        let meets = inside || meets_ball(b, self.region.r);
+        // faces on ∂X
+        let mut face_lo: Option<f64> = None;
+        let mut face_point_hi = f64::INFINITY;
+        for d in 0..b.len() {
+            for (on, v) in [
+                (b[d].lo == self.region.x_lb[d], self.region.x_lb[d]),
+                (b[d].hi == self.region.x_ub[d], self.region.x_ub[d]),
+            ] {
+                if !on {
+                    continue;
+                }
+                let mut face = b.to_vec();
+                face[d] = Interval::point(v);
+                let w = self.c.enclose_w(&face);
+                face_lo = Some(face_lo.map_or(w.lo, |f| f.min(w.lo)));
+                let centre: Vec<Interval> = face.iter().map(|i| Interval::point(i.mid())).collect();
+                let wc = self.c.w_tape.eval_interval(&centre)[0];
+                face_point_hi = face_point_hi.min(wc.hi);
+            }
+        }
+        if inside {
+            return Processed {
+                enc,
+                inside,
+                meets_ball: meets,
+                face_lo,
+                face_point_hi,
+                proof: None,
+                cex: None,
+                candidate: None,
+            };
+        }
+        let proof = self.c.obligations(&enc);
+        let (mut cex, mut candidate) = (None, None);
+        if proof.is_none() {
+            let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
+            if self.region.point_in_region(&centre) {
+                let vals = self.c.values(&centre);
+                let wdot = self.c.wdot(&vals);
+                let lifted_fails = self.c.law.needs_lifted_decrease()
+                    && !(vals[CL_LIFT_A] < 0.0
+                        || vals[CL_LIFT_NORM] < 0.0
+                        || vals[CL_LIFT_SQ] < 0.0);
+                let pos_fails = !(vals[CL_NEG_W] < 0.0);
+                let dec_fails = !(wdot < 0.0);
+                if pos_fails || dec_fails || lifted_fails {
+                    candidate = Some(centre.clone());
+                }
+                // confirm by interval evaluation at the point, with the form
+                // the runtime uses there, and (Lin–Sontag) no projection
+                let p: Vec<Interval> = centre.iter().map(|&v| Interval::point(v)).collect();
+                let pe = self.c.value_tape.eval_interval(&p);
+                let pos_sure = pe[CL_NEG_W].lo >= 0.0;
+                let no_projection = !self.c.law.needs_lifted_decrease()
+                    || pe[CL_LIFT_A].hi < 0.0
+                    || pe[CL_LIFT_NORM].hi < 0.0
+                    || pe[CL_LIFT_SQ].hi < 0.0;
+                let form = if pe[CL_LIFT_A].hi <= 0.0 {
+                    Some(CL_WDOT_STABLE)
+                } else if pe[CL_LIFT_A].lo > 0.0 {
+                    Some(CL_WDOT_DIRECT)
+                } else {
+                    None
+                };
+                let dec_sure = no_projection && form.is_some_and(|k| pe[k].lo >= 0.0);
+                if pos_sure || dec_sure {
+                    cex = Some((
+                        ClCounterexample {
+                            x: centre,
+                            w: vals[CL_W],
+                            wdot,
+                            positivity_fails: pos_sure,
+                        },
+                        pe[CL_W].hi,
+                    ));
+                }
+            }
+        }
+        Processed {
+            enc,
+            inside,
+            meets_ball: meets,
+            face_lo,
+            face_point_hi,
+            proof,
+            cex,
+            candidate,
+        }
+    }
+}
+
+fn to_leaf(b: &[Interval], p: &Processed, status: ClLeafStatus) -> ClLeaf {
+    ClLeaf {
+        lo: b.iter().map(|i| i.lo).collect(),
+        hi: b.iter().map(|i| i.hi).collect(),
+        w_lo: p.enc.iv[CL_W].lo,
+        w_hi: p.enc.iv[CL_W].hi,
+        face_lo: p.face_lo,
+        status,
+    }
+}
+
+/// The bound a leaf puts on c: W must exceed c on it (unproved) or on its faces on ∂X.
+pub fn leaf_bound(l: &ClLeaf) -> f64 {
+    let own = match l.status {
+        ClLeafStatus::Bounding { .. } => l.w_lo,
+        ClLeafStatus::Proved(_) | ClLeafStatus::Excluded => f64::INFINITY,
+    };
+    let face = l.face_lo.map_or(f64::INFINITY, |f| f.max(l.w_lo));
+    let b = own.min(face);
+    if b.is_nan() {
+        f64::NEG_INFINITY
+    } else {
+        b
+    }
+}
+
+/// Volume of a leaf.
+fn volume(lo: &[f64], hi: &[f64]) -> f64 {
+    lo.iter().zip(hi).map(|(l, h)| h - l).product()
+}
+
+/// Search the certified region of attraction; see the module docs.
+pub fn certify_roa(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
+) -> RoaResult {
+    let run = || certify_inner(c, region, cfg, progress);
+    if cfg.threads > 0 {
+        match rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.threads)
+            .build()
+        {
+            Ok(pool) => pool.install(run),
+            Err(_) => run(),
+        }
+    } else {
+        run()
+    }
+}
+
+fn certify_inner(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
+) -> RoaResult {
+    let start = Instant::now();
+    let worker = Worker { c, region };
+    let mut leaves: Vec<ClLeaf> = Vec::new();
+    let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
+    let mut cands: Vec<Vec<f64>> = Vec::new();
+    let mut c_hi = f64::INFINITY;
+    let mut boxes = 0usize;
+    let mut stop_reason: Option<String> = None;
+    let mut level: Vec<Vec<Interval>> = vec![region.root_box()];
+    let chunk = cfg.chunk.max(1);
+    let threshold = |c_hi: f64| c_hi - cfg.rel_tol * c_hi.abs();
+    'outer: while !level.is_empty() {
+        let mut next: Vec<Vec<Interval>> = Vec::new();
+        let mut pos = 0;
+        while pos < level.len() {
+            if cfg.time_limit.is_some_and(|t| start.elapsed() > t) {
+                stop_reason = Some("time limit reached".into());
+            }
+            if boxes >= cfg.max_boxes {
+                stop_reason = Some(format!("box budget of {} reached", cfg.max_boxes));
+            }
+            if stop_reason.is_some() {
+                // every box left bounds c by its proved lower bound of W
+                let rest: Vec<Vec<Interval>> = level.drain(pos..).chain(next.drain(..)).collect();
+                let done: Vec<Processed> = rest.par_iter().map(|b| worker.process(b)).collect();
+                for (b, p) in rest.iter().zip(&done) {
+                    let status = if p.inside {
+                        ClLeafStatus::Excluded
+                    } else {
+                        ClLeafStatus::Bounding {
+                            reason: BoundReason::Budget,
+                        }
+                    };
+                    leaves.push(to_leaf(b, p, status));
+                }
+                break 'outer;
+            }
+            let end = (pos + chunk)
+                .min(level.len())
+                .min(pos + cfg.max_boxes - boxes);
+            let done: Vec<Processed> = level[pos..end]
+                .par_iter()
+                .map(|b| worker.process(b))
+                .collect();
+            // upper estimates first (in order), then the decisions
+            for p in &done {
+                c_hi = c_hi.min(p.face_point_hi);
+                if let Some((_, w_hi)) = &p.cex {
+                    c_hi = c_hi.min(*w_hi);
+                }
+            }
+            for (b, p) in level[pos..end].iter().zip(done) {
+                let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
+                let can_split = widest >= cfg.min_width;
+                if p.inside {
+                    if p.face_lo.is_some_and(|f| f < threshold(c_hi)) && can_split {
+                        let (l, r) = bisect(b);
+                        next.push(l);
+                        next.push(r);
+                    } else {
+                        leaves.push(to_leaf(b, &p, ClLeafStatus::Excluded));
+                    }
+                    continue;
+                }
+                if p.meets_ball && widest > cfg.ball_width && can_split {
+                    let (l, r) = bisect(b);
+                    next.push(l);
+                    next.push(r);
+                    continue;
+                }
+                let w_lo = p.enc.iv[CL_W].lo;
+                match p.proof {
+                    Some(proof) => {
+                        let face_bound = p.face_lo.map(|f| f.max(w_lo));
+                        if face_bound.is_some_and(|f| !(f >= threshold(c_hi))) && can_split {
+                            let (l, r) = bisect(b);
+                            next.push(l);
+                            next.push(r);
+                        } else {
+                            leaves.push(to_leaf(b, &p, ClLeafStatus::Proved(proof)));
+                        }
+                    }
+                    None => {
+                        let high = w_lo >= threshold(c_hi);
+                        if high || !can_split {
+                            let reason = if p.cex.is_some() {
+                                BoundReason::Counterexample
+                            } else if high {
+                                BoundReason::AboveLevel
+                            } else {
+                                BoundReason::Unresolved
+                            };
+                            leaves.push(to_leaf(b, &p, ClLeafStatus::Bounding { reason }));
+                            if let Some(cx) = p.cex {
+                                cexs.push(cx);
+                            }
+                            cands.extend(p.candidate);
+                        } else {
+                            let (l, r) = bisect(b);
+                            next.push(l);
+                            next.push(r);
+                        }
+                    }
+                }
+            }
+            boxes += end - pos;
+            pos = end;
+            if let Some(pr) = progress {
+                pr(
+                    boxes,
+                    level.len() - pos + next.len(),
+                    start.elapsed().as_secs_f64(),
+                );
+            }
+        }
+        level = next;
+    }
+    finish(
+        c,
+        region,
+        cfg,
+        leaves,
+        cexs,
+        cands,
+        c_hi,
+        boxes,
+        stop_reason,
+        start,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    leaves: Vec<ClLeaf>,
+    mut cexs: Vec<(ClCounterexample, f64)>,
+    cands: Vec<Vec<f64>>,
+    c_hi: f64,
+    boxes: usize,
+    stop_reason: Option<String>,
+    start: Instant,
+) -> RoaResult {
+    // the level: strictly below every leaf's bound
+    let mut bound = f64::INFINITY;
+    let mut limiting = "nothing";
+    for l in &leaves {
+        let b = leaf_bound(l);
+        if b < bound {
+            bound = b;
+            limiting = match l.status {
+                ClLeafStatus::Bounding { reason } => match reason {
+                    BoundReason::Counterexample => "a counterexample of the decrease",
+                    BoundReason::AboveLevel => "a box not proved decreasing",
+                    BoundReason::Unresolved => "a box neither proved nor refuted",
+                    BoundReason::Budget => "the search budget",
+                },
+                ClLeafStatus::Proved(_) | ClLeafStatus::Excluded => "the boundary of X",
+            };
+        }
+    }
+    let level = bound.is_finite().then(|| bound.next_down());
+    // c_r: W over every leaf that meets the closed ball
+    let c_r = leaves
+        .iter()
+        .filter(|l| {
+            let b: Vec<Interval> =
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(&a, &h)| Interval { lo: a, hi: h })
+                    .collect();
+            meets_ball(&b, region.r)
+        })
+        .map(|l| {
+            if l.w_hi.is_nan() {
+                f64::INFINITY
+            } else {
+                l.w_hi
+            }
+        })
+        .fold(f64::NEG_INFINITY, f64::max)
+        .max(0.0);
+    let vol_x = volume(&region.x_lb, &region.x_ub);
+    let certified_fraction = match level {
+        Some(cl) => {
+            leaves
+                .iter()
+                .filter(|l| {
+                    matches!(l.status, ClLeafStatus::Proved(_) | ClLeafStatus::Excluded)
+                        && l.w_hi <= cl
+                })
+                .map(|l| volume(&l.lo, &l.hi))
+                .sum::<f64>()
+                / vol_x
+        }
+        None => 0.0,
+    };
+    let sampled_fraction = match level {
+        Some(cl) => sampled_fraction(c, region, cl, cfg.samples, cfg.seed),
+        None => 0.0,
+    };
+    cexs.sort_by(|a, b| a.0.w.total_cmp(&b.0.w));
+    cexs.truncate(cfg.max_counterexamples);
+    let counterexamples: Vec<ClCounterexample> = cexs.into_iter().map(|(c, _)| c).collect();
+    let mut candidates: Vec<Vec<f64>> = counterexamples.iter().map(|c| c.x.clone()).collect();
+    candidates.extend(cands);
+    let certified = level.is_some_and(|cl| cl > c_r);
+    let verdict = if certified {
+        RoaVerdict::Proved
+    } else if !counterexamples.is_empty() {
+        RoaVerdict::Counterexample
+    } else {
+        RoaVerdict::Unknown(match level {
+            Some(cl) => format!(
+                "the certified level c = {cl:.4e} (limited by {limiting}) does not exceed \
+                 c_r = {c_r:.4e}, the bound of W on the ball r = {}",
+                region.r
+            ),
+            None => format!("no finite level (limited by {limiting})"),
+        })
+    };
+    RoaResult {
+        verdict,
+        c: level,
+        c_r,
+        c_hi,
+        limited_by: limiting.into(),
+        leaves,
+        counterexamples,
+        candidates,
+        certified_fraction,
+        sampled_fraction,
+        boxes,
+        stop_reason,
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+/// Fraction of `samples` uniform points of X (seeded) with `W(x) ≤ level`.
+pub fn sampled_fraction(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    level: f64,
+    samples: usize,
+    seed: u64,
+) -> f64 {
+    if samples == 0 {
+        return 0.0;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = region.x_lb.len();
+    let mut xs = Vec::with_capacity(samples * n);
+    for _ in 0..samples {
+        for d in 0..n {
+            xs.push(rng.random_range(region.x_lb[d]..=region.x_ub[d]));
+        }
+    }
+    let w = c.w_tape.eval_batch(&xs, n);
+    w.iter().filter(|&&v| v <= level).count() as f64 / samples as f64
+}

@@ -1,0 +1,216 @@
+//! Known answers of the closed-loop certificate (certified region of
+//! attraction on the true plant), and rejection of wrong controllers.
+
+use std::collections::BTreeMap;
+
+use symbolic::nn::{
+    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
+};
+use symbolic::parse::parse_expr;
+use symbolic::plant::{ControlLaw, PlantIr, CL_W};
+use symbolic::Graph;
+use verify::closed_loop::{
+    certify_roa, ClLeafStatus, ClosedLoopConditions, RoaConfig, RoaResult, RoaVerdict,
+};
+use verify::Region;
+
+fn linear(weight: Vec<Vec<f64>>, bias: Vec<f64>) -> Mlp {
+    Mlp {
+        layers: vec![Dense {
+            weight,
+            bias,
+            activation: Activation::Linear,
+        }],
+    }
+}
+
+/// A scalar model with `Φ(x) = x`, `V = γ z²`, lifted `A = a0`, input column `q = q0`
+/// (so `a = 2γ a0 z²`, `b = 2γ q0 z`).
+fn scalar_model(gamma: f64, a0: f64, q0: f64, x_max: f64, u_bar: f64, r: f64) -> ModelFile {
+    let t = 0.01;
+    ModelFile {
+        format: MODEL_FORMAT.into(),
+        system: SystemSummary {
+            name: "scalar".into(),
+            states: vec!["x".into()],
+            inputs: vec!["u".into()],
+            t,
+            x_lb: vec![-x_max],
+            x_ub: vec![x_max],
+            u_bar,
+            r,
+            spec_toml: String::new(),
+        },
+        encoder: Encoder {
+            net: linear(vec![vec![1.0]], vec![0.0]),
+            input_scale: vec![1.0],
+        },
+        decoder: linear(vec![vec![1.0]], vec![0.0]),
+        clf: Clf::Quadratic {
+            gamma,
+            n_w: 1,
+            net: linear(vec![vec![0.0]], vec![0.0]),
+        },
+        lifted: LiftedModel {
+            k_d: vec![vec![1.0 + t * a0]],
+            b: vec![vec![vec![0.0]]],
+            c: vec![vec![t * q0]],
+            t,
+        },
+        seed: 0,
+        metrics: BTreeMap::new(),
+        history: Vec::new(),
+    }
+}
+
+fn plant(states: &[&str], f: &[&str], g: &[&[&str]]) -> PlantIr {
+    let mut graph = Graph::with_vars(states);
+    let vars = graph.vars();
+    let parse = |graph: &mut Graph, s: &str| {
+        parse_expr(graph, s, |_, name| {
+            states.iter().position(|v| *v == name).map(|i| vars[i])
+        })
+        .expect("test expression parses")
+    };
+    let f = f.iter().map(|s| parse(&mut graph, s)).collect();
+    let g = g
+        .iter()
+        .map(|col| col.iter().map(|s| parse(&mut graph, s)).collect())
+        .collect();
+    PlantIr { graph, f, g }
+}
+
+fn run(m: &ModelFile, p: &PlantIr, law: ControlLaw, tweak: impl Fn(&mut RoaConfig)) -> RoaResult {
+    let c = ClosedLoopConditions::build(m, p, law).expect("model and plant fit");
+    let region = Region::from_model(m);
+    let mut cfg = RoaConfig::for_region(&region);
+    cfg.threads = 2;
+    tweak(&mut cfg);
+    certify_roa(&c, &region, &cfg, None)
+}
+
+/// ẋ = −x + x³ with W = x² and no input: Ẇ = 2x²(x² − 1) < 0 exactly for
+/// 0 < |x| < 1, so the largest certified level approaches 1 from below.
+#[test]
+fn cubic_basin_level_approaches_one_from_below() {
+    let m = scalar_model(1.0, -1.0, 1.0, 2.0, 1.0, 0.05);
+    let p = plant(&["x"], &["-x + x^3"], &[&["0"]]);
+    let res = run(&m, &p, ControlLaw::Sontag, |c| c.rel_tol = 1e-3);
+    assert_eq!(res.verdict, RoaVerdict::Proved, "{res:?}");
+    let c = res.c.expect("a level");
+    assert!(c < 1.0, "c = {c} must stay below the true basin level 1");
+    assert!(c >= 0.99, "c = {c} should approach 1 with refinement");
+    assert!(res.c_r <= 0.05f64.powi(2) * 1.5, "c_r = {}", res.c_r);
+    // Ω_c = [−√c, √c] is a fraction √c/2 of X = [−2, 2]
+    assert!(res.certified_fraction <= c.sqrt() / 2.0 + 1e-12);
+    assert!(res.certified_fraction > 0.45, "{}", res.certified_fraction);
+    assert!((res.sampled_fraction - c.sqrt() / 2.0).abs() < 0.01);
+    // the failing set |x| ≥ 1 was found: re-checked counterexamples there
+    assert!(res
+        .counterexamples
+        .iter()
+        .all(|cx| cx.x[0].abs() >= 1.0 - 1e-9 && cx.wdot >= 0.0));
+    assert!(!res.counterexamples.is_empty());
+    // every leaf with W ≤ c is proved decreasing; every bounding leaf has W > c
+    for l in &res.leaves {
+        if let ClLeafStatus::Bounding { .. } = l.status {
+            assert!(l.w_lo > c);
+        }
+    }
+    // the stricter tolerance never certifies more than the truth either
+    let coarse = run(&m, &p, ControlLaw::Sontag, |c| c.rel_tol = 0.05);
+    let cc = coarse.c.expect("a level");
+    assert!(cc < 1.0 && cc <= c + 1e-12 && cc > 0.9, "coarse c = {cc}");
+}
+
+/// ẋ = x + u with the lifted model matching the plant: Sontag's law
+/// stabilises it and the whole box is certified up to the boundary level.
+#[test]
+fn matching_controller_certifies_up_to_the_boundary() {
+    for law in [ControlLaw::Sontag, ControlLaw::LinSontag] {
+        let m = scalar_model(1.0, 1.0, 1.0, 1.0, 5.0, 0.05);
+        let p = plant(&["x"], &["x"], &[&["1"]]);
+        let res = run(&m, &p, law, |_| {});
+        assert_eq!(res.verdict, RoaVerdict::Proved, "{law:?}: {res:?}");
+        let c = res.c.unwrap();
+        // W = x² on X = [−1, 1] reaches 1 on ∂X
+        assert!(c < 1.0 && c > 0.97, "{law:?}: c = {c}");
+        assert_eq!(res.limited_by, "the boundary of X");
+        assert!(res.counterexamples.is_empty());
+    }
+}
+
+/// The same controller on a plant whose input acts the other way: every
+/// point outside the ball is a re-checked counterexample.
+#[test]
+fn sign_flipped_controller_is_refuted() {
+    for law in [ControlLaw::Sontag, ControlLaw::LinSontag] {
+        let m = scalar_model(1.0, 1.0, 1.0, 1.0, 5.0, 0.05);
+        let p = plant(&["x"], &["x"], &[&["-1"]]);
+        let res = run(&m, &p, law, |_| {});
+        assert_eq!(res.verdict, RoaVerdict::Counterexample, "{law:?}: {res:?}");
+        assert!(!res.counterexamples.is_empty());
+        let cl = ClosedLoopConditions::build(&m, &p, law).unwrap();
+        for cx in &res.counterexamples {
+            // independent f64 check: W = x², u from the law, Ẇ = 2x(x − u)
+            let x = cx.x[0];
+            let u = cl.control(&cx.x)[0];
+            let wdot = 2.0 * x * (x - u);
+            assert!(wdot >= 0.0, "x = {x}: Ẇ = {wdot}");
+            assert!(x.abs() >= 0.05);
+        }
+    }
+}
+
+/// Lin–Sontag is bounded by ū: with ū too small for the unstable plant
+/// ẋ = 3x + u the lifted decrease fails far out, and so does the plant's;
+/// the level is limited, never certified beyond the truth.
+#[test]
+fn input_bound_limits_the_level() {
+    // a = 2·3 z², b = 2 z: a < ū|b| ⟺ 3|x| < ū; with ū = 1.5: |x| < 0.5
+    let m = scalar_model(1.0, 3.0, 1.0, 1.0, 1.5, 0.05);
+    let p = plant(&["x"], &["3*x"], &[&["1"]]);
+    let res = run(&m, &p, ControlLaw::LinSontag, |c| c.rel_tol = 1e-3);
+    let c = res.c.expect("a level");
+    assert!(c < 0.25, "c = {c} must stay below 0.5² = 0.25");
+    assert!(c > 0.2, "c = {c}");
+    assert_eq!(res.verdict, RoaVerdict::Proved);
+}
+
+/// Sampling check of a certificate: at 10⁴ points of Ω_c \ B_r the f64 Ẇ is negative.
+#[test]
+fn sampled_points_of_the_certified_set_decrease() {
+    let m = scalar_model(1.0, -1.0, 1.0, 2.0, 1.0, 0.05);
+    let p = plant(&["x"], &["-x + x^3 + 0.3*sin(x)*x"], &[&["0"]]);
+    let res = run(&m, &p, ControlLaw::Sontag, |_| {});
+    let c = res.c.unwrap();
+    let cl = ClosedLoopConditions::build(&m, &p, ControlLaw::Sontag).unwrap();
+    let mut inside = 0;
+    for k in 0..10_000 {
+        let x = -2.0 + 4.0 * (k as f64 + 0.5) / 10_000.0;
+        let vals = cl.values(&[x]);
+        if vals[CL_W] <= c && x.abs() >= 0.05 {
+            inside += 1;
+            let wdot = 2.0 * x * (-x + x.powi(3) + 0.3 * x.sin() * x);
+            assert!(wdot < 0.0, "x = {x} in Ω_c but Ẇ = {wdot}");
+        }
+    }
+    assert!(inside > 1000);
+}
+
+/// The verdict, level and leaves do not depend on the number of threads.
+#[test]
+fn result_does_not_depend_on_threads() {
+    let m = scalar_model(1.0, -1.0, 1.0, 2.0, 1.0, 0.05);
+    let p = plant(&["x"], &["-x + x^3"], &[&["0"]]);
+    let one = run(&m, &p, ControlLaw::Sontag, |c| {
+        c.threads = 1;
+        c.chunk = 7;
+    });
+    let two = run(&m, &p, ControlLaw::Sontag, |c| {
+        c.threads = 2;
+        c.chunk = 7;
+    });
+    assert_eq!(one.c, two.c);
+    assert_eq!(one.leaves, two.leaves);
+}
