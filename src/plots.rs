@@ -238,6 +238,8 @@ struct Phase<'a> {
     ys: Vec<f64>,
     grid: Vec<Vec<f64>>,
     levels: Vec<f64>,
+    /// The certified level c: Ω_c's boundary is drawn.
+    roa_level: Option<f64>,
 }
 
 impl Figure for Phase<'_> {
@@ -276,6 +278,20 @@ impl Figure for Phase<'_> {
                     PathElement::new(vec![(x, y), (x + 18, y)], grey.stroke_width(1))
                 });
             }
+        }
+        if let Some(c) = self.roa_level {
+            let blue = RGBColor(20, 60, 200);
+            let segs = contour(&self.grid, &self.xs, &self.ys, c);
+            chart
+                .draw_series(
+                    segs.into_iter()
+                        .map(|s| PathElement::new(s.to_vec(), blue.stroke_width(3))),
+                )
+                .map_err(err)?
+                .label(format!("certified ROA boundary W = {c:.3e}"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], blue.stroke_width(3))
+                });
         }
         for (r, run) in self.runs.iter().enumerate() {
             let color = Palette99::pick(r).to_rgba();
@@ -336,6 +352,7 @@ pub fn phase_portrait(
     r_goal: f64,
     runs: &[Run],
     v: &dyn Fn(&[f64]) -> f64,
+    roa_level: Option<f64>,
 ) -> anyhow::Result<Vec<PathBuf>> {
     anyhow::ensure!(
         names.len() == 2 && lb.len() == 2 && ub.len() == 2,
@@ -379,6 +396,7 @@ pub fn phase_portrait(
         ys,
         grid,
         levels,
+        roa_level,
     };
     write_figure(stem, &fig)
 }

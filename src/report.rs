@@ -107,6 +107,7 @@ pub fn closed_loop_figures(
     runs: &[Run],
     r_goal: f64,
     law: &str,
+    roa_level: Option<f64>,
 ) -> anyhow::Result<Vec<PathBuf>> {
     let sys = &model.system;
     let mut pngs = Vec::new();
@@ -133,6 +134,7 @@ pub fn closed_loop_figures(
                 r_goal,
                 runs,
                 &v,
+                roa_level,
             )?[0]
                 .clone(),
         );
@@ -155,7 +157,22 @@ pub fn write_run_artifacts(
     let sys = &model.system;
     let (spec, plant) = plant_of_model(model)?;
     check_fit(model, &plant)?;
-    let ctrl = Controller::from_model(model, false)?;
+    // the closed-loop section of the certificate names the deployed law and Ω_c
+    let closed = match cert {
+        Some(p) if p.exists() => {
+            let folder = p.parent().unwrap_or(Path::new("."));
+            verify::certificate::read_certificate(folder)
+                .with_context(|| format!("reading {}", p.display()))?
+                .closed_loop
+        }
+        _ => None,
+    };
+    let law = closed
+        .as_ref()
+        .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
+    let saturate = law == symbolic::plant::ControlLaw::LinSontag;
+    let law_name = if saturate { "Lin–Sontag" } else { "Sontag" };
+    let ctrl = Controller::from_model(model, saturate)?;
     let dt = spec.t;
     let horizon = spec.closed_loop_horizon;
     let steps = (horizon / dt).ceil() as usize;
@@ -170,7 +187,19 @@ pub fn write_run_artifacts(
         dt,
         r_goal,
     );
-    let figs = closed_loop_figures(dir, model, &ctrl, &paper.runs, r_goal, "Sontag")?;
+    let level = closed
+        .as_ref()
+        .filter(|c| c.verdict == "proved")
+        .and_then(|c| c.c.map(|l| (l, c.c_r)));
+    let figs = closed_loop_figures(
+        dir,
+        model,
+        &ctrl,
+        &paper.runs,
+        r_goal,
+        law_name,
+        level.map(|l| l.0),
+    )?;
     let training = if model.history.is_empty() {
         None
     } else {
@@ -247,7 +276,32 @@ pub fn write_run_artifacts(
         }
     }
     let _ = writeln!(s, "\n## Closed loop on the true plant\n");
-    let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, Sontag's formula (unbounded) evaluated in-tool, horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
+    let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, the {law_name} controller evaluated in-tool (what the crate computes), horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
+    match (&closed, level) {
+        (Some(cl), Some((c, c_r))) => {
+            let roa = roa_study(&wide.runs, c, c_r);
+            let _ = writeln!(
+                s,
+                "- certified region of attraction Ω_c = {{W ≤ {c:.4e}}} (c_r = {c_r:.4e}): {:.2} % of X certified (lower bound), {:.2} % sampled",
+                cl.certified_roa_percent, cl.sampled_roa_percent
+            );
+            let _ = writeln!(
+                s,
+                "- sampled starts inside Ω_c: {} of {samples}; of these {} converge to ‖x‖ < {r_goal} and {} enter and stay in Ω_(c_r) as claimed (ZOH at T, not the continuous-time loop of the claim)",
+                roa.inside, roa.converged, roa.reached
+            );
+        }
+        (Some(cl), None) => {
+            let _ = writeln!(
+                s,
+                "- closed-loop certificate: **{}** ({}): no region of attraction is certified",
+                cl.verdict, cl.reason
+            );
+        }
+        (None, _) => {
+            let _ = writeln!(s, "- no closed-loop certificate: the controller's effect on the plant is measured here, not proved");
+        }
+    }
     let _ = writeln!(
         s,
         "- 10 random initial states (seed {}): {}",
@@ -264,6 +318,39 @@ pub fn write_run_artifacts(
     let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
     emit::rust::write_atomic(&dir.join("report.md"), s.as_bytes())?;
     Ok(())
+}
+
+/// How the sampled closed-loop runs that start inside Ω_c behave.
+pub struct RoaStudy {
+    /// Runs starting with `W(x0) ≤ c`.
+    pub inside: usize,
+    /// Of those, runs that settle in the goal ball.
+    pub converged: usize,
+    /// Of those, runs that reach `W ≤ c_r` and stay there to the horizon.
+    pub reached: usize,
+}
+
+/// Count the runs from inside Ω_c that converge and that do what the certificate claims.
+pub fn roa_study(runs: &[Run], c: f64, c_r: f64) -> RoaStudy {
+    let mut st = RoaStudy {
+        inside: 0,
+        converged: 0,
+        reached: 0,
+    };
+    for r in runs {
+        if !(r.v.first().is_some_and(|&w| w <= c)) {
+            continue;
+        }
+        st.inside += 1;
+        if r.converged() {
+            st.converged += 1;
+        }
+        let first = r.v.iter().position(|&w| w <= c_r);
+        if !r.diverged && first.is_some_and(|k| r.v[k..].iter().all(|&w| w <= c_r * (1.0 + 1e-9))) {
+            st.reached += 1;
+        }
+    }
+    st
 }
 
 #[allow(dead_code)]
@@ -369,6 +456,7 @@ pub fn simulate_closed_loop(
             &runs,
             r_goal,
             if saturate { "Lin–Sontag" } else { "Sontag" },
+            None,
         )?;
         for p in pngs {
             println!("wrote {} (and .svg)", p.display());

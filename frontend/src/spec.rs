@@ -1117,6 +1117,15 @@ impl SystemSpec {
         self.inputs.len()
     }
 
+    /// The plant `f`, `g` as IR (for the closed-loop certificate).
+    pub fn plant_ir(&self) -> symbolic::plant::PlantIr {
+        symbolic::plant::PlantIr {
+            graph: self.graph.clone(),
+            f: self.f.clone(),
+            g: self.g.clone(),
+        }
+    }
+
     /// What `model.json` records of the system (including the full spec text).
     pub fn summary(&self) -> SystemSummary {
         SystemSummary {

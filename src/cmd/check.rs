@@ -97,6 +97,38 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for p in rep.problems.iter().take(20) {
         println!("problem: {p}");
     }
+    // the closed-loop section, re-proved on the plant rebuilt from the model's spec
+    let cert = verify::certificate::read_certificate(&args.dir)?;
+    if let Some(cl) = &cert.closed_loop {
+        let (model, _) = verify::load_model(&args.dir.join(&cert.model_file))?;
+        let (spec, _) = frontend::closed_loop::plant_of_model(&model)
+            .context("the certificate has a closed-loop section but the model's spec does not give the plant")?;
+        let crep = verify::check::check_closed_loop(cl, &model, &spec.plant_ir());
+        println!("{:<30} {}", "closed-loop verdict", crep.verdict);
+        println!("{:<30} {}", "closed-loop leaves", crep.leaves);
+        println!("{:<30} {}", "  re-proved decreasing", crep.proved_ok);
+        println!("{:<30} {}", "  confirmed W > c", crep.bounding_ok);
+        println!(
+            "{:<30} {}",
+            "  counterexamples confirmed", crep.counterexamples_ok
+        );
+        for p in crep.problems.iter().take(20) {
+            println!("problem (closed loop): {p}");
+        }
+        if !crep.problems.is_empty() {
+            anyhow::bail!(
+                "closed-loop certificate NOT confirmed ({} problems)",
+                crep.problems.len()
+            );
+        }
+        if crep.confirmed {
+            println!(
+                "{:<30} confirmed: {}",
+                "closed-loop result",
+                super::verify::roa_line(cl)
+            );
+        }
+    }
     if rep.confirmed {
         println!("{:<30} confirmed", "result");
         match &args.solver {

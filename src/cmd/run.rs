@@ -26,9 +26,10 @@ use frontend::data::{self, Dataset};
 use frontend::learn::{self, TrainOptions, Trainer};
 use frontend::spec::SystemSpec;
 use symbolic::nn::ModelFile;
+use symbolic::plant::ControlLaw;
 use verify::cegis::{self, CegisConfig, Learner};
 use verify::certificate::write_certificate_dir;
-use verify::prover::Verdict;
+use verify::closed_loop::ClosedLoopCertificate;
 use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
 
 /// Arguments.
@@ -221,17 +222,19 @@ fn step_model(
     Ok(bytes)
 }
 
-/// Step 4: the certificate folder.
+/// Step 4: the certificate folder (lifted-model section, and the closed-loop
+/// section when the plant is known).
 fn step_certificate(
     model: &ModelFile,
     bytes: &[u8],
     proof: &ProofResult,
+    closed: Option<&ClosedLoopCertificate>,
     args: &Args,
     out: &Path,
 ) -> anyhow::Result<PathBuf> {
     let t0 = Instant::now();
     let c = Conditions::build(model, true);
-    let cert = Certificate::new(
+    let mut cert = Certificate::new(
         model,
         bytes,
         &c,
@@ -239,10 +242,32 @@ fn step_certificate(
         &prover_config(args, model),
         t0.elapsed().as_secs_f64(),
     );
+    if let Some(cl) = closed {
+        cert = cert.with_closed_loop(cl.clone());
+    }
     let dir = out.join("cert");
     let path = write_certificate_dir(&dir, &cert, bytes)?;
     eprintln!("[4/6] certificate ({}) -> {}", cert.verdict, path.display());
     Ok(dir)
+}
+
+/// The closed-loop certificate of `model` on the spec's plant under `law`.
+fn step_closed_loop(
+    model: &ModelFile,
+    spec: &SystemSpec,
+    law: ControlLaw,
+    args: &Args,
+) -> anyhow::Result<ClosedLoopCertificate> {
+    let plant = spec.plant_ir();
+    let (cert, res) = super::verify::closed_loop_certificate(model, &plant, law, args.threads)?;
+    eprintln!(
+        "[4/6] closed loop ({}): {} boxes in {:.1} s, {}",
+        law.name(),
+        res.boxes,
+        res.seconds,
+        super::verify::roa_line(&cert)
+    );
+    Ok(cert)
 }
 
 /// Step 4b: the audit print-out with its translation-validation queries, and
@@ -267,9 +292,14 @@ fn step_audit_and_queries(model: &ModelFile, cert_dir: &Path) -> anyhow::Result<
 }
 
 /// Step 5: the controller crate (Sontag's formula) with the certificate summary.
-fn step_controller(model: &ModelFile, cert_dir: &Path, out: &Path) -> anyhow::Result<()> {
+fn step_controller(
+    model: &ModelFile,
+    law: ControlLaw,
+    cert_dir: &Path,
+    out: &Path,
+) -> anyhow::Result<()> {
     let opts = emit::rust::EmitOptions {
-        saturate: false,
+        saturate: law == ControlLaw::LinSontag,
         certificate_summary: Some(crate::report::certificate_markdown(
             &cert_dir.join("certificate.json"),
         )?),
@@ -321,22 +351,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = step_cegis(&spec, &train, &args)?;
     let mut model = outcome.model;
     let bytes = step_model(&mut model, &test, seed, &out)?;
-    let cert_dir = step_certificate(&model, &bytes, &outcome.proof, &args, &out)?;
+    let law = ControlLaw::LinSontag;
+    let closed = step_closed_loop(&model, &spec, law, &args)?;
+    let cert_dir = step_certificate(&model, &bytes, &outcome.proof, Some(&closed), &args, &out)?;
     step_audit_and_queries(&model, &cert_dir)?;
-    step_controller(&model, &cert_dir, &out)?;
+    step_controller(&model, law, &cert_dir, &out)?;
     step_report(&model, &cert_dir, &out, args.samples)?;
     println!("{:<28} {}", "system", spec.name);
     println!("{:<28} {}", "seed", seed);
     println!("{:<28} {}", "CEGIS rounds", outcome.rounds.len());
+    println!("lifted-model certificate (the paper's claim, a step):");
     super::verify::print_summary(&outcome.proof);
+    println!("closed-loop certificate on the true plant (the headline):");
+    super::verify::print_closed_loop(&closed);
     println!(
         "{:<28} {:.1}",
         "total time (s)",
         start.elapsed().as_secs_f64()
     );
-    match outcome.proof.verdict {
-        Verdict::Proved => Ok(()),
-        Verdict::Counterexample(_) => std::process::exit(2),
-        Verdict::Unknown(_) => std::process::exit(3),
+    match closed.verdict.as_str() {
+        "proved" => Ok(()),
+        "counterexample" => std::process::exit(2),
+        _ => std::process::exit(3),
     }
 }

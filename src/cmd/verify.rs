@@ -107,6 +107,74 @@ pub fn print_summary(res: &ProofResult) {
     println!("{:<28} {:.2}", "search time (s)", res.seconds);
 }
 
+/// One line on a closed-loop certificate: verdict, level and ROA.
+pub fn roa_line(cl: &verify::closed_loop::ClosedLoopCertificate) -> String {
+    match cl.c {
+        Some(c) => format!(
+            "{}: c = {c:.4e} (limited by {}), c_r = {:.4e}, certified ROA {:.2} % of X (sampled {:.2} %)",
+            cl.verdict, cl.limited_by, cl.c_r, cl.certified_roa_percent, cl.sampled_roa_percent
+        ),
+        None => format!("{}: no level ({})", cl.verdict, cl.reason),
+    }
+}
+
+/// Print the summary of a closed-loop certificate.
+pub fn print_closed_loop(cl: &verify::closed_loop::ClosedLoopCertificate) {
+    println!("{:<28} {}", "closed-loop verdict", cl.verdict);
+    if !cl.reason.is_empty() {
+        println!("{:<28} {}", "reason", cl.reason);
+    }
+    println!("{:<28} {}", "controller", cl.law.describe());
+    let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4e}"));
+    println!(
+        "{:<28} {} (limited by {})",
+        "level c",
+        f(cl.c),
+        cl.limited_by
+    );
+    println!("{:<28} {:.4e}", "c_r (W on the ball)", cl.c_r);
+    println!(
+        "{:<28} {:.2} % of X certified, {:.2} % sampled ({} points)",
+        "region of attraction", cl.certified_roa_percent, cl.sampled_roa_percent, cl.samples
+    );
+    println!("{:<28} {}", "max dW/dt on Omega_c", f(cl.wdot_upper_max));
+    println!(
+        "{:<28} {} ({} leaves)",
+        "closed-loop boxes",
+        cl.boxes,
+        cl.leaves.len()
+    );
+    for cx in cl.counterexamples.iter().take(3) {
+        println!(
+            "{:<28} x = {:?}: W = {:.4e}, dW/dt = {:.4e}",
+            "closed-loop counterexample", cx.x, cx.w, cx.wdot
+        );
+    }
+}
+
+/// The closed-loop certificate of a model on a plant (search with default settings).
+pub fn closed_loop_certificate(
+    model: &ModelFile,
+    plant: &symbolic::plant::PlantIr,
+    law: symbolic::plant::ControlLaw,
+    threads: usize,
+) -> anyhow::Result<(
+    verify::closed_loop::ClosedLoopCertificate,
+    verify::closed_loop::RoaResult,
+)> {
+    use verify::closed_loop::{
+        certify_roa, ClosedLoopCertificate, ClosedLoopConditions, RoaConfig,
+    };
+    let cond = ClosedLoopConditions::build(model, plant, law)?;
+    let region = Region::from_model(model);
+    let mut cfg = RoaConfig::for_region(&region);
+    cfg.threads = threads;
+    cfg.seed = model.seed;
+    let res = certify_roa(&cond, &region, &cfg, None);
+    let cert = ClosedLoopCertificate::new(&res, law, &region, model.system.u_bar, cfg.samples);
+    Ok((cert, res))
+}
+
 /// Prove a model and write its certificate folder into `out`. Returns the result.
 pub fn verify_model(
     model: &ModelFile,
@@ -140,7 +208,25 @@ pub fn verify_model(
         }
     };
     let res = prove(&c, &Region::from_model(model), cfg, Some(&progress));
-    let cert = Certificate::new(model, model_bytes, &c, &res, cfg, build_s);
+    let mut cert = Certificate::new(model, model_bytes, &c, &res, cfg, build_s);
+    // the closed-loop section whenever the model's spec gives the plant
+    if let Ok((spec, _)) = frontend::closed_loop::plant_of_model(model) {
+        let (cl, r) = closed_loop_certificate(
+            model,
+            &spec.plant_ir(),
+            symbolic::plant::ControlLaw::LinSontag,
+            cfg.threads,
+        )?;
+        if !quiet {
+            eprintln!(
+                "closed loop: {} boxes in {:.1} s, {}",
+                r.boxes,
+                r.seconds,
+                roa_line(&cl)
+            );
+        }
+        cert = cert.with_closed_loop(cl);
+    }
     write_certificate_dir(out, &cert, model_bytes)?;
     Ok(res)
 }

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use symbolic::nn::ModelFile;
 
+use crate::closed_loop::ClosedLoopCertificate;
 use crate::conditions::{Conditions, Region, CONDITION_NAMES};
 use crate::error::VerifyError;
 use crate::hash::sha256_hex;
@@ -109,6 +110,10 @@ pub struct Certificate {
     pub counterexamples: Vec<Counterexample>,
     /// Every leaf box of the bisection tree with its status and argument.
     pub leaves: Vec<Leaf>,
+    /// The closed-loop certificate on the true plant (absent for data-only
+    /// systems and for certificates written before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closed_loop: Option<ClosedLoopCertificate>,
 }
 
 impl Certificate {
@@ -175,6 +180,21 @@ impl Certificate {
             model_sha256: sha256_hex(model_bytes),
             counterexamples: cexs,
             leaves: result.leaves.clone(),
+            closed_loop: None,
+        }
+    }
+
+    /// Attach the closed-loop section.
+    pub fn with_closed_loop(mut self, cl: ClosedLoopCertificate) -> Self {
+        self.closed_loop = Some(cl);
+        self
+    }
+
+    /// The headline verdict: the closed-loop one when the plant is known, else the lifted model's.
+    pub fn headline_verdict(&self) -> &str {
+        match &self.closed_loop {
+            Some(cl) => &cl.verdict,
+            None => &self.verdict,
         }
     }
 }

@@ -174,6 +174,22 @@ fn inside_ball(lo: &[f64], hi: &[f64], r: f64) -> bool {
 
 /// Guillotine cover check of X by the leaves (see the module docs).
 fn cover(leaves: &[Leaf], x_lb: &[f64], x_ub: &[f64]) -> Result<(), String> {
+    let boxes: Vec<(&[f64], &[f64])> = leaves
+        .iter()
+        .map(|l| (l.lo.as_slice(), l.hi.as_slice()))
+        .collect();
+    cover_boxes(&boxes, x_lb, x_ub)
+}
+
+/// A leaf's corners.
+struct Corners<'a> {
+    lo: &'a [f64],
+    hi: &'a [f64],
+}
+
+/// Guillotine cover check of X by boxes `(lo, hi)`.
+fn cover_boxes(boxes: &[(&[f64], &[f64])], x_lb: &[f64], x_ub: &[f64]) -> Result<(), String> {
+    let leaves: Vec<Corners> = boxes.iter().map(|&(lo, hi)| Corners { lo, hi }).collect();
     let n = x_lb.len();
     for (i, l) in leaves.iter().enumerate() {
         if l.lo.len() != n || l.hi.len() != n {
@@ -200,7 +216,7 @@ fn cover(leaves: &[Leaf], x_lb: &[f64], x_ub: &[f64]) -> Result<(), String> {
         }
         if idx.len() == 1 {
             let l = &leaves[idx[0]];
-            if l.lo == lo && l.hi == hi {
+            if l.lo == lo.as_slice() && l.hi == hi.as_slice() {
                 continue;
             }
             return Err(format!(
@@ -365,4 +381,191 @@ pub fn check_dir(dir: &Path) -> Result<CheckReport, VerifyError> {
     let model: ModelFile =
         serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&model_path, &e))?;
     Ok(check_certificate(&cert, &model, &bytes))
+}
+
+/// The outcome of re-checking the closed-loop section.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ClosedLoopCheck {
+    /// The section's verdict.
+    pub verdict: String,
+    /// True if the verdict was confirmed.
+    pub confirmed: bool,
+    /// Leaves re-checked.
+    pub leaves: usize,
+    /// Proved leaves re-proved.
+    pub proved_ok: usize,
+    /// Bounding leaves confirmed `W > c`.
+    pub bounding_ok: usize,
+    /// Counterexamples confirmed.
+    pub counterexamples_ok: usize,
+    /// Everything that failed.
+    pub problems: Vec<String>,
+}
+
+/// Re-check the closed-loop section of a certificate against the model and
+/// the plant: the leaves tile X; every proved leaf is re-proved (positivity,
+/// `Ẇ < 0` in the stated form, the lifted decrease for Lin–Sontag); every
+/// other leaf outside the ball has `W > c`; every face on ∂X has `W > c`;
+/// every leaf meeting the closed ball has `W ≤ c_r`; and `c > c_r`. The
+/// conditions are rebuilt from the symbolic builders (no egg, no search code).
+pub fn check_closed_loop(
+    cl: &crate::closed_loop::ClosedLoopCertificate,
+    model: &ModelFile,
+    plant: &symbolic::plant::PlantIr,
+) -> ClosedLoopCheck {
+    use crate::closed_loop::{ClLeafStatus, ClosedLoopConditions};
+    use symbolic::plant::{CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ, CL_NEG_W, CL_W};
+    let mut rep = ClosedLoopCheck {
+        verdict: cl.verdict.clone(),
+        leaves: cl.leaves.len(),
+        ..ClosedLoopCheck::default()
+    };
+    let s = &model.system;
+    if cl.r != s.r || cl.u_bar != s.u_bar {
+        rep.problems
+            .push("r or u_bar differs from the model's".into());
+    }
+    let cond = match ClosedLoopConditions::build(model, plant, cl.law) {
+        Ok(c) => c,
+        Err(e) => {
+            rep.problems.push(format!("plant: {e}"));
+            return rep;
+        }
+    };
+    let to_box = |lo: &[f64], hi: &[f64]| -> Vec<Interval> {
+        lo.iter()
+            .zip(hi)
+            .map(|(&a, &b)| Interval { lo: a, hi: b })
+            .collect()
+    };
+    match cl.verdict.as_str() {
+        "proved" => {
+            let Some(c) = cl.c else {
+                rep.problems.push("verdict proved without a level c".into());
+                return rep;
+            };
+            if !(c > cl.c_r) {
+                rep.problems.push(format!(
+                    "level c = {c:e} does not exceed c_r = {:e}",
+                    cl.c_r
+                ));
+            }
+            let boxes: Vec<(&[f64], &[f64])> = cl
+                .leaves
+                .iter()
+                .map(|l| (l.lo.as_slice(), l.hi.as_slice()))
+                .collect();
+            if let Err(e) = cover_boxes(&boxes, &s.x_lb, &s.x_ub) {
+                rep.problems.push(format!("cover: {e}"));
+            }
+            let rr = Interval::point(s.r) * Interval::point(s.r);
+            for (i, l) in cl.leaves.iter().enumerate() {
+                let b = to_box(&l.lo, &l.hi);
+                let e = cond.enclose(&b);
+                let w = e.iv[CL_W];
+                // faces on ∂X: W > c
+                for d in 0..b.len() {
+                    for (on, v) in [
+                        (l.lo[d] == s.x_lb[d], s.x_lb[d]),
+                        (l.hi[d] == s.x_ub[d], s.x_ub[d]),
+                    ] {
+                        if on {
+                            let mut face = b.clone();
+                            face[d] = Interval::point(v);
+                            let fw = cond.enclose_w(&face);
+                            if !(fw.lo.max(w.lo) > c) {
+                                rep.problems.push(format!(
+                                    "leaf {i}: W on its face x_{d} = {v} is not proved above c"
+                                ));
+                            }
+                        }
+                    }
+                }
+                // the closed ball: W ≤ c_r
+                let mut min_sq = Interval::point(0.0);
+                for bi in &b {
+                    let m = if bi.lo > 0.0 {
+                        bi.lo
+                    } else if bi.hi < 0.0 {
+                        -bi.hi
+                    } else {
+                        0.0
+                    };
+                    min_sq = min_sq + Interval::point(m) * Interval::point(m);
+                }
+                if min_sq.lo <= rr.hi && !(w.hi <= cl.c_r) {
+                    rep.problems.push(format!(
+                        "leaf {i} meets the ball but W is not proved <= c_r"
+                    ));
+                }
+                match l.status {
+                    ClLeafStatus::Excluded => {
+                        if !inside_ball(&l.lo, &l.hi, s.r) {
+                            rep.problems
+                                .push(format!("leaf {i}: marked excluded but not inside the ball"));
+                        }
+                    }
+                    ClLeafStatus::Bounding { .. } => {
+                        if w.lo > c {
+                            rep.bounding_ok += 1;
+                        } else {
+                            rep.problems.push(format!(
+                                "leaf {i}: not proved decreasing and W is not proved above c"
+                            ));
+                        }
+                    }
+                    ClLeafStatus::Proved(p) => {
+                        let pos = e.iv[CL_NEG_W].hi < 0.0;
+                        let dec = e.iv[p.form.root()].hi < 0.0;
+                        let lifted = !cl.law.needs_lifted_decrease()
+                            || [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+                                .iter()
+                                .any(|&k| e.iv[k].hi < 0.0);
+                        if pos && dec && lifted {
+                            rep.proved_ok += 1;
+                        } else {
+                            rep.problems.push(format!(
+                                "leaf {i}: {:?}..{:?} could not be re-proved (W>0: {pos}, Wdot<0: {dec}, lifted decrease: {lifted})",
+                                l.lo, l.hi
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        "counterexample" => {
+            if cl.counterexamples.is_empty() {
+                rep.problems
+                    .push("verdict counterexample without counterexamples".into());
+            }
+            let region = crate::conditions::Region::from_model(model);
+            for (i, cx) in cl.counterexamples.iter().enumerate() {
+                let p: Vec<Interval> = cx.x.iter().map(|&v| Interval::point(v)).collect();
+                let e = cond.value_tape.eval_interval(&p);
+                let pos = e[CL_NEG_W].lo >= 0.0;
+                let stable = e[CL_LIFT_A].hi <= 0.0;
+                let k = if stable {
+                    symbolic::plant::CL_WDOT_STABLE
+                } else {
+                    symbolic::plant::CL_WDOT_DIRECT
+                };
+                let no_projection = !cl.law.needs_lifted_decrease()
+                    || [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+                        .iter()
+                        .any(|&j| e[j].hi < 0.0);
+                let form_known = stable || e[CL_LIFT_A].lo > 0.0;
+                let dec = no_projection && form_known && e[k].lo >= 0.0;
+                if region.point_in_region(&cx.x) && (pos || dec) {
+                    rep.counterexamples_ok += 1;
+                } else {
+                    rep.problems
+                        .push(format!("counterexample {i} at {:?} is not confirmed", cx.x));
+                }
+            }
+        }
+        "unknown" => {}
+        other => rep.problems.push(format!("unknown verdict '{other}'")),
+    }
+    rep.confirmed = rep.problems.is_empty() && cl.verdict != "unknown";
+    rep
 }

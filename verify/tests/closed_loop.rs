@@ -214,3 +214,54 @@ fn result_does_not_depend_on_threads() {
     assert_eq!(one.c, two.c);
     assert_eq!(one.leaves, two.leaves);
 }
+
+/// `check_closed_loop` confirms an honest certificate and rejects tampered ones.
+#[test]
+fn checker_confirms_and_rejects_tampering() {
+    use verify::check::check_closed_loop;
+    use verify::closed_loop::{ClForm, ClProof, ClosedLoopCertificate};
+    let m = scalar_model(1.0, -1.0, 1.0, 2.0, 1.0, 0.05);
+    let p = plant(&["x"], &["-x + x^3"], &[&["0"]]);
+    let res = run(&m, &p, ControlLaw::Sontag, |_| {});
+    let region = Region::from_model(&m);
+    let cert = ClosedLoopCertificate::new(&res, ControlLaw::Sontag, &region, 1.0, 1000);
+    let ok = check_closed_loop(&cert, &m, &p);
+    assert!(ok.confirmed, "{:?}", ok.problems);
+    assert!(ok.proved_ok > 0 && ok.bounding_ok > 0);
+
+    // a level beyond the true basin
+    let mut high = cert.clone();
+    high.c = Some(1.05);
+    assert!(!check_closed_loop(&high, &m, &p).confirmed);
+
+    // a failing leaf relabelled as proved
+    let mut relabel = cert.clone();
+    let k = relabel
+        .leaves
+        .iter()
+        .position(|l| matches!(l.status, ClLeafStatus::Bounding { .. }) && l.lo[0] >= 1.0)
+        .expect("a bounding leaf beyond x = 1");
+    relabel.leaves[k].status = ClLeafStatus::Proved(ClProof {
+        pos: verify::prover::Argument::Interval,
+        form: ClForm::Stable,
+        dec_arg: verify::prover::Argument::Interval,
+        dec_upper: -1.0,
+        lifted: None,
+    });
+    relabel.c = Some(3.9);
+    assert!(!check_closed_loop(&relabel, &m, &p).confirmed);
+
+    // a missing leaf (gap in the cover)
+    let mut gap = cert.clone();
+    gap.leaves.remove(gap.leaves.len() / 2);
+    assert!(!check_closed_loop(&gap, &m, &p).confirmed);
+
+    // a different plant: the same certificate does not hold for ẋ = −x + 2x³
+    let p2 = plant(&["x"], &["-x + 2*x^3"], &[&["0"]]);
+    assert!(!check_closed_loop(&cert, &m, &p2).confirmed);
+
+    // c_r understated
+    let mut small_cr = cert.clone();
+    small_cr.c_r = 1e-9;
+    assert!(!check_closed_loop(&small_cr, &m, &p).confirmed);
+}
