@@ -29,7 +29,9 @@ use symbolic::nn::ModelFile;
 use symbolic::plant::ControlLaw;
 use verify::cegis::{self, CegisConfig, Learner};
 use verify::certificate::write_certificate_dir;
-use verify::closed_loop::ClosedLoopCertificate;
+use verify::closed_loop::{
+    certify_roa, ClosedLoopCertificate, ClosedLoopConditions, RoaConfig, RoaResult,
+};
 use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
 
 /// Arguments.
@@ -77,7 +79,16 @@ struct TrainerLearner {
     trainer: Trainer,
     /// Training calls made so far.
     calls: usize,
+    /// The plant and the spec (closed-loop runs from counterexamples), when known.
+    plant: Option<(frontend::sim::Plant, SystemSpec)>,
+    /// Seed of the exploration noise of those runs.
+    seed: u64,
 }
+
+/// Steps of a closed-loop run from a counterexample added to the data.
+const CEX_RUN_STEPS: usize = 100;
+/// Exploration noise of those runs, as a fraction of U's half-width.
+const CEX_RUN_NOISE: f64 = 0.2;
 
 impl Learner for TrainerLearner {
     fn train(&mut self, epochs: usize) -> Result<BTreeMap<String, f64>, String> {
@@ -111,6 +122,53 @@ impl Learner for TrainerLearner {
 
     fn model(&self) -> ModelFile {
         self.trainer.model_file()
+    }
+
+    fn add_closed_loop_starts(&mut self, starts: &[Vec<f64>]) {
+        use rand::{RngExt, SeedableRng};
+        let Some((plant, spec)) = &self.plant else {
+            return;
+        };
+        let model = self.trainer.model_file();
+        let Ok(ctrl) = frontend::closed_loop::Controller::from_model(&model, true) else {
+            return;
+        };
+        self.seed = self.seed.wrapping_add(1);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
+        let mut data = Dataset {
+            n: spec.n(),
+            m: spec.m(),
+            trajectories: Vec::new(),
+        };
+        for x0 in starts {
+            let mut x = x0.clone();
+            let mut states = vec![x.clone()];
+            let mut inputs = Vec::new();
+            for _ in 0..CEX_RUN_STEPS {
+                let (mut u, _) = ctrl.eval(&x);
+                for (i, ui) in u.iter_mut().enumerate() {
+                    let half = 0.5 * (spec.u_ub[i] - spec.u_lb[i]);
+                    let e: f64 = rng.random_range(-1.0..=1.0);
+                    *ui = (*ui + CEX_RUN_NOISE * half * e).clamp(spec.u_lb[i], spec.u_ub[i]);
+                }
+                let xn = plant.step(&x, &u, spec.t);
+                let inside = xn
+                    .iter()
+                    .zip(spec.x_lb.iter().zip(&spec.x_ub))
+                    .all(|(v, (l, h))| v.is_finite() && *l <= *v && *v <= *h);
+                if !inside {
+                    break;
+                }
+                inputs.push(u);
+                states.push(xn.clone());
+                x = xn;
+            }
+            if !inputs.is_empty() {
+                data.trajectories
+                    .push(frontend::data::Trajectory { states, inputs });
+            }
+        }
+        self.trainer.add_trajectories(&data);
     }
 }
 
@@ -154,12 +212,33 @@ fn prover_config(args: &Args, model: &ModelFile) -> ProverConfig {
     }
 }
 
-/// Step 2: train, then the counterexample-guided loop.
+/// What the loop produced.
+struct LoopOutcome {
+    model: ModelFile,
+    proof: ProofResult,
+    roa: Option<RoaResult>,
+    rounds: usize,
+}
+
+/// The closed-loop search of one round.
+fn roa_config(args: &Args, model: &ModelFile) -> RoaConfig {
+    let region = Region::from_model(model);
+    let mut cfg = RoaConfig::for_region(&region);
+    cfg.threads = args.threads;
+    cfg.seed = model.seed;
+    cfg.max_boxes = args.max_boxes;
+    cfg.time_limit = Some(Duration::from_secs_f64(args.prove_time_limit.max(0.0)));
+    cfg
+}
+
+/// Step 2: train, then the counterexample-guided loop (closed-loop target
+/// when the plant is known).
 fn step_cegis(
     spec: &SystemSpec,
     train: &Dataset,
     args: &Args,
-) -> anyhow::Result<cegis::CegisOutcome> {
+    law: ControlLaw,
+) -> anyhow::Result<LoopOutcome> {
     let mut opts = TrainOptions::from_spec(spec);
     if let Some(s) = args.seed {
         opts.seed = s;
@@ -169,14 +248,21 @@ fn step_cegis(
     }
     let trainer = Trainer::new(spec, train, opts.clone())?;
     eprintln!(
-        "[2/6] train + CEGIS: {} pairs, N = {}, {} epochs, then up to {} rounds of {} epochs",
+        "[2/6] train + CEGIS: {} pairs, N = {}, {} epochs, then up to {} rounds of {} epochs; target: closed-loop certificate ({})",
         trainer.pairs(),
         spec.network.lifted_dim,
         opts.epochs,
         args.max_rounds,
-        args.round_epochs
+        args.round_epochs,
+        law.name()
     );
-    let mut learner = TrainerLearner { trainer, calls: 0 };
+    let plant = frontend::sim::Plant::new(spec);
+    let mut learner = TrainerLearner {
+        trainer,
+        calls: 0,
+        plant: Some((plant, spec.clone())),
+        seed: opts.seed ^ 0xc1a5_5e5,
+    };
     let cfg = CegisConfig {
         max_rounds: args.max_rounds.max(1),
         epochs_first: opts.epochs,
@@ -185,17 +271,35 @@ fn step_cegis(
         seed: opts.seed,
         ..CegisConfig::default()
     };
-    let outcome = cegis::run(
+    let plant_ir = spec.plant_ir();
+    let outcome = cegis::run_closed_loop(
         &mut learner,
         |m: &ModelFile| {
             let c = Conditions::build(m, true);
             prove(&c, &Region::from_model(m), &prover_config(args, m), None)
         },
+        |m: &ModelFile| {
+            let cond = ClosedLoopConditions::build(m, &plant_ir, law)
+                .expect("the spec's plant fits its own model");
+            certify_roa(&cond, &Region::from_model(m), &roa_config(args, m), None)
+        },
         &cfg,
         |r| eprintln!("{}", r.line()),
     )
     .map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
-    Ok(outcome)
+    eprintln!(
+        "      best round {} of {}: closed loop {}, certified ROA {:.2} % of X",
+        outcome.best_round,
+        outcome.rounds.len(),
+        outcome.roa.verdict.name(),
+        100.0 * outcome.roa.certified_fraction.max(0.0)
+    );
+    Ok(LoopOutcome {
+        model: outcome.model,
+        proof: outcome.proof,
+        roa: Some(outcome.roa),
+        rounds: outcome.rounds.len(),
+    })
 }
 
 /// Step 3: metrics and `model.json`. Returns the file's bytes, after checking
@@ -251,15 +355,16 @@ fn step_certificate(
     Ok(dir)
 }
 
-/// The closed-loop certificate of `model` on the spec's plant under `law`.
-fn step_closed_loop(
-    model: &ModelFile,
-    spec: &SystemSpec,
-    law: ControlLaw,
-    args: &Args,
-) -> anyhow::Result<ClosedLoopCertificate> {
-    let plant = spec.plant_ir();
-    let (cert, res) = super::verify::closed_loop_certificate(model, &plant, law, args.threads)?;
+/// The closed-loop certificate section of the loop's result.
+fn step_closed_loop(model: &ModelFile, res: &RoaResult, law: ControlLaw) -> ClosedLoopCertificate {
+    let region = Region::from_model(model);
+    let cert = ClosedLoopCertificate::new(
+        res,
+        law,
+        &region,
+        model.system.u_bar,
+        RoaConfig::for_region(&region).samples,
+    );
     eprintln!(
         "[4/6] closed loop ({}): {} boxes in {:.1} s, {}",
         law.name(),
@@ -267,7 +372,7 @@ fn step_closed_loop(
         res.seconds,
         super::verify::roa_line(&cert)
     );
-    Ok(cert)
+    cert
 }
 
 /// Step 4b: the audit print-out with its translation-validation queries, and
@@ -348,18 +453,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let all = step_data(&spec, &args, &out)?;
     let seed = args.seed.unwrap_or(spec.training.train_seed);
     let (train, test) = all.split(0.2, seed);
-    let outcome = step_cegis(&spec, &train, &args)?;
+    let law = ControlLaw::LinSontag;
+    let outcome = step_cegis(&spec, &train, &args, law)?;
     let mut model = outcome.model;
     let bytes = step_model(&mut model, &test, seed, &out)?;
-    let law = ControlLaw::LinSontag;
-    let closed = step_closed_loop(&model, &spec, law, &args)?;
+    let roa = outcome.roa.expect("the plant is known");
+    let closed = step_closed_loop(&model, &roa, law);
     let cert_dir = step_certificate(&model, &bytes, &outcome.proof, Some(&closed), &args, &out)?;
     step_audit_and_queries(&model, &cert_dir)?;
     step_controller(&model, law, &cert_dir, &out)?;
     step_report(&model, &cert_dir, &out, args.samples)?;
     println!("{:<28} {}", "system", spec.name);
     println!("{:<28} {}", "seed", seed);
-    println!("{:<28} {}", "CEGIS rounds", outcome.rounds.len());
+    println!("{:<28} {}", "CEGIS rounds", outcome.rounds);
     println!("lifted-model certificate (the paper's claim, a step):");
     super::verify::print_summary(&outcome.proof);
     println!("closed-loop certificate on the true plant (the headline):");

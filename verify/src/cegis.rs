@@ -23,6 +23,10 @@ pub trait Learner {
     fn add_points(&mut self, points: &[Vec<f64>]);
     /// The current model.
     fn model(&self) -> ModelFile;
+    /// Closed-loop counterexamples of the plant: a learner that knows the
+    /// plant can run it from these states under the current controller and
+    /// add the trajectories to its data (default: nothing).
+    fn add_closed_loop_starts(&mut self, _starts: &[Vec<f64>]) {}
 }
 
 /// Budgets and settings of the loop.
@@ -210,6 +214,181 @@ pub fn run<L: Learner>(
         }
         if !points.is_empty() {
             learner.add_points(&points);
+        }
+        losses = learner.train(cfg.epochs_per_round)?;
+        round += 1;
+    }
+}
+
+/// One round of the closed-loop loop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClosedLoopRound {
+    /// The lifted-model part of the round.
+    pub lifted: RoundReport,
+    /// The closed-loop verdict.
+    pub verdict: String,
+    /// The certified level, if any.
+    pub c: Option<f64>,
+    /// Certified ROA, % of X.
+    pub roa_percent: f64,
+    /// Closed-loop counterexamples.
+    pub counterexamples: usize,
+}
+
+impl ClosedLoopRound {
+    /// The one-line summary printed per round.
+    pub fn line(&self) -> String {
+        format!(
+            "{}  | closed loop: {} c={} ROA={:.2}% cex={}",
+            self.lifted.line(),
+            self.verdict,
+            self.c.map_or("-".into(), |c| format!("{c:.3e}")),
+            self.roa_percent,
+            self.counterexamples
+        )
+    }
+}
+
+/// The closed-loop loop's result: the round with the largest certified ROA.
+#[derive(Debug)]
+pub struct ClosedLoopOutcome {
+    /// The best model.
+    pub model: ModelFile,
+    /// Its lifted-model proof attempt.
+    pub proof: ProofResult,
+    /// Its closed-loop search.
+    pub roa: crate::closed_loop::RoaResult,
+    /// Round index of the best model.
+    pub best_round: usize,
+    /// One report per round.
+    pub rounds: Vec<ClosedLoopRound>,
+}
+
+/// Rounds without a larger certified ROA (by more than 1 % of its value)
+/// after which the closed-loop loop stops.
+pub const ROA_PATIENCE: usize = 2;
+
+/// The counterexample-guided loop with the plant in it: each round proves the
+/// lifted model (a reported step) and searches the closed-loop certificate;
+/// lifted candidates and closed-loop failures (jittered) go to the CLF loss,
+/// closed-loop counterexamples to the learner's plant runs. Stops when the
+/// certified ROA has not grown for [`ROA_PATIENCE`] rounds, when it is
+/// certified up to the boundary of X, or when the budget ends; returns the
+/// round with the largest certified ROA.
+pub fn run_closed_loop<L: Learner>(
+    learner: &mut L,
+    mut prove: impl FnMut(&ModelFile) -> ProofResult,
+    mut certify: impl FnMut(&ModelFile) -> crate::closed_loop::RoaResult,
+    cfg: &CegisConfig,
+    mut on_round: impl FnMut(&ClosedLoopRound),
+) -> Result<ClosedLoopOutcome, String> {
+    let start = Instant::now();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut losses = learner.train(cfg.epochs_first)?;
+    let mut rounds = Vec::new();
+    let mut best: Option<(
+        f64,
+        ModelFile,
+        ProofResult,
+        crate::closed_loop::RoaResult,
+        usize,
+    )> = None;
+    let mut stale = 0;
+    let mut round = 0;
+    loop {
+        let model = learner.model();
+        let proof = prove(&model);
+        let roa = certify(&model);
+        let region = Region::from_model(&model);
+        let score = if roa.verdict == crate::closed_loop::RoaVerdict::Proved {
+            roa.certified_fraction
+        } else {
+            -1.0
+        };
+        let improved = match &best {
+            None => true,
+            Some((b, ..)) => score > *b + 0.01 * b.abs().max(1e-3),
+        };
+        let complete = roa.verdict == crate::closed_loop::RoaVerdict::Proved
+            && roa.limited_by == "the boundary of X";
+        if improved {
+            stale = 0;
+        } else {
+            stale += 1;
+        }
+        let done = complete
+            || stale >= ROA_PATIENCE
+            || round + 1 >= cfg.max_rounds
+            || cfg.time_limit.is_some_and(|t| start.elapsed() > t);
+        let (points, starts) = if done {
+            (Vec::new(), Vec::new())
+        } else {
+            let take: Vec<Vec<f64>> = roa
+                .candidates
+                .iter()
+                .chain(&proof.candidates)
+                .chain(&proof.weak_points)
+                .take(cfg.max_points_per_round)
+                .cloned()
+                .collect();
+            let starts: Vec<Vec<f64>> = roa
+                .counterexamples
+                .iter()
+                .map(|c| c.x.clone())
+                .chain(roa.candidates.iter().cloned())
+                .take(64)
+                .collect();
+            (
+                jitter(
+                    &take,
+                    cfg.jitter_copies,
+                    cfg.jitter_scale,
+                    &region,
+                    &mut rng,
+                ),
+                starts,
+            )
+        };
+        let n_cex = match &proof.verdict {
+            Verdict::Counterexample(c) => c.len(),
+            _ => 0,
+        };
+        let report = ClosedLoopRound {
+            lifted: RoundReport {
+                round,
+                losses: losses.clone(),
+                verdict: proof.verdict.name().into(),
+                boxes: proof.boxes,
+                leaves: proof.leaves.len(),
+                counterexamples: n_cex,
+                points_added: points.len(),
+                seconds: start.elapsed().as_secs_f64(),
+            },
+            verdict: roa.verdict.name().into(),
+            c: roa.c,
+            roa_percent: 100.0 * roa.certified_fraction.max(0.0),
+            counterexamples: roa.counterexamples.len(),
+        };
+        on_round(&report);
+        rounds.push(report);
+        if improved {
+            best = Some((score, model, proof, roa, round));
+        }
+        if done {
+            let (_, model, proof, roa, best_round) = best.expect("at least one round");
+            return Ok(ClosedLoopOutcome {
+                model,
+                proof,
+                roa,
+                best_round,
+                rounds,
+            });
+        }
+        if !points.is_empty() {
+            learner.add_points(&points);
+        }
+        if !starts.is_empty() {
+            learner.add_closed_loop_starts(&starts);
         }
         losses = learner.train(cfg.epochs_per_round)?;
         round += 1;

@@ -835,7 +835,7 @@ fn finish(
                         && l.w_hi <= cl
                 })
                 .map(|l| volume(&l.lo, &l.hi))
-                .sum::<f64>()
+                .fold(0.0, |a, b| a + b)
                 / vol_x
         }
         None => 0.0,

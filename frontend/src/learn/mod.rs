@@ -501,6 +501,50 @@ impl Trainer {
         }
     }
 
+    /// Add trajectories (e.g. closed-loop runs of the plant from CEGIS
+    /// counterexamples) to the pairs of L_dyn and EDMD, so that the next
+    /// fits see the states the controller visits. Pair weights are recomputed
+    /// over all pairs when `dyn_weight = "relative"`.
+    pub fn add_trajectories(&mut self, data: &Dataset) {
+        if data.n != self.n || data.m != self.m {
+            return;
+        }
+        let sc =
+            |x: &[f64], s: &[f64]| -> Vec<f64> { x.iter().zip(s).map(|(a, b)| a * b).collect() };
+        for tr in &data.trajectories {
+            let steps = tr.inputs.len().min(tr.states.len().saturating_sub(1));
+            let first = self.pairs_x.len();
+            for k in 0..steps {
+                if tr.states[k]
+                    .iter()
+                    .chain(&tr.states[k + 1])
+                    .any(|v| !v.is_finite())
+                {
+                    break;
+                }
+                self.pairs_x.push(sc(&tr.states[k], &self.scale));
+                self.pairs_u.push(tr.inputs[k].clone());
+                self.pairs_xn.push(sc(&tr.states[k + 1], &self.scale));
+                self.pairs_next.push(None);
+            }
+            let last = self.pairs_x.len();
+            for i in first..last.saturating_sub(1) {
+                self.pairs_next[i] = Some(i + 1);
+            }
+        }
+        if !self.pairs_w.is_empty() {
+            let n = self.n as f64;
+            let d2 = self.scale.iter().map(|s| (self.r * s).powi(2)).sum::<f64>() / n;
+            let raw: Vec<f64> = self
+                .pairs_x
+                .iter()
+                .map(|x| 1.0 / (x.iter().map(|v| v * v).sum::<f64>() + d2.max(1e-12)))
+                .collect();
+            let mean = raw.iter().sum::<f64>() / raw.len() as f64;
+            self.pairs_w = raw.iter().map(|w| w / mean).collect();
+        }
+    }
+
     /// The latest EDMD fit.
     pub fn edmd(&self) -> &EdmdFit {
         self.fit.as_ref().expect("EDMD is fitted at construction")
