@@ -160,10 +160,19 @@ pub fn write_run_artifacts(
     // the closed-loop section of the certificate names the deployed law and Ω_c
     let closed = match cert {
         Some(p) if p.exists() => {
-            let folder = p.parent().unwrap_or(Path::new("."));
-            verify::certificate::read_certificate(folder)
-                .with_context(|| format!("reading {}", p.display()))?
-                .closed_loop
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            let v: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not JSON", p.display()))?;
+            match v.get("closed_loop") {
+                Some(cl) => Some(
+                    serde_json::from_value::<verify::closed_loop::ClosedLoopCertificate>(
+                        cl.clone(),
+                    )
+                    .with_context(|| format!("{}: field `closed_loop`", p.display()))?,
+                ),
+                None => None,
+            }
         }
         _ => None,
     };

@@ -247,8 +247,12 @@ fn run_writes_data_model_and_certificate() {
         Some(2) => "counterexample",
         _ => "unknown",
     };
-    assert_eq!(j["verdict"], expected);
+    // the exit status follows the headline: the closed-loop certificate on the plant
+    assert_eq!(j["closed_loop"]["verdict"], expected);
+    assert!(["proved", "counterexample", "unknown"].contains(&j["verdict"].as_str().unwrap()));
+    assert_eq!(j["closed_loop"]["law"], "lin-sontag");
     assert!(String::from_utf8_lossy(&out.stderr).contains("round  0"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("closed loop:"));
     let out = koopcert()
         .arg("check")
         .arg(dir.join("cert"))

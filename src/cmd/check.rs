@@ -99,10 +99,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     // the closed-loop section, re-proved on the plant rebuilt from the model's spec
     let cert = verify::certificate::read_certificate(&args.dir)?;
+    let mut headline = (rep.verdict.clone(), rep.confirmed);
     if let Some(cl) = &cert.closed_loop {
         let (model, _) = verify::load_model(&args.dir.join(&cert.model_file))?;
-        let (spec, _) = frontend::closed_loop::plant_of_model(&model)
-            .context("the certificate has a closed-loop section but the model's spec does not give the plant")?;
+        let (spec, _) = frontend::closed_loop::plant_of_model(&model).context(
+            "the certificate has a closed-loop section but the model's spec does not give the plant",
+        )?;
         let crep = verify::check::check_closed_loop(cl, &model, &spec.plant_ir());
         println!("{:<30} {}", "closed-loop verdict", crep.verdict);
         println!("{:<30} {}", "closed-loop leaves", crep.leaves);
@@ -128,21 +130,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 super::verify::roa_line(cl)
             );
         }
+        headline = (crep.verdict.clone(), crep.confirmed);
     }
-    if rep.confirmed {
-        println!("{:<30} confirmed", "result");
-        match &args.solver {
-            Some(solver) if rep.verdict == "proved" => {
-                recheck_with_solver(&args.dir, solver, args.timeout, args.max_refine)
-            }
-            _ => Ok(()),
-        }
-    } else if rep.verdict == "unknown" && rep.problems.is_empty() {
-        anyhow::bail!("the certificate's verdict is 'unknown': nothing to confirm")
-    } else {
+    if !rep.problems.is_empty() {
         anyhow::bail!(
             "certificate NOT confirmed ({} problems)",
             rep.problems.len()
-        )
+        );
+    }
+    if rep.confirmed {
+        println!("{:<30} confirmed", "result");
+    }
+    if headline.0 == "unknown" {
+        anyhow::bail!("the certificate's verdict is 'unknown': nothing to confirm");
+    }
+    anyhow::ensure!(headline.1, "certificate NOT confirmed");
+    match &args.solver {
+        Some(solver) if rep.verdict == "proved" => {
+            recheck_with_solver(&args.dir, solver, args.timeout, args.max_refine)
+        }
+        _ => Ok(()),
     }
 }

@@ -825,6 +825,12 @@ fn finish(
         })
         .fold(f64::NEG_INFINITY, f64::max)
         .max(0.0);
+    // tighten the certified volume: proved leaves that straddle the level set
+    // are split where every piece is still proved and keeps the leaf's bounds
+    let leaves = match level {
+        Some(cl) => refine_straddling(c, region, cfg, leaves, cl, c_r),
+        None => leaves,
+    };
     let vol_x = volume(&region.x_lb, &region.x_ub);
     let certified_fraction = match level {
         Some(cl) => {
@@ -879,6 +885,79 @@ fn finish(
         stop_reason,
         seconds: start.elapsed().as_secs_f64(),
     }
+}
+
+/// Levels of local bisection of a proved leaf that straddles `W = c` (for the volume bound).
+pub const VOLUME_REFINE_DEPTH: usize = 4;
+
+fn refine_straddling(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    leaves: Vec<ClLeaf>,
+    level: f64,
+    c_r: f64,
+) -> Vec<ClLeaf> {
+    let worker = Worker { c, region };
+    let pieces: Vec<Option<Vec<ClLeaf>>> = leaves
+        .par_iter()
+        .map(|l| {
+            let straddles =
+                matches!(l.status, ClLeafStatus::Proved(_)) && l.w_lo <= level && l.w_hi > level;
+            if !straddles {
+                return None;
+            }
+            let b: Vec<Interval> =
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(&a, &h)| Interval { lo: a, hi: h })
+                    .collect();
+            split_proved(&worker, cfg, &b, VOLUME_REFINE_DEPTH, level, c_r)
+        })
+        .collect();
+    let mut out = Vec::with_capacity(leaves.len());
+    for (l, p) in leaves.into_iter().zip(pieces) {
+        match p {
+            Some(ps) => out.extend(ps),
+            None => out.push(l),
+        }
+    }
+    out
+}
+
+/// Bisect a proved box; `None` unless every piece is proved, bounds `c` no
+/// lower than `level`, and (meeting the ball) keeps `W ≤ c_r`.
+fn split_proved(
+    worker: &Worker,
+    cfg: &RoaConfig,
+    b: &[Interval],
+    depth: usize,
+    level: f64,
+    c_r: f64,
+) -> Option<Vec<ClLeaf>> {
+    let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
+    if depth == 0 || widest < cfg.min_width {
+        return None;
+    }
+    let (l, r) = bisect(b);
+    let mut out = Vec::new();
+    for child in [l, r] {
+        let p = worker.process(&child);
+        let proof = p.proof?;
+        let leaf = to_leaf(&child, &p, ClLeafStatus::Proved(proof));
+        if !(leaf_bound(&leaf) > level) || (p.meets_ball && !(leaf.w_hi <= c_r)) {
+            return None;
+        }
+        if leaf.w_lo <= level && leaf.w_hi > level {
+            match split_proved(worker, cfg, &child, depth - 1, level, c_r) {
+                Some(ps) => out.extend(ps),
+                None => out.push(leaf),
+            }
+        } else {
+            out.push(leaf);
+        }
+    }
+    Some(out)
 }
 
 /// Fraction of `samples` uniform points of X (seeded) with `W(x) ≤ level`.

@@ -1,0 +1,246 @@
+//! Mutation test of the closed-loop certificate: 40 seeded mutations of a
+//! plant and of the controller (lifted model, CLF, encoder, ū). Soundness: no
+//! mutant is certified whose dense sampling shows `Ẇ ≥ 0` (or `W ≤ 0`) inside
+//! `Ω_c \ B_r`, or `W ≤ c` on ∂X. Violations are judged by an independent f64
+//! reference: networks by `Mlp::eval`, gradients by central differences, the
+//! plant by plain Rust closures, the law written out here.
+
+mod common;
+
+use common::{eye, linear_model, lyapunov};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use symbolic::nn::{Clf, ModelFile};
+use symbolic::parse::parse_expr;
+use symbolic::plant::{ControlLaw, PlantIr};
+use symbolic::Graph;
+use verify::closed_loop::{certify_roa, ClosedLoopConditions, RoaConfig, RoaVerdict};
+use verify::Region;
+
+/// The plant `ẋ = A x + k3 (x1³, 0) + (Q x + e) u` with its coefficients.
+#[derive(Clone, Debug)]
+struct Plant {
+    a: [[f64; 2]; 2],
+    k3: f64,
+    q: [[f64; 2]; 2],
+}
+
+impl Plant {
+    fn ir(&self) -> PlantIr {
+        let mut g = Graph::with_vars(&["x1", "x2"]);
+        let v = g.vars();
+        let lit = |x: f64| format!("({x:e})");
+        let f1 = format!(
+            "{}*x1 + {}*x2 + {}*x1^3",
+            lit(self.a[0][0]),
+            lit(self.a[0][1]),
+            lit(self.k3)
+        );
+        let f2 = format!("{}*x1 + {}*x2", lit(self.a[1][0]), lit(self.a[1][1]));
+        let g1 = format!("{}*x1 + {}*x2", lit(self.q[0][0]), lit(self.q[0][1]));
+        let g2 = format!("{}*x1 + {}*x2", lit(self.q[1][0]), lit(self.q[1][1]));
+        let mut parse = |s: &str| {
+            parse_expr(&mut g, s, |_, n| match n {
+                "x1" => Some(v[0]),
+                "x2" => Some(v[1]),
+                _ => None,
+            })
+            .expect("plant expression parses")
+        };
+        let f = vec![parse(&f1), parse(&f2)];
+        let gc = vec![vec![parse(&g1), parse(&g2)]];
+        PlantIr { graph: g, f, g: gc }
+    }
+
+    fn deriv(&self, x: &[f64], u: f64) -> [f64; 2] {
+        let g = [
+            self.q[0][0] * x[0] + self.q[0][1] * x[1],
+            self.q[1][0] * x[0] + self.q[1][1] * x[1],
+        ];
+        [
+            self.a[0][0] * x[0] + self.a[0][1] * x[1] + self.k3 * x[0].powi(3) + g[0] * u,
+            self.a[1][0] * x[0] + self.a[1][1] * x[1] + g[1] * u,
+        ]
+    }
+}
+
+fn base() -> (ModelFile, Plant) {
+    let a = vec![vec![0.3, 1.0], vec![-1.0, 0.3]];
+    let q = vec![vec![0.2, 0.0], vec![0.0, 0.2]];
+    let p = lyapunov(&[vec![-0.5, 1.0], vec![-1.0, -0.5]], &q);
+    let m = linear_model(&a, &p, &eye(2), 0.8, 0.1);
+    let plant = Plant {
+        a: [[0.3, 1.0], [-1.0, 0.3]],
+        k3: 0.0,
+        q: [[1.0, 0.0], [0.0, 1.0]],
+    };
+    (m, plant)
+}
+
+fn mutate(m: &ModelFile, p: &Plant, rng: &mut ChaCha8Rng) -> (ModelFile, Plant, String) {
+    let mut m = m.clone();
+    let mut p = p.clone();
+    let t = m.lifted.t;
+    let (i, j) = (rng.random_range(0..2usize), rng.random_range(0..2usize));
+    let what = match rng.random_range(0..8u32) {
+        0 => {
+            let d = rng.random_range(-1.5..1.5);
+            p.a[i][j] += d;
+            format!("plant A[{i}][{j}] += {d:.3}")
+        }
+        1 => {
+            let k = rng.random_range(-3.0..3.0);
+            p.k3 = k;
+            format!("plant k3 = {k:.3}")
+        }
+        2 => {
+            let f = rng.random_range(-1.0..1.5);
+            p.q[i][j] = f * if i == j { 1.0 } else { 0.5 };
+            format!("plant input Q[{i}][{j}] = {f:.3}")
+        }
+        3 => {
+            let d = rng.random_range(-1.5..1.5);
+            m.lifted.k_d[i][j] += t * d;
+            format!("model A[{i}][{j}] += {d:.3}")
+        }
+        4 => {
+            let d = rng.random_range(-1.0..1.0);
+            m.lifted.b[0][i][j] += t * d;
+            format!("model Q[{i}][{j}] += {d:.3}")
+        }
+        5 => {
+            let f = rng.random_range(0.2..1.5);
+            m.system.u_bar *= f;
+            format!("u_bar *= {f:.3}")
+        }
+        6 => {
+            let d = rng.random_range(-1.0..1.0);
+            if let Clf::Quadratic { net, .. } = &mut m.clf {
+                let k = rng.random_range(0..4usize);
+                net.layers[0].bias[k] += d;
+            }
+            format!("CLF bias += {d:.3}")
+        }
+        _ => {
+            let d = rng.random_range(-1.0..1.0);
+            m.encoder.net.layers[0].weight[i][j] += d;
+            format!("encoder w[{i}][{j}] += {d:.3}")
+        }
+    };
+    (m, p, what)
+}
+
+fn w_of(m: &ModelFile, x: &[f64]) -> f64 {
+    m.clf.eval(&m.encoder.eval(x))
+}
+
+/// Independent `(W, Ẇ)` at x under Lin–Sontag (central differences, h = 1e-6).
+fn reference(m: &ModelFile, p: &Plant, x: &[f64]) -> (f64, f64, f64) {
+    let h = 1e-6;
+    let w = w_of(m, x);
+    let mut gw = [0.0; 2];
+    for d in 0..2 {
+        let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
+        xp[d] += h;
+        xm[d] -= h;
+        gw[d] = (w_of(m, &xp) - w_of(m, &xm)) / (2.0 * h);
+    }
+    let z = m.encoder.eval(x);
+    let nz = z.len();
+    let mut gv = vec![0.0; nz];
+    for d in 0..nz {
+        let (mut zp, mut zm) = (z.clone(), z.clone());
+        zp[d] += h;
+        zm[d] -= h;
+        gv[d] = (m.clf.eval(&zp) - m.clf.eval(&zm)) / (2.0 * h);
+    }
+    let am = m.lifted.a_matrix();
+    let qm = &m.lifted.q_matrices()[0];
+    let qo = &m.lifted.q_offsets()[0];
+    let dot = |row: &[f64]| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>();
+    let a: f64 = (0..nz).map(|k| gv[k] * dot(&am[k])).sum();
+    let b: f64 = (0..nz).map(|k| gv[k] * (dot(&qm[k]) + qo[k])).sum();
+    // Lin–Sontag, written out (m = 1)
+    let ub = m.system.u_bar;
+    let beta = ub * b;
+    let s = beta * beta;
+    let u = if s == 0.0 {
+        0.0
+    } else {
+        let r = (a * a + s * s).sqrt();
+        let d = 1.0 + (1.0 + s).sqrt();
+        let k = if a <= 0.0 {
+            s / ((r - a) * d)
+        } else {
+            (a + r) / (s * d)
+        };
+        (-ub * beta * k).clamp(-ub, ub)
+    };
+    let f = p.deriv(x, u);
+    (w, gw[0] * f[0] + gw[1] * f[1], a - ub * b.abs())
+}
+
+#[test]
+fn no_certified_mutant_violates_inside_its_region() {
+    let (m0, p0) = base();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mutants: Vec<(ModelFile, Plant, String)> =
+        (0..40).map(|_| mutate(&m0, &p0, &mut rng)).collect();
+    let results: Vec<(String, String, bool)> = mutants
+        .par_iter()
+        .enumerate()
+        .map(|(k, (m, p, what))| {
+            let cond = ClosedLoopConditions::build(m, &p.ir(), ControlLaw::LinSontag).unwrap();
+            let region = Region::from_model(m);
+            let mut cfg = RoaConfig::for_region(&region);
+            cfg.threads = 1;
+            cfg.max_boxes = 40_000;
+            cfg.samples = 1000;
+            let res = certify_roa(&cond, &region, &cfg, None);
+            let mut violated = false;
+            if res.verdict == RoaVerdict::Proved {
+                let c = res.c.unwrap();
+                let mut srng = ChaCha8Rng::seed_from_u64(1000 + k as u64);
+                for s in 0..20_000 {
+                    // uniform over X, and every fourth point near the ball's edge
+                    let x: Vec<f64> = if s % 4 == 0 {
+                        let ang: f64 = srng.random_range(0.0..std::f64::consts::TAU);
+                        let rad = 0.1 * srng.random_range(1.0..1.3);
+                        vec![rad * ang.cos(), rad * ang.sin()]
+                    } else {
+                        (0..2).map(|_| srng.random_range(-1.0..1.0)).collect()
+                    };
+                    let norm = (x[0] * x[0] + x[1] * x[1]).sqrt();
+                    let (w, wdot, lifted) = reference(m, p, &x);
+                    if w <= c && norm >= 0.1 && (wdot > 1e-7 || w <= 0.0 || lifted > 1e-7) {
+                        violated = true;
+                    }
+                    // boundary of X
+                    let e = s as f64 / 20_000.0 * 2.0 - 1.0;
+                    for xb in [[e, -1.0], [e, 1.0], [-1.0, e], [1.0, e]] {
+                        if w_of(m, &xb) < c - 1e-9 {
+                            violated = true;
+                        }
+                    }
+                }
+            }
+            (what.clone(), res.verdict.name().to_string(), violated)
+        })
+        .collect();
+    let proved = results.iter().filter(|r| r.1 == "proved").count();
+    let refuted = results.iter().filter(|r| r.1 == "counterexample").count();
+    for r in &results {
+        assert!(!r.2, "mutant '{}' certified but violates inside Ω_c", r.0);
+    }
+    eprintln!(
+        "closed-loop mutants: {} certified, {} refuted, {} unknown of {}",
+        proved,
+        refuted,
+        results.len() - proved - refuted,
+        results.len()
+    );
+    // the test has teeth: both outcomes occur
+    assert!(proved >= 5, "{results:?}");
+    assert!(refuted >= 5, "{results:?}");
+}
