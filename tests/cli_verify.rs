@@ -256,3 +256,70 @@ fn run_writes_data_model_and_certificate() {
         .unwrap();
     assert_eq!(out.status.success(), expected != "unknown");
 }
+
+/// `verify --solver dreal` with a fake dReal replaying the real dReal
+/// 4.21.06.2 transcripts (`verify/tests/fixtures/dreal/`): the unsat answer
+/// is a proof; the delta-sat box of the transcript (x1 ≈ 0.5497, x2 ≈ −0.0005)
+/// is a re-checked counterexample for P = I (a = −2 x2 (x1 + x2) > 0 there)
+/// and unknown for the correct P. δ lies below the proved margins and is recorded.
+#[test]
+fn verify_with_fake_dreal_proves_rechecks_and_records_delta() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let fake = root.join("tests/fake_solvers/dreal_replay.sh");
+    let transcripts = root.join("verify/tests/fixtures/dreal/dreal-4.21.06.2");
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |m: &ModelFile, name: &str, transcript: &str| {
+        let mp = write(tmp.path(), &format!("{name}.json"), m);
+        let cert = tmp.path().join(format!("cert_{name}_{transcript}"));
+        let out = koopcert()
+            .arg("verify")
+            .arg(&mp)
+            .arg("--out")
+            .arg(&cert)
+            .args(["--solver", "dreal"])
+            .env("KOOPCERT_DREAL", &fake)
+            .env("KOOPCERT_FAKE_DREAL_TRANSCRIPT", transcripts.join(transcript))
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
+        let rec: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(cert.join("smt/falsify_dreal.json")).unwrap(),
+        )
+        .unwrap();
+        (out.status.code(), stdout, rec, cert)
+    };
+
+    let (code, stdout, rec, cert) = run(&good(), "good", "unsat");
+    assert_eq!(code, Some(0));
+    assert!(stdout.contains("dReal v4.21.06.2 (Release Build)"), "{stdout}");
+    assert!(stdout.contains("proved: unsat on the over-approximating"), "{stdout}");
+    assert_eq!(rec["verdict"]["verdict"], "proved");
+    assert_eq!(rec["solver"], "dReal v4.21.06.2 (Release Build)");
+    let delta = rec["delta"]["delta"].as_f64().unwrap();
+    let margin = cert_json(&cert)["margins"]["v_lower_min"].as_f64().unwrap();
+    assert!(delta <= margin / 10.0 && delta >= 1e-12, "δ {delta}, min V {margin}");
+    assert_eq!(rec["delta"]["below_margin"], true);
+    let q = std::fs::read_to_string(cert.join("smt/falsify_dreal.smt2")).unwrap();
+    assert!(!q.contains("(let "));
+    assert!(q.contains(&format!("; delta = {delta:e}")), "δ in the query's comments");
+
+    let (code, stdout, rec, _) = run(&good(), "good", "sat");
+    assert_eq!(code, Some(0), "the built-in proof stands");
+    assert_eq!(rec["verdict"]["verdict"], "unknown", "{stdout}");
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with("dReal verdict") && l.contains("unknown")),
+        "{stdout}"
+    );
+
+    let (code, stdout, rec, _) = run(&model([1.0, 0.0, 1.0]), "bad", "sat");
+    assert_eq!(code, Some(2));
+    assert_eq!(rec["verdict"]["verdict"], "counterexample", "{stdout}");
+    let x: Vec<f64> = serde_json::from_value(rec["verdict"]["x"].clone()).unwrap();
+    assert!((x[0] - 0.5497).abs() < 1e-3 && x[1] < 0.0 && x[1] > -1e-3, "{x:?}");
+    assert_eq!(rec["verdict"]["decrease_fails"], true);
+    // no proof: δ falls back to the default and says why
+    assert_eq!(rec["delta"]["below_margin"], false);
+}

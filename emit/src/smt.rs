@@ -4,8 +4,12 @@
 //!   `m·2^e`, hence a finite decimal; [`exact_decimal`] prints all of its digits
 //!   (plain digits, never exponent notation), negatives as `(- d)`.
 //!   `0.0` is printed as `0.0` (an exact zero, never a rounding residue).
-//! * Shared subterms are bound once, either by `define-fun` (one per shared
-//!   interior node, in id order) or by nested `let`s around a formula.
+//! * Shared subterms are bound once: by `define-fun` (one per shared
+//!   interior node, in id order), by nested `let`s around a formula, or
+//!   ([`Sharing::Macro`], for dReal) by `define-fun`s that take every state
+//!   variable as a parameter, so that dReal expands them as macros instead of
+//!   adding a variable and an equality per binding (its treatment of `let`
+//!   and of parameterless `define-fun`).
 //! * Output is deterministic: it depends only on the graph and the roots.
 //!
 //! Dialects ([`Dialect`]) differ only in how the non-rational ops are spelt:
@@ -17,6 +21,9 @@
 //! | sqrt | `(sqrt a)` | fresh `s ≥ 0, s·s = a` | `(f_sqrt a)` | fresh `s ≥ 0, s·s = a` |
 //! | abs | `(ite (>= a 0.0) a (- a))` in every dialect |
 //! | `a^k` | repeated `*` (`k < 0`: `(/ 1.0 …)`) in every dialect |
+//!
+//! The dReal dialect is written with [`Sharing::Macro`] (dReal 4 turns `let`
+//! bindings into variables; see `verify::solver::dreal`).
 //!
 //! In the `Polynomial` dialect a transcendental node becomes a declared
 //! constant with no constraint of its own, so a polynomial formula is an
@@ -96,6 +103,13 @@ pub enum Sharing {
     DefineFun,
     /// Nested `(let ((nd_17 ...)) ...)` around the formula.
     Let,
+    /// `(define-fun nd_17 ((x1 Real) (x2 Real)) Real ...)` used as
+    /// `(nd_17 x1 x2)`: a macro over all variables. dReal 4 substitutes such a
+    /// definition at each use, whereas it turns a `let` binding or a
+    /// parameterless `define-fun` into a fresh variable plus an equality (one
+    /// more search dimension each). Graphs without variables fall back to
+    /// inline terms.
+    Macro,
 }
 
 // ---------------------------------------------------------------- numbers
@@ -275,7 +289,7 @@ pub struct SmtTerms {
     /// `(declare-fun x () Real)` for every variable of the graph, in index order.
     pub var_decls: String,
     /// Declarations of uninterpreted functions and fresh constants, and (with
-    /// [`Sharing::DefineFun`]) the `define-fun`s of shared nodes.
+    /// [`Sharing::DefineFun`] or [`Sharing::Macro`]) the `define-fun`s of shared nodes.
     pub decls: String,
     /// Side assertions (`(assert ...)` lines) defining fresh constants (sqrt).
     pub side: String,
@@ -331,6 +345,14 @@ pub fn emit_terms(
     let mut let_open = String::new();
     let mut let_close = String::new();
     let mut fresh_decls = String::new();
+    let var_syms: Vec<String> = (0..g.num_vars() as u32).map(|i| var_symbol(g, i)).collect();
+    // parameters and arguments of a macro (Sharing::Macro): every variable, in index order
+    let macro_params: String = var_syms
+        .iter()
+        .map(|v| format!("({v} Real)"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let macro_args = var_syms.join(" ");
     for &id in &order {
         let n = g.node(id);
         let arg = |k: usize| -> String { text[n.args[k].index()].clone().unwrap_or_default() };
@@ -403,6 +425,16 @@ pub fn emit_terms(
                 Sharing::Let => {
                     let _ = write!(let_open, "(let (({s} {t})) ");
                     let_close.push(')');
+                }
+                Sharing::Macro if var_syms.is_empty() => {
+                    // nothing to abstract over: a constant term, written inline
+                    text[id.index()] = Some(t);
+                    continue;
+                }
+                Sharing::Macro => {
+                    let _ = writeln!(decls, "(define-fun {s} ({macro_params}) Real {t})");
+                    text[id.index()] = Some(format!("({s} {macro_args})"));
+                    continue;
                 }
             }
             text[id.index()] = Some(s);
@@ -548,5 +580,34 @@ mod tests {
         let r = emit_terms(&g, &[s], Dialect::DReal, Sharing::DefineFun).unwrap();
         assert_eq!(r.decls.matches("(tanh x)").count(), 1);
         assert_eq!(r.roots.len(), 1);
+    }
+
+    #[test]
+    fn macros_take_every_variable_and_replace_let() {
+        let mut g = Graph::with_vars(&["x", "y"]);
+        let (x, y) = (g.var(0), g.var(1));
+        let s = g.add(x, y);
+        let t = g.tanh(s);
+        let r = g.mul(t, t);
+        let m = emit_terms(&g, &[r], Dialect::DReal, Sharing::Macro).unwrap();
+        let (id, root) = (node_symbol(t), node_symbol(r));
+        assert_eq!(
+            m.decls,
+            format!(
+                "(define-fun {id} ((x Real) (y Real)) Real (tanh (+ x y)))\n\
+                 (define-fun {root} ((x Real) (y Real)) Real (* ({id} x y) ({id} x y)))\n"
+            )
+        );
+        // roots are bound too (they are used by the formula around them)
+        assert_eq!(m.roots, vec![format!("({root} x y)")]);
+        assert!(m.let_open.is_empty() && m.let_close.is_empty());
+        // no variables: nothing to abstract over, shared terms are inlined
+        let mut c = Graph::new();
+        let one = c.constant(0.5);
+        let th = c.tanh(one);
+        let sq = c.mul(th, th);
+        let m = emit_terms(&c, &[sq], Dialect::DReal, Sharing::Macro).unwrap();
+        assert!(m.decls.is_empty());
+        assert_eq!(m.roots, vec!["(* (tanh 0.5) (tanh 0.5))".to_string()]);
     }
 }

@@ -47,7 +47,14 @@ pub fn recheck_with_solver(
     let region = verify::Region::from_model(&model);
     let leaves = verify::solver::certify::leaves_from_proof(&cert.leaves)
         .context("the certificate's leaves do not form a proof")?;
-    let w = verify::solver::certify::write_queries(dir, &c, &region, Some(&leaves), max_refine)?;
+    let w = verify::solver::certify::write_queries(
+        dir,
+        &c,
+        &region,
+        Some(&leaves),
+        max_refine,
+        Some(&cert.margins),
+    )?;
     if let Some(m) = &w.per_box {
         let checks: usize = m.files.iter().map(|f| f.checks).sum();
         println!(

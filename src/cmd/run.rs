@@ -247,7 +247,11 @@ fn step_certificate(
 
 /// Step 4b: the audit print-out with its translation-validation queries, and
 /// the whole-region falsification queries (dReal, cvc5, polynomial), in `cert/`.
-fn step_audit_and_queries(model: &ModelFile, cert_dir: &Path) -> anyhow::Result<()> {
+fn step_audit_and_queries(
+    model: &ModelFile,
+    proof: &ProofResult,
+    cert_dir: &Path,
+) -> anyhow::Result<()> {
     let audit = emit::audit::audit(model, &symbolic::simplify::Limits::default());
     let text = audit.render()?;
     verify::solver::certify::write_atomic(&cert_dir.join("audit.txt"), &text)?;
@@ -256,7 +260,9 @@ fn step_audit_and_queries(model: &ModelFile, cert_dir: &Path) -> anyhow::Result<
     }
     let c = Conditions::build(model, true);
     let region = Region::from_model(model);
-    let w = verify::solver::certify::write_queries(cert_dir, &c, &region, None, 0)?;
+    // dReal's δ below the proved margins when there is a proof
+    let margins = matches!(proof.verdict, Verdict::Proved).then_some(&proof.margins);
+    let w = verify::solver::certify::write_queries(cert_dir, &c, &region, None, 0, margins)?;
     eprintln!(
         "[4/6] audit -> {}, queries -> {}, {}",
         cert_dir.join("audit.txt").display(),
@@ -322,7 +328,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut model = outcome.model;
     let bytes = step_model(&mut model, &test, seed, &out)?;
     let cert_dir = step_certificate(&model, &bytes, &outcome.proof, &args, &out)?;
-    step_audit_and_queries(&model, &cert_dir)?;
+    step_audit_and_queries(&model, &outcome.proof, &cert_dir)?;
     step_controller(&model, &cert_dir, &out)?;
     step_report(&model, &cert_dir, &out, args.samples)?;
     println!("{:<28} {}", "system", spec.name);

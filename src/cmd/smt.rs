@@ -47,8 +47,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (model, _) = verify::load_model(&args.model)?;
     let c = Conditions::build(&model, !args.no_simplify);
     let region = Region::from_model(&model);
-    let leaves = if args.no_per_box {
-        None
+    let (leaves, margins) = if args.no_per_box {
+        (None, None)
     } else {
         let t0 = Instant::now();
         let cfg = ProverConfig {
@@ -64,18 +64,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             t0.elapsed().as_secs_f64()
         );
         match (&res.verdict, leaves_from_proof(&res.leaves)) {
-            (Verdict::Proved, Some(l)) => Some(l),
+            (Verdict::Proved, Some(l)) => (Some(l), Some(res.margins.clone())),
             _ => {
                 println!(
                     "{:<28} not written: the built-in prover did not prove the model",
                     "per-box lemmas"
                 );
-                None
+                (None, None)
             }
         }
     };
     let t1 = Instant::now();
-    let w = write_queries(&args.out, &c, &region, leaves.as_deref(), args.max_refine)?;
+    let w = write_queries(
+        &args.out,
+        &c,
+        &region,
+        leaves.as_deref(),
+        args.max_refine,
+        margins.as_ref(),
+    )?;
     let f = Falsification {
         graph: &c.graph,
         roots: [c.roots[0], c.roots[1], c.roots[2]],
@@ -85,7 +92,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let poly = args.out.join("smt/falsify_polynomial.smt2");
     write_atomic(&poly, &f.polynomial()?)?;
-    println!("{:<28} {}", "falsification (dReal)", w.dreal.display());
+    println!(
+        "{:<28} {} (delta = {:e}: {})",
+        "falsification (dReal)",
+        w.dreal.display(),
+        w.delta.delta,
+        w.delta.note
+    );
     println!("{:<28} {}", "falsification (cvc5)", w.cvc5.display());
     println!("{:<28} {}", "falsification (polynomial)", poly.display());
     if let Some(m) = &w.per_box {

@@ -216,30 +216,42 @@ fn external_check(
     }
     let c = Conditions::build(model, !args.no_simplify);
     let region = Region::from_model(model);
-    let w = verify::solver::certify::write_queries(out, &c, &region, None, 0)?;
-    let rep = solver.run_file(&w.dreal, 1, Duration::from_secs_f64(args.solver_timeout));
-    let outcome = &rep.outcomes[0];
-    println!(
-        "{:<28} {} on {} ({:.2} s, δ = {})",
-        "dReal (whole region)",
-        outcome.name(),
-        w.dreal.display(),
-        rep.seconds,
-        verify::solver::certify::DREAL_DELTA
+    // δ below the proved margins only when there is a proof to re-check
+    let margins = matches!(res.verdict, Verdict::Proved).then_some(&res.margins);
+    let w = verify::solver::certify::write_queries(out, &c, &region, None, 0, margins)?;
+    println!("{:<28} {}", "dReal", solver.version);
+    println!("{:<28} {:e} ({})", "dReal delta", w.delta.delta, w.delta.note);
+    let rec = verify::solver::dreal::run_falsification(
+        solver,
+        &w.dreal,
+        &w.delta,
+        &c,
+        &region,
+        &model.system.states,
+        Duration::from_secs_f64(args.solver_timeout),
     );
-    if let Some(m) = outcome.model() {
-        let names: Vec<String> = model.system.states.clone();
-        let cex = verify::solver::run::recheck_model(m, &names, |x| {
-            let (pf, df) = verify::conditions::failing(&c.values(x));
-            region.point_in_region(x) && (pf || df)
-        });
-        match cex {
-            Some(x) => println!("{:<28} re-checked in f64: x = {x:?}", "counterexample (dReal)"),
-            None => println!(
-                "{:<28} the δ-sat model does not violate the conditions in f64 (not a counterexample, not a proof)",
-                "dReal model"
-            ),
+    verify::solver::certify::write_dreal_record(&out.join("smt"), &rec)?;
+    let outcome = rec.outcome.as_ref().map_or("none", |o| o.name());
+    println!(
+        "{:<28} {outcome} on {} ({:.2} s)",
+        "dReal (whole region)",
+        w.dreal.display(),
+        rec.seconds.unwrap_or(0.0),
+    );
+    use verify::solver::dreal::DRealVerdict;
+    match &rec.verdict {
+        Some(DRealVerdict::Proved) => println!(
+            "{:<28} proved: unsat on the over-approximating falsification query",
+            "dReal verdict"
+        ),
+        Some(DRealVerdict::Counterexample(cx)) => println!(
+            "{:<28} counterexample re-checked in f64 and intervals: x = {:?} (positivity fails: {}, decrease fails: {})",
+            "dReal verdict", cx.x, cx.positivity_fails, cx.decrease_fails
+        ),
+        Some(DRealVerdict::Unknown { reason }) => {
+            println!("{:<28} unknown: {reason}", "dReal verdict")
         }
+        None => println!("{:<28} unknown: no answer", "dReal verdict"),
     }
     Ok(())
 }

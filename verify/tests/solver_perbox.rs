@@ -73,7 +73,7 @@ fn recheck_scenario(m: symbolic::nn::ModelFile) {
         .map(std::path::PathBuf::from);
     let dir = keep.unwrap_or_else(|| tmp.path().to_path_buf());
     let t1 = Instant::now();
-    let w = write_queries(&dir, &c, &region, Some(&leaves), 12).unwrap();
+    let w = write_queries(&dir, &c, &region, Some(&leaves), 12, Some(&res.margins)).unwrap();
     let t_write = t1.elapsed().as_secs_f64();
     let man = w.per_box.unwrap();
     assert!(man.not_written.is_empty(), "{:?}", man.not_written);

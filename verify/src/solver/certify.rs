@@ -503,23 +503,25 @@ pub fn leaves_from_proof(leaves: &[crate::prover::Leaf]) -> Option<Vec<LeafBox>>
 pub struct Written {
     /// `smt/falsify_dreal.smt2`.
     pub dreal: PathBuf,
+    /// The δ written into it (also in `smt/falsify_dreal.json`).
+    pub delta: super::dreal::DeltaChoice,
     /// `smt/falsify_cvc5.smt2`.
     pub cvc5: PathBuf,
     /// Per-box manifest (if leaves were given).
     pub per_box: Option<Manifest>,
 }
 
-/// dReal's δ used in the falsification query.
-pub const DREAL_DELTA: f64 = 0.001;
-
 /// Write the query families into `<cert>/smt/`: the two falsification queries
-/// and, given leaves, the per-box lemma files (refining up to `max_depth`).
+/// (dReal's δ chosen below `margins`, see [`super::dreal::choose_delta`], and
+/// recorded in `smt/falsify_dreal.json`) and, given leaves, the per-box lemma
+/// files (refining up to `max_depth`).
 pub fn write_queries(
     cert_dir: &Path,
     c: &crate::conditions::Conditions,
     region: &crate::conditions::Region,
     leaves: Option<&[LeafBox]>,
     max_depth: usize,
+    margins: Option<&crate::prover::Margins>,
 ) -> Result<Written, CertifyError> {
     let smt = cert_dir.join("smt");
     let roots = [c.roots[0], c.roots[1], c.roots[2]];
@@ -530,8 +532,20 @@ pub fn write_queries(
         x_ub: &region.x_ub,
         r: region.r,
     };
+    let delta = super::dreal::choose_delta(margins);
     let dreal = smt.join("falsify_dreal.smt2");
-    write_atomic(&dreal, &f.dreal(DREAL_DELTA)?)?;
+    write_atomic(&dreal, &f.dreal(&delta)?)?;
+    write_dreal_record(
+        &smt,
+        &super::dreal::DRealRecord {
+            query: "falsify_dreal.smt2".into(),
+            delta: delta.clone(),
+            solver: None,
+            outcome: None,
+            verdict: None,
+            seconds: None,
+        },
+    )?;
     let cvc5 = smt.join("falsify_cvc5.smt2");
     write_atomic(&cvc5, &f.cvc5()?)?;
     let per_box = match leaves {
@@ -549,7 +563,21 @@ pub fn write_queries(
     };
     Ok(Written {
         dreal,
+        delta,
         cvc5,
         per_box,
     })
+}
+
+/// Write `record` as `<smt>/falsify_dreal.json`.
+pub fn write_dreal_record(
+    smt_dir: &Path,
+    record: &super::dreal::DRealRecord,
+) -> Result<(), CertifyError> {
+    let path = smt_dir.join(super::dreal::RECORD_FILE);
+    let text = serde_json::to_string_pretty(record).map_err(|e| CertifyError::Manifest {
+        path: path.clone(),
+        detail: e.to_string(),
+    })?;
+    write_atomic(&path, &text)
 }

@@ -8,7 +8,9 @@
 //! * [`session`]: the interactive path through smtlib-lowlevel's `Driver`
 //!   (commands built in code), on top of our own watched backend.
 //! * [`queries`]: the falsification query over all of R (dReal syntax with δ
-//!   stated, and cvc5 syntax with tanh through exp).
+//!   stated and shared terms as macros, and cvc5 syntax with tanh through exp).
+//! * [`dreal`]: δ below the proved margins, and dReal's answer judged
+//!   (`unsat` proves, a δ-box point is re-checked before it is a counterexample).
 //! * [`lemmas`]: per leaf box, many tiny lemmas whose `unsat` answers together
 //!   re-prove the box; [`certify`] refines boxes that intervals cannot prove
 //!   and writes the whole family into a certificate folder.
@@ -115,6 +117,7 @@
 //! The CLF conditions (built along the lifted model) contain only tanh.
 
 pub mod certify;
+pub mod dreal;
 pub mod lemmas;
 pub mod queries;
 pub mod run;

@@ -63,16 +63,20 @@ impl Falsification<'_> {
     }
 
     /// dReal 4 syntax with native tanh/sin/cos/exp and `:precision δ`.
-    pub fn dreal(&self, delta: f64) -> Result<String, SmtError> {
+    /// Shared terms are macros over the state variables ([`Sharing::Macro`]):
+    /// dReal makes a `let` binding a new variable with an equality, which
+    /// turned the 2-D pendulum query into a 102-dimensional search.
+    pub fn dreal(&self, delta: &super::dreal::DeltaChoice) -> Result<String, SmtError> {
         self.render(
             Dialect::DReal,
-            vec![format!("(set-option :precision {})", lit(delta))],
+            vec![format!("(set-option :precision {})", lit(delta.delta))],
             vec![
                 "koopcert falsification query over R = X minus the open ball of radius r (dReal 4)".into(),
-                format!("delta = {delta}: `delta-sat` means a delta-weakening is satisfiable (never a proof); `unsat` proves the conditions"),
+                format!("delta = {:e}: `delta-sat` means a delta-weakening is satisfiable (never a proof); `unsat` proves the conditions", delta.delta),
+                delta.note.clone(),
                 "formula: |x|^2 >= r^2 and (-V >= 0 or (a >= 0 and a^2 - ubar^2 s >= 0))".into(),
             ],
-            Sharing::Let,
+            Sharing::Macro,
         )
     }
 

@@ -270,8 +270,12 @@ impl RunReport {
 pub struct ModelValue {
     /// As printed by the solver.
     pub text: String,
-    /// Rounded value (`None` for algebraic numbers and the like).
+    /// Rounded value (`None` for algebraic numbers and the like; for a dReal
+    /// box, the midpoint of the interval).
     pub approx: Option<f64>,
+    /// dReal: the interval `[lo, hi]` of the δ-box in this variable.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval: Option<(f64, f64)>,
 }
 
 /// A model: variable name → value (for dReal, the midpoint of the δ-box).
@@ -304,8 +308,11 @@ pub enum SolverOutcome {
     },
     /// `delta-sat` (dReal): a δ-weakening has a model.
     DeltaSat {
-        /// The δ-box midpoints.
+        /// The δ-box (midpoints and intervals; empty if dReal printed none).
         model: Model,
+        /// The δ dReal reports (`delta-sat with delta = …`), if printed.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        delta: Option<f64>,
     },
     /// `unknown`, with the reason if known.
     Unknown {
@@ -348,7 +355,7 @@ impl SolverOutcome {
     /// The model of a `sat`/`delta-sat` answer.
     pub fn model(&self) -> Option<&Model> {
         match self {
-            SolverOutcome::Sat { model } | SolverOutcome::DeltaSat { model } => Some(model),
+            SolverOutcome::Sat { model } | SolverOutcome::DeltaSat { model, .. } => Some(model),
             _ => None,
         }
     }
@@ -502,38 +509,154 @@ fn parse_model_list(items: &[Sexp]) -> Option<Model> {
             ModelValue {
                 text: l[4].to_text(),
                 approx: numeric_value(&l[4]),
+                interval: None,
             },
         );
     }
     Some(m)
 }
 
-/// dReal's output: `delta-sat with delta = 0.001` then lines `x : [lo, hi]`.
-fn parse_dreal(stdout: &str) -> Option<SolverOutcome> {
-    let mut lines = stdout.lines().map(str::trim).filter(|l| !l.is_empty());
-    let first = lines.next()?;
-    if first == "unsat" {
-        return lines.next().is_none().then_some(SolverOutcome::Unsat);
+/// `[lo, hi]` (an interval of a dReal box) or a plain number (a degenerate
+/// interval, which dReal prints as its end point).
+fn parse_dreal_interval(text: &str) -> Result<(f64, f64), String> {
+    let t = text.trim();
+    let num = |v: &str| -> Result<f64, String> {
+        v.trim()
+            .parse::<f64>()
+            .map_err(|_| format!("'{}' is not a number", v.trim()))
+    };
+    match t.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+        Some(inner) => {
+            let (lo, hi) = inner
+                .split_once(',')
+                .ok_or_else(|| format!("interval '{t}' has no ','"))?;
+            let (lo, hi) = (num(lo)?, num(hi)?);
+            if lo > hi || lo.is_nan() || hi.is_nan() {
+                return Err(format!("interval '{t}' is empty"));
+            }
+            Ok((lo, hi))
+        }
+        None => {
+            let v = num(t)?;
+            Ok((v, v))
+        }
     }
-    if !first.starts_with("delta-sat") {
-        return None;
+}
+
+fn box_value(lo: f64, hi: f64) -> ModelValue {
+    let mid = 0.5 * lo + 0.5 * hi;
+    ModelValue {
+        text: format!("[{lo:e}, {hi:e}]"),
+        approx: mid.is_finite().then_some(mid),
+        interval: Some((lo, hi)),
     }
+}
+
+/// `(model (define-fun x () Real [lo, hi]) …)`, as dReal answers `(get-model)`.
+/// The interval is not an s-expression: its atoms (`[0.5,` `0.6]`) are joined back.
+fn parse_dreal_model_block(items: &[Sexp]) -> Result<Model, String> {
     let mut m = Model::default();
-    for l in lines {
-        let (name, rest) = l.split_once(':')?;
-        let rest = rest.trim().trim_start_matches('[').trim_end_matches(']');
-        let (lo, hi) = rest.split_once(',')?;
-        let lo: f64 = lo.trim().parse().ok()?;
-        let hi: f64 = hi.trim().parse().ok()?;
-        m.values.insert(
-            name.trim().to_string(),
-            ModelValue {
-                text: l.to_string(),
-                approx: Some(0.5 * lo + 0.5 * hi),
-            },
-        );
+    for it in &items[1..] {
+        let l = it
+            .list()
+            .ok_or_else(|| format!("unexpected {} in (model …)", it.to_text()))?;
+        let well_formed = l.len() >= 5
+            && l[0].atom() == Some("define-fun")
+            && l[2].list().is_some_and(<[Sexp]>::is_empty);
+        let name = match (well_formed, l.get(1).and_then(Sexp::atom)) {
+            (true, Some(n)) => n,
+            _ => return Err(format!("unexpected {} in (model …)", it.to_text())),
+        };
+        let value: Vec<String> = l[4..].iter().map(Sexp::to_text).collect();
+        let (lo, hi) = parse_dreal_interval(&value.join(" "))?;
+        m.values.insert(name.to_string(), box_value(lo, hi));
     }
-    Some(SolverOutcome::DeltaSat { model: m })
+    Ok(m)
+}
+
+/// Read dReal 4's answer to a file with one `(check-sat)` and a `(get-model)`:
+///
+/// * `unsat`, then `(error "model is not available")` (its answer to
+///   `(get-model)` after `unsat`; nothing else may follow);
+/// * `delta-sat with delta = D` (or `delta-sat` in SMT-LIB-compliant mode),
+///   then with `--model` one line `x : [lo, hi]` per variable, then the
+///   `(model (define-fun x () Real [lo, hi]) …)` block of `(get-model)`.
+///
+/// Both box forms are optional; when both are printed they must agree.
+/// Anything else is an error message (the caller makes it `garbage`).
+pub fn parse_dreal(stdout: &str) -> Result<SolverOutcome, String> {
+    let text = stdout.trim_start();
+    let (first, rest) = text.split_once('\n').unwrap_or((text, ""));
+    let first = first.trim();
+    if first == "unsat" {
+        let (items, err) = parse_all(rest);
+        if let Some(e) = err {
+            return Err(format!("after unsat: {e}"));
+        }
+        for it in &items {
+            let l = it.list().unwrap_or_default();
+            let model_unavailable = l.len() == 2
+                && l[0].atom() == Some("error")
+                && l[1].atom().is_some_and(|m| m.contains("model is not available"));
+            if !model_unavailable {
+                return Err(format!("unexpected output after unsat: {}", it.to_text()));
+            }
+        }
+        return Ok(SolverOutcome::Unsat);
+    }
+    let delta = match first.strip_prefix("delta-sat") {
+        Some("") => None,
+        Some(r) => {
+            let d = r
+                .trim()
+                .strip_prefix("with delta =")
+                .ok_or_else(|| format!("unexpected first line '{first}'"))?;
+            Some(
+                d.trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("unreadable delta in '{first}'"))?,
+            )
+        }
+        None => return Err(format!("unexpected first line '{first}'")),
+    };
+    // the `x : [lo, hi]` lines come first; the first line opening a parenthesis
+    // starts the s-expression part (the answer to get-model)
+    let mut lines = Model::default();
+    let mut sexprs = String::new();
+    for line in rest.lines() {
+        let l = line.trim();
+        if !sexprs.is_empty() || l.starts_with('(') {
+            sexprs.push_str(line);
+            sexprs.push('\n');
+        } else if !l.is_empty() {
+            let (name, iv) = l
+                .split_once(" : ")
+                .ok_or_else(|| format!("unexpected line '{l}' in a delta-sat box"))?;
+            let (lo, hi) = parse_dreal_interval(iv)?;
+            lines.values.insert(name.trim().to_string(), box_value(lo, hi));
+        }
+    }
+    let (items, err) = parse_all(&sexprs);
+    if let Some(e) = err {
+        return Err(format!("after delta-sat: {e}"));
+    }
+    let mut block: Option<Model> = None;
+    for it in &items {
+        match it.list().and_then(|l| l.first()).and_then(Sexp::atom) {
+            Some("model") if block.is_none() => {
+                block = Some(parse_dreal_model_block(it.list().unwrap_or_default())?);
+            }
+            _ => return Err(format!("unexpected output after delta-sat: {}", it.to_text())),
+        }
+    }
+    let model = match block {
+        Some(b) if !lines.values.is_empty() && b != lines => {
+            return Err("the box lines and the (model …) block disagree".into())
+        }
+        Some(b) => b,
+        None => lines,
+    };
+    Ok(SolverOutcome::DeltaSat { model, delta })
 }
 
 /// Turn a process result into `expected` outcomes. Strict: any `(error ..)`,
@@ -550,9 +673,15 @@ pub fn interpret(kind: SolverKind, out: &Watched, expected: usize) -> Vec<Solver
     let mut problem: Option<String> = None;
     if kind == SolverKind::DReal {
         match parse_dreal(&out.stdout) {
-            Some(o) => answers.push(o),
-            None if out.stdout.trim().is_empty() => {}
-            None => problem = Some(format!("unparsable dReal output: {}", tail(&out.stdout, 3))),
+            Ok(o) => answers.push(o),
+            // no answer, or one cut off by a kill: the timeout / crash below says what happened
+            Err(_) if out.stdout.trim().is_empty() || out.timed_out || out.signal.is_some() => {}
+            Err(e) => {
+                problem = Some(format!(
+                    "unparsable dReal output ({e}): {}",
+                    tail(&out.stdout, 3)
+                ))
+            }
         }
     } else {
         let (items, err) = parse_all(&out.stdout);

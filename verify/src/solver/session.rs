@@ -277,6 +277,7 @@ pub fn run_script(
                 if is_check && t.starts_with("delta-sat") {
                     out.push(SolverOutcome::DeltaSat {
                         model: Model::default(),
+                        delta: None,
                     });
                 } else if is_check && t == "timeout" {
                     out.push(SolverOutcome::Timeout);
@@ -317,6 +318,7 @@ fn model_from_text(text: &str) -> Model {
                     ModelValue {
                         text: l[4].to_text(),
                         approx: numeric_value(&l[4]),
+                        interval: None,
                     },
                 );
             }
