@@ -39,6 +39,8 @@ enum Command {
     Audit(cmd::audit::Args),
     /// Emit a standalone Rust controller crate.
     Emit(cmd::emit::Args),
+    /// Print Φ(x), V, ∇V, a, b, u and the true Ẇ at one state.
+    Eval(cmd::eval::Args),
 }
 
 fn main() {
@@ -55,6 +57,7 @@ fn main() {
         Command::Smt(a) => cmd::smt::run(a),
         Command::Audit(a) => cmd::audit::run(a),
         Command::Emit(a) => cmd::emit::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
     };
     if let Err(e) = result {
         // one line: the cause chain joined

@@ -278,31 +278,45 @@ fn verify_with_fake_dreal_proves_rechecks_and_records_delta() {
             .arg(&cert)
             .args(["--solver", "dreal"])
             .env("KOOPCERT_DREAL", &fake)
-            .env("KOOPCERT_FAKE_DREAL_TRANSCRIPT", transcripts.join(transcript))
+            .env(
+                "KOOPCERT_FAKE_DREAL_TRANSCRIPT",
+                transcripts.join(transcript),
+            )
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
         eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
-        let rec: serde_json::Value = serde_json::from_slice(
-            &std::fs::read(cert.join("smt/falsify_dreal.json")).unwrap(),
-        )
-        .unwrap();
+        let rec: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(cert.join("smt/falsify_dreal.json")).unwrap())
+                .unwrap();
         (out.status.code(), stdout, rec, cert)
     };
 
     let (code, stdout, rec, cert) = run(&good(), "good", "unsat");
     assert_eq!(code, Some(0));
-    assert!(stdout.contains("dReal v4.21.06.2 (Release Build)"), "{stdout}");
-    assert!(stdout.contains("proved: unsat on the over-approximating"), "{stdout}");
+    assert!(
+        stdout.contains("dReal v4.21.06.2 (Release Build)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("proved: unsat on the over-approximating"),
+        "{stdout}"
+    );
     assert_eq!(rec["verdict"]["verdict"], "proved");
     assert_eq!(rec["solver"], "dReal v4.21.06.2 (Release Build)");
     let delta = rec["delta"]["delta"].as_f64().unwrap();
     let margin = cert_json(&cert)["margins"]["v_lower_min"].as_f64().unwrap();
-    assert!(delta <= margin / 10.0 && delta >= 1e-12, "δ {delta}, min V {margin}");
+    assert!(
+        delta <= margin / 10.0 && delta >= 1e-12,
+        "δ {delta}, min V {margin}"
+    );
     assert_eq!(rec["delta"]["below_margin"], true);
     let q = std::fs::read_to_string(cert.join("smt/falsify_dreal.smt2")).unwrap();
     assert!(!q.contains("(let "));
-    assert!(q.contains(&format!("; delta = {delta:e}")), "δ in the query's comments");
+    assert!(
+        q.contains(&format!("; delta = {delta:e}")),
+        "δ in the query's comments"
+    );
 
     let (code, stdout, rec, _) = run(&good(), "good", "sat");
     assert_eq!(code, Some(0), "the built-in proof stands");
@@ -318,7 +332,10 @@ fn verify_with_fake_dreal_proves_rechecks_and_records_delta() {
     assert_eq!(code, Some(2));
     assert_eq!(rec["verdict"]["verdict"], "counterexample", "{stdout}");
     let x: Vec<f64> = serde_json::from_value(rec["verdict"]["x"].clone()).unwrap();
-    assert!((x[0] - 0.5497).abs() < 1e-3 && x[1] < 0.0 && x[1] > -1e-3, "{x:?}");
+    assert!(
+        (x[0] - 0.5497).abs() < 1e-3 && x[1] < 0.0 && x[1] > -1e-3,
+        "{x:?}"
+    );
     assert_eq!(rec["verdict"]["decrease_fails"], true);
     // no proof: δ falls back to the default and says why
     assert_eq!(rec["delta"]["below_margin"], false);

@@ -5,6 +5,7 @@ pub mod check;
 pub mod check_spec;
 pub mod data;
 pub mod emit;
+pub mod eval;
 pub mod run;
 pub mod simulate;
 pub mod smt;

@@ -220,7 +220,7 @@ fn external_check(
     let margins = matches!(res.verdict, Verdict::Proved).then_some(&res.margins);
     let w = verify::solver::certify::write_queries(out, &c, &region, None, 0, margins)?;
     println!("{:<28} {}", "dReal", solver.version);
-    println!("{:<28} {:e} ({})", "dReal delta", w.delta.delta, w.delta.note);
+    println!("{:<28} {}", "dReal delta", w.delta.note);
     let rec = verify::solver::dreal::run_falsification(
         solver,
         &w.dreal,

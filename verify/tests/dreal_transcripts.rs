@@ -28,7 +28,12 @@ fn read(p: &Path) -> String {
 }
 
 fn exit_code(p: &Path) -> i32 {
-    read(p).trim().strip_prefix("exit ").unwrap().parse().unwrap()
+    read(p)
+        .trim()
+        .strip_prefix("exit ")
+        .unwrap()
+        .parse()
+        .unwrap()
 }
 
 fn watched(stdout: String, code: i32) -> Watched {
@@ -47,7 +52,8 @@ fn names() -> Vec<String> {
     vec!["x1".into(), "x2".into()]
 }
 
-/// The box of `sat.smt2` as dReal printed it.
+/// The box of `sat.smt2` as dReal printed it (all its digits, as the reader reads them).
+#[allow(clippy::excessive_precision)]
 const SAT_BOX: [(f64, f64); 2] = [
     (0.549306144334054, 0.55018640577090161),
     (-0.00099895070520418668, 0.0),
@@ -94,7 +100,10 @@ fn every_shared_transcript_parses_to_the_right_outcome() {
         seen += 1;
     }
     assert_eq!(seen, 4, "sat and unsat, each with and without --model");
-    assert_eq!(read(&dir.join("version.txt")).trim(), "dReal v4.21.06.2 (Release Build)");
+    assert_eq!(
+        read(&dir.join("version.txt")).trim(),
+        "dReal v4.21.06.2 (Release Build)"
+    );
 }
 
 #[test]
@@ -125,7 +134,10 @@ fn malformed_dreal_output_is_garbage_never_unsat() {
     w.code = None;
     w.signal = Some(9);
     w.timed_out = true;
-    assert_eq!(interpret(SolverKind::DReal, &w, 1), vec![SolverOutcome::Timeout]);
+    assert_eq!(
+        interpret(SolverKind::DReal, &w, 1),
+        vec![SolverOutcome::Timeout]
+    );
     // an error exit is never trusted
     let o = interpret(SolverKind::DReal, &watched("unsat\n".into(), 1), 1);
     assert!(matches!(o[0], SolverOutcome::Crashed { .. }), "{o:?}");
@@ -168,7 +180,10 @@ fn fake_dreal_replays_real_transcripts_to_proof_counterexample_and_unknown() {
     match judge(&sat.outcomes[0], &names(), toy_recheck(0.5)) {
         DRealVerdict::Counterexample(c) => {
             // the box midpoint, re-evaluated: tanh(0.5497…) − 0.0005² ≥ 0.5
-            assert_eq!(c.x, vec![0.5 * SAT_BOX[0].0 + 0.5 * SAT_BOX[0].1, 0.5 * SAT_BOX[1].0]);
+            assert_eq!(
+                c.x,
+                vec![0.5 * SAT_BOX[0].0 + 0.5 * SAT_BOX[0].1, 0.5 * SAT_BOX[1].0]
+            );
             assert!(c.x[0].tanh() - c.x[1] * c.x[1] >= 0.5);
         }
         other => panic!("expected a re-checked counterexample, got {other:?}"),
@@ -237,13 +252,18 @@ fn fake_dreal_on_the_model_query_reaches_proof_and_rechecked_counterexample() {
     let cg = Conditions::build(&good, true);
     let cb = Conditions::build(&bad, true);
     let res = prove(&cg, &region, &ProverConfig::default(), None);
-    assert_eq!(res.verdict, Verdict::Proved, "the test model must be provable");
+    assert_eq!(
+        res.verdict,
+        Verdict::Proved,
+        "the test model must be provable"
+    );
     let delta = choose_delta(Some(&res.margins));
     assert!(delta.below_margin, "{delta:?}");
 
     let d = tempfile::tempdir().unwrap();
-    let w = verify::solver::certify::write_queries(d.path(), &cg, &region, None, 0, Some(&res.margins))
-        .unwrap();
+    let w =
+        verify::solver::certify::write_queries(d.path(), &cg, &region, None, 0, Some(&res.margins))
+            .unwrap();
     assert_eq!(w.delta, delta);
     let s = fake_dreal();
     let names = good.system.states.clone();
@@ -253,7 +273,10 @@ fn fake_dreal_on_the_model_query_reaches_proof_and_rechecked_counterexample() {
     let rec = run_falsification(&s, &w.dreal, &delta, &cg, &region, &names, t);
     assert_eq!(rec.outcome, Some(SolverOutcome::Unsat));
     assert_eq!(rec.verdict, Some(DRealVerdict::Proved));
-    assert_eq!(rec.solver.as_deref(), Some("dReal v4.21.06.2 (Release Build)"));
+    assert_eq!(
+        rec.solver.as_deref(),
+        Some("dReal v4.21.06.2 (Release Build)")
+    );
 
     // a point of R where the wrong CLF's conditions fail (confirmed by intervals)
     let x = (0..=40)
@@ -334,7 +357,10 @@ fn dreal_query_uses_macros_over_the_states_only() {
     };
     let delta = choose_delta(None);
     let text = f.dreal(&delta).unwrap();
-    assert!(!text.contains("(let "), "dReal makes let bindings variables");
+    assert!(
+        !text.contains("(let "),
+        "dReal makes let bindings variables"
+    );
     assert!(text.contains("(set-option :precision 0.001"));
     assert!(text.contains(&delta.note));
     verify::solver::session::parses(&text).expect("SMT-LIB syntax");

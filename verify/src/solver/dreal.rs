@@ -21,7 +21,9 @@ use serde::{Deserialize, Serialize};
 use symbolic::Interval;
 
 use super::run::{Model, Solver, SolverOutcome};
-use crate::conditions::{failing, Conditions, Region, DEC_A, DEC_NORM, DEC_SQ, NUM_CONDITIONS, POS};
+use crate::conditions::{
+    failing, Conditions, Region, DEC_A, DEC_NORM, DEC_SQ, NUM_CONDITIONS, POS,
+};
 use crate::prover::{Counterexample, Margins};
 
 /// δ when no proved margins are known (the query then is a plain search).

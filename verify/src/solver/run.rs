@@ -597,7 +597,9 @@ pub fn parse_dreal(stdout: &str) -> Result<SolverOutcome, String> {
             let l = it.list().unwrap_or_default();
             let model_unavailable = l.len() == 2
                 && l[0].atom() == Some("error")
-                && l[1].atom().is_some_and(|m| m.contains("model is not available"));
+                && l[1]
+                    .atom()
+                    .is_some_and(|m| m.contains("model is not available"));
             if !model_unavailable {
                 return Err(format!("unexpected output after unsat: {}", it.to_text()));
             }
@@ -633,7 +635,9 @@ pub fn parse_dreal(stdout: &str) -> Result<SolverOutcome, String> {
                 .split_once(" : ")
                 .ok_or_else(|| format!("unexpected line '{l}' in a delta-sat box"))?;
             let (lo, hi) = parse_dreal_interval(iv)?;
-            lines.values.insert(name.trim().to_string(), box_value(lo, hi));
+            lines
+                .values
+                .insert(name.trim().to_string(), box_value(lo, hi));
         }
     }
     let (items, err) = parse_all(&sexprs);
@@ -646,7 +650,12 @@ pub fn parse_dreal(stdout: &str) -> Result<SolverOutcome, String> {
             Some("model") if block.is_none() => {
                 block = Some(parse_dreal_model_block(it.list().unwrap_or_default())?);
             }
-            _ => return Err(format!("unexpected output after delta-sat: {}", it.to_text())),
+            _ => {
+                return Err(format!(
+                    "unexpected output after delta-sat: {}",
+                    it.to_text()
+                ))
+            }
         }
     }
     let model = match block {

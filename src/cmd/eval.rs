@@ -1,0 +1,158 @@
+//! `koopcert eval MODEL --x a,b,…`: every quantity of the certificate and of
+//! the deployed controller at one state, for auditing a closed form by hand.
+//!
+//! Φ(x), V, a, b and u come from the in-tool controller
+//! (`emit::rust::ControllerTapes`: the simplified IR the controller crate is
+//! written from, with the runtime's elementary functions and Sontag formula,
+//! so u is what the generated crate computes). ∇V and ∇ₓ(V∘Φ) are reverse-mode
+//! derivatives of the model's raw IR, evaluated on tapes. When `model.json`
+//! stores the spec (f and g), the true `Ẇ = ∇ₓ(V∘Φ)·(f(x) + g(x)u)` is
+//! printed beside the lifted model's prediction `a + b·u`.
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use emit::rust::{deterministic_limits, ControllerIr, ControllerTapes};
+use symbolic::{Graph, Tape};
+
+/// Arguments.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The trained model (`model.json`).
+    pub model: PathBuf,
+    /// The state, comma-separated (n values), e.g. `--x 0.5,-0.2` or `--x=-1,0`.
+    #[arg(long, allow_hyphen_values = true)]
+    pub x: String,
+    /// Evaluate the Lin–Sontag bounded law (‖u‖₂ ≤ ū) instead of Sontag's.
+    #[arg(long)]
+    pub saturate: bool,
+}
+
+/// Parse `--x` against the model's state names.
+fn parse_state(text: &str, states: &[String]) -> anyhow::Result<Vec<f64>> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let mut x = Vec::with_capacity(parts.len());
+    for (i, p) in parts.iter().enumerate() {
+        let v: f64 = p.parse().map_err(|_| {
+            anyhow::anyhow!("--x: entry {} '{p}' of '{text}' is not a number", i + 1)
+        })?;
+        anyhow::ensure!(
+            v.is_finite(),
+            "--x: entry {} '{p}' of '{text}' is not finite",
+            i + 1
+        );
+        x.push(v);
+    }
+    anyhow::ensure!(
+        x.len() == states.len(),
+        "--x: {} values given, the model has n = {} states ({})",
+        x.len(),
+        states.len(),
+        states.join(", ")
+    );
+    Ok(x)
+}
+
+fn list(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| format!("{x:e}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(p, q)| p * q).sum()
+}
+
+/// Run the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (model, _) = verify::load_model(&args.model)
+        .with_context(|| format!("loading {}", args.model.display()))?;
+    let states = &model.system.states;
+    let x = parse_state(&args.x, states)?;
+    let n = states.len();
+
+    let ir = ControllerIr::build(&model, &deterministic_limits())
+        .context("cannot build the controller IR")?;
+    let e = ControllerTapes::new(&ir, args.saturate).eval(&x);
+
+    // ∇V over z, on a graph whose variables are z (so paths through other
+    // components of Φ are not mixed in)
+    let nz = e.z.len();
+    let z_names: Vec<String> = (0..nz).map(|i| format!("z{i}")).collect();
+    let mut gz = Graph::with_vars(&z_names);
+    let zv = gz.vars();
+    let v = model.clf.build(&mut gz, &zv);
+    let grad_z_ids = gz.grad(v, &zv);
+    let grad_z = Tape::new(&gz, &grad_z_ids).eval(&e.z);
+
+    // ∇ₓ(V∘Φ) through the encoder
+    let mut gx = Graph::with_vars(states);
+    let xv = gx.vars();
+    let phi = model.encoder.build(&mut gx, &xv);
+    let w = model.clf.build(&mut gx, &phi);
+    let grad_x_ids = gx.grad(w, &xv);
+    let grad_x = Tape::new(&gx, &grad_x_ids).eval(&x);
+
+    let law = if args.saturate {
+        "Lin-Sontag"
+    } else {
+        "Sontag"
+    };
+    let row = |label: &str, value: String| println!("{label:<28} {value}");
+    row("x", list(&x));
+    row("z = Phi(x)", list(&e.z));
+    row("V", format!("{:e}", e.v));
+    row("grad_z V", list(&grad_z));
+    row("grad_x W (W = V o Phi)", list(&grad_x));
+    row("a = grad V . A z", format!("{:e}", e.a));
+    row("b = grad V . (Q z + q)", list(&e.b));
+    row(&format!("u ({law})"), list(&e.u));
+    row(
+        "Wdot lifted (a + b . u)",
+        format!("{:e}", e.a + dot(&e.b, &e.u)),
+    );
+    match frontend::closed_loop::plant_of_model(&model) {
+        Ok((_, plant)) if plant.n() == n && plant.m() == e.u.len() => {
+            let xdot = plant.deriv(&x, &e.u);
+            row("xdot = f(x) + g(x) u", list(&xdot));
+            row("Wdot true", format!("{:e}", dot(&grad_x, &xdot)));
+        }
+        Ok((spec, _)) => row(
+            "Wdot true",
+            format!(
+                "not computed: the stored spec '{}' has n = {}, m = {}, the model n = {n}, m = {}",
+                spec.name,
+                spec.n(),
+                spec.m(),
+                e.u.len()
+            ),
+        ),
+        Err(_) if model.system.spec_toml.trim().is_empty() => row(
+            "Wdot true",
+            "not computed: model.json stores no spec (f and g unknown)".into(),
+        ),
+        Err(err) => row("Wdot true", format!("not computed: {err}")),
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_states_are_clear_errors() {
+        let s = vec!["theta".to_string(), "omega".to_string()];
+        assert_eq!(parse_state("0.5, -1", &s).unwrap(), vec![0.5, -1.0]);
+        let e = parse_state("0.5", &s).unwrap_err().to_string();
+        assert!(
+            e.contains("1 values given") && e.contains("theta, omega"),
+            "{e}"
+        );
+        let e = parse_state("0.5,abc", &s).unwrap_err().to_string();
+        assert!(e.contains("entry 2 'abc'"), "{e}");
+        let e = parse_state("0.5,inf", &s).unwrap_err().to_string();
+        assert!(e.contains("not finite"), "{e}");
+    }
+}
