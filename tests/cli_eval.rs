@@ -230,7 +230,7 @@ fn eval_without_spec_and_bad_input() {
             "0.1,0.2,0.3",
             "3 values given, the model has n = 2 states (theta, omega)",
         ),
-        ("0.1", "1 values given"),
+        ("0.1", "1 value given"),
         ("0.1,abc", "entry 2 'abc' of '0.1,abc' is not a number"),
         ("0.1,", "entry 2 '' of '0.1,' is not a number"),
         ("nan,0", "is not finite"),

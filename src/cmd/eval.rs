@@ -45,8 +45,9 @@ fn parse_state(text: &str, states: &[String]) -> anyhow::Result<Vec<f64>> {
     }
     anyhow::ensure!(
         x.len() == states.len(),
-        "--x: {} values given, the model has n = {} states ({})",
+        "--x: {} value{} given, the model has n = {} states ({})",
         x.len(),
+        if x.len() == 1 { "" } else { "s" },
         states.len(),
         states.join(", ")
     );
@@ -147,7 +148,7 @@ mod tests {
         assert_eq!(parse_state("0.5, -1", &s).unwrap(), vec![0.5, -1.0]);
         let e = parse_state("0.5", &s).unwrap_err().to_string();
         assert!(
-            e.contains("1 values given") && e.contains("theta, omega"),
+            e.contains("1 value given") && e.contains("theta, omega"),
             "{e}"
         );
         let e = parse_state("0.5,abc", &s).unwrap_err().to_string();
