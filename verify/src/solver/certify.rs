@@ -575,6 +575,7 @@ pub fn write_dreal_record(
     record: &super::dreal::DRealRecord,
 ) -> Result<(), CertifyError> {
     let path = smt_dir.join(super::dreal::RECORD_FILE);
+    // plain data: serialising cannot fail in practice; reported like a manifest problem if it does
     let text = serde_json::to_string_pretty(record).map_err(|e| CertifyError::Manifest {
         path: path.clone(),
         detail: e.to_string(),
