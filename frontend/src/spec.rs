@@ -47,6 +47,9 @@ use symbolic::{Graph, Id};
 use toml::de::{DeTable, DeValue};
 use toml::Spanned;
 
+mod checks;
+pub use checks::SpecWarning;
+
 /// Network sizes and kinds (DESIGN.md "Networks").
 #[derive(Clone, Debug, PartialEq)]
 pub struct NetworkSettings {
@@ -242,6 +245,10 @@ pub struct SystemSpec {
     pub source: String,
     /// Where it came from (a path or `builtin:NAME`).
     pub origin: String,
+    /// Findings of the load-time checks that do not refuse the spec (a
+    /// denominator interval arithmetic cannot keep away from 0, a state no
+    /// input reaches, ...; `docs/spec-format.md`, "Load-time checks").
+    pub warnings: Vec<SpecWarning>,
 }
 
 /// Errors from reading a spec. Every message names the origin (file path or
@@ -629,6 +636,16 @@ impl<'s> Reader<'s> {
         (body == decoded).then_some(span.start + start)
     }
 
+    /// Byte offset where the text of an expression entry starts (inside the
+    /// quotes when the string has no escapes), for messages about the whole
+    /// expression.
+    fn expression_start(&self, v: &Val<'_>) -> usize {
+        match v.get_ref().as_str() {
+            Some(text) => self.string_body_start(v, text).unwrap_or(v.span().start),
+            None => v.span().start,
+        }
+    }
+
     /// Parse an expression entry (a string or a number) into `graph`.
     fn expression<F>(
         &self,
@@ -729,7 +746,8 @@ impl SystemSpec {
         if let Some(d) = Reader::get(root, "description") {
             rd.string(d, "description")?;
         }
-        let states = rd.names(rd.require(root, &root_span, "states")?, "states", &[])?;
+        let states_v = rd.require(root, &root_span, "states")?;
+        let states = rd.names(states_v, "states", &[])?;
         let inputs = rd.names(rd.require(root, &root_span, "inputs")?, "inputs", &states)?;
         let (n, m) = (states.len(), inputs.len());
 
@@ -824,6 +842,14 @@ impl SystemSpec {
                 ))
             }
         };
+        let mut sites = checks::Sites {
+            states: rd
+                .array(states_v, "states")?
+                .iter()
+                .map(|v| v.span().start)
+                .collect(),
+            ..checks::Sites::default()
+        };
         let fv = rd.require(root, &root_span, "f")?;
         let mut f = Vec::with_capacity(n);
         for (i, e) in rd
@@ -832,6 +858,7 @@ impl SystemSpec {
             .enumerate()
         {
             f.push(rd.expression(e, &format!("f[{i}]"), &mut graph, resolver)?);
+            sites.f.push(rd.expression_start(e));
         }
         let gv = rd.require(root, &root_span, "g")?;
         let mut g = Vec::with_capacity(m);
@@ -842,14 +869,18 @@ impl SystemSpec {
         {
             let field = format!("g[{i}]");
             let mut c = Vec::with_capacity(n);
+            let mut at = Vec::with_capacity(n);
             for (j, e) in rd
                 .array_len(col, &field, n, "one per state")?
                 .iter()
                 .enumerate()
             {
                 c.push(rd.expression(e, &format!("g[{i}][{j}]"), &mut graph, resolver)?);
+                at.push(rd.expression_start(e));
             }
             g.push(c);
+            sites.g.push(at);
+            sites.g_cols.push(col.span().start);
         }
 
         // sample time and boxes
@@ -906,8 +937,10 @@ impl SystemSpec {
                 ));
             }
         }
+        sites.u_ub = uubv.span().start;
         let u_bar = match Reader::get(root, "u_bar") {
             Some(v) => {
+                sites.u_bar = Some(v.span().start);
                 let x = rd.number(v, "u_bar")?;
                 if x <= 0.0 {
                     return Err(rd.err(v.span().start, "u_bar", format!("must be > 0, found {x}")));
@@ -1073,7 +1106,7 @@ impl SystemSpec {
             }
         }
 
-        Ok(SystemSpec {
+        let mut spec = SystemSpec {
             name,
             states,
             inputs,
@@ -1094,7 +1127,10 @@ impl SystemSpec {
             training,
             source: src.to_string(),
             origin: origin.to_string(),
-        })
+            warnings: Vec::new(),
+        };
+        spec.warnings = checks::check(&spec, &sites, &rd)?;
+        Ok(spec)
     }
 
     /// Read and parse a spec file; the path is the origin in error messages.

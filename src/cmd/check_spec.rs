@@ -1,4 +1,5 @@
-//! `koopcert check-spec FILE`: parse and validate a system spec, print what was understood.
+//! `koopcert check-spec FILE`: parse and validate a system spec (with the
+//! load-time checks; warnings go to stderr), print what was understood.
 
 use anyhow::Context as _;
 use frontend::spec::{load, SystemSpec};
@@ -86,7 +87,17 @@ pub fn summary(s: &SystemSpec) -> String {
 /// Parse the spec and print the summary; a bad spec is a one-line error.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let s = load(&args.file).context("invalid spec")?;
-    println!("{}: ok", s.origin);
+    for w in &s.warnings {
+        eprintln!("{w}");
+    }
+    match s.warnings.len() {
+        0 => println!("{}: ok", s.origin),
+        k => println!(
+            "{}: ok, {k} warning{} (above)",
+            s.origin,
+            if k == 1 { "" } else { "s" }
+        ),
+    }
     print!("{}", summary(&s));
     Ok(())
 }

@@ -1,0 +1,276 @@
+//! The load-time checks of a spec (`frontend/src/spec/checks.rs`, rules in
+//! `docs/spec-format.md` "Load-time checks"): one example per error, with
+//! the message's origin, line, column, field and the value it shows.
+
+use frontend::spec::{builtin, builtin_names, SystemSpec};
+
+/// A two-state spec with `dynamics` (the `f`, `g` and any extra top-level
+/// lines) first, so the expressions sit on lines 1 and 2.
+fn spec_src(dynamics: &str) -> String {
+    format!(
+        "{dynamics}\nname = \"t\"\nstates = [\"p\", \"q\"]\ninputs = [\"u\"]\nT = 0.01\n\
+         x_lb = [-1, -1]\nx_ub = [1, 1]\nu_lb = [-2]\nu_ub = [2]\n\n[params]\na = 2.0\n"
+    )
+}
+
+fn err_of(dynamics: &str) -> String {
+    match SystemSpec::from_toml_str(&spec_src(dynamics), "examples/x.toml") {
+        Ok(_) => panic!("accepted: {dynamics}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn warnings_of(dynamics: &str) -> Vec<String> {
+    SystemSpec::from_toml_str(&spec_src(dynamics), "examples/x.toml")
+        .unwrap_or_else(|e| panic!("refused: {e}"))
+        .warnings
+        .iter()
+        .map(|w| w.to_string())
+        .collect()
+}
+
+/// 1-based (line, column) of the first occurrence of `needle` in `src`.
+fn pos_of(src: &str, needle: &str) -> String {
+    let off = src.find(needle).expect("needle present");
+    let before = &src[..off];
+    let line = before.matches('\n').count() + 1;
+    let col = off - before.rfind('\n').map_or(0, |p| p + 1) + 1;
+    format!("examples/x.toml: line {line}, column {col}: ")
+}
+
+fn assert_has(msg: &str, parts: &[&str]) {
+    assert!(!msg.contains('\n'), "one line: {msg}");
+    for p in parts {
+        assert!(msg.contains(p), "missing {p:?} in: {msg}");
+    }
+}
+
+#[test]
+fn builtins_pass_without_warnings() {
+    for name in builtin_names() {
+        let s = builtin(name).expect("built-in loads");
+        assert!(s.warnings.is_empty(), "{name}: {:?}", s.warnings);
+    }
+}
+
+#[test]
+fn division_by_constant_zero_is_refused() {
+    let d = "f = [\"a/0\", \"-p\"]\ng = [[\"0\", \"1\"]]";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&spec_src(d), "a/0"),
+            "field `f[0]`: division by zero: the denominator `0.0` is 0 everywhere on X",
+            "enclosure [0, 0]",
+        ],
+    );
+}
+
+#[test]
+fn division_by_zero_at_the_origin_is_refused() {
+    let d = "f = [\"q\", \"-p\"]\ng = [[\"0\", \"1/p\"]]";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&spec_src(d), "1/p"),
+            "field `g[0][1]`: division by zero: the denominator `p` is 0 at x = (p = 0, q = 0)",
+        ],
+    );
+}
+
+#[test]
+fn denominator_changing_sign_in_x_is_refused() {
+    let d = "f = [\"q\", \"-p/(p - 0.3)\"]\ng = [[\"0\", \"1\"]]";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&spec_src(d), "-p/(p - 0.3)"),
+            "field `f[1]`: division by zero: the denominator `p - 0.3` is continuous on X",
+            "positive at x = (p = 1",
+            "negative at x = (p = 0",
+        ],
+    );
+}
+
+#[test]
+fn sqrt_of_a_negative_is_refused() {
+    let d = "f = [\"q\", \"sqrt(p)\"]\ng = [[\"0\", \"1\"]]";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&spec_src(d), "sqrt(p)"),
+            "field `f[1]`: sqrt of a negative number: its argument `p` is -1 at x = (p = -1",
+        ],
+    );
+}
+
+#[test]
+fn overflow_at_a_point_of_x_is_refused() {
+    let d = "f = [\"q\", \"exp(1000*p) - 1\"]\ng = [[\"0\", \"1\"]]";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&spec_src(d), "exp(1000"),
+            "field `f[1]`: evaluates to inf at x = (p = 1, q = -1) in X",
+        ],
+    );
+}
+
+#[test]
+fn non_equilibrium_origin_is_refused() {
+    // the issue's example: one state, f = ["a + 1"]
+    let src = "name = \"t\"\nstates = [\"a\"]\ninputs = [\"u\"]\nT = 0.01\nf = [\"a + 1\"]\n\
+               g = [[\"1\"]]\nx_lb = [-1]\nx_ub = [1]\nu_lb = [-1]\nu_ub = [1]\n";
+    let msg = SystemSpec::from_toml_str(src, "examples/x.toml")
+        .unwrap_err()
+        .to_string();
+    assert_has(
+        &msg,
+        &[
+            "examples/x.toml: line 5, column 7: field `f[0]`: f[0] = 1 at the origin",
+            "the origin must be an equilibrium, f(0) = 0",
+        ],
+    );
+    // a parameter offset in the second state
+    let d = "f = [\"q\", \"-p + a\"]\ng = [[\"0\", \"1\"]]";
+    assert_has(
+        &err_of(d),
+        &[
+            &pos_of(&spec_src(d), "-p + a"),
+            "field `f[1]`: f[1] = 2 at the origin (dq/dt at x = 0, u = 0",
+        ],
+    );
+}
+
+#[test]
+fn rounding_size_offset_at_the_origin_is_a_warning() {
+    let w = warnings_of("f = [\"q\", \"-p + sin(3.141592653589793)\"]\ng = [[\"0\", \"1\"]]");
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert_has(
+        &w[0],
+        &[
+            "examples/x.toml: line 1, column 12: warning: field `f[1]`",
+            "f[1] = 1.2246467991473532e-16 at the origin",
+        ],
+    );
+}
+
+#[test]
+fn input_acting_on_nothing_is_refused() {
+    let d = "f = [\"q\", \"-p\"]\ng = [[\"0\", \"0 * p\"]]";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&spec_src(d), "[\"0\", \"0 * p\"]"),
+            "field `g[0]`: input 'u' acts on nothing: every entry of its column g[0] is 0 on X",
+        ],
+    );
+}
+
+#[test]
+fn frozen_state_is_refused() {
+    let d = "f = [\"0\", \"-q\"]\ng = [[\"0\", \"1\"]]";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            "examples/x.toml: line 1, column 7: field `f[0]`",
+            "state 'p' never changes: f[0] and every g[i][0] are 0 on X",
+        ],
+    );
+}
+
+#[test]
+fn state_no_input_reaches_is_a_warning() {
+    let d = "f = [\"-p\", \"-q\"]\ng = [[\"0\", \"1\"]]";
+    let w = warnings_of(d);
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert_has(
+        &w[0],
+        &[
+            &pos_of(&spec_src(d), "\"p\", \"q\"]"),
+            "warning: field `states[0]`: no input can influence state 'p'",
+        ],
+    );
+    assert!(
+        !w[0].contains("appears in no expression"),
+        "p occurs in f[0]: {}",
+        w[0]
+    );
+    // a cart-like position that appears nowhere but is driven through its velocity
+    assert!(warnings_of("f = [\"q\", \"0\"]\ng = [[\"0\", \"1\"]]").is_empty());
+}
+
+#[test]
+fn u_bar_beyond_u_is_refused() {
+    let d = "f = [\"q\", \"-p\"]\ng = [[\"0\", \"1\"]]\nu_bar = 3";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            "examples/x.toml: line 3, column 9: field `u_bar`",
+            "ū = 3 is larger than every ‖u‖₂ with u in U (at most 2)",
+        ],
+    );
+}
+
+#[test]
+fn u_bar_ball_outside_u_is_a_warning() {
+    let src = spec_src("f = [\"q\", \"-p\"]\ng = [[\"0\", \"1\"]]\nu_bar = 1.5")
+        .replace("u_lb = [-2]", "u_lb = [-1]");
+    let s = SystemSpec::from_toml_str(&src, "examples/x.toml").unwrap();
+    assert_eq!(s.warnings.len(), 1, "{:?}", s.warnings);
+    assert_has(
+        &s.warnings[0].to_string(),
+        &[
+            "examples/x.toml: line 3, column 9: warning: field `u_bar`",
+            "‖u‖₂ ≤ ū = 1.5 lie outside U = [-1, 2]",
+            "the ball fits for ū ≤ 1",
+        ],
+    );
+}
+
+#[test]
+fn box_without_origin_is_refused() {
+    let src = spec_src("f = [\"q\", \"-p\"]\ng = [[\"0\", \"1\"]]")
+        .replace("x_lb = [-1, -1]", "x_lb = [0.5, -1]");
+    let msg = SystemSpec::from_toml_str(&src, "examples/x.toml")
+        .unwrap_err()
+        .to_string();
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&src, "[1, 1]"),
+            "field `x_ub[0]`: the box X must contain the origin, found [0.5, 1] for state 0",
+        ],
+    );
+}
+
+#[test]
+fn loose_intervals_are_not_refused() {
+    // the enclosure of 2 + cos(p) excludes 0 outright; that of p^2 - 2p + 2
+    // over [-1, 1] is [-1, 5] but bisection shows it positive
+    assert!(warnings_of("f = [\"q\", \"-p/(2 + cos(p))\"]\ng = [[\"0\", \"1\"]]").is_empty());
+    assert!(
+        warnings_of("f = [\"q\", \"-p/(p^2 - 2*p + 2)\"]\ng = [[\"0\", \"1/(q^2 + 1)\"]]")
+            .is_empty()
+    );
+    // (p - q)^2 + 0.001 written expanded stays unproved near p = q: a warning, not an error
+    let d = "f = [\"q\", \"-p/(p^2 - 2*p*q + q^2 + 0.001)\"]\ng = [[\"0\", \"1\"]]";
+    let w = warnings_of(d);
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert_has(
+        &w[0],
+        &[
+            &pos_of(&spec_src(d), "-p/("),
+            "warning: field `f[1]`: interval arithmetic could not keep the denominator",
+            "away from 0 on X",
+        ],
+    );
+}
