@@ -144,12 +144,14 @@ pub fn closed_loop_figures(
 /// paper-style 10 random initial states (seeded by the model's seed) and
 /// `samples` more over X (horizon: the spec's `closed_loop_horizon`), the figures (PNG + SVG), the training curves, and
 /// `report.md` with the certificate verdict (if `cert` names a
-/// `certificate.json`), training curves, model error and closed-loop figures.
+/// `certificate.json`), training curves, model error, the wall-clock
+/// `timings` of the run's steps (a table, omitted when empty) and closed-loop figures.
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,
     cert: Option<&Path>,
     samples: usize,
+    timings: &[(String, f64)],
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let sys = &model.system;
@@ -244,6 +246,16 @@ pub fn write_run_artifacts(
         let _ = writeln!(s, "| metric | value |\n|---|---|");
         for (k, v) in &model.metrics {
             let _ = writeln!(s, "| {k} | {v:.6e} |");
+        }
+    }
+    if !timings.is_empty() {
+        // wall-clock times live here (and in timings.json), not in the hashed files
+        let _ = writeln!(
+            s,
+            "\n## Timings (wall clock)\n\n| step | seconds |\n|---|---|"
+        );
+        for (k, v) in timings {
+            let _ = writeln!(s, "| {k} | {v:.2} |");
         }
     }
     let _ = writeln!(s, "\n## Closed loop on the true plant\n");
@@ -399,7 +411,7 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let cert = tmp.path().join("certificate.json");
         std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
-        write_run_artifacts(tmp.path(), &m, Some(&cert), 20).unwrap();
+        write_run_artifacts(tmp.path(), &m, Some(&cert), 20, &[]).unwrap();
         let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
         for needle in [
             "verdict: **unknown**",

@@ -11,6 +11,10 @@
 //! 5. controller: the standalone Rust crate in `DIR/controller/`;
 //! 6. closed loop on the true plant, figures and `DIR/report.md`.
 //!
+//! Wall-clock times of the steps go to `DIR/timings.json` and the report
+//! only, so the hashed outputs are the same bytes for the same inputs and
+//! seed whatever the run time and thread count.
+//!
 //! Per-box SMT-LIB lemma files are large (hundreds of KB per leaf), so `run`
 //! does not write them; `koopcert check DIR/cert --solver z3` writes and
 //! re-runs them.
@@ -229,16 +233,8 @@ fn step_certificate(
     args: &Args,
     out: &Path,
 ) -> anyhow::Result<PathBuf> {
-    let t0 = Instant::now();
     let c = Conditions::build(model, true);
-    let cert = Certificate::new(
-        model,
-        bytes,
-        &c,
-        proof,
-        &prover_config(args, model),
-        t0.elapsed().as_secs_f64(),
-    );
+    let cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model));
     let dir = out.join("cert");
     let path = write_certificate_dir(&dir, &cert, bytes)?;
     eprintln!("[4/6] certificate ({}) -> {}", cert.verdict, path.display());
@@ -291,12 +287,14 @@ fn step_report(
     cert_dir: &Path,
     out: &Path,
     samples: usize,
+    timings: &[(String, f64)],
 ) -> anyhow::Result<()> {
     crate::report::write_run_artifacts(
         out,
         model,
         Some(&cert_dir.join("certificate.json")),
         samples,
+        timings,
     )?;
     eprintln!(
         "[6/6] closed loop, figures, report -> {}",
@@ -315,16 +313,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&spec.name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    // wall-clock times go to report.md and timings.json only, never into
+    // the hashed files (model.json, certificate.json, SMT files, the crate)
+    let mut timings: Vec<(String, f64)> = Vec::new();
+    let mut lap = Instant::now();
+    let mut record = |name: &str, timings: &mut Vec<(String, f64)>| {
+        timings.push((name.to_string(), lap.elapsed().as_secs_f64()));
+        lap = Instant::now();
+    };
     let all = step_data(&spec, &args, &out)?;
+    record("data", &mut timings);
     let seed = args.seed.unwrap_or(spec.training.train_seed);
     let (train, test) = all.split(0.2, seed);
     let outcome = step_cegis(&spec, &train, &args)?;
+    record("train + CEGIS", &mut timings);
+    timings.push(("last proof attempt (search)".into(), outcome.proof.seconds));
     let mut model = outcome.model;
     let bytes = step_model(&mut model, &test, seed, &out)?;
+    record("model metrics", &mut timings);
     let cert_dir = step_certificate(&model, &bytes, &outcome.proof, &args, &out)?;
+    record("certificate", &mut timings);
     step_audit_and_queries(&model, &cert_dir)?;
+    record("audit + SMT queries", &mut timings);
     step_controller(&model, &cert_dir, &out)?;
-    step_report(&model, &cert_dir, &out, args.samples)?;
+    record("controller crate", &mut timings);
+    timings.push((
+        "total before the report".into(),
+        start.elapsed().as_secs_f64(),
+    ));
+    let json = serde_json::to_string_pretty(&serde_json::Value::Object(
+        timings
+            .iter()
+            .map(|(k, v)| (k.clone(), serde_json::json!(v)))
+            .collect(),
+    ))?;
+    verify::solver::certify::write_atomic(&out.join("timings.json"), &json)?;
+    step_report(&model, &cert_dir, &out, args.samples, &timings)?;
     println!("{:<28} {}", "system", spec.name);
     println!("{:<28} {}", "seed", seed);
     println!("{:<28} {}", "CEGIS rounds", outcome.rounds.len());

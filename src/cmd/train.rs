@@ -1,6 +1,7 @@
 //! `koopcert train`: learn the lifted bilinear model and the neural CLF from
 //! data (generated from the spec unless `--data` is given), print progress and
-//! a summary table, and write `model.json`.
+//! a summary table, and write `model.json`. The training time is printed,
+//! not written: model.json is the same bytes for the same inputs and seed.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -104,7 +105,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.check_points,
         opts.seed.wrapping_add(0x9e37_79b9),
     );
-    model.metrics.insert("train_seconds".into(), train_secs);
     learn::save_model(&out, &model)?;
     let fit = &report.edmd;
     println!("{:<34} {}", "system", spec.name);

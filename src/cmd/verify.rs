@@ -140,7 +140,7 @@ pub fn verify_model(
         }
     };
     let res = prove(&c, &Region::from_model(model), cfg, Some(&progress));
-    let cert = Certificate::new(model, model_bytes, &c, &res, cfg, build_s);
+    let cert = Certificate::new(model, model_bytes, &c, &res, cfg);
     write_certificate_dir(out, &cert, model_bytes)?;
     Ok(res)
 }

@@ -46,11 +46,16 @@ pub struct Limits {
 }
 
 impl Default for Limits {
+    /// Iteration and node limits only, the time limit out of reach: a run
+    /// stopped by the clock would make the simplified DAG — and with it the
+    /// certificate, the SMT files and the audit — depend on the machine's
+    /// speed (issue 15, reproducible bytes). 8 iterations and 50 000
+    /// e-nodes bound the work.
     fn default() -> Self {
         Limits {
             iterations: 8,
             nodes: 50_000,
-            seconds: 5.0,
+            seconds: 1.0e6,
         }
     }
 }

@@ -33,16 +33,10 @@ pub struct SolverInfo {
     pub method: String,
 }
 
-/// Wall-clock times in seconds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Times {
-    /// Building and simplifying the conditions.
-    pub build_seconds: f64,
-    /// The branch-and-bound search.
-    pub prove_seconds: f64,
-}
-
-/// The prover settings used.
+/// The prover settings used. Wall-clock times and the thread count are not
+/// recorded: the same model and settings give the same bytes however long
+/// the run took and however many threads it had (the times are printed and
+/// go into `report.md`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Settings {
     /// Time limit in seconds, if any.
@@ -51,8 +45,6 @@ pub struct Settings {
     pub max_boxes: usize,
     /// Minimum box width.
     pub min_width: f64,
-    /// Threads (0 = default).
-    pub threads: usize,
 }
 
 /// One egg run, as recorded.
@@ -95,8 +87,6 @@ pub struct Certificate {
     pub boxes: usize,
     /// The solver.
     pub solver: SolverInfo,
-    /// Times.
-    pub times: Times,
     /// Prover settings.
     pub settings: Settings,
     /// egg runs on the conditions.
@@ -119,7 +109,6 @@ impl Certificate {
         conditions: &Conditions,
         result: &ProofResult,
         cfg: &ProverConfig,
-        build_seconds: f64,
     ) -> Self {
         let (reason, cexs) = match &result.verdict {
             Verdict::Proved => (String::new(), Vec::new()),
@@ -152,15 +141,10 @@ impl Certificate {
                          outward rounding"
                     .into(),
             },
-            times: Times {
-                build_seconds,
-                prove_seconds: result.seconds,
-            },
             settings: Settings {
                 time_limit_seconds: cfg.time_limit.map(|t| t.as_secs_f64()),
                 max_boxes: cfg.max_boxes,
                 min_width: cfg.min_width,
-                threads: cfg.threads,
             },
             simplify: conditions
                 .simplify_reports

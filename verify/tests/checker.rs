@@ -24,7 +24,7 @@ fn proved() -> (ModelFile, Vec<u8>, Certificate) {
     (
         m.clone(),
         bytes.clone(),
-        Certificate::new(&m, &bytes, &c, &res, &cfg, 0.0),
+        Certificate::new(&m, &bytes, &c, &res, &cfg),
     )
 }
 

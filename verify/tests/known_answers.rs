@@ -104,7 +104,7 @@ fn stable_linear_plant_with_lyapunov_p_is_proved_and_rechecked() {
 
     // the certificate re-checks independently
     let bytes = serde_json::to_vec(&m).unwrap();
-    let cert = Certificate::new(&m, &bytes, &c, &res, &cfg(), 0.0);
+    let cert = Certificate::new(&m, &bytes, &c, &res, &cfg());
     let rep = check_certificate(&cert, &m, &bytes);
     assert!(rep.confirmed, "{:?}", rep.problems);
     assert_eq!(
@@ -141,7 +141,7 @@ fn wrong_p_is_refuted_with_a_real_counterexample() {
 
     // and a counterexample certificate re-checks
     let bytes = serde_json::to_vec(&m).unwrap();
-    let cert = Certificate::new(&m, &bytes, &c, &res, &cfg(), 0.0);
+    let cert = Certificate::new(&m, &bytes, &c, &res, &cfg());
     let rep = check_certificate(&cert, &m, &bytes);
     assert!(
         rep.confirmed && rep.counterexamples_ok == cexs.len(),
@@ -208,7 +208,7 @@ fn input_affine_model_known_answers() {
     // the certificate re-checks from the model file, offsets included
     let bytes = serde_json::to_vec(&ok).unwrap();
     let c = Conditions::build(&ok, true);
-    let cert = Certificate::new(&ok, &bytes, &c, &res, &cfg(), 0.0);
+    let cert = Certificate::new(&ok, &bytes, &c, &res, &cfg());
     let rep = check_certificate(&cert, &ok, &bytes);
     assert!(rep.confirmed, "{:?}", rep.problems);
 
