@@ -37,6 +37,12 @@
 //! expressions are errors that name the origin, the line and column in the
 //! TOML text, and the field (`f[1]`, `g[0][1]`, `network.clf_rows`; indices
 //! are 0-based).
+//!
+//! After parsing, the load-time checks (`checks`, rules in
+//! `docs/spec-format.md`) refuse plants no CLF about the origin can make
+//! sense of (f(0) ≠ 0, a division by 0 or `sqrt` of a negative in X, an
+//! input acting on nothing, a frozen state, ū beyond U) and collect
+//! warnings in [`SystemSpec::warnings`].
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::Range;
