@@ -208,7 +208,7 @@ pub fn verify_model(
         }
     };
     let res = prove(&c, &Region::from_model(model), cfg, Some(&progress));
-    let mut cert = Certificate::new(model, model_bytes, &c, &res, cfg, build_s);
+    let mut cert = Certificate::new(model, model_bytes, &c, &res, cfg);
     // the closed-loop section whenever the model's spec gives the plant
     if let Ok((spec, _)) = frontend::closed_loop::plant_of_model(model) {
         let (cl, r) = closed_loop_certificate(
