@@ -73,6 +73,10 @@ pub struct Args {
     /// Prover threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// The deployed feedback law that is certified and shipped: `lin-sontag`
+    /// (bounded, ‖u‖ < ū) or `sontag` (unbounded).
+    #[arg(long, default_value = "lin-sontag")]
+    pub law: String,
     /// Random initial states over X in the report's closed-loop study.
     #[arg(long, default_value_t = crate::report::DEFAULT_REPORT_SAMPLES)]
     pub samples: usize,
@@ -376,6 +380,8 @@ fn step_closed_loop(model: &ModelFile, res: &RoaResult, law: ControlLaw) -> Clos
 fn step_audit_and_queries(
     model: &ModelFile,
     proof: &ProofResult,
+    closed: &ClosedLoopCertificate,
+    spec: &SystemSpec,
     cert_dir: &Path,
 ) -> anyhow::Result<()> {
     let audit = emit::audit::audit(model, &symbolic::simplify::Limits::default());
@@ -389,6 +395,17 @@ fn step_audit_and_queries(
     // dReal's δ below the proved margins when there is a proof
     let margins = matches!(proof.verdict, verify::Verdict::Proved).then_some(&proof.margins);
     let w = verify::solver::certify::write_queries(cert_dir, &c, &region, None, 0, margins)?;
+    // the closed-loop claim as a dReal query, when a level is certified
+    let cond = ClosedLoopConditions::build(model, &spec.plant_ir(), closed.law)?;
+    if let Some(q) = verify::closed_loop::closed_loop_dreal_query(&cond, &region, closed) {
+        let (text, delta) = q?;
+        let path = cert_dir.join("smt").join("falsify_closed_loop_dreal.smt2");
+        verify::solver::certify::write_atomic(&path, &text)?;
+        eprintln!(
+            "[4/6] closed-loop dReal query (δ = {delta:e}) -> {}",
+            path.display()
+        );
+    }
     eprintln!(
         "[4/6] audit -> {}, queries -> {}, {}",
         cert_dir.join("audit.txt").display(),
@@ -466,7 +483,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     record("data", &mut timings);
     let seed = args.seed.unwrap_or(spec.training.train_seed);
     let (train, test) = all.split(0.2, seed);
-    let law = ControlLaw::LinSontag;
+    let law = ControlLaw::from_name(&args.law)
+        .with_context(|| format!("--law: unknown law '{}' (lin-sontag, sontag)", args.law))?;
     let outcome = step_cegis(&spec, &train, &args, law)?;
     record("train + CEGIS", &mut timings);
     timings.push(("last proof attempt (search)".into(), outcome.proof.seconds));
@@ -478,7 +496,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let closed = step_closed_loop(&model, &roa, law);
     let cert_dir = step_certificate(&model, &bytes, &outcome.proof, Some(&closed), &args, &out)?;
     record("certificate", &mut timings);
-    step_audit_and_queries(&model, &outcome.proof, &cert_dir)?;
+    step_audit_and_queries(&model, &outcome.proof, &closed, &spec, &cert_dir)?;
     record("audit + SMT queries", &mut timings);
     step_controller(&model, law, &cert_dir, &out)?;
     record("controller crate", &mut timings);

@@ -44,6 +44,9 @@ pub struct Args {
     /// Per-query timeout of an external solver, seconds.
     #[arg(long, default_value_t = 60.0)]
     pub solver_timeout: f64,
+    /// The deployed law of the closed-loop certificate: `lin-sontag` (bounded) or `sontag`.
+    #[arg(long, default_value = "lin-sontag")]
+    pub law: String,
     /// Measure the prover (boxes/s, time to the verdict) with 1 and 2 threads; writes nothing.
     #[arg(long)]
     pub bench: bool,
@@ -183,6 +186,7 @@ pub fn verify_model(
     cfg: &ProverConfig,
     simplify: bool,
     quiet: bool,
+    law: symbolic::plant::ControlLaw,
 ) -> anyhow::Result<ProofResult> {
     let t0 = Instant::now();
     let c = Conditions::build(model, simplify);
@@ -211,12 +215,7 @@ pub fn verify_model(
     let mut cert = Certificate::new(model, model_bytes, &c, &res, cfg);
     // the closed-loop section whenever the model's spec gives the plant
     if let Ok((spec, _)) = frontend::closed_loop::plant_of_model(model) {
-        let (cl, r) = closed_loop_certificate(
-            model,
-            &spec.plant_ir(),
-            symbolic::plant::ControlLaw::LinSontag,
-            cfg.threads,
-        )?;
+        let (cl, r) = closed_loop_certificate(model, &spec.plant_ir(), law, cfg.threads)?;
         if !quiet {
             eprintln!(
                 "closed loop: {} boxes in {:.1} s, {}",
@@ -252,6 +251,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(kind) => Some(verify::solver::Solver::detect(kind)?),
         None => None,
     };
+    let law = symbolic::plant::ControlLaw::from_name(&args.law)
+        .with_context(|| format!("--law: unknown law '{}' (lin-sontag, sontag)", args.law))?;
     let res = verify_model(
         &model,
         &bytes,
@@ -259,6 +260,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args.config(),
         !args.no_simplify,
         false,
+        law,
     )?;
     print_summary(&res);
     println!(

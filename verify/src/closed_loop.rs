@@ -1089,3 +1089,42 @@ pub fn closed_loop_claim(law: ControlLaw, c: Option<f64>, c_r: f64, r: f64, u_ba
         None => "no level certified".into(),
     }
 }
+
+/// The closed-loop dReal query of a proved section (`None` without a level).
+pub fn closed_loop_dreal_query(
+    cond: &ClosedLoopConditions,
+    region: &Region,
+    cl: &ClosedLoopCertificate,
+) -> Option<Result<(String, f64), emit::smt::SmtError>> {
+    let c = cl.c?;
+    let r = &cond.ir.roots;
+    // δ a tenth of the smallest margin (decrease, level above c_r), as for the lifted query
+    let margin = cl
+        .wdot_upper_max
+        .map_or(f64::INFINITY, f64::abs)
+        .min(c - cl.c_r)
+        .min(c);
+    let delta = if margin.is_finite() && margin > 0.0 {
+        let d = margin / 10.0;
+        10f64.powf(d.log10().floor()).max(1e-12)
+    } else {
+        1e-3
+    };
+    let q = crate::solver::queries::ClosedLoopFalsification {
+        graph: &cond.ir.graph,
+        roots: [
+            r[CL_W],
+            r[CL_WDOT_STABLE],
+            r[CL_WDOT_DIRECT],
+            r[CL_LIFT_A],
+            r[CL_LIFT_NORM],
+        ],
+        needs_lifted: cond.law.needs_lifted_decrease(),
+        x_lb: &region.x_lb,
+        x_ub: &region.x_ub,
+        r: region.r,
+        c,
+        c_r: cl.c_r,
+    };
+    Some(q.dreal(delta).map(|s| (s, delta)))
+}

@@ -108,3 +108,93 @@ impl Falsification<'_> {
         )
     }
 }
+
+/// The falsification query of a closed-loop certificate with level `c`
+/// (`docs/closed-loop.md`): a model is a point that breaks the claim,
+/// `x ∈ X` with
+/// 1. `W ≤ c ∧ ‖x‖² ≥ r² ∧ (W ≤ 0 ∨ Ẇ ≥ 0 ∨ [Lin–Sontag] a − ū‖b‖ ≥ 0)`, where `Ẇ` is the
+///    stable form for `a ≤ 0` and the direct form for `a > 0` (the runtime's branches), or
+/// 2. `x ∈ ∂X ∧ W ≤ c`, or
+/// 3. `‖x‖² ≤ r² ∧ W > c_r`.
+///
+/// `unsat` proves the claim for this `c` (with `c > c_r` checked numerically);
+/// SMT-LIB's division is total (a quotient by 0 is an unconstrained value), so
+/// the formula over-approximates the failures and `unsat` stays a proof.
+#[derive(Clone, Copy, Debug)]
+pub struct ClosedLoopFalsification<'a> {
+    /// Graph over the state variables.
+    pub graph: &'a Graph,
+    /// `[W, Ẇ_stable, Ẇ_direct, a, a − ū‖b‖]`.
+    pub roots: [Id; 5],
+    /// Whether the law needs the lifted decrease (Lin–Sontag).
+    pub needs_lifted: bool,
+    /// Lower corner of X.
+    pub x_lb: &'a [f64],
+    /// Upper corner of X.
+    pub x_ub: &'a [f64],
+    /// Ball radius.
+    pub r: f64,
+    /// The certified level.
+    pub c: f64,
+    /// The bound of W on the ball.
+    pub c_r: f64,
+}
+
+impl ClosedLoopFalsification<'_> {
+    /// dReal 4 syntax, shared terms as macros over the states, `:precision δ`.
+    pub fn dreal(&self, delta: f64) -> Result<String, SmtError> {
+        let bounds: Vec<(f64, f64)> = self
+            .x_lb
+            .iter()
+            .copied()
+            .zip(self.x_ub.iter().copied())
+            .collect();
+        let script = Script {
+            comments: vec![
+                "koopcert closed-loop falsification query (dReal 4): a model breaks the closed-loop claim".into(),
+                format!("level c = {:e}, c_r = {:e}, r = {}; delta = {delta:e} (`delta-sat` is never a proof; `unsat` proves the claim for this c)", self.c, self.c_r, self.r),
+                "formula: (W <= c and |x|^2 >= r^2 and (W <= 0 or Wdot >= 0 or lifted decrease fails)) or (x on the boundary of X and W <= c) or (|x|^2 <= r^2 and W > c_r)".into(),
+            ],
+            dialect: Dialect::DReal,
+            options: vec![format!("(set-option :precision {})", lit(delta))],
+            graph: self.graph,
+            bounds: &bounds,
+            get_model: true,
+        };
+        let n = self.graph.num_vars() as u32;
+        let vars: Vec<String> = (0..n).map(|i| var_symbol(self.graph, i)).collect();
+        let norm: Vec<String> = vars.iter().map(|v| format!("(* {v} {v})")).collect();
+        let r2 = format!("(* {r} {r})", r = lit(self.r));
+        let (c, c_r) = (lit(self.c), lit(self.c_r));
+        let on_boundary: Vec<String> = vars
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                format!(
+                    "(= {v} {}) (= {v} {})",
+                    lit(self.x_lb[i]),
+                    lit(self.x_ub[i])
+                )
+            })
+            .collect();
+        let needs_lifted = self.needs_lifted;
+        script.render(&self.roots, Sharing::Macro, |t| {
+            let lifted = if needs_lifted {
+                format!(" (>= {} 0.0)", t[4])
+            } else {
+                String::new()
+            };
+            let sq = format!("(+ 0.0 {})", norm.join(" "));
+            format!(
+                "(or (and (<= {w} {c}) (>= {sq} {r2}) (or (<= {w} 0.0) (and (<= {a} 0.0) (>= {ws} 0.0)) (and (> {a} 0.0) (>= {wd} 0.0)){lifted})) \
+                 (and (<= {w} {c}) (or {bd})) \
+                 (and (<= {sq} {r2}) (> {w} {c_r})))",
+                w = t[0],
+                ws = t[1],
+                wd = t[2],
+                a = t[3],
+                bd = on_boundary.join(" ")
+            )
+        })
+    }
+}
