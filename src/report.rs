@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
+use emit::escape::{md_cell_code, md_code, md_text};
 use frontend::closed_loop::{
     check_fit, plant_of_model, sample_states, simulate, Controller, Run, Summary,
 };
@@ -42,7 +43,13 @@ pub fn certificate_markdown(path: &Path) -> anyhow::Result<String> {
         .get("verdict")
         .and_then(|v| v.as_str())
         .unwrap_or("(no verdict field)");
-    let _ = writeln!(s, "- verdict: **{verdict}** (from `{}`)", path.display());
+    // every string here comes from the certificate file: escaped on the way in
+    let _ = writeln!(
+        s,
+        "- verdict: **{}** (from {})",
+        md_text(verdict),
+        md_code(&path.display().to_string())
+    );
     for (k, val) in obj {
         if k == "verdict" {
             continue;
@@ -67,7 +74,7 @@ pub fn certificate_markdown(path: &Path) -> anyhow::Result<String> {
             _ => None,
         };
         if let Some(x) = shown {
-            let _ = writeln!(s, "- {k}: {x}");
+            let _ = writeln!(s, "- {}: {}", md_text(k), md_text(&x));
         }
     }
     Ok(s)
@@ -185,7 +192,7 @@ pub fn write_run_artifacts(
     };
 
     let mut s = String::new();
-    let _ = writeln!(s, "# koopcert run report: `{}`\n", sys.name);
+    let _ = writeln!(s, "# koopcert run report: {}\n", md_code(&sys.name));
     let _ = writeln!(
         s,
         "n = {}, m = {}, N = {}, T = {} s, X = {}, ū = {}, r = {}, seed {}.\n",
@@ -209,8 +216,8 @@ pub fn write_run_artifacts(
         Some(p) => {
             let _ = writeln!(
                 s,
-                "No certificate at `{}`: the CLF conditions are **not verified**.",
-                p.display()
+                "No certificate at {}: the CLF conditions are **not verified**.",
+                md_code(&p.display().to_string())
             );
         }
         None => {
@@ -228,7 +235,7 @@ pub fn write_run_artifacts(
                 let terms: Vec<String> = last
                     .losses
                     .iter()
-                    .map(|(k, v)| format!("{k} = {v:.3e}"))
+                    .map(|(k, v)| format!("{} = {v:.3e}", md_code(k)))
                     .collect();
                 let _ = writeln!(s, "Last epoch ({}): {}.\n", last.epoch, terms.join(", "));
             }
@@ -243,7 +250,7 @@ pub fn write_run_artifacts(
     } else {
         let _ = writeln!(s, "| metric | value |\n|---|---|");
         for (k, v) in &model.metrics {
-            let _ = writeln!(s, "| {k} | {v:.6e} |");
+            let _ = writeln!(s, "| {} | {v:.6e} |", md_cell_code(k));
         }
     }
     let _ = writeln!(s, "\n## Closed loop on the true plant\n");
@@ -384,9 +391,8 @@ mod tests {
     #[test]
     fn run_artifacts_have_the_report_sections_and_figures() {
         let mut m = emit::rust::synthetic_model(&emit::rust::benchmark_sized_specs()[0]);
-        m.system.spec_toml = frontend::spec::builtin_source("pendulum")
-            .unwrap()
-            .to_string();
+        // the summary must agree with the spec it records
+        m.system = frontend::spec::builtin("pendulum").unwrap().summary();
         m.history = (0..5)
             .map(|e| symbolic::nn::EpochRecord {
                 epoch: e,

@@ -25,8 +25,8 @@ fn pendulum_model() -> symbolic::nn::ModelFile {
         .to_string();
     let spec =
         frontend::spec::SystemSpec::from_toml_str(&m.system.spec_toml, "builtin:pendulum").unwrap();
-    m.system.states = spec.states.clone();
-    m.system.inputs = spec.inputs.clone();
+    // the whole summary from the spec: the loaders check that they agree
+    m.system = spec.summary();
     m
 }
 

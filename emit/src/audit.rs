@@ -17,6 +17,7 @@ use symbolic::nn::{ClfTerms, ModelFile};
 use symbolic::simplify::{simplify, Limits, SimplifyReport};
 use symbolic::{Graph, Id};
 
+use crate::escape::{smt_comment, text_line};
 use crate::smt::{emit_terms, Dialect, Sharing, SmtError};
 
 /// One audited expression.
@@ -63,8 +64,9 @@ pub struct Audit {
 pub fn audit(model: &ModelFile, limits: &Limits) -> Audit {
     let mut items = Vec::new();
     let mut groups = Vec::new();
-    // Φ over x
-    let mut gx = Graph::with_vars(&model.system.states);
+    // Φ over x; the state names show in the print-out, so on one line each
+    let names: Vec<String> = model.system.states.iter().map(|n| text_line(n)).collect();
+    let mut gx = Graph::with_vars(&names);
     let x = gx.vars();
     let phi = model.encoder.build(&mut gx, &x);
     for (i, _) in phi.iter().enumerate() {
@@ -220,10 +222,9 @@ pub fn validation_query(
     let b = g.import(simplified, &[s], &vars)[0];
     let t = emit_terms(&g, &[a, b], Dialect::Uninterpreted, Sharing::DefineFun)?;
     let mut q = String::new();
-    let _ = writeln!(
-        q,
-        "; koopcert translation validation of '{name}': original != simplified must be unsat"
-    );
+    q.push_str(&smt_comment(&format!(
+        "koopcert translation validation of '{name}': original != simplified must be unsat"
+    )));
     let _ = writeln!(
         q,
         "; tanh/sin/cos/exp/sqrt are uninterpreted; variables unbounded"

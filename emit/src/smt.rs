@@ -470,7 +470,8 @@ pub fn bound_assertion(sym: &str, lo: f64, hi: f64) -> Result<String, SmtError> 
 /// optionally `(get-model)`. `body` is a formula over `terms.roots`.
 #[derive(Clone, Debug)]
 pub struct Script<'a> {
-    /// Comment lines (without `;`), e.g. what the query means.
+    /// Comment lines (without `;`), e.g. what the query means; written
+    /// through [`crate::escape::smt_comment`], one comment line per line.
     pub comments: Vec<String>,
     /// Dialect (selects the logic).
     pub dialect: Dialect,
@@ -495,8 +496,9 @@ impl Script<'_> {
         let t = emit_terms(self.graph, roots, self.dialect, sharing)?;
         let mut s = String::new();
         for c in &self.comments {
+            // a comment with line breaks becomes several comment lines
             for line in c.lines() {
-                let _ = writeln!(s, "; {line}");
+                s.push_str(&crate::escape::smt_comment(line));
             }
         }
         for o in &self.options {

@@ -3,7 +3,7 @@
 //! # Schema (full reference with examples: `docs/spec-format.md`)
 //!
 //! ```toml
-//! name   = "pendulum"                  # required, string
+//! name   = "pendulum"                  # required, a slug: letters, digits, '_', '-' (≤ 64 bytes)
 //! states = ["theta", "omega"]          # required, n ≥ 1 distinct identifiers
 //! inputs = ["u"]                       # required, m ≥ 1 distinct identifiers
 //! T      = 0.005                       # required, sample time > 0
@@ -293,7 +293,6 @@ pub enum SpecError {
     },
 }
 
-const FUNCTIONS: [&str; 6] = ["sin", "cos", "tanh", "exp", "sqrt", "abs"];
 const TOP_KEYS: [&str; 18] = [
     "name",
     "states",
@@ -583,26 +582,8 @@ impl<'s> Reader<'s> {
     }
 
     fn identifier(&self, s: &str, offset: usize, field: &str) -> Result<(), SpecError> {
-        let mut chars = s.chars();
-        let ok = chars
-            .next()
-            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
-            && chars.all(|c| c.is_ascii_alphanumeric() || c == '_');
-        if !ok {
-            return Err(self.err(
-                offset,
-                field,
-                format!("'{s}' is not a valid name (letters, digits and '_', not starting with a digit)"),
-            ));
-        }
-        if FUNCTIONS.contains(&s) {
-            return Err(self.err(
-                offset,
-                field,
-                format!("'{s}' is a function name and cannot be used as a name"),
-            ));
-        }
-        Ok(())
+        // the rule lives in symbolic, shared with the model file loaders
+        symbolic::names::check_identifier(s).map_err(|e| self.err(offset, field, e.to_string()))
     }
 
     /// Byte offset in the source where the decoded body of the string value
@@ -723,9 +704,8 @@ impl SystemSpec {
 
         let name_v = rd.require(root, &root_span, "name")?;
         let name = rd.string(name_v, "name")?.to_string();
-        if name.trim().is_empty() {
-            return Err(rd.err(name_v.span().start, "name", "must not be empty"));
-        }
+        symbolic::names::check_system_name(&name)
+            .map_err(|e| rd.err(name_v.span().start, "name", e.to_string()))?;
         if let Some(d) = Reader::get(root, "description") {
             rd.string(d, "description")?;
         }

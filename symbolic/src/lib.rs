@@ -10,6 +10,8 @@
 //! * [`graph`]: the DAG, builders and f64 evaluation.
 //! * [`tape`]: a compiled instruction tape for batched evaluation in hot loops.
 //! * [`interval`]: interval arithmetic with outward rounding.
+//! * [`names`]: the rules for system, state and input names (spec files and
+//!   model files alike).
 //! * [`diff`]: gradients (reverse mode) and JVPs (forward mode) as new IR nodes.
 //! * [`parse`]: infix expression strings as used in spec files.
 //! * [`simplify`]: egg rewriting with sound real-arithmetic rules.
@@ -18,6 +20,7 @@
 pub mod diff;
 pub mod graph;
 pub mod interval;
+pub mod names;
 pub mod nn;
 pub mod op;
 pub mod parse;

@@ -13,6 +13,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::graph::{Graph, Id};
+use crate::names::{check_state_input_names, check_system_name, shown, NameError};
 
 /// Activation of a layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -52,6 +53,14 @@ pub enum ShapeError {
         what: String,
         /// What is wrong.
         detail: String,
+    },
+    /// A system, state or input name breaks the rules of [`crate::names`].
+    #[error("{field}: {source}")]
+    Name {
+        /// The field, e.g. `system.states[1]`.
+        field: String,
+        /// Which rule.
+        source: NameError,
     },
 }
 
@@ -468,6 +477,87 @@ pub struct SystemSummary {
     pub spec_toml: String,
 }
 
+/// The fields of a spec file that [`SystemSummary`] copies verbatim (the
+/// rest of the spec is the spec parser's business, in `frontend::spec`).
+#[derive(Deserialize)]
+struct SpecHead {
+    name: String,
+    states: Vec<String>,
+    inputs: Vec<String>,
+    #[serde(rename = "T")]
+    t: f64,
+    x_lb: Vec<f64>,
+    x_ub: Vec<f64>,
+    // optional in a spec, with defaults that only the spec parser knows
+    u_bar: Option<f64>,
+    r: Option<f64>,
+}
+
+impl SystemSummary {
+    /// Check the system name (a slug) and the state and input names
+    /// (distinct identifiers) with the spec parser's rules ([`crate::names`]).
+    pub fn validate_names(&self) -> Result<(), ShapeError> {
+        check_system_name(&self.name).map_err(|source| ShapeError::Name {
+            field: "system.name".into(),
+            source,
+        })?;
+        check_state_input_names(&self.states, &self.inputs).map_err(|(field, source)| {
+            ShapeError::Name {
+                field: format!("system.{field}"),
+                source,
+            }
+        })
+    }
+
+    /// Check that the summary agrees with the spec it records: `name`,
+    /// `states`, `inputs`, `T`, `x_lb`, `x_ub`, and `u_bar` and `r` where the
+    /// spec gives them. An empty `spec_toml` records no spec (synthetic
+    /// models) and passes. A mismatch names the field (`system.name`, ...).
+    pub fn check_spec(&self) -> Result<(), ShapeError> {
+        if self.spec_toml.is_empty() {
+            return Ok(());
+        }
+        let spec: SpecHead = toml::from_str(&self.spec_toml).map_err(|e| {
+            let msg = e.message().lines().next().unwrap_or("").trim().to_string();
+            mismatch("system.spec_toml", format!("not a spec: {msg}"))
+        })?;
+        let differ = |field: &str, ours: String, theirs: String| {
+            mismatch(
+                &format!("system.{field}"),
+                format!("{ours} but system.spec_toml has {theirs}"),
+            )
+        };
+        let list = |v: &[String]| {
+            let items: Vec<String> = v.iter().map(|s| shown(s)).collect();
+            format!("[{}]", items.join(", "))
+        };
+        if self.name != spec.name {
+            return Err(differ("name", shown(&self.name), shown(&spec.name)));
+        }
+        if self.states != spec.states {
+            return Err(differ("states", list(&self.states), list(&spec.states)));
+        }
+        if self.inputs != spec.inputs {
+            return Err(differ("inputs", list(&self.inputs), list(&spec.inputs)));
+        }
+        let numbers = [
+            ("t", vec![self.t], Some(vec![spec.t])),
+            ("x_lb", self.x_lb.clone(), Some(spec.x_lb)),
+            ("x_ub", self.x_ub.clone(), Some(spec.x_ub)),
+            ("u_bar", vec![self.u_bar], spec.u_bar.map(|v| vec![v])),
+            ("r", vec![self.r], spec.r.map(|v| vec![v])),
+        ];
+        for (field, ours, theirs) in numbers {
+            if let Some(theirs) = theirs {
+                if ours != theirs {
+                    return Err(differ(field, format!("{ours:?}"), format!("{theirs:?}")));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// One epoch of training history.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpochRecord {
@@ -504,16 +594,20 @@ pub struct ModelFile {
 pub const MODEL_FORMAT: &str = "koopcert-model/1";
 
 impl ModelFile {
-    /// Validate every shape against n, m and N.
+    /// Validate the names ([`SystemSummary::validate_names`]), their
+    /// agreement with the recorded spec ([`SystemSummary::check_spec`]) and
+    /// every shape against n, m and N.
     pub fn validate(&self) -> Result<(), ShapeError> {
         let n = self.system.states.len();
         let m = self.system.inputs.len();
         if self.format != MODEL_FORMAT {
             return Err(mismatch(
                 "format",
-                format!("'{}', expected '{MODEL_FORMAT}'", self.format),
+                format!("{}, expected '{MODEL_FORMAT}'", shown(&self.format)),
             ));
         }
+        self.system.validate_names()?;
+        self.system.check_spec()?;
         if self.system.x_lb.len() != n || self.system.x_ub.len() != n {
             return Err(mismatch(
                 "system.x_lb/x_ub",

@@ -110,7 +110,9 @@ struct Parser<'a, 'g, F> {
     resolve: F,
 }
 
-const FUNCTIONS: [&str; 6] = ["sin", "cos", "tanh", "exp", "sqrt", "abs"];
+/// The function names of the expression syntax (reserved: no state, input
+/// or parameter may be called so, see [`crate::names`]).
+pub const FUNCTIONS: [&str; 6] = ["sin", "cos", "tanh", "exp", "sqrt", "abs"];
 
 impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
     fn peek(&self) -> &Tok {

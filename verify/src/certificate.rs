@@ -6,6 +6,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use symbolic::names;
 use symbolic::nn::ModelFile;
 
 use crate::conditions::{Conditions, Region, CONDITION_NAMES};
@@ -230,8 +231,31 @@ pub fn read_certificate(dir: &Path) -> Result<Certificate, VerifyError> {
         return Err(VerifyError::field(
             &path,
             "format",
-            format!("'{}', expected '{CERT_FORMAT}'", cert.format),
+            format!("{}, expected '{CERT_FORMAT}'", names::shown(&cert.format)),
         ));
     }
+    check_certificate_names(&cert).map_err(|(field, e)| VerifyError::field(&path, &field, e))?;
     Ok(cert)
+}
+
+/// The names of a certificate under the spec parser's rules
+/// ([`symbolic::names`]), and `model_file` a plain file name inside the
+/// folder (never a path that leaves it). Returns the field and the reason.
+fn check_certificate_names(cert: &Certificate) -> Result<(), (String, String)> {
+    names::check_system_name(&cert.system).map_err(|e| ("system".to_string(), e.to_string()))?;
+    names::check_state_input_names(&cert.states, &[])
+        .map_err(|(field, e)| (field, e.to_string()))?;
+    let plain = Path::new(&cert.model_file)
+        .file_name()
+        .is_some_and(|f| f == cert.model_file.as_str());
+    if !plain {
+        return Err((
+            "model_file".into(),
+            format!(
+                "{} is not a file name inside the certificate folder",
+                names::shown(&cert.model_file)
+            ),
+        ));
+    }
+    Ok(())
 }

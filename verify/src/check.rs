@@ -272,6 +272,10 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
         rep.problems
             .push("region or u_bar differs from the model's".into());
     }
+    if cert.system != s.name || cert.states != s.states {
+        rep.problems
+            .push("system or states differ from the model's".into());
+    }
     if let Err(e) = model.validate() {
         rep.problems.push(format!("model: {e}"));
         return rep;
