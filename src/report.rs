@@ -389,6 +389,21 @@ mod tests {
     use super::*;
 
     #[test]
+    fn certificate_markdown_escapes_every_field() {
+        let tmp = tempfile::tempdir().unwrap();
+        let cert = tmp.path().join("certificate.json");
+        std::fs::write(
+            &cert,
+            r#"{"verdict": "x\n# pwned", "a\n- b": "`c`|d", "e": {"f\n": "[g](h)"}}"#,
+        )
+        .unwrap();
+        let md = certificate_markdown(&cert).unwrap();
+        assert_eq!(md.lines().count(), 3, "{md}");
+        assert!(md.lines().all(|l| l.starts_with("- ")), "{md}");
+        assert!(!md.contains("[g](h)") && !md.contains("`c`"), "{md}");
+    }
+
+    #[test]
     fn run_artifacts_have_the_report_sections_and_figures() {
         let mut m = emit::rust::synthetic_model(&emit::rust::benchmark_sized_specs()[0]);
         // the summary must agree with the spec it records

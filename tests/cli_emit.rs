@@ -158,3 +158,80 @@ fn simulate_with_controller_reports_and_plots() {
         }
     }
 }
+
+#[test]
+fn evil_model_name_cannot_rewrite_the_generated_cargo_toml() {
+    // issue 16: a model.json with system.name = `evil"` + newline + `build = "build.rs`
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("ctrl");
+    let evil_name = "evil\"\nbuild = \"build.rs";
+    let mut m = pendulum_model();
+    m.system.name = evil_name.into();
+    for agreeing_spec in [false, true] {
+        if agreeing_spec {
+            // the spec text says the same: still not a valid system name
+            m.system.spec_toml = m.system.spec_toml.replace(
+                "name = \"pendulum\"",
+                "name = \"evil\\\"\\nbuild = \\\"build.rs\"",
+            );
+            assert!(m.system.spec_toml.contains("build.rs"));
+        }
+        let evil = tmp.path().join("evil.json");
+        std::fs::write(&evil, serde_json::to_string(&m).unwrap()).unwrap();
+        let (ok, log) = koopcert(&[
+            "emit",
+            evil.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(!ok, "{log}");
+        assert!(
+            log.contains("evil.json") && log.contains("system.name"),
+            "the error names the file and the field: {log}"
+        );
+        assert!(!out.join("Cargo.toml").exists(), "nothing is written");
+    }
+}
+
+#[test]
+fn hostile_certificate_text_adds_no_readme_structure() {
+    let tmp = tempfile::tempdir().unwrap();
+    let model = write_model(tmp.path(), &pendulum_model());
+    let cert = tmp.path().join("certificate.json");
+    std::fs::write(
+        &cert,
+        r#"{"verdict": "proved**\n# pwned", "claim": "x\n[dependencies]\nevil = 1",
+            "`k`\n- injected": "v | w", "note": "<!-- ``` <script>"}"#,
+    )
+    .unwrap();
+    let out = tmp.path().join("ctrl");
+    let (ok, log) = koopcert(&[
+        "emit",
+        model.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--certificate",
+        cert.to_str().unwrap(),
+    ]);
+    assert!(ok, "{log}");
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    for l in readme.lines() {
+        assert!(
+            !(l.starts_with("# pwned")
+                || l.starts_with("[dependencies]")
+                || l.starts_with("- injected")
+                || l.starts_with("evil")),
+            "injected line {l:?} in\n{readme}"
+        );
+    }
+    // one list item per certificate field, each on its own line
+    let items: Vec<&str> = readme.lines().filter(|l| l.starts_with("- ")).collect();
+    assert_eq!(items.len(), 4, "{readme}");
+    assert_eq!(
+        readme.lines().filter(|l| l.starts_with("```")).count(),
+        2,
+        "only the API block's fences"
+    );
+    let cargo = std::fs::read_to_string(out.join("Cargo.toml")).unwrap();
+    assert!(!cargo.contains("evil"));
+}
