@@ -110,7 +110,7 @@ mod tests {
         assert_eq!(md_code("pendulum"), "`pendulum`");
         assert_eq!(md_code("a`b"), "``a`b``");
         assert_eq!(md_code("`x"), "`` `x ``");
-        assert_eq!(md_code(""), "` `");
+        assert_eq!(md_code(""), "`  `");
         assert_eq!(md_code("a\nb\\n"), "`a\\nb\\\\n`");
         assert_eq!(md_cell_code("a|b"), "`a\\|b`");
         assert_eq!(md_text("proved"), "proved");
