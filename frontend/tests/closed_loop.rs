@@ -67,8 +67,9 @@ fn model() -> ModelFile {
             t: spec.t,
             x_lb: spec.x_lb.clone(),
             x_ub: spec.x_ub.clone(),
-            u_bar: 1.0,
-            r: 0.1,
+            // the loaders check the summary against spec_toml
+            u_bar: spec.u_bar,
+            r: spec.r,
             spec_toml,
         },
         encoder: Encoder {
