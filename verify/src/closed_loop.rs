@@ -855,6 +855,32 @@ fn finish(
     let counterexamples: Vec<ClCounterexample> = cexs.into_iter().map(|(c, _)| c).collect();
     let mut candidates: Vec<Vec<f64>> = counterexamples.iter().map(|c| c.x.clone()).collect();
     candidates.extend(cands);
+    // then the centres of the unproved leaves that limit c most (lowest W first):
+    // where the learner should make the decrease provable
+    let mut limiting_leaves: Vec<&ClLeaf> = leaves
+        .iter()
+        .filter(|l| {
+            matches!(
+                l.status,
+                ClLeafStatus::Bounding {
+                    reason: BoundReason::Unresolved | BoundReason::AboveLevel
+                }
+            )
+        })
+        .collect();
+    limiting_leaves.sort_by(|a, b| a.w_lo.total_cmp(&b.w_lo));
+    candidates.extend(
+        limiting_leaves
+            .iter()
+            .take(LIMITING_POINTS)
+            .map(|l| {
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(a, b)| 0.5 * a + 0.5 * b)
+                    .collect::<Vec<f64>>()
+            })
+            .filter(|x| region.point_in_region(x)),
+    );
     let certified = level.is_some_and(|cl| cl > c_r);
     let verdict = if certified {
         RoaVerdict::Proved
@@ -886,6 +912,9 @@ fn finish(
         seconds: start.elapsed().as_secs_f64(),
     }
 }
+
+/// Centres of limiting unproved leaves handed to the learner per search.
+pub const LIMITING_POINTS: usize = 64;
 
 /// Levels of local bisection of a proved leaf that straddles `W = c` (for the volume bound).
 pub const VOLUME_REFINE_DEPTH: usize = 4;
