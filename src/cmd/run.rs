@@ -269,7 +269,7 @@ fn step_cegis(
         trainer,
         calls: 0,
         plant: Some((plant, spec.clone())),
-        seed: opts.seed ^ 0xc1a5_5e5,
+        seed: opts.seed ^ 0x0c1a_55e5,
     };
     let cfg = CegisConfig {
         max_rounds: args.max_rounds.max(1),

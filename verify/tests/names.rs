@@ -45,7 +45,7 @@ fn certificate(m: &ModelFile) -> (Vec<u8>, Certificate) {
     let c = Conditions::build(m, true);
     let res = prove(&c, &Region::from_model(m), &cfg, None);
     assert_eq!(res.verdict.name(), "proved");
-    let cert = Certificate::new(m, &bytes, &c, &res, &cfg, 0.0);
+    let cert = Certificate::new(m, &bytes, &c, &res, &cfg);
     (bytes, cert)
 }
 
@@ -123,7 +123,7 @@ fn certificate_writer_keeps_keys_and_a_one_line_claim_and_the_loader_refuses_nam
         // a model built in code, past the loader: the writer still writes JSON
         let mut m = model();
         m.system.name = h.clone();
-        let cert = Certificate::new(&m, &bytes, &c, &res, &cfg, 0.0);
+        let cert = Certificate::new(&m, &bytes, &c, &res, &cfg);
         assert_eq!(cert.system, h);
         assert_eq!(keys(&cert), keys(&honest));
         assert_eq!(cert.claim, honest.claim, "the claim holds no outside text");
