@@ -272,7 +272,8 @@ pub const ROA_PATIENCE: usize = 2;
 /// lifted model (a reported step) and searches the closed-loop certificate;
 /// lifted candidates and closed-loop failures (jittered) go to the CLF loss,
 /// closed-loop counterexamples to the learner's plant runs. Stops when the
-/// certified ROA has not grown for [`ROA_PATIENCE`] rounds, when it is
+/// certified ROA has not grown for [`ROA_PATIENCE`] rounds (counted once a
+/// level is certified), when it is
 /// certified up to the boundary of X, or when the budget ends; returns the
 /// round with the largest certified ROA.
 pub fn run_closed_loop<L: Learner>(
@@ -311,9 +312,12 @@ pub fn run_closed_loop<L: Learner>(
         };
         let complete = roa.verdict == crate::closed_loop::RoaVerdict::Proved
             && roa.limited_by == "the boundary of X";
+        // patience counts only once something is certified: before that,
+        // every round until the budget is a chance to get a first level
+        let certified_before = best.as_ref().is_some_and(|(b, ..)| *b >= 0.0);
         if improved {
             stale = 0;
-        } else {
+        } else if certified_before {
             stale += 1;
         }
         let done = complete

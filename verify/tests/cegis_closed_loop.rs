@@ -1,0 +1,137 @@
+//! The closed-loop CEGIS loop: it keeps going while nothing is certified,
+//! stops once the certified ROA has stopped growing, ships the best round, and
+//! hands closed-loop counterexamples to the learner.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use common::{eye, linear_model};
+use symbolic::nn::ModelFile;
+use verify::cegis::{run_closed_loop, CegisConfig, Learner, ROA_PATIENCE};
+use verify::closed_loop::{ClCounterexample, RoaResult, RoaVerdict};
+use verify::prover::{Margins, ProofStats};
+use verify::{ProofResult, Verdict};
+
+/// Each training call moves to the next model; `seed` marks the model.
+struct Scripted {
+    at: u64,
+    starts: Vec<Vec<f64>>,
+}
+
+impl Learner for Scripted {
+    fn train(&mut self, _epochs: usize) -> Result<BTreeMap<String, f64>, String> {
+        self.at += 1;
+        Ok(BTreeMap::new())
+    }
+    fn add_points(&mut self, _points: &[Vec<f64>]) {}
+    fn model(&self) -> ModelFile {
+        let mut m = linear_model(&eye(2), &eye(2), &eye(2), 1.0, 0.1);
+        m.seed = self.at;
+        m
+    }
+    fn add_closed_loop_starts(&mut self, starts: &[Vec<f64>]) {
+        self.starts.extend_from_slice(starts);
+    }
+}
+
+fn proof() -> ProofResult {
+    ProofResult {
+        verdict: Verdict::Unknown("scripted".into()),
+        leaves: Vec::new(),
+        boxes: 0,
+        candidates: Vec::new(),
+        weak_points: Vec::new(),
+        stats: ProofStats::default(),
+        margins: Margins::default(),
+        seconds: 0.0,
+    }
+}
+
+/// The scripted ROA of round k (`None`: a counterexample, nothing certified).
+fn roa(frac: Option<f64>) -> RoaResult {
+    let cex = ClCounterexample {
+        x: vec![0.5, 0.5],
+        w: 0.1,
+        wdot: 0.2,
+        positivity_fails: false,
+    };
+    RoaResult {
+        verdict: if frac.is_some() {
+            RoaVerdict::Proved
+        } else {
+            RoaVerdict::Counterexample
+        },
+        c: frac.map(|f| f / 10.0),
+        c_r: 0.0,
+        c_hi: 1.0,
+        limited_by: "a counterexample of the decrease".into(),
+        leaves: Vec::new(),
+        counterexamples: if frac.is_some() {
+            Vec::new()
+        } else {
+            vec![cex]
+        },
+        candidates: vec![vec![0.5, 0.5]],
+        certified_fraction: frac.unwrap_or(0.0),
+        sampled_fraction: frac.unwrap_or(0.0),
+        boxes: 1,
+        stop_reason: None,
+        seconds: 0.0,
+    }
+}
+
+#[test]
+fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
+    let script = [
+        None,
+        None,
+        None,
+        Some(0.3),
+        Some(0.5),
+        Some(0.5),
+        Some(0.495),
+        Some(0.9),
+    ];
+    let mut learner = Scripted {
+        at: 0,
+        starts: Vec::new(),
+    };
+    let cfg = CegisConfig {
+        max_rounds: 20,
+        ..CegisConfig::default()
+    };
+    let out = run_closed_loop(
+        &mut learner,
+        |_| proof(),
+        |m| roa(script[(m.seed - 1) as usize]),
+        &cfg,
+        |_| {},
+    )
+    .unwrap();
+    // three uncertified rounds do not count against the patience
+    assert_eq!(ROA_PATIENCE, 2);
+    assert_eq!(out.rounds.len(), 7, "stops two rounds after the best");
+    assert_eq!(out.best_round, 4);
+    assert_eq!(out.model.seed, 5);
+    assert!((out.roa.certified_fraction - 0.5).abs() < 1e-12);
+    assert_eq!(out.rounds[0].verdict, "counterexample");
+    assert_eq!(out.rounds[4].roa_percent, 50.0);
+    // the counterexamples of the first rounds started plant runs
+    assert!(learner.starts.contains(&vec![0.5, 0.5]));
+}
+
+#[test]
+fn closed_loop_loop_stops_at_the_round_budget_when_nothing_is_certified() {
+    let mut learner = Scripted {
+        at: 0,
+        starts: Vec::new(),
+    };
+    let cfg = CegisConfig {
+        max_rounds: 4,
+        ..CegisConfig::default()
+    };
+    let out = run_closed_loop(&mut learner, |_| proof(), |_| roa(None), &cfg, |_| {}).unwrap();
+    assert_eq!(out.rounds.len(), 4);
+    assert_eq!(out.roa.verdict, RoaVerdict::Counterexample);
+}
