@@ -24,6 +24,7 @@ struct Plant {
     a: [[f64; 2]; 2],
     k3: f64,
     q: [[f64; 2]; 2],
+    e: [f64; 2],
 }
 
 impl Plant {
@@ -38,8 +39,18 @@ impl Plant {
             lit(self.k3)
         );
         let f2 = format!("{}*x1 + {}*x2", lit(self.a[1][0]), lit(self.a[1][1]));
-        let g1 = format!("{}*x1 + {}*x2", lit(self.q[0][0]), lit(self.q[0][1]));
-        let g2 = format!("{}*x1 + {}*x2", lit(self.q[1][0]), lit(self.q[1][1]));
+        let g1 = format!(
+            "{}*x1 + {}*x2 + {}",
+            lit(self.q[0][0]),
+            lit(self.q[0][1]),
+            lit(self.e[0])
+        );
+        let g2 = format!(
+            "{}*x1 + {}*x2 + {}",
+            lit(self.q[1][0]),
+            lit(self.q[1][1]),
+            lit(self.e[1])
+        );
         let mut parse = |s: &str| {
             parse_expr(&mut g, s, |_, n| match n {
                 "x1" => Some(v[0]),
@@ -55,8 +66,8 @@ impl Plant {
 
     fn deriv(&self, x: &[f64], u: f64) -> [f64; 2] {
         let g = [
-            self.q[0][0] * x[0] + self.q[0][1] * x[1],
-            self.q[1][0] * x[0] + self.q[1][1] * x[1],
+            self.q[0][0] * x[0] + self.q[0][1] * x[1] + self.e[0],
+            self.q[1][0] * x[0] + self.q[1][1] * x[1] + self.e[1],
         ];
         [
             self.a[0][0] * x[0] + self.a[0][1] * x[1] + self.k3 * x[0].powi(3) + g[0] * u,
@@ -65,15 +76,20 @@ impl Plant {
     }
 }
 
+/// A lightly damped oscillator with an additive input on the second state,
+/// the lifted model equal to the plant (`c = T·e`), `W = xᵀPx` with P from
+/// the Lyapunov equation of A: the whole box is certified up to ∂X.
 fn base() -> (ModelFile, Plant) {
-    let a = vec![vec![0.3, 1.0], vec![-1.0, 0.3]];
-    let q = vec![vec![0.2, 0.0], vec![0.0, 0.2]];
-    let p = lyapunov(&[vec![-0.5, 1.0], vec![-1.0, -0.5]], &q);
-    let m = linear_model(&a, &p, &eye(2), 0.8, 0.1);
+    let a = vec![vec![-0.2, 1.0], vec![-1.0, -0.2]];
+    let p = lyapunov(&a, &eye(2));
+    let zero = vec![vec![0.0; 2]; 2];
+    let mut m = linear_model(&a, &p, &zero, 1.0, 0.1);
+    m.lifted.c = vec![vec![0.0, m.lifted.t]];
     let plant = Plant {
-        a: [[0.3, 1.0], [-1.0, 0.3]],
+        a: [[-0.2, 1.0], [-1.0, -0.2]],
         k3: 0.0,
-        q: [[1.0, 0.0], [0.0, 1.0]],
+        q: [[0.0, 0.0], [0.0, 0.0]],
+        e: [0.0, 1.0],
     };
     (m, plant)
 }
@@ -85,7 +101,7 @@ fn mutate(m: &ModelFile, p: &Plant, rng: &mut ChaCha8Rng) -> (ModelFile, Plant, 
     let (i, j) = (rng.random_range(0..2usize), rng.random_range(0..2usize));
     let what = match rng.random_range(0..8u32) {
         0 => {
-            let d = rng.random_range(-1.5..1.5);
+            let d = rng.random_range(-1.0..2.0);
             p.a[i][j] += d;
             format!("plant A[{i}][{j}] += {d:.3}")
         }
@@ -95,9 +111,15 @@ fn mutate(m: &ModelFile, p: &Plant, rng: &mut ChaCha8Rng) -> (ModelFile, Plant, 
             format!("plant k3 = {k:.3}")
         }
         2 => {
-            let f = rng.random_range(-1.0..1.5);
-            p.q[i][j] = f * if i == j { 1.0 } else { 0.5 };
-            format!("plant input Q[{i}][{j}] = {f:.3}")
+            if rng.random_range(0..2u32) == 0 {
+                let f = rng.random_range(-1.5..1.5);
+                p.e[1] = f;
+                format!("plant input e2 = {f:.3}")
+            } else {
+                let f = rng.random_range(-2.0..2.0);
+                p.q[i][j] = f;
+                format!("plant input Q[{i}][{j}] = {f:.3}")
+            }
         }
         3 => {
             let d = rng.random_range(-1.5..1.5);
@@ -105,9 +127,9 @@ fn mutate(m: &ModelFile, p: &Plant, rng: &mut ChaCha8Rng) -> (ModelFile, Plant, 
             format!("model A[{i}][{j}] += {d:.3}")
         }
         4 => {
-            let d = rng.random_range(-1.0..1.0);
-            m.lifted.b[0][i][j] += t * d;
-            format!("model Q[{i}][{j}] += {d:.3}")
+            let d = rng.random_range(-1.5..1.5);
+            m.lifted.c[0][i] = t * d;
+            format!("model input column q[{i}] = {d:.3}")
         }
         5 => {
             let f = rng.random_range(0.2..1.5);
