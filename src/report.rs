@@ -315,8 +315,8 @@ pub fn write_run_artifacts(
             );
             let _ = writeln!(
                 s,
-                "- sampled starts inside Ω_c: {} of {samples}; of these {} converge to ‖x‖ < {r_goal} and {} enter and stay in Ω_(c_r) as claimed (ZOH at T, not the continuous-time loop of the claim)",
-                roa.inside, roa.converged, roa.reached
+                "- sampled starts inside Ω_c: {} of {samples}; of these {} converge to ‖x‖ < {r_goal} and {} enter and stay in Ω_(c_r) within the horizon, {} leave Ω_c (ZOH at T, not the continuous-time loop of the claim; the claim gives no rate, so a start that has not reached Ω_(c_r) by the horizon is slow, not a contradiction — one that leaves Ω_c is a sampled-data effect)",
+                roa.inside, roa.converged, roa.reached, roa.left
             );
         }
         (Some(cl), None) => {
@@ -356,6 +356,9 @@ pub struct RoaStudy {
     pub converged: usize,
     /// Of those, runs that reach `W ≤ c_r` and stay there to the horizon.
     pub reached: usize,
+    /// Of those, runs that leave Ω_c (W > c at a sample; this would contradict the claim
+    /// for the continuous-time loop, so under ZOH it measures the sampled-data effect).
+    pub left: usize,
 }
 
 /// Count the runs from inside Ω_c that converge and that do what the certificate claims.
@@ -364,6 +367,7 @@ pub fn roa_study(runs: &[Run], c: f64, c_r: f64) -> RoaStudy {
         inside: 0,
         converged: 0,
         reached: 0,
+        left: 0,
     };
     for r in runs {
         if !(r.v.first().is_some_and(|&w| w <= c)) {
@@ -372,6 +376,9 @@ pub fn roa_study(runs: &[Run], c: f64, c_r: f64) -> RoaStudy {
         st.inside += 1;
         if r.converged() {
             st.converged += 1;
+        }
+        if r.diverged || r.v.iter().any(|&w| !(w <= c * (1.0 + 1e-9))) {
+            st.left += 1;
         }
         let first = r.v.iter().position(|&w| w <= c_r);
         if !r.diverged && first.is_some_and(|k| r.v[k..].iter().all(|&w| w <= c_r * (1.0 + 1e-9))) {
