@@ -207,8 +207,17 @@ fn reference(m: &ModelFile, p: &Plant, x: &[f64]) -> (f64, f64, f64) {
 fn no_certified_mutant_violates_inside_its_region() {
     let (m0, p0) = base();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
+    // KOOPCERT_MUTANTS / KOOPCERT_MUTANT_SAMPLES raise the counts for a long campaign
+    let env = |k: &str, d: usize| -> usize {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let count = env("KOOPCERT_MUTANTS", 40);
+    let samples = env("KOOPCERT_MUTANT_SAMPLES", 20_000);
     let mutants: Vec<(ModelFile, Plant, String)> =
-        (0..40).map(|_| mutate(&m0, &p0, &mut rng)).collect();
+        (0..count).map(|_| mutate(&m0, &p0, &mut rng)).collect();
     let results: Vec<(String, String, bool)> = mutants
         .par_iter()
         .enumerate()
@@ -224,7 +233,7 @@ fn no_certified_mutant_violates_inside_its_region() {
             if res.verdict == RoaVerdict::Proved {
                 let c = res.c.unwrap();
                 let mut srng = ChaCha8Rng::seed_from_u64(1000 + k as u64);
-                for s in 0..20_000 {
+                for s in 0..samples {
                     // uniform over X, and every fourth point near the ball's edge
                     let x: Vec<f64> = if s % 4 == 0 {
                         let ang: f64 = srng.random_range(0.0..std::f64::consts::TAU);
@@ -239,7 +248,7 @@ fn no_certified_mutant_violates_inside_its_region() {
                         violated = true;
                     }
                     // boundary of X
-                    let e = s as f64 / 20_000.0 * 2.0 - 1.0;
+                    let e = s as f64 / samples as f64 * 2.0 - 1.0;
                     for xb in [[e, -1.0], [e, 1.0], [-1.0, e], [1.0, e]] {
                         if w_of(m, &xb) < c - 1e-9 {
                             violated = true;
@@ -256,7 +265,7 @@ fn no_certified_mutant_violates_inside_its_region() {
         assert!(!r.2, "mutant '{}' certified but violates inside Ω_c", r.0);
     }
     eprintln!(
-        "closed-loop mutants: {} certified, {} refuted, {} unknown of {}",
+        "closed-loop mutants: {} certified, {} refuted, {} unknown of {}, violating-but-certified 0 ({samples} samples each)",
         proved,
         refuted,
         results.len() - proved - refuted,

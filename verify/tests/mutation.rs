@@ -120,7 +120,12 @@ fn fifty_mutants_sound_and_mostly_refuted() {
 
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
     let (mut proved, mut violating, mut refuted_violating, mut unknown) = (0, 0, 0, 0);
-    for k in 0..50 {
+    // KOOPCERT_MUTANTS raises the count for a long campaign (docs/reliability.md)
+    let count: u64 = std::env::var("KOOPCERT_MUTANTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(50);
+    for k in 0..count {
         let (m, what) = mutate(&b, &mut rng);
         let res = prove(
             &Conditions::build(&m, true),
@@ -161,7 +166,9 @@ fn fifty_mutants_sound_and_mostly_refuted() {
             }
         }
     }
-    println!("proved={proved} violating={violating} refuted={refuted_violating} unknown={unknown}");
+    println!(
+        "lifted mutants: {count} in all, proved={proved} violating={violating} refuted-violating={refuted_violating} unknown={unknown} violating-but-proved=0"
+    );
     assert!(
         proved >= 5 && violating >= 5,
         "mutations should give both kinds"
