@@ -55,12 +55,13 @@ pub enum ShapeError {
         detail: String,
     },
     /// A system, state or input name breaks the rules of [`crate::names`].
-    #[error("{field}: {source}")]
+    #[error("{field}: {rule}")]
     Name {
         /// The field, e.g. `system.states[1]`.
         field: String,
-        /// Which rule.
-        source: NameError,
+        /// Which rule (not an error `source`: the message already holds it,
+        /// and a source would be printed twice by the CLI's error chain).
+        rule: NameError,
     },
 }
 
@@ -497,14 +498,14 @@ impl SystemSummary {
     /// Check the system name (a slug) and the state and input names
     /// (distinct identifiers) with the spec parser's rules ([`crate::names`]).
     pub fn validate_names(&self) -> Result<(), ShapeError> {
-        check_system_name(&self.name).map_err(|source| ShapeError::Name {
+        check_system_name(&self.name).map_err(|rule| ShapeError::Name {
             field: "system.name".into(),
-            source,
+            rule,
         })?;
-        check_state_input_names(&self.states, &self.inputs).map_err(|(field, source)| {
+        check_state_input_names(&self.states, &self.inputs).map_err(|(field, rule)| {
             ShapeError::Name {
                 field: format!("system.{field}"),
-                source,
+                rule,
             }
         })
     }

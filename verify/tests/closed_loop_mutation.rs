@@ -99,7 +99,7 @@ fn mutate(m: &ModelFile, p: &Plant, rng: &mut ChaCha8Rng) -> (ModelFile, Plant, 
     let mut p = p.clone();
     let t = m.lifted.t;
     let (i, j) = (rng.random_range(0..2usize), rng.random_range(0..2usize));
-    let what = match rng.random_range(0..8u32) {
+    let what = match rng.random_range(0..9u32) {
         0 => {
             let d = rng.random_range(-1.0..2.0);
             p.a[i][j] += d;
@@ -144,10 +144,15 @@ fn mutate(m: &ModelFile, p: &Plant, rng: &mut ChaCha8Rng) -> (ModelFile, Plant, 
             }
             format!("CLF bias += {d:.3}")
         }
-        _ => {
+        7 => {
             let d = rng.random_range(-1.0..1.0);
             m.encoder.net.layers[0].weight[i][j] += d;
             format!("encoder w[{i}][{j}] += {d:.3}")
+        }
+        _ => {
+            let f = rng.random_range(0.2..3.0);
+            m.system.r *= f;
+            format!("r *= {f:.3}")
         }
     };
     (m, p, what)
@@ -237,14 +242,14 @@ fn no_certified_mutant_violates_inside_its_region() {
                     // uniform over X, and every fourth point near the ball's edge
                     let x: Vec<f64> = if s % 4 == 0 {
                         let ang: f64 = srng.random_range(0.0..std::f64::consts::TAU);
-                        let rad = 0.1 * srng.random_range(1.0..1.3);
+                        let rad = m.system.r * srng.random_range(1.0..1.3);
                         vec![rad * ang.cos(), rad * ang.sin()]
                     } else {
                         (0..2).map(|_| srng.random_range(-1.0..1.0)).collect()
                     };
                     let norm = (x[0] * x[0] + x[1] * x[1]).sqrt();
                     let (w, wdot, lifted) = reference(m, p, &x);
-                    if w <= c && norm >= 0.1 && (wdot > 1e-7 || w <= 0.0 || lifted > 1e-7) {
+                    if w <= c && norm >= m.system.r && (wdot > 1e-7 || w <= 0.0 || lifted > 1e-7) {
                         violated = true;
                     }
                     // boundary of X
@@ -274,4 +279,94 @@ fn no_certified_mutant_violates_inside_its_region() {
     // the test has teeth: both outcomes occur
     assert!(proved >= 5, "{results:?}");
     assert!(refuted >= 5, "{results:?}");
+}
+
+/// Tampered closed-loop certificates: every change to the leaves, the level
+/// or the ball bound of a proved certificate is rejected by the checker.
+#[test]
+fn tampered_certificates_are_rejected() {
+    use verify::check::check_closed_loop;
+    use verify::closed_loop::{ClForm, ClLeafStatus, ClProof, ClosedLoopCertificate};
+    let (m, p0) = base();
+    // a plant with a failing region, so the certificate has bounding leaves too
+    let p = Plant { k3: 1.5, ..p0 };
+    let ir = p.ir();
+    let region = Region::from_model(&m);
+    let cond = ClosedLoopConditions::build(&m, &ir, ControlLaw::LinSontag).unwrap();
+    let res = certify_roa(&cond, &region, &RoaConfig::for_region(&region), None);
+    assert_eq!(res.verdict, RoaVerdict::Proved);
+    let cert = ClosedLoopCertificate::new(&res, ControlLaw::LinSontag, &region, m.system.u_bar, 0);
+    assert!(check_closed_loop(&cert, &m, &ir).confirmed);
+    let count: usize = std::env::var("KOOPCERT_MUTANTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(60);
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let mut accepted = Vec::new();
+    for k in 0..count {
+        let mut t = cert.clone();
+        let n = t.leaves.len();
+        let i = rng.random_range(0..n);
+        let what = match k % 7 {
+            0 => {
+                t.leaves.remove(i);
+                "drop a leaf".to_string()
+            }
+            1 => {
+                let l = t.leaves[i].clone();
+                t.leaves.push(l);
+                "duplicate a leaf".into()
+            }
+            2 => {
+                let d = rng.random_range(0..2usize);
+                let l = &mut t.leaves[i];
+                l.hi[d] = l.lo[d] + 0.5 * (l.hi[d] - l.lo[d]);
+                "shrink a leaf (gap)".into()
+            }
+            3 => {
+                let d = rng.random_range(0..2usize);
+                let l = &mut t.leaves[i];
+                l.hi[d] = (l.hi[d] + 0.25 * (l.hi[d] - l.lo[d])).min(1.0);
+                if l.hi[d] == 1.0 {
+                    l.lo[d] -= 0.25 * (l.hi[d] - l.lo[d]);
+                }
+                "enlarge a leaf (overlap)".into()
+            }
+            4 => {
+                let Some(j) = t
+                    .leaves
+                    .iter()
+                    .position(|l| matches!(l.status, ClLeafStatus::Bounding { .. }))
+                else {
+                    continue;
+                };
+                t.leaves[j].status = ClLeafStatus::Proved(ClProof {
+                    pos: verify::prover::Argument::Interval,
+                    form: ClForm::Stable,
+                    dec_arg: verify::prover::Argument::Interval,
+                    dec_upper: -1.0,
+                    lifted: None,
+                });
+                t.c = Some(t.leaves.iter().map(|l| l.w_hi).fold(0.0, f64::max));
+                "relabel a bounding leaf as proved and raise c".into()
+            }
+            5 => {
+                let f = rng.random_range(1.001..2.0);
+                t.c = t.c.map(|c| c * f);
+                format!("c *= {f:.3}")
+            }
+            _ => {
+                let f = rng.random_range(0.0..0.9);
+                t.c_r *= f;
+                format!("c_r *= {f:.3}")
+            }
+        };
+        if check_closed_loop(&t, &m, &ir).confirmed {
+            accepted.push(what);
+        }
+    }
+    assert!(
+        accepted.is_empty(),
+        "accepted tampered certificates: {accepted:?}"
+    );
 }
