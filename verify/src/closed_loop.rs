@@ -74,13 +74,15 @@ pub struct Enclosure {
     pub arg: [Argument; CL_NUM],
 }
 
-/// Intersection of two enclosures of the same real set (keeps the other if one is NaN).
+/// Intersection of two enclosures of the same real set. A NaN end point in
+/// either (an expression undefined somewhere on the box, e.g. a square root
+/// of a negative enclosure) makes the result NaN, which proves nothing.
 fn meet(a: Interval, b: Interval) -> Interval {
-    if a.lo.is_nan() || a.hi.is_nan() {
-        return b;
-    }
-    if b.lo.is_nan() || b.hi.is_nan() {
-        return a;
+    if a.lo.is_nan() || a.hi.is_nan() || b.lo.is_nan() || b.hi.is_nan() {
+        return Interval {
+            lo: f64::NAN,
+            hi: f64::NAN,
+        };
     }
     Interval {
         lo: a.lo.max(b.lo),
