@@ -1,6 +1,6 @@
 //! Data sets: trajectories of the plant under random inputs.
 //!
-//! # CSV format (DESIGN.md "Files")
+//! # CSV format (docs/method.md "Files")
 //!
 //! ```text
 //! traj,x1,x2,u1

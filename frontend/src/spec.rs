@@ -56,7 +56,7 @@ use toml::Spanned;
 mod checks;
 pub use checks::SpecWarning;
 
-/// Network sizes and kinds (DESIGN.md "Networks").
+/// Network sizes and kinds (docs/method.md "Networks").
 #[derive(Clone, Debug, PartialEq)]
 pub struct NetworkSettings {
     /// Lifted dimension N.
@@ -76,7 +76,7 @@ pub struct NetworkSettings {
     /// γ of the quadratic CLF.
     pub clf_gamma: f64,
     /// Lifted model with input-affine columns, `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`,
-    /// instead of DESIGN.md's pure bilinear form (default `false`).
+    /// instead of docs/method.md's pure bilinear form (default `false`).
     pub input_affine: bool,
 }
 
@@ -119,7 +119,7 @@ impl ClfKind {
     }
 }
 
-/// Loss weights and loss parameters (DESIGN.md "Losses").
+/// Loss weights and loss parameters (docs/method.md "Losses").
 #[derive(Clone, Debug, PartialEq)]
 pub struct LossWeights {
     /// α1 (reconstruction).
@@ -134,7 +134,7 @@ pub struct LossWeights {
     pub eta: f64,
     /// γ4 in `L_ROA`.
     pub gamma4: f64,
-    /// Prediction steps S of L_dyn (default 1 = DESIGN.md's one-step loss):
+    /// Prediction steps S of L_dyn (default 1 = docs/method.md's one-step loss):
     /// the lifted model is rolled S steps from `Φ(x_k)` and compared with
     /// `Φ(x_{k+1}) … Φ(x_{k+S})`.
     pub dyn_steps: usize,

@@ -1,5 +1,5 @@
 //! Batched tape evaluation against per-point graph evaluation on a 2×32
-//! tanh network (the cart-pole/HCW size of DESIGN.md): V, a and b of an MLP
+//! tanh network (the cart-pole/HCW size of docs/method.md): V, a and b of an MLP
 //! CLF over N = 8 lifted variables.
 //!
 //! `cargo bench -p koopcert-symbolic --bench tape`

@@ -2,7 +2,7 @@
 //! weights into IR: the encoder Φ, the CLF V, and the decrease terms
 //! `a = ∇V·A z`, `b_i = ∇V·Q_i z` of the lifted bilinear model.
 //!
-//! Conventions (DESIGN.md): `Φ(x) = E(s ⊙ x) − E(0)` with `s` a per-state
+//! Conventions (docs/method.md): `Φ(x) = E(s ⊙ x) − E(0)` with `s` a per-state
 //! scale (never a shift, so Φ(0) = 0); in the IR, `E(0)` is the same network
 //! applied to constant-zero inputs, so Φ(0) = 0 holds exactly over the reals.
 //! `V = zᵀ(γI + W(z)ᵀW(z))z = γ‖z‖² + ‖W(z) z‖²` (quadratic, default) or
@@ -291,7 +291,7 @@ impl Clf {
     }
 }
 
-/// The lifted model with sample time T: DESIGN.md's bilinear form
+/// The lifted model with sample time T: docs/method.md's bilinear form
 /// `z⁺ = K_d z + Σ_i B_i z u_i`, or, when the input-affine columns `c_i` are
 /// present, `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`.
 ///

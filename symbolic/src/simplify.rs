@@ -8,7 +8,7 @@
 //! extraction gives more DAG nodes, the input is copied unchanged and the
 //! report says so ([`SimplifyReport::kept_input`]).
 //!
-//! Soundness rules (DESIGN.md):
+//! Soundness rules (docs/method.md):
 //! * every rewrite holds over the reals; rewrites that drop a subterm
 //!   (`x·0 → 0`, `x − x → 0`, `x^0 → 1`) are guarded so they only fire when
 //!   the dropped term is defined everywhere (no division by a possibly-zero

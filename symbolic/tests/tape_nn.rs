@@ -80,7 +80,7 @@ proptest! {
     }
 
     /// A zero-bias tanh MLP is odd, so `V(z) = N(z) − N(0)` has V(−z) = −V(z)
-    /// and takes negative values: it is never positive definite (DESIGN.md).
+    /// and takes negative values: it is never positive definite (docs/method.md).
     #[test]
     fn zero_bias_mlp_clf_is_odd_and_never_positive_definite(seed in any::<u64>()) {
         let mut r = rng(seed);

@@ -60,7 +60,7 @@ pub struct SimplifyRecord {
     pub nodes_after: usize,
 }
 
-/// Contents of `certificate.json` (DESIGN.md "Files").
+/// Contents of `certificate.json` (docs/method.md "Files").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Certificate {
     /// `koopcert-certificate/1`.

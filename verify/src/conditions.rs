@@ -1,10 +1,10 @@
-//! The CLF conditions as IR over the state x (DESIGN.md "Verification region").
+//! The CLF conditions as IR over the state x (docs/method.md "Verification region").
 //!
 //! For every `x ∈ R = X \ {‖x‖ < r}`, with `z = Φ(x)`:
 //! 1. positivity `V(z) > 0`, written as the condition `−V(Φ(x)) < 0`;
 //! 2. decrease `a − ū‖b‖₂ < 0`, proved as the disjunction
 //!    `a < 0  ∨  a² − ū²·s < 0  ∨  a − ū‖b‖₂ < 0` with `s = Σ_i b_i²`
-//!    (on each box one disjunct suffices; the first two are DESIGN.md's form,
+//!    (on each box one disjunct suffices; the first two are docs/method.md's form,
 //!    the third is the condition itself, whose interval and mean-value
 //!    enclosures are first order where `b ≠ 0`).
 //!

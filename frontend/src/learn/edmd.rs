@@ -1,4 +1,4 @@
-//! EDMD for the bilinear lifted model (DESIGN.md "EDMD").
+//! EDMD for the bilinear lifted model (docs/method.md "EDMD").
 //!
 //! With `Ψ = [[1; u_k] ⊗ Φ(x_k)]_k` (N(m+1) × K) and `β = [Φ(x_{k+1})]_k`
 //! (N × K), the ridge least-squares solution is

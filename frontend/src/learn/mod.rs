@@ -1,9 +1,9 @@
 //! The learner: encoder Φ, decoder Φ⁻¹ and CLF V trained with dfdx (f64,
 //! CPU), the bilinear lifted model `z⁺ = K_d z + Σ_i B_i z u_i` (or, with
 //! [`TrainOptions::input_affine`], `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`)
-//! refitted by EDMD every epoch (DESIGN.md "Networks", "EDMD", "Losses").
+//! refitted by EDMD every epoch (docs/method.md "Networks", "EDMD", "Losses").
 //!
-//! Choices written down here (DESIGN.md leaves them open):
+//! Choices written down here (docs/method.md leaves them open):
 //! * States are scaled before the encoder, `x̃ = s ⊙ x` with
 //!   `s_i = 1 / max(|x_lb,i|, |x_ub,i|)` (a scale, never a shift, so Φ(0) = 0).
 //!   The decoder is trained to output x̃; on export its last (linear) layer is
@@ -15,7 +15,7 @@
 //!   (V ≥ γ‖z‖² grows faster than ‖z‖; measured on HCW: L_ROA → −7·10³ and
 //!   the model ruined within 30 epochs), while a tanh output bounds z.
 //!   The activation of every layer is recorded in the model file.
-//! * Initialisation (DESIGN.md leaves it open): Xavier-uniform weights, zero
+//! * Initialisation (docs/method.md leaves it open): Xavier-uniform weights, zero
 //!   biases, then a near-identity start ([`TrainOptions::identity_init`],
 //!   [`net::Net::identity_init`]): the first n lifted coordinates start as
 //!   `z_i = tanh(tanh(ε x̃_i))/ε ≈ x̃_i` (ε = [`IDENTITY_INIT_GAIN`]; with a
