@@ -377,7 +377,7 @@ pub fn roa_study(runs: &[Run], c: f64, c_r: f64) -> RoaStudy {
         if r.converged() {
             st.converged += 1;
         }
-        if r.diverged || r.v.iter().any(|&w| !(w <= c * (1.0 + 1e-9))) {
+        if r.diverged || r.v.iter().any(|&w| w.is_nan() || w > c * (1.0 + 1e-9)) {
             st.left += 1;
         }
         let first = r.v.iter().position(|&w| w <= c_r);
