@@ -52,8 +52,17 @@ fn write_figure<F: Figure>(stem: &Path, fig: &F) -> anyhow::Result<Vec<PathBuf>>
     }
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
-    let tmp_png = PathBuf::from(format!("{}.tmp.png", stem.display()));
-    let tmp_svg = PathBuf::from(format!("{}.tmp.svg", stem.display()));
+    // Hidden temp names in the same folder, fsynced before the rename, so a
+    // killed run leaves no torn figure (plotters writes in place).
+    // (The backends pick the format from the extension, hence the suffix.)
+    let tmp_png = PathBuf::from(format!(
+        "{}.png",
+        symbolic::fsutil::temp_path(&png)?.display()
+    ));
+    let tmp_svg = PathBuf::from(format!(
+        "{}.svg",
+        symbolic::fsutil::temp_path(&svg)?.display()
+    ));
     {
         let root = BitMapBackend::new(&tmp_png, SIZE).into_drawing_area();
         fig.draw(root.clone())?;
@@ -64,8 +73,10 @@ fn write_figure<F: Figure>(stem: &Path, fig: &F) -> anyhow::Result<Vec<PathBuf>>
         fig.draw(root.clone())?;
         root.present().map_err(err)?;
     }
-    std::fs::rename(&tmp_png, &png).with_context(|| format!("cannot write {}", png.display()))?;
-    std::fs::rename(&tmp_svg, &svg).with_context(|| format!("cannot write {}", svg.display()))?;
+    symbolic::fsutil::commit(&tmp_png, &png)
+        .with_context(|| format!("cannot write {}", png.display()))?;
+    symbolic::fsutil::commit(&tmp_svg, &svg)
+        .with_context(|| format!("cannot write {}", svg.display()))?;
     Ok(vec![png, svg])
 }
 

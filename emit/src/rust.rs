@@ -419,7 +419,9 @@ impl GeneratedCrate {
     }
 }
 
-/// Write `bytes` to `path` via a temporary file in the same folder and a rename.
+/// Write `bytes` to `path` atomically (hidden fsynced temp file in the same
+/// folder, then rename; see [`symbolic::fsutil::write_atomic`]). Creates the
+/// folder if needed.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EmitError> {
     let io = |source| EmitError::Io {
         path: path.to_path_buf(),
@@ -427,13 +429,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EmitError> {
     };
     let parent = path.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(io)?;
-    let name = path
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = parent.join(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    symbolic::fsutil::write_atomic(path, bytes).map_err(io)
 }
 
 /// Crate-name stem from a system name: lowercase ASCII letters, digits and `_`.

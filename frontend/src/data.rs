@@ -173,32 +173,11 @@ fn uniform(rng: &mut ChaCha8Rng, lb: f64, ub: f64) -> f64 {
     lb + (ub - lb) * t
 }
 
-/// Write `contents` to `path` atomically: a temporary file in the same
-/// directory, then a rename over the target.
+/// Write `contents` to `path` atomically: a hidden temporary file in the same
+/// directory, fsynced, then a rename over the target (see
+/// [`symbolic::fsutil::write_atomic`]).
 pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
-    use std::io::Write as _;
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path"))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(contents)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    symbolic::fsutil::write_atomic(path, contents)
 }
 
 impl Dataset {

@@ -12,6 +12,7 @@
 //! * [`interval`]: interval arithmetic with outward rounding.
 //! * [`names`]: the rules for system, state and input names (spec files and
 //!   model files alike).
+//! * [`fsutil`]: crash-safe (atomic, fsynced) file writes for every output.
 //! * [`diff`]: gradients (reverse mode) and JVPs (forward mode) as new IR nodes.
 //! * [`parse`]: infix expression strings as used in spec files.
 //! * [`simplify`]: egg rewriting with sound real-arithmetic rules.
@@ -20,6 +21,7 @@
 //!   expressions `W = V∘Φ`, `k(x)`, `Ẇ = ∇W·(f + G k)`.
 
 pub mod diff;
+pub mod fsutil;
 pub mod graph;
 pub mod interval;
 pub mod names;

@@ -184,19 +184,10 @@ impl Certificate {
     }
 }
 
-/// Write `bytes` to `path` atomically (temporary file in the same folder, then rename).
+/// Write `bytes` to `path` atomically (hidden fsynced temp file in the same
+/// folder, then rename; see [`symbolic::fsutil::write_atomic`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VerifyError> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    fs::write(&tmp, bytes).map_err(|e| VerifyError::io(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| VerifyError::io(path, e))
+    symbolic::fsutil::write_atomic(path, bytes).map_err(|e| VerifyError::io(path, e))
 }
 
 /// Read and validate a model file; returns the model and its exact bytes.

@@ -972,28 +972,15 @@ pub fn evaluate(model: &mut ModelFile, held_out: &Dataset, points: usize, seed: 
     }
 }
 
-/// Write `model` to `path` atomically (temp file in the same folder, then
-/// rename), as pretty JSON (deterministic: no hash maps).
+/// Write `model` to `path` atomically (hidden fsynced temp file in the same
+/// folder, then rename), as pretty JSON (deterministic: no hash maps).
 pub fn save_model(path: &Path, model: &ModelFile) -> Result<(), LearnError> {
     let io = |msg: String| LearnError::Io {
         path: path.display().to_string(),
         msg,
     };
     let text = serde_json::to_string_pretty(model).map_err(|e| io(e.to_string()))?;
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_else(|| "model.json".into());
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, text + "\n").map_err(|e| io(format!("writing {}: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(format!("renaming {}: {e}", tmp.display()))
-    })
+    symbolic::fsutil::write_atomic(path, (text + "\n").as_bytes()).map_err(|e| io(e.to_string()))
 }
 
 /// Read and validate a model file (errors name the file, and the field or line).

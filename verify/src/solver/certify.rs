@@ -41,18 +41,18 @@ pub enum CertifyError {
     },
 }
 
-/// Write `text` to `path` atomically (temp file in the same folder + rename).
+/// Write `text` to `path` atomically (hidden fsynced temp file in the same
+/// folder, then rename; see [`symbolic::fsutil::write_atomic`]). Creates the
+/// folder if needed.
 pub fn write_atomic(path: &Path, text: &str) -> Result<(), CertifyError> {
     let io = |source| CertifyError::Io {
         path: path.to_path_buf(),
         source,
     };
-    if let Some(dir) = path.parent() {
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         fs::create_dir_all(dir).map_err(io)?;
     }
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    fs::write(&tmp, text).map_err(io)?;
-    fs::rename(&tmp, path).map_err(io)
+    symbolic::fsutil::write_atomic(path, text.as_bytes()).map_err(io)
 }
 
 /// One leaf box handed to the lemma writer.
