@@ -1,0 +1,339 @@
+//! Fuzzing of every reader of outside input (issue 15 item 2): spec TOML,
+//! expressions, data CSV, model.json, certificate.json and solver output.
+//!
+//! cargo-fuzz needs nightly, so this is proptest: arbitrary bytes, a soup of
+//! the format's tokens, and structure-aware mutations (delete, duplicate, flip,
+//! insert a token, truncate, replace) of the versioned seeds in
+//! `fuzz/corpus/<reader>/`. The seed of each reader is fixed, so the same
+//! cases run every time. Property: no panic, no hang (inputs are bounded and
+//! each case runs under a watchdog), and an error whose message is not empty
+//! and, for file readers, names the file.
+//!
+//! `KOOPCERT_FUZZ_CASES=20000 cargo test --release --test fuzz_readers -- --nocapture`
+//! runs a long campaign (see docs/reliability.md).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::Duration;
+
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed, TestCaseError, TestRunner};
+
+/// Cases per reader in CI; `KOOPCERT_FUZZ_CASES` raises it for a campaign.
+const CI_CASES: u32 = 400;
+
+/// One case taking longer than this is a hang (inputs are a few KiB).
+const HANG: Duration = Duration::from_secs(20);
+
+fn cases() -> u32 {
+    std::env::var("KOOPCERT_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(CI_CASES)
+}
+
+/// The seeds of one reader, sorted by file name (so case i is stable).
+fn corpus(reader: &str) -> Vec<Vec<u8>> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus").join(reader);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let seeds: Vec<Vec<u8>> = files.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    assert!(!seeds.is_empty(), "no seeds in {}", dir.display());
+    seeds
+}
+
+/// Tokens that mean something to most of the formats (plus a few that
+/// stress number parsing); each reader adds its own.
+const COMMON: &[&str] = &[
+    "\n", " ", ",", "\"", "'", "[", "]", "{", "}", "(", ")", "=", ":", "-", "+", "*", "/", "^",
+    "0", "-0", "1", "-1", "1e308", "1e309", "-1e309", "5e-324", "nan", "NaN", "inf", "-inf",
+    "18446744073709551616", "9999999999999999999999999", "0.1", "\\", "\u{0}", "é", "\u{202e}",
+    "\r\n", "#", "null", "true",
+];
+
+/// A case: raw bytes, a soup of tokens, or a seed with mutations.
+#[derive(Clone, Debug)]
+enum Case {
+    Raw(Vec<u8>),
+    Soup(Vec<usize>),
+    Mutated { seed: usize, ops: Vec<(u8, u32, u16, u8)> },
+}
+
+fn case_strategy() -> impl Strategy<Value = Case> {
+    prop_oneof![
+        1 => prop::collection::vec(any::<u8>(), 0..512).prop_map(Case::Raw),
+        1 => prop::collection::vec(any::<usize>(), 0..96).prop_map(Case::Soup),
+        6 => (
+            any::<usize>(),
+            prop::collection::vec((0u8..6, any::<u32>(), 0u16..48, any::<u8>()), 1..8)
+        )
+            .prop_map(|(seed, ops)| Case::Mutated { seed, ops }),
+    ]
+}
+
+/// The bytes of a case.
+fn realize(case: &Case, seeds: &[Vec<u8>], dict: &[&str]) -> Vec<u8> {
+    let tok = |i: usize| dict[i % dict.len()].as_bytes();
+    match case {
+        Case::Raw(b) => b.clone(),
+        Case::Soup(ix) => ix.iter().flat_map(|&i| tok(i).to_vec()).collect(),
+        Case::Mutated { seed, ops } => {
+            let mut b = seeds[seed % seeds.len()].clone();
+            for &(op, pos, len, byte) in ops {
+                let at = pos as usize % (b.len() + 1);
+                let end = (at + len as usize).min(b.len());
+                match op {
+                    0 => {
+                        b.drain(at..end);
+                    }
+                    1 => {
+                        let dup = b[at..end].to_vec();
+                        b.splice(end..end, dup);
+                    }
+                    2 if at < b.len() => b[at] ^= byte.max(1),
+                    3 => {
+                        b.splice(at..at, tok(byte as usize).to_vec());
+                    }
+                    4 => b.truncate(at),
+                    _ => {
+                        b.splice(at..end, tok(byte as usize).to_vec());
+                    }
+                }
+                // Bounded growth: duplication cannot blow a case up.
+                b.truncate(64 * 1024);
+            }
+            b
+        }
+    }
+}
+
+/// Run `check` on `cases()` inputs of `reader`: a panic, a hang or an `Err`
+/// from `check` (a property violation) fails the test with the input.
+fn fuzz<F>(reader: &str, extra: &[&str], seed: u64, check: F)
+where
+    F: Fn(&[u8]) -> Result<(), String> + Send + Sync + 'static,
+{
+    let seeds = corpus(reader);
+    let dict: Vec<&str> = COMMON.iter().chain(extra).copied().collect();
+    let check = Arc::new(check);
+    let runs = AtomicU64::new(0);
+    let config = Config {
+        cases: cases(),
+        rng_seed: RngSeed::Fixed(seed),
+        failure_persistence: None,
+        max_shrink_iters: 2000,
+        ..Config::default()
+    };
+    let mut runner = TestRunner::new(config);
+    // The seeds themselves first: the readers must accept or cleanly reject them.
+    let seed_cases = (0..seeds.len()).map(|i| Case::Mutated { seed: i, ops: vec![(2, 0, 0, 0)] });
+    for c in seed_cases {
+        guarded(&check, realize(&c, &seeds, &dict)).unwrap_or_else(|e| panic!("{reader}: {e}"));
+    }
+    let result = runner.run(&case_strategy(), |case| {
+        runs.fetch_add(1, Ordering::Relaxed);
+        let bytes = realize(&case, &seeds, &dict);
+        guarded(&check, bytes.clone()).map_err(|e| {
+            TestCaseError::fail(format!("{e}\ninput: {:?}", String::from_utf8_lossy(&bytes)))
+        })
+    });
+    eprintln!(
+        "fuzz {reader}: {} executions, {} crashes",
+        runs.load(Ordering::Relaxed) + seeds.len() as u64,
+        u32::from(result.is_err())
+    );
+    if let Err(e) = result {
+        panic!("fuzz {reader}: {e}");
+    }
+}
+
+/// `check(bytes)` on a watchdog thread: a panic or a hang becomes an `Err`.
+fn guarded<F>(check: &Arc<F>, bytes: Vec<u8>) -> Result<(), String>
+where
+    F: Fn(&[u8]) -> Result<(), String> + Send + Sync + 'static,
+{
+    let (tx, rx) = mpsc::channel();
+    let check = Arc::clone(check);
+    std::thread::spawn(move || {
+        let _ = tx.send(check(&bytes));
+    });
+    match rx.recv_timeout(HANG) {
+        Ok(r) => r,
+        Err(mpsc::RecvTimeoutError::Timeout) => Err(format!("hang: no answer in {HANG:?}")),
+        Err(mpsc::RecvTimeoutError::Disconnected) => Err("the reader panicked".into()),
+    }
+}
+
+/// An error message must say something and, for a file reader, name the file.
+fn judge_message(msg: &str, file: Option<&str>) -> Result<(), String> {
+    if msg.trim().is_empty() {
+        return Err("empty error message".into());
+    }
+    match file {
+        Some(f) if !msg.contains(f) => Err(format!("the message does not name {f}: {msg}")),
+        _ => Ok(()),
+    }
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn fuzz_spec_toml() {
+    let extra = &[
+        "[system]", "[parameters]", "[training]", "[verify]", "name = ", "states = ", "inputs = ",
+        "f = ", "g = ", "X = ", "U = ", "[[", "]]", "sin(", "sqrt(", "/ 0", "x1", "theta", "u1",
+        "\"\"\"", "T = ", "epochs = ",
+    ];
+    fuzz("spec", extra, 0x15_0001, |b| {
+        let origin = "fuzz/spec.toml";
+        match frontend::spec::SystemSpec::from_toml_str(&text(b), origin) {
+            Ok(_) => Ok(()),
+            Err(e) => judge_message(&e.to_string(), Some(origin)),
+        }
+    });
+}
+
+#[test]
+fn fuzz_expr() {
+    let extra = &[
+        "sin(", "cos(", "tanh(", "exp(", "sqrt(", "abs(", "x1", "x2", "u1", "theta", "m", "^-",
+        "^0.5", "((((((((", "))))))))", "1/0", "e", "E", ".", "..", "1e", "2.5e-3",
+    ];
+    fuzz("expr", extra, 0x15_0002, |b| {
+        let mut g = symbolic::Graph::with_vars(&["x1", "x2", "u1"]);
+        let vars = g.vars();
+        let resolve = |g: &mut symbolic::Graph, name: &str| match name {
+            "x1" | "theta" => Some(vars[0]),
+            "x2" | "omega" | "thetadot" => Some(vars[1]),
+            "u1" => Some(vars[2]),
+            "m" | "g" | "l" | "m_p" | "m_c" => Some(g.constant(1.5)),
+            _ => None,
+        };
+        match symbolic::parse::parse_expr(&mut g, &text(b), resolve) {
+            Ok(id) => {
+                // What parses must evaluate without panicking (NaN is allowed).
+                let _ = g.eval(&[id], &[0.3, -0.2, 0.1]);
+                Ok(())
+            }
+            Err(e) => judge_message(&e.to_string(), None),
+        }
+    });
+}
+
+#[test]
+fn fuzz_data_csv() {
+    let extra = &["traj,x1,x2,u1\n", "traj", "x1", "u1", ",,", "0,", "1,", "\n0,0.1,0.2,0.3"];
+    fuzz("csv", extra, 0x15_0003, |b| {
+        let origin = "fuzz/data.csv";
+        match frontend::data::Dataset::from_csv_str(&text(b), origin, 2, 1) {
+            Ok(d) => d.validate().map_err(|e| format!("accepted but invalid: {e}")),
+            Err(e) => judge_message(&e.to_string(), Some(origin)),
+        }
+    });
+}
+
+#[test]
+fn fuzz_model_json() {
+    let extra = &[
+        "\"weights\"", "\"bias\"", "[]", "[[]]", "{}", "\"activation\"", "\"tanh\"", "\"relu\"",
+        "\"names\"", "\"x1\"", "1.0,", "[1.0]",
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model.json");
+    fuzz("model", extra, 0x15_0004, move |b| {
+        // serde + validate, as every subcommand does, then use what passed.
+        if let Ok(m) = serde_json::from_slice::<symbolic::nn::ModelFile>(b) {
+            match m.validate() {
+                Ok(()) => {
+                    let _ = verify::Conditions::build(&m, false);
+                }
+                Err(e) => judge_message(&e.to_string(), None)?,
+            }
+        }
+        std::fs::write(&path, b).unwrap();
+        match verify::load_model(&path) {
+            Ok(_) => Ok(()),
+            Err(e) => judge_message(&e.to_string(), Some(&path.display().to_string())),
+        }
+    });
+}
+
+#[test]
+fn fuzz_certificate_json() {
+    let extra = &[
+        "\"verdict\"", "\"proved\"", "\"format\"", "\"system\"", "\"model_file\"", "\"../x\"",
+        "\"/etc/passwd\"", "\"r\"", "[]", "{}",
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    fuzz("certificate", extra, 0x15_0005, move |b| {
+        std::fs::write(dir.path().join("certificate.json"), b).unwrap();
+        match verify::certificate::read_certificate(dir.path()) {
+            Ok(_) => Ok(()),
+            Err(e) => judge_message(&e.to_string(), Some("certificate.json")),
+        }
+    });
+}
+
+/// A process result around `stdout`, its flags varied by the input length
+/// (so the timeout / crash paths see garbage too).
+fn watched(b: &[u8]) -> verify::solver::run::Watched {
+    let n = b.len();
+    verify::solver::run::Watched {
+        stdout: text(b),
+        stderr: String::new(),
+        code: if n % 7 == 3 { Some(1) } else { Some(0) },
+        signal: if n % 11 == 5 { Some(9) } else { None },
+        timed_out: n % 5 == 2,
+        spawn_error: None,
+        seconds: 0.0,
+    }
+}
+
+/// `interpret` gives one outcome per `(check-sat)` (one if none was expected).
+fn judge_interpret(kind: verify::solver::run::SolverKind, b: &[u8]) -> Result<(), String> {
+    let expected = b.len() % 4;
+    let out = verify::solver::run::interpret(kind, &watched(b), expected);
+    if out.len() < expected || out.len() > expected.max(1) {
+        return Err(format!("{} outcomes for {expected} (check-sat)", out.len()));
+    }
+    Ok(())
+}
+
+#[test]
+fn fuzz_solver_dreal() {
+    let extra = &[
+        "delta-sat with delta = ", "unsat", "delta-sat", "x1 : [", "x2 : [", "(model", "(define-fun",
+        " () Real [", "(error ", "0.001", "]\n",
+    ];
+    fuzz("solver_dreal", extra, 0x15_0006, |b| {
+        if let Err(e) = verify::solver::run::parse_dreal(&text(b)) {
+            judge_message(&e, None)?;
+        }
+        judge_interpret(verify::solver::run::SolverKind::DReal, b)
+    });
+}
+
+#[test]
+fn fuzz_solver_smt() {
+    let extra = &[
+        "sat", "unsat", "unknown", "timeout", "success", "(model", "(define-fun", " () Real ",
+        "(- ", "(/ ", "(error \"", ":reason-unknown", "|x 1|", ";", "((((((((", "))))))))",
+    ];
+    fuzz("solver_smt", extra, 0x15_0007, |b| {
+        let _ = verify::solver::sexpr::parse_all(&text(b));
+        for kind in [
+            verify::solver::run::SolverKind::Z3,
+            verify::solver::run::SolverKind::Cvc5,
+            verify::solver::run::SolverKind::Yices,
+        ] {
+            judge_interpret(kind, b)?;
+        }
+        Ok(())
+    });
+}
