@@ -55,6 +55,32 @@ const COMMON: &[&str] = &[
     "\r\n", "#", "null", "true",
 ];
 
+/// Values that stress the checks behind a parser.
+const EXTREME: &[&str] = &[
+    "0", "-0", "0.0", "-1", "2", "1e308", "-1e308", "1e309", "5e-324", "1e-320", "nan", "inf",
+    "-inf", "18446744073709551616", "4294967296", "1000000000", "3",
+];
+
+/// Byte ranges of the number literals of `b` (a digit, then digits, `.`,
+/// `e`, `E`, `+`, `-`).
+fn numbers(b: &[u8]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < b.len() {
+        let boundary = i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'_');
+        if b[i].is_ascii_digit() && boundary {
+            let s = i;
+            while i < b.len() && (b[i].is_ascii_digit() || b"._eE+-".contains(&b[i])) {
+                i += 1;
+            }
+            out.push((s, i));
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
 /// A case: raw bytes, a soup of tokens, or a seed with mutations.
 #[derive(Clone, Debug)]
 enum Case {
@@ -69,7 +95,7 @@ fn case_strategy() -> impl Strategy<Value = Case> {
         1 => prop::collection::vec(any::<usize>(), 0..96).prop_map(Case::Soup),
         6 => (
             any::<usize>(),
-            prop::collection::vec((0u8..6, any::<u32>(), 0u16..48, any::<u8>()), 1..8)
+            prop::collection::vec((0u8..8, any::<u32>(), 0u16..48, any::<u8>()), 1..5)
         )
             .prop_map(|(seed, ops)| Case::Mutated { seed, ops }),
     ]
@@ -99,8 +125,18 @@ fn realize(case: &Case, seeds: &[Vec<u8>], dict: &[&str]) -> Vec<u8> {
                         b.splice(at..at, tok(byte as usize).to_vec());
                     }
                     4 => b.truncate(at),
-                    _ => {
+                    5 => {
                         b.splice(at..end, tok(byte as usize).to_vec());
+                    }
+                    // Keep the syntax, change a value: the k-th number becomes
+                    // an extreme one (reaches the checks behind the parser).
+                    _ => {
+                        let nums = numbers(&b);
+                        if !nums.is_empty() {
+                            let (s, e) = nums[pos as usize % nums.len()];
+                            let v = EXTREME[byte as usize % EXTREME.len()];
+                            b.splice(s..e, v.bytes());
+                        }
                     }
                 }
                 // Bounded growth: duplication cannot blow a case up.
@@ -113,14 +149,17 @@ fn realize(case: &Case, seeds: &[Vec<u8>], dict: &[&str]) -> Vec<u8> {
 
 /// Run `check` on `cases()` inputs of `reader`: a panic, a hang or an `Err`
 /// from `check` (a property violation) fails the test with the input.
+/// `check` returns whether the reader accepted the input (counted, so a
+/// report shows how deep the mutations reach).
 fn fuzz<F>(reader: &str, extra: &[&str], seed: u64, check: F)
 where
-    F: Fn(&[u8]) -> Result<(), String> + Send + Sync + 'static,
+    F: Fn(&[u8]) -> Result<bool, String> + Send + Sync + 'static,
 {
     let seeds = corpus(reader);
     let dict: Vec<&str> = COMMON.iter().chain(extra).copied().collect();
     let check = Arc::new(check);
     let runs = AtomicU64::new(0);
+    let accepted = AtomicU64::new(0);
     let config = Config {
         cases: cases(),
         rng_seed: RngSeed::Fixed(seed),
@@ -132,18 +171,22 @@ where
     // The seeds themselves first: the readers must accept or cleanly reject them.
     let seed_cases = (0..seeds.len()).map(|i| Case::Mutated { seed: i, ops: vec![(2, 0, 0, 0)] });
     for c in seed_cases {
-        guarded(&check, realize(&c, &seeds, &dict)).unwrap_or_else(|e| panic!("{reader}: {e}"));
+        let ok = guarded(&check, realize(&c, &seeds, &dict)).unwrap_or_else(|e| panic!("{reader}: {e}"));
+        accepted.fetch_add(u64::from(ok), Ordering::Relaxed);
     }
     let result = runner.run(&case_strategy(), |case| {
         runs.fetch_add(1, Ordering::Relaxed);
         let bytes = realize(&case, &seeds, &dict);
-        guarded(&check, bytes.clone()).map_err(|e| {
+        let ok = guarded(&check, bytes.clone()).map_err(|e| {
             TestCaseError::fail(format!("{e}\ninput: {:?}", String::from_utf8_lossy(&bytes)))
-        })
+        })?;
+        accepted.fetch_add(u64::from(ok), Ordering::Relaxed);
+        Ok(())
     });
     eprintln!(
-        "fuzz {reader}: {} executions, {} crashes",
+        "fuzz {reader}: {} executions ({} accepted), {} crashes",
         runs.load(Ordering::Relaxed) + seeds.len() as u64,
+        accepted.load(Ordering::Relaxed),
         u32::from(result.is_err())
     );
     if let Err(e) = result {
@@ -152,9 +195,9 @@ where
 }
 
 /// `check(bytes)` on a watchdog thread: a panic or a hang becomes an `Err`.
-fn guarded<F>(check: &Arc<F>, bytes: Vec<u8>) -> Result<(), String>
+fn guarded<F>(check: &Arc<F>, bytes: Vec<u8>) -> Result<bool, String>
 where
-    F: Fn(&[u8]) -> Result<(), String> + Send + Sync + 'static,
+    F: Fn(&[u8]) -> Result<bool, String> + Send + Sync + 'static,
 {
     let (tx, rx) = mpsc::channel();
     let check = Arc::clone(check);
@@ -193,8 +236,15 @@ fn fuzz_spec_toml() {
     fuzz("spec", extra, 0x15_0001, |b| {
         let origin = "fuzz/spec.toml";
         match frontend::spec::SystemSpec::from_toml_str(&text(b), origin) {
-            Ok(_) => Ok(()),
-            Err(e) => judge_message(&e.to_string(), Some(origin)),
+            Ok(spec) => {
+                // What loads must be usable: the next steps of every command.
+                let _ = spec.summary();
+                let _ = spec.plant_ir();
+                let plant = frontend::sim::Plant::new(&spec);
+                let _ = plant.step(&vec![0.1; spec.n()], &vec![0.0; spec.m()], 0.01);
+                Ok(true)
+            }
+            Err(e) => judge_message(&e.to_string(), Some(origin)).map(|()| false),
         }
     });
 }
@@ -219,9 +269,9 @@ fn fuzz_expr() {
             Ok(id) => {
                 // What parses must evaluate without panicking (NaN is allowed).
                 let _ = g.eval(&[id], &[0.3, -0.2, 0.1]);
-                Ok(())
+                Ok(true)
             }
-            Err(e) => judge_message(&e.to_string(), None),
+            Err(e) => judge_message(&e.to_string(), None).map(|()| false),
         }
     });
 }
@@ -232,8 +282,8 @@ fn fuzz_data_csv() {
     fuzz("csv", extra, 0x15_0003, |b| {
         let origin = "fuzz/data.csv";
         match frontend::data::Dataset::from_csv_str(&text(b), origin, 2, 1) {
-            Ok(d) => d.validate().map_err(|e| format!("accepted but invalid: {e}")),
-            Err(e) => judge_message(&e.to_string(), Some(origin)),
+            Ok(d) => d.validate().map(|()| true).map_err(|e| format!("accepted but invalid: {e}")),
+            Err(e) => judge_message(&e.to_string(), Some(origin)).map(|()| false),
         }
     });
 }
@@ -258,8 +308,8 @@ fn fuzz_model_json() {
         }
         std::fs::write(&path, b).unwrap();
         match verify::load_model(&path) {
-            Ok(_) => Ok(()),
-            Err(e) => judge_message(&e.to_string(), Some(&path.display().to_string())),
+            Ok(_) => Ok(true),
+            Err(e) => judge_message(&e.to_string(), Some(&path.display().to_string())).map(|()| false),
         }
     });
 }
@@ -274,8 +324,8 @@ fn fuzz_certificate_json() {
     fuzz("certificate", extra, 0x15_0005, move |b| {
         std::fs::write(dir.path().join("certificate.json"), b).unwrap();
         match verify::certificate::read_certificate(dir.path()) {
-            Ok(_) => Ok(()),
-            Err(e) => judge_message(&e.to_string(), Some("certificate.json")),
+            Ok(_) => Ok(true),
+            Err(e) => judge_message(&e.to_string(), Some("certificate.json")).map(|()| false),
         }
     });
 }
@@ -312,10 +362,12 @@ fn fuzz_solver_dreal() {
         " () Real [", "(error ", "0.001", "]\n",
     ];
     fuzz("solver_dreal", extra, 0x15_0006, |b| {
-        if let Err(e) = verify::solver::run::parse_dreal(&text(b)) {
-            judge_message(&e, None)?;
+        let parsed = verify::solver::run::parse_dreal(&text(b));
+        if let Err(e) = &parsed {
+            judge_message(e, None)?;
         }
-        judge_interpret(verify::solver::run::SolverKind::DReal, b)
+        judge_interpret(verify::solver::run::SolverKind::DReal, b)?;
+        Ok(parsed.is_ok())
     });
 }
 
@@ -326,7 +378,7 @@ fn fuzz_solver_smt() {
         "(- ", "(/ ", "(error \"", ":reason-unknown", "|x 1|", ";", "((((((((", "))))))))",
     ];
     fuzz("solver_smt", extra, 0x15_0007, |b| {
-        let _ = verify::solver::sexpr::parse_all(&text(b));
+        let (_, err) = verify::solver::sexpr::parse_all(&text(b));
         for kind in [
             verify::solver::run::SolverKind::Z3,
             verify::solver::run::SolverKind::Cvc5,
@@ -334,6 +386,6 @@ fn fuzz_solver_smt() {
         ] {
             judge_interpret(kind, b)?;
         }
-        Ok(())
+        Ok(err.is_none())
     });
 }
