@@ -35,7 +35,9 @@ fn cases() -> u32 {
 
 /// The seeds of one reader, sorted by file name (so case i is stable).
 fn corpus(reader: &str) -> Vec<Vec<u8>> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus").join(reader);
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/corpus")
+        .join(reader);
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .map(|e| e.unwrap().path())
@@ -49,16 +51,68 @@ fn corpus(reader: &str) -> Vec<Vec<u8>> {
 /// Tokens that mean something to most of the formats (plus a few that
 /// stress number parsing); each reader adds its own.
 const COMMON: &[&str] = &[
-    "\n", " ", ",", "\"", "'", "[", "]", "{", "}", "(", ")", "=", ":", "-", "+", "*", "/", "^",
-    "0", "-0", "1", "-1", "1e308", "1e309", "-1e309", "5e-324", "nan", "NaN", "inf", "-inf",
-    "18446744073709551616", "9999999999999999999999999", "0.1", "\\", "\u{0}", "é", "\u{202e}",
-    "\r\n", "#", "null", "true",
+    "\n",
+    " ",
+    ",",
+    "\"",
+    "'",
+    "[",
+    "]",
+    "{",
+    "}",
+    "(",
+    ")",
+    "=",
+    ":",
+    "-",
+    "+",
+    "*",
+    "/",
+    "^",
+    "0",
+    "-0",
+    "1",
+    "-1",
+    "1e308",
+    "1e309",
+    "-1e309",
+    "5e-324",
+    "nan",
+    "NaN",
+    "inf",
+    "-inf",
+    "18446744073709551616",
+    "9999999999999999999999999",
+    "0.1",
+    "\\",
+    "\u{0}",
+    "é",
+    "\u{202e}",
+    "\r\n",
+    "#",
+    "null",
+    "true",
 ];
 
 /// Values that stress the checks behind a parser.
 const EXTREME: &[&str] = &[
-    "0", "-0", "0.0", "-1", "2", "1e308", "-1e308", "1e309", "5e-324", "1e-320", "nan", "inf",
-    "-inf", "18446744073709551616", "4294967296", "1000000000", "3",
+    "0",
+    "-0",
+    "0.0",
+    "-1",
+    "2",
+    "1e308",
+    "-1e308",
+    "1e309",
+    "5e-324",
+    "1e-320",
+    "nan",
+    "inf",
+    "-inf",
+    "18446744073709551616",
+    "4294967296",
+    "1000000000",
+    "3",
 ];
 
 /// Byte ranges of the number literals of `b` (a digit, then digits, `.`,
@@ -86,7 +140,10 @@ fn numbers(b: &[u8]) -> Vec<(usize, usize)> {
 enum Case {
     Raw(Vec<u8>),
     Soup(Vec<usize>),
-    Mutated { seed: usize, ops: Vec<(u8, u32, u16, u8)> },
+    Mutated {
+        seed: usize,
+        ops: Vec<(u8, u32, u16, u8)>,
+    },
 }
 
 fn case_strategy() -> impl Strategy<Value = Case> {
@@ -169,9 +226,13 @@ where
     };
     let mut runner = TestRunner::new(config);
     // The seeds themselves first: the readers must accept or cleanly reject them.
-    let seed_cases = (0..seeds.len()).map(|i| Case::Mutated { seed: i, ops: vec![(2, 0, 0, 0)] });
+    let seed_cases = (0..seeds.len()).map(|i| Case::Mutated {
+        seed: i,
+        ops: vec![(2, 0, 0, 0)],
+    });
     for c in seed_cases {
-        let ok = guarded(&check, realize(&c, &seeds, &dict)).unwrap_or_else(|e| panic!("{reader}: {e}"));
+        let ok =
+            guarded(&check, realize(&c, &seeds, &dict)).unwrap_or_else(|e| panic!("{reader}: {e}"));
         accepted.fetch_add(u64::from(ok), Ordering::Relaxed);
     }
     let result = runner.run(&case_strategy(), |case| {
@@ -229,9 +290,28 @@ fn text(b: &[u8]) -> String {
 #[test]
 fn fuzz_spec_toml() {
     let extra = &[
-        "[system]", "[parameters]", "[training]", "[verify]", "name = ", "states = ", "inputs = ",
-        "f = ", "g = ", "X = ", "U = ", "[[", "]]", "sin(", "sqrt(", "/ 0", "x1", "theta", "u1",
-        "\"\"\"", "T = ", "epochs = ",
+        "[system]",
+        "[parameters]",
+        "[training]",
+        "[verify]",
+        "name = ",
+        "states = ",
+        "inputs = ",
+        "f = ",
+        "g = ",
+        "X = ",
+        "U = ",
+        "[[",
+        "]]",
+        "sin(",
+        "sqrt(",
+        "/ 0",
+        "x1",
+        "theta",
+        "u1",
+        "\"\"\"",
+        "T = ",
+        "epochs = ",
     ];
     fuzz("spec", extra, 0x15_0001, |b| {
         let origin = "fuzz/spec.toml";
@@ -278,11 +358,23 @@ fn fuzz_expr() {
 
 #[test]
 fn fuzz_data_csv() {
-    let extra = &["traj,x1,x2,u1\n", "traj", "x1", "u1", ",,", "0,", "1,", "\n0,0.1,0.2,0.3"];
+    let extra = &[
+        "traj,x1,x2,u1\n",
+        "traj",
+        "x1",
+        "u1",
+        ",,",
+        "0,",
+        "1,",
+        "\n0,0.1,0.2,0.3",
+    ];
     fuzz("csv", extra, 0x15_0003, |b| {
         let origin = "fuzz/data.csv";
         match frontend::data::Dataset::from_csv_str(&text(b), origin, 2, 1) {
-            Ok(d) => d.validate().map(|()| true).map_err(|e| format!("accepted but invalid: {e}")),
+            Ok(d) => d
+                .validate()
+                .map(|()| true)
+                .map_err(|e| format!("accepted but invalid: {e}")),
             Err(e) => judge_message(&e.to_string(), Some(origin)).map(|()| false),
         }
     });
@@ -291,8 +383,18 @@ fn fuzz_data_csv() {
 #[test]
 fn fuzz_model_json() {
     let extra = &[
-        "\"weights\"", "\"bias\"", "[]", "[[]]", "{}", "\"activation\"", "\"tanh\"", "\"relu\"",
-        "\"names\"", "\"x1\"", "1.0,", "[1.0]",
+        "\"weights\"",
+        "\"bias\"",
+        "[]",
+        "[[]]",
+        "{}",
+        "\"activation\"",
+        "\"tanh\"",
+        "\"relu\"",
+        "\"names\"",
+        "\"x1\"",
+        "1.0,",
+        "[1.0]",
     ];
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model.json");
@@ -309,7 +411,9 @@ fn fuzz_model_json() {
         std::fs::write(&path, b).unwrap();
         match verify::load_model(&path) {
             Ok(_) => Ok(true),
-            Err(e) => judge_message(&e.to_string(), Some(&path.display().to_string())).map(|()| false),
+            Err(e) => {
+                judge_message(&e.to_string(), Some(&path.display().to_string())).map(|()| false)
+            }
         }
     });
 }
@@ -317,8 +421,16 @@ fn fuzz_model_json() {
 #[test]
 fn fuzz_certificate_json() {
     let extra = &[
-        "\"verdict\"", "\"proved\"", "\"format\"", "\"system\"", "\"model_file\"", "\"../x\"",
-        "\"/etc/passwd\"", "\"r\"", "[]", "{}",
+        "\"verdict\"",
+        "\"proved\"",
+        "\"format\"",
+        "\"system\"",
+        "\"model_file\"",
+        "\"../x\"",
+        "\"/etc/passwd\"",
+        "\"r\"",
+        "[]",
+        "{}",
     ];
     let dir = tempfile::tempdir().unwrap();
     fuzz("certificate", extra, 0x15_0005, move |b| {
@@ -358,8 +470,17 @@ fn judge_interpret(kind: verify::solver::run::SolverKind, b: &[u8]) -> Result<()
 #[test]
 fn fuzz_solver_dreal() {
     let extra = &[
-        "delta-sat with delta = ", "unsat", "delta-sat", "x1 : [", "x2 : [", "(model", "(define-fun",
-        " () Real [", "(error ", "0.001", "]\n",
+        "delta-sat with delta = ",
+        "unsat",
+        "delta-sat",
+        "x1 : [",
+        "x2 : [",
+        "(model",
+        "(define-fun",
+        " () Real [",
+        "(error ",
+        "0.001",
+        "]\n",
     ];
     fuzz("solver_dreal", extra, 0x15_0006, |b| {
         let parsed = verify::solver::run::parse_dreal(&text(b));
@@ -374,8 +495,22 @@ fn fuzz_solver_dreal() {
 #[test]
 fn fuzz_solver_smt() {
     let extra = &[
-        "sat", "unsat", "unknown", "timeout", "success", "(model", "(define-fun", " () Real ",
-        "(- ", "(/ ", "(error \"", ":reason-unknown", "|x 1|", ";", "((((((((", "))))))))",
+        "sat",
+        "unsat",
+        "unknown",
+        "timeout",
+        "success",
+        "(model",
+        "(define-fun",
+        " () Real ",
+        "(- ",
+        "(/ ",
+        "(error \"",
+        ":reason-unknown",
+        "|x 1|",
+        ";",
+        "((((((((",
+        "))))))))",
     ];
     fuzz("solver_smt", extra, 0x15_0007, |b| {
         let (_, err) = verify::solver::sexpr::parse_all(&text(b));
@@ -388,4 +523,127 @@ fn fuzz_solver_smt() {
         }
         Ok(err.is_none())
     });
+}
+
+#[test]
+fn fuzz_per_box_manifest() {
+    let extra = &[
+        "\"file\"",
+        "\"../leaf.smt2\"",
+        "\"/tmp/x.smt2\"",
+        "\"checks\"",
+        "\"leaf\"",
+        "\"lo\"",
+        "[]",
+        "{}",
+        "\"format\"",
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    fuzz("manifest", extra, 0x15_0008, move |b| {
+        std::fs::write(dir.path().join("manifest.json"), b).unwrap();
+        match verify::solver::certify::read_manifest(dir.path()) {
+            Ok(m) => {
+                // Every file the recheck would run lies inside the folder.
+                match m
+                    .files
+                    .iter()
+                    .find(|f| f.file.contains('/') || f.file == "..")
+                {
+                    Some(f) => Err(format!("accepted a file outside the folder: {:?}", f.file)),
+                    None => Ok(true),
+                }
+            }
+            Err(e) => judge_message(&e.to_string(), Some("manifest.json")).map(|()| false),
+        }
+    });
+}
+
+/// Crashes found around the fuzz targets, kept as regression tests.
+mod regressions {
+    use super::*;
+
+    fn parse(src: &str) -> Result<(), String> {
+        let mut g = symbolic::Graph::with_vars(&["x1"]);
+        let v = g.vars()[0];
+        symbolic::parse::parse_expr(&mut g, src, |_, n| (n == "x1").then_some(v))
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+
+    /// 100 000 nested parentheses overflowed the recursive parser's stack
+    /// (SIGABRT, not an error); now the nesting is bounded.
+    #[test]
+    fn deeply_nested_expressions_are_an_error_not_a_stack_overflow() {
+        let n = symbolic::parse::MAX_NESTING;
+        for depth in [n + 1, 100_000] {
+            for src in [
+                format!("{}x1{}", "(".repeat(depth), ")".repeat(depth)),
+                format!("{}x1", "-".repeat(depth)),
+                format!("{}x1{}", "sin(".repeat(depth), ")".repeat(depth)),
+            ] {
+                let e = parse(&src).unwrap_err();
+                assert!(e.contains("nested more than"), "{e}");
+            }
+        }
+        // Within the bound, nesting still parses.
+        let d = n - 1;
+        parse(&format!("{}x1{}", "(".repeat(d), ")".repeat(d))).unwrap();
+        parse(&format!("{}x1{}", "cos(".repeat(d), ")".repeat(d))).unwrap();
+    }
+
+    /// The same through a spec file: the error names the file and the field.
+    #[test]
+    fn deeply_nested_spec_expression() {
+        let base = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/spec/pendulum.toml"),
+        )
+        .unwrap();
+        let deep = format!("\"{}omega{}\"", "(".repeat(100_000), ")".repeat(100_000));
+        let src = base.replacen("f = [\"omega\"", &format!("f = [{deep}"), 1);
+        assert_ne!(src, base);
+        let e = frontend::spec::SystemSpec::from_toml_str(&src, "deep.toml").unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("deep.toml") && msg.contains("nested more than"),
+            "{msg}"
+        );
+    }
+
+    /// A long flat sum is not nested: it parses, and the spec checks behind
+    /// the parser handle the deep graph it makes.
+    #[test]
+    fn long_flat_expression_in_a_spec() {
+        let base = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/spec/pendulum.toml"),
+        )
+        .unwrap();
+        let long = format!("\"omega{}\"", " + 0 * omega".repeat(20_000));
+        let src = base.replacen("f = [\"omega\"", &format!("f = [{long}"), 1);
+        assert_ne!(src, base);
+        frontend::spec::SystemSpec::from_toml_str(&src, "long.toml").unwrap();
+    }
+
+    /// A per-box manifest naming a file outside its folder (absolute or
+    /// `..`) would make the recheck run that file; it is refused.
+    #[test]
+    fn manifest_files_stay_inside_the_folder() {
+        let seed = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/manifest/two_leaves.json"),
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let ok = dir.path().join("manifest.json");
+        std::fs::write(&ok, &seed).unwrap();
+        verify::solver::certify::read_manifest(dir.path()).unwrap();
+        for evil in ["/tmp/leaf.smt2", "../leaf.smt2", "sub/leaf.smt2", ".."] {
+            std::fs::write(&ok, seed.replacen("leaf_000001.smt2", evil, 1)).unwrap();
+            let e = verify::solver::certify::read_manifest(dir.path())
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("manifest.json") && e.contains("not a file name"),
+                "{e}"
+            );
+        }
+    }
 }

@@ -103,9 +103,16 @@ impl<'a> Lexer<'a> {
     }
 }
 
+/// Deepest nesting of parentheses, function calls and unary signs the parser
+/// accepts: the parser is recursive, and outside input must not be able to
+/// overflow its stack (a crash, not an error).
+pub const MAX_NESTING: usize = 256;
+
 struct Parser<'a, 'g, F> {
     lex: Lexer<'a>,
     pos: usize,
+    /// Current recursion depth (see [`MAX_NESTING`]).
+    depth: usize,
     g: &'g mut Graph,
     resolve: F,
 }
@@ -191,7 +198,19 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
         }
     }
 
+    /// Every recursion of the grammar passes through here, so this is where
+    /// the nesting is bounded.
     fn unary(&mut self) -> Result<Id, ParseError> {
+        if self.depth >= MAX_NESTING {
+            return Err(self.err(format!("nested more than {MAX_NESTING} levels deep")));
+        }
+        self.depth += 1;
+        let r = self.unary_inner();
+        self.depth -= 1;
+        r
+    }
+
+    fn unary_inner(&mut self) -> Result<Id, ParseError> {
         match self.peek() {
             Tok::Sym('-') => {
                 self.pos += 1;
@@ -299,6 +318,7 @@ where
     let mut p = Parser {
         lex,
         pos: 0,
+        depth: 0,
         g,
         resolve,
     };

@@ -292,6 +292,18 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, CertifyError> {
             detail: format!("format '{}', expected '{MANIFEST_FORMAT}'", m.format),
         });
     }
+    // The recheck runs `dir.join(file)`: an absolute path or `..` would make
+    // it run (and report on) a file outside the folder.
+    if let Some(f) = m.files.iter().find(|f| {
+        Path::new(&f.file)
+            .file_name()
+            .is_none_or(|n| n != f.file.as_str())
+    }) {
+        return Err(CertifyError::Manifest {
+            path,
+            detail: format!("file {:?} is not a file name inside the folder", f.file),
+        });
+    }
     Ok(m)
 }
 
