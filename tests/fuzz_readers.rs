@@ -135,7 +135,8 @@ fn numbers(b: &[u8]) -> Vec<(usize, usize)> {
     out
 }
 
-/// A case: raw bytes, a soup of tokens, or a seed with mutations.
+/// A case: raw bytes, a soup of tokens, a seed with mutations, or a seed
+/// with one token repeated.
 #[derive(Clone, Debug)]
 enum Case {
     Raw(Vec<u8>),
@@ -143,6 +144,15 @@ enum Case {
     Mutated {
         seed: usize,
         ops: Vec<(u8, u32, u16, u8)>,
+    },
+    /// A token repeated many times inside a seed: deep nesting and long
+    /// lines, which bounded random bytes never reach (a recursive reader
+    /// must refuse them, not overflow its stack).
+    Repeat {
+        seed: usize,
+        pos: u32,
+        tok: usize,
+        n: u32,
     },
 }
 
@@ -155,6 +165,8 @@ fn case_strategy() -> impl Strategy<Value = Case> {
             prop::collection::vec((0u8..8, any::<u32>(), 0u16..48, any::<u8>()), 1..5)
         )
             .prop_map(|(seed, ops)| Case::Mutated { seed, ops }),
+        1 => (any::<usize>(), any::<u32>(), any::<usize>(), 0u32..20_000)
+            .prop_map(|(seed, pos, tok, n)| Case::Repeat { seed, pos, tok, n }),
     ]
 }
 
@@ -164,6 +176,17 @@ fn realize(case: &Case, seeds: &[Vec<u8>], dict: &[&str]) -> Vec<u8> {
     match case {
         Case::Raw(b) => b.clone(),
         Case::Soup(ix) => ix.iter().flat_map(|&i| tok(i).to_vec()).collect(),
+        Case::Repeat {
+            seed,
+            pos,
+            tok: t,
+            n,
+        } => {
+            let mut b = seeds[seed % seeds.len()].clone();
+            let at = *pos as usize % (b.len() + 1);
+            b.splice(at..at, tok(*t).repeat(*n as usize));
+            b
+        }
         Case::Mutated { seed, ops } => {
             let mut b = seeds[seed % seeds.len()].clone();
             for &(op, pos, len, byte) in ops {
