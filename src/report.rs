@@ -377,7 +377,14 @@ pub fn roa_study(runs: &[Run], c: f64, c_r: f64) -> RoaStudy {
         if r.converged() {
             st.converged += 1;
         }
-        if r.diverged || r.v.iter().any(|&w| !(w <= c * (1.0 + 1e-9))) {
+        // NaN counts as leaving (an incomparable W is not inside Ω_c).
+        let inside = |w: f64| {
+            matches!(
+                w.partial_cmp(&(c * (1.0 + 1e-9))),
+                Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+            )
+        };
+        if r.diverged || r.v.iter().any(|&w| !inside(w)) {
             st.left += 1;
         }
         let first = r.v.iter().position(|&w| w <= c_r);
