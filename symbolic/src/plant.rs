@@ -128,6 +128,23 @@ impl ControlLaw {
     }
 }
 
+/// The lifted decrease disjuncts `[a² − ū² s, a − ū‖b‖₂]` (`s = Σ b_i²`;
+/// `‖b‖ = |b_1|` for one input, `sqrt(s)` otherwise), shared by the
+/// lifted-model conditions and the closed-loop ones. `ū²` is the IR product
+/// of two exact constants, never a rounded f64.
+pub fn lifted_decrease(g: &mut Graph, a: Id, b: &[Id], u_bar: f64) -> [Id; 2] {
+    let a2 = g.mul(a, a);
+    let bb: Vec<Id> = b.iter().map(|&bi| g.mul(bi, bi)).collect();
+    let s = g.sum(&bb);
+    let ub = g.constant(u_bar);
+    let ub2 = g.mul(ub, ub);
+    let us = g.mul(ub2, s);
+    let sq = g.sub(a2, us);
+    let norm_b = if b.len() == 1 { g.abs(b[0]) } else { g.sqrt(s) };
+    let un = g.mul(ub, norm_b);
+    [sq, g.sub(a, un)]
+}
+
 /// Index of `W = V(Φ(x))` among [`ClosedLoopIr::roots`].
 pub const CL_W: usize = 0;
 /// Index of `−W` (positivity, proved `< 0`).
@@ -239,17 +256,7 @@ impl ClosedLoopIr {
             wdot[k] = g.sum(&terms);
         }
         let neg_w = g.neg(w);
-        // the lifted decrease terms, as in the lifted-model conditions
-        let a2 = g.mul(a, a);
-        let bb: Vec<Id> = b.iter().map(|&bi| g.mul(bi, bi)).collect();
-        let s = g.sum(&bb);
-        let ub = g.constant(model.system.u_bar);
-        let ub2 = g.mul(ub, ub);
-        let us = g.mul(ub2, s);
-        let sq = g.sub(a2, us);
-        let norm_b = if b.len() == 1 { g.abs(b[0]) } else { g.sqrt(s) };
-        let un = g.mul(ub, norm_b);
-        let norm = g.sub(a, un);
+        let [sq, norm] = lifted_decrease(&mut g, a, &b, model.system.u_bar);
         Ok(ClosedLoopIr {
             graph: g,
             x,

@@ -624,18 +624,7 @@ pub fn certify_roa(
     cfg: &RoaConfig,
     progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
 ) -> RoaResult {
-    let run = || certify_inner(c, region, cfg, progress);
-    if cfg.threads > 0 {
-        match rayon::ThreadPoolBuilder::new()
-            .num_threads(cfg.threads)
-            .build()
-        {
-            Ok(pool) => pool.install(run),
-            Err(_) => run(),
-        }
-    } else {
-        run()
-    }
+    crate::prover::with_threads(cfg.threads, || certify_inner(c, region, cfg, progress))
 }
 
 fn certify_inner(

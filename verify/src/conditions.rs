@@ -124,16 +124,7 @@ pub fn build_raw(model: &ModelFile) -> RawConditions {
     let imported = g.import(&terms.graph, &roots, &z);
     let (v, a, b) = (imported[0], imported[1], imported[2..].to_vec());
     let neg_v = g.neg(v);
-    let a2 = g.mul(a, a);
-    let sq_terms: Vec<Id> = b.iter().map(|&bi| g.mul(bi, bi)).collect();
-    let s = g.sum(&sq_terms);
-    let ub = g.constant(model.system.u_bar);
-    let ub2 = g.mul(ub, ub);
-    let us = g.mul(ub2, s);
-    let sq = g.sub(a2, us);
-    let norm_b = if b.len() == 1 { g.abs(b[0]) } else { g.sqrt(s) };
-    let un = g.mul(ub, norm_b);
-    let norm = g.sub(a, un);
+    let [sq, norm] = symbolic::plant::lifted_decrease(&mut g, a, &b, model.system.u_bar);
     RawConditions {
         graph: g,
         x,

@@ -427,17 +427,19 @@ pub fn prove(
     cfg: &ProverConfig,
     progress: Option<&(dyn Fn(&Progress) + Sync)>,
 ) -> ProofResult {
-    let run = || prove_inner(c, region, cfg, progress);
-    if cfg.threads > 0 {
-        match rayon::ThreadPoolBuilder::new()
-            .num_threads(cfg.threads)
-            .build()
-        {
-            Ok(pool) => pool.install(run),
-            Err(_) => run(),
+    with_threads(cfg.threads, || prove_inner(c, region, cfg, progress))
+}
+
+/// Run `f` on a rayon pool of `threads` workers (0: rayon's global pool).
+/// Results do not depend on the count: the searches collect in order.
+pub(crate) fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    if threads > 0 {
+        match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+            Ok(pool) => pool.install(f),
+            Err(_) => f(),
         }
     } else {
-        run()
+        f()
     }
 }
 
