@@ -466,6 +466,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
     let spec = frontend::spec::load(&args.system)
         .with_context(|| format!("loading system '{}'", args.system))?;
+    for w in &spec.warnings {
+        eprintln!("{w}");
+    }
     let out = args
         .out
         .clone()
