@@ -41,6 +41,8 @@ enum Command {
     Emit(cmd::emit::Args),
     /// Print Φ(x), V, ∇V, a, b, u and the true Ẇ at one state.
     Eval(cmd::eval::Args),
+    /// Write a commented spec skeleton for a new system.
+    New(cmd::new::Args),
 }
 
 fn main() {
@@ -58,6 +60,7 @@ fn main() {
         Command::Audit(a) => cmd::audit::run(a),
         Command::Emit(a) => cmd::emit::run(a),
         Command::Eval(a) => cmd::eval::run(a),
+        Command::New(a) => cmd::new::run(a),
     };
     if let Err(e) = result {
         // one line: the cause chain joined

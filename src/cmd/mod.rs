@@ -6,6 +6,7 @@ pub mod check_spec;
 pub mod data;
 pub mod emit;
 pub mod eval;
+pub mod new;
 pub mod run;
 pub mod simulate;
 pub mod smt;

@@ -1,0 +1,105 @@
+//! `koopcert new NAME --states a,b --inputs u [--out FILE] [--force]`: a
+//! commented spec skeleton with physics-only keys. It passes `check-spec`
+//! once `f` and `g` are filled in (the zero placeholders are refused on
+//! purpose: a state that never moves and an input that acts on nothing).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+/// Arguments.
+#[derive(clap::Args)]
+pub struct Args {
+    /// System name (letters, digits, `_`, `-`).
+    pub name: String,
+    /// State names, comma separated (identifiers).
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub states: Vec<String>,
+    /// Input names, comma separated (identifiers).
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub inputs: Vec<String>,
+    /// Output file (default `NAME.toml`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Overwrite an existing file.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// A TOML array of strings (names are validated identifiers, so no escaping is needed).
+fn list(items: &[String]) -> String {
+    let q: Vec<String> = items.iter().map(|s| format!("\"{s}\"")).collect();
+    format!("[{}]", q.join(", "))
+}
+
+/// The skeleton's text.
+pub fn skeleton(name: &str, states: &[String], inputs: &[String]) -> String {
+    let n = states.len();
+    let m = inputs.len();
+    let zeros_n = list(&vec!["0".to_string(); n]);
+    let g_cols: Vec<String> = (0..m).map(|_| zeros_n.clone()).collect();
+    let ones = |k: usize, v: f64| {
+        let parts: Vec<String> = (0..k).map(|_| format!("{v:.1}")).collect();
+        format!("[{}]", parts.join(", "))
+    };
+    format!(
+        r#"# {name}: a koopcert system spec (docs/spec-format.md has every key).
+# The plant is  x' = f(x) + sum_i g_i(x) u_i.  Fill in f and g, then run
+#   koopcert check-spec {name}.toml
+#   koopcert run {name}.toml
+name = "{name}"
+states = {states}
+inputs = {inputs}
+T = 0.01                    # sample time of the data and of the controller (s)
+
+# f[j] is the drift of state j: an expression over the states and [params],
+# with + - * / ^ and sin, cos, tanh, exp, sqrt, abs. The origin must be an
+# equilibrium: f(0) = 0.
+f = {f}
+# g[i] is the column multiplying input i (one expression per state).
+g = [{g}]
+
+x_lb = {x_lb}           # the state box X (must contain 0): the region to certify
+x_ub = {x_ub}
+u_lb = {u_lb}             # the input box U used to excite the plant for the data
+u_ub = {u_ub}
+u_bar = 1.0                 # the certified input bound ||u||_2 <= u_bar (at most what U reaches)
+r = 0.1                     # radius of the ball around the origin excluded from the claim
+
+[params]                    # constants used in f and g, e.g.  m = 0.5
+"#,
+        states = list(states),
+        inputs = list(inputs),
+        f = zeros_n,
+        g = g_cols.join(", "),
+        x_lb = ones(n, -1.0),
+        x_ub = ones(n, 1.0),
+        u_lb = ones(m, -1.0),
+        u_ub = ones(m, 1.0),
+    )
+}
+
+/// Run the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    symbolic::names::check_system_name(&args.name).map_err(|e| anyhow::anyhow!("NAME: {e}"))?;
+    symbolic::names::check_state_input_names(&args.states, &args.inputs)
+        .map_err(|(field, e)| anyhow::anyhow!("--{field}: {e}"))?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}.toml", args.name)));
+    anyhow::ensure!(
+        args.force || !out.exists(),
+        "{} exists (use --force to overwrite)",
+        out.display()
+    );
+    let text = skeleton(&args.name, &args.states, &args.inputs);
+    symbolic::fsutil::write_atomic(&out, text.as_bytes())
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "wrote {}: fill in f and g (and X, U, u_bar, r), then `koopcert check-spec {}`",
+        out.display(),
+        out.display()
+    );
+    Ok(())
+}
