@@ -418,7 +418,7 @@ pub fn check_closed_loop(
     plant: &symbolic::plant::PlantIr,
 ) -> ClosedLoopCheck {
     use crate::closed_loop::{ClLeafStatus, ClosedLoopConditions};
-    use symbolic::plant::{CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ, CL_NEG_W, CL_W};
+    use symbolic::plant::{CL_NEG_W, CL_W};
     let mut rep = ClosedLoopCheck {
         verdict: cl.verdict.clone(),
         leaves: cl.leaves.len(),
@@ -436,6 +436,7 @@ pub fn check_closed_loop(
             return rep;
         }
     };
+    let region = crate::conditions::Region::from_model(model);
     let to_box = |lo: &[f64], hi: &[f64]| -> Vec<Interval> {
         lo.iter()
             .zip(hi)
@@ -462,42 +463,21 @@ pub fn check_closed_loop(
             if let Err(e) = cover_boxes(&boxes, &s.x_lb, &s.x_ub) {
                 rep.problems.push(format!("cover: {e}"));
             }
-            let rr = Interval::point(s.r) * Interval::point(s.r);
             for (i, l) in cl.leaves.iter().enumerate() {
                 let b = to_box(&l.lo, &l.hi);
                 let e = cond.enclose(&b);
                 let w = e.iv[CL_W];
                 // faces on ∂X: W > c
-                for d in 0..b.len() {
-                    for (on, v) in [
-                        (l.lo[d] == s.x_lb[d], s.x_lb[d]),
-                        (l.hi[d] == s.x_ub[d], s.x_ub[d]),
-                    ] {
-                        if on {
-                            let mut face = b.clone();
-                            face[d] = Interval::point(v);
-                            let fw = cond.enclose_w(&face);
-                            if !(fw.lo.max(w.lo) > c) {
-                                rep.problems.push(format!(
-                                    "leaf {i}: W on its face x_{d} = {v} is not proved above c"
-                                ));
-                            }
-                        }
+                for (d, v, face) in region.boundary_faces(&b) {
+                    let fw = cond.enclose_w(&face);
+                    if !(fw.lo.max(w.lo) > c) {
+                        rep.problems.push(format!(
+                            "leaf {i}: W on its face x_{d} = {v} is not proved above c"
+                        ));
                     }
                 }
                 // the closed ball: W ≤ c_r
-                let mut min_sq = Interval::point(0.0);
-                for bi in &b {
-                    let m = if bi.lo > 0.0 {
-                        bi.lo
-                    } else if bi.hi < 0.0 {
-                        -bi.hi
-                    } else {
-                        0.0
-                    };
-                    min_sq = min_sq + Interval::point(m) * Interval::point(m);
-                }
-                if min_sq.lo <= rr.hi && !(w.hi <= cl.c_r) {
+                if region.box_meets_ball(&b) && !(w.hi <= cl.c_r) {
                     rep.problems.push(format!(
                         "leaf {i} meets the ball but W is not proved <= c_r"
                     ));
@@ -521,10 +501,7 @@ pub fn check_closed_loop(
                     ClLeafStatus::Proved(p) => {
                         let pos = e.iv[CL_NEG_W].hi < 0.0;
                         let dec = e.iv[p.form.root()].hi < 0.0;
-                        let lifted = !cl.law.needs_lifted_decrease()
-                            || [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
-                                .iter()
-                                .any(|&k| e.iv[k].hi < 0.0);
+                        let lifted = cond.lifted_holds(|k| e.iv[k].hi);
                         if pos && dec && lifted {
                             rep.proved_ok += 1;
                         } else {
@@ -542,23 +519,8 @@ pub fn check_closed_loop(
                 rep.problems
                     .push("verdict counterexample without counterexamples".into());
             }
-            let region = crate::conditions::Region::from_model(model);
             for (i, cx) in cl.counterexamples.iter().enumerate() {
-                let p: Vec<Interval> = cx.x.iter().map(|&v| Interval::point(v)).collect();
-                let e = cond.value_tape.eval_interval(&p);
-                let pos = e[CL_NEG_W].lo >= 0.0;
-                let stable = e[CL_LIFT_A].hi <= 0.0;
-                let k = if stable {
-                    symbolic::plant::CL_WDOT_STABLE
-                } else {
-                    symbolic::plant::CL_WDOT_DIRECT
-                };
-                let no_projection = !cl.law.needs_lifted_decrease()
-                    || [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
-                        .iter()
-                        .any(|&j| e[j].hi < 0.0);
-                let form_known = stable || e[CL_LIFT_A].lo > 0.0;
-                let dec = no_projection && form_known && e[k].lo >= 0.0;
+                let (pos, dec, _) = cond.confirm_at_point(&cx.x);
                 if region.point_in_region(&cx.x) && (pos || dec) {
                     rep.counterexamples_ok += 1;
                 } else {

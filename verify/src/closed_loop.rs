@@ -180,6 +180,35 @@ impl ClosedLoopConditions {
         meet(nat, aff[0])
     }
 
+    /// The lifted decrease `a < ū‖b‖₂` from upper bounds of the closed-loop
+    /// roots (any of its three disjuncts below 0); always true for laws that do
+    /// not need it. With Lin–Sontag it makes the runtime's projection the identity.
+    pub fn lifted_holds(&self, upper: impl Fn(usize) -> f64) -> bool {
+        !self.law.needs_lifted_decrease()
+            || [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+                .into_iter()
+                .any(|k| upper(k) < 0.0)
+    }
+
+    /// Re-check a failure at a point by interval evaluation there: returns
+    /// `(W ≤ 0 confirmed, Ẇ ≥ 0 confirmed)`, the decrease judged with the form
+    /// the runtime uses at the point and only where (Lin–Sontag) no
+    /// projection applies, and the upper bound of W at the point.
+    pub fn confirm_at_point(&self, x: &[f64]) -> (bool, bool, f64) {
+        let p: Vec<Interval> = x.iter().map(|&v| Interval::point(v)).collect();
+        let pe = self.value_tape.eval_interval(&p);
+        let pos_sure = pe[CL_NEG_W].lo >= 0.0;
+        let form = if pe[CL_LIFT_A].hi <= 0.0 {
+            Some(CL_WDOT_STABLE)
+        } else if pe[CL_LIFT_A].lo > 0.0 {
+            Some(CL_WDOT_DIRECT)
+        } else {
+            None
+        };
+        let dec_sure = self.lifted_holds(|k| pe[k].hi) && form.is_some_and(|k| pe[k].lo >= 0.0);
+        (pos_sure, dec_sure, pe[CL_W].hi)
+    }
+
     /// Which obligations hold on a box with enclosure `e`, if all do.
     pub fn obligations(&self, e: &Enclosure) -> Option<ClProof> {
         let pos = e.iv[CL_NEG_W].hi < 0.0;
@@ -466,25 +495,6 @@ struct Processed {
     candidate: Option<Vec<f64>>,
 }
 
-/// Sound: the closed box meets the closed ball `‖x‖ ≤ r` is not excluded
-/// (a lower bound of `min ‖x‖²` over the box, rounded down, is at most `r²` rounded up).
-fn meets_ball(b: &[Interval], r: f64) -> bool {
-    let mut lo = Interval::point(0.0);
-    for &bi in b {
-        let m = if bi.lo > 0.0 {
-            bi.lo
-        } else if bi.hi < 0.0 {
-            -bi.hi
-        } else {
-            0.0
-        };
-        let p = Interval::point(m);
-        lo = lo + p * p;
-    }
-    let rr = Interval::point(r) * Interval::point(r);
-    lo.lo <= rr.hi
-}
-
 struct Worker<'a> {
     c: &'a ClosedLoopConditions,
     region: &'a Region,
@@ -494,26 +504,16 @@ impl Worker<'_> {
     fn process(&self, b: &[Interval]) -> Processed {
         let inside = self.region.box_inside_ball(b);
         let enc = self.c.enclose(b);
-        let meets = inside || meets_ball(b, self.region.r);
+        let meets = inside || self.region.box_meets_ball(b);
         // faces on ∂X
         let mut face_lo: Option<f64> = None;
         let mut face_point_hi = f64::INFINITY;
-        for d in 0..b.len() {
-            for (on, v) in [
-                (b[d].lo == self.region.x_lb[d], self.region.x_lb[d]),
-                (b[d].hi == self.region.x_ub[d], self.region.x_ub[d]),
-            ] {
-                if !on {
-                    continue;
-                }
-                let mut face = b.to_vec();
-                face[d] = Interval::point(v);
-                let w = self.c.enclose_w(&face);
-                face_lo = Some(face_lo.map_or(w.lo, |f| f.min(w.lo)));
-                let centre: Vec<Interval> = face.iter().map(|i| Interval::point(i.mid())).collect();
-                let wc = self.c.w_tape.eval_interval(&centre)[0];
-                face_point_hi = face_point_hi.min(wc.hi);
-            }
+        for (_, _, face) in self.region.boundary_faces(b) {
+            let w = self.c.enclose_w(&face);
+            face_lo = Some(face_lo.map_or(w.lo, |f| f.min(w.lo)));
+            let centre: Vec<Interval> = face.iter().map(|i| Interval::point(i.mid())).collect();
+            let wc = self.c.w_tape.eval_interval(&centre)[0];
+            face_point_hi = face_point_hi.min(wc.hi);
         }
         if inside {
             return Processed {
@@ -534,32 +534,13 @@ impl Worker<'_> {
             if self.region.point_in_region(&centre) {
                 let vals = self.c.values(&centre);
                 let wdot = self.c.wdot(&vals);
-                let lifted_fails = self.c.law.needs_lifted_decrease()
-                    && !(vals[CL_LIFT_A] < 0.0
-                        || vals[CL_LIFT_NORM] < 0.0
-                        || vals[CL_LIFT_SQ] < 0.0);
+                let lifted_fails = !self.c.lifted_holds(|k| vals[k]);
                 let pos_fails = !(vals[CL_NEG_W] < 0.0);
                 let dec_fails = !(wdot < 0.0);
                 if pos_fails || dec_fails || lifted_fails {
                     candidate = Some(centre.clone());
                 }
-                // confirm by interval evaluation at the point, with the form
-                // the runtime uses there, and (Lin–Sontag) no projection
-                let p: Vec<Interval> = centre.iter().map(|&v| Interval::point(v)).collect();
-                let pe = self.c.value_tape.eval_interval(&p);
-                let pos_sure = pe[CL_NEG_W].lo >= 0.0;
-                let no_projection = !self.c.law.needs_lifted_decrease()
-                    || pe[CL_LIFT_A].hi < 0.0
-                    || pe[CL_LIFT_NORM].hi < 0.0
-                    || pe[CL_LIFT_SQ].hi < 0.0;
-                let form = if pe[CL_LIFT_A].hi <= 0.0 {
-                    Some(CL_WDOT_STABLE)
-                } else if pe[CL_LIFT_A].lo > 0.0 {
-                    Some(CL_WDOT_DIRECT)
-                } else {
-                    None
-                };
-                let dec_sure = no_projection && form.is_some_and(|k| pe[k].lo >= 0.0);
+                let (pos_sure, dec_sure, w_hi) = self.c.confirm_at_point(&centre);
                 if pos_sure || dec_sure {
                     cex = Some((
                         ClCounterexample {
@@ -568,7 +549,7 @@ impl Worker<'_> {
                             wdot,
                             positivity_fails: pos_sure,
                         },
-                        pe[CL_W].hi,
+                        w_hi,
                     ));
                 }
             }
@@ -805,7 +786,7 @@ fn finish(
                     .zip(&l.hi)
                     .map(|(&a, &h)| Interval { lo: a, hi: h })
                     .collect();
-            meets_ball(&b, region.r)
+            region.box_meets_ball(&b)
         })
         .map(|l| {
             if l.w_hi.is_nan() {

@@ -77,6 +77,44 @@ impl Region {
         sup.hi < (r * r).lo
     }
 
+    /// Sound test that the closed box may meet the closed ball `‖x‖ ≤ r`: false only when a
+    /// lower bound of `min ‖x‖²` over the box, rounded down, exceeds `r²` rounded up.
+    pub fn box_meets_ball(&self, b: &[Interval]) -> bool {
+        let mut lo = Interval::point(0.0);
+        for &bi in b {
+            let m = if bi.lo > 0.0 {
+                bi.lo
+            } else if bi.hi < 0.0 {
+                -bi.hi
+            } else {
+                0.0
+            };
+            let p = Interval::point(m);
+            lo = lo + p * p;
+        }
+        let r = Interval::point(self.r);
+        lo.lo <= (r * r).hi
+    }
+
+    /// The faces of box `b` that lie on ∂X: `(dimension, value, face box)`
+    /// with side `d` of the face fixed at the value.
+    pub fn boundary_faces(&self, b: &[Interval]) -> Vec<(usize, f64, Vec<Interval>)> {
+        let mut out = Vec::new();
+        for d in 0..b.len() {
+            for (on, v) in [
+                (b[d].lo == self.x_lb[d], self.x_lb[d]),
+                (b[d].hi == self.x_ub[d], self.x_ub[d]),
+            ] {
+                if on {
+                    let mut face = b.to_vec();
+                    face[d] = Interval::point(v);
+                    out.push((d, v, face));
+                }
+            }
+        }
+        out
+    }
+
     /// Sound test that the point lies in R: `‖x‖² ≥ r²` (lower bound vs upper bound)
     /// and `x ∈ X`.
     pub fn point_in_region(&self, x: &[f64]) -> bool {
