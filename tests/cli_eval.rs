@@ -80,6 +80,7 @@ fn model(with_spec: bool) -> ModelFile {
             layers: vec![dense(&mut rng, 2, nz, 0.5, Activation::Linear)],
         },
         clf: Clf::Quadratic {
+            origin: None,
             gamma: 0.1,
             n_w: 2,
             net: Mlp {

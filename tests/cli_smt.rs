@@ -85,6 +85,7 @@ fn model(seed: u64, r: f64) -> ModelFile {
             layers: vec![dense(&mut rng, 2, nz, 0.5, Activation::Linear)],
         },
         clf: Clf::Quadratic {
+            origin: None,
             gamma: 0.1,
             n_w: 1,
             net: clf_net,

@@ -57,6 +57,7 @@ fn model(p: [f64; 3]) -> ModelFile {
         },
         decoder: linear(vec![vec![1.0, 0.0], vec![0.0, 1.0]], vec![0.0; 2]),
         clf: Clf::Quadratic {
+            origin: None,
             gamma,
             n_w: 2,
             net: linear(vec![vec![0.0; 2]; 4], vec![l11, l12, 0.0, l22]),

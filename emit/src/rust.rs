@@ -1105,6 +1105,7 @@ pub fn synthetic_model(spec: &SyntheticSpec) -> ModelFile {
     clf_sizes.extend(&spec.hidden);
     clf_sizes.push(spec.clf_rows * nz);
     let clf = Clf::Quadratic {
+        origin: None,
         gamma: 0.1,
         n_w: spec.clf_rows,
         net: mlp(&clf_sizes, Activation::Linear, &mut next),

@@ -23,6 +23,7 @@
 //!
 //! [network]   # lifted_dim, encoder_hidden, encoder_zero_bias, decoder_hidden,
 //!             # clf ("quadratic" | "mlp"), clf_hidden, clf_rows, clf_gamma,
+//!             # clf_origin ("free" | "riccati"),
 //!             # input_affine (bool: z⁺ = K_d z + Σ (B_i z + c_i) u_i)
 //! [loss]      # alpha1, alpha2, alpha3, alpha4, eta, gamma4, dyn_steps (S-step L_dyn),
 //!             # dyn_weight ("uniform" | "relative"), alpha_pred (decoded prediction loss)
@@ -75,6 +76,8 @@ pub struct NetworkSettings {
     pub clf_rows: usize,
     /// γ of the quadratic CLF.
     pub clf_gamma: f64,
+    /// How the quadratic CLF behaves at the origin (`network.clf_origin`).
+    pub clf_origin: ClfOrigin,
     /// Lifted model with input-affine columns, `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`,
     /// instead of docs/method.md's pure bilinear form (default `false`).
     pub input_affine: bool,
@@ -95,7 +98,104 @@ impl NetworkSettings {
             clf_hidden: hidden,
             clf_rows: 2,
             clf_gamma: 0.1,
+            clf_origin: ClfOrigin::Free,
             input_affine: false,
+        }
+    }
+}
+
+/// The quadratic CLF's behaviour at the origin.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ClfOrigin {
+    /// `zᵀ(γI + W(z)ᵀW(z))z`: the learned W(0) shapes V at the origin.
+    Free,
+    /// `γ‖z‖² + ‖Mz‖² + ‖(W(z) − W(0))z‖²` with `γI + MᵀM` from the Riccati
+    /// equation of the plant's linearisation carried through Φ′(0) (needs f, g).
+    Riccati,
+}
+
+impl ClfOrigin {
+    /// The spelling used in spec files.
+    pub fn name(self) -> &'static str {
+        match self {
+            ClfOrigin::Free => "free",
+            ClfOrigin::Riccati => "riccati",
+        }
+    }
+}
+
+/// The settings a spec gets for the keys it does not give (top-level key
+/// `preset`; every key given in the spec wins over the preset).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    /// The tool's measured defaults (docs/defaults.md): input-affine lifted
+    /// model, N = 2n + 2, the Riccati CLF origin term, α = (1, 2, 0.01, 0),
+    /// 200 epochs.
+    Koopcert,
+    /// The paper's settings (docs/method.md): pure bilinear model, N = 2n,
+    /// α = (0.001, 2, 0.001, 1) for n ≤ 2, 900 epochs. Known not to certify
+    /// the built-ins (docs/design-notes.md); kept for comparison.
+    Paper,
+}
+
+impl Preset {
+    /// The spelling used in spec files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Koopcert => "koopcert",
+            Preset::Paper => "paper",
+        }
+    }
+
+    /// Network settings of this preset for n states.
+    pub fn network(self, n: usize) -> NetworkSettings {
+        match self {
+            Preset::Paper => NetworkSettings::paper_default(n),
+            Preset::Koopcert => {
+                let hidden = if n <= 2 { vec![6] } else { vec![16] };
+                NetworkSettings {
+                    lifted_dim: 2 * n + 2,
+                    encoder_hidden: hidden.clone(),
+                    encoder_zero_bias: false,
+                    decoder_hidden: vec![16, 16],
+                    clf_kind: ClfKind::Quadratic,
+                    clf_hidden: hidden,
+                    clf_rows: 2,
+                    clf_gamma: 0.1,
+                    clf_origin: ClfOrigin::Riccati,
+                    input_affine: true,
+                }
+            }
+        }
+    }
+
+    /// Loss weights of this preset for n states.
+    pub fn loss(self, n: usize) -> LossWeights {
+        match self {
+            Preset::Paper => LossWeights::paper_default(n),
+            Preset::Koopcert => LossWeights {
+                recons: 1.0,
+                dynamics: 2.0,
+                lyap: 0.01,
+                roa: 0.0,
+                eta: 0.01,
+                gamma4: 0.1,
+                dyn_steps: 1,
+                pred: 0.0,
+                level: 0.0,
+                dyn_relative: false,
+            },
+        }
+    }
+
+    /// Training settings of this preset.
+    pub fn training(self) -> TrainingSettings {
+        match self {
+            Preset::Paper => TrainingSettings::default(),
+            Preset::Koopcert => TrainingSettings {
+                epochs: 200,
+                ..TrainingSettings::default()
+            },
         }
     }
 }
@@ -142,6 +242,9 @@ pub struct LossWeights {
     /// 0 = off): `mean_j ‖x̃_{k+j} − Φ⁻¹(ẑ_j)‖²` over the same S-step windows
     /// as L_dyn.
     pub pred: f64,
+    /// Weight of the level-shape loss `L_level` (`alpha_level`, default 0
+    /// = off): the variance of `ln V(Φ(x))` over points on ∂X.
+    pub level: f64,
     /// `"relative"` weighting of L_dyn and EDMD (`dyn_weight`): pair k gets
     /// `w_k ∝ 1/(‖x̃_k‖² + δ²)` (x̃ the scaled state, δ the excluded radius
     /// r in scaled units), so the one-step error counts relative to the
@@ -164,6 +267,7 @@ impl LossWeights {
             gamma4: 0.1,
             dyn_steps: 1,
             pred: 0.0,
+            level: 0.0,
             dyn_relative: false,
         }
     }
@@ -241,6 +345,8 @@ pub struct SystemSpec {
     /// Closed-loop horizon in seconds for the run report
     /// (`closed_loop_horizon`, default 20).
     pub closed_loop_horizon: f64,
+    /// The preset that filled the keys the spec does not give.
+    pub preset: Preset,
     /// Networks.
     pub network: NetworkSettings,
     /// Loss weights.
@@ -306,8 +412,9 @@ pub enum SpecError {
     },
 }
 
-const TOP_KEYS: [&str; 18] = [
+const TOP_KEYS: [&str; 19] = [
     "name",
+    "preset",
     "states",
     "inputs",
     "params",
@@ -326,7 +433,7 @@ const TOP_KEYS: [&str; 18] = [
     "training",
     "description",
 ];
-const NETWORK_KEYS: [&str; 9] = [
+const NETWORK_KEYS: [&str; 10] = [
     "lifted_dim",
     "encoder_hidden",
     "encoder_zero_bias",
@@ -335,9 +442,10 @@ const NETWORK_KEYS: [&str; 9] = [
     "clf_hidden",
     "clf_rows",
     "clf_gamma",
+    "clf_origin",
     "input_affine",
 ];
-const LOSS_KEYS: [&str; 9] = [
+const LOSS_KEYS: [&str; 10] = [
     "alpha1",
     "alpha2",
     "alpha3",
@@ -347,6 +455,7 @@ const LOSS_KEYS: [&str; 9] = [
     "dyn_steps",
     "dyn_weight",
     "alpha_pred",
+    "alpha_level",
 ];
 const TRAINING_KEYS: [&str; 8] = [
     "epochs",
@@ -974,8 +1083,24 @@ impl SystemSpec {
             None => 20.0,
         };
 
+        let preset = match Reader::get(root, "preset") {
+            None => Preset::Koopcert,
+            Some(v) => match rd.string(v, "preset")? {
+                "koopcert" => Preset::Koopcert,
+                "paper" => Preset::Paper,
+                other => {
+                    return Err(rd.err(
+                        v.span().start,
+                        "preset",
+                        format!("expected \"koopcert\" or \"paper\", found \"{other}\""),
+                    ))
+                }
+            },
+        };
+
         // [network]
-        let mut network = NetworkSettings::paper_default(n);
+        let mut network = preset.network(n);
+        let mut origin_span: Option<usize> = None;
         if let Some(tv) = Reader::get(root, "network") {
             let tab = sub_table(&rd, tv, "network")?;
             rd.check_keys(tab, &NETWORK_KEYS, "network")?;
@@ -1000,6 +1125,20 @@ impl SystemSpec {
                             }
                         }
                     }
+                    "clf_origin" => {
+                        origin_span = Some(v.span().start);
+                        network.clf_origin = match rd.string(v, &field)? {
+                            "free" => ClfOrigin::Free,
+                            "riccati" => ClfOrigin::Riccati,
+                            other => {
+                                return Err(rd.err(
+                                    v.span().start,
+                                    &field,
+                                    format!("expected \"free\" or \"riccati\", found \"{other}\""),
+                                ))
+                            }
+                        }
+                    }
                     "clf_hidden" => network.clf_hidden = rd.widths(v, &field)?,
                     "clf_rows" => network.clf_rows = rd.positive_usize(v, &field)?,
                     _ => {
@@ -1017,8 +1156,22 @@ impl SystemSpec {
             }
         }
 
+        if network.clf_kind == ClfKind::Mlp && network.clf_origin == ClfOrigin::Riccati {
+            match origin_span {
+                // the preset's Riccati origin term is for the quadratic CLF only
+                None => network.clf_origin = ClfOrigin::Free,
+                Some(at) => {
+                    return Err(rd.err(
+                        at,
+                        "network.clf_origin",
+                        "\"riccati\" needs clf = \"quadratic\"".to_string(),
+                    ))
+                }
+            }
+        }
+
         // [loss]
-        let mut loss = LossWeights::paper_default(n);
+        let mut loss = preset.loss(n);
         if let Some(tv) = Reader::get(root, "loss") {
             let tab = sub_table(&rd, tv, "loss")?;
             rd.check_keys(tab, &LOSS_KEYS, "loss")?;
@@ -1053,13 +1206,14 @@ impl SystemSpec {
                     "alpha4" => loss.roa = x,
                     "eta" => loss.eta = x,
                     "alpha_pred" => loss.pred = x,
+                    "alpha_level" => loss.level = x,
                     _ => loss.gamma4 = x,
                 }
             }
         }
 
         // [training]
-        let mut training = TrainingSettings::default();
+        let mut training = preset.training();
         if let Some(tv) = Reader::get(root, "training") {
             let tab = sub_table(&rd, tv, "training")?;
             rd.check_keys(tab, &TRAINING_KEYS, "training")?;
@@ -1093,6 +1247,7 @@ impl SystemSpec {
         }
 
         let mut spec = SystemSpec {
+            preset,
             name,
             states,
             inputs,
@@ -1146,6 +1301,47 @@ impl SystemSpec {
             f: self.f.clone(),
             g: self.g.clone(),
         }
+    }
+
+    /// The settings in force, one line per table, for the start of a run
+    /// (keys the spec does not give come from [`SystemSpec::preset`]).
+    pub fn settings_report(&self) -> String {
+        let nw = &self.network;
+        let l = &self.loss;
+        let t = &self.training;
+        format!(
+            "settings (preset {}; keys in the spec win):\n  \
+             network: N = {}, encoder {:?}{}, decoder {:?}, clf {} {:?} rows {} gamma {}, clf_origin {}, input_affine {}\n  \
+             loss: alpha = ({}, {}, {}, {}), eta {}, gamma4 {}, dyn_steps {}, dyn_weight {}\n  \
+             training: epochs {}, batch {}, lr {}, ridge {}, {} trajectories x {} steps, data_seed {}, train_seed {}",
+            self.preset.name(),
+            nw.lifted_dim,
+            nw.encoder_hidden,
+            if nw.encoder_zero_bias { " zero-bias" } else { "" },
+            nw.decoder_hidden,
+            nw.clf_kind.name(),
+            nw.clf_hidden,
+            nw.clf_rows,
+            nw.clf_gamma,
+            nw.clf_origin.name(),
+            nw.input_affine,
+            l.recons,
+            l.dynamics,
+            l.lyap,
+            l.roa,
+            l.eta,
+            l.gamma4,
+            l.dyn_steps,
+            if l.dyn_relative { "relative" } else { "uniform" },
+            t.epochs,
+            t.batch_size,
+            t.learning_rate,
+            t.ridge,
+            t.trajectories,
+            t.horizon,
+            t.data_seed,
+            t.train_seed,
+        )
     }
 
     /// What `model.json` records of the system (including the full spec text).

@@ -84,6 +84,7 @@ fn model() -> ModelFile {
             )],
         },
         clf: Clf::Quadratic {
+            origin: None,
             gamma: 0.5,
             n_w: 1,
             net: clf_net,

@@ -3,7 +3,7 @@
 
 use frontend::data::{generate, Dataset, Trajectory};
 use frontend::learn::{self, edmd, eval, TrainOptions, Trainer};
-use frontend::spec::{builtin, ClfKind, SystemSpec};
+use frontend::spec::{builtin, ClfKind, ClfOrigin, SystemSpec};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use symbolic::nn::{Activation, Clf, ClfTerms, Dense, Mlp};
@@ -20,6 +20,7 @@ fn tiny_spec_affine(kind: ClfKind, zero_bias: bool, affine: bool) -> SystemSpec 
     s.network.encoder_zero_bias = zero_bias;
     s.network.decoder_hidden = vec![4];
     s.network.clf_kind = kind;
+    s.network.clf_origin = ClfOrigin::Free;
     s.network.clf_hidden = vec![3];
     s.network.clf_rows = 2;
     s
@@ -42,6 +43,17 @@ fn tiny_trainer_steps(
 ) -> Trainer {
     let mut spec = tiny_spec_affine(kind, zero_bias, affine);
     spec.loss.dyn_steps = dyn_steps;
+    tiny_trainer_of(spec, enc_out)
+}
+
+/// The tiny quadratic-CLF trainer with the Riccati origin term.
+fn tiny_trainer_riccati(affine: bool) -> Trainer {
+    let mut spec = tiny_spec_affine(ClfKind::Quadratic, false, affine);
+    spec.network.clf_origin = ClfOrigin::Riccati;
+    tiny_trainer_of(spec, Activation::Tanh)
+}
+
+fn tiny_trainer_of(spec: SystemSpec, enc_out: Activation) -> Trainer {
     let data = generate(&spec, 3, 8, 7);
     let mut opts = TrainOptions::from_spec(&spec);
     opts.encoder_output = enc_out;
@@ -114,6 +126,25 @@ fn gradients_match_finite_differences_quadratic() {
 }
 
 #[test]
+fn gradients_match_finite_differences_riccati_origin_term() {
+    let t = tiny_trainer_riccati(true);
+    assert!(
+        matches!(
+            &t.model_file().clf,
+            Clf::Quadratic {
+                origin: Some(_),
+                ..
+            }
+        ),
+        "the Riccati trainer must carry an origin term"
+    );
+    let mut t = t;
+    // V's scale is set by P: a larger η makes the relu terms active
+    t.options_mut().loss.eta = 1e3;
+    check_gradients_with(t, ClfKind::Quadratic, false);
+}
+
+#[test]
 fn gradients_match_finite_differences_mlp_clf() {
     check_gradients(ClfKind::Mlp, false);
 }
@@ -170,6 +201,65 @@ fn gradients_match_finite_differences_decoded_prediction_loss() {
     }
     assert!(worst < 1e-4, "worst rel err {worst}");
     assert!(nonzero > 0);
+}
+
+#[test]
+fn gradients_match_finite_differences_level_shape_loss() {
+    let mut t = tiny_trainer_riccati(true);
+    t.options_mut().loss.alpha_level = 1.0;
+    let p0 = t.parameters();
+    let (terms, g) = t.loss_and_gradient(&[], &[], [0.0; 4]);
+    assert!(terms.level > 0.0 && (terms.total - terms.level).abs() < 1e-15);
+    let (mut worst, mut nonzero): (f64, usize) = (0.0, 0);
+    for j in 0..p0.len() {
+        let h = 1e-6;
+        let mut p = p0.clone();
+        p[j] += h;
+        t.set_parameters(&p);
+        let up = t.loss_and_gradient(&[], &[], [0.0; 4]).0.total;
+        p[j] -= 2.0 * h;
+        t.set_parameters(&p);
+        let dn = t.loss_and_gradient(&[], &[], [0.0; 4]).0.total;
+        t.set_parameters(&p0);
+        let fd = (up - dn) / (2.0 * h);
+        let err = (fd - g[j]).abs() / (1e-6 + fd.abs().max(g[j].abs()));
+        worst = worst.max(err.min((fd - g[j]).abs() * 1e3));
+        nonzero += usize::from(g[j].abs() > 1e-9);
+    }
+    assert!(worst < 1e-4, "worst rel err {worst}");
+    assert!(nonzero > 0);
+}
+
+/// L_level equals the variance of ln W over the trainer's points on ∂X,
+/// computed in f64 on the exported model; the points lie on ∂X.
+#[test]
+fn level_shape_loss_matches_f64_on_the_boundary() {
+    let mut t = tiny_trainer_riccati(true);
+    t.options_mut().loss.alpha_level = 1.0;
+    let (terms, _) = t.loss_and_gradient(&[], &[], [0.0; 4]);
+    let model = t.model_file();
+    let s = &model.encoder.input_scale;
+    let spec = tiny_spec(ClfKind::Quadratic, false);
+    let logs: Vec<f64> =
+        t.level_points()
+            .iter()
+            .map(|xs| {
+                let x: Vec<f64> = xs.iter().zip(s).map(|(a, s)| a / s).collect();
+                let on_face = x.iter().enumerate().any(|(k, v)| {
+                    (v - spec.x_lb[k]).abs() < 1e-12 || (v - spec.x_ub[k]).abs() < 1e-12
+                });
+                assert!(on_face, "{x:?} is not on ∂X");
+                model.clf.eval(&model.encoder.eval(&x)).ln()
+            })
+            .collect();
+    let k = logs.len() as f64;
+    let mean = logs.iter().sum::<f64>() / k;
+    let var = logs.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / k;
+    assert!(
+        (terms.level - var).abs() < 1e-10 * (1.0 + var),
+        "L_level {} vs f64 {var}",
+        terms.level
+    );
 }
 
 /// The S-step L_dyn (S = 3) and the decoded L_pred equal an independent f64
@@ -319,12 +409,17 @@ fn identity_init_starts_near_the_state() {
 /// model, own forward-mode JVPs) of L_lyap and L_ROA.
 #[test]
 fn dfdx_lyapunov_terms_match_f64() {
-    for (kind, affine) in [
-        (ClfKind::Quadratic, false),
-        (ClfKind::Mlp, false),
-        (ClfKind::Quadratic, true),
+    for (kind, affine, riccati) in [
+        (ClfKind::Quadratic, false, false),
+        (ClfKind::Mlp, false, false),
+        (ClfKind::Quadratic, true, false),
+        (ClfKind::Quadratic, true, true),
     ] {
-        let t = tiny_trainer_with(kind, false, Activation::Tanh, affine);
+        let t = if riccati {
+            tiny_trainer_riccati(affine)
+        } else {
+            tiny_trainer_with(kind, false, Activation::Tanh, affine)
+        };
         let model = t.model_file();
         let spec = tiny_spec(kind, false);
         // Lyapunov points of the trainer are scaled; rebuild them in x via a fresh sample
@@ -366,13 +461,18 @@ fn dfdx_lyapunov_terms_match_f64() {
 /// on the IR, and b_i with a central difference of V along `Q_i z + q_i`.
 #[test]
 fn f64_clf_terms_match_ir() {
-    for (kind, affine) in [
-        (ClfKind::Quadratic, false),
-        (ClfKind::Mlp, false),
-        (ClfKind::Quadratic, true),
-        (ClfKind::Mlp, true),
+    for (kind, affine, riccati) in [
+        (ClfKind::Quadratic, false, false),
+        (ClfKind::Mlp, false, false),
+        (ClfKind::Quadratic, true, false),
+        (ClfKind::Mlp, true, false),
+        (ClfKind::Quadratic, true, true),
     ] {
-        let t = tiny_trainer_with(kind, false, Activation::Tanh, affine);
+        let t = if riccati {
+            tiny_trainer_riccati(affine)
+        } else {
+            tiny_trainer_with(kind, false, Activation::Tanh, affine)
+        };
         let model = t.model_file();
         let terms = ClfTerms::build(&model.clf, &model.lifted);
         let mut roots = vec![terms.v, terms.a];
@@ -723,4 +823,96 @@ fn detached_clf_terms_leave_the_encoder_alone() {
             );
         }
     }
+}
+
+/// With the Riccati origin term, W = V∘Φ is at the origin the LQR form of the
+/// plant's linearisation with Bryson's weights: its Hessian H/2 (by central
+/// differences of the exported model, in x) solves
+/// `AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0` with A, B by central differences of the
+/// plant, `Q = diag(1/x_max²)`, `R = I/ū²`, and A − BR⁻¹BᵀP is stable.
+#[test]
+fn riccati_origin_term_makes_w_the_lqr_form_at_the_origin() {
+    let t = tiny_trainer_riccati(true);
+    let model = t.model_file();
+    let spec = {
+        let mut s = tiny_spec_affine(ClfKind::Quadratic, false, true);
+        s.network.clf_origin = ClfOrigin::Riccati;
+        s
+    };
+    let w = |x: &[f64]| model.clf.eval(&model.encoder.eval(x));
+    let h = 1e-3;
+    let mut p = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            let at = |si: f64, sj: f64| {
+                let mut x = [0.0; 2];
+                x[i] += si * h;
+                x[j] += sj * h;
+                w(&x)
+            };
+            // ∂²W/∂x_i∂x_j / 2
+            p[i][j] = (at(1.0, 1.0) - at(1.0, -1.0) - at(-1.0, 1.0) + at(-1.0, -1.0))
+                / (4.0 * h * h)
+                / 2.0;
+        }
+    }
+    let plant = frontend::sim::Plant::new(&spec);
+    let eps = 1e-6;
+    let mut a = [[0.0; 2]; 2];
+    for j in 0..2 {
+        let mut xp = [0.0; 2];
+        let mut xm = [0.0; 2];
+        xp[j] = eps;
+        xm[j] = -eps;
+        let (fp, fm) = (plant.deriv(&xp, &[0.0]), plant.deriv(&xm, &[0.0]));
+        for i in 0..2 {
+            a[i][j] = (fp[i] - fm[i]) / (2.0 * eps);
+        }
+    }
+    let f0 = plant.deriv(&[0.0, 0.0], &[0.0]);
+    let f1 = plant.deriv(&[0.0, 0.0], &[1.0]);
+    let b = [f1[0] - f0[0], f1[1] - f0[1]];
+    let xmax: Vec<f64> = spec
+        .x_lb
+        .iter()
+        .zip(&spec.x_ub)
+        .map(|(l, u)| l.abs().max(u.abs()))
+        .collect();
+    let ub2 = spec.u_bar * spec.u_bar;
+    // residual of AᵀP + PA − ū² P b bᵀ P + Q
+    let pb = [
+        p[0][0] * b[0] + p[0][1] * b[1],
+        p[1][0] * b[0] + p[1][1] * b[1],
+    ];
+    let mut worst: f64 = 0.0;
+    let mut size: f64 = 0.0;
+    for i in 0..2 {
+        for j in 0..2 {
+            let mut r = -ub2 * pb[i] * pb[j];
+            for k in 0..2 {
+                r += a[k][i] * p[k][j] + p[i][k] * a[k][j];
+            }
+            if i == j {
+                r += 1.0 / (xmax[i] * xmax[i]);
+            }
+            worst = worst.max(r.abs());
+            size = size.max(p[i][j].abs());
+        }
+    }
+    assert!(
+        worst < 1e-4 * (1.0 + size),
+        "Riccati residual of W's Hessian {worst:.3e} (P = {p:?})"
+    );
+    // the LQR closed loop A − ū² b bᵀP is Hurwitz: trace < 0 and det > 0
+    let k = [ub2 * pb[0], ub2 * pb[1]];
+    let acl = [
+        [a[0][0] - b[0] * k[0], a[0][1] - b[0] * k[1]],
+        [a[1][0] - b[1] * k[0], a[1][1] - b[1] * k[1]],
+    ];
+    let tr = acl[0][0] + acl[1][1];
+    let det = acl[0][0] * acl[1][1] - acl[0][1] * acl[1][0];
+    assert!(
+        tr < 0.0 && det > 0.0,
+        "closed loop not Hurwitz: tr {tr}, det {det}"
+    );
 }

@@ -60,6 +60,7 @@ r = 0.1
     };
     // quadratic CLF with a zero W network: V = γ‖z‖²
     let clf = Clf::Quadratic {
+        origin: None,
         gamma: 0.5,
         n_w: 1,
         net: Mlp {

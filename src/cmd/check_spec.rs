@@ -55,32 +55,7 @@ pub fn summary(s: &SystemSpec) -> String {
             col.join(", ")
         );
     }
-    let nw = &s.network;
-    let _ =
-        writeln!(
-        o,
-        "network   lifted_dim {}, encoder {:?}{}, decoder {:?}, clf {} {:?} (rows {}, gamma {})",
-        nw.lifted_dim,
-        nw.encoder_hidden,
-        if nw.encoder_zero_bias { " zero-bias" } else { "" },
-        nw.decoder_hidden,
-        nw.clf_kind.name(),
-        nw.clf_hidden,
-        nw.clf_rows,
-        nw.clf_gamma
-    );
-    let l = &s.loss;
-    let _ = writeln!(
-        o,
-        "loss      alpha1 {} alpha2 {} alpha3 {} alpha4 {}, eta {}, gamma4 {}",
-        l.recons, l.dynamics, l.lyap, l.roa, l.eta, l.gamma4
-    );
-    let t = &s.training;
-    let _ = writeln!(
-        o,
-        "training  {} epochs, batch {}, lr {}, ridge {}, {} trajectories × {} steps, data_seed {}, train_seed {}",
-        t.epochs, t.batch_size, t.learning_rate, t.ridge, t.trajectories, t.horizon, t.data_seed, t.train_seed
-    );
+    let _ = writeln!(o, "{}", s.settings_report());
     o
 }
 

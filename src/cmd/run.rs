@@ -466,6 +466,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
     let spec = frontend::spec::load(&args.system)
         .with_context(|| format!("loading system '{}'", args.system))?;
+    eprintln!("{}", spec.settings_report());
     for w in &spec.warnings {
         eprintln!("{w}");
     }

@@ -5,8 +5,9 @@
 //! Conventions (docs/method.md): `Φ(x) = E(s ⊙ x) − E(0)` with `s` a per-state
 //! scale (never a shift, so Φ(0) = 0); in the IR, `E(0)` is the same network
 //! applied to constant-zero inputs, so Φ(0) = 0 holds exactly over the reals.
-//! `V = zᵀ(γI + W(z)ᵀW(z))z = γ‖z‖² + ‖W(z) z‖²` (quadratic, default) or
-//! `V = N(z) − N(0)` (mlp). `A = (K_d − I)/T`, `Q_i = B_i/T`.
+//! `V = zᵀ(γI + W(z)ᵀW(z))z = γ‖z‖² + ‖W(z) z‖²` (quadratic, default), with
+//! an optional origin term (`V = γ‖z‖² + ‖M z‖² + ‖(W(z) − W(0)) z‖²`, see
+//! [`OriginQuadratic`]), or `V = N(z) − N(0)` (mlp). `A = (K_d − I)/T`, `Q_i = B_i/T`.
 
 use std::collections::BTreeMap;
 
@@ -234,6 +235,10 @@ pub enum Clf {
         n_w: usize,
         /// The network N → n_w·N.
         net: Mlp,
+        /// When present, V's quadratic part at the origin is fixed:
+        /// `V = γ‖z‖² + ‖M z‖² + ‖(W(z) − W(0)) z‖²`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        origin: Option<OriginQuadratic>,
     },
     /// `V = N(z) − N(0)`, a tanh MLP with biases and scalar output.
     Mlp {
@@ -242,17 +247,80 @@ pub enum Clf {
     },
 }
 
+/// The fixed quadratic part of a quadratic CLF at the origin.
+///
+/// Why: with `W(z) − W(0)` in place of `W(z)` the learned term is
+/// `O(‖z‖⁴)`, so near 0 the CLF is exactly `zᵀ(γI + MᵀM)z`. The learner takes
+/// `γI + MᵀM` from the Riccati equation of the plant's linearisation carried
+/// through `Φ′(0)` (docs/method.md "CLF at the origin"), which makes V a CLF
+/// near the origin before training starts. Positivity stays by construction (γ > 0).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OriginQuadratic {
+    /// M (rows of length N).
+    pub m: Vec<Vec<f64>>,
+}
+
+impl OriginQuadratic {
+    /// `‖M z‖²` in f64.
+    pub fn eval(&self, z: &[f64]) -> f64 {
+        self.m
+            .iter()
+            .map(|row| {
+                let s: f64 = row.iter().zip(z).map(|(a, b)| a * b).sum();
+                s * s
+            })
+            .sum()
+    }
+
+    /// `‖M z‖²` and `2 (M z)·(M t)` for each tangent `t`, in f64.
+    pub fn jvp(&self, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
+        let mz: Vec<f64> = self.m.iter().map(|r| dot64(r, z)).collect();
+        let v = mz.iter().map(|a| a * a).sum();
+        let d = tangents
+            .iter()
+            .map(|t| {
+                2.0 * self
+                    .m
+                    .iter()
+                    .zip(&mz)
+                    .map(|(r, a)| a * dot64(r, t))
+                    .sum::<f64>()
+            })
+            .collect();
+        (v, d)
+    }
+}
+
+fn dot64(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 impl Clf {
     /// Build V over `z` as IR.
     pub fn build(&self, g: &mut Graph, z: &[Id]) -> Id {
         match self {
-            Clf::Quadratic { gamma, n_w, net } => {
+            Clf::Quadratic {
+                gamma,
+                n_w,
+                net,
+                origin,
+            } => {
                 let nz = z.len();
-                let w = net.build(g, z);
+                let mut w = net.build(g, z);
                 let sq: Vec<Id> = z.iter().map(|&zi| g.mul(zi, zi)).collect();
                 let zz = g.sum(&sq);
                 let gc = g.constant(*gamma);
                 let mut terms = vec![g.mul(gc, zz)];
+                if let Some(o) = origin {
+                    let zeros: Vec<Id> = z.iter().map(|_| g.constant(0.0)).collect();
+                    let w0 = net.build(g, &zeros);
+                    w = w.iter().zip(&w0).map(|(&a, &b)| g.sub(a, b)).collect();
+                    for row in &o.m {
+                        let cs: Vec<Id> = row.iter().map(|&c| g.constant(c)).collect();
+                        let mz = g.dot(&cs, z);
+                        terms.push(g.mul(mz, mz));
+                    }
+                }
                 for r in 0..*n_w {
                     let row = &w[r * nz..(r + 1) * nz];
                     let wz = g.dot(row, z);
@@ -272,10 +340,20 @@ impl Clf {
     /// Evaluate V(z) in f64.
     pub fn eval(&self, z: &[f64]) -> f64 {
         match self {
-            Clf::Quadratic { gamma, n_w, net } => {
+            Clf::Quadratic {
+                gamma,
+                n_w,
+                net,
+                origin,
+            } => {
                 let nz = z.len();
-                let w = net.eval(z);
+                let mut w = net.eval(z);
                 let mut v = gamma * z.iter().map(|a| a * a).sum::<f64>();
+                if let Some(o) = origin {
+                    let w0 = net.eval(&vec![0.0; nz]);
+                    w.iter_mut().zip(&w0).for_each(|(a, b)| *a -= b);
+                    v += o.eval(z);
+                }
                 for r in 0..*n_w {
                     let wz: f64 = w[r * nz..(r + 1) * nz]
                         .iter()
@@ -663,11 +741,27 @@ impl ModelFile {
         }
         self.decoder.validate("decoder", nz, n)?;
         match &self.clf {
-            Clf::Quadratic { gamma, n_w, net } => {
+            Clf::Quadratic {
+                gamma,
+                n_w,
+                net,
+                origin,
+            } => {
                 if gamma.is_nan() || *gamma <= 0.0 {
                     return Err(mismatch("clf.gamma", "must be > 0".into()));
                 }
                 net.validate("clf.net", nz, n_w * nz)?;
+                if let Some(o) = origin {
+                    if o.m
+                        .iter()
+                        .any(|r| r.len() != nz || r.iter().any(|v| !v.is_finite()))
+                    {
+                        return Err(mismatch(
+                            "clf.origin.m",
+                            format!("expected finite rows of length {nz}"),
+                        ));
+                    }
+                }
             }
             Clf::Mlp { net } => net.validate("clf.net", nz, 1)?,
         }

@@ -36,6 +36,40 @@ pub struct PlantIr {
     pub g: Vec<Vec<Id>>,
 }
 
+/// The linearisation of a plant at the origin, `ẋ ≈ A x + B u`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Linearisation {
+    /// `A = ∂f/∂x (0)`, n × n (row i is ∇f_i).
+    pub a: Vec<Vec<f64>>,
+    /// `B = G(0)`, n × m (column i is g_i(0)).
+    pub b: Vec<Vec<f64>>,
+}
+
+impl PlantIr {
+    /// `∂f/∂x` and `G` at x = 0, by DAG differentiation (exact up to f64
+    /// rounding of the evaluation; no finite differences).
+    pub fn linearisation(&self) -> Linearisation {
+        let mut g = self.graph.clone();
+        let n = self.f.len();
+        let vars: Vec<Id> = (0..n as u32).map(|i| g.var(i)).collect();
+        let mut roots = Vec::with_capacity(n * n + n * self.g.len());
+        for &fi in &self.f {
+            roots.extend(g.grad(fi, &vars));
+        }
+        for col in &self.g {
+            roots.extend_from_slice(col);
+        }
+        let tape = crate::tape::Tape::new(&g, &roots);
+        let vals = tape.eval(&vec![0.0; g.num_vars().max(n)]);
+        let a = (0..n).map(|i| vals[i * n..(i + 1) * n].to_vec()).collect();
+        let m = self.g.len();
+        let b = (0..n)
+            .map(|row| (0..m).map(|i| vals[n * n + i * n + row]).collect())
+            .collect();
+        Linearisation { a, b }
+    }
+}
+
 /// The deployed feedback law `u = k(a, b)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Hash)]
 pub enum ControlLaw {

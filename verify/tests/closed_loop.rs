@@ -47,6 +47,7 @@ fn scalar_model(gamma: f64, a0: f64, q0: f64, x_max: f64, u_bar: f64, r: f64) ->
         },
         decoder: linear(vec![vec![1.0]], vec![0.0]),
         clf: Clf::Quadratic {
+            origin: None,
             gamma,
             n_w: 1,
             net: linear(vec![vec![0.0]], vec![0.0]),

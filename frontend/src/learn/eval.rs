@@ -41,9 +41,20 @@ pub fn mlp_jvp(net: &Mlp, x: &[f64], tangents: &[Vec<f64>]) -> (Vec<f64>, Vec<Ve
 /// `V(z)` and the JVPs `∇V(z)·v` for each `v` in `tangents`.
 pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
     match clf {
-        Clf::Quadratic { gamma, n_w, net } => {
+        Clf::Quadratic {
+            gamma,
+            n_w,
+            net,
+            origin,
+        } => {
             let nz = z.len();
-            let (w, wd) = mlp_jvp(net, z, tangents);
+            let (mut w, wd) = mlp_jvp(net, z, tangents);
+            // W(0) is a constant: centring changes W, not its JVPs
+            let fixed = origin.as_ref().map(|o| {
+                let w0 = net.eval(&vec![0.0; nz]);
+                w.iter_mut().zip(&w0).for_each(|(a, b)| *a -= b);
+                o.jvp(z, tangents)
+            });
             let wz: Vec<f64> = (0..*n_w)
                 .map(|r| {
                     w[r * nz..(r + 1) * nz]
@@ -53,9 +64,12 @@ pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
                         .sum()
                 })
                 .collect();
-            let v = gamma * z.iter().map(|a| a * a).sum::<f64>()
+            let mut v = gamma * z.iter().map(|a| a * a).sum::<f64>()
                 + wz.iter().map(|a| a * a).sum::<f64>();
-            let d = tangents
+            if let Some((fv, _)) = &fixed {
+                v += fv;
+            }
+            let mut d: Vec<f64> = tangents
                 .iter()
                 .zip(&wd)
                 .map(|(t, wdk)| {
@@ -73,6 +87,9 @@ pub fn clf_jvp(clf: &Clf, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
                     s
                 })
                 .collect();
+            if let Some((_, fd)) = &fixed {
+                d.iter_mut().zip(fd).for_each(|(a, b)| *a += b);
+            }
             (v, d)
         }
         Clf::Mlp { net } => {
@@ -103,6 +120,37 @@ pub fn clf_terms(
     }));
     let (v, d) = clf_jvp(clf, z, &tans);
     (v, d[0], d[1..].to_vec())
+}
+
+/// `n` points uniform on the boundary of the box `[lb, ub]` (a face chosen
+/// with probability proportional to its area, then a uniform point on it), seeded.
+pub fn sample_boundary(lb: &[f64], ub: &[f64], n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let d = lb.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let width: Vec<f64> = lb.iter().zip(ub).map(|(l, u)| u - l).collect();
+    // face pair k (x_k = lb_k or ub_k) has area Π_{j≠k} width_j
+    let area: Vec<f64> = (0..d)
+        .map(|k| (0..d).filter(|&j| j != k).map(|j| width[j]).product())
+        .collect();
+    let total: f64 = area.iter().sum();
+    (0..n)
+        .map(|_| {
+            let mut pick = rng.random::<f64>() * total;
+            let mut k = d - 1;
+            for (j, a) in area.iter().enumerate() {
+                if pick < *a {
+                    k = j;
+                    break;
+                }
+                pick -= a;
+            }
+            let mut x: Vec<f64> = (0..d)
+                .map(|j| lb[j] + rng.random::<f64>() * width[j])
+                .collect();
+            x[k] = if rng.random::<bool>() { ub[k] } else { lb[k] };
+            x
+        })
+        .collect()
 }
 
 /// `n` points uniform in the box `[lb, ub]` with `‖x‖₂ ≥ r` (rejection sampling), seeded.

@@ -71,6 +71,7 @@
 pub mod edmd;
 pub mod eval;
 pub mod net;
+pub mod riccati;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -82,7 +83,7 @@ use symbolic::nn::{
 };
 
 use crate::data::Dataset;
-use crate::spec::{ClfKind, SystemSpec};
+use crate::spec::{ClfKind, ClfOrigin, SystemSpec};
 use edmd::{EdmdError, EdmdFit};
 use net::{Batch, ClfNet, LiftedConsts, LossParams, LossTerms, Net, Nets};
 
@@ -103,6 +104,12 @@ pub enum LearnError {
         /// What became non-finite.
         what: String,
     },
+    /// `network.clf_origin = "riccati"` cannot be built for this plant.
+    #[error("network.clf_origin = \"riccati\": {0} (set clf_origin = \"free\" to learn V at the origin instead)")]
+    Riccati(#[from] riccati::RiccatiError),
+    /// `network.clf_origin = "riccati"` needs something the spec does not give.
+    #[error("network.clf_origin = \"riccati\": {0}")]
+    RiccatiSetup(String),
     /// Reading or writing a model file.
     #[error("{path}: {msg}")]
     Io {
@@ -124,6 +131,9 @@ pub enum LearnError {
 /// Input gain ε of the near-identity encoder initialisation (see
 /// [`Net::identity_init`]): `tanh(ε x̃)/ε` deviates from `x̃` by < 0.4 % on |x̃| ≤ 1.
 pub const IDENTITY_INIT_GAIN: f64 = 0.1;
+
+/// Points on ∂X used by L_level (sampled once per trainer, seeded).
+pub const LEVEL_POINTS: usize = 256;
 
 /// Options of the trainer (defaults from the spec; the rest are ours).
 #[derive(Clone, Debug, PartialEq)]
@@ -181,6 +191,7 @@ impl TrainOptions {
             loss: LossParams {
                 alpha: [l.recons, l.dynamics, l.lyap, l.roa],
                 alpha_pred: l.pred,
+                alpha_level: l.level,
                 eta: l.eta,
                 gamma4: l.gamma4,
                 u_bar: spec.u_bar,
@@ -245,12 +256,17 @@ pub struct Trainer {
     /// Weight of each pair in L_dyn and EDMD (mean 1; empty = all 1).
     pairs_w: Vec<f64>,
     lyap: Vec<Vec<f64>>,
+    /// Points on ∂X (scaled) for L_level.
+    level: Vec<Vec<f64>>,
     adam: Adam,
     rng: ChaCha8Rng,
     fit: Option<EdmdFit>,
     history: Vec<EpochRecord>,
     epoch: usize,
     lr_now: f64,
+    /// The plant's linearisation `(A, B)` at 0 (unscaled) and ū, when the CLF's
+    /// origin term comes from the Riccati equation.
+    origin_plant: Option<(nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>, f64)>,
 }
 
 impl Trainer {
@@ -290,6 +306,7 @@ impl Trainer {
         }
         let clf = match net.clf_kind {
             ClfKind::Quadratic => ClfNet::Quadratic {
+                origin: None,
                 gamma: net.clf_gamma,
                 n_w: net.clf_rows,
                 net: Net::new(
@@ -336,7 +353,13 @@ impl Trainer {
             }
         }
         let clf = match &model.clf {
-            Clf::Quadratic { gamma, n_w, net } => ClfNet::Quadratic {
+            Clf::Quadratic {
+                gamma,
+                n_w,
+                net,
+                origin,
+            } => ClfNet::Quadratic {
+                origin: origin.clone(),
                 gamma: *gamma,
                 n_w: *n_w,
                 net: Net::from_mlp(net, true),
@@ -424,6 +447,11 @@ impl Trainer {
                     .map(|x| sc(x)),
             );
         }
+        let level: Vec<Vec<f64>> =
+            eval::sample_boundary(&spec.x_lb, &spec.x_ub, LEVEL_POINTS, opts.seed ^ 0x1e7e1)
+                .iter()
+                .map(|x| sc(x))
+                .collect();
         let pairs_x: Vec<Vec<f64>> = px.iter().map(|x| sc(x)).collect();
         let pairs_w = if opts.dyn_relative {
             // δ: the excluded radius r in scaled units (rms over the axes)
@@ -459,15 +487,22 @@ impl Trainer {
             pairs_next: pnext,
             pairs_w,
             lyap,
+            level,
             adam,
             rng,
             fit: None,
             history: Vec::new(),
             epoch: 0,
             lr_now: opts_lr,
+            origin_plant: Self::origin_plant(spec)?,
         };
         t.refit()?;
         Ok(t)
+    }
+
+    /// The points on ∂X used by L_level (scaled states `s ⊙ x`).
+    pub fn level_points(&self) -> &[Vec<f64>] {
+        &self.level
     }
 
     /// The options in use.
@@ -550,8 +585,64 @@ impl Trainer {
         self.fit.as_ref().expect("EDMD is fitted at construction")
     }
 
-    /// Refit K_d, B_i by EDMD on all training pairs with the current encoder.
+    /// The plant's linearisation for the Riccati origin term, if the spec asks for it.
+    #[allow(clippy::type_complexity)]
+    fn origin_plant(
+        spec: &SystemSpec,
+    ) -> Result<Option<(nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>, f64)>, LearnError> {
+        if spec.network.clf_origin != ClfOrigin::Riccati {
+            return Ok(None);
+        }
+        if spec.network.clf_kind != ClfKind::Quadratic {
+            return Err(LearnError::RiccatiSetup(
+                "needs network.clf = \"quadratic\"".into(),
+            ));
+        }
+        let plant = symbolic::plant::PlantIr {
+            graph: spec.graph.clone(),
+            f: spec.f.clone(),
+            g: spec.g.clone(),
+        };
+        let lin = plant.linearisation();
+        let n = spec.states.len();
+        let m = spec.inputs.len();
+        let a = nalgebra::DMatrix::from_fn(n, n, |r, c| lin.a[r][c]);
+        let b = nalgebra::DMatrix::from_fn(n, m, |r, c| lin.b[r][c]);
+        Ok(Some((a, b, spec.u_bar)))
+    }
+
+    /// Recompute the CLF's Riccati origin term for the current encoder:
+    /// `P` of the scaled linearisation `Ã = S A S⁻¹`, `B̃ = S B`, carried
+    /// through `J = E′(0)` (z = E(x̃) − E(0), x̃ = S x).
+    fn refresh_origin_term(&mut self) -> Result<(), LearnError> {
+        let Some((a, b, u_bar)) = &self.origin_plant else {
+            return Ok(());
+        };
+        let n = self.n;
+        let s = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(self.scale.clone()));
+        let s_inv = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+            n,
+            self.scale.iter().map(|v| 1.0 / v),
+        ));
+        let a_s = &s * a * &s_inv;
+        let b_s = &s * b;
+        let p = riccati::bryson_care(&a_s, &b_s, *u_bar)?;
+        let units: Vec<Vec<f64>> = (0..n)
+            .map(|i| (0..n).map(|k| f64::from(u8::from(i == k))).collect())
+            .collect();
+        let (_, cols) = eval::mlp_jvp(&self.nets.enc.to_mlp(None), &vec![0.0; n], &units);
+        let nz = self.lifted_dim;
+        let j = nalgebra::DMatrix::from_fn(nz, n, |r, c| cols[c][r]);
+        if let ClfNet::Quadratic { gamma, origin, .. } = &mut self.nets.clf {
+            *origin = Some(riccati::origin_term(&j, &p, *gamma)?);
+        }
+        Ok(())
+    }
+
+    /// Refit K_d, B_i by EDMD on all training pairs with the current encoder
+    /// (and the CLF's Riccati origin term, when the spec asks for it).
     pub fn refit(&mut self) -> Result<&EdmdFit, LearnError> {
+        self.refresh_origin_term()?;
         let e0 = self.nets.e0();
         let z: Vec<Vec<f64>> = self
             .pairs_x
@@ -693,6 +784,11 @@ impl Trainer {
                 })
                 .collect(),
             lyap: lyap.iter().map(|&i| self.lyap[i].clone()).collect(),
+            level: if self.opts.loss.alpha_level > 0.0 {
+                self.level.clone()
+            } else {
+                Vec::new()
+            },
         }
     }
 
@@ -810,6 +906,7 @@ impl Trainer {
                 acc.lyap += terms.lyap / steps as f64;
                 acc.roa += terms.roa / steps as f64;
                 acc.pred += terms.pred / steps as f64;
+                acc.level += terms.level / steps as f64;
             }
             last = acc;
             let viol = self.training_violation_fraction();
@@ -822,6 +919,9 @@ impl Trainer {
             losses.insert("roa".to_string(), acc.roa);
             if self.opts.loss.alpha_pred > 0.0 {
                 losses.insert("pred".to_string(), acc.pred);
+            }
+            if self.opts.loss.alpha_level > 0.0 {
+                losses.insert("level".to_string(), acc.level);
             }
             losses.insert("edmd_residual".to_string(), fit.residual);
             losses.insert("edmd_rank".to_string(), fit.rank as f64);
@@ -857,7 +957,13 @@ impl Trainer {
 
     fn export_clf(&self) -> Clf {
         match &self.nets.clf {
-            ClfNet::Quadratic { gamma, n_w, net } => Clf::Quadratic {
+            ClfNet::Quadratic {
+                gamma,
+                n_w,
+                net,
+                origin,
+            } => Clf::Quadratic {
+                origin: origin.clone(),
                 gamma: *gamma,
                 n_w: *n_w,
                 net: net.to_mlp(None),

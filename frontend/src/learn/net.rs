@@ -18,7 +18,7 @@ use dfdx::prelude::{
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{Activation, Dense, Mlp};
+use symbolic::nn::{Activation, Dense, Mlp, OriginQuadratic};
 
 type Tp = OwnedTape<f64, Cpu>;
 type T2 = Tensor<(usize, usize), f64, Cpu, Tp>;
@@ -230,6 +230,9 @@ pub enum ClfNet {
         n_w: usize,
         /// N → n_w·N.
         net: Net,
+        /// The fixed origin term (`W(z) − W(0)` and `‖M z‖²`), a constant
+        /// of each epoch (recomputed at every EDMD refit).
+        origin: Option<OriginQuadratic>,
     },
     /// `V = N(z) − N(0)`.
     Mlp {
@@ -298,6 +301,8 @@ pub struct LossParams {
     pub alpha: [f64; 4],
     /// Weight of the decoded prediction loss `L_pred` (0 = off).
     pub alpha_pred: f64,
+    /// Weight of the level-shape loss `L_level` (0 = off).
+    pub alpha_level: f64,
     /// η.
     pub eta: f64,
     /// γ4.
@@ -332,6 +337,8 @@ pub struct Batch {
     pub later: Vec<LaterStep>,
     /// Lyapunov sample points (scaled).
     pub lyap: Vec<Vec<f64>>,
+    /// Points on ∂X (scaled) for `L_level`; empty when it is off.
+    pub level: Vec<Vec<f64>>,
 }
 
 /// Values of the loss terms.
@@ -350,6 +357,8 @@ pub struct LossTerms {
     /// L_pred, the decoded S-step prediction error
     /// `mean_j w_k ‖x̃_{k+j} − Φ⁻¹(ẑ_j)‖²`, j = 1..S.
     pub pred: f64,
+    /// L_level, the variance of `ln V(Φ(x))` over the points on ∂X.
+    pub level: f64,
 }
 
 /// Constant inputs of the loss: the lifted model (from EDMD).
@@ -503,7 +512,9 @@ fn encode(ctx: &mut Ctx, enc: &[LayerT], e0: &Option<C1>, x: &C2) -> C2 {
 fn clf_fwd(ctx: &mut Ctx, clf: &ClfNet, clf_t: &[LayerT], z: &C2, tans: &[C2]) -> (C1, Vec<C1>) {
     let (bsz, nz) = *z.shape();
     match clf {
-        ClfNet::Quadratic { gamma, n_w, .. } => {
+        ClfNet::Quadratic {
+            gamma, n_w, origin, ..
+        } => {
             let n_w = *n_w;
             // tile T (N × n_w N): (z T)[r N + j] = z_j ; group sum S (n_w N × n_w).
             let mut tile = vec![0.0; nz * n_w * nz];
@@ -516,10 +527,25 @@ fn clf_fwd(ctx: &mut Ctx, clf: &ClfNet, clf_t: &[LayerT], z: &C2, tans: &[C2]) -
             }
             let tile: C2 = ctx.dev.tensor_from_vec(tile, (nz, n_w * nz));
             let group: C2 = ctx.dev.tensor_from_vec(group, (n_w * nz, n_w));
-            let (w, wdots) = mlp_fwd(ctx, clf_t, z, tans);
+            let (mut w, wdots) = mlp_fwd(ctx, clf_t, z, tans);
+            // the origin term's M z (M a constant of the epoch)
+            let mut mz: Option<(C2, C2)> = None;
+            if let Some(o) = origin {
+                let w0 = net_at_zero(ctx, clf_t, nz);
+                let nw = n_w * nz;
+                let centred = tr2(&w)
+                    - w0.retaped::<Tp>()
+                        .broadcast_like::<(usize, usize), Axis<0>>(&(bsz, nw));
+                w = ctx.keep2(centred);
+                let m_t = ctx.mat_t(&o.m);
+                mz = Some((ctx.keep2(tr2(z).matmul(m_t.clone())), m_t));
+            }
             let zt = ctx.keep2(tr2(z).matmul(tile.clone()));
             let wz = ctx.keep2((tr2(&w) * tr2(&zt)).matmul(group.clone()));
-            let v = row_sum(tr2(z).square()) * *gamma + row_sum(tr2(&wz).square());
+            let mut v = row_sum(tr2(z).square()) * *gamma + row_sum(tr2(&wz).square());
+            if let Some((mz, _)) = &mz {
+                v = v + row_sum(tr2(mz).square());
+            }
             let v = ctx.keep1(v);
             let vdots = tans
                 .iter()
@@ -527,8 +553,11 @@ fn clf_fwd(ctx: &mut Ctx, clf: &ClfNet, clf_t: &[LayerT], z: &C2, tans: &[C2]) -
                 .map(|(t, wd)| {
                     let vt = tr2(t).matmul(tile.clone());
                     let inner = (tr2(wd) * tr2(&zt) + tr2(&w) * vt).matmul(group.clone());
-                    let d =
+                    let mut d =
                         row_sum(tr2(z) * tr2(t)) * (2.0 * gamma) + row_sum(tr2(&wz) * inner) * 2.0;
+                    if let Some((mz, m_t)) = &mz {
+                        d = d + row_sum(tr2(mz) * tr2(t).matmul(m_t.clone())) * 2.0;
+                    }
                     ctx.keep1(d)
                 })
                 .collect();
@@ -700,6 +729,38 @@ pub fn loss(
         (zero_t0(), zero_t0())
     };
 
+    // ---- L_level: var ln V over ∂X (z detached like L_lyap: shapes the CLF only).
+    // Why: the certified region is {W ≤ c} with c ≤ min of W on ∂X, so the
+    // closer W is to constant on ∂X the more of X the level set fills.
+    let bb = batch.level.len();
+    let level_t = if bb > 1 && lp.alpha_level > 0.0 {
+        let z = if lp.detach_encoder {
+            let e0v = nets.e0();
+            let zs: Vec<Vec<f64>> = batch
+                .level
+                .iter()
+                .map(|x| {
+                    if has_bias {
+                        nets.encode(x, &e0v)
+                    } else {
+                        nets.enc.eval(x)
+                    }
+                })
+                .collect();
+            ctx.mat(&zs, nz)
+        } else {
+            let xb = ctx.mat(&batch.level, n);
+            encode(&mut ctx, &enc_t, &e0, &xb)
+        };
+        let (v, _) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &[]);
+        let lv = ctx.keep1(v.retaped::<Tp>().ln());
+        let mean = lv.retaped::<Tp>().sum::<(), Axis<0>>() * (1.0 / bb as f64);
+        let dev = lv.retaped::<Tp>() - mean.broadcast_like::<(usize,), Axis<0>>(&(bb,));
+        dev.square().sum::<(), Axis<0>>() * (1.0 / bb as f64)
+    } else {
+        zero_t0()
+    };
+
     let vals = [
         recons_t.as_vec()[0],
         dyn_t.as_vec()[0],
@@ -707,13 +768,17 @@ pub fn loss(
         roa_t.as_vec()[0],
     ];
     let pred_v = pred_t.as_vec()[0];
+    let level_v = level_t.as_vec()[0];
     let terms = LossTerms {
-        total: vals.iter().zip(&lp.alpha).map(|(v, a)| v * a).sum::<f64>() + lp.alpha_pred * pred_v,
+        total: vals.iter().zip(&lp.alpha).map(|(v, a)| v * a).sum::<f64>()
+            + lp.alpha_pred * pred_v
+            + lp.alpha_level * level_v,
         recons: vals[0],
         dyn_: vals[1],
         lyap: vals[2],
         roa: vals[3],
         pred: pred_v,
+        level: level_v,
     };
     if !grad {
         return (terms, None);
@@ -722,7 +787,8 @@ pub fn loss(
         + dyn_t * lp.alpha[1]
         + lyap_t * lp.alpha[2]
         + roa_t * lp.alpha[3]
-        + pred_t * lp.alpha_pred;
+        + pred_t * lp.alpha_pred
+        + level_t * lp.alpha_level;
     let (tv, mut tape) = total.split_tape();
     for t in ctx.bank.drain(..) {
         tape = tape.merge(t);

@@ -172,6 +172,7 @@ pub fn random_quadratic_clf(rng: &mut ChaCha8Rng, nz: usize, width: usize, hidde
     sizes.extend(std::iter::repeat_n(width, hidden));
     sizes.push(n_w * nz);
     Clf::Quadratic {
+        origin: None,
         gamma: 0.1,
         n_w,
         net: random_mlp(rng, &sizes, true, false),

@@ -129,6 +129,7 @@ pub fn linear_model(
         },
         decoder: linear_layer(eye(2), vec![0.0; 2]),
         clf: Clf::Quadratic {
+            origin: None,
             gamma,
             n_w: 2,
             net: clf_net,

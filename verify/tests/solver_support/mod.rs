@@ -80,6 +80,7 @@ pub fn tanh_model(seed: u64, hidden: usize, nz: usize, r: f64) -> ModelFile {
             layers: vec![dense(&mut rng, 2, nz, 0.5, Activation::Linear)],
         },
         clf: Clf::Quadratic {
+            origin: None,
             gamma: 0.1,
             n_w,
             net: clf_net,

@@ -1,0 +1,261 @@
+//! The Riccati origin term of the quadratic CLF (spec `network.clf_origin =
+//! "riccati"`).
+//!
+//! The plant's linearisation `ẋ̃ = Ã x̃ + B̃ u` in scaled states gives the
+//! stabilising solution `P` of the continuous-time algebraic Riccati equation
+//! `ÃᵀP + PÃ − P B̃ R⁻¹ B̃ᵀ P + Q = 0` with Bryson's weights (`Q = I` on the
+//! scaled box, `R = I/ū²`). Then `x̃ᵀ P x̃` is a CLF of the linearisation: where
+//! `B̃ᵀ P x̃ = 0`, `d/dt x̃ᵀPx̃ = −x̃ᵀQx̃ < 0`. [`origin_term`] carries P through
+//! the encoder's Jacobian `J = Φ′(0)` so that `V(Φ(x)) = x̃ᵀ P x̃ + O(‖x‖³)`.
+
+use nalgebra::DMatrix;
+use symbolic::nn::OriginQuadratic;
+
+/// Why no origin term could be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RiccatiError {
+    /// The Riccati equation has no stabilising solution (the linearisation is
+    /// not stabilisable, or has modes on the imaginary axis that Q cannot see).
+    #[error(
+        "the Riccati equation of the plant's linearisation at 0 has no stabilising solution: {0}"
+    )]
+    NoSolution(String),
+    /// `Φ′(0)` does not have full column rank, so the lifted state does not see
+    /// every direction of x near the origin.
+    #[error("the encoder's Jacobian Φ′(0) has rank < n (singular values {0:?})")]
+    RankDeficient(Vec<f64>),
+}
+
+fn sign_scale(z: &DMatrix<f64>) -> Option<f64> {
+    // |det Z|^(−1/k) from the LU diagonal, in logs (no overflow)
+    let lu = z.clone().lu();
+    let u = lu.u();
+    let k = z.nrows() as f64;
+    let mut log_det = 0.0;
+    for i in 0..z.nrows() {
+        let d = u[(i, i)].abs();
+        if d == 0.0 || !d.is_finite() {
+            return None;
+        }
+        log_det += d.ln();
+    }
+    Some((-log_det / k).exp())
+}
+
+/// The stabilising solution of `AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0`, by the
+/// matrix sign function of the Hamiltonian `[[A, −BR⁻¹Bᵀ], [−Q, −Aᵀ]]`
+/// (determinant-scaled Newton iteration), then checked: the residual must be
+/// small and `A − BR⁻¹BᵀP` Hurwitz.
+pub fn care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<DMatrix<f64>, RiccatiError> {
+    let n = a.nrows();
+    let fail = |why: &str| RiccatiError::NoSolution(why.to_string());
+    let r_inv = r
+        .clone()
+        .try_inverse()
+        .ok_or_else(|| fail("R is singular"))?;
+    let g = b * &r_inv * b.transpose();
+    let mut h = DMatrix::zeros(2 * n, 2 * n);
+    h.view_mut((0, 0), (n, n)).copy_from(a);
+    h.view_mut((0, n), (n, n)).copy_from(&(-&g));
+    h.view_mut((n, 0), (n, n)).copy_from(&(-q));
+    h.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
+    let mut z = h;
+    let mut converged = false;
+    for _ in 0..200 {
+        let c = sign_scale(&z).ok_or_else(|| fail("the Hamiltonian is singular"))?;
+        let zi = z
+            .clone()
+            .try_inverse()
+            .ok_or_else(|| fail("the Hamiltonian has an eigenvalue on the imaginary axis"))?;
+        let next = (&z * c + zi / c) * 0.5;
+        let step = (&next - &z).norm() / next.norm().max(1.0);
+        z = next;
+        if !step.is_finite() {
+            return Err(fail("the sign iteration diverged"));
+        }
+        if step < 1e-13 {
+            converged = true;
+            break;
+        }
+    }
+    if !converged {
+        return Err(fail(
+            "the sign iteration did not converge (eigenvalues near the imaginary axis)",
+        ));
+    }
+    // the stable subspace is range [I; P]: (sign(H) + I)[I; P] = 0
+    let eye = DMatrix::<f64>::identity(n, n);
+    let mut lhs = DMatrix::zeros(2 * n, n);
+    lhs.view_mut((0, 0), (n, n))
+        .copy_from(&z.view((0, n), (n, n)));
+    lhs.view_mut((n, 0), (n, n))
+        .copy_from(&(z.view((n, n), (n, n)) + &eye));
+    let mut rhs = DMatrix::zeros(2 * n, n);
+    rhs.view_mut((0, 0), (n, n))
+        .copy_from(&(-(z.view((0, 0), (n, n)) + &eye)));
+    rhs.view_mut((n, 0), (n, n))
+        .copy_from(&(-z.view((n, 0), (n, n))));
+    let p = lhs
+        .svd(true, true)
+        .solve(&rhs, 1e-12)
+        .map_err(|e| fail(e))?;
+    let p = (&p + p.transpose()) * 0.5;
+    let residual = a.transpose() * &p + &p * a - &p * &g * &p + q;
+    let scale = (a.transpose() * &p).norm() + q.norm() + (&p * &g * &p).norm();
+    if !(residual.norm() <= 1e-8 * scale.max(1.0)) {
+        return Err(fail(&format!(
+            "residual {:.2e} (the linearisation is not stabilisable)",
+            residual.norm()
+        )));
+    }
+    let closed = a - &g * &p;
+    let worst = closed
+        .complex_eigenvalues()
+        .iter()
+        .map(|l| l.re)
+        .fold(f64::NEG_INFINITY, f64::max);
+    if !(worst < 0.0) {
+        return Err(fail(&format!(
+            "A − BR⁻¹BᵀP has an eigenvalue with real part {worst:.3e} ≥ 0 (not stabilisable)"
+        )));
+    }
+    Ok(p)
+}
+
+/// The Riccati solution of a scaled linearisation with Bryson's weights
+/// `Q = I`, `R = I/ū²`.
+pub fn bryson_care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    u_bar: f64,
+) -> Result<DMatrix<f64>, RiccatiError> {
+    let n = a.nrows();
+    let m = b.ncols();
+    let q = DMatrix::identity(n, n);
+    let r = DMatrix::identity(m, m) / (u_bar * u_bar);
+    care(a, b, &q, &r)
+}
+
+/// The origin term `M` with `γI + MᵀM = P_z`, where
+/// `P_z = J⁺ᵀ P J⁺ + μ (I − J J⁺)` carries the state-space form `P` (n × n)
+/// to the lifted space through `J = Φ′(0)` (N × n): `Jᵀ P_z J = P`, and the
+/// directions the linear part of Φ does not reach get the weight
+/// `μ = λ_min(P)/σ_max(J)²`, a lower bound of P_z's eigenvalues on range J.
+/// If `μ ≤ 2γ`, P_z is scaled up so that `P_z − γI ⪰ (μ/2) I` stays positive
+/// (a positive multiple of a CLF is a CLF).
+pub fn origin_term(
+    j: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+    gamma: f64,
+) -> Result<OriginQuadratic, RiccatiError> {
+    let nz = j.nrows();
+    let svd = j.clone().svd(true, true);
+    let sv: Vec<f64> = svd.singular_values.iter().copied().collect();
+    let s_max = sv.iter().copied().fold(0.0, f64::max);
+    let s_min = sv.iter().copied().fold(f64::INFINITY, f64::min);
+    if !(s_min > 1e-9 * s_max) || sv.len() < j.ncols() {
+        return Err(RiccatiError::RankDeficient(sv));
+    }
+    let j_pinv = svd
+        .pseudo_inverse(1e-12 * s_max)
+        .map_err(|_| RiccatiError::RankDeficient(sv.clone()))?;
+    let lam_min = p
+        .clone()
+        .symmetric_eigen()
+        .eigenvalues
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    if !(lam_min > 0.0) {
+        return Err(RiccatiError::NoSolution(format!(
+            "P is not positive definite (λ_min = {lam_min:.3e})"
+        )));
+    }
+    let mu = lam_min / (s_max * s_max);
+    let projector = j * &j_pinv;
+    let eye = DMatrix::<f64>::identity(nz, nz);
+    let mut p_z = j_pinv.transpose() * p * &j_pinv + (&eye - &projector) * mu;
+    p_z = (&p_z + p_z.transpose()) * 0.5;
+    if mu <= 2.0 * gamma {
+        p_z *= 2.0 * gamma / mu;
+    }
+    let shifted = &p_z - &eye * gamma;
+    let chol = shifted
+        .cholesky()
+        .ok_or_else(|| RiccatiError::NoSolution("P_z − γI is not positive definite".to_string()))?;
+    let m = chol.l().transpose();
+    Ok(OriginQuadratic {
+        m: (0..nz)
+            .map(|r| (0..nz).map(|c| m[(r, c)]).collect())
+            .collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn double_integrator_matches_the_closed_form() {
+        // ẍ = u, Q = I, R = 1: P = [[√3, 1], [1, √3]]
+        let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let p = care(&a, &b, &DMatrix::identity(2, 2), &DMatrix::identity(1, 1)).unwrap();
+        let s3 = 3f64.sqrt();
+        let want = DMatrix::from_row_slice(2, 2, &[s3, 1.0, 1.0, s3]);
+        assert!((&p - &want).norm() < 1e-10, "{p}");
+    }
+
+    #[test]
+    fn scalar_unstable_plant_matches_the_closed_form() {
+        // ẋ = a x + b u, q = 1, r = 1: p = (a + sqrt(a² + b²)) / b²
+        let (a0, b0) = (2.0, 0.5);
+        let p = care(
+            &DMatrix::from_element(1, 1, a0),
+            &DMatrix::from_element(1, 1, b0),
+            &DMatrix::identity(1, 1),
+            &DMatrix::identity(1, 1),
+        )
+        .unwrap();
+        let want = (a0 + (a0 * a0 + b0 * b0).sqrt()) / (b0 * b0);
+        assert!((p[(0, 0)] - want).abs() < 1e-10 * want);
+    }
+
+    #[test]
+    fn an_uncontrollable_unstable_mode_is_refused() {
+        // ẋ1 = x1 (no input), ẋ2 = u
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 0.0]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let e = care(&a, &b, &DMatrix::identity(2, 2), &DMatrix::identity(1, 1));
+        assert!(matches!(e, Err(RiccatiError::NoSolution(_))), "{e:?}");
+    }
+
+    #[test]
+    fn the_origin_term_restricts_to_p_on_the_range_of_j() {
+        let p = DMatrix::from_row_slice(2, 2, &[3.0, 1.0, 1.0, 2.0]);
+        let j = DMatrix::from_row_slice(4, 2, &[1.0, 0.2, -0.3, 0.9, 0.5, 0.1, 0.0, 0.4]);
+        let gamma = 0.05;
+        let o = origin_term(&j, &p, gamma).unwrap();
+        let m = DMatrix::from_fn(4, 4, |r, c| o.m[r][c]);
+        let p_z = m.transpose() * &m + DMatrix::<f64>::identity(4, 4) * gamma;
+        let back = j.transpose() * &p_z * &j;
+        assert!((&back - &p).norm() < 1e-9, "{back}");
+        let lam = p_z.symmetric_eigen().eigenvalues.min();
+        assert!(lam > gamma, "P_z must stay above γI, λ_min = {lam}");
+    }
+
+    #[test]
+    fn a_rank_deficient_jacobian_is_refused() {
+        let p = DMatrix::identity(2, 2);
+        let j = DMatrix::from_row_slice(3, 2, &[1.0, 2.0, 2.0, 4.0, 0.5, 1.0]);
+        assert!(matches!(
+            origin_term(&j, &p, 0.1),
+            Err(RiccatiError::RankDeficient(_))
+        ));
+    }
+}
