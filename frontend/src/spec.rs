@@ -1388,7 +1388,7 @@ fn sub_table<'t, 'i>(
     }
 }
 
-const BUILTIN_NAMES: [&str; 4] = ["pendulum", "vanderpol", "cartpole", "hcw"];
+const BUILTIN_NAMES: [&str; 5] = ["pendulum", "vanderpol", "cartpole", "cartpole_paper", "hcw"];
 
 /// Names of the built-in benchmark systems.
 pub fn builtin_names() -> &'static [&'static str] {
@@ -1401,6 +1401,7 @@ pub fn builtin_source(name: &str) -> Option<&'static str> {
         "pendulum" => include_str!("../../examples/systems/pendulum.toml"),
         "vanderpol" => include_str!("../../examples/systems/vanderpol.toml"),
         "cartpole" => include_str!("../../examples/systems/cartpole.toml"),
+        "cartpole_paper" => include_str!("../../examples/systems/cartpole_paper.toml"),
         "hcw" => include_str!("../../examples/systems/hcw.toml"),
         _ => return None,
     })

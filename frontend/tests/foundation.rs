@@ -3,7 +3,9 @@
 
 use frontend::data::{generate, DataError, Dataset, Trajectory};
 use frontend::sim::Plant;
-use frontend::spec::{builtin, builtin_names, load, ClfKind, SpecError, SystemSpec};
+use frontend::spec::{
+    builtin, builtin_names, load, ClfKind, ClfOrigin, Preset, SpecError, SystemSpec,
+};
 use nalgebra::DMatrix;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -18,12 +20,13 @@ fn spec(name: &str) -> SystemSpec {
 fn builtins_parse_with_expected_shapes() {
     assert_eq!(
         builtin_names(),
-        &["pendulum", "vanderpol", "cartpole", "hcw"]
+        &["pendulum", "vanderpol", "cartpole", "cartpole_paper", "hcw"]
     );
     let dims = [
         ("pendulum", 2, 1, 0.005),
         ("vanderpol", 2, 1, 0.01),
         ("cartpole", 4, 1, 0.005),
+        ("cartpole_paper", 4, 1, 0.005),
         ("hcw", 4, 2, 0.005),
     ];
     for (name, n, m, t) in dims {
@@ -80,11 +83,53 @@ fn minimal_spec_gets_defaults() {
     let s = SystemSpec::from_toml_str(MINI, "mini.toml").unwrap();
     assert_eq!(s.u_bar, 2.0, "u_bar defaults to min |U bound|");
     assert_eq!(s.r, 0.1);
+    // the koopcert preset (docs/defaults.md)
+    assert_eq!(s.preset, Preset::Koopcert);
     assert_eq!(s.network.encoder_hidden, vec![6]);
+    assert_eq!(s.network.lifted_dim, 6);
     assert_eq!(s.network.decoder_hidden, vec![16, 16]);
-    assert_eq!(s.loss.recons, 0.001);
-    assert_eq!(s.training.epochs, 900);
+    assert_eq!(s.network.clf_origin, ClfOrigin::Riccati);
+    assert!(s.network.input_affine);
+    assert_eq!(
+        [s.loss.recons, s.loss.dynamics, s.loss.lyap, s.loss.roa],
+        [1.0, 2.0, 0.01, 0.0]
+    );
+    assert_eq!(s.training.epochs, 200);
     assert_eq!(s.training.learning_rate, 1e-3);
+    // the paper preset, and a spec key wins over either preset
+    let paper = MINI.replace("x_lb", "preset = \"paper\"\nx_lb");
+    let p = SystemSpec::from_toml_str(&paper, "mini.toml").unwrap();
+    assert_eq!(p.preset, Preset::Paper);
+    assert_eq!(p.network.lifted_dim, 4);
+    assert_eq!(p.network.clf_origin, ClfOrigin::Free);
+    assert!(!p.network.input_affine);
+    assert_eq!(p.loss.recons, 0.001);
+    assert_eq!(p.training.epochs, 900);
+    let keyed = format!("{paper}\n[training]\nepochs = 7\n");
+    assert_eq!(
+        SystemSpec::from_toml_str(&keyed, "mini.toml")
+            .unwrap()
+            .training
+            .epochs,
+        7
+    );
+    // the preset's Riccati origin term falls back to free for the mlp CLF;
+    // asked for explicitly, it is an error naming the field
+    let mlp = format!("{MINI}\n[network]\nclf = \"mlp\"\n");
+    let m = SystemSpec::from_toml_str(&mlp, "mini.toml").unwrap();
+    assert_eq!(m.network.clf_origin, ClfOrigin::Free);
+    let bad = format!("{MINI}\n[network]\nclf = \"mlp\"\nclf_origin = \"riccati\"\n");
+    let e = SystemSpec::from_toml_str(&bad, "mini.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("network.clf_origin") && e.contains("quadratic"),
+        "{e}"
+    );
+    let e = SystemSpec::from_toml_str(&MINI.replace("x_lb", "preset = \"fast\"\nx_lb"), "m.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("preset") && e.contains("\"fast\""), "{e}");
     assert_eq!(
         s.f_infix(),
         vec!["q".to_string(), "-2.5 * sin(p)".to_string()]
@@ -285,7 +330,8 @@ fn params_may_be_expressions_over_params() {
 #[test]
 fn derivatives_match_hand_written_dynamics() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let cp = Plant::new(&spec("cartpole"));
+    let cp = Plant::new(&spec("cartpole_paper"));
+    let up = Plant::new(&spec("cartpole"));
     let pend = Plant::new(&spec("pendulum"));
     let vdp = Plant::new(&spec("vanderpol"));
     for _ in 0..200 {
@@ -298,12 +344,27 @@ fn derivatives_match_hand_written_dynamics() {
         let tdd = (u * th.cos() + mp * l * td * td * th.cos() * th.sin()
             - (mc + mp) * g * th.sin())
             / (l * den);
+        // upright, theta from upright (consistent conventions)
+        let xdd_up = (u + mp * th.sin() * (l * td * td - g * th.cos())) / den;
+        let tdd_up = (-u * th.cos() - mp * l * td * td * th.sin() * th.cos()
+            + (mc + mp) * g * th.sin())
+            / (l * den);
+        let d = up.deriv(&x, &[u]);
+        let want = [x[2], x[3], xdd_up, tdd_up];
+        for j in 0..4 {
+            assert!(
+                (d[j] - want[j]).abs() <= 1e-12 * (1.0 + want[j].abs()),
+                "cartpole (upright) {j}: {} vs {}",
+                d[j],
+                want[j]
+            );
+        }
         let d = cp.deriv(&x, &[u]);
         let want = [x[2], x[3], xdd, tdd];
         for j in 0..4 {
             assert!(
                 (d[j] - want[j]).abs() <= 1e-12 * (1.0 + want[j].abs()),
-                "cartpole {j}: {} vs {}",
+                "cartpole_paper {j}: {} vs {}",
                 d[j],
                 want[j]
             );
