@@ -130,7 +130,7 @@ impl ClfOrigin {
 pub enum Preset {
     /// The tool's measured defaults (docs/defaults.md): input-affine lifted
     /// model, N = 2n + 2, the Riccati CLF origin term, α = (1, 2, 0.01, 0),
-    /// 200 epochs.
+    /// α_level = 0.01, 200 epochs.
     Koopcert,
     /// The paper's settings (docs/method.md): pure bilinear model, N = 2n,
     /// α = (0.001, 2, 0.001, 1) for n ≤ 2, 900 epochs. Known not to certify
@@ -182,7 +182,7 @@ impl Preset {
                 gamma4: 0.1,
                 dyn_steps: 1,
                 pred: 0.0,
-                level: 0.0,
+                level: 0.01,
                 dyn_relative: false,
             },
         }
@@ -1312,7 +1312,7 @@ impl SystemSpec {
         format!(
             "settings (preset {}; keys in the spec win):\n  \
              network: N = {}, encoder {:?}{}, decoder {:?}, clf {} {:?} rows {} gamma {}, clf_origin {}, input_affine {}\n  \
-             loss: alpha = ({}, {}, {}, {}), eta {}, gamma4 {}, dyn_steps {}, dyn_weight {}\n  \
+             loss: alpha = ({}, {}, {}, {}), alpha_level {}, eta {}, gamma4 {}, dyn_steps {}, dyn_weight {}\n  \
              training: epochs {}, batch {}, lr {}, ridge {}, {} trajectories x {} steps, data_seed {}, train_seed {}",
             self.preset.name(),
             nw.lifted_dim,
@@ -1329,6 +1329,7 @@ impl SystemSpec {
             l.dynamics,
             l.lyap,
             l.roa,
+            l.level,
             l.eta,
             l.gamma4,
             l.dyn_steps,

@@ -94,6 +94,7 @@ fn minimal_spec_gets_defaults() {
         [s.loss.recons, s.loss.dynamics, s.loss.lyap, s.loss.roa],
         [1.0, 2.0, 0.01, 0.0]
     );
+    assert_eq!(s.loss.level, 0.01);
     assert_eq!(s.training.epochs, 200);
     assert_eq!(s.training.learning_rate, 1e-3);
     // the paper preset, and a spec key wins over either preset
@@ -104,6 +105,7 @@ fn minimal_spec_gets_defaults() {
     assert_eq!(p.network.clf_origin, ClfOrigin::Free);
     assert!(!p.network.input_affine);
     assert_eq!(p.loss.recons, 0.001);
+    assert_eq!(p.loss.level, 0.0);
     assert_eq!(p.training.epochs, 900);
     let keyed = format!("{paper}\n[training]\nepochs = 7\n");
     assert_eq!(

@@ -100,14 +100,12 @@ pub fn care(
         .copy_from(&(-(z.view((0, 0), (n, n)) + &eye)));
     rhs.view_mut((n, 0), (n, n))
         .copy_from(&(-z.view((n, 0), (n, n))));
-    let p = lhs
-        .svd(true, true)
-        .solve(&rhs, 1e-12)
-        .map_err(|e| fail(e))?;
+    let p = lhs.svd(true, true).solve(&rhs, 1e-12).map_err(fail)?;
     let p = (&p + p.transpose()) * 0.5;
     let residual = a.transpose() * &p + &p * a - &p * &g * &p + q;
     let scale = (a.transpose() * &p).norm() + q.norm() + (&p * &g * &p).norm();
-    if !(residual.norm() <= 1e-8 * scale.max(1.0)) {
+    let res = residual.norm();
+    if !(res.is_finite() && res <= 1e-8 * scale.max(1.0)) {
         return Err(fail(&format!(
             "residual {:.2e} (the linearisation is not stabilisable)",
             residual.norm()
@@ -119,7 +117,7 @@ pub fn care(
         .iter()
         .map(|l| l.re)
         .fold(f64::NEG_INFINITY, f64::max);
-    if !(worst < 0.0) {
+    if !(worst.is_finite() && worst < 0.0) {
         return Err(fail(&format!(
             "A − BR⁻¹BᵀP has an eigenvalue with real part {worst:.3e} ≥ 0 (not stabilisable)"
         )));
@@ -158,7 +156,7 @@ pub fn origin_term(
     let sv: Vec<f64> = svd.singular_values.iter().copied().collect();
     let s_max = sv.iter().copied().fold(0.0, f64::max);
     let s_min = sv.iter().copied().fold(f64::INFINITY, f64::min);
-    if !(s_min > 1e-9 * s_max) || sv.len() < j.ncols() {
+    if !(s_min.is_finite() && s_min > 1e-9 * s_max) || sv.len() < j.ncols() {
         return Err(RiccatiError::RankDeficient(sv));
     }
     let j_pinv = svd
@@ -171,7 +169,7 @@ pub fn origin_term(
         .iter()
         .copied()
         .fold(f64::INFINITY, f64::min);
-    if !(lam_min > 0.0) {
+    if !(lam_min.is_finite() && lam_min > 0.0) {
         return Err(RiccatiError::NoSolution(format!(
             "P is not positive definite (λ_min = {lam_min:.3e})"
         )));
