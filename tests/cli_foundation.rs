@@ -46,14 +46,15 @@ fn systems_lists_the_builtins() {
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
     let lines: Vec<&str> = out.lines().collect();
-    assert_eq!(lines.len(), 5, "{out}");
+    assert_eq!(lines.len(), 6, "{out}");
     let cols = |l: &str| l.split_whitespace().map(str::to_string).collect::<Vec<_>>();
     assert_eq!(cols(lines[0])[..5], ["name", "n", "m", "T", "X"]);
     assert_eq!(cols(lines[1])[..5], ["pendulum", "2", "1", "0.005", "[-1,"]);
     assert_eq!(cols(lines[2])[..4], ["vanderpol", "2", "1", "0.01"]);
     assert_eq!(cols(lines[3])[..4], ["cartpole", "4", "1", "0.005"]);
-    assert_eq!(cols(lines[4])[..4], ["hcw", "4", "2", "0.005"]);
-    assert!(lines[4].contains("[-10, 10]^4"), "{out}");
+    assert_eq!(cols(lines[4])[..4], ["cartpole_paper", "4", "1", "0.005"]);
+    assert_eq!(cols(lines[5])[..4], ["hcw", "4", "2", "0.005"]);
+    assert!(lines[5].contains("[-10, 10]^4"), "{out}");
 }
 
 #[test]
