@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 mod cmd;
 mod plots;
+mod progress;
 mod report;
 
 /// koopcert: from data to verified controllers (Neural Koopman Lyapunov Control).

@@ -15,6 +15,11 @@ use symbolic::nn::ModelFile;
 /// Random initial states over X in the run report (issue 6 asks for 1000).
 pub const DEFAULT_REPORT_SAMPLES: usize = 1000;
 
+/// At most this many random initial states in the report of a run that was
+/// stopped early (`--time-limit`, Ctrl-C), so the outputs follow the stop
+/// within seconds: 1000 closed-loop runs take about 25 s in a debug build.
+pub const STOPPED_REPORT_SAMPLES: usize = 100;
+
 /// Read and validate a `model.json`.
 pub fn read_model(path: &Path) -> anyhow::Result<ModelFile> {
     let text =
@@ -167,12 +172,19 @@ pub fn write_run_artifacts(
     let (spec, plant) = plant_of_model(model)?;
     check_fit(model, &plant)?;
     // the closed-loop section of the certificate names the deployed law and Ω_c
+    let mut stopped: Option<verify::certificate::StopRecord> = None;
     let closed = match cert {
         Some(p) if p.exists() => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read {}", p.display()))?;
             let v: serde_json::Value = serde_json::from_str(&text)
                 .with_context(|| format!("{}: not JSON", p.display()))?;
+            if let Some(st) = v.get("stopped") {
+                stopped = Some(
+                    serde_json::from_value(st.clone())
+                        .with_context(|| format!("{}: field `stopped`", p.display()))?,
+                );
+            }
             match v.get("closed_loop") {
                 Some(cl) => Some(
                     serde_json::from_value::<verify::closed_loop::ClosedLoopCertificate>(
@@ -184,6 +196,13 @@ pub fn write_run_artifacts(
             }
         }
         _ => None,
+    };
+    // a stopped run's report follows the stop within seconds
+    let requested = samples;
+    let samples = if stopped.is_some() {
+        samples.min(STOPPED_REPORT_SAMPLES)
+    } else {
+        samples
     };
     let law = closed
         .as_ref()
@@ -250,6 +269,30 @@ pub fn write_run_artifacts(
         sys.r,
         model.seed
     );
+    if let Some(st) = &stopped {
+        let _ = writeln!(s, "## Run stopped early\n");
+        let _ = writeln!(
+            s,
+            "{} The files hold the best model so far (round {}; {} rounds finished their searches). \
+             A search the stop cut short, or did not run, is `unknown`; a verdict of a search that \
+             finished before the stop stands.",
+            md_text(&format!("{}.", st.reason)),
+            st.shipped_round,
+            st.rounds_finished
+        );
+        if samples < requested {
+            let _ = writeln!(
+                s,
+                "\nThe closed-loop study below uses {samples} of the {requested} random initial states asked \
+                 for, to end soon after the stop; {} runs them all.",
+                md_code(&format!(
+                    "koopcert simulate {} --controller model.json --samples {requested}",
+                    sys.name
+                ))
+            );
+        }
+        let _ = writeln!(s);
+    }
     let _ = writeln!(s, "## Certificate\n");
     match cert {
         Some(p) if p.exists() => s.push_str(&certificate_markdown(p)?),

@@ -96,3 +96,41 @@ fn cartpole_default_training() {
     assert!(m.metrics["nrmse_50step"] < 0.05);
     assert!(m.metrics["clf_violation"] < 0.01);
 }
+
+/// The run's budget ends a training call between epochs: the weights are
+/// those after the last full epoch, the report says why, and a budget that
+/// had stopped before the call leaves the initial weights (still a model).
+#[test]
+fn a_stopped_budget_ends_training_between_epochs() {
+    use symbolic::budget::{Budget, StopCause};
+    let spec = builtin("pendulum").expect("builtin");
+    let all = generate(&spec, 10, 50, 1);
+    let mut opts = TrainOptions::from_spec(&spec);
+    opts.lyap_uniform = 200;
+    opts.lyap_data = 100;
+    opts.patience = 0;
+    let mut tr = Trainer::new(&spec, &all, opts).expect("trainer");
+    let budget = Budget::unlimited();
+    let mut seen = 0;
+    let rep = tr
+        .train_within(
+            50,
+            &mut |_| {
+                seen += 1;
+                if seen == 3 {
+                    budget.interrupt();
+                }
+            },
+            &budget,
+        )
+        .expect("train");
+    assert_eq!(rep.epochs, 3);
+    assert_eq!(rep.stopped, Some(StopCause::Interrupted));
+    assert_eq!(tr.model_file().history.len(), 3);
+    // already stopped: no epoch runs, the model is the current one
+    let rep = tr.train_within(50, &mut |_| {}, &budget).expect("train");
+    assert_eq!((rep.epochs, rep.stopped), (0, Some(StopCause::Interrupted)));
+    let m = tr.model_file();
+    m.validate().expect("a valid model");
+    assert_eq!(m.history.len(), 3);
+}

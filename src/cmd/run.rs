@@ -19,20 +19,34 @@
 //! does not write them; `koopcert check DIR/cert --solver z3` writes and
 //! re-runs them.
 //!
-//! Exit status: 0 when `proved`, 2 for `counterexample`, 3 for `unknown`.
+//! Budget: `--time-limit DURATION` bounds the whole run, and Ctrl-C (SIGINT)
+//! stops it too. Both set one shared [`Budget`] that the trainer checks
+//! between epochs, the CEGIS loop between steps and both searches before
+//! every box; the run then writes the best model so far (the weights after
+//! the last full epoch when the first training was cut), a certificate whose
+//! cut or skipped searches are `unknown` with the reason and a `stopped`
+//! record (cause, round, step), the crate and the report. The output steps
+//! themselves are not cut; a second Ctrl-C aborts at once (each file is
+//! written atomically, so what exists is whole).
+//!
+//! Exit status: 0 when `proved`, 2 for `counterexample`, 3 for `unknown`;
+//! a stopped run exits [`EXIT_TIME_LIMIT`] (4) or [`EXIT_INTERRUPTED`] (130)
+//! whatever the verdict, after writing every output.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use frontend::data::{self, Dataset};
 use frontend::learn::{self, TrainOptions, Trainer};
 use frontend::spec::SystemSpec;
+use symbolic::budget::{format_duration, parse_duration, Budget, StopCause};
 use symbolic::nn::ModelFile;
 use symbolic::plant::ControlLaw;
 use verify::cegis::{self, CegisConfig, Learner};
-use verify::certificate::write_certificate_dir;
+use verify::certificate::{write_certificate_dir, StopRecord};
 use verify::closed_loop::{
     certify_roa, ClosedLoopCertificate, ClosedLoopConditions, RoaConfig, RoaResult,
 };
@@ -61,9 +75,13 @@ pub struct Args {
     /// Maximum CEGIS rounds (proof attempts).
     #[arg(long, default_value_t = 10)]
     pub max_rounds: usize,
-    /// Wall-clock budget of the CEGIS loop, seconds.
-    #[arg(long, default_value_t = 3600.0)]
-    pub time_limit: f64,
+    /// Wall-clock limit of the whole run: `90s`, `15m`, `1h30m`, `500ms`
+    /// (a plain number is seconds; default: none). When it passes, or on
+    /// Ctrl-C, the run stops at the next epoch or box and writes the best
+    /// model so far, an `unknown` certificate that says why, the crate and
+    /// the report; exit status 4 (130 after Ctrl-C).
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
+    pub time_limit: Option<Duration>,
     /// Wall-clock limit of one proof attempt, seconds.
     #[arg(long, default_value_t = 300.0)]
     pub prove_time_limit: f64,
@@ -82,6 +100,12 @@ pub struct Args {
     pub samples: usize,
 }
 
+/// Exit status of a run stopped by `--time-limit` (every output written).
+pub const EXIT_TIME_LIMIT: i32 = 4;
+/// Exit status of a run stopped by Ctrl-C / SIGINT (every output written;
+/// 128 + SIGINT, as shells report an interrupted command).
+pub const EXIT_INTERRUPTED: i32 = 130;
+
 /// The frontend trainer as a CEGIS learner.
 struct TrainerLearner {
     trainer: Trainer,
@@ -91,6 +115,10 @@ struct TrainerLearner {
     plant: Option<(frontend::sim::Plant, SystemSpec)>,
     /// Seed of the exploration noise of those runs.
     seed: u64,
+    /// The run's budget: training stops between epochs once it has.
+    budget: Budget,
+    /// The progress bars.
+    progress: crate::progress::RunProgress,
 }
 
 /// Steps of a closed-loop run from a counterexample added to the data.
@@ -108,11 +136,26 @@ impl Learner for TrainerLearner {
             o.learning_rate *= o.lr_final;
             o.lr_final = 1.0;
         }
+        let label = if self.calls == 0 {
+            "first training".to_string()
+        } else {
+            format!("round {} train", self.calls)
+        };
         self.calls += 1;
-        let bar = indicatif::ProgressBar::new(epochs as u64);
+        let bar = self.progress.training(epochs, &label);
         let rep = self
             .trainer
-            .train(epochs, &mut |_| bar.inc(1))
+            .train_within(
+                epochs,
+                &mut |rec| {
+                    if let Some(l) = rec.losses.get("total") {
+                        bar.set_message(format!("L {l:.3e}"));
+                    }
+                    bar.inc(1);
+                    self.progress.refresh();
+                },
+                &self.budget,
+            )
             .map_err(|e| e.to_string())?;
         bar.finish_and_clear();
         let mut l = BTreeMap::new();
@@ -226,6 +269,8 @@ struct LoopOutcome {
     proof: ProofResult,
     roa: Option<RoaResult>,
     rounds: usize,
+    best_round: usize,
+    stopped: Option<cegis::Stop>,
 }
 
 /// The closed-loop search of one round.
@@ -239,6 +284,30 @@ fn roa_config(args: &Args, model: &ModelFile) -> RoaConfig {
     cfg
 }
 
+/// Ctrl-C sets the run's budget to interrupted (the run stops at the next
+/// epoch or box and writes its outputs); a second Ctrl-C exits at once with
+/// [`EXIT_INTERRUPTED`].
+fn catch_interrupt(budget: &Budget) {
+    let b = budget.clone();
+    let presses = AtomicUsize::new(0);
+    let set = ctrlc::set_handler(move || {
+        if presses.fetch_add(1, Ordering::SeqCst) == 0 {
+            let first = b.interrupt();
+            eprintln!(
+                "\n{}: stopping at the next epoch or box, then writing the best model so far, \
+                 the certificate, the controller crate and the report (Ctrl-C again aborts at once)",
+                if first { "interrupted" } else { "interrupted (already stopping)" }
+            );
+        } else {
+            eprintln!("\naborted: the files written so far are complete, the others are missing");
+            std::process::exit(EXIT_INTERRUPTED);
+        }
+    });
+    if let Err(e) = set {
+        eprintln!("warning: cannot catch Ctrl-C ({e}); it will end the run without outputs");
+    }
+}
+
 /// Step 2: train, then the counterexample-guided loop (closed-loop target
 /// when the plant is known).
 fn step_cegis(
@@ -246,6 +315,7 @@ fn step_cegis(
     train: &Dataset,
     args: &Args,
     law: ControlLaw,
+    budget: &Budget,
 ) -> anyhow::Result<LoopOutcome> {
     let mut opts = TrainOptions::from_spec(spec);
     if let Some(s) = args.seed {
@@ -255,8 +325,16 @@ fn step_cegis(
         opts.epochs = e;
     }
     let trainer = Trainer::new(spec, train, opts.clone())?;
+    let limit = match budget.limit() {
+        Some(l) => format!(
+            "; time limit {} ({} left)",
+            format_duration(l),
+            format_duration(budget.remaining().unwrap_or_default())
+        ),
+        None => String::new(),
+    };
     eprintln!(
-        "[2/6] train + CEGIS: {} pairs, N = {}, {} epochs, then up to {} rounds of {} epochs; target: closed-loop certificate ({})",
+        "[2/6] train + CEGIS: {} pairs, N = {}, {} epochs, then up to {} rounds of {} epochs; target: closed-loop certificate ({}){limit}",
         trainer.pairs(),
         spec.network.lifted_dim,
         opts.epochs,
@@ -265,36 +343,62 @@ fn step_cegis(
         law.name()
     );
     let plant = frontend::sim::Plant::new(spec);
+    let progress = crate::progress::RunProgress::new(args.max_rounds.max(1), budget);
     let mut learner = TrainerLearner {
         trainer,
         calls: 0,
         plant: Some((plant, spec.clone())),
         seed: opts.seed ^ 0x0c1a_55e5,
+        budget: budget.clone(),
+        progress: progress.clone(),
     };
     let cfg = CegisConfig {
         max_rounds: args.max_rounds.max(1),
         epochs_first: opts.epochs,
         epochs_per_round: args.round_epochs,
-        time_limit: Some(Duration::from_secs_f64(args.time_limit.max(0.0))),
+        // the whole run's limit is the budget below, checked inside the steps
+        time_limit: None,
         seed: opts.seed,
+        budget: budget.clone(),
         ..CegisConfig::default()
     };
     let plant_ir = spec.plant_ir();
+    let search_limit = Duration::from_secs_f64(args.prove_time_limit.max(0.0));
     let outcome = cegis::run_closed_loop(
         &mut learner,
         |m: &ModelFile| {
             let c = Conditions::build(m, true);
-            prove(&c, &Region::from_model(m), &prover_config(args, m), None)
+            let bar = progress.search("lifted proof", search_limit);
+            let show = |p: &verify::prover::Progress| bar.update(p.boxes_done, p.queue, p.elapsed);
+            let cfg = ProverConfig {
+                budget: budget.clone(),
+                ..prover_config(args, m)
+            };
+            prove(&c, &Region::from_model(m), &cfg, Some(&show))
         },
         |m: &ModelFile| {
             let cond = ClosedLoopConditions::build(m, &plant_ir, law)
                 .expect("the spec's plant fits its own model");
-            certify_roa(&cond, &Region::from_model(m), &roa_config(args, m), None)
+            let bar = progress.search("closed loop", search_limit);
+            let show = |boxes: usize, queue: usize, elapsed: f64| bar.update(boxes, queue, elapsed);
+            let cfg = RoaConfig {
+                budget: budget.clone(),
+                ..roa_config(args, m)
+            };
+            certify_roa(&cond, &Region::from_model(m), &cfg, Some(&show))
         },
         &cfg,
-        |r| eprintln!("{}", r.line()),
-    )
-    .map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+        |r| progress.round_done(&r.line(), r.lifted.round + 1),
+    );
+    progress.finish();
+    let outcome = outcome.map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+    if let Some(stop) = &outcome.stopped {
+        eprintln!(
+            "      stopped: {}; writing the best model so far (round {}), its certificate, the crate and the report",
+            stop.describe(),
+            outcome.best_round
+        );
+    }
     eprintln!(
         "      best round {} of {}: closed loop {}, certified ROA {:.2} % of X",
         outcome.best_round,
@@ -307,6 +411,8 @@ fn step_cegis(
         proof: outcome.proof,
         roa: Some(outcome.roa),
         rounds: outcome.rounds.len(),
+        best_round: outcome.best_round,
+        stopped: outcome.stopped,
     })
 }
 
@@ -341,6 +447,7 @@ fn step_certificate(
     bytes: &[u8],
     proof: &ProofResult,
     closed: Option<&ClosedLoopCertificate>,
+    stopped: Option<StopRecord>,
     args: &Args,
     out: &Path,
 ) -> anyhow::Result<PathBuf> {
@@ -348,6 +455,9 @@ fn step_certificate(
     let mut cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model));
     if let Some(cl) = closed {
         cert = cert.with_closed_loop(cl.clone());
+    }
+    if let Some(s) = stopped {
+        cert = cert.with_stopped(s);
     }
     let dir = out.join("cert");
     let path = write_certificate_dir(&dir, &cert, bytes)?;
@@ -464,6 +574,9 @@ fn step_report(
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
+    // the whole run's budget: --time-limit and Ctrl-C
+    let budget = Budget::new(args.time_limit);
+    catch_interrupt(&budget);
     let spec = frontend::spec::load(&args.system)
         .with_context(|| format!("loading system '{}'", args.system))?;
     for w in &spec.warnings {
@@ -488,7 +601,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (train, test) = all.split(0.2, seed);
     let law = ControlLaw::from_name(&args.law)
         .with_context(|| format!("--law: unknown law '{}' (lin-sontag, sontag)", args.law))?;
-    let outcome = step_cegis(&spec, &train, &args, law)?;
+    let outcome = step_cegis(&spec, &train, &args, law, &budget)?;
     record("train + CEGIS", &mut timings);
     timings.push(("last proof attempt (search)".into(), outcome.proof.seconds));
     let mut model = outcome.model;
@@ -497,7 +610,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let roa = outcome.roa.expect("the plant is known");
     timings.push(("last closed-loop search".into(), roa.seconds));
     let closed = step_closed_loop(&model, &roa, law);
-    let cert_dir = step_certificate(&model, &bytes, &outcome.proof, Some(&closed), &args, &out)?;
+    let stopped = outcome
+        .stopped
+        .as_ref()
+        .map(|s| StopRecord::from_stop(s, outcome.best_round));
+    let cert_dir = step_certificate(
+        &model,
+        &bytes,
+        &outcome.proof,
+        Some(&closed),
+        stopped,
+        &args,
+        &out,
+    )?;
     record("certificate", &mut timings);
     step_audit_and_queries(&model, &outcome.proof, &closed, &spec, &cert_dir)?;
     record("audit + SMT queries", &mut timings);
@@ -527,6 +652,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "total time (s)",
         start.elapsed().as_secs_f64()
     );
+    if let Some(stop) = &outcome.stopped {
+        println!("{:<28} {}", "stopped", stop.describe());
+        println!(
+            "{:<28} round {} (the best so far), outputs in {}",
+            "shipped",
+            outcome.best_round,
+            out.display()
+        );
+        std::process::exit(match stop.cause {
+            StopCause::TimeLimit(_) => EXIT_TIME_LIMIT,
+            StopCause::Interrupted => EXIT_INTERRUPTED,
+        });
+    }
     match closed.verdict.as_str() {
         "proved" => Ok(()),
         "counterexample" => std::process::exit(2),

@@ -13,6 +13,8 @@
 //! * [`names`]: the rules for system, state and input names (spec files and
 //!   model files alike).
 //! * [`fsutil`]: crash-safe (atomic, fsynced) file writes for every output.
+//! * [`budget`]: the shared budget of a run (wall-clock limit, Ctrl-C flag)
+//!   that the trainer, the CEGIS loop and the searches check.
 //! * [`diff`]: gradients (reverse mode) and JVPs (forward mode) as new IR nodes.
 //! * [`parse`]: infix expression strings as used in spec files.
 //! * [`simplify`]: egg rewriting with sound real-arithmetic rules.
@@ -20,6 +22,7 @@
 //! * [`plant`]: the true plant, the deployed feedback law and the closed-loop
 //!   expressions `W = V∘Φ`, `k(x)`, `Ẇ = ∇W·(f + G k)`.
 
+pub mod budget;
 pub mod diff;
 pub mod fsutil;
 pub mod graph;

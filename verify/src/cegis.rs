@@ -4,12 +4,20 @@
 //!
 //! The learner and the prover are parameters (a trait and a closure), so this
 //! crate needs no learner; the CLI plugs in `frontend`'s trainer.
+//!
+//! The run's shared [`Budget`] (`CegisConfig::budget`: a time limit, Ctrl-C)
+//! is checked after every step — training, the lifted-model proof, the
+//! closed-loop search — and the learner and the searches check the same
+//! handle inside their loops. Once it stops, the steps left in the round are
+//! not run (their results are `unknown`, saying why), the loop ends with the
+//! best model so far, and the outcome's `stopped` says where it was.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use symbolic::budget::{Budget, StopCause};
 use symbolic::nn::ModelFile;
 
 use crate::conditions::Region;
@@ -48,6 +56,9 @@ pub struct CegisConfig {
     pub time_limit: Option<Duration>,
     /// Seed of the jitter.
     pub seed: u64,
+    /// The run's shared budget (time limit, Ctrl-C). The learner and the
+    /// prover closures should check the same handle to stop promptly.
+    pub budget: Budget,
 }
 
 impl Default for CegisConfig {
@@ -61,6 +72,7 @@ impl Default for CegisConfig {
             max_points_per_round: 256,
             time_limit: Some(Duration::from_secs(1800)),
             seed: 0,
+            budget: Budget::unlimited(),
         }
     }
 }
@@ -117,6 +129,94 @@ pub struct CegisOutcome {
     pub proof: ProofResult,
     /// One report per round.
     pub rounds: Vec<RoundReport>,
+    /// Where the run's budget stopped the loop, if it did.
+    pub stopped: Option<Stop>,
+}
+
+/// Where the run's budget (time limit, Ctrl-C) stopped a loop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stop {
+    /// Why.
+    pub cause: StopCause,
+    /// The round in progress (0-based).
+    pub round: usize,
+    /// The step in progress when the stop was seen: `the first training
+    /// (epoch 37 of 900)`, `training (epoch 12 of 100)`, `the lifted-model
+    /// proof`, `the closed-loop search`.
+    pub step: String,
+    /// Rounds whose searches all finished before the stop.
+    pub rounds_finished: usize,
+}
+
+impl Stop {
+    /// `time limit of 90s reached during round 2: the closed-loop search`.
+    pub fn describe(&self) -> String {
+        format!("{} during round {}: {}", self.cause, self.round, self.step)
+    }
+}
+
+/// The training step of a round in words, with the epochs it ran when the
+/// learner reports them (`epochs` in its losses).
+fn training_step(round: usize, losses: &BTreeMap<String, f64>, budget: usize) -> String {
+    let what = if round == 0 {
+        "the first training"
+    } else {
+        "training"
+    };
+    match losses.get("epochs") {
+        Some(e) => format!("{what} (epoch {} of {budget})", *e as usize),
+        None => what.to_string(),
+    }
+}
+
+/// Record a stop of the budget (once) as happening during `step`.
+fn note_stop(
+    budget: &Budget,
+    stop: &mut Option<Stop>,
+    round: usize,
+    rounds_finished: usize,
+    step: impl FnOnce() -> String,
+) -> bool {
+    if stop.is_none() {
+        if let Some(cause) = budget.stop_cause() {
+            *stop = Some(Stop {
+                cause,
+                round,
+                step: step(),
+                rounds_finished,
+            });
+            return true;
+        }
+    }
+    false
+}
+
+/// The lifted-model proof of a round under the budget: not run once the
+/// budget has stopped; an `unknown` verdict of a proof the stop cut short
+/// says where.
+fn budgeted_proof(
+    prove: &mut impl FnMut(&ModelFile) -> ProofResult,
+    model: &ModelFile,
+    region: &Region,
+    budget: &Budget,
+    stop: &mut Option<Stop>,
+    round: usize,
+) -> ProofResult {
+    if let Some(s) = stop {
+        return ProofResult::not_run(
+            region,
+            format!("{}; the lifted-model proof was not run", s.describe()),
+        );
+    }
+    let mut proof = prove(model);
+    if note_stop(budget, stop, round, round, || {
+        "the lifted-model proof".into()
+    }) {
+        if let Verdict::Unknown(r) = &proof.verdict {
+            proof.verdict = Verdict::Unknown(format!("round {round}, the lifted-model proof: {r}"));
+        }
+    }
+    proof
 }
 
 /// The points plus `copies` jittered copies of each, uniformly within
@@ -159,19 +259,26 @@ pub fn run<L: Learner>(
     mut on_round: impl FnMut(&RoundReport),
 ) -> Result<CegisOutcome, String> {
     let start = Instant::now();
+    let budget = &cfg.budget;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut stop: Option<Stop> = None;
     let mut losses = learner.train(cfg.epochs_first)?;
     let mut rounds = Vec::new();
     let mut round = 0;
+    let mut epochs = cfg.epochs_first;
     loop {
+        note_stop(budget, &mut stop, round, round, || {
+            training_step(round, &losses, epochs)
+        });
         let model = learner.model();
-        let proof = prove(&model);
         let region = Region::from_model(&model);
+        let proof = budgeted_proof(&mut prove, &model, &region, budget, &mut stop, round);
         let n_cex = match &proof.verdict {
             Verdict::Counterexample(c) => c.len(),
             _ => 0,
         };
         let done = matches!(proof.verdict, Verdict::Proved)
+            || stop.is_some()
             || round + 1 >= cfg.max_rounds
             || cfg.time_limit.is_some_and(|t| start.elapsed() > t);
         let points = if done {
@@ -210,12 +317,14 @@ pub fn run<L: Learner>(
                 model,
                 proof,
                 rounds,
+                stopped: stop,
             });
         }
         if !points.is_empty() {
             learner.add_points(&points);
         }
-        losses = learner.train(cfg.epochs_per_round)?;
+        epochs = cfg.epochs_per_round;
+        losses = learner.train(epochs)?;
         round += 1;
     }
 }
@@ -262,6 +371,8 @@ pub struct ClosedLoopOutcome {
     pub best_round: usize,
     /// One report per round.
     pub rounds: Vec<ClosedLoopRound>,
+    /// Where the run's budget stopped the loop, if it did.
+    pub stopped: Option<Stop>,
 }
 
 /// Rounds without a larger certified ROA (by more than 1 % of its value)
@@ -275,7 +386,10 @@ pub const ROA_PATIENCE: usize = 2;
 /// certified ROA has not grown for [`ROA_PATIENCE`] rounds (counted once a
 /// level is certified), when it is
 /// certified up to the boundary of X, or when the budget ends; returns the
-/// round with the largest certified ROA.
+/// round with the largest certified ROA (the first round while none is
+/// certified). When the run's budget stops mid-round, the round's remaining
+/// searches are not run and that round counts like any other: with nothing
+/// certified before, the model so far (after the epochs that ran) is shipped.
 pub fn run_closed_loop<L: Learner>(
     learner: &mut L,
     mut prove: impl FnMut(&ModelFile) -> ProofResult,
@@ -284,8 +398,11 @@ pub fn run_closed_loop<L: Learner>(
     mut on_round: impl FnMut(&ClosedLoopRound),
 ) -> Result<ClosedLoopOutcome, String> {
     let start = Instant::now();
+    let budget = &cfg.budget;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut stop: Option<Stop> = None;
     let mut losses = learner.train(cfg.epochs_first)?;
+    let mut epochs = cfg.epochs_first;
     let mut rounds = Vec::new();
     let mut best: Option<(
         f64,
@@ -297,10 +414,31 @@ pub fn run_closed_loop<L: Learner>(
     let mut stale = 0;
     let mut round = 0;
     loop {
+        note_stop(budget, &mut stop, round, round, || {
+            training_step(round, &losses, epochs)
+        });
         let model = learner.model();
-        let proof = prove(&model);
-        let roa = certify(&model);
         let region = Region::from_model(&model);
+        let proof = budgeted_proof(&mut prove, &model, &region, budget, &mut stop, round);
+        let roa = match &stop {
+            Some(s) => crate::closed_loop::RoaResult::not_run(format!(
+                "{}; the closed-loop search was not run",
+                s.describe()
+            )),
+            None => {
+                let mut roa = certify(&model);
+                if note_stop(budget, &mut stop, round, round, || {
+                    "the closed-loop search".into()
+                }) {
+                    if let crate::closed_loop::RoaVerdict::Unknown(r) = &roa.verdict {
+                        roa.verdict = crate::closed_loop::RoaVerdict::Unknown(format!(
+                            "round {round}, the closed-loop search: {r}"
+                        ));
+                    }
+                }
+                roa
+            }
+        };
         let score = if roa.verdict == crate::closed_loop::RoaVerdict::Proved {
             roa.certified_fraction
         } else {
@@ -321,6 +459,7 @@ pub fn run_closed_loop<L: Learner>(
             stale += 1;
         }
         let done = complete
+            || stop.is_some()
             || stale >= ROA_PATIENCE
             || round + 1 >= cfg.max_rounds
             || cfg.time_limit.is_some_and(|t| start.elapsed() > t);
@@ -386,6 +525,7 @@ pub fn run_closed_loop<L: Learner>(
                 roa,
                 best_round,
                 rounds,
+                stopped: stop,
             });
         }
         if !points.is_empty() {
@@ -394,7 +534,8 @@ pub fn run_closed_loop<L: Learner>(
         if !starts.is_empty() {
             learner.add_closed_loop_starts(&starts);
         }
-        losses = learner.train(cfg.epochs_per_round)?;
+        epochs = cfg.epochs_per_round;
+        losses = learner.train(epochs)?;
         round += 1;
     }
 }

@@ -105,6 +105,54 @@ pub struct Certificate {
     /// systems and for certificates written before it existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub closed_loop: Option<ClosedLoopCertificate>,
+    /// Present when the run's budget (`--time-limit`, Ctrl-C) ended the run
+    /// before its loop finished: why, and where it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stopped: Option<StopRecord>,
+}
+
+/// Why and where a run was stopped early (`certificate.json` field `stopped`).
+///
+/// A search that the stop cut short, or that was not run, is `unknown` with a
+/// reason that says so; the verdicts of searches that finished before the
+/// stop (on the shipped round's model) stand as they are.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StopRecord {
+    /// `time-limit` or `interrupted`.
+    pub cause: String,
+    /// The run's time limit in seconds (`time-limit` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_limit_seconds: Option<f64>,
+    /// The whole story in words, e.g. `time limit of 90s reached during
+    /// round 2: the closed-loop search`.
+    pub reason: String,
+    /// The CEGIS round in progress (0-based).
+    pub round: usize,
+    /// The step in progress: `the first training (epoch 37 of 900)`,
+    /// `training (epoch 12 of 100)`, `the lifted-model proof`, `the closed-loop search`.
+    pub step: String,
+    /// Rounds whose searches all finished before the stop.
+    pub rounds_finished: usize,
+    /// The round whose model the folder holds.
+    pub shipped_round: usize,
+}
+
+impl StopRecord {
+    /// The record of a loop's stop; `shipped_round` is the round whose model is written.
+    pub fn from_stop(stop: &crate::cegis::Stop, shipped_round: usize) -> Self {
+        StopRecord {
+            cause: stop.cause.name().into(),
+            time_limit_seconds: match stop.cause {
+                symbolic::budget::StopCause::TimeLimit(d) => Some(d.as_secs_f64()),
+                symbolic::budget::StopCause::Interrupted => None,
+            },
+            reason: stop.describe(),
+            round: stop.round,
+            step: stop.step.clone(),
+            rounds_finished: stop.rounds_finished,
+            shipped_round,
+        }
+    }
 }
 
 impl Certificate {
@@ -166,7 +214,14 @@ impl Certificate {
             counterexamples: cexs,
             leaves: result.leaves.clone(),
             closed_loop: None,
+            stopped: None,
         }
+    }
+
+    /// Record that the run was stopped early.
+    pub fn with_stopped(mut self, stop: StopRecord) -> Self {
+        self.stopped = Some(stop);
+        self
     }
 
     /// Attach the closed-loop section.

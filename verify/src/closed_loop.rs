@@ -22,6 +22,9 @@
 //! `(1 − rel_tol)·c_hi`. Boxes meeting `B_r` are refined to `ball_width` so the
 //! bound `c_r` is tight. The result is sound whatever the budget: a box left
 //! when the budget ends is a bounding box with its proved lower bound of W.
+//! The run's shared budget (time limit, Ctrl-C) is different: it stops the
+//! search before the next box without enclosing what is left, and the verdict
+//! is then `unknown` with no level (the leaves so far do not cover X).
 //!
 //! Every enclosure is the intersection of natural interval evaluation and
 //! first-order affine arithmetic (both outward rounded), on the raw IR that
@@ -33,6 +36,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use symbolic::budget::Budget;
 use symbolic::nn::ModelFile;
 use symbolic::plant::{
     ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch, CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ,
@@ -398,6 +402,8 @@ pub struct RoaConfig {
     pub samples: usize,
     /// Seed of those samples.
     pub seed: u64,
+    /// The run's shared budget (time limit, Ctrl-C), checked before every box.
+    pub budget: Budget,
 }
 
 impl RoaConfig {
@@ -426,6 +432,7 @@ impl RoaConfig {
             max_counterexamples: 256,
             samples: 100_000,
             seed: 0,
+            budget: Budget::unlimited(),
         }
     }
 }
@@ -635,10 +642,23 @@ fn certify_inner(
             if boxes >= cfg.max_boxes {
                 stop_reason = Some(format!("box budget of {} reached", cfg.max_boxes));
             }
+            if let Some(cause) = cfg.budget.stop_cause() {
+                // the run is stopping: no more enclosures, no level
+                let reason = format!("stopped: {cause}, after {boxes} boxes");
+                return cancelled(region, leaves, cexs, cands, c_hi, boxes, &reason, start);
+            }
             if stop_reason.is_some() {
                 // every box left bounds c by its proved lower bound of W
                 let rest: Vec<Vec<Interval>> = level.drain(pos..).chain(next.drain(..)).collect();
-                let done: Vec<Processed> = rest.par_iter().map(|b| worker.process(b)).collect();
+                let done: Option<Vec<Processed>> = rest
+                    .par_iter()
+                    .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
+                    .collect();
+                let Some(done) = done else {
+                    let cause = cfg.budget.stop_cause().expect("stopped");
+                    let reason = format!("stopped: {cause}, after {boxes} boxes");
+                    return cancelled(region, leaves, cexs, cands, c_hi, boxes, &reason, start);
+                };
                 for (b, p) in rest.iter().zip(&done) {
                     let status = if p.inside {
                         ClLeafStatus::Excluded
@@ -654,10 +674,15 @@ fn certify_inner(
             let end = (pos + chunk)
                 .min(level.len())
                 .min(pos + cfg.max_boxes - boxes);
-            let done: Vec<Processed> = level[pos..end]
+            // a box seen after the budget stopped is skipped, and then the
+            // chunk stays unprocessed (the check above ends the search)
+            let done: Option<Vec<Processed>> = level[pos..end]
                 .par_iter()
-                .map(|b| worker.process(b))
+                .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
                 .collect();
+            let Some(done) = done else {
+                continue;
+            };
             // upper estimates first (in order), then the decisions
             for p in &done {
                 c_hi = c_hi.min(p.face_point_hi);
@@ -743,6 +768,88 @@ fn certify_inner(
         stop_reason,
         start,
     )
+}
+
+/// The result of a search stopped by the run's budget: `unknown`, no level,
+/// the leaves and counterexamples found so far.
+#[allow(clippy::too_many_arguments)]
+fn cancelled(
+    region: &Region,
+    leaves: Vec<ClLeaf>,
+    mut cexs: Vec<(ClCounterexample, f64)>,
+    cands: Vec<Vec<f64>>,
+    c_hi: f64,
+    boxes: usize,
+    reason: &str,
+    start: Instant,
+) -> RoaResult {
+    cexs.sort_by(|a, b| a.0.w.total_cmp(&b.0.w));
+    let counterexamples: Vec<ClCounterexample> = cexs.into_iter().map(|(c, _)| c).collect();
+    let mut candidates: Vec<Vec<f64>> = counterexamples.iter().map(|c| c.x.clone()).collect();
+    candidates.extend(cands);
+    let found = if counterexamples.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " ({} re-checked counterexamples found before the stop)",
+            counterexamples.len()
+        )
+    };
+    // c_r over the leaves so far that meet the ball (0 if none yet): the
+    // certificate needs a finite number, and without a level it claims nothing
+    let c_r = leaves
+        .iter()
+        .filter(|l| {
+            let b: Vec<Interval> =
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(&a, &h)| Interval { lo: a, hi: h })
+                    .collect();
+            region.box_meets_ball(&b)
+        })
+        .map(|l| l.w_hi)
+        .filter(|w| w.is_finite())
+        .fold(0.0, f64::max);
+    RoaResult {
+        verdict: RoaVerdict::Unknown(format!(
+            "{reason}; the search did not finish{found}; no level is certified"
+        )),
+        c: None,
+        c_r,
+        c_hi,
+        limited_by: "the run's budget".into(),
+        leaves,
+        counterexamples,
+        candidates,
+        certified_fraction: 0.0,
+        sampled_fraction: 0.0,
+        boxes,
+        stop_reason: Some(reason.to_string()),
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+impl RoaResult {
+    /// A search that was not run because the run's budget had stopped (time
+    /// limit, Ctrl-C): `unknown` for `reason`, no leaves, no level.
+    pub fn not_run(reason: impl Into<String>) -> Self {
+        let reason = reason.into();
+        RoaResult {
+            verdict: RoaVerdict::Unknown(format!("{reason}; no level is certified")),
+            c: None,
+            c_r: 0.0,
+            c_hi: f64::INFINITY,
+            limited_by: "the run's budget".into(),
+            leaves: Vec::new(),
+            counterexamples: Vec::new(),
+            candidates: Vec::new(),
+            certified_fraction: 0.0,
+            sampled_fraction: 0.0,
+            boxes: 0,
+            stop_reason: Some(reason),
+            seconds: 0.0,
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]

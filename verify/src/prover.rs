@@ -19,12 +19,16 @@
 //! The frontier is processed level by level in chunks with a rayon parallel
 //! iterator whose results are collected in order, so the leaves (and the
 //! verdict) do not depend on the number of threads. Budgets (time, boxes)
-//! are checked between chunks.
+//! are checked between chunks; the run's shared [`Budget`] (its time limit,
+//! Ctrl-C) also before every box, so a stopped run ends the search within one
+//! box's work. A search stopped by the run's budget is `unknown` — never
+//! `proved`, and not `counterexample` either: it did not finish.
 
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use symbolic::budget::Budget;
 use symbolic::Interval;
 
 use crate::conditions::{
@@ -181,6 +185,8 @@ pub struct ProverConfig {
     pub max_counterexamples: usize,
     /// Boxes per parallel chunk (budgets and progress are checked between chunks).
     pub chunk: usize,
+    /// The run's shared budget (time limit, Ctrl-C), checked before every box.
+    pub budget: Budget,
 }
 
 impl Default for ProverConfig {
@@ -192,6 +198,7 @@ impl Default for ProverConfig {
             threads: 0,
             max_counterexamples: 64,
             chunk: 4096,
+            budget: Budget::unlimited(),
         }
     }
 }
@@ -264,6 +271,27 @@ pub struct ProofResult {
     pub margins: Margins,
     /// Wall-clock seconds.
     pub seconds: f64,
+}
+
+impl ProofResult {
+    /// A proof attempt that was not run because the run's budget had stopped
+    /// (time limit, Ctrl-C): `unknown` for `reason`, X's box one unresolved leaf.
+    pub fn not_run(region: &Region, reason: impl Into<String>) -> Self {
+        let root = region.root_box();
+        ProofResult {
+            verdict: Verdict::Unknown(reason.into()),
+            leaves: vec![to_leaf(&root, LeafStatus::Unresolved)],
+            boxes: 0,
+            candidates: Vec::new(),
+            weak_points: Vec::new(),
+            stats: ProofStats {
+                unresolved_leaves: 1,
+                ..ProofStats::default()
+            },
+            margins: Margins::default(),
+            seconds: 0.0,
+        }
+    }
 }
 
 enum Outcome {
@@ -463,6 +491,8 @@ fn prove_inner(
     let mut level: Vec<Vec<Interval>> = vec![region.root_box()];
     let mut depth = 0usize;
     let mut stop_reason: Option<String> = None;
+    // the run's budget stopped the search (the verdict is then `unknown`)
+    let mut cancelled = false;
     let chunk = cfg.chunk.max(1);
     'outer: while !level.is_empty() {
         stats.max_depth = depth;
@@ -480,11 +510,19 @@ fn prove_inner(
             if cexs.len() >= cfg.max_counterexamples.max(1) {
                 stop_reason = Some(format!("{} counterexamples found", cexs.len()));
             }
+            if let Some(cause) = cfg.budget.stop_cause() {
+                cancelled = true;
+                stop_reason = Some(format!("stopped: {cause}, after {boxes} boxes"));
+            }
             if stop_reason.is_some() {
-                // everything not processed becomes an unresolved leaf
+                // everything not processed becomes an unresolved leaf (with
+                // candidates for the learner, unless the run is stopping)
                 let rest: Vec<Vec<Interval>> = level.drain(pos..).chain(next.drain(..)).collect();
-                let found: Vec<Option<Vec<f64>>> =
-                    rest.par_iter().map(|b| worker.candidate(b)).collect();
+                let found: Vec<Option<Vec<f64>>> = if cancelled {
+                    vec![None; rest.len()]
+                } else {
+                    rest.par_iter().map(|b| worker.candidate(b)).collect()
+                };
                 for (b, cand) in rest.iter().zip(found) {
                     leaves.push(to_leaf(b, LeafStatus::Unresolved));
                     stats.unresolved_leaves += 1;
@@ -495,10 +533,15 @@ fn prove_inner(
             let end = (pos + chunk)
                 .min(level.len())
                 .min(pos + cfg.max_boxes - boxes);
-            let outcomes: Vec<Outcome> = level[pos..end]
+            // a box seen after the budget stopped is skipped, and then the
+            // whole chunk stays unprocessed (the stop branch above takes it)
+            let outcomes: Option<Vec<Outcome>> = level[pos..end]
                 .par_iter()
-                .map(|b| worker.process(b))
+                .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
                 .collect();
+            let Some(outcomes) = outcomes else {
+                continue;
+            };
             for (b, o) in level[pos..end].iter().zip(outcomes) {
                 match o {
                     Outcome::Leaf(status) => {
@@ -551,10 +594,24 @@ fn prove_inner(
         depth += 1;
     }
     let margins = margins_of(&leaves);
-    let weak_points = weak_points(c, region, &leaves);
+    let weak_points = if cancelled {
+        Vec::new()
+    } else {
+        weak_points(c, region, &leaves)
+    };
     let mut candidates: Vec<Vec<f64>> = cexs.iter().map(|c| c.x.clone()).collect();
     candidates.extend(cands);
-    let verdict = if !cexs.is_empty() {
+    let verdict = if cancelled {
+        let r = stop_reason.unwrap_or_default();
+        Verdict::Unknown(if cexs.is_empty() {
+            format!("{r}; the search did not finish")
+        } else {
+            format!(
+                "{r}; the search did not finish ({} re-checked counterexamples found before the stop)",
+                cexs.len()
+            )
+        })
+    } else if !cexs.is_empty() {
         Verdict::Counterexample(cexs)
     } else if let Some(r) = stop_reason {
         Verdict::Unknown(r)

@@ -265,3 +265,48 @@ fn checker_confirms_and_rejects_tampering() {
     small_cr.c_r = 1e-9;
     assert!(!check_closed_loop(&small_cr, &m, &p).confirmed);
 }
+
+/// A closed-loop search stopped by the run's budget (here from its progress
+/// callback, after the first chunk) certifies no level: `unknown`, even
+/// where the finished search proves one.
+#[test]
+fn a_cancelled_closed_loop_search_certifies_nothing() {
+    let m = scalar_model(1.0, -1.0, 1.0, 2.0, 1.0, 0.05);
+    let p = plant(&["x"], &["-x + x^3"], &[&["0"]]);
+    let full = run(&m, &p, ControlLaw::Sontag, |c| c.chunk = 4);
+    assert_eq!(full.verdict, RoaVerdict::Proved);
+    let c = ClosedLoopConditions::build(&m, &p, ControlLaw::Sontag).unwrap();
+    let region = Region::from_model(&m);
+    let mut cfg = RoaConfig::for_region(&region);
+    cfg.chunk = 4;
+    let budget = symbolic::budget::Budget::unlimited();
+    cfg.budget = budget.clone();
+    let stop = |_: usize, _: usize, _: f64| {
+        budget.interrupt();
+    };
+    let res = certify_roa(&c, &region, &cfg, Some(&stop));
+    let RoaVerdict::Unknown(why) = &res.verdict else {
+        panic!("a cancelled search must be unknown, got {:?}", res.verdict)
+    };
+    assert!(
+        why.contains("interrupted") && why.contains("did not finish"),
+        "{why}"
+    );
+    assert_eq!(res.c, None);
+    assert_eq!(res.certified_fraction, 0.0);
+    assert!(res.boxes < full.boxes, "{} of {}", res.boxes, full.boxes);
+    // the certificate section says so, and the checker does not confirm it
+    let cl = verify::closed_loop::ClosedLoopCertificate::new(
+        &res,
+        ControlLaw::Sontag,
+        &region,
+        1.0,
+        cfg.samples,
+    );
+    assert_eq!(cl.verdict, "unknown");
+    assert!(cl.reason.contains("interrupted"));
+    let json = serde_json::to_string(&cl).unwrap();
+    let back: verify::closed_loop::ClosedLoopCertificate = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, cl);
+    assert!(!verify::check::check_closed_loop(&cl, &m, &p).confirmed);
+}

@@ -66,7 +66,9 @@
 //!   without.
 //! * Stopping rule: stop at the epoch budget, or earlier when no training
 //!   Lyapunov point violates `a − ū‖b‖ + η‖z‖² < 0` (and `V > 0`) and the total
-//!   loss improved by less than `plateau_tol` (relative) over `patience` epochs.
+//!   loss improved by less than `plateau_tol` (relative) over `patience` epochs;
+//!   or between epochs when the run's shared budget stops (time limit, Ctrl-C;
+//!   [`Trainer::train_within`]).
 
 pub mod edmd;
 pub mod eval;
@@ -77,6 +79,7 @@ use std::path::Path;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use symbolic::budget::{Budget, StopCause};
 use symbolic::nn::{
     Activation, Clf, EpochRecord, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT,
 };
@@ -214,6 +217,9 @@ pub struct TrainReport {
     pub epochs: usize,
     /// Whether the stopping rule ended the call before the budget.
     pub converged: bool,
+    /// Why the run's budget ended the call before its epochs, if it did
+    /// ([`Trainer::train_within`]; the weights are those after the last full epoch).
+    pub stopped: Option<StopCause>,
     /// Final loss terms (means over the last epoch).
     pub last: LossTerms,
     /// Final EDMD fit (refitted after the last step).
@@ -750,6 +756,19 @@ impl Trainer {
         epochs: usize,
         progress: &mut dyn FnMut(&EpochRecord),
     ) -> Result<TrainReport, LearnError> {
+        self.train_within(epochs, progress, &Budget::unlimited())
+    }
+
+    /// [`Trainer::train`] that also ends, between epochs, when the run's
+    /// `budget` stops (time limit, Ctrl-C): the weights are then those after
+    /// the last full epoch (the initial ones if none ran), refitted by EDMD,
+    /// and the report says why in `stopped`.
+    pub fn train_within(
+        &mut self,
+        epochs: usize,
+        progress: &mut dyn FnMut(&EpochRecord),
+        budget: &Budget,
+    ) -> Result<TrainReport, LearnError> {
         let starts = self.window_starts();
         let np = starts.len();
         if np == 0 {
@@ -771,7 +790,12 @@ impl Trainer {
         let mut lyap_cursor = nl; // forces a shuffle first
         let mut lyap_perm: Vec<usize> = (0..nl).collect();
         let lr_final = self.opts.lr_final.clamp(1e-6, 1.0);
+        let mut stopped = None;
         while run < epochs {
+            if let Some(cause) = budget.stop_cause() {
+                stopped = Some(cause);
+                break;
+            }
             let frac = if epochs > 1 {
                 run as f64 / (epochs - 1) as f64
             } else {
@@ -850,6 +874,7 @@ impl Trainer {
         Ok(TrainReport {
             epochs: run,
             converged,
+            stopped,
             last,
             edmd,
         })
