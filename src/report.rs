@@ -102,8 +102,10 @@ pub fn study(
     dt: f64,
     r_goal: f64,
 ) -> Study {
+    // one run per start, in parallel, collected in order (same runs whatever the threads)
+    use rayon::prelude::*;
     let runs: Vec<Run> = x0s
-        .iter()
+        .par_iter()
         .map(|x0| simulate(plant, ctrl, x0, steps, dt, r_goal))
         .collect();
     let summary = Summary::of(&runs, dt, steps, r_goal);

@@ -222,11 +222,14 @@ pub fn format_duration(d: Duration) -> String {
     if secs < 1.0 {
         return format!("{}ms", d.as_millis());
     }
-    if secs < 60.0 {
+    if secs < 9.95 {
         let s = format!("{secs:.1}");
         return format!("{}s", s.trim_end_matches(".0"));
     }
-    let total = d.as_secs();
+    let total = secs.round() as u64;
+    if total < 60 {
+        return format!("{total}s");
+    }
     let (h, m, s) = (total / 3600, (total / 60) % 60, total % 60);
     match (h, m, s) {
         (0, m, 0) => format!("{m}m"),
@@ -274,6 +277,9 @@ mod tests {
         assert_eq!(f(125.0), "2m05s");
         assert_eq!(f(5400.0), "1h30m");
         assert_eq!(f(3600.0), "1h");
+        assert_eq!(f(9.97), "10s");
+        assert_eq!(f(59.99), "1m");
+        assert_eq!(f(12.4), "12s");
     }
 
     #[test]
