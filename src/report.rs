@@ -17,8 +17,10 @@ pub const DEFAULT_REPORT_SAMPLES: usize = 1000;
 
 /// At most this many random initial states in the report of a run that was
 /// stopped early (`--time-limit`, Ctrl-C), so the outputs follow the stop
-/// within seconds: 1000 closed-loop runs take about 25 s in a debug build.
-pub const STOPPED_REPORT_SAMPLES: usize = 100;
+/// within seconds. Measured on the pendulum just after its first epochs
+/// (release, 2 busy cores): the report takes 0.6 s with 1 start, 1.1 s with
+/// 25, 3.9 s with 100 (and the 1000 of a full report about 25 s in debug).
+pub const STOPPED_REPORT_SAMPLES: usize = 25;
 
 /// Read and validate a `model.json`.
 pub fn read_model(path: &Path) -> anyhow::Result<ModelFile> {
@@ -286,10 +288,11 @@ pub fn write_run_artifacts(
             let _ = writeln!(
                 s,
                 "\nThe closed-loop study below uses {samples} of the {requested} random initial states asked \
-                 for, to end soon after the stop; {} runs them all.",
+                 for, to end soon after the stop; {} runs that many.",
                 md_code(&format!(
-                    "koopcert simulate {} --controller model.json --samples {requested}",
-                    sys.name
+                    "koopcert simulate {} --controller model.json{} --samples {requested} --steps {steps} --out closed_loop.csv",
+                    sys.name,
+                    if saturate { " --saturate" } else { "" }
                 ))
             );
         }

@@ -78,8 +78,9 @@ pub struct Args {
     /// Wall-clock limit of the whole run: `90s`, `15m`, `1h30m`, `500ms`
     /// (a plain number is seconds; default: none). When it passes, or on
     /// Ctrl-C, the run stops at the next epoch or box and writes the best
-    /// model so far, an `unknown` certificate that says why, the crate and
-    /// the report; exit status 4 (130 after Ctrl-C).
+    /// model so far, a certificate whose cut or skipped searches are
+    /// `unknown` and say why, the crate and the report; exit status 4
+    /// (130 after Ctrl-C).
     #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
     pub time_limit: Option<Duration>,
     /// Wall-clock limit of one proof attempt, seconds.

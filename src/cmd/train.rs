@@ -78,7 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let bar = ProgressBar::new(epochs as u64);
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} ETA {eta} {msg}")
             .expect("valid template")
             .progress_chars("=> "),
     );
