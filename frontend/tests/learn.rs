@@ -180,19 +180,26 @@ fn gradients_match_finite_differences_decoded_prediction_loss() {
     let mut t = tiny_trainer_steps(ClfKind::Quadratic, false, Activation::Tanh, true, 3);
     t.options_mut().loss.alpha_pred = 1.0;
     let pairs = t.window_starts();
-    let p0 = t.parameters();
-    let (terms, g) = t.loss_and_gradient(&pairs, &[], [0.0; 4]);
+    let (terms, _) = t.loss_and_gradient(&pairs, &[], [0.0; 4]);
     assert!(terms.pred > 0.0 && (terms.total - terms.pred).abs() < 1e-15);
+    check_extra_term_gradient(&mut t, &pairs);
+}
+
+/// The gradient of a loss term outside α1..α4 (its weight set in the
+/// options, α = 0) against central differences of the total.
+fn check_extra_term_gradient(t: &mut Trainer, pairs: &[usize]) {
+    let p0 = t.parameters();
+    let (_, g) = t.loss_and_gradient(pairs, &[], [0.0; 4]);
     let (mut worst, mut nonzero): (f64, usize) = (0.0, 0);
     for j in 0..p0.len() {
         let h = 1e-6;
         let mut p = p0.clone();
         p[j] += h;
         t.set_parameters(&p);
-        let up = t.loss_and_gradient(&pairs, &[], [0.0; 4]).0.total;
+        let up = t.loss_and_gradient(pairs, &[], [0.0; 4]).0.total;
         p[j] -= 2.0 * h;
         t.set_parameters(&p);
-        let dn = t.loss_and_gradient(&pairs, &[], [0.0; 4]).0.total;
+        let dn = t.loss_and_gradient(pairs, &[], [0.0; 4]).0.total;
         t.set_parameters(&p0);
         let fd = (up - dn) / (2.0 * h);
         let err = (fd - g[j]).abs() / (1e-6 + fd.abs().max(g[j].abs()));
@@ -207,27 +214,9 @@ fn gradients_match_finite_differences_decoded_prediction_loss() {
 fn gradients_match_finite_differences_level_shape_loss() {
     let mut t = tiny_trainer_riccati(true);
     t.options_mut().loss.alpha_level = 1.0;
-    let p0 = t.parameters();
-    let (terms, g) = t.loss_and_gradient(&[], &[], [0.0; 4]);
+    let (terms, _) = t.loss_and_gradient(&[], &[], [0.0; 4]);
     assert!(terms.level > 0.0 && (terms.total - terms.level).abs() < 1e-15);
-    let (mut worst, mut nonzero): (f64, usize) = (0.0, 0);
-    for j in 0..p0.len() {
-        let h = 1e-6;
-        let mut p = p0.clone();
-        p[j] += h;
-        t.set_parameters(&p);
-        let up = t.loss_and_gradient(&[], &[], [0.0; 4]).0.total;
-        p[j] -= 2.0 * h;
-        t.set_parameters(&p);
-        let dn = t.loss_and_gradient(&[], &[], [0.0; 4]).0.total;
-        t.set_parameters(&p0);
-        let fd = (up - dn) / (2.0 * h);
-        let err = (fd - g[j]).abs() / (1e-6 + fd.abs().max(g[j].abs()));
-        worst = worst.max(err.min((fd - g[j]).abs() * 1e3));
-        nonzero += usize::from(g[j].abs() > 1e-9);
-    }
-    assert!(worst < 1e-4, "worst rel err {worst}");
-    assert!(nonzero > 0);
+    check_extra_term_gradient(&mut t, &[]);
 }
 
 /// L_level equals the variance of ln W over the trainer's points on ∂X,

@@ -583,6 +583,35 @@ fn clf_fwd(ctx: &mut Ctx, clf: &ClfNet, clf_t: &[LayerT], z: &C2, tans: &[C2]) -
     }
 }
 
+/// `z = Φ(x)` for the (scaled) points `xs`: a constant when `detach` (no
+/// gradient reaches the encoder), else on the tape.
+fn lifted_points(
+    ctx: &mut Ctx,
+    nets: &Nets,
+    enc_t: &[LayerT],
+    e0: &Option<C1>,
+    xs: &[Vec<f64>],
+    detach: bool,
+) -> C2 {
+    if detach {
+        let e0v = nets.e0();
+        let zs: Vec<Vec<f64>> = xs
+            .iter()
+            .map(|x| {
+                if e0.is_some() {
+                    nets.encode(x, &e0v)
+                } else {
+                    nets.enc.eval(x)
+                }
+            })
+            .collect();
+        ctx.mat(&zs, nets.enc.layers.last().map_or(0, |l| l.n_out))
+    } else {
+        let xm = ctx.mat(xs, nets.enc.layers[0].n_in);
+        encode(ctx, enc_t, e0, &xm)
+    }
+}
+
 /// Smoothing constant inside `‖b‖ = sqrt(Σ b_i² + SMOOTH)` and `‖z‖` in the loss only.
 pub const SMOOTH: f64 = 1e-12;
 
@@ -679,25 +708,7 @@ pub fn loss(
     // ---- Lyapunov terms: L_lyap and L_ROA
     let bl = batch.lyap.len();
     let (lyap_t, roa_t) = if bl > 0 {
-        let xl = ctx.mat(&batch.lyap, n);
-        let z = if lp.detach_encoder {
-            // z = Φ(x) as a constant: no gradient reaches the encoder
-            let e0v = nets.e0();
-            let zs: Vec<Vec<f64>> = batch
-                .lyap
-                .iter()
-                .map(|x| {
-                    if has_bias {
-                        nets.encode(x, &e0v)
-                    } else {
-                        nets.enc.eval(x)
-                    }
-                })
-                .collect();
-            ctx.mat(&zs, nz)
-        } else {
-            encode(&mut ctx, &enc_t, &e0, &xl)
-        };
+        let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.lyap, lp.detach_encoder);
         let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
         for (i, q) in lifted.q.iter().enumerate() {
             let mut t = tr2(&z).matmul(ctx.mat_t(q));
@@ -734,24 +745,7 @@ pub fn loss(
     // closer W is to constant on ∂X the more of X the level set fills.
     let bb = batch.level.len();
     let level_t = if bb > 1 && lp.alpha_level > 0.0 {
-        let z = if lp.detach_encoder {
-            let e0v = nets.e0();
-            let zs: Vec<Vec<f64>> = batch
-                .level
-                .iter()
-                .map(|x| {
-                    if has_bias {
-                        nets.encode(x, &e0v)
-                    } else {
-                        nets.enc.eval(x)
-                    }
-                })
-                .collect();
-            ctx.mat(&zs, nz)
-        } else {
-            let xb = ctx.mat(&batch.level, n);
-            encode(&mut ctx, &enc_t, &e0, &xb)
-        };
+        let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.level, lp.detach_encoder);
         let (v, _) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &[]);
         let lv = ctx.keep1(v.retaped::<Tp>().ln());
         let mean = lv.retaped::<Tp>().sum::<(), Axis<0>>() * (1.0 / bb as f64);
