@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use emit::escape::{md_cell_code, md_code, md_text};
 use frontend::closed_loop::{
-    check_fit, plant_of_model, sample_states, simulate, Controller, Run, Summary,
+    check_fit, sample_states, simulate, spec_of_model, Controller, Run, Summary,
 };
+use frontend::evidence::DataEvidence;
 use frontend::sim::Plant;
 use symbolic::nn::ModelFile;
 
@@ -149,75 +150,109 @@ pub fn closed_loop_figures(
     Ok(pngs)
 }
 
+/// The closed-loop part of a report: the two studies, the figures and the
+/// certified level they are compared with.
+struct ClosedLoopPart {
+    paper: Study,
+    wide: Study,
+    figs: Vec<PathBuf>,
+    level: Option<(f64, f64)>,
+    law_name: &'static str,
+    dt: f64,
+    horizon: f64,
+}
+
 /// Write the run's report artefacts into `dir`: closed-loop runs from the
 /// paper-style 10 random initial states (seeded by the model's seed) and
-/// `samples` more over X (horizon: the spec's `closed_loop_horizon`), the figures (PNG + SVG), the training curves, and
-/// `report.md` with the certificate verdict (if `cert` names a
-/// `certificate.json`), training curves, model error, the wall-clock
-/// `timings` of the run's steps (a table, omitted when empty) and closed-loop figures.
+/// `samples` more over X (horizon: the spec's `closed_loop_horizon`) when the
+/// model's spec gives the plant (a data-only spec has none: the report says
+/// so), the figures (PNG + SVG), the training curves, and `report.md` with
+/// the certificate verdict (if `cert` names a `certificate.json`), training
+/// curves, model error, what the held-out data show (`evidence`, if given:
+/// prediction error by region, W along the logged transitions), the
+/// wall-clock `timings` of the run's steps (a table, omitted when empty) and
+/// closed-loop figures.
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,
     cert: Option<&Path>,
     samples: usize,
     timings: &[(String, f64)],
+    evidence: Option<&DataEvidence>,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let sys = &model.system;
-    let (spec, plant) = plant_of_model(model)?;
-    check_fit(model, &plant)?;
+    let spec = spec_of_model(model)?;
     // the closed-loop section of the certificate names the deployed law and Ω_c
-    let closed = match cert {
+    let cert_json = match cert {
         Some(p) if p.exists() => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read {}", p.display()))?;
             let v: serde_json::Value = serde_json::from_str(&text)
                 .with_context(|| format!("{}: not JSON", p.display()))?;
-            match v.get("closed_loop") {
-                Some(cl) => Some(
-                    serde_json::from_value::<verify::closed_loop::ClosedLoopCertificate>(
-                        cl.clone(),
-                    )
-                    .with_context(|| format!("{}: field `closed_loop`", p.display()))?,
-                ),
-                None => None,
-            }
+            Some((p, v))
         }
         _ => None,
     };
-    let law = closed
+    let closed = match cert_json
         .as_ref()
-        .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
-    let saturate = law == symbolic::plant::ControlLaw::LinSontag;
-    let law_name = if saturate { "Lin–Sontag" } else { "Sontag" };
-    let ctrl = Controller::from_model(model, saturate)?;
-    let dt = spec.t;
-    let horizon = spec.closed_loop_horizon;
-    let steps = (horizon / dt).ceil() as usize;
+        .and_then(|(p, v)| v.get("closed_loop").map(|c| (p, c)))
+    {
+        Some((p, cl)) => Some(
+            serde_json::from_value::<verify::closed_loop::ClosedLoopCertificate>(cl.clone())
+                .with_context(|| format!("{}: field `closed_loop`", p.display()))?,
+        ),
+        None => None,
+    };
     let r_goal = sys.r;
-    let x0s = sample_states(&sys.x_lb, &sys.x_ub, 10, model.seed);
-    let paper = study(&plant, &ctrl, &x0s, steps, dt, r_goal);
-    let wide = study(
-        &plant,
-        &ctrl,
-        &sample_states(&sys.x_lb, &sys.x_ub, samples, model.seed ^ 0x5eed),
-        steps,
-        dt,
-        r_goal,
-    );
-    let level = closed
-        .as_ref()
-        .filter(|c| c.verdict == "proved")
-        .and_then(|c| c.c.map(|l| (l, c.c_r)));
-    let figs = closed_loop_figures(
-        dir,
-        model,
-        &ctrl,
-        &paper.runs,
-        r_goal,
-        law_name,
-        level.map(|l| l.0),
-    )?;
+    let closed_part = match &spec.plant {
+        None => None,
+        Some(plant_ir) => {
+            let plant = Plant::new(plant_ir);
+            check_fit(model, &plant)?;
+            let law = closed
+                .as_ref()
+                .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
+            let saturate = law == symbolic::plant::ControlLaw::LinSontag;
+            let law_name = if saturate { "Lin–Sontag" } else { "Sontag" };
+            let ctrl = Controller::from_model(model, saturate)?;
+            let dt = spec.t;
+            let horizon = spec.closed_loop_horizon;
+            let steps = (horizon / dt).ceil() as usize;
+            let x0s = sample_states(&sys.x_lb, &sys.x_ub, 10, model.seed);
+            let paper = study(&plant, &ctrl, &x0s, steps, dt, r_goal);
+            let wide = study(
+                &plant,
+                &ctrl,
+                &sample_states(&sys.x_lb, &sys.x_ub, samples, model.seed ^ 0x5eed),
+                steps,
+                dt,
+                r_goal,
+            );
+            let level = closed
+                .as_ref()
+                .filter(|c| c.verdict == "proved")
+                .and_then(|c| c.c.map(|l| (l, c.c_r)));
+            let figs = closed_loop_figures(
+                dir,
+                model,
+                &ctrl,
+                &paper.runs,
+                r_goal,
+                law_name,
+                level.map(|l| l.0),
+            )?;
+            Some(ClosedLoopPart {
+                paper,
+                wide,
+                figs,
+                level,
+                law_name,
+                dt,
+                horizon,
+            })
+        }
+    };
     let training = if model.history.is_empty() {
         None
     } else {
@@ -250,6 +285,20 @@ pub fn write_run_artifacts(
         sys.r,
         model.seed
     );
+    if spec.x_from_data {
+        let _ = writeln!(
+            s,
+            "X is not given by the spec (no `x_lb`, `x_ub`): it is the data's range, the per-state \
+             minimum and maximum of the logged states, enlarged to contain 0.\n"
+        );
+    }
+    if !spec.has_plant() {
+        let _ = writeln!(
+            s,
+            "A data-only system: the spec gives no f and g, so everything here is about the learned \
+             lifted model and the logged data; nothing is claimed about the true closed loop.\n"
+        );
+    }
     let _ = writeln!(s, "## Certificate\n");
     match cert {
         Some(p) if p.exists() => s.push_str(&certificate_markdown(p)?),
@@ -293,6 +342,9 @@ pub fn write_run_artifacts(
             let _ = writeln!(s, "| {} | {v:.6e} |", md_cell_code(k));
         }
     }
+    if let Some(ev) = evidence {
+        s.push_str(&evidence_markdown(ev));
+    }
     if !timings.is_empty() {
         // wall-clock times live here (and in timings.json), not in the hashed files
         let _ = writeln!(
@@ -304,10 +356,21 @@ pub fn write_run_artifacts(
         }
     }
     let _ = writeln!(s, "\n## Closed loop on the true plant\n");
+    let Some(cp) = closed_part else {
+        let _ = writeln!(
+            s,
+            "Not available: {}. The certificate above is the lifted-model one only; what the \
+             logged data can show is in \"What the held-out data show\".",
+            crate::cmd::run::NO_PLANT_REASON
+        );
+        emit::rust::write_atomic(&dir.join("report.md"), s.as_bytes())?;
+        return Ok(());
+    };
+    let (law_name, dt, horizon) = (cp.law_name, cp.dt, cp.horizon);
     let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, the {law_name} controller evaluated in-tool (what the crate computes), horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
-    match (&closed, level) {
+    match (&closed, cp.level) {
         (Some(cl), Some((c, c_r))) => {
-            let roa = roa_study(&wide.runs, c, c_r);
+            let roa = roa_study(&cp.wide.runs, c, c_r);
             let _ = writeln!(
                 s,
                 "- certified region of attraction Ω_c = {{W ≤ {c:.4e}}} (c_r = {c_r:.4e}): {:.2} % of X certified (lower bound), {:.2} % sampled",
@@ -333,19 +396,116 @@ pub fn write_run_artifacts(
     let _ = writeln!(
         s,
         "- 10 random initial states (seed {}): {}",
-        model.seed, paper.summary
+        model.seed, cp.paper.summary
     );
     let _ = writeln!(
         s,
         "- {samples} random initial states over X: {}\n",
-        wide.summary
+        cp.wide.summary
     );
-    for p in &figs {
+    for p in &cp.figs {
         let _ = writeln!(s, "![{}]({})\n", file_name(p), file_name(p));
     }
     let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
     emit::rust::write_atomic(&dir.join("report.md"), s.as_bytes())?;
     Ok(())
+}
+
+/// The report's section on what the held-out data show (computed by
+/// `frontend::evidence`).
+pub fn evidence_markdown(ev: &DataEvidence) -> String {
+    let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3e}"));
+    let pct = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{:.1} %", 100.0 * v));
+    let mut s = String::new();
+    let _ = writeln!(s, "\n## What the held-out data show\n");
+    let _ = writeln!(
+        s,
+        "{} held-out trajectories ({:.0} % of the data's trajectories, chosen by a shuffle seeded \
+         with {}), not used for training.\n",
+        ev.held_out_trajectories,
+        100.0 * ev.held_out_fraction,
+        ev.split_seed
+    );
+    let p = &ev.prediction;
+    let h = p.horizon;
+    let _ = writeln!(s, "### Held-out prediction error by region\n");
+    let _ = writeln!(
+        s,
+        "Regions are shells of ρ(x) = max_i |x_i| / max(|x_lb,i|, |x_ub,i|) (0 at the origin, 1 on \
+         the farthest face of X); a prediction belongs to the shell of its start x_k. The lifted \
+         model is rolled from Φ(x_k) under the logged inputs and decoded; NRMSE = sqrt((1/n) Σ_i \
+         MSE_i / Var_i) with Var_i over all held-out states (one normalisation for every region).\n"
+    );
+    let _ = writeln!(
+        s,
+        "| region | 1-step starts | 1-step NRMSE | {h}-step starts | {h}-step NRMSE |\n|---|---|---|---|---|"
+    );
+    for r in &p.regions {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} |",
+            r.label(),
+            r.one_step.starts,
+            f(r.one_step.nrmse),
+            r.multi_step.starts,
+            f(r.multi_step.nrmse)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "| all | {} | {} | {} | {} |\n",
+        p.one_step.starts,
+        f(p.one_step.nrmse),
+        p.multi_step.starts,
+        f(p.multi_step.nrmse)
+    );
+    let w = &ev.w;
+    let _ = writeln!(
+        s,
+        "### Decrease of W = V∘Φ along held-out logged transitions\n"
+    );
+    let _ = writeln!(
+        s,
+        "Over the {} held-out transitions (x_k, u_k, x_(k+1)) with x_k in R (X without the ball \
+         ‖x‖ < r; {} others left out), under their logged inputs; the predicted ΔW is \
+         V(ẑ) − V(Φ(x_k)) with ẑ one lifted step from Φ(x_k) under u_k, the measured ΔW is \
+         W(x_(k+1)) − W(x_k).\n",
+        w.transitions, w.excluded
+    );
+    let _ = writeln!(s, "| figure | value |\n|---|---|");
+    let _ = writeln!(
+        s,
+        "| W(x_(k+1)) < W(x_k), measured | {} |",
+        pct(w.measured_decrease)
+    );
+    let _ = writeln!(
+        s,
+        "| ΔW < 0, predicted by the model | {} |",
+        pct(w.predicted_decrease)
+    );
+    let _ = writeln!(s, "| sign of ΔW agrees | {} |", pct(w.sign_agreement));
+    let _ = writeln!(
+        s,
+        "| correlation of predicted and measured ΔW | {} |",
+        w.correlation.map_or("–".into(), |v| format!("{v:.4}"))
+    );
+    let _ = writeln!(
+        s,
+        "| mean abs error of the predicted ΔW | {} |",
+        f(w.mean_abs_error)
+    );
+    let _ = writeln!(
+        s,
+        "| mean abs measured ΔW (scale) | {} |\n",
+        f(w.mean_abs_measured)
+    );
+    let _ = writeln!(
+        s,
+        "The logged inputs are not the controller's, so W need not decrease along them; the \
+         comparison shows how well the model predicts W's change, which is what the lifted-model \
+         certificate relies on."
+    );
+    s
 }
 
 /// How the sampled closed-loop runs that start inside Ω_c behave.
@@ -411,7 +571,7 @@ pub fn simulate_closed_loop(
     plots: Option<&Path>,
 ) -> anyhow::Result<()> {
     let model = read_model(model_path)?;
-    let plant = Plant::new(spec);
+    let plant = Plant::new(spec.require_plant("closed-loop simulation")?);
     check_fit(&model, &plant)?;
     anyhow::ensure!(steps > 0, "--steps must be at least 1");
     if model.system.name != spec.name {
@@ -536,7 +696,7 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let cert = tmp.path().join("certificate.json");
         std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
-        write_run_artifacts(tmp.path(), &m, Some(&cert), 20, &[]).unwrap();
+        write_run_artifacts(tmp.path(), &m, Some(&cert), 20, &[], None).unwrap();
         let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
         for needle in [
             "verdict: **unknown**",

@@ -135,7 +135,7 @@ fn data_writes_a_readable_seeded_csv() {
     assert_eq!((d.trajectories.len(), d.num_pairs()), (6, 72));
     // the file holds the plant's own steps
     let spec = builtin("hcw").unwrap();
-    let plant = Plant::new(&spec);
+    let plant = Plant::new(spec.plant.as_ref().unwrap());
     for (x, u, y) in d.pairs() {
         assert_eq!(plant.step(x, u, spec.t), y);
     }
@@ -208,7 +208,7 @@ fn simulate_open_loop_zero_and_random() {
         t.inputs.windows(2).all(|w| w[0] != w[1]),
         "random inputs vary"
     );
-    let plant = Plant::new(&builtin("hcw").unwrap());
+    let plant = Plant::new(builtin("hcw").unwrap().plant.as_ref().unwrap());
     assert_eq!(plant.simulate(&t.states[0], &t.inputs, 0.005), t.states);
 
     // wrong x0 length: one-line error, non-zero exit

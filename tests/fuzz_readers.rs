@@ -342,9 +342,11 @@ fn fuzz_spec_toml() {
             Ok(spec) => {
                 // What loads must be usable: the next steps of every command.
                 let _ = spec.summary();
-                let _ = spec.plant_ir();
-                let plant = frontend::sim::Plant::new(&spec);
-                let _ = plant.step(&vec![0.1; spec.n()], &vec![0.0; spec.m()], 0.01);
+                // (a data-only spec, without f and g, has no plant to step)
+                if let Some(p) = &spec.plant {
+                    let plant = frontend::sim::Plant::new(p);
+                    let _ = plant.step(&vec![0.1; spec.n()], &vec![0.0; spec.m()], 0.01);
+                }
                 Ok(true)
             }
             Err(e) => judge_message(&e.to_string(), Some(origin)).map(|()| false),

@@ -89,14 +89,34 @@ impl Controller {
     }
 }
 
-/// The plant a model was trained for, rebuilt from `system.spec_toml`.
-pub fn plant_of_model(model: &ModelFile) -> Result<(SystemSpec, Plant), ClosedLoopError> {
-    let spec = SystemSpec::from_toml_str(
+/// The spec a model was trained for, rebuilt from `system.spec_toml`. For a
+/// spec that took X from its data, X is the model's (`system.x_lb`, `x_ub`).
+pub fn spec_of_model(model: &ModelFile) -> Result<SystemSpec, ClosedLoopError> {
+    let mut spec = SystemSpec::from_toml_str(
         &model.system.spec_toml,
         &format!("model of {}", model.system.name),
     )?;
-    let plant = Plant::new(&spec);
+    if spec.x_from_data {
+        spec.x_lb = model.system.x_lb.clone();
+        spec.x_ub = model.system.x_ub.clone();
+    }
+    Ok(spec)
+}
+
+/// The plant a model was trained for, rebuilt from `system.spec_toml`; a
+/// data-only spec gives [`SpecError::NoPlant`] naming `what` needed it.
+pub fn plant_of_model_for(
+    model: &ModelFile,
+    what: &str,
+) -> Result<(SystemSpec, Plant), ClosedLoopError> {
+    let spec = spec_of_model(model)?;
+    let plant = Plant::new(spec.require_plant(what)?);
     Ok((spec, plant))
+}
+
+/// [`plant_of_model_for`] the closed loop.
+pub fn plant_of_model(model: &ModelFile) -> Result<(SystemSpec, Plant), ClosedLoopError> {
+    plant_of_model_for(model, "the closed loop on the true plant")
 }
 
 /// One closed-loop run.

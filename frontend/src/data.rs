@@ -30,7 +30,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::sim::Plant;
-use crate::spec::SystemSpec;
+use crate::spec::{SpecError, SystemSpec};
 
 /// One trajectory: `states[k+1] = h(states[k], inputs[k])`.
 #[derive(Clone, Debug, PartialEq)]
@@ -104,8 +104,15 @@ pub fn csv_header(n: usize, m: usize) -> Vec<String> {
 /// A trajectory whose state becomes non-finite is cut before that state
 /// (and dropped if fewer than 2 states remain), so the set can always be
 /// written; with the built-in systems and their boxes this does not happen.
-pub fn generate(spec: &SystemSpec, trajectories: usize, horizon: usize, seed: u64) -> Dataset {
-    let plant = Plant::new(spec);
+///
+/// A data-only spec has no plant to generate data from: [`SpecError::NoPlant`].
+pub fn generate(
+    spec: &SystemSpec,
+    trajectories: usize,
+    horizon: usize,
+    seed: u64,
+) -> Result<Dataset, SpecError> {
+    let plant = Plant::new(spec.require_plant("generating data")?);
     let (n, m) = (spec.n(), spec.m());
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut scratch = plant.scratch();
@@ -146,11 +153,11 @@ pub fn generate(spec: &SystemSpec, trajectories: usize, horizon: usize, seed: u6
             inputs: inputs[..used].to_vec(),
         });
     }
-    Dataset {
+    Ok(Dataset {
         n,
         m,
         trajectories: out,
-    }
+    })
 }
 
 /// `steps` inputs drawn i.i.d. uniformly from the box `[u_lb, u_ub]`
@@ -187,6 +194,21 @@ impl Dataset {
             .iter()
             .map(|t| t.states.len().saturating_sub(1))
             .sum()
+    }
+
+    /// Per-state minimum and maximum over every state of every trajectory
+    /// (`None` without states).
+    pub fn state_range(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        let mut states = self.trajectories.iter().flat_map(|t| &t.states);
+        let first = states.next()?;
+        let (mut lo, mut hi) = (first.clone(), first.clone());
+        for x in states {
+            for (i, &v) in x.iter().enumerate().take(lo.len()) {
+                lo[i] = lo[i].min(v);
+                hi[i] = hi[i].max(v);
+            }
+        }
+        Some((lo, hi))
     }
 
     /// All pairs `(x_k, u_k, x_{k+1})`, trajectory by trajectory.

@@ -5,9 +5,8 @@
 //! tree walking. Hot loops use [`Plant::step_into`] with a [`Scratch`] so no
 //! allocation happens per step; `Plant` itself is immutable and `Sync`.
 
+use symbolic::plant::PlantIr;
 use symbolic::{Graph, Id, Tape};
-
-use crate::spec::SystemSpec;
 
 /// The plant: a compiled tape of f and g over x.
 #[derive(Clone, Debug)]
@@ -27,9 +26,10 @@ pub struct Scratch {
 }
 
 impl Plant {
-    /// Compile the spec's f and g.
-    pub fn new(spec: &SystemSpec) -> Plant {
-        Self::from_graph(&spec.graph, &spec.f, &spec.g)
+    /// Compile a plant's f and g (a spec's, from
+    /// [`crate::spec::SystemSpec::require_plant`]).
+    pub fn new(plant: &PlantIr) -> Plant {
+        Self::from_graph(&plant.graph, &plant.f, &plant.g)
     }
 
     /// Compile `f` (n nodes) and the columns `g[i]` (n nodes each) of `graph`,

@@ -7,10 +7,12 @@
 //! states = ["theta", "omega"]          # required, n ≥ 1 distinct identifiers
 //! inputs = ["u"]                       # required, m ≥ 1 distinct identifiers
 //! T      = 0.005                       # required, sample time > 0
-//! f      = ["omega", "-(m*g/l)*sin(theta)"]   # required, n expressions over states and params
-//! g      = [["0", "1"]]                # required, m columns; g[i] (n expressions) multiplies input i
-//! x_lb   = [-1, -1]                    # required, state box X (n numbers, x_lb < x_ub, 0 ∈ X)
-//! x_ub   = [1, 1]
+//! f      = ["omega", "-(m*g/l)*sin(theta)"]   # n expressions over states and params
+//! g      = [["0", "1"]]                # m columns; g[i] (n expressions) multiplies input i
+//!                                      # f and g: both or neither (neither = a data-only system)
+//! data   = "logs.csv"                  # optional, training data CSV (relative to the spec file)
+//! x_lb   = [-1, -1]                    # state box X (n numbers, x_lb < x_ub, 0 ∈ X); a data-only
+//! x_ub   = [1, 1]                      # spec may leave X out: then it is the data's range
 //! u_lb   = [-2]                        # required, input box U for data (m numbers, u_lb ≤ u_ub)
 //! u_ub   = [2]
 //! u_bar  = 2.0                         # optional, certified bound ‖u‖₂ ≤ ū; default min |U bound|
@@ -44,12 +46,27 @@
 //! sense of (f(0) ≠ 0, a division by 0 or `sqrt` of a negative in X, an
 //! input acting on nothing, a frozen state, ū beyond U) and collect
 //! warnings in [`SystemSpec::warnings`].
+//!
+//! # Data-only systems
+//!
+//! A spec without `f` and `g` describes a plant known only through logged
+//! data: [`SystemSpec::plant`] is `None`, and everything that needs the plant
+//! asks for it through [`SystemSpec::require_plant`], which says plainly that
+//! it is not available. Its data come from the `data` key (resolved against
+//! the spec file's folder and checked to be readable by [`SystemSpec::from_file`]
+//! and [`load`]) or from the command line ([`SystemSpec::data_source`] refuses
+//! a data-only spec with neither). It may leave out X; then
+//! [`SystemSpec::box_from_data`] takes X from the data's range. The Riccati CLF
+//! origin term needs the plant, so a data-only spec defaults to
+//! `clf_origin = "free"` (noted in [`SystemSpec::settings_notes`]) and refuses an
+//! explicit `"riccati"`.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::Range;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use symbolic::nn::SystemSummary;
+use symbolic::plant::PlantIr;
 use symbolic::{Graph, Id};
 use toml::de::{DeTable, DeValue};
 use toml::Spanned;
@@ -311,7 +328,53 @@ impl Default for TrainingSettings {
     }
 }
 
-/// A parsed system spec: `ẋ = f(x) + Σ_i g_i(x) u_i`.
+/// The spec's `data` key.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DataKey {
+    /// The path as written in the spec.
+    pub written: String,
+    /// The path to read: `written` resolved against the spec file's folder
+    /// when the spec was loaded from a file ([`SystemSpec::from_file`],
+    /// [`load`]), else `written` as it is.
+    pub path: PathBuf,
+    /// 1-based line of the value in the TOML text.
+    pub line: usize,
+    /// 1-based column of the value in the TOML text.
+    pub column: usize,
+}
+
+/// Where the training data of a run come from ([`SystemSpec::data_source`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum DataSource {
+    /// Generated from the plant (`frontend::data::generate`).
+    Generate,
+    /// Read from a CSV file given on the command line (`--data`).
+    Cli(PathBuf),
+    /// Read from the CSV file of the spec's `data` key.
+    SpecKey(PathBuf),
+}
+
+impl DataSource {
+    /// The file to read, if the data are not generated.
+    pub fn path(&self) -> Option<&Path> {
+        match self {
+            DataSource::Generate => None,
+            DataSource::Cli(p) | DataSource::SpecKey(p) => Some(p),
+        }
+    }
+
+    /// Where the data come from, in words.
+    pub fn describe(&self) -> String {
+        match self {
+            DataSource::Generate => "generated from the spec's plant".into(),
+            DataSource::Cli(p) => format!("read from {} (--data)", p.display()),
+            DataSource::SpecKey(p) => format!("read from {} (the spec's `data` key)", p.display()),
+        }
+    }
+}
+
+/// A parsed system spec: `ẋ = f(x) + Σ_i g_i(x) u_i`, or a data-only system
+/// whose plant is known only through logged data (`plant` is `None`).
 #[derive(Clone, Debug)]
 pub struct SystemSpec {
     /// System name.
@@ -322,18 +385,22 @@ pub struct SystemSpec {
     pub inputs: Vec<String>,
     /// Parameter values (substituted as constants into f and g).
     pub params: BTreeMap<String, f64>,
-    /// Graph over the state variables `x_0..x_{n-1}` holding f and g.
-    pub graph: Graph,
-    /// `f(x)`, n nodes.
-    pub f: Vec<Id>,
-    /// `g[i]` is the column `g_i(x)` (n nodes) multiplying input i.
-    pub g: Vec<Vec<Id>>,
+    /// The plant `f`, `g` as IR over the states `x_0..x_{n-1}`; `None` for a
+    /// data-only spec (no `f` and `g`: the plant is known only through
+    /// logged data). Ask with [`SystemSpec::require_plant`] where it is needed.
+    pub plant: Option<PlantIr>,
+    /// The `data` key: a training data CSV, if the spec names one.
+    pub data: Option<DataKey>,
     /// Sample time T.
     pub t: f64,
-    /// State box X lower corner.
+    /// State box X lower corner (empty while [`SystemSpec::x_from_data`] has
+    /// not been filled in by [`SystemSpec::box_from_data`]).
     pub x_lb: Vec<f64>,
-    /// State box X upper corner.
+    /// State box X upper corner (see `x_lb`).
     pub x_ub: Vec<f64>,
+    /// The spec leaves out `x_lb` and `x_ub` (data-only specs only): X is the
+    /// data's range, set by [`SystemSpec::box_from_data`].
+    pub x_from_data: bool,
     /// Input box U used to excite the plant for data, lower corner.
     pub u_lb: Vec<f64>,
     /// Input box U upper corner.
@@ -347,6 +414,10 @@ pub struct SystemSpec {
     pub closed_loop_horizon: f64,
     /// The preset that filled the keys the spec does not give.
     pub preset: Preset,
+    /// Settings that differ from the preset for a reason the parser found
+    /// (e.g. `clf_origin` free for a data-only spec), one sentence each;
+    /// printed by [`SystemSpec::settings_report`].
+    pub settings_notes: Vec<String>,
     /// Networks.
     pub network: NetworkSettings,
     /// Loss weights.
@@ -368,6 +439,14 @@ pub struct SystemSpec {
 /// in the TOML text and the field.
 #[derive(Debug, thiserror::Error)]
 pub enum SpecError {
+    /// Something needs the plant (f and g), which a data-only spec does not give.
+    #[error("{origin}: {what} needs the plant's dynamics f and g, which this spec does not give: it is a data-only system, known only through its logged data")]
+    NoPlant {
+        /// File path or `builtin:NAME`.
+        origin: String,
+        /// What needed the plant, e.g. `the closed-loop certificate`.
+        what: String,
+    },
     /// The file could not be read.
     #[error("{path}: cannot read: {error}")]
     Io {
@@ -412,8 +491,9 @@ pub enum SpecError {
     },
 }
 
-const TOP_KEYS: [&str; 19] = [
+const TOP_KEYS: [&str; 20] = [
     "name",
+    "data",
     "preset",
     "states",
     "inputs",
@@ -811,7 +891,9 @@ impl<'s> Reader<'s> {
 
 impl SystemSpec {
     /// Parse a spec from TOML text. `origin` (a path or `builtin:NAME`) is
-    /// used in error messages and stored in [`SystemSpec::origin`].
+    /// used in error messages and stored in [`SystemSpec::origin`]. No file
+    /// is touched: the `data` key is kept as written ([`SystemSpec::from_file`]
+    /// and [`load`] resolve and check it).
     pub fn from_toml_str(src: &str, origin: &str) -> Result<SystemSpec, SpecError> {
         let doc = DeTable::parse(src).map_err(|e| {
             let (line, column) = line_col(src, e.span().map_or(0, |s| s.start));
@@ -945,38 +1027,81 @@ impl SystemSpec {
                 .collect(),
             ..checks::Sites::default()
         };
-        let fv = rd.require(root, &root_span, "f")?;
-        let mut f = Vec::with_capacity(n);
-        for (i, e) in rd
-            .array_len(fv, "f", n, "one per state")?
-            .iter()
-            .enumerate()
-        {
-            f.push(rd.expression(e, &format!("f[{i}]"), &mut graph, resolver)?);
-            sites.f.push(rd.expression_start(e));
-        }
-        let gv = rd.require(root, &root_span, "g")?;
-        let mut g = Vec::with_capacity(m);
-        for (i, col) in rd
-            .array_len(gv, "g", m, "one column per input")?
-            .iter()
-            .enumerate()
-        {
-            let field = format!("g[{i}]");
-            let mut c = Vec::with_capacity(n);
-            let mut at = Vec::with_capacity(n);
-            for (j, e) in rd
-                .array_len(col, &field, n, "one per state")?
-                .iter()
-                .enumerate()
-            {
-                c.push(rd.expression(e, &format!("g[{i}][{j}]"), &mut graph, resolver)?);
-                at.push(rd.expression_start(e));
+        // f and g: both (a plant) or neither (a data-only system)
+        let plant = match (Reader::get(root, "f"), Reader::get(root, "g")) {
+            (None, None) => None,
+            (Some(fv), None) => {
+                return Err(rd.err(
+                    fv.span().start,
+                    "g",
+                    "missing: f is given, so g is needed too (give both f and g, or neither for a \
+                     data-only system whose data come from the `data` key or --data)",
+                ))
             }
-            g.push(c);
-            sites.g.push(at);
-            sites.g_cols.push(col.span().start);
-        }
+            (None, Some(gv)) => {
+                return Err(rd.err(
+                    gv.span().start,
+                    "f",
+                    "missing: g is given, so f is needed too (give both f and g, or neither for a \
+                     data-only system whose data come from the `data` key or --data)",
+                ))
+            }
+            (Some(fv), Some(gv)) => {
+                let mut f = Vec::with_capacity(n);
+                for (i, e) in rd
+                    .array_len(fv, "f", n, "one per state")?
+                    .iter()
+                    .enumerate()
+                {
+                    f.push(rd.expression(e, &format!("f[{i}]"), &mut graph, resolver)?);
+                    sites.f.push(rd.expression_start(e));
+                }
+                let mut g = Vec::with_capacity(m);
+                for (i, col) in rd
+                    .array_len(gv, "g", m, "one column per input")?
+                    .iter()
+                    .enumerate()
+                {
+                    let field = format!("g[{i}]");
+                    let mut c = Vec::with_capacity(n);
+                    let mut at = Vec::with_capacity(n);
+                    for (j, e) in rd
+                        .array_len(col, &field, n, "one per state")?
+                        .iter()
+                        .enumerate()
+                    {
+                        c.push(rd.expression(e, &format!("g[{i}][{j}]"), &mut graph, resolver)?);
+                        at.push(rd.expression_start(e));
+                    }
+                    g.push(c);
+                    sites.g.push(at);
+                    sites.g_cols.push(col.span().start);
+                }
+                Some(PlantIr { graph, f, g })
+            }
+        };
+
+        // the data file (resolved against the spec's folder by `from_file` / `load`)
+        let data = match Reader::get(root, "data") {
+            None => None,
+            Some(v) => {
+                let written = rd.string(v, "data")?;
+                if written.trim().is_empty() {
+                    return Err(rd.err(
+                        v.span().start,
+                        "data",
+                        "empty path: expected a CSV file name",
+                    ));
+                }
+                let (line, column) = line_col(src, v.span().start);
+                Some(DataKey {
+                    written: written.to_string(),
+                    path: PathBuf::from(written),
+                    line,
+                    column,
+                })
+            }
+        };
 
         // sample time and boxes
         let tv = rd.require(root, &root_span, "T")?;
@@ -988,33 +1113,60 @@ impl SystemSpec {
                 format!("sample time must be > 0, found {t}"),
             ));
         }
-        let x_lb = rd.numbers(
-            rd.require(root, &root_span, "x_lb")?,
-            "x_lb",
-            n,
-            "one per state",
-        )?;
-        let xubv = rd.require(root, &root_span, "x_ub")?;
-        let x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
-        for i in 0..n {
-            if x_lb[i] >= x_ub[i] {
+        let (lbv, ubv) = (Reader::get(root, "x_lb"), Reader::get(root, "x_ub"));
+        let (x_lb, x_ub, x_from_data) = match (lbv, ubv) {
+            // a data-only spec may leave X out: it is then the data's range
+            (None, None) if plant.is_none() => (Vec::new(), Vec::new(), true),
+            (None, None) => {
                 return Err(rd.err(
-                    xubv.span().start,
-                    &format!("x_ub[{i}]"),
-                    format!("the box X must satisfy x_lb < x_ub, found x_lb[{i}] = {} and x_ub[{i}] = {}", x_lb[i], x_ub[i]),
-                ));
+                    root_span.start,
+                    "x_lb",
+                    "missing (this field is required when f and g are given: the load-time \
+                     checks work over X; only a data-only spec may leave X out and take it from \
+                     its data)",
+                ))
             }
-            if x_lb[i] > 0.0 || x_ub[i] < 0.0 {
+            (Some(v), None) => {
                 return Err(rd.err(
-                    xubv.span().start,
-                    &format!("x_ub[{i}]"),
-                    format!(
-                        "the box X must contain the origin, found [{}, {}] for state {i}",
-                        x_lb[i], x_ub[i]
-                    ),
-                ));
+                    v.span().start,
+                    "x_ub",
+                    "missing: x_lb is given, so x_ub is needed too (give both, or neither to \
+                     take X from the data of a data-only spec)",
+                ))
             }
-        }
+            (None, Some(v)) => {
+                return Err(rd.err(
+                    v.span().start,
+                    "x_lb",
+                    "missing: x_ub is given, so x_lb is needed too (give both, or neither to \
+                     take X from the data of a data-only spec)",
+                ))
+            }
+            (Some(lbv), Some(xubv)) => {
+                let x_lb = rd.numbers(lbv, "x_lb", n, "one per state")?;
+                let x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
+                for i in 0..n {
+                    if x_lb[i] >= x_ub[i] {
+                        return Err(rd.err(
+                            xubv.span().start,
+                            &format!("x_ub[{i}]"),
+                            format!("the box X must satisfy x_lb < x_ub, found x_lb[{i}] = {} and x_ub[{i}] = {}", x_lb[i], x_ub[i]),
+                        ));
+                    }
+                    if x_lb[i] > 0.0 || x_ub[i] < 0.0 {
+                        return Err(rd.err(
+                            xubv.span().start,
+                            &format!("x_ub[{i}]"),
+                            format!(
+                                "the box X must contain the origin, found [{}, {}] for state {i}",
+                                x_lb[i], x_ub[i]
+                            ),
+                        ));
+                    }
+                }
+                (x_lb, x_ub, false)
+            }
+        };
         let u_lb = rd.numbers(
             rd.require(root, &root_span, "u_lb")?,
             "u_lb",
@@ -1169,6 +1321,28 @@ impl SystemSpec {
                 }
             }
         }
+        let mut settings_notes = Vec::new();
+        if plant.is_none() && network.clf_origin == ClfOrigin::Riccati {
+            match origin_span {
+                // the preset's Riccati origin term linearises the plant, which is not given
+                None => {
+                    network.clf_origin = ClfOrigin::Free;
+                    settings_notes.push(format!(
+                        "clf_origin free, not the {} preset's \"riccati\": the Riccati term needs \
+                         the plant's f and g, which this data-only spec does not give",
+                        preset.name()
+                    ));
+                }
+                Some(at) => {
+                    return Err(rd.err(
+                        at,
+                        "network.clf_origin",
+                        "\"riccati\" needs the plant's f and g (the Riccati equation of its \
+                         linearisation at 0), which this data-only spec does not give: use \"free\"",
+                    ))
+                }
+            }
+        }
 
         // [loss]
         let mut loss = preset.loss(n);
@@ -1248,16 +1422,17 @@ impl SystemSpec {
 
         let mut spec = SystemSpec {
             preset,
+            settings_notes,
             name,
             states,
             inputs,
             params,
-            graph,
-            f,
-            g,
+            plant,
+            data,
             t,
             x_lb,
             x_ub,
+            x_from_data,
             u_lb,
             u_ub,
             u_bar,
@@ -1275,13 +1450,157 @@ impl SystemSpec {
     }
 
     /// Read and parse a spec file; the path is the origin in error messages.
+    /// The `data` key is resolved against the file's folder and must name a
+    /// readable file.
     pub fn from_file(path: &Path) -> Result<SystemSpec, SpecError> {
         let origin = path.display().to_string();
         let src = std::fs::read_to_string(path).map_err(|error| SpecError::Io {
             path: origin.clone(),
             error,
         })?;
-        Self::from_toml_str(&src, &origin)
+        let mut spec = Self::from_toml_str(&src, &origin)?;
+        spec.resolve_data(path)?;
+        Ok(spec)
+    }
+
+    /// Resolve the `data` key against the folder of the spec file at
+    /// `spec_path` and check that it names a readable file (an error names
+    /// the spec file, the line, the column and the field `data`).
+    fn resolve_data(&mut self, spec_path: &Path) -> Result<(), SpecError> {
+        let Some(key) = &mut self.data else {
+            return Ok(());
+        };
+        let written = Path::new(&key.written);
+        let resolved = if written.is_absolute() {
+            written.to_path_buf()
+        } else {
+            match spec_path.parent() {
+                Some(dir) if !dir.as_os_str().is_empty() => dir.join(written),
+                _ => written.to_path_buf(),
+            }
+        };
+        let problem = match std::fs::metadata(&resolved) {
+            Err(e) => Some(e.to_string()),
+            Ok(md) if !md.is_file() => Some("not a regular file".to_string()),
+            Ok(_) => std::fs::File::open(&resolved).err().map(|e| e.to_string()),
+        };
+        if let Some(why) = problem {
+            let place = if resolved.as_path() == written {
+                String::new()
+            } else {
+                format!(
+                    " (resolved against the spec file's folder: {})",
+                    resolved.display()
+                )
+            };
+            return Err(SpecError::Field {
+                origin: self.origin.clone(),
+                line: key.line,
+                column: key.column,
+                field: "data".into(),
+                message: format!("cannot read the data file '{}'{place}: {why}", key.written),
+            });
+        }
+        key.path = resolved;
+        Ok(())
+    }
+
+    /// True if the spec gives the plant (f and g).
+    pub fn has_plant(&self) -> bool {
+        self.plant.is_some()
+    }
+
+    /// The plant's f and g as IR, or [`SpecError::NoPlant`] naming `what`
+    /// needed it (e.g. `"the closed-loop certificate"`) for a data-only spec.
+    pub fn require_plant(&self, what: &str) -> Result<&PlantIr, SpecError> {
+        self.plant.as_ref().ok_or_else(|| SpecError::NoPlant {
+            origin: self.origin.clone(),
+            what: what.to_string(),
+        })
+    }
+
+    /// Where the training data come from: `cli` (a `--data` file) wins over
+    /// the spec's `data` key; without either, data are generated from the
+    /// plant. A data-only spec with neither is refused (field `f`, naming
+    /// both ways to give the data).
+    pub fn data_source(&self, cli: Option<&Path>) -> Result<DataSource, SpecError> {
+        if let Some(p) = cli {
+            return Ok(DataSource::Cli(p.to_path_buf()));
+        }
+        if let Some(k) = &self.data {
+            return Ok(DataSource::SpecKey(k.path.clone()));
+        }
+        if self.plant.is_some() {
+            return Ok(DataSource::Generate);
+        }
+        Err(SpecError::Field {
+            origin: self.origin.clone(),
+            line: 1,
+            column: 1,
+            field: "f".into(),
+            message: "missing, and no data are given: a spec without f and g (a data-only \
+                      system) is learned from its logged data, so give them with \
+                      `data = \"file.csv\"` in the spec or --data FILE (or write f and g)"
+                .into(),
+        })
+    }
+
+    /// For a spec that leaves out X ([`SystemSpec::x_from_data`]): set X to
+    /// the data's range, per state `[min(min_k x_k, 0), max(max_k x_k, 0)]`
+    /// (the per-state minimum and maximum over every state of `data`,
+    /// enlarged so that 0 ∈ X), and return the warning to print, which
+    /// gives the box. A state that is 0 throughout the data gives an empty
+    /// side and is refused. Specs that give X are left as they are (`None`).
+    pub fn box_from_data(
+        &mut self,
+        data: &crate::data::Dataset,
+    ) -> Result<Option<String>, SpecError> {
+        if !self.x_from_data || !self.x_lb.is_empty() {
+            return Ok(None);
+        }
+        let n = self.n();
+        let no_box = |message: String| SpecError::Field {
+            origin: self.origin.clone(),
+            line: 1,
+            column: 1,
+            field: "x_lb".into(),
+            message,
+        };
+        if data.n != n {
+            return Err(no_box(format!(
+                "not given, and the data have n = {} states, not {n}: X cannot be taken from them",
+                data.n
+            )));
+        }
+        let (lb, ub) = data.state_range().ok_or_else(|| {
+            no_box("not given, and the data have no states to take X from".into())
+        })?;
+        let lb: Vec<f64> = lb.iter().map(|v| v.min(0.0)).collect();
+        let ub: Vec<f64> = ub.iter().map(|v| v.max(0.0)).collect();
+        if let Some(i) = (0..n).find(|&i| lb[i] >= ub[i]) {
+            return Err(no_box(format!(
+                "not given, and state '{}' is 0 throughout the data, so its side of X would be \
+                 empty: give x_lb and x_ub",
+                self.states[i]
+            )));
+        }
+        let shown: Vec<String> = lb
+            .iter()
+            .zip(&ub)
+            .map(|(l, u)| format!("[{l}, {u}]"))
+            .collect();
+        self.x_lb = lb;
+        self.x_ub = ub;
+        Ok(Some(format!(
+            "{}: warning: x_lb, x_ub not given: X is taken from the data's range (per-state \
+             min and max of {} logged states, enlarged to contain 0): X = {}",
+            self.origin,
+            data.trajectories
+                .iter()
+                .map(|t| t.states.len())
+                .sum::<usize>(),
+            shown.join(" × ")
+        )))
     }
 
     /// State dimension n.
@@ -1292,15 +1611,6 @@ impl SystemSpec {
     /// Input dimension m.
     pub fn m(&self) -> usize {
         self.inputs.len()
-    }
-
-    /// The plant `f`, `g` as IR (for the closed-loop certificate).
-    pub fn plant_ir(&self) -> symbolic::plant::PlantIr {
-        symbolic::plant::PlantIr {
-            graph: self.graph.clone(),
-            f: self.f.clone(),
-            g: self.g.clone(),
-        }
     }
 
     /// The settings in force, one line per table, for the start of a run
@@ -1341,7 +1651,11 @@ impl SystemSpec {
             t.horizon,
             t.data_seed,
             t.train_seed,
-        )
+        ) + &self
+            .settings_notes
+            .iter()
+            .map(|note| format!("\n  note: {note}"))
+            .collect::<String>()
     }
 
     /// What `model.json` records of the system (including the full spec text).
@@ -1359,17 +1673,20 @@ impl SystemSpec {
         }
     }
 
-    /// `f[i]` printed in infix over the state names.
-    pub fn f_infix(&self) -> Vec<String> {
-        self.f.iter().map(|&id| self.graph.to_infix(id)).collect()
+    /// `f[i]` printed in infix over the state names (`None`: data-only spec).
+    pub fn f_infix(&self) -> Option<Vec<String>> {
+        let p = self.plant.as_ref()?;
+        Some(p.f.iter().map(|&id| p.graph.to_infix(id)).collect())
     }
 
-    /// `g[i][j]` printed in infix over the state names.
-    pub fn g_infix(&self) -> Vec<Vec<String>> {
-        self.g
-            .iter()
-            .map(|c| c.iter().map(|&id| self.graph.to_infix(id)).collect())
-            .collect()
+    /// `g[i][j]` printed in infix over the state names (`None`: data-only spec).
+    pub fn g_infix(&self) -> Option<Vec<Vec<String>>> {
+        let p = self.plant.as_ref()?;
+        Some(
+            p.g.iter()
+                .map(|c| c.iter().map(|&id| p.graph.to_infix(id)).collect())
+                .collect(),
+        )
     }
 }
 
@@ -1425,7 +1742,11 @@ pub fn load(name_or_path: &str) -> Result<SystemSpec, SpecError> {
     }
     let path = Path::new(name_or_path);
     match std::fs::read_to_string(path) {
-        Ok(src) => SystemSpec::from_toml_str(&src, name_or_path),
+        Ok(src) => {
+            let mut spec = SystemSpec::from_toml_str(&src, name_or_path)?;
+            spec.resolve_data(path)?;
+            Ok(spec)
+        }
         Err(error) => Err(SpecError::NotFound {
             name: name_or_path.to_string(),
             error,

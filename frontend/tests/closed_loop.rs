@@ -113,7 +113,7 @@ fn each_step_is_rk4_under_the_held_control() {
         let (u, v) = ctrl.eval(&run.x[k]);
         assert_eq!(u, run.u[k]);
         assert_eq!(v, run.v[k]);
-        let next = Plant::new(&spec).step(&run.x[k], &u, spec.t);
+        let next = Plant::new(spec.plant.as_ref().unwrap()).step(&run.x[k], &u, spec.t);
         assert_eq!(next, run.x[k + 1], "step {k}");
     }
     // V(Φ(0)) = 0 and the lifted origin is an equilibrium of the law

@@ -29,9 +29,10 @@ fn builtins_parse_with_expected_shapes() {
     for (name, n, m, t) in dims {
         let s = spec(name);
         assert_eq!((s.name.as_str(), s.n(), s.m(), s.t), (name, n, m, t));
-        assert_eq!(s.f.len(), n);
-        assert_eq!(s.g.len(), m);
-        assert!(s.g.iter().all(|c| c.len() == n));
+        let p = s.plant.as_ref().expect("built-ins give f and g");
+        assert_eq!(p.f.len(), n);
+        assert_eq!(p.g.len(), m);
+        assert!(p.g.iter().all(|c| c.len() == n));
         assert_eq!(s.origin, format!("builtin:{name}"));
         let sum = s.summary();
         assert_eq!(sum.states, s.states);
@@ -87,7 +88,7 @@ fn minimal_spec_gets_defaults() {
     assert_eq!(s.training.learning_rate, 1e-3);
     assert_eq!(
         s.f_infix(),
-        vec!["q".to_string(), "-2.5 * sin(p)".to_string()]
+        Some(vec!["q".to_string(), "-2.5 * sin(p)".to_string()])
     );
 }
 
@@ -285,9 +286,9 @@ fn params_may_be_expressions_over_params() {
 #[test]
 fn derivatives_match_hand_written_dynamics() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let cp = Plant::new(&spec("cartpole"));
-    let pend = Plant::new(&spec("pendulum"));
-    let vdp = Plant::new(&spec("vanderpol"));
+    let cp = Plant::new(spec("cartpole").plant.as_ref().unwrap());
+    let pend = Plant::new(spec("pendulum").plant.as_ref().unwrap());
+    let vdp = Plant::new(spec("vanderpol").plant.as_ref().unwrap());
     for _ in 0..200 {
         let x: Vec<f64> = (0..4).map(|_| rng.random_range(-2.0..2.0)).collect();
         let u: f64 = rng.random_range(-5.0..5.0);
@@ -369,7 +370,7 @@ fn hcw_error(
 fn rk4_matches_hcw_matrix_exponential_with_fourth_order_convergence() {
     let s = spec("hcw");
     let nn = s.params["n"];
-    let plant = Plant::new(&s);
+    let plant = Plant::new(s.plant.as_ref().unwrap());
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let x0 = [5.0, -3.0, 0.4, -0.2];
     let us: Vec<Vec<f64>> = (0..20)
@@ -405,7 +406,7 @@ fn rk4_matches_hcw_matrix_exponential_with_fourth_order_convergence() {
 #[test]
 fn unforced_pendulum_energy_drift_is_bounded() {
     let s = spec("pendulum");
-    let plant = Plant::new(&s);
+    let plant = Plant::new(s.plant.as_ref().unwrap());
     let k = s.params["m"] * s.params["g"] / s.params["l"];
     let energy = |x: &[f64]| 0.5 * x[1] * x[1] + k * (1.0 - x[0].cos());
     // start at the corner of X; 20 000 steps of T = 0.005 s = 100 s ≈ 14 periods
@@ -430,7 +431,7 @@ fn unforced_pendulum_energy_drift_is_bounded() {
 #[test]
 fn simulate_equals_repeated_steps() {
     let s = spec("vanderpol");
-    let plant = Plant::new(&s);
+    let plant = Plant::new(s.plant.as_ref().unwrap());
     let us: Vec<Vec<f64>> = (0..50)
         .map(|k| vec![(k as f64 * 0.3).sin() * 5.0])
         .collect();
@@ -448,13 +449,13 @@ fn simulate_equals_repeated_steps() {
 #[test]
 fn generated_data_is_in_the_boxes_and_follows_the_plant() {
     let s = spec("hcw");
-    let d = generate(&s, 5, 30, 99);
+    let d = generate(&s, 5, 30, 99).unwrap();
     assert_eq!(
         (d.n, d.m, d.trajectories.len(), d.num_pairs()),
         (4, 2, 5, 150)
     );
     assert_eq!(d.pairs().count(), 150);
-    let plant = Plant::new(&s);
+    let plant = Plant::new(s.plant.as_ref().unwrap());
     for t in &d.trajectories {
         assert_eq!(t.states.len(), 31);
         for j in 0..4 {
@@ -478,7 +479,7 @@ fn generated_data_is_in_the_boxes_and_follows_the_plant() {
 fn csv_round_trip_is_bit_exact_and_seeded_bytes_repeat() {
     let dir = tempfile::tempdir().unwrap();
     let s = spec("cartpole");
-    let mut d = generate(&s, 4, 25, 5);
+    let mut d = generate(&s, 4, 25, 5).unwrap();
     // awkward values survive too
     d.trajectories[0].states[0][0] = -0.0;
     d.trajectories[0].states[1][1] = 1e-310;
@@ -499,9 +500,9 @@ fn csv_round_trip_is_bit_exact_and_seeded_bytes_repeat() {
         dir.path().join("b.csv"),
         dir.path().join("c.csv"),
     );
-    generate(&s, 3, 10, 42).write_csv(&a).unwrap();
-    generate(&s, 3, 10, 42).write_csv(&b).unwrap();
-    generate(&s, 3, 10, 43).write_csv(&c).unwrap();
+    generate(&s, 3, 10, 42).unwrap().write_csv(&a).unwrap();
+    generate(&s, 3, 10, 42).unwrap().write_csv(&b).unwrap();
+    generate(&s, 3, 10, 43).unwrap().write_csv(&c).unwrap();
     let (a, b, c) = (
         std::fs::read(a).unwrap(),
         std::fs::read(b).unwrap(),
@@ -616,7 +617,7 @@ fn csv_structure_errors() {
 #[test]
 fn split_is_by_trajectory_seeded_and_disjoint() {
     let s = spec("pendulum");
-    let d = generate(&s, 20, 5, 1);
+    let d = generate(&s, 20, 5, 1).unwrap();
     let (tr, ho) = d.split(0.25, 3);
     assert_eq!((tr.trajectories.len(), ho.trajectories.len()), (15, 5));
     let (tr2, ho2) = d.split(0.25, 3);
@@ -634,7 +635,7 @@ fn split_is_by_trajectory_seeded_and_disjoint() {
 #[test]
 fn write_refuses_non_finite_data() {
     let dir = tempfile::tempdir().unwrap();
-    let mut d = generate(&spec("pendulum"), 2, 3, 1);
+    let mut d = generate(&spec("pendulum"), 2, 3, 1).unwrap();
     d.trajectories[1].states[2][0] = f64::NAN;
     let e = d.write_csv(&dir.path().join("x.csv")).unwrap_err();
     assert!(e.to_string().contains("trajectory 1, state 2"), "{e}");

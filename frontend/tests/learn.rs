@@ -54,7 +54,7 @@ fn tiny_trainer_riccati(affine: bool) -> Trainer {
 }
 
 fn tiny_trainer_of(spec: SystemSpec, enc_out: Activation) -> Trainer {
-    let data = generate(&spec, 3, 8, 7);
+    let data = generate(&spec, 3, 8, 7).unwrap();
     let mut opts = TrainOptions::from_spec(&spec);
     opts.encoder_output = enc_out;
     opts.lyap_uniform = 10;
@@ -274,7 +274,7 @@ fn multi_step_dynamics_loss_matches_f64_rollout() {
         t.options_mut().loss.alpha_pred = 1.0;
         let model = t.model_file();
         let spec = tiny_spec_affine(ClfKind::Quadratic, false, affine);
-        let data = generate(&spec, 3, 8, 7);
+        let data = generate(&spec, 3, 8, 7).unwrap();
         let starts = t.window_starts();
         // the trainer's pairs run through the trajectories in order
         let mut windows = Vec::new();
@@ -339,7 +339,7 @@ fn dfdx_dynamics_loss_equals_edmd_residual() {
     for (affine, relative) in [(false, false), (true, false), (true, true)] {
         let mut spec = tiny_spec_affine(ClfKind::Quadratic, false, affine);
         spec.loss.dyn_relative = relative;
-        let data = generate(&spec, 3, 8, 7);
+        let data = generate(&spec, 3, 8, 7).unwrap();
         let mut opts = TrainOptions::from_spec(&spec);
         opts.seed = 3;
         let t = Trainer::new(&spec, &data, opts).expect("trainer");
@@ -367,7 +367,7 @@ fn identity_init_starts_near_the_state() {
     for (roa, out) in [(0.0, Activation::Linear), (0.001, Activation::Tanh)] {
         let mut spec = builtin("pendulum").expect("builtin");
         spec.loss.roa = roa;
-        let data = generate(&spec, 4, 10, 1);
+        let data = generate(&spec, 4, 10, 1).unwrap();
         let opts = TrainOptions::from_spec(&spec);
         assert_eq!(opts.encoder_output, out);
         assert!(opts.identity_init);
@@ -723,7 +723,7 @@ fn zero_bias_tanh_clf_is_odd_hence_not_positive_definite() {
 #[test]
 fn same_seed_same_bytes_and_model_roundtrip() {
     let spec = tiny_spec(ClfKind::Quadratic, false);
-    let data = generate(&spec, 4, 10, 2);
+    let data = generate(&spec, 4, 10, 2).unwrap();
     let mut opts = TrainOptions::from_spec(&spec);
     opts.lyap_uniform = 50;
     opts.batch_size = 16;
@@ -856,7 +856,7 @@ fn riccati_origin_term_makes_w_the_lqr_form_at_the_origin() {
                 / 2.0;
         }
     }
-    let plant = frontend::sim::Plant::new(&spec);
+    let plant = frontend::sim::Plant::new(spec.plant.as_ref().unwrap());
     let eps = 1e-6;
     let mut a = [[0.0; 2]; 2];
     for j in 0..2 {

@@ -30,7 +30,7 @@ r = 0.1
         "inline",
     )
     .unwrap();
-    let plant = Plant::new(&spec);
+    let plant = Plant::new(spec.plant.as_ref().unwrap());
     let t = spec.t;
     let a = [[0.0, 1.0], [-1.0, -0.5]];
     let k_d: Vec<Vec<f64>> = (0..2)

@@ -19,7 +19,8 @@ fn train(
         trajectories.unwrap_or(t.trajectories),
         t.horizon,
         t.data_seed,
-    );
+    )
+    .unwrap();
     let mut opts = TrainOptions::from_spec(&spec);
     let (train, test) = all.split(0.2, opts.seed);
     if let Some(e) = epochs {
@@ -37,7 +38,7 @@ fn train(
 #[test]
 fn short_pendulum_run_learns() {
     let spec = builtin("pendulum").expect("builtin");
-    let all = generate(&spec, 40, 100, 1);
+    let all = generate(&spec, 40, 100, 1).unwrap();
     let (train, test) = all.split(0.25, 1);
     let mut opts = TrainOptions::from_spec(&spec);
     opts.lyap_uniform = 1000;

@@ -107,12 +107,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // the closed-loop section, re-proved on the plant rebuilt from the model's spec
     let cert = verify::certificate::read_certificate(&args.dir)?;
     let mut headline = (rep.verdict.clone(), rep.confirmed);
+    if cert.closed_loop.is_none() {
+        if let Some(why) = &cert.no_closed_loop {
+            println!("{:<30} absent: {why}", "closed-loop section");
+        }
+    }
     if let Some(cl) = &cert.closed_loop {
         let (model, _) = verify::load_model(&args.dir.join(&cert.model_file))?;
         let (spec, _) = frontend::closed_loop::plant_of_model(&model).context(
             "the certificate has a closed-loop section but the model's spec does not give the plant",
         )?;
-        let crep = verify::check::check_closed_loop(cl, &model, &spec.plant_ir());
+        let plant = spec.require_plant("re-checking the closed-loop section")?;
+        let crep = verify::check::check_closed_loop(cl, &model, plant);
         println!("{:<30} {}", "closed-loop verdict", crep.verdict);
         println!("{:<30} {}", "closed-loop leaves", crep.leaves);
         println!("{:<30} {}", "  re-proved decreasing", crep.proved_ok);

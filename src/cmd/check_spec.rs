@@ -35,7 +35,11 @@ pub fn summary(s: &SystemSpec) -> String {
         }
     );
     let _ = writeln!(o, "T         {}", s.t);
-    let _ = writeln!(o, "X         {}", format_box(&s.x_lb, &s.x_ub));
+    if s.x_from_data {
+        let _ = writeln!(o, "X         from the data's range (x_lb, x_ub not given)");
+    } else {
+        let _ = writeln!(o, "X         {}", format_box(&s.x_lb, &s.x_ub));
+    }
     let _ = writeln!(
         o,
         "U         {}  (data excitation)",
@@ -43,17 +47,39 @@ pub fn summary(s: &SystemSpec) -> String {
     );
     let _ = writeln!(o, "u_bar     {}  (certified bound on ‖u‖₂)", s.u_bar);
     let _ = writeln!(o, "r         {}  (excluded ball around the origin)", s.r);
-    let _ = writeln!(o, "dynamics  dx/dt = f(x) + Σ_i g_i(x) u_i");
-    for (i, e) in s.f_infix().iter().enumerate() {
-        let _ = writeln!(o, "  f[{i}]  d{}/dt = {e}", s.states[i]);
+    match (s.f_infix(), s.g_infix()) {
+        (Some(f), Some(g)) => {
+            let _ = writeln!(o, "dynamics  dx/dt = f(x) + Σ_i g_i(x) u_i");
+            for (i, e) in f.iter().enumerate() {
+                let _ = writeln!(o, "  f[{i}]  d{}/dt = {e}", s.states[i]);
+            }
+            for (i, col) in g.iter().enumerate() {
+                let _ = writeln!(
+                    o,
+                    "  g[{i}]  (multiplies {}) = [{}]",
+                    s.inputs[i],
+                    col.join(", ")
+                );
+            }
+        }
+        _ => {
+            let _ = writeln!(
+                o,
+                "dynamics  not given: a data-only system (no closed-loop certificate or simulation)"
+            );
+        }
     }
-    for (i, col) in s.g_infix().iter().enumerate() {
-        let _ = writeln!(
-            o,
-            "  g[{i}]  (multiplies {}) = [{}]",
-            s.inputs[i],
-            col.join(", ")
-        );
+    match &s.data {
+        Some(k) => {
+            let _ = writeln!(o, "data      {}  (the `data` key)", k.path.display());
+        }
+        None if !s.has_plant() => {
+            let _ = writeln!(
+                o,
+                "data      none in the spec: run and train need --data FILE"
+            );
+        }
+        None => {}
     }
     let _ = writeln!(o, "{}", s.settings_report());
     o

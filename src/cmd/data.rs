@@ -28,12 +28,14 @@ pub struct Args {
 /// Generate and write the data set.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let spec = load(&args.system)?;
+    // a data-only spec has no plant to generate data from: say so before anything else
+    spec.require_plant("`koopcert data` (generating trajectories)")?;
     let trajectories = args.trajectories.unwrap_or(spec.training.trajectories);
     let horizon = args.horizon.unwrap_or(spec.training.horizon);
     let seed = args.seed.unwrap_or(spec.training.data_seed);
     anyhow::ensure!(trajectories > 0, "--trajectories must be at least 1");
     anyhow::ensure!(horizon > 0, "--horizon must be at least 1");
-    let d = generate(&spec, trajectories, horizon, seed);
+    let d = generate(&spec, trajectories, horizon, seed)?;
     if d.num_pairs() < trajectories * horizon {
         eprintln!(
             "warning: {} of {} pairs kept: some trajectories became non-finite and were cut",

@@ -113,7 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "Wdot lifted (a + b . u)",
         format!("{:e}", e.a + dot(&e.b, &e.u)),
     );
-    match frontend::closed_loop::plant_of_model(&model) {
+    match frontend::closed_loop::plant_of_model_for(&model, "the true Wdot") {
         Ok((_, plant)) if plant.n() == n && plant.m() == e.u.len() => {
             let xdot = plant.deriv(&x, &e.u);
             row("xdot = f(x) + g(x) u", list(&xdot));

@@ -1,4 +1,5 @@
-//! One module per subcommand.
+//! One module per subcommand, and the spec + data loading that `run` and
+//! `train` share.
 
 pub mod audit;
 pub mod check;
@@ -13,3 +14,53 @@ pub mod smt;
 pub mod systems;
 pub mod train;
 pub mod verify;
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use frontend::data::Dataset;
+use frontend::spec::{DataSource, SystemSpec};
+
+/// A spec with its training data: read from `--data` (which wins over the
+/// spec's `data` key, with a note), from the `data` key, or generated from the
+/// plant. A data-only spec without data is refused. When the spec leaves X
+/// out, X is taken from the data (a printed warning gives the box).
+pub fn spec_and_data(
+    system: &str,
+    cli_data: Option<&Path>,
+) -> anyhow::Result<(SystemSpec, Dataset, DataSource)> {
+    let mut spec =
+        frontend::spec::load(system).with_context(|| format!("loading system '{system}'"))?;
+    let source = spec.data_source(cli_data)?;
+    if let (DataSource::Cli(p), Some(key)) = (&source, &spec.data) {
+        eprintln!(
+            "note: --data {} is used instead of the spec's `data = \"{}\"` (line {})",
+            p.display(),
+            key.written,
+            key.line
+        );
+    }
+    let ds = match source.path() {
+        Some(p) => {
+            let what = match &source {
+                DataSource::SpecKey(_) => format!(
+                    "reading the data of {} (its `data` key, line {})",
+                    spec.origin,
+                    spec.data.as_ref().map_or(0, |k| k.line)
+                ),
+                _ => format!("reading --data {}", p.display()),
+            };
+            Dataset::read_csv(p, spec.n(), spec.m()).context(what)?
+        }
+        None => frontend::data::generate(
+            &spec,
+            spec.training.trajectories,
+            spec.training.horizon,
+            spec.training.data_seed,
+        )?,
+    };
+    if let Some(warning) = spec.box_from_data(&ds)? {
+        eprintln!("{warning}");
+    }
+    Ok((spec, ds, source))
+}

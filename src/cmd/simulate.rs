@@ -114,6 +114,7 @@ fn open_loop_policy(
 /// Simulate and write the trajectory.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let spec = load(&args.system)?;
+    let plant_ir = spec.require_plant("`koopcert simulate` (RK4 on f and g)")?;
     if let Some(model) = &args.controller {
         return crate::report::simulate_closed_loop(
             &spec,
@@ -137,7 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     anyhow::ensure!(args.x0.iter().all(|v| v.is_finite()), "--x0 must be finite");
     anyhow::ensure!(args.steps > 0, "--steps must be at least 1");
-    let plant = Plant::new(&spec);
+    let plant = Plant::new(plant_ir);
     let (traj, complete) = rollout(
         &plant,
         &args.x0,

@@ -1,13 +1,13 @@
 //! `koopcert train`: learn the lifted bilinear model and the neural CLF from
-//! data (generated from the spec unless `--data` is given), print progress and
+//! data (`--data`, else the spec's `data` key, else generated from the
+//! spec's plant), print progress and
 //! a summary table, and write `model.json`. The training time is printed,
 //! not written: model.json is the same bytes for the same inputs and seed.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Context;
-use frontend::data::{self, Dataset};
+use frontend::data::Dataset;
 use frontend::learn::{self, TrainOptions, Trainer};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -16,7 +16,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 pub struct Args {
     /// A built-in system name or a spec file.
     pub system: String,
-    /// Training data CSV (`traj,x1..xn,u1..um`); generated from the spec if absent.
+    /// Training data CSV (`traj,x1..xn,u1..um`); default: the spec's `data`
+    /// key, else generated from the spec's plant (a data-only spec needs one of them).
     #[arg(long)]
     pub data: Option<PathBuf>,
     /// Epoch budget (default: the spec's `[training] epochs`).
@@ -41,18 +42,7 @@ pub struct Args {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let spec = frontend::spec::load(&args.system)
-        .with_context(|| format!("loading system '{}'", args.system))?;
-    let all: Dataset = match &args.data {
-        Some(p) => Dataset::read_csv(p, spec.n(), spec.m())
-            .with_context(|| format!("reading {}", p.display()))?,
-        None => data::generate(
-            &spec,
-            spec.training.trajectories,
-            spec.training.horizon,
-            spec.training.data_seed,
-        ),
-    };
+    let (spec, all, _) = super::spec_and_data(&args.system, args.data.as_deref())?;
     let mut opts = TrainOptions::from_spec(&spec);
     if let Some(e) = args.epochs {
         opts.epochs = e;

@@ -213,18 +213,35 @@ pub fn verify_model(
     };
     let res = prove(&c, &Region::from_model(model), cfg, Some(&progress));
     let mut cert = Certificate::new(model, model_bytes, &c, &res, cfg);
-    // the closed-loop section whenever the model's spec gives the plant
-    if let Ok((spec, _)) = frontend::closed_loop::plant_of_model(model) {
-        let (cl, r) = closed_loop_certificate(model, &spec.plant_ir(), law, cfg.threads)?;
-        if !quiet {
-            eprintln!(
-                "closed loop: {} boxes in {:.1} s, {}",
-                r.boxes,
-                r.seconds,
-                roa_line(&cl)
-            );
+    // the closed-loop section whenever the model's spec gives the plant;
+    // otherwise the certificate (and the printout) says why there is none
+    match frontend::closed_loop::spec_of_model(model) {
+        Ok(spec) if spec.has_plant() => {
+            let plant = spec.require_plant("the closed-loop certificate")?;
+            let (cl, r) = closed_loop_certificate(model, plant, law, cfg.threads)?;
+            if !quiet {
+                eprintln!(
+                    "closed loop: {} boxes in {:.1} s, {}",
+                    r.boxes,
+                    r.seconds,
+                    roa_line(&cl)
+                );
+            }
+            cert = cert.with_closed_loop(cl);
         }
-        cert = cert.with_closed_loop(cl);
+        other => {
+            let why = match other {
+                Ok(_) => super::run::NO_PLANT_REASON.to_string(),
+                Err(_) if model.system.spec_toml.trim().is_empty() => {
+                    "model.json stores no spec, so the plant (f and g) is unknown".to_string()
+                }
+                Err(e) => format!("the model's stored spec does not give the plant: {e}"),
+            };
+            if !quiet {
+                eprintln!("closed loop: not available: {why}");
+            }
+            cert = cert.lifted_only(&why);
+        }
     }
     write_certificate_dir(out, &cert, model_bytes)?;
     Ok(res)

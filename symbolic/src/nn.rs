@@ -565,8 +565,9 @@ struct SpecHead {
     inputs: Vec<String>,
     #[serde(rename = "T")]
     t: f64,
-    x_lb: Vec<f64>,
-    x_ub: Vec<f64>,
+    // a data-only spec may leave X out (then X is the data's range)
+    x_lb: Option<Vec<f64>>,
+    x_ub: Option<Vec<f64>>,
     // optional in a spec, with defaults that only the spec parser knows
     u_bar: Option<f64>,
     r: Option<f64>,
@@ -589,8 +590,8 @@ impl SystemSummary {
     }
 
     /// Check that the summary agrees with the spec it records: `name`,
-    /// `states`, `inputs`, `T`, `x_lb`, `x_ub`, and `u_bar` and `r` where the
-    /// spec gives them. An empty `spec_toml` records no spec (synthetic
+    /// `states`, `inputs`, `T`, and `x_lb`, `x_ub`, `u_bar` and `r` where the
+    /// spec gives them (a data-only spec may leave X out). An empty `spec_toml` records no spec (synthetic
     /// models) and passes. A mismatch names the field (`system.name`, ...).
     pub fn check_spec(&self) -> Result<(), ShapeError> {
         if self.spec_toml.is_empty() {
@@ -621,8 +622,8 @@ impl SystemSummary {
         }
         let numbers = [
             ("t", vec![self.t], Some(vec![spec.t])),
-            ("x_lb", self.x_lb.clone(), Some(spec.x_lb)),
-            ("x_ub", self.x_ub.clone(), Some(spec.x_ub)),
+            ("x_lb", self.x_lb.clone(), spec.x_lb),
+            ("x_ub", self.x_ub.clone(), spec.x_ub),
             ("u_bar", vec![self.u_bar], spec.u_bar.map(|v| vec![v])),
             ("r", vec![self.r], spec.r.map(|v| vec![v])),
         ];

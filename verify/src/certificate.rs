@@ -105,6 +105,10 @@ pub struct Certificate {
     /// systems and for certificates written before it existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub closed_loop: Option<ClosedLoopCertificate>,
+    /// Why there is no closed-loop section, when a run knows (data-only
+    /// systems: no plant); set by [`Certificate::lifted_only`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub no_closed_loop: Option<String>,
 }
 
 impl Certificate {
@@ -166,7 +170,23 @@ impl Certificate {
             counterexamples: cexs,
             leaves: result.leaves.clone(),
             closed_loop: None,
+            no_closed_loop: None,
         }
+    }
+
+    /// Mark the certificate as the lifted-model one only: no closed-loop
+    /// section, `why` recorded in `no_closed_loop`, and the claim says that it
+    /// is about the learned lifted model only, not the true plant.
+    pub fn lifted_only(mut self, why: &str) -> Self {
+        self.closed_loop = None;
+        self.no_closed_loop = Some(format!("no closed-loop certificate: {why}"));
+        self.claim = format!(
+            "about the learned lifted model only (z = Phi(x), dz/dt = A z + sum_i (Q_i z + q_i) u_i \
+             from the fitted K_d, B_i, c_i), not about the true plant: {}. Nothing is claimed \
+             about the true closed loop",
+            self.claim
+        );
+        self
     }
 
     /// Attach the closed-loop section.

@@ -389,6 +389,13 @@ impl Trainer {
     ) -> Result<Self, LearnError> {
         let n = spec.states.len();
         let m = spec.inputs.len();
+        if spec.x_lb.len() != n || spec.x_ub.len() != n {
+            return Err(LearnError::Data(format!(
+                "the spec '{}' gives no state box X and it was not taken from the data yet \
+                 (SystemSpec::box_from_data)",
+                spec.name
+            )));
+        }
         let scale: Vec<f64> = spec
             .x_lb
             .iter()
@@ -598,11 +605,9 @@ impl Trainer {
                 "needs network.clf = \"quadratic\"".into(),
             ));
         }
-        let plant = symbolic::plant::PlantIr {
-            graph: spec.graph.clone(),
-            f: spec.f.clone(),
-            g: spec.g.clone(),
-        };
+        let plant = spec
+            .require_plant("the Riccati origin term")
+            .map_err(|e| LearnError::RiccatiSetup(format!("{e}; set clf_origin = \"free\"")))?;
         let lin = plant.linearisation();
         let n = spec.states.len();
         let m = spec.inputs.len();

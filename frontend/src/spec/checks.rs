@@ -26,6 +26,7 @@ use std::collections::BTreeSet;
 use std::fmt;
 
 use symbolic::op::Op;
+use symbolic::plant::PlantIr;
 use symbolic::{Graph, Id, Interval};
 
 use super::{line_col, Reader, SpecError, SystemSpec};
@@ -253,14 +254,42 @@ fn proved_by_bisection(g: &Graph, root: Id, ok: impl Fn(Interval) -> bool, x: &[
     true
 }
 
-/// The checks, in the order their messages are most useful: a division by
-/// zero explains a non-finite value, which explains a failed f(0) = 0.
+/// A warning at byte `offset` of the spec text.
+fn warning(rd: &Reader<'_>, offset: usize, field: &str, message: String) -> SpecWarning {
+    let (line, column) = line_col(rd.src, offset);
+    SpecWarning {
+        origin: rd.origin.to_string(),
+        line,
+        column,
+        field: field.to_string(),
+        message,
+    }
+}
+
+/// Every check: the plant's (when the spec gives f and g; a data-only spec
+/// has nothing to check there), then ū against U.
 pub(super) fn check(
     spec: &SystemSpec,
     sites: &Sites,
     rd: &Reader<'_>,
 ) -> Result<Vec<SpecWarning>, SpecError> {
-    let g = &spec.graph;
+    let mut warnings = match &spec.plant {
+        Some(plant) => check_plant(spec, plant, sites, rd)?,
+        None => Vec::new(),
+    };
+    warnings.extend(check_input_bound(spec, sites, rd)?);
+    Ok(warnings)
+}
+
+/// The plant's checks, in the order their messages are most useful: a division by
+/// zero explains a non-finite value, which explains a failed f(0) = 0.
+fn check_plant(
+    spec: &SystemSpec,
+    plant: &PlantIr,
+    sites: &Sites,
+    rd: &Reader<'_>,
+) -> Result<Vec<SpecWarning>, SpecError> {
+    let g = &plant.graph;
     let n = spec.n();
     let xbox: Vec<Interval> = spec
         .x_lb
@@ -270,23 +299,14 @@ pub(super) fn check(
         .collect();
     let samples = sample_points(&spec.x_lb, &spec.x_ub);
     let mut warnings = Vec::new();
-    let warn = |offset: usize, field: &str, message: String| {
-        let (line, column) = line_col(rd.src, offset);
-        SpecWarning {
-            origin: rd.origin.to_string(),
-            line,
-            column,
-            field: field.to_string(),
-            message,
-        }
-    };
+    let warn = |offset: usize, field: &str, message: String| warning(rd, offset, field, message);
 
     // every expression with its field name and position, f first
     let mut exprs: Vec<(Id, String, usize)> = Vec::new();
-    for (i, &id) in spec.f.iter().enumerate() {
+    for (i, &id) in plant.f.iter().enumerate() {
         exprs.push((id, format!("f[{i}]"), sites.f[i]));
     }
-    for (i, col) in spec.g.iter().enumerate() {
+    for (i, col) in plant.g.iter().enumerate() {
         for (j, &id) in col.iter().enumerate() {
             exprs.push((id, format!("g[{i}][{j}]"), sites.g[i][j]));
         }
@@ -346,7 +366,7 @@ pub(super) fn check(
 
     // 2. the origin: f(0) = 0 (an equilibrium), g(0) finite
     let origin = vec![0.0; n];
-    let scale: Vec<f64> = spec
+    let scale: Vec<f64> = plant
         .f
         .iter()
         .map(|&id| {
@@ -443,7 +463,7 @@ pub(super) fn check(
 
     // 4. inputs: a column identically 0 on X
     let zero_on_x = |id: Id| negligible(g.eval_interval(&[id], &xbox)[0]);
-    for (i, col) in spec.g.iter().enumerate() {
+    for (i, col) in plant.g.iter().enumerate() {
         if col.iter().all(|&id| zero_on_x(id)) {
             return Err(rd.err(
                 sites.g_cols[i],
@@ -459,7 +479,7 @@ pub(super) fn check(
 
     // 5. states: frozen ones (error) and ones no input reaches (warning)
     for j in 0..n {
-        if zero_on_x(spec.f[j]) && spec.g.iter().all(|col| zero_on_x(col[j])) {
+        if zero_on_x(plant.f[j]) && plant.g.iter().all(|col| zero_on_x(col[j])) {
             return Err(rd.err(
                 sites.f[j],
                 &format!("f[{j}]"),
@@ -483,15 +503,15 @@ pub(super) fn check(
     };
     let row_vars: Vec<BTreeSet<usize>> = (0..n)
         .map(|j| {
-            let mut s = occurs(spec.f[j]);
-            for col in &spec.g {
+            let mut s = occurs(plant.f[j]);
+            for col in &plant.g {
                 s.extend(occurs(col[j]));
             }
             s
         })
         .collect();
     let mut reached: Vec<bool> = (0..n)
-        .map(|j| spec.g.iter().any(|col| !zero_on_x(col[j])))
+        .map(|j| plant.g.iter().any(|col| !zero_on_x(col[j])))
         .collect();
     loop {
         let mut grew = false;
@@ -528,7 +548,17 @@ pub(super) fn check(
         ));
     }
 
-    // 6. ū against U
+    Ok(warnings)
+}
+
+/// ū against U (needs no plant).
+fn check_input_bound(
+    spec: &SystemSpec,
+    sites: &Sites,
+    rd: &Reader<'_>,
+) -> Result<Vec<SpecWarning>, SpecError> {
+    let mut warnings = Vec::new();
+    let warn = |offset: usize, field: &str, message: String| warning(rd, offset, field, message);
     let (ubar_at, ubar_how) = match sites.u_bar {
         Some(at) => (at, ""),
         None => (sites.u_ub, " (the default, min |U bound|)"),
