@@ -58,6 +58,9 @@ T = 0.01                    # sample time of the data and of the controller (s)
 f = {f}
 # g[i] is the column multiplying input i (one expression per state).
 g = [{g}]
+# Known only through logged data? Delete f and g and name the CSV instead
+# (columns traj,x1..xn,u1..um; X may then be left out and taken from it):
+# data = "logs.csv"
 
 x_lb = {x_lb}           # the state box X (must contain 0): the region to certify
 x_ub = {x_ub}
