@@ -342,6 +342,13 @@ pub fn write_run_artifacts(
             let _ = writeln!(s, "| {} | {v:.6e} |", md_cell_code(k));
         }
     }
+    if !spec.has_plant() {
+        let _ = writeln!(
+            s,
+            "\nThe agreement of the model's a, b with the true plant's (`plant_*` metrics) needs f \
+             and g: not available for a data-only system."
+        );
+    }
     if let Some(ev) = evidence {
         s.push_str(&evidence_markdown(ev));
     }

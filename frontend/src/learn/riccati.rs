@@ -8,6 +8,8 @@
 //! `B̃ᵀ P x̃ = 0`, `d/dt x̃ᵀPx̃ = −x̃ᵀQx̃ < 0`. [`origin_term`] carries P through
 //! the encoder's Jacobian `J = Φ′(0)` so that `V(Φ(x)) = x̃ᵀ P x̃ + O(‖x‖³)`.
 
+use std::cmp::Ordering;
+
 use nalgebra::DMatrix;
 use symbolic::nn::OriginQuadratic;
 
@@ -100,14 +102,15 @@ pub fn care(
         .copy_from(&(-(z.view((0, 0), (n, n)) + &eye)));
     rhs.view_mut((n, 0), (n, n))
         .copy_from(&(-z.view((n, 0), (n, n))));
-    let p = lhs
-        .svd(true, true)
-        .solve(&rhs, 1e-12)
-        .map_err(|e| fail(e))?;
+    let p = lhs.svd(true, true).solve(&rhs, 1e-12).map_err(&fail)?;
     let p = (&p + p.transpose()) * 0.5;
     let residual = a.transpose() * &p + &p * a - &p * &g * &p + q;
     let scale = (a.transpose() * &p).norm() + q.norm() + (&p * &g * &p).norm();
-    if !(residual.norm() <= 1e-8 * scale.max(1.0)) {
+    if residual
+        .norm()
+        .partial_cmp(&(1e-8 * scale.max(1.0)))
+        .is_none_or(Ordering::is_gt)
+    {
         return Err(fail(&format!(
             "residual {:.2e} (the linearisation is not stabilisable)",
             residual.norm()
@@ -119,7 +122,7 @@ pub fn care(
         .iter()
         .map(|l| l.re)
         .fold(f64::NEG_INFINITY, f64::max);
-    if !(worst < 0.0) {
+    if worst.partial_cmp(&0.0).is_none_or(Ordering::is_ge) {
         return Err(fail(&format!(
             "A − BR⁻¹BᵀP has an eigenvalue with real part {worst:.3e} ≥ 0 (not stabilisable)"
         )));
@@ -158,7 +161,11 @@ pub fn origin_term(
     let sv: Vec<f64> = svd.singular_values.iter().copied().collect();
     let s_max = sv.iter().copied().fold(0.0, f64::max);
     let s_min = sv.iter().copied().fold(f64::INFINITY, f64::min);
-    if !(s_min > 1e-9 * s_max) || sv.len() < j.ncols() {
+    if s_min
+        .partial_cmp(&(1e-9 * s_max))
+        .is_none_or(Ordering::is_le)
+        || sv.len() < j.ncols()
+    {
         return Err(RiccatiError::RankDeficient(sv));
     }
     let j_pinv = svd
@@ -171,7 +178,7 @@ pub fn origin_term(
         .iter()
         .copied()
         .fold(f64::INFINITY, f64::min);
-    if !(lam_min > 0.0) {
+    if lam_min.partial_cmp(&0.0).is_none_or(Ordering::is_le) {
         return Err(RiccatiError::NoSolution(format!(
             "P is not positive definite (λ_min = {lam_min:.3e})"
         )));
