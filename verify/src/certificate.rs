@@ -105,6 +105,10 @@ pub struct Certificate {
     /// systems and for certificates written before it existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub closed_loop: Option<ClosedLoopCertificate>,
+    /// Why there is no closed-loop section, when a run knows (data-only
+    /// systems: no plant); set by [`Certificate::lifted_only`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub no_closed_loop: Option<String>,
     /// Present when the run's budget (`--time-limit`, Ctrl-C) ended the run
     /// before its loop finished: why, and where it was.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -215,12 +219,28 @@ impl Certificate {
             leaves: result.leaves.clone(),
             closed_loop: None,
             stopped: None,
+            no_closed_loop: None,
         }
     }
 
     /// Record that the run was stopped early.
     pub fn with_stopped(mut self, stop: StopRecord) -> Self {
         self.stopped = Some(stop);
+        self
+    }
+
+    /// Mark the certificate as the lifted-model one only: no closed-loop
+    /// section, `why` recorded in `no_closed_loop`, and the claim says that it
+    /// is about the learned lifted model only, not the true plant.
+    pub fn lifted_only(mut self, why: &str) -> Self {
+        self.closed_loop = None;
+        self.no_closed_loop = Some(format!("no closed-loop certificate: {why}"));
+        self.claim = format!(
+            "about the learned lifted model only (z = Phi(x), dz/dt = A z + sum_i (Q_i z + q_i) u_i \
+             from the fitted K_d, B_i, c_i), not about the true plant: {}. Nothing is claimed \
+             about the true closed loop",
+            self.claim
+        );
         self
     }
 
