@@ -21,6 +21,8 @@ fn tiny_spec_affine(kind: ClfKind, zero_bias: bool, affine: bool) -> SystemSpec 
     s.network.decoder_hidden = vec![4];
     s.network.clf_kind = kind;
     s.network.clf_origin = ClfOrigin::Free;
+    // L_level off unless a test turns it on (the preset's 0.01 would enter every total)
+    s.loss.level = 0.0;
     s.network.clf_hidden = vec![3];
     s.network.clf_rows = 2;
     s
