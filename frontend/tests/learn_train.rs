@@ -105,7 +105,7 @@ fn cartpole_default_training() {
 fn a_stopped_budget_ends_training_between_epochs() {
     use symbolic::budget::{Budget, StopCause};
     let spec = builtin("pendulum").expect("builtin");
-    let all = generate(&spec, 10, 50, 1);
+    let all = generate(&spec, 10, 50, 1).expect("the pendulum has a plant");
     let mut opts = TrainOptions::from_spec(&spec);
     opts.lyap_uniform = 200;
     opts.lyap_data = 100;
