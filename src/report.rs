@@ -533,32 +533,21 @@ pub fn evidence_markdown(ev: &DataEvidence) -> String {
         w.transitions, w.excluded
     );
     let _ = writeln!(s, "| figure | value |\n|---|---|");
-    let _ = writeln!(
-        s,
-        "| W(x_(k+1)) < W(x_k), measured | {} |",
-        pct(w.measured_decrease)
-    );
-    let _ = writeln!(
-        s,
-        "| ΔW < 0, predicted by the model | {} |",
-        pct(w.predicted_decrease)
-    );
-    let _ = writeln!(s, "| sign of ΔW agrees | {} |", pct(w.sign_agreement));
-    let _ = writeln!(
-        s,
-        "| correlation of predicted and measured ΔW | {} |",
-        w.correlation.map_or("–".into(), |v| format!("{v:.4}"))
-    );
-    let _ = writeln!(
-        s,
-        "| mean abs error of the predicted ΔW | {} |",
-        f(w.mean_abs_error)
-    );
-    let _ = writeln!(
-        s,
-        "| mean abs measured ΔW (scale) | {} |\n",
-        f(w.mean_abs_measured)
-    );
+    let rows = [
+        ("W(x_(k+1)) < W(x_k), measured", pct(w.measured_decrease)),
+        ("ΔW < 0, predicted by the model", pct(w.predicted_decrease)),
+        ("sign of ΔW agrees", pct(w.sign_agreement)),
+        (
+            "correlation of predicted and measured ΔW",
+            w.correlation.map_or("–".into(), |v| format!("{v:.4}")),
+        ),
+        ("mean abs error of the predicted ΔW", f(w.mean_abs_error)),
+        ("mean abs measured ΔW (scale)", f(w.mean_abs_measured)),
+    ];
+    for (figure, value) in rows {
+        let _ = writeln!(s, "| {figure} | {value} |");
+    }
+    let _ = writeln!(s);
     let _ = writeln!(
         s,
         "The logged inputs are not the controller's, so W need not decrease along them; the \

@@ -707,6 +707,31 @@ impl<'s> Reader<'s> {
         })
     }
 
+    /// One of the spellings in `options`, mapped to its value; anything else
+    /// is an error listing the spellings (`expected "a" or "b", found "c"`).
+    fn choice<T: Copy>(
+        &self,
+        v: &Val<'_>,
+        field: &str,
+        options: &[(&str, T)],
+    ) -> Result<T, SpecError> {
+        let got = self.string(v, field)?;
+        if let Some((_, value)) = options.iter().find(|(name, _)| *name == got) {
+            return Ok(*value);
+        }
+        let quoted: Vec<String> = options.iter().map(|(n, _)| format!("\"{n}\"")).collect();
+        let listed = match quoted.split_last() {
+            Some((last, [])) => last.clone(),
+            Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+            None => String::new(),
+        };
+        Err(self.err(
+            v.span().start,
+            field,
+            format!("expected {listed}, found \"{got}\""),
+        ))
+    }
+
     fn array<'t, 'i>(&self, v: &'t Val<'i>, field: &str) -> Result<&'t [Val<'i>], SpecError> {
         match v.get_ref() {
             DeValue::Array(a) => Ok(a),
@@ -1237,17 +1262,11 @@ impl SystemSpec {
 
         let preset = match Reader::get(root, "preset") {
             None => Preset::Koopcert,
-            Some(v) => match rd.string(v, "preset")? {
-                "koopcert" => Preset::Koopcert,
-                "paper" => Preset::Paper,
-                other => {
-                    return Err(rd.err(
-                        v.span().start,
-                        "preset",
-                        format!("expected \"koopcert\" or \"paper\", found \"{other}\""),
-                    ))
-                }
-            },
+            Some(v) => rd.choice(
+                v,
+                "preset",
+                &[Preset::Koopcert, Preset::Paper].map(|p| (p.name(), p)),
+            )?,
         };
 
         // [network]
@@ -1265,31 +1284,19 @@ impl SystemSpec {
                     "input_affine" => network.input_affine = rd.boolean(v, &field)?,
                     "decoder_hidden" => network.decoder_hidden = rd.widths(v, &field)?,
                     "clf" => {
-                        network.clf_kind = match rd.string(v, &field)? {
-                            "quadratic" => ClfKind::Quadratic,
-                            "mlp" => ClfKind::Mlp,
-                            other => {
-                                return Err(rd.err(
-                                    v.span().start,
-                                    &field,
-                                    format!("expected \"quadratic\" or \"mlp\", found \"{other}\""),
-                                ))
-                            }
-                        }
+                        network.clf_kind = rd.choice(
+                            v,
+                            &field,
+                            &[ClfKind::Quadratic, ClfKind::Mlp].map(|k| (k.name(), k)),
+                        )?
                     }
                     "clf_origin" => {
                         origin_span = Some(v.span().start);
-                        network.clf_origin = match rd.string(v, &field)? {
-                            "free" => ClfOrigin::Free,
-                            "riccati" => ClfOrigin::Riccati,
-                            other => {
-                                return Err(rd.err(
-                                    v.span().start,
-                                    &field,
-                                    format!("expected \"free\" or \"riccati\", found \"{other}\""),
-                                ))
-                            }
-                        }
+                        network.clf_origin = rd.choice(
+                            v,
+                            &field,
+                            &[ClfOrigin::Free, ClfOrigin::Riccati].map(|o| (o.name(), o)),
+                        )?
                     }
                     "clf_hidden" => network.clf_hidden = rd.widths(v, &field)?,
                     "clf_rows" => network.clf_rows = rd.positive_usize(v, &field)?,
@@ -1356,17 +1363,8 @@ impl SystemSpec {
                     continue;
                 }
                 if k.get_ref() == "dyn_weight" {
-                    loss.dyn_relative = match rd.string(v, &field)? {
-                        "uniform" => false,
-                        "relative" => true,
-                        other => {
-                            return Err(rd.err(
-                                v.span().start,
-                                &field,
-                                format!("expected \"uniform\" or \"relative\", found \"{other}\""),
-                            ))
-                        }
-                    };
+                    loss.dyn_relative =
+                        rd.choice(v, &field, &[("uniform", false), ("relative", true)])?;
                     continue;
                 }
                 let x = rd.number(v, &field)?;

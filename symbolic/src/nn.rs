@@ -263,36 +263,22 @@ pub struct OriginQuadratic {
 impl OriginQuadratic {
     /// `‖M z‖²` in f64.
     pub fn eval(&self, z: &[f64]) -> f64 {
-        self.m
-            .iter()
-            .map(|row| {
-                let s: f64 = row.iter().zip(z).map(|(a, b)| a * b).sum();
-                s * s
-            })
-            .sum()
+        self.jvp(z, &[]).0
     }
 
     /// `‖M z‖²` and `2 (M z)·(M t)` for each tangent `t`, in f64.
     pub fn jvp(&self, z: &[f64], tangents: &[Vec<f64>]) -> (f64, Vec<f64>) {
-        let mz: Vec<f64> = self.m.iter().map(|r| dot64(r, z)).collect();
+        let mz = mat_vec(&self.m, z);
         let v = mz.iter().map(|a| a * a).sum();
         let d = tangents
             .iter()
             .map(|t| {
-                2.0 * self
-                    .m
-                    .iter()
-                    .zip(&mz)
-                    .map(|(r, a)| a * dot64(r, t))
-                    .sum::<f64>()
+                let mt = mat_vec(&self.m, t);
+                2.0 * mz.iter().zip(&mt).map(|(a, b)| a * b).sum::<f64>()
             })
             .collect();
         (v, d)
     }
-}
-
-fn dot64(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 impl Clf {
@@ -315,9 +301,7 @@ impl Clf {
                     let zeros: Vec<Id> = z.iter().map(|_| g.constant(0.0)).collect();
                     let w0 = net.build(g, &zeros);
                     w = w.iter().zip(&w0).map(|(&a, &b)| g.sub(a, b)).collect();
-                    for row in &o.m {
-                        let cs: Vec<Id> = row.iter().map(|&c| g.constant(c)).collect();
-                        let mz = g.dot(&cs, z);
+                    for mz in mat_vec_ir(g, &o.m, z) {
                         terms.push(g.mul(mz, mz));
                     }
                 }

@@ -797,17 +797,7 @@ fn cancelled(
     };
     // c_r over the leaves so far that meet the ball (0 if none yet): the
     // certificate needs a finite number, and without a level it claims nothing
-    let c_r = leaves
-        .iter()
-        .filter(|l| {
-            let b: Vec<Interval> =
-                l.lo.iter()
-                    .zip(&l.hi)
-                    .map(|(&a, &h)| Interval { lo: a, hi: h })
-                    .collect();
-            region.box_meets_ball(&b)
-        })
-        .map(|l| l.w_hi)
+    let c_r = ball_w_hi(&leaves, region)
         .filter(|w| w.is_finite())
         .fold(0.0, f64::max);
     RoaResult {
@@ -852,6 +842,21 @@ impl RoaResult {
     }
 }
 
+/// The proved upper bounds of W on the leaves that meet the closed ball B_r.
+fn ball_w_hi<'a>(leaves: &'a [ClLeaf], region: &'a Region) -> impl Iterator<Item = f64> + 'a {
+    leaves
+        .iter()
+        .filter(|l| {
+            let b: Vec<Interval> =
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(&a, &h)| Interval { lo: a, hi: h })
+                    .collect();
+            region.box_meets_ball(&b)
+        })
+        .map(|l| l.w_hi)
+}
+
 #[allow(clippy::too_many_arguments)]
 fn finish(
     c: &ClosedLoopConditions,
@@ -885,23 +890,8 @@ fn finish(
     }
     let level = bound.is_finite().then(|| bound.next_down());
     // c_r: W over every leaf that meets the closed ball
-    let c_r = leaves
-        .iter()
-        .filter(|l| {
-            let b: Vec<Interval> =
-                l.lo.iter()
-                    .zip(&l.hi)
-                    .map(|(&a, &h)| Interval { lo: a, hi: h })
-                    .collect();
-            region.box_meets_ball(&b)
-        })
-        .map(|l| {
-            if l.w_hi.is_nan() {
-                f64::INFINITY
-            } else {
-                l.w_hi
-            }
-        })
+    let c_r = ball_w_hi(&leaves, region)
+        .map(|w| if w.is_nan() { f64::INFINITY } else { w })
         .fold(f64::NEG_INFINITY, f64::max)
         .max(0.0);
     // tighten the certified volume: proved leaves that straddle the level set

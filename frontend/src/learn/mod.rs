@@ -270,9 +270,9 @@ pub struct Trainer {
     history: Vec<EpochRecord>,
     epoch: usize,
     lr_now: f64,
-    /// The plant's linearisation `(A, B)` at 0 (unscaled) and ū, when the CLF's
+    /// The plant's linearisation `(A, B)` at 0 (unscaled), when the CLF's
     /// origin term comes from the Riccati equation.
-    origin_plant: Option<(nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>, f64)>,
+    origin_plant: Option<symbolic::plant::Linearisation>,
 }
 
 impl Trainer {
@@ -599,10 +599,9 @@ impl Trainer {
     }
 
     /// The plant's linearisation for the Riccati origin term, if the spec asks for it.
-    #[allow(clippy::type_complexity)]
     fn origin_plant(
         spec: &SystemSpec,
-    ) -> Result<Option<(nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>, f64)>, LearnError> {
+    ) -> Result<Option<symbolic::plant::Linearisation>, LearnError> {
         if spec.network.clf_origin != ClfOrigin::Riccati {
             return Ok(None);
         }
@@ -614,22 +613,19 @@ impl Trainer {
         let plant = spec
             .require_plant("the Riccati origin term")
             .map_err(|e| LearnError::RiccatiSetup(format!("{e}; set clf_origin = \"free\"")))?;
-        let lin = plant.linearisation();
-        let n = spec.states.len();
-        let m = spec.inputs.len();
-        let a = nalgebra::DMatrix::from_fn(n, n, |r, c| lin.a[r][c]);
-        let b = nalgebra::DMatrix::from_fn(n, m, |r, c| lin.b[r][c]);
-        Ok(Some((a, b, spec.u_bar)))
+        Ok(Some(plant.linearisation()))
     }
 
     /// Recompute the CLF's Riccati origin term for the current encoder:
     /// `P` of the scaled linearisation `Ã = S A S⁻¹`, `B̃ = S B`, carried
     /// through `J = E′(0)` (z = E(x̃) − E(0), x̃ = S x).
     fn refresh_origin_term(&mut self) -> Result<(), LearnError> {
-        let Some((a, b, u_bar)) = &self.origin_plant else {
+        let Some(lin) = &self.origin_plant else {
             return Ok(());
         };
         let n = self.n;
+        let a = nalgebra::DMatrix::from_fn(n, n, |r, c| lin.a[r][c]);
+        let b = nalgebra::DMatrix::from_fn(n, self.m, |r, c| lin.b[r][c]);
         let s = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(self.scale.clone()));
         let s_inv = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
             n,
@@ -637,7 +633,7 @@ impl Trainer {
         ));
         let a_s = &s * a * &s_inv;
         let b_s = &s * b;
-        let p = riccati::bryson_care(&a_s, &b_s, *u_bar)?;
+        let p = riccati::bryson_care(&a_s, &b_s, self.opts.loss.u_bar)?;
         let units: Vec<Vec<f64>> = (0..n)
             .map(|i| (0..n).map(|k| f64::from(u8::from(i == k))).collect())
             .collect();
