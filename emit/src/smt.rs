@@ -223,6 +223,74 @@ pub fn real_literal(v: f64) -> Option<String> {
     })
 }
 
+/// A finite f64 as its odd mantissa and binary exponent: `v = m·2^e` with
+/// `m` odd (or `(0, 0)` for zero). Exact; `None` for NaN/∞.
+pub fn dyadic_parts(v: f64) -> Option<(i64, i32)> {
+    if !v.is_finite() {
+        return None;
+    }
+    if v == 0.0 {
+        return Some((0, 0));
+    }
+    let bits = v.to_bits();
+    let exp_bits = ((bits >> 52) & 0x7ff) as i32;
+    let frac = bits & ((1u64 << 52) - 1);
+    let (mut m, mut e) = if exp_bits == 0 {
+        (frac, -1074)
+    } else {
+        (frac | (1u64 << 52), exp_bits - 1075)
+    };
+    let tz = m.trailing_zeros();
+    m >>= tz;
+    e += tz as i32;
+    let m = m as i64;
+    Some((if bits >> 63 == 1 { -m } else { m }, e))
+}
+
+/// The decimal digits of `2^k` for `k = 0 ..= 1074` (computed once).
+fn pow2_digits() -> &'static [String] {
+    static P: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+    P.get_or_init(|| {
+        let mut n = BigDec::from_u64(1);
+        let mut v = Vec::with_capacity(1075);
+        for _ in 0..=1074 {
+            v.push(n.to_digits());
+            n.mul_small(2);
+        }
+        v
+    })
+}
+
+/// A finite f64 as the shortest of two exact SMT-LIB spellings: the exact
+/// decimal ([`real_literal`]) or the dyadic quotient `(/ m.0 2^k.0)` (`m` odd,
+/// `2^k` written in decimal). Both denote exactly the same rational; the
+/// dyadic form has at most 17 + ⌈0.302·k⌉ digits where the decimal has `k`
+/// fractional digits (`1e-18` is 48 characters instead of 106). Negatives are
+/// `(- …)`. Returns `None` for NaN/∞.
+pub fn short_literal(v: f64) -> Option<String> {
+    let (m, e) = dyadic_parts(v)?;
+    if e >= 0 || m == 0 {
+        return real_literal(v);
+    }
+    // decimal: the integer part and exactly -e fractional digits
+    let k = (-e) as usize;
+    let dec_len = k + 2 + (v.abs().log10().max(0.0) as usize);
+    let den = &pow2_digits()[k];
+    let num = m.unsigned_abs().to_string();
+    let dy_len = num.len() + den.len() + 9;
+    if dec_len <= dy_len {
+        return real_literal(v);
+    }
+    let q = format!("(/ {num}.0 {den}.0)");
+    Some(if m < 0 { format!("(- {q})") } else { q })
+}
+
+/// [`short_literal`] for values known to be finite (panics otherwise; use
+/// only for values that were checked).
+pub fn short_lit(v: f64) -> String {
+    short_literal(v).unwrap_or_else(|| panic!("non-finite value {v} has no SMT-LIB literal"))
+}
+
 /// [`real_literal`] for values known to be finite (panics otherwise; use
 /// only for end points that were checked).
 pub fn lit(v: f64) -> String {
@@ -571,6 +639,75 @@ mod tests {
         );
         assert!(!real_literal(-1.5e-5).unwrap().contains('e'));
         assert!(exact_decimal(f64::NAN).is_none());
+    }
+
+    /// The value of a literal written by [`short_literal`], rebuilt exactly in
+    /// f64 (the denominator's digits are checked to be exactly those of `2^k`).
+    fn parse_short(s: &str) -> f64 {
+        let (neg, body) = match s.strip_prefix("(- ").and_then(|r| r.strip_suffix(')')) {
+            Some(b) => (true, b),
+            None => (false, s),
+        };
+        let v = match body.strip_prefix("(/ ").and_then(|r| r.strip_suffix(')')) {
+            Some(q) => {
+                let (m, d) = q.split_once(' ').unwrap();
+                let m: f64 = m.parse().unwrap();
+                let den: f64 = d.parse().unwrap();
+                let bits = den.to_bits();
+                assert_eq!(bits & ((1u64 << 52) - 1), 0, "{d} is not a power of two");
+                let k = ((bits >> 52) & 0x7ff) as i64 - 1023;
+                let mut p = BigDec::from_u64(1);
+                for _ in 0..k {
+                    p.mul_small(2);
+                }
+                assert_eq!(format!("{}.0", p.to_digits()), d, "2^{k}");
+                m / den
+            }
+            None => body.parse::<f64>().unwrap(),
+        };
+        if neg {
+            -v
+        } else {
+            v
+        }
+    }
+
+    #[test]
+    fn short_literals_are_exact_and_short() {
+        assert_eq!(short_literal(0.5).unwrap(), "0.5");
+        assert_eq!(short_literal(-2.0).unwrap(), "(- 2.0)");
+        assert_eq!(short_literal(0.0).unwrap(), "0.0");
+        assert_eq!(
+            short_literal(0.1).unwrap(),
+            "(/ 3602879701896397.0 36028797018963968.0)"
+        );
+        assert!(short_literal(f64::INFINITY).is_none());
+        let mut x = 0x1234_5678_9abc_def0u64;
+        for _ in 0..2000 {
+            // xorshift over all bit patterns of finite values
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let v = f64::from_bits(x);
+            if !v.is_finite() || v.abs() < 1e-290 {
+                continue;
+            }
+            let s = short_literal(v).unwrap();
+            assert!(s.len() <= real_literal(v).unwrap().len(), "{v:e}: {s}");
+            assert_eq!(parse_short(&s).to_bits(), v.to_bits(), "{v:e}: {s}");
+        }
+        for v in [
+            1e-18,
+            3.4276851827961166e-19,
+            -0.0048126038831310305,
+            1.0 / 3.0,
+        ] {
+            let s = short_literal(v).unwrap();
+            assert_eq!(parse_short(&s), v, "{s}");
+            assert!(s.len() < 64, "{v:e}: {s}");
+        }
+        let (m, e) = dyadic_parts(-0.375).unwrap();
+        assert_eq!((m, e), (-3, -3));
     }
 
     #[test]
