@@ -1,8 +1,9 @@
 //! `koopcert check`: re-check a certificate folder independently of the
 //! prover's search code (rebuilds the conditions from the model copy without
 //! egg, checks that the leaf boxes cover X, re-proves every leaf); with
-//! `--solver z3|cvc5|yices`, also writes the per-box SMT-LIB lemma files into
-//! `DIR/smt/per_box/` and has the external solver re-check every one of them.
+//! `--solver z3|cvc5|yices`, also writes the per-box SMT-LIB lemmas of every
+//! leaf and has the external solver re-check all of them (streamed to a few
+//! solver processes; the files are kept in `DIR/smt/per_box/` with `--keep-smt`).
 
 use std::path::PathBuf;
 
@@ -16,23 +17,63 @@ pub struct Args {
     /// Also re-check every leaf box with this external solver (z3, cvc5, yices).
     #[arg(long)]
     pub solver: Option<String>,
-    /// Per-file timeout of the external solver, seconds.
+    /// Per-box timeout of the external solver, seconds.
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f64,
     /// Bisection levels allowed to refine a leaf the lemmas cannot prove
     /// (capped at `verify::solver::certify::MAX_REFINE_CAP` = 8).
     #[arg(long, default_value_t = verify::solver::certify::MAX_REFINE_CAP)]
     pub max_refine: usize,
+    /// Lemma format: `ground` (closed formulas, a few checks per box, streamed
+    /// to few processes) or `quantified` (one check per node step and one
+    /// process per box, as before; ~15x slower on z3).
+    #[arg(long, default_value = "ground")]
+    pub lemmas: String,
+    /// Also keep the lemma files in `DIR/smt/per_box/` (with a manifest that
+    /// `koopcert smt`-style re-runs read); by default they are only streamed.
+    #[arg(long)]
+    pub keep_smt: bool,
+    /// Leaf boxes per solver process.
+    #[arg(long, default_value_t = verify::solver::certify::RECHECK_BATCH)]
+    pub batch: usize,
 }
 
-/// Write the per-box lemma files of a proved certificate and re-run them with
-/// `solver`. Errors unless every check was answered `unsat`.
-pub fn recheck_with_solver(
-    dir: &std::path::Path,
-    solver: &str,
-    timeout: f64,
-    max_refine: usize,
-) -> anyhow::Result<()> {
+/// How `--solver` re-checks (shared by `check` and `verify`).
+#[derive(Clone, Debug)]
+pub struct RecheckArgs {
+    /// Solver name.
+    pub solver: String,
+    /// Per-box timeout, seconds.
+    pub timeout: f64,
+    /// Refinement levels.
+    pub max_refine: usize,
+    /// Lemma format name.
+    pub lemmas: String,
+    /// Keep the files.
+    pub keep_smt: bool,
+    /// Leaf boxes per process.
+    pub batch: usize,
+}
+
+impl RecheckArgs {
+    /// Defaults for `solver` with a per-box `timeout`.
+    pub fn new(solver: &str, timeout: f64) -> Self {
+        RecheckArgs {
+            solver: solver.into(),
+            timeout,
+            max_refine: verify::solver::certify::MAX_REFINE_CAP,
+            lemmas: "ground".into(),
+            keep_smt: false,
+            batch: verify::solver::certify::RECHECK_BATCH,
+        }
+    }
+}
+
+/// Write the per-box lemmas of a proved certificate and have `solver`
+/// re-check them (streamed; files only with `keep_smt`). Prints the counts,
+/// time, bytes sent and written, and errors unless every check was answered
+/// `unsat` and the boxes tile X.
+pub fn recheck_with_solver(dir: &std::path::Path, a: &RecheckArgs) -> anyhow::Result<()> {
     let cert = verify::certificate::read_certificate(dir)?;
     anyhow::ensure!(
         cert.verdict == "proved",
@@ -40,6 +81,16 @@ pub fn recheck_with_solver(
         dir.display(),
         cert.verdict
     );
+    let format = verify::solver::lemmas::LemmaFormat::from_name(&a.lemmas).with_context(|| {
+        format!(
+            "--lemmas: unknown format '{}' (ground, quantified)",
+            a.lemmas
+        )
+    })?;
+    let kind = verify::solver::SolverKind::from_name(&a.solver)
+        .filter(|k| *k != verify::solver::SolverKind::DReal)
+        .with_context(|| format!("--solver: unknown solver '{}' (z3, cvc5, yices)", a.solver))?;
+    let solver = verify::solver::Solver::detect(kind)?;
     let (model, _) = verify::load_model(&dir.join(&cert.model_file))?;
     // the lemmas re-prove the graph the prover proved (egg-simplified when the
     // certificate records egg runs; `koopcert audit` validates that step)
@@ -47,37 +98,40 @@ pub fn recheck_with_solver(
     let region = verify::Region::from_model(&model);
     let leaves = verify::solver::certify::leaves_from_proof(&cert.leaves)
         .context("the certificate's leaves do not form a proof")?;
-    let w = verify::solver::certify::write_queries(
-        dir,
-        &c,
-        &region,
-        Some(&leaves),
-        max_refine,
-        Some(&cert.margins),
+    let opts = verify::solver::certify::RecheckOptions {
+        timeout: std::time::Duration::from_secs_f64(a.timeout),
+        format,
+        max_depth: a.max_refine,
+        batch: a.batch,
+        keep: a.keep_smt.then(|| dir.join("smt/per_box")),
+    };
+    let s = verify::solver::certify::recheck_leaves(
+        &c.graph,
+        &c.roots,
+        &region.x_lb,
+        &region.x_ub,
+        region.r,
+        &leaves,
+        &solver,
+        &opts,
     )?;
-    if let Some(m) = &w.per_box {
-        let checks: usize = m.files.iter().map(|f| f.checks).sum();
-        println!(
-            "{:<30} {} files, {checks} checks, {} leaves not written",
-            "per-box lemma files",
-            m.files.len(),
-            m.not_written.len()
-        );
-    }
-    let t0 = std::time::Instant::now();
-    let ok = super::smt::recheck_certificate(dir, solver, timeout)?;
     println!(
-        "{:<30} {:.1}",
-        "external re-check time (s)",
-        t0.elapsed().as_secs_f64()
+        "{:<30} {} boxes for {} leaves ({} lemmas), {} leaves not written",
+        "per-box lemmas",
+        s.files_unsat + s.files_other,
+        leaves.len(),
+        s.lemmas,
+        s.leaves_not_written
     );
+    super::smt::print_recheck(&s);
     anyhow::ensure!(
-        ok,
-        "{solver} did not answer unsat on every per-box check: NOT re-checked"
+        s.all_rechecked(),
+        "{} did not answer unsat on every per-box check: NOT re-checked",
+        a.solver
     );
     println!(
-        "{:<30} every per-box check unsat ({solver})",
-        "external re-check"
+        "{:<30} every per-box check unsat ({})",
+        "external re-check", a.solver
     );
     Ok(())
 }
@@ -153,9 +207,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     anyhow::ensure!(headline.1, "certificate NOT confirmed");
     match &args.solver {
-        Some(solver) if rep.verdict == "proved" => {
-            recheck_with_solver(&args.dir, solver, args.timeout, args.max_refine)
-        }
+        Some(solver) if rep.verdict == "proved" => recheck_with_solver(
+            &args.dir,
+            &RecheckArgs {
+                solver: solver.clone(),
+                timeout: args.timeout,
+                max_refine: args.max_refine,
+                lemmas: args.lemmas.clone(),
+                keep_smt: args.keep_smt,
+                batch: args.batch,
+            },
+        ),
         _ => Ok(()),
     }
 }

@@ -394,7 +394,15 @@ fn step_audit_and_queries(
     let region = Region::from_model(model);
     // dReal's δ below the proved margins when there is a proof
     let margins = matches!(proof.verdict, verify::Verdict::Proved).then_some(&proof.margins);
-    let w = verify::solver::certify::write_queries(cert_dir, &c, &region, None, 0, margins)?;
+    let w = verify::solver::certify::write_queries(
+        cert_dir,
+        &c,
+        &region,
+        None,
+        0,
+        margins,
+        verify::solver::lemmas::LemmaFormat::Ground,
+    )?;
     // the closed-loop claim as a dReal query, when a level is certified
     let cond = ClosedLoopConditions::build(model, &spec.plant_ir(), closed.law)?;
     if let Some(q) = verify::closed_loop::closed_loop_dreal_query(&cond, &region, closed) {

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use verify::prover::Verdict;
 use verify::solver::certify::{leaves_from_proof, recheck_per_box, write_atomic, write_queries};
+use verify::solver::lemmas::LemmaFormat;
 use verify::solver::queries::Falsification;
 use verify::solver::{Solver, SolverKind};
 use verify::{prove, Conditions, ProverConfig, Region};
@@ -34,9 +35,13 @@ pub struct Args {
     /// Re-run every per-box file with this solver (z3, cvc5, yices).
     #[arg(long)]
     pub recheck: Option<String>,
-    /// Per-file timeout in seconds for --recheck.
+    /// Per-box timeout in seconds for --recheck.
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f64,
+    /// Lemma format of the per-box files: `ground` (closed formulas, a few
+    /// checks per box) or `quantified` (one check per node step).
+    #[arg(long, default_value = "ground")]
+    pub lemmas: String,
     /// Prover time limit in seconds.
     #[arg(long, default_value_t = 600.0)]
     pub time_limit: f64,
@@ -74,6 +79,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
     };
+    let format = LemmaFormat::from_name(&args.lemmas).with_context(|| {
+        format!(
+            "--lemmas: unknown format '{}' (ground, quantified)",
+            args.lemmas
+        )
+    })?;
     let t1 = Instant::now();
     let w = write_queries(
         &args.out,
@@ -82,6 +93,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         leaves.as_deref(),
         args.max_refine,
         margins.as_ref(),
+        format,
     )?;
     let f = Falsification {
         graph: &c.graph,
@@ -135,12 +147,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Print a re-check summary.
+/// Print a re-check summary: answers, tiling, time, bytes and solver runs.
 pub fn print_recheck(s: &verify::solver::certify::RecheckSummary) {
+    let mb = |b: u64| format!("{:.1} MB", b as f64 / 1e6);
     println!("{:<28} {}", "solver", s.solver);
     println!(
         "{:<28} {} unsat, {} other",
-        "files", s.files_unsat, s.files_other
+        "boxes", s.files_unsat, s.files_other
     );
     println!(
         "{:<28} {} unsat, other {:?}",
@@ -156,33 +169,23 @@ pub fn print_recheck(s: &verify::solver::certify::RecheckSummary) {
         }
     );
     println!(
-        "{:<28} {:.2} s wall, {:.2} s solver total",
-        "time", s.seconds, s.solver_seconds
+        "{:<28} {:.2} s wall, {:.2} s solver total, {:.2} s writing lemmas",
+        "time", s.seconds, s.solver_seconds, s.lemma_seconds
+    );
+    println!(
+        "{:<28} {} sent to the solver, {} of files written",
+        "bytes",
+        mb(s.bytes_sent),
+        mb(s.bytes_written)
+    );
+    println!(
+        "{:<28} {} processes, {} (check-sat), {} boxes re-run alone",
+        "solver runs", s.processes, s.check_sats, s.rerun
     );
     if let Some((t, f)) = &s.slowest {
-        println!("{:<28} {f} ({t:.3} s)", "slowest file");
+        println!("{:<28} {f} ({t:.3} s)", "slowest box");
     }
     for (f, o) in s.failures.iter().take(5) {
         println!("{:<28} {f}: {o}", "not re-checked");
     }
-}
-
-/// For `koopcert check --solver z3|cvc5` and `koopcert verify --solver ...`:
-/// re-run every per-box file under `<cert>/smt/per_box` with the named
-/// solver, print the counts, and return whether everything was re-checked.
-pub fn recheck_certificate(
-    cert_dir: &std::path::Path,
-    solver: &str,
-    timeout_seconds: f64,
-) -> anyhow::Result<bool> {
-    let kind = SolverKind::from_name(solver)
-        .with_context(|| format!("--solver: unknown solver '{solver}' (z3, cvc5, yices)"))?;
-    let solver = Solver::detect(kind)?;
-    let s = recheck_per_box(
-        &cert_dir.join("smt/per_box"),
-        &solver,
-        Duration::from_secs_f64(timeout_seconds),
-    )?;
-    print_recheck(&s);
-    Ok(s.all_rechecked())
 }

@@ -297,16 +297,22 @@ fn external_check(
         }
         return super::check::recheck_with_solver(
             out,
-            solver.kind.name(),
-            args.solver_timeout,
-            verify::solver::certify::MAX_REFINE_CAP,
+            &super::check::RecheckArgs::new(solver.kind.name(), args.solver_timeout),
         );
     }
     let c = Conditions::build(model, !args.no_simplify);
     let region = Region::from_model(model);
     // δ below the proved margins only when there is a proof to re-check
     let margins = matches!(res.verdict, Verdict::Proved).then_some(&res.margins);
-    let w = verify::solver::certify::write_queries(out, &c, &region, None, 0, margins)?;
+    let w = verify::solver::certify::write_queries(
+        out,
+        &c,
+        &region,
+        None,
+        0,
+        margins,
+        verify::solver::lemmas::LemmaFormat::Ground,
+    )?;
     println!("{:<28} {}", "dReal", solver.version);
     println!("{:<28} {}", "dReal delta", w.delta.note);
     let rec = verify::solver::dreal::run_falsification(

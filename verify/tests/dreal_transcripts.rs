@@ -261,9 +261,16 @@ fn fake_dreal_on_the_model_query_reaches_proof_and_rechecked_counterexample() {
     assert!(delta.below_margin, "{delta:?}");
 
     let d = tempfile::tempdir().unwrap();
-    let w =
-        verify::solver::certify::write_queries(d.path(), &cg, &region, None, 0, Some(&res.margins))
-            .unwrap();
+    let w = verify::solver::certify::write_queries(
+        d.path(),
+        &cg,
+        &region,
+        None,
+        0,
+        Some(&res.margins),
+        verify::solver::lemmas::LemmaFormat::Ground,
+    )
+    .unwrap();
     assert_eq!(w.delta, delta);
     let s = fake_dreal();
     let names = good.system.states.clone();

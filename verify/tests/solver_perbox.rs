@@ -12,6 +12,7 @@ use symbolic::Interval;
 use verify::conditions::{failing, Conditions, Region};
 use verify::prover::{prove, ProverConfig, Verdict};
 use verify::solver::certify::{leaves_from_proof, recheck_per_box, write_queries};
+use verify::solver::lemmas::LemmaFormat;
 use verify::solver::queries::Falsification;
 use verify::solver::run::{SolverKind, SolverOutcome};
 use verify::solver::{recheck_model, solver_for_tests};
@@ -73,7 +74,16 @@ fn recheck_scenario(m: symbolic::nn::ModelFile) {
         .map(std::path::PathBuf::from);
     let dir = keep.unwrap_or_else(|| tmp.path().to_path_buf());
     let t1 = Instant::now();
-    let w = write_queries(&dir, &c, &region, Some(&leaves), 12, Some(&res.margins)).unwrap();
+    let w = write_queries(
+        &dir,
+        &c,
+        &region,
+        Some(&leaves),
+        12,
+        Some(&res.margins),
+        LemmaFormat::Ground,
+    )
+    .unwrap();
     let t_write = t1.elapsed().as_secs_f64();
     let man = w.per_box.unwrap();
     assert!(man.not_written.is_empty(), "{:?}", man.not_written);

@@ -5,6 +5,10 @@
 //! * `per_box/box_<leaf>[_<k>].smt2`: one lemma file per (refined) leaf box;
 //! * `per_box/manifest.json`: which file proves which box, the number of
 //!   `(check-sat)` commands in each, and the leaves that could not be written.
+//!
+//! `koopcert check --solver` does not need the files: [`recheck_leaves`]
+//! writes each box's lemmas in memory and streams them to a few solver
+//! processes (the files only with `--keep-smt`).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -14,7 +18,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use symbolic::{Graph, Id, Interval};
 
-use super::lemmas::{bisect, excluded_box_lemmas, BoxLemmas, LemmaError};
+use super::lemmas::{bisect, excluded_box_lemmas, BoxLemmas, LemmaError, LemmaFormat};
 use super::run::{Solver, SolverOutcome};
 
 /// Errors writing query files.
@@ -101,6 +105,9 @@ pub struct LemmaFileEntry {
 pub struct Manifest {
     /// Format tag.
     pub format: String,
+    /// How the lemma files are written (absent in `koopcert-per-box/1`: quantified).
+    #[serde(default = "quantified")]
+    pub lemmas: LemmaFormat,
     /// All files, in leaf order.
     pub files: Vec<LemmaFileEntry>,
     /// Leaves with no complete lemma family (index, reason).
@@ -114,7 +121,14 @@ pub struct Manifest {
 }
 
 /// Manifest format tag.
-pub const MANIFEST_FORMAT: &str = "koopcert-per-box/1";
+pub const MANIFEST_FORMAT: &str = "koopcert-per-box/2";
+
+/// The tag of manifests written before the ground lemma format (still read).
+pub const MANIFEST_FORMAT_V1: &str = "koopcert-per-box/1";
+
+fn quantified() -> LemmaFormat {
+    LemmaFormat::Quantified
+}
 
 /// Sound test that a box lies inside the open ball (same as the prover's).
 fn inside_ball(b: &[Interval], r: f64) -> bool {
@@ -154,13 +168,18 @@ pub fn lemmas_for_box(
     r: f64,
     max_depth: usize,
     comments: &[String],
+    format: LemmaFormat,
 ) -> Result<Vec<(Vec<Interval>, BoxLemmas)>, LemmaError> {
     let max_depth = max_depth.min(MAX_REFINE_CAP);
     let mut out = Vec::new();
     let mut stack = vec![(bx.to_vec(), 0usize)];
     while let Some((b, depth)) = stack.pop() {
         if inside_ball(&b, r) {
-            out.push((b.clone(), excluded_box_lemmas(g, &b, r, comments)));
+            let l = match format {
+                LemmaFormat::Quantified => excluded_box_lemmas(g, &b, r, comments),
+                LemmaFormat::Ground => super::ground::excluded_box(&b, r, comments),
+            };
+            out.push((b.clone(), l));
             continue;
         }
         let mut res = Err(LemmaError::NotProved {
@@ -171,7 +190,8 @@ pub fn lemmas_for_box(
             .iter()
             .filter(|nd| nd.iter().all(|&k| k < roots.len()))
         {
-            res = super::lemmas::box_lemmas_mixed(g, roots, need, &b, comments).map(|(l, _)| l);
+            res = super::lemmas::box_lemmas_mixed(g, roots, need, &b, comments, format)
+                .map(|(l, _)| l);
             match &res {
                 Ok(_) => break,
                 Err(LemmaError::NotProved { .. }) => continue,
@@ -203,6 +223,74 @@ pub fn lemmas_for_box(
 /// and their text dropped, so memory stays bounded by one batch.
 const BATCH: usize = 64;
 
+/// File name of sub-box `k` of leaf `i` (`single`: the leaf was not refined).
+fn box_file_name(i: usize, k: usize, single: bool) -> String {
+    if single {
+        format!("box_{i:05}.smt2")
+    } else {
+        format!("box_{i:05}_{k:03}.smt2")
+    }
+}
+
+fn leaf_comments(i: usize, leaf: &LeafBox) -> Vec<String> {
+    vec![
+        format!(
+            "koopcert per-box lemmas for leaf {i}: x in {:?} .. {:?}",
+            leaf.lo, leaf.hi
+        ),
+        "every (check-sat) below must answer unsat; see verify::solver docs for the argument"
+            .into(),
+    ]
+}
+
+/// The (sub-)box lemma texts of one leaf with their manifest entries.
+fn leaf_lemmas(
+    i: usize,
+    leaf: &LeafBox,
+    g: &Graph,
+    roots: &[Id],
+    r: f64,
+    max_depth: usize,
+    format: LemmaFormat,
+) -> Result<Vec<(LemmaFileEntry, String)>, LemmaError> {
+    let parts = lemmas_for_box(
+        g,
+        roots,
+        &leaf.intervals(),
+        r,
+        max_depth,
+        &leaf_comments(i, leaf),
+        format,
+    )?;
+    let single = parts.len() == 1;
+    Ok(parts
+        .into_iter()
+        .enumerate()
+        .map(|(k, (b, l))| {
+            (
+                LemmaFileEntry {
+                    file: box_file_name(i, k, single),
+                    leaf: i,
+                    lo: b.iter().map(|v| v.lo).collect(),
+                    hi: b.iter().map(|v| v.hi).collect(),
+                    checks: l.checks,
+                    facts: l.facts,
+                    claim: l.claim,
+                },
+                l.text,
+            )
+        })
+        .collect())
+}
+
+fn write_manifest(dir: &Path, m: &Manifest) -> Result<(), CertifyError> {
+    let text = serde_json::to_string_pretty(m).map_err(|e| CertifyError::Manifest {
+        path: dir.join("manifest.json"),
+        detail: e.to_string(),
+    })?;
+    write_atomic(&dir.join("manifest.json"), &text)
+}
+
 /// Write one lemma file per (refined) leaf into `dir` (usually `<cert>/smt/per_box`)
 /// and the manifest. Leaves are processed in parallel batches, each written
 /// out before the next starts; output is deterministic.
@@ -216,62 +304,38 @@ pub fn write_per_box(
     r: f64,
     leaves: &[LeafBox],
     max_depth: usize,
+    format: LemmaFormat,
 ) -> Result<Manifest, CertifyError> {
     let mut files = Vec::new();
     let mut not_written = Vec::new();
     for (c, chunk) in leaves.chunks(BATCH).enumerate() {
-        let results: Vec<BoxResult> = chunk
+        let results: Vec<_> = chunk
             .par_iter()
             .enumerate()
-            .map(|(j, leaf)| {
-                let i = c * BATCH + j;
-                let comments = vec![
-                    format!("koopcert per-box lemmas for leaf {i}: x in {:?} .. {:?}", leaf.lo, leaf.hi),
-                    "every (check-sat) below must answer unsat; see verify::solver docs for the argument".into(),
-                ];
-                lemmas_for_box(g, roots, &leaf.intervals(), r, max_depth, &comments)
-            })
+            .map(|(j, leaf)| leaf_lemmas(c * BATCH + j, leaf, g, roots, r, max_depth, format))
             .collect();
         for (j, res) in results.into_iter().enumerate() {
-            let i = c * BATCH + j;
             match res {
                 Ok(parts) => {
-                    let single = parts.len() == 1;
-                    for (k, (b, l)) in parts.into_iter().enumerate() {
-                        let name = if single {
-                            format!("box_{i:05}.smt2")
-                        } else {
-                            format!("box_{i:05}_{k:03}.smt2")
-                        };
-                        write_atomic(&dir.join(&name), &l.text)?;
-                        files.push(LemmaFileEntry {
-                            file: name,
-                            leaf: i,
-                            lo: b.iter().map(|v| v.lo).collect(),
-                            hi: b.iter().map(|v| v.hi).collect(),
-                            checks: l.checks,
-                            facts: l.facts,
-                            claim: l.claim,
-                        });
+                    for (entry, text) in parts {
+                        write_atomic(&dir.join(&entry.file), &text)?;
+                        files.push(entry);
                     }
                 }
-                Err(e) => not_written.push((i, e.to_string())),
+                Err(e) => not_written.push((c * BATCH + j, e.to_string())),
             }
         }
     }
     let m = Manifest {
         format: MANIFEST_FORMAT.into(),
+        lemmas: format,
         files,
         not_written,
         x_lb: x_lb.to_vec(),
         x_ub: x_ub.to_vec(),
         r,
     };
-    let text = serde_json::to_string_pretty(&m).map_err(|e| CertifyError::Manifest {
-        path: dir.join("manifest.json"),
-        detail: e.to_string(),
-    })?;
-    write_atomic(&dir.join("manifest.json"), &text)?;
+    write_manifest(dir, &m)?;
     Ok(m)
 }
 
@@ -286,7 +350,7 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, CertifyError> {
         path: path.clone(),
         detail: format!("line {} column {}: {e}", e.line(), e.column()),
     })?;
-    if m.format != MANIFEST_FORMAT {
+    if m.format != MANIFEST_FORMAT && m.format != MANIFEST_FORMAT_V1 {
         return Err(CertifyError::Manifest {
             path,
             detail: format!("format '{}', expected '{MANIFEST_FORMAT}'", m.format),
@@ -393,14 +457,16 @@ fn tile_rec(
     ))
 }
 
-/// Counts from re-running the per-box files.
+/// Counts from re-checking the per-box lemmas (streamed or from files).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RecheckSummary {
     /// Solver and version.
     pub solver: String,
-    /// Files whose every answer was `unsat`.
+    /// Lemma format (`ground` or `quantified`).
+    pub lemmas: String,
+    /// Boxes (files) whose every answer was `unsat`.
     pub files_unsat: usize,
-    /// Files with at least one other answer.
+    /// Boxes (files) with at least one other answer.
     pub files_other: usize,
     /// `(check-sat)` answers that were `unsat`.
     pub checks_unsat: usize,
@@ -412,14 +478,26 @@ pub struct RecheckSummary {
     pub tiling_ok: bool,
     /// Tiling problem, if any.
     pub tiling_error: Option<String>,
-    /// Wall-clock seconds for all runs.
+    /// Wall-clock seconds for the whole re-check (lemma writing included when streamed).
     pub seconds: f64,
-    /// Sum of per-file solver seconds.
+    /// Sum of per-box solver seconds.
     pub solver_seconds: f64,
-    /// Slowest file (seconds, name).
+    /// Sum of lemma-writing seconds (all threads; 0 when re-running files).
+    pub lemma_seconds: f64,
+    /// Slowest box (seconds, name).
     pub slowest: Option<(f64, String)>,
-    /// Files that were not all-unsat, with the first non-unsat outcome.
+    /// Boxes that were not all-unsat, with the first non-unsat outcome.
     pub failures: Vec<(String, String)>,
+    /// Bytes sent to the solver processes (stdin).
+    pub bytes_sent: u64,
+    /// Bytes of lemma files written (0 when streamed without keeping files).
+    pub bytes_written: u64,
+    /// Solver processes started.
+    pub processes: usize,
+    /// `(check-sat)` commands sent.
+    pub check_sats: usize,
+    /// Boxes run again on their own because their batch was not trusted.
+    pub rerun: usize,
 }
 
 impl RecheckSummary {
@@ -430,9 +508,60 @@ impl RecheckSummary {
             && self.tiling_ok
             && self.files_unsat > 0
     }
+
+    /// Count one box's answers.
+    fn add_box(&mut self, entry: &LemmaFileEntry, outcomes: &[SolverOutcome], seconds: f64) {
+        self.solver_seconds += seconds;
+        if self.slowest.as_ref().is_none_or(|(t, _)| seconds > *t) {
+            self.slowest = Some((seconds, entry.file.clone()));
+        }
+        let mut first_bad: Option<&SolverOutcome> = None;
+        for o in outcomes {
+            if o.is_unsat() {
+                self.checks_unsat += 1;
+            } else {
+                *self.checks_other.entry(o.name().to_string()).or_default() += 1;
+                first_bad.get_or_insert(o);
+            }
+        }
+        if !outcomes.is_empty()
+            && outcomes.iter().all(SolverOutcome::is_unsat)
+            && outcomes.len() == entry.checks
+        {
+            self.files_unsat += 1;
+        } else {
+            self.files_other += 1;
+            self.failures.push((
+                entry.file.clone(),
+                first_bad.map_or("no answers".into(), |o| format!("{o:?}")),
+            ));
+        }
+    }
+
+    fn add_batch(&mut self, b: &super::stream::BatchReport) {
+        self.bytes_sent += b.bytes_sent;
+        self.processes += b.processes;
+        self.check_sats += b.check_sats;
+        self.rerun += b.rerun;
+    }
+
+    fn tiling(&mut self, x_lb: &[f64], x_ub: &[f64], files: &[LemmaFileEntry]) {
+        let boxes: Vec<(Vec<f64>, Vec<f64>)> =
+            files.iter().map(|f| (f.lo.clone(), f.hi.clone())).collect();
+        match check_tiling(x_lb, x_ub, &boxes) {
+            Ok(()) => self.tiling_ok = true,
+            Err(e) => self.tiling_error = Some(e),
+        }
+    }
 }
 
-/// Re-run every file of a per-box folder with `solver` (parallel, per-file timeout).
+/// Boxes sent to one solver process by the re-checks (leaves for
+/// [`recheck_leaves`], files for [`recheck_per_box`]).
+pub const RECHECK_BATCH: usize = 16;
+
+/// Re-run every file of a per-box folder with `solver`: ground files
+/// [`RECHECK_BATCH`] to a process, any other file on its own (parallel,
+/// `timeout` per box).
 pub fn recheck_per_box(
     dir: &Path,
     solver: &Solver,
@@ -440,49 +569,180 @@ pub fn recheck_per_box(
 ) -> Result<RecheckSummary, CertifyError> {
     let m = read_manifest(dir)?;
     let start = Instant::now();
-    let jobs: Vec<(PathBuf, usize)> = m
-        .files
-        .iter()
-        .map(|f| (dir.join(&f.file), f.checks))
-        .collect();
-    let reports = solver.run_files(&jobs, timeout);
+    let chunks: Vec<&[LemmaFileEntry]> = m.files.chunks(RECHECK_BATCH).collect();
+    let results = chunks
+        .par_iter()
+        .map(|chunk| {
+            let texts = chunk
+                .iter()
+                .map(|f| {
+                    let path = dir.join(&f.file);
+                    fs::read_to_string(&path).map_err(|source| CertifyError::Io { path, source })
+                })
+                .collect::<Result<Vec<String>, CertifyError>>()?;
+            let jobs: Vec<super::stream::Job> = texts
+                .iter()
+                .zip(chunk.iter())
+                .map(|(t, f)| super::stream::Job {
+                    text: t,
+                    checks: f.checks,
+                })
+                .collect();
+            Ok(solver.run_batch(&jobs, timeout))
+        })
+        .collect::<Result<Vec<_>, CertifyError>>()?;
     let mut s = RecheckSummary {
         solver: solver.describe(),
+        lemmas: m.lemmas.name().into(),
         leaves_not_written: m.not_written.len(),
         ..Default::default()
     };
-    for (rep, entry) in reports.iter().zip(&m.files) {
-        s.solver_seconds += rep.seconds;
-        if s.slowest.as_ref().is_none_or(|(t, _)| rep.seconds > *t) {
-            s.slowest = Some((rep.seconds, entry.file.clone()));
-        }
-        let mut first_bad: Option<&SolverOutcome> = None;
-        for o in &rep.outcomes {
-            if o.is_unsat() {
-                s.checks_unsat += 1;
-            } else {
-                *s.checks_other.entry(o.name().to_string()).or_default() += 1;
-                first_bad.get_or_insert(o);
-            }
-        }
-        if rep.all_unsat() && rep.outcomes.len() == entry.checks {
-            s.files_unsat += 1;
-        } else {
-            s.files_other += 1;
-            s.failures.push((
-                entry.file.clone(),
-                first_bad.map_or("no answers".into(), |o| format!("{o:?}")),
-            ));
+    for (chunk, b) in chunks.iter().zip(&results) {
+        s.add_batch(b);
+        for ((entry, o), secs) in chunk.iter().zip(&b.outcomes).zip(&b.seconds) {
+            s.add_box(entry, o, *secs);
         }
     }
-    let boxes: Vec<(Vec<f64>, Vec<f64>)> = m
-        .files
-        .iter()
-        .map(|f| (f.lo.clone(), f.hi.clone()))
-        .collect();
-    match check_tiling(&m.x_lb, &m.x_ub, &boxes) {
-        Ok(()) => s.tiling_ok = true,
-        Err(e) => s.tiling_error = Some(e),
+    s.tiling(&m.x_lb, &m.x_ub, &m.files);
+    s.seconds = start.elapsed().as_secs_f64();
+    Ok(s)
+}
+
+/// How [`recheck_leaves`] runs.
+#[derive(Clone, Debug)]
+pub struct RecheckOptions {
+    /// Per-box time limit of the solver.
+    pub timeout: Duration,
+    /// Lemma format.
+    pub format: LemmaFormat,
+    /// Bisection levels allowed to refine a leaf (capped at [`MAX_REFINE_CAP`]).
+    pub max_depth: usize,
+    /// Leaves per solver process.
+    pub batch: usize,
+    /// Also write the lemma files and the manifest into this folder.
+    pub keep: Option<PathBuf>,
+}
+
+impl Default for RecheckOptions {
+    fn default() -> Self {
+        RecheckOptions {
+            timeout: Duration::from_secs(30),
+            format: LemmaFormat::Ground,
+            max_depth: MAX_REFINE_CAP,
+            batch: RECHECK_BATCH,
+            keep: None,
+        }
+    }
+}
+
+/// What one batch of leaves gave.
+struct LeafBatch {
+    entries: Vec<LemmaFileEntry>,
+    not_written: Vec<(usize, String)>,
+    report: super::stream::BatchReport,
+    lemma_seconds: f64,
+    bytes_written: u64,
+}
+
+/// Write the per-box lemmas of `leaves` in memory and stream them to
+/// `solver` (`opts.batch` leaves per process, batches in parallel): no file
+/// is written unless `opts.keep` names a folder. The summary counts boxes,
+/// answers, bytes sent and written, processes and time.
+#[allow(clippy::too_many_arguments)]
+pub fn recheck_leaves(
+    g: &Graph,
+    roots: &[Id],
+    x_lb: &[f64],
+    x_ub: &[f64],
+    r: f64,
+    leaves: &[LeafBox],
+    solver: &Solver,
+    opts: &RecheckOptions,
+) -> Result<RecheckSummary, CertifyError> {
+    let start = Instant::now();
+    let batch = opts.batch.max(1);
+    let results = leaves
+        .par_chunks(batch)
+        .enumerate()
+        .map(|(c, chunk)| -> Result<LeafBatch, CertifyError> {
+            let t0 = Instant::now();
+            let mut entries = Vec::new();
+            let mut texts = Vec::new();
+            let mut not_written = Vec::new();
+            for (j, leaf) in chunk.iter().enumerate() {
+                let i = c * batch + j;
+                match leaf_lemmas(i, leaf, g, roots, r, opts.max_depth, opts.format) {
+                    Ok(parts) => {
+                        for (e, t) in parts {
+                            entries.push(e);
+                            texts.push(t);
+                        }
+                    }
+                    Err(e) => not_written.push((i, e.to_string())),
+                }
+            }
+            let lemma_seconds = t0.elapsed().as_secs_f64();
+            let mut bytes_written = 0;
+            if let Some(dir) = &opts.keep {
+                for (e, t) in entries.iter().zip(&texts) {
+                    write_atomic(&dir.join(&e.file), t)?;
+                    bytes_written += t.len() as u64;
+                }
+            }
+            let jobs: Vec<super::stream::Job> = texts
+                .iter()
+                .zip(&entries)
+                .map(|(t, e)| super::stream::Job {
+                    text: t,
+                    checks: e.checks,
+                })
+                .collect();
+            let report = solver.run_batch(&jobs, opts.timeout);
+            Ok(LeafBatch {
+                entries,
+                not_written,
+                report,
+                lemma_seconds,
+                bytes_written,
+            })
+        })
+        .collect::<Result<Vec<_>, CertifyError>>()?;
+    let mut s = RecheckSummary {
+        solver: solver.describe(),
+        lemmas: opts.format.name().into(),
+        ..Default::default()
+    };
+    let mut files = Vec::new();
+    let mut not_written = Vec::new();
+    for b in results {
+        s.add_batch(&b.report);
+        s.lemma_seconds += b.lemma_seconds;
+        s.bytes_written += b.bytes_written;
+        for ((entry, o), secs) in b
+            .entries
+            .iter()
+            .zip(&b.report.outcomes)
+            .zip(&b.report.seconds)
+        {
+            s.add_box(entry, o, *secs);
+        }
+        files.extend(b.entries);
+        not_written.extend(b.not_written);
+    }
+    s.leaves_not_written = not_written.len();
+    s.tiling(x_lb, x_ub, &files);
+    if let Some(dir) = &opts.keep {
+        let m = Manifest {
+            format: MANIFEST_FORMAT.into(),
+            lemmas: opts.format,
+            files,
+            not_written,
+            x_lb: x_lb.to_vec(),
+            x_ub: x_ub.to_vec(),
+            r,
+        };
+        write_manifest(dir, &m)?;
+        s.bytes_written += fs::metadata(dir.join("manifest.json")).map_or(0, |m| m.len());
     }
     s.seconds = start.elapsed().as_secs_f64();
     Ok(s)
@@ -526,7 +786,7 @@ pub struct Written {
 /// Write the query families into `<cert>/smt/`: the two falsification queries
 /// (dReal's δ chosen below `margins`, see [`super::dreal::choose_delta`], and
 /// recorded in `smt/falsify_dreal.json`) and, given leaves, the per-box lemma
-/// files (refining up to `max_depth`).
+/// files in `format` (refining up to `max_depth`).
 pub fn write_queries(
     cert_dir: &Path,
     c: &crate::conditions::Conditions,
@@ -534,6 +794,7 @@ pub fn write_queries(
     leaves: Option<&[LeafBox]>,
     max_depth: usize,
     margins: Option<&crate::prover::Margins>,
+    format: LemmaFormat,
 ) -> Result<Written, CertifyError> {
     let smt = cert_dir.join("smt");
     let roots = [c.roots[0], c.roots[1], c.roots[2]];
@@ -570,6 +831,7 @@ pub fn write_queries(
             region.r,
             l,
             max_depth,
+            format,
         )?),
         None => None,
     };

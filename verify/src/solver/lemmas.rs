@@ -22,6 +22,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use emit::smt::{lit, real_literal};
+use serde::{Deserialize, Serialize};
 use symbolic::{Graph, Id, Interval, Op};
 
 /// Why a box has no lemma file.
@@ -150,15 +151,15 @@ fn exp_enclosure(x: f64, tol: f64) -> String {
 
 /// A fact `f(p) ≥ q` (lower) or `f(p) ≤ q` (upper) for `f` = tanh or exp.
 #[derive(Clone, Copy, Debug, PartialEq, PartialOrd)]
-struct Fact {
-    op: Op,
-    p: f64,
-    q: f64,
-    lower: bool,
+pub(super) struct Fact {
+    pub(super) op: Op,
+    pub(super) p: f64,
+    pub(super) q: f64,
+    pub(super) lower: bool,
 }
 
 impl Fact {
-    fn key(&self) -> (u8, u64, u64, bool) {
+    pub(super) fn key(&self) -> (u8, u64, u64, bool) {
         let o = match self.op {
             Op::Tanh => 0,
             _ => 1,
@@ -166,7 +167,7 @@ impl Fact {
         (o, self.p.to_bits(), self.q.to_bits(), self.lower)
     }
 
-    fn uf(&self) -> &'static str {
+    pub(super) fn uf(&self) -> &'static str {
         match self.op {
             Op::Tanh => "f_tanh",
             _ => "f_exp",
@@ -184,18 +185,16 @@ impl Fact {
         )
     }
 
-    /// The query that justifies it (unsat = the fact holds).
-    fn query(&self) -> String {
-        let rel = if self.lower { ">=" } else { "<=" };
-        let (x, value, slack) = match self.op {
-            Op::Tanh => (
-                2.0 * self.p,
-                "(- 1.0 (/ 2.0 (+ e 1.0)))",
-                (self.p.tanh() - self.q).abs(),
-            ),
-            _ => (self.p, "e", (self.p.exp() - self.q).abs()),
+    /// `(x, tol)`: the exponent `x` with `f(p)` a function of `exp(x)`
+    /// (`x = 2p` for tanh, exact: doubling an f64 is exact below overflow;
+    /// `x = p` for exp) and the precision needed on `G = exp(|x|)` for the
+    /// fact to follow from the Taylor enclosure of `G` (an f64 estimate; the
+    /// solver's check is what decides).
+    pub(super) fn plan(&self) -> (f64, f64) {
+        let (x, slack) = match self.op {
+            Op::Tanh => (2.0 * self.p, (self.p.tanh() - self.q).abs()),
+            _ => (self.p, (self.p.exp() - self.q).abs()),
         };
-        // x = 2p is exact (doubling an f64 is exact below overflow)
         let slack = slack.max(f64::MIN_POSITIVE * 1e10);
         let e = x.exp();
         let g = x.abs().exp();
@@ -204,7 +203,17 @@ impl Fact {
             Op::Tanh => slack * (e + 1.0) * (e + 1.0) / 16.0,
             _ => slack / 8.0,
         };
-        let tol = if x < 0.0 { per_e * g * g } else { per_e };
+        (x, if x < 0.0 { per_e * g * g } else { per_e })
+    }
+
+    /// The query that justifies it (unsat = the fact holds).
+    fn query(&self) -> String {
+        let rel = if self.lower { ">=" } else { "<=" };
+        let value = match self.op {
+            Op::Tanh => "(- 1.0 (/ 2.0 (+ e 1.0)))",
+            _ => "e",
+        };
+        let (x, tol) = self.plan();
         let mut s = String::new();
         let _ = writeln!(
             s,
@@ -234,7 +243,7 @@ fn bounds_on(sym: &str, iv: Interval) -> String {
     )
 }
 
-fn check_bounded(g: &Graph, id: Id, iv: Interval) -> Result<(), LemmaError> {
+pub(super) fn check_bounded(g: &Graph, id: Id, iv: Interval) -> Result<(), LemmaError> {
     if iv.lo.is_finite() && iv.hi.is_finite() && iv.lo <= iv.hi {
         Ok(())
     } else {
@@ -349,7 +358,7 @@ pub fn box_lemmas(
     })
 }
 
-type FactMap = BTreeMap<(u8, u64, u64, bool), Fact>;
+pub(super) type FactMap = BTreeMap<(u8, u64, u64, bool), Fact>;
 
 /// The natural-interval node lemmas for the nodes `order` with intervals
 /// `iv` (appended to `lemmas`, end-point facts collected in `facts`);
@@ -578,7 +587,7 @@ fn child_noise(form: &[f64], h: &str, out: &mut String) -> Option<String> {
     Some(h.to_string())
 }
 
-fn form_finite(f: &[f64]) -> bool {
+pub(super) fn form_finite(f: &[f64]) -> bool {
     f.iter().all(|v| v.is_finite())
 }
 
@@ -950,15 +959,50 @@ fn affine_section(
     Ok(checks)
 }
 
+/// How the per-box lemmas are written.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LemmaFormat {
+    /// A few closed formulas per box, decided by exact rational evaluation
+    /// ([`super::ground`]): small, fast, batched into few solver processes.
+    #[default]
+    Ground,
+    /// Many tiny quantifier-free lemmas per box (one `(check-sat)` per node
+    /// step), each with its own variables: the solver also proves the affine
+    /// rules. About 20x larger and 15x slower on z3 (measured: docs).
+    Quantified,
+}
+
+impl LemmaFormat {
+    /// `ground` or `quantified`.
+    pub fn name(self) -> &'static str {
+        match self {
+            LemmaFormat::Ground => "ground",
+            LemmaFormat::Quantified => "quantified",
+        }
+    }
+
+    /// Parse a name as written on the command line.
+    pub fn from_name(s: &str) -> Option<LemmaFormat> {
+        match s {
+            "ground" => Some(LemmaFormat::Ground),
+            "quantified" => Some(LemmaFormat::Quantified),
+            _ => None,
+        }
+    }
+}
+
 /// Lemma file proving `roots[k] < 0` for every `k` in `need` on the box,
 /// each root by natural intervals if they prove it, else by its affine
-/// form (see the [module docs](super)). Fails (so the caller refines) if neither proves a root.
+/// form (see the [module docs](super)), written in `format`. Fails (so the
+/// caller refines) if neither proves a root.
 pub fn box_lemmas_mixed(
     g: &Graph,
     roots: &[Id],
     need: &[usize],
     bx: &[Interval],
     comments: &[String],
+    format: LemmaFormat,
 ) -> Result<(BoxLemmas, Vec<RootArgument>), LemmaError> {
     let targets: Vec<Id> = need.iter().map(|&k| roots[k]).collect();
     let (_, iv) = node_intervals(g, &targets, bx);
@@ -983,7 +1027,15 @@ pub fn box_lemmas_mixed(
         }
         how.push(RootArgument::Affine);
     }
-    assemble(g, roots, need, &how, &iv, forms.as_deref(), bx, comments).map(|l| (l, how))
+    match format {
+        LemmaFormat::Quantified => {
+            assemble(g, roots, need, &how, &iv, forms.as_deref(), bx, comments)
+        }
+        LemmaFormat::Ground => {
+            super::ground::assemble(g, roots, need, &how, forms.as_deref(), bx, comments)
+        }
+    }
+    .map(|l| (l, how))
 }
 
 /// The affine forms of the nodes reachable from `targets` over `bx`, indexed by node id.

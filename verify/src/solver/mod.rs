@@ -118,11 +118,13 @@
 
 pub mod certify;
 pub mod dreal;
+pub mod ground;
 pub mod lemmas;
 pub mod queries;
 pub mod run;
 pub mod session;
 pub mod sexpr;
+pub mod stream;
 
 pub use run::{
     recheck_model, Model, ModelValue, RunReport, Solver, SolverError, SolverKind, SolverOutcome,
