@@ -439,6 +439,23 @@ pub fn centre_radius(i: Interval) -> (f64, f64) {
     mid_rad(i)
 }
 
+/// One affine operation of the prover's arithmetic on the operand forms
+/// `xa`, `xb` (`[c, g_0 … g_{n−1}, e]`; `same`: the two operands are one
+/// node) over the box `bx`, written to `out`. Returns false where the prover
+/// falls back to an interval enclosure (no affine form). For re-evaluations
+/// that must reproduce the prover's rounding behaviour ([`crate::solver`]).
+pub fn step_form(
+    op: Op,
+    xa: &[f64],
+    xb: &[f64],
+    same: bool,
+    bx: &[Interval],
+    out: &mut [f64],
+) -> bool {
+    out.iter_mut().for_each(|v| *v = 0.0);
+    step(op, bx.len(), xa, xb, same, bx, out) && out.iter().all(|v| v.is_finite())
+}
+
 /// The pieces of the affine tanh step on an argument form `x`: the argument's
 /// range `R`, `t = tanh(R)`, the enclosure `fc` of `tanh(c)` at the centre,
 /// and `α ± δ` enclosing `tanh' = 1 − tanh²` over `R`.

@@ -687,6 +687,7 @@ fn affine_section(
     targets: &[Id],
     bx: &[Interval],
     forms: &[Option<crate::affine::NodeForm>],
+    arith: Arith,
 ) -> Result<Vec<String>, LemmaError> {
     let g = w.g;
     let nv = bx.len();
@@ -904,7 +905,7 @@ fn affine_section(
             }
             Op::Tanh => {
                 let fa = form_of(n.args[0])?;
-                let st = crate::affine::tanh_step(&fa.form);
+                let st = arith.tanh_step(&fa.form);
                 let ca = fa.form[0];
                 let ok = [
                     st.range.lo,
@@ -1026,17 +1027,128 @@ fn affine_section(
     Ok(conj)
 }
 
+/// Where the stated numbers come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Arith {
+    /// The prover's own intervals and affine forms (53-bit numbers).
+    Prover,
+    /// Re-evaluated with numbers rounded to this many bits ([`super::quantized`]).
+    Short(u32),
+}
+
+impl Arith {
+    fn tanh_step(self, x: &[f64]) -> crate::affine::TanhStep {
+        match self {
+            Arith::Prover => crate::affine::tanh_step(x),
+            Arith::Short(b) => super::quantized::tanh_step(x, b),
+        }
+    }
+
+    fn intervals(self, g: &Graph, targets: &[Id], bx: &[Interval]) -> Vec<Interval> {
+        match self {
+            Arith::Prover => node_intervals(g, targets, bx).1,
+            Arith::Short(b) => super::quantized::intervals(g, targets, bx, b),
+        }
+    }
+
+    fn forms(
+        self,
+        g: &Graph,
+        targets: &[Id],
+        bx: &[Interval],
+    ) -> Vec<Option<crate::affine::NodeForm>> {
+        match self {
+            Arith::Prover => super::lemmas::forms_by_id(g, targets, bx),
+            Arith::Short(b) => super::quantized::forms(g, targets, bx, b),
+        }
+    }
+}
+
+/// Ground lemmas proving `roots[k] < 0` for every `k` in `need` on the box,
+/// each root by natural intervals if they prove it, else by its affine form;
+/// with short numbers ([`Arith::Short`]) where they prove every root, else
+/// with the prover's own. Fails (so the caller refines) if neither proves a root.
+pub fn box_lemmas(
+    g: &Graph,
+    roots: &[Id],
+    need: &[usize],
+    bx: &[Interval],
+    comments: &[String],
+) -> Result<(BoxLemmas, Vec<RootArgument>), LemmaError> {
+    match box_lemmas_with(
+        g,
+        roots,
+        need,
+        bx,
+        comments,
+        Arith::Short(super::quantized::BITS),
+    ) {
+        Ok(l) => Ok(l),
+        Err(_) => box_lemmas_with(g, roots, need, bx, comments, Arith::Prover),
+    }
+}
+
+/// [`box_lemmas`] with the numbers from `arith` only.
+pub fn box_lemmas_with(
+    g: &Graph,
+    roots: &[Id],
+    need: &[usize],
+    bx: &[Interval],
+    comments: &[String],
+    arith: Arith,
+) -> Result<(BoxLemmas, Vec<RootArgument>), LemmaError> {
+    let targets: Vec<Id> = need.iter().map(|&k| roots[k]).collect();
+    let iv = arith.intervals(g, &targets, bx);
+    let mut how = Vec::new();
+    let mut forms: Option<Vec<Option<crate::affine::NodeForm>>> = None;
+    for &k in need {
+        let r = roots[k];
+        if iv[r.index()].hi < 0.0 {
+            how.push(RootArgument::Interval);
+            continue;
+        }
+        let fs = forms.get_or_insert_with(|| arith.forms(g, &targets, bx));
+        let hi = match fs[r.index()].as_ref() {
+            Some(f) if !f.fallback && form_finite(&f.form) => crate::affine::form_range(&f.form).hi,
+            _ => f64::NAN,
+        };
+        if !(hi < 0.0) {
+            return Err(LemmaError::NotProved {
+                root: k,
+                upper: iv[r.index()].hi.min(hi),
+            });
+        }
+        how.push(RootArgument::Affine);
+    }
+    let l = assemble(
+        g,
+        roots,
+        need,
+        &how,
+        &iv,
+        forms.as_deref(),
+        bx,
+        comments,
+        arith,
+    )?;
+    Ok((l, how))
+}
+
 /// Ground lemma text for `roots[k] < 0`, `k` in `need`, each root by natural
-/// intervals or by affine forms as `how` says (`forms`: the prover's affine
-/// forms by node id).
+/// intervals or by affine forms as `how` says (`iv`: the stated intervals by
+/// node id; `forms`: the stated affine forms by node id; `arith`: where they
+/// come from, for the tanh steps).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn assemble(
     g: &Graph,
     roots: &[Id],
     need: &[usize],
     how: &[RootArgument],
+    iv: &[Interval],
     forms: Option<&[Option<crate::affine::NodeForm>]>,
     bx: &[Interval],
     comments: &[String],
+    arith: Arith,
 ) -> Result<BoxLemmas, LemmaError> {
     let pick = |want: RootArgument| -> Vec<Id> {
         need.iter()
@@ -1049,8 +1161,8 @@ pub(super) fn assemble(
     let mut w = Writer::new(g);
     let mut cond = Vec::new();
     if !iv_roots.is_empty() {
-        let (order, ivr) = node_intervals(g, &iv_roots, bx);
-        let c = interval_section(&mut w, &order, &ivr, &iv_roots)?;
+        let order = g.reachable(&iv_roots);
+        let c = interval_section(&mut w, &order, iv, &iv_roots)?;
         w.section(
             "interval steps: children in their intervals => node in its interval",
             c,
@@ -1066,7 +1178,7 @@ pub(super) fn assemble(
                 op: "root",
             });
         };
-        let c = affine_section(&mut w, &af_roots, bx, fs)?;
+        let c = affine_section(&mut w, &af_roots, bx, fs, arith)?;
         w.section(
             "affine steps: eps in [-1, 1]; children within their forms => node within its form",
             c,
@@ -1088,11 +1200,15 @@ pub(super) fn assemble(
             RootArgument::Affine => "affine",
         })
         .collect();
+    let numbers = match arith {
+        Arith::Prover => "the prover's numbers".to_string(),
+        Arith::Short(b) => format!("{b}-bit numbers"),
+    };
     Ok(BoxLemmas {
         text: file_text(&body),
         checks,
         facts,
-        claim: format!("condition roots {need:?} < 0 on the box (by {names:?})"),
+        claim: format!("condition roots {need:?} < 0 on the box (by {names:?}, {numbers})"),
     })
 }
 
@@ -1135,7 +1251,17 @@ pub fn box_lemmas_affine(
     comments: &[String],
 ) -> Result<BoxLemmas, LemmaError> {
     let how = vec![RootArgument::Affine; need.len()];
-    assemble(g, roots, need, &how, Some(forms), bx, comments)
+    assemble(
+        g,
+        roots,
+        need,
+        &how,
+        &[],
+        Some(forms),
+        bx,
+        comments,
+        Arith::Prover,
+    )
 }
 
 /// Ground lemmas proving `roots[k] < 0` for `k` in `need` by the given

@@ -1004,6 +1004,9 @@ pub fn box_lemmas_mixed(
     comments: &[String],
     format: LemmaFormat,
 ) -> Result<(BoxLemmas, Vec<RootArgument>), LemmaError> {
+    if format == LemmaFormat::Ground {
+        return super::ground::box_lemmas(g, roots, need, bx, comments);
+    }
     let targets: Vec<Id> = need.iter().map(|&k| roots[k]).collect();
     let (_, iv) = node_intervals(g, &targets, bx);
     let mut how = Vec::new();
@@ -1027,15 +1030,7 @@ pub fn box_lemmas_mixed(
         }
         how.push(RootArgument::Affine);
     }
-    match format {
-        LemmaFormat::Quantified => {
-            assemble(g, roots, need, &how, &iv, forms.as_deref(), bx, comments)
-        }
-        LemmaFormat::Ground => {
-            super::ground::assemble(g, roots, need, &how, forms.as_deref(), bx, comments)
-        }
-    }
-    .map(|l| (l, how))
+    assemble(g, roots, need, &how, &iv, forms.as_deref(), bx, comments).map(|l| (l, how))
 }
 
 /// The affine forms of the nodes reachable from `targets` over `bx`, indexed by node id.

@@ -120,6 +120,7 @@ pub mod certify;
 pub mod dreal;
 pub mod ground;
 pub mod lemmas;
+pub mod quantized;
 pub mod queries;
 pub mod run;
 pub mod session;
