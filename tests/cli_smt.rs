@@ -239,3 +239,54 @@ fn audit_prints_simplified_expressions_and_z3_validates_them() {
     }
     assert!(stdout.contains("simplifications validated (unsat)"));
 }
+
+/// `koopcert check --solver z3` streams the ground lemmas (no files unless
+/// `--keep-smt`) and reports time, bytes and solver runs; the quantified
+/// format still re-checks; dReal is refused for the per-box re-check.
+#[test]
+fn check_with_z3_streams_the_lemmas_and_reports_time_and_bytes() {
+    if let Err(why) = solver_for_tests(SolverKind::Z3) {
+        return eprintln!("{why}");
+    }
+    let d = tempfile::tempdir().unwrap();
+    let mp = write_model(d.path(), &model(11, 0.3));
+    let cert = d.path().join("cert");
+    let o = koopcert(&[
+        "verify",
+        mp.to_str().unwrap(),
+        "--out",
+        cert.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let c = cert.to_str().unwrap();
+    let o = koopcert(&["check", c, "--solver", "z3"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{stdout}");
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for want in [
+        "ground lemmas",
+        "s wall",
+        "sent to the solver, 0.0 MB of files written",
+        "solver runs",
+        "every per-box check unsat (z3)",
+    ] {
+        assert!(stdout.contains(want), "missing '{want}'");
+    }
+    assert!(!cert.join("smt/per_box").exists(), "streamed: no files");
+    let o = koopcert(&["check", c, "--solver", "z3", "--keep-smt"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let m = verify::solver::certify::read_manifest(&cert.join("smt/per_box")).unwrap();
+    assert!(!m.files.is_empty());
+    assert!(cert.join("smt/per_box").join(&m.files[0].file).is_file());
+    let o = koopcert(&["check", c, "--solver", "z3", "--lemmas", "quantified"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}");
+    assert!(stdout.contains("quantified lemmas") && stdout.contains("every per-box check unsat"));
+    let o = koopcert(&["check", c, "--solver", "dreal"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("z3, cvc5, yices"));
+}

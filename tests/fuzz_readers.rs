@@ -548,6 +548,54 @@ fn fuzz_solver_smt() {
     });
 }
 
+/// The streamed re-check's reader: a batch's standard output split at the
+/// box markers (nonce `kc7x0`, three boxes of 2 checks each). Accepted
+/// output gives each box exactly its answers, none of them garbage.
+#[test]
+fn fuzz_solver_stream() {
+    let extra = &[
+        "kc7x0 0\n",
+        "kc7x0 1\n",
+        "kc7x0 2\n",
+        "\"kc7x0 1\"\n",
+        "kc7x0 3\n",
+        "unsat\n",
+        "sat\n",
+        "unknown\n",
+        "(error \"",
+        "(:reason-unknown \"x\")",
+    ];
+    fuzz("solver_stream", extra, 0x15_000a, |b| {
+        let checks = [2usize, 2, 2];
+        let mut accepted = false;
+        for kind in [
+            verify::solver::run::SolverKind::Z3,
+            verify::solver::run::SolverKind::Cvc5,
+            verify::solver::run::SolverKind::Yices,
+        ] {
+            match verify::solver::stream::judge_batch(kind, &text(b), "kc7x0", &checks) {
+                Ok(o) => {
+                    accepted = true;
+                    if o.len() != 3 || o.iter().any(|a| a.len() != 2) {
+                        return Err(format!("accepted with the wrong shape: {o:?}"));
+                    }
+                    if o.iter().flatten().any(|a| {
+                        matches!(
+                            a,
+                            verify::solver::SolverOutcome::Garbage { .. }
+                                | verify::solver::SolverOutcome::Crashed { .. }
+                        )
+                    }) {
+                        return Err(format!("accepted garbage: {o:?}"));
+                    }
+                }
+                Err(e) => judge_message(&e, None)?,
+            }
+        }
+        Ok(accepted)
+    });
+}
+
 #[test]
 fn fuzz_per_box_manifest() {
     let extra = &[

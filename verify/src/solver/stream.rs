@@ -54,11 +54,88 @@ pub struct BatchReport {
 
 static NONCE: AtomicU64 = AtomicU64::new(0);
 
-/// What one batch process said: answers per box (between markers), or why
-/// the batch cannot be trusted.
+/// What one batch process printed: its standard output, the seconds from
+/// one marker to the next, and why the process itself cannot be trusted
+/// (a kill, a crash, an error exit), if so.
 struct Streamed {
-    segments: Vec<(String, f64)>,
+    stdout: String,
+    seconds: Vec<f64>,
     problem: Option<String>,
+}
+
+/// `line` is the marker of box `k` (as z3 and yices print an echo, or in
+/// quotes as cvc5 does).
+fn is_marker(line: &str, nonce: &str, k: usize) -> bool {
+    let t = line.trim();
+    let t = t
+        .strip_prefix('"')
+        .and_then(|r| r.strip_suffix('"'))
+        .unwrap_or(t);
+    t.strip_prefix(nonce)
+        .and_then(|r| r.strip_prefix(' '))
+        .is_some_and(|r| r == k.to_string())
+}
+
+/// Judge the standard output of a batch that exited cleanly: the answers
+/// of box `k` are the lines between the markers `k − 1` and `k`, read with
+/// [`interpret`]; `checks[k]` answers each. Strict: a missing or misplaced
+/// marker, output after the last one, or any answer that is garbage (an
+/// `(error …)`, an unknown token, too few or too many answers) in any box
+/// rejects the whole batch (`Err`, with the reason).
+pub fn judge_batch(
+    kind: super::run::SolverKind,
+    stdout: &str,
+    nonce: &str,
+    checks: &[usize],
+) -> Result<Vec<Vec<SolverOutcome>>, String> {
+    let mut segments: Vec<String> = Vec::with_capacity(checks.len());
+    let mut current = String::new();
+    for line in stdout.lines() {
+        if segments.len() < checks.len() && is_marker(line, nonce, segments.len()) {
+            segments.push(std::mem::take(&mut current));
+        } else {
+            current.push_str(line);
+            current.push('\n');
+        }
+    }
+    if segments.len() != checks.len() {
+        return Err(format!(
+            "{} of {} box markers arrived",
+            segments.len(),
+            checks.len()
+        ));
+    }
+    if !current.trim().is_empty() {
+        return Err(format!(
+            "output after the last box: {}",
+            current.trim().chars().take(200).collect::<String>()
+        ));
+    }
+    let mut out = Vec::with_capacity(checks.len());
+    for (k, (seg, &n)) in segments.into_iter().zip(checks).enumerate() {
+        let w = Watched {
+            stdout: seg,
+            stderr: String::new(),
+            code: Some(0),
+            signal: None,
+            timed_out: false,
+            spawn_error: None,
+            seconds: 0.0,
+        };
+        let o = interpret(kind, &w, n);
+        if let Some(bad) = o.iter().find(|o| {
+            matches!(
+                o,
+                SolverOutcome::Garbage { .. }
+                    | SolverOutcome::Crashed { .. }
+                    | SolverOutcome::Timeout
+            )
+        }) {
+            return Err(format!("box {k} of the batch: {bad:?}"));
+        }
+        out.push(o);
+    }
+    Ok(out)
 }
 
 impl Solver {
@@ -121,42 +198,19 @@ impl Solver {
             rep.processes += 1;
             rep.check_sats += ground.iter().map(|(i, _)| jobs[*i].checks).sum::<usize>();
             let s = self.stream(&input, &nonce, ground.len(), timeout);
-            let mut problem = s.problem;
-            let mut judged = Vec::with_capacity(ground.len());
-            if problem.is_none() {
-                for ((i, _), (seg, secs)) in ground.iter().zip(&s.segments) {
-                    let w = Watched {
-                        stdout: seg.clone(),
-                        stderr: String::new(),
-                        code: Some(0),
-                        signal: None,
-                        timed_out: false,
-                        spawn_error: None,
-                        seconds: *secs,
-                    };
-                    let o = interpret(self.kind, &w, jobs[*i].checks);
-                    if let Some(bad) = o.iter().find(|o| {
-                        matches!(
-                            o,
-                            SolverOutcome::Garbage { .. }
-                                | SolverOutcome::Crashed { .. }
-                                | SolverOutcome::Timeout
-                        )
-                    }) {
-                        problem = Some(format!("box {i} of the batch: {bad:?}"));
-                        break;
-                    }
-                    judged.push((*i, o, *secs));
-                }
-            }
-            match problem {
-                None => {
-                    for (i, o, secs) in judged {
-                        rep.outcomes[i] = o;
-                        rep.seconds[i] = secs;
+            let checks: Vec<usize> = ground.iter().map(|(i, _)| jobs[*i].checks).collect();
+            let judged = match s.problem {
+                Some(p) => Err(p),
+                None => judge_batch(self.kind, &s.stdout, &nonce, &checks),
+            };
+            match judged {
+                Ok(outcomes) => {
+                    for (((i, _), o), secs) in ground.iter().zip(outcomes).zip(&s.seconds) {
+                        rep.outcomes[*i] = o;
+                        rep.seconds[*i] = *secs;
                     }
                 }
-                Some(p) => {
+                Err(p) => {
                     rep.batch_problem = Some(p);
                     rep.rerun += ground.len();
                     single.extend(ground.iter().map(|(i, _)| *i));
@@ -189,7 +243,8 @@ impl Solver {
             Ok(c) => c,
             Err(e) => {
                 return Streamed {
-                    segments: Vec::new(),
+                    stdout: String::new(),
+                    seconds: Vec::new(),
                     problem: Some(format!("could not start {}: {e}", self.path.display())),
                 }
             }
@@ -223,32 +278,27 @@ impl Solver {
                 String::from_utf8_lossy(&b).into_owned()
             })
         });
-        let mut segments = Vec::with_capacity(boxes);
-        let mut current = String::new();
+        let mut stdout = String::new();
+        let mut seconds = Vec::with_capacity(boxes);
         let mut last = Instant::now();
         let mut problem = None;
         loop {
             let left = (last + timeout).saturating_duration_since(Instant::now());
             match rx.recv_timeout(left) {
                 Ok(line) => {
-                    let t = line.trim();
-                    let t = t
-                        .strip_prefix('"')
-                        .and_then(|r| r.strip_suffix('"'))
-                        .unwrap_or(t);
-                    if t == format!("{nonce} {}", segments.len()) {
+                    // the watchdog restarts at each box's marker
+                    if is_marker(&line, nonce, seconds.len()) {
                         let now = Instant::now();
-                        segments.push((std::mem::take(&mut current), (now - last).as_secs_f64()));
+                        seconds.push((now - last).as_secs_f64());
                         last = now;
-                    } else {
-                        current.push_str(&line);
-                        current.push('\n');
                     }
+                    stdout.push_str(&line);
+                    stdout.push('\n');
                 }
                 Err(mpsc::RecvTimeoutError::Timeout) => {
                     problem = Some(format!(
                         "no answer for box {} within {:.0} s: killed",
-                        segments.len(),
+                        seconds.len(),
                         timeout.as_secs_f64()
                     ));
                     kill_group(pid);
@@ -293,15 +343,45 @@ impl Solver {
                 None => Some("no exit status".into()),
             };
         }
-        if problem.is_none() && segments.len() != boxes {
-            problem = Some(format!("{} of {boxes} box markers arrived", segments.len()));
+        Streamed {
+            stdout,
+            seconds,
+            problem,
         }
-        if problem.is_none() && !current.trim().is_empty() {
-            problem = Some(format!(
-                "output after the last box: {}",
-                current.trim().chars().take(200).collect::<String>()
-            ));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solver::run::SolverKind;
+
+    #[test]
+    fn a_batch_is_split_at_its_markers_and_judged_strictly() {
+        let k = SolverKind::Z3;
+        let ok = "unsat\nunsat\nkc1 0\nunsat\nsat\nkc1 1\n";
+        let o = judge_batch(k, ok, "kc1", &[2, 2]).unwrap();
+        assert!(o[0].iter().all(SolverOutcome::is_unsat));
+        assert!(matches!(o[1][1], SolverOutcome::Sat { .. }));
+        // cvc5 prints echo strings in quotes
+        let q = "unsat\n\"kc1 0\"\nunsat\n\"kc1 1\"\n";
+        assert!(judge_batch(SolverKind::Cvc5, q, "kc1", &[1, 1]).is_ok());
+        for bad in [
+            // an error anywhere (a failed pop would leak assertions into the next box)
+            "unsat\nkc1 0\n(error \"invalid pop\")\nunsat\nkc1 1\n",
+            // a missing marker, markers out of order, another nonce
+            "unsat\nkc1 0\nunsat\n",
+            "unsat\nkc1 1\nunsat\nkc1 0\n",
+            "unsat\nkc2 0\nunsat\nkc2 1\n",
+            // too few or too many answers for a box
+            "kc1 0\nunsat\nkc1 1\n",
+            "unsat\nunsat\nkc1 0\nunsat\nkc1 1\n",
+            // output after the last marker
+            "unsat\nkc1 0\nunsat\nkc1 1\nunsat\n",
+        ] {
+            assert!(judge_batch(k, bad, "kc1", &[1, 1]).is_err(), "{bad:?}");
         }
-        Streamed { segments, problem }
+        assert!(!is_marker("kc1 10", "kc1", 1));
+        assert!(is_marker("  kc1 10 ", "kc1", 10));
     }
 }
