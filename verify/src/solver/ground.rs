@@ -336,6 +336,14 @@ fn fact_conjunct(f: &Fact, taylor: &mut usize) -> String {
     if x0 != 0.0 && y != 0.0 {
         parts.push(format!("(= (+ {} {}) {})", lit(x0), lit(y), lit(ax)));
     }
+    // the point itself: |x| = 2|p| (tanh) or |p| (exp), checked too
+    let two = if f.op == Op::Tanh { "2.0" } else { "1.0" };
+    let ap = if f.p < 0.0 {
+        format!("(- {})", lit(f.p))
+    } else {
+        lit(f.p)
+    };
+    parts.push(format!("(= {} (* {two} {ap}))", lit(ax)));
     let prod = |ts: Vec<String>| -> String {
         match ts.len() {
             0 => "1.0".into(),
@@ -397,10 +405,10 @@ fn linear(g: &Graph, id: Id) -> Option<Option<usize>> {
 /// Nodes of `order` whose enclosure is stated (with its literals) and
 /// checked: the roots, every node that is not linear, and every operand of
 /// such a node. A linear node in between is defined exactly from its
-/// operands (no literal, no check); the stated enclosures are the prover's,
-/// so each check passes by the prover's rounding slack (linear steps keep
-/// that slack: an exact linear image of enclosures lies in the image of the
-/// prover's enclosures).
+/// operands (no literal, no check). The stated enclosures come from the
+/// prover's steps (on the prover's or on rounded numbers), so each check
+/// passes by their rounding slack: an exact linear image of enclosures lies
+/// in the same image of any enclosures that contain them.
 fn anchored(g: &Graph, order: &[Id], roots: &[Id]) -> Vec<bool> {
     let mut a = vec![false; g.len()];
     for &r in roots {

@@ -11,11 +11,16 @@
 //!   stated and shared terms as macros, and cvc5 syntax with tanh through exp).
 //! * [`dreal`]: δ below the proved margins, and dReal's answer judged
 //!   (`unsat` proves, a δ-box point is re-checked before it is a counterexample).
-//! * [`lemmas`]: per leaf box, many tiny lemmas whose `unsat` answers together
-//!   re-prove the box; [`certify`] refines boxes that intervals cannot prove
-//!   and writes the whole family into a certificate folder.
+//! * [`ground`] (the default) and [`lemmas`] (`quantified`): per leaf box,
+//!   the lemmas whose `unsat` answers together re-prove the box; [`quantized`]
+//!   re-evaluates a box with short numbers for the ground lemmas;
+//!   [`certify`] refines boxes that the lemmas cannot prove, writes the files
+//!   into a certificate folder or streams the lemmas to the solver
+//!   ([`certify::recheck_leaves`]), and checks that the boxes tile X.
+//! * [`stream`]: many ground boxes through one solver process (`push`/`pop`
+//!   per box, an echo marker after each), strict about the answers.
 //!
-//! # Soundness of the per-box lemma files
+//! # Soundness of the per-box lemma files (quantified format)
 //!
 //! Fix a leaf box `B` and the condition graph (nodes `v_0, …, v_m` stored
 //! children first). The file states, for every node `v` reachable from the
@@ -115,6 +120,85 @@
 //! sin and cos have no lemma form yet (they are not monotone on a box); a
 //! box whose proved roots depend on them is reported as not re-checkable.
 //! The CLF conditions (built along the lifted model) contain only tanh.
+//!
+//! # Ground lemma format (the default, [`ground`])
+//!
+//! The same argument (intervals or affine forms per node, children first),
+//! with every universally quantified lemma above replaced by a *closed*
+//! formula of rational arithmetic that implies it, so the solver decides it
+//! by exact evaluation instead of a search. A box's file defines each
+//! stated number once (`define-fun` of an exact literal: `l<id>`/`u<id>` a
+//! node's interval, `c<id>`, `g<id>_<j>`, `e<id>` its affine form `L = c + Σ
+//! g_j ε_j` with error `e`) and asserts, per section (facts, interval steps,
+//! affine steps, conditions), `(not (and C_1 … C_k))`: `unsat` means every
+//! `C_i` is true. The conjuncts:
+//!
+//! * **interval step** `v = op(a, b)` with stated `[l_a, u_a]`, `[l_b, u_b]`,
+//!   `[l_v, u_v]`: `+`: `l_v ≤ l_a + l_b ∧ u_a + u_b ≤ u_v`; `−`, negation
+//!   likewise; `×`: `l_v ≤ p ≤ u_v` for the four corner products `p` (a
+//!   bilinear function on a rectangle takes its extremes at the corners; by
+//!   a constant κ: `[κ l_a, κ u_a]` ordered by the sign of κ); `÷`: the
+//!   divisor's interval excludes 0, then corners (monotone in each argument);
+//!   powers, `|x|`, `sqrt`: the end points (monotone pieces), with the case
+//!   (the sign of the argument's interval) a conjunct too; **tanh/exp**:
+//!   end-point facts `f(p_lo) ≥ l_v`, `f(p_hi) ≤ u_v` at `p_lo ≤ l_a`,
+//!   `p_hi ≥ u_a` (monotonicity M; beyond ±40 the range fact T0, `l_v ≤ −1`
+//!   or `1 ≤ u_v`).
+//! * **affine step** `v = op(a, b)` with stated forms: the deviation
+//!   `value − L_v = A0 + Σ_j D_j ε_j + (noise) + w` is written with ground
+//!   `A0`, `D_j` from the operands' stated numbers (ring identities), and the
+//!   conjunct is `|A0| + Σ|D_j| + (noise bounds) ≤ e_v` — the supremum of
+//!   `|A0 + Σ D_j ε_j + h|` over `ε ∈ [−1,1]ⁿ`, `|h| ≤ (noise bounds)` (triangle
+//!   inequality, S1) — or, with a product term `w ∈ [wl, wh]`, `A0 + S + wh ≤
+//!   e_v ∧ −e_v ≤ A0 − S + wl`. Products: `y_a y_b = c_a c_b + c_a q + c_b p +
+//!   pq`, `|pq| ≤ r_a r_b` with `r = Σ|g| + e` (S2); squares `p² ∈ [0, r²]`;
+//!   `|x|` with the sign of `c ± r` as a conjunct; **tanh**: the range
+//!   `[c_a − r_a, c_a + r_a] ⊆ R`, the derivative enclosure (D) as `α − δ ≤ 1 −
+//!   t² ≤ α + δ` at the end points `t ∈ {t_lo, t_hi}` of `tanh(R)` (facts; the
+//!   minimum of `t²` is 0 or the nearer end by the sign case) and the MVT
+//!   instance as `fc_hi − c_v + S ≤ e_v ∧ −e_v ≤ fc_lo − c_v − S` with `S = Σ|α
+//!   g_aj − g_vj| + |α| e_a + δ r_a` and `tanh(c_a) ∈ [fc_lo, fc_hi]` (facts).
+//!   A node with linear steps only between stated ones (a `+`, `−`,
+//!   negation or multiplication by a constant whose result feeds only other
+//!   linear steps) states nothing: its form is defined *exactly* from its
+//!   operands (`c = c_a + c_b`, `g_j = g_aj + g_bj`, `e = e_a + e_b`; `κ c_a`,
+//!   `κ g_aj`, `|κ| e_a`), which is the linear rule with no rounding.
+//! * **end-point fact** `tanh(p) ≥ q` (or `≤`, or exp): `|x| = x0 + y` (`x = 2p`,
+//!   both equalities are conjuncts) with `x0` a multiple of 2^-10 and
+//!   `0 ≤ y < 2^-10`; `exp(|x|) = exp(x0)·exp(y)` (E4, the functional
+//!   equation), each factor in `[T_n, T_n/(1 − R_n)]` (E1, E2, with `R_n < 1`
+//!   a conjunct), `exp(x) = G` or `1/G` (E3), and `1 − 2/(E + 1)`
+//!   increasing in `E > −1` (T1): the conjunct states `q ≤` (or `≥`) that
+//!   bound, evaluated exactly (`tq_k`, `tt_k` are macros for `z^k/k!` and
+//!   `Σ_{i≤k} z^i/i!`).
+//! * **conditions**: `u_r < 0` (interval) or `c_r + Σ|g_rj| + e_r < 0` (affine);
+//!   `ε` boxes: `m_i − r_i ≤ lo_i ∧ hi_i ≤ m_i + r_i`; a box in the excluded
+//!   ball: `Σ max(lo_i², hi_i²) < r²`.
+//!
+//! Assumed and not checked by the solver, besides (T0), (M), `tanh' = 1 −
+//! tanh²`, the MVT and (E1)–(E3) as for the quantified format: the corner
+//! and end-point rules of interval arithmetic, (S1), (S2) and (E4) — the
+//! elementary facts that the quantified format had the solver prove box by
+//! box. Division appears only by a stated nonzero number or after a conjunct
+//! that makes the divisor nonzero, so SMT-LIB's total `/` never matters.
+//!
+//! The stated numbers are the box's intervals and affine forms evaluated
+//! again by the prover's steps with every number rounded to 32 bits
+//! ([`quantized`]; outward for interval ends and error terms, to nearest
+//! with the difference added to `e` for centres and coefficients; tanh over
+//! the rounded range); where these no longer prove a root the prover's own
+//! numbers are stated, and where neither does the box is bisected. Whatever
+//! they are, they are only claims: a wrong number makes its conjunct false
+//! and the box `sat` (tests tamper with a coefficient, an error term, two
+//! interval ends, and use a wrong CLF's own forms).
+//!
+//! Streaming ([`stream`]): a solver process gets the prelude once and then
+//! per box `(push 1)`, the box's body, `(pop 1)`, `(echo "<nonce> <k>")`. Its
+//! answers count only if it exits with code 0, every marker arrives in order
+//! with exactly the box's answers before it, nothing else is printed, and no
+//! `(error …)` appears anywhere; otherwise every box of the batch is run
+//! again on its own under the file rules. A watchdog kills the process when
+//! a box takes longer than the per-box timeout.
 
 pub mod certify;
 pub mod dreal;

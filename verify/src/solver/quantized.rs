@@ -145,7 +145,7 @@ pub fn tanh_step(x: &[f64], bits: u32) -> TanhStep {
 
 /// The affine form of every node reachable from `targets` over `bx`, by
 /// node id: the prover's step on the (already rounded) operand forms, then
-/// [`quantize_form`]; tanh by [`tanh_step`]. A node the prover's arithmetic
+/// `quantize_form`; tanh by [`tanh_step`]. A node the prover's arithmetic
 /// cannot form (division or sqrt near 0, `|x|` across 0) is marked
 /// `fallback`, and so is everything that depends on it.
 pub fn forms(g: &Graph, targets: &[Id], bx: &[Interval], bits: u32) -> Vec<Option<NodeForm>> {
