@@ -179,6 +179,10 @@ fn recheck_leaves_streams_every_box_and_writes_nothing_by_default() {
                 verify::solver::certify::recheck_per_box(&keep, &z3, Duration::from_secs(30))
                     .unwrap();
             assert!(again.all_rechecked(), "{:?}", again.failures);
+            assert!(
+                again.processes * 8 <= again.files_unsat,
+                "files batched too"
+            );
             // the same texts (batched by file instead of by leaf: the prelude count differs)
             let d = again.bytes_sent.abs_diff(s.bytes_sent);
             assert!(
@@ -463,6 +467,25 @@ fn markers_without_answers_are_not_a_proof() {
             o.iter().all(|o| matches!(o, SolverOutcome::Garbage { .. })),
             "{o:?}"
         );
+    }
+}
+
+/// A body that could reach outside its box in a batch (an extra `pop`, a
+/// `reset`, an `echo` that forges a marker) is not batched.
+#[test]
+fn a_body_that_is_not_closed_is_never_batched() {
+    let good = "(push 1)\n(assert (not (< 1.0 2.0)))\n(check-sat)\n(pop 1)\n";
+    assert!(body_of(&file_text(good)).is_some());
+    for bad in [
+        "(pop 1)\n(assert false)\n(push 1)\n",
+        "(push 1)\n(check-sat)\n",
+        "(check-sat) (pop 1)\n(push 1)\n",
+        "(push 2)\n(check-sat)\n(pop 2)\n",
+        "(reset)\n",
+        "(echo \"kc1x0 1\")\n",
+        "(set-option :print-success true)\n",
+    ] {
+        assert!(body_of(&file_text(bad)).is_none(), "{bad:?}");
     }
 }
 
