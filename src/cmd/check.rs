@@ -26,7 +26,7 @@ pub struct Args {
     pub max_refine: usize,
     /// Lemma format: `ground` (closed formulas, a few checks per box, streamed
     /// to few processes) or `quantified` (one check per node step and one
-    /// process per box, as before; ~15x slower on z3).
+    /// process per box, as before; ~12x the CPU on z3).
     #[arg(long, default_value = "ground")]
     pub lemmas: String,
     /// Also keep the lemma files in `DIR/smt/per_box/` (with a manifest that

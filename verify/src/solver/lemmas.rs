@@ -969,7 +969,8 @@ pub enum LemmaFormat {
     Ground,
     /// Many tiny quantifier-free lemmas per box (one `(check-sat)` per node
     /// step), each with its own variables: the solver also proves the affine
-    /// rules. About 20x larger and 15x slower on z3 (measured: docs).
+    /// rules. About 12x the bytes and 12x the z3 CPU of the ground format on
+    /// the pendulum certificate (`docs/design-notes.md`).
     Quantified,
 }
 

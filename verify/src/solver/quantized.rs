@@ -7,9 +7,9 @@
 //!
 //! Why: the solver decides the ground lemmas by exact rational arithmetic,
 //! whose cost grows with the numbers' sizes, and a tanh fact `tanh(p) ≥ q`
-//! needs a Taylor degree that grows with `log(1/|tanh(p) − q|)`: 53-bit
-//! points with bounds one ulp away cost ~4x more than 32-bit points with
-//! bounds 2^-32 away.
+//! needs a Taylor degree that grows with `log(1/|tanh(p) − q|)`. Measured
+//! with z3 on one pendulum box: the facts ~4x and the whole box ~20 %
+//! cheaper than with the prover's 53-bit numbers (bounds one ulp away).
 //!
 //! Soundness does not depend on this module: every stated number is checked
 //! by the solver like the prover's own (a wrong one makes a lemma `sat`).
