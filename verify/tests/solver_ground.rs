@@ -21,7 +21,7 @@ use verify::prover::{prove, LeafStatus, ProverConfig, Verdict};
 use verify::solver::certify::{
     leaves_from_proof, lemmas_for_box, recheck_leaves, RecheckOptions, MAX_REFINE_CAP,
 };
-use verify::solver::ground::{self, body_of, file_text};
+use verify::solver::ground::{self, body_of, file_text, Arith};
 use verify::solver::lemmas::{forms_by_id, node_intervals, LemmaFormat};
 use verify::solver::stream::Job;
 use verify::solver::{solver_for_tests, Solver, SolverKind, SolverOutcome};
@@ -222,7 +222,8 @@ fn tampered_affine_coefficient_in_a_ground_lemma_is_refuted() {
                 .then(|| (bx.clone(), need, forms))
         })
         .expect("a box proved by affine forms");
-    let l = ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, &forms, &[]).unwrap();
+    let l = ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, &forms, &[], Arith::Prover)
+        .unwrap();
     let r = z3.run_text(&l.text, l.checks, Duration::from_secs(30));
     assert!(all_unsat(&r.outcomes), "untampered: {:?}", r.outcomes);
     // shift one ε-coefficient of the first tanh node's form by 0.5
@@ -234,7 +235,8 @@ fn tampered_affine_coefficient_in_a_ground_lemma_is_refuted() {
         .map(|f| f.id)
         .expect("a tanh node");
     bad[tanh_id.index()].as_mut().unwrap().form[1] += 0.5;
-    let l = ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, &bad, &[]).unwrap();
+    let l = ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, &bad, &[], Arith::Prover)
+        .unwrap();
     let r = z3.run_text(&l.text, l.checks, Duration::from_secs(30));
     assert!(
         r.outcomes
@@ -248,9 +250,75 @@ fn tampered_affine_coefficient_in_a_ground_lemma_is_refuted() {
     let f = bad[tanh_id.index()].as_mut().unwrap();
     let e = f.form.len() - 1;
     f.form[e] = 0.0;
-    let l = ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, &bad, &[]).unwrap();
+    let l = ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, &bad, &[], Arith::Prover)
+        .unwrap();
     let r = z3.run_text(&l.text, l.checks, Duration::from_secs(30));
     assert!(!all_unsat(&r.outcomes), "{:?}", r.outcomes);
+}
+
+/// The same with the short (32-bit) numbers the writer states by default.
+#[test]
+fn tampered_short_numbers_are_refuted() {
+    let Some(z3) = z3() else { return };
+    let m = tanh_model(7, 3, 2, 0.5);
+    let c = Conditions::build(&m, false);
+    let region = Region::from_model(&m);
+    let leaves = proved_leaves(&c, &region);
+    let bits = verify::solver::quantized::BITS;
+    let arith = Arith::Short(bits);
+    let (bx, need, forms) = leaves
+        .iter()
+        .find_map(|(bx, dec)| {
+            let need = [POS, *dec];
+            let targets: Vec<_> = need.iter().map(|&k| c.roots[k]).collect();
+            let forms = verify::solver::quantized::forms(&c.graph, &targets, bx, bits);
+            targets
+                .iter()
+                .all(|r| {
+                    forms[r.index()].as_ref().is_some_and(|f| {
+                        !f.fallback && verify::affine::form_range(&f.form).hi < 0.0
+                    })
+                })
+                .then(|| (bx.clone(), need, forms))
+        })
+        .expect("a box proved by short affine forms");
+    let run = |forms: &[Option<verify::affine::NodeForm>]| {
+        let l =
+            ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, forms, &[], arith).unwrap();
+        z3.run_text(&l.text, l.checks, Duration::from_secs(30))
+            .outcomes
+    };
+    assert!(all_unsat(&run(&forms)), "untampered");
+    // every stated number has at most `bits` significant bits (constants and the box aside)
+    for f in forms.iter().flatten() {
+        if matches!(c.graph.node(f.id).op, Op::Const(_) | Op::Var(_)) {
+            continue;
+        }
+        for v in &f.form {
+            let (mant, _) = emit::smt::dyadic_parts(*v).unwrap();
+            assert!(mant.unsigned_abs() < 1 << bits, "{v:e}");
+        }
+    }
+    // a product node's error term halved is refuted
+    let mul = forms
+        .iter()
+        .flatten()
+        .filter(|f| {
+            let n = c.graph.node(f.id);
+            n.op == Op::Mul
+                && !n
+                    .args
+                    .iter()
+                    .any(|a| matches!(c.graph.node(*a).op, Op::Const(_)))
+        })
+        .max_by(|a, b| a.form.last().unwrap().total_cmp(b.form.last().unwrap()))
+        .map(|f| f.id)
+        .expect("a product node");
+    let mut bad = forms.clone();
+    let f = bad[mul.index()].as_mut().unwrap();
+    let e = f.form.len() - 1;
+    f.form[e] *= 0.5;
+    assert!(!all_unsat(&run(&bad)), "halved error term must be refuted");
 }
 
 #[test]
@@ -320,7 +388,8 @@ fn wrong_clf_box_is_refuted_in_a_batch_of_good_boxes() {
     let need = [POS, DEC_A];
     let targets: Vec<_> = need.iter().map(|&k| c.roots[k]).collect();
     let forms = forms_by_id(&c.graph, &targets, &bx);
-    let bad = ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, &forms, &[]).unwrap();
+    let bad = ground::box_lemmas_affine(&c.graph, &c.roots, &need, &bx, &forms, &[], Arith::Prover)
+        .unwrap();
     // the writer's own entry point refuses it (the forms do not prove a < 0)
     assert!(ground::box_lemmas(&c.graph, &c.roots, &need, &bx, &[]).is_err());
     // good boxes of the correct model around it

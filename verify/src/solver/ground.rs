@@ -1280,7 +1280,9 @@ pub fn excluded_box(bx: &[Interval], r: f64, comments: &[String]) -> BoxLemmas {
 
 /// Ground lemmas proving `roots[k] < 0` for `k` in `need` by the given affine
 /// forms alone, taken as given (no check in Rust that they prove anything):
-/// for tests, where wrong forms must be refuted by the solver.
+/// for tests, where wrong forms must be refuted by the solver. `arith` says
+/// how the forms were made (its tanh steps are re-derived from the operands'
+/// forms the same way).
 pub fn box_lemmas_affine(
     g: &Graph,
     roots: &[Id],
@@ -1288,19 +1290,10 @@ pub fn box_lemmas_affine(
     bx: &[Interval],
     forms: &[Option<crate::affine::NodeForm>],
     comments: &[String],
+    arith: Arith,
 ) -> Result<BoxLemmas, LemmaError> {
     let how = vec![RootArgument::Affine; need.len()];
-    assemble(
-        g,
-        roots,
-        need,
-        &how,
-        &[],
-        Some(forms),
-        bx,
-        comments,
-        Arith::Prover,
-    )
+    assemble(g, roots, need, &how, &[], Some(forms), bx, comments, arith)
 }
 
 /// Ground lemmas proving `roots[k] < 0` for `k` in `need` by the given
