@@ -540,7 +540,15 @@ fn step_audit_and_queries(
     let region = Region::from_model(model);
     // dReal's δ below the proved margins when there is a proof
     let margins = matches!(proof.verdict, verify::Verdict::Proved).then_some(&proof.margins);
-    let w = verify::solver::certify::write_queries(cert_dir, &c, &region, None, 0, margins)?;
+    let w = verify::solver::certify::write_queries(
+        cert_dir,
+        &c,
+        &region,
+        None,
+        0,
+        margins,
+        verify::solver::lemmas::LemmaFormat::Ground,
+    )?;
     // the closed-loop claim as a dReal query, when a level is certified on a known plant
     if let (Some(closed), Some(plant)) = (closed, &spec.plant) {
         let cond = ClosedLoopConditions::build(model, plant, closed.law)?;
