@@ -55,14 +55,8 @@ fn write_figure<F: Figure>(stem: &Path, fig: &F) -> anyhow::Result<Vec<PathBuf>>
     // Hidden temp names in the same folder, fsynced before the rename, so a
     // killed run leaves no torn figure (plotters writes in place).
     // (The backends pick the format from the extension, hence the suffix.)
-    let tmp_png = PathBuf::from(format!(
-        "{}.png",
-        symbolic::fsutil::temp_path(&png)?.display()
-    ));
-    let tmp_svg = PathBuf::from(format!(
-        "{}.svg",
-        symbolic::fsutil::temp_path(&svg)?.display()
-    ));
+    let tmp_png = PathBuf::from(format!("{}.png", koopcert_io::temp_path(&png)?.display()));
+    let tmp_svg = PathBuf::from(format!("{}.svg", koopcert_io::temp_path(&svg)?.display()));
     {
         let root = BitMapBackend::new(&tmp_png, SIZE).into_drawing_area();
         fig.draw(root.clone())?;
@@ -73,10 +67,8 @@ fn write_figure<F: Figure>(stem: &Path, fig: &F) -> anyhow::Result<Vec<PathBuf>>
         fig.draw(root.clone())?;
         root.present().map_err(err)?;
     }
-    symbolic::fsutil::commit(&tmp_png, &png)
-        .with_context(|| format!("cannot write {}", png.display()))?;
-    symbolic::fsutil::commit(&tmp_svg, &svg)
-        .with_context(|| format!("cannot write {}", svg.display()))?;
+    koopcert_io::commit(&tmp_png, &png)?;
+    koopcert_io::commit(&tmp_svg, &svg)?;
     Ok(vec![png, svg])
 }
 

@@ -23,18 +23,6 @@ pub const DEFAULT_REPORT_SAMPLES: usize = 1000;
 /// 25, 3.9 s with 100 (and the 1000 of a full report about 25 s in debug).
 pub const STOPPED_REPORT_SAMPLES: usize = 25;
 
-/// Read and validate a `model.json`.
-pub fn read_model(path: &Path) -> anyhow::Result<ModelFile> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let model: ModelFile = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a koopcert model file", path.display()))?;
-    model
-        .validate()
-        .with_context(|| format!("{}", path.display()))?;
-    Ok(model)
-}
-
 /// A certificate's summary as Markdown lines: the verdict first, then every
 /// other top-level scalar field of `certificate.json` (the format belongs
 /// to the verifier; unknown fields are shown as they are).
@@ -423,7 +411,7 @@ pub fn write_run_artifacts(
              logged data can show is in \"What the held-out data show\".",
             crate::cmd::run::NO_PLANT_REASON
         );
-        emit::rust::write_atomic(&dir.join("report.md"), s.as_bytes())?;
+        koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
         return Ok(());
     };
     let (law_name, dt, horizon) = (cp.law_name, cp.dt, cp.horizon);
@@ -467,7 +455,7 @@ pub fn write_run_artifacts(
         let _ = writeln!(s, "![{}]({})\n", file_name(p), file_name(p));
     }
     let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
-    emit::rust::write_atomic(&dir.join("report.md"), s.as_bytes())?;
+    koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
     Ok(())
 }
 
@@ -619,7 +607,7 @@ pub fn simulate_closed_loop(
     out: &Path,
     plots: Option<&Path>,
 ) -> anyhow::Result<()> {
-    let model = read_model(model_path)?;
+    let (model, _) = koopcert_io::load_model(model_path)?;
     let plant = Plant::new(spec.require_plant("closed-loop simulation")?);
     check_fit(&model, &plant)?;
     anyhow::ensure!(steps > 0, "--steps must be at least 1");
@@ -730,7 +718,7 @@ mod tests {
 
     #[test]
     fn run_artifacts_have_the_report_sections_and_figures() {
-        let mut m = emit::rust::synthetic_model(&emit::rust::benchmark_sized_specs()[0]);
+        let mut m = test_support::synthetic_model(&test_support::benchmark_sized_specs()[0]);
         // the summary must agree with the spec it records
         m.system = frontend::spec::builtin("pendulum").unwrap().summary();
         m.history = (0..5)

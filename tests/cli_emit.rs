@@ -4,8 +4,9 @@
 use std::path::Path;
 use std::process::Command;
 
-use emit::rust::{benchmark_sized_specs, synthetic_model, ControllerIr, ControllerTapes};
+use emit::rust::{ControllerIr, ControllerTapes};
 use frontend::closed_loop::{sample_states, Controller};
+use test_support::{benchmark_sized_specs, synthetic_model};
 
 fn koopcert(args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_koopcert"))

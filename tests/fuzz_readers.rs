@@ -434,7 +434,7 @@ fn fuzz_model_json() {
             }
         }
         std::fs::write(&path, b).unwrap();
-        match verify::load_model(&path) {
+        match koopcert_io::load_model(&path) {
             Ok(_) => Ok(true),
             Err(e) => {
                 judge_message(&e.to_string(), Some(&path.display().to_string())).map(|()| false)

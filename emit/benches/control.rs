@@ -6,7 +6,8 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use emit::rust::{benchmark_sized_specs, synthetic_model, ControllerIr, ControllerTapes};
+use emit::rust::{ControllerIr, ControllerTapes};
+use test_support::{benchmark_sized_specs, synthetic_model};
 
 #[allow(dead_code, unused_imports, clippy::all)]
 #[rustfmt::skip]

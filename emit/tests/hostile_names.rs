@@ -10,14 +10,15 @@
 use std::collections::BTreeSet;
 
 use emit::rust::{
-    deterministic_limits, generate, generate_from_ir, synthetic_model, CargoManifest, ControllerIr,
-    EmitError, EmitOptions, GeneratedCrate, SyntheticSpec,
+    deterministic_limits, generate, generate_from_ir, CargoManifest, ControllerIr, EmitError,
+    EmitOptions, GeneratedCrate,
 };
 use emit::smt::{Dialect, Script, Sharing};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 use symbolic::nn::ModelFile;
 use symbolic::Graph;
+use test_support::{synthetic_model, SyntheticSpec};
 
 fn hostile() -> Vec<String> {
     vec![

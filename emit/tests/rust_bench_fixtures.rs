@@ -5,7 +5,8 @@
 
 use std::path::PathBuf;
 
-use emit::rust::{benchmark_sized_specs, generate, synthetic_model, EmitOptions};
+use emit::rust::{generate, EmitOptions};
+use test_support::{benchmark_sized_specs, synthetic_model};
 
 fn module_form(lib: &str) -> String {
     let mut out = String::from(

@@ -7,7 +7,7 @@
 mod common;
 
 use common::check_spec;
-use emit::rust::benchmark_sized_specs;
+use test_support::benchmark_sized_specs;
 
 #[test]
 fn pendulum_and_vanderpol_sizes() {

@@ -6,7 +6,7 @@
 mod common;
 
 use common::check_spec;
-use emit::rust::benchmark_sized_specs;
+use test_support::benchmark_sized_specs;
 
 #[test]
 fn cartpole_size() {

@@ -1,7 +1,8 @@
 //! The text of a generated `lib.rs` for a tiny fixed model (insta snapshot),
 //! and byte-identical output of two emissions.
 
-use emit::rust::{generate, synthetic_model, EmitOptions, SyntheticSpec};
+use emit::rust::{generate, EmitOptions};
+use test_support::{synthetic_model, SyntheticSpec};
 
 fn tiny() -> SyntheticSpec {
     SyntheticSpec {
@@ -38,7 +39,7 @@ fn two_emissions_are_byte_identical() {
             source_name: "m.json".into(),
             certificate_summary: Some("verdict: proved".into()),
         };
-        let spec = emit::rust::benchmark_sized_specs().remove(0);
+        let spec = test_support::benchmark_sized_specs().remove(0);
         let a = generate(&synthetic_model(&spec), &opts).unwrap();
         let b = generate(&synthetic_model(&spec), &opts).unwrap();
         assert_eq!(a, b);

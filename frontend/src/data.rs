@@ -56,6 +56,9 @@ pub struct Dataset {
 /// content, the row (1-based, header = row 1) and the column.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
+    /// Writing a file failed (the error names it).
+    #[error(transparent)]
+    File(#[from] koopcert_io::IoError),
     /// Reading, writing or renaming failed.
     #[error("{path}: {error}")]
     Io {
@@ -180,13 +183,6 @@ fn uniform(rng: &mut ChaCha8Rng, lb: f64, ub: f64) -> f64 {
     lb + (ub - lb) * t
 }
 
-/// Write `contents` to `path` atomically: a hidden temporary file in the same
-/// directory, fsynced, then a rename over the target (see
-/// [`symbolic::fsutil::write_atomic`]).
-pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
-    symbolic::fsutil::write_atomic(path, contents)
-}
-
 impl Dataset {
     /// Number of pairs `(x_k, u_k, x_{k+1})` over all trajectories.
     pub fn num_pairs(&self) -> usize {
@@ -298,8 +294,10 @@ impl Dataset {
             path: p.clone(),
             message,
         })?;
-        write_atomic(path, self.to_csv_string().as_bytes())
-            .map_err(|error| DataError::Io { path: p, error })
+        Ok(koopcert_io::write_atomic(
+            path,
+            self.to_csv_string().as_bytes(),
+        )?)
     }
 
     /// Read and validate a CSV file for a system with `n` states and `m` inputs.

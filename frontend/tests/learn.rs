@@ -737,8 +737,8 @@ fn same_seed_same_bytes_and_model_roundtrip() {
     a.validate().expect("valid");
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model.json");
-    learn::save_model(&path, &a).unwrap();
-    let back = learn::load_model(&path).unwrap();
+    koopcert_io::save_model(&path, &a).unwrap();
+    let back = koopcert_io::load_model(&path).unwrap().0;
     assert_eq!(back, a);
     // decoder export: Φ⁻¹(Φ(x)) in original units matches the trainer's own scaled decoder
     // (checked indirectly: one-step NRMSE is finite and recorded)
@@ -746,8 +746,8 @@ fn same_seed_same_bytes_and_model_roundtrip() {
     // a wrong shape names the file and the field
     let mut bad = a.clone();
     bad.lifted.k_d.pop();
-    learn::save_model(&path, &bad).unwrap();
-    let err = learn::load_model(&path).unwrap_err().to_string();
+    koopcert_io::save_model(&path, &bad).unwrap();
+    let err = koopcert_io::load_model(&path).unwrap_err().to_string();
     assert!(
         err.contains("model.json") && err.contains("lifted.k_d"),
         "{err}"

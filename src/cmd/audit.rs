@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use symbolic::simplify::Limits;
-use verify::solver::certify::write_atomic;
 use verify::solver::{Solver, SolverKind};
 
 /// Arguments.
@@ -31,15 +30,15 @@ pub struct Args {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (model, _) = verify::load_model(&args.model)?;
+    let (model, _) = koopcert_io::load_model(&args.model)?;
     let a = emit::audit::audit(&model, &Limits::default());
     let text = a.render()?;
     print!("{text}");
     let queries = a.validation_queries()?;
     if let Some(out) = &args.out {
-        write_atomic(&out.join("audit.txt"), &text)?;
+        koopcert_io::write_atomic(&out.join("audit.txt"), text.as_bytes())?;
         for (name, q) in &queries {
-            write_atomic(&out.join(format!("validate_{name}.smt2")), q)?;
+            koopcert_io::write_atomic(&out.join(format!("validate_{name}.smt2")), q.as_bytes())?;
         }
     }
     if args.no_validate {
@@ -53,7 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut bad = 0;
     for (name, q) in &queries {
         let p = dir.join(format!("validate_{name}.smt2"));
-        write_atomic(&p, q)?;
+        koopcert_io::write_atomic(&p, q.as_bytes())?;
         let r = solver.run_file(&p, 1, Duration::from_secs_f64(args.timeout));
         let o = &r.outcomes[0];
         println!("{:<12} {:<10} {:.3} s", name, o.name(), r.seconds);

@@ -91,7 +91,7 @@ pub fn recheck_with_solver(dir: &std::path::Path, a: &RecheckArgs) -> anyhow::Re
         .filter(|k| *k != verify::solver::SolverKind::DReal)
         .with_context(|| format!("--solver: unknown solver '{}' (z3, cvc5, yices)", a.solver))?;
     let solver = verify::solver::Solver::detect(kind)?;
-    let (model, _) = verify::load_model(&dir.join(&cert.model_file))?;
+    let (model, _) = koopcert_io::load_model(&dir.join(&cert.model_file))?;
     // the lemmas re-prove the graph the prover proved (egg-simplified when the
     // certificate records egg runs; `koopcert audit` validates that step)
     let c = verify::Conditions::build(&model, !cert.simplify.is_empty());
@@ -167,7 +167,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     if let Some(cl) = &cert.closed_loop {
-        let (model, _) = verify::load_model(&args.dir.join(&cert.model_file))?;
+        let (model, _) = koopcert_io::load_model(&args.dir.join(&cert.model_file))?;
         let (spec, _) = frontend::closed_loop::plant_of_model(&model).context(
             "the certificate has a closed-loop section but the model's spec does not give the plant",
         )?;

@@ -24,7 +24,7 @@ pub struct Args {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let model = crate::report::read_model(&args.model)?;
+    let (model, _) = koopcert_io::load_model(&args.model)?;
     let certificate_summary = match &args.certificate {
         Some(p) => Some(crate::report::certificate_markdown(p)?),
         None => None,

@@ -67,7 +67,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (model, _) = verify::load_model(&args.model)
+    let (model, _) = koopcert_io::load_model(&args.model)
         .with_context(|| format!("loading {}", args.model.display()))?;
     let states = &model.system.states;
     let x = parse_state(&args.x, states)?;

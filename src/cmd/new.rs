@@ -5,8 +5,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-
 /// Arguments.
 #[derive(clap::Args)]
 pub struct Args {
@@ -97,8 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         out.display()
     );
     let text = skeleton(&args.name, &args.states, &args.inputs);
-    symbolic::fsutil::write_atomic(&out, text.as_bytes())
-        .with_context(|| format!("writing {}", out.display()))?;
+    koopcert_io::write_atomic(&out, text.as_bytes())?;
     println!(
         "wrote {}: fill in f and g (and X, U, u_bar, r), then `koopcert check-spec {}`",
         out.display(),

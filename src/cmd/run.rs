@@ -452,7 +452,8 @@ fn step_cegis(
 }
 
 /// Step 3: metrics and `model.json`. Returns the file's bytes, after checking
-/// that reading them back gives exactly the proved model.
+/// that parsing them back gives exactly the proved model (the bytes in
+/// memory, not a re-read of the file just written).
 fn step_model(
     model: &mut ModelFile,
     test: &Dataset,
@@ -461,8 +462,8 @@ fn step_model(
 ) -> anyhow::Result<Vec<u8>> {
     learn::evaluate(model, test, 10_000, seed.wrapping_add(0x9e37_79b9));
     let path = out.join("model.json");
-    learn::save_model(&path, model)?;
-    let (back, bytes) = verify::load_model(&path)?;
+    let bytes = koopcert_io::save_model(&path, model)?;
+    let back = koopcert_io::parse_model(&path, &bytes)?;
     anyhow::ensure!(
         back.encoder == model.encoder
             && back.clf == model.clf
@@ -532,9 +533,12 @@ fn step_audit_and_queries(
 ) -> anyhow::Result<()> {
     let audit = emit::audit::audit(model, &symbolic::simplify::Limits::default());
     let text = audit.render()?;
-    verify::solver::certify::write_atomic(&cert_dir.join("audit.txt"), &text)?;
+    koopcert_io::write_atomic(&cert_dir.join("audit.txt"), text.as_bytes())?;
     for (name, q) in audit.validation_queries()? {
-        verify::solver::certify::write_atomic(&cert_dir.join(format!("validate_{name}.smt2")), &q)?;
+        koopcert_io::write_atomic(
+            &cert_dir.join(format!("validate_{name}.smt2")),
+            q.as_bytes(),
+        )?;
     }
     let c = Conditions::build(model, true);
     let region = Region::from_model(model);
@@ -555,7 +559,7 @@ fn step_audit_and_queries(
         if let Some(q) = verify::closed_loop::closed_loop_dreal_query(&cond, &region, closed) {
             let (text, delta) = q?;
             let path = cert_dir.join("smt").join("falsify_closed_loop_dreal.smt2");
-            verify::solver::certify::write_atomic(&path, &text)?;
+            koopcert_io::write_atomic(&path, text.as_bytes())?;
             eprintln!(
                 "[4/6] closed-loop dReal query (δ = {delta:e}) -> {}",
                 path.display()
@@ -697,7 +701,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(k, v)| (k.clone(), serde_json::json!(v)))
             .collect(),
     ))?;
-    verify::solver::certify::write_atomic(&out.join("timings.json"), &json)?;
+    koopcert_io::write_atomic(&out.join("timings.json"), json.as_bytes())?;
     let evidence = frontend::evidence::model_evidence(&model, &test, HELD_OUT_FRACTION, seed);
     step_report(
         &model,

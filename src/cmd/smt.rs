@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use verify::prover::Verdict;
-use verify::solver::certify::{leaves_from_proof, recheck_per_box, write_atomic, write_queries};
+use verify::solver::certify::{leaves_from_proof, recheck_per_box, write_queries};
 use verify::solver::lemmas::LemmaFormat;
 use verify::solver::queries::Falsification;
 use verify::solver::{Solver, SolverKind};
@@ -49,7 +49,7 @@ pub struct Args {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (model, _) = verify::load_model(&args.model)?;
+    let (model, _) = koopcert_io::load_model(&args.model)?;
     let c = Conditions::build(&model, !args.no_simplify);
     let region = Region::from_model(&model);
     let (leaves, margins) = if args.no_per_box {
@@ -103,7 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         r: region.r,
     };
     let poly = args.out.join("smt/falsify_polynomial.smt2");
-    write_atomic(&poly, &f.polynomial()?)?;
+    koopcert_io::write_atomic(&poly, f.polynomial()?.as_bytes())?;
     println!(
         "{:<28} {} (delta = {:e}: {})",
         "falsification (dReal)",

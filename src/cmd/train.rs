@@ -95,7 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.check_points,
         opts.seed.wrapping_add(0x9e37_79b9),
     );
-    learn::save_model(&out, &model)?;
+    koopcert_io::save_model(&out, &model)?;
     let fit = &report.edmd;
     println!("{:<34} {}", "system", spec.name);
     println!("{:<34} {}", "epochs run", report.epochs);

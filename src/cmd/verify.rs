@@ -249,7 +249,7 @@ pub fn verify_model(
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (model, bytes) = verify::load_model(&args.model)
+    let (model, bytes) = koopcert_io::load_model(&args.model)
         .with_context(|| format!("loading {}", args.model.display()))?;
     if args.bench {
         return bench(&model, &args);

@@ -12,7 +12,6 @@
 //! * [`interval`]: interval arithmetic with outward rounding.
 //! * [`names`]: the rules for system, state and input names (spec files and
 //!   model files alike).
-//! * [`fsutil`]: crash-safe (atomic, fsynced) file writes for every output.
 //! * [`budget`]: the shared budget of a run (wall-clock limit, Ctrl-C flag)
 //!   that the trainer, the CEGIS loop and the searches check.
 //! * [`diff`]: gradients (reverse mode) and JVPs (forward mode) as new IR nodes.
@@ -24,7 +23,6 @@
 
 pub mod budget;
 pub mod diff;
-pub mod fsutil;
 pub mod graph;
 pub mod interval;
 pub mod names;

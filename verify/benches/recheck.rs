@@ -98,7 +98,7 @@ fn main() {
         }
     };
     let cert = verify::certificate::read_certificate(&cert_dir).expect("certificate");
-    let (model, _) = verify::load_model(&cert_dir.join(&cert.model_file)).expect("model");
+    let (model, _) = koopcert_io::load_model(&cert_dir.join(&cert.model_file)).expect("model");
     let c = verify::Conditions::build(&model, !cert.simplify.is_empty());
     let region = verify::Region::from_model(&model);
     let leaves = leaves_from_proof(&cert.leaves).expect("a proved certificate");

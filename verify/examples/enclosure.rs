@@ -7,7 +7,7 @@ use verify::Conditions;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let (model, _) = verify::load_model(std::path::Path::new(&args[1])).expect("model");
+    let (model, _) = koopcert_io::load_model(std::path::Path::new(&args[1])).expect("model");
     let x: Vec<f64> = args[2..]
         .iter()
         .map(|s| s.parse().expect("number"))

@@ -2,7 +2,6 @@
 //! model (`model.json`) whose SHA-256 the certificate records, so that
 //! `koopcert check` can re-check the folder on its own.
 
-use std::fs;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -259,42 +258,23 @@ impl Certificate {
     }
 }
 
-/// Write `bytes` to `path` atomically (hidden fsynced temp file in the same
-/// folder, then rename; see [`symbolic::fsutil::write_atomic`]).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), VerifyError> {
-    symbolic::fsutil::write_atomic(path, bytes).map_err(|e| VerifyError::io(path, e))
-}
-
-/// Read and validate a model file; returns the model and its exact bytes.
-pub fn load_model(path: &Path) -> Result<(ModelFile, Vec<u8>), VerifyError> {
-    let bytes = fs::read(path).map_err(|e| VerifyError::io(path, e))?;
-    let model: ModelFile =
-        serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(path, &e))?;
-    model.validate().map_err(|source| VerifyError::Shape {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    Ok((model, bytes))
-}
-
 /// Write the certificate folder: `model.json` (the given bytes) and `certificate.json`.
 pub fn write_certificate_dir(
     dir: &Path,
     cert: &Certificate,
     model_bytes: &[u8],
 ) -> Result<PathBuf, VerifyError> {
-    fs::create_dir_all(dir).map_err(|e| VerifyError::io(dir, e))?;
-    write_atomic(&dir.join(MODEL_COPY), model_bytes)?;
+    koopcert_io::write_atomic(&dir.join(MODEL_COPY), model_bytes)?;
     let json = serde_json::to_vec(cert).map_err(|e| VerifyError::json(dir.join(CERT_FILE), &e))?;
     let path = dir.join(CERT_FILE);
-    write_atomic(&path, &json)?;
+    koopcert_io::write_atomic(&path, &json)?;
     Ok(path)
 }
 
 /// Read `certificate.json` from a folder.
 pub fn read_certificate(dir: &Path) -> Result<Certificate, VerifyError> {
     let path = dir.join(CERT_FILE);
-    let bytes = fs::read(&path).map_err(|e| VerifyError::io(&path, e))?;
+    let bytes = koopcert_io::read(&path)?;
     let cert: Certificate =
         serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&path, &e))?;
     if cert.format != CERT_FORMAT {

@@ -381,7 +381,7 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
 pub fn check_dir(dir: &Path) -> Result<CheckReport, VerifyError> {
     let cert = read_certificate(dir)?;
     let model_path = dir.join(&cert.model_file);
-    let bytes = std::fs::read(&model_path).map_err(|e| VerifyError::io(&model_path, e))?;
+    let bytes = koopcert_io::read(&model_path)?;
     let model: ModelFile =
         serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&model_path, &e))?;
     Ok(check_certificate(&cert, &model, &bytes))

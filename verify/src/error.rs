@@ -6,14 +6,6 @@ use std::path::PathBuf;
 /// Everything that can go wrong reading models and certificates.
 #[derive(Debug, thiserror::Error)]
 pub enum VerifyError {
-    /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
-    },
     /// A JSON file did not parse (serde's message names the field).
     #[error("{path}:{line}:{column}: {message}")]
     Json {
@@ -34,6 +26,10 @@ pub enum VerifyError {
         /// The cause.
         source: symbolic::nn::ShapeError,
     },
+    /// Reading or writing a file, or loading a model file, failed (the
+    /// error names the file, and the line or field).
+    #[error(transparent)]
+    File(#[from] koopcert_io::IoError),
     /// A certificate or model field holds an invalid value.
     #[error("{path}: field `{field}`: {message}")]
     Field {
@@ -47,14 +43,6 @@ pub enum VerifyError {
 }
 
 impl VerifyError {
-    /// Wrap an I/O error with its path.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        VerifyError::Io {
-            path: path.into(),
-            source,
-        }
-    }
-
     /// Wrap a serde_json error with its path.
     pub fn json(path: impl Into<PathBuf>, e: &serde_json::Error) -> Self {
         VerifyError::Json {

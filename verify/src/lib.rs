@@ -24,7 +24,7 @@ pub mod hash;
 pub mod prover;
 pub mod solver;
 
-pub use certificate::{load_model, Certificate};
+pub use certificate::Certificate;
 pub use conditions::{Conditions, Region};
 pub use error::VerifyError;
 pub use prover::{prove, ProofResult, ProverConfig, Verdict};

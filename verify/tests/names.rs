@@ -14,7 +14,7 @@ use common::{eye, linear_model, lyapunov};
 use symbolic::nn::ModelFile;
 use verify::certificate::{read_certificate, write_certificate_dir, CERT_FILE};
 use verify::check::check_certificate;
-use verify::{load_model, prove, Certificate, Conditions, ProverConfig, Region, VerifyError};
+use verify::{prove, Certificate, Conditions, ProverConfig, Region, VerifyError};
 
 fn hostile() -> Vec<String> {
     vec![
@@ -49,10 +49,16 @@ fn certificate(m: &ModelFile) -> (Vec<u8>, Certificate) {
     (bytes, cert)
 }
 
+/// The one model loader, its error as the verify crate reports it.
+fn load_model(p: &Path) -> Result<(symbolic::nn::ModelFile, Vec<u8>), VerifyError> {
+    Ok(koopcert_io::load_model(p)?)
+}
+
 fn field_error(e: &VerifyError) -> String {
     match e {
         VerifyError::Field { field, .. } => field.clone(),
-        VerifyError::Shape { source, .. } => source.to_string(),
+        VerifyError::Shape { source, .. }
+        | VerifyError::File(koopcert_io::IoError::Shape { source, .. }) => source.to_string(),
         other => panic!("unexpected error {other}"),
     }
 }

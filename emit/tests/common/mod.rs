@@ -56,8 +56,8 @@ fn rel_err(got: f64, want: f64) -> f64 {
 }
 
 /// Emit, build and compare one benchmark-sized model on `samples` random states.
-pub fn check_spec(spec: &emit::rust::SyntheticSpec, saturate: bool, samples: usize) {
-    let model = emit::rust::synthetic_model(spec);
+pub fn check_spec(spec: &test_support::SyntheticSpec, saturate: bool, samples: usize) {
+    let model = test_support::synthetic_model(spec);
     let opts = EmitOptions {
         saturate,
         source_name: format!("{}.json", spec.name),

@@ -76,7 +76,6 @@ pub mod net;
 pub mod riccati;
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -113,22 +112,6 @@ pub enum LearnError {
     /// `network.clf_origin = "riccati"` needs something the spec does not give.
     #[error("network.clf_origin = \"riccati\": {0}")]
     RiccatiSetup(String),
-    /// Reading or writing a model file.
-    #[error("{path}: {msg}")]
-    Io {
-        /// File.
-        path: String,
-        /// What went wrong.
-        msg: String,
-    },
-    /// A model file's shapes are wrong.
-    #[error("{path}: field {field}")]
-    Shape {
-        /// File.
-        path: String,
-        /// Field and problem.
-        field: String,
-    },
 }
 
 /// Input gain ε of the near-identity encoder initialisation (see
@@ -1102,33 +1085,4 @@ pub fn evaluate(model: &mut ModelFile, held_out: &Dataset, points: usize, seed: 
     if let Some(v) = fifty {
         model.metrics.insert("nrmse_50step".into(), v);
     }
-}
-
-/// Write `model` to `path` atomically (hidden fsynced temp file in the same
-/// folder, then rename), as pretty JSON (deterministic: no hash maps).
-pub fn save_model(path: &Path, model: &ModelFile) -> Result<(), LearnError> {
-    let io = |msg: String| LearnError::Io {
-        path: path.display().to_string(),
-        msg,
-    };
-    let text = serde_json::to_string_pretty(model).map_err(|e| io(e.to_string()))?;
-    symbolic::fsutil::write_atomic(path, (text + "\n").as_bytes()).map_err(|e| io(e.to_string()))
-}
-
-/// Read and validate a model file (errors name the file, and the field or line).
-pub fn load_model(path: &Path) -> Result<ModelFile, LearnError> {
-    let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| LearnError::Io {
-        path: p.clone(),
-        msg: e.to_string(),
-    })?;
-    let model: ModelFile = serde_json::from_str(&text).map_err(|e| LearnError::Io {
-        path: p.clone(),
-        msg: format!("line {} column {}: {e}", e.line(), e.column()),
-    })?;
-    model.validate().map_err(|e| LearnError::Shape {
-        path: p,
-        field: e.to_string(),
-    })?;
-    Ok(model)
 }

@@ -24,14 +24,9 @@ use super::run::{Solver, SolverOutcome};
 /// Errors writing query files.
 #[derive(Debug, thiserror::Error)]
 pub enum CertifyError {
-    /// File I/O.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The error.
-        source: std::io::Error,
-    },
+    /// Writing a file failed (the error names it).
+    #[error(transparent)]
+    File(#[from] koopcert_io::IoError),
     /// SMT-LIB writer.
     #[error("SMT-LIB writer: {0}")]
     Smt(#[from] emit::smt::SmtError),
@@ -43,20 +38,6 @@ pub enum CertifyError {
         /// What is wrong.
         detail: String,
     },
-}
-
-/// Write `text` to `path` atomically (hidden fsynced temp file in the same
-/// folder, then rename; see [`symbolic::fsutil::write_atomic`]). Creates the
-/// folder if needed.
-pub fn write_atomic(path: &Path, text: &str) -> Result<(), CertifyError> {
-    let io = |source| CertifyError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        fs::create_dir_all(dir).map_err(io)?;
-    }
-    symbolic::fsutil::write_atomic(path, text.as_bytes()).map_err(io)
 }
 
 /// One leaf box handed to the lemma writer.
@@ -288,7 +269,10 @@ fn write_manifest(dir: &Path, m: &Manifest) -> Result<(), CertifyError> {
         path: dir.join("manifest.json"),
         detail: e.to_string(),
     })?;
-    write_atomic(&dir.join("manifest.json"), &text)
+    Ok(koopcert_io::write_atomic(
+        &dir.join("manifest.json"),
+        text.as_bytes(),
+    )?)
 }
 
 /// Write one lemma file per (refined) leaf into `dir` (usually `<cert>/smt/per_box`)
@@ -318,7 +302,7 @@ pub fn write_per_box(
             match res {
                 Ok(parts) => {
                     for (entry, text) in parts {
-                        write_atomic(&dir.join(&entry.file), &text)?;
+                        koopcert_io::write_atomic(&dir.join(&entry.file), text.as_bytes())?;
                         files.push(entry);
                     }
                 }
@@ -342,10 +326,7 @@ pub fn write_per_box(
 /// Read `per_box/manifest.json`.
 pub fn read_manifest(dir: &Path) -> Result<Manifest, CertifyError> {
     let path = dir.join("manifest.json");
-    let text = fs::read_to_string(&path).map_err(|source| CertifyError::Io {
-        path: path.clone(),
-        source,
-    })?;
+    let text = koopcert_io::read_to_string(&path)?;
     let m: Manifest = serde_json::from_str(&text).map_err(|e| CertifyError::Manifest {
         path: path.clone(),
         detail: format!("line {} column {}: {e}", e.line(), e.column()),
@@ -575,10 +556,7 @@ pub fn recheck_per_box(
         .map(|chunk| {
             let texts = chunk
                 .iter()
-                .map(|f| {
-                    let path = dir.join(&f.file);
-                    fs::read_to_string(&path).map_err(|source| CertifyError::Io { path, source })
-                })
+                .map(|f| Ok(koopcert_io::read_to_string(&dir.join(&f.file))?))
                 .collect::<Result<Vec<String>, CertifyError>>()?;
             let jobs: Vec<super::stream::Job> = texts
                 .iter()
@@ -685,7 +663,7 @@ pub fn recheck_leaves(
             let mut bytes_written = 0;
             if let Some(dir) = &opts.keep {
                 for (e, t) in entries.iter().zip(&texts) {
-                    write_atomic(&dir.join(&e.file), t)?;
+                    koopcert_io::write_atomic(&dir.join(&e.file), t.as_bytes())?;
                     bytes_written += t.len() as u64;
                 }
             }
@@ -807,7 +785,7 @@ pub fn write_queries(
     };
     let delta = super::dreal::choose_delta(margins);
     let dreal = smt.join("falsify_dreal.smt2");
-    write_atomic(&dreal, &f.dreal(&delta)?)?;
+    koopcert_io::write_atomic(&dreal, f.dreal(&delta)?.as_bytes())?;
     write_dreal_record(
         &smt,
         &super::dreal::DRealRecord {
@@ -820,7 +798,7 @@ pub fn write_queries(
         },
     )?;
     let cvc5 = smt.join("falsify_cvc5.smt2");
-    write_atomic(&cvc5, &f.cvc5()?)?;
+    koopcert_io::write_atomic(&cvc5, f.cvc5()?.as_bytes())?;
     let per_box = match leaves {
         Some(l) => Some(write_per_box(
             &smt.join("per_box"),
@@ -854,5 +832,5 @@ pub fn write_dreal_record(
         path: path.clone(),
         detail: e.to_string(),
     })?;
-    write_atomic(&path, &text)
+    Ok(koopcert_io::write_atomic(&path, text.as_bytes())?)
 }
