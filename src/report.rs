@@ -245,7 +245,7 @@ pub fn write_run_artifacts(
             );
             let level = closed
                 .as_ref()
-                .filter(|c| c.verdict == "proved")
+                .filter(|c| c.verdict == verify::VerdictKind::Proved)
                 .and_then(|c| c.c.map(|l| (l, c.c_r)));
             let figs = closed_loop_figures(
                 dir,

@@ -76,7 +76,7 @@ impl RecheckArgs {
 pub fn recheck_with_solver(dir: &std::path::Path, a: &RecheckArgs) -> anyhow::Result<()> {
     let cert = verify::certificate::read_certificate(dir)?;
     anyhow::ensure!(
-        cert.verdict == "proved",
+        cert.verdict == verify::VerdictKind::Proved,
         "{}: verdict '{}': only a proved certificate can be re-checked box by box",
         dir.display(),
         cert.verdict
@@ -208,12 +208,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if rep.confirmed {
         println!("{:<30} confirmed", "result");
     }
-    if headline.0 == "unknown" {
+    if headline.0 == verify::VerdictKind::Unknown {
         anyhow::bail!("the certificate's verdict is 'unknown': nothing to confirm");
     }
     anyhow::ensure!(headline.1, "certificate NOT confirmed");
     match &args.solver {
-        Some(solver) if rep.verdict == "proved" => recheck_with_solver(
+        Some(solver) if rep.verdict == verify::VerdictKind::Proved => recheck_with_solver(
             &args.dir,
             &RecheckArgs {
                 solver: solver.clone(),

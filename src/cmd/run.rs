@@ -57,7 +57,7 @@ use verify::certificate::{write_certificate_dir, StopRecord};
 use verify::closed_loop::{
     certify_roa, ClosedLoopCertificate, ClosedLoopConditions, RoaConfig, RoaResult,
 };
-use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
+use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region, VerdictKind};
 
 /// Arguments.
 #[derive(clap::Args)]
@@ -721,7 +721,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             super::verify::print_summary(&outcome.proof);
             println!("closed-loop certificate on the true plant (the headline):");
             super::verify::print_closed_loop(closed);
-            closed.verdict.clone()
+            closed.verdict
         }
         None => {
             println!(
@@ -751,7 +751,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 w.predicted_decrease.map_or("-".into(), |v| format!("{:.1} %", 100.0 * v)),
                 w.correlation.map_or("-".into(), |v| format!("{v:.3}"))
             );
-            outcome.proof.verdict.name().to_string()
+            outcome.proof.verdict.kind()
         }
     };
     println!(
@@ -772,9 +772,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             StopCause::Interrupted => EXIT_INTERRUPTED,
         });
     }
-    match headline.as_str() {
-        "proved" => Ok(()),
-        "counterexample" => std::process::exit(2),
-        _ => std::process::exit(3),
+    match headline {
+        VerdictKind::Proved => Ok(()),
+        VerdictKind::Counterexample => std::process::exit(2),
+        VerdictKind::Unknown => std::process::exit(3),
     }
 }

@@ -85,7 +85,7 @@ pub struct RoundReport {
     /// Losses after the training that preceded this round's proof attempt.
     pub losses: BTreeMap<String, f64>,
     /// `proved`, `counterexample` or `unknown`.
-    pub verdict: String,
+    pub verdict: crate::prover::VerdictKind,
     /// Boxes processed by the prover.
     pub boxes: usize,
     /// Leaves of the proof tree.
@@ -303,7 +303,7 @@ pub fn run<L: Learner>(
         let report = RoundReport {
             round,
             losses: losses.clone(),
-            verdict: proof.verdict.name().into(),
+            verdict: proof.verdict.kind(),
             boxes: proof.boxes,
             leaves: proof.leaves.len(),
             counterexamples: n_cex,
@@ -335,7 +335,7 @@ pub struct ClosedLoopRound {
     /// The lifted-model part of the round.
     pub lifted: RoundReport,
     /// The closed-loop verdict.
-    pub verdict: String,
+    pub verdict: crate::prover::VerdictKind,
     /// The certified level, if any.
     pub c: Option<f64>,
     /// Certified ROA, % of X.
@@ -500,14 +500,14 @@ pub fn run_closed_loop<L: Learner>(
             lifted: RoundReport {
                 round,
                 losses: losses.clone(),
-                verdict: proof.verdict.name().into(),
+                verdict: proof.verdict.kind(),
                 boxes: proof.boxes,
                 leaves: proof.leaves.len(),
                 counterexamples: n_cex,
                 points_added: points.len(),
                 seconds: start.elapsed().as_secs_f64(),
             },
-            verdict: roa.verdict.name().into(),
+            verdict: (&roa.verdict).into(),
             c: roa.c,
             roa_percent: 100.0 * roa.certified_fraction.max(0.0),
             counterexamples: roa.counterexamples.len(),

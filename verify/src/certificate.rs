@@ -13,7 +13,7 @@ use crate::conditions::{Conditions, Region, CONDITION_NAMES};
 use crate::error::VerifyError;
 use crate::hash::sha256_hex;
 use crate::prover::{
-    Counterexample, Leaf, Margins, ProofResult, ProofStats, ProverConfig, Verdict,
+    Counterexample, Leaf, Margins, ProofResult, ProofStats, ProverConfig, Verdict, VerdictKind,
 };
 
 /// Format tag of `certificate.json`.
@@ -65,7 +65,7 @@ pub struct Certificate {
     /// `koopcert-certificate/1`.
     pub format: String,
     /// `proved`, `counterexample` or `unknown`.
-    pub verdict: String,
+    pub verdict: VerdictKind,
     /// Why the verdict is `unknown` (empty otherwise).
     pub reason: String,
     /// System name.
@@ -175,7 +175,7 @@ impl Certificate {
         let region = Region::from_model(model);
         Certificate {
             format: CERT_FORMAT.into(),
-            verdict: result.verdict.name().into(),
+            verdict: result.verdict.kind(),
             reason,
             system: model.system.name.clone(),
             states: model.system.states.clone(),
@@ -250,10 +250,10 @@ impl Certificate {
     }
 
     /// The headline verdict: the closed-loop one when the plant is known, else the lifted model's.
-    pub fn headline_verdict(&self) -> &str {
+    pub fn headline_verdict(&self) -> VerdictKind {
         match &self.closed_loop {
-            Some(cl) => &cl.verdict,
-            None => &self.verdict,
+            Some(cl) => cl.verdict,
+            None => self.verdict,
         }
     }
 }

@@ -30,7 +30,7 @@ use crate::affine::{AffineScratch, AffineTape};
 use crate::certificate::{read_certificate, Certificate};
 use crate::error::VerifyError;
 use crate::hash::sha256_hex;
-use crate::prover::{Argument, Disjunct, Leaf, LeafStatus};
+use crate::prover::{Argument, Disjunct, Leaf, LeafStatus, VerdictKind};
 
 /// Maximum depth of the checker's own local bisection of a leaf.
 pub const LOCAL_SPLIT_DEPTH: usize = 10;
@@ -39,7 +39,7 @@ pub const LOCAL_SPLIT_DEPTH: usize = 10;
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct CheckReport {
     /// The certificate's verdict.
-    pub verdict: String,
+    pub verdict: VerdictKind,
     /// True if the verdict was confirmed.
     pub confirmed: bool,
     /// Leaves checked.
@@ -268,7 +268,7 @@ fn cover_boxes(boxes: &[(&[f64], &[f64])], x_lb: &[f64], x_ub: &[f64]) -> Result
 /// Re-check a certificate against a model and the model file's bytes.
 pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u8]) -> CheckReport {
     let mut rep = CheckReport {
-        verdict: cert.verdict.clone(),
+        verdict: cert.verdict,
         leaves: cert.leaves.len(),
         ..CheckReport::default()
     };
@@ -297,8 +297,8 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
         return rep;
     }
     let raw = build(model);
-    match cert.verdict.as_str() {
-        "proved" => {
+    match cert.verdict {
+        VerdictKind::Proved => {
             if let Err(e) = cover(&cert.leaves, &s.x_lb, &s.x_ub) {
                 rep.problems.push(format!("cover: {e}"));
             }
@@ -343,7 +343,7 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
                 }
             }
         }
-        "counterexample" => {
+        VerdictKind::Counterexample => {
             if cert.counterexamples.is_empty() {
                 rep.problems
                     .push("verdict counterexample without counterexamples".into());
@@ -370,10 +370,9 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
                 }
             }
         }
-        "unknown" => {}
-        other => rep.problems.push(format!("unknown verdict '{other}'")),
+        VerdictKind::Unknown => {}
     }
-    rep.confirmed = rep.problems.is_empty() && cert.verdict != "unknown";
+    rep.confirmed = rep.problems.is_empty() && cert.verdict != VerdictKind::Unknown;
     rep
 }
 
@@ -391,7 +390,7 @@ pub fn check_dir(dir: &Path) -> Result<CheckReport, VerifyError> {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ClosedLoopCheck {
     /// The section's verdict.
-    pub verdict: String,
+    pub verdict: VerdictKind,
     /// True if the verdict was confirmed.
     pub confirmed: bool,
     /// Leaves re-checked.
@@ -420,7 +419,7 @@ pub fn check_closed_loop(
     use crate::closed_loop::{ClLeafStatus, ClosedLoopConditions};
     use symbolic::plant::{CL_NEG_W, CL_W};
     let mut rep = ClosedLoopCheck {
-        verdict: cl.verdict.clone(),
+        verdict: cl.verdict,
         leaves: cl.leaves.len(),
         ..ClosedLoopCheck::default()
     };
@@ -443,8 +442,8 @@ pub fn check_closed_loop(
             .map(|(&a, &b)| Interval { lo: a, hi: b })
             .collect()
     };
-    match cl.verdict.as_str() {
-        "proved" => {
+    match cl.verdict {
+        VerdictKind::Proved => {
             let Some(c) = cl.c else {
                 rep.problems.push("verdict proved without a level c".into());
                 return rep;
@@ -514,7 +513,7 @@ pub fn check_closed_loop(
                 }
             }
         }
-        "counterexample" => {
+        VerdictKind::Counterexample => {
             if cl.counterexamples.is_empty() {
                 rep.problems
                     .push("verdict counterexample without counterexamples".into());
@@ -529,9 +528,8 @@ pub fn check_closed_loop(
                 }
             }
         }
-        "unknown" => {}
-        other => rep.problems.push(format!("unknown verdict '{other}'")),
+        VerdictKind::Unknown => {}
     }
-    rep.confirmed = rep.problems.is_empty() && cl.verdict != "unknown";
+    rep.confirmed = rep.problems.is_empty() && cl.verdict != VerdictKind::Unknown;
     rep
 }

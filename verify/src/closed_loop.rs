@@ -1085,7 +1085,7 @@ pub fn sampled_fraction(
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClosedLoopCertificate {
     /// `proved` (a level `c > c_r` is certified), `counterexample` or `unknown`.
-    pub verdict: String,
+    pub verdict: crate::prover::VerdictKind,
     /// Why the verdict is not `proved` (empty otherwise).
     pub reason: String,
     /// The claim in words.
@@ -1148,7 +1148,7 @@ impl ClosedLoopCertificate {
                 .reduce(f64::max)
         });
         ClosedLoopCertificate {
-            verdict: res.verdict.name().into(),
+            verdict: (&res.verdict).into(),
             reason,
             claim: closed_loop_claim(law, res.c, res.c_r, region.r, u_bar),
             law,

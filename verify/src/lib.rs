@@ -27,4 +27,4 @@ pub mod solver;
 pub use certificate::Certificate;
 pub use conditions::{Conditions, Region};
 pub use error::VerifyError;
-pub use prover::{prove, ProofResult, ProverConfig, Verdict};
+pub use prover::{prove, ProofResult, ProverConfig, Verdict, VerdictKind};

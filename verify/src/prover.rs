@@ -162,10 +162,59 @@ pub enum Verdict {
 impl Verdict {
     /// `proved`, `counterexample` or `unknown`.
     pub fn name(&self) -> &'static str {
+        self.kind().name()
+    }
+
+    /// The verdict without its data, as the certificate records it.
+    pub fn kind(&self) -> VerdictKind {
         match self {
-            Verdict::Proved => "proved",
-            Verdict::Counterexample(_) => "counterexample",
-            Verdict::Unknown(_) => "unknown",
+            Verdict::Proved => VerdictKind::Proved,
+            Verdict::Counterexample(_) => VerdictKind::Counterexample,
+            Verdict::Unknown(_) => VerdictKind::Unknown,
+        }
+    }
+}
+
+/// A verdict as `certificate.json` and the progress lines spell it (the
+/// lifted-model proof and the closed-loop search share the three names;
+/// serde spells them `proved`, `counterexample`, `unknown`, so the files'
+/// bytes are those of the strings they replace).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VerdictKind {
+    /// Proved (soundly: outward-rounded enclosures or a solver's `unsat`).
+    Proved,
+    /// Re-checked counterexamples exist.
+    Counterexample,
+    /// Neither (the default: nothing is claimed).
+    #[default]
+    Unknown,
+}
+
+impl VerdictKind {
+    /// `proved`, `counterexample` or `unknown`.
+    pub fn name(self) -> &'static str {
+        match self {
+            VerdictKind::Proved => "proved",
+            VerdictKind::Counterexample => "counterexample",
+            VerdictKind::Unknown => "unknown",
+        }
+    }
+}
+
+impl std::fmt::Display for VerdictKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl From<&crate::closed_loop::RoaVerdict> for VerdictKind {
+    fn from(v: &crate::closed_loop::RoaVerdict) -> Self {
+        use crate::closed_loop::RoaVerdict;
+        match v {
+            RoaVerdict::Proved => VerdictKind::Proved,
+            RoaVerdict::Counterexample => VerdictKind::Counterexample,
+            RoaVerdict::Unknown(_) => VerdictKind::Unknown,
         }
     }
 }

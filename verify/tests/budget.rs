@@ -215,7 +215,7 @@ fn a_stopped_loop_skips_the_steps_left_and_says_where() {
         "interrupted (Ctrl-C) during round 1: training (epoch 10 of 30)"
     );
     assert_eq!(out.rounds.len(), 2);
-    assert_eq!(out.rounds[1].verdict, "unknown");
+    assert_eq!(out.rounds[1].verdict.name(), "unknown");
     // nothing was certified, so the first round is the one shipped, its verdicts as found
     assert_eq!(out.best_round, 0);
     assert_eq!(out.roa.verdict, RoaVerdict::Counterexample);

@@ -115,7 +115,7 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
     assert_eq!(out.best_round, 4);
     assert_eq!(out.model.seed, 5);
     assert!((out.roa.certified_fraction - 0.5).abs() < 1e-12);
-    assert_eq!(out.rounds[0].verdict, "counterexample");
+    assert_eq!(out.rounds[0].verdict.name(), "counterexample");
     assert_eq!(out.rounds[4].roa_percent, 50.0);
     // the counterexamples of the first rounds started plant runs
     assert!(learner.starts.contains(&vec![0.5, 0.5]));

@@ -92,8 +92,8 @@ fn loop_stops_when_proved_and_feeds_counterexamples() {
     let (out, l, lines) = run_loop(5, 10);
     assert_eq!(out.proof.verdict, Verdict::Proved);
     assert_eq!(out.rounds.len(), 3, "{lines:#?}");
-    assert_eq!(out.rounds[0].verdict, "counterexample");
-    assert_eq!(out.rounds[2].verdict, "proved");
+    assert_eq!(out.rounds[0].verdict.name(), "counterexample");
+    assert_eq!(out.rounds[2].verdict.name(), "proved");
     assert_eq!(l.epochs, vec![30, 7, 7]);
     assert_eq!(lines.len(), 3);
     assert!(lines[0].contains("round  0") && lines[0].contains("verdict=counterexample"));

@@ -304,7 +304,7 @@ fn a_cancelled_closed_loop_search_certifies_nothing() {
         1.0,
         cfg.samples,
     );
-    assert_eq!(cl.verdict, "unknown");
+    assert_eq!(cl.verdict.name(), "unknown");
     assert!(cl.reason.contains("interrupted"));
     let json = serde_json::to_string(&cl).unwrap();
     let back: verify::closed_loop::ClosedLoopCertificate = serde_json::from_str(&json).unwrap();
