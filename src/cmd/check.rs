@@ -6,8 +6,14 @@
 //! solver processes; the files are kept in `DIR/smt/per_box/` with `--keep-smt`).
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use anyhow::Context;
+use verify::check::CheckedDir;
+use verify::solver::lemmas::LemmaFormat;
+use verify::solver::recheck::{recheck_proof, CertificateRecheck, RecheckRequest};
+use verify::solver::SolverKind;
+use verify::VerdictKind;
 
 /// Arguments.
 #[derive(clap::Args)]
@@ -38,107 +44,66 @@ pub struct Args {
     pub batch: usize,
 }
 
-/// How `--solver` re-checks (shared by `check` and `verify`).
-#[derive(Clone, Debug)]
-pub struct RecheckArgs {
-    /// Solver name.
-    pub solver: String,
-    /// Per-box timeout, seconds.
-    pub timeout: f64,
-    /// Refinement levels.
-    pub max_refine: usize,
-    /// Lemma format name.
-    pub lemmas: String,
-    /// Keep the files.
-    pub keep_smt: bool,
-    /// Leaf boxes per process.
-    pub batch: usize,
-}
-
-impl RecheckArgs {
-    /// Defaults for `solver` with a per-box `timeout`.
-    pub fn new(solver: &str, timeout: f64) -> Self {
-        RecheckArgs {
-            solver: solver.into(),
-            timeout,
-            max_refine: verify::solver::certify::MAX_REFINE_CAP,
-            lemmas: "ground".into(),
-            keep_smt: false,
-            batch: verify::solver::certify::RECHECK_BATCH,
-        }
+impl Args {
+    /// The `--solver` re-check these arguments ask for (`None` without `--solver`).
+    fn recheck_request(&self) -> anyhow::Result<Option<RecheckRequest>> {
+        let Some(name) = &self.solver else {
+            return Ok(None);
+        };
+        let format = LemmaFormat::from_name(&self.lemmas).with_context(|| {
+            format!(
+                "--lemmas: unknown format '{}' (ground, quantified)",
+                self.lemmas
+            )
+        })?;
+        let solver = SolverKind::from_name(name)
+            .filter(|k| *k != SolverKind::DReal)
+            .with_context(|| format!("--solver: unknown solver '{name}' (z3, cvc5, yices)"))?;
+        Ok(Some(RecheckRequest {
+            solver,
+            timeout: Duration::from_secs_f64(self.timeout),
+            max_refine: self.max_refine,
+            format,
+            keep_smt: self.keep_smt,
+            batch: self.batch,
+        }))
     }
 }
 
-/// Write the per-box lemmas of a proved certificate and have `solver`
-/// re-check them (streamed; files only with `keep_smt`). Prints the counts,
-/// time, bytes sent and written, and errors unless every check was answered
-/// `unsat` and the boxes tile X.
-pub fn recheck_with_solver(dir: &std::path::Path, a: &RecheckArgs) -> anyhow::Result<()> {
-    let cert = verify::certificate::read_certificate(dir)?;
-    anyhow::ensure!(
-        cert.verdict == verify::VerdictKind::Proved,
-        "{}: verdict '{}': only a proved certificate can be re-checked box by box",
-        dir.display(),
-        cert.verdict
-    );
-    let format = verify::solver::lemmas::LemmaFormat::from_name(&a.lemmas).with_context(|| {
-        format!(
-            "--lemmas: unknown format '{}' (ground, quantified)",
-            a.lemmas
-        )
-    })?;
-    let kind = verify::solver::SolverKind::from_name(&a.solver)
-        .filter(|k| *k != verify::solver::SolverKind::DReal)
-        .with_context(|| format!("--solver: unknown solver '{}' (z3, cvc5, yices)", a.solver))?;
-    let solver = verify::solver::Solver::detect(kind)?;
-    let (model, _) = koopcert_io::load_model(&dir.join(&cert.model_file))?;
-    // the lemmas re-prove the graph the prover proved (egg-simplified when the
-    // certificate records egg runs; `koopcert audit` validates that step)
-    let c = verify::Conditions::build(&model, !cert.simplify.is_empty());
-    let region = verify::Region::from_model(&model);
-    let leaves = verify::solver::certify::leaves_from_proof(&cert.leaves)
-        .context("the certificate's leaves do not form a proof")?;
-    let opts = verify::solver::certify::RecheckOptions {
-        timeout: std::time::Duration::from_secs_f64(a.timeout),
-        format,
-        max_depth: a.max_refine,
-        batch: a.batch,
-        keep: a.keep_smt.then(|| dir.join("smt/per_box")),
-    };
-    let s = verify::solver::certify::recheck_leaves(
-        &c.graph,
-        &c.roots,
-        &region.x_lb,
-        &region.x_ub,
-        region.r,
-        &leaves,
-        &solver,
-        &opts,
-    )?;
+/// Print a per-box re-check of a certificate (shared by `check` and
+/// `verify`); errors unless every check was answered `unsat` and the boxes
+/// tile X.
+pub fn report_recheck(rep: &CertificateRecheck) -> anyhow::Result<()> {
+    let s = &rep.summary;
     println!(
         "{:<30} {} boxes for {} leaves ({} lemmas), {} leaves not written",
         "per-box lemmas",
         s.files_unsat + s.files_other,
-        leaves.len(),
+        rep.leaves,
         s.lemmas,
         s.leaves_not_written
     );
-    super::smt::print_recheck(&s);
+    super::smt::print_recheck(s);
     anyhow::ensure!(
-        s.all_rechecked(),
+        rep.confirmed(),
         "{} did not answer unsat on every per-box check: NOT re-checked",
-        a.solver
+        rep.solver
     );
     println!(
         "{:<30} every per-box check unsat ({})",
-        "external re-check", a.solver
+        "external re-check", rep.solver
     );
     Ok(())
 }
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let rep = verify::check::check_dir(&args.dir)
+    let recheck = args.recheck_request()?;
+    let CheckedDir {
+        certificate: cert,
+        model,
+        report: rep,
+    } = verify::check::check_dir(&args.dir)
         .with_context(|| format!("checking {}", args.dir.display()))?;
     println!("{:<30} {}", "certificate verdict", rep.verdict);
     println!("{:<30} {}", "leaf boxes", rep.leaves);
@@ -159,7 +124,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("problem: {p}");
     }
     // the closed-loop section, re-proved on the plant rebuilt from the model's spec
-    let cert = verify::certificate::read_certificate(&args.dir)?;
     let mut headline = (rep.verdict.clone(), rep.confirmed);
     if cert.closed_loop.is_none() {
         if let Some(why) = &cert.no_closed_loop {
@@ -167,7 +131,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     if let Some(cl) = &cert.closed_loop {
-        let (model, _) = koopcert_io::load_model(&args.dir.join(&cert.model_file))?;
+        // the checker reports a bad model as a problem; the plant needs a valid one
+        model
+            .validate()
+            .with_context(|| args.dir.join(&cert.model_file).display().to_string())?;
         let (spec, _) = frontend::closed_loop::plant_of_model(&model).context(
             "the certificate has a closed-loop section but the model's spec does not give the plant",
         )?;
@@ -208,22 +175,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if rep.confirmed {
         println!("{:<30} confirmed", "result");
     }
-    if headline.0 == verify::VerdictKind::Unknown {
+    if headline.0 == VerdictKind::Unknown {
         anyhow::bail!("the certificate's verdict is 'unknown': nothing to confirm");
     }
     anyhow::ensure!(headline.1, "certificate NOT confirmed");
-    match &args.solver {
-        Some(solver) if rep.verdict == verify::VerdictKind::Proved => recheck_with_solver(
-            &args.dir,
-            &RecheckArgs {
-                solver: solver.clone(),
-                timeout: args.timeout,
-                max_refine: args.max_refine,
-                lemmas: args.lemmas.clone(),
-                keep_smt: args.keep_smt,
-                batch: args.batch,
-            },
-        ),
+    match &recheck {
+        Some(req) if rep.verdict == VerdictKind::Proved => {
+            let keep = req.keep_smt.then(|| args.dir.join("smt/per_box"));
+            report_recheck(&recheck_proof(&cert, &model, keep, req)?)
+        }
         _ => Ok(()),
     }
 }

@@ -4,15 +4,12 @@
 //! proof, one lemma file per leaf box; optionally re-run them with a solver.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
-use verify::prover::Verdict;
-use verify::solver::certify::{leaves_from_proof, recheck_per_box, write_queries};
 use verify::solver::lemmas::LemmaFormat;
-use verify::solver::queries::Falsification;
-use verify::solver::{Solver, SolverKind};
-use verify::{prove, Conditions, ProverConfig, Region};
+use verify::solver::recheck::{recheck_smt_files, write_smt_families, SmtRequest};
+use verify::solver::SolverKind;
 
 /// Arguments.
 #[derive(clap::Args)]
@@ -50,60 +47,41 @@ pub struct Args {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (model, _) = koopcert_io::load_model(&args.model)?;
-    let c = Conditions::build(&model, !args.no_simplify);
-    let region = Region::from_model(&model);
-    let (leaves, margins) = if args.no_per_box {
-        (None, None)
-    } else {
-        let t0 = Instant::now();
-        let cfg = ProverConfig {
-            time_limit: Some(Duration::from_secs_f64(args.time_limit)),
-            ..ProverConfig::default()
-        };
-        let res = prove(&c, &region, &cfg, None);
-        println!(
-            "{:<28} {} ({} leaves, {:.3} s)",
-            "built-in prover",
-            res.verdict.name(),
-            res.leaves.len(),
-            t0.elapsed().as_secs_f64()
-        );
-        match (&res.verdict, leaves_from_proof(&res.leaves)) {
-            (Verdict::Proved, Some(l)) => (Some(l), Some(res.margins.clone())),
-            _ => {
-                println!(
-                    "{:<28} not written: the built-in prover did not prove the model",
-                    "per-box lemmas"
-                );
-                (None, None)
-            }
-        }
-    };
     let format = LemmaFormat::from_name(&args.lemmas).with_context(|| {
         format!(
             "--lemmas: unknown format '{}' (ground, quantified)",
             args.lemmas
         )
     })?;
-    let t1 = Instant::now();
-    let w = write_queries(
-        &args.out,
-        &c,
-        &region,
-        leaves.as_deref(),
-        args.max_refine,
-        margins.as_ref(),
-        format,
-    )?;
-    let f = Falsification {
-        graph: &c.graph,
-        roots: [c.roots[0], c.roots[1], c.roots[2]],
-        x_lb: &region.x_lb,
-        x_ub: &region.x_ub,
-        r: region.r,
+    let recheck = match &args.recheck {
+        Some(name) => Some(
+            SolverKind::from_name(name)
+                .filter(|k| *k != SolverKind::DReal)
+                .with_context(|| format!("--recheck: unknown solver '{name}' (z3, cvc5, yices)"))?,
+        ),
+        None => None,
     };
-    let poly = args.out.join("smt/falsify_polynomial.smt2");
-    koopcert_io::write_atomic(&poly, f.polynomial()?.as_bytes())?;
+    let req = SmtRequest {
+        per_box: !args.no_per_box,
+        max_refine: args.max_refine,
+        simplify: !args.no_simplify,
+        format,
+        prover_time_limit: Duration::from_secs_f64(args.time_limit),
+    };
+    let fams = write_smt_families(&model, &args.out, &req)?;
+    if let Some(p) = &fams.prover {
+        println!(
+            "{:<28} {} ({} leaves, {:.3} s)",
+            "built-in prover", p.verdict, p.leaves, p.seconds
+        );
+        if fams.written.per_box.is_none() {
+            println!(
+                "{:<28} not written: the built-in prover did not prove the model",
+                "per-box lemmas"
+            );
+        }
+    }
+    let w = &fams.written;
     println!(
         "{:<28} {} (delta = {:e}: {})",
         "falsification (dReal)",
@@ -112,7 +90,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         w.delta.note
     );
     println!("{:<28} {}", "falsification (cvc5)", w.cvc5.display());
-    println!("{:<28} {}", "falsification (polynomial)", poly.display());
+    println!(
+        "{:<28} {}",
+        "falsification (polynomial)",
+        fams.polynomial.display()
+    );
     if let Some(m) = &w.per_box {
         let checks: usize = m.files.iter().map(|f| f.checks).sum();
         let facts: usize = m.files.iter().map(|f| f.facts).sum();
@@ -121,27 +103,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "per-box lemmas",
             m.files.len(),
             m.not_written.len(),
-            t1.elapsed().as_secs_f64()
+            fams.write_seconds
         );
         for (i, why) in m.not_written.iter().take(5) {
             println!("{:<28} leaf {i}: {why}", "");
         }
     }
-    if let Some(name) = &args.recheck {
-        let kind = SolverKind::from_name(name)
-            .with_context(|| format!("--recheck: unknown solver '{name}' (z3, cvc5, yices)"))?;
-        let solver = Solver::detect(kind)?;
-        let s = recheck_per_box(
-            &args.out.join("smt/per_box"),
-            &solver,
-            Duration::from_secs_f64(args.timeout),
-        )?;
+    if let Some(kind) = recheck {
+        let s = recheck_smt_files(&args.out, kind, Duration::from_secs_f64(args.timeout))?;
         print_recheck(&s);
         if !s.all_rechecked() {
-            anyhow::bail!(
-                "the per-box files were not all re-checked by {}",
-                solver.describe()
-            );
+            anyhow::bail!("the per-box files were not all re-checked by {}", s.solver);
         }
     }
     Ok(())

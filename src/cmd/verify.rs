@@ -178,7 +178,8 @@ pub fn closed_loop_certificate(
     Ok((cert, res))
 }
 
-/// Prove a model and write its certificate folder into `out`. Returns the result.
+/// Prove a model and write its certificate folder into `out`. Returns the
+/// result and the certificate written.
 pub fn verify_model(
     model: &ModelFile,
     model_bytes: &[u8],
@@ -187,7 +188,7 @@ pub fn verify_model(
     simplify: bool,
     quiet: bool,
     law: symbolic::plant::ControlLaw,
-) -> anyhow::Result<ProofResult> {
+) -> anyhow::Result<(ProofResult, Certificate)> {
     let t0 = Instant::now();
     let c = Conditions::build(model, simplify);
     let build_s = t0.elapsed().as_secs_f64();
@@ -244,7 +245,7 @@ pub fn verify_model(
         }
     }
     write_certificate_dir(out, &cert, model_bytes)?;
-    Ok(res)
+    Ok((res, cert))
 }
 
 /// Run the subcommand.
@@ -270,7 +271,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let law = symbolic::plant::ControlLaw::from_name(&args.law)
         .with_context(|| format!("--law: unknown law '{}' (lin-sontag, sontag)", args.law))?;
-    let res = verify_model(
+    let (res, cert) = verify_model(
         &model,
         &bytes,
         &out,
@@ -286,7 +287,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         out.join(verify::certificate::CERT_FILE).display()
     );
     if let Some(solver) = &external {
-        external_check(&model, &out, &res, solver, &args)?;
+        external_check(&model, &cert, &out, &res, solver, &args)?;
     }
     match res.verdict {
         Verdict::Proved => Ok(()),
@@ -298,6 +299,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// The external solver's part of `verify --solver`.
 fn external_check(
     model: &ModelFile,
+    cert: &Certificate,
     out: &Path,
     res: &ProofResult,
     solver: &verify::solver::Solver,
@@ -312,10 +314,13 @@ fn external_check(
             );
             return Ok(());
         }
-        return super::check::recheck_with_solver(
-            out,
-            &super::check::RecheckArgs::new(solver.kind.name(), args.solver_timeout),
+        // the certificate just written, passed as a value (not read back)
+        let req = verify::solver::recheck::RecheckRequest::new(
+            solver.kind,
+            Duration::from_secs_f64(args.solver_timeout),
         );
+        let rep = verify::solver::recheck::recheck_proof(cert, model, None, &req)?;
+        return super::check::report_recheck(&rep);
     }
     let c = Conditions::build(model, !args.no_simplify);
     let region = Region::from_model(model);

@@ -376,14 +376,33 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
     rep
 }
 
-/// Re-check the certificate folder `dir` (reads `certificate.json` and the model copy it names).
-pub fn check_dir(dir: &Path) -> Result<CheckReport, VerifyError> {
+/// A certificate folder as [`check_dir`] read it, and the check's report.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckedDir {
+    /// `certificate.json`.
+    pub certificate: Certificate,
+    /// The model copy it names (parsed, not validated: a bad shape is a
+    /// problem in the report).
+    pub model: ModelFile,
+    /// The re-check.
+    pub report: CheckReport,
+}
+
+/// Re-check the certificate folder `dir` (reads `certificate.json` and the
+/// model copy it names, and returns both with the report so a caller does
+/// not read them again).
+pub fn check_dir(dir: &Path) -> Result<CheckedDir, VerifyError> {
     let cert = read_certificate(dir)?;
     let model_path = dir.join(&cert.model_file);
     let bytes = koopcert_io::read(&model_path)?;
     let model: ModelFile =
         serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&model_path, &e))?;
-    Ok(check_certificate(&cert, &model, &bytes))
+    let report = check_certificate(&cert, &model, &bytes);
+    Ok(CheckedDir {
+        certificate: cert,
+        model,
+        report,
+    })
 }
 
 /// The outcome of re-checking the closed-loop section.

@@ -45,7 +45,7 @@ fn honest_certificate_folder_is_confirmed() {
         cert,
         "JSON round trip is exact"
     );
-    let rep = check_dir(dir.path()).unwrap();
+    let rep = check_dir(dir.path()).unwrap().report;
     assert!(rep.confirmed, "{:?}", rep.problems);
     assert_eq!(rep.leaves, cert.leaves.len());
 }

@@ -206,6 +206,7 @@ pub mod ground;
 pub mod lemmas;
 pub mod quantized;
 pub mod queries;
+pub mod recheck;
 pub mod run;
 pub mod session;
 pub mod sexpr;
