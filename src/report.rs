@@ -27,10 +27,18 @@ pub const STOPPED_REPORT_SAMPLES: usize = 25;
 /// other top-level scalar field of `certificate.json` (the format belongs
 /// to the verifier; unknown fields are shown as they are).
 pub fn certificate_markdown(path: &Path) -> anyhow::Result<String> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    certificate_markdown_of(path, &read_json(path)?)
+}
+
+/// A file's JSON (the report shows certificates field by field).
+fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
+    let text = koopcert_io::read_to_string(path)?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
+}
+
+/// [`certificate_markdown`] of a certificate already in memory as JSON
+/// (`path` is where it was written, named in the summary).
+pub fn certificate_markdown_of(path: &Path, v: &serde_json::Value) -> anyhow::Result<String> {
     let obj = v
         .as_object()
         .with_context(|| format!("{}: expected a JSON object", path.display()))?;
@@ -164,7 +172,8 @@ struct ClosedLoopPart {
 /// `samples` more over X (horizon: the spec's `closed_loop_horizon`) when the
 /// model's spec gives the plant (a data-only spec has none: the report says
 /// so), the figures (PNG + SVG), the training curves, and `report.md` with
-/// the certificate verdict (if `cert` names a `certificate.json`), training
+/// the certificate verdict (if `cert` gives a `certificate.json`'s path and
+/// JSON: a run passes the certificate it wrote, not a re-read), training
 /// curves, model error, what the held-out data show (`evidence`, if given:
 /// prediction error by region, W along the logged transitions), the
 /// wall-clock `timings` of the run's steps (a table, omitted when empty) and
@@ -172,7 +181,7 @@ struct ClosedLoopPart {
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,
-    cert: Option<&Path>,
+    cert: Option<(&Path, &serde_json::Value)>,
     samples: usize,
     timings: &[(String, f64)],
     evidence: Option<&DataEvidence>,
@@ -181,16 +190,7 @@ pub fn write_run_artifacts(
     let sys = &model.system;
     let spec = spec_of_model(model)?;
     // the closed-loop section of the certificate names the deployed law and Ω_c
-    let cert_json = match cert {
-        Some(p) if p.exists() => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
-            let v: serde_json::Value = serde_json::from_str(&text)
-                .with_context(|| format!("{}: not JSON", p.display()))?;
-            Some((p, v))
-        }
-        _ => None,
-    };
+    let cert_json = cert;
     let stopped: Option<verify::certificate::StopRecord> = match cert_json
         .as_ref()
         .and_then(|(p, v)| v.get("stopped").map(|st| (p, st)))
@@ -341,15 +341,8 @@ pub fn write_run_artifacts(
         );
     }
     let _ = writeln!(s, "## Certificate\n");
-    match cert {
-        Some(p) if p.exists() => s.push_str(&certificate_markdown(p)?),
-        Some(p) => {
-            let _ = writeln!(
-                s,
-                "No certificate at {}: the CLF conditions are **not verified**.",
-                md_code(&p.display().to_string())
-            );
-        }
+    match cert_json {
+        Some((p, v)) => s.push_str(&certificate_markdown_of(p, v)?),
         None => {
             let _ = writeln!(
                 s,
@@ -733,7 +726,8 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let cert = tmp.path().join("certificate.json");
         std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
-        write_run_artifacts(tmp.path(), &m, Some(&cert), 20, &[], None).unwrap();
+        let json = read_json(&cert).unwrap();
+        write_run_artifacts(tmp.path(), &m, Some((&cert, &json)), 20, &[], None).unwrap();
         let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
         for needle in [
             "verdict: **unknown**",

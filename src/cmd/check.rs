@@ -87,11 +87,12 @@ pub fn report_recheck(rep: &CertificateRecheck) -> anyhow::Result<()> {
     anyhow::ensure!(
         rep.confirmed(),
         "{} did not answer unsat on every per-box check: NOT re-checked",
-        rep.solver
+        rep.kind.name()
     );
     println!(
         "{:<30} every per-box check unsat ({})",
-        "external re-check", rep.solver
+        "external re-check",
+        rep.kind.name()
     );
     Ok(())
 }

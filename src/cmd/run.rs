@@ -486,7 +486,7 @@ fn step_certificate(
     stopped: Option<StopRecord>,
     args: &Args,
     out: &Path,
-) -> anyhow::Result<PathBuf> {
+) -> anyhow::Result<(PathBuf, Certificate)> {
     let c = Conditions::build(model, true);
     let mut cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model));
     cert = match closed {
@@ -499,7 +499,7 @@ fn step_certificate(
     let dir = out.join("cert");
     let path = write_certificate_dir(&dir, &cert, bytes)?;
     eprintln!("[4/6] certificate ({}) -> {}", cert.verdict, path.display());
-    Ok(dir)
+    Ok((dir, cert))
 }
 
 /// The closed-loop certificate section of the loop's result.
@@ -580,12 +580,14 @@ fn step_controller(
     model: &ModelFile,
     law: ControlLaw,
     cert_dir: &Path,
+    cert: &Certificate,
     out: &Path,
 ) -> anyhow::Result<()> {
     let opts = emit::rust::EmitOptions {
         saturate: law == ControlLaw::LinSontag,
-        certificate_summary: Some(crate::report::certificate_markdown(
-            &cert_dir.join("certificate.json"),
+        certificate_summary: Some(crate::report::certificate_markdown_of(
+            &cert_dir.join(verify::certificate::CERT_FILE),
+            &serde_json::to_value(cert)?,
         )?),
         source_name: "model.json".into(),
     };
@@ -604,6 +606,7 @@ fn step_controller(
 fn step_report(
     model: &ModelFile,
     cert_dir: &Path,
+    cert: &Certificate,
     out: &Path,
     samples: usize,
     timings: &[(String, f64)],
@@ -613,7 +616,10 @@ fn step_report(
     crate::report::write_run_artifacts(
         out,
         model,
-        Some(&cert_dir.join("certificate.json")),
+        Some((
+            &cert_dir.join(verify::certificate::CERT_FILE),
+            &serde_json::to_value(cert)?,
+        )),
         samples,
         timings,
         Some(evidence),
@@ -677,7 +683,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .stopped
         .as_ref()
         .map(|s| StopRecord::from_stop(s, outcome.best_round));
-    let cert_dir = step_certificate(
+    let (cert_dir, cert) = step_certificate(
         &model,
         &bytes,
         &outcome.proof,
@@ -689,7 +695,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     record("certificate", &mut timings);
     step_audit_and_queries(&model, &outcome.proof, closed.as_ref(), &spec, &cert_dir)?;
     record("audit + SMT queries", &mut timings);
-    step_controller(&model, law, &cert_dir, &out)?;
+    step_controller(&model, law, &cert_dir, &cert, &out)?;
     record("controller crate", &mut timings);
     timings.push((
         "total before the report".into(),
@@ -706,6 +712,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     step_report(
         &model,
         &cert_dir,
+        &cert,
         &out,
         args.samples,
         &timings,

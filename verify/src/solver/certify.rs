@@ -18,8 +18,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use symbolic::{Graph, Id, Interval};
 
-use super::lemmas::{bisect, excluded_box_lemmas, BoxLemmas, LemmaError, LemmaFormat};
+use super::lemmas::{excluded_box_lemmas, BoxLemmas, LemmaError, LemmaFormat};
 use super::run::{Solver, SolverOutcome};
+use crate::prover::bisect;
 
 /// Errors writing query files.
 #[derive(Debug, thiserror::Error)]

@@ -21,7 +21,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use emit::smt::{lit, real_literal};
+use emit::smt::lit;
 use serde::{Deserialize, Serialize};
 use symbolic::{Graph, Id, Interval, Op};
 
@@ -509,28 +509,6 @@ fn interval_section(
         checks += 1;
     }
     Ok(checks)
-}
-
-/// Split a box along its widest side.
-pub fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
-    let (k, _) = b.iter().enumerate().fold((0, -1.0), |(bk, bw), (i, iv)| {
-        if iv.hi - iv.lo > bw {
-            (i, iv.hi - iv.lo)
-        } else {
-            (bk, bw)
-        }
-    });
-    let m = b[k].mid();
-    let mut l = b.to_vec();
-    let mut r = b.to_vec();
-    l[k] = Interval { lo: b[k].lo, hi: m };
-    r[k] = Interval { lo: m, hi: b[k].hi };
-    (l, r)
-}
-
-/// `real_literal` re-exported for callers writing their own lemmas.
-pub fn literal(v: f64) -> Option<String> {
-    real_literal(v)
 }
 
 // ------------------------------------------------------------ affine lemmas

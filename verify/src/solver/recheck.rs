@@ -85,7 +85,9 @@ impl RecheckRequest {
 /// The outcome of re-checking a certificate's leaves with a solver.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CertificateRecheck {
-    /// The solver, as [`Solver::describe`] names it.
+    /// The solver.
+    pub kind: SolverKind,
+    /// The solver and its version, as [`Solver::describe`] names it.
     pub solver: String,
     /// Leaves of the certificate.
     pub leaves: usize,
@@ -138,6 +140,7 @@ pub fn recheck_proof(
         &opts,
     )?;
     Ok(CertificateRecheck {
+        kind: req.solver,
         solver: solver.describe(),
         leaves: leaves.len(),
         summary,
