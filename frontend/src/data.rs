@@ -56,17 +56,9 @@ pub struct Dataset {
 /// content, the row (1-based, header = row 1) and the column.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
-    /// Writing a file failed (the error names it).
+    /// Reading or writing a file failed (the error names it).
     #[error(transparent)]
     File(#[from] koopcert_io::IoError),
-    /// Reading, writing or renaming failed.
-    #[error("{path}: {error}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The I/O error.
-        error: std::io::Error,
-    },
     /// A bad cell or row in a CSV file.
     #[error("{path}: row {row}, column {column} (`{column_name}`): {message}")]
     Csv {
@@ -303,10 +295,7 @@ impl Dataset {
     /// Read and validate a CSV file for a system with `n` states and `m` inputs.
     pub fn read_csv(path: &Path, n: usize, m: usize) -> Result<Dataset, DataError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|error| DataError::Io {
-            path: p.clone(),
-            error,
-        })?;
+        let text = koopcert_io::read_to_string(path)?;
         Self::from_csv_str(&text, &p, n, m)
     }
 

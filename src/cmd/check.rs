@@ -125,7 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("problem: {p}");
     }
     // the closed-loop section, re-proved on the plant rebuilt from the model's spec
-    let mut headline = (rep.verdict.clone(), rep.confirmed);
+    let mut headline = (rep.verdict, rep.confirmed);
     if cert.closed_loop.is_none() {
         if let Some(why) = &cert.no_closed_loop {
             println!("{:<30} absent: {why}", "closed-loop section");
@@ -165,7 +165,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 super::verify::roa_line(cl)
             );
         }
-        headline = (crep.verdict.clone(), crep.confirmed);
+        headline = (crep.verdict, crep.confirmed);
     }
     if !rep.problems.is_empty() {
         anyhow::bail!(

@@ -602,11 +602,11 @@ fn step_controller(
 }
 
 /// Step 6: closed loop on the true plant (when known), what the held-out
-/// data show, figures and `report.md`.
+/// data show, figures and `report.md`. `cert` is the certificate folder and
+/// the certificate written into it.
 fn step_report(
     model: &ModelFile,
-    cert_dir: &Path,
-    cert: &Certificate,
+    (cert_dir, cert): (&Path, &Certificate),
     out: &Path,
     samples: usize,
     timings: &[(String, f64)],
@@ -711,8 +711,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let evidence = frontend::evidence::model_evidence(&model, &test, HELD_OUT_FRACTION, seed);
     step_report(
         &model,
-        &cert_dir,
-        &cert,
+        (&cert_dir, &cert),
         &out,
         args.samples,
         &timings,
