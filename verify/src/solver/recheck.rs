@@ -15,9 +15,9 @@ use super::certify::{
 use super::lemmas::LemmaFormat;
 use super::queries::Falsification;
 use super::run::{Solver, SolverError, SolverKind};
-use crate::certificate::{read_certificate, Certificate};
+use crate::certificate::Certificate;
 use crate::prover::{prove, ProverConfig, Verdict, VerdictKind};
-use crate::{Conditions, Region, VerifyError};
+use crate::{Conditions, Region};
 
 /// Why a re-check or a query family could not be run (a solver answering
 /// anything but `unsat` is not an error: see [`RecheckSummary`]).
@@ -33,10 +33,7 @@ pub enum RecheckError {
     /// nor excluded).
     #[error("the certificate's leaves do not form a proof")]
     NotAProof,
-    /// Reading the certificate or the model.
-    #[error(transparent)]
-    Verify(#[from] VerifyError),
-    /// Reading the model.
+    /// Writing a query file.
     #[error(transparent)]
     File(#[from] koopcert_io::IoError),
     /// Finding the solver.
@@ -145,18 +142,6 @@ pub fn recheck_proof(
         leaves: leaves.len(),
         summary,
     })
-}
-
-/// Re-check the certificate folder `dir` (its `certificate.json` and the
-/// model copy it names) box by box; see [`recheck_proof`].
-pub fn recheck_certificate(
-    dir: &Path,
-    req: &RecheckRequest,
-) -> Result<CertificateRecheck, RecheckError> {
-    let cert = read_certificate(dir)?;
-    let (model, _) = koopcert_io::load_model(&dir.join(&cert.model_file))?;
-    let keep = req.keep_smt.then(|| dir.join("smt/per_box"));
-    recheck_proof(&cert, &model, keep, req)
 }
 
 /// What `koopcert smt` writes.
