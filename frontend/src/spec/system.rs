@@ -1,0 +1,382 @@
+//! The plant part of a spec: parameters, f and g, the data key, the sample
+//! time and the boxes X and U with ū, r and the closed-loop horizon.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::ops::Range;
+use std::path::PathBuf;
+
+use symbolic::plant::PlantIr;
+use symbolic::{Graph, Id};
+use toml::de::{DeTable, DeValue};
+
+use super::checks;
+use super::reader::{line_col, Reader, Val};
+use super::{DataKey, SpecError};
+
+/// `[params]`: numbers or expressions over other parameters, evaluated in
+/// f64 in dependency order.
+pub(super) fn read_params(
+    rd: &Reader<'_>,
+    root: &DeTable<'_>,
+    states: &[String],
+    inputs: &[String],
+) -> Result<BTreeMap<String, f64>, SpecError> {
+    let mut params: BTreeMap<String, f64> = BTreeMap::new();
+    if let Some(pv) = Reader::get(root, "params") {
+        let DeValue::Table(pt) = pv.get_ref() else {
+            return Err(rd.err(
+                pv.span().start,
+                "params",
+                format!("expected a table, found {}", pv.get_ref().type_str()),
+            ));
+        };
+        let entries: Vec<(String, &Val<'_>, usize)> = pt
+            .iter()
+            .map(|(k, v)| (k.get_ref().to_string(), v, k.span().start))
+            .collect();
+        for (k, _, at) in &entries {
+            let field = format!("params.{k}");
+            rd.identifier(k, *at, &field)?;
+            if states.contains(k) || inputs.contains(k) {
+                return Err(rd.err(*at, &field, format!("'{k}' is also a state or input name")));
+            }
+        }
+        let all: BTreeSet<String> = entries.iter().map(|(k, _, _)| k.clone()).collect();
+        let mut pending: Vec<&(String, &Val<'_>, usize)> = entries.iter().collect();
+        while !pending.is_empty() {
+            let mut progress = false;
+            let mut still = Vec::new();
+            for entry in pending {
+                let (k, v, _) = entry;
+                let field = format!("params.{k}");
+                let mut waiting = false;
+                let mut g = Graph::new();
+                let id = rd.expression(v, &field, &mut g, |g, name| {
+                    if let Some(x) = params.get(name) {
+                        Ok(Some(g.constant(*x)))
+                    } else if all.contains(name) {
+                        waiting = true;
+                        Ok(Some(g.constant(0.0)))
+                    } else if states.iter().any(|s| s == name) || inputs.iter().any(|s| s == name) {
+                        Err(format!("parameters may only use other parameters, not the state or input '{name}'"))
+                    } else {
+                        Ok(None)
+                    }
+                })?;
+                if waiting {
+                    still.push(entry);
+                } else {
+                    let x = g.eval(&[id], &[])[0];
+                    if !x.is_finite() {
+                        return Err(rd.err(
+                            v.span().start,
+                            &field,
+                            format!("evaluates to {x}, not a finite number"),
+                        ));
+                    }
+                    params.insert(k.clone(), x);
+                    progress = true;
+                }
+            }
+            if !progress {
+                let (k, v, _) = still[0];
+                return Err(rd.err(
+                    v.span().start,
+                    &format!("params.{k}"),
+                    "circular definition (the parameters refer to each other)",
+                ));
+            }
+            pending = still;
+        }
+    }
+    Ok(params)
+}
+
+/// `f` and `g` as IR (both, or neither for a data-only system), and where
+/// their entries stand in the text for the load-time checks.
+pub(super) fn read_plant(
+    rd: &Reader<'_>,
+    root: &DeTable<'_>,
+    states_v: &Val<'_>,
+    states: &[String],
+    inputs: &[String],
+    params: &BTreeMap<String, f64>,
+) -> Result<(Option<PlantIr>, checks::Sites), SpecError> {
+    let (n, m) = (states.len(), inputs.len());
+    let mut graph = Graph::with_vars(states);
+    let resolver = |g: &mut Graph, name: &str| -> Result<Option<Id>, String> {
+        if let Some(i) = states.iter().position(|s| s == name) {
+            Ok(Some(g.var(i as u32)))
+        } else if let Some(x) = params.get(name) {
+            Ok(Some(g.constant(*x)))
+        } else if inputs.iter().any(|s| s == name) {
+            Err(format!(
+                "input '{name}' may not appear in f or g (the system is control-affine: put the coefficient of '{name}' in its column of g)"
+            ))
+        } else {
+            Err(format!(
+                "unknown symbol '{name}' (not a state or parameter)"
+            ))
+        }
+    };
+    let mut sites = checks::Sites {
+        states: rd
+            .array(states_v, "states")?
+            .iter()
+            .map(|v| v.span().start)
+            .collect(),
+        ..checks::Sites::default()
+    };
+    // f and g: both (a plant) or neither (a data-only system)
+    let plant = match (Reader::get(root, "f"), Reader::get(root, "g")) {
+        (None, None) => None,
+        (Some(fv), None) => {
+            return Err(rd.err(
+                fv.span().start,
+                "g",
+                "missing: f is given, so g is needed too (give both f and g, or neither for a \
+                 data-only system whose data come from the `data` key or --data)",
+            ))
+        }
+        (None, Some(gv)) => {
+            return Err(rd.err(
+                gv.span().start,
+                "f",
+                "missing: g is given, so f is needed too (give both f and g, or neither for a \
+                 data-only system whose data come from the `data` key or --data)",
+            ))
+        }
+        (Some(fv), Some(gv)) => {
+            let mut f = Vec::with_capacity(n);
+            for (i, e) in rd
+                .array_len(fv, "f", n, "one per state")?
+                .iter()
+                .enumerate()
+            {
+                f.push(rd.expression(e, &format!("f[{i}]"), &mut graph, resolver)?);
+                sites.f.push(rd.expression_start(e));
+            }
+            let mut g = Vec::with_capacity(m);
+            for (i, col) in rd
+                .array_len(gv, "g", m, "one column per input")?
+                .iter()
+                .enumerate()
+            {
+                let field = format!("g[{i}]");
+                let mut c = Vec::with_capacity(n);
+                let mut at = Vec::with_capacity(n);
+                for (j, e) in rd
+                    .array_len(col, &field, n, "one per state")?
+                    .iter()
+                    .enumerate()
+                {
+                    c.push(rd.expression(e, &format!("g[{i}][{j}]"), &mut graph, resolver)?);
+                    at.push(rd.expression_start(e));
+                }
+                g.push(c);
+                sites.g.push(at);
+                sites.g_cols.push(col.span().start);
+            }
+            Some(PlantIr { graph, f, g })
+        }
+    };
+    Ok((plant, sites))
+}
+
+/// The `data` key, kept as written (resolved against the spec's folder by
+/// `from_file` / `load`).
+pub(super) fn read_data_key(
+    rd: &Reader<'_>,
+    root: &DeTable<'_>,
+) -> Result<Option<DataKey>, SpecError> {
+    let data = match Reader::get(root, "data") {
+        None => None,
+        Some(v) => {
+            let written = rd.string(v, "data")?;
+            if written.trim().is_empty() {
+                return Err(rd.err(
+                    v.span().start,
+                    "data",
+                    "empty path: expected a CSV file name",
+                ));
+            }
+            let (line, column) = line_col(rd.src, v.span().start);
+            Some(DataKey {
+                written: written.to_string(),
+                path: PathBuf::from(written),
+                line,
+                column,
+            })
+        }
+    };
+    Ok(data)
+}
+
+/// The sample time, the boxes and the bounds of a spec.
+pub(super) struct Bounds {
+    pub(super) t: f64,
+    pub(super) x_lb: Vec<f64>,
+    pub(super) x_ub: Vec<f64>,
+    pub(super) x_from_data: bool,
+    pub(super) u_lb: Vec<f64>,
+    pub(super) u_ub: Vec<f64>,
+    pub(super) u_bar: f64,
+    pub(super) r: f64,
+    pub(super) closed_loop_horizon: f64,
+}
+
+/// `T`, X (`x_lb`, `x_ub`; a data-only spec may leave it out), U, ū, r and
+/// the closed-loop horizon; records where U and ū stand for the checks.
+pub(super) fn read_bounds(
+    rd: &Reader<'_>,
+    root: &DeTable<'_>,
+    root_span: &Range<usize>,
+    (n, m): (usize, usize),
+    has_plant: bool,
+    sites: &mut checks::Sites,
+) -> Result<Bounds, SpecError> {
+    let tv = rd.require(root, root_span, "T")?;
+    let t = rd.number(tv, "T")?;
+    if t <= 0.0 {
+        return Err(rd.err(
+            tv.span().start,
+            "T",
+            format!("sample time must be > 0, found {t}"),
+        ));
+    }
+    let (lbv, ubv) = (Reader::get(root, "x_lb"), Reader::get(root, "x_ub"));
+    let (x_lb, x_ub, x_from_data) = match (lbv, ubv) {
+        // a data-only spec may leave X out: it is then the data's range
+        (None, None) if !has_plant => (Vec::new(), Vec::new(), true),
+        (None, None) => {
+            return Err(rd.err(
+                root_span.start,
+                "x_lb",
+                "missing (this field is required when f and g are given: the load-time \
+                 checks work over X; only a data-only spec may leave X out and take it from \
+                 its data)",
+            ))
+        }
+        (Some(v), None) => {
+            return Err(rd.err(
+                v.span().start,
+                "x_ub",
+                "missing: x_lb is given, so x_ub is needed too (give both, or neither to \
+                 take X from the data of a data-only spec)",
+            ))
+        }
+        (None, Some(v)) => {
+            return Err(rd.err(
+                v.span().start,
+                "x_lb",
+                "missing: x_ub is given, so x_lb is needed too (give both, or neither to \
+                 take X from the data of a data-only spec)",
+            ))
+        }
+        (Some(lbv), Some(xubv)) => {
+            let x_lb = rd.numbers(lbv, "x_lb", n, "one per state")?;
+            let x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
+            for i in 0..n {
+                if x_lb[i] >= x_ub[i] {
+                    return Err(rd.err(
+                        xubv.span().start,
+                        &format!("x_ub[{i}]"),
+                        format!("the box X must satisfy x_lb < x_ub, found x_lb[{i}] = {} and x_ub[{i}] = {}", x_lb[i], x_ub[i]),
+                    ));
+                }
+                if x_lb[i] > 0.0 || x_ub[i] < 0.0 {
+                    return Err(rd.err(
+                        xubv.span().start,
+                        &format!("x_ub[{i}]"),
+                        format!(
+                            "the box X must contain the origin, found [{}, {}] for state {i}",
+                            x_lb[i], x_ub[i]
+                        ),
+                    ));
+                }
+            }
+            (x_lb, x_ub, false)
+        }
+    };
+    let u_lb = rd.numbers(
+        rd.require(root, root_span, "u_lb")?,
+        "u_lb",
+        m,
+        "one per input",
+    )?;
+    let uubv = rd.require(root, root_span, "u_ub")?;
+    let u_ub = rd.numbers(uubv, "u_ub", m, "one per input")?;
+    for i in 0..m {
+        if u_lb[i] > u_ub[i] {
+            return Err(rd.err(
+                uubv.span().start,
+                &format!("u_ub[{i}]"),
+                format!(
+                    "the box U must satisfy u_lb ≤ u_ub, found u_lb[{i}] = {} and u_ub[{i}] = {}",
+                    u_lb[i], u_ub[i]
+                ),
+            ));
+        }
+    }
+    sites.u_ub = uubv.span().start;
+    let u_bar = match Reader::get(root, "u_bar") {
+        Some(v) => {
+            sites.u_bar = Some(v.span().start);
+            let x = rd.number(v, "u_bar")?;
+            if x <= 0.0 {
+                return Err(rd.err(v.span().start, "u_bar", format!("must be > 0, found {x}")));
+            }
+            x
+        }
+        None => {
+            let x = u_lb
+                .iter()
+                .chain(&u_ub)
+                .map(|b| b.abs())
+                .fold(f64::INFINITY, f64::min);
+            if x <= 0.0 {
+                return Err(rd.err(
+                    uubv.span().start,
+                    "u_bar",
+                    "cannot default to min |U bound| because a bound of U is 0; set u_bar explicitly",
+                ));
+            }
+            x
+        }
+    };
+    let r = match Reader::get(root, "r") {
+        Some(v) => {
+            let x = rd.number(v, "r")?;
+            if x < 0.0 {
+                return Err(rd.err(v.span().start, "r", format!("must be ≥ 0, found {x}")));
+            }
+            x
+        }
+        None => 0.1,
+    };
+    let closed_loop_horizon = match Reader::get(root, "closed_loop_horizon") {
+        Some(v) => {
+            let x = rd.number(v, "closed_loop_horizon")?;
+            if !(x > 0.0 && x.is_finite()) {
+                return Err(rd.err(
+                    v.span().start,
+                    "closed_loop_horizon",
+                    format!("must be a positive number of seconds, found {x}"),
+                ));
+            }
+            x
+        }
+        None => 20.0,
+    };
+    Ok(Bounds {
+        t,
+        x_lb,
+        x_ub,
+        x_from_data,
+        u_lb,
+        u_ub,
+        u_bar,
+        r,
+        closed_loop_horizon,
+    })
+}
