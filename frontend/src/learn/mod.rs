@@ -70,17 +70,24 @@
 //!   or between epochs when the run's shared budget stops (time limit, Ctrl-C;
 //!   [`Trainer::train_within`]).
 
+mod adam;
 pub mod edmd;
 pub mod eval;
+mod metrics;
 pub mod net;
+mod options;
 pub mod riccati;
+
+use adam::Adam;
+pub use metrics::evaluate;
+pub use options::{TrainOptions, TrainReport, IDENTITY_INIT_GAIN, LEVEL_POINTS};
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::budget::{Budget, StopCause};
+use symbolic::budget::Budget;
 use symbolic::nn::{
     Activation, Clf, EpochRecord, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT,
 };
@@ -129,119 +136,6 @@ pub enum LearnError {
         /// Field and problem.
         field: String,
     },
-}
-
-/// Input gain ε of the near-identity encoder initialisation (see
-/// [`Net::identity_init`]): `tanh(ε x̃)/ε` deviates from `x̃` by < 0.4 % on |x̃| ≤ 1.
-pub const IDENTITY_INIT_GAIN: f64 = 0.1;
-
-/// Points on ∂X used by L_level (sampled once per trainer, seeded).
-pub const LEVEL_POINTS: usize = 256;
-
-/// Options of the trainer (defaults from the spec; the rest are ours).
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrainOptions {
-    /// Epoch budget of one [`Trainer::train`] call made by the CLI.
-    pub epochs: usize,
-    /// Minibatch size (pairs, and Lyapunov points).
-    pub batch_size: usize,
-    /// Adam learning rate.
-    pub learning_rate: f64,
-    /// EDMD ridge λ (relative to the mean Gram matrix).
-    pub ridge: f64,
-    /// Seed for initialisation, minibatches and Lyapunov samples.
-    pub seed: u64,
-    /// Loss weights and parameters.
-    pub loss: LossParams,
-    /// Uniform samples of R in the Lyapunov set.
-    pub lyap_uniform: usize,
-    /// Data states (in R) added to the Lyapunov set (at most).
-    pub lyap_data: usize,
-    /// Stopping rule: epochs over which the loss must have plateaued.
-    pub patience: usize,
-    /// Stopping rule: relative improvement counted as a plateau.
-    pub plateau_tol: f64,
-    /// Max Adam steps per epoch (0 = one pass over the pairs).
-    pub steps_per_epoch: usize,
-    /// Activation of the encoder's output layer (hidden layers are tanh).
-    pub encoder_output: Activation,
-    /// Initialise the encoder so that its first `n` outputs are ≈ the scaled
-    /// state (needs every encoder width ≥ n, and a linear output layer).
-    pub identity_init: bool,
-    /// Learning rate at the end of a [`Trainer::train`] call, as a fraction
-    /// of `learning_rate` (exponential decay over the call; 1 = constant).
-    pub lr_final: f64,
-    /// Fit the input-affine lifted model `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`
-    /// (spec `network.input_affine`) instead of the pure bilinear one.
-    pub input_affine: bool,
-    /// Prediction steps S of L_dyn (spec `loss.dyn_steps`; 1 = one-step).
-    pub dyn_steps: usize,
-    /// Relative weighting of L_dyn and EDMD (spec `loss.dyn_weight`).
-    pub dyn_relative: bool,
-}
-
-impl TrainOptions {
-    /// Options from a spec's `[loss]` and `[training]` sections.
-    pub fn from_spec(spec: &SystemSpec) -> Self {
-        let l = &spec.loss;
-        let t = &spec.training;
-        TrainOptions {
-            epochs: t.epochs,
-            batch_size: t.batch_size.max(1),
-            learning_rate: t.learning_rate,
-            ridge: t.ridge,
-            seed: t.train_seed,
-            loss: LossParams {
-                alpha: [l.recons, l.dynamics, l.lyap, l.roa],
-                alpha_pred: l.pred,
-                alpha_level: l.level,
-                eta: l.eta,
-                gamma4: l.gamma4,
-                u_bar: spec.u_bar,
-                detach_encoder: true,
-            },
-            lyap_uniform: 4000,
-            lyap_data: 2000,
-            patience: 100,
-            plateau_tol: 1e-4,
-            steps_per_epoch: 0,
-            // a linear output makes L_ROA = mean(‖z‖ − γ4 V) unbounded below
-            // (V grows like ‖z‖²), so it is used only without the ROA term
-            encoder_output: if l.roa == 0.0 {
-                Activation::Linear
-            } else {
-                Activation::Tanh
-            },
-            identity_init: true,
-            lr_final: 0.05,
-            input_affine: spec.network.input_affine,
-            dyn_steps: l.dyn_steps.max(1),
-            dyn_relative: l.dyn_relative,
-        }
-    }
-}
-
-/// Outcome of one [`Trainer::train`] call.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TrainReport {
-    /// Epochs run in this call.
-    pub epochs: usize,
-    /// Whether the stopping rule ended the call before the budget.
-    pub converged: bool,
-    /// Why the run's budget ended the call before its epochs, if it did
-    /// ([`Trainer::train_within`]; the weights are those after the last full epoch).
-    pub stopped: Option<StopCause>,
-    /// Final loss terms (means over the last epoch).
-    pub last: LossTerms,
-    /// Final EDMD fit (refitted after the last step).
-    pub edmd: EdmdFit,
-}
-
-#[derive(Clone, Debug)]
-struct Adam {
-    m: Vec<Vec<f64>>,
-    v: Vec<Vec<f64>>,
-    t: i32,
 }
 
 /// Trains Φ, Φ⁻¹, V and the lifted model on a data set.
@@ -480,11 +374,7 @@ impl Trainer {
         };
         let pairs_xn = pxn.iter().map(|x| sc(x)).collect();
         let opts_lr = opts.learning_rate;
-        let adam = Adam {
-            m: nets.params().iter().map(|p| vec![0.0; p.len()]).collect(),
-            v: nets.params().iter().map(|p| vec![0.0; p.len()]).collect(),
-            t: 0,
-        };
+        let adam = Adam::new(&nets.params());
         let mut t = Trainer {
             summary: spec.summary(),
             n,
@@ -800,26 +690,7 @@ impl Trainer {
     }
 
     fn adam_step(&mut self, grads: &[Vec<f64>]) {
-        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
-        self.adam.t += 1;
-        let lr = self.lr_now;
-        let c1 = 1.0 - b1.powi(self.adam.t);
-        let c2 = 1.0 - b2.powi(self.adam.t);
-        let Adam { m, v, .. } = &mut self.adam;
-        for (((p, g), mk), vk) in self
-            .nets
-            .params_mut()
-            .into_iter()
-            .zip(grads)
-            .zip(m.iter_mut())
-            .zip(v.iter_mut())
-        {
-            for j in 0..p.len() {
-                mk[j] = b1 * mk[j] + (1.0 - b1) * g[j];
-                vk[j] = b2 * vk[j] + (1.0 - b2) * g[j] * g[j];
-                p[j] -= lr * (mk[j] / c1) / ((vk[j] / c2).sqrt() + eps);
-            }
-        }
+        self.adam.step(self.nets.params_mut(), grads, self.lr_now);
     }
 
     // NaN must count as a violation, hence the negated comparisons.
@@ -1048,59 +919,6 @@ fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
     for i in (1..v.len()).rev() {
         let j = rng.random_range(0..=i);
         v.swap(i, j);
-    }
-}
-
-/// Quality metrics of a model, stored into `model.metrics`:
-/// `nrmse_1step`, `nrmse_50step` on `held_out` (see
-/// [`eval::prediction_nrmse`]), and over `points` seeded uniform samples of R
-/// the fractions `clf_violation` (either condition), `clf_decrease_violation`,
-/// `clf_positivity_violation` and the worst `(a − ū‖b‖)/‖z‖²`; on the same
-/// points, the agreement of the model's `a`, `b` with the true plant's
-/// ([`eval::plant_agreement`]): `plant_a_rel_err`, `plant_b_rel_err`,
-/// `plant_a_positive`, `model_a_positive`, `plant_a_sign_agreement` and
-/// `plant_clf_violation` (the CLF condition checked on the plant).
-pub fn evaluate(model: &mut ModelFile, held_out: &Dataset, points: usize, seed: u64) {
-    let s = &model.system;
-    let xs = eval::sample_region(&s.x_lb, &s.x_ub, s.r, points, seed);
-    let rep = eval::clf_violations(&model.encoder, &model.clf, &model.lifted, s.u_bar, &xs);
-    let mut put = |k: &str, v: f64| {
-        model.metrics.insert(k.to_string(), v);
-    };
-    put("clf_points", rep.points as f64);
-    put("clf_violation", rep.any);
-    put("clf_decrease_violation", rep.decrease);
-    put("clf_positivity_violation", rep.positivity);
-    put("clf_worst_decrease_ratio", rep.worst_decrease);
-    // the same points on the true plant (chain rule through Φ), when the
-    // model's spec rebuilds
-    if let Ok((_, plant)) = crate::closed_loop::plant_of_model(model) {
-        let s = &model.system;
-        let ag = eval::plant_agreement(
-            &model.encoder,
-            &model.clf,
-            &model.lifted,
-            &plant,
-            s.u_bar,
-            &xs,
-        );
-        let mut put = |k: &str, v: f64| {
-            model.metrics.insert(k.to_string(), v);
-        };
-        put("plant_a_rel_err", ag.a_rel_err);
-        put("plant_b_rel_err", ag.b_rel_err);
-        put("plant_a_positive", ag.plant_a_positive);
-        put("model_a_positive", ag.model_a_positive);
-        put("plant_a_sign_agreement", ag.a_sign_agreement);
-        put("plant_clf_violation", ag.plant_violation);
-    }
-    let one = eval::prediction_nrmse(model, held_out, 1, 1);
-    let fifty = eval::prediction_nrmse(model, held_out, 50, 5);
-    if let Some(v) = one {
-        model.metrics.insert("nrmse_1step".into(), v);
-    }
-    if let Some(v) = fifty {
-        model.metrics.insert("nrmse_50step".into(), v);
     }
 }
 
