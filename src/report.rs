@@ -23,26 +23,22 @@ pub const DEFAULT_REPORT_SAMPLES: usize = 1000;
 /// 25, 3.9 s with 100 (and the 1000 of a full report about 25 s in debug).
 pub const STOPPED_REPORT_SAMPLES: usize = 25;
 
-/// Read and validate a `model.json`.
-pub fn read_model(path: &Path) -> anyhow::Result<ModelFile> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let model: ModelFile = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a koopcert model file", path.display()))?;
-    model
-        .validate()
-        .with_context(|| format!("{}", path.display()))?;
-    Ok(model)
-}
-
 /// A certificate's summary as Markdown lines: the verdict first, then every
 /// other top-level scalar field of `certificate.json` (the format belongs
 /// to the verifier; unknown fields are shown as they are).
 pub fn certificate_markdown(path: &Path) -> anyhow::Result<String> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    certificate_markdown_of(path, &read_json(path)?)
+}
+
+/// A file's JSON (the report shows certificates field by field).
+fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
+    let text = koopcert_io::read_to_string(path)?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
+}
+
+/// [`certificate_markdown`] of a certificate already in memory as JSON
+/// (`path` is where it was written, named in the summary).
+pub fn certificate_markdown_of(path: &Path, v: &serde_json::Value) -> anyhow::Result<String> {
     let obj = v
         .as_object()
         .with_context(|| format!("{}: expected a JSON object", path.display()))?;
@@ -176,7 +172,8 @@ struct ClosedLoopPart {
 /// `samples` more over X (horizon: the spec's `closed_loop_horizon`) when the
 /// model's spec gives the plant (a data-only spec has none: the report says
 /// so), the figures (PNG + SVG), the training curves, and `report.md` with
-/// the certificate verdict (if `cert` names a `certificate.json`), training
+/// the certificate verdict (if `cert` gives a `certificate.json`'s path and
+/// JSON: a run passes the certificate it wrote, not a re-read), training
 /// curves, model error, what the held-out data show (`evidence`, if given:
 /// prediction error by region, W along the logged transitions), the
 /// wall-clock `timings` of the run's steps (a table, omitted when empty) and
@@ -184,7 +181,7 @@ struct ClosedLoopPart {
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,
-    cert: Option<&Path>,
+    cert: Option<(&Path, &serde_json::Value)>,
     samples: usize,
     timings: &[(String, f64)],
     evidence: Option<&DataEvidence>,
@@ -193,16 +190,7 @@ pub fn write_run_artifacts(
     let sys = &model.system;
     let spec = spec_of_model(model)?;
     // the closed-loop section of the certificate names the deployed law and Ω_c
-    let cert_json = match cert {
-        Some(p) if p.exists() => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
-            let v: serde_json::Value = serde_json::from_str(&text)
-                .with_context(|| format!("{}: not JSON", p.display()))?;
-            Some((p, v))
-        }
-        _ => None,
-    };
+    let cert_json = cert;
     let stopped: Option<verify::certificate::StopRecord> = match cert_json
         .as_ref()
         .and_then(|(p, v)| v.get("stopped").map(|st| (p, st)))
@@ -257,7 +245,7 @@ pub fn write_run_artifacts(
             );
             let level = closed
                 .as_ref()
-                .filter(|c| c.verdict == "proved")
+                .filter(|c| c.verdict == verify::VerdictKind::Proved)
                 .and_then(|c| c.c.map(|l| (l, c.c_r)));
             let figs = closed_loop_figures(
                 dir,
@@ -353,15 +341,8 @@ pub fn write_run_artifacts(
         );
     }
     let _ = writeln!(s, "## Certificate\n");
-    match cert {
-        Some(p) if p.exists() => s.push_str(&certificate_markdown(p)?),
-        Some(p) => {
-            let _ = writeln!(
-                s,
-                "No certificate at {}: the CLF conditions are **not verified**.",
-                md_code(&p.display().to_string())
-            );
-        }
+    match cert_json {
+        Some((p, v)) => s.push_str(&certificate_markdown_of(p, v)?),
         None => {
             let _ = writeln!(
                 s,
@@ -423,7 +404,7 @@ pub fn write_run_artifacts(
              logged data can show is in \"What the held-out data show\".",
             crate::cmd::run::NO_PLANT_REASON
         );
-        emit::rust::write_atomic(&dir.join("report.md"), s.as_bytes())?;
+        koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
         return Ok(());
     };
     let (law_name, dt, horizon) = (cp.law_name, cp.dt, cp.horizon);
@@ -467,7 +448,7 @@ pub fn write_run_artifacts(
         let _ = writeln!(s, "![{}]({})\n", file_name(p), file_name(p));
     }
     let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
-    emit::rust::write_atomic(&dir.join("report.md"), s.as_bytes())?;
+    koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
     Ok(())
 }
 
@@ -619,7 +600,7 @@ pub fn simulate_closed_loop(
     out: &Path,
     plots: Option<&Path>,
 ) -> anyhow::Result<()> {
-    let model = read_model(model_path)?;
+    let (model, _) = koopcert_io::load_model(model_path)?;
     let plant = Plant::new(spec.require_plant("closed-loop simulation")?);
     check_fit(&model, &plant)?;
     anyhow::ensure!(steps > 0, "--steps must be at least 1");
@@ -730,7 +711,7 @@ mod tests {
 
     #[test]
     fn run_artifacts_have_the_report_sections_and_figures() {
-        let mut m = emit::rust::synthetic_model(&emit::rust::benchmark_sized_specs()[0]);
+        let mut m = test_support::synthetic_model(&test_support::benchmark_sized_specs()[0]);
         // the summary must agree with the spec it records
         m.system = frontend::spec::builtin("pendulum").unwrap().summary();
         m.history = (0..5)
@@ -745,7 +726,8 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let cert = tmp.path().join("certificate.json");
         std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
-        write_run_artifacts(tmp.path(), &m, Some(&cert), 20, &[], None).unwrap();
+        let json = read_json(&cert).unwrap();
+        write_run_artifacts(tmp.path(), &m, Some((&cert, &json)), 20, &[], None).unwrap();
         let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
         for needle in [
             "verdict: **unknown**",

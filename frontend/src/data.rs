@@ -56,14 +56,9 @@ pub struct Dataset {
 /// content, the row (1-based, header = row 1) and the column.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
-    /// Reading, writing or renaming failed.
-    #[error("{path}: {error}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The I/O error.
-        error: std::io::Error,
-    },
+    /// Reading or writing a file failed (the error names it).
+    #[error(transparent)]
+    File(#[from] koopcert_io::IoError),
     /// A bad cell or row in a CSV file.
     #[error("{path}: row {row}, column {column} (`{column_name}`): {message}")]
     Csv {
@@ -180,13 +175,6 @@ fn uniform(rng: &mut ChaCha8Rng, lb: f64, ub: f64) -> f64 {
     lb + (ub - lb) * t
 }
 
-/// Write `contents` to `path` atomically: a hidden temporary file in the same
-/// directory, fsynced, then a rename over the target (see
-/// [`symbolic::fsutil::write_atomic`]).
-pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
-    symbolic::fsutil::write_atomic(path, contents)
-}
-
 impl Dataset {
     /// Number of pairs `(x_k, u_k, x_{k+1})` over all trajectories.
     pub fn num_pairs(&self) -> usize {
@@ -298,17 +286,16 @@ impl Dataset {
             path: p.clone(),
             message,
         })?;
-        write_atomic(path, self.to_csv_string().as_bytes())
-            .map_err(|error| DataError::Io { path: p, error })
+        Ok(koopcert_io::write_atomic(
+            path,
+            self.to_csv_string().as_bytes(),
+        )?)
     }
 
     /// Read and validate a CSV file for a system with `n` states and `m` inputs.
     pub fn read_csv(path: &Path, n: usize, m: usize) -> Result<Dataset, DataError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|error| DataError::Io {
-            path: p.clone(),
-            error,
-        })?;
+        let text = koopcert_io::read_to_string(path)?;
         Self::from_csv_str(&text, &p, n, m)
     }
 

@@ -57,7 +57,7 @@ use verify::certificate::{write_certificate_dir, StopRecord};
 use verify::closed_loop::{
     certify_roa, ClosedLoopCertificate, ClosedLoopConditions, RoaConfig, RoaResult,
 };
-use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
+use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region, VerdictKind};
 
 /// Arguments.
 #[derive(clap::Args)]
@@ -452,7 +452,8 @@ fn step_cegis(
 }
 
 /// Step 3: metrics and `model.json`. Returns the file's bytes, after checking
-/// that reading them back gives exactly the proved model.
+/// that parsing them back gives exactly the proved model (the bytes in
+/// memory, not a re-read of the file just written).
 fn step_model(
     model: &mut ModelFile,
     test: &Dataset,
@@ -461,8 +462,8 @@ fn step_model(
 ) -> anyhow::Result<Vec<u8>> {
     learn::evaluate(model, test, 10_000, seed.wrapping_add(0x9e37_79b9));
     let path = out.join("model.json");
-    learn::save_model(&path, model)?;
-    let (back, bytes) = verify::load_model(&path)?;
+    let bytes = koopcert_io::save_model(&path, model)?;
+    let back = koopcert_io::parse_model(&path, &bytes)?;
     anyhow::ensure!(
         back.encoder == model.encoder
             && back.clf == model.clf
@@ -485,7 +486,7 @@ fn step_certificate(
     stopped: Option<StopRecord>,
     args: &Args,
     out: &Path,
-) -> anyhow::Result<PathBuf> {
+) -> anyhow::Result<(PathBuf, Certificate)> {
     let c = Conditions::build(model, true);
     let mut cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model));
     cert = match closed {
@@ -498,7 +499,7 @@ fn step_certificate(
     let dir = out.join("cert");
     let path = write_certificate_dir(&dir, &cert, bytes)?;
     eprintln!("[4/6] certificate ({}) -> {}", cert.verdict, path.display());
-    Ok(dir)
+    Ok((dir, cert))
 }
 
 /// The closed-loop certificate section of the loop's result.
@@ -532,9 +533,12 @@ fn step_audit_and_queries(
 ) -> anyhow::Result<()> {
     let audit = emit::audit::audit(model, &symbolic::simplify::Limits::default());
     let text = audit.render()?;
-    verify::solver::certify::write_atomic(&cert_dir.join("audit.txt"), &text)?;
+    koopcert_io::write_atomic(&cert_dir.join("audit.txt"), text.as_bytes())?;
     for (name, q) in audit.validation_queries()? {
-        verify::solver::certify::write_atomic(&cert_dir.join(format!("validate_{name}.smt2")), &q)?;
+        koopcert_io::write_atomic(
+            &cert_dir.join(format!("validate_{name}.smt2")),
+            q.as_bytes(),
+        )?;
     }
     let c = Conditions::build(model, true);
     let region = Region::from_model(model);
@@ -555,7 +559,7 @@ fn step_audit_and_queries(
         if let Some(q) = verify::closed_loop::closed_loop_dreal_query(&cond, &region, closed) {
             let (text, delta) = q?;
             let path = cert_dir.join("smt").join("falsify_closed_loop_dreal.smt2");
-            verify::solver::certify::write_atomic(&path, &text)?;
+            koopcert_io::write_atomic(&path, text.as_bytes())?;
             eprintln!(
                 "[4/6] closed-loop dReal query (δ = {delta:e}) -> {}",
                 path.display()
@@ -576,12 +580,14 @@ fn step_controller(
     model: &ModelFile,
     law: ControlLaw,
     cert_dir: &Path,
+    cert: &Certificate,
     out: &Path,
 ) -> anyhow::Result<()> {
     let opts = emit::rust::EmitOptions {
         saturate: law == ControlLaw::LinSontag,
-        certificate_summary: Some(crate::report::certificate_markdown(
-            &cert_dir.join("certificate.json"),
+        certificate_summary: Some(crate::report::certificate_markdown_of(
+            &cert_dir.join(verify::certificate::CERT_FILE),
+            &serde_json::to_value(cert)?,
         )?),
         source_name: "model.json".into(),
     };
@@ -596,10 +602,11 @@ fn step_controller(
 }
 
 /// Step 6: closed loop on the true plant (when known), what the held-out
-/// data show, figures and `report.md`.
+/// data show, figures and `report.md`. `cert` is the certificate folder and
+/// the certificate written into it.
 fn step_report(
     model: &ModelFile,
-    cert_dir: &Path,
+    (cert_dir, cert): (&Path, &Certificate),
     out: &Path,
     samples: usize,
     timings: &[(String, f64)],
@@ -609,7 +616,10 @@ fn step_report(
     crate::report::write_run_artifacts(
         out,
         model,
-        Some(&cert_dir.join("certificate.json")),
+        Some((
+            &cert_dir.join(verify::certificate::CERT_FILE),
+            &serde_json::to_value(cert)?,
+        )),
         samples,
         timings,
         Some(evidence),
@@ -673,7 +683,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .stopped
         .as_ref()
         .map(|s| StopRecord::from_stop(s, outcome.best_round));
-    let cert_dir = step_certificate(
+    let (cert_dir, cert) = step_certificate(
         &model,
         &bytes,
         &outcome.proof,
@@ -685,7 +695,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     record("certificate", &mut timings);
     step_audit_and_queries(&model, &outcome.proof, closed.as_ref(), &spec, &cert_dir)?;
     record("audit + SMT queries", &mut timings);
-    step_controller(&model, law, &cert_dir, &out)?;
+    step_controller(&model, law, &cert_dir, &cert, &out)?;
     record("controller crate", &mut timings);
     timings.push((
         "total before the report".into(),
@@ -697,11 +707,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(k, v)| (k.clone(), serde_json::json!(v)))
             .collect(),
     ))?;
-    verify::solver::certify::write_atomic(&out.join("timings.json"), &json)?;
+    koopcert_io::write_atomic(&out.join("timings.json"), json.as_bytes())?;
     let evidence = frontend::evidence::model_evidence(&model, &test, HELD_OUT_FRACTION, seed);
     step_report(
         &model,
-        &cert_dir,
+        (&cert_dir, &cert),
         &out,
         args.samples,
         &timings,
@@ -717,7 +727,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             super::verify::print_summary(&outcome.proof);
             println!("closed-loop certificate on the true plant (the headline):");
             super::verify::print_closed_loop(closed);
-            closed.verdict.clone()
+            closed.verdict
         }
         None => {
             println!(
@@ -747,7 +757,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 w.predicted_decrease.map_or("-".into(), |v| format!("{:.1} %", 100.0 * v)),
                 w.correlation.map_or("-".into(), |v| format!("{v:.3}"))
             );
-            outcome.proof.verdict.name().to_string()
+            outcome.proof.verdict.kind()
         }
     };
     println!(
@@ -768,9 +778,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             StopCause::Interrupted => EXIT_INTERRUPTED,
         });
     }
-    match headline.as_str() {
-        "proved" => Ok(()),
-        "counterexample" => std::process::exit(2),
-        _ => std::process::exit(3),
+    match headline {
+        VerdictKind::Proved => Ok(()),
+        VerdictKind::Counterexample => std::process::exit(2),
+        VerdictKind::Unknown => std::process::exit(3),
     }
 }
