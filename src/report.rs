@@ -180,10 +180,12 @@ struct ClosedLoopPart {
 /// curves, model error, what the held-out data show (`evidence`, if given:
 /// prediction error by region, W along the logged transitions), the
 /// wall-clock `timings` of the run's steps (a table, omitted when empty) and
-/// closed-loop figures.
+/// closed-loop figures. With `controller` (the run's compiled artifact's),
+/// the closed loop runs exactly what the crate prints, without another egg run.
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,
+    controller: Option<&symbolic::controller::ControllerIr>,
     cert: Option<&Path>,
     samples: usize,
     timings: &[(String, f64)],
@@ -241,7 +243,10 @@ pub fn write_run_artifacts(
                 .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
             let saturate = law == symbolic::plant::ControlLaw::LinSontag;
             let law_name = if saturate { "Lin–Sontag" } else { "Sontag" };
-            let ctrl = Controller::from_model(model, saturate)?;
+            let ctrl = match controller {
+                Some(ir) => Controller::from_ir(ir, saturate),
+                None => Controller::from_model(model, saturate)?,
+            };
             let dt = spec.t;
             let horizon = spec.closed_loop_horizon;
             let steps = (horizon / dt).ceil() as usize;

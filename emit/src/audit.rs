@@ -1,5 +1,6 @@
 //! Audit print-outs: Φ, V, a, b and the decrease condition of a model as
-//! closed-form expressions after egg simplification, in infix (let form)
+//! closed-form expressions after egg simplification (the compiled artifact's,
+//! `symbolic::artifact`: the ones that are proved and shipped), in infix (let form)
 //! and SMT-LIB, with DAG node counts before and after; and the translation
 //! validation queries `original ≠ simplified` (tanh/sin/cos/exp/sqrt as
 //! uninterpreted functions) that a solver must answer `unsat`.
@@ -13,8 +14,10 @@
 
 use std::fmt::Write as _;
 
-use symbolic::nn::{ClfTerms, ModelFile};
-use symbolic::simplify::{simplify, Limits, SimplifyReport};
+use symbolic::controller::ControllerIr;
+use symbolic::nn::{ClfTerms, ModelFile, ShapeError};
+use symbolic::plant::lifted_decrease;
+use symbolic::simplify::{Limits, SimplifyReport};
 use symbolic::{Graph, Id};
 
 use crate::escape::{smt_comment, text_line};
@@ -59,9 +62,22 @@ pub struct Audit {
     pub groups: Vec<AuditGroup>,
 }
 
-/// Build the audit: Φ over x; V, a, b_i and the decrease expression
-/// `a − ū·sqrt(Σ b_i²)` over z; each group simplified with egg.
-pub fn audit(model: &ModelFile, limits: &Limits) -> Audit {
+/// Build the audit of a model with its controller IR simplified here (one egg
+/// run under `limits`); [`audit_controller`] audits an artifact's controller.
+pub fn audit(model: &ModelFile, limits: &Limits) -> Result<Audit, ShapeError> {
+    let ir = ControllerIr::build(model, limits)?;
+    Ok(audit_controller(model, &ir))
+}
+
+/// Build the audit of a controller IR (the compiled artifact's, which the
+/// crate prints and the prover's conditions are composed of): Φ over x;
+/// V, a, b_i and the decrease `a − ū‖b‖₂` over z (the conditions' form:
+/// `ū|b_1|` for one input, `ū·sqrt(Σ b_i²)` otherwise). The originals are the
+/// raw builders' graphs, so each `validate_*.smt2` query checks the raw
+/// expression against exactly the simplified one that is proved and shipped;
+/// the conditions and the closed loop are these expressions composed (an
+/// import, no rewriting), so validating the pieces validates them.
+pub fn audit_controller(model: &ModelFile, ir: &ControllerIr) -> Audit {
     let mut items = Vec::new();
     let mut groups = Vec::new();
     // Φ over x; the state names show in the print-out, so on one line each
@@ -77,26 +93,34 @@ pub fn audit(model: &ModelFile, limits: &Limits) -> Audit {
             index: i,
         });
     }
-    let s = simplify(&gx, &phi, limits);
+    // the artifact's Φ under the state names (an import: the same nodes)
+    let mut sx = Graph::with_vars(&names);
+    let sv = sx.vars();
+    let s_phi = sx.import(&ir.phi_graph, &ir.phi, &sv);
+    let report = |[before, after]: [usize; 2]| SimplifyReport {
+        nodes_before: before,
+        nodes_after: after,
+        ..ir.report.clone()
+    };
     groups.push(AuditGroup {
         over: "x".into(),
         original: gx,
         original_roots: phi,
-        simplified: s.graph,
-        simplified_roots: s.roots,
-        report: s.report,
+        simplified: sx,
+        simplified_roots: s_phi,
+        report: report(ir.phi_nodes),
     });
     // V, a, b, decrease over z
     let mut t = ClfTerms::build(&model.clf, &model.lifted);
     let mut roots = vec![t.v, t.a];
     roots.extend_from_slice(&t.b);
-    let sq: Vec<Id> = t.b.iter().map(|&b| t.graph.mul(b, b)).collect();
-    let ssum = t.graph.sum(&sq);
-    let norm = t.graph.sqrt(ssum);
-    let ub = t.graph.constant(model.system.u_bar);
-    let ubn = t.graph.mul(ub, norm);
-    let dec = t.graph.sub(t.a, ubn);
+    let [_, dec] = lifted_decrease(&mut t.graph, t.a, &t.b, model.system.u_bar);
     roots.push(dec);
+    let mut st = ir.terms_graph.clone();
+    let mut s_roots = vec![ir.v, ir.a];
+    s_roots.extend(&ir.b);
+    let [_, s_dec] = lifted_decrease(&mut st, ir.a, &ir.b, model.system.u_bar);
+    s_roots.push(s_dec);
     items.push(AuditItem {
         name: "V".into(),
         meaning: "V(z), the control Lyapunov function".into(),
@@ -126,14 +150,13 @@ pub fn audit(model: &ModelFile, limits: &Limits) -> Audit {
         group: 1,
         index: 2 + t.b.len(),
     });
-    let s = simplify(&t.graph, &roots, limits);
     groups.push(AuditGroup {
         over: "z".into(),
         original: t.graph,
         original_roots: roots,
-        simplified: s.graph,
-        simplified_roots: s.roots,
-        report: s.report,
+        simplified: st,
+        simplified_roots: s_roots,
+        report: report(ir.terms_nodes),
     });
     Audit { items, groups }
 }

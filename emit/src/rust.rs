@@ -1,11 +1,12 @@
 //! Standalone Rust controller crates from the simplified IR.
 //!
-//! [`ControllerIr::build`] turns a trained model into two simplified
-//! expression DAGs: `z = Φ(x)` over the states, and `[V, a, b_1..b_m]` over the
-//! lifted variables (`a = ∇V·A z`, `b_i = ∇V·Q_i z`, built by
-//! [`symbolic::nn::ClfTerms`] and simplified by [`symbolic::simplify`]). The
-//! writer prints every DAG node once, as a `let` binding in children-first
-//! order, so the shipped code is the verified expression, node for node.
+//! The writer prints the controller of a compiled artifact
+//! ([`symbolic::artifact::CompiledArtifact`], [`generate_from_artifact`]):
+//! `z = Φ(x)` over the states and `[V, a, b_1..b_m]` over the lifted
+//! variables ([`symbolic::controller::ControllerIr`], one egg run). Every DAG
+//! node is printed once, in children-first order; the conditions the prover
+//! proves are these same expressions composed (`symbolic::artifact`), so the
+//! shipped code is the verified expression, node for node.
 //!
 //! The generated crate has no dependencies: the helper routines of
 //! `koopcert-runtime` (Sontag's formula, elementary functions for `no_std`)
@@ -21,9 +22,16 @@ use std::path::{Path, PathBuf};
 use crate::escape::{md_cell_code, md_code, text_line};
 use proc_macro2::{Literal, Span, TokenStream};
 use quote::{format_ident, quote};
-use symbolic::nn::{ClfTerms, ModelFile};
-use symbolic::simplify::{simplify, Limits, SimplifyReport};
-use symbolic::{Graph, Id, Op, Tape};
+use symbolic::artifact::CompiledArtifact;
+use symbolic::nn::ModelFile;
+use symbolic::{Graph, Id, Op};
+
+/// The controller IR and its evaluator live in [`symbolic::controller`]; they
+/// are re-exported here for the writer's callers.
+pub use symbolic::controller::{
+    deterministic_limits, eval_op, eval_tape, sontag_into, ControlEval, ControllerIr,
+    ControllerTapes, MathLib, SlotTape, TapeScratch,
+};
 
 /// The helper routines copied into every generated crate (`src/runtime.rs`).
 pub const RUNTIME_SOURCE: &str = runtime::HELPERS_SOURCE;
@@ -65,327 +73,6 @@ pub struct EmitOptions {
     pub certificate_summary: Option<String>,
     /// Where the model came from (printed, escaped, in the `@generated` header).
     pub source_name: String,
-}
-
-/// Simplifier limits that make emission deterministic: iteration and node
-/// limits only, the time limit set out of reach.
-pub fn deterministic_limits() -> Limits {
-    Limits {
-        iterations: 8,
-        nodes: 50_000,
-        seconds: 1.0e6,
-    }
-}
-
-/// The simplified IR of a controller: what the writer prints and what the
-/// in-tool evaluator ([`ControllerTapes`]) runs.
-#[derive(Clone, Debug)]
-pub struct ControllerIr {
-    /// State names (n).
-    pub states: Vec<String>,
-    /// Input names (m).
-    pub inputs: Vec<String>,
-    /// Graph of Φ over the states `x0..x{n-1}`.
-    pub phi_graph: Graph,
-    /// Roots of Φ (N of them).
-    pub phi: Vec<Id>,
-    /// Graph of V, a, b over the lifted variables `z0..z{N-1}`.
-    pub terms_graph: Graph,
-    /// V(z).
-    pub v: Id,
-    /// a(z).
-    pub a: Id,
-    /// b_i(z), m of them.
-    pub b: Vec<Id>,
-    /// Certified input bound ū.
-    pub u_bar: f64,
-    /// Sample time T.
-    pub t: f64,
-    /// Simplifier reports for Φ and for the terms.
-    pub reports: [SimplifyReport; 2],
-}
-
-impl ControllerIr {
-    /// Build and simplify the controller IR of a validated model.
-    pub fn build(model: &ModelFile, limits: &Limits) -> Result<Self, EmitError> {
-        model.validate()?;
-        let n = model.system.states.len();
-        let names: Vec<String> = (0..n).map(|i| format!("x{i}")).collect();
-        let mut g = Graph::with_vars(&names);
-        let x = g.vars();
-        let phi = model.encoder.build(&mut g, &x);
-        let phi_s = simplify(&g, &phi, limits);
-
-        let terms = ClfTerms::build(&model.clf, &model.lifted);
-        let mut roots = vec![terms.v, terms.a];
-        roots.extend(&terms.b);
-        let terms_s = simplify(&terms.graph, &roots, limits);
-        Ok(ControllerIr {
-            states: model.system.states.clone(),
-            inputs: model.system.inputs.clone(),
-            phi_graph: phi_s.graph,
-            phi: phi_s.roots,
-            terms_graph: terms_s.graph,
-            v: terms_s.roots[0],
-            a: terms_s.roots[1],
-            b: terms_s.roots[2..].to_vec(),
-            u_bar: model.system.u_bar,
-            t: model.system.t,
-            reports: [phi_s.report, terms_s.report],
-        })
-    }
-
-    /// n.
-    pub fn n_state(&self) -> usize {
-        self.states.len()
-    }
-    /// m.
-    pub fn n_input(&self) -> usize {
-        self.inputs.len()
-    }
-    /// N.
-    pub fn n_lifted(&self) -> usize {
-        self.phi.len()
-    }
-}
-
-/// Which f64 elementary functions a [`ControllerTapes`] uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MathLib {
-    /// The runtime crate's functions: the same arithmetic as the generated
-    /// crate, so the two agree bit for bit (the in-tool evaluator).
-    Runtime,
-    /// std's functions (glibc here): an independent reference; differs from
-    /// the runtime by a few ulp per `tanh`.
-    Std,
-}
-
-/// The in-tool evaluator of a [`ControllerIr`]: compiled tapes plus the
-/// runtime's Sontag logic, replayed operation for operation.
-#[derive(Clone, Debug)]
-pub struct ControllerTapes {
-    phi: SlotTape,
-    terms: SlotTape,
-    n: usize,
-    m: usize,
-    u_bar: f64,
-    saturate: bool,
-    math: MathLib,
-}
-
-/// Evaluate one op with the chosen elementary functions.
-#[inline]
-pub fn eval_op(math: MathLib, op: Op, a: f64, b: f64) -> f64 {
-    if math == MathLib::Std {
-        return op.eval(a, b);
-    }
-    match op {
-        Op::Powi(k) => runtime::powi(a, k),
-        Op::Sqrt => runtime::sqrt(a),
-        Op::Abs => runtime::abs(a),
-        Op::Tanh => runtime::tanh(a),
-        Op::Sin => runtime::sin(a),
-        Op::Cos => runtime::cos(a),
-        Op::Exp => runtime::exp(a),
-        Op::Const(_) | Op::Var(_) | Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Neg => {
-            op.eval(a, b)
-        }
-    }
-}
-
-/// A [`Tape`] with the slots of its outputs (a tape's slot `k` holds the
-/// `k`-th node of `Graph::reachable(roots)`, see `Tape::new`).
-#[derive(Clone, Debug)]
-pub struct SlotTape {
-    /// The tape.
-    pub tape: Tape,
-    /// Slot of every root.
-    pub outputs: Vec<u32>,
-}
-
-impl SlotTape {
-    /// Compile `roots` of `g`.
-    pub fn new(g: &Graph, roots: &[Id]) -> Self {
-        let order = g.reachable(roots);
-        let outputs = roots
-            .iter()
-            .map(|r| order.binary_search(r).expect("root is reachable") as u32)
-            .collect();
-        SlotTape {
-            tape: Tape::new(g, roots),
-            outputs,
-        }
-    }
-}
-
-/// Run `tape` at `x` with `math`, writing the outputs into `out`.
-pub fn eval_tape(tape: &SlotTape, math: MathLib, x: &[f64], scratch: &mut [f64], out: &mut [f64]) {
-    let (outputs, tape) = (&tape.outputs, &tape.tape);
-    for (k, ins) in tape.instrs().iter().enumerate() {
-        scratch[k] = match ins.op {
-            Op::Var(i) => x[i as usize],
-            op => eval_op(math, op, scratch[ins.a as usize], scratch[ins.b as usize]),
-        };
-    }
-    for (o, &s) in out.iter_mut().zip(outputs) {
-        *o = scratch[s as usize];
-    }
-}
-
-/// One evaluation: lifted state, V, a, b and the control.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ControlEval {
-    /// z = Φ(x).
-    pub z: Vec<f64>,
-    /// V(z).
-    pub v: f64,
-    /// a(z).
-    pub a: f64,
-    /// b(z).
-    pub b: Vec<f64>,
-    /// u(x).
-    pub u: Vec<f64>,
-}
-
-impl ControllerTapes {
-    /// Compile the tapes (runtime math: the in-tool evaluator).
-    pub fn new(ir: &ControllerIr, saturate: bool) -> Self {
-        Self::with_math(ir, saturate, MathLib::Runtime)
-    }
-
-    /// Compile the tapes with the chosen elementary functions.
-    pub fn with_math(ir: &ControllerIr, saturate: bool, math: MathLib) -> Self {
-        let mut roots = vec![ir.v, ir.a];
-        roots.extend(&ir.b);
-        ControllerTapes {
-            phi: SlotTape::new(&ir.phi_graph, &ir.phi),
-            terms: SlotTape::new(&ir.terms_graph, &roots),
-            n: ir.n_state(),
-            m: ir.n_input(),
-            u_bar: ir.u_bar,
-            saturate,
-            math,
-        }
-    }
-
-    /// Evaluate everything at `x`.
-    pub fn eval(&self, x: &[f64]) -> ControlEval {
-        assert_eq!(x.len(), self.n, "state dimension");
-        let mut z = vec![0.0; self.phi.outputs.len()];
-        eval_tape(
-            &self.phi,
-            self.math,
-            x,
-            &mut self.phi.tape.scratch(),
-            &mut z,
-        );
-        let mut t = vec![0.0; self.m + 2];
-        eval_tape(
-            &self.terms,
-            self.math,
-            &z,
-            &mut self.terms.tape.scratch(),
-            &mut t,
-        );
-        let (v, a, b) = (t[0], t[1], t[2..].to_vec());
-        let u = sontag_dyn(a, &b, self.u_bar, self.saturate);
-        ControlEval { z, v, a, b, u }
-    }
-
-    /// Write the control into `u` and return V(Φ(x)), without allocation
-    /// (scratch from [`ControllerTapes::scratch`]).
-    pub fn control_with(&self, x: &[f64], scratch: &mut TapeScratch, u: &mut [f64]) -> f64 {
-        eval_tape(&self.phi, self.math, x, &mut scratch.phi, &mut scratch.z);
-        eval_tape(
-            &self.terms,
-            self.math,
-            &scratch.z,
-            &mut scratch.terms,
-            &mut scratch.out,
-        );
-        let (a, b) = (scratch.out[1], &scratch.out[2..]);
-        sontag_into(a, b, self.u_bar, self.saturate, u);
-        scratch.out[0]
-    }
-
-    /// n.
-    pub fn n_state(&self) -> usize {
-        self.n
-    }
-
-    /// m.
-    pub fn n_input(&self) -> usize {
-        self.m
-    }
-
-    /// Scratch buffers for [`ControllerTapes::control_with`].
-    pub fn scratch(&self) -> TapeScratch {
-        TapeScratch {
-            phi: self.phi.tape.scratch(),
-            z: vec![0.0; self.phi.outputs.len()],
-            terms: self.terms.tape.scratch(),
-            out: vec![0.0; self.m + 2],
-        }
-    }
-}
-
-/// Scratch buffers of [`ControllerTapes`].
-#[derive(Clone, Debug)]
-pub struct TapeScratch {
-    phi: Vec<f64>,
-    z: Vec<f64>,
-    terms: Vec<f64>,
-    out: Vec<f64>,
-}
-
-/// Sontag's formula (stable form) or, with `saturate`, Lin–Sontag's bounded
-/// formula for a runtime-sized `b`: the operations of `runtime::sontag` /
-/// `runtime::lin_sontag` in the same order, so the results are identical.
-pub fn sontag_into(a: f64, b: &[f64], u_bar: f64, saturate: bool, u: &mut [f64]) {
-    let dot = |v: &[f64]| v.iter().fold(0.0, |s, x| s + x * x);
-    if !saturate {
-        let s = dot(b);
-        if s == 0.0 {
-            u.iter_mut().for_each(|v| *v = 0.0);
-            return;
-        }
-        let r = runtime::sqrt(a * a + s * s);
-        let k = if a <= 0.0 { s / (r - a) } else { (a + r) / s };
-        for (ui, bi) in u.iter_mut().zip(b) {
-            *ui = -bi * k;
-        }
-        return;
-    }
-    let mut s = 0.0;
-    for bi in b {
-        let beta = u_bar * bi;
-        s += beta * beta;
-    }
-    if s == 0.0 {
-        u.iter_mut().for_each(|v| *v = 0.0);
-        return;
-    }
-    let r = runtime::sqrt(a * a + s * s);
-    let d = 1.0 + runtime::sqrt(1.0 + s);
-    let k = if a <= 0.0 {
-        s / ((r - a) * d)
-    } else {
-        (a + r) / (s * d)
-    };
-    for (ui, bi) in u.iter_mut().zip(b) {
-        *ui = -u_bar * (u_bar * bi) * k;
-    }
-    let norm = runtime::sqrt(dot(u));
-    if norm > u_bar {
-        let f = u_bar / norm;
-        u.iter_mut().for_each(|v| *v *= f);
-    }
-}
-
-fn sontag_dyn(a: f64, b: &[f64], u_bar: f64, saturate: bool) -> Vec<f64> {
-    let mut u = vec![0.0; b.len()];
-    sontag_into(a, b, u_bar, saturate, &mut u);
-    u
 }
 
 /// A generated crate: relative paths and their contents, in a fixed order.
@@ -523,16 +210,37 @@ fn cargo_toml(package: &str, lib_name: &str, system: &str) -> Result<String, Emi
     ))
 }
 
-/// Generate the controller crate of a model.
+/// Generate the controller crate of a model (its controller IR built here;
+/// no artifact hash is printed: use [`generate_from_artifact`] for a crate
+/// that ships a certificate's artifact).
 pub fn generate(model: &ModelFile, opts: &EmitOptions) -> Result<GeneratedCrate, EmitError> {
     let ir = ControllerIr::build(model, &deterministic_limits())?;
     generate_from_ir(model, &ir, opts)
+}
+
+/// Generate the controller crate that prints the controller of a compiled
+/// artifact, with the artifact's hash (`ARTIFACT_SHA256`).
+pub fn generate_from_artifact(
+    model: &ModelFile,
+    artifact: &CompiledArtifact,
+    opts: &EmitOptions,
+) -> Result<GeneratedCrate, EmitError> {
+    generate_crate(model, &artifact.controller, Some(artifact.sha256()), opts)
 }
 
 /// Generate the controller crate from an already built [`ControllerIr`].
 pub fn generate_from_ir(
     model: &ModelFile,
     ir: &ControllerIr,
+    opts: &EmitOptions,
+) -> Result<GeneratedCrate, EmitError> {
+    generate_crate(model, ir, None, opts)
+}
+
+fn generate_crate(
+    model: &ModelFile,
+    ir: &ControllerIr,
+    artifact_sha256: Option<&str>,
     opts: &EmitOptions,
 ) -> Result<GeneratedCrate, EmitError> {
     let stem = name_stem(&model.system.name);
@@ -547,7 +255,7 @@ pub fn generate_from_ir(
             (x, e)
         })
         .collect();
-    let lib = lib_rs(model, ir, opts, &recorded)?;
+    let lib = lib_rs(model, ir, artifact_sha256, opts, &recorded)?;
     let cargo = cargo_toml(&package, &lib_name, &model.system.name)?;
     let readme = readme(model, ir, opts, &lib_name);
     let runtime = format!(
@@ -754,6 +462,7 @@ fn arr(vals: &[f64]) -> TokenStream {
 fn lib_rs(
     model: &ModelFile,
     ir: &ControllerIr,
+    artifact_sha256: Option<&str>,
     opts: &EmitOptions,
     recorded: &[(Vec<f64>, ControlEval)],
 ) -> Result<String, EmitError> {
@@ -811,23 +520,27 @@ fn lib_rs(
     let _ = writeln!(
         header,
         " writer read, printed node for node (Φ: {} → {} nodes; V, a, b: {} → {} nodes).",
-        ir.reports[0].nodes_before,
-        ir.reports[0].nodes_after,
-        ir.reports[1].nodes_before,
-        ir.reports[1].nodes_after
+        ir.phi_nodes[0],
+        ir.phi_nodes[1],
+        ir.terms_nodes[0],
+        ir.terms_nodes[1]
     );
+    if let Some(h) = artifact_sha256 {
+        let _ = writeln!(
+            header,
+            " They come from the compiled artifact with SHA-256 {h} (`ARTIFACT_SHA256`), the one the certificate records."
+        );
+    }
     let header_docs = header.lines().map(|l| quote!(#![doc = #l]));
 
-    let x = format_ident!("x");
-    let z = format_ident!("z");
-    let (phi_stmts, phi_outs) = straight_line(&ir.phi_graph, &ir.phi, &x);
-    let (v_stmts, v_out) = straight_line(&ir.terms_graph, &[ir.v], &z);
-    let mut ab_roots = vec![ir.a];
-    ab_roots.extend(&ir.b);
-    let (ab_stmts, ab_outs) = straight_line(&ir.terms_graph, &ab_roots, &z);
-    let v_out = &v_out[0];
-    let a_out = &ab_outs[0];
-    let b_outs = &ab_outs[1..];
+    let expressions = expression_items(ir);
+    let artifact_const = artifact_sha256.map(|h| {
+        quote! {
+            /// SHA-256 of the compiled artifact these expressions were printed from
+            /// (`artifact_sha256` in the certificate).
+            pub const ARTIFACT_SHA256: &str = #h;
+        }
+    });
 
     let t = lit(sys.t);
     let u_bar = lit(sys.u_bar);
@@ -876,23 +589,9 @@ fn lib_rs(
         /// True if `control` uses the bounded Lin–Sontag formula.
         pub const SATURATED: bool = #saturated;
 
-        /// The Koopman lifting z = Φ(x) = E(s ⊙ x) − E(0).
-        pub fn lift(x: &[f64; N_STATE]) -> [f64; N_LIFTED] {
-            #(#phi_stmts)*
-            [#(#phi_outs),*]
-        }
+        #artifact_const
 
-        /// The CLF V over the lifted coordinates.
-        pub fn clf_lifted(z: &[f64; N_LIFTED]) -> f64 {
-            #(#v_stmts)*
-            #v_out
-        }
-
-        /// The decrease terms (a, b) of V̇ = a + b·u along the lifted model.
-        pub fn decrease_terms(z: &[f64; N_LIFTED]) -> (f64, [f64; N_INPUT]) {
-            #(#ab_stmts)*
-            (#a_out, [#(#b_outs),*])
-        }
+        #expressions
 
         /// The CLF V(Φ(x)).
         pub fn clf(x: &[f64; N_STATE]) -> f64 {
@@ -941,6 +640,53 @@ fn lib_rs(
     };
     let file: syn::File = syn::parse2(tokens).map_err(|e| EmitError::Parse {
         file: "src/lib.rs".into(),
+        detail: e.to_string(),
+    })?;
+    Ok(prettyplease::unparse(&file))
+}
+
+/// The three functions that print the artifact's controller expressions
+/// (`lift`, `clf_lifted`, `decrease_terms`), as they appear in `src/lib.rs`.
+fn expression_items(ir: &ControllerIr) -> TokenStream {
+    let x = format_ident!("x");
+    let z = format_ident!("z");
+    let (phi_stmts, phi_outs) = straight_line(&ir.phi_graph, &ir.phi, &x);
+    let (v_stmts, v_out) = straight_line(&ir.terms_graph, &[ir.v], &z);
+    let mut ab_roots = vec![ir.a];
+    ab_roots.extend(&ir.b);
+    let (ab_stmts, ab_outs) = straight_line(&ir.terms_graph, &ab_roots, &z);
+    let v_out = &v_out[0];
+    let a_out = &ab_outs[0];
+    let b_outs = &ab_outs[1..];
+    quote! {
+        /// The Koopman lifting z = Φ(x) = E(s ⊙ x) − E(0).
+        pub fn lift(x: &[f64; N_STATE]) -> [f64; N_LIFTED] {
+            #(#phi_stmts)*
+            [#(#phi_outs),*]
+        }
+
+        /// The CLF V over the lifted coordinates.
+        pub fn clf_lifted(z: &[f64; N_LIFTED]) -> f64 {
+            #(#v_stmts)*
+            #v_out
+        }
+
+        /// The decrease terms (a, b) of V̇ = a + b·u along the lifted model.
+        pub fn decrease_terms(z: &[f64; N_LIFTED]) -> (f64, [f64; N_INPUT]) {
+            #(#ab_stmts)*
+            (#a_out, [#(#b_outs),*])
+        }
+    }
+}
+
+/// The text of the controller's expression functions (`lift`, `clf_lifted`,
+/// `decrease_terms`) exactly as `src/lib.rs` holds them: `koopcert check
+/// --controller` looks for it in a shipped crate to confirm that the crate
+/// prints the artifact whose hash the certificate records.
+pub fn expression_source(ir: &ControllerIr) -> Result<String, EmitError> {
+    let tokens = expression_items(ir);
+    let file: syn::File = syn::parse2(tokens).map_err(|e| EmitError::Parse {
+        file: "expressions".into(),
         detail: e.to_string(),
     })?;
     Ok(prettyplease::unparse(&file))

@@ -1,8 +1,8 @@
 //! Closed loop on the true plant: RK4 at the sample time T with zero-order
 //! hold, the controller evaluated in-tool.
 //!
-//! The in-tool controller is the Rust writer's own evaluator
-//! (`emit::rust::ControllerTapes`): the same simplified IR the writer prints
+//! The in-tool controller is [`symbolic::controller::ControllerTapes`] over the
+//! compiled artifact's controller: the same simplified IR the writer prints
 //! (Φ over x; V, a, b over z; simplified under iteration/node limits only, so
 //! the result is deterministic), run on compiled tapes with the runtime
 //! crate's elementary functions and its Sontag / Lin–Sontag formulas, so it
@@ -13,7 +13,7 @@
 //! `j ≥ k` up to the horizon; it *converges* if it settles. The default
 //! `r_goal` is the certificate's excluded radius r.
 
-use emit::rust::{deterministic_limits, ControllerIr, ControllerTapes, TapeScratch};
+use symbolic::controller::{deterministic_limits, ControllerIr, ControllerTapes, TapeScratch};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use symbolic::nn::ModelFile;
@@ -24,9 +24,9 @@ use crate::spec::{SpecError, SystemSpec};
 /// Errors of the closed loop.
 #[derive(Debug, thiserror::Error)]
 pub enum ClosedLoopError {
-    /// The model's shapes are inconsistent, or its controller IR could not be built.
-    #[error("{0}")]
-    Controller(#[from] emit::rust::EmitError),
+    /// The model's shapes are inconsistent, so its controller IR could not be built.
+    #[error("model: {0}")]
+    Controller(#[from] symbolic::nn::ShapeError),
     /// The spec text stored in the model does not parse.
     #[error("model's system.spec_toml: {0}")]
     Spec(#[from] SpecError),
@@ -36,14 +36,14 @@ pub enum ClosedLoopError {
 }
 
 /// Sontag / Lin–Sontag for a runtime-sized `b`, as the in-tool controller
-/// applies it (`emit::rust::sontag_into`).
-pub use emit::rust::sontag_into;
+/// applies it (the runtime crate's slice helpers, `symbolic::controller::sontag_into`).
+pub use symbolic::controller::sontag_into;
 
 /// Reusable buffers of a [`Controller`].
 pub type ControllerScratch = TapeScratch;
 
-/// The in-tool controller of a trained model: the Rust writer's own
-/// evaluator ([`ControllerTapes`] over [`ControllerIr`], runtime math), so
+/// The in-tool controller of a trained model: the controller evaluator
+/// ([`ControllerTapes`] over [`ControllerIr`], runtime math), so
 /// the closed loop runs exactly what the generated crate computes.
 #[derive(Clone, Debug)]
 pub struct Controller {
@@ -55,9 +55,15 @@ impl Controller {
     /// bounded by ū with `saturate`).
     pub fn from_model(model: &ModelFile, saturate: bool) -> Result<Self, ClosedLoopError> {
         let ir = ControllerIr::build(model, &deterministic_limits())?;
-        Ok(Controller {
-            tapes: ControllerTapes::new(&ir, saturate),
-        })
+        Ok(Self::from_ir(&ir, saturate))
+    }
+
+    /// The controller of an already built IR (a compiled artifact's
+    /// `controller`: no further egg run).
+    pub fn from_ir(ir: &ControllerIr, saturate: bool) -> Self {
+        Controller {
+            tapes: ControllerTapes::new(ir, saturate),
+        }
     }
 
     /// n.

@@ -550,19 +550,34 @@ pub fn saturate_norm<const M: usize>(u: &[f64; M], limit: f64) -> [f64; M] {
 /// `a > 0 → u = −b·(a + √(a²+s²))/s`. The closed-loop derivative is then
 /// `a + b·u = −√(a²+s²)`.
 pub fn sontag<const M: usize>(a: f64, b: &[f64; M]) -> [f64; M] {
-    let s = dot(b, b);
     let mut u = [0.0; M];
+    sontag_into(a, b, &mut u);
+    u
+}
+
+/// [`sontag`] for slices (`u.len() == b.len()`): the one implementation,
+/// which the array form and koopcert's in-tool evaluator both call.
+pub fn sontag_into(a: f64, b: &[f64], u: &mut [f64]) {
+    let mut s = 0.0;
+    let mut i = 0;
+    while i < b.len() {
+        s += b[i] * b[i];
+        i += 1;
+    }
+    i = 0;
     if s == 0.0 {
-        return u;
+        while i < u.len() {
+            u[i] = 0.0;
+            i += 1;
+        }
+        return;
     }
     let r = sqrt(a * a + s * s);
     let k = if a <= 0.0 { s / (r - a) } else { (a + r) / s };
-    let mut i = 0;
-    while i < M {
+    while i < u.len() {
         u[i] = -b[i] * k;
         i += 1;
     }
-    u
 }
 
 /// Lin–Sontag's bounded universal formula for `‖u‖₂ < ū` (`u_bar`): with
@@ -572,24 +587,56 @@ pub fn sontag<const M: usize>(a: f64, b: &[f64; M]) -> [f64; M] {
 /// `a < ū‖b‖₂`, and `‖u‖ < ū` there. Outside that set the formula can exceed
 /// ū, so the result is finally projected onto the ball `‖u‖₂ ≤ ū`.
 pub fn lin_sontag<const M: usize>(a: f64, b: &[f64; M], u_bar: f64) -> [f64; M] {
-    let mut beta = [0.0; M];
+    let mut u = [0.0; M];
+    lin_sontag_into(a, b, u_bar, &mut u);
+    u
+}
+
+/// [`lin_sontag`] for slices (`u.len() == b.len()`): the one implementation,
+/// which the array form and koopcert's in-tool evaluator both call.
+pub fn lin_sontag_into(a: f64, b: &[f64], u_bar: f64, u: &mut [f64]) {
+    // β = ū b, computed where it is used (no buffer: no allocation)
+    let mut s = 0.0;
     let mut i = 0;
-    while i < M {
-        beta[i] = u_bar * b[i];
+    while i < b.len() {
+        let beta = u_bar * b[i];
+        s += beta * beta;
         i += 1;
     }
-    let s = dot(&beta, &beta);
-    let mut u = [0.0; M];
+    i = 0;
     if s == 0.0 {
-        return u;
+        while i < u.len() {
+            u[i] = 0.0;
+            i += 1;
+        }
+        return;
     }
     let r = sqrt(a * a + s * s);
     let d = 1.0 + sqrt(1.0 + s);
     let k = if a <= 0.0 { s / ((r - a) * d) } else { (a + r) / (s * d) };
-    i = 0;
-    while i < M {
-        u[i] = -u_bar * beta[i] * k;
+    while i < u.len() {
+        u[i] = -u_bar * (u_bar * b[i]) * k;
         i += 1;
     }
-    saturate_norm(&u, u_bar)
+    saturate_norm_into(u, u_bar);
+}
+
+/// [`saturate_norm`] in place, for slices.
+pub fn saturate_norm_into(u: &mut [f64], limit: f64) {
+    let mut nn = 0.0;
+    let mut i = 0;
+    while i < u.len() {
+        nn += u[i] * u[i];
+        i += 1;
+    }
+    let norm = sqrt(nn);
+    if norm <= limit {
+        return;
+    }
+    let k = limit / norm;
+    i = 0;
+    while i < u.len() {
+        u[i] *= k;
+        i += 1;
+    }
 }

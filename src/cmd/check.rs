@@ -36,6 +36,12 @@ pub struct Args {
     /// Leaf boxes per solver process.
     #[arg(long, default_value_t = verify::solver::certify::RECHECK_BATCH)]
     pub batch: usize,
+    /// Also confirm that this controller crate (the folder holding
+    /// `src/lib.rs`) prints the certificate's compiled artifact: its
+    /// `ARTIFACT_SHA256` is the certificate's and its expression functions are
+    /// the artifact's, byte for byte.
+    #[arg(long)]
+    pub controller: Option<PathBuf>,
 }
 
 /// How `--solver` re-checks (shared by `check` and `verify`).
@@ -136,6 +142,47 @@ pub fn recheck_with_solver(dir: &std::path::Path, a: &RecheckArgs) -> anyhow::Re
     Ok(())
 }
 
+/// Confirm that the crate in `dir` prints the certificate's artifact: its
+/// `ARTIFACT_SHA256` equals the certificate's `artifact_sha256`, and its
+/// `src/lib.rs` holds the artifact's expression functions byte for byte.
+fn check_controller(
+    dir: &std::path::Path,
+    cert: &verify::Certificate,
+    model: &symbolic::nn::ModelFile,
+    plant: Option<&symbolic::plant::PlantIr>,
+) -> anyhow::Result<()> {
+    let Some(hash) = &cert.artifact_sha256 else {
+        anyhow::bail!("--controller: the certificate records no artifact hash");
+    };
+    let lib_path = dir.join("src/lib.rs");
+    let lib = std::fs::read_to_string(&lib_path)
+        .with_context(|| format!("cannot read {}", lib_path.display()))?;
+    let law = cert
+        .closed_loop
+        .as_ref()
+        .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
+    let plant = if cert.closed_loop.is_some() { plant } else { None };
+    let art = symbolic::artifact::CompiledArtifact::build(model, plant, law)?;
+    let expressions = emit::rust::expression_source(&art.controller)?;
+    let hash_line = format!("pub const ARTIFACT_SHA256: &str = \"{hash}\";");
+    anyhow::ensure!(
+        lib.contains(&hash_line),
+        "{}: the crate does not record the certificate's artifact hash {hash}: NOT the certified controller",
+        lib_path.display()
+    );
+    anyhow::ensure!(
+        lib.contains(&expressions),
+        "{}: the crate's expression functions (lift, clf_lifted, decrease_terms) differ from the certificate's artifact: NOT the certified controller",
+        lib_path.display()
+    );
+    println!(
+        "{:<30} {} prints the artifact",
+        "controller crate",
+        dir.display()
+    );
+    Ok(())
+}
+
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let rep = verify::check::check_dir(&args.dir)
@@ -161,18 +208,60 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // the closed-loop section, re-proved on the plant rebuilt from the model's spec
     let cert = verify::certificate::read_certificate(&args.dir)?;
     let mut headline = (rep.verdict.clone(), rep.confirmed);
+    // the compiled artifact: rebuilt from the model (and the plant), its hash
+    // compared, the proved leaves re-proved on its conditions
+    let (model, _) = verify::load_model(&args.dir.join(&cert.model_file))?;
+    let plant_spec = match &cert.closed_loop {
+        Some(_) => frontend::closed_loop::plant_of_model(&model).ok().map(|(s, _)| s),
+        None => None,
+    };
+    let plant = plant_spec.as_ref().and_then(|s| s.plant.as_ref());
+    let arep = verify::check::check_artifact(&cert, &model, plant);
+    match &arep.recorded {
+        Some(h) if arep.problems.is_empty() => {
+            println!("{:<30} {h} (rebuilt: same)", "compiled artifact");
+            println!(
+                "{:<30} {}",
+                "re-proved on the artifact", arep.leaves_reproved
+            );
+        }
+        Some(_) => {}
+        None => println!(
+            "{:<30} not recorded (certificate written before artifacts or with --no-simplify)",
+            "compiled artifact"
+        ),
+    }
+    for p in &arep.problems {
+        println!("problem (artifact): {p}");
+    }
+    if !arep.problems.is_empty() {
+        anyhow::bail!(
+            "certificate NOT confirmed: its compiled artifact does not match ({} problems)",
+            arep.problems.len()
+        );
+    }
+    if let Some(dir) = &args.controller {
+        check_controller(dir, &cert, &model, plant)?;
+    }
     if cert.closed_loop.is_none() {
         if let Some(why) = &cert.no_closed_loop {
             println!("{:<30} absent: {why}", "closed-loop section");
         }
     }
     if let Some(cl) = &cert.closed_loop {
-        let (model, _) = verify::load_model(&args.dir.join(&cert.model_file))?;
         let (spec, _) = frontend::closed_loop::plant_of_model(&model).context(
             "the certificate has a closed-loop section but the model's spec does not give the plant",
         )?;
         let plant = spec.require_plant("re-checking the closed-loop section")?;
-        let crep = verify::check::check_closed_loop(cl, &model, plant);
+        // the artifact's closed loop (hash checked above) where the raw form does not re-prove
+        let art = cert
+            .artifact_sha256
+            .as_ref()
+            .and_then(|_| symbolic::artifact::CompiledArtifact::build(&model, Some(plant), cl.law).ok());
+        let proved = art
+            .as_ref()
+            .and_then(verify::closed_loop::ClosedLoopConditions::from_artifact);
+        let crep = verify::check::check_closed_loop_with(cl, &model, plant, proved.as_ref());
         println!("{:<30} {}", "closed-loop verdict", crep.verdict);
         println!("{:<30} {}", "closed-loop leaves", crep.leaves);
         println!("{:<30} {}", "  re-proved decreasing", crep.proved_ok);
@@ -181,6 +270,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "{:<30} {}",
             "  counterexamples confirmed", crep.counterexamples_ok
         );
+        if crep.artifact_only > 0 {
+            println!(
+                "{:<30} {} (confirmed on the artifact's simplified conditions only: these rely on egg's rewrites, validated by the audit's validate_*.smt2)",
+                "  not re-proved on raw", crep.artifact_only
+            );
+        }
         for p in crep.problems.iter().take(20) {
             println!("problem (closed loop): {p}");
         }

@@ -38,8 +38,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "model.json".into()),
     };
-    let krate =
-        emit::rust::generate(&model, &opts).context("cannot generate the controller crate")?;
+    // the model's compiled artifact (with the plant of its spec, when given,
+    // and the chosen law): the hash the crate records is the one a certificate
+    // of the same model and law records
+    let spec = frontend::closed_loop::spec_of_model(&model).ok();
+    let plant = spec.as_ref().and_then(|s| s.plant.as_ref());
+    let law = if args.saturate {
+        symbolic::plant::ControlLaw::LinSontag
+    } else {
+        symbolic::plant::ControlLaw::Sontag
+    };
+    let art = symbolic::artifact::CompiledArtifact::build(&model, plant, law)
+        .context("cannot compile the model's artifact")?;
+    let krate = emit::rust::generate_from_artifact(&model, &art, &opts)
+        .context("cannot generate the controller crate")?;
     krate
         .write_to(&args.out)
         .with_context(|| format!("cannot write the crate to {}", args.out.display()))?;

@@ -49,6 +49,7 @@ use anyhow::Context;
 use frontend::data::Dataset;
 use frontend::learn::{self, TrainOptions, Trainer};
 use frontend::spec::{DataSource, SystemSpec};
+use symbolic::artifact::CompiledArtifact;
 use symbolic::budget::{format_duration, parse_duration, Budget, StopCause};
 use symbolic::nn::ModelFile;
 use symbolic::plant::ControlLaw;
@@ -376,6 +377,8 @@ fn step_cegis(
         ..CegisConfig::default()
     };
     let search_limit = Duration::from_secs_f64(args.prove_time_limit.max(0.0));
+    // each round proves the conditions of the round's compiled artifact
+    // (deterministic: rebuilding it for the shipped round gives the same bytes)
     let lifted_proof = |m: &ModelFile| {
         let c = Conditions::build(m, true);
         let bar = progress.search("lifted proof", search_limit);
@@ -412,8 +415,9 @@ fn step_cegis(
         &mut learner,
         lifted_proof,
         |m: &ModelFile| {
-            let cond = ClosedLoopConditions::build(m, plant_ir, law)
+            let art = CompiledArtifact::build(m, Some(plant_ir), law)
                 .expect("the spec's plant fits its own model");
+            let cond = ClosedLoopConditions::from_artifact(&art).expect("built with the plant");
             let bar = progress.search("closed loop", search_limit);
             let show = |boxes: usize, queue: usize, elapsed: f64| bar.update(boxes, queue, elapsed);
             let cfg = RoaConfig {
@@ -477,8 +481,10 @@ fn step_model(
 
 /// Step 4: the certificate folder (lifted-model section, and the closed-loop
 /// section when the plant is known).
+#[allow(clippy::too_many_arguments)]
 fn step_certificate(
     model: &ModelFile,
+    art: &CompiledArtifact,
     bytes: &[u8],
     proof: &ProofResult,
     closed: Option<&ClosedLoopCertificate>,
@@ -486,8 +492,9 @@ fn step_certificate(
     args: &Args,
     out: &Path,
 ) -> anyhow::Result<PathBuf> {
-    let c = Conditions::build(model, true);
-    let mut cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model));
+    let c = Conditions::from_artifact(model, art);
+    let mut cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model))
+        .with_artifact(art);
     cert = match closed {
         Some(cl) => cert.with_closed_loop(cl.clone()),
         None => cert.lifted_only(NO_PLANT_REASON),
@@ -525,18 +532,19 @@ fn step_closed_loop(model: &ModelFile, res: &RoaResult, law: ControlLaw) -> Clos
 /// the whole-region falsification queries (dReal, cvc5, polynomial), in `cert/`.
 fn step_audit_and_queries(
     model: &ModelFile,
+    art: &CompiledArtifact,
     proof: &ProofResult,
     closed: Option<&ClosedLoopCertificate>,
     spec: &SystemSpec,
     cert_dir: &Path,
 ) -> anyhow::Result<()> {
-    let audit = emit::audit::audit(model, &symbolic::simplify::Limits::default());
+    let audit = emit::audit::audit_controller(model, &art.controller);
     let text = audit.render()?;
     verify::solver::certify::write_atomic(&cert_dir.join("audit.txt"), &text)?;
     for (name, q) in audit.validation_queries()? {
         verify::solver::certify::write_atomic(&cert_dir.join(format!("validate_{name}.smt2")), &q)?;
     }
-    let c = Conditions::build(model, true);
+    let c = Conditions::from_artifact(model, art);
     let region = Region::from_model(model);
     // dReal's δ below the proved margins when there is a proof
     let margins = matches!(proof.verdict, verify::Verdict::Proved).then_some(&proof.margins);
@@ -550,8 +558,9 @@ fn step_audit_and_queries(
         verify::solver::lemmas::LemmaFormat::Ground,
     )?;
     // the closed-loop claim as a dReal query, when a level is certified on a known plant
-    if let (Some(closed), Some(plant)) = (closed, &spec.plant) {
-        let cond = ClosedLoopConditions::build(model, plant, closed.law)?;
+    if let (Some(closed), Some(_)) = (closed, &spec.plant) {
+        let cond = ClosedLoopConditions::from_artifact(art)
+            .context("the artifact was built without the plant")?;
         if let Some(q) = verify::closed_loop::closed_loop_dreal_query(&cond, &region, closed) {
             let (text, delta) = q?;
             let path = cert_dir.join("smt").join("falsify_closed_loop_dreal.smt2");
@@ -574,6 +583,7 @@ fn step_audit_and_queries(
 /// Step 5: the controller crate (Sontag's formula) with the certificate summary.
 fn step_controller(
     model: &ModelFile,
+    art: &CompiledArtifact,
     law: ControlLaw,
     cert_dir: &Path,
     out: &Path,
@@ -585,8 +595,8 @@ fn step_controller(
         )?),
         source_name: "model.json".into(),
     };
-    let krate =
-        emit::rust::generate(model, &opts).context("cannot generate the controller crate")?;
+    let krate = emit::rust::generate_from_artifact(model, art, &opts)
+        .context("cannot generate the controller crate")?;
     let dir = out.join("controller");
     krate
         .write_to(&dir)
@@ -597,8 +607,10 @@ fn step_controller(
 
 /// Step 6: closed loop on the true plant (when known), what the held-out
 /// data show, figures and `report.md`.
+#[allow(clippy::too_many_arguments)]
 fn step_report(
     model: &ModelFile,
+    art: &CompiledArtifact,
     cert_dir: &Path,
     out: &Path,
     samples: usize,
@@ -609,6 +621,7 @@ fn step_report(
     crate::report::write_run_artifacts(
         out,
         model,
+        Some(&art.controller),
         Some(&cert_dir.join("certificate.json")),
         samples,
         timings,
@@ -662,6 +675,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut model = outcome.model;
     let bytes = step_model(&mut model, &test, seed, &out)?;
     record("model metrics", &mut timings);
+    // the one compiled artifact after CEGIS (one egg run): the certificate,
+    // the audit and queries, the crate and the report's closed loop all read it
+    let art = CompiledArtifact::build(&model, spec.plant.as_ref(), law)
+        .context("cannot compile the model's artifact")?;
+    record("compiled artifact", &mut timings);
     let closed = outcome.roa.as_ref().map(|roa| {
         timings.push(("last closed-loop search".into(), roa.seconds));
         step_closed_loop(&model, roa, law)
@@ -675,6 +693,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|s| StopRecord::from_stop(s, outcome.best_round));
     let cert_dir = step_certificate(
         &model,
+        &art,
         &bytes,
         &outcome.proof,
         closed.as_ref(),
@@ -683,9 +702,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &out,
     )?;
     record("certificate", &mut timings);
-    step_audit_and_queries(&model, &outcome.proof, closed.as_ref(), &spec, &cert_dir)?;
+    step_audit_and_queries(&model, &art, &outcome.proof, closed.as_ref(), &spec, &cert_dir)?;
     record("audit + SMT queries", &mut timings);
-    step_controller(&model, law, &cert_dir, &out)?;
+    step_controller(&model, &art, law, &cert_dir, &out)?;
     record("controller crate", &mut timings);
     timings.push((
         "total before the report".into(),
@@ -701,6 +720,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let evidence = frontend::evidence::model_evidence(&model, &test, HELD_OUT_FRACTION, seed);
     step_report(
         &model,
+        &art,
         &cert_dir,
         &out,
         args.samples,

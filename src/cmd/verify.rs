@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use symbolic::artifact::CompiledArtifact;
 use symbolic::nn::ModelFile;
+use verify::closed_loop::ClosedLoopConditions;
 use verify::certificate::write_certificate_dir;
 use verify::prover::{Progress, Verdict};
 use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
@@ -165,17 +167,30 @@ pub fn closed_loop_certificate(
     verify::closed_loop::ClosedLoopCertificate,
     verify::closed_loop::RoaResult,
 )> {
-    use verify::closed_loop::{
-        certify_roa, ClosedLoopCertificate, ClosedLoopConditions, RoaConfig,
-    };
+    use verify::closed_loop::ClosedLoopConditions;
     let cond = ClosedLoopConditions::build(model, plant, law)?;
+    Ok(closed_loop_certificate_on(model, &cond, law, threads))
+}
+
+/// The closed-loop certificate on given conditions (the compiled artifact's,
+/// or the raw ones), searched with default settings.
+pub fn closed_loop_certificate_on(
+    model: &ModelFile,
+    cond: &verify::closed_loop::ClosedLoopConditions,
+    law: symbolic::plant::ControlLaw,
+    threads: usize,
+) -> (
+    verify::closed_loop::ClosedLoopCertificate,
+    verify::closed_loop::RoaResult,
+) {
+    use verify::closed_loop::{certify_roa, ClosedLoopCertificate, RoaConfig};
     let region = Region::from_model(model);
     let mut cfg = RoaConfig::for_region(&region);
     cfg.threads = threads;
     cfg.seed = model.seed;
-    let res = certify_roa(&cond, &region, &cfg, None);
+    let res = certify_roa(cond, &region, &cfg, None);
     let cert = ClosedLoopCertificate::new(&res, law, &region, model.system.u_bar, cfg.samples);
-    Ok((cert, res))
+    (cert, res)
 }
 
 /// Prove a model and write its certificate folder into `out`. Returns the result.
@@ -189,7 +204,24 @@ pub fn verify_model(
     law: symbolic::plant::ControlLaw,
 ) -> anyhow::Result<ProofResult> {
     let t0 = Instant::now();
-    let c = Conditions::build(model, simplify);
+    // the plant, when the model's spec gives it
+    let spec = frontend::closed_loop::spec_of_model(model);
+    let plant = match &spec {
+        Ok(s) if s.has_plant() => Some(s.require_plant("the closed-loop certificate")?),
+        _ => None,
+    };
+    // with simplification, the one compiled artifact (one egg run): the
+    // lifted conditions and the closed loop are proved on it, and the
+    // certificate records its hash; without, the raw conditions
+    let art = if simplify {
+        Some(CompiledArtifact::build(model, plant, law)?)
+    } else {
+        None
+    };
+    let c = match &art {
+        Some(a) => Conditions::from_artifact(model, a),
+        None => Conditions::build(model, false),
+    };
     let build_s = t0.elapsed().as_secs_f64();
     if !quiet {
         eprintln!(
@@ -213,12 +245,17 @@ pub fn verify_model(
     };
     let res = prove(&c, &Region::from_model(model), cfg, Some(&progress));
     let mut cert = Certificate::new(model, model_bytes, &c, &res, cfg);
+    if let Some(a) = &art {
+        cert = cert.with_artifact(a);
+    }
     // the closed-loop section whenever the model's spec gives the plant;
     // otherwise the certificate (and the printout) says why there is none
-    match frontend::closed_loop::spec_of_model(model) {
-        Ok(spec) if spec.has_plant() => {
-            let plant = spec.require_plant("the closed-loop certificate")?;
-            let (cl, r) = closed_loop_certificate(model, plant, law, cfg.threads)?;
+    match (&spec, plant) {
+        (Ok(_), Some(plant)) => {
+            let (cl, r) = match art.as_ref().and_then(ClosedLoopConditions::from_artifact) {
+                Some(cond) => closed_loop_certificate_on(model, &cond, law, cfg.threads),
+                None => closed_loop_certificate(model, plant, law, cfg.threads)?,
+            };
             if !quiet {
                 eprintln!(
                     "closed loop: {} boxes in {:.1} s, {}",
@@ -229,7 +266,7 @@ pub fn verify_model(
             }
             cert = cert.with_closed_loop(cl);
         }
-        other => {
+        (other, _) => {
             let why = match other {
                 Ok(_) => super::run::NO_PLANT_REASON.to_string(),
                 Err(_) if model.system.spec_toml.trim().is_empty() => {

@@ -2,8 +2,9 @@
 //!
 //! An expression DAG, hash-consed, with nodes stored children-first (a node's
 //! children always have smaller ids). Everything downstream — the prover, the
-//! SMT-LIB writer, the Rust writer — reads the same graph, so the verified
-//! expression and the shipped expression cannot drift apart.
+//! checker, the SMT-LIB writers, the audit, the Rust writer and the closed
+//! loop — reads one [`artifact::CompiledArtifact`] (one egg run), so the
+//! verified expression and the shipped expression are the same nodes.
 //!
 //! * [`op`]: the one table of operations (value, partial derivatives, interval
 //!   extension, printed names) in exhaustive matches.
@@ -19,13 +20,20 @@
 //! * [`parse`]: infix expression strings as used in spec files.
 //! * [`simplify`]: egg rewriting with sound real-arithmetic rules.
 //! * [`nn`]: network weights and builders for Φ, V, a, b from trained weights.
+//! * [`controller`]: the controller IR (Φ; V, a, b) and its in-tool evaluator.
+//! * [`artifact`]: the one compiled artifact (controller, conditions, closed
+//!   loop) from one egg run, with its canonical bytes and hash.
+//! * [`hash`]: SHA-256.
 //! * [`plant`]: the true plant, the deployed feedback law and the closed-loop
 //!   expressions `W = V∘Φ`, `k(x)`, `Ẇ = ∇W·(f + G k)`.
 
+pub mod artifact;
 pub mod budget;
+pub mod controller;
 pub mod diff;
 pub mod fsutil;
 pub mod graph;
+pub mod hash;
 pub mod interval;
 pub mod names;
 pub mod nn;

@@ -250,16 +250,7 @@ impl ClosedLoopIr {
         plant: &PlantIr,
         law: ControlLaw,
     ) -> Result<Self, PlantMismatch> {
-        let n = model.system.states.len();
-        let m = model.system.inputs.len();
-        if plant.f.len() != n || plant.g.len() != m || plant.g.iter().any(|c| c.len() != n) {
-            return Err(PlantMismatch::Dimensions {
-                plant_n: plant.f.len(),
-                plant_m: plant.g.len(),
-                model_n: n,
-                model_m: m,
-            });
-        }
+        Self::check_dimensions(model.system.states.len(), model.system.inputs.len(), plant)?;
         let mut g = Graph::with_vars(&model.system.states);
         let x = g.vars();
         let z = model.encoder.build(&mut g, &x);
@@ -268,6 +259,36 @@ impl ClosedLoopIr {
         tr.extend_from_slice(&terms.b);
         let imp = g.import(&terms.graph, &tr, &z);
         let (w, a, b) = (imp[0], imp[1], imp[2..].to_vec());
+        Ok(Self::compose(g, x, [w, a], &b, plant, law, model.system.u_bar))
+    }
+
+    /// Check that the plant has the model's `n` states and `m` inputs.
+    pub fn check_dimensions(n: usize, m: usize, plant: &PlantIr) -> Result<(), PlantMismatch> {
+        if plant.f.len() != n || plant.g.len() != m || plant.g.iter().any(|c| c.len() != n) {
+            return Err(PlantMismatch::Dimensions {
+                plant_n: plant.f.len(),
+                plant_m: plant.g.len(),
+                model_n: n,
+                model_m: m,
+            });
+        }
+        Ok(())
+    }
+
+    /// Build `∇W`, `k` and `Ẇ` on `g` (over the states `x`) from given
+    /// `[W, a]` and `b`: the raw ones ([`ClosedLoopIr::build`]) or the
+    /// simplified ones the controller crate prints (`crate::artifact`).
+    /// Rewrites nothing. The plant's dimensions must fit (checked by the callers).
+    pub fn compose(
+        mut g: Graph,
+        x: Vec<Id>,
+        [w, a]: [Id; 2],
+        b: &[Id],
+        plant: &PlantIr,
+        law: ControlLaw,
+        u_bar: f64,
+    ) -> Self {
+        let n = x.len();
         let grad_w = g.grad(w, &x);
 
         let mut pr: Vec<Id> = plant.f.clone();
@@ -280,7 +301,7 @@ impl ClosedLoopIr {
         // α = ∇W·f, β_i = ∇W·g_i
         let alpha = g.dot(&grad_w, &f);
         let beta: Vec<Id> = cols.iter().map(|c| g.dot(&grad_w, c)).collect();
-        let control = law.build_forms(&mut g, a, &b, model.system.u_bar);
+        let control = law.build_forms(&mut g, a, b, u_bar);
         let mut wdot = [w, w];
         for (k, form) in control.iter().enumerate() {
             let mut terms = vec![alpha];
@@ -290,14 +311,14 @@ impl ClosedLoopIr {
             wdot[k] = g.sum(&terms);
         }
         let neg_w = g.neg(w);
-        let [sq, norm] = lifted_decrease(&mut g, a, &b, model.system.u_bar);
-        Ok(ClosedLoopIr {
+        let [sq, norm] = lifted_decrease(&mut g, a, b, u_bar);
+        ClosedLoopIr {
             graph: g,
             x,
             grad_w,
             control,
             roots: [w, neg_w, wdot[0], wdot[1], a, sq, norm],
             law,
-        })
+        }
     }
 }

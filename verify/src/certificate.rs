@@ -113,6 +113,12 @@ pub struct Certificate {
     /// before its loop finished: why, and where it was.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stopped: Option<StopRecord>,
+    /// SHA-256 of the compiled artifact (`symbolic::artifact`) whose
+    /// conditions were proved and whose controller the crate prints; set by
+    /// [`Certificate::with_artifact`]. `koopcert check` rebuilds the artifact
+    /// from the model copy (and the plant of its spec) and compares.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub artifact_sha256: Option<String>,
 }
 
 /// Why and where a run was stopped early (`certificate.json` field `stopped`).
@@ -220,7 +226,14 @@ impl Certificate {
             closed_loop: None,
             stopped: None,
             no_closed_loop: None,
+            artifact_sha256: None,
         }
+    }
+
+    /// Record the compiled artifact the proofs ran on and the crate prints.
+    pub fn with_artifact(mut self, art: &symbolic::artifact::CompiledArtifact) -> Self {
+        self.artifact_sha256 = Some(art.sha256().to_string());
+        self
     }
 
     /// Record that the run was stopped early.

@@ -402,6 +402,9 @@ pub struct ClosedLoopCheck {
     pub bounding_ok: usize,
     /// Counterexamples confirmed.
     pub counterexamples_ok: usize,
+    /// Leaves whose obligations were confirmed only on the artifact's
+    /// (simplified) conditions, not on the raw ones.
+    pub artifact_only: usize,
     /// Everything that failed.
     pub problems: Vec<String>,
 }
@@ -417,8 +420,23 @@ pub fn check_closed_loop(
     model: &ModelFile,
     plant: &symbolic::plant::PlantIr,
 ) -> ClosedLoopCheck {
-    use crate::closed_loop::{ClLeafStatus, ClosedLoopConditions};
-    use symbolic::plant::{CL_NEG_W, CL_W};
+    check_closed_loop_with(cl, model, plant, None)
+}
+
+/// [`check_closed_loop`], and where an obligation is not re-proved on the raw
+/// conditions, on `proved` too (the compiled artifact's closed loop, which the
+/// search ran on, built from the simplified a, b; its hash is checked by
+/// [`check_artifact`]). Obligations confirmed only on `proved` are counted in
+/// [`ClosedLoopCheck::artifact_only`]: for those the confirmation relies on
+/// egg's rewrites (validated by the audit's `validate_*.smt2` queries), not
+/// on the raw builders alone.
+pub fn check_closed_loop_with(
+    cl: &crate::closed_loop::ClosedLoopCertificate,
+    model: &ModelFile,
+    plant: &symbolic::plant::PlantIr,
+    proved: Option<&crate::closed_loop::ClosedLoopConditions>,
+) -> ClosedLoopCheck {
+    use crate::closed_loop::ClosedLoopConditions;
     let mut rep = ClosedLoopCheck {
         verdict: cl.verdict.clone(),
         leaves: cl.leaves.len(),
@@ -465,6 +483,59 @@ pub fn check_closed_loop(
             }
             for (i, l) in cl.leaves.iter().enumerate() {
                 let b = to_box(&l.lo, &l.hi);
+                let before = rep.problems.len();
+                check_cl_leaf(&mut rep, cl, c, &region, &cond, i, l, &b);
+                if rep.problems.len() > before {
+                    if let Some(p) = proved {
+                        let mut again = ClosedLoopCheck::default();
+                        check_cl_leaf(&mut again, cl, c, &region, p, i, l, &b);
+                        if again.problems.is_empty() {
+                            rep.problems.truncate(before);
+                            rep.proved_ok += again.proved_ok;
+                            rep.bounding_ok += again.bounding_ok;
+                            rep.artifact_only += 1;
+                        }
+                    }
+                }
+            }
+        }
+        "counterexample" => {
+            if cl.counterexamples.is_empty() {
+                rep.problems
+                    .push("verdict counterexample without counterexamples".into());
+            }
+            for (i, cx) in cl.counterexamples.iter().enumerate() {
+                let (pos, dec, _) = cond.confirm_at_point(&cx.x);
+                if region.point_in_region(&cx.x) && (pos || dec) {
+                    rep.counterexamples_ok += 1;
+                } else {
+                    rep.problems
+                        .push(format!("counterexample {i} at {:?} is not confirmed", cx.x));
+                }
+            }
+        }
+        "unknown" => {}
+        other => rep.problems.push(format!("unknown verdict '{other}'")),
+    }
+    rep.confirmed = rep.problems.is_empty() && cl.verdict != "unknown";
+    rep
+}
+
+/// The obligations of one closed-loop leaf on `cond` (see [`check_closed_loop`]).
+#[allow(clippy::too_many_arguments)]
+fn check_cl_leaf(
+    rep: &mut ClosedLoopCheck,
+    cl: &crate::closed_loop::ClosedLoopCertificate,
+    c: f64,
+    region: &crate::conditions::Region,
+    cond: &crate::closed_loop::ClosedLoopConditions,
+    i: usize,
+    l: &crate::closed_loop::ClLeaf,
+    b: &[Interval],
+) {
+    use crate::closed_loop::ClLeafStatus;
+    use symbolic::plant::{CL_NEG_W, CL_W};
+    let b = b.to_vec();
                 let e = cond.enclose(&b);
                 let w = e.iv[CL_W];
                 // faces on ∂X: W > c
@@ -484,7 +555,7 @@ pub fn check_closed_loop(
                 }
                 match l.status {
                     ClLeafStatus::Excluded => {
-                        if !inside_ball(&l.lo, &l.hi, s.r) {
+                        if !inside_ball(&l.lo, &l.hi, cl.r) {
                             rep.problems
                                 .push(format!("leaf {i}: marked excluded but not inside the ball"));
                         }
@@ -512,26 +583,98 @@ pub fn check_closed_loop(
                         }
                     }
                 }
-            }
+}
+
+/// The outcome of checking a certificate's compiled artifact.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ArtifactCheck {
+    /// The hash the certificate records (`None`: written before artifacts existed).
+    pub recorded: Option<String>,
+    /// The hash of the artifact rebuilt from the model (and the plant).
+    pub rebuilt: String,
+    /// Proved leaves re-proved on the artifact's conditions (the ones the prover proved).
+    pub leaves_reproved: usize,
+    /// Everything that failed (empty when confirmed).
+    pub problems: Vec<String>,
+}
+
+/// Rebuild the compiled artifact of `model` (with `plant` and the closed-loop
+/// section's law when the certificate has one), compare its hash with the
+/// certificate's `artifact_sha256`, and re-prove every proved leaf of the
+/// lifted-model section on the artifact's conditions (the stated argument,
+/// else the local bisection). This complements [`check_certificate`], which
+/// re-proves the same leaves on the raw conditions (no egg), so that a
+/// certificate is confirmed both on what was proved and shipped and
+/// independently of the simplifier.
+pub fn check_artifact(
+    cert: &Certificate,
+    model: &ModelFile,
+    plant: Option<&symbolic::plant::PlantIr>,
+) -> ArtifactCheck {
+    use symbolic::artifact::CompiledArtifact;
+    let mut rep = ArtifactCheck {
+        recorded: cert.artifact_sha256.clone(),
+        ..ArtifactCheck::default()
+    };
+    let law = cert
+        .closed_loop
+        .as_ref()
+        .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
+    let plant = if cert.closed_loop.is_some() {
+        plant
+    } else {
+        None
+    };
+    let art = match CompiledArtifact::build(model, plant, law) {
+        Ok(a) => a,
+        Err(e) => {
+            rep.problems
+                .push(format!("the artifact cannot be rebuilt: {e}"));
+            return rep;
         }
-        "counterexample" => {
-            if cl.counterexamples.is_empty() {
-                rep.problems
-                    .push("verdict counterexample without counterexamples".into());
-            }
-            for (i, cx) in cl.counterexamples.iter().enumerate() {
-                let (pos, dec, _) = cond.confirm_at_point(&cx.x);
-                if region.point_in_region(&cx.x) && (pos || dec) {
-                    rep.counterexamples_ok += 1;
-                } else {
-                    rep.problems
-                        .push(format!("counterexample {i} at {:?} is not confirmed", cx.x));
-                }
-            }
-        }
-        "unknown" => {}
-        other => rep.problems.push(format!("unknown verdict '{other}'")),
+    };
+    rep.rebuilt = art.sha256().to_string();
+    match &cert.artifact_sha256 {
+        Some(h) if *h != rep.rebuilt => rep.problems.push(format!(
+            "artifact hash {} (rebuilt from the model{}) differs from the certificate's {h}: the proved conditions or the shipped controller are not the ones this model compiles to",
+            rep.rebuilt,
+            if plant.is_some() { " and the plant" } else { "" }
+        )),
+        _ => {}
     }
-    rep.confirmed = rep.problems.is_empty() && cl.verdict != "unknown";
+    if cert.verdict == "proved" {
+        let c = crate::conditions::Conditions::from_artifact(model, &art);
+        let proved = Raw {
+            n: c.n,
+            values: c.value_tape,
+            grads: c.grad_tape,
+            affine: c.affine_tape,
+        };
+        for (i, l) in cert.leaves.iter().enumerate() {
+            let LeafStatus::Proved(p) = l.status else {
+                continue;
+            };
+            let b: Vec<Interval> =
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(&a, &c)| Interval { lo: a, hi: c })
+                    .collect();
+            let k = match p.dec {
+                Disjunct::A => 1,
+                Disjunct::Sq => 2,
+                Disjunct::Norm => 3,
+            };
+            if (proved.proves(0, &b, p.pos) && proved.proves(k, &b, p.dec_arg))
+                || proved.prove_split(&b, LOCAL_SPLIT_DEPTH)
+            {
+                rep.leaves_reproved += 1;
+            } else {
+                rep.problems.push(format!(
+                    "leaf {i}: {:?}..{:?} could not be re-proved on the artifact's conditions",
+                    l.lo, l.hi
+                ));
+            }
+        }
+    }
     rep
 }

@@ -36,6 +36,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use symbolic::artifact::CompiledArtifact;
 use symbolic::budget::Budget;
 use symbolic::nn::ModelFile;
 use symbolic::plant::{
@@ -55,7 +56,7 @@ pub struct ClosedLoopConditions {
     pub n: usize,
     /// The deployed law.
     pub law: ControlLaw,
-    /// The raw IR (no egg; the checker builds the same).
+    /// The IR: the artifact's (built from the simplified a, b) or the raw one.
     pub ir: ClosedLoopIr,
     /// Tape of the [`CL_NUM`] roots.
     pub value_tape: Tape,
@@ -95,13 +96,24 @@ fn meet(a: Interval, b: Interval) -> Interval {
 }
 
 impl ClosedLoopConditions {
-    /// Build and compile the closed-loop conditions.
+    /// Build and compile the raw closed-loop conditions (no egg; the checker's form).
     pub fn build(
         model: &ModelFile,
         plant: &PlantIr,
         law: ControlLaw,
     ) -> Result<Self, PlantMismatch> {
-        let ir = ClosedLoopIr::build(model, plant, law)?;
+        Ok(Self::compile(ClosedLoopIr::build(model, plant, law)?))
+    }
+
+    /// The closed-loop conditions of a compiled artifact (built from the
+    /// simplified a, b the crate prints), or `None` when it was built without a plant.
+    pub fn from_artifact(art: &CompiledArtifact) -> Option<Self> {
+        art.closed_loop.clone().map(Self::compile)
+    }
+
+    /// Compile the tapes of a closed-loop IR.
+    pub fn compile(ir: ClosedLoopIr) -> Self {
+        let law = ir.law;
         let n = ir.x.len();
         let value_tape = Tape::new(&ir.graph, &ir.roots);
         let affine_tape = AffineTape::new(&ir.graph, &ir.roots, n);
@@ -111,7 +123,7 @@ impl ClosedLoopConditions {
         ctl.extend(&ir.control[1]);
         ctl.push(ir.roots[CL_LIFT_A]);
         let control_tape = Tape::new(&ir.graph, &ctl);
-        Ok(ClosedLoopConditions {
+        ClosedLoopConditions {
             n,
             law,
             ir,
@@ -120,7 +132,7 @@ impl ClosedLoopConditions {
             w_tape,
             w_affine,
             control_tape,
-        })
+        }
     }
 
     /// f64 values of the roots at `x`.

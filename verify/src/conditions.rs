@@ -14,8 +14,10 @@
 //! `ū²` is the IR product `ū·ū` of two exact constants (never a rounded f64),
 //! so the proved formula is exactly the stated one over the reals.
 
+use symbolic::artifact::CompiledArtifact;
 use symbolic::nn::{ClfTerms, ModelFile};
-use symbolic::simplify::{simplify, Limits, SimplifyReport};
+use symbolic::plant::ControlLaw;
+use symbolic::simplify::SimplifyReport;
 use symbolic::{Graph, Id, Interval, Tape};
 
 use crate::affine::AffineTape;
@@ -191,42 +193,64 @@ pub struct Conditions {
     pub grad_tape: Tape,
     /// Affine-arithmetic evaluator of the condition roots.
     pub affine_tape: AffineTape,
-    /// egg reports (values, then gradients), if simplification ran.
+    /// The artifact's one egg run (node counts of the conditions), if simplification ran.
     pub simplify_reports: Vec<SimplifyReport>,
     /// DAG size of the raw condition roots.
     pub raw_nodes: usize,
 }
 
 impl Conditions {
-    /// Build from a model. With `simplify_first`, the roots are simplified by
-    /// egg, differentiated on the simplified DAG, and the gradients simplified too.
+    /// Build from a model. With `simplify_first`, the conditions of the
+    /// model's compiled artifact ([`CompiledArtifact`]: one egg run on the
+    /// controller, the conditions composed of the simplified expressions the
+    /// crate prints, gradients by differentiation of that DAG); without, the
+    /// raw conditions ([`build_raw`]). A model whose shapes do not fit gets
+    /// the raw conditions (sound either way).
     pub fn build(model: &ModelFile, simplify_first: bool) -> Self {
+        if simplify_first {
+            if let Ok(art) = CompiledArtifact::build(model, None, ControlLaw::Sontag) {
+                return Self::from_artifact(model, &art);
+            }
+        }
         let raw = build_raw(model);
         let n = raw.x.len();
         let raw_nodes = raw.graph.count_nodes(&raw.roots);
-        let mut reports = Vec::new();
-        let (mut graph, roots) = if simplify_first {
-            let s = simplify(&raw.graph, &raw.roots, &Limits::default());
-            reports.push(s.report);
-            (s.graph, s.roots)
-        } else {
-            (raw.graph, raw.roots.to_vec())
-        };
+        let mut graph = raw.graph;
         let x = graph.vars();
-        let mut grads: Vec<Vec<Id>> = roots.iter().map(|&r| graph.grad(r, &x)).collect();
-        let mut roots = roots;
-        if simplify_first {
-            let mut all = roots.clone();
-            all.extend(grads.iter().flatten().copied());
-            let s = simplify(&graph, &all, &Limits::default());
-            reports.push(s.report);
-            graph = s.graph;
-            roots = s.roots[..NUM_CONDITIONS].to_vec();
-            grads = s.roots[NUM_CONDITIONS..]
-                .chunks(n)
-                .map(<[Id]>::to_vec)
-                .collect();
-        }
+        let roots = raw.roots.to_vec();
+        let grads: Vec<Vec<Id>> = roots.iter().map(|&r| graph.grad(r, &x)).collect();
+        Self::compile(n, graph, roots, grads, Vec::new(), raw_nodes)
+    }
+
+    /// The conditions of a compiled artifact (what the certificate's
+    /// `artifact_sha256` names), compiled for the prover.
+    pub fn from_artifact(model: &ModelFile, art: &CompiledArtifact) -> Self {
+        let raw = build_raw(model);
+        let raw_nodes = raw.graph.count_nodes(&raw.roots);
+        let c = &art.conditions;
+        let report = SimplifyReport {
+            nodes_before: raw_nodes,
+            nodes_after: c.graph.count_nodes(&c.roots),
+            ..art.controller.report.clone()
+        };
+        Self::compile(
+            c.x.len(),
+            c.graph.clone(),
+            c.roots.to_vec(),
+            c.grads.clone(),
+            vec![report],
+            raw_nodes,
+        )
+    }
+
+    fn compile(
+        n: usize,
+        graph: Graph,
+        roots: Vec<Id>,
+        grads: Vec<Vec<Id>>,
+        simplify_reports: Vec<SimplifyReport>,
+        raw_nodes: usize,
+    ) -> Self {
         let value_tape = Tape::new(&graph, &roots);
         let flat: Vec<Id> = grads.iter().flatten().copied().collect();
         let grad_tape = Tape::new(&graph, &flat);
@@ -239,7 +263,7 @@ impl Conditions {
             value_tape,
             grad_tape,
             affine_tape,
-            simplify_reports: reports,
+            simplify_reports,
             raw_nodes,
         }
     }

@@ -1,0 +1,334 @@
+//! The controller as IR and its in-tool evaluator.
+//!
+//! [`ControllerIr`] holds the simplified expressions the generated crate
+//! prints: `z = Φ(x)` over the states, and `[V, a, b_1..b_m]` over the lifted
+//! variables (`a = ∇V·A z`, `b_i = ∇V·Q_i z`, built by [`crate::nn::ClfTerms`]),
+//! both from ONE egg run under iteration and node limits only
+//! ([`deterministic_limits`]), so the result is the same on every machine.
+//! [`ControllerTapes`] runs that IR on compiled tapes with the runtime crate's
+//! elementary functions and its Sontag / Lin–Sontag helpers
+//! (`runtime::sontag_into`, `runtime::lin_sontag_into`, the very code the
+//! generated crate calls), so the in-tool controller and a generated crate
+//! agree bit for bit. The writer (`emit::rust`) only prints this IR.
+
+use crate::nn::{ClfTerms, ModelFile, ShapeError};
+use crate::simplify::{simplify, Limits, SimplifyReport};
+use crate::{Graph, Id, Op, Tape};
+
+/// Simplifier limits that make emission deterministic: iteration and node
+/// limits only, the time limit set out of reach.
+pub fn deterministic_limits() -> Limits {
+    Limits {
+        iterations: 8,
+        nodes: 50_000,
+        seconds: 1.0e6,
+    }
+}
+
+/// The simplified IR of a controller: what the writer prints and what the
+/// in-tool evaluator ([`ControllerTapes`]) runs.
+#[derive(Clone, Debug)]
+pub struct ControllerIr {
+    /// State names (n).
+    pub states: Vec<String>,
+    /// Input names (m).
+    pub inputs: Vec<String>,
+    /// Graph of Φ over the states `x0..x{n-1}`.
+    pub phi_graph: Graph,
+    /// Roots of Φ (N of them).
+    pub phi: Vec<Id>,
+    /// Graph of V, a, b over the lifted variables `z0..z{N-1}`.
+    pub terms_graph: Graph,
+    /// V(z).
+    pub v: Id,
+    /// a(z).
+    pub a: Id,
+    /// b_i(z), m of them.
+    pub b: Vec<Id>,
+    /// Certified input bound ū.
+    pub u_bar: f64,
+    /// Sample time T.
+    pub t: f64,
+    /// DAG nodes of Φ before and after simplification.
+    pub phi_nodes: [usize; 2],
+    /// DAG nodes of V, a, b before and after simplification.
+    pub terms_nodes: [usize; 2],
+    /// The report of the one egg run.
+    pub report: SimplifyReport,
+}
+
+impl ControllerIr {
+    /// Build and simplify the controller IR of a validated model: Φ over the
+    /// states and V, a, b over the lifted variables go into one graph (over
+    /// `x0..x{n-1}, z0..z{N-1}`) and through ONE egg run, then are split into
+    /// the two graphs the writer prints (an import, which rewrites nothing).
+    pub fn build(model: &ModelFile, limits: &Limits) -> Result<Self, ShapeError> {
+        model.validate()?;
+        let n = model.system.states.len();
+        let terms = ClfTerms::build(&model.clf, &model.lifted);
+        let n_z = terms.graph.num_vars();
+        let x_names: Vec<String> = (0..n).map(|i| format!("x{i}")).collect();
+        let z_names: Vec<String> = (0..n_z).map(|i| format!("z{i}")).collect();
+        let mut names = x_names.clone();
+        names.extend(z_names.iter().cloned());
+        let mut g = Graph::with_vars(&names);
+        let all = g.vars();
+        let (x, z) = all.split_at(n);
+        let phi = model.encoder.build(&mut g, x);
+        let mut term_roots = vec![terms.v, terms.a];
+        term_roots.extend(&terms.b);
+        let t = g.import(&terms.graph, &term_roots, z);
+        let phi_before = g.count_nodes(&phi);
+        let terms_before = g.count_nodes(&t);
+        let mut roots = phi.clone();
+        roots.extend(&t);
+        let s = simplify(&g, &roots, limits);
+        let (phi_s, t_s) = s.roots.split_at(phi.len());
+
+        // split: Φ reads only x, the terms only z (variables keep their meaning)
+        let mut phi_graph = Graph::with_vars(&x_names);
+        let xv = phi_graph.vars();
+        let phi = phi_graph.import(&s.graph, phi_s, &xv);
+        let mut terms_graph = Graph::with_vars(&z_names);
+        let zv = terms_graph.vars();
+        let mut map = vec![zv.first().copied().unwrap_or(Id(0)); n];
+        map.extend(&zv);
+        let t = terms_graph.import(&s.graph, t_s, &map);
+        Ok(ControllerIr {
+            states: model.system.states.clone(),
+            inputs: model.system.inputs.clone(),
+            phi_nodes: [phi_before, phi_graph.count_nodes(&phi)],
+            terms_nodes: [terms_before, terms_graph.count_nodes(&t)],
+            phi_graph,
+            phi,
+            v: t[0],
+            a: t[1],
+            b: t[2..].to_vec(),
+            terms_graph,
+            u_bar: model.system.u_bar,
+            t: model.system.t,
+            report: s.report,
+        })
+    }
+
+    /// n.
+    pub fn n_state(&self) -> usize {
+        self.states.len()
+    }
+    /// m.
+    pub fn n_input(&self) -> usize {
+        self.inputs.len()
+    }
+    /// N.
+    pub fn n_lifted(&self) -> usize {
+        self.phi.len()
+    }
+}
+
+/// Which f64 elementary functions a [`ControllerTapes`] uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MathLib {
+    /// The runtime crate's functions: the same arithmetic as the generated
+    /// crate, so the two agree bit for bit (the in-tool evaluator).
+    Runtime,
+    /// std's functions (glibc here): an independent reference; differs from
+    /// the runtime by a few ulp per `tanh`.
+    Std,
+}
+
+/// The in-tool evaluator of a [`ControllerIr`]: compiled tapes plus the
+/// runtime's Sontag logic, replayed operation for operation.
+#[derive(Clone, Debug)]
+pub struct ControllerTapes {
+    phi: SlotTape,
+    terms: SlotTape,
+    n: usize,
+    m: usize,
+    u_bar: f64,
+    saturate: bool,
+    math: MathLib,
+}
+
+/// Evaluate one op with the chosen elementary functions.
+#[inline]
+pub fn eval_op(math: MathLib, op: Op, a: f64, b: f64) -> f64 {
+    if math == MathLib::Std {
+        return op.eval(a, b);
+    }
+    match op {
+        Op::Powi(k) => runtime::powi(a, k),
+        Op::Sqrt => runtime::sqrt(a),
+        Op::Abs => runtime::abs(a),
+        Op::Tanh => runtime::tanh(a),
+        Op::Sin => runtime::sin(a),
+        Op::Cos => runtime::cos(a),
+        Op::Exp => runtime::exp(a),
+        Op::Const(_) | Op::Var(_) | Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Neg => {
+            op.eval(a, b)
+        }
+    }
+}
+
+/// A [`Tape`] with the slots of its outputs (a tape's slot `k` holds the
+/// `k`-th node of `Graph::reachable(roots)`, see `Tape::new`).
+#[derive(Clone, Debug)]
+pub struct SlotTape {
+    /// The tape.
+    pub tape: Tape,
+    /// Slot of every root.
+    pub outputs: Vec<u32>,
+}
+
+impl SlotTape {
+    /// Compile `roots` of `g`.
+    pub fn new(g: &Graph, roots: &[Id]) -> Self {
+        let order = g.reachable(roots);
+        let outputs = roots
+            .iter()
+            .map(|r| order.binary_search(r).expect("root is reachable") as u32)
+            .collect();
+        SlotTape {
+            tape: Tape::new(g, roots),
+            outputs,
+        }
+    }
+}
+
+/// Run `tape` at `x` with `math`, writing the outputs into `out`.
+pub fn eval_tape(tape: &SlotTape, math: MathLib, x: &[f64], scratch: &mut [f64], out: &mut [f64]) {
+    let (outputs, tape) = (&tape.outputs, &tape.tape);
+    for (k, ins) in tape.instrs().iter().enumerate() {
+        scratch[k] = match ins.op {
+            Op::Var(i) => x[i as usize],
+            op => eval_op(math, op, scratch[ins.a as usize], scratch[ins.b as usize]),
+        };
+    }
+    for (o, &s) in out.iter_mut().zip(outputs) {
+        *o = scratch[s as usize];
+    }
+}
+
+/// One evaluation: lifted state, V, a, b and the control.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlEval {
+    /// z = Φ(x).
+    pub z: Vec<f64>,
+    /// V(z).
+    pub v: f64,
+    /// a(z).
+    pub a: f64,
+    /// b(z).
+    pub b: Vec<f64>,
+    /// u(x).
+    pub u: Vec<f64>,
+}
+
+impl ControllerTapes {
+    /// Compile the tapes (runtime math: the in-tool evaluator).
+    pub fn new(ir: &ControllerIr, saturate: bool) -> Self {
+        Self::with_math(ir, saturate, MathLib::Runtime)
+    }
+
+    /// Compile the tapes with the chosen elementary functions.
+    pub fn with_math(ir: &ControllerIr, saturate: bool, math: MathLib) -> Self {
+        let mut roots = vec![ir.v, ir.a];
+        roots.extend(&ir.b);
+        ControllerTapes {
+            phi: SlotTape::new(&ir.phi_graph, &ir.phi),
+            terms: SlotTape::new(&ir.terms_graph, &roots),
+            n: ir.n_state(),
+            m: ir.n_input(),
+            u_bar: ir.u_bar,
+            saturate,
+            math,
+        }
+    }
+
+    /// Evaluate everything at `x`.
+    pub fn eval(&self, x: &[f64]) -> ControlEval {
+        assert_eq!(x.len(), self.n, "state dimension");
+        let mut z = vec![0.0; self.phi.outputs.len()];
+        eval_tape(
+            &self.phi,
+            self.math,
+            x,
+            &mut self.phi.tape.scratch(),
+            &mut z,
+        );
+        let mut t = vec![0.0; self.m + 2];
+        eval_tape(
+            &self.terms,
+            self.math,
+            &z,
+            &mut self.terms.tape.scratch(),
+            &mut t,
+        );
+        let (v, a, b) = (t[0], t[1], t[2..].to_vec());
+        let u = sontag_dyn(a, &b, self.u_bar, self.saturate);
+        ControlEval { z, v, a, b, u }
+    }
+
+    /// Write the control into `u` and return V(Φ(x)), without allocation
+    /// (scratch from [`ControllerTapes::scratch`]).
+    pub fn control_with(&self, x: &[f64], scratch: &mut TapeScratch, u: &mut [f64]) -> f64 {
+        eval_tape(&self.phi, self.math, x, &mut scratch.phi, &mut scratch.z);
+        eval_tape(
+            &self.terms,
+            self.math,
+            &scratch.z,
+            &mut scratch.terms,
+            &mut scratch.out,
+        );
+        let (a, b) = (scratch.out[1], &scratch.out[2..]);
+        sontag_into(a, b, self.u_bar, self.saturate, u);
+        scratch.out[0]
+    }
+
+    /// n.
+    pub fn n_state(&self) -> usize {
+        self.n
+    }
+
+    /// m.
+    pub fn n_input(&self) -> usize {
+        self.m
+    }
+
+    /// Scratch buffers for [`ControllerTapes::control_with`].
+    pub fn scratch(&self) -> TapeScratch {
+        TapeScratch {
+            phi: self.phi.tape.scratch(),
+            z: vec![0.0; self.phi.outputs.len()],
+            terms: self.terms.tape.scratch(),
+            out: vec![0.0; self.m + 2],
+        }
+    }
+}
+
+/// Scratch buffers of [`ControllerTapes`].
+#[derive(Clone, Debug)]
+pub struct TapeScratch {
+    phi: Vec<f64>,
+    z: Vec<f64>,
+    terms: Vec<f64>,
+    out: Vec<f64>,
+}
+
+/// Sontag's formula (stable form) or, with `saturate`, Lin–Sontag's bounded
+/// formula for a runtime-sized `b`: the runtime crate's own slice helpers
+/// (`runtime::sontag_into`, `runtime::lin_sontag_into`), which its array
+/// forms — the ones a generated crate calls — also run.
+pub fn sontag_into(a: f64, b: &[f64], u_bar: f64, saturate: bool, u: &mut [f64]) {
+    if saturate {
+        runtime::lin_sontag_into(a, b, u_bar, u);
+    } else {
+        runtime::sontag_into(a, b, u);
+    }
+}
+
+fn sontag_dyn(a: f64, b: &[f64], u_bar: f64, saturate: bool) -> Vec<f64> {
+    let mut u = vec![0.0; b.len()];
+    sontag_into(a, b, u_bar, saturate, &mut u);
+    u
+}
+
