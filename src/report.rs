@@ -750,7 +750,7 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let cert = tmp.path().join("certificate.json");
         std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
-        write_run_artifacts(tmp.path(), &m, Some(&cert), 20, &[], None).unwrap();
+        write_run_artifacts(tmp.path(), &m, None, Some(&cert), 20, &[], None).unwrap();
         let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
         for needle in [
             "verdict: **unknown**",
