@@ -15,7 +15,7 @@
 use std::fmt::Write as _;
 
 use symbolic::controller::ControllerIr;
-use symbolic::nn::{ClfTerms, ModelFile, ShapeError};
+use symbolic::nn::{ClfTerms, ModelFile};
 use symbolic::plant::lifted_decrease;
 use symbolic::simplify::{Limits, SimplifyReport};
 use symbolic::{Graph, Id};
@@ -64,9 +64,8 @@ pub struct Audit {
 
 /// Build the audit of a model with its controller IR simplified here (one egg
 /// run under `limits`); [`audit_controller`] audits an artifact's controller.
-pub fn audit(model: &ModelFile, limits: &Limits) -> Result<Audit, ShapeError> {
-    let ir = ControllerIr::build(model, limits)?;
-    Ok(audit_controller(model, &ir))
+pub fn audit(model: &ModelFile, limits: &Limits) -> Audit {
+    audit_controller(model, &ControllerIr::build_unvalidated(model, limits))
 }
 
 /// Build the audit of a controller IR (the compiled artifact's, which the

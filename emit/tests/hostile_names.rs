@@ -291,7 +291,7 @@ fn smt_comments_stay_comments() {
 fn audit_text_and_queries_keep_their_lines() {
     let (m, _, _) = clean();
     let lines = |m: &ModelFile| {
-        let a = emit::audit::audit(m, &deterministic_limits()).unwrap();
+        let a = emit::audit::audit(m, &deterministic_limits());
         let text = a.render().unwrap();
         let queries = a.validation_queries().unwrap();
         (text, queries)

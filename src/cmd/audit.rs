@@ -32,7 +32,7 @@ pub struct Args {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (model, _) = verify::load_model(&args.model)?;
-    let a = emit::audit::audit(&model, &Limits::default())?;
+    let a = emit::audit::audit(&model, &Limits::default());
     let text = a.render()?;
     print!("{text}");
     let queries = a.validation_queries()?;

@@ -64,6 +64,13 @@ impl ControllerIr {
     /// the two graphs the writer prints (an import, which rewrites nothing).
     pub fn build(model: &ModelFile, limits: &Limits) -> Result<Self, ShapeError> {
         model.validate()?;
+        Ok(Self::build_unvalidated(model, limits))
+    }
+
+    /// [`ControllerIr::build`] without the model's validation (names are not
+    /// looked at; the shapes must fit, or the builders panic): for writers
+    /// that are fed names past validation, like the audit's tests.
+    pub fn build_unvalidated(model: &ModelFile, limits: &Limits) -> Self {
         let n = model.system.states.len();
         let terms = ClfTerms::build(&model.clf, &model.lifted);
         let n_z = terms.graph.num_vars();
@@ -94,7 +101,7 @@ impl ControllerIr {
         let mut map = vec![zv.first().copied().unwrap_or(Id(0)); n];
         map.extend(&zv);
         let t = terms_graph.import(&s.graph, t_s, &map);
-        Ok(ControllerIr {
+        ControllerIr {
             states: model.system.states.clone(),
             inputs: model.system.inputs.clone(),
             phi_nodes: [phi_before, phi_graph.count_nodes(&phi)],
@@ -108,7 +115,7 @@ impl ControllerIr {
             u_bar: model.system.u_bar,
             t: model.system.t,
             report: s.report,
-        })
+        }
     }
 
     /// n.
