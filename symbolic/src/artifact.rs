@@ -23,7 +23,13 @@ use crate::controller::{deterministic_limits, ControllerIr};
 use crate::graph::{Graph, Id};
 use crate::hash::sha256_hex;
 use crate::nn::{ModelFile, ShapeError};
+use crate::simplify::{simplify, SimplifyReport};
 use crate::plant::{lifted_decrease, ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch};
+
+/// Whether the build simplifies the conditions' gradients in a second egg
+/// run (deterministic limits): they feed only the prover's mean-value form,
+/// and a smaller gradient tape makes that form faster.
+pub const SIMPLIFY_GRADIENTS: bool = true;
 
 /// Format tag at the start of [`CompiledArtifact::bytes`].
 pub const ARTIFACT_FORMAT: &str = "koopcert-artifact/1";
@@ -58,6 +64,8 @@ pub struct ConditionIr {
     pub roots: [Id; 4],
     /// `grads[k][i] = ∂ roots[k] / ∂ x_i`.
     pub grads: Vec<Vec<Id>>,
+    /// The report of the gradients' egg run, if [`SIMPLIFY_GRADIENTS`].
+    pub gradient_report: Option<SimplifyReport>,
 }
 
 /// One model's compiled artifact (see the module docs).
@@ -103,8 +111,23 @@ impl CompiledArtifact {
         let neg_v = g.neg(v);
         let [sq, norm] = lifted_decrease(&mut g, a, &b, u_bar);
         let roots = [neg_v, a, sq, norm];
-        let grads = roots.iter().map(|&r| g.grad(r, &x)).collect();
+        let grads: Vec<Vec<Id>> = roots.iter().map(|&r| g.grad(r, &x)).collect();
+        let (g, grads, gradient_report) = if SIMPLIFY_GRADIENTS {
+            // the second egg run: the gradients only (the roots stay the
+            // composed shipped expressions); they only feed the mean-value form
+            let flat: Vec<Id> = grads.iter().flatten().copied().collect();
+            let s = simplify(&g, &flat, &deterministic_limits());
+            let mut g = g;
+            let vars = g.vars();
+            let flat = g.import(&s.graph, &s.roots, &vars);
+            let n = x.len().max(1);
+            let grads = flat.chunks(n).map(<[Id]>::to_vec).collect();
+            (g, grads, Some(s.report))
+        } else {
+            (g, grads, None)
+        };
         let conditions = ConditionIr {
+            gradient_report,
             graph: g,
             x,
             z,
