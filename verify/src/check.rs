@@ -15,6 +15,11 @@
 //! (a gap, an overlap across a cut, a leaf outside X) rejects the certificate.
 //! Each leaf is proved (or inside the ball), so every point of R is covered.
 //!
+//! The compiled artifact ([`check_artifact`]): rebuilt from the model (and the
+//! plant), its hash compared with the certificate's `artifact_sha256`, and
+//! every proved leaf re-proved on its conditions (the ones the prover proved
+//! and the crate ships); this is in addition to the raw re-proof below.
+//!
 //! Re-proof: for each proved leaf the stated argument (natural interval or
 //! mean-value form) is run on the raw conditions. If it fails on the raw
 //! form (possible: egg's form can give tighter enclosures), the checker

@@ -27,8 +27,11 @@
 //! is then `unknown` with no level (the leaves so far do not cover X).
 //!
 //! Every enclosure is the intersection of natural interval evaluation and
-//! first-order affine arithmetic (both outward rounded), on the raw IR that
-//! the independent checker also builds.
+//! first-order affine arithmetic (both outward rounded), on the compiled
+//! artifact's closed loop ([`ClosedLoopConditions::from_artifact`]: W, k and Ẇ
+//! built from the simplified V, a, b the crate prints) in `koopcert run` and
+//! `verify`, or on the raw IR ([`ClosedLoopConditions::build`]) that the
+//! independent checker re-proves first.
 
 use std::time::{Duration, Instant};
 

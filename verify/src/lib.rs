@@ -2,13 +2,13 @@
 //! prover over boxes in x, the counterexample-guided loop, certificate files
 //! and an independent certificate checker.
 //!
-//! * [`conditions`]: `−V < 0`, `a < 0`, `a² − ū² s < 0` over x through Φ, simplified by egg.
+//! * [`conditions`]: `−V < 0`, `a < 0`, `a² − ū² s < 0` over x through Φ: the compiled artifact's or the raw ones.
 //! * [`prover`]: interval, affine and mean-value branch-and-bound, parallel with rayon.
 //! * [`affine`]: first-order affine arithmetic over the state box (keeps the correlation of `z = Φ(x)`).
 //! * [`closed_loop`]: the certified region of attraction of the deployed controller on the true plant.
 //! * [`cegis`]: train → prove → add counterexamples → train … (learner is a trait).
 //! * [`certificate`]: `certificate.json` + the model copy, written atomically.
-//! * [`check`]: re-checks a certificate folder without the search code or egg.
+//! * [`check`]: re-checks a certificate folder without the search code or egg, and its compiled artifact.
 
 // `!(x < 0.0)` is deliberate throughout: a NaN bound must count as "not proved".
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
