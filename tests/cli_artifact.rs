@@ -56,7 +56,10 @@ fn shipped_and_proved_expressions_come_from_the_hashed_artifact() {
     let cert = verify::certificate::read_certificate(&cert_dir).unwrap();
     let (model, _) = verify::load_model(&cert_dir.join(&cert.model_file)).unwrap();
     let art = artifact(&model);
-    let recorded = cert.artifact_sha256.clone().expect("the certificate records the artifact");
+    let recorded = cert
+        .artifact_sha256
+        .clone()
+        .expect("the certificate records the artifact");
     assert_eq!(recorded, art.sha256());
     assert_eq!(art.sha256(), symbolic::hash::sha256_hex(art.bytes()));
 
@@ -64,7 +67,9 @@ fn shipped_and_proved_expressions_come_from_the_hashed_artifact() {
     let lib = std::fs::read_to_string(crate_dir.join("src/lib.rs")).unwrap();
     let expressions = emit::rust::expression_source(&art.controller).unwrap();
     assert!(lib.contains(&expressions));
-    assert!(lib.contains(&format!("pub const ARTIFACT_SHA256: &str = \"{recorded}\";")));
+    assert!(lib.contains(&format!(
+        "pub const ARTIFACT_SHA256: &str = \"{recorded}\";"
+    )));
 
     // the proved conditions: the prover's conditions are the artifact's, node for node,
     // and they are the shipped Φ, V, a, b composed
@@ -80,8 +85,14 @@ fn shipped_and_proved_expressions_come_from_the_hashed_artifact() {
     let tapes = symbolic::controller::ControllerTapes::new(&art.controller, true);
     let e = tapes.eval(&x);
     let vals = proved.values(&x);
-    assert_eq!(vals[0], -e.v, "−V of the conditions is −clf(x) of the crate");
-    assert_eq!(vals[1], e.a, "a of the conditions is decrease_terms(lift(x)).0");
+    assert_eq!(
+        vals[0], -e.v,
+        "−V of the conditions is −clf(x) of the crate"
+    );
+    assert_eq!(
+        vals[1], e.a,
+        "a of the conditions is decrease_terms(lift(x)).0"
+    );
 
     // check confirms the folder and the crate
     let (ok, text) = run(koopcert()
@@ -96,9 +107,16 @@ fn shipped_and_proved_expressions_come_from_the_hashed_artifact() {
     let altered = tmp.path().join("altered");
     std::fs::create_dir_all(altered.join("src")).unwrap();
     let body_at = lib.find("pub fn lift(").unwrap();
-    let digit = body_at + lib[body_at..].find(|c: char| c.is_ascii_digit() && c != '0').unwrap();
+    let digit = body_at
+        + lib[body_at..]
+            .find(|c: char| c.is_ascii_digit() && c != '0')
+            .unwrap();
     let mut bytes = lib.clone().into_bytes();
-    bytes[digit] = if bytes[digit] == b'9' { b'8' } else { bytes[digit] + 1 };
+    bytes[digit] = if bytes[digit] == b'9' {
+        b'8'
+    } else {
+        bytes[digit] + 1
+    };
     std::fs::write(altered.join("src/lib.rs"), &bytes).unwrap();
     let (ok, text) = run(koopcert()
         .arg("check")
@@ -139,6 +157,10 @@ fn artifact_bytes_are_deterministic_across_builds_and_threads() {
     // the lifted-only artifact differs (no closed-loop section) but is deterministic too
     let l1 = CompiledArtifact::build(&model, None, ControlLaw::LinSontag).unwrap();
     let l2 = CompiledArtifact::build(&model, None, ControlLaw::Sontag).unwrap();
-    assert_eq!(l1.bytes(), l2.bytes(), "without a plant the law does not enter");
+    assert_eq!(
+        l1.bytes(),
+        l2.bytes(),
+        "without a plant the law does not enter"
+    );
     assert_ne!(l1.sha256(), a.sha256());
 }

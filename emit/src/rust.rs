@@ -520,10 +520,7 @@ fn lib_rs(
     let _ = writeln!(
         header,
         " writer read, printed node for node (Φ: {} → {} nodes; V, a, b: {} → {} nodes).",
-        ir.phi_nodes[0],
-        ir.phi_nodes[1],
-        ir.terms_nodes[0],
-        ir.terms_nodes[1]
+        ir.phi_nodes[0], ir.phi_nodes[1], ir.terms_nodes[0], ir.terms_nodes[1]
     );
     if let Some(h) = artifact_sha256 {
         let _ = writeln!(

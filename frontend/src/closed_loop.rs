@@ -13,9 +13,9 @@
 //! `j ≥ k` up to the horizon; it *converges* if it settles. The default
 //! `r_goal` is the certificate's excluded radius r.
 
-use symbolic::controller::{deterministic_limits, ControllerIr, ControllerTapes, TapeScratch};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use symbolic::controller::{deterministic_limits, ControllerIr, ControllerTapes, TapeScratch};
 use symbolic::nn::ModelFile;
 
 use crate::sim::Plant;

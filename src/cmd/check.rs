@@ -161,7 +161,11 @@ fn check_controller(
         .closed_loop
         .as_ref()
         .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
-    let plant = if cert.closed_loop.is_some() { plant } else { None };
+    let plant = if cert.closed_loop.is_some() {
+        plant
+    } else {
+        None
+    };
     let art = symbolic::artifact::CompiledArtifact::build(model, plant, law)?;
     let expressions = emit::rust::expression_source(&art.controller)?;
     let hash_line = format!("pub const ARTIFACT_SHA256: &str = \"{hash}\";");
@@ -212,7 +216,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // compared, the proved leaves re-proved on its conditions
     let (model, _) = verify::load_model(&args.dir.join(&cert.model_file))?;
     let plant_spec = match &cert.closed_loop {
-        Some(_) => frontend::closed_loop::plant_of_model(&model).ok().map(|(s, _)| s),
+        Some(_) => frontend::closed_loop::plant_of_model(&model)
+            .ok()
+            .map(|(s, _)| s),
         None => None,
     };
     let plant = plant_spec.as_ref().and_then(|s| s.plant.as_ref());
@@ -254,10 +260,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
         let plant = spec.require_plant("re-checking the closed-loop section")?;
         // the artifact's closed loop (hash checked above) where the raw form does not re-prove
-        let art = cert
-            .artifact_sha256
-            .as_ref()
-            .and_then(|_| symbolic::artifact::CompiledArtifact::build(&model, Some(plant), cl.law).ok());
+        let art = cert.artifact_sha256.as_ref().and_then(|_| {
+            symbolic::artifact::CompiledArtifact::build(&model, Some(plant), cl.law).ok()
+        });
         let proved = art
             .as_ref()
             .and_then(verify::closed_loop::ClosedLoopConditions::from_artifact);

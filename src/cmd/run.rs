@@ -493,8 +493,8 @@ fn step_certificate(
     out: &Path,
 ) -> anyhow::Result<PathBuf> {
     let c = Conditions::from_artifact(model, art);
-    let mut cert = Certificate::new(model, bytes, &c, proof, &prover_config(args, model))
-        .with_artifact(art);
+    let mut cert =
+        Certificate::new(model, bytes, &c, proof, &prover_config(args, model)).with_artifact(art);
     cert = match closed {
         Some(cl) => cert.with_closed_loop(cl.clone()),
         None => cert.lifted_only(NO_PLANT_REASON),
@@ -702,7 +702,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &out,
     )?;
     record("certificate", &mut timings);
-    step_audit_and_queries(&model, &art, &outcome.proof, closed.as_ref(), &spec, &cert_dir)?;
+    step_audit_and_queries(
+        &model,
+        &art,
+        &outcome.proof,
+        closed.as_ref(),
+        &spec,
+        &cert_dir,
+    )?;
     record("audit + SMT queries", &mut timings);
     step_controller(&model, &art, law, &cert_dir, &out)?;
     record("controller crate", &mut timings);

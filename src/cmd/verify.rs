@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use symbolic::artifact::CompiledArtifact;
 use symbolic::nn::ModelFile;
-use verify::closed_loop::ClosedLoopConditions;
 use verify::certificate::write_certificate_dir;
+use verify::closed_loop::ClosedLoopConditions;
 use verify::prover::{Progress, Verdict};
 use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region};
 

@@ -23,8 +23,8 @@ use crate::controller::{deterministic_limits, ControllerIr};
 use crate::graph::{Graph, Id};
 use crate::hash::sha256_hex;
 use crate::nn::{ModelFile, ShapeError};
-use crate::simplify::{simplify, SimplifyReport};
 use crate::plant::{lifted_decrease, ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch};
+use crate::simplify::{simplify, SimplifyReport};
 
 /// Whether the build simplifies the conditions' gradients in a second egg
 /// run (deterministic limits): they feed only the prover's mean-value form,
@@ -83,7 +83,10 @@ pub struct CompiledArtifact {
 
 /// Compose `V, a, b` of the controller with its lifting on a fresh graph over
 /// the states: `(graph, x, [V, a], b)` at `z = lift(x)` (an import, no rewriting).
-fn compose_lifted(model: &ModelFile, c: &ControllerIr) -> (Graph, Vec<Id>, Vec<Id>, [Id; 2], Vec<Id>) {
+fn compose_lifted(
+    model: &ModelFile,
+    c: &ControllerIr,
+) -> (Graph, Vec<Id>, Vec<Id>, [Id; 2], Vec<Id>) {
     let mut g = Graph::with_vars(&model.system.states);
     let x = g.vars();
     let z = g.import(&c.phi_graph, &c.phi, &x);
@@ -102,7 +105,11 @@ impl CompiledArtifact {
         law: ControlLaw,
     ) -> Result<Self, ArtifactError> {
         if let Some(p) = plant {
-            ClosedLoopIr::check_dimensions(model.system.states.len(), model.system.inputs.len(), p)?;
+            ClosedLoopIr::check_dimensions(
+                model.system.states.len(),
+                model.system.inputs.len(),
+                p,
+            )?;
         }
         let controller = ControllerIr::build(model, &deterministic_limits())?;
         let u_bar = model.system.u_bar;
@@ -219,8 +226,7 @@ impl CompiledArtifact {
                         roots.push((format!("k{f}_{i}"), id));
                     }
                 }
-                let roots: Vec<(&str, Id)> =
-                    roots.iter().map(|(n, i)| (n.as_str(), *i)).collect();
+                let roots: Vec<(&str, Id)> = roots.iter().map(|(n, i)| (n.as_str(), *i)).collect();
                 graph_section(&mut s, "closed_loop", &cl.graph, &roots);
             }
         }

@@ -338,4 +338,3 @@ fn sontag_dyn(a: f64, b: &[f64], u_bar: f64, saturate: bool) -> Vec<f64> {
     sontag_into(a, b, u_bar, saturate, &mut u);
     u
 }
-

@@ -259,7 +259,15 @@ impl ClosedLoopIr {
         tr.extend_from_slice(&terms.b);
         let imp = g.import(&terms.graph, &tr, &z);
         let (w, a, b) = (imp[0], imp[1], imp[2..].to_vec());
-        Ok(Self::compose(g, x, [w, a], &b, plant, law, model.system.u_bar))
+        Ok(Self::compose(
+            g,
+            x,
+            [w, a],
+            &b,
+            plant,
+            law,
+            model.system.u_bar,
+        ))
     }
 
     /// Check that the plant has the model's `n` states and `m` inputs.

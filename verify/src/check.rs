@@ -541,53 +541,53 @@ fn check_cl_leaf(
     use crate::closed_loop::ClLeafStatus;
     use symbolic::plant::{CL_NEG_W, CL_W};
     let b = b.to_vec();
-                let e = cond.enclose(&b);
-                let w = e.iv[CL_W];
-                // faces on ∂X: W > c
-                for (d, v, face) in region.boundary_faces(&b) {
-                    let fw = cond.enclose_w(&face);
-                    if !(fw.lo.max(w.lo) > c) {
-                        rep.problems.push(format!(
-                            "leaf {i}: W on its face x_{d} = {v} is not proved above c"
-                        ));
-                    }
-                }
-                // the closed ball: W ≤ c_r
-                if region.box_meets_ball(&b) && !(w.hi <= cl.c_r) {
-                    rep.problems.push(format!(
-                        "leaf {i} meets the ball but W is not proved <= c_r"
-                    ));
-                }
-                match l.status {
-                    ClLeafStatus::Excluded => {
-                        if !inside_ball(&l.lo, &l.hi, cl.r) {
-                            rep.problems
-                                .push(format!("leaf {i}: marked excluded but not inside the ball"));
-                        }
-                    }
-                    ClLeafStatus::Bounding { .. } => {
-                        if w.lo > c {
-                            rep.bounding_ok += 1;
-                        } else {
-                            rep.problems.push(format!(
-                                "leaf {i}: not proved decreasing and W is not proved above c"
-                            ));
-                        }
-                    }
-                    ClLeafStatus::Proved(p) => {
-                        let pos = e.iv[CL_NEG_W].hi < 0.0;
-                        let dec = e.iv[p.form.root()].hi < 0.0;
-                        let lifted = cond.lifted_holds(|k| e.iv[k].hi);
-                        if pos && dec && lifted {
-                            rep.proved_ok += 1;
-                        } else {
-                            rep.problems.push(format!(
+    let e = cond.enclose(&b);
+    let w = e.iv[CL_W];
+    // faces on ∂X: W > c
+    for (d, v, face) in region.boundary_faces(&b) {
+        let fw = cond.enclose_w(&face);
+        if !(fw.lo.max(w.lo) > c) {
+            rep.problems.push(format!(
+                "leaf {i}: W on its face x_{d} = {v} is not proved above c"
+            ));
+        }
+    }
+    // the closed ball: W ≤ c_r
+    if region.box_meets_ball(&b) && !(w.hi <= cl.c_r) {
+        rep.problems.push(format!(
+            "leaf {i} meets the ball but W is not proved <= c_r"
+        ));
+    }
+    match l.status {
+        ClLeafStatus::Excluded => {
+            if !inside_ball(&l.lo, &l.hi, cl.r) {
+                rep.problems
+                    .push(format!("leaf {i}: marked excluded but not inside the ball"));
+            }
+        }
+        ClLeafStatus::Bounding { .. } => {
+            if w.lo > c {
+                rep.bounding_ok += 1;
+            } else {
+                rep.problems.push(format!(
+                    "leaf {i}: not proved decreasing and W is not proved above c"
+                ));
+            }
+        }
+        ClLeafStatus::Proved(p) => {
+            let pos = e.iv[CL_NEG_W].hi < 0.0;
+            let dec = e.iv[p.form.root()].hi < 0.0;
+            let lifted = cond.lifted_holds(|k| e.iv[k].hi);
+            if pos && dec && lifted {
+                rep.proved_ok += 1;
+            } else {
+                rep.problems.push(format!(
                                 "leaf {i}: {:?}..{:?} could not be re-proved (W>0: {pos}, Wdot<0: {dec}, lifted decrease: {lifted})",
                                 l.lo, l.hi
                             ));
-                        }
-                    }
-                }
+            }
+        }
+    }
 }
 
 /// The outcome of checking a certificate's compiled artifact.
