@@ -23,7 +23,7 @@
 //! * [`controller`]: the controller IR (Φ; V, a, b) and its in-tool evaluator.
 //! * [`artifact`]: the one compiled artifact (controller, conditions, closed
 //!   loop) from one egg run, with its canonical bytes and hash.
-//! * [`hash`]: SHA-256.
+//! * [`hash`]: SHA-256 of model files and of compiled artifacts.
 //! * [`plant`]: the true plant, the deployed feedback law and the closed-loop
 //!   expressions `W = V∘Φ`, `k(x)`, `Ẇ = ∇W·(f + G k)`.
 
