@@ -647,7 +647,9 @@ pub fn check_artifact(
         )),
         _ => {}
     }
-    if cert.verdict == "proved" {
+    // a certificate without the hash was proved on other conditions: the raw
+    // re-proof of [`check_certificate`] is all there is to do for it
+    if cert.verdict == "proved" && cert.artifact_sha256.is_some() {
         let c = crate::conditions::Conditions::from_artifact(model, &art);
         let proved = Raw {
             n: c.n,
