@@ -15,6 +15,11 @@
 //! (a gap, an overlap across a cut, a leaf outside X) rejects the certificate.
 //! Each leaf is proved (or inside the ball), so every point of R is covered.
 //!
+//! The compiled artifact ([`check_artifact`]): rebuilt from the model (and the
+//! plant), its hash compared with the certificate's `artifact_sha256`, and
+//! every proved leaf re-proved on its conditions (the ones the prover proved
+//! and the crate ships); this is in addition to the raw re-proof below.
+//!
 //! Re-proof: for each proved leaf the stated argument (natural interval or
 //! mean-value form) is run on the raw conditions. If it fails on the raw
 //! form (possible: egg's form can give tighter enclosures), the checker
@@ -420,6 +425,9 @@ pub struct ClosedLoopCheck {
     pub bounding_ok: usize,
     /// Counterexamples confirmed.
     pub counterexamples_ok: usize,
+    /// Leaves whose obligations were confirmed only on the artifact's
+    /// (simplified) conditions, not on the raw ones.
+    pub artifact_only: usize,
     /// Everything that failed.
     pub problems: Vec<String>,
 }
@@ -435,8 +443,23 @@ pub fn check_closed_loop(
     model: &ModelFile,
     plant: &symbolic::plant::PlantIr,
 ) -> ClosedLoopCheck {
-    use crate::closed_loop::{ClLeafStatus, ClosedLoopConditions};
-    use symbolic::plant::{CL_NEG_W, CL_W};
+    check_closed_loop_with(cl, model, plant, None)
+}
+
+/// [`check_closed_loop`], and where an obligation is not re-proved on the raw
+/// conditions, on `proved` too (the compiled artifact's closed loop, which the
+/// search ran on, built from the simplified a, b; its hash is checked by
+/// [`check_artifact`]). Obligations confirmed only on `proved` are counted in
+/// [`ClosedLoopCheck::artifact_only`]: for those the confirmation relies on
+/// egg's rewrites (validated by the audit's `validate_*.smt2` queries), not
+/// on the raw builders alone.
+pub fn check_closed_loop_with(
+    cl: &crate::closed_loop::ClosedLoopCertificate,
+    model: &ModelFile,
+    plant: &symbolic::plant::PlantIr,
+    proved: Option<&crate::closed_loop::ClosedLoopConditions>,
+) -> ClosedLoopCheck {
+    use crate::closed_loop::ClosedLoopConditions;
     let mut rep = ClosedLoopCheck {
         verdict: cl.verdict,
         leaves: cl.leaves.len(),
@@ -483,50 +506,17 @@ pub fn check_closed_loop(
             }
             for (i, l) in cl.leaves.iter().enumerate() {
                 let b = to_box(&l.lo, &l.hi);
-                let e = cond.enclose(&b);
-                let w = e.iv[CL_W];
-                // faces on ∂X: W > c
-                for (d, v, face) in region.boundary_faces(&b) {
-                    let fw = cond.enclose_w(&face);
-                    if !(fw.lo.max(w.lo) > c) {
-                        rep.problems.push(format!(
-                            "leaf {i}: W on its face x_{d} = {v} is not proved above c"
-                        ));
-                    }
-                }
-                // the closed ball: W ≤ c_r
-                if region.box_meets_ball(&b) && !(w.hi <= cl.c_r) {
-                    rep.problems.push(format!(
-                        "leaf {i} meets the ball but W is not proved <= c_r"
-                    ));
-                }
-                match l.status {
-                    ClLeafStatus::Excluded => {
-                        if !inside_ball(&l.lo, &l.hi, s.r) {
-                            rep.problems
-                                .push(format!("leaf {i}: marked excluded but not inside the ball"));
-                        }
-                    }
-                    ClLeafStatus::Bounding { .. } => {
-                        if w.lo > c {
-                            rep.bounding_ok += 1;
-                        } else {
-                            rep.problems.push(format!(
-                                "leaf {i}: not proved decreasing and W is not proved above c"
-                            ));
-                        }
-                    }
-                    ClLeafStatus::Proved(p) => {
-                        let pos = e.iv[CL_NEG_W].hi < 0.0;
-                        let dec = e.iv[p.form.root()].hi < 0.0;
-                        let lifted = cond.lifted_holds(|k| e.iv[k].hi);
-                        if pos && dec && lifted {
-                            rep.proved_ok += 1;
-                        } else {
-                            rep.problems.push(format!(
-                                "leaf {i}: {:?}..{:?} could not be re-proved (W>0: {pos}, Wdot<0: {dec}, lifted decrease: {lifted})",
-                                l.lo, l.hi
-                            ));
+                let before = rep.problems.len();
+                check_cl_leaf(&mut rep, cl, c, &region, &cond, i, l, &b);
+                if rep.problems.len() > before {
+                    if let Some(p) = proved {
+                        let mut again = ClosedLoopCheck::default();
+                        check_cl_leaf(&mut again, cl, c, &region, p, i, l, &b);
+                        if again.problems.is_empty() {
+                            rep.problems.truncate(before);
+                            rep.proved_ok += again.proved_ok;
+                            rep.bounding_ok += again.bounding_ok;
+                            rep.artifact_only += 1;
                         }
                     }
                 }
@@ -550,5 +540,165 @@ pub fn check_closed_loop(
         VerdictKind::Unknown => {}
     }
     rep.confirmed = rep.problems.is_empty() && cl.verdict != VerdictKind::Unknown;
+    rep
+}
+
+/// The obligations of one closed-loop leaf on `cond` (see [`check_closed_loop`]).
+#[allow(clippy::too_many_arguments)]
+fn check_cl_leaf(
+    rep: &mut ClosedLoopCheck,
+    cl: &crate::closed_loop::ClosedLoopCertificate,
+    c: f64,
+    region: &crate::conditions::Region,
+    cond: &crate::closed_loop::ClosedLoopConditions,
+    i: usize,
+    l: &crate::closed_loop::ClLeaf,
+    b: &[Interval],
+) {
+    use crate::closed_loop::ClLeafStatus;
+    use symbolic::plant::{CL_NEG_W, CL_W};
+    let b = b.to_vec();
+    let e = cond.enclose(&b);
+    let w = e.iv[CL_W];
+    // faces on ∂X: W > c
+    for (d, v, face) in region.boundary_faces(&b) {
+        let fw = cond.enclose_w(&face);
+        if !(fw.lo.max(w.lo) > c) {
+            rep.problems.push(format!(
+                "leaf {i}: W on its face x_{d} = {v} is not proved above c"
+            ));
+        }
+    }
+    // the closed ball: W ≤ c_r
+    if region.box_meets_ball(&b) && !(w.hi <= cl.c_r) {
+        rep.problems.push(format!(
+            "leaf {i} meets the ball but W is not proved <= c_r"
+        ));
+    }
+    match l.status {
+        ClLeafStatus::Excluded => {
+            if !inside_ball(&l.lo, &l.hi, cl.r) {
+                rep.problems
+                    .push(format!("leaf {i}: marked excluded but not inside the ball"));
+            }
+        }
+        ClLeafStatus::Bounding { .. } => {
+            if w.lo > c {
+                rep.bounding_ok += 1;
+            } else {
+                rep.problems.push(format!(
+                    "leaf {i}: not proved decreasing and W is not proved above c"
+                ));
+            }
+        }
+        ClLeafStatus::Proved(p) => {
+            let pos = e.iv[CL_NEG_W].hi < 0.0;
+            let dec = e.iv[p.form.root()].hi < 0.0;
+            let lifted = cond.lifted_holds(|k| e.iv[k].hi);
+            if pos && dec && lifted {
+                rep.proved_ok += 1;
+            } else {
+                rep.problems.push(format!(
+                                "leaf {i}: {:?}..{:?} could not be re-proved (W>0: {pos}, Wdot<0: {dec}, lifted decrease: {lifted})",
+                                l.lo, l.hi
+                            ));
+            }
+        }
+    }
+}
+
+/// The outcome of checking a certificate's compiled artifact.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ArtifactCheck {
+    /// The hash the certificate records (`None`: written before artifacts existed).
+    pub recorded: Option<String>,
+    /// The hash of the artifact rebuilt from the model (and the plant).
+    pub rebuilt: String,
+    /// Proved leaves re-proved on the artifact's conditions (the ones the prover proved).
+    pub leaves_reproved: usize,
+    /// Everything that failed (empty when confirmed).
+    pub problems: Vec<String>,
+}
+
+/// Rebuild the compiled artifact of `model` (with `plant` and the closed-loop
+/// section's law when the certificate has one), compare its hash with the
+/// certificate's `artifact_sha256`, and re-prove every proved leaf of the
+/// lifted-model section on the artifact's conditions (the stated argument,
+/// else the local bisection). This complements [`check_certificate`], which
+/// re-proves the same leaves on the raw conditions (no egg), so that a
+/// certificate is confirmed both on what was proved and shipped and
+/// independently of the simplifier.
+pub fn check_artifact(
+    cert: &Certificate,
+    model: &ModelFile,
+    plant: Option<&symbolic::plant::PlantIr>,
+) -> ArtifactCheck {
+    use symbolic::artifact::CompiledArtifact;
+    let mut rep = ArtifactCheck {
+        recorded: cert.artifact_sha256.clone(),
+        ..ArtifactCheck::default()
+    };
+    let law = cert
+        .closed_loop
+        .as_ref()
+        .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
+    let plant = if cert.closed_loop.is_some() {
+        plant
+    } else {
+        None
+    };
+    let art = match CompiledArtifact::build(model, plant, law) {
+        Ok(a) => a,
+        Err(e) => {
+            rep.problems
+                .push(format!("the artifact cannot be rebuilt: {e}"));
+            return rep;
+        }
+    };
+    rep.rebuilt = art.sha256().to_string();
+    match &cert.artifact_sha256 {
+        Some(h) if *h != rep.rebuilt => rep.problems.push(format!(
+            "artifact hash {} (rebuilt from the model{}) differs from the certificate's {h}: the proved conditions or the shipped controller are not the ones this model compiles to",
+            rep.rebuilt,
+            if plant.is_some() { " and the plant" } else { "" }
+        )),
+        _ => {}
+    }
+    // a certificate without the hash was proved on other conditions: the raw
+    // re-proof of [`check_certificate`] is all there is to do for it
+    if cert.verdict == VerdictKind::Proved && cert.artifact_sha256.is_some() {
+        let c = crate::conditions::Conditions::from_artifact(model, &art);
+        let proved = Raw {
+            n: c.n,
+            values: c.value_tape,
+            grads: c.grad_tape,
+            affine: c.affine_tape,
+        };
+        for (i, l) in cert.leaves.iter().enumerate() {
+            let LeafStatus::Proved(p) = l.status else {
+                continue;
+            };
+            let b: Vec<Interval> =
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(&a, &c)| Interval { lo: a, hi: c })
+                    .collect();
+            let k = match p.dec {
+                Disjunct::A => 1,
+                Disjunct::Sq => 2,
+                Disjunct::Norm => 3,
+            };
+            if (proved.proves(0, &b, p.pos) && proved.proves(k, &b, p.dec_arg))
+                || proved.prove_split(&b, LOCAL_SPLIT_DEPTH)
+            {
+                rep.leaves_reproved += 1;
+            } else {
+                rep.problems.push(format!(
+                    "leaf {i}: {:?}..{:?} could not be re-proved on the artifact's conditions",
+                    l.lo, l.hi
+                ));
+            }
+        }
+    }
     rep
 }
