@@ -23,7 +23,7 @@ impl Graph {
             if ar == 0 {
                 continue;
             }
-            let parts = n.op.partials(self, id, n.args[0], n.args[1]);
+            let parts = n.op.der(self, &id, &n.args[..ar]);
             for (&child, &part) in n.args.iter().zip(&parts).take(ar) {
                 let contrib = self.mul(g_id, part);
                 let new = match adj.get(&child) {
@@ -82,7 +82,7 @@ impl Graph {
                     self.neg(x)
                 }
                 op => {
-                    let parts = op.partials(self, id, n.args[0], n.args[1]);
+                    let parts = op.der(self, &id, &n.args[..ar]);
                     let mut terms = Vec::with_capacity(2);
                     if let Some(x) = ta {
                         terms.push(self.mul(parts[0], x));

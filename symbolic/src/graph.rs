@@ -4,7 +4,7 @@ use std::collections::HashMap;
 use std::fmt::Write as _;
 
 use crate::interval::Interval;
-use crate::op::Op;
+use crate::op::{Domain, Op};
 
 /// Index of a node in a [`Graph`]. Children always have smaller ids than parents.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -270,67 +270,17 @@ impl Graph {
     /// Infix print-out of `root` with shared subterms expanded (for small
     /// expressions and error messages; use [`Graph::to_let_form`] for large ones).
     pub fn to_infix(&self, root: Id) -> String {
-        let mut s = String::new();
-        self.write_infix(root, &mut s, 0);
-        s
-    }
-
-    fn write_infix(&self, id: Id, s: &mut String, parent_prec: u8) {
-        let n = self.node(id);
-        let (a, b) = (n.args[0], n.args[1]);
-        let prec = match n.op {
-            Op::Add | Op::Sub => 1,
-            Op::Mul | Op::Div => 2,
-            Op::Neg => 3,
-            Op::Powi(_) => 4,
-            _ => 5,
-        };
-        let paren = prec < parent_prec;
-        if paren {
-            s.push('(');
+        let mut val: Vec<(String, u8)> = vec![(String::new(), 0); self.nodes.len()];
+        let mut dom = Infix(self);
+        for id in self.reachable(&[root]) {
+            let n = self.nodes[id.index()];
+            let args: Vec<(String, u8)> = n.args[..n.op.arity()]
+                .iter()
+                .map(|c| val[c.index()].clone())
+                .collect();
+            val[id.index()] = n.op.apply(&mut dom, &args);
         }
-        match n.op {
-            Op::Const(bits) => {
-                let v = f64::from_bits(bits);
-                if v < 0.0 && parent_prec > 0 {
-                    let _ = write!(s, "({v:?})");
-                } else {
-                    let _ = write!(s, "{v:?}");
-                }
-            }
-            Op::Var(i) => s.push_str(&self.var_name(i)),
-            Op::Add | Op::Sub | Op::Mul | Op::Div => {
-                self.write_infix(a, s, prec);
-                let _ = write!(s, " {} ", n.op.name());
-                // right operand of - and / binds tighter
-                let rp = if matches!(n.op, Op::Sub | Op::Div) {
-                    prec + 1
-                } else {
-                    prec
-                };
-                self.write_infix(b, s, rp);
-            }
-            Op::Neg => {
-                s.push('-');
-                self.write_infix(a, s, prec + 1);
-            }
-            Op::Powi(k) => {
-                self.write_infix(a, s, prec + 1);
-                if k < 0 {
-                    let _ = write!(s, "^({k})");
-                } else {
-                    let _ = write!(s, "^{k}");
-                }
-            }
-            Op::Sqrt | Op::Abs | Op::Tanh | Op::Sin | Op::Cos | Op::Exp => {
-                let _ = write!(s, "{}(", n.op.name());
-                self.write_infix(a, s, 0);
-                s.push(')');
-            }
-        }
-        if paren {
-            s.push(')');
-        }
+        std::mem::take(&mut val[root.index()].0)
     }
 
     /// Print-out with every shared interior node bound once: lines
@@ -363,5 +313,89 @@ impl Graph {
             let _ = writeln!(out, "{label} = {}", name(*r));
         }
         out
+    }
+}
+
+/// Infix text as a domain: a value is its text and its precedence (1 for
+/// `+ -`, 2 for `* /`, 3 for negation, 4 for powers, 5 for atoms and calls;
+/// 0 for a negative constant, which is parenthesised wherever it is an
+/// operand). An operand is parenthesised when it binds more loosely than its
+/// position needs.
+struct Infix<'g>(&'g Graph);
+
+/// `a` in a position that needs precedence at least `p`.
+fn operand(a: &(String, u8), p: u8) -> String {
+    if a.1 < p {
+        format!("({})", a.0)
+    } else {
+        a.0.clone()
+    }
+}
+
+impl Infix<'_> {
+    fn infix(op: Op, prec: u8, a: &(String, u8), b: &(String, u8)) -> (String, u8) {
+        // the right operand of - and / binds tighter
+        let rp = if matches!(op, Op::Sub | Op::Div) {
+            prec + 1
+        } else {
+            prec
+        };
+        let t = format!("{} {} {}", operand(a, prec), op.name(), operand(b, rp));
+        (t, prec)
+    }
+
+    fn call(op: Op, a: &(String, u8)) -> (String, u8) {
+        (format!("{}({})", op.name(), a.0), 5)
+    }
+}
+
+impl Domain for Infix<'_> {
+    type Val = (String, u8);
+    fn constant(&mut self, v: f64) -> Self::Val {
+        (format!("{v:?}"), if v < 0.0 { 0 } else { 5 })
+    }
+    fn var(&mut self, i: u32) -> Self::Val {
+        (self.0.var_name(i), 5)
+    }
+    fn add(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val {
+        Self::infix(Op::Add, 1, a, b)
+    }
+    fn sub(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val {
+        Self::infix(Op::Sub, 1, a, b)
+    }
+    fn mul(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val {
+        Self::infix(Op::Mul, 2, a, b)
+    }
+    fn div(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val {
+        Self::infix(Op::Div, 2, a, b)
+    }
+    fn neg(&mut self, a: &Self::Val) -> Self::Val {
+        (format!("-{}", operand(a, 4)), 3)
+    }
+    fn powi(&mut self, a: &Self::Val, k: i32) -> Self::Val {
+        let t = if k < 0 {
+            format!("{}^({k})", operand(a, 5))
+        } else {
+            format!("{}^{k}", operand(a, 5))
+        };
+        (t, 4)
+    }
+    fn sqrt(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Sqrt, a)
+    }
+    fn abs(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Abs, a)
+    }
+    fn tanh(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Tanh, a)
+    }
+    fn sin(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Sin, a)
+    }
+    fn cos(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Cos, a)
+    }
+    fn exp(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Exp, a)
     }
 }

@@ -1,10 +1,18 @@
 //! The one table of operations.
 //!
-//! Each op defines, in exhaustive matches: its arity, its f64 value, its
-//! partial derivatives (as new IR nodes), its interval extension with outward
-//! rounding, and its printed names (infix and SMT-LIB). Writers elsewhere
-//! (Rust tokens in `emit`) also match exhaustively on [`Op`], so adding an op
-//! fails to compile until every table is extended.
+//! Each op's meaning is written once here, generic over the domain (as
+//! CasADi's `calculus.hpp` writes each op's value and derivative once over a
+//! scalar type): [`Domain`] has one method per primitive, [`Op::apply`] is
+//! the one exhaustive dispatch from an op to that method, and [`Op::der`]
+//! writes each op's partial derivatives once in the domain's own ops. The
+//! domains: f64 ([`F64Point`]), outward-rounded intervals ([`IntervalBox`]),
+//! the IR builder ([`Graph`], so derivatives are new nodes), forward-mode
+//! duals over any of them ([`Dual`]), and, outside this module, egg nodes
+//! (`simplify`), SMT-LIB terms (`smt`), batched f64 chunks (`tape`), affine
+//! forms (`verify::affine`) and Rust tokens (`emit::rust`). Names (infix,
+//! function, SMT-LIB, uninterpreted-function) are declared here once. No
+//! match over [`Op`] anywhere has a wildcard arm, so adding an op fails to
+//! compile until every domain and every table handles it.
 
 use crate::graph::{Graph, Id};
 use crate::interval::Interval;
@@ -69,116 +77,116 @@ impl Op {
     }
 
     /// f64 value given the children's values (`a`, `b`; `b` unused for unary ops).
-    /// A variable's value is not known here; callers substitute it.
+    /// A variable's value is not known here (NaN); callers substitute it.
     #[inline]
     pub fn eval(self, a: f64, b: f64) -> f64 {
-        match self {
-            Op::Const(bits) => f64::from_bits(bits),
-            Op::Var(_) => f64::NAN,
-            Op::Add => a + b,
-            Op::Sub => a - b,
-            Op::Mul => a * b,
-            Op::Div => a / b,
-            Op::Neg => -a,
-            Op::Powi(k) => a.powi(k),
-            Op::Sqrt => a.sqrt(),
-            Op::Abs => a.abs(),
-            Op::Tanh => a.tanh(),
-            Op::Sin => a.sin(),
-            Op::Cos => a.cos(),
-            Op::Exp => a.exp(),
-        }
+        self.apply(&mut F64Point(&[]), &[a, b])
     }
 
-    /// Interval extension with outward rounding given the children's intervals.
+    /// Interval extension with outward rounding given the children's
+    /// intervals (a variable ranges over the whole line here).
+    #[inline]
     pub fn interval(self, a: Interval, b: Interval) -> Interval {
+        self.apply(&mut IntervalBox(&[]), &[a, b])
+    }
+
+    /// The value of `op(args)` in the domain `d`: the one dispatch from op to
+    /// the domain's primitive. `args` holds the children's values (`arity()`
+    /// of them are read; leaves read none).
+    #[inline]
+    pub fn apply<D: Domain + ?Sized>(self, d: &mut D, args: &[D::Val]) -> D::Val {
         match self {
-            Op::Const(bits) => Interval::point(f64::from_bits(bits)),
-            Op::Var(_) => Interval::ENTIRE,
-            Op::Add => a + b,
-            Op::Sub => a - b,
-            Op::Mul => a * b,
-            Op::Div => a / b,
-            Op::Neg => -a,
-            Op::Powi(k) => a.powi(k),
-            Op::Sqrt => a.sqrt(),
-            Op::Abs => a.abs(),
-            Op::Tanh => a.tanh(),
-            Op::Sin => a.sin(),
-            Op::Cos => a.cos(),
-            Op::Exp => a.exp(),
+            Op::Const(bits) => d.constant(f64::from_bits(bits)),
+            Op::Var(i) => d.var(i),
+            Op::Add => d.add(&args[0], &args[1]),
+            Op::Sub => d.sub(&args[0], &args[1]),
+            Op::Mul => d.mul(&args[0], &args[1]),
+            Op::Div => d.div(&args[0], &args[1]),
+            Op::Neg => d.neg(&args[0]),
+            Op::Powi(k) => d.powi(&args[0], k),
+            Op::Sqrt => d.sqrt(&args[0]),
+            Op::Abs => d.abs(&args[0]),
+            Op::Tanh => d.tanh(&args[0]),
+            Op::Sin => d.sin(&args[0]),
+            Op::Cos => d.cos(&args[0]),
+            Op::Exp => d.exp(&args[0]),
         }
     }
 
-    /// Partial derivatives `[∂/∂a, ∂/∂b]` of the node `this = op(a, b)`, as IR
-    /// nodes in `g` (the second entry is meaningless for unary ops). Reuses
-    /// `this` where the derivative is expressed through the value (tanh, exp).
-    pub fn partials(self, g: &mut Graph, this: Id, a: Id, b: Id) -> [Id; 2] {
-        let zero = g.constant(0.0);
+    /// Partial derivatives `[∂/∂a, ∂/∂b]` of `this = op(a, b)` written once in
+    /// the domain's own ops (over [`Graph`]: new IR nodes; over f64: numbers;
+    /// over intervals: enclosures of the derivative wherever the arguments
+    /// range). The second entry is 0 for unary ops, both are 0 for leaves.
+    /// `this` is reused where the derivative is expressed through the value
+    /// (`d tanh = 1 − this²`, `d exp = this`, `d sqrt = 0.5 / this`,
+    /// `d/db (a/b) = −this/b`).
+    pub fn der<D: Domain + ?Sized>(
+        self,
+        d: &mut D,
+        this: &D::Val,
+        args: &[D::Val],
+    ) -> [D::Val; 2] {
+        let zero = d.constant(0.0);
         match self {
-            Op::Const(_) | Op::Var(_) => [zero, zero],
+            Op::Const(_) | Op::Var(_) => [zero.clone(), zero],
             Op::Add => {
-                let one = g.constant(1.0);
-                [one, one]
+                let one = d.constant(1.0);
+                [one.clone(), one]
             }
             Op::Sub => {
-                let one = g.constant(1.0);
-                let m1 = g.constant(-1.0);
+                let one = d.constant(1.0);
+                let m1 = d.constant(-1.0);
                 [one, m1]
             }
-            Op::Mul => [b, a],
+            Op::Mul => [args[1].clone(), args[0].clone()],
             Op::Div => {
                 // d/da = 1/b ; d/db = -a/b^2 = -this/b
-                let one = g.constant(1.0);
-                let inv_b = g.div(one, b);
-                let t = g.div(this, b);
-                let db = g.neg(t);
+                let one = d.constant(1.0);
+                let inv_b = d.div(&one, &args[1]);
+                let t = d.div(this, &args[1]);
+                let db = d.neg(&t);
                 [inv_b, db]
             }
-            Op::Neg => [g.constant(-1.0), zero],
+            Op::Neg => [d.constant(-1.0), zero],
             Op::Powi(k) => {
-                let d = match k {
-                    0 => zero,
-                    1 => g.constant(1.0),
+                let da = match k {
+                    0 => zero.clone(),
+                    1 => d.constant(1.0),
                     2 => {
-                        let two = g.constant(2.0);
-                        g.mul(two, a)
+                        let two = d.constant(2.0);
+                        d.mul(&two, &args[0])
                     }
                     _ => {
-                        let kc = g.constant(k as f64);
-                        let p = g.powi(a, k - 1);
-                        g.mul(kc, p)
+                        let kc = d.constant(k as f64);
+                        let p = d.powi(&args[0], k - 1);
+                        d.mul(&kc, &p)
                     }
                 };
-                [d, zero]
+                [da, zero]
             }
             Op::Sqrt => {
                 // 1 / (2 sqrt a)
-                let half = g.constant(0.5);
-                let d = g.div(half, this);
-                [d, zero]
+                let half = d.constant(0.5);
+                [d.div(&half, this), zero]
             }
-            Op::Abs => {
-                // sign(a) = a / |a| (undefined at 0, like the derivative)
-                let d = g.div(a, this);
-                [d, zero]
-            }
+            // sign(a) = a / |a| (undefined at 0, like the derivative)
+            Op::Abs => [d.div(&args[0], this), zero],
             Op::Tanh => {
-                let one = g.constant(1.0);
-                let sq = g.mul(this, this);
-                [g.sub(one, sq), zero]
+                let one = d.constant(1.0);
+                let sq = d.mul(this, this);
+                [d.sub(&one, &sq), zero]
             }
-            Op::Sin => [g.cos(a), zero],
+            Op::Sin => [d.cos(&args[0]), zero],
             Op::Cos => {
-                let s = g.sin(a);
-                [g.neg(s), zero]
+                let s = d.sin(&args[0]);
+                [d.neg(&s), zero]
             }
-            Op::Exp => [this, zero],
+            Op::Exp => [this.clone(), zero],
         }
     }
 
     /// Printed name: the infix operator or function name.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             Op::Const(_) => "const",
             Op::Var(_) => "var",
@@ -218,6 +226,60 @@ impl Op {
         }
     }
 
+    /// The functions of the expression syntax, in the order they are listed
+    /// to users (their [`Op::name`]s are reserved words, see [`crate::names`]).
+    pub const FUNCTIONS: [Op; 6] = [Op::Sin, Op::Cos, Op::Tanh, Op::Exp, Op::Sqrt, Op::Abs];
+
+    /// The function of the expression syntax called `name`, if any.
+    pub fn function(name: &str) -> Option<Op> {
+        Op::FUNCTIONS.into_iter().find(|op| op.name() == name)
+    }
+
+    /// Name of the uninterpreted function standing for this op in SMT-LIB
+    /// text that leaves its meaning open (translation validation, lemmas):
+    /// `f_<name>` for the non-rational functions, `None` for the rest.
+    pub fn uf_name(self) -> Option<&'static str> {
+        match self {
+            Op::Tanh => Some("f_tanh"),
+            Op::Sin => Some("f_sin"),
+            Op::Cos => Some("f_cos"),
+            Op::Exp => Some("f_exp"),
+            Op::Sqrt => Some("f_sqrt"),
+            Op::Const(_)
+            | Op::Var(_)
+            | Op::Add
+            | Op::Sub
+            | Op::Mul
+            | Op::Div
+            | Op::Neg
+            | Op::Powi(_)
+            | Op::Abs => None,
+        }
+    }
+
+    /// Where the op is defined: everywhere, or only where one child (by
+    /// position) is non-zero (`a / d`, `d ^ k` with `k < 0`) or non-negative
+    /// (`sqrt`).
+    pub fn definedness(self) -> Definedness {
+        match self {
+            Op::Div => Definedness::NonZero(1),
+            Op::Powi(k) if k < 0 => Definedness::NonZero(0),
+            Op::Sqrt => Definedness::NonNegative(0),
+            Op::Powi(_)
+            | Op::Const(_)
+            | Op::Var(_)
+            | Op::Add
+            | Op::Sub
+            | Op::Mul
+            | Op::Neg
+            | Op::Abs
+            | Op::Tanh
+            | Op::Sin
+            | Op::Cos
+            | Op::Exp => Definedness::Everywhere,
+        }
+    }
+
     /// True for ops whose value is not a rational function of the children.
     pub fn is_transcendental(self) -> bool {
         match self {
@@ -232,5 +294,319 @@ impl Op {
             | Op::Powi(_)
             | Op::Abs => false,
         }
+    }
+}
+
+/// Where an op is defined (see [`Op::definedness`]); the `usize` is the
+/// position of the child the condition is on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Definedness {
+    /// Defined for all real arguments.
+    Everywhere,
+    /// Defined where this child is not 0.
+    NonZero(usize),
+    /// Defined where this child is at least 0.
+    NonNegative(usize),
+}
+
+/// A domain the ops are evaluated in: one method per primitive. [`Op::apply`]
+/// maps an op to its method and [`Op::der`] writes derivatives through these
+/// methods, so a domain only says what each primitive means for its values.
+pub trait Domain {
+    /// A value of the domain (a number, an interval, a node id, a term, ...).
+    type Val: Clone;
+    /// The constant `v` (an exact rational).
+    fn constant(&mut self, v: f64) -> Self::Val;
+    /// Variable `i`.
+    fn var(&mut self, i: u32) -> Self::Val;
+    /// `a + b`
+    fn add(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val;
+    /// `a - b`
+    fn sub(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val;
+    /// `a * b`
+    fn mul(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val;
+    /// `a / b`
+    fn div(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val;
+    /// `-a`
+    fn neg(&mut self, a: &Self::Val) -> Self::Val;
+    /// `a ^ k`
+    fn powi(&mut self, a: &Self::Val, k: i32) -> Self::Val;
+    /// `sqrt(a)`
+    fn sqrt(&mut self, a: &Self::Val) -> Self::Val;
+    /// `|a|`
+    fn abs(&mut self, a: &Self::Val) -> Self::Val;
+    /// `tanh(a)`
+    fn tanh(&mut self, a: &Self::Val) -> Self::Val;
+    /// `sin(a)`
+    fn sin(&mut self, a: &Self::Val) -> Self::Val;
+    /// `cos(a)`
+    fn cos(&mut self, a: &Self::Val) -> Self::Val;
+    /// `exp(a)`
+    fn exp(&mut self, a: &Self::Val) -> Self::Val;
+}
+
+/// f64 arithmetic (std's functions) at the point `x` (variable `i` is
+/// `x[i]`, NaN beyond it). Every value is the same f64 operation the IR has
+/// always meant, so results are bit-for-bit those of [`Graph::eval`].
+#[derive(Clone, Copy, Debug)]
+pub struct F64Point<'a>(pub &'a [f64]);
+
+impl Domain for F64Point<'_> {
+    type Val = f64;
+    #[inline]
+    fn constant(&mut self, v: f64) -> f64 {
+        v
+    }
+    #[inline]
+    fn var(&mut self, i: u32) -> f64 {
+        self.0.get(i as usize).copied().unwrap_or(f64::NAN)
+    }
+    #[inline]
+    fn add(&mut self, a: &f64, b: &f64) -> f64 {
+        a + b
+    }
+    #[inline]
+    fn sub(&mut self, a: &f64, b: &f64) -> f64 {
+        a - b
+    }
+    #[inline]
+    fn mul(&mut self, a: &f64, b: &f64) -> f64 {
+        a * b
+    }
+    #[inline]
+    fn div(&mut self, a: &f64, b: &f64) -> f64 {
+        a / b
+    }
+    #[inline]
+    fn neg(&mut self, a: &f64) -> f64 {
+        -a
+    }
+    #[inline]
+    fn powi(&mut self, a: &f64, k: i32) -> f64 {
+        a.powi(k)
+    }
+    #[inline]
+    fn sqrt(&mut self, a: &f64) -> f64 {
+        a.sqrt()
+    }
+    #[inline]
+    fn abs(&mut self, a: &f64) -> f64 {
+        a.abs()
+    }
+    #[inline]
+    fn tanh(&mut self, a: &f64) -> f64 {
+        a.tanh()
+    }
+    #[inline]
+    fn sin(&mut self, a: &f64) -> f64 {
+        a.sin()
+    }
+    #[inline]
+    fn cos(&mut self, a: &f64) -> f64 {
+        a.cos()
+    }
+    #[inline]
+    fn exp(&mut self, a: &f64) -> f64 {
+        a.exp()
+    }
+}
+
+/// Outward-rounded interval arithmetic over the box `x` (variable `i` ranges
+/// over `x[i]`, the whole line beyond it): every real value of an expression
+/// over the box lies in its interval.
+#[derive(Clone, Copy, Debug)]
+pub struct IntervalBox<'a>(pub &'a [Interval]);
+
+impl Domain for IntervalBox<'_> {
+    type Val = Interval;
+    #[inline]
+    fn constant(&mut self, v: f64) -> Interval {
+        Interval::point(v)
+    }
+    #[inline]
+    fn var(&mut self, i: u32) -> Interval {
+        self.0.get(i as usize).copied().unwrap_or(Interval::ENTIRE)
+    }
+    #[inline]
+    fn add(&mut self, a: &Interval, b: &Interval) -> Interval {
+        *a + *b
+    }
+    #[inline]
+    fn sub(&mut self, a: &Interval, b: &Interval) -> Interval {
+        *a - *b
+    }
+    #[inline]
+    fn mul(&mut self, a: &Interval, b: &Interval) -> Interval {
+        *a * *b
+    }
+    #[inline]
+    fn div(&mut self, a: &Interval, b: &Interval) -> Interval {
+        *a / *b
+    }
+    #[inline]
+    fn neg(&mut self, a: &Interval) -> Interval {
+        -*a
+    }
+    #[inline]
+    fn powi(&mut self, a: &Interval, k: i32) -> Interval {
+        a.powi(k)
+    }
+    #[inline]
+    fn sqrt(&mut self, a: &Interval) -> Interval {
+        a.sqrt()
+    }
+    #[inline]
+    fn abs(&mut self, a: &Interval) -> Interval {
+        a.abs()
+    }
+    #[inline]
+    fn tanh(&mut self, a: &Interval) -> Interval {
+        a.tanh()
+    }
+    #[inline]
+    fn sin(&mut self, a: &Interval) -> Interval {
+        a.sin()
+    }
+    #[inline]
+    fn cos(&mut self, a: &Interval) -> Interval {
+        a.cos()
+    }
+    #[inline]
+    fn exp(&mut self, a: &Interval) -> Interval {
+        a.exp()
+    }
+}
+
+/// The IR builder as a domain: values are (hash-consed) node ids, so
+/// [`Op::der`] over a graph builds the derivative as new IR nodes.
+impl Domain for Graph {
+    type Val = Id;
+    fn constant(&mut self, v: f64) -> Id {
+        Graph::constant(self, v)
+    }
+    fn var(&mut self, i: u32) -> Id {
+        Graph::var(self, i)
+    }
+    fn add(&mut self, a: &Id, b: &Id) -> Id {
+        self.add_node(Op::Add, [*a, *b])
+    }
+    fn sub(&mut self, a: &Id, b: &Id) -> Id {
+        self.add_node(Op::Sub, [*a, *b])
+    }
+    fn mul(&mut self, a: &Id, b: &Id) -> Id {
+        self.add_node(Op::Mul, [*a, *b])
+    }
+    fn div(&mut self, a: &Id, b: &Id) -> Id {
+        self.add_node(Op::Div, [*a, *b])
+    }
+    fn neg(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Neg, [*a, *a])
+    }
+    fn powi(&mut self, a: &Id, k: i32) -> Id {
+        self.add_node(Op::Powi(k), [*a, *a])
+    }
+    fn sqrt(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Sqrt, [*a, *a])
+    }
+    fn abs(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Abs, [*a, *a])
+    }
+    fn tanh(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Tanh, [*a, *a])
+    }
+    fn sin(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Sin, [*a, *a])
+    }
+    fn cos(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Cos, [*a, *a])
+    }
+    fn exp(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Exp, [*a, *a])
+    }
+}
+
+/// Forward-mode differentiation over any domain `D`: a value is
+/// `(value, tangent)`, variable `i` has tangent `seed[i]` (0 beyond it), and
+/// each op's tangent is `Σ ∂op/∂arg · tangent(arg)` with the partials from
+/// [`Op::der`] — so the JVP needs no derivative table of its own.
+#[derive(Debug)]
+pub struct Dual<'a, D: Domain> {
+    /// The domain of values and tangents.
+    pub inner: &'a mut D,
+    /// Value of every variable.
+    pub point: &'a [D::Val],
+    /// Tangent of every variable (the direction).
+    pub seed: &'a [D::Val],
+}
+
+impl<D: Domain> Dual<'_, D> {
+    fn lift(&mut self, op: Op, args: &[(D::Val, D::Val)]) -> (D::Val, D::Val) {
+        let vals: Vec<D::Val> = args.iter().map(|a| a.0.clone()).collect();
+        let v = op.apply(self.inner, &vals);
+        let parts = op.der(self.inner, &v, &vals);
+        let mut t: Option<D::Val> = None;
+        for (p, a) in parts.iter().zip(args) {
+            let term = self.inner.mul(p, &a.1);
+            t = Some(match t {
+                None => term,
+                Some(prev) => self.inner.add(&prev, &term),
+            });
+        }
+        let t = t.unwrap_or_else(|| self.inner.constant(0.0));
+        (v, t)
+    }
+}
+
+impl<D: Domain> Domain for Dual<'_, D> {
+    type Val = (D::Val, D::Val);
+    fn constant(&mut self, v: f64) -> Self::Val {
+        (self.inner.constant(v), self.inner.constant(0.0))
+    }
+    fn var(&mut self, i: u32) -> Self::Val {
+        let v = match self.point.get(i as usize) {
+            Some(v) => v.clone(),
+            None => self.inner.var(i),
+        };
+        let t = match self.seed.get(i as usize) {
+            Some(t) => t.clone(),
+            None => self.inner.constant(0.0),
+        };
+        (v, t)
+    }
+    fn add(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val {
+        self.lift(Op::Add, &[a.clone(), b.clone()])
+    }
+    fn sub(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val {
+        self.lift(Op::Sub, &[a.clone(), b.clone()])
+    }
+    fn mul(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val {
+        self.lift(Op::Mul, &[a.clone(), b.clone()])
+    }
+    fn div(&mut self, a: &Self::Val, b: &Self::Val) -> Self::Val {
+        self.lift(Op::Div, &[a.clone(), b.clone()])
+    }
+    fn neg(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Neg, &[a.clone()])
+    }
+    fn powi(&mut self, a: &Self::Val, k: i32) -> Self::Val {
+        self.lift(Op::Powi(k), &[a.clone()])
+    }
+    fn sqrt(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Sqrt, &[a.clone()])
+    }
+    fn abs(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Abs, &[a.clone()])
+    }
+    fn tanh(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Tanh, &[a.clone()])
+    }
+    fn sin(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Sin, &[a.clone()])
+    }
+    fn cos(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Cos, &[a.clone()])
+    }
+    fn exp(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Exp, &[a.clone()])
     }
 }

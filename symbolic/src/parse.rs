@@ -5,6 +5,7 @@
 //! (1-based, within the string).
 
 use crate::graph::{Graph, Id};
+use crate::op::Op;
 
 /// A parse error with its position inside the expression string.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -119,7 +120,15 @@ struct Parser<'a, 'g, F> {
 
 /// The function names of the expression syntax (reserved: no state, input
 /// or parameter may be called so, see [`crate::names`]).
-pub const FUNCTIONS: [&str; 6] = ["sin", "cos", "tanh", "exp", "sqrt", "abs"];
+/// Spelt by [`Op::name`] of [`Op::FUNCTIONS`].
+pub const FUNCTIONS: [&str; 6] = [
+    Op::FUNCTIONS[0].name(),
+    Op::FUNCTIONS[1].name(),
+    Op::FUNCTIONS[2].name(),
+    Op::FUNCTIONS[3].name(),
+    Op::FUNCTIONS[4].name(),
+    Op::FUNCTIONS[5].name(),
+];
 
 impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
     fn peek(&self) -> &Tok {
@@ -271,21 +280,14 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
             }
             Tok::Name(name) => {
                 self.pos += 1;
-                if FUNCTIONS.contains(&name.as_str()) {
+                if let Some(op) = Op::function(&name) {
                     if *self.peek() != Tok::Sym('(') {
                         return Err(self.err(format!("expected '(' after function '{name}'")));
                     }
                     self.pos += 1;
                     let a = self.expr()?;
                     self.expect(')')?;
-                    Ok(match name.as_str() {
-                        "sin" => self.g.sin(a),
-                        "cos" => self.g.cos(a),
-                        "tanh" => self.g.tanh(a),
-                        "exp" => self.g.exp(a),
-                        "sqrt" => self.g.sqrt(a),
-                        _ => self.g.abs(a),
-                    })
+                    Ok(self.g.add_node(op, [a, a]))
                 } else if *self.peek() == Tok::Sym('(') {
                     Err(self.err_at(
                         at,

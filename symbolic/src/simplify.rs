@@ -32,7 +32,7 @@ use egg::{
 };
 
 use crate::graph::{Graph, Id};
-use crate::op::Op;
+use crate::op::{Domain, Op};
 
 /// Runner limits (always set; egg's defaults are not relied upon).
 #[derive(Clone, Debug, PartialEq)]
@@ -427,6 +427,71 @@ pub fn rules() -> Vec<Rewrite<Math, ConstFold>> {
     ]
 }
 
+/// egg's `Math` language as a domain: a value is the id of an added node,
+/// and `add` is the container's own (an e-graph's or a `RecExpr`'s) `add`.
+struct EggNodes<F: FnMut(Math) -> EId>(F);
+
+impl<F: FnMut(Math) -> EId> Domain for EggNodes<F> {
+    type Val = EId;
+    fn constant(&mut self, v: f64) -> EId {
+        (self.0)(Math::Const(Num::new(v)))
+    }
+    fn var(&mut self, i: u32) -> EId {
+        (self.0)(Math::Var(VarIdx(i)))
+    }
+    fn add(&mut self, a: &EId, b: &EId) -> EId {
+        (self.0)(Math::Add([*a, *b]))
+    }
+    fn sub(&mut self, a: &EId, b: &EId) -> EId {
+        (self.0)(Math::Sub([*a, *b]))
+    }
+    fn mul(&mut self, a: &EId, b: &EId) -> EId {
+        (self.0)(Math::Mul([*a, *b]))
+    }
+    fn div(&mut self, a: &EId, b: &EId) -> EId {
+        (self.0)(Math::Div([*a, *b]))
+    }
+    fn neg(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Neg(*a))
+    }
+    fn powi(&mut self, a: &EId, k: i32) -> EId {
+        let e = (self.0)(Math::Int(Exponent(k)));
+        (self.0)(Math::Powi([*a, e]))
+    }
+    fn sqrt(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Sqrt(*a))
+    }
+    fn abs(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Abs(*a))
+    }
+    fn tanh(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Tanh(*a))
+    }
+    fn sin(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Sin(*a))
+    }
+    fn cos(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Cos(*a))
+    }
+    fn exp(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Exp(*a))
+    }
+}
+
+/// Copy the sub-DAG of `roots` node by node through `add` (memoised, so
+/// shared nodes are added once); returns the roots' ids.
+fn copy_to_egg(g: &Graph, roots: &[Id], add: impl FnMut(Math) -> EId) -> Vec<EId> {
+    let mut dom = EggNodes(add);
+    let mut map: HashMap<Id, EId> = HashMap::new();
+    for id in g.reachable(roots) {
+        let n = g.node(id);
+        let args: Vec<EId> = n.args[..n.op.arity()].iter().map(|c| map[c]).collect();
+        let e = n.op.apply(&mut dom, &args);
+        map.insert(id, e);
+    }
+    roots.iter().map(|r| map[r]).collect()
+}
+
 /// Add the sub-DAG of `roots` to `egraph`, one `add` per reachable IR node
 /// (memoised, so shared nodes are added once). Returns the roots' classes.
 pub fn add_to_egraph<N: Analysis<Math>>(
@@ -434,64 +499,14 @@ pub fn add_to_egraph<N: Analysis<Math>>(
     g: &Graph,
     roots: &[Id],
 ) -> Vec<EId> {
-    let mut map: HashMap<Id, EId> = HashMap::new();
-    for id in g.reachable(roots) {
-        let n = g.node(id);
-        let c = |k: usize| map[&n.args[k]];
-        let node = match n.op {
-            Op::Const(bits) => Math::Const(Num::new(f64::from_bits(bits))),
-            Op::Var(i) => Math::Var(VarIdx(i)),
-            Op::Add => Math::Add([c(0), c(1)]),
-            Op::Sub => Math::Sub([c(0), c(1)]),
-            Op::Mul => Math::Mul([c(0), c(1)]),
-            Op::Div => Math::Div([c(0), c(1)]),
-            Op::Neg => Math::Neg(c(0)),
-            Op::Powi(k) => {
-                let e = egraph.add(Math::Int(Exponent(k)));
-                Math::Powi([c(0), e])
-            }
-            Op::Sqrt => Math::Sqrt(c(0)),
-            Op::Abs => Math::Abs(c(0)),
-            Op::Tanh => Math::Tanh(c(0)),
-            Op::Sin => Math::Sin(c(0)),
-            Op::Cos => Math::Cos(c(0)),
-            Op::Exp => Math::Exp(c(0)),
-        };
-        let e = egraph.add(node);
-        map.insert(id, e);
-    }
-    roots.iter().map(|r| map[r]).collect()
+    copy_to_egg(g, roots, |m| egraph.add(m))
 }
 
 /// The sub-DAG of `root` as a `RecExpr` (shared IR nodes appear once; a
 /// `RecExpr` refers to earlier entries by index, so it is itself a DAG).
 pub fn to_rec_expr(g: &Graph, root: Id) -> RecExpr<Math> {
     let mut expr = RecExpr::default();
-    let mut map: HashMap<Id, EId> = HashMap::new();
-    for id in g.reachable(&[root]) {
-        let n = g.node(id);
-        let c = |k: usize| map[&n.args[k]];
-        let node = match n.op {
-            Op::Const(bits) => Math::Const(Num::new(f64::from_bits(bits))),
-            Op::Var(i) => Math::Var(VarIdx(i)),
-            Op::Add => Math::Add([c(0), c(1)]),
-            Op::Sub => Math::Sub([c(0), c(1)]),
-            Op::Mul => Math::Mul([c(0), c(1)]),
-            Op::Div => Math::Div([c(0), c(1)]),
-            Op::Neg => Math::Neg(c(0)),
-            Op::Powi(k) => {
-                let e = expr.add(Math::Int(Exponent(k)));
-                Math::Powi([c(0), e])
-            }
-            Op::Sqrt => Math::Sqrt(c(0)),
-            Op::Abs => Math::Abs(c(0)),
-            Op::Tanh => Math::Tanh(c(0)),
-            Op::Sin => Math::Sin(c(0)),
-            Op::Cos => Math::Cos(c(0)),
-            Op::Exp => Math::Exp(c(0)),
-        };
-        map.insert(id, expr.add(node));
-    }
+    copy_to_egg(g, &[root], |m| expr.add(m));
     expr
 }
 

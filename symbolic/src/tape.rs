@@ -3,7 +3,7 @@
 
 use crate::graph::{Graph, Id};
 use crate::interval::Interval;
-use crate::op::Op;
+use crate::op::{Domain, F64Point, Op};
 
 /// One instruction: `slot[k] = op(slot[a], slot[b])`, with `k` the position in the tape.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -115,7 +115,6 @@ impl Tape {
     /// variable would read another column) or `xs.len()` is not a multiple of
     /// `n_vars`. With `n_vars == 0` there are no points and the result is empty.
     pub fn eval_batch(&self, xs: &[f64], n_vars: usize) -> Vec<f64> {
-        const CHUNK: usize = 64;
         if n_vars == 0 {
             return Vec::new();
         }
@@ -141,42 +140,28 @@ impl Tape {
         let n_pts = xs.len() / n_vars;
         let n_out = self.outputs.len();
         let mut out = vec![0.0; n_pts * n_out];
-        let mut slots = vec![0.0; self.instrs.len() * CHUNK];
-        let mut start = 0;
-        while start < n_pts {
-            let c = CHUNK.min(n_pts - start);
+        let mut chunk = Chunk {
+            slots: vec![0.0; self.instrs.len() * CHUNK],
+            k: 0,
+            c: 0,
+            xs,
+            n_vars,
+            start: 0,
+        };
+        while chunk.start < n_pts {
+            let c = CHUNK.min(n_pts - chunk.start);
+            chunk.c = c;
             for (k, ins) in self.instrs.iter().enumerate() {
-                let (before, rest) = slots.split_at_mut(k * CHUNK);
-                let dst = &mut rest[..c];
-                let arg = |s: u32| &before[s as usize * CHUNK..s as usize * CHUNK + c];
-                match ins.op {
-                    Op::Var(i) => {
-                        let col = &xs[start * n_vars + i as usize..];
-                        for (j, d) in dst.iter_mut().enumerate() {
-                            *d = col[j * n_vars];
-                        }
-                    }
-                    Op::Const(bits) => dst.fill(f64::from_bits(bits)),
-                    Op::Add => binary(dst, arg(ins.a), arg(ins.b), |x, y| x + y),
-                    Op::Sub => binary(dst, arg(ins.a), arg(ins.b), |x, y| x - y),
-                    Op::Mul => binary(dst, arg(ins.a), arg(ins.b), |x, y| x * y),
-                    Op::Div => binary(dst, arg(ins.a), arg(ins.b), |x, y| x / y),
-                    Op::Neg => unary(dst, arg(ins.a), |x| -x),
-                    Op::Powi(p) => unary(dst, arg(ins.a), |x| x.powi(p)),
-                    Op::Sqrt => unary(dst, arg(ins.a), f64::sqrt),
-                    Op::Abs => unary(dst, arg(ins.a), f64::abs),
-                    Op::Tanh => unary(dst, arg(ins.a), f64::tanh),
-                    Op::Sin => unary(dst, arg(ins.a), f64::sin),
-                    Op::Cos => unary(dst, arg(ins.a), f64::cos),
-                    Op::Exp => unary(dst, arg(ins.a), f64::exp),
-                }
+                chunk.k = k;
+                ins.op.apply(&mut chunk, &[ins.a, ins.b]);
             }
+            let start = chunk.start;
             for j in 0..c {
                 for (o, &s) in self.outputs.iter().enumerate() {
-                    out[(start + j) * n_out + o] = slots[s as usize * CHUNK + j];
+                    out[(start + j) * n_out + o] = chunk.slots[s as usize * CHUNK + j];
                 }
             }
-            start += c;
+            chunk.start += c;
         }
         out
     }
@@ -220,16 +205,114 @@ impl Tape {
     }
 }
 
-#[inline(always)]
-fn unary(dst: &mut [f64], a: &[f64], f: impl Fn(f64) -> f64) {
-    for (d, &x) in dst.iter_mut().zip(a) {
-        *d = f(x);
+/// Chunk size of [`Tape::eval_batch`] (points per instruction pass).
+const CHUNK: usize = 64;
+
+/// The batched f64 domain of [`Tape::eval_batch`]: a value is a slot (the
+/// chunk of up to [`CHUNK`] points' values of one instruction), each method
+/// writes instruction `k`'s slot by a straight loop of the [`F64Point`]
+/// operation, so results are bit-for-bit those of [`Tape::eval`].
+struct Chunk<'a> {
+    /// `CHUNK` values per instruction.
+    slots: Vec<f64>,
+    /// The instruction being written.
+    k: usize,
+    /// Points in this chunk.
+    c: usize,
+    /// All points, row-major.
+    xs: &'a [f64],
+    /// Columns of `xs`.
+    n_vars: usize,
+    /// First point of this chunk.
+    start: usize,
+}
+
+impl Chunk<'_> {
+    #[inline(always)]
+    fn unary(&mut self, a: u32, f: impl Fn(f64) -> f64) -> u32 {
+        let (before, rest) = self.slots.split_at_mut(self.k * CHUNK);
+        let a = &before[a as usize * CHUNK..a as usize * CHUNK + self.c];
+        for (d, &x) in rest[..self.c].iter_mut().zip(a) {
+            *d = f(x);
+        }
+        self.k as u32
+    }
+
+    #[inline(always)]
+    fn binary(&mut self, a: u32, b: u32, f: impl Fn(f64, f64) -> f64) -> u32 {
+        let (before, rest) = self.slots.split_at_mut(self.k * CHUNK);
+        let a = &before[a as usize * CHUNK..a as usize * CHUNK + self.c];
+        let b = &before[b as usize * CHUNK..b as usize * CHUNK + self.c];
+        for ((d, &x), &y) in rest[..self.c].iter_mut().zip(a).zip(b) {
+            *d = f(x, y);
+        }
+        self.k as u32
     }
 }
 
-#[inline(always)]
-fn binary(dst: &mut [f64], a: &[f64], b: &[f64], f: impl Fn(f64, f64) -> f64) {
-    for ((d, &x), &y) in dst.iter_mut().zip(a).zip(b) {
-        *d = f(x, y);
+impl Domain for Chunk<'_> {
+    type Val = u32;
+    #[inline(always)]
+    fn constant(&mut self, v: f64) -> u32 {
+        let k = self.k;
+        self.slots[k * CHUNK..k * CHUNK + self.c].fill(v);
+        k as u32
+    }
+    #[inline(always)]
+    fn var(&mut self, i: u32) -> u32 {
+        let (k, n_vars) = (self.k, self.n_vars);
+        let col = &self.xs[self.start * n_vars + i as usize..];
+        for (j, d) in self.slots[k * CHUNK..k * CHUNK + self.c].iter_mut().enumerate() {
+            *d = col[j * n_vars];
+        }
+        k as u32
+    }
+    #[inline(always)]
+    fn add(&mut self, a: &u32, b: &u32) -> u32 {
+        self.binary(*a, *b, |x, y| F64Point(&[]).add(&x, &y))
+    }
+    #[inline(always)]
+    fn sub(&mut self, a: &u32, b: &u32) -> u32 {
+        self.binary(*a, *b, |x, y| F64Point(&[]).sub(&x, &y))
+    }
+    #[inline(always)]
+    fn mul(&mut self, a: &u32, b: &u32) -> u32 {
+        self.binary(*a, *b, |x, y| F64Point(&[]).mul(&x, &y))
+    }
+    #[inline(always)]
+    fn div(&mut self, a: &u32, b: &u32) -> u32 {
+        self.binary(*a, *b, |x, y| F64Point(&[]).div(&x, &y))
+    }
+    #[inline(always)]
+    fn neg(&mut self, a: &u32) -> u32 {
+        self.unary(*a, |x| F64Point(&[]).neg(&x))
+    }
+    #[inline(always)]
+    fn powi(&mut self, a: &u32, k: i32) -> u32 {
+        self.unary(*a, |x| F64Point(&[]).powi(&x, k))
+    }
+    #[inline(always)]
+    fn sqrt(&mut self, a: &u32) -> u32 {
+        self.unary(*a, |x| F64Point(&[]).sqrt(&x))
+    }
+    #[inline(always)]
+    fn abs(&mut self, a: &u32) -> u32 {
+        self.unary(*a, |x| F64Point(&[]).abs(&x))
+    }
+    #[inline(always)]
+    fn tanh(&mut self, a: &u32) -> u32 {
+        self.unary(*a, |x| F64Point(&[]).tanh(&x))
+    }
+    #[inline(always)]
+    fn sin(&mut self, a: &u32) -> u32 {
+        self.unary(*a, |x| F64Point(&[]).sin(&x))
+    }
+    #[inline(always)]
+    fn cos(&mut self, a: &u32) -> u32 {
+        self.unary(*a, |x| F64Point(&[]).cos(&x))
+    }
+    #[inline(always)]
+    fn exp(&mut self, a: &u32) -> u32 {
+        self.unary(*a, |x| F64Point(&[]).exp(&x))
     }
 }
