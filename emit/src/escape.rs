@@ -84,22 +84,7 @@ pub fn md_text(s: &str) -> String {
     out
 }
 
-/// One SMT-LIB comment line `; ...` with its newline: printable ASCII kept,
-/// everything else (newlines, `\r`, NUL, non-ASCII) written as `\u{..}`
-/// escapes, since a comment ends at the first line break and solvers differ
-/// on what else they accept in one.
-pub fn smt_comment(s: &str) -> String {
-    let mut out = String::from("; ");
-    for c in s.chars() {
-        if (' '..='~').contains(&c) && c != '\\' {
-            out.push(c);
-        } else {
-            out.extend(c.escape_unicode());
-        }
-    }
-    out.push('\n');
-    out
-}
+pub use symbolic::smt::smt_comment;
 
 #[cfg(test)]
 mod tests {

@@ -1193,7 +1193,7 @@ pub fn closed_loop_dreal_query(
     cond: &ClosedLoopConditions,
     region: &Region,
     cl: &ClosedLoopCertificate,
-) -> Option<Result<(String, f64), emit::smt::SmtError>> {
+) -> Option<Result<(String, f64), symbolic::smt::SmtError>> {
     let c = cl.c?;
     let r = &cond.ir.roots;
     // δ a tenth of the smallest margin (decrease, level above c_r), as for the lifted query

@@ -295,7 +295,7 @@ fn tampered_short_numbers_are_refuted() {
             continue;
         }
         for v in &f.form {
-            let (mant, _) = emit::smt::dyadic_parts(*v).unwrap();
+            let (mant, _) = symbolic::smt::dyadic_parts(*v).unwrap();
             assert!(mant.unsigned_abs() < 1 << bits, "{v:e}");
         }
     }

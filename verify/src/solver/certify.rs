@@ -34,7 +34,7 @@ pub enum CertifyError {
     },
     /// SMT-LIB writer.
     #[error("SMT-LIB writer: {0}")]
-    Smt(#[from] emit::smt::SmtError),
+    Smt(#[from] symbolic::smt::SmtError),
     /// The manifest does not parse.
     #[error("{path}: {detail}")]
     Manifest {

@@ -10,7 +10,7 @@
 //!    (macros, up to the degree the box needs);
 //! 3. one parameterless `define-fun` per stated number: `l<id>`, `u<id>` (a
 //!    node's interval), `c<id>`, `g<id>_<j>`, `e<id>` (its affine form), each
-//!    written once as an exact literal ([`emit::smt::short_literal`]);
+//!    written once as an exact literal ([`symbolic::smt::short_literal`]);
 //! 4. per section (end-point facts, interval steps, affine steps, conditions)
 //!    one `(assert (not (and C_1 … C_k)))` between `(push 1)` and `(pop 1)`
 //!    followed by `(check-sat)`: `unsat` means every `C_i` is true;
@@ -25,7 +25,7 @@
 
 use std::fmt::Write as _;
 
-use emit::smt::short_lit as lit;
+use symbolic::smt::short_lit as lit;
 use symbolic::{Graph, Id, Interval, Op};
 
 use super::lemmas::{
@@ -606,7 +606,7 @@ fn interval_section(
             }
             Op::Powi(k) => {
                 let cv = iv[n.args[0].index()];
-                let (pa, pb) = (emit::smt::power(&la, k), emit::smt::power(&ua, k));
+                let (pa, pb) = (symbolic::smt::power(&la, k), symbolic::smt::power(&ua, k));
                 if k == 0 {
                     within("1.0")
                 } else if k % 2 != 0 && k > 0 {

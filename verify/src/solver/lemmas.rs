@@ -21,7 +21,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use emit::smt::{lit, real_literal};
+use symbolic::smt::{lit, real_literal};
 use serde::{Deserialize, Serialize};
 use symbolic::{Graph, Id, Interval, Op};
 
@@ -277,7 +277,7 @@ pub fn excluded_box_lemmas(g: &Graph, bx: &[Interval], r: f64, comments: &[Strin
     let mut body = String::new();
     let mut sq = Vec::new();
     for (i, iv) in bx.iter().enumerate() {
-        let v = emit::smt::var_symbol(g, i as u32);
+        let v = symbolic::smt::var_symbol(g, i as u32);
         let _ = writeln!(decl, "(declare-fun {v} () Real)");
         body.push_str(&bounds_on(&v, *iv));
         sq.push(format!("(* {v} {v})"));
@@ -325,7 +325,7 @@ pub fn box_lemmas(
     let mut s = header(comments);
     for i in 0..g.num_vars() as u32 {
         // variables only appear through c0/c1 bounds; declared for readability
-        let _ = writeln!(s, "; variable {} = {}", i, emit::smt::var_symbol(g, i));
+        let _ = writeln!(s, "; variable {} = {}", i, symbolic::smt::var_symbol(g, i));
     }
     let nfacts = facts.len();
     if nfacts > 0 {
@@ -403,7 +403,7 @@ fn interval_section(
             Op::Powi(k) => {
                 check_bounded(g, id, y)?;
                 let a = child(n.args[0], "c0", &mut hyp)?;
-                expr = emit::smt::power(&a, k);
+                expr = symbolic::smt::power(&a, k);
             }
             Op::Abs => {
                 check_bounded(g, id, y)?;
@@ -1109,7 +1109,7 @@ fn assemble(
             s,
             "; variable {} = {}; eps{i} = (x - m)/r",
             i,
-            emit::smt::var_symbol(g, i as u32)
+            symbolic::smt::var_symbol(g, i as u32)
         );
     }
     if !af_roots.is_empty() {

@@ -221,7 +221,7 @@ mod tests {
         assert!(d <= v && v <= u && d < u);
         assert!(d <= n && n <= u);
         for x in [d, u, n] {
-            let (m, _) = emit::smt::dyadic_parts(x).unwrap();
+            let (m, _) = symbolic::smt::dyadic_parts(x).unwrap();
             assert!(m.unsigned_abs() < 1 << 20, "{x:e}: mantissa {m}");
         }
         assert_eq!(round_bits(-0.75, 20, Dir::Down), -0.75);

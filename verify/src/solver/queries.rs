@@ -3,7 +3,7 @@
 //! `unsat` proves both conditions on R; a model is a candidate counterexample.
 //! dReal answers `delta-sat` for a δ-weakening, which is never a proof.
 
-use emit::smt::{lit, var_symbol, Dialect, Script, Sharing, SmtError};
+use symbolic::smt::{lit, var_symbol, Dialect, Script, Sharing, SmtError};
 use symbolic::{Graph, Id};
 
 /// The region and the condition roots `[−V, a, a² − ū² s]` of one graph over x.
