@@ -206,15 +206,9 @@ pub struct SlotTape {
 impl SlotTape {
     /// Compile `roots` of `g`.
     pub fn new(g: &Graph, roots: &[Id]) -> Self {
-        let order = g.reachable(roots);
-        let outputs = roots
-            .iter()
-            .map(|r| order.binary_search(r).expect("root is reachable") as u32)
-            .collect();
-        SlotTape {
-            tape: Tape::new(g, roots),
-            outputs,
-        }
+        let tape = Tape::new(g, roots);
+        let outputs = tape.outputs().to_vec();
+        SlotTape { tape, outputs }
     }
 }
 
@@ -628,96 +622,48 @@ fn straight_line(
     roots: &[Id],
     input: &syn::Ident,
 ) -> (Vec<TokenStream>, Vec<TokenStream>) {
-    let order = g.reachable(roots);
-    let interior = |id: Id| !matches!(g.node(id).op, Op::Const(_) | Op::Var(_));
-    // last reader of every node (position in `order`); roots live to the end
-    let mut last_use = vec![0usize; g.len()];
-    for (k, &id) in order.iter().enumerate() {
-        let n = g.node(id);
-        for c in &n.args[..n.op.arity()] {
-            last_use[c.index()] = k;
+    let tape = Tape::new(g, roots);
+    let ins = tape.instrs();
+    let interior = |k: usize| ins[k].op.arity() > 0;
+    let children = |k: usize| {
+        let i = ins[k];
+        let cs = [i.a as usize, i.b as usize];
+        (cs, i.op.arity())
+    };
+    // last reader of every instruction; outputs live to the end
+    let mut last_use = vec![0usize; ins.len()];
+    for k in 0..ins.len() {
+        let (cs, ar) = children(k);
+        for &c in &cs[..ar] {
+            last_use[c] = k;
         }
     }
-    for r in roots {
-        last_use[r.index()] = usize::MAX;
+    for &o in tape.outputs() {
+        last_use[o as usize] = usize::MAX;
     }
     let mut free: Vec<usize> = Vec::new();
     let mut n_slots = 0usize;
-    let mut slot_of = vec![usize::MAX; g.len()];
-    let mut atom: Vec<Option<TokenStream>> = vec![None; g.len()];
+    let mut slot_of = vec![usize::MAX; ins.len()];
+    let mut atom: Vec<Option<TokenStream>> = vec![None; ins.len()];
     let mut stmts = Vec::new();
-    for (k, &id) in order.iter().enumerate() {
-        let n = g.node(id);
-        let child = |j: usize| {
-            atom[n.args[j].index()]
-                .clone()
-                .expect("child before parent")
-        };
-        let expr = match n.op {
-            Op::Const(bits) => {
-                atom[id.index()] = Some(lit(f64::from_bits(bits)));
-                continue;
-            }
-            Op::Var(i) => {
-                let i = Literal::usize_unsuffixed(i as usize);
-                atom[id.index()] = Some(quote!(#input[#i]));
-                continue;
-            }
-            Op::Add => {
-                let (a, b) = (child(0), child(1));
-                quote!(#a + #b)
-            }
-            Op::Sub => {
-                let (a, b) = (child(0), child(1));
-                quote!(#a - #b)
-            }
-            Op::Mul => {
-                let (a, b) = (child(0), child(1));
-                quote!(#a * #b)
-            }
-            Op::Div => {
-                let (a, b) = (child(0), child(1));
-                quote!(#a / #b)
-            }
-            Op::Neg => {
-                let a = child(0);
-                quote!(-(#a))
-            }
-            Op::Powi(p) => {
-                let a = child(0);
-                let p = Literal::i32_unsuffixed(p);
-                quote!(runtime::powi(#a, #p))
-            }
-            Op::Sqrt => {
-                let a = child(0);
-                quote!(runtime::sqrt(#a))
-            }
-            Op::Abs => {
-                let a = child(0);
-                quote!(runtime::abs(#a))
-            }
-            Op::Tanh => {
-                let a = child(0);
-                quote!(runtime::tanh(#a))
-            }
-            Op::Sin => {
-                let a = child(0);
-                quote!(runtime::sin(#a))
-            }
-            Op::Cos => {
-                let a = child(0);
-                quote!(runtime::cos(#a))
-            }
-            Op::Exp => {
-                let a = child(0);
-                quote!(runtime::exp(#a))
-            }
-        };
+    let mut dom = RustTokens { input };
+    for k in 0..ins.len() {
+        let (cs, ar) = children(k);
+        let args: Vec<TokenStream> = cs[..ar]
+            .iter()
+            .map(|&c| atom[c].clone().expect("child before parent"))
+            .collect();
+        let expr = ins[k].op.apply(&mut dom, &args);
+        if !interior(k) {
+            // constants and inputs are inlined
+            atom[k] = Some(expr);
+            continue;
+        }
         // children whose last reader is this node give their slots back first
-        for c in &n.args[..n.op.arity()] {
-            if interior(*c) && last_use[c.index()] == k && slot_of[c.index()] != usize::MAX {
-                free.push(slot_of[c.index()]);
-                slot_of[c.index()] = usize::MAX;
+        for &c in &cs[..ar] {
+            if interior(c) && last_use[c] == k && slot_of[c] != usize::MAX {
+                free.push(slot_of[c]);
+                slot_of[c] = usize::MAX;
             }
         }
         free.sort_unstable_by(|a, b| b.cmp(a));
@@ -726,20 +672,84 @@ fn straight_line(
             n_slots += 1;
             n_slots - 1
         });
-        slot_of[id.index()] = slot;
+        slot_of[k] = slot;
         let slot = Literal::usize_unsuffixed(slot);
         stmts.push(quote!(s[#slot] = #expr;));
-        atom[id.index()] = Some(quote!(s[#slot]));
+        atom[k] = Some(quote!(s[#slot]));
     }
-    let outs = roots
+    let outs = tape
+        .outputs()
         .iter()
-        .map(|r| atom[r.index()].clone().expect("root reached"))
+        .map(|&o| atom[o as usize].clone().expect("root reached"))
         .collect();
     if n_slots > 0 {
         let n_slots = Literal::usize_unsuffixed(n_slots);
         stmts.insert(0, quote!(let mut s = [0.0f64; #n_slots];));
     }
     (stmts, outs)
+}
+
+/// Rust expressions of the generated crate as a domain: a value is the
+/// expression's tokens; variables are `input[i]`, constants exact literals,
+/// and the functions the runtime's of the same name ([`Op::name`]).
+struct RustTokens<'a> {
+    input: &'a syn::Ident,
+}
+
+impl RustTokens<'_> {
+    /// `runtime::<name>(a)`.
+    fn call(op: Op, a: &TokenStream) -> TokenStream {
+        let f = format_ident!("{}", op.name());
+        quote!(runtime::#f(#a))
+    }
+}
+
+impl symbolic::Domain for RustTokens<'_> {
+    type Val = TokenStream;
+    fn constant(&mut self, v: f64) -> TokenStream {
+        lit(v)
+    }
+    fn var(&mut self, i: u32) -> TokenStream {
+        let (input, i) = (self.input, Literal::usize_unsuffixed(i as usize));
+        quote!(#input[#i])
+    }
+    fn add(&mut self, a: &TokenStream, b: &TokenStream) -> TokenStream {
+        quote!(#a + #b)
+    }
+    fn sub(&mut self, a: &TokenStream, b: &TokenStream) -> TokenStream {
+        quote!(#a - #b)
+    }
+    fn mul(&mut self, a: &TokenStream, b: &TokenStream) -> TokenStream {
+        quote!(#a * #b)
+    }
+    fn div(&mut self, a: &TokenStream, b: &TokenStream) -> TokenStream {
+        quote!(#a / #b)
+    }
+    fn neg(&mut self, a: &TokenStream) -> TokenStream {
+        quote!(-(#a))
+    }
+    fn powi(&mut self, a: &TokenStream, k: i32) -> TokenStream {
+        let p = Literal::i32_unsuffixed(k);
+        quote!(runtime::powi(#a, #p))
+    }
+    fn sqrt(&mut self, a: &TokenStream) -> TokenStream {
+        Self::call(Op::Sqrt, a)
+    }
+    fn abs(&mut self, a: &TokenStream) -> TokenStream {
+        Self::call(Op::Abs, a)
+    }
+    fn tanh(&mut self, a: &TokenStream) -> TokenStream {
+        Self::call(Op::Tanh, a)
+    }
+    fn sin(&mut self, a: &TokenStream) -> TokenStream {
+        Self::call(Op::Sin, a)
+    }
+    fn cos(&mut self, a: &TokenStream) -> TokenStream {
+        Self::call(Op::Cos, a)
+    }
+    fn exp(&mut self, a: &TokenStream) -> TokenStream {
+        Self::call(Op::Exp, a)
+    }
 }
 
 fn doc(text: &str) -> TokenStream {

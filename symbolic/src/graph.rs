@@ -4,7 +4,7 @@ use std::collections::HashMap;
 use std::fmt::Write as _;
 
 use crate::interval::Interval;
-use crate::op::{Domain, Op};
+use crate::op::{Domain, F64Point, IntervalBox, Op};
 
 /// Index of a node in a [`Graph`]. Children always have smaller ids than parents.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -222,10 +222,8 @@ impl Graph {
         let mut val = vec![0.0; self.nodes.len()];
         for id in order {
             let n = self.nodes[id.index()];
-            val[id.index()] = match n.op {
-                Op::Var(i) => x[i as usize],
-                op => op.eval(val[n.args[0].index()], val[n.args[1].index()]),
-            };
+            let args = [val[n.args[0].index()], val[n.args[1].index()]];
+            val[id.index()] = n.op.apply(&mut F64Point(x), &args);
         }
         roots.iter().map(|r| val[r.index()]).collect()
     }
@@ -238,10 +236,8 @@ impl Graph {
         let mut val = vec![Interval::ENTIRE; self.nodes.len()];
         for id in order {
             let n = self.nodes[id.index()];
-            val[id.index()] = match n.op {
-                Op::Var(i) => x[i as usize],
-                op => op.interval(val[n.args[0].index()], val[n.args[1].index()]),
-            };
+            let args = [val[n.args[0].index()], val[n.args[1].index()]];
+            val[id.index()] = n.op.apply(&mut IntervalBox(x), &args);
         }
         roots.iter().map(|r| val[r.index()]).collect()
     }

@@ -61,7 +61,39 @@ impl Op {
     pub fn const_value(self) -> Option<f64> {
         match self {
             Op::Const(bits) => Some(f64::from_bits(bits)),
-            _ => None,
+            Op::Var(_)
+            | Op::Add
+            | Op::Sub
+            | Op::Mul
+            | Op::Div
+            | Op::Neg
+            | Op::Powi(_)
+            | Op::Sqrt
+            | Op::Abs
+            | Op::Tanh
+            | Op::Sin
+            | Op::Cos
+            | Op::Exp => None,
+        }
+    }
+
+    /// The variable's index, if this is a variable.
+    pub fn var_index(self) -> Option<u32> {
+        match self {
+            Op::Var(i) => Some(i),
+            Op::Const(_)
+            | Op::Add
+            | Op::Sub
+            | Op::Mul
+            | Op::Div
+            | Op::Neg
+            | Op::Powi(_)
+            | Op::Sqrt
+            | Op::Abs
+            | Op::Tanh
+            | Op::Sin
+            | Op::Cos
+            | Op::Exp => None,
         }
     }
 

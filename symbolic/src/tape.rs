@@ -1,9 +1,15 @@
 //! A compiled instruction tape: the reachable sub-DAG of some roots,
 //! renumbered into dense slots, evaluated by a flat loop (no tree walking).
+//!
+//! [`Tape::new`] is the one place that turns roots into a children-first slot
+//! program: slot `k` holds the `k`-th node of [`Graph::reachable`]. The f64
+//! and interval evaluators here, the affine prover (`verify::affine`), the
+//! controller evaluator and the slot-allocating Rust writer (`emit::rust`)
+//! all read a [`Tape`]'s instructions.
 
 use crate::graph::{Graph, Id};
 use crate::interval::Interval;
-use crate::op::{Domain, F64Point, Op};
+use crate::op::{Domain, F64Point, IntervalBox, Op};
 
 /// One instruction: `slot[k] = op(slot[a], slot[b])`, with `k` the position in the tape.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -75,6 +81,11 @@ impl Tape {
         &self.instrs
     }
 
+    /// The slot of every root, in the order the roots were given.
+    pub fn outputs(&self) -> &[u32] {
+        &self.outputs
+    }
+
     /// A scratch buffer of the right size for [`Tape::eval_with`].
     pub fn scratch(&self) -> Vec<f64> {
         vec![0.0; self.instrs.len()]
@@ -85,11 +96,8 @@ impl Tape {
     #[inline]
     pub fn eval_with(&self, x: &[f64], scratch: &mut [f64], out: &mut [f64]) {
         for (k, ins) in self.instrs.iter().enumerate() {
-            let v = match ins.op {
-                Op::Var(i) => x[i as usize],
-                op => op.eval(scratch[ins.a as usize], scratch[ins.b as usize]),
-            };
-            scratch[k] = v;
+            let args = [scratch[ins.a as usize], scratch[ins.b as usize]];
+            scratch[k] = ins.op.apply(&mut F64Point(x), &args);
         }
         for (o, &s) in out.iter_mut().zip(&self.outputs) {
             *o = scratch[s as usize];
@@ -121,10 +129,7 @@ impl Tape {
         let reads = self
             .instrs
             .iter()
-            .filter_map(|i| match i.op {
-                Op::Var(v) => Some(v as usize + 1),
-                _ => None,
-            })
+            .filter_map(|i| i.op.var_index().map(|v| v as usize + 1))
             .max()
             .unwrap_or(0);
         assert!(
@@ -175,20 +180,8 @@ impl Tape {
     ) {
         scratch.clear();
         for ins in &self.instrs {
-            let v = match ins.op {
-                Op::Var(i) => x[i as usize],
-                op => {
-                    let a = scratch
-                        .get(ins.a as usize)
-                        .copied()
-                        .unwrap_or(Interval::ENTIRE);
-                    let b = scratch
-                        .get(ins.b as usize)
-                        .copied()
-                        .unwrap_or(Interval::ENTIRE);
-                    op.interval(a, b)
-                }
-            };
+            let arg = |s: u32| scratch.get(s as usize).copied().unwrap_or(Interval::ENTIRE);
+            let v = ins.op.apply(&mut IntervalBox(x), &[arg(ins.a), arg(ins.b)]);
             scratch.push(v);
         }
         for (o, &s) in out.iter_mut().zip(&self.outputs) {

@@ -23,13 +23,13 @@
 //! interval enclosure `mid ± rad`. Each node's interval is also intersected
 //! with the natural interval of the same node (both enclose the same real).
 
-use symbolic::{Graph, Id, Interval, Op};
+use symbolic::op::{Domain, IntervalBox};
+use symbolic::{Graph, Id, Interval, Op, Tape};
 
 /// A compiled affine evaluator for some roots of a graph over `n` state variables.
 #[derive(Clone, Debug)]
 pub struct AffineTape {
-    instrs: Vec<(Op, u32, u32)>,
-    outputs: Vec<u32>,
+    tape: Tape,
     n: usize,
 }
 
@@ -65,40 +65,22 @@ pub struct AffineScratch {
 impl AffineTape {
     /// Compile the roots of `g` (variables `0..n` are the state).
     pub fn new(g: &Graph, roots: &[Id], n: usize) -> Self {
-        let order = g.reachable(roots);
-        let mut slot = vec![u32::MAX; g.len()];
-        let mut instrs = Vec::with_capacity(order.len());
-        for (k, id) in order.iter().enumerate() {
-            let node = g.node(*id);
-            let ar = node.op.arity();
-            let a = if ar >= 1 {
-                slot[node.args[0].index()]
-            } else {
-                0
-            };
-            let b = if ar >= 2 {
-                slot[node.args[1].index()]
-            } else {
-                0
-            };
-            instrs.push((node.op, a, b));
-            slot[id.index()] = k as u32;
-        }
-        AffineTape {
-            instrs,
-            outputs: roots.iter().map(|r| slot[r.index()]).collect(),
-            n,
-        }
+        Self::from_tape(Tape::new(g, roots), n)
+    }
+
+    /// The affine evaluator of a compiled tape (variables `0..n` are the state).
+    pub fn from_tape(tape: Tape, n: usize) -> Self {
+        AffineTape { tape, n }
     }
 
     /// Number of instructions.
     pub fn len(&self) -> usize {
-        self.instrs.len()
+        self.tape.len()
     }
 
     /// True if empty.
     pub fn is_empty(&self) -> bool {
-        self.instrs.is_empty()
+        self.tape.is_empty()
     }
 
     /// Enclosures of the roots over the box `b` (one interval per root).
@@ -106,14 +88,14 @@ impl AffineTape {
         let n = self.n;
         let w = n + 2;
         s.aff.clear();
-        s.aff.resize(self.instrs.len() * w, 0.0);
+        s.aff.resize(self.tape.len() * w, 0.0);
         s.iv.clear();
         let mut tmp = vec![0.0; w];
-        for (k, &(op, ia, ib)) in self.instrs.iter().enumerate() {
-            let (iv, _) = forward_node(op, ia, ib, k, n, b, &mut s.aff, &s.iv, &mut tmp);
+        for (k, ins) in self.tape.instrs().iter().enumerate() {
+            let (iv, _) = forward_node(ins.op, ins.a, ins.b, k, n, b, &mut s.aff, &s.iv, &mut tmp);
             s.iv.push(iv);
         }
-        for (o, &sl) in out.iter_mut().zip(&self.outputs) {
+        for (o, &sl) in out.iter_mut().zip(self.tape.outputs()) {
             *o = s.iv[sl as usize];
         }
     }
@@ -141,10 +123,7 @@ fn forward_node(
     let (ia, ib) = (ia as usize, ib as usize);
     let iva = ivs.get(ia).copied().unwrap_or(Interval::ENTIRE);
     let ivb = ivs.get(ib).copied().unwrap_or(Interval::ENTIRE);
-    let nat = match op {
-        Op::Var(i) => b[i as usize],
-        _ => op.interval(iva, ivb),
-    };
+    let nat = op.apply(&mut IntervalBox(b), &[iva, ivb]);
     tmp.iter_mut().for_each(|v| *v = 0.0);
     let ok = {
         let (done, _) = aff.split_at(k * w);
@@ -226,105 +205,193 @@ fn step(
     bx: &[Interval],
     out: &mut [f64],
 ) -> bool {
-    let e = n + 1;
-    match op {
-        Op::Const(bits) => {
-            out[0] = f64::from_bits(bits);
-            true
+    let mut dom = AffineStep {
+        n,
+        xa,
+        xb,
+        same,
+        bx,
+        out,
+    };
+    matches!(op.apply(&mut dom, &[Form::A, Form::B]), Form::Written)
+}
+
+/// A form in one [`AffineStep`]: an operand, or the step's result.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Form {
+    /// The first operand's form.
+    A,
+    /// The second operand's form.
+    B,
+    /// The result, written to the step's output.
+    Written,
+    /// No affine form: the node falls back to its interval enclosure.
+    Fallback,
+}
+
+/// One instruction of the affine pass as a domain: the operands' forms
+/// `xa`, `xb` over `n` noise symbols (`same`: both are one node) are given,
+/// each method writes the result form to `out`.
+struct AffineStep<'a> {
+    n: usize,
+    xa: &'a [f64],
+    xb: &'a [f64],
+    same: bool,
+    bx: &'a [Interval],
+    out: &'a mut [f64],
+}
+
+impl<'a> AffineStep<'a> {
+    /// The operand form `f` names.
+    fn form(&self, f: &Form) -> &'a [f64] {
+        match f {
+            Form::A => self.xa,
+            Form::B => self.xb,
+            Form::Written | Form::Fallback => &[],
         }
-        Op::Var(i) => {
-            let (m, r) = mid_rad(bx[i as usize]);
-            out[0] = m;
-            out[1 + i as usize] = r;
-            true
+    }
+
+    fn done(ok: bool) -> Form {
+        if ok {
+            Form::Written
+        } else {
+            Form::Fallback
         }
-        Op::Add | Op::Sub => {
-            let sg = if op == Op::Add { 1.0 } else { -1.0 };
-            let mut err = add_up(xa[e], xb[e]);
-            for j in 0..=n {
-                let v = xa[j] + sg * xb[j];
-                err = add_up(err, eb(v));
-                out[j] = v;
-            }
-            out[e] = err;
-            true
+    }
+
+    /// `x + sg·y` (sg = ±1: exact), each rounded coefficient's error added.
+    fn add_signed(&mut self, a: &Form, b: &Form, sg: f64) -> Form {
+        let (n, xa, xb) = (self.n, self.form(a), self.form(b));
+        let e = n + 1;
+        let out = &mut *self.out;
+        let mut err = add_up(xa[e], xb[e]);
+        for j in 0..=n {
+            let v = xa[j] + sg * xb[j];
+            err = add_up(err, eb(v));
+            out[j] = v;
         }
-        Op::Neg => {
-            for j in 0..=e {
-                out[j] = if j == e { xa[j] } else { -xa[j] };
-            }
-            true
+        out[e] = err;
+        Form::Written
+    }
+
+    /// `-x` (exact; the error term is kept).
+    fn negate(&mut self, x: &[f64]) -> Form {
+        let e = self.n + 1;
+        for j in 0..=e {
+            self.out[j] = if j == e { x[j] } else { -x[j] };
         }
-        Op::Mul => {
-            if same {
-                square(n, xa, out);
-            } else {
-                mul(n, xa, xb, out);
-            }
-            true
+        Form::Written
+    }
+
+    /// A smooth unary `f` with `f(c)` enclosed by `fc` and `f'` by `d`.
+    fn smooth(&mut self, x: &[f64], fc: Interval, d: Interval) -> Form {
+        Self::done(unary(self.n, x, fc, d, self.out))
+    }
+}
+
+impl Domain for AffineStep<'_> {
+    type Val = Form;
+    fn constant(&mut self, v: f64) -> Form {
+        self.out[0] = v;
+        Form::Written
+    }
+    fn var(&mut self, i: u32) -> Form {
+        let (m, r) = mid_rad(self.bx[i as usize]);
+        self.out[0] = m;
+        self.out[1 + i as usize] = r;
+        Form::Written
+    }
+    fn add(&mut self, a: &Form, b: &Form) -> Form {
+        self.add_signed(a, b, 1.0)
+    }
+    fn sub(&mut self, a: &Form, b: &Form) -> Form {
+        self.add_signed(a, b, -1.0)
+    }
+    fn mul(&mut self, a: &Form, b: &Form) -> Form {
+        let (xa, xb) = (self.form(a), self.form(b));
+        if self.same {
+            square(self.n, xa, self.out);
+        } else {
+            mul(self.n, xa, xb, self.out);
         }
-        Op::Powi(2) => {
-            square(n, xa, out);
-            true
+        Form::Written
+    }
+    fn div(&mut self, a: &Form, b: &Form) -> Form {
+        // x / y = x · (1/y)
+        let (n, xa, xb) = (self.n, self.form(a), self.form(b));
+        let mut r = vec![0.0; n + 2];
+        let ry = radius(xb);
+        let y = Interval {
+            lo: (xb[0] - ry).next_down(),
+            hi: (xb[0] + ry).next_up(),
+        };
+        if !(y.lo > 0.0 || y.hi < 0.0) {
+            return Form::Fallback;
         }
-        Op::Div => {
-            // x / y = x · (1/y)
-            let mut r = vec![0.0; n + 2];
-            let ry = radius(xb);
-            let y = Interval {
-                lo: (xb[0] - ry).next_down(),
-                hi: (xb[0] + ry).next_up(),
-            };
-            if !(y.lo > 0.0 || y.hi < 0.0) {
-                return false;
-            }
-            let one = Interval::point(1.0);
-            let d = -(one / (y * y));
-            if !unary(n, xb, one / Interval::point(xb[0]), d, &mut r) {
-                return false;
-            }
-            mul(n, xa, &r, out);
-            true
+        let one = Interval::point(1.0);
+        let d = -(one / (y * y));
+        if !unary(n, xb, one / Interval::point(xb[0]), d, &mut r) {
+            return Form::Fallback;
         }
-        Op::Powi(k) => {
-            let x = range(xa);
-            let d = Interval::point(k as f64) * x.powi(k - 1);
-            unary(n, xa, Interval::point(xa[0]).powi(k), d, out)
+        mul(n, xa, &r, self.out);
+        Form::Written
+    }
+    fn neg(&mut self, a: &Form) -> Form {
+        let x = self.form(a);
+        self.negate(x)
+    }
+    fn powi(&mut self, a: &Form, k: i32) -> Form {
+        let xa = self.form(a);
+        if k == 2 {
+            square(self.n, xa, self.out);
+            return Form::Written;
         }
-        Op::Sqrt => {
-            let x = range(xa);
-            if !(x.lo > 0.0) {
-                return false;
-            }
-            let d = Interval::point(0.5) / x.sqrt();
-            unary(n, xa, Interval::point(xa[0]).sqrt(), d, out)
+        let x = range(xa);
+        let d = Interval::point(k as f64) * x.powi(k - 1);
+        self.smooth(xa, Interval::point(xa[0]).powi(k), d)
+    }
+    fn sqrt(&mut self, a: &Form) -> Form {
+        let xa = self.form(a);
+        let x = range(xa);
+        if !(x.lo > 0.0) {
+            return Form::Fallback;
         }
-        Op::Abs => {
-            let x = range(xa);
-            if x.lo > 0.0 {
-                out.copy_from_slice(xa);
-                true
-            } else if x.hi < 0.0 {
-                for j in 0..=e {
-                    out[j] = if j == e { xa[j] } else { -xa[j] };
-                }
-                true
-            } else {
-                false
-            }
+        let d = Interval::point(0.5) / x.sqrt();
+        self.smooth(xa, Interval::point(xa[0]).sqrt(), d)
+    }
+    fn abs(&mut self, a: &Form) -> Form {
+        let xa = self.form(a);
+        let x = range(xa);
+        if x.lo > 0.0 {
+            self.out.copy_from_slice(xa);
+            Form::Written
+        } else if x.hi < 0.0 {
+            self.negate(xa)
+        } else {
+            Form::Fallback
         }
-        Op::Tanh => {
-            let t = range(xa).tanh();
-            let d = Interval::point(1.0) - t * t;
-            let d = Interval {
-                lo: d.lo.max(0.0),
-                hi: d.hi.min(1.0),
-            };
-            unary(n, xa, Interval::point(xa[0]).tanh(), d, out)
-        }
-        Op::Sin => unary(n, xa, Interval::point(xa[0]).sin(), range(xa).cos(), out),
-        Op::Cos => unary(n, xa, Interval::point(xa[0]).cos(), -range(xa).sin(), out),
-        Op::Exp => unary(n, xa, Interval::point(xa[0]).exp(), range(xa).exp(), out),
+    }
+    fn tanh(&mut self, a: &Form) -> Form {
+        let xa = self.form(a);
+        let t = range(xa).tanh();
+        let d = Interval::point(1.0) - t * t;
+        let d = Interval {
+            lo: d.lo.max(0.0),
+            hi: d.hi.min(1.0),
+        };
+        self.smooth(xa, Interval::point(xa[0]).tanh(), d)
+    }
+    fn sin(&mut self, a: &Form) -> Form {
+        let xa = self.form(a);
+        self.smooth(xa, Interval::point(xa[0]).sin(), range(xa).cos())
+    }
+    fn cos(&mut self, a: &Form) -> Form {
+        let xa = self.form(a);
+        self.smooth(xa, Interval::point(xa[0]).cos(), -range(xa).sin())
+    }
+    fn exp(&mut self, a: &Form) -> Form {
+        let xa = self.form(a);
+        self.smooth(xa, Interval::point(xa[0]).exp(), range(xa).exp())
     }
 }
 
@@ -411,12 +478,13 @@ pub fn node_forms(g: &Graph, roots: &[Id], b: &[Interval]) -> Vec<NodeForm> {
     let tape = AffineTape::new(g, roots, n);
     let ids = g.reachable(roots);
     let w = n + 2;
-    let mut aff = vec![0.0; tape.instrs.len() * w];
-    let mut ivs: Vec<Interval> = Vec::with_capacity(tape.instrs.len());
-    let mut out = Vec::with_capacity(tape.instrs.len());
+    let mut aff = vec![0.0; tape.len() * w];
+    let mut ivs: Vec<Interval> = Vec::with_capacity(tape.len());
+    let mut out = Vec::with_capacity(tape.len());
     let mut tmp = vec![0.0; w];
-    for (k, &(op, ia, ib)) in tape.instrs.iter().enumerate() {
-        let (iv, fallback) = forward_node(op, ia, ib, k, n, b, &mut aff, &ivs, &mut tmp);
+    for (k, ins) in tape.tape.instrs().iter().enumerate() {
+        let (iv, fallback) =
+            forward_node(ins.op, ins.a, ins.b, k, n, b, &mut aff, &ivs, &mut tmp);
         ivs.push(iv);
         out.push(NodeForm {
             id: ids[k],

@@ -25,7 +25,7 @@
 use std::collections::BTreeSet;
 use std::fmt;
 
-use symbolic::op::Op;
+use symbolic::op::{Definedness, Op};
 use symbolic::plant::PlantIr;
 use symbolic::{Graph, Id, Interval};
 
@@ -108,22 +108,10 @@ enum Partial {
 
 fn partial_of(g: &Graph, id: Id) -> Option<Partial> {
     let n = g.node(id);
-    match n.op {
-        Op::Div => Some(Partial::Denominator(n.args[1])),
-        Op::Powi(k) if k < 0 => Some(Partial::Denominator(n.args[0])),
-        Op::Sqrt => Some(Partial::SqrtArg(n.args[0])),
-        Op::Powi(_)
-        | Op::Const(_)
-        | Op::Var(_)
-        | Op::Add
-        | Op::Sub
-        | Op::Mul
-        | Op::Neg
-        | Op::Abs
-        | Op::Tanh
-        | Op::Sin
-        | Op::Cos
-        | Op::Exp => None,
+    match n.op.definedness() {
+        Definedness::Everywhere => None,
+        Definedness::NonZero(k) => Some(Partial::Denominator(n.args[k])),
+        Definedness::NonNegative(k) => Some(Partial::SqrtArg(n.args[k])),
     }
 }
 

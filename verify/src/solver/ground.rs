@@ -29,7 +29,7 @@ use symbolic::smt::short_lit as lit;
 use symbolic::{Graph, Id, Interval, Op};
 
 use super::lemmas::{
-    check_bounded, form_finite, node_intervals, BoxLemmas, Fact, FactMap, LemmaError, RootArgument,
+    check_bounded, form_finite, node_intervals, BoxLemmas, Fact, FactFn, FactMap, LemmaError, RootArgument,
     TANH_CLAMP,
 };
 
@@ -368,7 +368,10 @@ fn fact_conjunct(f: &Fact, taylor: &mut usize) -> String {
         parts.push(format!("(= (+ {} {}) {})", lit(x0), lit(y), lit(ax)));
     }
     // the point itself: |x| = 2|p| (tanh) or |p| (exp), checked too
-    let two = if f.op == Op::Tanh { "2.0" } else { "1.0" };
+    let two = match f.op {
+        FactFn::Tanh => "2.0",
+        FactFn::Exp => "1.0",
+    };
     let ap = if f.p < 0.0 {
         format!("(- {})", lit(f.p))
     } else {
@@ -407,8 +410,8 @@ fn fact_conjunct(f: &Fact, taylor: &mut usize) -> String {
         (false, false) => format!("(/ 1.0 {})", lo_g()),
     };
     let value = match f.op {
-        Op::Tanh => format!("(- 1.0 (/ 2.0 (+ {e} 1.0)))"),
-        _ => e,
+        FactFn::Tanh => format!("(- 1.0 (/ 2.0 (+ {e} 1.0)))"),
+        FactFn::Exp => e,
     };
     let q = lit(f.q);
     parts.push(if f.lower {
@@ -653,7 +656,8 @@ fn interval_section(
                     "(<= 0.0 {la}) (or (<= {lo} 0.0) (<= (* {lo} {lo}) {la})) (<= 0.0 {hi}) (<= {ua} (* {hi} {hi}))"
                 )
             }
-            Op::Tanh | Op::Exp => {
+            op @ (Op::Tanh | Op::Exp) => {
+                let fact_fn = FactFn::of(op).expect("tanh and exp state facts");
                 let cv = iv[n.args[0].index()];
                 if n.op == Op::Exp && (cv.lo.abs() > 700.0 || cv.hi.abs() > 700.0) {
                     return Err(LemmaError::Unsupported {
@@ -679,7 +683,7 @@ fn interval_section(
                         parts.push(format!("(<= {} {la})", lit(p)));
                     }
                     w.fact(Fact {
-                        op: n.op,
+                        op: fact_fn,
                         p,
                         q: y.lo,
                         lower: true,
@@ -693,7 +697,7 @@ fn interval_section(
                         parts.push(format!("(<= {ua} {})", lit(p)));
                     }
                     w.fact(Fact {
-                        op: n.op,
+                        op: fact_fn,
                         p,
                         q: y.hi,
                         lower: false,
@@ -978,7 +982,7 @@ fn affine_section(
                     "(- 1.0)".to_string()
                 } else {
                     w.fact(Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: st.range.lo,
                         q: st.t.lo,
                         lower: true,
@@ -989,7 +993,7 @@ fn affine_section(
                     "1.0".to_string()
                 } else {
                     w.fact(Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: st.range.hi,
                         q: st.t.hi,
                         lower: false,
@@ -1010,7 +1014,7 @@ fn affine_section(
                 // tanh(c_a) ∈ fc (facts at the centre)
                 for (q, lower) in [(st.fc.lo, true), (st.fc.hi, false)] {
                     w.fact(Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: ca,
                         q,
                         lower,

@@ -23,6 +23,7 @@ use std::fmt::Write as _;
 
 use symbolic::smt::{lit, real_literal};
 use serde::{Deserialize, Serialize};
+use symbolic::op::IntervalBox;
 use symbolic::{Graph, Id, Interval, Op};
 
 /// Why a box has no lemma file.
@@ -75,10 +76,8 @@ pub fn node_intervals(g: &Graph, roots: &[Id], bx: &[Interval]) -> (Vec<Id>, Vec
     let mut val = vec![Interval::ENTIRE; g.len()];
     for &id in &order {
         let n = g.node(id);
-        val[id.index()] = match n.op {
-            Op::Var(i) => bx[i as usize],
-            op => op.interval(val[n.args[0].index()], val[n.args[1].index()]),
-        };
+        let args = [val[n.args[0].index()], val[n.args[1].index()]];
+        val[id.index()] = n.op.apply(&mut IntervalBox(bx), &args);
     }
     (order, val)
 }
@@ -149,10 +148,50 @@ fn exp_enclosure(x: f64, tol: f64) -> String {
     s
 }
 
+/// The functions facts are stated about: the monotone transcendental ops
+/// whose lemmas go through `exp` (tanh and exp itself).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub(super) enum FactFn {
+    /// `tanh`, as `1 − 2/(exp(2x) + 1)`.
+    Tanh,
+    /// `exp`.
+    Exp,
+}
+
+impl FactFn {
+    /// The fact function of `op`, if facts are stated about it.
+    pub(super) fn of(op: Op) -> Option<FactFn> {
+        match op {
+            Op::Tanh => Some(FactFn::Tanh),
+            Op::Exp => Some(FactFn::Exp),
+            Op::Const(_)
+            | Op::Var(_)
+            | Op::Add
+            | Op::Sub
+            | Op::Mul
+            | Op::Div
+            | Op::Neg
+            | Op::Powi(_)
+            | Op::Sqrt
+            | Op::Abs
+            | Op::Sin
+            | Op::Cos => None,
+        }
+    }
+
+    /// The op.
+    pub(super) fn op(self) -> Op {
+        match self {
+            FactFn::Tanh => Op::Tanh,
+            FactFn::Exp => Op::Exp,
+        }
+    }
+}
+
 /// A fact `f(p) ≥ q` (lower) or `f(p) ≤ q` (upper) for `f` = tanh or exp.
 #[derive(Clone, Copy, Debug, PartialEq, PartialOrd)]
 pub(super) struct Fact {
-    pub(super) op: Op,
+    pub(super) op: FactFn,
     pub(super) p: f64,
     pub(super) q: f64,
     pub(super) lower: bool,
@@ -161,17 +200,14 @@ pub(super) struct Fact {
 impl Fact {
     pub(super) fn key(&self) -> (u8, u64, u64, bool) {
         let o = match self.op {
-            Op::Tanh => 0,
-            _ => 1,
+            FactFn::Tanh => 0,
+            FactFn::Exp => 1,
         };
         (o, self.p.to_bits(), self.q.to_bits(), self.lower)
     }
 
     pub(super) fn uf(&self) -> &'static str {
-        match self.op {
-            Op::Tanh => "f_tanh",
-            _ => "f_exp",
-        }
+        self.op.op().uf_name().unwrap_or("f_unknown")
     }
 
     /// As an assertion about the uninterpreted function.
@@ -192,16 +228,16 @@ impl Fact {
     /// solver's check is what decides).
     pub(super) fn plan(&self) -> (f64, f64) {
         let (x, slack) = match self.op {
-            Op::Tanh => (2.0 * self.p, (self.p.tanh() - self.q).abs()),
-            _ => (self.p, (self.p.exp() - self.q).abs()),
+            FactFn::Tanh => (2.0 * self.p, (self.p.tanh() - self.q).abs()),
+            FactFn::Exp => (self.p, (self.p.exp() - self.q).abs()),
         };
         let slack = slack.max(f64::MIN_POSITIVE * 1e10);
         let e = x.exp();
         let g = x.abs().exp();
         // precision needed on G = exp(|x|): d tanh/dE = 2/(E+1)^2, dE/dG = 1 or 1/G^2
         let per_e = match self.op {
-            Op::Tanh => slack * (e + 1.0) * (e + 1.0) / 16.0,
-            _ => slack / 8.0,
+            FactFn::Tanh => slack * (e + 1.0) * (e + 1.0) / 16.0,
+            FactFn::Exp => slack / 8.0,
         };
         (x, if x < 0.0 { per_e * g * g } else { per_e })
     }
@@ -210,8 +246,8 @@ impl Fact {
     fn query(&self) -> String {
         let rel = if self.lower { ">=" } else { "<=" };
         let value = match self.op {
-            Op::Tanh => "(- 1.0 (/ 2.0 (+ e 1.0)))",
-            _ => "e",
+            FactFn::Tanh => "(- 1.0 (/ 2.0 (+ e 1.0)))",
+            FactFn::Exp => "e",
         };
         let (x, tol) = self.plan();
         let mut s = String::new();
@@ -423,7 +459,8 @@ fn interval_section(
                 let _ = writeln!(hyp, "(assert (>= s 0.0))\n(assert (= (* s s) {a}))");
                 expr = "s".into();
             }
-            Op::Tanh | Op::Exp => {
+            op @ (Op::Tanh | Op::Exp) => {
+                let fact_fn = FactFn::of(op).expect("tanh and exp state facts");
                 check_bounded(g, id, y)?;
                 let c = n.args[0];
                 let cv = iv[c.index()];
@@ -457,7 +494,7 @@ fn interval_section(
                 if lower_needed {
                     let p = clamp(cv.lo);
                     let fact = Fact {
-                        op: n.op,
+                        op: fact_fn,
                         p,
                         q: y.lo,
                         lower: true,
@@ -470,7 +507,7 @@ fn interval_section(
                 if upper_needed {
                     let p = clamp(cv.hi);
                     let fact = Fact {
-                        op: n.op,
+                        op: fact_fn,
                         p,
                         q: y.hi,
                         lower: false,
@@ -880,7 +917,7 @@ fn affine_section(
                 d.push_str("(assert (< (- 1.0) (f_tanh s)))\n(assert (< (f_tanh s) 1.0))\n");
                 if !(st.range.lo < -TANH_CLAMP) {
                     let fact = Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: st.range.lo,
                         q: st.t.lo,
                         lower: true,
@@ -892,7 +929,7 @@ fn affine_section(
                 }
                 if !(st.range.hi > TANH_CLAMP) {
                     let fact = Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: st.range.hi,
                         q: st.t.hi,
                         lower: false,
@@ -913,7 +950,7 @@ fn affine_section(
                 let cl = lit(ca);
                 for (q, lower) in [(st.fc.lo, true), (st.fc.hi, false)] {
                     let fact = Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: ca,
                         q,
                         lower,

@@ -17,6 +17,7 @@
 //! prove a root, the writer uses the prover's numbers instead
 //! ([`super::ground::box_lemmas`]).
 
+use symbolic::op::IntervalBox;
 use symbolic::{Graph, Id, Interval, Op};
 
 use crate::affine::{centre_radius, form_range, step_form, NodeForm, TanhStep};
@@ -103,14 +104,10 @@ pub fn intervals(g: &Graph, roots: &[Id], bx: &[Interval], bits: u32) -> Vec<Int
     let mut val = vec![Interval::ENTIRE; g.len()];
     for id in g.reachable(roots) {
         let n = g.node(id);
-        val[id.index()] = match n.op {
-            Op::Var(i) => bx[i as usize],
-            Op::Const(bits) => Interval::point(f64::from_bits(bits)),
-            op => outward(
-                op.interval(val[n.args[0].index()], val[n.args[1].index()]),
-                bits,
-            ),
-        };
+        let args = [val[n.args[0].index()], val[n.args[1].index()]];
+        let v = n.op.apply(&mut IntervalBox(bx), &args);
+        // leaves are exact (the box's ends, constants); results are rounded
+        val[id.index()] = if n.op.arity() == 0 { v } else { outward(v, bits) };
     }
     val
 }
