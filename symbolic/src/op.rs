@@ -312,6 +312,23 @@ impl Op {
         }
     }
 
+    /// How the op's value depends on its children (see [`Linearity`]).
+    pub fn linearity(self) -> Linearity {
+        match self {
+            Op::Const(_) | Op::Var(_) => Linearity::Leaf,
+            Op::Add | Op::Sub | Op::Neg => Linearity::Linear,
+            Op::Mul => Linearity::Bilinear,
+            Op::Div
+            | Op::Powi(_)
+            | Op::Sqrt
+            | Op::Abs
+            | Op::Tanh
+            | Op::Sin
+            | Op::Cos
+            | Op::Exp => Linearity::Nonlinear,
+        }
+    }
+
     /// True for ops whose value is not a rational function of the children.
     pub fn is_transcendental(self) -> bool {
         match self {
@@ -327,6 +344,19 @@ impl Op {
             | Op::Abs => false,
         }
     }
+}
+
+/// How an op's value depends on its children (see [`Op::linearity`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Linearity {
+    /// No children (a constant or a variable).
+    Leaf,
+    /// Linear in the children (`+`, `-`, negation).
+    Linear,
+    /// Linear in each child (`*`): linear when one child is a constant.
+    Bilinear,
+    /// Anything else.
+    Nonlinear,
 }
 
 /// Where an op is defined (see [`Op::definedness`]); the `usize` is the

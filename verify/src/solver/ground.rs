@@ -26,6 +26,7 @@
 use std::fmt::Write as _;
 
 use symbolic::smt::short_lit as lit;
+use symbolic::op::Linearity;
 use symbolic::{Graph, Id, Interval, Op};
 
 use super::lemmas::{
@@ -427,12 +428,14 @@ fn fact_conjunct(f: &Fact, taylor: &mut usize) -> String {
 fn linear(g: &Graph, id: Id) -> Option<Option<usize>> {
     let n = g.node(id);
     let is_const = |i: Id| matches!(g.node(i).op, Op::Const(_));
-    match n.op {
-        Op::Add | Op::Sub | Op::Neg => Some(None),
-        Op::Mul if n.args[0] != n.args[1] && is_const(n.args[1]) != is_const(n.args[0]) => {
+    match n.op.linearity() {
+        Linearity::Linear => Some(None),
+        Linearity::Bilinear
+            if n.args[0] != n.args[1] && is_const(n.args[1]) != is_const(n.args[0]) =>
+        {
             Some(Some(if is_const(n.args[0]) { 0 } else { 1 }))
         }
-        _ => None,
+        Linearity::Bilinear | Linearity::Nonlinear | Linearity::Leaf => None,
     }
 }
 

@@ -23,7 +23,7 @@ use std::fmt::Write as _;
 
 use symbolic::smt::{lit, real_literal};
 use serde::{Deserialize, Serialize};
-use symbolic::op::IntervalBox;
+use symbolic::op::{IntervalBox, Linearity};
 use symbolic::{Graph, Id, Interval, Op};
 
 /// Why a box has no lemma file.
@@ -602,10 +602,10 @@ fn lin_term(form: &[f64]) -> String {
 /// constant operand (so its lemma is a linear query).
 fn linear_node(g: &Graph, op: Op, a: Id, b: Id) -> bool {
     let is_const = |i: Id| matches!(g.node(i).op, Op::Const(_));
-    match op {
-        Op::Add | Op::Sub | Op::Neg => true,
-        Op::Mul => a != b && (is_const(a) || is_const(b)),
-        _ => false,
+    match op.linearity() {
+        Linearity::Linear => true,
+        Linearity::Bilinear => a != b && (is_const(a) || is_const(b)),
+        Linearity::Nonlinear | Linearity::Leaf => false,
     }
 }
 
