@@ -286,10 +286,10 @@ impl Graph {
         let mut out = String::new();
         let name = |id: Id| -> String {
             let n = self.node(id);
-            match n.op {
-                Op::Const(bits) => format!("{:?}", f64::from_bits(bits)),
-                Op::Var(i) => self.var_name(i),
-                _ => format!("t{}", id.0),
+            match (n.op.const_value(), n.op.var_index()) {
+                (Some(v), _) => format!("{v:?}"),
+                (None, Some(i)) => self.var_name(i),
+                (None, None) => format!("t{}", id.0),
             }
         };
         for id in &order {

@@ -152,12 +152,7 @@ impl Op {
     /// `this` is reused where the derivative is expressed through the value
     /// (`d tanh = 1 − this²`, `d exp = this`, `d sqrt = 0.5 / this`,
     /// `d/db (a/b) = −this/b`).
-    pub fn der<D: Domain + ?Sized>(
-        self,
-        d: &mut D,
-        this: &D::Val,
-        args: &[D::Val],
-    ) -> [D::Val; 2] {
+    pub fn der<D: Domain + ?Sized>(self, d: &mut D, this: &D::Val, args: &[D::Val]) -> [D::Val; 2] {
         let zero = d.constant(0.0);
         match self {
             Op::Const(_) | Op::Var(_) => [zero.clone(), zero],
@@ -318,14 +313,31 @@ impl Op {
             Op::Const(_) | Op::Var(_) => Linearity::Leaf,
             Op::Add | Op::Sub | Op::Neg => Linearity::Linear,
             Op::Mul => Linearity::Bilinear,
-            Op::Div
+            Op::Div | Op::Powi(_) | Op::Sqrt | Op::Abs | Op::Tanh | Op::Sin | Op::Cos | Op::Exp => {
+                Linearity::Nonlinear
+            }
+        }
+    }
+
+    /// The increasing transcendental functions written through `exp`
+    /// (`tanh x = 1 − 2/(exp(2x) + 1)`), for writers that state their facts
+    /// through `exp`; `None` for every other op.
+    pub fn exp_based(self) -> Option<ExpBased> {
+        match self {
+            Op::Tanh => Some(ExpBased::Tanh),
+            Op::Exp => Some(ExpBased::Exp),
+            Op::Const(_)
+            | Op::Var(_)
+            | Op::Add
+            | Op::Sub
+            | Op::Mul
+            | Op::Div
+            | Op::Neg
             | Op::Powi(_)
             | Op::Sqrt
             | Op::Abs
-            | Op::Tanh
             | Op::Sin
-            | Op::Cos
-            | Op::Exp => Linearity::Nonlinear,
+            | Op::Cos => None,
         }
     }
 
@@ -342,6 +354,25 @@ impl Op {
             | Op::Neg
             | Op::Powi(_)
             | Op::Abs => false,
+        }
+    }
+}
+
+/// The increasing transcendental functions written through `exp` (see [`Op::exp_based`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum ExpBased {
+    /// `tanh`, as `1 − 2/(exp(2x) + 1)`.
+    Tanh,
+    /// `exp`.
+    Exp,
+}
+
+impl ExpBased {
+    /// The op.
+    pub fn op(self) -> Op {
+        match self {
+            ExpBased::Tanh => Op::Tanh,
+            ExpBased::Exp => Op::Exp,
         }
     }
 }

@@ -255,7 +255,10 @@ impl Domain for Chunk<'_> {
     fn var(&mut self, i: u32) -> u32 {
         let (k, n_vars) = (self.k, self.n_vars);
         let col = &self.xs[self.start * n_vars + i as usize..];
-        for (j, d) in self.slots[k * CHUNK..k * CHUNK + self.c].iter_mut().enumerate() {
+        for (j, d) in self.slots[k * CHUNK..k * CHUNK + self.c]
+            .iter_mut()
+            .enumerate()
+        {
             *d = col[j * n_vars];
         }
         k as u32

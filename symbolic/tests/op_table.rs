@@ -120,7 +120,10 @@ fn interval_apply_encloses_samples() {
         Interval::point(0.25)
     );
     assert_eq!(Op::Var(0).apply(&mut IntervalBox(&b), &[]), b[0]);
-    assert_eq!(Op::Var(1).apply(&mut IntervalBox(&b), &[]), Interval::ENTIRE);
+    assert_eq!(
+        Op::Var(1).apply(&mut IntervalBox(&b), &[]),
+        Interval::ENTIRE
+    );
 }
 
 /// Generic code over the trait: one expression, written once, in two domains.
@@ -174,7 +177,10 @@ fn smt_terms_of_every_op_parse_in_z3() {
             .map(|r| format!("(<= {r} 1000.0)"))
             .collect::<Vec<_>>()
             .join(" ");
-        s.push_str(&format!("(assert {})\n(exit)\n", t.wrap(&format!("(and {conj})"))));
+        s.push_str(&format!(
+            "(assert {})\n(exit)\n",
+            t.wrap(&format!("(and {conj})"))
+        ));
         let dir = std::env::temp_dir().join(format!("op_table_{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join(format!("{dialect:?}.smt2"));

@@ -483,8 +483,7 @@ pub fn node_forms(g: &Graph, roots: &[Id], b: &[Interval]) -> Vec<NodeForm> {
     let mut out = Vec::with_capacity(tape.len());
     let mut tmp = vec![0.0; w];
     for (k, ins) in tape.tape.instrs().iter().enumerate() {
-        let (iv, fallback) =
-            forward_node(ins.op, ins.a, ins.b, k, n, b, &mut aff, &ivs, &mut tmp);
+        let (iv, fallback) = forward_node(ins.op, ins.a, ins.b, k, n, b, &mut aff, &ivs, &mut tmp);
         ivs.push(iv);
         out.push(NodeForm {
             id: ids[k],

@@ -25,7 +25,7 @@
 use std::collections::BTreeSet;
 use std::fmt;
 
-use symbolic::op::{Definedness, Op};
+use symbolic::op::Definedness;
 use symbolic::plant::PlantIr;
 use symbolic::{Graph, Id, Interval};
 
@@ -483,10 +483,7 @@ fn check_plant(
     let occurs = |root: Id| -> BTreeSet<usize> {
         g.reachable(&[root])
             .into_iter()
-            .filter_map(|id| match g.node(id).op {
-                Op::Var(k) => Some(k as usize),
-                _ => None,
-            })
+            .filter_map(|id| g.node(id).op.var_index().map(|k| k as usize))
             .collect()
     };
     let row_vars: Vec<BTreeSet<usize>> = (0..n)

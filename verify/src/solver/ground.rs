@@ -25,13 +25,13 @@
 
 use std::fmt::Write as _;
 
-use symbolic::smt::short_lit as lit;
 use symbolic::op::Linearity;
+use symbolic::smt::short_lit as lit;
 use symbolic::{Graph, Id, Interval, Op};
 
 use super::lemmas::{
-    check_bounded, form_finite, node_intervals, BoxLemmas, Fact, FactFn, FactMap, LemmaError, RootArgument,
-    TANH_CLAMP,
+    check_bounded, form_finite, node_intervals, BoxLemmas, Fact, FactFn, FactMap, LemmaError,
+    RootArgument, TANH_CLAMP,
 };
 
 /// Logic and shared macros, sent once per solver process.
@@ -660,7 +660,7 @@ fn interval_section(
                 )
             }
             op @ (Op::Tanh | Op::Exp) => {
-                let fact_fn = FactFn::of(op).expect("tanh and exp state facts");
+                let fact_fn = op.exp_based().expect("tanh and exp state facts");
                 let cv = iv[n.args[0].index()];
                 if n.op == Op::Exp && (cv.lo.abs() > 700.0 || cv.hi.abs() > 700.0) {
                     return Err(LemmaError::Unsupported {

@@ -21,9 +21,9 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use symbolic::smt::{lit, real_literal};
 use serde::{Deserialize, Serialize};
 use symbolic::op::{IntervalBox, Linearity};
+use symbolic::smt::{lit, real_literal};
 use symbolic::{Graph, Id, Interval, Op};
 
 /// Why a box has no lemma file.
@@ -148,45 +148,9 @@ fn exp_enclosure(x: f64, tol: f64) -> String {
     s
 }
 
-/// The functions facts are stated about: the monotone transcendental ops
+/// The functions facts are stated about: the increasing transcendental ops
 /// whose lemmas go through `exp` (tanh and exp itself).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-pub(super) enum FactFn {
-    /// `tanh`, as `1 − 2/(exp(2x) + 1)`.
-    Tanh,
-    /// `exp`.
-    Exp,
-}
-
-impl FactFn {
-    /// The fact function of `op`, if facts are stated about it.
-    pub(super) fn of(op: Op) -> Option<FactFn> {
-        match op {
-            Op::Tanh => Some(FactFn::Tanh),
-            Op::Exp => Some(FactFn::Exp),
-            Op::Const(_)
-            | Op::Var(_)
-            | Op::Add
-            | Op::Sub
-            | Op::Mul
-            | Op::Div
-            | Op::Neg
-            | Op::Powi(_)
-            | Op::Sqrt
-            | Op::Abs
-            | Op::Sin
-            | Op::Cos => None,
-        }
-    }
-
-    /// The op.
-    pub(super) fn op(self) -> Op {
-        match self {
-            FactFn::Tanh => Op::Tanh,
-            FactFn::Exp => Op::Exp,
-        }
-    }
-}
+pub(super) use symbolic::op::ExpBased as FactFn;
 
 /// A fact `f(p) ≥ q` (lower) or `f(p) ≤ q` (upper) for `f` = tanh or exp.
 #[derive(Clone, Copy, Debug, PartialEq, PartialOrd)]
@@ -460,7 +424,7 @@ fn interval_section(
                 expr = "s".into();
             }
             op @ (Op::Tanh | Op::Exp) => {
-                let fact_fn = FactFn::of(op).expect("tanh and exp state facts");
+                let fact_fn = op.exp_based().expect("tanh and exp state facts");
                 check_bounded(g, id, y)?;
                 let c = n.args[0];
                 let cv = iv[c.index()];

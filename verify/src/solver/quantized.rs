@@ -107,7 +107,11 @@ pub fn intervals(g: &Graph, roots: &[Id], bx: &[Interval], bits: u32) -> Vec<Int
         let args = [val[n.args[0].index()], val[n.args[1].index()]];
         let v = n.op.apply(&mut IntervalBox(bx), &args);
         // leaves are exact (the box's ends, constants); results are rounded
-        val[id.index()] = if n.op.arity() == 0 { v } else { outward(v, bits) };
+        val[id.index()] = if n.op.arity() == 0 {
+            v
+        } else {
+            outward(v, bits)
+        };
     }
     val
 }
