@@ -196,6 +196,7 @@ fn interval_mode(iv: Interval, out: &mut [f64]) {
 }
 
 /// One affine operation; returns false to request the interval fallback.
+#[inline]
 fn step(
     op: Op,
     n: usize,
@@ -243,6 +244,7 @@ struct AffineStep<'a> {
 
 impl<'a> AffineStep<'a> {
     /// The operand form `f` names.
+    #[inline]
     fn form(&self, f: &Form) -> &'a [f64] {
         match f {
             Form::A => self.xa,
@@ -251,6 +253,7 @@ impl<'a> AffineStep<'a> {
         }
     }
 
+    #[inline]
     fn done(ok: bool) -> Form {
         if ok {
             Form::Written
@@ -260,6 +263,7 @@ impl<'a> AffineStep<'a> {
     }
 
     /// `x + sg·y` (sg = ±1: exact), each rounded coefficient's error added.
+    #[inline]
     fn add_signed(&mut self, a: &Form, b: &Form, sg: f64) -> Form {
         let (n, xa, xb) = (self.n, self.form(a), self.form(b));
         let e = n + 1;
@@ -275,6 +279,7 @@ impl<'a> AffineStep<'a> {
     }
 
     /// `-x` (exact; the error term is kept).
+    #[inline]
     fn negate(&mut self, x: &[f64]) -> Form {
         let e = self.n + 1;
         for j in 0..=e {
@@ -284,6 +289,7 @@ impl<'a> AffineStep<'a> {
     }
 
     /// A smooth unary `f` with `f(c)` enclosed by `fc` and `f'` by `d`.
+    #[inline]
     fn smooth(&mut self, x: &[f64], fc: Interval, d: Interval) -> Form {
         Self::done(unary(self.n, x, fc, d, self.out))
     }
@@ -291,22 +297,27 @@ impl<'a> AffineStep<'a> {
 
 impl Domain for AffineStep<'_> {
     type Val = Form;
+    #[inline]
     fn constant(&mut self, v: f64) -> Form {
         self.out[0] = v;
         Form::Written
     }
+    #[inline]
     fn var(&mut self, i: u32) -> Form {
         let (m, r) = mid_rad(self.bx[i as usize]);
         self.out[0] = m;
         self.out[1 + i as usize] = r;
         Form::Written
     }
+    #[inline]
     fn add(&mut self, a: &Form, b: &Form) -> Form {
         self.add_signed(a, b, 1.0)
     }
+    #[inline]
     fn sub(&mut self, a: &Form, b: &Form) -> Form {
         self.add_signed(a, b, -1.0)
     }
+    #[inline]
     fn mul(&mut self, a: &Form, b: &Form) -> Form {
         let (xa, xb) = (self.form(a), self.form(b));
         if self.same {
@@ -316,6 +327,7 @@ impl Domain for AffineStep<'_> {
         }
         Form::Written
     }
+    #[inline]
     fn div(&mut self, a: &Form, b: &Form) -> Form {
         // x / y = x · (1/y)
         let (n, xa, xb) = (self.n, self.form(a), self.form(b));
@@ -336,10 +348,12 @@ impl Domain for AffineStep<'_> {
         mul(n, xa, &r, self.out);
         Form::Written
     }
+    #[inline]
     fn neg(&mut self, a: &Form) -> Form {
         let x = self.form(a);
         self.negate(x)
     }
+    #[inline]
     fn powi(&mut self, a: &Form, k: i32) -> Form {
         let xa = self.form(a);
         if k == 2 {
@@ -350,6 +364,7 @@ impl Domain for AffineStep<'_> {
         let d = Interval::point(k as f64) * x.powi(k - 1);
         self.smooth(xa, Interval::point(xa[0]).powi(k), d)
     }
+    #[inline]
     fn sqrt(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
         let x = range(xa);
@@ -359,6 +374,7 @@ impl Domain for AffineStep<'_> {
         let d = Interval::point(0.5) / x.sqrt();
         self.smooth(xa, Interval::point(xa[0]).sqrt(), d)
     }
+    #[inline]
     fn abs(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
         let x = range(xa);
@@ -371,6 +387,7 @@ impl Domain for AffineStep<'_> {
             Form::Fallback
         }
     }
+    #[inline]
     fn tanh(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
         let t = range(xa).tanh();
@@ -381,14 +398,17 @@ impl Domain for AffineStep<'_> {
         };
         self.smooth(xa, Interval::point(xa[0]).tanh(), d)
     }
+    #[inline]
     fn sin(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
         self.smooth(xa, Interval::point(xa[0]).sin(), range(xa).cos())
     }
+    #[inline]
     fn cos(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
         self.smooth(xa, Interval::point(xa[0]).cos(), -range(xa).sin())
     }
+    #[inline]
     fn exp(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
         self.smooth(xa, Interval::point(xa[0]).exp(), range(xa).exp())
