@@ -125,7 +125,7 @@ impl Op {
     /// The value of `op(args)` in the domain `d`: the one dispatch from op to
     /// the domain's primitive. `args` holds the children's values (`arity()`
     /// of them are read; leaves read none).
-    #[inline]
+    #[inline(always)]
     pub fn apply<D: Domain + ?Sized>(self, d: &mut D, args: &[D::Val]) -> D::Val {
         match self {
             Op::Const(bits) => d.constant(f64::from_bits(bits)),
