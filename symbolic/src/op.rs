@@ -679,27 +679,27 @@ impl<D: Domain> Domain for Dual<'_, D> {
         self.lift(Op::Div, &[a.clone(), b.clone()])
     }
     fn neg(&mut self, a: &Self::Val) -> Self::Val {
-        self.lift(Op::Neg, &[a.clone()])
+        self.lift(Op::Neg, std::slice::from_ref(a))
     }
     fn powi(&mut self, a: &Self::Val, k: i32) -> Self::Val {
-        self.lift(Op::Powi(k), &[a.clone()])
+        self.lift(Op::Powi(k), std::slice::from_ref(a))
     }
     fn sqrt(&mut self, a: &Self::Val) -> Self::Val {
-        self.lift(Op::Sqrt, &[a.clone()])
+        self.lift(Op::Sqrt, std::slice::from_ref(a))
     }
     fn abs(&mut self, a: &Self::Val) -> Self::Val {
-        self.lift(Op::Abs, &[a.clone()])
+        self.lift(Op::Abs, std::slice::from_ref(a))
     }
     fn tanh(&mut self, a: &Self::Val) -> Self::Val {
-        self.lift(Op::Tanh, &[a.clone()])
+        self.lift(Op::Tanh, std::slice::from_ref(a))
     }
     fn sin(&mut self, a: &Self::Val) -> Self::Val {
-        self.lift(Op::Sin, &[a.clone()])
+        self.lift(Op::Sin, std::slice::from_ref(a))
     }
     fn cos(&mut self, a: &Self::Val) -> Self::Val {
-        self.lift(Op::Cos, &[a.clone()])
+        self.lift(Op::Cos, std::slice::from_ref(a))
     }
     fn exp(&mut self, a: &Self::Val) -> Self::Val {
-        self.lift(Op::Exp, &[a.clone()])
+        self.lift(Op::Exp, std::slice::from_ref(a))
     }
 }

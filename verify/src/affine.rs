@@ -282,9 +282,10 @@ impl<'a> AffineStep<'a> {
     #[inline]
     fn negate(&mut self, x: &[f64]) -> Form {
         let e = self.n + 1;
-        for j in 0..=e {
-            self.out[j] = if j == e { x[j] } else { -x[j] };
+        for (o, &v) in self.out[..e].iter_mut().zip(&x[..e]) {
+            *o = -v;
         }
+        self.out[e] = x[e];
         Form::Written
     }
 
