@@ -12,8 +12,9 @@
 //! agree bit for bit. The writer (`emit::rust`) only prints this IR.
 
 use crate::nn::{ClfTerms, ModelFile, ShapeError};
+use crate::op::{Domain, F64Point};
 use crate::simplify::{simplify, Limits, SimplifyReport};
-use crate::{Graph, Id, Op, Tape};
+use crate::{Graph, Id, Tape};
 
 /// Simplifier limits that make emission deterministic: iteration and node
 /// limits only, the time limit set out of reach.
@@ -156,23 +157,69 @@ pub struct ControllerTapes {
     math: MathLib,
 }
 
-/// Evaluate one op with the chosen elementary functions.
-#[inline]
-pub fn eval_op(math: MathLib, op: Op, a: f64, b: f64) -> f64 {
-    if math == MathLib::Std {
-        return op.eval(a, b);
+/// f64 arithmetic with the runtime crate's elementary functions at the
+/// point `x`: the arithmetic of the generated crate, op for op (the std
+/// functions are [`F64Point`]).
+#[derive(Clone, Copy, Debug)]
+pub struct RuntimeF64<'a>(pub &'a [f64]);
+
+impl Domain for RuntimeF64<'_> {
+    type Val = f64;
+    #[inline]
+    fn constant(&mut self, v: f64) -> f64 {
+        v
     }
-    match op {
-        Op::Powi(k) => runtime::powi(a, k),
-        Op::Sqrt => runtime::sqrt(a),
-        Op::Abs => runtime::abs(a),
-        Op::Tanh => runtime::tanh(a),
-        Op::Sin => runtime::sin(a),
-        Op::Cos => runtime::cos(a),
-        Op::Exp => runtime::exp(a),
-        Op::Const(_) | Op::Var(_) | Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Neg => {
-            op.eval(a, b)
-        }
+    #[inline]
+    fn var(&mut self, i: u32) -> f64 {
+        F64Point(self.0).var(i)
+    }
+    #[inline]
+    fn add(&mut self, a: &f64, b: &f64) -> f64 {
+        a + b
+    }
+    #[inline]
+    fn sub(&mut self, a: &f64, b: &f64) -> f64 {
+        a - b
+    }
+    #[inline]
+    fn mul(&mut self, a: &f64, b: &f64) -> f64 {
+        a * b
+    }
+    #[inline]
+    fn div(&mut self, a: &f64, b: &f64) -> f64 {
+        a / b
+    }
+    #[inline]
+    fn neg(&mut self, a: &f64) -> f64 {
+        -a
+    }
+    #[inline]
+    fn powi(&mut self, a: &f64, k: i32) -> f64 {
+        runtime::powi(*a, k)
+    }
+    #[inline]
+    fn sqrt(&mut self, a: &f64) -> f64 {
+        runtime::sqrt(*a)
+    }
+    #[inline]
+    fn abs(&mut self, a: &f64) -> f64 {
+        runtime::abs(*a)
+    }
+    #[inline]
+    fn tanh(&mut self, a: &f64) -> f64 {
+        runtime::tanh(*a)
+    }
+    #[inline]
+    fn sin(&mut self, a: &f64) -> f64 {
+        runtime::sin(*a)
+    }
+    #[inline]
+    fn cos(&mut self, a: &f64) -> f64 {
+        runtime::cos(*a)
+    }
+    #[inline]
+    fn exp(&mut self, a: &f64) -> f64 {
+        runtime::exp(*a)
     }
 }
 
@@ -189,28 +236,34 @@ pub struct SlotTape {
 impl SlotTape {
     /// Compile `roots` of `g`.
     pub fn new(g: &Graph, roots: &[Id]) -> Self {
-        let order = g.reachable(roots);
-        let outputs = roots
-            .iter()
-            .map(|r| order.binary_search(r).expect("root is reachable") as u32)
-            .collect();
-        SlotTape {
-            tape: Tape::new(g, roots),
-            outputs,
-        }
+        let tape = Tape::new(g, roots);
+        let outputs = tape.outputs().to_vec();
+        SlotTape { tape, outputs }
     }
 }
 
 /// Run `tape` at `x` with `math`, writing the outputs into `out`.
 pub fn eval_tape(tape: &SlotTape, math: MathLib, x: &[f64], scratch: &mut [f64], out: &mut [f64]) {
-    let (outputs, tape) = (&tape.outputs, &tape.tape);
-    for (k, ins) in tape.instrs().iter().enumerate() {
-        scratch[k] = match ins.op {
-            Op::Var(i) => x[i as usize],
-            op => eval_op(math, op, scratch[ins.a as usize], scratch[ins.b as usize]),
-        };
+    match math {
+        MathLib::Std => run_tape(tape, &mut F64Point(x), scratch, out),
+        MathLib::Runtime => run_tape(tape, &mut RuntimeF64(x), scratch, out),
     }
-    for (o, &s) in out.iter_mut().zip(outputs) {
+}
+
+/// The tape's instructions in order through the op table over `d`.
+#[inline]
+fn run_tape<D: Domain<Val = f64>>(
+    tape: &SlotTape,
+    d: &mut D,
+    scratch: &mut [f64],
+    out: &mut [f64],
+) {
+    for (k, ins) in tape.tape.instrs().iter().enumerate() {
+        scratch[k] = ins
+            .op
+            .apply(d, &[scratch[ins.a as usize], scratch[ins.b as usize]]);
+    }
+    for (o, &s) in out.iter_mut().zip(&tape.outputs) {
         *o = scratch[s as usize];
     }
 }

@@ -10,7 +10,7 @@
 //!    (macros, up to the degree the box needs);
 //! 3. one parameterless `define-fun` per stated number: `l<id>`, `u<id>` (a
 //!    node's interval), `c<id>`, `g<id>_<j>`, `e<id>` (its affine form), each
-//!    written once as an exact literal ([`emit::smt::short_literal`]);
+//!    written once as an exact literal ([`symbolic::smt::short_literal`]);
 //! 4. per section (end-point facts, interval steps, affine steps, conditions)
 //!    one `(assert (not (and C_1 … C_k)))` between `(push 1)` and `(pop 1)`
 //!    followed by `(check-sat)`: `unsat` means every `C_i` is true;
@@ -25,12 +25,13 @@
 
 use std::fmt::Write as _;
 
-use emit::smt::short_lit as lit;
+use symbolic::op::Linearity;
+use symbolic::smt::short_lit as lit;
 use symbolic::{Graph, Id, Interval, Op};
 
 use super::lemmas::{
-    check_bounded, form_finite, node_intervals, BoxLemmas, Fact, FactMap, LemmaError, RootArgument,
-    TANH_CLAMP,
+    check_bounded, form_finite, node_intervals, BoxLemmas, Fact, FactFn, FactMap, LemmaError,
+    RootArgument, TANH_CLAMP,
 };
 
 /// Logic and shared macros, sent once per solver process.
@@ -368,7 +369,10 @@ fn fact_conjunct(f: &Fact, taylor: &mut usize) -> String {
         parts.push(format!("(= (+ {} {}) {})", lit(x0), lit(y), lit(ax)));
     }
     // the point itself: |x| = 2|p| (tanh) or |p| (exp), checked too
-    let two = if f.op == Op::Tanh { "2.0" } else { "1.0" };
+    let two = match f.op {
+        FactFn::Tanh => "2.0",
+        FactFn::Exp => "1.0",
+    };
     let ap = if f.p < 0.0 {
         format!("(- {})", lit(f.p))
     } else {
@@ -407,8 +411,8 @@ fn fact_conjunct(f: &Fact, taylor: &mut usize) -> String {
         (false, false) => format!("(/ 1.0 {})", lo_g()),
     };
     let value = match f.op {
-        Op::Tanh => format!("(- 1.0 (/ 2.0 (+ {e} 1.0)))"),
-        _ => e,
+        FactFn::Tanh => format!("(- 1.0 (/ 2.0 (+ {e} 1.0)))"),
+        FactFn::Exp => e,
     };
     let q = lit(f.q);
     parts.push(if f.lower {
@@ -424,12 +428,14 @@ fn fact_conjunct(f: &Fact, taylor: &mut usize) -> String {
 fn linear(g: &Graph, id: Id) -> Option<Option<usize>> {
     let n = g.node(id);
     let is_const = |i: Id| matches!(g.node(i).op, Op::Const(_));
-    match n.op {
-        Op::Add | Op::Sub | Op::Neg => Some(None),
-        Op::Mul if n.args[0] != n.args[1] && is_const(n.args[1]) != is_const(n.args[0]) => {
+    match n.op.linearity() {
+        Linearity::Linear => Some(None),
+        Linearity::Bilinear
+            if n.args[0] != n.args[1] && is_const(n.args[1]) != is_const(n.args[0]) =>
+        {
             Some(Some(if is_const(n.args[0]) { 0 } else { 1 }))
         }
-        _ => None,
+        Linearity::Bilinear | Linearity::Nonlinear | Linearity::Leaf => None,
     }
 }
 
@@ -606,7 +612,7 @@ fn interval_section(
             }
             Op::Powi(k) => {
                 let cv = iv[n.args[0].index()];
-                let (pa, pb) = (emit::smt::power(&la, k), emit::smt::power(&ua, k));
+                let (pa, pb) = (symbolic::smt::power(&la, k), symbolic::smt::power(&ua, k));
                 if k == 0 {
                     within("1.0")
                 } else if k % 2 != 0 && k > 0 {
@@ -653,7 +659,8 @@ fn interval_section(
                     "(<= 0.0 {la}) (or (<= {lo} 0.0) (<= (* {lo} {lo}) {la})) (<= 0.0 {hi}) (<= {ua} (* {hi} {hi}))"
                 )
             }
-            Op::Tanh | Op::Exp => {
+            op @ (Op::Tanh | Op::Exp) => {
+                let fact_fn = op.exp_based().expect("tanh and exp state facts");
                 let cv = iv[n.args[0].index()];
                 if n.op == Op::Exp && (cv.lo.abs() > 700.0 || cv.hi.abs() > 700.0) {
                     return Err(LemmaError::Unsupported {
@@ -679,7 +686,7 @@ fn interval_section(
                         parts.push(format!("(<= {} {la})", lit(p)));
                     }
                     w.fact(Fact {
-                        op: n.op,
+                        op: fact_fn,
                         p,
                         q: y.lo,
                         lower: true,
@@ -693,7 +700,7 @@ fn interval_section(
                         parts.push(format!("(<= {ua} {})", lit(p)));
                     }
                     w.fact(Fact {
-                        op: n.op,
+                        op: fact_fn,
                         p,
                         q: y.hi,
                         lower: false,
@@ -978,7 +985,7 @@ fn affine_section(
                     "(- 1.0)".to_string()
                 } else {
                     w.fact(Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: st.range.lo,
                         q: st.t.lo,
                         lower: true,
@@ -989,7 +996,7 @@ fn affine_section(
                     "1.0".to_string()
                 } else {
                     w.fact(Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: st.range.hi,
                         q: st.t.hi,
                         lower: false,
@@ -1010,7 +1017,7 @@ fn affine_section(
                 // tanh(c_a) ∈ fc (facts at the centre)
                 for (q, lower) in [(st.fc.lo, true), (st.fc.hi, false)] {
                     w.fact(Fact {
-                        op: Op::Tanh,
+                        op: FactFn::Tanh,
                         p: ca,
                         q,
                         lower,

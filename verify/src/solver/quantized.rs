@@ -17,6 +17,7 @@
 //! prove a root, the writer uses the prover's numbers instead
 //! ([`super::ground::box_lemmas`]).
 
+use symbolic::op::IntervalBox;
 use symbolic::{Graph, Id, Interval, Op};
 
 use crate::affine::{centre_radius, form_range, step_form, NodeForm, TanhStep};
@@ -103,13 +104,13 @@ pub fn intervals(g: &Graph, roots: &[Id], bx: &[Interval], bits: u32) -> Vec<Int
     let mut val = vec![Interval::ENTIRE; g.len()];
     for id in g.reachable(roots) {
         let n = g.node(id);
-        val[id.index()] = match n.op {
-            Op::Var(i) => bx[i as usize],
-            Op::Const(bits) => Interval::point(f64::from_bits(bits)),
-            op => outward(
-                op.interval(val[n.args[0].index()], val[n.args[1].index()]),
-                bits,
-            ),
+        let args = [val[n.args[0].index()], val[n.args[1].index()]];
+        let v = n.op.apply(&mut IntervalBox(bx), &args);
+        // leaves are exact (the box's ends, constants); results are rounded
+        val[id.index()] = if n.op.arity() == 0 {
+            v
+        } else {
+            outward(v, bits)
         };
     }
     val
@@ -221,7 +222,7 @@ mod tests {
         assert!(d <= v && v <= u && d < u);
         assert!(d <= n && n <= u);
         for x in [d, u, n] {
-            let (m, _) = emit::smt::dyadic_parts(x).unwrap();
+            let (m, _) = symbolic::smt::dyadic_parts(x).unwrap();
             assert!(m.unsigned_abs() < 1 << 20, "{x:e}: mantissa {m}");
         }
         assert_eq!(round_bits(-0.75, 20, Dir::Down), -0.75);

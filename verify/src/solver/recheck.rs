@@ -44,7 +44,7 @@ pub enum RecheckError {
     Certify(#[from] CertifyError),
     /// Printing a query.
     #[error(transparent)]
-    Smt(#[from] emit::smt::SmtError),
+    Smt(#[from] symbolic::smt::SmtError),
 }
 
 /// How a proved certificate is re-checked box by box.
