@@ -9,10 +9,14 @@
 //! the IR builder ([`Graph`], so derivatives are new nodes), forward-mode
 //! duals over any of them ([`Dual`]), and, outside this module, egg nodes
 //! (`simplify`), SMT-LIB terms (`smt`), batched f64 chunks (`tape`), affine
-//! forms (`verify::affine`) and Rust tokens (`emit::rust`). Names (infix,
-//! function, SMT-LIB, uninterpreted-function) are declared here once. No
-//! match over [`Op`] anywhere has a wildcard arm, so adding an op fails to
-//! compile until every domain and every table handles it.
+//! forms (`verify::affine`), Rust tokens (`emit::rust`) and the per-box
+//! lemma writers' interval steps (`verify::solver::{ground, lemmas}`). Names
+//! (infix, function, SMT-LIB, uninterpreted-function) are declared here
+//! once. A new op fails to compile until [`Domain`] has its method, so every
+//! domain must give it a meaning; the few partial matches left elsewhere
+//! (the lemma writers' affine sections, which accept only the ops that have
+//! an affine lemma and reject the rest; docs/architecture.md) refuse an op
+//! they do not know rather than give it one.
 
 use crate::graph::{Graph, Id};
 use crate::interval::Interval;
