@@ -24,12 +24,6 @@ use crate::graph::{Graph, Id};
 use crate::hash::sha256_hex;
 use crate::nn::{ModelFile, ShapeError};
 use crate::plant::{lifted_decrease, ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch};
-use crate::simplify::{simplify, SimplifyReport};
-
-/// Whether the build simplifies the conditions' gradients in a second egg
-/// run (deterministic limits): they feed only the prover's mean-value form,
-/// and a smaller gradient tape makes that form faster.
-pub const SIMPLIFY_GRADIENTS: bool = true;
 
 /// Format tag at the start of [`CompiledArtifact::bytes`].
 pub const ARTIFACT_FORMAT: &str = "koopcert-artifact/1";
@@ -64,8 +58,6 @@ pub struct ConditionIr {
     pub roots: [Id; 4],
     /// `grads[k][i] = ∂ roots[k] / ∂ x_i`.
     pub grads: Vec<Vec<Id>>,
-    /// The report of the gradients' egg run, if [`SIMPLIFY_GRADIENTS`].
-    pub gradient_report: Option<SimplifyReport>,
 }
 
 /// One model's compiled artifact (see the module docs).
@@ -119,22 +111,12 @@ impl CompiledArtifact {
         let [sq, norm] = lifted_decrease(&mut g, a, &b, u_bar);
         let roots = [neg_v, a, sq, norm];
         let grads: Vec<Vec<Id>> = roots.iter().map(|&r| g.grad(r, &x)).collect();
-        let (g, grads, gradient_report) = if SIMPLIFY_GRADIENTS {
-            // the second egg run: the gradients only (the roots stay the
-            // composed shipped expressions); they only feed the mean-value form
-            let flat: Vec<Id> = grads.iter().flatten().copied().collect();
-            let s = simplify(&g, &flat, &deterministic_limits());
-            let mut g = g;
-            let vars = g.vars();
-            let flat = g.import(&s.graph, &s.roots, &vars);
-            let n = x.len().max(1);
-            let grads = flat.chunks(n).map(<[Id]>::to_vec).collect();
-            (g, grads, Some(s.report))
-        } else {
-            (g, grads, None)
-        };
+        // the gradients are differentiated from the composed, already
+        // simplified expressions and not simplified again: one egg run per
+        // build (measured on the pendulum fixture: the same boxes, leaves and
+        // ROA, prover time within noise, the closed-loop search 15 % faster
+        // for the shorter build)
         let conditions = ConditionIr {
-            gradient_report,
             graph: g,
             x,
             z,
