@@ -109,8 +109,7 @@ pub fn report_recheck(rep: &CertificateRecheck) -> anyhow::Result<()> {
 fn check_controller(
     dir: &std::path::Path,
     cert: &verify::Certificate,
-    model: &symbolic::nn::ModelFile,
-    plant: Option<&symbolic::plant::PlantIr>,
+    art: &symbolic::artifact::CompiledArtifact,
 ) -> anyhow::Result<()> {
     let Some(hash) = &cert.artifact_sha256 else {
         anyhow::bail!("--controller: the certificate records no artifact hash");
@@ -118,16 +117,6 @@ fn check_controller(
     let lib_path = dir.join("src/lib.rs");
     let lib = std::fs::read_to_string(&lib_path)
         .with_context(|| format!("cannot read {}", lib_path.display()))?;
-    let law = cert
-        .closed_loop
-        .as_ref()
-        .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
-    let plant = if cert.closed_loop.is_some() {
-        plant
-    } else {
-        None
-    };
-    let art = symbolic::artifact::CompiledArtifact::build(model, plant, law)?;
     let expressions = emit::rust::expression_source(&art.controller)?;
     let hash_line = format!("pub const ARTIFACT_SHA256: &str = \"{hash}\";");
     anyhow::ensure!(
@@ -215,7 +204,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     if let Some(dir) = &args.controller {
-        check_controller(dir, &cert, &model, plant)?;
+        // the artifact check above rebuilt it; no problems means it exists
+        let art = arep
+            .artifact
+            .as_ref()
+            .context("--controller: the artifact could not be rebuilt")?;
+        check_controller(dir, &cert, art)?;
     }
     if cert.closed_loop.is_none() {
         if let Some(why) = &cert.no_closed_loop {

@@ -608,8 +608,11 @@ fn check_cl_leaf(
 }
 
 /// The outcome of checking a certificate's compiled artifact.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default)]
 pub struct ArtifactCheck {
+    /// The artifact rebuilt from the model (and the plant); `None` when it
+    /// could not be rebuilt (then `problems` says why).
+    pub artifact: Option<symbolic::artifact::CompiledArtifact>,
     /// The hash the certificate records (`None`: written before artifacts existed).
     pub recorded: Option<String>,
     /// The hash of the artifact rebuilt from the model (and the plant).
@@ -700,5 +703,6 @@ pub fn check_artifact(
             }
         }
     }
+    rep.artifact = Some(art);
     rep
 }
