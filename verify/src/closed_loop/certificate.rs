@@ -1,0 +1,150 @@
+//! The closed-loop section of `certificate.json`, its claim text and the
+//! whole-region dReal query.
+
+use super::*;
+
+/// The closed-loop section of `certificate.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClosedLoopCertificate {
+    /// `proved` (a level `c > c_r` is certified), `counterexample` or `unknown`.
+    pub verdict: crate::prover::VerdictKind,
+    /// Why the verdict is not `proved` (empty otherwise).
+    pub reason: String,
+    /// The claim in words.
+    pub claim: String,
+    /// The deployed law (the controller crate's `control`).
+    pub law: ControlLaw,
+    /// The certified level c of `Ω_c = {x ∈ X : W(x) ≤ c}`.
+    pub c: Option<f64>,
+    /// Proved upper bound of W over the closed ball `‖x‖ ≤ r`.
+    pub c_r: f64,
+    /// Radius of the ball.
+    pub r: f64,
+    /// The input bound ū.
+    pub u_bar: f64,
+    /// What limits c.
+    pub limited_by: String,
+    /// Certified volume of Ω_c (leaves proved inside it) in % of X, a lower bound.
+    pub certified_roa_percent: f64,
+    /// Sampled volume of Ω_c in % of X.
+    pub sampled_roa_percent: f64,
+    /// Number of uniform samples behind `sampled_roa_percent`.
+    pub samples: usize,
+    /// Largest proved upper bound of Ẇ over proved leaves with `W ≤ c` (< 0).
+    pub wdot_upper_max: Option<f64>,
+    /// Boxes processed.
+    pub boxes: usize,
+    /// Re-checked counterexamples (points outside B_r where W ≤ 0 or Ẇ ≥ 0).
+    pub counterexamples: Vec<ClCounterexample>,
+    /// Every leaf with its status and argument.
+    pub leaves: Vec<ClLeaf>,
+}
+
+impl ClosedLoopCertificate {
+    /// The certificate section of a search result.
+    pub fn new(
+        res: &RoaResult,
+        law: ControlLaw,
+        region: &Region,
+        u_bar: f64,
+        samples: usize,
+    ) -> Self {
+        let reason = match &res.verdict {
+            RoaVerdict::Proved => String::new(),
+            RoaVerdict::Counterexample => format!(
+                "no level above c_r = {:.4e}: {} re-checked counterexamples (lowest W = {:.4e})",
+                res.c_r,
+                res.counterexamples.len(),
+                res.counterexamples.first().map_or(f64::NAN, |c| c.w)
+            ),
+            RoaVerdict::Unknown(r) => r.clone(),
+        };
+        let wdot_upper_max = res.c.and_then(|c| {
+            res.leaves
+                .iter()
+                .filter(|l| l.w_lo <= c)
+                .filter_map(|l| match l.status {
+                    ClLeafStatus::Proved(p) => Some(p.dec_upper),
+                    ClLeafStatus::Excluded | ClLeafStatus::Bounding { .. } => None,
+                })
+                .reduce(f64::max)
+        });
+        ClosedLoopCertificate {
+            verdict: (&res.verdict).into(),
+            reason,
+            claim: closed_loop_claim(law, res.c, res.c_r, region.r, u_bar),
+            law,
+            c: res.c,
+            c_r: res.c_r,
+            r: region.r,
+            u_bar,
+            limited_by: res.limited_by.clone(),
+            certified_roa_percent: 100.0 * res.certified_fraction,
+            sampled_roa_percent: 100.0 * res.sampled_fraction,
+            samples,
+            wdot_upper_max,
+            boxes: res.boxes,
+            counterexamples: res.counterexamples.clone(),
+            leaves: res.leaves.clone(),
+        }
+    }
+}
+
+/// The closed-loop claim in words.
+pub fn closed_loop_claim(law: ControlLaw, c: Option<f64>, c_r: f64, r: f64, u_bar: f64) -> String {
+    let bound = match law {
+        ControlLaw::LinSontag => format!(", |u|_2 < ubar = {u_bar} on Omega_c \\ B_r"),
+        ControlLaw::Sontag => String::new(),
+    };
+    match c {
+        Some(c) => format!(
+            "for the true plant xdot = f(x) + G(x) k(x) in continuous time, with W = V(Phi(x)) \
+             and k the deployed controller ({law}){bound}: W > {c:e} on the boundary of X, \
+             W > 0 and dW/dt < 0 on Omega_c \\ B_r where Omega_c = {{x in X : W(x) <= {c:e}}} \
+             and B_r = {{|x|_2 <= {r}}}, and W <= {c_r:e} < c on B_r. Hence every trajectory \
+             starting in Omega_c stays in Omega_c, enters Omega_{{c_r}} in finite time and \
+             stays there. Not claimed: the sampled-data (zero-order hold) loop; behaviour inside B_r.",
+            law = law.name()
+        ),
+        None => "no level certified".into(),
+    }
+}
+
+/// The closed-loop dReal query of a proved section (`None` without a level).
+pub fn closed_loop_dreal_query(
+    cond: &ClosedLoopConditions,
+    region: &Region,
+    cl: &ClosedLoopCertificate,
+) -> Option<Result<(String, f64), symbolic::smt::SmtError>> {
+    let c = cl.c?;
+    let r = &cond.ir.roots;
+    // δ a tenth of the smallest margin (decrease, level above c_r), as for the lifted query
+    let margin = cl
+        .wdot_upper_max
+        .map_or(f64::INFINITY, f64::abs)
+        .min(c - cl.c_r)
+        .min(c);
+    let delta = if margin.is_finite() && margin > 0.0 {
+        let d = margin / 10.0;
+        10f64.powf(d.log10().floor()).max(1e-12)
+    } else {
+        1e-3
+    };
+    let q = crate::solver::queries::ClosedLoopFalsification {
+        graph: &cond.ir.graph,
+        roots: [
+            r[CL_W],
+            r[CL_WDOT_STABLE],
+            r[CL_WDOT_DIRECT],
+            r[CL_LIFT_A],
+            r[CL_LIFT_NORM],
+        ],
+        needs_lifted: cond.law.needs_lifted_decrease(),
+        x_lb: &region.x_lb,
+        x_ub: &region.x_ub,
+        r: region.r,
+        c,
+        c_r: cl.c_r,
+    };
+    Some(q.dreal(delta).map(|s| (s, delta)))
+}

@@ -1,0 +1,212 @@
+//! The closed-loop conditions as compiled tapes: W, its gradient, k, Ẇ and
+//! the lifted decrease, with their enclosures over a box.
+
+use super::*;
+
+/// The compiled closed-loop conditions of a model on a plant.
+#[derive(Clone, Debug)]
+pub struct ClosedLoopConditions {
+    /// State dimension n.
+    pub n: usize,
+    /// The deployed law.
+    pub law: ControlLaw,
+    /// The IR: the artifact's (built from the simplified a, b) or the raw one.
+    pub ir: ClosedLoopIr,
+    /// Tape of the [`CL_NUM`] roots.
+    pub value_tape: Tape,
+    /// Affine evaluator of the roots.
+    pub affine_tape: AffineTape,
+    /// Tape of W alone (faces, sampling).
+    pub w_tape: Tape,
+    /// Affine evaluator of W alone.
+    pub w_affine: AffineTape,
+    /// Tape of the controller in the stable and direct forms (2·m outputs) and the lifted a.
+    pub control_tape: Tape,
+}
+
+/// Enclosures of the closed-loop roots on a box, with the argument that gave each upper bound.
+#[derive(Clone, Copy, Debug)]
+pub struct Enclosure {
+    /// Natural ∩ affine enclosure per root.
+    pub iv: [Interval; CL_NUM],
+    /// The argument whose upper bound is `iv[k].hi`.
+    pub arg: [Argument; CL_NUM],
+}
+
+/// Intersection of two enclosures of the same real set. A NaN end point in
+/// either (an expression undefined somewhere on the box, e.g. a square root
+/// of a negative enclosure) makes the result NaN, which proves nothing.
+pub(super) fn meet(a: Interval, b: Interval) -> Interval {
+    if a.lo.is_nan() || a.hi.is_nan() || b.lo.is_nan() || b.hi.is_nan() {
+        return Interval {
+            lo: f64::NAN,
+            hi: f64::NAN,
+        };
+    }
+    Interval {
+        lo: a.lo.max(b.lo),
+        hi: a.hi.min(b.hi),
+    }
+}
+
+impl ClosedLoopConditions {
+    /// Build and compile the raw closed-loop conditions (no egg; the checker's form).
+    pub fn build(
+        model: &ModelFile,
+        plant: &PlantIr,
+        law: ControlLaw,
+    ) -> Result<Self, PlantMismatch> {
+        Ok(Self::compile(ClosedLoopIr::build(model, plant, law)?))
+    }
+
+    /// The closed-loop conditions of a compiled artifact (built from the
+    /// simplified a, b the crate prints), or `None` when it was built without a plant.
+    pub fn from_artifact(art: &CompiledArtifact) -> Option<Self> {
+        art.closed_loop.clone().map(Self::compile)
+    }
+
+    /// Compile the tapes of a closed-loop IR.
+    pub fn compile(ir: ClosedLoopIr) -> Self {
+        let law = ir.law;
+        let n = ir.x.len();
+        let value_tape = Tape::new(&ir.graph, &ir.roots);
+        let affine_tape = AffineTape::new(&ir.graph, &ir.roots, n);
+        let w_tape = Tape::new(&ir.graph, &[ir.roots[CL_W]]);
+        let w_affine = AffineTape::new(&ir.graph, &[ir.roots[CL_W]], n);
+        let mut ctl: Vec<_> = ir.control[0].clone();
+        ctl.extend(&ir.control[1]);
+        ctl.push(ir.roots[CL_LIFT_A]);
+        let control_tape = Tape::new(&ir.graph, &ctl);
+        ClosedLoopConditions {
+            n,
+            law,
+            ir,
+            value_tape,
+            affine_tape,
+            w_tape,
+            w_affine,
+            control_tape,
+        }
+    }
+
+    /// f64 values of the roots at `x`.
+    pub fn values(&self, x: &[f64]) -> [f64; CL_NUM] {
+        let v = self.value_tape.eval(x);
+        let mut out = [0.0; CL_NUM];
+        out.copy_from_slice(&v);
+        out
+    }
+
+    /// The deployed controller's value at `x` in f64, from the IR form the
+    /// runtime uses at this point (stable for `a ≤ 0`, direct otherwise; `u = 0`
+    /// when both forms are undefined, i.e. `b = 0`), before any projection.
+    pub fn control(&self, x: &[f64]) -> Vec<f64> {
+        let v = self.control_tape.eval(x);
+        let m = (v.len() - 1) / 2;
+        let a = v[2 * m];
+        let u = if a <= 0.0 { &v[..m] } else { &v[m..2 * m] };
+        if u.iter().all(|t| t.is_finite()) {
+            u.to_vec()
+        } else {
+            vec![0.0; m]
+        }
+    }
+
+    /// `Ẇ` at `x` in f64 with the form the runtime uses at this point.
+    pub fn wdot(&self, vals: &[f64; CL_NUM]) -> f64 {
+        if vals[CL_LIFT_A] <= 0.0 {
+            vals[CL_WDOT_STABLE]
+        } else {
+            vals[CL_WDOT_DIRECT]
+        }
+    }
+
+    /// Enclosures of every root on the box (natural ∩ affine).
+    pub fn enclose(&self, b: &[Interval]) -> Enclosure {
+        let mut nat = [Interval::ENTIRE; CL_NUM];
+        let mut scratch = Vec::with_capacity(self.value_tape.len());
+        self.value_tape
+            .eval_interval_with(b, &mut scratch, &mut nat);
+        let mut aff = [Interval::ENTIRE; CL_NUM];
+        self.affine_tape
+            .eval(b, &mut AffineScratch::default(), &mut aff);
+        let mut iv = [Interval::ENTIRE; CL_NUM];
+        let mut arg = [Argument::Interval; CL_NUM];
+        for k in 0..CL_NUM {
+            iv[k] = meet(nat[k], aff[k]);
+            if aff[k].hi < nat[k].hi || nat[k].hi.is_nan() {
+                arg[k] = Argument::Affine;
+            }
+        }
+        Enclosure { iv, arg }
+    }
+
+    /// Enclosure of W alone on a box (natural ∩ affine).
+    pub fn enclose_w(&self, b: &[Interval]) -> Interval {
+        let nat = self.w_tape.eval_interval(b)[0];
+        let mut aff = [Interval::ENTIRE];
+        self.w_affine
+            .eval(b, &mut AffineScratch::default(), &mut aff);
+        meet(nat, aff[0])
+    }
+
+    /// The lifted decrease `a < ū‖b‖₂` from upper bounds of the closed-loop
+    /// roots (any of its three disjuncts below 0); always true for laws that do
+    /// not need it. With Lin–Sontag it makes the runtime's projection the identity.
+    pub fn lifted_holds(&self, upper: impl Fn(usize) -> f64) -> bool {
+        !self.law.needs_lifted_decrease()
+            || [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+                .into_iter()
+                .any(|k| upper(k) < 0.0)
+    }
+
+    /// Re-check a failure at a point by interval evaluation there: returns
+    /// `(W ≤ 0 confirmed, Ẇ ≥ 0 confirmed)`, the decrease judged with the form
+    /// the runtime uses at the point and only where (Lin–Sontag) no
+    /// projection applies, and the upper bound of W at the point.
+    pub fn confirm_at_point(&self, x: &[f64]) -> (bool, bool, f64) {
+        let p: Vec<Interval> = x.iter().map(|&v| Interval::point(v)).collect();
+        let pe = self.value_tape.eval_interval(&p);
+        let pos_sure = pe[CL_NEG_W].lo >= 0.0;
+        let form = if pe[CL_LIFT_A].hi <= 0.0 {
+            Some(CL_WDOT_STABLE)
+        } else if pe[CL_LIFT_A].lo > 0.0 {
+            Some(CL_WDOT_DIRECT)
+        } else {
+            None
+        };
+        let dec_sure = self.lifted_holds(|k| pe[k].hi) && form.is_some_and(|k| pe[k].lo >= 0.0);
+        (pos_sure, dec_sure, pe[CL_W].hi)
+    }
+
+    /// Which obligations hold on a box with enclosure `e`, if all do.
+    pub fn obligations(&self, e: &Enclosure) -> Option<ClProof> {
+        let pos = e.iv[CL_NEG_W].hi < 0.0;
+        let form = if e.iv[CL_WDOT_STABLE].hi < 0.0 {
+            Some(ClForm::Stable)
+        } else if e.iv[CL_WDOT_DIRECT].hi < 0.0 {
+            Some(ClForm::Direct)
+        } else {
+            None
+        };
+        let lifted = if self.law.needs_lifted_decrease() {
+            [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+                .into_iter()
+                .find(|&k| e.iv[k].hi < 0.0)
+                .map(|k| (LiftedDisjunct::of_root(k), e.arg[k]))
+        } else {
+            None
+        };
+        let lifted_ok = !self.law.needs_lifted_decrease() || lifted.is_some();
+        match (pos, form, lifted_ok) {
+            (true, Some(form), true) => Some(ClProof {
+                pos: e.arg[CL_NEG_W],
+                form,
+                dec_arg: e.arg[form.root()],
+                dec_upper: e.iv[form.root()].hi,
+                lifted,
+            }),
+            _ => None,
+        }
+    }
+}

@@ -1,0 +1,62 @@
+//! The closed-loop certificate on the true plant: a certified region of
+//! attraction of the deployed controller, found in one branch-and-bound pass.
+//!
+//! With `W = V∘Φ`, the deployed law `k` (the emitted crate's `control`) and
+//! `Ẇ = ∇ₓW·(f + G k)` ([`symbolic::plant::ClosedLoopIr`]), the certificate
+//! states the largest level `c` found such that, with `Ω_c = {x ∈ X : W(x) ≤ c}`:
+//! 1. `W > c` on the boundary ∂X;
+//! 2. `W > 0` and `Ẇ < 0` on `Ω_c \ B_r` (for Lin–Sontag also the lifted decrease
+//!    `a < ū‖b‖₂`, which makes the runtime's projection onto `‖u‖ ≤ ū` the identity);
+//! 3. `c > c_r`, where `c_r` is a proved upper bound of W over the closed ball `B_r`.
+//!
+//! Then every trajectory of `ẋ = f(x) + G(x) k(x)` from Ω_c stays in Ω_c and
+//! enters `Ω_{c_r}` in finite time, and stays there (docs/closed-loop.md).
+//!
+//! Search: boxes of X are processed level by level. A box on which the
+//! obligations of 2 are proved needs nothing more; a box that is not proved
+//! bounds `c` from above by its proved lower bound of W (Ω_c must miss it), and
+//! a box that touches ∂X bounds `c` by its lower bound of W on the touching
+//! faces. An upper estimate `c_hi` of the achievable level (W at re-checked
+//! counterexamples and at face centres) tells which boxes can still raise `c`:
+//! an unproved box is refined only while its lower bound of W is below
+//! `(1 − rel_tol)·c_hi`. Boxes meeting `B_r` are refined to `ball_width` so the
+//! bound `c_r` is tight. The result is sound whatever the budget: a box left
+//! when the budget ends is a bounding box with its proved lower bound of W.
+//! The run's shared budget (time limit, Ctrl-C) is different: it stops the
+//! search before the next box without enclosing what is left, and the verdict
+//! is then `unknown` with no level (the leaves so far do not cover X).
+//!
+//! Every enclosure is the intersection of natural interval evaluation and
+//! first-order affine arithmetic (both outward rounded), on the compiled
+//! artifact's closed loop ([`ClosedLoopConditions::from_artifact`]: W, k and Ẇ
+//! built from the simplified V, a, b the crate prints) in `koopcert run` and
+//! `verify`, or on the raw IR ([`ClosedLoopConditions::build`]) that the
+//! independent checker re-proves first.
+
+use std::time::{Duration, Instant};
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use symbolic::artifact::CompiledArtifact;
+use symbolic::budget::Budget;
+use symbolic::nn::ModelFile;
+use symbolic::plant::{
+    ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch, CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ,
+    CL_NEG_W, CL_NUM, CL_W, CL_WDOT_DIRECT, CL_WDOT_STABLE,
+};
+use symbolic::{Interval, Tape};
+
+use crate::affine::{AffineScratch, AffineTape};
+use crate::conditions::Region;
+use crate::prover::{bisect, Argument};
+
+mod certificate;
+mod conditions;
+mod result;
+mod search;
+pub use certificate::*;
+pub use conditions::*;
+pub use result::*;
+pub use search::*;

@@ -1,0 +1,249 @@
+//! The closed-loop search's data: the arguments and statuses of leaves,
+//! counterexamples, the search's configuration, its verdict and result.
+
+use super::*;
+
+/// Which algebraic form of the controller proved the decrease on a box.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ClForm {
+    /// `s/((r − a)d)`.
+    #[serde(rename = "stable")]
+    Stable,
+    /// `(a + r)/(s d)`.
+    #[serde(rename = "direct")]
+    Direct,
+}
+
+impl ClForm {
+    /// The root index of `Ẇ` in this form.
+    pub fn root(self) -> usize {
+        match self {
+            ClForm::Stable => CL_WDOT_STABLE,
+            ClForm::Direct => CL_WDOT_DIRECT,
+        }
+    }
+}
+
+/// The lifted-decrease disjunct that holds on a box (Lin–Sontag only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LiftedDisjunct {
+    /// `a < 0`.
+    #[serde(rename = "a<0")]
+    A,
+    /// `a − ū‖b‖ < 0`.
+    #[serde(rename = "a-ubar*|b|<0")]
+    Norm,
+    /// `a² − ū² s < 0`.
+    #[serde(rename = "a^2-ubar^2*s<0")]
+    Sq,
+}
+
+impl LiftedDisjunct {
+    pub(super) fn of_root(k: usize) -> Self {
+        if k == CL_LIFT_A {
+            LiftedDisjunct::A
+        } else if k == CL_LIFT_NORM {
+            LiftedDisjunct::Norm
+        } else {
+            LiftedDisjunct::Sq
+        }
+    }
+
+    /// The root index.
+    pub fn root(self) -> usize {
+        match self {
+            LiftedDisjunct::A => CL_LIFT_A,
+            LiftedDisjunct::Norm => CL_LIFT_NORM,
+            LiftedDisjunct::Sq => CL_LIFT_SQ,
+        }
+    }
+}
+
+/// How the obligations were proved on a leaf.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClProof {
+    /// Argument for `W > 0`.
+    pub pos: Argument,
+    /// The controller form of the decrease proof.
+    pub form: ClForm,
+    /// Argument for `Ẇ < 0`.
+    pub dec_arg: Argument,
+    /// Proved upper bound of `Ẇ` on the leaf (< 0).
+    pub dec_upper: f64,
+    /// The lifted-decrease disjunct and its argument (Lin–Sontag only).
+    pub lifted: Option<(LiftedDisjunct, Argument)>,
+}
+
+/// Why a leaf was not proved (it then bounds the level `c` by its lower bound of W).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BoundReason {
+    /// A re-checked counterexample lies at its centre.
+    #[serde(rename = "counterexample")]
+    Counterexample,
+    /// Its lower bound of W is high enough that proving it cannot raise `c` much.
+    #[serde(rename = "above-level")]
+    AboveLevel,
+    /// Below the minimum width, neither proved nor refuted.
+    #[serde(rename = "unresolved")]
+    Unresolved,
+    /// The budget ended before it was processed.
+    #[serde(rename = "budget")]
+    Budget,
+}
+
+/// The status of a leaf.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "lowercase")]
+pub enum ClLeafStatus {
+    /// The obligations hold on the whole leaf.
+    Proved(ClProof),
+    /// The leaf lies inside the open ball `B_r`.
+    Excluded,
+    /// Not proved: `W > c` must hold on it.
+    Bounding {
+        /// Why.
+        reason: BoundReason,
+    },
+}
+
+/// A leaf box of the closed-loop search.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClLeaf {
+    /// Lower corner.
+    pub lo: Vec<f64>,
+    /// Upper corner.
+    pub hi: Vec<f64>,
+    /// Proved lower bound of W on the leaf.
+    pub w_lo: f64,
+    /// Proved upper bound of W on the leaf.
+    pub w_hi: f64,
+    /// Proved lower bound of W on the faces of the leaf that lie on ∂X, if any.
+    pub face_lo: Option<f64>,
+    /// Status and proof.
+    #[serde(flatten)]
+    pub status: ClLeafStatus,
+}
+
+/// A re-checked closed-loop counterexample.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClCounterexample {
+    /// The point (outside B_r, in X).
+    pub x: Vec<f64>,
+    /// `W(x)` in f64.
+    pub w: f64,
+    /// `Ẇ(x)` in f64 under the deployed law.
+    pub wdot: f64,
+    /// `W ≤ 0` here (positivity fails) rather than `Ẇ ≥ 0`.
+    pub positivity_fails: bool,
+}
+
+/// Budgets and settings of the closed-loop search.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RoaConfig {
+    /// Wall-clock limit.
+    pub time_limit: Option<Duration>,
+    /// Maximum boxes processed.
+    pub max_boxes: usize,
+    /// Boxes whose widest side is below this are not split.
+    pub min_width: f64,
+    /// Boxes meeting the closed ball `B_r` are split until their widest side is below this.
+    pub ball_width: f64,
+    /// An unproved box is refined while its lower bound of W is below `c_hi − rel_tol·|c_hi|`.
+    pub rel_tol: f64,
+    /// Worker threads (0 = rayon's default).
+    pub threads: usize,
+    /// Boxes per parallel chunk.
+    pub chunk: usize,
+    /// At most this many counterexamples are kept.
+    pub max_counterexamples: usize,
+    /// Uniform samples of X for the sampled volume of Ω_c.
+    pub samples: usize,
+    /// Seed of those samples.
+    pub seed: u64,
+    /// The run's shared budget (time limit, Ctrl-C), checked before every box.
+    pub budget: Budget,
+}
+
+impl RoaConfig {
+    /// Defaults for a region: `min_width = 1e-4·widest side`, `ball_width = r/8`
+    /// (`r/4` from 4 states on, where the ball's surface holds many more boxes).
+    pub fn for_region(region: &Region) -> Self {
+        let widest = region
+            .x_lb
+            .iter()
+            .zip(&region.x_ub)
+            .map(|(l, h)| h - l)
+            .fold(0.0, f64::max);
+        let n = region.x_lb.len();
+        RoaConfig {
+            time_limit: Some(Duration::from_secs(300)),
+            max_boxes: 2_000_000,
+            min_width: 1e-4 * widest,
+            ball_width: if n >= 4 {
+                region.r / 4.0
+            } else {
+                region.r / 8.0
+            },
+            rel_tol: 0.01,
+            threads: 0,
+            chunk: 4096,
+            max_counterexamples: 256,
+            samples: 100_000,
+            seed: 0,
+            budget: Budget::unlimited(),
+        }
+    }
+}
+
+/// Verdict of the closed-loop search.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RoaVerdict {
+    /// A level `c > c_r` was certified.
+    Proved,
+    /// No level above `c_r`, and re-checked counterexamples exist.
+    Counterexample,
+    /// No level above `c_r`; the reason.
+    Unknown(String),
+}
+
+impl RoaVerdict {
+    /// `proved`, `counterexample` or `unknown`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            RoaVerdict::Proved => "proved",
+            RoaVerdict::Counterexample => "counterexample",
+            RoaVerdict::Unknown(_) => "unknown",
+        }
+    }
+}
+
+/// Everything the closed-loop search found.
+#[derive(Clone, Debug)]
+pub struct RoaResult {
+    /// The verdict.
+    pub verdict: RoaVerdict,
+    /// The certified level c (strictly below every bound; `None` if no bound is finite).
+    pub c: Option<f64>,
+    /// Proved upper bound of W over the closed ball `B_r`.
+    pub c_r: f64,
+    /// Upper estimate of the achievable level (W at counterexamples and face centres).
+    pub c_hi: f64,
+    /// What limits c, in words.
+    pub limited_by: String,
+    /// Leaves in a deterministic order.
+    pub leaves: Vec<ClLeaf>,
+    /// Re-checked counterexamples (lowest W first).
+    pub counterexamples: Vec<ClCounterexample>,
+    /// Points where an obligation fails in f64 (counterexamples first), for the learner.
+    pub candidates: Vec<Vec<f64>>,
+    /// Certified volume of Ω_c (leaves with `W ≤ c` proved), fraction of X.
+    pub certified_fraction: f64,
+    /// Sampled volume of Ω_c, fraction of X.
+    pub sampled_fraction: f64,
+    /// Boxes processed.
+    pub boxes: usize,
+    /// Why the search stopped early, if it did.
+    pub stop_reason: Option<String>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}

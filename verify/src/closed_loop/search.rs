@@ -1,0 +1,597 @@
+//! The one-pass branch-and-bound search for the largest certified level c.
+
+use super::*;
+
+pub(super) struct Processed {
+    enc: Enclosure,
+    inside: bool,
+    meets_ball: bool,
+    face_lo: Option<f64>,
+    /// Upper bound of W at the centres of the faces on ∂X.
+    face_point_hi: f64,
+    proof: Option<ClProof>,
+    cex: Option<(ClCounterexample, f64)>,
+    candidate: Option<Vec<f64>>,
+}
+
+pub(super) struct Worker<'a> {
+    c: &'a ClosedLoopConditions,
+    region: &'a Region,
+}
+
+impl Worker<'_> {
+    fn process(&self, b: &[Interval]) -> Processed {
+        let inside = self.region.box_inside_ball(b);
+        let enc = self.c.enclose(b);
+        let meets = inside || self.region.box_meets_ball(b);
+        // faces on ∂X
+        let mut face_lo: Option<f64> = None;
+        let mut face_point_hi = f64::INFINITY;
+        for (_, _, face) in self.region.boundary_faces(b) {
+            let w = self.c.enclose_w(&face);
+            face_lo = Some(face_lo.map_or(w.lo, |f| f.min(w.lo)));
+            let centre: Vec<Interval> = face.iter().map(|i| Interval::point(i.mid())).collect();
+            let wc = self.c.w_tape.eval_interval(&centre)[0];
+            face_point_hi = face_point_hi.min(wc.hi);
+        }
+        if inside {
+            return Processed {
+                enc,
+                inside,
+                meets_ball: meets,
+                face_lo,
+                face_point_hi,
+                proof: None,
+                cex: None,
+                candidate: None,
+            };
+        }
+        let proof = self.c.obligations(&enc);
+        let (mut cex, mut candidate) = (None, None);
+        if proof.is_none() {
+            let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
+            if self.region.point_in_region(&centre) {
+                let vals = self.c.values(&centre);
+                let wdot = self.c.wdot(&vals);
+                let lifted_fails = !self.c.lifted_holds(|k| vals[k]);
+                let pos_fails = !(vals[CL_NEG_W] < 0.0);
+                let dec_fails = !(wdot < 0.0);
+                if pos_fails || dec_fails || lifted_fails {
+                    candidate = Some(centre.clone());
+                }
+                let (pos_sure, dec_sure, w_hi) = self.c.confirm_at_point(&centre);
+                if pos_sure || dec_sure {
+                    cex = Some((
+                        ClCounterexample {
+                            x: centre,
+                            w: vals[CL_W],
+                            wdot,
+                            positivity_fails: pos_sure,
+                        },
+                        w_hi,
+                    ));
+                }
+            }
+        }
+        Processed {
+            enc,
+            inside,
+            meets_ball: meets,
+            face_lo,
+            face_point_hi,
+            proof,
+            cex,
+            candidate,
+        }
+    }
+}
+
+pub(super) fn to_leaf(b: &[Interval], p: &Processed, status: ClLeafStatus) -> ClLeaf {
+    ClLeaf {
+        lo: b.iter().map(|i| i.lo).collect(),
+        hi: b.iter().map(|i| i.hi).collect(),
+        w_lo: p.enc.iv[CL_W].lo,
+        w_hi: p.enc.iv[CL_W].hi,
+        face_lo: p.face_lo,
+        status,
+    }
+}
+
+/// The bound a leaf puts on c: W must exceed c on it (unproved) or on its faces on ∂X.
+pub fn leaf_bound(l: &ClLeaf) -> f64 {
+    let own = match l.status {
+        ClLeafStatus::Bounding { .. } => l.w_lo,
+        ClLeafStatus::Proved(_) | ClLeafStatus::Excluded => f64::INFINITY,
+    };
+    let face = l.face_lo.map_or(f64::INFINITY, |f| f.max(l.w_lo));
+    let b = own.min(face);
+    if b.is_nan() {
+        f64::NEG_INFINITY
+    } else {
+        b
+    }
+}
+
+/// Volume of a leaf.
+pub(super) fn volume(lo: &[f64], hi: &[f64]) -> f64 {
+    lo.iter().zip(hi).map(|(l, h)| h - l).product()
+}
+
+/// Search the certified region of attraction; see the module docs.
+pub fn certify_roa(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
+) -> RoaResult {
+    crate::prover::with_threads(cfg.threads, || certify_inner(c, region, cfg, progress))
+}
+
+pub(super) fn certify_inner(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
+) -> RoaResult {
+    let start = Instant::now();
+    let worker = Worker { c, region };
+    let mut leaves: Vec<ClLeaf> = Vec::new();
+    let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
+    let mut cands: Vec<Vec<f64>> = Vec::new();
+    let mut c_hi = f64::INFINITY;
+    let mut boxes = 0usize;
+    let mut stop_reason: Option<String> = None;
+    let mut level: Vec<Vec<Interval>> = vec![region.root_box()];
+    let chunk = cfg.chunk.max(1);
+    let threshold = |c_hi: f64| c_hi - cfg.rel_tol * c_hi.abs();
+    'outer: while !level.is_empty() {
+        let mut next: Vec<Vec<Interval>> = Vec::new();
+        let mut pos = 0;
+        while pos < level.len() {
+            if cfg.time_limit.is_some_and(|t| start.elapsed() > t) {
+                stop_reason = Some("time limit reached".into());
+            }
+            if boxes >= cfg.max_boxes {
+                stop_reason = Some(format!("box budget of {} reached", cfg.max_boxes));
+            }
+            if let Some(cause) = cfg.budget.stop_cause() {
+                // the run is stopping: no more enclosures, no level
+                let reason = format!("stopped: {cause}, after {boxes} boxes");
+                return cancelled(region, leaves, cexs, cands, c_hi, boxes, &reason, start);
+            }
+            if stop_reason.is_some() {
+                // every box left bounds c by its proved lower bound of W
+                let rest: Vec<Vec<Interval>> = level.drain(pos..).chain(next.drain(..)).collect();
+                let done: Option<Vec<Processed>> = rest
+                    .par_iter()
+                    .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
+                    .collect();
+                let Some(done) = done else {
+                    let cause = cfg.budget.stop_cause().expect("stopped");
+                    let reason = format!("stopped: {cause}, after {boxes} boxes");
+                    return cancelled(region, leaves, cexs, cands, c_hi, boxes, &reason, start);
+                };
+                for (b, p) in rest.iter().zip(&done) {
+                    let status = if p.inside {
+                        ClLeafStatus::Excluded
+                    } else {
+                        ClLeafStatus::Bounding {
+                            reason: BoundReason::Budget,
+                        }
+                    };
+                    leaves.push(to_leaf(b, p, status));
+                }
+                break 'outer;
+            }
+            let end = (pos + chunk)
+                .min(level.len())
+                .min(pos + cfg.max_boxes - boxes);
+            // a box seen after the budget stopped is skipped, and then the
+            // chunk stays unprocessed (the check above ends the search)
+            let done: Option<Vec<Processed>> = level[pos..end]
+                .par_iter()
+                .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
+                .collect();
+            let Some(done) = done else {
+                continue;
+            };
+            // upper estimates first (in order), then the decisions
+            for p in &done {
+                c_hi = c_hi.min(p.face_point_hi);
+                if let Some((_, w_hi)) = &p.cex {
+                    c_hi = c_hi.min(*w_hi);
+                }
+            }
+            for (b, p) in level[pos..end].iter().zip(done) {
+                let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
+                let can_split = widest >= cfg.min_width;
+                if p.inside {
+                    if p.face_lo.is_some_and(|f| f < threshold(c_hi)) && can_split {
+                        let (l, r) = bisect(b);
+                        next.push(l);
+                        next.push(r);
+                    } else {
+                        leaves.push(to_leaf(b, &p, ClLeafStatus::Excluded));
+                    }
+                    continue;
+                }
+                if p.meets_ball && widest > cfg.ball_width && can_split {
+                    let (l, r) = bisect(b);
+                    next.push(l);
+                    next.push(r);
+                    continue;
+                }
+                let w_lo = p.enc.iv[CL_W].lo;
+                match p.proof {
+                    Some(proof) => {
+                        let face_bound = p.face_lo.map(|f| f.max(w_lo));
+                        if face_bound.is_some_and(|f| !(f >= threshold(c_hi))) && can_split {
+                            let (l, r) = bisect(b);
+                            next.push(l);
+                            next.push(r);
+                        } else {
+                            leaves.push(to_leaf(b, &p, ClLeafStatus::Proved(proof)));
+                        }
+                    }
+                    None => {
+                        let high = w_lo >= threshold(c_hi);
+                        if high || !can_split {
+                            let reason = if p.cex.is_some() {
+                                BoundReason::Counterexample
+                            } else if high {
+                                BoundReason::AboveLevel
+                            } else {
+                                BoundReason::Unresolved
+                            };
+                            leaves.push(to_leaf(b, &p, ClLeafStatus::Bounding { reason }));
+                            if let Some(cx) = p.cex {
+                                cexs.push(cx);
+                            }
+                            cands.extend(p.candidate);
+                        } else {
+                            let (l, r) = bisect(b);
+                            next.push(l);
+                            next.push(r);
+                        }
+                    }
+                }
+            }
+            boxes += end - pos;
+            pos = end;
+            if let Some(pr) = progress {
+                pr(
+                    boxes,
+                    level.len() - pos + next.len(),
+                    start.elapsed().as_secs_f64(),
+                );
+            }
+        }
+        level = next;
+    }
+    finish(
+        c,
+        region,
+        cfg,
+        leaves,
+        cexs,
+        cands,
+        c_hi,
+        boxes,
+        stop_reason,
+        start,
+    )
+}
+
+/// The result of a search stopped by the run's budget: `unknown`, no level,
+/// the leaves and counterexamples found so far.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn cancelled(
+    region: &Region,
+    leaves: Vec<ClLeaf>,
+    mut cexs: Vec<(ClCounterexample, f64)>,
+    cands: Vec<Vec<f64>>,
+    c_hi: f64,
+    boxes: usize,
+    reason: &str,
+    start: Instant,
+) -> RoaResult {
+    cexs.sort_by(|a, b| a.0.w.total_cmp(&b.0.w));
+    let counterexamples: Vec<ClCounterexample> = cexs.into_iter().map(|(c, _)| c).collect();
+    let mut candidates: Vec<Vec<f64>> = counterexamples.iter().map(|c| c.x.clone()).collect();
+    candidates.extend(cands);
+    let found = if counterexamples.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " ({} re-checked counterexamples found before the stop)",
+            counterexamples.len()
+        )
+    };
+    // c_r over the leaves so far that meet the ball (0 if none yet): the
+    // certificate needs a finite number, and without a level it claims nothing
+    let c_r = ball_w_hi(&leaves, region)
+        .filter(|w| w.is_finite())
+        .fold(0.0, f64::max);
+    RoaResult {
+        verdict: RoaVerdict::Unknown(format!(
+            "{reason}; the search did not finish{found}; no level is certified"
+        )),
+        c: None,
+        c_r,
+        c_hi,
+        limited_by: "the run's budget".into(),
+        leaves,
+        counterexamples,
+        candidates,
+        certified_fraction: 0.0,
+        sampled_fraction: 0.0,
+        boxes,
+        stop_reason: Some(reason.to_string()),
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+impl RoaResult {
+    /// A search that was not run because the run's budget had stopped (time
+    /// limit, Ctrl-C): `unknown` for `reason`, no leaves, no level.
+    pub fn not_run(reason: impl Into<String>) -> Self {
+        let reason = reason.into();
+        RoaResult {
+            verdict: RoaVerdict::Unknown(format!("{reason}; no level is certified")),
+            c: None,
+            c_r: 0.0,
+            c_hi: f64::INFINITY,
+            limited_by: "the run's budget".into(),
+            leaves: Vec::new(),
+            counterexamples: Vec::new(),
+            candidates: Vec::new(),
+            certified_fraction: 0.0,
+            sampled_fraction: 0.0,
+            boxes: 0,
+            stop_reason: Some(reason),
+            seconds: 0.0,
+        }
+    }
+}
+
+/// The proved upper bounds of W on the leaves that meet the closed ball B_r.
+pub(super) fn ball_w_hi<'a>(
+    leaves: &'a [ClLeaf],
+    region: &'a Region,
+) -> impl Iterator<Item = f64> + 'a {
+    leaves
+        .iter()
+        .filter(|l| {
+            let b: Vec<Interval> =
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(&a, &h)| Interval { lo: a, hi: h })
+                    .collect();
+            region.box_meets_ball(&b)
+        })
+        .map(|l| l.w_hi)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn finish(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    leaves: Vec<ClLeaf>,
+    mut cexs: Vec<(ClCounterexample, f64)>,
+    cands: Vec<Vec<f64>>,
+    c_hi: f64,
+    boxes: usize,
+    stop_reason: Option<String>,
+    start: Instant,
+) -> RoaResult {
+    // the level: strictly below every leaf's bound
+    let mut bound = f64::INFINITY;
+    let mut limiting = "nothing";
+    for l in &leaves {
+        let b = leaf_bound(l);
+        if b < bound {
+            bound = b;
+            limiting = match l.status {
+                ClLeafStatus::Bounding { reason } => match reason {
+                    BoundReason::Counterexample => "a counterexample of the decrease",
+                    BoundReason::AboveLevel => "a box not proved decreasing",
+                    BoundReason::Unresolved => "a box neither proved nor refuted",
+                    BoundReason::Budget => "the search budget",
+                },
+                ClLeafStatus::Proved(_) | ClLeafStatus::Excluded => "the boundary of X",
+            };
+        }
+    }
+    let level = bound.is_finite().then(|| bound.next_down());
+    // c_r: W over every leaf that meets the closed ball
+    let c_r = ball_w_hi(&leaves, region)
+        .map(|w| if w.is_nan() { f64::INFINITY } else { w })
+        .fold(f64::NEG_INFINITY, f64::max)
+        .max(0.0);
+    // tighten the certified volume: proved leaves that straddle the level set
+    // are split where every piece is still proved and keeps the leaf's bounds
+    let leaves = match level {
+        Some(cl) => refine_straddling(c, region, cfg, leaves, cl, c_r),
+        None => leaves,
+    };
+    let vol_x = volume(&region.x_lb, &region.x_ub);
+    let certified_fraction = match level {
+        Some(cl) => {
+            leaves
+                .iter()
+                .filter(|l| {
+                    matches!(l.status, ClLeafStatus::Proved(_) | ClLeafStatus::Excluded)
+                        && l.w_hi <= cl
+                })
+                .map(|l| volume(&l.lo, &l.hi))
+                .fold(0.0, |a, b| a + b)
+                / vol_x
+        }
+        None => 0.0,
+    };
+    let sampled_fraction = match level {
+        Some(cl) => sampled_fraction(c, region, cl, cfg.samples, cfg.seed),
+        None => 0.0,
+    };
+    cexs.sort_by(|a, b| a.0.w.total_cmp(&b.0.w));
+    cexs.truncate(cfg.max_counterexamples);
+    let counterexamples: Vec<ClCounterexample> = cexs.into_iter().map(|(c, _)| c).collect();
+    let mut candidates: Vec<Vec<f64>> = counterexamples.iter().map(|c| c.x.clone()).collect();
+    candidates.extend(cands);
+    // then the centres of the unproved leaves that limit c most (lowest W first):
+    // where the learner should make the decrease provable
+    let mut limiting_leaves: Vec<&ClLeaf> = leaves
+        .iter()
+        .filter(|l| {
+            matches!(
+                l.status,
+                ClLeafStatus::Bounding {
+                    reason: BoundReason::Unresolved | BoundReason::AboveLevel
+                }
+            )
+        })
+        .collect();
+    limiting_leaves.sort_by(|a, b| a.w_lo.total_cmp(&b.w_lo));
+    candidates.extend(
+        limiting_leaves
+            .iter()
+            .take(LIMITING_POINTS)
+            .map(|l| {
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(a, b)| 0.5 * a + 0.5 * b)
+                    .collect::<Vec<f64>>()
+            })
+            .filter(|x| region.point_in_region(x)),
+    );
+    let certified = level.is_some_and(|cl| cl > c_r);
+    let verdict = if certified {
+        RoaVerdict::Proved
+    } else if !counterexamples.is_empty() {
+        RoaVerdict::Counterexample
+    } else {
+        RoaVerdict::Unknown(match level {
+            Some(cl) => format!(
+                "the certified level c = {cl:.4e} (limited by {limiting}) does not exceed \
+                 c_r = {c_r:.4e}, the bound of W on the ball r = {}",
+                region.r
+            ),
+            None => format!("no finite level (limited by {limiting})"),
+        })
+    };
+    RoaResult {
+        verdict,
+        c: level,
+        c_r,
+        c_hi,
+        limited_by: limiting.into(),
+        leaves,
+        counterexamples,
+        candidates,
+        certified_fraction,
+        sampled_fraction,
+        boxes,
+        stop_reason,
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+/// Centres of limiting unproved leaves handed to the learner per search.
+pub const LIMITING_POINTS: usize = 64;
+
+/// Levels of local bisection of a proved leaf that straddles `W = c` (for the volume bound).
+pub const VOLUME_REFINE_DEPTH: usize = 4;
+
+pub(super) fn refine_straddling(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    leaves: Vec<ClLeaf>,
+    level: f64,
+    c_r: f64,
+) -> Vec<ClLeaf> {
+    let worker = Worker { c, region };
+    let pieces: Vec<Option<Vec<ClLeaf>>> = leaves
+        .par_iter()
+        .map(|l| {
+            let straddles =
+                matches!(l.status, ClLeafStatus::Proved(_)) && l.w_lo <= level && l.w_hi > level;
+            if !straddles {
+                return None;
+            }
+            let b: Vec<Interval> =
+                l.lo.iter()
+                    .zip(&l.hi)
+                    .map(|(&a, &h)| Interval { lo: a, hi: h })
+                    .collect();
+            split_proved(&worker, cfg, &b, VOLUME_REFINE_DEPTH, level, c_r)
+        })
+        .collect();
+    let mut out = Vec::with_capacity(leaves.len());
+    for (l, p) in leaves.into_iter().zip(pieces) {
+        match p {
+            Some(ps) => out.extend(ps),
+            None => out.push(l),
+        }
+    }
+    out
+}
+
+/// Bisect a proved box; `None` unless every piece is proved, bounds `c` no
+/// lower than `level`, and (meeting the ball) keeps `W ≤ c_r`.
+pub(super) fn split_proved(
+    worker: &Worker,
+    cfg: &RoaConfig,
+    b: &[Interval],
+    depth: usize,
+    level: f64,
+    c_r: f64,
+) -> Option<Vec<ClLeaf>> {
+    let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
+    if depth == 0 || widest < cfg.min_width {
+        return None;
+    }
+    let (l, r) = bisect(b);
+    let mut out = Vec::new();
+    for child in [l, r] {
+        let p = worker.process(&child);
+        let proof = p.proof?;
+        let leaf = to_leaf(&child, &p, ClLeafStatus::Proved(proof));
+        if !(leaf_bound(&leaf) > level) || (p.meets_ball && !(leaf.w_hi <= c_r)) {
+            return None;
+        }
+        if leaf.w_lo <= level && leaf.w_hi > level {
+            match split_proved(worker, cfg, &child, depth - 1, level, c_r) {
+                Some(ps) => out.extend(ps),
+                None => out.push(leaf),
+            }
+        } else {
+            out.push(leaf);
+        }
+    }
+    Some(out)
+}
+
+/// Fraction of `samples` uniform points of X (seeded) with `W(x) ≤ level`.
+pub fn sampled_fraction(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    level: f64,
+    samples: usize,
+    seed: u64,
+) -> f64 {
+    if samples == 0 {
+        return 0.0;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n = region.x_lb.len();
+    let mut xs = Vec::with_capacity(samples * n);
+    for _ in 0..samples {
+        for d in 0..n {
+            xs.push(rng.random_range(region.x_lb[d]..=region.x_ub[d]));
+        }
+    }
+    let w = c.w_tape.eval_batch(&xs, n);
+    w.iter().filter(|&&v| v <= level).count() as f64 / samples as f64
+}
