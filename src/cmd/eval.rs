@@ -2,7 +2,7 @@
 //! the deployed controller at one state, for auditing a closed form by hand.
 //!
 //! Φ(x), V, a, b and u come from the in-tool controller
-//! (`emit::rust::ControllerTapes`: the simplified IR the controller crate is
+//! (`symbolic::controller::ControllerTapes`: the simplified IR the controller crate is
 //! written from, with the runtime's elementary functions and Sontag formula,
 //! so u is what the generated crate computes). ∇V and ∇ₓ(V∘Φ) are reverse-mode
 //! derivatives of the model's raw IR, evaluated on tapes. When `model.json`
