@@ -243,6 +243,8 @@ struct Phase<'a> {
     levels: Vec<f64>,
     /// The certified level c: Ω_c's boundary is drawn.
     roa_level: Option<f64>,
+    /// Points where a certificate condition failed (drawn as crosses).
+    failures: Vec<[f64; 2]>,
 }
 
 impl Figure for Phase<'_> {
@@ -320,6 +322,18 @@ impl Figure for Phase<'_> {
         starts
             .label("initial states")
             .legend(|(x, y)| Circle::new((x + 9, y), 4, BLACK.filled()));
+        if !self.failures.is_empty() {
+            let magenta = RGBColor(200, 0, 160);
+            chart
+                .draw_series(
+                    self.failures
+                        .iter()
+                        .map(|p| Cross::new((p[0], p[1]), 5, magenta.stroke_width(2))),
+                )
+                .map_err(err)?
+                .label(format!("counterexamples ({})", self.failures.len()))
+                .legend(move |(x, y)| Cross::new((x + 9, y), 5, magenta.stroke_width(2)));
+        }
         let ring: Vec<(f64, f64)> = (0..=64)
             .map(|k| {
                 let a = k as f64 / 64.0 * std::f64::consts::TAU;
@@ -344,7 +358,8 @@ impl Figure for Phase<'_> {
 }
 
 /// Phase portrait of a 2-D system: trajectories, initial states, the goal
-/// ball and level sets of `v` (evaluated on a 121×121 grid over the box).
+/// ball and level sets of `v` (evaluated on a 121×121 grid over the box),
+/// and the points where a certificate condition failed (`failures`).
 #[allow(clippy::too_many_arguments)]
 pub fn phase_portrait(
     stem: &Path,
@@ -356,6 +371,7 @@ pub fn phase_portrait(
     runs: &[Run],
     v: &dyn Fn(&[f64]) -> f64,
     roa_level: Option<f64>,
+    failures: &[Vec<f64>],
 ) -> anyhow::Result<Vec<PathBuf>> {
     anyhow::ensure!(
         names.len() == 2 && lb.len() == 2 && ub.len() == 2,
@@ -400,6 +416,11 @@ pub fn phase_portrait(
         grid,
         levels,
         roa_level,
+        failures: failures
+            .iter()
+            .filter(|p| p.len() == 2)
+            .map(|p| [p[0], p[1]])
+            .collect(),
     };
     write_figure(stem, &fig)
 }

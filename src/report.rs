@@ -121,6 +121,7 @@ pub fn closed_loop_figures(
     r_goal: f64,
     law: &str,
     roa_level: Option<f64>,
+    failures: &[Vec<f64>],
 ) -> anyhow::Result<Vec<PathBuf>> {
     let sys = &model.system;
     let mut pngs = Vec::new();
@@ -148,6 +149,7 @@ pub fn closed_loop_figures(
                 runs,
                 &v,
                 roa_level,
+                failures,
             )?[0]
                 .clone(),
         );
@@ -187,7 +189,7 @@ pub fn write_run_artifacts(
     samples: usize,
     timings: &[(String, f64)],
     evidence: Option<&DataEvidence>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Option<frontend::diagnosis::Diagnosis>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let sys = &model.system;
     let spec = spec_of_model(model)?;
@@ -221,6 +223,11 @@ pub fn write_run_artifacts(
         None => None,
     };
     let r_goal = sys.r;
+    let diagnosis = run_diagnosis(model, controller, &spec, cert_json, closed.as_ref())?;
+    let failures: Vec<Vec<f64>> = diagnosis
+        .as_ref()
+        .map(|(_, d)| d.points.iter().map(|p| p.point.x.clone()).collect())
+        .unwrap_or_default();
     let closed_part = match &spec.plant {
         None => None,
         Some(plant_ir) => {
@@ -260,6 +267,7 @@ pub fn write_run_artifacts(
                 r_goal,
                 law_name,
                 level.map(|l| l.0),
+                &failures,
             )?;
             Some(ClosedLoopPart {
                 paper,
@@ -355,6 +363,25 @@ pub fn write_run_artifacts(
             );
         }
     }
+    if let Some((proved, d)) = &diagnosis {
+        let _ = writeln!(
+            s,
+            "\n## {}\n",
+            if *proved {
+                "What limits the certified region"
+            } else {
+                "Why this run is not proved"
+            }
+        );
+        let _ = writeln!(
+            s,
+            "Every re-checked counterexample of the headline certificate, evaluated in f64 on the \
+             model, the deployed controller and (when f and g are known) the true plant; the \
+             phase portrait marks them. Advice, not a claim (`docs/diagnosis.md`).\n"
+        );
+        s.push_str(&d.markdown());
+        let _ = writeln!(s);
+    }
     let _ = writeln!(s, "\n## Training\n");
     match &training {
         Some(p) => {
@@ -410,7 +437,7 @@ pub fn write_run_artifacts(
             crate::cmd::run::NO_PLANT_REASON
         );
         koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
-        return Ok(());
+        return Ok(diagnosis.map(|d| d.1));
     };
     let (law_name, dt, horizon) = (cp.law_name, cp.dt, cp.horizon);
     let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, the {law_name} controller evaluated in-tool (what the crate computes), horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
@@ -454,7 +481,85 @@ pub fn write_run_artifacts(
     }
     let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
     koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
-    Ok(())
+    Ok(diagnosis.map(|d| d.1))
+}
+
+/// The diagnosis of a run's headline certificate: its re-checked
+/// counterexamples (the closed-loop ones when the certificate has a
+/// closed-loop section, else the lifted model's), with whether the headline
+/// is proved. `None` when the headline is proved with no counterexample on
+/// record, or there is no certificate.
+fn run_diagnosis(
+    model: &ModelFile,
+    controller: Option<&symbolic::controller::ControllerIr>,
+    spec: &frontend::spec::SystemSpec,
+    cert: Option<(&Path, &serde_json::Value)>,
+    closed: Option<&verify::closed_loop::ClosedLoopCertificate>,
+) -> anyhow::Result<Option<(bool, frontend::diagnosis::Diagnosis)>> {
+    use frontend::diagnosis::{diagnose, Failure, FailurePoint, Probe};
+    let Some((path, json)) = cert else {
+        return Ok(None);
+    };
+    let (proved, points): (bool, Vec<FailurePoint>) = match closed {
+        Some(cl) => (
+            cl.verdict == verify::VerdictKind::Proved,
+            cl.counterexamples
+                .iter()
+                .map(|c| FailurePoint {
+                    x: c.x.clone(),
+                    failure: if c.positivity_fails {
+                        Failure::ClosedLoopPositivity
+                    } else {
+                        Failure::ClosedLoopDecrease
+                    },
+                })
+                .collect(),
+        ),
+        None => {
+            let verdict: verify::VerdictKind = serde_json::from_value(
+                json.get("verdict").cloned().unwrap_or_default(),
+            )
+            .with_context(|| format!("{}: field `verdict`", path.display()))?;
+            let cex: Vec<verify::prover::Counterexample> = serde_json::from_value(
+                json.get("counterexamples")
+                    .cloned()
+                    .unwrap_or(serde_json::Value::Array(Vec::new())),
+            )
+            .with_context(|| format!("{}: field `counterexamples`", path.display()))?;
+            (
+                verdict == verify::VerdictKind::Proved,
+                cex.iter()
+                    .map(|c| FailurePoint {
+                        x: c.x.clone(),
+                        failure: if c.positivity_fails {
+                            Failure::LiftedPositivity
+                        } else {
+                            Failure::LiftedDecrease
+                        },
+                    })
+                    .collect(),
+            )
+        }
+    };
+    if proved && points.is_empty() {
+        return Ok(None);
+    }
+    let built;
+    let ir = match controller {
+        Some(ir) => ir,
+        None => {
+            built = symbolic::controller::ControllerIr::build(
+                model,
+                &symbolic::controller::deterministic_limits(),
+            )
+            .context("cannot build the controller IR for the diagnosis")?;
+            &built
+        }
+    };
+    let plant = spec.plant.as_ref().map(Plant::new);
+    let saturate = closed.is_none_or(|c| c.law == symbolic::plant::ControlLaw::LinSontag);
+    let probe = Probe::new(model, ir, saturate, plant.as_ref());
+    Ok(Some((proved, diagnose(model, &probe, &points, model.seed ^ 0xd1a9))))
 }
 
 /// The report's section on what the held-out data show (computed by
@@ -687,6 +792,7 @@ pub fn simulate_closed_loop(
             r_goal,
             if saturate { "Lin–Sontag" } else { "Sontag" },
             None,
+            &[],
         )?;
         for p in pngs {
             println!("wrote {} (and .svg)", p.display());

@@ -5,6 +5,7 @@
 
 pub mod closed_loop;
 pub mod data;
+pub mod diagnosis;
 pub mod evidence;
 pub mod learn;
 pub mod sim;

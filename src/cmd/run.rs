@@ -624,8 +624,8 @@ fn step_report(
     timings: &[(String, f64)],
     evidence: &frontend::evidence::DataEvidence,
     has_plant: bool,
-) -> anyhow::Result<()> {
-    crate::report::write_run_artifacts(
+) -> anyhow::Result<Option<frontend::diagnosis::Diagnosis>> {
+    let diagnosis = crate::report::write_run_artifacts(
         out,
         model,
         Some(&art.controller),
@@ -642,7 +642,7 @@ fn step_report(
         if has_plant { "closed loop, " } else { "" },
         out.join("report.md").display()
     );
-    Ok(())
+    Ok(diagnosis)
 }
 
 /// Fraction of trajectories held out for the model metrics and the report's
@@ -735,7 +735,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ))?;
     koopcert_io::write_atomic(&out.join("timings.json"), json.as_bytes())?;
     let evidence = frontend::evidence::model_evidence(&model, &test, HELD_OUT_FRACTION, seed);
-    step_report(
+    let diagnosis = step_report(
         &model,
         &art,
         (&cert_dir, &cert),
@@ -787,6 +787,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             outcome.proof.verdict.kind()
         }
     };
+    if let Some(d) = &diagnosis {
+        // the last lines say why, in the user's terms (also in report.md)
+        println!(
+            "{}",
+            if headline == VerdictKind::Proved {
+                "what limits the certified region (docs/diagnosis.md):"
+            } else {
+                "why this run is not proved (docs/diagnosis.md):"
+            }
+        );
+        for line in d.lines() {
+            println!("  {line}");
+        }
+    }
     println!(
         "{:<28} {:.1}",
         "total time (s)",

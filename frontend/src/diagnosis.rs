@@ -1,0 +1,488 @@
+//! Why a run did not end `proved`, or what limits its certified region, in
+//! the user's terms: where the failing points lie, whether the controller
+//! saturates there, the model's error in dW/dt there, whether the CLF or the
+//! model is the problem, and which spec keys to change.
+//!
+//! Every point is re-evaluated in f64 on the model, the deployed controller
+//! and (when f and g are known) the true plant:
+//!
+//! - `Ẇ_true = ∇ₓW·(f(x) + G(x)k(x))`, `Ẇ_model = a + b·k(x)` (the lifted
+//!   model's prediction), and `min_{‖u‖≤ū} Ẇ_true = ∇ₓW·f − ū‖∇ₓW·G‖₂`;
+//! - a decrease failure with `min Ẇ_true ≥ 0` cannot be fixed by any
+//!   admissible controller: W itself is not a CLF of the plant there (or ū is
+//!   too small) — **the CLF**;
+//! - one where the model predicts a decrease (`Ẇ_model < 0`) that the plant
+//!   does not have — **the model**;
+//! - one where the model predicts no decrease either — **the CLF on the
+//!   model** (the training did not make W decrease on the lifted model there).
+//!
+//! A diagnosis is advice, not a claim: nothing here is used by a proof.
+
+use symbolic::controller::{ControllerIr, ControllerTapes};
+use symbolic::nn::ModelFile;
+use symbolic::{Graph, Tape};
+
+use crate::sim::Plant;
+
+/// Which condition failed at a point, as the verifier reported it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Failure {
+    /// Closed loop on the true plant: W ≤ 0 outside the ball.
+    ClosedLoopPositivity,
+    /// Closed loop on the true plant: Ẇ ≥ 0 under the deployed controller.
+    ClosedLoopDecrease,
+    /// Lifted model: V ≤ 0 outside the ball.
+    LiftedPositivity,
+    /// Lifted model: the CLF decrease condition fails.
+    LiftedDecrease,
+}
+
+impl Failure {
+    fn is_positivity(self) -> bool {
+        matches!(
+            self,
+            Failure::ClosedLoopPositivity | Failure::LiftedPositivity
+        )
+    }
+}
+
+/// One point where a condition failed (a re-checked counterexample).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FailurePoint {
+    /// The state.
+    pub x: Vec<f64>,
+    /// What failed there.
+    pub failure: Failure,
+}
+
+/// The likely cause at one point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Cause {
+    /// W (or V) is not positive there: the CLF's shape.
+    NotPositive,
+    /// No input with ‖u‖ ≤ ū decreases W on the true plant: the CLF (or ū).
+    NoAdmissibleInput,
+    /// The lifted model predicts a decrease the plant does not have: the model.
+    ModelMismatch,
+    /// W does not decrease on the lifted model either: the CLF's training.
+    ClfOnModel,
+}
+
+impl Cause {
+    /// All causes, in report order.
+    pub const ALL: [Cause; 4] = [
+        Cause::NotPositive,
+        Cause::NoAdmissibleInput,
+        Cause::ModelMismatch,
+        Cause::ClfOnModel,
+    ];
+
+    /// One-line description of the cause.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Cause::NotPositive => "W is not positive there (the CLF's shape)",
+            Cause::NoAdmissibleInput => {
+                "no input with |u| <= u_bar decreases W on the true plant there \
+                 (W is not a CLF of the plant there, or u_bar is too small)"
+            }
+            Cause::ModelMismatch => {
+                "the lifted model predicts a decrease of W that the true plant does not have \
+                 (the model is wrong there)"
+            }
+            Cause::ClfOnModel => {
+                "W does not decrease on the lifted model either (the CLF's training)"
+            }
+        }
+    }
+
+    /// What to try, with the spec keys and flags to change.
+    pub fn advice(self) -> &'static [&'static str] {
+        match self {
+            Cause::NotPositive => &[
+                "raise `r` (the excluded ball) if the points lie near the origin",
+                "`[network] clf_origin = \"riccati\"` (the default when f and g are known) \
+                 makes W positive near 0 by construction",
+                "more training: `[training] epochs`, `--round-epochs`, `--max-rounds`",
+            ],
+            Cause::NoAdmissibleInput => &[
+                "raise `u_bar` if the actuator allows it, or shrink X (`x_lb`, `x_ub`) \
+                 to the states you need",
+                "reshape W: more training (`[training] epochs`, `--max-rounds`) or a larger \
+                 CLF (`[network] clf_hidden`, `clf_rows`)",
+            ],
+            Cause::ModelMismatch => &[
+                "more data where the points lie: `[training] trajectories`, `horizon`",
+                "a richer lifted model: `[network] lifted_dim`, `encoder_hidden`",
+                "weigh the dynamics loss more: `[loss] alpha2`; near the origin \
+                 `[loss] dyn_weight = \"relative\"`",
+            ],
+            Cause::ClfOnModel => &[
+                "more training: `[training] epochs`, `--round-epochs`, `--max-rounds`",
+                "weigh the CLF loss more: `[loss] alpha3`, or a larger margin `[loss] eta`",
+            ],
+        }
+    }
+}
+
+/// f64 evaluation of one point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PointReport {
+    /// The point and what failed there.
+    pub point: FailurePoint,
+    /// W(x) = V(Φ(x)).
+    pub w: f64,
+    /// The deployed controller's input k(x).
+    pub u: Vec<f64>,
+    /// ‖k(x)‖₂ / ū.
+    pub saturation: f64,
+    /// The lifted model's Ẇ = a + b·k.
+    pub wdot_model: f64,
+    /// The true Ẇ under k (None without a plant).
+    pub wdot_true: Option<f64>,
+    /// `min_{‖u‖₂ ≤ ū}` of the true Ẇ (None without a plant).
+    pub best_true: Option<f64>,
+    /// The likely cause.
+    pub cause: Cause,
+}
+
+/// Where a point lies in X.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Place {
+    /// Within 2r of the origin.
+    NearBall,
+    /// Within [`BOUNDARY_BAND`] of the width of X from a face.
+    NearBoundary,
+    /// Elsewhere.
+    Interior,
+}
+
+/// Fraction of the width of X, per coordinate, counted as "near the boundary".
+pub const BOUNDARY_BAND: f64 = 0.05;
+
+/// ‖k‖/ū from which the controller counts as saturating (Lin–Sontag's
+/// bounded law stays below 1 by construction).
+pub const SATURATION: f64 = 0.9;
+
+/// The diagnosis of one run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Diagnosis {
+    /// State names.
+    pub states: Vec<String>,
+    /// Every point, evaluated.
+    pub points: Vec<PointReport>,
+    /// Points near the ball, near ∂X and inside.
+    pub places: [usize; 3],
+    /// Per face of X (state index, upper face?) the number of points near it.
+    pub faces: Vec<(usize, bool, usize)>,
+    /// Smallest box around the points (lower, upper corner).
+    pub bbox: Option<(Vec<f64>, Vec<f64>)>,
+    /// Median `|Ẇ_model − Ẇ_true|` at the points (None without a plant).
+    pub model_error_at_points: Option<f64>,
+    /// Median `|Ẇ_model − Ẇ_true|` over seeded uniform samples of X, for scale.
+    pub model_error_typical: Option<f64>,
+    /// Points per cause, in [`Cause::ALL`] order.
+    pub causes: [usize; 4],
+    /// Points where ‖k‖/ū ≥ [`SATURATION`].
+    pub saturating: usize,
+}
+
+/// The f64 evaluators behind a diagnosis.
+pub struct Probe<'a> {
+    tapes: ControllerTapes,
+    grad_w: Tape,
+    plant: Option<&'a Plant>,
+    u_bar: f64,
+    n: usize,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(p, q)| p * q).sum()
+}
+
+impl<'a> Probe<'a> {
+    /// Evaluators for `model` with its deployed controller (Lin–Sontag with
+    /// `saturate`, else Sontag) and, if known, the true plant.
+    pub fn new(
+        model: &ModelFile,
+        controller: &ControllerIr,
+        saturate: bool,
+        plant: Option<&'a Plant>,
+    ) -> Self {
+        let states = &model.system.states;
+        let mut g = Graph::with_vars(states);
+        let xv = g.vars();
+        let phi = model.encoder.build(&mut g, &xv);
+        let w = model.clf.build(&mut g, &phi);
+        let grad = g.grad(w, &xv);
+        Probe {
+            tapes: ControllerTapes::new(controller, saturate),
+            grad_w: Tape::new(&g, &grad),
+            plant,
+            u_bar: model.system.u_bar,
+            n: states.len(),
+        }
+    }
+
+    /// `(W, k, ‖k‖/ū, Ẇ_model, Ẇ_true, min Ẇ_true)` at x.
+    #[allow(clippy::type_complexity)]
+    fn eval(&self, x: &[f64]) -> (f64, Vec<f64>, f64, f64, Option<f64>, Option<f64>) {
+        let e = self.tapes.eval(x);
+        let norm_u = e.u.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let wdot_model = e.a + dot(&e.b, &e.u);
+        let (wdot_true, best_true) = match self.plant {
+            Some(p) => {
+                let grad = self.grad_w.eval(x);
+                let m = p.m();
+                let f = p.deriv(x, &vec![0.0; m]);
+                let a_true = dot(&grad, &f);
+                // the plant is input-affine: column i of G is deriv(x, e_i) − f
+                let mut b_true = vec![0.0; m];
+                for (i, bi) in b_true.iter_mut().enumerate() {
+                    let mut ei = vec![0.0; m];
+                    ei[i] = 1.0;
+                    let col: Vec<f64> = p.deriv(x, &ei).iter().zip(&f).map(|(a, b)| a - b).collect();
+                    *bi = dot(&grad, &col);
+                }
+                let wdot = a_true + dot(&b_true, &e.u);
+                let best = a_true - self.u_bar * b_true.iter().map(|v| v * v).sum::<f64>().sqrt();
+                (Some(wdot), Some(best))
+            }
+            None => (None, None),
+        };
+        (e.v, e.u, norm_u / self.u_bar, wdot_model, wdot_true, best_true)
+    }
+
+    /// The f64 report of one failing point.
+    pub fn point(&self, p: &FailurePoint) -> PointReport {
+        let (w, u, saturation, wdot_model, wdot_true, best_true) = self.eval(&p.x);
+        let cause = if p.failure.is_positivity() {
+            Cause::NotPositive
+        } else if p.failure == Failure::ClosedLoopDecrease && best_true.is_some_and(|b| b >= 0.0) {
+            Cause::NoAdmissibleInput
+        } else if p.failure == Failure::ClosedLoopDecrease && wdot_model < 0.0 {
+            Cause::ModelMismatch
+        } else {
+            Cause::ClfOnModel
+        };
+        PointReport {
+            point: p.clone(),
+            w,
+            u,
+            saturation,
+            wdot_model,
+            wdot_true,
+            best_true,
+            cause,
+        }
+    }
+
+    /// `|Ẇ_model − Ẇ_true|` at x (None without a plant).
+    fn model_error(&self, x: &[f64]) -> Option<f64> {
+        let (_, _, _, wm, wt, _) = self.eval(x);
+        wt.map(|wt| (wm - wt).abs())
+    }
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// Where `x` lies in X = [lb, ub] with ball radius r.
+pub fn place(x: &[f64], lb: &[f64], ub: &[f64], r: f64) -> Place {
+    let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if norm <= 2.0 * r {
+        return Place::NearBall;
+    }
+    let near = x
+        .iter()
+        .zip(lb.iter().zip(ub))
+        .any(|(&v, (&l, &u))| (v - l) <= BOUNDARY_BAND * (u - l) || (u - v) <= BOUNDARY_BAND * (u - l));
+    if near {
+        Place::NearBoundary
+    } else {
+        Place::Interior
+    }
+}
+
+/// Number of uniform samples behind [`Diagnosis::model_error_typical`].
+pub const TYPICAL_SAMPLES: usize = 512;
+
+/// Diagnose the failing points of a run on `model`.
+pub fn diagnose(model: &ModelFile, probe: &Probe<'_>, points: &[FailurePoint], seed: u64) -> Diagnosis {
+    let (lb, ub, r) = (&model.system.x_lb, &model.system.x_ub, model.system.r);
+    let reports: Vec<PointReport> = points.iter().map(|p| probe.point(p)).collect();
+    let mut places = [0usize; 3];
+    let mut faces: Vec<(usize, bool, usize)> = Vec::new();
+    for p in &reports {
+        let k = match place(&p.point.x, lb, ub, r) {
+            Place::NearBall => 0,
+            Place::NearBoundary => 1,
+            Place::Interior => 2,
+        };
+        places[k] += 1;
+        for (i, &v) in p.point.x.iter().enumerate() {
+            let band = BOUNDARY_BAND * (ub[i] - lb[i]);
+            for (upper, near) in [(false, v - lb[i] <= band), (true, ub[i] - v <= band)] {
+                if near {
+                    match faces.iter_mut().find(|f| f.0 == i && f.1 == upper) {
+                        Some(f) => f.2 += 1,
+                        None => faces.push((i, upper, 1)),
+                    }
+                }
+            }
+        }
+    }
+    faces.sort_by(|a, b| b.2.cmp(&a.2).then(a.0.cmp(&b.0)).then(a.1.cmp(&b.1)));
+    let bbox = reports.first().map(|first| {
+        let mut lo = first.point.x.clone();
+        let mut hi = first.point.x.clone();
+        for p in &reports {
+            for i in 0..lo.len() {
+                lo[i] = lo[i].min(p.point.x[i]);
+                hi[i] = hi[i].max(p.point.x[i]);
+            }
+        }
+        (lo, hi)
+    });
+    let mut causes = [0usize; 4];
+    for p in &reports {
+        causes[Cause::ALL.iter().position(|c| *c == p.cause).unwrap_or(0)] += 1;
+    }
+    let saturating = reports.iter().filter(|p| p.saturation >= SATURATION).count();
+    let at_points = median(
+        reports
+            .iter()
+            .filter_map(|p| p.wdot_true.map(|t| (p.wdot_model - t).abs()))
+            .collect(),
+    );
+    let typical = probe.plant.and_then(|_| {
+        let xs = crate::closed_loop::sample_states(lb, ub, TYPICAL_SAMPLES, seed);
+        median(xs.iter().filter_map(|x| probe.model_error(x)).collect())
+    });
+    debug_assert!(reports.iter().all(|p| p.point.x.len() == probe.n));
+    Diagnosis {
+        states: model.system.states.clone(),
+        points: reports,
+        places,
+        faces,
+        bbox,
+        model_error_at_points: at_points,
+        model_error_typical: typical,
+        causes,
+        saturating,
+    }
+}
+
+impl Diagnosis {
+    /// The dominant cause (most points; ties in [`Cause::ALL`] order).
+    pub fn main_cause(&self) -> Option<Cause> {
+        let (k, &count) = self
+            .causes
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))?;
+        (count > 0).then_some(Cause::ALL[k])
+    }
+
+    /// The diagnosis as plain lines (the run's last lines, and report.md).
+    pub fn lines(&self) -> Vec<String> {
+        let n = self.points.len();
+        let mut out = Vec::new();
+        if n == 0 {
+            out.push(
+                "where: no re-checked counterexample is on record: the search ended without a \
+                 refutation (a budget or a stop; the verdict's reason says which)"
+                    .into(),
+            );
+            out.push(
+                "try: a larger proof budget (`--prove-time-limit`, `--max-boxes`) or run budget \
+                 (`--time-limit`, `--max-rounds`)"
+                    .into(),
+            );
+            return out;
+        }
+        out.push(format!(
+            "where: {n} failing points: {} near the ball (|x| <= 2r), {} near the boundary of X, {} inside",
+            self.places[0], self.places[1], self.places[2]
+        ));
+        if let Some((lo, hi)) = &self.bbox {
+            let parts: Vec<String> = self
+                .states
+                .iter()
+                .enumerate()
+                .map(|(i, s)| format!("{s} in [{:.3}, {:.3}]", lo[i], hi[i]))
+                .collect();
+            out.push(format!("       they span {}", parts.join(", ")));
+        }
+        if let Some(&(i, upper, count)) = self.faces.first() {
+            out.push(format!(
+                "       most lie near the {} face of {} ({count} of {n})",
+                if upper { "upper" } else { "lower" },
+                self.states[i]
+            ));
+        }
+        out.push(format!(
+            "saturation: the controller is at >= {:.0} % of u_bar at {} of {n} points",
+            100.0 * SATURATION,
+            self.saturating
+        ));
+        match (self.model_error_at_points, self.model_error_typical) {
+            (Some(at), Some(typ)) => out.push(format!(
+                "model error in dW/dt: median {at:.3e} at the points, {typ:.3e} over X ({:.1}x)",
+                if typ > 0.0 { at / typ } else { f64::INFINITY }
+            )),
+            _ => out.push(
+                "model error in dW/dt: not available (f and g unknown)".into(),
+            ),
+        }
+        for (k, c) in Cause::ALL.iter().enumerate() {
+            if self.causes[k] > 0 {
+                out.push(format!("cause: {} of {n} points: {}", self.causes[k], c.describe()));
+            }
+        }
+        if let Some(main) = self.main_cause() {
+            for a in main.advice() {
+                out.push(format!("try: {a}"));
+            }
+        }
+        out
+    }
+
+    /// The diagnosis as a markdown section body (report.md).
+    pub fn markdown(&self) -> String {
+        let mut s = String::new();
+        for l in self.lines() {
+            s.push_str("- ");
+            s.push_str(&l);
+            s.push('\n');
+        }
+        if !self.points.is_empty() {
+            s.push_str("\n| x | failed | W | ‖k‖/ū | Ẇ model | Ẇ true | min Ẇ true (‖u‖≤ū) | cause |\n");
+            s.push_str("|---|---|---|---|---|---|---|---|\n");
+            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3e}"));
+            for p in self.points.iter().take(20) {
+                let x: Vec<String> = p.point.x.iter().map(|v| format!("{v:.4}")).collect();
+                s.push_str(&format!(
+                    "| {} | {:?} | {:.3e} | {:.2} | {:.3e} | {} | {} | {:?} |\n",
+                    x.join(", "),
+                    p.point.failure,
+                    p.w,
+                    p.saturation,
+                    p.wdot_model,
+                    f(p.wdot_true),
+                    f(p.best_true),
+                    p.cause
+                ));
+            }
+            if self.points.len() > 20 {
+                s.push_str(&format!("\n({} more points not listed)\n", self.points.len() - 20));
+            }
+        }
+        s
+    }
+}

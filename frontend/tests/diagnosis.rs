@@ -1,0 +1,214 @@
+//! The run diagnosis (`frontend::diagnosis`) against independent references:
+//! the true Ẇ against central differences of W along the plant's velocity,
+//! `min_{|u| ≤ ū} Ẇ` against the two end points of the input interval, and
+//! the causes on plants altered so that the answer is known (inputs with the
+//! wrong sign: the model is wrong; no actuation: no admissible input).
+
+use std::path::Path;
+
+use frontend::closed_loop::{sample_states, spec_of_model};
+use frontend::diagnosis::{diagnose, Cause, Failure, FailurePoint, Place, Probe};
+use frontend::sim::Plant;
+use symbolic::controller::{deterministic_limits, ControllerIr, ControllerTapes};
+use symbolic::nn::ModelFile;
+use symbolic::Graph;
+
+fn fixture() -> ModelFile {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../verify/benches/fixtures/pendulum/model.json");
+    koopcert_io::load_model(&p).expect("pendulum fixture").0
+}
+
+/// The model's plant with every input column multiplied by `scale`.
+fn plant_with_g_scaled(model: &ModelFile, scale: f64) -> Plant {
+    let spec = spec_of_model(model).unwrap();
+    let ir = spec.plant.expect("the fixture's spec has f and g");
+    let mut g = Graph::with_vars(&model.system.states);
+    let vars = g.vars();
+    let f = g.import(&ir.graph, &ir.f, &vars);
+    let k = g.constant(scale);
+    let cols: Vec<Vec<_>> = ir
+        .g
+        .iter()
+        .map(|col| {
+            g.import(&ir.graph, col, &vars)
+                .into_iter()
+                .map(|e| g.mul(k, e))
+                .collect()
+        })
+        .collect();
+    Plant::from_graph(&g, &f, &cols)
+}
+
+fn true_plant(model: &ModelFile) -> Plant {
+    plant_with_g_scaled(model, 1.0)
+}
+
+/// Points of X outside 2r (seeded).
+fn points(model: &ModelFile, count: usize, seed: u64) -> Vec<Vec<f64>> {
+    let s = &model.system;
+    sample_states(&s.x_lb, &s.x_ub, count, seed)
+        .into_iter()
+        .filter(|x| x.iter().map(|v| v * v).sum::<f64>().sqrt() > 2.0 * s.r)
+        .collect()
+}
+
+#[test]
+fn true_wdot_matches_central_differences_along_the_velocity() {
+    let model = fixture();
+    let plant = true_plant(&model);
+    let ir = ControllerIr::build(&model, &deterministic_limits()).unwrap();
+    let probe = Probe::new(&model, &ir, true, Some(&plant));
+    let tapes = ControllerTapes::new(&ir, true);
+    let w = |x: &[f64]| tapes.eval(x).v;
+    let u_bar = model.system.u_bar;
+    let h = 1e-6;
+    let fd_wdot = |x: &[f64], u: &[f64]| {
+        let v = plant.deriv(x, u);
+        let xp: Vec<f64> = x.iter().zip(&v).map(|(a, b)| a + h * b).collect();
+        let xm: Vec<f64> = x.iter().zip(&v).map(|(a, b)| a - h * b).collect();
+        (w(&xp) - w(&xm)) / (2.0 * h)
+    };
+    let xs = points(&model, 60, 11);
+    assert!(xs.len() > 40);
+    for x in &xs {
+        let rep = probe.point(&FailurePoint {
+            x: x.clone(),
+            failure: Failure::ClosedLoopDecrease,
+        });
+        let scale = 1.0 + rep.wdot_true.unwrap().abs();
+        let fd = fd_wdot(x, &rep.u);
+        assert!(
+            (rep.wdot_true.unwrap() - fd).abs() <= 1e-5 * scale,
+            "x = {x:?}: Wdot {} vs central difference {fd}",
+            rep.wdot_true.unwrap()
+        );
+        // m = 1: Ẇ is affine in u, so its minimum over |u| ≤ ū is at ±ū
+        let best = fd_wdot(x, &[u_bar]).min(fd_wdot(x, &[-u_bar]));
+        assert!(
+            (rep.best_true.unwrap() - best).abs() <= 1e-5 * (1.0 + best.abs()),
+            "x = {x:?}: min Wdot {} vs end points {best}",
+            rep.best_true.unwrap()
+        );
+        assert!(rep.saturation < 1.0, "Lin–Sontag stays below u_bar");
+        assert!((rep.w - w(x)).abs() <= 1e-12 * (1.0 + w(x).abs()));
+    }
+}
+
+#[test]
+fn inputs_with_the_wrong_sign_are_diagnosed_as_the_model() {
+    let model = fixture();
+    let flipped = plant_with_g_scaled(&model, -1.0);
+    let right = true_plant(&model);
+    let ir = ControllerIr::build(&model, &deterministic_limits()).unwrap();
+    let probe = Probe::new(&model, &ir, true, Some(&flipped));
+    let probe_right = Probe::new(&model, &ir, true, Some(&right));
+    // the failing points of the flipped plant: true Ẇ ≥ 0 under k
+    let mut failing = Vec::new();
+    for x in points(&model, 2000, 5) {
+        let p = FailurePoint {
+            x,
+            failure: Failure::ClosedLoopDecrease,
+        };
+        let rep = probe.point(&p);
+        // min over |u| ≤ ū does not depend on the sign of G
+        let other = probe_right.point(&p).best_true.unwrap();
+        assert!((rep.best_true.unwrap() - other).abs() <= 1e-9 * (1.0 + other.abs()));
+        if rep.wdot_true.unwrap() >= 0.0 {
+            failing.push(p);
+        }
+    }
+    assert!(failing.len() >= 50, "{} failing points", failing.len());
+    let d = diagnose(&model, &probe, &failing, 1);
+    assert_eq!(d.points.len(), failing.len());
+    assert_eq!(d.main_cause(), Some(Cause::ModelMismatch), "{:?}", d.causes);
+    // where the model predicts a decrease the plant does not have, the
+    // model's error in Ẇ is at least the predicted decrease
+    for p in d.points.iter().filter(|p| p.cause == Cause::ModelMismatch) {
+        assert!(p.wdot_model < 0.0 && p.wdot_true.unwrap() >= 0.0);
+    }
+    let text = d.lines().join("\n");
+    assert!(text.contains("the lifted model predicts a decrease"), "{text}");
+    assert!(text.contains("try: more data"), "{text}");
+    assert!(text.contains("[training] trajectories"), "{text}");
+    assert_eq!(d.places.iter().sum::<usize>(), failing.len());
+    let (lo, hi) = d.bbox.clone().unwrap();
+    for p in &failing {
+        for i in 0..2 {
+            assert!(lo[i] <= p.x[i] && p.x[i] <= hi[i]);
+        }
+    }
+}
+
+#[test]
+fn a_plant_without_actuation_has_no_admissible_input() {
+    let model = fixture();
+    let unactuated = plant_with_g_scaled(&model, 0.0);
+    let ir = ControllerIr::build(&model, &deterministic_limits()).unwrap();
+    let probe = Probe::new(&model, &ir, true, Some(&unactuated));
+    let failing: Vec<FailurePoint> = points(&model, 1000, 9)
+        .into_iter()
+        .map(|x| FailurePoint {
+            x,
+            failure: Failure::ClosedLoopDecrease,
+        })
+        .filter(|p| probe.point(p).wdot_true.unwrap() >= 0.0)
+        .collect();
+    assert!(failing.len() >= 20, "{} failing points", failing.len());
+    let d = diagnose(&model, &probe, &failing, 2);
+    assert_eq!(d.causes[1], failing.len(), "{:?}", d.causes);
+    assert_eq!(d.main_cause(), Some(Cause::NoAdmissibleInput));
+    let text = d.lines().join("\n");
+    assert!(text.contains("raise `u_bar`"), "{text}");
+}
+
+#[test]
+fn positivity_failures_and_lifted_failures_keep_their_kind() {
+    let model = fixture();
+    let ir = ControllerIr::build(&model, &deterministic_limits()).unwrap();
+    // data-only view: no plant, so no true Ẇ and no model error
+    let probe = Probe::new(&model, &ir, true, None);
+    let pts = [
+        FailurePoint {
+            x: vec![0.5, 0.5],
+            failure: Failure::LiftedPositivity,
+        },
+        FailurePoint {
+            x: vec![-0.5, 0.25],
+            failure: Failure::LiftedDecrease,
+        },
+        FailurePoint {
+            x: vec![0.9, -0.1],
+            failure: Failure::LiftedDecrease,
+        },
+    ];
+    let d = diagnose(&model, &probe, &pts, 3);
+    assert_eq!(d.points[0].cause, Cause::NotPositive);
+    assert_eq!(d.points[1].cause, Cause::ClfOnModel);
+    assert_eq!(d.main_cause(), Some(Cause::ClfOnModel));
+    assert!(d.points.iter().all(|p| p.wdot_true.is_none()));
+    assert_eq!(d.model_error_typical, None);
+    assert!(d.lines().join("\n").contains("not available (f and g unknown)"));
+}
+
+#[test]
+fn places_in_x() {
+    use frontend::diagnosis::place;
+    let (lb, ub) = ([-1.0, -2.0], [1.0, 2.0]);
+    assert_eq!(place(&[0.05, 0.1], &lb, &ub, 0.1), Place::NearBall);
+    assert_eq!(place(&[0.97, 0.0], &lb, &ub, 0.1), Place::NearBoundary);
+    assert_eq!(place(&[0.0, -1.85], &lb, &ub, 0.1), Place::NearBoundary);
+    assert_eq!(place(&[0.5, 0.5], &lb, &ub, 0.1), Place::Interior);
+}
+
+#[test]
+fn no_counterexample_says_so() {
+    let model = fixture();
+    let ir = ControllerIr::build(&model, &deterministic_limits()).unwrap();
+    let probe = Probe::new(&model, &ir, true, None);
+    let d = diagnose(&model, &probe, &[], 0);
+    assert_eq!(d.main_cause(), None);
+    let text = d.lines().join("\n");
+    assert!(text.contains("no re-checked counterexample"), "{text}");
+    assert!(text.contains("--prove-time-limit"), "{text}");
+}
