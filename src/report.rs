@@ -113,6 +113,7 @@ pub fn study(
 
 /// Draw the closed-loop figures of `runs` into `dir` (`closed_loop_states`,
 /// `closed_loop_inputs`, and `phase_portrait` for n = 2); returns the PNG paths.
+#[allow(clippy::too_many_arguments)]
 pub fn closed_loop_figures(
     dir: &Path,
     model: &ModelFile,
@@ -516,10 +517,9 @@ fn run_diagnosis(
                 .collect(),
         ),
         None => {
-            let verdict: verify::VerdictKind = serde_json::from_value(
-                json.get("verdict").cloned().unwrap_or_default(),
-            )
-            .with_context(|| format!("{}: field `verdict`", path.display()))?;
+            let verdict: verify::VerdictKind =
+                serde_json::from_value(json.get("verdict").cloned().unwrap_or_default())
+                    .with_context(|| format!("{}: field `verdict`", path.display()))?;
             let cex: Vec<verify::prover::Counterexample> = serde_json::from_value(
                 json.get("counterexamples")
                     .cloned()
@@ -541,7 +541,33 @@ fn run_diagnosis(
             )
         }
     };
-    if proved && points.is_empty() {
+    // the unproved leaf that sets the level (lowest proved lower bound of W)
+    // the leaf that sets the level: the search's own rule (`leaf_bound`)
+    let limiting_leaf = closed
+        .and_then(|cl| {
+            cl.leaves
+                .iter()
+                .filter(|l| verify::closed_loop::leaf_bound(l).is_finite())
+                .min_by(|a, b| {
+                    verify::closed_loop::leaf_bound(a)
+                        .total_cmp(&verify::closed_loop::leaf_bound(b))
+                })
+        })
+        .map(|l| {
+            let reason = match l.status {
+                verify::closed_loop::ClLeafStatus::Bounding { reason }
+                    if l.w_lo <= verify::closed_loop::leaf_bound(l) =>
+                {
+                    serde_json::to_value(reason)
+                        .ok()
+                        .and_then(|v| v.as_str().map(str::to_string))
+                        .unwrap_or_default()
+                }
+                _ => frontend::diagnosis::ON_BOUNDARY.to_string(),
+            };
+            (l, reason)
+        });
+    if proved && points.is_empty() && limiting_leaf.is_none() {
         return Ok(None);
     }
     let built;
@@ -559,7 +585,18 @@ fn run_diagnosis(
     let plant = spec.plant.as_ref().map(Plant::new);
     let saturate = closed.is_none_or(|c| c.law == symbolic::plant::ControlLaw::LinSontag);
     let probe = Probe::new(model, ir, saturate, plant.as_ref());
-    Ok(Some((proved, diagnose(model, &probe, &points, model.seed ^ 0xd1a9))))
+    let mut d = diagnose(model, &probe, &points, model.seed ^ 0xd1a9);
+    let limiting = limiting_leaf.and_then(|(l, reason)| {
+        frontend::diagnosis::probe_box(
+            &probe,
+            &l.lo,
+            &l.hi,
+            verify::closed_loop::leaf_bound(l),
+            &reason,
+        )
+    });
+    d.set_limit(&probe, model, limiting);
+    Ok(Some((proved, d)))
 }
 
 /// The report's section on what the held-out data show (computed by

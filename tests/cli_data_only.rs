@@ -164,6 +164,18 @@ fn run_on_a_data_only_spec_certifies_the_lifted_model_and_reports_the_held_out_e
             "report.md lacks {needle:?}:\n{report}"
         );
     }
+    // a run that is not proved says why, on its last lines and in the report
+    if code != Some(0) {
+        assert!(
+            stdout.contains("why this run is not proved (docs/diagnosis.md):\n  where: "),
+            "{stdout}"
+        );
+        assert!(
+            report.contains("## Why this run is not proved") && report.contains("- where: "),
+            "{report}"
+        );
+        assert!(report.contains("- try: "), "{report}");
+    }
     assert!(!dir.join("closed_loop_states.png").exists());
     assert!(dir.join("controller/Cargo.toml").exists());
 

@@ -163,6 +163,39 @@ pub const BOUNDARY_BAND: f64 = 0.05;
 /// bounded law stays below 1 by construction).
 pub const SATURATION: f64 = 0.9;
 
+/// Grid points per box behind [`LimitingBox`] (at most; `k^n` with
+/// `k = ⌊4096^{1/n}⌋ ≥ 2`).
+pub const BOX_SAMPLES: usize = 4096;
+
+/// The unproved leaf of the closed-loop search that sets the level c (the
+/// lowest proved lower bound of W among the leaves not proved decreasing),
+/// sampled on a grid with the true plant.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LimitingBox {
+    /// Lower corner.
+    pub lo: Vec<f64>,
+    /// Upper corner.
+    pub hi: Vec<f64>,
+    /// The search's proved lower bound of W on the box.
+    pub w_lo: f64,
+    /// Why the search left it unproved (the certificate's reason).
+    pub reason: String,
+    /// Grid points sampled.
+    pub samples: usize,
+    /// Largest sampled true Ẇ under the deployed controller, and where
+    /// (not sampled, `-inf`, when the level is set by ∂X).
+    pub max_wdot: (f64, Vec<f64>),
+    /// The level is set by W on the box's faces on ∂X, not by its decrease.
+    pub on_boundary: bool,
+}
+
+impl LimitingBox {
+    /// Whether a sampled point of the box really fails the decrease.
+    pub fn fails(&self) -> bool {
+        !self.on_boundary && self.max_wdot.0 >= 0.0
+    }
+}
+
 /// The diagnosis of one run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Diagnosis {
@@ -184,6 +217,10 @@ pub struct Diagnosis {
     pub causes: [usize; 4],
     /// Points where ‖k‖/ū ≥ [`SATURATION`].
     pub saturating: usize,
+    /// The box that sets the certified level, if the run names one.
+    pub limiting: Option<LimitingBox>,
+    /// What sets the best level when the limiting box is `above-level`.
+    pub ceiling: Option<Ceiling>,
 }
 
 /// The f64 evaluators behind a diagnosis.
@@ -240,7 +277,8 @@ impl<'a> Probe<'a> {
                 for (i, bi) in b_true.iter_mut().enumerate() {
                     let mut ei = vec![0.0; m];
                     ei[i] = 1.0;
-                    let col: Vec<f64> = p.deriv(x, &ei).iter().zip(&f).map(|(a, b)| a - b).collect();
+                    let col: Vec<f64> =
+                        p.deriv(x, &ei).iter().zip(&f).map(|(a, b)| a - b).collect();
                     *bi = dot(&grad, &col);
                 }
                 let wdot = a_true + dot(&b_true, &e.u);
@@ -249,7 +287,14 @@ impl<'a> Probe<'a> {
             }
             None => (None, None),
         };
-        (e.v, e.u, norm_u / self.u_bar, wdot_model, wdot_true, best_true)
+        (
+            e.v,
+            e.u,
+            norm_u / self.u_bar,
+            wdot_model,
+            wdot_true,
+            best_true,
+        )
     }
 
     /// The f64 report of one failing point.
@@ -298,10 +343,9 @@ pub fn place(x: &[f64], lb: &[f64], ub: &[f64], r: f64) -> Place {
     if norm <= 2.0 * r {
         return Place::NearBall;
     }
-    let near = x
-        .iter()
-        .zip(lb.iter().zip(ub))
-        .any(|(&v, (&l, &u))| (v - l) <= BOUNDARY_BAND * (u - l) || (u - v) <= BOUNDARY_BAND * (u - l));
+    let near = x.iter().zip(lb.iter().zip(ub)).any(|(&v, (&l, &u))| {
+        (v - l) <= BOUNDARY_BAND * (u - l) || (u - v) <= BOUNDARY_BAND * (u - l)
+    });
     if near {
         Place::NearBoundary
     } else {
@@ -313,7 +357,12 @@ pub fn place(x: &[f64], lb: &[f64], ub: &[f64], r: f64) -> Place {
 pub const TYPICAL_SAMPLES: usize = 512;
 
 /// Diagnose the failing points of a run on `model`.
-pub fn diagnose(model: &ModelFile, probe: &Probe<'_>, points: &[FailurePoint], seed: u64) -> Diagnosis {
+pub fn diagnose(
+    model: &ModelFile,
+    probe: &Probe<'_>,
+    points: &[FailurePoint],
+    seed: u64,
+) -> Diagnosis {
     let (lb, ub, r) = (&model.system.x_lb, &model.system.x_ub, model.system.r);
     let reports: Vec<PointReport> = points.iter().map(|p| probe.point(p)).collect();
     let mut places = [0usize; 3];
@@ -353,16 +402,34 @@ pub fn diagnose(model: &ModelFile, probe: &Probe<'_>, points: &[FailurePoint], s
     for p in &reports {
         causes[Cause::ALL.iter().position(|c| *c == p.cause).unwrap_or(0)] += 1;
     }
-    let saturating = reports.iter().filter(|p| p.saturation >= SATURATION).count();
+    let saturating = reports
+        .iter()
+        .filter(|p| p.saturation >= SATURATION)
+        .count();
     let at_points = median(
         reports
             .iter()
             .filter_map(|p| p.wdot_true.map(|t| (p.wdot_model - t).abs()))
             .collect(),
     );
+    // the scale: states of X no higher in W than the points (all of X when
+    // fewer than 32 of the samples are), so both medians see similar |Ẇ|
+    let w_max = reports
+        .iter()
+        .map(|p| p.w)
+        .fold(f64::NEG_INFINITY, f64::max);
     let typical = probe.plant.and_then(|_| {
         let xs = crate::closed_loop::sample_states(lb, ub, TYPICAL_SAMPLES, seed);
-        median(xs.iter().filter_map(|x| probe.model_error(x)).collect())
+        let low: Vec<&Vec<f64>> = xs
+            .iter()
+            .filter(|x| probe.tapes.eval(x).v <= w_max)
+            .collect();
+        let pool: Vec<&Vec<f64>> = if low.len() >= 32 {
+            low
+        } else {
+            xs.iter().collect()
+        };
+        median(pool.iter().filter_map(|x| probe.model_error(x)).collect())
     });
     debug_assert!(reports.iter().all(|p| p.point.x.len() == probe.n));
     Diagnosis {
@@ -375,8 +442,157 @@ pub fn diagnose(model: &ModelFile, probe: &Probe<'_>, points: &[FailurePoint], s
         model_error_typical: typical,
         causes,
         saturating,
+        limiting: None,
+        ceiling: None,
     }
 }
+
+impl Diagnosis {
+    /// Set the limiting box and, for an `above-level` box, what sets the
+    /// best level of W: the lowest counterexample W or the least W on ∂X.
+    pub fn set_limit(
+        &mut self,
+        probe: &Probe<'_>,
+        model: &ModelFile,
+        limiting: Option<LimitingBox>,
+    ) {
+        self.ceiling = limiting
+            .as_ref()
+            .filter(|b| b.reason == ABOVE_LEVEL)
+            .map(|_| {
+                let (w, x) = boundary_min_w(probe, &model.system.x_lb, &model.system.x_ub);
+                let cex = self
+                    .points
+                    .iter()
+                    .filter(|p| !p.point.failure.is_positivity())
+                    .min_by(|a, b| a.w.total_cmp(&b.w));
+                match cex {
+                    Some(p) if p.w < w => Ceiling::Counterexample {
+                        w: p.w,
+                        x: p.point.x.clone(),
+                    },
+                    _ => Ceiling::Boundary { w, x },
+                }
+            });
+        self.limiting = limiting;
+    }
+}
+
+/// Sample the box `[lo, hi]` that limits the level (`w_lo` its proved lower
+/// bound of W, `reason` why it is unproved) with the true plant: `None`
+/// without a plant.
+pub fn probe_box(
+    probe: &Probe<'_>,
+    lo: &[f64],
+    hi: &[f64],
+    w_lo: f64,
+    reason: &str,
+) -> Option<LimitingBox> {
+    probe.plant?;
+    if reason == ON_BOUNDARY {
+        return Some(LimitingBox {
+            lo: lo.to_vec(),
+            hi: hi.to_vec(),
+            w_lo,
+            reason: reason.to_string(),
+            samples: 0,
+            max_wdot: (f64::NEG_INFINITY, Vec::new()),
+            on_boundary: true,
+        });
+    }
+    let n = lo.len();
+    let k = ((BOX_SAMPLES as f64).powf(1.0 / n as f64).floor() as usize).max(2);
+    let total = k.pow(n as u32);
+    let mut best = (f64::NEG_INFINITY, lo.to_vec());
+    let mut x = vec![0.0; n];
+    for idx in 0..total {
+        let mut rest = idx;
+        for i in 0..n {
+            let j = rest % k;
+            rest /= k;
+            x[i] = lo[i] + (hi[i] - lo[i]) * j as f64 / (k - 1) as f64;
+        }
+        let (_, _, _, _, wdot, _) = probe.eval(&x);
+        if let Some(w) = wdot.filter(|w| *w > best.0) {
+            best = (w, x.clone());
+        }
+    }
+    Some(LimitingBox {
+        lo: lo.to_vec(),
+        hi: hi.to_vec(),
+        w_lo,
+        reason: reason.to_string(),
+        samples: total,
+        max_wdot: best,
+        on_boundary: false,
+    })
+}
+
+/// Grid points per face of X behind [`boundary_min_w`] (at most).
+pub const FACE_SAMPLES: usize = 1024;
+
+/// The least W sampled on ∂X (a grid of at most [`FACE_SAMPLES`] points per
+/// face) and where: an estimate of the largest level Ω_c can reach inside X.
+pub fn boundary_min_w(probe: &Probe<'_>, lb: &[f64], ub: &[f64]) -> (f64, Vec<f64>) {
+    let n = lb.len();
+    let mut best = (f64::INFINITY, lb.to_vec());
+    if n == 0 {
+        return best;
+    }
+    let k = if n == 1 {
+        1
+    } else {
+        ((FACE_SAMPLES as f64).powf(1.0 / (n - 1) as f64).floor() as usize).max(2)
+    };
+    let per_face = k.pow((n - 1) as u32);
+    let mut x = vec![0.0; n];
+    for face in 0..n {
+        for value in [lb[face], ub[face]] {
+            for idx in 0..per_face {
+                let mut rest = idx;
+                for i in (0..n).filter(|&i| i != face) {
+                    let j = rest % k;
+                    rest /= k;
+                    x[i] = lb[i] + (ub[i] - lb[i]) * j as f64 / (k - 1).max(1) as f64;
+                }
+                x[face] = value;
+                let w = probe.tapes.eval(&x).v;
+                if w < best.0 {
+                    best = (w, x.clone());
+                }
+            }
+        }
+    }
+    best
+}
+
+/// What sets the best level of W when the limiting box is one the search
+/// chose not to refine (`above-level`: proving it could raise c by at most
+/// the search's relative tolerance).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Ceiling {
+    /// A re-checked counterexample just above c.
+    Counterexample {
+        /// W there.
+        w: f64,
+        /// The point.
+        x: Vec<f64>,
+    },
+    /// W on the boundary of X.
+    Boundary {
+        /// The least W sampled on ∂X.
+        w: f64,
+        /// Where.
+        x: Vec<f64>,
+    },
+}
+
+/// The `reason` of [`probe_box`] for a box the search did not refine because
+/// proving it could not raise c by more than its relative tolerance.
+pub const ABOVE_LEVEL: &str = "above-level";
+
+/// The `reason` of [`probe_box`] for a level set by W on ∂X.
+pub const ON_BOUNDARY: &str = "boundary of X";
 
 impl Diagnosis {
     /// The dominant cause (most points; ties in [`Cause::ALL`] order).
@@ -393,6 +609,93 @@ impl Diagnosis {
     pub fn lines(&self) -> Vec<String> {
         let n = self.points.len();
         let mut out = Vec::new();
+        if let Some(b) = self.limiting.as_ref().filter(|b| b.on_boundary) {
+            out.push(format!(
+                "limit: the level is set by W on the boundary of X (W >= {:.4e} on a face there): \
+                 Omega_c reaches the edge of X",
+                b.w_lo
+            ));
+            out.push(
+                "try: a larger X (`x_lb`, `x_ub`), or a W more nearly constant on the boundary \
+                 (`[loss] alpha_level`)"
+                    .into(),
+            );
+        }
+        let fmt_x = |x: &[f64]| {
+            x.iter()
+                .map(|v| format!("{v:.4}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        if let Some(ceiling) = &self.ceiling {
+            let b = self.limiting.as_ref().map_or(f64::NAN, |b| b.w_lo);
+            out.push(format!(
+                "limit: c is within the search's relative tolerance of the best level this W allows \
+                 (the last unproved box has W >= {b:.4e}; the search does not refine boxes that \
+                 cannot raise c by more)"
+            ));
+            match ceiling {
+                Ceiling::Boundary { w, x } => {
+                    out.push(format!(
+                        "       that level is set by the boundary of X: least sampled W on it = {w:.4e} at x = [{}]",
+                        fmt_x(x)
+                    ));
+                    out.push(
+                        "try: a larger X (`x_lb`, `x_ub`), or a W more nearly constant on the \
+                         boundary (`[loss] alpha_level`)"
+                            .into(),
+                    );
+                }
+                Ceiling::Counterexample { w, x } => out.push(format!(
+                    "       that level is set by the counterexamples just above it: W = {w:.4e} at x = [{}] (causes below)",
+                    fmt_x(x)
+                )),
+            }
+        }
+        if let Some(b) = self
+            .limiting
+            .as_ref()
+            .filter(|b| !b.on_boundary && self.ceiling.is_none())
+        {
+            let corners: Vec<String> = self
+                .states
+                .iter()
+                .enumerate()
+                .map(|(i, s)| format!("{s} in [{:.4}, {:.4}]", b.lo[i], b.hi[i]))
+                .collect();
+            out.push(format!(
+                "limit: the level is set by an unproved box ({}; W >= {:.4e} there): {}",
+                b.reason,
+                b.w_lo,
+                corners.join(", ")
+            ));
+            let at: Vec<String> = b.max_wdot.1.iter().map(|v| format!("{v:.4}")).collect();
+            if b.fails() {
+                out.push(format!(
+                    "       the decrease really fails there: sampled dW/dt = {:.3e} >= 0 at x = [{}] \
+                     ({} grid points): a property of the controller and W, not of the prover",
+                    b.max_wdot.0,
+                    at.join(", "),
+                    b.samples
+                ));
+            } else {
+                out.push(format!(
+                    "       dW/dt < 0 at all {} sampled grid points of the box (largest {:.3e} at [{}]): \
+                     the decrease margin there is too thin for the prover's bounds at this box size",
+                    b.samples,
+                    b.max_wdot.0,
+                    at.join(", ")
+                ));
+                out.push(
+                    "try: a finer search (`--max-boxes`), or a larger decrease margin in training \
+                     (`[loss] eta`, more `[training] epochs`)"
+                        .into(),
+                );
+            }
+        }
+        if n == 0 && self.limiting.is_some() {
+            return out;
+        }
         if n == 0 {
             out.push(
                 "where: no re-checked counterexample is on record: the search ended without a \
@@ -433,7 +736,8 @@ impl Diagnosis {
         ));
         match (self.model_error_at_points, self.model_error_typical) {
             (Some(at), Some(typ)) => out.push(format!(
-                "model error in dW/dt: median {at:.3e} at the points, {typ:.3e} over X ({:.1}x)",
+                "model error in dW/dt: median {at:.3e} at the points, {typ:.3e} over the states of X \
+                 with W at most the points' largest ({:.2}x)",
                 if typ > 0.0 { at / typ } else { f64::INFINITY }
             )),
             _ => out.push(
@@ -442,7 +746,11 @@ impl Diagnosis {
         }
         for (k, c) in Cause::ALL.iter().enumerate() {
             if self.causes[k] > 0 {
-                out.push(format!("cause: {} of {n} points: {}", self.causes[k], c.describe()));
+                out.push(format!(
+                    "cause: {} of {n} points: {}",
+                    self.causes[k],
+                    c.describe()
+                ));
             }
         }
         if let Some(main) = self.main_cause() {
@@ -462,7 +770,9 @@ impl Diagnosis {
             s.push('\n');
         }
         if !self.points.is_empty() {
-            s.push_str("\n| x | failed | W | ‖k‖/ū | Ẇ model | Ẇ true | min Ẇ true (‖u‖≤ū) | cause |\n");
+            s.push_str(
+                "\n| x | failed | W | ‖k‖/ū | Ẇ model | Ẇ true | min Ẇ true (‖u‖≤ū) | cause |\n",
+            );
             s.push_str("|---|---|---|---|---|---|---|---|\n");
             let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3e}"));
             for p in self.points.iter().take(20) {
@@ -480,7 +790,10 @@ impl Diagnosis {
                 ));
             }
             if self.points.len() > 20 {
-                s.push_str(&format!("\n({} more points not listed)\n", self.points.len() - 20));
+                s.push_str(&format!(
+                    "\n({} more points not listed)\n",
+                    self.points.len() - 20
+                ));
             }
         }
         s

@@ -27,16 +27,15 @@ fn plant_with_g_scaled(model: &ModelFile, scale: f64) -> Plant {
     let vars = g.vars();
     let f = g.import(&ir.graph, &ir.f, &vars);
     let k = g.constant(scale);
-    let cols: Vec<Vec<_>> = ir
-        .g
-        .iter()
-        .map(|col| {
-            g.import(&ir.graph, col, &vars)
-                .into_iter()
-                .map(|e| g.mul(k, e))
-                .collect()
-        })
-        .collect();
+    let cols: Vec<Vec<_>> =
+        ir.g.iter()
+            .map(|col| {
+                g.import(&ir.graph, col, &vars)
+                    .into_iter()
+                    .map(|e| g.mul(k, e))
+                    .collect()
+            })
+            .collect();
     Plant::from_graph(&g, &f, &cols)
 }
 
@@ -128,7 +127,10 @@ fn inputs_with_the_wrong_sign_are_diagnosed_as_the_model() {
         assert!(p.wdot_model < 0.0 && p.wdot_true.unwrap() >= 0.0);
     }
     let text = d.lines().join("\n");
-    assert!(text.contains("the lifted model predicts a decrease"), "{text}");
+    assert!(
+        text.contains("the lifted model predicts a decrease"),
+        "{text}"
+    );
     assert!(text.contains("try: more data"), "{text}");
     assert!(text.contains("[training] trajectories"), "{text}");
     assert_eq!(d.places.iter().sum::<usize>(), failing.len());
@@ -188,7 +190,10 @@ fn positivity_failures_and_lifted_failures_keep_their_kind() {
     assert_eq!(d.main_cause(), Some(Cause::ClfOnModel));
     assert!(d.points.iter().all(|p| p.wdot_true.is_none()));
     assert_eq!(d.model_error_typical, None);
-    assert!(d.lines().join("\n").contains("not available (f and g unknown)"));
+    assert!(d
+        .lines()
+        .join("\n")
+        .contains("not available (f and g unknown)"));
 }
 
 #[test]
@@ -211,4 +216,51 @@ fn no_counterexample_says_so() {
     let text = d.lines().join("\n");
     assert!(text.contains("no re-checked counterexample"), "{text}");
     assert!(text.contains("--prove-time-limit"), "{text}");
+}
+
+#[test]
+fn least_w_on_the_boundary_is_on_the_boundary_and_below_the_corners() {
+    use frontend::diagnosis::boundary_min_w;
+    let model = fixture();
+    let ir = ControllerIr::build(&model, &deterministic_limits()).unwrap();
+    let probe = Probe::new(&model, &ir, true, None);
+    let tapes = ControllerTapes::new(&ir, true);
+    let (lb, ub) = (&model.system.x_lb, &model.system.x_ub);
+    let (w, x) = boundary_min_w(&probe, lb, ub);
+    assert!((tapes.eval(&x).v - w).abs() <= 1e-12 * (1.0 + w.abs()));
+    assert!(
+        (0..2).any(|i| x[i] == lb[i] || x[i] == ub[i]),
+        "{x:?} is not on the boundary"
+    );
+    for corner in [
+        [lb[0], lb[1]],
+        [lb[0], ub[1]],
+        [ub[0], lb[1]],
+        [ub[0], ub[1]],
+    ] {
+        assert!(w <= tapes.eval(&corner).v);
+    }
+    // and not far above dense random sampling of the faces (a 32-point grid
+    // per face against 4000 random face points)
+    let mut rng = 0x1234_5678_u64;
+    let mut next = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut least = f64::INFINITY;
+    for k in 0..4000 {
+        let face = k % 2;
+        let mut p = [0.0; 2];
+        for i in 0..2 {
+            p[i] = lb[i] + (ub[i] - lb[i]) * next();
+        }
+        p[face] = if k % 4 < 2 { lb[face] } else { ub[face] };
+        least = least.min(tapes.eval(&p).v);
+    }
+    assert!(
+        w <= least + 0.05 * least.abs(),
+        "grid {w} vs random {least}"
+    );
 }
