@@ -112,7 +112,9 @@ pub fn study(
 }
 
 /// Draw the closed-loop figures of `runs` into `dir` (`closed_loop_states`,
-/// `closed_loop_inputs`, and `phase_portrait` for n = 2); returns the PNG paths.
+/// `closed_loop_inputs`, and `phase_portrait` for n = 2, or for n > 2 the
+/// 2-D slices through the origin `slice_A_B` of at most [`MAX_SLICES`] pairs
+/// of states), with `failures` marked; returns the PNG paths.
 #[allow(clippy::too_many_arguments)]
 pub fn closed_loop_figures(
     dir: &Path,
@@ -154,9 +156,60 @@ pub fn closed_loop_figures(
             )?[0]
                 .clone(),
         );
+    } else if sys.states.len() > 2 {
+        // 2-D slices through the origin (the other states 0): level sets of
+        // W and Ω_c's boundary in the slice, trajectories and
+        // counterexamples projected onto the plane
+        let n = sys.states.len();
+        let pairs: Vec<(usize, usize)> = (0..n)
+            .flat_map(|i| ((i + 1)..n).map(move |j| (i, j)))
+            .take(MAX_SLICES)
+            .collect();
+        for (i, j) in pairs {
+            let v = |p: &[f64]| {
+                let mut x = vec![0.0; n];
+                x[i] = p[0];
+                x[j] = p[1];
+                ctrl.eval(&x).1
+            };
+            let projected: Vec<Run> = runs
+                .iter()
+                .map(|r| Run {
+                    x: r.x.iter().map(|x| vec![x[i], x[j]]).collect(),
+                    ..r.clone()
+                })
+                .collect();
+            let marks: Vec<Vec<f64>> = failures
+                .iter()
+                .filter(|x| x.len() == n)
+                .map(|x| vec![x[i], x[j]])
+                .collect();
+            let names = [sys.states[i].clone(), sys.states[j].clone()];
+            pngs.push(
+                crate::plots::phase_portrait(
+                    &dir.join(format!("slice_{}_{}", names[0], names[1])),
+                    &format!(
+                        "{}: slice {}-{} through 0 (other states 0; runs and counterexamples projected)",
+                        sys.name, names[0], names[1]
+                    ),
+                    &names,
+                    &[sys.x_lb[i], sys.x_lb[j]],
+                    &[sys.x_ub[i], sys.x_ub[j]],
+                    r_goal,
+                    &projected,
+                    &v,
+                    roa_level,
+                    &marks,
+                )?[0]
+                    .clone(),
+            );
+        }
     }
     Ok(pngs)
 }
+
+/// At most this many 2-D slices (pairs of states) for n > 2.
+pub const MAX_SLICES: usize = 6;
 
 /// The closed-loop part of a report: the two studies, the figures and the
 /// certified level they are compared with.

@@ -180,7 +180,7 @@ pub struct LimitingBox {
     pub w_lo: f64,
     /// Why the search left it unproved (the certificate's reason).
     pub reason: String,
-    /// Grid points sampled.
+    /// Grid points sampled (those outside the ball `‖x‖ ≤ r`).
     pub samples: usize,
     /// Largest sampled true Ẇ under the deployed controller, and where
     /// (not sampled, `-inf`, when the level is set by ∂X).
@@ -229,6 +229,7 @@ pub struct Probe<'a> {
     grad_w: Tape,
     plant: Option<&'a Plant>,
     u_bar: f64,
+    r: f64,
     n: usize,
 }
 
@@ -256,6 +257,7 @@ impl<'a> Probe<'a> {
             grad_w: Tape::new(&g, &grad),
             plant,
             u_bar: model.system.u_bar,
+            r: model.system.r,
             n: states.len(),
         }
     }
@@ -505,6 +507,7 @@ pub fn probe_box(
     let total = k.pow(n as u32);
     let mut best = (f64::NEG_INFINITY, lo.to_vec());
     let mut x = vec![0.0; n];
+    let mut sampled = 0;
     for idx in 0..total {
         let mut rest = idx;
         for i in 0..n {
@@ -512,6 +515,11 @@ pub fn probe_box(
             rest /= k;
             x[i] = lo[i] + (hi[i] - lo[i]) * j as f64 / (k - 1) as f64;
         }
+        // the conditions hold outside the ball only (Ẇ = 0 at the origin)
+        if x.iter().map(|v| v * v).sum::<f64>().sqrt() <= probe.r {
+            continue;
+        }
+        sampled += 1;
         let (_, _, _, _, wdot, _) = probe.eval(&x);
         if let Some(w) = wdot.filter(|w| *w > best.0) {
             best = (w, x.clone());
@@ -522,7 +530,7 @@ pub fn probe_box(
         hi: hi.to_vec(),
         w_lo,
         reason: reason.to_string(),
-        samples: total,
+        samples: sampled,
         max_wdot: best,
         on_boundary: false,
     })
@@ -590,6 +598,9 @@ pub enum Ceiling {
 /// The `reason` of [`probe_box`] for a box the search did not refine because
 /// proving it could not raise c by more than its relative tolerance.
 pub const ABOVE_LEVEL: &str = "above-level";
+
+/// The `reason` of [`probe_box`] for a box left when the search's budget ended.
+pub const BUDGET: &str = "budget";
 
 /// The `reason` of [`probe_box`] for a level set by W on ∂X.
 pub const ON_BOUNDARY: &str = "boundary of X";
@@ -670,7 +681,12 @@ impl Diagnosis {
                 corners.join(", ")
             ));
             let at: Vec<String> = b.max_wdot.1.iter().map(|v| format!("{v:.4}")).collect();
-            if b.fails() {
+            if b.reason == BUDGET {
+                out.push("       the search's budget ended before this box was processed".into());
+                out.push("try: a larger proof budget (`--max-boxes`, `--prove-time-limit`)".into());
+            } else if b.samples == 0 {
+                out.push("       no grid point of the box lies outside the ball".into());
+            } else if b.fails() {
                 out.push(format!(
                     "       the decrease really fails there: sampled dW/dt = {:.3e} >= 0 at x = [{}] \
                      ({} grid points): a property of the controller and W, not of the prover",
