@@ -264,3 +264,59 @@ fn least_w_on_the_boundary_is_on_the_boundary_and_below_the_corners() {
         "grid {w} vs random {least}"
     );
 }
+
+#[test]
+fn limiting_box_sampling_tells_real_failures_from_thin_margins() {
+    use frontend::diagnosis::probe_box;
+    let model = fixture();
+    let ir = ControllerIr::build(&model, &deterministic_limits()).unwrap();
+    let right = true_plant(&model);
+    let flipped = plant_with_g_scaled(&model, -1.0);
+    let r = model.system.r;
+    // a box that the flipped plant's failing points hit, found by sampling
+    let probe_flipped = Probe::new(&model, &ir, true, Some(&flipped));
+    let x = points(&model, 2000, 5)
+        .into_iter()
+        .find(|x| {
+            probe_flipped
+                .point(&FailurePoint {
+                    x: x.clone(),
+                    failure: Failure::ClosedLoopDecrease,
+                })
+                .wdot_true
+                .unwrap()
+                > 0.0
+        })
+        .expect("the flipped plant fails somewhere");
+    let (lo, hi): (Vec<f64>, Vec<f64>) = x.iter().map(|v| (v - 1e-3, v + 1e-3)).unzip();
+    let b = probe_box(&probe_flipped, &lo, &hi, 0.0, "above-level").unwrap();
+    assert!(b.fails() && b.samples == 4096, "{b:?}");
+    for i in 0..2 {
+        assert!(lo[i] <= b.max_wdot.1[i] && b.max_wdot.1[i] <= hi[i]);
+    }
+    // with the true plant the same tiny box decreases wherever the fixture's
+    // lifted certificate holds and the controller acts; compare with dense
+    // evaluation of the same grid's points
+    let probe = Probe::new(&model, &ir, true, Some(&right));
+    let b = probe_box(&probe, &lo, &hi, 0.0, "unresolved").unwrap();
+    let at = probe.point(&FailurePoint {
+        x: b.max_wdot.1.clone(),
+        failure: Failure::ClosedLoopDecrease,
+    });
+    assert_eq!(at.wdot_true.unwrap(), b.max_wdot.0);
+    assert_eq!(b.fails(), b.max_wdot.0 >= 0.0);
+    // a box inside the ball has no sampled point
+    let b = probe_box(
+        &probe,
+        &[-r / 4.0, -r / 4.0],
+        &[r / 4.0, r / 4.0],
+        0.0,
+        "unresolved",
+    )
+    .unwrap();
+    assert_eq!(b.samples, 0);
+    assert!(!b.fails());
+    // no plant: nothing to sample
+    let none = Probe::new(&model, &ir, true, None);
+    assert!(probe_box(&none, &lo, &hi, 0.0, "unresolved").is_none());
+}
