@@ -769,6 +769,34 @@ impl Diagnosis {
                 ));
             }
         }
+        if self.main_cause() == Some(Cause::ModelMismatch) {
+            let predicted = median(
+                self.points
+                    .iter()
+                    .filter(|p| p.cause == Cause::ModelMismatch)
+                    .map(|p| -p.wdot_model)
+                    .collect(),
+            );
+            if let (Some(pred), Some(at), Some(typ)) = (
+                predicted,
+                self.model_error_at_points,
+                self.model_error_typical,
+            ) {
+                if at >= 2.0 * typ {
+                    out.push(format!(
+                        "note: the model is locally worse there ({:.2}x its usual error in dW/dt): \
+                         data or model capacity where the points lie is what is missing",
+                        at / typ
+                    ));
+                } else {
+                    out.push(format!(
+                        "note: the model's error there is its usual one; the predicted decrease \
+                         (median {pred:.3e}) is smaller than that error ({at:.3e}), so a larger \
+                         decrease margin (`[loss] eta`) or a more accurate model everywhere helps"
+                    ));
+                }
+            }
+        }
         if let Some(main) = self.main_cause() {
             for a in main.advice() {
                 out.push(format!("try: {a}"));
