@@ -13,10 +13,9 @@
 //! lemma writers' interval steps (`verify::solver::{ground, lemmas}`). Names
 //! (infix, function, SMT-LIB, uninterpreted-function) are declared here
 //! once. A new op fails to compile until [`Domain`] has its method, so every
-//! domain must give it a meaning; the few partial matches left elsewhere
-//! (the lemma writers' affine sections, which accept only the ops that have
-//! an affine lemma and reject the rest; docs/architecture.md) refuse an op
-//! they do not know rather than give it one.
+//! domain must give it a meaning. Which ops the per-box lemma writers can
+//! state affinely is declared here too ([`Op::lemma_step`], an
+//! [`LemmaStep`] per op), so no writer matches over [`Op`] with a wildcard.
 
 use crate::graph::{Graph, Id};
 use crate::interval::Interval;
@@ -311,18 +310,6 @@ impl Op {
         }
     }
 
-    /// How the op's value depends on its children (see [`Linearity`]).
-    pub fn linearity(self) -> Linearity {
-        match self {
-            Op::Const(_) | Op::Var(_) => Linearity::Leaf,
-            Op::Add | Op::Sub | Op::Neg => Linearity::Linear,
-            Op::Mul => Linearity::Bilinear,
-            Op::Div | Op::Powi(_) | Op::Sqrt | Op::Abs | Op::Tanh | Op::Sin | Op::Cos | Op::Exp => {
-                Linearity::Nonlinear
-            }
-        }
-    }
-
     /// The increasing transcendental functions written through `exp`
     /// (`tanh x = 1 − 2/(exp(2x) + 1)`), for writers that state their facts
     /// through `exp`; `None` for every other op.
@@ -342,6 +329,29 @@ impl Op {
             | Op::Abs
             | Op::Sin
             | Op::Cos => None,
+        }
+    }
+
+    /// How the per-box lemma writers (`verify::solver::{ground, lemmas,
+    /// quantized}`) state this op's step: which ops are linear (exact in
+    /// both their interval and affine sections) and which have an affine
+    /// lemma. The one place that says so: a new op fails to compile here
+    /// until it is given a [`LemmaStep`], and a new `LemmaStep` fails to
+    /// compile in every writer until each handles it.
+    pub fn lemma_step(self) -> LemmaStep {
+        match self {
+            Op::Const(_) => LemmaStep::Constant,
+            Op::Var(i) => LemmaStep::Variable(i),
+            Op::Add => LemmaStep::Add,
+            Op::Sub => LemmaStep::Sub,
+            Op::Neg => LemmaStep::Neg,
+            Op::Mul => LemmaStep::Mul,
+            Op::Powi(2) => LemmaStep::Square,
+            Op::Abs => LemmaStep::Abs,
+            Op::Tanh => LemmaStep::Tanh,
+            Op::Powi(_) | Op::Div | Op::Sqrt | Op::Sin | Op::Cos | Op::Exp => {
+                LemmaStep::Unsupported
+            }
         }
     }
 
@@ -381,17 +391,35 @@ impl ExpBased {
     }
 }
 
-/// How an op's value depends on its children (see [`Op::linearity`]).
+/// How the per-box lemma writers state an op's step (see
+/// [`Op::lemma_step`]). `Add`, `Sub`, `Neg` are linear, `Mul` is linear in
+/// each operand. The prover forms every op affinely (`verify::affine`); the
+/// lemma writers' affine sections re-state only these steps and reject a
+/// node whose step is [`LemmaStep::Unsupported`], so the caller refines its
+/// box or proves the root by intervals instead.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Linearity {
-    /// No children (a constant or a variable).
-    Leaf,
-    /// Linear in the children (`+`, `-`, negation).
-    Linear,
-    /// Linear in each child (`*`): linear when one child is a constant.
-    Bilinear,
-    /// Anything else.
-    Nonlinear,
+pub enum LemmaStep {
+    /// A constant: its value, exact (no step).
+    Constant,
+    /// Variable `i`: the box's centre and radius (`x_i = m_i + r_i ε_i`).
+    Variable(u32),
+    /// `a + b`: exact on the forms.
+    Add,
+    /// `a - b`: exact on the forms.
+    Sub,
+    /// `-a`: exact on the forms.
+    Neg,
+    /// `a · b`: linear with a constant operand, a square when both operands
+    /// are one node, else the product of two forms.
+    Mul,
+    /// `a ^ 2`.
+    Square,
+    /// `|a|`, with `a` on one side of 0.
+    Abs,
+    /// `tanh a`: the mean-value step with end-point facts.
+    Tanh,
+    /// No affine lemma (`/`, other powers, `sqrt`, `sin`, `cos`, `exp`).
+    Unsupported,
 }
 
 /// Where an op is defined (see [`Op::definedness`]); the `usize` is the

@@ -25,13 +25,13 @@
 
 use std::fmt::Write as _;
 
-use symbolic::op::Linearity;
+use symbolic::op::LemmaStep;
 use symbolic::smt::short_lit as lit;
 use symbolic::{Graph, Id, Interval, Op};
 
 use super::lemmas::{
     check_bounded, form_finite, node_intervals, BoxLemmas, Fact, FactFn, FactMap, LemmaError,
-    RootArgument, TANH_CLAMP,
+    LinearStep, RootArgument, TANH_CLAMP,
 };
 
 /// Logic and shared macros, sent once per solver process.
@@ -208,33 +208,33 @@ impl<'a> Writer<'a> {
     /// A node's interval end points as terms: a constant's literal, or what
     /// its own step wrote. A node with neither is an error (never a guess).
     fn iv_terms(&mut self, id: Id) -> Result<(String, String), LemmaError> {
-        match self.g.node(id).op {
-            Op::Const(bits) => {
-                let v = self.konst(id, f64::from_bits(bits));
-                Ok((v.clone(), v))
-            }
-            op => self.ivt[id.index()].clone().ok_or(LemmaError::Unsupported {
-                node: id.0,
-                op: op.name(),
-            }),
+        let op = self.g.node(id).op;
+        if let Some(v) = op.const_value() {
+            let v = self.konst(id, v);
+            return Ok((v.clone(), v));
         }
+        self.ivt[id.index()].clone().ok_or(LemmaError::Unsupported {
+            node: id.0,
+            op: op.name(),
+        })
     }
 
     /// A node's affine form as terms (a constant: its value, no ε, no noise).
     fn aff_terms(&mut self, id: Id, nv: usize) -> Result<Aff, LemmaError> {
-        match self.g.node(id).op {
-            Op::Const(bits) => Ok(Aff {
-                c: self.konst(id, f64::from_bits(bits)),
+        let op = self.g.node(id).op;
+        if let Some(v) = op.const_value() {
+            return Ok(Aff {
+                c: self.konst(id, v),
                 g: vec![ZERO.into(); nv],
                 e: ZERO.into(),
-            }),
-            op => self.aff[id.index()]
-                .clone()
-                .ok_or(LemmaError::AffineFallback {
-                    node: id.0,
-                    op: op.name(),
-                }),
+            });
         }
+        self.aff[id.index()]
+            .clone()
+            .ok_or(LemmaError::AffineFallback {
+                node: id.0,
+                op: op.name(),
+            })
     }
 }
 
@@ -424,19 +424,19 @@ fn fact_conjunct(f: &Fact, taylor: &mut usize) -> String {
 }
 
 /// A node whose value is a linear function of its operands: `+ − neg`, or
-/// `×` with exactly one constant operand (returned as `Some(index)`).
-fn linear(g: &Graph, id: Id) -> Option<Option<usize>> {
+/// `×` with exactly one constant operand ([`LinearStep::Scale`]).
+fn linear(g: &Graph, id: Id) -> Option<LinearStep> {
     let n = g.node(id);
-    let is_const = |i: Id| matches!(g.node(i).op, Op::Const(_));
-    match n.op.linearity() {
-        Linearity::Linear => Some(None),
-        Linearity::Bilinear
-            if n.args[0] != n.args[1] && is_const(n.args[1]) != is_const(n.args[0]) =>
-        {
-            Some(Some(if is_const(n.args[0]) { 0 } else { 1 }))
-        }
-        Linearity::Bilinear | Linearity::Nonlinear | Linearity::Leaf => None,
-    }
+    let is_const = |i: Id| g.node(i).op.const_value().is_some();
+    LinearStep::of(n.op.lemma_step(), || {
+        (n.args[0] != n.args[1] && is_const(n.args[1]) != is_const(n.args[0])).then(|| {
+            if is_const(n.args[0]) {
+                0
+            } else {
+                1
+            }
+        })
+    })
 }
 
 /// Nodes of `order` whose enclosure is stated (with its literals) and
@@ -516,11 +516,11 @@ fn interval_section(
         if !anchor[id.index()] {
             if let Some(k) = linear(g, id) {
                 // exact interval image of a linear step (no literal, no check)
-                let (l, u) = match (n.op, k) {
-                    (Op::Add, _) => (add(&la, &lb), add(&ua, &ub)),
-                    (Op::Sub, _) => (sub(&la, &ub), sub(&ua, &lb)),
-                    (Op::Neg, _) => (neg(&ua), neg(&la)),
-                    (_, Some(ci)) => {
+                let (l, u) = match k {
+                    LinearStep::Add => (add(&la, &lb), add(&ua, &ub)),
+                    LinearStep::Sub => (sub(&la, &ub), sub(&ua, &lb)),
+                    LinearStep::Neg => (neg(&ua), neg(&la)),
+                    LinearStep::Scale(ci) => {
                         let (kv, (xl, xu)) = if ci == 0 {
                             (g.node(n.args[0]).op.const_value(), (lb.clone(), ub.clone()))
                         } else {
@@ -539,7 +539,6 @@ fn interval_section(
                             });
                         }
                     }
-                    _ => unreachable!("linear() covers only these"),
                 };
                 // used once (by a linear step, which uses each operand once): inline
                 w.ivt[id.index()] = Some(if used[id.index()] == 1 {
@@ -902,9 +901,10 @@ fn affine_section(
     let used = uses(g, &order);
     for id in order {
         let n = g.node(id);
-        match n.op {
-            Op::Const(_) => continue,
-            Op::Var(i) => {
+        let rule = n.op.lemma_step();
+        match rule {
+            LemmaStep::Constant => continue,
+            LemmaStep::Variable(i) => {
                 let i = i as usize;
                 if i >= nv {
                     return Err(LemmaError::Unsupported {
@@ -923,7 +923,14 @@ fn affine_section(
                 });
                 continue;
             }
-            _ => {}
+            LemmaStep::Add
+            | LemmaStep::Sub
+            | LemmaStep::Neg
+            | LemmaStep::Mul
+            | LemmaStep::Square
+            | LemmaStep::Abs
+            | LemmaStep::Tanh
+            | LemmaStep::Unsupported => {}
         }
         let fk = form_of(id)?;
         let a = w.aff_terms(n.args[0], nv)?;
@@ -934,27 +941,27 @@ fn affine_section(
             a.clone()
         };
         if !anchor[id.index()] {
-            if let Some(ci) = linear(g, id) {
+            if let Some(lin) = linear(g, id) {
                 // exact form of a linear step (no literal, no check):
                 // (L_a + h_a) ± (L_b + h_b) = (L_a ± L_b) + (h_a ± h_b), |h_a ± h_b| ≤ e_a + e_b;
                 // κ(L_a + h_a) = κL_a + κh_a, |κh_a| ≤ |κ|e_a
-                let (c, gs, e) = match (n.op, ci) {
-                    (Op::Add, _) => (
+                let (c, gs, e) = match lin {
+                    LinearStep::Add => (
                         add(&a.c, &b.c),
                         (0..nv).map(|j| add(&a.g[j], &b.g[j])).collect::<Vec<_>>(),
                         add(&a.e, &b.e),
                     ),
-                    (Op::Sub, _) => (
+                    LinearStep::Sub => (
                         sub(&a.c, &b.c),
                         (0..nv).map(|j| sub(&a.g[j], &b.g[j])).collect(),
                         add(&a.e, &b.e),
                     ),
-                    (Op::Neg, _) => (
+                    LinearStep::Neg => (
                         neg(&a.c),
                         (0..nv).map(|j| neg(&a.g[j])).collect(),
                         a.e.clone(),
                     ),
-                    (_, Some(ci)) => {
+                    LinearStep::Scale(ci) => {
                         let (kf, x) = if ci == 0 { (&a, &b) } else { (&b, &a) };
                         let kt = kf.c.clone();
                         (
@@ -963,7 +970,6 @@ fn affine_section(
                             mul(&abs_term(&kt), &x.e),
                         )
                     }
-                    _ => unreachable!("linear() covers only these"),
                 };
                 // used once (by a linear step, which uses each term once): inline
                 let k = if used[id.index()] == 1 {
@@ -991,10 +997,16 @@ fn affine_section(
             e: w.def(format!("e{}", id.0), fk.form[nv + 1]),
         };
         // value − L_k = A0 + Σ_j D_j ε_j + (noise terms, |·| ≤ extra) + w, w ∈ [wl, wh]
-        let (a0, d, extra, wrange): Step = match n.op {
-            Op::Add | Op::Sub => {
+        // a product of a node with itself is its square
+        let rule = if same && rule == LemmaStep::Mul {
+            LemmaStep::Square
+        } else {
+            rule
+        };
+        let (a0, d, extra, wrange): Step = match rule {
+            LemmaStep::Add | LemmaStep::Sub => {
                 let op = |x: &str, y: &str| {
-                    if n.op == Op::Add {
+                    if rule == LemmaStep::Add {
                         add(x, y)
                     } else {
                         sub(x, y)
@@ -1009,7 +1021,7 @@ fn affine_section(
                     None,
                 )
             }
-            Op::Neg => (
+            LemmaStep::Neg => (
                 sub(&format!("(- {})", a.c), &k.c),
                 (0..nv)
                     .map(|j| {
@@ -1024,7 +1036,7 @@ fn affine_section(
                 vec![a.e.clone()],
                 None,
             ),
-            Op::Mul | Op::Powi(2) if same || n.op == Op::Powi(2) => {
+            LemmaStep::Square => {
                 // y² = c² + 2c·p + p², p = Σ g ε + h, p² ∈ [0, r²]
                 let ra = radius(&a);
                 let wh = mul(&ra, &ra);
@@ -1037,7 +1049,7 @@ fn affine_section(
                     (!is_zero(&wh)).then(|| (ZERO.to_string(), wh)),
                 )
             }
-            Op::Mul => {
+            LemmaStep::Mul => {
                 // y_a y_b = c_a c_b + c_a q + c_b p + p q, |p q| ≤ r_a r_b
                 let (ra, rb) = (radius(&a), radius(&b));
                 let m = mul(&ra, &rb);
@@ -1050,7 +1062,7 @@ fn affine_section(
                     (!is_zero(&m)).then(|| (format!("(- {m})"), m)),
                 )
             }
-            Op::Abs => {
+            LemmaStep::Abs => {
                 // only with the child's range on one side of 0 (else the form fell back)
                 let fa = form_of(n.args[0])?;
                 let rng = crate::affine::form_range(&fa.form);
@@ -1080,7 +1092,7 @@ fn affine_section(
                     None,
                 )
             }
-            Op::Tanh => {
+            LemmaStep::Tanh => {
                 let fa = form_of(n.args[0])?;
                 let st = arith.tanh_step(&fa.form);
                 let ca = fa.form[0];
@@ -1171,7 +1183,8 @@ fn affine_section(
                 w.aff[id.index()] = Some(k);
                 continue;
             }
-            _ => {
+            // leaves were handled above
+            LemmaStep::Constant | LemmaStep::Variable(_) | LemmaStep::Unsupported => {
                 return Err(LemmaError::Unsupported {
                     node: id.0,
                     op: n.op.name(),

@@ -22,7 +22,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
-use symbolic::op::{IntervalBox, Linearity};
+use symbolic::op::{IntervalBox, LemmaStep};
 use symbolic::smt::lit;
 use symbolic::{Graph, Id, Interval, Op};
 
@@ -669,15 +669,46 @@ fn lin_term(form: &[f64]) -> String {
     }
 }
 
-/// True if the node is linear in its operands: `+ − neg`, or `×` with a
-/// constant operand (so its lemma is a linear query).
-fn linear_node(g: &Graph, op: Op, a: Id, b: Id) -> bool {
-    let is_const = |i: Id| matches!(g.node(i).op, Op::Const(_));
-    match op.linearity() {
-        Linearity::Linear => true,
-        Linearity::Bilinear => a != b && (is_const(a) || is_const(b)),
-        Linearity::Nonlinear | Linearity::Leaf => false,
+/// A step that is linear in its operands, so both lemma writers state it
+/// exactly (see [`LemmaStep`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum LinearStep {
+    /// `a + b`.
+    Add,
+    /// `a - b`.
+    Sub,
+    /// `-a`.
+    Neg,
+    /// `κ·x`: a product whose operand at this position is a constant.
+    Scale(usize),
+}
+
+impl LinearStep {
+    /// The linear step of an op with this [`LemmaStep`], if it is one: a
+    /// product only where `scale` gives its constant operand's position.
+    pub(super) fn of(step: LemmaStep, scale: impl FnOnce() -> Option<usize>) -> Option<Self> {
+        match step {
+            LemmaStep::Add => Some(LinearStep::Add),
+            LemmaStep::Sub => Some(LinearStep::Sub),
+            LemmaStep::Neg => Some(LinearStep::Neg),
+            LemmaStep::Mul => scale().map(LinearStep::Scale),
+            LemmaStep::Constant
+            | LemmaStep::Variable(_)
+            | LemmaStep::Square
+            | LemmaStep::Abs
+            | LemmaStep::Tanh
+            | LemmaStep::Unsupported => None,
+        }
     }
+}
+
+/// The node's linear step, if it is linear in its operands: `+ − neg`, or
+/// `×` with a constant operand (so its lemma is a linear query).
+fn linear_node(g: &Graph, op: Op, a: Id, b: Id) -> Option<LinearStep> {
+    let is_const = |i: Id| g.node(i).op.const_value().is_some();
+    LinearStep::of(op.lemma_step(), || {
+        (a != b && (is_const(a) || is_const(b))).then(|| if is_const(a) { 0 } else { 1 })
+    })
 }
 
 /// The noise hypothesis `h ∈ [−e, e]` of a child form (appended to `out`),
@@ -755,105 +786,110 @@ fn affine_section(
         let fk = form_of(id)?;
         let mut hyp = String::new();
         let expr: String;
-        match n.op {
-            Op::Const(_) | Op::Var(_) => continue,
-            Op::Add | Op::Sub | Op::Neg | Op::Mul if linear_node(g, n.op, n.args[0], n.args[1]) => {
-                // linear: write the difference op(children) − L_k with its
-                // coefficients per symbol as ground terms (z3 folds them: a linear query)
-                let fa = form_of(n.args[0])?;
-                let fb = if n.op.arity() >= 2 {
-                    Some(form_of(n.args[1])?)
-                } else {
-                    None
-                };
-                let w = fk.form.len();
-                let ha = child_noise(&fa.form, "h0", &mut hyp);
-                let hb = match (fb, n.args[1] == n.args[0]) {
-                    (Some(f), false) => child_noise(&f.form, "h1", &mut hyp),
-                    (Some(_), true) => ha.clone(),
-                    _ => None,
-                };
-                let coef = |j: usize| -> String {
-                    let a = lit(fa.form[j]);
-                    let b = fb.map(|f| lit(f.form[j]));
-                    match (n.op, b) {
-                        (Op::Add, Some(b)) => format!("(+ {a} {b})"),
-                        (Op::Sub, Some(b)) => format!("(- {a} {b})"),
-                        (Op::Neg, _) => format!("(- {a})"),
-                        // Mul with a constant operand: c_a c_b, and c_a g_b + c_b g_a per ε
-                        (_, Some(b)) if j == 0 => format!("(* {a} {b})"),
-                        (_, Some(_)) => {
-                            let (f, h) = (fa, fb.unwrap_or(fa));
-                            format!(
-                                "(+ (* {} {}) (* {} {}))",
-                                lit(f.form[0]),
-                                lit(h.form[j]),
-                                lit(h.form[0]),
-                                lit(f.form[j])
-                            )
-                        }
-                        _ => a,
+        let rule = n.op.lemma_step();
+        if let Some(lin) = linear_node(g, n.op, n.args[0], n.args[1]) {
+            // linear: write the difference op(children) − L_k with its
+            // coefficients per symbol as ground terms (z3 folds them: a linear query)
+            let fa = form_of(n.args[0])?;
+            let fb = if n.op.arity() >= 2 {
+                Some(form_of(n.args[1])?)
+            } else {
+                None
+            };
+            let w = fk.form.len();
+            let ha = child_noise(&fa.form, "h0", &mut hyp);
+            let hb = match (fb, n.args[1] == n.args[0]) {
+                (Some(f), false) => child_noise(&f.form, "h1", &mut hyp),
+                (Some(_), true) => ha.clone(),
+                _ => None,
+            };
+            let coef = |j: usize| -> String {
+                let a = lit(fa.form[j]);
+                let b = fb.map(|f| lit(f.form[j]));
+                match (lin, b) {
+                    (LinearStep::Add, Some(b)) => format!("(+ {a} {b})"),
+                    (LinearStep::Sub, Some(b)) => format!("(- {a} {b})"),
+                    (LinearStep::Neg, _) => format!("(- {a})"),
+                    // Mul with a constant operand: c_a c_b, and c_a g_b + c_b g_a per ε
+                    (LinearStep::Scale(_), Some(b)) if j == 0 => format!("(* {a} {b})"),
+                    (LinearStep::Scale(_), Some(_)) => {
+                        let (f, h) = (fa, fb.unwrap_or(fa));
+                        format!(
+                            "(+ (* {} {}) (* {} {}))",
+                            lit(f.form[0]),
+                            lit(h.form[j]),
+                            lit(h.form[0]),
+                            lit(f.form[j])
+                        )
                     }
-                };
-                let mut parts = vec![format!("(- {} {})", coef(0), lit(fk.form[0]))];
-                for j in 1..w - 1 {
-                    let gk = fk.form[j];
-                    let (ga, gb) = (fa.form[j], fb.map_or(0.0, |f| f.form[j]));
-                    if ga == 0.0 && gb == 0.0 && gk == 0.0 {
-                        continue;
-                    }
-                    if n.op == Op::Mul && ga == 0.0 && gb == 0.0 {
-                        parts.push(format!("(* (- {}) eps{})", lit(gk), j - 1));
-                        continue;
-                    }
-                    parts.push(format!("(* (- {} {}) eps{})", coef(j), lit(gk), j - 1));
+                    // a binary step always has its second operand's form
+                    (LinearStep::Add | LinearStep::Sub | LinearStep::Scale(_), None) => a,
                 }
-                // noise symbols: +h (Add, or first of Sub), −h, or scaled by the constant
-                let ca = lit(fa.form[0]);
-                let cb = fb.map(|f| lit(f.form[0]));
-                if let Some(h) = &ha {
-                    parts.push(match (n.op, &cb) {
-                        (Op::Neg, _) => format!("(- {h})"),
-                        (Op::Mul, Some(cb)) => format!("(* {cb} {h})"),
-                        _ => h.clone(),
-                    });
+            };
+            let mut parts = vec![format!("(- {} {})", coef(0), lit(fk.form[0]))];
+            for j in 1..w - 1 {
+                let gk = fk.form[j];
+                let (ga, gb) = (fa.form[j], fb.map_or(0.0, |f| f.form[j]));
+                if ga == 0.0 && gb == 0.0 && gk == 0.0 {
+                    continue;
                 }
-                if let Some(h) = &hb {
-                    if n.args[1] != n.args[0] {
-                        parts.push(match n.op {
-                            Op::Sub => format!("(- {h})"),
-                            Op::Mul => format!("(* {ca} {h})"),
-                            _ => h.clone(),
-                        });
-                    } else if n.op == Op::Add {
-                        parts.push(h.clone());
-                    } else if n.op == Op::Sub {
-                        parts.push(format!("(- {h})"));
-                    }
+                if matches!(lin, LinearStep::Scale(_)) && ga == 0.0 && gb == 0.0 {
+                    parts.push(format!("(* (- {}) eps{})", lit(gk), j - 1));
+                    continue;
                 }
-                let dk = format!("(+ {})", parts.join(" "));
-                let ek = lit(fk.form[w - 1]);
-                let _ = writeln!(
-                    lemmas,
-                    "; node {} ({}) affine, linear: |value - L| <= {:e}",
-                    id.0,
-                    n.op.name(),
-                    fk.form[w - 1]
-                );
-                lemmas.push_str("(push 1)\n");
-                lemmas.push_str(&hyp);
-                let _ = writeln!(
-                    lemmas,
-                    "(assert (not (and (<= {dk} {ek}) (<= (- {ek}) {dk}))))\n(check-sat)\n(pop 1)"
-                );
-                checks += 1;
-                continue;
+                parts.push(format!("(* (- {} {}) eps{})", coef(j), lit(gk), j - 1));
             }
-            Op::Mul | Op::Powi(2) => {
+            // noise symbols: +h (Add, or first of Sub), −h, or scaled by the constant
+            let ca = lit(fa.form[0]);
+            let cb = fb.map(|f| lit(f.form[0]));
+            if let Some(h) = &ha {
+                parts.push(match (lin, &cb) {
+                    (LinearStep::Neg, _) => format!("(- {h})"),
+                    (LinearStep::Scale(_), Some(cb)) => format!("(* {cb} {h})"),
+                    (LinearStep::Add | LinearStep::Sub, _) | (LinearStep::Scale(_), None) => {
+                        h.clone()
+                    }
+                });
+            }
+            if let Some(h) = &hb {
+                if n.args[1] != n.args[0] {
+                    parts.push(match lin {
+                        LinearStep::Sub => format!("(- {h})"),
+                        LinearStep::Scale(_) => format!("(* {ca} {h})"),
+                        LinearStep::Add | LinearStep::Neg => h.clone(),
+                    });
+                } else if lin == LinearStep::Add {
+                    parts.push(h.clone());
+                } else if lin == LinearStep::Sub {
+                    parts.push(format!("(- {h})"));
+                }
+            }
+            let dk = format!("(+ {})", parts.join(" "));
+            let ek = lit(fk.form[w - 1]);
+            let _ = writeln!(
+                lemmas,
+                "; node {} ({}) affine, linear: |value - L| <= {:e}",
+                id.0,
+                n.op.name(),
+                fk.form[w - 1]
+            );
+            lemmas.push_str("(push 1)\n");
+            lemmas.push_str(&hyp);
+            let _ = writeln!(
+                lemmas,
+                "(assert (not (and (<= {dk} {ek}) (<= (- {ek}) {dk}))))\n(check-sat)\n(pop 1)"
+            );
+            checks += 1;
+            continue;
+        }
+        match rule {
+            LemmaStep::Constant | LemmaStep::Variable(_) => continue,
+            // (`+ − neg` are linear and written above; these are their general lemmas)
+            LemmaStep::Mul | LemmaStep::Square => {
                 // y_a y_b = (c_a + p)(c_b + q) = c_a c_b + c_a q + c_b p + w with
                 // w = p q; (R) |p| ≤ r_a, |q| ≤ r_b (linear checks) and (N) the
                 // product bound on w (a two-variable check) make the lemma linear.
-                let same = n.op == Op::Powi(2) || n.args[0] == n.args[1];
+                let same = rule == LemmaStep::Square || n.args[0] == n.args[1];
                 let fa = form_of(n.args[0])?;
                 let fb = if same { fa } else { form_of(n.args[1])? };
                 let w = fk.form.len();
@@ -936,7 +972,7 @@ fn affine_section(
                 );
                 expr = format!("(+ (* {ca} {cb}) (* {ca} {pb}) (* {cb} {pa}) w)");
             }
-            Op::Add | Op::Sub => {
+            LemmaStep::Add | LemmaStep::Sub => {
                 let a = child(n.args[0], "h0", &mut hyp)?;
                 let b = if n.args[1] == n.args[0] {
                     a.clone()
@@ -945,15 +981,15 @@ fn affine_section(
                 };
                 expr = format!("({} {a} {b})", n.op.smt_name().unwrap_or("?"));
             }
-            Op::Neg => {
+            LemmaStep::Neg => {
                 let a = child(n.args[0], "h0", &mut hyp)?;
                 expr = format!("(- {a})");
             }
-            Op::Abs => {
+            LemmaStep::Abs => {
                 let a = child(n.args[0], "h0", &mut hyp)?;
                 expr = format!("(ite (>= {a} 0.0) {a} (- {a}))");
             }
-            Op::Tanh => {
+            LemmaStep::Tanh => {
                 let fa = form_of(n.args[0])?;
                 let st = crate::affine::tanh_step(&fa.form);
                 let ca = fa.form[0];
@@ -1040,7 +1076,7 @@ fn affine_section(
                 );
                 expr = format!("(f_tanh {a})");
             }
-            _ => {
+            LemmaStep::Unsupported => {
                 return Err(LemmaError::Unsupported {
                     node: id.0,
                     op: n.op.name(),

@@ -17,7 +17,7 @@
 //! prove a root, the writer uses the prover's numbers instead
 //! ([`super::ground::box_lemmas`]).
 
-use symbolic::op::IntervalBox;
+use symbolic::op::{IntervalBox, LemmaStep};
 use symbolic::{Graph, Id, Interval, Op};
 
 use crate::affine::{centre_radius, form_range, step_form, NodeForm, TanhStep};
@@ -165,8 +165,9 @@ pub fn forms(g: &Graph, targets: &[Id], bx: &[Interval], bits: u32) -> Vec<Optio
         let bad = fa.is_some_and(|f| f.fallback) || fb.is_some_and(|f| f.fallback);
         let mut f = vec![0.0; w];
         let ok = !bad
-            && match node.op {
-                Op::Tanh => match fa {
+            && match node.op.lemma_step() {
+                // the lemmas' tanh step on short numbers (their (D) and MVT facts)
+                LemmaStep::Tanh => match fa {
                     Some(a) => {
                         let st = tanh_step(&a.form, bits);
                         let (c, rc) = centre_radius(st.fc);
@@ -186,7 +187,17 @@ pub fn forms(g: &Graph, targets: &[Id], bx: &[Interval], bits: u32) -> Vec<Optio
                     }
                     None => false,
                 },
-                op => {
+                // every other step is the prover's own
+                LemmaStep::Constant
+                | LemmaStep::Variable(_)
+                | LemmaStep::Add
+                | LemmaStep::Sub
+                | LemmaStep::Neg
+                | LemmaStep::Mul
+                | LemmaStep::Square
+                | LemmaStep::Abs
+                | LemmaStep::Unsupported => {
+                    let op = node.op;
                     let xa = fa.map_or(&zero[..0], |f| &f.form[..]);
                     let xb = fb.map_or(&zero[..0], |f| &f.form[..]);
                     let same = op.arity() >= 2 && node.args[0] == node.args[1];
