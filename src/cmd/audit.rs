@@ -1,12 +1,15 @@
 //! `koopcert audit`: print Φ, V, a, b and the decrease condition of a model
 //! as closed-form expressions after egg simplification (infix and SMT-LIB,
 //! node counts before and after), and validate every simplification with z3
-//! (`original ≠ simplified` with uninterpreted tanh/sin/cos/exp must be unsat).
+//! (`original ≠ simplified` with uninterpreted tanh/sin/cos/exp must be unsat;
+//! the queries are sent from memory through the interactive session,
+//! `verify::solver::recheck::validate_translation`).
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use symbolic::simplify::Limits;
+use verify::solver::recheck::validate_translation;
 use verify::solver::{Solver, SolverKind};
 
 /// Arguments.
@@ -47,20 +50,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let kind = SolverKind::from_name(&args.solver)
         .ok_or_else(|| anyhow::anyhow!("--solver: unknown solver '{}'", args.solver))?;
     let solver = Solver::detect(kind)?;
-    let dir = tempfile_dir()?;
     println!("\n== translation validation with {}", solver.describe());
+    let reports = validate_translation(&solver, &queries, Duration::from_secs_f64(args.timeout));
     let mut bad = 0;
-    for (name, q) in &queries {
-        let p = dir.join(format!("validate_{name}.smt2"));
-        koopcert_io::write_atomic(&p, q.as_bytes())?;
-        let r = solver.run_file(&p, 1, Duration::from_secs_f64(args.timeout));
-        let o = &r.outcomes[0];
-        println!("{:<12} {:<10} {:.3} s", name, o.name(), r.seconds);
-        if !o.is_unsat() {
+    for r in &reports {
+        println!("{:<12} {:<10} {:.3} s", r.name, r.answer(), r.seconds);
+        if !r.validated() {
             bad += 1;
         }
     }
-    let _ = std::fs::remove_dir_all(&dir);
     if bad > 0 {
         anyhow::bail!(
             "{bad} of {} simplifications were not validated (answer was not unsat)",
@@ -69,10 +67,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     println!("all {} simplifications validated (unsat)", queries.len());
     Ok(())
-}
-
-fn tempfile_dir() -> anyhow::Result<PathBuf> {
-    let d = std::env::temp_dir().join(format!("koopcert-audit-{}", std::process::id()));
-    std::fs::create_dir_all(&d)?;
-    Ok(d)
 }

@@ -160,3 +160,52 @@ fn session_driver_times_out_on_a_dead_solver() {
     assert!(out.iter().all(|o| !o.is_unsat()), "{out:?}");
     assert!(!out.is_empty());
 }
+
+/// A translation-validation script: `(= lhs rhs)` negated, one check.
+fn validation_query(lhs: &str, rhs: &str) -> (String, String) {
+    (
+        "q".to_string(),
+        format!(
+            "(set-logic QF_UFNRA)\n(declare-fun x () Real)\n(declare-fun f_tanh (Real) Real)\n(assert (not (= {lhs} {rhs})))\n(check-sat)\n(exit)\n"
+        ),
+    )
+}
+
+#[test]
+fn translation_validation_through_the_session_needs_unsat_from_a_real_solver() {
+    let z3 = match verify::solver::solver_for_tests(SolverKind::Z3) {
+        Ok(s) => s,
+        Err(why) => {
+            eprintln!("{why}");
+            return;
+        }
+    };
+    let t = Duration::from_secs(20);
+    let queries = [
+        // a true rewrite (x + x = 2x), a false one (tanh(x) + x = 2x), and a script that does not parse
+        validation_query("(+ (f_tanh x) (f_tanh x))", "(* 2.0 (f_tanh x))"),
+        validation_query("(+ (f_tanh x) x)", "(* 2.0 x)"),
+        ("bad".to_string(), "(assert (= x".to_string()),
+    ];
+    let r = verify::solver::recheck::validate_translation(&z3, &queries, t);
+    assert_eq!(r.len(), 3);
+    assert!(r[0].validated(), "{:?}", r[0]);
+    assert!(!r[1].validated(), "{:?}", r[1]);
+    assert_eq!(r[1].answer(), "sat");
+    assert!(!r[2].validated(), "{:?}", r[2]);
+}
+
+#[test]
+fn translation_validation_through_the_session_rejects_a_faulty_solver() {
+    let q = [validation_query("x", "x")];
+    for name in ["garbage.sh", "suicide.sh", "error.sh"] {
+        let r = verify::solver::recheck::validate_translation(
+            &fake_solver(name),
+            &q,
+            Duration::from_secs(5),
+        );
+        assert!(!r[0].validated(), "{name}: {:?}", r[0]);
+    }
+    // (the control, a real solver answering unsat, is the test above: the
+    // file-mode fakes do not speak the interactive protocol)
+}

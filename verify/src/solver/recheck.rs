@@ -252,3 +252,56 @@ pub fn recheck_smt_files(
     let solver = Solver::detect(solver)?;
     Ok(recheck_per_box(&out.join("smt/per_box"), &solver, timeout)?)
 }
+
+/// One translation-validation query's answers (see [`validate_translation`]).
+#[derive(Clone, Debug)]
+pub struct ValidationReport {
+    /// The query's name (`phi`, `v`, `a`, ...: the `validate_<name>.smt2` file).
+    pub name: String,
+    /// One outcome per `(check-sat)` answered, in order (after a failure, the
+    /// failure is the last).
+    pub outcomes: Vec<super::SolverOutcome>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+impl ValidationReport {
+    /// True if the solver answered, and answered `unsat` to every check.
+    pub fn validated(&self) -> bool {
+        !self.outcomes.is_empty() && self.outcomes.iter().all(super::SolverOutcome::is_unsat)
+    }
+
+    /// The name of the first answer that is not `unsat` (or of the first answer).
+    pub fn answer(&self) -> &'static str {
+        self.outcomes
+            .iter()
+            .find(|o| !o.is_unsat())
+            .or(self.outcomes.first())
+            .map_or("no answer", super::SolverOutcome::name)
+    }
+}
+
+/// Run the translation-validation queries (`(name, script)`, as
+/// `emit::audit::Audit::validation_queries` gives them) in memory through
+/// the interactive session ([`super::session::run_script`]: smtlib-lowlevel's
+/// `Driver` over the watched backend, `timeout` per command), one solver
+/// process per query; no file is written. A query is validated only if every
+/// `(check-sat)` is answered `unsat` ([`ValidationReport::validated`]).
+pub fn validate_translation(
+    solver: &Solver,
+    queries: &[(String, String)],
+    timeout: Duration,
+) -> Vec<ValidationReport> {
+    queries
+        .iter()
+        .map(|(name, script)| {
+            let t0 = Instant::now();
+            let outcomes = super::session::run_script(solver.kind, &solver.path, script, timeout);
+            ValidationReport {
+                name: name.clone(),
+                outcomes,
+                seconds: t0.elapsed().as_secs_f64(),
+            }
+        })
+        .collect()
+}

@@ -7,6 +7,11 @@
 //! parse (`delta-sat`, `timeout`, `(error …)` after `get-model`) are read
 //! from the raw text kept by the backend. Scripts are parsed with
 //! `ast::Script::parse`, which also serves as a syntax check of emitted files.
+//!
+//! Production caller: the translation validation of `koopcert audit`
+//! ([`super::recheck::validate_translation`]) sends its in-memory queries
+//! through [`run_script`]. The per-box re-checks stream through
+//! [`super::stream`] and whole files go through [`super::run`].
 
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::process::CommandExt;
