@@ -88,9 +88,37 @@ pub fn fit(
         )));
     }
     let nz = z[0].len();
+    if z.iter().chain(z_next).any(|r| r.len() != nz) {
+        return Err(EdmdError::Shape("ragged rows".into()));
+    }
+    let flat = |rows: &[Vec<f64>]| -> Vec<f64> { rows.iter().flatten().copied().collect() };
+    fit_rows(&flat(z), &flat(z_next), nz, u, weights, ridge, affine)
+}
+
+/// [`fit`] with the lifted states stored row after row: `z` and `z_next`
+/// hold K rows of `nz` values each (the trainer's batched encoder output,
+/// without one allocation per point).
+pub fn fit_rows(
+    z: &[f64],
+    z_next: &[f64],
+    nz: usize,
+    u: &[Vec<f64>],
+    weights: &[f64],
+    ridge: f64,
+    affine: bool,
+) -> Result<EdmdFit, EdmdError> {
+    let k = u.len();
+    if k == 0 || nz == 0 || z.len() != k * nz || z_next.len() != k * nz {
+        return Err(EdmdError::Shape(format!(
+            "{} inputs, {} state values and {} successor values for N = {nz}",
+            k,
+            z.len(),
+            z_next.len()
+        )));
+    }
     let m = u[0].len();
     let p = nz * (m + 1) + if affine { m } else { 0 };
-    if z.iter().chain(z_next).any(|r| r.len() != nz) || u.iter().any(|r| r.len() != m) {
+    if u.iter().any(|r| r.len() != m) {
         return Err(EdmdError::Shape("ragged rows".into()));
     }
     if !weights.is_empty()
@@ -110,9 +138,9 @@ pub fn fit(
         }
         let (blk, j) = (c / nz, c % nz);
         let w = if blk == 0 { 1.0 } else { u[r][blk - 1] };
-        w * z[r][j] * row_scale(r)
+        w * z[r * nz + j] * row_scale(r)
     });
-    let beta_t = DMatrix::from_fn(k, nz, |r, c| z_next[r][c] * row_scale(r));
+    let beta_t = DMatrix::from_fn(k, nz, |r, c| z_next[r * nz + c] * row_scale(r));
     let sv = psi_t.clone().singular_values();
     let smax = sv.max();
     let smin = sv.min();

@@ -73,6 +73,7 @@
 mod adam;
 pub mod edmd;
 pub mod eval;
+pub mod fastmath;
 mod metrics;
 pub mod net;
 mod options;
@@ -86,6 +87,7 @@ use std::collections::BTreeMap;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use symbolic::budget::Budget;
 use symbolic::nn::{
     Activation, Clf, EpochRecord, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT,
@@ -524,20 +526,17 @@ impl Trainer {
     pub fn refit(&mut self) -> Result<&EdmdFit, LearnError> {
         self.refresh_origin_term()?;
         let e0 = self.nets.e0();
-        let z: Vec<Vec<f64>> = self
-            .pairs_x
-            .iter()
-            .map(|x| self.nets.encode(x, &e0))
-            .collect();
-        let zn: Vec<Vec<f64>> = self
-            .pairs_xn
-            .iter()
-            .map(|x| self.nets.encode(x, &e0))
-            .collect();
-        let fit = edmd::fit(
+        // one batched forward over all states (both cores), not one per point
+        let flat = |rows: &[Vec<f64>]| -> Vec<f64> { rows.iter().flatten().copied().collect() };
+        let (z, zn) = rayon::join(
+            || self.nets.encode_rows(&flat(&self.pairs_x), &e0),
+            || self.nets.encode_rows(&flat(&self.pairs_xn), &e0),
+        );
+        let fit = edmd::fit_rows(
             &z,
-            &self.pairs_u,
             &zn,
+            self.lifted_dim,
+            &self.pairs_u,
             &self.pairs_w,
             self.opts.ridge,
             self.opts.input_affine,
@@ -685,17 +684,23 @@ impl Trainer {
         let model_clf = self.export_clf();
         let e0 = self.nets.e0();
         let lp = &self.opts.loss;
-        let bad = self
-            .lyap
-            .iter()
-            .filter(|x| {
-                let z = self.nets.encode(x, &e0);
-                let (v, a, b) = eval::clf_terms(&model_clf, &c.a, &c.q, &c.q0, &z);
-                let zz: f64 = z.iter().map(|t| t * t).sum();
-                let cond = a - lp.u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt() + lp.eta * zz;
-                !(cond < 0.0) || !(v > 0.0)
+        let flat: Vec<f64> = self.lyap.iter().flatten().copied().collect();
+        let zs = self.nets.encode_rows(&flat, &e0);
+        let bad: usize = zs
+            .par_chunks(self.lifted_dim * net::ROW_CHUNK)
+            .map(|chunk| {
+                chunk
+                    .chunks_exact(self.lifted_dim)
+                    .filter(|z| {
+                        let (v, a, b) = eval::clf_terms(&model_clf, &c.a, &c.q, &c.q0, z);
+                        let zz: f64 = z.iter().map(|t| t * t).sum();
+                        let cond =
+                            a - lp.u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt() + lp.eta * zz;
+                        !(cond < 0.0) || !(v > 0.0)
+                    })
+                    .count()
             })
-            .count();
+            .sum();
         bad as f64 / self.lyap.len().max(1) as f64
     }
 

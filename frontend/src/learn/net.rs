@@ -18,7 +18,13 @@ use dfdx::prelude::{
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use symbolic::nn::{Activation, Dense, Mlp, OriginQuadratic};
+
+use super::fastmath;
+
+/// Rows per rayon task in [`Net::eval_rows`].
+pub const ROW_CHUNK: usize = 512;
 
 type Tp = OwnedTape<f64, Cpu>;
 type T2 = Tensor<(usize, usize), f64, Cpu, Tp>;
@@ -157,11 +163,58 @@ impl Net {
                 }
             }
             if l.act == Activation::Tanh {
-                y.iter_mut().for_each(|v| *v = v.tanh());
+                fastmath::tanh_in_place(&mut y);
             }
             h = y;
         }
         h
+    }
+
+    /// Evaluate on many inputs at once: `xs` holds the inputs row after row
+    /// (`rows × n_in`), the result the outputs row after row. Each row is
+    /// computed with the same operations in the same order as [`Net::eval`]
+    /// (so the values are the same bits), in chunks of [`ROW_CHUNK`] rows on
+    /// rayon's pool; the result does not depend on the number of threads.
+    pub fn eval_rows(&self, xs: &[f64]) -> Vec<f64> {
+        let n_in = self.layers.first().map_or(0, |l| l.n_in);
+        let n_out = self.layers.last().map_or(n_in, |l| l.n_out);
+        let rows = xs.len().checked_div(n_in).unwrap_or(0);
+        let mut out = vec![0.0; rows * n_out];
+        if rows == 0 {
+            return out;
+        }
+        out.par_chunks_mut(ROW_CHUNK * n_out)
+            .zip(xs.par_chunks(ROW_CHUNK * n_in))
+            .for_each(|(o, x)| self.eval_chunk(x, o));
+        out
+    }
+
+    fn eval_chunk(&self, xs: &[f64], out: &mut [f64]) {
+        let mut h = xs.to_vec();
+        let mut width = self.layers.first().map_or(0, |l| l.n_in);
+        let rows = xs.len() / width.max(1);
+        let mut y = Vec::new();
+        for l in &self.layers {
+            y.clear();
+            y.resize(rows * l.n_out, 0.0);
+            for (yr, hr) in y.chunks_exact_mut(l.n_out).zip(h.chunks_exact(width)) {
+                if let Some(b) = &l.b {
+                    yr.copy_from_slice(b);
+                }
+                for (i, hi) in hr.iter().enumerate() {
+                    let row = &l.w[i * l.n_out..(i + 1) * l.n_out];
+                    for (yo, w) in yr.iter_mut().zip(row) {
+                        *yo += hi * w;
+                    }
+                }
+            }
+            if l.act == Activation::Tanh {
+                fastmath::tanh_in_place(&mut y);
+            }
+            std::mem::swap(&mut h, &mut y);
+            width = l.n_out;
+        }
+        out.copy_from_slice(&h);
     }
 
     /// Export as the IR's plain-data network (`weight[o][i]`), with the rows of
@@ -286,6 +339,17 @@ impl Nets {
     pub fn encode(&self, xs: &[f64], e0: &[f64]) -> Vec<f64> {
         let mut z = self.enc.eval(xs);
         z.iter_mut().zip(e0).for_each(|(a, b)| *a -= b);
+        z
+    }
+    /// Φ of many scaled states at once (`xs` row after row, `n` per row):
+    /// the rows of `Φ(x̃) = E(x̃) − E(0)`, the same bits as [`Nets::encode`] per row.
+    pub fn encode_rows(&self, xs: &[f64], e0: &[f64]) -> Vec<f64> {
+        let mut z = self.enc.eval_rows(xs);
+        if !e0.is_empty() {
+            for r in z.chunks_exact_mut(e0.len()) {
+                r.iter_mut().zip(e0).for_each(|(a, b)| *a -= b);
+            }
+        }
         z
     }
     /// E(0).
@@ -594,18 +658,11 @@ fn lifted_points(
     detach: bool,
 ) -> C2 {
     if detach {
-        let e0v = nets.e0();
-        let zs: Vec<Vec<f64>> = xs
-            .iter()
-            .map(|x| {
-                if e0.is_some() {
-                    nets.encode(x, &e0v)
-                } else {
-                    nets.enc.eval(x)
-                }
-            })
-            .collect();
-        ctx.mat(&zs, nets.enc.layers.last().map_or(0, |l| l.n_out))
+        let e0v = if e0.is_some() { nets.e0() } else { Vec::new() };
+        let flat: Vec<f64> = xs.iter().flat_map(|x| x.iter().copied()).collect();
+        let zs = nets.encode_rows(&flat, &e0v);
+        let nz = nets.enc.layers.last().map_or(0, |l| l.n_out);
+        ctx.dev.tensor_from_vec(zs, (xs.len(), nz))
     } else {
         let xm = ctx.mat(xs, nets.enc.layers[0].n_in);
         encode(ctx, enc_t, e0, &xm)
@@ -617,12 +674,60 @@ pub const SMOOTH: f64 = 1e-12;
 
 /// The loss on one batch, and (if `grad`) its gradient in the order of
 /// [`Nets::params`]. K_d, B_i enter as constants (envelope theorem).
+///
+/// The pair terms (L_recons, L_dyn, L_pred) and the CLF terms (L_lyap,
+/// L_ROA, L_level) are two separate tapes built on rayon's two halves
+/// (`rayon::join`); the loss is their sum, so its gradient is the sum of the
+/// two gradients, added in a fixed order (pairs + CLF): the result does not
+/// depend on the number of threads.
 pub fn loss(
     nets: &Nets,
     lifted: &LiftedConsts,
     lp: &LossParams,
     batch: &Batch,
     grad: bool,
+) -> (LossTerms, Option<Vec<Vec<f64>>>) {
+    let ((tp, gp), (tc, gc)) = rayon::join(
+        || loss_part(nets, lifted, lp, batch, grad, true, false),
+        || loss_part(nets, lifted, lp, batch, grad, false, true),
+    );
+    let mut terms = LossTerms {
+        total: 0.0,
+        recons: tp.recons,
+        dyn_: tp.dyn_,
+        lyap: tc.lyap,
+        roa: tc.roa,
+        pred: tp.pred,
+        level: tc.level,
+    };
+    terms.total = [terms.recons, terms.dyn_, terms.lyap, terms.roa]
+        .iter()
+        .zip(&lp.alpha)
+        .map(|(v, a)| v * a)
+        .sum::<f64>()
+        + lp.alpha_pred * terms.pred
+        + lp.alpha_level * terms.level;
+    let g = match (gp, gc) {
+        (Some(mut a), Some(b)) => {
+            for (x, y) in a.iter_mut().zip(&b) {
+                x.iter_mut().zip(y).for_each(|(x, y)| *x += y);
+            }
+            Some(a)
+        }
+        _ => None,
+    };
+    (terms, g)
+}
+
+/// The pair terms (`pairs`) and/or the CLF terms (`clf`) of [`loss`] on one tape.
+fn loss_part(
+    nets: &Nets,
+    lifted: &LiftedConsts,
+    lp: &LossParams,
+    batch: &Batch,
+    grad: bool,
+    pairs: bool,
+    clf: bool,
 ) -> (LossTerms, Option<Vec<Vec<f64>>>) {
     let mut ctx = Ctx {
         dev: Cpu::default(),
@@ -642,7 +747,7 @@ pub fn loss(
 
     // ---- pair terms: L_recons and L_dyn
     let bp = batch.x.len();
-    let (recons_t, dyn_t, pred_t) = if bp > 0 {
+    let (recons_t, dyn_t, pred_t) = if pairs && bp > 0 {
         let x = ctx.mat(&batch.x, n);
         let xn = ctx.mat(&batch.x_next, n);
         let z = encode(&mut ctx, &enc_t, &e0, &x);
@@ -707,7 +812,7 @@ pub fn loss(
 
     // ---- Lyapunov terms: L_lyap and L_ROA
     let bl = batch.lyap.len();
-    let (lyap_t, roa_t) = if bl > 0 {
+    let (lyap_t, roa_t) = if clf && bl > 0 {
         let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.lyap, lp.detach_encoder);
         let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
         for (i, q) in lifted.q.iter().enumerate() {
@@ -744,7 +849,7 @@ pub fn loss(
     // Why: the certified region is {W ≤ c} with c ≤ min of W on ∂X, so the
     // closer W is to constant on ∂X the more of X the level set fills.
     let bb = batch.level.len();
-    let level_t = if bb > 1 && lp.alpha_level > 0.0 {
+    let level_t = if clf && bb > 1 && lp.alpha_level > 0.0 {
         let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.level, lp.detach_encoder);
         let (v, _) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &[]);
         let lv = ctx.keep1(v.retaped::<Tp>().ln());
