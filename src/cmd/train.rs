@@ -7,15 +7,18 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use anyhow::Context;
 use frontend::data::Dataset;
 use frontend::learn::{self, TrainOptions, Trainer};
+use frontend::spec::{ClfOrigin, SystemSpec};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Arguments.
 #[derive(clap::Args)]
 pub struct Args {
-    /// A built-in system name or a spec file.
-    pub system: String,
+    /// A built-in system name or a spec file (not needed with `--bench-suite`).
+    #[arg(required_unless_present = "bench_suite")]
+    pub system: Option<String>,
     /// Training data CSV (`traj,x1..xn,u1..um`); default: the spec's `data`
     /// key, else generated from the spec's plant (a data-only spec needs one of them).
     #[arg(long)]
@@ -27,7 +30,7 @@ pub struct Args {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Output model file.
-    #[arg(long, required_unless_present = "bench")]
+    #[arg(long, required_unless_present_any = ["bench", "bench_suite"])]
     pub out: Option<PathBuf>,
     /// Fraction of trajectories held out for the prediction metrics.
     #[arg(long, default_value_t = 0.2)]
@@ -38,11 +41,33 @@ pub struct Args {
     /// Measure the time per epoch (a few epochs at the spec's batch size) instead of training.
     #[arg(long)]
     pub bench: bool,
+    /// Measure the time per epoch of the built-in pendulum, vanderpol and
+    /// cartpole and of cart-pole at the paper's network sizes (encoder and
+    /// CLF 2 x 32, decoder 2 x 16, N = 8), instead of training.
+    #[arg(long)]
+    pub bench_suite: bool,
+    /// Timed epochs per system of `--bench`/`--bench-suite` (after one warm-up epoch).
+    #[arg(long, default_value_t = 5)]
+    pub bench_epochs: usize,
+    /// Worker threads (default: one per core). The trained model is the same
+    /// bytes for every thread count.
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (spec, all, _) = super::spec_and_data(&args.system, args.data.as_deref())?;
+    if let Some(t) = args.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t.max(1))
+            .build_global()
+            .context("setting the number of threads")?;
+    }
+    if args.bench_suite {
+        return bench_suite(&args);
+    }
+    let system = args.system.as_deref().expect("clap requires SYSTEM");
+    let (spec, all, _) = super::spec_and_data(system, args.data.as_deref())?;
     let mut opts = TrainOptions::from_spec(&spec);
     if let Some(e) = args.epochs {
         opts.epochs = e;
@@ -52,7 +77,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let (train, test) = all.split(args.held_out, opts.seed);
     if args.bench {
-        return bench(&spec, &train, opts);
+        let b = bench(&spec, &train, opts, args.bench_epochs)?;
+        b.print_long(&spec);
+        return Ok(());
     }
     let out = args.out.clone().expect("clap requires --out");
     let epochs = opts.epochs;
@@ -141,35 +168,131 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// One system's epoch timings.
+struct BenchResult {
+    pairs: usize,
+    batch: usize,
+    steps: usize,
+    lyap: usize,
+    /// Seconds of each timed epoch.
+    epochs: Vec<f64>,
+}
+
+impl BenchResult {
+    fn median(&self) -> f64 {
+        let mut v = self.epochs.clone();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    }
+    fn min(&self) -> f64 {
+        self.epochs.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    fn print_long(&self, spec: &SystemSpec) {
+        let med = self.median();
+        println!("system          {}", spec.name);
+        println!("network         {}", network_line(spec));
+        println!("pairs           {}", self.pairs);
+        println!("Lyapunov set    {}", self.lyap);
+        println!("batch size      {}", self.batch);
+        println!("steps / epoch   {}", self.steps);
+        println!("threads         {}", rayon::current_num_threads());
+        println!(
+            "time / epoch    {med:.4} s (median of {}, min {:.4}; incl. EDMD and the violation check)",
+            self.epochs.len(),
+            self.min()
+        );
+        println!("time / step     {:.3} ms", 1e3 * med / self.steps as f64);
+    }
+}
+
+fn network_line(spec: &SystemSpec) -> String {
+    let n = &spec.network;
+    format!(
+        "encoder {:?}, decoder {:?}, CLF {} {:?} x {} rows, N = {}{}{}",
+        n.encoder_hidden,
+        n.decoder_hidden,
+        n.clf_kind.name(),
+        n.clf_hidden,
+        n.clf_rows,
+        n.lifted_dim,
+        if n.input_affine { ", input-affine" } else { "" },
+        if n.clf_origin == ClfOrigin::Riccati {
+            ", Riccati origin term"
+        } else {
+            ""
+        },
+    )
+}
+
+/// Cart-pole at the paper's network sizes (Sec. "Cart pole"): encoder and
+/// CLF 2 x 32, decoder 2 x 16, N = 8; everything else as the built-in.
+fn paper_sizes(mut spec: SystemSpec) -> SystemSpec {
+    spec.name = format!("{}_paper_sizes", spec.name);
+    spec.network.encoder_hidden = vec![32, 32];
+    spec.network.decoder_hidden = vec![16, 16];
+    spec.network.clf_hidden = vec![32, 32];
+    spec.network.lifted_dim = 8;
+    spec
+}
+
+fn bench_suite(args: &Args) -> anyhow::Result<()> {
+    println!(
+        "s/epoch of the learner ({} threads, {} timed epochs after one warm-up, batch and data as each spec)",
+        rayon::current_num_threads(),
+        args.bench_epochs
+    );
+    println!(
+        "{:<24} {:>6} {:>6} {:>9} {:>9}  network",
+        "system", "pairs", "steps", "median s", "min s"
+    );
+    for (name, paper) in [
+        ("pendulum", false),
+        ("vanderpol", false),
+        ("cartpole", false),
+        ("cartpole", true),
+    ] {
+        let (spec, all, _) = super::spec_and_data(name, None)?;
+        let spec = if paper { paper_sizes(spec) } else { spec };
+        let opts = TrainOptions::from_spec(&spec);
+        let (train, _) = all.split(args.held_out, opts.seed);
+        let b = bench(&spec, &train, opts, args.bench_epochs)?;
+        println!(
+            "{:<24} {:>6} {:>6} {:>9.4} {:>9.4}  {}",
+            spec.name,
+            b.pairs,
+            b.steps,
+            b.median(),
+            b.min(),
+            network_line(&spec)
+        );
+    }
+    Ok(())
+}
+
 fn bench(
-    spec: &frontend::spec::SystemSpec,
+    spec: &SystemSpec,
     train: &Dataset,
     mut opts: TrainOptions,
-) -> anyhow::Result<()> {
-    let epochs = 3;
+    epochs: usize,
+) -> anyhow::Result<BenchResult> {
     opts.patience = 0;
     let mut trainer = Trainer::new(spec, train, opts.clone())?;
     let steps = trainer.pairs().div_ceil(opts.batch_size);
     trainer.train(1, &mut |_| {})?; // warm-up
-    let t0 = Instant::now();
-    trainer.train(epochs, &mut |_| {})?;
-    let per_epoch = t0.elapsed().as_secs_f64() / epochs as f64;
-    println!("system          {}", spec.name);
-    println!(
-        "network         encoder {:?}, decoder {:?}, CLF {} {:?}, N = {}",
-        spec.network.encoder_hidden,
-        spec.network.decoder_hidden,
-        spec.network.clf_kind.name(),
-        spec.network.clf_hidden,
-        spec.network.lifted_dim
-    );
-    println!("pairs           {}", trainer.pairs());
-    println!("batch size      {}", opts.batch_size);
-    println!("steps / epoch   {steps}");
-    println!(
-        "time / epoch    {:.4} s (mean of {epochs}, incl. EDMD and the violation check)",
-        per_epoch
-    );
-    println!("time / step     {:.3} ms", 1e3 * per_epoch / steps as f64);
-    Ok(())
+    // one train() call (its learning-rate schedule, one EDMD refit per
+    // epoch): an epoch is the time between two progress calls
+    let mut times = Vec::with_capacity(epochs);
+    let mut t0 = Instant::now();
+    trainer.train(epochs.max(1), &mut |_| {
+        times.push(t0.elapsed().as_secs_f64());
+        t0 = Instant::now();
+    })?;
+    Ok(BenchResult {
+        pairs: trainer.pairs(),
+        batch: opts.batch_size,
+        steps,
+        lyap: trainer.lyapunov_points(),
+        epochs: times,
+    })
 }
