@@ -106,6 +106,16 @@ mod tests {
     }
 
     #[test]
+    fn dispatched_loop_is_the_scalar_function() {
+        let xs: Vec<f64> = (0..10_007).map(|k| -25.0 + 0.005 * k as f64).collect();
+        let mut v = xs.clone();
+        tanh_in_place(&mut v);
+        for (x, y) in xs.iter().zip(&v) {
+            assert_eq!(tanh(*x).to_bits(), y.to_bits(), "x = {x}");
+        }
+    }
+
+    #[test]
     fn special_values() {
         assert!(tanh(f64::NAN).is_nan());
         assert_eq!(tanh(f64::INFINITY), 1.0);

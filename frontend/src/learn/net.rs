@@ -504,6 +504,28 @@ fn row_sum(t: T2) -> T1 {
     t.sum::<(usize,), Axis<1>>()
 }
 
+/// `tanh(p)` on the tape without dfdx's scalar libm `tanh`: the values
+/// `h = tanh(p)` come from [`fastmath::tanh`] (SIMD), and the tape records
+/// `p ⊙ d + (h − p ⊙ d)` with the constants `d = 1 − h²` and `h − p ⊙ d`:
+/// the same value (to rounding) and the same derivative `1 − h²` that
+/// dfdx's tanh uses, at the price of two cheap element-wise ops.
+fn fast_tanh(dev: &Cpu, pre: T2) -> T2 {
+    let shape = *pre.shape();
+    let p = pre.as_vec();
+    let mut h = p.clone();
+    fastmath::tanh_in_place(&mut h);
+    let d: Vec<f64> = h.iter().map(|h| 1.0 - h * h).collect();
+    let off: Vec<f64> = h
+        .iter()
+        .zip(&p)
+        .zip(&d)
+        .map(|((h, p), d)| h - p * d)
+        .collect();
+    let d: C2 = dev.tensor_from_vec(d, shape);
+    let off: C2 = dev.tensor_from_vec(off, shape);
+    pre * d + off
+}
+
 /// MLP forward with forward-mode tangents: returns the output and, for each
 /// tangent `ẋ`, the JVP `J(x) ẋ` (for `h = tanh(p)`, `ḣ = (1 − h²) ⊙ ṗ`).
 fn mlp_fwd(ctx: &mut Ctx, net: &[LayerT], x: &C2, tans: &[C2]) -> (C2, Vec<C2>) {
@@ -526,7 +548,7 @@ fn mlp_fwd(ctx: &mut Ctx, net: &[LayerT], x: &C2, tans: &[C2]) -> (C2, Vec<C2>) 
             .collect();
         match l.act {
             Activation::Tanh => {
-                let hn = ctx.keep2(pre.tanh());
+                let hn = ctx.keep2(fast_tanh(&ctx.dev, pre));
                 let d = ctx.keep2(-tr2(&hn).square() + 1.0);
                 ts = tpre.iter().map(|t| ctx.keep2(tr2(t) * tr2(&d))).collect();
                 h = hn;
