@@ -195,6 +195,18 @@ impl BenchResult {
         println!("pairs           {}", self.pairs);
         println!("Lyapunov set    {}", self.lyap);
         println!("batch size      {}", self.batch);
+        let l = &spec.loss;
+        println!(
+            "loss            alpha = ({}, {}, {}, {}), alpha_level {}, alpha_pred {}, dyn_steps {}, dyn_weight {}",
+            l.recons,
+            l.dynamics,
+            l.lyap,
+            l.roa,
+            l.level,
+            l.pred,
+            l.dyn_steps,
+            if l.dyn_relative { "relative" } else { "uniform" }
+        );
         println!("steps / epoch   {}", self.steps);
         println!("threads         {}", rayon::current_num_threads());
         println!(
