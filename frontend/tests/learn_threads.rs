@@ -48,8 +48,8 @@ fn same_model_bits_for_one_and_two_threads() {
     }
 }
 
-/// The batched forward is the per-point forward, bit for bit, across chunk
-/// boundaries and thread counts.
+/// The batched forward is the per-point forward (to rounding), and the same
+/// bits for every thread count.
 #[test]
 fn eval_rows_is_eval_per_row() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -65,6 +65,7 @@ fn eval_rows_is_eval_per_row() {
     let xs: Vec<f64> = (0..rows * 3)
         .map(|i| ((i * 37 % 101) as f64 / 50.0 - 1.0) * 2.5)
         .collect();
+    let mut outs = Vec::new();
     for threads in [1, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -75,8 +76,10 @@ fn eval_rows_is_eval_per_row() {
         for r in 0..rows {
             let want = net.eval(&xs[r * 3..r * 3 + 3]);
             for (o, w) in out[r * 5..r * 5 + 5].iter().zip(&want) {
-                assert_eq!(o.to_bits(), w.to_bits(), "row {r}");
+                assert!((o - w).abs() <= 1e-14 * (1.0 + w.abs()), "row {r}: {o} vs {w}");
             }
         }
+        outs.push(out);
     }
+    assert!(outs[0] == outs[1], "1 and 2 threads differ");
 }

@@ -46,6 +46,10 @@ pub struct Args {
     /// CLF 2 x 32, decoder 2 x 16, N = 8), instead of training.
     #[arg(long)]
     pub bench_suite: bool,
+    /// Replace the spec's network sizes by the paper's cart-pole sizes
+    /// (encoder and CLF 2 x 32, decoder 2 x 16, N = 8), e.g. to time them with `--bench`.
+    #[arg(long)]
+    pub paper_sizes: bool,
     /// Timed epochs per system of `--bench`/`--bench-suite` (after one warm-up epoch).
     #[arg(long, default_value_t = 5)]
     pub bench_epochs: usize,
@@ -68,6 +72,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let system = args.system.as_deref().expect("clap requires SYSTEM");
     let (spec, all, _) = super::spec_and_data(system, args.data.as_deref())?;
+    let spec = if args.paper_sizes {
+        paper_sizes(spec)
+    } else {
+        spec
+    };
     let mut opts = TrainOptions::from_spec(&spec);
     if let Some(e) = args.epochs {
         opts.epochs = e;

@@ -5,7 +5,7 @@
 //! Cephes' `tanh` for every element and selects, so loops over slices
 //! compile to SIMD code:
 //! * `|x| < 0.625`: `x + x·s·P(s)/Q(s)`, `s = x²` (Cephes' rational, relative error ≈ 2·10⁻¹⁶);
-//! * otherwise `1 − 2/(e^{2|x|} + 1)` with our own exp (Cody–Waite reduction
+//! * otherwise `(e^{2|x|} − 1)/(e^{2|x|} + 1)` with our own exp (Cody–Waite reduction
 //!   to `|r| ≤ ln2/2`, degree-13 Taylor polynomial, exponent by bit
 //!   arithmetic), the argument clamped to 40 (tanh(20) rounds to 1).
 //!
@@ -65,13 +65,19 @@ fn exp_small_range(t: f64) -> f64 {
 pub fn tanh(x: f64) -> f64 {
     let a = x.abs();
     let s = a * a;
-    let small = a + a * s * ((P[0] * s + P[1]) * s + P[2]) / (((s + Q[0]) * s + Q[1]) * s + Q[2]);
+    let q = ((s + Q[0]) * s + Q[1]) * s + Q[2];
     let t = 2.0 * a;
     // written so that NaN passes through (NaN > 40 is false)
     let t = if t > 40.0 { 40.0 } else { t };
-    let large = 1.0 - 2.0 / (exp_small_range(t) + 1.0);
-    let r = if a < 0.625 { small } else { large };
-    r.copysign(x)
+    let e = exp_small_range(t);
+    // one division for both branches: small = (a q + a s P(s)) / q,
+    // large = 1 − 2/(e + 1) = (e − 1)/(e + 1)
+    let (num, den) = if a < 0.625 {
+        (a * q + a * s * ((P[0] * s + P[1]) * s + P[2]), q)
+    } else {
+        (e - 1.0, e + 1.0)
+    };
+    (num / den).copysign(x)
 }
 
 /// `tanh` of every element, in place.

@@ -18,6 +18,7 @@ use dfdx::prelude::{
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use nalgebra::DMatrix;
 use rayon::prelude::*;
 use symbolic::nn::{Activation, Dense, Mlp, OriginQuadratic};
 
@@ -171,10 +172,12 @@ impl Net {
     }
 
     /// Evaluate on many inputs at once: `xs` holds the inputs row after row
-    /// (`rows × n_in`), the result the outputs row after row. Each row is
-    /// computed with the same operations in the same order as [`Net::eval`]
-    /// (so the values are the same bits), in chunks of [`ROW_CHUNK`] rows on
-    /// rayon's pool; the result does not depend on the number of threads.
+    /// (`rows × n_in`), the result the outputs row after row. Each layer is
+    /// one matrix product (nalgebra, blocked SIMD kernels) per chunk of
+    /// [`ROW_CHUNK`] rows, the chunks on rayon's pool. The chunks are fixed
+    /// by the row count alone, so the result does not depend on the number
+    /// of threads. Equal to [`Net::eval`] up to rounding (the sums run in
+    /// another order, and nalgebra picks its kernel by the chunk's size).
     pub fn eval_rows(&self, xs: &[f64]) -> Vec<f64> {
         let n_in = self.layers.first().map_or(0, |l| l.n_in);
         let n_out = self.layers.last().map_or(n_in, |l| l.n_out);
@@ -190,31 +193,25 @@ impl Net {
     }
 
     fn eval_chunk(&self, xs: &[f64], out: &mut [f64]) {
-        let mut h = xs.to_vec();
-        let mut width = self.layers.first().map_or(0, |l| l.n_in);
-        let rows = xs.len() / width.max(1);
-        let mut y = Vec::new();
+        // row-major (rows × n) is column-major (n × rows): with W row-major
+        // (n_in × n_out), i.e. Wᵀ column-major, each layer is Yᵀ = Wᵀ Xᵀ
+        let n_in = self.layers.first().map_or(1, |l| l.n_in).max(1);
+        let rows = xs.len() / n_in;
+        let mut h = DMatrix::from_column_slice(n_in, rows, xs);
         for l in &self.layers {
-            y.clear();
-            y.resize(rows * l.n_out, 0.0);
-            for (yr, hr) in y.chunks_exact_mut(l.n_out).zip(h.chunks_exact(width)) {
-                if let Some(b) = &l.b {
-                    yr.copy_from_slice(b);
-                }
-                for (i, hi) in hr.iter().enumerate() {
-                    let row = &l.w[i * l.n_out..(i + 1) * l.n_out];
-                    for (yo, w) in yr.iter_mut().zip(row) {
-                        *yo += hi * w;
-                    }
+            let wt = DMatrix::from_column_slice(l.n_out, l.n_in, &l.w);
+            let mut y = wt * &h;
+            if let Some(b) = &l.b {
+                for mut col in y.column_iter_mut() {
+                    col.iter_mut().zip(b).for_each(|(v, b)| *v += b);
                 }
             }
             if l.act == Activation::Tanh {
-                fastmath::tanh_in_place(&mut y);
+                fastmath::tanh_in_place(y.as_mut_slice());
             }
-            std::mem::swap(&mut h, &mut y);
-            width = l.n_out;
+            h = y;
         }
-        out.copy_from_slice(&h);
+        out.copy_from_slice(h.as_slice());
     }
 
     /// Export as the IR's plain-data network (`weight[o][i]`), with the rows of
@@ -697,11 +694,11 @@ pub const SMOOTH: f64 = 1e-12;
 /// The loss on one batch, and (if `grad`) its gradient in the order of
 /// [`Nets::params`]. K_d, B_i enter as constants (envelope theorem).
 ///
-/// The pair terms (L_recons, L_dyn, L_pred) and the CLF terms (L_lyap,
-/// L_ROA, L_level) are two separate tapes built on rayon's two halves
+/// The pair terms (L_recons, L_dyn, L_pred), the Lyapunov terms (L_lyap,
+/// L_ROA) and L_level are three separate tapes built as rayon tasks
 /// (`rayon::join`); the loss is their sum, so its gradient is the sum of the
-/// two gradients, added in a fixed order (pairs + CLF): the result does not
-/// depend on the number of threads.
+/// three gradients, added in a fixed order (pairs + Lyapunov + level): the
+/// result does not depend on the number of threads.
 pub fn loss(
     nets: &Nets,
     lifted: &LiftedConsts,
@@ -709,9 +706,14 @@ pub fn loss(
     batch: &Batch,
     grad: bool,
 ) -> (LossTerms, Option<Vec<Vec<f64>>>) {
-    let ((tp, gp), (tc, gc)) = rayon::join(
-        || loss_part(nets, lifted, lp, batch, grad, true, false),
-        || loss_part(nets, lifted, lp, batch, grad, false, true),
+    let ((tp, gp), ((tc, gc), (tl, gl))) = rayon::join(
+        || loss_part(nets, lifted, lp, batch, grad, Part::Pairs),
+        || {
+            rayon::join(
+                || loss_part(nets, lifted, lp, batch, grad, Part::Lyapunov),
+                || loss_part(nets, lifted, lp, batch, grad, Part::Level),
+            )
+        },
     );
     let mut terms = LossTerms {
         total: 0.0,
@@ -720,7 +722,7 @@ pub fn loss(
         lyap: tc.lyap,
         roa: tc.roa,
         pred: tp.pred,
-        level: tc.level,
+        level: tl.level,
     };
     terms.total = [terms.recons, terms.dyn_, terms.lyap, terms.roa]
         .iter()
@@ -729,10 +731,13 @@ pub fn loss(
         .sum::<f64>()
         + lp.alpha_pred * terms.pred
         + lp.alpha_level * terms.level;
-    let g = match (gp, gc) {
-        (Some(mut a), Some(b)) => {
-            for (x, y) in a.iter_mut().zip(&b) {
-                x.iter_mut().zip(y).for_each(|(x, y)| *x += y);
+    let g = match (gp, gc, gl) {
+        (Some(mut a), Some(b), Some(c)) => {
+            for ((x, y), z) in a.iter_mut().zip(&b).zip(&c) {
+                x.iter_mut()
+                    .zip(y)
+                    .zip(z)
+                    .for_each(|((x, y), z)| *x = *x + y + z);
             }
             Some(a)
         }
@@ -741,16 +746,27 @@ pub fn loss(
     (terms, g)
 }
 
-/// The pair terms (`pairs`) and/or the CLF terms (`clf`) of [`loss`] on one tape.
+/// Which terms one tape of [`loss`] carries.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Part {
+    /// L_recons, L_dyn, L_pred.
+    Pairs,
+    /// L_lyap, L_ROA.
+    Lyapunov,
+    /// L_level.
+    Level,
+}
+
+/// The terms of `part` of [`loss`] on one tape.
 fn loss_part(
     nets: &Nets,
     lifted: &LiftedConsts,
     lp: &LossParams,
     batch: &Batch,
     grad: bool,
-    pairs: bool,
-    clf: bool,
+    part: Part,
 ) -> (LossTerms, Option<Vec<Vec<f64>>>) {
+    let pairs = part == Part::Pairs;
     let mut ctx = Ctx {
         dev: Cpu::default(),
         bank: Vec::new(),
@@ -834,7 +850,7 @@ fn loss_part(
 
     // ---- Lyapunov terms: L_lyap and L_ROA
     let bl = batch.lyap.len();
-    let (lyap_t, roa_t) = if clf && bl > 0 {
+    let (lyap_t, roa_t) = if part == Part::Lyapunov && bl > 0 {
         let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.lyap, lp.detach_encoder);
         let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
         for (i, q) in lifted.q.iter().enumerate() {
@@ -871,7 +887,7 @@ fn loss_part(
     // Why: the certified region is {W ≤ c} with c ≤ min of W on ∂X, so the
     // closer W is to constant on ∂X the more of X the level set fills.
     let bb = batch.level.len();
-    let level_t = if clf && bb > 1 && lp.alpha_level > 0.0 {
+    let level_t = if part == Part::Level && bb > 1 && lp.alpha_level > 0.0 {
         let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.level, lp.detach_encoder);
         let (v, _) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &[]);
         let lv = ctx.keep1(v.retaped::<Tp>().ln());
