@@ -83,3 +83,40 @@ fn eval_rows_is_eval_per_row() {
     }
     assert!(outs[0] == outs[1], "1 and 2 threads differ");
 }
+
+/// The trainer's EDMD (batched encoder, successors shared with the next
+/// pair's state) against an independent refit: Φ evaluated point by point
+/// by the exported model (libm tanh), then `edmd::fit` on every pair.
+#[test]
+fn trainer_edmd_matches_a_pointwise_refit() {
+    let spec = builtin("pendulum").expect("builtin");
+    let t = &spec.training;
+    let all = generate(&spec, 30, t.horizon, t.data_seed).unwrap();
+    let mut opts = TrainOptions::from_spec(&spec);
+    let (train, _) = all.split(0.2, opts.seed);
+    opts.steps_per_epoch = 4;
+    let mut tr = Trainer::new(&spec, &train, opts.clone()).expect("trainer");
+    tr.train(2, &mut |_| {}).expect("train");
+    let model = tr.model_file();
+    let (mut z, mut u, mut zn) = (Vec::new(), Vec::new(), Vec::new());
+    for traj in &train.trajectories {
+        for k in 0..traj.inputs.len() {
+            z.push(model.encoder.eval(&traj.states[k]));
+            u.push(traj.inputs[k].clone());
+            zn.push(model.encoder.eval(&traj.states[k + 1]));
+        }
+    }
+    let fit = frontend::learn::edmd::fit(&z, &u, &zn, &[], opts.ridge, opts.input_affine)
+        .expect("fit");
+    let got = tr.edmd();
+    let close = |a: &[Vec<f64>], b: &[Vec<f64>]| {
+        a.iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .all(|(x, y)| (x - y).abs() <= 1e-8 * (1.0 + y.abs()))
+    };
+    assert!(close(&got.k_d, &fit.k_d), "K_d differs");
+    assert!(close(&got.b[0], &fit.b[0]), "B differs");
+    assert!(close(&got.c, &fit.c), "c differs");
+    assert!((got.residual - fit.residual).abs() <= 1e-8 * fit.residual.max(1e-12));
+}

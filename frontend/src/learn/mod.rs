@@ -527,11 +527,31 @@ impl Trainer {
         self.refresh_origin_term()?;
         let e0 = self.nets.e0();
         // one batched forward over all states (both cores), not one per point
-        let flat = |rows: &[Vec<f64>]| -> Vec<f64> { rows.iter().flatten().copied().collect() };
-        let (z, zn) = rayon::join(
-            || self.nets.encode_rows(&flat(&self.pairs_x), &e0),
-            || self.nets.encode_rows(&flat(&self.pairs_xn), &e0),
-        );
+        // x_{k+1} of a pair is x_k of the next pair of its trajectory
+        // (`pairs_next`), so only the trajectories' last states are encoded
+        // apart: K + #trajectories rows instead of 2K
+        let ends: Vec<usize> = (0..self.pairs_x.len())
+            .filter(|&i| self.pairs_next[i].is_none())
+            .collect();
+        let nz = self.lifted_dim;
+        let flat: Vec<f64> = self.pairs_x.iter().flatten().copied().collect();
+        let flat_ends: Vec<f64> = ends
+            .iter()
+            .flat_map(|&i| self.pairs_xn[i].iter().copied())
+            .collect();
+        let z = self.nets.encode_rows(&flat, &e0);
+        let z_ends = self.nets.encode_rows(&flat_ends, &e0);
+        let mut zn = vec![0.0; z.len()];
+        let mut end_row = 0;
+        for (i, row) in zn.chunks_exact_mut(nz).enumerate() {
+            match self.pairs_next[i] {
+                Some(j) => row.copy_from_slice(&z[j * nz..(j + 1) * nz]),
+                None => {
+                    row.copy_from_slice(&z_ends[end_row * nz..(end_row + 1) * nz]);
+                    end_row += 1;
+                }
+            }
+        }
         let fit = edmd::fit_rows(
             &z,
             &zn,
