@@ -76,7 +76,10 @@ fn eval_rows_is_eval_per_row() {
         for r in 0..rows {
             let want = net.eval(&xs[r * 3..r * 3 + 3]);
             for (o, w) in out[r * 5..r * 5 + 5].iter().zip(&want) {
-                assert!((o - w).abs() <= 1e-14 * (1.0 + w.abs()), "row {r}: {o} vs {w}");
+                assert!(
+                    (o - w).abs() <= 1e-14 * (1.0 + w.abs()),
+                    "row {r}: {o} vs {w}"
+                );
             }
         }
         outs.push(out);
@@ -106,8 +109,8 @@ fn trainer_edmd_matches_a_pointwise_refit() {
             zn.push(model.encoder.eval(&traj.states[k + 1]));
         }
     }
-    let fit = frontend::learn::edmd::fit(&z, &u, &zn, &[], opts.ridge, opts.input_affine)
-        .expect("fit");
+    let fit =
+        frontend::learn::edmd::fit(&z, &u, &zn, &[], opts.ridge, opts.input_affine).expect("fit");
     let got = tr.edmd();
     let close = |a: &[Vec<f64>], b: &[Vec<f64>]| {
         a.iter()

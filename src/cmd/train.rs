@@ -301,8 +301,8 @@ fn bench(
     let mut trainer = Trainer::new(spec, train, opts.clone())?;
     let steps = trainer.pairs().div_ceil(opts.batch_size);
     trainer.train(1, &mut |_| {})?; // warm-up
-    // one train() call (its learning-rate schedule, one EDMD refit per
-    // epoch): an epoch is the time between two progress calls
+                                    // one train() call (its learning-rate schedule, one EDMD refit per
+                                    // epoch): an epoch is the time between two progress calls
     let mut times = Vec::with_capacity(epochs);
     let mut t0 = Instant::now();
     trainer.train(epochs.max(1), &mut |_| {

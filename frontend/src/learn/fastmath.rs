@@ -29,8 +29,9 @@ const Q: [f64; 3] = [
 #[inline(always)]
 fn exp_small_range(t: f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
-    const LN2_HI: f64 = 6.931_471_803_691_238_16e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    // fdlibm's split of ln 2 (the high part has 32 trailing zero bits)
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
     // round-to-nearest by the 1.5·2^52 trick; the low bits of `v` hold n
     const MAGIC: f64 = 6_755_399_441_055_744.0;
     let v = t * LOG2E + MAGIC;
@@ -104,7 +105,17 @@ mod tests {
             worst = worst.max(ulps(tanh(x), x.tanh()));
         }
         // tiny arguments and the branch point
-        for x in [1e-300, 1e-20, 1e-8, 1e-3, 0.624_999_999, 0.625, 0.625_000_001, 19.9, 20.1] {
+        for x in [
+            1e-300,
+            1e-20,
+            1e-8,
+            1e-3,
+            0.624_999_999,
+            0.625,
+            0.625_000_001,
+            19.9,
+            20.1,
+        ] {
             worst = worst.max(ulps(tanh(x), x.tanh()));
             worst = worst.max(ulps(tanh(-x), (-x).tanh()));
         }

@@ -714,8 +714,8 @@ impl Trainer {
                     .filter(|z| {
                         let (v, a, b) = eval::clf_terms(&model_clf, &c.a, &c.q, &c.q0, z);
                         let zz: f64 = z.iter().map(|t| t * t).sum();
-                        let cond =
-                            a - lp.u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt() + lp.eta * zz;
+                        let cond = a - lp.u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt()
+                            + lp.eta * zz;
                         !(cond < 0.0) || !(v > 0.0)
                     })
                     .count()

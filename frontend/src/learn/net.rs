@@ -16,9 +16,9 @@ use dfdx::prelude::{
     Axis, Backward, BroadcastTo, Cpu, HasShape, Merge, OwnedTape, PutTape, ReshapeTo, SplitTape,
     SumTo, Tensor, TensorFromVec, TryMatMul, ZerosTensor,
 };
+use nalgebra::DMatrix;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use nalgebra::DMatrix;
 use rayon::prelude::*;
 use symbolic::nn::{Activation, Dense, Mlp, OriginQuadratic};
 
