@@ -64,6 +64,15 @@
 //!   pendulum (N = 6, α3 = 0.01, α4 = 0): closed loop 9/10 paper states and
 //!   978/1000 samples converge with the stop-gradient, 6/10 and 459/1000
 //!   without.
+//! * Speed (docs/performance.md): the EDMD refit, the detached CLF points
+//!   and the violation check encode all their states in one batched forward
+//!   ([`net::Net::eval_rows`], nalgebra matrix products, rayon over chunks of rows; each
+//!   state once: a pair's successor is the next pair's state); tanh values
+//!   come from [`fastmath::tanh`] (branch-free, a few ulp from libm); each
+//!   Adam step's loss is three dfdx tapes (pair terms, Lyapunov terms,
+//!   L_level) run as rayon tasks and their gradients added in a fixed order.
+//!   The trained weights are the same bits for every thread count
+//!   (tests/learn_threads.rs).
 //! * Stopping rule: stop at the epoch budget, or earlier when no training
 //!   Lyapunov point violates `a − ū‖b‖ + η‖z‖² < 0` (and `V > 0`) and the total
 //!   loss improved by less than `plateau_tol` (relative) over `patience` epochs;
