@@ -64,6 +64,15 @@
 //!   pendulum (N = 6, α3 = 0.01, α4 = 0): closed loop 9/10 paper states and
 //!   978/1000 samples converge with the stop-gradient, 6/10 and 459/1000
 //!   without.
+//! * Speed (docs/performance.md): the EDMD refit, the detached CLF points
+//!   and the violation check encode all their states in one batched forward
+//!   ([`net::Net::eval_rows`], nalgebra matrix products, rayon over chunks of rows; each
+//!   state once: a pair's successor is the next pair's state); tanh values
+//!   come from [`fastmath::tanh`] (branch-free, a few ulp from libm); each
+//!   Adam step's loss is three dfdx tapes (pair terms, Lyapunov terms,
+//!   L_level) run as rayon tasks and their gradients added in a fixed order.
+//!   The trained weights are the same bits for every thread count
+//!   (tests/learn_threads.rs).
 //! * Stopping rule: stop at the epoch budget, or earlier when no training
 //!   Lyapunov point violates `a − ū‖b‖ + η‖z‖² < 0` (and `V > 0`) and the total
 //!   loss improved by less than `plateau_tol` (relative) over `patience` epochs;
@@ -73,6 +82,7 @@
 mod adam;
 pub mod edmd;
 pub mod eval;
+pub mod fastmath;
 mod metrics;
 pub mod net;
 mod options;
@@ -86,6 +96,7 @@ use std::collections::BTreeMap;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use symbolic::budget::Budget;
 use symbolic::nn::{
     Activation, Clf, EpochRecord, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT,
@@ -524,20 +535,37 @@ impl Trainer {
     pub fn refit(&mut self) -> Result<&EdmdFit, LearnError> {
         self.refresh_origin_term()?;
         let e0 = self.nets.e0();
-        let z: Vec<Vec<f64>> = self
-            .pairs_x
-            .iter()
-            .map(|x| self.nets.encode(x, &e0))
+        // one batched forward over all states (both cores), not one per point
+        // x_{k+1} of a pair is x_k of the next pair of its trajectory
+        // (`pairs_next`), so only the trajectories' last states are encoded
+        // apart: K + #trajectories rows instead of 2K
+        let ends: Vec<usize> = (0..self.pairs_x.len())
+            .filter(|&i| self.pairs_next[i].is_none())
             .collect();
-        let zn: Vec<Vec<f64>> = self
-            .pairs_xn
+        let nz = self.lifted_dim;
+        let flat: Vec<f64> = self.pairs_x.iter().flatten().copied().collect();
+        let flat_ends: Vec<f64> = ends
             .iter()
-            .map(|x| self.nets.encode(x, &e0))
+            .flat_map(|&i| self.pairs_xn[i].iter().copied())
             .collect();
-        let fit = edmd::fit(
+        let z = self.nets.encode_rows(&flat, &e0);
+        let z_ends = self.nets.encode_rows(&flat_ends, &e0);
+        let mut zn = vec![0.0; z.len()];
+        let mut end_row = 0;
+        for (i, row) in zn.chunks_exact_mut(nz).enumerate() {
+            match self.pairs_next[i] {
+                Some(j) => row.copy_from_slice(&z[j * nz..(j + 1) * nz]),
+                None => {
+                    row.copy_from_slice(&z_ends[end_row * nz..(end_row + 1) * nz]);
+                    end_row += 1;
+                }
+            }
+        }
+        let fit = edmd::fit_rows(
             &z,
-            &self.pairs_u,
             &zn,
+            self.lifted_dim,
+            &self.pairs_u,
             &self.pairs_w,
             self.opts.ridge,
             self.opts.input_affine,
@@ -685,17 +713,23 @@ impl Trainer {
         let model_clf = self.export_clf();
         let e0 = self.nets.e0();
         let lp = &self.opts.loss;
-        let bad = self
-            .lyap
-            .iter()
-            .filter(|x| {
-                let z = self.nets.encode(x, &e0);
-                let (v, a, b) = eval::clf_terms(&model_clf, &c.a, &c.q, &c.q0, &z);
-                let zz: f64 = z.iter().map(|t| t * t).sum();
-                let cond = a - lp.u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt() + lp.eta * zz;
-                !(cond < 0.0) || !(v > 0.0)
+        let flat: Vec<f64> = self.lyap.iter().flatten().copied().collect();
+        let zs = self.nets.encode_rows(&flat, &e0);
+        let bad: usize = zs
+            .par_chunks(self.lifted_dim * net::ROW_CHUNK)
+            .map(|chunk| {
+                chunk
+                    .chunks_exact(self.lifted_dim)
+                    .filter(|z| {
+                        let (v, a, b) = eval::clf_terms(&model_clf, &c.a, &c.q, &c.q0, z);
+                        let zz: f64 = z.iter().map(|t| t * t).sum();
+                        let cond = a - lp.u_bar * b.iter().map(|t| t * t).sum::<f64>().sqrt()
+                            + lp.eta * zz;
+                        !(cond < 0.0) || !(v > 0.0)
+                    })
+                    .count()
             })
-            .count();
+            .sum();
         bad as f64 / self.lyap.len().max(1) as f64
     }
 

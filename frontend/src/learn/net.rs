@@ -16,9 +16,16 @@ use dfdx::prelude::{
     Axis, Backward, BroadcastTo, Cpu, HasShape, Merge, OwnedTape, PutTape, ReshapeTo, SplitTape,
     SumTo, Tensor, TensorFromVec, TryMatMul, ZerosTensor,
 };
+use nalgebra::DMatrix;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use symbolic::nn::{Activation, Dense, Mlp, OriginQuadratic};
+
+use super::fastmath;
+
+/// Rows per rayon task in [`Net::eval_rows`].
+pub const ROW_CHUNK: usize = 512;
 
 type Tp = OwnedTape<f64, Cpu>;
 type T2 = Tensor<(usize, usize), f64, Cpu, Tp>;
@@ -157,11 +164,54 @@ impl Net {
                 }
             }
             if l.act == Activation::Tanh {
-                y.iter_mut().for_each(|v| *v = v.tanh());
+                fastmath::tanh_in_place(&mut y);
             }
             h = y;
         }
         h
+    }
+
+    /// Evaluate on many inputs at once: `xs` holds the inputs row after row
+    /// (`rows × n_in`), the result the outputs row after row. Each layer is
+    /// one matrix product (nalgebra, blocked SIMD kernels) per chunk of
+    /// [`ROW_CHUNK`] rows, the chunks on rayon's pool. The chunks are fixed
+    /// by the row count alone, so the result does not depend on the number
+    /// of threads. Equal to [`Net::eval`] up to rounding (the sums run in
+    /// another order, and nalgebra picks its kernel by the chunk's size).
+    pub fn eval_rows(&self, xs: &[f64]) -> Vec<f64> {
+        let n_in = self.layers.first().map_or(0, |l| l.n_in);
+        let n_out = self.layers.last().map_or(n_in, |l| l.n_out);
+        let rows = xs.len().checked_div(n_in).unwrap_or(0);
+        let mut out = vec![0.0; rows * n_out];
+        if rows == 0 {
+            return out;
+        }
+        out.par_chunks_mut(ROW_CHUNK * n_out)
+            .zip(xs.par_chunks(ROW_CHUNK * n_in))
+            .for_each(|(o, x)| self.eval_chunk(x, o));
+        out
+    }
+
+    fn eval_chunk(&self, xs: &[f64], out: &mut [f64]) {
+        // row-major (rows × n) is column-major (n × rows): with W row-major
+        // (n_in × n_out), i.e. Wᵀ column-major, each layer is Yᵀ = Wᵀ Xᵀ
+        let n_in = self.layers.first().map_or(1, |l| l.n_in).max(1);
+        let rows = xs.len() / n_in;
+        let mut h = DMatrix::from_column_slice(n_in, rows, xs);
+        for l in &self.layers {
+            let wt = DMatrix::from_column_slice(l.n_out, l.n_in, &l.w);
+            let mut y = wt * &h;
+            if let Some(b) = &l.b {
+                for mut col in y.column_iter_mut() {
+                    col.iter_mut().zip(b).for_each(|(v, b)| *v += b);
+                }
+            }
+            if l.act == Activation::Tanh {
+                fastmath::tanh_in_place(y.as_mut_slice());
+            }
+            h = y;
+        }
+        out.copy_from_slice(h.as_slice());
     }
 
     /// Export as the IR's plain-data network (`weight[o][i]`), with the rows of
@@ -286,6 +336,17 @@ impl Nets {
     pub fn encode(&self, xs: &[f64], e0: &[f64]) -> Vec<f64> {
         let mut z = self.enc.eval(xs);
         z.iter_mut().zip(e0).for_each(|(a, b)| *a -= b);
+        z
+    }
+    /// Φ of many scaled states at once (`xs` row after row, `n` per row):
+    /// the rows of `Φ(x̃) = E(x̃) − E(0)`, the same bits as [`Nets::encode`] per row.
+    pub fn encode_rows(&self, xs: &[f64], e0: &[f64]) -> Vec<f64> {
+        let mut z = self.enc.eval_rows(xs);
+        if !e0.is_empty() {
+            for r in z.chunks_exact_mut(e0.len()) {
+                r.iter_mut().zip(e0).for_each(|(a, b)| *a -= b);
+            }
+        }
         z
     }
     /// E(0).
@@ -440,6 +501,28 @@ fn row_sum(t: T2) -> T1 {
     t.sum::<(usize,), Axis<1>>()
 }
 
+/// `tanh(p)` on the tape without dfdx's scalar libm `tanh`: the values
+/// `h = tanh(p)` come from [`fastmath::tanh`] (SIMD), and the tape records
+/// `p ⊙ d + (h − p ⊙ d)` with the constants `d = 1 − h²` and `h − p ⊙ d`:
+/// the same value (to rounding) and the same derivative `1 − h²` that
+/// dfdx's tanh uses, at the price of two cheap element-wise ops.
+fn fast_tanh(dev: &Cpu, pre: T2) -> T2 {
+    let shape = *pre.shape();
+    let p = pre.as_vec();
+    let mut h = p.clone();
+    fastmath::tanh_in_place(&mut h);
+    let d: Vec<f64> = h.iter().map(|h| 1.0 - h * h).collect();
+    let off: Vec<f64> = h
+        .iter()
+        .zip(&p)
+        .zip(&d)
+        .map(|((h, p), d)| h - p * d)
+        .collect();
+    let d: C2 = dev.tensor_from_vec(d, shape);
+    let off: C2 = dev.tensor_from_vec(off, shape);
+    pre * d + off
+}
+
 /// MLP forward with forward-mode tangents: returns the output and, for each
 /// tangent `ẋ`, the JVP `J(x) ẋ` (for `h = tanh(p)`, `ḣ = (1 − h²) ⊙ ṗ`).
 fn mlp_fwd(ctx: &mut Ctx, net: &[LayerT], x: &C2, tans: &[C2]) -> (C2, Vec<C2>) {
@@ -462,7 +545,7 @@ fn mlp_fwd(ctx: &mut Ctx, net: &[LayerT], x: &C2, tans: &[C2]) -> (C2, Vec<C2>) 
             .collect();
         match l.act {
             Activation::Tanh => {
-                let hn = ctx.keep2(pre.tanh());
+                let hn = ctx.keep2(fast_tanh(&ctx.dev, pre));
                 let d = ctx.keep2(-tr2(&hn).square() + 1.0);
                 ts = tpre.iter().map(|t| ctx.keep2(tr2(t) * tr2(&d))).collect();
                 h = hn;
@@ -594,18 +677,11 @@ fn lifted_points(
     detach: bool,
 ) -> C2 {
     if detach {
-        let e0v = nets.e0();
-        let zs: Vec<Vec<f64>> = xs
-            .iter()
-            .map(|x| {
-                if e0.is_some() {
-                    nets.encode(x, &e0v)
-                } else {
-                    nets.enc.eval(x)
-                }
-            })
-            .collect();
-        ctx.mat(&zs, nets.enc.layers.last().map_or(0, |l| l.n_out))
+        let e0v = if e0.is_some() { nets.e0() } else { Vec::new() };
+        let flat: Vec<f64> = xs.iter().flat_map(|x| x.iter().copied()).collect();
+        let zs = nets.encode_rows(&flat, &e0v);
+        let nz = nets.enc.layers.last().map_or(0, |l| l.n_out);
+        ctx.dev.tensor_from_vec(zs, (xs.len(), nz))
     } else {
         let xm = ctx.mat(xs, nets.enc.layers[0].n_in);
         encode(ctx, enc_t, e0, &xm)
@@ -617,6 +693,12 @@ pub const SMOOTH: f64 = 1e-12;
 
 /// The loss on one batch, and (if `grad`) its gradient in the order of
 /// [`Nets::params`]. K_d, B_i enter as constants (envelope theorem).
+///
+/// The pair terms (L_recons, L_dyn, L_pred), the Lyapunov terms (L_lyap,
+/// L_ROA) and L_level are three separate tapes built as rayon tasks
+/// (`rayon::join`); the loss is their sum, so its gradient is the sum of the
+/// three gradients, added in a fixed order (pairs + Lyapunov + level): the
+/// result does not depend on the number of threads.
 pub fn loss(
     nets: &Nets,
     lifted: &LiftedConsts,
@@ -624,6 +706,67 @@ pub fn loss(
     batch: &Batch,
     grad: bool,
 ) -> (LossTerms, Option<Vec<Vec<f64>>>) {
+    let ((tp, gp), ((tc, gc), (tl, gl))) = rayon::join(
+        || loss_part(nets, lifted, lp, batch, grad, Part::Pairs),
+        || {
+            rayon::join(
+                || loss_part(nets, lifted, lp, batch, grad, Part::Lyapunov),
+                || loss_part(nets, lifted, lp, batch, grad, Part::Level),
+            )
+        },
+    );
+    let mut terms = LossTerms {
+        total: 0.0,
+        recons: tp.recons,
+        dyn_: tp.dyn_,
+        lyap: tc.lyap,
+        roa: tc.roa,
+        pred: tp.pred,
+        level: tl.level,
+    };
+    terms.total = [terms.recons, terms.dyn_, terms.lyap, terms.roa]
+        .iter()
+        .zip(&lp.alpha)
+        .map(|(v, a)| v * a)
+        .sum::<f64>()
+        + lp.alpha_pred * terms.pred
+        + lp.alpha_level * terms.level;
+    let g = match (gp, gc, gl) {
+        (Some(mut a), Some(b), Some(c)) => {
+            for ((x, y), z) in a.iter_mut().zip(&b).zip(&c) {
+                x.iter_mut()
+                    .zip(y)
+                    .zip(z)
+                    .for_each(|((x, y), z)| *x = *x + y + z);
+            }
+            Some(a)
+        }
+        _ => None,
+    };
+    (terms, g)
+}
+
+/// Which terms one tape of [`loss`] carries.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Part {
+    /// L_recons, L_dyn, L_pred.
+    Pairs,
+    /// L_lyap, L_ROA.
+    Lyapunov,
+    /// L_level.
+    Level,
+}
+
+/// The terms of `part` of [`loss`] on one tape.
+fn loss_part(
+    nets: &Nets,
+    lifted: &LiftedConsts,
+    lp: &LossParams,
+    batch: &Batch,
+    grad: bool,
+    part: Part,
+) -> (LossTerms, Option<Vec<Vec<f64>>>) {
+    let pairs = part == Part::Pairs;
     let mut ctx = Ctx {
         dev: Cpu::default(),
         bank: Vec::new(),
@@ -642,7 +785,7 @@ pub fn loss(
 
     // ---- pair terms: L_recons and L_dyn
     let bp = batch.x.len();
-    let (recons_t, dyn_t, pred_t) = if bp > 0 {
+    let (recons_t, dyn_t, pred_t) = if pairs && bp > 0 {
         let x = ctx.mat(&batch.x, n);
         let xn = ctx.mat(&batch.x_next, n);
         let z = encode(&mut ctx, &enc_t, &e0, &x);
@@ -707,7 +850,7 @@ pub fn loss(
 
     // ---- Lyapunov terms: L_lyap and L_ROA
     let bl = batch.lyap.len();
-    let (lyap_t, roa_t) = if bl > 0 {
+    let (lyap_t, roa_t) = if part == Part::Lyapunov && bl > 0 {
         let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.lyap, lp.detach_encoder);
         let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
         for (i, q) in lifted.q.iter().enumerate() {
@@ -744,7 +887,7 @@ pub fn loss(
     // Why: the certified region is {W ≤ c} with c ≤ min of W on ∂X, so the
     // closer W is to constant on ∂X the more of X the level set fills.
     let bb = batch.level.len();
-    let level_t = if bb > 1 && lp.alpha_level > 0.0 {
+    let level_t = if part == Part::Level && bb > 1 && lp.alpha_level > 0.0 {
         let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.level, lp.detach_encoder);
         let (v, _) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &[]);
         let lv = ctx.keep1(v.retaped::<Tp>().ln());
