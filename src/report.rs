@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use emit::escape::{md_cell_code, md_code, md_text};
 use frontend::closed_loop::{
-    check_fit, sample_states, simulate, spec_of_model, Controller, Run, Summary,
+    check_fit, sample_states, simulate, simulate_summaries, spec_of_model, Controller, Run,
+    RunSummary, Summary, SUMMARY_LANES,
 };
 use frontend::evidence::DataEvidence;
 use frontend::sim::Plant;
@@ -111,6 +112,37 @@ pub fn study(
     Study { runs, summary }
 }
 
+/// What a closed-loop study without trajectories produced.
+pub struct SummaryStudy {
+    /// One summary per start.
+    pub runs: Vec<RunSummary>,
+    /// Their summary.
+    pub summary: Summary,
+}
+
+/// Run the closed loop from each initial state keeping only each run's
+/// summary (`level = Some((c, c_r))`: W tracked against Ω_c): batches of
+/// [`SUMMARY_LANES`] starts through the batched tapes, the batches in
+/// parallel, collected in order (the same summaries as [`study`]'s runs,
+/// whatever the threads).
+pub fn study_summaries(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+    level: Option<(f64, f64)>,
+) -> SummaryStudy {
+    use rayon::prelude::*;
+    let runs: Vec<RunSummary> = x0s
+        .par_chunks(SUMMARY_LANES)
+        .flat_map_iter(|c| simulate_summaries(plant, ctrl, c, steps, dt, r_goal, level))
+        .collect();
+    let summary = Summary::of_summaries(&runs, dt, steps, r_goal);
+    SummaryStudy { runs, summary }
+}
+
 /// Draw the closed-loop figures of `runs` into `dir` (`closed_loop_states`,
 /// `closed_loop_inputs`, and `phase_portrait` for n = 2); returns the PNG paths.
 pub fn closed_loop_figures(
@@ -159,7 +191,7 @@ pub fn closed_loop_figures(
 /// certified level they are compared with.
 struct ClosedLoopPart {
     paper: Study,
-    wide: Study,
+    wide: SummaryStudy,
     figs: Vec<PathBuf>,
     level: Option<(f64, f64)>,
     law_name: &'static str,
@@ -179,6 +211,8 @@ struct ClosedLoopPart {
 /// wall-clock `timings` of the run's steps (a table, omitted when empty) and
 /// closed-loop figures. With `controller` (the run's compiled artifact's),
 /// the closed loop runs exactly what the crate prints, without another egg run.
+/// Returns the wall-clock seconds of its own parts (closed loop, figures,
+/// the whole report) for `timings.json`.
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,
@@ -187,7 +221,9 @@ pub fn write_run_artifacts(
     samples: usize,
     timings: &[(String, f64)],
     evidence: Option<&DataEvidence>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Vec<(String, f64)>> {
+    let start = std::time::Instant::now();
+    let mut parts: Vec<(String, f64)> = Vec::new();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let sys = &model.system;
     let spec = spec_of_model(model)?;
@@ -238,20 +274,27 @@ pub fn write_run_artifacts(
             let dt = spec.t;
             let horizon = spec.closed_loop_horizon;
             let steps = (horizon / dt).ceil() as usize;
+            let t = std::time::Instant::now();
             let x0s = sample_states(&sys.x_lb, &sys.x_ub, 10, model.seed);
             let paper = study(&plant, &ctrl, &x0s, steps, dt, r_goal);
-            let wide = study(
+            let level = closed
+                .as_ref()
+                .filter(|c| c.verdict == verify::VerdictKind::Proved)
+                .and_then(|c| c.c.map(|l| (l, c.c_r)));
+            let wide = study_summaries(
                 &plant,
                 &ctrl,
                 &sample_states(&sys.x_lb, &sys.x_ub, samples, model.seed ^ 0x5eed),
                 steps,
                 dt,
                 r_goal,
+                level,
             );
-            let level = closed
-                .as_ref()
-                .filter(|c| c.verdict == verify::VerdictKind::Proved)
-                .and_then(|c| c.c.map(|l| (l, c.c_r)));
+            parts.push((
+                format!("report: closed loop (10 + {samples} starts × {steps} steps)"),
+                t.elapsed().as_secs_f64(),
+            ));
+            let t = std::time::Instant::now();
             let figs = closed_loop_figures(
                 dir,
                 model,
@@ -261,6 +304,10 @@ pub fn write_run_artifacts(
                 law_name,
                 level.map(|l| l.0),
             )?;
+            parts.push((
+                "report: closed-loop figures".into(),
+                t.elapsed().as_secs_f64(),
+            ));
             Some(ClosedLoopPart {
                 paper,
                 wide,
@@ -410,13 +457,14 @@ pub fn write_run_artifacts(
             crate::cmd::run::NO_PLANT_REASON
         );
         koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
-        return Ok(());
+        parts.push(("report: total".into(), start.elapsed().as_secs_f64()));
+        return Ok(parts);
     };
     let (law_name, dt, horizon) = (cp.law_name, cp.dt, cp.horizon);
     let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, the {law_name} controller evaluated in-tool (what the crate computes), horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
     match (&closed, cp.level) {
         (Some(cl), Some((c, c_r))) => {
-            let roa = roa_study(&cp.wide.runs, c, c_r);
+            let roa = roa_study(&cp.wide.runs);
             let _ = writeln!(
                 s,
                 "- certified region of attraction Ω_c = {{W ≤ {c:.4e}}} (c_r = {c_r:.4e}): {:.2} % of X certified (lower bound), {:.2} % sampled",
@@ -454,7 +502,8 @@ pub fn write_run_artifacts(
     }
     let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
     koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
-    Ok(())
+    parts.push(("report: total".into(), start.elapsed().as_secs_f64()));
+    Ok(parts)
 }
 
 /// The report's section on what the held-out data show (computed by
@@ -556,8 +605,10 @@ pub struct RoaStudy {
     pub left: usize,
 }
 
-/// Count the runs from inside Ω_c that converge and that do what the certificate claims.
-pub fn roa_study(runs: &[Run], c: f64, c_r: f64) -> RoaStudy {
+/// Count the runs from inside Ω_c that converge and that do what the
+/// certificate claims (runs summarised with the level, [`study_summaries`];
+/// a run summarised without one counts nowhere).
+pub fn roa_study(runs: &[RunSummary]) -> RoaStudy {
     let mut st = RoaStudy {
         inside: 0,
         converged: 0,
@@ -565,18 +616,17 @@ pub fn roa_study(runs: &[Run], c: f64, c_r: f64) -> RoaStudy {
         left: 0,
     };
     for r in runs {
-        if !(r.v.first().is_some_and(|&w| w <= c)) {
+        let Some(t) = r.level.filter(|t| t.started_inside()) else {
             continue;
-        }
+        };
         st.inside += 1;
         if r.converged() {
             st.converged += 1;
         }
-        if r.diverged || r.v.iter().any(|&w| w.is_nan() || w > c * (1.0 + 1e-9)) {
+        if r.diverged || t.left {
             st.left += 1;
         }
-        let first = r.v.iter().position(|&w| w <= c_r);
-        if !r.diverged && first.is_some_and(|k| r.v[k..].iter().all(|&w| w <= c_r * (1.0 + 1e-9))) {
+        if !r.diverged && t.reached_goal() {
             st.reached += 1;
         }
     }
@@ -592,7 +642,9 @@ fn file_name(p: &Path) -> String {
 
 /// `koopcert simulate SYSTEM --controller model.json`: closed-loop runs from
 /// `x0` (if given), else from `samples` states over X (default: the paper's
-/// 10), printed as a summary; all trajectories go to `out` as CSV, figures to `plots`.
+/// 10), printed as a summary; with `out`, all trajectories go to `out` as CSV
+/// (without it the runs are only summarised, through the batched tapes, and
+/// not kept), figures to `plots`.
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_closed_loop(
     spec: &frontend::spec::SystemSpec,
@@ -602,7 +654,7 @@ pub fn simulate_closed_loop(
     steps: usize,
     seed: Option<u64>,
     saturate: bool,
-    out: &Path,
+    out: Option<&Path>,
     plots: Option<&Path>,
 ) -> anyhow::Result<()> {
     let (model, _) = koopcert_io::load_model(model_path)?;
@@ -629,30 +681,51 @@ pub fn simulate_closed_loop(
         sample_states(&spec.x_lb, &spec.x_ub, samples.unwrap_or(10), seed)
     };
     let r_goal = model.system.r;
-    let st = study(&plant, &ctrl, &x0s, steps, spec.t, r_goal);
-    let data = frontend::data::Dataset {
-        n: spec.n(),
-        m: spec.m(),
-        trajectories: st
-            .runs
-            .iter()
-            .map(|r| frontend::data::Trajectory {
-                states: r.x.clone(),
-                inputs: r.u.clone(),
-            })
-            .collect(),
+    let law = if saturate {
+        "Lin–Sontag, ‖u‖ ≤ ū"
+    } else {
+        "Sontag"
     };
-    data.write_csv(out)
-        .context("cannot write the trajectories")?;
+    if out.is_none() && x0s.len() > 20 {
+        // no trajectories asked for: summaries only (the figures need runs)
+        let st = study_summaries(&plant, &ctrl, &x0s, steps, spec.t, r_goal, None);
+        println!(
+            "closed loop of {} under {} ({law}, seed {seed}): {}",
+            spec.name,
+            model_path.display(),
+            st.summary
+        );
+        if plots.is_some() {
+            let runs: Vec<Run> = x0s
+                .iter()
+                .take(20)
+                .map(|x| simulate(&plant, &ctrl, x, steps, spec.t, r_goal))
+                .collect();
+            write_sim_figures(plots, &model, &ctrl, &runs, r_goal, saturate)?;
+        }
+        return Ok(());
+    }
+    let st = study(&plant, &ctrl, &x0s, steps, spec.t, r_goal);
+    if let Some(out) = out {
+        let data = frontend::data::Dataset {
+            n: spec.n(),
+            m: spec.m(),
+            trajectories: st
+                .runs
+                .iter()
+                .map(|r| frontend::data::Trajectory {
+                    states: r.x.clone(),
+                    inputs: r.u.clone(),
+                })
+                .collect(),
+        };
+        data.write_csv(out)
+            .context("cannot write the trajectories")?;
+    }
     println!(
-        "closed loop of {} under {} ({}, seed {seed}): {}",
+        "closed loop of {} under {} ({law}, seed {seed}): {}",
         spec.name,
         model_path.display(),
-        if saturate {
-            "Lin–Sontag, ‖u‖ ≤ ū"
-        } else {
-            "Sontag"
-        },
         st.summary
     );
     if st.runs.len() <= 20 {
@@ -676,14 +749,28 @@ pub fn simulate_closed_loop(
             );
         }
     }
-    println!("wrote {}", out.display());
+    if let Some(out) = out {
+        println!("wrote {}", out.display());
+    }
+    let runs: Vec<Run> = st.runs.iter().take(20).cloned().collect();
+    write_sim_figures(plots, &model, &ctrl, &runs, r_goal, saturate)
+}
+
+/// The figures of `koopcert simulate --plots DIR` (when `plots` is given).
+fn write_sim_figures(
+    plots: Option<&Path>,
+    model: &ModelFile,
+    ctrl: &Controller,
+    runs: &[Run],
+    r_goal: f64,
+    saturate: bool,
+) -> anyhow::Result<()> {
     if let Some(dir) = plots {
-        let runs: Vec<Run> = st.runs.iter().take(20).cloned().collect();
         let pngs = closed_loop_figures(
             dir,
-            &model,
-            &ctrl,
-            &runs,
+            model,
+            ctrl,
+            runs,
             r_goal,
             if saturate { "Lin–Sontag" } else { "Sontag" },
             None,

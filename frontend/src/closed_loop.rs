@@ -214,6 +214,250 @@ pub fn simulate(
     run
 }
 
+/// What a run's W = V∘Φ values did with respect to a certified level set
+/// (tracked while the run is simulated, without keeping the values).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LevelTrack {
+    /// The level c of Ω_c.
+    pub c: f64,
+    /// The goal level c_r.
+    pub c_r: f64,
+    /// W at the start (the first value).
+    pub first: Option<f64>,
+    /// Some value was NaN or above `c·(1 + 1e-9)`.
+    pub left: bool,
+    /// First sample with W ≤ c_r.
+    pub first_in_goal: Option<usize>,
+    /// Last sample with W not ≤ `c_r·(1 + 1e-9)` (NaN included).
+    pub last_out_of_goal: Option<usize>,
+}
+
+impl LevelTrack {
+    /// Nothing seen yet.
+    pub fn new(c: f64, c_r: f64) -> Self {
+        LevelTrack {
+            c,
+            c_r,
+            first: None,
+            left: false,
+            first_in_goal: None,
+            last_out_of_goal: None,
+        }
+    }
+
+    /// The `k`-th value of W along the run.
+    pub fn push(&mut self, k: usize, w: f64) {
+        if self.first.is_none() {
+            self.first = Some(w);
+        }
+        if w.is_nan() || w > self.c * (1.0 + 1e-9) {
+            self.left = true;
+        }
+        if self.first_in_goal.is_none() && w <= self.c_r {
+            self.first_in_goal = Some(k);
+        }
+        if !(w <= self.c_r * (1.0 + 1e-9)) {
+            self.last_out_of_goal = Some(k);
+        }
+    }
+
+    /// The run started inside Ω_c (`W(x_0) ≤ c`).
+    pub fn started_inside(&self) -> bool {
+        self.first.is_some_and(|w| w <= self.c)
+    }
+
+    /// The run reached W ≤ c_r and stayed there (up to `c_r·(1 + 1e-9)`).
+    pub fn reached_goal(&self) -> bool {
+        self.first_in_goal
+            .is_some_and(|f| self.last_out_of_goal.is_none_or(|b| b < f))
+    }
+}
+
+/// A closed-loop run without its trajectory: what the summaries and the
+/// report's Ω_c study need ([`simulate_summaries`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSummary {
+    /// First step from which `‖x‖ < r_goal` holds to the horizon.
+    pub settled_at: Option<usize>,
+    /// The state or the input became non-finite (the run stopped there).
+    pub diverged: bool,
+    /// `max_k ‖u_k‖_∞` over the steps taken.
+    pub max_abs_u: f64,
+    /// W along the run against a level set, when one was given.
+    pub level: Option<LevelTrack>,
+}
+
+impl RunSummary {
+    /// The summary of a simulated run (with `level`: W's values tracked against it).
+    pub fn of_run(run: &Run, level: Option<(f64, f64)>) -> Self {
+        let level = level.map(|(c, c_r)| {
+            let mut t = LevelTrack::new(c, c_r);
+            for (k, &w) in run.v.iter().enumerate() {
+                t.push(k, w);
+            }
+            t
+        });
+        RunSummary {
+            settled_at: run.settled_at,
+            diverged: run.diverged,
+            max_abs_u: run.max_abs_u(),
+            level,
+        }
+    }
+
+    /// True if the run settled in the goal ball.
+    pub fn converged(&self) -> bool {
+        self.settled_at.is_some()
+    }
+}
+
+/// Points per batch of [`simulate_summaries`] (lanes of the batched tapes):
+/// small enough that a tape's slots stay in cache.
+pub const SUMMARY_LANES: usize = 32;
+
+/// [`simulate`] from every start in `x0s`, keeping only each run's
+/// [`RunSummary`] (with `level = Some((c, c_r))`: W tracked against Ω_c).
+/// The runs advance in lock step, [`SUMMARY_LANES`] at a time, through the
+/// batched tapes ([`ControllerTapes::control_lanes`], [`Plant::step_lanes`]):
+/// the same f64 operations per run as [`simulate`], so the summaries are
+/// exactly those of the simulated runs (tested), without storing or
+/// allocating per step.
+pub fn simulate_summaries(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+    level: Option<(f64, f64)>,
+) -> Vec<RunSummary> {
+    x0s.chunks(SUMMARY_LANES)
+        .flat_map(|c| simulate_lanes(plant, ctrl, c, steps, dt, r_goal, level))
+        .collect()
+}
+
+/// One lock-step batch of [`simulate_summaries`].
+fn simulate_lanes(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+    level: Option<(f64, f64)>,
+) -> Vec<RunSummary> {
+    let (n, m) = (plant.n(), plant.m());
+    let lanes = x0s.len();
+    let mut out: Vec<RunSummary> = (0..lanes)
+        .map(|_| RunSummary {
+            settled_at: None,
+            diverged: false,
+            max_abs_u: 0.0,
+            level: level.map(|(c, c_r)| LevelTrack::new(c, c_r)),
+        })
+        .collect();
+    // last state index with ‖x‖ ≥ r_goal, per run
+    let mut last_outside: Vec<Option<usize>> = vec![None; lanes];
+    let mut active: Vec<usize> = (0..lanes).collect();
+    let mut xs: Vec<f64> = x0s.iter().flat_map(|x| x.iter().copied()).collect();
+    for (j, x) in x0s.iter().enumerate() {
+        if !(norm(x) < r_goal) {
+            last_outside[j] = Some(0);
+        }
+    }
+    let mut cs = ctrl.tapes.lane_scratch(lanes);
+    let mut ps = plant.lane_scratch(lanes);
+    let mut u = vec![0.0; lanes * m];
+    let mut v = vec![0.0; lanes];
+    let mut next = vec![0.0; lanes * n];
+    let mut keep = vec![true; lanes];
+    for k in 0..steps {
+        let a = active.len();
+        if a == 0 {
+            break;
+        }
+        ctrl.tapes.control_lanes(&xs, a, &mut cs, &mut u, &mut v);
+        let mut any_out = false;
+        for (j, &r) in active.iter().enumerate() {
+            if let Some(t) = &mut out[r].level {
+                t.push(k, v[j]);
+            }
+            keep[j] = u[j * m..(j + 1) * m].iter().all(|v| v.is_finite());
+            any_out |= !keep[j];
+        }
+        if any_out {
+            compact(&mut active, &mut xs, &mut u, &keep, n, m, &mut out);
+        }
+        let a = active.len();
+        if a == 0 {
+            break;
+        }
+        plant.step_lanes(&xs, &u, dt, a, &mut ps, &mut next);
+        let mut any_out = false;
+        for (j, &r) in active.iter().enumerate() {
+            let x = &next[j * n..(j + 1) * n];
+            keep[j] = x.iter().all(|v| v.is_finite());
+            if !keep[j] {
+                any_out = true;
+                continue;
+            }
+            let s = &mut out[r];
+            s.max_abs_u = u[j * m..(j + 1) * m]
+                .iter()
+                .fold(s.max_abs_u, |mx, v| mx.max(v.abs()));
+            if !(norm(x) < r_goal) {
+                last_outside[r] = Some(k + 1);
+            }
+        }
+        std::mem::swap(&mut xs, &mut next);
+        if any_out {
+            compact(&mut active, &mut xs, &mut u, &keep, n, m, &mut out);
+        }
+    }
+    let a = active.len();
+    if a > 0 {
+        // W at the last state of every run that did not diverge
+        ctrl.tapes.control_lanes(&xs, a, &mut cs, &mut u, &mut v);
+        for (j, &r) in active.iter().enumerate() {
+            if let Some(t) = &mut out[r].level {
+                t.push(steps, v[j]);
+            }
+        }
+    }
+    for &r in &active {
+        out[r].settled_at = match last_outside[r] {
+            Some(k) if k == steps => None,
+            Some(k) => Some(k + 1),
+            None => Some(0),
+        };
+    }
+    out
+}
+
+/// Drop the lanes whose `keep` is false (they diverged) from the lock step.
+fn compact(
+    active: &mut Vec<usize>,
+    xs: &mut [f64],
+    u: &mut [f64],
+    keep: &[bool],
+    n: usize,
+    m: usize,
+    out: &mut [RunSummary],
+) {
+    let mut w = 0;
+    for j in 0..active.len() {
+        if keep[j] {
+            xs.copy_within(j * n..(j + 1) * n, w * n);
+            u.copy_within(j * m..(j + 1) * m, w * m);
+            active[w] = active[j];
+            w += 1;
+        } else {
+            out[active[j]].diverged = true;
+        }
+    }
+    active.truncate(w);
+}
+
 /// `count` states uniform in the box `[lb, ub]` (seeded, ChaCha8).
 pub fn sample_states(lb: &[f64], ub: &[f64], count: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -260,6 +504,26 @@ impl Summary {
             converged: runs.iter().filter(|r| r.converged()).count(),
             diverged: runs.iter().filter(|r| r.diverged).count(),
             max_abs_u: runs.iter().map(Run::max_abs_u).fold(0.0, f64::max),
+            settling_times,
+            r_goal,
+            horizon: steps as f64 * dt,
+        }
+    }
+
+    /// Summarise run summaries ([`simulate_summaries`]): the same summary
+    /// as [`Summary::of`] over the runs they summarise.
+    pub fn of_summaries(runs: &[RunSummary], dt: f64, steps: usize, r_goal: f64) -> Summary {
+        let mut settling_times: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| r.settled_at)
+            .map(|k| k as f64 * dt)
+            .collect();
+        settling_times.sort_by(f64::total_cmp);
+        Summary {
+            runs: runs.len(),
+            converged: runs.iter().filter(|r| r.converged()).count(),
+            diverged: runs.iter().filter(|r| r.diverged).count(),
+            max_abs_u: runs.iter().map(|r| r.max_abs_u).fold(0.0, f64::max),
             settling_times,
             r_goal,
             horizon: steps as f64 * dt,

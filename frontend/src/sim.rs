@@ -163,4 +163,97 @@ impl Plant {
         }
         states
     }
+
+    /// Buffers for [`Plant::step_lanes`] with up to `lanes` points.
+    pub fn lane_scratch(&self, lanes: usize) -> LaneScratch {
+        let n = self.n;
+        LaneScratch {
+            lanes,
+            slots: self.tape.lane_scratch(lanes),
+            fg: vec![0.0; n * (self.m + 1) * lanes],
+            k: std::array::from_fn(|_| vec![0.0; n * lanes]),
+            xt: vec![0.0; n * lanes],
+        }
+    }
+
+    /// `out = f(x) + Σ_i g_i(x) u_i` at `lanes` points (row-major, batched tape).
+    fn deriv_lanes(
+        &self,
+        xs: &[f64],
+        us: &[f64],
+        lanes: usize,
+        slots: &mut [f64],
+        fg: &mut [f64],
+        out: &mut [f64],
+    ) {
+        let (n, m) = (self.n, self.m);
+        let w = n * (m + 1);
+        self.tape
+            .eval_lanes(symbolic::op::F64Point(&[]), xs, n, lanes, slots, fg);
+        for j in 0..lanes {
+            let fgj = &fg[j * w..(j + 1) * w];
+            let o = &mut out[j * n..(j + 1) * n];
+            o.copy_from_slice(&fgj[..n]);
+            for (i, &ui) in us[j * m..(j + 1) * m].iter().enumerate() {
+                let col = &fgj[n * (i + 1)..n * (i + 2)];
+                for (oj, &gij) in o.iter_mut().zip(col) {
+                    *oj += gij * ui;
+                }
+            }
+        }
+    }
+
+    /// [`Plant::step_into`] at `lanes` points at once: `xs` (`lanes × n`)
+    /// and `us` (`lanes × m`) row-major, the next states into `out`. Bit for
+    /// bit the point-by-point steps (the same f64 operations per lane).
+    ///
+    /// # Panics
+    /// If `lanes` exceeds the scratch's lanes or a buffer is too small.
+    pub fn step_lanes(
+        &self,
+        xs: &[f64],
+        us: &[f64],
+        dt: f64,
+        lanes: usize,
+        s: &mut LaneScratch,
+        out: &mut [f64],
+    ) {
+        assert!(
+            lanes <= s.lanes,
+            "step_lanes: {lanes} lanes > scratch's {}",
+            s.lanes
+        );
+        let n = self.n;
+        let len = n * lanes;
+        let LaneScratch {
+            slots, fg, k, xt, ..
+        } = s;
+        let [k1, k2, k3, k4] = k;
+        self.deriv_lanes(xs, us, lanes, slots, fg, k1);
+        for j in 0..len {
+            xt[j] = xs[j] + 0.5 * dt * k1[j];
+        }
+        self.deriv_lanes(xt, us, lanes, slots, fg, k2);
+        for j in 0..len {
+            xt[j] = xs[j] + 0.5 * dt * k2[j];
+        }
+        self.deriv_lanes(xt, us, lanes, slots, fg, k3);
+        for j in 0..len {
+            xt[j] = xs[j] + dt * k3[j];
+        }
+        self.deriv_lanes(xt, us, lanes, slots, fg, k4);
+        for j in 0..len {
+            out[j] = xs[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        }
+    }
+}
+
+/// Reusable buffers for [`Plant::step_lanes`].
+#[derive(Clone, Debug)]
+pub struct LaneScratch {
+    lanes: usize,
+    slots: Vec<f64>,
+    fg: Vec<f64>,
+    k: [Vec<f64>; 4],
+    xt: Vec<f64>,
 }

@@ -40,8 +40,10 @@
 //! a stopped run exits [`EXIT_TIME_LIMIT`] (4) or [`EXIT_INTERRUPTED`] (130)
 //! whatever the verdict, after writing every output.
 
+use std::cell::{Cell, RefCell};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
@@ -52,7 +54,7 @@ use frontend::spec::{DataSource, SystemSpec};
 use symbolic::artifact::CompiledArtifact;
 use symbolic::budget::{format_duration, parse_duration, Budget, StopCause};
 use symbolic::nn::ModelFile;
-use symbolic::plant::ControlLaw;
+use symbolic::plant::{ControlLaw, PlantIr};
 use verify::cegis::{self, CegisConfig, Learner};
 use verify::certificate::{write_certificate_dir, StopRecord};
 use verify::closed_loop::{
@@ -84,6 +86,15 @@ pub struct Args {
     /// Maximum CEGIS rounds (proof attempts).
     #[arg(long, default_value_t = 10)]
     pub max_rounds: usize,
+    /// Stopping rule of the closed-loop loop: stop after this many rounds in
+    /// a row whose certified ROA did not grow by more than `--roa-min-growth`
+    /// of the best so far (counted once a level is certified).
+    #[arg(long, default_value_t = cegis::ROA_PATIENCE)]
+    pub roa_patience: usize,
+    /// The growth a round must exceed to count as growing the certified ROA,
+    /// as a fraction of the best ROA so far.
+    #[arg(long, default_value_t = cegis::ROA_MIN_GROWTH)]
+    pub roa_min_growth: f64,
     /// Wall-clock limit of the whole run: `90s`, `15m`, `1h30m`, `500ms`
     /// (a plain number is seconds; default: none). When it passes, or on
     /// Ctrl-C, the run stops at the next epoch or box and writes the best
@@ -129,6 +140,9 @@ struct TrainerLearner {
     budget: Budget,
     /// The progress bars.
     progress: crate::progress::RunProgress,
+    /// Wall-clock seconds spent training, and running the plant from
+    /// closed-loop counterexamples.
+    seconds: (f64, f64),
 }
 
 /// Steps of a closed-loop run from a counterexample added to the data.
@@ -152,6 +166,7 @@ impl Learner for TrainerLearner {
             format!("round {} train", self.calls)
         };
         self.calls += 1;
+        let t = Instant::now();
         let bar = self.progress.training(epochs, &label);
         let rep = self
             .trainer
@@ -168,6 +183,7 @@ impl Learner for TrainerLearner {
             )
             .map_err(|e| e.to_string())?;
         bar.finish_and_clear();
+        self.seconds.0 += t.elapsed().as_secs_f64();
         let mut l = BTreeMap::new();
         l.insert("L".to_string(), rep.last.total);
         l.insert("dyn".to_string(), rep.last.dyn_);
@@ -190,6 +206,7 @@ impl Learner for TrainerLearner {
         let Some((plant, spec)) = &self.plant else {
             return;
         };
+        let t = Instant::now();
         let model = self.trainer.model_file();
         let Ok(ctrl) = frontend::closed_loop::Controller::from_model(&model, true) else {
             return;
@@ -230,6 +247,7 @@ impl Learner for TrainerLearner {
             }
         }
         self.trainer.add_trajectories(&data);
+        self.seconds.1 += t.elapsed().as_secs_f64();
     }
 }
 
@@ -274,6 +292,54 @@ struct LoopOutcome {
     rounds: usize,
     best_round: usize,
     stopped: Option<cegis::Stop>,
+    /// The compiled artifact of `model` built during the loop (with the
+    /// plant), so the outputs need not build it again.
+    artifact: Option<Rc<CompiledArtifact>>,
+    /// Wall-clock seconds of the loop's parts (training, searches, artifact
+    /// builds), summed over the rounds.
+    parts: Vec<(String, f64)>,
+}
+
+/// The compiled artifacts of the loop's rounds (the round's model with the
+/// plant and law), so a round builds its artifact once for both searches
+/// and the shipped round's is not built again after the loop.
+#[derive(Default)]
+struct ArtifactCache {
+    built: RefCell<Vec<(ModelFile, Rc<CompiledArtifact>)>>,
+    /// Seconds spent building them.
+    seconds: Cell<f64>,
+}
+
+impl ArtifactCache {
+    /// Whether `a` and `b` give the same artifact (it reads only these parts).
+    fn same(a: &ModelFile, b: &ModelFile) -> bool {
+        a.encoder == b.encoder && a.clf == b.clf && a.lifted == b.lifted && a.system == b.system
+    }
+
+    /// The artifact of `m`, built once.
+    fn get(&self, m: &ModelFile, plant: &PlantIr, law: ControlLaw) -> Rc<CompiledArtifact> {
+        if let Some(a) = self.find(m) {
+            return a;
+        }
+        let t = Instant::now();
+        let art = Rc::new(
+            CompiledArtifact::build(m, Some(plant), law)
+                .expect("the spec's plant fits its own model"),
+        );
+        self.seconds
+            .set(self.seconds.get() + t.elapsed().as_secs_f64());
+        self.built.borrow_mut().push((m.clone(), art.clone()));
+        art
+    }
+
+    /// The artifact of `m` if it was built.
+    fn find(&self, m: &ModelFile) -> Option<Rc<CompiledArtifact>> {
+        self.built
+            .borrow()
+            .iter()
+            .find(|(k, _)| Self::same(k, m))
+            .map(|(_, a)| a.clone())
+    }
 }
 
 /// Why a data-only run has no closed-loop certificate (in the certificate,
@@ -365,6 +431,7 @@ fn step_cegis(
         seed: opts.seed ^ 0x0c1a_55e5,
         budget: budget.clone(),
         progress: progress.clone(),
+        seconds: (0.0, 0.0),
     };
     let cfg = CegisConfig {
         max_rounds: args.max_rounds.max(1),
@@ -374,20 +441,63 @@ fn step_cegis(
         time_limit: None,
         seed: opts.seed,
         budget: budget.clone(),
+        roa_patience: args.roa_patience.max(1),
+        roa_min_growth: args.roa_min_growth.max(0.0),
         ..CegisConfig::default()
     };
+    if spec.plant.is_some() {
+        eprintln!(
+            "      stopping rule: stop after {} round{} in a row whose certified ROA grew by at most {} % of the best so far (counted once a level is certified), when the ROA reaches the boundary of X, after {} rounds or when the budget ends; the best round is shipped",
+            cfg.roa_patience,
+            if cfg.roa_patience == 1 { "" } else { "s" },
+            100.0 * cfg.roa_min_growth,
+            cfg.max_rounds
+        );
+    }
     let search_limit = Duration::from_secs_f64(args.prove_time_limit.max(0.0));
     // each round proves the conditions of the round's compiled artifact
-    // (deterministic: rebuilding it for the shipped round gives the same bytes)
+    // (deterministic: rebuilding it for the shipped round gives the same
+    // bytes); with the plant, the one artifact of the round (cached) serves
+    // the lifted proof, the closed-loop search and the outputs
+    let cache = ArtifactCache::default();
+    let (lifted_seconds, closed_seconds) = (Cell::new(0.0), Cell::new(0.0));
     let lifted_proof = |m: &ModelFile| {
-        let c = Conditions::build(m, true);
+        let c = match &spec.plant {
+            Some(p) => Conditions::from_artifact(m, &cache.get(m, p, law)),
+            None => {
+                let t = Instant::now();
+                let c = Conditions::build(m, true);
+                cache
+                    .seconds
+                    .set(cache.seconds.get() + t.elapsed().as_secs_f64());
+                c
+            }
+        };
+        let t = Instant::now();
         let bar = progress.search("lifted proof", search_limit);
         let show = |p: &verify::prover::Progress| bar.update(p.boxes_done, p.queue, p.elapsed);
         let cfg = ProverConfig {
             budget: budget.clone(),
             ..prover_config(args, m)
         };
-        prove(&c, &Region::from_model(m), &cfg, Some(&show))
+        let r = prove(&c, &Region::from_model(m), &cfg, Some(&show));
+        lifted_seconds.set(lifted_seconds.get() + t.elapsed().as_secs_f64());
+        r
+    };
+    let parts = |l: &TrainerLearner| {
+        vec![
+            ("CEGIS: training".to_string(), l.seconds.0),
+            (
+                "CEGIS: plant runs from counterexamples".to_string(),
+                l.seconds.1,
+            ),
+            ("CEGIS: artifact builds".to_string(), cache.seconds.get()),
+            ("CEGIS: lifted proofs".to_string(), lifted_seconds.get()),
+            (
+                "CEGIS: closed-loop searches".to_string(),
+                closed_seconds.get(),
+            ),
+        ]
     };
     let Some(plant_ir) = &spec.plant else {
         let outcome = cegis::run(&mut learner, lifted_proof, &cfg, |r| {
@@ -409,14 +519,16 @@ fn step_cegis(
             rounds: outcome.rounds.len(),
             best_round: last,
             stopped: outcome.stopped,
+            artifact: None,
+            parts: parts(&learner),
         });
     };
     let outcome = cegis::run_closed_loop(
         &mut learner,
         lifted_proof,
         |m: &ModelFile| {
-            let art = CompiledArtifact::build(m, Some(plant_ir), law)
-                .expect("the spec's plant fits its own model");
+            let art = cache.get(m, plant_ir, law);
+            let t = Instant::now();
             let cond = ClosedLoopConditions::from_artifact(&art).expect("built with the plant");
             let bar = progress.search("closed loop", search_limit);
             let show = |boxes: usize, queue: usize, elapsed: f64| bar.update(boxes, queue, elapsed);
@@ -424,7 +536,9 @@ fn step_cegis(
                 budget: budget.clone(),
                 ..roa_config(args, m)
             };
-            certify_roa(&cond, &Region::from_model(m), &cfg, Some(&show))
+            let r = certify_roa(&cond, &Region::from_model(m), &cfg, Some(&show));
+            closed_seconds.set(closed_seconds.get() + t.elapsed().as_secs_f64());
+            r
         },
         &cfg,
         |r| progress.round_done(&r.line(), r.lifted.round + 1),
@@ -445,6 +559,8 @@ fn step_cegis(
         outcome.roa.verdict.name(),
         100.0 * outcome.roa.certified_fraction.max(0.0)
     );
+    let artifact = cache.find(&outcome.model);
+    let parts = parts(&learner);
     Ok(LoopOutcome {
         model: outcome.model,
         proof: outcome.proof,
@@ -452,6 +568,8 @@ fn step_cegis(
         rounds: outcome.rounds.len(),
         best_round: outcome.best_round,
         stopped: outcome.stopped,
+        artifact,
+        parts,
     })
 }
 
@@ -624,8 +742,8 @@ fn step_report(
     timings: &[(String, f64)],
     evidence: &frontend::evidence::DataEvidence,
     has_plant: bool,
-) -> anyhow::Result<()> {
-    crate::report::write_run_artifacts(
+) -> anyhow::Result<Vec<(String, f64)>> {
+    let parts = crate::report::write_run_artifacts(
         out,
         model,
         Some(&art.controller),
@@ -642,6 +760,19 @@ fn step_report(
         if has_plant { "closed loop, " } else { "" },
         out.join("report.md").display()
     );
+    Ok(parts)
+}
+
+/// `DIR/timings.json`: the wall-clock seconds of the run's steps, in order
+/// (an object; the keys are the step names).
+fn write_timings(out: &Path, timings: &[(String, f64)]) -> anyhow::Result<()> {
+    let json = serde_json::to_string_pretty(&serde_json::Value::Object(
+        timings
+            .iter()
+            .map(|(k, v)| (k.clone(), serde_json::json!(v)))
+            .collect(),
+    ))?;
+    koopcert_io::write_atomic(&out.join("timings.json"), json.as_bytes())?;
     Ok(())
 }
 
@@ -681,14 +812,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("--law: unknown law '{}' (lin-sontag, sontag)", args.law))?;
     let outcome = step_cegis(&spec, &train, &args, law, &budget)?;
     record("train + CEGIS", &mut timings);
+    timings.extend(outcome.parts.iter().cloned());
     timings.push(("last proof attempt (search)".into(), outcome.proof.seconds));
+    let cached = outcome.artifact.clone();
     let mut model = outcome.model;
     let bytes = step_model(&mut model, &test, seed, &out)?;
     record("model metrics", &mut timings);
     // the one compiled artifact after CEGIS (one egg run): the certificate,
     // the audit and queries, the crate and the report's closed loop all read it
-    let art = CompiledArtifact::build(&model, spec.plant.as_ref(), law)
-        .context("cannot compile the model's artifact")?;
+    // (the loop's, when it built the shipped round's: the same bytes)
+    let built;
+    let art: &CompiledArtifact = match &cached {
+        Some(a) => a,
+        None => {
+            built = CompiledArtifact::build(&model, spec.plant.as_ref(), law)
+                .context("cannot compile the model's artifact")?;
+            &built
+        }
+    };
     record("compiled artifact", &mut timings);
     let closed = outcome.roa.as_ref().map(|roa| {
         timings.push(("last closed-loop search".into(), roa.seconds));
@@ -727,15 +868,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "total before the report".into(),
         start.elapsed().as_secs_f64(),
     ));
-    let json = serde_json::to_string_pretty(&serde_json::Value::Object(
-        timings
-            .iter()
-            .map(|(k, v)| (k.clone(), serde_json::json!(v)))
-            .collect(),
-    ))?;
-    koopcert_io::write_atomic(&out.join("timings.json"), json.as_bytes())?;
+    write_timings(&out, &timings)?;
+    let t = Instant::now();
     let evidence = frontend::evidence::model_evidence(&model, &test, HELD_OUT_FRACTION, seed);
-    step_report(
+    let evidence_seconds = t.elapsed().as_secs_f64();
+    let report_parts = step_report(
         &model,
         &art,
         (&cert_dir, &cert),
@@ -745,6 +882,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &evidence,
         spec.has_plant(),
     )?;
+    // timings.json again with the report's parts (report.md holds the ones before it)
+    timings.push(("held-out evidence".into(), evidence_seconds));
+    timings.extend(report_parts);
+    timings.push(("total".into(), start.elapsed().as_secs_f64()));
+    write_timings(&out, &timings)?;
     println!("{:<28} {}", "system", spec.name);
     println!("{:<28} {}", "seed", seed);
     println!("{:<28} {}", "CEGIS rounds", outcome.rounds);

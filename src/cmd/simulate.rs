@@ -43,9 +43,12 @@ pub struct Args {
     /// Seed for `--input random` (default: the spec's `training.data_seed`).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Output CSV (header `traj,x1..xn,u1..um`, one trajectory with id 0).
+    /// Output CSV (header `traj,x1..xn,u1..um`, one trajectory with id 0;
+    /// with --controller every run's trajectory). Required for the open
+    /// loop; with --controller optional: without it only the summary is
+    /// printed (the runs go through the batched tapes and are not kept).
     #[arg(long)]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
     /// Closed loop: the Sontag controller of this trained model drives the
     /// plant; without --x0 it runs the paper's 10 random initial states (or
     /// --samples K) over X and reports convergence, max |u| and settling times.
@@ -124,10 +127,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.steps,
             args.seed,
             args.saturate,
-            &args.out,
+            args.out.as_deref(),
             args.plots.as_deref(),
         );
     }
+    let Some(out) = &args.out else {
+        anyhow::bail!("--out FILE is required for an open-loop simulation (the trajectory's CSV)");
+    };
     anyhow::ensure!(
         args.x0.len() == spec.n(),
         "--x0 has {} values, but {} has n = {} states ({})",
@@ -157,8 +163,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         m: spec.m(),
         trajectories: vec![traj],
     };
-    data.write_csv(&args.out)
-        .context("cannot write the trajectory")?;
+    data.write_csv(out).context("cannot write the trajectory")?;
     if !complete {
         eprintln!(
             "warning: the state became non-finite after {simulated} of {} steps; stopped there",
@@ -175,7 +180,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             InputKind::Random => "random",
         },
         fs.join(", "),
-        args.out.display()
+        out.display()
     );
     Ok(())
 }

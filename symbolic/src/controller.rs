@@ -365,6 +365,85 @@ impl ControllerTapes {
     }
 }
 
+impl ControllerTapes {
+    /// Buffers for [`ControllerTapes::control_lanes`] with up to `lanes` points.
+    pub fn lane_scratch(&self, lanes: usize) -> LaneScratch {
+        LaneScratch {
+            lanes,
+            phi: self.phi.tape.lane_scratch(lanes),
+            z: vec![0.0; self.phi.outputs.len() * lanes],
+            terms: self.terms.tape.lane_scratch(lanes),
+            out: vec![0.0; (self.m + 2) * lanes],
+        }
+    }
+
+    /// [`ControllerTapes::control_with`] at `lanes` points at once (batched
+    /// tapes, [`Tape::eval_lanes`]): `xs` row-major (`lanes × n`), the
+    /// controls into `u` (`lanes × m`), V(Φ(x)) into `v` (`lanes`). Bit for
+    /// bit the values of `control_with` point by point (the same f64
+    /// operations per lane, the same Sontag helper).
+    ///
+    /// # Panics
+    /// If `lanes` exceeds the scratch's lanes or a buffer is too small.
+    pub fn control_lanes(
+        &self,
+        xs: &[f64],
+        lanes: usize,
+        s: &mut LaneScratch,
+        u: &mut [f64],
+        v: &mut [f64],
+    ) {
+        assert!(
+            lanes <= s.lanes,
+            "control_lanes: {lanes} lanes > scratch's {}",
+            s.lanes
+        );
+        let n_z = self.phi.outputs.len();
+        let n_t = self.m + 2;
+        match self.math {
+            MathLib::Std => {
+                let m = F64Point(&[]);
+                self.phi
+                    .tape
+                    .eval_lanes(m, xs, self.n, lanes, &mut s.phi, &mut s.z);
+                self.terms
+                    .tape
+                    .eval_lanes(m, &s.z, n_z, lanes, &mut s.terms, &mut s.out);
+            }
+            MathLib::Runtime => {
+                let m = RuntimeF64(&[]);
+                self.phi
+                    .tape
+                    .eval_lanes(m, xs, self.n, lanes, &mut s.phi, &mut s.z);
+                self.terms
+                    .tape
+                    .eval_lanes(m, &s.z, n_z, lanes, &mut s.terms, &mut s.out);
+            }
+        }
+        for j in 0..lanes {
+            let t = &s.out[j * n_t..(j + 1) * n_t];
+            sontag_into(
+                t[1],
+                &t[2..],
+                self.u_bar,
+                self.saturate,
+                &mut u[j * self.m..(j + 1) * self.m],
+            );
+            v[j] = t[0];
+        }
+    }
+}
+
+/// Scratch buffers of [`ControllerTapes::control_lanes`].
+#[derive(Clone, Debug)]
+pub struct LaneScratch {
+    lanes: usize,
+    phi: Vec<f64>,
+    z: Vec<f64>,
+    terms: Vec<f64>,
+    out: Vec<f64>,
+}
+
 /// Scratch buffers of [`ControllerTapes`].
 #[derive(Clone, Debug)]
 pub struct TapeScratch {

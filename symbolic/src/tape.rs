@@ -145,30 +145,76 @@ impl Tape {
         let n_pts = xs.len() / n_vars;
         let n_out = self.outputs.len();
         let mut out = vec![0.0; n_pts * n_out];
-        let mut chunk = Chunk {
-            slots: vec![0.0; self.instrs.len() * CHUNK],
-            k: 0,
-            c: 0,
-            xs,
-            n_vars,
-            start: 0,
-        };
-        while chunk.start < n_pts {
-            let c = CHUNK.min(n_pts - chunk.start);
-            chunk.c = c;
-            for (k, ins) in self.instrs.iter().enumerate() {
-                chunk.k = k;
-                ins.op.apply(&mut chunk, &[ins.a, ins.b]);
-            }
-            let start = chunk.start;
-            for j in 0..c {
-                for (o, &s) in self.outputs.iter().enumerate() {
-                    out[(start + j) * n_out + o] = chunk.slots[s as usize * CHUNK + j];
-                }
-            }
-            chunk.start += c;
+        let mut slots = vec![0.0; self.instrs.len() * CHUNK];
+        let mut start = 0;
+        while start < n_pts {
+            let c = CHUNK.min(n_pts - start);
+            let rows = start * n_vars..(start + c) * n_vars;
+            self.eval_lanes(
+                F64Point(&[]),
+                &xs[rows],
+                n_vars,
+                c,
+                &mut slots,
+                &mut out[start * n_out..(start + c) * n_out],
+            );
+            start += c;
         }
         out
+    }
+
+    /// A slot buffer for [`Tape::eval_lanes`] with `lanes` points.
+    pub fn lane_scratch(&self, lanes: usize) -> Vec<f64> {
+        vec![0.0; self.instrs.len() * lanes]
+    }
+
+    /// Evaluate at `lanes` points at once without allocating: `xs` is
+    /// row-major (`lanes × n_vars`), `out` row-major (`lanes ×
+    /// num_outputs`), `slots` from [`Tape::lane_scratch`] with at least
+    /// `lanes` lanes. Instruction-major: the op is matched once per
+    /// instruction and the inner loop is a straight loop over the lanes.
+    /// The elementary functions are `math`'s (a stateless f64 domain such as
+    /// `F64Point(&[])` or the controller's `RuntimeF64(&[])`, whose `var` is
+    /// never called); every lane's value is computed by the same f64
+    /// operation as a point evaluation through `math`, so the results are bit
+    /// for bit those of one point at a time.
+    ///
+    /// # Panics
+    /// If a buffer is too small for `lanes` points.
+    pub fn eval_lanes<M: Domain<Val = f64> + Copy>(
+        &self,
+        math: M,
+        xs: &[f64],
+        n_vars: usize,
+        lanes: usize,
+        slots: &mut [f64],
+        out: &mut [f64],
+    ) {
+        let n_out = self.outputs.len();
+        assert!(
+            xs.len() >= lanes * n_vars
+                && out.len() >= lanes * n_out
+                && slots.len() >= lanes * self.instrs.len(),
+            "eval_lanes: buffers too small for {lanes} lanes"
+        );
+        let mut chunk = Chunk {
+            slots,
+            k: 0,
+            c: lanes,
+            stride: lanes,
+            xs,
+            n_vars,
+            math,
+        };
+        for (k, ins) in self.instrs.iter().enumerate() {
+            chunk.k = k;
+            ins.op.apply(&mut chunk, &[ins.a, ins.b]);
+        }
+        for j in 0..lanes {
+            for (o, &s) in self.outputs.iter().enumerate() {
+                out[j * n_out + o] = chunk.slots[s as usize * lanes + j];
+            }
+        }
     }
 
     /// Interval evaluation over the box `x` (outward rounded).
@@ -201,30 +247,33 @@ impl Tape {
 /// Chunk size of [`Tape::eval_batch`] (points per instruction pass).
 const CHUNK: usize = 64;
 
-/// The batched f64 domain of [`Tape::eval_batch`]: a value is a slot (the
-/// chunk of up to [`CHUNK`] points' values of one instruction), each method
-/// writes instruction `k`'s slot by a straight loop of the [`F64Point`]
-/// operation, so results are bit-for-bit those of [`Tape::eval`].
-struct Chunk<'a> {
-    /// `CHUNK` values per instruction.
-    slots: Vec<f64>,
+/// The batched f64 domain of [`Tape::eval_lanes`]: a value is a slot (the
+/// `c` lanes' values of one instruction, `stride` apart per instruction),
+/// each method writes instruction `k`'s slot by a straight loop of `math`'s
+/// operation, so results are bit-for-bit those of a point evaluation.
+struct Chunk<'a, M> {
+    /// `stride` values per instruction.
+    slots: &'a mut [f64],
     /// The instruction being written.
     k: usize,
-    /// Points in this chunk.
+    /// Lanes in use.
     c: usize,
+    /// Values per instruction in `slots`.
+    stride: usize,
     /// All points, row-major.
     xs: &'a [f64],
     /// Columns of `xs`.
     n_vars: usize,
-    /// First point of this chunk.
-    start: usize,
+    /// The scalar elementary functions.
+    math: M,
 }
 
-impl Chunk<'_> {
+impl<M: Domain<Val = f64> + Copy> Chunk<'_, M> {
     #[inline(always)]
-    fn unary(&mut self, a: u32, f: impl Fn(f64) -> f64) -> u32 {
-        let (before, rest) = self.slots.split_at_mut(self.k * CHUNK);
-        let a = &before[a as usize * CHUNK..a as usize * CHUNK + self.c];
+    fn unary(&mut self, a: u32, mut f: impl FnMut(f64) -> f64) -> u32 {
+        let st = self.stride;
+        let (before, rest) = self.slots.split_at_mut(self.k * st);
+        let a = &before[a as usize * st..a as usize * st + self.c];
         for (d, &x) in rest[..self.c].iter_mut().zip(a) {
             *d = f(x);
         }
@@ -232,10 +281,11 @@ impl Chunk<'_> {
     }
 
     #[inline(always)]
-    fn binary(&mut self, a: u32, b: u32, f: impl Fn(f64, f64) -> f64) -> u32 {
-        let (before, rest) = self.slots.split_at_mut(self.k * CHUNK);
-        let a = &before[a as usize * CHUNK..a as usize * CHUNK + self.c];
-        let b = &before[b as usize * CHUNK..b as usize * CHUNK + self.c];
+    fn binary(&mut self, a: u32, b: u32, mut f: impl FnMut(f64, f64) -> f64) -> u32 {
+        let st = self.stride;
+        let (before, rest) = self.slots.split_at_mut(self.k * st);
+        let a = &before[a as usize * st..a as usize * st + self.c];
+        let b = &before[b as usize * st..b as usize * st + self.c];
         for ((d, &x), &y) in rest[..self.c].iter_mut().zip(a).zip(b) {
             *d = f(x, y);
         }
@@ -243,72 +293,82 @@ impl Chunk<'_> {
     }
 }
 
-impl Domain for Chunk<'_> {
+impl<M: Domain<Val = f64> + Copy> Domain for Chunk<'_, M> {
     type Val = u32;
     #[inline(always)]
     fn constant(&mut self, v: f64) -> u32 {
         let k = self.k;
-        self.slots[k * CHUNK..k * CHUNK + self.c].fill(v);
+        let st = self.stride;
+        self.slots[k * st..k * st + self.c].fill(v);
         k as u32
     }
     #[inline(always)]
     fn var(&mut self, i: u32) -> u32 {
-        let (k, n_vars) = (self.k, self.n_vars);
-        let col = &self.xs[self.start * n_vars + i as usize..];
-        for (j, d) in self.slots[k * CHUNK..k * CHUNK + self.c]
-            .iter_mut()
-            .enumerate()
-        {
+        let (k, n_vars, st) = (self.k, self.n_vars, self.stride);
+        let col = &self.xs[i as usize..];
+        for (j, d) in self.slots[k * st..k * st + self.c].iter_mut().enumerate() {
             *d = col[j * n_vars];
         }
         k as u32
     }
     #[inline(always)]
     fn add(&mut self, a: &u32, b: &u32) -> u32 {
-        self.binary(*a, *b, |x, y| F64Point(&[]).add(&x, &y))
+        let mut m = self.math;
+        self.binary(*a, *b, |x, y| m.add(&x, &y))
     }
     #[inline(always)]
     fn sub(&mut self, a: &u32, b: &u32) -> u32 {
-        self.binary(*a, *b, |x, y| F64Point(&[]).sub(&x, &y))
+        let mut m = self.math;
+        self.binary(*a, *b, |x, y| m.sub(&x, &y))
     }
     #[inline(always)]
     fn mul(&mut self, a: &u32, b: &u32) -> u32 {
-        self.binary(*a, *b, |x, y| F64Point(&[]).mul(&x, &y))
+        let mut m = self.math;
+        self.binary(*a, *b, |x, y| m.mul(&x, &y))
     }
     #[inline(always)]
     fn div(&mut self, a: &u32, b: &u32) -> u32 {
-        self.binary(*a, *b, |x, y| F64Point(&[]).div(&x, &y))
+        let mut m = self.math;
+        self.binary(*a, *b, |x, y| m.div(&x, &y))
     }
     #[inline(always)]
     fn neg(&mut self, a: &u32) -> u32 {
-        self.unary(*a, |x| F64Point(&[]).neg(&x))
+        let mut m = self.math;
+        self.unary(*a, |x| m.neg(&x))
     }
     #[inline(always)]
     fn powi(&mut self, a: &u32, k: i32) -> u32 {
-        self.unary(*a, |x| F64Point(&[]).powi(&x, k))
+        let mut m = self.math;
+        self.unary(*a, |x| m.powi(&x, k))
     }
     #[inline(always)]
     fn sqrt(&mut self, a: &u32) -> u32 {
-        self.unary(*a, |x| F64Point(&[]).sqrt(&x))
+        let mut m = self.math;
+        self.unary(*a, |x| m.sqrt(&x))
     }
     #[inline(always)]
     fn abs(&mut self, a: &u32) -> u32 {
-        self.unary(*a, |x| F64Point(&[]).abs(&x))
+        let mut m = self.math;
+        self.unary(*a, |x| m.abs(&x))
     }
     #[inline(always)]
     fn tanh(&mut self, a: &u32) -> u32 {
-        self.unary(*a, |x| F64Point(&[]).tanh(&x))
+        let mut m = self.math;
+        self.unary(*a, |x| m.tanh(&x))
     }
     #[inline(always)]
     fn sin(&mut self, a: &u32) -> u32 {
-        self.unary(*a, |x| F64Point(&[]).sin(&x))
+        let mut m = self.math;
+        self.unary(*a, |x| m.sin(&x))
     }
     #[inline(always)]
     fn cos(&mut self, a: &u32) -> u32 {
-        self.unary(*a, |x| F64Point(&[]).cos(&x))
+        let mut m = self.math;
+        self.unary(*a, |x| m.cos(&x))
     }
     #[inline(always)]
     fn exp(&mut self, a: &u32) -> u32 {
-        self.unary(*a, |x| F64Point(&[]).exp(&x))
+        let mut m = self.math;
+        self.unary(*a, |x| m.exp(&x))
     }
 }

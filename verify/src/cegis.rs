@@ -59,6 +59,14 @@ pub struct CegisConfig {
     /// The run's shared budget (time limit, Ctrl-C). The learner and the
     /// prover closures should check the same handle to stop promptly.
     pub budget: Budget,
+    /// Closed-loop loop: rounds in a row without ROA growth (see
+    /// `roa_min_growth`) after which it stops, counted once a level is
+    /// certified ([`ROA_PATIENCE`] by default).
+    pub roa_patience: usize,
+    /// Closed-loop loop: a round grows the certified ROA when it exceeds the
+    /// best so far by more than this fraction of it ([`ROA_MIN_GROWTH`] by
+    /// default).
+    pub roa_min_growth: f64,
 }
 
 impl Default for CegisConfig {
@@ -73,6 +81,8 @@ impl Default for CegisConfig {
             time_limit: Some(Duration::from_secs(1800)),
             seed: 0,
             budget: Budget::unlimited(),
+            roa_patience: ROA_PATIENCE,
+            roa_min_growth: ROA_MIN_GROWTH,
         }
     }
 }
@@ -375,21 +385,39 @@ pub struct ClosedLoopOutcome {
     pub stopped: Option<Stop>,
 }
 
-/// Rounds without a larger certified ROA (by more than 1 % of its value)
-/// after which the closed-loop loop stops.
-pub const ROA_PATIENCE: usize = 2;
+/// Default of [`CegisConfig::roa_patience`]: the closed-loop loop stops at
+/// the first round (after a level is certified) whose certified ROA did not
+/// grow by more than [`ROA_MIN_GROWTH`] of the best so far.
+///
+/// The stopping rule, stated once (printed by `koopcert run`, explained in
+/// `docs/closed-loop.md`): a round costs a retraining and both searches, and
+/// what it can change is the certificate's level; when a round's
+/// counterexamples (plant runs, CLF points) did not move the certified ROA
+/// beyond the growth threshold, the next round starts from the same
+/// situation with more of the same data, so one stale round ends the loop
+/// and the best round is shipped. Measured on the built-in defaults
+/// (docs/closed-loop.md): pendulum seed 1 stops after round 1 with its best
+/// round 0 (79.85 %), Van der Pol seed 2 after round 4 with its best round
+/// 3 (18.22 %) — the same certificates as a patience of 2, one round sooner.
+pub const ROA_PATIENCE: usize = 1;
+
+/// Default of [`CegisConfig::roa_min_growth`]: growth of the certified ROA
+/// below 1 % of its value is noise of the search (the box grid), not
+/// progress.
+pub const ROA_MIN_GROWTH: f64 = 0.01;
 
 /// The counterexample-guided loop with the plant in it: each round proves the
 /// lifted model (a reported step) and searches the closed-loop certificate;
 /// lifted candidates and closed-loop failures (jittered) go to the CLF loss,
 /// closed-loop counterexamples to the learner's plant runs. Stops when the
-/// certified ROA has not grown for [`ROA_PATIENCE`] rounds (counted once a
-/// level is certified), when it is
-/// certified up to the boundary of X, or when the budget ends; returns the
-/// round with the largest certified ROA (the first round while none is
-/// certified). When the run's budget stops mid-round, the round's remaining
-/// searches are not run and that round counts like any other: with nothing
-/// certified before, the model so far (after the epochs that ran) is shipped.
+/// certified ROA has not grown (by more than `cfg.roa_min_growth` of the
+/// best) for `cfg.roa_patience` rounds (counted once a level is certified),
+/// when it is certified up to the boundary of X, or when the budget ends;
+/// returns the round with the largest certified ROA (the first round while
+/// none is certified). When the run's budget stops mid-round, the round's
+/// remaining searches are not run and that round counts like any other: with
+/// nothing certified before, the model so far (after the epochs that ran) is
+/// shipped.
 pub fn run_closed_loop<L: Learner>(
     learner: &mut L,
     mut prove: impl FnMut(&ModelFile) -> ProofResult,
@@ -446,7 +474,7 @@ pub fn run_closed_loop<L: Learner>(
         };
         let improved = match &best {
             None => true,
-            Some((b, ..)) => score > *b + 0.01 * b.abs().max(1e-3),
+            Some((b, ..)) => score > *b + cfg.roa_min_growth * b.abs().max(1e-3),
         };
         let complete = roa.verdict == crate::closed_loop::RoaVerdict::Proved
             && roa.limited_by == "the boundary of X";
@@ -460,7 +488,7 @@ pub fn run_closed_loop<L: Learner>(
         }
         let done = complete
             || stop.is_some()
-            || stale >= ROA_PATIENCE
+            || stale >= cfg.roa_patience.max(1)
             || round + 1 >= cfg.max_rounds
             || cfg.time_limit.is_some_and(|t| start.elapsed() > t);
         let (points, starts) = if done {

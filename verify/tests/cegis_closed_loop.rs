@@ -99,6 +99,7 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
     };
     let cfg = CegisConfig {
         max_rounds: 20,
+        roa_patience: 2,
         ..CegisConfig::default()
     };
     let out = run_closed_loop(
@@ -110,7 +111,6 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
     )
     .unwrap();
     // three uncertified rounds do not count against the patience
-    assert_eq!(ROA_PATIENCE, 2);
     assert_eq!(out.rounds.len(), 7, "stops two rounds after the best");
     assert_eq!(out.best_round, 4);
     assert_eq!(out.model.seed, 5);
@@ -119,6 +119,49 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
     assert_eq!(out.rounds[4].roa_percent, 50.0);
     // the counterexamples of the first rounds started plant runs
     assert!(learner.starts.contains(&vec![0.5, 0.5]));
+}
+
+#[test]
+fn the_default_rule_stops_at_the_first_round_without_growth() {
+    // 0.5 → 0.504 is growth below 1 % of 0.5: stale, the loop stops there
+    let script = [None, Some(0.3), Some(0.5), Some(0.504), Some(0.9)];
+    let mut learner = Scripted {
+        at: 0,
+        starts: Vec::new(),
+    };
+    let cfg = CegisConfig {
+        max_rounds: 20,
+        ..CegisConfig::default()
+    };
+    assert_eq!((cfg.roa_patience, cfg.roa_min_growth), (ROA_PATIENCE, 0.01));
+    assert_eq!(ROA_PATIENCE, 1);
+    let out = run_closed_loop(
+        &mut learner,
+        |_| proof(),
+        |m| roa(script[(m.seed - 1) as usize]),
+        &cfg,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(out.rounds.len(), 4, "stops at the first stale round");
+    assert_eq!(out.best_round, 2);
+    assert!((out.roa.certified_fraction - 0.5).abs() < 1e-12);
+    // a growth of more than 1 % counts: 0.5 → 0.506 goes on
+    let script = [Some(0.5), Some(0.506), Some(0.506)];
+    let mut learner = Scripted {
+        at: 0,
+        starts: Vec::new(),
+    };
+    let out = run_closed_loop(
+        &mut learner,
+        |_| proof(),
+        |m| roa(script[(m.seed - 1) as usize]),
+        &cfg,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(out.rounds.len(), 3);
+    assert_eq!(out.best_round, 1);
 }
 
 #[test]
