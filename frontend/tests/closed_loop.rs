@@ -3,7 +3,10 @@
 //! output at the previous state), the settling definition, and the
 //! dynamic-size Sontag formulas against the runtime's fixed-size ones.
 
-use frontend::closed_loop::{sample_states, simulate, sontag_into, Controller, Summary};
+use frontend::closed_loop::{
+    sample_states, simulate, simulate_summaries, sontag_into, Controller, RunSummary, Summary,
+    SUMMARY_LANES,
+};
 use frontend::sim::Plant;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -120,6 +123,67 @@ fn each_step_is_rk4_under_the_held_control() {
     let (u0, v0) = ctrl.eval(&[0.0, 0.0]);
     assert_eq!(v0, 0.0);
     assert!(u0.iter().all(|u| *u == 0.0));
+}
+
+#[test]
+fn batched_summaries_are_those_of_the_simulated_runs() {
+    let m = model();
+    let (spec, plant) = frontend::closed_loop::plant_of_model(&m).unwrap();
+    // more starts than one batch, the last batch partial; a NaN start (the
+    // control is non-finite at once) and a huge one (the RK4 step overflows)
+    let mut x0s = sample_states(&spec.x_lb, &spec.x_ub, SUMMARY_LANES + 13, 3);
+    x0s[5] = vec![f64::NAN, 0.0];
+    x0s[SUMMARY_LANES + 2] = vec![1e308, 1e308];
+    for saturate in [true, false] {
+        let ctrl = Controller::from_model(&m, saturate).unwrap();
+        let mut w: Vec<f64> = x0s
+            .iter()
+            .map(|x| ctrl.eval(x).1)
+            .filter(|w| w.is_finite())
+            .collect();
+        w.sort_by(f64::total_cmp);
+        let c = w[w.len() / 2];
+        for (steps, r, level) in [
+            (300, 0.3, Some((c, 0.1 * c))),
+            (300, 0.3, None),
+            (0, 0.3, Some((c, 0.1 * c))),
+            (40, 1e3, Some((c, -1.0))),
+        ] {
+            let want: Vec<RunSummary> = x0s
+                .iter()
+                .map(|x| RunSummary::of_run(&simulate(&plant, &ctrl, x, steps, spec.t, r), level))
+                .collect();
+            let got = simulate_summaries(&plant, &ctrl, &x0s, steps, spec.t, r, level);
+            // the same runs: bitwise equal figures (NaN-free but for the NaN start's W)
+            assert_eq!(got.len(), want.len());
+            for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(
+                    format!("{g:?}"),
+                    format!("{w:?}"),
+                    "start {k} {:?}, steps {steps}, saturate {saturate}",
+                    x0s[k]
+                );
+            }
+            if steps > 0 {
+                assert!(got[5].diverged, "{:?}", got[5]);
+                assert!(got[SUMMARY_LANES + 2].diverged, "{:?}", got[SUMMARY_LANES + 2]);
+            }
+            if steps == 300 {
+                assert!(got.iter().any(|g| g.converged()) && got.iter().any(|g| !g.converged()));
+                if let Some(t) = got[0].level {
+                    assert_eq!(t.first, Some(ctrl.eval(&x0s[0]).1));
+                }
+            }
+            let runs: Vec<_> = x0s
+                .iter()
+                .map(|x| simulate(&plant, &ctrl, x, steps, spec.t, r))
+                .collect();
+            assert_eq!(
+                Summary::of_summaries(&got, spec.t, steps, r),
+                Summary::of(&runs, spec.t, steps, r)
+            );
+        }
+    }
 }
 
 #[test]
