@@ -44,6 +44,8 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Write a commented spec skeleton for a new system.
     New(cmd::new::Args),
+    /// Benchmark the whole pipeline and the 1000-state closed loop, beside a baseline binary.
+    BenchPipeline(cmd::bench_pipeline::Args),
 }
 
 fn main() {
@@ -62,6 +64,7 @@ fn main() {
         Command::Emit(a) => cmd::emit::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::New(a) => cmd::new::run(a),
+        Command::BenchPipeline(a) => cmd::bench_pipeline::run(a),
     };
     if let Err(e) = result {
         // one line: the cause chain joined

@@ -166,7 +166,11 @@ fn batched_summaries_are_those_of_the_simulated_runs() {
             }
             if steps > 0 {
                 assert!(got[5].diverged, "{:?}", got[5]);
-                assert!(got[SUMMARY_LANES + 2].diverged, "{:?}", got[SUMMARY_LANES + 2]);
+                assert!(
+                    got[SUMMARY_LANES + 2].diverged,
+                    "{:?}",
+                    got[SUMMARY_LANES + 2]
+                );
             }
             if steps == 300 {
                 assert!(got.iter().any(|g| g.converged()) && got.iter().any(|g| !g.converged()));

@@ -2,6 +2,7 @@
 //! `train` share.
 
 pub mod audit;
+pub mod bench_pipeline;
 pub mod check;
 pub mod check_spec;
 pub mod data;
