@@ -256,7 +256,9 @@ impl LevelTrack {
         if self.first_in_goal.is_none() && w <= self.c_r {
             self.first_in_goal = Some(k);
         }
-        if !(w <= self.c_r * (1.0 + 1e-9)) {
+        if w.partial_cmp(&(self.c_r * (1.0 + 1e-9)))
+            .is_none_or(|o| o.is_gt())
+        {
             self.last_out_of_goal = Some(k);
         }
     }
@@ -361,7 +363,7 @@ fn simulate_lanes(
     let mut active: Vec<usize> = (0..lanes).collect();
     let mut xs: Vec<f64> = x0s.iter().flat_map(|x| x.iter().copied()).collect();
     for (j, x) in x0s.iter().enumerate() {
-        if !(norm(x) < r_goal) {
+        if norm(x).partial_cmp(&r_goal).is_none_or(|o| o.is_ge()) {
             last_outside[j] = Some(0);
         }
     }
@@ -405,7 +407,7 @@ fn simulate_lanes(
             s.max_abs_u = u[j * m..(j + 1) * m]
                 .iter()
                 .fold(s.max_abs_u, |mx, v| mx.max(v.abs()));
-            if !(norm(x) < r_goal) {
+            if norm(x).partial_cmp(&r_goal).is_none_or(|o| o.is_ge()) {
                 last_outside[r] = Some(k + 1);
             }
         }

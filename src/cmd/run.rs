@@ -844,7 +844,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|s| StopRecord::from_stop(s, outcome.best_round));
     let (cert_dir, cert) = step_certificate(
         &model,
-        &art,
+        art,
         &bytes,
         &outcome.proof,
         closed.as_ref(),
@@ -855,14 +855,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     record("certificate", &mut timings);
     step_audit_and_queries(
         &model,
-        &art,
+        art,
         &outcome.proof,
         closed.as_ref(),
         &spec,
         &cert_dir,
     )?;
     record("audit + SMT queries", &mut timings);
-    step_controller(&model, &art, law, &cert_dir, &cert, &out)?;
+    step_controller(&model, art, law, &cert_dir, &cert, &out)?;
     record("controller crate", &mut timings);
     timings.push((
         "total before the report".into(),
@@ -874,7 +874,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let evidence_seconds = t.elapsed().as_secs_f64();
     let report_parts = step_report(
         &model,
-        &art,
+        art,
         (&cert_dir, &cert),
         &out,
         args.samples,
