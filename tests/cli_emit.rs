@@ -113,6 +113,49 @@ fn emit_writes_a_crate_with_the_certificate_summary() {
 }
 
 #[test]
+fn simulate_without_out_prints_the_same_summary_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let model = write_model(tmp.path(), &pendulum_model());
+    let csv = tmp.path().join("cl.csv");
+    let summary = |out: Option<&std::path::Path>| {
+        let mut args = vec![
+            "simulate",
+            "pendulum",
+            "--controller",
+            model.to_str().unwrap(),
+            "--steps",
+            "300",
+            "--samples",
+            "70",
+            "--saturate",
+        ];
+        if let Some(o) = out {
+            args.extend(["--out", o.to_str().unwrap()]);
+        }
+        let (ok, log) = koopcert(&args);
+        assert!(ok, "{log}");
+        log.lines()
+            .find(|l| l.starts_with("closed loop of"))
+            .unwrap_or_else(|| panic!("no summary line: {log}"))
+            .to_string()
+    };
+    // 70 starts without --out: the batched summaries; with --out: every run
+    // kept and written. The same summary line either way.
+    let batched = summary(None);
+    assert!(!csv.exists());
+    let full = summary(Some(&csv));
+    assert_eq!(batched, full);
+    assert!(batched.contains("runs converged"), "{batched}");
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap().lines().count(),
+        1 + 70 * 301
+    );
+    // the open loop still needs --out
+    let (ok, log) = koopcert(&["simulate", "pendulum", "--x0", "0.1,0", "--steps", "5"]);
+    assert!(!ok && log.contains("--out"), "{log}");
+}
+
+#[test]
 fn simulate_with_controller_reports_and_plots() {
     let tmp = tempfile::tempdir().unwrap();
     let model = write_model(tmp.path(), &pendulum_model());
