@@ -143,8 +143,15 @@ pub fn study_summaries(
     SummaryStudy { runs, summary }
 }
 
+/// What [`write_run_artifacts`] returns: the run's diagnosis (if any) and
+/// the wall-clock seconds of the report's parts.
+pub type ReportOutcome = (Option<frontend::diagnosis::Diagnosis>, Vec<(String, f64)>);
+
 /// Draw the closed-loop figures of `runs` into `dir` (`closed_loop_states`,
-/// `closed_loop_inputs`, and `phase_portrait` for n = 2); returns the PNG paths.
+/// `closed_loop_inputs`, and `phase_portrait` for n = 2, or for n > 2 the
+/// 2-D slices through the origin `slice_A_B` of at most [`MAX_SLICES`] pairs
+/// of states), with `failures` marked; returns the PNG paths.
+#[allow(clippy::too_many_arguments)]
 pub fn closed_loop_figures(
     dir: &Path,
     model: &ModelFile,
@@ -153,6 +160,7 @@ pub fn closed_loop_figures(
     r_goal: f64,
     law: &str,
     roa_level: Option<f64>,
+    failures: &[Vec<f64>],
 ) -> anyhow::Result<Vec<PathBuf>> {
     let sys = &model.system;
     let mut pngs = Vec::new();
@@ -180,12 +188,64 @@ pub fn closed_loop_figures(
                 runs,
                 &v,
                 roa_level,
+                failures,
             )?[0]
                 .clone(),
         );
+    } else if sys.states.len() > 2 {
+        // 2-D slices through the origin (the other states 0): level sets of
+        // W and Ω_c's boundary in the slice, trajectories and
+        // counterexamples projected onto the plane
+        let n = sys.states.len();
+        let pairs: Vec<(usize, usize)> = (0..n)
+            .flat_map(|i| ((i + 1)..n).map(move |j| (i, j)))
+            .take(MAX_SLICES)
+            .collect();
+        for (i, j) in pairs {
+            let v = |p: &[f64]| {
+                let mut x = vec![0.0; n];
+                x[i] = p[0];
+                x[j] = p[1];
+                ctrl.eval(&x).1
+            };
+            let projected: Vec<Run> = runs
+                .iter()
+                .map(|r| Run {
+                    x: r.x.iter().map(|x| vec![x[i], x[j]]).collect(),
+                    ..r.clone()
+                })
+                .collect();
+            let marks: Vec<Vec<f64>> = failures
+                .iter()
+                .filter(|x| x.len() == n)
+                .map(|x| vec![x[i], x[j]])
+                .collect();
+            let names = [sys.states[i].clone(), sys.states[j].clone()];
+            pngs.push(
+                crate::plots::phase_portrait(
+                    &dir.join(format!("slice_{}_{}", names[0], names[1])),
+                    &format!(
+                        "{}: slice {}-{} through 0 (other states 0; runs and counterexamples projected)",
+                        sys.name, names[0], names[1]
+                    ),
+                    &names,
+                    &[sys.x_lb[i], sys.x_lb[j]],
+                    &[sys.x_ub[i], sys.x_ub[j]],
+                    r_goal,
+                    &projected,
+                    &v,
+                    roa_level,
+                    &marks,
+                )?[0]
+                    .clone(),
+            );
+        }
     }
     Ok(pngs)
 }
+
+/// At most this many 2-D slices (pairs of states) for n > 2.
+pub const MAX_SLICES: usize = 6;
 
 /// The closed-loop part of a report: the two studies, the figures and the
 /// certified level they are compared with.
@@ -211,8 +271,8 @@ struct ClosedLoopPart {
 /// wall-clock `timings` of the run's steps (a table, omitted when empty) and
 /// closed-loop figures. With `controller` (the run's compiled artifact's),
 /// the closed loop runs exactly what the crate prints, without another egg run.
-/// Returns the wall-clock seconds of its own parts (closed loop, figures,
-/// the whole report) for `timings.json`.
+/// Returns the diagnosis (see below) and the wall-clock seconds of its own
+/// parts (closed loop, figures, the whole report) for `timings.json`.
 pub fn write_run_artifacts(
     dir: &Path,
     model: &ModelFile,
@@ -221,7 +281,7 @@ pub fn write_run_artifacts(
     samples: usize,
     timings: &[(String, f64)],
     evidence: Option<&DataEvidence>,
-) -> anyhow::Result<Vec<(String, f64)>> {
+) -> anyhow::Result<ReportOutcome> {
     let start = std::time::Instant::now();
     let mut parts: Vec<(String, f64)> = Vec::new();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -257,6 +317,11 @@ pub fn write_run_artifacts(
         None => None,
     };
     let r_goal = sys.r;
+    let diagnosis = run_diagnosis(model, controller, &spec, cert_json, closed.as_ref())?;
+    let failures: Vec<Vec<f64>> = diagnosis
+        .as_ref()
+        .map(|(_, d)| d.points.iter().map(|p| p.point.x.clone()).collect())
+        .unwrap_or_default();
     let closed_part = match &spec.plant {
         None => None,
         Some(plant_ir) => {
@@ -303,6 +368,7 @@ pub fn write_run_artifacts(
                 r_goal,
                 law_name,
                 level.map(|l| l.0),
+                &failures,
             )?;
             parts.push((
                 "report: closed-loop figures".into(),
@@ -402,6 +468,25 @@ pub fn write_run_artifacts(
             );
         }
     }
+    if let Some((proved, d)) = &diagnosis {
+        let _ = writeln!(
+            s,
+            "\n## {}\n",
+            if *proved {
+                "What limits the certified region"
+            } else {
+                "Why this run is not proved"
+            }
+        );
+        let _ = writeln!(
+            s,
+            "Every re-checked counterexample of the headline certificate, evaluated in f64 on the \
+             model, the deployed controller and (when f and g are known) the true plant; the \
+             phase portrait marks them. Advice, not a claim (`docs/diagnosis.md`).\n"
+        );
+        s.push_str(&d.markdown());
+        let _ = writeln!(s);
+    }
     let _ = writeln!(s, "\n## Training\n");
     match &training {
         Some(p) => {
@@ -458,7 +543,7 @@ pub fn write_run_artifacts(
         );
         koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
         parts.push(("report: total".into(), start.elapsed().as_secs_f64()));
-        return Ok(parts);
+        return Ok((diagnosis.map(|d| d.1), parts));
     };
     let (law_name, dt, horizon) = (cp.law_name, cp.dt, cp.horizon);
     let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, the {law_name} controller evaluated in-tool (what the crate computes), horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
@@ -503,7 +588,121 @@ pub fn write_run_artifacts(
     let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
     koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
     parts.push(("report: total".into(), start.elapsed().as_secs_f64()));
-    Ok(parts)
+    Ok((diagnosis.map(|d| d.1), parts))
+}
+
+/// The diagnosis of a run's headline certificate: its re-checked
+/// counterexamples (the closed-loop ones when the certificate has a
+/// closed-loop section, else the lifted model's), with whether the headline
+/// is proved. `None` when the headline is proved with no counterexample on
+/// record, or there is no certificate.
+fn run_diagnosis(
+    model: &ModelFile,
+    controller: Option<&symbolic::controller::ControllerIr>,
+    spec: &frontend::spec::SystemSpec,
+    cert: Option<(&Path, &serde_json::Value)>,
+    closed: Option<&verify::closed_loop::ClosedLoopCertificate>,
+) -> anyhow::Result<Option<(bool, frontend::diagnosis::Diagnosis)>> {
+    use frontend::diagnosis::{diagnose, Failure, FailurePoint, Probe};
+    let Some((path, json)) = cert else {
+        return Ok(None);
+    };
+    let (proved, points): (bool, Vec<FailurePoint>) = match closed {
+        Some(cl) => (
+            cl.verdict == verify::VerdictKind::Proved,
+            cl.counterexamples
+                .iter()
+                .map(|c| FailurePoint {
+                    x: c.x.clone(),
+                    failure: if c.positivity_fails {
+                        Failure::ClosedLoopPositivity
+                    } else {
+                        Failure::ClosedLoopDecrease
+                    },
+                })
+                .collect(),
+        ),
+        None => {
+            let verdict: verify::VerdictKind =
+                serde_json::from_value(json.get("verdict").cloned().unwrap_or_default())
+                    .with_context(|| format!("{}: field `verdict`", path.display()))?;
+            let cex: Vec<verify::prover::Counterexample> = serde_json::from_value(
+                json.get("counterexamples")
+                    .cloned()
+                    .unwrap_or(serde_json::Value::Array(Vec::new())),
+            )
+            .with_context(|| format!("{}: field `counterexamples`", path.display()))?;
+            (
+                verdict == verify::VerdictKind::Proved,
+                cex.iter()
+                    .map(|c| FailurePoint {
+                        x: c.x.clone(),
+                        failure: if c.positivity_fails {
+                            Failure::LiftedPositivity
+                        } else {
+                            Failure::LiftedDecrease
+                        },
+                    })
+                    .collect(),
+            )
+        }
+    };
+    // the unproved leaf that sets the level (lowest proved lower bound of W)
+    // the leaf that sets the level: the search's own rule (`leaf_bound`)
+    let limiting_leaf = closed
+        .and_then(|cl| {
+            cl.leaves
+                .iter()
+                .filter(|l| verify::closed_loop::leaf_bound(l).is_finite())
+                .min_by(|a, b| {
+                    verify::closed_loop::leaf_bound(a)
+                        .total_cmp(&verify::closed_loop::leaf_bound(b))
+                })
+        })
+        .map(|l| {
+            let reason = match l.status {
+                verify::closed_loop::ClLeafStatus::Bounding { reason }
+                    if l.w_lo <= verify::closed_loop::leaf_bound(l) =>
+                {
+                    serde_json::to_value(reason)
+                        .ok()
+                        .and_then(|v| v.as_str().map(str::to_string))
+                        .unwrap_or_default()
+                }
+                _ => frontend::diagnosis::ON_BOUNDARY.to_string(),
+            };
+            (l, reason)
+        });
+    if proved && points.is_empty() && limiting_leaf.is_none() {
+        return Ok(None);
+    }
+    let built;
+    let ir = match controller {
+        Some(ir) => ir,
+        None => {
+            built = symbolic::controller::ControllerIr::build(
+                model,
+                &symbolic::controller::deterministic_limits(),
+            )
+            .context("cannot build the controller IR for the diagnosis")?;
+            &built
+        }
+    };
+    let plant = spec.plant.as_ref().map(Plant::new);
+    let saturate = closed.is_none_or(|c| c.law == symbolic::plant::ControlLaw::LinSontag);
+    let probe = Probe::new(model, ir, saturate, plant.as_ref());
+    let mut d = diagnose(model, &probe, &points, model.seed ^ 0xd1a9);
+    let limiting = limiting_leaf.and_then(|(l, reason)| {
+        frontend::diagnosis::probe_box(
+            &probe,
+            &l.lo,
+            &l.hi,
+            verify::closed_loop::leaf_bound(l),
+            &reason,
+        )
+    });
+    d.set_limit(&probe, model, limiting);
+    Ok(Some((proved, d)))
 }
 
 /// The report's section on what the held-out data show (computed by
@@ -774,6 +973,7 @@ fn write_sim_figures(
             r_goal,
             if saturate { "Lin–Sontag" } else { "Sontag" },
             None,
+            &[],
         )?;
         for p in pngs {
             println!("wrote {} (and .svg)", p.display());

@@ -742,8 +742,8 @@ fn step_report(
     timings: &[(String, f64)],
     evidence: &frontend::evidence::DataEvidence,
     has_plant: bool,
-) -> anyhow::Result<Vec<(String, f64)>> {
-    let parts = crate::report::write_run_artifacts(
+) -> anyhow::Result<crate::report::ReportOutcome> {
+    let (diagnosis, parts) = crate::report::write_run_artifacts(
         out,
         model,
         Some(&art.controller),
@@ -760,7 +760,7 @@ fn step_report(
         if has_plant { "closed loop, " } else { "" },
         out.join("report.md").display()
     );
-    Ok(parts)
+    Ok((diagnosis, parts))
 }
 
 /// `DIR/timings.json`: the wall-clock seconds of the run's steps, in order
@@ -872,7 +872,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let t = Instant::now();
     let evidence = frontend::evidence::model_evidence(&model, &test, HELD_OUT_FRACTION, seed);
     let evidence_seconds = t.elapsed().as_secs_f64();
-    let report_parts = step_report(
+    let (diagnosis, report_parts) = step_report(
         &model,
         art,
         (&cert_dir, &cert),
@@ -929,6 +929,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             outcome.proof.verdict.kind()
         }
     };
+    if let Some(d) = &diagnosis {
+        // the last lines say why, in the user's terms (also in report.md)
+        println!(
+            "{}",
+            if headline == VerdictKind::Proved {
+                "what limits the certified region (docs/diagnosis.md):"
+            } else {
+                "why this run is not proved (docs/diagnosis.md):"
+            }
+        );
+        for line in d.lines() {
+            println!("  {line}");
+        }
+    }
     println!(
         "{:<28} {:.1}",
         "total time (s)",
