@@ -789,11 +789,25 @@ impl Diagnosis {
                         at / typ
                     ));
                 } else {
-                    out.push(format!(
-                        "note: the model's error there is its usual one; the predicted decrease \
-                         (median {pred:.3e}) is smaller than that error ({at:.3e}), so a larger \
-                         decrease margin (`[loss] eta`) or a more accurate model everywhere helps"
+                    let size = if at <= 0.5 * typ {
+                        format!("below its usual one ({:.2}x)", at / typ)
+                    } else {
+                        format!("about its usual one ({:.2}x)", at / typ)
+                    };
+                    if at < pred {
+                        out.push(format!(
+                            "note: the model's error in dW/dt there is {size}; in median it \
+                             ({at:.3e}) is below the decrease the model predicts ({pred:.3e}), so \
+                             the failures are the points where it is not: a larger decrease margin \
+                             (`[loss] eta`) or a more accurate model helps"
+                        ));
+                    } else {
+                        out.push(format!(
+                        "note: the model's error in dW/dt there is {size}, yet larger than the \
+                         decrease it predicts (median {pred:.3e} against an error of {at:.3e}): a \
+                         larger decrease margin (`[loss] eta`) or a more accurate model helps"
                     ));
+                    }
                 }
             }
         }

@@ -132,6 +132,12 @@ fn inputs_with_the_wrong_sign_are_diagnosed_as_the_model() {
         "{text}"
     );
     assert!(text.contains("try: more data"), "{text}");
+    // and says how the model's error there compares with its usual one
+    assert!(
+        text.contains("note: the model is locally worse there")
+            || text.contains("note: the model's error in dW/dt there is"),
+        "{text}"
+    );
     assert!(text.contains("[training] trajectories"), "{text}");
     assert_eq!(d.places.iter().sum::<usize>(), failing.len());
     let (lo, hi) = d.bbox.clone().unwrap();
