@@ -339,7 +339,7 @@ impl SystemSpec {
         };
 
         let (network, settings_notes) = settings::read_network(&rd, root, preset, n, has_plant)?;
-        let loss = settings::read_loss(&rd, root, preset, n)?;
+        let loss = settings::read_loss(&rd, root, preset, n, has_plant)?;
         let training = settings::read_training(&rd, root, preset)?;
 
         let mut spec = SystemSpec {
@@ -544,7 +544,7 @@ impl SystemSpec {
         format!(
             "settings (preset {}; keys in the spec win):\n  \
              network: N = {}, encoder {:?}{}, decoder {:?}, clf {} {:?} rows {} gamma {}, clf_origin {}, input_affine {}\n  \
-             loss: alpha = ({}, {}, {}, {}), alpha_level {}, eta {}, gamma4 {}, dyn_steps {}, dyn_weight {}\n  \
+             loss: alpha = ({}, {}, {}, {}), alpha_level {}{}, eta {}, gamma4 {}, dyn_steps {}, dyn_weight {}\n  \
              training: epochs {}, batch {}, lr {}, ridge {}, {} trajectories x {} steps, data_seed {}, train_seed {}",
             self.preset.name(),
             nw.lifted_dim,
@@ -562,6 +562,11 @@ impl SystemSpec {
             l.lyap,
             l.roa,
             l.level,
+            if l.plant > 0.0 {
+                format!(", alpha_plant {}", l.plant)
+            } else {
+                String::new()
+            },
             l.eta,
             l.gamma4,
             l.dyn_steps,

@@ -55,6 +55,16 @@
 //!   The pair terms run over minibatches of data pairs, the Lyapunov terms
 //!   over minibatches (same size) of the Lyapunov sample set: uniform points of
 //!   `R = X \ {‖x‖ < r}`, data states in R, and counterexamples added later.
+//! * `L_plant` (`[loss] alpha_plant`, default 0 = off; needs the plant's f
+//!   and g): on the Lyapunov points, the plant's tangents in scaled
+//!   coordinates `f̃ = s ⊙ f(x)`, `g̃_i = s ⊙ g_i(x)` (f64, once per point)
+//!   are pushed through the encoder by forward mode, giving the plant's
+//!   `a_p = ∇V·J_Φ f̃`, `b_p,i = ∇V·J_Φ g̃_i`, and
+//!   `L_plant = mean[(a − a_p)² + Σ_i (b_i − b_p,i)²] / mean(a_p² + Σ_i b_p,i²)`
+//!   (the denominator detached, a constant of the batch). z is not detached:
+//!   the term makes the model agree with the plant, so it may shape Φ.
+//!   It runs on the L_level tape. With `alpha_plant = 0` it is skipped
+//!   entirely (the weights are the same bits as without the term).
 //! * Adam (β = 0.9, 0.999, ε = 1e-8) applied by hand to the dfdx gradients.
 //! * Stop-gradient at z = Φ(x) in L_lyap and L_ROA ([`LossParams::detach_encoder`],
 //!   on by default): those terms train the CLF only, Φ is shaped by L_recons
@@ -103,6 +113,7 @@ use symbolic::nn::{
 };
 
 use crate::data::Dataset;
+use crate::sim::Plant;
 use crate::spec::{ClfKind, ClfOrigin, SystemSpec};
 use edmd::{EdmdError, EdmdFit};
 use net::{Batch, ClfNet, LiftedConsts, LossParams, LossTerms, Net, Nets};
@@ -130,6 +141,9 @@ pub enum LearnError {
     /// `network.clf_origin = "riccati"` needs something the spec does not give.
     #[error("network.clf_origin = \"riccati\": {0}")]
     RiccatiSetup(String),
+    /// `loss.alpha_plant > 0` needs the plant's f and g.
+    #[error("loss.alpha_plant: {0}; set alpha_plant = 0")]
+    PlantLoss(String),
 }
 
 /// Trains Φ, Φ⁻¹, V and the lifted model on a data set.
@@ -152,6 +166,11 @@ pub struct Trainer {
     lyap: Vec<Vec<f64>>,
     /// Points on ∂X (scaled) for L_level.
     level: Vec<Vec<f64>>,
+    /// The plant (compiled f and g), when the spec gives it; used by L_plant.
+    plant: Option<Plant>,
+    /// The plant's scaled tangents `[f̃, g̃_1, …]` at each Lyapunov point
+    /// (parallel to `lyap`), filled only while L_plant is on.
+    lyap_plant: Vec<Vec<Vec<f64>>>,
     adam: Adam,
     rng: ChaCha8Rng,
     fit: Option<EdmdFit>,
@@ -367,6 +386,16 @@ impl Trainer {
             Vec::new()
         };
         let pairs_xn = pxn.iter().map(|x| sc(x)).collect();
+        let plant = match &spec.plant {
+            Some(p) => Some(Plant::new(p)),
+            None if opts.loss.alpha_plant > 0.0 => {
+                return Err(LearnError::PlantLoss(format!(
+                    "L_plant needs the plant's f and g, which the spec '{}' does not give",
+                    spec.name
+                )))
+            }
+            None => None,
+        };
         let opts_lr = opts.learning_rate;
         let adam = Adam::new(&nets.params());
         let mut t = Trainer {
@@ -385,6 +414,8 @@ impl Trainer {
             pairs_w,
             lyap,
             level,
+            plant,
+            lyap_plant: Vec::new(),
             adam,
             rng,
             fit: None,
@@ -393,8 +424,51 @@ impl Trainer {
             lr_now: opts_lr,
             origin_plant: Self::origin_plant(spec)?,
         };
+        t.fill_plant_tangents()?;
         t.refit()?;
         Ok(t)
+    }
+
+    /// The plant's tangent vectors at the scaled state `xs = s ⊙ x`, in
+    /// scaled coordinates: `[s ⊙ f(x), s ⊙ g_1(x), …]`, with `f = deriv(x, 0)`
+    /// and `g_i = deriv(x, e_i) − f` (the plant is input-affine).
+    fn plant_tangents(plant: &Plant, scale: &[f64], xs: &[f64]) -> Vec<Vec<f64>> {
+        let m = plant.m();
+        let x: Vec<f64> = xs.iter().zip(scale).map(|(v, s)| v / s).collect();
+        let f = plant.deriv(&x, &vec![0.0; m]);
+        let mut out = Vec::with_capacity(m + 1);
+        out.push(f.iter().zip(scale).map(|(v, s)| v * s).collect());
+        for i in 0..m {
+            let mut ei = vec![0.0; m];
+            ei[i] = 1.0;
+            let col = plant.deriv(&x, &ei);
+            out.push(
+                col.iter()
+                    .zip(&f)
+                    .zip(scale)
+                    .map(|((c, f), s)| (c - f) * s)
+                    .collect(),
+            );
+        }
+        out
+    }
+
+    /// Bring the plant tangents of the Lyapunov points up to date when
+    /// L_plant is on (they are constants per point, computed once).
+    fn fill_plant_tangents(&mut self) -> Result<(), LearnError> {
+        if self.opts.loss.alpha_plant <= 0.0 {
+            return Ok(());
+        }
+        let Some(plant) = &self.plant else {
+            return Err(LearnError::PlantLoss(
+                "L_plant needs the plant's f and g, which the spec does not give".into(),
+            ));
+        };
+        for x in &self.lyap[self.lyap_plant.len()..] {
+            self.lyap_plant
+                .push(Self::plant_tangents(plant, &self.scale, x));
+        }
+        Ok(())
     }
 
     /// The points on ∂X used by L_level (scaled states `s ⊙ x`).
@@ -633,7 +707,17 @@ impl Trainer {
         lyap: &[usize],
         alpha: [f64; 4],
     ) -> (LossTerms, Vec<f64>) {
-        let batch = self.batch(pairs, lyap);
+        let mut batch = self.batch(pairs, lyap);
+        if self.opts.loss.alpha_plant > 0.0 && batch.plant.is_empty() {
+            // tangents not cached yet (e.g. alpha_plant set by options_mut)
+            if let Some(p) = &self.plant {
+                batch.plant = batch
+                    .lyap
+                    .iter()
+                    .map(|x| Self::plant_tangents(p, &self.scale, x))
+                    .collect();
+            }
+        }
         let lp = LossParams {
             alpha,
             ..self.opts.loss
@@ -694,6 +778,11 @@ impl Trainer {
             lyap: lyap.iter().map(|&i| self.lyap[i].clone()).collect(),
             level: if self.opts.loss.alpha_level > 0.0 {
                 self.level.clone()
+            } else {
+                Vec::new()
+            },
+            plant: if self.opts.loss.alpha_plant > 0.0 && self.lyap_plant.len() == self.lyap.len() {
+                lyap.iter().map(|&i| self.lyap_plant[i].clone()).collect()
             } else {
                 Vec::new()
             },
@@ -762,6 +851,7 @@ impl Trainer {
                 self.opts.dyn_steps
             )));
         }
+        self.fill_plant_tangents()?;
         let nl = self.lyap.len();
         let bs = self.opts.batch_size.max(1);
         let mut steps = np.div_ceil(bs);
@@ -820,6 +910,7 @@ impl Trainer {
                 acc.roa += terms.roa / steps as f64;
                 acc.pred += terms.pred / steps as f64;
                 acc.level += terms.level / steps as f64;
+                acc.plant += terms.plant / steps as f64;
             }
             last = acc;
             let viol = self.training_violation_fraction();
@@ -835,6 +926,9 @@ impl Trainer {
             }
             if self.opts.loss.alpha_level > 0.0 {
                 losses.insert("level".to_string(), acc.level);
+            }
+            if self.opts.loss.alpha_plant > 0.0 {
+                losses.insert("plant".to_string(), acc.plant);
             }
             losses.insert("edmd_residual".to_string(), fit.residual);
             losses.insert("edmd_rank".to_string(), fit.rank as f64);

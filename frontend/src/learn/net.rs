@@ -364,6 +364,10 @@ pub struct LossParams {
     pub alpha_pred: f64,
     /// Weight of the level-shape loss `L_level` (0 = off).
     pub alpha_level: f64,
+    /// Weight of the plant-agreement loss `L_plant` (0 = off: the term is
+    /// then neither computed nor added, so the weights are those without it).
+    /// Needs [`Batch::plant`].
+    pub alpha_plant: f64,
     /// η.
     pub eta: f64,
     /// γ4.
@@ -400,6 +404,12 @@ pub struct Batch {
     pub lyap: Vec<Vec<f64>>,
     /// Points on ∂X (scaled) for `L_level`; empty when it is off.
     pub level: Vec<Vec<f64>>,
+    /// The plant's tangent vectors at the Lyapunov points, in scaled
+    /// coordinates, for `L_plant`: `plant[j][0] = f̃(x̃_j)` and
+    /// `plant[j][i] = g̃_i(x̃_j)` (`x̃ = s ⊙ x`, so `f̃ = s ⊙ f(x)`,
+    /// `g̃_i = s ⊙ g_i(x)`). Constants of the batch (computed in f64 off the
+    /// tape); empty when `L_plant` is off.
+    pub plant: Vec<Vec<Vec<f64>>>,
 }
 
 /// Values of the loss terms.
@@ -420,6 +430,9 @@ pub struct LossTerms {
     pub pred: f64,
     /// L_level, the variance of `ln V(Φ(x))` over the points on ∂X.
     pub level: f64,
+    /// L_plant, the model-vs-plant mismatch of `a, b_i` on the Lyapunov
+    /// points, relative to the plant's `mean(a_p² + Σ_i b_p,i²)`.
+    pub plant: f64,
 }
 
 /// Constant inputs of the loss: the lifted model (from EDMD).
@@ -723,6 +736,7 @@ pub fn loss(
         roa: tc.roa,
         pred: tp.pred,
         level: tl.level,
+        plant: tl.plant,
     };
     terms.total = [terms.recons, terms.dyn_, terms.lyap, terms.roa]
         .iter()
@@ -731,6 +745,9 @@ pub fn loss(
         .sum::<f64>()
         + lp.alpha_pred * terms.pred
         + lp.alpha_level * terms.level;
+    if lp.alpha_plant > 0.0 {
+        terms.total += lp.alpha_plant * terms.plant;
+    }
     let g = match (gp, gc, gl) {
         (Some(mut a), Some(b), Some(c)) => {
             for ((x, y), z) in a.iter_mut().zip(&b).zip(&c) {
@@ -753,7 +770,7 @@ enum Part {
     Pairs,
     /// L_lyap, L_ROA.
     Lyapunov,
-    /// L_level.
+    /// L_level and (when on) L_plant.
     Level,
 }
 
@@ -898,6 +915,62 @@ fn loss_part(
         zero_t0()
     };
 
+    // ---- L_plant: the lifted model's a, b_i against the plant's, both as
+    // directional derivatives of V at z = Φ(x̃): a = ∇V·A z, b_i = ∇V·(Q_i z + q_i)
+    // against a_p = ∇V·J_Φ f̃, b_p,i = ∇V·J_Φ g̃_i (J_Φ f̃ by forward mode through
+    // the encoder). z is on the tape: this term only makes the model agree
+    // with the plant, so it may shape Φ (unlike L_lyap, it cannot make the
+    // model look more stable than the plant). Normalised by the plant's
+    // mean(a_p² + Σ_i b_p,i²) on the batch, held constant (detached).
+    let plant_on = part == Part::Level
+        && lp.alpha_plant > 0.0
+        && bl > 0
+        && batch.plant.len() == bl
+        && batch.plant[0].len() == lifted.q.len() + 1;
+    let plant_t = if plant_on {
+        let nk = lifted.q.len() + 1;
+        let xm = ctx.mat(&batch.lyap, n);
+        let xtans: Vec<C2> = (0..nk)
+            .map(|k| {
+                let rows: Vec<Vec<f64>> = batch.plant.iter().map(|p| p[k].clone()).collect();
+                ctx.mat(&rows, n)
+            })
+            .collect();
+        let (e, jtans) = mlp_fwd(&mut ctx, &enc_t, &xm, &xtans);
+        let z = match &e0 {
+            Some(e0) => {
+                let shape = *e.shape();
+                let z = tr2(&e)
+                    - e0.retaped::<Tp>()
+                        .broadcast_like::<(usize, usize), Axis<0>>(&shape);
+                ctx.keep2(z)
+            }
+            None => e,
+        };
+        let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
+        for (i, q) in lifted.q.iter().enumerate() {
+            let mut t = tr2(&z).matmul(ctx.mat_t(q));
+            if let Some(q0) = lifted.q0.get(i) {
+                t = t + ctx.mat(&vec![q0.clone(); bl], nz);
+            }
+            tans.push(ctx.keep2(t));
+        }
+        tans.extend(jtans);
+        let (_, d) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &tans);
+        let scale: f64 = d[nk..]
+            .iter()
+            .map(|dp| dp.as_vec().iter().map(|v| v * v).sum::<f64>())
+            .sum::<f64>()
+            / bl as f64;
+        let mut sq = (d[0].retaped::<Tp>() - d[nk].retaped::<Tp>()).square();
+        for k in 1..nk {
+            sq = sq + (d[k].retaped::<Tp>() - d[nk + k].retaped::<Tp>()).square();
+        }
+        sq.sum::<(), Axis<0>>() * (1.0 / (bl as f64 * scale.max(1e-12)))
+    } else {
+        zero_t0()
+    };
+
     let vals = [
         recons_t.as_vec()[0],
         dyn_t.as_vec()[0],
@@ -906,7 +979,8 @@ fn loss_part(
     ];
     let pred_v = pred_t.as_vec()[0];
     let level_v = level_t.as_vec()[0];
-    let terms = LossTerms {
+    let plant_v = plant_t.as_vec()[0];
+    let mut terms = LossTerms {
         total: vals.iter().zip(&lp.alpha).map(|(v, a)| v * a).sum::<f64>()
             + lp.alpha_pred * pred_v
             + lp.alpha_level * level_v,
@@ -916,7 +990,11 @@ fn loss_part(
         roa: vals[3],
         pred: pred_v,
         level: level_v,
+        plant: plant_v,
     };
+    if plant_on {
+        terms.total += lp.alpha_plant * plant_v;
+    }
     if !grad {
         return (terms, None);
     }
@@ -926,6 +1004,13 @@ fn loss_part(
         + roa_t * lp.alpha[3]
         + pred_t * lp.alpha_pred
         + level_t * lp.alpha_level;
+    // added only when on, so that alpha_plant = 0 leaves the tape (and the
+    // weights) exactly as without the term
+    let total = if plant_on {
+        total + plant_t * lp.alpha_plant
+    } else {
+        total
+    };
     let (tv, mut tape) = total.split_tape();
     for t in ctx.bank.drain(..) {
         tape = tape.merge(t);

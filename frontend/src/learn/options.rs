@@ -73,6 +73,7 @@ impl TrainOptions {
                 alpha: [l.recons, l.dynamics, l.lyap, l.roa],
                 alpha_pred: l.pred,
                 alpha_level: l.level,
+                alpha_plant: l.plant,
                 eta: l.eta,
                 gamma4: l.gamma4,
                 u_bar: spec.u_bar,

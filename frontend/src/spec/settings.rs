@@ -133,6 +133,7 @@ impl Preset {
                 dyn_steps: 1,
                 pred: 0.0,
                 level: 0.01,
+                plant: 0.0,
                 dyn_relative: false,
             },
         }
@@ -195,6 +196,11 @@ pub struct LossWeights {
     /// Weight of the level-shape loss `L_level` (`alpha_level`, default 0
     /// = off): the variance of `ln V(Φ(x))` over points on ∂X.
     pub level: f64,
+    /// Weight of the plant-agreement loss `L_plant` (`alpha_plant`, default
+    /// 0 = off; needs the plant's f and g): the squared mismatch between the
+    /// lifted model's `a, b_i` and the plant's `∇V·J_Φ f̃, ∇V·J_Φ g̃_i` on the
+    /// Lyapunov points, relative to the plant's own size.
+    pub plant: f64,
     /// `"relative"` weighting of L_dyn and EDMD (`dyn_weight`): pair k gets
     /// `w_k ∝ 1/(‖x̃_k‖² + δ²)` (x̃ the scaled state, δ the excluded radius
     /// r in scaled units), so the one-step error counts relative to the
@@ -218,6 +224,7 @@ impl LossWeights {
             dyn_steps: 1,
             pred: 0.0,
             level: 0.0,
+            plant: 0.0,
             dyn_relative: false,
         }
     }
@@ -273,7 +280,7 @@ const NETWORK_KEYS: [&str; 10] = [
     "clf_origin",
     "input_affine",
 ];
-const LOSS_KEYS: [&str; 10] = [
+const LOSS_KEYS: [&str; 11] = [
     "alpha1",
     "alpha2",
     "alpha3",
@@ -284,6 +291,7 @@ const LOSS_KEYS: [&str; 10] = [
     "dyn_weight",
     "alpha_pred",
     "alpha_level",
+    "alpha_plant",
 ];
 const TRAINING_KEYS: [&str; 8] = [
     "epochs",
@@ -394,6 +402,7 @@ pub(super) fn read_loss(
     root: &DeTable<'_>,
     preset: Preset,
     n: usize,
+    has_plant: bool,
 ) -> Result<LossWeights, SpecError> {
     let mut loss = preset.loss(n);
     if let Some(tv) = Reader::get(root, "loss") {
@@ -422,6 +431,17 @@ pub(super) fn read_loss(
                 "eta" => loss.eta = x,
                 "alpha_pred" => loss.pred = x,
                 "alpha_level" => loss.level = x,
+                "alpha_plant" => {
+                    if x > 0.0 && !has_plant {
+                        return Err(rd.err(
+                            v.span().start,
+                            &field,
+                            "L_plant compares the lifted model with the plant's f and g, \
+                             which this data-only spec does not give (set alpha_plant = 0)",
+                        ));
+                    }
+                    loss.plant = x;
+                }
                 _ => loss.gamma4 = x,
             }
         }
