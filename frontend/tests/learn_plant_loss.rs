@@ -55,8 +55,14 @@ fn w_of(model: &symbolic::nn::ModelFile, xs: &[f64]) -> f64 {
 
 #[test]
 fn plant_term_matches_finite_differences_of_w() {
-    for origin in [ClfOrigin::Free, ClfOrigin::Riccati] {
-        let spec = tiny_spec(origin);
+    for (origin, relative) in [
+        (ClfOrigin::Free, false),
+        (ClfOrigin::Riccati, false),
+        (ClfOrigin::Riccati, true),
+    ] {
+        let mut spec = tiny_spec(origin);
+        // dyn_weight = "relative" also normalises L_plant per point
+        spec.loss.dyn_relative = relative;
         let plant = Plant::new(spec.plant.as_ref().unwrap());
         let mut t = tiny_trainer(&spec, 5);
         let pts = vec![
@@ -78,7 +84,7 @@ fn plant_term_matches_finite_differences_of_w() {
             model.lifted.q_offsets(),
         );
         let h = 1e-5;
-        let (mut num, mut den) = (0.0, 0.0);
+        let mut per_point = Vec::new();
         for x in &pts {
             let xs: Vec<f64> = x.iter().zip(s).map(|(a, b)| a * b).collect();
             let (e, _) = eval::mlp_jvp(&model.encoder.net, &xs, &[]);
@@ -103,10 +109,16 @@ fn plant_term_matches_finite_differences_of_w() {
                 (w_of(&model, &step(1.0)) - w_of(&model, &step(-1.0))) / (2.0 * h)
             };
             let (ap, bp) = (dir(&f), dir(&g));
-            num += (a - ap).powi(2) + (b[0] - bp).powi(2);
-            den += ap * ap + bp * bp;
+            per_point.push(((a - ap).powi(2) + (b[0] - bp).powi(2), ap * ap + bp * bp));
         }
-        let reference = num / den; // both means over the same points
+        let k = per_point.len() as f64;
+        let mean_p = per_point.iter().map(|(_, p)| p).sum::<f64>() / k;
+        let reference = if relative {
+            let floor = frontend::learn::net::PLANT_REL_FLOOR * mean_p;
+            per_point.iter().map(|(e, p)| e / (p + floor)).sum::<f64>() / k
+        } else {
+            per_point.iter().map(|(e, _)| e).sum::<f64>() / k / mean_p
+        };
         assert!(
             reference > 1e-4,
             "a trained-from-noise model should disagree with the plant: {reference}"
@@ -114,7 +126,7 @@ fn plant_term_matches_finite_differences_of_w() {
         let rel = (terms.plant - reference).abs() / reference;
         assert!(
             rel < 1e-6,
-            "{origin:?}: L_plant {} vs finite differences {reference} (rel {rel:e})",
+            "{origin:?} relative {relative}: L_plant {} vs finite differences {reference} (rel {rel:e})",
             terms.plant
         );
         // and the weighted term is in the total (α1..α4 = 0, L_level off)

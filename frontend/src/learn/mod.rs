@@ -61,7 +61,11 @@
 //!   are pushed through the encoder by forward mode, giving the plant's
 //!   `a_p = ∇V·J_Φ f̃`, `b_p,i = ∇V·J_Φ g̃_i`, and
 //!   `L_plant = mean[(a − a_p)² + Σ_i (b_i − b_p,i)²] / mean(a_p² + Σ_i b_p,i²)`
-//!   (the denominator detached, a constant of the batch). z is not detached:
+//!   (the denominator detached, a constant of the batch); with
+//!   `dyn_weight = "relative"` per point instead,
+//!   `mean_j e_j / (p_j + ε)` with `p_j = a_p² + Σ_i b_p,i²` and
+//!   `ε = 0.01 · mean p` (Van der Pol's f grows like x³, so a batch
+//!   normaliser lets the stiff corners of X drive the term). z is not detached:
 //!   the term makes the model agree with the plant, so it may shape Φ.
 //!   It runs on the L_level tape. With `alpha_plant = 0` it is skipped
 //!   entirely (the weights are the same bits as without the term).

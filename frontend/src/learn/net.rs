@@ -368,6 +368,11 @@ pub struct LossParams {
     /// then neither computed nor added, so the weights are those without it).
     /// Needs [`Batch::plant`].
     pub alpha_plant: f64,
+    /// Normalise L_plant per point (each point's squared mismatch relative
+    /// to its own `a_p² + Σ_i b_p,i²`) instead of over the batch; set from
+    /// `loss.dyn_weight = "relative"`, the spec's choice that errors count
+    /// relative to the state's size.
+    pub plant_relative: bool,
     /// η.
     pub eta: f64,
     /// γ4.
@@ -701,6 +706,11 @@ fn lifted_points(
     }
 }
 
+/// Floor of the per-point normaliser of L_plant with
+/// [`LossParams::plant_relative`], as a fraction of the batch's mean
+/// `a_p² + Σ_i b_p,i²`.
+pub const PLANT_REL_FLOOR: f64 = 1e-2;
+
 /// Smoothing constant inside `‖b‖ = sqrt(Σ b_i² + SMOOTH)` and `‖z‖` in the loss only.
 pub const SMOOTH: f64 = 1e-12;
 
@@ -921,7 +931,8 @@ fn loss_part(
     // the encoder). z is on the tape: this term only makes the model agree
     // with the plant, so it may shape Φ (unlike L_lyap, it cannot make the
     // model look more stable than the plant). Normalised by the plant's
-    // mean(a_p² + Σ_i b_p,i²) on the batch, held constant (detached).
+    // mean(a_p² + Σ_i b_p,i²) on the batch, or per point with
+    // `plant_relative`, held constant (detached).
     let plant_on = part == Part::Level
         && lp.alpha_plant > 0.0
         && bl > 0
@@ -957,16 +968,27 @@ fn loss_part(
         }
         tans.extend(jtans);
         let (_, d) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &tans);
-        let scale: f64 = d[nk..]
-            .iter()
-            .map(|dp| dp.as_vec().iter().map(|v| v * v).sum::<f64>())
-            .sum::<f64>()
-            / bl as f64;
+        // p_j = a_p² + Σ_i b_p,i² per point (constants)
+        let mut pj = vec![0.0; bl];
+        for dp in &d[nk..] {
+            for (p, v) in pj.iter_mut().zip(dp.as_vec()) {
+                *p += v * v;
+            }
+        }
+        let mean_p = pj.iter().sum::<f64>() / bl as f64;
         let mut sq = (d[0].retaped::<Tp>() - d[nk].retaped::<Tp>()).square();
         for k in 1..nk {
             sq = sq + (d[k].retaped::<Tp>() - d[nk + k].retaped::<Tp>()).square();
         }
-        sq.sum::<(), Axis<0>>() * (1.0 / (bl as f64 * scale.max(1e-12)))
+        if lp.plant_relative {
+            // mean_j e_j / (p_j + ε), ε = PLANT_REL_FLOOR · mean p (no division by ~0)
+            let floor = PLANT_REL_FLOOR * mean_p.max(1e-300);
+            let w: Vec<f64> = pj.iter().map(|p| 1.0 / (bl as f64 * (p + floor))).collect();
+            let w: C1 = ctx.dev.tensor_from_vec(w, (bl,));
+            (sq * w).sum::<(), Axis<0>>()
+        } else {
+            sq.sum::<(), Axis<0>>() * (1.0 / (bl as f64 * mean_p.max(1e-12)))
+        }
     } else {
         zero_t0()
     };

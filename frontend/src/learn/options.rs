@@ -74,6 +74,7 @@ impl TrainOptions {
                 alpha_pred: l.pred,
                 alpha_level: l.level,
                 alpha_plant: l.plant,
+                plant_relative: l.dyn_relative,
                 eta: l.eta,
                 gamma4: l.gamma4,
                 u_bar: spec.u_bar,
