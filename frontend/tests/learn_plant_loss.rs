@@ -22,6 +22,9 @@ fn tiny_spec(origin: ClfOrigin) -> SystemSpec {
     s.network.clf_rows = 2;
     s.loss.level = 0.0;
     s.loss.plant = 0.5;
+    // a box with unequal sides, so the learner's scale s ≠ 1 is exercised
+    s.x_lb = vec![-2.0, -0.5];
+    s.x_ub = vec![2.0, 0.5];
     s
 }
 
@@ -66,10 +69,10 @@ fn plant_term_matches_finite_differences_of_w() {
         let plant = Plant::new(spec.plant.as_ref().unwrap());
         let mut t = tiny_trainer(&spec, 5);
         let pts = vec![
-            vec![1.3, -2.0],
-            vec![-0.7, 1.1],
-            vec![2.5, 3.0],
-            vec![-3.0, -0.4],
+            vec![1.3, -0.4],
+            vec![-0.7, 0.3],
+            vec![1.8, 0.45],
+            vec![-1.9, -0.1],
         ];
         let first = t.lyapunov_points();
         t.add_lyapunov_points(&pts);
@@ -78,6 +81,7 @@ fn plant_term_matches_finite_differences_of_w() {
 
         let model = t.model_file();
         let s = &model.encoder.input_scale;
+        assert_eq!(s, &vec![0.5, 2.0]);
         let (a_m, q_m, q0) = (
             model.lifted.a_matrix(),
             model.lifted.q_matrices(),
