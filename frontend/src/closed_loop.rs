@@ -495,37 +495,43 @@ pub struct Summary {
 impl Summary {
     /// Summarise runs.
     pub fn of(runs: &[Run], dt: f64, steps: usize, r_goal: f64) -> Summary {
-        let mut settling_times: Vec<f64> = runs
+        let parts = runs
             .iter()
-            .filter_map(|r| r.settled_at)
-            .map(|k| k as f64 * dt)
-            .collect();
-        settling_times.sort_by(f64::total_cmp);
-        Summary {
-            runs: runs.len(),
-            converged: runs.iter().filter(|r| r.converged()).count(),
-            diverged: runs.iter().filter(|r| r.diverged).count(),
-            max_abs_u: runs.iter().map(Run::max_abs_u).fold(0.0, f64::max),
-            settling_times,
-            r_goal,
-            horizon: steps as f64 * dt,
-        }
+            .map(|r| (r.settled_at, r.diverged, r.max_abs_u()));
+        Summary::of_parts(parts, dt, steps, r_goal)
     }
 
     /// Summarise run summaries ([`simulate_summaries`]): the same summary
     /// as [`Summary::of`] over the runs they summarise.
     pub fn of_summaries(runs: &[RunSummary], dt: f64, steps: usize, r_goal: f64) -> Summary {
-        let mut settling_times: Vec<f64> = runs
-            .iter()
-            .filter_map(|r| r.settled_at)
-            .map(|k| k as f64 * dt)
-            .collect();
+        let parts = runs.iter().map(|r| (r.settled_at, r.diverged, r.max_abs_u));
+        Summary::of_parts(parts, dt, steps, r_goal)
+    }
+
+    /// The one summary rule over `(settled_at, diverged, max |u|)` per run.
+    fn of_parts(
+        parts: impl Iterator<Item = (Option<usize>, bool, f64)>,
+        dt: f64,
+        steps: usize,
+        r_goal: f64,
+    ) -> Summary {
+        let (mut runs, mut converged, mut diverged, mut max_abs_u) = (0, 0, 0, 0.0f64);
+        let mut settling_times = Vec::new();
+        for (settled_at, div, u) in parts {
+            runs += 1;
+            if let Some(k) = settled_at {
+                converged += 1;
+                settling_times.push(k as f64 * dt);
+            }
+            diverged += usize::from(div);
+            max_abs_u = max_abs_u.max(u);
+        }
         settling_times.sort_by(f64::total_cmp);
         Summary {
-            runs: runs.len(),
-            converged: runs.iter().filter(|r| r.converged()).count(),
-            diverged: runs.iter().filter(|r| r.diverged).count(),
-            max_abs_u: runs.iter().map(|r| r.max_abs_u).fold(0.0, f64::max),
+            runs,
+            converged,
+            diverged,
+            max_abs_u,
             settling_times,
             r_goal,
             horizon: steps as f64 * dt,
