@@ -254,6 +254,7 @@ struct ClosedLoopPart {
     wide: SummaryStudy,
     figs: Vec<PathBuf>,
     level: Option<(f64, f64)>,
+    law: symbolic::plant::ControlLaw,
     law_name: &'static str,
     dt: f64,
     horizon: f64,
@@ -330,11 +331,10 @@ pub fn write_run_artifacts(
             let law = closed
                 .as_ref()
                 .map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
-            let saturate = law == symbolic::plant::ControlLaw::LinSontag;
-            let law_name = if saturate { "Lin–Sontag" } else { "Sontag" };
+            let law_name = law_short_name(law);
             let ctrl = match controller {
-                Some(ir) => Controller::from_ir(ir, saturate),
-                None => Controller::from_model(model, saturate)?,
+                Some(ir) => Controller::from_ir(ir, law.bounded()),
+                None => Controller::for_law(model, law)?,
             };
             let dt = spec.t;
             let horizon = spec.closed_loop_horizon;
@@ -379,6 +379,7 @@ pub fn write_run_artifacts(
                 wide,
                 figs,
                 level,
+                law,
                 law_name,
                 dt,
                 horizon,
@@ -430,15 +431,14 @@ pub fn write_run_artifacts(
         );
         if let Some(cl) = closed_part.as_ref().filter(|_| samples < requested) {
             let steps = (cl.horizon / cl.dt).ceil() as usize;
-            let saturate = cl.law_name == "Lin–Sontag";
             let _ = writeln!(
                 s,
                 "\nThe closed-loop study below uses {samples} of the {requested} random initial states asked \
                  for, to end soon after the stop; {} runs that many.",
                 md_code(&format!(
-                    "koopcert simulate {} --controller model.json{} --samples {requested} --steps {steps} --out closed_loop.csv",
+                    "koopcert simulate {} --controller model.json --law {} --samples {requested} --steps {steps} --out closed_loop.csv",
                     sys.name,
-                    if saturate { " --saturate" } else { "" }
+                    cl.law.name()
                 ))
             );
         }
@@ -676,21 +676,18 @@ fn run_diagnosis(
     if proved && points.is_empty() && limiting_leaf.is_none() {
         return Ok(None);
     }
+    let law = closed.map_or(symbolic::plant::ControlLaw::LinSontag, |c| c.law);
     let built;
     let ir = match controller {
         Some(ir) => ir,
         None => {
-            built = symbolic::controller::ControllerIr::build(
-                model,
-                &symbolic::controller::deterministic_limits(),
-            )
-            .context("cannot build the controller IR for the diagnosis")?;
+            built = frontend::closed_loop::controller_ir_for(model, law)
+                .context("cannot build the controller IR for the diagnosis")?;
             &built
         }
     };
     let plant = spec.plant.as_ref().map(Plant::new);
-    let saturate = closed.is_none_or(|c| c.law == symbolic::plant::ControlLaw::LinSontag);
-    let probe = Probe::new(model, ir, saturate, plant.as_ref());
+    let probe = Probe::new(model, ir, law.bounded(), plant.as_ref());
     let mut d = diagnose(model, &probe, &points, model.seed ^ 0xd1a9);
     let limiting = limiting_leaf.and_then(|(l, reason)| {
         frontend::diagnosis::probe_box(
@@ -852,7 +849,7 @@ pub fn simulate_closed_loop(
     samples: Option<usize>,
     steps: usize,
     seed: Option<u64>,
-    saturate: bool,
+    law: symbolic::plant::ControlLaw,
     out: Option<&Path>,
     plots: Option<&Path>,
 ) -> anyhow::Result<()> {
@@ -866,7 +863,7 @@ pub fn simulate_closed_loop(
             model.system.name, spec.name
         );
     }
-    let ctrl = Controller::from_model(&model, saturate)?;
+    let ctrl = Controller::for_law(&model, law)?;
     let seed = seed.unwrap_or(model.seed);
     let x0s = if !x0.is_empty() {
         anyhow::ensure!(
@@ -880,16 +877,12 @@ pub fn simulate_closed_loop(
         sample_states(&spec.x_lb, &spec.x_ub, samples.unwrap_or(10), seed)
     };
     let r_goal = model.system.r;
-    let law = if saturate {
-        "Lin–Sontag, ‖u‖ ≤ ū"
-    } else {
-        "Sontag"
-    };
+    let law_text = law.describe();
     if out.is_none() && x0s.len() > 20 {
         // no trajectories asked for: summaries only (the figures need runs)
         let st = study_summaries(&plant, &ctrl, &x0s, steps, spec.t, r_goal, None);
         println!(
-            "closed loop of {} under {} ({law}, seed {seed}): {}",
+            "closed loop of {} under {} ({law_text}, seed {seed}): {}",
             spec.name,
             model_path.display(),
             st.summary
@@ -900,7 +893,7 @@ pub fn simulate_closed_loop(
                 .take(20)
                 .map(|x| simulate(&plant, &ctrl, x, steps, spec.t, r_goal))
                 .collect();
-            write_sim_figures(plots, &model, &ctrl, &runs, r_goal, saturate)?;
+            write_sim_figures(plots, &model, &ctrl, &runs, r_goal, law)?;
         }
         return Ok(());
     }
@@ -922,7 +915,7 @@ pub fn simulate_closed_loop(
             .context("cannot write the trajectories")?;
     }
     println!(
-        "closed loop of {} under {} ({law}, seed {seed}): {}",
+        "closed loop of {} under {} ({law_text}, seed {seed}): {}",
         spec.name,
         model_path.display(),
         st.summary
@@ -952,7 +945,7 @@ pub fn simulate_closed_loop(
         println!("wrote {}", out.display());
     }
     let runs: Vec<Run> = st.runs.iter().take(20).cloned().collect();
-    write_sim_figures(plots, &model, &ctrl, &runs, r_goal, saturate)
+    write_sim_figures(plots, &model, &ctrl, &runs, r_goal, law)
 }
 
 /// The figures of `koopcert simulate --plots DIR` (when `plots` is given).
@@ -962,7 +955,7 @@ fn write_sim_figures(
     ctrl: &Controller,
     runs: &[Run],
     r_goal: f64,
-    saturate: bool,
+    law: symbolic::plant::ControlLaw,
 ) -> anyhow::Result<()> {
     if let Some(dir) = plots {
         let pngs = closed_loop_figures(
@@ -971,7 +964,7 @@ fn write_sim_figures(
             ctrl,
             runs,
             r_goal,
-            if saturate { "Lin–Sontag" } else { "Sontag" },
+            law_short_name(law),
             None,
             &[],
         )?;
@@ -980,6 +973,17 @@ fn write_sim_figures(
         }
     }
     Ok(())
+}
+
+/// The law's short name in figure titles and the report.
+pub fn law_short_name(law: symbolic::plant::ControlLaw) -> &'static str {
+    use symbolic::plant::ControlLaw;
+    match law {
+        ControlLaw::Sontag => "Sontag",
+        ControlLaw::LinSontag => "Lin–Sontag",
+        ControlLaw::PlantSontag => "plant Sontag",
+        ControlLaw::PlantLinSontag => "plant Lin–Sontag",
+    }
 }
 
 #[cfg(test)]

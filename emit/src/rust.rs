@@ -495,11 +495,27 @@ fn lib_rs(
         md_list(&sys.states, md_code),
         md_list(&sys.inputs, md_code)
     );
-    let _ = writeln!(
-        header,
-        " `control` applies {law} to the neural CLF V of the lifted model"
-    );
-    if model.lifted.is_input_affine() {
+    if ir.plant_terms.is_some() {
+        let _ = writeln!(
+            header,
+            " `control` applies {law} to the plant's Lie derivatives of the neural CLF W = V(Φ(x)):"
+        );
+        let _ = writeln!(
+            header,
+            " a = ∇W·f(x), b_i = ∇W·g_i(x) (`plant_decrease_terms`), so dW/dt = a + b·u on the true plant."
+        );
+        let _ = writeln!(
+            header,
+            " V was learned with the lifted model z⁺ = K_d z + Σ B_i z u_i (`decrease_terms` gives its a, b)."
+        );
+    } else {
+        let _ = writeln!(
+            header,
+            " `control` applies {law} to the neural CLF V of the lifted model"
+        );
+    }
+    if ir.plant_terms.is_some() {
+    } else if model.lifted.is_input_affine() {
         let _ = writeln!(
             header,
             " z⁺ = K_d z + Σ (B_i z + c_i) u_i, with a = ∇V·A z, b_i = ∇V·(Q_i z + q_i), A = (K_d − I)/T, Q_i = B_i/T, q_i = c_i/T."
@@ -548,9 +564,18 @@ fn lib_rs(
     } else {
         quote!(runtime::sontag(a, &b))
     };
-    let d_control = doc(&format!(
-        " The feedback u(x): {law}, from a = ∇V·A z and b = ∇V·Q z at z = Φ(x)."
-    ));
+    let d_control = doc(&if ir.plant_terms.is_some() {
+        format!(
+            " The feedback u(x): {law}, from the plant's a = ∇W·f(x) and b = ∇W·G(x), W = V(Φ(x))."
+        )
+    } else {
+        format!(" The feedback u(x): {law}, from a = ∇V·A z and b = ∇V·Q z at z = Φ(x).")
+    });
+    let law_terms = if ir.plant_terms.is_some() {
+        quote!(plant_decrease_terms(x))
+    } else {
+        quote!(decrease_terms(&lift(x)))
+    };
 
     let rec_x = recorded.iter().map(|(x, _)| arr(x));
     let rec_u = recorded.iter().map(|(_, e)| arr(&e.u));
@@ -595,7 +620,7 @@ fn lib_rs(
 
         #d_control
         pub fn control(x: &[f64; N_STATE]) -> [f64; N_INPUT] {
-            let (a, b) = decrease_terms(&lift(x));
+            let (a, b) = #law_terms;
             #law_call
         }
 
@@ -653,6 +678,20 @@ fn expression_items(ir: &ControllerIr) -> TokenStream {
     let v_out = &v_out[0];
     let a_out = &ab_outs[0];
     let b_outs = &ab_outs[1..];
+    let plant_fn = ir.plant_terms.as_ref().map(|p| {
+        let mut roots = vec![p.alpha];
+        roots.extend(&p.beta);
+        let (stmts, outs) = straight_line(&p.graph, &roots, &x);
+        let (alpha, beta) = (&outs[0], &outs[1..]);
+        quote! {
+            /// The plant's Lie derivatives of W = V(Φ(x)), (∇W·f(x), ∇W·G(x)):
+            /// the inputs of the formula that `control` applies.
+            pub fn plant_decrease_terms(x: &[f64; N_STATE]) -> (f64, [f64; N_INPUT]) {
+                #(#stmts)*
+                (#alpha, [#(#beta),*])
+            }
+        }
+    });
     quote! {
         /// The Koopman lifting z = Φ(x) = E(s ⊙ x) − E(0).
         pub fn lift(x: &[f64; N_STATE]) -> [f64; N_LIFTED] {
@@ -671,6 +710,8 @@ fn expression_items(ir: &ControllerIr) -> TokenStream {
             #(#ab_stmts)*
             (#a_out, [#(#b_outs),*])
         }
+
+        #plant_fn
     }
 }
 
@@ -746,11 +787,16 @@ fn readme(model: &ModelFile, ir: &ControllerIr, opts: &EmitOptions, lib_name: &s
     let _ = writeln!(s, "| excluded ball r | {} |", sys.r);
     let _ = writeln!(
         s,
-        "| control law | {} |\n",
+        "| control law | {}{} |\n",
         if opts.saturate {
             "Lin–Sontag (bounded, ‖u‖₂ ≤ ū)"
         } else {
             "Sontag (stable form, unbounded)"
+        },
+        if ir.plant_terms.is_some() {
+            " on the plant's ∇W·f, ∇W·G"
+        } else {
+            ""
         }
     );
     let _ = writeln!(s, "## API\n");

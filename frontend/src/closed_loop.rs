@@ -15,8 +15,10 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use symbolic::artifact::CompiledArtifact;
 use symbolic::controller::{deterministic_limits, ControllerIr, ControllerTapes, TapeScratch};
 use symbolic::nn::ModelFile;
+use symbolic::plant::ControlLaw;
 
 use crate::sim::Plant;
 use crate::spec::{SpecError, SystemSpec};
@@ -33,6 +35,9 @@ pub enum ClosedLoopError {
     /// The model and the plant do not fit together.
     #[error("{0}")]
     Mismatch(String),
+    /// The model's compiled artifact (needed for a plant law) could not be built.
+    #[error("{0}")]
+    Artifact(#[from] symbolic::artifact::ArtifactError),
 }
 
 /// Sontag / Lin–Sontag for a runtime-sized `b`, as the in-tool controller
@@ -56,6 +61,16 @@ impl Controller {
     pub fn from_model(model: &ModelFile, saturate: bool) -> Result<Self, ClosedLoopError> {
         let ir = ControllerIr::build(model, &deterministic_limits())?;
         Ok(Self::from_ir(&ir, saturate))
+    }
+
+    /// The controller of a validated model under `law`: for a plant law the
+    /// compiled artifact's controller, built with the plant of the model's
+    /// spec (`system.spec_toml`), which must give f and g.
+    pub fn for_law(model: &ModelFile, law: ControlLaw) -> Result<Self, ClosedLoopError> {
+        Ok(Self::from_ir(
+            &controller_ir_for(model, law)?,
+            law.bounded(),
+        ))
     }
 
     /// The controller of an already built IR (a compiled artifact's
@@ -118,6 +133,21 @@ pub fn plant_of_model_for(
     let spec = spec_of_model(model)?;
     let plant = Plant::new(spec.require_plant(what)?);
     Ok((spec, plant))
+}
+
+/// The controller IR that `law` deploys for a validated model: the
+/// controller IR alone for a lifted-model law, the compiled artifact's (with
+/// the plant's `∇W·f`, `∇W·G`) for a plant law.
+pub fn controller_ir_for(
+    model: &ModelFile,
+    law: ControlLaw,
+) -> Result<ControllerIr, ClosedLoopError> {
+    if !law.on_plant() {
+        return Ok(ControllerIr::build(model, &deterministic_limits())?);
+    }
+    let spec = spec_of_model(model)?;
+    let plant = spec.require_plant(&format!("the law '{}'", law.name()))?;
+    Ok(CompiledArtifact::build(model, Some(plant), law)?.controller)
 }
 
 /// [`plant_of_model_for`] the closed loop.

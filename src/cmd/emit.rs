@@ -17,6 +17,12 @@ pub struct Args {
     /// Use the Lin–Sontag bounded formula (‖u‖₂ ≤ ū) instead of Sontag's.
     #[arg(long)]
     pub saturate: bool,
+    /// The law: `plant-lin-sontag`, `lin-sontag`, `plant-sontag` or `sontag`
+    /// (the plant laws apply the formula to ∇W·f, ∇W·G of the plant in the
+    /// model's spec; `koopcert run` ships `plant-lin-sontag` when f and g are
+    /// known). Without it: `lin-sontag` with --saturate, else `sontag`.
+    #[arg(long)]
+    pub law: Option<String>,
     /// A `certificate.json` whose summary goes into the crate's README.
     #[arg(long)]
     pub certificate: Option<PathBuf>,
@@ -25,12 +31,13 @@ pub struct Args {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (model, _) = koopcert_io::load_model(&args.model)?;
+    let law = super::law_of_args(args.law.as_deref(), args.saturate)?;
     let certificate_summary = match &args.certificate {
         Some(p) => Some(crate::report::certificate_markdown(p)?),
         None => None,
     };
     let opts = emit::rust::EmitOptions {
-        saturate: args.saturate,
+        saturate: law.bounded(),
         certificate_summary,
         source_name: args
             .model
@@ -43,11 +50,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // of the same model and law records
     let spec = frontend::closed_loop::spec_of_model(&model).ok();
     let plant = spec.as_ref().and_then(|s| s.plant.as_ref());
-    let law = if args.saturate {
-        symbolic::plant::ControlLaw::LinSontag
-    } else {
-        symbolic::plant::ControlLaw::Sontag
-    };
+    if law.on_plant() && plant.is_none() {
+        anyhow::bail!(
+            "--law {}: the model's spec gives no f and g (data-only), so the plant law cannot be built",
+            law.name()
+        );
+    }
     let art = symbolic::artifact::CompiledArtifact::build(&model, plant, law)
         .context("cannot compile the model's artifact")?;
     let krate = emit::rust::generate_from_artifact(&model, &art, &opts)
@@ -59,11 +67,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!(
         "wrote crate '{}' ({} law, {lines} lines of src/lib.rs{}) to {}",
         krate.package,
-        if args.saturate {
-            "Lin–Sontag"
-        } else {
-            "Sontag"
-        },
+        law.name(),
         if args.certificate.is_some() {
             ", certificate summary in README.md"
         } else {

@@ -12,7 +12,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
-use emit::rust::{deterministic_limits, ControllerIr, ControllerTapes};
+use emit::rust::ControllerTapes;
 use symbolic::{Graph, Tape};
 
 /// Arguments.
@@ -26,6 +26,12 @@ pub struct Args {
     /// Evaluate the Lin–Sontag bounded law (‖u‖₂ ≤ ū) instead of Sontag's.
     #[arg(long)]
     pub saturate: bool,
+    /// The law: `plant-lin-sontag`, `lin-sontag`, `plant-sontag` or `sontag`
+    /// (the plant laws apply the formula to ∇W·f, ∇W·G of the plant in the
+    /// model's spec; `koopcert run` ships `plant-lin-sontag` when f and g are
+    /// known). Without it: `lin-sontag` with --saturate, else `sontag`.
+    #[arg(long)]
+    pub law: Option<String>,
 }
 
 /// Parse `--x` against the model's state names.
@@ -73,9 +79,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let x = parse_state(&args.x, states)?;
     let n = states.len();
 
-    let ir = ControllerIr::build(&model, &deterministic_limits())
+    let law_kind = super::law_of_args(args.law.as_deref(), args.saturate)?;
+    let ir = frontend::closed_loop::controller_ir_for(&model, law_kind)
         .context("cannot build the controller IR")?;
-    let e = ControllerTapes::new(&ir, args.saturate).eval(&x);
+    let e = ControllerTapes::new(&ir, law_kind.bounded()).eval(&x);
 
     // ∇V over z, on a graph whose variables are z (so paths through other
     // components of Φ are not mixed in)
@@ -95,11 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let grad_x_ids = gx.grad(w, &xv);
     let grad_x = Tape::new(&gx, &grad_x_ids).eval(&x);
 
-    let law = if args.saturate {
-        "Lin-Sontag"
-    } else {
-        "Sontag"
-    };
+    let law = law_kind.name();
     let row = |label: &str, value: String| println!("{label:<28} {value}");
     row("x", list(&x));
     row("z = Phi(x)", list(&e.z));
@@ -108,6 +111,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     row("grad_x W (W = V o Phi)", list(&grad_x));
     row("a = grad V . A z", format!("{:e}", e.a));
     row("b = grad V . (Q z + q)", list(&e.b));
+    if let Some((pa, pb)) = &e.plant {
+        row("a_plant = grad W . f", format!("{pa:e}"));
+        row("b_plant = grad W . G", list(pb));
+    }
     row(&format!("u ({law})"), list(&e.u));
     row(
         "Wdot lifted (a + b . u)",

@@ -65,3 +65,27 @@ pub fn spec_and_data(
     }
     Ok((spec, ds, source))
 }
+
+/// The law of a command that takes `--law NAME` beside the older `--saturate`
+/// switch: `--law` when given, else Lin–Sontag with `--saturate` and Sontag
+/// without (both on the lifted model, as before `--law` existed).
+pub fn law_of_args(
+    law: Option<&str>,
+    saturate: bool,
+) -> anyhow::Result<symbolic::plant::ControlLaw> {
+    use symbolic::plant::ControlLaw;
+    match law {
+        Some(n) => {
+            let l = ControlLaw::from_name(n).ok_or_else(|| {
+                anyhow::anyhow!("--law: unknown law '{n}' ({})", ControlLaw::names())
+            })?;
+            anyhow::ensure!(
+                !saturate || l.bounded(),
+                "--saturate asks for the bounded formula, but --law {n} is unbounded"
+            );
+            Ok(l)
+        }
+        None if saturate => Ok(ControlLaw::LinSontag),
+        None => Ok(ControlLaw::Sontag),
+    }
+}

@@ -112,10 +112,13 @@ pub struct Args {
     /// Prover threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// The deployed feedback law that is certified and shipped: `lin-sontag`
-    /// (bounded, ‖u‖ < ū) or `sontag` (unbounded).
-    #[arg(long, default_value = "lin-sontag")]
-    pub law: String,
+    /// The deployed feedback law that is certified and shipped:
+    /// `plant-lin-sontag` (Lin–Sontag's bounded formula, ‖u‖ < ū, on the
+    /// plant's ∇W·f, ∇W·G), `lin-sontag` (the same on the lifted model's a, b:
+    /// the paper's controller), `plant-sontag` or `sontag` (unbounded).
+    /// Default: `plant-lin-sontag` when the spec gives f and g, else `lin-sontag`.
+    #[arg(long)]
+    pub law: Option<String>,
     /// Random initial states over X in the report's closed-loop study.
     #[arg(long, default_value_t = crate::report::DEFAULT_REPORT_SAMPLES)]
     pub samples: usize,
@@ -392,6 +395,10 @@ fn step_cegis(
     budget: &Budget,
 ) -> anyhow::Result<LoopOutcome> {
     let mut opts = TrainOptions::from_spec(spec);
+    if spec.loss.clf_on_plant.is_none() {
+        // L_lyap trains the decrease the deployed law uses
+        opts.loss.lyap_on_plant = law.on_plant();
+    }
     if let Some(s) = args.seed {
         opts.seed = s;
     }
@@ -408,7 +415,15 @@ fn step_cegis(
         None => String::new(),
     };
     let target = match &spec.plant {
-        Some(_) => format!("closed-loop certificate ({})", law.name()),
+        Some(_) => format!(
+            "closed-loop certificate ({}; L_lyap on the {} decrease terms)",
+            law.name(),
+            if opts.loss.lyap_on_plant {
+                "plant's"
+            } else {
+                "lifted model's"
+            }
+        ),
         None => "the lifted-model certificate only (data-only spec: no plant for the closed loop)"
             .to_string(),
     };
@@ -702,6 +717,23 @@ fn step_audit_and_queries(
     Ok(())
 }
 
+/// The deployed law: `--law` when given (a plant law needs f and g), else
+/// Lin–Sontag on the plant when it is known and on the lifted model otherwise.
+pub fn choose_law(name: Option<&str>, plant_known: bool) -> anyhow::Result<ControlLaw> {
+    let law = match name {
+        None => ControlLaw::LinSontag.with_plant(plant_known),
+        Some(n) => ControlLaw::from_name(n)
+            .with_context(|| format!("--law: unknown law '{n}' ({})", ControlLaw::names()))?,
+    };
+    if law.on_plant() && !plant_known {
+        anyhow::bail!(
+            "--law {}: this law applies Sontag's formula to the plant's f and g, which the spec does not give (data-only spec); use --law lin-sontag or sontag",
+            law.name()
+        );
+    }
+    Ok(law)
+}
+
 /// Step 5: the controller crate (Sontag's formula) with the certificate summary.
 fn step_controller(
     model: &ModelFile,
@@ -712,7 +744,7 @@ fn step_controller(
     out: &Path,
 ) -> anyhow::Result<()> {
     let opts = emit::rust::EmitOptions {
-        saturate: law == ControlLaw::LinSontag,
+        saturate: law.bounded(),
         certificate_summary: Some(crate::report::certificate_markdown_of(
             &cert_dir.join(verify::certificate::CERT_FILE),
             &serde_json::to_value(cert)?,
@@ -808,8 +840,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     record("data", &mut timings);
     let seed = args.seed.unwrap_or(spec.training.train_seed);
     let (train, test) = all.split(HELD_OUT_FRACTION, seed);
-    let law = ControlLaw::from_name(&args.law)
-        .with_context(|| format!("--law: unknown law '{}' (lin-sontag, sontag)", args.law))?;
+    let law = choose_law(args.law.as_deref(), spec.plant.is_some())?;
     let outcome = step_cegis(&spec, &train, &args, law, &budget)?;
     record("train + CEGIS", &mut timings);
     timings.extend(outcome.parts.iter().cloned());

@@ -60,6 +60,12 @@ pub struct Args {
     /// With --controller: the Lin–Sontag bounded law (‖u‖ ≤ ū).
     #[arg(long, requires = "controller")]
     pub saturate: bool,
+    /// With --controller: the law: `plant-lin-sontag`, `lin-sontag`,
+    /// `plant-sontag` or `sontag` (the plant laws apply the formula to ∇W·f,
+    /// ∇W·G of the plant; `koopcert run` ships `plant-lin-sontag` when f and g
+    /// are known). Without it: `lin-sontag` with --saturate, else `sontag`.
+    #[arg(long, requires = "controller")]
+    pub law: Option<String>,
     /// With --controller: write figures (PNG and SVG) into this folder.
     #[arg(long, requires = "controller")]
     pub plots: Option<PathBuf>,
@@ -126,7 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.samples,
             args.steps,
             args.seed,
-            args.saturate,
+            super::law_of_args(args.law.as_deref(), args.saturate)?,
             args.out.as_deref(),
             args.plots.as_deref(),
         );

@@ -10,7 +10,9 @@
 //!   and their gradients (reverse mode on that DAG);
 //! - with a known plant, the closed loop `W, ∇W, k, Ẇ` ([`ClosedLoopIr::compose`]),
 //!   with `k` built from the same simplified `a, b` the crate feeds to the
-//!   runtime's Sontag / Lin–Sontag.
+//!   runtime's Sontag / Lin–Sontag; under a plant law from the plant's
+//!   `α = ∇ₓW·f`, `β = ∇ₓW·G`, which the crate then prints as well
+//!   ([`crate::controller::PlantTerms`], imported from the closed loop's nodes).
 //!
 //! So the proved conditions are the shipped expressions composed, node for
 //! node. [`CompiledArtifact::bytes`] is a canonical serialisation of every
@@ -19,7 +21,7 @@
 
 use std::fmt::Write as _;
 
-use crate::controller::{deterministic_limits, ControllerIr};
+use crate::controller::{deterministic_limits, ControllerIr, PlantTerms};
 use crate::graph::{Graph, Id};
 use crate::hash::sha256_hex;
 use crate::nn::{ModelFile, ShapeError};
@@ -37,6 +39,9 @@ pub enum ArtifactError {
     /// The plant does not fit the model.
     #[error("{0}")]
     Plant(#[from] PlantMismatch),
+    /// A plant law was asked for without a plant.
+    #[error("the law '{0}' uses the plant's f and g, which this build was not given")]
+    PlantLawWithoutPlant(&'static str),
 }
 
 /// The lifted-model conditions over the states, built from the simplified controller.
@@ -96,6 +101,9 @@ impl CompiledArtifact {
         plant: Option<&PlantIr>,
         law: ControlLaw,
     ) -> Result<Self, ArtifactError> {
+        if law.on_plant() && plant.is_none() {
+            return Err(ArtifactError::PlantLawWithoutPlant(law.name()));
+        }
         if let Some(p) = plant {
             ClosedLoopIr::check_dimensions(
                 model.system.states.len(),
@@ -131,6 +139,24 @@ impl CompiledArtifact {
             let (g, x, _, wa, b) = compose_lifted(model, &controller);
             ClosedLoopIr::compose(g, x, wa, &b, p, law, u_bar)
         });
+        let mut controller = controller;
+        if law.on_plant() {
+            // the crate's law inputs are the closed loop's α, β node for node
+            // (an import into a graph of their own, which rewrites nothing)
+            if let Some(cl) = &closed_loop {
+                let names: Vec<String> = (0..cl.x.len()).map(|i| format!("x{i}")).collect();
+                let mut pg = Graph::with_vars(&names);
+                let xv = pg.vars();
+                let mut r = vec![cl.alpha];
+                r.extend(&cl.beta);
+                let t = pg.import(&cl.graph, &r, &xv);
+                controller.plant_terms = Some(PlantTerms {
+                    graph: pg,
+                    alpha: t[0],
+                    beta: t[1..].to_vec(),
+                });
+            }
+        }
 
         let mut art = CompiledArtifact {
             controller,
@@ -174,6 +200,17 @@ impl CompiledArtifact {
             .collect();
         graph_section(&mut s, "controller.phi", &c.phi_graph, &phi);
         graph_section(&mut s, "controller.terms", &c.terms_graph, &terms);
+        if let Some(p) = &c.plant_terms {
+            let mut roots = vec![("alpha".to_string(), p.alpha)];
+            roots.extend(
+                p.beta
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &id)| (format!("beta{i}"), id)),
+            );
+            let roots: Vec<(&str, Id)> = roots.iter().map(|(n, i)| (n.as_str(), *i)).collect();
+            graph_section(&mut s, "controller.plant", &p.graph, &roots);
+        }
 
         let k = &self.conditions;
         let mut roots: Vec<(String, Id)> = ["-V", "a", "a^2-ubar^2*s", "a-ubar*|b|"]

@@ -56,6 +56,24 @@ pub struct ControllerIr {
     pub terms_nodes: [usize; 2],
     /// The report of the one egg run.
     pub report: SimplifyReport,
+    /// Under a plant law: the plant's Lie derivatives of `W = V∘Φ` over the
+    /// states, which then replace `a, b` as the inputs of Sontag's formula.
+    /// `None` for the lifted-model laws (set by `crate::artifact`).
+    pub plant_terms: Option<PlantTerms>,
+}
+
+/// The inputs of a plant law, `α = ∇ₓW·f(x)` and `β_i = ∇ₓW·g_i(x)`, over
+/// the states: composed from the simplified Φ and V and the plant's f, G and
+/// differentiated, with no further rewriting (the same nodes the closed-loop
+/// conditions prove).
+#[derive(Clone, Debug)]
+pub struct PlantTerms {
+    /// Graph over the states `x0..x{n-1}`.
+    pub graph: Graph,
+    /// `α = ∇ₓW·f`.
+    pub alpha: Id,
+    /// `β_i = ∇ₓW·g_i`, m of them.
+    pub beta: Vec<Id>,
 }
 
 impl ControllerIr {
@@ -116,6 +134,7 @@ impl ControllerIr {
             u_bar: model.system.u_bar,
             t: model.system.t,
             report: s.report,
+            plant_terms: None,
         }
     }
 
@@ -150,6 +169,8 @@ pub enum MathLib {
 pub struct ControllerTapes {
     phi: SlotTape,
     terms: SlotTape,
+    /// `[α, β]` over x under a plant law.
+    plant: Option<SlotTape>,
     n: usize,
     m: usize,
     u_bar: f64,
@@ -275,10 +296,12 @@ pub struct ControlEval {
     pub z: Vec<f64>,
     /// V(z).
     pub v: f64,
-    /// a(z).
+    /// The lifted model's a(z).
     pub a: f64,
-    /// b(z).
+    /// The lifted model's b(z).
     pub b: Vec<f64>,
+    /// Under a plant law, the law's inputs `(∇ₓW·f, ∇ₓW·G)`.
+    pub plant: Option<(f64, Vec<f64>)>,
     /// u(x).
     pub u: Vec<f64>,
 }
@@ -293,9 +316,15 @@ impl ControllerTapes {
     pub fn with_math(ir: &ControllerIr, saturate: bool, math: MathLib) -> Self {
         let mut roots = vec![ir.v, ir.a];
         roots.extend(&ir.b);
+        let plant = ir.plant_terms.as_ref().map(|p| {
+            let mut r = vec![p.alpha];
+            r.extend(&p.beta);
+            SlotTape::new(&p.graph, &r)
+        });
         ControllerTapes {
             phi: SlotTape::new(&ir.phi_graph, &ir.phi),
             terms: SlotTape::new(&ir.terms_graph, &roots),
+            plant,
             n: ir.n_state(),
             m: ir.n_input(),
             u_bar: ir.u_bar,
@@ -324,8 +353,23 @@ impl ControllerTapes {
             &mut t,
         );
         let (v, a, b) = (t[0], t[1], t[2..].to_vec());
-        let u = sontag_dyn(a, &b, self.u_bar, self.saturate);
-        ControlEval { z, v, a, b, u }
+        let plant = self.plant.as_ref().map(|p| {
+            let mut o = vec![0.0; self.m + 1];
+            eval_tape(p, self.math, x, &mut p.tape.scratch(), &mut o);
+            (o[0], o[1..].to_vec())
+        });
+        let u = match &plant {
+            Some((pa, pb)) => sontag_dyn(*pa, pb, self.u_bar, self.saturate),
+            None => sontag_dyn(a, &b, self.u_bar, self.saturate),
+        };
+        ControlEval {
+            z,
+            v,
+            a,
+            b,
+            plant,
+            u,
+        }
     }
 
     /// Write the control into `u` and return V(Φ(x)), without allocation
@@ -339,8 +383,17 @@ impl ControllerTapes {
             &mut scratch.terms,
             &mut scratch.out,
         );
-        let (a, b) = (scratch.out[1], &scratch.out[2..]);
-        sontag_into(a, b, self.u_bar, self.saturate, u);
+        match &self.plant {
+            Some(p) => {
+                eval_tape(p, self.math, x, &mut scratch.plant, &mut scratch.plant_out);
+                let (a, b) = (scratch.plant_out[0], &scratch.plant_out[1..]);
+                sontag_into(a, b, self.u_bar, self.saturate, u);
+            }
+            None => {
+                let (a, b) = (scratch.out[1], &scratch.out[2..]);
+                sontag_into(a, b, self.u_bar, self.saturate, u);
+            }
+        }
         scratch.out[0]
     }
 
@@ -361,6 +414,8 @@ impl ControllerTapes {
             z: vec![0.0; self.phi.outputs.len()],
             terms: self.terms.tape.scratch(),
             out: vec![0.0; self.m + 2],
+            plant: self.plant.as_ref().map_or(Vec::new(), |p| p.tape.scratch()),
+            plant_out: vec![0.0; self.m + 1],
         }
     }
 }
@@ -374,6 +429,11 @@ impl ControllerTapes {
             z: vec![0.0; self.phi.outputs.len() * lanes],
             terms: self.terms.tape.lane_scratch(lanes),
             out: vec![0.0; (self.m + 2) * lanes],
+            plant: self
+                .plant
+                .as_ref()
+                .map_or(Vec::new(), |p| p.tape.lane_scratch(lanes)),
+            plant_out: vec![0.0; (self.m + 1) * lanes],
         }
     }
 
@@ -409,6 +469,10 @@ impl ControllerTapes {
                 self.terms
                     .tape
                     .eval_lanes(m, &s.z, n_z, lanes, &mut s.terms, &mut s.out);
+                if let Some(p) = &self.plant {
+                    p.tape
+                        .eval_lanes(m, xs, self.n, lanes, &mut s.plant, &mut s.plant_out);
+                }
             }
             MathLib::Runtime => {
                 let m = RuntimeF64(&[]);
@@ -418,13 +482,24 @@ impl ControllerTapes {
                 self.terms
                     .tape
                     .eval_lanes(m, &s.z, n_z, lanes, &mut s.terms, &mut s.out);
+                if let Some(p) = &self.plant {
+                    p.tape
+                        .eval_lanes(m, xs, self.n, lanes, &mut s.plant, &mut s.plant_out);
+                }
             }
         }
+        let n_p = self.m + 1;
         for j in 0..lanes {
             let t = &s.out[j * n_t..(j + 1) * n_t];
+            let (a, b) = if self.plant.is_some() {
+                let p = &s.plant_out[j * n_p..(j + 1) * n_p];
+                (p[0], &p[1..])
+            } else {
+                (t[1], &t[2..])
+            };
             sontag_into(
-                t[1],
-                &t[2..],
+                a,
+                b,
                 self.u_bar,
                 self.saturate,
                 &mut u[j * self.m..(j + 1) * self.m],
@@ -442,6 +517,8 @@ pub struct LaneScratch {
     z: Vec<f64>,
     terms: Vec<f64>,
     out: Vec<f64>,
+    plant: Vec<f64>,
+    plant_out: Vec<f64>,
 }
 
 /// Scratch buffers of [`ControllerTapes`].
@@ -451,6 +528,8 @@ pub struct TapeScratch {
     z: Vec<f64>,
     terms: Vec<f64>,
     out: Vec<f64>,
+    plant: Vec<f64>,
+    plant_out: Vec<f64>,
 }
 
 /// Sontag's formula (stable form) or, with `saturate`, Lin–Sontag's bounded

@@ -70,52 +70,122 @@ impl PlantIr {
     }
 }
 
-/// The deployed feedback law `u = k(a, b)`.
+/// The deployed feedback law `u = k(a, b)`: a formula (Sontag's or
+/// Lin–Sontag's) and where its inputs `a, b` come from.
+///
+/// * The lifted-model laws (`sontag`, `lin-sontag`, the paper's controller):
+///   `a = ∇V·A z`, `b_i = ∇V·(Q_i z + q_i)` at `z = Φ(x)`, the decrease that
+///   the learned bilinear model predicts.
+/// * The plant laws (`plant-sontag`, `plant-lin-sontag`, only when f and g
+///   are known): `a = ∇ₓW·f(x)`, `b_i = ∇ₓW·g_i(x)` with `W = V∘Φ`, the
+///   true Lie derivatives of the learned CLF. Then `Ẇ = a + b·k(a, b)` exactly,
+///   so the formula's own property gives the decrease: `Ẇ < 0` wherever
+///   `a < ū‖b‖₂` (Lin–Sontag; also where `a < 0`) or wherever `a < 0` or
+///   `b ≠ 0` (Sontag). The closed-loop condition becomes "W is a CLF of the
+///   plant with inputs within ū", independent of the lifted model's error
+///   (docs/closed-loop.md, "The plant laws").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Hash)]
 pub enum ControlLaw {
-    /// Sontag's universal formula (unbounded).
+    /// Sontag's universal formula (unbounded) on the lifted model's a, b.
     #[serde(rename = "sontag")]
     Sontag,
-    /// Lin–Sontag's bounded formula, `‖u‖₂ < ū` where `a < ū‖b‖₂`, then
-    /// projected onto the ball `‖u‖₂ ≤ ū`.
+    /// Lin–Sontag's bounded formula on the lifted model's a, b: `‖u‖₂ < ū`
+    /// where `a < ū‖b‖₂`, then projected onto the ball `‖u‖₂ ≤ ū`.
     #[serde(rename = "lin-sontag")]
     LinSontag,
+    /// Sontag's universal formula on the plant's `∇ₓW·f`, `∇ₓW·G`.
+    #[serde(rename = "plant-sontag")]
+    PlantSontag,
+    /// Lin–Sontag's bounded formula on the plant's `∇ₓW·f`, `∇ₓW·G`.
+    #[serde(rename = "plant-lin-sontag")]
+    PlantLinSontag,
 }
 
 impl ControlLaw {
+    /// Every law, in the order the CLI lists them.
+    pub const ALL: [ControlLaw; 4] = [
+        ControlLaw::PlantLinSontag,
+        ControlLaw::LinSontag,
+        ControlLaw::PlantSontag,
+        ControlLaw::Sontag,
+    ];
+
     /// The name used in certificates and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             ControlLaw::Sontag => "sontag",
             ControlLaw::LinSontag => "lin-sontag",
+            ControlLaw::PlantSontag => "plant-sontag",
+            ControlLaw::PlantLinSontag => "plant-lin-sontag",
         }
     }
 
     /// The law from its name.
     pub fn from_name(s: &str) -> Option<Self> {
-        match s {
-            "sontag" => Some(ControlLaw::Sontag),
-            "lin-sontag" => Some(ControlLaw::LinSontag),
-            _ => None,
-        }
+        Self::ALL.into_iter().find(|l| l.name() == s)
+    }
+
+    /// The names of every law, comma-separated (for error messages).
+    pub fn names() -> String {
+        Self::ALL.map(ControlLaw::name).join(", ")
     }
 
     /// The law in words.
     pub fn describe(self) -> &'static str {
         match self {
-            ControlLaw::Sontag => "Sontag's universal formula (unbounded)",
-            ControlLaw::LinSontag => "Lin–Sontag's bounded formula (‖u‖₂ < ū)",
+            ControlLaw::Sontag => "Sontag's universal formula (unbounded) on the lifted model",
+            ControlLaw::LinSontag => "Lin–Sontag's bounded formula (‖u‖₂ < ū) on the lifted model",
+            ControlLaw::PlantSontag => {
+                "Sontag's universal formula (unbounded) on the plant's ∇W·f, ∇W·G"
+            }
+            ControlLaw::PlantLinSontag => {
+                "Lin–Sontag's bounded formula (‖u‖₂ < ū) on the plant's ∇W·f, ∇W·G"
+            }
         }
     }
 
-    /// Whether the law needs the lifted decrease `a < ū‖b‖₂` to equal its IR
-    /// form: the runtime projects Lin–Sontag's output onto `‖u‖ ≤ ū`, and the
+    /// The bounded formula (Lin–Sontag): the runtime projects its output
+    /// onto `‖u‖₂ ≤ ū`.
+    pub fn bounded(self) -> bool {
+        match self {
+            ControlLaw::Sontag | ControlLaw::PlantSontag => false,
+            ControlLaw::LinSontag | ControlLaw::PlantLinSontag => true,
+        }
+    }
+
+    /// Whether the law's `a, b` are the plant's Lie derivatives of W (it then
+    /// needs f and g, and the decrease disjuncts imply `Ẇ < 0`).
+    pub fn on_plant(self) -> bool {
+        match self {
+            ControlLaw::Sontag | ControlLaw::LinSontag => false,
+            ControlLaw::PlantSontag | ControlLaw::PlantLinSontag => true,
+        }
+    }
+
+    /// The same formula on the plant (`true`) or on the lifted model.
+    pub fn with_plant(self, on_plant: bool) -> Self {
+        match (self.bounded(), on_plant) {
+            (false, false) => ControlLaw::Sontag,
+            (true, false) => ControlLaw::LinSontag,
+            (false, true) => ControlLaw::PlantSontag,
+            (true, true) => ControlLaw::PlantLinSontag,
+        }
+    }
+
+    /// Whether a box needs one of the decrease disjuncts `a < 0`,
+    /// `a² − ū² s < 0`, `a − ū‖b‖₂ < 0` (of the law's a, b) besides `Ẇ < 0`:
+    /// the runtime projects Lin–Sontag's output onto `‖u‖ ≤ ū`, and the
     /// projection is the identity exactly where `a ≤ ū‖b‖₂`.
     pub fn needs_lifted_decrease(self) -> bool {
-        match self {
-            ControlLaw::Sontag => false,
-            ControlLaw::LinSontag => true,
-        }
+        self.bounded()
+    }
+
+    /// Whether one decrease disjunct alone proves `Ẇ < 0` (the plant laws,
+    /// where `Ẇ = a + b·k(a, b)` exactly: Lin–Sontag gives `Ẇ < 0` wherever
+    /// `a < ū‖b‖₂`, Sontag wherever `a < 0` or `b ≠ 0`, and each disjunct
+    /// implies both; docs/closed-loop.md).
+    pub fn decrease_implies_wdot(self) -> bool {
+        self.on_plant()
     }
 
     /// The inputs `u_i` in the stable and the direct form (see the module
@@ -123,9 +193,10 @@ impl ControlLaw {
     pub fn build_forms(self, g: &mut Graph, a: Id, b: &[Id], u_bar: f64) -> [Vec<Id>; 2] {
         let ub = g.constant(u_bar);
         // the runtime's β: b itself for Sontag, ū b for Lin–Sontag
-        let beta: Vec<Id> = match self {
-            ControlLaw::Sontag => b.to_vec(),
-            ControlLaw::LinSontag => b.iter().map(|&bi| g.mul(ub, bi)).collect(),
+        let beta: Vec<Id> = if self.bounded() {
+            b.iter().map(|&bi| g.mul(ub, bi)).collect()
+        } else {
+            b.to_vec()
         };
         let sq: Vec<Id> = beta.iter().map(|&x| g.mul(x, x)).collect();
         let s = g.sum(&sq);
@@ -135,21 +206,21 @@ impl ControlLaw {
         let r = g.sqrt(rr);
         let r_minus_a = g.sub(r, a);
         let a_plus_r = g.add(a, r);
-        let (den_stable, den_direct) = match self {
-            ControlLaw::Sontag => (r_minus_a, s),
-            ControlLaw::LinSontag => {
-                let one = g.constant(1.0);
-                let one_s = g.add(one, s);
-                let sq1 = g.sqrt(one_s);
-                let d = g.add(one, sq1);
-                (g.mul(r_minus_a, d), g.mul(s, d))
-            }
+        let (den_stable, den_direct) = if self.bounded() {
+            let one = g.constant(1.0);
+            let one_s = g.add(one, s);
+            let sq1 = g.sqrt(one_s);
+            let d = g.add(one, sq1);
+            (g.mul(r_minus_a, d), g.mul(s, d))
+        } else {
+            (r_minus_a, s)
         };
         let k_stable = g.div(s, den_stable);
         let k_direct = g.div(a_plus_r, den_direct);
-        let scale: Vec<Id> = match self {
-            ControlLaw::Sontag => b.to_vec(),
-            ControlLaw::LinSontag => beta.iter().map(|&x| g.mul(ub, x)).collect(),
+        let scale: Vec<Id> = if self.bounded() {
+            beta.iter().map(|&x| g.mul(ub, x)).collect()
+        } else {
+            b.to_vec()
         };
         let mut forms = [Vec::new(), Vec::new()];
         for (form, k) in forms.iter_mut().zip([k_stable, k_direct]) {
@@ -187,7 +258,8 @@ pub const CL_NEG_W: usize = 1;
 pub const CL_WDOT_STABLE: usize = 2;
 /// Index of `Ẇ` with the controller in the direct form (proved `< 0`).
 pub const CL_WDOT_DIRECT: usize = 3;
-/// Index of the lifted `a` (the disjunct `a < 0`).
+/// Index of the law's `a` (the disjunct `a < 0`): the lifted model's `a`,
+/// or the plant's `∇ₓW·f` under a plant law. Likewise for the next two.
 pub const CL_LIFT_A: usize = 4;
 /// Index of the lifted `a² − ū² s` (the disjunct `a² − ū² s < 0`).
 pub const CL_LIFT_SQ: usize = 5;
@@ -215,6 +287,10 @@ pub struct ClosedLoopIr {
     pub x: Vec<Id>,
     /// `∂W/∂x_j`.
     pub grad_w: Vec<Id>,
+    /// The plant's `α = ∇ₓW·f` (the law's `a` under a plant law).
+    pub alpha: Id,
+    /// The plant's `β_i = ∇ₓW·g_i` (the law's `b` under a plant law).
+    pub beta: Vec<Id>,
     /// The controller `k(x)` in the stable and the direct form.
     pub control: [Vec<Id>; 2],
     /// The roots, indexed by the `CL_*` constants.
@@ -309,7 +385,13 @@ impl ClosedLoopIr {
         // α = ∇W·f, β_i = ∇W·g_i
         let alpha = g.dot(&grad_w, &f);
         let beta: Vec<Id> = cols.iter().map(|c| g.dot(&grad_w, c)).collect();
-        let control = law.build_forms(&mut g, a, b, u_bar);
+        // the law's inputs: the lifted model's a, b, or the plant's α, β
+        let (law_a, law_b) = if law.on_plant() {
+            (alpha, beta.clone())
+        } else {
+            (a, b.to_vec())
+        };
+        let control = law.build_forms(&mut g, law_a, &law_b, u_bar);
         let mut wdot = [w, w];
         for (k, form) in control.iter().enumerate() {
             let mut terms = vec![alpha];
@@ -319,13 +401,15 @@ impl ClosedLoopIr {
             wdot[k] = g.sum(&terms);
         }
         let neg_w = g.neg(w);
-        let [sq, norm] = lifted_decrease(&mut g, a, b, u_bar);
+        let [sq, norm] = lifted_decrease(&mut g, law_a, &law_b, u_bar);
         ClosedLoopIr {
             graph: g,
             x,
             grad_w,
+            alpha,
+            beta,
             control,
-            roots: [w, neg_w, wdot[0], wdot[1], a, sq, norm],
+            roots: [w, neg_w, wdot[0], wdot[1], law_a, sq, norm],
             law,
         }
     }

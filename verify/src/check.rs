@@ -593,7 +593,7 @@ fn check_cl_leaf(
         }
         ClLeafStatus::Proved(p) => {
             let pos = e.iv[CL_NEG_W].hi < 0.0;
-            let dec = e.iv[p.form.root()].hi < 0.0;
+            let dec = cond.decrease_holds(p.form, |k| e.iv[k].hi);
             let lifted = cond.lifted_holds(|k| e.iv[k].hi);
             if pos && dec && lifted {
                 rep.proved_ok += 1;

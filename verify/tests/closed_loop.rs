@@ -311,3 +311,80 @@ fn a_cancelled_closed_loop_search_certifies_nothing() {
     assert_eq!(back, cl);
     assert!(!verify::check::check_closed_loop(&cl, &m, &p).confirmed);
 }
+
+/// The plant law on a wrong model: the lifted model says ẋ = −x with no
+/// input (`a = −2z²`, `b = 0`), the plant is ẋ = x + u. The model's law gives
+/// u = 0 and is refuted; the plant law applies Lin–Sontag to `a = 2x²`,
+/// `b = 2x`, whose decrease `a < ū|b|` holds exactly for `|x| < ū`: with
+/// ū = 1 the certified level approaches ū² = 1 from below and never reaches it.
+#[test]
+fn plant_law_certifies_what_the_plant_allows_on_a_wrong_model() {
+    let m = scalar_model(1.0, -1.0, 0.0, 2.0, 1.0, 0.05);
+    let p = plant(&["x"], &["x"], &[&["1"]]);
+    let model_law = run(&m, &p, ControlLaw::LinSontag, |_| {});
+    assert_eq!(
+        model_law.verdict,
+        RoaVerdict::Counterexample,
+        "{model_law:?}"
+    );
+    let res = run(&m, &p, ControlLaw::PlantLinSontag, |c| c.rel_tol = 1e-3);
+    assert_eq!(res.verdict, RoaVerdict::Proved, "{res:?}");
+    let c = res.c.expect("a level");
+    assert!(c < 1.0, "c = {c} must stay below the true level 1");
+    assert!(c > 0.98, "c = {c} should approach 1");
+    // the decrease was proved through a disjunct alone, and the counterexamples lie at |x| ≥ ū
+    let proved = res
+        .leaves
+        .iter()
+        .filter(|l| matches!(l.status, ClLeafStatus::Proved(p) if p.form == verify::closed_loop::ClForm::Implied))
+        .count();
+    assert!(proved > 0);
+    assert!(res
+        .counterexamples
+        .iter()
+        .all(|cx| cx.x[0].abs() >= 1.0 - 1e-9));
+    assert!(!res.counterexamples.is_empty());
+    // independent f64 check of the deployed law inside Ω_c: Ẇ = 2x(x + u) < 0
+    let cl = ClosedLoopConditions::build(&m, &p, ControlLaw::PlantLinSontag).unwrap();
+    for k in 0..2000 {
+        let x = -2.0 + 4.0 * (k as f64 + 0.5) / 2000.0;
+        if x * x <= c && x.abs() >= 0.05 {
+            let u = cl.control(&[x])[0];
+            assert!(u.abs() <= 1.0 + 1e-12, "x = {x}: |u| = {}", u.abs());
+            assert!(2.0 * x * (x + u) < 0.0, "x = {x}: u = {u}");
+        }
+    }
+}
+
+/// The unbounded plant law on ẋ = −x + x³ (no input): `a = 2x(x³ − x)`,
+/// `b = 0`, so the decrease holds exactly for `0 < |x| < 1`, as for the model
+/// law on the matching model: c approaches 1 from below.
+#[test]
+fn plant_sontag_cubic_basin() {
+    let m = scalar_model(1.0, 5.0, 3.0, 2.0, 1.0, 0.05);
+    let p = plant(&["x"], &["-x + x^3"], &[&["0"]]);
+    let res = run(&m, &p, ControlLaw::PlantSontag, |c| c.rel_tol = 1e-3);
+    assert_eq!(res.verdict, RoaVerdict::Proved, "{res:?}");
+    let c = res.c.unwrap();
+    assert!(c < 1.0 && c >= 0.99, "c = {c}");
+}
+
+/// A plant-law certificate is confirmed by the checker under its own law and
+/// rejected when its law is relabelled as the lifted model's (whose `Ẇ` is
+/// not implied by the plant's decrease).
+#[test]
+fn plant_law_certificate_is_checked_under_its_law() {
+    use verify::check::check_closed_loop;
+    use verify::closed_loop::ClosedLoopCertificate;
+    let m = scalar_model(1.0, -1.0, 0.0, 2.0, 1.0, 0.05);
+    let p = plant(&["x"], &["x"], &[&["1"]]);
+    let res = run(&m, &p, ControlLaw::PlantLinSontag, |_| {});
+    let region = Region::from_model(&m);
+    let cert = ClosedLoopCertificate::new(&res, ControlLaw::PlantLinSontag, &region, 1.0, 1000);
+    let ok = check_closed_loop(&cert, &m, &p);
+    assert!(ok.confirmed, "{:?}", ok.problems);
+    assert!(ok.proved_ok > 0);
+    let mut relabelled = cert.clone();
+    relabelled.law = ControlLaw::LinSontag;
+    assert!(!check_closed_loop(&relabelled, &m, &p).confirmed);
+}

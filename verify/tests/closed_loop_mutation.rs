@@ -162,8 +162,10 @@ fn w_of(m: &ModelFile, x: &[f64]) -> f64 {
     m.clf.eval(&m.encoder.eval(x))
 }
 
-/// Independent `(W, Ẇ)` at x under Lin–Sontag (central differences, h = 1e-6).
-fn reference(m: &ModelFile, p: &Plant, x: &[f64]) -> (f64, f64, f64) {
+/// Independent `(W, Ẇ, a − ū|b|)` at x under Lin–Sontag (central differences,
+/// h = 1e-6), with `a, b` the lifted model's or, for a plant law, the plant's
+/// `∇W·f`, `∇W·g` (the plant's closures).
+fn reference(m: &ModelFile, p: &Plant, x: &[f64], law: ControlLaw) -> (f64, f64, f64) {
     let h = 1e-6;
     let w = w_of(m, x);
     let mut gw = [0.0; 2];
@@ -186,8 +188,17 @@ fn reference(m: &ModelFile, p: &Plant, x: &[f64]) -> (f64, f64, f64) {
     let qm = &m.lifted.q_matrices()[0];
     let qo = &m.lifted.q_offsets()[0];
     let dot = |row: &[f64]| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>();
-    let a: f64 = (0..nz).map(|k| gv[k] * dot(&am[k])).sum();
-    let b: f64 = (0..nz).map(|k| gv[k] * (dot(&qm[k]) + qo[k])).sum();
+    let (a, b) = if law.on_plant() {
+        let f0 = p.deriv(x, 0.0);
+        let f1 = p.deriv(x, 1.0);
+        let a = gw[0] * f0[0] + gw[1] * f0[1];
+        (a, gw[0] * f1[0] + gw[1] * f1[1] - a)
+    } else {
+        (
+            (0..nz).map(|k| gv[k] * dot(&am[k])).sum(),
+            (0..nz).map(|k| gv[k] * (dot(&qm[k]) + qo[k])).sum(),
+        )
+    };
     // Lin–Sontag, written out (m = 1)
     let ub = m.system.u_bar;
     let beta = ub * b;
@@ -210,6 +221,20 @@ fn reference(m: &ModelFile, p: &Plant, x: &[f64]) -> (f64, f64, f64) {
 
 #[test]
 fn no_certified_mutant_violates_inside_its_region() {
+    campaign(ControlLaw::LinSontag, 40, 5);
+}
+
+/// The same campaign with the plant law (Lin–Sontag on the plant's `∇W·f`,
+/// `∇W·g`), whose decrease is proved through `a − ū|b| < 0` alone.
+#[test]
+fn no_certified_mutant_violates_inside_its_region_plant_law() {
+    // model mutations do not change this law's controller, so fewer mutants
+    // are refuted: more of them, and a lower bar for the refuted count
+    campaign(ControlLaw::PlantLinSontag, 80, 3);
+}
+
+/// `count` seeded mutants under `law`; at least 5 certified and `min_refuted` refuted.
+fn campaign(law: ControlLaw, count: usize, min_refuted: usize) {
     let (m0, p0) = base();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     // KOOPCERT_MUTANTS / KOOPCERT_MUTANT_SAMPLES raise the counts for a long campaign
@@ -219,7 +244,7 @@ fn no_certified_mutant_violates_inside_its_region() {
             .and_then(|v| v.parse().ok())
             .unwrap_or(d)
     };
-    let count = env("KOOPCERT_MUTANTS", 40);
+    let count = env("KOOPCERT_MUTANTS", count);
     let samples = env("KOOPCERT_MUTANT_SAMPLES", 20_000);
     let mutants: Vec<(ModelFile, Plant, String)> =
         (0..count).map(|_| mutate(&m0, &p0, &mut rng)).collect();
@@ -227,7 +252,7 @@ fn no_certified_mutant_violates_inside_its_region() {
         .par_iter()
         .enumerate()
         .map(|(k, (m, p, what))| {
-            let cond = ClosedLoopConditions::build(m, &p.ir(), ControlLaw::LinSontag).unwrap();
+            let cond = ClosedLoopConditions::build(m, &p.ir(), law).unwrap();
             let region = Region::from_model(m);
             let mut cfg = RoaConfig::for_region(&region);
             cfg.threads = 1;
@@ -248,7 +273,7 @@ fn no_certified_mutant_violates_inside_its_region() {
                         (0..2).map(|_| srng.random_range(-1.0..1.0)).collect()
                     };
                     let norm = (x[0] * x[0] + x[1] * x[1]).sqrt();
-                    let (w, wdot, lifted) = reference(m, p, &x);
+                    let (w, wdot, lifted) = reference(m, p, &x, law);
                     if w <= c && norm >= m.system.r && (wdot > 1e-7 || w <= 0.0 || lifted > 1e-7) {
                         violated = true;
                     }
@@ -270,7 +295,8 @@ fn no_certified_mutant_violates_inside_its_region() {
         assert!(!r.2, "mutant '{}' certified but violates inside Ω_c", r.0);
     }
     eprintln!(
-        "closed-loop mutants: {} certified, {} refuted, {} unknown of {}, violating-but-certified 0 ({samples} samples each)",
+        "closed-loop mutants ({}): {} certified, {} refuted, {} unknown of {}, violating-but-certified 0 ({samples} samples each)",
+        law.name(),
         proved,
         refuted,
         results.len() - proved - refuted,
@@ -278,7 +304,7 @@ fn no_certified_mutant_violates_inside_its_region() {
     );
     // the test has teeth: both outcomes occur
     assert!(proved >= 5, "{results:?}");
-    assert!(refuted >= 5, "{results:?}");
+    assert!(refuted >= min_refuted, "{results:?}");
 }
 
 /// Tampered closed-loop certificates: every change to the leaves, the level

@@ -392,9 +392,9 @@ impl Trainer {
         let pairs_xn = pxn.iter().map(|x| sc(x)).collect();
         let plant = match &spec.plant {
             Some(p) => Some(Plant::new(p)),
-            None if opts.loss.alpha_plant > 0.0 => {
+            None if opts.loss.alpha_plant > 0.0 || opts.loss.lyap_on_plant => {
                 return Err(LearnError::PlantLoss(format!(
-                    "L_plant needs the plant's f and g, which the spec '{}' does not give",
+                    "L_plant and L_lyap on the plant need the plant's f and g, which the spec '{}' does not give",
                     spec.name
                 )))
             }
@@ -460,12 +460,12 @@ impl Trainer {
     /// Bring the plant tangents of the Lyapunov points up to date when
     /// L_plant is on (they are constants per point, computed once).
     fn fill_plant_tangents(&mut self) -> Result<(), LearnError> {
-        if self.opts.loss.alpha_plant <= 0.0 {
+        if !self.needs_plant_tangents() {
             return Ok(());
         }
         let Some(plant) = &self.plant else {
             return Err(LearnError::PlantLoss(
-                "L_plant needs the plant's f and g, which the spec does not give".into(),
+                "L_plant and L_lyap on the plant need the plant's f and g, which the spec does not give".into(),
             ));
         };
         for x in &self.lyap[self.lyap_plant.len()..] {
@@ -473,6 +473,11 @@ impl Trainer {
                 .push(Self::plant_tangents(plant, &self.scale, x));
         }
         Ok(())
+    }
+
+    /// Whether a loss term reads the plant's tangents (L_plant, or L_lyap on the plant).
+    fn needs_plant_tangents(&self) -> bool {
+        self.opts.loss.alpha_plant > 0.0 || self.opts.loss.lyap_on_plant
     }
 
     /// The points on ∂X used by L_level (scaled states `s ⊙ x`).
@@ -712,7 +717,7 @@ impl Trainer {
         alpha: [f64; 4],
     ) -> (LossTerms, Vec<f64>) {
         let mut batch = self.batch(pairs, lyap);
-        if self.opts.loss.alpha_plant > 0.0 && batch.plant.is_empty() {
+        if self.needs_plant_tangents() && batch.plant.is_empty() {
             // tangents not cached yet (e.g. alpha_plant set by options_mut)
             if let Some(p) = &self.plant {
                 batch.plant = batch
@@ -785,7 +790,7 @@ impl Trainer {
             } else {
                 Vec::new()
             },
-            plant: if self.opts.loss.alpha_plant > 0.0 && self.lyap_plant.len() == self.lyap.len() {
+            plant: if self.needs_plant_tangents() && self.lyap_plant.len() == self.lyap.len() {
                 lyap.iter().map(|&i| self.lyap_plant[i].clone()).collect()
             } else {
                 Vec::new()
@@ -806,6 +811,27 @@ impl Trainer {
         let model_clf = self.export_clf();
         let e0 = self.nets.e0();
         let lp = &self.opts.loss;
+        if lp.lyap_on_plant && self.lyap_plant.len() == self.lyap.len() {
+            // the plant's decrease terms ∇V·J_Φ f̃, ∇V·J_Φ g̃_i (what L_lyap trains)
+            let enc = self.nets.enc.to_mlp(None);
+            let bad = (0..self.lyap.len())
+                .into_par_iter()
+                .filter(|&i| {
+                    let (e, jt) = eval::mlp_jvp(&enc, &self.lyap[i], &self.lyap_plant[i]);
+                    let z: Vec<f64> = if e0.is_empty() {
+                        e
+                    } else {
+                        e.iter().zip(&e0).map(|(a, b)| a - b).collect()
+                    };
+                    let (v, d) = eval::clf_jvp(&model_clf, &z, &jt);
+                    let zz: f64 = z.iter().map(|t| t * t).sum();
+                    let bn = d[1..].iter().map(|t| t * t).sum::<f64>().sqrt();
+                    let cond = d[0] - lp.u_bar * bn + lp.eta * zz;
+                    !(cond < 0.0) || !(v > 0.0)
+                })
+                .count();
+            return bad as f64 / self.lyap.len().max(1) as f64;
+        }
         let flat: Vec<f64> = self.lyap.iter().flatten().copied().collect();
         let zs = self.nets.encode_rows(&flat, &e0);
         let bad: usize = zs

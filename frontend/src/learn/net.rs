@@ -386,6 +386,12 @@ pub struct LossParams {
     /// unchanged; the gradient is no longer the gradient of the total loss
     /// with respect to the encoder weights.
     pub detach_encoder: bool,
+    /// L_lyap on the plant's decrease terms: `a_p = ∇V·J_Φ f̃`,
+    /// `b_p,i = ∇V·J_Φ g̃_i` (the plant's tangents pushed through the
+    /// encoder; with `detach_encoder`, as constants) in place of the lifted
+    /// model's `a, b_i`, so the CLF is trained to be one of the plant (needs
+    /// the batch's plant tangents).
+    pub lyap_on_plant: bool,
 }
 
 /// One later step of every row's L_dyn window: (`u_{k+j}` rows, `x_{k+j+1}` rows).
@@ -879,15 +885,39 @@ fn loss_part(
     let bl = batch.lyap.len();
     let (lyap_t, roa_t) = if part == Part::Lyapunov && bl > 0 {
         let z = lifted_points(&mut ctx, nets, &enc_t, &e0, &batch.lyap, lp.detach_encoder);
-        let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
-        for (i, q) in lifted.q.iter().enumerate() {
-            let mut t = tr2(&z).matmul(ctx.mat_t(q));
-            if let Some(q0) = lifted.q0.get(i) {
-                // Q_i z + q_i
-                t = t + ctx.mat(&vec![q0.clone(); bl], nz);
+        let nk = lifted.q.len() + 1;
+        let tans = if lp.lyap_on_plant && batch.plant.len() == bl && batch.plant[0].len() == nk {
+            // the plant's J_Φ f̃, J_Φ g̃_i by forward mode through the encoder
+            let xm = ctx.mat(&batch.lyap, n);
+            let xtans: Vec<C2> = (0..nk)
+                .map(|k| {
+                    let rows: Vec<Vec<f64>> = batch.plant.iter().map(|p| p[k].clone()).collect();
+                    ctx.mat(&rows, n)
+                })
+                .collect();
+            if lp.detach_encoder {
+                // on a scratch context whose tapes are dropped: constants,
+                // as z is (L_lyap trains the CLF only)
+                let mut scratch = Ctx {
+                    dev: ctx.dev.clone(),
+                    bank: Vec::new(),
+                };
+                mlp_fwd(&mut scratch, &enc_t, &xm, &xtans).1
+            } else {
+                mlp_fwd(&mut ctx, &enc_t, &xm, &xtans).1
             }
-            tans.push(ctx.keep2(t));
-        }
+        } else {
+            let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
+            for (i, q) in lifted.q.iter().enumerate() {
+                let mut t = tr2(&z).matmul(ctx.mat_t(q));
+                if let Some(q0) = lifted.q0.get(i) {
+                    // Q_i z + q_i
+                    t = t + ctx.mat(&vec![q0.clone(); bl], nz);
+                }
+                tans.push(ctx.keep2(t));
+            }
+            tans
+        };
         let (v, d) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &tans);
         let zz = ctx.keep1(row_sum(tr2(&z).square()));
         let mut s = d[1].retaped::<Tp>().square();

@@ -79,6 +79,7 @@ impl TrainOptions {
                 gamma4: l.gamma4,
                 u_bar: spec.u_bar,
                 detach_encoder: true,
+                lyap_on_plant: l.clf_on_plant.unwrap_or(spec.plant.is_some()),
             },
             lyap_uniform: 4000,
             lyap_data: 2000,

@@ -134,6 +134,7 @@ impl Preset {
                 pred: 0.0,
                 level: 0.01,
                 plant: 0.0,
+                clf_on_plant: None,
                 dyn_relative: false,
             },
         }
@@ -201,6 +202,12 @@ pub struct LossWeights {
     /// lifted model's `a, b_i` and the plant's `∇V·J_Φ f̃, ∇V·J_Φ g̃_i` on the
     /// Lyapunov points, relative to the plant's own size.
     pub plant: f64,
+    /// Where L_lyap takes the CLF's decrease terms (`clf_decrease`):
+    /// `Some(true)` = `"plant"`, the plant's `∇V·J_Φ f̃, ∇V·J_Φ g̃_i` (what a
+    /// plant law applies Sontag's formula to); `Some(false)` = `"model"`, the
+    /// lifted model's `a, b_i` (the paper's); `None` = not given: the plant's
+    /// when the run deploys a plant law (the default with f and g), else the model's.
+    pub clf_on_plant: Option<bool>,
     /// `"relative"` weighting of L_dyn and EDMD (`dyn_weight`): pair k gets
     /// `w_k ∝ 1/(‖x̃_k‖² + δ²)` (x̃ the scaled state, δ the excluded radius
     /// r in scaled units), so the one-step error counts relative to the
@@ -225,6 +232,7 @@ impl LossWeights {
             pred: 0.0,
             level: 0.0,
             plant: 0.0,
+            clf_on_plant: None,
             dyn_relative: false,
         }
     }
@@ -280,7 +288,7 @@ const NETWORK_KEYS: [&str; 10] = [
     "clf_origin",
     "input_affine",
 ];
-const LOSS_KEYS: [&str; 11] = [
+const LOSS_KEYS: [&str; 12] = [
     "alpha1",
     "alpha2",
     "alpha3",
@@ -292,6 +300,7 @@ const LOSS_KEYS: [&str; 11] = [
     "alpha_pred",
     "alpha_level",
     "alpha_plant",
+    "clf_decrease",
 ];
 const TRAINING_KEYS: [&str; 8] = [
     "epochs",
@@ -412,6 +421,19 @@ pub(super) fn read_loss(
             let field = format!("loss.{}", k.get_ref());
             if k.get_ref() == "dyn_steps" {
                 loss.dyn_steps = rd.positive_usize(v, &field)?;
+                continue;
+            }
+            if k.get_ref() == "clf_decrease" {
+                let on_plant = rd.choice(v, &field, &[("model", false), ("plant", true)])?;
+                if on_plant && !has_plant {
+                    return Err(rd.err(
+                        v.span().start,
+                        &field,
+                        "\"plant\" takes the CLF's decrease from the plant's f and g, which \
+                         this data-only spec does not give: use \"model\"",
+                    ));
+                }
+                loss.clf_on_plant = Some(on_plant);
                 continue;
             }
             if k.get_ref() == "dyn_weight" {

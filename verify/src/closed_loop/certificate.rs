@@ -92,10 +92,17 @@ impl ClosedLoopCertificate {
 
 /// The closed-loop claim in words.
 pub fn closed_loop_claim(law: ControlLaw, c: Option<f64>, c_r: f64, r: f64, u_bar: f64) -> String {
-    let bound = match law {
-        ControlLaw::LinSontag => format!(", |u|_2 < ubar = {u_bar} on Omega_c \\ B_r"),
-        ControlLaw::Sontag => String::new(),
+    let mut bound = if law.bounded() {
+        format!(", |u|_2 < ubar = {u_bar} on Omega_c \\ B_r")
+    } else {
+        String::new()
     };
+    if law.on_plant() {
+        bound.push_str(
+            "; k applies the formula to the plant's own a = grad W . f and b = grad W . G, so \
+             dW/dt < 0 is proved through a < ubar |b|_2 (or a < 0), which implies it exactly",
+        );
+    }
     match c {
         Some(c) => format!(
             "for the true plant xdot = f(x) + G(x) k(x) in continuous time, with W = V(Phi(x)) \

@@ -150,14 +150,28 @@ impl ClosedLoopConditions {
         meet(nat, aff[0])
     }
 
-    /// The lifted decrease `a < ū‖b‖₂` from upper bounds of the closed-loop
-    /// roots (any of its three disjuncts below 0); always true for laws that do
-    /// not need it. With Lin–Sontag it makes the runtime's projection the identity.
+    /// The decrease `a < ū‖b‖₂` of the law's a, b from upper bounds of the
+    /// closed-loop roots (any of its three disjuncts below 0); always true for
+    /// laws that do not need it. With Lin–Sontag it makes the runtime's
+    /// projection the identity.
     pub fn lifted_holds(&self, upper: impl Fn(usize) -> f64) -> bool {
-        !self.law.needs_lifted_decrease()
-            || [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
-                .into_iter()
-                .any(|k| upper(k) < 0.0)
+        !self.law.needs_lifted_decrease() || self.disjunct_holds(&upper)
+    }
+
+    /// Whether one of the three decrease disjuncts has an upper bound below 0.
+    pub fn disjunct_holds(&self, upper: impl Fn(usize) -> f64) -> bool {
+        [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+            .into_iter()
+            .any(|k| upper(k) < 0.0)
+    }
+
+    /// `Ẇ < 0` on a box by the proof's form: the form's enclosure, or under
+    /// a plant law ([`ClForm::Implied`]) a decrease disjunct.
+    pub fn decrease_holds(&self, form: ClForm, upper: impl Fn(usize) -> f64) -> bool {
+        match form.root() {
+            Some(k) => upper(k) < 0.0,
+            None => self.law.decrease_implies_wdot() && self.disjunct_holds(&upper),
+        }
     }
 
     /// Re-check a failure at a point by interval evaluation there: returns
@@ -175,7 +189,14 @@ impl ClosedLoopConditions {
         } else {
             None
         };
-        let dec_sure = self.lifted_holds(|k| pe[k].hi) && form.is_some_and(|k| pe[k].lo >= 0.0);
+        let dec_sure = if self.law.on_plant() && self.law.bounded() {
+            // a − ū‖b‖ ≥ 0 on the plant's own a, b: every input with
+            // ‖u‖ ≤ ū (the deployed one is projected into that ball) gives
+            // Ẇ = a + b·u ≥ a − ū‖b‖ ≥ 0 (Cauchy–Schwarz)
+            pe[CL_LIFT_NORM].lo >= 0.0
+        } else {
+            self.lifted_holds(|k| pe[k].hi) && form.is_some_and(|k| pe[k].lo >= 0.0)
+        };
         (pos_sure, dec_sure, pe[CL_W].hi)
     }
 
@@ -198,14 +219,32 @@ impl ClosedLoopConditions {
             None
         };
         let lifted_ok = !self.law.needs_lifted_decrease() || lifted.is_some();
+        if pos && self.law.decrease_implies_wdot() {
+            // the first disjunct below 0 proves Ẇ < 0 by itself
+            let implied = [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+                .into_iter()
+                .find(|&k| e.iv[k].hi < 0.0);
+            if let Some(k) = implied {
+                return Some(ClProof {
+                    pos: e.arg[CL_NEG_W],
+                    form: ClForm::Implied,
+                    dec_arg: e.arg[k],
+                    dec_upper: e.iv[k].hi,
+                    lifted: Some((LiftedDisjunct::of_root(k), e.arg[k])),
+                });
+            }
+        }
         match (pos, form, lifted_ok) {
-            (true, Some(form), true) => Some(ClProof {
-                pos: e.arg[CL_NEG_W],
-                form,
-                dec_arg: e.arg[form.root()],
-                dec_upper: e.iv[form.root()].hi,
-                lifted,
-            }),
+            (true, Some(form), true) => {
+                let root = form.root().unwrap_or(CL_LIFT_A);
+                Some(ClProof {
+                    pos: e.arg[CL_NEG_W],
+                    form,
+                    dec_arg: e.arg[root],
+                    dec_upper: e.iv[root].hi,
+                    lifted,
+                })
+            }
             _ => None,
         }
     }

@@ -12,14 +12,21 @@ pub enum ClForm {
     /// `(a + r)/(s d)`.
     #[serde(rename = "direct")]
     Direct,
+    /// No form: under a plant law the decrease disjunct that holds on the
+    /// box implies `Ẇ < 0` (Sontag's and Lin–Sontag's property on the
+    /// plant's own `a, b`; docs/closed-loop.md, "The plant laws").
+    #[serde(rename = "implied")]
+    Implied,
 }
 
 impl ClForm {
-    /// The root index of `Ẇ` in this form.
-    pub fn root(self) -> usize {
+    /// The root index of `Ẇ` in this form (`None` for [`ClForm::Implied`],
+    /// whose argument is the disjunct's).
+    pub fn root(self) -> Option<usize> {
         match self {
-            ClForm::Stable => CL_WDOT_STABLE,
-            ClForm::Direct => CL_WDOT_DIRECT,
+            ClForm::Stable => Some(CL_WDOT_STABLE),
+            ClForm::Direct => Some(CL_WDOT_DIRECT),
+            ClForm::Implied => None,
         }
     }
 }
