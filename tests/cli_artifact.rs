@@ -28,10 +28,11 @@ fn run(cmd: &mut Command) -> (bool, String) {
     (out.status.success(), text)
 }
 
-/// The model's artifact as `koopcert verify` (default law Lin–Sontag) builds it.
+/// The model's artifact as `koopcert verify` builds it by default for a spec
+/// with f and g (Lin–Sontag on the plant's ∇W·f, ∇W·G, what `run` ships).
 fn artifact(model: &symbolic::nn::ModelFile) -> CompiledArtifact {
     let spec = frontend::closed_loop::spec_of_model(model).unwrap();
-    CompiledArtifact::build(model, spec.plant.as_ref(), ControlLaw::LinSontag).unwrap()
+    CompiledArtifact::build(model, spec.plant.as_ref(), ControlLaw::PlantLinSontag).unwrap()
 }
 
 #[test]
@@ -48,12 +49,17 @@ fn shipped_and_proved_expressions_come_from_the_hashed_artifact() {
     let (ok, text) = run(koopcert()
         .arg("emit")
         .arg(fixture())
-        .arg("--saturate")
+        .args(["--law", "plant-lin-sontag"])
         .arg("--out")
         .arg(&crate_dir));
     assert!(ok, "{text}");
 
     let cert = verify::certificate::read_certificate(&cert_dir).unwrap();
+    assert_eq!(
+        cert.closed_loop.as_ref().map(|c| c.law),
+        Some(ControlLaw::PlantLinSontag),
+        "verify's default law with f and g"
+    );
     let (model, _) = koopcert_io::load_model(&cert_dir.join(&cert.model_file)).unwrap();
     let art = artifact(&model);
     let recorded = cert

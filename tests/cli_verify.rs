@@ -251,7 +251,8 @@ fn run_writes_data_model_and_certificate() {
     // the exit status follows the headline: the closed-loop certificate on the plant
     assert_eq!(j["closed_loop"]["verdict"], expected);
     assert!(["proved", "counterexample", "unknown"].contains(&j["verdict"].as_str().unwrap()));
-    assert_eq!(j["closed_loop"]["law"], "lin-sontag");
+    // the default law with f and g: Lin–Sontag on the plant's ∇W·f, ∇W·G
+    assert_eq!(j["closed_loop"]["law"], "plant-lin-sontag");
     assert!(String::from_utf8_lossy(&out.stderr).contains("round  0"));
     assert!(String::from_utf8_lossy(&out.stderr).contains("closed loop:"));
     let out = koopcert()

@@ -23,6 +23,8 @@ fn tiny_spec_affine(kind: ClfKind, zero_bias: bool, affine: bool) -> SystemSpec 
     s.network.clf_origin = ClfOrigin::Free;
     // L_level off unless a test turns it on (the preset's 0.01 would enter every total)
     s.loss.level = 0.0;
+    // L_lyap on the lifted model's a, b (the plant's is tests/learn_plant_loss.rs)
+    s.loss.clf_on_plant = Some(false);
     s.network.clf_hidden = vec![3];
     s.network.clf_rows = 2;
     s

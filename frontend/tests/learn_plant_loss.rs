@@ -22,6 +22,7 @@ fn tiny_spec(origin: ClfOrigin) -> SystemSpec {
     s.network.clf_rows = 2;
     s.loss.level = 0.0;
     s.loss.plant = 0.5;
+    s.loss.clf_on_plant = Some(false);
     // a box with unequal sides, so the learner's scale s ≠ 1 is exercised
     s.x_lb = vec![-2.0, -0.5];
     s.x_ub = vec![2.0, 0.5];
@@ -203,4 +204,81 @@ fn alpha_plant_key() {
     // 0 is fine without a plant
     let text = format!("{DATA_ONLY}\n[loss]\nalpha_plant = 0\n");
     assert!(SystemSpec::from_toml_str(&text, "x.toml").is_ok());
+}
+
+/// `[loss] clf_decrease = "plant"`: L_lyap on the plant's decrease terms
+/// equals `mean relu(a_p − ū|b_p| + η‖z‖²)` with `a_p`, `b_p` from central
+/// finite differences of W along f̃ and g̃ (no forward mode), and the
+/// training violation check counts the same condition.
+#[test]
+fn lyap_on_plant_matches_finite_differences_of_w() {
+    for origin in [ClfOrigin::Free, ClfOrigin::Riccati] {
+        let mut spec = tiny_spec(origin);
+        spec.loss.plant = 0.0;
+        spec.loss.clf_on_plant = Some(true);
+        // a small input bound, so that some points violate and others do not
+        spec.u_bar = 0.05;
+        let plant = Plant::new(spec.plant.as_ref().unwrap());
+        let mut t = tiny_trainer(&spec, 9);
+        assert!(t.options().loss.lyap_on_plant);
+        let pts = vec![
+            vec![1.3, -0.4],
+            vec![-0.7, 0.3],
+            vec![1.8, 0.45],
+            vec![-1.9, -0.1],
+            vec![0.4, 0.2],
+            vec![-1.2, 0.4],
+        ];
+        let first = t.lyapunov_points();
+        t.add_lyapunov_points(&pts);
+        let idx: Vec<usize> = (first..first + pts.len()).collect();
+        let (terms, _) = t.loss_and_gradient(&[], &idx, [0.0, 0.0, 1.0, 0.0]);
+        let lp = t.options().loss;
+        let model = t.model_file();
+        let s = &model.encoder.input_scale;
+        let h = 1e-5;
+        let mut reference = 0.0;
+        let mut positive = 0;
+        for x in &pts {
+            let xs: Vec<f64> = x.iter().zip(s).map(|(a, b)| a * b).collect();
+            let (e, _) = eval::mlp_jvp(&model.encoder.net, &xs, &[]);
+            let (e0, _) = eval::mlp_jvp(&model.encoder.net, &[0.0, 0.0], &[]);
+            let z: Vec<f64> = e.iter().zip(&e0).map(|(a, b)| a - b).collect();
+            let f = plant.deriv(x, &[0.0]);
+            let g: Vec<f64> = plant
+                .deriv(x, &[1.0])
+                .iter()
+                .zip(&f)
+                .map(|(u, v)| u - v)
+                .collect();
+            let dir = |v: &[f64]| -> f64 {
+                let step = |sgn: f64| -> Vec<f64> {
+                    xs.iter()
+                        .zip(v.iter().zip(s))
+                        .map(|(x, (v, s))| x + sgn * h * v * s)
+                        .collect()
+                };
+                (w_of(&model, &step(1.0)) - w_of(&model, &step(-1.0))) / (2.0 * h)
+            };
+            let (ap, bp) = (dir(&f), dir(&g));
+            let zz: f64 = z.iter().map(|v| v * v).sum();
+            let viol = ap - lp.u_bar * (bp * bp + 1e-12).sqrt() + lp.eta * zz;
+            if viol > 0.0 {
+                positive += 1;
+            }
+            reference += viol.max(0.0);
+        }
+        reference /= pts.len() as f64;
+        assert!(
+            positive > 0 && positive < pts.len(),
+            "{origin:?}: {positive} of {} points violate; the test needs both kinds",
+            pts.len()
+        );
+        let rel = (terms.lyap - reference).abs() / reference;
+        assert!(
+            rel < 1e-6,
+            "{origin:?}: L_lyap {} vs finite differences {reference} (rel {rel:e})",
+            terms.lyap
+        );
+    }
 }

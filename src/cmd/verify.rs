@@ -46,9 +46,12 @@ pub struct Args {
     /// Per-query timeout of an external solver, seconds.
     #[arg(long, default_value_t = 60.0)]
     pub solver_timeout: f64,
-    /// The deployed law of the closed-loop certificate: `lin-sontag` (bounded) or `sontag`.
-    #[arg(long, default_value = "lin-sontag")]
-    pub law: String,
+    /// The deployed law of the closed-loop certificate: `plant-lin-sontag`,
+    /// `lin-sontag`, `plant-sontag` or `sontag` (docs/closed-loop.md).
+    /// Default: `plant-lin-sontag` when the model's spec gives f and g (what
+    /// `koopcert run` ships), else `lin-sontag`.
+    #[arg(long)]
+    pub law: Option<String>,
     /// Measure the prover (boxes/s, time to the verdict) with 1 and 2 threads; writes nothing.
     #[arg(long)]
     pub bench: bool,
@@ -306,8 +309,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(kind) => Some(verify::solver::Solver::detect(kind)?),
         None => None,
     };
-    let law = symbolic::plant::ControlLaw::from_name(&args.law)
-        .with_context(|| format!("--law: unknown law '{}' (lin-sontag, sontag)", args.law))?;
+    let plant_known = frontend::closed_loop::spec_of_model(&model)
+        .map(|s| s.plant.is_some())
+        .unwrap_or(false);
+    let law = super::run::choose_law(args.law.as_deref(), plant_known)?;
     let (res, cert) = verify_model(
         &model,
         &bytes,
