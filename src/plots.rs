@@ -504,7 +504,7 @@ const NOT_LOSSES: [&str; 2] = ["edmd_condition", "edmd_rank"];
 pub fn training_curves(
     stem: &Path,
     title: &str,
-    history: &[symbolic::nn::EpochRecord],
+    history: &[symbolic::model::EpochRecord],
 ) -> anyhow::Result<Vec<PathBuf>> {
     let mut names: Vec<String> = history
         .iter()

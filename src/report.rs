@@ -12,7 +12,7 @@ use frontend::closed_loop::{
 };
 use frontend::evidence::DataEvidence;
 use frontend::sim::Plant;
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 
 /// Random initial states over X in the run report (issue 6 asks for 1000).
 pub const DEFAULT_REPORT_SAMPLES: usize = 1000;
@@ -154,7 +154,7 @@ pub type ReportOutcome = (Option<frontend::diagnosis::Diagnosis>, Vec<(String, f
 #[allow(clippy::too_many_arguments)]
 pub fn closed_loop_figures(
     dir: &Path,
-    model: &ModelFile,
+    model: &Model,
     ctrl: &Controller,
     runs: &[Run],
     r_goal: f64,
@@ -275,7 +275,7 @@ struct ClosedLoopPart {
 /// parts (closed loop, figures, the whole report) for `timings.json`.
 pub fn write_run_artifacts(
     dir: &Path,
-    model: &ModelFile,
+    model: &Model,
     controller: Option<&symbolic::controller::ControllerIr>,
     cert: Option<(&Path, &serde_json::Value)>,
     samples: usize,
@@ -597,7 +597,7 @@ pub fn write_run_artifacts(
 /// is proved. `None` when the headline is proved with no counterexample on
 /// record, or there is no certificate.
 fn run_diagnosis(
-    model: &ModelFile,
+    model: &Model,
     controller: Option<&symbolic::controller::ControllerIr>,
     spec: &frontend::spec::SystemSpec,
     cert: Option<(&Path, &serde_json::Value)>,
@@ -958,7 +958,7 @@ pub fn simulate_closed_loop(
 /// The figures of `koopcert simulate --plots DIR` (when `plots` is given).
 fn write_sim_figures(
     plots: Option<&Path>,
-    model: &ModelFile,
+    model: &Model,
     ctrl: &Controller,
     runs: &[Run],
     r_goal: f64,
@@ -1007,7 +1007,7 @@ mod tests {
         // the summary must agree with the spec it records
         m.system = frontend::spec::builtin("pendulum").unwrap().summary();
         m.history = (0..5)
-            .map(|e| symbolic::nn::EpochRecord {
+            .map(|e| symbolic::model::EpochRecord {
                 epoch: e,
                 losses: [("total".to_string(), 1.0 / (e + 1) as f64)]
                     .into_iter()

@@ -29,7 +29,7 @@ fn run(cmd: &mut Command) -> (bool, String) {
 }
 
 /// The model's artifact as `koopcert verify` (default law Lin–Sontag) builds it.
-fn artifact(model: &symbolic::nn::ModelFile) -> CompiledArtifact {
+fn artifact(model: &symbolic::model::Model) -> CompiledArtifact {
     let spec = frontend::closed_loop::spec_of_model(model).unwrap();
     CompiledArtifact::build(model, spec.plant.as_ref(), ControlLaw::LinSontag).unwrap()
 }

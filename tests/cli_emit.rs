@@ -19,7 +19,7 @@ fn koopcert(args: &[&str]) -> (bool, String) {
     )
 }
 
-fn pendulum_model() -> symbolic::nn::ModelFile {
+fn pendulum_model() -> symbolic::model::Model {
     let mut m = synthetic_model(&benchmark_sized_specs()[0]);
     m.system.spec_toml = frontend::spec::builtin_source("pendulum")
         .expect("builtin pendulum")
@@ -31,9 +31,13 @@ fn pendulum_model() -> symbolic::nn::ModelFile {
     m
 }
 
-fn write_model(dir: &Path, m: &symbolic::nn::ModelFile) -> std::path::PathBuf {
+fn write_model(dir: &Path, m: &symbolic::model::Model) -> std::path::PathBuf {
     let p = dir.join("model.json");
-    std::fs::write(&p, serde_json::to_string(m).unwrap()).unwrap();
+    std::fs::write(
+        &p,
+        serde_json::to_string(&koopcert_io::model::ModelFile::from(m)).unwrap(),
+    )
+    .unwrap();
     p
 }
 
@@ -221,7 +225,11 @@ fn evil_model_name_cannot_rewrite_the_generated_cargo_toml() {
             assert!(m.system.spec_toml.contains("build.rs"));
         }
         let evil = tmp.path().join("evil.json");
-        std::fs::write(&evil, serde_json::to_string(&m).unwrap()).unwrap();
+        std::fs::write(
+            &evil,
+            serde_json::to_string(&koopcert_io::model::ModelFile::from(&m)).unwrap(),
+        )
+        .unwrap();
         let (ok, log) = koopcert(&[
             "emit",
             evil.to_str().unwrap(),

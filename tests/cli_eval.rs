@@ -9,10 +9,8 @@ use std::process::{Command, Output};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{
-    mat_vec, Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary,
-    MODEL_FORMAT,
-};
+use symbolic::model::{Model, SystemSummary};
+use symbolic::nn::{mat_vec, Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 
 fn koopcert(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_koopcert"))
@@ -33,7 +31,7 @@ fn dense(rng: &mut ChaCha8Rng, out: usize, inp: usize, scale: f64, act: Activati
 
 /// A pendulum-shaped tanh model (n = 2, m = 1, N = 3) carrying the built-in
 /// pendulum spec, input-affine lifted model.
-fn model(with_spec: bool) -> ModelFile {
+fn model(with_spec: bool) -> Model {
     let mut rng = ChaCha8Rng::seed_from_u64(21);
     let t = 0.005;
     let nz = 3;
@@ -48,8 +46,7 @@ fn model(with_spec: bool) -> ModelFile {
         .map(|_| (0..nz).map(|_| t * rng.random_range(-0.3..0.3)).collect())
         .collect();
     let c = vec![(0..nz).map(|_| t * rng.random_range(-0.5..0.5)).collect()];
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "pendulum".into(),
             states: vec!["theta".into(), "omega".into()],
@@ -102,9 +99,13 @@ fn model(with_spec: bool) -> ModelFile {
     }
 }
 
-fn write_model(dir: &Path, m: &ModelFile) -> PathBuf {
+fn write_model(dir: &Path, m: &Model) -> PathBuf {
     let p = dir.join("model.json");
-    std::fs::write(&p, serde_json::to_string_pretty(m).unwrap()).unwrap();
+    std::fs::write(
+        &p,
+        serde_json::to_string_pretty(&koopcert_io::model::ModelFile::from(m)).unwrap(),
+    )
+    .unwrap();
     p
 }
 

@@ -9,9 +9,8 @@ use std::process::{Command, Output};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{
-    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
-};
+use symbolic::model::{Model, SystemSummary};
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 use verify::solver::{solver_for_tests, SolverKind};
 
 fn koopcert(args: &[&str]) -> Output {
@@ -32,7 +31,7 @@ fn dense(rng: &mut ChaCha8Rng, out: usize, inp: usize, scale: f64, act: Activati
 }
 
 /// Small tanh model (2 states, 3 hidden, N = 2), stable lifted generator.
-fn model(seed: u64, r: f64) -> ModelFile {
+fn model(seed: u64, r: f64) -> Model {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t = 0.005;
     let nz = 2;
@@ -67,8 +66,7 @@ fn model(seed: u64, r: f64) -> ModelFile {
     let b1 = (0..nz)
         .map(|_| (0..nz).map(|_| t * rng.random_range(-0.3..0.3)).collect())
         .collect();
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "pendulum-like".into(),
             states: vec!["x1".into(), "x2".into()],
@@ -102,9 +100,13 @@ fn model(seed: u64, r: f64) -> ModelFile {
     }
 }
 
-fn write_model(dir: &Path, m: &ModelFile) -> PathBuf {
+fn write_model(dir: &Path, m: &Model) -> PathBuf {
     let p = dir.join("model.json");
-    std::fs::write(&p, serde_json::to_string_pretty(m).unwrap()).unwrap();
+    std::fs::write(
+        &p,
+        serde_json::to_string_pretty(&koopcert_io::model::ModelFile::from(m)).unwrap(),
+    )
+    .unwrap();
     p
 }
 

@@ -4,9 +4,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
 
-use symbolic::nn::{
-    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
-};
+use symbolic::model::{Model, SystemSummary};
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 
 fn koopcert() -> Command {
     Command::new(env!("CARGO_BIN_EXE_koopcert"))
@@ -24,7 +23,7 @@ fn linear(weight: Vec<Vec<f64>>, bias: Vec<f64>) -> Mlp {
 
 /// ẋ = A x with A = [[0, 1], [−2, −1]]; V = xᵀPx with `p = [p11, p12, p22]` via
 /// γ = 0.1 and L = chol(P − γI).
-fn model(p: [f64; 3]) -> ModelFile {
+fn model(p: [f64; 3]) -> Model {
     let t = 0.01;
     let a = [[0.0, 1.0], [-2.0, -1.0]];
     let gamma = 0.1;
@@ -38,8 +37,7 @@ fn model(p: [f64; 3]) -> ModelFile {
                 .collect()
         })
         .collect();
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "linear2".into(),
             states: vec!["x1".into(), "x2".into()],
@@ -75,13 +73,17 @@ fn model(p: [f64; 3]) -> ModelFile {
 }
 
 /// The solution of AᵀP + PA = −I for A = [[0, 1], [−2, −1]]: P = [[1.75, 0.25], [0.25, 0.75]].
-fn good() -> ModelFile {
+fn good() -> Model {
     model([1.75, 0.25, 0.75])
 }
 
-fn write(dir: &Path, name: &str, m: &ModelFile) -> std::path::PathBuf {
+fn write(dir: &Path, name: &str, m: &Model) -> std::path::PathBuf {
     let p = dir.join(name);
-    std::fs::write(&p, serde_json::to_vec_pretty(m).unwrap()).unwrap();
+    std::fs::write(
+        &p,
+        serde_json::to_vec_pretty(&koopcert_io::model::ModelFile::from(m)).unwrap(),
+    )
+    .unwrap();
     p
 }
 
@@ -273,7 +275,7 @@ fn verify_with_fake_dreal_proves_rechecks_and_records_delta() {
     let fake = root.join("tests/fake_solvers/dreal_replay.sh");
     let transcripts = root.join("verify/tests/fixtures/dreal/dreal-4.21.06.2");
     let tmp = tempfile::tempdir().unwrap();
-    let run = |m: &ModelFile, name: &str, transcript: &str| {
+    let run = |m: &Model, name: &str, transcript: &str| {
         let mp = write(tmp.path(), &format!("{name}.json"), m);
         let cert = tmp.path().join(format!("cert_{name}_{transcript}"));
         let out = koopcert()

@@ -425,9 +425,9 @@ fn fuzz_model_json() {
     let path = dir.path().join("model.json");
     fuzz("model", extra, 0x15_0004, move |b| {
         // serde + validate, as every subcommand does, then use what passed.
-        if let Ok(m) = serde_json::from_slice::<symbolic::nn::ModelFile>(b) {
-            match m.validate() {
-                Ok(()) => {
+        if let Ok(f) = serde_json::from_slice::<koopcert_io::model::ModelFile>(b) {
+            match symbolic::model::Model::try_from(f) {
+                Ok(m) => {
                     let _ = verify::Conditions::build(&m, false);
                 }
                 Err(e) => judge_message(&e.to_string(), None)?,

@@ -15,7 +15,8 @@
 use std::fmt::Write as _;
 
 use symbolic::controller::ControllerIr;
-use symbolic::nn::{ClfTerms, ModelFile};
+use symbolic::model::Model;
+use symbolic::nn::ClfTerms;
 use symbolic::plant::lifted_decrease;
 use symbolic::simplify::{Limits, SimplifyReport};
 use symbolic::{Graph, Id};
@@ -64,7 +65,7 @@ pub struct Audit {
 
 /// Build the audit of a model with its controller IR simplified here (one egg
 /// run under `limits`); [`audit_controller`] audits an artifact's controller.
-pub fn audit(model: &ModelFile, limits: &Limits) -> Audit {
+pub fn audit(model: &Model, limits: &Limits) -> Audit {
     audit_controller(model, &ControllerIr::build_unvalidated(model, limits))
 }
 
@@ -76,7 +77,7 @@ pub fn audit(model: &ModelFile, limits: &Limits) -> Audit {
 /// expression against exactly the simplified one that is proved and shipped;
 /// the conditions and the closed loop are these expressions composed (an
 /// import, no rewriting), so validating the pieces validates them.
-pub fn audit_controller(model: &ModelFile, ir: &ControllerIr) -> Audit {
+pub fn audit_controller(model: &Model, ir: &ControllerIr) -> Audit {
     let mut items = Vec::new();
     let mut groups = Vec::new();
     // Φ over x; the state names show in the print-out, so on one line each

@@ -23,7 +23,7 @@ use crate::escape::{md_cell_code, md_code, text_line};
 use proc_macro2::{Literal, Span, TokenStream};
 use quote::{format_ident, quote};
 use symbolic::artifact::CompiledArtifact;
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use symbolic::{Graph, Id, Op, Tape};
 
 /// The controller IR and its evaluator live in [`symbolic::controller`]; they
@@ -195,7 +195,7 @@ fn cargo_toml(package: &str, lib_name: &str, system: &str) -> Result<String, Emi
 /// Generate the controller crate of a model (its controller IR built here;
 /// no artifact hash is printed: use [`generate_from_artifact`] for a crate
 /// that ships a certificate's artifact).
-pub fn generate(model: &ModelFile, opts: &EmitOptions) -> Result<GeneratedCrate, EmitError> {
+pub fn generate(model: &Model, opts: &EmitOptions) -> Result<GeneratedCrate, EmitError> {
     let ir = ControllerIr::build(model, &deterministic_limits())?;
     generate_from_ir(model, &ir, opts)
 }
@@ -203,7 +203,7 @@ pub fn generate(model: &ModelFile, opts: &EmitOptions) -> Result<GeneratedCrate,
 /// Generate the controller crate that prints the controller of a compiled
 /// artifact, with the artifact's hash (`ARTIFACT_SHA256`).
 pub fn generate_from_artifact(
-    model: &ModelFile,
+    model: &Model,
     artifact: &CompiledArtifact,
     opts: &EmitOptions,
 ) -> Result<GeneratedCrate, EmitError> {
@@ -212,7 +212,7 @@ pub fn generate_from_artifact(
 
 /// Generate the controller crate from an already built [`ControllerIr`].
 pub fn generate_from_ir(
-    model: &ModelFile,
+    model: &Model,
     ir: &ControllerIr,
     opts: &EmitOptions,
 ) -> Result<GeneratedCrate, EmitError> {
@@ -220,7 +220,7 @@ pub fn generate_from_ir(
 }
 
 fn generate_crate(
-    model: &ModelFile,
+    model: &Model,
     ir: &ControllerIr,
     artifact_sha256: Option<&str>,
     opts: &EmitOptions,
@@ -258,7 +258,7 @@ fn generate_crate(
 
 /// Deterministic states inside X for the recorded test pairs: a Halton
 /// sequence (bases 2, 3, 5, …) mapped onto the box, skipping the origin.
-fn recorded_states(model: &ModelFile, count: usize) -> Vec<Vec<f64>> {
+fn recorded_states(model: &Model, count: usize) -> Vec<Vec<f64>> {
     const PRIMES: [u32; 12] = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37];
     let n = model.system.states.len();
     (1..=count as u32)
@@ -458,7 +458,7 @@ fn arr(vals: &[f64]) -> TokenStream {
 }
 
 fn lib_rs(
-    model: &ModelFile,
+    model: &Model,
     ir: &ControllerIr,
     artifact_sha256: Option<&str>,
     opts: &EmitOptions,
@@ -698,7 +698,7 @@ fn md_list(names: &[String], quote: fn(&str) -> String) -> String {
 
 /// The README; `opts.certificate_summary` is Markdown from the caller, who
 /// escapes what it quotes (the CLI's `certificate_markdown`).
-fn readme(model: &ModelFile, ir: &ControllerIr, opts: &EmitOptions, lib_name: &str) -> String {
+fn readme(model: &Model, ir: &ControllerIr, opts: &EmitOptions, lib_name: &str) -> String {
     let sys = &model.system;
     let mut s = String::new();
     let _ = writeln!(

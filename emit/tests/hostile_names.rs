@@ -14,9 +14,10 @@ use emit::rust::{
     EmitOptions, GeneratedCrate,
 };
 use emit::smt::{Dialect, Script, Sharing};
+use koopcert_io::model::ModelFile;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use symbolic::Graph;
 use test_support::{synthetic_model, SyntheticSpec};
 
@@ -61,7 +62,7 @@ fn tiny() -> SyntheticSpec {
 }
 
 /// The clean model, its IR and its crate (the reference structure).
-fn clean() -> (ModelFile, ControllerIr, GeneratedCrate) {
+fn clean() -> (Model, ControllerIr, GeneratedCrate) {
     let m = synthetic_model(&tiny());
     let ir = ControllerIr::build(&m, &deterministic_limits()).unwrap();
     let k = generate_from_ir(&m, &ir, &opts("tiny.json")).unwrap();
@@ -168,7 +169,7 @@ fn check_crate(k: &GeneratedCrate, reference: &GeneratedCrate, name: &str) {
     );
 }
 
-fn with_names(m: &ModelFile, name: &str, state: &str, input: &str) -> ModelFile {
+fn with_names(m: &Model, name: &str, state: &str, input: &str) -> Model {
     let mut h = m.clone();
     h.system.name = name.into();
     h.system.states[0] = state.into();
@@ -291,7 +292,7 @@ fn smt_comments_stay_comments() {
 #[test]
 fn audit_text_and_queries_keep_their_lines() {
     let (m, _, _) = clean();
-    let lines = |m: &ModelFile| {
+    let lines = |m: &Model| {
         let a = emit::audit::audit(m, &deterministic_limits());
         let text = a.render().unwrap();
         let queries = a.validation_queries().unwrap();
@@ -347,10 +348,10 @@ proptest! {
         let mut h = with_names(&m, &name, &state, &input);
         let spec_for = if agree { name.clone() } else { spec_name.clone() };
         h.system.spec_toml = spec_toml(&spec_for, &h.system.states, &h.system.inputs);
-        let json = serde_json::to_string(&h).unwrap();
-        let loaded: ModelFile = serde_json::from_str(&json).unwrap();
-        match loaded.validate() {
-            Ok(()) => {
+        let json = serde_json::to_string(&ModelFile::from(&h)).unwrap();
+        let file: ModelFile = serde_json::from_str(&json).unwrap();
+        match Model::try_from(file) {
+            Ok(loaded) => {
                 prop_assert!(symbolic::names::check_system_name(&name).is_ok());
                 prop_assert_eq!(&spec_for, &name);
                 let k = generate(&loaded, &opts(&source)).unwrap();

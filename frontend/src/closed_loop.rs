@@ -16,7 +16,7 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use symbolic::controller::{deterministic_limits, ControllerIr, ControllerTapes, TapeScratch};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 
 use crate::sim::Plant;
 use crate::spec::{SpecError, SystemSpec};
@@ -53,7 +53,7 @@ pub struct Controller {
 impl Controller {
     /// Build the controller of a validated model (Sontag, or Lin–Sontag
     /// bounded by ū with `saturate`).
-    pub fn from_model(model: &ModelFile, saturate: bool) -> Result<Self, ClosedLoopError> {
+    pub fn from_model(model: &Model, saturate: bool) -> Result<Self, ClosedLoopError> {
         let ir = ControllerIr::build(model, &deterministic_limits())?;
         Ok(Self::from_ir(&ir, saturate))
     }
@@ -97,7 +97,7 @@ impl Controller {
 
 /// The spec a model was trained for, rebuilt from `system.spec_toml`. For a
 /// spec that took X from its data, X is the model's (`system.x_lb`, `x_ub`).
-pub fn spec_of_model(model: &ModelFile) -> Result<SystemSpec, ClosedLoopError> {
+pub fn spec_of_model(model: &Model) -> Result<SystemSpec, ClosedLoopError> {
     let mut spec = SystemSpec::from_toml_str(
         &model.system.spec_toml,
         &format!("model of {}", model.system.name),
@@ -112,7 +112,7 @@ pub fn spec_of_model(model: &ModelFile) -> Result<SystemSpec, ClosedLoopError> {
 /// The plant a model was trained for, rebuilt from `system.spec_toml`; a
 /// data-only spec gives [`SpecError::NoPlant`] naming `what` needed it.
 pub fn plant_of_model_for(
-    model: &ModelFile,
+    model: &Model,
     what: &str,
 ) -> Result<(SystemSpec, Plant), ClosedLoopError> {
     let spec = spec_of_model(model)?;
@@ -121,7 +121,7 @@ pub fn plant_of_model_for(
 }
 
 /// [`plant_of_model_for`] the closed loop.
-pub fn plant_of_model(model: &ModelFile) -> Result<(SystemSpec, Plant), ClosedLoopError> {
+pub fn plant_of_model(model: &Model) -> Result<(SystemSpec, Plant), ClosedLoopError> {
     plant_of_model_for(model, "the closed loop on the true plant")
 }
 
@@ -582,7 +582,7 @@ impl std::fmt::Display for Summary {
 }
 
 /// Check that a model's system fits a plant (n, m).
-pub fn check_fit(model: &ModelFile, plant: &Plant) -> Result<(), ClosedLoopError> {
+pub fn check_fit(model: &Model, plant: &Plant) -> Result<(), ClosedLoopError> {
     let (n, m) = (model.system.states.len(), model.system.inputs.len());
     if n != plant.n() || m != plant.m() {
         return Err(ClosedLoopError::Mismatch(format!(

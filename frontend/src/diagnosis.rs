@@ -19,7 +19,7 @@
 //! A diagnosis is advice, not a claim: nothing here is used by a proof.
 
 use symbolic::controller::{ControllerIr, ControllerTapes};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use symbolic::{Graph, Tape};
 
 use crate::sim::Plant;
@@ -241,7 +241,7 @@ impl<'a> Probe<'a> {
     /// Evaluators for `model` with its deployed controller (Lin–Sontag with
     /// `saturate`, else Sontag) and, if known, the true plant.
     pub fn new(
-        model: &ModelFile,
+        model: &Model,
         controller: &ControllerIr,
         saturate: bool,
         plant: Option<&'a Plant>,
@@ -359,12 +359,7 @@ pub fn place(x: &[f64], lb: &[f64], ub: &[f64], r: f64) -> Place {
 pub const TYPICAL_SAMPLES: usize = 512;
 
 /// Diagnose the failing points of a run on `model`.
-pub fn diagnose(
-    model: &ModelFile,
-    probe: &Probe<'_>,
-    points: &[FailurePoint],
-    seed: u64,
-) -> Diagnosis {
+pub fn diagnose(model: &Model, probe: &Probe<'_>, points: &[FailurePoint], seed: u64) -> Diagnosis {
     let (lb, ub, r) = (&model.system.x_lb, &model.system.x_ub, model.system.r);
     let reports: Vec<PointReport> = points.iter().map(|p| probe.point(p)).collect();
     let mut places = [0usize; 3];
@@ -452,12 +447,7 @@ pub fn diagnose(
 impl Diagnosis {
     /// Set the limiting box and, for an `above-level` box, what sets the
     /// best level of W: the lowest counterexample W or the least W on ∂X.
-    pub fn set_limit(
-        &mut self,
-        probe: &Probe<'_>,
-        model: &ModelFile,
-        limiting: Option<LimitingBox>,
-    ) {
+    pub fn set_limit(&mut self, probe: &Probe<'_>, model: &Model, limiting: Option<LimitingBox>) {
         self.ceiling = limiting
             .as_ref()
             .filter(|b| b.reason == ABOVE_LEVEL)

@@ -28,11 +28,11 @@
 //!   model predicts W's change, which is what the lifted-model certificate
 //!   relies on.
 //!
-//! [`model_evidence`] computes both for a [`ModelFile`]; the functions
+//! [`model_evidence`] computes both for a [`Model`]; the functions
 //! underneath take the predictor as closures, so they are tested against
 //! hand-computed cases.
 
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 
 use crate::data::Dataset;
 
@@ -331,7 +331,7 @@ pub struct DataEvidence {
 /// the held-out part `held_out` of a split with `held_out_fraction` and
 /// `split_seed` (recorded, not used).
 pub fn model_evidence(
-    model: &ModelFile,
+    model: &Model,
     held_out: &Dataset,
     held_out_fraction: f64,
     split_seed: u64,

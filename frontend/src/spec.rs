@@ -73,7 +73,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use symbolic::nn::SystemSummary;
+use symbolic::model::SystemSummary;
 use symbolic::plant::PlantIr;
 use toml::de::DeTable;
 

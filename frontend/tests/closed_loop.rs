@@ -10,12 +10,11 @@ use frontend::closed_loop::{
 use frontend::sim::Plant;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{
-    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
-};
+use symbolic::model::{Model, SystemSummary};
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 
 /// A small pendulum-shaped model with fixed weights.
-fn model() -> ModelFile {
+fn model() -> Model {
     let dense = |w: Vec<Vec<f64>>, b: Vec<f64>, activation| Dense {
         weight: w,
         bias: b,
@@ -61,8 +60,7 @@ fn model() -> ModelFile {
         .unwrap()
         .to_string();
     let spec = frontend::spec::SystemSpec::from_toml_str(&spec_toml, "builtin:pendulum").unwrap();
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "pendulum".into(),
             states: spec.states.clone(),
@@ -247,7 +245,9 @@ fn model_vs_plant_vdot() {
     let Some(path) = std::env::var_os("KOOPCERT_MODEL") else {
         return;
     };
-    let m: ModelFile = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let m = koopcert_io::load_model(std::path::Path::new(&path))
+        .unwrap()
+        .0;
     let (spec, plant) = frontend::closed_loop::plant_of_model(&m).unwrap();
     let ctrl = Controller::from_model(&m, false).unwrap();
     let (mut agree, mut total) = (0, 0);

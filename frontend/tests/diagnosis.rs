@@ -10,17 +10,17 @@ use frontend::closed_loop::{sample_states, spec_of_model};
 use frontend::diagnosis::{diagnose, Cause, Failure, FailurePoint, Place, Probe};
 use frontend::sim::Plant;
 use symbolic::controller::{deterministic_limits, ControllerIr, ControllerTapes};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use symbolic::Graph;
 
-fn fixture() -> ModelFile {
+fn fixture() -> Model {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../verify/benches/fixtures/pendulum/model.json");
     koopcert_io::load_model(&p).expect("pendulum fixture").0
 }
 
 /// The model's plant with every input column multiplied by `scale`.
-fn plant_with_g_scaled(model: &ModelFile, scale: f64) -> Plant {
+fn plant_with_g_scaled(model: &Model, scale: f64) -> Plant {
     let spec = spec_of_model(model).unwrap();
     let ir = spec.plant.expect("the fixture's spec has f and g");
     let mut g = Graph::with_vars(&model.system.states);
@@ -39,12 +39,12 @@ fn plant_with_g_scaled(model: &ModelFile, scale: f64) -> Plant {
     Plant::from_graph(&g, &f, &cols)
 }
 
-fn true_plant(model: &ModelFile) -> Plant {
+fn true_plant(model: &Model) -> Plant {
     plant_with_g_scaled(model, 1.0)
 }
 
 /// Points of X outside 2r (seeded).
-fn points(model: &ModelFile, count: usize, seed: u64) -> Vec<Vec<f64>> {
+fn points(model: &Model, count: usize, seed: u64) -> Vec<Vec<f64>> {
     let s = &model.system;
     sample_states(&s.x_lb, &s.x_ub, count, seed)
         .into_iter()

@@ -7,7 +7,8 @@
 
 use frontend::evidence::{model_evidence, DEFAULT_SHELL_EDGES};
 use frontend::learn::eval::prediction_nrmse;
-use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, MODEL_FORMAT};
+use symbolic::model::Model;
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 
 fn dense(weight: Vec<Vec<f64>>, bias: Vec<f64>, activation: Activation) -> Dense {
     Dense {
@@ -18,11 +19,10 @@ fn dense(weight: Vec<Vec<f64>>, bias: Vec<f64>, activation: Activation) -> Dense
 }
 
 /// A pendulum-shaped model with fixed weights (N = 3).
-fn model() -> ModelFile {
+fn model() -> Model {
     let spec = frontend::spec::builtin("pendulum").unwrap();
     let t = 0.005;
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: spec.summary(),
         encoder: Encoder {
             net: Mlp {
@@ -76,7 +76,7 @@ fn model() -> ModelFile {
 #[test]
 fn model_evidence_agrees_with_the_learners_nrmse_and_a_direct_w() {
     let m = model();
-    m.validate().unwrap();
+    koopcert_io::model::validate(&m).unwrap();
     let spec = frontend::spec::builtin("pendulum").unwrap();
     let data = frontend::data::generate(&spec, 6, 30, 11).unwrap();
     let ev = model_evidence(&m, &data, 0.2, 7);

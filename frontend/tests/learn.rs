@@ -729,12 +729,12 @@ fn same_seed_same_bytes_and_model_roundtrip() {
     };
     let (a, b) = (run(), run());
     let (ja, jb) = (
-        serde_json::to_string_pretty(&a).unwrap(),
-        serde_json::to_string_pretty(&b).unwrap(),
+        serde_json::to_string_pretty(&koopcert_io::model::ModelFile::from(&a)).unwrap(),
+        serde_json::to_string_pretty(&koopcert_io::model::ModelFile::from(&b)).unwrap(),
     );
     assert_eq!(ja, jb);
     assert_eq!(a.history.len(), 4);
-    a.validate().expect("valid");
+    koopcert_io::model::validate(&a).expect("valid");
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model.json");
     koopcert_io::save_model(&path, &a).unwrap();

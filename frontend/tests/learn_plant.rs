@@ -4,7 +4,7 @@
 use frontend::learn::eval::{clf_terms, plant_agreement, sample_region};
 use frontend::sim::Plant;
 use frontend::spec::SystemSpec;
-use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile};
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 
 /// Identity lifting Φ(x) = x, V = γ‖z‖², and the lifted model equal to the
 /// exact linear plant `ẋ = A x + B u` written as `z⁺ = (I + T A) z + …`: the
@@ -101,7 +101,9 @@ fn model_plant_agreement_of_a_file() {
     let Some(path) = std::env::var_os("KOOPCERT_MODEL") else {
         return;
     };
-    let m: ModelFile = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let m = koopcert_io::load_model(std::path::Path::new(&path))
+        .unwrap()
+        .0;
     let (spec, plant) = frontend::closed_loop::plant_of_model(&m).unwrap();
     let xs = sample_region(&spec.x_lb, &spec.x_ub, spec.r, 10_000, 7);
     let ag = plant_agreement(&m.encoder, &m.clf, &m.lifted, &plant, spec.u_bar, &xs);

@@ -49,7 +49,7 @@ fn tiny_trainer(spec: &SystemSpec, seed: u64) -> Trainer {
 }
 
 /// W(x̃) = V(E(x̃) − E(0)) in f64 from the exported model.
-fn w_of(model: &symbolic::nn::ModelFile, xs: &[f64]) -> f64 {
+fn w_of(model: &symbolic::model::Model, xs: &[f64]) -> f64 {
     let (e, _) = eval::mlp_jvp(&model.encoder.net, xs, &[]);
     let (e0, _) = eval::mlp_jvp(&model.encoder.net, &vec![0.0; xs.len()], &[]);
     let z: Vec<f64> = e.iter().zip(&e0).map(|(a, b)| a - b).collect();
@@ -159,8 +159,8 @@ fn plant_term_off_is_absent_and_on_is_deterministic() {
     let (m1, m2) = (run(), run());
     assert!(m1.history[0].losses["plant"] > 0.0);
     assert_eq!(
-        serde_json::to_string(&m1).unwrap(),
-        serde_json::to_string(&m2).unwrap()
+        serde_json::to_string(&koopcert_io::model::ModelFile::from(&m1)).unwrap(),
+        serde_json::to_string(&koopcert_io::model::ModelFile::from(&m2)).unwrap()
     );
     // the term changes the training
     let off_model = {

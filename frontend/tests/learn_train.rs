@@ -7,11 +7,7 @@ use frontend::learn::{self, TrainOptions, Trainer};
 use frontend::spec::builtin;
 
 /// Train `name` with its spec defaults (optionally fewer epochs) and return the evaluated model.
-fn train(
-    name: &str,
-    epochs: Option<usize>,
-    trajectories: Option<usize>,
-) -> symbolic::nn::ModelFile {
+fn train(name: &str, epochs: Option<usize>, trajectories: Option<usize>) -> symbolic::model::Model {
     let spec = builtin(name).expect("builtin");
     let t = &spec.training;
     let all = generate(
@@ -132,6 +128,6 @@ fn a_stopped_budget_ends_training_between_epochs() {
     let rep = tr.train_within(50, &mut |_| {}, &budget).expect("train");
     assert_eq!((rep.epochs, rep.stopped), (0, Some(StopCause::Interrupted)));
     let m = tr.model_file();
-    m.validate().expect("a valid model");
+    koopcert_io::model::validate(&m).expect("a valid model");
     assert_eq!(m.history.len(), 3);
 }

@@ -283,6 +283,6 @@ fn a_data_only_summary_passes_the_model_files_spec_check() {
     s.box_from_data(&data(&[[-1.0, 0.5], [2.0, -0.5]])).unwrap();
     let summary = s.summary();
     // the recorded spec gives no X: the data's X is not compared
-    summary.check_spec().unwrap();
+    koopcert_io::model::check_spec(&summary).unwrap();
     assert_eq!(summary.x_lb, vec![-1.0, -0.5]);
 }

@@ -1,7 +1,7 @@
 //! The spec parser uses the shared name rules (`symbolic::names`): hostile
 //! system, state and input names are refused with the field named, on one
 //! line; and every built-in spec's summary agrees with its own text under the
-//! model loaders' check (`SystemSummary::check_spec`).
+//! model loaders' check (`koopcert_io::model::check_spec`).
 
 use frontend::spec::{builtin, builtin_names, SystemSpec};
 
@@ -72,16 +72,18 @@ fn hostile_names_are_refused_naming_the_field() {
 fn builtin_summaries_agree_with_their_spec_text() {
     for name in builtin_names() {
         let s = builtin(name).unwrap();
-        s.summary().check_spec().unwrap();
+        koopcert_io::model::check_spec(&s.summary()).unwrap();
         s.summary().validate_names().unwrap();
     }
     let mini = SystemSpec::from_toml_str(MINI, "mini.toml")
         .unwrap()
         .summary();
-    mini.check_spec().unwrap();
+    koopcert_io::model::check_spec(&mini).unwrap();
     let mut other = mini.clone();
     other.name = "maxi".into();
-    let msg = other.check_spec().unwrap_err().to_string();
+    let msg = koopcert_io::model::check_spec(&other)
+        .unwrap_err()
+        .to_string();
     assert!(
         msg.starts_with("system.name: 'maxi' but system.spec_toml has 'mini'"),
         "{msg}"

@@ -1,7 +1,10 @@
 //! File IO at the boundary of koopcert: the one crash-safe writer every
 //! output goes through ([`write_atomic`], [`temp_path`] + [`commit`] for
 //! files another library writes), the one model loader ([`load_model`]) and
-//! its writer ([`save_model`]).
+//! its writer ([`save_model`]), and the model file format itself
+//! ([`model`]: the serde structs of `model.json`, their conversions to and
+//! from the in-memory [`symbolic::model::Model`], [`model::MODEL_FORMAT`]
+//! and [`model::validate`]).
 //!
 //! A reader of an output folder must see each file either absent, in its
 //! previous version, or complete — never torn — even if the process is killed
@@ -14,7 +17,11 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use symbolic::nn::{ModelFile, ShapeError};
+pub mod model;
+
+use model::ModelFile;
+use symbolic::model::Model;
+use symbolic::nn::ShapeError;
 
 /// What went wrong reading or writing a file; every variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -156,35 +163,43 @@ pub fn read_to_string(path: &Path) -> Result<String, IoError> {
 
 /// Parse and validate model-file bytes that came from `path` (used only
 /// to name the file in errors).
-pub fn parse_model(path: &Path, bytes: &[u8]) -> Result<ModelFile, IoError> {
-    let model: ModelFile = serde_json::from_slice(bytes).map_err(|e| IoError::json(path, &e))?;
-    model.validate().map_err(|source| IoError::Shape {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    Ok(model)
+pub fn parse_model(path: &Path, bytes: &[u8]) -> Result<Model, IoError> {
+    parse_model_file(path, bytes)?
+        .try_into()
+        .map_err(|source| IoError::Shape {
+            path: path.to_path_buf(),
+            source,
+        })
+}
+
+/// Parse model-file bytes that came from `path` into the file struct,
+/// without validating them (JSON errors only, with line and column); see
+/// [`model::ModelFile::into_model_unchecked`]. Every other reader uses
+/// [`parse_model`].
+pub fn parse_model_file(path: &Path, bytes: &[u8]) -> Result<ModelFile, IoError> {
+    serde_json::from_slice(bytes).map_err(|e| IoError::json(path, &e))
 }
 
 /// Read and validate a model file; returns the model and its exact bytes
 /// (the certificate copies and hashes the bytes, not a re-serialisation).
 /// Errors name the file, and the line or the field.
-pub fn load_model(path: &Path) -> Result<(ModelFile, Vec<u8>), IoError> {
+pub fn load_model(path: &Path) -> Result<(Model, Vec<u8>), IoError> {
     let bytes = read(path)?;
     let model = parse_model(path, &bytes)?;
     Ok((model, bytes))
 }
 
 /// The bytes of `model` as a model file: pretty JSON and a final newline
-/// (deterministic: the model holds no hash maps).
-pub fn model_bytes(model: &ModelFile) -> Result<Vec<u8>, serde_json::Error> {
-    let mut text = serde_json::to_string_pretty(model)?;
+/// (deterministic: the model holds no hash maps), through [`ModelFile`].
+pub fn model_bytes(model: &Model) -> Result<Vec<u8>, serde_json::Error> {
+    let mut text = serde_json::to_string_pretty(&ModelFile::from(model))?;
     text.push('\n');
     Ok(text.into_bytes())
 }
 
 /// Write `model` to `path` atomically as [`model_bytes`]; returns the bytes
 /// written, so a caller can pass them on instead of reading the file back.
-pub fn save_model(path: &Path, model: &ModelFile) -> Result<Vec<u8>, IoError> {
+pub fn save_model(path: &Path, model: &Model) -> Result<Vec<u8>, IoError> {
     let bytes = model_bytes(model).map_err(|e| IoError::json(path, &e))?;
     write_atomic(path, &bytes)?;
     Ok(bytes)

@@ -53,7 +53,7 @@ use frontend::learn::{self, TrainOptions, Trainer};
 use frontend::spec::{DataSource, SystemSpec};
 use symbolic::artifact::CompiledArtifact;
 use symbolic::budget::{format_duration, parse_duration, Budget, StopCause};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use symbolic::plant::{ControlLaw, PlantIr};
 use verify::cegis::{self, CegisConfig, Learner};
 use verify::certificate::{write_certificate_dir, StopRecord};
@@ -197,7 +197,7 @@ impl Learner for TrainerLearner {
         self.trainer.add_lyapunov_points(points);
     }
 
-    fn model(&self) -> ModelFile {
+    fn model(&self) -> Model {
         self.trainer.model_file()
     }
 
@@ -266,7 +266,7 @@ fn step_data(ds: &Dataset, source: &DataSource, out: &Path) -> anyhow::Result<()
 }
 
 /// The prover settings of one CEGIS round.
-fn prover_config(args: &Args, model: &ModelFile) -> ProverConfig {
+fn prover_config(args: &Args, model: &Model) -> ProverConfig {
     let widest = model
         .system
         .x_lb
@@ -285,7 +285,7 @@ fn prover_config(args: &Args, model: &ModelFile) -> ProverConfig {
 
 /// What the loop produced.
 struct LoopOutcome {
-    model: ModelFile,
+    model: Model,
     proof: ProofResult,
     /// The closed-loop search of the best round (`None`: no plant).
     roa: Option<RoaResult>,
@@ -305,19 +305,19 @@ struct LoopOutcome {
 /// and the shipped round's is not built again after the loop.
 #[derive(Default)]
 struct ArtifactCache {
-    built: RefCell<Vec<(ModelFile, Rc<CompiledArtifact>)>>,
+    built: RefCell<Vec<(Model, Rc<CompiledArtifact>)>>,
     /// Seconds spent building them.
     seconds: Cell<f64>,
 }
 
 impl ArtifactCache {
     /// Whether `a` and `b` give the same artifact (it reads only these parts).
-    fn same(a: &ModelFile, b: &ModelFile) -> bool {
+    fn same(a: &Model, b: &Model) -> bool {
         a.encoder == b.encoder && a.clf == b.clf && a.lifted == b.lifted && a.system == b.system
     }
 
     /// The artifact of `m`, built once.
-    fn get(&self, m: &ModelFile, plant: &PlantIr, law: ControlLaw) -> Rc<CompiledArtifact> {
+    fn get(&self, m: &Model, plant: &PlantIr, law: ControlLaw) -> Rc<CompiledArtifact> {
         if let Some(a) = self.find(m) {
             return a;
         }
@@ -333,7 +333,7 @@ impl ArtifactCache {
     }
 
     /// The artifact of `m` if it was built.
-    fn find(&self, m: &ModelFile) -> Option<Rc<CompiledArtifact>> {
+    fn find(&self, m: &Model) -> Option<Rc<CompiledArtifact>> {
         self.built
             .borrow()
             .iter()
@@ -348,7 +348,7 @@ pub const NO_PLANT_REASON: &str = "the spec gives no plant (f and g): the system
      through logged data, so the closed loop can be neither certified nor simulated";
 
 /// The closed-loop search of one round.
-fn roa_config(args: &Args, model: &ModelFile) -> RoaConfig {
+fn roa_config(args: &Args, model: &Model) -> RoaConfig {
     let region = Region::from_model(model);
     let mut cfg = RoaConfig::for_region(&region);
     cfg.threads = args.threads;
@@ -461,7 +461,7 @@ fn step_cegis(
     // the lifted proof, the closed-loop search and the outputs
     let cache = ArtifactCache::default();
     let (lifted_seconds, closed_seconds) = (Cell::new(0.0), Cell::new(0.0));
-    let lifted_proof = |m: &ModelFile| {
+    let lifted_proof = |m: &Model| {
         let c = match &spec.plant {
             Some(p) => Conditions::from_artifact(m, &cache.get(m, p, law)),
             None => {
@@ -526,7 +526,7 @@ fn step_cegis(
     let outcome = cegis::run_closed_loop(
         &mut learner,
         lifted_proof,
-        |m: &ModelFile| {
+        |m: &Model| {
             let art = cache.get(m, plant_ir, law);
             let t = Instant::now();
             let cond = ClosedLoopConditions::from_artifact(&art).expect("built with the plant");
@@ -576,12 +576,7 @@ fn step_cegis(
 /// Step 3: metrics and `model.json`. Returns the file's bytes, after checking
 /// that parsing them back gives exactly the proved model (the bytes in
 /// memory, not a re-read of the file just written).
-fn step_model(
-    model: &mut ModelFile,
-    test: &Dataset,
-    seed: u64,
-    out: &Path,
-) -> anyhow::Result<Vec<u8>> {
+fn step_model(model: &mut Model, test: &Dataset, seed: u64, out: &Path) -> anyhow::Result<Vec<u8>> {
     learn::evaluate(model, test, 10_000, seed.wrapping_add(0x9e37_79b9));
     let path = out.join("model.json");
     let bytes = koopcert_io::save_model(&path, model)?;
@@ -602,7 +597,7 @@ fn step_model(
 /// section when the plant is known).
 #[allow(clippy::too_many_arguments)]
 fn step_certificate(
-    model: &ModelFile,
+    model: &Model,
     art: &CompiledArtifact,
     bytes: &[u8],
     proof: &ProofResult,
@@ -628,7 +623,7 @@ fn step_certificate(
 }
 
 /// The closed-loop certificate section of the loop's result.
-fn step_closed_loop(model: &ModelFile, res: &RoaResult, law: ControlLaw) -> ClosedLoopCertificate {
+fn step_closed_loop(model: &Model, res: &RoaResult, law: ControlLaw) -> ClosedLoopCertificate {
     let region = Region::from_model(model);
     let cert = ClosedLoopCertificate::new(
         res,
@@ -650,7 +645,7 @@ fn step_closed_loop(model: &ModelFile, res: &RoaResult, law: ControlLaw) -> Clos
 /// Step 4b: the audit print-out with its translation-validation queries, and
 /// the whole-region falsification queries (dReal, cvc5, polynomial), in `cert/`.
 fn step_audit_and_queries(
-    model: &ModelFile,
+    model: &Model,
     art: &CompiledArtifact,
     proof: &ProofResult,
     closed: Option<&ClosedLoopCertificate>,
@@ -704,7 +699,7 @@ fn step_audit_and_queries(
 
 /// Step 5: the controller crate (Sontag's formula) with the certificate summary.
 fn step_controller(
-    model: &ModelFile,
+    model: &Model,
     art: &CompiledArtifact,
     law: ControlLaw,
     cert_dir: &Path,
@@ -734,7 +729,7 @@ fn step_controller(
 /// the certificate written into it.
 #[allow(clippy::too_many_arguments)]
 fn step_report(
-    model: &ModelFile,
+    model: &Model,
     art: &CompiledArtifact,
     (cert_dir, cert): (&Path, &Certificate),
     out: &Path,

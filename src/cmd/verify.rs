@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use symbolic::artifact::CompiledArtifact;
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use verify::certificate::write_certificate_dir;
 use verify::closed_loop::ClosedLoopConditions;
 use verify::prover::{Progress, Verdict};
@@ -159,7 +159,7 @@ pub fn print_closed_loop(cl: &verify::closed_loop::ClosedLoopCertificate) {
 
 /// The closed-loop certificate of a model on a plant (search with default settings).
 pub fn closed_loop_certificate(
-    model: &ModelFile,
+    model: &Model,
     plant: &symbolic::plant::PlantIr,
     law: symbolic::plant::ControlLaw,
     threads: usize,
@@ -175,7 +175,7 @@ pub fn closed_loop_certificate(
 /// The closed-loop certificate on given conditions (the compiled artifact's,
 /// or the raw ones), searched with default settings.
 pub fn closed_loop_certificate_on(
-    model: &ModelFile,
+    model: &Model,
     cond: &verify::closed_loop::ClosedLoopConditions,
     law: symbolic::plant::ControlLaw,
     threads: usize,
@@ -196,7 +196,7 @@ pub fn closed_loop_certificate_on(
 /// Prove a model and write its certificate folder into `out`. Returns the
 /// result and the certificate written.
 pub fn verify_model(
-    model: &ModelFile,
+    model: &Model,
     model_bytes: &[u8],
     out: &Path,
     cfg: &ProverConfig,
@@ -335,7 +335,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// The external solver's part of `verify --solver`.
 fn external_check(
-    model: &ModelFile,
+    model: &Model,
     cert: &Certificate,
     out: &Path,
     res: &ProofResult,
@@ -409,7 +409,7 @@ fn external_check(
     Ok(())
 }
 
-fn bench(model: &ModelFile, args: &Args) -> anyhow::Result<()> {
+fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let c = Conditions::build(model, !args.no_simplify);
     println!("system              {}", model.system.name);

@@ -22,7 +22,8 @@ use std::fmt::Write as _;
 use crate::controller::{deterministic_limits, ControllerIr};
 use crate::graph::{Graph, Id};
 use crate::hash::sha256_hex;
-use crate::nn::{ModelFile, ShapeError};
+use crate::model::Model;
+use crate::nn::ShapeError;
 use crate::plant::{lifted_decrease, ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch};
 
 /// Format tag at the start of [`CompiledArtifact::bytes`].
@@ -75,10 +76,7 @@ pub struct CompiledArtifact {
 
 /// Compose `V, a, b` of the controller with its lifting on a fresh graph over
 /// the states: `(graph, x, [V, a], b)` at `z = lift(x)` (an import, no rewriting).
-fn compose_lifted(
-    model: &ModelFile,
-    c: &ControllerIr,
-) -> (Graph, Vec<Id>, Vec<Id>, [Id; 2], Vec<Id>) {
+fn compose_lifted(model: &Model, c: &ControllerIr) -> (Graph, Vec<Id>, Vec<Id>, [Id; 2], Vec<Id>) {
     let mut g = Graph::with_vars(&model.system.states);
     let x = g.vars();
     let z = g.import(&c.phi_graph, &c.phi, &x);
@@ -92,7 +90,7 @@ impl CompiledArtifact {
     /// Build the artifact of a model (and, with `plant`, of its closed loop
     /// under `law`): one egg run, then composition and differentiation.
     pub fn build(
-        model: &ModelFile,
+        model: &Model,
         plant: Option<&PlantIr>,
         law: ControlLaw,
     ) -> Result<Self, ArtifactError> {

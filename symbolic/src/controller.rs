@@ -11,7 +11,8 @@
 //! generated crate calls), so the in-tool controller and a generated crate
 //! agree bit for bit. The writer (`emit::rust`) only prints this IR.
 
-use crate::nn::{ClfTerms, ModelFile, ShapeError};
+use crate::model::Model;
+use crate::nn::{ClfTerms, ShapeError};
 use crate::op::{Domain, F64Point};
 use crate::simplify::{simplify, Limits, SimplifyReport};
 use crate::{Graph, Id, Tape};
@@ -63,7 +64,7 @@ impl ControllerIr {
     /// states and V, a, b over the lifted variables go into one graph (over
     /// `x0..x{n-1}, z0..z{N-1}`) and through ONE egg run, then are split into
     /// the two graphs the writer prints (an import, which rewrites nothing).
-    pub fn build(model: &ModelFile, limits: &Limits) -> Result<Self, ShapeError> {
+    pub fn build(model: &Model, limits: &Limits) -> Result<Self, ShapeError> {
         model.validate()?;
         Ok(Self::build_unvalidated(model, limits))
     }
@@ -71,7 +72,7 @@ impl ControllerIr {
     /// [`ControllerIr::build`] without the model's validation (names are not
     /// looked at; the shapes must fit, or the builders panic): for writers
     /// that are fed names past validation, like the audit's tests.
-    pub fn build_unvalidated(model: &ModelFile, limits: &Limits) -> Self {
+    pub fn build_unvalidated(model: &Model, limits: &Limits) -> Self {
         let n = model.system.states.len();
         let terms = ClfTerms::build(&model.clf, &model.lifted);
         let n_z = terms.graph.num_vars();

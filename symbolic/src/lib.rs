@@ -22,6 +22,9 @@
 //! * [`smt`]: SMT-LIB 2.6 text (exact literals, symbols, terms per dialect,
 //!   scripts), shared by the writers and the verifier's queries and lemmas.
 //! * [`nn`]: network weights and builders for Φ, V, a, b from trained weights.
+//! * [`model`]: the trained model in memory ([`model::Model`]: system summary,
+//!   networks, lifted model, training record) and its shape checks; no file
+//!   format (that is `koopcert-io`'s).
 //! * [`controller`]: the controller IR (Φ; V, a, b) and its in-tool evaluator.
 //! * [`artifact`]: the one compiled artifact (controller, conditions, closed
 //!   loop) from one egg run, with its canonical bytes and hash.
@@ -36,6 +39,7 @@ pub mod diff;
 pub mod graph;
 pub mod hash;
 pub mod interval;
+pub mod model;
 pub mod names;
 pub mod nn;
 pub mod op;

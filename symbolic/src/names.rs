@@ -1,6 +1,6 @@
 //! The name rules of koopcert, in one place: the spec parser
 //! (`frontend::spec`) and the loaders of `model.json` and `certificate.json`
-//! (through [`crate::nn::ModelFile::validate`] and `verify::certificate`) all
+//! (through [`crate::model::Model::validate`] and `verify::certificate`) all
 //! call these functions, so a name that a spec file may not hold cannot enter
 //! through a data file either.
 //!

@@ -1,4 +1,4 @@
-//! Network weights (plain data, serde) and the builders that turn trained
+//! Network weights (plain data) and the builders that turn trained
 //! weights into IR: the encoder Φ, the CLF V, and the decrease terms
 //! `a = ∇V·A z`, `b_i = ∇V·Q_i z` of the lifted bilinear model.
 //!
@@ -9,16 +9,11 @@
 //! an optional origin term (`V = γ‖z‖² + ‖M z‖² + ‖(W(z) − W(0)) z‖²`, see
 //! [`OriginQuadratic`]), or `V = N(z) − N(0)` (mlp). `A = (K_d − I)/T`, `Q_i = B_i/T`.
 
-use std::collections::BTreeMap;
-
-use serde::{Deserialize, Serialize};
-
 use crate::graph::{Graph, Id};
-use crate::names::{check_state_input_names, check_system_name, shown, NameError};
+use crate::names::NameError;
 
 /// Activation of a layer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Activation {
     /// `tanh`
     Tanh,
@@ -27,7 +22,7 @@ pub enum Activation {
 }
 
 /// A dense layer `y = act(W x + b)`; `weight[o][i]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Dense {
     /// Weights, one row per output.
     pub weight: Vec<Vec<f64>>,
@@ -38,7 +33,7 @@ pub struct Dense {
 }
 
 /// A multi-layer perceptron.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
     /// Layers, input first.
     pub layers: Vec<Dense>,
@@ -66,7 +61,8 @@ pub enum ShapeError {
     },
 }
 
-fn mismatch(what: &str, detail: String) -> ShapeError {
+/// A [`ShapeError::Mismatch`] for the field `what`.
+pub(crate) fn mismatch(what: &str, detail: String) -> ShapeError {
     ShapeError::Mismatch {
         what: what.to_string(),
         detail,
@@ -180,7 +176,7 @@ impl Mlp {
 }
 
 /// The encoder `Φ(x) = E(s ⊙ x) − E(0)`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Encoder {
     /// The network E (n → N).
     pub net: Mlp,
@@ -224,8 +220,7 @@ impl Encoder {
 }
 
 /// The control Lyapunov function candidate.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
+#[derive(Clone, Debug, PartialEq)]
 pub enum Clf {
     /// `V = γ‖z‖² + ‖W(z) z‖²`, `W(z)` the `n_w × N` output (row-major) of `net`.
     Quadratic {
@@ -237,7 +232,6 @@ pub enum Clf {
         net: Mlp,
         /// When present, V's quadratic part at the origin is fixed:
         /// `V = γ‖z‖² + ‖M z‖² + ‖(W(z) − W(0)) z‖²`.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
         origin: Option<OriginQuadratic>,
     },
     /// `V = N(z) − N(0)`, a tanh MLP with biases and scalar output.
@@ -254,7 +248,7 @@ pub enum Clf {
 /// `γI + MᵀM` from the Riccati equation of the plant's linearisation carried
 /// through `Φ′(0)` (docs/method.md "CLF at the origin"), which makes V a CLF
 /// near the origin before training starts. Positivity stays by construction (γ > 0).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct OriginQuadratic {
     /// M (rows of length N).
     pub m: Vec<Vec<f64>>,
@@ -362,7 +356,7 @@ impl Clf {
 /// (`g(0) ≠ 0`, e.g. the pendulum) cannot be represented near the origin; the
 /// column `c_i` is the lifted image of that direct input action (see
 /// `docs/design-notes.md`). An empty `c` is the pure bilinear model.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct LiftedModel {
     /// K_d (N × N).
     pub k_d: Vec<Vec<f64>>,
@@ -370,7 +364,6 @@ pub struct LiftedModel {
     pub b: Vec<Vec<Vec<f64>>>,
     /// Input-affine columns c_i (m vectors of N), or empty for the pure
     /// bilinear model.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub c: Vec<Vec<f64>>,
     /// Sample time T.
     pub t: f64,
@@ -513,282 +506,5 @@ impl ClfTerms {
             a,
             b,
         }
-    }
-}
-
-/// What `model.json` needs to know of the system (the verifier and emitter
-/// read this, not the spec parser).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SystemSummary {
-    /// System name.
-    pub name: String,
-    /// State names (n).
-    pub states: Vec<String>,
-    /// Input names (m).
-    pub inputs: Vec<String>,
-    /// Sample time T.
-    pub t: f64,
-    /// State box lower corner.
-    pub x_lb: Vec<f64>,
-    /// State box upper corner.
-    pub x_ub: Vec<f64>,
-    /// Certified input bound ū (‖u‖₂ ≤ ū).
-    pub u_bar: f64,
-    /// Radius of the excluded ball around the origin.
-    pub r: f64,
-    /// The spec file's full text (so the true plant can be rebuilt).
-    pub spec_toml: String,
-}
-
-/// The fields of a spec file that [`SystemSummary`] copies verbatim (the
-/// rest of the spec is the spec parser's business, in `frontend::spec`).
-#[derive(Deserialize)]
-struct SpecHead {
-    name: String,
-    states: Vec<String>,
-    inputs: Vec<String>,
-    #[serde(rename = "T")]
-    t: f64,
-    // a data-only spec may leave X out (then X is the data's range)
-    x_lb: Option<Vec<f64>>,
-    x_ub: Option<Vec<f64>>,
-    // optional in a spec, with defaults that only the spec parser knows
-    u_bar: Option<f64>,
-    r: Option<f64>,
-}
-
-impl SystemSummary {
-    /// Check the system name (a slug) and the state and input names
-    /// (distinct identifiers) with the spec parser's rules ([`crate::names`]).
-    pub fn validate_names(&self) -> Result<(), ShapeError> {
-        check_system_name(&self.name).map_err(|rule| ShapeError::Name {
-            field: "system.name".into(),
-            rule,
-        })?;
-        check_state_input_names(&self.states, &self.inputs).map_err(|(field, rule)| {
-            ShapeError::Name {
-                field: format!("system.{field}"),
-                rule,
-            }
-        })
-    }
-
-    /// Check that the summary agrees with the spec it records: `name`,
-    /// `states`, `inputs`, `T`, and `x_lb`, `x_ub`, `u_bar` and `r` where the
-    /// spec gives them (a data-only spec may leave X out). An empty `spec_toml` records no spec (synthetic
-    /// models) and passes. A mismatch names the field (`system.name`, ...).
-    pub fn check_spec(&self) -> Result<(), ShapeError> {
-        if self.spec_toml.is_empty() {
-            return Ok(());
-        }
-        let spec: SpecHead = toml::from_str(&self.spec_toml).map_err(|e| {
-            let msg = e.message().lines().next().unwrap_or("").trim().to_string();
-            mismatch("system.spec_toml", format!("not a spec: {msg}"))
-        })?;
-        let differ = |field: &str, ours: String, theirs: String| {
-            mismatch(
-                &format!("system.{field}"),
-                format!("{ours} but system.spec_toml has {theirs}"),
-            )
-        };
-        let list = |v: &[String]| {
-            let items: Vec<String> = v.iter().map(|s| shown(s)).collect();
-            format!("[{}]", items.join(", "))
-        };
-        if self.name != spec.name {
-            return Err(differ("name", shown(&self.name), shown(&spec.name)));
-        }
-        if self.states != spec.states {
-            return Err(differ("states", list(&self.states), list(&spec.states)));
-        }
-        if self.inputs != spec.inputs {
-            return Err(differ("inputs", list(&self.inputs), list(&spec.inputs)));
-        }
-        let numbers = [
-            ("t", vec![self.t], Some(vec![spec.t])),
-            ("x_lb", self.x_lb.clone(), spec.x_lb),
-            ("x_ub", self.x_ub.clone(), spec.x_ub),
-            ("u_bar", vec![self.u_bar], spec.u_bar.map(|v| vec![v])),
-            ("r", vec![self.r], spec.r.map(|v| vec![v])),
-        ];
-        for (field, ours, theirs) in numbers {
-            if let Some(theirs) = theirs {
-                if ours != theirs {
-                    return Err(differ(field, format!("{ours:?}"), format!("{theirs:?}")));
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
-/// One epoch of training history.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EpochRecord {
-    /// Epoch number (global, across CEGIS rounds).
-    pub epoch: usize,
-    /// Loss terms by name (`total`, `recons`, `dyn`, `lyap`, `roa`, `edmd_residual`).
-    pub losses: BTreeMap<String, f64>,
-}
-
-/// Contents of `model.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ModelFile {
-    /// Format tag, `koopcert-model/1`.
-    pub format: String,
-    /// The system.
-    pub system: SystemSummary,
-    /// Encoder Φ.
-    pub encoder: Encoder,
-    /// Decoder Φ⁻¹ (N → n).
-    pub decoder: Mlp,
-    /// The CLF V.
-    pub clf: Clf,
-    /// The lifted model.
-    pub lifted: LiftedModel,
-    /// Seed used for training.
-    pub seed: u64,
-    /// Named quality metrics (prediction NRMSE, sampled CLF violation rate, EDMD rank...).
-    pub metrics: BTreeMap<String, f64>,
-    /// Training history.
-    pub history: Vec<EpochRecord>,
-}
-
-/// The format tag written into every model file.
-pub const MODEL_FORMAT: &str = "koopcert-model/1";
-
-impl ModelFile {
-    /// Validate the names ([`SystemSummary::validate_names`]), their
-    /// agreement with the recorded spec ([`SystemSummary::check_spec`]) and
-    /// every shape against n, m and N.
-    pub fn validate(&self) -> Result<(), ShapeError> {
-        let n = self.system.states.len();
-        let m = self.system.inputs.len();
-        if self.format != MODEL_FORMAT {
-            return Err(mismatch(
-                "format",
-                format!("{}, expected '{MODEL_FORMAT}'", shown(&self.format)),
-            ));
-        }
-        self.system.validate_names()?;
-        self.system.check_spec()?;
-        if self.system.x_lb.len() != n || self.system.x_ub.len() != n {
-            return Err(mismatch(
-                "system.x_lb/x_ub",
-                format!("expected {n} entries"),
-            ));
-        }
-        for (i, (lo, hi)) in self.system.x_lb.iter().zip(&self.system.x_ub).enumerate() {
-            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(mismatch(
-                    "system.x_lb/x_ub",
-                    format!("entry {i}: lower {lo} must be finite and below upper {hi}"),
-                ));
-            }
-        }
-        if !(self.system.t > 0.0 && self.system.t.is_finite()) {
-            return Err(mismatch(
-                "system.t",
-                format!("{} must be positive", self.system.t),
-            ));
-        }
-        if !(self.system.u_bar >= 0.0 && self.system.u_bar.is_finite()) {
-            return Err(mismatch(
-                "system.u_bar",
-                format!("{} must be finite and >= 0", self.system.u_bar),
-            ));
-        }
-        if !(self.system.r >= 0.0 && self.system.r.is_finite()) {
-            return Err(mismatch(
-                "system.r",
-                format!("{} must be finite and >= 0", self.system.r),
-            ));
-        }
-        if !(self.lifted.t > 0.0 && self.lifted.t.is_finite()) {
-            return Err(mismatch(
-                "lifted.t",
-                format!("{} must be positive", self.lifted.t),
-            ));
-        }
-        let nz = self.encoder.lifted_dim();
-        self.encoder.net.validate("encoder.net", n, nz)?;
-        if self.encoder.input_scale.len() != n
-            || self
-                .encoder
-                .input_scale
-                .iter()
-                .any(|s| s.is_nan() || *s <= 0.0)
-        {
-            return Err(mismatch(
-                "encoder.input_scale",
-                format!("expected {n} positive entries"),
-            ));
-        }
-        self.decoder.validate("decoder", nz, n)?;
-        match &self.clf {
-            Clf::Quadratic {
-                gamma,
-                n_w,
-                net,
-                origin,
-            } => {
-                if gamma.is_nan() || *gamma <= 0.0 {
-                    return Err(mismatch("clf.gamma", "must be > 0".into()));
-                }
-                net.validate("clf.net", nz, n_w * nz)?;
-                if let Some(o) = origin {
-                    if o.m
-                        .iter()
-                        .any(|r| r.len() != nz || r.iter().any(|v| !v.is_finite()))
-                    {
-                        return Err(mismatch(
-                            "clf.origin.m",
-                            format!("expected finite rows of length {nz}"),
-                        ));
-                    }
-                }
-            }
-            Clf::Mlp { net } => net.validate("clf.net", nz, 1)?,
-        }
-        let square = |what: &str, mat: &Vec<Vec<f64>>| -> Result<(), ShapeError> {
-            if mat.len() != nz
-                || mat
-                    .iter()
-                    .any(|r| r.len() != nz || r.iter().any(|v| !v.is_finite()))
-            {
-                return Err(mismatch(
-                    what,
-                    format!("expected a finite {nz}×{nz} matrix"),
-                ));
-            }
-            Ok(())
-        };
-        square("lifted.k_d", &self.lifted.k_d)?;
-        if self.lifted.b.len() != m {
-            return Err(mismatch(
-                "lifted.b",
-                format!("{} matrices, expected {m}", self.lifted.b.len()),
-            ));
-        }
-        for (i, bi) in self.lifted.b.iter().enumerate() {
-            square(&format!("lifted.b[{i}]"), bi)?;
-        }
-        if self.lifted.is_input_affine() {
-            if self.lifted.c.len() != m {
-                return Err(mismatch(
-                    "lifted.c",
-                    format!("{} vectors, expected {m}", self.lifted.c.len()),
-                ));
-            }
-            for (i, ci) in self.lifted.c.iter().enumerate() {
-                if ci.len() != nz || ci.iter().any(|v| !v.is_finite()) {
-                    return Err(mismatch(
-                        &format!("lifted.c[{i}]"),
-                        format!("expected {nz} finite entries"),
-                    ));
-                }
-            }
-        }
-        Ok(())
     }
 }

@@ -23,7 +23,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::graph::{Graph, Id};
-use crate::nn::{ClfTerms, ModelFile};
+use crate::model::Model;
+use crate::nn::ClfTerms;
 
 /// The plant `ẋ = f(x) + Σ_i g_i(x) u_i` as IR over the states.
 #[derive(Clone, Debug)]
@@ -245,11 +246,7 @@ pub enum PlantMismatch {
 impl ClosedLoopIr {
     /// Build `W`, `∇W`, `k` and `Ẇ` (no simplification: this is the raw form
     /// the prover and the independent checker both evaluate).
-    pub fn build(
-        model: &ModelFile,
-        plant: &PlantIr,
-        law: ControlLaw,
-    ) -> Result<Self, PlantMismatch> {
+    pub fn build(model: &Model, plant: &PlantIr, law: ControlLaw) -> Result<Self, PlantMismatch> {
         Self::check_dimensions(model.system.states.len(), model.system.inputs.len(), plant)?;
         let mut g = Graph::with_vars(&model.system.states);
         let x = g.vars();

@@ -1,17 +1,19 @@
-//! The name rules (`symbolic::names`) and their use in model-file
-//! validation: hostile names (quotes, newlines, `[`, backticks, `;`, `)`,
-//! NUL, very long, non-ASCII) are refused with the field named; a summary
-//! that disagrees with its `spec_toml` is refused with the field named; and a
-//! deterministic proptest over arbitrary strings shows that whatever the
-//! rules accept is made of `[A-Za-z0-9_-]` only.
+//! The name rules (`symbolic::names`) and their use in model validation
+//! (`Model::validate`): hostile names (quotes, newlines, `[`, backticks, `;`,
+//! `)`, NUL, very long, non-ASCII) are refused with the field named (a
+//! summary that disagrees with its `spec_toml` is a model-file check, in
+//! `io/tests/model_file.rs`); and a deterministic proptest over arbitrary
+//! strings shows that whatever the rules accept is made of `[A-Za-z0-9_-]`
+//! only.
 
 mod common;
 
 use common::*;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
+use symbolic::model::{Model, SystemSummary};
 use symbolic::names::{check_identifier, check_system_name, NameError, MAX_NAME_LEN};
-use symbolic::nn::{ModelFile, ShapeError, SystemSummary, MODEL_FORMAT};
+use symbolic::nn::ShapeError;
 
 /// Names that an attacker would try, one per trick.
 fn hostile() -> Vec<String> {
@@ -36,11 +38,10 @@ fn hostile() -> Vec<String> {
     ]
 }
 
-fn model() -> ModelFile {
+fn model() -> Model {
     let mut r = rng(3);
     let (n, m, nz) = (2, 1, 4);
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "pendulum".into(),
             states: vec!["theta".into(), "omega".into()],
@@ -61,21 +62,6 @@ fn model() -> ModelFile {
         history: vec![],
     }
 }
-
-const SPEC: &str = r#"
-name = "pendulum"
-states = ["theta", "omega"]
-inputs = ["u"]
-T = 0.005
-f = ["omega", "-sin(theta)"]
-g = [["0", "1"]]
-x_lb = [-1.0, -1]
-x_ub = [1.0, 1.0]
-u_lb = [-2.0]
-u_ub = [2.0]
-u_bar = 2.0
-r = 0.1
-"#;
 
 #[test]
 fn identifiers_and_slugs() {
@@ -121,7 +107,7 @@ fn model_validation_refuses_hostile_names_naming_the_field() {
         for (field, set) in [
             (
                 "system.name",
-                (|m: &mut ModelFile, h: &str| m.system.name = h.into()) as fn(&mut ModelFile, &str),
+                (|m: &mut Model, h: &str| m.system.name = h.into()) as fn(&mut Model, &str),
             ),
             ("system.states[1]", |m, h| m.system.states[1] = h.into()),
             ("system.inputs[0]", |m, h| m.system.inputs[0] = h.into()),
@@ -144,38 +130,8 @@ fn model_validation_refuses_hostile_names_naming_the_field() {
     );
 }
 
-#[test]
-fn summary_must_agree_with_its_spec() {
-    let mut m = model();
-    m.system.spec_toml = SPEC.into();
-    assert_eq!(m.validate(), Ok(()));
-    let check = |f: &dyn Fn(&mut SystemSummary), field: &str| {
-        let mut bad = m.clone();
-        f(&mut bad.system);
-        let msg = bad.validate().expect_err(field).to_string();
-        assert!(
-            msg.starts_with(field) && msg.contains("system.spec_toml has"),
-            "{msg:?} should name {field}"
-        );
-    };
-    check(&|s| s.name = "cartpole".into(), "system.name");
-    check(&|s| s.states.swap(0, 1), "system.states");
-    check(&|s| s.inputs[0] = "v".into(), "system.inputs");
-    check(&|s| s.t = 0.01, "system.t");
-    check(&|s| s.x_lb[1] = -2.0, "system.x_lb");
-    check(&|s| s.x_ub[0] = 2.0, "system.x_ub");
-    check(&|s| s.u_bar = 1.0, "system.u_bar");
-    check(&|s| s.r = 0.2, "system.r");
-    // the spec's own name is the one the spec parser would refuse
-    check(
-        &|s| s.spec_toml = SPEC.replace("\"pendulum\"", "\"evil\\\"\""),
-        "system.name",
-    );
-    let mut bad = m.clone();
-    bad.system.spec_toml = "name = [".into();
-    let msg = bad.validate().unwrap_err().to_string();
-    assert!(msg.starts_with("system.spec_toml: not a spec"), "{msg}");
-}
+// the summary's agreement with its `spec_toml` is a model-file check:
+// `io/tests/model_file.rs`
 
 /// What the rules may accept: `[A-Za-z0-9_-]`, nothing else.
 fn safe_charset(s: &str) -> bool {

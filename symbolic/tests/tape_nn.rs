@@ -1,6 +1,6 @@
 //! Tape batch evaluation against `Graph::eval` (bit-for-bit); the network
 //! reference evaluators against the IR builders; Φ(0) = 0 exactly; a
-//! zero-bias tanh MLP CLF is odd (never positive definite); model-file
+//! zero-bias tanh MLP CLF is odd (never positive definite); model
 //! shape validation names the field.
 
 mod common;
@@ -9,7 +9,8 @@ use common::*;
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 use rand::RngExt;
-use symbolic::nn::{Clf, ClfTerms, Encoder, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT};
+use symbolic::model::{Model, SystemSummary};
+use symbolic::nn::{Clf, ClfTerms, Encoder, LiftedModel};
 use symbolic::{Graph, Tape};
 
 proptest! {
@@ -101,15 +102,14 @@ proptest! {
     }
 }
 
-fn model(seed: u64) -> ModelFile {
+fn model(seed: u64) -> Model {
     let mut r = rng(seed);
     let (n, m, nz) = (2, 1, 6);
     let encoder: Encoder = random_encoder(&mut r, n, nz, 6, 1, true);
     let decoder = random_mlp(&mut r, &[nz, 16, 16, n], true, false);
     let clf = random_quadratic_clf(&mut r, nz, 6, 1);
     let lifted: LiftedModel = random_lifted(&mut r, nz, m, 0.005);
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "pendulum".into(),
             states: vec!["x1".into(), "x2".into()],
@@ -132,21 +132,17 @@ fn model(seed: u64) -> ModelFile {
 }
 
 #[test]
-fn model_file_validation_names_the_field() {
+fn model_validation_names_the_field() {
     let good = model(1);
     assert_eq!(good.validate(), Ok(()));
-    let check = |f: &dyn Fn(&mut ModelFile), field: &str, detail: &str| {
+    let check = |f: &dyn Fn(&mut Model), field: &str, detail: &str| {
         let mut bad = good.clone();
         f(&mut bad);
         let msg = bad.validate().expect_err(field).to_string();
         assert!(msg.starts_with(field), "{msg:?} should name {field}");
         assert!(msg.contains(detail), "{msg:?} should say {detail}");
     };
-    check(
-        &|m| m.format = "other/0".into(),
-        "format",
-        "koopcert-model/1",
-    );
+    // the format tag is the file's: koopcert-io's tests check it
     check(
         &|m| m.system.x_lb.pop().map_or((), |_| ()),
         "system.x_lb",

@@ -3,7 +3,7 @@
 //! [`benchmark_sized_specs`]). Dev-only: crates use it through
 //! `[dev-dependencies]`, so no shipped library carries test fixtures.
 
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 
 /// Sizes of a [`synthetic_model`].
 #[derive(Clone, Debug, PartialEq)]
@@ -35,10 +35,9 @@ pub struct SyntheticSpec {
 /// shapes of `spec`: for tests, benchmarks and demos of the writers. It is
 /// not trained and claims nothing; `K_d` is a contraction near the identity
 /// and the `B_i` are small, so the closed loop is well defined.
-pub fn synthetic_model(spec: &SyntheticSpec) -> ModelFile {
-    use symbolic::nn::{
-        Activation, Clf, Dense, Encoder, LiftedModel, Mlp, SystemSummary, MODEL_FORMAT,
-    };
+pub fn synthetic_model(spec: &SyntheticSpec) -> Model {
+    use symbolic::model::SystemSummary;
+    use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
     let mut state = spec.seed ^ 0x9e37_79b9_7f4a_7c15;
     let mut next = move || {
         state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
@@ -108,8 +107,7 @@ pub fn synthetic_model(spec: &SyntheticSpec) -> ModelFile {
     } else {
         Vec::new()
     };
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: spec.name.clone(),
             states: (1..=n).map(|i| format!("x{i}")).collect(),

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use symbolic::budget::{Budget, StopCause};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 
 use crate::conditions::Region;
 use crate::prover::{ProofResult, Verdict};
@@ -30,7 +30,7 @@ pub trait Learner {
     /// Add points of x-space to the Lyapunov training set.
     fn add_points(&mut self, points: &[Vec<f64>]);
     /// The current model.
-    fn model(&self) -> ModelFile;
+    fn model(&self) -> Model;
     /// Closed-loop counterexamples of the plant: a learner that knows the
     /// plant can run it from these states under the current controller and
     /// add the trajectories to its data (default: nothing).
@@ -134,7 +134,7 @@ impl RoundReport {
 #[derive(Debug)]
 pub struct CegisOutcome {
     /// The last model.
-    pub model: ModelFile,
+    pub model: Model,
     /// The last proof attempt (on `model`).
     pub proof: ProofResult,
     /// One report per round.
@@ -205,8 +205,8 @@ fn note_stop(
 /// budget has stopped; an `unknown` verdict of a proof the stop cut short
 /// says where.
 fn budgeted_proof(
-    prove: &mut impl FnMut(&ModelFile) -> ProofResult,
-    model: &ModelFile,
+    prove: &mut impl FnMut(&Model) -> ProofResult,
+    model: &Model,
     region: &Region,
     budget: &Budget,
     stop: &mut Option<Stop>,
@@ -264,7 +264,7 @@ pub fn jitter(
 /// Run the loop. `prove` runs one proof attempt on a model; `on_round` gets one report per round.
 pub fn run<L: Learner>(
     learner: &mut L,
-    mut prove: impl FnMut(&ModelFile) -> ProofResult,
+    mut prove: impl FnMut(&Model) -> ProofResult,
     cfg: &CegisConfig,
     mut on_round: impl FnMut(&RoundReport),
 ) -> Result<CegisOutcome, String> {
@@ -372,7 +372,7 @@ impl ClosedLoopRound {
 #[derive(Debug)]
 pub struct ClosedLoopOutcome {
     /// The best model.
-    pub model: ModelFile,
+    pub model: Model,
     /// Its lifted-model proof attempt.
     pub proof: ProofResult,
     /// Its closed-loop search.
@@ -420,8 +420,8 @@ pub const ROA_MIN_GROWTH: f64 = 0.01;
 /// shipped.
 pub fn run_closed_loop<L: Learner>(
     learner: &mut L,
-    mut prove: impl FnMut(&ModelFile) -> ProofResult,
-    mut certify: impl FnMut(&ModelFile) -> crate::closed_loop::RoaResult,
+    mut prove: impl FnMut(&Model) -> ProofResult,
+    mut certify: impl FnMut(&Model) -> crate::closed_loop::RoaResult,
     cfg: &CegisConfig,
     mut on_round: impl FnMut(&ClosedLoopRound),
 ) -> Result<ClosedLoopOutcome, String> {
@@ -434,7 +434,7 @@ pub fn run_closed_loop<L: Learner>(
     let mut rounds = Vec::new();
     let mut best: Option<(
         f64,
-        ModelFile,
+        Model,
         ProofResult,
         crate::closed_loop::RoaResult,
         usize,

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use symbolic::model::Model;
 use symbolic::names;
-use symbolic::nn::ModelFile;
 
 use crate::closed_loop::ClosedLoopCertificate;
 use crate::conditions::{Conditions, Region, CONDITION_NAMES};
@@ -167,7 +167,7 @@ impl StopRecord {
 impl Certificate {
     /// Assemble a certificate from a proof attempt.
     pub fn new(
-        model: &ModelFile,
+        model: &Model,
         model_bytes: &[u8],
         conditions: &Conditions,
         result: &ProofResult,

@@ -28,7 +28,8 @@
 
 use std::path::Path;
 
-use symbolic::nn::{ClfTerms, ModelFile};
+use symbolic::model::Model;
+use symbolic::nn::ClfTerms;
 use symbolic::{Graph, Id, Interval, Tape};
 
 use crate::affine::{AffineScratch, AffineTape};
@@ -69,7 +70,7 @@ struct Raw {
     affine: AffineTape,
 }
 
-fn build(model: &ModelFile) -> Raw {
+fn build(model: &Model) -> Raw {
     let mut g = Graph::with_vars(&model.system.states);
     let x = g.vars();
     let z = model.encoder.build(&mut g, &x);
@@ -271,7 +272,7 @@ fn cover_boxes(boxes: &[(&[f64], &[f64])], x_lb: &[f64], x_ub: &[f64]) -> Result
 }
 
 /// Re-check a certificate against a model and the model file's bytes.
-pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u8]) -> CheckReport {
+pub fn check_certificate(cert: &Certificate, model: &Model, model_bytes: &[u8]) -> CheckReport {
     let mut rep = CheckReport {
         verdict: cert.verdict,
         leaves: cert.leaves.len(),
@@ -297,7 +298,7 @@ pub fn check_certificate(cert: &Certificate, model: &ModelFile, model_bytes: &[u
         rep.problems
             .push("system or states differ from the model's".into());
     }
-    if let Err(e) = model.validate() {
+    if let Err(e) = koopcert_io::model::validate(model) {
         rep.problems.push(format!("model: {e}"));
         return rep;
     }
@@ -388,7 +389,7 @@ pub struct CheckedDir {
     pub certificate: Certificate,
     /// The model copy it names (parsed, not validated: a bad shape is a
     /// problem in the report).
-    pub model: ModelFile,
+    pub model: Model,
     /// The re-check.
     pub report: CheckReport,
 }
@@ -400,9 +401,16 @@ pub fn check_dir(dir: &Path) -> Result<CheckedDir, VerifyError> {
     let cert = read_certificate(dir)?;
     let model_path = dir.join(&cert.model_file);
     let bytes = koopcert_io::read(&model_path)?;
-    let model: ModelFile =
+    let file: koopcert_io::model::ModelFile =
         serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&model_path, &e))?;
-    let report = check_certificate(&cert, &model, &bytes);
+    // a wrong format tag is a problem in the report, as a bad shape is
+    let format = file.check_format();
+    let model = file.into_model_unchecked();
+    let mut report = check_certificate(&cert, &model, &bytes);
+    if let Err(e) = format {
+        report.problems.push(format!("model: {e}"));
+        report.confirmed = false;
+    }
     Ok(CheckedDir {
         certificate: cert,
         model,
@@ -440,7 +448,7 @@ pub struct ClosedLoopCheck {
 /// conditions are rebuilt from the symbolic builders (no egg, no search code).
 pub fn check_closed_loop(
     cl: &crate::closed_loop::ClosedLoopCertificate,
-    model: &ModelFile,
+    model: &Model,
     plant: &symbolic::plant::PlantIr,
 ) -> ClosedLoopCheck {
     check_closed_loop_with(cl, model, plant, None)
@@ -455,7 +463,7 @@ pub fn check_closed_loop(
 /// on the raw builders alone.
 pub fn check_closed_loop_with(
     cl: &crate::closed_loop::ClosedLoopCertificate,
-    model: &ModelFile,
+    model: &Model,
     plant: &symbolic::plant::PlantIr,
     proved: Option<&crate::closed_loop::ClosedLoopConditions>,
 ) -> ClosedLoopCheck {
@@ -633,7 +641,7 @@ pub struct ArtifactCheck {
 /// independently of the simplifier.
 pub fn check_artifact(
     cert: &Certificate,
-    model: &ModelFile,
+    model: &Model,
     plant: Option<&symbolic::plant::PlantIr>,
 ) -> ArtifactCheck {
     use symbolic::artifact::CompiledArtifact;

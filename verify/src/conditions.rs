@@ -15,7 +15,8 @@
 //! so the proved formula is exactly the stated one over the reals.
 
 use symbolic::artifact::CompiledArtifact;
-use symbolic::nn::{ClfTerms, ModelFile};
+use symbolic::model::Model;
+use symbolic::nn::ClfTerms;
 use symbolic::plant::ControlLaw;
 use symbolic::simplify::SimplifyReport;
 use symbolic::{Graph, Id, Interval, Tape};
@@ -50,7 +51,7 @@ pub struct Region {
 
 impl Region {
     /// The region recorded in a model file.
-    pub fn from_model(m: &ModelFile) -> Self {
+    pub fn from_model(m: &Model) -> Self {
         Region {
             x_lb: m.system.x_lb.clone(),
             x_ub: m.system.x_ub.clone(),
@@ -154,7 +155,7 @@ pub struct RawConditions {
 }
 
 /// Build the conditions of `model` as IR (no simplification).
-pub fn build_raw(model: &ModelFile) -> RawConditions {
+pub fn build_raw(model: &Model) -> RawConditions {
     let mut g = Graph::with_vars(&model.system.states);
     let x = g.vars();
     let z = model.encoder.build(&mut g, &x);
@@ -206,7 +207,7 @@ impl Conditions {
     /// crate prints, gradients by differentiation of that DAG); without, the
     /// raw conditions ([`build_raw`]). A model whose shapes do not fit gets
     /// the raw conditions (sound either way).
-    pub fn build(model: &ModelFile, simplify_first: bool) -> Self {
+    pub fn build(model: &Model, simplify_first: bool) -> Self {
         if simplify_first {
             if let Ok(art) = CompiledArtifact::build(model, None, ControlLaw::Sontag) {
                 return Self::from_artifact(model, &art);
@@ -224,7 +225,7 @@ impl Conditions {
 
     /// The conditions of a compiled artifact (what the certificate's
     /// `artifact_sha256` names), compiled for the prover.
-    pub fn from_artifact(model: &ModelFile, art: &CompiledArtifact) -> Self {
+    pub fn from_artifact(model: &Model, art: &CompiledArtifact) -> Self {
         let raw = build_raw(model);
         let raw_nodes = raw.graph.count_nodes(&raw.roots);
         let c = &art.conditions;

@@ -11,14 +11,14 @@ use std::time::{Duration, Instant};
 
 use common::{eye, linear_model, lyapunov};
 use symbolic::budget::{Budget, StopCause};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use verify::cegis::{run_closed_loop, CegisConfig, Learner};
 use verify::closed_loop::{RoaResult, RoaVerdict};
 use verify::prover::{LeafStatus, Progress, Verdict};
 use verify::{prove, Conditions, ProofResult, ProverConfig, Region};
 
 /// A stable linear plant with its Lyapunov P: provable.
-fn provable() -> ModelFile {
+fn provable() -> Model {
     let a = vec![vec![0.0, 1.0], vec![-2.0, -1.0]];
     linear_model(
         &a,
@@ -41,7 +41,7 @@ fn cfg(budget: &Budget) -> ProverConfig {
 }
 
 fn run_prover(
-    m: &ModelFile,
+    m: &Model,
     cfg: &ProverConfig,
     progress: Option<&(dyn Fn(&Progress) + Sync)>,
 ) -> ProofResult {
@@ -159,7 +159,7 @@ impl Learner for Cut {
         Ok(BTreeMap::from([("epochs".to_string(), ran as f64)]))
     }
     fn add_points(&mut self, _points: &[Vec<f64>]) {}
-    fn model(&self) -> ModelFile {
+    fn model(&self) -> Model {
         let mut m = provable();
         m.seed = self.calls as u64;
         m

@@ -7,7 +7,7 @@ mod common;
 use std::collections::BTreeMap;
 
 use common::{eye, linear_model};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use verify::cegis::{run_closed_loop, CegisConfig, Learner, ROA_PATIENCE};
 use verify::closed_loop::{ClCounterexample, RoaResult, RoaVerdict};
 use verify::prover::{Margins, ProofStats};
@@ -25,7 +25,7 @@ impl Learner for Scripted {
         Ok(BTreeMap::new())
     }
     fn add_points(&mut self, _points: &[Vec<f64>]) {}
-    fn model(&self) -> ModelFile {
+    fn model(&self) -> Model {
         let mut m = linear_model(&eye(2), &eye(2), &eye(2), 1.0, 0.1);
         m.seed = self.at;
         m

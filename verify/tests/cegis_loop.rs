@@ -7,14 +7,14 @@ mod common;
 use std::collections::BTreeMap;
 
 use common::{eye, in_region, linear_model, lyapunov};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use verify::cegis::{self, CegisConfig, Learner};
 use verify::prover::Verdict;
 use verify::{prove, Conditions, ProverConfig, Region};
 
 /// Advances to its next model each time points are added.
 struct Scripted {
-    models: Vec<ModelFile>,
+    models: Vec<Model>,
     at: usize,
     added: Vec<Vec<f64>>,
     epochs: Vec<usize>,
@@ -32,12 +32,12 @@ impl Learner for Scripted {
         self.added.extend_from_slice(points);
         self.at = (self.at + 1).min(self.models.len() - 1);
     }
-    fn model(&self) -> ModelFile {
+    fn model(&self) -> Model {
         self.models[self.at].clone()
     }
 }
 
-fn models() -> Vec<ModelFile> {
+fn models() -> Vec<Model> {
     let a = vec![vec![-1.0, 3.0], vec![0.0, -1.0]];
     let bad = linear_model(&a, &eye(2), &[vec![0.0; 2], vec![0.0; 2]], 1.0, 0.1);
     let good = linear_model(

@@ -5,18 +5,18 @@
 mod common;
 
 use common::{eye, linear_model, lyapunov};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use verify::certificate::{read_certificate, write_certificate_dir};
 use verify::check::{check_certificate, check_dir};
 use verify::hash::sha256_hex;
 use verify::prover::LeafStatus;
 use verify::{prove, Certificate, Conditions, ProverConfig, Region};
 
-fn proved() -> (ModelFile, Vec<u8>, Certificate) {
+fn proved() -> (Model, Vec<u8>, Certificate) {
     let a = vec![vec![0.3, 1.0], vec![-1.0, 0.3]];
     let p = lyapunov(&[vec![-0.7, 1.0], vec![-1.0, -0.7]], &eye(2));
     let m = linear_model(&a, &p, &eye(2), 1.0, 0.1);
-    let bytes = serde_json::to_vec_pretty(&m).unwrap();
+    let bytes = serde_json::to_vec_pretty(&koopcert_io::model::ModelFile::from(&m)).unwrap();
     let cfg = ProverConfig::default();
     let c = Conditions::build(&m, true);
     let res = prove(&c, &Region::from_model(&m), &cfg, None);
@@ -98,7 +98,7 @@ fn changed_model_or_foreign_leaves_are_rejected() {
     // a different weight: the hash no longer matches
     let mut m2 = m.clone();
     m2.lifted.k_d[0][0] += 3.0 * m.lifted.t; // A[0][0] += 3: A − ūI unstable, decrease fails
-    let bytes2 = serde_json::to_vec_pretty(&m2).unwrap();
+    let bytes2 = serde_json::to_vec_pretty(&koopcert_io::model::ModelFile::from(&m2)).unwrap();
     let rep = check_certificate(&cert, &m2, &bytes2);
     assert!(rep.problems.iter().any(|p| p.contains("hash")));
     // even with the hash forged, the leaves do not re-prove for the other model

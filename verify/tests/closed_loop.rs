@@ -3,9 +3,8 @@
 
 use std::collections::BTreeMap;
 
-use symbolic::nn::{
-    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
-};
+use symbolic::model::{Model, SystemSummary};
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 use symbolic::parse::parse_expr;
 use symbolic::plant::{ControlLaw, PlantIr, CL_W};
 use symbolic::Graph;
@@ -26,10 +25,9 @@ fn linear(weight: Vec<Vec<f64>>, bias: Vec<f64>) -> Mlp {
 
 /// A scalar model with `Φ(x) = x`, `V = γ z²`, lifted `A = a0`, input column `q = q0`
 /// (so `a = 2γ a0 z²`, `b = 2γ q0 z`).
-fn scalar_model(gamma: f64, a0: f64, q0: f64, x_max: f64, u_bar: f64, r: f64) -> ModelFile {
+fn scalar_model(gamma: f64, a0: f64, q0: f64, x_max: f64, u_bar: f64, r: f64) -> Model {
     let t = 0.01;
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "scalar".into(),
             states: vec!["x".into()],
@@ -81,7 +79,7 @@ fn plant(states: &[&str], f: &[&str], g: &[&[&str]]) -> PlantIr {
     PlantIr { graph, f, g }
 }
 
-fn run(m: &ModelFile, p: &PlantIr, law: ControlLaw, tweak: impl Fn(&mut RoaConfig)) -> RoaResult {
+fn run(m: &Model, p: &PlantIr, law: ControlLaw, tweak: impl Fn(&mut RoaConfig)) -> RoaResult {
     let c = ClosedLoopConditions::build(m, p, law).expect("model and plant fit");
     let region = Region::from_model(m);
     let mut cfg = RoaConfig::for_region(&region);

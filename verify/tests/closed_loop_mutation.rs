@@ -11,7 +11,8 @@ use common::{eye, linear_model, lyapunov};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use symbolic::nn::{Clf, ModelFile};
+use symbolic::model::Model;
+use symbolic::nn::Clf;
 use symbolic::parse::parse_expr;
 use symbolic::plant::{ControlLaw, PlantIr};
 use symbolic::Graph;
@@ -79,7 +80,7 @@ impl Plant {
 /// A lightly damped oscillator with an additive input on the second state,
 /// the lifted model equal to the plant (`c = T·e`), `W = xᵀPx` with P from
 /// the Lyapunov equation of A: the whole box is certified up to ∂X.
-fn base() -> (ModelFile, Plant) {
+fn base() -> (Model, Plant) {
     let a = vec![vec![-0.2, 1.0], vec![-1.0, -0.2]];
     let p = lyapunov(&a, &eye(2));
     let zero = vec![vec![0.0; 2]; 2];
@@ -94,7 +95,7 @@ fn base() -> (ModelFile, Plant) {
     (m, plant)
 }
 
-fn mutate(m: &ModelFile, p: &Plant, rng: &mut ChaCha8Rng) -> (ModelFile, Plant, String) {
+fn mutate(m: &Model, p: &Plant, rng: &mut ChaCha8Rng) -> (Model, Plant, String) {
     let mut m = m.clone();
     let mut p = p.clone();
     let t = m.lifted.t;
@@ -158,12 +159,12 @@ fn mutate(m: &ModelFile, p: &Plant, rng: &mut ChaCha8Rng) -> (ModelFile, Plant, 
     (m, p, what)
 }
 
-fn w_of(m: &ModelFile, x: &[f64]) -> f64 {
+fn w_of(m: &Model, x: &[f64]) -> f64 {
     m.clf.eval(&m.encoder.eval(x))
 }
 
 /// Independent `(W, Ẇ)` at x under Lin–Sontag (central differences, h = 1e-6).
-fn reference(m: &ModelFile, p: &Plant, x: &[f64]) -> (f64, f64, f64) {
+fn reference(m: &Model, p: &Plant, x: &[f64]) -> (f64, f64, f64) {
     let h = 1e-6;
     let w = w_of(m, x);
     let mut gw = [0.0; 2];
@@ -221,7 +222,7 @@ fn no_certified_mutant_violates_inside_its_region() {
     };
     let count = env("KOOPCERT_MUTANTS", 40);
     let samples = env("KOOPCERT_MUTANT_SAMPLES", 20_000);
-    let mutants: Vec<(ModelFile, Plant, String)> =
+    let mutants: Vec<(Model, Plant, String)> =
         (0..count).map(|_| mutate(&m0, &p0, &mut rng)).collect();
     let results: Vec<(String, String, bool)> = mutants
         .par_iter()

@@ -9,7 +9,8 @@ use std::collections::BTreeMap;
 use common::{eye, in_region, linear_model, lyapunov, reference};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{Activation, Clf, Dense, Mlp, ModelFile};
+use symbolic::model::Model;
+use symbolic::nn::{Activation, Clf, Dense, Mlp};
 use verify::check::check_certificate;
 use verify::prover::{LeafStatus, Verdict};
 use verify::{prove, Certificate, Conditions, ProverConfig, Region};
@@ -23,7 +24,7 @@ fn cfg() -> ProverConfig {
 }
 
 /// Prove the conditions of `m` over its region with [`cfg`].
-fn prove_model(m: &ModelFile) -> verify::ProofResult {
+fn prove_model(m: &Model) -> verify::ProofResult {
     prove(
         &Conditions::build(m, true),
         &Region::from_model(m),
@@ -41,7 +42,7 @@ fn zero2() -> Vec<Vec<f64>> {
 }
 
 /// Every proved leaf's recorded bounds hold at sampled points (independent reference).
-fn assert_leaf_bounds_hold(m: &ModelFile, res: &verify::ProofResult, seed: u64) {
+fn assert_leaf_bounds_hold(m: &Model, res: &verify::ProofResult, seed: u64) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut checked = 0;
     for leaf in &res.leaves {
@@ -85,7 +86,7 @@ fn stable_linear_plant_with_lyapunov_p_is_proved_and_rechecked() {
         }
     }
     let m = linear_model(&a, &p, &zero2(), 1.0, 0.1);
-    m.validate().unwrap();
+    koopcert_io::model::validate(&m).unwrap();
     let c = Conditions::build(&m, true);
     let res = prove(&c, &Region::from_model(&m), &cfg(), None);
     assert_eq!(res.verdict, Verdict::Proved, "{:?}", res.verdict);
@@ -103,7 +104,7 @@ fn stable_linear_plant_with_lyapunov_p_is_proved_and_rechecked() {
     assert_leaf_bounds_hold(&m, &res, 2);
 
     // the certificate re-checks independently
-    let bytes = serde_json::to_vec(&m).unwrap();
+    let bytes = serde_json::to_vec(&koopcert_io::model::ModelFile::from(&m)).unwrap();
     let cert = Certificate::new(&m, &bytes, &c, &res, &cfg());
     let rep = check_certificate(&cert, &m, &bytes);
     assert!(rep.confirmed, "{:?}", rep.problems);
@@ -140,7 +141,7 @@ fn wrong_p_is_refuted_with_a_real_counterexample() {
     assert_eq!(res2.verdict, Verdict::Proved);
 
     // and a counterexample certificate re-checks
-    let bytes = serde_json::to_vec(&m).unwrap();
+    let bytes = serde_json::to_vec(&koopcert_io::model::ModelFile::from(&m)).unwrap();
     let cert = Certificate::new(&m, &bytes, &c, &res, &cfg());
     let rep = check_certificate(&cert, &m, &bytes);
     assert!(
@@ -193,12 +194,12 @@ fn input_affine_model_known_answers() {
     let a = vec![vec![0.0, 1.0], vec![1.0, 0.0]];
     let a_cl = vec![vec![0.0, 1.0], vec![-2.0, -2.0]];
     let p = lyapunov(&a_cl, &eye(2));
-    let with_offset = |u_bar: f64, affine: bool| -> ModelFile {
+    let with_offset = |u_bar: f64, affine: bool| -> Model {
         let mut m = linear_model(&a, &p, &zero2(), u_bar, 0.1);
         if affine {
             m.lifted.c = vec![vec![0.0, m.lifted.t]];
         }
-        m.validate().unwrap();
+        koopcert_io::model::validate(&m).unwrap();
         m
     };
     let ok = with_offset(6.0, true);
@@ -206,7 +207,7 @@ fn input_affine_model_known_answers() {
     assert_eq!(res.verdict, Verdict::Proved, "{:?}", res.verdict);
     assert_leaf_bounds_hold(&ok, &res, 4);
     // the certificate re-checks from the model file, offsets included
-    let bytes = serde_json::to_vec(&ok).unwrap();
+    let bytes = serde_json::to_vec(&koopcert_io::model::ModelFile::from(&ok)).unwrap();
     let c = Conditions::build(&ok, true);
     let cert = Certificate::new(&ok, &bytes, &c, &res, &cfg());
     let rep = check_certificate(&cert, &ok, &bytes);

@@ -10,11 +10,12 @@ use common::{eye, in_region, linear_model, lyapunov, reference};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use symbolic::nn::{Clf, ModelFile};
+use symbolic::model::Model;
+use symbolic::nn::Clf;
 use verify::prover::Verdict;
 use verify::{prove, Conditions, ProverConfig, Region};
 
-fn base() -> ModelFile {
+fn base() -> Model {
     let a = vec![vec![0.3, 1.0], vec![-1.0, 0.3]];
     // P solves the Lyapunov equation of A − 0.8 I with a small right-hand side,
     // so the proved margins are thin and many mutations break the conditions.
@@ -23,7 +24,7 @@ fn base() -> ModelFile {
     linear_model(&a, &p, &eye(2), 0.8, 0.1)
 }
 
-fn mutate(m: &ModelFile, rng: &mut ChaCha8Rng) -> (ModelFile, String) {
+fn mutate(m: &Model, rng: &mut ChaCha8Rng) -> (Model, String) {
     let mut m = m.clone();
     let t = m.lifted.t;
     let (i, j) = (rng.random_range(0..2usize), rng.random_range(0..2usize));
@@ -79,7 +80,7 @@ fn mutate(m: &ModelFile, rng: &mut ChaCha8Rng) -> (ModelFile, String) {
 }
 
 /// Number of sampled points of R (out of 10⁵ uniform in X) where a condition fails.
-fn sampled_violations(m: &ModelFile, seed: u64) -> usize {
+fn sampled_violations(m: &Model, seed: u64) -> usize {
     (0..100u64)
         .into_par_iter()
         .map(|chunk| {

@@ -11,7 +11,7 @@ use std::collections::BTreeSet;
 use std::path::Path;
 
 use common::{eye, linear_model, lyapunov};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use verify::certificate::{read_certificate, write_certificate_dir, CERT_FILE};
 use verify::check::check_certificate;
 use verify::{prove, Certificate, Conditions, ProverConfig, Region, VerifyError};
@@ -33,14 +33,14 @@ fn hostile() -> Vec<String> {
     ]
 }
 
-fn model() -> ModelFile {
+fn model() -> Model {
     let a = vec![vec![0.3, 1.0], vec![-1.0, 0.3]];
     let p = lyapunov(&[vec![-0.7, 1.0], vec![-1.0, -0.7]], &eye(2));
     linear_model(&a, &p, &eye(2), 1.0, 0.1)
 }
 
-fn certificate(m: &ModelFile) -> (Vec<u8>, Certificate) {
-    let bytes = serde_json::to_vec_pretty(m).unwrap();
+fn certificate(m: &Model) -> (Vec<u8>, Certificate) {
+    let bytes = serde_json::to_vec_pretty(&koopcert_io::model::ModelFile::from(m)).unwrap();
     let cfg = ProverConfig::default();
     let c = Conditions::build(m, true);
     let res = prove(&c, &Region::from_model(m), &cfg, None);
@@ -50,7 +50,7 @@ fn certificate(m: &ModelFile) -> (Vec<u8>, Certificate) {
 }
 
 /// The one model loader, its error as the verify crate reports it.
-fn load_model(p: &Path) -> Result<(symbolic::nn::ModelFile, Vec<u8>), VerifyError> {
+fn load_model(p: &Path) -> Result<(symbolic::model::Model, Vec<u8>), VerifyError> {
     Ok(koopcert_io::load_model(p)?)
 }
 
@@ -72,7 +72,11 @@ fn write_json(dir: &Path, name: &str, v: &impl serde::Serialize) -> std::path::P
 #[test]
 fn model_loader_refuses_hostile_names_naming_the_field() {
     let tmp = tempfile::tempdir().unwrap();
-    let good = write_json(tmp.path(), "good.json", &model());
+    let good = write_json(
+        tmp.path(),
+        "good.json",
+        &koopcert_io::model::ModelFile::from(&model()),
+    );
     load_model(&good).unwrap();
     for h in hostile() {
         for field in ["system.name", "system.states[0]", "system.inputs[0]"] {
@@ -82,7 +86,11 @@ fn model_loader_refuses_hostile_names_naming_the_field() {
                 "system.states[0]" => m.system.states[0] = h.clone(),
                 _ => m.system.inputs[0] = h.clone(),
             }
-            let p = write_json(tmp.path(), "bad.json", &m);
+            let p = write_json(
+                tmp.path(),
+                "bad.json",
+                &koopcert_io::model::ModelFile::from(&m),
+            );
             let e = load_model(&p).expect_err(field);
             let msg = e.to_string();
             assert!(msg.contains("bad.json"), "{msg}");
@@ -102,13 +110,28 @@ fn model_loader_refuses_a_summary_that_disagrees_with_its_spec() {
     m.system.spec_toml = "name = \"linear\"\nstates = [\"x1\", \"x2\"]\ninputs = [\"u\"]\n\
                           T = 0.01\nx_lb = [-1, -1]\nx_ub = [1, 1]\n"
         .into();
-    load_model(&write_json(tmp.path(), "m.json", &m)).unwrap();
+    load_model(&write_json(
+        tmp.path(),
+        "m.json",
+        &koopcert_io::model::ModelFile::from(&m),
+    ))
+    .unwrap();
     m.system.name = "pendulum".into();
-    let e = load_model(&write_json(tmp.path(), "m.json", &m)).unwrap_err();
+    let e = load_model(&write_json(
+        tmp.path(),
+        "m.json",
+        &koopcert_io::model::ModelFile::from(&m),
+    ))
+    .unwrap_err();
     assert!(field_error(&e).starts_with("system.name"), "{e}");
     m.system.name = "linear".into();
     m.system.states[1] = "x3".into();
-    let e = load_model(&write_json(tmp.path(), "m.json", &m)).unwrap_err();
+    let e = load_model(&write_json(
+        tmp.path(),
+        "m.json",
+        &koopcert_io::model::ModelFile::from(&m),
+    ))
+    .unwrap_err();
     assert!(field_error(&e).starts_with("system.states"), "{e}");
 }
 

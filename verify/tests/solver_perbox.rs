@@ -37,7 +37,7 @@ fn proved_tanh_model_is_rechecked_by_z3_box_by_box() {
 fn proved_input_affine_model_is_rechecked_by_z3_box_by_box() {
     let mut m = tanh_model(7, 3, 2, 0.5);
     m.lifted.c = vec![vec![0.3 * m.lifted.t, -0.2 * m.lifted.t]];
-    m.validate().unwrap();
+    koopcert_io::model::validate(&m).unwrap();
     recheck_scenario(m);
 }
 
@@ -48,7 +48,7 @@ fn full_recheck_r03() {
     recheck_scenario(tanh_model(7, 3, 2, 0.3));
 }
 
-fn recheck_scenario(m: symbolic::nn::ModelFile) {
+fn recheck_scenario(m: symbolic::model::Model) {
     let z3 = match solver_for_tests(SolverKind::Z3) {
         Ok(s) => s,
         Err(why) => {

@@ -4,7 +4,8 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{mat_vec, Activation, Clf, Encoder, LiftedModel, Mlp, ModelFile};
+use symbolic::model::Model;
+use symbolic::nn::{mat_vec, Activation, Clf, Encoder, LiftedModel, Mlp};
 
 use crate::data::Dataset;
 
@@ -233,7 +234,7 @@ pub fn clf_violations(
 /// the variance of state i over all states of `data`. `None` if no trajectory
 /// is long enough.
 pub fn prediction_nrmse(
-    model: &ModelFile,
+    model: &Model,
     data: &Dataset,
     horizon: usize,
     stride: usize,

@@ -1,6 +1,6 @@
 //! Quality metrics of a trained model, stored into `model.metrics`.
 
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 
 use super::eval;
 use crate::data::Dataset;
@@ -14,7 +14,7 @@ use crate::data::Dataset;
 /// ([`eval::plant_agreement`]): `plant_a_rel_err`, `plant_b_rel_err`,
 /// `plant_a_positive`, `model_a_positive`, `plant_a_sign_agreement` and
 /// `plant_clf_violation` (the CLF condition checked on the plant).
-pub fn evaluate(model: &mut ModelFile, held_out: &Dataset, points: usize, seed: u64) {
+pub fn evaluate(model: &mut Model, held_out: &Dataset, points: usize, seed: u64) {
     let s = &model.system;
     let xs = eval::sample_region(&s.x_lb, &s.x_ub, s.r, points, seed);
     let rep = eval::clf_violations(&model.encoder, &model.clf, &model.lifted, s.u_bar, &xs);

@@ -112,9 +112,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use symbolic::budget::Budget;
-use symbolic::nn::{
-    Activation, Clf, EpochRecord, LiftedModel, ModelFile, SystemSummary, MODEL_FORMAT,
-};
+use symbolic::model::{EpochRecord, Model, SystemSummary};
+use symbolic::nn::{Activation, Clf, LiftedModel};
 
 use crate::data::Dataset;
 use crate::sim::Plant;
@@ -252,7 +251,7 @@ impl Trainer {
         spec: &SystemSpec,
         data: &Dataset,
         opts: TrainOptions,
-        model: &ModelFile,
+        model: &Model,
     ) -> Result<Self, LearnError> {
         let bias = !spec.network.encoder_zero_bias;
         let scale: Vec<f64> = model.encoder.input_scale.clone();
@@ -988,7 +987,7 @@ impl Trainer {
 
     /// The trained model as `model.json` contents (metrics: EDMD figures only;
     /// see [`evaluate`] for the prediction and CLF metrics).
-    pub fn model_file(&self) -> ModelFile {
+    pub fn model_file(&self) -> Model {
         let fit = self.edmd();
         let inv: Vec<f64> = self.scale.iter().map(|s| 1.0 / s).collect();
         let mut metrics = BTreeMap::new();
@@ -1008,8 +1007,7 @@ impl Trainer {
         metrics.insert("epochs".to_string(), self.epoch as f64);
         metrics.insert("excluded_radius".to_string(), self.r);
         metrics.insert("inputs".to_string(), self.m as f64);
-        ModelFile {
-            format: MODEL_FORMAT.to_string(),
+        Model {
             system: self.summary.clone(),
             encoder: symbolic::nn::Encoder {
                 net: self.nets.enc.to_mlp(None),

@@ -51,11 +51,7 @@ pub(super) fn meet(a: Interval, b: Interval) -> Interval {
 
 impl ClosedLoopConditions {
     /// Build and compile the raw closed-loop conditions (no egg; the checker's form).
-    pub fn build(
-        model: &ModelFile,
-        plant: &PlantIr,
-        law: ControlLaw,
-    ) -> Result<Self, PlantMismatch> {
+    pub fn build(model: &Model, plant: &PlantIr, law: ControlLaw) -> Result<Self, PlantMismatch> {
         Ok(Self::compile(ClosedLoopIr::build(model, plant, law)?))
     }
 

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 
 use super::certify::{
     leaves_from_proof, recheck_leaves, recheck_per_box, write_queries, CertifyError,
@@ -103,7 +103,7 @@ impl CertificateRecheck {
 /// box by box with an external solver; the lemma files go to `keep` if given.
 pub fn recheck_proof(
     cert: &Certificate,
-    model: &ModelFile,
+    model: &Model,
     keep: Option<PathBuf>,
     req: &RecheckRequest,
 ) -> Result<CertificateRecheck, RecheckError> {
@@ -187,7 +187,7 @@ pub struct SmtFamilies {
 /// whole-region falsification queries (dReal with δ, cvc5, polynomial
 /// relaxation) and, from a built-in proof, one lemma file per leaf box.
 pub fn write_smt_families(
-    model: &ModelFile,
+    model: &Model,
     out: &Path,
     req: &SmtRequest,
 ) -> Result<SmtFamilies, RecheckError> {

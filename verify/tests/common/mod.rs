@@ -6,9 +6,8 @@
 
 use std::collections::BTreeMap;
 
-use symbolic::nn::{
-    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
-};
+use symbolic::model::{Model, SystemSummary};
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 
 /// Solve `AᵀP + PA = −Q` by the Kronecker form and Gaussian elimination with partial pivoting.
 pub fn lyapunov(a: &[Vec<f64>], q: &[Vec<f64>]) -> Vec<Vec<f64>> {
@@ -79,13 +78,7 @@ pub fn eye(n: usize) -> Vec<Vec<f64>> {
 
 /// A 2-D model: identity encoder, lifted model `K_d = I + T·A`, `B_1 = T·Q1`,
 /// quadratic CLF with constant `W = L` so `V = zᵀ(γI + LᵀL)z = zᵀPz`.
-pub fn linear_model(
-    a: &[Vec<f64>],
-    p: &[Vec<f64>],
-    q1: &[Vec<f64>],
-    u_bar: f64,
-    r: f64,
-) -> ModelFile {
+pub fn linear_model(a: &[Vec<f64>], p: &[Vec<f64>], q1: &[Vec<f64>], u_bar: f64, r: f64) -> Model {
     let t = 0.01;
     // γ = λ_min(P)/2, P − γI = LᵀL
     let tr = p[0][0] + p[1][1];
@@ -110,8 +103,7 @@ pub fn linear_model(
         .iter()
         .map(|row| row.iter().map(|v| t * v).collect())
         .collect();
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "linear".into(),
             states: vec!["x1".into(), "x2".into()],
@@ -148,7 +140,7 @@ pub fn linear_model(
 
 /// Independent f64 reference: `(V(Φ(x)), a − ū‖b‖₂)` with `∇V` by central
 /// differences and `b_i = ∇V·(Q_i z + q_i)`.
-pub fn reference(m: &ModelFile, x: &[f64]) -> (f64, f64) {
+pub fn reference(m: &Model, x: &[f64]) -> (f64, f64) {
     let z = m.encoder.eval(x);
     let v = m.clf.eval(&z);
     let nz = z.len();
@@ -184,7 +176,7 @@ pub fn reference(m: &ModelFile, x: &[f64]) -> (f64, f64) {
 }
 
 /// True if x ∈ R (X minus the open r-ball), in plain f64.
-pub fn in_region(m: &ModelFile, x: &[f64]) -> bool {
+pub fn in_region(m: &Model, x: &[f64]) -> bool {
     let nn: f64 = x.iter().map(|v| v * v).sum();
     nn >= m.system.r * m.system.r
         && x.iter()

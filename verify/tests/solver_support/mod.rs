@@ -9,9 +9,8 @@ use std::path::PathBuf;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::nn::{
-    Activation, Clf, Dense, Encoder, LiftedModel, Mlp, ModelFile, SystemSummary, MODEL_FORMAT,
-};
+use symbolic::model::{Model, SystemSummary};
+use symbolic::nn::{Activation, Clf, Dense, Encoder, LiftedModel, Mlp};
 
 fn dense(rng: &mut ChaCha8Rng, out: usize, inp: usize, scale: f64, act: Activation) -> Dense {
     Dense {
@@ -26,7 +25,7 @@ fn dense(rng: &mut ChaCha8Rng, out: usize, inp: usize, scale: f64, act: Activati
 /// A pendulum-size model (n = 2, encoder 2→`hidden` tanh→`nz`, quadratic CLF
 /// with a `hidden`-unit tanh W network), lifted generator `A = −I + small`,
 /// so the CLF conditions hold on [−1,1]² minus the r-ball (checked by the prover).
-pub fn tanh_model(seed: u64, hidden: usize, nz: usize, r: f64) -> ModelFile {
+pub fn tanh_model(seed: u64, hidden: usize, nz: usize, r: f64) -> Model {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t = 0.005;
     let encoder = Encoder {
@@ -62,8 +61,7 @@ pub fn tanh_model(seed: u64, hidden: usize, nz: usize, r: f64) -> ModelFile {
     let b1: Vec<Vec<f64>> = (0..nz)
         .map(|_| (0..nz).map(|_| t * rng.random_range(-0.3..0.3)).collect())
         .collect();
-    ModelFile {
-        format: MODEL_FORMAT.into(),
+    Model {
         system: SystemSummary {
             name: "pendulum-like".into(),
             states: vec!["x1".into(), "x2".into()],
@@ -99,7 +97,7 @@ pub fn tanh_model(seed: u64, hidden: usize, nz: usize, r: f64) -> ModelFile {
 
 /// The same model with the lifted generator made unstable (`A = +I`): the
 /// decrease condition fails, so the CLF is wrong.
-pub fn wrong_clf(m: &ModelFile) -> ModelFile {
+pub fn wrong_clf(m: &Model) -> Model {
     let mut w = m.clone();
     let nz = w.lifted.k_d.len();
     for i in 0..nz {
