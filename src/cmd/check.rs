@@ -143,6 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let CheckedDir {
         certificate: cert,
         model,
+        model_check,
         report: rep,
     } = verify::check::check_dir(&args.dir)
         .with_context(|| format!("checking {}", args.dir.display()))?;
@@ -169,8 +170,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // the compiled artifact: rebuilt from the model (and the plant), its hash
     // compared, the proved leaves re-proved on its conditions
     // the checker reports a bad model as a problem; the artifact and the plant need a valid one
-    koopcert_io::model::validate(&model)
-        .with_context(|| args.dir.join(&cert.model_file).display().to_string())?;
+    model_check.with_context(|| args.dir.join(&cert.model_file).display().to_string())?;
     let plant_spec = match &cert.closed_loop {
         Some(_) => frontend::closed_loop::plant_of_model(&model)
             .ok()

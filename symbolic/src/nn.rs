@@ -40,7 +40,7 @@ pub struct Mlp {
 }
 
 /// Shape errors found when validating weights.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Clone, Debug, thiserror::Error, PartialEq)]
 pub enum ShapeError {
     /// A layer's shape does not match its neighbour or the declared size.
     #[error("{what}: {detail}")]

@@ -29,7 +29,7 @@
 use std::path::Path;
 
 use symbolic::model::Model;
-use symbolic::nn::ClfTerms;
+use symbolic::nn::{ClfTerms, ShapeError};
 use symbolic::{Graph, Id, Interval, Tape};
 
 use crate::affine::{AffineScratch, AffineTape};
@@ -271,8 +271,25 @@ fn cover_boxes(boxes: &[(&[f64], &[f64])], x_lb: &[f64], x_ub: &[f64]) -> Result
     Ok(())
 }
 
-/// Re-check a certificate against a model and the model file's bytes.
+/// Re-check a certificate against a model and the model file's bytes (the
+/// model is checked as a model file must be: [`koopcert_io::model::validate`]).
 pub fn check_certificate(cert: &Certificate, model: &Model, model_bytes: &[u8]) -> CheckReport {
+    check_certificate_of(
+        cert,
+        model,
+        model_bytes,
+        koopcert_io::model::validate(model),
+    )
+}
+
+/// [`check_certificate`] with the model's file-level check already done
+/// (`model_check`; an error is a problem, and ends the check there).
+fn check_certificate_of(
+    cert: &Certificate,
+    model: &Model,
+    model_bytes: &[u8],
+    model_check: Result<(), ShapeError>,
+) -> CheckReport {
     let mut rep = CheckReport {
         verdict: cert.verdict,
         leaves: cert.leaves.len(),
@@ -298,7 +315,7 @@ pub fn check_certificate(cert: &Certificate, model: &Model, model_bytes: &[u8]) 
         rep.problems
             .push("system or states differ from the model's".into());
     }
-    if let Err(e) = koopcert_io::model::validate(model) {
+    if let Err(e) = model_check {
         rep.problems.push(format!("model: {e}"));
         return rep;
     }
@@ -390,6 +407,10 @@ pub struct CheckedDir {
     /// The model copy it names (parsed, not validated: a bad shape is a
     /// problem in the report).
     pub model: Model,
+    /// The model copy's file-level check (format tag, then
+    /// [`koopcert_io::model::validate`]): the artifact and the plant need a
+    /// model that passes it.
+    pub model_check: Result<(), ShapeError>,
     /// The re-check.
     pub report: CheckReport,
 }
@@ -406,14 +427,12 @@ pub fn check_dir(dir: &Path) -> Result<CheckedDir, VerifyError> {
     // a wrong format tag is a problem in the report, as a bad shape is
     let format = file.check_format();
     let model = file.into_model_unchecked();
-    let mut report = check_certificate(&cert, &model, &bytes);
-    if let Err(e) = format {
-        report.problems.push(format!("model: {e}"));
-        report.confirmed = false;
-    }
+    let model_check = format.and_then(|()| koopcert_io::model::validate(&model));
+    let report = check_certificate_of(&cert, &model, &bytes, model_check.clone());
     Ok(CheckedDir {
         certificate: cert,
         model,
+        model_check,
         report,
     })
 }
