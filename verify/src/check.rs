@@ -422,8 +422,7 @@ pub fn check_dir(dir: &Path) -> Result<CheckedDir, VerifyError> {
     let cert = read_certificate(dir)?;
     let model_path = dir.join(&cert.model_file);
     let bytes = koopcert_io::read(&model_path)?;
-    let file: koopcert_io::model::ModelFile =
-        serde_json::from_slice(&bytes).map_err(|e| VerifyError::json(&model_path, &e))?;
+    let file = koopcert_io::parse_model_file(&model_path, &bytes)?;
     // a wrong format tag is a problem in the report, as a bad shape is
     let format = file.check_format();
     let model = file.into_model_unchecked();
