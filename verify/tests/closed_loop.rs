@@ -364,7 +364,7 @@ fn plant_sontag_cubic_basin() {
     let res = run(&m, &p, ControlLaw::PlantSontag, |c| c.rel_tol = 1e-3);
     assert_eq!(res.verdict, RoaVerdict::Proved, "{res:?}");
     let c = res.c.unwrap();
-    assert!(c < 1.0 && c >= 0.99, "c = {c}");
+    assert!((0.99..1.0).contains(&c), "c = {c}");
 }
 
 /// A plant-law certificate is confirmed by the checker under its own law and
