@@ -30,7 +30,7 @@ fn run(cmd: &mut Command) -> (bool, String) {
 
 /// The model's artifact as `koopcert verify` builds it by default for a spec
 /// with f and g (Lin–Sontag on the plant's ∇W·f, ∇W·G, what `run` ships).
-fn artifact(model: &symbolic::nn::ModelFile) -> CompiledArtifact {
+fn artifact(model: &symbolic::model::Model) -> CompiledArtifact {
     let spec = frontend::closed_loop::spec_of_model(model).unwrap();
     CompiledArtifact::build(model, spec.plant.as_ref(), ControlLaw::PlantLinSontag).unwrap()
 }

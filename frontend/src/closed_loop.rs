@@ -17,7 +17,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use symbolic::artifact::CompiledArtifact;
 use symbolic::controller::{deterministic_limits, ControllerIr, ControllerTapes, TapeScratch};
-use symbolic::nn::ModelFile;
+use symbolic::model::Model;
 use symbolic::plant::ControlLaw;
 
 use crate::sim::Plant;
@@ -58,7 +58,7 @@ pub struct Controller {
 impl Controller {
     /// Build the controller of a validated model (Sontag, or Lin–Sontag
     /// bounded by ū with `saturate`).
-    pub fn from_model(model: &ModelFile, saturate: bool) -> Result<Self, ClosedLoopError> {
+    pub fn from_model(model: &Model, saturate: bool) -> Result<Self, ClosedLoopError> {
         let ir = ControllerIr::build(model, &deterministic_limits())?;
         Ok(Self::from_ir(&ir, saturate))
     }
@@ -66,7 +66,7 @@ impl Controller {
     /// The controller of a validated model under `law`: for a plant law the
     /// compiled artifact's controller, built with the plant of the model's
     /// spec (`system.spec_toml`), which must give f and g.
-    pub fn for_law(model: &ModelFile, law: ControlLaw) -> Result<Self, ClosedLoopError> {
+    pub fn for_law(model: &Model, law: ControlLaw) -> Result<Self, ClosedLoopError> {
         Ok(Self::from_ir(
             &controller_ir_for(model, law)?,
             law.bounded(),
@@ -112,7 +112,7 @@ impl Controller {
 
 /// The spec a model was trained for, rebuilt from `system.spec_toml`. For a
 /// spec that took X from its data, X is the model's (`system.x_lb`, `x_ub`).
-pub fn spec_of_model(model: &ModelFile) -> Result<SystemSpec, ClosedLoopError> {
+pub fn spec_of_model(model: &Model) -> Result<SystemSpec, ClosedLoopError> {
     let mut spec = SystemSpec::from_toml_str(
         &model.system.spec_toml,
         &format!("model of {}", model.system.name),
@@ -127,7 +127,7 @@ pub fn spec_of_model(model: &ModelFile) -> Result<SystemSpec, ClosedLoopError> {
 /// The plant a model was trained for, rebuilt from `system.spec_toml`; a
 /// data-only spec gives [`SpecError::NoPlant`] naming `what` needed it.
 pub fn plant_of_model_for(
-    model: &ModelFile,
+    model: &Model,
     what: &str,
 ) -> Result<(SystemSpec, Plant), ClosedLoopError> {
     let spec = spec_of_model(model)?;
@@ -138,10 +138,7 @@ pub fn plant_of_model_for(
 /// The controller IR that `law` deploys for a validated model: the
 /// controller IR alone for a lifted-model law, the compiled artifact's (with
 /// the plant's `∇W·f`, `∇W·G`) for a plant law.
-pub fn controller_ir_for(
-    model: &ModelFile,
-    law: ControlLaw,
-) -> Result<ControllerIr, ClosedLoopError> {
+pub fn controller_ir_for(model: &Model, law: ControlLaw) -> Result<ControllerIr, ClosedLoopError> {
     if !law.on_plant() {
         return Ok(ControllerIr::build(model, &deterministic_limits())?);
     }
@@ -151,7 +148,7 @@ pub fn controller_ir_for(
 }
 
 /// [`plant_of_model_for`] the closed loop.
-pub fn plant_of_model(model: &ModelFile) -> Result<(SystemSpec, Plant), ClosedLoopError> {
+pub fn plant_of_model(model: &Model) -> Result<(SystemSpec, Plant), ClosedLoopError> {
     plant_of_model_for(model, "the closed loop on the true plant")
 }
 
@@ -612,7 +609,7 @@ impl std::fmt::Display for Summary {
 }
 
 /// Check that a model's system fits a plant (n, m).
-pub fn check_fit(model: &ModelFile, plant: &Plant) -> Result<(), ClosedLoopError> {
+pub fn check_fit(model: &Model, plant: &Plant) -> Result<(), ClosedLoopError> {
     let (n, m) = (model.system.states.len(), model.system.inputs.len());
     if n != plant.n() || m != plant.m() {
         return Err(ClosedLoopError::Mismatch(format!(
