@@ -254,6 +254,9 @@ struct ClosedLoopPart {
     wide: SummaryStudy,
     figs: Vec<PathBuf>,
     level: Option<(f64, f64)>,
+    /// The starts inside Ω_c that misbehaved under the hold at T, run again
+    /// with a [`FINER_HOLD`]× faster hold: `(how many, their study)`.
+    finer: Option<(usize, RoaStudy)>,
     law: symbolic::plant::ControlLaw,
     law_name: &'static str,
     dt: f64,
@@ -346,14 +349,10 @@ pub fn write_run_artifacts(
                 .as_ref()
                 .filter(|c| c.verdict == verify::VerdictKind::Proved)
                 .and_then(|c| c.c.map(|l| (l, c.c_r)));
-            let wide = study_summaries(
-                &plant,
-                &ctrl,
-                &sample_states(&sys.x_lb, &sys.x_ub, samples, model.seed ^ 0x5eed),
-                steps,
-                dt,
-                r_goal,
-                level,
+            let wide_x0 = sample_states(&sys.x_lb, &sys.x_ub, samples, model.seed ^ 0x5eed);
+            let wide = study_summaries(&plant, &ctrl, &wide_x0, steps, dt, r_goal, level);
+            let finer = finer_hold(
+                &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
             );
             parts.push((
                 format!("report: closed loop (10 + {samples} starts × {steps} steps)"),
@@ -379,6 +378,7 @@ pub fn write_run_artifacts(
                 wide,
                 figs,
                 level,
+                finer,
                 law,
                 law_name,
                 dt,
@@ -560,6 +560,21 @@ pub fn write_run_artifacts(
                 "- sampled starts inside Ω_c: {} of {samples}; of these {} converge to ‖x‖ < {r_goal} and {} enter and stay in Ω_(c_r) within the horizon, {} leave Ω_c (ZOH at T, not the continuous-time loop of the claim; the claim gives no rate, so a start that has not reached Ω_(c_r) by the horizon is slow, not a contradiction — one that leaves Ω_c is a sampled-data effect)",
                 roa.inside, roa.converged, roa.reached, roa.left
             );
+            if let Some((k, f)) = &cp.finer {
+                let _ = writeln!(
+                    s,
+                    "- sampled-data check: the {k} start{} inside Ω_c that left Ω_c or did not stay in Ω_(c_r) under the hold at T were run again with the hold {FINER_HOLD}× faster (T/{FINER_HOLD} = {:e} s, same horizon): {} then enter and stay in Ω_(c_r), {} still leave Ω_c.{}",
+                    if *k == 1 { "" } else { "s" },
+                    dt / FINER_HOLD as f64,
+                    f.reached,
+                    f.left,
+                    if f.reached > k / 2 {
+                        " The certificate is for the continuous-time loop; at T this controller does not realise it from these starts. Call `control` faster than T, or lower ū (a smaller gain) to shrink the hold's effect."
+                    } else {
+                        ""
+                    }
+                );
+            }
         }
         (Some(cl), None) => {
             let _ = writeln!(
@@ -799,6 +814,48 @@ pub struct RoaStudy {
     /// Of those, runs that leave Ω_c (W > c at a sample; this would contradict the claim
     /// for the continuous-time loop, so under ZOH it measures the sampled-data effect).
     pub left: usize,
+}
+
+/// How much faster the hold of the report's sampled-data check is than T.
+pub const FINER_HOLD: usize = 10;
+
+/// At most this many starts go into the sampled-data check.
+pub const FINER_HOLD_MAX_STARTS: usize = 200;
+
+/// The sampled-data check: the starts inside Ω_c whose runs (under the hold at
+/// `dt`) left Ω_c or did not reach and stay in Ω_{c_r}, run again with the hold
+/// [`FINER_HOLD`]× faster over the same horizon (at most
+/// [`FINER_HOLD_MAX_STARTS`] of them, in order). `None` when there is no
+/// level or no such start. A start that behaves with the finer hold shows the
+/// misbehaviour was the hold's, which the continuous-time claim does not cover.
+#[allow(clippy::too_many_arguments)]
+pub fn finer_hold(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    runs: &[RunSummary],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+    level: Option<(f64, f64)>,
+) -> Option<(usize, RoaStudy)> {
+    level?;
+    let bad: Vec<Vec<f64>> = x0s
+        .iter()
+        .zip(runs)
+        .filter(|(_, r)| {
+            r.level
+                .is_some_and(|t| t.started_inside() && (r.diverged || t.left || !t.reached_goal()))
+        })
+        .map(|(x, _)| x.clone())
+        .take(FINER_HOLD_MAX_STARTS)
+        .collect();
+    if bad.is_empty() {
+        return None;
+    }
+    let k = FINER_HOLD;
+    let st = study_summaries(plant, ctrl, &bad, steps * k, dt / k as f64, r_goal, level);
+    Some((bad.len(), roa_study(&st.runs)))
 }
 
 /// Count the runs from inside Ω_c that converge and that do what the

@@ -102,7 +102,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let grad_x_ids = gx.grad(w, &xv);
     let grad_x = Tape::new(&gx, &grad_x_ids).eval(&x);
 
-    let law = law_kind.name();
+    let law = match law_kind {
+        symbolic::plant::ControlLaw::Sontag => "Sontag",
+        symbolic::plant::ControlLaw::LinSontag => "Lin-Sontag",
+        symbolic::plant::ControlLaw::PlantSontag => "plant Sontag",
+        symbolic::plant::ControlLaw::PlantLinSontag => "plant Lin-Sontag",
+    };
     let row = |label: &str, value: String| println!("{label:<28} {value}");
     row("x", list(&x));
     row("z = Phi(x)", list(&e.z));

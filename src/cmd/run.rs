@@ -139,6 +139,8 @@ struct TrainerLearner {
     plant: Option<(frontend::sim::Plant, SystemSpec)>,
     /// Seed of the exploration noise of those runs.
     seed: u64,
+    /// The deployed law, which drives those runs.
+    law: ControlLaw,
     /// The run's budget: training stops between epochs once it has.
     budget: Budget,
     /// The progress bars.
@@ -211,7 +213,8 @@ impl Learner for TrainerLearner {
         };
         let t = Instant::now();
         let model = self.trainer.model_file();
-        let Ok(ctrl) = frontend::closed_loop::Controller::from_model(&model, true) else {
+        // the deployed law drives the runs, so the data go where the shipped controller goes
+        let Ok(ctrl) = frontend::closed_loop::Controller::for_law(&model, self.law) else {
             return;
         };
         self.seed = self.seed.wrapping_add(1);
@@ -444,6 +447,7 @@ fn step_cegis(
             .as_ref()
             .map(|p| (frontend::sim::Plant::new(p), spec.clone())),
         seed: opts.seed ^ 0x0c1a_55e5,
+        law,
         budget: budget.clone(),
         progress: progress.clone(),
         seconds: (0.0, 0.0),
