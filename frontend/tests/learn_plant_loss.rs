@@ -57,6 +57,38 @@ fn w_of(model: &symbolic::model::Model, xs: &[f64]) -> f64 {
     eval::clf_jvp(&model.clf, &z, &[]).0
 }
 
+/// At x: z = Φ(s ⊙ x) and the plant's `a_p`, `b_p` (one input) as central
+/// finite differences (h = 1e-5) of W at x̃ = s ⊙ x along `s ⊙ f(x)`, `s ⊙ g(x)`.
+fn plant_terms_fd(
+    model: &symbolic::model::Model,
+    plant: &Plant,
+    x: &[f64],
+) -> (Vec<f64>, f64, f64) {
+    let s = &model.encoder.input_scale;
+    let h = 1e-5;
+    let xs: Vec<f64> = x.iter().zip(s).map(|(a, b)| a * b).collect();
+    let (e, _) = eval::mlp_jvp(&model.encoder.net, &xs, &[]);
+    let (e0, _) = eval::mlp_jvp(&model.encoder.net, &vec![0.0; xs.len()], &[]);
+    let z: Vec<f64> = e.iter().zip(&e0).map(|(a, b)| a - b).collect();
+    let f = plant.deriv(x, &[0.0]);
+    let g: Vec<f64> = plant
+        .deriv(x, &[1.0])
+        .iter()
+        .zip(&f)
+        .map(|(u, v)| u - v)
+        .collect();
+    let dir = |v: &[f64]| -> f64 {
+        let step = |sgn: f64| -> Vec<f64> {
+            xs.iter()
+                .zip(v.iter().zip(s))
+                .map(|(x, (v, s))| x + sgn * h * v * s)
+                .collect()
+        };
+        (w_of(model, &step(1.0)) - w_of(model, &step(-1.0))) / (2.0 * h)
+    };
+    (z, dir(&f), dir(&g))
+}
+
 #[test]
 fn plant_term_matches_finite_differences_of_w() {
     for (origin, relative) in [
@@ -88,32 +120,10 @@ fn plant_term_matches_finite_differences_of_w() {
             model.lifted.q_matrices(),
             model.lifted.q_offsets(),
         );
-        let h = 1e-5;
         let mut per_point = Vec::new();
         for x in &pts {
-            let xs: Vec<f64> = x.iter().zip(s).map(|(a, b)| a * b).collect();
-            let (e, _) = eval::mlp_jvp(&model.encoder.net, &xs, &[]);
-            let (e0, _) = eval::mlp_jvp(&model.encoder.net, &[0.0, 0.0], &[]);
-            let z: Vec<f64> = e.iter().zip(&e0).map(|(a, b)| a - b).collect();
+            let (z, ap, bp) = plant_terms_fd(&model, &plant, x);
             let (_, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &q0, &z);
-            let f = plant.deriv(x, &[0.0]);
-            let g: Vec<f64> = plant
-                .deriv(x, &[1.0])
-                .iter()
-                .zip(&f)
-                .map(|(u, v)| u - v)
-                .collect();
-            // directional derivative of W at x̃ along s ⊙ v, central differences
-            let dir = |v: &[f64]| -> f64 {
-                let step = |sgn: f64| -> Vec<f64> {
-                    xs.iter()
-                        .zip(v.iter().zip(s))
-                        .map(|(x, (v, s))| x + sgn * h * v * s)
-                        .collect()
-                };
-                (w_of(&model, &step(1.0)) - w_of(&model, &step(-1.0))) / (2.0 * h)
-            };
-            let (ap, bp) = (dir(&f), dir(&g));
             per_point.push(((a - ap).powi(2) + (b[0] - bp).powi(2), ap * ap + bp * bp));
         }
         let k = per_point.len() as f64;
@@ -235,32 +245,10 @@ fn lyap_on_plant_matches_finite_differences_of_w() {
         let (terms, _) = t.loss_and_gradient(&[], &idx, [0.0, 0.0, 1.0, 0.0]);
         let lp = t.options().loss;
         let model = t.model_file();
-        let s = &model.encoder.input_scale;
-        let h = 1e-5;
         let mut reference = 0.0;
         let mut positive = 0;
         for x in &pts {
-            let xs: Vec<f64> = x.iter().zip(s).map(|(a, b)| a * b).collect();
-            let (e, _) = eval::mlp_jvp(&model.encoder.net, &xs, &[]);
-            let (e0, _) = eval::mlp_jvp(&model.encoder.net, &[0.0, 0.0], &[]);
-            let z: Vec<f64> = e.iter().zip(&e0).map(|(a, b)| a - b).collect();
-            let f = plant.deriv(x, &[0.0]);
-            let g: Vec<f64> = plant
-                .deriv(x, &[1.0])
-                .iter()
-                .zip(&f)
-                .map(|(u, v)| u - v)
-                .collect();
-            let dir = |v: &[f64]| -> f64 {
-                let step = |sgn: f64| -> Vec<f64> {
-                    xs.iter()
-                        .zip(v.iter().zip(s))
-                        .map(|(x, (v, s))| x + sgn * h * v * s)
-                        .collect()
-                };
-                (w_of(&model, &step(1.0)) - w_of(&model, &step(-1.0))) / (2.0 * h)
-            };
-            let (ap, bp) = (dir(&f), dir(&g));
+            let (z, ap, bp) = plant_terms_fd(&model, &plant, x);
             let zz: f64 = z.iter().map(|v| v * v).sum();
             let viol = ap - lp.u_bar * (bp * bp + 1e-12).sqrt() + lp.eta * zz;
             if viol > 0.0 {

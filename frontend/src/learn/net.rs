@@ -692,6 +692,35 @@ fn clf_fwd(ctx: &mut Ctx, clf: &ClfNet, clf_t: &[LayerT], z: &C2, tans: &[C2]) -
 
 /// `z = Φ(x)` for the (scaled) points `xs`: a constant when `detach` (no
 /// gradient reaches the encoder), else on the tape.
+/// The lifted model's tangents at the rows of `z`: `A z` and `Q_i z + q_i`
+/// (the directions whose derivatives of V are `a`, `b_i`).
+fn model_tangents(ctx: &mut Ctx, lifted: &LiftedConsts, z: &C2, rows: usize, nz: usize) -> Vec<C2> {
+    let mut tans = vec![ctx.keep2(tr2(z).matmul(ctx.mat_t(&lifted.a)))];
+    for (i, q) in lifted.q.iter().enumerate() {
+        let mut t = tr2(z).matmul(ctx.mat_t(q));
+        if let Some(q0) = lifted.q0.get(i) {
+            // Q_i z + q_i
+            t = t + ctx.mat(&vec![q0.clone(); rows], nz);
+        }
+        tans.push(ctx.keep2(t));
+    }
+    tans
+}
+
+/// The Lyapunov points and the plant's tangents `f̃`, `g̃_i` there (scaled
+/// coordinates, one matrix per tangent) as constant tensors, for forward
+/// mode through the encoder.
+fn plant_inputs(ctx: &Ctx, batch: &Batch, n: usize, nk: usize) -> (C2, Vec<C2>) {
+    let xm = ctx.mat(&batch.lyap, n);
+    let xtans = (0..nk)
+        .map(|k| {
+            let rows: Vec<Vec<f64>> = batch.plant.iter().map(|p| p[k].clone()).collect();
+            ctx.mat(&rows, n)
+        })
+        .collect();
+    (xm, xtans)
+}
+
 fn lifted_points(
     ctx: &mut Ctx,
     nets: &Nets,
@@ -888,13 +917,7 @@ fn loss_part(
         let nk = lifted.q.len() + 1;
         let tans = if lp.lyap_on_plant && batch.plant.len() == bl && batch.plant[0].len() == nk {
             // the plant's J_Φ f̃, J_Φ g̃_i by forward mode through the encoder
-            let xm = ctx.mat(&batch.lyap, n);
-            let xtans: Vec<C2> = (0..nk)
-                .map(|k| {
-                    let rows: Vec<Vec<f64>> = batch.plant.iter().map(|p| p[k].clone()).collect();
-                    ctx.mat(&rows, n)
-                })
-                .collect();
+            let (xm, xtans) = plant_inputs(&ctx, batch, n, nk);
             if lp.detach_encoder {
                 // on a scratch context whose tapes are dropped: constants,
                 // as z is (L_lyap trains the CLF only)
@@ -907,16 +930,7 @@ fn loss_part(
                 mlp_fwd(&mut ctx, &enc_t, &xm, &xtans).1
             }
         } else {
-            let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
-            for (i, q) in lifted.q.iter().enumerate() {
-                let mut t = tr2(&z).matmul(ctx.mat_t(q));
-                if let Some(q0) = lifted.q0.get(i) {
-                    // Q_i z + q_i
-                    t = t + ctx.mat(&vec![q0.clone(); bl], nz);
-                }
-                tans.push(ctx.keep2(t));
-            }
-            tans
+            model_tangents(&mut ctx, lifted, &z, bl, nz)
         };
         let (v, d) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &tans);
         let zz = ctx.keep1(row_sum(tr2(&z).square()));
@@ -970,13 +984,7 @@ fn loss_part(
         && batch.plant[0].len() == lifted.q.len() + 1;
     let plant_t = if plant_on {
         let nk = lifted.q.len() + 1;
-        let xm = ctx.mat(&batch.lyap, n);
-        let xtans: Vec<C2> = (0..nk)
-            .map(|k| {
-                let rows: Vec<Vec<f64>> = batch.plant.iter().map(|p| p[k].clone()).collect();
-                ctx.mat(&rows, n)
-            })
-            .collect();
+        let (xm, xtans) = plant_inputs(&ctx, batch, n, nk);
         let (e, jtans) = mlp_fwd(&mut ctx, &enc_t, &xm, &xtans);
         let z = match &e0 {
             Some(e0) => {
@@ -988,14 +996,7 @@ fn loss_part(
             }
             None => e,
         };
-        let mut tans = vec![ctx.keep2(tr2(&z).matmul(ctx.mat_t(&lifted.a)))];
-        for (i, q) in lifted.q.iter().enumerate() {
-            let mut t = tr2(&z).matmul(ctx.mat_t(q));
-            if let Some(q0) = lifted.q0.get(i) {
-                t = t + ctx.mat(&vec![q0.clone(); bl], nz);
-            }
-            tans.push(ctx.keep2(t));
-        }
+        let mut tans = model_tangents(&mut ctx, lifted, &z, bl, nz);
         tans.extend(jtans);
         let (_, d) = clf_fwd(&mut ctx, &nets.clf, &clf_t, &z, &tans);
         // p_j = a_p² + Σ_i b_p,i² per point (constants)
