@@ -145,7 +145,24 @@ pub fn print_closed_loop(cl: &verify::closed_loop::ClosedLoopCertificate) {
         "{:<28} {:.2} % of X certified, {:.2} % sampled ({} points)",
         "region of attraction", cl.certified_roa_percent, cl.sampled_roa_percent, cl.samples
     );
-    println!("{:<28} {}", "max dW/dt on Omega_c", f(cl.wdot_upper_max));
+    let wdot_note = if cl.law.decrease_implies_wdot() {
+        " (the interval bound of dW/dt itself; the decrease is proved through a < ubar |b| of the plant's a, b)"
+    } else {
+        ""
+    };
+    println!(
+        "{:<28} {}{wdot_note}",
+        "max dW/dt on Omega_c",
+        f(cl.wdot_upper_max)
+    );
+    if let (Some(w), Some(c)) = (cl.wdot_upper_max.filter(|w| *w < 0.0), cl.c) {
+        // W falls at least |w| per second on Omega_c \ B_r: the claim's only rate
+        println!(
+            "{:<28} {:.3e} s ((c - c_r) / |max dW/dt|; the claim's worst case, not a typical time)",
+            "time to reach Omega_c_r <=",
+            (c - cl.c_r) / w.abs()
+        );
+    }
     println!(
         "{:<28} {} ({} leaves)",
         "closed-loop boxes",

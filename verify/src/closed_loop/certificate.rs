@@ -30,7 +30,11 @@ pub struct ClosedLoopCertificate {
     pub sampled_roa_percent: f64,
     /// Number of uniform samples behind `sampled_roa_percent`.
     pub samples: usize,
-    /// Largest proved upper bound of Ẇ over proved leaves with `W ≤ c` (< 0).
+    /// Largest proved upper bound of Ẇ over proved leaves with `W ≤ c`: < 0
+    /// when every such leaf was proved by a form of Ẇ. Under a plant law, leaves
+    /// proved through a decrease disjunct (`implied`) contribute the interval
+    /// bound of Ẇ itself, so the value may be ≥ 0 (a loose bound, not a
+    /// failure); `None` when some such leaf has no finite bound of Ẇ.
     pub wdot_upper_max: Option<f64>,
     /// Boxes processed.
     pub boxes: usize,
@@ -68,6 +72,7 @@ impl ClosedLoopCertificate {
                     ClLeafStatus::Excluded | ClLeafStatus::Bounding { .. } => None,
                 })
                 .reduce(f64::max)
+                .filter(|w| w.is_finite())
         });
         ClosedLoopCertificate {
             verdict: (&res.verdict).into(),
@@ -128,6 +133,7 @@ pub fn closed_loop_dreal_query(
     // δ a tenth of the smallest margin (decrease, level above c_r), as for the lifted query
     let margin = cl
         .wdot_upper_max
+        .filter(|w| *w < 0.0)
         .map_or(f64::INFINITY, f64::abs)
         .min(c - cl.c_r)
         .min(c);

@@ -221,11 +221,19 @@ impl ClosedLoopConditions {
                 .into_iter()
                 .find(|&k| e.iv[k].hi < 0.0);
             if let Some(k) = implied {
+                // the disjunct's bound is not a bound of Ẇ: record the forms'
+                // own enclosure of Ẇ (each finite one is valid on the box),
+                // which may be loose here, or ∞
+                let wdot_hi = [CL_WDOT_STABLE, CL_WDOT_DIRECT]
+                    .into_iter()
+                    .map(|r| e.iv[r].hi)
+                    .filter(|h| h.is_finite())
+                    .fold(f64::INFINITY, f64::min);
                 return Some(ClProof {
                     pos: e.arg[CL_NEG_W],
                     form: ClForm::Implied,
                     dec_arg: e.arg[k],
-                    dec_upper: e.iv[k].hi,
+                    dec_upper: wdot_hi,
                     lifted: Some((LiftedDisjunct::of_root(k), e.arg[k])),
                 });
             }

@@ -75,7 +75,9 @@ pub struct ClProof {
     pub form: ClForm,
     /// Argument for `Ẇ < 0`.
     pub dec_arg: Argument,
-    /// Proved upper bound of `Ẇ` on the leaf (< 0).
+    /// Proved upper bound of `Ẇ` on the leaf: < 0 for the forms; for
+    /// [`ClForm::Implied`] the forms' interval bound of `Ẇ` itself, which may
+    /// be ≥ 0 or infinite (the disjunct, not this bound, proves `Ẇ < 0`).
     pub dec_upper: f64,
     /// The lifted-decrease disjunct and its argument (Lin–Sontag only).
     pub lifted: Option<(LiftedDisjunct, Argument)>,
