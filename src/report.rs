@@ -1047,6 +1047,64 @@ pub fn law_short_name(law: symbolic::plant::ControlLaw) -> &'static str {
 mod tests {
     use super::*;
 
+    /// The sampled-data check re-runs exactly the starts inside Ω_c that
+    /// misbehaved (here: not yet in a tiny goal level after a short horizon),
+    /// with the hold 10× faster over the same horizon; checked against a
+    /// run-by-run re-simulation of an independently selected list.
+    #[test]
+    fn finer_hold_reruns_exactly_the_misbehaving_starts() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("verify/benches/fixtures/pendulum/model.json");
+        let (model, _) = koopcert_io::load_model(&path).unwrap();
+        let (spec, plant) = frontend::closed_loop::plant_of_model(&model).unwrap();
+        let ctrl =
+            Controller::for_law(&model, symbolic::plant::ControlLaw::PlantLinSontag).unwrap();
+        let x0s = sample_states(&spec.x_lb, &spec.x_ub, 24, 7);
+        let (steps, dt, r) = (60, spec.t, model.system.r);
+        let level = Some((1e6, 1e-4));
+        let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
+        let (k, st) = finer_hold(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, level)
+            .expect("some start is not in the goal level after 0.3 s");
+        let bad: Vec<Vec<f64>> = x0s
+            .iter()
+            .zip(&wide.runs)
+            .filter(|(_, run)| {
+                let t = run.level.unwrap();
+                t.started_inside() && (run.diverged || t.left || !t.reached_goal())
+            })
+            .map(|(x, _)| x.clone())
+            .collect();
+        assert!(
+            k > 0 && k == bad.len(),
+            "k = {k}, independent {}",
+            bad.len()
+        );
+        let mut reached = 0;
+        for x in &bad {
+            let run = simulate(
+                &plant,
+                &ctrl,
+                x,
+                steps * FINER_HOLD,
+                dt / FINER_HOLD as f64,
+                r,
+            );
+            assert_eq!(
+                run.x.len(),
+                steps * FINER_HOLD + 1,
+                "same horizon at the finer hold"
+            );
+            let sum = RunSummary::of_run(&run, level);
+            if !sum.diverged && sum.level.unwrap().reached_goal() {
+                reached += 1;
+            }
+        }
+        assert_eq!(st.inside, k);
+        assert_eq!(st.reached, reached);
+        // no level, no check
+        assert!(finer_hold(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, None).is_none());
+    }
+
     #[test]
     fn certificate_markdown_escapes_every_field() {
         let tmp = tempfile::tempdir().unwrap();
