@@ -217,6 +217,59 @@ fn eval_matches_independent_computations() {
     );
 }
 
+/// `--law plant-lin-sontag`: the printed plant terms are ∇W·f and ∇W·g
+/// (finite differences of W, the pendulum's f and g written out), u is
+/// Lin–Sontag on them (written out here), and Ẇ true = a_plant + b_plant·u.
+#[test]
+fn eval_plant_law_matches_independent_computations() {
+    let m = model(true);
+    let d = tempfile::tempdir().unwrap();
+    let mp = write_model(d.path(), &m);
+    let x = [0.4, -0.3];
+    let o = koopcert(&[
+        "eval",
+        mp.to_str().unwrap(),
+        "--x",
+        "0.4,-0.3",
+        "--law",
+        "plant-lin-sontag",
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let r = rows(&stdout);
+    let w = |x: &[f64]| m.clf.eval(&m.encoder.eval(x));
+    let grad_x = fd_grad(w, &x);
+    // pendulum: f = (ω, −(m g / l) sin θ), g = (0, 1)
+    let f = [x[1], -(0.15 * 9.81 / 2.0) * x[0].sin()];
+    let a = grad_x[0] * f[0] + grad_x[1] * f[1];
+    let b = grad_x[1];
+    close(&nums(&r, "a_plant = grad W . f"), &[a], 1e-6, "a_plant");
+    close(&nums(&r, "b_plant = grad W . G"), &[b], 1e-6, "b_plant");
+    // Lin–Sontag, written out (m = 1), then projected onto |u| <= ū
+    let ub = m.system.u_bar;
+    let beta = ub * b;
+    let s = beta * beta;
+    let rr = (a * a + s * s).sqrt();
+    let dd = 1.0 + (1.0 + s).sqrt();
+    let k = if a <= 0.0 {
+        s / ((rr - a) * dd)
+    } else {
+        (a + rr) / (s * dd)
+    };
+    let u_indep = (-ub * beta * k).clamp(-ub, ub);
+    let u = nums(&r, "u (plant Lin-Sontag)");
+    close(&u, &[u_indep], 1e-5, "u vs Lin–Sontag(a_plant, b_plant)");
+    let ctrl =
+        frontend::closed_loop::Controller::for_law(&m, symbolic::plant::ControlLaw::PlantLinSontag)
+            .unwrap();
+    assert_eq!(u, ctrl.eval(&x).0, "u is the deployed controller's");
+    close(&nums(&r, "Wdot true"), &[a + b * u[0]], 1e-6, "true Wdot");
+}
+
 #[test]
 fn eval_without_spec_and_bad_input() {
     let d = tempfile::tempdir().unwrap();
