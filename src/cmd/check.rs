@@ -220,13 +220,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "the certificate has a closed-loop section but the model's spec does not give the plant",
         )?;
         let plant = spec.require_plant("re-checking the closed-loop section")?;
-        // the artifact's closed loop (hash checked above) where the raw form does not re-prove
-        let art = cert.artifact_sha256.as_ref().and_then(|_| {
-            symbolic::artifact::CompiledArtifact::build(&model, Some(plant), cl.law).ok()
-        });
-        let proved = art
-            .as_ref()
-            .and_then(verify::closed_loop::ClosedLoopConditions::from_artifact);
+        // the artifact's closed loop (hash checked above) where the raw form
+        // does not re-prove: the one the artifact check rebuilt (with the
+        // spec's plant and the section's law), not a second egg run
+        let art = cert.artifact_sha256.as_ref().and(arep.artifact.as_ref());
+        let proved = art.and_then(verify::closed_loop::ClosedLoopConditions::from_artifact);
         let crep = verify::check::check_closed_loop_with(cl, &model, plant, proved.as_ref());
         println!("{:<30} {}", "closed-loop verdict", crep.verdict);
         println!("{:<30} {}", "closed-loop leaves", crep.leaves);
