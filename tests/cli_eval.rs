@@ -118,6 +118,23 @@ fn rows(stdout: &str) -> BTreeMap<String, String> {
         .collect()
 }
 
+/// `koopcert eval` of `m` (written to a temporary model.json) with `args`;
+/// it must succeed; its rows.
+fn eval_rows(m: &Model, args: &[&str]) -> BTreeMap<String, String> {
+    let d = tempfile::tempdir().unwrap();
+    let mp = write_model(d.path(), m);
+    let mut all = vec!["eval", mp.to_str().unwrap()];
+    all.extend_from_slice(args);
+    let o = koopcert(&all);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    rows(&stdout)
+}
+
 fn nums(rows: &BTreeMap<String, String>, label: &str) -> Vec<f64> {
     rows.get(label)
         .unwrap_or_else(|| panic!("no row '{label}' in {rows:?}"))
@@ -152,17 +169,8 @@ fn fd_grad(f: impl Fn(&[f64]) -> f64, x: &[f64]) -> Vec<f64> {
 #[test]
 fn eval_matches_independent_computations() {
     let m = model(true);
-    let d = tempfile::tempdir().unwrap();
-    let mp = write_model(d.path(), &m);
     let x = [0.4, -0.3];
-    let o = koopcert(&["eval", mp.to_str().unwrap(), "--x", "0.4,-0.3"]);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let r = rows(&stdout);
+    let r = eval_rows(&m, &["--x", "0.4,-0.3"]);
     close(&nums(&r, "x"), &x, 0.0, "x");
 
     let z = m.encoder.eval(&x);
@@ -223,24 +231,8 @@ fn eval_matches_independent_computations() {
 #[test]
 fn eval_plant_law_matches_independent_computations() {
     let m = model(true);
-    let d = tempfile::tempdir().unwrap();
-    let mp = write_model(d.path(), &m);
     let x = [0.4, -0.3];
-    let o = koopcert(&[
-        "eval",
-        mp.to_str().unwrap(),
-        "--x",
-        "0.4,-0.3",
-        "--law",
-        "plant-lin-sontag",
-    ]);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let r = rows(&stdout);
+    let r = eval_rows(&m, &["--x", "0.4,-0.3", "--law", "plant-lin-sontag"]);
     let w = |x: &[f64]| m.clf.eval(&m.encoder.eval(x));
     let grad_x = fd_grad(w, &x);
     // pendulum: f = (ω, −(m g / l) sin θ), g = (0, 1)

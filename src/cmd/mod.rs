@@ -76,9 +76,7 @@ pub fn law_of_args(
     use symbolic::plant::ControlLaw;
     match law {
         Some(n) => {
-            let l = ControlLaw::from_name(n).ok_or_else(|| {
-                anyhow::anyhow!("--law: unknown law '{n}' ({})", ControlLaw::names())
-            })?;
+            let l = parse_law(n)?;
             anyhow::ensure!(
                 !saturate || l.bounded(),
                 "--saturate asks for the bounded formula, but --law {n} is unbounded"
@@ -88,4 +86,11 @@ pub fn law_of_args(
         None if saturate => Ok(ControlLaw::LinSontag),
         None => Ok(ControlLaw::Sontag),
     }
+}
+
+/// A `--law NAME` value, or an error that lists the laws.
+pub fn parse_law(name: &str) -> anyhow::Result<symbolic::plant::ControlLaw> {
+    use symbolic::plant::ControlLaw;
+    ControlLaw::from_name(name)
+        .ok_or_else(|| anyhow::anyhow!("--law: unknown law '{name}' ({})", ControlLaw::names()))
 }

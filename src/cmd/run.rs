@@ -721,8 +721,7 @@ fn step_audit_and_queries(
 pub fn choose_law(name: Option<&str>, plant_known: bool) -> anyhow::Result<ControlLaw> {
     let law = match name {
         None => ControlLaw::LinSontag.with_plant(plant_known),
-        Some(n) => ControlLaw::from_name(n)
-            .with_context(|| format!("--law: unknown law '{n}' ({})", ControlLaw::names()))?,
+        Some(n) => super::parse_law(n)?,
     };
     if law.on_plant() && !plant_known {
         anyhow::bail!(

@@ -198,58 +198,48 @@ impl ClosedLoopConditions {
 
     /// Which obligations hold on a box with enclosure `e`, if all do.
     pub fn obligations(&self, e: &Enclosure) -> Option<ClProof> {
-        let pos = e.iv[CL_NEG_W].hi < 0.0;
-        let form = if e.iv[CL_WDOT_STABLE].hi < 0.0 {
-            Some(ClForm::Stable)
-        } else if e.iv[CL_WDOT_DIRECT].hi < 0.0 {
-            Some(ClForm::Direct)
-        } else {
-            None
-        };
+        if !(e.iv[CL_NEG_W].hi < 0.0) {
+            return None;
+        }
+        let pos = e.arg[CL_NEG_W];
+        // the first decrease disjunct of the law's a, b below 0, if any
+        let disjunct = [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
+            .into_iter()
+            .find(|&k| e.iv[k].hi < 0.0);
+        if let (true, Some(k)) = (self.law.decrease_implies_wdot(), disjunct) {
+            // the disjunct proves Ẇ < 0 by itself, but its bound is not a
+            // bound of Ẇ: record the forms' own enclosure of Ẇ (each finite
+            // one is valid on the box), which may be loose here, or ∞
+            let wdot_hi = [CL_WDOT_STABLE, CL_WDOT_DIRECT]
+                .into_iter()
+                .map(|r| e.iv[r].hi)
+                .filter(|h| h.is_finite())
+                .fold(f64::INFINITY, f64::min);
+            return Some(ClProof {
+                pos,
+                form: ClForm::Implied,
+                dec_arg: e.arg[k],
+                dec_upper: wdot_hi,
+                lifted: Some((LiftedDisjunct::of_root(k), e.arg[k])),
+            });
+        }
+        let (form, root) = [
+            (ClForm::Stable, CL_WDOT_STABLE),
+            (ClForm::Direct, CL_WDOT_DIRECT),
+        ]
+        .into_iter()
+        .find(|&(_, r)| e.iv[r].hi < 0.0)?;
         let lifted = if self.law.needs_lifted_decrease() {
-            [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
-                .into_iter()
-                .find(|&k| e.iv[k].hi < 0.0)
-                .map(|k| (LiftedDisjunct::of_root(k), e.arg[k]))
+            Some(disjunct.map(|k| (LiftedDisjunct::of_root(k), e.arg[k]))?)
         } else {
             None
         };
-        let lifted_ok = !self.law.needs_lifted_decrease() || lifted.is_some();
-        if pos && self.law.decrease_implies_wdot() {
-            // the first disjunct below 0 proves Ẇ < 0 by itself
-            let implied = [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ]
-                .into_iter()
-                .find(|&k| e.iv[k].hi < 0.0);
-            if let Some(k) = implied {
-                // the disjunct's bound is not a bound of Ẇ: record the forms'
-                // own enclosure of Ẇ (each finite one is valid on the box),
-                // which may be loose here, or ∞
-                let wdot_hi = [CL_WDOT_STABLE, CL_WDOT_DIRECT]
-                    .into_iter()
-                    .map(|r| e.iv[r].hi)
-                    .filter(|h| h.is_finite())
-                    .fold(f64::INFINITY, f64::min);
-                return Some(ClProof {
-                    pos: e.arg[CL_NEG_W],
-                    form: ClForm::Implied,
-                    dec_arg: e.arg[k],
-                    dec_upper: wdot_hi,
-                    lifted: Some((LiftedDisjunct::of_root(k), e.arg[k])),
-                });
-            }
-        }
-        match (pos, form, lifted_ok) {
-            (true, Some(form), true) => {
-                let root = form.root().unwrap_or(CL_LIFT_A);
-                Some(ClProof {
-                    pos: e.arg[CL_NEG_W],
-                    form,
-                    dec_arg: e.arg[root],
-                    dec_upper: e.iv[root].hi,
-                    lifted,
-                })
-            }
-            _ => None,
-        }
+        Some(ClProof {
+            pos,
+            form,
+            dec_arg: e.arg[root],
+            dec_upper: e.iv[root].hi,
+            lifted,
+        })
     }
 }
