@@ -387,7 +387,8 @@ fn straight_line(
 
 /// Rust expressions of the generated crate as a domain: a value is the
 /// expression's tokens; variables are `input[i]`, constants exact literals,
-/// and the functions the runtime's of the same name ([`Op::name`]).
+/// the functions the runtime's of the same name ([`Op::name`]), and the
+/// internal `sign` an inline `if`/`else` block.
 struct RustTokens<'a> {
     input: &'a syn::Ident,
 }
@@ -445,6 +446,22 @@ impl symbolic::Domain for RustTokens<'_> {
     }
     fn exp(&mut self, a: &TokenStream) -> TokenStream {
         Self::call(Op::Exp, a)
+    }
+    fn sign(&mut self, a: &TokenStream) -> TokenStream {
+        // inline comparisons, as `symbolic::op::sign_f64` (0.0 at ±0, NaN
+        // for NaN; not `f64::signum`, which is ±1 at ±0)
+        quote!({
+            let t: f64 = #a;
+            if t > 0.0 {
+                1.0
+            } else if t < 0.0 {
+                -1.0
+            } else if t == 0.0 {
+                0.0
+            } else {
+                t
+            }
+        })
     }
 }
 

@@ -28,8 +28,11 @@ use crate::model::Model;
 use crate::nn::ShapeError;
 use crate::plant::{lifted_decrease, ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch};
 
-/// Format tag at the start of [`CompiledArtifact::bytes`].
-pub const ARTIFACT_FORMAT: &str = "koopcert-artifact/1";
+/// Format tag at the start of [`CompiledArtifact::bytes`]. `/2`: the op
+/// vocabulary has `Sign` (the derivative of `abs`, which `/1` wrote as
+/// `a / |a|`), so the gradients of `a − ū|b|` (one input) and of any `|·|`
+/// in a plant are spelt differently and every artifact hash changed.
+pub const ARTIFACT_FORMAT: &str = "koopcert-artifact/2";
 
 /// Why an artifact could not be built.
 #[derive(Debug, thiserror::Error)]

@@ -243,6 +243,11 @@ impl Domain for RuntimeF64<'_> {
     fn exp(&mut self, a: &f64) -> f64 {
         runtime::exp(*a)
     }
+    #[inline]
+    fn sign(&mut self, a: &f64) -> f64 {
+        // the generated crate writes the same comparisons inline
+        crate::op::sign_f64(*a)
+    }
 }
 
 /// A [`Tape`] with the slots of its outputs (a tape's slot `k` holds the

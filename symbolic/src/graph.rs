@@ -160,6 +160,10 @@ impl Graph {
     pub fn abs(&mut self, a: Id) -> Id {
         self.add_node(Op::Abs, [a, Id(0)])
     }
+    /// `sign(a)` (1, 0, −1; internal: the derivative of `abs`)
+    pub fn sign(&mut self, a: Id) -> Id {
+        self.add_node(Op::Sign, [a, Id(0)])
+    }
     /// `tanh(a)`
     pub fn tanh(&mut self, a: Id) -> Id {
         self.add_node(Op::Tanh, [a, Id(0)])
@@ -393,5 +397,8 @@ impl Domain for Infix<'_> {
     }
     fn exp(&mut self, a: &Self::Val) -> Self::Val {
         Self::call(Op::Exp, a)
+    }
+    fn sign(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Sign, a)
     }
 }

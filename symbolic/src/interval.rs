@@ -174,6 +174,28 @@ impl Interval {
         }
     }
 
+    /// `sign(x)` (1, 0, −1 above, at, below 0): `[1, 1]` / `[-1, -1]` for an
+    /// interval strictly above / below 0, `[0, 0]` for the point 0, and
+    /// `[-1, 1]` for an interval of nonzero width containing 0 — the hull of
+    /// the Clarke gradient of `|x|` over it (`[-1, 1]` at 0), so the
+    /// mean-value form `|x| − |c| ∈ sign(X)·(x − c)` stays sound across 0.
+    /// [`Interval::ENTIRE`] if an end point is NaN (unknown), as division
+    /// gives for `x / |x|`.
+    pub fn sign(self) -> Interval {
+        if self.has_nan() {
+            return Interval::ENTIRE;
+        }
+        if self.lo > 0.0 {
+            Interval::point(1.0)
+        } else if self.hi < 0.0 {
+            Interval::point(-1.0)
+        } else if self.lo == 0.0 && self.hi == 0.0 {
+            Interval::point(0.0)
+        } else {
+            Interval { lo: -1.0, hi: 1.0 }
+        }
+    }
+
     /// `x^k` for an integer `k`. `f64::powi` multiplies by repeated squaring
     /// (at most `2·bits(k)` roundings, each within one ulp step), so the
     /// end points are widened by [`LIBM_ULPS`] plus that many ulps; a

@@ -51,6 +51,10 @@ pub enum Op {
     Cos,
     /// `exp(a)`
     Exp,
+    /// `sign(a)`: 1, 0, −1 for `a > 0`, `a = 0`, `a < 0`. Internal: the
+    /// derivative of `abs` (not a function of the expression syntax, see
+    /// [`Op::FUNCTIONS`]).
+    Sign,
 }
 
 impl Op {
@@ -76,7 +80,8 @@ impl Op {
             | Op::Tanh
             | Op::Sin
             | Op::Cos
-            | Op::Exp => None,
+            | Op::Exp
+            | Op::Sign => None,
         }
     }
 
@@ -96,7 +101,8 @@ impl Op {
             | Op::Tanh
             | Op::Sin
             | Op::Cos
-            | Op::Exp => None,
+            | Op::Exp
+            | Op::Sign => None,
         }
     }
 
@@ -104,9 +110,15 @@ impl Op {
     pub fn arity(self) -> usize {
         match self {
             Op::Const(_) | Op::Var(_) => 0,
-            Op::Neg | Op::Powi(_) | Op::Sqrt | Op::Abs | Op::Tanh | Op::Sin | Op::Cos | Op::Exp => {
-                1
-            }
+            Op::Neg
+            | Op::Powi(_)
+            | Op::Sqrt
+            | Op::Abs
+            | Op::Tanh
+            | Op::Sin
+            | Op::Cos
+            | Op::Exp
+            | Op::Sign => 1,
             Op::Add | Op::Sub | Op::Mul | Op::Div => 2,
         }
     }
@@ -145,6 +157,7 @@ impl Op {
             Op::Sin => d.sin(&args[0]),
             Op::Cos => d.cos(&args[0]),
             Op::Exp => d.exp(&args[0]),
+            Op::Sign => d.sign(&args[0]),
         }
     }
 
@@ -199,8 +212,11 @@ impl Op {
                 let half = d.constant(0.5);
                 [d.div(&half, this), zero]
             }
-            // sign(a) = a / |a| (undefined at 0, like the derivative)
-            Op::Abs => [d.div(&args[0], this), zero],
+            // sign(a): the derivative away from 0 and, at 0, 0 — a member of
+            // the Clarke gradient [-1, 1] (the interval domain encloses the
+            // whole gradient over a box containing 0), so a linearisation at
+            // 0 is finite.
+            Op::Abs => [d.sign(&args[0]), zero],
             Op::Tanh => {
                 let one = d.constant(1.0);
                 let sq = d.mul(this, this);
@@ -212,6 +228,9 @@ impl Op {
                 [d.neg(&s), zero]
             }
             Op::Exp => [this.clone(), zero],
+            // 0 away from 0, undefined at 0: `0 / a` (NaN at 0 in f64, ENTIRE
+            // over an interval containing 0).
+            Op::Sign => [d.div(&zero, &args[0]), zero],
         }
     }
 
@@ -232,12 +251,15 @@ impl Op {
             Op::Sin => "sin",
             Op::Cos => "cos",
             Op::Exp => "exp",
+            Op::Sign => "sign",
         }
     }
 
-    /// SMT-LIB spelling of the operator (`None` for leaves; `Powi` is
-    /// written as repeated multiplication by the writer, `Abs`/`Sqrt`/
-    /// transcendental functions need the target dialect's support or lemmas).
+    /// SMT-LIB spelling of the operator (`None` for leaves and for `Sign`,
+    /// which SMT-LIB has no function for: the writer spells it with `ite`;
+    /// `Powi` is written as repeated multiplication by the writer, `Abs`/
+    /// `Sqrt`/transcendental functions need the target dialect's support or
+    /// lemmas).
     pub fn smt_name(self) -> Option<&'static str> {
         match self {
             Op::Const(_) | Op::Var(_) => None,
@@ -253,6 +275,7 @@ impl Op {
             Op::Sin => Some("sin"),
             Op::Cos => Some("cos"),
             Op::Exp => Some("exp"),
+            Op::Sign => None,
         }
     }
 
@@ -283,7 +306,8 @@ impl Op {
             | Op::Div
             | Op::Neg
             | Op::Powi(_)
-            | Op::Abs => None,
+            | Op::Abs
+            | Op::Sign => None,
         }
     }
 
@@ -306,7 +330,8 @@ impl Op {
             | Op::Tanh
             | Op::Sin
             | Op::Cos
-            | Op::Exp => Definedness::Everywhere,
+            | Op::Exp
+            | Op::Sign => Definedness::Everywhere,
         }
     }
 
@@ -328,7 +353,8 @@ impl Op {
             | Op::Sqrt
             | Op::Abs
             | Op::Sin
-            | Op::Cos => None,
+            | Op::Cos
+            | Op::Sign => None,
         }
     }
 
@@ -349,7 +375,7 @@ impl Op {
             Op::Powi(2) => LemmaStep::Square,
             Op::Abs => LemmaStep::Abs,
             Op::Tanh => LemmaStep::Tanh,
-            Op::Powi(_) | Op::Div | Op::Sqrt | Op::Sin | Op::Cos | Op::Exp => {
+            Op::Powi(_) | Op::Div | Op::Sqrt | Op::Sin | Op::Cos | Op::Exp | Op::Sign => {
                 LemmaStep::Unsupported
             }
         }
@@ -367,7 +393,8 @@ impl Op {
             | Op::Div
             | Op::Neg
             | Op::Powi(_)
-            | Op::Abs => false,
+            | Op::Abs
+            | Op::Sign => false,
         }
     }
 }
@@ -418,7 +445,8 @@ pub enum LemmaStep {
     Abs,
     /// `tanh a`: the mean-value step with end-point facts.
     Tanh,
-    /// No affine lemma (`/`, other powers, `sqrt`, `sin`, `cos`, `exp`).
+    /// No affine lemma (`/`, other powers, `sqrt`, `sin`, `cos`, `exp`,
+    /// `sign`).
     Unsupported,
 }
 
@@ -468,6 +496,10 @@ pub trait Domain {
     fn cos(&mut self, a: &Self::Val) -> Self::Val;
     /// `exp(a)`
     fn exp(&mut self, a: &Self::Val) -> Self::Val;
+    /// `sign(a)`: 1, 0, −1 for `a > 0`, `a = 0`, `a < 0` (the derivative of
+    /// `abs`; an interval domain encloses the Clarke gradient, `[-1, 1]`
+    /// over an interval containing 0).
+    fn sign(&mut self, a: &Self::Val) -> Self::Val;
 }
 
 /// f64 arithmetic (std's functions) at the point `x` (variable `i` is
@@ -533,6 +565,26 @@ impl Domain for F64Point<'_> {
     #[inline]
     fn exp(&mut self, a: &f64) -> f64 {
         a.exp()
+    }
+    #[inline]
+    fn sign(&mut self, a: &f64) -> f64 {
+        sign_f64(*a)
+    }
+}
+
+/// `sign(a)` in f64: exactly `0.0` at ±0 (unlike [`f64::signum`], which is
+/// ±1 there), 1 above, −1 below, NaN for NaN. The generated controller
+/// writes the same comparisons inline (`emit::rust`).
+#[inline]
+pub fn sign_f64(a: f64) -> f64 {
+    if a > 0.0 {
+        1.0
+    } else if a < 0.0 {
+        -1.0
+    } else if a == 0.0 {
+        0.0
+    } else {
+        a
     }
 }
 
@@ -600,6 +652,10 @@ impl Domain for IntervalBox<'_> {
     fn exp(&mut self, a: &Interval) -> Interval {
         a.exp()
     }
+    #[inline]
+    fn sign(&mut self, a: &Interval) -> Interval {
+        a.sign()
+    }
 }
 
 /// The IR builder as a domain: values are (hash-consed) node ids, so
@@ -647,6 +703,9 @@ impl Domain for Graph {
     }
     fn exp(&mut self, a: &Id) -> Id {
         self.add_node(Op::Exp, [*a, *a])
+    }
+    fn sign(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Sign, [*a, *a])
     }
 }
 
@@ -733,5 +792,8 @@ impl<D: Domain> Domain for Dual<'_, D> {
     }
     fn exp(&mut self, a: &Self::Val) -> Self::Val {
         self.lift(Op::Exp, std::slice::from_ref(a))
+    }
+    fn sign(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Sign, std::slice::from_ref(a))
     }
 }

@@ -175,7 +175,7 @@ mod lang {
     define_language! {
         /// The IR's ops as an egg language, one variant per [`crate::Op`]:
         /// `+ - * /`, `neg`, `powi` (second child an [`Exponent`] leaf `#k`),
-        /// `sqrt abs tanh sin cos exp`, constants [`Num`], variables
+        /// `sqrt abs tanh sin cos exp sign`, constants [`Num`], variables
         /// [`VarIdx`] (`v3`) and the exponent leaves `Int`.
         pub enum Math {
             "+" = Add([EId; 2]),
@@ -190,6 +190,7 @@ mod lang {
             "sin" = Sin(EId),
             "cos" = Cos(EId),
             "exp" = Exp(EId),
+            "sign" = Sign(EId),
             Const(Num),
             Var(VarIdx),
             Int(Exponent),
@@ -307,6 +308,7 @@ impl Analysis<Math> for ConstFold {
             Math::Div([a, b]) => both(a, b).and_then(|(x, y)| exact_div(x, y)),
             Math::Neg(a) => v(a).map(|x| -x),
             Math::Abs(a) => v(a).map(f64::abs),
+            Math::Sign(a) => v(a).map(crate::op::sign_f64),
             Math::Sqrt(a) => v(a).and_then(exact_sqrt),
             Math::Powi([a, k]) => match (v(a), exponent_of(egraph, *k)) {
                 (Some(x), Some(k)) => exact_powi(x, k),
@@ -334,7 +336,8 @@ impl Analysis<Math> for ConstFold {
             | Math::Tanh(a)
             | Math::Sin(a)
             | Math::Cos(a)
-            | Math::Exp(a) => d(a).total,
+            | Math::Exp(a)
+            | Math::Sign(a) => d(a).total,
         };
         Facts {
             value,
@@ -418,6 +421,13 @@ pub fn rules() -> Vec<Rewrite<Math, ConstFold>> {
         rw!("abs-neg";      "(abs (neg ?a))"        => "(abs ?a)"),
         rw!("abs-abs";      "(abs (abs ?a))"        => "(abs ?a)"),
         rw!("cos-neg";      "(cos (neg ?a))"        => "(cos ?a)"),
+        // sign is odd and idempotent, and |a|·sign(a) = a, at 0 too (0 = 0);
+        // nothing drops or adds a term (no rule turns `0 / a`, the
+        // derivative of sign, into 0: there is no `0 / ?a` rule, and `0 / a`
+        // is not total unless `a` is a nonzero constant)
+        rw!("sign-neg";     "(sign (neg ?a))"       => "(neg (sign ?a))"),
+        rw!("sign-sign";    "(sign (sign ?a))"      => "(sign ?a)"),
+        rw!("abs-sign";     "(* (abs ?a) (sign ?a))" => "?a"),
         rw!("tanh-zero";    "(tanh 0)"              => "0"),
         rw!("sin-zero";     "(sin 0)"               => "0"),
         rw!("cos-zero";     "(cos 0)"               => "1"),
@@ -475,6 +485,9 @@ impl<F: FnMut(Math) -> EId> Domain for EggNodes<F> {
     }
     fn exp(&mut self, a: &EId) -> EId {
         (self.0)(Math::Exp(*a))
+    }
+    fn sign(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Sign(*a))
     }
 }
 
@@ -578,6 +591,7 @@ fn op_of(n: &Math) -> Option<Op> {
         Math::Sin(_) => Op::Sin,
         Math::Cos(_) => Op::Cos,
         Math::Exp(_) => Op::Exp,
+        Math::Sign(_) => Op::Sign,
         Math::Powi(_) | Math::Int(_) => return None,
     })
 }

@@ -364,7 +364,7 @@ impl SmtTerms {
 }
 
 /// Emit the roots of `g` in `dialect`. Nodes used more than once (or as the
-/// argument of `abs`, which repeats its argument) are bound to `nd_<id>`;
+/// argument of `abs` or `sign`, which repeat their argument) are bound to `nd_<id>`;
 /// nodes used once are written inline. Variables are all of `g`'s variables.
 pub fn emit_terms(
     g: &Graph,
@@ -381,7 +381,11 @@ pub fn emit_terms(
     let mut uses = vec![0u32; g.len()];
     for &id in &order {
         let n = g.node(id);
-        let k = if matches!(n.op, Op::Abs) { 2 } else { 1 };
+        let k = if matches!(n.op, Op::Abs | Op::Sign) {
+            2
+        } else {
+            1
+        };
         for a in &n.args[..n.op.arity()] {
             uses[a.index()] += k;
         }
@@ -578,6 +582,9 @@ impl Domain for SmtTerm<'_> {
     }
     fn abs(&mut self, a: &String) -> String {
         format!("(ite (>= {a} 0.0) {a} (- {a}))")
+    }
+    fn sign(&mut self, a: &String) -> String {
+        format!("(ite (> {a} 0.0) 1.0 (ite (< {a} 0.0) (- 1.0) 0.0))")
     }
     fn tanh(&mut self, a: &String) -> String {
         match self.dialect {

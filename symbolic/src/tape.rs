@@ -371,4 +371,9 @@ impl<M: Domain<Val = f64> + Copy> Domain for Chunk<'_, M> {
         let mut m = self.math;
         self.unary(*a, |x| m.exp(&x))
     }
+    #[inline(always)]
+    fn sign(&mut self, a: &u32) -> u32 {
+        let mut m = self.math;
+        self.unary(*a, |x| m.sign(&x))
+    }
 }

@@ -20,7 +20,8 @@
 //! `[c − r, c + r]` and `|f'(ξ) − α| ≤ rad(D)`; `f(c)` is enclosed by
 //! interval evaluation at the point. Where `f'` is unbounded on that range
 //! (division or sqrt near 0, `|x|` across 0) the node falls back to its
-//! interval enclosure `mid ± rad`. Each node's interval is also intersected
+//! interval enclosure `mid ± rad`; `sign` is the constant ±1 on one side of
+//! 0 and falls back to its interval (`[-1, 1]`) across it. Each node's interval is also intersected
 //! with the natural interval of the same node (both enclose the same real).
 
 use symbolic::op::{Domain, IntervalBox};
@@ -413,6 +414,21 @@ impl Domain for AffineStep<'_> {
     fn exp(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
         self.smooth(xa, Interval::point(xa[0]).exp(), range(xa).exp())
+    }
+    #[inline]
+    fn sign(&mut self, a: &Form) -> Form {
+        // a constant form where the argument is on one side of 0, else the
+        // interval fallback (the natural enclosure, `[-1, 1]` across 0)
+        let x = range(self.form(a));
+        if x.lo > 0.0 {
+            self.out[0] = 1.0;
+            Form::Written
+        } else if x.hi < 0.0 {
+            self.out[0] = -1.0;
+            Form::Written
+        } else {
+            Form::Fallback
+        }
     }
 }
 

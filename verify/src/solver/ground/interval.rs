@@ -436,4 +436,18 @@ impl symbolic::op::Domain for IntervalStep {
         let c = self.monotone(Op::Exp, a);
         self.put(c)
     }
+    fn sign(&mut self, a: &Operand) -> Operand {
+        // sign is ±1 on one side of 0, 0 at 0, and always in [-1, 1]
+        let (cv, la, ua, lo, hi) = (a.iv, &a.lo, &a.hi, &self.lo, &self.hi);
+        let c = if cv.lo > 0.0 {
+            format!("(< 0.0 {la}) (<= {lo} 1.0) (<= 1.0 {hi})")
+        } else if cv.hi < 0.0 {
+            format!("(< {ua} 0.0) (<= {lo} (- 1.0)) (<= (- 1.0) {hi})")
+        } else if cv.lo == 0.0 && cv.hi == 0.0 {
+            format!("(= {la} 0.0) (= {ua} 0.0) (<= {lo} 0.0) (<= 0.0 {hi})")
+        } else {
+            format!("(<= {lo} (- 1.0)) (<= 1.0 {hi})")
+        };
+        self.put(Ok(Some(c)))
+    }
 }

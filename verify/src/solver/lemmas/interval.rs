@@ -220,6 +220,12 @@ impl symbolic::op::Domain for NodeQuery<'_> {
         let e = self.monotone(Op::Exp, a);
         self.put(e)
     }
+    fn sign(&mut self, a: &Child) -> Child {
+        let e = self.unary(a, |a| {
+            format!("(ite (> {a} 0.0) 1.0 (ite (< {a} 0.0) (- 1.0) 0.0))")
+        });
+        self.put(e)
+    }
 }
 
 /// The natural-interval node lemmas for the nodes `order` with intervals
