@@ -8,7 +8,8 @@ use symbolic::smt::{emit_terms, Dialect, Sharing};
 use symbolic::{Graph, Interval, Op};
 
 /// Every op kind once (with a few exponents), and a box of arguments where
-/// it is smooth (away from 0 for `/`, `abs`, `sqrt`, negative powers).
+/// it is smooth (away from 0 for `/`, `abs`, `sqrt`, negative powers,
+/// `sign`; `sign` across 0 is in `tests/sign.rs`).
 fn ops() -> Vec<(Op, [(f64, f64); 2])> {
     let any = (-1.7, 1.9);
     let pos = (0.3, 2.1);
@@ -30,6 +31,8 @@ fn ops() -> Vec<(Op, [(f64, f64); 2])> {
         (Op::Sin, [(-4.0, 4.0), any]),
         (Op::Cos, [(-4.0, 4.0), any]),
         (Op::Exp, [any, any]),
+        (Op::Sign, [pos, any]),
+        (Op::Sign, [(-2.0, -0.4), any]),
     ]
 }
 
