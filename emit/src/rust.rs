@@ -831,3 +831,154 @@ fn readme(model: &Model, ir: &ControllerIr, opts: &EmitOptions, lib_name: &str) 
     let _ = writeln!(s, "\nWhat a certificate claims holds for the lifted model, on X minus the ball ‖x‖ < r; the true plant is only tested (closed-loop simulation), not proved.");
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use symbolic::controller::{eval_tape, MathLib, SlotTape};
+
+    /// Every op (the internal `sign` and the derivatives of `abs` and `sign`
+    /// included) through the writer's straight-line code: a program printing
+    /// each root's bits at fixed points (0 and −0 among them) builds with
+    /// rustc under `deny(warnings)` and agrees bit for bit with the in-tool
+    /// evaluator (the runtime's math, [`MathLib::Runtime`]).
+    #[test]
+    fn straight_line_code_of_every_op_compiles_and_matches_the_evaluator() {
+        let mut g = Graph::with_vars(&["x", "y"]);
+        let (x, y) = (g.var(0), g.var(1));
+        let one = g.constant(1.0);
+        let y2 = g.mul(y, y);
+        let d = g.add(one, y2);
+        let x2 = g.powi(x, 2);
+        let e = g.add(one, x2);
+        let q = g.constant(0.25);
+        let xy = g.mul(x, y);
+        let xyq = g.sub(xy, q);
+        let ax = g.abs(x);
+        let axx = g.mul(ax, x);
+        let sx = g.sign(x);
+        let mut roots = vec![
+            g.add(x, y),
+            g.sub(x, y),
+            xy,
+            g.div(x, d),
+            g.neg(x),
+            g.powi(x, 0),
+            g.powi(x, 1),
+            x2,
+            g.powi(x, 3),
+            g.powi(e, -2),
+            g.sqrt(d),
+            ax,
+            g.tanh(x),
+            g.sin(x),
+            g.cos(y),
+            g.exp(x),
+            sx,
+            g.sign(xyq),
+        ];
+        // every op kind but the leaves is a root (a new op fails to compile
+        // here until it is listed, and then this test until it is a root)
+        let kind = |op: Op| match op {
+            Op::Const(_) | Op::Var(_) => None,
+            Op::Add => Some(0),
+            Op::Sub => Some(1),
+            Op::Mul => Some(2),
+            Op::Div => Some(3),
+            Op::Neg => Some(4),
+            Op::Powi(_) => Some(5),
+            Op::Sqrt => Some(6),
+            Op::Abs => Some(7),
+            Op::Tanh => Some(8),
+            Op::Sin => Some(9),
+            Op::Cos => Some(10),
+            Op::Exp => Some(11),
+            Op::Sign => Some(12),
+        };
+        let mut covered: Vec<usize> = roots.iter().filter_map(|&r| kind(g.node(r).op)).collect();
+        covered.sort_unstable();
+        covered.dedup();
+        assert_eq!(covered, (0..13).collect::<Vec<_>>(), "an op kind is not a root");
+        // d(|x| x) = |x| + x sign(x); d sign(x) = 0 / x (NaN at 0)
+        roots.extend(g.grad(axx, &[x]));
+        roots.extend(g.grad(sx, &[x]));
+
+        let pts: [[f64; 2]; 9] = [
+            [0.0, 0.0],
+            [-0.0, 1.0],
+            [0.5, 0.5],
+            [0.5, -1.5],
+            [-1.25, 0.75],
+            [2.0, 0.5],
+            [-3.0, -2.0],
+            [1e-300, 0.0],
+            [-1e-300, 3.0],
+        ];
+        let input = format_ident!("input");
+        let (stmts, outs) = straight_line(&g, &roots, &input);
+        let k = Literal::usize_unsuffixed(roots.len());
+        let np = Literal::usize_unsuffixed(pts.len());
+        let rows = pts.iter().map(|p| arr(p));
+        let prog = quote! {
+            #![deny(warnings)]
+            #[allow(dead_code)]
+            mod runtime;
+            fn eval(input: &[f64; 2]) -> [f64; #k] {
+                #(#stmts)*
+                [#(#outs),*]
+            }
+            fn main() {
+                let pts: [[f64; 2]; #np] = [#(#rows),*];
+                for p in pts.iter() {
+                    let r = eval(p);
+                    let s: Vec<String> = r.iter().map(|v| format!("{:016x}", v.to_bits())).collect();
+                    println!("{}", s.join(" "));
+                }
+            }
+        };
+        let src = prettyplease::unparse(&syn::parse2(prog).expect("generated code parses"));
+        let dir = std::env::temp_dir().join(format!("emit_every_op_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("main.rs"), &src).unwrap();
+        std::fs::write(dir.join("runtime.rs"), RUNTIME_SOURCE).unwrap();
+        let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
+        let bin = dir.join("every_op");
+        let out = std::process::Command::new(rustc)
+            .args(["--edition", "2021", "-O", "-o"])
+            .arg(&bin)
+            .arg(dir.join("main.rs"))
+            .output()
+            .expect("run rustc");
+        assert!(
+            out.status.success(),
+            "rustc failed:\n{}\n{src}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let run = std::process::Command::new(&bin).output().expect("run program");
+        assert!(run.status.success());
+        let text = String::from_utf8(run.stdout).unwrap();
+        let tape = SlotTape::new(&g, &roots);
+        let mut scratch = vec![0.0; tape.tape.len()];
+        let mut want = vec![0.0; roots.len()];
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), pts.len());
+        for (p, line) in pts.iter().zip(lines) {
+            eval_tape(&tape, MathLib::Runtime, p, &mut scratch, &mut want);
+            let got: Vec<f64> = line
+                .split(' ')
+                .map(|h| f64::from_bits(u64::from_str_radix(h, 16).unwrap()))
+                .collect();
+            for (r, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                    "root {r} ({}) at {p:?}: generated {a}, evaluator {b}",
+                    g.to_infix(roots[r])
+                );
+            }
+        }
+        // sign is exactly 0 at ±0 in the generated code (not ±1 as signum)
+        let first: Vec<&str> = text.lines().next().unwrap().split(' ').collect();
+        assert_eq!(first[16], format!("{:016x}", 0.0f64.to_bits()));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
