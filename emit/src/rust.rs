@@ -898,7 +898,11 @@ mod tests {
         let mut covered: Vec<usize> = roots.iter().filter_map(|&r| kind(g.node(r).op)).collect();
         covered.sort_unstable();
         covered.dedup();
-        assert_eq!(covered, (0..13).collect::<Vec<_>>(), "an op kind is not a root");
+        assert_eq!(
+            covered,
+            (0..13).collect::<Vec<_>>(),
+            "an op kind is not a root"
+        );
         // d(|x| x) = |x| + x sign(x); d sign(x) = 0 / x (NaN at 0)
         roots.extend(g.grad(axx, &[x]));
         roots.extend(g.grad(sx, &[x]));
@@ -954,7 +958,9 @@ mod tests {
             "rustc failed:\n{}\n{src}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let run = std::process::Command::new(&bin).output().expect("run program");
+        let run = std::process::Command::new(&bin)
+            .output()
+            .expect("run program");
         assert!(run.status.success());
         let text = String::from_utf8(run.stdout).unwrap();
         let tape = SlotTape::new(&g, &roots);

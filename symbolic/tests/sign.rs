@@ -162,7 +162,10 @@ fn interval_sign_and_gradient_of_abs_x_times_x_enclose_samples() {
             let d = 2.0 * v.abs();
             assert!(genc.contains(d), "2|{v}| = {d} not in {genc:?} over {b:?}");
             let gv = g.eval(&[grad], &[v])[0];
-            assert!(genc.contains(gv), "f64 gradient {gv} at {v} not in {genc:?}");
+            assert!(
+                genc.contains(gv),
+                "f64 gradient {gv} at {v} not in {genc:?}"
+            );
         }
         // the stated enclosures: exact on one side, [-1, 1] across 0
         if b.lo > 0.0 {
@@ -225,7 +228,9 @@ fn mean_value_form_of_abs_drag_encloses_samples_across_zero() {
         let b = [side(&mut rng), side(&mut rng)];
         for (f, ref_f) in [
             (f1, (|p: [f64; 2]| p[0].abs() * p[0]) as fn([f64; 2]) -> f64),
-            (f2, |p: [f64; 2]| p[1].abs() * p[1] - 0.5 * (p[0].abs() * p[1])),
+            (f2, |p: [f64; 2]| {
+                p[1].abs() * p[1] - 0.5 * (p[0].abs() * p[1])
+            }),
         ] {
             let grad = g.grad(f, &[x, y]);
             let mv = mean_value(&g, f, &grad, &b);
@@ -233,7 +238,10 @@ fn mean_value_form_of_abs_drag_encloses_samples_across_zero() {
             for px in samples(b[0]).into_iter().step_by(7) {
                 for py in samples(b[1]).into_iter().step_by(7) {
                     let v = ref_f([px, py]);
-                    assert!(mv.contains(v), "f({px}, {py}) = {v} not in {mv:?} over {b:?}");
+                    assert!(
+                        mv.contains(v),
+                        "f({px}, {py}) = {v} not in {mv:?} over {b:?}"
+                    );
                 }
             }
         }
@@ -264,7 +272,13 @@ fn egg_keeps_zero_over_a_and_uses_only_rules_true_at_zero() {
     let s2 = g.grad(sx, &[x])[0];
     let roots = [zx, zxy, r1, r2, gr[0], gr[1], s2];
     let out = simplify(&g, &roots, &Limits::default());
-    let pts = [[0.0, 0.0], [0.0, 1.5], [-0.0, -2.0], [0.7, -0.3], [-1.2, 0.4]];
+    let pts = [
+        [0.0, 0.0],
+        [0.0, 1.5],
+        [-0.0, -2.0],
+        [0.7, -0.3],
+        [-1.2, 0.4],
+    ];
     for p in pts {
         let a = g.eval(&roots, &p);
         let b = out.graph.eval(&out.roots, &p);
