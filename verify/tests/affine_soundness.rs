@@ -114,3 +114,90 @@ fn affine_form_keeps_correlation_that_intervals_lose() {
     assert!(out[0].hi < 0.0, "affine proves f < 0: {:?}", out[0]);
     assert!(nat.hi > 0.0, "natural intervals cannot: {nat:?}");
 }
+
+/// The internal `sign` (the derivative of `abs`): the affine enclosures of
+/// `sign(x − y)`, `sign(x)·y` and the gradient of the drag term `|x|·x·y`
+/// contain dense samples on boxes on one side of 0 and across it (the
+/// reference is the analytic gradient `(2|x| y, |x| x)`).
+#[test]
+fn affine_enclosures_of_sign_and_of_the_gradient_of_abs_drag_contain_samples() {
+    let mut g = Graph::with_vars(&["x", "y"]);
+    let (x, y) = (g.var(0), g.var(1));
+    let d = g.sub(x, y);
+    let s1 = g.sign(d);
+    let sx = g.sign(x);
+    let s2 = g.mul(sx, y);
+    let ax = g.abs(x);
+    let axx = g.mul(ax, x);
+    let f = g.mul(axx, y);
+    let gr = g.grad(f, &[x, y]);
+    let roots = [s1, s2, gr[0], gr[1]];
+    let tape = AffineTape::new(&g, &roots, 2);
+    let reference = |p: [f64; 2]| {
+        let sg = |v: f64| {
+            if v > 0.0 {
+                1.0
+            } else if v < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        };
+        [
+            sg(p[0] - p[1]),
+            sg(p[0]) * p[1],
+            2.0 * p[0].abs() * p[1],
+            p[0].abs() * p[0],
+        ]
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut one_sided = 0;
+    for k in 0..400 {
+        let c = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+        let w = 10f64.powf(rng.random_range(-3.0..0.0));
+        let c0 = if k % 3 == 0 { 0.0 } else { c[0] };
+        let b = [
+            Interval::new(c0 - w, c0 + w),
+            Interval::new(c[1] - w, c[1] + w * 0.5),
+        ];
+        let mut out = [Interval::ENTIRE; 4];
+        tape.eval(&b, &mut AffineScratch::default(), &mut out);
+        if b[0].lo > 0.0 || b[0].hi < 0.0 {
+            // one side of 0: sign(x) is the constant ±1, exactly
+            one_sided += 1;
+            let s = if b[0].lo > 0.0 { 1.0 } else { -1.0 };
+            let ys = Interval::point(s) * b[1];
+            assert!(out[1].lo >= ys.lo - 1e-12 && out[1].hi <= ys.hi + 1e-12);
+        }
+        let mut pts: Vec<[f64; 2]> = (0..200)
+            .map(|_| {
+                [
+                    rng.random_range(b[0].lo..=b[0].hi),
+                    rng.random_range(b[1].lo..=b[1].hi),
+                ]
+            })
+            .collect();
+        if b[0].contains(0.0) {
+            pts.push([0.0, b[1].lo]);
+            pts.push([0.0, b[1].hi]);
+        }
+        for p in pts {
+            let want = reference(p);
+            let got = g.eval(&roots, &p);
+            for r in 0..4 {
+                let e = out[r];
+                assert!(e.lo <= e.hi, "root {r}: empty enclosure on {b:?}");
+                for v in [want[r], got[r]] {
+                    let tol = 1e-12 * (1.0 + v.abs());
+                    assert!(
+                        e.lo - tol <= v && v <= e.hi + tol,
+                        "root {r}: {v} at {p:?} outside [{}, {}] on {b:?}",
+                        e.lo,
+                        e.hi
+                    );
+                }
+            }
+        }
+    }
+    assert!(one_sided > 100);
+}
