@@ -473,7 +473,16 @@ fn step_cegis(
             cfg.max_rounds
         );
     }
-    let search_limit = Duration::from_secs_f64(args.prove_time_limit.max(0.0));
+    let prove_limit = Duration::from_secs_f64(args.prove_time_limit.max(0.0));
+    // under --time-limit a search gets at most a third of the time left, so
+    // that it ends by its own limit (the lifted prover then says `unknown`,
+    // the closed-loop search certifies the level it reached) and the loop
+    // keeps time for training and the outputs, rather than being cut by the
+    // run's budget (which leaves no level at all)
+    let search_limit = || match budget.remaining() {
+        Some(left) => prove_limit.min(left / 3),
+        None => prove_limit,
+    };
     // each round proves the conditions of the round's compiled artifact
     // (deterministic: rebuilding it for the shipped round gives the same
     // bytes); with the plant, the one artifact of the round (cached) serves
@@ -493,10 +502,12 @@ fn step_cegis(
             }
         };
         let t = Instant::now();
-        let bar = progress.search("lifted proof", search_limit);
+        let limit = search_limit();
+        let bar = progress.search("lifted proof", limit);
         let show = |p: &verify::prover::Progress| bar.update(p.boxes_done, p.queue, p.elapsed);
         let cfg = ProverConfig {
             budget: budget.clone(),
+            time_limit: Some(limit),
             ..prover_config(args, m)
         };
         let r = prove(&c, &Region::from_model(m), &cfg, Some(&show));
@@ -549,10 +560,12 @@ fn step_cegis(
             let art = cache.get(m, plant_ir, law);
             let t = Instant::now();
             let cond = ClosedLoopConditions::from_artifact(&art).expect("built with the plant");
-            let bar = progress.search("closed loop", search_limit);
+            let limit = search_limit();
+            let bar = progress.search("closed loop", limit);
             let show = |boxes: usize, queue: usize, elapsed: f64| bar.update(boxes, queue, elapsed);
             let cfg = RoaConfig {
                 budget: budget.clone(),
+                time_limit: Some(limit),
                 ..roa_config(args, m)
             };
             let r = certify_roa(&cond, &Region::from_model(m), &cfg, Some(&show));

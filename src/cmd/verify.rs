@@ -432,6 +432,8 @@ fn external_check(
 }
 
 fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
+    use verify::closed_loop::{certify_roa, RoaConfig, SearchOrder};
+    use verify::prover::SplitRule;
     let t0 = Instant::now();
     let c = Conditions::build(model, !args.no_simplify);
     println!("system              {}", model.system.name);
@@ -449,23 +451,119 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
         };
         let mut times = Vec::new();
         let mut last = None;
+        // three runs (their median), or one when a run takes over 5 s
         for _ in 0..3 {
             let r = prove(&c, &region, &cfg, None);
             times.push(r.seconds);
+            let slow = r.seconds > 5.0;
             last = Some(r);
+            if slow {
+                break;
+            }
         }
         times.sort_by(f64::total_cmp);
-        let r = last.expect("three runs");
-        let med = times[1];
+        let r = last.expect("a run");
+        let med = times[times.len() / 2];
         println!(
-            "threads {threads}: verdict {}, {} boxes, {} leaves, median {:.3} s of 3 (min {:.3}), {:.0} boxes/s",
+            "threads {threads}: verdict {}, {} boxes, {} leaves, median {:.3} s of {} (min {:.3}), {:.0} boxes/s",
             r.verdict.name(),
             r.boxes,
             r.leaves.len(),
             med,
+            times.len(),
             times[0],
             r.boxes as f64 / med
         );
     }
+    // the split rules, baseline (widest side) first, in the same run
+    let rules = [
+        ("widest", SplitRule::Widest),
+        ("scaled", SplitRule::Scaled),
+        ("smear", SplitRule::Smear),
+    ];
+    println!(
+        "split rule (lifted-model conditions, threads {}):",
+        args.threads
+    );
+    let mut lifted = Vec::new();
+    for (name, rule) in rules {
+        let cfg = ProverConfig {
+            split: rule,
+            ..args.config()
+        };
+        let r = prove(&c, &region, &cfg, None);
+        println!(
+            "  {name:<7} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s",
+            r.verdict.name(),
+            r.boxes,
+            r.leaves.len(),
+            r.seconds
+        );
+        lifted.push((name, r.verdict.name(), r.boxes, r.seconds));
+    }
+    let spec = frontend::closed_loop::spec_of_model(model);
+    let plant = match &spec {
+        Ok(s) if s.has_plant() => Some(s.require_plant("the closed-loop benchmark")?),
+        _ => None,
+    };
+    let mut closed = Vec::new();
+    if let Some(plant) = plant {
+        let law = super::run::choose_law(args.law.as_deref(), true)?;
+        let art = CompiledArtifact::build(model, Some(plant), law)?;
+        let cond = ClosedLoopConditions::from_artifact(&art).expect("built with the plant");
+        println!(
+            "split rule (closed-loop search, law {}, threads {}):",
+            law.name(),
+            args.threads
+        );
+        let searches = [
+            (
+                "level-by-level, widest",
+                SearchOrder::LevelByLevel,
+                SplitRule::Widest,
+            ),
+            (
+                "lowest-W first, widest",
+                SearchOrder::LowestW,
+                SplitRule::Widest,
+            ),
+            (
+                "lowest-W first, scaled",
+                SearchOrder::LowestW,
+                SplitRule::Scaled,
+            ),
+            (
+                "lowest-W first, smear",
+                SearchOrder::LowestW,
+                SplitRule::Smear,
+            ),
+        ];
+        for (name, order, rule) in searches {
+            let mut cfg = RoaConfig::for_region(&region);
+            cfg.threads = args.threads;
+            cfg.seed = model.seed;
+            cfg.split = rule;
+            cfg.order = order;
+            let r = certify_roa(&cond, &region, &cfg, None);
+            println!(
+                "  {name:<22} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s  c {}  certified ROA {:.2} %",
+                r.verdict.name(),
+                r.boxes,
+                r.leaves.len(),
+                r.seconds,
+                r.c.map_or("-".to_string(), |c| format!("{c:.6}")),
+                100.0 * r.certified_fraction
+            );
+            closed.push((name, r.verdict.name().to_string(), r.boxes, r.seconds, r.c));
+        }
+    } else {
+        println!("closed-loop search: not run (the model's spec gives no plant)");
+    }
+    let json = serde_json::json!({
+        "system": model.system.name,
+        "lifted": lifted.iter().map(|(n, v, b, s)| serde_json::json!({"split": n, "verdict": v, "boxes": b, "seconds": s})).collect::<Vec<_>>(),
+        "closed_loop": closed.iter().map(|(n, v, b, s, c)| serde_json::json!({"split": n, "verdict": v, "boxes": b, "seconds": s, "c": c})).collect::<Vec<_>>(),
+    });
+    println!("bench-prover {json}");
     Ok(())
 }

@@ -100,6 +100,17 @@ impl AffineTape {
             *o = s.iv[sl as usize];
         }
     }
+
+    /// The linear coefficients `g_0..g_{n−1}` of root `j`'s form after
+    /// [`AffineTape::eval`] filled `s` (all 0 where the root fell back to its
+    /// interval). `|g_i|` is how much of the root's width state `i`'s side
+    /// of the box accounts for (the noise symbols are scaled by the box's
+    /// radii), which is what the prover's split rule reads.
+    pub fn root_slopes<'s>(&self, s: &'s AffineScratch, j: usize) -> &'s [f64] {
+        let w = self.n + 2;
+        let sl = self.tape.outputs()[j] as usize;
+        &s.aff[sl * w + 1..sl * w + 1 + self.n]
+    }
 }
 
 /// One instruction `k` of the affine pass over the box `b` (shared by

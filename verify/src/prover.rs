@@ -236,6 +236,8 @@ pub struct ProverConfig {
     pub chunk: usize,
     /// The run's shared budget (time limit, Ctrl-C), checked before every box.
     pub budget: Budget,
+    /// Which side of an undecided box is split.
+    pub split: SplitRule,
 }
 
 impl Default for ProverConfig {
@@ -248,6 +250,7 @@ impl Default for ProverConfig {
             max_counterexamples: 64,
             chunk: 4096,
             budget: Budget::unlimited(),
+            split: SplitRule::default(),
         }
     }
 }
@@ -362,14 +365,78 @@ fn mean_value(fc: Interval, grad: &[Interval], b: &[Interval], c: &[f64]) -> Int
     acc
 }
 
-/// Bisect `b` at the midpoint of its widest side (lowest index on ties).
-pub fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
+/// How a box whose conditions are not decided is split (always at a midpoint,
+/// so the leaves are the same kind of guillotine partition the checker's
+/// cover test reads, whichever rule made them).
+///
+/// Measured (`koopcert verify MODEL --bench`, docs/performance.md): the
+/// widest side is the default; the scaled and smear rules are kept as the
+/// benchmark's alternatives (smear doubled the boxes on the pendulum's
+/// closed loop and on a 3-state lifted proof).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SplitRule {
+    /// The widest side (in the state's units), lowest index on ties.
+    #[default]
+    Widest,
+    /// The widest side relative to X's side in that state (the widest in
+    /// the learner's scaled coordinates), lowest index on ties.
+    Scaled,
+    /// The side that accounts for most of the width of the condition that
+    /// blocks the proof: the largest `|∂f/∂x_i|·w_i` (the smear rule of
+    /// interval solvers), read from the interval gradient or from the linear
+    /// part of the affine form; the widest side where neither says anything.
+    /// Sides below the minimum width are never chosen while another is wider.
+    Smear,
+}
+
+/// Index of the widest side of `b` (lowest index on ties).
+pub fn widest_side(b: &[Interval]) -> usize {
     let mut k = 0;
     for i in 1..b.len() {
         if b[i].hi - b[i].lo > b[k].hi - b[k].lo {
             k = i;
         }
     }
+    k
+}
+
+/// The side the smear rule picks: the largest finite `smear[i]` (each side's
+/// share of the blocking condition's width) among the sides at least
+/// `min_width` wide, lowest index on ties; the widest side when no share is
+/// positive and finite.
+pub fn smear_side(b: &[Interval], smear: &[f64], min_width: f64) -> usize {
+    let mut best: Option<(usize, f64)> = None;
+    for (i, (&s, iv)) in smear.iter().zip(b).enumerate() {
+        if !(s.is_finite() && s > 0.0 && iv.hi - iv.lo >= min_width) {
+            continue;
+        }
+        if best.is_none_or(|(_, v)| s > v) {
+            best = Some((i, s));
+        }
+    }
+    best.map_or_else(|| widest_side(b), |(i, _)| i)
+}
+
+/// Index of the side of `b` widest relative to the sides `x_lb..x_ub` of X
+/// (lowest index on ties).
+pub fn scaled_side(b: &[Interval], x_lb: &[f64], x_ub: &[f64]) -> usize {
+    let rel = |i: usize| (b[i].hi - b[i].lo) / (x_ub[i] - x_lb[i]);
+    let mut k = 0;
+    for i in 1..b.len() {
+        if rel(i) > rel(k) {
+            k = i;
+        }
+    }
+    k
+}
+
+/// Bisect `b` at the midpoint of its widest side (lowest index on ties).
+pub fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
+    bisect_at(b, widest_side(b))
+}
+
+/// Bisect `b` at the midpoint of side `k`.
+pub fn bisect_at(b: &[Interval], k: usize) -> (Vec<Interval>, Vec<Interval>) {
     let m = b[k].mid();
     let mut left = b.to_vec();
     let mut right = b.to_vec();
@@ -382,6 +449,7 @@ struct Worker<'a> {
     c: &'a Conditions,
     region: &'a Region,
     min_width: f64,
+    split: SplitRule,
 }
 
 impl Worker<'_> {
@@ -417,8 +485,8 @@ impl Worker<'_> {
                 }
             }
         }
+        let mut g = vec![Interval::ENTIRE; NUM_CONDITIONS * n];
         if !decided(&bound) {
-            let mut g = vec![Interval::ENTIRE; NUM_CONDITIONS * n];
             let mut gs = Vec::with_capacity(self.c.grad_tape.len());
             self.c.grad_tape.eval_interval_with(b, &mut gs, &mut g);
             for k in 0..NUM_CONDITIONS {
@@ -473,7 +541,27 @@ impl Worker<'_> {
             let cand = (in_region && (pf || df)).then_some(centre);
             return Outcome::Unresolved(cand);
         }
-        let (l, r) = bisect(b);
+        let side = match self.split {
+            SplitRule::Widest => widest_side(b),
+            SplitRule::Scaled => scaled_side(b, &self.region.x_lb, &self.region.x_ub),
+            SplitRule::Smear => {
+                // the condition that blocks: positivity, else the decrease
+                // disjunct closest to a proof
+                let k = if !(bound[POS] < 0.0) {
+                    POS
+                } else {
+                    [DEC_A, DEC_NORM, DEC_SQ]
+                        .into_iter()
+                        .min_by(|&i, &j| bound[i].total_cmp(&bound[j]))
+                        .expect("three disjuncts")
+                };
+                let smear: Vec<f64> = (0..n)
+                    .map(|i| g[k * n + i].mag() * (b[i].hi - b[i].lo))
+                    .collect();
+                smear_side(b, &smear, self.min_width)
+            }
+        };
+        let (l, r) = bisect_at(b, side);
         Outcome::Split(l, r)
     }
 
@@ -531,6 +619,7 @@ fn prove_inner(
         c,
         region,
         min_width: cfg.min_width,
+        split: cfg.split,
     };
     let mut leaves: Vec<Leaf> = Vec::new();
     let mut cexs: Vec<Counterexample> = Vec::new();

@@ -386,3 +386,94 @@ fn plant_law_certificate_is_checked_under_its_law() {
     relabelled.law = ControlLaw::LinSontag;
     assert!(!check_closed_loop(&relabelled, &m, &p).confirmed);
 }
+
+/// A 2-state model with `Φ(x) = x`, `V = ‖x‖²` on X = [−2, 2]², no lifted
+/// dynamics (the plant laws do not use them).
+fn planar_identity_model(u_bar: f64, r: f64) -> Model {
+    let mut m = scalar_model(1.0, -1.0, 1.0, 2.0, u_bar, r);
+    let eye = vec![vec![1.0, 0.0], vec![0.0, 1.0]];
+    m.system.states = vec!["x".into(), "y".into()];
+    m.system.x_lb = vec![-2.0, -2.0];
+    m.system.x_ub = vec![2.0, 2.0];
+    m.encoder = Encoder {
+        net: linear(eye.clone(), vec![0.0, 0.0]),
+        input_scale: vec![1.0, 1.0],
+    };
+    m.decoder = linear(eye.clone(), vec![0.0, 0.0]);
+    m.clf = Clf::Quadratic {
+        origin: None,
+        gamma: 1.0,
+        n_w: 1,
+        net: linear(vec![vec![0.0, 0.0], vec![0.0, 0.0]], vec![0.0, 0.0]),
+    };
+    m.lifted = LiftedModel {
+        k_d: eye,
+        b: vec![vec![vec![0.0, 0.0], vec![0.0, 0.0]]],
+        c: vec![vec![0.0, 0.01]],
+        t: 0.01,
+    };
+    m
+}
+
+/// The lowest-W-first search (the default) and the level-by-level baseline
+/// on a known answer. Plant (no input): `ẋ = −x + x³`, `ẏ = −y`,
+/// W = x² + y², X = [−2, 2]²: on the circle W = ρ² the largest
+/// Ẇ = 2x²(x² − 1) − 2y² is 2ρ²(ρ² − 1) (at y = 0), negative exactly for
+/// ρ < 1, so the true level is c = 1 (inside X, where W ≥ 4 on ∂X).
+/// Within 200,000 boxes the lowest-first search certifies c ∈ (0.95, 1)
+/// with `rel_tol` 5 % and c ∈ (0.99, 1) with 0.1 % (measured: 0.99951 in
+/// 120,703 boxes), both confirmed by the independent checker; the
+/// level-by-level one ends the same budget with a lower level (measured:
+/// none above c_r at either tolerance; with 2,000,000 boxes, 0.99610).
+#[test]
+fn search_orders_agree_and_both_certificates_check() {
+    use verify::check::check_closed_loop;
+    use verify::closed_loop::{ClosedLoopCertificate, SearchOrder};
+    let m = planar_identity_model(1.0, 0.05);
+    let p = plant(&["x", "y"], &["-x + x^3", "-y"], &[&["0", "0"]]);
+    let region = Region::from_model(&m);
+    let search = |order: SearchOrder, rel_tol: f64| {
+        run(&m, &p, ControlLaw::PlantSontag, |c| {
+            c.order = order;
+            c.rel_tol = rel_tol;
+            c.samples = 1000;
+            c.max_boxes = 200_000;
+        })
+    };
+    let claim_holds = |c: f64| {
+        // sampled check of the claim: Ẇ < 0 at points of Ω_c \ B_r
+        for i in 0..=200 {
+            for j in 0..=200 {
+                let (x, y) = (-2.0 + 0.02 * i as f64, -2.0 + 0.02 * j as f64);
+                let w = x * x + y * y;
+                if w <= c && w > 0.05 * 0.05 {
+                    let wdot = 2.0 * x * (-x + x * x * x) - 2.0 * y * y;
+                    assert!(wdot < 0.0, "c = {c} contains ({x}, {y}) with Wdot = {wdot}");
+                }
+            }
+        }
+    };
+    let (mut c, mut fine_boxes) = (0.0, 0);
+    for (rel_tol, at_least) in [(0.05, 0.95), (1e-3, 0.99)] {
+        let res = search(SearchOrder::LowestW, rel_tol);
+        assert_eq!(res.verdict, RoaVerdict::Proved, "rel_tol {rel_tol}");
+        c = res.c.expect("a level");
+        fine_boxes = res.boxes;
+        assert!(
+            c > at_least && c < 1.0,
+            "rel_tol {rel_tol}: c = {c}, the true level is 1"
+        );
+        claim_holds(c);
+        let cert = ClosedLoopCertificate::new(&res, ControlLaw::PlantSontag, &region, 1.0, 1000);
+        let chk = check_closed_loop(&cert, &m, &p);
+        assert!(chk.confirmed, "rel_tol {rel_tol}: {:?}", chk.problems);
+    }
+    let baseline = search(SearchOrder::LevelByLevel, 1e-3);
+    assert!(
+        baseline.c.is_none_or(|b| b < c),
+        "level-by-level c = {:?} in {} boxes, lowest-first c = {c} in {}",
+        baseline.c,
+        baseline.boxes,
+        fine_boxes
+    );
+}

@@ -119,13 +119,18 @@ impl ClosedLoopConditions {
 
     /// Enclosures of every root on the box (natural ∩ affine).
     pub fn enclose(&self, b: &[Interval]) -> Enclosure {
+        self.enclose_with(b, &mut AffineScratch::default())
+    }
+
+    /// [`ClosedLoopConditions::enclose`], leaving the affine forms in `s`
+    /// (for [`ClosedLoopConditions::root_slopes`]).
+    pub fn enclose_with(&self, b: &[Interval], s: &mut AffineScratch) -> Enclosure {
         let mut nat = [Interval::ENTIRE; CL_NUM];
         let mut scratch = Vec::with_capacity(self.value_tape.len());
         self.value_tape
             .eval_interval_with(b, &mut scratch, &mut nat);
         let mut aff = [Interval::ENTIRE; CL_NUM];
-        self.affine_tape
-            .eval(b, &mut AffineScratch::default(), &mut aff);
+        self.affine_tape.eval(b, s, &mut aff);
         let mut iv = [Interval::ENTIRE; CL_NUM];
         let mut arg = [Argument::Interval; CL_NUM];
         for k in 0..CL_NUM {
@@ -135,6 +140,36 @@ impl ClosedLoopConditions {
             }
         }
         Enclosure { iv, arg }
+    }
+
+    /// The linear coefficients of root `k`'s affine form on the box that
+    /// [`ClosedLoopConditions::enclose_with`] last enclosed into `s`.
+    pub fn root_slopes<'s>(&self, s: &'s AffineScratch, k: usize) -> &'s [f64] {
+        self.affine_tape.root_slopes(s, k)
+    }
+
+    /// The root that keeps a box with enclosure `e` from being proved:
+    /// `−W` when positivity is open, else the decrease root closest to a
+    /// proof (the law's disjuncts where they decide the decrease, else the
+    /// Ẇ forms).
+    pub fn blocking_root(&self, e: &Enclosure) -> usize {
+        let lowest = |roots: &[usize]| {
+            roots
+                .iter()
+                .copied()
+                .min_by(|&i, &j| e.iv[i].hi.total_cmp(&e.iv[j].hi))
+                .expect("roots")
+        };
+        let disjuncts = [CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ];
+        if !(e.iv[CL_NEG_W].hi < 0.0) {
+            CL_NEG_W
+        } else if self.law.decrease_implies_wdot()
+            || (self.law.needs_lifted_decrease() && !self.disjunct_holds(|k| e.iv[k].hi))
+        {
+            lowest(&disjuncts)
+        } else {
+            lowest(&[CL_WDOT_STABLE, CL_WDOT_DIRECT])
+        }
     }
 
     /// Enclosure of W alone on a box (natural ∩ affine).

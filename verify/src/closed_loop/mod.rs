@@ -50,7 +50,7 @@ use symbolic::{Interval, Tape};
 
 use crate::affine::{AffineScratch, AffineTape};
 use crate::conditions::Region;
-use crate::prover::{bisect, Argument};
+use crate::prover::{bisect, bisect_at, scaled_side, smear_side, widest_side, Argument, SplitRule};
 
 mod certificate;
 mod conditions;

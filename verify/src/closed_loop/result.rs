@@ -171,6 +171,23 @@ pub struct RoaConfig {
     pub seed: u64,
     /// The run's shared budget (time limit, Ctrl-C), checked before every box.
     pub budget: Budget,
+    /// Which side of a box is split when it is refined (boxes that meet the
+    /// ball `B_r` are always split on their widest side).
+    pub split: SplitRule,
+    /// The order boxes are processed in.
+    pub order: SearchOrder,
+}
+
+/// The order of the closed-loop search.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SearchOrder {
+    /// Lowest lower bound of W first; boxes that cannot lower the level are
+    /// not refined.
+    #[default]
+    LowestW,
+    /// Level by level (breadth first), refining every box below the
+    /// optimistic estimate of the level (the previous search; a baseline).
+    LevelByLevel,
 }
 
 impl RoaConfig {
@@ -200,6 +217,8 @@ impl RoaConfig {
             samples: 100_000,
             seed: 0,
             budget: Budget::unlimited(),
+            split: SplitRule::default(),
+            order: SearchOrder::default(),
         }
     }
 }

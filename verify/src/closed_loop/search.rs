@@ -12,17 +12,38 @@ pub(super) struct Processed {
     proof: Option<ClProof>,
     cex: Option<(ClCounterexample, f64)>,
     candidate: Option<Vec<f64>>,
+    /// The side to split if the box is refined for its obligations.
+    side: usize,
+    /// The side to split if it is refined for its bound of W (faces, level).
+    w_side: usize,
 }
 
 pub(super) struct Worker<'a> {
     c: &'a ClosedLoopConditions,
     region: &'a Region,
+    min_width: f64,
+    split: SplitRule,
 }
 
 impl Worker<'_> {
     fn process(&self, b: &[Interval]) -> Processed {
         let inside = self.region.box_inside_ball(b);
-        let enc = self.c.enclose(b);
+        let mut sc = AffineScratch::default();
+        let enc = self.c.enclose_with(b, &mut sc);
+        let side_of = |root: usize| match self.split {
+            SplitRule::Widest => widest_side(b),
+            SplitRule::Scaled => scaled_side(b, &self.region.x_lb, &self.region.x_ub),
+            SplitRule::Smear => {
+                let smear: Vec<f64> = self
+                    .c
+                    .root_slopes(&sc, root)
+                    .iter()
+                    .map(|g| g.abs())
+                    .collect();
+                smear_side(b, &smear, self.min_width)
+            }
+        };
+        let w_side = side_of(CL_W);
         let meets = inside || self.region.box_meets_ball(b);
         // faces on ∂X
         let mut face_lo: Option<f64> = None;
@@ -44,9 +65,16 @@ impl Worker<'_> {
                 proof: None,
                 cex: None,
                 candidate: None,
+                side: w_side,
+                w_side,
             };
         }
         let proof = self.c.obligations(&enc);
+        let side = if proof.is_some() {
+            w_side
+        } else {
+            side_of(self.c.blocking_root(&enc))
+        };
         let (mut cex, mut candidate) = (None, None);
         if proof.is_none() {
             let centre: Vec<f64> = b.iter().map(|i| i.mid()).collect();
@@ -82,6 +110,8 @@ impl Worker<'_> {
             proof,
             cex,
             candidate,
+            side,
+            w_side,
         }
     }
 }
@@ -133,8 +163,239 @@ pub(super) fn certify_inner(
     cfg: &RoaConfig,
     progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
 ) -> RoaResult {
+    match cfg.order {
+        SearchOrder::LowestW => certify_lowest_first(c, region, cfg, progress),
+        SearchOrder::LevelByLevel => certify_level_by_level(c, region, cfg, progress),
+    }
+}
+
+/// An open box of the lowest-W-first search, ordered by its key (a lower
+/// bound of W on it: its parent's), then by its corner (a total order, so
+/// the search is deterministic).
+struct Open {
+    key: f64,
+    b: Vec<Interval>,
+}
+
+impl Open {
+    fn cmp_key(&self, o: &Open) -> std::cmp::Ordering {
+        self.key.total_cmp(&o.key).then_with(|| {
+            for (x, y) in self.b.iter().zip(&o.b) {
+                let c = x.lo.total_cmp(&y.lo).then(x.hi.total_cmp(&y.hi));
+                if c.is_ne() {
+                    return c;
+                }
+            }
+            std::cmp::Ordering::Equal
+        })
+    }
+}
+
+impl PartialEq for Open {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp_key(o).is_eq()
+    }
+}
+impl Eq for Open {}
+impl PartialOrd for Open {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Open {
+    /// Reversed, so that `BinaryHeap` pops the lowest key first.
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        o.cmp_key(self)
+    }
+}
+
+/// What to do with a processed box.
+enum Decision {
+    Leaf(ClLeafStatus),
+    Split,
+}
+
+/// The decision on a processed box `b` given the refinement limit (a box
+/// whose lower bound of W is at or above it cannot lower the level further)
+/// and whether it may still be split. The same rules as the level-by-level
+/// search.
+fn decide(p: &Processed, b: &[Interval], cfg: &RoaConfig, limit: f64, may_split: bool) -> Decision {
+    let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
+    let can_split = may_split && widest >= cfg.min_width;
+    if p.inside {
+        return if p.face_lo.is_some_and(|f| f < limit) && can_split {
+            Decision::Split
+        } else {
+            Decision::Leaf(ClLeafStatus::Excluded)
+        };
+    }
+    if p.meets_ball && widest > cfg.ball_width && can_split {
+        return Decision::Split;
+    }
+    let w_lo = p.enc.iv[CL_W].lo;
+    match p.proof {
+        Some(proof) => {
+            let face_bound = p.face_lo.map(|f| f.max(w_lo));
+            if face_bound.is_some_and(|f| !(f >= limit)) && can_split {
+                Decision::Split
+            } else {
+                Decision::Leaf(ClLeafStatus::Proved(proof))
+            }
+        }
+        None => {
+            let high = w_lo >= limit;
+            if high || !can_split {
+                let reason = if p.cex.is_some() {
+                    BoundReason::Counterexample
+                } else if high {
+                    BoundReason::AboveLevel
+                } else if may_split {
+                    BoundReason::Unresolved
+                } else {
+                    BoundReason::Budget
+                };
+                Decision::Leaf(ClLeafStatus::Bounding { reason })
+            } else {
+                Decision::Split
+            }
+        }
+    }
+}
+
+/// The lowest-W-first search: the open boxes with the lowest lower bound of
+/// W are processed first (a chunk at a time, in parallel, results taken in
+/// order), so the level is found where it is decided, and a box whose lower
+/// bound of W is at or above the bound the leaves so far put on the level
+/// (less `rel_tol`) is not refined: refining it could not raise the level.
+/// The level-by-level search refines every box below the optimistic
+/// estimate `c_hi` instead, which in 3 and more states costs far more boxes.
+fn certify_lowest_first(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
+) -> RoaResult {
+    use std::collections::BinaryHeap;
     let start = Instant::now();
-    let worker = Worker { c, region };
+    let worker = Worker {
+        c,
+        region,
+        min_width: cfg.min_width,
+        split: cfg.split,
+    };
+    let mut leaves: Vec<ClLeaf> = Vec::new();
+    let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
+    let mut cands: Vec<Vec<f64>> = Vec::new();
+    let mut c_hi = f64::INFINITY;
+    // the least bound a leaf so far puts on the level
+    let mut c_leaves = f64::INFINITY;
+    let mut boxes = 0usize;
+    let mut stop_reason: Option<String> = None;
+    let mut open = BinaryHeap::new();
+    open.push(Open {
+        key: f64::NEG_INFINITY,
+        b: region.root_box(),
+    });
+    let chunk = cfg.chunk.max(1);
+    let threshold = |c: f64| c - cfg.rel_tol * c.abs();
+    while !open.is_empty() {
+        if cfg.time_limit.is_some_and(|t| start.elapsed() > t) {
+            stop_reason = Some("time limit reached".into());
+        }
+        if boxes >= cfg.max_boxes {
+            stop_reason = Some(format!("box budget of {} reached", cfg.max_boxes));
+        }
+        if let Some(cause) = cfg.budget.stop_cause() {
+            let reason = format!("stopped: {cause}, after {boxes} boxes");
+            return cancelled(region, leaves, cexs, cands, c_hi, boxes, &reason, start);
+        }
+        let last = stop_reason.is_some();
+        // the search's own budget: every open box is processed once more and
+        // becomes a leaf (proved where it is, else bounding by its lower bound of W)
+        let take = if last {
+            open.len()
+        } else {
+            chunk.min(open.len()).min(cfg.max_boxes - boxes)
+        };
+        let batch: Vec<Vec<Interval>> = (0..take).filter_map(|_| open.pop()).map(|o| o.b).collect();
+        let done: Option<Vec<Processed>> = batch
+            .par_iter()
+            .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
+            .collect();
+        let Some(done) = done else {
+            let cause = cfg.budget.stop_cause().expect("stopped");
+            let reason = format!("stopped: {cause}, after {boxes} boxes");
+            return cancelled(region, leaves, cexs, cands, c_hi, boxes, &reason, start);
+        };
+        for p in &done {
+            c_hi = c_hi.min(p.face_point_hi);
+            if let Some((_, w_hi)) = &p.cex {
+                c_hi = c_hi.min(*w_hi);
+            }
+        }
+        for (b, mut p) in batch.into_iter().zip(done) {
+            let limit = threshold(c_hi.min(c_leaves));
+            match decide(&p, &b, cfg, limit, !last) {
+                Decision::Split => {
+                    // boxes meeting the ball are refined for c_r: widest side
+                    let for_ball = p.meets_ball
+                        && !p.inside
+                        && b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max) > cfg.ball_width;
+                    let side = if for_ball { widest_side(&b) } else { p.side };
+                    let key = p.enc.iv[CL_W].lo;
+                    let key = if key.is_nan() { f64::NEG_INFINITY } else { key };
+                    let (l, r) = bisect_at(&b, side);
+                    open.push(Open { key, b: l });
+                    open.push(Open { key, b: r });
+                }
+                Decision::Leaf(status) => {
+                    let leaf = to_leaf(&b, &p, status);
+                    if let ClLeafStatus::Bounding { .. } = status {
+                        cexs.extend(p.cex.take());
+                        cands.extend(p.candidate.take());
+                    }
+                    c_leaves = c_leaves.min(leaf_bound(&leaf));
+                    leaves.push(leaf);
+                }
+            }
+        }
+        boxes += take;
+        if let Some(pr) = progress {
+            pr(boxes, open.len(), start.elapsed().as_secs_f64());
+        }
+        if last {
+            break;
+        }
+    }
+    finish(
+        c,
+        region,
+        cfg,
+        leaves,
+        cexs,
+        cands,
+        c_hi,
+        boxes,
+        stop_reason,
+        start,
+    )
+}
+
+/// The level-by-level (breadth-first) search, the baseline of the
+/// lowest-W-first one (`RoaConfig::order`).
+fn certify_level_by_level(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
+) -> RoaResult {
+    let start = Instant::now();
+    let worker = Worker {
+        c,
+        region,
+        min_width: cfg.min_width,
+        split: cfg.split,
+    };
     let mut leaves: Vec<ClLeaf> = Vec::new();
     let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
     let mut cands: Vec<Vec<f64>> = Vec::new();
@@ -207,7 +468,7 @@ pub(super) fn certify_inner(
                 let can_split = widest >= cfg.min_width;
                 if p.inside {
                     if p.face_lo.is_some_and(|f| f < threshold(c_hi)) && can_split {
-                        let (l, r) = bisect(b);
+                        let (l, r) = bisect_at(b, p.w_side);
                         next.push(l);
                         next.push(r);
                     } else {
@@ -226,7 +487,7 @@ pub(super) fn certify_inner(
                     Some(proof) => {
                         let face_bound = p.face_lo.map(|f| f.max(w_lo));
                         if face_bound.is_some_and(|f| !(f >= threshold(c_hi))) && can_split {
-                            let (l, r) = bisect(b);
+                            let (l, r) = bisect_at(b, p.w_side);
                             next.push(l);
                             next.push(r);
                         } else {
@@ -249,7 +510,7 @@ pub(super) fn certify_inner(
                             }
                             cands.extend(p.candidate);
                         } else {
-                            let (l, r) = bisect(b);
+                            let (l, r) = bisect_at(b, p.side);
                             next.push(l);
                             next.push(r);
                         }
@@ -511,7 +772,12 @@ pub(super) fn refine_straddling(
     level: f64,
     c_r: f64,
 ) -> Vec<ClLeaf> {
-    let worker = Worker { c, region };
+    let worker = Worker {
+        c,
+        region,
+        min_width: cfg.min_width,
+        split: cfg.split,
+    };
     let pieces: Vec<Option<Vec<ClLeaf>>> = leaves
         .par_iter()
         .map(|l| {
