@@ -1,0 +1,137 @@
+//! The example plants a new user would write (`examples/systems/`, physics
+//! only or data only): every spec passes `check-spec`, none carries a tuned
+//! `[network]`, `[loss]` or `[training]` table unless it says why, and one
+//! (wing rock, unstable origin, quadratic drag `|p|·p`) runs end to end with a
+//! small budget: model, certificate, crate and report written, the exit
+//! status following the closed-loop verdict, and `koopcert check` confirming
+//! what the run certified.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn koopcert(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_koopcert"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().expect("utf-8 path")
+}
+
+fn systems() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/systems")
+}
+
+/// The plants that are not paper benchmarks (written with the physics or the data only).
+const NEW_PLANTS: [&str; 5] = [
+    "inverted_pendulum_friction",
+    "duffing_saddle",
+    "motor_pendulum",
+    "wing_rock",
+    "spring_drag_logged",
+];
+
+#[test]
+fn every_example_spec_passes_check_spec_and_new_plants_have_no_tuned_tables() {
+    let mut specs: Vec<PathBuf> = std::fs::read_dir(systems())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    specs.sort();
+    assert!(specs.len() >= 10, "{specs:?}");
+    for spec in &specs {
+        let o = koopcert(&["check-spec", p(spec)]);
+        assert!(
+            o.status.success(),
+            "{}: {}",
+            spec.display(),
+            text(&o.stderr)
+        );
+    }
+    for name in NEW_PLANTS {
+        let src = std::fs::read_to_string(systems().join(format!("{name}.toml"))).unwrap();
+        for table in ["[network]", "[loss]", "[training]"] {
+            assert!(
+                !src.lines().any(|l| l.trim_start().starts_with(table)),
+                "{name} has a {table} table"
+            );
+        }
+    }
+    // the data-only plant: no f, g or X, its logs next to it
+    let o = koopcert(&["check-spec", p(&systems().join("spring_drag_logged.toml"))]);
+    let out = text(&o.stdout);
+    assert!(
+        out.contains("dynamics  not given: a data-only system"),
+        "{out}"
+    );
+    assert!(out.contains("X         from the data's range"), "{out}");
+}
+
+#[test]
+fn wing_rock_runs_end_to_end_with_a_small_budget() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = koopcert(&[
+        "run",
+        p(&systems().join("wing_rock.toml")),
+        "--out",
+        p(&out),
+        "--epochs",
+        "20",
+        "--round-epochs",
+        "5",
+        "--max-rounds",
+        "1",
+        "--max-boxes",
+        "20000",
+        "--samples",
+        "5",
+        "--threads",
+        "1",
+    ]);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    // the Riccati origin term needs the plant's linearisation at 0, which
+    // the drag term |p|·p once made NaN (the derivative of abs)
+    assert!(stderr.contains("clf_origin riccati"), "{stderr}");
+    let code = o.status.code();
+    assert!(
+        matches!(code, Some(0) | Some(2) | Some(3)),
+        "{stdout}\n{stderr}"
+    );
+    for f in [
+        "model.json",
+        "cert/certificate.json",
+        "report.md",
+        "controller/Cargo.toml",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing:\n{stdout}\n{stderr}");
+    }
+    let cert: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    let closed = cert["closed_loop"]["verdict"]
+        .as_str()
+        .expect("a closed-loop section");
+    // the exit status follows the closed-loop verdict (the headline)
+    let expected = match code {
+        Some(0) => "proved",
+        Some(2) => "counterexample",
+        _ => "unknown",
+    };
+    assert_eq!(closed, expected, "{stdout}");
+    let o = koopcert(&["check", p(&out.join("cert"))]);
+    let checked = text(&o.stdout);
+    if closed == "proved" {
+        assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
+        assert!(
+            checked.contains("closed-loop result             confirmed"),
+            "{checked}"
+        );
+    }
+}
