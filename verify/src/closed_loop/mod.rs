@@ -12,14 +12,16 @@
 //! Then every trajectory of `ẋ = f(x) + G(x) k(x)` from Ω_c stays in Ω_c and
 //! enters `Ω_{c_r}` in finite time, and stays there (docs/closed-loop.md).
 //!
-//! Search: boxes of X are processed level by level. A box on which the
+//! Search: boxes of X are processed lowest lower bound of W first
+//! ([`SearchOrder`]; level by level is the benchmark's baseline). A box on which the
 //! obligations of 2 are proved needs nothing more; a box that is not proved
 //! bounds `c` from above by its proved lower bound of W (Ω_c must miss it), and
 //! a box that touches ∂X bounds `c` by its lower bound of W on the touching
 //! faces. An upper estimate `c_hi` of the achievable level (W at re-checked
-//! counterexamples and at face centres) tells which boxes can still raise `c`:
-//! an unproved box is refined only while its lower bound of W is below
-//! `(1 − rel_tol)·c_hi`. Boxes meeting `B_r` are refined to `ball_width` so the
+//! counterexamples and at face centres) and the least bound the leaves so far
+//! put on `c` tell which boxes can still lower the level: an unproved box is
+//! refined only while its lower bound of W is below
+//! `(1 − rel_tol)·min(c_hi, leaves' bound)`. Boxes meeting `B_r` are refined to `ball_width` so the
 //! bound `c_r` is tight. The result is sound whatever the budget: a box left
 //! when the budget ends is a bounding box with its proved lower bound of W.
 //! The run's shared budget (time limit, Ctrl-C) is different: it stops the
