@@ -412,6 +412,33 @@ impl Div for Interval {
     }
 }
 
+/// Index of the widest side of the box `b` (lowest index on ties).
+pub fn widest_side(b: &[Interval]) -> usize {
+    let mut k = 0;
+    for i in 1..b.len() {
+        if b[i].hi - b[i].lo > b[k].hi - b[k].lo {
+            k = i;
+        }
+    }
+    k
+}
+
+/// The two halves of the box `b` split at the midpoint of side `k`.
+pub fn bisect_at(b: &[Interval], k: usize) -> (Vec<Interval>, Vec<Interval>) {
+    let m = b[k].mid();
+    let mut left = b.to_vec();
+    let mut right = b.to_vec();
+    left[k] = Interval { lo: b[k].lo, hi: m };
+    right[k] = Interval { lo: m, hi: b[k].hi };
+    (left, right)
+}
+
+/// Bisect the box `b` at the midpoint of its widest side (lowest index on
+/// ties): the split of the provers and of the spec checks.
+pub fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
+    bisect_at(b, widest_side(b))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -29,6 +29,7 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use symbolic::budget::Budget;
+pub use symbolic::interval::{bisect, bisect_at, widest_side};
 use symbolic::Interval;
 
 use crate::conditions::{
@@ -389,17 +390,6 @@ pub enum SplitRule {
     Smear,
 }
 
-/// Index of the widest side of `b` (lowest index on ties).
-pub fn widest_side(b: &[Interval]) -> usize {
-    let mut k = 0;
-    for i in 1..b.len() {
-        if b[i].hi - b[i].lo > b[k].hi - b[k].lo {
-            k = i;
-        }
-    }
-    k
-}
-
 /// The side the smear rule picks: the largest finite `smear[i]` (each side's
 /// share of the blocking condition's width) among the sides at least
 /// `min_width` wide, lowest index on ties; the widest side when no share is
@@ -428,21 +418,6 @@ pub fn scaled_side(b: &[Interval], x_lb: &[f64], x_ub: &[f64]) -> usize {
         }
     }
     k
-}
-
-/// Bisect `b` at the midpoint of its widest side (lowest index on ties).
-pub fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
-    bisect_at(b, widest_side(b))
-}
-
-/// Bisect `b` at the midpoint of side `k`.
-pub fn bisect_at(b: &[Interval], k: usize) -> (Vec<Interval>, Vec<Interval>) {
-    let m = b[k].mid();
-    let mut left = b.to_vec();
-    let mut right = b.to_vec();
-    left[k] = Interval { lo: b[k].lo, hi: m };
-    right[k] = Interval { lo: m, hi: b[k].hi };
-    (left, right)
 }
 
 struct Worker<'a> {

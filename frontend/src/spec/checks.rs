@@ -206,21 +206,6 @@ fn fmt_interval(i: Interval) -> String {
     format!("[{}, {}]", fmt_f64(i.lo), fmt_f64(i.hi))
 }
 
-/// Bisect `b` at the midpoint of its widest side.
-fn bisect(b: &[Interval]) -> (Vec<Interval>, Vec<Interval>) {
-    let mut k = 0;
-    for i in 1..b.len() {
-        if b[i].width() > b[k].width() {
-            k = i;
-        }
-    }
-    let m = b[k].mid();
-    let (mut l, mut r) = (b.to_vec(), b.to_vec());
-    l[k].hi = m;
-    r[k].lo = m;
-    (l, r)
-}
-
 /// Try to prove `ok` of the enclosure of `root` on every sub-box of `x` by
 /// bisection (breadth first, so the budget is spread over X rather than
 /// spent in one corner).
@@ -235,7 +220,7 @@ fn proved_by_bisection(g: &Graph, root: Id, ok: impl Fn(Interval) -> bool, x: &[
         if ok(g.eval_interval(&[root], &b)[0]) {
             continue;
         }
-        let (l, r) = bisect(&b);
+        let (l, r) = symbolic::interval::bisect(&b);
         queue.push_back(l);
         queue.push_back(r);
     }
