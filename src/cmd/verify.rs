@@ -544,6 +544,7 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
             cfg.seed = model.seed;
             cfg.split = rule;
             cfg.order = order;
+            cfg.time_limit = Some(Duration::from_secs_f64(args.time_limit.max(0.0)));
             let r = certify_roa(&cond, &region, &cfg, None);
             println!(
                 "  {name:<22} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s  c {}  certified ROA {:.2} %",
