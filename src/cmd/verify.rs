@@ -22,7 +22,8 @@ pub struct Args {
     /// Output certificate folder.
     #[arg(long, required_unless_present = "bench")]
     pub out: Option<PathBuf>,
-    /// Wall-clock limit of the search, seconds.
+    /// Wall-clock limit of the search, seconds (with `--bench`, of each
+    /// search the benchmark runs, closed-loop ones included).
     #[arg(long, default_value_t = 600.0)]
     pub time_limit: f64,
     /// Box budget.
@@ -52,7 +53,9 @@ pub struct Args {
     /// `koopcert run` ships), else `lin-sontag`.
     #[arg(long)]
     pub law: Option<String>,
-    /// Measure the prover (boxes/s, time to the verdict) with 1 and 2 threads; writes nothing.
+    /// Measure the prover (boxes/s, time to the verdict) with 1 and 2 threads,
+    /// then the split rules and the closed-loop search orders against the
+    /// previous ones (widest side, level by level) in the same run; writes nothing.
     #[arg(long)]
     pub bench: bool,
 }
