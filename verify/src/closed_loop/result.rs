@@ -217,7 +217,9 @@ impl RoaConfig {
             samples: 100_000,
             seed: 0,
             budget: Budget::unlimited(),
-            split: SplitRule::default(),
+            // unit-free: the widest side relative to X's side (measured
+            // in docs/closed-loop.md; the lifted prover keeps the widest)
+            split: SplitRule::Scaled,
             order: SearchOrder::default(),
         }
     }
