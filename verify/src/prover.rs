@@ -370,10 +370,11 @@ fn mean_value(fc: Interval, grad: &[Interval], b: &[Interval], c: &[f64]) -> Int
 /// so the leaves are the same kind of guillotine partition the checker's
 /// cover test reads, whichever rule made them).
 ///
-/// Measured (`koopcert verify MODEL --bench`, docs/performance.md): the
-/// widest side is the default; the scaled and smear rules are kept as the
-/// benchmark's alternatives (smear doubled the boxes on the pendulum's
-/// closed loop and on a 3-state lifted proof).
+/// Measured (`koopcert verify MODEL --bench`, docs/closed-loop.md): the
+/// lifted prover splits the widest side, the closed-loop search the scaled
+/// one (`RoaConfig::for_region`); smear is kept as the benchmark's
+/// alternative (it doubled the boxes on the pendulum's closed loop and on a
+/// 3-state lifted proof).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum SplitRule {
     /// The widest side (in the state's units), lowest index on ties.
