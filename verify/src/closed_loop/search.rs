@@ -12,10 +12,9 @@ pub(super) struct Processed {
     proof: Option<ClProof>,
     cex: Option<(ClCounterexample, f64)>,
     candidate: Option<Vec<f64>>,
-    /// The side to split if the box is refined for its obligations.
+    /// The side to split if the box is refined: for its obligations when
+    /// they are open, else for its bound of W (faces, level).
     side: usize,
-    /// The side to split if it is refined for its bound of W (faces, level).
-    w_side: usize,
 }
 
 pub(super) struct Worker<'a> {
@@ -66,7 +65,6 @@ impl Worker<'_> {
                 cex: None,
                 candidate: None,
                 side: w_side,
-                w_side,
             };
         }
         let proof = self.c.obligations(&enc);
@@ -111,7 +109,6 @@ impl Worker<'_> {
             cex,
             candidate,
             side,
-            w_side,
         }
     }
 }
@@ -262,6 +259,20 @@ fn decide(p: &Processed, b: &[Interval], cfg: &RoaConfig, limit: f64, may_split:
     }
 }
 
+/// The side a box that [`decide`] splits is bisected on: the widest one
+/// while it meets the ball `B_r` (refined for `c_r`), else the side the
+/// worker chose for the obligation or the bound of W that keeps it open.
+fn split_side(p: &Processed, b: &[Interval], cfg: &RoaConfig) -> usize {
+    let for_ball = p.meets_ball
+        && !p.inside
+        && b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max) > cfg.ball_width;
+    if for_ball {
+        widest_side(b)
+    } else {
+        p.side
+    }
+}
+
 /// The lowest-W-first search: the open boxes with the lowest lower bound of
 /// W are processed first (a chunk at a time, in parallel, results taken in
 /// order), so the level is found where it is decided, and a box whose lower
@@ -337,11 +348,7 @@ fn certify_lowest_first(
             let limit = threshold(c_hi.min(c_leaves));
             match decide(&p, &b, cfg, limit, !last) {
                 Decision::Split => {
-                    // boxes meeting the ball are refined for c_r: widest side
-                    let for_ball = p.meets_ball
-                        && !p.inside
-                        && b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max) > cfg.ball_width;
-                    let side = if for_ball { widest_side(&b) } else { p.side };
+                    let side = split_side(&p, &b, cfg);
                     let key = p.enc.iv[CL_W].lo;
                     let key = if key.is_nan() { f64::NEG_INFINITY } else { key };
                     let (l, r) = bisect_at(&b, side);
@@ -463,57 +470,19 @@ fn certify_level_by_level(
                     c_hi = c_hi.min(*w_hi);
                 }
             }
-            for (b, p) in level[pos..end].iter().zip(done) {
-                let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
-                let can_split = widest >= cfg.min_width;
-                if p.inside {
-                    if p.face_lo.is_some_and(|f| f < threshold(c_hi)) && can_split {
-                        let (l, r) = bisect_at(b, p.w_side);
+            for (b, mut p) in level[pos..end].iter().zip(done) {
+                match decide(&p, b, cfg, threshold(c_hi), true) {
+                    Decision::Split => {
+                        let (l, r) = bisect_at(b, split_side(&p, b, cfg));
                         next.push(l);
                         next.push(r);
-                    } else {
-                        leaves.push(to_leaf(b, &p, ClLeafStatus::Excluded));
                     }
-                    continue;
-                }
-                if p.meets_ball && widest > cfg.ball_width && can_split {
-                    let (l, r) = bisect(b);
-                    next.push(l);
-                    next.push(r);
-                    continue;
-                }
-                let w_lo = p.enc.iv[CL_W].lo;
-                match p.proof {
-                    Some(proof) => {
-                        let face_bound = p.face_lo.map(|f| f.max(w_lo));
-                        if face_bound.is_some_and(|f| !(f >= threshold(c_hi))) && can_split {
-                            let (l, r) = bisect_at(b, p.w_side);
-                            next.push(l);
-                            next.push(r);
-                        } else {
-                            leaves.push(to_leaf(b, &p, ClLeafStatus::Proved(proof)));
+                    Decision::Leaf(status) => {
+                        if let ClLeafStatus::Bounding { .. } = status {
+                            cexs.extend(p.cex.take());
+                            cands.extend(p.candidate.take());
                         }
-                    }
-                    None => {
-                        let high = w_lo >= threshold(c_hi);
-                        if high || !can_split {
-                            let reason = if p.cex.is_some() {
-                                BoundReason::Counterexample
-                            } else if high {
-                                BoundReason::AboveLevel
-                            } else {
-                                BoundReason::Unresolved
-                            };
-                            leaves.push(to_leaf(b, &p, ClLeafStatus::Bounding { reason }));
-                            if let Some(cx) = p.cex {
-                                cexs.push(cx);
-                            }
-                            cands.extend(p.candidate);
-                        } else {
-                            let (l, r) = bisect_at(b, p.side);
-                            next.push(l);
-                            next.push(r);
-                        }
+                        leaves.push(to_leaf(b, &p, status));
                     }
                 }
             }
