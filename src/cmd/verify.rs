@@ -435,7 +435,7 @@ fn external_check(
 }
 
 fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
-    use verify::closed_loop::{certify_roa, RoaConfig, SearchOrder};
+    use verify::closed_loop::{certify_roa, ClLeafStatus, RoaConfig, SearchOrder};
     use verify::prover::SplitRule;
     let t0 = Instant::now();
     let c = Conditions::build(model, !args.no_simplify);
@@ -519,44 +519,70 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
             law.name(),
             args.threads
         );
+        // the last row is the default search; the others are the baselines
+        // it was measured against (docs/closed-loop.md, "The search")
         let searches = [
             (
                 "level-by-level, widest",
                 SearchOrder::LevelByLevel,
                 SplitRule::Widest,
+                false,
             ),
             (
                 "lowest-W first, widest",
                 SearchOrder::LowestW,
                 SplitRule::Widest,
+                false,
             ),
             (
                 "lowest-W first, scaled",
                 SearchOrder::LowestW,
                 SplitRule::Scaled,
+                false,
             ),
             (
                 "lowest-W first, smear",
                 SearchOrder::LowestW,
                 SplitRule::Smear,
+                false,
+            ),
+            (
+                "lowest-W, scaled, W<c_r",
+                SearchOrder::LowestW,
+                SplitRule::Scaled,
+                true,
             ),
         ];
-        for (name, order, rule) in searches {
+        for (name, order, rule, exclude_sublevel) in searches {
             let mut cfg = RoaConfig::for_region(&region);
             cfg.threads = args.threads;
             cfg.seed = model.seed;
             cfg.split = rule;
             cfg.order = order;
+            cfg.exclude_sublevel = exclude_sublevel;
             cfg.time_limit = Some(Duration::from_secs_f64(args.time_limit.max(0.0)));
+            cfg.max_boxes = args.max_boxes;
             let r = certify_roa(&cond, &region, &cfg, None);
+            let count =
+                |f: fn(&ClLeafStatus) -> bool| r.leaves.iter().filter(|l| f(&l.status)).count();
             println!(
-                "  {name:<22} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s  c {}  certified ROA {:.2} %",
+                "  {name:<24} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s  c {}  certified ROA {:.2} %",
                 r.verdict.name(),
                 r.boxes,
                 r.leaves.len(),
                 r.seconds,
                 r.c.map_or("-".to_string(), |c| format!("{c:.6}")),
                 100.0 * r.certified_fraction
+            );
+            println!(
+                "  {:<24} leaves: {} proved, {} in the ball, {} below c_r, {} bounding; c_r {:.4e}; limited by {}",
+                "",
+                count(|s| matches!(s, ClLeafStatus::Proved(_))),
+                count(|s| matches!(s, ClLeafStatus::Excluded)),
+                count(|s| matches!(s, ClLeafStatus::Sublevel)),
+                count(|s| matches!(s, ClLeafStatus::Bounding { .. })),
+                r.c_r,
+                r.limited_by
             );
             closed.push((name, r.verdict.name().to_string(), r.boxes, r.seconds, r.c));
         }

@@ -449,6 +449,8 @@ pub struct ClosedLoopCheck {
     pub proved_ok: usize,
     /// Bounding leaves confirmed `W > c`.
     pub bounding_ok: usize,
+    /// Leaves confirmed inside `Ω_{c_r}` (`W < c_r` on the leaf).
+    pub sublevel_ok: usize,
     /// Counterexamples confirmed.
     pub counterexamples_ok: usize,
     /// Leaves whose obligations were confirmed only on the artifact's
@@ -461,7 +463,8 @@ pub struct ClosedLoopCheck {
 /// Re-check the closed-loop section of a certificate against the model and
 /// the plant: the leaves tile X; every proved leaf is re-proved (positivity,
 /// `Ẇ < 0` in the stated form, the lifted decrease for Lin–Sontag); every
-/// other leaf outside the ball has `W > c`; every face on ∂X has `W > c`;
+/// sublevel leaf has `W < c_r`; every other leaf outside the ball has
+/// `W > c`; every face on ∂X has `W > c`;
 /// every leaf meeting the closed ball has `W ≤ c_r`; and `c > c_r`. The
 /// conditions are rebuilt from the symbolic builders (no egg, no search code).
 pub fn check_closed_loop(
@@ -542,6 +545,7 @@ pub fn check_closed_loop_with(
                             rep.problems.truncate(before);
                             rep.proved_ok += again.proved_ok;
                             rep.bounding_ok += again.bounding_ok;
+                            rep.sublevel_ok += again.sublevel_ok;
                             rep.artifact_only += 1;
                         }
                     }
@@ -606,6 +610,16 @@ fn check_cl_leaf(
             if !inside_ball(&l.lo, &l.hi, cl.r) {
                 rep.problems
                     .push(format!("leaf {i}: marked excluded but not inside the ball"));
+            }
+        }
+        ClLeafStatus::Sublevel => {
+            // inside Ω_{c_r}: the claim asks nothing of Ẇ there
+            if w.hi < cl.c_r {
+                rep.sublevel_ok += 1;
+            } else {
+                rep.problems.push(format!(
+                    "leaf {i}: marked inside Omega_c_r but W is not proved below c_r"
+                ));
             }
         }
         ClLeafStatus::Bounding { .. } => {

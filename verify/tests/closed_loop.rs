@@ -477,3 +477,86 @@ fn search_orders_agree_and_both_certificates_check() {
         fine_boxes
     );
 }
+
+/// Boxes inside `Ω_{c_r}` need no proof, and that is what the claim needs.
+/// Plant (no input): `ẋ = x(0.0225 − x²)`, `ẏ = −y`, with W = x² + 4y²
+/// (Φ = (x, 2y)), r = 0.1, X = [−2, 2]². W rises along the x axis for
+/// 0 < |x| < 0.15, inside `Ω_{c_r}` (c_r ≥ 4r² = 0.04, W ≤ 0.0225 there), and
+/// falls wherever W ≥ 0.04 outside B_r (there `8y² ≥ 2(0.04 − x²)`, so
+/// `Ẇ ≤ 2.045x² − 2x⁴ − 0.08 < 0` for x² < 0.04, and `2x²(0.0225 − x²) < 0`
+/// beyond). With the exclusion off, every box outside B_r must decrease,
+/// which fails at 0.1 < |x| < 0.15 (W < c_r): no level above c_r. With it on (the default) the level reaches the
+/// boundary of X (min W on ∂X is 4), the checker confirms the sublevel
+/// leaves, and a proved leaf relabelled as sublevel is rejected.
+#[test]
+fn boxes_inside_the_ball_level_need_no_proof() {
+    use verify::check::check_closed_loop;
+    use verify::closed_loop::ClosedLoopCertificate;
+    let mut m = planar_identity_model(1.0, 0.1);
+    m.encoder = Encoder {
+        net: linear(vec![vec![1.0, 0.0], vec![0.0, 2.0]], vec![0.0, 0.0]),
+        input_scale: vec![1.0, 1.0],
+    };
+    let p = plant(&["x", "y"], &["x * (0.0225 - x^2)", "-y"], &[&["0", "0"]]);
+    let region = Region::from_model(&m);
+    let search = |exclude: bool| {
+        run(&m, &p, ControlLaw::PlantSontag, |c| {
+            c.exclude_sublevel = exclude;
+            c.samples = 1000;
+            c.max_boxes = 200_000;
+        })
+    };
+    let off = search(false);
+    assert_ne!(off.verdict, RoaVerdict::Proved, "c = {:?}", off.c);
+    assert!(
+        off.c.is_none_or(|c| c <= off.c_r),
+        "c = {:?}, c_r = {}",
+        off.c,
+        off.c_r
+    );
+    let on = search(true);
+    assert_eq!(on.verdict, RoaVerdict::Proved);
+    let c = on.c.expect("a level");
+    assert!(on.c_r >= 0.04 && on.c_r < 0.05, "c_r = {}", on.c_r);
+    assert!(
+        c > 3.8 && c < 4.0,
+        "c = {c}; W > c on the boundary of X needs c < 4"
+    );
+    // the claim at a grid of points: Ẇ < 0 where c_r ≤ W ≤ c outside B_r
+    for i in 0..=400 {
+        for j in 0..=400 {
+            let (x, y) = (-2.0 + 0.01 * i as f64, -2.0 + 0.01 * j as f64);
+            let w = x * x + 4.0 * y * y;
+            if w >= on.c_r && w <= c && x * x + y * y > 0.01 {
+                let wdot = 2.0 * x * x * (0.0225 - x * x) - 8.0 * y * y;
+                assert!(wdot < 0.0, "({x}, {y}): W = {w}, Wdot = {wdot}");
+            }
+        }
+    }
+    let sub = on
+        .leaves
+        .iter()
+        .filter(|l| l.status == ClLeafStatus::Sublevel)
+        .count();
+    assert!(sub > 0);
+    let cert = ClosedLoopCertificate::new(&on, ControlLaw::PlantSontag, &region, 1.0, 1000);
+    let chk = check_closed_loop(&cert, &m, &p);
+    assert!(chk.confirmed, "{:?}", chk.problems);
+    assert_eq!(chk.sublevel_ok, sub);
+
+    // a proved leaf above c_r relabelled as sublevel
+    let mut relabel = cert.clone();
+    let k = relabel
+        .leaves
+        .iter()
+        .position(|l| matches!(l.status, ClLeafStatus::Proved(_)) && l.w_lo > 2.0 * on.c_r)
+        .expect("a proved leaf well above c_r");
+    relabel.leaves[k].status = ClLeafStatus::Sublevel;
+    let bad = check_closed_loop(&relabel, &m, &p);
+    assert!(!bad.confirmed);
+    assert!(
+        bad.problems.iter().any(|p| p.contains("inside Omega_c_r")),
+        "{:?}",
+        bad.problems
+    );
+}

@@ -69,7 +69,9 @@ impl ClosedLoopCertificate {
                 .filter(|l| l.w_lo <= c)
                 .filter_map(|l| match l.status {
                     ClLeafStatus::Proved(p) => Some(p.dec_upper),
-                    ClLeafStatus::Excluded | ClLeafStatus::Bounding { .. } => None,
+                    ClLeafStatus::Excluded
+                    | ClLeafStatus::Sublevel
+                    | ClLeafStatus::Bounding { .. } => None,
                 })
                 .reduce(f64::max)
                 .filter(|w| w.is_finite())
@@ -112,8 +114,9 @@ pub fn closed_loop_claim(law: ControlLaw, c: Option<f64>, c_r: f64, r: f64, u_ba
         Some(c) => format!(
             "for the true plant xdot = f(x) + G(x) k(x) in continuous time, with W = V(Phi(x)) \
              and k the deployed controller ({law}){bound}: W > {c:e} on the boundary of X, \
-             W > 0 and dW/dt < 0 on Omega_c \\ B_r where Omega_c = {{x in X : W(x) <= {c:e}}} \
-             and B_r = {{|x|_2 <= {r}}}, and W <= {c_r:e} < c on B_r. Hence every trajectory \
+             W > 0 and dW/dt < 0 on {{x in Omega_c \\ B_r : W(x) >= {c_r:e}}} where \
+             Omega_c = {{x in X : W(x) <= {c:e}}} and B_r = {{|x|_2 <= {r}}}, and \
+             W <= {c_r:e} < c on B_r. Hence every trajectory \
              starting in Omega_c stays in Omega_c, enters Omega_{{c_r}} in finite time and \
              stays there. Not claimed: the sampled-data (zero-order hold) loop; behaviour inside B_r.",
             law = law.name()

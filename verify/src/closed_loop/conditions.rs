@@ -33,6 +33,20 @@ pub struct Enclosure {
     pub arg: [Argument; CL_NUM],
 }
 
+impl Enclosure {
+    /// The enclosure of a box on which only W was enclosed (`w`): `−W` from
+    /// it, every other root unknown.
+    pub fn of_w(w: Interval) -> Self {
+        let mut iv = [Interval::ENTIRE; CL_NUM];
+        iv[CL_W] = w;
+        iv[CL_NEG_W] = -w;
+        Enclosure {
+            iv,
+            arg: [Argument::Interval; CL_NUM],
+        }
+    }
+}
+
 /// Intersection of two enclosures of the same real set. A NaN end point in
 /// either (an expression undefined somewhere on the box, e.g. a square root
 /// of a negative enclosure) makes the result NaN, which proves nothing.

@@ -5,8 +5,10 @@
 //! `Ẇ = ∇ₓW·(f + G k)` ([`symbolic::plant::ClosedLoopIr`]), the certificate
 //! states the largest level `c` found such that, with `Ω_c = {x ∈ X : W(x) ≤ c}`:
 //! 1. `W > c` on the boundary ∂X;
-//! 2. `W > 0` and `Ẇ < 0` on `Ω_c \ B_r` (for Lin–Sontag also the lifted decrease
-//!    `a < ū‖b‖₂`, which makes the runtime's projection onto `‖u‖ ≤ ū` the identity);
+//! 2. `W > 0` and `Ẇ < 0` on `{x ∈ Ω_c \ B_r : W(x) ≥ c_r}` (for Lin–Sontag
+//!    also the lifted decrease `a < ū‖b‖₂`, which makes the runtime's
+//!    projection onto `‖u‖ ≤ ū` the identity); inside `Ω_{c_r}`, where the
+//!    claim ends, nothing is asked (`sublevel` leaves);
 //! 3. `c > c_r`, where `c_r` is a proved upper bound of W over the closed ball `B_r`.
 //!
 //! Then every trajectory of `ẋ = f(x) + G(x) k(x)` from Ω_c stays in Ω_c and
@@ -21,7 +23,8 @@
 //! counterexamples and at face centres) and the least bound the leaves so far
 //! put on `c` tell which boxes can still lower the level: an unproved box is
 //! refined only while its lower bound of W is below
-//! `(1 − rel_tol)·min(c_hi, leaves' bound)`. Boxes meeting `B_r` are refined to `ball_width` so the
+//! `(1 − rel_tol)·min(c_hi, leaves' bound)`. A box on which W is proved below
+//! a bound of W on `B_r` found first needs no proof. Boxes meeting `B_r` are refined to `ball_width` so the
 //! bound `c_r` is tight. The result is sound whatever the budget: a box left
 //! when the budget ends is a bounding box with its proved lower bound of W.
 //! The run's shared budget (time limit, Ctrl-C) is different: it stops the

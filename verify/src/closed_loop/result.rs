@@ -108,6 +108,9 @@ pub enum ClLeafStatus {
     Proved(ClProof),
     /// The leaf lies inside the open ball `B_r`.
     Excluded,
+    /// `W < c_r` on the whole leaf: it lies inside `Ω_{c_r}`, the set the
+    /// claim ends in, so nothing is claimed about `Ẇ` there.
+    Sublevel,
     /// Not proved: `W > c` must hold on it.
     Bounding {
         /// Why.
@@ -176,6 +179,11 @@ pub struct RoaConfig {
     pub split: SplitRule,
     /// The order boxes are processed in.
     pub order: SearchOrder,
+    /// Leave unrefined every box on which `W` is proved below the bound
+    /// `c_r` of W over the ball (found first, on a cover of `B_r`): such a
+    /// box lies inside `Ω_{c_r}`, where the claim asks nothing. Off, every
+    /// box outside `B_r` must be proved decreasing (the benchmark's baseline).
+    pub exclude_sublevel: bool,
 }
 
 /// The order of the closed-loop search.
@@ -221,6 +229,7 @@ impl RoaConfig {
             // in docs/closed-loop.md; the lifted prover keeps the widest)
             split: SplitRule::Scaled,
             order: SearchOrder::default(),
+            exclude_sublevel: true,
         }
     }
 }

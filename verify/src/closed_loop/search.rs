@@ -5,6 +5,8 @@ use super::*;
 pub(super) struct Processed {
     enc: Enclosure,
     inside: bool,
+    /// W is proved below the worker's `sublevel` bound on the box (only W was enclosed).
+    sublevel: bool,
     meets_ball: bool,
     face_lo: Option<f64>,
     /// Upper bound of W at the centres of the faces on ∂X.
@@ -22,11 +24,70 @@ pub(super) struct Worker<'a> {
     region: &'a Region,
     min_width: f64,
     split: SplitRule,
+    /// Boxes with `W < sublevel` need no proof (a lower bound of the final
+    /// `c_r`; `−∞` when the exclusion is off).
+    sublevel: f64,
 }
 
-impl Worker<'_> {
-    fn process(&self, b: &[Interval]) -> Processed {
+impl<'a> Worker<'a> {
+    fn new(
+        c: &'a ClosedLoopConditions,
+        region: &'a Region,
+        cfg: &RoaConfig,
+        sublevel: f64,
+    ) -> Self {
+        Worker {
+            c,
+            region,
+            min_width: cfg.min_width,
+            split: cfg.split,
+            sublevel,
+        }
+    }
+
+    /// The faces of `b` on ∂X: the least lower bound of W on them, and the
+    /// least upper bound of W at their centres.
+    fn faces(&self, b: &[Interval]) -> (Option<f64>, f64) {
+        let mut face_lo: Option<f64> = None;
+        let mut face_point_hi = f64::INFINITY;
+        for (_, _, face) in self.region.boundary_faces(b) {
+            let w = self.c.enclose_w(&face);
+            face_lo = Some(face_lo.map_or(w.lo, |f| f.min(w.lo)));
+            let centre: Vec<Interval> = face.iter().map(|i| Interval::point(i.mid())).collect();
+            let wc = self.c.w_tape.eval_interval(&centre)[0];
+            face_point_hi = face_point_hi.min(wc.hi);
+        }
+        (face_lo, face_point_hi)
+    }
+
+    /// Enclose `b` and try its obligations. `parent_w_lo` is the lower bound
+    /// of W on its parent: only below `sublevel` can the box lie inside
+    /// Ω_{c_r}, and only then is W enclosed alone first.
+    fn process(&self, b: &[Interval], parent_w_lo: f64) -> Processed {
         let inside = self.region.box_inside_ball(b);
+        if !inside && self.sublevel.is_finite() && parent_w_lo < self.sublevel {
+            // W alone first: a box inside Ω_{c_r} needs no more
+            let w = self.c.enclose_w(b);
+            if w.hi < self.sublevel {
+                let (face_lo, face_point_hi) = self.faces(b);
+                let side = match self.split {
+                    SplitRule::Widest | SplitRule::Smear => widest_side(b),
+                    SplitRule::Scaled => scaled_side(b, &self.region.x_lb, &self.region.x_ub),
+                };
+                return Processed {
+                    enc: Enclosure::of_w(w),
+                    inside,
+                    sublevel: true,
+                    meets_ball: self.region.box_meets_ball(b),
+                    face_lo,
+                    face_point_hi,
+                    proof: None,
+                    cex: None,
+                    candidate: None,
+                    side,
+                };
+            }
+        }
         let mut sc = AffineScratch::default();
         let enc = self.c.enclose_with(b, &mut sc);
         let side_of = |root: usize| match self.split {
@@ -44,20 +105,12 @@ impl Worker<'_> {
         };
         let w_side = side_of(CL_W);
         let meets = inside || self.region.box_meets_ball(b);
-        // faces on ∂X
-        let mut face_lo: Option<f64> = None;
-        let mut face_point_hi = f64::INFINITY;
-        for (_, _, face) in self.region.boundary_faces(b) {
-            let w = self.c.enclose_w(&face);
-            face_lo = Some(face_lo.map_or(w.lo, |f| f.min(w.lo)));
-            let centre: Vec<Interval> = face.iter().map(|i| Interval::point(i.mid())).collect();
-            let wc = self.c.w_tape.eval_interval(&centre)[0];
-            face_point_hi = face_point_hi.min(wc.hi);
-        }
+        let (face_lo, face_point_hi) = self.faces(b);
         if inside {
             return Processed {
                 enc,
                 inside,
+                sublevel: false,
                 meets_ball: meets,
                 face_lo,
                 face_point_hi,
@@ -102,6 +155,7 @@ impl Worker<'_> {
         Processed {
             enc,
             inside,
+            sublevel: false,
             meets_ball: meets,
             face_lo,
             face_point_hi,
@@ -128,7 +182,7 @@ pub(super) fn to_leaf(b: &[Interval], p: &Processed, status: ClLeafStatus) -> Cl
 pub fn leaf_bound(l: &ClLeaf) -> f64 {
     let own = match l.status {
         ClLeafStatus::Bounding { .. } => l.w_lo,
-        ClLeafStatus::Proved(_) | ClLeafStatus::Excluded => f64::INFINITY,
+        ClLeafStatus::Proved(_) | ClLeafStatus::Excluded | ClLeafStatus::Sublevel => f64::INFINITY,
     };
     let face = l.face_lo.map_or(f64::INFINITY, |f| f.max(l.w_lo));
     let b = own.min(face);
@@ -206,6 +260,19 @@ impl Ord for Open {
     }
 }
 
+/// The search's own time limit is reached when what it has spent plus what
+/// enclosing the `open` boxes once more would take (at the rate so far)
+/// exceeds it: the final pass then ends near the limit instead of overrunning
+/// it (measured before: 2.5× a 60 s limit in 3 states).
+fn out_of_time(cfg: &RoaConfig, start: Instant, boxes: usize, open: usize) -> bool {
+    let Some(limit) = cfg.time_limit else {
+        return false;
+    };
+    let spent = start.elapsed().as_secs_f64();
+    let per_box = if boxes > 0 { spent / boxes as f64 } else { 0.0 };
+    spent + per_box * open as f64 > limit.as_secs_f64()
+}
+
 /// What to do with a processed box.
 enum Decision {
     Leaf(ClLeafStatus),
@@ -224,6 +291,13 @@ fn decide(p: &Processed, b: &[Interval], cfg: &RoaConfig, limit: f64, may_split:
             Decision::Split
         } else {
             Decision::Leaf(ClLeafStatus::Excluded)
+        };
+    }
+    if p.sublevel {
+        return if p.face_lo.is_some_and(|f| f < limit) && can_split {
+            Decision::Split
+        } else {
+            Decision::Leaf(ClLeafStatus::Sublevel)
         };
     }
     if p.meets_ball && widest > cfg.ball_width && can_split {
@@ -265,6 +339,7 @@ fn decide(p: &Processed, b: &[Interval], cfg: &RoaConfig, limit: f64, may_split:
 fn split_side(p: &Processed, b: &[Interval], cfg: &RoaConfig) -> usize {
     let for_ball = p.meets_ball
         && !p.inside
+        && !p.sublevel
         && b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max) > cfg.ball_width;
     if for_ball {
         widest_side(b)
@@ -288,12 +363,21 @@ fn certify_lowest_first(
 ) -> RoaResult {
     use std::collections::BinaryHeap;
     let start = Instant::now();
-    let worker = Worker {
-        c,
-        region,
-        min_width: cfg.min_width,
-        split: cfg.split,
+    let Some(sublevel) = sublevel_bound(c, region, cfg) else {
+        let cause = cfg.budget.stop_cause().expect("stopped");
+        let reason = format!("stopped: {cause}, before the search");
+        return cancelled(
+            region,
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            f64::INFINITY,
+            0,
+            &reason,
+            start,
+        );
     };
+    let worker = Worker::new(c, region, cfg, sublevel);
     let mut leaves: Vec<ClLeaf> = Vec::new();
     let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
     let mut cands: Vec<Vec<f64>> = Vec::new();
@@ -310,7 +394,7 @@ fn certify_lowest_first(
     let chunk = cfg.chunk.max(1);
     let threshold = |c: f64| c - cfg.rel_tol * c.abs();
     while !open.is_empty() {
-        if cfg.time_limit.is_some_and(|t| start.elapsed() > t) {
+        if out_of_time(cfg, start, boxes, open.len()) {
             stop_reason = Some("time limit reached".into());
         }
         if boxes >= cfg.max_boxes {
@@ -328,11 +412,12 @@ fn certify_lowest_first(
         } else {
             chunk.min(open.len()).min(cfg.max_boxes - boxes)
         };
-        let batch: Vec<Vec<Interval>> = (0..take).filter_map(|_| open.pop()).map(|o| o.b).collect();
-        let done: Option<Vec<Processed>> = batch
+        let popped: Vec<Open> = (0..take).filter_map(|_| open.pop()).collect();
+        let done: Option<Vec<Processed>> = popped
             .par_iter()
-            .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
+            .map(|o| (!cfg.budget.is_stopped()).then(|| worker.process(&o.b, o.key)))
             .collect();
+        let batch: Vec<Vec<Interval>> = popped.into_iter().map(|o| o.b).collect();
         let Some(done) = done else {
             let cause = cfg.budget.stop_cause().expect("stopped");
             let reason = format!("stopped: {cause}, after {boxes} boxes");
@@ -375,8 +460,7 @@ fn certify_lowest_first(
         }
     }
     finish(
-        c,
-        region,
+        &worker,
         cfg,
         leaves,
         cexs,
@@ -397,12 +481,21 @@ fn certify_level_by_level(
     progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
 ) -> RoaResult {
     let start = Instant::now();
-    let worker = Worker {
-        c,
-        region,
-        min_width: cfg.min_width,
-        split: cfg.split,
+    let Some(sublevel) = sublevel_bound(c, region, cfg) else {
+        let cause = cfg.budget.stop_cause().expect("stopped");
+        let reason = format!("stopped: {cause}, before the search");
+        return cancelled(
+            region,
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            f64::INFINITY,
+            0,
+            &reason,
+            start,
+        );
     };
+    let worker = Worker::new(c, region, cfg, sublevel);
     let mut leaves: Vec<ClLeaf> = Vec::new();
     let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
     let mut cands: Vec<Vec<f64>> = Vec::new();
@@ -416,7 +509,7 @@ fn certify_level_by_level(
         let mut next: Vec<Vec<Interval>> = Vec::new();
         let mut pos = 0;
         while pos < level.len() {
-            if cfg.time_limit.is_some_and(|t| start.elapsed() > t) {
+            if out_of_time(cfg, start, boxes, level.len() - pos + next.len()) {
                 stop_reason = Some("time limit reached".into());
             }
             if boxes >= cfg.max_boxes {
@@ -432,7 +525,9 @@ fn certify_level_by_level(
                 let rest: Vec<Vec<Interval>> = level.drain(pos..).chain(next.drain(..)).collect();
                 let done: Option<Vec<Processed>> = rest
                     .par_iter()
-                    .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
+                    .map(|b| {
+                        (!cfg.budget.is_stopped()).then(|| worker.process(b, f64::NEG_INFINITY))
+                    })
                     .collect();
                 let Some(done) = done else {
                     let cause = cfg.budget.stop_cause().expect("stopped");
@@ -442,6 +537,8 @@ fn certify_level_by_level(
                 for (b, p) in rest.iter().zip(&done) {
                     let status = if p.inside {
                         ClLeafStatus::Excluded
+                    } else if p.sublevel {
+                        ClLeafStatus::Sublevel
                     } else {
                         ClLeafStatus::Bounding {
                             reason: BoundReason::Budget,
@@ -458,7 +555,7 @@ fn certify_level_by_level(
             // chunk stays unprocessed (the check above ends the search)
             let done: Option<Vec<Processed>> = level[pos..end]
                 .par_iter()
-                .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b)))
+                .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b, f64::NEG_INFINITY)))
                 .collect();
             let Some(done) = done else {
                 continue;
@@ -499,8 +596,7 @@ fn certify_level_by_level(
         level = next;
     }
     finish(
-        c,
-        region,
+        &worker,
         cfg,
         leaves,
         cexs,
@@ -604,8 +700,7 @@ pub(super) fn ball_w_hi<'a>(
 
 #[allow(clippy::too_many_arguments)]
 pub(super) fn finish(
-    c: &ClosedLoopConditions,
-    region: &Region,
+    worker: &Worker,
     cfg: &RoaConfig,
     leaves: Vec<ClLeaf>,
     mut cexs: Vec<(ClCounterexample, f64)>,
@@ -629,20 +724,25 @@ pub(super) fn finish(
                     BoundReason::Unresolved => "a box neither proved nor refuted",
                     BoundReason::Budget => "the search budget",
                 },
-                ClLeafStatus::Proved(_) | ClLeafStatus::Excluded => "the boundary of X",
+                ClLeafStatus::Proved(_) | ClLeafStatus::Excluded | ClLeafStatus::Sublevel => {
+                    "the boundary of X"
+                }
             };
         }
     }
     let level = bound.is_finite().then(|| bound.next_down());
-    // c_r: W over every leaf that meets the closed ball
+    let (c, region) = (worker.c, worker.region);
+    // c_r: W over every leaf that meets the closed ball, and at least the
+    // bound the sublevel leaves are below
     let c_r = ball_w_hi(&leaves, region)
         .map(|w| if w.is_nan() { f64::INFINITY } else { w })
         .fold(f64::NEG_INFINITY, f64::max)
+        .max(worker.sublevel)
         .max(0.0);
     // tighten the certified volume: proved leaves that straddle the level set
     // are split where every piece is still proved and keeps the leaf's bounds
     let leaves = match level {
-        Some(cl) => refine_straddling(c, region, cfg, leaves, cl, c_r),
+        Some(cl) => refine_straddling(worker, cfg, leaves, cl, c_r),
         None => leaves,
     };
     let vol_x = volume(&region.x_lb, &region.x_ub);
@@ -651,8 +751,10 @@ pub(super) fn finish(
             leaves
                 .iter()
                 .filter(|l| {
-                    matches!(l.status, ClLeafStatus::Proved(_) | ClLeafStatus::Excluded)
-                        && l.w_hi <= cl
+                    matches!(
+                        l.status,
+                        ClLeafStatus::Proved(_) | ClLeafStatus::Excluded | ClLeafStatus::Sublevel
+                    ) && l.w_hi <= cl
                 })
                 .map(|l| volume(&l.lo, &l.hi))
                 .fold(0.0, |a, b| a + b)
@@ -734,19 +836,12 @@ pub const LIMITING_POINTS: usize = 64;
 pub const VOLUME_REFINE_DEPTH: usize = 4;
 
 pub(super) fn refine_straddling(
-    c: &ClosedLoopConditions,
-    region: &Region,
+    worker: &Worker,
     cfg: &RoaConfig,
     leaves: Vec<ClLeaf>,
     level: f64,
     c_r: f64,
 ) -> Vec<ClLeaf> {
-    let worker = Worker {
-        c,
-        region,
-        min_width: cfg.min_width,
-        split: cfg.split,
-    };
     let pieces: Vec<Option<Vec<ClLeaf>>> = leaves
         .par_iter()
         .map(|l| {
@@ -760,7 +855,7 @@ pub(super) fn refine_straddling(
                     .zip(&l.hi)
                     .map(|(&a, &h)| Interval { lo: a, hi: h })
                     .collect();
-            split_proved(&worker, cfg, &b, VOLUME_REFINE_DEPTH, level, c_r)
+            split_proved(worker, cfg, &b, VOLUME_REFINE_DEPTH, level, c_r)
         })
         .collect();
     let mut out = Vec::with_capacity(leaves.len());
@@ -790,7 +885,8 @@ pub(super) fn split_proved(
     let (l, r) = bisect(b);
     let mut out = Vec::new();
     for child in [l, r] {
-        let p = worker.process(&child);
+        // a proved piece is wanted: no sublevel shortcut
+        let p = worker.process(&child, f64::INFINITY);
         let proof = p.proof?;
         let leaf = to_leaf(&child, &p, ClLeafStatus::Proved(proof));
         if !(leaf_bound(&leaf) > level) || (p.meets_ball && !(leaf.w_hi <= c_r)) {
@@ -829,4 +925,50 @@ pub fn sampled_fraction(
     }
     let w = c.w_tape.eval_batch(&xs, n);
     w.iter().filter(|&&v| v <= level).count() as f64 / samples as f64
+}
+
+/// The bound below which a box needs no proof (`RoaConfig::exclude_sublevel`):
+/// an upper bound of W over the closed ball `B_r`, by branch and bound on
+/// the maximum. Boxes meeting the ball are bisected from X on their widest
+/// side (as the search refines the ball) in order of their upper bound of
+/// W, highest first, until the highest is no wider than `ball_width`: its
+/// bound then bounds W on every box left, so on the ball. A lower bound of
+/// the certificate's `c_r`, which also covers the search's own leaves on the
+/// ball. `−∞` when the exclusion is off; `None` when the run's budget stopped.
+pub(super) fn sublevel_bound(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+) -> Option<f64> {
+    use std::collections::BinaryHeap;
+    if !cfg.exclude_sublevel {
+        return Some(f64::NEG_INFINITY);
+    }
+    let enclosed = |b: Vec<Interval>| {
+        let w = c.enclose_w(&b).hi;
+        // an Open keyed by −W_hi pops the highest bound first
+        Open {
+            key: if w.is_nan() { f64::NEG_INFINITY } else { -w },
+            b,
+        }
+    };
+    let mut open = BinaryHeap::new();
+    open.push(enclosed(region.root_box()));
+    while let Some(top) = open.pop() {
+        if cfg.budget.is_stopped() {
+            return None;
+        }
+        let widest = top.b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
+        if widest <= cfg.ball_width || widest < cfg.min_width {
+            return Some(-top.key);
+        }
+        let (l, h) = bisect_at(&top.b, widest_side(&top.b));
+        for child in [l, h] {
+            if region.box_meets_ball(&child) {
+                open.push(enclosed(child));
+            }
+        }
+    }
+    // X does not meet the ball: nothing to exclude
+    Some(f64::NEG_INFINITY)
 }

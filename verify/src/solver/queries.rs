@@ -153,7 +153,7 @@ impl ClosedLoopFalsification<'_> {
             comments: vec![
                 "koopcert closed-loop falsification query (dReal 4): a model breaks the closed-loop claim".into(),
                 format!("level c = {:e}, c_r = {:e}, r = {}; delta = {delta:e} (`delta-sat` is never a proof; `unsat` proves the claim for this c)", self.c, self.c_r, self.r),
-                "formula: (W <= c and |x|^2 >= r^2 and (W <= 0 or Wdot >= 0 or lifted decrease fails)) or (x on the boundary of X and W <= c) or (|x|^2 <= r^2 and W > c_r)".into(),
+                "formula: (c_r <= W <= c and |x|^2 >= r^2 and (W <= 0 or Wdot >= 0 or lifted decrease fails)) or (x on the boundary of X and W <= c) or (|x|^2 <= r^2 and W > c_r)".into(),
             ],
             dialect: Dialect::DReal,
             options: vec![format!("(set-option :precision {})", lit(delta))],
@@ -186,7 +186,7 @@ impl ClosedLoopFalsification<'_> {
             };
             let sq = format!("(+ 0.0 {})", norm.join(" "));
             format!(
-                "(or (and (<= {w} {c}) (>= {sq} {r2}) (or (<= {w} 0.0) (and (<= {a} 0.0) (>= {ws} 0.0)) (and (> {a} 0.0) (>= {wd} 0.0)){lifted})) \
+                "(or (and (<= {w} {c}) (>= {w} {c_r}) (>= {sq} {r2}) (or (<= {w} 0.0) (and (<= {a} 0.0) (>= {ws} 0.0)) (and (> {a} 0.0) (>= {wd} 0.0)){lifted})) \
                  (and (<= {w} {c}) (or {bd})) \
                  (and (<= {sq} {r2}) (> {w} {c_r})))",
                 w = t[0],
