@@ -24,6 +24,19 @@ pub const DEFAULT_REPORT_SAMPLES: usize = 1000;
 /// 25, 3.9 s with 100 (and the 1000 of a full report about 25 s in debug).
 pub const STOPPED_REPORT_SAMPLES: usize = 25;
 
+/// The random starts of the closed-loop study that fit in `left` seconds at
+/// `per_start` seconds each (the rate of a pilot of the first
+/// [`STOPPED_REPORT_SAMPLES`] starts): at most `requested`, at least
+/// [`STOPPED_REPORT_SAMPLES`] (or `requested`, if fewer).
+pub fn starts_that_fit(requested: usize, per_start: f64, left: f64) -> usize {
+    let fit = if per_start > 0.0 {
+        (left.max(0.0) / per_start).floor().min(usize::MAX as f64) as usize
+    } else {
+        usize::MAX
+    };
+    requested.min(fit.max(STOPPED_REPORT_SAMPLES))
+}
+
 /// A certificate's summary as Markdown lines: the verdict first, then every
 /// other top-level scalar field of `certificate.json` (the format belongs
 /// to the verifier; unknown fields are shown as they are).
@@ -277,6 +290,9 @@ struct ClosedLoopPart {
 /// the closed loop runs exactly what the crate prints, without another egg run.
 /// Returns the diagnosis (see below) and the wall-clock seconds of its own
 /// parts (closed loop, figures, the whole report) for `timings.json`.
+/// With `time_left` (what the run's `--time-limit` leaves), the closed-loop
+/// study runs as many of the `samples` random starts as fit in it.
+#[allow(clippy::too_many_arguments)]
 pub fn write_run_artifacts(
     dir: &Path,
     model: &Model,
@@ -285,8 +301,10 @@ pub fn write_run_artifacts(
     samples: usize,
     timings: &[(String, f64)],
     evidence: Option<&DataEvidence>,
+    time_left: Option<std::time::Duration>,
 ) -> anyhow::Result<ReportOutcome> {
     let start = std::time::Instant::now();
+    let deadline = time_left.map(|t| start + t);
     let mut parts: Vec<(String, f64)> = Vec::new();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let sys = &model.system;
@@ -305,7 +323,7 @@ pub fn write_run_artifacts(
     };
     // a stopped run's report follows the stop within seconds
     let requested = samples;
-    let samples = if stopped.is_some() {
+    let mut samples = if stopped.is_some() {
         samples.min(STOPPED_REPORT_SAMPLES)
     } else {
         samples
@@ -349,8 +367,34 @@ pub fn write_run_artifacts(
                 .as_ref()
                 .filter(|c| c.verdict == verify::VerdictKind::Proved)
                 .and_then(|c| c.c.map(|l| (l, c.c_r)));
-            let wide_x0 = sample_states(&sys.x_lb, &sys.x_ub, samples, model.seed ^ 0x5eed);
-            let wide = study_summaries(&plant, &ctrl, &wide_x0, steps, dt, r_goal, level);
+            let mut wide_x0 = sample_states(&sys.x_lb, &sys.x_ub, samples, model.seed ^ 0x5eed);
+            let wide = match deadline {
+                // under the run's time limit: a pilot of the first starts
+                // gives the rate, and as many more run as fit in the time
+                // left (the first `samples` of the same seeded stream); the
+                // report says how many ran
+                Some(d) if samples > STOPPED_REPORT_SAMPLES => {
+                    let tp = std::time::Instant::now();
+                    let (head, tail) = wide_x0.split_at(STOPPED_REPORT_SAMPLES);
+                    let pilot = study_summaries(&plant, &ctrl, head, steps, dt, r_goal, level);
+                    let per_start = tp.elapsed().as_secs_f64() / head.len() as f64;
+                    let left = d.saturating_duration_since(std::time::Instant::now());
+                    let fit = starts_that_fit(
+                        samples,
+                        per_start,
+                        left.as_secs_f64() + per_start * head.len() as f64,
+                    );
+                    let rest = &tail[..fit - head.len()];
+                    let more = study_summaries(&plant, &ctrl, rest, steps, dt, r_goal, level);
+                    let mut runs = pilot.runs;
+                    runs.extend(more.runs);
+                    samples = fit;
+                    wide_x0.truncate(fit);
+                    let summary = Summary::of_summaries(&runs, dt, steps, r_goal);
+                    SummaryStudy { runs, summary }
+                }
+                _ => study_summaries(&plant, &ctrl, &wide_x0, steps, dt, r_goal, level),
+            };
             let finer = finer_hold(
                 &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
             );
@@ -443,6 +487,18 @@ pub fn write_run_artifacts(
             );
         }
         let _ = writeln!(s);
+    } else if let Some(cl) = closed_part.as_ref().filter(|_| samples < requested) {
+        let steps = (cl.horizon / cl.dt).ceil() as usize;
+        let _ = writeln!(
+            s,
+            "The closed-loop study below uses {samples} of the {requested} random initial states asked \
+             for: that many fitted in the run's time limit; {} runs them all.\n",
+            md_code(&format!(
+                "koopcert simulate {} --controller model.json --law {} --samples {requested} --steps {steps} --out closed_loop.csv",
+                sys.name,
+                cl.law.name()
+            ))
+        );
     }
     if spec.x_from_data {
         let _ = writeln!(
@@ -1045,6 +1101,18 @@ pub fn law_short_name(law: symbolic::plant::ControlLaw) -> &'static str {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_starts_that_fit_the_time_left() {
+        use super::{starts_that_fit, STOPPED_REPORT_SAMPLES};
+        // 0.02 s per start: 1000 fit in 25 s, 500 in 10 s, the floor with none left
+        assert_eq!(starts_that_fit(1000, 0.02, 25.0), 1000);
+        assert_eq!(starts_that_fit(1000, 0.02, 10.0), 500);
+        assert_eq!(starts_that_fit(1000, 0.02, 0.0), STOPPED_REPORT_SAMPLES);
+        assert_eq!(starts_that_fit(1000, 0.02, -3.0), STOPPED_REPORT_SAMPLES);
+        assert_eq!(starts_that_fit(10, 0.02, 0.0), 10);
+        assert_eq!(starts_that_fit(1000, 0.0, 0.0), 1000);
+    }
+
     use super::*;
 
     /// The sampled-data check re-runs exactly the starts inside Ω_c that
@@ -1138,7 +1206,17 @@ mod tests {
         let cert = tmp.path().join("certificate.json");
         std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
         let json = read_json(&cert).unwrap();
-        write_run_artifacts(tmp.path(), &m, None, Some((&cert, &json)), 20, &[], None).unwrap();
+        write_run_artifacts(
+            tmp.path(),
+            &m,
+            None,
+            Some((&cert, &json)),
+            20,
+            &[],
+            None,
+            None,
+        )
+        .unwrap();
         let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
         for needle in [
             "verdict: **unknown**",
@@ -1163,5 +1241,45 @@ mod tests {
                     && tmp.path().join(format!("{f}.svg")).exists()
             );
         }
+    }
+
+    /// Under a run's time limit the closed-loop study runs the starts that
+    /// fit: with no time left, the pilot's 25 of the 60 asked for, and the
+    /// report says so; with an hour left, all 60 and no such line.
+    #[test]
+    fn the_study_fits_the_time_left() {
+        let mut m = test_support::synthetic_model(&test_support::benchmark_sized_specs()[0]);
+        m.system = frontend::spec::builtin("pendulum").unwrap().summary();
+        let report = |left: std::time::Duration| {
+            let tmp = tempfile::tempdir().unwrap();
+            let cert = tmp.path().join("certificate.json");
+            std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
+            let json = read_json(&cert).unwrap();
+            write_run_artifacts(
+                tmp.path(),
+                &m,
+                None,
+                Some((&cert, &json)),
+                60,
+                &[],
+                None,
+                Some(left),
+            )
+            .unwrap();
+            std::fs::read_to_string(tmp.path().join("report.md")).unwrap()
+        };
+        let none_left = report(std::time::Duration::ZERO);
+        assert!(
+            none_left.contains("uses 25 of the 60 random initial states")
+                && none_left.contains("fitted in the run's time limit")
+                && none_left.contains("- 25 random initial states over X"),
+            "{none_left}"
+        );
+        let hour = report(std::time::Duration::from_secs(3600));
+        assert!(
+            !hour.contains("fitted in the run's time limit")
+                && hour.contains("- 60 random initial states over X"),
+            "{hour}"
+        );
     }
 }

@@ -483,6 +483,14 @@ fn step_cegis(
         Some(left) => prove_limit.min(left / 3),
         None => prove_limit,
     };
+    // until a closed-loop level is certified, the closed-loop search gets
+    // half the time left instead: without a level the run ships nothing,
+    // and the search now ends within its limit rather than beyond it
+    let certified_once = Cell::new(false);
+    let closed_limit = || match budget.remaining() {
+        Some(left) if !certified_once.get() => prove_limit.min(left / 2),
+        _ => search_limit(),
+    };
     // each round proves the conditions of the round's compiled artifact
     // (deterministic: rebuilding it for the shipped round gives the same
     // bytes); with the plant, the one artifact of the round (cached) serves
@@ -560,7 +568,7 @@ fn step_cegis(
             let art = cache.get(m, plant_ir, law);
             let t = Instant::now();
             let cond = ClosedLoopConditions::from_artifact(&art).expect("built with the plant");
-            let limit = search_limit();
+            let limit = closed_limit();
             let bar = progress.search("closed loop", limit);
             let show = |boxes: usize, queue: usize, elapsed: f64| bar.update(boxes, queue, elapsed);
             let cfg = RoaConfig {
@@ -570,6 +578,9 @@ fn step_cegis(
             };
             let r = certify_roa(&cond, &Region::from_model(m), &cfg, Some(&show));
             closed_seconds.set(closed_seconds.get() + t.elapsed().as_secs_f64());
+            if r.verdict == verify::closed_loop::RoaVerdict::Proved {
+                certified_once.set(true);
+            }
             r
         },
         &cfg,
@@ -785,6 +796,7 @@ fn step_report(
     timings: &[(String, f64)],
     evidence: &frontend::evidence::DataEvidence,
     has_plant: bool,
+    time_left: Option<Duration>,
 ) -> anyhow::Result<crate::report::ReportOutcome> {
     let (diagnosis, parts) = crate::report::write_run_artifacts(
         out,
@@ -797,6 +809,7 @@ fn step_report(
         samples,
         timings,
         Some(evidence),
+        time_left,
     )?;
     eprintln!(
         "[6/6] {}held-out data, figures, report -> {}",
@@ -923,6 +936,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &timings,
         &evidence,
         spec.has_plant(),
+        budget.remaining(),
     )?;
     // timings.json again with the report's parts (report.md holds the ones before it)
     timings.push(("held-out evidence".into(), evidence_seconds));

@@ -27,6 +27,9 @@ pub(super) struct Worker<'a> {
     /// Boxes with `W < sublevel` need no proof (a lower bound of the final
     /// `c_r`; `−∞` when the exclusion is off).
     sublevel: f64,
+    /// The end of the search's own time limit: the volume refinement of the
+    /// proved leaves stops there (it only tightens the reported volume).
+    deadline: Option<Instant>,
 }
 
 impl<'a> Worker<'a> {
@@ -35,6 +38,7 @@ impl<'a> Worker<'a> {
         region: &'a Region,
         cfg: &RoaConfig,
         sublevel: f64,
+        start: Instant,
     ) -> Self {
         Worker {
             c,
@@ -42,6 +46,7 @@ impl<'a> Worker<'a> {
             min_width: cfg.min_width,
             split: cfg.split,
             sublevel,
+            deadline: cfg.time_limit.map(|t| start + t),
         }
     }
 
@@ -262,16 +267,21 @@ impl Ord for Open {
 
 /// The search's own time limit is reached when what it has spent plus what
 /// enclosing the `open` boxes once more would take (at the rate so far)
-/// exceeds it: the final pass then ends near the limit instead of overrunning
-/// it (measured before: 2.5× a 60 s limit in 3 states).
+/// exceeds the limit less [`VOLUME_RESERVE`]: the final pass and the volume
+/// refinement then end near the limit instead of overrunning it (measured
+/// before: 2.5× a 60 s limit in 3 states, and a 77 s search that took 222 s).
 fn out_of_time(cfg: &RoaConfig, start: Instant, boxes: usize, open: usize) -> bool {
     let Some(limit) = cfg.time_limit else {
         return false;
     };
     let spent = start.elapsed().as_secs_f64();
     let per_box = if boxes > 0 { spent / boxes as f64 } else { 0.0 };
-    spent + per_box * open as f64 > limit.as_secs_f64()
+    spent + per_box * open as f64 > (1.0 - VOLUME_RESERVE) * limit.as_secs_f64()
 }
+
+/// The share of a search's time limit kept for the volume refinement of the
+/// proved leaves that straddle the level set (`refine_straddling`).
+pub const VOLUME_RESERVE: f64 = 0.1;
 
 /// What to do with a processed box.
 enum Decision {
@@ -377,7 +387,7 @@ fn certify_lowest_first(
             start,
         );
     };
-    let worker = Worker::new(c, region, cfg, sublevel);
+    let worker = Worker::new(c, region, cfg, sublevel, start);
     let mut leaves: Vec<ClLeaf> = Vec::new();
     let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
     let mut cands: Vec<Vec<f64>> = Vec::new();
@@ -495,7 +505,7 @@ fn certify_level_by_level(
             start,
         );
     };
-    let worker = Worker::new(c, region, cfg, sublevel);
+    let worker = Worker::new(c, region, cfg, sublevel, start);
     let mut leaves: Vec<ClLeaf> = Vec::new();
     let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
     let mut cands: Vec<Vec<f64>> = Vec::new();
@@ -879,7 +889,8 @@ pub(super) fn split_proved(
     c_r: f64,
 ) -> Option<Vec<ClLeaf>> {
     let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
-    if depth == 0 || widest < cfg.min_width {
+    let late = worker.deadline.is_some_and(|d| Instant::now() > d);
+    if depth == 0 || widest < cfg.min_width || late {
         return None;
     }
     let (l, r) = bisect(b);
