@@ -118,7 +118,7 @@ pub fn closed_loop_claim(law: ControlLaw, c: Option<f64>, c_r: f64, r: f64, u_ba
              Omega_c = {{x in X : W(x) <= {c:e}}} and B_r = {{|x|_2 <= {r}}}, and \
              W <= {c_r:e} < c on B_r. Hence every trajectory \
              starting in Omega_c stays in Omega_c, enters Omega_{{c_r}} in finite time and \
-             stays there. Not claimed: the sampled-data (zero-order hold) loop; behaviour inside B_r.",
+             stays there. Not claimed: the sampled-data (zero-order hold) loop; behaviour inside Omega_{{c_r}} beyond staying there.",
             law = law.name()
         ),
         None => "no level certified".into(),
