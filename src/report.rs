@@ -1188,6 +1188,32 @@ mod tests {
         assert!(!md.contains("[g](h)") && !md.contains("`c`"), "{md}");
     }
 
+    /// The run artifacts of `m` with an `unknown` certificate, written into a
+    /// temporary folder (kept alive by the returned handle), and `report.md`.
+    fn report_of(
+        m: &Model,
+        samples: usize,
+        time_left: Option<std::time::Duration>,
+    ) -> (tempfile::TempDir, String) {
+        let tmp = tempfile::tempdir().unwrap();
+        let cert = tmp.path().join("certificate.json");
+        std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
+        let json = read_json(&cert).unwrap();
+        write_run_artifacts(
+            tmp.path(),
+            m,
+            None,
+            Some((&cert, &json)),
+            samples,
+            &[],
+            None,
+            time_left,
+        )
+        .unwrap();
+        let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
+        (tmp, md)
+    }
+
     #[test]
     fn run_artifacts_have_the_report_sections_and_figures() {
         let mut m = test_support::synthetic_model(&test_support::benchmark_sized_specs()[0]);
@@ -1202,22 +1228,7 @@ mod tests {
             })
             .collect();
         m.metrics.insert("nrmse_1step".into(), 0.01);
-        let tmp = tempfile::tempdir().unwrap();
-        let cert = tmp.path().join("certificate.json");
-        std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
-        let json = read_json(&cert).unwrap();
-        write_run_artifacts(
-            tmp.path(),
-            &m,
-            None,
-            Some((&cert, &json)),
-            20,
-            &[],
-            None,
-            None,
-        )
-        .unwrap();
-        let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
+        let (tmp, md) = report_of(&m, 20, None);
         for needle in [
             "verdict: **unknown**",
             "## Training",
@@ -1250,24 +1261,7 @@ mod tests {
     fn the_study_fits_the_time_left() {
         let mut m = test_support::synthetic_model(&test_support::benchmark_sized_specs()[0]);
         m.system = frontend::spec::builtin("pendulum").unwrap().summary();
-        let report = |left: std::time::Duration| {
-            let tmp = tempfile::tempdir().unwrap();
-            let cert = tmp.path().join("certificate.json");
-            std::fs::write(&cert, r#"{"verdict": "unknown", "r": 0.1}"#).unwrap();
-            let json = read_json(&cert).unwrap();
-            write_run_artifacts(
-                tmp.path(),
-                &m,
-                None,
-                Some((&cert, &json)),
-                60,
-                &[],
-                None,
-                Some(left),
-            )
-            .unwrap();
-            std::fs::read_to_string(tmp.path().join("report.md")).unwrap()
-        };
+        let report = |left: std::time::Duration| report_of(&m, 60, Some(left)).1;
         let none_left = report(std::time::Duration::ZERO);
         assert!(
             none_left.contains("uses 25 of the 60 random initial states")

@@ -219,9 +219,26 @@ pub(super) fn certify_inner(
     cfg: &RoaConfig,
     progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
 ) -> RoaResult {
+    // both orders search with the same bound of W on the ball, found first
+    let start = Instant::now();
+    let Some(sublevel) = sublevel_bound(c, region, cfg) else {
+        let cause = cfg.budget.stop_cause().expect("stopped");
+        let reason = format!("stopped: {cause}, before the search");
+        return cancelled(
+            region,
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            f64::INFINITY,
+            0,
+            &reason,
+            start,
+        );
+    };
+    let worker = Worker::new(c, region, cfg, sublevel, start);
     match cfg.order {
-        SearchOrder::LowestW => certify_lowest_first(c, region, cfg, progress),
-        SearchOrder::LevelByLevel => certify_level_by_level(c, region, cfg, progress),
+        SearchOrder::LowestW => certify_lowest_first(&worker, cfg, progress, start),
+        SearchOrder::LevelByLevel => certify_level_by_level(&worker, cfg, progress, start),
     }
 }
 
@@ -366,28 +383,13 @@ fn split_side(p: &Processed, b: &[Interval], cfg: &RoaConfig) -> usize {
 /// The level-by-level search refines every box below the optimistic
 /// estimate `c_hi` instead, which in 3 and more states costs far more boxes.
 fn certify_lowest_first(
-    c: &ClosedLoopConditions,
-    region: &Region,
+    worker: &Worker,
     cfg: &RoaConfig,
     progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
+    start: Instant,
 ) -> RoaResult {
     use std::collections::BinaryHeap;
-    let start = Instant::now();
-    let Some(sublevel) = sublevel_bound(c, region, cfg) else {
-        let cause = cfg.budget.stop_cause().expect("stopped");
-        let reason = format!("stopped: {cause}, before the search");
-        return cancelled(
-            region,
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            f64::INFINITY,
-            0,
-            &reason,
-            start,
-        );
-    };
-    let worker = Worker::new(c, region, cfg, sublevel, start);
+    let region = worker.region;
     let mut leaves: Vec<ClLeaf> = Vec::new();
     let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
     let mut cands: Vec<Vec<f64>> = Vec::new();
@@ -470,7 +472,7 @@ fn certify_lowest_first(
         }
     }
     finish(
-        &worker,
+        worker,
         cfg,
         leaves,
         cexs,
@@ -485,27 +487,12 @@ fn certify_lowest_first(
 /// The level-by-level (breadth-first) search, the baseline of the
 /// lowest-W-first one (`RoaConfig::order`).
 fn certify_level_by_level(
-    c: &ClosedLoopConditions,
-    region: &Region,
+    worker: &Worker,
     cfg: &RoaConfig,
     progress: Option<&(dyn Fn(usize, usize, f64) + Sync)>,
+    start: Instant,
 ) -> RoaResult {
-    let start = Instant::now();
-    let Some(sublevel) = sublevel_bound(c, region, cfg) else {
-        let cause = cfg.budget.stop_cause().expect("stopped");
-        let reason = format!("stopped: {cause}, before the search");
-        return cancelled(
-            region,
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            f64::INFINITY,
-            0,
-            &reason,
-            start,
-        );
-    };
-    let worker = Worker::new(c, region, cfg, sublevel, start);
+    let region = worker.region;
     let mut leaves: Vec<ClLeaf> = Vec::new();
     let mut cexs: Vec<(ClCounterexample, f64)> = Vec::new();
     let mut cands: Vec<Vec<f64>> = Vec::new();
@@ -606,7 +593,7 @@ fn certify_level_by_level(
         level = next;
     }
     finish(
-        &worker,
+        worker,
         cfg,
         leaves,
         cexs,
