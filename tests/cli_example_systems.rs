@@ -133,5 +133,20 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
             checked.contains("closed-loop result             confirmed"),
             "{checked}"
         );
+        // every leaf the search left inside Omega_(c_r) unproved is one the
+        // checker confirmed below c_r,
+        // and each leaf is counted once, under its own status
+        let leaves = cert["closed_loop"]["leaves"]
+            .as_array()
+            .expect("closed-loop leaves");
+        for (status, label) in [
+            ("sublevel", "  confirmed W < c_r"),
+            ("proved", "  re-proved decreasing"),
+            ("bounding", "  confirmed W > c"),
+        ] {
+            let n = leaves.iter().filter(|l| l["status"] == status).count();
+            let line = format!("{label:<30} {n}\n");
+            assert!(checked.contains(&line), "{line:?} in\n{checked}");
+        }
     }
 }

@@ -230,6 +230,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("{:<30} {}", "closed-loop leaves", crep.leaves);
         println!("{:<30} {}", "  re-proved decreasing", crep.proved_ok);
         println!("{:<30} {}", "  confirmed W > c", crep.bounding_ok);
+        println!("{:<30} {}", "  confirmed W < c_r", crep.sublevel_ok);
         println!(
             "{:<30} {}",
             "  counterexamples confirmed", crep.counterexamples_ok

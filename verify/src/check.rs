@@ -460,6 +460,15 @@ pub struct ClosedLoopCheck {
     pub problems: Vec<String>,
 }
 
+impl ClosedLoopCheck {
+    /// Add one leaf's confirmed obligations to the totals.
+    fn add_counts(&mut self, leaf: &ClosedLoopCheck) {
+        self.proved_ok += leaf.proved_ok;
+        self.bounding_ok += leaf.bounding_ok;
+        self.sublevel_ok += leaf.sublevel_ok;
+    }
+}
+
 /// Re-check the closed-loop section of a certificate against the model and
 /// the plant: the leaves tile X; every proved leaf is re-proved (positivity,
 /// `Ẇ < 0` in the stated form, the lifted decrease for Lin–Sontag); every
@@ -535,21 +544,24 @@ pub fn check_closed_loop_with(
             }
             for (i, l) in cl.leaves.iter().enumerate() {
                 let b = to_box(&l.lo, &l.hi);
-                let before = rep.problems.len();
-                check_cl_leaf(&mut rep, cl, c, &region, &cond, i, l, &b);
-                if rep.problems.len() > before {
-                    if let Some(p) = proved {
-                        let mut again = ClosedLoopCheck::default();
-                        check_cl_leaf(&mut again, cl, c, &region, p, i, l, &b);
-                        if again.problems.is_empty() {
-                            rep.problems.truncate(before);
-                            rep.proved_ok += again.proved_ok;
-                            rep.bounding_ok += again.bounding_ok;
-                            rep.sublevel_ok += again.sublevel_ok;
-                            rep.artifact_only += 1;
-                        }
+                // each leaf into its own report, so that a leaf counts once,
+                // and only when all its obligations hold on one of the forms
+                let mut raw = ClosedLoopCheck::default();
+                check_cl_leaf(&mut raw, cl, c, &region, &cond, i, l, &b);
+                if raw.problems.is_empty() {
+                    rep.add_counts(&raw);
+                    continue;
+                }
+                if let Some(p) = proved {
+                    let mut again = ClosedLoopCheck::default();
+                    check_cl_leaf(&mut again, cl, c, &region, p, i, l, &b);
+                    if again.problems.is_empty() {
+                        rep.add_counts(&again);
+                        rep.artifact_only += 1;
+                        continue;
                     }
                 }
+                rep.problems.append(&mut raw.problems);
             }
         }
         VerdictKind::Counterexample => {

@@ -227,6 +227,14 @@ fn checker_confirms_and_rejects_tampering() {
     let ok = check_closed_loop(&cert, &m, &p);
     assert!(ok.confirmed, "{:?}", ok.problems);
     assert!(ok.proved_ok > 0 && ok.bounding_ok > 0);
+    // each leaf is counted once, under its own status
+    let count = |f: fn(&verify::closed_loop::ClLeafStatus) -> bool| {
+        cert.leaves.iter().filter(|l| f(&l.status)).count()
+    };
+    use verify::closed_loop::ClLeafStatus as S;
+    assert_eq!(ok.proved_ok, count(|s| matches!(s, S::Proved(_))));
+    assert_eq!(ok.bounding_ok, count(|s| matches!(s, S::Bounding { .. })));
+    assert_eq!(ok.sublevel_ok, count(|s| matches!(s, S::Sublevel)));
 
     // a level beyond the true basin
     let mut high = cert.clone();
