@@ -1,0 +1,354 @@
+//! The closed-loop studies of the run report: runs of the true plant under
+//! the deployed controller from random starts, their summaries against the
+//! certified level, the sampled-data check and the closed-loop figures.
+
+use std::path::{Path, PathBuf};
+
+use frontend::closed_loop::{
+    simulate, simulate_summaries, Controller, Run, RunSummary, Summary, SUMMARY_LANES,
+};
+use frontend::sim::Plant;
+use symbolic::model::Model;
+
+use super::STOPPED_REPORT_SAMPLES;
+
+/// The random starts of the closed-loop study that fit in `left` seconds at
+/// `per_start` seconds each (the rate of a pilot of the first
+/// [`STOPPED_REPORT_SAMPLES`] starts): at most `requested`, at least
+/// [`STOPPED_REPORT_SAMPLES`] (or `requested`, if fewer).
+pub fn starts_that_fit(requested: usize, per_start: f64, left: f64) -> usize {
+    let fit = if per_start > 0.0 {
+        (left.max(0.0) / per_start).floor().min(usize::MAX as f64) as usize
+    } else {
+        usize::MAX
+    };
+    requested.min(fit.max(STOPPED_REPORT_SAMPLES))
+}
+
+/// What a closed-loop study produced.
+pub struct Study {
+    /// The runs.
+    pub runs: Vec<Run>,
+    /// Their summary.
+    pub summary: Summary,
+}
+
+/// Run the closed loop from each initial state.
+pub fn study(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+) -> Study {
+    // one run per start, in parallel, collected in order (same runs whatever the threads)
+    use rayon::prelude::*;
+    let runs: Vec<Run> = x0s
+        .par_iter()
+        .map(|x0| simulate(plant, ctrl, x0, steps, dt, r_goal))
+        .collect();
+    let summary = Summary::of(&runs, dt, steps, r_goal);
+    Study { runs, summary }
+}
+
+/// What a closed-loop study without trajectories produced.
+pub struct SummaryStudy {
+    /// One summary per start.
+    pub runs: Vec<RunSummary>,
+    /// Their summary.
+    pub summary: Summary,
+}
+
+/// Run the closed loop from each initial state keeping only each run's
+/// summary (`level = Some((c, c_r))`: W tracked against Ω_c): batches of
+/// [`SUMMARY_LANES`] starts through the batched tapes, the batches in
+/// parallel, collected in order (the same summaries as [`study`]'s runs,
+/// whatever the threads).
+pub fn study_summaries(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+    level: Option<(f64, f64)>,
+) -> SummaryStudy {
+    use rayon::prelude::*;
+    let runs: Vec<RunSummary> = x0s
+        .par_chunks(SUMMARY_LANES)
+        .flat_map_iter(|c| simulate_summaries(plant, ctrl, c, steps, dt, r_goal, level))
+        .collect();
+    let summary = Summary::of_summaries(&runs, dt, steps, r_goal);
+    SummaryStudy { runs, summary }
+}
+
+/// Draw the closed-loop figures of `runs` into `dir` (`closed_loop_states`,
+/// `closed_loop_inputs`, and `phase_portrait` for n = 2, or for n > 2 the
+/// 2-D slices through the origin `slice_A_B` of at most [`MAX_SLICES`] pairs
+/// of states), with `failures` marked; returns the PNG paths.
+#[allow(clippy::too_many_arguments)]
+pub fn closed_loop_figures(
+    dir: &Path,
+    model: &Model,
+    ctrl: &Controller,
+    runs: &[Run],
+    r_goal: f64,
+    law: &str,
+    roa_level: Option<f64>,
+    failures: &[Vec<f64>],
+) -> anyhow::Result<Vec<PathBuf>> {
+    let sys = &model.system;
+    let mut pngs = Vec::new();
+    let title = format!("{}: closed loop under the {law} controller", sys.name);
+    pngs.push(
+        crate::plots::states_over_time(&dir.join("closed_loop_states"), &title, &sys.states, runs)?
+            [0]
+        .clone(),
+    );
+    pngs.push(
+        crate::plots::inputs_over_time(&dir.join("closed_loop_inputs"), &title, &sys.inputs, runs)?
+            [0]
+        .clone(),
+    );
+    if sys.states.len() == 2 {
+        let v = |x: &[f64]| ctrl.eval(x).1;
+        pngs.push(
+            crate::plots::phase_portrait(
+                &dir.join("phase_portrait"),
+                &format!("{}: phase portrait and level sets of V", sys.name),
+                &sys.states,
+                &sys.x_lb,
+                &sys.x_ub,
+                r_goal,
+                runs,
+                &v,
+                roa_level,
+                failures,
+            )?[0]
+                .clone(),
+        );
+    } else if sys.states.len() > 2 {
+        // 2-D slices through the origin (the other states 0): level sets of
+        // W and Ω_c's boundary in the slice, trajectories and
+        // counterexamples projected onto the plane
+        let n = sys.states.len();
+        let pairs: Vec<(usize, usize)> = (0..n)
+            .flat_map(|i| ((i + 1)..n).map(move |j| (i, j)))
+            .take(MAX_SLICES)
+            .collect();
+        for (i, j) in pairs {
+            let v = |p: &[f64]| {
+                let mut x = vec![0.0; n];
+                x[i] = p[0];
+                x[j] = p[1];
+                ctrl.eval(&x).1
+            };
+            let projected: Vec<Run> = runs
+                .iter()
+                .map(|r| Run {
+                    x: r.x.iter().map(|x| vec![x[i], x[j]]).collect(),
+                    ..r.clone()
+                })
+                .collect();
+            let marks: Vec<Vec<f64>> = failures
+                .iter()
+                .filter(|x| x.len() == n)
+                .map(|x| vec![x[i], x[j]])
+                .collect();
+            let names = [sys.states[i].clone(), sys.states[j].clone()];
+            pngs.push(
+                crate::plots::phase_portrait(
+                    &dir.join(format!("slice_{}_{}", names[0], names[1])),
+                    &format!(
+                        "{}: slice {}-{} through 0 (other states 0; runs and counterexamples projected)",
+                        sys.name, names[0], names[1]
+                    ),
+                    &names,
+                    &[sys.x_lb[i], sys.x_lb[j]],
+                    &[sys.x_ub[i], sys.x_ub[j]],
+                    r_goal,
+                    &projected,
+                    &v,
+                    roa_level,
+                    &marks,
+                )?[0]
+                    .clone(),
+            );
+        }
+    }
+    Ok(pngs)
+}
+
+/// At most this many 2-D slices (pairs of states) for n > 2.
+pub const MAX_SLICES: usize = 6;
+
+/// How the sampled closed-loop runs that start inside Ω_c behave.
+pub struct RoaStudy {
+    /// Runs starting with `W(x0) ≤ c`.
+    pub inside: usize,
+    /// Of those, runs that settle in the goal ball.
+    pub converged: usize,
+    /// Of those, runs that reach `W ≤ c_r` and stay there to the horizon.
+    pub reached: usize,
+    /// Of those, runs that leave Ω_c (W > c at a sample; this would contradict the claim
+    /// for the continuous-time loop, so under ZOH it measures the sampled-data effect).
+    pub left: usize,
+}
+
+/// How much faster the hold of the report's sampled-data check is than T.
+pub const FINER_HOLD: usize = 10;
+
+/// At most this many starts go into the sampled-data check.
+pub const FINER_HOLD_MAX_STARTS: usize = 200;
+
+/// The sampled-data check: the starts inside Ω_c whose runs (under the hold at
+/// `dt`) left Ω_c or did not reach and stay in Ω_{c_r}, run again with the hold
+/// [`FINER_HOLD`]× faster over the same horizon (at most
+/// [`FINER_HOLD_MAX_STARTS`] of them, in order). `None` when there is no
+/// level or no such start. A start that behaves with the finer hold shows the
+/// misbehaviour was the hold's, which the continuous-time claim does not cover.
+#[allow(clippy::too_many_arguments)]
+pub fn finer_hold(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    runs: &[RunSummary],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+    level: Option<(f64, f64)>,
+) -> Option<(usize, RoaStudy)> {
+    level?;
+    let bad: Vec<Vec<f64>> = x0s
+        .iter()
+        .zip(runs)
+        .filter(|(_, r)| {
+            r.level
+                .is_some_and(|t| t.started_inside() && (r.diverged || t.left || !t.reached_goal()))
+        })
+        .map(|(x, _)| x.clone())
+        .take(FINER_HOLD_MAX_STARTS)
+        .collect();
+    if bad.is_empty() {
+        return None;
+    }
+    let k = FINER_HOLD;
+    let st = study_summaries(plant, ctrl, &bad, steps * k, dt / k as f64, r_goal, level);
+    Some((bad.len(), roa_study(&st.runs)))
+}
+
+/// Count the runs from inside Ω_c that converge and that do what the
+/// certificate claims (runs summarised with the level, [`study_summaries`];
+/// a run summarised without one counts nowhere).
+pub fn roa_study(runs: &[RunSummary]) -> RoaStudy {
+    let mut st = RoaStudy {
+        inside: 0,
+        converged: 0,
+        reached: 0,
+        left: 0,
+    };
+    for r in runs {
+        let Some(t) = r.level.filter(|t| t.started_inside()) else {
+            continue;
+        };
+        st.inside += 1;
+        if r.converged() {
+            st.converged += 1;
+        }
+        if r.diverged || t.left {
+            st.left += 1;
+        }
+        if !r.diverged && t.reached_goal() {
+            st.reached += 1;
+        }
+    }
+    st
+}
+
+/// The law's short name in figure titles and the report.
+pub fn law_short_name(law: symbolic::plant::ControlLaw) -> &'static str {
+    use symbolic::plant::ControlLaw;
+    match law {
+        ControlLaw::Sontag => "Sontag",
+        ControlLaw::LinSontag => "Lin–Sontag",
+        ControlLaw::PlantSontag => "plant Sontag",
+        ControlLaw::PlantLinSontag => "plant Lin–Sontag",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_starts_that_fit_the_time_left() {
+        use super::{starts_that_fit, STOPPED_REPORT_SAMPLES};
+        // 0.02 s per start: 1000 fit in 25 s, 500 in 10 s, the floor with none left
+        assert_eq!(starts_that_fit(1000, 0.02, 25.0), 1000);
+        assert_eq!(starts_that_fit(1000, 0.02, 10.0), 500);
+        assert_eq!(starts_that_fit(1000, 0.02, 0.0), STOPPED_REPORT_SAMPLES);
+        assert_eq!(starts_that_fit(1000, 0.02, -3.0), STOPPED_REPORT_SAMPLES);
+        assert_eq!(starts_that_fit(10, 0.02, 0.0), 10);
+        assert_eq!(starts_that_fit(1000, 0.0, 0.0), 1000);
+    }
+
+    use super::*;
+    use frontend::closed_loop::sample_states;
+
+    /// The sampled-data check re-runs exactly the starts inside Ω_c that
+    /// misbehaved (here: not yet in a tiny goal level after a short horizon),
+    /// with the hold 10× faster over the same horizon; checked against a
+    /// run-by-run re-simulation of an independently selected list.
+    #[test]
+    fn finer_hold_reruns_exactly_the_misbehaving_starts() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("verify/benches/fixtures/pendulum/model.json");
+        let (model, _) = koopcert_io::load_model(&path).unwrap();
+        let (spec, plant) = frontend::closed_loop::plant_of_model(&model).unwrap();
+        let ctrl =
+            Controller::for_law(&model, symbolic::plant::ControlLaw::PlantLinSontag).unwrap();
+        let x0s = sample_states(&spec.x_lb, &spec.x_ub, 24, 7);
+        let (steps, dt, r) = (60, spec.t, model.system.r);
+        let level = Some((1e6, 1e-4));
+        let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
+        let (k, st) = finer_hold(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, level)
+            .expect("some start is not in the goal level after 0.3 s");
+        let bad: Vec<Vec<f64>> = x0s
+            .iter()
+            .zip(&wide.runs)
+            .filter(|(_, run)| {
+                let t = run.level.unwrap();
+                t.started_inside() && (run.diverged || t.left || !t.reached_goal())
+            })
+            .map(|(x, _)| x.clone())
+            .collect();
+        assert!(
+            k > 0 && k == bad.len(),
+            "k = {k}, independent {}",
+            bad.len()
+        );
+        let mut reached = 0;
+        for x in &bad {
+            let run = simulate(
+                &plant,
+                &ctrl,
+                x,
+                steps * FINER_HOLD,
+                dt / FINER_HOLD as f64,
+                r,
+            );
+            assert_eq!(
+                run.x.len(),
+                steps * FINER_HOLD + 1,
+                "same horizon at the finer hold"
+            );
+            let sum = RunSummary::of_run(&run, level);
+            if !sum.diverged && sum.level.unwrap().reached_goal() {
+                reached += 1;
+            }
+        }
+        assert_eq!(st.inside, k);
+        assert_eq!(st.reached, reached);
+        // no level, no check
+        assert!(finer_hold(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, None).is_none());
+    }
+}
