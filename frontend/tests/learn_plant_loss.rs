@@ -129,7 +129,7 @@ fn plant_term_matches_finite_differences_of_w() {
         let k = per_point.len() as f64;
         let mean_p = per_point.iter().map(|(_, p)| p).sum::<f64>() / k;
         let reference = if relative {
-            let floor = frontend::learn::net::PLANT_REL_FLOOR * mean_p;
+            let floor = frontend::learn::loss::PLANT_REL_FLOOR * mean_p;
             per_point.iter().map(|(e, p)| e / (p + floor)).sum::<f64>() / k
         } else {
             per_point.iter().map(|(e, _)| e).sum::<f64>() / k / mean_p

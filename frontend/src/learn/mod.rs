@@ -97,6 +97,7 @@ mod adam;
 pub mod edmd;
 pub mod eval;
 pub mod fastmath;
+pub mod loss;
 mod metrics;
 pub mod net;
 mod options;
@@ -119,7 +120,8 @@ use crate::data::Dataset;
 use crate::sim::Plant;
 use crate::spec::{ClfKind, ClfOrigin, SystemSpec};
 use edmd::{EdmdError, EdmdFit};
-use net::{Batch, ClfNet, LiftedConsts, LossParams, LossTerms, Net, Nets};
+use loss::{Batch, LiftedConsts, LossParams, LossTerms};
+use net::{ClfNet, Net, Nets};
 
 /// Errors of the learner.
 #[derive(Debug, thiserror::Error)]
@@ -730,7 +732,7 @@ impl Trainer {
             alpha,
             ..self.opts.loss
         };
-        let (terms, g) = net::loss(&self.nets, &self.consts(), &lp, &batch, true);
+        let (terms, g) = loss::loss(&self.nets, &self.consts(), &lp, &batch, true);
         (terms, g.expect("requested").into_iter().flatten().collect())
     }
 
@@ -923,7 +925,7 @@ impl Trainer {
                     lyap_cursor += 1;
                 }
                 let batch = self.batch(&pi, &li);
-                let (terms, g) = net::loss(&self.nets, &consts, &self.opts.loss, &batch, true);
+                let (terms, g) = loss::loss(&self.nets, &consts, &self.opts.loss, &batch, true);
                 let g = g.expect("requested");
                 if !terms.total.is_finite() || g.iter().flatten().any(|v| !v.is_finite()) {
                     return Err(LearnError::Diverged {

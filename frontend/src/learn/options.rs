@@ -6,7 +6,7 @@ use symbolic::budget::StopCause;
 use super::edmd::EdmdFit;
 use symbolic::nn::Activation;
 
-use super::net::{LossParams, LossTerms};
+use super::loss::{LossParams, LossTerms};
 use crate::spec::SystemSpec;
 
 /// Input gain ε of the near-identity encoder initialisation (see
