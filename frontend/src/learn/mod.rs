@@ -96,11 +96,14 @@
 mod adam;
 pub mod edmd;
 pub mod eval;
+mod export;
 pub mod fastmath;
 pub mod loss;
 mod metrics;
 pub mod net;
 mod options;
+mod origin;
+mod points;
 pub mod riccati;
 
 use adam::Adam;
@@ -118,9 +121,9 @@ use symbolic::nn::{Activation, Clf, LiftedModel};
 
 use crate::data::Dataset;
 use crate::sim::Plant;
-use crate::spec::{ClfKind, ClfOrigin, SystemSpec};
+use crate::spec::{ClfKind, SystemSpec};
 use edmd::{EdmdError, EdmdFit};
-use loss::{Batch, LiftedConsts, LossParams, LossTerms};
+use loss::{LiftedConsts, LossParams, LossTerms};
 use net::{ClfNet, Net, Nets};
 
 /// Errors of the learner.
@@ -434,53 +437,6 @@ impl Trainer {
         Ok(t)
     }
 
-    /// The plant's tangent vectors at the scaled state `xs = s ⊙ x`, in
-    /// scaled coordinates: `[s ⊙ f(x), s ⊙ g_1(x), …]`, with `f = deriv(x, 0)`
-    /// and `g_i = deriv(x, e_i) − f` (the plant is input-affine).
-    fn plant_tangents(plant: &Plant, scale: &[f64], xs: &[f64]) -> Vec<Vec<f64>> {
-        let m = plant.m();
-        let x: Vec<f64> = xs.iter().zip(scale).map(|(v, s)| v / s).collect();
-        let f = plant.deriv(&x, &vec![0.0; m]);
-        let mut out = Vec::with_capacity(m + 1);
-        out.push(f.iter().zip(scale).map(|(v, s)| v * s).collect());
-        for i in 0..m {
-            let mut ei = vec![0.0; m];
-            ei[i] = 1.0;
-            let col = plant.deriv(&x, &ei);
-            out.push(
-                col.iter()
-                    .zip(&f)
-                    .zip(scale)
-                    .map(|((c, f), s)| (c - f) * s)
-                    .collect(),
-            );
-        }
-        out
-    }
-
-    /// Bring the plant tangents of the Lyapunov points up to date when
-    /// L_plant is on (they are constants per point, computed once).
-    fn fill_plant_tangents(&mut self) -> Result<(), LearnError> {
-        if !self.needs_plant_tangents() {
-            return Ok(());
-        }
-        let Some(plant) = &self.plant else {
-            return Err(LearnError::PlantLoss(
-                "L_plant and L_lyap on the plant need the plant's f and g, which the spec does not give".into(),
-            ));
-        };
-        for x in &self.lyap[self.lyap_plant.len()..] {
-            self.lyap_plant
-                .push(Self::plant_tangents(plant, &self.scale, x));
-        }
-        Ok(())
-    }
-
-    /// Whether a loss term reads the plant's tangents (L_plant, or L_lyap on the plant).
-    fn needs_plant_tangents(&self) -> bool {
-        self.opts.loss.alpha_plant > 0.0 || self.opts.loss.lyap_on_plant
-    }
-
     /// The points on ∂X used by L_level (scaled states `s ⊙ x`).
     pub fn level_points(&self) -> &[Vec<f64>] {
         &self.level
@@ -506,112 +462,9 @@ impl Trainer {
         self.pairs_x.len()
     }
 
-    /// Add states (original coordinates, e.g. the verifier's counterexamples)
-    /// to the Lyapunov sample set; the next [`Trainer::train`] uses them.
-    pub fn add_lyapunov_points(&mut self, points: &[Vec<f64>]) {
-        for p in points {
-            if p.len() == self.n {
-                self.lyap
-                    .push(p.iter().zip(&self.scale).map(|(a, s)| a * s).collect());
-            }
-        }
-    }
-
-    /// Add trajectories (e.g. closed-loop runs of the plant from CEGIS
-    /// counterexamples) to the pairs of L_dyn and EDMD, so that the next
-    /// fits see the states the controller visits. Pair weights are recomputed
-    /// over all pairs when `dyn_weight = "relative"`.
-    pub fn add_trajectories(&mut self, data: &Dataset) {
-        if data.n != self.n || data.m != self.m {
-            return;
-        }
-        let sc =
-            |x: &[f64], s: &[f64]| -> Vec<f64> { x.iter().zip(s).map(|(a, b)| a * b).collect() };
-        for tr in &data.trajectories {
-            let steps = tr.inputs.len().min(tr.states.len().saturating_sub(1));
-            let first = self.pairs_x.len();
-            for k in 0..steps {
-                if tr.states[k]
-                    .iter()
-                    .chain(&tr.states[k + 1])
-                    .any(|v| !v.is_finite())
-                {
-                    break;
-                }
-                self.pairs_x.push(sc(&tr.states[k], &self.scale));
-                self.pairs_u.push(tr.inputs[k].clone());
-                self.pairs_xn.push(sc(&tr.states[k + 1], &self.scale));
-                self.pairs_next.push(None);
-            }
-            let last = self.pairs_x.len();
-            for i in first..last.saturating_sub(1) {
-                self.pairs_next[i] = Some(i + 1);
-            }
-        }
-        if !self.pairs_w.is_empty() {
-            let n = self.n as f64;
-            let d2 = self.scale.iter().map(|s| (self.r * s).powi(2)).sum::<f64>() / n;
-            let raw: Vec<f64> = self
-                .pairs_x
-                .iter()
-                .map(|x| 1.0 / (x.iter().map(|v| v * v).sum::<f64>() + d2.max(1e-12)))
-                .collect();
-            let mean = raw.iter().sum::<f64>() / raw.len() as f64;
-            self.pairs_w = raw.iter().map(|w| w / mean).collect();
-        }
-    }
-
     /// The latest EDMD fit.
     pub fn edmd(&self) -> &EdmdFit {
         self.fit.as_ref().expect("EDMD is fitted at construction")
-    }
-
-    /// The plant's linearisation for the Riccati origin term, if the spec asks for it.
-    fn origin_plant(
-        spec: &SystemSpec,
-    ) -> Result<Option<symbolic::plant::Linearisation>, LearnError> {
-        if spec.network.clf_origin != ClfOrigin::Riccati {
-            return Ok(None);
-        }
-        if spec.network.clf_kind != ClfKind::Quadratic {
-            return Err(LearnError::RiccatiSetup(
-                "needs network.clf = \"quadratic\"".into(),
-            ));
-        }
-        let plant = spec
-            .require_plant("the Riccati origin term")
-            .map_err(|e| LearnError::RiccatiSetup(format!("{e}; set clf_origin = \"free\"")))?;
-        Ok(Some(plant.linearisation()))
-    }
-
-    /// Recompute the CLF's Riccati origin term for the current encoder:
-    /// `P` of the scaled linearisation `Ã = S A S⁻¹`, `B̃ = S B`, carried
-    /// through `J = E′(0)` (z = E(x̃) − E(0), x̃ = S x).
-    fn refresh_origin_term(&mut self) -> Result<(), LearnError> {
-        let Some(lin) = &self.origin_plant else {
-            return Ok(());
-        };
-        let n = self.n;
-        let a = nalgebra::DMatrix::from_fn(n, n, |r, c| lin.a[r][c]);
-        let b = nalgebra::DMatrix::from_fn(n, self.m, |r, c| lin.b[r][c]);
-        let s = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(self.scale.clone()));
-        let s_inv = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
-            n,
-            self.scale.iter().map(|v| 1.0 / v),
-        ));
-        let a_s = &s * a * &s_inv;
-        let b_s = &s * b;
-        let p = riccati::bryson_care(&a_s, &b_s, self.opts.loss.u_bar)?;
-        let units: Vec<Vec<f64>> = (0..n)
-            .map(|i| (0..n).map(|k| f64::from(u8::from(i == k))).collect())
-            .collect();
-        let (_, cols) = eval::mlp_jvp(&self.nets.enc.to_mlp(None), &vec![0.0; n], &units);
-        let nz = self.lifted_dim;
-        let j = nalgebra::DMatrix::from_fn(nz, n, |r, c| cols[c][r]);
-        if let ClfNet::Quadratic { gamma, origin, .. } = &mut self.nets.clf {
-            *origin = Some(riccati::origin_term(&j, &p, *gamma)?);
-        }
-        Ok(())
     }
 
     /// Refit K_d, B_i by EDMD on all training pairs with the current encoder
@@ -734,69 +587,6 @@ impl Trainer {
         };
         let (terms, g) = loss::loss(&self.nets, &self.consts(), &lp, &batch, true);
         (terms, g.expect("requested").into_iter().flatten().collect())
-    }
-
-    /// The S − 1 pairs after pair `i` in its trajectory, if all exist.
-    fn window(&self, i: usize) -> Option<Vec<usize>> {
-        let mut out = Vec::with_capacity(self.opts.dyn_steps.saturating_sub(1));
-        let mut cur = i;
-        for _ in 1..self.opts.dyn_steps.max(1) {
-            cur = self.pairs_next[cur]?;
-            out.push(cur);
-        }
-        Some(out)
-    }
-
-    /// Pairs that start a full S-step window (all pairs when S = 1).
-    pub fn window_starts(&self) -> Vec<usize> {
-        (0..self.pairs_x.len())
-            .filter(|&i| self.window(i).is_some())
-            .collect()
-    }
-
-    /// The minibatch of the given pairs (those without a full S-step window
-    /// are skipped) and Lyapunov points.
-    fn batch(&self, pairs: &[usize], lyap: &[usize]) -> Batch {
-        let rows: Vec<(usize, Vec<usize>)> = pairs
-            .iter()
-            .filter_map(|&i| self.window(i).map(|w| (i, w)))
-            .collect();
-        let steps = self.opts.dyn_steps.max(1);
-        Batch {
-            x: rows.iter().map(|(i, _)| self.pairs_x[*i].clone()).collect(),
-            u: rows.iter().map(|(i, _)| self.pairs_u[*i].clone()).collect(),
-            x_next: rows
-                .iter()
-                .map(|(i, _)| self.pairs_xn[*i].clone())
-                .collect(),
-            w: rows
-                .iter()
-                .map(|(i, _)| self.pairs_w.get(*i).copied().unwrap_or(1.0))
-                .collect(),
-            later: (0..steps - 1)
-                .map(|j| {
-                    (
-                        rows.iter()
-                            .map(|(_, w)| self.pairs_u[w[j]].clone())
-                            .collect(),
-                        rows.iter()
-                            .map(|(_, w)| self.pairs_xn[w[j]].clone())
-                            .collect(),
-                    )
-                })
-                .collect(),
-            lyap: lyap.iter().map(|&i| self.lyap[i].clone()).collect(),
-            level: if self.opts.loss.alpha_level > 0.0 {
-                self.level.clone()
-            } else {
-                Vec::new()
-            },
-            plant: if self.needs_plant_tangents() && self.lyap_plant.len() == self.lyap.len() {
-                lyap.iter().map(|&i| self.lyap_plant[i].clone()).collect()
-            } else {
-                Vec::new()
-            },
-        }
     }
 
     fn adam_step(&mut self, grads: &[Vec<f64>]) {
@@ -992,67 +782,6 @@ impl Trainer {
             last,
             edmd,
         })
-    }
-
-    fn export_clf(&self) -> Clf {
-        match &self.nets.clf {
-            ClfNet::Quadratic {
-                gamma,
-                n_w,
-                net,
-                origin,
-            } => Clf::Quadratic {
-                origin: origin.clone(),
-                gamma: *gamma,
-                n_w: *n_w,
-                net: net.to_mlp(None),
-            },
-            ClfNet::Mlp { net } => Clf::Mlp {
-                net: net.to_mlp(None),
-            },
-        }
-    }
-
-    /// The trained model as `model.json` contents (metrics: EDMD figures only;
-    /// see [`evaluate`] for the prediction and CLF metrics).
-    pub fn model_file(&self) -> Model {
-        let fit = self.edmd();
-        let inv: Vec<f64> = self.scale.iter().map(|s| 1.0 / s).collect();
-        let mut metrics = BTreeMap::new();
-        metrics.insert("edmd_rank".to_string(), fit.rank as f64);
-        metrics.insert("edmd_rows".to_string(), fit.rows as f64);
-        metrics.insert(
-            "edmd_condition".to_string(),
-            if fit.condition.is_finite() {
-                fit.condition
-            } else {
-                f64::MAX
-            },
-        );
-        metrics.insert("edmd_residual".to_string(), fit.residual);
-        metrics.insert("edmd_relative_residual".to_string(), fit.relative_residual);
-        metrics.insert("lifted_dim".to_string(), self.lifted_dim as f64);
-        metrics.insert("epochs".to_string(), self.epoch as f64);
-        metrics.insert("excluded_radius".to_string(), self.r);
-        metrics.insert("inputs".to_string(), self.m as f64);
-        Model {
-            system: self.summary.clone(),
-            encoder: symbolic::nn::Encoder {
-                net: self.nets.enc.to_mlp(None),
-                input_scale: self.scale.clone(),
-            },
-            decoder: self.nets.dec.to_mlp(Some(&inv)),
-            clf: self.export_clf(),
-            lifted: LiftedModel {
-                k_d: fit.k_d.clone(),
-                b: fit.b.clone(),
-                c: fit.c.clone(),
-                t: self.summary.t,
-            },
-            seed: self.opts.seed,
-            metrics,
-            history: self.history.clone(),
-        }
     }
 }
 

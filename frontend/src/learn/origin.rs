@@ -1,0 +1,106 @@
+//! The plant's side of the trainer: the plant's tangents at the Lyapunov
+//! points (read by L_plant and by L_lyap on the plant) and the CLF's Riccati
+//! origin term from the plant's linearisation.
+
+use crate::sim::Plant;
+use crate::spec::{ClfKind, ClfOrigin, SystemSpec};
+
+use super::net::ClfNet;
+use super::{eval, riccati, LearnError, Trainer};
+
+impl Trainer {
+    /// The plant's tangent vectors at the scaled state `xs = s ⊙ x`, in
+    /// scaled coordinates: `[s ⊙ f(x), s ⊙ g_1(x), …]`, with `f = deriv(x, 0)`
+    /// and `g_i = deriv(x, e_i) − f` (the plant is input-affine).
+    pub(super) fn plant_tangents(plant: &Plant, scale: &[f64], xs: &[f64]) -> Vec<Vec<f64>> {
+        let m = plant.m();
+        let x: Vec<f64> = xs.iter().zip(scale).map(|(v, s)| v / s).collect();
+        let f = plant.deriv(&x, &vec![0.0; m]);
+        let mut out = Vec::with_capacity(m + 1);
+        out.push(f.iter().zip(scale).map(|(v, s)| v * s).collect());
+        for i in 0..m {
+            let mut ei = vec![0.0; m];
+            ei[i] = 1.0;
+            let col = plant.deriv(&x, &ei);
+            out.push(
+                col.iter()
+                    .zip(&f)
+                    .zip(scale)
+                    .map(|((c, f), s)| (c - f) * s)
+                    .collect(),
+            );
+        }
+        out
+    }
+
+    /// Bring the plant tangents of the Lyapunov points up to date when
+    /// L_plant is on (they are constants per point, computed once).
+    pub(super) fn fill_plant_tangents(&mut self) -> Result<(), LearnError> {
+        if !self.needs_plant_tangents() {
+            return Ok(());
+        }
+        let Some(plant) = &self.plant else {
+            return Err(LearnError::PlantLoss(
+                "L_plant and L_lyap on the plant need the plant's f and g, which the spec does not give".into(),
+            ));
+        };
+        for x in &self.lyap[self.lyap_plant.len()..] {
+            self.lyap_plant
+                .push(Self::plant_tangents(plant, &self.scale, x));
+        }
+        Ok(())
+    }
+
+    /// Whether a loss term reads the plant's tangents (L_plant, or L_lyap on the plant).
+    pub(super) fn needs_plant_tangents(&self) -> bool {
+        self.opts.loss.alpha_plant > 0.0 || self.opts.loss.lyap_on_plant
+    }
+
+    /// The plant's linearisation for the Riccati origin term, if the spec asks for it.
+    pub(super) fn origin_plant(
+        spec: &SystemSpec,
+    ) -> Result<Option<symbolic::plant::Linearisation>, LearnError> {
+        if spec.network.clf_origin != ClfOrigin::Riccati {
+            return Ok(None);
+        }
+        if spec.network.clf_kind != ClfKind::Quadratic {
+            return Err(LearnError::RiccatiSetup(
+                "needs network.clf = \"quadratic\"".into(),
+            ));
+        }
+        let plant = spec
+            .require_plant("the Riccati origin term")
+            .map_err(|e| LearnError::RiccatiSetup(format!("{e}; set clf_origin = \"free\"")))?;
+        Ok(Some(plant.linearisation()))
+    }
+
+    /// Recompute the CLF's Riccati origin term for the current encoder:
+    /// `P` of the scaled linearisation `Ã = S A S⁻¹`, `B̃ = S B`, carried
+    /// through `J = E′(0)` (z = E(x̃) − E(0), x̃ = S x).
+    pub(super) fn refresh_origin_term(&mut self) -> Result<(), LearnError> {
+        let Some(lin) = &self.origin_plant else {
+            return Ok(());
+        };
+        let n = self.n;
+        let a = nalgebra::DMatrix::from_fn(n, n, |r, c| lin.a[r][c]);
+        let b = nalgebra::DMatrix::from_fn(n, self.m, |r, c| lin.b[r][c]);
+        let s = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(self.scale.clone()));
+        let s_inv = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+            n,
+            self.scale.iter().map(|v| 1.0 / v),
+        ));
+        let a_s = &s * a * &s_inv;
+        let b_s = &s * b;
+        let p = riccati::bryson_care(&a_s, &b_s, self.opts.loss.u_bar)?;
+        let units: Vec<Vec<f64>> = (0..n)
+            .map(|i| (0..n).map(|k| f64::from(u8::from(i == k))).collect())
+            .collect();
+        let (_, cols) = eval::mlp_jvp(&self.nets.enc.to_mlp(None), &vec![0.0; n], &units);
+        let nz = self.lifted_dim;
+        let j = nalgebra::DMatrix::from_fn(nz, n, |r, c| cols[c][r]);
+        if let ClfNet::Quadratic { gamma, origin, .. } = &mut self.nets.clf {
+            *origin = Some(riccati::origin_term(&j, &p, *gamma)?);
+        }
+        Ok(())
+    }
+}
