@@ -40,8 +40,7 @@
 //! a stopped run exits [`EXIT_TIME_LIMIT`] (4) or [`EXIT_INTERRUPTED`] (130)
 //! whatever the verdict, after writing every output.
 
-use std::cell::{Cell, RefCell};
-use std::collections::BTreeMap;
+use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -54,13 +53,19 @@ use frontend::spec::{DataSource, SystemSpec};
 use symbolic::artifact::CompiledArtifact;
 use symbolic::budget::{format_duration, parse_duration, Budget, StopCause};
 use symbolic::model::Model;
-use symbolic::plant::{ControlLaw, PlantIr};
-use verify::cegis::{self, CegisConfig, Learner};
+use symbolic::plant::ControlLaw;
+use verify::cegis::{self, CegisConfig};
 use verify::certificate::{write_certificate_dir, StopRecord};
 use verify::closed_loop::{
     certify_roa, ClosedLoopCertificate, ClosedLoopConditions, RoaConfig, RoaResult,
 };
 use verify::{prove, Certificate, Conditions, ProofResult, ProverConfig, Region, VerdictKind};
+
+mod artifact_cache;
+mod learner;
+
+use artifact_cache::ArtifactCache;
+use learner::TrainerLearner;
 
 /// Arguments.
 #[derive(clap::Args)]
@@ -130,133 +135,6 @@ pub const EXIT_TIME_LIMIT: i32 = 4;
 /// 128 + SIGINT, as shells report an interrupted command).
 pub const EXIT_INTERRUPTED: i32 = 130;
 
-/// The frontend trainer as a CEGIS learner.
-struct TrainerLearner {
-    trainer: Trainer,
-    /// Training calls made so far.
-    calls: usize,
-    /// The plant and the spec (closed-loop runs from counterexamples), when known.
-    plant: Option<(frontend::sim::Plant, SystemSpec)>,
-    /// Seed of the exploration noise of those runs.
-    seed: u64,
-    /// The deployed law, which drives those runs.
-    law: ControlLaw,
-    /// The run's budget: training stops between epochs once it has.
-    budget: Budget,
-    /// The progress bars.
-    progress: crate::progress::RunProgress,
-    /// Wall-clock seconds spent training, and running the plant from
-    /// closed-loop counterexamples.
-    seconds: (f64, f64),
-}
-
-/// Steps of a closed-loop run from a counterexample added to the data.
-const CEX_RUN_STEPS: usize = 100;
-/// Exploration noise of those runs, as a fraction of U's half-width.
-const CEX_RUN_NOISE: f64 = 0.2;
-
-impl Learner for TrainerLearner {
-    fn train(&mut self, epochs: usize) -> Result<BTreeMap<String, f64>, String> {
-        if self.calls == 1 {
-            // CEGIS rounds fine-tune: they continue at the first call's final
-            // learning rate instead of restarting the decay at the full rate,
-            // which would re-train (and move) the converged lifted model.
-            let o = self.trainer.options_mut();
-            o.learning_rate *= o.lr_final;
-            o.lr_final = 1.0;
-        }
-        let label = if self.calls == 0 {
-            "first training".to_string()
-        } else {
-            format!("round {} train", self.calls)
-        };
-        self.calls += 1;
-        let t = Instant::now();
-        let bar = self.progress.training(epochs, &label);
-        let rep = self
-            .trainer
-            .train_within(
-                epochs,
-                &mut |rec| {
-                    if let Some(l) = rec.losses.get("total") {
-                        bar.set_message(format!("L {l:.3e}"));
-                    }
-                    bar.inc(1);
-                    self.progress.refresh();
-                },
-                &self.budget,
-            )
-            .map_err(|e| e.to_string())?;
-        bar.finish_and_clear();
-        self.seconds.0 += t.elapsed().as_secs_f64();
-        let mut l = BTreeMap::new();
-        l.insert("L".to_string(), rep.last.total);
-        l.insert("dyn".to_string(), rep.last.dyn_);
-        l.insert("lyap".to_string(), rep.last.lyap);
-        l.insert("roa".to_string(), rep.last.roa);
-        l.insert("epochs".to_string(), rep.epochs as f64);
-        Ok(l)
-    }
-
-    fn add_points(&mut self, points: &[Vec<f64>]) {
-        self.trainer.add_lyapunov_points(points);
-    }
-
-    fn model(&self) -> Model {
-        self.trainer.model_file()
-    }
-
-    fn add_closed_loop_starts(&mut self, starts: &[Vec<f64>]) {
-        use rand::{RngExt, SeedableRng};
-        let Some((plant, spec)) = &self.plant else {
-            return;
-        };
-        let t = Instant::now();
-        let model = self.trainer.model_file();
-        // the deployed law drives the runs, so the data go where the shipped controller goes
-        let Ok(ctrl) = frontend::closed_loop::Controller::for_law(&model, self.law) else {
-            return;
-        };
-        self.seed = self.seed.wrapping_add(1);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
-        let mut data = Dataset {
-            n: spec.n(),
-            m: spec.m(),
-            trajectories: Vec::new(),
-        };
-        for x0 in starts {
-            let mut x = x0.clone();
-            let mut states = vec![x.clone()];
-            let mut inputs = Vec::new();
-            for _ in 0..CEX_RUN_STEPS {
-                let (mut u, _) = ctrl.eval(&x);
-                for (i, ui) in u.iter_mut().enumerate() {
-                    let half = 0.5 * (spec.u_ub[i] - spec.u_lb[i]);
-                    let e: f64 = rng.random_range(-1.0..=1.0);
-                    *ui = (*ui + CEX_RUN_NOISE * half * e).clamp(spec.u_lb[i], spec.u_ub[i]);
-                }
-                let xn = plant.step(&x, &u, spec.t);
-                let inside = xn
-                    .iter()
-                    .zip(spec.x_lb.iter().zip(&spec.x_ub))
-                    .all(|(v, (l, h))| v.is_finite() && *l <= *v && *v <= *h);
-                if !inside {
-                    break;
-                }
-                inputs.push(u);
-                states.push(xn.clone());
-                x = xn;
-            }
-            if !inputs.is_empty() {
-                data.trajectories
-                    .push(frontend::data::Trajectory { states, inputs });
-            }
-        }
-        self.trainer.add_trajectories(&data);
-        self.seconds.1 += t.elapsed().as_secs_f64();
-    }
-}
-
 /// Step 1: the data set's CSV copy in `out` (the data were read or
 /// generated by [`super::spec_and_data`]).
 fn step_data(ds: &Dataset, source: &DataSource, out: &Path) -> anyhow::Result<()> {
@@ -304,48 +182,6 @@ struct LoopOutcome {
     /// Wall-clock seconds of the loop's parts (training, searches, artifact
     /// builds), summed over the rounds.
     parts: Vec<(String, f64)>,
-}
-
-/// The compiled artifacts of the loop's rounds (the round's model with the
-/// plant and law), so a round builds its artifact once for both searches
-/// and the shipped round's is not built again after the loop.
-#[derive(Default)]
-struct ArtifactCache {
-    built: RefCell<Vec<(Model, Rc<CompiledArtifact>)>>,
-    /// Seconds spent building them.
-    seconds: Cell<f64>,
-}
-
-impl ArtifactCache {
-    /// Whether `a` and `b` give the same artifact (it reads only these parts).
-    fn same(a: &Model, b: &Model) -> bool {
-        a.encoder == b.encoder && a.clf == b.clf && a.lifted == b.lifted && a.system == b.system
-    }
-
-    /// The artifact of `m`, built once.
-    fn get(&self, m: &Model, plant: &PlantIr, law: ControlLaw) -> Rc<CompiledArtifact> {
-        if let Some(a) = self.find(m) {
-            return a;
-        }
-        let t = Instant::now();
-        let art = Rc::new(
-            CompiledArtifact::build(m, Some(plant), law)
-                .expect("the spec's plant fits its own model"),
-        );
-        self.seconds
-            .set(self.seconds.get() + t.elapsed().as_secs_f64());
-        self.built.borrow_mut().push((m.clone(), art.clone()));
-        art
-    }
-
-    /// The artifact of `m` if it was built.
-    fn find(&self, m: &Model) -> Option<Rc<CompiledArtifact>> {
-        self.built
-            .borrow()
-            .iter()
-            .find(|(k, _)| Self::same(k, m))
-            .map(|(_, a)| a.clone())
-    }
 }
 
 /// Why a data-only run has no closed-loop certificate (in the certificate,
