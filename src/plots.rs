@@ -426,7 +426,6 @@ pub fn phase_portrait(
 }
 
 /// Training curves: every loss term of the history on a log scale.
-#[allow(dead_code)]
 struct Curves {
     title: String,
     series: Vec<(String, Vec<(f64, f64)>)>,
@@ -500,7 +499,6 @@ impl Figure for Curves {
 const NOT_LOSSES: [&str; 2] = ["edmd_condition", "edmd_rank"];
 
 /// Training curves from a model's history (one line per loss term).
-#[allow(dead_code)] // used by report::write_run_artifacts
 pub fn training_curves(
     stem: &Path,
     title: &str,

@@ -443,7 +443,7 @@ pub fn write_run_artifacts(
     Ok((diagnosis.map(|d| d.1), parts))
 }
 
-#[allow(dead_code)]
+/// The last component of `p` (the figures sit beside report.md).
 fn file_name(p: &Path) -> String {
     p.file_name()
         .map(|s| s.to_string_lossy().into_owned())
