@@ -81,7 +81,18 @@ impl Graph {
                     let x = ta.expect("unary tangent");
                     self.neg(x)
                 }
-                op => {
+                // leaves have no arguments (skipped above)
+                Op::Const(_) | Op::Var(_) => unreachable!("a leaf has no tangent to push"),
+                op @ (Op::Mul
+                | Op::Div
+                | Op::Powi(_)
+                | Op::Sqrt
+                | Op::Abs
+                | Op::Tanh
+                | Op::Sin
+                | Op::Cos
+                | Op::Exp
+                | Op::Sign) => {
                     let parts = op.der(self, &id, &n.args[..ar]);
                     let mut terms = Vec::with_capacity(2);
                     if let Some(x) = ta {

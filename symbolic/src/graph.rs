@@ -304,7 +304,9 @@ impl Graph {
                 Op::Add | Op::Sub | Op::Mul | Op::Div => format!("{a} {} {b}", n.op.name()),
                 Op::Neg => format!("-{a}"),
                 Op::Powi(k) => format!("{a}^{k}"),
-                op => format!("{}({a})", op.name()),
+                op @ (Op::Sqrt | Op::Abs | Op::Tanh | Op::Sin | Op::Cos | Op::Exp | Op::Sign) => {
+                    format!("{}({a})", op.name())
+                }
             };
             let _ = writeln!(out, "t{} = {rhs}", id.0);
         }
