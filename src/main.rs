@@ -48,7 +48,32 @@ enum Command {
     BenchPipeline(cmd::bench_pipeline::Args),
 }
 
+/// Exit status of a process ended by SIGPIPE (128 + 13), what `head` and
+/// other readers of a pipe expect from a writer they stopped reading.
+const EXIT_BROKEN_PIPE: i32 = 141;
+
+/// `println!` panics when the reader of stdout has gone (`koopcert … | head`).
+/// That is not a crash: end quietly with the SIGPIPE status. Only std's
+/// message for a failed write to stdout is matched, so any other panic, a
+/// solver pipe's included, still reports itself.
+fn quiet_on_closed_stdout() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(EXIT_BROKEN_PIPE);
+        }
+        default(info);
+    }));
+}
+
 fn main() {
+    quiet_on_closed_stdout();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Systems(a) => cmd::systems::run(a),

@@ -227,3 +227,27 @@ fn simulate_open_loop_zero_and_random() {
     assert_eq!(stderr(&o).lines().count(), 1);
     assert!(stderr(&o).contains("--x0 has 2 values"), "{}", stderr(&o));
 }
+
+/// A reader that stops reading (`koopcert … | head -1`) ends the command
+/// quietly with the SIGPIPE status, not with a panic and a backtrace.
+#[test]
+fn a_closed_stdout_ends_quietly() {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_koopcert"))
+        .args(["check-spec", "cartpole"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn koopcert");
+    // close the read end before the command writes
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    // a write raced ahead of the close may have succeeded: then it exits 0
+    assert!(
+        matches!(out.status.code(), Some(141) | Some(0)),
+        "{:?}\n{stderr}",
+        out.status
+    );
+}
