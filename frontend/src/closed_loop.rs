@@ -350,7 +350,8 @@ pub const SUMMARY_LANES: usize = 32;
 /// batched tapes ([`ControllerTapes::control_lanes`], [`Plant::step_lanes`]):
 /// the same f64 operations per run as [`simulate`], so the summaries are
 /// exactly those of the simulated runs (tested), without storing or
-/// allocating per step.
+/// allocating per step. The batches run in parallel and are collected in
+/// order, so the summaries do not depend on the thread count.
 pub fn simulate_summaries(
     plant: &Plant,
     ctrl: &Controller,
@@ -360,8 +361,9 @@ pub fn simulate_summaries(
     r_goal: f64,
     level: Option<(f64, f64)>,
 ) -> Vec<RunSummary> {
-    x0s.chunks(SUMMARY_LANES)
-        .flat_map(|c| simulate_lanes(plant, ctrl, c, steps, dt, r_goal, level))
+    use rayon::prelude::*;
+    x0s.par_chunks(SUMMARY_LANES)
+        .flat_map_iter(|c| simulate_lanes(plant, ctrl, c, steps, dt, r_goal, level))
         .collect()
 }
 

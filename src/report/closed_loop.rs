@@ -4,9 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use frontend::closed_loop::{
-    simulate, simulate_summaries, Controller, Run, RunSummary, Summary, SUMMARY_LANES,
-};
+use frontend::closed_loop::{simulate, simulate_summaries, Controller, Run, RunSummary, Summary};
 use frontend::sim::Plant;
 use symbolic::model::Model;
 
@@ -61,10 +59,9 @@ pub struct SummaryStudy {
 }
 
 /// Run the closed loop from each initial state keeping only each run's
-/// summary (`level = Some((c, c_r))`: W tracked against Ω_c): batches of
-/// [`SUMMARY_LANES`] starts through the batched tapes, the batches in
-/// parallel, collected in order (the same summaries as [`study`]'s runs,
-/// whatever the threads).
+/// summary (`level = Some((c, c_r))`: W tracked against Ω_c), through
+/// [`simulate_summaries`]' batched tapes (the same summaries as [`study`]'s
+/// runs, whatever the threads).
 pub fn study_summaries(
     plant: &Plant,
     ctrl: &Controller,
@@ -74,11 +71,7 @@ pub fn study_summaries(
     r_goal: f64,
     level: Option<(f64, f64)>,
 ) -> SummaryStudy {
-    use rayon::prelude::*;
-    let runs: Vec<RunSummary> = x0s
-        .par_chunks(SUMMARY_LANES)
-        .flat_map_iter(|c| simulate_summaries(plant, ctrl, c, steps, dt, r_goal, level))
-        .collect();
+    let runs = simulate_summaries(plant, ctrl, x0s, steps, dt, r_goal, level);
     let summary = Summary::of_summaries(&runs, dt, steps, r_goal);
     SummaryStudy { runs, summary }
 }
