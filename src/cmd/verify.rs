@@ -122,8 +122,17 @@ pub fn print_summary(res: &ProofResult) {
 pub fn roa_line(cl: &verify::closed_loop::ClosedLoopCertificate) -> String {
     match cl.c {
         Some(c) => format!(
-            "{}: c = {c:.4e} (limited by {}), c_r = {:.4e}, certified ROA {:.2} % of X (sampled {:.2} %)",
-            cl.verdict, cl.limited_by, cl.c_r, cl.certified_roa_percent, cl.sampled_roa_percent
+            "{}: c = {c:.4e} (limited by {}), c_r = {:.4e}{}, certified ROA {:.2} % of X (sampled {:.2} %)",
+            cl.verdict,
+            cl.limited_by,
+            cl.c_r,
+            if cl.ball_fit.is_some() {
+                format!(" on the fitted ball r = {:.4e}", cl.r)
+            } else {
+                String::new()
+            },
+            cl.certified_roa_percent,
+            cl.sampled_roa_percent
         ),
         None => format!("{}: no level ({})", cl.verdict, cl.reason),
     }
@@ -144,6 +153,10 @@ pub fn print_closed_loop(cl: &verify::closed_loop::ClosedLoopCertificate) {
         cl.limited_by
     );
     println!("{:<28} {:.4e}", "c_r (W on the ball)", cl.c_r);
+    match &cl.ball_fit {
+        Some(fit) => println!("{:<28} {}", "ball B_r", fit.describe(cl.r)),
+        None => println!("{:<28} r = {} (the spec's)", "ball B_r", cl.r),
+    }
     println!(
         "{:<28} {:.2} % of X certified, {:.2} % sampled ({} points)",
         "region of attraction", cl.certified_roa_percent, cl.sampled_roa_percent, cl.samples

@@ -392,6 +392,9 @@ pub fn write_run_artifacts(
                 "- certified region of attraction Ω_c = {{W ≤ {c:.4e}}} (c_r = {c_r:.4e}): {:.2} % of X certified (lower bound), {:.2} % sampled",
                 cl.certified_roa_percent, cl.sampled_roa_percent
             );
+            if let Some(fit) = &cl.ball_fit {
+                let _ = writeln!(s, "- excluded ball: {}", fit.describe(cl.r));
+            }
             let _ = writeln!(
                 s,
                 "- sampled starts inside Ω_c: {} of {samples}; of these {} converge to ‖x‖ < {r_goal} and {} enter and stay in Ω_(c_r) within the horizon, {} leave Ω_c (ZOH at T, not the continuous-time loop of the claim; the claim gives no rate, so a start that has not reached Ω_(c_r) by the horizon is slow, not a contradiction — one that leaves Ω_c is a sampled-data effect)",

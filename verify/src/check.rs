@@ -504,9 +504,16 @@ pub fn check_closed_loop_with(
         ..ClosedLoopCheck::default()
     };
     let s = &model.system;
-    if cl.r != s.r || cl.u_bar != s.u_bar {
+    // the search may shrink the ball (a stronger claim), never widen it
+    if !(cl.r > 0.0 && cl.r <= s.r) || cl.u_bar != s.u_bar {
+        rep.problems.push(format!(
+            "r = {} is not in (0, {}] (the model's), or u_bar differs from the model's",
+            cl.r, s.r
+        ));
+    }
+    if cl.ball_fit.is_some() != (cl.r < s.r) {
         rep.problems
-            .push("r or u_bar differs from the model's".into());
+            .push("the ball fit is recorded without a smaller r, or the other way round".into());
     }
     let cond = match ClosedLoopConditions::build(model, plant, cl.law) {
         Ok(c) => c,
@@ -515,7 +522,10 @@ pub fn check_closed_loop_with(
             return rep;
         }
     };
-    let region = crate::conditions::Region::from_model(model);
+    let region = crate::conditions::Region {
+        r: cl.r,
+        ..crate::conditions::Region::from_model(model)
+    };
     let to_box = |lo: &[f64], hi: &[f64]| -> Vec<Interval> {
         lo.iter()
             .zip(hi)

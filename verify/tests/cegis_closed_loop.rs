@@ -78,6 +78,8 @@ fn roa(frac: Option<f64>) -> RoaResult {
         boxes: 1,
         stop_reason: None,
         seconds: 0.0,
+        r: 0.1,
+        ball_fit: None,
     }
 }
 

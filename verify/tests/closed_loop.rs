@@ -568,3 +568,91 @@ fn boxes_inside_the_ball_level_need_no_proof() {
         bad.problems
     );
 }
+
+/// A ball too large for W's level sets is fitted to W. W = x² + 100y²
+/// (encoder diag(1, 10)), plant ẋ = −x, ẏ = −y (Ẇ < 0 off the origin),
+/// X = [−2, 2]², spec r = 0.3: W reaches 9 on B_r but only 4 on ∂X (at
+/// (±2, 0)), so no level c with c_r < c < 4 exists for that ball. Without
+/// the fit the search certifies nothing; with it the ball shrinks until its
+/// bound of W is below half the sampled level (4), the level approaches 4,
+/// the certificate records the smaller r and why, the checker confirms it,
+/// and rejects it with the spec's r put back or the fit record removed.
+#[test]
+fn a_ball_too_large_for_w_is_fitted() {
+    use verify::check::check_closed_loop;
+    use verify::closed_loop::ClosedLoopCertificate;
+    let mut m = planar_identity_model(1.0, 0.3);
+    m.encoder = Encoder {
+        net: linear(vec![vec![1.0, 0.0], vec![0.0, 10.0]], vec![0.0, 0.0]),
+        input_scale: vec![1.0, 1.0],
+    };
+    let p = plant(&["x", "y"], &["-x", "-y"], &[&["0", "0"]]);
+    let region = Region::from_model(&m);
+    let search = |fit: bool| {
+        run(&m, &p, ControlLaw::PlantSontag, |c| {
+            c.fit_ball = fit;
+            c.samples = 1000;
+        })
+    };
+    let spec_ball = search(false);
+    assert_ne!(
+        spec_ball.verdict,
+        RoaVerdict::Proved,
+        "c = {:?}",
+        spec_ball.c
+    );
+    assert!(spec_ball.c_r >= 9.0, "c_r = {}", spec_ball.c_r);
+    assert_eq!(spec_ball.r, 0.3);
+    assert!(spec_ball.ball_fit.is_none());
+
+    let fitted = search(true);
+    assert_eq!(fitted.verdict, RoaVerdict::Proved, "{:?}", fitted.verdict);
+    let fit = fitted.ball_fit.clone().expect("the ball was fitted");
+    assert_eq!(fit.spec_r, 0.3);
+    assert!(fit.spec_c_r >= 9.0);
+    // the sampled estimate is the least W on ∂X (no failing points)
+    assert!(
+        fit.level_estimate >= 4.0 && fit.level_estimate < 4.1,
+        "{fit:?}"
+    );
+    let (r, c, c_r) = (fitted.r, fitted.c.expect("a level"), fitted.c_r);
+    assert!(r < 0.3 && r > 0.0, "r = {r}");
+    assert!(c_r <= 0.5 * fit.level_estimate, "c_r = {c_r}");
+    assert!(c > 3.9 && c < 4.0, "c = {c}");
+    // c_r bounds W on the fitted ball: dense samples of its boundary circle
+    for k in 0..10_000 {
+        let t = k as f64 * std::f64::consts::TAU / 10_000.0;
+        let (x, y) = (r * t.cos(), r * t.sin());
+        assert!(x * x + 100.0 * y * y <= c_r, "W({x}, {y}) > c_r = {c_r}");
+    }
+    let cert = ClosedLoopCertificate::new(&fitted, ControlLaw::PlantSontag, &region, 1.0, 1000);
+    assert_eq!(cert.r, r);
+    assert!(
+        cert.claim.contains(&format!("|x|_2 <= {r}")),
+        "{}",
+        cert.claim
+    );
+    let chk = check_closed_loop(&cert, &m, &p);
+    assert!(chk.confirmed, "{:?}", chk.problems);
+
+    // the spec's r put back: leaves meeting the larger ball have W above c_r
+    let mut widened = cert.clone();
+    widened.r = 0.3;
+    widened.ball_fit = None;
+    let bad = check_closed_loop(&widened, &m, &p);
+    assert!(!bad.confirmed);
+    assert!(
+        bad.problems.iter().any(|p| p.contains("meets the ball")),
+        "{:?}",
+        bad.problems
+    );
+    // a smaller r without the record of why
+    let mut unrecorded = cert.clone();
+    unrecorded.ball_fit = None;
+    let bad = check_closed_loop(&unrecorded, &m, &p);
+    assert!(!bad.confirmed);
+    // a larger r than the model's
+    let mut larger = cert;
+    larger.r = 0.5;
+    assert!(!check_closed_loop(&larger, &m, &p).confirmed);
+}

@@ -18,8 +18,12 @@ pub struct ClosedLoopCertificate {
     pub c: Option<f64>,
     /// Proved upper bound of W over the closed ball `‖x‖ ≤ r`.
     pub c_r: f64,
-    /// Radius of the ball.
+    /// Radius of the ball: the spec's, or smaller when the search fitted it
+    /// to W (then `ball_fit` says why).
     pub r: f64,
+    /// How the ball was shrunk from the spec's (absent when it was not).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ball_fit: Option<BallFit>,
     /// The input bound ū.
     pub u_bar: f64,
     /// What limits c.
@@ -63,6 +67,8 @@ impl ClosedLoopCertificate {
             ),
             RoaVerdict::Unknown(r) => r.clone(),
         };
+        // the ball the search excluded (the spec's unless it was fitted to W)
+        let ball_r = if res.r.is_finite() { res.r } else { region.r };
         let wdot_upper_max = res.c.and_then(|c| {
             res.leaves
                 .iter()
@@ -79,11 +85,12 @@ impl ClosedLoopCertificate {
         ClosedLoopCertificate {
             verdict: (&res.verdict).into(),
             reason,
-            claim: closed_loop_claim(law, res.c, res.c_r, region.r, u_bar),
+            claim: closed_loop_claim(law, res.c, res.c_r, ball_r, u_bar),
             law,
             c: res.c,
             c_r: res.c_r,
-            r: region.r,
+            r: ball_r,
+            ball_fit: res.ball_fit.clone(),
             u_bar,
             limited_by: res.limited_by.clone(),
             certified_roa_percent: 100.0 * res.certified_fraction,
@@ -158,7 +165,7 @@ pub fn closed_loop_dreal_query(
         needs_lifted: cond.law.needs_lifted_decrease(),
         x_lb: &region.x_lb,
         x_ub: &region.x_ub,
-        r: region.r,
+        r: cl.r,
         c,
         c_r: cl.c_r,
     };

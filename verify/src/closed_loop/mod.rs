@@ -24,7 +24,9 @@
 //! put on `c` tell which boxes can still lower the level: an unproved box is
 //! refined only while its lower bound of W is below
 //! `(1 − rel_tol)·min(c_hi, leaves' bound)`. A box on which W is proved below
-//! a bound of W on `B_r` found first needs no proof. Boxes meeting `B_r` are refined to `ball_width` so the
+//! a bound of W on `B_r` found first needs no proof. A ball too large for W's
+//! level sets (W on it above half the sampled level W allows) is shrunk
+//! first ([`BallFit`]); the certificate records the radius used. Boxes meeting `B_r` are refined to `ball_width` so the
 //! bound `c_r` is tight. The result is sound whatever the budget: a box left
 //! when the budget ends is a bounding box with its proved lower bound of W.
 //! The run's shared budget (time limit, Ctrl-C) is different: it stops the

@@ -184,6 +184,9 @@ pub struct RoaConfig {
     /// box lies inside `Ω_{c_r}`, where the claim asks nothing. Off, every
     /// box outside `B_r` must be proved decreasing (the benchmark's baseline).
     pub exclude_sublevel: bool,
+    /// Shrink the ball when W's bound on it exceeds half the level W allows
+    /// ([`BallFit`]; needs `exclude_sublevel`, which computes that bound).
+    pub fit_ball: bool,
 }
 
 /// The order of the closed-loop search.
@@ -230,6 +233,7 @@ impl RoaConfig {
             split: SplitRule::Scaled,
             order: SearchOrder::default(),
             exclude_sublevel: true,
+            fit_ball: true,
         }
     }
 }
@@ -285,4 +289,36 @@ pub struct RoaResult {
     pub stop_reason: Option<String>,
     /// Wall-clock seconds.
     pub seconds: f64,
+    /// Radius of the ball `B_r` the search excluded: the spec's, or a
+    /// smaller one fitted to W ([`BallFit`]).
+    pub r: f64,
+    /// How the ball was fitted, when it was shrunk.
+    pub ball_fit: Option<BallFit>,
+}
+
+/// The excluded ball shrunk to fit W (docs/closed-loop.md, "Fitting the
+/// ball"): the claim needs `c > c_r = max W on B_r`, and a ball too large
+/// for W's level sets makes that impossible whatever the decrease. A smaller
+/// ball only strengthens the claim (trajectories end in a smaller Ω_{c_r}).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BallFit {
+    /// The spec's radius.
+    pub spec_r: f64,
+    /// The proved bound of W over the spec's ball.
+    pub spec_c_r: f64,
+    /// The sampled estimate of the level W allows (least W on ∂X and at
+    /// sampled points where no admissible input decreases W), which the
+    /// spec's `c_r` exceeded half of.
+    pub level_estimate: f64,
+}
+
+impl BallFit {
+    /// One line for the CLI and the report.
+    pub fn describe(&self, r: f64) -> String {
+        format!(
+            "r = {r:.4e}, the spec's r = {} shrunk: W reaches {:.4e} on B_{}, more than half \
+             the level {:.4e} that W allows (sampled), and the claim needs c > c_r",
+            self.spec_r, self.spec_c_r, self.spec_r, self.level_estimate
+        )
+    }
 }

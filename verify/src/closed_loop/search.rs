@@ -235,12 +235,192 @@ pub(super) fn certify_inner(
             start,
         );
     };
-    let worker = Worker::new(c, region, cfg, sublevel, start);
-    match cfg.order {
-        SearchOrder::LowestW => certify_lowest_first(&worker, cfg, progress, start),
-        SearchOrder::LevelByLevel => certify_level_by_level(&worker, cfg, progress, start),
+    let fitted = if cfg.fit_ball && cfg.exclude_sublevel {
+        fit_ball(c, region, cfg, sublevel)
+    } else {
+        Some(None)
+    };
+    let Some(fitted) = fitted else {
+        let cause = cfg.budget.stop_cause().expect("stopped");
+        let reason = format!("stopped: {cause}, before the search");
+        return cancelled(
+            region,
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            f64::INFINITY,
+            0,
+            &reason,
+            start,
+        );
+    };
+    let (region, cfg, sublevel, ball_fit) = match fitted {
+        Some((fit_region, fit_cfg, fit_sublevel, fit)) => {
+            (fit_region, fit_cfg, fit_sublevel, Some(fit))
+        }
+        None => (region.clone(), cfg.clone(), sublevel, None),
+    };
+    let worker = Worker::new(c, &region, &cfg, sublevel, start);
+    let mut res = match cfg.order {
+        SearchOrder::LowestW => certify_lowest_first(&worker, &cfg, progress, start),
+        SearchOrder::LevelByLevel => certify_level_by_level(&worker, &cfg, progress, start),
+    };
+    res.ball_fit = ball_fit;
+    res
+}
+
+/// The share of the sampled level estimate that the ball's bound of W may
+/// reach before the ball is shrunk, and the share a shrunk ball aims at.
+pub const BALL_FIT_TRIGGER: f64 = 0.5;
+/// See [`BALL_FIT_TRIGGER`].
+pub const BALL_FIT_TARGET: f64 = 0.125;
+/// At most this many shrinking steps, and never below the spec's r over this.
+const BALL_FIT_STEPS: usize = 8;
+const BALL_FIT_FLOOR: f64 = 1000.0;
+
+/// Shrink the ball when the proved bound `c_r⁰` of W on it (`sublevel`)
+/// exceeds [`BALL_FIT_TRIGGER`] of the sampled level estimate: `Some(None)`
+/// when it fits, `Some(Some(region, cfg, c_r⁰, fit))` with the smaller ball,
+/// `None` when the run's budget stopped. Near the origin W is quadratic
+/// (its Riccati term), so `c_r ∝ r²` guides each step; every step's bound is
+/// proved anew by [`sublevel_bound`].
+#[allow(clippy::type_complexity)]
+fn fit_ball(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    cfg: &RoaConfig,
+    sublevel: f64,
+) -> Option<Option<(Region, RoaConfig, f64, BallFit)>> {
+    let est = level_estimate(c, region, cfg.seed, sublevel);
+    let estimate = est.boundary.min(est.failing);
+    // no ball helps where W fails next to the ball, and a failure inside the
+    // spec ball's level Ω_{c_r⁰} (where that ball asks nothing) would be exposed
+    if est.fails_nearest
+        || est.failing <= sublevel
+        || !(estimate.is_finite() && estimate > 0.0 && sublevel > BALL_FIT_TRIGGER * estimate)
+    {
+        return Some(None);
+    }
+    let (mut fit_region, mut fit_cfg) = (region.clone(), cfg.clone());
+    let mut c_r = sublevel;
+    for _ in 0..BALL_FIT_STEPS {
+        if c_r <= BALL_FIT_TRIGGER * estimate || fit_region.r <= region.r / BALL_FIT_FLOOR {
+            break;
+        }
+        let factor = if c_r.is_finite() && c_r > 0.0 {
+            (BALL_FIT_TARGET * estimate / c_r)
+                .sqrt()
+                .clamp(1.0 / 16.0, 0.5)
+        } else {
+            0.5
+        };
+        fit_region.r = (fit_region.r * factor).max(region.r / BALL_FIT_FLOOR);
+        fit_cfg.ball_width = cfg.ball_width * fit_region.r / region.r;
+        c_r = sublevel_bound(c, &fit_region, &fit_cfg)?;
+    }
+    let fit = BallFit {
+        spec_r: region.r,
+        spec_c_r: sublevel,
+        level_estimate: estimate,
+    };
+    Some(Some((fit_region, fit_cfg, c_r, fit)))
+}
+
+/// Seeded samples for [`level_estimate`]: points on ∂X and points of X.
+const LEVEL_SAMPLES: usize = 4096;
+
+/// An upper estimate of the level W allows: the least W (f64) at seeded
+/// samples on ∂X (W > c is needed there) and at samples of X outside B_r
+/// (uniform, scaled towards the origin) where W ≤ 0 or no admissible input
+/// decreases W, confirmed by interval
+/// evaluation at the point ([`ClosedLoopConditions::confirm_at_point`]).
+/// Only used to size the ball; nothing is claimed from it.
+/// Only samples with `W < cap = min(boundary, c_r⁰/BALL_FIT_TRIGGER)` (the
+/// ones that can decide the fit) and those at the finest scale are evaluated
+/// with intervals; `sublevel` is `c_r⁰`.
+pub fn level_estimate(
+    c: &ClosedLoopConditions,
+    region: &Region,
+    seed: u64,
+    sublevel: f64,
+) -> LevelEstimate {
+    let n = region.x_lb.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xba11);
+    let uniform = |rng: &mut ChaCha8Rng| -> Vec<f64> {
+        (0..n)
+            .map(|i| rng.random_range(region.x_lb[i]..=region.x_ub[i]))
+            .collect()
+    };
+    let mut best = f64::INFINITY;
+    for k in 0..LEVEL_SAMPLES {
+        let mut x = uniform(&mut rng);
+        let d = k % n;
+        x[d] = if (k / n).is_multiple_of(2) {
+            region.x_lb[d]
+        } else {
+            region.x_ub[d]
+        };
+        let w = c.w_tape.eval(&x)[0];
+        if w.is_finite() {
+            best = best.min(w);
+        }
+    }
+    // uniform in X scaled towards the origin by 2^-k, k = 0..7: the failures
+    // that matter for the ball lie near it, a small share of X's volume
+    let points: Vec<(usize, Vec<f64>)> = (0..LEVEL_SAMPLES)
+        .map(|k| {
+            let s = 0.5f64.powi((k % LEVEL_SCALES) as i32);
+            (
+                k % LEVEL_SCALES,
+                uniform(&mut rng).into_iter().map(|v| v * s).collect(),
+            )
+        })
+        .collect();
+    let outside: Vec<&(usize, Vec<f64>)> = points
+        .iter()
+        .filter(|(_, x)| region.point_in_region(x))
+        .collect();
+    // the finest scale with samples outside B_r
+    let finest = outside.iter().map(|(k, _)| *k).max();
+    let cap = best.min(sublevel / BALL_FIT_TRIGGER);
+    let failing: Vec<(usize, f64)> = outside
+        .par_iter()
+        .filter_map(|(k, x)| {
+            let w = c.w_tape.eval(x)[0];
+            if !(w < cap || Some(*k) == finest) {
+                return None;
+            }
+            let (pos, dec, _) = c.confirm_at_point(x);
+            (pos || dec).then_some((*k, w))
+        })
+        .collect();
+    let nearest = failing.iter().any(|&(k, _)| Some(k) == finest);
+    let least = failing
+        .iter()
+        .map(|&(_, w)| w)
+        .filter(|w| w.is_finite())
+        .fold(f64::INFINITY, f64::min);
+    LevelEstimate {
+        boundary: best,
+        failing: least,
+        fails_nearest: nearest,
     }
 }
+
+/// What [`level_estimate`] sampled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LevelEstimate {
+    /// The least W at the samples on ∂X.
+    pub boundary: f64,
+    /// The least W at the failing samples of X below the cap (∞ if none).
+    pub failing: f64,
+    /// A failing sample lies at the finest scale that has samples outside
+    /// B_r (W then fails right next to the ball).
+    pub fails_nearest: bool,
+}
+
+/// The scales `2^-k`, `k < LEVEL_SCALES`, of [`level_estimate`]'s samples of X.
+const LEVEL_SCALES: usize = 8;
 
 /// An open box of the lowest-W-first search, ordered by its key (a lower
 /// bound of W on it: its parent's), then by its corner (a total order, so
@@ -651,6 +831,8 @@ pub(super) fn cancelled(
         boxes,
         stop_reason: Some(reason.to_string()),
         seconds: start.elapsed().as_secs_f64(),
+        r: region.r,
+        ball_fit: None,
     }
 }
 
@@ -673,6 +855,8 @@ impl RoaResult {
             boxes: 0,
             stop_reason: Some(reason),
             seconds: 0.0,
+            r: f64::NAN,
+            ball_fit: None,
         }
     }
 }
@@ -823,6 +1007,8 @@ pub(super) fn finish(
         boxes,
         stop_reason,
         seconds: start.elapsed().as_secs_f64(),
+        r: region.r,
+        ball_fit: None,
     }
 }
 
