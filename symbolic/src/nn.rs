@@ -276,6 +276,34 @@ impl OriginQuadratic {
 }
 
 impl Clf {
+    /// The CLF with its learned term switched off: for a quadratic CLF with a
+    /// fixed origin term, the last layer of `net` set to zero, so that
+    /// `W(z) − W(0) = 0` and `V = γ‖z‖² + ‖M z‖²` (the Riccati quadratic
+    /// carried through Φ′(0)); `None` for the other CLFs, which have no such
+    /// part to fall back on.
+    pub fn origin_term_only(&self) -> Option<Clf> {
+        match self {
+            Clf::Quadratic {
+                gamma,
+                n_w,
+                net,
+                origin: Some(origin),
+            } => {
+                let mut net = net.clone();
+                let last = net.layers.last_mut()?;
+                last.weight.iter_mut().flatten().for_each(|w| *w = 0.0);
+                last.bias.iter_mut().for_each(|b| *b = 0.0);
+                Some(Clf::Quadratic {
+                    gamma: *gamma,
+                    n_w: *n_w,
+                    net,
+                    origin: Some(origin.clone()),
+                })
+            }
+            Clf::Quadratic { origin: None, .. } | Clf::Mlp { .. } => None,
+        }
+    }
+
     /// Build V over `z` as IR.
     pub fn build(&self, g: &mut Graph, z: &[Id]) -> Id {
         match self {

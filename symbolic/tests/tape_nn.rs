@@ -226,3 +226,64 @@ fn clf_terms_on_the_tape() {
         assert_eq!(&out[p * 4..p * 4 + 4], &want[..]);
     }
 }
+
+/// `Clf::origin_term_only`: V with the learned term off equals
+/// `γ‖z‖² + ‖Mz‖²` computed by hand at random points (and differs from the
+/// full V there); the IR builder agrees; CLFs without an origin term have no
+/// such part.
+#[test]
+fn origin_term_only_is_the_riccati_quadratic() {
+    use symbolic::nn::OriginQuadratic;
+    let mut rng = rng(71);
+    let nz = 4;
+    let Clf::Quadratic {
+        gamma, n_w, net, ..
+    } = random_quadratic_clf(&mut rng, nz, 5, 1)
+    else {
+        unreachable!("a quadratic CLF")
+    };
+    let m: Vec<Vec<f64>> = (0..nz)
+        .map(|_| (0..nz).map(|_| rng.random_range(-1.0..1.0)).collect())
+        .collect();
+    let full = Clf::Quadratic {
+        gamma,
+        n_w,
+        net,
+        origin: Some(OriginQuadratic { m: m.clone() }),
+    };
+    let off = full
+        .origin_term_only()
+        .expect("a quadratic CLF with an origin term");
+    let mut g = Graph::with_vars(&["z0", "z1", "z2", "z3"]);
+    let zs = g.vars();
+    let root = off.build(&mut g, &zs);
+    let mut differs = 0;
+    for _ in 0..200 {
+        let z: Vec<f64> = (0..nz).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let mz: f64 = m
+            .iter()
+            .map(|row| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>().powi(2))
+            .sum();
+        let want = gamma * z.iter().map(|v| v * v).sum::<f64>() + mz;
+        let got = off.eval(&z);
+        assert!(
+            (got - want).abs() <= 1e-12 * (1.0 + want),
+            "{got} vs {want}"
+        );
+        let ir = g.eval(&[root], &z)[0];
+        assert!((ir - want).abs() <= 1e-12 * (1.0 + want), "{ir} vs {want}");
+        if (full.eval(&z) - want).abs() > 1e-9 {
+            differs += 1;
+        }
+    }
+    assert!(
+        differs > 100,
+        "the learned term mattered at {differs} of 200 points"
+    );
+    assert!(random_quadratic_clf(&mut rng, nz, 5, 1)
+        .origin_term_only()
+        .is_none());
+    assert!(random_mlp_clf(&mut rng, nz, 5, 1, true)
+        .origin_term_only()
+        .is_none());
+}

@@ -40,7 +40,7 @@
 //! a stopped run exits [`EXIT_TIME_LIMIT`] (4) or [`EXIT_INTERRUPTED`] (130)
 //! whatever the verdict, after writing every output.
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -166,6 +166,10 @@ fn prover_config(args: &Args, model: &Model) -> ProverConfig {
         ..ProverConfig::default()
     }
 }
+
+/// The model metric that marks a shipped model whose CLF has its learned
+/// term switched off (`Clf::origin_term_only`); its value is the round.
+pub const CLF_LEARNED_TERM_OFF: &str = "clf_learned_term_off_round";
 
 /// What the loop produced.
 struct LoopOutcome {
@@ -397,25 +401,51 @@ fn step_cegis(
             parts: parts(&learner),
         });
     };
+    let closed_search = |m: &Model, what: &str| {
+        let art = cache.get(m, plant_ir, law);
+        let t = Instant::now();
+        let cond = ClosedLoopConditions::from_artifact(&art).expect("built with the plant");
+        let limit = closed_limit();
+        let bar = progress.search(what, limit);
+        let show = |boxes: usize, queue: usize, elapsed: f64| bar.update(boxes, queue, elapsed);
+        let cfg = RoaConfig {
+            budget: budget.clone(),
+            time_limit: Some(limit),
+            ..roa_config(args, m)
+        };
+        let r = certify_roa(&cond, &Region::from_model(m), &cfg, Some(&show));
+        closed_seconds.set(closed_seconds.get() + t.elapsed().as_secs_f64());
+        if r.verdict == verify::closed_loop::RoaVerdict::Proved {
+            certified_once.set(true);
+        }
+        r
+    };
+    // the first round whose W certifies no level also tries its CLF with
+    // the learned term off (the Riccati quadratic through Φ, a CLF near the
+    // origin by construction); shipped only if no trained round certifies
+    let origin_only: RefCell<Option<(usize, Model, RoaResult, ProofResult)>> = RefCell::new(None);
+    let origin_tried = Cell::new(false);
+    let round = Cell::new(0usize);
     let outcome = cegis::run_closed_loop(
         &mut learner,
         lifted_proof,
         |m: &Model| {
-            let art = cache.get(m, plant_ir, law);
-            let t = Instant::now();
-            let cond = ClosedLoopConditions::from_artifact(&art).expect("built with the plant");
-            let limit = closed_limit();
-            let bar = progress.search("closed loop", limit);
-            let show = |boxes: usize, queue: usize, elapsed: f64| bar.update(boxes, queue, elapsed);
-            let cfg = RoaConfig {
-                budget: budget.clone(),
-                time_limit: Some(limit),
-                ..roa_config(args, m)
-            };
-            let r = certify_roa(&cond, &Region::from_model(m), &cfg, Some(&show));
-            closed_seconds.set(closed_seconds.get() + t.elapsed().as_secs_f64());
-            if r.verdict == verify::closed_loop::RoaVerdict::Proved {
-                certified_once.set(true);
+            let k = round.get();
+            round.set(k + 1);
+            let r = closed_search(m, "closed loop");
+            if r.verdict != verify::closed_loop::RoaVerdict::Proved && !origin_tried.get() {
+                origin_tried.set(true);
+                if let Some(clf) = m.clf.origin_term_only() {
+                    let mut m0 = Model { clf, ..m.clone() };
+                    m0.metrics
+                        .insert(CLF_LEARNED_TERM_OFF.to_string(), k as f64);
+                    let r0 = closed_search(&m0, "closed loop, CLF's learned term off");
+                    if r0.verdict == verify::closed_loop::RoaVerdict::Proved {
+                        // its lifted-model certificate now, while the round has time
+                        let p0 = lifted_proof(&m0);
+                        *origin_only.borrow_mut() = Some((k, m0, r0, p0));
+                    }
+                }
             }
             r
         },
@@ -423,7 +453,22 @@ fn step_cegis(
         |r| progress.round_done(&r.line(), r.lifted.round + 1),
     );
     progress.finish();
-    let outcome = outcome.map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+    let mut outcome = outcome.map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+    let fallback = origin_only.into_inner();
+    if outcome.roa.verdict != verify::closed_loop::RoaVerdict::Proved {
+        if let Some((k, m0, r0, p0)) = fallback {
+            eprintln!(
+                "      no trained round certified a closed-loop level; round {k}'s CLF with its \
+                 learned term off (V = γ‖z‖² + ‖Mz‖², the Riccati origin term through its Φ) \
+                 certifies {:.2} % of X: shipping that model (metric {CLF_LEARNED_TERM_OFF} = {k})",
+                100.0 * r0.certified_fraction
+            );
+            outcome.proof = p0;
+            outcome.model = m0;
+            outcome.roa = r0;
+            outcome.best_round = k;
+        }
+    }
     if let Some(stop) = &outcome.stopped {
         eprintln!(
             "      stopped: {}; writing the best model so far (round {}), its certificate, the crate and the report",
