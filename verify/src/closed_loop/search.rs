@@ -292,12 +292,15 @@ fn fit_ball(
     sublevel: f64,
 ) -> Option<Option<(Region, RoaConfig, f64, BallFit)>> {
     let est = level_estimate(c, region, cfg.seed, sublevel);
+    // the spec ball leaves room for a level only below the boundary's W and
+    // the failures above its own level (those inside Ω_{c_r⁰} do not count:
+    // that ball asks nothing there) ...
+    let room = est.boundary.min(est.failing_above);
+    // ... and a smaller ball must stay below every failure, those included
     let estimate = est.boundary.min(est.failing);
-    // no ball helps where W fails next to the ball, and a failure inside the
-    // spec ball's level Ω_{c_r⁰} (where that ball asks nothing) would be exposed
+    // no ball helps where W fails next to the ball
     if est.fails_nearest
-        || est.failing <= sublevel
-        || !(estimate.is_finite() && estimate > 0.0 && sublevel > BALL_FIT_TRIGGER * estimate)
+        || !(estimate.is_finite() && estimate > 0.0 && sublevel > BALL_FIT_TRIGGER * room)
     {
         return Some(None);
     }
@@ -394,15 +397,20 @@ pub fn level_estimate(
             (pos || dec).then_some((*k, w))
         })
         .collect();
+    // a failure at W ≥ the boundary's W lies above every level that could be certified
+    let failing: Vec<(usize, f64)> = failing.into_iter().filter(|&(_, w)| w < best).collect();
     let nearest = failing.iter().any(|&(k, _)| Some(k) == finest);
-    let least = failing
-        .iter()
-        .map(|&(_, w)| w)
-        .filter(|w| w.is_finite())
-        .fold(f64::INFINITY, f64::min);
+    let least = |above: f64| {
+        failing
+            .iter()
+            .map(|&(_, w)| w)
+            .filter(|&w| w.is_finite() && w > above)
+            .fold(f64::INFINITY, f64::min)
+    };
     LevelEstimate {
         boundary: best,
-        failing: least,
+        failing: least(f64::NEG_INFINITY),
+        failing_above: least(sublevel),
         fails_nearest: nearest,
     }
 }
@@ -414,8 +422,10 @@ pub struct LevelEstimate {
     pub boundary: f64,
     /// The least W at the failing samples of X below the cap (∞ if none).
     pub failing: f64,
-    /// A failing sample lies at the finest scale that has samples outside
-    /// B_r (W then fails right next to the ball).
+    /// The same over the failing samples with `W > c_r⁰`.
+    pub failing_above: f64,
+    /// A failing sample with W below `boundary` lies at the finest scale
+    /// that has samples outside B_r (W then fails right next to the ball).
     pub fails_nearest: bool,
 }
 
