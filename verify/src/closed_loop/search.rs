@@ -221,10 +221,11 @@ pub(super) fn certify_inner(
 ) -> RoaResult {
     // both orders search with the same bound of W on the ball, found first
     let start = Instant::now();
-    let Some(sublevel) = sublevel_bound(c, region, cfg) else {
+    // the run's budget stopped a pre-pass (the ball's bound, its fit)
+    let stopped_before = || {
         let cause = cfg.budget.stop_cause().expect("stopped");
         let reason = format!("stopped: {cause}, before the search");
-        return cancelled(
+        cancelled(
             region,
             Vec::new(),
             Vec::new(),
@@ -233,7 +234,10 @@ pub(super) fn certify_inner(
             0,
             &reason,
             start,
-        );
+        )
+    };
+    let Some(sublevel) = sublevel_bound(c, region, cfg) else {
+        return stopped_before();
     };
     let fitted = if cfg.fit_ball && cfg.exclude_sublevel {
         fit_ball(c, region, cfg, sublevel)
@@ -241,18 +245,7 @@ pub(super) fn certify_inner(
         Some(None)
     };
     let Some(fitted) = fitted else {
-        let cause = cfg.budget.stop_cause().expect("stopped");
-        let reason = format!("stopped: {cause}, before the search");
-        return cancelled(
-            region,
-            Vec::new(),
-            Vec::new(),
-            Vec::new(),
-            f64::INFINITY,
-            0,
-            &reason,
-            start,
-        );
+        return stopped_before();
     };
     let (region, cfg, sublevel, ball_fit) = match fitted {
         Some((fit_region, fit_cfg, fit_sublevel, fit)) => {
