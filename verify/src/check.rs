@@ -28,6 +28,8 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use symbolic::model::Model;
 use symbolic::nn::{ClfTerms, ShapeError};
 use symbolic::{Graph, Id, Interval, Tape};
@@ -467,6 +469,15 @@ impl ClosedLoopCheck {
         self.bounding_ok += leaf.bounding_ok;
         self.sublevel_ok += leaf.sublevel_ok;
     }
+
+    /// The leaf totals of `self` followed by those of `next` (counts added,
+    /// problems in order).
+    fn merged(mut self, mut next: ClosedLoopCheck) -> ClosedLoopCheck {
+        self.add_counts(&next);
+        self.artifact_only += next.artifact_only;
+        self.problems.append(&mut next.problems);
+        self
+    }
 }
 
 /// Re-check the closed-loop section of a certificate against the model and
@@ -552,27 +563,41 @@ pub fn check_closed_loop_with(
             if let Err(e) = cover_boxes(&boxes, &s.x_lb, &s.x_ub) {
                 rep.problems.push(format!("cover: {e}"));
             }
-            for (i, l) in cl.leaves.iter().enumerate() {
-                let b = to_box(&l.lo, &l.hi);
-                // each leaf into its own report, so that a leaf counts once,
-                // and only when all its obligations hold on one of the forms
-                let mut raw = ClosedLoopCheck::default();
-                check_cl_leaf(&mut raw, cl, c, &region, &cond, i, l, &b);
-                if raw.problems.is_empty() {
-                    rep.add_counts(&raw);
-                    continue;
-                }
-                if let Some(p) = proved {
-                    let mut again = ClosedLoopCheck::default();
-                    check_cl_leaf(&mut again, cl, c, &region, p, i, l, &b);
-                    if again.problems.is_empty() {
-                        rep.add_counts(&again);
-                        rep.artifact_only += 1;
-                        continue;
+            // Leaves are independent: re-check them on all cores (a 4-D
+            // certificate has ~10⁶). `reduce` joins the partial totals left to
+            // right, so the problems come out in leaf order whatever the
+            // thread count.
+            let totals = cl
+                .leaves
+                .par_iter()
+                .enumerate()
+                .map(|(i, l)| {
+                    let b = to_box(&l.lo, &l.hi);
+                    // each leaf into its own report, so that a leaf counts once,
+                    // and only when all its obligations hold on one of the forms
+                    let mut raw = ClosedLoopCheck::default();
+                    check_cl_leaf(&mut raw, cl, c, &region, &cond, i, l, &b);
+                    if raw.problems.is_empty() {
+                        return raw;
                     }
-                }
-                rep.problems.append(&mut raw.problems);
-            }
+                    if let Some(p) = proved {
+                        let mut again = ClosedLoopCheck::default();
+                        check_cl_leaf(&mut again, cl, c, &region, p, i, l, &b);
+                        if again.problems.is_empty() {
+                            again.artifact_only = 1;
+                            return again;
+                        }
+                    }
+                    // a failed leaf adds its problems and none of its counts
+                    ClosedLoopCheck {
+                        problems: raw.problems,
+                        ..ClosedLoopCheck::default()
+                    }
+                })
+                .reduce(ClosedLoopCheck::default, ClosedLoopCheck::merged);
+            rep.add_counts(&totals);
+            rep.artifact_only += totals.artifact_only;
+            rep.problems.extend(totals.problems);
         }
         VerdictKind::Counterexample => {
             if cl.counterexamples.is_empty() {
