@@ -16,7 +16,7 @@
 //! u_lb   = [-2]                        # required, input box U for data (m numbers, u_lb ≤ u_ub)
 //! u_ub   = [2]
 //! u_bar  = 2.0                         # optional, certified bound ‖u‖₂ ≤ ū; default min |U bound|
-//! r      = 0.1                         # optional, excluded ball radius; default 0.1
+//! r      = 0.1                         # optional, excluded ball radius; default min(0.1, X's smallest half-width / 10)
 //! closed_loop_horizon = 20.0          # optional, seconds of the run report's closed-loop runs; default 20
 //!
 //! [params]                             # optional: name = number | "expression over other params"
@@ -169,6 +169,10 @@ pub struct SystemSpec {
     pub u_bar: f64,
     /// Radius r of the excluded ball around the origin.
     pub r: f64,
+    /// The spec leaves out `r`: it is the default, 0.1 or a tenth of X's
+    /// smallest half-width when that is less (set again by
+    /// [`SystemSpec::box_from_data`] when X comes from the data).
+    pub r_defaulted: bool,
     /// Closed-loop horizon in seconds for the run report
     /// (`closed_loop_horizon`, default 20).
     pub closed_loop_horizon: f64,
@@ -326,6 +330,7 @@ impl SystemSpec {
             u_ub,
             u_bar,
             r,
+            r_defaulted,
             closed_loop_horizon,
         } = system::read_bounds(&rd, root, &root_span, (n, m), has_plant, &mut sites)?;
 
@@ -359,6 +364,7 @@ impl SystemSpec {
             u_ub,
             u_bar,
             r,
+            r_defaulted,
             closed_loop_horizon,
             network,
             loss,
@@ -511,6 +517,9 @@ impl SystemSpec {
             .zip(&ub)
             .map(|(l, u)| format!("[{l}, {u}]"))
             .collect();
+        if self.r_defaulted {
+            self.r = system::default_r(&lb, &ub);
+        }
         self.x_lb = lb;
         self.x_ub = ub;
         Ok(Some(format!(

@@ -274,3 +274,60 @@ fn loose_intervals_are_not_refused() {
         ],
     );
 }
+
+/// A spec over `x_lb`, `x_ub` with an optional `r` line.
+fn box_spec(x_lb: &str, x_ub: &str, r: Option<&str>) -> String {
+    format!(
+        "name = \"t\"\nstates = [\"p\", \"q\"]\ninputs = [\"u\"]\nT = 0.01\n\
+         f = [\"q\", \"p\"]\ng = [[\"0\", \"1\"]]\nx_lb = {x_lb}\nx_ub = {x_ub}\n\
+         u_lb = [-2]\nu_ub = [2]\n{}",
+        r.map_or(String::new(), |r| format!("r = {r}\n"))
+    )
+}
+
+#[test]
+fn the_default_r_is_a_tenth_of_the_smallest_half_width_when_below_0_1() {
+    let r_of = |lb: &str, ub: &str| {
+        let s = SystemSpec::from_toml_str(&box_spec(lb, ub, None), "examples/x.toml").unwrap();
+        assert!(s.r_defaulted);
+        assert!(s.warnings.is_empty(), "{:?}", s.warnings);
+        s.r
+    };
+    // the unit box and larger ones keep 0.1
+    assert_eq!(r_of("[-1, -1]", "[1, 1]"), 0.1);
+    assert_eq!(r_of("[-10, -10]", "[10, 10]"), 0.1);
+    // a gap of ±3 mm written in metres: 0.1 would swallow the whole box
+    let r = r_of("[-0.003, -0.1]", "[0.003, 0.1]");
+    assert!((r - 3e-4).abs() < 1e-18, "{r}");
+    // an asymmetric side counts by its width (here 0.5, so r = 0.025)
+    let r = r_of("[-0.1, -1]", "[0.4, 1]");
+    assert!((r - 0.025).abs() < 1e-17, "{r}");
+    // a given r is kept as it is
+    let s =
+        SystemSpec::from_toml_str(&box_spec("[-1, -1]", "[1, 1]", Some("0.3")), "x.toml").unwrap();
+    assert!(!s.r_defaulted);
+    assert_eq!(s.r, 0.3);
+}
+
+#[test]
+fn a_ball_that_reaches_the_boundary_of_x_is_a_warning() {
+    let src = box_spec("[-0.003, -0.1]", "[0.003, 0.1]", Some("0.1"));
+    let s = SystemSpec::from_toml_str(&src, "examples/x.toml").unwrap();
+    assert_eq!(s.warnings.len(), 1, "{:?}", s.warnings);
+    let w = s.warnings[0].to_string();
+    assert!(w.starts_with(&pos_of(&src, "0.1\n")), "{w}");
+    assert_has(
+        &w,
+        &[
+            "warning: field `r`",
+            "r = 0.1 reaches the boundary of X along state 'p' (X = [-0.003, 0.003])",
+            "give an r below 0.003",
+        ],
+    );
+    // just inside: no warning; r = 0 excludes nothing
+    for r in ["0.0029", "0"] {
+        let src = box_spec("[-0.003, -0.1]", "[0.003, 0.1]", Some(r));
+        let s = SystemSpec::from_toml_str(&src, "examples/x.toml").unwrap();
+        assert!(s.warnings.is_empty(), "r = {r}: {:?}", s.warnings);
+    }
+}

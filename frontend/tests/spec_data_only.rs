@@ -222,6 +222,17 @@ fn x_from_the_data_is_the_range_enlarged_to_contain_zero() {
     s.box_from_data(&data(&[[-0.5, 3.0], [0.25, -2.0]]))
         .unwrap();
     assert_eq!((s.x_lb, s.x_ub), (vec![-0.5, -2.0], vec![0.25, 3.0]));
+    // without an r key, r follows the data's box (a tenth of its smallest
+    // half-width, at most 0.1); a given r is kept
+    let mut s = parse(&src("")).unwrap();
+    assert!(s.r_defaulted);
+    s.box_from_data(&data(&[[-0.002, 3.0], [0.002, -2.0]]))
+        .unwrap();
+    assert!((s.r - 2e-4).abs() < 1e-18, "{}", s.r);
+    let mut s = parse(&src("r = 0.05")).unwrap();
+    s.box_from_data(&data(&[[-0.002, 3.0], [0.002, -2.0]]))
+        .unwrap();
+    assert_eq!(s.r, 0.05);
     // a state that is 0 throughout leaves an empty side: refused
     let mut s = parse(&src("")).unwrap();
     let e = s

@@ -65,7 +65,8 @@ x_ub = {x_ub}
 u_lb = {u_lb}             # the input box U used to excite the plant for the data
 u_ub = {u_ub}
 u_bar = 1.0                 # the certified input bound ||u||_2 <= u_bar (at most what U reaches)
-r = 0.1                     # radius of the ball around the origin excluded from the claim
+r = 0.1                     # radius of the ball around the origin excluded from the claim, in the
+                            # states' units: keep it well inside X (check-spec warns otherwise)
 
 [params]                    # constants used in f and g, e.g.  m = 0.5
 "#,

@@ -73,6 +73,11 @@ pub(super) struct Sites {
     pub u_bar: Option<usize>,
     /// Start of the `u_ub` array (where a defaulted ū comes from).
     pub u_ub: usize,
+    /// Start of the `r` value, if the key is given.
+    pub r: Option<usize>,
+    /// Start of the `x_ub` array, if the key is given (where a defaulted r
+    /// comes from).
+    pub x_ub: Option<usize>,
 }
 
 /// Interval evaluations one partial operation may spend on bisecting X to
@@ -251,7 +256,45 @@ pub(super) fn check(
         None => Vec::new(),
     };
     warnings.extend(check_input_bound(spec, sites, rd)?);
+    warnings.extend(check_ball(spec, sites, rd));
     Ok(warnings)
+}
+
+/// The excluded ball `B_r` reaches the boundary of X: every claim is about
+/// `X \ B_r`, so the states of X within r of the origin — along some state,
+/// all of its range — are left out of it.
+fn check_ball(spec: &SystemSpec, sites: &Sites, rd: &Reader<'_>) -> Option<SpecWarning> {
+    let (i, reach) = spec
+        .x_lb
+        .iter()
+        .zip(&spec.x_ub)
+        .map(|(l, u)| (-l).min(*u))
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    // (an origin on a face of X is another problem: every ball reaches it)
+    if spec.r == 0.0 || reach == 0.0 || spec.r < reach {
+        return None;
+    }
+    let (at, how) = match (sites.r, sites.x_ub) {
+        (Some(at), _) => (at, ""),
+        (None, Some(at)) => (at, " (the default)"),
+        (None, None) => return None,
+    };
+    Some(warning(
+        rd,
+        at,
+        "r",
+        format!(
+            "the excluded ball r = {}{how} reaches the boundary of X along state '{}' (X = [{}, {}]): \
+             the certificates are about X outside the ball, so they say nothing about the \
+             states of X within r of the origin; give an r below {}",
+            fmt_f64(spec.r),
+            spec.states[i],
+            fmt_f64(spec.x_lb[i]),
+            fmt_f64(spec.x_ub[i]),
+            fmt_f64(reach)
+        ),
+    ))
 }
 
 /// The plant's checks, in the order their messages are most useful: a division by

@@ -222,6 +222,7 @@ pub(super) struct Bounds {
     pub(super) u_ub: Vec<f64>,
     pub(super) u_bar: f64,
     pub(super) r: f64,
+    pub(super) r_defaulted: bool,
     pub(super) closed_loop_horizon: f64,
 }
 
@@ -274,6 +275,7 @@ pub(super) fn read_bounds(
             ))
         }
         (Some(lbv), Some(xubv)) => {
+            sites.x_ub = Some(xubv.span().start);
             let x_lb = rd.numbers(lbv, "x_lb", n, "one per state")?;
             let x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
             for i in 0..n {
@@ -346,13 +348,15 @@ pub(super) fn read_bounds(
     };
     let r = match Reader::get(root, "r") {
         Some(v) => {
+            sites.r = Some(v.span().start);
             let x = rd.number(v, "r")?;
             if x < 0.0 {
                 return Err(rd.err(v.span().start, "r", format!("must be ≥ 0, found {x}")));
             }
             x
         }
-        None => 0.1,
+        // a box taken from the data gets its default in `box_from_data`
+        None => default_r(&x_lb, &x_ub),
     };
     let closed_loop_horizon = match Reader::get(root, "closed_loop_horizon") {
         Some(v) => {
@@ -377,6 +381,18 @@ pub(super) fn read_bounds(
         u_ub,
         u_bar,
         r,
+        r_defaulted: sites.r.is_none(),
         closed_loop_horizon,
     })
+}
+
+/// The default radius of the excluded ball: 0.1, or a tenth of X's smallest
+/// half-width when that is less, so that a box in small units (a gap of
+/// ±3 mm written in metres) is not swallowed by the ball. Empty boxes (X
+/// still to come from the data) get 0.1.
+pub(crate) fn default_r(x_lb: &[f64], x_ub: &[f64]) -> f64 {
+    x_lb.iter()
+        .zip(x_ub)
+        .map(|(l, u)| (u - l) / 20.0)
+        .fold(0.1, f64::min)
 }
