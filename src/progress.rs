@@ -117,6 +117,12 @@ impl RunProgress {
         self.set_step(format!("round {next_round}: training"));
     }
 
+    /// Print one line above the bars (a step's result that the round line
+    /// does not show).
+    pub fn note(&self, line: &str) {
+        self.multi.suspend(|| eprintln!("{line}"));
+    }
+
     /// A bar for a training call of `epochs` epochs.
     pub fn training(&self, epochs: usize, label: &str) -> ProgressBar {
         self.refresh();

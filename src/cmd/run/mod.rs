@@ -171,6 +171,15 @@ fn prover_config(args: &Args, model: &Model) -> ProverConfig {
 /// term switched off (`Clf::origin_term_only`); its value is the round.
 pub const CLF_LEARNED_TERM_OFF: &str = "clf_learned_term_off_round";
 
+/// The first round whose trained CLF certifies less than this share of X
+/// (or no level) also searches the same model with the CLF's learned term
+/// off. Below 1 % of X the trained W has usually made the Riccati quadratic
+/// worse, not better (measured: cart-pole seeds 1 and 4 certify 0.00 %
+/// trained and 0.04–0.05 % with the term off; HCW seed 4 0.84 % and 0.87 %),
+/// and above it the extra search (up to minutes in 3 and 4 states) would
+/// mostly be spent for nothing.
+pub const LEARNED_TERM_OFF_BELOW: f64 = 0.01;
+
 /// What the loop produced.
 struct LoopOutcome {
     model: Model,
@@ -420,9 +429,11 @@ fn step_cegis(
         }
         r
     };
-    // the first round whose W certifies no level also tries its CLF with
-    // the learned term off (the Riccati quadratic through Φ, a CLF near the
-    // origin by construction); shipped only if no trained round certifies
+    // the first round whose W certifies no level, or less than
+    // LEARNED_TERM_OFF_BELOW of X, also tries its CLF with the learned term
+    // off (the Riccati quadratic through Φ, a CLF near the origin by
+    // construction); shipped only if it certifies more of X than every
+    // trained round
     let origin_only: RefCell<Option<(usize, Model, RoaResult, ProofResult)>> = RefCell::new(None);
     let origin_tried = Cell::new(false);
     let round = Cell::new(0usize);
@@ -433,13 +444,28 @@ fn step_cegis(
             let k = round.get();
             round.set(k + 1);
             let r = closed_search(m, "closed loop");
-            if r.verdict != verify::closed_loop::RoaVerdict::Proved && !origin_tried.get() {
+            let small = r.verdict != verify::closed_loop::RoaVerdict::Proved
+                || r.certified_fraction < LEARNED_TERM_OFF_BELOW;
+            if small && !origin_tried.get() {
                 origin_tried.set(true);
                 if let Some(clf) = m.clf.origin_term_only() {
                     let mut m0 = Model { clf, ..m.clone() };
                     m0.metrics
                         .insert(CLF_LEARNED_TERM_OFF.to_string(), k as f64);
                     let r0 = closed_search(&m0, "closed loop, CLF's learned term off");
+                    progress.note(&format!(
+                        "      round {k}, the same model with the CLF's learned term off: closed loop {} c={} ROA={:.2}% boxes={} ({:.1} s){}",
+                        r0.verdict.name(),
+                        r0.c.map_or("-".into(), |c| format!("{c:.3e}")),
+                        100.0 * r0.certified_fraction.max(0.0),
+                        r0.boxes,
+                        r0.seconds,
+                        if r0.verdict == verify::closed_loop::RoaVerdict::Proved {
+                            "; shipped if it certifies more of X than every trained round"
+                        } else {
+                            ""
+                        }
+                    ));
                     if r0.verdict == verify::closed_loop::RoaVerdict::Proved {
                         // its lifted-model certificate now, while the round has time
                         let p0 = lifted_proof(&m0);
@@ -455,13 +481,19 @@ fn step_cegis(
     progress.finish();
     let mut outcome = outcome.map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
     let fallback = origin_only.into_inner();
-    if outcome.roa.verdict != verify::closed_loop::RoaVerdict::Proved {
-        if let Some((k, m0, r0, p0)) = fallback {
+    if let Some((k, m0, r0, p0)) = fallback {
+        let trained = (outcome.roa.verdict == verify::closed_loop::RoaVerdict::Proved)
+            .then_some(outcome.roa.certified_fraction);
+        if trained.is_none_or(|t| r0.certified_fraction > t) {
             eprintln!(
-                "      no trained round certified a closed-loop level; round {k}'s CLF with its \
-                 learned term off (V = γ‖z‖² + ‖Mz‖², the Riccati origin term through its Φ) \
-                 certifies {:.2} % of X: shipping that model (metric {CLF_LEARNED_TERM_OFF} = {k})",
-                100.0 * r0.certified_fraction
+                "      round {k}'s CLF with its learned term off (V = γ‖z‖² + ‖Mz‖², the Riccati \
+                 origin term through its Φ) certifies {:.2} % of X, {}: shipping that model \
+                 (metric {CLF_LEARNED_TERM_OFF} = {k})",
+                100.0 * r0.certified_fraction,
+                match trained {
+                    None => "and no trained round certified a closed-loop level".to_string(),
+                    Some(t) => format!("more than the best trained round ({:.2} %)", 100.0 * t),
+                }
             );
             outcome.proof = p0;
             outcome.model = m0;
