@@ -91,14 +91,22 @@ pub fn csv_header(n: usize, m: usize) -> Vec<String> {
     h
 }
 
+/// A generated trajectory ends where a state leaves this many times X's
+/// extent, `|x_i| > ESCAPE_FACTOR · max(|x_lb,i|, |x_ub,i|)` for some i.
+pub const ESCAPE_FACTOR: f64 = 10.0;
+
 /// Generate `trajectories` trajectories of `horizon` steps: `x0 ~ U(X)`,
 /// `u_k ~ U(U)` i.i.d. per component, stepped by RK4 with the spec's T.
 /// Draw order (for reproducibility): per trajectory, the n components of x0,
 /// then for each step the m input components; ChaCha8 seeded with `seed`.
 ///
-/// A trajectory whose state becomes non-finite is cut before that state
-/// (and dropped if fewer than 2 states remain), so the set can always be
-/// written; with the built-in systems and their boxes this does not happen.
+/// A trajectory is cut before the first state that is non-finite or lies
+/// beyond [`ESCAPE_FACTOR`] times X's extent along some axis (and dropped
+/// if fewer than 2 states remain), so the set can always be written and a
+/// singularity of the plant outside X (a levitated ball reaching its
+/// magnet) does not feed the fit values of 10⁴ and more. The lifted model is
+/// claimed on X only; with the built-in systems and their boxes neither cut
+/// happens.
 ///
 /// A data-only spec has no plant to generate data from: [`SpecError::NoPlant`].
 pub fn generate(
@@ -111,6 +119,12 @@ pub fn generate(
     let (n, m) = (spec.n(), spec.m());
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut scratch = plant.scratch();
+    let reach: Vec<f64> = spec
+        .x_lb
+        .iter()
+        .zip(&spec.x_ub)
+        .map(|(l, u)| l.abs().max(u.abs()))
+        .collect();
     let mut out = Vec::with_capacity(trajectories);
     for _ in 0..trajectories {
         let x0: Vec<f64> = (0..n)
@@ -134,7 +148,11 @@ pub fn generate(
                 &mut scratch,
                 &mut next,
             );
-            if next.iter().any(|v| !v.is_finite()) {
+            let escaped = next
+                .iter()
+                .zip(&reach)
+                .any(|(v, r)| !(v.abs() <= ESCAPE_FACTOR * r));
+            if escaped {
                 break;
             }
             states.push(next);

@@ -17,7 +17,7 @@
 //! u_ub   = [2]
 //! u_bar  = 2.0                         # optional, certified bound ‖u‖₂ ≤ ū; default min |U bound|
 //! r      = 0.1                         # optional, excluded ball radius; default min(0.1, X's smallest half-width / 10)
-//! closed_loop_horizon = 20.0          # optional, seconds of the run report's closed-loop runs; default 20
+//! closed_loop_horizon = 20.0          # optional, seconds of the run report's closed-loop runs; default 4000 T
 //!
 //! [params]                             # optional: name = number | "expression over other params"
 //! m = 0.15
@@ -174,7 +174,7 @@ pub struct SystemSpec {
     /// [`SystemSpec::box_from_data`] when X comes from the data).
     pub r_defaulted: bool,
     /// Closed-loop horizon in seconds for the run report
-    /// (`closed_loop_horizon`, default 20).
+    /// (`closed_loop_horizon`, default 4000 T: 20 s at T = 0.005).
     pub closed_loop_horizon: f64,
     /// The preset that filled the keys the spec does not give.
     pub preset: Preset,

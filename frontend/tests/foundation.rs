@@ -301,7 +301,7 @@ fn other_field_errors() {
     )
     .expect("valid");
     assert!(ok.network.input_affine && ok.loss.dyn_relative);
-    assert_eq!(ok.closed_loop_horizon, 20.0);
+    assert_eq!(ok.closed_loop_horizon, 4000.0 * ok.t);
     assert_eq!(ok.loss.dyn_steps, 5);
     let msg = err_of(&format!("{MINI}\n[network]\nclf = \"cubic\"\n"));
     assert!(
@@ -536,6 +536,39 @@ fn generated_data_is_in_the_boxes_and_follows_the_plant() {
     // x0 are spread over X, not constant
     let first: Vec<f64> = d.trajectories.iter().map(|t| t.states[0][0]).collect();
     assert!(first.windows(2).all(|w| w[0] != w[1]));
+}
+
+#[test]
+fn generated_trajectories_end_where_they_leave_ten_times_x() {
+    // x' = x^2 + u blows up in finite time from x0 > 0 (at t = 1/x0 without
+    // input): every state kept stays within 10·X, and the cut comes right
+    // before the state that would have left it
+    let src = "name = \"blowup\"\nstates = [\"x\"]\ninputs = [\"u\"]\nT = 0.05\n\
+               f = [\"x^2\"]\ng = [[\"1\"]]\nx_lb = [-1]\nx_ub = [1]\nu_lb = [-1e-9]\nu_ub = [1e-9]\n";
+    let s = SystemSpec::from_toml_str(src, "blowup.toml").unwrap();
+    let d = generate(&s, 40, 100, 3).unwrap();
+    let plant = Plant::new(s.plant.as_ref().unwrap());
+    let mut cut = 0;
+    for t in &d.trajectories {
+        assert!(
+            t.states.iter().all(|x| x[0].abs() <= 10.0),
+            "{:?}",
+            t.states
+        );
+        if t.states.len() < 101 {
+            cut += 1;
+            let last = t.states.last().unwrap();
+            for u in [-1e-9, 1e-9] {
+                let next = plant.step(last, &[u], s.t);
+                assert!(
+                    !(next[0].abs() <= 10.0),
+                    "cut early at {last:?} -> {next:?}"
+                );
+            }
+        }
+    }
+    // starts above 1/5 blow up within the 5 s horizon; those below 0 decay
+    assert!(cut >= 10 && cut < 40, "{cut} of 40 cut");
 }
 
 #[test]

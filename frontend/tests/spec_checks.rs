@@ -297,11 +297,12 @@ fn the_default_r_is_a_tenth_of_the_smallest_half_width_when_below_0_1() {
     assert_eq!(r_of("[-1, -1]", "[1, 1]"), 0.1);
     assert_eq!(r_of("[-10, -10]", "[10, 10]"), 0.1);
     // a gap of ±3 mm written in metres: 0.1 would swallow the whole box
-    let r = r_of("[-0.003, -0.1]", "[0.003, 0.1]");
-    assert!((r - 3e-4).abs() < 1e-18, "{r}");
-    // an asymmetric side counts by its width (here 0.5, so r = 0.025)
-    let r = r_of("[-0.1, -1]", "[0.4, 1]");
-    assert!((r - 0.025).abs() < 1e-17, "{r}");
+    // (one significant digit, so that it prints as written)
+    assert_eq!(r_of("[-0.003, -0.1]", "[0.003, 0.1]"), 0.0003);
+    // an asymmetric side counts by its width (here 0.5: a tenth of the
+    // half-width is 0.025, rounded down to 0.02)
+    assert_eq!(r_of("[-0.1, -1]", "[0.4, 1]"), 0.02);
+    assert_eq!(r_of("[-0.7, -1]", "[0.7, 1]"), 0.07);
     // a given r is kept as it is
     let s =
         SystemSpec::from_toml_str(&box_spec("[-1, -1]", "[1, 1]", Some("0.3")), "x.toml").unwrap();
@@ -329,5 +330,18 @@ fn a_ball_that_reaches_the_boundary_of_x_is_a_warning() {
         let src = box_spec("[-0.003, -0.1]", "[0.003, 0.1]", Some(r));
         let s = SystemSpec::from_toml_str(&src, "examples/x.toml").unwrap();
         assert!(s.warnings.is_empty(), "r = {r}: {:?}", s.warnings);
+    }
+}
+
+#[test]
+fn the_default_horizon_is_4000_sample_times() {
+    // T = 0.01 in box_spec
+    let s = SystemSpec::from_toml_str(&box_spec("[-1, -1]", "[1, 1]", None), "x.toml").unwrap();
+    assert_eq!(s.closed_loop_horizon, 40.0);
+    let given = box_spec("[-1, -1]", "[1, 1]", None) + "closed_loop_horizon = 3.5\n";
+    let s = SystemSpec::from_toml_str(&given, "x.toml").unwrap();
+    assert_eq!(s.closed_loop_horizon, 3.5);
+    for name in ["pendulum", "hcw", "cartpole"] {
+        assert_eq!(builtin(name).unwrap().closed_loop_horizon, 20.0, "{name}");
     }
 }

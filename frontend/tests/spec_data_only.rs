@@ -228,7 +228,7 @@ fn x_from_the_data_is_the_range_enlarged_to_contain_zero() {
     assert!(s.r_defaulted);
     s.box_from_data(&data(&[[-0.002, 3.0], [0.002, -2.0]]))
         .unwrap();
-    assert!((s.r - 2e-4).abs() < 1e-18, "{}", s.r);
+    assert_eq!(s.r, 0.0002);
     let mut s = parse(&src("r = 0.05")).unwrap();
     s.box_from_data(&data(&[[-0.002, 3.0], [0.002, -2.0]]))
         .unwrap();

@@ -38,9 +38,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let d = generate(&spec, trajectories, horizon, seed)?;
     if d.num_pairs() < trajectories * horizon {
         eprintln!(
-            "warning: {} of {} pairs kept: some trajectories became non-finite and were cut",
+            "warning: {} of {} pairs kept: some trajectories left {}·X or became non-finite and \
+             were cut there",
             d.num_pairs(),
-            trajectories * horizon
+            trajectories * horizon,
+            frontend::data::ESCAPE_FACTOR
         );
     }
     d.write_csv(&args.out)

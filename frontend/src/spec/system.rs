@@ -370,7 +370,10 @@ pub(super) fn read_bounds(
             }
             x
         }
-        None => 20.0,
+        // 4000 sample times (20 s at the built-ins' T = 0.005): T is the
+        // time scale the user resolves the plant at, so a fast plant (a
+        // maglev at T = 0.5 ms) is not simulated for 40,000 steps per start
+        None => DEFAULT_HORIZON_STEPS * t,
     };
     Ok(Bounds {
         t,
@@ -386,13 +389,29 @@ pub(super) fn read_bounds(
     })
 }
 
+/// The report's closed-loop horizon when the spec does not give
+/// `closed_loop_horizon`, in sample times T.
+pub const DEFAULT_HORIZON_STEPS: f64 = 4000.0;
+
 /// The default radius of the excluded ball: 0.1, or a tenth of X's smallest
 /// half-width when that is less, so that a box in small units (a gap of
-/// ±3 mm written in metres) is not swallowed by the ball. Empty boxes (X
-/// still to come from the data) get 0.1.
+/// ±3 mm written in metres) is not swallowed by the ball; rounded down to one
+/// significant digit (r = 0.0003, not 0.00030000000000000003). Empty boxes
+/// (X still to come from the data) get 0.1.
 pub(crate) fn default_r(x_lb: &[f64], x_ub: &[f64]) -> f64 {
-    x_lb.iter()
+    let tenth = x_lb
+        .iter()
         .zip(x_ub)
         .map(|(l, u)| (u - l) / 20.0)
-        .fold(0.1, f64::min)
+        .fold(0.1, f64::min);
+    if tenth >= 0.1 {
+        return 0.1;
+    }
+    // d·10^k ≤ tenth with d in 1..=9, read back from its decimal text; the
+    // slack 1e-9 keeps 1.4 / 20 = 0.06999999999999999 at 0.07
+    let slack = tenth * (1.0 + 1e-9);
+    let k = slack.log10().floor() as i32;
+    let d = (slack / 10f64.powi(k)).floor().clamp(1.0, 9.0);
+    let r: f64 = format!("{d}e{k}").parse().expect("a decimal number");
+    r.min(slack)
 }
