@@ -29,7 +29,10 @@ fn systems() -> PathBuf {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 5] = [
+const NEW_PLANTS: [&str; 8] = [
+    "maglev",
+    "accel_pendulum",
+    "lorenz_ctrl",
     "inverted_pendulum_friction",
     "duffing_saddle",
     "motor_pendulum",
