@@ -151,7 +151,7 @@ pub fn generate(
             let escaped = next
                 .iter()
                 .zip(&reach)
-                .any(|(v, r)| !(v.abs() <= ESCAPE_FACTOR * r));
+                .any(|(v, r)| v.is_nan() || v.abs() > ESCAPE_FACTOR * r);
             if escaped {
                 break;
             }

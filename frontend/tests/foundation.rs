@@ -561,14 +561,14 @@ fn generated_trajectories_end_where_they_leave_ten_times_x() {
             for u in [-1e-9, 1e-9] {
                 let next = plant.step(last, &[u], s.t);
                 assert!(
-                    !(next[0].abs() <= 10.0),
+                    next[0].is_nan() || next[0].abs() > 10.0,
                     "cut early at {last:?} -> {next:?}"
                 );
             }
         }
     }
     // starts above 1/5 blow up within the 5 s horizon; those below 0 decay
-    assert!(cut >= 10 && cut < 40, "{cut} of 40 cut");
+    assert!((10..40).contains(&cut), "{cut} of 40 cut");
 }
 
 #[test]
