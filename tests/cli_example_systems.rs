@@ -29,8 +29,9 @@ fn systems() -> PathBuf {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 8] = [
+const NEW_PLANTS: [&str; 9] = [
     "maglev",
+    "cstr",
     "accel_pendulum",
     "lorenz_ctrl",
     "inverted_pendulum_friction",

@@ -183,15 +183,6 @@ fn prover_config(args: &Args, model: &Model) -> ProverConfig {
 /// term switched off (`Clf::origin_term_only`); its value is the round.
 pub const CLF_LEARNED_TERM_OFF: &str = "clf_learned_term_off_round";
 
-/// The first round whose trained CLF certifies less than this share of X
-/// (or no level) also searches the same model with the CLF's learned term
-/// off. Below 1 % of X the trained W has usually made the Riccati quadratic
-/// worse, not better (measured: cart-pole seeds 1 and 4 certify 0.00 %
-/// trained and 0.04–0.05 % with the term off; HCW seed 4 0.84 % and 0.87 %),
-/// and above it the extra search (up to minutes in 3 and 4 states) would
-/// mostly be spent for nothing.
-pub const LEARNED_TERM_OFF_BELOW: f64 = 0.01;
-
 /// What the loop produced.
 struct LoopOutcome {
     model: Model,
@@ -441,11 +432,12 @@ fn step_cegis(
         }
         r
     };
-    // the first round whose W certifies no level, or less than
-    // LEARNED_TERM_OFF_BELOW of X, also tries its CLF with the learned term
-    // off (the Riccati quadratic through Φ, a CLF near the origin by
-    // construction); shipped only if it certifies more of X than every
-    // trained round
+    // round 0 also tries its CLF with the learned term off (the Riccati
+    // quadratic through Φ, a CLF near the origin by construction); shipped
+    // only if it certifies more of X than every trained round. Training
+    // usually wins (pendulum 86.5 % against 30.5 %) but not always (CSTR
+    // 2.3 % against 25.5 %), and the quadratic's search is cheap where it
+    // loses (0.1 s in 2 states, 4–13 s in 3 and 4)
     let origin_only: RefCell<Option<(usize, Model, RoaResult, ProofResult)>> = RefCell::new(None);
     let origin_tried = Cell::new(false);
     let round = Cell::new(0usize);
@@ -456,9 +448,7 @@ fn step_cegis(
             let k = round.get();
             round.set(k + 1);
             let r = closed_search(m, "closed loop");
-            let small = r.verdict != verify::closed_loop::RoaVerdict::Proved
-                || r.certified_fraction < LEARNED_TERM_OFF_BELOW;
-            if small && !origin_tried.get() {
+            if !origin_tried.get() {
                 origin_tried.set(true);
                 if let Some(clf) = m.clf.origin_term_only() {
                     let mut m0 = Model { clf, ..m.clone() };
