@@ -439,7 +439,6 @@ fn step_cegis(
     // 2.3 % against 25.5 %), and the quadratic's search is cheap where it
     // loses (0.1 s in 2 states, 4–13 s in 3 and 4)
     let origin_only: RefCell<Option<(usize, Model, RoaResult, ProofResult)>> = RefCell::new(None);
-    let origin_tried = Cell::new(false);
     let round = Cell::new(0usize);
     let outcome = cegis::run_closed_loop(
         &mut learner,
@@ -448,8 +447,7 @@ fn step_cegis(
             let k = round.get();
             round.set(k + 1);
             let r = closed_search(m, "closed loop");
-            if !origin_tried.get() {
-                origin_tried.set(true);
+            if k == 0 {
                 if let Some(clf) = m.clf.origin_term_only() {
                     let mut m0 = Model { clf, ..m.clone() };
                     m0.metrics
