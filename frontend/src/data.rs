@@ -92,7 +92,8 @@ pub fn csv_header(n: usize, m: usize) -> Vec<String> {
 }
 
 /// A generated trajectory ends where a state leaves this many times X's
-/// extent, `|x_i| > ESCAPE_FACTOR · max(|x_lb,i|, |x_ub,i|)` for some i.
+/// extent: its box radius ([`crate::evidence::box_radius`], `max_i |x_i| /
+/// max(|x_lb,i|, |x_ub,i|)`) exceeds `ESCAPE_FACTOR`.
 pub const ESCAPE_FACTOR: f64 = 10.0;
 
 /// Generate `trajectories` trajectories of `horizon` steps: `x0 ~ U(X)`,
@@ -119,12 +120,6 @@ pub fn generate(
     let (n, m) = (spec.n(), spec.m());
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut scratch = plant.scratch();
-    let reach: Vec<f64> = spec
-        .x_lb
-        .iter()
-        .zip(&spec.x_ub)
-        .map(|(l, u)| l.abs().max(u.abs()))
-        .collect();
     let mut out = Vec::with_capacity(trajectories);
     for _ in 0..trajectories {
         let x0: Vec<f64> = (0..n)
@@ -148,10 +143,9 @@ pub fn generate(
                 &mut scratch,
                 &mut next,
             );
-            let escaped = next
-                .iter()
-                .zip(&reach)
-                .any(|(v, r)| v.is_nan() || v.abs() > ESCAPE_FACTOR * r);
+            // (box_radius's max skips a NaN, so it is tested on its own)
+            let escaped = next.iter().any(|v| v.is_nan())
+                || crate::evidence::box_radius(&next, &spec.x_lb, &spec.x_ub) > ESCAPE_FACTOR;
             if escaped {
                 break;
             }
