@@ -447,6 +447,12 @@ impl symbolic::Domain for RustTokens<'_> {
     fn exp(&mut self, a: &TokenStream) -> TokenStream {
         Self::call(Op::Exp, a)
     }
+    fn atan(&mut self, a: &TokenStream) -> TokenStream {
+        Self::call(Op::Atan, a)
+    }
+    fn log(&mut self, a: &TokenStream) -> TokenStream {
+        Self::call(Op::Log, a)
+    }
     fn sign(&mut self, a: &TokenStream) -> TokenStream {
         // inline comparisons, as `symbolic::op::sign_f64` (0.0 at ±0, NaN
         // for NaN; not `f64::signum`, which is ±1 at ±0)
@@ -876,6 +882,9 @@ mod tests {
             g.exp(x),
             sx,
             g.sign(xyq),
+            g.atan(xy),
+            g.log(d),
+            g.log(x),
         ];
         // every op kind but the leaves is a root (a new op fails to compile
         // here until it is listed, and then this test until it is a root)
@@ -894,13 +903,15 @@ mod tests {
             Op::Cos => Some(10),
             Op::Exp => Some(11),
             Op::Sign => Some(12),
+            Op::Atan => Some(13),
+            Op::Log => Some(14),
         };
         let mut covered: Vec<usize> = roots.iter().filter_map(|&r| kind(g.node(r).op)).collect();
         covered.sort_unstable();
         covered.dedup();
         assert_eq!(
             covered,
-            (0..13).collect::<Vec<_>>(),
+            (0..15).collect::<Vec<_>>(),
             "an op kind is not a root"
         );
         // d(|x| x) = |x| + x sign(x); d sign(x) = 0 / x (NaN at 0)

@@ -4,9 +4,9 @@
 // copied VERBATIM into every generated controller crate (as `src/runtime.rs`),
 // so it must only use `core` and must not depend on anything else.
 //
-// The elementary functions `exp`, `expm1`, `tanh`, `sin`, `cos` and `scalbn`
-// are ports of the FreeBSD msun / musl routines as found in rust-lang/libm
-// (MIT licence), which carry this notice:
+// The elementary functions `exp`, `expm1`, `tanh`, `sin`, `cos`, `atan`,
+// `log` and `scalbn` are ports of the FreeBSD msun / musl routines as found in
+// rust-lang/libm (MIT licence), which carry this notice:
 //
 //   Copyright (C) 1993, 2004 by Sun Microsystems, Inc. All rights reserved.
 //   Developed at SunPro, a Sun Microsystems, Inc. business.
@@ -14,8 +14,8 @@
 //   granted, provided that this notice is preserved.
 //
 // Accuracy (measured against std in the runtime crate's tests): exp, expm1,
-// sin, cos within 1 ulp of std (glibc); tanh within 3 ulp; sqrt equals std
-// (correctly rounded) on every tested input. The argument
+// sin, cos, atan, log within 1 ulp of std (glibc); tanh within 3 ulp; sqrt
+// equals std (correctly rounded) on every tested input. The argument
 // reduction of sin/cos is exact for |x| < 2^20·π/2 ≈ 1.6e6 and loses accuracy
 // beyond (the large-argument Payne–Hanek path of msun is not included).
 
@@ -467,6 +467,171 @@ pub fn cos(x: f64) -> f64 {
         1 => -k_sin(y0, y1, 1),
         2 => -k_cos(y0, y1),
         _ => k_sin(y0, y1, 1),
+    }
+}
+
+/// `atan(x)` (msun `s_atan.c`, error < 1 ulp). NaN stays NaN,
+/// `atan(±inf) = ±π/2`, tiny `x` (including ±0) is returned as is.
+pub fn atan(x: f64) -> f64 {
+    const ATANHI: [f64; 4] = [
+        4.63647609000806093515e-01, // atan(0.5)hi 0x3FDDAC67 0x0561BB4F
+        7.85398163397448278999e-01, // atan(1.0)hi 0x3FE921FB 0x54442D18
+        9.82793723247329054082e-01, // atan(1.5)hi 0x3FEF730B 0xD281F69B
+        1.57079632679489655800e+00, // atan(inf)hi 0x3FF921FB 0x54442D18
+    ];
+    const ATANLO: [f64; 4] = [
+        2.26987774529616870924e-17, // atan(0.5)lo 0x3C7A2B7F 0x222F65E2
+        3.06161699786838301793e-17, // atan(1.0)lo 0x3C81A626 0x33145C07
+        1.39033110312309984516e-17, // atan(1.5)lo 0x3C700788 0x7AF0CBBD
+        6.12323399573676603587e-17, // atan(inf)lo 0x3C91A626 0x33145C07
+    ];
+    const AT: [f64; 11] = [
+        3.33333333333329318027e-01,  // 0x3FD55555 0x5555550D
+        -1.99999999998764832476e-01, // 0xBFC99999 0x9998EBC4
+        1.42857142725034663711e-01,  // 0x3FC24924 0x920083FF
+        -1.11111104054623557880e-01, // 0xBFBC71C6 0xFE231671
+        9.09088713343650656196e-02,  // 0x3FB745CD 0xC54C206E
+        -7.69187620504482999495e-02, // 0xBFB3B0F2 0xAF749A6D
+        6.66107313738753120669e-02,  // 0x3FB10D66 0xA0D03D51
+        -5.83357013379057348645e-02, // 0xBFADDE2D 0x52DEFD9A
+        4.97687799461593236017e-02,  // 0x3FA97B4B 0x24760DEB
+        -3.65315727442169155270e-02, // 0xBFA2B444 0x2C6A6C2F
+        1.62858201153657823623e-02,  // 0x3F90AD3A 0xE322DA11
+    ];
+
+    let negative = x.to_bits() >> 63 != 0;
+    let ix = (x.to_bits() >> 32) as u32 & 0x7fff_ffff;
+    if ix >= 0x4410_0000 {
+        // |x| >= 2^66: NaN stays NaN, otherwise ±π/2
+        if x.is_nan() {
+            return x;
+        }
+        let z = ATANHI[3] + ATANLO[3];
+        return if negative { -z } else { z };
+    }
+    let mut t = x;
+    let id: usize = if ix < 0x3fdc_0000 {
+        // |x| < 0.4375
+        if ix < 0x3e40_0000 {
+            // |x| < 2^-27
+            return x;
+        }
+        4 // no reduction
+    } else {
+        t = abs(x);
+        if ix < 0x3ff3_0000 {
+            // |x| < 1.1875
+            if ix < 0x3fe6_0000 {
+                // 7/16 <= |x| < 11/16
+                t = (2.0 * t - 1.0) / (2.0 + t);
+                0
+            } else {
+                // 11/16 <= |x| < 19/16
+                t = (t - 1.0) / (t + 1.0);
+                1
+            }
+        } else if ix < 0x4003_8000 {
+            // |x| < 2.4375
+            t = (t - 1.5) / (1.0 + 1.5 * t);
+            2
+        } else {
+            // 2.4375 <= |x| < 2^66
+            t = -1.0 / t;
+            3
+        }
+    };
+    // the sum of AT[i]·z^(i+1), i = 0..10, split into odd and even parts
+    let z = t * t;
+    let w = z * z;
+    let s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
+    let s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
+    if id == 4 {
+        return t - t * (s1 + s2);
+    }
+    let z = ATANHI[id] - ((t * (s1 + s2) - ATANLO[id]) - t);
+    if negative {
+        -z
+    } else {
+        z
+    }
+}
+
+/// Natural logarithm `ln(x)` (msun `e_log.c`, error < 1 ulp).
+/// `log(±0) = −inf`, `log(x < 0) = NaN`, `log(+inf) = +inf`, NaN stays NaN;
+/// subnormal `x` is scaled by 2^54 first.
+pub fn log(x: f64) -> f64 {
+    const LN2_HI: f64 = 6.93147180369123816490e-01; // 3fe62e42 fee00000
+    const LN2_LO: f64 = 1.90821492927058770002e-10; // 3dea39ef 35793c76
+    const LG1: f64 = 6.666666666666735130e-01; // 3FE55555 55555593
+    const LG2: f64 = 3.999999999940941908e-01; // 3FD99999 9997FA04
+    const LG3: f64 = 2.857142874366239149e-01; // 3FD24924 94229359
+    const LG4: f64 = 2.222219843214978396e-01; // 3FCC71C5 1D8E78AF
+    const LG5: f64 = 1.818357216161805012e-01; // 3FC74664 96CB03DE
+    const LG6: f64 = 1.531383769920937332e-01; // 3FC39A09 D078C69F
+    const LG7: f64 = 1.479819860511658591e-01; // 3FC2F112 DF3E5244
+
+    let mut x = x;
+    let mut hx = (x.to_bits() >> 32) as i32;
+    let lx = x.to_bits() as u32;
+    let mut k: i32 = 0;
+    if hx < 0x0010_0000 {
+        // x < 2^-1022, negative, or NaN with the sign bit set
+        if ((hx & 0x7fff_ffff) as u32 | lx) == 0 {
+            return f64::NEG_INFINITY; // log(±0)
+        }
+        if hx < 0 {
+            return f64::NAN; // log(negative), log(-inf), log(-NaN)
+        }
+        // subnormal: scale up by 2^54
+        k -= 54;
+        x *= f64::from_bits(0x4350_0000_0000_0000);
+        hx = (x.to_bits() >> 32) as i32;
+    }
+    if hx >= 0x7ff0_0000 {
+        return x + x; // +inf or NaN
+    }
+    k += (hx >> 20) - 1023;
+    hx &= 0x000f_ffff;
+    // normalise x or x/2 into [sqrt(2)/2, sqrt(2))
+    let i = (hx + 0x95f64) & 0x0010_0000;
+    let high = (hx | (i ^ 0x3ff0_0000)) as u64;
+    x = f64::from_bits((high << 32) | (x.to_bits() & 0xffff_ffff));
+    k += i >> 20;
+    let f = x - 1.0;
+    if (0x000f_ffff & (2 + hx)) < 3 {
+        // -2^-20 <= f < 2^-20
+        if f == 0.0 {
+            if k == 0 {
+                return 0.0;
+            }
+            let dk = k as f64;
+            return dk * LN2_HI + dk * LN2_LO;
+        }
+        let r = f * f * (0.5 - 0.33333333333333333 * f);
+        if k == 0 {
+            return f - r;
+        }
+        let dk = k as f64;
+        return dk * LN2_HI - ((r - dk * LN2_LO) - f);
+    }
+    let s = f / (2.0 + f);
+    let dk = k as f64;
+    let z = s * s;
+    let w = z * z;
+    let t1 = w * (LG2 + w * (LG4 + w * LG6));
+    let t2 = z * (LG1 + w * (LG3 + w * (LG5 + w * LG7)));
+    let r = t2 + t1;
+    if ((hx - 0x6147a) | (0x6b851 - hx)) > 0 {
+        let hfsq = 0.5 * f * f;
+        if k == 0 {
+            f - (hfsq - s * (hfsq + r))
+        } else {
+            dk * LN2_HI - ((hfsq - (s * (hfsq + r) + dk * LN2_LO)) - f)
+        }
+    } else if k == 0 {
+        f - s * (f - r)
+    } else {
+        dk * LN2_HI - ((s * (f - r) - dk * LN2_LO) - f)
     }
 }
 

@@ -1,7 +1,8 @@
 //! no_std, allocation-free helper routines for koopcert controllers:
 //! Sontag's formula (stable form), the Lin–Sontag bounded variant,
 //! saturation, small mat-vec, and the elementary functions that `core` lacks
-//! for `f64` (`sqrt`, `exp`, `expm1`, `tanh`, `sin`, `cos`, `powi`).
+//! for `f64` (`sqrt`, `exp`, `expm1`, `tanh`, `sin`, `cos`, `atan`, `log`,
+//! `powi`).
 //!
 //! The code lives in `src/helpers.rs`, which is compiled and tested here and
 //! copied verbatim (as `src/runtime.rs`) into every generated controller

@@ -124,6 +124,214 @@ fn sin_cos_within_one_ulp_of_std() {
     assert!(runtime::sin(f64::INFINITY).is_nan() && runtime::cos(f64::NAN).is_nan());
 }
 
+/// Max ulp error of `f` against `reference` over the given points, and the
+/// number of points checked.
+fn max_ulps_over(
+    f: fn(f64) -> f64,
+    reference: fn(f64) -> f64,
+    points: impl IntoIterator<Item = f64>,
+) -> (u64, f64, usize) {
+    let mut worst = (0, 0.0, 0);
+    for x in points {
+        let d = ulps(f(x), reference(x));
+        if d > worst.0 {
+            worst = (d, x, worst.2);
+        }
+        worst.2 += 1;
+    }
+    worst
+}
+
+/// `n + 1` evenly spaced points from `lo` to `hi`.
+fn grid(lo: f64, hi: f64, n: usize) -> impl Iterator<Item = f64> {
+    (0..=n).map(move |i| lo + (hi - lo) * (i as f64 / n as f64))
+}
+
+/// The `2r + 1` floats around `x` (`x` and its `r` neighbours on each side).
+fn around(x: f64, r: i64) -> impl Iterator<Item = f64> {
+    (-r..=r).map(move |i| f64::from_bits((x.to_bits() as i64 + i) as u64))
+}
+
+/// `count` seeded samples `±m·10^e` with `m` in [1, 10) and `e` uniform in
+/// `[e_lo, e_hi)`: log-uniform over magnitudes (a random sign if `signed`).
+fn log_uniform(count: usize, e_lo: i32, e_hi: i32, signed: bool, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|_| {
+            let x = rng.random_range(1.0..10.0) * 10f64.powi(rng.random_range(e_lo..e_hi));
+            if signed && rng.random::<bool>() {
+                -x
+            } else {
+                x
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn atan_log_within_one_ulp_of_std() {
+    type Set = (&'static str, Vec<f64>);
+    let mut rng = ChaCha8Rng::seed_from_u64(50);
+    let tiny: Vec<f64> = (0..=1074)
+        .flat_map(|k| {
+            let p = if k > 1022 {
+                f64::from_bits(1 << (1074 - k))
+            } else {
+                f64::from_bits(((1023 - k) as u64) << 52)
+            };
+            [p, -p, 1.5 * p, -1.5 * p, 1.9 * p, -1.9 * p]
+        })
+        .collect();
+    // the breakpoints of the argument reduction: 7/16, 11/16, 19/16, 39/16, 2^66
+    let breaks: Vec<f64> = [
+        0.4375,
+        0.6875,
+        1.1875,
+        2.4375,
+        2f64.powi(66),
+        2f64.powi(-27),
+    ]
+    .into_iter()
+    .flat_map(|b| around(b, 2000).chain(around(-b, 2000)))
+    .collect();
+    let atan_sets: [Set; 7] = [
+        ("grid [-10, 10]", grid(-10.0, 10.0, 400_000).collect()),
+        ("grid [-1e6, 1e6]", grid(-1e6, 1e6, 200_000).collect()),
+        ("tiny ±2^-k", tiny),
+        ("breakpoints", breaks),
+        (
+            "random [-10, 10]",
+            (0..200_000)
+                .map(|_| rng.random_range(-10.0..10.0))
+                .collect(),
+        ),
+        (
+            "random [-1e6, 1e6]",
+            (0..200_000).map(|_| rng.random_range(-1e6..1e6)).collect(),
+        ),
+        (
+            "random ±1e-300..1e6",
+            log_uniform(200_000, -300, 6, true, 51),
+        ),
+    ];
+    let mut total = 0;
+    let mut max = 0;
+    for (name, points) in atan_sets {
+        let (d, x, n) = max_ulps_over(runtime::atan, f64::atan, points);
+        println!("atan {name}: max {d} ulp over {n} points (at {x:e})");
+        assert!(d <= 1, "atan {name}: {d} ulp at x = {x:e}");
+        total += n;
+        max = max.max(d);
+    }
+    println!("atan: max {max} ulp over {total} points");
+
+    let mut rng = ChaCha8Rng::seed_from_u64(52);
+    let near_one: Vec<f64> = (1..=16)
+        .flat_map(|j| {
+            let d = 10f64.powi(-j);
+            [1.0 + d, 1.0 - d, 1.0 + 3.7 * d, 1.0 - 3.7 * d]
+        })
+        .chain(around(1.0, 20_000))
+        .chain(grid(1.0 - 1e-6, 1.0 + 1e-6, 100_000))
+        .chain(grid(1.0 - 1e-8, 1.0 + 1e-8, 100_000))
+        .collect();
+    let powers: Vec<f64> = (-1074..=1023)
+        .flat_map(|k: i32| {
+            let p = if k < -1022 {
+                f64::from_bits(1 << (k + 1074))
+            } else {
+                f64::from_bits(((k + 1023) as u64) << 52)
+            };
+            around(p, 2)
+        })
+        .filter(|x| *x > 0.0)
+        .collect();
+    let subnormal: Vec<f64> = (1..=1000)
+        .map(f64::from_bits)
+        .chain((0..100_000).map(|_| f64::from_bits(rng.random_range(1..1u64 << 52))))
+        .chain(around(f64::MIN_POSITIVE, 1000))
+        .collect();
+    let log_sets: [Set; 8] = [
+        ("grid (0, 10]", grid(0.0, 10.0, 400_000).skip(1).collect()),
+        ("grid [0.5, 2]", grid(0.5, 2.0, 300_000).collect()),
+        ("near 1", near_one),
+        ("powers of two and neighbours", powers),
+        ("subnormals", subnormal),
+        (
+            "random (0, 10]",
+            (0..200_000)
+                .map(|_| rng.random_range(1e-300..10.0))
+                .collect(),
+        ),
+        (
+            "random (0, 1e300]",
+            (0..200_000)
+                .map(|_| rng.random_range(1e-300..1e300))
+                .collect(),
+        ),
+        (
+            "random 1e-308..1e300",
+            log_uniform(200_000, -308, 300, false, 53),
+        ),
+    ];
+    let (mut total, mut max) = (0, 0);
+    for (name, points) in log_sets {
+        let (d, x, n) = max_ulps_over(runtime::log, f64::ln, points);
+        println!("log {name}: max {d} ulp over {n} points (at {x:e})");
+        assert!(d <= 1, "log {name}: {d} ulp at x = {x:e}");
+        total += n;
+        max = max.max(d);
+    }
+    println!("log: max {max} ulp over {total} points");
+
+    // special values, exactly
+    use core::f64::consts::FRAC_PI_2;
+    assert!(runtime::atan(f64::NAN).is_nan() && runtime::atan(-f64::NAN).is_nan());
+    assert_eq!(runtime::atan(f64::INFINITY).to_bits(), FRAC_PI_2.to_bits());
+    assert_eq!(
+        runtime::atan(f64::NEG_INFINITY).to_bits(),
+        (-FRAC_PI_2).to_bits()
+    );
+    assert_eq!(runtime::atan(1e300).to_bits(), FRAC_PI_2.to_bits());
+    assert_eq!(runtime::atan(0.0).to_bits(), 0.0f64.to_bits());
+    assert_eq!(runtime::atan(-0.0).to_bits(), (-0.0f64).to_bits());
+    for x in [
+        1e-9,
+        -1e-9,
+        1e-300,
+        -1e-300,
+        5e-324,
+        -5e-324,
+        f64::MIN_POSITIVE,
+    ] {
+        assert_eq!(runtime::atan(x).to_bits(), x.to_bits(), "atan({x:e})");
+    }
+    assert_eq!(runtime::log(0.0), f64::NEG_INFINITY);
+    assert_eq!(runtime::log(-0.0), f64::NEG_INFINITY);
+    assert_eq!(runtime::log(1.0).to_bits(), 0.0f64.to_bits());
+    assert_eq!(runtime::log(f64::INFINITY), f64::INFINITY);
+    for x in [
+        -1.0,
+        -5e-324,
+        -1e300,
+        f64::NEG_INFINITY,
+        f64::NAN,
+        -f64::NAN,
+    ] {
+        assert!(runtime::log(x).is_nan(), "log({x:e})");
+    }
+    for x in [
+        5e-324,
+        f64::MIN_POSITIVE,
+        f64::MAX,
+        2.0,
+        0.5,
+        core::f64::consts::E,
+    ] {
+        assert!(ulps(runtime::log(x), x.ln()) <= 1, "log({x:e})");
+    }
+}
+
 #[test]
 fn powi_abs_matvec_saturation() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);

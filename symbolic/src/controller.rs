@@ -244,6 +244,14 @@ impl Domain for RuntimeF64<'_> {
         runtime::exp(*a)
     }
     #[inline]
+    fn atan(&mut self, a: &f64) -> f64 {
+        runtime::atan(*a)
+    }
+    #[inline]
+    fn log(&mut self, a: &f64) -> f64 {
+        runtime::log(*a)
+    }
+    #[inline]
     fn sign(&mut self, a: &f64) -> f64 {
         // the generated crate writes the same comparisons inline
         crate::op::sign_f64(*a)

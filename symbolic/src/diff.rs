@@ -92,6 +92,8 @@ impl Graph {
                 | Op::Sin
                 | Op::Cos
                 | Op::Exp
+                | Op::Atan
+                | Op::Log
                 | Op::Sign) => {
                     let parts = op.der(self, &id, &n.args[..ar]);
                     let mut terms = Vec::with_capacity(2);

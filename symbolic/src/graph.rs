@@ -180,6 +180,14 @@ impl Graph {
     pub fn exp(&mut self, a: Id) -> Id {
         self.add_node(Op::Exp, [a, Id(0)])
     }
+    /// `atan(a)`
+    pub fn atan(&mut self, a: Id) -> Id {
+        self.add_node(Op::Atan, [a, Id(0)])
+    }
+    /// `log(a)` (natural logarithm)
+    pub fn log(&mut self, a: Id) -> Id {
+        self.add_node(Op::Log, [a, Id(0)])
+    }
 
     /// Sum of terms (`0` for none), as a left-leaning chain.
     pub fn sum(&mut self, terms: &[Id]) -> Id {
@@ -304,7 +312,15 @@ impl Graph {
                 Op::Add | Op::Sub | Op::Mul | Op::Div => format!("{a} {} {b}", n.op.name()),
                 Op::Neg => format!("-{a}"),
                 Op::Powi(k) => format!("{a}^{k}"),
-                op @ (Op::Sqrt | Op::Abs | Op::Tanh | Op::Sin | Op::Cos | Op::Exp | Op::Sign) => {
+                op @ (Op::Sqrt
+                | Op::Abs
+                | Op::Tanh
+                | Op::Sin
+                | Op::Cos
+                | Op::Exp
+                | Op::Atan
+                | Op::Log
+                | Op::Sign) => {
                     format!("{}({a})", op.name())
                 }
             };
@@ -399,6 +415,12 @@ impl Domain for Infix<'_> {
     }
     fn exp(&mut self, a: &Self::Val) -> Self::Val {
         Self::call(Op::Exp, a)
+    }
+    fn atan(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Atan, a)
+    }
+    fn log(&mut self, a: &Self::Val) -> Self::Val {
+        Self::call(Op::Log, a)
     }
     fn sign(&mut self, a: &Self::Val) -> Self::Val {
         Self::call(Op::Sign, a)

@@ -3,7 +3,8 @@
 //! Soundness argument: every f64 operation used here is either exact
 //! (negation, abs, comparisons) or correctly rounded to nearest by IEEE 754
 //! (`+ - * / sqrt`), so its error is below one ulp and one `next_down`/`next_up`
-//! step outward encloses the real result. `powi`, `tanh`, `sin`, `cos`, `exp`
+//! step outward encloses the real result. `powi`, `tanh`, `sin`, `cos`, `exp`,
+//! `atan`, `ln`
 //! come from the platform libm, whose documented error is a few ulps at most;
 //! we widen those by [`LIBM_ULPS`] ulps (and clamp to the functions' true
 //! ranges). Division by an interval containing 0 gives [`Interval::ENTIRE`].
@@ -11,7 +12,7 @@
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
-/// Ulps of widening for results of libm functions (tanh, sin, cos, exp, powi).
+/// Ulps of widening for results of libm functions (tanh, sin, cos, exp, atan, ln, powi).
 pub const LIBM_ULPS: u32 = 4;
 
 /// A closed interval `[lo, hi]` of reals (end points may be infinite).
@@ -276,6 +277,37 @@ impl Interval {
         Interval {
             lo: r.lo.max(0.0),
             hi: r.hi,
+        }
+    }
+
+    /// `atan(x)` (increasing; clamped to `[−π/2, π/2]`, with π/2 rounded up).
+    pub fn atan(self) -> Interval {
+        let half_pi = up(std::f64::consts::FRAC_PI_2);
+        let r = Self::widened(self.lo.atan(), self.hi.atan(), LIBM_ULPS);
+        Interval {
+            lo: r.lo.max(-half_pi),
+            hi: r.hi.min(half_pi),
+        }
+    }
+
+    /// `ln(x)` on the part of `x` where it is defined (increasing; `−∞`
+    /// at the lower end when `x` reaches 0; NaN, so nothing is proved, when
+    /// no point of `x` is above 0).
+    pub fn ln(self) -> Interval {
+        if self.hi <= 0.0 || self.hi.is_nan() {
+            return Interval {
+                lo: f64::NAN,
+                hi: f64::NAN,
+            };
+        }
+        let lo = if self.lo > 0.0 {
+            down_n(self.lo.ln(), LIBM_ULPS)
+        } else {
+            f64::NEG_INFINITY
+        };
+        Interval {
+            lo,
+            hi: up_n(self.hi.ln(), LIBM_ULPS),
         }
     }
 

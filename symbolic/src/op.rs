@@ -51,6 +51,10 @@ pub enum Op {
     Cos,
     /// `exp(a)`
     Exp,
+    /// `atan(a)`, in `(−π/2, π/2)`.
+    Atan,
+    /// `log(a)`, the natural logarithm (defined for `a > 0`).
+    Log,
     /// `sign(a)`: 1, 0, −1 for `a > 0`, `a = 0`, `a < 0`. Internal: the
     /// derivative of `abs` (not a function of the expression syntax, see
     /// [`Op::FUNCTIONS`]).
@@ -81,6 +85,8 @@ impl Op {
             | Op::Sin
             | Op::Cos
             | Op::Exp
+            | Op::Atan
+            | Op::Log
             | Op::Sign => None,
         }
     }
@@ -102,6 +108,8 @@ impl Op {
             | Op::Sin
             | Op::Cos
             | Op::Exp
+            | Op::Atan
+            | Op::Log
             | Op::Sign => None,
         }
     }
@@ -118,6 +126,8 @@ impl Op {
             | Op::Sin
             | Op::Cos
             | Op::Exp
+            | Op::Atan
+            | Op::Log
             | Op::Sign => 1,
             Op::Add | Op::Sub | Op::Mul | Op::Div => 2,
         }
@@ -157,6 +167,8 @@ impl Op {
             Op::Sin => d.sin(&args[0]),
             Op::Cos => d.cos(&args[0]),
             Op::Exp => d.exp(&args[0]),
+            Op::Atan => d.atan(&args[0]),
+            Op::Log => d.log(&args[0]),
             Op::Sign => d.sign(&args[0]),
         }
     }
@@ -228,6 +240,17 @@ impl Op {
                 [d.neg(&s), zero]
             }
             Op::Exp => [this.clone(), zero],
+            Op::Atan => {
+                // 1 / (1 + a²)
+                let one = d.constant(1.0);
+                let sq = d.mul(&args[0], &args[0]);
+                let den = d.add(&one, &sq);
+                [d.div(&one, &den), zero]
+            }
+            Op::Log => {
+                let one = d.constant(1.0);
+                [d.div(&one, &args[0]), zero]
+            }
             // 0 away from 0, undefined at 0: `0 / a` (NaN at 0 in f64, ENTIRE
             // over an interval containing 0).
             Op::Sign => [d.div(&zero, &args[0]), zero],
@@ -251,6 +274,8 @@ impl Op {
             Op::Sin => "sin",
             Op::Cos => "cos",
             Op::Exp => "exp",
+            Op::Atan => "atan",
+            Op::Log => "log",
             Op::Sign => "sign",
         }
     }
@@ -275,13 +300,24 @@ impl Op {
             Op::Sin => Some("sin"),
             Op::Cos => Some("cos"),
             Op::Exp => Some("exp"),
+            Op::Atan => Some("atan"),
+            Op::Log => Some("log"),
             Op::Sign => None,
         }
     }
 
     /// The functions of the expression syntax, in the order they are listed
     /// to users (their [`Op::name`]s are reserved words, see [`crate::names`]).
-    pub const FUNCTIONS: [Op; 6] = [Op::Sin, Op::Cos, Op::Tanh, Op::Exp, Op::Sqrt, Op::Abs];
+    pub const FUNCTIONS: [Op; 8] = [
+        Op::Sin,
+        Op::Cos,
+        Op::Tanh,
+        Op::Exp,
+        Op::Sqrt,
+        Op::Abs,
+        Op::Atan,
+        Op::Log,
+    ];
 
     /// The function of the expression syntax called `name`, if any.
     pub fn function(name: &str) -> Option<Op> {
@@ -297,6 +333,8 @@ impl Op {
             Op::Sin => Some("f_sin"),
             Op::Cos => Some("f_cos"),
             Op::Exp => Some("f_exp"),
+            Op::Atan => Some("f_atan"),
+            Op::Log => Some("f_log"),
             Op::Sqrt => Some("f_sqrt"),
             Op::Const(_)
             | Op::Var(_)
@@ -312,13 +350,14 @@ impl Op {
     }
 
     /// Where the op is defined: everywhere, or only where one child (by
-    /// position) is non-zero (`a / d`, `d ^ k` with `k < 0`) or non-negative
-    /// (`sqrt`).
+    /// position) is non-zero (`a / d`, `d ^ k` with `k < 0`), non-negative
+    /// (`sqrt`) or positive (`log`).
     pub fn definedness(self) -> Definedness {
         match self {
             Op::Div => Definedness::NonZero(1),
             Op::Powi(k) if k < 0 => Definedness::NonZero(0),
             Op::Sqrt => Definedness::NonNegative(0),
+            Op::Log => Definedness::Positive(0),
             Op::Powi(_)
             | Op::Const(_)
             | Op::Var(_)
@@ -331,6 +370,7 @@ impl Op {
             | Op::Sin
             | Op::Cos
             | Op::Exp
+            | Op::Atan
             | Op::Sign => Definedness::Everywhere,
         }
     }
@@ -354,6 +394,8 @@ impl Op {
             | Op::Abs
             | Op::Sin
             | Op::Cos
+            | Op::Atan
+            | Op::Log
             | Op::Sign => None,
         }
     }
@@ -375,16 +417,22 @@ impl Op {
             Op::Powi(2) => LemmaStep::Square,
             Op::Abs => LemmaStep::Abs,
             Op::Tanh => LemmaStep::Tanh,
-            Op::Powi(_) | Op::Div | Op::Sqrt | Op::Sin | Op::Cos | Op::Exp | Op::Sign => {
-                LemmaStep::Unsupported
-            }
+            Op::Powi(_)
+            | Op::Div
+            | Op::Sqrt
+            | Op::Sin
+            | Op::Cos
+            | Op::Exp
+            | Op::Atan
+            | Op::Log
+            | Op::Sign => LemmaStep::Unsupported,
         }
     }
 
     /// True for ops whose value is not a rational function of the children.
     pub fn is_transcendental(self) -> bool {
         match self {
-            Op::Tanh | Op::Sin | Op::Cos | Op::Exp | Op::Sqrt => true,
+            Op::Tanh | Op::Sin | Op::Cos | Op::Exp | Op::Atan | Op::Log | Op::Sqrt => true,
             Op::Const(_)
             | Op::Var(_)
             | Op::Add
@@ -446,7 +494,7 @@ pub enum LemmaStep {
     /// `tanh a`: the mean-value step with end-point facts.
     Tanh,
     /// No affine lemma (`/`, other powers, `sqrt`, `sin`, `cos`, `exp`,
-    /// `sign`).
+    /// `atan`, `log`, `sign`).
     Unsupported,
 }
 
@@ -460,6 +508,8 @@ pub enum Definedness {
     NonZero(usize),
     /// Defined where this child is at least 0.
     NonNegative(usize),
+    /// Defined where this child is above 0.
+    Positive(usize),
 }
 
 /// A domain the ops are evaluated in: one method per primitive. [`Op::apply`]
@@ -496,6 +546,10 @@ pub trait Domain {
     fn cos(&mut self, a: &Self::Val) -> Self::Val;
     /// `exp(a)`
     fn exp(&mut self, a: &Self::Val) -> Self::Val;
+    /// `atan(a)`
+    fn atan(&mut self, a: &Self::Val) -> Self::Val;
+    /// `log(a)` (natural logarithm)
+    fn log(&mut self, a: &Self::Val) -> Self::Val;
     /// `sign(a)`: 1, 0, −1 for `a > 0`, `a = 0`, `a < 0` (the derivative of
     /// `abs`; an interval domain encloses the Clarke gradient, `[-1, 1]`
     /// over an interval containing 0).
@@ -565,6 +619,14 @@ impl Domain for F64Point<'_> {
     #[inline]
     fn exp(&mut self, a: &f64) -> f64 {
         a.exp()
+    }
+    #[inline]
+    fn atan(&mut self, a: &f64) -> f64 {
+        a.atan()
+    }
+    #[inline]
+    fn log(&mut self, a: &f64) -> f64 {
+        a.ln()
     }
     #[inline]
     fn sign(&mut self, a: &f64) -> f64 {
@@ -653,6 +715,14 @@ impl Domain for IntervalBox<'_> {
         a.exp()
     }
     #[inline]
+    fn atan(&mut self, a: &Interval) -> Interval {
+        a.atan()
+    }
+    #[inline]
+    fn log(&mut self, a: &Interval) -> Interval {
+        a.ln()
+    }
+    #[inline]
     fn sign(&mut self, a: &Interval) -> Interval {
         a.sign()
     }
@@ -703,6 +773,12 @@ impl Domain for Graph {
     }
     fn exp(&mut self, a: &Id) -> Id {
         self.add_node(Op::Exp, [*a, *a])
+    }
+    fn atan(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Atan, [*a, *a])
+    }
+    fn log(&mut self, a: &Id) -> Id {
+        self.add_node(Op::Log, [*a, *a])
     }
     fn sign(&mut self, a: &Id) -> Id {
         self.add_node(Op::Sign, [*a, *a])
@@ -792,6 +868,12 @@ impl<D: Domain> Domain for Dual<'_, D> {
     }
     fn exp(&mut self, a: &Self::Val) -> Self::Val {
         self.lift(Op::Exp, std::slice::from_ref(a))
+    }
+    fn atan(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Atan, std::slice::from_ref(a))
+    }
+    fn log(&mut self, a: &Self::Val) -> Self::Val {
+        self.lift(Op::Log, std::slice::from_ref(a))
     }
     fn sign(&mut self, a: &Self::Val) -> Self::Val {
         self.lift(Op::Sign, std::slice::from_ref(a))

@@ -1,8 +1,17 @@
 //! Parser for infix expression strings as used in spec files:
-//! `+ - * / ^` (integer exponents), unary minus, parentheses, numbers,
-//! names (resolved by the caller: states, inputs, parameters) and the
-//! functions `sin cos tanh exp sqrt abs`. Errors carry line and column
-//! (1-based, within the string).
+//! `+ - * /`, powers `^` (also spelt `**`), unary minus, parentheses,
+//! numbers, names (resolved by the caller: states, inputs, parameters; `pi`
+//! is π unless the caller resolves it), the functions of the op table
+//! (`sin cos tanh exp sqrt abs atan log`) and functions written through them
+//! ([`SUGAR`]: `ln tan sinh cosh asin acos min max`). Errors carry line and
+//! column (1-based, within the string).
+//!
+//! A power `a ^ p` with an exponent that is constant (a number, a parameter,
+//! a constant expression in parentheses) is `powi` for an integer `p` in
+//! [−64, 64], `sqrt(a)^(2p)` for a half-integer `p` (|p| ≤ 32), and
+//! `exp(p · log a)` otherwise; an exponent that depends on the state is
+//! `exp(p · log a)` too. The last two need `a > 0`, the half-integer one
+//! `a ≥ 0` (the spec's load-time checks say where that fails).
 
 use crate::graph::{Graph, Id};
 use crate::op::Op;
@@ -86,6 +95,10 @@ impl<'a> Lexer<'a> {
                     i += 1;
                 }
                 toks.push((Tok::Name(src[start..i].to_string()), start));
+            } else if c == '*' && bytes.get(i + 1) == Some(&b'*') {
+                // `**`, Python's spelling of a power
+                toks.push((Tok::Sym('^'), i));
+                i += 2;
             } else if "+-*/^(),".contains(c) {
                 toks.push((Tok::Sym(c), i));
                 i += 1;
@@ -121,14 +134,100 @@ struct Parser<'a, 'g, F> {
 /// The function names of the expression syntax (reserved: no state, input
 /// or parameter may be called so, see [`crate::names`]).
 /// Spelt by [`Op::name`] of [`Op::FUNCTIONS`].
-pub const FUNCTIONS: [&str; 6] = [
+pub const FUNCTIONS: [&str; 8] = [
     Op::FUNCTIONS[0].name(),
     Op::FUNCTIONS[1].name(),
     Op::FUNCTIONS[2].name(),
     Op::FUNCTIONS[3].name(),
     Op::FUNCTIONS[4].name(),
     Op::FUNCTIONS[5].name(),
+    Op::FUNCTIONS[6].name(),
+    Op::FUNCTIONS[7].name(),
 ];
+
+/// Functions of the expression syntax that are written through the op
+/// table's functions when parsed (so the IR, the prover, the SMT and Rust
+/// writers need nothing of their own for them): `ln a = log a`,
+/// `tan a = sin a / cos a`, `sinh a = (exp a − exp(−a))/2`,
+/// `cosh a = (exp a + exp(−a))/2`, `asin a = atan(a / sqrt(1 − a²))`,
+/// `acos a = π/2 − asin a`, `min(a, b) = (a + b − |a − b|)/2`,
+/// `max(a, b) = (a + b + |a − b|)/2`. Their names are not reserved: a name
+/// is a call only when `(` follows it.
+pub const SUGAR: [(&str, usize); 8] = [
+    ("ln", 1),
+    ("tan", 1),
+    ("sinh", 1),
+    ("cosh", 1),
+    ("asin", 1),
+    ("acos", 1),
+    ("min", 2),
+    ("max", 2),
+];
+
+/// The functions' names as listed in errors: the op table's, then [`SUGAR`].
+fn known_functions() -> String {
+    let mut names: Vec<&str> = FUNCTIONS.to_vec();
+    names.extend(SUGAR.iter().map(|(n, _)| *n));
+    names.join(", ")
+}
+
+/// `name(args)` for a function of [`SUGAR`], built from the op table's functions.
+fn sugar(g: &mut Graph, name: &str, args: &[Id]) -> Id {
+    let half = g.constant(0.5);
+    match (name, args) {
+        ("ln", [a]) => g.log(*a),
+        ("tan", [a]) => {
+            let (s, c) = (g.sin(*a), g.cos(*a));
+            g.div(s, c)
+        }
+        ("sinh", [a]) | ("cosh", [a]) => {
+            let e = g.exp(*a);
+            let na = g.neg(*a);
+            let en = g.exp(na);
+            let s = if name == "sinh" {
+                g.sub(e, en)
+            } else {
+                g.add(e, en)
+            };
+            g.mul(half, s)
+        }
+        ("asin", [a]) | ("acos", [a]) => {
+            let one = g.constant(1.0);
+            let a2 = g.powi(*a, 2);
+            let c2 = g.sub(one, a2);
+            let c = g.sqrt(c2);
+            let q = g.div(*a, c);
+            let asin = g.atan(q);
+            if name == "asin" {
+                asin
+            } else {
+                let hp = g.constant(std::f64::consts::FRAC_PI_2);
+                g.sub(hp, asin)
+            }
+        }
+        ("min", [a, b]) | ("max", [a, b]) => {
+            let s = g.add(*a, *b);
+            let d = g.sub(*a, *b);
+            let ad = g.abs(d);
+            let t = if name == "min" {
+                g.sub(s, ad)
+            } else {
+                g.add(s, ad)
+            };
+            g.mul(half, t)
+        }
+        _ => unreachable!("sugar `{name}` with {} arguments", args.len()),
+    }
+}
+
+/// The value of `e` if it depends on no variable (a constant exponent).
+fn constant_value(g: &Graph, e: Id) -> Option<f64> {
+    let free = g
+        .reachable(&[e])
+        .iter()
+        .any(|&id| g.node(id).op.var_index().is_some());
+    (!free).then(|| g.eval(&[e], &[])[0])
+}
 
 impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
     fn peek(&self) -> &Tok {
@@ -241,28 +340,71 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
         }
         self.pos += 1;
         let at = self.pos;
-        let mut sign = 1i32;
-        if *self.peek() == Tok::Sym('-') {
-            sign = -1;
-            self.pos += 1;
+        let mut negative = false;
+        match self.peek() {
+            Tok::Sym('-') => {
+                negative = true;
+                self.pos += 1;
+            }
+            Tok::Sym('+') => self.pos += 1,
+            _ => {}
         }
-        let k = match self.peek().clone() {
-            Tok::Num(v) if v.fract() == 0.0 && v.abs() <= 64.0 => v as i32,
-            Tok::Num(v) => {
-                return Err(self.err_at(
-                    at,
-                    format!("exponent {v} is not an integer in [-64, 64]; use sqrt or exp"),
-                ));
+        let mut exponent = self.atom()?;
+        if *self.peek() == Tok::Sym('^') {
+            return Err(self.err(
+                "a power of a power (`a^b^c`): write the exponent in parentheses, `a^(b^c)` or `(a^b)^c`",
+            ));
+        }
+        let Some(p) = constant_value(self.g, exponent) else {
+            // a state-dependent exponent: exp(b · log a), defined for a > 0
+            if negative {
+                exponent = self.g.neg(exponent);
             }
-            t => {
-                return Err(self.err_at(
-                    at,
-                    format!("expected an integer exponent, found {}", Self::describe(&t)),
-                ))
-            }
+            let l = self.g.log(base);
+            let t = self.g.mul(exponent, l);
+            return Ok(self.g.exp(t));
         };
-        self.pos += 1;
-        Ok(self.g.powi(base, sign * k))
+        let p = if negative { -p } else { p };
+        if !p.is_finite() {
+            return Err(self.err_at(at, format!("exponent {p} is not finite")));
+        }
+        if p.fract() == 0.0 {
+            if p.abs() > 64.0 {
+                return Err(
+                    self.err_at(at, format!("exponent {p} is an integer outside [-64, 64]"))
+                );
+            }
+            return Ok(self.g.powi(base, p as i32));
+        }
+        if (2.0 * p).fract() == 0.0 && p.abs() <= 32.0 {
+            // a half-integer power: sqrt(a)^(2p), defined for a ≥ 0
+            let r = self.g.sqrt(base);
+            return Ok(self.g.powi(r, (2.0 * p) as i32));
+        }
+        let l = self.g.log(base);
+        let pc = self.g.constant(p);
+        let t = self.g.mul(pc, l);
+        Ok(self.g.exp(t))
+    }
+
+    /// The arguments of a call `name(a, b, …)` with `arity` of them (the
+    /// name is read; the next token is `(`).
+    fn call_args(&mut self, name: &str, arity: usize) -> Result<Vec<Id>, ParseError> {
+        self.expect('(')?;
+        let mut args = vec![self.expr()?];
+        while *self.peek() == Tok::Sym(',') {
+            self.pos += 1;
+            args.push(self.expr()?);
+        }
+        if args.len() != arity {
+            return Err(self.err(format!(
+                "function '{name}' takes {arity} argument{}, found {}",
+                if arity == 1 { "" } else { "s" },
+                args.len()
+            )));
+        }
+        self.expect(')')?;
+        Ok(args)
     }
 
     fn atom(&mut self) -> Result<Id, ParseError> {
@@ -284,21 +426,23 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
                     if *self.peek() != Tok::Sym('(') {
                         return Err(self.err(format!("expected '(' after function '{name}'")));
                     }
-                    self.pos += 1;
-                    let a = self.expr()?;
-                    self.expect(')')?;
+                    let a = self.call_args(&name, 1)?[0];
                     Ok(self.g.add_node(op, [a, a]))
                 } else if *self.peek() == Tok::Sym('(') {
-                    Err(self.err_at(
-                        at,
-                        format!(
-                            "unknown function '{name}' (known: {})",
-                            FUNCTIONS.join(", ")
-                        ),
-                    ))
+                    let Some(&(_, arity)) = SUGAR.iter().find(|(n, _)| *n == name) else {
+                        return Err(self.err_at(
+                            at,
+                            format!("unknown function '{name}' (known: {})", known_functions()),
+                        ));
+                    };
+                    let args = self.call_args(&name, arity)?;
+                    Ok(sugar(self.g, &name, &args))
+                } else if let Some(id) = (self.resolve)(self.g, &name) {
+                    Ok(id)
+                } else if name == "pi" {
+                    Ok(self.g.constant(std::f64::consts::PI))
                 } else {
-                    (self.resolve)(self.g, &name)
-                        .ok_or_else(|| self.err_at(at, format!("unknown symbol '{name}'")))
+                    Err(self.err_at(at, format!("unknown symbol '{name}'")))
                 }
             }
             t => Err(self.err(format!(
@@ -360,6 +504,47 @@ mod tests {
         assert!((got - want).abs() < 1e-15, "{got} vs {want}");
     }
 
+    /// The syntax beyond the op table (`**`, `pi`, real exponents, the
+    /// sugar functions) against std's f64 functions.
+    #[test]
+    fn sugar_powers_and_pi_match_std() {
+        type Reference = fn(f64, f64) -> f64;
+        let cases: [(&str, Reference); 17] = [
+            ("x**2 + y**-1", |x, y| x * x + 1.0 / y),
+            ("pi * x", |x, _| std::f64::consts::PI * x),
+            ("atan(x) + log(y)", |x, y| x.atan() + y.ln()),
+            ("ln(y)", |_, y| y.ln()),
+            ("tan(x)", |x, _| x.tan()),
+            ("sinh(x)", |x, _| x.sinh()),
+            ("cosh(x)", |x, _| x.cosh()),
+            ("asin(x / 2)", |x, _| (x / 2.0).asin()),
+            ("acos(x / 2)", |x, _| (x / 2.0).acos()),
+            ("min(x, y)", |x, y| x.min(y)),
+            ("max(x, y)", |x, y| x.max(y)),
+            ("y^1.5", |_, y| y.powf(1.5)),
+            ("y^-0.5", |_, y| y.powf(-0.5)),
+            ("y^(1/3)", |_, y| y.cbrt()),
+            ("y^0.3", |_, y| y.powf(0.3)),
+            ("y^k", |_, y| y * y),
+            ("y^x", |x, y| y.powf(x)),
+        ];
+        for (src, want) in cases {
+            let mut g = Graph::with_vars(&["x", "y"]);
+            let e = parse_expr(&mut g, src, vars).unwrap_or_else(|e| panic!("{src}: {e}"));
+            for (x, y) in [(0.7, 1.3), (-0.4, 2.5), (1.1, 0.2)] {
+                let (got, want) = (g.eval(&[e], &[x, y])[0], want(x, y));
+                assert!(
+                    (got - want).abs() <= 1e-14 * (1.0 + want.abs()),
+                    "{src} at ({x}, {y}): {got} vs {want}"
+                );
+            }
+        }
+        // a caller's own `pi` wins
+        let mut g = Graph::new();
+        let e = parse_expr(&mut g, "pi", |g, n| (n == "pi").then(|| g.constant(3.0))).unwrap();
+        assert_eq!(g.eval(&[e], &[])[0], 3.0);
+    }
+
     #[test]
     fn unknown_symbol_has_position() {
         let mut g = Graph::new();
@@ -374,8 +559,14 @@ mod tests {
         let err = parse_expr(&mut g, "x * (y + 1", vars).unwrap_err();
         assert!(err.message.contains("expected ')'"), "{err}");
         assert_eq!(err.column, 11);
-        let err = parse_expr(&mut g, "x ^ 0.5", vars).unwrap_err();
-        assert!(err.message.contains("not an integer"), "{err}");
+        let err = parse_expr(&mut g, "x ^ 100", vars).unwrap_err();
+        assert!(err.message.contains("outside [-64, 64]"), "{err}");
+        let err = parse_expr(&mut g, "x ^ 2 ^ 3", vars).unwrap_err();
+        assert!(err.message.contains("power of a power"), "{err}");
+        let err = parse_expr(&mut g, "min(x)", vars).unwrap_err();
+        assert!(err.message.contains("takes 2 arguments, found 1"), "{err}");
+        let err = parse_expr(&mut g, "sin(x, y)", vars).unwrap_err();
+        assert!(err.message.contains("takes 1 argument, found 2"), "{err}");
         let err = parse_expr(&mut g, "foo(x)", vars).unwrap_err();
         assert!(err.message.contains("unknown function"), "{err}");
         let err = parse_expr(&mut g, "x $ y", vars).unwrap_err();

@@ -175,7 +175,7 @@ mod lang {
     define_language! {
         /// The IR's ops as an egg language, one variant per [`crate::Op`]:
         /// `+ - * /`, `neg`, `powi` (second child an [`Exponent`] leaf `#k`),
-        /// `sqrt abs tanh sin cos exp sign`, constants [`Num`], variables
+        /// `sqrt abs tanh sin cos exp atan log sign`, constants [`Num`], variables
         /// [`VarIdx`] (`v3`) and the exponent leaves `Int`.
         pub enum Math {
             "+" = Add([EId; 2]),
@@ -190,6 +190,8 @@ mod lang {
             "sin" = Sin(EId),
             "cos" = Cos(EId),
             "exp" = Exp(EId),
+            "atan" = Atan(EId),
+            "log" = Log(EId),
             "sign" = Sign(EId),
             Const(Num),
             Var(VarIdx),
@@ -314,8 +316,14 @@ impl Analysis<Math> for ConstFold {
                 (Some(x), Some(k)) => exact_powi(x, k),
                 _ => None,
             },
-            // never folded (only the rules' points: tanh 0, sin 0, cos 0, exp 0)
-            Math::Tanh(_) | Math::Sin(_) | Math::Cos(_) | Math::Exp(_) => None,
+            // never folded (only the rules' points: tanh 0, sin 0, cos 0,
+            // exp 0, atan 0, log 1)
+            Math::Tanh(_)
+            | Math::Sin(_)
+            | Math::Cos(_)
+            | Math::Exp(_)
+            | Math::Atan(_)
+            | Math::Log(_) => None,
         };
         let value = value.filter(|x| x.is_finite()).map(Num::new);
         let total = match enode {
@@ -324,6 +332,7 @@ impl Analysis<Math> for ConstFold {
             Math::Add([a, b]) | Math::Sub([a, b]) | Math::Mul([a, b]) => d(a).total && d(b).total,
             Math::Div([a, b]) => d(a).total && d(b).total && v(b).is_some_and(|y| y != 0.0),
             Math::Sqrt(a) => d(a).total && v(a).is_some_and(|x| x >= 0.0),
+            Math::Log(a) => d(a).total && v(a).is_some_and(|x| x > 0.0),
             Math::Powi([a, k]) => {
                 d(a).total
                     && match exponent_of(egraph, *k) {
@@ -337,6 +346,7 @@ impl Analysis<Math> for ConstFold {
             | Math::Sin(a)
             | Math::Cos(a)
             | Math::Exp(a)
+            | Math::Atan(a)
             | Math::Sign(a) => d(a).total,
         };
         Facts {
@@ -432,6 +442,8 @@ pub fn rules() -> Vec<Rewrite<Math, ConstFold>> {
         rw!("sin-zero";     "(sin 0)"               => "0"),
         rw!("cos-zero";     "(cos 0)"               => "1"),
         rw!("exp-zero";     "(exp 0)"               => "1"),
+        rw!("atan-zero";    "(atan 0)"              => "0"),
+        rw!("log-one";      "(log 1)"               => "0"),
         rw!("comm-add";     "(+ ?a ?b)"             => "(+ ?b ?a)"),
         rw!("comm-mul";     "(* ?a ?b)"             => "(* ?b ?a)"),
     ]
@@ -485,6 +497,12 @@ impl<F: FnMut(Math) -> EId> Domain for EggNodes<F> {
     }
     fn exp(&mut self, a: &EId) -> EId {
         (self.0)(Math::Exp(*a))
+    }
+    fn atan(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Atan(*a))
+    }
+    fn log(&mut self, a: &EId) -> EId {
+        (self.0)(Math::Log(*a))
     }
     fn sign(&mut self, a: &EId) -> EId {
         (self.0)(Math::Sign(*a))
@@ -591,6 +609,8 @@ fn op_of(n: &Math) -> Option<Op> {
         Math::Sin(_) => Op::Sin,
         Math::Cos(_) => Op::Cos,
         Math::Exp(_) => Op::Exp,
+        Math::Atan(_) => Op::Atan,
+        Math::Log(_) => Op::Log,
         Math::Sign(_) => Op::Sign,
         Math::Powi(_) | Math::Int(_) => return None,
     })

@@ -19,6 +19,8 @@
 //! | tanh | `(tanh a)` | `(- 1.0 (/ 2.0 (+ (exp (* 2.0 a)) 1.0)))` | `(f_tanh a)` | fresh constant |
 //! | sin, cos, exp | native | native (cvc5 transcendental logic) | `f_sin`… | fresh constant |
 //! | sqrt | `(sqrt a)` | fresh `s ≥ 0, s·s = a` | `(f_sqrt a)` | fresh `s ≥ 0, s·s = a` |
+//! | atan | `(atan a)` | `(arctan a)` | `(f_atan a)` | fresh `\|s\| < π/2` |
+//! | log | `(log a)` | fresh `s`, `exp s = a` | `(f_log a)` | fresh `s ≤ a − 1` |
 //! | abs | `(ite (>= a 0.0) a (- a))` in every dialect |
 //! | `a^k` | repeated `*` (`k < 0`: `(/ 1.0 …)`) in every dialect |
 //!
@@ -55,9 +57,10 @@ pub enum SmtError {
 /// How non-rational ops are written (see the module table).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Dialect {
-    /// dReal 4: native `tanh`, `sin`, `cos`, `exp`, `sqrt`.
+    /// dReal 4: native `tanh`, `sin`, `cos`, `exp`, `atan`, `log`, `sqrt`.
     DReal,
-    /// cvc5 transcendental logic: native `exp`, `sin`, `cos`; tanh through exp.
+    /// cvc5 transcendental logic: native `exp`, `sin`, `cos`, `arctan`; tanh
+    /// through exp, log as a fresh constant `s` with `exp s = a`.
     Cvc5,
     /// Transcendental ops as uninterpreted functions `f_tanh` ... (translation validation).
     Uninterpreted,
@@ -605,6 +608,29 @@ impl Domain for SmtTerm<'_> {
             Dialect::DReal | Dialect::Cvc5 => Self::native(Op::Exp, a),
             Dialect::Uninterpreted => self.uf(Op::Exp, a),
             Dialect::Polynomial => self.fresh(|s| format!("(< 0.0 {s})")),
+        }
+    }
+    fn atan(&mut self, a: &String) -> String {
+        match self.dialect {
+            Dialect::DReal => Self::native(Op::Atan, a),
+            // cvc5's transcendental extension spells it `arctan`
+            Dialect::Cvc5 => format!("(arctan {a})"),
+            Dialect::Uninterpreted => self.uf(Op::Atan, a),
+            Dialect::Polynomial => {
+                // |atan| < π/2, with π/2 rounded up
+                let h = real_literal(std::f64::consts::FRAC_PI_2.next_up()).unwrap_or_default();
+                self.fresh(|s| format!("(and (< (- {h}) {s}) (< {s} {h}))"))
+            }
+        }
+    }
+    fn log(&mut self, a: &String) -> String {
+        match self.dialect {
+            Dialect::DReal => Self::native(Op::Log, a),
+            // cvc5 has no logarithm: s = log a exactly when exp s = a
+            Dialect::Cvc5 => self.fresh(|s| format!("(= (exp {s}) {a})")),
+            Dialect::Uninterpreted => self.uf(Op::Log, a),
+            // log a ≤ a − 1 wherever log is defined
+            Dialect::Polynomial => self.fresh(|s| format!("(<= {s} (- {a} 1.0))")),
         }
     }
 }

@@ -372,6 +372,16 @@ impl<M: Domain<Val = f64> + Copy> Domain for Chunk<'_, M> {
         self.unary(*a, |x| m.exp(&x))
     }
     #[inline(always)]
+    fn atan(&mut self, a: &u32) -> u32 {
+        let mut m = self.math;
+        self.unary(*a, |x| m.atan(&x))
+    }
+    #[inline(always)]
+    fn log(&mut self, a: &u32) -> u32 {
+        let mut m = self.math;
+        self.unary(*a, |x| m.log(&x))
+    }
+    #[inline(always)]
     fn sign(&mut self, a: &u32) -> u32 {
         let mut m = self.math;
         self.unary(*a, |x| m.sign(&x))

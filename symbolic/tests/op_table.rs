@@ -31,6 +31,8 @@ fn ops() -> Vec<(Op, [(f64, f64); 2])> {
         (Op::Sin, [(-4.0, 4.0), any]),
         (Op::Cos, [(-4.0, 4.0), any]),
         (Op::Exp, [any, any]),
+        (Op::Atan, [(-3.0, 3.0), any]),
+        (Op::Log, [pos, any]),
         (Op::Sign, [pos, any]),
         (Op::Sign, [(-2.0, -0.4), any]),
     ]
@@ -169,8 +171,8 @@ fn smt_terms_of_every_op_parse_in_z3() {
         let mut s = String::from("(set-logic ALL)\n");
         s.push_str(&t.var_decls);
         if dialect == Dialect::DReal {
-            // z3 has no tanh, sqrt or exp: declare dReal's names so the text parses
-            s.push_str("(declare-fun tanh (Real) Real)\n(declare-fun sqrt (Real) Real)\n(declare-fun exp (Real) Real)\n");
+            // z3 has no tanh, sqrt, exp or log: declare dReal's names so the text parses
+            s.push_str("(declare-fun tanh (Real) Real)\n(declare-fun sqrt (Real) Real)\n(declare-fun exp (Real) Real)\n(declare-fun log (Real) Real)\n");
         }
         s.push_str(&t.decls);
         s.push_str(&t.side);

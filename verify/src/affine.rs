@@ -427,6 +427,27 @@ impl Domain for AffineStep<'_> {
         self.smooth(xa, Interval::point(xa[0]).exp(), range(xa).exp())
     }
     #[inline]
+    fn atan(&mut self, a: &Form) -> Form {
+        let xa = self.form(a);
+        let one = Interval::point(1.0);
+        let d = one / (one + range(xa).powi(2));
+        let d = Interval {
+            lo: d.lo.max(0.0),
+            hi: d.hi.min(1.0),
+        };
+        self.smooth(xa, Interval::point(xa[0]).atan(), d)
+    }
+    #[inline]
+    fn log(&mut self, a: &Form) -> Form {
+        let xa = self.form(a);
+        let x = range(xa);
+        if !(x.lo > 0.0) {
+            return Form::Fallback;
+        }
+        let d = Interval::point(1.0) / x;
+        self.smooth(xa, Interval::point(xa[0]).ln(), d)
+    }
+    #[inline]
     fn sign(&mut self, a: &Form) -> Form {
         // a constant form where the argument is on one side of 0, else the
         // interval fallback (the natural enclosure, `[-1, 1]` across 0)

@@ -109,6 +109,8 @@ enum Partial {
     Denominator(Id),
     /// `sqrt(a)`: `a ≥ 0` needed.
     SqrtArg(Id),
+    /// `log(a)` (also a non-integer power `a^p`, written `exp(p log a)`): `a > 0` needed.
+    LogArg(Id),
 }
 
 fn partial_of(g: &Graph, id: Id) -> Option<Partial> {
@@ -117,13 +119,14 @@ fn partial_of(g: &Graph, id: Id) -> Option<Partial> {
         Definedness::Everywhere => None,
         Definedness::NonZero(k) => Some(Partial::Denominator(n.args[k])),
         Definedness::NonNegative(k) => Some(Partial::SqrtArg(n.args[k])),
+        Definedness::Positive(k) => Some(Partial::LogArg(n.args[k])),
     }
 }
 
 impl Partial {
     fn child(self) -> Id {
         match self {
-            Partial::Denominator(d) | Partial::SqrtArg(d) => d,
+            Partial::Denominator(d) | Partial::SqrtArg(d) | Partial::LogArg(d) => d,
         }
     }
 
@@ -132,6 +135,7 @@ impl Partial {
         match self {
             Partial::Denominator(_) => i.lo > 0.0 || i.hi < 0.0,
             Partial::SqrtArg(_) => i.lo >= 0.0,
+            Partial::LogArg(_) => i.lo > 0.0,
         }
     }
 }
@@ -366,6 +370,12 @@ fn check_plant(
                 Partial::SqrtArg(_) => format!(
                     "interval arithmetic could not show the argument `{text}` of sqrt ≥ 0 on X \
                      (enclosure over X {}, not narrowed by {BISECTION_BUDGET} bisection steps)",
+                    fmt_interval(over_x)
+                ),
+                Partial::LogArg(_) => format!(
+                    "interval arithmetic could not show the argument `{text}` of log (or of a \
+                     non-integer power) > 0 on X (enclosure over X {}, not narrowed by \
+                     {BISECTION_BUDGET} bisection steps)",
                     fmt_interval(over_x)
                 ),
             };
@@ -698,6 +708,27 @@ fn refuted(
                 if e.hi < 0.0 {
                     return Some(format!(
                         "sqrt of a negative number: its argument `{text}` is {} at x = {} in X",
+                        g.eval(&[d], x)[0],
+                        fmt_point(states, x)
+                    ));
+                }
+            }
+            None
+        }
+        Partial::LogArg(_) => {
+            if over_x.hi <= 0.0 {
+                return Some(format!(
+                    "log of a number ≤ 0 (log, or a non-integer power of a base ≤ 0): its \
+                     argument `{text}` is ≤ 0 everywhere on X (enclosure {})",
+                    fmt_interval(over_x)
+                ));
+            }
+            for x in samples {
+                let e = g.eval_interval(&[d], &point_box(x))[0];
+                if e.hi <= 0.0 {
+                    return Some(format!(
+                        "log of a number ≤ 0 (log, or a non-integer power of a base ≤ 0): its \
+                         argument `{text}` is {} at x = {} in X",
                         g.eval(&[d], x)[0],
                         fmt_point(states, x)
                     ));

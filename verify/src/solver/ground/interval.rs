@@ -436,6 +436,14 @@ impl symbolic::op::Domain for IntervalStep {
         let c = self.monotone(Op::Exp, a);
         self.put(c)
     }
+    fn atan(&mut self, _: &Operand) -> Operand {
+        let e = self.unsupported(Op::Atan.name());
+        self.put(e)
+    }
+    fn log(&mut self, _: &Operand) -> Operand {
+        let e = self.unsupported(Op::Log.name());
+        self.put(e)
+    }
     fn sign(&mut self, a: &Operand) -> Operand {
         // sign is ±1 on one side of 0, 0 at 0, and always in [-1, 1]
         let (cv, la, ua, lo, hi) = (a.iv, &a.lo, &a.hi, &self.lo, &self.hi);

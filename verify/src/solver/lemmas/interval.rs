@@ -220,6 +220,14 @@ impl symbolic::op::Domain for NodeQuery<'_> {
         let e = self.monotone(Op::Exp, a);
         self.put(e)
     }
+    fn atan(&mut self, _: &Child) -> Child {
+        let e = self.unsupported(Op::Atan.name());
+        self.put(e)
+    }
+    fn log(&mut self, _: &Child) -> Child {
+        let e = self.unsupported(Op::Log.name());
+        self.put(e)
+    }
     fn sign(&mut self, a: &Child) -> Child {
         let e = self.unary(a, |a| {
             format!("(ite (> {a} 0.0) 1.0 (ite (< {a} 0.0) (- 1.0) 0.0))")
