@@ -29,7 +29,7 @@ fn systems() -> PathBuf {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 9] = [
+const NEW_PLANTS: [&str; 11] = [
     "maglev",
     "cstr",
     "accel_pendulum",
@@ -39,6 +39,8 @@ const NEW_PLANTS: [&str; 9] = [
     "motor_pendulum",
     "wing_rock",
     "spring_drag_logged",
+    "arm_coulomb",
+    "weir_tanks",
 ];
 
 #[test]

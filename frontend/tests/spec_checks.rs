@@ -345,3 +345,32 @@ fn the_default_horizon_is_4000_sample_times() {
         assert_eq!(builtin(name).unwrap().closed_loop_horizon, 20.0, "{name}");
     }
 }
+
+#[test]
+fn log_of_a_number_at_most_0_is_refused() {
+    // a non-integer power is exp(p log a): its base must be > 0 on X
+    let d = "f = [\"q\", \"(0.5 + p)^0.3 - 0.5^0.3\"]\ng = [[\"0\", \"1\"]]";
+    let msg = err_of(d);
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&spec_src(d), "(0.5 + p)^0.3"),
+            "field `f[1]`: log of a number ≤ 0",
+            "its argument `0.5 + p` is -0.5 at x = (p = -1",
+        ],
+    );
+    // log written out, ≤ 0 everywhere on X
+    let msg = err_of("f = [\"q\", \"log(-2 - p^2) * p\"]\ng = [[\"0\", \"1\"]]");
+    assert_has(&msg, &["log of a number ≤ 0", "≤ 0 everywhere on X"]);
+}
+
+#[test]
+fn atan_log_and_real_powers_on_their_domain_pass() {
+    // every argument provably in its domain on X = [-1, 1]^2: no warning
+    let d = "f = [\"q\", \"-atan(3*p) + log(2 + cos(p)) - log(3) - (1.5 + q)^2.5 + 1.5^2.5\"]\n\
+             g = [[\"0\", \"1 / (1.1 + p)^0.7\"]]";
+    assert!(warnings_of(d).is_empty(), "{:?}", warnings_of(d));
+    // bisection is needed where the enclosure of the base over X reaches 0
+    let loose = "f = [\"q\", \"-p\"]\ng = [[\"0\", \"(p^2 - 2*p + 2)^1.5\"]]";
+    assert!(warnings_of(loose).is_empty(), "{:?}", warnings_of(loose));
+}

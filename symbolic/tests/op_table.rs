@@ -202,3 +202,62 @@ fn smt_terms_of_every_op_parse_in_z3() {
         );
     }
 }
+
+/// The cvc5 dialect's spelling of every op (`arctan`, log through `exp`,
+/// sqrt through a fresh square root) is accepted by cvc5's parser; a
+/// misspelt name (dReal's `atan`) is rejected, so the check can fail.
+#[test]
+fn smt_terms_of_every_op_parse_in_cvc5() {
+    let Ok(out) = std::process::Command::new("cvc5").arg("--version").output() else {
+        assert!(
+            std::env::var_os("KOOPCERT_REQUIRE_SOLVERS").is_none(),
+            "cvc5 is required (KOOPCERT_REQUIRE_SOLVERS) but not installed"
+        );
+        eprintln!("cvc5 not installed: skipped");
+        return;
+    };
+    assert!(out.status.success());
+    let mut g = Graph::with_vars(&["a", "b"]);
+    let (a, b) = (g.var(0), g.var(1));
+    let mut roots = Vec::new();
+    for (op, _) in ops() {
+        roots.push(g.add_node(op, [a, b]));
+    }
+    let script = |dialect: Dialect| {
+        let t = emit_terms(&g, &roots, dialect, Sharing::Let).unwrap();
+        let conj = t
+            .roots
+            .iter()
+            .map(|r| format!("(<= {r} 1000.0)"))
+            .collect::<Vec<_>>()
+            .join(" ");
+        format!(
+            "(set-logic ALL)\n{}{}{}(assert {})\n(check-sat)\n",
+            t.var_decls,
+            t.decls,
+            t.side,
+            t.wrap(&format!("(and {conj})"))
+        )
+    };
+    let dir = std::env::temp_dir().join(format!("op_table_cvc5_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let parses = |name: &str, text: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        let out = std::process::Command::new("cvc5")
+            .arg("--parse-only")
+            .arg(&path)
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&out.stdout).into_owned()
+            + &String::from_utf8_lossy(&out.stderr);
+        (out.status.success() && !said.contains("error"), said)
+    };
+    let cvc5_text = script(Dialect::Cvc5);
+    assert!(cvc5_text.contains("arctan"), "{cvc5_text}");
+    let (ok, said) = parses("cvc5.smt2", &cvc5_text);
+    assert!(ok, "{said}\n{cvc5_text}");
+    // dReal's spelling is not cvc5's: the parser must say so
+    let (ok, said) = parses("dreal.smt2", &script(Dialect::DReal));
+    assert!(!ok, "cvc5 accepted dReal's atan/log: {said}");
+}
