@@ -3,7 +3,7 @@
 //! numbers, names (resolved by the caller: states, inputs, parameters; `pi`
 //! is π unless the caller resolves it), the functions of the op table
 //! (`sin cos tanh exp sqrt abs atan log`) and functions written through them
-//! ([`SUGAR`]: `ln tan sinh cosh asin acos min max`). Errors carry line and
+//! ([`SUGAR`]: `ln log10 log2 tan sinh cosh asin acos min max hypot`). Errors carry line and
 //! column (1-based, within the string).
 //!
 //! A power `a ^ p` with an exponent that is constant (a number, a parameter,
@@ -108,7 +108,14 @@ impl<'a> Lexer<'a> {
                 return Err(ParseError {
                     line,
                     column,
-                    message: format!("unexpected character '{ch}'"),
+                    message: if ch.is_alphabetic() {
+                        format!(
+                            "unexpected character '{ch}': names are ASCII identifiers \
+                             ([A-Za-z_][A-Za-z0-9_]*), e.g. `theta` for θ"
+                        )
+                    } else {
+                        format!("unexpected character '{ch}'")
+                    },
                 });
             }
         }
@@ -151,10 +158,14 @@ pub const FUNCTIONS: [&str; 8] = [
 /// `tan a = sin a / cos a`, `sinh a = (exp a − exp(−a))/2`,
 /// `cosh a = (exp a + exp(−a))/2`, `asin a = atan(a / sqrt(1 − a²))`,
 /// `acos a = π/2 − asin a`, `min(a, b) = (a + b − |a − b|)/2`,
-/// `max(a, b) = (a + b + |a − b|)/2`. Their names are not reserved: a name
-/// is a call only when `(` follows it.
-pub const SUGAR: [(&str, usize); 8] = [
+/// `max(a, b) = (a + b + |a − b|)/2`, `log10 a = log a / log 10`,
+/// `log2 a = log a / log 2`, `hypot(a, b) = sqrt(a² + b²)`. Their names are
+/// not reserved: a name is a call only when `(` follows it.
+pub const SUGAR: [(&str, usize); 11] = [
     ("ln", 1),
+    ("log10", 1),
+    ("log2", 1),
+    ("hypot", 2),
     ("tan", 1),
     ("sinh", 1),
     ("cosh", 1),
@@ -162,6 +173,19 @@ pub const SUGAR: [(&str, usize); 8] = [
     ("acos", 1),
     ("min", 2),
     ("max", 2),
+];
+
+/// Discontinuous functions a user may reach for (friction, switching), refused
+/// with a hint to smooth them rather than as unknown.
+const DISCONTINUOUS: [&str; 8] = [
+    "sign",
+    "sgn",
+    "signum",
+    "heaviside",
+    "step",
+    "floor",
+    "ceil",
+    "round",
 ];
 
 /// The functions' names as listed in errors: the op table's, then [`SUGAR`].
@@ -176,6 +200,21 @@ fn sugar(g: &mut Graph, name: &str, args: &[Id]) -> Id {
     let half = g.constant(0.5);
     match (name, args) {
         ("ln", [a]) => g.log(*a),
+        ("log10", [a]) | ("log2", [a]) => {
+            let l = g.log(*a);
+            let base = if name == "log10" {
+                std::f64::consts::LN_10
+            } else {
+                std::f64::consts::LN_2
+            };
+            let k = g.constant(1.0 / base);
+            g.mul(k, l)
+        }
+        ("hypot", [a, b]) => {
+            let (a2, b2) = (g.powi(*a, 2), g.powi(*b, 2));
+            let s = g.add(a2, b2);
+            g.sqrt(s)
+        }
         ("tan", [a]) => {
             let (s, c) = (g.sin(*a), g.cos(*a));
             g.div(s, c)
@@ -430,6 +469,18 @@ impl<'a, 'g, F: FnMut(&mut Graph, &str) -> Option<Id>> Parser<'a, 'g, F> {
                     Ok(self.g.add_node(op, [a, a]))
                 } else if *self.peek() == Tok::Sym('(') {
                     let Some(&(_, arity)) = SUGAR.iter().find(|(n, _)| *n == name) else {
+                        if DISCONTINUOUS.contains(&name.as_str()) {
+                            return Err(self.err_at(
+                                at,
+                                format!(
+                                    "'{name}' is discontinuous: f and g must be continuous on X \
+                                     and differentiable at the origin (the linearisation and the \
+                                     certificate's decrease argument need it); write a smooth \
+                                     version, e.g. tanh(v / eps) or v / sqrt(v^2 + eps^2) for \
+                                     sign(v), with eps a small parameter"
+                                ),
+                            ));
+                        }
                         return Err(self.err_at(
                             at,
                             format!("unknown function '{name}' (known: {})", known_functions()),
@@ -509,7 +560,7 @@ mod tests {
     #[test]
     fn sugar_powers_and_pi_match_std() {
         type Reference = fn(f64, f64) -> f64;
-        let cases: [(&str, Reference); 17] = [
+        let cases: [(&str, Reference); 20] = [
             ("x**2 + y**-1", |x, y| x * x + 1.0 / y),
             ("pi * x", |x, _| std::f64::consts::PI * x),
             ("atan(x) + log(y)", |x, y| x.atan() + y.ln()),
@@ -527,6 +578,9 @@ mod tests {
             ("y^0.3", |_, y| y.powf(0.3)),
             ("y^k", |_, y| y * y),
             ("y^x", |x, y| y.powf(x)),
+            ("log10(y)", |_, y| y.log10()),
+            ("log2(y)", |_, y| y.log2()),
+            ("hypot(x, y)", |x, y| x.hypot(y)),
         ];
         for (src, want) in cases {
             let mut g = Graph::with_vars(&["x", "y"]);
@@ -569,6 +623,12 @@ mod tests {
         assert!(err.message.contains("takes 1 argument, found 2"), "{err}");
         let err = parse_expr(&mut g, "foo(x)", vars).unwrap_err();
         assert!(err.message.contains("unknown function"), "{err}");
+        let err = parse_expr(&mut g, "x - 0.2 * sign(y)", vars).unwrap_err();
+        assert!(err.message.contains("'sign' is discontinuous"), "{err}");
+        assert!(err.message.contains("tanh(v / eps)"), "{err}");
+        assert_eq!(err.column, 11);
+        let err = parse_expr(&mut g, "x + θ", vars).unwrap_err();
+        assert!(err.message.contains("names are ASCII identifiers"), "{err}");
         let err = parse_expr(&mut g, "x $ y", vars).unwrap_err();
         assert_eq!(err.column, 3);
     }
