@@ -26,6 +26,7 @@ use crate::graph::{Graph, Id};
 use crate::hash::sha256_hex;
 use crate::model::Model;
 use crate::nn::ShapeError;
+use crate::op::Definedness;
 use crate::plant::{lifted_decrease, ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch};
 
 /// Format tag at the start of [`CompiledArtifact::bytes`]. `/2`: the op
@@ -245,6 +246,17 @@ impl CompiledArtifact {
                     for (i, &id) in form.iter().enumerate() {
                         roots.push((format!("k{f}_{i}"), id));
                     }
+                }
+                // the plant's domain conditions (none for most plants, whose
+                // artifact text is then unchanged)
+                for (i, &(id, d)) in cl.domain.iter().enumerate() {
+                    let need = match d {
+                        Definedness::Everywhere => "any",
+                        Definedness::NonZero(_) => "nonzero",
+                        Definedness::NonNegative(_) => "nonneg",
+                        Definedness::Positive(_) => "pos",
+                    };
+                    roots.push((format!("domain{i}_{need}"), id));
                 }
                 let roots: Vec<(&str, Id)> = roots.iter().map(|(n, i)| (n.as_str(), *i)).collect();
                 graph_section(&mut s, "closed_loop", &cl.graph, &roots);

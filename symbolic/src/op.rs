@@ -512,6 +512,19 @@ pub enum Definedness {
     Positive(usize),
 }
 
+impl Definedness {
+    /// Whether an enclosure `arg` of the conditioned child shows the op
+    /// defined at every point it covers (a NaN end point shows nothing).
+    pub fn holds_on(self, arg: Interval) -> bool {
+        match self {
+            Definedness::Everywhere => true,
+            Definedness::NonZero(_) => arg.lo > 0.0 || arg.hi < 0.0,
+            Definedness::NonNegative(_) => arg.lo >= 0.0,
+            Definedness::Positive(_) => arg.lo > 0.0,
+        }
+    }
+}
+
 /// A domain the ops are evaluated in: one method per primitive. [`Op::apply`]
 /// maps an op to its method and [`Op::der`] writes derivatives through these
 /// methods, so a domain only says what each primitive means for its values.

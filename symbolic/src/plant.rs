@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 use crate::graph::{Graph, Id};
 use crate::model::Model;
 use crate::nn::ClfTerms;
+use crate::op::Definedness;
 
 /// The plant `ẋ = f(x) + Σ_i g_i(x) u_i` as IR over the states.
 #[derive(Clone, Debug)]
@@ -47,6 +48,28 @@ pub struct Linearisation {
 }
 
 impl PlantIr {
+    /// The argument of every `sqrt` and `log` reachable from f and g (in
+    /// node order, each once), with its condition: where these hold, the
+    /// plant is defined.
+    pub fn domain_conditions(&self) -> Vec<(Id, Definedness)> {
+        let mut roots = self.f.clone();
+        for col in &self.g {
+            roots.extend_from_slice(col);
+        }
+        let mut out: Vec<(Id, Definedness)> = Vec::new();
+        for id in self.graph.reachable(&roots) {
+            let node = self.graph.node(id);
+            let d = node.op.definedness();
+            if let Definedness::NonNegative(k) | Definedness::Positive(k) = d {
+                let arg = node.args[k];
+                if !out.contains(&(arg, d)) {
+                    out.push((arg, d));
+                }
+            }
+        }
+        out
+    }
+
     /// `∂f/∂x` and `G` at x = 0, by DAG differentiation (exact up to f64
     /// rounding of the evaluation; no finite differences).
     pub fn linearisation(&self) -> Linearisation {
@@ -298,6 +321,13 @@ pub struct ClosedLoopIr {
     pub roots: [Id; CL_NUM],
     /// The deployed law.
     pub law: ControlLaw,
+    /// The plant's domain conditions: the argument of every `sqrt` and `log`
+    /// in f and g, with what it needs. Their interval extensions enclose the
+    /// defined part of a box only (`sqrt [−1, 4] = [0, 2]`), so a box is
+    /// proved decreasing only where these hold on all of it. Division needs
+    /// no entry: its enclosure over a denominator that may be 0 is the whole
+    /// line, which proves nothing.
+    pub domain: Vec<(Id, Definedness)>,
 }
 
 /// Why a model and a plant do not fit together.
@@ -377,6 +407,13 @@ impl ClosedLoopIr {
             pr.extend_from_slice(col);
         }
         let pimp = g.import(&plant.graph, &pr, &x);
+        let domain = plant.domain_conditions();
+        let args: Vec<Id> = domain.iter().map(|&(a, _)| a).collect();
+        let domain: Vec<(Id, Definedness)> = g
+            .import(&plant.graph, &args, &x)
+            .into_iter()
+            .zip(domain.iter().map(|&(_, d)| d))
+            .collect();
         let f = pimp[..n].to_vec();
         let cols: Vec<Vec<Id>> = pimp[n..].chunks(n.max(1)).map(<[Id]>::to_vec).collect();
         // α = ∇W·f, β_i = ∇W·g_i
@@ -408,6 +445,7 @@ impl ClosedLoopIr {
             control,
             roots: [w, neg_w, wdot[0], wdot[1], law_a, sq, norm],
             law,
+            domain,
         }
     }
 }

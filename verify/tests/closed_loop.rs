@@ -656,3 +656,36 @@ fn a_ball_too_large_for_w_is_fitted() {
     larger.r = 0.5;
     assert!(!check_closed_loop(&larger, &m, &p).confirmed);
 }
+
+/// ẋ = −x − x·sqrt(x + 0.5) (W = x², no input) is undefined for x < −0.5.
+/// The interval sqrt encloses only the defined part of a box (there `f`
+/// looks like −x, decreasing), so without the plant's domain condition the
+/// whole box would be certified; with it no level reaches x = −0.5, where W
+/// is 0.25. The same plant shifted to sqrt(x + 1.5), defined on all of X,
+/// certifies up to the boundary: the condition costs nothing where it holds.
+#[test]
+fn no_decrease_is_proved_where_the_plant_is_undefined() {
+    let m = scalar_model(1.0, -1.0, 1.0, 1.0, 1.0, 0.05);
+    let partial = plant(&["x"], &["-x - x * sqrt(x + 0.5)"], &[&["0"]]);
+    let c = ClosedLoopConditions::build(&m, &partial, ControlLaw::PlantSontag).unwrap();
+    assert!(!c.plant_defined_on(&[symbolic::Interval::new(-0.8, -0.6)]));
+    assert!(!c.plant_defined_on(&[symbolic::Interval::new(-0.6, 0.2)]));
+    assert!(c.plant_defined_on(&[symbolic::Interval::new(-0.49, 1.0)]));
+    // on a box left of −0.5 the decrease enclosures say nothing
+    let e = c.enclose(&[symbolic::Interval::new(-0.8, -0.6)]);
+    assert!(e.iv[symbolic::plant::CL_WDOT_STABLE].hi.is_infinite());
+    let res = run(&m, &partial, ControlLaw::PlantSontag, |c| c.rel_tol = 1e-3);
+    let level = res.c.expect("a level");
+    assert!(level <= 0.25, "c = {level}: certified where f is undefined");
+    assert!(level > 0.2, "c = {level}");
+    assert_eq!(res.verdict, RoaVerdict::Proved, "{res:?}");
+    let defined = plant(&["x"], &["-x - x * sqrt(x + 1.5)"], &[&["0"]]);
+    let res = run(&m, &defined, ControlLaw::PlantSontag, |c| c.rel_tol = 1e-3);
+    let level = res.c.expect("a level");
+    assert!(level > 0.97, "c = {level}");
+    // log's condition is strict: log(x + 0.5) needs x > −0.5
+    let log_plant = plant(&["x"], &["-x + 0 * log(x + 0.5)"], &[&["0"]]);
+    let c = ClosedLoopConditions::build(&m, &log_plant, ControlLaw::PlantSontag).unwrap();
+    assert!(!c.plant_defined_on(&[symbolic::Interval::new(-0.5, 0.0)]));
+    assert!(c.plant_defined_on(&[symbolic::Interval::new(-0.49, 0.0)]));
+}

@@ -133,10 +133,11 @@ impl Partial {
     /// The enclosure `i` of the child proves the operation defined.
     fn safe(self, i: Interval) -> bool {
         match self {
-            Partial::Denominator(_) => i.lo > 0.0 || i.hi < 0.0,
-            Partial::SqrtArg(_) => i.lo >= 0.0,
-            Partial::LogArg(_) => i.lo > 0.0,
+            Partial::Denominator(_) => Definedness::NonZero(0),
+            Partial::SqrtArg(_) => Definedness::NonNegative(0),
+            Partial::LogArg(_) => Definedness::Positive(0),
         }
+        .holds_on(i)
     }
 }
 

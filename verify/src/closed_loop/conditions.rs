@@ -22,6 +22,9 @@ pub struct ClosedLoopConditions {
     pub w_affine: AffineTape,
     /// Tape of the controller in the stable and direct forms (2·m outputs) and the lifted a.
     pub control_tape: Tape,
+    /// Tape of the plant's domain conditions' arguments (`ClosedLoopIr::domain`),
+    /// with what each needs; `None` when the plant has none.
+    pub domain_tape: Option<(Tape, Vec<Definedness>)>,
 }
 
 /// Enclosures of the closed-loop roots on a box, with the argument that gave each upper bound.
@@ -87,6 +90,11 @@ impl ClosedLoopConditions {
         ctl.extend(&ir.control[1]);
         ctl.push(ir.roots[CL_LIFT_A]);
         let control_tape = Tape::new(&ir.graph, &ctl);
+        let domain_tape = (!ir.domain.is_empty()).then(|| {
+            let args: Vec<_> = ir.domain.iter().map(|&(a, _)| a).collect();
+            let needs = ir.domain.iter().map(|&(_, d)| d).collect();
+            (Tape::new(&ir.graph, &args), needs)
+        });
         ClosedLoopConditions {
             n,
             law,
@@ -96,6 +104,20 @@ impl ClosedLoopConditions {
             w_tape,
             w_affine,
             control_tape,
+            domain_tape,
+        }
+    }
+
+    /// Whether the plant is shown defined on all of box `b` (its `sqrt` and
+    /// `log` arguments in their domains by interval evaluation).
+    pub fn plant_defined_on(&self, b: &[Interval]) -> bool {
+        match &self.domain_tape {
+            None => true,
+            Some((tape, needs)) => tape
+                .eval_interval(b)
+                .iter()
+                .zip(needs)
+                .all(|(&arg, need)| need.holds_on(arg)),
         }
     }
 
@@ -151,6 +173,18 @@ impl ClosedLoopConditions {
             iv[k] = meet(nat[k], aff[k]);
             if aff[k].hi < nat[k].hi || nat[k].hi.is_nan() {
                 arg[k] = Argument::Affine;
+            }
+        }
+        if !self.plant_defined_on(b) {
+            // the enclosures of f and g cover only the part of the box where
+            // they are defined: nothing about Ẇ (or the plant's a, b) holds
+            let mut plant_roots = vec![CL_WDOT_STABLE, CL_WDOT_DIRECT];
+            if self.law.on_plant() {
+                plant_roots.extend([CL_LIFT_A, CL_LIFT_SQ, CL_LIFT_NORM]);
+            }
+            for k in plant_roots {
+                iv[k] = Interval::ENTIRE;
+                arg[k] = Argument::Interval;
             }
         }
         Enclosure { iv, arg }

@@ -49,6 +49,7 @@ use serde::{Deserialize, Serialize};
 use symbolic::artifact::CompiledArtifact;
 use symbolic::budget::Budget;
 use symbolic::model::Model;
+use symbolic::op::Definedness;
 use symbolic::plant::{
     ClosedLoopIr, ControlLaw, PlantIr, PlantMismatch, CL_LIFT_A, CL_LIFT_NORM, CL_LIFT_SQ,
     CL_NEG_W, CL_NUM, CL_W, CL_WDOT_DIRECT, CL_WDOT_STABLE,
