@@ -59,7 +59,8 @@
 //! [`SystemSpec::box_from_data`] takes X from the data's range. The Riccati CLF
 //! origin term needs the plant, so a data-only spec defaults to
 //! `clf_origin = "free"` (noted in [`SystemSpec::settings_notes`]) and refuses an
-//! explicit `"riccati"`.
+//! explicit `"riccati"`; so does a spec whose linearisation at 0 is not
+//! stabilisable (with a warning that says so).
 //!
 //! # Layout
 //!
@@ -374,7 +375,89 @@ impl SystemSpec {
             warnings: Vec::new(),
         };
         spec.warnings = checks::check(&spec, &sites, &rd)?;
+        spec.check_riccati_origin(&rd, root)?;
         Ok(spec)
+    }
+
+    /// The Riccati origin term needs a stabilisable linearisation at 0
+    /// (checked here, after f(0) = 0, so that a run does not stop at its
+    /// training step). Without one, the preset's `"riccati"` becomes
+    /// `"free"` with a note, an explicit `"riccati"` is an error at the key,
+    /// and either way a warning says that no linear feedback stabilises the
+    /// origin.
+    fn check_riccati_origin(
+        &mut self,
+        rd: &Reader<'_>,
+        root: &toml::de::DeTable<'_>,
+    ) -> Result<(), SpecError> {
+        let Some(plant) = &self.plant else {
+            return Ok(());
+        };
+        let lin = plant.linearisation();
+        let (n, m) = (self.states.len(), self.inputs.len());
+        // the learner's scaling, so badly scaled units (SI maglev) stay well posed
+        let scale: Vec<f64> = self
+            .x_lb
+            .iter()
+            .zip(&self.x_ub)
+            .map(|(l, h)| 1.0 / l.abs().max(h.abs()))
+            .collect();
+        let a = nalgebra::DMatrix::from_fn(n, n, |r, c| scale[r] * lin.a[r][c] / scale[c]);
+        let b = nalgebra::DMatrix::from_fn(n, m, |r, c| scale[r] * lin.b[r][c]);
+        if crate::learn::riccati::bryson_care(&a, &b, self.u_bar).is_ok() {
+            return Ok(());
+        }
+        // a similarity transform of A: the same eigenvalues as the plant's
+        let eig: Vec<String> = a
+            .complex_eigenvalues()
+            .iter()
+            .map(|l| {
+                if l.im.abs() <= 1e-12 * (1.0 + l.re.abs()) {
+                    format!("{:.4}", l.re)
+                } else {
+                    format!("{:.4}{:+.4}i", l.re, l.im)
+                }
+            })
+            .collect();
+        let why = format!(
+            "the linearisation at the origin (A = ∂f/∂x(0) with eigenvalues {}, B = G(0)) is not \
+             stabilisable: a mode with Re λ ≥ 0 is not reached by the inputs",
+            eig.join(", ")
+        );
+        let explicit = Reader::get(root, "network")
+            .and_then(|tv| tv.get_ref().as_table())
+            .and_then(|tab| tab.get("clf_origin"))
+            .map(|v| v.span().start);
+        let (at, field) = match explicit {
+            Some(at) => (at, "network.clf_origin"),
+            None => (Reader::get(root, "f").map_or(0, |v| v.span().start), "f"),
+        };
+        if self.network.clf_origin == ClfOrigin::Riccati {
+            if explicit.is_some() {
+                return Err(rd.err(
+                    at,
+                    field,
+                    format!("\"riccati\" needs a stabilisable linearisation: {why}; use \"free\""),
+                ));
+            }
+            self.network.clf_origin = ClfOrigin::Free;
+            self.settings_notes.push(format!(
+                "clf_origin free, not the {} preset's \"riccati\": the plant's linearisation at 0 \
+                 is not stabilisable, so there is no Riccati term to start from",
+                self.preset.name()
+            ));
+        }
+        self.warnings.push(checks::warning(
+            rd,
+            at,
+            field,
+            format!(
+                "{why}, so no linear feedback stabilises 0 and a smooth CLF with Sontag's formula \
+                 may not exist (Brockett's condition); expect counterexamples near the origin, or \
+                 give an input that acts on that mode"
+            ),
+        ));
+        Ok(())
     }
 
     /// Read and parse a spec file; the path is the origin in error messages.

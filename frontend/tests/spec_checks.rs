@@ -374,3 +374,49 @@ fn atan_log_and_real_powers_on_their_domain_pass() {
     let loose = "f = [\"q\", \"-p\"]\ng = [[\"0\", \"(p^2 - 2*p + 2)^1.5\"]]";
     assert!(warnings_of(loose).is_empty(), "{:?}", warnings_of(loose));
 }
+
+#[test]
+fn a_linearisation_that_is_not_stabilisable_switches_the_preset_origin_term() {
+    // A = 0, B = e_p: the mode along q (λ = 0) is not reached linearly
+    let d = "f = [\"q^2\", \"p * q\"]\ng = [[\"1\", \"0\"]]";
+    let spec = SystemSpec::from_toml_str(&spec_src(d), "examples/x.toml").unwrap();
+    assert_eq!(spec.network.clf_origin, frontend::spec::ClfOrigin::Free);
+    assert!(
+        spec.settings_notes
+            .iter()
+            .any(|n| n.contains("linearisation at 0 is not stabilisable")),
+        "{:?}",
+        spec.settings_notes
+    );
+    let w: Vec<String> = spec.warnings.iter().map(|w| w.to_string()).collect();
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert_has(
+        &w[0],
+        &[
+            "warning: field `f`",
+            "eigenvalues 0.0000, 0.0000",
+            "is not stabilisable",
+            "Brockett",
+        ],
+    );
+    // an explicit "riccati" is refused at the key
+    let src = spec_src(d) + "\n[network]\nclf_origin = \"riccati\"\n";
+    let msg = match SystemSpec::from_toml_str(&src, "examples/x.toml") {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert_has(
+        &msg,
+        &[
+            &pos_of(&src, "\"riccati\"\n"),
+            "field `network.clf_origin`",
+            "needs a stabilisable linearisation",
+            "use \"free\"",
+        ],
+    );
+    // a stabilisable one (q reached through the coupling q' = p) keeps the Riccati term
+    let ok = "f = [\"q^2\", \"p\"]\ng = [[\"1\", \"0\"]]";
+    let spec = SystemSpec::from_toml_str(&spec_src(ok), "examples/x.toml").unwrap();
+    assert_eq!(spec.network.clf_origin, frontend::spec::ClfOrigin::Riccati);
+    assert!(spec.warnings.is_empty(), "{:?}", spec.warnings);
+}

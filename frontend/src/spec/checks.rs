@@ -238,7 +238,7 @@ fn proved_by_bisection(g: &Graph, root: Id, ok: impl Fn(Interval) -> bool, x: &[
 }
 
 /// A warning at byte `offset` of the spec text.
-fn warning(rd: &Reader<'_>, offset: usize, field: &str, message: String) -> SpecWarning {
+pub(super) fn warning(rd: &Reader<'_>, offset: usize, field: &str, message: String) -> SpecWarning {
     let (line, column) = line_col(rd.src, offset);
     SpecWarning {
         origin: rd.origin.to_string(),
