@@ -51,8 +51,10 @@ inputs = {inputs}
 T = 0.01                    # sample time of the data and of the controller (s)
 
 # f[j] is the drift of state j: an expression over the states and [params],
-# with + - * / ^ and sin, cos, tanh, exp, sqrt, abs. The origin must be an
-# equilibrium: f(0) = 0.
+# with + - * / ^ (or **), pi, and sin cos tan tanh exp log sqrt abs atan asin
+# acos sinh cosh min max hypot; real powers such as h^2.5 need h >= 0 on X.
+# f and g must be continuous (smooth sign(v) as tanh(v / eps)). The origin must
+# be an equilibrium: f(0) = 0.
 f = {f}
 # g[i] is the column multiplying input i (one expression per state).
 g = [{g}]
