@@ -18,7 +18,7 @@ fn random_dag(rng: &mut ChaCha8Rng, size: usize) -> (Graph, Id) {
     for _ in 0..size {
         let a = pool[rng.random_range(0..pool.len())];
         let b = pool[rng.random_range(0..pool.len())];
-        let id = match rng.random_range(0..11u32) {
+        let id = match rng.random_range(0..13u32) {
             0 => g.add(a, b),
             1 => g.sub(a, b),
             2 => g.mul(a, b),
@@ -41,6 +41,17 @@ fn random_dag(rng: &mut ChaCha8Rng, size: usize) -> (Graph, Id) {
                 let sq = g.mul(b, b);
                 let d = g.add(one, sq);
                 g.sqrt(d)
+            }
+            10 => g.atan(a),
+            11 => {
+                // log of a positive argument: |a| + 0.1, or 1 + b²
+                let (t, k) = if rng.random_range(0..2u32) == 0 {
+                    (g.abs(a), g.constant(0.1))
+                } else {
+                    (g.mul(b, b), g.constant(1.0))
+                };
+                let d = g.add(t, k);
+                g.log(d)
             }
             _ => g.abs(a),
         };
