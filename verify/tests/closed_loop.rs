@@ -9,7 +9,8 @@ use symbolic::parse::parse_expr;
 use symbolic::plant::{ControlLaw, PlantIr, CL_W};
 use symbolic::Graph;
 use verify::closed_loop::{
-    certify_roa, ClLeafStatus, ClosedLoopConditions, RoaConfig, RoaResult, RoaVerdict,
+    certify_roa, ClLeafStatus, ClosedLoopCertificate, ClosedLoopConditions, RoaConfig, RoaResult,
+    RoaVerdict,
 };
 use verify::Region;
 
@@ -679,6 +680,39 @@ fn no_decrease_is_proved_where_the_plant_is_undefined() {
     assert!(level <= 0.25, "c = {level}: certified where f is undefined");
     assert!(level > 0.2, "c = {level}");
     assert_eq!(res.verdict, RoaVerdict::Proved, "{res:?}");
+    // the dReal query asks for the undefined points too (dReal prunes them
+    // where the sqrt is evaluated): W ≤ c outside the ball with x + 0.5 < 0
+    let region = Region::from_model(&m);
+    let cert = ClosedLoopCertificate::new(&res, ControlLaw::PlantSontag, &region, 1.0, 1000);
+    let (query, _) = verify::closed_loop::closed_loop_dreal_query(&c, &region, &cert)
+        .expect("a level")
+        .expect("query");
+    let last = query
+        .lines()
+        .rev()
+        .find(|l| l.contains("(assert"))
+        .expect("an assert");
+    // the argument is a shared term (a macro over x): find its definition
+    let (_, tail) = last
+        .rsplit_once("(or (< (")
+        .unwrap_or_else(|| panic!("no domain disjunct in: {last}"));
+    let name = tail.split_whitespace().next().expect("a macro name");
+    let def = query
+        .lines()
+        .find(|l| l.starts_with(&format!("(define-fun {name} ")))
+        .unwrap_or_else(|| panic!("{name} not defined"));
+    assert!(def.contains("(+ x 0.5)"), "{def}");
+    let plain = plant(&["x"], &["-x - x^3"], &[&["0"]]);
+    let pc = ClosedLoopConditions::build(&m, &plain, ControlLaw::PlantSontag).unwrap();
+    let pres = run(&m, &plain, ControlLaw::PlantSontag, |_| {});
+    let pcert = ClosedLoopCertificate::new(&pres, ControlLaw::PlantSontag, &region, 1.0, 1000);
+    let (pquery, _) = verify::closed_loop::closed_loop_dreal_query(&pc, &region, &pcert)
+        .expect("a level")
+        .expect("query");
+    assert!(
+        !pquery.contains("(< ("),
+        "a domain disjunct without sqrt: {pquery}"
+    );
     let defined = plant(&["x"], &["-x - x * sqrt(x + 1.5)"], &[&["0"]]);
     let res = run(&m, &defined, ControlLaw::PlantSontag, |c| c.rel_tol = 1e-3);
     let level = res.c.expect("a level");

@@ -162,6 +162,7 @@ pub fn closed_loop_dreal_query(
             r[CL_LIFT_A],
             r[CL_LIFT_NORM],
         ],
+        domain: &cond.ir.domain,
         needs_lifted: cond.law.needs_lifted_decrease(),
         x_lb: &region.x_lb,
         x_ub: &region.x_ub,

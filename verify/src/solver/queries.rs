@@ -3,6 +3,7 @@
 //! `unsat` proves both conditions on R; a model is a candidate counterexample.
 //! dReal answers `delta-sat` for a δ-weakening, which is never a proof.
 
+use symbolic::op::Definedness;
 use symbolic::smt::{lit, var_symbol, Dialect, Script, Sharing, SmtError};
 use symbolic::{Graph, Id};
 
@@ -115,7 +116,10 @@ impl Falsification<'_> {
 /// 1. `W ≤ c ∧ ‖x‖² ≥ r² ∧ (W ≤ 0 ∨ Ẇ ≥ 0 ∨ [Lin–Sontag] a − ū‖b‖ ≥ 0)`, where `Ẇ` is the
 ///    stable form for `a ≤ 0` and the direct form for `a > 0` (the runtime's branches), or
 /// 2. `x ∈ ∂X ∧ W ≤ c`, or
-/// 3. `‖x‖² ≤ r² ∧ W > c_r`.
+/// 3. `‖x‖² ≤ r² ∧ W > c_r`, or
+/// 4. `W ≤ c ∧ ‖x‖² ≥ r²` with an argument of a plant `sqrt` below 0 or of a
+///    plant `log` at most 0 (`domain`): there the plant has no value, and a
+///    solver that prunes undefined points would otherwise skip them.
 ///
 /// `unsat` proves the claim for this `c` (with `c > c_r` checked numerically);
 /// SMT-LIB's division is total (a quotient by 0 is an unconstrained value), so
@@ -126,6 +130,8 @@ pub struct ClosedLoopFalsification<'a> {
     pub graph: &'a Graph,
     /// `[W, Ẇ_stable, Ẇ_direct, a, a − ū‖b‖]`.
     pub roots: [Id; 5],
+    /// The plant's domain conditions (`ClosedLoopIr::domain`).
+    pub domain: &'a [(Id, Definedness)],
     /// Whether the law needs the lifted decrease (Lin–Sontag).
     pub needs_lifted: bool,
     /// Lower corner of X.
@@ -178,17 +184,39 @@ impl ClosedLoopFalsification<'_> {
             })
             .collect();
         let needs_lifted = self.needs_lifted;
-        script.render(&self.roots, Sharing::Macro, |t| {
+        let mut roots = self.roots.to_vec();
+        roots.extend(self.domain.iter().map(|&(arg, _)| arg));
+        let needs: Vec<Definedness> = self.domain.iter().map(|&(_, d)| d).collect();
+        script.render(&roots, Sharing::Macro, |t| {
             let lifted = if needs_lifted {
                 format!(" (>= {} 0.0)", t[4])
             } else {
                 String::new()
             };
             let sq = format!("(+ 0.0 {})", norm.join(" "));
+            let outside: Vec<String> = needs
+                .iter()
+                .zip(&t[5..])
+                .filter_map(|(need, arg)| match need {
+                    Definedness::Everywhere => None,
+                    Definedness::NonZero(_) => Some(format!("(= {arg} 0.0)")),
+                    Definedness::NonNegative(_) => Some(format!("(< {arg} 0.0)")),
+                    Definedness::Positive(_) => Some(format!("(<= {arg} 0.0)")),
+                })
+                .collect();
+            let undefined = if outside.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " (and (<= {w} {c}) (>= {sq} {r2}) (or {}))",
+                    outside.join(" "),
+                    w = t[0]
+                )
+            };
             format!(
                 "(or (and (<= {w} {c}) (>= {w} {c_r}) (>= {sq} {r2}) (or (<= {w} 0.0) (and (<= {a} 0.0) (>= {ws} 0.0)) (and (> {a} 0.0) (>= {wd} 0.0)){lifted})) \
                  (and (<= {w} {c}) (or {bd})) \
-                 (and (<= {sq} {r2}) (> {w} {c_r})))",
+                 (and (<= {sq} {r2}) (> {w} {c_r})){undefined})",
                 w = t[0],
                 ws = t[1],
                 wd = t[2],
