@@ -636,7 +636,7 @@ impl SystemSpec {
         format!(
             "settings (preset {}; keys in the spec win):\n  \
              network: N = {}, encoder {:?}{}, decoder {:?}, clf {} {:?} rows {} gamma {}, clf_origin {}, input_affine {}\n  \
-             loss: alpha = ({}, {}, {}, {}), alpha_level {}{}, eta {}, gamma4 {}, dyn_steps {}, dyn_weight {}\n  \
+             loss: alpha = ({}, {}, {}, {}), alpha_level {}{}, eta {}, gamma4 {}, dyn_steps {}, dyn_weight {}{}\n  \
              training: epochs {}, batch {}, lr {}, ridge {}, {} trajectories x {} steps, data_seed {}, train_seed {}",
             self.preset.name(),
             nw.lifted_dim,
@@ -663,6 +663,11 @@ impl SystemSpec {
             l.gamma4,
             l.dyn_steps,
             if l.dyn_relative { "relative" } else { "uniform" },
+            match l.lyap_in_level {
+                Some(true) => ", lyap_region level",
+                Some(false) => ", lyap_region all",
+                None => "",
+            },
             t.epochs,
             t.batch_size,
             t.learning_rate,

@@ -909,3 +909,59 @@ fn riccati_origin_term_makes_w_the_lqr_form_at_the_origin() {
         "closed loop not Hurwitz: tr {tr}, det {det}"
     );
 }
+
+/// `lyap_region = "level"`: L_lyap counts only the points whose V is at most
+/// the least V over the trainer's ∂X points (f64 on the exported model),
+/// averaged over all points as before; some points are dropped and some kept,
+/// so the check distinguishes the mask from both "all" and "none".
+#[test]
+fn lyapunov_loss_in_the_level_set_matches_f64() {
+    let mut t = tiny_trainer_riccati(true);
+    t.options_mut().loss.lyap_in_level = true;
+    let model = t.model_file();
+    let spec = tiny_spec(ClfKind::Quadratic, false);
+    let s = model.encoder.input_scale.clone();
+    let level = t
+        .level_points()
+        .iter()
+        .map(|xs| {
+            let x: Vec<f64> = xs.iter().zip(&s).map(|(a, s)| a / s).collect();
+            model.clf.eval(&model.encoder.eval(&x))
+        })
+        .fold(f64::INFINITY, f64::min);
+    let xs = eval::sample_region(&spec.x_lb, &spec.x_ub, spec.r, 60, 5);
+    let before = t.lyapunov_points();
+    t.add_lyapunov_points(&xs);
+    let idx: Vec<usize> = (before..before + xs.len()).collect();
+    let (terms, _) = t.loss_and_gradient(&[], &idx, [0.0, 0.0, 1.0, 0.0]);
+    let lp = t.options().loss;
+    let (a_m, q_m) = (model.lifted.a_matrix(), model.lifted.q_matrices());
+    let (mut inside, mut all, mut kept, mut active_out) = (0.0, 0.0, 0, 0);
+    for x in &xs {
+        let z = model.encoder.eval(x);
+        let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &model.lifted.q_offsets(), &z);
+        let zz: f64 = z.iter().map(|v| v * v).sum();
+        let bn = (b.iter().map(|v| v * v).sum::<f64>() + 1e-12).sqrt();
+        let viol = (a - lp.u_bar * bn + lp.eta * zz).max(0.0);
+        all += viol;
+        if v <= level {
+            inside += viol;
+            kept += 1;
+        } else if viol > 0.0 {
+            active_out += 1;
+        }
+    }
+    let k = xs.len() as f64;
+    assert!(kept > 0 && kept < xs.len(), "{kept} of {} inside", xs.len());
+    assert!(
+        active_out > 0,
+        "no violated point above the level: the mask is not tested"
+    );
+    assert!(
+        (terms.lyap - inside / k).abs() < 1e-10 * (1.0 + inside.abs()),
+        "lyap {} vs f64 in the level set {} (all points: {})",
+        terms.lyap,
+        inside / k,
+        all / k
+    );
+}

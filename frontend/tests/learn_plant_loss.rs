@@ -226,6 +226,8 @@ fn lyap_on_plant_matches_finite_differences_of_w() {
         let mut spec = tiny_spec(origin);
         spec.loss.plant = 0.0;
         spec.loss.clf_on_plant = Some(true);
+        // every point counts (the level-set mask is tests/learn.rs's)
+        spec.loss.lyap_in_level = Some(false);
         // a small input bound, so that some points violate and others do not
         spec.u_bar = 0.05;
         let plant = Plant::new(spec.plant.as_ref().unwrap());

@@ -65,6 +65,12 @@ pub struct LossParams {
     /// model's `a, b_i`, so the CLF is trained to be one of the plant (needs
     /// the batch's plant tangents).
     pub lyap_on_plant: bool,
+    /// L_lyap only at the points where V is at most its least value on the
+    /// batch's ∂X points ([`Batch::level`]; every point when there are none):
+    /// a closed-loop level set `{W ≤ c}` has `c` below W on ∂X, so a decrease
+    /// asked above that level cannot enter the closed-loop certificate, and
+    /// on an under-actuated X it asks for the impossible (`lyap_region`).
+    pub lyap_in_level: bool,
 }
 
 /// One later step of every row's L_dyn window: (`u_{k+j}` rows, `x_{k+j+1}` rows).
@@ -614,6 +620,23 @@ fn loss_part(
         let bnorm = (s + SMOOTH).sqrt();
         let viol = d[0].retaped::<Tp>() - bnorm * lp.u_bar + zz.retaped::<Tp>() * lp.eta;
         let mut lyap = viol.relu();
+        if lp.lyap_in_level && !batch.level.is_empty() {
+            // the level W takes on ∂X (sampled), from V on a scratch tape
+            let mut scratch = Ctx {
+                dev: ctx.dev.clone(),
+                bank: Vec::new(),
+            };
+            let zl = lifted_points(&mut scratch, nets, &enc_t, &e0, &batch.level, true);
+            let (vl, _) = clf_fwd(&mut scratch, &nets.clf, &clf_t, &zl, &[]);
+            let level = vl.as_vec().into_iter().fold(f64::INFINITY, f64::min);
+            let inside: Vec<f64> = v
+                .as_vec()
+                .iter()
+                .map(|&vj| f64::from(u8::from(vj <= level)))
+                .collect();
+            let inside: C1 = ctx.dev.tensor_from_vec(inside, (bl,));
+            lyap = lyap * inside;
+        }
         if matches!(nets.clf, ClfNet::Mlp { .. }) {
             // V > 0 is a condition to prove for the mlp CLF: penalise V < η‖z‖².
             lyap = lyap + (zz.retaped::<Tp>() * lp.eta - v.retaped::<Tp>()).relu();

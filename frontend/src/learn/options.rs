@@ -63,6 +63,7 @@ impl TrainOptions {
     pub fn from_spec(spec: &SystemSpec) -> Self {
         let l = &spec.loss;
         let t = &spec.training;
+        let lyap_on_plant = l.clf_on_plant.unwrap_or(spec.plant.is_some());
         TrainOptions {
             epochs: t.epochs,
             batch_size: t.batch_size.max(1),
@@ -79,7 +80,10 @@ impl TrainOptions {
                 gamma4: l.gamma4,
                 u_bar: spec.u_bar,
                 detach_encoder: true,
-                lyap_on_plant: l.clf_on_plant.unwrap_or(spec.plant.is_some()),
+                lyap_on_plant,
+                // asked where the closed-loop level set can reach, when that
+                // certificate is the target
+                lyap_in_level: l.lyap_in_level.unwrap_or(lyap_on_plant),
             },
             lyap_uniform: 4000,
             lyap_data: 2000,

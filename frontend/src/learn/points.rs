@@ -113,7 +113,7 @@ impl Trainer {
                 })
                 .collect(),
             lyap: lyap.iter().map(|&i| self.lyap[i].clone()).collect(),
-            level: if self.opts.loss.alpha_level > 0.0 {
+            level: if self.opts.loss.alpha_level > 0.0 || self.opts.loss.lyap_in_level {
                 self.level.clone()
             } else {
                 Vec::new()

@@ -136,6 +136,7 @@ impl Preset {
                 plant: 0.0,
                 clf_on_plant: None,
                 dyn_relative: false,
+                lyap_in_level: None,
             },
         }
     }
@@ -213,6 +214,13 @@ pub struct LossWeights {
     /// r in scaled units), so the one-step error counts relative to the
     /// state's size; `false` = uniform (the paper's).
     pub dyn_relative: bool,
+    /// `lyap_region`: `Some(true)` = `"level"`, L_lyap counts only the
+    /// points where V is at most its least value on the ∂X points of
+    /// L_level, the only states a closed-loop level set can contain;
+    /// `Some(false)` = `"all"`, every point; `None` = not given: `"level"`
+    /// when L_lyap takes the plant's decrease terms (the closed-loop
+    /// certificate is the target), else `"all"`.
+    pub lyap_in_level: Option<bool>,
 }
 
 impl LossWeights {
@@ -234,6 +242,7 @@ impl LossWeights {
             plant: 0.0,
             clf_on_plant: None,
             dyn_relative: false,
+            lyap_in_level: None,
         }
     }
 }
@@ -288,7 +297,7 @@ const NETWORK_KEYS: [&str; 10] = [
     "clf_origin",
     "input_affine",
 ];
-const LOSS_KEYS: [&str; 12] = [
+const LOSS_KEYS: [&str; 13] = [
     "alpha1",
     "alpha2",
     "alpha3",
@@ -301,6 +310,7 @@ const LOSS_KEYS: [&str; 12] = [
     "alpha_level",
     "alpha_plant",
     "clf_decrease",
+    "lyap_region",
 ];
 const TRAINING_KEYS: [&str; 8] = [
     "epochs",
@@ -434,6 +444,11 @@ pub(super) fn read_loss(
                     ));
                 }
                 loss.clf_on_plant = Some(on_plant);
+                continue;
+            }
+            if k.get_ref() == "lyap_region" {
+                loss.lyap_in_level =
+                    Some(rd.choice(v, &field, &[("all", false), ("level", true)])?);
                 continue;
             }
             if k.get_ref() == "dyn_weight" {

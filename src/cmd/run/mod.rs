@@ -254,6 +254,10 @@ fn step_cegis(
         // L_lyap trains the decrease the deployed law uses
         opts.loss.lyap_on_plant = law.on_plant();
     }
+    if spec.loss.lyap_in_level.is_none() {
+        // and, for the closed-loop target, where its level set can reach
+        opts.loss.lyap_in_level = opts.loss.lyap_on_plant;
+    }
     if let Some(s) = args.seed {
         opts.seed = s;
     }
@@ -271,12 +275,17 @@ fn step_cegis(
     };
     let target = match &spec.plant {
         Some(_) => format!(
-            "closed-loop certificate ({}; L_lyap on the {} decrease terms)",
+            "closed-loop certificate ({}; L_lyap on the {} decrease terms, {})",
             law.name(),
             if opts.loss.lyap_on_plant {
                 "plant's"
             } else {
                 "lifted model's"
+            },
+            if opts.loss.lyap_in_level {
+                "inside W's level on ∂X"
+            } else {
+                "at every Lyapunov point"
             }
         ),
         None => "the lifted-model certificate only (data-only spec: no plant for the closed loop)"
