@@ -89,6 +89,8 @@ pub use settings::{ClfKind, ClfOrigin, LossWeights, NetworkSettings, Preset, Tra
 
 use reader::{line_col, Reader};
 
+use crate::learn::riccati;
+
 /// The spec's `data` key.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct DataKey {
@@ -393,18 +395,9 @@ impl SystemSpec {
         let Some(plant) = &self.plant else {
             return Ok(());
         };
-        let lin = plant.linearisation();
-        let (n, m) = (self.states.len(), self.inputs.len());
-        // the learner's scaling, so badly scaled units (SI maglev) stay well posed
-        let scale: Vec<f64> = self
-            .x_lb
-            .iter()
-            .zip(&self.x_ub)
-            .map(|(l, h)| 1.0 / l.abs().max(h.abs()))
-            .collect();
-        let a = nalgebra::DMatrix::from_fn(n, n, |r, c| scale[r] * lin.a[r][c] / scale[c]);
-        let b = nalgebra::DMatrix::from_fn(n, m, |r, c| scale[r] * lin.b[r][c]);
-        if crate::learn::riccati::bryson_care(&a, &b, self.u_bar).is_ok() {
+        // the learner's own scaled linearisation and Riccati equation
+        let (a, b) = riccati::scaled_linearisation(&plant.linearisation(), &self.state_scale());
+        if riccati::bryson_care(&a, &b, self.u_bar).is_ok() {
             return Ok(());
         }
         // a similarity transform of A: the same eigenvalues as the plant's
@@ -615,6 +608,24 @@ impl SystemSpec {
                 .sum::<usize>(),
             shown.join(" × ")
         )))
+    }
+
+    /// The learner's per-state scale `1 / max(|x_lb|, |x_ub|)` (1 where that
+    /// bound is 0 or not finite): the scaled states `x̃ = s ⊙ x` lie in
+    /// [−1, 1], so badly scaled units (SI maglev) stay well posed.
+    pub fn state_scale(&self) -> Vec<f64> {
+        self.x_lb
+            .iter()
+            .zip(&self.x_ub)
+            .map(|(l, u)| {
+                let b = l.abs().max(u.abs());
+                if b > 0.0 && b.is_finite() {
+                    1.0 / b
+                } else {
+                    1.0
+                }
+            })
+            .collect()
     }
 
     /// State dimension n.

@@ -317,19 +317,7 @@ impl Trainer {
                 spec.name
             )));
         }
-        let scale: Vec<f64> = spec
-            .x_lb
-            .iter()
-            .zip(&spec.x_ub)
-            .map(|(l, u)| {
-                let b = l.abs().max(u.abs());
-                if b > 0.0 && b.is_finite() {
-                    1.0 / b
-                } else {
-                    1.0
-                }
-            })
-            .collect();
+        let scale = spec.state_scale();
         let (mut px, mut pu, mut pxn) = (Vec::new(), Vec::new(), Vec::new());
         let mut pnext = Vec::new();
         for (ti, tr) in data.trajectories.iter().enumerate() {

@@ -82,15 +82,7 @@ impl Trainer {
             return Ok(());
         };
         let n = self.n;
-        let a = nalgebra::DMatrix::from_fn(n, n, |r, c| lin.a[r][c]);
-        let b = nalgebra::DMatrix::from_fn(n, self.m, |r, c| lin.b[r][c]);
-        let s = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_vec(self.scale.clone()));
-        let s_inv = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
-            n,
-            self.scale.iter().map(|v| 1.0 / v),
-        ));
-        let a_s = &s * a * &s_inv;
-        let b_s = &s * b;
+        let (a_s, b_s) = riccati::scaled_linearisation(lin, &self.scale);
         let p = riccati::bryson_care(&a_s, &b_s, self.opts.loss.u_bar)?;
         let units: Vec<Vec<f64>> = (0..n)
             .map(|i| (0..n).map(|k| f64::from(u8::from(i == k))).collect())

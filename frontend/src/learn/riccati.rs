@@ -125,6 +125,24 @@ pub fn care(
     Ok(p)
 }
 
+/// The linearisation in the scaled states `x̃ = S x`, `S = diag(scale)`:
+/// `Ã = S A S⁻¹`, `B̃ = S B`.
+pub fn scaled_linearisation(
+    lin: &symbolic::plant::Linearisation,
+    scale: &[f64],
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = scale.len();
+    let m = lin.b.first().map_or(0, Vec::len);
+    let a = DMatrix::from_fn(n, n, |r, c| lin.a[r][c]);
+    let b = DMatrix::from_fn(n, m, |r, c| lin.b[r][c]);
+    let s = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(scale.to_vec()));
+    let s_inv = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+        n,
+        scale.iter().map(|v| 1.0 / v),
+    ));
+    (&s * a * &s_inv, &s * b)
+}
+
 /// The Riccati solution of a scaled linearisation with Bryson's weights
 /// `Q = I`, `R = I/ū²`.
 pub fn bryson_care(
