@@ -152,6 +152,44 @@ fn generic_code_agrees_across_domains() {
     }
 }
 
+/// A graph with one node of every op over the variables a, b (and a
+/// negative constant root).
+fn every_op_graph() -> (Graph, Vec<symbolic::Id>) {
+    let mut g = Graph::with_vars(&["a", "b"]);
+    let (a, b) = (g.var(0), g.var(1));
+    let mut roots: Vec<_> = ops()
+        .into_iter()
+        .map(|(op, _)| g.add_node(op, [a, b]))
+        .collect();
+    roots.push(g.constant(-0.1));
+    (g, roots)
+}
+
+/// An SMT-LIB script asserting every root ≤ 1000 in `dialect`, with
+/// `prelude` after the variable declarations and `end` as its last command.
+fn every_op_script(
+    g: &Graph,
+    roots: &[symbolic::Id],
+    dialect: Dialect,
+    prelude: &str,
+    end: &str,
+) -> String {
+    let t = emit_terms(g, roots, dialect, Sharing::Let).unwrap();
+    let conj = t
+        .roots
+        .iter()
+        .map(|r| format!("(<= {r} 1000.0)"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    format!(
+        "(set-logic ALL)\n{}{prelude}{}{}(assert {})\n{end}\n",
+        t.var_decls,
+        t.decls,
+        t.side,
+        t.wrap(&format!("(and {conj})"))
+    )
+}
+
 #[test]
 fn smt_terms_of_every_op_parse_in_z3() {
     let Ok(out) = std::process::Command::new("z3").arg("-version").output() else {
@@ -159,33 +197,15 @@ fn smt_terms_of_every_op_parse_in_z3() {
         return;
     };
     assert!(out.status.success());
-    let mut g = Graph::with_vars(&["a", "b"]);
-    let (a, b) = (g.var(0), g.var(1));
-    let mut roots = Vec::new();
-    for (op, _) in ops() {
-        roots.push(g.add_node(op, [a, b]));
-    }
-    roots.push(g.constant(-0.1));
+    let (g, roots) = every_op_graph();
     for dialect in [Dialect::DReal, Dialect::Uninterpreted, Dialect::Polynomial] {
-        let t = emit_terms(&g, &roots, dialect, Sharing::Let).unwrap();
-        let mut s = String::from("(set-logic ALL)\n");
-        s.push_str(&t.var_decls);
-        if dialect == Dialect::DReal {
-            // z3 has no tanh, sqrt, exp or log: declare dReal's names so the text parses
-            s.push_str("(declare-fun tanh (Real) Real)\n(declare-fun sqrt (Real) Real)\n(declare-fun exp (Real) Real)\n(declare-fun log (Real) Real)\n");
-        }
-        s.push_str(&t.decls);
-        s.push_str(&t.side);
-        let conj = t
-            .roots
-            .iter()
-            .map(|r| format!("(<= {r} 1000.0)"))
-            .collect::<Vec<_>>()
-            .join(" ");
-        s.push_str(&format!(
-            "(assert {})\n(exit)\n",
-            t.wrap(&format!("(and {conj})"))
-        ));
+        // z3 has no tanh, sqrt, exp or log: declare dReal's names so the text parses
+        let prelude = if dialect == Dialect::DReal {
+            "(declare-fun tanh (Real) Real)\n(declare-fun sqrt (Real) Real)\n(declare-fun exp (Real) Real)\n(declare-fun log (Real) Real)\n"
+        } else {
+            ""
+        };
+        let s = every_op_script(&g, &roots, dialect, prelude, "(exit)");
         let dir = std::env::temp_dir().join(format!("op_table_{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join(format!("{dialect:?}.smt2"));
@@ -217,28 +237,8 @@ fn smt_terms_of_every_op_parse_in_cvc5() {
         return;
     };
     assert!(out.status.success());
-    let mut g = Graph::with_vars(&["a", "b"]);
-    let (a, b) = (g.var(0), g.var(1));
-    let mut roots = Vec::new();
-    for (op, _) in ops() {
-        roots.push(g.add_node(op, [a, b]));
-    }
-    let script = |dialect: Dialect| {
-        let t = emit_terms(&g, &roots, dialect, Sharing::Let).unwrap();
-        let conj = t
-            .roots
-            .iter()
-            .map(|r| format!("(<= {r} 1000.0)"))
-            .collect::<Vec<_>>()
-            .join(" ");
-        format!(
-            "(set-logic ALL)\n{}{}{}(assert {})\n(check-sat)\n",
-            t.var_decls,
-            t.decls,
-            t.side,
-            t.wrap(&format!("(and {conj})"))
-        )
-    };
+    let (g, roots) = every_op_graph();
+    let script = |dialect: Dialect| every_op_script(&g, &roots, dialect, "", "(check-sat)");
     let dir = std::env::temp_dir().join(format!("op_table_cvc5_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let parses = |name: &str, text: &str| {
