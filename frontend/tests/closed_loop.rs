@@ -265,3 +265,35 @@ fn model_vs_plant_vdot() {
     }
     println!("true V̇ < 0 under the controller at {agree} of {total} random states");
 }
+
+/// Under a plant law the controller reads V from a tape of V alone (the
+/// lifted a, b are not needed): its V and u, point by point and in lanes,
+/// are those of the full evaluation (`ControllerTapes::eval`, which runs
+/// the whole terms tape), bit for bit.
+#[test]
+fn plant_law_control_reads_the_full_tapes_v() {
+    use symbolic::controller::ControllerTapes;
+    use symbolic::plant::ControlLaw;
+    let m = model();
+    for law in [ControlLaw::PlantLinSontag, ControlLaw::PlantSontag] {
+        let ir = frontend::closed_loop::controller_ir_for(&m, law).unwrap();
+        assert!(ir.plant_terms.is_some(), "{law:?} is a plant law");
+        let full = ControllerTapes::new(&ir, law.bounded());
+        let ctrl = Controller::from_ir(&ir, law.bounded());
+        let x0s = sample_states(&[-1.0, -1.0], &[1.0, 1.0], 40, 7);
+        let mut lanes = full.lane_scratch(x0s.len());
+        let xs: Vec<f64> = x0s.iter().flatten().copied().collect();
+        let mut u_lanes = vec![0.0; x0s.len()];
+        let mut v_lanes = vec![0.0; x0s.len()];
+        full.control_lanes(&xs, x0s.len(), &mut lanes, &mut u_lanes, &mut v_lanes);
+        for (j, x) in x0s.iter().enumerate() {
+            let want = full.eval(x);
+            let (u, v) = ctrl.eval(x);
+            assert_eq!(v.to_bits(), want.v.to_bits(), "{law:?} V at {x:?}");
+            assert_eq!(u, want.u, "{law:?} u at {x:?}");
+            assert_eq!(v_lanes[j].to_bits(), want.v.to_bits(), "{law:?} lane V");
+            assert_eq!(u_lanes[j].to_bits(), want.u[0].to_bits(), "{law:?} lane u");
+            assert!(want.v > 0.0 && want.u[0] != 0.0, "a point off the origin");
+        }
+    }
+}

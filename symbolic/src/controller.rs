@@ -170,6 +170,9 @@ pub enum MathLib {
 pub struct ControllerTapes {
     phi: SlotTape,
     terms: SlotTape,
+    /// V alone over z: under a plant law the control needs V(Φ(x)) but not
+    /// the lifted a, b, which are most of `terms` (pendulum: 1,581 nodes).
+    value: SlotTape,
     /// `[α, β]` over x under a plant law.
     plant: Option<SlotTape>,
     n: usize,
@@ -338,6 +341,7 @@ impl ControllerTapes {
         ControllerTapes {
             phi: SlotTape::new(&ir.phi_graph, &ir.phi),
             terms: SlotTape::new(&ir.terms_graph, &roots),
+            value: SlotTape::new(&ir.terms_graph, &[ir.v]),
             plant,
             n: ir.n_state(),
             m: ir.n_input(),
@@ -390,8 +394,14 @@ impl ControllerTapes {
     /// (scratch from [`ControllerTapes::scratch`]).
     pub fn control_with(&self, x: &[f64], scratch: &mut TapeScratch, u: &mut [f64]) -> f64 {
         eval_tape(&self.phi, self.math, x, &mut scratch.phi, &mut scratch.z);
+        // a plant law reads V only (the same nodes, so the same bits as
+        // the full tape's V)
+        let terms = match self.plant {
+            Some(_) => &self.value,
+            None => &self.terms,
+        };
         eval_tape(
-            &self.terms,
+            terms,
             self.math,
             &scratch.z,
             &mut scratch.terms,
@@ -473,14 +483,18 @@ impl ControllerTapes {
             s.lanes
         );
         let n_z = self.phi.outputs.len();
-        let n_t = self.m + 2;
+        // a plant law reads V only: one output per lane
+        let (terms, n_t) = match self.plant {
+            Some(_) => (&self.value, 1),
+            None => (&self.terms, self.m + 2),
+        };
         match self.math {
             MathLib::Std => {
                 let m = F64Point(&[]);
                 self.phi
                     .tape
                     .eval_lanes(m, xs, self.n, lanes, &mut s.phi, &mut s.z);
-                self.terms
+                terms
                     .tape
                     .eval_lanes(m, &s.z, n_z, lanes, &mut s.terms, &mut s.out);
                 if let Some(p) = &self.plant {
@@ -493,7 +507,7 @@ impl ControllerTapes {
                 self.phi
                     .tape
                     .eval_lanes(m, xs, self.n, lanes, &mut s.phi, &mut s.z);
-                self.terms
+                terms
                     .tape
                     .eval_lanes(m, &s.z, n_z, lanes, &mut s.terms, &mut s.out);
                 if let Some(p) = &self.plant {
