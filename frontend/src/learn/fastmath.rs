@@ -81,8 +81,18 @@ pub fn tanh(x: f64) -> f64 {
     (num / den).copysign(x)
 }
 
-/// `tanh` of every element, in place.
+/// `tanh` of every element, in place, compiled for the widest vector unit
+/// the CPU has (pulp's runtime dispatch: AVX2 here, SSE2 on any x86-64).
+/// Every width gives the same bits: the loop runs the same IEEE operations
+/// per element, and Rust never contracts `a * b + c` into an FMA.
 pub fn tanh_in_place(v: &mut [f64]) {
+    pulp::Arch::new().dispatch(|| tanh_in_place_portable(v));
+}
+
+/// [`tanh_in_place`] for the compile-time target only (the reference of
+/// the dispatch test).
+#[inline(always)]
+fn tanh_in_place_portable(v: &mut [f64]) {
     for x in v {
         *x = tanh(*x);
     }
@@ -127,8 +137,15 @@ mod tests {
         let xs: Vec<f64> = (0..10_007).map(|k| -25.0 + 0.005 * k as f64).collect();
         let mut v = xs.clone();
         tanh_in_place(&mut v);
-        for (x, y) in xs.iter().zip(&v) {
+        let mut w = xs.clone();
+        tanh_in_place_portable(&mut w);
+        for ((x, y), z) in xs.iter().zip(&v).zip(&w) {
             assert_eq!(tanh(*x).to_bits(), y.to_bits(), "x = {x}");
+            assert_eq!(
+                y.to_bits(),
+                z.to_bits(),
+                "x = {x}: dispatched vs portable loop"
+            );
         }
     }
 
