@@ -4,7 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use frontend::closed_loop::{simulate, simulate_summaries, Controller, Run, RunSummary, Summary};
+use frontend::closed_loop::{
+    simulate, simulate_summaries, Controller, LevelTrack, Run, RunSummary, Summary,
+};
 use frontend::sim::Plant;
 use symbolic::model::Model;
 
@@ -212,23 +214,72 @@ pub fn finer_hold(
     r_goal: f64,
     level: Option<(f64, f64)>,
 ) -> Option<(usize, RoaStudy)> {
+    let k = FINER_HOLD;
+    rerun_inside(
+        plant,
+        ctrl,
+        (x0s, runs),
+        |r, t| r.diverged || t.left || !t.reached_goal(),
+        (steps * k, dt / k as f64),
+        r_goal,
+        level,
+    )
+}
+
+/// How many times longer than the spec's horizon the slow runs are continued.
+pub const LONGER_HORIZON: usize = 10;
+
+/// The slow runs: the starts inside Ω_c whose runs stayed in Ω_c but had not
+/// reached and stayed in Ω_{c_r} by the horizon, run again at the same hold
+/// for [`LONGER_HORIZON`]× the steps (at most [`FINER_HOLD_MAX_STARTS`] of
+/// them, in order). `None` when there is no level or no such start. The claim
+/// gives no rate, so this only shows whether they get there later.
+#[allow(clippy::too_many_arguments)]
+pub fn longer_horizon(
+    plant: &Plant,
+    ctrl: &Controller,
+    x0s: &[Vec<f64>],
+    runs: &[RunSummary],
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+    level: Option<(f64, f64)>,
+) -> Option<(usize, RoaStudy)> {
+    rerun_inside(
+        plant,
+        ctrl,
+        (x0s, runs),
+        |r, t| !r.diverged && !t.left && !t.reached_goal(),
+        (steps * LONGER_HORIZON, dt),
+        r_goal,
+        level,
+    )
+}
+
+/// Run again, over `steps` at the hold `dt`, the starts inside Ω_c whose runs
+/// `pick` selects (at most [`FINER_HOLD_MAX_STARTS`], in order).
+fn rerun_inside(
+    plant: &Plant,
+    ctrl: &Controller,
+    (x0s, runs): (&[Vec<f64>], &[RunSummary]),
+    pick: impl Fn(&RunSummary, &LevelTrack) -> bool,
+    (steps, dt): (usize, f64),
+    r_goal: f64,
+    level: Option<(f64, f64)>,
+) -> Option<(usize, RoaStudy)> {
     level?;
-    let bad: Vec<Vec<f64>> = x0s
+    let chosen: Vec<Vec<f64>> = x0s
         .iter()
         .zip(runs)
-        .filter(|(_, r)| {
-            r.level
-                .is_some_and(|t| t.started_inside() && (r.diverged || t.left || !t.reached_goal()))
-        })
+        .filter(|(_, r)| r.level.is_some_and(|t| t.started_inside() && pick(r, &t)))
         .map(|(x, _)| x.clone())
         .take(FINER_HOLD_MAX_STARTS)
         .collect();
-    if bad.is_empty() {
+    if chosen.is_empty() {
         return None;
     }
-    let k = FINER_HOLD;
-    let st = study_summaries(plant, ctrl, &bad, steps * k, dt / k as f64, r_goal, level);
-    Some((bad.len(), roa_study(&st.runs)))
+    let st = study_summaries(plant, ctrl, &chosen, steps, dt, r_goal, level);
+    Some((chosen.len(), roa_study(&st.runs)))
 }
 
 /// Count the runs from inside Ω_c that converge and that do what the
@@ -343,5 +394,53 @@ mod tests {
         assert_eq!(st.reached, reached);
         // no level, no check
         assert!(finer_hold(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, None).is_none());
+    }
+
+    /// The slow-run check re-runs exactly the starts inside Ω_c that stayed
+    /// in Ω_c but had not reached the goal level by the horizon, at the same
+    /// hold for 10× the steps; checked against a run-by-run re-simulation of
+    /// an independently selected list. Some of them get there later.
+    #[test]
+    fn longer_horizon_reruns_exactly_the_slow_starts() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("verify/benches/fixtures/pendulum/model.json");
+        let (model, _) = koopcert_io::load_model(&path).unwrap();
+        let (spec, plant) = frontend::closed_loop::plant_of_model(&model).unwrap();
+        let ctrl =
+            Controller::for_law(&model, symbolic::plant::ControlLaw::PlantLinSontag).unwrap();
+        let x0s = sample_states(&spec.x_lb, &spec.x_ub, 24, 7);
+        let (steps, dt, r) = (60, spec.t, model.system.r);
+        // W's value at the ball is about 1e-2: a goal level of 1e-3 is slow to reach
+        let level = Some((1e6, 1e-3));
+        let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
+        let (k, st) = longer_horizon(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, level)
+            .expect("some start is not in the goal level after 0.3 s");
+        let slow: Vec<Vec<f64>> = x0s
+            .iter()
+            .zip(&wide.runs)
+            .filter(|(_, run)| {
+                let t = run.level.unwrap();
+                t.started_inside() && !run.diverged && !t.left && !t.reached_goal()
+            })
+            .map(|(x, _)| x.clone())
+            .collect();
+        assert!(
+            k > 0 && k == slow.len(),
+            "k = {k}, independent {}",
+            slow.len()
+        );
+        let mut reached = 0;
+        for x in &slow {
+            let run = simulate(&plant, &ctrl, x, steps * LONGER_HORIZON, dt, r);
+            assert_eq!(run.x.len(), steps * LONGER_HORIZON + 1, "10x the steps");
+            let sum = RunSummary::of_run(&run, level);
+            if !sum.diverged && sum.level.unwrap().reached_goal() {
+                reached += 1;
+            }
+        }
+        assert_eq!(st.inside, k);
+        assert_eq!(st.reached, reached);
+        assert!(reached > 0, "some slow start reaches the goal level later");
+        assert!(longer_horizon(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, None).is_none());
     }
 }

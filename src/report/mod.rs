@@ -21,8 +21,8 @@ pub use certificate::{certificate_markdown, certificate_markdown_of};
 pub use simulate::simulate_closed_loop;
 
 use closed_loop::{
-    closed_loop_figures, finer_hold, law_short_name, roa_study, starts_that_fit, study,
-    study_summaries, RoaStudy, Study, SummaryStudy, FINER_HOLD,
+    closed_loop_figures, finer_hold, law_short_name, longer_horizon, roa_study, starts_that_fit,
+    study, study_summaries, RoaStudy, Study, SummaryStudy, FINER_HOLD, LONGER_HORIZON,
 };
 use diagnosis::run_diagnosis;
 use evidence::evidence_markdown;
@@ -51,6 +51,10 @@ struct ClosedLoopPart {
     /// The starts inside Ω_c that misbehaved under the hold at T, run again
     /// with a [`FINER_HOLD`]× faster hold: `(how many, their study)`.
     finer: Option<(usize, RoaStudy)>,
+    /// The starts inside Ω_c that stayed in Ω_c but had not reached
+    /// Ω_(c_r) by the horizon, run [`LONGER_HORIZON`]× longer at the same
+    /// hold: `(how many, their study)`.
+    longer: Option<(usize, RoaStudy)>,
     law: symbolic::plant::ControlLaw,
     law_name: &'static str,
     dt: f64,
@@ -179,6 +183,9 @@ pub fn write_run_artifacts(
             let finer = finer_hold(
                 &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
             );
+            let longer = longer_horizon(
+                &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
+            );
             parts.push((
                 format!("report: closed loop (10 + {samples} starts × {steps} steps)"),
                 t.elapsed().as_secs_f64(),
@@ -204,6 +211,7 @@ pub fn write_run_artifacts(
                 figs,
                 level,
                 finer,
+                longer,
                 law,
                 law_name,
                 dt,
@@ -413,6 +421,16 @@ pub fn write_run_artifacts(
                     } else {
                         ""
                     }
+                );
+            }
+            if let Some((k, l)) = &cp.longer {
+                let _ = writeln!(
+                    s,
+                    "- slow starts: the {k} start{} inside Ω_c that stayed in Ω_c but had not entered and stayed in Ω_(c_r) by the horizon were run {LONGER_HORIZON}× longer ({} s, the same hold at T): {} then enter and stay in Ω_(c_r), {} leave Ω_c.",
+                    if *k == 1 { "" } else { "s" },
+                    horizon * LONGER_HORIZON as f64,
+                    l.reached,
+                    l.left,
                 );
             }
         }
