@@ -426,11 +426,16 @@ pub fn write_run_artifacts(
             if let Some((k, l)) = &cp.longer {
                 let _ = writeln!(
                     s,
-                    "- slow starts: the {k} start{} inside Ω_c that stayed in Ω_c but had not entered and stayed in Ω_(c_r) by the horizon were run {LONGER_HORIZON}× longer ({} s, the same hold at T): {} then enter and stay in Ω_(c_r), {} leave Ω_c.",
+                    "- slow starts: the {k} start{} inside Ω_c that stayed in Ω_c but had not entered and stayed in Ω_(c_r) by the horizon were run {LONGER_HORIZON}× longer ({} s, the same hold at T): {} then enter and stay in Ω_(c_r), {} leave Ω_c.{}",
                     if *k == 1 { "" } else { "s" },
                     horizon * LONGER_HORIZON as f64,
                     l.reached,
                     l.left,
+                    if l.reached < *k {
+                        " The others are not slow but stuck: under the hold at T they stay between Ω_(c_r) and the edge of Ω_c, which the continuous-time loop of the claim cannot do (W decreases there at a proved rate). That is the sampled-data loop's doing (a high gain of the law against T); the sampled-data check above shows what a faster call of `control` gives."
+                    } else {
+                        ""
+                    },
                 );
             }
         }
