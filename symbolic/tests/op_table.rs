@@ -206,9 +206,9 @@ fn smt_terms_of_every_op_parse_in_z3() {
             ""
         };
         let s = every_op_script(&g, &roots, dialect, prelude, "(exit)");
-        let dir = std::env::temp_dir().join(format!("op_table_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(format!("{dialect:?}.smt2"));
+        // removed when dropped (a fixed name under /tmp was left behind by every run)
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(format!("{dialect:?}.smt2"));
         std::fs::write(&path, &s).unwrap();
         let out = std::process::Command::new("z3")
             .arg("-smt2")
@@ -239,10 +239,9 @@ fn smt_terms_of_every_op_parse_in_cvc5() {
     assert!(out.status.success());
     let (g, roots) = every_op_graph();
     let script = |dialect: Dialect| every_op_script(&g, &roots, dialect, "", "(check-sat)");
-    let dir = std::env::temp_dir().join(format!("op_table_cvc5_{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tempfile::tempdir().unwrap();
     let parses = |name: &str, text: &str| {
-        let path = dir.join(name);
+        let path = dir.path().join(name);
         std::fs::write(&path, text).unwrap();
         let out = std::process::Command::new("cvc5")
             .arg("--parse-only")
