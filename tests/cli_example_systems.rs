@@ -131,6 +131,27 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
         _ => "unknown",
     };
     assert_eq!(closed, expected, "{stdout}");
+    if closed == "proved" {
+        // the terminal summary says how the sampled starts inside Omega_c
+        // behave under the hold, with report.md's counts
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with("closed loop at T (sampled)"))
+            .unwrap_or_else(|| panic!("no closed-loop study line in\n{stdout}"));
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let at = words.iter().position(|w| *w == "of").unwrap();
+        let (reached, inside) = (words[at - 1], words[at + 1]);
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        let want = format!("sampled starts inside Ω_c: {inside} of 5; ");
+        let rest = md
+            .split(&want)
+            .nth(1)
+            .unwrap_or_else(|| panic!("{want:?} not in report.md:\n{md}"));
+        assert!(
+            rest.contains(&format!("and {reached} enter and stay in Ω_(c_r)")),
+            "{line}\n{rest}"
+        );
+    }
     let o = koopcert(&["check", p(&out.join("cert"))]);
     let checked = text(&o.stdout);
     if closed == "proved" {

@@ -37,9 +37,14 @@ pub const DEFAULT_REPORT_SAMPLES: usize = 1000;
 /// 25, 3.9 s with 100 (and the 1000 of a full report about 25 s in debug).
 pub const STOPPED_REPORT_SAMPLES: usize = 25;
 
-/// What [`write_run_artifacts`] returns: the run's diagnosis (if any) and
-/// the wall-clock seconds of the report's parts.
-pub type ReportOutcome = (Option<frontend::diagnosis::Diagnosis>, Vec<(String, f64)>);
+/// What [`write_run_artifacts`] returns: the run's diagnosis (if any), the
+/// wall-clock seconds of the report's parts and the lines of the closed-loop
+/// study for the run's terminal summary (empty without a certified level).
+pub type ReportOutcome = (
+    Option<frontend::diagnosis::Diagnosis>,
+    Vec<(String, f64)>,
+    Vec<String>,
+);
 
 /// The closed-loop part of a report: the two studies, the figures and the
 /// certified level they are compared with.
@@ -388,7 +393,7 @@ pub fn write_run_artifacts(
         );
         koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
         parts.push(("report: total".into(), start.elapsed().as_secs_f64()));
-        return Ok((diagnosis.map(|d| d.1), parts));
+        return Ok((diagnosis.map(|d| d.1), parts, Vec::new()));
     };
     let (law_name, dt, horizon) = (cp.law_name, cp.dt, cp.horizon);
     let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, the {law_name} controller evaluated in-tool (what the crate computes), horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
@@ -466,7 +471,44 @@ pub fn write_run_artifacts(
     let _ = writeln!(s, "Figures are also written as SVG next to the PNGs.");
     koopcert_io::write_atomic(&dir.join("report.md"), s.as_bytes())?;
     parts.push(("report: total".into(), start.elapsed().as_secs_f64()));
-    Ok((diagnosis.map(|d| d.1), parts))
+    let lines = cp.level.map_or_else(Vec::new, |_| study_lines(&cp));
+    Ok((diagnosis.map(|d| d.1), parts, lines))
+}
+
+/// The closed-loop study in a few terminal lines: how the sampled starts
+/// inside Ω_c behave under the hold at T, and what the slow-start and
+/// sampled-data checks found (what report.md says at length).
+fn study_lines(cp: &ClosedLoopPart) -> Vec<String> {
+    let roa = roa_study(&cp.wide.runs);
+    let mut out = vec![format!(
+        "{} of {} sampled starts inside Ω_c enter and stay in Ω_(c_r) within {} s under the hold at T = {} s; {} leave Ω_c",
+        roa.reached, roa.inside, cp.horizon, cp.dt, roa.left
+    )];
+    if let Some((k, l)) = &cp.longer {
+        out.push(format!(
+            "{} of the first {k} that had not arrived get there in {}× the horizon{}",
+            l.reached,
+            LONGER_HORIZON,
+            if l.reached < *k {
+                "; the others are stuck under the hold, not slow"
+            } else {
+                ""
+            }
+        ));
+    }
+    if let Some((k, f)) = &cp.finer {
+        out.push(format!(
+            "with the hold {FINER_HOLD}× faster, {} of the first {k} that misbehaved enter and stay in Ω_(c_r)",
+            f.reached
+        ));
+    }
+    if roa.reached < roa.inside {
+        out.push(
+            "the certificate is for the continuous-time loop: call `control` faster than T where starts misbehave (report.md, docs/closed-loop.md \"Not claimed\")"
+                .into(),
+        );
+    }
+    out
 }
 
 /// The last component of `p` (the figures sit beside report.md).

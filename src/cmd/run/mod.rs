@@ -720,7 +720,7 @@ fn step_report(
     has_plant: bool,
     time_left: Option<Duration>,
 ) -> anyhow::Result<crate::report::ReportOutcome> {
-    let (diagnosis, parts) = crate::report::write_run_artifacts(
+    let (diagnosis, parts, study) = crate::report::write_run_artifacts(
         out,
         model,
         Some(&art.controller),
@@ -738,7 +738,7 @@ fn step_report(
         if has_plant { "closed loop, " } else { "" },
         out.join("report.md").display()
     );
-    Ok((diagnosis, parts))
+    Ok((diagnosis, parts, study))
 }
 
 /// `DIR/timings.json`: the wall-clock seconds of the run's steps, in order
@@ -849,7 +849,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let t = Instant::now();
     let evidence = frontend::evidence::model_evidence(&model, &test, HELD_OUT_FRACTION, seed);
     let evidence_seconds = t.elapsed().as_secs_f64();
-    let (diagnosis, report_parts) = step_report(
+    let (diagnosis, report_parts, study) = step_report(
         &model,
         art,
         (&cert_dir, &cert),
@@ -874,6 +874,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             super::verify::print_summary(&outcome.proof);
             println!("closed-loop certificate on the true plant (the headline):");
             super::verify::print_closed_loop(closed);
+            for (k, line) in study.iter().enumerate() {
+                println!(
+                    "{:<28} {line}",
+                    if k == 0 {
+                        "closed loop at T (sampled)"
+                    } else {
+                        ""
+                    }
+                );
+            }
             closed.verdict
         }
         None => {
