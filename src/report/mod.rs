@@ -60,6 +60,8 @@ struct ClosedLoopPart {
     /// Ω_(c_r) by the horizon, run [`LONGER_HORIZON`]× longer at the same
     /// hold: `(how many, their study)`.
     longer: Option<(usize, RoaStudy)>,
+    /// The two re-runs above were skipped: the run's time was up.
+    rechecks_skipped: bool,
     law: symbolic::plant::ControlLaw,
     law_name: &'static str,
     dt: f64,
@@ -185,14 +187,29 @@ pub fn write_run_artifacts(
                 }
                 _ => study_summaries(&plant, &ctrl, &wide_x0, steps, dt, r_goal, level),
             };
-            let finer = finer_hold(
-                &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
-            );
-            let longer = longer_horizon(
-                &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
-            );
             parts.push((
                 format!("report: closed loop (10 + {samples} starts × {steps} steps)"),
+                t.elapsed().as_secs_f64(),
+            ));
+            // the re-runs of the misbehaving and the slow starts (up to 200
+            // each, 10× the steps): skipped once the run's time is up
+            let t = std::time::Instant::now();
+            let late =
+                stopped.is_some() || deadline.is_some_and(|d| std::time::Instant::now() >= d);
+            let (finer, longer) = if late {
+                (None, None)
+            } else {
+                (
+                    finer_hold(
+                        &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
+                    ),
+                    longer_horizon(
+                        &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
+                    ),
+                )
+            };
+            parts.push((
+                "report: faster-hold and longer-horizon re-runs".into(),
                 t.elapsed().as_secs_f64(),
             ));
             let t = std::time::Instant::now();
@@ -217,6 +234,7 @@ pub fn write_run_artifacts(
                 level,
                 finer,
                 longer,
+                rechecks_skipped: late,
                 law,
                 law_name,
                 dt,
@@ -428,6 +446,12 @@ pub fn write_run_artifacts(
                     }
                 );
             }
+            if cp.rechecks_skipped && roa.reached < roa.inside {
+                let _ = writeln!(
+                    s,
+                    "- the faster-hold and longer-horizon re-runs of the starts that had not arrived were skipped: the run's time was up."
+                );
+            }
             if let Some((k, l)) = &cp.longer {
                 let _ = writeln!(
                     s,
@@ -501,6 +525,11 @@ fn study_lines(cp: &ClosedLoopPart) -> Vec<String> {
             "with the hold {FINER_HOLD}× faster, {} of the first {k} that misbehaved enter and stay in Ω_(c_r)",
             f.reached
         ));
+    }
+    if cp.rechecks_skipped && roa.reached < roa.inside {
+        out.push(
+            "the faster-hold and longer-horizon re-runs were skipped: the run's time was up".into(),
+        );
     }
     if roa.reached < roa.inside {
         out.push(
