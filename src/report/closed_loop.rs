@@ -338,12 +338,10 @@ mod tests {
     use super::*;
     use frontend::closed_loop::sample_states;
 
-    /// The sampled-data check re-runs exactly the starts inside Ω_c that
-    /// misbehaved (here: not yet in a tiny goal level after a short horizon),
-    /// with the hold 10× faster over the same horizon; checked against a
-    /// run-by-run re-simulation of an independently selected list.
-    #[test]
-    fn finer_hold_reruns_exactly_the_misbehaving_starts() {
+    /// The pendulum fixture under the plant law, 24 seeded starts over X and
+    /// the short horizon of the re-run tests: (plant, controller, starts,
+    /// steps, dt, r).
+    fn fixture() -> (Plant, Controller, Vec<Vec<f64>>, usize, f64, f64) {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("verify/benches/fixtures/pendulum/model.json");
         let (model, _) = koopcert_io::load_model(&path).unwrap();
@@ -351,45 +349,70 @@ mod tests {
         let ctrl =
             Controller::for_law(&model, symbolic::plant::ControlLaw::PlantLinSontag).unwrap();
         let x0s = sample_states(&spec.x_lb, &spec.x_ub, 24, 7);
-        let (steps, dt, r) = (60, spec.t, model.system.r);
+        (plant, ctrl, x0s, 60, spec.t, model.system.r)
+    }
+
+    /// The starts whose runs `pick` selects, chosen independently of the
+    /// code under test.
+    fn chosen(
+        x0s: &[Vec<f64>],
+        runs: &[RunSummary],
+        pick: impl Fn(&RunSummary, &LevelTrack) -> bool,
+    ) -> Vec<Vec<f64>> {
+        x0s.iter()
+            .zip(runs)
+            .filter(|(_, run)| {
+                let t = run.level.unwrap();
+                t.started_inside() && pick(run, &t)
+            })
+            .map(|(x, _)| x.clone())
+            .collect()
+    }
+
+    /// How many of `starts`, simulated one by one over `steps` at the hold
+    /// `dt`, enter and stay in the goal level.
+    #[allow(clippy::too_many_arguments)]
+    fn reached_one_by_one(
+        plant: &Plant,
+        ctrl: &Controller,
+        starts: &[Vec<f64>],
+        steps: usize,
+        dt: f64,
+        r: f64,
+        level: Option<(f64, f64)>,
+    ) -> usize {
+        starts
+            .iter()
+            .filter(|x| {
+                let run = simulate(plant, ctrl, x, steps, dt, r);
+                assert_eq!(run.x.len(), steps + 1, "the re-run's steps");
+                let sum = RunSummary::of_run(&run, level);
+                !sum.diverged && sum.level.unwrap().reached_goal()
+            })
+            .count()
+    }
+
+    /// The sampled-data check re-runs exactly the starts inside Ω_c that
+    /// misbehaved (here: not yet in a tiny goal level after a short horizon),
+    /// with the hold 10× faster over the same horizon; checked against a
+    /// run-by-run re-simulation of an independently selected list.
+    #[test]
+    fn finer_hold_reruns_exactly_the_misbehaving_starts() {
+        let (plant, ctrl, x0s, steps, dt, r) = fixture();
         let level = Some((1e6, 1e-4));
         let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
         let (k, st) = finer_hold(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, level)
             .expect("some start is not in the goal level after 0.3 s");
-        let bad: Vec<Vec<f64>> = x0s
-            .iter()
-            .zip(&wide.runs)
-            .filter(|(_, run)| {
-                let t = run.level.unwrap();
-                t.started_inside() && (run.diverged || t.left || !t.reached_goal())
-            })
-            .map(|(x, _)| x.clone())
-            .collect();
+        let bad = chosen(&x0s, &wide.runs, |run, t| {
+            run.diverged || t.left || !t.reached_goal()
+        });
         assert!(
             k > 0 && k == bad.len(),
             "k = {k}, independent {}",
             bad.len()
         );
-        let mut reached = 0;
-        for x in &bad {
-            let run = simulate(
-                &plant,
-                &ctrl,
-                x,
-                steps * FINER_HOLD,
-                dt / FINER_HOLD as f64,
-                r,
-            );
-            assert_eq!(
-                run.x.len(),
-                steps * FINER_HOLD + 1,
-                "same horizon at the finer hold"
-            );
-            let sum = RunSummary::of_run(&run, level);
-            if !sum.diverged && sum.level.unwrap().reached_goal() {
-                reached += 1;
-            }
-        }
+        let (fine_steps, fine_dt) = (steps * FINER_HOLD, dt / FINER_HOLD as f64);
+        let reached = reached_one_by_one(&plant, &ctrl, &bad, fine_steps, fine_dt, r, level);
         assert_eq!(st.inside, k);
         assert_eq!(st.reached, reached);
         // no level, no check
@@ -402,42 +425,22 @@ mod tests {
     /// an independently selected list. Some of them get there later.
     #[test]
     fn longer_horizon_reruns_exactly_the_slow_starts() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("verify/benches/fixtures/pendulum/model.json");
-        let (model, _) = koopcert_io::load_model(&path).unwrap();
-        let (spec, plant) = frontend::closed_loop::plant_of_model(&model).unwrap();
-        let ctrl =
-            Controller::for_law(&model, symbolic::plant::ControlLaw::PlantLinSontag).unwrap();
-        let x0s = sample_states(&spec.x_lb, &spec.x_ub, 24, 7);
-        let (steps, dt, r) = (60, spec.t, model.system.r);
+        let (plant, ctrl, x0s, steps, dt, r) = fixture();
         // W's value at the ball is about 1e-2: a goal level of 1e-3 is slow to reach
         let level = Some((1e6, 1e-3));
         let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
         let (k, st) = longer_horizon(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, level)
             .expect("some start is not in the goal level after 0.3 s");
-        let slow: Vec<Vec<f64>> = x0s
-            .iter()
-            .zip(&wide.runs)
-            .filter(|(_, run)| {
-                let t = run.level.unwrap();
-                t.started_inside() && !run.diverged && !t.left && !t.reached_goal()
-            })
-            .map(|(x, _)| x.clone())
-            .collect();
+        let slow = chosen(&x0s, &wide.runs, |run, t| {
+            !run.diverged && !t.left && !t.reached_goal()
+        });
         assert!(
             k > 0 && k == slow.len(),
             "k = {k}, independent {}",
             slow.len()
         );
-        let mut reached = 0;
-        for x in &slow {
-            let run = simulate(&plant, &ctrl, x, steps * LONGER_HORIZON, dt, r);
-            assert_eq!(run.x.len(), steps * LONGER_HORIZON + 1, "10x the steps");
-            let sum = RunSummary::of_run(&run, level);
-            if !sum.diverged && sum.level.unwrap().reached_goal() {
-                reached += 1;
-            }
-        }
+        let reached =
+            reached_one_by_one(&plant, &ctrl, &slow, steps * LONGER_HORIZON, dt, r, level);
         assert_eq!(st.inside, k);
         assert_eq!(st.reached, reached);
         assert!(reached > 0, "some slow start reaches the goal level later");
