@@ -618,6 +618,76 @@ mod tests {
         }
     }
 
+    /// The report of the pendulum fixture under a certificate whose closed
+    /// loop is `proved` with Ω_c all of X (c = 1e6) and a goal level no run
+    /// can reach (c_r = 1e-300): every start inside is one that has not
+    /// arrived. With time to spare both re-runs happen and, as none arrives
+    /// in 10× the horizon either, the report calls them stuck; with no time
+    /// left the re-runs are skipped and the report says so.
+    #[test]
+    fn the_rerun_checks_run_and_are_skipped_when_time_is_up() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("verify/benches/fixtures/pendulum/model.json");
+        let (m, _) = koopcert_io::load_model(&path).unwrap();
+        let report = |left: Option<std::time::Duration>| {
+            let tmp = tempfile::tempdir().unwrap();
+            let cert = tmp.path().join("certificate.json");
+            let json = serde_json::json!({
+                "verdict": "proved",
+                "r": m.system.r,
+                "closed_loop": {
+                    "verdict": "proved", "reason": "", "claim": "", "law": "plant-lin-sontag",
+                    "c": 1e6, "c_r": 1e-300, "r": m.system.r, "u_bar": m.system.u_bar,
+                    "limited_by": "", "certified_roa_percent": 100.0,
+                    "sampled_roa_percent": 100.0, "samples": 1, "wdot_upper_max": null,
+                    "boxes": 0, "counterexamples": [], "leaves": []
+                }
+            });
+            std::fs::write(&cert, json.to_string()).unwrap();
+            let (_, _, lines) = write_run_artifacts(
+                tmp.path(),
+                &m,
+                None,
+                Some((&cert, &json)),
+                3,
+                &[],
+                None,
+                left,
+            )
+            .unwrap();
+            let md = std::fs::read_to_string(tmp.path().join("report.md")).unwrap();
+            (md, lines)
+        };
+        let (md, lines) = report(None);
+        assert!(
+            md.contains("- slow starts: the 3 starts inside Ω_c")
+                && md.contains("0 then enter and stay in Ω_(c_r)")
+                && md.contains("The others are not slow but stuck")
+                && md.contains("- sampled-data check: the 3 starts"),
+            "{md}"
+        );
+        assert!(!md.contains("were skipped"), "{md}");
+        assert!(
+            lines[0].starts_with("0 of 3 sampled starts inside Ω_c"),
+            "{lines:?}"
+        );
+        assert!(
+            lines.iter().any(|l| l.contains("stuck under the hold")),
+            "{lines:?}"
+        );
+        let (md, lines) = report(Some(std::time::Duration::ZERO));
+        assert!(
+            md.contains("re-runs of the starts that had not arrived were skipped")
+                && !md.contains("- slow starts:")
+                && !md.contains("- sampled-data check:"),
+            "{md}"
+        );
+        assert!(
+            lines.iter().any(|l| l.contains("were skipped")),
+            "{lines:?}"
+        );
+    }
+
     /// Under a run's time limit the closed-loop study runs the starts that
     /// fit: with no time left, the pilot's 25 of the 60 asked for, and the
     /// report says so; with an hour left, all 60 and no such line.
