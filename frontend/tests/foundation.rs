@@ -96,6 +96,13 @@ fn minimal_spec_gets_defaults() {
         [1.0, 2.0, 0.01, 0.0]
     );
     assert_eq!(s.loss.level, 0.01);
+    // more than 2 states: no level term (the 4-state built-ins give no alpha_level)
+    for name in ["cartpole", "hcw"] {
+        let b = frontend::spec::builtin(name).unwrap();
+        let src = frontend::spec::builtin_source(name).unwrap();
+        assert!(b.n() > 2 && !src.contains("alpha_level"), "{name}");
+        assert_eq!(b.loss.level, 0.0, "{name}");
+    }
     assert_eq!(s.training.epochs, 200);
     assert_eq!(s.training.learning_rate, 1e-3);
     // the paper preset, and a spec key wins over either preset

@@ -132,7 +132,9 @@ impl Preset {
                 gamma4: 0.1,
                 dyn_steps: 1,
                 pred: 0.0,
-                level: 0.01,
+                // with more than 2 states the level term made every trained
+                // round worse (docs/defaults.md, "When L_level costs ROA")
+                level: if n <= 2 { 0.01 } else { 0.0 },
                 plant: 0.0,
                 clf_on_plant: None,
                 dyn_relative: false,
