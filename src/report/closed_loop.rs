@@ -197,73 +197,57 @@ pub const FINER_HOLD: usize = 10;
 /// At most this many starts go into the sampled-data check.
 pub const FINER_HOLD_MAX_STARTS: usize = 200;
 
-/// The sampled-data check: the starts inside Ω_c whose runs (under the hold at
-/// `dt`) left Ω_c or did not reach and stay in Ω_{c_r}, run again with the hold
-/// [`FINER_HOLD`]× faster over the same horizon (at most
-/// [`FINER_HOLD_MAX_STARTS`] of them, in order). `None` when there is no
-/// level or no such start. A start that behaves with the finer hold shows the
-/// misbehaviour was the hold's, which the continuous-time claim does not cover.
-#[allow(clippy::too_many_arguments)]
-pub fn finer_hold(
-    plant: &Plant,
-    ctrl: &Controller,
-    x0s: &[Vec<f64>],
-    runs: &[RunSummary],
-    steps: usize,
-    dt: f64,
-    r_goal: f64,
-    level: Option<(f64, f64)>,
-) -> Option<(usize, RoaStudy)> {
-    let k = FINER_HOLD;
-    rerun_inside(
-        plant,
-        ctrl,
-        (x0s, runs),
-        |r, t| r.diverged || t.left || !t.reached_goal(),
-        (steps * k, dt / k as f64),
-        r_goal,
-        level,
-    )
-}
-
 /// How many times longer than the spec's horizon the slow runs are continued.
 pub const LONGER_HORIZON: usize = 10;
 
-/// The slow runs: the starts inside Ω_c whose runs stayed in Ω_c but had not
-/// reached and stayed in Ω_{c_r} by the horizon, run again at the same hold
-/// for [`LONGER_HORIZON`]× the steps (at most [`FINER_HOLD_MAX_STARTS`] of
-/// them, in order). `None` when there is no level or no such start. The claim
-/// gives no rate, so this only shows whether they get there later.
+/// The two re-runs of the closed-loop study, each of the starts inside Ω_c
+/// whose runs did not do what the claim says by the horizon (at most
+/// [`FINER_HOLD_MAX_STARTS`] of them, in order).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Recheck {
+    /// The sampled-data check: the runs that left Ω_c or did not reach and
+    /// stay in Ω_{c_r}, again with the hold [`FINER_HOLD`]× faster over the
+    /// same horizon. A start that behaves with the finer hold shows the
+    /// misbehaviour was the hold's, which the continuous-time claim does not
+    /// cover.
+    FinerHold,
+    /// The slow runs: those that stayed in Ω_c but had not reached and stayed
+    /// in Ω_{c_r}, again at the same hold for [`LONGER_HORIZON`]× the steps.
+    /// The claim gives no rate, so this only shows whether they get there
+    /// later.
+    LongerHorizon,
+}
+
+impl Recheck {
+    /// Whether this re-run takes the run `r` (from inside Ω_c, level track `t`).
+    fn picks(self, r: &RunSummary, t: &LevelTrack) -> bool {
+        match self {
+            Recheck::FinerHold => r.diverged || t.left || !t.reached_goal(),
+            Recheck::LongerHorizon => !r.diverged && !t.left && !t.reached_goal(),
+        }
+    }
+
+    /// The re-run's steps and hold, from the study's.
+    fn steps_and_hold(self, steps: usize, dt: f64) -> (usize, f64) {
+        match self {
+            Recheck::FinerHold => (steps * FINER_HOLD, dt / FINER_HOLD as f64),
+            Recheck::LongerHorizon => (steps * LONGER_HORIZON, dt),
+        }
+    }
+}
+
+/// Run the `kind` re-run of a study (`runs` from `x0s` over `steps` at the
+/// hold `dt`): how many starts it took and their study. `None` when there is
+/// no level or no such start.
 #[allow(clippy::too_many_arguments)]
-pub fn longer_horizon(
+pub fn recheck(
+    kind: Recheck,
     plant: &Plant,
     ctrl: &Controller,
     x0s: &[Vec<f64>],
     runs: &[RunSummary],
     steps: usize,
     dt: f64,
-    r_goal: f64,
-    level: Option<(f64, f64)>,
-) -> Option<(usize, RoaStudy)> {
-    rerun_inside(
-        plant,
-        ctrl,
-        (x0s, runs),
-        |r, t| !r.diverged && !t.left && !t.reached_goal(),
-        (steps * LONGER_HORIZON, dt),
-        r_goal,
-        level,
-    )
-}
-
-/// Run again, over `steps` at the hold `dt`, the starts inside Ω_c whose runs
-/// `pick` selects (at most [`FINER_HOLD_MAX_STARTS`], in order).
-fn rerun_inside(
-    plant: &Plant,
-    ctrl: &Controller,
-    (x0s, runs): (&[Vec<f64>], &[RunSummary]),
-    pick: impl Fn(&RunSummary, &LevelTrack) -> bool,
-    (steps, dt): (usize, f64),
     r_goal: f64,
     level: Option<(f64, f64)>,
 ) -> Option<(usize, RoaStudy)> {
@@ -271,13 +255,17 @@ fn rerun_inside(
     let chosen: Vec<Vec<f64>> = x0s
         .iter()
         .zip(runs)
-        .filter(|(_, r)| r.level.is_some_and(|t| t.started_inside() && pick(r, &t)))
+        .filter(|(_, r)| {
+            r.level
+                .is_some_and(|t| t.started_inside() && kind.picks(r, &t))
+        })
         .map(|(x, _)| x.clone())
         .take(FINER_HOLD_MAX_STARTS)
         .collect();
     if chosen.is_empty() {
         return None;
     }
+    let (steps, dt) = kind.steps_and_hold(steps, dt);
     let st = study_summaries(plant, ctrl, &chosen, steps, dt, r_goal, level);
     Some((chosen.len(), roa_study(&st.runs)))
 }
@@ -401,8 +389,18 @@ mod tests {
         let (plant, ctrl, x0s, steps, dt, r) = fixture();
         let level = Some((1e6, 1e-4));
         let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
-        let (k, st) = finer_hold(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, level)
-            .expect("some start is not in the goal level after 0.3 s");
+        let (k, st) = recheck(
+            Recheck::FinerHold,
+            &plant,
+            &ctrl,
+            &x0s,
+            &wide.runs,
+            steps,
+            dt,
+            r,
+            level,
+        )
+        .expect("some start is not in the goal level after 0.3 s");
         let bad = chosen(&x0s, &wide.runs, |run, t| {
             run.diverged || t.left || !t.reached_goal()
         });
@@ -416,7 +414,18 @@ mod tests {
         assert_eq!(st.inside, k);
         assert_eq!(st.reached, reached);
         // no level, no check
-        assert!(finer_hold(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, None).is_none());
+        assert!(recheck(
+            Recheck::FinerHold,
+            &plant,
+            &ctrl,
+            &x0s,
+            &wide.runs,
+            steps,
+            dt,
+            r,
+            None
+        )
+        .is_none());
     }
 
     /// The slow-run check re-runs exactly the starts inside Ω_c that stayed
@@ -429,8 +438,18 @@ mod tests {
         // W's value at the ball is about 1e-2: a goal level of 1e-3 is slow to reach
         let level = Some((1e6, 1e-3));
         let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
-        let (k, st) = longer_horizon(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, level)
-            .expect("some start is not in the goal level after 0.3 s");
+        let (k, st) = recheck(
+            Recheck::LongerHorizon,
+            &plant,
+            &ctrl,
+            &x0s,
+            &wide.runs,
+            steps,
+            dt,
+            r,
+            level,
+        )
+        .expect("some start is not in the goal level after 0.3 s");
         let slow = chosen(&x0s, &wide.runs, |run, t| {
             !run.diverged && !t.left && !t.reached_goal()
         });
@@ -444,6 +463,17 @@ mod tests {
         assert_eq!(st.inside, k);
         assert_eq!(st.reached, reached);
         assert!(reached > 0, "some slow start reaches the goal level later");
-        assert!(longer_horizon(&plant, &ctrl, &x0s, &wide.runs, steps, dt, r, None).is_none());
+        assert!(recheck(
+            Recheck::LongerHorizon,
+            &plant,
+            &ctrl,
+            &x0s,
+            &wide.runs,
+            steps,
+            dt,
+            r,
+            None
+        )
+        .is_none());
     }
 }

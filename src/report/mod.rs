@@ -21,8 +21,8 @@ pub use certificate::{certificate_markdown, certificate_markdown_of};
 pub use simulate::simulate_closed_loop;
 
 use closed_loop::{
-    closed_loop_figures, finer_hold, law_short_name, longer_horizon, roa_study, starts_that_fit,
-    study, study_summaries, RoaStudy, Study, SummaryStudy, FINER_HOLD, LONGER_HORIZON,
+    closed_loop_figures, law_short_name, recheck, roa_study, starts_that_fit, study,
+    study_summaries, Recheck, RoaStudy, Study, SummaryStudy, FINER_HOLD, LONGER_HORIZON,
 };
 use diagnosis::run_diagnosis;
 use evidence::evidence_markdown;
@@ -196,18 +196,17 @@ pub fn write_run_artifacts(
             let t = std::time::Instant::now();
             let late =
                 stopped.is_some() || deadline.is_some_and(|d| std::time::Instant::now() >= d);
-            let (finer, longer) = if late {
-                (None, None)
-            } else {
-                (
-                    finer_hold(
-                        &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
-                    ),
-                    longer_horizon(
-                        &plant, &ctrl, &wide_x0, &wide.runs, steps, dt, r_goal, level,
-                    ),
-                )
+            let rerun = |kind| {
+                let runs = &wide.runs;
+                (!late)
+                    .then(|| {
+                        recheck(
+                            kind, &plant, &ctrl, &wide_x0, runs, steps, dt, r_goal, level,
+                        )
+                    })
+                    .flatten()
             };
+            let (finer, longer) = (rerun(Recheck::FinerHold), rerun(Recheck::LongerHorizon));
             parts.push((
                 "report: faster-hold and longer-horizon re-runs".into(),
                 t.elapsed().as_secs_f64(),

@@ -155,6 +155,14 @@ struct LayerT {
 }
 
 impl Ctx {
+    /// A context on the same device whose tapes are dropped with it: what is
+    /// computed on it enters the loss as constants.
+    fn scratch(&self) -> Ctx {
+        Ctx {
+            dev: self.dev.clone(),
+            bank: Vec::new(),
+        }
+    }
     fn keep2(&mut self, t: T2) -> C2 {
         let (v, tape) = t.split_tape();
         self.bank.push(tape);
@@ -598,12 +606,8 @@ fn loss_part(
             // the plant's J_Φ f̃, J_Φ g̃_i by forward mode through the encoder
             let (xm, xtans) = plant_inputs(&ctx, batch, n, nk);
             if lp.detach_encoder {
-                // on a scratch context whose tapes are dropped: constants,
-                // as z is (L_lyap trains the CLF only)
-                let mut scratch = Ctx {
-                    dev: ctx.dev.clone(),
-                    bank: Vec::new(),
-                };
+                // constants, as z is (L_lyap trains the CLF only)
+                let mut scratch = ctx.scratch();
                 mlp_fwd(&mut scratch, &enc_t, &xm, &xtans).1
             } else {
                 mlp_fwd(&mut ctx, &enc_t, &xm, &xtans).1
@@ -622,10 +626,7 @@ fn loss_part(
         let mut lyap = viol.relu();
         if lp.lyap_in_level && !batch.level.is_empty() {
             // the level W takes on ∂X (sampled), from V on a scratch tape
-            let mut scratch = Ctx {
-                dev: ctx.dev.clone(),
-                bank: Vec::new(),
-            };
+            let mut scratch = ctx.scratch();
             let zl = lifted_points(&mut scratch, nets, &enc_t, &e0, &batch.level, true);
             let (vl, _) = clf_fwd(&mut scratch, &nets.clf, &clf_t, &zl, &[]);
             let level = vl.as_vec().into_iter().fold(f64::INFINITY, f64::min);
