@@ -2,10 +2,12 @@
 //! bilinear system, f64 CLF terms vs the IR, determinism, model files.
 
 use frontend::data::{generate, Dataset, Trajectory};
+use frontend::learn::loss::LossParams;
 use frontend::learn::{self, edmd, eval, TrainOptions, Trainer};
 use frontend::spec::{builtin, ClfKind, ClfOrigin, SystemSpec};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use symbolic::model::Model;
 use symbolic::nn::{Activation, Clf, ClfTerms, Dense, Mlp};
 
 fn tiny_spec(kind: ClfKind, zero_bias: bool) -> SystemSpec {
@@ -423,14 +425,10 @@ fn dfdx_lyapunov_terms_match_f64() {
         let idx: Vec<usize> = (before..before + xs.len()).collect();
         let (terms, _) = t2.loss_and_gradient(&[], &idx, [0.0, 0.0, 1.0, 1.0]);
         let lp = t2.options().loss;
-        let (a_m, q_m) = (model.lifted.a_matrix(), model.lifted.q_matrices());
         let (mut lyap, mut roa) = (0.0, 0.0);
         for x in &xs {
-            let z = model.encoder.eval(x);
-            let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &model.lifted.q_offsets(), &z);
-            let zz: f64 = z.iter().map(|v| v * v).sum();
-            let bn = (b.iter().map(|v| v * v).sum::<f64>() + 1e-12).sqrt();
-            lyap += (a - lp.u_bar * bn + lp.eta * zz).max(0.0);
+            let (v, zz, hinge) = lyapunov_hinge(&model, &lp, x);
+            lyap += hinge;
             if kind == ClfKind::Mlp {
                 lyap += (lp.eta * zz - v).max(0.0);
             }
@@ -448,6 +446,18 @@ fn dfdx_lyapunov_terms_match_f64() {
             "{kind:?} roa"
         );
     }
+}
+
+/// The f64 reference of one L_lyap point of the lifted model, from the
+/// exported model: `(V, ‖z‖², relu(a − ū‖b‖ + η‖z‖²))` at z = Φ(x), with
+/// ‖b‖ smoothed by 1e-12 as the loss does.
+fn lyapunov_hinge(model: &Model, lp: &LossParams, x: &[f64]) -> (f64, f64, f64) {
+    let (a_m, q_m) = (model.lifted.a_matrix(), model.lifted.q_matrices());
+    let z = model.encoder.eval(x);
+    let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &model.lifted.q_offsets(), &z);
+    let zz: f64 = z.iter().map(|v| v * v).sum();
+    let bn = (b.iter().map(|v| v * v).sum::<f64>() + 1e-12).sqrt();
+    (v, zz, (a - lp.u_bar * bn + lp.eta * zz).max(0.0))
 }
 
 /// f64 V, a, b (own JVP code) agree with `ClfTerms::build` + `Encoder::build`
@@ -935,14 +945,9 @@ fn lyapunov_loss_in_the_level_set_matches_f64() {
     let idx: Vec<usize> = (before..before + xs.len()).collect();
     let (terms, _) = t.loss_and_gradient(&[], &idx, [0.0, 0.0, 1.0, 0.0]);
     let lp = t.options().loss;
-    let (a_m, q_m) = (model.lifted.a_matrix(), model.lifted.q_matrices());
     let (mut inside, mut all, mut kept, mut active_out) = (0.0, 0.0, 0, 0);
     for x in &xs {
-        let z = model.encoder.eval(x);
-        let (v, a, b) = eval::clf_terms(&model.clf, &a_m, &q_m, &model.lifted.q_offsets(), &z);
-        let zz: f64 = z.iter().map(|v| v * v).sum();
-        let bn = (b.iter().map(|v| v * v).sum::<f64>() + 1e-12).sqrt();
-        let viol = (a - lp.u_bar * bn + lp.eta * zz).max(0.0);
+        let (v, _, viol) = lyapunov_hinge(&model, &lp, x);
         all += viol;
         if v <= level {
             inside += viol;
