@@ -340,44 +340,51 @@ mod tests {
         (plant, ctrl, x0s, 60, spec.t, model.system.r)
     }
 
-    /// The starts whose runs `pick` selects, chosen independently of the
-    /// code under test.
-    fn chosen(
-        x0s: &[Vec<f64>],
-        runs: &[RunSummary],
+    /// Check the `kind` re-run on the fixture with the goal level `c_r`:
+    /// it takes exactly the starts inside Ω_c that `pick` selects
+    /// (independently of the code under test), and its study is that of
+    /// those starts simulated one by one over `(steps, dt)` of the re-run
+    /// (`rerun`, from the study's). No level, no re-run. Returns how many of
+    /// them then enter and stay in the goal level.
+    fn check_rerun(
+        kind: Recheck,
+        c_r: f64,
         pick: impl Fn(&RunSummary, &LevelTrack) -> bool,
-    ) -> Vec<Vec<f64>> {
-        x0s.iter()
-            .zip(runs)
+        rerun: impl Fn(usize, f64) -> (usize, f64),
+    ) -> usize {
+        let (plant, ctrl, x0s, steps, dt, r) = fixture();
+        let level = Some((1e6, c_r));
+        let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
+        let run = |level| recheck(kind, &plant, &ctrl, &x0s, &wide.runs, steps, dt, r, level);
+        let (k, st) = run(level).expect("some start is not in the goal level after 0.3 s");
+        let starts: Vec<Vec<f64>> = x0s
+            .iter()
+            .zip(&wide.runs)
             .filter(|(_, run)| {
                 let t = run.level.unwrap();
                 t.started_inside() && pick(run, &t)
             })
             .map(|(x, _)| x.clone())
-            .collect()
-    }
-
-    /// How many of `starts`, simulated one by one over `steps` at the hold
-    /// `dt`, enter and stay in the goal level.
-    #[allow(clippy::too_many_arguments)]
-    fn reached_one_by_one(
-        plant: &Plant,
-        ctrl: &Controller,
-        starts: &[Vec<f64>],
-        steps: usize,
-        dt: f64,
-        r: f64,
-        level: Option<(f64, f64)>,
-    ) -> usize {
-        starts
+            .collect();
+        assert!(
+            k > 0 && k == starts.len(),
+            "k = {k}, independent {}",
+            starts.len()
+        );
+        let (steps, dt) = rerun(steps, dt);
+        let reached = starts
             .iter()
             .filter(|x| {
-                let run = simulate(plant, ctrl, x, steps, dt, r);
-                assert_eq!(run.x.len(), steps + 1, "the re-run's steps");
-                let sum = RunSummary::of_run(&run, level);
+                let one = simulate(&plant, &ctrl, x, steps, dt, r);
+                assert_eq!(one.x.len(), steps + 1, "the re-run's steps");
+                let sum = RunSummary::of_run(&one, level);
                 !sum.diverged && sum.level.unwrap().reached_goal()
             })
-            .count()
+            .count();
+        assert_eq!(st.inside, k);
+        assert_eq!(st.reached, reached);
+        assert!(run(None).is_none(), "no level, no re-run");
+        reached
     }
 
     /// The sampled-data check re-runs exactly the starts inside Ω_c that
@@ -386,46 +393,12 @@ mod tests {
     /// run-by-run re-simulation of an independently selected list.
     #[test]
     fn finer_hold_reruns_exactly_the_misbehaving_starts() {
-        let (plant, ctrl, x0s, steps, dt, r) = fixture();
-        let level = Some((1e6, 1e-4));
-        let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
-        let (k, st) = recheck(
+        check_rerun(
             Recheck::FinerHold,
-            &plant,
-            &ctrl,
-            &x0s,
-            &wide.runs,
-            steps,
-            dt,
-            r,
-            level,
-        )
-        .expect("some start is not in the goal level after 0.3 s");
-        let bad = chosen(&x0s, &wide.runs, |run, t| {
-            run.diverged || t.left || !t.reached_goal()
-        });
-        assert!(
-            k > 0 && k == bad.len(),
-            "k = {k}, independent {}",
-            bad.len()
+            1e-4,
+            |run, t| run.diverged || t.left || !t.reached_goal(),
+            |steps, dt| (steps * FINER_HOLD, dt / FINER_HOLD as f64),
         );
-        let (fine_steps, fine_dt) = (steps * FINER_HOLD, dt / FINER_HOLD as f64);
-        let reached = reached_one_by_one(&plant, &ctrl, &bad, fine_steps, fine_dt, r, level);
-        assert_eq!(st.inside, k);
-        assert_eq!(st.reached, reached);
-        // no level, no check
-        assert!(recheck(
-            Recheck::FinerHold,
-            &plant,
-            &ctrl,
-            &x0s,
-            &wide.runs,
-            steps,
-            dt,
-            r,
-            None
-        )
-        .is_none());
     }
 
     /// The slow-run check re-runs exactly the starts inside Ω_c that stayed
@@ -434,46 +407,13 @@ mod tests {
     /// an independently selected list. Some of them get there later.
     #[test]
     fn longer_horizon_reruns_exactly_the_slow_starts() {
-        let (plant, ctrl, x0s, steps, dt, r) = fixture();
         // W's value at the ball is about 1e-2: a goal level of 1e-3 is slow to reach
-        let level = Some((1e6, 1e-3));
-        let wide = study_summaries(&plant, &ctrl, &x0s, steps, dt, r, level);
-        let (k, st) = recheck(
+        let reached = check_rerun(
             Recheck::LongerHorizon,
-            &plant,
-            &ctrl,
-            &x0s,
-            &wide.runs,
-            steps,
-            dt,
-            r,
-            level,
-        )
-        .expect("some start is not in the goal level after 0.3 s");
-        let slow = chosen(&x0s, &wide.runs, |run, t| {
-            !run.diverged && !t.left && !t.reached_goal()
-        });
-        assert!(
-            k > 0 && k == slow.len(),
-            "k = {k}, independent {}",
-            slow.len()
+            1e-3,
+            |run, t| !run.diverged && !t.left && !t.reached_goal(),
+            |steps, dt| (steps * LONGER_HORIZON, dt),
         );
-        let reached =
-            reached_one_by_one(&plant, &ctrl, &slow, steps * LONGER_HORIZON, dt, r, level);
-        assert_eq!(st.inside, k);
-        assert_eq!(st.reached, reached);
         assert!(reached > 0, "some slow start reaches the goal level later");
-        assert!(recheck(
-            Recheck::LongerHorizon,
-            &plant,
-            &ctrl,
-            &x0s,
-            &wide.runs,
-            steps,
-            dt,
-            r,
-            None
-        )
-        .is_none());
     }
 }
