@@ -21,9 +21,13 @@
 //! a box that touches ∂X bounds `c` by its lower bound of W on the touching
 //! faces. An upper estimate `c_hi` of the achievable level (W at re-checked
 //! counterexamples and at face centres) and the least bound the leaves so far
-//! put on `c` tell which boxes can still lower the level: an unproved box is
+//! put on `c` that no refinement can raise (a counterexample, a box at the
+//! minimum width) tell which boxes can still lower the level: an unproved box is
 //! refined only while its lower bound of W is below
-//! `(1 − rel_tol)·min(c_hi, leaves' bound)`. A box on which W is proved below
+//! `(1 − rel_tol)·min(c_hi, leaves' bound)`. A box left because its bound is
+//! already at or above that limit does not lower it (it would ratchet the
+//! limit down by `rel_tol` per such box), so the level ends within `rel_tol`
+//! of what the search can reach. A box on which W is proved below
 //! a bound of W on `B_r` found first needs no proof. A ball too large for W's
 //! level sets (W on it above half the sampled level W allows) is shrunk
 //! first ([`BallFit`]); the certificate records the radius used. Boxes meeting `B_r` are refined to `ball_width` so the

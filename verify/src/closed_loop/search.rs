@@ -641,7 +641,15 @@ fn certify_lowest_first(
                         cexs.extend(p.cex.take());
                         cands.extend(p.candidate.take());
                     }
-                    c_leaves = c_leaves.min(leaf_bound(&leaf));
+                    // only a bound the box keeps whatever the limit (it
+                    // cannot be split further, or fails) lowers the limit; a box
+                    // left because its bound is already at or above the limit
+                    // must not, or each such leaf would drop the limit by
+                    // another rel_tol and the level would ratchet down
+                    let bound = leaf_bound(&leaf);
+                    if !(bound >= limit) {
+                        c_leaves = c_leaves.min(bound);
+                    }
                     leaves.push(leaf);
                 }
             }
