@@ -68,6 +68,20 @@ pub struct EmitOptions {
     pub certificate_summary: Option<String>,
     /// Where the model came from (printed, escaped, in the `@generated` header).
     pub source_name: String,
+    /// The operating point the model's states and inputs are deviations
+    /// from (the spec's `x_eq`, `u_eq`); `None`: the origin. With one, the
+    /// crate also has `STATE_EQ`, `INPUT_EQ` and `control_plant`, the
+    /// feedback in the plant's own coordinates.
+    pub operating_point: Option<OperatingPoint>,
+}
+
+/// An operating point in the plant's own coordinates.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OperatingPoint {
+    /// The equilibrium state (one per state).
+    pub x_eq: Vec<f64>,
+    /// The input that holds it (one per input).
+    pub u_eq: Vec<f64>,
 }
 
 /// A generated crate: relative paths and their contents, in a fixed order.
@@ -600,6 +614,43 @@ fn lib_rs(
         quote!(decrease_terms(&lift(x)))
     };
 
+    let operating_point = opts.operating_point.as_ref().map(|op| {
+        let (x_eq, u_eq) = (arr(&op.x_eq), arr(&op.u_eq));
+        quote! {
+            /// The operating point's state, in the plant's own coordinates: every
+            /// state this crate's functions take is a deviation `x − STATE_EQ`.
+            pub const STATE_EQ: [f64; N_STATE] = #x_eq;
+            /// The input that holds the operating point: `control` returns the
+            /// deviation `u − INPUT_EQ`.
+            pub const INPUT_EQ: [f64; N_INPUT] = #u_eq;
+
+            /// The feedback in the plant's own coordinates:
+            /// `INPUT_EQ + control(x − STATE_EQ)`.
+            pub fn control_plant(x: &[f64; N_STATE]) -> [f64; N_INPUT] {
+                let deviation: [f64; N_STATE] = core::array::from_fn(|i| x[i] - STATE_EQ[i]);
+                let u = control(&deviation);
+                core::array::from_fn(|j| u[j] + INPUT_EQ[j])
+            }
+        }
+    });
+    let operating_point_test = opts.operating_point.as_ref().map(|_| {
+        quote! {
+            #[test]
+            fn control_plant_is_control_of_the_deviation() {
+                for (x, u, _) in RECORDED.iter() {
+                    let plant_x: [f64; N_STATE] = core::array::from_fn(|i| x[i] + STATE_EQ[i]);
+                    let got = control_plant(&plant_x);
+                    for j in 0..N_INPUT {
+                        // x + STATE_EQ − STATE_EQ is x only up to rounding
+                        let want = u[j] + INPUT_EQ[j];
+                        assert!(runtime::abs(got[j] - want) <= 1e-6 * (1.0 + runtime::abs(want)),
+                            "control_plant({:?})[{}] = {} (want {})", plant_x, j, got[j], want);
+                    }
+                }
+            }
+        }
+    });
+
     let rec_x = recorded.iter().map(|(x, _)| arr(x));
     let rec_u = recorded.iter().map(|(_, e)| arr(&e.u));
     let rec_v = recorded.iter().map(|(_, e)| lit(e.v));
@@ -647,6 +698,8 @@ fn lib_rs(
             #law_call
         }
 
+        #operating_point
+
         #[cfg(test)]
         mod tests {
             use super::*;
@@ -670,6 +723,8 @@ fn lib_rs(
                     assert!(close(clf(x), *v), "clf({:?}) = {} (recorded {})", x, clf(x), v);
                 }
             }
+
+            #operating_point_test
 
             #[test]
             fn origin_is_an_equilibrium_of_the_lifting() {
@@ -808,6 +863,13 @@ fn readme(model: &Model, ir: &ControllerIr, opts: &EmitOptions, lib_name: &str) 
     let _ = writeln!(s, "| state box X | {box_} |");
     let _ = writeln!(s, "| input bound ū | {} |", sys.u_bar);
     let _ = writeln!(s, "| excluded ball r | {} |", sys.r);
+    if let Some(op) = &opts.operating_point {
+        let _ = writeln!(
+            s,
+            "| operating point | x_eq = {:?}, u_eq = {:?} (X, u, r and every function's x and u are deviations from it) |",
+            op.x_eq, op.u_eq
+        );
+    }
     let _ = writeln!(
         s,
         "| control law | {}{} |\n",
@@ -824,6 +886,9 @@ fn readme(model: &Model, ir: &ControllerIr, opts: &EmitOptions, lib_name: &str) 
     );
     let _ = writeln!(s, "## API\n");
     let _ = writeln!(s, "```rust\npub fn lift(x: &[f64; N_STATE]) -> [f64; N_LIFTED];   // z = Φ(x)\npub fn clf(x: &[f64; N_STATE]) -> f64;                 // V(Φ(x))\npub fn control(x: &[f64; N_STATE]) -> [f64; N_INPUT];  // u(x)\n```\n");
+    if opts.operating_point.is_some() {
+        let _ = writeln!(s, "In the plant's own coordinates: `control_plant(x) = INPUT_EQ + control(x − STATE_EQ)` (`STATE_EQ`, `INPUT_EQ`: the operating point).\n");
+    }
     let _ = writeln!(s, "Call `control` once per sample period T and hold u constant in between (zero-order hold).\n");
     let _ = writeln!(s, "## Certificate\n");
     match &opts.certificate_summary {
@@ -834,7 +899,7 @@ fn readme(model: &Model, ir: &ControllerIr, opts: &EmitOptions, lib_name: &str) 
             let _ = writeln!(s, "No certificate was given when this crate was emitted: the CLF conditions of this controller are **not verified**.");
         }
     }
-    let _ = writeln!(s, "\nWhat a certificate claims holds for the lifted model, on X minus the ball ‖x‖ < r; the true plant is only tested (closed-loop simulation), not proved.");
+    let _ = writeln!(s, "\nThe lifted-model certificate's claim is about the learned lifted model, on X minus the ball ‖x‖ < r. A closed-loop certificate's claim (when the summary above has one) is about the true plant's continuous-time loop ẋ = f(x) + G(x)·control(x) on its certified level set. Running `control` at T under a zero-order hold is tested by simulation (koopcert's report), not proved.");
     s
 }
 

@@ -74,6 +74,7 @@ fn opts(source: &str) -> EmitOptions {
         saturate: false,
         certificate_summary: None,
         source_name: source.into(),
+        operating_point: None,
     }
 }
 

@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::check_spec;
+use common::{check_spec, check_spec_at};
 use test_support::benchmark_sized_specs;
 
 #[test]
@@ -16,4 +16,21 @@ fn pendulum_and_vanderpol_sizes() {
     affine.input_affine = true;
     check_spec(&affine, false, 10_000);
     check_spec(&specs[1], true, 10_000);
+}
+
+/// With an operating point the crate has `STATE_EQ`, `INPUT_EQ` and
+/// `control_plant(x) = INPUT_EQ + control(x − STATE_EQ)`; its own test checks
+/// that against the in-tool evaluator's recorded pairs.
+#[test]
+fn pendulum_size_with_an_operating_point() {
+    let spec = benchmark_sized_specs()[0].clone();
+    check_spec_at(
+        &spec,
+        true,
+        1_000,
+        Some(emit::rust::OperatingPoint {
+            x_eq: vec![std::f64::consts::PI, 0.0],
+            u_eq: vec![-0.1],
+        }),
+    );
 }

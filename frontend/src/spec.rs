@@ -86,6 +86,7 @@ mod system;
 pub use builtin::{builtin, builtin_names, builtin_source};
 pub use checks::SpecWarning;
 pub use settings::{ClfKind, ClfOrigin, LossWeights, NetworkSettings, Preset, TrainingSettings};
+pub use system::OperatingPoint;
 
 use reader::{line_col, Reader};
 
@@ -152,6 +153,10 @@ pub struct SystemSpec {
     /// data-only spec (no `f` and `g`: the plant is known only through
     /// logged data). Ask with [`SystemSpec::require_plant`] where it is needed.
     pub plant: Option<PlantIr>,
+    /// The operating point (`x_eq`, `u_eq`) the spec's f, g, X and U are
+    /// written around; `plant`, X and U here are in the deviations from it.
+    /// `None` when the spec gives neither key (the origin).
+    pub operating_point: Option<OperatingPoint>,
     /// The `data` key: a training data CSV, if the spec names one.
     pub data: Option<DataKey>,
     /// Sample time T.
@@ -258,7 +263,7 @@ pub enum SpecError {
     },
 }
 
-const TOP_KEYS: [&str; 20] = [
+const TOP_KEYS: [&str; 22] = [
     "name",
     "data",
     "preset",
@@ -273,6 +278,8 @@ const TOP_KEYS: [&str; 20] = [
     "u_lb",
     "u_ub",
     "u_bar",
+    "x_eq",
+    "u_eq",
     "r",
     "closed_loop_horizon",
     "network",
@@ -320,8 +327,17 @@ impl SystemSpec {
         let inputs = rd.names(rd.require(root, &root_span, "inputs")?, "inputs", &states)?;
         let (n, m) = (states.len(), inputs.len());
         let params = system::read_params(&rd, root, &states, &inputs)?;
-        let (plant, mut sites) =
-            system::read_plant(&rd, root, states_v, &states, &inputs, &params)?;
+        let has_f_g = Reader::get(root, "f").is_some() && Reader::get(root, "g").is_some();
+        let operating_point = system::read_operating_point(&rd, root, (n, m), &params, has_f_g)?;
+        let (plant, mut sites) = system::read_plant(
+            &rd,
+            root,
+            states_v,
+            &states,
+            &inputs,
+            &params,
+            operating_point.as_ref(),
+        )?;
         let data = system::read_data_key(&rd, root)?;
         let has_plant = plant.is_some();
         let system::Bounds {
@@ -335,7 +351,15 @@ impl SystemSpec {
             r,
             r_defaulted,
             closed_loop_horizon,
-        } = system::read_bounds(&rd, root, &root_span, (n, m), has_plant, &mut sites)?;
+        } = system::read_bounds(
+            &rd,
+            root,
+            &root_span,
+            (n, m),
+            has_plant,
+            &mut sites,
+            operating_point.as_ref(),
+        )?;
 
         let preset = match Reader::get(root, "preset") {
             None => Preset::Koopcert,
@@ -358,6 +382,7 @@ impl SystemSpec {
             inputs,
             params,
             plant,
+            operating_point,
             data,
             t,
             x_lb,
@@ -636,6 +661,20 @@ impl SystemSpec {
     /// Input dimension m.
     pub fn m(&self) -> usize {
         self.inputs.len()
+    }
+
+    /// One line naming the operating point the spec is written around and
+    /// saying that the tool works in the deviations from it (`None` without
+    /// `x_eq` and `u_eq`).
+    pub fn operating_point_line(&self) -> Option<String> {
+        self.operating_point.as_ref().map(|op| {
+            format!(
+                "operating point x_eq = {:?}, u_eq = {:?}: X, U, f and g, and every state and \
+                 input the tool reads or writes (data, model, certificate, crate, report), are \
+                 deviations from it",
+                op.x_eq, op.u_eq
+            )
+        })
     }
 
     /// The settings in force, one line per table, for the start of a run

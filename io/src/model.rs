@@ -381,6 +381,9 @@ struct SpecHead {
     // optional in a spec, with defaults that only the spec parser knows
     u_bar: Option<f64>,
     r: Option<f64>,
+    // the operating point: X in the spec is in the plant's coordinates, the
+    // summary's X in the deviations from x_eq (entries may be expressions)
+    x_eq: Option<Vec<toml::Value>>,
 }
 
 fn mismatch(what: &str, detail: String) -> ShapeError {
@@ -391,8 +394,9 @@ fn mismatch(what: &str, detail: String) -> ShapeError {
 }
 
 /// Check that a summary agrees with the spec it records: `name`, `states`,
-/// `inputs`, `T`, and `x_lb`, `x_ub`, `u_bar` and `r` where the spec gives
-/// them (a data-only spec may leave X out). An empty `spec_toml` records no
+/// `inputs`, `T`, and `x_lb`, `x_ub` (less the spec's `x_eq` when it has one
+/// in numbers; not compared when `x_eq` has expressions), `u_bar` and `r`
+/// where the spec gives them (a data-only spec may leave X out). An empty `spec_toml` records no
 /// spec (synthetic models) and passes. A mismatch names the field
 /// (`system.name`, ...).
 pub fn check_spec(summary: &ir_model::SystemSummary) -> Result<(), ShapeError> {
@@ -422,10 +426,23 @@ pub fn check_spec(summary: &ir_model::SystemSummary) -> Result<(), ShapeError> {
     if summary.inputs != spec.inputs {
         return Err(differ("inputs", list(&summary.inputs), list(&spec.inputs)));
     }
+    // X shifted by x_eq as the spec parser does; an x_eq with expressions
+    // (over the parameters) only the spec parser can evaluate: X is then not
+    // compared here
+    let x_eq: Option<Option<Vec<f64>>> = spec.x_eq.as_ref().map(|v| {
+        v.iter()
+            .map(|e| e.as_float().or_else(|| e.as_integer().map(|i| i as f64)))
+            .collect()
+    });
+    let shift = |b: Option<Vec<f64>>| match &x_eq {
+        None => b,
+        Some(None) => None,
+        Some(Some(eq)) => b.map(|b| b.iter().zip(eq).map(|(x, e)| x - e).collect()),
+    };
     let numbers = [
         ("t", vec![summary.t], Some(vec![spec.t])),
-        ("x_lb", summary.x_lb.clone(), spec.x_lb),
-        ("x_ub", summary.x_ub.clone(), spec.x_ub),
+        ("x_lb", summary.x_lb.clone(), shift(spec.x_lb)),
+        ("x_ub", summary.x_ub.clone(), shift(spec.x_ub)),
         ("u_bar", vec![summary.u_bar], spec.u_bar.map(|v| vec![v])),
         ("r", vec![summary.r], spec.r.map(|v| vec![v])),
     ];

@@ -182,3 +182,28 @@ fn serde_errors_deep_in_the_file_keep_line_and_column() {
         "{msg}"
     );
 }
+
+/// With an operating point the summary's X is the spec's X less `x_eq`
+/// (the spec parser's deviations); an `x_eq` with expressions is left to the
+/// spec parser.
+#[test]
+fn summary_x_is_the_spec_x_less_its_operating_point() {
+    let mut m = model();
+    m.system.spec_toml = SPEC
+        .replace("x_lb = [-1.0, -1]", "x_lb = [2.0, -1]")
+        .replace("x_ub = [1.0, 1.0]", "x_ub = [4.0, 1.0]")
+        .replace("u_bar = 2.0", "u_bar = 2.0\nx_eq = [3.0, 0]");
+    m.system.x_lb = vec![-1.0, -1.0];
+    m.system.x_ub = vec![1.0, 1.0];
+    assert_eq!(check_spec(&m.system), Ok(()));
+    let mut unshifted = m.clone();
+    unshifted.system.x_lb = vec![2.0, -1.0];
+    let msg = check_spec(&unshifted.system).unwrap_err().to_string();
+    assert!(msg.starts_with("system.x_lb"), "{msg}");
+    let mut expr = unshifted.clone();
+    expr.system.spec_toml = expr
+        .system
+        .spec_toml
+        .replace("x_eq = [3.0, 0]", "x_eq = [\"pi\", 0]");
+    assert_eq!(check_spec(&expr.system), Ok(()));
+}

@@ -35,6 +35,9 @@ pub fn summary(s: &SystemSpec) -> String {
         }
     );
     let _ = writeln!(o, "T         {}", s.t);
+    if let Some(line) = s.operating_point_line() {
+        let _ = writeln!(o, "{line}");
+    }
     if s.x_from_data {
         let _ = writeln!(o, "X         from the data's range (x_lb, x_ub not given)");
     } else {

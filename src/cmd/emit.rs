@@ -44,6 +44,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "model.json".into()),
+        operating_point: super::operating_point_of(&model),
     };
     // the model's compiled artifact (with the plant of its spec, when given,
     // and the chosen law): the hash the crate records is the one a certificate

@@ -273,6 +273,15 @@ pub fn write_run_artifacts(
         sys.r,
         model.seed
     );
+    if let Some(op) = crate::cmd::operating_point_of(model) {
+        let _ = writeln!(
+            s,
+            "Operating point x_eq = {:?}, u_eq = {:?} (the spec's): X, the states, inputs and \
+             figures below are deviations from it; the crate's `control_plant` takes and returns \
+             the plant's own coordinates.\n",
+            op.x_eq, op.u_eq
+        );
+    }
     if let Some(st) = &stopped {
         let _ = writeln!(s, "## Run stopped early\n");
         let _ = writeln!(

@@ -57,10 +57,24 @@ fn rel_err(got: f64, want: f64) -> f64 {
 
 /// Emit, build and compare one benchmark-sized model on `samples` random states.
 pub fn check_spec(spec: &test_support::SyntheticSpec, saturate: bool, samples: usize) {
+    check_spec_at(spec, saturate, samples, None)
+}
+
+/// [`check_spec`] with an operating point: the crate then also has
+/// `control_plant`, which its own third test checks against the recorded
+/// pairs shifted by the operating point.
+pub fn check_spec_at(
+    spec: &test_support::SyntheticSpec,
+    saturate: bool,
+    samples: usize,
+    operating_point: Option<emit::rust::OperatingPoint>,
+) {
     let model = test_support::synthetic_model(spec);
+    let crate_tests = if operating_point.is_some() { 3 } else { 2 };
     let opts = EmitOptions {
         saturate,
         source_name: format!("{}.json", spec.name),
+        operating_point,
         ..Default::default()
     };
     let krate = generate(&model, &opts).expect("generate");
@@ -69,11 +83,16 @@ pub fn check_spec(spec: &test_support::SyntheticSpec, saturate: bool, samples: u
     let lib = krate.file("src/lib.rs").unwrap();
     assert!(lib.starts_with("//! @generated"), "header");
     assert!(lib.contains("#![no_std]") && lib.contains("#![deny(warnings)]"));
+    assert_eq!(
+        lib.contains("pub fn control_plant(x: &[f64; N_STATE]) -> [f64; N_INPUT]"),
+        crate_tests == 3,
+        "control_plant exactly with an operating point"
+    );
 
     // the crate itself: builds without warnings, and its recorded-pairs test passes
     let (ok, log) = cargo(tmp.path(), &["test"]);
     assert!(
-        ok && log.contains("test result: ok. 2 passed"),
+        ok && log.contains(&format!("test result: ok. {crate_tests} passed")),
         "{}: crate tests failed:\n{log}",
         spec.name
     );

@@ -441,15 +441,24 @@ fn check_plant(
             ));
             continue;
         }
-        return Err(rd.err(
-            *at,
-            field,
-            format!(
+        let message = match &spec.operating_point {
+            None => format!(
                 "f[{i}] = {v} at the origin (d{state}/dt at x = 0, u = 0; enclosure {}), but the \
-                 origin must be an equilibrium, f(0) = 0, or every CLF claim about it is void",
+                 origin must be an equilibrium, f(0) = 0, or every CLF claim about it is void \
+                 (equations written around another equilibrium: give it as `x_eq` and the input \
+                 that holds it as `u_eq`)",
                 fmt_interval(enc)
             ),
-        ));
+            Some(op) => format!(
+                "f[{i}] + (G u_eq)[{i}] = {v} at the operating point (d{state}/dt at x = x_eq = \
+                 {:?}, u = u_eq = {:?}; enclosure {}), but the operating point must be an \
+                 equilibrium, f(x_eq) + G(x_eq) u_eq = 0, or every CLF claim about it is void",
+                op.x_eq,
+                op.u_eq,
+                fmt_interval(enc)
+            ),
+        };
+        return Err(rd.err(*at, field, message));
     }
 
     // 3. finite at every sample point

@@ -92,6 +92,70 @@ pub(super) fn read_params(
     Ok(params)
 }
 
+/// The operating point a spec's equations are written around (`x_eq`,
+/// `u_eq`): f, g, X and U are in the plant's own coordinates, and the tool
+/// works in the deviations `x − x_eq`, `u − u_eq`, so that the operating
+/// point is the origin every certificate is about.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OperatingPoint {
+    /// The equilibrium state x_eq (one per state).
+    pub x_eq: Vec<f64>,
+    /// The input that holds it, u_eq (one per input).
+    pub u_eq: Vec<f64>,
+}
+
+/// `x_eq` and `u_eq`: numbers or constant expressions over the parameters
+/// (`"pi"`, `"sqrt(g * m / c)"`); either may be left out (zero). `None` when
+/// both are absent, so a spec without them gives the same IR as before.
+pub(super) fn read_operating_point(
+    rd: &Reader<'_>,
+    root: &DeTable<'_>,
+    (n, m): (usize, usize),
+    params: &BTreeMap<String, f64>,
+    has_plant: bool,
+) -> Result<Option<OperatingPoint>, SpecError> {
+    let constants = |key: &str, len: usize, what: &str| -> Result<Option<Vec<f64>>, SpecError> {
+        let Some(v) = Reader::get(root, key) else {
+            return Ok(None);
+        };
+        if !has_plant {
+            return Err(rd.err(
+                v.span().start,
+                key,
+                "needs f and g: a data-only spec's data are taken as they are (write its CSV \
+                 in the deviations from the operating point)",
+            ));
+        }
+        let mut out = Vec::with_capacity(len);
+        for (i, e) in rd.array_len(v, key, len, what)?.iter().enumerate() {
+            let field = format!("{key}[{i}]");
+            let mut g = Graph::new();
+            let id = rd.expression(e, &field, &mut g, |g, name| {
+                Ok(params.get(name).map(|x| g.constant(*x)))
+            })?;
+            let x = g.eval(&[id], &[])[0];
+            if !x.is_finite() {
+                return Err(rd.err(
+                    e.span().start,
+                    &field,
+                    format!("evaluates to {x}, not a finite number"),
+                ));
+            }
+            out.push(x);
+        }
+        Ok(Some(out))
+    };
+    let x_eq = constants("x_eq", n, "one per state")?;
+    let u_eq = constants("u_eq", m, "one per input")?;
+    if x_eq.is_none() && u_eq.is_none() {
+        return Ok(None);
+    }
+    Ok(Some(OperatingPoint {
+        x_eq: x_eq.unwrap_or_else(|| vec![0.0; n]),
+        u_eq: u_eq.unwrap_or_else(|| vec![0.0; m]),
+    }))
+}
+
 /// `f` and `g` as IR (both, or neither for a data-only system), and where
 /// their entries stand in the text for the load-time checks.
 pub(super) fn read_plant(
@@ -101,12 +165,21 @@ pub(super) fn read_plant(
     states: &[String],
     inputs: &[String],
     params: &BTreeMap<String, f64>,
+    op: Option<&OperatingPoint>,
 ) -> Result<(Option<PlantIr>, checks::Sites), SpecError> {
     let (n, m) = (states.len(), inputs.len());
     let mut graph = Graph::with_vars(states);
     let resolver = |g: &mut Graph, name: &str| -> Result<Option<Id>, String> {
         if let Some(i) = states.iter().position(|s| s == name) {
-            Ok(Some(g.var(i as u32)))
+            let var = g.var(i as u32);
+            // the plant's own state is x_eq + the tool's state (a deviation)
+            Ok(Some(match op.map(|p| p.x_eq[i]) {
+                Some(x) if x != 0.0 => {
+                    let c = g.constant(x);
+                    g.add(c, var)
+                }
+                _ => var,
+            }))
         } else if let Some(x) = params.get(name) {
             Ok(Some(g.constant(*x)))
         } else if inputs.iter().any(|s| s == name) {
@@ -177,6 +250,23 @@ pub(super) fn read_plant(
                 sites.g.push(at);
                 sites.g_cols.push(col.span().start);
             }
+            // the held input u_eq moves into the drift: f + G (u_eq + δu)
+            if let Some(op) = op {
+                for (j, col) in g.iter().enumerate() {
+                    if op.u_eq[j] == 0.0 {
+                        continue;
+                    }
+                    let u = graph.constant(op.u_eq[j]);
+                    let zero = graph.constant(0.0);
+                    for (fi, &gij) in f.iter_mut().zip(col) {
+                        if gij == zero {
+                            continue;
+                        }
+                        let term = graph.mul(gij, u);
+                        *fi = graph.add(*fi, term);
+                    }
+                }
+            }
             Some(PlantIr { graph, f, g })
         }
     };
@@ -235,6 +325,7 @@ pub(super) fn read_bounds(
     (n, m): (usize, usize),
     has_plant: bool,
     sites: &mut checks::Sites,
+    op: Option<&OperatingPoint>,
 ) -> Result<Bounds, SpecError> {
     let tv = rd.require(root, root_span, "T")?;
     let t = rd.number(tv, "T")?;
@@ -276,8 +367,8 @@ pub(super) fn read_bounds(
         }
         (Some(lbv), Some(xubv)) => {
             sites.x_ub = Some(xubv.span().start);
-            let x_lb = rd.numbers(lbv, "x_lb", n, "one per state")?;
-            let x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
+            let mut x_lb = rd.numbers(lbv, "x_lb", n, "one per state")?;
+            let mut x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
             for i in 0..n {
                 if x_lb[i] >= x_ub[i] {
                     return Err(rd.err(
@@ -286,28 +377,37 @@ pub(super) fn read_bounds(
                         format!("the box X must satisfy x_lb < x_ub, found x_lb[{i}] = {} and x_ub[{i}] = {}", x_lb[i], x_ub[i]),
                     ));
                 }
-                if x_lb[i] > 0.0 || x_ub[i] < 0.0 {
+                let eq = op.map_or(0.0, |p| p.x_eq[i]);
+                if x_lb[i] > eq || x_ub[i] < eq {
+                    let what = if op.is_some() {
+                        format!("the operating point x_eq[{i}] = {eq}")
+                    } else {
+                        "the origin".to_string()
+                    };
                     return Err(rd.err(
                         xubv.span().start,
                         &format!("x_ub[{i}]"),
                         format!(
-                            "the box X must contain the origin, found [{}, {}] for state {i}",
+                            "the box X must contain {what}, found [{}, {}] for state {i}",
                             x_lb[i], x_ub[i]
                         ),
                     ));
                 }
+                // from here on X is in deviations from x_eq
+                x_lb[i] -= eq;
+                x_ub[i] -= eq;
             }
             (x_lb, x_ub, false)
         }
     };
-    let u_lb = rd.numbers(
+    let mut u_lb = rd.numbers(
         rd.require(root, root_span, "u_lb")?,
         "u_lb",
         m,
         "one per input",
     )?;
     let uubv = rd.require(root, root_span, "u_ub")?;
-    let u_ub = rd.numbers(uubv, "u_ub", m, "one per input")?;
+    let mut u_ub = rd.numbers(uubv, "u_ub", m, "one per input")?;
     for i in 0..m {
         if u_lb[i] > u_ub[i] {
             return Err(rd.err(
@@ -318,6 +418,23 @@ pub(super) fn read_bounds(
                     u_lb[i], u_ub[i]
                 ),
             ));
+        }
+        if let Some(p) = op {
+            let eq = p.u_eq[i];
+            if u_lb[i] > eq || u_ub[i] < eq {
+                return Err(rd.err(
+                    uubv.span().start,
+                    &format!("u_ub[{i}]"),
+                    format!(
+                        "the box U must contain the operating point's input u_eq[{i}] = {eq}, \
+                         found [{}, {}]",
+                        u_lb[i], u_ub[i]
+                    ),
+                ));
+            }
+            // from here on U is in deviations from u_eq
+            u_lb[i] -= eq;
+            u_ub[i] -= eq;
         }
     }
     sites.u_ub = uubv.span().start;
@@ -340,7 +457,12 @@ pub(super) fn read_bounds(
                 return Err(rd.err(
                     uubv.span().start,
                     "u_bar",
-                    "cannot default to min |U bound| because a bound of U is 0; set u_bar explicitly",
+                    if op.is_some() {
+                        "cannot default to the least distance from u_eq to a face of U because \
+                         u_eq lies on a face of U; set u_bar explicitly"
+                    } else {
+                        "cannot default to min |U bound| because a bound of U is 0; set u_bar explicitly"
+                    },
                 ));
             }
             x

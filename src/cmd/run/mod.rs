@@ -694,6 +694,7 @@ fn step_controller(
             &serde_json::to_value(cert)?,
         )?),
         source_name: "model.json".into(),
+        operating_point: super::operating_point_of(model),
     };
     let krate = emit::rust::generate_from_artifact(model, art, &opts)
         .context("cannot generate the controller crate")?;
@@ -765,6 +766,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let budget = Budget::new(args.time_limit);
     catch_interrupt(&budget);
     let (spec, all, source) = super::spec_and_data(&args.system, args.data.as_deref())?;
+    if let Some(line) = spec.operating_point_line() {
+        eprintln!("{line}");
+    }
     eprintln!("{}", spec.settings_report());
     for w in &spec.warnings {
         eprintln!("{w}");
