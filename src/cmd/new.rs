@@ -58,6 +58,12 @@ T = 0.01                    # sample time of the data and of the controller (s)
 f = {f}
 # g[i] is the column multiplying input i (one expression per state).
 g = [{g}]
+# Equations written around another equilibrium (an upright pendulum at theta =
+# pi, a ball held at gap h0 by current i0)? Give it and the input that holds it;
+# X and U below then stay in the plant's own coordinates, and the tool works in
+# the deviations from it (numbers or expressions over [params]):
+# x_eq = {x_eq}
+# u_eq = {u_eq}
 # Known only through logged data? Delete f and g and name the CSV instead
 # (columns traj,x1..xn,u1..um; X may then be left out and taken from it):
 # data = "logs.csv"
@@ -80,6 +86,8 @@ r = 0.1                     # radius of the ball around the origin excluded from
         x_ub = ones(n, 1.0),
         u_lb = ones(m, -1.0),
         u_ub = ones(m, 1.0),
+        x_eq = ones(n, 0.0),
+        u_eq = ones(m, 0.0),
     )
 }
 
