@@ -49,6 +49,16 @@ m = 0.2
 d = 0.1
 "#;
 
+/// [`PLANT`] without `x_eq` and `u_eq`, its X moved to contain the origin
+/// (the bias then leaves the origin no equilibrium).
+fn without_keys() -> String {
+    PLANT
+        .replace("x_eq = [\"pi\", 0]\n", "")
+        .replace("u_eq = [\"-bias * m * l^2\"]\n", "")
+        .replace("x_lb = [2.5, -2.0]", "x_lb = [-0.5, -2.0]")
+        .replace("x_ub = [3.5, 2.0]", "x_ub = [0.5, 2.0]")
+}
+
 fn parse(src: &str) -> SystemSpec {
     SystemSpec::from_toml_str(src, "op.toml").unwrap_or_else(|e| panic!("refused: {e}"))
 }
@@ -101,12 +111,7 @@ fn the_shifted_plant_is_the_plant_shifted_by_hand() {
 
 #[test]
 fn a_spec_without_the_keys_has_no_operating_point_and_the_same_plant() {
-    let without = PLANT
-        .replace("x_eq = [\"pi\", 0]\n", "")
-        .replace("u_eq = [\"-bias * m * l^2\"]\n", "")
-        .replace("+ bias\"", "\"")
-        .replace("x_lb = [2.5, -2.0]", "x_lb = [-0.5, -2.0]")
-        .replace("x_ub = [3.5, 2.0]", "x_ub = [0.5, 2.0]");
+    let without = without_keys().replace("+ bias\"", "\"");
     let s = parse(&without);
     assert!(s.operating_point.is_none());
     assert!(s.operating_point_line().is_none());
@@ -172,12 +177,7 @@ u_ub = [1.0]
 
 #[test]
 fn the_origin_error_points_to_the_operating_point_keys() {
-    let shifted = PLANT
-        .replace("x_eq = [\"pi\", 0]\n", "")
-        .replace("u_eq = [\"-bias * m * l^2\"]\n", "")
-        .replace("x_lb = [2.5, -2.0]", "x_lb = [-0.5, -2.0]")
-        .replace("x_ub = [3.5, 2.0]", "x_ub = [0.5, 2.0]");
-    let msg = err(&shifted);
+    let msg = err(&without_keys());
     assert!(msg.contains("origin must be an equilibrium"), "{msg}");
     assert!(msg.contains("give it as `x_eq`"), "{msg}");
 }
