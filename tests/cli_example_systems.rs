@@ -29,8 +29,9 @@ fn systems() -> PathBuf {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 11] = [
+const NEW_PLANTS: [&str; 12] = [
     "maglev",
+    "maglev_gap",
     "cstr",
     "accel_pendulum",
     "lorenz_ctrl",
@@ -175,5 +176,74 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
             let line = format!("{label:<30} {n}\n");
             assert!(checked.contains(&line), "{line:?} in\n{checked}");
         }
+    }
+}
+
+/// A spec written around its operating point (`maglev_gap.toml`: the gap h
+/// and i² in SI units, `x_eq`, `u_eq`) runs end to end: the run says it
+/// works in deviations, the model's X is the spec's X less x_eq, report.md
+/// and the crate name the operating point, the crate has `control_plant`,
+/// and `koopcert check` re-reads the folder (the model's spec parses back
+/// with its operating point).
+#[test]
+fn maglev_gap_runs_around_its_operating_point() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = koopcert(&[
+        "run",
+        p(&systems().join("maglev_gap.toml")),
+        "--out",
+        p(&out),
+        "--epochs",
+        "20",
+        "--round-epochs",
+        "5",
+        "--max-rounds",
+        "1",
+        "--max-boxes",
+        "20000",
+        "--samples",
+        "5",
+        "--threads",
+        "1",
+    ]);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert!(
+        matches!(o.status.code(), Some(0) | Some(2) | Some(3)),
+        "{stdout}\n{stderr}"
+    );
+    assert!(
+        stderr.contains("operating point x_eq = [0.01, 0.0], u_eq = [0.49050000000000005]"),
+        "{stderr}"
+    );
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("model.json")).unwrap()).unwrap();
+    let x_lb: Vec<f64> = serde_json::from_value(model["system"]["x_lb"].clone()).unwrap();
+    let x_ub: Vec<f64> = serde_json::from_value(model["system"]["x_ub"].clone()).unwrap();
+    assert_eq!(x_lb, vec![0.007 - 0.01, -0.1]);
+    assert_eq!(x_ub, vec![0.013 - 0.01, 0.1]);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("Operating point x_eq = [0.01, 0.0]"), "{md}");
+    let lib = std::fs::read_to_string(out.join("controller/src/lib.rs")).unwrap();
+    assert!(
+        lib.contains("pub const STATE_EQ: [f64; N_STATE] = [0.01, 0.0];")
+            && lib.contains("pub fn control_plant(x: &[f64; N_STATE]) -> [f64; N_INPUT]"),
+        "no operating point in the crate"
+    );
+    let readme = std::fs::read_to_string(out.join("controller/README.md")).unwrap();
+    assert!(
+        readme.contains("| operating point | x_eq = [0.01, 0.0]"),
+        "{readme}"
+    );
+    let o = koopcert(&["check", p(&out.join("cert"))]);
+    let checked = text(&o.stdout);
+    let cert: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    if cert["closed_loop"]["verdict"] == "proved" {
+        assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
+        assert!(
+            checked.contains("closed-loop result             confirmed"),
+            "{checked}"
+        );
     }
 }
