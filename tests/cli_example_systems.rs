@@ -235,6 +235,14 @@ fn maglev_gap_runs_around_its_operating_point() {
         readme.contains("| operating point | x_eq = [0.01, 0.0]"),
         "{readme}"
     );
+    // eval takes the deviation and shows the plant's coordinates beside it
+    let o = koopcert(&["eval", p(&out.join("model.json")), "--x", "0.001,0.01"]);
+    let shown = text(&o.stdout);
+    assert!(o.status.success(), "{shown}{}", text(&o.stderr));
+    assert!(
+        shown.contains("x_eq + x (plant coords)      1.1e-2, 1e-2"),
+        "{shown}"
+    );
     let o = koopcert(&["check", p(&out.join("cert"))]);
     let checked = text(&o.stdout);
     let cert: serde_json::Value =

@@ -20,7 +20,8 @@ use symbolic::{Graph, Tape};
 pub struct Args {
     /// The trained model (`model.json`).
     pub model: PathBuf,
-    /// The state, comma-separated (n values), e.g. `--x 0.5,-0.2` or `--x=-1,0`.
+    /// The state, comma-separated (n values), e.g. `--x 0.5,-0.2` or `--x=-1,0`; for a spec
+    /// with an operating point, the deviation from `x_eq` (the model's coordinates).
     #[arg(long, allow_hyphen_values = true)]
     pub x: String,
     /// Evaluate the Lin–Sontag bounded law (‖u‖₂ ≤ ū) instead of Sontag's.
@@ -121,6 +122,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         row("b_plant = grad W . G", list(pb));
     }
     row(&format!("u ({law})"), list(&e.u));
+    if let Some(op) = super::operating_point_of(&model) {
+        // the model's x and u are deviations from the spec's operating point
+        let plant_x: Vec<f64> = x.iter().zip(&op.x_eq).map(|(d, e)| d + e).collect();
+        let plant_u: Vec<f64> = e.u.iter().zip(&op.u_eq).map(|(d, q)| d + q).collect();
+        row("x_eq + x (plant coords)", list(&plant_x));
+        row("u_eq + u (plant coords)", list(&plant_u));
+    }
     row(
         "Wdot lifted (a + b . u)",
         format!("{:e}", e.a + dot(&e.b, &e.u)),
