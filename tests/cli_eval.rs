@@ -170,7 +170,7 @@ fn fd_grad(f: impl Fn(&[f64]) -> f64, x: &[f64]) -> Vec<f64> {
 fn eval_matches_independent_computations() {
     let m = model(true);
     let x = [0.4, -0.3];
-    let r = eval_rows(&m, &["--x", "0.4,-0.3"]);
+    let r = eval_rows(&m, &["--x", "0.4,-0.3", "--law", "sontag"]);
     close(&nums(&r, "x"), &x, 0.0, "x");
 
     let z = m.encoder.eval(&x);
@@ -288,4 +288,22 @@ fn eval_without_spec_and_bad_input() {
         assert!(stderr.contains(want), "--x {x}: {stderr}");
         assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
     }
+}
+
+/// Without `--law`, eval prints the law `koopcert run` deploys: the plant's
+/// Lin–Sontag when the model's spec gives f and g, the lifted one otherwise.
+#[test]
+fn eval_defaults_to_the_deployed_law() {
+    let with = eval_rows(&model(true), &["--x", "0.4,-0.3"]);
+    let deployed = eval_rows(
+        &model(true),
+        &["--x", "0.4,-0.3", "--law", "plant-lin-sontag"],
+    );
+    assert_eq!(
+        with.get("u (plant Lin-Sontag)"),
+        deployed.get("u (plant Lin-Sontag)")
+    );
+    assert!(with.contains_key("u (plant Lin-Sontag)"), "{with:?}");
+    let without = eval_rows(&model(false), &["--x", "0.4,-0.3"]);
+    assert!(without.contains_key("u (Lin-Sontag)"), "{without:?}");
 }

@@ -30,7 +30,9 @@ pub struct Args {
     /// The law: `plant-lin-sontag`, `lin-sontag`, `plant-sontag` or `sontag`
     /// (the plant laws apply the formula to ∇W·f, ∇W·G of the plant in the
     /// model's spec; `koopcert run` ships `plant-lin-sontag` when f and g are
-    /// known). Without it: `lin-sontag` with --saturate, else `sontag`.
+    /// known). Without it: the law `koopcert run` deploys for this model
+    /// (`plant-lin-sontag` when its spec gives f and g, else `lin-sontag`);
+    /// `lin-sontag` with --saturate.
     #[arg(long)]
     pub law: Option<String>,
 }
@@ -80,7 +82,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let x = parse_state(&args.x, states)?;
     let n = states.len();
 
-    let law_kind = super::law_of_args(args.law.as_deref(), args.saturate)?;
+    // the deployed law unless one is asked for (--saturate: the lifted Lin–Sontag)
+    let law_kind = if args.law.is_some() || args.saturate {
+        super::law_of_args(args.law.as_deref(), args.saturate)?
+    } else {
+        let plant_known = frontend::closed_loop::spec_of_model(&model).is_ok_and(|s| s.has_plant());
+        super::run::choose_law(None, plant_known)?
+    };
     let ir = frontend::closed_loop::controller_ir_for(&model, law_kind)
         .context("cannot build the controller IR")?;
     let e = ControllerTapes::new(&ir, law_kind.bounded()).eval(&x);
