@@ -28,6 +28,29 @@ fn systems() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/systems")
 }
 
+/// `koopcert run` of an example spec with a small budget (20 epochs, one
+/// round, 20,000 boxes, 5 random starts, one prover thread) into `out`.
+fn run_small(spec: &str, out: &Path) -> Output {
+    koopcert(&[
+        "run",
+        p(&systems().join(spec)),
+        "--out",
+        p(out),
+        "--epochs",
+        "20",
+        "--round-epochs",
+        "5",
+        "--max-rounds",
+        "1",
+        "--max-boxes",
+        "20000",
+        "--samples",
+        "5",
+        "--threads",
+        "1",
+    ])
+}
+
 /// The plants that are not paper benchmarks (written with the physics or the data only).
 const NEW_PLANTS: [&str; 12] = [
     "maglev",
@@ -85,24 +108,7 @@ fn every_example_spec_passes_check_spec_and_new_plants_have_no_tuned_tables() {
 fn wing_rock_runs_end_to_end_with_a_small_budget() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let o = koopcert(&[
-        "run",
-        p(&systems().join("wing_rock.toml")),
-        "--out",
-        p(&out),
-        "--epochs",
-        "20",
-        "--round-epochs",
-        "5",
-        "--max-rounds",
-        "1",
-        "--max-boxes",
-        "20000",
-        "--samples",
-        "5",
-        "--threads",
-        "1",
-    ]);
+    let o = run_small("wing_rock.toml", &out);
     let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
     // the Riccati origin term needs the plant's linearisation at 0, which
     // the drag term |p|·p once made NaN (the derivative of abs)
@@ -189,24 +195,7 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
 fn maglev_gap_runs_around_its_operating_point() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let o = koopcert(&[
-        "run",
-        p(&systems().join("maglev_gap.toml")),
-        "--out",
-        p(&out),
-        "--epochs",
-        "20",
-        "--round-epochs",
-        "5",
-        "--max-rounds",
-        "1",
-        "--max-boxes",
-        "20000",
-        "--samples",
-        "5",
-        "--threads",
-        "1",
-    ]);
+    let o = run_small("maglev_gap.toml", &out);
     let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
     assert!(
         matches!(o.status.code(), Some(0) | Some(2) | Some(3)),
