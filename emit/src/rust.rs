@@ -72,16 +72,7 @@ pub struct EmitOptions {
     /// from (the spec's `x_eq`, `u_eq`); `None`: the origin. With one, the
     /// crate also has `STATE_EQ`, `INPUT_EQ` and `control_plant`, the
     /// feedback in the plant's own coordinates.
-    pub operating_point: Option<OperatingPoint>,
-}
-
-/// An operating point in the plant's own coordinates.
-#[derive(Clone, Debug, PartialEq)]
-pub struct OperatingPoint {
-    /// The equilibrium state (one per state).
-    pub x_eq: Vec<f64>,
-    /// The input that holds it (one per input).
-    pub u_eq: Vec<f64>,
+    pub operating_point: Option<symbolic::plant::OperatingPoint>,
 }
 
 /// A generated crate: relative paths and their contents, in a fixed order.

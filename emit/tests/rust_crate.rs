@@ -28,7 +28,7 @@ fn pendulum_size_with_an_operating_point() {
         &spec,
         true,
         1_000,
-        Some(emit::rust::OperatingPoint {
+        Some(symbolic::plant::OperatingPoint {
             x_eq: vec![std::f64::consts::PI, 0.0],
             u_eq: vec![-0.1],
         }),

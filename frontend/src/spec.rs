@@ -86,7 +86,7 @@ mod system;
 pub use builtin::{builtin, builtin_names, builtin_source};
 pub use checks::SpecWarning;
 pub use settings::{ClfKind, ClfOrigin, LossWeights, NetworkSettings, Preset, TrainingSettings};
-pub use system::OperatingPoint;
+pub use symbolic::plant::OperatingPoint;
 
 use reader::{line_col, Reader};
 

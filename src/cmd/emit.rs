@@ -36,6 +36,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Some(crate::report::certificate_markdown(p)?),
         None => None,
     };
+    // the model's compiled artifact (with the plant of its spec, when given,
+    // and the chosen law): the hash the crate records is the one a certificate
+    // of the same model and law records
+    let spec = frontend::closed_loop::spec_of_model(&model).ok();
     let opts = emit::rust::EmitOptions {
         saturate: law.bounded(),
         certificate_summary,
@@ -44,12 +48,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "model.json".into()),
-        operating_point: super::operating_point_of(&model),
+        operating_point: spec.as_ref().and_then(|s| s.operating_point.clone()),
     };
-    // the model's compiled artifact (with the plant of its spec, when given,
-    // and the chosen law): the hash the crate records is the one a certificate
-    // of the same model and law records
-    let spec = frontend::closed_loop::spec_of_model(&model).ok();
     let plant = spec.as_ref().and_then(|s| s.plant.as_ref());
     if law.on_plant() && plant.is_none() {
         anyhow::bail!(

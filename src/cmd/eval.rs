@@ -82,12 +82,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let x = parse_state(&args.x, states)?;
     let n = states.len();
 
+    // the model's spec and plant, read once: the default law, the operating
+    // point and the true Wdot all come from it
+    let with_plant = frontend::closed_loop::plant_of_model_for(&model, "the true Wdot");
     // the deployed law unless one is asked for (--saturate: the lifted Lin–Sontag)
     let law_kind = if args.law.is_some() || args.saturate {
         super::law_of_args(args.law.as_deref(), args.saturate)?
     } else {
-        let plant_known = frontend::closed_loop::spec_of_model(&model).is_ok_and(|s| s.has_plant());
-        super::run::choose_law(None, plant_known)?
+        super::run::choose_law(None, with_plant.is_ok())?
     };
     let ir = frontend::closed_loop::controller_ir_for(&model, law_kind)
         .context("cannot build the controller IR")?;
@@ -130,7 +132,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         row("b_plant = grad W . G", list(pb));
     }
     row(&format!("u ({law})"), list(&e.u));
-    if let Some(op) = super::operating_point_of(&model) {
+    if let Some(op) = with_plant
+        .as_ref()
+        .ok()
+        .and_then(|(spec, _)| spec.operating_point.as_ref())
+    {
         // the model's x and u are deviations from the spec's operating point
         let plant_x: Vec<f64> = x.iter().zip(&op.x_eq).map(|(d, e)| d + e).collect();
         let plant_u: Vec<f64> = e.u.iter().zip(&op.u_eq).map(|(d, q)| d + q).collect();
@@ -141,7 +147,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "Wdot lifted (a + b . u)",
         format!("{:e}", e.a + dot(&e.b, &e.u)),
     );
-    match frontend::closed_loop::plant_of_model_for(&model, "the true Wdot") {
+    match with_plant {
         Ok((_, plant)) if plant.n() == n && plant.m() == e.u.len() => {
             let xdot = plant.deriv(&x, &e.u);
             row("xdot = f(x) + g(x) u", list(&xdot));

@@ -66,17 +66,6 @@ pub fn spec_and_data(
     Ok((spec, ds, source))
 }
 
-/// The operating point of a model's spec (`x_eq`, `u_eq`) for the crate;
-/// `None` without one or when the spec in the model does not parse (the
-/// crate is then in the model's own coordinates, as before).
-pub fn operating_point_of(model: &symbolic::model::Model) -> Option<::emit::rust::OperatingPoint> {
-    let spec = frontend::closed_loop::spec_of_model(model).ok()?;
-    spec.operating_point.map(|op| ::emit::rust::OperatingPoint {
-        x_eq: op.x_eq,
-        u_eq: op.u_eq,
-    })
-}
-
 /// The law of a command that takes `--law NAME` beside the older `--saturate`
 /// switch: `--law` when given, else Lin–Sontag with `--saturate` and Sontag
 /// without (both on the lifted model, as before `--law` existed).

@@ -273,7 +273,7 @@ pub fn write_run_artifacts(
         sys.r,
         model.seed
     );
-    if let Some(op) = crate::cmd::operating_point_of(model) {
+    if let Some(op) = &spec.operating_point {
         let _ = writeln!(
             s,
             "Operating point x_eq = {:?}, u_eq = {:?} (the spec's): X, the states, inputs and \

@@ -27,6 +27,17 @@ use crate::model::Model;
 use crate::nn::ClfTerms;
 use crate::op::Definedness;
 
+/// The operating point a plant's equations are written around, in the
+/// plant's own coordinates (a spec's `x_eq`, `u_eq`): the tool's states and
+/// inputs are the deviations `x − x_eq`, `u − u_eq` from it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OperatingPoint {
+    /// The equilibrium state x_eq (one per state).
+    pub x_eq: Vec<f64>,
+    /// The input that holds it, u_eq (one per input).
+    pub u_eq: Vec<f64>,
+}
+
 /// The plant `ẋ = f(x) + Σ_i g_i(x) u_i` as IR over the states.
 #[derive(Clone, Debug)]
 pub struct PlantIr {

@@ -67,7 +67,7 @@ pub fn check_spec_at(
     spec: &test_support::SyntheticSpec,
     saturate: bool,
     samples: usize,
-    operating_point: Option<emit::rust::OperatingPoint>,
+    operating_point: Option<symbolic::plant::OperatingPoint>,
 ) {
     let model = test_support::synthetic_model(spec);
     let crate_tests = if operating_point.is_some() { 3 } else { 2 };

@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::ops::Range;
 use std::path::PathBuf;
 
-use symbolic::plant::PlantIr;
+use symbolic::plant::{OperatingPoint, PlantIr};
 use symbolic::{Graph, Id};
 use toml::de::{DeTable, DeValue};
 
@@ -92,19 +92,9 @@ pub(super) fn read_params(
     Ok(params)
 }
 
-/// The operating point a spec's equations are written around (`x_eq`,
-/// `u_eq`): f, g, X and U are in the plant's own coordinates, and the tool
-/// works in the deviations `x − x_eq`, `u − u_eq`, so that the operating
-/// point is the origin every certificate is about.
-#[derive(Clone, Debug, PartialEq)]
-pub struct OperatingPoint {
-    /// The equilibrium state x_eq (one per state).
-    pub x_eq: Vec<f64>,
-    /// The input that holds it, u_eq (one per input).
-    pub u_eq: Vec<f64>,
-}
-
-/// `x_eq` and `u_eq`: numbers or constant expressions over the parameters
+/// `x_eq` and `u_eq` (f, g, X and U are in the plant's own coordinates, and
+/// the tool works in the deviations from this point, the origin every
+/// certificate is about): numbers or constant expressions over the parameters
 /// (`"pi"`, `"sqrt(g * m / c)"`); either may be left out (zero). `None` when
 /// both are absent, so a spec without them gives the same IR as before.
 pub(super) fn read_operating_point(

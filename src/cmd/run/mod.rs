@@ -686,6 +686,7 @@ fn step_controller(
     cert_dir: &Path,
     cert: &Certificate,
     out: &Path,
+    operating_point: Option<&symbolic::plant::OperatingPoint>,
 ) -> anyhow::Result<()> {
     let opts = emit::rust::EmitOptions {
         saturate: law.bounded(),
@@ -694,7 +695,7 @@ fn step_controller(
             &serde_json::to_value(cert)?,
         )?),
         source_name: "model.json".into(),
-        operating_point: super::operating_point_of(model),
+        operating_point: operating_point.cloned(),
     };
     let krate = emit::rust::generate_from_artifact(model, art, &opts)
         .context("cannot generate the controller crate")?;
@@ -843,7 +844,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &cert_dir,
     )?;
     record("audit + SMT queries", &mut timings);
-    step_controller(&model, art, law, &cert_dir, &cert, &out)?;
+    step_controller(
+        &model,
+        art,
+        law,
+        &cert_dir,
+        &cert,
+        &out,
+        spec.operating_point.as_ref(),
+    )?;
     record("controller crate", &mut timings);
     timings.push((
         "total before the report".into(),
