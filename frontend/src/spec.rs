@@ -25,7 +25,7 @@
 //!
 //! [network]   # lifted_dim, encoder_hidden, encoder_zero_bias, decoder_hidden,
 //!             # clf ("quadratic" | "mlp"), clf_hidden, clf_rows, clf_gamma,
-//!             # clf_origin ("free" | "riccati"),
+//!             # clf_origin ("free" | "riccati"), riccati_weights ("sampled" | "bryson"),
 //!             # input_affine (bool: z⁺ = K_d z + Σ (B_i z + c_i) u_i)
 //! [loss]      # alpha1, alpha2, alpha3, alpha4, eta, gamma4, dyn_steps (S-step L_dyn),
 //!             # dyn_weight ("uniform" | "relative"), alpha_pred (decoded prediction loss)
@@ -85,7 +85,9 @@ mod settings;
 mod system;
 pub use builtin::{builtin, builtin_names, builtin_source};
 pub use checks::SpecWarning;
-pub use settings::{ClfKind, ClfOrigin, LossWeights, NetworkSettings, Preset, TrainingSettings};
+pub use settings::{
+    ClfKind, ClfOrigin, LossWeights, NetworkSettings, Preset, RiccatiWeights, TrainingSettings,
+};
 pub use symbolic::plant::OperatingPoint;
 
 use reader::{line_col, Reader};

@@ -829,13 +829,15 @@ fn detached_clf_terms_leave_the_encoder_alone() {
 }
 
 /// With the Riccati origin term, W = V∘Φ is at the origin the LQR form of the
-/// plant's linearisation with Bryson's weights: its Hessian H/2 (by central
-/// differences of the exported model, in x) solves
+/// plant's linearisation with the trainer's weights: its Hessian H/2 (by
+/// central differences of the exported model, in x) solves
 /// `AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0` with A, B by central differences of the
-/// plant, `Q = diag(1/x_max²)`, `R = I/ū²`, and A − BR⁻¹BᵀP is stable.
+/// plant, `Q = diag(q_i/x_max,i²)` (q the reported weights of the scaled
+/// states; 1 for Bryson's), `R = I/ū²`, and A − BR⁻¹BᵀP is stable.
 #[test]
 fn riccati_origin_term_makes_w_the_lqr_form_at_the_origin() {
     let t = tiny_trainer_riccati(true);
+    let log10_q = t.origin_weights().unwrap().log10_q.clone();
     let model = t.model_file();
     let spec = {
         let mut s = tiny_spec_affine(ClfKind::Quadratic, false, true);
@@ -896,7 +898,7 @@ fn riccati_origin_term_makes_w_the_lqr_form_at_the_origin() {
                 r += a[k][i] * p[k][j] + p[i][k] * a[k][j];
             }
             if i == j {
-                r += 1.0 / (xmax[i] * xmax[i]);
+                r += 10f64.powf(log10_q[i]) / (xmax[i] * xmax[i]);
             }
             worst = worst.max(r.abs());
             size = size.max(p[i][j].abs());

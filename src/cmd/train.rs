@@ -227,6 +227,33 @@ impl BenchResult {
     }
 }
 
+/// What the run prints about the Riccati origin term's weights, if it has one.
+pub(crate) fn riccati_weights_line(trainer: &Trainer) -> Option<String> {
+    let w = trainer.origin_weights()?;
+    let q: Vec<String> = w.log10_q.iter().map(|l| format!("1e{l}")).collect();
+    Some(if w.samples == 0 {
+        "CLF origin term: Riccati weights Q = I (Bryson's, riccati_weights = \"bryson\")"
+            .to_string()
+    } else if w.log10_q.iter().all(|l| *l == 0.0) {
+        format!(
+            "CLF origin term: Riccati weights Q = I (Bryson's); its quadratic covers {:.2} % of \
+             {} states sampled in X on the plant, and no lower weight covered more",
+            100.0 * w.fraction,
+            w.samples
+        )
+    } else {
+        format!(
+            "CLF origin term: Riccati weights Q = diag({}), chosen because its quadratic covers \
+             {:.2} % of {} states sampled in X on the plant against {:.2} % for Bryson's Q = I \
+             (riccati_weights = \"bryson\" keeps Q = I)",
+            q.join(", "),
+            100.0 * w.fraction,
+            w.samples,
+            100.0 * w.bryson_fraction
+        )
+    })
+}
+
 fn network_line(spec: &SystemSpec) -> String {
     let n = &spec.network;
     format!(

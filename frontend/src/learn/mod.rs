@@ -185,9 +185,9 @@ pub struct Trainer {
     history: Vec<EpochRecord>,
     epoch: usize,
     lr_now: f64,
-    /// The plant's linearisation `(A, B)` at 0 (unscaled), when the CLF's
+    /// The Riccati solution (scaled states) and its weights, when the CLF's
     /// origin term comes from the Riccati equation.
-    origin_plant: Option<symbolic::plant::Linearisation>,
+    origin_riccati: Option<riccati::WeightChoice>,
 }
 
 impl Trainer {
@@ -392,6 +392,7 @@ impl Trainer {
             }
             None => None,
         };
+        let origin_riccati = Self::origin_riccati(spec, &scale, opts.loss.u_bar)?;
         let opts_lr = opts.learning_rate;
         let adam = Adam::new(&nets.params());
         let mut t = Trainer {
@@ -418,7 +419,7 @@ impl Trainer {
             history: Vec::new(),
             epoch: 0,
             lr_now: opts_lr,
-            origin_plant: Self::origin_plant(spec)?,
+            origin_riccati,
         };
         t.fill_plant_tangents()?;
         t.refit()?;

@@ -3,7 +3,10 @@
 //! origin term from the plant's linearisation.
 
 use crate::sim::Plant;
-use crate::spec::{ClfKind, ClfOrigin, SystemSpec};
+use crate::spec::{ClfKind, ClfOrigin, RiccatiWeights, SystemSpec};
+
+/// States sampled in X to choose the Riccati weights.
+const WEIGHT_SAMPLES: usize = 20_000;
 
 use super::net::ClfNet;
 use super::{eval, riccati, LearnError, Trainer};
@@ -56,10 +59,15 @@ impl Trainer {
         self.opts.loss.alpha_plant > 0.0 || self.opts.loss.lyap_on_plant
     }
 
-    /// The plant's linearisation for the Riccati origin term, if the spec asks for it.
-    pub(super) fn origin_plant(
+    /// The Riccati solution `P` of the scaled linearisation for the origin
+    /// term, with its weights chosen as the spec asks, if it asks for the
+    /// term. The weights depend on the spec alone (fixed sample seed), not on
+    /// the training seed or the encoder, so they are chosen once.
+    pub(super) fn origin_riccati(
         spec: &SystemSpec,
-    ) -> Result<Option<symbolic::plant::Linearisation>, LearnError> {
+        scale: &[f64],
+        u_bar: f64,
+    ) -> Result<Option<riccati::WeightChoice>, LearnError> {
         if spec.network.clf_origin != ClfOrigin::Riccati {
             return Ok(None);
         }
@@ -68,22 +76,74 @@ impl Trainer {
                 "needs network.clf = \"quadratic\"".into(),
             ));
         }
-        let plant = spec
+        let plant_ir = spec
             .require_plant("the Riccati origin term")
             .map_err(|e| LearnError::RiccatiSetup(format!("{e}; set clf_origin = \"free\"")))?;
-        Ok(Some(plant.linearisation()))
+        let (a_s, b_s) = riccati::scaled_linearisation(&plant_ir.linearisation(), scale);
+        let choice = match spec.network.riccati_weights {
+            RiccatiWeights::Bryson => {
+                let p = riccati::bryson_care(&a_s, &b_s, u_bar)?;
+                riccati::WeightChoice {
+                    log10_q: vec![0.0; scale.len()],
+                    p,
+                    fraction: f64::NAN,
+                    bryson_fraction: f64::NAN,
+                    samples: 0,
+                }
+            }
+            RiccatiWeights::Sampled => {
+                let plant = Plant::new(plant_ir);
+                let samples = Self::weight_samples(spec, &plant, scale, u_bar);
+                riccati::choose_weights(&a_s, &b_s, &samples)?
+            }
+        };
+        Ok(Some(choice))
+    }
+
+    /// States sampled uniformly in X (a fixed seed) and the plant there.
+    fn weight_samples(
+        spec: &SystemSpec,
+        plant: &Plant,
+        scale: &[f64],
+        u_bar: f64,
+    ) -> riccati::PlantSamples {
+        let xs = eval::sample_region(&spec.x_lb, &spec.x_ub, 0.0, WEIGHT_SAMPLES, 0x051c_ca71);
+        let outside = xs
+            .iter()
+            .map(|x| x.iter().map(|v| v * v).sum::<f64>().sqrt() >= spec.r)
+            .collect();
+        let sc = |x: &[f64]| -> Vec<f64> { x.iter().zip(scale).map(|(a, s)| a * s).collect() };
+        let xs: Vec<Vec<f64>> = xs.iter().map(|x| sc(x)).collect();
+        let tangents = xs
+            .iter()
+            .map(|x| Self::plant_tangents(plant, scale, x))
+            .collect();
+        riccati::PlantSamples {
+            xs,
+            tangents,
+            outside,
+            x_lo: sc(&spec.x_lb),
+            x_hi: sc(&spec.x_ub),
+            scale: scale.to_vec(),
+            r: spec.r,
+            u_bar,
+        }
+    }
+
+    /// How the Riccati origin term's weights were chosen (`None` without the term).
+    pub fn origin_weights(&self) -> Option<&riccati::WeightChoice> {
+        self.origin_riccati.as_ref()
     }
 
     /// Recompute the CLF's Riccati origin term for the current encoder:
     /// `P` of the scaled linearisation `Ã = S A S⁻¹`, `B̃ = S B`, carried
     /// through `J = E′(0)` (z = E(x̃) − E(0), x̃ = S x).
     pub(super) fn refresh_origin_term(&mut self) -> Result<(), LearnError> {
-        let Some(lin) = &self.origin_plant else {
+        let Some(choice) = &self.origin_riccati else {
             return Ok(());
         };
         let n = self.n;
-        let (a_s, b_s) = riccati::scaled_linearisation(lin, &self.scale);
-        let p = riccati::bryson_care(&a_s, &b_s, self.opts.loss.u_bar)?;
+        let p = &choice.p;
         let units: Vec<Vec<f64>> = (0..n)
             .map(|i| (0..n).map(|k| f64::from(u8::from(i == k))).collect())
             .collect();
@@ -91,7 +151,7 @@ impl Trainer {
         let nz = self.lifted_dim;
         let j = nalgebra::DMatrix::from_fn(nz, n, |r, c| cols[c][r]);
         if let ClfNet::Quadratic { gamma, origin, .. } = &mut self.nets.clf {
-            *origin = Some(riccati::origin_term(&j, &p, *gamma)?);
+            *origin = Some(riccati::origin_term(&j, p, *gamma)?);
         }
         Ok(())
     }

@@ -157,6 +157,177 @@ pub fn bryson_care(
     care(a, b, &q, &r)
 }
 
+/// The plant seen at states sampled uniformly in X, for [`choose_weights`].
+#[derive(Clone, Debug)]
+pub struct PlantSamples {
+    /// Scaled states `x̃ = s ⊙ x`.
+    pub xs: Vec<Vec<f64>>,
+    /// The plant's scaled tangents at each state: `[s ⊙ f(x), s ⊙ g_1(x), …]`.
+    pub tangents: Vec<Vec<Vec<f64>>>,
+    /// Whether `‖x‖ ≥ r` (outside the excluded ball).
+    pub outside: Vec<bool>,
+    /// X in scaled coordinates.
+    pub x_lo: Vec<f64>,
+    /// X in scaled coordinates.
+    pub x_hi: Vec<f64>,
+    /// The state scale `s`.
+    pub scale: Vec<f64>,
+    /// Radius of the excluded ball (unscaled).
+    pub r: f64,
+    /// The certified input bound ū.
+    pub u_bar: f64,
+}
+
+/// The fraction of the samples (so of X) inside the region the quadratic
+/// `W = x̃ᵀPx̃` would certify on the plant if the samples were all of X: the
+/// largest level `c` with `W > c` on ∂X (`c_edge = min_i b_i² / (P⁻¹)_ii`
+/// over X's faces `x̃_i = b_i`) and no sample outside the ball with
+/// `∇W·f ≥ ū‖∇W·G‖₂` (no admissible input decreases W there) at `W ≤ c`.
+/// 0 when that level does not exceed W's maximum on the ball. A sampled
+/// estimate that chooses weights, never a claim.
+pub fn quadratic_region_fraction(p: &DMatrix<f64>, s: &PlantSamples) -> f64 {
+    let n = p.nrows();
+    let Some(p_inv) = p.clone().cholesky().map(|c| c.inverse()) else {
+        return 0.0;
+    };
+    let mut c = f64::INFINITY;
+    for i in 0..n {
+        let b2 = (s.x_lo[i] * s.x_lo[i]).min(s.x_hi[i] * s.x_hi[i]);
+        c = c.min(b2 / p_inv[(i, i)]);
+    }
+    let sd = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(s.scale.clone()));
+    let w_x = &sd * p * &sd;
+    let lam_max = w_x
+        .symmetric_eigen()
+        .eigenvalues
+        .iter()
+        .copied()
+        .fold(0.0, f64::max);
+    let c_r = s.r * s.r * lam_max;
+    let mut w = Vec::with_capacity(s.xs.len());
+    let mut grad = vec![0.0; n];
+    for (k, x) in s.xs.iter().enumerate() {
+        for (i, g) in grad.iter_mut().enumerate() {
+            *g = 2.0 * (0..n).map(|j| p[(i, j)] * x[j]).sum::<f64>();
+        }
+        let wk = 0.5 * grad.iter().zip(x).map(|(g, x)| g * x).sum::<f64>();
+        w.push(wk);
+        if !s.outside[k] || wk > c {
+            continue;
+        }
+        let dot = |t: &[f64]| grad.iter().zip(t).map(|(g, t)| g * t).sum::<f64>();
+        let tangents = &s.tangents[k];
+        let alpha = dot(&tangents[0]);
+        let beta = tangents[1..]
+            .iter()
+            .map(|t| dot(t).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        // NaN counts as no decrease
+        let decreases = alpha < s.u_bar * beta;
+        if !decreases {
+            c = wk;
+        }
+    }
+    let above_ball = c > c_r;
+    if !above_ball || s.xs.is_empty() {
+        return 0.0;
+    }
+    w.iter().filter(|&&v| v <= c).count() as f64 / s.xs.len() as f64
+}
+
+/// The Riccati weights the origin term uses, and how they were chosen.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WeightChoice {
+    /// `log10` of Q's diagonal (all 0: Bryson's `Q = I`); `R = I/ū²` always.
+    pub log10_q: Vec<f64>,
+    /// The Riccati solution for these weights.
+    pub p: DMatrix<f64>,
+    /// [`quadratic_region_fraction`] of `p`.
+    pub fraction: f64,
+    /// The same for Bryson's `Q = I`.
+    pub bryson_fraction: f64,
+    /// How many sampled states the fractions count (0: not sampled).
+    pub samples: usize,
+}
+
+/// Q's diagonal entries tried, as powers of ten: `1, 10^-0.5, …, 10^-6`.
+const LOG10_Q_GRID: [f64; 13] = [
+    0.0, -0.5, -1.0, -1.5, -2.0, -2.5, -3.0, -3.5, -4.0, -4.5, -5.0, -5.5, -6.0,
+];
+
+/// Choose `Q = diag(q)` for the Riccati origin term: start from Bryson's
+/// `Q = I` and move to weights whose quadratic covers more of the sampled
+/// plant ([`quadratic_region_fraction`]; a move must gain 1 % of its
+/// figure and one sample): first one q for every state, then one state at a
+/// time, over [`LOG10_Q_GRID`], until a sweep gains nothing (at most 3).
+/// Why: Bryson's unit cost everywhere ignores the input bound, so its
+/// quadratic asks for more than ū away from the origin (Van der Pol:
+/// about 40 % of X sampled for Q = I against 79 % for q = (10⁻³, 1)). Smaller
+/// weights give lower-gain laws. The result is deterministic in the samples.
+pub fn choose_weights(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    samples: &PlantSamples,
+) -> Result<WeightChoice, RiccatiError> {
+    let n = a.nrows();
+    let m = b.ncols();
+    let r_mat = DMatrix::identity(m, m) / (samples.u_bar * samples.u_bar);
+    let solve = |lq: &[f64]| -> Result<(DMatrix<f64>, f64), RiccatiError> {
+        let q = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+            n,
+            lq.iter().map(|l| 10f64.powf(*l)),
+        ));
+        let p = care(a, b, &q, &r_mat)?;
+        let f = quadratic_region_fraction(&p, samples);
+        Ok((p, f))
+    };
+    let bryson = vec![0.0; n];
+    let (p0, f0) = solve(&bryson)?;
+    let mut best = WeightChoice {
+        log10_q: bryson,
+        p: p0,
+        fraction: f0,
+        bryson_fraction: f0,
+        samples: samples.xs.len(),
+    };
+    let step = 1.0 / samples.xs.len().max(1) as f64;
+    let try_move = |best: &mut WeightChoice, lq: Vec<f64>| -> bool {
+        match solve(&lq) {
+            Ok((p, f)) if f > best.fraction * 1.01 && f > best.fraction + step => {
+                *best = WeightChoice {
+                    log10_q: lq,
+                    p,
+                    fraction: f,
+                    bryson_fraction: best.bryson_fraction,
+                    samples: best.samples,
+                };
+                true
+            }
+            _ => false,
+        }
+    };
+    for &v in &LOG10_Q_GRID[1..] {
+        try_move(&mut best, vec![v; n]);
+    }
+    for _ in 0..3 {
+        let mut moved = false;
+        for i in 0..n {
+            for &v in &LOG10_Q_GRID {
+                if v != best.log10_q[i] {
+                    let mut lq = best.log10_q.clone();
+                    lq[i] = v;
+                    moved |= try_move(&mut best, lq);
+                }
+            }
+        }
+        if !moved {
+            break;
+        }
+    }
+    Ok(best)
+}
+
 /// The origin term `M` with `γI + MᵀM = P_z`, where
 /// `P_z = J⁺ᵀ P J⁺ + μ (I − J J⁺)` carries the state-space form `P` (n × n)
 /// to the lifted space through `J = Φ′(0)` (N × n): `Jᵀ P_z J = P`, and the
@@ -273,5 +444,66 @@ mod tests {
             origin_term(&j, &p, 0.1),
             Err(RiccatiError::RankDeficient(_))
         ));
+    }
+
+    /// 1-D samples of `ẋ = a x + u` on X = [−x_max, x_max], r = 0.1, ū = 1
+    /// (scale 1/x_max).
+    fn line_samples(a: f64, x_max: f64, count: usize) -> PlantSamples {
+        let s = 1.0 / x_max;
+        let xs: Vec<f64> = (0..count)
+            .map(|k| -x_max + 2.0 * x_max * (k as f64 + 0.5) / count as f64)
+            .collect();
+        PlantSamples {
+            xs: xs.iter().map(|x| vec![s * x]).collect(),
+            tangents: xs.iter().map(|x| vec![vec![s * a * x], vec![s]]).collect(),
+            outside: xs.iter().map(|x| x.abs() >= 0.1).collect(),
+            x_lo: vec![-1.0],
+            x_hi: vec![1.0],
+            scale: vec![s],
+            r: 0.1,
+            u_bar: 1.0,
+        }
+    }
+
+    #[test]
+    fn region_fraction_matches_the_analytic_regions() {
+        let p = DMatrix::from_element(1, 1, 0.7);
+        // stable: W decreases everywhere, so the level is X's edge: all of X
+        let all = quadratic_region_fraction(&p, &line_samples(-1.0, 2.0, 1000));
+        assert_eq!(all, 1.0);
+        // ẋ = x + u, |u| ≤ 1: a input decreases W iff x² < |x|, i.e. |x| < 1,
+        // so the region is [−1, 1], half of X = [−2, 2]
+        let half = quadratic_region_fraction(&p, &line_samples(1.0, 2.0, 1000));
+        assert!((half - 0.5).abs() <= 2e-3, "{half}");
+        // ẋ = 20 x + u: W decreases only at |x| < 0.05, inside the ball
+        // (r = 0.1), so the level stops at the first sample outside the ball:
+        // the ball's 5 % of X and nothing beyond
+        let ball = quadratic_region_fraction(&p, &line_samples(20.0, 2.0, 1000));
+        assert!(ball <= 0.05 + 2e-3, "{ball}");
+        // and a plant that no input moves: the same, the ball and nothing beyond
+        let mut none = line_samples(1.0, 2.0, 1000);
+        for t in &mut none.tangents {
+            t[1][0] = 0.0;
+        }
+        let ball_only = quadratic_region_fraction(&p, &none);
+        assert!(ball_only <= 0.05 + 2e-3, "{ball_only}");
+        // a level at or below W's maximum on the ball is no region: the same
+        // plant with the ball's edge sampled exactly gives c = c_r
+        none.xs.push(vec![0.05]);
+        none.tangents.push(vec![vec![0.05], vec![0.0]]);
+        none.outside.push(true);
+        assert_eq!(quadratic_region_fraction(&p, &none), 0.0);
+    }
+
+    #[test]
+    fn weights_stay_brysons_when_no_quadratic_covers_more() {
+        // in 1-D every P > 0 gives the same level sets
+        let a = DMatrix::from_element(1, 1, 0.5);
+        let b = DMatrix::from_element(1, 1, 0.5);
+        let w = choose_weights(&a, &b, &line_samples(1.0, 2.0, 1000)).unwrap();
+        assert_eq!(w.log10_q, vec![0.0]);
+        assert_eq!(w.fraction, w.bryson_fraction);
+        let bryson = bryson_care(&a, &b, 1.0).unwrap();
+        assert!((&w.p - bryson).norm() < 1e-12);
     }
 }

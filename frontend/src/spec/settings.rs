@@ -28,6 +28,8 @@ pub struct NetworkSettings {
     pub clf_gamma: f64,
     /// How the quadratic CLF behaves at the origin (`network.clf_origin`).
     pub clf_origin: ClfOrigin,
+    /// How the Riccati origin term's weights are chosen (`network.riccati_weights`).
+    pub riccati_weights: RiccatiWeights,
     /// Lifted model with input-affine columns, `z⁺ = K_d z + Σ_i (B_i z + c_i) u_i`,
     /// instead of docs/method.md's pure bilinear form (default `false`).
     pub input_affine: bool,
@@ -49,6 +51,7 @@ impl NetworkSettings {
             clf_rows: 2,
             clf_gamma: 0.1,
             clf_origin: ClfOrigin::Free,
+            riccati_weights: RiccatiWeights::Bryson,
             input_affine: false,
         }
     }
@@ -70,6 +73,26 @@ impl ClfOrigin {
         match self {
             ClfOrigin::Free => "free",
             ClfOrigin::Riccati => "riccati",
+        }
+    }
+}
+
+/// The weights `Q` of the Riccati origin term (`R = I/ū²` always).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RiccatiWeights {
+    /// Chosen from `Q = diag(10^k)` by the region the quadratic covers on
+    /// states sampled in X (`frontend::learn::riccati::choose_weights`).
+    Sampled,
+    /// Bryson's `Q = I` on the scaled states.
+    Bryson,
+}
+
+impl RiccatiWeights {
+    /// The spelling used in spec files.
+    pub fn name(self) -> &'static str {
+        match self {
+            RiccatiWeights::Sampled => "sampled",
+            RiccatiWeights::Bryson => "bryson",
         }
     }
 }
@@ -113,6 +136,7 @@ impl Preset {
                     clf_rows: 2,
                     clf_gamma: 0.1,
                     clf_origin: ClfOrigin::Riccati,
+                    riccati_weights: RiccatiWeights::Sampled,
                     input_affine: true,
                 }
             }
@@ -287,7 +311,7 @@ impl Default for TrainingSettings {
     }
 }
 
-const NETWORK_KEYS: [&str; 10] = [
+const NETWORK_KEYS: [&str; 11] = [
     "lifted_dim",
     "encoder_hidden",
     "encoder_zero_bias",
@@ -297,6 +321,7 @@ const NETWORK_KEYS: [&str; 10] = [
     "clf_rows",
     "clf_gamma",
     "clf_origin",
+    "riccati_weights",
     "input_affine",
 ];
 const LOSS_KEYS: [&str; 13] = [
@@ -360,6 +385,13 @@ pub(super) fn read_network(
                         v,
                         &field,
                         &[ClfOrigin::Free, ClfOrigin::Riccati].map(|o| (o.name(), o)),
+                    )?
+                }
+                "riccati_weights" => {
+                    network.riccati_weights = rd.choice(
+                        v,
+                        &field,
+                        &[RiccatiWeights::Sampled, RiccatiWeights::Bryson].map(|w| (w.name(), w)),
                     )?
                 }
                 "clf_hidden" => network.clf_hidden = rd.widths(v, &field)?,

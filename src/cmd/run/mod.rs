@@ -299,6 +299,9 @@ fn step_cegis(
         args.max_rounds,
         args.round_epochs,
     );
+    if let Some(line) = crate::cmd::train::riccati_weights_line(&trainer) {
+        eprintln!("      {line}");
+    }
     let progress = crate::progress::RunProgress::new(args.max_rounds.max(1), budget);
     let mut learner = TrainerLearner {
         trainer,
