@@ -113,6 +113,11 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
     // the Riccati origin term needs the plant's linearisation at 0, which
     // the drag term |p|·p once made NaN (the derivative of abs)
     assert!(stderr.contains("clf_origin riccati"), "{stderr}");
+    // and the run says which Riccati weights the sampled plant chose
+    assert!(
+        stderr.contains("CLF origin term: Riccati weights Q = "),
+        "{stderr}"
+    );
     let code = o.status.code();
     assert!(
         matches!(code, Some(0) | Some(2) | Some(3)),

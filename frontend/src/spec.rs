@@ -699,7 +699,10 @@ impl SystemSpec {
             nw.clf_hidden,
             nw.clf_rows,
             nw.clf_gamma,
-            nw.clf_origin.name(),
+            match nw.clf_origin {
+                ClfOrigin::Riccati => format!("riccati, riccati_weights {}", nw.riccati_weights.name()),
+                ClfOrigin::Free => "free".to_string(),
+            },
             nw.input_affine,
             l.recons,
             l.dynamics,

@@ -102,6 +102,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         spec.network.lifted_dim,
         opts.batch_size
     );
+    if let Some(line) = riccati_weights_line(&trainer) {
+        eprintln!("{line}");
+    }
     let bar = ProgressBar::new(epochs as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} ETA {eta} {msg}")
@@ -230,7 +233,11 @@ impl BenchResult {
 /// What the run prints about the Riccati origin term's weights, if it has one.
 pub(crate) fn riccati_weights_line(trainer: &Trainer) -> Option<String> {
     let w = trainer.origin_weights()?;
-    let q: Vec<String> = w.log10_q.iter().map(|l| format!("1e{l}")).collect();
+    let q: Vec<String> = w
+        .log10_q
+        .iter()
+        .map(|l| format!("{:.1e}", 10f64.powf(*l)))
+        .collect();
     Some(if w.samples == 0 {
         "CLF origin term: Riccati weights Q = I (Bryson's, riccati_weights = \"bryson\")"
             .to_string()
