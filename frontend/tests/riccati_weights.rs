@@ -143,3 +143,38 @@ fn recount(p: &DMatrix<f64>, s: &PlantSamples) -> f64 {
     }
     s.xs.iter().filter(|x| w(x) <= c).count() as f64 / s.xs.len() as f64
 }
+
+/// Weights other than Bryson's are adopted only when they cover at least 10 %
+/// more of the samples; otherwise the choice is exactly Bryson's P.
+#[test]
+fn weights_leave_brysons_only_for_a_clear_gain() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/systems/motor_pendulum.toml"
+    );
+    for spec in [
+        frontend::spec::builtin("pendulum").unwrap(),
+        frontend::spec::SystemSpec::from_file(std::path::Path::new(path)).unwrap(),
+    ] {
+        let per_axis = if spec.states.len() == 2 { 150 } else { 28 };
+        let samples = grid_samples(&spec, per_axis);
+        let (a, b) = riccati::scaled_linearisation(
+            &spec.plant.as_ref().unwrap().linearisation(),
+            &spec.state_scale(),
+        );
+        let w = riccati::choose_weights(&a, &b, &samples).unwrap();
+        let bryson = riccati::bryson_care(&a, &b, spec.u_bar).unwrap();
+        if w.log10_q.iter().all(|l| *l == 0.0) {
+            assert_eq!(w.p, bryson, "{}", spec.name);
+            assert_eq!(w.fraction, w.bryson_fraction);
+        } else {
+            assert!(
+                w.fraction >= 1.1 * w.bryson_fraction,
+                "{}: {} vs {}",
+                spec.name,
+                w.fraction,
+                w.bryson_fraction
+            );
+        }
+    }
+}

@@ -51,6 +51,12 @@ impl Trainer {
         metrics.insert("epochs".to_string(), self.epoch as f64);
         metrics.insert("excluded_radius".to_string(), self.r);
         metrics.insert("inputs".to_string(), self.m as f64);
+        if let Some(w) = &self.origin_riccati {
+            // the Riccati weights of the CLF's origin term, for the audit
+            for (i, l) in w.log10_q.iter().enumerate() {
+                metrics.insert(format!("riccati_log10_q{i}"), *l);
+            }
+        }
         Model {
             system: self.summary.clone(),
             encoder: symbolic::nn::Encoder {

@@ -261,6 +261,8 @@ const LOG10_Q_GRID: [f64; 13] = [
 /// plant ([`quadratic_region_fraction`]; a move must gain 1 % of its
 /// figure and one sample): first one q for every state, then one state at a
 /// time, over [`LOG10_Q_GRID`], until a sweep gains nothing (at most 3).
+/// The weights found are kept only if they cover at least 10 % more than
+/// Bryson's (and one sample); otherwise the result is Bryson's.
 /// Why: Bryson's unit cost everywhere ignores the input bound, so its
 /// quadratic asks for more than ū away from the origin (Van der Pol:
 /// about 40 % of X sampled for Q = I against 79 % for q = (10⁻³, 1)). Smaller
@@ -284,13 +286,14 @@ pub fn choose_weights(
     };
     let bryson = vec![0.0; n];
     let (p0, f0) = solve(&bryson)?;
-    let mut best = WeightChoice {
+    let bryson_choice = WeightChoice {
         log10_q: bryson,
         p: p0,
         fraction: f0,
         bryson_fraction: f0,
         samples: samples.xs.len(),
     };
+    let mut best = bryson_choice.clone();
     let step = 1.0 / samples.xs.len().max(1) as f64;
     let try_move = |best: &mut WeightChoice, lq: Vec<f64>| -> bool {
         match solve(&lq) {
@@ -325,8 +328,18 @@ pub fn choose_weights(
             break;
         }
     }
+    // the figure is a sampled estimate for the quadratic, not for the trained
+    // W: leave Bryson's weights only for a clear gain (motor_pendulum: 7.43 %
+    // against 7.13 % estimated, then 5.19 % certified against 5.73 %)
+    if best.fraction < ADOPT_GAIN * best.bryson_fraction + step {
+        return Ok(bryson_choice);
+    }
     Ok(best)
 }
+
+/// How much more of the samples other weights must cover than Bryson's to be
+/// adopted (a factor).
+const ADOPT_GAIN: f64 = 1.1;
 
 /// The origin term `M` with `γI + MᵀM = P_z`, where
 /// `P_z = J⁺ᵀ P J⁺ + μ (I − J J⁺)` carries the state-space form `P` (n × n)

@@ -446,10 +446,11 @@ fn step_cegis(
     };
     // round 0 also tries its CLF with the learned term off (the Riccati
     // quadratic through Φ, a CLF near the origin by construction); shipped
-    // only if it certifies more of X than every trained round. Training
-    // usually wins (pendulum 86.5 % against 30.5 %) but not always (CSTR
-    // 2.3 % against 25.5 %), and the quadratic's search is cheap where it
-    // loses (0.1 s in 2 states, 4–13 s in 3 and 4)
+    // only if it certifies more of X than every trained round. Neither
+    // always wins: pendulum 87.7 % trained against 64.8 %, Van der Pol
+    // 9.2 % against 73.9 % (session 16, with the sampled Riccati weights),
+    // and the quadratic's search is cheap (0.1 s in 2 states, 3–120 s in 3
+    // and 4)
     let origin_only: RefCell<Option<(usize, Model, RoaResult, ProofResult)>> = RefCell::new(None);
     let round = Cell::new(0usize);
     let outcome = cegis::run_closed_loop(
