@@ -392,7 +392,7 @@ impl Trainer {
             }
             None => None,
         };
-        let origin_riccati = Self::origin_riccati(spec, &scale, opts.loss.u_bar)?;
+        let origin_riccati = Self::origin_riccati(spec, plant.as_ref(), &scale, opts.loss.u_bar)?;
         let opts_lr = opts.learning_rate;
         let adam = Adam::new(&nets.params());
         let mut t = Trainer {

@@ -65,6 +65,7 @@ impl Trainer {
     /// the training seed or the encoder, so they are chosen once.
     pub(super) fn origin_riccati(
         spec: &SystemSpec,
+        plant: Option<&Plant>,
         scale: &[f64],
         u_bar: f64,
     ) -> Result<Option<riccati::WeightChoice>, LearnError> {
@@ -92,8 +93,17 @@ impl Trainer {
                 }
             }
             RiccatiWeights::Sampled => {
-                let plant = Plant::new(plant_ir);
-                let samples = Self::weight_samples(spec, &plant, scale, u_bar);
+                // the trainer's compiled plant when it has one (it does
+                // whenever the spec gives f and g)
+                let compiled;
+                let plant = match plant {
+                    Some(p) => p,
+                    None => {
+                        compiled = Plant::new(plant_ir);
+                        &compiled
+                    }
+                };
+                let samples = Self::weight_samples(spec, plant, scale, u_bar);
                 riccati::choose_weights(&a_s, &b_s, &samples)?
             }
         };

@@ -150,9 +150,22 @@ pub fn bryson_care(
     b: &DMatrix<f64>,
     u_bar: f64,
 ) -> Result<DMatrix<f64>, RiccatiError> {
-    let n = a.nrows();
+    weighted_care(a, b, &vec![0.0; a.nrows()], u_bar)
+}
+
+/// The Riccati solution of a scaled linearisation with `Q = diag(10^log10_q)`
+/// and `R = I/ū²` (all zeros: Bryson's weights).
+pub fn weighted_care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    log10_q: &[f64],
+    u_bar: f64,
+) -> Result<DMatrix<f64>, RiccatiError> {
     let m = b.ncols();
-    let q = DMatrix::identity(n, n);
+    let q = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+        log10_q.len(),
+        log10_q.iter().map(|l| 10f64.powf(*l)),
+    ));
     let r = DMatrix::identity(m, m) / (u_bar * u_bar);
     care(a, b, &q, &r)
 }
@@ -265,7 +278,7 @@ const LOG10_Q_GRID: [f64; 13] = [
 /// Bryson's (and one sample); otherwise the result is Bryson's.
 /// Why: Bryson's unit cost everywhere ignores the input bound, so its
 /// quadratic asks for more than ū away from the origin (Van der Pol:
-/// about 40 % of X sampled for Q = I against 79 % for q = (10⁻³, 1)). Smaller
+/// about 40 % of X sampled for Q = I against 78 % for q = (10⁻², 10⁻²)). Smaller
 /// weights give lower-gain laws. The result is deterministic in the samples.
 pub fn choose_weights(
     a: &DMatrix<f64>,
@@ -273,14 +286,8 @@ pub fn choose_weights(
     samples: &PlantSamples,
 ) -> Result<WeightChoice, RiccatiError> {
     let n = a.nrows();
-    let m = b.ncols();
-    let r_mat = DMatrix::identity(m, m) / (samples.u_bar * samples.u_bar);
     let solve = |lq: &[f64]| -> Result<(DMatrix<f64>, f64), RiccatiError> {
-        let q = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
-            n,
-            lq.iter().map(|l| 10f64.powf(*l)),
-        ));
-        let p = care(a, b, &q, &r_mat)?;
+        let p = weighted_care(a, b, lq, samples.u_bar)?;
         let f = quadratic_region_fraction(&p, samples);
         Ok((p, f))
     };
