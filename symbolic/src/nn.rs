@@ -282,6 +282,20 @@ impl Clf {
     /// carried through Φ′(0)); `None` for the other CLFs, which have no such
     /// part to fall back on.
     pub fn origin_term_only(&self) -> Option<Clf> {
+        self.with_learned_term_scaled(0.0)
+    }
+
+    /// The CLF with the last layer of its learned term's network multiplied
+    /// by `s` (weights and bias; `s = 0` gives exactly
+    /// [`Clf::origin_term_only`], `s = 1` the CLF itself): for `0 ≤ s ≤ 1` a
+    /// path from the Riccati quadratic through Φ to the trained V. Every
+    /// point on it is positive definite with the same quadratic at the
+    /// origin, so each is a CLF candidate of its own; `None` where
+    /// [`Clf::origin_term_only`] is.
+    pub fn with_learned_term_scaled(&self, s: f64) -> Option<Clf> {
+        // `w * 0.0` is −0.0 for negative w: zero is written as +0.0 so that
+        // the learned-term-off model keeps its bytes
+        let scale = |v: &mut f64| *v = if s == 0.0 { 0.0 } else { *v * s };
         match self {
             Clf::Quadratic {
                 gamma,
@@ -291,8 +305,8 @@ impl Clf {
             } => {
                 let mut net = net.clone();
                 let last = net.layers.last_mut()?;
-                last.weight.iter_mut().flatten().for_each(|w| *w = 0.0);
-                last.bias.iter_mut().for_each(|b| *b = 0.0);
+                last.weight.iter_mut().flatten().for_each(scale);
+                last.bias.iter_mut().for_each(scale);
                 Some(Clf::Quadratic {
                     gamma: *gamma,
                     n_w: *n_w,

@@ -287,3 +287,77 @@ fn origin_term_only_is_the_riccati_quadratic() {
         .origin_term_only()
         .is_none());
 }
+
+/// `Clf::with_learned_term_scaled`: s = 1 is the CLF itself and s = 0 the
+/// learned-term-off CLF, bit for bit; in between only the last layer of the
+/// learned term's network changes (by exactly s), the IR builder agrees
+/// with the f64 evaluation, and V stays at least γ‖z‖² + ‖Mz‖² (positive
+/// definite, the origin term untouched).
+#[test]
+fn learned_term_scaled_is_a_path_from_the_quadratic_to_v() {
+    use symbolic::nn::OriginQuadratic;
+    let mut rng = rng(72);
+    let nz = 3;
+    let Clf::Quadratic {
+        gamma, n_w, net, ..
+    } = random_quadratic_clf(&mut rng, nz, 4, 1)
+    else {
+        unreachable!("a quadratic CLF")
+    };
+    let m: Vec<Vec<f64>> = (0..nz)
+        .map(|_| (0..nz).map(|_| rng.random_range(-1.0..1.0)).collect())
+        .collect();
+    let full = Clf::Quadratic {
+        gamma,
+        n_w,
+        net: net.clone(),
+        origin: Some(OriginQuadratic { m: m.clone() }),
+    };
+    assert_eq!(full.with_learned_term_scaled(1.0).as_ref(), Some(&full));
+    assert_eq!(
+        full.with_learned_term_scaled(0.0),
+        full.origin_term_only(),
+        "s = 0 is the learned-term-off CLF"
+    );
+    let s = 0.5;
+    let half = full.with_learned_term_scaled(s).expect("an origin term");
+    let Clf::Quadratic { net: hnet, .. } = &half else {
+        unreachable!("still quadratic")
+    };
+    let k = net.layers.len() - 1;
+    assert_eq!(&hnet.layers[..k], &net.layers[..k], "hidden layers kept");
+    for (a, b) in hnet.layers[k]
+        .weight
+        .iter()
+        .flatten()
+        .zip(net.layers[k].weight.iter().flatten())
+    {
+        assert_eq!(*a, s * b);
+    }
+    for (a, b) in hnet.layers[k].bias.iter().zip(&net.layers[k].bias) {
+        assert_eq!(*a, s * b);
+    }
+    let mut g = Graph::with_vars(&["z0", "z1", "z2"]);
+    let zs = g.vars();
+    let root = half.build(&mut g, &zs);
+    let mut differs = 0;
+    for _ in 0..200 {
+        let z: Vec<f64> = (0..nz).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let mz: f64 = m
+            .iter()
+            .map(|row| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>().powi(2))
+            .sum();
+        let quad = gamma * z.iter().map(|v| v * v).sum::<f64>() + mz;
+        let v = half.eval(&z);
+        assert!(v >= quad - 1e-12 * (1.0 + quad), "{v} < {quad}");
+        let ir = g.eval(&[root], &z)[0];
+        assert!((ir - v).abs() <= 1e-12 * (1.0 + v), "{ir} vs {v}");
+        if (v - full.eval(&z)).abs() > 1e-9 && (v - quad).abs() > 1e-9 {
+            differs += 1;
+        }
+    }
+    assert!(
+        differs > 100,
+        "V_s differed from both ends at {differs} of 200 points"
+    );
+}

@@ -183,6 +183,21 @@ fn prover_config(args: &Args, model: &Model) -> ProverConfig {
 /// term switched off (`Clf::origin_term_only`); its value is the round.
 pub const CLF_LEARNED_TERM_OFF: &str = "clf_learned_term_off_round";
 
+/// The model metric that marks a shipped model whose CLF has its learned
+/// term scaled (`Clf::with_learned_term_scaled`); its value is the scale.
+pub const CLF_LEARNED_TERM_SCALE: &str = "clf_learned_term_scale";
+
+/// The round whose trained CLF was scaled ([`CLF_LEARNED_TERM_SCALE`]).
+pub const CLF_LEARNED_TERM_SCALE_ROUND: &str = "clf_learned_term_scale_round";
+
+/// The scales of the learned term tried on the best trained round's CLF
+/// after the loop (1/√2, 1/2, 1/4: the term's squared size halved, quartered
+/// and divided by 16). Measured on 10 round-0 models of pendulum and Van der
+/// Pol (session 17): the best scale was 1 on 4, 1/√2 on 4 and 1/2 on 1, and
+/// neighbouring scales differ by up to 66 points, so a grid rather than one
+/// value.
+pub const LEARNED_TERM_SCALES: [f64; 3] = [std::f64::consts::FRAC_1_SQRT_2, 0.5, 0.25];
+
 /// What the loop produced.
 struct LoopOutcome {
     model: Model,
@@ -493,6 +508,67 @@ fn step_cegis(
     );
     progress.finish();
     let mut outcome = outcome.map_err(|e| anyhow::anyhow!("training failed: {e}"))?;
+    // the best trained round's CLF with its learned term scaled down: the
+    // trained term often bends W where the certificate needs it least, and a
+    // point between the Riccati quadratic and the trained V certifies more
+    // (measured, session 17: Van der Pol seed 2's round 0 9.15 % trained,
+    // 86.14 % at s = 1/√2, 73.85 % with the term off; pendulum seed 4 63.02 %
+    // → 83.25 %); one sweep after the loop, so it costs three searches per
+    // run whatever the number of rounds
+    let trained_best = outcome.best_round;
+    let mut scaled: Option<(f64, Model, RoaResult)> = None;
+    for &s in &LEARNED_TERM_SCALES {
+        if budget.is_stopped() {
+            break;
+        }
+        let Some(clf) = outcome.model.clf.with_learned_term_scaled(s) else {
+            break;
+        };
+        let mut ms = Model {
+            clf,
+            ..outcome.model.clone()
+        };
+        ms.metrics.insert(CLF_LEARNED_TERM_SCALE.to_string(), s);
+        ms.metrics.insert(
+            CLF_LEARNED_TERM_SCALE_ROUND.to_string(),
+            trained_best as f64,
+        );
+        let what = format!("closed loop, learned term × {s:.3}");
+        let rs = closed_search(&ms, &what);
+        progress.note(&format!(
+            "      round {trained_best}'s CLF with its learned term scaled by s = {s:.4}: closed loop {} c={} ROA={:.2}% boxes={} ({:.1} s)",
+            rs.verdict.name(),
+            rs.c.map_or("-".into(), |c| format!("{c:.3e}")),
+            100.0 * rs.certified_fraction.max(0.0),
+            rs.boxes,
+            rs.seconds,
+        ));
+        if rs.verdict == verify::closed_loop::RoaVerdict::Proved
+            && scaled
+                .as_ref()
+                .is_none_or(|(_, _, best)| rs.certified_fraction > best.certified_fraction)
+        {
+            scaled = Some((s, ms, rs));
+        }
+    }
+    if let Some((s, ms, rs)) = scaled {
+        let trained = (outcome.roa.verdict == verify::closed_loop::RoaVerdict::Proved)
+            .then_some(outcome.roa.certified_fraction);
+        if trained.is_none_or(|t| rs.certified_fraction > t) {
+            eprintln!(
+                "      round {trained_best}'s CLF with its learned term scaled by s = {s:.4} certifies {:.2} % of X, {}: it replaces the trained round \
+                 (metrics {CLF_LEARNED_TERM_SCALE} = {s}, {CLF_LEARNED_TERM_SCALE_ROUND} = {trained_best})",
+                100.0 * rs.certified_fraction,
+                match trained {
+                    None => "and the trained round certified no closed-loop level".to_string(),
+                    Some(t) => format!("more than the trained round's {:.2} %", 100.0 * t),
+                }
+            );
+            outcome.proof = lifted_proof(&ms);
+            outcome.model = ms;
+            outcome.roa = rs;
+        }
+    }
     let fallback = origin_only.into_inner();
     if let Some((k, m0, r0, p0)) = fallback {
         let trained = (outcome.roa.verdict == verify::closed_loop::RoaVerdict::Proved)
@@ -505,7 +581,7 @@ fn step_cegis(
                 100.0 * r0.certified_fraction,
                 match trained {
                     None => "and no trained round certified a closed-loop level".to_string(),
-                    Some(t) => format!("more than the best trained round ({:.2} %)", 100.0 * t),
+                    Some(t) => format!("more than the best round so far ({:.2} %)", 100.0 * t),
                 }
             );
             outcome.proof = p0;
