@@ -136,6 +136,27 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
     let closed = cert["closed_loop"]["verdict"]
         .as_str()
         .expect("a closed-loop section");
+    // after the loop the best trained round's CLF is searched with its
+    // learned term scaled by each of the four scales, and a scaled CLF is
+    // shipped exactly when the run says it replaces the trained round
+    for s in ["0.8409", "0.7071", "0.5000", "0.2500"] {
+        let line = format!("CLF with its learned term scaled by s = {s}: closed loop ");
+        assert!(stderr.contains(&line), "{line:?} not in\n{stderr}");
+    }
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("model.json")).unwrap()).unwrap();
+    let shipped_scale = model["metrics"]["clf_learned_term_scale"].as_f64();
+    assert_eq!(
+        shipped_scale.is_some(),
+        stderr.contains("it replaces the trained round"),
+        "{stderr}"
+    );
+    if let Some(s) = shipped_scale {
+        assert!(
+            [0.5f64.powf(0.25), 0.5f64.sqrt(), 0.5, 0.25].contains(&s),
+            "scale {s}"
+        );
+    }
     // the exit status follows the closed-loop verdict (the headline)
     let expected = match code {
         Some(0) => "proved",

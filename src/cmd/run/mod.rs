@@ -191,12 +191,18 @@ pub const CLF_LEARNED_TERM_SCALE: &str = "clf_learned_term_scale";
 pub const CLF_LEARNED_TERM_SCALE_ROUND: &str = "clf_learned_term_scale_round";
 
 /// The scales of the learned term tried on the best trained round's CLF
-/// after the loop (1/√2, 1/2, 1/4: the term's squared size halved, quartered
-/// and divided by 16). Measured on 10 round-0 models of pendulum and Van der
-/// Pol (session 17): the best scale was 1 on 4, 1/√2 on 4 and 1/2 on 1, and
-/// neighbouring scales differ by up to 66 points, so a grid rather than one
-/// value.
-pub const LEARNED_TERM_SCALES: [f64; 3] = [std::f64::consts::FRAC_1_SQRT_2, 0.5, 0.25];
+/// after the loop: 2^(−1/4), 2^(−1/2), 1/2 and 1/4. Measured on 18 round-0
+/// models (200 epochs) of pendulum, Van der Pol and the example plants
+/// (session 17, docs/closed-loop.md "The learned term scaled"): the best of
+/// s ∈ {1, these, 0} was 1 on 4, 2^(−1/4) on 7, 2^(−1/2) on 2, 1/2 on 1, 1/4
+/// on 2 and 0 on none that the others missed; s > 1 lost on all 8 tried;
+/// neighbouring scales differ by up to 66 points, so a grid rather than one value.
+pub const LEARNED_TERM_SCALES: [f64; 4] = [
+    0.840_896_415_253_714_5,
+    std::f64::consts::FRAC_1_SQRT_2,
+    0.5,
+    0.25,
+];
 
 /// What the loop produced.
 struct LoopOutcome {
@@ -512,9 +518,9 @@ fn step_cegis(
     // trained term often bends W where the certificate needs it least, and a
     // point between the Riccati quadratic and the trained V certifies more
     // (measured, session 17: Van der Pol seed 2's round 0 9.15 % trained,
-    // 86.14 % at s = 1/√2, 73.85 % with the term off; pendulum seed 4 63.02 %
-    // → 83.25 %); one sweep after the loop, so it costs three searches per
-    // run whatever the number of rounds
+    // 87.53 % at s = 2^(−1/4), 73.85 % with the term off; pendulum seed 4
+    // 63.02 % → 83.25 % at 1/√2); one sweep after the loop, so it costs four
+    // searches per run whatever the number of rounds
     let trained_best = outcome.best_round;
     let mut scaled: Option<(f64, Model, RoaResult)> = None;
     for &s in &LEARNED_TERM_SCALES {
