@@ -153,7 +153,9 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
     );
     if let Some(s) = shipped_scale {
         assert!(
-            [0.5f64.powf(0.25), 0.5f64.sqrt(), 0.5, 0.25].contains(&s),
+            [0.5f64.powf(0.25), 0.5f64.sqrt(), 0.5, 0.25]
+                .iter()
+                .any(|t| (s - t).abs() < 1e-12),
             "scale {s}"
         );
     }
