@@ -330,6 +330,11 @@ pub struct ClosedLoopIr {
     pub control: [Vec<Id>; 2],
     /// The roots, indexed by the `CL_*` constants.
     pub roots: [Id; CL_NUM],
+    /// The law's `b` (the lifted model's `b_i`, or the plant's `β_i` under
+    /// a plant law): what `‖b‖` in [`CL_LIFT_NORM`] is the norm of.
+    pub law_b: Vec<Id>,
+    /// The input bound ū of the decrease disjuncts.
+    pub u_bar: f64,
     /// The deployed law.
     pub law: ControlLaw,
     /// The plant's domain conditions: the argument of every `sqrt` and `log`
@@ -455,6 +460,8 @@ impl ClosedLoopIr {
             beta,
             control,
             roots: [w, neg_w, wdot[0], wdot[1], law_a, sq, norm],
+            law_b,
+            u_bar,
             law,
             domain,
         }

@@ -113,6 +113,47 @@ impl AffineTape {
     }
 }
 
+impl AffineTape {
+    /// The whole form `[c, g_0 … g_{n−1}, e]` of root `j` after
+    /// [`AffineTape::eval`] filled `s`.
+    pub fn root_form<'s>(&self, s: &'s AffineScratch, j: usize) -> &'s [f64] {
+        let w = self.n + 2;
+        let sl = self.tape.outputs()[j] as usize;
+        &s.aff[sl * w..sl * w + w]
+    }
+}
+
+/// An upper bound, over the box the forms were computed on, of
+/// `a − Σ_j t_j b_j` for affine forms `a`, `b_j` of one pass (they share the
+/// noise symbols) and f64 weights `t_j`: the combination's form is built
+/// with every rounded product and difference adding its error bound, and
+/// its range's upper end is rounded up. NaN when a form is not finite.
+pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64]) -> f64 {
+    let w = a.len();
+    let e = w - 1;
+    let mut err = a[e];
+    for (bj, &tj) in b.iter().zip(t) {
+        err = add_up(err, mul_up(tj.abs(), bj[e]));
+    }
+    let mut hi = 0.0;
+    for k in 0..e {
+        let mut v = a[k];
+        for (bj, &tj) in b.iter().zip(t) {
+            let p = tj * bj[k];
+            let d = v - p;
+            err = add_up(err, add_up(eb(p), eb(d)));
+            v = d;
+        }
+        hi = if k == 0 { v } else { add_up(hi, v.abs()) };
+    }
+    let r = add_up(hi, err);
+    if r.is_finite() {
+        r
+    } else {
+        f64::NAN
+    }
+}
+
 /// One instruction `k` of the affine pass over the box `b` (shared by
 /// [`AffineTape::eval`] and [`node_forms`], so the lemma writer sees exactly
 /// the prover's arithmetic): writes node k's form into `aff[k·w..(k+1)·w]`

@@ -2,6 +2,7 @@
 //! the lifted decrease, with their enclosures over a box.
 
 use super::*;
+use crate::affine::combination_upper;
 
 /// The compiled closed-loop conditions of a model on a plant.
 #[derive(Clone, Debug)]
@@ -83,7 +84,12 @@ impl ClosedLoopConditions {
         let law = ir.law;
         let n = ir.x.len();
         let value_tape = Tape::new(&ir.graph, &ir.roots);
-        let affine_tape = AffineTape::new(&ir.graph, &ir.roots, n);
+        // the law's b_i as extra roots of the affine pass (they are
+        // sub-expressions of the norm root, so this adds no instructions):
+        // their forms give the directional bound of `a − ū‖b‖`
+        let mut affine_roots = ir.roots.to_vec();
+        affine_roots.extend(&ir.law_b);
+        let affine_tape = AffineTape::new(&ir.graph, &affine_roots, n);
         let w_tape = Tape::new(&ir.graph, &[ir.roots[CL_W]]);
         let w_affine = AffineTape::new(&ir.graph, &[ir.roots[CL_W]], n);
         let mut ctl: Vec<_> = ir.control[0].clone();
@@ -167,6 +173,10 @@ impl ClosedLoopConditions {
             .eval_interval_with(b, &mut scratch, &mut nat);
         let mut aff = [Interval::ENTIRE; CL_NUM];
         self.affine_tape.eval(b, s, &mut aff);
+        let along = self.norm_upper_along_centre(s);
+        if along < aff[CL_LIFT_NORM].hi {
+            aff[CL_LIFT_NORM].hi = along;
+        }
         let mut iv = [Interval::ENTIRE; CL_NUM];
         let mut arg = [Argument::Interval; CL_NUM];
         for k in 0..CL_NUM {
@@ -188,6 +198,33 @@ impl ClosedLoopConditions {
             }
         }
         Enclosure { iv, arg }
+    }
+
+    /// An upper bound of `a − ū‖b‖₂` on the box whose affine forms are in
+    /// `s` (after [`ClosedLoopConditions::enclose_with`]), along the
+    /// direction of b at the box's centre: with
+    /// `t = ū (1 − 10⁻¹²) b(c)/‖b(c)‖` (so `‖t‖ ≤ ū` despite rounding),
+    /// Cauchy–Schwarz gives `ū‖b‖ ≥ t·b`, so `a − ū‖b‖ ≤ a − t·b`, whose
+    /// affine form is linear in the forms of a and b: no square, no square
+    /// root, and no fallback where b crosses 0 (where the root's own form,
+    /// through `|b|` or `sqrt`, falls back to its interval). NaN when b
+    /// vanishes at the centre or a form is not finite.
+    pub fn norm_upper_along_centre(&self, s: &AffineScratch) -> f64 {
+        let m = self.ir.law_b.len();
+        if m == 0 {
+            return f64::NAN;
+        }
+        let a = self.affine_tape.root_form(s, CL_LIFT_A);
+        let b: Vec<&[f64]> = (0..m)
+            .map(|j| self.affine_tape.root_form(s, CL_NUM + j))
+            .collect();
+        let norm = b.iter().map(|f| f[0] * f[0]).sum::<f64>().sqrt();
+        if !(norm > 0.0 && norm.is_finite()) {
+            return f64::NAN;
+        }
+        let k = self.ir.u_bar * (1.0 - 1e-12) / norm;
+        let t: Vec<f64> = b.iter().map(|f| k * f[0]).collect();
+        combination_upper(a, &b, &t)
     }
 
     /// The linear coefficients of root `k`'s affine form on the box that
