@@ -7,7 +7,8 @@
 //!
 //! Fixtures: `verify/benches/fixtures/hcw` (4 states, 2 inputs, so
 //! `‖b‖ = sqrt(b₁² + b₂²)`) and `verify/benches/fixtures/pendulum` (2 states,
-//! 1 input, `‖b‖ = |b|`), each on its own plant with the default law.
+//! 1 input, `‖b‖ = |b|`), each on its own plant with the default law (the
+//! plant's a, b), and HCW with the lifted model's a, b (`--law lin-sontag`).
 
 use std::path::PathBuf;
 
@@ -18,7 +19,7 @@ use symbolic::Interval;
 use verify::affine::{form_range, AffineScratch};
 use verify::closed_loop::ClosedLoopConditions;
 
-fn conditions(fixture: &str) -> (ClosedLoopConditions, Vec<f64>, Vec<f64>) {
+fn conditions(fixture: &str, law: ControlLaw) -> (ClosedLoopConditions, Vec<f64>, Vec<f64>) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("verify/benches/fixtures")
         .join(fixture)
@@ -26,16 +27,15 @@ fn conditions(fixture: &str) -> (ClosedLoopConditions, Vec<f64>, Vec<f64>) {
     let model = koopcert_io::load_model(&path).expect("fixture model").0;
     let spec = frontend::closed_loop::spec_of_model(&model).expect("the model's spec");
     let plant = spec.require_plant("the test").expect("a plant");
-    let cond = ClosedLoopConditions::build(&model, plant, ControlLaw::PlantLinSontag)
-        .expect("conditions");
+    let cond = ClosedLoopConditions::build(&model, plant, law).expect("conditions");
     (cond, model.system.x_lb.clone(), model.system.x_ub.clone())
 }
 
 /// Over `boxes` random boxes of X (side 2⁻ᵏ of X's, k = 2 … 7), returns how
 /// many had a finite directional bound and how many of those were tighter
 /// than the root's own affine range; panics on any unsound bound.
-fn check(fixture: &str, boxes: usize, seed: u64) -> (usize, usize) {
-    let (cond, lo, hi) = conditions(fixture);
+fn check(fixture: &str, law: ControlLaw, boxes: usize, seed: u64) -> (usize, usize) {
+    let (cond, lo, hi) = conditions(fixture, law);
     let n = lo.len();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut finite, mut tighter) = (0, 0);
@@ -93,8 +93,11 @@ fn check(fixture: &str, boxes: usize, seed: u64) -> (usize, usize) {
 
 #[test]
 fn two_input_decrease_bound_is_sound_and_used() {
-    let (finite, tighter) = check("hcw", 300, 13);
-    assert!(finite > 250, "finite directional bounds on {finite} of 300 boxes");
+    let (finite, tighter) = check("hcw", ControlLaw::PlantLinSontag, 300, 13);
+    assert!(
+        finite > 250,
+        "finite directional bounds on {finite} of 300 boxes"
+    );
     assert!(
         tighter > finite / 2,
         "tighter than the root's own form on {tighter} of {finite} boxes"
@@ -103,8 +106,24 @@ fn two_input_decrease_bound_is_sound_and_used() {
 
 #[test]
 fn one_input_decrease_bound_is_sound_and_used() {
-    let (finite, tighter) = check("pendulum", 300, 14);
-    assert!(finite > 250, "finite directional bounds on {finite} of 300 boxes");
+    let (finite, tighter) = check("pendulum", ControlLaw::PlantLinSontag, 300, 14);
+    assert!(
+        finite > 250,
+        "finite directional bounds on {finite} of 300 boxes"
+    );
+    assert!(
+        tighter > 0,
+        "tighter than the root's own form on {tighter} of {finite} boxes"
+    );
+}
+
+#[test]
+fn lifted_law_decrease_bound_is_sound() {
+    let (finite, tighter) = check("hcw", ControlLaw::LinSontag, 200, 15);
+    assert!(
+        finite > 150,
+        "finite directional bounds on {finite} of 200 boxes"
+    );
     assert!(
         tighter > 0,
         "tighter than the root's own form on {tighter} of {finite} boxes"

@@ -534,6 +534,8 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
         );
         // the last row is the default search; the others are the baselines
         // it was measured against (docs/closed-loop.md, "The search")
+        let mut plain = cond.clone();
+        plain.directional_bound = false;
         let searches = [
             (
                 "level-by-level, widest",
@@ -566,7 +568,29 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
                 true,
             ),
         ];
-        for (name, order, rule, exclude_sublevel) in searches {
+        // every row but the last without the decrease bound along b's
+        // direction (the search as it was before it); the last row is the
+        // default search, with it
+        let last = searches.len() - 1;
+        let searches = searches
+            .into_iter()
+            .enumerate()
+            .flat_map(|(i, (name, order, rule, excl))| {
+                let mut rows = vec![(name, order, rule, excl, &plain)];
+                if i == last {
+                    rows[0].0 = "lowest-W, scaled, W<c_r, no direction";
+                    rows.push((
+                        "lowest-W, scaled, W<c_r, direction",
+                        order,
+                        rule,
+                        excl,
+                        &cond,
+                    ));
+                }
+                rows
+            })
+            .collect::<Vec<_>>();
+        for (name, order, rule, exclude_sublevel, cond) in searches {
             let mut cfg = RoaConfig::for_region(&region);
             cfg.threads = args.threads;
             cfg.seed = model.seed;
@@ -575,11 +599,11 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
             cfg.exclude_sublevel = exclude_sublevel;
             cfg.time_limit = Some(Duration::from_secs_f64(args.time_limit.max(0.0)));
             cfg.max_boxes = args.max_boxes;
-            let r = certify_roa(&cond, &region, &cfg, None);
+            let r = certify_roa(cond, &region, &cfg, None);
             let count =
                 |f: fn(&ClLeafStatus) -> bool| r.leaves.iter().filter(|l| f(&l.status)).count();
             println!(
-                "  {name:<24} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s  c {}  certified ROA {:.2} %",
+                "  {name:<38} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s  c {}  certified ROA {:.2} %",
                 r.verdict.name(),
                 r.boxes,
                 r.leaves.len(),
@@ -588,7 +612,7 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
                 100.0 * r.certified_fraction
             );
             println!(
-                "  {:<24} leaves: {} proved, {} in the ball, {} below c_r, {} bounding; c_r {:.4e}; limited by {}",
+                "  {:<38} leaves: {} proved, {} in the ball, {} below c_r, {} bounding; c_r {:.4e}; limited by {}",
                 "",
                 count(|s| matches!(s, ClLeafStatus::Proved(_))),
                 count(|s| matches!(s, ClLeafStatus::Excluded)),

@@ -23,6 +23,10 @@ pub struct ClosedLoopConditions {
     pub w_affine: AffineTape,
     /// Tape of the controller in the stable and direct forms (2·m outputs) and the lifted a.
     pub control_tape: Tape,
+    /// Whether [`ClosedLoopConditions::enclose_with`] tightens the upper
+    /// bound of `a − ū‖b‖` by [`ClosedLoopConditions::norm_upper_along_centre`]
+    /// (on by default; off only to measure it, `koopcert verify --bench`).
+    pub directional_bound: bool,
     /// Tape of the plant's domain conditions' arguments (`ClosedLoopIr::domain`),
     /// with what each needs; `None` when the plant has none.
     pub domain_tape: Option<(Tape, Vec<Definedness>)>,
@@ -111,6 +115,7 @@ impl ClosedLoopConditions {
             w_affine,
             control_tape,
             domain_tape,
+            directional_bound: true,
         }
     }
 
@@ -173,7 +178,11 @@ impl ClosedLoopConditions {
             .eval_interval_with(b, &mut scratch, &mut nat);
         let mut aff = [Interval::ENTIRE; CL_NUM];
         self.affine_tape.eval(b, s, &mut aff);
-        let along = self.norm_upper_along_centre(s);
+        let along = if self.directional_bound {
+            self.norm_upper_along_centre(s)
+        } else {
+            f64::NAN
+        };
         if along < aff[CL_LIFT_NORM].hi {
             aff[CL_LIFT_NORM].hi = along;
         }
