@@ -227,30 +227,41 @@ fn clf_terms_on_the_tape() {
     }
 }
 
-/// `Clf::origin_term_only`: V with the learned term off equals
-/// `γ‖z‖² + ‖Mz‖²` computed by hand at random points (and differs from the
-/// full V there); the IR builder agrees; CLFs without an origin term have no
-/// such part.
-#[test]
-fn origin_term_only_is_the_riccati_quadratic() {
+/// A random quadratic CLF over `nz` lifted variables with a random origin
+/// term M, and its γ and M.
+fn clf_with_origin_term(
+    rng: &mut rand_chacha::ChaCha8Rng,
+    nz: usize,
+    width: usize,
+) -> (Clf, f64, Vec<Vec<f64>>) {
     use symbolic::nn::OriginQuadratic;
-    let mut rng = rng(71);
-    let nz = 4;
     let Clf::Quadratic {
         gamma, n_w, net, ..
-    } = random_quadratic_clf(&mut rng, nz, 5, 1)
+    } = random_quadratic_clf(rng, nz, width, 1)
     else {
         unreachable!("a quadratic CLF")
     };
     let m: Vec<Vec<f64>> = (0..nz)
         .map(|_| (0..nz).map(|_| rng.random_range(-1.0..1.0)).collect())
         .collect();
-    let full = Clf::Quadratic {
+    let clf = Clf::Quadratic {
         gamma,
         n_w,
         net,
         origin: Some(OriginQuadratic { m: m.clone() }),
     };
+    (clf, gamma, m)
+}
+
+/// `Clf::origin_term_only`: V with the learned term off equals
+/// `γ‖z‖² + ‖Mz‖²` computed by hand at random points (and differs from the
+/// full V there); the IR builder agrees; CLFs without an origin term have no
+/// such part.
+#[test]
+fn origin_term_only_is_the_riccati_quadratic() {
+    let mut rng = rng(71);
+    let nz = 4;
+    let (full, gamma, m) = clf_with_origin_term(&mut rng, nz, 5);
     let off = full
         .origin_term_only()
         .expect("a quadratic CLF with an origin term");
@@ -295,23 +306,11 @@ fn origin_term_only_is_the_riccati_quadratic() {
 /// definite, the origin term untouched).
 #[test]
 fn learned_term_scaled_is_a_path_from_the_quadratic_to_v() {
-    use symbolic::nn::OriginQuadratic;
     let mut rng = rng(72);
     let nz = 3;
-    let Clf::Quadratic {
-        gamma, n_w, net, ..
-    } = random_quadratic_clf(&mut rng, nz, 4, 1)
-    else {
+    let (full, gamma, m) = clf_with_origin_term(&mut rng, nz, 4);
+    let Clf::Quadratic { net, .. } = &full else {
         unreachable!("a quadratic CLF")
-    };
-    let m: Vec<Vec<f64>> = (0..nz)
-        .map(|_| (0..nz).map(|_| rng.random_range(-1.0..1.0)).collect())
-        .collect();
-    let full = Clf::Quadratic {
-        gamma,
-        n_w,
-        net: net.clone(),
-        origin: Some(OriginQuadratic { m: m.clone() }),
     };
     assert_eq!(full.with_learned_term_scaled(1.0).as_ref(), Some(&full));
     assert_eq!(

@@ -204,6 +204,18 @@ pub const LEARNED_TERM_SCALES: [f64; 4] = [
     0.25,
 ];
 
+/// One closed-loop search in a line: `closed loop proved c=… ROA=…% boxes=… (… s)`.
+fn search_summary(r: &RoaResult) -> String {
+    format!(
+        "closed loop {} c={} ROA={:.2}% boxes={} ({:.1} s)",
+        r.verdict.name(),
+        r.c.map_or("-".into(), |c| format!("{c:.3e}")),
+        100.0 * r.certified_fraction.max(0.0),
+        r.boxes,
+        r.seconds
+    )
+}
+
 /// What the loop produced.
 struct LoopOutcome {
     model: Model,
@@ -488,12 +500,8 @@ fn step_cegis(
                         .insert(CLF_LEARNED_TERM_OFF.to_string(), k as f64);
                     let r0 = closed_search(&m0, "closed loop, CLF's learned term off");
                     progress.note(&format!(
-                        "      round {k}, the same model with the CLF's learned term off: closed loop {} c={} ROA={:.2}% boxes={} ({:.1} s){}",
-                        r0.verdict.name(),
-                        r0.c.map_or("-".into(), |c| format!("{c:.3e}")),
-                        100.0 * r0.certified_fraction.max(0.0),
-                        r0.boxes,
-                        r0.seconds,
+                        "      round {k}, the same model with the CLF's learned term off: {}{}",
+                        search_summary(&r0),
                         if r0.verdict == verify::closed_loop::RoaVerdict::Proved {
                             "; shipped if it certifies more of X than every trained round"
                         } else {
@@ -542,12 +550,8 @@ fn step_cegis(
         let what = format!("closed loop, learned term × {s:.3}");
         let rs = closed_search(&ms, &what);
         progress.note(&format!(
-            "      round {trained_best}'s CLF with its learned term scaled by s = {s:.4}: closed loop {} c={} ROA={:.2}% boxes={} ({:.1} s)",
-            rs.verdict.name(),
-            rs.c.map_or("-".into(), |c| format!("{c:.3e}")),
-            100.0 * rs.certified_fraction.max(0.0),
-            rs.boxes,
-            rs.seconds,
+            "      round {trained_best}'s CLF with its learned term scaled by s = {s:.4}: {}",
+            search_summary(&rs)
         ));
         if rs.verdict == verify::closed_loop::RoaVerdict::Proved
             && scaled
