@@ -78,9 +78,31 @@ pub struct ClProof {
     /// Proved upper bound of `Ẇ` on the leaf: < 0 for the forms; for
     /// [`ClForm::Implied`] the forms' interval bound of `Ẇ` itself, which may
     /// be ≥ 0 or infinite (the disjunct, not this bound, proves `Ẇ < 0`).
+    /// JSON has no infinity: +∞ is written as `null` and read back as +∞.
+    #[serde(with = "upper_bound_or_null")]
     pub dec_upper: f64,
     /// The lifted-decrease disjunct and its argument (Lin–Sontag only).
     pub lifted: Option<(LiftedDisjunct, Argument)>,
+}
+
+/// Serde of an upper bound that may be +∞ (no finite bound): a number, or
+/// `null` for +∞ (serde_json would write `null` for it anyway, and then fail
+/// to read its own output). NaN, which no bound here is, also reads back as
+/// +∞: the weakest upper bound, never a stronger claim.
+mod upper_bound_or_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
 }
 
 /// Why a leaf was not proved (it then bounds the level `c` by its lower bound of W).
@@ -320,5 +342,39 @@ impl BallFit {
              the level {:.4e} that W allows (sampled), and the claim needs c > c_r",
             self.spec_r, self.spec_c_r, self.spec_r, self.level_estimate
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A leaf proved through a decrease disjunct may have no finite bound of
+    /// Ẇ itself; its certificate must still read back (it once failed with
+    /// "invalid type: null, expected f64" on an HCW run).
+    #[test]
+    fn an_infinite_wdot_bound_round_trips_through_json() {
+        for dec_upper in [f64::INFINITY, -0.25, 3.5e-7] {
+            let p = ClProof {
+                pos: Argument::Affine,
+                form: ClForm::Implied,
+                dec_arg: Argument::Affine,
+                dec_upper,
+                lifted: Some((LiftedDisjunct::Norm, Argument::Affine)),
+            };
+            let json = serde_json::to_string(&p).expect("serialises");
+            let back: ClProof = serde_json::from_str(&json).expect("reads back");
+            assert_eq!(back, p, "{json}");
+        }
+        let nan = ClProof {
+            pos: Argument::Interval,
+            form: ClForm::Implied,
+            dec_arg: Argument::Interval,
+            dec_upper: f64::NAN,
+            lifted: None,
+        };
+        let back: ClProof =
+            serde_json::from_str(&serde_json::to_string(&nan).unwrap()).expect("reads back");
+        assert_eq!(back.dec_upper, f64::INFINITY, "NaN reads back as no bound");
     }
 }

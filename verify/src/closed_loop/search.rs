@@ -1026,8 +1026,18 @@ pub(super) fn finish(
 /// Centres of limiting unproved leaves handed to the learner per search.
 pub const LIMITING_POINTS: usize = 64;
 
-/// Levels of local bisection of a proved leaf that straddles `W = c` (for the volume bound).
+/// Levels of local bisection of a proved leaf that straddles `W = c` (for
+/// the volume bound) in 1 and 2 states; in n states `2n`, so that every side
+/// is halved twice whatever the dimension (each bisection halves one side).
 pub const VOLUME_REFINE_DEPTH: usize = 4;
+
+/// [`VOLUME_REFINE_DEPTH`] for `n` states: `max(4, 2n)`. With 4 in 4 states
+/// each side of a straddling leaf was halved once, and a search whose leaves
+/// grew (session 17's decrease bound along b proves larger boxes) reported a
+/// smaller certified volume for the same level (HCW: 0.95 → 0.64 %).
+pub fn volume_refine_depth(n: usize) -> usize {
+    VOLUME_REFINE_DEPTH.max(2 * n)
+}
 
 pub(super) fn refine_straddling(
     worker: &Worker,
@@ -1049,7 +1059,7 @@ pub(super) fn refine_straddling(
                     .zip(&l.hi)
                     .map(|(&a, &h)| Interval { lo: a, hi: h })
                     .collect();
-            split_proved(worker, cfg, &b, VOLUME_REFINE_DEPTH, level, c_r)
+            split_proved(worker, cfg, &b, volume_refine_depth(b.len()), level, c_r)
         })
         .collect();
     let mut out = Vec::with_capacity(leaves.len());
