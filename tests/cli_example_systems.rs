@@ -137,11 +137,27 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
         .as_str()
         .expect("a closed-loop section");
     // after the loop the best trained round's CLF is searched with its
-    // learned term scaled by each of the four scales, and a scaled CLF is
+    // learned term scaled by the four scales in order, until the sweep's
+    // time share is spent (then the run says so), and a scaled CLF is
     // shipped exactly when the run says it replaces the trained round
-    for s in ["0.8409", "0.7071", "0.5000", "0.2500"] {
-        let line = format!("CLF with its learned term scaled by s = {s}: closed loop ");
-        assert!(stderr.contains(&line), "{line:?} not in\n{stderr}");
+    let scales = ["0.8409", "0.7071", "0.5000", "0.2500"];
+    let tried = scales
+        .iter()
+        .take_while(|s| {
+            stderr.contains(&format!(
+                "CLF with its learned term scaled by s = {s}: closed loop "
+            ))
+        })
+        .count();
+    if tried < scales.len() {
+        let stop = format!("learned-term sweep stopped before s = {}", scales[tried]);
+        assert!(stderr.contains(&stop), "{stop:?} not in\n{stderr}");
+    }
+    for s in &scales[tried..] {
+        assert!(
+            !stderr.contains(&format!("learned term scaled by s = {s}: closed")),
+            "s = {s} searched after the sweep stopped:\n{stderr}"
+        );
     }
     let model: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("model.json")).unwrap()).unwrap();

@@ -190,6 +190,9 @@ pub const CLF_LEARNED_TERM_SCALE: &str = "clf_learned_term_scale";
 /// The round whose trained CLF was scaled ([`CLF_LEARNED_TERM_SCALE`]).
 pub const CLF_LEARNED_TERM_SCALE_ROUND: &str = "clf_learned_term_scale_round";
 
+/// The share of the run's time so far that the learned-term sweep may add.
+pub const SWEEP_SHARE: f64 = 0.5;
+
 /// The scales of the learned term tried on the best trained round's CLF
 /// after the loop: 2^(−1/4), 2^(−1/2), 1/2 and 1/4. Measured on 18 round-0
 /// models (200 epochs) of pendulum, Van der Pol and the example plants
@@ -531,8 +534,24 @@ fn step_cegis(
     // searches per run whatever the number of rounds
     let trained_best = outcome.best_round;
     let mut scaled: Option<(f64, Model, RoaResult)> = None;
+    // the sweep may add at most SWEEP_SHARE of the run's time so far, each
+    // search estimated at the trained round's own (in 2 states about a
+    // second against a minute of training; in 4 states as long as the
+    // training, and there the scaled CLFs measured no better: HCW 0.97–0.98 %
+    // against the trained 0.99 %)
+    let so_far = budget.elapsed().as_secs_f64();
+    let estimate = outcome.roa.seconds;
+    let mut spent = 0.0;
     for &s in &LEARNED_TERM_SCALES {
         if budget.is_stopped() {
+            break;
+        }
+        if spent + estimate > SWEEP_SHARE * so_far {
+            eprintln!(
+                "      learned-term sweep stopped before s = {s:.4}: one more search (about {estimate:.1} s, \
+                 the trained round's) would take it past {:.0} % of the run's {so_far:.0} s so far",
+                100.0 * SWEEP_SHARE
+            );
             break;
         }
         let Some(clf) = outcome.model.clf.with_learned_term_scaled(s) else {
@@ -549,6 +568,7 @@ fn step_cegis(
         );
         let what = format!("closed loop, learned term × {s:.3}");
         let rs = closed_search(&ms, &what);
+        spent += rs.seconds;
         progress.note(&format!(
             "      round {trained_best}'s CLF with its learned term scaled by s = {s:.4}: {}",
             search_summary(&rs)
