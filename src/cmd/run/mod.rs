@@ -530,8 +530,8 @@ fn step_cegis(
     // point between the Riccati quadratic and the trained V certifies more
     // (measured, session 17: Van der Pol seed 2's round 0 9.15 % trained,
     // 87.53 % at s = 2^(−1/4), 73.85 % with the term off; pendulum seed 4
-    // 63.02 % → 83.25 % at 1/√2); one sweep after the loop, so it costs four
-    // searches per run whatever the number of rounds
+    // 63.02 % → 83.25 % at 1/√2); one sweep after the loop, so it costs at
+    // most four searches per run whatever the number of rounds
     let trained_best = outcome.best_round;
     let mut scaled: Option<(f64, Model, RoaResult)> = None;
     // the sweep may add at most SWEEP_SHARE of the run's time so far, each
