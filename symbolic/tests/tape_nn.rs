@@ -253,6 +253,15 @@ fn clf_with_origin_term(
     (clf, gamma, m)
 }
 
+/// `γ‖z‖² + ‖Mz‖²` computed by hand (the reference for the origin term).
+fn origin_quadratic(gamma: f64, m: &[Vec<f64>], z: &[f64]) -> f64 {
+    let mz: f64 = m
+        .iter()
+        .map(|row| row.iter().zip(z).map(|(a, b)| a * b).sum::<f64>().powi(2))
+        .sum();
+    gamma * z.iter().map(|v| v * v).sum::<f64>() + mz
+}
+
 /// `Clf::origin_term_only`: V with the learned term off equals
 /// `γ‖z‖² + ‖Mz‖²` computed by hand at random points (and differs from the
 /// full V there); the IR builder agrees; CLFs without an origin term have no
@@ -271,11 +280,7 @@ fn origin_term_only_is_the_riccati_quadratic() {
     let mut differs = 0;
     for _ in 0..200 {
         let z: Vec<f64> = (0..nz).map(|_| rng.random_range(-2.0..2.0)).collect();
-        let mz: f64 = m
-            .iter()
-            .map(|row| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>().powi(2))
-            .sum();
-        let want = gamma * z.iter().map(|v| v * v).sum::<f64>() + mz;
+        let want = origin_quadratic(gamma, &m, &z);
         let got = off.eval(&z);
         assert!(
             (got - want).abs() <= 1e-12 * (1.0 + want),
@@ -342,11 +347,7 @@ fn learned_term_scaled_is_a_path_from_the_quadratic_to_v() {
     let mut differs = 0;
     for _ in 0..200 {
         let z: Vec<f64> = (0..nz).map(|_| rng.random_range(-2.0..2.0)).collect();
-        let mz: f64 = m
-            .iter()
-            .map(|row| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>().powi(2))
-            .sum();
-        let quad = gamma * z.iter().map(|v| v * v).sum::<f64>() + mz;
+        let quad = origin_quadratic(gamma, &m, &z);
         let v = half.eval(&z);
         assert!(v >= quad - 1e-12 * (1.0 + quad), "{v} < {quad}");
         let ir = g.eval(&[root], &z)[0];
