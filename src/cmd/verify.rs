@@ -533,7 +533,8 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
             args.threads
         );
         // the last row is the default search; the others are the baselines
-        // it was measured against (docs/closed-loop.md, "The search")
+        // it was measured against (docs/closed-loop.md, "The search"), the
+        // one before it the same search without the decrease bound along b
         let mut plain = cond.clone();
         plain.directional_bound = false;
         let searches = [
@@ -542,54 +543,44 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
                 SearchOrder::LevelByLevel,
                 SplitRule::Widest,
                 false,
+                &plain,
             ),
             (
                 "lowest-W first, widest",
                 SearchOrder::LowestW,
                 SplitRule::Widest,
                 false,
+                &plain,
             ),
             (
                 "lowest-W first, scaled",
                 SearchOrder::LowestW,
                 SplitRule::Scaled,
                 false,
+                &plain,
             ),
             (
                 "lowest-W first, smear",
                 SearchOrder::LowestW,
                 SplitRule::Smear,
                 false,
+                &plain,
             ),
             (
-                "lowest-W, scaled, W<c_r",
+                "lowest-W, scaled, W<c_r, no direction",
                 SearchOrder::LowestW,
                 SplitRule::Scaled,
                 true,
+                &plain,
+            ),
+            (
+                "lowest-W, scaled, W<c_r, direction",
+                SearchOrder::LowestW,
+                SplitRule::Scaled,
+                true,
+                &cond,
             ),
         ];
-        // every row but the last without the decrease bound along b's
-        // direction (the search as it was before it); the last row is the
-        // default search, with it
-        let last = searches.len() - 1;
-        let searches = searches
-            .into_iter()
-            .enumerate()
-            .flat_map(|(i, (name, order, rule, excl))| {
-                let mut rows = vec![(name, order, rule, excl, &plain)];
-                if i == last {
-                    rows[0].0 = "lowest-W, scaled, W<c_r, no direction";
-                    rows.push((
-                        "lowest-W, scaled, W<c_r, direction",
-                        order,
-                        rule,
-                        excl,
-                        &cond,
-                    ));
-                }
-                rows
-            })
-            .collect::<Vec<_>>();
         for (name, order, rule, exclude_sublevel, cond) in searches {
             let mut cfg = RoaConfig::for_region(&region);
             cfg.threads = args.threads;

@@ -107,13 +107,9 @@ impl AffineTape {
     /// of the box accounts for (the noise symbols are scaled by the box's
     /// radii), which is what the prover's split rule reads.
     pub fn root_slopes<'s>(&self, s: &'s AffineScratch, j: usize) -> &'s [f64] {
-        let w = self.n + 2;
-        let sl = self.tape.outputs()[j] as usize;
-        &s.aff[sl * w + 1..sl * w + 1 + self.n]
+        &self.root_form(s, j)[1..=self.n]
     }
-}
 
-impl AffineTape {
     /// The whole form `[c, g_0 … g_{n−1}, e]` of root `j` after
     /// [`AffineTape::eval`] filled `s`.
     pub fn root_form<'s>(&self, s: &'s AffineScratch, j: usize) -> &'s [f64] {
