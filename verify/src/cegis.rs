@@ -542,7 +542,9 @@ pub fn run_closed_loop<L: Learner>(
         };
         on_round(&report);
         rounds.push(report);
-        if improved {
+        // the largest certified ROA is shipped even when its growth was
+        // below the threshold that counts as progress for the stopping rule
+        if best.as_ref().is_none_or(|(b, ..)| score > *b) {
             best = Some((score, model, proof, roa, round));
         }
         if done {

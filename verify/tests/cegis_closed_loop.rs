@@ -124,7 +124,7 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
 }
 
 #[test]
-fn the_default_rule_stops_at_the_first_round_without_growth() {
+fn the_default_rule_stops_at_the_first_round_without_growth_and_ships_the_largest_roa() {
     // 0.5 → 0.504 is growth below 1 % of 0.5: stale, the loop stops there
     let script = [None, Some(0.3), Some(0.5), Some(0.504), Some(0.9)];
     let mut learner = Scripted {
@@ -146,8 +146,25 @@ fn the_default_rule_stops_at_the_first_round_without_growth() {
     )
     .unwrap();
     assert_eq!(out.rounds.len(), 4, "stops at the first stale round");
-    assert_eq!(out.best_round, 2);
-    assert!((out.roa.certified_fraction - 0.5).abs() < 1e-12);
+    // ... and ships it: too little growth to go on, but the largest ROA
+    assert_eq!(out.best_round, 3);
+    assert_eq!(out.model.seed, 4);
+    assert!((out.roa.certified_fraction - 0.504).abs() < 1e-12);
+    // a stale round below the best is not shipped
+    let script = [Some(0.5), Some(0.498)];
+    let mut learner = Scripted {
+        at: 0,
+        starts: Vec::new(),
+    };
+    let out = run_closed_loop(
+        &mut learner,
+        |_| proof(),
+        |m| roa(script[(m.seed - 1) as usize]),
+        &cfg,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!((out.rounds.len(), out.best_round), (2, 0));
     // a growth of more than 1 % counts: 0.5 → 0.506 goes on
     let script = [Some(0.5), Some(0.506), Some(0.506)];
     let mut learner = Scripted {
