@@ -21,6 +21,38 @@ pub(super) fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
 }
 
 /// [`certificate_markdown`] of a certificate already in memory as JSON
+/// The certificate's JSON without its leaf lists (no `leaves` key at the top
+/// or in `closed_loop`): the fields a summary prints
+/// ([`certificate_markdown_of`] never shows an array of objects), built from
+/// [`verify::certificate::Certificate::without_leaves`] so that no JSON tree
+/// of every leaf is made.
+pub fn certificate_head(
+    cert: &verify::certificate::Certificate,
+) -> serde_json::Result<serde_json::Value> {
+    let mut v = serde_json::to_value(cert.without_leaves())?;
+    if let Some(obj) = v.as_object_mut() {
+        obj.remove("leaves");
+        if let Some(cl) = obj
+            .get_mut("closed_loop")
+            .and_then(serde_json::Value::as_object_mut)
+        {
+            cl.remove("leaves");
+        }
+    }
+    Ok(v)
+}
+
+/// The certificate a run's report describes.
+#[derive(Clone, Copy, Debug)]
+pub struct ReportCertificate<'a> {
+    /// Its file.
+    pub path: &'a Path,
+    /// Its JSON, or [`certificate_head`] of it: the fields the report prints.
+    pub head: &'a serde_json::Value,
+    /// Its closed-loop section, leaves included (the diagnosis reads the
+    /// leaf that sets the level); `None` when it has none.
+    pub closed_loop: Option<&'a verify::closed_loop::ClosedLoopCertificate>,
+}
 /// (`path` is where it was written, named in the summary).
 pub fn certificate_markdown_of(path: &Path, v: &serde_json::Value) -> anyhow::Result<String> {
     let obj = v
@@ -71,6 +103,57 @@ pub fn certificate_markdown_of(path: &Path, v: &serde_json::Value) -> anyhow::Re
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The head is the certificate's JSON less exactly its two leaf lists,
+    /// and the summary printed from it is the one printed from the whole
+    /// certificate.
+    #[test]
+    fn certificate_head_is_the_json_without_the_leaves() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("verify/benches/fixtures/pendulum/certificate.json");
+        let mut cert: verify::certificate::Certificate =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert!(!cert.leaves.is_empty());
+        let leaf = verify::closed_loop::ClLeaf {
+            lo: vec![0.0, 0.0],
+            hi: vec![0.5, 0.5],
+            w_lo: 0.1,
+            w_hi: 0.2,
+            face_lo: None,
+            status: verify::closed_loop::ClLeafStatus::Sublevel,
+        };
+        cert.closed_loop = Some(verify::closed_loop::ClosedLoopCertificate {
+            verdict: verify::VerdictKind::Proved,
+            reason: String::new(),
+            claim: "a claim".into(),
+            law: symbolic::plant::ControlLaw::PlantLinSontag,
+            c: Some(1.0),
+            c_r: 0.01,
+            r: 0.1,
+            ball_fit: None,
+            u_bar: 2.0,
+            limited_by: "the boundary of X".into(),
+            certified_roa_percent: 50.0,
+            sampled_roa_percent: 51.0,
+            samples: 10,
+            wdot_upper_max: Some(-1e-3),
+            boxes: 3,
+            counterexamples: Vec::new(),
+            leaves: vec![leaf.clone(), leaf],
+        });
+        let full = serde_json::to_value(&cert).unwrap();
+        let head = certificate_head(&cert).unwrap();
+        let mut want = full.clone();
+        let obj = want.as_object_mut().unwrap();
+        assert!(obj.remove("leaves").is_some());
+        let cl = obj["closed_loop"].as_object_mut().unwrap();
+        assert_eq!(cl.remove("leaves").unwrap().as_array().unwrap().len(), 2);
+        assert_eq!(head, want);
+        assert_eq!(
+            certificate_markdown_of(&path, &head).unwrap(),
+            certificate_markdown_of(&path, &full).unwrap()
+        );
+    }
 
     #[test]
     fn certificate_markdown_escapes_every_field() {

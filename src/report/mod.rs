@@ -17,7 +17,9 @@ mod diagnosis;
 mod evidence;
 mod simulate;
 
-pub use certificate::{certificate_markdown, certificate_markdown_of};
+pub use certificate::{
+    certificate_head, certificate_markdown, certificate_markdown_of, ReportCertificate,
+};
 pub use simulate::simulate_closed_loop;
 
 use closed_loop::{
@@ -89,7 +91,7 @@ pub fn write_run_artifacts(
     dir: &Path,
     model: &Model,
     controller: Option<&symbolic::controller::ControllerIr>,
-    cert: Option<(&Path, &serde_json::Value)>,
+    cert: Option<ReportCertificate<'_>>,
     samples: usize,
     timings: &[(String, f64)],
     evidence: Option<&DataEvidence>,
@@ -102,7 +104,7 @@ pub fn write_run_artifacts(
     let sys = &model.system;
     let spec = spec_of_model(model)?;
     // the closed-loop section of the certificate names the deployed law and Ω_c
-    let cert_json = cert;
+    let cert_json = cert.map(|c| (c.path, c.head));
     let stopped: Option<verify::certificate::StopRecord> = match cert_json
         .as_ref()
         .and_then(|(p, v)| v.get("stopped").map(|st| (p, st)))
@@ -120,18 +122,9 @@ pub fn write_run_artifacts(
     } else {
         samples
     };
-    let closed = match cert_json
-        .as_ref()
-        .and_then(|(p, v)| v.get("closed_loop").map(|c| (p, c)))
-    {
-        Some((p, cl)) => Some(
-            serde_json::from_value::<verify::closed_loop::ClosedLoopCertificate>(cl.clone())
-                .with_context(|| format!("{}: field `closed_loop`", p.display()))?,
-        ),
-        None => None,
-    };
+    let closed = cert.and_then(|c| c.closed_loop);
     let r_goal = sys.r;
-    let diagnosis = run_diagnosis(model, controller, &spec, cert_json, closed.as_ref())?;
+    let diagnosis = run_diagnosis(model, controller, &spec, cert_json, closed)?;
     let failures: Vec<Vec<f64>> = diagnosis
         .as_ref()
         .map(|(_, d)| d.points.iter().map(|p| p.point.x.clone()).collect())
@@ -575,7 +568,11 @@ mod tests {
             tmp.path(),
             m,
             None,
-            Some((&cert, &json)),
+            Some(ReportCertificate {
+                path: &cert,
+                head: &json,
+                closed_loop: None,
+            }),
             samples,
             &[],
             None,
@@ -652,11 +649,17 @@ mod tests {
                 }
             });
             std::fs::write(&cert, json.to_string()).unwrap();
+            let closed: verify::closed_loop::ClosedLoopCertificate =
+                serde_json::from_value(json["closed_loop"].clone()).unwrap();
             let (_, _, lines) = write_run_artifacts(
                 tmp.path(),
                 &m,
                 None,
-                Some((&cert, &json)),
+                Some(ReportCertificate {
+                    path: &cert,
+                    head: &json,
+                    closed_loop: Some(&closed),
+                }),
                 3,
                 &[],
                 None,

@@ -165,6 +165,67 @@ impl StopRecord {
 }
 
 impl Certificate {
+    /// A copy with the leaf lists empty (the lifted proof's and the closed
+    /// loop's; everything else as it is): what a summary of the certificate
+    /// reads, without copying every leaf. Why: the run's report and the
+    /// controller's README print the top-level fields, and a JSON tree of
+    /// all leaves was the run's peak memory (HCW: 269,051 leaves, 0.9 GB).
+    pub fn without_leaves(&self) -> Certificate {
+        // destructured field by field, so that a new field is not forgotten
+        let Certificate {
+            format,
+            verdict,
+            reason,
+            system,
+            states,
+            region,
+            u_bar,
+            claim,
+            conditions,
+            margins,
+            stats,
+            boxes,
+            solver,
+            settings,
+            simplify,
+            model_file,
+            model_sha256,
+            counterexamples,
+            leaves: _,
+            closed_loop,
+            no_closed_loop,
+            stopped,
+            artifact_sha256,
+        } = self;
+        Certificate {
+            format: format.clone(),
+            verdict: *verdict,
+            reason: reason.clone(),
+            system: system.clone(),
+            states: states.clone(),
+            region: region.clone(),
+            u_bar: *u_bar,
+            claim: claim.clone(),
+            conditions: conditions.clone(),
+            margins: margins.clone(),
+            stats: stats.clone(),
+            boxes: *boxes,
+            solver: solver.clone(),
+            settings: settings.clone(),
+            simplify: simplify.clone(),
+            model_file: model_file.clone(),
+            model_sha256: model_sha256.clone(),
+            counterexamples: counterexamples.clone(),
+            leaves: Vec::new(),
+            closed_loop: closed_loop
+                .as_ref()
+                .map(ClosedLoopCertificate::without_leaves),
+            no_closed_loop: no_closed_loop.clone(),
+            stopped: stopped.clone(),
+            artifact_sha256: artifact_sha256.clone(),
+        }
+    }
+
     /// Assemble a certificate from a proof attempt.
     pub fn new(
         model: &Model,

@@ -794,7 +794,7 @@ fn step_controller(
     art: &CompiledArtifact,
     law: ControlLaw,
     cert_dir: &Path,
-    cert: &Certificate,
+    cert_head: &serde_json::Value,
     out: &Path,
     operating_point: Option<&symbolic::plant::OperatingPoint>,
 ) -> anyhow::Result<()> {
@@ -802,7 +802,7 @@ fn step_controller(
         saturate: law.bounded(),
         certificate_summary: Some(crate::report::certificate_markdown_of(
             &cert_dir.join(verify::certificate::CERT_FILE),
-            &serde_json::to_value(cert)?,
+            cert_head,
         )?),
         source_name: "model.json".into(),
         operating_point: operating_point.cloned(),
@@ -818,13 +818,13 @@ fn step_controller(
 }
 
 /// Step 6: closed loop on the true plant (when known), what the held-out
-/// data show, figures and `report.md`. `cert` is the certificate folder and
-/// the certificate written into it.
+/// data show, figures and `report.md`. `cert` is the certificate folder, the
+/// certificate written into it and its [`crate::report::certificate_head`].
 #[allow(clippy::too_many_arguments)]
 fn step_report(
     model: &Model,
     art: &CompiledArtifact,
-    (cert_dir, cert): (&Path, &Certificate),
+    (cert_dir, cert, cert_head): (&Path, &Certificate, &serde_json::Value),
     out: &Path,
     samples: usize,
     timings: &[(String, f64)],
@@ -836,10 +836,11 @@ fn step_report(
         out,
         model,
         Some(&art.controller),
-        Some((
-            &cert_dir.join(verify::certificate::CERT_FILE),
-            &serde_json::to_value(cert)?,
-        )),
+        Some(crate::report::ReportCertificate {
+            path: &cert_dir.join(verify::certificate::CERT_FILE),
+            head: cert_head,
+            closed_loop: cert.closed_loop.as_ref(),
+        }),
         samples,
         timings,
         Some(evidence),
@@ -954,12 +955,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &cert_dir,
     )?;
     record("audit + SMT queries", &mut timings);
+    let cert_head = crate::report::certificate_head(&cert)?;
     step_controller(
         &model,
         art,
         law,
         &cert_dir,
-        &cert,
+        &cert_head,
         &out,
         spec.operating_point.as_ref(),
     )?;
@@ -975,7 +977,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (diagnosis, report_parts, study) = step_report(
         &model,
         art,
-        (&cert_dir, &cert),
+        (&cert_dir, &cert, &cert_head),
         &out,
         args.samples,
         &timings,

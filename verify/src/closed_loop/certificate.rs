@@ -49,6 +49,49 @@ pub struct ClosedLoopCertificate {
 }
 
 impl ClosedLoopCertificate {
+    /// A copy with `leaves` empty (see
+    /// [`crate::certificate::Certificate::without_leaves`]).
+    pub fn without_leaves(&self) -> ClosedLoopCertificate {
+        let ClosedLoopCertificate {
+            verdict,
+            reason,
+            claim,
+            law,
+            c,
+            c_r,
+            r,
+            ball_fit,
+            u_bar,
+            limited_by,
+            certified_roa_percent,
+            sampled_roa_percent,
+            samples,
+            wdot_upper_max,
+            boxes,
+            counterexamples,
+            leaves: _,
+        } = self;
+        ClosedLoopCertificate {
+            verdict: *verdict,
+            reason: reason.clone(),
+            claim: claim.clone(),
+            law: *law,
+            c: *c,
+            c_r: *c_r,
+            r: *r,
+            ball_fit: ball_fit.clone(),
+            u_bar: *u_bar,
+            limited_by: limited_by.clone(),
+            certified_roa_percent: *certified_roa_percent,
+            sampled_roa_percent: *sampled_roa_percent,
+            samples: *samples,
+            wdot_upper_max: *wdot_upper_max,
+            boxes: *boxes,
+            counterexamples: counterexamples.clone(),
+            leaves: Vec::new(),
+        }
+    }
+
     /// The certificate section of a search result.
     pub fn new(
         res: &RoaResult,
