@@ -534,11 +534,31 @@ fn study_lines(cp: &ClosedLoopPart) -> Vec<String> {
     }
     if roa.reached < roa.inside {
         out.push(
-            "the certificate is for the continuous-time loop: call `control` faster than T where starts misbehave (report.md, docs/closed-loop.md \"Not claimed\")"
-                .into(),
+            study_advice(
+                cp.longer.as_ref().map(|(k, l)| (*k, l.reached)),
+                cp.finer.as_ref().map(|(k, f)| (*k, f.reached)),
+            )
+            .into(),
         );
     }
     out
+}
+
+/// The last terminal line of the study when some starts inside Ω_c did not
+/// arrive, from the re-runs (`(re-run, arrived)` of the longer horizon and of
+/// the faster hold): the advice report.md gives. Why not one line for all:
+/// "call `control` faster" is wrong where the faster hold brings none and the
+/// longer horizon brings every one (a low-gain law is slow, not stuck).
+fn study_advice(longer: Option<(usize, usize)>, finer: Option<(usize, usize)>) -> &'static str {
+    let faster_helps = finer.is_some_and(|(k, reached)| reached > k / 2);
+    let all_slow = longer.is_some_and(|(k, reached)| k > 0 && reached == k);
+    if faster_helps {
+        "the certificate is for the continuous-time loop: call `control` faster than T where starts misbehave (report.md, docs/closed-loop.md \"Not claimed\")"
+    } else if all_slow {
+        "the re-run starts are slow, not stuck: the claim gives no rate, and a longer `closed_loop_horizon` shows them arrive (report.md)"
+    } else {
+        "the certificate is for the continuous-time loop; starts that misbehave under the hold at T are a sampled-data effect (report.md, docs/closed-loop.md \"Not claimed\")"
+    }
 }
 
 /// The last component of `p` (the figures sit beside report.md).
@@ -697,6 +717,31 @@ mod tests {
             lines.iter().any(|l| l.contains("were skipped")),
             "{lines:?}"
         );
+    }
+
+    /// The study's last line follows the re-runs: a faster call of `control`
+    /// only where the faster hold brought most of them; "slow" where the
+    /// longer horizon brought every one and the faster hold did not help.
+    #[test]
+    fn the_study_advice_follows_the_re_runs() {
+        let faster = study_advice(Some((200, 10)), Some((200, 150)));
+        assert!(faster.contains("call `control` faster"), "{faster}");
+        let slow = study_advice(Some((200, 200)), Some((200, 0)));
+        assert!(
+            slow.contains("slow, not stuck") && !slow.contains("faster"),
+            "{slow}"
+        );
+        for (longer, finer) in [
+            (Some((200, 120)), Some((200, 0))),
+            (None, None),
+            (Some((0, 0)), None),
+        ] {
+            let other = study_advice(longer, finer);
+            assert!(
+                other.contains("sampled-data effect") && !other.contains("call `control`"),
+                "{other}"
+            );
+        }
     }
 
     /// Under a run's time limit the closed-loop study runs the starts that
