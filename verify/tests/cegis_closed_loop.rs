@@ -123,62 +123,43 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
     assert!(learner.starts.contains(&vec![0.5, 0.5]));
 }
 
-#[test]
-fn the_default_rule_stops_at_the_first_round_without_growth_and_ships_the_largest_roa() {
-    // 0.5 → 0.504 is growth below 1 % of 0.5: stale, the loop stops there
-    let script = [None, Some(0.3), Some(0.5), Some(0.504), Some(0.9)];
+/// The loop under `cfg` with round k certifying `script[k]` of X (`None`:
+/// nothing certified).
+fn run_script(script: &[Option<f64>], cfg: &CegisConfig) -> verify::cegis::ClosedLoopOutcome {
     let mut learner = Scripted {
         at: 0,
         starts: Vec::new(),
     };
+    run_closed_loop(
+        &mut learner,
+        |_| proof(),
+        |m| roa(script[(m.seed - 1) as usize]),
+        cfg,
+        |_| {},
+    )
+    .unwrap()
+}
+
+#[test]
+fn the_default_rule_stops_at_the_first_round_without_growth_and_ships_the_largest_roa() {
     let cfg = CegisConfig {
         max_rounds: 20,
         ..CegisConfig::default()
     };
     assert_eq!((cfg.roa_patience, cfg.roa_min_growth), (ROA_PATIENCE, 0.01));
     assert_eq!(ROA_PATIENCE, 1);
-    let out = run_closed_loop(
-        &mut learner,
-        |_| proof(),
-        |m| roa(script[(m.seed - 1) as usize]),
-        &cfg,
-        |_| {},
-    )
-    .unwrap();
+    // 0.5 → 0.504 is growth below 1 % of 0.5: stale, the loop stops there
+    let out = run_script(&[None, Some(0.3), Some(0.5), Some(0.504), Some(0.9)], &cfg);
     assert_eq!(out.rounds.len(), 4, "stops at the first stale round");
     // ... and ships it: too little growth to go on, but the largest ROA
     assert_eq!(out.best_round, 3);
     assert_eq!(out.model.seed, 4);
     assert!((out.roa.certified_fraction - 0.504).abs() < 1e-12);
     // a stale round below the best is not shipped
-    let script = [Some(0.5), Some(0.498)];
-    let mut learner = Scripted {
-        at: 0,
-        starts: Vec::new(),
-    };
-    let out = run_closed_loop(
-        &mut learner,
-        |_| proof(),
-        |m| roa(script[(m.seed - 1) as usize]),
-        &cfg,
-        |_| {},
-    )
-    .unwrap();
+    let out = run_script(&[Some(0.5), Some(0.498)], &cfg);
     assert_eq!((out.rounds.len(), out.best_round), (2, 0));
     // a growth of more than 1 % counts: 0.5 → 0.506 goes on
-    let script = [Some(0.5), Some(0.506), Some(0.506)];
-    let mut learner = Scripted {
-        at: 0,
-        starts: Vec::new(),
-    };
-    let out = run_closed_loop(
-        &mut learner,
-        |_| proof(),
-        |m| roa(script[(m.seed - 1) as usize]),
-        &cfg,
-        |_| {},
-    )
-    .unwrap();
+    let out = run_script(&[Some(0.5), Some(0.506), Some(0.506)], &cfg);
     assert_eq!(out.rounds.len(), 3);
     assert_eq!(out.best_round, 1);
 }
