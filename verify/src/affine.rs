@@ -56,10 +56,13 @@ fn mid_rad(i: Interval) -> (f64, f64) {
     (m, r)
 }
 
-/// Scratch storage: per slot, `n + 2` numbers `[c, g_0..g_{n-1}, e]` and the slot's interval.
+/// Scratch storage: per slot, `n + 2` numbers `[c, g_0..g_{n-1}, e]`, the
+/// form's radius `Σ|g| + e` (rounded up; computed once per slot, read by every
+/// use of the slot as an operand) and the slot's interval.
 #[derive(Clone, Debug, Default)]
 pub struct AffineScratch {
     aff: Vec<f64>,
+    rad: Vec<f64>,
     iv: Vec<Interval>,
 }
 
@@ -90,10 +93,20 @@ impl AffineTape {
         let w = n + 2;
         s.aff.clear();
         s.aff.resize(self.tape.len() * w, 0.0);
+        s.rad.clear();
         s.iv.clear();
         let mut tmp = vec![0.0; w];
         for (k, ins) in self.tape.instrs().iter().enumerate() {
-            let (iv, _) = forward_node(ins.op, ins.a, ins.b, k, n, b, &mut s.aff, &s.iv, &mut tmp);
+            let (iv, _) = forward_node(
+                ins.op,
+                (ins.a, ins.b),
+                k,
+                n,
+                b,
+                (&mut s.aff, &mut s.rad),
+                &s.iv,
+                &mut tmp,
+            );
             s.iv.push(iv);
         }
         for (o, &sl) in out.iter_mut().zip(self.tape.outputs()) {
@@ -153,18 +166,18 @@ pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64]) -> f64 {
 /// One instruction `k` of the affine pass over the box `b` (shared by
 /// [`AffineTape::eval`] and [`node_forms`], so the lemma writer sees exactly
 /// the prover's arithmetic): writes node k's form into `aff[k·w..(k+1)·w]`
-/// (and `tmp`), falls back to the natural interval when the form is not
-/// finite, and returns the node's interval (natural ∩ form range) and
-/// whether it fell back. `ivs` holds the intervals of nodes `0..k`.
+/// (and `tmp`) and pushes its radius onto `rad`, falls back to the natural
+/// interval when the form is not finite, and returns the node's interval
+/// (natural ∩ form range) and whether it fell back. `ivs` and `rad` hold the
+/// intervals and radii of nodes `0..k`.
 #[allow(clippy::too_many_arguments)]
 fn forward_node(
     op: Op,
-    ia: u32,
-    ib: u32,
+    (ia, ib): (u32, u32),
     k: usize,
     n: usize,
     b: &[Interval],
-    aff: &mut [f64],
+    (aff, rad): (&mut [f64], &mut Vec<f64>),
     ivs: &[Interval],
     tmp: &mut [f64],
 ) -> (Interval, bool) {
@@ -186,14 +199,18 @@ fn forward_node(
         } else {
             &[][..]
         };
-        step(op, n, xa, xb, ia == ib, b, tmp)
+        let ra = rad.get(ia).copied().unwrap_or(f64::NAN);
+        let rb = rad.get(ib).copied().unwrap_or(f64::NAN);
+        step(op, n, (xa, ra), (xb, rb), ia == ib, b, tmp)
     };
     let finite = ok && tmp.iter().all(|v| v.is_finite());
     if !finite {
         interval_mode(nat, tmp);
     }
-    let iv = intersect(nat, range(tmp));
+    let r = radius(tmp);
+    let iv = intersect(nat, range_with(tmp, r));
     aff[k * w..k * w + w].copy_from_slice(tmp);
+    rad.push(r);
     (iv, !finite)
 }
 
@@ -211,7 +228,11 @@ fn intersect(a: Interval, b: Interval) -> Interval {
 
 /// Interval enclosure of an affine form: `c ± (Σ|g| + e)`, outward rounded.
 fn range(x: &[f64]) -> Interval {
-    let r = radius(x);
+    range_with(x, radius(x))
+}
+
+/// [`range`] with the form's [`radius`] `r` already computed.
+fn range_with(x: &[f64], r: f64) -> Interval {
     if !r.is_finite() || !x[0].is_finite() {
         return Interval::ENTIRE;
     }
@@ -249,8 +270,8 @@ fn interval_mode(iv: Interval, out: &mut [f64]) {
 fn step(
     op: Op,
     n: usize,
-    xa: &[f64],
-    xb: &[f64],
+    (xa, ra): (&[f64], f64),
+    (xb, rb): (&[f64], f64),
     same: bool,
     bx: &[Interval],
     out: &mut [f64],
@@ -259,6 +280,8 @@ fn step(
         n,
         xa,
         xb,
+        ra,
+        rb,
         same,
         bx,
         out,
@@ -281,11 +304,14 @@ enum Form {
 
 /// One instruction of the affine pass as a domain: the operands' forms
 /// `xa`, `xb` over `n` noise symbols (`same`: both are one node) are given,
-/// each method writes the result form to `out`.
+/// each method writes the result form to `out`. `ra`, `rb` are the
+/// operands' radii ([`radius`], computed when their nodes were).
 struct AffineStep<'a> {
     n: usize,
     xa: &'a [f64],
     xb: &'a [f64],
+    ra: f64,
+    rb: f64,
     same: bool,
     bx: &'a [Interval],
     out: &'a mut [f64],
@@ -300,6 +326,23 @@ impl<'a> AffineStep<'a> {
             Form::B => self.xb,
             Form::Written | Form::Fallback => &[],
         }
+    }
+
+    /// The radius of the operand form `f` names.
+    #[inline]
+    fn radius_of(&self, f: &Form) -> f64 {
+        match f {
+            Form::A => self.ra,
+            Form::B => self.rb,
+            Form::Written | Form::Fallback => f64::NAN,
+        }
+    }
+
+    /// The range of the operand form `f` names ([`range`] without summing
+    /// its radius again).
+    #[inline]
+    fn range_of(&self, f: &Form) -> Interval {
+        range_with(self.form(f), self.radius_of(f))
     }
 
     #[inline]
@@ -338,10 +381,11 @@ impl<'a> AffineStep<'a> {
         Form::Written
     }
 
-    /// A smooth unary `f` with `f(c)` enclosed by `fc` and `f'` by `d`.
+    /// A smooth unary `f` of the operand `a` with `f(c)` enclosed by `fc` and `f'` by `d`.
     #[inline]
-    fn smooth(&mut self, x: &[f64], fc: Interval, d: Interval) -> Form {
-        Self::done(unary(self.n, x, fc, d, self.out))
+    fn smooth(&mut self, a: &Form, fc: Interval, d: Interval) -> Form {
+        let (x, r) = (self.form(a), self.radius_of(a));
+        Self::done(unary(self.n, (x, r), fc, d, self.out))
     }
 }
 
@@ -371,9 +415,9 @@ impl Domain for AffineStep<'_> {
     fn mul(&mut self, a: &Form, b: &Form) -> Form {
         let (xa, xb) = (self.form(a), self.form(b));
         if self.same {
-            square(self.n, xa, self.out);
+            square(self.n, (xa, self.ra), self.out);
         } else {
-            mul(self.n, xa, xb, self.out);
+            mul(self.n, (xa, self.ra), (xb, self.rb), self.out);
         }
         Form::Written
     }
@@ -382,7 +426,7 @@ impl Domain for AffineStep<'_> {
         // x / y = x · (1/y)
         let (n, xa, xb) = (self.n, self.form(a), self.form(b));
         let mut r = vec![0.0; n + 2];
-        let ry = radius(xb);
+        let ry = self.radius_of(b);
         let y = Interval {
             lo: (xb[0] - ry).next_down(),
             hi: (xb[0] + ry).next_up(),
@@ -392,10 +436,11 @@ impl Domain for AffineStep<'_> {
         }
         let one = Interval::point(1.0);
         let d = -(one / (y * y));
-        if !unary(n, xb, one / Interval::point(xb[0]), d, &mut r) {
+        if !unary(n, (xb, ry), one / Interval::point(xb[0]), d, &mut r) {
             return Form::Fallback;
         }
-        mul(n, xa, &r, self.out);
+        let rr = radius(&r);
+        mul(n, (xa, self.radius_of(a)), (&r, rr), self.out);
         Form::Written
     }
     #[inline]
@@ -407,27 +452,27 @@ impl Domain for AffineStep<'_> {
     fn powi(&mut self, a: &Form, k: i32) -> Form {
         let xa = self.form(a);
         if k == 2 {
-            square(self.n, xa, self.out);
+            square(self.n, (xa, self.radius_of(a)), self.out);
             return Form::Written;
         }
-        let x = range(xa);
+        let x = self.range_of(a);
         let d = Interval::point(k as f64) * x.powi(k - 1);
-        self.smooth(xa, Interval::point(xa[0]).powi(k), d)
+        self.smooth(a, Interval::point(xa[0]).powi(k), d)
     }
     #[inline]
     fn sqrt(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
-        let x = range(xa);
+        let x = self.range_of(a);
         if !(x.lo > 0.0) {
             return Form::Fallback;
         }
         let d = Interval::point(0.5) / x.sqrt();
-        self.smooth(xa, Interval::point(xa[0]).sqrt(), d)
+        self.smooth(a, Interval::point(xa[0]).sqrt(), d)
     }
     #[inline]
     fn abs(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
-        let x = range(xa);
+        let x = self.range_of(a);
         if x.lo > 0.0 {
             self.out.copy_from_slice(xa);
             Form::Written
@@ -440,55 +485,55 @@ impl Domain for AffineStep<'_> {
     #[inline]
     fn tanh(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
-        let t = range(xa).tanh();
+        let t = self.range_of(a).tanh();
         let d = Interval::point(1.0) - t * t;
         let d = Interval {
             lo: d.lo.max(0.0),
             hi: d.hi.min(1.0),
         };
-        self.smooth(xa, Interval::point(xa[0]).tanh(), d)
+        self.smooth(a, Interval::point(xa[0]).tanh(), d)
     }
     #[inline]
     fn sin(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
-        self.smooth(xa, Interval::point(xa[0]).sin(), range(xa).cos())
+        self.smooth(a, Interval::point(xa[0]).sin(), self.range_of(a).cos())
     }
     #[inline]
     fn cos(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
-        self.smooth(xa, Interval::point(xa[0]).cos(), -range(xa).sin())
+        self.smooth(a, Interval::point(xa[0]).cos(), -self.range_of(a).sin())
     }
     #[inline]
     fn exp(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
-        self.smooth(xa, Interval::point(xa[0]).exp(), range(xa).exp())
+        self.smooth(a, Interval::point(xa[0]).exp(), self.range_of(a).exp())
     }
     #[inline]
     fn atan(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
         let one = Interval::point(1.0);
-        let d = one / (one + range(xa).powi(2));
+        let d = one / (one + self.range_of(a).powi(2));
         let d = Interval {
             lo: d.lo.max(0.0),
             hi: d.hi.min(1.0),
         };
-        self.smooth(xa, Interval::point(xa[0]).atan(), d)
+        self.smooth(a, Interval::point(xa[0]).atan(), d)
     }
     #[inline]
     fn log(&mut self, a: &Form) -> Form {
         let xa = self.form(a);
-        let x = range(xa);
+        let x = self.range_of(a);
         if !(x.lo > 0.0) {
             return Form::Fallback;
         }
         let d = Interval::point(1.0) / x;
-        self.smooth(xa, Interval::point(xa[0]).ln(), d)
+        self.smooth(a, Interval::point(xa[0]).ln(), d)
     }
     #[inline]
     fn sign(&mut self, a: &Form) -> Form {
         // a constant form where the argument is on one side of 0, else the
         // interval fallback (the natural enclosure, `[-1, 1]` across 0)
-        let x = range(self.form(a));
+        let x = self.range_of(a);
         if x.lo > 0.0 {
             self.out[0] = 1.0;
             Form::Written
@@ -502,14 +547,13 @@ impl Domain for AffineStep<'_> {
 }
 
 /// `f(x)` from `f(c)` (enclosed by `fc`) and an enclosure `d` of `f'` over `[c − r, c + r]`.
-fn unary(n: usize, x: &[f64], fc: Interval, d: Interval, out: &mut [f64]) -> bool {
+fn unary(n: usize, (x, r): (&[f64], f64), fc: Interval, d: Interval, out: &mut [f64]) -> bool {
     if !fc.is_bounded() || !d.is_bounded() {
         return false;
     }
     let e = n + 1;
     let (c, rc) = mid_rad(fc);
     let (alpha, delta) = mid_rad(d);
-    let r = radius(x);
     out[0] = c;
     let mut err = add_up(rc, mul_up(delta, r));
     err = add_up(err, mul_up(alpha.abs(), x[e]));
@@ -522,7 +566,7 @@ fn unary(n: usize, x: &[f64], fc: Interval, d: Interval, out: &mut [f64]) -> boo
     true
 }
 
-fn mul(n: usize, x: &[f64], y: &[f64], out: &mut [f64]) {
+fn mul(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]) {
     let e = n + 1;
     let (c1, c2) = (x[0], y[0]);
     let c = c1 * c2;
@@ -535,17 +579,15 @@ fn mul(n: usize, x: &[f64], y: &[f64], out: &mut [f64]) {
         err = add_up(err, add_up(add_up(eb(t1), eb(t2)), eb(v)));
         out[j] = v;
     }
-    let (r1, r2) = (radius(x), radius(y));
     err = add_up(err, mul_up(c1.abs(), y[e]));
     err = add_up(err, mul_up(c2.abs(), x[e]));
     err = add_up(err, mul_up(r1, r2));
     out[e] = err;
 }
 
-fn square(n: usize, x: &[f64], out: &mut [f64]) {
+fn square(n: usize, (x, r1): (&[f64], f64), out: &mut [f64]) {
     let e = n + 1;
     let c1 = x[0];
-    let r1 = radius(x);
     // (L + E)² ∈ [0, r1²]: centre h ≥ r1²/2, half-width h
     let h = (mul_up(r1, r1) * 0.5).next_up();
     let cc = c1 * c1;
@@ -585,11 +627,21 @@ pub fn node_forms(g: &Graph, roots: &[Id], b: &[Interval]) -> Vec<NodeForm> {
     let ids = g.reachable(roots);
     let w = n + 2;
     let mut aff = vec![0.0; tape.len() * w];
+    let mut rad = Vec::with_capacity(tape.len());
     let mut ivs: Vec<Interval> = Vec::with_capacity(tape.len());
     let mut out = Vec::with_capacity(tape.len());
     let mut tmp = vec![0.0; w];
     for (k, ins) in tape.tape.instrs().iter().enumerate() {
-        let (iv, fallback) = forward_node(ins.op, ins.a, ins.b, k, n, b, &mut aff, &ivs, &mut tmp);
+        let (iv, fallback) = forward_node(
+            ins.op,
+            (ins.a, ins.b),
+            k,
+            n,
+            b,
+            (&mut aff, &mut rad),
+            &ivs,
+            &mut tmp,
+        );
         ivs.push(iv);
         out.push(NodeForm {
             id: ids[k],
@@ -626,7 +678,16 @@ pub fn step_form(
     out: &mut [f64],
 ) -> bool {
     out.iter_mut().for_each(|v| *v = 0.0);
-    step(op, bx.len(), xa, xb, same, bx, out) && out.iter().all(|v| v.is_finite())
+    let radius_of = |x: &[f64]| if x.len() >= 2 { radius(x) } else { f64::NAN };
+    step(
+        op,
+        bx.len(),
+        (xa, radius_of(xa)),
+        (xb, radius_of(xb)),
+        same,
+        bx,
+        out,
+    ) && out.iter().all(|v| v.is_finite())
 }
 
 /// The pieces of the affine tanh step on an argument form `x`: the argument's
