@@ -20,7 +20,6 @@ pub(super) fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
     serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
 }
 
-/// [`certificate_markdown`] of a certificate already in memory as JSON
 /// The certificate's JSON without its leaf lists (no `leaves` key at the top
 /// or in `closed_loop`): the fields a summary prints
 /// ([`certificate_markdown_of`] never shows an array of objects), built from
@@ -53,6 +52,8 @@ pub struct ReportCertificate<'a> {
     /// leaf that sets the level); `None` when it has none.
     pub closed_loop: Option<&'a verify::closed_loop::ClosedLoopCertificate>,
 }
+
+/// [`certificate_markdown`] of a certificate already in memory as JSON
 /// (`path` is where it was written, named in the summary).
 pub fn certificate_markdown_of(path: &Path, v: &serde_json::Value) -> anyhow::Result<String> {
     let obj = v

@@ -440,7 +440,7 @@ pub fn write_run_artifacts(
                     dt / FINER_HOLD as f64,
                     f.reached,
                     f.left,
-                    if f.reached > k / 2 {
+                    if faster_hold_helps(*k, f.reached) {
                         " The certificate is for the continuous-time loop; at T this controller does not realise it from these starts. Call `control` faster than T, or lower ū (a smaller gain) to shrink the hold's effect."
                     } else {
                         ""
@@ -461,7 +461,7 @@ pub fn write_run_artifacts(
                     horizon * LONGER_HORIZON as f64,
                     l.reached,
                     l.left,
-                    if l.reached < *k {
+                    if !all_slow(*k, l.reached) {
                         " The others are not slow but stuck: under the hold at T they stay between Ω_(c_r) and the edge of Ω_c, which the continuous-time loop of the claim cannot do (W decreases there at a proved rate). That is the sampled-data loop's doing (a high gain of the law against T); the sampled-data check above shows what a faster call of `control` gives."
                     } else {
                         ""
@@ -514,7 +514,7 @@ fn study_lines(cp: &ClosedLoopPart) -> Vec<String> {
             "{} of the first {k} that had not arrived get there in {}× the horizon{}",
             l.reached,
             LONGER_HORIZON,
-            if l.reached < *k {
+            if !all_slow(*k, l.reached) {
                 "; the others are stuck under the hold, not slow"
             } else {
                 ""
@@ -550,15 +550,25 @@ fn study_lines(cp: &ClosedLoopPart) -> Vec<String> {
 /// "call `control` faster" is wrong where the faster hold brings none and the
 /// longer horizon brings every one (a low-gain law is slow, not stuck).
 fn study_advice(longer: Option<(usize, usize)>, finer: Option<(usize, usize)>) -> &'static str {
-    let faster_helps = finer.is_some_and(|(k, reached)| reached > k / 2);
-    let all_slow = longer.is_some_and(|(k, reached)| k > 0 && reached == k);
-    if faster_helps {
+    if finer.is_some_and(|(k, reached)| faster_hold_helps(k, reached)) {
         "the certificate is for the continuous-time loop: call `control` faster than T where starts misbehave (report.md, docs/closed-loop.md \"Not claimed\")"
-    } else if all_slow {
+    } else if longer.is_some_and(|(k, reached)| k > 0 && all_slow(k, reached)) {
         "the re-run starts are slow, not stuck: the claim gives no rate, and a longer `closed_loop_horizon` shows them arrive (report.md)"
     } else {
         "the certificate is for the continuous-time loop; starts that misbehave under the hold at T are a sampled-data effect (report.md, docs/closed-loop.md \"Not claimed\")"
     }
+}
+
+/// The faster-hold re-run brought more than half of its `k` starts: the
+/// hold at T is what kept them (report.md's advice and the summary's).
+fn faster_hold_helps(k: usize, reached: usize) -> bool {
+    reached > k / 2
+}
+
+/// The longer-horizon re-run brought every one of its `k` starts: they were
+/// slow, not stuck (report.md and the summary).
+fn all_slow(k: usize, reached: usize) -> bool {
+    reached >= k
 }
 
 /// The last component of `p` (the figures sit beside report.md).
