@@ -3,7 +3,12 @@
 //! centre (`ClosedLoopConditions::norm_upper_along_centre`): every upper
 //! bound is at least the largest f64 value of the root at dense samples of
 //! the box, and the directional bound is tighter than the root's own affine
-//! form on many boxes (so it is used, not just sound).
+//! form on many boxes (so it is used, not just sound). The same for the
+//! default bound, the least over multipliers `‖t‖ ≤ ū`
+//! (`norm_upper_best_multiplier`), which must also be at most the centre
+//! direction's bound and `a`'s own upper bound, and lower than the centre
+//! direction's on some boxes; with one input it must be the least over a
+//! dense grid of multipliers.
 //!
 //! Fixtures: `verify/benches/fixtures/hcw` (4 states, 2 inputs, so
 //! `‖b‖ = sqrt(b₁² + b₂²)`) and `verify/benches/fixtures/pendulum` (2 states,
@@ -14,9 +19,9 @@ use std::path::PathBuf;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use symbolic::plant::{ControlLaw, CL_LIFT_NORM};
+use symbolic::plant::{ControlLaw, CL_LIFT_A, CL_LIFT_NORM, CL_NUM};
 use symbolic::Interval;
-use verify::affine::{form_range, AffineScratch};
+use verify::affine::{combination_upper, form_range, AffineScratch};
 use verify::closed_loop::ClosedLoopConditions;
 
 fn conditions(fixture: &str, law: ControlLaw) -> (ClosedLoopConditions, Vec<f64>, Vec<f64>) {
@@ -32,13 +37,14 @@ fn conditions(fixture: &str, law: ControlLaw) -> (ClosedLoopConditions, Vec<f64>
 }
 
 /// Over `boxes` random boxes of X (side 2⁻ᵏ of X's, k = 2 … 7), returns how
-/// many had a finite directional bound and how many of those were tighter
-/// than the root's own affine range; panics on any unsound bound.
-fn check(fixture: &str, law: ControlLaw, boxes: usize, seed: u64) -> (usize, usize) {
+/// many had a finite directional bound, how many of those were tighter
+/// than the root's own affine range, and on how many the best multiplier's
+/// bound was below the centre direction's; panics on any unsound bound.
+fn check(fixture: &str, law: ControlLaw, boxes: usize, seed: u64) -> (usize, usize, usize) {
     let (cond, lo, hi) = conditions(fixture, law);
     let n = lo.len();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (mut finite, mut tighter) = (0, 0);
+    let (mut finite, mut tighter, mut below_centre) = (0, 0, 0);
     let mut s = AffineScratch::default();
     for _ in 0..boxes {
         let k = rng.random_range(2..8);
@@ -51,7 +57,9 @@ fn check(fixture: &str, law: ControlLaw, boxes: usize, seed: u64) -> (usize, usi
             .collect();
         let enc = cond.enclose_with(&b, &mut s);
         let along = cond.norm_upper_along_centre(&s);
+        let best = cond.norm_upper_best_multiplier(&s);
         let own = form_range(cond.affine_tape.root_form(&s, CL_LIFT_NORM)).hi;
+        let own_a = form_range(cond.affine_tape.root_form(&s, CL_LIFT_A)).hi;
         // the largest value of a − ū‖b‖ at 400 points of the box (corners
         // of a grid and uniform points), f64
         let mut max = f64::NEG_INFINITY;
@@ -87,13 +95,32 @@ fn check(fixture: &str, law: ControlLaw, boxes: usize, seed: u64) -> (usize, usi
                 tighter += 1;
             }
         }
+        if best.is_finite() {
+            assert!(
+                best >= max - slack,
+                "{fixture}: best-multiplier bound {best} below the sampled max {max} on {b:?}"
+            );
+            // (`t = 0` adds the rounding of `a_k − 0·b_k` to a's own range)
+            let ulps = 1e-12 * (1.0 + best.abs());
+            assert!(
+                (along.is_nan() || best <= along) && best <= own_a + ulps,
+                "{fixture}: best-multiplier bound {best} above the centre direction's {along} or a's {own_a}"
+            );
+            if best < along {
+                below_centre += 1;
+            }
+        }
     }
-    (finite, tighter)
+    (finite, tighter, below_centre)
 }
 
 #[test]
 fn two_input_decrease_bound_is_sound_and_used() {
-    let (finite, tighter) = check("hcw", ControlLaw::PlantLinSontag, 300, 13);
+    let (finite, tighter, below_centre) = check("hcw", ControlLaw::PlantLinSontag, 300, 13);
+    assert!(
+        below_centre > 100,
+        "best multiplier below the centre direction's bound on only {below_centre} boxes"
+    );
     assert!(
         finite > 250,
         "finite directional bounds on {finite} of 300 boxes"
@@ -106,7 +133,11 @@ fn two_input_decrease_bound_is_sound_and_used() {
 
 #[test]
 fn one_input_decrease_bound_is_sound_and_used() {
-    let (finite, tighter) = check("pendulum", ControlLaw::PlantLinSontag, 300, 14);
+    let (finite, tighter, below_centre) = check("pendulum", ControlLaw::PlantLinSontag, 300, 14);
+    assert!(
+        below_centre > 50,
+        "best multiplier below the centre direction's bound on only {below_centre} boxes"
+    );
     assert!(
         finite > 250,
         "finite directional bounds on {finite} of 300 boxes"
@@ -119,7 +150,11 @@ fn one_input_decrease_bound_is_sound_and_used() {
 
 #[test]
 fn lifted_law_decrease_bound_is_sound() {
-    let (finite, tighter) = check("hcw", ControlLaw::LinSontag, 200, 15);
+    let (finite, tighter, below_centre) = check("hcw", ControlLaw::LinSontag, 200, 15);
+    assert!(
+        below_centre > 50,
+        "best multiplier below the centre direction's bound on only {below_centre} boxes"
+    );
     assert!(
         finite > 150,
         "finite directional bounds on {finite} of 200 boxes"
@@ -127,5 +162,52 @@ fn lifted_law_decrease_bound_is_sound() {
     assert!(
         tighter > 0,
         "tighter than the root's own form on {tighter} of {finite} boxes"
+    );
+}
+
+/// With one input the bound is convex and piecewise linear in the scalar
+/// multiplier, so the line search over its kinks must find the least value
+/// over a dense grid of multipliers in `[−ū, ū]` (up to rounding), on boxes
+/// of every size, including ones that straddle `b = 0`.
+#[test]
+fn one_input_best_multiplier_is_the_least_over_a_grid() {
+    let (cond, lo, hi) = conditions("pendulum", ControlLaw::PlantLinSontag);
+    let u_bar = cond.ir.u_bar;
+    let mut rng = ChaCha8Rng::seed_from_u64(16);
+    let mut s = AffineScratch::default();
+    let mut below_both_ends = 0;
+    for _ in 0..200 {
+        let k = rng.random_range(2..9);
+        let b: Vec<Interval> = (0..lo.len())
+            .map(|i| {
+                let w = (hi[i] - lo[i]) / f64::from(1u32 << k);
+                let a = rng.random_range(lo[i]..hi[i] - w);
+                Interval { lo: a, hi: a + w }
+            })
+            .collect();
+        cond.enclose_with(&b, &mut s);
+        let best = cond.norm_upper_best_multiplier(&s);
+        let a = cond.affine_tape.root_form(&s, CL_LIFT_A);
+        let bj = cond.affine_tape.root_form(&s, CL_NUM);
+        let reach = u_bar * (1.0 - 1e-12);
+        let grid: Vec<f64> = (0..=4000)
+            .map(|i| {
+                let t = -reach + 2.0 * reach * f64::from(i) / 4000.0;
+                combination_upper(a, &[bj], &[t])
+            })
+            .collect();
+        let least = grid.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!(
+            best <= least + 1e-12 * (1.0 + least.abs()),
+            "line search {best} above the grid's least {least} on {b:?}"
+        );
+        if best < grid[0].min(grid[4000]) - 1e-9 * (1.0 + best.abs()) {
+            below_both_ends += 1;
+        }
+    }
+    // the multipliers inside (−ū, ū) are used: 75 of 200 boxes when written
+    assert!(
+        below_both_ends > 20,
+        "below both ends of the grid on only {below_both_ends} boxes"
     );
 }

@@ -448,7 +448,7 @@ fn external_check(
 }
 
 fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
-    use verify::closed_loop::{certify_roa, ClLeafStatus, RoaConfig, SearchOrder};
+    use verify::closed_loop::{certify_roa, ClLeafStatus, NormBound, RoaConfig, SearchOrder};
     use verify::prover::SplitRule;
     let t0 = Instant::now();
     let c = Conditions::build(model, !args.no_simplify);
@@ -533,10 +533,19 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
             args.threads
         );
         // the last row is the default search; the others are the baselines
-        // it was measured against (docs/closed-loop.md, "The search"), the
-        // one before it the same search without the decrease bound along b
-        let mut plain = cond.clone();
-        plain.directional_bound = false;
+        // it was measured against (docs/closed-loop.md, "The search"): the
+        // rows before the last two use the affine pass's plain steps
+        // (before session 19), the two of those last the same search without
+        // the decrease bound along b and with it along b's centre direction
+        // only (session 17); then the centre direction with the refined
+        // steps (chord linearisation, diagonal products), then the default
+        // (best multiplier, refined steps)
+        let mut plain = cond.clone().with_refined_steps(false);
+        plain.norm_bound = NormBound::Own;
+        let mut centre = plain.clone();
+        centre.norm_bound = NormBound::AlongCentre;
+        let mut centre_refined = cond.clone();
+        centre_refined.norm_bound = NormBound::AlongCentre;
         let searches = [
             (
                 "level-by-level, widest",
@@ -578,6 +587,20 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
                 SearchOrder::LowestW,
                 SplitRule::Scaled,
                 true,
+                &centre,
+            ),
+            (
+                "lowest-W, scaled, W<c_r, direction, refined",
+                SearchOrder::LowestW,
+                SplitRule::Scaled,
+                true,
+                &centre_refined,
+            ),
+            (
+                "lowest-W, scaled, W<c_r, best multiplier, refined",
+                SearchOrder::LowestW,
+                SplitRule::Scaled,
+                true,
                 &cond,
             ),
         ];
@@ -594,7 +617,7 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
             let count =
                 |f: fn(&ClLeafStatus) -> bool| r.leaves.iter().filter(|l| f(&l.status)).count();
             println!(
-                "  {name:<38} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s  c {}  certified ROA {:.2} %",
+                "  {name:<50} verdict {:<15} {:>9} boxes {:>9} leaves {:>8.3} s  c {}  certified ROA {:.2} %",
                 r.verdict.name(),
                 r.boxes,
                 r.leaves.len(),
@@ -603,7 +626,7 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
                 100.0 * r.certified_fraction
             );
             println!(
-                "  {:<38} leaves: {} proved, {} in the ball, {} below c_r, {} bounding; c_r {:.4e}; limited by {}",
+                "  {:<50} leaves: {} proved, {} in the ball, {} below c_r, {} bounding; c_r {:.4e}; limited by {}",
                 "",
                 count(|s| matches!(s, ClLeafStatus::Proved(_))),
                 count(|s| matches!(s, ClLeafStatus::Excluded)),

@@ -18,7 +18,11 @@
 //! centre `c` by the mean-value theorem: `f(x) = f(c) + α(x − c) + (f'(ξ) − α)(x − c)`
 //! with `α` the midpoint of an interval enclosure D of `f'` over
 //! `[c − r, c + r]` and `|f'(ξ) − α| ≤ rad(D)`; `f(c)` is enclosed by
-//! interval evaluation at the point. Where `f'` is unbounded on that range
+//! interval evaluation at the point. With refined steps ([`AffineTape::refined`])
+//! `tanh`, `sin`, `cos`, `exp` and `atan` may instead be written
+//! `f(x) = α x + g(x)` with the chord's slope `α` and `g = f − α·id` enclosed
+//! piecewise over the range ([`chord_unary`]), whichever error term is smaller,
+//! and products keep the midpoint of their diagonal terms (`ε_i² ∈ [0, 1]`). Where `f'` is unbounded on that range
 //! (division or sqrt near 0, `|x|` across 0) the node falls back to its
 //! interval enclosure `mid ± rad`; `sign` is the constant ±1 on one side of
 //! 0 and falls back to its interval (`[-1, 1]`) across it. Each node's interval is also intersected
@@ -32,6 +36,7 @@ use symbolic::{Graph, Id, Interval, Op, Tape};
 pub struct AffineTape {
     tape: Tape,
     n: usize,
+    refined: bool,
 }
 
 #[inline]
@@ -74,7 +79,23 @@ impl AffineTape {
 
     /// The affine evaluator of a compiled tape (variables `0..n` are the state).
     pub fn from_tape(tape: Tape, n: usize) -> Self {
-        AffineTape { tape, n }
+        AffineTape {
+            tape,
+            n,
+            refined: false,
+        }
+    }
+
+    /// The same evaluator with refined steps: the chord linearisation of
+    /// the smooth unary operations (`tanh`, `sin`, `cos`, `exp`, `atan`; see
+    /// [`chord_unary`]), whose error terms are several times smaller than
+    /// the mean-value ones on wide arguments, and products that keep their
+    /// diagonal terms apart ([`mul_diagonal`]). Off by default because the
+    /// per-box lemma writer states the plain steps; the closed-loop
+    /// conditions, which only the in-tool checker re-proves, use it.
+    pub fn refined(mut self) -> Self {
+        self.refined = true;
+        self
     }
 
     /// Number of instructions.
@@ -100,8 +121,7 @@ impl AffineTape {
             let (iv, _) = forward_node(
                 ins.op,
                 (ins.a, ins.b),
-                k,
-                n,
+                (k, n, self.refined),
                 b,
                 (&mut s.aff, &mut s.rad),
                 &s.iv,
@@ -163,6 +183,99 @@ pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64]) -> f64 {
     }
 }
 
+/// The least upper bound [`combination_upper`] gives, over the box the forms
+/// were computed on, of `a − Σ_j t_j b_j` for multipliers `t` with
+/// `‖t‖₂ ≤ t_max` (the caller's `ū`, so the result bounds `a − ū‖b‖₂` by
+/// Cauchy–Schwarz), found by exact line searches.
+///
+/// Why: the bound along b's direction at the box's centre (`t = ū b(c)/‖b(c)‖`)
+/// is poor where b is small or turns across the box, which is next to the
+/// set `b = 0`, i.e. near the origin where the margins are second order;
+/// there a shorter multiplier can cancel the first-order slopes of `a`
+/// against those of `b`, which neither `a < 0` (`t = 0`) nor the centre
+/// direction does. The bound is convex and piecewise linear in `t`: along a
+/// line it is least at a kink (where one slope `a_k − t·b_k` or one `t_j`
+/// changes sign) or at an end, so a line search evaluates those points. One
+/// input: one line, the exact least bound. More inputs: the line along b's
+/// centre direction, then two sweeps of one line per coordinate; every
+/// point tried is a sound bound, so the search need not find the optimum.
+/// Points whose computed norm exceeds `t_max·(1 − 10⁻¹³)` are skipped (f64
+/// norms are within 10⁻¹⁵ of the real one). NaN when no point gave a finite
+/// bound.
+pub fn best_multiplier_upper(a: &[f64], b: &[&[f64]], t_max: f64) -> f64 {
+    let m = b.len();
+    let reach = t_max * (1.0 - 1e-12);
+    let cap = t_max * (1.0 - 1e-13);
+    let mut best = (f64::NAN, vec![0.0; m]);
+    let mut t = vec![0.0; m];
+    let mut v = vec![0.0; m];
+    let centre_norm = b.iter().map(|f| f[0] * f[0]).sum::<f64>().sqrt();
+    if m > 1 && centre_norm > 0.0 && centre_norm.is_finite() {
+        for (vj, f) in v.iter_mut().zip(b) {
+            *vj = f[0] / centre_norm;
+        }
+        line_search(a, b, (&t, &v), (-reach, reach), cap, &mut best);
+        t.clone_from(&best.1);
+    }
+    let sweeps = if m == 1 { 1 } else { 2 };
+    for _ in 0..sweeps {
+        for j in 0..m {
+            let rest: f64 = (0..m).filter(|&i| i != j).map(|i| t[i] * t[i]).sum();
+            let half = (reach * reach - rest).max(0.0).sqrt();
+            v.fill(0.0);
+            v[j] = 1.0;
+            line_search(a, b, (&t, &v), (-half - t[j], half - t[j]), cap, &mut best);
+            if best.0.is_finite() {
+                t.clone_from(&best.1);
+            }
+        }
+    }
+    best.0
+}
+
+/// The least [`combination_upper`] of `a − (t0 + s·v)·b` over the kinks and
+/// the ends of `s ∈ [lo, hi]`, folded into `best` (bound, multipliers).
+fn line_search(
+    a: &[f64],
+    b: &[&[f64]],
+    (t0, v): (&[f64], &[f64]),
+    (lo, hi): (f64, f64),
+    cap: f64,
+    best: &mut (f64, Vec<f64>),
+) {
+    let e = a.len() - 1;
+    let mut kinks = vec![lo, hi];
+    for k in 1..e {
+        let along: f64 = b.iter().zip(v).map(|(f, vj)| vj * f[k]).sum();
+        let rest: f64 = a[k] - b.iter().zip(t0).map(|(f, tj)| tj * f[k]).sum::<f64>();
+        if along != 0.0 {
+            kinks.push(rest / along);
+        }
+    }
+    for (tj, vj) in t0.iter().zip(v) {
+        if *vj != 0.0 {
+            kinks.push(-tj / vj);
+        }
+    }
+    let mut t = vec![0.0; v.len()];
+    for s in kinks {
+        if !(s >= lo && s <= hi) {
+            continue;
+        }
+        for ((ti, t0i), vi) in t.iter_mut().zip(t0).zip(v) {
+            *ti = t0i + s * vi;
+        }
+        if t.iter().map(|x| x * x).sum::<f64>().sqrt() > cap {
+            continue;
+        }
+        let u = combination_upper(a, b, &t);
+        if u < best.0 || (best.0.is_nan() && u.is_finite()) {
+            best.0 = u;
+            best.1.clone_from(&t);
+        }
+    }
+}
+
 /// One instruction `k` of the affine pass over the box `b` (shared by
 /// [`AffineTape::eval`] and [`node_forms`], so the lemma writer sees exactly
 /// the prover's arithmetic): writes node k's form into `aff[k·w..(k+1)·w]`
@@ -174,8 +287,7 @@ pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64]) -> f64 {
 fn forward_node(
     op: Op,
     (ia, ib): (u32, u32),
-    k: usize,
-    n: usize,
+    (k, n, refined): (usize, usize, bool),
     b: &[Interval],
     (aff, rad): (&mut [f64], &mut Vec<f64>),
     ivs: &[Interval],
@@ -201,7 +313,7 @@ fn forward_node(
         };
         let ra = rad.get(ia).copied().unwrap_or(f64::NAN);
         let rb = rad.get(ib).copied().unwrap_or(f64::NAN);
-        step(op, n, (xa, ra), (xb, rb), ia == ib, b, tmp)
+        step(op, (n, refined), (xa, ra), (xb, rb), ia == ib, b, tmp)
     };
     let finite = ok && tmp.iter().all(|v| v.is_finite());
     if !finite {
@@ -269,7 +381,7 @@ fn interval_mode(iv: Interval, out: &mut [f64]) {
 #[inline]
 fn step(
     op: Op,
-    n: usize,
+    (n, refined): (usize, bool),
     (xa, ra): (&[f64], f64),
     (xb, rb): (&[f64], f64),
     same: bool,
@@ -278,6 +390,7 @@ fn step(
 ) -> bool {
     let mut dom = AffineStep {
         n,
+        refined,
         xa,
         xb,
         ra,
@@ -308,6 +421,7 @@ enum Form {
 /// operands' radii ([`radius`], computed when their nodes were).
 struct AffineStep<'a> {
     n: usize,
+    refined: bool,
     xa: &'a [f64],
     xb: &'a [f64],
     ra: f64,
@@ -387,6 +501,38 @@ impl<'a> AffineStep<'a> {
         let (x, r) = (self.form(a), self.radius_of(a));
         Self::done(unary(self.n, (x, r), fc, d, self.out))
     }
+
+    /// [`AffineStep::smooth`] for an `f` given by its interval extension
+    /// `f` (and whether it is increasing) and that of its derivative `fp`: with refined steps the lesser of the
+    /// mean-value and the chord linearisation ([`chord_unary`]), else the
+    /// mean-value one.
+    #[inline]
+    fn smooth_by(
+        &mut self,
+        a: &Form,
+        (f, increasing): (impl Fn(Interval) -> Interval, bool),
+        fp: impl Fn(Interval) -> Interval,
+    ) -> Form {
+        let (x, r) = (self.form(a), self.radius_of(a));
+        let range = self.range_of(a);
+        let fc = f(Interval::point(x[0]));
+        let d = fp(range);
+        if !self.refined {
+            return Self::done(unary(self.n, (x, r), fc, d, self.out));
+        }
+        Self::done(chord_unary(
+            self.n,
+            (x, r),
+            range,
+            (fc, d),
+            SmoothOp {
+                f: &f,
+                fp: &fp,
+                increasing,
+            },
+            self.out,
+        ))
+    }
 }
 
 impl Domain for AffineStep<'_> {
@@ -416,6 +562,8 @@ impl Domain for AffineStep<'_> {
         let (xa, xb) = (self.form(a), self.form(b));
         if self.same {
             square(self.n, (xa, self.ra), self.out);
+        } else if self.refined {
+            mul_diagonal(self.n, (xa, self.ra), (xb, self.rb), self.out);
         } else {
             mul(self.n, (xa, self.ra), (xb, self.rb), self.out);
         }
@@ -484,40 +632,37 @@ impl Domain for AffineStep<'_> {
     }
     #[inline]
     fn tanh(&mut self, a: &Form) -> Form {
-        let xa = self.form(a);
-        let t = self.range_of(a).tanh();
-        let d = Interval::point(1.0) - t * t;
-        let d = Interval {
-            lo: d.lo.max(0.0),
-            hi: d.hi.min(1.0),
-        };
-        self.smooth(a, Interval::point(xa[0]).tanh(), d)
+        self.smooth_by(a, (Interval::tanh, true), |x| {
+            let t = x.tanh();
+            let d = Interval::point(1.0) - t * t;
+            Interval {
+                lo: d.lo.max(0.0),
+                hi: d.hi.min(1.0),
+            }
+        })
     }
     #[inline]
     fn sin(&mut self, a: &Form) -> Form {
-        let xa = self.form(a);
-        self.smooth(a, Interval::point(xa[0]).sin(), self.range_of(a).cos())
+        self.smooth_by(a, (Interval::sin, false), Interval::cos)
     }
     #[inline]
     fn cos(&mut self, a: &Form) -> Form {
-        let xa = self.form(a);
-        self.smooth(a, Interval::point(xa[0]).cos(), -self.range_of(a).sin())
+        self.smooth_by(a, (Interval::cos, false), |x| -x.sin())
     }
     #[inline]
     fn exp(&mut self, a: &Form) -> Form {
-        let xa = self.form(a);
-        self.smooth(a, Interval::point(xa[0]).exp(), self.range_of(a).exp())
+        self.smooth_by(a, (Interval::exp, true), Interval::exp)
     }
     #[inline]
     fn atan(&mut self, a: &Form) -> Form {
-        let xa = self.form(a);
-        let one = Interval::point(1.0);
-        let d = one / (one + self.range_of(a).powi(2));
-        let d = Interval {
-            lo: d.lo.max(0.0),
-            hi: d.hi.min(1.0),
-        };
-        self.smooth(a, Interval::point(xa[0]).atan(), d)
+        self.smooth_by(a, (Interval::atan, true), |x| {
+            let one = Interval::point(1.0);
+            let d = one / (one + x.powi(2));
+            Interval {
+                lo: d.lo.max(0.0),
+                hi: d.hi.min(1.0),
+            }
+        })
     }
     #[inline]
     fn log(&mut self, a: &Form) -> Form {
@@ -566,6 +711,113 @@ fn unary(n: usize, (x, r): (&[f64], f64), fc: Interval, d: Interval, out: &mut [
     true
 }
 
+/// A smooth unary operation for [`chord_unary`]: interval extensions of `f`
+/// and of its derivative, and whether `f` is increasing.
+struct SmoothOp<'f> {
+    f: &'f dyn Fn(Interval) -> Interval,
+    fp: &'f dyn Fn(Interval) -> Interval,
+    increasing: bool,
+}
+
+/// Pieces of the argument's range on which [`chord_unary`] encloses the residual.
+const CHORD_PIECES: usize = 4;
+
+/// The chord linearisation of a smooth unary `f` (interval extension `f`,
+/// derivative's `fp`) of the form `x` (radius `r`, range `range`): `f(x) =
+/// α·x + g(x)` with `α` the slope of the chord over the range and `g = f −
+/// α·id` enclosed over the range by the hull, over [`CHORD_PIECES`] equal
+/// pieces, of the natural enclosure ∩ the mean-value form at the piece's
+/// midpoint. Every `α` is sound (the enclosure of `g` is), the chord's is
+/// the least-error slope of a convex or concave `f`. The mean-value step
+/// (`fc`, `d`: [`unary`]) is computed too, and the form with the smaller
+/// error term is kept, so the result is never worse than [`unary`]'s.
+/// `increasing`: `f` is increasing, so its range on a piece is spanned by
+/// its values at the ends (computed once per boundary).
+fn chord_unary(
+    n: usize,
+    (x, r): (&[f64], f64),
+    range: Interval,
+    (fc, d): (Interval, Interval),
+    op: SmoothOp<'_>,
+    out: &mut [f64],
+) -> bool {
+    let SmoothOp { f, fp, increasing } = op;
+    let mv = unary(n, (x, r), fc, d, out);
+    let e = n + 1;
+    if !range.is_bounded() || !(range.hi > range.lo) {
+        return mv;
+    }
+    let (l, u) = (range.lo, range.hi);
+    let (fl, fu) = (f(Interval::point(l)), f(Interval::point(u)));
+    let alpha = (fu.mid() - fl.mid()) / (u - l);
+    if !alpha.is_finite() {
+        return mv;
+    }
+    let ai = Interval::point(alpha);
+    let mut g = Interval {
+        lo: f64::INFINITY,
+        hi: f64::NEG_INFINITY,
+    };
+    let (mut lo, mut f_lo) = (l, fl);
+    for i in 1..=CHORD_PIECES {
+        let (hi, f_hi) = if i == CHORD_PIECES {
+            (u, fu)
+        } else {
+            let hi = l + (u - l) * (i as f64 / CHORD_PIECES as f64);
+            (hi, f(Interval::point(hi)))
+        };
+        let piece = Interval { lo, hi };
+        let m = 0.5 * (lo + hi);
+        let mp = Interval::point(m);
+        let at_m = f(mp) - ai * mp;
+        let slope = fp(piece) - ai;
+        let mean_value = at_m + slope * (piece - mp);
+        // an increasing f (tanh, exp, atan) ranges over its end values on
+        // the piece; sin and cos are evaluated on it
+        let f_piece = if increasing {
+            Interval {
+                lo: f_lo.lo,
+                hi: f_hi.hi,
+            }
+        } else {
+            f(piece)
+        };
+        let natural = f_piece - ai * piece;
+        let gi = Interval {
+            lo: mean_value.lo.max(natural.lo),
+            hi: mean_value.hi.min(natural.hi),
+        };
+        if !(gi.lo <= gi.hi) {
+            return mv;
+        }
+        g = Interval {
+            lo: g.lo.min(gi.lo),
+            hi: g.hi.max(gi.hi),
+        };
+        (lo, f_lo) = (hi, f_hi);
+    }
+    if !g.is_bounded() {
+        return mv;
+    }
+    let (gc, gr) = mid_rad(g);
+    let mut err = add_up(gr, mul_up(alpha.abs(), x[e]));
+    let c = alpha * x[0];
+    let c0 = c + gc;
+    err = add_up(err, add_up(eb(c), eb(c0)));
+    for &xj in &x[1..=n] {
+        err = add_up(err, eb(alpha * xj));
+    }
+    if mv && !(err < out[e]) {
+        return true;
+    }
+    out[0] = c0;
+    for j in 1..=n {
+        out[j] = alpha * x[j];
+    }
+    out[e] = err;
+    true
+}
+
 fn mul(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]) {
     let e = n + 1;
     let (c1, c2) = (x[0], y[0]);
@@ -582,6 +834,44 @@ fn mul(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]
     err = add_up(err, mul_up(c1.abs(), y[e]));
     err = add_up(err, mul_up(c2.abs(), x[e]));
     err = add_up(err, mul_up(r1, r2));
+    out[e] = err;
+}
+
+/// [`mul`] with the product's diagonal terms kept apart: of `L₁L₂ = Σ_i g_i
+/// h_i ε_i² + Σ_{i≠j} g_i h_j ε_i ε_j`, the diagonal lies in `[Σ min(0, g_i
+/// h_i), Σ max(0, g_i h_i)]` because `ε_i² ∈ [0, 1]`, so its midpoint `½Σ g_i
+/// h_i` moves into the centre and the error term is `r₁r₂ − ½Σ|g_i h_i|`
+/// instead of `r₁r₂` (the off-diagonal and error products are bounded as in
+/// [`mul`]). The sum of `|g_i h_i|` is taken rounded down, the shift's
+/// rounding is added to the error.
+fn mul_diagonal(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]) {
+    let e = n + 1;
+    let (mut diag, mut diag_abs, mut diag_err) = (0.0f64, 0.0f64, 0.0f64);
+    for j in 1..=n {
+        let p = x[j] * y[j];
+        diag += p;
+        diag_abs += p.abs();
+        diag_err = add_up(diag_err, add_up(eb(p), eb(diag)));
+    }
+    // a lower bound of Σ|g_i h_i| (n rounded products and sums, each within
+    // 1.2e-16 relative)
+    let diag_abs_lo = (diag_abs * (1.0 - 2.4e-16 * (n as f64 + 1.0))).max(0.0);
+    let shift = 0.5 * diag;
+    let c = x[0] * y[0];
+    let c_all = c + shift;
+    let mut err = add_up(add_up(eb(c), eb(c_all)), diag_err);
+    out[0] = c_all;
+    for j in 1..=n {
+        let t1 = x[0] * y[j];
+        let t2 = y[0] * x[j];
+        let v = t1 + t2;
+        err = add_up(err, add_up(add_up(eb(t1), eb(t2)), eb(v)));
+        out[j] = v;
+    }
+    err = add_up(err, mul_up(x[0].abs(), y[e]));
+    err = add_up(err, mul_up(y[0].abs(), x[e]));
+    let quadratic = (mul_up(r1, r2) - 0.5 * diag_abs_lo).next_up().max(0.0);
+    err = add_up(err, quadratic);
     out[e] = err;
 }
 
@@ -635,8 +925,7 @@ pub fn node_forms(g: &Graph, roots: &[Id], b: &[Interval]) -> Vec<NodeForm> {
         let (iv, fallback) = forward_node(
             ins.op,
             (ins.a, ins.b),
-            k,
-            n,
+            (k, n, false),
             b,
             (&mut aff, &mut rad),
             &ivs,
@@ -681,7 +970,7 @@ pub fn step_form(
     let radius_of = |x: &[f64]| if x.len() >= 2 { radius(x) } else { f64::NAN };
     step(
         op,
-        bx.len(),
+        (bx.len(), false),
         (xa, radius_of(xa)),
         (xb, radius_of(xb)),
         same,

@@ -63,15 +63,28 @@ fn random_dag(rng: &mut ChaCha8Rng, size: usize) -> (Graph, Id) {
 
 #[test]
 fn affine_enclosures_contain_sampled_values() {
-    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    sampled_values_inside(false, 99, 0.0);
+}
+
+/// The same with the refined steps (chord linearisation of the smooth unary
+/// operations, diagonal products: the closed-loop conditions' evaluator), on
+/// boxes up to 3× wider, where the chord is chosen over the mean-value step.
+#[test]
+fn refined_enclosures_contain_sampled_values() {
+    sampled_values_inside(true, 98, 0.5);
+}
+
+fn sampled_values_inside(refined: bool, seed: u64, max_log_width: f64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut checked = 0usize;
     for _ in 0..300 {
         let size = rng.random_range(3..25);
         let (g, root) = random_dag(&mut rng, size);
         let tape = AffineTape::new(&g, &[root], 2);
+        let tape = if refined { tape.refined() } else { tape };
         for _ in 0..4 {
             let c = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
-            let w = 10f64.powf(rng.random_range(-4.0..0.0));
+            let w = 10f64.powf(rng.random_range(-4.0..max_log_width));
             let b = [
                 Interval::new(c[0] - w, c[0] + w),
                 Interval::new(c[1] - w * 0.7, c[1] + w * 0.3),
@@ -102,6 +115,121 @@ fn affine_enclosures_contain_sampled_values() {
         }
     }
     assert!(checked > 40_000);
+}
+
+/// The chord step is never looser than the mean-value one on a smooth unary
+/// operation of an affine argument (it keeps the smaller error term), and
+/// on wide arguments it is much tighter: `f(3x − 2y + c)` for tanh, sin,
+/// cos, exp and atan on random boxes.
+#[test]
+fn chord_step_is_never_looser_and_tighter_on_wide_arguments() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for op in 0..5 {
+        let mut g = Graph::with_vars(&["x", "y"]);
+        let v = g.vars();
+        let three = g.constant(3.0);
+        let two = g.constant(2.0);
+        let a = g.mul(three, v[0]);
+        let b = g.mul(two, v[1]);
+        let arg = g.sub(a, b);
+        let f = match op {
+            0 => g.tanh(arg),
+            1 => g.sin(arg),
+            2 => g.cos(arg),
+            3 => g.exp(arg),
+            _ => g.atan(arg),
+        };
+        let mv = AffineTape::new(&g, &[f], 2);
+        let chord = AffineTape::new(&g, &[f], 2).refined();
+        let mut much_tighter = 0;
+        for _ in 0..200 {
+            let c = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+            let w = 10f64.powf(rng.random_range(-3.0..0.0));
+            let bx = [
+                Interval::new(c[0] - w, c[0] + w),
+                Interval::new(c[1] - w, c[1] + w),
+            ];
+            // the forms' error terms (the part of the width that loses the
+            // correlation with x and y; the intervals themselves are the
+            // natural ones here, a monotone op of one argument)
+            let (mut s_mv, mut s_ch) = (AffineScratch::default(), AffineScratch::default());
+            let mut out = [Interval::ENTIRE];
+            mv.eval(&bx, &mut s_mv, &mut out);
+            chord.eval(&bx, &mut s_ch, &mut out);
+            let (f_mv, f_ch) = (mv.root_form(&s_mv, 0), chord.root_form(&s_ch, 0));
+            let (w_mv, w_ch) = (f_mv[3], f_ch[3]);
+            assert!(
+                w_ch <= w_mv,
+                "op {op}: chord error {w_ch} above the mean value's {w_mv} on {bx:?}"
+            );
+            if w > 0.3 && w_ch < 0.8 * w_mv {
+                much_tighter += 1;
+            }
+        }
+        assert!(
+            much_tighter > 10,
+            "op {op}: much tighter on {much_tighter} boxes"
+        );
+    }
+}
+
+/// The refined product of two affine arguments keeps the midpoint of its
+/// diagonal terms: its range is never wider than the plain product's, it is
+/// narrower when the arguments lean on the same variable, and it contains
+/// dense samples. `(p₁x + q₁y + c₁)(p₂x + q₂y + c₂)` with random coefficients.
+#[test]
+fn refined_product_is_never_looser_and_contains_samples() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut narrower = 0;
+    for _ in 0..300 {
+        let mut g = Graph::with_vars(&["x", "y"]);
+        let v = g.vars();
+        let affine_arg = |g: &mut Graph, rng: &mut ChaCha8Rng| {
+            let p = g.constant(rng.random_range(-3.0..3.0));
+            let q = g.constant(rng.random_range(-3.0..3.0));
+            let c = g.constant(rng.random_range(-1.0..1.0));
+            let px = g.mul(p, v[0]);
+            let qy = g.mul(q, v[1]);
+            let s = g.add(px, qy);
+            g.add(s, c)
+        };
+        let a = affine_arg(&mut g, &mut rng);
+        let b = affine_arg(&mut g, &mut rng);
+        let f = g.mul(a, b);
+        let c = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+        let w = 10f64.powf(rng.random_range(-2.0..0.3));
+        let bx = [
+            Interval::new(c[0] - w, c[0] + w),
+            Interval::new(c[1] - w, c[1] + w),
+        ];
+        let (mut plain, mut refined) = ([Interval::ENTIRE], [Interval::ENTIRE]);
+        AffineTape::new(&g, &[f], 2).eval(&bx, &mut AffineScratch::default(), &mut plain);
+        AffineTape::new(&g, &[f], 2).refined().eval(
+            &bx,
+            &mut AffineScratch::default(),
+            &mut refined,
+        );
+        let (wp, wr) = (plain[0].hi - plain[0].lo, refined[0].hi - refined[0].lo);
+        assert!(
+            wr <= wp * (1.0 + 1e-12),
+            "refined {refined:?} wider than {plain:?}"
+        );
+        if wr < 0.95 * wp {
+            narrower += 1;
+        }
+        for _ in 0..100 {
+            let x = [
+                rng.random_range(bx[0].lo..=bx[0].hi),
+                rng.random_range(bx[1].lo..=bx[1].hi),
+            ];
+            let val = g.eval(&[f], &x)[0];
+            assert!(
+                refined[0].lo <= val && val <= refined[0].hi,
+                "{val} outside {refined:?} on {bx:?}"
+            );
+        }
+    }
+    assert!(narrower > 50, "narrower on only {narrower} of 300 boxes");
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! the lifted decrease, with their enclosures over a box.
 
 use super::*;
-use crate::affine::combination_upper;
+use crate::affine::{best_multiplier_upper, combination_upper};
 
 /// The compiled closed-loop conditions of a model on a plant.
 #[derive(Clone, Debug)]
@@ -23,13 +23,28 @@ pub struct ClosedLoopConditions {
     pub w_affine: AffineTape,
     /// Tape of the controller in the stable and direct forms (2·m outputs) and the lifted a.
     pub control_tape: Tape,
-    /// Whether [`ClosedLoopConditions::enclose_with`] tightens the upper
-    /// bound of `a − ū‖b‖` by [`ClosedLoopConditions::norm_upper_along_centre`]
-    /// (on by default; off only to measure it, `koopcert verify --bench`).
-    pub directional_bound: bool,
+    /// How [`ClosedLoopConditions::enclose_with`] tightens the upper bound
+    /// of `a − ū‖b‖` beyond the root's own forms ([`NormBound::BestMultiplier`]
+    /// by default; the others only to measure it, `koopcert verify --bench`).
+    pub norm_bound: NormBound,
     /// Tape of the plant's domain conditions' arguments (`ClosedLoopIr::domain`),
     /// with what each needs; `None` when the plant has none.
     pub domain_tape: Option<(Tape, Vec<Definedness>)>,
+}
+
+/// The extra upper bound of the decrease root `a − ū‖b‖₂` from the affine
+/// forms of `a` and the `b_j` (`ū‖b‖ ≥ t·b` for every `‖t‖ ≤ ū`), each a
+/// sound bound on its own; the root's own enclosure is always kept too.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NormBound {
+    /// None: the root's own natural ∩ affine enclosure only.
+    Own,
+    /// `t` along b at the box's centre (session 17):
+    /// [`ClosedLoopConditions::norm_upper_along_centre`].
+    AlongCentre,
+    /// The least bound over `‖t‖ ≤ ū` by line searches (the default):
+    /// [`ClosedLoopConditions::norm_upper_best_multiplier`].
+    BestMultiplier,
 }
 
 /// Enclosures of the closed-loop roots on a box, with the argument that gave each upper bound.
@@ -71,6 +86,23 @@ pub(super) fn meet(a: Interval, b: Interval) -> Interval {
     }
 }
 
+/// The affine evaluators of the roots with the law's `b_i` (sub-expressions
+/// of the norm root, so they add no instructions; their forms give the
+/// bounds of `a − ū‖b‖` along multipliers) and of W alone, with the refined
+/// steps on or off.
+fn affine_tapes(ir: &ClosedLoopIr, refined: bool) -> (AffineTape, AffineTape) {
+    let n = ir.x.len();
+    let mut roots = ir.roots.to_vec();
+    roots.extend(&ir.law_b);
+    let affine = AffineTape::new(&ir.graph, &roots, n);
+    let w = AffineTape::new(&ir.graph, &[ir.roots[CL_W]], n);
+    if refined {
+        (affine.refined(), w.refined())
+    } else {
+        (affine, w)
+    }
+}
+
 impl ClosedLoopConditions {
     /// Build and compile the raw closed-loop conditions (no egg; the checker's form).
     pub fn build(model: &Model, plant: &PlantIr, law: ControlLaw) -> Result<Self, PlantMismatch> {
@@ -88,14 +120,7 @@ impl ClosedLoopConditions {
         let law = ir.law;
         let n = ir.x.len();
         let value_tape = Tape::new(&ir.graph, &ir.roots);
-        // the law's b_i as extra roots of the affine pass (they are
-        // sub-expressions of the norm root, so this adds no instructions):
-        // their forms give the directional bound of `a − ū‖b‖`
-        let mut affine_roots = ir.roots.to_vec();
-        affine_roots.extend(&ir.law_b);
-        let affine_tape = AffineTape::new(&ir.graph, &affine_roots, n);
         let w_tape = Tape::new(&ir.graph, &[ir.roots[CL_W]]);
-        let w_affine = AffineTape::new(&ir.graph, &[ir.roots[CL_W]], n);
         let mut ctl: Vec<_> = ir.control[0].clone();
         ctl.extend(&ir.control[1]);
         ctl.push(ir.roots[CL_LIFT_A]);
@@ -105,6 +130,7 @@ impl ClosedLoopConditions {
             let needs = ir.domain.iter().map(|&(_, d)| d).collect();
             (Tape::new(&ir.graph, &args), needs)
         });
+        let (affine_tape, w_affine) = affine_tapes(&ir, true);
         ClosedLoopConditions {
             n,
             law,
@@ -115,8 +141,17 @@ impl ClosedLoopConditions {
             w_affine,
             control_tape,
             domain_tape,
-            directional_bound: true,
+            norm_bound: NormBound::BestMultiplier,
         }
+    }
+
+    /// The same conditions with the affine pass's refined steps
+    /// ([`AffineTape::refined`]: chord linearisation, diagonal products) on
+    /// (the default) or off (the plain steps the lifted prover uses; only to
+    /// measure them, `koopcert verify --bench`).
+    pub fn with_refined_steps(mut self, on: bool) -> Self {
+        (self.affine_tape, self.w_affine) = affine_tapes(&self.ir, on);
+        self
     }
 
     /// Whether the plant is shown defined on all of box `b` (its `sqrt` and
@@ -178,10 +213,10 @@ impl ClosedLoopConditions {
             .eval_interval_with(b, &mut scratch, &mut nat);
         let mut aff = [Interval::ENTIRE; CL_NUM];
         self.affine_tape.eval(b, s, &mut aff);
-        let along = if self.directional_bound {
-            self.norm_upper_along_centre(s)
-        } else {
-            f64::NAN
+        let along = match self.norm_bound {
+            NormBound::Own => f64::NAN,
+            NormBound::AlongCentre => self.norm_upper_along_centre(s),
+            NormBound::BestMultiplier => self.norm_upper_best_multiplier(s),
         };
         if along < aff[CL_LIFT_NORM].hi {
             aff[CL_LIFT_NORM].hi = along;
@@ -234,6 +269,33 @@ impl ClosedLoopConditions {
         let k = self.ir.u_bar * (1.0 - 1e-12) / norm;
         let t: Vec<f64> = b.iter().map(|f| k * f[0]).collect();
         combination_upper(a, &b, &t)
+    }
+
+    /// An upper bound of `a − ū‖b‖₂` on the box whose affine forms are in
+    /// `s`: the least of `a − t·b` over multipliers `‖t‖ ≤ ū` that
+    /// [`best_multiplier_upper`] finds (its points include `t = 0`, so it is
+    /// never above `a`'s own form, and with one input it is the least over
+    /// every multiplier), or the bound along b's centre direction when that
+    /// is lower. NaN when a form is not finite or the law has no b.
+    pub fn norm_upper_best_multiplier(&self, s: &AffineScratch) -> f64 {
+        let m = self.ir.law_b.len();
+        if m == 0 {
+            return f64::NAN;
+        }
+        let a = self.affine_tape.root_form(s, CL_LIFT_A);
+        let b: Vec<&[f64]> = (0..m)
+            .map(|j| self.affine_tape.root_form(s, CL_NUM + j))
+            .collect();
+        let best = best_multiplier_upper(a, &b, self.ir.u_bar);
+        // never above the centre direction's bound (its multiplier is on the
+        // first line searched, up to rounding), so every box the session-17
+        // bound proved is still proved
+        let centre = self.norm_upper_along_centre(s);
+        if centre < best || best.is_nan() {
+            centre
+        } else {
+            best
+        }
     }
 
     /// The linear coefficients of root `k`'s affine form on the box that
