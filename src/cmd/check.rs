@@ -241,6 +241,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "  not re-proved on raw", crep.artifact_only
             );
         }
+        if crep.plain_steps_only > 0 {
+            println!(
+                "{:<30} {} (re-proved with the affine pass's plain steps, the arithmetic of certificates before session 19)",
+                "  plain steps only", crep.plain_steps_only
+            );
+        }
         for p in crep.problems.iter().take(20) {
             println!("problem (closed loop): {p}");
         }

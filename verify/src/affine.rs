@@ -19,7 +19,7 @@
 //! with `α` the midpoint of an interval enclosure D of `f'` over
 //! `[c − r, c + r]` and `|f'(ξ) − α| ≤ rad(D)`; `f(c)` is enclosed by
 //! interval evaluation at the point. With refined steps ([`AffineTape::refined`])
-//! `tanh`, `sin`, `cos`, `exp` and `atan` may instead be written
+//! `tanh`, `exp` and `atan` may instead be written
 //! `f(x) = α x + g(x)` with the chord's slope `α` and `g = f − α·id` enclosed
 //! piecewise over the range ([`chord_unary`]), whichever error term is smaller,
 //! and products keep the midpoint of their diagonal terms (`ε_i² ∈ [0, 1]`). Where `f'` is unbounded on that range
@@ -87,7 +87,7 @@ impl AffineTape {
     }
 
     /// The same evaluator with refined steps: the chord linearisation of
-    /// the smooth unary operations (`tanh`, `sin`, `cos`, `exp`, `atan`; see
+    /// the increasing smooth unary operations (`tanh`, `exp`, `atan`; see
     /// [`chord_unary`]), whose error terms are several times smaller than
     /// the mean-value ones on wide arguments, and products that keep their
     /// diagonal terms apart ([`mul_diagonal`]). Off by default because the
@@ -502,21 +502,23 @@ impl<'a> AffineStep<'a> {
         Self::done(unary(self.n, (x, r), fc, d, self.out))
     }
 
-    /// [`AffineStep::smooth`] for an `f` given by its interval extension
-    /// `f` (and whether it is increasing) and that of its derivative `fp`: with refined steps the lesser of the
-    /// mean-value and the chord linearisation ([`chord_unary`]), else the
-    /// mean-value one.
+    /// [`AffineStep::smooth`] for an increasing `f` given by its interval
+    /// extension `f` and its derivative `fp(x, f(x))` over a range `x` on
+    /// which `f` ranges over `f(x)` (tanh′ = 1 − tanh², exp′ = exp read
+    /// from f's range, so the chord's pieces cost no extra libm calls): with
+    /// refined steps the lesser of the mean-value and the chord linearisation
+    /// ([`chord_unary`]), else the mean-value one.
     #[inline]
-    fn smooth_by(
+    fn smooth_increasing(
         &mut self,
         a: &Form,
-        (f, increasing): (impl Fn(Interval) -> Interval, bool),
-        fp: impl Fn(Interval) -> Interval,
+        f: impl Fn(Interval) -> Interval,
+        fp: impl Fn(Interval, Interval) -> Interval,
     ) -> Form {
         let (x, r) = (self.form(a), self.radius_of(a));
         let range = self.range_of(a);
         let fc = f(Interval::point(x[0]));
-        let d = fp(range);
+        let d = fp(range, f(range));
         if !self.refined {
             return Self::done(unary(self.n, (x, r), fc, d, self.out));
         }
@@ -525,11 +527,7 @@ impl<'a> AffineStep<'a> {
             (x, r),
             range,
             (fc, d),
-            SmoothOp {
-                f: &f,
-                fp: &fp,
-                increasing,
-            },
+            SmoothOp { f: &f, fp: &fp },
             self.out,
         ))
     }
@@ -632,8 +630,7 @@ impl Domain for AffineStep<'_> {
     }
     #[inline]
     fn tanh(&mut self, a: &Form) -> Form {
-        self.smooth_by(a, (Interval::tanh, true), |x| {
-            let t = x.tanh();
+        self.smooth_increasing(a, Interval::tanh, |_, t| {
             let d = Interval::point(1.0) - t * t;
             Interval {
                 lo: d.lo.max(0.0),
@@ -643,19 +640,24 @@ impl Domain for AffineStep<'_> {
     }
     #[inline]
     fn sin(&mut self, a: &Form) -> Form {
-        self.smooth_by(a, (Interval::sin, false), Interval::cos)
+        // the mean-value step only: the chord brought nothing measurable on
+        // the plants' angles (pendulum, cart-pole fixtures) and costs trig
+        // evaluations per piece
+        let xa = self.form(a);
+        self.smooth(a, Interval::point(xa[0]).sin(), self.range_of(a).cos())
     }
     #[inline]
     fn cos(&mut self, a: &Form) -> Form {
-        self.smooth_by(a, (Interval::cos, false), |x| -x.sin())
+        let xa = self.form(a);
+        self.smooth(a, Interval::point(xa[0]).cos(), -self.range_of(a).sin())
     }
     #[inline]
     fn exp(&mut self, a: &Form) -> Form {
-        self.smooth_by(a, (Interval::exp, true), Interval::exp)
+        self.smooth_increasing(a, Interval::exp, |_, e| e)
     }
     #[inline]
     fn atan(&mut self, a: &Form) -> Form {
-        self.smooth_by(a, (Interval::atan, true), |x| {
+        self.smooth_increasing(a, Interval::atan, |x, _| {
             let one = Interval::point(1.0);
             let d = one / (one + x.powi(2));
             Interval {
@@ -711,19 +713,17 @@ fn unary(n: usize, (x, r): (&[f64], f64), fc: Interval, d: Interval, out: &mut [
     true
 }
 
-/// A smooth unary operation for [`chord_unary`]: interval extensions of `f`
-/// and of its derivative, and whether `f` is increasing.
+/// An increasing smooth unary operation for [`chord_unary`]: the interval
+/// extension of `f` and of its derivative `fp(x, f(x))`.
 struct SmoothOp<'f> {
     f: &'f dyn Fn(Interval) -> Interval,
-    fp: &'f dyn Fn(Interval) -> Interval,
-    increasing: bool,
+    fp: &'f dyn Fn(Interval, Interval) -> Interval,
 }
 
 /// Pieces of the argument's range on which [`chord_unary`] encloses the residual.
 const CHORD_PIECES: usize = 4;
 
-/// The chord linearisation of a smooth unary `f` (interval extension `f`,
-/// derivative's `fp`) of the form `x` (radius `r`, range `range`): `f(x) =
+/// The chord linearisation of an increasing smooth unary `f` (`op`) of the form `x` (radius `r`, range `range`): `f(x) =
 /// α·x + g(x)` with `α` the slope of the chord over the range and `g = f −
 /// α·id` enclosed over the range by the hull, over [`CHORD_PIECES`] equal
 /// pieces, of the natural enclosure ∩ the mean-value form at the piece's
@@ -731,8 +731,6 @@ const CHORD_PIECES: usize = 4;
 /// the least-error slope of a convex or concave `f`. The mean-value step
 /// (`fc`, `d`: [`unary`]) is computed too, and the form with the smaller
 /// error term is kept, so the result is never worse than [`unary`]'s.
-/// `increasing`: `f` is increasing, so its range on a piece is spanned by
-/// its values at the ends (computed once per boundary).
 fn chord_unary(
     n: usize,
     (x, r): (&[f64], f64),
@@ -741,7 +739,7 @@ fn chord_unary(
     op: SmoothOp<'_>,
     out: &mut [f64],
 ) -> bool {
-    let SmoothOp { f, fp, increasing } = op;
+    let SmoothOp { f, fp } = op;
     let mv = unary(n, (x, r), fc, d, out);
     let e = n + 1;
     if !range.is_bounded() || !(range.hi > range.lo) {
@@ -770,18 +768,14 @@ fn chord_unary(
         let m = 0.5 * (lo + hi);
         let mp = Interval::point(m);
         let at_m = f(mp) - ai * mp;
-        let slope = fp(piece) - ai;
-        let mean_value = at_m + slope * (piece - mp);
-        // an increasing f (tanh, exp, atan) ranges over its end values on
-        // the piece; sin and cos are evaluated on it
-        let f_piece = if increasing {
-            Interval {
-                lo: f_lo.lo,
-                hi: f_hi.hi,
-            }
-        } else {
-            f(piece)
+        // f is increasing: its range on the piece is spanned by its values
+        // at the ends (computed once per boundary)
+        let f_piece = Interval {
+            lo: f_lo.lo,
+            hi: f_hi.hi,
         };
+        let slope = fp(piece, f_piece) - ai;
+        let mean_value = at_m + slope * (piece - mp);
         let natural = f_piece - ai * piece;
         let gi = Interval {
             lo: mean_value.lo.max(natural.lo),
@@ -846,30 +840,35 @@ fn mul(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]
 /// rounding is added to the error.
 fn mul_diagonal(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]) {
     let e = n + 1;
-    let (mut diag, mut diag_abs, mut diag_err) = (0.0f64, 0.0f64, 0.0f64);
+    let (c1, c2) = (x[0], y[0]);
+    let (mut diag, mut diag_abs) = (0.0f64, 0.0f64);
+    let mut err = 0.0;
     for j in 1..=n {
-        let p = x[j] * y[j];
-        diag += p;
-        diag_abs += p.abs();
-        diag_err = add_up(diag_err, add_up(eb(p), eb(diag)));
-    }
-    // a lower bound of Σ|g_i h_i| (n rounded products and sums, each within
-    // 1.2e-16 relative)
-    let diag_abs_lo = (diag_abs * (1.0 - 2.4e-16 * (n as f64 + 1.0))).max(0.0);
-    let shift = 0.5 * diag;
-    let c = x[0] * y[0];
-    let c_all = c + shift;
-    let mut err = add_up(add_up(eb(c), eb(c_all)), diag_err);
-    out[0] = c_all;
-    for j in 1..=n {
-        let t1 = x[0] * y[j];
-        let t2 = y[0] * x[j];
+        let t1 = c1 * y[j];
+        let t2 = c2 * x[j];
         let v = t1 + t2;
         err = add_up(err, add_up(add_up(eb(t1), eb(t2)), eb(v)));
         out[j] = v;
+        let p = x[j] * y[j];
+        diag += p;
+        diag_abs += p.abs();
     }
-    err = add_up(err, mul_up(x[0].abs(), y[e]));
-    err = add_up(err, mul_up(y[0].abs(), x[e]));
+    // n rounded products and n rounded sums: the computed Σ g_i h_i is within
+    // 2n·1.2e-16·Σ|g_i h_i| of the real one (a priori bound, taken with
+    // margin), plus n·2^-1074 for products that underflow; the computed
+    // Σ|g_i h_i| within the same relative amount, so the lower bound below
+    let rel = 2.4e-16 * (n as f64 + 1.0);
+    let diag_err = add_up(
+        mul_up(diag_abs, rel * 1.01),
+        f64::from_bits(1) * (n as f64 + 1.0),
+    );
+    let diag_abs_lo = (diag_abs * (1.0 - rel)).max(0.0);
+    let c = c1 * c2;
+    let c_all = c + 0.5 * diag;
+    err = add_up(err, add_up(add_up(eb(c), eb(c_all)), diag_err));
+    out[0] = c_all;
+    err = add_up(err, mul_up(c1.abs(), y[e]));
+    err = add_up(err, mul_up(c2.abs(), x[e]));
     let quadratic = (mul_up(r1, r2) - 0.5 * diag_abs_lo).next_up().max(0.0);
     err = add_up(err, quadratic);
     out[e] = err;

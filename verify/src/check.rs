@@ -458,6 +458,9 @@ pub struct ClosedLoopCheck {
     /// Leaves whose obligations were confirmed only on the artifact's
     /// (simplified) conditions, not on the raw ones.
     pub artifact_only: usize,
+    /// Leaves re-proved only with the affine pass's plain steps and the
+    /// centre-direction bound (the arithmetic before session 19).
+    pub plain_steps_only: usize,
     /// Everything that failed.
     pub problems: Vec<String>,
 }
@@ -475,6 +478,7 @@ impl ClosedLoopCheck {
     fn merged(mut self, mut next: ClosedLoopCheck) -> ClosedLoopCheck {
         self.add_counts(&next);
         self.artifact_only += next.artifact_only;
+        self.plain_steps_only += next.plain_steps_only;
         self.problems.append(&mut next.problems);
         self
     }
@@ -533,6 +537,8 @@ pub fn check_closed_loop_with(
             return rep;
         }
     };
+    let mut legacy = cond.clone().with_refined_steps(false);
+    legacy.norm_bound = crate::closed_loop::NormBound::AlongCentre;
     let region = crate::conditions::Region {
         r: cl.r,
         ..crate::conditions::Region::from_model(model)
@@ -580,6 +586,15 @@ pub fn check_closed_loop_with(
                     if raw.problems.is_empty() {
                         return raw;
                     }
+                    // a certificate written before session 19 was proved with
+                    // the plain affine steps and the centre-direction bound
+                    // (sound too): its leaves are re-proved with those
+                    let mut plain = ClosedLoopCheck::default();
+                    check_cl_leaf(&mut plain, cl, c, &region, &legacy, i, l, &b);
+                    if plain.problems.is_empty() {
+                        plain.plain_steps_only = 1;
+                        return plain;
+                    }
                     if let Some(p) = proved {
                         let mut again = ClosedLoopCheck::default();
                         check_cl_leaf(&mut again, cl, c, &region, p, i, l, &b);
@@ -597,6 +612,7 @@ pub fn check_closed_loop_with(
                 .reduce(ClosedLoopCheck::default, ClosedLoopCheck::merged);
             rep.add_counts(&totals);
             rep.artifact_only += totals.artifact_only;
+            rep.plain_steps_only += totals.plain_steps_only;
             rep.problems.extend(totals.problems);
         }
         VerdictKind::Counterexample => {

@@ -117,14 +117,14 @@ fn sampled_values_inside(refined: bool, seed: u64, max_log_width: f64) {
     assert!(checked > 40_000);
 }
 
-/// The chord step is never looser than the mean-value one on a smooth unary
-/// operation of an affine argument (it keeps the smaller error term), and
-/// on wide arguments it is much tighter: `f(3x − 2y + c)` for tanh, sin,
-/// cos, exp and atan on random boxes.
+/// The chord step is never looser than the mean-value one on an increasing
+/// smooth unary operation of an affine argument (it keeps the smaller error
+/// term), and on wide arguments it is much tighter: `f(3x − 2y + c)` for
+/// tanh, exp and atan on random boxes.
 #[test]
 fn chord_step_is_never_looser_and_tighter_on_wide_arguments() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    for op in 0..5 {
+    for op in 0..3 {
         let mut g = Graph::with_vars(&["x", "y"]);
         let v = g.vars();
         let three = g.constant(3.0);
@@ -134,9 +134,7 @@ fn chord_step_is_never_looser_and_tighter_on_wide_arguments() {
         let arg = g.sub(a, b);
         let f = match op {
             0 => g.tanh(arg),
-            1 => g.sin(arg),
-            2 => g.cos(arg),
-            3 => g.exp(arg),
+            1 => g.exp(arg),
             _ => g.atan(arg),
         };
         let mv = AffineTape::new(&g, &[f], 2);

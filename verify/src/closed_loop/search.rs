@@ -27,8 +27,9 @@ pub(super) struct Worker<'a> {
     /// Boxes with `W < sublevel` need no proof (a lower bound of the final
     /// `c_r`; `−∞` when the exclusion is off).
     sublevel: f64,
-    /// The end of the search's own time limit: the volume refinement of the
-    /// proved leaves stops there (it only tightens the reported volume).
+    /// The end of the search's own time limit, or for the volume refinement
+    /// of the proved leaves (it only tightens the reported volume) the
+    /// earlier end `finish` gives it.
     deadline: Option<Instant>,
 }
 
@@ -480,7 +481,8 @@ fn out_of_time(cfg: &RoaConfig, start: Instant, boxes: usize, open: usize) -> bo
 }
 
 /// The share of a search's time limit kept for the volume refinement of the
-/// proved leaves that straddle the level set (`refine_straddling`).
+/// proved leaves that straddle the level set (`refine_straddling`), which
+/// may also take as long as the search before it did, within the limit.
 pub const VOLUME_RESERVE: f64 = 0.1;
 
 /// What to do with a processed box.
@@ -932,9 +934,23 @@ pub(super) fn finish(
         .max(worker.sublevel)
         .max(0.0);
     // tighten the certified volume: proved leaves that straddle the level set
-    // are split where every piece is still proved and keeps the leaf's bounds
+    // are split where every piece is still proved and keeps the leaf's bounds.
+    // It spends at most as long as the search before it (at least the
+    // reserve), within the limit: tighter enclosures prove more straddling
+    // leaves, and refining them all took a 4-state search from 92 s to its
+    // whole 300 s limit for a 0.1-point larger lower bound
+    let spent = start.elapsed();
+    let reserve = cfg
+        .time_limit
+        .map_or(Duration::ZERO, |t| t.mul_f64(VOLUME_RESERVE));
+    let refiner = Worker {
+        deadline: worker
+            .deadline
+            .map(|d| d.min(Instant::now() + spent.max(reserve))),
+        ..*worker
+    };
     let leaves = match level {
-        Some(cl) => refine_straddling(worker, cfg, leaves, cl, c_r),
+        Some(cl) => refine_straddling(&refiner, cfg, leaves, cl, c_r),
         None => leaves,
     };
     let vol_x = volume(&region.x_lb, &region.x_ub);
