@@ -812,12 +812,10 @@ fn chord_unary(
     true
 }
 
-fn mul(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]) {
-    let e = n + 1;
+/// The linear coefficients `c₁h_j + c₂g_j` of a product of the forms `x`,
+/// `y` written to `out[1..=n]`; returns `err` plus their rounding errors.
+fn product_slopes(n: usize, x: &[f64], y: &[f64], mut err: f64, out: &mut [f64]) -> f64 {
     let (c1, c2) = (x[0], y[0]);
-    let c = c1 * c2;
-    let mut err = eb(c);
-    out[0] = c;
     for j in 1..=n {
         let t1 = c1 * y[j];
         let t2 = c2 * x[j];
@@ -825,6 +823,15 @@ fn mul(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]
         err = add_up(err, add_up(add_up(eb(t1), eb(t2)), eb(v)));
         out[j] = v;
     }
+    err
+}
+
+fn mul(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]) {
+    let e = n + 1;
+    let (c1, c2) = (x[0], y[0]);
+    let c = c1 * c2;
+    out[0] = c;
+    let mut err = product_slopes(n, x, y, eb(c), out);
     err = add_up(err, mul_up(c1.abs(), y[e]));
     err = add_up(err, mul_up(c2.abs(), x[e]));
     err = add_up(err, mul_up(r1, r2));
@@ -841,15 +848,10 @@ fn mul(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]
 fn mul_diagonal(n: usize, (x, r1): (&[f64], f64), (y, r2): (&[f64], f64), out: &mut [f64]) {
     let e = n + 1;
     let (c1, c2) = (x[0], y[0]);
+    let mut err = product_slopes(n, x, y, 0.0, out);
     let (mut diag, mut diag_abs) = (0.0f64, 0.0f64);
-    let mut err = 0.0;
-    for j in 1..=n {
-        let t1 = c1 * y[j];
-        let t2 = c2 * x[j];
-        let v = t1 + t2;
-        err = add_up(err, add_up(add_up(eb(t1), eb(t2)), eb(v)));
-        out[j] = v;
-        let p = x[j] * y[j];
+    for (&g, &h) in x[1..=n].iter().zip(&y[1..=n]) {
+        let p = g * h;
         diag += p;
         diag_abs += p.abs();
     }

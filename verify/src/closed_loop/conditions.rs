@@ -254,14 +254,9 @@ impl ClosedLoopConditions {
     /// through `|b|` or `sqrt`, falls back to its interval). NaN when b
     /// vanishes at the centre or a form is not finite.
     pub fn norm_upper_along_centre(&self, s: &AffineScratch) -> f64 {
-        let m = self.ir.law_b.len();
-        if m == 0 {
+        let Some((a, b)) = self.decrease_forms(s) else {
             return f64::NAN;
-        }
-        let a = self.affine_tape.root_form(s, CL_LIFT_A);
-        let b: Vec<&[f64]> = (0..m)
-            .map(|j| self.affine_tape.root_form(s, CL_NUM + j))
-            .collect();
+        };
         let norm = b.iter().map(|f| f[0] * f[0]).sum::<f64>().sqrt();
         if !(norm > 0.0 && norm.is_finite()) {
             return f64::NAN;
@@ -278,14 +273,9 @@ impl ClosedLoopConditions {
     /// every multiplier), or the bound along b's centre direction when that
     /// is lower. NaN when a form is not finite or the law has no b.
     pub fn norm_upper_best_multiplier(&self, s: &AffineScratch) -> f64 {
-        let m = self.ir.law_b.len();
-        if m == 0 {
+        let Some((a, b)) = self.decrease_forms(s) else {
             return f64::NAN;
-        }
-        let a = self.affine_tape.root_form(s, CL_LIFT_A);
-        let b: Vec<&[f64]> = (0..m)
-            .map(|j| self.affine_tape.root_form(s, CL_NUM + j))
-            .collect();
+        };
         let best = best_multiplier_upper(a, &b, self.ir.u_bar);
         // never above the centre direction's bound (its multiplier is on the
         // first line searched, up to rounding), so every box the session-17
@@ -296,6 +286,20 @@ impl ClosedLoopConditions {
         } else {
             best
         }
+    }
+
+    /// The affine forms of the law's `a` and of each `b_j` in `s`; `None`
+    /// when the law has no b.
+    fn decrease_forms<'s>(&self, s: &'s AffineScratch) -> Option<(&'s [f64], Vec<&'s [f64]>)> {
+        let m = self.ir.law_b.len();
+        if m == 0 {
+            return None;
+        }
+        let a = self.affine_tape.root_form(s, CL_LIFT_A);
+        let b = (0..m)
+            .map(|j| self.affine_tape.root_form(s, CL_NUM + j))
+            .collect();
+        Some((a, b))
     }
 
     /// The linear coefficients of root `k`'s affine form on the box that
