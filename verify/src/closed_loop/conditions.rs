@@ -25,7 +25,8 @@ pub struct ClosedLoopConditions {
     pub control_tape: Tape,
     /// How [`ClosedLoopConditions::enclose_with`] tightens the upper bound
     /// of `a − ū‖b‖` beyond the root's own forms ([`NormBound::BestMultiplier`]
-    /// by default; the others only to measure it, `koopcert verify --bench`).
+    /// by default; the others for the checker's second try and the baselines
+    /// of `koopcert verify --bench`).
     pub norm_bound: NormBound,
     /// Tape of the plant's domain conditions' arguments (`ClosedLoopIr::domain`),
     /// with what each needs; `None` when the plant has none.
@@ -147,8 +148,9 @@ impl ClosedLoopConditions {
 
     /// The same conditions with the affine pass's refined steps
     /// ([`AffineTape::refined`]: chord linearisation, diagonal products) on
-    /// (the default) or off (the plain steps the lifted prover uses; only to
-    /// measure them, `koopcert verify --bench`).
+    /// (the default) or off (the plain steps the lifted prover uses: the
+    /// checker's second try on leaves of certificates written before them,
+    /// and the baselines of `koopcert verify --bench`).
     pub fn with_refined_steps(mut self, on: bool) -> Self {
         (self.affine_tape, self.w_affine) = affine_tapes(&self.ir, on);
         self
