@@ -36,25 +36,33 @@ fn conditions(fixture: &str, law: ControlLaw) -> (ClosedLoopConditions, Vec<f64>
     (cond, model.system.x_lb.clone(), model.system.x_ub.clone())
 }
 
+/// A random box of X with sides `2⁻ᵏ` of X's (all of X when `k = 0`).
+fn random_box(rng: &mut ChaCha8Rng, lo: &[f64], hi: &[f64], k: u32) -> Vec<Interval> {
+    (0..lo.len())
+        .map(|i| {
+            let w = (hi[i] - lo[i]) / f64::from(1u32 << k);
+            let a = if k == 0 {
+                lo[i]
+            } else {
+                rng.random_range(lo[i]..hi[i] - w)
+            };
+            Interval { lo: a, hi: a + w }
+        })
+        .collect()
+}
+
 /// Over `boxes` random boxes of X (side 2⁻ᵏ of X's, k = 2 … 7), returns how
 /// many had a finite directional bound, how many of those were tighter
 /// than the root's own affine range, and on how many the best multiplier's
 /// bound was below the centre direction's; panics on any unsound bound.
 fn check(fixture: &str, law: ControlLaw, boxes: usize, seed: u64) -> (usize, usize, usize) {
     let (cond, lo, hi) = conditions(fixture, law);
-    let n = lo.len();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut finite, mut tighter, mut below_centre) = (0, 0, 0);
     let mut s = AffineScratch::default();
     for _ in 0..boxes {
         let k = rng.random_range(2..8);
-        let b: Vec<Interval> = (0..n)
-            .map(|i| {
-                let w = (hi[i] - lo[i]) / f64::from(1u32 << k);
-                let a = rng.random_range(lo[i]..hi[i] - w);
-                Interval { lo: a, hi: a + w }
-            })
-            .collect();
+        let b = random_box(&mut rng, &lo, &hi, k);
         let enc = cond.enclose_with(&b, &mut s);
         let along = cond.norm_upper_along_centre(&s);
         let best = cond.norm_upper_best_multiplier(&s);
@@ -178,13 +186,7 @@ fn one_input_best_multiplier_is_the_least_over_a_grid() {
     let mut below_both_ends = 0;
     for _ in 0..200 {
         let k = rng.random_range(2..9);
-        let b: Vec<Interval> = (0..lo.len())
-            .map(|i| {
-                let w = (hi[i] - lo[i]) / f64::from(1u32 << k);
-                let a = rng.random_range(lo[i]..hi[i] - w);
-                Interval { lo: a, hi: a + w }
-            })
-            .collect();
+        let b = random_box(&mut rng, &lo, &hi, k);
         cond.enclose_with(&b, &mut s);
         let best = cond.norm_upper_best_multiplier(&s);
         let a = cond.affine_tape.root_form(&s, CL_LIFT_A);
@@ -210,4 +212,110 @@ fn one_input_best_multiplier_is_the_least_over_a_grid() {
         below_both_ends > 20,
         "below both ends of the grid on only {below_both_ends} boxes"
     );
+}
+
+/// `enclose` no longer runs a separate natural interval pass (the affine
+/// pass meets each node with its natural step on tighter operands): on
+/// random boxes of both fixtures, from wide to narrow, every root's
+/// enclosure and W's alone must lie within the old `natural ∩ affine`, and
+/// the upper ends the proofs read must be no higher.
+#[test]
+fn enclosures_are_within_the_natural_pass() {
+    for (fixture, law) in [
+        ("hcw", ControlLaw::PlantLinSontag),
+        ("hcw", ControlLaw::LinSontag),
+        ("pendulum", ControlLaw::PlantLinSontag),
+    ] {
+        let (cond, lo, hi) = conditions(fixture, law);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut s = AffineScratch::default();
+        let mut below = 0;
+        for _ in 0..300 {
+            let k = rng.random_range(0..8);
+            let b = random_box(&mut rng, &lo, &hi, k);
+            let enc = cond.enclose_with(&b, &mut s);
+            let nat = cond.value_tape.eval_interval(&b);
+            for (r, (e, v)) in enc.iv.iter().zip(&nat).enumerate() {
+                if v.lo.is_nan() || v.hi.is_nan() {
+                    continue;
+                }
+                // NaN ends in e fail too
+                let within = e.hi <= v.hi && e.lo >= v.lo;
+                assert!(
+                    within,
+                    "{fixture} {law:?} root {r} on {b:?}: {e:?} is not within the natural {v:?}"
+                );
+            }
+            let w = cond.enclose_w(&b);
+            let wn = cond.w_tape.eval_interval(&b)[0];
+            assert!(
+                w.hi <= wn.hi && w.lo >= wn.lo,
+                "{fixture}: W {w:?} not within the natural {wn:?} on {b:?}"
+            );
+            below += usize::from(w.hi < wn.hi);
+        }
+        // the affine pass is not the natural one in disguise
+        assert!(
+            below > 30,
+            "{fixture}: W tighter than natural on only {below} boxes"
+        );
+    }
+}
+
+/// The volume bound reads W on parts of a leaf from W's affine form on the
+/// leaf with the noise symbols restricted to the part
+/// (`verify::affine::noise_range`). On random boxes of both fixtures and
+/// random parts of them, that bound must contain W at sampled points of the
+/// part, and be narrower than the box's own range on many parts.
+#[test]
+fn restricted_w_form_contains_the_samples_of_its_parts() {
+    use verify::affine::noise_range;
+    for fixture in ["hcw", "pendulum"] {
+        let (cond, lo, hi) = conditions(fixture, ControlLaw::PlantLinSontag);
+        let n = lo.len();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut s = AffineScratch::default();
+        let mut narrower = 0;
+        for _ in 0..200 {
+            let k = rng.random_range(1..6);
+            let b = random_box(&mut rng, &lo, &hi, k);
+            let whole = cond.enclose_w_with(&b, &mut s);
+            let form = cond.w_affine.root_form(&s, 0).to_vec();
+            // a random part: each side a random sub-interval
+            let part: Vec<Interval> = b
+                .iter()
+                .map(|i| {
+                    let (x, y) = (rng.random_range(i.lo..=i.hi), rng.random_range(i.lo..=i.hi));
+                    Interval {
+                        lo: x.min(y),
+                        hi: x.max(y),
+                    }
+                })
+                .collect();
+            let (mut w_lo, mut w_hi) = (form[0], form[0]);
+            for i in 0..n {
+                let (t_lo, t_hi) = noise_range(b[i], part[i]);
+                assert!(-1.0 <= t_lo && t_lo <= t_hi && t_hi <= 1.0);
+                let g = form[1 + i];
+                w_lo += (g * t_lo).min(g * t_hi);
+                w_hi += (g * t_lo).max(g * t_hi);
+            }
+            let e = form[n + 1];
+            let (w_lo, w_hi) = (w_lo - e, w_hi + e);
+            let slack = 1e-12 * (w_lo.abs() + w_hi.abs() + 1.0);
+            for _ in 0..200 {
+                let x: Vec<f64> = part.iter().map(|i| rng.random_range(i.lo..=i.hi)).collect();
+                let v = cond.values(&x)[symbolic::plant::CL_W];
+                assert!(
+                    v >= w_lo - slack && v <= w_hi + slack,
+                    "{fixture}: W({x:?}) = {v} outside [{w_lo}, {w_hi}] on the part {part:?} of {b:?}"
+                );
+            }
+            narrower += usize::from(w_hi - w_lo < 0.5 * (whole.hi - whole.lo));
+        }
+        assert!(
+            narrower > 40,
+            "{fixture}: narrower on only {narrower} parts"
+        );
+    }
 }

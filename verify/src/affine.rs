@@ -69,6 +69,7 @@ pub struct AffineScratch {
     aff: Vec<f64>,
     rad: Vec<f64>,
     iv: Vec<Interval>,
+    natural_nan: bool,
 }
 
 impl AffineTape {
@@ -116,9 +117,10 @@ impl AffineTape {
         s.aff.resize(self.tape.len() * w, 0.0);
         s.rad.clear();
         s.iv.clear();
+        s.natural_nan = false;
         let mut tmp = vec![0.0; w];
         for (k, ins) in self.tape.instrs().iter().enumerate() {
-            let (iv, _) = forward_node(
+            let (iv, _, nan) = forward_node(
                 ins.op,
                 (ins.a, ins.b),
                 (k, n, self.refined),
@@ -127,6 +129,7 @@ impl AffineTape {
                 &s.iv,
                 &mut tmp,
             );
+            s.natural_nan |= nan;
             s.iv.push(iv);
         }
         for (o, &sl) in out.iter_mut().zip(self.tape.outputs()) {
@@ -141,6 +144,14 @@ impl AffineTape {
     /// radii), which is what the prover's split rule reads.
     pub fn root_slopes<'s>(&self, s: &'s AffineScratch, j: usize) -> &'s [f64] {
         &self.root_form(s, j)[1..=self.n]
+    }
+
+    /// Whether a node's natural interval step (on its operands' enclosures)
+    /// had a NaN end in the last [`AffineTape::eval`] into `s`: an
+    /// expression undefined on part of the box, where the pass's own
+    /// enclosure (which then keeps the affine range) proves nothing by itself.
+    pub fn saw_natural_nan(&self, s: &AffineScratch) -> bool {
+        s.natural_nan
     }
 
     /// The whole form `[c, g_0 … g_{n−1}, e]` of root `j` after
@@ -292,7 +303,7 @@ fn forward_node(
     (aff, rad): (&mut [f64], &mut Vec<f64>),
     ivs: &[Interval],
     tmp: &mut [f64],
-) -> (Interval, bool) {
+) -> (Interval, bool, bool) {
     let w = n + 2;
     let (ia, ib) = (ia as usize, ib as usize);
     let iva = ivs.get(ia).copied().unwrap_or(Interval::ENTIRE);
@@ -323,7 +334,7 @@ fn forward_node(
     let iv = intersect(nat, range_with(tmp, r));
     aff[k * w..k * w + w].copy_from_slice(tmp);
     rad.push(r);
-    (iv, !finite)
+    (iv, !finite, nat.lo.is_nan() || nat.hi.is_nan())
 }
 
 fn intersect(a: Interval, b: Interval) -> Interval {
@@ -923,7 +934,7 @@ pub fn node_forms(g: &Graph, roots: &[Id], b: &[Interval]) -> Vec<NodeForm> {
     let mut out = Vec::with_capacity(tape.len());
     let mut tmp = vec![0.0; w];
     for (k, ins) in tape.tape.instrs().iter().enumerate() {
-        let (iv, fallback) = forward_node(
+        let (iv, fallback, _) = forward_node(
             ins.op,
             (ins.a, ins.b),
             (k, n, false),
@@ -947,6 +958,19 @@ pub fn node_forms(g: &Graph, roots: &[Id], b: &[Interval]) -> Vec<NodeForm> {
 /// (the range the prover uses).
 pub fn form_range(x: &[f64]) -> Interval {
     range(x)
+}
+
+/// The range of the noise symbol of a side `b` (`x = m + r ε`, as
+/// [`AffineTape::eval`] builds it) over its part `sub`, rounded outward and
+/// clamped to `[−1, 1]` (all of it when the side has no width).
+pub fn noise_range(b: Interval, sub: Interval) -> (f64, f64) {
+    let (m, r) = mid_rad(b);
+    if !(r > 0.0 && r.is_finite()) {
+        return (-1.0, 1.0);
+    }
+    let lo = ((sub.lo - m).next_down() / r).next_down();
+    let hi = ((sub.hi - m).next_up() / r).next_up();
+    (lo.max(-1.0), hi.min(1.0))
 }
 
 /// The centre and radius (rounded up) of an interval, as the affine step uses them.

@@ -473,6 +473,15 @@ fn search_orders_agree_and_both_certificates_check() {
             "rel_tol {rel_tol}: c = {c}, the true level is 1"
         );
         claim_holds(c);
+        // the certified volume is a lower bound of Ω_c's (the disc W ≤ c,
+        // π c of X's 16), and the W-only refinement of the straddling leaves
+        // brings it close
+        let disc = std::f64::consts::PI * c / 16.0;
+        assert!(
+            res.certified_fraction <= disc && res.certified_fraction > 0.9 * disc,
+            "rel_tol {rel_tol}: certified {} of X, the disc W <= c is {disc}",
+            res.certified_fraction
+        );
         let cert = ClosedLoopCertificate::new(&res, ControlLaw::PlantSontag, &region, 1.0, 1000);
         let chk = check_closed_loop(&cert, &m, &p);
         assert!(chk.confirmed, "rel_tol {rel_tol}: {:?}", chk.problems);

@@ -209,12 +209,18 @@ impl ClosedLoopConditions {
     /// [`ClosedLoopConditions::enclose`], leaving the affine forms in `s`
     /// (for [`ClosedLoopConditions::root_slopes`]).
     pub fn enclose_with(&self, b: &[Interval], s: &mut AffineScratch) -> Enclosure {
-        let mut nat = [Interval::ENTIRE; CL_NUM];
-        let mut scratch = Vec::with_capacity(self.value_tape.len());
-        self.value_tape
-            .eval_interval_with(b, &mut scratch, &mut nat);
         let mut aff = [Interval::ENTIRE; CL_NUM];
         self.affine_tape.eval(b, s, &mut aff);
+        // the affine pass meets every node with its natural interval step on
+        // the operands' (tighter) enclosures, so a separate natural pass over
+        // the same DAG adds nothing, except that its NaN (an expression
+        // undefined on part of the box) proves nothing: only then it runs
+        let mut nat = [Interval::ENTIRE; CL_NUM];
+        if self.affine_tape.saw_natural_nan(s) {
+            let mut scratch = Vec::with_capacity(self.value_tape.len());
+            self.value_tape
+                .eval_interval_with(b, &mut scratch, &mut nat);
+        }
         let along = match self.norm_bound {
             NormBound::Own => f64::NAN,
             NormBound::AlongCentre => self.norm_upper_along_centre(s),
@@ -334,13 +340,22 @@ impl ClosedLoopConditions {
         }
     }
 
-    /// Enclosure of W alone on a box (natural ∩ affine).
+    /// Enclosure of W alone on a box (the affine pass, each node met with its
+    /// natural interval step).
     pub fn enclose_w(&self, b: &[Interval]) -> Interval {
-        let nat = self.w_tape.eval_interval(b)[0];
+        self.enclose_w_with(b, &mut AffineScratch::default())
+    }
+
+    /// [`ClosedLoopConditions::enclose_w`] with the caller's scratch (no
+    /// allocation once it has grown).
+    pub fn enclose_w_with(&self, b: &[Interval], s: &mut AffineScratch) -> Interval {
         let mut aff = [Interval::ENTIRE];
-        self.w_affine
-            .eval(b, &mut AffineScratch::default(), &mut aff);
-        meet(nat, aff[0])
+        self.w_affine.eval(b, s, &mut aff);
+        // as in `enclose_with`: the natural pass only where it may say NaN
+        if self.w_affine.saw_natural_nan(s) {
+            return meet(self.w_tape.eval_interval(b)[0], aff[0]);
+        }
+        aff[0]
     }
 
     /// The decrease `a < ū‖b‖₂` of the law's a, b from upper bounds of the

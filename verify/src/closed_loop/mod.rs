@@ -60,9 +60,9 @@ use symbolic::plant::{
 };
 use symbolic::{Interval, Tape};
 
-use crate::affine::{AffineScratch, AffineTape};
+use crate::affine::{noise_range, AffineScratch, AffineTape};
 use crate::conditions::Region;
-use crate::prover::{bisect, bisect_at, scaled_side, smear_side, widest_side, Argument, SplitRule};
+use crate::prover::{bisect_at, scaled_side, smear_side, widest_side, Argument, SplitRule};
 
 mod certificate;
 mod conditions;

@@ -27,10 +27,6 @@ pub(super) struct Worker<'a> {
     /// Boxes with `W < sublevel` need no proof (a lower bound of the final
     /// `c_r`; `−∞` when the exclusion is off).
     sublevel: f64,
-    /// The end of the search's own time limit, or for the volume refinement
-    /// of the proved leaves (it only tightens the reported volume) the
-    /// earlier end `finish` gives it.
-    deadline: Option<Instant>,
 }
 
 impl<'a> Worker<'a> {
@@ -39,7 +35,6 @@ impl<'a> Worker<'a> {
         region: &'a Region,
         cfg: &RoaConfig,
         sublevel: f64,
-        start: Instant,
     ) -> Self {
         Worker {
             c,
@@ -47,7 +42,6 @@ impl<'a> Worker<'a> {
             min_width: cfg.min_width,
             split: cfg.split,
             sublevel,
-            deadline: cfg.time_limit.map(|t| start + t),
         }
     }
 
@@ -254,7 +248,7 @@ pub(super) fn certify_inner(
         }
         None => (region.clone(), cfg.clone(), sublevel, None),
     };
-    let worker = Worker::new(c, &region, &cfg, sublevel, start);
+    let worker = Worker::new(c, &region, &cfg, sublevel);
     let mut res = match cfg.order {
         SearchOrder::LowestW => certify_lowest_first(&worker, &cfg, progress, start),
         SearchOrder::LevelByLevel => certify_level_by_level(&worker, &cfg, progress, start),
@@ -480,9 +474,8 @@ fn out_of_time(cfg: &RoaConfig, start: Instant, boxes: usize, open: usize) -> bo
     spent + per_box * open as f64 > (1.0 - VOLUME_RESERVE) * limit.as_secs_f64()
 }
 
-/// The share of a search's time limit kept for the volume refinement of the
-/// proved leaves that straddle the level set (`refine_straddling`), which
-/// may also take as long as the search before it did, within the limit.
+/// The share of a search's time limit kept for the final pass over the open
+/// boxes and the volume bound ([`certified_volume`]).
 pub const VOLUME_RESERVE: f64 = 0.1;
 
 /// What to do with a processed box.
@@ -933,40 +926,14 @@ pub(super) fn finish(
         .fold(f64::NEG_INFINITY, f64::max)
         .max(worker.sublevel)
         .max(0.0);
-    // tighten the certified volume: proved leaves that straddle the level set
-    // are split where every piece is still proved and keeps the leaf's bounds.
-    // It spends at most as long as the search before it (at least the
-    // reserve), within the limit: tighter enclosures prove more straddling
-    // leaves, and refining them all took a 4-state search from 92 s to its
-    // whole 300 s limit for a 0.1-point larger lower bound
-    let spent = start.elapsed();
-    let reserve = cfg
-        .time_limit
-        .map_or(Duration::ZERO, |t| t.mul_f64(VOLUME_RESERVE));
-    let refiner = Worker {
-        deadline: worker
-            .deadline
-            .map(|d| d.min(Instant::now() + spent.max(reserve))),
-        ..*worker
-    };
-    let leaves = match level {
-        Some(cl) => refine_straddling(&refiner, cfg, leaves, cl, c_r),
-        None => leaves,
-    };
-    let vol_x = volume(&region.x_lb, &region.x_ub);
+    // the certified volume: leaves wholly inside W ≤ c, and the pieces of
+    // the proved leaves that straddle the level set where W is proved at
+    // most c (the leaf's proof of the decrease holds on every piece, so the
+    // pieces are not proved again)
     let certified_fraction = match level {
         Some(cl) => {
-            leaves
-                .iter()
-                .filter(|l| {
-                    matches!(
-                        l.status,
-                        ClLeafStatus::Proved(_) | ClLeafStatus::Excluded | ClLeafStatus::Sublevel
-                    ) && l.w_hi <= cl
-                })
-                .map(|l| volume(&l.lo, &l.hi))
-                .fold(0.0, |a, b| a + b)
-                / vol_x
+            let evals = boxes / VOLUME_BOXES_PER_EVAL;
+            certified_volume(c, &leaves, cl, evals) / volume(&region.x_lb, &region.x_ub)
         }
         None => 0.0,
     };
@@ -1042,87 +1009,213 @@ pub(super) fn finish(
 /// Centres of limiting unproved leaves handed to the learner per search.
 pub const LIMITING_POINTS: usize = 64;
 
-/// Levels of local bisection of a proved leaf that straddles `W = c` (for
-/// the volume bound) in 1 and 2 states; in n states `2n`, so that every side
-/// is halved twice whatever the dimension (each bisection halves one side).
-pub const VOLUME_REFINE_DEPTH: usize = 4;
+/// Bisections of a proved leaf that straddles `W = c` (for the volume bound)
+/// at least; in n states `3n`, so that every side can be halved three times
+/// whatever the dimension (on the hcw fixture 4n bisections with one W
+/// enclosure per box took 112 s for 2.45 % of X, against 6.4 s for 2.31 %).
+pub const VOLUME_REFINE_DEPTH: usize = 8;
 
-/// [`VOLUME_REFINE_DEPTH`] for `n` states: `max(4, 2n)`. With 4 in 4 states
-/// each side of a straddling leaf was halved once, and a search whose leaves
-/// grew (session 17's decrease bound along b proves larger boxes) reported a
-/// smaller certified volume for the same level (HCW: 0.95 → 0.64 %).
-pub fn volume_refine_depth(n: usize) -> usize {
-    VOLUME_REFINE_DEPTH.max(2 * n)
-}
+/// Search boxes per W enclosure the volume bound may spend (measured on the
+/// hcw fixture, 199,065 boxes: 2.31 % of X for 6.4 s after a 45 s search at
+/// one enclosure per two boxes, 2.40 % for 16 s at one per box; the session-19
+/// refinement, which proved every piece again, 1.62 % within its time cap).
+pub const VOLUME_BOXES_PER_EVAL: usize = 2;
 
-pub(super) fn refine_straddling(
-    worker: &Worker,
-    cfg: &RoaConfig,
-    leaves: Vec<ClLeaf>,
+/// The volume of the leaves proved inside `W ≤ level` (proved, excluded or
+/// sublevel leaves with `W ≤ level` on the whole box), plus the pieces of the
+/// proved or excluded leaves that straddle the level where W is proved at
+/// most the level. The leaf's proof of the decrease holds on each of its
+/// pieces, so only W is bounded there:
+/// - first W's enclosure on each straddling leaf, then rounds that bisect
+///   every straddling piece and enclose W on both halves, while the W
+///   enclosures stay within `max_evals` (a round is skipped whole when it
+///   would pass it, so the figure does not depend on the machine);
+/// - then each piece left is bisected further, bounded by its last affine
+///   form of W with the noise symbols restricted to the part
+///   ([`noise_range`]: O(n) per part, no enclosure).
+///
+/// Every bisection takes the side that most widens W's form on the piece;
+/// `3n` of them in all (at least [`VOLUME_REFINE_DEPTH`]). Every bound is met
+/// with the one of the piece it is part of. A lower bound of the volume of
+/// the certified part of `Ω_c`, summed in leaf order (the same for any
+/// number of threads).
+pub fn certified_volume(
+    c: &ClosedLoopConditions,
+    leaves: &[ClLeaf],
     level: f64,
-    c_r: f64,
-) -> Vec<ClLeaf> {
-    let pieces: Vec<Option<Vec<ClLeaf>>> = leaves
-        .par_iter()
-        .map(|l| {
-            let straddles =
-                matches!(l.status, ClLeafStatus::Proved(_)) && l.w_lo <= level && l.w_hi > level;
-            if !straddles {
-                return None;
-            }
-            let b: Vec<Interval> =
-                l.lo.iter()
-                    .zip(&l.hi)
-                    .map(|(&a, &h)| Interval { lo: a, hi: h })
-                    .collect();
-            split_proved(worker, cfg, &b, volume_refine_depth(b.len()), level, c_r)
-        })
-        .collect();
-    let mut out = Vec::with_capacity(leaves.len());
-    for (l, p) in leaves.into_iter().zip(pieces) {
-        match p {
-            Some(ps) => out.extend(ps),
-            None => out.push(l),
+    max_evals: usize,
+) -> f64 {
+    let mut total = 0.0;
+    let mut open: Vec<(Vec<Interval>, Interval)> = Vec::new();
+    let mut n = 1;
+    for l in leaves {
+        let certified = matches!(
+            l.status,
+            ClLeafStatus::Proved(_) | ClLeafStatus::Excluded | ClLeafStatus::Sublevel
+        );
+        if !certified || !(l.w_lo <= level) {
+            continue;
+        }
+        if l.w_hi <= level {
+            total += volume(&l.lo, &l.hi);
+        } else if !matches!(l.status, ClLeafStatus::Sublevel) {
+            n = l.lo.len();
+            let b = l.lo.iter().zip(&l.hi).map(|(&lo, &hi)| Interval { lo, hi });
+            let w = Interval {
+                lo: l.w_lo,
+                hi: l.w_hi,
+            };
+            open.push((b.collect(), w));
         }
     }
-    out
+    if open.len() > max_evals {
+        return total;
+    }
+    // W's enclosure and form on a piece (met with the bound it had)
+    let enclose = |s: &mut AffineScratch, b: Vec<Interval>, w: Interval| {
+        let wp = meet(c.enclose_w_with(&b, s), w);
+        let form = c.w_affine.root_form(s, 0).to_vec();
+        (b, wp, form)
+    };
+    let mut evals = open.len();
+    let mut pieces: Vec<WPiece> = open
+        .into_par_iter()
+        .map_init(AffineScratch::default, |s, (b, w)| enclose(s, b, w))
+        .collect();
+    let mut depth = VOLUME_REFINE_DEPTH.max(3 * n);
+    let inside = |w: Interval| w.hi <= level;
+    let straddles = |w: Interval| !(w.hi <= level) && w.lo <= level;
+    loop {
+        // classify (the leaves' own enclosures may already decide)
+        let mut next = Vec::with_capacity(pieces.len());
+        for (b, w, form) in pieces {
+            if inside(w) {
+                total += volume_of(&b);
+            } else if straddles(w) {
+                next.push((b, w, form));
+            }
+        }
+        pieces = next;
+        if pieces.is_empty() || depth == 0 || evals + 2 * pieces.len() > max_evals {
+            break;
+        }
+        evals += 2 * pieces.len();
+        depth -= 1;
+        let halves: Vec<Vec<WPiece>> = pieces
+            .par_iter()
+            .map_init(AffineScratch::default, |s, (b, w, form)| {
+                let Some(side) = widest_noise(form, b, b) else {
+                    return Vec::new();
+                };
+                let (l, r) = bisect_at(b, side);
+                vec![enclose(s, l, *w), enclose(s, r, *w)]
+            })
+            .collect();
+        pieces = halves.into_iter().flatten().collect();
+    }
+    let rest: Vec<f64> = pieces
+        .par_iter()
+        .map(|(b, w, form)| volume_below_level(form, b, *w, depth, level))
+        .collect();
+    total + rest.iter().sum::<f64>()
 }
 
-/// Bisect a proved box; `None` unless every piece is proved, bounds `c` no
-/// lower than `level`, and (meeting the ball) keeps `W ≤ c_r`.
-pub(super) fn split_proved(
-    worker: &Worker,
-    cfg: &RoaConfig,
-    b: &[Interval],
+/// A part of a proved leaf in the volume bound: the box, W's enclosure on
+/// it, and W's affine form there.
+type WPiece = (Vec<Interval>, Interval, Vec<f64>);
+
+/// The side of `piece` (a part of the box `bx` on which `form` was
+/// computed) whose noise symbol spans most of the form's width there; `None`
+/// when no side does.
+fn widest_noise(form: &[f64], bx: &[Interval], piece: &[Interval]) -> Option<usize> {
+    let mut side = None;
+    let mut most = 0.0;
+    for (i, (&b, &p)) in bx.iter().zip(piece).enumerate() {
+        let (t_lo, t_hi) = noise_range(b, p);
+        let spread = form[1 + i].abs() * (t_hi - t_lo);
+        if spread > most {
+            (side, most) = (Some(i), spread);
+        }
+    }
+    side
+}
+
+/// The volume of the parts of `piece` where W is proved at most `level`,
+/// from W's affine `form` on `piece` (met with `w`): bisections of the
+/// noise symbols' ranges (exact halvings of `[−1, 1]`, the piece's
+/// parts as the form sees them), up to `depth` deep.
+fn volume_below_level(
+    form: &[f64],
+    piece: &[Interval],
+    w: Interval,
     depth: usize,
     level: f64,
-    c_r: f64,
-) -> Option<Vec<ClLeaf>> {
-    let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
-    let late = worker.deadline.is_some_and(|d| Instant::now() > d);
-    if depth == 0 || widest < cfg.min_width || late {
-        return None;
+) -> f64 {
+    let n = piece.len();
+    let mut t: Vec<(f64, f64)> = piece.iter().map(|&p| noise_range(p, p)).collect();
+    let root: f64 = t.iter().map(|(a, b)| b - a).product();
+    if !(root > 0.0) {
+        return 0.0;
     }
-    let (l, r) = bisect(b);
-    let mut out = Vec::new();
-    for child in [l, r] {
-        // a proved piece is wanted: no sublevel shortcut
-        let p = worker.process(&child, f64::INFINITY);
-        let proof = p.proof?;
-        let leaf = to_leaf(&child, &p, ClLeafStatus::Proved(proof));
-        if !(leaf_bound(&leaf) > level) || (p.meets_ball && !(leaf.w_hi <= c_r)) {
-            return None;
+    let parts = noise_volume_below(form, &mut t, w, depth, level);
+    debug_assert_eq!(t.len(), n);
+    volume_of(piece) * (parts / root).min(1.0)
+}
+
+/// The volume, in noise-symbol units, of the parts of the ranges `t` (one
+/// per state, restored on return) where `form` is at most `level`.
+fn noise_volume_below(
+    form: &[f64],
+    t: &mut [(f64, f64)],
+    w: Interval,
+    depth: usize,
+    level: f64,
+) -> f64 {
+    let n = t.len();
+    let (mut lo, mut hi) = (form[0], form[0]);
+    let (mut side, mut most) = (None, 0.0);
+    for (i, &(a, b)) in t.iter().enumerate() {
+        let g = form[1 + i];
+        if g == 0.0 {
+            continue;
         }
-        if leaf.w_lo <= level && leaf.w_hi > level {
-            match split_proved(worker, cfg, &child, depth - 1, level, c_r) {
-                Some(ps) => out.extend(ps),
-                None => out.push(leaf),
-            }
-        } else {
-            out.push(leaf);
+        let (x, y) = if g > 0.0 { (a, b) } else { (b, a) };
+        lo = (lo + (g * x).next_down()).next_down();
+        hi = (hi + (g * y).next_up()).next_up();
+        let spread = g.abs() * (b - a);
+        if spread > most {
+            (side, most) = (Some(i), spread);
         }
     }
-    Some(out)
+    let e = form[n + 1];
+    let bound = meet(
+        Interval {
+            lo: (lo - e).next_down(),
+            hi: (hi + e).next_up(),
+        },
+        w,
+    );
+    if bound.hi <= level {
+        return t.iter().map(|(a, b)| b - a).product();
+    }
+    let Some(side) = side else {
+        return 0.0;
+    };
+    if !(bound.lo <= level) || depth == 0 {
+        return 0.0;
+    }
+    let (a, b) = t[side];
+    let mid = 0.5 * a + 0.5 * b;
+    t[side] = (a, mid);
+    let left = noise_volume_below(form, t, bound, depth - 1, level);
+    t[side] = (mid, b);
+    let right = noise_volume_below(form, t, bound, depth - 1, level);
+    t[side] = (a, b);
+    left + right
+}
+
+fn volume_of(b: &[Interval]) -> f64 {
+    b.iter().map(|i| i.hi - i.lo).product()
 }
 
 /// Fraction of `samples` uniform points of X (seeded) with `W(x) ≤ level`.
