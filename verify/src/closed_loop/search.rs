@@ -932,7 +932,7 @@ pub(super) fn finish(
     // pieces are not proved again)
     let certified_fraction = match level {
         Some(cl) => {
-            let evals = boxes / VOLUME_BOXES_PER_EVAL;
+            let evals = (boxes / VOLUME_BOXES_PER_EVAL).max(VOLUME_MIN_EVALS);
             certified_volume(c, &leaves, cl, evals) / volume(&region.x_lb, &region.x_ub)
         }
         None => 0.0,
@@ -1020,6 +1020,12 @@ pub const VOLUME_REFINE_DEPTH: usize = 8;
 /// one enclosure per two boxes, 2.40 % for 16 s at one per box; the session-19
 /// refinement, which proved every piece again, 1.62 % within its time cap).
 pub const VOLUME_BOXES_PER_EVAL: usize = 2;
+
+/// The W enclosures the volume bound may spend at least: a search that
+/// reaches its level in few boxes leaves large straddling leaves (`run hcw`,
+/// seed 4: 18,593 boxes; 0.82 % of X with 9,296 enclosures, 1.10 % with
+/// 50,000 for 6.7 s on one core, 1.21 % with 200,000).
+pub const VOLUME_MIN_EVALS: usize = 50_000;
 
 /// The volume of the leaves proved inside `W ≤ level` (proved, excluded or
 /// sublevel leaves with `W ≤ level` on the whole box), plus the pieces of the
