@@ -122,6 +122,7 @@ mod tests {
             w_hi: 0.2,
             face_lo: None,
             status: verify::closed_loop::ClLeafStatus::Sublevel,
+            w_form: Vec::new(),
         };
         cert.closed_loop = Some(verify::closed_loop::ClosedLoopCertificate {
             verdict: verify::VerdictKind::Proved,

@@ -67,6 +67,11 @@ pub struct CegisConfig {
     /// best so far by more than this fraction of it ([`ROA_MIN_GROWTH`] by
     /// default).
     pub roa_min_growth: f64,
+    /// Closed-loop loop: no round starts once the loop's time so far plus
+    /// its longest round (training, proof and searches) would pass this; the
+    /// best round so far is shipped. `None`: no such budget (the default
+    /// here; `koopcert run` sets its `--cegis-budget`).
+    pub round_budget: Option<Duration>,
 }
 
 impl Default for CegisConfig {
@@ -83,6 +88,7 @@ impl Default for CegisConfig {
             budget: Budget::unlimited(),
             roa_patience: ROA_PATIENCE,
             roa_min_growth: ROA_MIN_GROWTH,
+            round_budget: None,
         }
     }
 }
@@ -383,6 +389,9 @@ pub struct ClosedLoopOutcome {
     pub rounds: Vec<ClosedLoopRound>,
     /// Where the run's budget stopped the loop, if it did.
     pub stopped: Option<Stop>,
+    /// The longest round's seconds, when [`CegisConfig::round_budget`] kept
+    /// the next round from starting (and nothing else ended the loop).
+    pub round_budget_ended: Option<f64>,
 }
 
 /// Default of [`CegisConfig::roa_patience`]: the closed-loop loop stops at
@@ -441,6 +450,9 @@ pub fn run_closed_loop<L: Learner>(
     )> = None;
     let mut stale = 0;
     let mut round = 0;
+    // a round runs from the end of the one before (its training included)
+    let mut round_start = start;
+    let mut longest = Duration::ZERO;
     loop {
         note_stop(budget, &mut stop, round, round, || {
             training_step(round, &losses, epochs)
@@ -486,11 +498,22 @@ pub fn run_closed_loop<L: Learner>(
         } else if certified_before {
             stale += 1;
         }
-        let done = complete
+        longest = longest.max(round_start.elapsed());
+        round_start = Instant::now();
+        let mut done = complete
             || stop.is_some()
             || stale >= cfg.roa_patience.max(1)
             || round + 1 >= cfg.max_rounds
             || cfg.time_limit.is_some_and(|t| start.elapsed() > t);
+        let mut round_budget_ended = None;
+        if !done
+            && cfg
+                .round_budget
+                .is_some_and(|b| start.elapsed() + longest > b)
+        {
+            done = true;
+            round_budget_ended = Some(longest.as_secs_f64());
+        }
         let (points, starts) = if done {
             (Vec::new(), Vec::new())
         } else {
@@ -556,6 +579,7 @@ pub fn run_closed_loop<L: Learner>(
                 best_round,
                 rounds,
                 stopped: stop,
+                round_budget_ended,
             });
         }
         if !points.is_empty() {

@@ -108,6 +108,14 @@ pub struct Args {
     /// (130 after Ctrl-C).
     #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
     pub time_limit: Option<Duration>,
+    /// Time budget of the CEGIS loop (a soft limit, unlike `--time-limit`):
+    /// no round starts once the run's time so far plus its longest round
+    /// would pass it, and no learned-term search once one more would; the
+    /// best round so far is shipped with a full certificate. The default
+    /// keeps a run within about 10 minutes (the report and outputs take
+    /// well under a minute).
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration, default_value = "8m")]
+    pub cegis_budget: Duration,
     /// Wall-clock limit of one proof attempt, seconds.
     #[arg(long, default_value_t = 300.0)]
     pub prove_time_limit: f64,
@@ -362,15 +370,17 @@ fn step_cegis(
         budget: budget.clone(),
         roa_patience: args.roa_patience.max(1),
         roa_min_growth: args.roa_min_growth.max(0.0),
+        round_budget: Some(args.cegis_budget),
         ..CegisConfig::default()
     };
     if spec.plant.is_some() {
         eprintln!(
-            "      stopping rule: stop after {} round{} in a row whose certified ROA grew by at most {} % of the best so far (counted once a level is certified), when the ROA reaches the boundary of X, after {} rounds or when the budget ends; the best round is shipped",
+            "      stopping rule: stop after {} round{} in a row whose certified ROA grew by at most {} % of the best so far (counted once a level is certified), when the ROA reaches the boundary of X, after {} rounds, when the next round would end past the CEGIS budget of {} (`--cegis-budget`, judged by the longest round so far) or when the budget ends; the best round is shipped",
             cfg.roa_patience,
             if cfg.roa_patience == 1 { "" } else { "s" },
             100.0 * cfg.roa_min_growth,
-            cfg.max_rounds
+            cfg.max_rounds,
+            format_duration(args.cegis_budget),
         );
     }
     let prove_limit = Duration::from_secs_f64(args.prove_time_limit.max(0.0));
@@ -539,11 +549,27 @@ fn step_cegis(
     // second against a minute of training; in 4 states as long as the
     // training, and there the scaled CLFs measured no better: HCW 0.97–0.98 %
     // against the trained 0.99 %)
+    if let Some(longest) = outcome.round_budget_ended {
+        eprintln!(
+            "      round {} not started: the run's {:.0} s so far and its longest round ({longest:.0} s) would pass the CEGIS budget of {} (`--cegis-budget`)",
+            outcome.rounds.len(),
+            budget.elapsed().as_secs_f64(),
+            format_duration(args.cegis_budget),
+        );
+    }
     let so_far = budget.elapsed().as_secs_f64();
     let estimate = outcome.roa.seconds;
     let mut spent = 0.0;
     for &s in &LEARNED_TERM_SCALES {
         if budget.is_stopped() {
+            break;
+        }
+        if so_far + spent + estimate > args.cegis_budget.as_secs_f64() {
+            eprintln!(
+                "      learned-term sweep stopped before s = {s:.4}: one more search (about {estimate:.1} s, \
+                 the trained round's) would end past the CEGIS budget of {} (`--cegis-budget`)",
+                format_duration(args.cegis_budget),
+            );
             break;
         }
         if spent + estimate > SWEEP_SHARE * so_far {

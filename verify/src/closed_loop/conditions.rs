@@ -316,6 +316,12 @@ impl ClosedLoopConditions {
         self.affine_tape.root_slopes(s, k)
     }
 
+    /// W's affine form (`[c, g_0 … g_{n−1}, e]`) on the box that
+    /// [`ClosedLoopConditions::enclose_with`] last enclosed into `s`.
+    pub fn w_form<'s>(&self, s: &'s AffineScratch) -> &'s [f64] {
+        self.affine_tape.root_form(s, CL_W)
+    }
+
     /// The root that keeps a box with enclosure `e` from being proved:
     /// `−W` when positivity is open, else the decrease root closest to a
     /// proof (the law's disjuncts where they decide the decrease, else the

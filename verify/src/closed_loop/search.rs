@@ -17,6 +17,8 @@ pub(super) struct Processed {
     /// The side to split if the box is refined: for its obligations when
     /// they are open, else for its bound of W (faces, level).
     side: usize,
+    /// W's affine form on the box (empty when only W's interval was kept).
+    w_form: Vec<f64>,
 }
 
 pub(super) struct Worker<'a> {
@@ -85,11 +87,13 @@ impl<'a> Worker<'a> {
                     cex: None,
                     candidate: None,
                     side,
+                    w_form: Vec::new(),
                 };
             }
         }
         let mut sc = AffineScratch::default();
         let enc = self.c.enclose_with(b, &mut sc);
+        let w_form = self.c.w_form(&sc).to_vec();
         let side_of = |root: usize| match self.split {
             SplitRule::Widest => widest_side(b),
             SplitRule::Scaled => scaled_side(b, &self.region.x_lb, &self.region.x_ub),
@@ -118,6 +122,7 @@ impl<'a> Worker<'a> {
                 cex: None,
                 candidate: None,
                 side: w_side,
+                w_form,
             };
         }
         let proof = self.c.obligations(&enc);
@@ -163,6 +168,7 @@ impl<'a> Worker<'a> {
             cex,
             candidate,
             side,
+            w_form,
         }
     }
 }
@@ -174,6 +180,11 @@ pub(super) fn to_leaf(b: &[Interval], p: &Processed, status: ClLeafStatus) -> Cl
         w_lo: p.enc.iv[CL_W].lo,
         w_hi: p.enc.iv[CL_W].hi,
         face_lo: p.face_lo,
+        // only proved and excluded leaves can count in the volume bound
+        w_form: match status {
+            ClLeafStatus::Proved(_) | ClLeafStatus::Excluded => p.w_form.clone(),
+            ClLeafStatus::Sublevel | ClLeafStatus::Bounding { .. } => Vec::new(),
+        },
         status,
     }
 }
@@ -193,9 +204,19 @@ pub fn leaf_bound(l: &ClLeaf) -> f64 {
     }
 }
 
-/// Volume of a leaf.
-pub(super) fn volume(lo: &[f64], hi: &[f64]) -> f64 {
-    lo.iter().zip(hi).map(|(l, h)| h - l).product()
+/// Volume of a box from its sides' `(lower, upper)` ends.
+pub(super) fn volume(sides: impl IntoIterator<Item = (f64, f64)>) -> f64 {
+    sides.into_iter().map(|(l, h)| h - l).product()
+}
+
+/// The sides of a box given by its corners, for [`volume`].
+fn corners<'a>(lo: &'a [f64], hi: &'a [f64]) -> impl Iterator<Item = (f64, f64)> + 'a {
+    lo.iter().copied().zip(hi.iter().copied())
+}
+
+/// The sides of a box of intervals, for [`volume`].
+fn sides(b: &[Interval]) -> impl Iterator<Item = (f64, f64)> + '_ {
+    b.iter().map(|i| (i.lo, i.hi))
 }
 
 /// Search the certified region of attraction; see the module docs.
@@ -932,8 +953,7 @@ pub(super) fn finish(
     // pieces are not proved again)
     let certified_fraction = match level {
         Some(cl) => {
-            let evals = (boxes / VOLUME_BOXES_PER_EVAL).max(VOLUME_MIN_EVALS);
-            certified_volume(c, &leaves, cl, evals) / volume(&region.x_lb, &region.x_ub)
+            certified_volume(c, &leaves, cl, boxes) / volume(corners(&region.x_lb, &region.x_ub))
         }
         None => 0.0,
     };
@@ -1015,44 +1035,68 @@ pub const LIMITING_POINTS: usize = 64;
 /// enclosure per box took 112 s for 2.45 % of X, against 6.4 s for 2.31 %).
 pub const VOLUME_REFINE_DEPTH: usize = 8;
 
-/// Search boxes per W enclosure the volume bound may spend (measured on the
-/// hcw fixture, 199,065 boxes: 2.31 % of X for 6.4 s after a 45 s search at
-/// one enclosure per two boxes, 2.40 % for 16 s at one per box; the session-19
-/// refinement, which proved every piece again, 1.62 % within its time cap).
+/// Search boxes per W enclosure the volume bound may spend at least
+/// (measured on the hcw fixture, 199,065 boxes: 2.31 % of X for 6.4 s after
+/// a 45 s search at one enclosure per two boxes, 2.40 % for 16 s at one per
+/// box; the session-19 refinement, which proved every piece again, 1.62 %
+/// within its time cap).
 pub const VOLUME_BOXES_PER_EVAL: usize = 2;
 
-/// The W enclosures the volume bound may spend at least: a search that
-/// reaches its level in few boxes leaves large straddling leaves (`run hcw`,
-/// seed 4: 18,593 boxes; 0.82 % of X with 9,296 enclosures, 1.10 % with
-/// 50,000 for 6.7 s on one core, 1.21 % with 200,000).
-pub const VOLUME_MIN_EVALS: usize = 50_000;
+/// W enclosures per straddling leaf the volume bound may spend when that is
+/// more than the boxes allow, up to [`VOLUME_MAX_STRADDLING_EVALS`]: a search
+/// that reaches its level in few boxes leaves large straddling leaves, on
+/// which W's enclosures pay most (`run hcw`, seed 4: 18,593 boxes, 2,771
+/// straddling leaves; 0.82 % of X with 9,296 enclosures, 1.10 % with 44,015).
+/// In 2 states the form restriction after them is already close (the
+/// pendulum fixture, 86 straddling leaves: 51.36 % with 488 enclosures,
+/// 51.60 % with 1,268, 51.87 % with 5,792).
+pub const VOLUME_EVALS_PER_STRADDLING: usize = 16;
+
+/// The most W enclosures [`VOLUME_EVALS_PER_STRADDLING`] may grant (about
+/// 6 s on one core in 4 states).
+pub const VOLUME_MAX_STRADDLING_EVALS: usize = 50_000;
+
+/// The W enclosures the volume bound may spend after a search of `boxes`
+/// boxes that left `straddling` proved or excluded leaves across the level:
+/// one per [`VOLUME_BOXES_PER_EVAL`] boxes, or
+/// [`VOLUME_EVALS_PER_STRADDLING`] per straddling leaf (at most
+/// [`VOLUME_MAX_STRADDLING_EVALS`]) when that is more.
+pub fn volume_budget(boxes: usize, straddling: usize) -> usize {
+    let per_leaf = straddling
+        .saturating_mul(VOLUME_EVALS_PER_STRADDLING)
+        .min(VOLUME_MAX_STRADDLING_EVALS);
+    (boxes / VOLUME_BOXES_PER_EVAL).max(per_leaf)
+}
 
 /// The volume of the leaves proved inside `W ≤ level` (proved, excluded or
 /// sublevel leaves with `W ≤ level` on the whole box), plus the pieces of the
 /// proved or excluded leaves that straddle the level where W is proved at
 /// most the level. The leaf's proof of the decrease holds on each of its
 /// pieces, so only W is bounded there:
-/// - first W's enclosure on each straddling leaf, then rounds that bisect
-///   every straddling piece and enclose W on both halves, while the W
-///   enclosures stay within `max_evals` (a round is skipped whole when it
-///   would pass it, so the figure does not depend on the machine);
+/// - each straddling leaf starts from W's form the search kept
+///   ([`ClLeaf::w_form`]; enclosed again when it has none; counted as an
+///   enclosure either way), then rounds
+///   bisect every straddling piece and enclose W on both halves, while the W
+///   enclosures stay within [`volume_budget`] of `boxes` (a round is skipped
+///   whole when it would pass it, so the figure does not depend on the
+///   machine);
 /// - then each piece left is bisected further, bounded by its last affine
 ///   form of W with the noise symbols restricted to the part
 ///   ([`noise_range`]: O(n) per part, no enclosure).
 ///
-/// Every bisection takes the side that most widens W's form on the piece;
-/// `3n` of them in all (at least [`VOLUME_REFINE_DEPTH`]). Every bound is met
-/// with the one of the piece it is part of. A lower bound of the volume of
-/// the certified part of `Ω_c`, summed in leaf order (the same for any
-/// number of threads).
+/// Every bisection takes the side with the largest coefficient in W's form
+/// on the piece; `3n` of them in all (at least [`VOLUME_REFINE_DEPTH`]).
+/// Every bound is met with the one of the piece it is part of. A lower bound
+/// of the volume of the certified part of `Ω_c`, summed in leaf order (the
+/// same for any number of threads).
 pub fn certified_volume(
     c: &ClosedLoopConditions,
     leaves: &[ClLeaf],
     level: f64,
-    max_evals: usize,
+    boxes: usize,
 ) -> f64 {
     let mut total = 0.0;
-    let mut open: Vec<(Vec<Interval>, Interval)> = Vec::new();
+    let mut open: Vec<(Vec<Interval>, Interval, &[f64])> = Vec::new();
     let mut n = 1;
     for l in leaves {
         let certified = matches!(
@@ -1063,7 +1107,7 @@ pub fn certified_volume(
             continue;
         }
         if l.w_hi <= level {
-            total += volume(&l.lo, &l.hi);
+            total += volume(corners(&l.lo, &l.hi));
         } else if !matches!(l.status, ClLeafStatus::Sublevel) {
             n = l.lo.len();
             let b = l.lo.iter().zip(&l.hi).map(|(&lo, &hi)| Interval { lo, hi });
@@ -1071,22 +1115,31 @@ pub fn certified_volume(
                 lo: l.w_lo,
                 hi: l.w_hi,
             };
-            open.push((b.collect(), w));
+            open.push((b.collect(), w, &l.w_form));
         }
     }
-    if open.len() > max_evals {
-        return total;
-    }
+    let max_evals = volume_budget(boxes, open.len());
     // W's enclosure and form on a piece (met with the bound it had)
     let enclose = |s: &mut AffineScratch, b: Vec<Interval>, w: Interval| {
         let wp = meet(c.enclose_w_with(&b, s), w);
         let form = c.w_affine.root_form(s, 0).to_vec();
         (b, wp, form)
     };
+    // the straddling leaves count as enclosed, whether their form was kept
+    // or not, so the rounds (and the figure) are those of enclosing them all
     let mut evals = open.len();
+    if evals > max_evals {
+        return total;
+    }
     let mut pieces: Vec<WPiece> = open
         .into_par_iter()
-        .map_init(AffineScratch::default, |s, (b, w)| enclose(s, b, w))
+        .map_init(AffineScratch::default, |s, (b, w, form)| {
+            if form.len() == n + 2 {
+                (b, w, form.to_vec())
+            } else {
+                enclose(s, b, w)
+            }
+        })
         .collect();
     let mut depth = VOLUME_REFINE_DEPTH.max(3 * n);
     let inside = |w: Interval| w.hi <= level;
@@ -1096,7 +1149,7 @@ pub fn certified_volume(
         let mut next = Vec::with_capacity(pieces.len());
         for (b, w, form) in pieces {
             if inside(w) {
-                total += volume_of(&b);
+                total += volume(sides(&b));
             } else if straddles(w) {
                 next.push((b, w, form));
             }
@@ -1110,7 +1163,7 @@ pub fn certified_volume(
         let halves: Vec<Vec<WPiece>> = pieces
             .par_iter()
             .map_init(AffineScratch::default, |s, (b, w, form)| {
-                let Some(side) = widest_noise(form, b, b) else {
+                let Some(side) = steepest_side(form) else {
                     return Vec::new();
                 };
                 let (l, r) = bisect_at(b, side);
@@ -1130,17 +1183,17 @@ pub fn certified_volume(
 /// it, and W's affine form there.
 type WPiece = (Vec<Interval>, Interval, Vec<f64>);
 
-/// The side of `piece` (a part of the box `bx` on which `form` was
-/// computed) whose noise symbol spans most of the form's width there; `None`
-/// when no side does.
-fn widest_noise(form: &[f64], bx: &[Interval], piece: &[Interval]) -> Option<usize> {
+/// The side with the largest coefficient in W's affine `form` on a piece
+/// (every noise symbol spans `[−1, 1]` on the box it was computed on, so
+/// that side spans most of the form's width); `None` when every coefficient
+/// is 0 or NaN.
+fn steepest_side(form: &[f64]) -> Option<usize> {
+    let n = form.len() - 2;
     let mut side = None;
     let mut most = 0.0;
-    for (i, (&b, &p)) in bx.iter().zip(piece).enumerate() {
-        let (t_lo, t_hi) = noise_range(b, p);
-        let spread = form[1 + i].abs() * (t_hi - t_lo);
-        if spread > most {
-            (side, most) = (Some(i), spread);
+    for (i, g) in form[1..=n].iter().enumerate() {
+        if g.abs() > most {
+            (side, most) = (Some(i), g.abs());
         }
     }
     side
@@ -1165,7 +1218,7 @@ fn volume_below_level(
     }
     let parts = noise_volume_below(form, &mut t, w, depth, level);
     debug_assert_eq!(t.len(), n);
-    volume_of(piece) * (parts / root).min(1.0)
+    volume(sides(piece)) * (parts / root).min(1.0)
 }
 
 /// The volume, in noise-symbol units, of the parts of the ranges `t` (one
@@ -1218,10 +1271,6 @@ fn noise_volume_below(
     let right = noise_volume_below(form, t, bound, depth - 1, level);
     t[side] = (a, b);
     left + right
-}
-
-fn volume_of(b: &[Interval]) -> f64 {
-    b.iter().map(|i| i.hi - i.lo).product()
 }
 
 /// Fraction of `samples` uniform points of X (seeded) with `W(x) ≤ level`.
