@@ -11,7 +11,7 @@
 //! way round.
 
 use std::fmt;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -54,6 +54,7 @@ struct Inner {
     start: Instant,
     limit: Option<Duration>,
     state: AtomicU8,
+    work: AtomicU64,
 }
 
 /// A shared run budget (clones share the same limit and flag).
@@ -84,6 +85,7 @@ impl Budget {
                 start: Instant::now(),
                 limit,
                 state: AtomicU8::new(RUNNING),
+                work: AtomicU64::new(0),
             }),
         }
     }
@@ -146,6 +148,18 @@ impl Budget {
     /// `true` once the limit has passed or the run was interrupted.
     pub fn is_stopped(&self) -> bool {
         self.stop_cause().is_some()
+    }
+
+    /// Count `units` of work done (`koopcert run` counts the boxes of its
+    /// closed-loop searches), for budgets that must give the same result on
+    /// any machine, unlike the wall-clock limit.
+    pub fn add_work(&self, units: u64) {
+        self.inner.work.fetch_add(units, Ordering::SeqCst);
+    }
+
+    /// The work counted so far ([`Budget::add_work`]).
+    pub fn work(&self) -> u64 {
+        self.inner.work.load(Ordering::SeqCst)
     }
 }
 
@@ -243,6 +257,18 @@ pub fn format_duration(d: Duration) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clones_count_the_same_work() {
+        let b = Budget::unlimited();
+        let c = b.clone();
+        assert_eq!(b.work(), 0);
+        b.add_work(7);
+        c.add_work(5);
+        assert_eq!((b.work(), c.work()), (12, 12));
+        // a budget of its own counts apart
+        assert_eq!(Budget::unlimited().work(), 0);
+    }
 
     #[test]
     fn durations_parse() {

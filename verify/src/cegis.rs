@@ -67,11 +67,13 @@ pub struct CegisConfig {
     /// best so far by more than this fraction of it ([`ROA_MIN_GROWTH`] by
     /// default).
     pub roa_min_growth: f64,
-    /// Closed-loop loop: no round starts once the loop's time so far plus
-    /// its longest round (training, proof and searches) would pass this; the
-    /// best round so far is shipped. `None`: no such budget (the default
-    /// here; `koopcert run` sets its `--cegis-budget`).
-    pub round_budget: Option<Duration>,
+    /// Closed-loop loop: no round starts once the work counted on `budget`
+    /// so far plus the most one round added would pass this; the best round
+    /// so far is shipped. The work is what the closures count
+    /// ([`Budget::add_work`]; `koopcert run` counts every closed-loop search's
+    /// boxes), so the rule gives the same rounds on any machine. `None`: no
+    /// such budget (the default here; `koopcert run` sets `--cegis-boxes`).
+    pub round_budget: Option<u64>,
 }
 
 impl Default for CegisConfig {
@@ -389,9 +391,9 @@ pub struct ClosedLoopOutcome {
     pub rounds: Vec<ClosedLoopRound>,
     /// Where the run's budget stopped the loop, if it did.
     pub stopped: Option<Stop>,
-    /// The longest round's seconds, when [`CegisConfig::round_budget`] kept
-    /// the next round from starting (and nothing else ended the loop).
-    pub round_budget_ended: Option<f64>,
+    /// The most work one round added, when [`CegisConfig::round_budget`]
+    /// kept the next round from starting (and nothing else ended the loop).
+    pub round_budget_ended: Option<u64>,
 }
 
 /// Default of [`CegisConfig::roa_patience`]: the closed-loop loop stops at
@@ -450,9 +452,9 @@ pub fn run_closed_loop<L: Learner>(
     )> = None;
     let mut stale = 0;
     let mut round = 0;
-    // a round runs from the end of the one before (its training included)
-    let mut round_start = start;
-    let mut longest = Duration::ZERO;
+    // the work of a round: from the end of the one before
+    let mut work_before = budget.work();
+    let mut most_work = 0;
     loop {
         note_stop(budget, &mut stop, round, round, || {
             training_step(round, &losses, epochs)
@@ -498,8 +500,8 @@ pub fn run_closed_loop<L: Learner>(
         } else if certified_before {
             stale += 1;
         }
-        longest = longest.max(round_start.elapsed());
-        round_start = Instant::now();
+        most_work = most_work.max(budget.work() - work_before);
+        work_before = budget.work();
         let mut done = complete
             || stop.is_some()
             || stale >= cfg.roa_patience.max(1)
@@ -509,10 +511,10 @@ pub fn run_closed_loop<L: Learner>(
         if !done
             && cfg
                 .round_budget
-                .is_some_and(|b| start.elapsed() + longest > b)
+                .is_some_and(|b| budget.work().saturating_add(most_work) > b)
         {
             done = true;
-            round_budget_ended = Some(longest.as_secs_f64());
+            round_budget_ended = Some(most_work);
         }
         let (points, starts) = if done {
             (Vec::new(), Vec::new())

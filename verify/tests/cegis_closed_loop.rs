@@ -5,7 +5,6 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::time::Duration;
 
 use common::{eye, linear_model};
 use symbolic::model::Model;
@@ -18,13 +17,10 @@ use verify::{ProofResult, Verdict};
 struct Scripted {
     at: u64,
     starts: Vec<Vec<f64>>,
-    /// Wall time each training call takes.
-    sleep: Duration,
 }
 
 impl Learner for Scripted {
     fn train(&mut self, _epochs: usize) -> Result<BTreeMap<String, f64>, String> {
-        std::thread::sleep(self.sleep);
         self.at += 1;
         Ok(BTreeMap::new())
     }
@@ -102,7 +98,6 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
     let mut learner = Scripted {
         at: 0,
         starts: Vec::new(),
-        sleep: Duration::ZERO,
     };
     let cfg = CegisConfig {
         max_rounds: 20,
@@ -131,24 +126,28 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
 /// The loop under `cfg` with round k certifying `script[k]` of X (`None`:
 /// nothing certified).
 fn run_script(script: &[Option<f64>], cfg: &CegisConfig) -> verify::cegis::ClosedLoopOutcome {
-    run_script_slept(script, cfg, Duration::ZERO)
+    run_script_with_work(script, cfg, &[])
 }
 
-/// [`run_script`] with each training call taking `sleep`.
-fn run_script_slept(
+/// [`run_script`] with round k's search counting `work[k]` on the budget
+/// (0 past the end).
+fn run_script_with_work(
     script: &[Option<f64>],
     cfg: &CegisConfig,
-    sleep: Duration,
+    work: &[u64],
 ) -> verify::cegis::ClosedLoopOutcome {
     let mut learner = Scripted {
         at: 0,
         starts: Vec::new(),
-        sleep,
     };
     run_closed_loop(
         &mut learner,
         |_| proof(),
-        |m| roa(script[(m.seed - 1) as usize]),
+        |m| {
+            let k = (m.seed - 1) as usize;
+            cfg.budget.add_work(work.get(k).copied().unwrap_or(0));
+            roa(script[k])
+        },
         cfg,
         |_| {},
     )
@@ -184,7 +183,6 @@ fn closed_loop_loop_stops_at_the_round_budget_when_nothing_is_certified() {
     let mut learner = Scripted {
         at: 0,
         starts: Vec::new(),
-        sleep: Duration::ZERO,
     };
     let cfg = CegisConfig {
         max_rounds: 4,
@@ -196,44 +194,35 @@ fn closed_loop_loop_stops_at_the_round_budget_when_nothing_is_certified() {
 }
 
 #[test]
-fn no_round_starts_that_the_longest_round_says_would_pass_the_round_budget() {
+fn no_round_starts_that_the_costliest_round_says_would_pass_the_round_budget() {
     // the certified ROA grows every round, so only the budget can stop early
     let growing: Vec<Option<f64>> = (0..40).map(|k| Some(0.1 + 0.02 * k as f64)).collect();
-    let cfg = |budget: Option<Duration>| CegisConfig {
+    let cfg = |budget: Option<u64>| CegisConfig {
         max_rounds: 40,
         round_budget: budget,
+        budget: symbolic::budget::Budget::unlimited(),
         ..CegisConfig::default()
     };
+    let hundred = [100; 40];
     // no budget: every round runs
-    let out = run_script(&growing, &cfg(None));
+    let out = run_script_with_work(&growing, &cfg(None), &hundred);
     assert_eq!((out.rounds.len(), out.round_budget_ended), (40, None));
-    // a budget of an hour is never reached
-    let out = run_script(&growing, &cfg(Some(Duration::from_secs(3600))));
+    // a budget never reached
+    let out = run_script_with_work(&growing, &cfg(Some(1_000_000)), &hundred);
     assert_eq!((out.rounds.len(), out.round_budget_ended), (40, None));
+    // 100 a round under 450: after round 3 (400 counted) another would pass it
+    let out = run_script_with_work(&growing, &cfg(Some(450)), &hundred);
+    assert_eq!((out.rounds.len(), out.round_budget_ended), (4, Some(100)));
+    assert_eq!(out.best_round, 3, "the largest ROA, the last round's");
+    // the round that took most decides: 100 then 300 under 500 (400 + 300)
+    let out = run_script_with_work(&growing, &cfg(Some(500)), &[100, 300, 50, 50]);
+    assert_eq!((out.rounds.len(), out.round_budget_ended), (2, Some(300)));
     // a zero budget: round 0 runs (something is shipped), no round after it
-    let out = run_script(&growing, &cfg(Some(Duration::ZERO)));
-    assert_eq!(out.rounds.len(), 1);
-    assert!(out.round_budget_ended.is_some());
-    assert_eq!(out.best_round, 0);
+    let out = run_script_with_work(&growing, &cfg(Some(0)), &hundred);
+    assert_eq!((out.rounds.len(), out.round_budget_ended), (1, Some(100)));
     assert_eq!(out.roa.verdict, RoaVerdict::Proved);
-    // rounds of at least 20 ms under a budget of 0.5 s: it stops with the
-    // longest round at least 20 ms, after at least 2 rounds and before 26
-    // (25 × 20 ms is the budget), and the last round's end plus the longest
-    // round is past the budget (the reason it stopped)
-    let sleep = Duration::from_millis(20);
-    let out = run_script_slept(&growing, &cfg(Some(Duration::from_millis(500))), sleep);
-    let longest = out.round_budget_ended.expect("the budget ended the loop");
-    assert!(longest >= 0.02, "longest round {longest} s");
-    assert!(
-        (2..26).contains(&out.rounds.len()),
-        "{} rounds",
-        out.rounds.len()
-    );
-    let last = out.rounds.last().expect("rounds").lifted.seconds;
-    assert!(
-        last + longest > 0.5,
-        "stopped at {last} s, longest {longest} s"
-    );
-    // the best (the last, since it grows) round is shipped
-    assert_eq!(out.best_round, out.rounds.len() - 1);
+    // the stopping rule still ends the loop first when the ROA stalls
+    let stalls = [Some(0.5), Some(0.5), Some(0.9)];
+    let out = run_script_with_work(&stalls, &cfg(Some(450)), &hundred);
+    assert_eq!((out.rounds.len(), out.round_budget_ended), (2, None));
 }

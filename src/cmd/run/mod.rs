@@ -108,14 +108,14 @@ pub struct Args {
     /// (130 after Ctrl-C).
     #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
     pub time_limit: Option<Duration>,
-    /// Time budget of the CEGIS loop (a soft limit, unlike `--time-limit`):
-    /// no round starts once the run's time so far plus its longest round
-    /// would pass it, and no learned-term search once one more would; the
-    /// best round so far is shipped with a full certificate. The default
-    /// keeps a run within about 10 minutes (the report and outputs take
-    /// well under a minute).
-    #[arg(long, value_name = "DURATION", value_parser = parse_duration, default_value = "8m")]
-    pub cegis_budget: Duration,
+    /// Box budget of the CEGIS loop, in closed-loop search boxes over the
+    /// whole run (a soft limit that gives the same result on any machine,
+    /// unlike `--time-limit`): no round starts once the boxes so far plus the
+    /// most one round took would pass it, and no learned-term search once
+    /// its trained round's boxes would; the best round so far is shipped
+    /// with a full certificate.
+    #[arg(long, default_value_t = CEGIS_BOXES)]
+    pub cegis_boxes: u64,
     /// Wall-clock limit of one proof attempt, seconds.
     #[arg(long, default_value_t = 300.0)]
     pub prove_time_limit: f64,
@@ -197,6 +197,13 @@ pub const CLF_LEARNED_TERM_SCALE: &str = "clf_learned_term_scale";
 
 /// The round whose trained CLF was scaled ([`CLF_LEARNED_TERM_SCALE`]).
 pub const CLF_LEARNED_TERM_SCALE_ROUND: &str = "clf_learned_term_scale_round";
+
+/// Default of `--cegis-boxes`: about 8 minutes of 4-state closed-loop
+/// searches on 2 cores (the cart-pole's run 2,500 boxes/s), so that a run
+/// ends within about 10 minutes; 2-state runs take a few thousand boxes a
+/// round and never reach it. Measured before it existed: cart-pole seed 0
+/// ran 5 rounds of 280–360 s (2,105 s) while its certified ROA grew.
+pub const CEGIS_BOXES: u64 = 1_200_000;
 
 /// The share of the run's time so far that the learned-term sweep may add.
 pub const SWEEP_SHARE: f64 = 0.5;
@@ -370,17 +377,17 @@ fn step_cegis(
         budget: budget.clone(),
         roa_patience: args.roa_patience.max(1),
         roa_min_growth: args.roa_min_growth.max(0.0),
-        round_budget: Some(args.cegis_budget),
+        round_budget: Some(args.cegis_boxes),
         ..CegisConfig::default()
     };
     if spec.plant.is_some() {
         eprintln!(
-            "      stopping rule: stop after {} round{} in a row whose certified ROA grew by at most {} % of the best so far (counted once a level is certified), when the ROA reaches the boundary of X, after {} rounds, when the next round would end past the CEGIS budget of {} (`--cegis-budget`, judged by the longest round so far) or when the budget ends; the best round is shipped",
+            "      stopping rule: stop after {} round{} in a row whose certified ROA grew by at most {} % of the best so far (counted once a level is certified), when the ROA reaches the boundary of X, after {} rounds, when the next round would take the closed-loop searches past {} boxes (`--cegis-boxes`, judged by the round that took most) or when the budget ends; the best round is shipped",
             cfg.roa_patience,
             if cfg.roa_patience == 1 { "" } else { "s" },
             100.0 * cfg.roa_min_growth,
             cfg.max_rounds,
-            format_duration(args.cegis_budget),
+            args.cegis_boxes,
         );
     }
     let prove_limit = Duration::from_secs_f64(args.prove_time_limit.max(0.0));
@@ -485,6 +492,8 @@ fn step_cegis(
         };
         let r = certify_roa(&cond, &Region::from_model(m), &cfg, Some(&show));
         closed_seconds.set(closed_seconds.get() + t.elapsed().as_secs_f64());
+        // the work the CEGIS box budget counts
+        budget.add_work(r.boxes as u64);
         if r.verdict == verify::closed_loop::RoaVerdict::Proved {
             certified_once.set(true);
         }
@@ -549,12 +558,12 @@ fn step_cegis(
     // second against a minute of training; in 4 states as long as the
     // training, and there the scaled CLFs measured no better: HCW 0.97–0.98 %
     // against the trained 0.99 %)
-    if let Some(longest) = outcome.round_budget_ended {
+    if let Some(most) = outcome.round_budget_ended {
         eprintln!(
-            "      round {} not started: the run's {:.0} s so far and its longest round ({longest:.0} s) would pass the CEGIS budget of {} (`--cegis-budget`)",
+            "      round {} not started: the closed-loop searches' {} boxes so far and the {most} of the round that took most would pass {} (`--cegis-boxes`)",
             outcome.rounds.len(),
-            budget.elapsed().as_secs_f64(),
-            format_duration(args.cegis_budget),
+            budget.work(),
+            args.cegis_boxes,
         );
     }
     let so_far = budget.elapsed().as_secs_f64();
@@ -564,11 +573,13 @@ fn step_cegis(
         if budget.is_stopped() {
             break;
         }
-        if so_far + spent + estimate > args.cegis_budget.as_secs_f64() {
+        if budget.work().saturating_add(outcome.roa.boxes as u64) > args.cegis_boxes {
             eprintln!(
-                "      learned-term sweep stopped before s = {s:.4}: one more search (about {estimate:.1} s, \
-                 the trained round's) would end past the CEGIS budget of {} (`--cegis-budget`)",
-                format_duration(args.cegis_budget),
+                "      learned-term sweep stopped before s = {s:.4}: one more search (about {} boxes, \
+                 the trained round's) would take the closed-loop searches' {} boxes past {} (`--cegis-boxes`)",
+                outcome.roa.boxes,
+                budget.work(),
+                args.cegis_boxes,
             );
             break;
         }
