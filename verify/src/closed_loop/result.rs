@@ -158,8 +158,9 @@ pub struct ClLeaf {
     pub status: ClLeafStatus,
     /// W's affine form on the leaf from the search's enclosure
     /// (`[c, g_0 … g_{n−1}, e]` over the leaf's noise symbols), kept for the
-    /// volume bound on proved and excluded leaves; empty otherwise and in a
-    /// certificate read back (not written: the checker does not use it).
+    /// volume bound on proved and excluded leaves while the search finishes;
+    /// empty otherwise, in a finished search's result and in a certificate
+    /// read back (not written: the checker does not use it).
     #[serde(skip)]
     pub w_form: Vec<f64>,
 }

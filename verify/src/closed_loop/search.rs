@@ -910,7 +910,7 @@ pub(super) fn ball_w_hi<'a>(
 pub(super) fn finish(
     worker: &Worker,
     cfg: &RoaConfig,
-    leaves: Vec<ClLeaf>,
+    mut leaves: Vec<ClLeaf>,
     mut cexs: Vec<(ClCounterexample, f64)>,
     cands: Vec<Vec<f64>>,
     c_hi: f64,
@@ -957,6 +957,10 @@ pub(super) fn finish(
         }
         None => 0.0,
     };
+    // the forms served the volume bound only: a run keeps several results
+    for l in &mut leaves {
+        l.w_form = Vec::new();
+    }
     let sampled_fraction = match level {
         Some(cl) => sampled_fraction(c, region, cl, cfg.samples, cfg.seed),
         None => 0.0,
