@@ -205,8 +205,19 @@ pub const CLF_LEARNED_TERM_SCALE_ROUND: &str = "clf_learned_term_scale_round";
 /// ran 5 rounds of 280–360 s (2,105 s) while its certified ROA grew.
 pub const CEGIS_BOXES: u64 = 1_200_000;
 
-/// The share of the run's time so far that the learned-term sweep may add.
+/// The share of the boxes the run's closed-loop searches took before the
+/// learned-term sweep that the sweep may add (or [`SWEEP_FREE_BOXES`] when
+/// that is more). In 4 states a search takes as long as the training, and
+/// there the scaled CLFs measured no better (HCW 0.97–0.98 % against the
+/// trained 0.99 %, 157 s of a 245 s run); until session 21 the share was of
+/// the run's wall time, which made the files depend on the machine.
 pub const SWEEP_SHARE: f64 = 0.5;
+
+/// Boxes the learned-term sweep may always spend: its four searches take
+/// 1–5 thousand boxes each in 2 states and about 20 thousand in hcw's 4
+/// (seconds each, against a minute or more of training, which the time
+/// share counted), so there they all run, as under the time share.
+pub const SWEEP_FREE_BOXES: u64 = 100_000;
 
 /// The scales of the learned term tried on the best trained round's CLF
 /// after the loop: 2^(−1/4), 2^(−1/2), 1/2 and 1/4. Measured on 18 round-0
@@ -551,13 +562,6 @@ fn step_cegis(
     // 87.53 % at s = 2^(−1/4), 73.85 % with the term off; pendulum seed 4
     // 63.02 % → 83.25 % at 1/√2); one sweep after the loop, so it costs at
     // most four searches per run whatever the number of rounds
-    let trained_best = outcome.best_round;
-    let mut scaled: Option<(f64, Model, RoaResult)> = None;
-    // the sweep may add at most SWEEP_SHARE of the run's time so far, each
-    // search estimated at the trained round's own (in 2 states about a
-    // second against a minute of training; in 4 states as long as the
-    // training, and there the scaled CLFs measured no better: HCW 0.97–0.98 %
-    // against the trained 0.99 %)
     if let Some(most) = outcome.round_budget_ended {
         eprintln!(
             "      round {} not started: the closed-loop searches' {} boxes so far and the {most} of the round that took most would pass {} (`--cegis-boxes`)",
@@ -566,27 +570,33 @@ fn step_cegis(
             args.cegis_boxes,
         );
     }
-    let so_far = budget.elapsed().as_secs_f64();
-    let estimate = outcome.roa.seconds;
-    let mut spent = 0.0;
+    let trained_best = outcome.best_round;
+    let mut scaled: Option<(f64, Model, RoaResult)> = None;
+    // the sweep may add at most SWEEP_SHARE of the boxes the run's searches
+    // took so far, or SWEEP_FREE_BOXES when that is more, each search
+    // estimated at the trained round's boxes; boxes, not seconds, so that
+    // the same seed gives the same files on any machine
+    let allowance = ((SWEEP_SHARE * budget.work() as f64) as u64).max(SWEEP_FREE_BOXES);
+    let estimate = outcome.roa.boxes as u64;
+    let mut spent: u64 = 0;
     for &s in &LEARNED_TERM_SCALES {
         if budget.is_stopped() {
             break;
         }
-        if budget.work().saturating_add(outcome.roa.boxes as u64) > args.cegis_boxes {
+        if budget.work().saturating_add(estimate) > args.cegis_boxes {
             eprintln!(
-                "      learned-term sweep stopped before s = {s:.4}: one more search (about {} boxes, \
+                "      learned-term sweep stopped before s = {s:.4}: one more search (about {estimate} boxes, \
                  the trained round's) would take the closed-loop searches' {} boxes past {} (`--cegis-boxes`)",
-                outcome.roa.boxes,
                 budget.work(),
                 args.cegis_boxes,
             );
             break;
         }
-        if spent + estimate > SWEEP_SHARE * so_far {
+        if spent + estimate > allowance {
             eprintln!(
-                "      learned-term sweep stopped before s = {s:.4}: one more search (about {estimate:.1} s, \
-                 the trained round's) would take it past {:.0} % of the run's {so_far:.0} s so far",
+                "      learned-term sweep stopped before s = {s:.4}: one more search (about {estimate} boxes, \
+                 the trained round's) would take it past its {allowance} boxes (the larger of {:.0} % of the \
+                 run's closed-loop boxes and {SWEEP_FREE_BOXES})",
                 100.0 * SWEEP_SHARE
             );
             break;
@@ -605,7 +615,7 @@ fn step_cegis(
         );
         let what = format!("closed loop, learned term × {s:.3}");
         let rs = closed_search(&ms, &what);
-        spent += rs.seconds;
+        spent += rs.boxes as u64;
         progress.note(&format!(
             "      round {trained_best}'s CLF with its learned term scaled by s = {s:.4}: {}",
             search_summary(&rs)
