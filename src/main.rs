@@ -46,6 +46,8 @@ enum Command {
     New(cmd::new::Args),
     /// Benchmark the whole pipeline and the 1000-state closed loop, beside a baseline binary.
     BenchPipeline(cmd::bench_pipeline::Args),
+    /// Benchmark the prover on fixed models (boxes, level, ROA, seconds), beside a baseline binary.
+    BenchVerify(cmd::bench_verify::Args),
 }
 
 /// Exit status of a process ended by SIGPIPE (128 + 13), what `head` and
@@ -90,6 +92,7 @@ fn main() {
         Command::Eval(a) => cmd::eval::run(a),
         Command::New(a) => cmd::new::run(a),
         Command::BenchPipeline(a) => cmd::bench_pipeline::run(a),
+        Command::BenchVerify(a) => cmd::bench_verify::run(a),
     };
     if let Err(e) = result {
         // one line: the cause chain joined

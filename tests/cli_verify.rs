@@ -348,3 +348,67 @@ fn verify_with_fake_dreal_proves_rechecks_and_records_delta() {
     // no proof: δ falls back to the default and says why
     assert_eq!(rec["delta"]["below_margin"], false);
 }
+
+/// `bench-verify` runs both binaries on the model and reports the figures of
+/// their certificates: with this binary as its own baseline, both rows carry
+/// the boxes, level and ROA of a direct `koopcert verify` of the model, one
+/// wall and CPU time per repetition, and the table says they agree.
+#[test]
+fn bench_verify_reports_the_certificates_figures_for_both_binaries() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = root.join("verify/benches/fixtures/pendulum/model.json");
+    let dir = tempfile::tempdir().unwrap();
+    let cert = dir.path().join("direct");
+    let st = koopcert()
+        .arg("verify")
+        .arg(&model)
+        .arg("--out")
+        .arg(&cert)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let direct: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cert.join("certificate.json")).unwrap())
+            .unwrap();
+    let json = dir.path().join("bench.json");
+    let out = koopcert()
+        .arg("bench-verify")
+        .arg(&model)
+        .arg("--baseline")
+        .arg(env!("CARGO_BIN_EXE_koopcert"))
+        .args(["--repeats", "2", "--dir"])
+        .arg(dir.path().join("bench"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("same boxes and level in both"), "{stdout}");
+    let bench: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = bench["measured"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let cl = &direct["closed_loop"];
+    assert!(cl["boxes"].as_u64().unwrap() > 0);
+    for (row, label) in rows.iter().zip(["baseline", "this"]) {
+        assert_eq!(row["label"], label);
+        assert_eq!(row["wall_s"].as_array().unwrap().len(), 2);
+        assert!(row["cpu_s"][0].as_f64().unwrap() > 0.0);
+        for f in row["figures"].as_array().unwrap() {
+            assert_eq!(f["lifted_boxes"], direct["boxes"]);
+            assert_eq!(f["closed_loop_boxes"], cl["boxes"]);
+            assert_eq!(f["level"], cl["c"]);
+            assert_eq!(f["certified_roa_percent"], cl["certified_roa_percent"]);
+            assert_eq!(f["sampled_roa_percent"], cl["sampled_roa_percent"]);
+        }
+    }
+}

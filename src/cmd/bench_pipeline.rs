@@ -79,8 +79,8 @@ fn children_cpu() -> Option<f64> {
 }
 
 /// Run `cmd` to the end with its output discarded; wall and CPU seconds and
-/// the exit code.
-fn timed(mut cmd: Command) -> anyhow::Result<(f64, Option<f64>, Option<i32>)> {
+/// the exit code (also for `bench-verify`).
+pub(crate) fn timed(mut cmd: Command) -> anyhow::Result<(f64, Option<f64>, Option<i32>)> {
     let cpu0 = children_cpu();
     let t = Instant::now();
     let out = cmd

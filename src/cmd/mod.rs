@@ -3,6 +3,7 @@
 
 pub mod audit;
 pub mod bench_pipeline;
+pub mod bench_verify;
 pub mod check;
 pub mod check_spec;
 pub mod data;
