@@ -191,3 +191,43 @@ fn a_bad_time_limit_is_refused_clearly() {
         assert!(!dir.path().join("data.csv").exists());
     }
 }
+
+/// `--cegis-boxes` ends the loop after the round that would take the
+/// closed-loop searches past it, without cutting anything: with a budget of
+/// one box, round 0 runs to the end (its searches count their boxes), round
+/// 1 is not started, and the run writes a full certificate (no `stopped`
+/// record, not the time limit's exit status).
+#[test]
+fn the_box_budget_starts_no_round_past_it_and_cuts_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = run_cmd(&out)
+        .args(["--epochs", "20", "--round-epochs", "5", "--max-rounds", "4"])
+        .args(["--cegis-boxes", "1"])
+        .output()
+        .unwrap();
+    let text = show(&o);
+    assert!(
+        matches!(o.status.code(), Some(0) | Some(2) | Some(3)),
+        "{text}"
+    );
+    assert!(
+        text.contains("round 1 not started: the closed-loop searches'"),
+        "{text}"
+    );
+    assert!(text.contains("would pass 1 (`--cegis-boxes`)"), "{text}");
+    let rounds = text
+        .lines()
+        .find(|l| l.starts_with("CEGIS rounds"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert_eq!(rounds.split_whitespace().last(), Some("1"), "{rounds}");
+    let cert: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    assert!(cert["stopped"].is_null(), "{:?}", cert["stopped"]);
+    let cl = &cert["closed_loop"];
+    assert!(cl["boxes"].as_u64().unwrap() > 1, "{cl:?}");
+    assert!(
+        !cl["reason"].as_str().unwrap_or("").contains("stopped"),
+        "{cl:?}"
+    );
+}
