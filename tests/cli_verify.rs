@@ -349,6 +349,17 @@ fn verify_with_fake_dreal_proves_rechecks_and_records_delta() {
     assert_eq!(rec["delta"]["below_margin"], false);
 }
 
+/// Run `c` and assert that it succeeded (its stderr in the message).
+fn succeeds(mut c: Command) -> std::process::Output {
+    let out = c.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// `bench-verify` runs both binaries on the model and reports the figures of
 /// their certificates: with this binary as its own baseline, both rows carry
 /// the boxes, level and ROA of a direct `koopcert verify` of the model, one
@@ -359,23 +370,15 @@ fn bench_verify_reports_the_certificates_figures_for_both_binaries() {
     let model = root.join("verify/benches/fixtures/pendulum/model.json");
     let dir = tempfile::tempdir().unwrap();
     let cert = dir.path().join("direct");
-    let st = koopcert()
-        .arg("verify")
-        .arg(&model)
-        .arg("--out")
-        .arg(&cert)
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    let mut verify = koopcert();
+    verify.arg("verify").arg(&model).arg("--out").arg(&cert);
+    succeeds(verify);
     let direct: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(cert.join("certificate.json")).unwrap())
             .unwrap();
     let json = dir.path().join("bench.json");
-    let out = koopcert()
+    let mut bench = koopcert();
+    bench
         .arg("bench-verify")
         .arg(&model)
         .arg("--baseline")
@@ -383,14 +386,8 @@ fn bench_verify_reports_the_certificates_figures_for_both_binaries() {
         .args(["--repeats", "2", "--dir"])
         .arg(dir.path().join("bench"))
         .arg("--json")
-        .arg(&json)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .arg(&json);
+    let out = succeeds(bench);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("same boxes and level in both"), "{stdout}");
     let bench: serde_json::Value =
