@@ -44,7 +44,7 @@ pub struct Args {
 }
 
 /// The search figures of one certificate.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 struct Figures {
     lifted_boxes: Option<u64>,
     closed_loop_boxes: Option<u64>,
@@ -170,13 +170,7 @@ fn print_model(name: &str, model: &Path, rows: &[Measured], repeats: usize) {
         "binary", "lifted boxes", "closed boxes", "level c", "certified", "sampled", "wall", "CPU"
     );
     for r in rows {
-        let f = r.figures.last().cloned().unwrap_or(Figures {
-            lifted_boxes: None,
-            closed_loop_boxes: None,
-            level: None,
-            certified_roa_percent: None,
-            sampled_roa_percent: None,
-        });
+        let f = r.figures.last().cloned().unwrap_or_default();
         println!(
             "{:<10} {:>12} {:>12} {:>12} {:>10}% {:>9}% {:>8.2}s {:>8.2}s{}",
             r.label,

@@ -500,8 +500,9 @@ pub fn run_closed_loop<L: Learner>(
         } else if certified_before {
             stale += 1;
         }
-        most_work = most_work.max(budget.work() - work_before);
-        work_before = budget.work();
+        let work = budget.work();
+        most_work = most_work.max(work - work_before);
+        work_before = work;
         let mut done = complete
             || stop.is_some()
             || stale >= cfg.roa_patience.max(1)
@@ -511,7 +512,7 @@ pub fn run_closed_loop<L: Learner>(
         if !done
             && cfg
                 .round_budget
-                .is_some_and(|b| budget.work().saturating_add(most_work) > b)
+                .is_some_and(|b| work.saturating_add(most_work) > b)
         {
             done = true;
             round_budget_ended = Some(most_work);

@@ -543,12 +543,6 @@ pub fn check_closed_loop_with(
         r: cl.r,
         ..crate::conditions::Region::from_model(model)
     };
-    let to_box = |lo: &[f64], hi: &[f64]| -> Vec<Interval> {
-        lo.iter()
-            .zip(hi)
-            .map(|(&a, &b)| Interval { lo: a, hi: b })
-            .collect()
-    };
     match cl.verdict {
         VerdictKind::Proved => {
             let Some(c) = cl.c else {
@@ -578,7 +572,7 @@ pub fn check_closed_loop_with(
                 .par_iter()
                 .enumerate()
                 .map(|(i, l)| {
-                    let b = to_box(&l.lo, &l.hi);
+                    let b = l.intervals();
                     // each leaf into its own report, so that a leaf counts once,
                     // and only when all its obligations hold on one of the forms
                     let mut raw = ClosedLoopCheck::default();

@@ -165,6 +165,17 @@ pub struct ClLeaf {
     pub w_form: Vec<f64>,
 }
 
+impl ClLeaf {
+    /// The leaf's box as intervals.
+    pub fn intervals(&self) -> Vec<Interval> {
+        self.lo
+            .iter()
+            .zip(&self.hi)
+            .map(|(&lo, &hi)| Interval { lo, hi })
+            .collect()
+    }
+}
+
 /// A re-checked closed-loop counterexample.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClCounterexample {

@@ -17,7 +17,8 @@ pub(super) struct Processed {
     /// The side to split if the box is refined: for its obligations when
     /// they are open, else for its bound of W (faces, level).
     side: usize,
-    /// W's affine form on the box (empty when only W's interval was kept).
+    /// W's affine form on the box, kept only where the box can become a
+    /// proved or excluded leaf (the ones the volume bound reads).
     w_form: Vec<f64>,
 }
 
@@ -93,7 +94,6 @@ impl<'a> Worker<'a> {
         }
         let mut sc = AffineScratch::default();
         let enc = self.c.enclose_with(b, &mut sc);
-        let w_form = self.c.w_form(&sc).to_vec();
         let side_of = |root: usize| match self.split {
             SplitRule::Widest => widest_side(b),
             SplitRule::Scaled => scaled_side(b, &self.region.x_lb, &self.region.x_ub),
@@ -122,7 +122,8 @@ impl<'a> Worker<'a> {
                 cex: None,
                 candidate: None,
                 side: w_side,
-                w_form,
+                // an excluded leaf counts in the volume bound
+                w_form: self.c.w_form(&sc).to_vec(),
             };
         }
         let proof = self.c.obligations(&enc);
@@ -157,6 +158,12 @@ impl<'a> Worker<'a> {
                 }
             }
         }
+        // only a proved box can become a leaf that the volume bound reads
+        let w_form = if proof.is_some() {
+            self.c.w_form(&sc).to_vec()
+        } else {
+            Vec::new()
+        };
         Processed {
             enc,
             inside,
@@ -895,14 +902,7 @@ pub(super) fn ball_w_hi<'a>(
 ) -> impl Iterator<Item = f64> + 'a {
     leaves
         .iter()
-        .filter(|l| {
-            let b: Vec<Interval> =
-                l.lo.iter()
-                    .zip(&l.hi)
-                    .map(|(&a, &h)| Interval { lo: a, hi: h })
-                    .collect();
-            region.box_meets_ball(&b)
-        })
+        .filter(|l| region.box_meets_ball(&l.intervals()))
         .map(|l| l.w_hi)
 }
 
@@ -1114,12 +1114,11 @@ pub fn certified_volume(
             total += volume(corners(&l.lo, &l.hi));
         } else if !matches!(l.status, ClLeafStatus::Sublevel) {
             n = l.lo.len();
-            let b = l.lo.iter().zip(&l.hi).map(|(&lo, &hi)| Interval { lo, hi });
             let w = Interval {
                 lo: l.w_lo,
                 hi: l.w_hi,
             };
-            open.push((b.collect(), w, &l.w_form));
+            open.push((l.intervals(), w, &l.w_form));
         }
     }
     let max_evals = volume_budget(boxes, open.len());
@@ -1216,7 +1215,7 @@ fn volume_below_level(
 ) -> f64 {
     let n = piece.len();
     let mut t: Vec<(f64, f64)> = piece.iter().map(|&p| noise_range(p, p)).collect();
-    let root: f64 = t.iter().map(|(a, b)| b - a).product();
+    let root = volume(t.iter().copied());
     if !(root > 0.0) {
         return 0.0;
     }
@@ -1259,7 +1258,7 @@ fn noise_volume_below(
         w,
     );
     if bound.hi <= level {
-        return t.iter().map(|(a, b)| b - a).product();
+        return volume(t.iter().copied());
     }
     let Some(side) = side else {
         return 0.0;
