@@ -241,6 +241,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "  not re-proved on raw", crep.artifact_only
             );
         }
+        if crep.first_order_only > 0 {
+            println!(
+                "{:<30} {} (re-proved with the first-order refined steps, the arithmetic of certificates of sessions 19–21)",
+                "  first order only", crep.first_order_only
+            );
+        }
         if crep.plain_steps_only > 0 {
             println!(
                 "{:<30} {} (re-proved with the affine pass's plain steps, the arithmetic of certificates before session 19)",

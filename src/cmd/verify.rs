@@ -448,7 +448,9 @@ fn external_check(
 }
 
 fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
-    use verify::closed_loop::{certify_roa, ClLeafStatus, NormBound, RoaConfig, SearchOrder};
+    use verify::closed_loop::{
+        certify_roa, AffineSteps, ClLeafStatus, NormBound, RoaConfig, SearchOrder,
+    };
     use verify::prover::SplitRule;
     let t0 = Instant::now();
     let c = Conditions::build(model, !args.no_simplify);
@@ -538,13 +540,15 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
         // (before session 19), the two of those last the same search without
         // the decrease bound along b and with it along b's centre direction
         // only (session 17); then the centre direction with the refined
-        // steps (chord linearisation, diagonal products), then the default
-        // (best multiplier, refined steps)
-        let mut plain = cond.clone().with_refined_steps(false);
+        // steps (chord linearisation, diagonal products), then the best
+        // multiplier with them (sessions 19–21), then the default (best
+        // multiplier, second-order forms)
+        let mut plain = cond.clone().with_steps(AffineSteps::Plain);
         plain.norm_bound = NormBound::Own;
         let mut centre = plain.clone();
         centre.norm_bound = NormBound::AlongCentre;
-        let mut centre_refined = cond.clone();
+        let first_order = cond.clone().with_steps(AffineSteps::Refined);
+        let mut centre_refined = first_order.clone();
         centre_refined.norm_bound = NormBound::AlongCentre;
         let searches = [
             (
@@ -598,6 +602,13 @@ fn bench(model: &Model, args: &Args) -> anyhow::Result<()> {
             ),
             (
                 "lowest-W, scaled, W<c_r, best multiplier, refined",
+                SearchOrder::LowestW,
+                SplitRule::Scaled,
+                true,
+                &first_order,
+            ),
+            (
+                "lowest-W, scaled, W<c_r, best mult., 2nd order",
                 SearchOrder::LowestW,
                 SplitRule::Scaled,
                 true,

@@ -37,25 +37,26 @@ pub struct AffineTape {
     tape: Tape,
     n: usize,
     refined: bool,
+    second_order: bool,
 }
 
 #[inline]
-fn eb(r: f64) -> f64 {
+pub(crate) fn eb(r: f64) -> f64 {
     r.abs() * 1.2e-16 + f64::from_bits(1)
 }
 
 #[inline]
-fn add_up(a: f64, b: f64) -> f64 {
+pub(crate) fn add_up(a: f64, b: f64) -> f64 {
     (a + b).next_up()
 }
 
 #[inline]
-fn mul_up(a: f64, b: f64) -> f64 {
+pub(crate) fn mul_up(a: f64, b: f64) -> f64 {
     (a * b).next_up()
 }
 
 /// Radius of an interval about its midpoint, rounded up.
-fn mid_rad(i: Interval) -> (f64, f64) {
+pub(crate) fn mid_rad(i: Interval) -> (f64, f64) {
     let m = i.mid();
     let r = ((i.hi - m).max(m - i.lo)).next_up();
     (m, r)
@@ -66,10 +67,12 @@ fn mid_rad(i: Interval) -> (f64, f64) {
 /// use of the slot as an operand) and the slot's interval.
 #[derive(Clone, Debug, Default)]
 pub struct AffineScratch {
-    aff: Vec<f64>,
-    rad: Vec<f64>,
-    iv: Vec<Interval>,
-    natural_nan: bool,
+    pub(crate) aff: Vec<f64>,
+    pub(crate) rad: Vec<f64>,
+    pub(crate) iv: Vec<Interval>,
+    pub(crate) natural_nan: bool,
+    /// Per slot the second-order form ([`crate::quadratic`]), when the tape evaluates them.
+    pub(crate) quad: Vec<f64>,
 }
 
 impl AffineTape {
@@ -84,6 +87,7 @@ impl AffineTape {
             tape,
             n,
             refined: false,
+            second_order: false,
         }
     }
 
@@ -96,6 +100,17 @@ impl AffineTape {
     /// conditions, which only the in-tool checker re-proves, use it.
     pub fn refined(mut self) -> Self {
         self.refined = true;
+        self
+    }
+
+    /// The same evaluator in second-order forms ([`crate::quadratic`]):
+    /// products keep `L₁L₂` as quadratic coefficients and smooth unary
+    /// steps are second-order Taylor expansions (or the refined first-order
+    /// steps where those are tighter); the roots' forms are read projected
+    /// to first order. Like the refined steps, only the in-tool checker
+    /// re-proves what it proves.
+    pub fn second_order(mut self) -> Self {
+        self.second_order = true;
         self
     }
 
@@ -112,6 +127,13 @@ impl AffineTape {
     /// Enclosures of the roots over the box `b` (one interval per root).
     pub fn eval(&self, b: &[Interval], s: &mut AffineScratch, out: &mut [Interval]) {
         let n = self.n;
+        if self.second_order {
+            crate::quadratic::eval(&self.tape, n, b, s);
+            for (o, &sl) in out.iter_mut().zip(self.tape.outputs()) {
+                *o = s.iv[sl as usize];
+            }
+            return;
+        }
         let w = n + 2;
         s.aff.clear();
         s.aff.resize(self.tape.len() * w, 0.0);
@@ -152,6 +174,18 @@ impl AffineTape {
     /// enclosure (which then keeps the affine range) proves nothing by itself.
     pub fn saw_natural_nan(&self, s: &AffineScratch) -> bool {
         s.natural_nan
+    }
+
+    /// The second-order form of root `j` ([`crate::quadratic`] layout) after
+    /// [`AffineTape::eval`] filled `s`; `None` unless the tape is
+    /// [`AffineTape::second_order`].
+    pub fn root_quadratic_form<'s>(&self, s: &'s AffineScratch, j: usize) -> Option<&'s [f64]> {
+        if !self.second_order {
+            return None;
+        }
+        let w = crate::quadratic::width(self.n);
+        let sl = self.tape.outputs()[j] as usize;
+        s.quad.get(sl * w..sl * w + w)
     }
 
     /// The whole form `[c, g_0 … g_{n−1}, e]` of root `j` after
@@ -214,6 +248,12 @@ pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64]) -> f64 {
 /// norms are within 10⁻¹⁵ of the real one). NaN when no point gave a finite
 /// bound.
 pub fn best_multiplier_upper(a: &[f64], b: &[&[f64]], t_max: f64) -> f64 {
+    best_multiplier(a, b, t_max).0
+}
+
+/// [`best_multiplier_upper`]'s bound with the multipliers that gave it (all
+/// 0 when no point gave a finite bound).
+pub fn best_multiplier(a: &[f64], b: &[&[f64]], t_max: f64) -> (f64, Vec<f64>) {
     let m = b.len();
     let reach = t_max * (1.0 - 1e-12);
     let cap = t_max * (1.0 - 1e-13);
@@ -241,7 +281,7 @@ pub fn best_multiplier_upper(a: &[f64], b: &[&[f64]], t_max: f64) -> f64 {
             }
         }
     }
-    best.0
+    best
 }
 
 /// The least [`combination_upper`] of `a − (t0 + s·v)·b` over the kinks and
@@ -337,7 +377,7 @@ fn forward_node(
     (iv, !finite, nat.lo.is_nan() || nat.hi.is_nan())
 }
 
-fn intersect(a: Interval, b: Interval) -> Interval {
+pub(crate) fn intersect(a: Interval, b: Interval) -> Interval {
     let lo = a.lo.max(b.lo);
     let hi = a.hi.min(b.hi);
     if lo <= hi {
@@ -366,7 +406,7 @@ fn range_with(x: &[f64], r: f64) -> Interval {
 }
 
 /// `Σ|g_i| + e`, rounded up.
-fn radius(x: &[f64]) -> f64 {
+pub(crate) fn radius(x: &[f64]) -> f64 {
     let n = x.len() - 2;
     let mut r = x[n + 1];
     for &g in &x[1..=n] {
@@ -376,7 +416,7 @@ fn radius(x: &[f64]) -> f64 {
 }
 
 /// The form `mid ± rad` of an interval (unbounded: `0 ± ∞`).
-fn interval_mode(iv: Interval, out: &mut [f64]) {
+pub(crate) fn interval_mode(iv: Interval, out: &mut [f64]) {
     out.iter_mut().for_each(|v| *v = 0.0);
     let e = out.len() - 1;
     if iv.is_bounded() {
@@ -726,9 +766,10 @@ fn unary(n: usize, (x, r): (&[f64], f64), fc: Interval, d: Interval, out: &mut [
 
 /// An increasing smooth unary operation for [`chord_unary`]: the interval
 /// extension of `f` and of its derivative `fp(x, f(x))`.
-struct SmoothOp<'f> {
-    f: &'f dyn Fn(Interval) -> Interval,
-    fp: &'f dyn Fn(Interval, Interval) -> Interval,
+#[derive(Clone, Copy)]
+pub(crate) struct SmoothOp<'f> {
+    pub(crate) f: &'f dyn Fn(Interval) -> Interval,
+    pub(crate) fp: &'f dyn Fn(Interval, Interval) -> Interval,
 }
 
 /// Pieces of the argument's range on which [`chord_unary`] encloses the residual.
@@ -750,17 +791,45 @@ fn chord_unary(
     op: SmoothOp<'_>,
     out: &mut [f64],
 ) -> bool {
-    let SmoothOp { f, fp } = op;
     let mv = unary(n, (x, r), fc, d, out);
     let e = n + 1;
-    if !range.is_bounded() || !(range.hi > range.lo) {
+    let Some((alpha, g)) = chord_residual(range, &op) else {
         return mv;
+    };
+    let (gc, gr) = mid_rad(g);
+    let mut err = add_up(gr, mul_up(alpha.abs(), x[e]));
+    let c = alpha * x[0];
+    let c0 = c + gc;
+    err = add_up(err, add_up(eb(c), eb(c0)));
+    for &xj in &x[1..=n] {
+        err = add_up(err, eb(alpha * xj));
+    }
+    if mv && !(err < out[e]) {
+        return true;
+    }
+    out[0] = c0;
+    for j in 1..=n {
+        out[j] = alpha * x[j];
+    }
+    out[e] = err;
+    true
+}
+
+/// The chord of an increasing smooth unary `op` over `range`: its slope `α`
+/// and an enclosure of `f − α·id` over the range, the hull over
+/// [`CHORD_PIECES`] equal pieces of the natural enclosure ∩ the mean-value
+/// form at the piece's midpoint. `None` on an unbounded or point range, or
+/// where an enclosure is not finite.
+pub(crate) fn chord_residual(range: Interval, op: &SmoothOp<'_>) -> Option<(f64, Interval)> {
+    let SmoothOp { f, fp } = *op;
+    if !range.is_bounded() || !(range.hi > range.lo) {
+        return None;
     }
     let (l, u) = (range.lo, range.hi);
     let (fl, fu) = (f(Interval::point(l)), f(Interval::point(u)));
     let alpha = (fu.mid() - fl.mid()) / (u - l);
     if !alpha.is_finite() {
-        return mv;
+        return None;
     }
     let ai = Interval::point(alpha);
     let mut g = Interval {
@@ -793,7 +862,7 @@ fn chord_unary(
             hi: mean_value.hi.min(natural.hi),
         };
         if !(gi.lo <= gi.hi) {
-            return mv;
+            return None;
         }
         g = Interval {
             lo: g.lo.min(gi.lo),
@@ -801,26 +870,7 @@ fn chord_unary(
         };
         (lo, f_lo) = (hi, f_hi);
     }
-    if !g.is_bounded() {
-        return mv;
-    }
-    let (gc, gr) = mid_rad(g);
-    let mut err = add_up(gr, mul_up(alpha.abs(), x[e]));
-    let c = alpha * x[0];
-    let c0 = c + gc;
-    err = add_up(err, add_up(eb(c), eb(c0)));
-    for &xj in &x[1..=n] {
-        err = add_up(err, eb(alpha * xj));
-    }
-    if mv && !(err < out[e]) {
-        return true;
-    }
-    out[0] = c0;
-    for j in 1..=n {
-        out[j] = alpha * x[j];
-    }
-    out[e] = err;
-    true
+    g.is_bounded().then_some((alpha, g))
 }
 
 /// The linear coefficients `c₁h_j + c₂g_j` of a product of the forms `x`,

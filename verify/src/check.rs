@@ -458,6 +458,9 @@ pub struct ClosedLoopCheck {
     /// Leaves whose obligations were confirmed only on the artifact's
     /// (simplified) conditions, not on the raw ones.
     pub artifact_only: usize,
+    /// Leaves re-proved only with the first-order refined steps (the
+    /// arithmetic of sessions 19–21's certificates), not the second-order forms.
+    pub first_order_only: usize,
     /// Leaves re-proved only with the affine pass's plain steps and the
     /// centre-direction bound (the arithmetic before session 19).
     pub plain_steps_only: usize,
@@ -478,6 +481,7 @@ impl ClosedLoopCheck {
     fn merged(mut self, mut next: ClosedLoopCheck) -> ClosedLoopCheck {
         self.add_counts(&next);
         self.artifact_only += next.artifact_only;
+        self.first_order_only += next.first_order_only;
         self.plain_steps_only += next.plain_steps_only;
         self.problems.append(&mut next.problems);
         self
@@ -512,7 +516,7 @@ pub fn check_closed_loop_with(
     plant: &symbolic::plant::PlantIr,
     proved: Option<&crate::closed_loop::ClosedLoopConditions>,
 ) -> ClosedLoopCheck {
-    use crate::closed_loop::ClosedLoopConditions;
+    use crate::closed_loop::{AffineSteps, ClosedLoopConditions};
     let mut rep = ClosedLoopCheck {
         verdict: cl.verdict,
         leaves: cl.leaves.len(),
@@ -537,7 +541,8 @@ pub fn check_closed_loop_with(
             return rep;
         }
     };
-    let mut legacy = cond.clone().with_refined_steps(false);
+    let first_order = cond.clone().with_steps(AffineSteps::Refined);
+    let mut legacy = cond.clone().with_steps(AffineSteps::Plain);
     legacy.norm_bound = crate::closed_loop::NormBound::AlongCentre;
     let region = crate::conditions::Region {
         r: cl.r,
@@ -580,6 +585,14 @@ pub fn check_closed_loop_with(
                     if raw.problems.is_empty() {
                         return raw;
                     }
+                    // a certificate of sessions 19–21 was proved with the
+                    // refined first-order steps
+                    let mut first = ClosedLoopCheck::default();
+                    check_cl_leaf(&mut first, cl, c, &region, &first_order, i, l, &b);
+                    if first.problems.is_empty() {
+                        first.first_order_only = 1;
+                        return first;
+                    }
                     // a certificate written before session 19 was proved with
                     // the plain affine steps and the centre-direction bound
                     // (sound too): its leaves are re-proved with those
@@ -606,6 +619,7 @@ pub fn check_closed_loop_with(
                 .reduce(ClosedLoopCheck::default, ClosedLoopCheck::merged);
             rep.add_counts(&totals);
             rep.artifact_only += totals.artifact_only;
+            rep.first_order_only += totals.first_order_only;
             rep.plain_steps_only += totals.plain_steps_only;
             rep.problems.extend(totals.problems);
         }

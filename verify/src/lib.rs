@@ -5,6 +5,7 @@
 //! * [`conditions`]: `−V < 0`, `a < 0`, `a² − ū² s < 0` over x through Φ: the compiled artifact's or the raw ones.
 //! * [`prover`]: interval, affine and mean-value branch-and-bound, parallel with rayon.
 //! * [`affine`]: first-order affine arithmetic over the state box (keeps the correlation of `z = Φ(x)`).
+//! * [`quadratic`]: second-order affine forms (the closed-loop conditions' evaluator).
 //! * [`closed_loop`]: the certified region of attraction of the deployed controller on the true plant.
 //! * [`cegis`]: train → prove → add counterexamples → train … (learner is a trait).
 //! * [`certificate`]: `certificate.json` + the model copy, written atomically.
@@ -22,6 +23,7 @@ pub mod conditions;
 pub mod error;
 pub mod hash;
 pub mod prover;
+pub mod quadratic;
 pub mod solver;
 
 pub use certificate::Certificate;

@@ -61,9 +61,17 @@ fn random_dag(rng: &mut ChaCha8Rng, size: usize) -> (Graph, Id) {
     (g, root)
 }
 
+/// Which evaluator [`sampled_values_inside`] tests.
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    Plain,
+    Refined,
+    SecondOrder,
+}
+
 #[test]
 fn affine_enclosures_contain_sampled_values() {
-    sampled_values_inside(false, 99, 0.0);
+    sampled_values_inside(Mode::Plain, 99, 0.0);
 }
 
 /// The same with the refined steps (chord linearisation of the smooth unary
@@ -71,17 +79,30 @@ fn affine_enclosures_contain_sampled_values() {
 /// boxes up to 3× wider, where the chord is chosen over the mean-value step.
 #[test]
 fn refined_enclosures_contain_sampled_values() {
-    sampled_values_inside(true, 98, 0.5);
+    sampled_values_inside(Mode::Refined, 98, 0.5);
 }
 
-fn sampled_values_inside(refined: bool, seed: u64, max_log_width: f64) {
+/// The same with second-order forms (the closed-loop conditions'
+/// evaluator), on boxes up to 3× wider, where the Taylor, mean-value and
+/// chord steps each get chosen; the box's corners are sampled too (where
+/// a quadratic form's range is widest).
+#[test]
+fn second_order_enclosures_contain_sampled_values() {
+    sampled_values_inside(Mode::SecondOrder, 97, 0.5);
+}
+
+fn sampled_values_inside(mode: Mode, seed: u64, max_log_width: f64) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut checked = 0usize;
     for _ in 0..300 {
         let size = rng.random_range(3..25);
         let (g, root) = random_dag(&mut rng, size);
         let tape = AffineTape::new(&g, &[root], 2);
-        let tape = if refined { tape.refined() } else { tape };
+        let tape = match mode {
+            Mode::Plain => tape,
+            Mode::Refined => tape.refined(),
+            Mode::SecondOrder => tape.refined().second_order(),
+        };
         for _ in 0..4 {
             let c = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)];
             let w = 10f64.powf(rng.random_range(-4.0..max_log_width));
@@ -93,11 +114,18 @@ fn sampled_values_inside(refined: bool, seed: u64, max_log_width: f64) {
             tape.eval(&b, &mut AffineScratch::default(), &mut out);
             let e = out[0];
             assert!(e.lo <= e.hi, "empty or NaN enclosure");
-            for _ in 0..50 {
-                let x = [
-                    rng.random_range(b[0].lo..=b[0].hi),
-                    rng.random_range(b[1].lo..=b[1].hi),
-                ];
+            for k in 0..50 {
+                let x = if k < 4 && mode == Mode::SecondOrder {
+                    [
+                        if k & 1 == 0 { b[0].lo } else { b[0].hi },
+                        if k & 2 == 0 { b[1].lo } else { b[1].hi },
+                    ]
+                } else {
+                    [
+                        rng.random_range(b[0].lo..=b[0].hi),
+                        rng.random_range(b[1].lo..=b[1].hi),
+                    ]
+                };
                 let v = g.eval(&[root], &x)[0];
                 if !v.is_finite() {
                     continue;

@@ -2,7 +2,7 @@
 //! the lifted decrease, with their enclosures over a box.
 
 use super::*;
-use crate::affine::{best_multiplier_upper, combination_upper};
+use crate::affine::{best_multiplier, combination_upper};
 
 /// The compiled closed-loop conditions of a model on a plant.
 #[derive(Clone, Debug)]
@@ -87,20 +87,32 @@ pub(super) fn meet(a: Interval, b: Interval) -> Interval {
     }
 }
 
+/// Which arithmetic the affine evaluators of the closed-loop conditions use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AffineSteps {
+    /// The plain first-order steps the lifted prover uses (certificates
+    /// before session 19; the baselines of `koopcert verify --bench`).
+    Plain,
+    /// First order with the refined steps ([`AffineTape::refined`]: chord
+    /// linearisation, diagonal products; certificates of sessions 19–21).
+    Refined,
+    /// Second-order forms ([`AffineTape::second_order`], the default).
+    SecondOrder,
+}
+
 /// The affine evaluators of the roots with the law's `b_i` (sub-expressions
 /// of the norm root, so they add no instructions; their forms give the
-/// bounds of `a − ū‖b‖` along multipliers) and of W alone, with the refined
-/// steps on or off.
-fn affine_tapes(ir: &ClosedLoopIr, refined: bool) -> (AffineTape, AffineTape) {
+/// bounds of `a − ū‖b‖` along multipliers) and of W alone, in the arithmetic `steps`.
+fn affine_tapes(ir: &ClosedLoopIr, steps: AffineSteps) -> (AffineTape, AffineTape) {
     let n = ir.x.len();
     let mut roots = ir.roots.to_vec();
     roots.extend(&ir.law_b);
     let affine = AffineTape::new(&ir.graph, &roots, n);
     let w = AffineTape::new(&ir.graph, &[ir.roots[CL_W]], n);
-    if refined {
-        (affine.refined(), w.refined())
-    } else {
-        (affine, w)
+    match steps {
+        AffineSteps::Plain => (affine, w),
+        AffineSteps::Refined => (affine.refined(), w.refined()),
+        AffineSteps::SecondOrder => (affine.refined().second_order(), w.refined().second_order()),
     }
 }
 
@@ -131,7 +143,7 @@ impl ClosedLoopConditions {
             let needs = ir.domain.iter().map(|&(_, d)| d).collect();
             (Tape::new(&ir.graph, &args), needs)
         });
-        let (affine_tape, w_affine) = affine_tapes(&ir, true);
+        let (affine_tape, w_affine) = affine_tapes(&ir, AffineSteps::SecondOrder);
         ClosedLoopConditions {
             n,
             law,
@@ -146,13 +158,12 @@ impl ClosedLoopConditions {
         }
     }
 
-    /// The same conditions with the affine pass's refined steps
-    /// ([`AffineTape::refined`]: chord linearisation, diagonal products) on
-    /// (the default) or off (the plain steps the lifted prover uses: the
-    /// checker's second try on leaves of certificates written before them,
-    /// and the baselines of `koopcert verify --bench`).
-    pub fn with_refined_steps(mut self, on: bool) -> Self {
-        (self.affine_tape, self.w_affine) = affine_tapes(&self.ir, on);
+    /// The same conditions in the affine arithmetic `steps`
+    /// ([`AffineSteps::SecondOrder`] by default; the others for the
+    /// checker's further tries on certificates written before them, and the
+    /// baselines of `koopcert verify --bench`).
+    pub fn with_steps(mut self, steps: AffineSteps) -> Self {
+        (self.affine_tape, self.w_affine) = affine_tapes(&self.ir, steps);
         self
     }
 
@@ -284,16 +295,42 @@ impl ClosedLoopConditions {
         let Some((a, b)) = self.decrease_forms(s) else {
             return f64::NAN;
         };
-        let best = best_multiplier_upper(a, &b, self.ir.u_bar);
+        let (best, t) = best_multiplier(a, &b, self.ir.u_bar);
         // never above the centre direction's bound (its multiplier is on the
         // first line searched, up to rounding), so every box the session-17
         // bound proved is still proved
         let centre = self.norm_upper_along_centre(s);
-        if centre < best || best.is_nan() {
+        let mut bound = if centre < best || best.is_nan() {
             centre
         } else {
             best
+        };
+        // the same multipliers on the second-order forms: their quadratic
+        // parts may cancel, and each ε_i² term is bounded on its parabola
+        if let Some((a2, b2)) = self.decrease_quadratic_forms(s) {
+            let q = crate::quadratic::combination_upper(a2, &b2, &t, self.n);
+            if q < bound || bound.is_nan() {
+                bound = q;
+            }
         }
+        bound
+    }
+
+    /// The second-order forms of the law's `a` and of each `b_j` in `s`;
+    /// `None` when the law has no b or the pass is first order.
+    fn decrease_quadratic_forms<'s>(
+        &self,
+        s: &'s AffineScratch,
+    ) -> Option<(&'s [f64], Vec<&'s [f64]>)> {
+        let m = self.ir.law_b.len();
+        if m == 0 {
+            return None;
+        }
+        let a = self.affine_tape.root_quadratic_form(s, CL_LIFT_A)?;
+        let b = (0..m)
+            .map(|j| self.affine_tape.root_quadratic_form(s, CL_NUM + j))
+            .collect::<Option<Vec<_>>>()?;
+        Some((a, b))
     }
 
     /// The affine forms of the law's `a` and of each `b_j` in `s`; `None`
