@@ -37,7 +37,9 @@ pub struct AffineTape {
     tape: Tape,
     n: usize,
     refined: bool,
-    second_order: bool,
+    /// With second-order forms: per slot whether its range is read by a
+    /// step or a caller ([`crate::quadratic::ranges_read`]).
+    second_order: Option<Vec<bool>>,
 }
 
 #[inline]
@@ -73,6 +75,8 @@ pub struct AffineScratch {
     pub(crate) natural_nan: bool,
     /// Per slot the second-order form ([`crate::quadratic`]), when the tape evaluates them.
     pub(crate) quad: Vec<f64>,
+    /// Per slot of a second-order pass `(Σ|g|, Σ|q|)`, rounded up.
+    pub(crate) radii: Vec<(f64, f64)>,
 }
 
 impl AffineTape {
@@ -87,7 +91,7 @@ impl AffineTape {
             tape,
             n,
             refined: false,
-            second_order: false,
+            second_order: None,
         }
     }
 
@@ -110,7 +114,7 @@ impl AffineTape {
     /// to first order. Like the refined steps, only the in-tool checker
     /// re-proves what it proves.
     pub fn second_order(mut self) -> Self {
-        self.second_order = true;
+        self.second_order = Some(crate::quadratic::ranges_read(&self.tape));
         self
     }
 
@@ -127,8 +131,8 @@ impl AffineTape {
     /// Enclosures of the roots over the box `b` (one interval per root).
     pub fn eval(&self, b: &[Interval], s: &mut AffineScratch, out: &mut [Interval]) {
         let n = self.n;
-        if self.second_order {
-            crate::quadratic::eval(&self.tape, n, b, s);
+        if let Some(read) = &self.second_order {
+            crate::quadratic::eval(&self.tape, read, n, b, s);
             for (o, &sl) in out.iter_mut().zip(self.tape.outputs()) {
                 *o = s.iv[sl as usize];
             }
@@ -180,9 +184,7 @@ impl AffineTape {
     /// [`AffineTape::eval`] filled `s`; `None` unless the tape is
     /// [`AffineTape::second_order`].
     pub fn root_quadratic_form<'s>(&self, s: &'s AffineScratch, j: usize) -> Option<&'s [f64]> {
-        if !self.second_order {
-            return None;
-        }
+        self.second_order.as_ref()?;
         let w = crate::quadratic::width(self.n);
         let sl = self.tape.outputs()[j] as usize;
         s.quad.get(sl * w..sl * w + w)

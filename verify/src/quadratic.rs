@@ -31,7 +31,7 @@ use crate::affine::{
     add_up, chord_residual, eb, intersect, interval_mode, mid_rad, mul_up, AffineScratch, SmoothOp,
 };
 use symbolic::op::{Domain, IntervalBox};
-use symbolic::{Interval, Tape};
+use symbolic::{Interval, Op, Tape};
 
 /// Number of numbers in a second-order form over `n` symbols:
 /// `[c, g_0 … g_{n−1}, q_00, q_01, …, q_0(n−1), q_11, …, q_(n−1)(n−1), e]`.
@@ -179,9 +179,39 @@ pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64], n: usize) -> f64 {
     }
 }
 
+/// Per slot of `tape`, whether its interval is read beyond the natural
+/// interval steps of its users: the roots, the arguments of the unary
+/// steps other than negation (their derivative enclosures and chords are
+/// taken over it) and divisors. Those slots get the form's tight
+/// [`range`]; the others the cheaper `c ± (Σ|g| + Σ|q| + e)`.
+pub(crate) fn ranges_read(tape: &Tape) -> Vec<bool> {
+    let mut read = vec![false; tape.len()];
+    for ins in tape.instrs() {
+        match ins.op {
+            Op::Div => read[ins.b as usize] = true,
+            Op::Powi(_)
+            | Op::Sqrt
+            | Op::Abs
+            | Op::Tanh
+            | Op::Sin
+            | Op::Cos
+            | Op::Exp
+            | Op::Atan
+            | Op::Log
+            | Op::Sign => read[ins.a as usize] = true,
+            Op::Const(_) | Op::Var(_) | Op::Add | Op::Sub | Op::Mul | Op::Neg => {}
+        }
+    }
+    for &sl in tape.outputs() {
+        read[sl as usize] = true;
+    }
+    read
+}
+
 /// Evaluate `tape` over the box `b` in second-order forms: `s.quad` gets the
-/// forms, `s.aff` their first-order projections, `s.iv` the node intervals.
-pub(crate) fn eval(tape: &Tape, n: usize, b: &[Interval], s: &mut AffineScratch) {
+/// forms, `s.aff` the roots' first-order projections, `s.iv` the node
+/// intervals (the tight range where `read` says so, [`ranges_read`]).
+pub(crate) fn eval(tape: &Tape, read: &[bool], n: usize, b: &[Interval], s: &mut AffineScratch) {
     let (w1, w2) = (n + 2, width(n));
     let len = tape.len();
     s.aff.clear();
@@ -189,6 +219,7 @@ pub(crate) fn eval(tape: &Tape, n: usize, b: &[Interval], s: &mut AffineScratch)
     s.quad.clear();
     s.quad.resize(len * w2, 0.0);
     s.rad.clear();
+    s.radii.clear();
     s.iv.clear();
     s.natural_nan = false;
     let mut tmp = vec![0.0; w2];
@@ -208,10 +239,13 @@ pub(crate) fn eval(tape: &Tape, n: usize, b: &[Interval], s: &mut AffineScratch)
                     &[][..]
                 }
             };
+            let radii = |i: usize| s.radii.get(i).copied().unwrap_or((f64::NAN, f64::NAN));
             let mut step = QuadStep {
                 n,
                 xa: operand(ia, ins.op.arity() >= 1),
                 xb: operand(ib, ins.op.arity() >= 2),
+                ra: radii(ia),
+                rb: radii(ib),
                 iva,
                 ivb,
                 same: ia == ib,
@@ -223,7 +257,22 @@ pub(crate) fn eval(tape: &Tape, n: usize, b: &[Interval], s: &mut AffineScratch)
         if !(written && tmp.iter().all(|v| v.is_finite())) {
             interval_mode(nat, &mut tmp);
         }
-        s.iv.push(intersect(nat, range(&tmp, n)));
+        let (l, q) = (linear_radius(&tmp, n), quadratic_radius(&tmp, n));
+        s.radii.push((l, q));
+        let own = if read[k] {
+            range(&tmp, n)
+        } else {
+            let r = add_up(add_up(l, q), tmp[w2 - 1]);
+            if tmp[0].is_finite() && r.is_finite() {
+                Interval {
+                    lo: (tmp[0] - r).next_down(),
+                    hi: (tmp[0] + r).next_up(),
+                }
+            } else {
+                Interval::ENTIRE
+            }
+        };
+        s.iv.push(intersect(nat, own));
         s.quad[k * w2..k * w2 + w2].copy_from_slice(&tmp);
     }
     // only the roots' first-order forms are read
@@ -253,6 +302,9 @@ struct QuadStep<'a> {
     n: usize,
     xa: &'a [f64],
     xb: &'a [f64],
+    /// The operands' `(Σ|g|, Σ|q|)`, rounded up (computed once per node).
+    ra: (f64, f64),
+    rb: (f64, f64),
     iva: Interval,
     ivb: Interval,
     same: bool,
@@ -316,7 +368,12 @@ impl<'a> QuadStep<'a> {
     /// four rounded products; its rounding error is bounded a priori by
     /// `γ₄ ≈ 4u` times the sum of the products' magnitudes (taken with a
     /// margin of 2), plus one subnormal per product for underflow.
-    fn product(n: usize, x: &[f64], y: &[f64], out: &mut [f64]) {
+    fn product(
+        n: usize,
+        (x, rx): (&[f64], (f64, f64)),
+        (y, ry): (&[f64], (f64, f64)),
+        out: &mut [f64],
+    ) {
         let e = x.len() - 1;
         let (c1, c2) = (x[0], y[0]);
         let c = c1 * c2;
@@ -344,8 +401,8 @@ impl<'a> QuadStep<'a> {
             }
         }
         let mut err = add_up(mul_up(sum_up(terms, 4 * e), 8.0 * U), TINY * (4 * e) as f64);
-        let (l1, q1, e1) = (linear_radius(x, n), quadratic_radius(x, n), x[e]);
-        let (l2, q2, e2) = (linear_radius(y, n), quadratic_radius(y, n), y[e]);
+        let ((l1, q1), e1) = (rx, x[e]);
+        let ((l2, q2), e2) = (ry, y[e]);
         // L₁Q₂ + Q₁L₂ + Q₁Q₂
         err = add_up(err, mul_up(l1, q2));
         err = add_up(err, mul_up(q1, l2));
@@ -606,7 +663,8 @@ fn parabola_form(n: usize, x: &[f64], fit: ParabolaFit, out: &mut [f64]) -> bool
     d[0] = x[0] - fit.m;
     d[e] = add_up(x[e], eb(d[0]));
     let mut d2 = vec![0.0; x.len()];
-    QuadStep::product(n, &d, &d, &mut d2);
+    let rd = (linear_radius(&d, n), quadratic_radius(&d, n));
+    QuadStep::product(n, (&d, rd), (&d, rd), &mut d2);
     let (gc, gr) = mid_rad(fit.residual);
     let mut sum = 0.0;
     for k in 0..e {
@@ -706,8 +764,12 @@ impl Domain for QuadStep<'_> {
     }
     fn mul(&mut self, a: &Q, b: &Q) -> Q {
         let ((xa, _), (xb, _)) = (self.form(a), self.form(b));
-        let xb = if self.same { xa } else { xb };
-        Self::product(self.n, xa, xb, self.out);
+        let (xb, rb) = if self.same {
+            (xa, self.ra)
+        } else {
+            (xb, self.rb)
+        };
+        Self::product(self.n, (xa, self.ra), (xb, rb), self.out);
         Q::Written
     }
     fn div(&mut self, a: &Q, b: &Q) -> Q {
@@ -717,7 +779,8 @@ impl Domain for QuadStep<'_> {
         if !(reciprocal(self.n, yb, &mut inv) && inv.iter().all(|v| v.is_finite())) {
             return Q::Fallback;
         }
-        Self::product(self.n, xa, &inv, self.out);
+        let ri = (linear_radius(&inv, self.n), quadratic_radius(&inv, self.n));
+        Self::product(self.n, (xa, self.ra), (&inv, ri), self.out);
         Q::Written
     }
     fn neg(&mut self, a: &Q) -> Q {
@@ -727,7 +790,7 @@ impl Domain for QuadStep<'_> {
     fn powi(&mut self, a: &Q, k: i32) -> Q {
         if k == 2 {
             let (x, _) = self.form(a);
-            Self::product(self.n, x, x, self.out);
+            Self::product(self.n, (x, self.ra), (x, self.ra), self.out);
             return Q::Written;
         }
         let (c, rr) = self.centre_range(a);
