@@ -216,22 +216,24 @@ pub(crate) fn eval(tape: &Tape, read: &[bool], n: usize, b: &[Interval], s: &mut
     let len = tape.len();
     s.aff.clear();
     s.aff.resize(len * w1, 0.0);
-    s.quad.clear();
-    s.quad.resize(len * w2, 0.0);
+    // every slot is zeroed and written in turn below
+    if s.quad.len() < len * w2 {
+        s.quad.resize(len * w2, 0.0);
+    }
     s.rad.clear();
     s.radii.clear();
     s.iv.clear();
     s.natural_nan = false;
-    let mut tmp = vec![0.0; w2];
     for (k, ins) in tape.instrs().iter().enumerate() {
         let (ia, ib) = (ins.a as usize, ins.b as usize);
         let iva = s.iv.get(ia).copied().unwrap_or(Interval::ENTIRE);
         let ivb = s.iv.get(ib).copied().unwrap_or(Interval::ENTIRE);
         let nat = ins.op.apply(&mut IntervalBox(b), &[iva, ivb]);
         s.natural_nan |= nat.lo.is_nan() || nat.hi.is_nan();
+        let (done, rest) = s.quad.split_at_mut(k * w2);
+        let tmp = &mut rest[..w2];
         tmp.fill(0.0);
         let written = {
-            let done = &s.quad[..k * w2];
             let operand = |i: usize, used: bool| {
                 if used {
                     &done[i * w2..i * w2 + w2]
@@ -250,17 +252,18 @@ pub(crate) fn eval(tape: &Tape, read: &[bool], n: usize, b: &[Interval], s: &mut
                 ivb,
                 same: ia == ib,
                 bx: b,
-                out: &mut tmp,
+                out: &mut *tmp,
             };
             matches!(ins.op.apply(&mut step, &[Q::A, Q::B]), Q::Written)
         };
-        if !(written && tmp.iter().all(|v| v.is_finite())) {
-            interval_mode(nat, &mut tmp);
+        // v·0 is NaN exactly for an infinite or NaN v
+        if !(written && tmp.iter().fold(0.0, |z, v| z + v * 0.0) == 0.0) {
+            interval_mode(nat, tmp);
         }
-        let (l, q) = (linear_radius(&tmp, n), quadratic_radius(&tmp, n));
+        let (l, q) = (linear_radius(tmp, n), quadratic_radius(tmp, n));
         s.radii.push((l, q));
         let own = if read[k] {
-            range(&tmp, n)
+            range(tmp, n)
         } else {
             let r = add_up(add_up(l, q), tmp[w2 - 1]);
             if tmp[0].is_finite() && r.is_finite() {
@@ -273,7 +276,6 @@ pub(crate) fn eval(tape: &Tape, read: &[bool], n: usize, b: &[Interval], s: &mut
             }
         };
         s.iv.push(intersect(nat, own));
-        s.quad[k * w2..k * w2 + w2].copy_from_slice(&tmp);
     }
     // only the roots' first-order forms are read
     for &sl in tape.outputs() {
@@ -375,6 +377,16 @@ impl<'a> QuadStep<'a> {
         out: &mut [f64],
     ) {
         let e = x.len() - 1;
+        // a constant operand (most products of a network: weight × value)
+        // scales the other form
+        if ry == (0.0, 0.0) && y[e] == 0.0 {
+            Self::scale(x, y[0], out);
+            return;
+        }
+        if rx == (0.0, 0.0) && x[e] == 0.0 {
+            Self::scale(y, x[0], out);
+            return;
+        }
         let (c1, c2) = (x[0], y[0]);
         let c = c1 * c2;
         out[0] = c;
@@ -413,6 +425,18 @@ impl<'a> QuadStep<'a> {
         err = add_up(err, mul_up(e1, y_all));
         err = add_up(err, mul_up(e2, x_rest));
         out[e] = err;
+    }
+
+    /// `k·x` for an f64 `k` into `out`: one rounding per coefficient.
+    fn scale(x: &[f64], k: f64, out: &mut [f64]) {
+        let e = x.len() - 1;
+        let mut sum = 0.0;
+        for (o, &v) in out[..e].iter_mut().zip(&x[..e]) {
+            *o = k * v;
+            sum += o.abs();
+        }
+        let rounding = add_up(mul_up(sum_up(sum, e), U), TINY * e as f64);
+        out[e] = add_up(mul_up(k.abs(), x[e]), rounding);
     }
 
     /// A smooth unary `f` of the operand `a` (second-order Taylor at the

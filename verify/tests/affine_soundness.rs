@@ -366,3 +366,110 @@ fn affine_enclosures_of_sign_and_of_the_gradient_of_abs_drag_contain_samples() {
     }
     assert!(one_sided > 100);
 }
+
+/// A random tanh layer in 4 states and the products that a CLF's gradient
+/// and `∇W·f` make of it: `y = Σ_k v_k h_k (p_k·x) + Σ_k s_k (1 − h_k²)`,
+/// `h_k = tanh(w_k·x + b_k)`. On random boxes the second-order enclosure
+/// contains dense samples and the box's 16 corners, and on every box of
+/// half-width below 10^-0.5 it is tighter than the refined first-order
+/// one; on boxes below 10^-1.5 its overestimation (the width beyond the
+/// sampled range) is a fraction of the first-order one's (its error is
+/// third order where the first-order one is second order). On the widest boxes
+/// it may be up to about 10 % looser (the products' `L·Q` remainders).
+#[test]
+fn second_order_tanh_layer_in_four_states_is_sound_and_tighter() {
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let mut g = Graph::with_vars(&["a", "b", "c", "d"]);
+    let x = g.vars();
+    let mut dot = |g: &mut Graph, rng: &mut ChaCha8Rng, bias: bool| {
+        let mut acc = if bias {
+            g.constant(rng.random_range(-0.5..0.5))
+        } else {
+            g.constant(0.0)
+        };
+        for &xi in &x {
+            let w = g.constant(rng.random_range(-1.0..1.0));
+            let t = g.mul(w, xi);
+            acc = g.add(acc, t);
+        }
+        acc
+    };
+    let mut y = g.constant(0.0);
+    for _ in 0..6 {
+        let pre = dot(&mut g, &mut rng, true);
+        let h = g.tanh(pre);
+        let px = dot(&mut g, &mut rng, false);
+        let v = g.constant(rng.random_range(-1.0..1.0));
+        let hv = g.mul(v, h);
+        let term = g.mul(hv, px);
+        y = g.add(y, term);
+        let one = g.constant(1.0);
+        let hh = g.mul(h, h);
+        let d = g.sub(one, hh);
+        let s = g.constant(rng.random_range(-1.0..1.0));
+        let sd = g.mul(s, d);
+        y = g.add(y, sd);
+    }
+    let first = AffineTape::new(&g, &[y], 4).refined();
+    let second = AffineTape::new(&g, &[y], 4).refined().second_order();
+    let (mut tighter, mut total) = (0usize, 0usize);
+    let mut ratio_small = Vec::new();
+    for _ in 0..400 {
+        let log_w = rng.random_range(-2.5..0.0);
+        let w = 10f64.powf(log_w);
+        let bx: Vec<Interval> = (0..4)
+            .map(|_| {
+                let c = rng.random_range(-2.0..2.0);
+                Interval::new(c - w, c + w)
+            })
+            .collect();
+        let (mut o1, mut o2) = ([Interval::ENTIRE], [Interval::ENTIRE]);
+        first.eval(&bx, &mut AffineScratch::default(), &mut o1);
+        second.eval(&bx, &mut AffineScratch::default(), &mut o2);
+        let e = o2[0];
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for k in 0..80 {
+            let p: Vec<f64> = (0..4)
+                .map(|d| {
+                    if k < 16 {
+                        if (k >> d) & 1 == 0 {
+                            bx[d].lo
+                        } else {
+                            bx[d].hi
+                        }
+                    } else {
+                        rng.random_range(bx[d].lo..=bx[d].hi)
+                    }
+                })
+                .collect();
+            let v = g.eval(&[y], &p)[0];
+            let tol = 1e-12 * (1.0 + v.abs());
+            assert!(
+                e.lo - tol <= v && v <= e.hi + tol,
+                "{v} outside {e:?} on {bx:?}"
+            );
+            (lo, hi) = (lo.min(v), hi.max(v));
+        }
+        let (w1, w2) = (o1[0].hi - o1[0].lo, e.hi - e.lo);
+        if log_w < -0.5 {
+            total += 1;
+            if w2 < w1 {
+                tighter += 1;
+            }
+        }
+        if log_w < -1.5 {
+            // the overestimation: the width beyond the sampled range
+            ratio_small.push((w2 - (hi - lo)) / (w1 - (hi - lo)));
+        }
+    }
+    assert!(
+        tighter == total && total > 200,
+        "tighter on {tighter} of {total} boxes"
+    );
+    ratio_small.sort_by(f64::total_cmp);
+    let median = ratio_small[ratio_small.len() / 2];
+    assert!(
+        median < 0.5,
+        "median overestimation ratio {median} on small boxes"
+    );
+}
