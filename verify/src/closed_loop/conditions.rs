@@ -270,8 +270,10 @@ impl ClosedLoopConditions {
     /// Cauchy–Schwarz gives `ū‖b‖ ≥ t·b`, so `a − ū‖b‖ ≤ a − t·b`, whose
     /// affine form is linear in the forms of a and b: no square, no square
     /// root, and no fallback where b crosses 0 (where the root's own form,
-    /// through `|b|` or `sqrt`, falls back to its interval). NaN when b
-    /// vanishes at the centre or a form is not finite.
+    /// through `|b|` or `sqrt`, falls back to its interval). With
+    /// second-order forms the same `t` is also bounded on them, and the
+    /// lesser bound kept. NaN when b vanishes at the centre or a form is not
+    /// finite.
     pub fn norm_upper_along_centre(&self, s: &AffineScratch) -> f64 {
         let Some((a, b)) = self.decrease_forms(s) else {
             return f64::NAN;
@@ -282,15 +284,32 @@ impl ClosedLoopConditions {
         }
         let k = self.ir.u_bar * (1.0 - 1e-12) / norm;
         let t: Vec<f64> = b.iter().map(|f| k * f[0]).collect();
-        combination_upper(a, &b, &t)
+        let bound = combination_upper(a, &b, &t);
+        self.lesser_with_second_order(s, &t, bound)
+    }
+
+    /// The lesser of `bound` and the upper bound of `a − t·b` on the
+    /// second-order forms (their quadratic parts may cancel, and each `ε_i²`
+    /// term is bounded on its parabola); `bound` when the pass is first order.
+    fn lesser_with_second_order(&self, s: &AffineScratch, t: &[f64], bound: f64) -> f64 {
+        let Some((a2, b2)) = self.decrease_quadratic_forms(s) else {
+            return bound;
+        };
+        let q = crate::quadratic::combination_upper(a2, &b2, t, self.n);
+        if q < bound || bound.is_nan() {
+            q
+        } else {
+            bound
+        }
     }
 
     /// An upper bound of `a − ū‖b‖₂` on the box whose affine forms are in
     /// `s`: the least of `a − t·b` over multipliers `‖t‖ ≤ ū` that
     /// [`best_multiplier_upper`] finds (its points include `t = 0`, so it is
     /// never above `a`'s own form, and with one input it is the least over
-    /// every multiplier), or the bound along b's centre direction when that
-    /// is lower. NaN when a form is not finite or the law has no b.
+    /// every multiplier; with second-order forms that `t` is also bounded
+    /// on them, the lesser kept), or the bound along b's centre direction
+    /// when that is lower. NaN when a form is not finite or the law has no b.
     pub fn norm_upper_best_multiplier(&self, s: &AffineScratch) -> f64 {
         let Some((a, b)) = self.decrease_forms(s) else {
             return f64::NAN;
@@ -300,20 +319,12 @@ impl ClosedLoopConditions {
         // first line searched, up to rounding), so every box the session-17
         // bound proved is still proved
         let centre = self.norm_upper_along_centre(s);
-        let mut bound = if centre < best || best.is_nan() {
+        let best = self.lesser_with_second_order(s, &t, best);
+        if centre < best || best.is_nan() {
             centre
         } else {
             best
-        };
-        // the same multipliers on the second-order forms: their quadratic
-        // parts may cancel, and each ε_i² term is bounded on its parabola
-        if let Some((a2, b2)) = self.decrease_quadratic_forms(s) {
-            let q = crate::quadratic::combination_upper(a2, &b2, &t, self.n);
-            if q < bound || bound.is_nan() {
-                bound = q;
-            }
         }
-        bound
     }
 
     /// The second-order forms of the law's `a` and of each `b_j` in `s`;

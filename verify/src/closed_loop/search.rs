@@ -1053,8 +1053,11 @@ pub const VOLUME_BOXES_PER_EVAL: usize = 2;
 /// straddling leaves; 0.82 % of X with 9,296 enclosures, 1.10 % with 44,015).
 /// In 2 states the form restriction after them is already close (the
 /// pendulum fixture, 86 straddling leaves: 51.36 % with 488 enclosures,
-/// 51.60 % with 1,268, 51.87 % with 5,792).
-pub const VOLUME_EVALS_PER_STRADDLING: usize = 16;
+/// 51.60 % with 1,268, 51.87 % with 5,792). 32 since the second-order
+/// forms of session 22, whose searches end in fewer, larger leaves (`run
+/// hcw`, seed 4: 15,223 boxes; 1.02 % of X at 16 per straddling leaf, 1.09 %
+/// at 32 and at 64; the pendulum fixture: 51.38, 51.50 and 51.62 %).
+pub const VOLUME_EVALS_PER_STRADDLING: usize = 32;
 
 /// The most W enclosures [`VOLUME_EVALS_PER_STRADDLING`] may grant (about
 /// 6 s on one core in 4 states).
