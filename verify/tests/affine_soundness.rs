@@ -381,7 +381,7 @@ fn second_order_tanh_layer_in_four_states_is_sound_and_tighter() {
     let mut rng = ChaCha8Rng::seed_from_u64(41);
     let mut g = Graph::with_vars(&["a", "b", "c", "d"]);
     let x = g.vars();
-    let mut dot = |g: &mut Graph, rng: &mut ChaCha8Rng, bias: bool| {
+    let dot = |g: &mut Graph, rng: &mut ChaCha8Rng, bias: bool| {
         let mut acc = if bias {
             g.constant(rng.random_range(-0.5..0.5))
         } else {
