@@ -12,11 +12,15 @@
 //! a third-order remainder (or the first-order steps where those are
 //! smaller: wide arguments).
 //!
-//! Soundness: every rounded f64 result `r` adds `|r|·1.2e-16 + 2^-1074` (more
-//! than half an ulp) to `e`, sums of error terms are rounded up. The bounds
+//! Soundness: every rounding's error goes into `e`: `|r|·1.2e-16 + 2^-1074`
+//! (more than half an ulp) for a single rounded result `r`, or, for a
+//! coefficient that sums a few rounded products, an a-priori bound (`γ_k`
+//! times the magnitudes summed, with a margin of 2, plus a subnormal per
+//! product for underflow); sums of error terms are rounded up. The bounds
 //! used: `|Σ g_i ε_i| ≤ Σ|g_i|`, `|Σ q_ij ε_i ε_j| ≤ Σ|q_ij|` (both `ε_i²`
 //! and `ε_i ε_j` lie in `[−1, 1]`). A smooth `f` of `X = c + D` is
-//! `f(c) + f′(c) D + f″(c) D²/2 + f‴(ξ) D³/6` with `ξ` in the argument's range,
+//! `f(c) + f′(c) D + f″(c) D²/2 + f‴(ξ) D³/6` with `ξ` between `c` and `X`
+//! (enclosed over the hull of `c` and the argument's range),
 //! `D² = L² + (2LQ + Q² + 2η(L + Q) + η²)`: `L²` goes into the quadratic
 //! coefficients, the bracket into `e`; `f(c)`, `f′(c)`, `f″(c)` are enclosed by
 //! interval evaluation at the point and `f‴` over the range. Each node's
