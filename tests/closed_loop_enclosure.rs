@@ -22,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use symbolic::plant::{ControlLaw, CL_LIFT_A, CL_LIFT_NORM, CL_NUM};
 use symbolic::Interval;
 use verify::affine::{combination_upper, form_range, AffineScratch};
-use verify::closed_loop::ClosedLoopConditions;
+use verify::closed_loop::{form_range_on_parts, ClosedLoopConditions};
 
 fn conditions(fixture: &str, law: ControlLaw) -> (ClosedLoopConditions, Vec<f64>, Vec<f64>) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -275,7 +275,7 @@ fn restricted_w_form_contains_the_samples_of_its_parts() {
         let n = lo.len();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut s = AffineScratch::default();
-        let mut narrower = 0;
+        let (mut narrower, mut tighter) = (0, 0);
         for _ in 0..200 {
             let k = rng.random_range(1..6);
             let b = random_box(&mut rng, &lo, &hi, k);
@@ -302,6 +302,15 @@ fn restricted_w_form_contains_the_samples_of_its_parts() {
             }
             let e = form[n + 1];
             let (w_lo, w_hi) = (w_lo - e, w_hi + e);
+            // the volume bound's own restriction, of the second-order form
+            let t: Vec<(f64, f64)> = (0..n).map(|i| noise_range(b[i], part[i])).collect();
+            let quadratic = cond
+                .w_affine
+                .root_quadratic_form(&s, 0)
+                .expect("the closed-loop pass is second order")
+                .to_vec();
+            assert_eq!(quadratic.len(), 2 + n + n * (n + 1) / 2);
+            let q = form_range_on_parts(&quadratic, &t);
             let slack = 1e-12 * (w_lo.abs() + w_hi.abs() + 1.0);
             for _ in 0..200 {
                 let x: Vec<f64> = part.iter().map(|i| rng.random_range(i.lo..=i.hi)).collect();
@@ -310,12 +319,21 @@ fn restricted_w_form_contains_the_samples_of_its_parts() {
                     v >= w_lo - slack && v <= w_hi + slack,
                     "{fixture}: W({x:?}) = {v} outside [{w_lo}, {w_hi}] on the part {part:?} of {b:?}"
                 );
+                assert!(
+                    v >= q.lo - slack && v <= q.hi + slack,
+                    "{fixture}: W({x:?}) = {v} outside the second-order {q:?} on the part {part:?} of {b:?}"
+                );
             }
             narrower += usize::from(w_hi - w_lo < 0.5 * (whole.hi - whole.lo));
+            tighter += usize::from(q.hi - q.lo < w_hi - w_lo);
         }
         assert!(
             narrower > 40,
             "{fixture}: narrower on only {narrower} parts"
+        );
+        assert!(
+            tighter > 100,
+            "{fixture}: the second-order restriction narrower than the first-order one on only {tighter} of 200 parts"
         );
     }
 }

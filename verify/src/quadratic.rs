@@ -191,19 +191,11 @@ pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64], n: usize) -> f64 {
 pub(crate) fn ranges_read(tape: &Tape) -> Vec<bool> {
     let mut read = vec![false; tape.len()];
     for ins in tape.instrs() {
-        match ins.op {
-            Op::Div => read[ins.b as usize] = true,
-            Op::Powi(_)
-            | Op::Sqrt
-            | Op::Abs
-            | Op::Tanh
-            | Op::Sin
-            | Op::Cos
-            | Op::Exp
-            | Op::Atan
-            | Op::Log
-            | Op::Sign => read[ins.a as usize] = true,
-            Op::Const(_) | Op::Var(_) | Op::Add | Op::Sub | Op::Mul | Op::Neg => {}
+        match (ins.op.arity(), ins.op) {
+            (1, Op::Neg) => {}
+            (1, _) => read[ins.a as usize] = true,
+            (2, Op::Div) => read[ins.b as usize] = true,
+            _ => {}
         }
     }
     for &sl in tape.outputs() {
@@ -327,6 +319,24 @@ struct Derivatives {
     d2c: Interval,
     d1: Interval,
     d3: Interval,
+}
+
+impl Derivatives {
+    /// From `f(c)` and the enclosures `(f′, f″, f‴)` at the centre and over
+    /// the range.
+    fn of(
+        fc: Interval,
+        (d1c, d2c, _): (Interval, Interval, Interval),
+        (d1, _, d3): (Interval, Interval, Interval),
+    ) -> Self {
+        Derivatives {
+            fc,
+            d1c,
+            d2c,
+            d1,
+            d3,
+        }
+    }
 }
 
 impl<'a> QuadStep<'a> {
@@ -861,15 +871,7 @@ impl Domain for QuadStep<'_> {
     fn tanh(&mut self, a: &Q) -> Q {
         let (c, rr) = self.centre_range(a);
         let tc = c.tanh();
-        let (d1c, d2c, _) = tanh_derivatives(tc);
-        let (d1, _, d3) = tanh_derivatives(rr.tanh());
-        let d = Derivatives {
-            fc: tc,
-            d1c,
-            d2c,
-            d1,
-            d3,
-        };
+        let d = Derivatives::of(tc, tanh_derivatives(tc), tanh_derivatives(rr.tanh()));
         self.smooth_increasing(a, d, &Interval::tanh, &|_, t| tanh_derivatives(t).0)
     }
     fn sin(&mut self, a: &Q) -> Q {
@@ -909,15 +911,7 @@ impl Domain for QuadStep<'_> {
     }
     fn atan(&mut self, a: &Q) -> Q {
         let (c, rr) = self.centre_range(a);
-        let (d1c, d2c, _) = atan_derivatives(c);
-        let (d1, _, d3) = atan_derivatives(rr);
-        let d = Derivatives {
-            fc: c.atan(),
-            d1c,
-            d2c,
-            d1,
-            d3,
-        };
+        let d = Derivatives::of(c.atan(), atan_derivatives(c), atan_derivatives(rr));
         self.smooth_increasing(a, d, &Interval::atan, &|x, _| atan_derivatives(x).0)
     }
     fn log(&mut self, a: &Q) -> Q {

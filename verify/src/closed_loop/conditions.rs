@@ -364,10 +364,13 @@ impl ClosedLoopConditions {
         self.affine_tape.root_slopes(s, k)
     }
 
-    /// W's affine form (`[c, g_0 … g_{n−1}, e]`) on the box that
-    /// [`ClosedLoopConditions::enclose_with`] last enclosed into `s`.
+    /// W's affine form on the box that [`ClosedLoopConditions::enclose_with`]
+    /// last enclosed into `s`: the second-order one ([`crate::quadratic`]
+    /// layout) when the pass is second order, else `[c, g_0 … g_{n−1}, e]`.
     pub fn w_form<'s>(&self, s: &'s AffineScratch) -> &'s [f64] {
-        self.affine_tape.root_form(s, CL_W)
+        self.affine_tape
+            .root_quadratic_form(s, CL_W)
+            .unwrap_or_else(|| self.affine_tape.root_form(s, CL_W))
     }
 
     /// The root that keeps a box with enclosure `e` from being proved:

@@ -157,7 +157,8 @@ pub struct ClLeaf {
     #[serde(flatten)]
     pub status: ClLeafStatus,
     /// W's affine form on the leaf from the search's enclosure
-    /// (`[c, g_0 … g_{n−1}, e]` over the leaf's noise symbols), kept for the
+    /// ([`ClosedLoopConditions::w_form`]: over the leaf's noise symbols, of
+    /// first or second order), kept for the
     /// volume bound on proved and excluded leaves while the search finishes;
     /// empty otherwise, in a finished search's result and in a certificate
     /// read back (not written: the checker does not use it).

@@ -1128,7 +1128,11 @@ pub fn certified_volume(
     // W's enclosure and form on a piece (met with the bound it had)
     let enclose = |s: &mut AffineScratch, b: Vec<Interval>, w: Interval| {
         let wp = meet(c.enclose_w_with(&b, s), w);
-        let form = c.w_affine.root_form(s, 0).to_vec();
+        let form = c
+            .w_affine
+            .root_quadratic_form(s, 0)
+            .unwrap_or_else(|| c.w_affine.root_form(s, 0))
+            .to_vec();
         (b, wp, form)
     };
     // the straddling leaves count as enclosed, whether their form was kept
@@ -1140,7 +1144,7 @@ pub fn certified_volume(
     let mut pieces: Vec<WPiece> = open
         .into_par_iter()
         .map_init(AffineScratch::default, |s, (b, w, form)| {
-            if form.len() == n + 2 {
+            if form.len() == n + 2 || form.len() == crate::quadratic::width(n) {
                 (b, w, form.to_vec())
             } else {
                 enclose(s, b, w)
@@ -1169,7 +1173,7 @@ pub fn certified_volume(
         let halves: Vec<Vec<WPiece>> = pieces
             .par_iter()
             .map_init(AffineScratch::default, |s, (b, w, form)| {
-                let Some(side) = steepest_side(form) else {
+                let Some(side) = steepest_side(form, n) else {
                     return Vec::new();
                 };
                 let (l, r) = bisect_at(b, side);
@@ -1193,8 +1197,7 @@ type WPiece = (Vec<Interval>, Interval, Vec<f64>);
 /// (every noise symbol spans `[−1, 1]` on the box it was computed on, so
 /// that side spans most of the form's width); `None` when every coefficient
 /// is 0 or NaN.
-fn steepest_side(form: &[f64]) -> Option<usize> {
-    let n = form.len() - 2;
+fn steepest_side(form: &[f64], n: usize) -> Option<usize> {
     let mut side = None;
     let mut most = 0.0;
     for (i, g) in form[1..=n].iter().enumerate() {
@@ -1236,30 +1239,8 @@ fn noise_volume_below(
     depth: usize,
     level: f64,
 ) -> f64 {
-    let n = t.len();
-    let (mut lo, mut hi) = (form[0], form[0]);
-    let (mut side, mut most) = (None, 0.0);
-    for (i, &(a, b)) in t.iter().enumerate() {
-        let g = form[1 + i];
-        if g == 0.0 {
-            continue;
-        }
-        let (x, y) = if g > 0.0 { (a, b) } else { (b, a) };
-        lo = (lo + (g * x).next_down()).next_down();
-        hi = (hi + (g * y).next_up()).next_up();
-        let spread = g.abs() * (b - a);
-        if spread > most {
-            (side, most) = (Some(i), spread);
-        }
-    }
-    let e = form[n + 1];
-    let bound = meet(
-        Interval {
-            lo: (lo - e).next_down(),
-            hi: (hi + e).next_up(),
-        },
-        w,
-    );
+    let (own, side) = on_parts(form, t);
+    let bound = meet(own, w);
     if bound.hi <= level {
         return volume(t.iter().copied());
     }
@@ -1277,6 +1258,100 @@ fn noise_volume_below(
     let right = noise_volume_below(form, t, bound, depth - 1, level);
     t[side] = (a, b);
     left + right
+}
+
+/// An outward-rounded enclosure of W over the part of a box whose noise
+/// symbols range over `t` (one `(lo, hi)` within `[−1, 1]` per state, from
+/// [`crate::affine::noise_range`]), from W's form on the box, first-order
+/// (`[c, g, e]`) or second-order ([`crate::quadratic`] layout, as
+/// [`ClosedLoopConditions::w_form`] gives it).
+pub fn form_range_on_parts(form: &[f64], t: &[(f64, f64)]) -> Interval {
+    on_parts(form, t).0
+}
+
+/// [`form_range_on_parts`] and the side along which the form varies most.
+fn on_parts(form: &[f64], t: &[(f64, f64)]) -> (Interval, Option<usize>) {
+    if form.len() == t.len() + 2 {
+        linear_on_parts(form, t)
+    } else {
+        quadratic_on_parts(form, t)
+    }
+}
+
+/// The range of a first-order form `[c, g, e]` over the noise ranges `t`
+/// (outward rounded) and the side along which it varies most.
+fn linear_on_parts(form: &[f64], t: &[(f64, f64)]) -> (Interval, Option<usize>) {
+    let n = t.len();
+    let (mut lo, mut hi) = (form[0], form[0]);
+    let (mut side, mut most) = (None, 0.0);
+    for (i, &(a, b)) in t.iter().enumerate() {
+        let g = form[1 + i];
+        if g == 0.0 {
+            continue;
+        }
+        let (x, y) = if g > 0.0 { (a, b) } else { (b, a) };
+        lo = (lo + (g * x).next_down()).next_down();
+        hi = (hi + (g * y).next_up()).next_up();
+        let spread = g.abs() * (b - a);
+        if spread > most {
+            (side, most) = (Some(i), spread);
+        }
+    }
+    let e = form[n + 1];
+    let own = Interval {
+        lo: (lo - e).next_down(),
+        hi: (hi + e).next_up(),
+    };
+    (own, side)
+}
+
+/// The range of a second-order form ([`crate::quadratic`] layout) over the
+/// noise ranges `t`, by interval arithmetic on them (outward rounded; each
+/// `q_ii ε_i²` through the square of its range, so the bound shrinks
+/// quadratically on small parts), and the side along which it varies most
+/// (its range's width times a bound of the form's slope along it).
+fn quadratic_on_parts(form: &[f64], t: &[(f64, f64)]) -> (Interval, Option<usize>) {
+    let n = t.len();
+    let e = form.len() - 1;
+    let range = |i: usize| Interval {
+        lo: t[i].0,
+        hi: t[i].1,
+    };
+    let mut iv = Interval::point(form[0]);
+    let mut slope: Vec<f64> = (0..n).map(|i| form[1 + i].abs()).collect();
+    let mut k = n + 1;
+    for i in 0..n {
+        iv = iv + Interval::point(form[1 + i]) * range(i);
+        for j in i..n {
+            let q = form[k];
+            k += 1;
+            if q == 0.0 {
+                continue;
+            }
+            if i == j {
+                iv = iv + Interval::point(q) * range(i).powi(2);
+                slope[i] += 2.0 * q.abs() * range(i).mag();
+            } else {
+                iv = iv + Interval::point(q) * (range(i) * range(j));
+                slope[i] += q.abs() * range(j).mag();
+                slope[j] += q.abs() * range(i).mag();
+            }
+        }
+    }
+    let own = iv
+        + Interval {
+            lo: -form[e],
+            hi: form[e],
+        };
+    let mut side = None;
+    let mut most = 0.0;
+    for (i, &(a, b)) in t.iter().enumerate() {
+        let spread = slope[i] * (b - a);
+        if spread > most {
+            (side, most) = (Some(i), spread);
+        }
+    }
+    (own, side)
 }
 
 /// Fraction of `samples` uniform points of X (seeded) with `W(x) ≤ level`.
