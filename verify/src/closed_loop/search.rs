@@ -1306,47 +1306,89 @@ fn linear_on_parts(form: &[f64], t: &[(f64, f64)]) -> (Interval, Option<usize>) 
 }
 
 /// The range of a second-order form ([`crate::quadratic`] layout) over the
-/// noise ranges `t`, by interval arithmetic on them (outward rounded; each
-/// `q_ii ε_i²` through the square of its range, so the bound shrinks
-/// quadratically on small parts), and the side along which it varies most
-/// (its range's width times a bound of the form's slope along it).
+/// noise ranges `t`, term by term (`g_i ε_i` over its range, each
+/// `q_ii ε_i²` over the square of its range, so the bound shrinks
+/// quadratically on small parts, each `q_ij ε_iε_j` over the product of two
+/// ranges), in f64 with an a-priori bound of the rounding: at most three
+/// roundings per term and one per sum, each within `u` of the magnitudes
+/// summed, taken with a margin of 2, plus a subnormal per product for
+/// underflow. Also the side along which it varies most (its range's width
+/// times a bound of the form's slope along it).
 fn quadratic_on_parts(form: &[f64], t: &[(f64, f64)]) -> (Interval, Option<usize>) {
     let n = t.len();
     let e = form.len() - 1;
-    let range = |i: usize| Interval {
-        lo: t[i].0,
-        hi: t[i].1,
+    let (mut lo, mut hi) = (form[0], form[0]);
+    let mut mag = form[0].abs();
+    let mut terms = 1usize;
+    let mut add = |l: f64, h: f64| {
+        lo += l;
+        hi += h;
+        mag += l.abs().max(h.abs());
+        terms += 1;
     };
-    let mut iv = Interval::point(form[0]);
-    let mut slope: Vec<f64> = (0..n).map(|i| form[1 + i].abs()).collect();
     let mut k = n + 1;
     for i in 0..n {
-        iv = iv + Interval::point(form[1 + i]) * range(i);
+        let (a, b) = t[i];
+        let g = form[1 + i];
+        let (x, y) = (g * a, g * b);
+        add(x.min(y), x.max(y));
         for j in i..n {
             let q = form[k];
             k += 1;
             if q == 0.0 {
                 continue;
             }
-            if i == j {
-                iv = iv + Interval::point(q) * range(i).powi(2);
-                slope[i] += 2.0 * q.abs() * range(i).mag();
+            let (l, h) = if i == j {
+                // the square of [a, b]
+                let (s_lo, s_hi) = if a >= 0.0 {
+                    (a * a, b * b)
+                } else if b <= 0.0 {
+                    (b * b, a * a)
+                } else {
+                    (0.0, (a * a).max(b * b))
+                };
+                (s_lo, s_hi)
             } else {
-                iv = iv + Interval::point(q) * (range(i) * range(j));
-                slope[i] += q.abs() * range(j).mag();
-                slope[j] += q.abs() * range(i).mag();
-            }
+                let (c, d) = t[j];
+                let p = [a * c, a * d, b * c, b * d];
+                (
+                    p.iter().copied().fold(f64::INFINITY, f64::min),
+                    p.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                )
+            };
+            let (x, y) = (q * l, q * h);
+            add(x.min(y), x.max(y));
         }
     }
-    let own = iv
-        + Interval {
-            lo: -form[e],
-            hi: form[e],
-        };
-    let mut side = None;
-    let mut most = 0.0;
-    for (i, &(a, b)) in t.iter().enumerate() {
-        let spread = slope[i] * (b - a);
+    let err =
+        form[e] + mag * (2.4e-16 * (terms as f64 + 4.0)) + f64::from_bits(1) * (4 * terms) as f64;
+    let own = if lo.is_finite() && hi.is_finite() && err.is_finite() {
+        Interval {
+            lo: (lo - err).next_down().next_down(),
+            hi: (hi + err).next_up().next_up(),
+        }
+    } else {
+        Interval::ENTIRE
+    };
+    // the slope bound along side i: |g_i| + Σ_j |q_ij|·max|ε_j| (twice for
+    // j = i), summed without a buffer
+    let width_of = |i: usize| t[i].1 - t[i].0;
+    let reach = |j: usize| t[j].0.abs().max(t[j].1.abs());
+    let (mut side, mut most) = (None, 0.0);
+    for i in 0..n {
+        let mut slope = form[1 + i].abs();
+        let mut k = n + 1;
+        for r in 0..n {
+            for c in r..n {
+                if r == i || c == i {
+                    let other = if r == i { c } else { r };
+                    let factor = if r == c { 2.0 } else { 1.0 };
+                    slope += factor * form[k].abs() * reach(other);
+                }
+                k += 1;
+            }
+        }
+        let spread = slope * width_of(i);
         if spread > most {
             (side, most) = (Some(i), spread);
         }
