@@ -1332,7 +1332,7 @@ fn quadratic_on_parts(form: &[f64], t: &[(f64, f64)]) -> (Interval, Option<usize
         let g = form[1 + i];
         let (x, y) = (g * a, g * b);
         add(x.min(y), x.max(y));
-        for j in i..n {
+        for (j, &(c, d)) in t.iter().enumerate().skip(i) {
             let q = form[k];
             k += 1;
             if q == 0.0 {
@@ -1349,7 +1349,6 @@ fn quadratic_on_parts(form: &[f64], t: &[(f64, f64)]) -> (Interval, Option<usize
                 };
                 (s_lo, s_hi)
             } else {
-                let (c, d) = t[j];
                 let p = [a * c, a * d, b * c, b * d];
                 (
                     p.iter().copied().fold(f64::INFINITY, f64::min),
