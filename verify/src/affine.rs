@@ -77,6 +77,9 @@ pub struct AffineScratch {
     pub(crate) quad: Vec<f64>,
     /// Per slot of a second-order pass `(Σ|g|, Σ|q|)`, rounded up.
     pub(crate) radii: Vec<(f64, f64)>,
+    /// Work space of a second-order step (three forms), so the hot path
+    /// does not allocate.
+    pub(crate) spare: Vec<f64>,
 }
 
 impl AffineTape {
@@ -100,8 +103,10 @@ impl AffineTape {
     /// [`chord_unary`]), whose error terms are several times smaller than
     /// the mean-value ones on wide arguments, and products that keep their
     /// diagonal terms apart ([`mul_diagonal`]). Off by default because the
-    /// per-box lemma writer states the plain steps; the closed-loop
-    /// conditions, which only the in-tool checker re-proves, use it.
+    /// per-box lemma writer states the plain steps. The closed-loop
+    /// conditions used it by default before the second-order forms
+    /// ([`AffineTape::second_order`]); they still do with
+    /// `closed_loop::AffineSteps::Refined`, which the checker tries for older certificates.
     pub fn refined(mut self) -> Self {
         self.refined = true;
         self
@@ -109,8 +114,8 @@ impl AffineTape {
 
     /// The same evaluator in second-order forms ([`crate::quadratic`]):
     /// products keep `L₁L₂` as quadratic coefficients and smooth unary
-    /// steps are second-order Taylor expansions (or the refined first-order
-    /// steps where those are tighter); the roots' forms are read projected
+    /// steps take the least error of a second-order Taylor expansion, the
+    /// mean-value step, the chord and a parabola fit; the roots' forms are read projected
     /// to first order. Like the refined steps, only the in-tool checker
     /// re-proves what it proves.
     pub fn second_order(mut self) -> Self {
@@ -205,13 +210,36 @@ impl AffineTape {
 /// with every rounded product and difference adding its error bound, and
 /// its range's upper end is rounded up. NaN when a form is not finite.
 pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64]) -> f64 {
-    let w = a.len();
-    let e = w - 1;
+    let mut hi = 0.0;
+    let err = combine_forms(a, b, t, |k, v| {
+        hi = if k == 0 { v } else { add_up(hi, v.abs()) };
+    });
+    let r = add_up(hi, err);
+    if r.is_finite() {
+        r
+    } else {
+        f64::NAN
+    }
+}
+
+/// The coefficients of `a − Σ_j t_j b_j` for forms of one layout (first or
+/// second order: the last entry is the error term), handed to `coefficient`
+/// as `(k, value)` for every entry but the last, in order; returns the
+/// combination's error term, rounded up: `a`'s and the `|t_j|`-scaled `b_j`'s
+/// plus a bound of every rounded product and difference. Shared by both
+/// orders' `combination_upper`, which differ only in how they bound the
+/// range of the result.
+pub(crate) fn combine_forms(
+    a: &[f64],
+    b: &[&[f64]],
+    t: &[f64],
+    mut coefficient: impl FnMut(usize, f64),
+) -> f64 {
+    let e = a.len() - 1;
     let mut err = a[e];
     for (bj, &tj) in b.iter().zip(t) {
         err = add_up(err, mul_up(tj.abs(), bj[e]));
     }
-    let mut hi = 0.0;
     for k in 0..e {
         let mut v = a[k];
         for (bj, &tj) in b.iter().zip(t) {
@@ -220,14 +248,9 @@ pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64]) -> f64 {
             err = add_up(err, add_up(eb(p), eb(d)));
             v = d;
         }
-        hi = if k == 0 { v } else { add_up(hi, v.abs()) };
+        coefficient(k, v);
     }
-    let r = add_up(hi, err);
-    if r.is_finite() {
-        r
-    } else {
-        f64::NAN
-    }
+    err
 }
 
 /// The least upper bound [`combination_upper`] gives, over the box the forms

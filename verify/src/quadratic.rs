@@ -158,22 +158,9 @@ pub(crate) fn project(x: &[f64], n: usize, out: &mut [f64]) {
 /// product and difference adding its error bound, and the upper end of its
 /// [`range`]. NaN when a form is not finite.
 pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64], n: usize) -> f64 {
-    let e = a.len() - 1;
     let mut d = vec![0.0; a.len()];
-    let mut err = a[e];
-    for (bj, &tj) in b.iter().zip(t) {
-        err = add_up(err, mul_up(tj.abs(), bj[e]));
-    }
-    for k in 0..e {
-        let mut v = a[k];
-        for (bj, &tj) in b.iter().zip(t) {
-            let p = tj * bj[k];
-            let dv = v - p;
-            err = add_up(err, add_up(eb(p), eb(dv)));
-            v = dv;
-        }
-        d[k] = v;
-    }
+    let e = a.len() - 1;
+    let err = crate::affine::combine_forms(a, b, t, |k, v| d[k] = v);
     d[e] = err;
     let hi = range(&d, n).hi;
     if hi.is_finite() {
@@ -220,6 +207,9 @@ pub(crate) fn eval(tape: &Tape, read: &[bool], n: usize, b: &[Interval], s: &mut
     s.radii.clear();
     s.iv.clear();
     s.natural_nan = false;
+    if s.spare.len() < 3 * w2 {
+        s.spare.resize(3 * w2, 0.0);
+    }
     for (k, ins) in tape.instrs().iter().enumerate() {
         let (ia, ib) = (ins.a as usize, ins.b as usize);
         let iva = s.iv.get(ia).copied().unwrap_or(Interval::ENTIRE);
@@ -249,6 +239,7 @@ pub(crate) fn eval(tape: &Tape, read: &[bool], n: usize, b: &[Interval], s: &mut
                 same: ia == ib,
                 bx: b,
                 out: &mut *tmp,
+                spare: &mut s.spare,
             };
             matches!(ins.op.apply(&mut step, &[Q::A, Q::B]), Q::Written)
         };
@@ -308,6 +299,8 @@ struct QuadStep<'a> {
     same: bool,
     bx: &'a [Interval],
     out: &'a mut [f64],
+    /// Work space of three forms ([`AffineScratch::spare`]).
+    spare: &'a mut [f64],
 }
 
 /// Enclosures of a smooth unary `f` for [`QuadStep::smooth`]: at the centre
@@ -476,11 +469,11 @@ impl<'a> QuadStep<'a> {
         let done = self.smooth(a, d, chord);
         let e = x.len() - 1;
         if let Some(fit) = parabola_residual(rr, &op) {
-            let mut alt = vec![0.0; x.len()];
-            if parabola_form(self.n, x, fit, &mut alt)
+            let (alt, work) = self.spare.split_at_mut(x.len());
+            if parabola_form(self.n, x, fit, alt, work)
                 && (done == Q::Fallback || alt[e] < self.out[e])
             {
-                self.out.copy_from_slice(&alt);
+                self.out.copy_from_slice(alt);
                 return Q::Written;
             }
         }
@@ -694,15 +687,17 @@ const PARABOLA_PIECES: usize = 6;
 
 /// `p(X) + (f − p)(X)` for the form `x` and a [`ParabolaFit`] over its
 /// range: `D = X − m` and `D²` in second-order arithmetic, then
-/// `p₀ + s₁D + s₂D² ± rad(residual)`, into `out`. False when not finite.
-fn parabola_form(n: usize, x: &[f64], fit: ParabolaFit, out: &mut [f64]) -> bool {
+/// `p₀ + s₁D + s₂D² ± rad(residual)`, into `out`; `work` holds `D` and `D²`
+/// (two forms). False when not finite.
+fn parabola_form(n: usize, x: &[f64], fit: ParabolaFit, out: &mut [f64], work: &mut [f64]) -> bool {
     let e = x.len() - 1;
-    let mut d = x.to_vec();
+    let (d, d2) = work.split_at_mut(x.len());
+    let d2 = &mut d2[..x.len()];
+    d.copy_from_slice(x);
     d[0] = x[0] - fit.m;
     d[e] = add_up(x[e], eb(d[0]));
-    let mut d2 = vec![0.0; x.len()];
-    let rd = (linear_radius(&d, n), quadratic_radius(&d, n));
-    QuadStep::product(n, (&d, rd), (&d, rd), &mut d2);
+    let rd = (linear_radius(d, n), quadratic_radius(d, n));
+    QuadStep::product(n, (d, rd), (d, rd), d2);
     let (gc, gr) = mid_rad(fit.residual);
     let mut sum = 0.0;
     for k in 0..e {
@@ -813,12 +808,13 @@ impl Domain for QuadStep<'_> {
     fn div(&mut self, a: &Q, b: &Q) -> Q {
         // x / y = x · (1/y)
         let ((xa, _), yb) = (self.form(a), self.form(b));
-        let mut inv = vec![0.0; xa.len()];
-        if !(reciprocal(self.n, yb, &mut inv) && inv.iter().all(|v| v.is_finite())) {
+        let inv = &mut self.spare[..xa.len()];
+        inv.fill(0.0);
+        if !(reciprocal(self.n, yb, inv) && inv.iter().all(|v| v.is_finite())) {
             return Q::Fallback;
         }
-        let ri = (linear_radius(&inv, self.n), quadratic_radius(&inv, self.n));
-        Self::product(self.n, (xa, self.ra), (&inv, ri), self.out);
+        let ri = (linear_radius(inv, self.n), quadratic_radius(inv, self.n));
+        Self::product(self.n, (xa, self.ra), (inv, ri), self.out);
         Q::Written
     }
     fn neg(&mut self, a: &Q) -> Q {
