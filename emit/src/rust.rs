@@ -73,6 +73,10 @@ pub struct EmitOptions {
     /// crate also has `STATE_EQ`, `INPUT_EQ` and `control_plant`, the
     /// feedback in the plant's own coordinates.
     pub operating_point: Option<symbolic::plant::OperatingPoint>,
+    /// σ of the deployed law (`Some(σ)`: the formula on `(σa, σb)`, the law
+    /// of the CLF `σW`, with the crate constant `LAW_SCALE`); `None`: the
+    /// formula on `(a, b)` itself (σ = 1, and no constant).
+    pub law_scale: Option<f64>,
 }
 
 /// A generated crate: relative paths and their contents, in a fixed order.
@@ -233,7 +237,8 @@ fn generate_crate(
     let stem = name_stem(&model.system.name);
     let package = format!("{}-controller", stem.replace('_', "-"));
     let lib_name = format!("{stem}_controller");
-    let tapes = ControllerTapes::new(ir, opts.saturate);
+    let tapes =
+        ControllerTapes::new(ir, opts.saturate).with_law_scale(opts.law_scale.unwrap_or(1.0));
     let samples = recorded_states(model, 8);
     let recorded: Vec<(Vec<f64>, ControlEval)> = samples
         .into_iter()
@@ -587,11 +592,22 @@ fn lib_rs(
     let lb = arr(&sys.x_lb);
     let ub = arr(&sys.x_ub);
     let saturated = opts.saturate;
-    let law_call = if opts.saturate {
-        quote!(runtime::lin_sontag(a, &b, U_BAR))
-    } else {
-        quote!(runtime::sontag(a, &b))
+    let law_call = match (opts.saturate, opts.law_scale) {
+        (true, None) => quote!(runtime::lin_sontag(a, &b, U_BAR)),
+        (false, None) => quote!(runtime::sontag(a, &b)),
+        (true, Some(_)) => quote!(runtime::lin_sontag_scaled(a, &b, U_BAR, LAW_SCALE)),
+        (false, Some(_)) => quote!(runtime::sontag_scaled(a, &b, LAW_SCALE)),
     };
+    let law_scale_const = opts.law_scale.map(|sc| {
+        let sc = lit(sc);
+        quote! {
+            /// σ of the deployed law: `control` applies the formula to `(σa, σb)`,
+            /// the law of the CLF `σW`, whose decrease set is that of W, so the
+            /// certificate holds for it unchanged. koopcert chose σ for the loop
+            /// under the zero-order hold at `SAMPLE_TIME` (a smaller σ, a lower gain).
+            pub const LAW_SCALE: f64 = #sc;
+        }
+    });
     let d_control = doc(&if ir.plant_terms.is_some() {
         format!(
             " The feedback u(x): {law}, from the plant's a = ∇W·f(x) and b = ∇W·G(x), W = V(Φ(x))."
@@ -673,6 +689,8 @@ fn lib_rs(
         pub const STATE_UB: [f64; N_STATE] = #ub;
         /// True if `control` uses the bounded Lin–Sontag formula.
         pub const SATURATED: bool = #saturated;
+
+        #law_scale_const
 
         #artifact_const
 

@@ -75,6 +75,7 @@ fn opts(source: &str) -> EmitOptions {
         certificate_summary: None,
         source_name: source.into(),
         operating_point: None,
+        law_scale: None,
     }
 }
 

@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{check_spec, check_spec_at};
+use common::{check_spec, check_spec_at, check_spec_with};
 use test_support::benchmark_sized_specs;
 
 #[test]
@@ -33,4 +33,14 @@ fn pendulum_size_with_an_operating_point() {
             u_eq: vec![-0.1],
         }),
     );
+}
+
+/// With a law scale σ the crate has `LAW_SCALE` and applies the formula to
+/// `(σa, σb)`: it agrees with the in-tool evaluator of the same σ to 1e-12,
+/// and differs from the law of σ = 1 (both formulas).
+#[test]
+fn pendulum_size_with_a_law_scale() {
+    let spec = benchmark_sized_specs()[0].clone();
+    check_spec_with(&spec, true, 1_000, None, Some(0.05));
+    check_spec_with(&spec, false, 1_000, None, Some(0.05));
 }

@@ -38,6 +38,7 @@ fn two_emissions_are_byte_identical() {
             saturate,
             source_name: "m.json".into(),
             operating_point: None,
+            law_scale: None,
             certificate_summary: Some("verdict: proved".into()),
         };
         let spec = test_support::benchmark_sized_specs().remove(0);
@@ -62,6 +63,7 @@ fn runtime_copy_is_verbatim_and_readme_has_the_certificate() {
         saturate: true,
         source_name: "m.json".into(),
         operating_point: None,
+        law_scale: None,
         certificate_summary: Some("- verdict: **proved**".into()),
     };
     let krate = generate(&synthetic_model(&tiny()), &opts).unwrap();

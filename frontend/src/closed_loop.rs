@@ -81,6 +81,19 @@ impl Controller {
         }
     }
 
+    /// The same controller with its law applied to `(σa, σb)` (`scale` = σ):
+    /// the law of the CLF `σW` ([`ControllerTapes::with_law_scale`]).
+    pub fn with_law_scale(self, scale: f64) -> Self {
+        Controller {
+            tapes: self.tapes.with_law_scale(scale),
+        }
+    }
+
+    /// σ of the law (1 unless [`Controller::with_law_scale`]).
+    pub fn law_scale(&self) -> f64 {
+        self.tapes.law_scale()
+    }
+
     /// n.
     pub fn n(&self) -> usize {
         self.tapes.n_state()
@@ -487,6 +500,100 @@ fn compact(
         }
     }
     active.truncate(w);
+}
+
+/// The law scales σ [`choose_law_scale`] tries, in its order of preference:
+/// 1 (the formula itself), then by distance from 1 in decades, the lower
+/// gain first: 10^(−1/2), 10^(1/2), 10^(−1), 10, 10^(−3/2), 10^(−2),
+/// 10^(−5/2), 10^(−3). Why a grid: the best σ is the plant's and T's
+/// (measured, session 23: an averaged boost converter at T = 10 µs wants
+/// 0.01, `inverted_pendulum_friction` at 5 ms 0.1, where 0.01 makes most
+/// starts too slow for the horizon).
+pub const LAW_SCALES: [f64; 9] = [
+    1.0,
+    0.316_227_766_016_837_94,
+    3.162_277_660_168_379_5,
+    0.1,
+    10.0,
+    0.031_622_776_601_683_79,
+    0.01,
+    0.003_162_277_660_168_379_4,
+    0.001,
+];
+
+/// Starts inside Ω_c that [`choose_law_scale`] runs from (at most).
+pub const LAW_SCALE_STARTS: usize = 200;
+
+/// What [`choose_law_scale`] measured and chose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LawScaleChoice {
+    /// The chosen σ (the first of [`LAW_SCALES`] with the most arrivals).
+    pub scale: f64,
+    /// The seeded starts inside Ω_c run for each σ.
+    pub starts: usize,
+    /// Per σ tried, in order: how many of the starts entered and stayed in
+    /// Ω_(c_r) within the horizon, never leaving Ω_c, under the hold at T.
+    pub arrived: Vec<(f64, usize)>,
+}
+
+/// Choose the scale σ of the deployed law for the loop under the zero-order
+/// hold at `dt`: from up to [`LAW_SCALE_STARTS`] seeded starts inside
+/// `Ω_c = {W ≤ c}` (uniform in X, kept when W ≤ c), run the closed loop for
+/// `steps` steps under the law of `σW` for each σ of [`LAW_SCALES`] in turn,
+/// count the runs that enter and stay in `Ω_(c_r)` without leaving `Ω_c`,
+/// and keep the first σ with the most (stopping at the first that brings
+/// every start). The certificate does not depend on σ under a plant law
+/// (`σa < ū‖σb‖` exactly where `a < ū‖b‖`): only the sampled-data loop,
+/// which it does not claim, does. `None` when no start lies in Ω_c.
+#[allow(clippy::too_many_arguments)]
+pub fn choose_law_scale(
+    plant: &Plant,
+    ctrl: &Controller,
+    (lb, ub): (&[f64], &[f64]),
+    (c, c_r): (f64, f64),
+    steps: usize,
+    dt: f64,
+    r_goal: f64,
+    seed: u64,
+) -> Option<LawScaleChoice> {
+    // candidates in batches, so a large Ω_c draws few; at most 50 batches
+    let mut starts: Vec<Vec<f64>> = Vec::new();
+    for batch in 0..50u64 {
+        if starts.len() >= LAW_SCALE_STARTS {
+            break;
+        }
+        let xs = sample_states(lb, ub, 4 * LAW_SCALE_STARTS, seed.wrapping_add(batch));
+        starts.extend(
+            xs.into_iter()
+                .filter(|x| ctrl.eval(x).1 <= c)
+                .take(LAW_SCALE_STARTS - starts.len()),
+        );
+    }
+    if starts.is_empty() {
+        return None;
+    }
+    let mut arrived = Vec::new();
+    let mut best = (1.0, 0usize);
+    for (k, &sigma) in LAW_SCALES.iter().enumerate() {
+        let scaled = ctrl.clone().with_law_scale(sigma);
+        let runs = simulate_summaries(plant, &scaled, &starts, steps, dt, r_goal, Some((c, c_r)));
+        let good = runs
+            .iter()
+            .filter(|r| !r.diverged && r.level.is_some_and(|l| l.reached_goal() && !l.left))
+            .count();
+        arrived.push((sigma, good));
+        if k == 0 || good > best.1 {
+            best = (sigma, good);
+        }
+        if good == starts.len() {
+            break;
+        }
+    }
+    Some(LawScaleChoice {
+        scale: best.0,
+        starts: starts.len(),
+        arrived,
+    })
 }
 
 /// `count` states uniform in the box `[lb, ub]` (seeded, ChaCha8).

@@ -720,13 +720,32 @@ pub fn sontag<const M: usize>(a: f64, b: &[f64; M]) -> [f64; M] {
     u
 }
 
-/// [`sontag`] for slices (`u.len() == b.len()`): the one implementation,
-/// which the array form and koopcert's in-tool evaluator both call.
+/// [`sontag`] for slices (`u.len() == b.len()`): [`sontag_scaled_into`] with
+/// scale 1 (the same bits: `1·v = v`).
 pub fn sontag_into(a: f64, b: &[f64], u: &mut [f64]) {
+    sontag_scaled_into(a, b, 1.0, u);
+}
+
+/// Sontag's formula of the CLF `σW` (`scale` = σ > 0): the formula on
+/// `(σa, σb)`. Every σ gives the same decrease set (`σa < 0` or `σb ≠ 0`
+/// exactly where `a < 0` or `b ≠ 0`), so one certificate covers them all;
+/// near the origin the gain grows with σ.
+pub fn sontag_scaled<const M: usize>(a: f64, b: &[f64; M], scale: f64) -> [f64; M] {
+    let mut u = [0.0; M];
+    sontag_scaled_into(a, b, scale, &mut u);
+    u
+}
+
+/// [`sontag_scaled`] for slices (`u.len() == b.len()`): the one
+/// implementation, which the array forms and koopcert's in-tool evaluator
+/// all call.
+pub fn sontag_scaled_into(a: f64, b: &[f64], scale: f64, u: &mut [f64]) {
+    let a = scale * a;
     let mut s = 0.0;
     let mut i = 0;
     while i < b.len() {
-        s += b[i] * b[i];
+        let bi = scale * b[i];
+        s += bi * bi;
         i += 1;
     }
     i = 0;
@@ -740,7 +759,7 @@ pub fn sontag_into(a: f64, b: &[f64], u: &mut [f64]) {
     let r = sqrt(a * a + s * s);
     let k = if a <= 0.0 { s / (r - a) } else { (a + r) / s };
     while i < u.len() {
-        u[i] = -b[i] * k;
+        u[i] = -(scale * b[i]) * k;
         i += 1;
     }
 }
@@ -757,14 +776,38 @@ pub fn lin_sontag<const M: usize>(a: f64, b: &[f64; M], u_bar: f64) -> [f64; M] 
     u
 }
 
-/// [`lin_sontag`] for slices (`u.len() == b.len()`): the one implementation,
-/// which the array form and koopcert's in-tool evaluator both call.
+/// [`lin_sontag`] for slices (`u.len() == b.len()`):
+/// [`lin_sontag_scaled_into`] with scale 1 (the same bits: `1·v = v`).
 pub fn lin_sontag_into(a: f64, b: &[f64], u_bar: f64, u: &mut [f64]) {
-    // β = ū b, computed where it is used (no buffer: no allocation)
+    lin_sontag_scaled_into(a, b, u_bar, 1.0, u);
+}
+
+/// Lin–Sontag's formula of the CLF `σW` (`scale` = σ > 0): the formula on
+/// `(σa, σb)`, still within `‖u‖₂ ≤ ū`. Every σ gives the same decrease set
+/// (`σa < ū‖σb‖₂` exactly where `a < ū‖b‖₂`), so one certificate covers
+/// them all; near the origin the gain grows with σ, which matters to the
+/// loop under a zero-order hold.
+pub fn lin_sontag_scaled<const M: usize>(
+    a: f64,
+    b: &[f64; M],
+    u_bar: f64,
+    scale: f64,
+) -> [f64; M] {
+    let mut u = [0.0; M];
+    lin_sontag_scaled_into(a, b, u_bar, scale, &mut u);
+    u
+}
+
+/// [`lin_sontag_scaled`] for slices (`u.len() == b.len()`): the one
+/// implementation, which the array forms and koopcert's in-tool evaluator
+/// all call.
+pub fn lin_sontag_scaled_into(a: f64, b: &[f64], u_bar: f64, scale: f64, u: &mut [f64]) {
+    let a = scale * a;
+    // β = ū σ b, computed where it is used (no buffer: no allocation)
     let mut s = 0.0;
     let mut i = 0;
     while i < b.len() {
-        let beta = u_bar * b[i];
+        let beta = u_bar * (scale * b[i]);
         s += beta * beta;
         i += 1;
     }
@@ -780,7 +823,7 @@ pub fn lin_sontag_into(a: f64, b: &[f64], u_bar: f64, u: &mut [f64]) {
     let d = 1.0 + sqrt(1.0 + s);
     let k = if a <= 0.0 { s / ((r - a) * d) } else { (a + r) / (s * d) };
     while i < u.len() {
-        u[i] = -u_bar * (u_bar * b[i]) * k;
+        u[i] = -u_bar * (u_bar * (scale * b[i])) * k;
         i += 1;
     }
     saturate_norm_into(u, u_bar);

@@ -23,6 +23,10 @@ pub struct Args {
     /// known). Without it: `lin-sontag` with --saturate, else `sontag`.
     #[arg(long)]
     pub law: Option<String>,
+    /// σ of the law, applied to (σa, σb): the law of the CLF σW (give the
+    /// certificate's `law_scale` to rebuild the crate `koopcert run` wrote).
+    #[arg(long, default_value_t = 1.0)]
+    pub law_scale: f64,
     /// A `certificate.json` whose summary goes into the crate's README.
     #[arg(long)]
     pub certificate: Option<PathBuf>,
@@ -32,6 +36,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (model, _) = koopcert_io::load_model(&args.model)?;
     let law = super::law_of_args(args.law.as_deref(), args.saturate)?;
+    let law_scale = super::law_scale_of_args(args.law_scale)?;
     let certificate_summary = match &args.certificate {
         Some(p) => Some(crate::report::certificate_markdown(p)?),
         None => None,
@@ -49,6 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "model.json".into()),
         operating_point: spec.as_ref().and_then(|s| s.operating_point.clone()),
+        law_scale: (law_scale != 1.0).then_some(law_scale),
     };
     let plant = spec.as_ref().and_then(|s| s.plant.as_ref());
     if law.on_plant() && plant.is_none() {

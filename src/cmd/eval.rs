@@ -35,6 +35,11 @@ pub struct Args {
     /// `lin-sontag` with --saturate.
     #[arg(long)]
     pub law: Option<String>,
+    /// σ of the law, applied to (σa, σb): the law of the CLF σW (the
+    /// certificate's `law_scale`, the crate's `LAW_SCALE`, when `koopcert
+    /// run` chose one for the hold at T).
+    #[arg(long, default_value_t = 1.0)]
+    pub law_scale: f64,
 }
 
 /// Parse `--x` against the model's state names.
@@ -93,7 +98,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let ir = frontend::closed_loop::controller_ir_for(&model, law_kind)
         .context("cannot build the controller IR")?;
-    let e = ControllerTapes::new(&ir, law_kind.bounded()).eval(&x);
+    let law_scale = super::law_scale_of_args(args.law_scale)?;
+    let e = ControllerTapes::new(&ir, law_kind.bounded())
+        .with_law_scale(law_scale)
+        .eval(&x);
 
     // ∇V over z, on a graph whose variables are z (so paths through other
     // components of Φ are not mixed in)
@@ -118,6 +126,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         symbolic::plant::ControlLaw::LinSontag => "Lin-Sontag",
         symbolic::plant::ControlLaw::PlantSontag => "plant Sontag",
         symbolic::plant::ControlLaw::PlantLinSontag => "plant Lin-Sontag",
+    };
+    let law = if law_scale == 1.0 {
+        law.to_string()
+    } else {
+        format!("{law} of sigma W, sigma = {law_scale}")
     };
     let row = |label: &str, value: String| println!("{label:<28} {value}");
     row("x", list(&x));

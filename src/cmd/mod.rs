@@ -89,6 +89,15 @@ pub fn law_of_args(
     }
 }
 
+/// A `--law-scale σ` value: finite and positive (σ = 1 is the formula itself).
+pub fn law_scale_of_args(scale: f64) -> anyhow::Result<f64> {
+    anyhow::ensure!(
+        scale.is_finite() && scale > 0.0,
+        "--law-scale {scale}: σ must be a finite number > 0 (the law of σW; 1 = the formula itself)"
+    );
+    Ok(scale)
+}
+
 /// A `--law NAME` value, or an error that lists the laws.
 pub fn parse_law(name: &str) -> anyhow::Result<symbolic::plant::ControlLaw> {
     use symbolic::plant::ControlLaw;

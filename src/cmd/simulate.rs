@@ -66,6 +66,11 @@ pub struct Args {
     /// are known). Without it: `lin-sontag` with --saturate, else `sontag`.
     #[arg(long, requires = "controller")]
     pub law: Option<String>,
+    /// With --controller: σ of the law, applied to (σa, σb): the law of the
+    /// CLF σW (the certificate's `law_scale`, the crate's `LAW_SCALE`, when
+    /// `koopcert run` chose one for the hold at T).
+    #[arg(long, requires = "controller", default_value_t = 1.0)]
+    pub law_scale: f64,
     /// With --controller: write figures (PNG and SVG) into this folder.
     #[arg(long, requires = "controller")]
     pub plots: Option<PathBuf>,
@@ -133,6 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.steps,
             args.seed,
             super::law_of_args(args.law.as_deref(), args.saturate)?,
+            super::law_scale_of_args(args.law_scale)?,
             args.out.as_deref(),
             args.plots.as_deref(),
         );

@@ -145,6 +145,12 @@ pub fn print_closed_loop(cl: &verify::closed_loop::ClosedLoopCertificate) {
         println!("{:<28} {}", "reason", cl.reason);
     }
     println!("{:<28} {}", "controller", cl.law.describe());
+    if let Some(sigma) = cl.law_scale {
+        println!(
+            "{:<28} σ = {sigma}: the formula on σa, σb (the law of σW; the same proof), chosen for the hold at T",
+            "law scale"
+        );
+    }
     let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4e}"));
     println!(
         "{:<28} {} (limited by {})",

@@ -129,6 +129,7 @@ mod tests {
             reason: String::new(),
             claim: "a claim".into(),
             law: symbolic::plant::ControlLaw::PlantLinSontag,
+            law_scale: None,
             c: Some(1.0),
             c_r: 0.01,
             r: 0.1,

@@ -66,6 +66,8 @@ struct ClosedLoopPart {
     rechecks_skipped: bool,
     law: symbolic::plant::ControlLaw,
     law_name: &'static str,
+    /// σ of the law (1: the formula itself).
+    law_scale: f64,
     dt: f64,
     horizon: f64,
 }
@@ -141,7 +143,8 @@ pub fn write_run_artifacts(
             let ctrl = match controller {
                 Some(ir) => Controller::from_ir(ir, law.bounded()),
                 None => Controller::for_law(model, law)?,
-            };
+            }
+            .with_law_scale(closed.as_ref().and_then(|c| c.law_scale).unwrap_or(1.0));
             let dt = spec.t;
             let horizon = spec.closed_loop_horizon;
             let steps = (horizon / dt).ceil() as usize;
@@ -229,6 +232,7 @@ pub fn write_run_artifacts(
                 rechecks_skipped: late,
                 law,
                 law_name,
+                law_scale: ctrl.law_scale(),
                 dt,
                 horizon,
             })
@@ -293,9 +297,10 @@ pub fn write_run_artifacts(
                 "\nThe closed-loop study below uses {samples} of the {requested} random initial states asked \
                  for, to end soon after the stop; {} runs that many.",
                 md_code(&format!(
-                    "koopcert simulate {} --controller model.json --law {} --samples {requested} --steps {steps} --out closed_loop.csv",
+                    "koopcert simulate {} --controller model.json --law {}{} --samples {requested} --steps {steps} --out closed_loop.csv",
                     sys.name,
-                    cl.law.name()
+                    cl.law.name(),
+                    law_scale_arg(cl.law_scale)
                 ))
             );
         }
@@ -307,9 +312,10 @@ pub fn write_run_artifacts(
             "The closed-loop study below uses {samples} of the {requested} random initial states asked \
              for: that many fitted in the run's time limit; {} runs them all.\n",
             md_code(&format!(
-                "koopcert simulate {} --controller model.json --law {} --samples {requested} --steps {steps} --out closed_loop.csv",
+                "koopcert simulate {} --controller model.json --law {}{} --samples {requested} --steps {steps} --out closed_loop.csv",
                 sys.name,
-                cl.law.name()
+                cl.law.name(),
+                law_scale_arg(cl.law_scale)
             ))
         );
     }
@@ -415,7 +421,15 @@ pub fn write_run_artifacts(
         return Ok((diagnosis.map(|d| d.1), parts, Vec::new()));
     };
     let (law_name, dt, horizon) = (cp.law_name, cp.dt, cp.horizon);
-    let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, the {law_name} controller evaluated in-tool (what the crate computes), horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
+    let scaled = if cp.law_scale == 1.0 {
+        String::new()
+    } else {
+        format!(
+            " of σW with σ = {} (the certificate's `law_scale`, the crate's `LAW_SCALE`: the formula on σa, σb, whose decrease set is that of a, b, so the certificate covers it; the run chose σ for the loop under the hold at T)",
+            cp.law_scale
+        )
+    };
+    let _ = writeln!(s, "RK4 at T = {dt} s with zero-order hold, the {law_name} controller{scaled} evaluated in-tool (what the crate computes), horizon {horizon} s; a run converges if it stays in ‖x‖ < {r_goal} from some time on.\n");
     match (&closed, cp.level) {
         (Some(cl), Some((c, c_r))) => {
             let roa = roa_study(&cp.wide.runs);
@@ -503,6 +517,15 @@ pub fn write_run_artifacts(
 /// The closed-loop study in a few terminal lines: how the sampled starts
 /// inside Ω_c behave under the hold at T, and what the slow-start and
 /// sampled-data checks found (what report.md says at length).
+/// ` --law-scale σ` for a command line, when σ is not 1.
+fn law_scale_arg(scale: f64) -> String {
+    if scale == 1.0 {
+        String::new()
+    } else {
+        format!(" --law-scale {scale}")
+    }
+}
+
 fn study_lines(cp: &ClosedLoopPart) -> Vec<String> {
     let roa = roa_study(&cp.wide.runs);
     let mut out = vec![format!(

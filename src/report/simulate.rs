@@ -24,6 +24,7 @@ pub fn simulate_closed_loop(
     steps: usize,
     seed: Option<u64>,
     law: symbolic::plant::ControlLaw,
+    law_scale: f64,
     out: Option<&Path>,
     plots: Option<&Path>,
 ) -> anyhow::Result<()> {
@@ -37,7 +38,7 @@ pub fn simulate_closed_loop(
             model.system.name, spec.name
         );
     }
-    let ctrl = Controller::for_law(&model, law)?;
+    let ctrl = Controller::for_law(&model, law)?.with_law_scale(law_scale);
     let seed = seed.unwrap_or(model.seed);
     let x0s = if !x0.is_empty() {
         anyhow::ensure!(

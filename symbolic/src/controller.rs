@@ -179,6 +179,9 @@ pub struct ControllerTapes {
     m: usize,
     u_bar: f64,
     saturate: bool,
+    /// σ of the deployed law: the formula on `(σa, σb)`, the law of the CLF
+    /// `σW` ([`ControllerTapes::with_law_scale`]; 1 by default).
+    law_scale: f64,
     math: MathLib,
 }
 
@@ -347,8 +350,23 @@ impl ControllerTapes {
             m: ir.n_input(),
             u_bar: ir.u_bar,
             saturate,
+            law_scale: 1.0,
             math,
         }
+    }
+
+    /// The same tapes with the law applied to `(σa, σb)` (`scale` = σ > 0):
+    /// Sontag's or Lin–Sontag's formula of the CLF `σW`, whose decrease set
+    /// is that of W, so the same certificate covers it (docs/closed-loop.md,
+    /// "The law's scale"). The generated crate's `LAW_SCALE`.
+    pub fn with_law_scale(mut self, scale: f64) -> Self {
+        self.law_scale = scale;
+        self
+    }
+
+    /// σ of the deployed law (1 unless [`ControllerTapes::with_law_scale`]).
+    pub fn law_scale(&self) -> f64 {
+        self.law_scale
     }
 
     /// Evaluate everything at `x`.
@@ -377,8 +395,8 @@ impl ControllerTapes {
             (o[0], o[1..].to_vec())
         });
         let u = match &plant {
-            Some((pa, pb)) => sontag_dyn(*pa, pb, self.u_bar, self.saturate),
-            None => sontag_dyn(a, &b, self.u_bar, self.saturate),
+            Some((pa, pb)) => sontag_dyn(*pa, pb, self.u_bar, self.saturate, self.law_scale),
+            None => sontag_dyn(a, &b, self.u_bar, self.saturate, self.law_scale),
         };
         ControlEval {
             z,
@@ -411,11 +429,11 @@ impl ControllerTapes {
             Some(p) => {
                 eval_tape(p, self.math, x, &mut scratch.plant, &mut scratch.plant_out);
                 let (a, b) = (scratch.plant_out[0], &scratch.plant_out[1..]);
-                sontag_into(a, b, self.u_bar, self.saturate, u);
+                sontag_scaled_into(a, b, self.u_bar, self.saturate, self.law_scale, u);
             }
             None => {
                 let (a, b) = (scratch.out[1], &scratch.out[2..]);
-                sontag_into(a, b, self.u_bar, self.saturate, u);
+                sontag_scaled_into(a, b, self.u_bar, self.saturate, self.law_scale, u);
             }
         }
         scratch.out[0]
@@ -525,11 +543,12 @@ impl ControllerTapes {
             } else {
                 (t[1], &t[2..])
             };
-            sontag_into(
+            sontag_scaled_into(
                 a,
                 b,
                 self.u_bar,
                 self.saturate,
+                self.law_scale,
                 &mut u[j * self.m..(j + 1) * self.m],
             );
             v[j] = t[0];
@@ -565,15 +584,29 @@ pub struct TapeScratch {
 /// (`runtime::sontag_into`, `runtime::lin_sontag_into`), which its array
 /// forms — the ones a generated crate calls — also run.
 pub fn sontag_into(a: f64, b: &[f64], u_bar: f64, saturate: bool, u: &mut [f64]) {
+    sontag_scaled_into(a, b, u_bar, saturate, 1.0, u);
+}
+
+/// [`sontag_into`] of the CLF `σW` (`scale` = σ): the runtime's
+/// `sontag_scaled_into` / `lin_sontag_scaled_into`, which the generated
+/// crate's `control` calls with its `LAW_SCALE`.
+pub fn sontag_scaled_into(
+    a: f64,
+    b: &[f64],
+    u_bar: f64,
+    saturate: bool,
+    scale: f64,
+    u: &mut [f64],
+) {
     if saturate {
-        runtime::lin_sontag_into(a, b, u_bar, u);
+        runtime::lin_sontag_scaled_into(a, b, u_bar, scale, u);
     } else {
-        runtime::sontag_into(a, b, u);
+        runtime::sontag_scaled_into(a, b, scale, u);
     }
 }
 
-fn sontag_dyn(a: f64, b: &[f64], u_bar: f64, saturate: bool) -> Vec<f64> {
+fn sontag_dyn(a: f64, b: &[f64], u_bar: f64, saturate: bool, scale: f64) -> Vec<f64> {
     let mut u = vec![0.0; b.len()];
-    sontag_into(a, b, u_bar, saturate, &mut u);
+    sontag_scaled_into(a, b, u_bar, saturate, scale, &mut u);
     u
 }

@@ -534,6 +534,11 @@ pub fn check_closed_loop_with(
         rep.problems
             .push("the ball fit is recorded without a smaller r, or the other way round".into());
     }
+    // a scaled law σ·(a, b) is covered by the proof of (a, b) only under a
+    // plant law, whose obligations do not read the formula's value
+    if let Some(e) = cl.law_scale_error() {
+        rep.problems.push(e);
+    }
     let cond = match ClosedLoopConditions::build(model, plant, cl.law) {
         Ok(c) => c,
         Err(e) => {
@@ -703,6 +708,15 @@ fn check_cl_leaf(
             }
         }
         ClLeafStatus::Proved(p) => {
+            if cl.law_scale.is_some() && p.form != crate::closed_loop::ClForm::Implied {
+                // Ẇ's own forms are of the unscaled formula; only a decrease
+                // disjunct of a, b covers every σ
+                rep.problems.push(format!(
+                    "leaf {i}: proved through Ẇ's {:?} form, which does not cover the scaled law (law_scale)",
+                    p.form
+                ));
+                return;
+            }
             let pos = e.iv[CL_NEG_W].hi < 0.0;
             let dec = cond.decrease_holds(p.form, |k| e.iv[k].hi);
             let lifted = cond.lifted_holds(|k| e.iv[k].hi);

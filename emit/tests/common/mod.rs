@@ -69,12 +69,27 @@ pub fn check_spec_at(
     samples: usize,
     operating_point: Option<symbolic::plant::OperatingPoint>,
 ) {
+    check_spec_with(spec, saturate, samples, operating_point, None)
+}
+
+/// [`check_spec_at`] with the law's scale σ (`EmitOptions::law_scale`): the
+/// crate must then have `LAW_SCALE` and agree with the in-tool evaluator of
+/// the same σ, and its controls must differ from those of σ = 1 (so a crate
+/// that ignored σ would fail).
+pub fn check_spec_with(
+    spec: &test_support::SyntheticSpec,
+    saturate: bool,
+    samples: usize,
+    operating_point: Option<symbolic::plant::OperatingPoint>,
+    law_scale: Option<f64>,
+) {
     let model = test_support::synthetic_model(spec);
     let crate_tests = if operating_point.is_some() { 3 } else { 2 };
     let opts = EmitOptions {
         saturate,
         source_name: format!("{}.json", spec.name),
         operating_point,
+        law_scale,
         ..Default::default()
     };
     let krate = generate(&model, &opts).expect("generate");
@@ -87,6 +102,11 @@ pub fn check_spec_at(
         lib.contains("pub fn control_plant(x: &[f64; N_STATE]) -> [f64; N_INPUT]"),
         crate_tests == 3,
         "control_plant exactly with an operating point"
+    );
+    assert_eq!(
+        lib.contains("pub const LAW_SCALE: f64"),
+        law_scale.is_some(),
+        "LAW_SCALE exactly with a law scale"
     );
 
     // the crate itself: builds without warnings, and its recorded-pairs test passes
@@ -114,8 +134,11 @@ pub fn check_spec_at(
     assert!(!log.contains("warning"), "{}: warnings:\n{log}", spec.name);
 
     let ir = ControllerIr::build(&model, &emit::rust::deterministic_limits()).unwrap();
-    let tapes = ControllerTapes::new(&ir, saturate);
-    let std_tapes = ControllerTapes::with_math(&ir, saturate, MathLib::Std);
+    let sigma = law_scale.unwrap_or(1.0);
+    let tapes = ControllerTapes::new(&ir, saturate).with_law_scale(sigma);
+    let std_tapes = ControllerTapes::with_math(&ir, saturate, MathLib::Std).with_law_scale(sigma);
+    let unscaled = ControllerTapes::new(&ir, saturate);
+    let mut differs_from_unscaled = 0usize;
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
     let xs: Vec<Vec<f64>> = (0..samples)
         .map(|_| {
@@ -155,6 +178,7 @@ pub fn check_spec_at(
             .collect();
         let want = tapes.eval(x);
         let m = spec.n_input;
+        differs_from_unscaled += usize::from(unscaled.eval(x).u != want.u);
         // relative to the control's size (per state, max-norm)
         let scale = want
             .u
@@ -197,4 +221,11 @@ pub fn check_spec_at(
         "{}: u {worst_u:e} V {worst_v:e} z {worst_z:e}",
         spec.name
     );
+    if sigma != 1.0 {
+        assert!(
+            differs_from_unscaled > samples / 2,
+            "{}: σ = {sigma} changed u at only {differs_from_unscaled} of {samples} states",
+            spec.name
+        );
+    }
 }

@@ -744,6 +744,62 @@ fn step_certificate(
     Ok((dir, cert))
 }
 
+/// The scale σ of the deployed law for the loop under the hold at T
+/// ([`frontend::closed_loop::choose_law_scale`]): when the certificate covers
+/// the law of `σW` for every σ (a plant law, every leaf proved through a
+/// decrease disjunct), σ = 1 is kept if every seeded start inside Ω_c
+/// arrives under the hold, else the first σ of the grid that brings the
+/// most. A σ ≠ 1 goes into the certificate (`law_scale`), the crate
+/// (`LAW_SCALE`) and the report's closed loop; the certificate's bound of Ẇ
+/// is of the unscaled formula, so it is dropped then.
+fn step_law_scale(
+    model: &Model,
+    art: &CompiledArtifact,
+    cl: &mut ClosedLoopCertificate,
+    plant_ir: &symbolic::plant::PlantIr,
+    spec: &SystemSpec,
+) {
+    let Some(c) = cl.c.filter(|_| cl.covers_every_law_scale()) else {
+        return;
+    };
+    let plant = frontend::sim::Plant::new(plant_ir);
+    let ctrl = frontend::closed_loop::Controller::from_ir(&art.controller, cl.law.bounded());
+    let steps = (spec.closed_loop_horizon / spec.t).ceil() as usize;
+    let sys = &model.system;
+    let Some(choice) = frontend::closed_loop::choose_law_scale(
+        &plant,
+        &ctrl,
+        (&sys.x_lb, &sys.x_ub),
+        (c, cl.c_r),
+        steps,
+        spec.t,
+        sys.r,
+        model.seed ^ 0x1a_5ca1e,
+    ) else {
+        return;
+    };
+    let tried = choice
+        .arrived
+        .iter()
+        .map(|(s, k)| format!("σ = {s:.3}: {k}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    if choice.scale == 1.0 {
+        eprintln!(
+            "      law scale σ = 1: {} of {} seeded starts inside Ω_c enter and stay in Ω_(c_r) under the hold at T = {} s ({tried})",
+            choice.arrived[0].1, choice.starts, spec.t
+        );
+        return;
+    }
+    eprintln!(
+        "      law scale σ = {:.4}: the law of σW (the same certificate) brings the most of {} seeded starts inside Ω_c into Ω_(c_r) under the hold at T = {} s ({tried}); recorded as law_scale, the crate's LAW_SCALE",
+        choice.scale, choice.starts, spec.t
+    );
+    cl.law_scale = Some(choice.scale);
+    // the recorded bound of Ẇ came from the unscaled formula's forms
+    cl.wdot_upper_max = None;
+}
+
 /// The closed-loop certificate section of the loop's result.
 fn step_closed_loop(model: &Model, res: &RoaResult, law: ControlLaw) -> ClosedLoopCertificate {
     let region = Region::from_model(model);
@@ -797,7 +853,11 @@ fn step_audit_and_queries(
         verify::solver::lemmas::LemmaFormat::Ground,
     )?;
     // the closed-loop claim as a dReal query, when a level is certified on a known plant
-    if let (Some(closed), Some(_)) = (closed, &spec.plant) {
+    if let Some(sigma) = closed.and_then(|c| c.law_scale) {
+        eprintln!(
+            "[4/6] closed-loop dReal query: not written; it states Ẇ through the unscaled formula, and the law is scaled (σ = {sigma})"
+        );
+    } else if let (Some(closed), Some(_)) = (closed, &spec.plant) {
         let cond = ClosedLoopConditions::from_artifact(art)
             .context("the artifact was built without the plant")?;
         if let Some(q) = verify::closed_loop::closed_loop_dreal_query(&cond, &region, closed) {
@@ -839,7 +899,7 @@ pub fn choose_law(name: Option<&str>, plant_known: bool) -> anyhow::Result<Contr
 fn step_controller(
     model: &Model,
     art: &CompiledArtifact,
-    law: ControlLaw,
+    (law, law_scale): (ControlLaw, Option<f64>),
     cert_dir: &Path,
     cert_head: &serde_json::Value,
     out: &Path,
@@ -853,6 +913,7 @@ fn step_controller(
         )?),
         source_name: "model.json".into(),
         operating_point: operating_point.cloned(),
+        law_scale,
     };
     let krate = emit::rust::generate_from_artifact(model, art, &opts)
         .context("cannot generate the controller crate")?;
@@ -971,10 +1032,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     };
     record("compiled artifact", &mut timings);
-    let closed = outcome.roa.as_ref().map(|roa| {
+    let mut closed = outcome.roa.as_ref().map(|roa| {
         timings.push(("last closed-loop search".into(), roa.seconds));
         step_closed_loop(&model, roa, law)
     });
+    if let (Some(cl), Some(plant_ir)) = (closed.as_mut(), spec.plant.as_ref()) {
+        if outcome.stopped.is_none() {
+            step_law_scale(&model, art, cl, plant_ir, &spec);
+            record("law scale (the hold at T)", &mut timings);
+        }
+    }
     if closed.is_none() {
         eprintln!("[4/6] closed loop: not available: {NO_PLANT_REASON}");
     }
@@ -1006,7 +1073,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     step_controller(
         &model,
         art,
-        law,
+        (law, closed.as_ref().and_then(|c| c.law_scale)),
         &cert_dir,
         &cert_head,
         &out,

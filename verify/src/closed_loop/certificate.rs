@@ -14,6 +14,13 @@ pub struct ClosedLoopCertificate {
     pub claim: String,
     /// The deployed law (the controller crate's `control`).
     pub law: ControlLaw,
+    /// σ of the deployed law when it is not 1: the formula is applied to
+    /// `(σa, σb)`, the law of the CLF `σW`, whose decrease set is W's, so
+    /// the same proof covers it (only under a plant law, where the proof does
+    /// not read the formula's value: [`ClosedLoopCertificate::law_scale_error`]).
+    /// Chosen after the search for the loop under the hold at T; absent = 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub law_scale: Option<f64>,
     /// The certified level c of `Ω_c = {x ∈ X : W(x) ≤ c}`.
     pub c: Option<f64>,
     /// Proved upper bound of W over the closed ball `‖x‖ ≤ r`.
@@ -49,6 +56,35 @@ pub struct ClosedLoopCertificate {
 }
 
 impl ClosedLoopCertificate {
+    /// Whether the proof covers the law of `σW` for every σ > 0: a proved
+    /// verdict under a plant law whose every proved leaf rests on a
+    /// decrease disjunct of the plant's a, b ([`ClForm::Implied`]), which is
+    /// the same for `(σa, σb)`, not on a bound of Ẇ through the formula.
+    pub fn covers_every_law_scale(&self) -> bool {
+        self.verdict == crate::prover::VerdictKind::Proved
+            && self.law.on_plant()
+            && self.leaves.iter().all(|l| match &l.status {
+                ClLeafStatus::Proved(p) => p.form == ClForm::Implied,
+                _ => true,
+            })
+    }
+
+    /// Why the recorded `law_scale` cannot be taken (`None` when it can):
+    /// it must be finite and positive, and only a plant law may have one
+    /// (under a lifted-model law the proof reads the formula's value).
+    pub fn law_scale_error(&self) -> Option<String> {
+        let s = self.law_scale?;
+        if !(s.is_finite() && s > 0.0) {
+            return Some(format!("law_scale = {s} is not a finite positive number"));
+        }
+        (!self.law.on_plant()).then(|| {
+            format!(
+                "law_scale = {s} under the lifted-model law `{}`: only a plant law may be scaled",
+                self.law.name()
+            )
+        })
+    }
+
     /// A copy with `leaves` empty (see
     /// [`crate::certificate::Certificate::without_leaves`]).
     pub fn without_leaves(&self) -> ClosedLoopCertificate {
@@ -57,6 +93,7 @@ impl ClosedLoopCertificate {
             reason,
             claim,
             law,
+            law_scale,
             c,
             c_r,
             r,
@@ -76,6 +113,7 @@ impl ClosedLoopCertificate {
             reason: reason.clone(),
             claim: claim.clone(),
             law: *law,
+            law_scale: *law_scale,
             c: *c,
             c_r: *c_r,
             r: *r,
@@ -130,6 +168,7 @@ impl ClosedLoopCertificate {
             reason,
             claim: closed_loop_claim(law, res.c, res.c_r, ball_r, u_bar),
             law,
+            law_scale: None,
             c: res.c,
             c_r: res.c_r,
             r: ball_r,
