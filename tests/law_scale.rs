@@ -170,6 +170,7 @@ fn the_law_scale_is_chosen_by_the_loop_under_the_hold() {
             dt,
             sys.r,
             11,
+            &symbolic::budget::Budget::unlimited(),
         )
         .expect("starts inside Ω_c")
     };

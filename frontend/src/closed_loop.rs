@@ -544,7 +544,9 @@ pub struct LawScaleChoice {
 /// and keep the first σ with the most (stopping at the first that brings
 /// every start). The certificate does not depend on σ under a plant law
 /// (`σa < ū‖σb‖` exactly where `a < ū‖b‖`): only the sampled-data loop,
-/// which it does not claim, does. `None` when no start lies in Ω_c.
+/// which it does not claim, does. `None` when no start lies in Ω_c. Once
+/// `budget` stops (the run's time limit, Ctrl-C) no further σ is tried: the
+/// best so far is returned.
 #[allow(clippy::too_many_arguments)]
 pub fn choose_law_scale(
     plant: &Plant,
@@ -555,6 +557,7 @@ pub fn choose_law_scale(
     dt: f64,
     r_goal: f64,
     seed: u64,
+    budget: &symbolic::budget::Budget,
 ) -> Option<LawScaleChoice> {
     // candidates in batches, so a large Ω_c draws few; at most 50 batches
     let mut starts: Vec<Vec<f64>> = Vec::new();
@@ -575,6 +578,9 @@ pub fn choose_law_scale(
     let mut arrived = Vec::new();
     let mut best = (1.0, 0usize);
     for (k, &sigma) in LAW_SCALES.iter().enumerate() {
+        if k > 0 && budget.is_stopped() {
+            break;
+        }
         let scaled = ctrl.clone().with_law_scale(sigma);
         let runs = simulate_summaries(plant, &scaled, &starts, steps, dt, r_goal, Some((c, c_r)));
         let good = runs

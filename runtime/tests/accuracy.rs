@@ -430,6 +430,48 @@ fn lin_sontag_is_bounded_and_decreasing_where_the_clf_condition_holds() {
     assert_eq!(runtime::lin_sontag(1.0, &[0.0], 2.0), [0.0]);
 }
 
+/// The scaled formulas are the formulas of σW: `u_σ(a, b)` is, bit for bit,
+/// the formula at `(σa, σb)` (so Lin–Sontag's bound and decrease carry
+/// over), and scale 1 is the plain formula. The decrease `a + b·u_σ < 0`
+/// wherever `a < ū‖b‖` is checked directly too, for σ over nine decades.
+#[test]
+fn scaled_formulas_are_the_formulas_of_sigma_w() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut checked = 0;
+    for _ in 0..100_000 {
+        let (a, b) = random_ab::<2>(&mut rng);
+        let u_bar: f64 = rng.random_range(0.1..10.0);
+        let sigma = 10f64.powf(rng.random_range(-6.0..3.0));
+        let sb = [sigma * b[0], sigma * b[1]];
+        let ls = runtime::lin_sontag_scaled(a, &b, u_bar, sigma);
+        assert_eq!(ls, runtime::lin_sontag(sigma * a, &sb, u_bar));
+        assert_eq!(
+            runtime::sontag_scaled(a, &b, sigma),
+            runtime::sontag(sigma * a, &sb)
+        );
+        assert_eq!(
+            runtime::lin_sontag_scaled(a, &b, u_bar, 1.0),
+            runtime::lin_sontag(a, &b, u_bar)
+        );
+        assert_eq!(runtime::sontag_scaled(a, &b, 1.0), runtime::sontag(a, &b));
+        let nb = (b[0] * b[0] + b[1] * b[1]).sqrt();
+        let nu = (ls[0] * ls[0] + ls[1] * ls[1]).sqrt();
+        assert!(nu <= u_bar * (1.0 + 1e-15), "‖u‖ = {nu} > ū = {u_bar}");
+        if a < u_bar * nb * (1.0 - 1e-9) && nb > 0.0 {
+            let vdot = a + b[0] * ls[0] + b[1] * ls[1];
+            let scale = a.abs() + (b[0] * ls[0]).abs() + (b[1] * ls[1]).abs();
+            if scale.is_normal() && (sigma * nb * u_bar) > 1e-150 {
+                checked += 1;
+                assert!(
+                    vdot < 0.0 || vdot.abs() <= 1e-12 * scale,
+                    "σ = {sigma:e}, a = {a:e}, b = {b:?}: V̇ = {vdot:e}"
+                );
+            }
+        }
+    }
+    assert!(checked > 10_000, "only {checked} samples met the condition");
+}
+
 #[test]
 fn helpers_source_is_the_compiled_file() {
     assert!(runtime::HELPERS_SOURCE.contains("pub fn sontag<const M: usize>"));

@@ -758,6 +758,7 @@ fn step_law_scale(
     cl: &mut ClosedLoopCertificate,
     plant_ir: &symbolic::plant::PlantIr,
     spec: &SystemSpec,
+    budget: &Budget,
 ) {
     let Some(c) = cl.c.filter(|_| cl.covers_every_law_scale()) else {
         return;
@@ -775,6 +776,7 @@ fn step_law_scale(
         spec.t,
         sys.r,
         model.seed ^ 0x1a_5ca1e,
+        budget,
     ) else {
         return;
     };
@@ -1037,8 +1039,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         step_closed_loop(&model, roa, law)
     });
     if let (Some(cl), Some(plant_ir)) = (closed.as_mut(), spec.plant.as_ref()) {
-        if outcome.stopped.is_none() {
-            step_law_scale(&model, art, cl, plant_ir, &spec);
+        if outcome.stopped.is_none() && !budget.is_stopped() {
+            step_law_scale(&model, art, cl, plant_ir, &spec, &budget);
             record("law scale (the hold at T)", &mut timings);
         }
     }
