@@ -52,7 +52,8 @@ fn run_small(spec: &str, out: &Path) -> Output {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 12] = [
+const NEW_PLANTS: [&str; 13] = [
+    "boost_converter",
     "maglev",
     "maglev_gap",
     "cstr",
@@ -287,4 +288,82 @@ fn maglev_gap_runs_around_its_operating_point() {
             "{checked}"
         );
     }
+}
+
+/// A plant whose unscaled law chatters under the hold at T (a boost
+/// converter at a 10 µs PWM period): the run scales the law, records σ in
+/// the certificate and the crate, every sampled start inside Ω_c then
+/// arrives, and the checker confirms the scaled certificate.
+#[test]
+fn boost_converter_gets_a_law_scale_for_its_hold() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = run_small("boost_converter.toml", &out);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    let cert: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    let cl = &cert["closed_loop"];
+    assert_eq!(cl["verdict"], "proved", "{stdout}");
+    let sigma = cl["law_scale"].as_f64().expect("a law scale");
+    assert!(sigma < 1.0, "σ = {sigma}");
+    assert!(cl["wdot_upper_max"].is_null());
+    // the choice's line: σ = 1 brought fewer of the seeded starts
+    let line = stderr
+        .lines()
+        .find(|l| l.contains("law scale σ = ") && l.contains("recorded as law_scale"))
+        .expect("the choice's line");
+    assert!(line.contains("σ = 1.000: "), "{line}");
+    let lib = std::fs::read_to_string(out.join("controller/src/lib.rs")).unwrap();
+    assert!(
+        lib.contains(&format!("pub const LAW_SCALE: f64 = {sigma:?};"))
+            && lib.contains("runtime::lin_sontag_scaled(a, &b, U_BAR, LAW_SCALE)"),
+        "the crate does not apply σ = {sigma}"
+    );
+    assert!(
+        !out.join("cert/smt/falsify_closed_loop_dreal.smt2").exists(),
+        "the unscaled closed-loop query was written"
+    );
+    // every sampled start inside Ω_c arrives under the hold (the report's count)
+    let at_t = stdout
+        .lines()
+        .find(|l| l.starts_with("closed loop at T (sampled)"))
+        .expect("the sampled-data line");
+    let words: Vec<&str> = at_t.split_whitespace().collect();
+    let (k, of) = (words[5], words[7]);
+    assert_eq!(k, of, "{at_t}");
+    let o = koopcert(&["check", p(&out.join("cert"))]);
+    let checked = text(&o.stdout);
+    assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
+    assert!(
+        checked.contains("closed-loop result             confirmed"),
+        "{checked}"
+    );
+    // eval with the recorded σ gives the crate's law, and differs from σ = 1
+    let u_of = |scale: &str| {
+        let o = koopcert(&[
+            "eval",
+            p(&out.join("model.json")),
+            "--x",
+            "0.05,0.5",
+            "--law-scale",
+            scale,
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        text(&o.stdout)
+            .lines()
+            .find(|l| l.starts_with("u ("))
+            .map(str::to_string)
+            .expect("a u line")
+    };
+    assert_ne!(u_of(&sigma.to_string()), u_of("1"));
+    let o = koopcert(&[
+        "eval",
+        p(&out.join("model.json")),
+        "--x",
+        "0,0",
+        "--law-scale",
+        "0",
+    ]);
+    assert!(!o.status.success() && text(&o.stderr).contains("--law-scale 0"));
 }
