@@ -514,9 +514,6 @@ pub fn write_run_artifacts(
     Ok((diagnosis.map(|d| d.1), parts, lines))
 }
 
-/// The closed-loop study in a few terminal lines: how the sampled starts
-/// inside Ω_c behave under the hold at T, and what the slow-start and
-/// sampled-data checks found (what report.md says at length).
 /// ` --law-scale σ` for a command line, when σ is not 1.
 fn law_scale_arg(scale: f64) -> String {
     if scale == 1.0 {
@@ -526,6 +523,9 @@ fn law_scale_arg(scale: f64) -> String {
     }
 }
 
+/// The closed-loop study in a few terminal lines: how the sampled starts
+/// inside Ω_c behave under the hold at T, and what the slow-start and
+/// sampled-data checks found (what report.md says at length).
 fn study_lines(cp: &ClosedLoopPart) -> Vec<String> {
     let roa = roa_study(&cp.wide.runs);
     let mut out = vec![format!(
