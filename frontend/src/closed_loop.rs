@@ -351,6 +351,14 @@ impl RunSummary {
     pub fn converged(&self) -> bool {
         self.settled_at.is_some()
     }
+
+    /// True if the run behaved as the claim says, under its hold: W was
+    /// tracked, it entered and stayed in Ω_(c_r), it never left Ω_c, and
+    /// the run did not diverge. What [`choose_law_scale`] counts, and what
+    /// the report's sampled-data check re-runs when it fails.
+    pub fn arrived(&self) -> bool {
+        !self.diverged && self.level.is_some_and(|l| l.reached_goal() && !l.left)
+    }
 }
 
 /// Points per batch of [`simulate_summaries`] (lanes of the batched tapes):
@@ -583,10 +591,7 @@ pub fn choose_law_scale(
         }
         let scaled = ctrl.clone().with_law_scale(sigma);
         let runs = simulate_summaries(plant, &scaled, &starts, steps, dt, r_goal, Some((c, c_r)));
-        let good = runs
-            .iter()
-            .filter(|r| !r.diverged && r.level.is_some_and(|l| l.reached_goal() && !l.left))
-            .count();
+        let good = runs.iter().filter(|r| r.arrived()).count();
         arrived.push((sigma, good));
         if k == 0 || good > best.1 {
             best = (sigma, good);

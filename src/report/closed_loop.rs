@@ -222,7 +222,7 @@ impl Recheck {
     /// Whether this re-run takes the run `r` (from inside Ω_c, level track `t`).
     fn picks(self, r: &RunSummary, t: &LevelTrack) -> bool {
         match self {
-            Recheck::FinerHold => r.diverged || t.left || !t.reached_goal(),
+            Recheck::FinerHold => !r.arrived(),
             Recheck::LongerHorizon => !r.diverged && !t.left && !t.reached_goal(),
         }
     }
