@@ -664,7 +664,8 @@ fn check_cl_leaf(
     use crate::closed_loop::ClLeafStatus;
     use symbolic::plant::{CL_NEG_W, CL_W};
     let b = b.to_vec();
-    let e = cond.enclose(&b);
+    let mut scratch = crate::affine::AffineScratch::default();
+    let e = cond.enclose_with(&b, &mut scratch);
     let w = e.iv[CL_W];
     // faces on ∂X: W > c
     for (d, v, face) in region.boundary_faces(&b) {
@@ -716,6 +717,18 @@ fn check_cl_leaf(
                     p.form
                 ));
                 return;
+            }
+            let mut e = e;
+            if let Some(level) = p.level {
+                // proved where W ≤ level: that covers the leaf's part of
+                // Ω_c only if c ≤ level, and is re-proved where W ≤ c
+                if !(c <= level) {
+                    rep.problems.push(format!(
+                        "leaf {i}: proved decreasing only where W <= {level:e}, below the level c = {c:e}"
+                    ));
+                    return;
+                }
+                cond.tighten_to_level(&b, &scratch, &mut e, c);
             }
             let pos = e.iv[CL_NEG_W].hi < 0.0;
             let dec = cond.decrease_holds(p.form, |k| e.iv[k].hi);

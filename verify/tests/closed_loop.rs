@@ -255,6 +255,7 @@ fn checker_confirms_and_rejects_tampering() {
         dec_arg: verify::prover::Argument::Interval,
         dec_upper: -1.0,
         lifted: None,
+        level: None,
     });
     relabel.c = Some(3.9);
     assert!(!check_closed_loop(&relabel, &m, &p).confirmed);

@@ -263,6 +263,135 @@ impl ClosedLoopConditions {
         Enclosure { iv, arg }
     }
 
+    /// Tighten the upper bounds of the decrease roots (the law's three
+    /// disjuncts and Ẇ's two forms) in `e` to bounds that hold on the part
+    /// of box `b` where `W ≤ level`, from the affine forms the enclosure of
+    /// `b` left in `s`. Returns whether a bound fell.
+    ///
+    /// Why: a box that straddles the level set `W = c` needs the decrease
+    /// only where `W ≤ c`, and next to the level the decrease may fail on the
+    /// box's other part (that is what limits c), so the whole-box bound keeps
+    /// such boxes open and the search splits them down to the level set.
+    ///
+    /// Soundness (weak duality): where `W ≤ L`, for every `λ ≥ 0`,
+    /// `D ≤ D − λ(W − L) = (D − λW) + λL`. The first term is bounded over the
+    /// whole box by [`combination_upper`] on the forms of D and W (one pass,
+    /// the same noise symbols; every rounding into the error term), the
+    /// second rounded up. Any `λ ≥ 0` gives a sound bound, so the
+    /// multipliers tried need not be optimal: `λ = d_i/w_i` for each state
+    /// (the kinks of the first-order bound `λ(L − w_0) + Σ|d_i − λw_i|`,
+    /// where its least value lies). For `a − ū‖b‖₂` the same is done with
+    /// `D = a − t·b` for the multipliers `t` the whole-box bound uses.
+    /// Roots whose enclosure is NaN or infinite stay as they are, and nothing
+    /// is tightened where the plant is not shown defined on the box.
+    pub fn tighten_to_level(
+        &self,
+        b: &[Interval],
+        s: &AffineScratch,
+        e: &mut Enclosure,
+        level: f64,
+    ) -> bool {
+        if !level.is_finite() || e.iv[CL_W].lo.is_nan() || !self.plant_defined_on(b) {
+            return false;
+        }
+        let mut fell = false;
+        let mut lower = |e: &mut Enclosure, k: usize, ub: f64| {
+            // (below the box's lower end only where no point has W ≤ level)
+            if ub < e.iv[k].hi && !e.iv[k].lo.is_nan() {
+                e.iv[k] = Interval {
+                    lo: e.iv[k].lo.min(ub),
+                    hi: ub,
+                };
+                e.arg[k] = Argument::Affine;
+                fell = true;
+            }
+        };
+        for k in [
+            CL_LIFT_A,
+            CL_LIFT_SQ,
+            CL_LIFT_NORM,
+            CL_WDOT_STABLE,
+            CL_WDOT_DIRECT,
+        ] {
+            let ub = self.level_upper(s, k, &[], &[], level);
+            lower(e, k, ub);
+        }
+        let m = self.ir.law_b.len();
+        if m > 0 {
+            let b_roots: Vec<usize> = (0..m).map(|j| CL_NUM + j).collect();
+            for t in self.norm_multipliers(s) {
+                let ub = self.level_upper(s, CL_LIFT_A, &b_roots, &t, level);
+                lower(e, CL_LIFT_NORM, ub);
+            }
+        }
+        fell
+    }
+
+    /// The multipliers `t` (`‖t‖ ≤ ū`) whose `a − t·b` bounds `a − ū‖b‖₂`
+    /// in the whole-box bound: along b at the centre, and the line search's.
+    fn norm_multipliers(&self, s: &AffineScratch) -> Vec<Vec<f64>> {
+        let Some((a, b)) = self.decrease_forms(s) else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        let norm = b.iter().map(|f| f[0] * f[0]).sum::<f64>().sqrt();
+        if norm > 0.0 && norm.is_finite() {
+            let k = self.ir.u_bar * (1.0 - 1e-12) / norm;
+            out.push(b.iter().map(|f| k * f[0]).collect());
+        }
+        if self.norm_bound == NormBound::BestMultiplier {
+            let (best, t) = best_multiplier(a, &b, self.ir.u_bar);
+            if best.is_finite() {
+                out.push(t);
+            }
+        }
+        out
+    }
+
+    /// The least sound upper bound, over the part of the box where `W ≤ level`,
+    /// of `D = root(a) − Σ_j t_j root(b_j)` over the multipliers `λ` of
+    /// [`ClosedLoopConditions::tighten_to_level`]: `(D − λW) + λ·level`, on the
+    /// first-order forms and, when the pass is second order, on the
+    /// second-order ones too. NaN when no multiplier gives a finite bound.
+    fn level_upper(&self, s: &AffineScratch, a: usize, b: &[usize], t: &[f64], level: f64) -> f64 {
+        let n = self.n;
+        let form = |k: usize| self.affine_tape.root_form(s, k);
+        let quad = |k: usize| self.affine_tape.root_quadratic_form(s, k);
+        let w = form(CL_W);
+        let fa = form(a);
+        // the target's first-order slopes (f64; they only choose λ)
+        let d: Vec<f64> = (1..=n)
+            .map(|i| fa[i] - b.iter().zip(t).map(|(&r, tj)| tj * form(r)[i]).sum::<f64>())
+            .collect();
+        let mut best = f64::NAN;
+        for (di, wi) in d.iter().zip(&w[1..=n]) {
+            let lambda = di / wi;
+            if !(lambda > 0.0 && lambda.is_finite()) {
+                continue;
+            }
+            let mut ts = t.to_vec();
+            ts.push(lambda);
+            let mut bs: Vec<&[f64]> = b.iter().map(|&r| form(r)).collect();
+            bs.push(w);
+            let mut ub = combination_upper(fa, &bs, &ts);
+            if let (Some(qa), Some(qw)) = (quad(a), quad(CL_W)) {
+                let qb: Option<Vec<&[f64]>> = b.iter().map(|&r| quad(r)).collect();
+                if let Some(mut qb) = qb {
+                    qb.push(qw);
+                    let q = crate::quadratic::combination_upper(qa, &qb, &ts, n);
+                    if q < ub || ub.is_nan() {
+                        ub = q;
+                    }
+                }
+            }
+            let ub = crate::affine::add_up(ub, crate::affine::mul_up(lambda, level));
+            if ub.is_finite() && (ub < best || best.is_nan()) {
+                best = ub;
+            }
+        }
+        best
+    }
+
     /// An upper bound of `a − ū‖b‖₂` on the box whose affine forms are in
     /// `s` (after [`ClosedLoopConditions::enclose_with`]), along the
     /// direction of b at the box's centre: with
@@ -490,6 +619,7 @@ impl ClosedLoopConditions {
                 dec_arg: e.arg[k],
                 dec_upper: wdot_hi,
                 lifted: Some((LiftedDisjunct::of_root(k), e.arg[k])),
+                level: None,
             });
         }
         let (form, root) = [
@@ -509,6 +639,7 @@ impl ClosedLoopConditions {
             dec_arg: e.arg[root],
             dec_upper: e.iv[root].hi,
             lifted,
+            level: None,
         })
     }
 }

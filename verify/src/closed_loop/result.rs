@@ -83,6 +83,13 @@ pub struct ClProof {
     pub dec_upper: f64,
     /// The lifted-decrease disjunct and its argument (Lin–Sontag only).
     pub lifted: Option<(LiftedDisjunct, Argument)>,
+    /// `Some(L)`: the decrease was proved only on the part of the leaf where
+    /// `W ≤ L` ([`ClosedLoopConditions::tighten_to_level`]), which holds all
+    /// of the leaf's part of Ω_c because the certified level is at most L
+    /// (the search keeps `c < L`; the checker re-proves the leaf with
+    /// `W ≤ c` and refuses `c > L`). `None` (not written): on the whole leaf.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level: Option<f64>,
 }
 
 /// Serde of an upper bound that may be +∞ (no finite bound): a number, or
@@ -380,6 +387,7 @@ mod tests {
                 dec_arg: Argument::Affine,
                 dec_upper,
                 lifted: Some((LiftedDisjunct::Norm, Argument::Affine)),
+                level: None,
             };
             let json = serde_json::to_string(&p).expect("serialises");
             let back: ClProof = serde_json::from_str(&json).expect("reads back");
@@ -391,6 +399,7 @@ mod tests {
             dec_arg: Argument::Interval,
             dec_upper: f64::NAN,
             lifted: None,
+            level: None,
         };
         let back: ClProof =
             serde_json::from_str(&serde_json::to_string(&nan).unwrap()).expect("reads back");

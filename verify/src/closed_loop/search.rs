@@ -65,8 +65,12 @@ impl<'a> Worker<'a> {
 
     /// Enclose `b` and try its obligations. `parent_w_lo` is the lower bound
     /// of W on its parent: only below `sublevel` can the box lie inside
-    /// Ω_{c_r}, and only then is W enclosed alone first.
-    fn process(&self, b: &[Interval], parent_w_lo: f64) -> Processed {
+    /// Ω_{c_r}, and only then is W enclosed alone first. `level` is a bound
+    /// the certified level will not exceed (`+∞` when none is known yet): a
+    /// box whose decrease is not proved on all of it is tried on its part
+    /// where `W ≤ level`, and a proof there records the level
+    /// ([`ClProof::level`]), which then bounds c.
+    fn process(&self, b: &[Interval], parent_w_lo: f64, level: f64) -> Processed {
         let inside = self.region.box_inside_ball(b);
         if !inside && self.sublevel.is_finite() && parent_w_lo < self.sublevel {
             // W alone first: a box inside Ω_{c_r} needs no more
@@ -126,7 +130,17 @@ impl<'a> Worker<'a> {
                 w_form: self.c.w_form(&sc).to_vec(),
             };
         }
-        let proof = self.c.obligations(&enc);
+        let mut proof = self.c.obligations(&enc);
+        // (a box wholly above the level is better left bounding: its bound is w_lo > level)
+        if proof.is_none() && level.is_finite() && enc.iv[CL_W].lo < level {
+            let mut within = enc;
+            if self.c.tighten_to_level(b, &sc, &mut within, level) {
+                proof = self.c.obligations(&within).map(|p| ClProof {
+                    level: Some(level),
+                    ..p
+                });
+            }
+        }
         let side = if proof.is_some() {
             w_side
         } else {
@@ -200,6 +214,8 @@ pub(super) fn to_leaf(b: &[Interval], p: &Processed, status: ClLeafStatus) -> Cl
 pub fn leaf_bound(l: &ClLeaf) -> f64 {
     let own = match l.status {
         ClLeafStatus::Bounding { .. } => l.w_lo,
+        // proved only where W ≤ L: the level must not exceed L
+        ClLeafStatus::Proved(ClProof { level: Some(l), .. }) => l,
         ClLeafStatus::Proved(_) | ClLeafStatus::Excluded | ClLeafStatus::Sublevel => f64::INFINITY,
     };
     let face = l.face_lo.map_or(f64::INFINITY, |f| f.max(l.w_lo));
@@ -631,9 +647,11 @@ fn certify_lowest_first(
             chunk.min(open.len()).min(cfg.max_boxes - boxes)
         };
         let popped: Vec<Open> = (0..take).filter_map(|_| open.pop()).collect();
+        // the level will not exceed this (a proof below it records it)
+        let level = c_hi.min(c_leaves);
         let done: Option<Vec<Processed>> = popped
             .par_iter()
-            .map(|o| (!cfg.budget.is_stopped()).then(|| worker.process(&o.b, o.key)))
+            .map(|o| (!cfg.budget.is_stopped()).then(|| worker.process(&o.b, o.key, level)))
             .collect();
         let batch: Vec<Vec<Interval>> = popped.into_iter().map(|o| o.b).collect();
         let Some(done) = done else {
@@ -737,7 +755,8 @@ fn certify_level_by_level(
                 let done: Option<Vec<Processed>> = rest
                     .par_iter()
                     .map(|b| {
-                        (!cfg.budget.is_stopped()).then(|| worker.process(b, f64::NEG_INFINITY))
+                        (!cfg.budget.is_stopped())
+                            .then(|| worker.process(b, f64::NEG_INFINITY, c_hi))
                     })
                     .collect();
                 let Some(done) = done else {
@@ -766,7 +785,9 @@ fn certify_level_by_level(
             // chunk stays unprocessed (the check above ends the search)
             let done: Option<Vec<Processed>> = level[pos..end]
                 .par_iter()
-                .map(|b| (!cfg.budget.is_stopped()).then(|| worker.process(b, f64::NEG_INFINITY)))
+                .map(|b| {
+                    (!cfg.budget.is_stopped()).then(|| worker.process(b, f64::NEG_INFINITY, c_hi))
+                })
                 .collect();
             let Some(done) = done else {
                 continue;
@@ -932,6 +953,9 @@ pub(super) fn finish(
                     BoundReason::Unresolved => "a box neither proved nor refuted",
                     BoundReason::Budget => "the search budget",
                 },
+                ClLeafStatus::Proved(ClProof {
+                    level: Some(lv), ..
+                }) if lv == b => "a box proved decreasing only below a level",
                 ClLeafStatus::Proved(_) | ClLeafStatus::Excluded | ClLeafStatus::Sublevel => {
                     "the boundary of X"
                 }
