@@ -1,7 +1,7 @@
-//! Decrease bounds on the part of a box where `W ≤ L`
-//! (`ClosedLoopConditions::tighten_to_level`, weak duality: `D ≤ (D − λW) + λL`
-//! there for every `λ ≥ 0`), and the certificates whose leaves use them
-//! (`ClProof::level`).
+//! Decrease bounds on the part of a box where `F ≤ W ≤ L`
+//! (`ClosedLoopConditions::tighten_to_band`, weak duality: `D ≤ (D − λW) + λL`
+//! where `W ≤ L` and `D ≤ (D + λW) − λF` where `W ≥ F`, for every `λ ≥ 0`),
+//! and the certificates whose leaves use them (`ClProof::level`, `ClProof::floor`).
 //!
 //! - Soundness against dense sampling on the hcw and pendulum fixtures: at
 //!   every sampled point of a random box with `W ≤ L`, each decrease root is
@@ -9,7 +9,8 @@
 //!   whole box's sampled maximum on many boxes, so they use the constraint.
 //! - The checker: a certificate with level-constrained leaves is confirmed; a
 //!   leaf whose level is removed (claimed on the whole leaf), or whose level
-//!   lies below the certificate's c, is refused.
+//!   lies below the certificate's c, is refused; the same for a leaf proved
+//!   only above a floor (`ClProof::floor`) without it or with a floor above c_r.
 
 use std::path::PathBuf;
 
@@ -58,13 +59,24 @@ fn random_box(rng: &mut ChaCha8Rng, lo: &[f64], hi: &[f64], k: u32) -> Vec<Inter
         .collect()
 }
 
-/// Over `boxes` random boxes (side 2⁻ᵏ of X's, k = 2 … 6), each with a level
-/// L = W at a random point of it (so the level set crosses the box): panics
-/// at a sampled point with `W ≤ L` where a decrease root exceeds its
-/// tightened bound; returns on how many boxes some tightened bound was below
-/// that root's largest sampled value on the whole box (a bound the box
-/// without the constraint cannot have).
-fn sound_and_used(fixture: &str, boxes: usize, seed: u64) -> usize {
+/// Which side of the band `F ≤ W ≤ L` a trial uses.
+#[derive(Clone, Copy, Debug)]
+enum Band {
+    /// `W ≤ L` only.
+    Level,
+    /// `W ≥ F` only.
+    Floor,
+    /// `F ≤ W ≤ L`.
+    Both,
+}
+
+/// Over `boxes` random boxes (side 2⁻ᵏ of X's, k = 2 … 6), each with a
+/// band whose ends are W at random points of it (so its level sets cross
+/// the box): panics at a sampled point inside the band where a decrease root
+/// exceeds its tightened bound; returns on how many boxes some tightened
+/// bound was below that root's largest sampled value on the whole box (a
+/// bound the box without the band cannot have).
+fn sound_and_used(fixture: &str, band: Band, boxes: usize, seed: u64) -> usize {
     let model = model_at(fixture);
     let cond = conditions(&model);
     let (lo, hi) = (&model.system.x_lb, &model.system.x_ub);
@@ -77,26 +89,33 @@ fn sound_and_used(fixture: &str, boxes: usize, seed: u64) -> usize {
         let point = |rng: &mut ChaCha8Rng| -> Vec<f64> {
             b.iter().map(|i| rng.random_range(i.lo..=i.hi)).collect()
         };
-        let level = cond.values(&point(&mut rng))[CL_W];
+        let w1 = cond.values(&point(&mut rng))[CL_W];
+        let w2 = cond.values(&point(&mut rng))[CL_W];
+        let (floor, level) = match band {
+            Band::Level => (f64::NEG_INFINITY, w1),
+            Band::Floor => (w1, f64::INFINITY),
+            Band::Both => (w1.min(w2), w1.max(w2)),
+        };
         let whole = cond.enclose_with(&b, &mut s);
         let mut within = whole;
-        cond.tighten_to_level(&b, &s, &mut within, level);
+        cond.tighten_to_band(&b, &s, &mut within, floor, level);
         let mut box_max = [f64::NEG_INFINITY; DECREASE_ROOTS.len()];
         for _ in 0..400 {
             let x = point(&mut rng);
             let v = cond.values(&x);
-            // f64 values: keep clear of the level by more than their rounding
-            let below = v[CL_W] <= level - 1e-9 * level.abs().max(1e-300);
+            // f64 values: keep clear of the band's ends by more than their rounding
+            let tol = |e: f64| 1e-9 * e.abs().max(1e-300);
+            let inside = v[CL_W] <= level - tol(level) && v[CL_W] >= floor + tol(floor);
             for (j, &r) in DECREASE_ROOTS.iter().enumerate() {
                 if !v[r].is_finite() {
                     continue;
                 }
                 box_max[j] = box_max[j].max(v[r]);
-                if below {
+                if inside {
                     let hi = within.iv[r].hi;
                     assert!(
                         v[r] <= hi + 1e-9 * v[r].abs().max(1.0),
-                        "{fixture}: root {r} = {} > its bound {hi} where W = {} <= L = {level} at {x:?} (box {b:?})",
+                        "{fixture} ({band:?}): root {r} = {} > its bound {hi} where {floor} <= W = {} <= {level} at {x:?} (box {b:?})",
                         v[r],
                         v[CL_W]
                     );
@@ -115,21 +134,32 @@ fn sound_and_used(fixture: &str, boxes: usize, seed: u64) -> usize {
 }
 
 #[test]
-fn level_bounds_hold_where_w_is_below_the_level_hcw() {
-    let used = sound_and_used("verify/benches/fixtures/hcw/model.json", 150, 7);
-    assert!(
-        used >= 15,
-        "the constraint tightened only {used} of 150 boxes"
-    );
+fn band_bounds_hold_inside_the_band_hcw() {
+    for (band, seed) in [(Band::Level, 7), (Band::Floor, 8), (Band::Both, 9)] {
+        let used = sound_and_used("verify/benches/fixtures/hcw/model.json", band, 150, seed);
+        // the floor is low in W's range on most random boxes, so fewer use it
+        let least = if matches!(band, Band::Floor) { 6 } else { 15 };
+        assert!(
+            used >= least,
+            "{band:?}: the band tightened only {used} of 150 boxes"
+        );
+    }
 }
 
 #[test]
-fn level_bounds_hold_where_w_is_below_the_level_pendulum() {
-    let used = sound_and_used("verify/benches/fixtures/pendulum/model.json", 300, 11);
-    assert!(
-        used >= 30,
-        "the constraint tightened only {used} of 300 boxes"
-    );
+fn band_bounds_hold_inside_the_band_pendulum() {
+    for (band, seed) in [(Band::Level, 11), (Band::Floor, 12), (Band::Both, 13)] {
+        let used = sound_and_used(
+            "verify/benches/fixtures/pendulum/model.json",
+            band,
+            300,
+            seed,
+        );
+        assert!(
+            used >= 30,
+            "{band:?}: the band tightened only {used} of 300 boxes"
+        );
+    }
 }
 
 #[test]
@@ -205,4 +235,75 @@ fn checker_reproves_level_constrained_leaves_and_refuses_them_without_their_leve
     // and the recorded level itself is never needed beyond c: c is enough
     let at_c = check_closed_loop(&with_level(i, Some(c)), &model, plant);
     assert!(at_c.confirmed, "{:?} (level {lv})", at_c.problems);
+}
+
+/// On the hcw fixture some leaves next to the ball are proved only where
+/// `W ≥ F` (F the ball's bound found before the search; a coarse tolerance
+/// keeps the search short): the checker re-proves them with `W ≥ c_r`, and
+/// refuses them without their floor or with a floor above c_r.
+#[test]
+fn checker_reproves_floor_constrained_leaves_and_refuses_them_without_their_floor() {
+    let model = model_at("verify/benches/fixtures/hcw/model.json");
+    let cond = conditions(&model);
+    let spec = frontend::closed_loop::spec_of_model(&model).expect("the model's spec");
+    let plant = spec.require_plant("the test").expect("a plant");
+    let region = Region::from_model(&model);
+    let mut cfg = RoaConfig::for_region(&region);
+    cfg.samples = 1000;
+    cfg.time_limit = None;
+    // a coarse level (within 80 % of the best) keeps the search short
+    cfg.rel_tol = 0.8;
+    let res = certify_roa(&cond, &region, &cfg, None);
+    assert_eq!(res.verdict, RoaVerdict::Proved, "{:?}", res.stop_reason);
+    let cert = ClosedLoopCertificate::new(
+        &res,
+        ControlLaw::PlantLinSontag,
+        &region,
+        model.system.u_bar,
+        1000,
+    );
+    let chk = check_closed_loop(&cert, &model, plant);
+    assert!(chk.confirmed, "{:?}", chk.problems);
+    let floored: Vec<(usize, f64)> = cert
+        .leaves
+        .iter()
+        .enumerate()
+        .filter_map(|(i, l)| match l.status {
+            ClLeafStatus::Proved(ClProof { floor: Some(f), .. }) => Some((i, f)),
+            _ => None,
+        })
+        .collect();
+    assert!(!floored.is_empty(), "no leaf was proved above a floor");
+    for &(i, f) in &floored {
+        assert!(
+            cert.c_r >= f,
+            "leaf {i}: floor {f} above c_r = {}",
+            cert.c_r
+        );
+    }
+    let (i, f) = floored[0];
+    let mut whole = cert.clone();
+    if let ClLeafStatus::Proved(p) = &mut whole.leaves[i].status {
+        p.floor = None;
+    }
+    let chk = check_closed_loop(&whole, &model, plant);
+    assert!(!chk.confirmed, "leaf {i} re-proved without its floor");
+    assert!(
+        chk.problems
+            .iter()
+            .any(|p| p.contains(&format!("leaf {i}:"))),
+        "{:?}",
+        chk.problems
+    );
+    let mut above = cert.clone();
+    if let ClLeafStatus::Proved(p) = &mut above.leaves[i].status {
+        p.floor = Some(cert.c_r * 1.5 + f);
+    }
+    let chk = check_closed_loop(&above, &model, plant);
+    assert!(!chk.confirmed);
+    assert!(
+        chk.problems.iter().any(|p| p.contains("above c_r")),
+        "{:?}",
+        chk.problems
+    );
 }

@@ -719,16 +719,35 @@ fn check_cl_leaf(
                 return;
             }
             let mut e = e;
+            // proved where W ≤ level: that covers the leaf's part of Ω_c
+            // only if c ≤ level; proved where W ≥ floor: that covers its part
+            // outside Ω_{c_r} only if c_r ≥ floor. Either is re-proved on
+            // the band the claim needs, c_r ≤ W ≤ c
             if let Some(level) = p.level {
-                // proved where W ≤ level: that covers the leaf's part of
-                // Ω_c only if c ≤ level, and is re-proved where W ≤ c
                 if !(c <= level) {
                     rep.problems.push(format!(
                         "leaf {i}: proved decreasing only where W <= {level:e}, below the level c = {c:e}"
                     ));
                     return;
                 }
-                cond.tighten_to_level(&b, &scratch, &mut e, c);
+            }
+            if let Some(floor) = p.floor {
+                if !(cl.c_r >= floor) {
+                    rep.problems.push(format!(
+                        "leaf {i}: proved decreasing only where W >= {floor:e}, above c_r = {:e}",
+                        cl.c_r
+                    ));
+                    return;
+                }
+            }
+            if p.level.is_some() || p.floor.is_some() {
+                let floor = if p.floor.is_some() {
+                    cl.c_r
+                } else {
+                    f64::NEG_INFINITY
+                };
+                let level = if p.level.is_some() { c } else { f64::INFINITY };
+                cond.tighten_to_band(&b, &scratch, &mut e, floor, level);
             }
             let pos = e.iv[CL_NEG_W].hi < 0.0;
             let dec = cond.decrease_holds(p.form, |k| e.iv[k].hi);

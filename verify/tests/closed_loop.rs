@@ -256,6 +256,7 @@ fn checker_confirms_and_rejects_tampering() {
         dec_upper: -1.0,
         lifted: None,
         level: None,
+        floor: None,
     });
     relabel.c = Some(3.9);
     assert!(!check_closed_loop(&relabel, &m, &p).confirmed);

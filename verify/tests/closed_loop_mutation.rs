@@ -374,6 +374,7 @@ fn tampered_certificates_are_rejected() {
                     dec_upper: -1.0,
                     lifted: None,
                     level: None,
+                    floor: None,
                 });
                 t.c = Some(t.leaves.iter().map(|l| l.w_hi).fold(0.0, f64::max));
                 "relabel a bounding leaf as proved and raise c".into()

@@ -265,38 +265,51 @@ impl ClosedLoopConditions {
 
     /// Tighten the upper bounds of the decrease roots (the law's three
     /// disjuncts and Ẇ's two forms) in `e` to bounds that hold on the part
-    /// of box `b` where `W ≤ level`, from the affine forms the enclosure of
-    /// `b` left in `s`. Returns whether a bound fell.
+    /// of box `b` where `floor ≤ W ≤ level`, from the affine forms the
+    /// enclosure of `b` left in `s` (`floor = −∞` or `level = +∞`: that side
+    /// is not used). Returns whether a bound fell.
     ///
-    /// Why: a box that straddles the level set `W = c` needs the decrease
-    /// only where `W ≤ c`, and next to the level the decrease may fail on the
-    /// box's other part (that is what limits c), so the whole-box bound keeps
-    /// such boxes open and the search splits them down to the level set.
+    /// Why: the claim asks the decrease only on `Ω_c` outside `Ω_{c_r}`. A
+    /// box that straddles the level set `W = c` needs it only where `W ≤ c`,
+    /// and next to that level the decrease may fail on the box's other part
+    /// (that is what limits c); a box that straddles `W = c_r` needs it only
+    /// where `W ≥ c_r`, and next to the ball the margins are second order.
+    /// The whole-box bound keeps such boxes open, and the search splits them
+    /// down to the level sets.
     ///
-    /// Soundness (weak duality): where `W ≤ L`, for every `λ ≥ 0`,
-    /// `D ≤ D − λ(W − L) = (D − λW) + λL`. The first term is bounded over the
-    /// whole box by [`combination_upper`] on the forms of D and W (one pass,
-    /// the same noise symbols; every rounding into the error term), the
-    /// second rounded up. Any `λ ≥ 0` gives a sound bound, so the
-    /// multipliers tried need not be optimal: `λ = d_i/w_i` for each state
-    /// (the kinks of the first-order bound `λ(L − w_0) + Σ|d_i − λw_i|`,
-    /// where its least value lies). For `a − ū‖b‖₂` the same is done with
-    /// `D = a − t·b` for the multipliers `t` the whole-box bound uses.
-    /// Roots whose enclosure is NaN or infinite stay as they are, and nothing
+    /// Soundness (weak duality): for every `λ ≥ 0`, where `W ≤ L`,
+    /// `D ≤ D − λ(W − L) = (D − λW) + λL`, and where `W ≥ F`,
+    /// `D ≤ D + λ(W − F) = (D + λW) − λF`: with a signed multiplier `ν`,
+    /// `D ≤ (D − νW) + ν·(ν > 0 ? L : F)`. The first term is bounded over
+    /// the whole box by [`combination_upper`] on the forms of D and W (one
+    /// pass, the same noise symbols; every rounding into the error term), the
+    /// second rounded up. Any multiplier gives a sound bound, so those tried
+    /// need not be optimal: `ν = d_i/w_i` for each state (the kinks of the
+    /// first-order bound, where its least value lies). For `a − ū‖b‖₂` the
+    /// same is done with `D = a − t·b` for the multipliers `t` the whole-box
+    /// bound uses. Roots whose enclosure is NaN stay as they are, and nothing
     /// is tightened where the plant is not shown defined on the box.
-    pub fn tighten_to_level(
+    pub fn tighten_to_band(
         &self,
         b: &[Interval],
         s: &AffineScratch,
         e: &mut Enclosure,
+        floor: f64,
         level: f64,
     ) -> bool {
-        if !level.is_finite() || e.iv[CL_W].lo.is_nan() || !self.plant_defined_on(b) {
+        let band = (
+            if floor.is_finite() { floor } else { f64::NAN },
+            if level.is_finite() { level } else { f64::NAN },
+        );
+        if (band.0.is_nan() && band.1.is_nan())
+            || e.iv[CL_W].lo.is_nan()
+            || !self.plant_defined_on(b)
+        {
             return false;
         }
         let mut fell = false;
         let mut lower = |e: &mut Enclosure, k: usize, ub: f64| {
-            // (below the box's lower end only where no point has W ≤ level)
+            // (below the box's lower end only where no point is in the band)
             if ub < e.iv[k].hi && !e.iv[k].lo.is_nan() {
                 e.iv[k] = Interval {
                     lo: e.iv[k].lo.min(ub),
@@ -313,14 +326,14 @@ impl ClosedLoopConditions {
             CL_WDOT_STABLE,
             CL_WDOT_DIRECT,
         ] {
-            let ub = self.level_upper(s, k, &[], &[], level);
+            let ub = self.band_upper(s, k, &[], &[], band);
             lower(e, k, ub);
         }
         let m = self.ir.law_b.len();
         if m > 0 {
             let b_roots: Vec<usize> = (0..m).map(|j| CL_NUM + j).collect();
             for t in self.norm_multipliers(s) {
-                let ub = self.level_upper(s, CL_LIFT_A, &b_roots, &t, level);
+                let ub = self.band_upper(s, CL_LIFT_A, &b_roots, &t, band);
                 lower(e, CL_LIFT_NORM, ub);
             }
         }
@@ -348,29 +361,40 @@ impl ClosedLoopConditions {
         out
     }
 
-    /// The least sound upper bound, over the part of the box where `W ≤ level`,
-    /// of `D = root(a) − Σ_j t_j root(b_j)` over the multipliers `λ` of
-    /// [`ClosedLoopConditions::tighten_to_level`]: `(D − λW) + λ·level`, on the
-    /// first-order forms and, when the pass is second order, on the
-    /// second-order ones too. NaN when no multiplier gives a finite bound.
-    fn level_upper(&self, s: &AffineScratch, a: usize, b: &[usize], t: &[f64], level: f64) -> f64 {
+    /// The least sound upper bound, over the part of the box where
+    /// `band.0 ≤ W ≤ band.1` (NaN: that side unused), of
+    /// `D = root(a) − Σ_j t_j root(b_j)` over the multipliers `ν` of
+    /// [`ClosedLoopConditions::tighten_to_band`]: `(D − νW) + ν·(ν > 0 ?
+    /// band.1 : band.0)`, on the first-order forms and, when the pass is
+    /// second order, on the second-order ones too. NaN when no multiplier
+    /// gives a finite bound.
+    fn band_upper(
+        &self,
+        s: &AffineScratch,
+        a: usize,
+        b: &[usize],
+        t: &[f64],
+        band: (f64, f64),
+    ) -> f64 {
         let n = self.n;
         let form = |k: usize| self.affine_tape.root_form(s, k);
         let quad = |k: usize| self.affine_tape.root_quadratic_form(s, k);
         let w = form(CL_W);
         let fa = form(a);
-        // the target's first-order slopes (f64; they only choose λ)
+        // the target's first-order slopes (f64; they only choose ν)
         let d: Vec<f64> = (1..=n)
             .map(|i| fa[i] - b.iter().zip(t).map(|(&r, tj)| tj * form(r)[i]).sum::<f64>())
             .collect();
         let mut best = f64::NAN;
         for (di, wi) in d.iter().zip(&w[1..=n]) {
-            let lambda = di / wi;
-            if !(lambda > 0.0 && lambda.is_finite()) {
+            let nu = di / wi;
+            // the side of the band the multiplier's sign reads
+            let edge = if nu > 0.0 { band.1 } else { band.0 };
+            if !(nu != 0.0 && nu.is_finite() && edge.is_finite()) {
                 continue;
             }
             let mut ts = t.to_vec();
-            ts.push(lambda);
+            ts.push(nu);
             let mut bs: Vec<&[f64]> = b.iter().map(|&r| form(r)).collect();
             bs.push(w);
             let mut ub = combination_upper(fa, &bs, &ts);
@@ -384,7 +408,7 @@ impl ClosedLoopConditions {
                     }
                 }
             }
-            let ub = crate::affine::add_up(ub, crate::affine::mul_up(lambda, level));
+            let ub = crate::affine::add_up(ub, crate::affine::mul_up(nu, edge));
             if ub.is_finite() && (ub < best || best.is_nan()) {
                 best = ub;
             }
@@ -620,6 +644,7 @@ impl ClosedLoopConditions {
                 dec_upper: wdot_hi,
                 lifted: Some((LiftedDisjunct::of_root(k), e.arg[k])),
                 level: None,
+                floor: None,
             });
         }
         let (form, root) = [
@@ -640,6 +665,7 @@ impl ClosedLoopConditions {
             dec_upper: e.iv[root].hi,
             lifted,
             level: None,
+            floor: None,
         })
     }
 }

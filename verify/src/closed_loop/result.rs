@@ -90,6 +90,13 @@ pub struct ClProof {
     /// `W ≤ c` and refuses `c > L`). `None` (not written): on the whole leaf.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub level: Option<f64>,
+    /// `Some(F)`: the decrease was proved only on the part of the leaf where
+    /// `W ≥ F`, which holds all of the leaf's part outside Ω_{c_r} because
+    /// `c_r ≥ F` (F is the bound of W on the ball found before the search,
+    /// and c_r is at least it; the checker re-proves the leaf with `W ≥ c_r`
+    /// and refuses `c_r < F`). `None` (not written): no such restriction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub floor: Option<f64>,
 }
 
 /// Serde of an upper bound that may be +∞ (no finite bound): a number, or
@@ -388,6 +395,7 @@ mod tests {
                 dec_upper,
                 lifted: Some((LiftedDisjunct::Norm, Argument::Affine)),
                 level: None,
+                floor: None,
             };
             let json = serde_json::to_string(&p).expect("serialises");
             let back: ClProof = serde_json::from_str(&json).expect("reads back");
@@ -400,6 +408,7 @@ mod tests {
             dec_upper: f64::NAN,
             lifted: None,
             level: None,
+            floor: None,
         };
         let back: ClProof =
             serde_json::from_str(&serde_json::to_string(&nan).unwrap()).expect("reads back");

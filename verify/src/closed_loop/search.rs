@@ -131,14 +131,35 @@ impl<'a> Worker<'a> {
             };
         }
         let mut proof = self.c.obligations(&enc);
-        // (a box wholly above the level is better left bounding: its bound is w_lo > level)
-        if proof.is_none() && level.is_finite() && enc.iv[CL_W].lo < level {
-            let mut within = enc;
-            if self.c.tighten_to_level(b, &sc, &mut within, level) {
-                proof = self.c.obligations(&within).map(|p| ClProof {
-                    level: Some(level),
-                    ..p
-                });
+        // the part of the box the claim asks about: W at least the floor
+        // (below it, inside Ω_{c_r}) and at most the level. A box wholly
+        // above the level is better left bounding (its bound is w_lo > level),
+        // and the floor alone is tried first (it does not bound c)
+        let w_lo = enc.iv[CL_W].lo;
+        let use_level = level.is_finite() && w_lo < level;
+        let use_floor = self.sublevel.is_finite() && w_lo < self.sublevel;
+        if proof.is_none() && (use_level || use_floor) {
+            let floor = if use_floor {
+                self.sublevel
+            } else {
+                f64::NEG_INFINITY
+            };
+            let tries = [
+                (use_floor && use_level).then_some((floor, f64::INFINITY)),
+                Some((floor, if use_level { level } else { f64::INFINITY })),
+            ];
+            for (f, l) in tries.into_iter().flatten() {
+                let mut within = enc;
+                if self.c.tighten_to_band(b, &sc, &mut within, f, l) {
+                    proof = self.c.obligations(&within).map(|p| ClProof {
+                        level: l.is_finite().then_some(l),
+                        floor: f.is_finite().then_some(f),
+                        ..p
+                    });
+                }
+                if proof.is_some() {
+                    break;
+                }
             }
         }
         let side = if proof.is_some() {
