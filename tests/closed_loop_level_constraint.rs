@@ -162,97 +162,24 @@ fn band_bounds_hold_inside_the_band_pendulum() {
     }
 }
 
-#[test]
-fn checker_reproves_level_constrained_leaves_and_refuses_them_without_their_level() {
-    let model = model_at("verify/benches/fixtures/pendulum/model.json");
+/// The fixture's closed-loop certificate from the default search (with the
+/// relative tolerance `rel_tol`), confirmed by the checker, with the model
+/// and the plant.
+fn confirmed_certificate(
+    fixture: &str,
+    rel_tol: Option<f64>,
+) -> (Model, symbolic::plant::PlantIr, ClosedLoopCertificate) {
+    let model = model_at(fixture);
     let cond = conditions(&model);
     let spec = frontend::closed_loop::spec_of_model(&model).expect("the model's spec");
-    let plant = spec.require_plant("the test").expect("a plant");
+    let plant = spec.require_plant("the test").expect("a plant").clone();
     let region = Region::from_model(&model);
     let mut cfg = RoaConfig::for_region(&region);
     cfg.samples = 1000;
     cfg.time_limit = None;
-    let res = certify_roa(&cond, &region, &cfg, None);
-    assert_eq!(res.verdict, RoaVerdict::Proved);
-    let c = res.c.expect("a level");
-    let cert = ClosedLoopCertificate::new(
-        &res,
-        ControlLaw::PlantLinSontag,
-        &region,
-        model.system.u_bar,
-        1000,
-    );
-    let chk = check_closed_loop(&cert, &model, plant);
-    assert!(chk.confirmed, "{:?}", chk.problems);
-    let constrained: Vec<(usize, f64)> = cert
-        .leaves
-        .iter()
-        .enumerate()
-        .filter_map(|(i, l)| match l.status {
-            ClLeafStatus::Proved(ClProof {
-                level: Some(lv), ..
-            }) => Some((i, lv)),
-            _ => None,
-        })
-        .collect();
-    assert!(
-        !constrained.is_empty(),
-        "the search proved no leaf below a level"
-    );
-    for &(i, lv) in &constrained {
-        assert!(c < lv, "leaf {i}: level {lv} not above c = {c}");
+    if let Some(t) = rel_tol {
+        cfg.rel_tol = t;
     }
-    let with_level = |i: usize, level: Option<f64>| {
-        let mut t = cert.clone();
-        if let ClLeafStatus::Proved(p) = &mut t.leaves[i].status {
-            p.level = level;
-        }
-        t
-    };
-    let (i, lv) = constrained[0];
-    // claimed on the whole leaf: the decrease fails on its part above the level
-    let whole = check_closed_loop(&with_level(i, None), &model, plant);
-    assert!(!whole.confirmed, "leaf {i} re-proved without its level");
-    assert!(
-        whole
-            .problems
-            .iter()
-            .any(|p| p.contains(&format!("leaf {i}:"))),
-        "{:?}",
-        whole.problems
-    );
-    // a level below c covers only part of the leaf's piece of Ω_c
-    let below = check_closed_loop(&with_level(i, Some(c * 0.999)), &model, plant);
-    assert!(!below.confirmed);
-    assert!(
-        below
-            .problems
-            .iter()
-            .any(|p| p.contains("proved decreasing only where")),
-        "{:?}",
-        below.problems
-    );
-    // and the recorded level itself is never needed beyond c: c is enough
-    let at_c = check_closed_loop(&with_level(i, Some(c)), &model, plant);
-    assert!(at_c.confirmed, "{:?} (level {lv})", at_c.problems);
-}
-
-/// On the hcw fixture some leaves next to the ball are proved only where
-/// `W ≥ F` (F the ball's bound found before the search; a coarse tolerance
-/// keeps the search short): the checker re-proves them with `W ≥ c_r`, and
-/// refuses them without their floor or with a floor above c_r.
-#[test]
-fn checker_reproves_floor_constrained_leaves_and_refuses_them_without_their_floor() {
-    let model = model_at("verify/benches/fixtures/hcw/model.json");
-    let cond = conditions(&model);
-    let spec = frontend::closed_loop::spec_of_model(&model).expect("the model's spec");
-    let plant = spec.require_plant("the test").expect("a plant");
-    let region = Region::from_model(&model);
-    let mut cfg = RoaConfig::for_region(&region);
-    cfg.samples = 1000;
-    cfg.time_limit = None;
-    // a coarse level (within 80 % of the best) keeps the search short
-    cfg.rel_tol = 0.8;
     let res = certify_roa(&cond, &region, &cfg, None);
     assert_eq!(res.verdict, RoaVerdict::Proved, "{:?}", res.stop_reason);
     let cert = ClosedLoopCertificate::new(
@@ -262,17 +189,97 @@ fn checker_reproves_floor_constrained_leaves_and_refuses_them_without_their_floo
         model.system.u_bar,
         1000,
     );
-    let chk = check_closed_loop(&cert, &model, plant);
+    let chk = check_closed_loop(&cert, &model, &plant);
     assert!(chk.confirmed, "{:?}", chk.problems);
-    let floored: Vec<(usize, f64)> = cert
-        .leaves
+    (model, plant, cert)
+}
+
+/// The proved leaves for which `pick` reads a value from the proof.
+fn proved_with(
+    cert: &ClosedLoopCertificate,
+    pick: fn(&ClProof) -> Option<f64>,
+) -> Vec<(usize, f64)> {
+    cert.leaves
         .iter()
         .enumerate()
-        .filter_map(|(i, l)| match l.status {
-            ClLeafStatus::Proved(ClProof { floor: Some(f), .. }) => Some((i, f)),
+        .filter_map(|(i, l)| match &l.status {
+            ClLeafStatus::Proved(p) => pick(p).map(|v| (i, v)),
             _ => None,
         })
-        .collect();
+        .collect()
+}
+
+/// `cert` with leaf `i`'s proof changed by `edit`.
+fn edited(
+    cert: &ClosedLoopCertificate,
+    i: usize,
+    edit: impl FnOnce(&mut ClProof),
+) -> ClosedLoopCertificate {
+    let mut t = cert.clone();
+    if let ClLeafStatus::Proved(p) = &mut t.leaves[i].status {
+        edit(p);
+    }
+    t
+}
+
+/// The problems of `cert`'s check; panics if it is confirmed.
+fn refused(
+    cert: &ClosedLoopCertificate,
+    model: &Model,
+    plant: &symbolic::plant::PlantIr,
+) -> Vec<String> {
+    let chk = check_closed_loop(cert, model, plant);
+    assert!(!chk.confirmed, "a tampered certificate was confirmed");
+    chk.problems
+}
+
+#[test]
+fn checker_reproves_level_constrained_leaves_and_refuses_them_without_their_level() {
+    let (model, plant, cert) =
+        confirmed_certificate("verify/benches/fixtures/pendulum/model.json", None);
+    let c = cert.c.expect("a level");
+    let constrained = proved_with(&cert, |p| p.level);
+    assert!(
+        !constrained.is_empty(),
+        "the search proved no leaf below a level"
+    );
+    for &(i, lv) in &constrained {
+        assert!(c < lv, "leaf {i}: level {lv} not above c = {c}");
+    }
+    let (i, lv) = constrained[0];
+    // claimed on the whole leaf: the decrease fails on its part above the level
+    let whole = refused(&edited(&cert, i, |p| p.level = None), &model, &plant);
+    assert!(
+        whole.iter().any(|p| p.contains(&format!("leaf {i}:"))),
+        "{whole:?}"
+    );
+    // a level below c covers only part of the leaf's piece of Ω_c
+    let below = refused(
+        &edited(&cert, i, |p| p.level = Some(c * 0.999)),
+        &model,
+        &plant,
+    );
+    assert!(
+        below
+            .iter()
+            .any(|p| p.contains("proved decreasing only where")),
+        "{below:?}"
+    );
+    // and the recorded level itself is never needed beyond c: c is enough
+    let at_c = check_closed_loop(&edited(&cert, i, |p| p.level = Some(c)), &model, &plant);
+    assert!(at_c.confirmed, "{:?} (level {lv})", at_c.problems);
+}
+
+/// On the hcw fixture some leaves next to the ball are proved only where
+/// `W ≥ F` (F the ball's bound found before the search; a coarse tolerance,
+/// within 80 % of the best level, keeps the search short): the checker
+/// re-proves them with `W ≥ c_r`, and refuses them without their floor or
+/// with a floor above c_r.
+#[test]
+fn checker_reproves_floor_constrained_leaves_and_refuses_them_without_their_floor() {
+    let (model, plant, cert) =
+        confirmed_certificate("verify/benches/fixtures/hcw/model.json", Some(0.8));
+    let floored = proved_with(&cert, |p| p.floor);
     assert!(!floored.is_empty(), "no leaf was proved above a floor");
     for &(i, f) in &floored {
         assert!(
@@ -282,28 +289,16 @@ fn checker_reproves_floor_constrained_leaves_and_refuses_them_without_their_floo
         );
     }
     let (i, f) = floored[0];
-    let mut whole = cert.clone();
-    if let ClLeafStatus::Proved(p) = &mut whole.leaves[i].status {
-        p.floor = None;
-    }
-    let chk = check_closed_loop(&whole, &model, plant);
-    assert!(!chk.confirmed, "leaf {i} re-proved without its floor");
+    let whole = refused(&edited(&cert, i, |p| p.floor = None), &model, &plant);
     assert!(
-        chk.problems
-            .iter()
-            .any(|p| p.contains(&format!("leaf {i}:"))),
-        "{:?}",
-        chk.problems
+        whole.iter().any(|p| p.contains(&format!("leaf {i}:"))),
+        "{whole:?}"
     );
-    let mut above = cert.clone();
-    if let ClLeafStatus::Proved(p) = &mut above.leaves[i].status {
-        p.floor = Some(cert.c_r * 1.5 + f);
-    }
-    let chk = check_closed_loop(&above, &model, plant);
-    assert!(!chk.confirmed);
-    assert!(
-        chk.problems.iter().any(|p| p.contains("above c_r")),
-        "{:?}",
-        chk.problems
+    let c_r = cert.c_r;
+    let above = refused(
+        &edited(&cert, i, |p| p.floor = Some(c_r * 1.5 + f)),
+        &model,
+        &plant,
     );
+    assert!(above.iter().any(|p| p.contains("above c_r")), "{above:?}");
 }
