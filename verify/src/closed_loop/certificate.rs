@@ -45,7 +45,9 @@ pub struct ClosedLoopCertificate {
     /// when every such leaf was proved by a form of Ẇ. Under a plant law, leaves
     /// proved through a decrease disjunct (`implied`) contribute the interval
     /// bound of Ẇ itself, so the value may be ≥ 0 (a loose bound, not a
-    /// failure); `None` when some such leaf has no finite bound of Ẇ.
+    /// failure); `None` when some such leaf has no finite bound of Ẇ. A leaf
+    /// that records a band ([`ClProof::level`], [`ClProof::floor`]) bounds Ẇ
+    /// on its part inside the band, which holds its part of `Ω_c \ Ω_{c_r}`.
     pub wdot_upper_max: Option<f64>,
     /// Boxes processed.
     pub boxes: usize,
