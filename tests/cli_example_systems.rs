@@ -52,8 +52,9 @@ fn run_small(spec: &str, out: &Path) -> Output {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 13] = [
+const NEW_PLANTS: [&str; 14] = [
     "boost_converter",
+    "coupled_tanks",
     "maglev",
     "maglev_gap",
     "cstr",
@@ -366,4 +367,61 @@ fn boost_converter_gets_a_law_scale_for_its_hold() {
         "0",
     ]);
     assert!(!o.status.success() && text(&o.stderr).contains("--law-scale 0"));
+}
+
+/// Two pumps on two coupled tanks, written in SI units in plant coordinates
+/// (levels ~0.1 m, flows ~1e-5 m³/s, square roots in f): with a small
+/// budget the run certifies the closed loop on the true plant, `check`
+/// confirms it, and the crate has two inputs about the operating point the
+/// physics gives.
+#[test]
+fn coupled_tanks_with_two_pumps_are_certified_from_their_physics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = run_small("coupled_tanks.toml", &out);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    let cert: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    let cl = &cert["closed_loop"];
+    assert_eq!(cl["verdict"], "proved", "{stdout}");
+    assert!(
+        cl["certified_roa_percent"].as_f64().unwrap() > 10.0,
+        "{}",
+        cl["certified_roa_percent"]
+    );
+    let lib = std::fs::read_to_string(out.join("controller/src/lib.rs")).unwrap();
+    assert!(
+        lib.contains("pub const N_INPUT: usize = 2;"),
+        "not two inputs"
+    );
+    // u_eq = (a sqrt(2 g h1_0), a (sqrt(2 g h2_0) - sqrt(2 g h1_0))), from the spec's numbers
+    let (a, g) = (1.78e-5_f64, 9.81_f64);
+    let u1 = a * (2.0 * g * 0.10_f64).sqrt();
+    let u2 = a * (2.0 * g * 0.20_f64).sqrt() - u1;
+    let eq = lib
+        .lines()
+        .find(|l| l.starts_with("pub const INPUT_EQ"))
+        .expect("the crate's operating input");
+    let nums: Vec<f64> = eq[eq.find("= [").unwrap() + 3..eq.rfind(']').unwrap()]
+        .split(',')
+        .map(|v| v.trim().parse().unwrap())
+        .collect();
+    assert!(
+        (nums[0] - u1).abs() < 1e-12 * u1 && (nums[1] - u2).abs() < 1e-12 * u1,
+        "{eq}"
+    );
+    let at_t = stdout
+        .lines()
+        .find(|l| l.starts_with("closed loop at T (sampled)"))
+        .expect("the sampled-data line");
+    let words: Vec<&str> = at_t.split_whitespace().collect();
+    assert_eq!(words[5], words[7], "{at_t}");
+    let o = koopcert(&["check", p(&out.join("cert"))]);
+    let checked = text(&o.stdout);
+    assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
+    assert!(
+        checked.contains("closed-loop result             confirmed"),
+        "{checked}"
+    );
 }
