@@ -361,6 +361,7 @@ impl SystemSpec {
             has_plant,
             &mut sites,
             operating_point.as_ref(),
+            &params,
         )?;
 
         let preset = match Reader::get(root, "preset") {

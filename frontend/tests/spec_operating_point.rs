@@ -181,3 +181,49 @@ fn the_origin_error_points_to_the_operating_point_keys() {
     assert!(msg.contains("origin must be an equilibrium"), "{msg}");
     assert!(msg.contains("give it as `x_eq`"), "{msg}");
 }
+
+/// X, U and ū may be written as expressions of the params, like `x_eq` and
+/// `u_eq` (bounds about an operating point need not be worked out by hand):
+/// they read as the numbers they evaluate to; a state's name or a value that
+/// is not finite is an error naming the entry.
+#[test]
+fn bounds_may_be_expressions_of_the_params() {
+    let written = PLANT
+        .replace(
+            "x_lb = [2.5, -2.0]",
+            "x_lb = [\"pi - 0.6415926535897931\", \"-w_max\"]",
+        )
+        .replace(
+            "x_ub = [3.5, 2.0]",
+            "x_ub = [\"pi + 0.3584073464102069\", \"w_max\"]",
+        )
+        .replace("u_lb = [-3.0]", "u_lb = [\"-bias * m * l^2 - 2.9\"]")
+        .replace(
+            "u_ub = [1.0]",
+            "u_ub = [\"-bias * m * l^2 + 1.1\"]\nu_bar = \"1.1 * half\"",
+        )
+        .replace("bias = 2.0\n", "bias = 2.0\nw_max = 2\nhalf = 0.5\n");
+    let (s, h) = (parse(&written), parse(BY_HAND));
+    for i in 0..2 {
+        assert!((s.x_lb[i] - h.x_lb[i]).abs() < 1e-15, "{:?}", s.x_lb);
+        assert!((s.x_ub[i] - h.x_ub[i]).abs() < 1e-15, "{:?}", s.x_ub);
+    }
+    assert!((s.u_lb[0] - h.u_lb[0]).abs() < 1e-15, "{:?}", s.u_lb);
+    assert!((s.u_ub[0] - h.u_ub[0]).abs() < 1e-15, "{:?}", s.u_ub);
+    assert!((s.u_bar - 0.55).abs() < 1e-15, "u_bar {}", s.u_bar);
+    // numbers are read as before
+    assert_eq!(
+        parse(PLANT).x_lb,
+        parse(&PLANT.replace("[2.5, -2.0]", "[2.5, -2]")).x_lb
+    );
+    let msg = err(&written.replace("\"-w_max\"", "\"-omega\""));
+    assert!(msg.contains("field `x_lb[1]`"), "{msg}");
+    assert!(msg.contains("omega"), "{msg}");
+    let msg = err(&written.replace("\"w_max\"]", "\"1 / (w_max - 2)\"]"));
+    assert!(
+        msg.contains("field `x_ub[1]`") && msg.contains("not a finite number"),
+        "{msg}"
+    );
+    let msg = err(&written.replace("u_bar = \"1.1 * half\"", "u_bar = true"));
+    assert!(msg.contains("field `u_bar`"), "{msg}");
+}

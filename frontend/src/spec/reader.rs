@@ -1,6 +1,7 @@
 //! Typed reads out of the spanned TOML tree; every error names the origin,
 //! the line and column and the field.
 
+use std::collections::BTreeMap;
 use std::ops::Range;
 
 use symbolic::{Graph, Id};
@@ -230,20 +231,6 @@ impl<'s> Reader<'s> {
         Ok(a)
     }
 
-    pub(super) fn numbers(
-        &self,
-        v: &Val<'_>,
-        field: &str,
-        len: usize,
-        what: &str,
-    ) -> Result<Vec<f64>, SpecError> {
-        self.array_len(v, field, len, what)?
-            .iter()
-            .enumerate()
-            .map(|(i, e)| self.number(e, &format!("{field}[{i}]")))
-            .collect()
-    }
-
     pub(super) fn widths(&self, v: &Val<'_>, field: &str) -> Result<Vec<usize>, SpecError> {
         self.array(v, field)?
             .iter()
@@ -312,6 +299,50 @@ impl<'s> Reader<'s> {
             Some(text) => self.string_body_start(v, text).unwrap_or(v.span().start),
             None => v.span().start,
         }
+    }
+
+    /// A constant entry: a number, or an expression of the spec's `[params]`
+    /// (e.g. `"a * sqrt(2 * grav * h0) - 1e-5"`), evaluated once in f64, so
+    /// that bounds about an operating point need not be worked out by hand.
+    /// A name that is not a parameter (a state, an input) is an error naming it.
+    pub(super) fn constant(
+        &self,
+        v: &Val<'_>,
+        field: &str,
+        params: &BTreeMap<String, f64>,
+    ) -> Result<f64, SpecError> {
+        if matches!(v.get_ref(), DeValue::Integer(_) | DeValue::Float(_)) {
+            return self.number(v, field);
+        }
+        let mut g = Graph::new();
+        let id = self.expression(v, field, &mut g, |g, name| {
+            Ok(params.get(name).map(|x| g.constant(*x)))
+        })?;
+        let x = g.eval(&[id], &[])[0];
+        if !x.is_finite() {
+            return Err(self.err(
+                v.span().start,
+                field,
+                format!("evaluates to {x}, not a finite number"),
+            ));
+        }
+        Ok(x)
+    }
+
+    /// An array of `len` [`Reader::constant`] entries (`field[i]` in errors).
+    pub(super) fn constants(
+        &self,
+        v: &Val<'_>,
+        field: &str,
+        len: usize,
+        what: &str,
+        params: &BTreeMap<String, f64>,
+    ) -> Result<Vec<f64>, SpecError> {
+        self.array_len(v, field, len, what)?
+            .iter()
+            .enumerate()
+            .map(|(i, e)| self.constant(e, &format!("{field}[{i}]"), params))
+            .collect()
     }
 
     /// Parse an expression entry (a string or a number) into `graph`.

@@ -116,24 +116,7 @@ pub(super) fn read_operating_point(
                  in the deviations from the operating point)",
             ));
         }
-        let mut out = Vec::with_capacity(len);
-        for (i, e) in rd.array_len(v, key, len, what)?.iter().enumerate() {
-            let field = format!("{key}[{i}]");
-            let mut g = Graph::new();
-            let id = rd.expression(e, &field, &mut g, |g, name| {
-                Ok(params.get(name).map(|x| g.constant(*x)))
-            })?;
-            let x = g.eval(&[id], &[])[0];
-            if !x.is_finite() {
-                return Err(rd.err(
-                    e.span().start,
-                    &field,
-                    format!("evaluates to {x}, not a finite number"),
-                ));
-            }
-            out.push(x);
-        }
-        Ok(Some(out))
+        Ok(Some(rd.constants(v, key, len, what, params)?))
     };
     let x_eq = constants("x_eq", n, "one per state")?;
     let u_eq = constants("u_eq", m, "one per input")?;
@@ -316,6 +299,7 @@ pub(super) fn read_bounds(
     has_plant: bool,
     sites: &mut checks::Sites,
     op: Option<&OperatingPoint>,
+    params: &BTreeMap<String, f64>,
 ) -> Result<Bounds, SpecError> {
     let tv = rd.require(root, root_span, "T")?;
     let t = rd.number(tv, "T")?;
@@ -357,8 +341,8 @@ pub(super) fn read_bounds(
         }
         (Some(lbv), Some(xubv)) => {
             sites.x_ub = Some(xubv.span().start);
-            let mut x_lb = rd.numbers(lbv, "x_lb", n, "one per state")?;
-            let mut x_ub = rd.numbers(xubv, "x_ub", n, "one per state")?;
+            let mut x_lb = rd.constants(lbv, "x_lb", n, "one per state", params)?;
+            let mut x_ub = rd.constants(xubv, "x_ub", n, "one per state", params)?;
             for i in 0..n {
                 if x_lb[i] >= x_ub[i] {
                     return Err(rd.err(
@@ -390,14 +374,15 @@ pub(super) fn read_bounds(
             (x_lb, x_ub, false)
         }
     };
-    let mut u_lb = rd.numbers(
+    let mut u_lb = rd.constants(
         rd.require(root, root_span, "u_lb")?,
         "u_lb",
         m,
         "one per input",
+        params,
     )?;
     let uubv = rd.require(root, root_span, "u_ub")?;
-    let mut u_ub = rd.numbers(uubv, "u_ub", m, "one per input")?;
+    let mut u_ub = rd.constants(uubv, "u_ub", m, "one per input", params)?;
     for i in 0..m {
         if u_lb[i] > u_ub[i] {
             return Err(rd.err(
@@ -431,7 +416,7 @@ pub(super) fn read_bounds(
     let u_bar = match Reader::get(root, "u_bar") {
         Some(v) => {
             sites.u_bar = Some(v.span().start);
-            let x = rd.number(v, "u_bar")?;
+            let x = rd.constant(v, "u_bar", params)?;
             if x <= 0.0 {
                 return Err(rd.err(v.span().start, "u_bar", format!("must be > 0, found {x}")));
             }
