@@ -360,8 +360,7 @@ impl SystemSpec {
             (n, m),
             has_plant,
             &mut sites,
-            operating_point.as_ref(),
-            &params,
+            (&params, operating_point.as_ref()),
         )?;
 
         let preset = match Reader::get(root, "preset") {

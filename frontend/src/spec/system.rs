@@ -290,7 +290,9 @@ pub(super) struct Bounds {
 }
 
 /// `T`, X (`x_lb`, `x_ub`; a data-only spec may leave it out), U, ū, r and
-/// the closed-loop horizon; records where U and ū stand for the checks.
+/// the closed-loop horizon; records where U and ū stand for the checks. X, U
+/// and ū may be constant expressions over the params; X and U are given in
+/// the plant's coordinates and returned in the deviations from `op`.
 pub(super) fn read_bounds(
     rd: &Reader<'_>,
     root: &DeTable<'_>,
@@ -298,8 +300,7 @@ pub(super) fn read_bounds(
     (n, m): (usize, usize),
     has_plant: bool,
     sites: &mut checks::Sites,
-    op: Option<&OperatingPoint>,
-    params: &BTreeMap<String, f64>,
+    (params, op): (&BTreeMap<String, f64>, Option<&OperatingPoint>),
 ) -> Result<Bounds, SpecError> {
     let tv = rd.require(root, root_span, "T")?;
     let t = rd.number(tv, "T")?;
