@@ -1104,9 +1104,13 @@ pub const VOLUME_BOXES_PER_EVAL: usize = 2;
 /// at 32 and at 64; the pendulum fixture: 51.38, 51.50 and 51.62 %).
 pub const VOLUME_EVALS_PER_STRADDLING: usize = 32;
 
-/// The most W enclosures [`VOLUME_EVALS_PER_STRADDLING`] may grant (about
-/// 6 s on one core in 4 states).
-pub const VOLUME_MAX_STRADDLING_EVALS: usize = 50_000;
+/// The most W enclosures [`VOLUME_EVALS_PER_STRADDLING`] may grant (50,000
+/// were about 6 s on one core in 4 states). 100,000 since session 24, whose
+/// band proofs leave fewer, larger straddling leaves: measured with
+/// `koopcert verify`, nothing else running, 50,000 / 100,000 / 200,000 gave
+/// 2.46 / 2.50 / 2.52 % on the hcw fixture (search wall 29.0 / 28.6 / 39.3 s)
+/// and 0.76 / 0.78 / 0.80 % on a cart-pole model (62.4 / 63.1 / 77.5 s).
+pub const VOLUME_MAX_STRADDLING_EVALS: usize = 100_000;
 
 /// The W enclosures the volume bound may spend after a search of `boxes`
 /// boxes that left `straddling` proved or excluded leaves across the level:
