@@ -68,8 +68,9 @@ impl<'a> Worker<'a> {
     /// Ω_{c_r}, and only then is W enclosed alone first. `level` is a bound
     /// the certified level will not exceed (`+∞` when none is known yet): a
     /// box whose decrease is not proved on all of it is tried on its part
-    /// where `W ≤ level`, and a proof there records the level
-    /// ([`ClProof::level`]), which then bounds c.
+    /// where `W ≥ sublevel` (the ball's bound, which c_r is at least) and
+    /// then where also `W ≤ level`; a proof there records the band it used
+    /// ([`ClProof::floor`], [`ClProof::level`]), and a recorded level bounds c.
     fn process(&self, b: &[Interval], parent_w_lo: f64, level: f64) -> Processed {
         let inside = self.region.box_inside_ball(b);
         if !inside && self.sublevel.is_finite() && parent_w_lo < self.sublevel {
