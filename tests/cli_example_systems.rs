@@ -52,7 +52,8 @@ fn run_small(spec: &str, out: &Path) -> Output {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 14] = [
+const NEW_PLANTS: [&str; 15] = [
+    "smib",
     "boost_converter",
     "coupled_tanks",
     "maglev",
@@ -417,6 +418,48 @@ fn coupled_tanks_with_two_pumps_are_certified_from_their_physics() {
         .expect("the sampled-data line");
     let words: Vec<&str> = at_t.split_whitespace().collect();
     assert_eq!(words[5], words[7], "{at_t}");
+    let o = koopcert(&["check", p(&out.join("cert"))]);
+    let checked = text(&o.stdout);
+    assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
+    assert!(
+        checked.contains("closed-loop result             confirmed"),
+        "{checked}"
+    );
+}
+
+/// A power-system plant written from the textbook swing equation, about its
+/// operating angle δ₀ = asin(P_m X_l / (E V)) with X's bounds written as
+/// expressions over δ₀ (`"delta0 - 0.8"`) and states whose scales differ by
+/// 80×. Such a run once failed at its very end, reading its own model back
+/// (the model file's spec check wanted numbers for `x_lb`): this runs the
+/// whole pipeline on it and re-checks the certificate from the files.
+#[test]
+fn smib_swing_equation_is_certified_about_its_operating_angle() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = run_small("smib.toml", &out);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    let cert: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    let cl = &cert["closed_loop"];
+    assert_eq!(cl["verdict"], "proved", "{stdout}");
+    let roa = cl["certified_roa_percent"].as_f64().unwrap();
+    assert!(roa > 10.0, "{roa}");
+    // X in deviations: δ ∈ δ₀ ± 0.8 becomes ±0.8 (to rounding)
+    let x_lb = cert["region"]["x_lb"].as_array().unwrap();
+    assert!((x_lb[0].as_f64().unwrap() + 0.8).abs() < 1e-12, "{x_lb:?}");
+    let lib = std::fs::read_to_string(out.join("controller/src/lib.rs")).unwrap();
+    let eq = lib
+        .lines()
+        .find(|l| l.starts_with("pub const STATE_EQ"))
+        .expect("the crate's operating state");
+    let delta0: f64 = eq[eq.find("= [").unwrap() + 3..eq.find(',').unwrap()]
+        .trim()
+        .parse()
+        .unwrap();
+    let want = (0.8_f64 * 0.6 / 1.1).asin();
+    assert!((delta0 - want).abs() < 1e-15, "{eq}: want {want}");
     let o = koopcert(&["check", p(&out.join("cert"))]);
     let checked = text(&o.stdout);
     assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));

@@ -375,15 +375,26 @@ struct SpecHead {
     inputs: Vec<String>,
     #[serde(rename = "T")]
     t: f64,
-    // a data-only spec may leave X out (then X is the data's range)
-    x_lb: Option<Vec<f64>>,
-    x_ub: Option<Vec<f64>>,
+    // a data-only spec may leave X out (then X is the data's range); the
+    // bounds, u_bar and x_eq may be numbers or constant expressions over
+    // [params], which only the spec parser evaluates
+    x_lb: Option<Vec<toml::Value>>,
+    x_ub: Option<Vec<toml::Value>>,
     // optional in a spec, with defaults that only the spec parser knows
-    u_bar: Option<f64>,
+    u_bar: Option<toml::Value>,
     r: Option<f64>,
     // the operating point: X in the spec is in the plant's coordinates, the
-    // summary's X in the deviations from x_eq (entries may be expressions)
+    // summary's X in the deviations from x_eq
     x_eq: Option<Vec<toml::Value>>,
+}
+
+/// The entries of a spec's list as numbers, or `None` when one of them is
+/// an expression (a string) that only the spec parser can evaluate.
+fn spec_numbers(values: &[toml::Value]) -> Option<Vec<f64>> {
+    values
+        .iter()
+        .map(|e| e.as_float().or_else(|| e.as_integer().map(|i| i as f64)))
+        .collect()
 }
 
 fn mismatch(what: &str, detail: String) -> ShapeError {
@@ -395,8 +406,8 @@ fn mismatch(what: &str, detail: String) -> ShapeError {
 
 /// Check that a summary agrees with the spec it records: `name`, `states`,
 /// `inputs`, `T`, and `x_lb`, `x_ub` (less the spec's `x_eq` when it has one
-/// in numbers; not compared when `x_eq` has expressions), `u_bar` and `r`
-/// where the spec gives them (a data-only spec may leave X out). An empty `spec_toml` records no
+/// in numbers; a bound is not compared when it or `x_eq` has expressions),
+/// `u_bar` (when a number) and `r` where the spec gives them (a data-only spec may leave X out). An empty `spec_toml` records no
 /// spec (synthetic models) and passes. A mismatch names the field
 /// (`system.name`, ...).
 pub fn check_spec(summary: &ir_model::SystemSummary) -> Result<(), ShapeError> {
@@ -426,24 +437,27 @@ pub fn check_spec(summary: &ir_model::SystemSummary) -> Result<(), ShapeError> {
     if summary.inputs != spec.inputs {
         return Err(differ("inputs", list(&summary.inputs), list(&spec.inputs)));
     }
-    // X shifted by x_eq as the spec parser does; an x_eq with expressions
-    // (over the parameters) only the spec parser can evaluate: X is then not
-    // compared here
-    let x_eq: Option<Option<Vec<f64>>> = spec.x_eq.as_ref().map(|v| {
-        v.iter()
-            .map(|e| e.as_float().or_else(|| e.as_integer().map(|i| i as f64)))
-            .collect()
-    });
-    let shift = |b: Option<Vec<f64>>| match &x_eq {
-        None => b,
-        Some(None) => None,
-        Some(Some(eq)) => b.map(|b| b.iter().zip(eq).map(|(x, e)| x - e).collect()),
+    // X shifted by x_eq as the spec parser does; a bound or an x_eq with
+    // expressions (over the parameters) only the spec parser can evaluate:
+    // that bound is then not compared here
+    let x_eq: Option<Option<Vec<f64>>> = spec.x_eq.as_deref().map(spec_numbers);
+    let shift = |b: Option<Vec<toml::Value>>| {
+        let b = spec_numbers(&b?)?;
+        match &x_eq {
+            None => Some(b),
+            Some(None) => None,
+            Some(Some(eq)) => Some(b.iter().zip(eq).map(|(x, e)| x - e).collect()),
+        }
     };
+    let u_bar = spec
+        .u_bar
+        .as_ref()
+        .and_then(|v| spec_numbers(std::slice::from_ref(v)));
     let numbers = [
         ("t", vec![summary.t], Some(vec![spec.t])),
         ("x_lb", summary.x_lb.clone(), shift(spec.x_lb)),
         ("x_ub", summary.x_ub.clone(), shift(spec.x_ub)),
-        ("u_bar", vec![summary.u_bar], spec.u_bar.map(|v| vec![v])),
+        ("u_bar", vec![summary.u_bar], u_bar),
         ("r", vec![summary.r], spec.r.map(|v| vec![v])),
     ];
     for (field, ours, theirs) in numbers {

@@ -207,3 +207,35 @@ fn summary_x_is_the_spec_x_less_its_operating_point() {
         .replace("x_eq = [3.0, 0]", "x_eq = [\"pi\", 0]");
     assert_eq!(check_spec(&expr.system), Ok(()));
 }
+
+/// The spec parser takes constant expressions over `[params]` for `x_lb`,
+/// `x_ub` and `u_bar` (and `u_lb`, `u_ub`, which the summary does not
+/// copy): such a bound is the spec parser's to evaluate and is not
+/// compared, while the bounds written as numbers still are. A run whose spec
+/// wrote `x_lb = ["delta0 - 0.8", -0.01]` once failed here when it read its
+/// own model back.
+#[test]
+fn bounds_written_as_expressions_are_left_to_the_spec_parser() {
+    let mut m = model();
+    m.system.spec_toml = SPEC
+        .replace("x_lb = [-1.0, -1]", "x_lb = [\"-w\", -1]")
+        .replace("u_lb = [-2.0]", "u_lb = [\"-2 * w\"]")
+        .replace("u_bar = 2.0", "u_bar = \"2 * w\"")
+        + "[params]\nw = 1.0\n";
+    assert!(m.system.spec_toml.contains("x_lb = [\"-w\", -1]"));
+    assert_eq!(check_spec(&m.system), Ok(()));
+    // an expression hides only its own entry's list from the comparison:
+    // x_ub is still numbers and still compared
+    let mut bad = m.clone();
+    bad.system.x_ub[0] = 2.0;
+    let msg = check_spec(&bad.system).unwrap_err().to_string();
+    assert!(msg.starts_with("system.x_ub"), "{msg}");
+    // and a wrong type is still an error naming the field
+    let mut bad = m.clone();
+    bad.system.spec_toml = bad
+        .system
+        .spec_toml
+        .replace("x_lb = [\"-w\", -1]", "x_lb = 3");
+    let msg = check_spec(&bad.system).unwrap_err().to_string();
+    assert!(msg.starts_with("system.spec_toml: not a spec"), "{msg}");
+}
