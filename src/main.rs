@@ -95,9 +95,40 @@ fn main() {
         Command::BenchVerify(a) => cmd::bench_verify::run(a),
     };
     if let Err(e) = result {
-        // one line: the cause chain joined
-        let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-        eprintln!("error: {}", msg.join(": "));
+        eprintln!("error: {}", one_line(&e));
         std::process::exit(1);
+    }
+}
+
+/// An error and its causes on one line, joined by `: `. A cause whose text
+/// its error's message already ends with (`{path}: {source}` messages) is
+/// not repeated.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if msg.ends_with(&text) {
+            continue;
+        }
+        if !msg.is_empty() {
+            msg.push_str(": ");
+        }
+        msg.push_str(&text);
+    }
+    msg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::one_line;
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::IsADirectory, "Is a directory");
+        let e = koopcert_io::IoError::io("out/controller", io);
+        let e = anyhow::Error::new(e);
+        assert_eq!(one_line(&e), "out/controller: Is a directory");
+        let e = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(one_line(&e), "outer: inner");
     }
 }

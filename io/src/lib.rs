@@ -46,6 +46,14 @@ pub enum IoError {
         /// serde's message.
         message: String,
     },
+    /// A folder was given where a model file was expected.
+    #[error("{path}: a folder, not a model file{hint}")]
+    Folder {
+        /// The folder.
+        path: PathBuf,
+        /// Which file in or near it the user may have meant (may be empty).
+        hint: String,
+    },
     /// A model file parsed but its shapes or names are wrong (the source
     /// names the field, e.g. `lifted.k_d` or `system.states[0]`).
     #[error("{path}: {source}")]
@@ -184,9 +192,29 @@ pub fn parse_model_file(path: &Path, bytes: &[u8]) -> Result<ModelFile, IoError>
 /// (the certificate copies and hashes the bytes, not a re-serialisation).
 /// Errors name the file, and the line or the field.
 pub fn load_model(path: &Path) -> Result<(Model, Vec<u8>), IoError> {
+    if path.is_dir() {
+        return Err(IoError::Folder {
+            path: path.to_path_buf(),
+            hint: folder_hint(path),
+        });
+    }
     let bytes = read(path)?;
     let model = parse_model(path, &bytes)?;
     Ok((model, bytes))
+}
+
+/// What a folder given for a model file holds, said to the user: a run's
+/// or a certificate's folder has its `model.json`; a generated controller
+/// crate was emitted from one (no silent guess: the user passes the file).
+fn folder_hint(dir: &Path) -> String {
+    let model = dir.join("model.json");
+    if model.is_file() {
+        format!("; its model file is {}", model.display())
+    } else if dir.join("Cargo.toml").is_file() && dir.join("src").is_dir() {
+        "; it looks like a generated controller crate: pass the model.json of the run that emitted it (RUN/model.json)".to_string()
+    } else {
+        String::new()
+    }
 }
 
 /// The bytes of `model` as a model file: pretty JSON and a final newline
@@ -261,6 +289,38 @@ mod tests {
         assert!(matches!(e, IoError::Json { line: 2, .. }), "{e}");
         let e = e.to_string();
         assert!(e.contains("bad.json:2:") && e.contains("`format`"), "{e}");
+    }
+
+    #[test]
+    fn a_folder_for_a_model_file_says_what_the_folder_holds() {
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain");
+        std::fs::create_dir(&plain).unwrap();
+        let e = load_model(&plain).unwrap_err();
+        assert!(matches!(e, IoError::Folder { .. }), "{e}");
+        assert!(
+            e.to_string().ends_with("plain: a folder, not a model file"),
+            "{e}"
+        );
+        let run = dir.path().join("run");
+        std::fs::create_dir(&run).unwrap();
+        std::fs::write(run.join("model.json"), b"{}").unwrap();
+        let e = load_model(&run).unwrap_err().to_string();
+        assert!(
+            e.ends_with(&format!(
+                "; its model file is {}",
+                run.join("model.json").display()
+            )),
+            "{e}"
+        );
+        let krate = dir.path().join("controller");
+        std::fs::create_dir_all(krate.join("src")).unwrap();
+        std::fs::write(krate.join("Cargo.toml"), b"").unwrap();
+        let e = load_model(&krate).unwrap_err().to_string();
+        assert!(
+            e.contains("generated controller crate") && e.contains("model.json"),
+            "{e}"
+        );
     }
 
     #[test]

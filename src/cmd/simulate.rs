@@ -49,8 +49,8 @@ pub struct Args {
     /// printed (the runs go through the batched tapes and are not kept).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Closed loop: the Sontag controller of this trained model drives the
-    /// plant; without --x0 it runs the paper's 10 random initial states (or
+    /// Closed loop: the Sontag controller of this trained model (a model
+    /// file, e.g. `runs/pendulum/model.json`) drives the plant; without --x0 it runs the paper's 10 random initial states (or
     /// --samples K) over X and reports convergence, max |u| and settling times.
     #[arg(long)]
     pub controller: Option<PathBuf>,
