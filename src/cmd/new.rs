@@ -68,7 +68,8 @@ g = [{g}]
 # (columns traj,x1..xn,u1..um; X may then be left out and taken from it):
 # data = "logs.csv"
 
-x_lb = {x_lb}           # the state box X (must contain 0): the region to certify
+# X, U and u_bar take numbers or constant expressions over [params] ("h0 - 0.003").
+x_lb = {x_lb}           # the state box X (must contain 0, or x_eq): the region to certify
 x_ub = {x_ub}
 u_lb = {u_lb}             # the input box U used to excite the plant for the data
 u_ub = {u_ub}
