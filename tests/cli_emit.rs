@@ -287,3 +287,82 @@ fn hostile_certificate_text_adds_no_readme_structure() {
     let cargo = std::fs::read_to_string(out.join("Cargo.toml")).unwrap();
     assert!(!cargo.contains("evil"));
 }
+
+/// Without `--law`, `simulate` and `emit` run and write what `koopcert run`
+/// ships for a spec with f and g: Lin–Sontag on the plant (they once
+/// defaulted to unbounded Sontag on the lifted model, whose inputs exceed ū
+/// and whose crate's hash is not the certificate's).
+#[test]
+fn simulate_and_emit_default_to_the_law_a_run_ships() {
+    use symbolic::plant::ControlLaw;
+    let tmp = tempfile::tempdir().unwrap();
+    let m = pendulum_model();
+    let model = write_model(tmp.path(), &m);
+    let (ok, log) = koopcert(&[
+        "simulate",
+        "pendulum",
+        "--controller",
+        model.to_str().unwrap(),
+        "--steps",
+        "200",
+        "--samples",
+        "30",
+    ]);
+    assert!(ok, "{log}");
+    let line = log
+        .lines()
+        .find(|l| l.starts_with("closed loop of"))
+        .expect("summary");
+    assert!(
+        line.contains(ControlLaw::PlantLinSontag.describe()),
+        "{line}"
+    );
+    let max_u: f64 = line
+        .split("max |u| = ")
+        .nth(1)
+        .and_then(|s| s.split(|c: char| c == ';' || c.is_whitespace()).next())
+        .expect("max |u|")
+        .parse()
+        .unwrap();
+    assert!(max_u <= m.system.u_bar, "{line}");
+    // --saturate still means the lifted model's bounded formula
+    let (ok, log) = koopcert(&[
+        "simulate",
+        "pendulum",
+        "--controller",
+        model.to_str().unwrap(),
+        "--steps",
+        "20",
+        "--samples",
+        "30",
+        "--saturate",
+    ]);
+    assert!(
+        ok && log.contains(ControlLaw::LinSontag.describe()),
+        "{log}"
+    );
+
+    let out = tmp.path().join("controller");
+    let (ok, log) = koopcert(&[
+        "emit",
+        model.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{log}");
+    let spec = frontend::closed_loop::spec_of_model(&m).unwrap();
+    let art = symbolic::artifact::CompiledArtifact::build(
+        &m,
+        spec.plant.as_ref(),
+        ControlLaw::PlantLinSontag,
+    )
+    .unwrap();
+    let lib = std::fs::read_to_string(out.join("src/lib.rs")).unwrap();
+    assert!(
+        lib.contains(&format!(
+            "pub const ARTIFACT_SHA256: &str = \"{}\";",
+            art.sha256()
+        )),
+        "the crate is not the plant law's artifact"
+    );
+}

@@ -14,13 +14,15 @@ pub struct Args {
     /// Output folder of the crate (created if needed; files are replaced).
     #[arg(long)]
     pub out: PathBuf,
-    /// Use the Lin–Sontag bounded formula (‖u‖₂ ≤ ū) instead of Sontag's.
+    /// Use the Lin–Sontag bounded formula (‖u‖₂ ≤ ū) on the lifted model's a, b.
     #[arg(long)]
     pub saturate: bool,
     /// The law: `plant-lin-sontag`, `lin-sontag`, `plant-sontag` or `sontag`
     /// (the plant laws apply the formula to ∇W·f, ∇W·G of the plant in the
     /// model's spec; `koopcert run` ships `plant-lin-sontag` when f and g are
-    /// known). Without it: `lin-sontag` with --saturate, else `sontag`.
+    /// known). Without it: the law `koopcert run` deploys for this model
+    /// (`plant-lin-sontag` when its spec gives f and g, else `lin-sontag`);
+    /// `lin-sontag` with --saturate.
     #[arg(long)]
     pub law: Option<String>,
     /// σ of the law, applied to (σa, σb): the law of the CLF σW (give the
@@ -35,7 +37,8 @@ pub struct Args {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (model, _) = koopcert_io::load_model(&args.model)?;
-    let law = super::law_of_args(args.law.as_deref(), args.saturate)?;
+    let plant_known = frontend::closed_loop::plant_of_model_for(&model, "a plant law").is_ok();
+    let law = super::law_of_args(args.law.as_deref(), args.saturate, plant_known)?;
     let law_scale = super::law_scale_of_args(args.law_scale)?;
     let certificate_summary = match &args.certificate {
         Some(p) => Some(crate::report::certificate_markdown(p)?),

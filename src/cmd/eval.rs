@@ -91,11 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // point and the true Wdot all come from it
     let with_plant = frontend::closed_loop::plant_of_model_for(&model, "the true Wdot");
     // the deployed law unless one is asked for (--saturate: the lifted Lin–Sontag)
-    let law_kind = if args.law.is_some() || args.saturate {
-        super::law_of_args(args.law.as_deref(), args.saturate)?
-    } else {
-        super::run::choose_law(None, with_plant.is_ok())?
-    };
+    let law_kind = super::law_of_args(args.law.as_deref(), args.saturate, with_plant.is_ok())?;
     let ir = frontend::closed_loop::controller_ir_for(&model, law_kind)
         .context("cannot build the controller IR")?;
     let law_scale = super::law_scale_of_args(args.law_scale)?;

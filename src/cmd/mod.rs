@@ -68,16 +68,20 @@ pub fn spec_and_data(
 }
 
 /// The law of a command that takes `--law NAME` beside the older `--saturate`
-/// switch: `--law` when given, else Lin–Sontag with `--saturate` and Sontag
-/// without (both on the lifted model, as before `--law` existed).
+/// switch: `--law` when given; else Lin–Sontag on the lifted model with
+/// `--saturate` (as before `--law` existed); else the law `koopcert run`
+/// deploys ([`run::choose_law`]: Lin–Sontag on the plant when `plant_known`,
+/// on the lifted model otherwise), so `simulate`, `emit` and `eval` run what
+/// a run ships unless told otherwise.
 pub fn law_of_args(
     law: Option<&str>,
     saturate: bool,
+    plant_known: bool,
 ) -> anyhow::Result<symbolic::plant::ControlLaw> {
     use symbolic::plant::ControlLaw;
     match law {
         Some(n) => {
-            let l = parse_law(n)?;
+            let l = run::choose_law(Some(n), plant_known)?;
             anyhow::ensure!(
                 !saturate || l.bounded(),
                 "--saturate asks for the bounded formula, but --law {n} is unbounded"
@@ -85,7 +89,7 @@ pub fn law_of_args(
             Ok(l)
         }
         None if saturate => Ok(ControlLaw::LinSontag),
-        None => Ok(ControlLaw::Sontag),
+        None => run::choose_law(None, plant_known),
     }
 }
 

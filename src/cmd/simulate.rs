@@ -57,13 +57,15 @@ pub struct Args {
     /// With --controller: this many random initial states over X.
     #[arg(long, requires = "controller")]
     pub samples: Option<usize>,
-    /// With --controller: the Lin–Sontag bounded law (‖u‖ ≤ ū).
+    /// With --controller: the Lin–Sontag bounded law (‖u‖ ≤ ū) on the lifted
+    /// model's a, b.
     #[arg(long, requires = "controller")]
     pub saturate: bool,
     /// With --controller: the law: `plant-lin-sontag`, `lin-sontag`,
     /// `plant-sontag` or `sontag` (the plant laws apply the formula to ∇W·f,
     /// ∇W·G of the plant; `koopcert run` ships `plant-lin-sontag` when f and g
-    /// are known). Without it: `lin-sontag` with --saturate, else `sontag`.
+    /// are known). Without it: `plant-lin-sontag`, the law `koopcert run`
+    /// ships; `lin-sontag` with --saturate.
     #[arg(long, requires = "controller")]
     pub law: Option<String>,
     /// With --controller: σ of the law, applied to (σa, σb): the law of the
@@ -137,7 +139,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.samples,
             args.steps,
             args.seed,
-            super::law_of_args(args.law.as_deref(), args.saturate)?,
+            // simulate needs the plant, so the default is the plant law
+            super::law_of_args(args.law.as_deref(), args.saturate, true)?,
             super::law_scale_of_args(args.law_scale)?,
             args.out.as_deref(),
             args.plots.as_deref(),
