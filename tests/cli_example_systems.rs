@@ -52,8 +52,11 @@ fn run_small(spec: &str, out: &Path) -> Output {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 15] = [
+const NEW_PLANTS: [&str; 18] = [
     "smib",
+    "heater",
+    "rigid_body",
+    "tank1",
     "boost_converter",
     "coupled_tanks",
     "maglev",
