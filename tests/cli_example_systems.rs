@@ -51,6 +51,22 @@ fn run_small(spec: &str, out: &Path) -> Output {
     ])
 }
 
+/// The certificate a run wrote into `out/cert`.
+fn certificate(out: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap()
+}
+
+/// `koopcert check` of the run's certificate confirms its closed-loop result.
+fn assert_check_confirms(out: &Path) {
+    let o = koopcert(&["check", p(&out.join("cert"))]);
+    let checked = text(&o.stdout);
+    assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
+    assert!(
+        checked.contains("closed-loop result             confirmed"),
+        "{checked}"
+    );
+}
+
 /// The plants that are not paper benchmarks (written with the physics or the data only).
 const NEW_PLANTS: [&str; 18] = [
     "smib",
@@ -137,8 +153,7 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
     ] {
         assert!(out.join(f).exists(), "{f} missing:\n{stdout}\n{stderr}");
     }
-    let cert: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    let cert = certificate(&out);
     let closed = cert["closed_loop"]["verdict"]
         .as_str()
         .expect("a closed-loop section");
@@ -282,16 +297,8 @@ fn maglev_gap_runs_around_its_operating_point() {
         shown.contains("x_eq + x (plant coords)      1.1e-2, 1e-2"),
         "{shown}"
     );
-    let o = koopcert(&["check", p(&out.join("cert"))]);
-    let checked = text(&o.stdout);
-    let cert: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
-    if cert["closed_loop"]["verdict"] == "proved" {
-        assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
-        assert!(
-            checked.contains("closed-loop result             confirmed"),
-            "{checked}"
-        );
+    if certificate(&out)["closed_loop"]["verdict"] == "proved" {
+        assert_check_confirms(&out);
     }
 }
 
@@ -306,8 +313,7 @@ fn boost_converter_gets_a_law_scale_for_its_hold() {
     let o = run_small("boost_converter.toml", &out);
     let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
     assert!(o.status.success(), "{stdout}\n{stderr}");
-    let cert: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    let cert = certificate(&out);
     let cl = &cert["closed_loop"];
     assert_eq!(cl["verdict"], "proved", "{stdout}");
     let sigma = cl["law_scale"].as_f64().expect("a law scale");
@@ -337,13 +343,7 @@ fn boost_converter_gets_a_law_scale_for_its_hold() {
     let words: Vec<&str> = at_t.split_whitespace().collect();
     let (k, of) = (words[5], words[7]);
     assert_eq!(k, of, "{at_t}");
-    let o = koopcert(&["check", p(&out.join("cert"))]);
-    let checked = text(&o.stdout);
-    assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
-    assert!(
-        checked.contains("closed-loop result             confirmed"),
-        "{checked}"
-    );
+    assert_check_confirms(&out);
     // eval with the recorded σ gives the crate's law, and differs from σ = 1
     let u_of = |scale: &str| {
         let o = koopcert(&[
@@ -385,8 +385,7 @@ fn coupled_tanks_with_two_pumps_are_certified_from_their_physics() {
     let o = run_small("coupled_tanks.toml", &out);
     let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
     assert!(o.status.success(), "{stdout}\n{stderr}");
-    let cert: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    let cert = certificate(&out);
     let cl = &cert["closed_loop"];
     assert_eq!(cl["verdict"], "proved", "{stdout}");
     assert!(
@@ -421,13 +420,7 @@ fn coupled_tanks_with_two_pumps_are_certified_from_their_physics() {
         .expect("the sampled-data line");
     let words: Vec<&str> = at_t.split_whitespace().collect();
     assert_eq!(words[5], words[7], "{at_t}");
-    let o = koopcert(&["check", p(&out.join("cert"))]);
-    let checked = text(&o.stdout);
-    assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
-    assert!(
-        checked.contains("closed-loop result             confirmed"),
-        "{checked}"
-    );
+    assert_check_confirms(&out);
 }
 
 /// A power-system plant written from the textbook swing equation, about its
@@ -443,8 +436,7 @@ fn smib_swing_equation_is_certified_about_its_operating_angle() {
     let o = run_small("smib.toml", &out);
     let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
     assert!(o.status.success(), "{stdout}\n{stderr}");
-    let cert: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap();
+    let cert = certificate(&out);
     let cl = &cert["closed_loop"];
     assert_eq!(cl["verdict"], "proved", "{stdout}");
     let roa = cl["certified_roa_percent"].as_f64().unwrap();
@@ -463,11 +455,5 @@ fn smib_swing_equation_is_certified_about_its_operating_angle() {
         .unwrap();
     let want = (0.8_f64 * 0.6 / 1.1).asin();
     assert!((delta0 - want).abs() < 1e-15, "{eq}: want {want}");
-    let o = koopcert(&["check", p(&out.join("cert"))]);
-    let checked = text(&o.stdout);
-    assert!(o.status.success(), "{checked}\n{}", text(&o.stderr));
-    assert!(
-        checked.contains("closed-loop result             confirmed"),
-        "{checked}"
-    );
+    assert_check_confirms(&out);
 }
