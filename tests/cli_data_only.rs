@@ -179,6 +179,32 @@ fn run_on_a_data_only_spec_certifies_the_lifted_model_and_reports_the_held_out_e
     assert!(!dir.join("closed_loop_states.png").exists());
     assert!(dir.join("controller/Cargo.toml").exists());
 
+    // emit: without --law the lifted Lin–Sontag law (no plant to apply the
+    // formula to); a plant law is refused, naming the data-only spec
+    let model = dir.join("model.json");
+    let krate = tmp.path().join("crate");
+    let o = koopcert(&["emit", p(&model), "--out", p(&krate)]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("(lin-sontag law,"),
+        "{}",
+        text(&o.stdout)
+    );
+    let o = koopcert(&[
+        "emit",
+        p(&model),
+        "--out",
+        p(&krate),
+        "--law",
+        "plant-lin-sontag",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o.stderr).contains("which the spec does not give (data-only spec)"),
+        "{}",
+        text(&o.stderr)
+    );
+
     // the independent checker says why there is no closed-loop section
     let o = koopcert(&["check", p(&dir.join("cert"))]);
     assert!(

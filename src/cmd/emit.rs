@@ -37,17 +37,17 @@ pub struct Args {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (model, _) = koopcert_io::load_model(&args.model)?;
-    let plant_known = frontend::closed_loop::plant_of_model_for(&model, "a plant law").is_ok();
-    let law = super::law_of_args(args.law.as_deref(), args.saturate, plant_known)?;
+    // the model's spec, read once: the default law, the operating point and
+    // the plant of the artifact come from it
+    let spec = frontend::closed_loop::spec_of_model(&model).ok();
+    let plant = spec.as_ref().and_then(|s| s.plant.as_ref());
+    // a plant law without f and g is refused here (run::choose_law)
+    let law = super::law_of_args(args.law.as_deref(), args.saturate, plant.is_some())?;
     let law_scale = super::law_scale_of_args(args.law_scale)?;
     let certificate_summary = match &args.certificate {
         Some(p) => Some(crate::report::certificate_markdown(p)?),
         None => None,
     };
-    // the model's compiled artifact (with the plant of its spec, when given,
-    // and the chosen law): the hash the crate records is the one a certificate
-    // of the same model and law records
-    let spec = frontend::closed_loop::spec_of_model(&model).ok();
     let opts = emit::rust::EmitOptions {
         saturate: law.bounded(),
         certificate_summary,
@@ -59,13 +59,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         operating_point: spec.as_ref().and_then(|s| s.operating_point.clone()),
         law_scale: (law_scale != 1.0).then_some(law_scale),
     };
-    let plant = spec.as_ref().and_then(|s| s.plant.as_ref());
-    if law.on_plant() && plant.is_none() {
-        anyhow::bail!(
-            "--law {}: the model's spec gives no f and g (data-only), so the plant law cannot be built",
-            law.name()
-        );
-    }
+    // the model's compiled artifact (with the plant of its spec, when given,
+    // and the chosen law): the hash the crate records is the one a certificate
+    // of the same model and law records
     let art = symbolic::artifact::CompiledArtifact::build(&model, plant, law)
         .context("cannot compile the model's artifact")?;
     let krate = emit::rust::generate_from_artifact(&model, &art, &opts)

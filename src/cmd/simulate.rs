@@ -50,8 +50,9 @@ pub struct Args {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Closed loop: the Sontag controller of this trained model (a model
-    /// file, e.g. `runs/pendulum/model.json`) drives the plant; without --x0 it runs the paper's 10 random initial states (or
-    /// --samples K) over X and reports convergence, max |u| and settling times.
+    /// file, e.g. `runs/pendulum/model.json`) drives the plant; without --x0
+    /// it runs the paper's 10 random initial states (or --samples K) over X
+    /// and reports convergence, max |u| and settling times.
     #[arg(long)]
     pub controller: Option<PathBuf>,
     /// With --controller: this many random initial states over X.
