@@ -56,6 +56,30 @@ fn certificate(out: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(out.join("cert/certificate.json")).unwrap()).unwrap()
 }
 
+/// [`run_small`] that must succeed with the closed loop proved: its stdout,
+/// stderr and certificate.
+fn run_small_proved(spec: &str, out: &Path) -> (String, String, serde_json::Value) {
+    let o = run_small(spec, out);
+    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    let cert = certificate(out);
+    assert_eq!(cert["closed_loop"]["verdict"], "proved", "{stdout}");
+    (stdout, stderr, cert)
+}
+
+/// The numbers of the emitted crate's array constant `name` (`pub const
+/// NAME: [f64; K] = [a, b, …];`).
+fn crate_constant(lib: &str, name: &str) -> Vec<f64> {
+    let line = lib
+        .lines()
+        .find(|l| l.starts_with(&format!("pub const {name}:")))
+        .unwrap_or_else(|| panic!("the crate has no {name}"));
+    line[line.find("= [").unwrap() + 3..line.rfind(']').unwrap()]
+        .split(',')
+        .map(|v| v.trim().parse().unwrap())
+        .collect()
+}
+
 /// `koopcert check` of the run's certificate confirms its closed-loop result.
 fn assert_check_confirms(out: &Path) {
     let o = koopcert(&["check", p(&out.join("cert"))]);
@@ -310,12 +334,8 @@ fn maglev_gap_runs_around_its_operating_point() {
 fn boost_converter_gets_a_law_scale_for_its_hold() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let o = run_small("boost_converter.toml", &out);
-    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
-    assert!(o.status.success(), "{stdout}\n{stderr}");
-    let cert = certificate(&out);
+    let (stdout, stderr, cert) = run_small_proved("boost_converter.toml", &out);
     let cl = &cert["closed_loop"];
-    assert_eq!(cl["verdict"], "proved", "{stdout}");
     let sigma = cl["law_scale"].as_f64().expect("a law scale");
     assert!(sigma < 1.0, "σ = {sigma}");
     assert!(cl["wdot_upper_max"].is_null());
@@ -382,12 +402,8 @@ fn boost_converter_gets_a_law_scale_for_its_hold() {
 fn coupled_tanks_with_two_pumps_are_certified_from_their_physics() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let o = run_small("coupled_tanks.toml", &out);
-    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
-    assert!(o.status.success(), "{stdout}\n{stderr}");
-    let cert = certificate(&out);
+    let (stdout, _, cert) = run_small_proved("coupled_tanks.toml", &out);
     let cl = &cert["closed_loop"];
-    assert_eq!(cl["verdict"], "proved", "{stdout}");
     assert!(
         cl["certified_roa_percent"].as_f64().unwrap() > 10.0,
         "{}",
@@ -402,17 +418,10 @@ fn coupled_tanks_with_two_pumps_are_certified_from_their_physics() {
     let (a, g) = (1.78e-5_f64, 9.81_f64);
     let u1 = a * (2.0 * g * 0.10_f64).sqrt();
     let u2 = a * (2.0 * g * 0.20_f64).sqrt() - u1;
-    let eq = lib
-        .lines()
-        .find(|l| l.starts_with("pub const INPUT_EQ"))
-        .expect("the crate's operating input");
-    let nums: Vec<f64> = eq[eq.find("= [").unwrap() + 3..eq.rfind(']').unwrap()]
-        .split(',')
-        .map(|v| v.trim().parse().unwrap())
-        .collect();
+    let nums = crate_constant(&lib, "INPUT_EQ");
     assert!(
         (nums[0] - u1).abs() < 1e-12 * u1 && (nums[1] - u2).abs() < 1e-12 * u1,
-        "{eq}"
+        "{nums:?}"
     );
     let at_t = stdout
         .lines()
@@ -433,27 +442,16 @@ fn coupled_tanks_with_two_pumps_are_certified_from_their_physics() {
 fn smib_swing_equation_is_certified_about_its_operating_angle() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let o = run_small("smib.toml", &out);
-    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
-    assert!(o.status.success(), "{stdout}\n{stderr}");
-    let cert = certificate(&out);
+    let (_, _, cert) = run_small_proved("smib.toml", &out);
     let cl = &cert["closed_loop"];
-    assert_eq!(cl["verdict"], "proved", "{stdout}");
     let roa = cl["certified_roa_percent"].as_f64().unwrap();
     assert!(roa > 10.0, "{roa}");
     // X in deviations: δ ∈ δ₀ ± 0.8 becomes ±0.8 (to rounding)
     let x_lb = cert["region"]["x_lb"].as_array().unwrap();
     assert!((x_lb[0].as_f64().unwrap() + 0.8).abs() < 1e-12, "{x_lb:?}");
     let lib = std::fs::read_to_string(out.join("controller/src/lib.rs")).unwrap();
-    let eq = lib
-        .lines()
-        .find(|l| l.starts_with("pub const STATE_EQ"))
-        .expect("the crate's operating state");
-    let delta0: f64 = eq[eq.find("= [").unwrap() + 3..eq.find(',').unwrap()]
-        .trim()
-        .parse()
-        .unwrap();
+    let eq = crate_constant(&lib, "STATE_EQ");
     let want = (0.8_f64 * 0.6 / 1.1).asin();
-    assert!((delta0 - want).abs() < 1e-15, "{eq}: want {want}");
+    assert!((eq[0] - want).abs() < 1e-15, "{eq:?}: want {want}");
     assert_check_confirms(&out);
 }
