@@ -103,6 +103,7 @@ mod metrics;
 pub mod net;
 mod options;
 mod origin;
+pub use origin::raised_weights_candidate;
 mod points;
 pub mod riccati;
 

@@ -4,6 +4,8 @@
 
 use crate::sim::Plant;
 use crate::spec::{ClfKind, ClfOrigin, RiccatiWeights, SystemSpec};
+use symbolic::model::Model;
+use symbolic::nn::{Clf, Mlp};
 
 /// States sampled in X to choose the Riccati weights.
 const WEIGHT_SAMPLES: usize = 20_000;
@@ -111,7 +113,7 @@ impl Trainer {
     }
 
     /// States sampled uniformly in X (a fixed seed) and the plant there.
-    fn weight_samples(
+    pub(super) fn weight_samples(
         spec: &SystemSpec,
         plant: &Plant,
         scale: &[f64],
@@ -152,17 +154,64 @@ impl Trainer {
         let Some(choice) = &self.origin_riccati else {
             return Ok(());
         };
-        let n = self.n;
+        let j = encoder_jacobian(&self.nets.enc.to_mlp(None), self.n);
         let p = &choice.p;
-        let units: Vec<Vec<f64>> = (0..n)
-            .map(|i| (0..n).map(|k| f64::from(u8::from(i == k))).collect())
-            .collect();
-        let (_, cols) = eval::mlp_jvp(&self.nets.enc.to_mlp(None), &vec![0.0; n], &units);
-        let nz = self.lifted_dim;
-        let j = nalgebra::DMatrix::from_fn(nz, n, |r, c| cols[c][r]);
         if let ClfNet::Quadratic { gamma, origin, .. } = &mut self.nets.clf {
             *origin = Some(riccati::origin_term(&j, p, *gamma)?);
         }
         Ok(())
     }
+}
+
+/// `J = E′(0)` (N × n) of the encoder network E (on scaled states).
+fn encoder_jacobian(enc: &Mlp, n: usize) -> nalgebra::DMatrix<f64> {
+    let units: Vec<Vec<f64>> = (0..n)
+        .map(|i| (0..n).map(|k| f64::from(u8::from(i == k))).collect())
+        .collect();
+    let (_, cols) = eval::mlp_jvp(enc, &vec![0.0; n], &units);
+    nalgebra::DMatrix::from_fn(enc.output_dim(), n, |r, c| cols[c][r])
+}
+
+/// A quadratic CLF candidate beside the trained ones: `model`'s Φ with the
+/// CLF's learned term off and its Riccati origin term solved with the wider
+/// weight search [`riccati::raised_weights`] (`chosen`: the trainer's
+/// weights, [`Trainer::origin_weights`], whose quadratic the run already
+/// tries). `None` when the model's CLF has no Riccati origin term, the spec
+/// gives no plant, or the wider search does not clearly beat `chosen` on the
+/// same samples. The weights depend on the spec alone (the samples have a
+/// fixed seed); M on the model's Φ′(0).
+pub fn raised_weights_candidate(
+    spec: &SystemSpec,
+    model: &Model,
+    u_bar: f64,
+    chosen: &riccati::WeightChoice,
+) -> Result<Option<(riccati::WeightChoice, Clf)>, LearnError> {
+    let Some(plant_ir) = &spec.plant else {
+        return Ok(None);
+    };
+    let Some(Clf::Quadratic {
+        gamma,
+        n_w,
+        net,
+        origin: Some(_),
+    }) = model.clf.origin_term_only()
+    else {
+        return Ok(None);
+    };
+    let scale = &model.encoder.input_scale;
+    let plant = Plant::new(plant_ir);
+    let samples = Trainer::weight_samples(spec, &plant, scale, u_bar);
+    let (a_s, b_s) = riccati::scaled_linearisation(&plant_ir.linearisation(), scale);
+    let Some(choice) = riccati::raised_weights(&a_s, &b_s, &samples, chosen)? else {
+        return Ok(None);
+    };
+    let j = encoder_jacobian(&model.encoder.net, scale.len());
+    let origin = riccati::origin_term(&j, &choice.p, gamma)?;
+    let clf = Clf::Quadratic {
+        gamma,
+        n_w,
+        net,
+        origin: Some(origin),
+    };
+    Ok(Some((choice, clf)))
 }

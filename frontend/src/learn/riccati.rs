@@ -346,7 +346,120 @@ pub fn choose_weights(
 
 /// How much more of the samples other weights must cover than Bryson's to be
 /// adopted (a factor).
-const ADOPT_GAIN: f64 = 1.1;
+pub const ADOPT_GAIN: f64 = 1.1;
+
+/// Exponents above Bryson's that [`raised_weights`] tries, with one weight for
+/// every state and in pair moves.
+const LOG10_Q_RAISED: [f64; 6] = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0];
+
+/// The exponent shifts of [`raised_weights`]' pair moves (two states'
+/// weights scaled by the same factor).
+const PAIR_SHIFTS: [f64; 12] = [
+    -0.5, 0.5, -1.0, 1.0, -1.5, 1.5, -2.0, 2.0, -2.5, 2.5, -3.0, 3.0,
+];
+
+/// The largest ratio of two states' weights [`raised_weights`] tries, as a
+/// power of ten. The figure counts W's region, not how fast W falls in it:
+/// weights 10⁵–10⁶ apart gave laws under which most sampled starts crawl
+/// (session 25: arm_coulomb 115 of 918 starts in Ω_c arrived in 20 s against
+/// 949 of 949).
+const MAX_LOG10_Q_SPREAD: f64 = 3.0;
+
+/// Weights for a second quadratic CLF candidate, searched more widely than
+/// [`choose_weights`]: from Bryson's `Q = I`, one weight for every state over
+/// `10^-6 … 10^3`, then in each sweep (at most 3) one state's weight lowered
+/// and two states' weights moved by the same factor ([`PAIR_SHIFTS`]: states
+/// on separate axes, such as a spacecraft's two speeds, gain only together,
+/// since the region is bounded by the worse axis), never more than
+/// [`MAX_LOG10_Q_SPREAD`] decades apart, each move kept on a gain of 1 % of
+/// the figure and one sample. `None` unless the result covers
+/// [`ADOPT_GAIN`] times what `chosen` (the trainer's weights, on the same
+/// samples) covers and one sample more: its quadratic is then predicted to
+/// certify more than the one the run already tries.
+///
+/// Why not the trainer's choice itself: weights above Bryson's help some
+/// plants' quadratics (hcw: 1.62 → 4.67 % of X sampled) but, trained as the
+/// origin term, cost others their trained region (weir_tanks 81 → 70 %
+/// certified, session 25), so they are only ever a candidate the closed-loop
+/// certificate decides on.
+pub fn raised_weights(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    samples: &PlantSamples,
+    chosen: &WeightChoice,
+) -> Result<Option<WeightChoice>, RiccatiError> {
+    let n = a.nrows();
+    let solve = |lq: &[f64]| -> Result<(DMatrix<f64>, f64), RiccatiError> {
+        let p = weighted_care(a, b, lq, samples.u_bar)?;
+        let f = quadratic_region_fraction(&p, samples);
+        Ok((p, f))
+    };
+    let bryson = vec![0.0; n];
+    let (p0, f0) = solve(&bryson)?;
+    let mut best = WeightChoice {
+        log10_q: bryson,
+        p: p0,
+        fraction: f0,
+        bryson_fraction: f0,
+        samples: samples.xs.len(),
+    };
+    let step = 1.0 / samples.xs.len().max(1) as f64;
+    let spread = |lq: &[f64]| {
+        let hi = lq.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let lo = lq.iter().copied().fold(f64::INFINITY, f64::min);
+        hi - lo
+    };
+    let (lo, hi) = (LOG10_Q_GRID[LOG10_Q_GRID.len() - 1], LOG10_Q_RAISED[5]);
+    let try_move = |best: &mut WeightChoice, lq: Vec<f64>| -> bool {
+        if spread(&lq) > MAX_LOG10_Q_SPREAD || lq.iter().any(|l| !(lo..=hi).contains(l)) {
+            return false;
+        }
+        match solve(&lq) {
+            Ok((p, f)) if f > best.fraction * 1.01 && f > best.fraction + step => {
+                *best = WeightChoice {
+                    log10_q: lq,
+                    p,
+                    fraction: f,
+                    ..best.clone()
+                };
+                true
+            }
+            _ => false,
+        }
+    };
+    for &v in LOG10_Q_GRID[1..].iter().chain(&LOG10_Q_RAISED) {
+        try_move(&mut best, vec![v; n]);
+    }
+    for _ in 0..3 {
+        let mut moved = false;
+        for i in 0..n {
+            // one state alone only lowered: raised alone, one weight skews W
+            for &v in &LOG10_Q_GRID {
+                if v < best.log10_q[i] {
+                    let mut lq = best.log10_q.clone();
+                    lq[i] = v;
+                    moved |= try_move(&mut best, lq);
+                }
+            }
+        }
+        for i in 0..n {
+            for j in i + 1..n {
+                for &d in &PAIR_SHIFTS {
+                    let mut lq = best.log10_q.clone();
+                    lq[i] += d;
+                    lq[j] += d;
+                    moved |= try_move(&mut best, lq);
+                }
+            }
+        }
+        if !moved {
+            break;
+        }
+    }
+    // NaN (weights not sampled) never passes
+    let gains = best.fraction >= ADOPT_GAIN * chosen.fraction + step;
+    Ok((gains && best.log10_q != chosen.log10_q).then_some(best))
+}
 
 /// The origin term `M` with `γI + MᵀM = P_z`, where
 /// `P_z = J⁺ᵀ P J⁺ + μ (I − J J⁺)` carries the state-space form `P` (n × n)

@@ -198,6 +198,12 @@ pub const CLF_LEARNED_TERM_SCALE: &str = "clf_learned_term_scale";
 /// The round whose trained CLF was scaled ([`CLF_LEARNED_TERM_SCALE`]).
 pub const CLF_LEARNED_TERM_SCALE_ROUND: &str = "clf_learned_term_scale_round";
 
+/// The model metrics (one per state, `clf_origin_log10_q_0`, …) that record
+/// the Riccati weights `log10 Q_ii` of a shipped raised-weight quadratic
+/// ([`frontend::learn::raised_weights_candidate`]); with
+/// [`CLF_LEARNED_TERM_OFF`] naming the round whose Φ it uses.
+pub const CLF_ORIGIN_LOG10_Q: &str = "clf_origin_log10_q";
+
 /// Default of `--cegis-boxes`: about 8 minutes of 4-state closed-loop
 /// searches on 2 cores (the cart-pole's run 2,500 boxes/s), so that a run
 /// ends within about 10 minutes; 2-state runs take a few thousand boxes a
@@ -646,6 +652,38 @@ fn step_cegis(
             outcome.roa = rs;
         }
     }
+    // a second quadratic beside the round-0 one: the best round's Φ with the
+    // learned term off and Riccati weights from a wider search, above
+    // Bryson's too (hcw: the quadratic's sampled region 1.6 → 4.7 % of X);
+    // as the trained origin term those weights cost other plants their
+    // trained region, so here the certificate alone decides (docs/closed-loop.md
+    // "A quadratic with raised weights")
+    let raised = step_raised_weights(
+        spec,
+        &outcome.model,
+        &learner.trainer,
+        (outcome.roa.boxes as u64, args.cegis_boxes),
+        budget,
+        &closed_search,
+    );
+    if let Some((ma, ra)) = raised {
+        let trained = (outcome.roa.verdict == verify::closed_loop::RoaVerdict::Proved)
+            .then_some(outcome.roa.certified_fraction);
+        if trained.is_none_or(|t| ra.certified_fraction > t) {
+            eprintln!(
+                "      round {trained_best}'s Φ with the raised-weight quadratic certifies {:.2} % of X, {}: shipping that model \
+                 (metrics {CLF_LEARNED_TERM_OFF} = {trained_best}, {CLF_ORIGIN_LOG10_Q}_i)",
+                100.0 * ra.certified_fraction,
+                match trained {
+                    None => "and no trained round certified a closed-loop level".to_string(),
+                    Some(t) => format!("more than the best so far ({:.2} %)", 100.0 * t),
+                }
+            );
+            outcome.proof = lifted_proof(&ma);
+            outcome.model = ma;
+            outcome.roa = ra;
+        }
+    }
     let fallback = origin_only.into_inner();
     if let Some((k, m0, r0, p0)) = fallback {
         let trained = (outcome.roa.verdict == verify::closed_loop::RoaVerdict::Proved)
@@ -693,6 +731,82 @@ fn step_cegis(
         artifact,
         parts,
     })
+}
+
+/// The raised-weight quadratic candidate of a closed-loop run: `model`'s Φ
+/// with the CLF's learned term off and its Riccati origin term re-solved
+/// with [`frontend::learn::riccati::raised_weights`], searched once if its
+/// weights differ from the trainer's and one search of about `estimate`
+/// boxes (`(estimate, cap)`: the best round's boxes, `--cegis-boxes`) stays
+/// within the cap. Returns the model and its search when the search proved a
+/// level. Prints one line either way.
+fn step_raised_weights(
+    spec: &SystemSpec,
+    model: &Model,
+    trainer: &Trainer,
+    (estimate, cap): (u64, u64),
+    budget: &Budget,
+    closed_search: &dyn Fn(&Model, &str) -> RoaResult,
+) -> Option<(Model, RoaResult)> {
+    let chosen = trainer.origin_weights()?;
+    if budget.is_stopped() {
+        return None;
+    }
+    let u_bar = spec.u_bar;
+    let (choice, clf) = match frontend::learn::raised_weights_candidate(spec, model, u_bar, chosen)
+    {
+        Ok(Some(c)) => c,
+        Ok(None) => {
+            eprintln!(
+                    "      raised-weight quadratic: a wider weight search (above Bryson's too) found none whose quadratic covers {} % more of the sampled states than the trainer's; not searched",
+                    ((frontend::learn::riccati::ADOPT_GAIN - 1.0) * 100.0).round()
+                );
+            return None;
+        }
+        Err(e) => {
+            eprintln!("      raised-weight quadratic: not built ({e})");
+            return None;
+        }
+    };
+    if budget.work().saturating_add(estimate) > cap {
+        eprintln!(
+            "      raised-weight quadratic not searched: one more search (about {estimate} boxes) would take the closed-loop searches' {} boxes past {cap} (`--cegis-boxes`)",
+            budget.work()
+        );
+        return None;
+    }
+    let mut m = Model {
+        clf,
+        ..model.clone()
+    };
+    m.metrics.remove(CLF_LEARNED_TERM_SCALE);
+    m.metrics.remove(CLF_LEARNED_TERM_SCALE_ROUND);
+    let round = model
+        .metrics
+        .get(CLF_LEARNED_TERM_SCALE_ROUND)
+        .or(model.metrics.get(CLF_LEARNED_TERM_OFF))
+        .copied();
+    if let Some(k) = round {
+        m.metrics.insert(CLF_LEARNED_TERM_OFF.to_string(), k);
+    }
+    for (i, l) in choice.log10_q.iter().enumerate() {
+        m.metrics.insert(format!("{CLF_ORIGIN_LOG10_Q}_{i}"), *l);
+    }
+    let q = choice
+        .log10_q
+        .iter()
+        .map(|l| format!("{:.1e}", 10f64.powf(*l)))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let r = closed_search(&m, "closed loop, raised-weight quadratic");
+    eprintln!(
+        "      the best round's Φ with its learned term off and Riccati weights Q = diag({q}) (its quadratic covers {:.2} % of {} states sampled in X on the plant, against {:.2} % for the trainer's weights): {}",
+        100.0 * choice.fraction,
+        choice.samples,
+        100.0 * chosen.fraction,
+        search_summary(&r)
+    );
+    (r.verdict == verify::closed_loop::RoaVerdict::Proved).then_some((m, r))
 }
 
 /// Step 3: metrics and `model.json`. Returns the file's bytes, after checking
