@@ -160,13 +160,13 @@ fn hcw_raised_weights_cover_more_than_brysons_on_other_samples() {
         w.fraction
     );
     // the search is deterministic, and names no candidate unless it covers
-    // 10 % more than the weights it is compared with
+    // 1 % more than the weights it is compared with
     let again = riccati::raised_weights(&a, &b, &samples, &narrow).unwrap();
     assert_eq!(again.as_ref(), Some(&w));
     assert_eq!(riccati::raised_weights(&a, &b, &samples, &w).unwrap(), None);
     let nearly = riccati::WeightChoice {
         log10_q: vec![0.0; 4],
-        fraction: w.fraction / 1.09,
+        fraction: w.fraction / 1.009,
         ..w.clone()
     };
     assert_eq!(

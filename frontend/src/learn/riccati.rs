@@ -346,7 +346,7 @@ pub fn choose_weights(
 
 /// How much more of the samples other weights must cover than Bryson's to be
 /// adopted (a factor).
-pub const ADOPT_GAIN: f64 = 1.1;
+const ADOPT_GAIN: f64 = 1.1;
 
 /// Exponents above Bryson's that [`raised_weights`] tries, with one weight for
 /// every state and in pair moves.
@@ -372,10 +372,11 @@ const MAX_LOG10_Q_SPREAD: f64 = 3.0;
 /// on separate axes, such as a spacecraft's two speeds, gain only together,
 /// since the region is bounded by the worse axis), never more than
 /// [`MAX_LOG10_Q_SPREAD`] decades apart, each move kept on a gain of 1 % of
-/// the figure and one sample. `None` unless the result covers
-/// [`ADOPT_GAIN`] times what `chosen` (the trainer's weights, on the same
-/// samples) covers and one sample more: its quadratic is then predicted to
-/// certify more than the one the run already tries.
+/// the figure and one sample. `None` unless the result also gains so on
+/// `chosen` (the trainer's weights, on the same samples): its quadratic is
+/// then predicted to certify more than the one the run already tries. A
+/// gain, not [`ADOPT_GAIN`]: heater's 42.91 % against 40.54 % sampled
+/// (1.06×) certified 42.03 % against the run's 36.00 % (session 26).
 ///
 /// Why not the trainer's choice itself: weights above Bryson's help some
 /// plants' quadratics (hcw: 1.62 → 4.67 % of X sampled) but, trained as the
@@ -457,7 +458,7 @@ pub fn raised_weights(
         }
     }
     // NaN (weights not sampled) never passes
-    let gains = best.fraction >= ADOPT_GAIN * chosen.fraction + step;
+    let gains = best.fraction > chosen.fraction * 1.01 && best.fraction > chosen.fraction + step;
     Ok((gains && best.log10_q != chosen.log10_q).then_some(best))
 }
 

@@ -758,8 +758,7 @@ fn step_raised_weights(
         Ok(Some(c)) => c,
         Ok(None) => {
             eprintln!(
-                    "      raised-weight quadratic: a wider weight search (above Bryson's too) found none whose quadratic covers {} % more of the sampled states than the trainer's; not searched",
-                    ((frontend::learn::riccati::ADOPT_GAIN - 1.0) * 100.0).round()
+                    "      raised-weight quadratic: a wider weight search (above Bryson's too) found none whose quadratic covers more of the sampled states than the trainer's; not searched"
                 );
             return None;
         }
