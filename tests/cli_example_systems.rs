@@ -455,3 +455,48 @@ fn smib_swing_equation_is_certified_about_its_operating_angle() {
     assert!((eq[0] - want).abs() < 1e-15, "{eq:?}: want {want}");
     assert_check_confirms(&out);
 }
+
+/// The heater (radiation losses, a heater that cannot cool) is a plant whose
+/// Riccati quadratic with weights above Bryson's (Q = 10 I, from the wider
+/// search) certifies more than the trained CLF: the run ships that candidate,
+/// records its weights and the round of its Φ in `model.json`, the
+/// certificate's level is the candidate's, and `koopcert check` re-proves it.
+#[test]
+fn heater_ships_the_raised_weight_quadratic_when_it_certifies_more() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let (_, stderr, cert) = run_small_proved("heater.toml", &out);
+    let line = stderr
+        .lines()
+        .find(|l| l.contains("Φ with its learned term off and Riccati weights"))
+        .unwrap_or_else(|| panic!("no raised-weight candidate searched:\n{stderr}"));
+    assert!(line.contains("Q = diag(1.0e1, 1.0e1)"), "{line}");
+    assert!(
+        stderr.contains("with the raised-weight quadratic certifies"),
+        "{stderr}"
+    );
+    // the candidate's own search result is the shipped level
+    let roa_of = |l: &str| -> f64 {
+        let at = l.rfind("ROA=").expect("a ROA") + 4;
+        l[at..l[at..].find('%').unwrap() + at].parse().unwrap()
+    };
+    let shipped = cert["closed_loop"]["certified_roa_percent"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (roa_of(line) - shipped).abs() < 0.005,
+        "{line} vs {shipped}"
+    );
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("model.json")).unwrap()).unwrap();
+    let metrics = &model["metrics"];
+    for i in 0..2 {
+        assert_eq!(metrics[format!("clf_origin_log10_q_{i}")], 1.0, "{metrics}");
+    }
+    assert!(
+        metrics["clf_learned_term_off_round"].is_number(),
+        "{metrics}"
+    );
+    assert!(metrics.get("clf_learned_term_scale").is_none(), "{metrics}");
+    assert_check_confirms(&out);
+}
