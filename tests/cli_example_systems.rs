@@ -382,6 +382,50 @@ fn boost_converter_gets_a_law_scale_for_its_hold() {
             .expect("a u line")
     };
     assert_ne!(u_of(&sigma.to_string()), u_of("1"));
+    // without --law-scale, eval and emit read σ from the run's certificate
+    // beside the model: the run's law and the run's crate, byte for byte
+    let model = out.join("model.json");
+    let o = koopcert(&["eval", p(&model), "--x", "0.05,0.5"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains(&format!("law scale σ = {sigma} from")),
+        "{}",
+        text(&o.stderr)
+    );
+    let u_default = text(&o.stdout)
+        .lines()
+        .find(|l| l.starts_with("u ("))
+        .map(str::to_string);
+    assert_eq!(u_default, Some(u_of(&sigma.to_string())));
+    let emitted = tmp.path().join("emitted");
+    let o = koopcert(&["emit", p(&model), "--out", p(&emitted)]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_eq!(
+        std::fs::read(emitted.join("src/lib.rs")).unwrap(),
+        std::fs::read(out.join("controller/src/lib.rs")).unwrap(),
+        "emit of the run's model is not the run's crate"
+    );
+    // a copy of the model without its run folder: σ = 1
+    let alone = tmp.path().join("alone");
+    std::fs::create_dir(&alone).unwrap();
+    std::fs::copy(&model, alone.join("model.json")).unwrap();
+    let o = koopcert(&["eval", p(&alone.join("model.json")), "--x", "0.05,0.5"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let u_alone = text(&o.stdout)
+        .lines()
+        .find(|l| l.starts_with("u ("))
+        .map(str::to_string);
+    assert_eq!(u_alone, Some(u_of("1")));
+    // an unreadable certificate beside it is an error naming the file
+    std::fs::create_dir(alone.join("cert")).unwrap();
+    std::fs::write(alone.join("cert/certificate.json"), "{ not json").unwrap();
+    let o = koopcert(&["eval", p(&alone.join("model.json")), "--x", "0.05,0.5"]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("cert/certificate.json: not a certificate"),
+        "{}",
+        text(&o.stderr)
+    );
     let o = koopcert(&[
         "eval",
         p(&out.join("model.json")),

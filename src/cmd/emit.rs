@@ -25,10 +25,13 @@ pub struct Args {
     /// `lin-sontag` with --saturate.
     #[arg(long)]
     pub law: Option<String>,
-    /// σ of the law, applied to (σa, σb): the law of the CLF σW (give the
-    /// certificate's `law_scale` to rebuild the crate `koopcert run` wrote).
-    #[arg(long, default_value_t = 1.0)]
-    pub law_scale: f64,
+    /// σ of the law, applied to (σa, σb): the law of the CLF σW. Without it:
+    /// the σ `koopcert run` chose (the certificate's `law_scale`), read from
+    /// `DIR/cert/certificate.json` beside `DIR/model.json` when that
+    /// certificate is of this model and law, so the crate is the one the run
+    /// wrote; else 1.
+    #[arg(long)]
+    pub law_scale: Option<f64>,
     /// A `certificate.json` whose summary goes into the crate's README.
     #[arg(long)]
     pub certificate: Option<PathBuf>,
@@ -43,7 +46,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let plant = spec.as_ref().and_then(|s| s.plant.as_ref());
     // a plant law without f and g is refused here (run::choose_law)
     let law = super::law_of_args(args.law.as_deref(), args.saturate, plant.is_some())?;
-    let law_scale = super::law_scale_of_args(args.law_scale)?;
+    let (law_scale, from) = super::law_scale_for_model(args.law_scale, &args.model, law)?;
+    if let Some(from) = from {
+        eprintln!("note: {from}");
+    }
     let certificate_summary = match &args.certificate {
         Some(p) => Some(crate::report::certificate_markdown(p)?),
         None => None,

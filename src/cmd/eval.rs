@@ -35,11 +35,13 @@ pub struct Args {
     /// `lin-sontag` with --saturate.
     #[arg(long)]
     pub law: Option<String>,
-    /// σ of the law, applied to (σa, σb): the law of the CLF σW (the
-    /// certificate's `law_scale`, the crate's `LAW_SCALE`, when `koopcert
-    /// run` chose one for the hold at T).
-    #[arg(long, default_value_t = 1.0)]
-    pub law_scale: f64,
+    /// σ of the law, applied to (σa, σb): the law of the CLF σW. Without it:
+    /// the σ `koopcert run` chose for the hold at T (the certificate's
+    /// `law_scale`, the crate's `LAW_SCALE`), read from
+    /// `DIR/cert/certificate.json` beside `DIR/model.json` when that
+    /// certificate is of this model and law; else 1.
+    #[arg(long)]
+    pub law_scale: Option<f64>,
 }
 
 /// Parse `--x` against the model's state names.
@@ -94,7 +96,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let law_kind = super::law_of_args(args.law.as_deref(), args.saturate, with_plant.is_ok())?;
     let ir = frontend::closed_loop::controller_ir_for(&model, law_kind)
         .context("cannot build the controller IR")?;
-    let law_scale = super::law_scale_of_args(args.law_scale)?;
+    let (law_scale, from) = super::law_scale_for_model(args.law_scale, &args.model, law_kind)?;
+    if let Some(from) = from {
+        eprintln!("note: {from}");
+    }
     let e = ControllerTapes::new(&ir, law_kind.bounded())
         .with_law_scale(law_scale)
         .eval(&x);

@@ -102,6 +102,66 @@ pub fn law_scale_of_args(scale: f64) -> anyhow::Result<f64> {
     Ok(scale)
 }
 
+/// σ of a command's law: `--law-scale` when given; else the σ `koopcert run`
+/// chose, read from the certificate of the run folder the model sits in
+/// (`DIR/cert/certificate.json` beside `DIR/model.json`), when that
+/// certificate is of this model file (its `model_sha256`) and its closed-loop
+/// section certifies `law`; else 1. So `simulate`, `emit` and `eval` of a
+/// run's model give the controller the run shipped (the crate's
+/// `LAW_SCALE`). The second value, when σ came from a certificate, names it
+/// for the command to say so. An unreadable certificate is an error naming
+/// the file, never a silent σ = 1.
+pub fn law_scale_for_model(
+    given: Option<f64>,
+    model_path: &Path,
+    law: symbolic::plant::ControlLaw,
+) -> anyhow::Result<(f64, Option<String>)> {
+    if let Some(scale) = given {
+        return Ok((law_scale_of_args(scale)?, None));
+    }
+    let Some(dir) = model_path.parent() else {
+        return Ok((1.0, None));
+    };
+    let cert_path = dir.join("cert").join("certificate.json");
+    if !cert_path.is_file() {
+        return Ok((1.0, None));
+    }
+    let bad = |why: &str| {
+        anyhow::anyhow!(
+            "{}: {why} (give --law-scale to choose σ without it)",
+            cert_path.display()
+        )
+    };
+    let cert: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(&cert_path).with_context(|| format!("reading {}", cert_path.display()))?,
+    )
+    .map_err(|e| bad(&format!("not a certificate: {e}")))?;
+    let model_bytes =
+        std::fs::read(model_path).with_context(|| format!("reading {}", model_path.display()))?;
+    let same_model =
+        cert["model_sha256"].as_str() == Some(symbolic::hash::sha256_hex(&model_bytes).as_str());
+    let cl = &cert["closed_loop"];
+    if !same_model || cl["law"].as_str() != Some(law.name()) {
+        return Ok((1.0, None));
+    }
+    match &cl["law_scale"] {
+        serde_json::Value::Null => Ok((1.0, None)),
+        v => {
+            let scale = v
+                .as_f64()
+                .filter(|s| s.is_finite() && *s > 0.0)
+                .ok_or_else(|| bad(&format!("closed_loop.law_scale {v} is not a number > 0")))?;
+            Ok((
+                scale,
+                Some(format!(
+                    "law scale σ = {scale} from {} (the run's choice for this model and law; --law-scale 1 for the formula itself)",
+                    cert_path.display()
+                )),
+            ))
+        }
+    }
+}
+
 /// A `--law NAME` value, or an error that lists the laws.
 pub fn parse_law(name: &str) -> anyhow::Result<symbolic::plant::ControlLaw> {
     use symbolic::plant::ControlLaw;

@@ -70,10 +70,12 @@ pub struct Args {
     #[arg(long, requires = "controller")]
     pub law: Option<String>,
     /// With --controller: σ of the law, applied to (σa, σb): the law of the
-    /// CLF σW (the certificate's `law_scale`, the crate's `LAW_SCALE`, when
-    /// `koopcert run` chose one for the hold at T).
-    #[arg(long, requires = "controller", default_value_t = 1.0)]
-    pub law_scale: f64,
+    /// CLF σW. Without it: the σ `koopcert run` chose for the hold at T (the
+    /// certificate's `law_scale`, the crate's `LAW_SCALE`), read from
+    /// `DIR/cert/certificate.json` beside `DIR/model.json` when that
+    /// certificate is of this model and law; else 1.
+    #[arg(long, requires = "controller")]
+    pub law_scale: Option<f64>,
     /// With --controller: write figures (PNG and SVG) into this folder.
     #[arg(long, requires = "controller")]
     pub plots: Option<PathBuf>,
@@ -133,6 +135,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let spec = load(&args.system)?;
     let plant_ir = spec.require_plant("`koopcert simulate` (RK4 on f and g)")?;
     if let Some(model) = &args.controller {
+        // simulate needs the plant, so the default is the plant law
+        let law = super::law_of_args(args.law.as_deref(), args.saturate, true)?;
+        let (law_scale, from) = super::law_scale_for_model(args.law_scale, model, law)?;
+        if let Some(from) = from {
+            eprintln!("note: {from}");
+        }
         return crate::report::simulate_closed_loop(
             &spec,
             model,
@@ -140,9 +148,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.samples,
             args.steps,
             args.seed,
-            // simulate needs the plant, so the default is the plant law
-            super::law_of_args(args.law.as_deref(), args.saturate, true)?,
-            super::law_scale_of_args(args.law_scale)?,
+            law,
+            law_scale,
             args.out.as_deref(),
             args.plots.as_deref(),
         );
