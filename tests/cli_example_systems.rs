@@ -92,7 +92,8 @@ fn assert_check_confirms(out: &Path) {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 18] = [
+const NEW_PLANTS: [&str; 19] = [
+    "two_link_arm",
     "smib",
     "heater",
     "rigid_body",

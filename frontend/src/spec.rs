@@ -265,13 +265,14 @@ pub enum SpecError {
     },
 }
 
-const TOP_KEYS: [&str; 22] = [
+const TOP_KEYS: [&str; 23] = [
     "name",
     "data",
     "preset",
     "states",
     "inputs",
     "params",
+    "defs",
     "f",
     "g",
     "T",

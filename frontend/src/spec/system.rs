@@ -34,8 +34,9 @@ pub(super) fn read_params(
             .iter()
             .map(|(k, v)| (k.get_ref().to_string(), v, k.span().start))
             .collect();
-        for (k, _, at) in &entries {
+        for (k, v, at) in &entries {
             let field = format!("params.{k}");
+            misplaced_top_key(rd, (k, v, *at), "params")?;
             rd.identifier(k, *at, &field)?;
             if states.contains(k) || inputs.contains(k) {
                 return Err(rd.err(*at, &field, format!("'{k}' is also a state or input name")));
@@ -142,7 +143,7 @@ pub(super) fn read_plant(
 ) -> Result<(Option<PlantIr>, checks::Sites), SpecError> {
     let (n, m) = (states.len(), inputs.len());
     let mut graph = Graph::with_vars(states);
-    let resolver = |g: &mut Graph, name: &str| -> Result<Option<Id>, String> {
+    let base = |g: &mut Graph, name: &str| -> Result<Option<Id>, String> {
         if let Some(i) = states.iter().position(|s| s == name) {
             let var = g.var(i as u32);
             // the plant's own state is x_eq + the tool's state (a deviation)
@@ -161,8 +162,23 @@ pub(super) fn read_plant(
             ))
         } else {
             Err(format!(
-                "unknown symbol '{name}' (not a state or parameter)"
+                "unknown symbol '{name}' (not a state, parameter or `[defs]` entry)"
             ))
+        }
+    };
+    let defs = read_defs(rd, root, (states, inputs, params), &mut graph, &base)?;
+    if !defs.is_empty() && Reader::get(root, "f").is_none() {
+        let at = Reader::get(root, "defs").map_or(0, |v| v.span().start);
+        return Err(rd.err(
+            at,
+            "defs",
+            "named expressions of the dynamics need f and g (a data-only spec has none)",
+        ));
+    }
+    let resolver = |g: &mut Graph, name: &str| -> Result<Option<Id>, String> {
+        match defs.get(name) {
+            Some(&id) => Ok(Some(id)),
+            None => base(g, name),
         }
     };
     let mut sites = checks::Sites {
@@ -244,6 +260,118 @@ pub(super) fn read_plant(
         }
     };
     Ok((plant, sites))
+}
+
+/// A top-level key found inside the table `[table]`: TOML gives every key
+/// after a table header to that table, so `x_eq = […]` written below
+/// `[params]` is `params.x_eq`. Refused with that explanation rather than as
+/// a malformed entry, when the value is an array or a table (which no entry
+/// of these tables can be; a number or a string under a top-level name,
+/// such as `g = 9.81`, is an entry like any other).
+fn misplaced_top_key(
+    rd: &Reader<'_>,
+    (k, v, at): (&str, &Val<'_>, usize),
+    table: &str,
+) -> Result<(), SpecError> {
+    let structured = matches!(v.get_ref(), DeValue::Array(_) | DeValue::Table(_));
+    if structured && super::TOP_KEYS.contains(&k) {
+        return Err(rd.err(
+            at,
+            &format!("{table}.{k}"),
+            format!(
+                "'{k}' is a top-level key, but it stands below the [{table}] header, so TOML puts it \
+                 in that table: move [{table}] and its entries after the top-level keys"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `[defs]`: named expressions over the states, the parameters and other
+/// entries (in any order; circular definitions are an error), for the parts
+/// of f and g a physicist names (a mass matrix entry, a denominator); built
+/// once into the plant's graph, so f and g share them. Inputs may not appear
+/// (the system is control-affine). Names follow the parameters' rules and may
+/// not be a state, input or parameter name.
+fn read_defs(
+    rd: &Reader<'_>,
+    root: &DeTable<'_>,
+    (states, inputs, params): (&[String], &[String], &BTreeMap<String, f64>),
+    graph: &mut Graph,
+    base: &dyn Fn(&mut Graph, &str) -> Result<Option<Id>, String>,
+) -> Result<BTreeMap<String, Id>, SpecError> {
+    let mut defs: BTreeMap<String, Id> = BTreeMap::new();
+    let Some(dv) = Reader::get(root, "defs") else {
+        return Ok(defs);
+    };
+    let DeValue::Table(dt) = dv.get_ref() else {
+        return Err(rd.err(
+            dv.span().start,
+            "defs",
+            format!(
+                "expected a table of named expressions, found {}",
+                dv.get_ref().type_str()
+            ),
+        ));
+    };
+    let entries: Vec<(String, &Val<'_>, usize)> = dt
+        .iter()
+        .map(|(k, v)| (k.get_ref().to_string(), v, k.span().start))
+        .collect();
+    for (k, v, at) in &entries {
+        let field = format!("defs.{k}");
+        misplaced_top_key(rd, (k, v, *at), "defs")?;
+        rd.identifier(k, *at, &field)?;
+        if params.contains_key(k) {
+            return Err(rd.err(*at, &field, format!("'{k}' is also a parameter name")));
+        }
+        if states.contains(k) || inputs.contains(k) {
+            return Err(rd.err(*at, &field, format!("'{k}' is also a state or input name")));
+        }
+    }
+    let all: BTreeSet<String> = entries.iter().map(|(k, _, _)| k.clone()).collect();
+    let mut pending: Vec<&(String, &Val<'_>, usize)> = entries.iter().collect();
+    while !pending.is_empty() {
+        let mut progress = false;
+        let mut still = Vec::new();
+        for entry in pending {
+            let (k, v, _) = entry;
+            let field = format!("defs.{k}");
+            // first on a scratch graph: does it wait for an entry not built yet?
+            let mut waiting = false;
+            let mut scratch = graph.clone();
+            rd.expression(v, &field, &mut scratch, |g, name| {
+                if let Some(&id) = defs.get(name) {
+                    Ok(Some(id))
+                } else if all.contains(name) {
+                    waiting = true;
+                    Ok(Some(g.constant(0.0)))
+                } else {
+                    base(g, name)
+                }
+            })?;
+            if waiting {
+                still.push(entry);
+                continue;
+            }
+            let id = rd.expression(v, &field, graph, |g, name| match defs.get(name) {
+                Some(&id) => Ok(Some(id)),
+                None => base(g, name),
+            })?;
+            defs.insert(k.clone(), id);
+            progress = true;
+        }
+        if !progress {
+            let (k, v, _) = still[0];
+            return Err(rd.err(
+                v.span().start,
+                &format!("defs.{k}"),
+                "circular definition (the entries of [defs] refer to each other)",
+            ));
+        }
+        pending = still;
+    }
+    Ok(defs)
 }
 
 /// The `data` key, kept as written (resolved against the spec's folder by
