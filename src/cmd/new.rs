@@ -50,7 +50,8 @@ states = {states}
 inputs = {inputs}
 T = 0.01                    # sample time of the data and of the controller (s)
 
-# f[j] is the drift of state j: an expression over the states and [params],
+# f[j] is the drift of state j: an expression over the states, [params] and
+# [defs] (named expressions over the states, below, such as a mass matrix entry),
 # with + - * / ^ (or **), pi, and sin cos tan tanh exp log sqrt abs atan asin
 # acos sinh cosh min max hypot; real powers such as h^2.5 need h >= 0 on X.
 # f and g must be continuous (smooth sign(v) as tanh(v / eps)). The origin must
@@ -78,6 +79,9 @@ r = 0.1                     # radius of the ball around the origin excluded from
                             # states' units: keep it well inside X (check-spec warns otherwise)
 
 [params]                    # constants used in f and g, e.g.  m = 0.5
+
+# [defs]                    # named expressions of the states used in f and g, e.g.
+# D = "m + M * sin(theta)^2"  (tables take every key below them: keep them last)
 "#,
         states = list(states),
         inputs = list(inputs),
