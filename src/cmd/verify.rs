@@ -29,7 +29,8 @@ pub struct Args {
     /// Box budget.
     #[arg(long, default_value_t = 2_000_000)]
     pub max_boxes: usize,
-    /// Minimum box width (boxes below it are not split).
+    /// Minimum box width on X's widest side, scaled to each side's range
+    /// (a side i below `min_width · w_i / w_max` is not split).
     #[arg(long, default_value_t = 1e-6)]
     pub min_width: f64,
     /// Worker threads (0 = all cores).

@@ -59,6 +59,39 @@ impl Region {
         }
     }
 
+    /// The least width each side of a box may be split down to, for a
+    /// minimum width `min_width` stated on X's widest side: side i gets
+    /// `min_width · w_i / w_max` (w_i the width of X's side i), so a state
+    /// whose range is small is resolved as finely, relative to its range, as
+    /// the widest. The same as `min_width` on every side when X's sides are
+    /// equal. Why: in absolute units a state spanning 0.09 (an insulin action
+    /// in 1/min) beside one spanning 180 (glucose in mg/dL) stopped being
+    /// split at an eighth of its range (session 26).
+    pub fn min_widths(&self, min_width: f64) -> Vec<f64> {
+        let w: Vec<f64> = self
+            .x_lb
+            .iter()
+            .zip(&self.x_ub)
+            .map(|(l, h)| h - l)
+            .collect();
+        let w_max = w.iter().copied().fold(0.0, f64::max);
+        w.iter()
+            .map(|wi| {
+                if w_max > 0.0 {
+                    min_width * (wi / w_max)
+                } else {
+                    min_width
+                }
+            })
+            .collect()
+    }
+
+    /// Whether some side of `b` is at least its minimum width
+    /// ([`Region::min_widths`] of `min_width`), so the box may still be split.
+    pub fn splittable(b: &[Interval], min_widths: &[f64]) -> bool {
+        b.iter().zip(min_widths).any(|(iv, m)| iv.hi - iv.lo >= *m)
+    }
+
     /// The state box X as intervals.
     pub fn root_box(&self) -> Vec<Interval> {
         self.x_lb

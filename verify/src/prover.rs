@@ -393,12 +393,12 @@ pub enum SplitRule {
 
 /// The side the smear rule picks: the largest finite `smear[i]` (each side's
 /// share of the blocking condition's width) among the sides at least
-/// `min_width` wide, lowest index on ties; the widest side when no share is
-/// positive and finite.
-pub fn smear_side(b: &[Interval], smear: &[f64], min_width: f64) -> usize {
+/// `min_widths[i]` wide ([`Region::min_widths`]), lowest index on ties; the
+/// widest side when no share is positive and finite.
+pub fn smear_side(b: &[Interval], smear: &[f64], min_widths: &[f64]) -> usize {
     let mut best: Option<(usize, f64)> = None;
     for (i, (&s, iv)) in smear.iter().zip(b).enumerate() {
-        if !(s.is_finite() && s > 0.0 && iv.hi - iv.lo >= min_width) {
+        if !(s.is_finite() && s > 0.0 && iv.hi - iv.lo >= min_widths[i]) {
             continue;
         }
         if best.is_none_or(|(_, v)| s > v) {
@@ -424,7 +424,8 @@ pub fn scaled_side(b: &[Interval], x_lb: &[f64], x_ub: &[f64]) -> usize {
 struct Worker<'a> {
     c: &'a Conditions,
     region: &'a Region,
-    min_width: f64,
+    /// [`Region::min_widths`] of the configured minimum width.
+    min_widths: Vec<f64>,
     split: SplitRule,
 }
 
@@ -512,8 +513,7 @@ impl Worker<'_> {
                 });
             }
         }
-        let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
-        if !(widest >= self.min_width) {
+        if !Region::splittable(b, &self.min_widths) {
             let cand = (in_region && (pf || df)).then_some(centre);
             return Outcome::Unresolved(cand);
         }
@@ -534,7 +534,7 @@ impl Worker<'_> {
                 let smear: Vec<f64> = (0..n)
                     .map(|i| g[k * n + i].mag() * (b[i].hi - b[i].lo))
                     .collect();
-                smear_side(b, &smear, self.min_width)
+                smear_side(b, &smear, &self.min_widths)
             }
         };
         let (l, r) = bisect_at(b, side);
@@ -594,7 +594,7 @@ fn prove_inner(
     let worker = Worker {
         c,
         region,
-        min_width: cfg.min_width,
+        min_widths: region.min_widths(cfg.min_width),
         split: cfg.split,
     };
     let mut leaves: Vec<Leaf> = Vec::new();

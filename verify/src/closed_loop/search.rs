@@ -25,7 +25,8 @@ pub(super) struct Processed {
 pub(super) struct Worker<'a> {
     c: &'a ClosedLoopConditions,
     region: &'a Region,
-    min_width: f64,
+    /// [`Region::min_widths`] of the configured minimum width.
+    min_widths: Vec<f64>,
     split: SplitRule,
     /// Boxes with `W < sublevel` need no proof (a lower bound of the final
     /// `c_r`; `−∞` when the exclusion is off).
@@ -42,7 +43,7 @@ impl<'a> Worker<'a> {
         Worker {
             c,
             region,
-            min_width: cfg.min_width,
+            min_widths: region.min_widths(cfg.min_width),
             split: cfg.split,
             sublevel,
         }
@@ -109,7 +110,7 @@ impl<'a> Worker<'a> {
                     .iter()
                     .map(|g| g.abs())
                     .collect();
-                smear_side(b, &smear, self.min_width)
+                smear_side(b, &smear, &self.min_widths)
             }
         };
         let w_side = side_of(CL_W);
@@ -554,9 +555,15 @@ enum Decision {
 /// whose lower bound of W is at or above it cannot lower the level further)
 /// and whether it may still be split. The same rules as the level-by-level
 /// search.
-fn decide(p: &Processed, b: &[Interval], cfg: &RoaConfig, limit: f64, may_split: bool) -> Decision {
+fn decide(
+    p: &Processed,
+    (b, min_widths): (&[Interval], &[f64]),
+    cfg: &RoaConfig,
+    limit: f64,
+    may_split: bool,
+) -> Decision {
     let widest = b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
-    let can_split = may_split && widest >= cfg.min_width;
+    let can_split = may_split && Region::splittable(b, min_widths);
     if p.inside {
         return if p.face_lo.is_some_and(|f| f < limit) && can_split {
             Decision::Split
@@ -689,7 +696,7 @@ fn certify_lowest_first(
         }
         for (b, mut p) in batch.into_iter().zip(done) {
             let limit = threshold(c_hi.min(c_leaves));
-            match decide(&p, &b, cfg, limit, !last) {
+            match decide(&p, (&b, &worker.min_widths), cfg, limit, !last) {
                 Decision::Split => {
                     let side = split_side(&p, &b, cfg);
                     let key = p.enc.iv[CL_W].lo;
@@ -822,7 +829,7 @@ fn certify_level_by_level(
                 }
             }
             for (b, mut p) in level[pos..end].iter().zip(done) {
-                match decide(&p, b, cfg, threshold(c_hi), true) {
+                match decide(&p, (b, &worker.min_widths), cfg, threshold(c_hi), true) {
                     Decision::Split => {
                         let (l, r) = bisect_at(b, split_side(&p, b, cfg));
                         next.push(l);
@@ -1493,6 +1500,7 @@ pub(super) fn sublevel_bound(
             b,
         }
     };
+    let min_widths = region.min_widths(cfg.min_width);
     let mut open = BinaryHeap::new();
     open.push(enclosed(region.root_box()));
     while let Some(top) = open.pop() {
@@ -1500,7 +1508,7 @@ pub(super) fn sublevel_bound(
             return None;
         }
         let widest = top.b.iter().map(|i| i.hi - i.lo).fold(0.0, f64::max);
-        if widest <= cfg.ball_width || widest < cfg.min_width {
+        if widest <= cfg.ball_width || !Region::splittable(&top.b, &min_widths) {
             return Some(-top.key);
         }
         let (l, h) = bisect_at(&top.b, widest_side(&top.b));
