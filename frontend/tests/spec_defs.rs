@@ -90,10 +90,10 @@ fn arm_with_defs() -> String {
 }
 
 fn err_of(src: &str) -> String {
-    SystemSpec::from_toml_str(src, "examples/arm.toml")
-        .err()
-        .expect("the spec must be refused")
-        .to_string()
+    match SystemSpec::from_toml_str(src, "examples/arm.toml") {
+        Ok(_) => panic!("the spec must be refused"),
+        Err(e) => e.to_string(),
+    }
 }
 
 /// 1-based line of the first occurrence of `needle` in `src`.

@@ -287,6 +287,10 @@ fn misplaced_top_key(
     Ok(())
 }
 
+/// How a name in an expression of f or g becomes a node (a state, a
+/// parameter) or an error message.
+type Resolve<'a> = dyn Fn(&mut Graph, &str) -> Result<Option<Id>, String> + 'a;
+
 /// `[defs]`: named expressions over the states, the parameters and other
 /// entries (in any order; circular definitions are an error), for the parts
 /// of f and g a physicist names (a mass matrix entry, a denominator); built
@@ -298,7 +302,7 @@ fn read_defs(
     root: &DeTable<'_>,
     (states, inputs, params): (&[String], &[String], &BTreeMap<String, f64>),
     graph: &mut Graph,
-    base: &dyn Fn(&mut Graph, &str) -> Result<Option<Id>, String>,
+    base: &Resolve<'_>,
 ) -> Result<BTreeMap<String, Id>, SpecError> {
     let mut defs: BTreeMap<String, Id> = BTreeMap::new();
     let Some(dv) = Reader::get(root, "defs") else {
