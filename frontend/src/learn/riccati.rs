@@ -264,6 +264,36 @@ pub struct WeightChoice {
     pub samples: usize,
 }
 
+/// The Riccati solution for `Q = diag(10^lq)` and its sampled figure
+/// ([`quadratic_region_fraction`]).
+fn solve_weights(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    samples: &PlantSamples,
+    lq: &[f64],
+) -> Result<(DMatrix<f64>, f64), RiccatiError> {
+    let p = weighted_care(a, b, lq, samples.u_bar)?;
+    let f = quadratic_region_fraction(&p, samples);
+    Ok((p, f))
+}
+
+/// Bryson's `Q = I` with its figure, where both weight searches start.
+fn bryson_choice(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    samples: &PlantSamples,
+) -> Result<WeightChoice, RiccatiError> {
+    let bryson = vec![0.0; a.nrows()];
+    let (p, f) = solve_weights(a, b, samples, &bryson)?;
+    Ok(WeightChoice {
+        log10_q: bryson,
+        p,
+        fraction: f,
+        bryson_fraction: f,
+        samples: samples.xs.len(),
+    })
+}
+
 /// Q's diagonal entries tried, as powers of ten: `1, 10^-0.5, …, 10^-6`.
 const LOG10_Q_GRID: [f64; 13] = [
     0.0, -0.5, -1.0, -1.5, -2.0, -2.5, -3.0, -3.5, -4.0, -4.5, -5.0, -5.5, -6.0,
@@ -286,20 +316,8 @@ pub fn choose_weights(
     samples: &PlantSamples,
 ) -> Result<WeightChoice, RiccatiError> {
     let n = a.nrows();
-    let solve = |lq: &[f64]| -> Result<(DMatrix<f64>, f64), RiccatiError> {
-        let p = weighted_care(a, b, lq, samples.u_bar)?;
-        let f = quadratic_region_fraction(&p, samples);
-        Ok((p, f))
-    };
-    let bryson = vec![0.0; n];
-    let (p0, f0) = solve(&bryson)?;
-    let bryson_choice = WeightChoice {
-        log10_q: bryson,
-        p: p0,
-        fraction: f0,
-        bryson_fraction: f0,
-        samples: samples.xs.len(),
-    };
+    let solve = |lq: &[f64]| solve_weights(a, b, samples, lq);
+    let bryson_choice = bryson_choice(a, b, samples)?;
     let mut best = bryson_choice.clone();
     let step = 1.0 / samples.xs.len().max(1) as f64;
     let try_move = |best: &mut WeightChoice, lq: Vec<f64>| -> bool {
@@ -390,20 +408,8 @@ pub fn raised_weights(
     chosen: &WeightChoice,
 ) -> Result<Option<WeightChoice>, RiccatiError> {
     let n = a.nrows();
-    let solve = |lq: &[f64]| -> Result<(DMatrix<f64>, f64), RiccatiError> {
-        let p = weighted_care(a, b, lq, samples.u_bar)?;
-        let f = quadratic_region_fraction(&p, samples);
-        Ok((p, f))
-    };
-    let bryson = vec![0.0; n];
-    let (p0, f0) = solve(&bryson)?;
-    let mut best = WeightChoice {
-        log10_q: bryson,
-        p: p0,
-        fraction: f0,
-        bryson_fraction: f0,
-        samples: samples.xs.len(),
-    };
+    let solve = |lq: &[f64]| solve_weights(a, b, samples, lq);
+    let mut best = bryson_choice(a, b, samples)?;
     let step = 1.0 / samples.xs.len().max(1) as f64;
     let spread = |lq: &[f64]| {
         let hi = lq.iter().copied().fold(f64::NEG_INFINITY, f64::max);
