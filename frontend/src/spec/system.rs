@@ -341,10 +341,11 @@ fn read_defs(
         for entry in pending {
             let (k, v, _) = entry;
             let field = format!("defs.{k}");
-            // first on a scratch graph: does it wait for an entry not built yet?
+            // built on a copy of the graph, kept only if it waited for no
+            // entry not built yet (else its stand-in zeros are dropped)
             let mut waiting = false;
-            let mut scratch = graph.clone();
-            rd.expression(v, &field, &mut scratch, |g, name| {
+            let mut built = graph.clone();
+            let id = rd.expression(v, &field, &mut built, |g, name| {
                 if let Some(&id) = defs.get(name) {
                     Ok(Some(id))
                 } else if all.contains(name) {
@@ -358,10 +359,7 @@ fn read_defs(
                 still.push(entry);
                 continue;
             }
-            let id = rd.expression(v, &field, graph, |g, name| match defs.get(name) {
-                Some(&id) => Ok(Some(id)),
-                None => base(g, name),
-            })?;
+            *graph = built;
             defs.insert(k.clone(), id);
             progress = true;
         }
