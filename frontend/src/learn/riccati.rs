@@ -277,6 +277,12 @@ fn solve_weights(
     Ok((p, f))
 }
 
+/// The move rule of both weight searches: a figure `f` gains on `over` when
+/// it is 1 % and one sample (`step`) more (false when either is NaN).
+fn gains(f: f64, over: f64, step: f64) -> bool {
+    f > over * 1.01 && f > over + step
+}
+
 /// Bryson's `Q = I` with its figure, where both weight searches start.
 fn bryson_choice(
     a: &DMatrix<f64>,
@@ -322,7 +328,7 @@ pub fn choose_weights(
     let step = 1.0 / samples.xs.len().max(1) as f64;
     let try_move = |best: &mut WeightChoice, lq: Vec<f64>| -> bool {
         match solve(&lq) {
-            Ok((p, f)) if f > best.fraction * 1.01 && f > best.fraction + step => {
+            Ok((p, f)) if gains(f, best.fraction, step) => {
                 *best = WeightChoice {
                     log10_q: lq,
                     p,
@@ -422,7 +428,7 @@ pub fn raised_weights(
             return false;
         }
         match solve(&lq) {
-            Ok((p, f)) if f > best.fraction * 1.01 && f > best.fraction + step => {
+            Ok((p, f)) if gains(f, best.fraction, step) => {
                 *best = WeightChoice {
                     log10_q: lq,
                     p,
@@ -464,8 +470,8 @@ pub fn raised_weights(
         }
     }
     // NaN (weights not sampled) never passes
-    let gains = best.fraction > chosen.fraction * 1.01 && best.fraction > chosen.fraction + step;
-    Ok((gains && best.log10_q != chosen.log10_q).then_some(best))
+    let better = gains(best.fraction, chosen.fraction, step);
+    Ok((better && best.log10_q != chosen.log10_q).then_some(best))
 }
 
 /// The origin term `M` with `γI + MᵀM = P_z`, where
