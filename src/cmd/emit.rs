@@ -39,14 +39,15 @@ pub struct Args {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (model, _) = koopcert_io::load_model(&args.model)?;
+    let (model, model_bytes) = koopcert_io::load_model(&args.model)?;
     // the model's spec, read once: the default law, the operating point and
     // the plant of the artifact come from it
     let spec = frontend::closed_loop::spec_of_model(&model).ok();
     let plant = spec.as_ref().and_then(|s| s.plant.as_ref());
     // a plant law without f and g is refused here (run::choose_law)
     let law = super::law_of_args(args.law.as_deref(), args.saturate, plant.is_some())?;
-    let (law_scale, from) = super::law_scale_for_model(args.law_scale, &args.model, law)?;
+    let (law_scale, from) =
+        super::law_scale_for_model(args.law_scale, (&args.model, &model_bytes), law)?;
     if let Some(from) = from {
         eprintln!("note: {from}");
     }

@@ -83,7 +83,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (model, _) = koopcert_io::load_model(&args.model)
+    let (model, model_bytes) = koopcert_io::load_model(&args.model)
         .with_context(|| format!("loading {}", args.model.display()))?;
     let states = &model.system.states;
     let x = parse_state(&args.x, states)?;
@@ -96,7 +96,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let law_kind = super::law_of_args(args.law.as_deref(), args.saturate, with_plant.is_ok())?;
     let ir = frontend::closed_loop::controller_ir_for(&model, law_kind)
         .context("cannot build the controller IR")?;
-    let (law_scale, from) = super::law_scale_for_model(args.law_scale, &args.model, law_kind)?;
+    let (law_scale, from) =
+        super::law_scale_for_model(args.law_scale, (&args.model, &model_bytes), law_kind)?;
     if let Some(from) = from {
         eprintln!("note: {from}");
     }

@@ -110,10 +110,10 @@ pub fn law_scale_of_args(scale: f64) -> anyhow::Result<f64> {
 /// run's model give the controller the run shipped (the crate's
 /// `LAW_SCALE`). The second value, when σ came from a certificate, names it
 /// for the command to say so. An unreadable certificate is an error naming
-/// the file, never a silent σ = 1.
+/// the file, never a silent σ = 1. `model_bytes`: the model file as loaded.
 pub fn law_scale_for_model(
     given: Option<f64>,
-    model_path: &Path,
+    (model_path, model_bytes): (&Path, &[u8]),
     law: symbolic::plant::ControlLaw,
 ) -> anyhow::Result<(f64, Option<String>)> {
     if let Some(scale) = given {
@@ -136,10 +136,8 @@ pub fn law_scale_for_model(
         &std::fs::read(&cert_path).with_context(|| format!("reading {}", cert_path.display()))?,
     )
     .map_err(|e| bad(&format!("not a certificate: {e}")))?;
-    let model_bytes =
-        std::fs::read(model_path).with_context(|| format!("reading {}", model_path.display()))?;
     let same_model =
-        cert["model_sha256"].as_str() == Some(symbolic::hash::sha256_hex(&model_bytes).as_str());
+        cert["model_sha256"].as_str() == Some(symbolic::hash::sha256_hex(model_bytes).as_str());
     let cl = &cert["closed_loop"];
     if !same_model || cl["law"].as_str() != Some(law.name()) {
         return Ok((1.0, None));

@@ -137,10 +137,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(model) = &args.controller {
         // simulate needs the plant, so the default is the plant law
         let law = super::law_of_args(args.law.as_deref(), args.saturate, true)?;
-        let (law_scale, from) = super::law_scale_for_model(args.law_scale, model, law)?;
-        if let Some(from) = from {
-            eprintln!("note: {from}");
-        }
         return crate::report::simulate_closed_loop(
             &spec,
             model,
@@ -149,7 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.steps,
             args.seed,
             law,
-            law_scale,
+            args.law_scale,
             args.out.as_deref(),
             args.plots.as_deref(),
         );

@@ -14,7 +14,8 @@ use super::closed_loop::{closed_loop_figures, law_short_name, study, study_summa
 /// `x0` (if given), else from `samples` states over X (default: the paper's
 /// 10), printed as a summary; with `out`, all trajectories go to `out` as CSV
 /// (without it the runs are only summarised, through the batched tapes, and
-/// not kept), figures to `plots`.
+/// not kept), figures to `plots`. `law_scale`: `--law-scale`, else the
+/// run's σ beside the model ([`crate::cmd::law_scale_for_model`]).
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_closed_loop(
     spec: &frontend::spec::SystemSpec,
@@ -24,11 +25,16 @@ pub fn simulate_closed_loop(
     steps: usize,
     seed: Option<u64>,
     law: symbolic::plant::ControlLaw,
-    law_scale: f64,
+    law_scale: Option<f64>,
     out: Option<&Path>,
     plots: Option<&Path>,
 ) -> anyhow::Result<()> {
-    let (model, _) = koopcert_io::load_model(model_path)?;
+    let (model, model_bytes) = koopcert_io::load_model(model_path)?;
+    let (law_scale, from) =
+        crate::cmd::law_scale_for_model(law_scale, (model_path, &model_bytes), law)?;
+    if let Some(from) = from {
+        eprintln!("note: {from}");
+    }
     let plant = Plant::new(spec.require_plant("closed-loop simulation")?);
     check_fit(&model, &plant)?;
     anyhow::ensure!(steps > 0, "--steps must be at least 1");
