@@ -660,7 +660,7 @@ fn step_cegis(
     // "A quadratic with raised weights")
     let raised = step_raised_weights(
         spec,
-        &outcome.model,
+        (&outcome.model, trained_best),
         &learner.trainer,
         (outcome.roa.boxes as u64, args.cegis_boxes),
         budget,
@@ -734,15 +734,16 @@ fn step_cegis(
 }
 
 /// The raised-weight quadratic candidate of a closed-loop run: `model`'s Φ
-/// with the CLF's learned term off and its Riccati origin term re-solved
-/// with [`frontend::learn::riccati::raised_weights`], searched once if its
-/// weights differ from the trainer's and one search of about `estimate`
-/// boxes (`(estimate, cap)`: the best round's boxes, `--cegis-boxes`) stays
-/// within the cap. Returns the model and its search when the search proved a
-/// level. Prints one line either way.
+/// (`model`: the best trained round `round`, or its learned-term-scaled copy,
+/// which has the same Φ) with the CLF's learned term off and its Riccati
+/// origin term re-solved with [`frontend::learn::riccati::raised_weights`],
+/// searched once if those weights gain on the trainer's and one search of
+/// about `estimate` boxes (`(estimate, cap)`: the best round's boxes,
+/// `--cegis-boxes`) stays within the cap. Returns the model and its search
+/// when the search proved a level. Prints one line either way.
 fn step_raised_weights(
     spec: &SystemSpec,
-    model: &Model,
+    (model, round): (&Model, usize),
     trainer: &Trainer,
     (estimate, cap): (u64, u64),
     budget: &Budget,
@@ -780,14 +781,8 @@ fn step_raised_weights(
     };
     m.metrics.remove(CLF_LEARNED_TERM_SCALE);
     m.metrics.remove(CLF_LEARNED_TERM_SCALE_ROUND);
-    let round = model
-        .metrics
-        .get(CLF_LEARNED_TERM_SCALE_ROUND)
-        .or(model.metrics.get(CLF_LEARNED_TERM_OFF))
-        .copied();
-    if let Some(k) = round {
-        m.metrics.insert(CLF_LEARNED_TERM_OFF.to_string(), k);
-    }
+    m.metrics
+        .insert(CLF_LEARNED_TERM_OFF.to_string(), round as f64);
     for (i, l) in choice.log10_q.iter().enumerate() {
         m.metrics.insert(format!("{CLF_ORIGIN_LOG10_Q}_{i}"), *l);
     }
