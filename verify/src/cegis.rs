@@ -394,6 +394,48 @@ pub struct ClosedLoopOutcome {
     /// The most work one round added, when [`CegisConfig::round_budget`]
     /// kept the next round from starting (and nothing else ended the loop).
     pub round_budget_ended: Option<u64>,
+    /// Why the loop ended after its last round.
+    pub ended: LoopEnd,
+}
+
+/// Why the closed-loop CEGIS loop ended after its last round (the first of
+/// these that held, in this order).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LoopEnd {
+    /// The round's level was set by W on ∂X alone: this W's level set
+    /// reaches the edge of X, and no counterexample inside it is left for a
+    /// next round to train on.
+    LevelAtBoundary,
+    /// The run's budget stopped it ([`ClosedLoopOutcome::stopped`]).
+    Stopped,
+    /// [`CegisConfig::roa_patience`] rounds in a row did not grow the
+    /// certified ROA by more than [`CegisConfig::roa_min_growth`].
+    NoGrowth,
+    /// [`CegisConfig::max_rounds`] rounds ran.
+    MaxRounds,
+    /// [`CegisConfig::time_limit`] passed.
+    TimeLimit,
+    /// The next round would pass [`CegisConfig::round_budget`]
+    /// ([`ClosedLoopOutcome::round_budget_ended`]).
+    RoundBudget,
+}
+
+impl LoopEnd {
+    /// The reason in words, for the run's output.
+    pub fn describe(self) -> &'static str {
+        match self {
+            LoopEnd::LevelAtBoundary => {
+                "its certified level is set by W on the boundary of X (the level set reaches the edge of X, with no counterexample inside it for another round to train on)"
+            }
+            LoopEnd::Stopped => "the run's budget stopped it",
+            LoopEnd::NoGrowth => "its certified ROA did not grow by more than the stopping rule's threshold",
+            LoopEnd::MaxRounds => "the round limit (`--max-rounds`)",
+            LoopEnd::TimeLimit => "the loop's time limit",
+            LoopEnd::RoundBudget => {
+                "another round would take the closed-loop searches past their box budget (`--cegis-boxes`)"
+            }
+        }
+    }
 }
 
 /// Default of [`CegisConfig::roa_patience`]: the closed-loop loop stops at
@@ -503,20 +545,29 @@ pub fn run_closed_loop<L: Learner>(
         let work = budget.work();
         most_work = most_work.max(work - work_before);
         work_before = work;
-        let mut done = complete
-            || stop.is_some()
-            || stale >= cfg.roa_patience.max(1)
-            || round + 1 >= cfg.max_rounds
-            || cfg.time_limit.is_some_and(|t| start.elapsed() > t);
+        let mut ended = if complete {
+            Some(LoopEnd::LevelAtBoundary)
+        } else if stop.is_some() {
+            Some(LoopEnd::Stopped)
+        } else if stale >= cfg.roa_patience.max(1) {
+            Some(LoopEnd::NoGrowth)
+        } else if round + 1 >= cfg.max_rounds {
+            Some(LoopEnd::MaxRounds)
+        } else if cfg.time_limit.is_some_and(|t| start.elapsed() > t) {
+            Some(LoopEnd::TimeLimit)
+        } else {
+            None
+        };
         let mut round_budget_ended = None;
-        if !done
+        if ended.is_none()
             && cfg
                 .round_budget
                 .is_some_and(|b| work.saturating_add(most_work) > b)
         {
-            done = true;
+            ended = Some(LoopEnd::RoundBudget);
             round_budget_ended = Some(most_work);
         }
+        let done = ended.is_some();
         let (points, starts) = if done {
             (Vec::new(), Vec::new())
         } else {
@@ -573,7 +624,7 @@ pub fn run_closed_loop<L: Learner>(
         if best.as_ref().is_none_or(|(b, ..)| score > *b) {
             best = Some((score, model, proof, roa, round));
         }
-        if done {
+        if let Some(ended) = ended {
             let (_, model, proof, roa, best_round) = best.expect("at least one round");
             return Ok(ClosedLoopOutcome {
                 model,
@@ -583,6 +634,7 @@ pub fn run_closed_loop<L: Learner>(
                 rounds,
                 stopped: stop,
                 round_budget_ended,
+                ended,
             });
         }
         if !points.is_empty() {

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 
 use common::{eye, linear_model};
 use symbolic::model::Model;
-use verify::cegis::{run_closed_loop, CegisConfig, Learner, ROA_PATIENCE};
+use verify::cegis::{run_closed_loop, CegisConfig, Learner, LoopEnd, ROA_PATIENCE};
 use verify::closed_loop::{ClCounterexample, RoaResult, RoaVerdict};
 use verify::prover::{Margins, ProofStats};
 use verify::{ProofResult, Verdict};
@@ -165,6 +165,7 @@ fn the_default_rule_stops_at_the_first_round_without_growth_and_ships_the_larges
     // 0.5 → 0.504 is growth below 1 % of 0.5: stale, the loop stops there
     let out = run_script(&[None, Some(0.3), Some(0.5), Some(0.504), Some(0.9)], &cfg);
     assert_eq!(out.rounds.len(), 4, "stops at the first stale round");
+    assert_eq!(out.ended, LoopEnd::NoGrowth);
     // ... and ships it: too little growth to go on, but the largest ROA
     assert_eq!(out.best_round, 3);
     assert_eq!(out.model.seed, 4);
@@ -190,6 +191,7 @@ fn closed_loop_loop_stops_at_the_round_budget_when_nothing_is_certified() {
     };
     let out = run_closed_loop(&mut learner, |_| proof(), |_| roa(None), &cfg, |_| {}).unwrap();
     assert_eq!(out.rounds.len(), 4);
+    assert_eq!(out.ended, LoopEnd::MaxRounds);
     assert_eq!(out.roa.verdict, RoaVerdict::Counterexample);
 }
 
@@ -207,12 +209,14 @@ fn no_round_starts_that_the_costliest_round_says_would_pass_the_round_budget() {
     // no budget: every round runs
     let out = run_script_with_work(&growing, &cfg(None), &hundred);
     assert_eq!((out.rounds.len(), out.round_budget_ended), (40, None));
+    assert_eq!(out.ended, LoopEnd::MaxRounds);
     // a budget never reached
     let out = run_script_with_work(&growing, &cfg(Some(1_000_000)), &hundred);
     assert_eq!((out.rounds.len(), out.round_budget_ended), (40, None));
     // 100 a round under 450: after round 3 (400 counted) another would pass it
     let out = run_script_with_work(&growing, &cfg(Some(450)), &hundred);
     assert_eq!((out.rounds.len(), out.round_budget_ended), (4, Some(100)));
+    assert_eq!(out.ended, LoopEnd::RoundBudget);
     assert_eq!(out.best_round, 3, "the largest ROA, the last round's");
     // the round that took most decides: 100 then 300 under 500 (400 + 300)
     let out = run_script_with_work(&growing, &cfg(Some(500)), &[100, 300, 50, 50]);
@@ -225,4 +229,50 @@ fn no_round_starts_that_the_costliest_round_says_would_pass_the_round_budget() {
     let stalls = [Some(0.5), Some(0.5), Some(0.9)];
     let out = run_script_with_work(&stalls, &cfg(Some(450)), &hundred);
     assert_eq!((out.rounds.len(), out.round_budget_ended), (2, None));
+    assert_eq!(out.ended, LoopEnd::NoGrowth);
+}
+
+#[test]
+fn the_loop_ends_when_a_level_is_set_by_the_boundary_of_x_and_says_so() {
+    let mut learner = Scripted {
+        at: 0,
+        starts: Vec::new(),
+    };
+    let cfg = CegisConfig {
+        max_rounds: 10,
+        ..CegisConfig::default()
+    };
+    // growing, but round 1's level is set by ∂X: nothing inside it for round 2
+    let out = run_closed_loop(
+        &mut learner,
+        |_| proof(),
+        |m: &Model| {
+            let mut r = roa(Some(0.2 + 0.1 * m.seed as f64));
+            // round k trains model seed k + 1
+            if m.seed == 2 {
+                r.limited_by = "the boundary of X".into();
+            }
+            r
+        },
+        &cfg,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!((out.rounds.len(), out.best_round), (2, 1));
+    assert_eq!(out.ended, LoopEnd::LevelAtBoundary);
+    assert!(out.ended.describe().contains("boundary of X"));
+    // the same rounds without it go on to the round limit
+    let mut learner = Scripted {
+        at: 0,
+        starts: Vec::new(),
+    };
+    let out = run_closed_loop(
+        &mut learner,
+        |_| proof(),
+        |m: &Model| roa(Some(0.2 + 0.05 * m.seed as f64)),
+        &cfg,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!((out.rounds.len(), out.ended), (10, LoopEnd::MaxRounds));
 }

@@ -575,6 +575,12 @@ fn step_cegis(
             budget.work(),
             args.cegis_boxes,
         );
+    } else {
+        eprintln!(
+            "      the loop ended after round {}: {}",
+            outcome.rounds.len().saturating_sub(1),
+            outcome.ended.describe()
+        );
     }
     let trained_best = outcome.best_round;
     let mut scaled: Option<(f64, Model, RoaResult)> = None;
