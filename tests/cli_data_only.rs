@@ -158,12 +158,18 @@ fn run_on_a_data_only_spec_certifies_the_lifted_model_and_reports_the_held_out_e
         "| correlation of predicted and measured ΔW |",
         "| mean abs error of the predicted ΔW |",
         "## Closed loop on the true plant\n\nNot available: the spec gives no plant",
+        // the lifted-model certificate is the only one, and named so
+        "## Lifted-model certificate\n",
     ] {
         assert!(
             report.contains(needle),
             "report.md lacks {needle:?}:\n{report}"
         );
     }
+    assert!(
+        !report.contains("## Closed-loop certificate"),
+        "a data-only report has no closed-loop certificate:\n{report}"
+    );
     // a run that is not proved says why, on its last lines and in the report
     if code != Some(0) {
         assert!(

@@ -228,6 +228,21 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
         _ => "unknown",
     };
     assert_eq!(closed, expected, "{stdout}");
+    // report.md leads with the closed-loop certificate (the headline), its
+    // verdict the run's, and the lifted-model one comes after it
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let headline = md
+        .find("## Closed-loop certificate on the true plant (the headline)\n")
+        .unwrap_or_else(|| panic!("no closed-loop headline in report.md:\n{md}"));
+    let lifted = md
+        .find("## Lifted-model certificate (the paper's claim, a step)\n")
+        .unwrap_or_else(|| panic!("no lifted-model section in report.md:\n{md}"));
+    assert_eq!(md.find("\n## "), Some(headline - 1), "{md}");
+    assert!(headline < lifted, "{md}");
+    assert!(
+        md[headline..lifted].contains(&format!("- verdict: **{closed}**")),
+        "{md}"
+    );
     if closed == "proved" {
         // the terminal summary says how the sampled starts inside Omega_c
         // behave under the hold, with report.md's counts

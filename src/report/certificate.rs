@@ -53,6 +53,59 @@ pub struct ReportCertificate<'a> {
     pub closed_loop: Option<&'a verify::closed_loop::ClosedLoopCertificate>,
 }
 
+/// The closed-loop certificate (the headline when f and g are known) as
+/// Markdown lines: verdict, law, level, ball, region, what limits it, the
+/// search's size and the claim.
+pub fn closed_loop_markdown(cl: &verify::closed_loop::ClosedLoopCertificate) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "- verdict: **{}**", md_text(cl.verdict.name()));
+    if !cl.reason.is_empty() {
+        let _ = writeln!(s, "- reason: {}", md_text(&cl.reason));
+    }
+    let scale = cl
+        .law_scale
+        .map(|k| format!(", applied to (σa, σb) with σ = {k}"))
+        .unwrap_or_default();
+    let _ = writeln!(
+        s,
+        "- controller: {}{}, ‖u‖₂ < ū = {}",
+        md_code(cl.law.name()),
+        md_text(&scale),
+        cl.u_bar
+    );
+    if let Some(c) = cl.c {
+        let _ = writeln!(
+            s,
+            "- level: Ω_c = {{x ∈ X : W(x) ≤ c}} with c = {c:.6e} (limited by {})",
+            md_text(&cl.limited_by)
+        );
+        let _ = writeln!(
+            s,
+            "- region of attraction: {:.2} % of X certified (a lower bound), {:.2} % sampled ({} uniform points)",
+            cl.certified_roa_percent, cl.sampled_roa_percent, cl.samples
+        );
+    }
+    let ball = match &cl.ball_fit {
+        Some(f) => format!("r = {} (fitted to W; the spec's r = {})", cl.r, f.spec_r),
+        None => format!("r = {} (the spec's)", cl.r),
+    };
+    let _ = writeln!(
+        s,
+        "- ball B_r: {}, W ≤ c_r = {:.6e} on it",
+        md_text(&ball),
+        cl.c_r
+    );
+    let _ = writeln!(
+        s,
+        "- search: {} boxes, {} leaves, {} re-checked counterexamples",
+        cl.boxes,
+        cl.leaves.len(),
+        cl.counterexamples.len()
+    );
+    let _ = writeln!(s, "- claim: {}", md_text(&cl.claim));
+    s
+}
+
 /// [`certificate_markdown`] of a certificate already in memory as JSON
 /// (`path` is where it was written, named in the summary).
 pub fn certificate_markdown_of(path: &Path, v: &serde_json::Value) -> anyhow::Result<String> {

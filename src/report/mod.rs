@@ -18,7 +18,8 @@ mod evidence;
 mod simulate;
 
 pub use certificate::{
-    certificate_head, certificate_markdown, certificate_markdown_of, ReportCertificate,
+    certificate_head, certificate_markdown, certificate_markdown_of, closed_loop_markdown,
+    ReportCertificate,
 };
 pub use simulate::simulate_closed_loop;
 
@@ -333,7 +334,20 @@ pub fn write_run_artifacts(
              lifted model and the logged data; nothing is claimed about the true closed loop.\n"
         );
     }
-    let _ = writeln!(s, "## Certificate\n");
+    if let Some(cl) = cert.and_then(|c| c.closed_loop) {
+        let _ = writeln!(
+            s,
+            "## Closed-loop certificate on the true plant (the headline)\n"
+        );
+        s.push_str(&closed_loop_markdown(cl));
+        let _ = writeln!(
+            s,
+            "\n## Lifted-model certificate (the paper's claim, a step)\n\n\
+             About the learned lifted model on all of X outside the ball, not about the plant.\n"
+        );
+    } else {
+        let _ = writeln!(s, "## Lifted-model certificate\n");
+    }
     match cert_json {
         Some((p, v)) => s.push_str(&certificate_markdown_of(p, v)?),
         None => {
