@@ -414,13 +414,36 @@ fn boost_converter_gets_a_law_scale_for_its_hold() {
         .map(str::to_string);
     assert_eq!(u_default, Some(u_of(&sigma.to_string())));
     let emitted = tmp.path().join("emitted");
-    let o = koopcert(&["emit", p(&model), "--out", p(&emitted)]);
+    let cert = out.join("cert/certificate.json");
+    let o = koopcert(&[
+        "emit",
+        p(&model),
+        "--out",
+        p(&emitted),
+        "--certificate",
+        p(&cert),
+    ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     assert_eq!(
         std::fs::read(emitted.join("src/lib.rs")).unwrap(),
         std::fs::read(out.join("controller/src/lib.rs")).unwrap(),
         "emit of the run's model is not the run's crate"
     );
+    // both READMEs lead their certificate summary with the closed-loop
+    // certificate, the same lines (the lifted part names the file as given)
+    let headline = |readme: &str| {
+        let at = readme
+            .find("### Closed-loop certificate on the true plant (the headline)")
+            .unwrap_or_else(|| panic!("no closed-loop certificate in\n{readme}"));
+        let end = readme
+            .find("### Lifted-model certificate")
+            .expect("a lifted part");
+        readme[at..end].to_string()
+    };
+    let run_readme = std::fs::read_to_string(out.join("controller/README.md")).unwrap();
+    let emit_readme = std::fs::read_to_string(emitted.join("README.md")).unwrap();
+    assert_eq!(headline(&run_readme), headline(&emit_readme));
+    assert!(headline(&run_readme).contains("- verdict: **proved**"));
     // a copy of the model without its run folder: σ = 1
     let alone = tmp.path().join("alone");
     std::fs::create_dir(&alone).unwrap();

@@ -52,7 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         eprintln!("note: {from}");
     }
     let certificate_summary = match &args.certificate {
-        Some(p) => Some(crate::report::certificate_markdown(p)?),
+        Some(p) => Some(crate::report::crate_certificate_summary_of_file(p)?),
         None => None,
     };
     let opts = emit::rust::EmitOptions {

@@ -7,11 +7,43 @@ use std::path::Path;
 use anyhow::Context as _;
 use emit::escape::{md_code, md_text};
 
-/// A certificate's summary as Markdown lines: the verdict first, then every
-/// other top-level scalar field of `certificate.json` (the format belongs
-/// to the verifier; unknown fields are shown as they are).
-pub fn certificate_markdown(path: &Path) -> anyhow::Result<String> {
-    certificate_markdown_of(path, &read_json(path)?)
+/// The certificate summary of a controller crate's README: the closed-loop
+/// certificate first (the headline) when there is one, then the lifted-model
+/// one ([`certificate_markdown_of`] of `head`).
+pub fn crate_certificate_summary(
+    path: &Path,
+    head: &serde_json::Value,
+    closed: Option<&verify::closed_loop::ClosedLoopCertificate>,
+) -> anyhow::Result<String> {
+    let lifted = certificate_markdown_of(path, head)?;
+    Ok(match closed {
+        Some(cl) => format!(
+            "### Closed-loop certificate on the true plant (the headline)\n\n{}\n\
+             ### Lifted-model certificate (the paper's claim, a step)\n\n{lifted}",
+            closed_loop_markdown(cl)
+        ),
+        None => lifted,
+    })
+}
+
+/// [`crate_certificate_summary`] of a certificate file (`koopcert emit
+/// --certificate`): any JSON object is summarised field by field; a
+/// `closed_loop` section must be a closed-loop certificate.
+pub fn crate_certificate_summary_of_file(path: &Path) -> anyhow::Result<String> {
+    let v = read_json(path)?;
+    let closed = match v.get("closed_loop") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(cl) => Some(
+            serde_json::from_value::<verify::closed_loop::ClosedLoopCertificate>(cl.clone())
+                .with_context(|| {
+                    format!(
+                        "{}: field closed_loop is not a closed-loop certificate",
+                        path.display()
+                    )
+                })?,
+        ),
+    };
+    crate_certificate_summary(path, &v, closed.as_ref())
 }
 
 /// A file's JSON (the report shows certificates field by field).
@@ -220,9 +252,70 @@ mod tests {
             r#"{"verdict": "x\n# pwned", "a\n- b": "`c`|d", "e": {"f\n": "[g](h)"}}"#,
         )
         .unwrap();
-        let md = certificate_markdown(&cert).unwrap();
+        let md = crate_certificate_summary_of_file(&cert).unwrap();
         assert_eq!(md.lines().count(), 3, "{md}");
         assert!(md.lines().all(|l| l.starts_with("- ")), "{md}");
         assert!(!md.contains("[g](h)") && !md.contains("`c`"), "{md}");
+    }
+
+    /// A crate's summary leads with the closed-loop certificate when the
+    /// file has one; a `closed_loop` field that is not one is refused by name.
+    #[test]
+    fn crate_summary_puts_the_closed_loop_certificate_first() {
+        let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("verify/benches/fixtures/pendulum/certificate.json");
+        let mut v = read_json(&fixture).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("certificate.json");
+        let cl = verify::closed_loop::ClosedLoopCertificate {
+            verdict: verify::VerdictKind::Unknown,
+            reason: "no level above c_r".into(),
+            claim: "a claim".into(),
+            law: symbolic::plant::ControlLaw::PlantLinSontag,
+            law_scale: None,
+            c: None,
+            c_r: 0.01,
+            r: 0.1,
+            ball_fit: None,
+            u_bar: 2.0,
+            limited_by: "a box not proved decreasing".into(),
+            certified_roa_percent: 0.0,
+            sampled_roa_percent: 0.0,
+            samples: 10,
+            wdot_upper_max: None,
+            boxes: 3,
+            counterexamples: Vec::new(),
+            leaves: Vec::new(),
+        };
+        v["closed_loop"] = serde_json::to_value(&cl).unwrap();
+        std::fs::write(&path, serde_json::to_string(&v).unwrap()).unwrap();
+        let md = crate_certificate_summary_of_file(&path).unwrap();
+        let head = md
+            .find("### Closed-loop certificate on the true plant (the headline)")
+            .expect(&md);
+        let lifted = md.find("### Lifted-model certificate").expect(&md);
+        assert!(head < lifted, "{md}");
+        assert!(md[head..lifted].contains("- verdict: **unknown**"), "{md}");
+        assert!(
+            md[head..lifted].contains("- reason: no level above c\\_r"),
+            "{md}"
+        );
+        assert!(md[lifted..].contains("- verdict: **"), "{md}");
+        // without the field: the lifted-model summary alone
+        v.as_object_mut().unwrap().remove("closed_loop");
+        std::fs::write(&path, serde_json::to_string(&v).unwrap()).unwrap();
+        let md = crate_certificate_summary_of_file(&path).unwrap();
+        assert!(
+            !md.contains("Closed-loop certificate") && md.starts_with("- verdict: "),
+            "{md}"
+        );
+        // a closed_loop field that is not a closed-loop certificate
+        v["closed_loop"] = serde_json::json!({"verdict": "proved"});
+        std::fs::write(&path, serde_json::to_string(&v).unwrap()).unwrap();
+        let e = format!(
+            "{:#}",
+            crate_certificate_summary_of_file(&path).unwrap_err()
+        );
+        assert!(e.contains("certificate.json: field closed_loop"), "{e}");
     }
 }

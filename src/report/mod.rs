@@ -18,8 +18,8 @@ mod evidence;
 mod simulate;
 
 pub use certificate::{
-    certificate_head, certificate_markdown, certificate_markdown_of, closed_loop_markdown,
-    ReportCertificate,
+    certificate_head, certificate_markdown_of, closed_loop_markdown, crate_certificate_summary,
+    crate_certificate_summary_of_file, ReportCertificate,
 };
 pub use simulate::simulate_closed_loop;
 

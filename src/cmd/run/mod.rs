@@ -1017,15 +1017,19 @@ fn step_controller(
     art: &CompiledArtifact,
     (law, law_scale): (ControlLaw, Option<f64>),
     cert_dir: &Path,
-    cert_head: &serde_json::Value,
+    (cert_head, closed_cert): (
+        &serde_json::Value,
+        Option<&verify::closed_loop::ClosedLoopCertificate>,
+    ),
     out: &Path,
     operating_point: Option<&symbolic::plant::OperatingPoint>,
 ) -> anyhow::Result<()> {
     let opts = emit::rust::EmitOptions {
         saturate: law.bounded(),
-        certificate_summary: Some(crate::report::certificate_markdown_of(
+        certificate_summary: Some(crate::report::crate_certificate_summary(
             &cert_dir.join(verify::certificate::CERT_FILE),
             cert_head,
+            closed_cert,
         )?),
         source_name: "model.json".into(),
         operating_point: operating_point.cloned(),
@@ -1191,7 +1195,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         art,
         (law, closed.as_ref().and_then(|c| c.law_scale)),
         &cert_dir,
-        &cert_head,
+        (&cert_head, cert.closed_loop.as_ref()),
         &out,
         spec.operating_point.as_ref(),
     )?;
