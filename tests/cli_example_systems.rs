@@ -92,7 +92,10 @@ fn assert_check_confirms(out: &Path) {
 }
 
 /// The plants that are not paper benchmarks (written with the physics or the data only).
-const NEW_PLANTS: [&str; 19] = [
+const NEW_PLANTS: [&str; 22] = [
+    "chemostat",
+    "predator_prey_harvest",
+    "ball_beam",
     "two_link_arm",
     "smib",
     "heater",
