@@ -399,11 +399,12 @@ fn step_cegis(
     };
     if spec.plant.is_some() {
         eprintln!(
-            "      stopping rule: stop after {} round{} in a row whose certified ROA grew by at most {} % of the best so far (counted once a level is certified), when the ROA reaches the boundary of X, after {} rounds, when the next round would take the closed-loop searches past {} boxes (`--cegis-boxes`, judged by the round that took most) or when the budget ends; the best round is shipped",
+            "      stopping rule: stop after {} round{} in a row whose certified ROA grew by at most {} % of the best so far (counted once a level is certified), when the ROA reaches the boundary of X, after {} round{}, when the next round would take the closed-loop searches past {} boxes (`--cegis-boxes`, judged by the round that took most) or when the budget ends; the best round is shipped",
             cfg.roa_patience,
             if cfg.roa_patience == 1 { "" } else { "s" },
             100.0 * cfg.roa_min_growth,
             cfg.max_rounds,
+            if cfg.max_rounds == 1 { "" } else { "s" },
             args.cegis_boxes,
         );
     }
