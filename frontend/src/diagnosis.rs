@@ -729,11 +729,17 @@ impl Diagnosis {
             out.push(format!("       they span {}", parts.join(", ")));
         }
         if let Some(&(i, upper, count)) = self.faces.first() {
-            out.push(format!(
-                "       most lie near the {} face of {} ({count} of {n})",
+            let face = format!(
+                "the {} face of {}",
                 if upper { "upper" } else { "lower" },
                 self.states[i]
-            ));
+            );
+            // "most" only when it is most of the points
+            out.push(if 2 * count > n {
+                format!("       most lie near {face} ({count} of {n})")
+            } else {
+                format!("       the face most of them lie near: {face} ({count} of {n})")
+            });
         }
         out.push(format!(
             "saturation: the controller is at >= {:.0} % of u_bar at {} of {n} points",

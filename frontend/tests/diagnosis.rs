@@ -140,6 +140,27 @@ fn inputs_with_the_wrong_sign_are_diagnosed_as_the_model() {
     );
     assert!(text.contains("[training] trajectories"), "{text}");
     assert_eq!(d.places.iter().sum::<usize>(), failing.len());
+    // the face line says "most" only of most of the points
+    let n = failing.len();
+    let mut few = d.clone();
+    few.faces = vec![(1, false, 1)];
+    let text = few.lines().join("\n");
+    let state = &model.system.states[1];
+    assert!(
+        text.contains(&format!(
+            "the face most of them lie near: the lower face of {state} (1 of {n})"
+        )) && !text.contains("most lie near"),
+        "{text}"
+    );
+    few.faces = vec![(1, true, n / 2 + 1)];
+    let text = few.lines().join("\n");
+    assert!(
+        text.contains(&format!(
+            "most lie near the upper face of {state} ({} of {n})",
+            n / 2 + 1
+        )),
+        "{text}"
+    );
     let (lo, hi) = d.bbox.clone().unwrap();
     for p in &failing {
         for i in 0..2 {
