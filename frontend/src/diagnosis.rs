@@ -221,6 +221,22 @@ pub struct Diagnosis {
     pub limiting: Option<LimitingBox>,
     /// What sets the best level when the limiting box is `above-level`.
     pub ceiling: Option<Ceiling>,
+    /// The ball is too large for W: its bound `c_r` reaches W's least
+    /// sampled value on ∂X, so no level fits between them ([`Diagnosis::set_ball`]).
+    pub ball: Option<BallTooLarge>,
+}
+
+/// The excluded ball's bound of W at or above W's least sampled value on ∂X.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BallTooLarge {
+    /// The ball's radius.
+    pub r: f64,
+    /// The proved upper bound of W on the ball.
+    pub c_r: f64,
+    /// The least W sampled on ∂X ...
+    pub boundary_w: f64,
+    /// ... and where.
+    pub x: Vec<f64>,
 }
 
 /// The f64 evaluators behind a diagnosis.
@@ -441,10 +457,25 @@ pub fn diagnose(model: &Model, probe: &Probe<'_>, points: &[FailurePoint], seed:
         saturating,
         limiting: None,
         ceiling: None,
+        ball: None,
     }
 }
 
 impl Diagnosis {
+    /// Record the ball as the limit when its proved bound `c_r` of W (radius
+    /// `r`) is at least W's least sampled value on ∂X: then no level `c` with
+    /// `c_r < c` and `W > c` on ∂X exists for this W and ball, whatever the
+    /// search proves.
+    pub fn set_ball(&mut self, probe: &Probe<'_>, model: &Model, r: f64, c_r: f64) {
+        let (w, x) = boundary_min_w(probe, &model.system.x_lb, &model.system.x_ub);
+        self.ball = (c_r >= w).then_some(BallTooLarge {
+            r,
+            c_r,
+            boundary_w: w,
+            x,
+        });
+    }
+
     /// Set the limiting box and, for an `above-level` box, what sets the
     /// best level of W: the lowest counterexample W or the least W on ∂X.
     pub fn set_limit(&mut self, probe: &Probe<'_>, model: &Model, limiting: Option<LimitingBox>) {
@@ -610,6 +641,25 @@ impl Diagnosis {
     pub fn lines(&self) -> Vec<String> {
         let n = self.points.len();
         let mut out = Vec::new();
+        if let Some(b) = &self.ball {
+            out.push(format!(
+                "limit: the ball is too large for W: W on B_r (r = {}) is up to c_r = {:.4e}, at \
+                 least W's least sampled value on the boundary of X ({:.4e} at x = [{}]), so no \
+                 level c with c_r < c and W > c on the boundary exists for this W and ball",
+                b.r,
+                b.c_r,
+                b.boundary_w,
+                b.x.iter()
+                    .map(|v| format!("{v:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+            out.push(
+                "try: a smaller `r` (W is lower on a smaller ball), or a W with rounder level sets \
+                 (its elongation sets how far the ball's bound reaches)"
+                    .into(),
+            );
+        }
         if let Some(b) = self.limiting.as_ref().filter(|b| b.on_boundary) {
             out.push(format!(
                 "limit: the level is set by W on the boundary of X (W >= {:.4e} on a face there): \

@@ -246,6 +246,30 @@ fn no_counterexample_says_so() {
 }
 
 #[test]
+fn a_ball_whose_bound_reaches_w_on_the_boundary_is_named_as_the_limit() {
+    use frontend::diagnosis::boundary_min_w;
+    let model = fixture();
+    let ir = ControllerIr::build(&model, &deterministic_limits()).unwrap();
+    let probe = Probe::new(&model, &ir, true, None);
+    let (w, _) = boundary_min_w(&probe, &model.system.x_lb, &model.system.x_ub);
+    let mut d = diagnose(&model, &probe, &[], 0);
+    // c_r below W on ∂X: a level can fit, the ball is not the limit
+    d.set_ball(&probe, &model, 0.1, 0.5 * w);
+    assert_eq!(d.ball, None);
+    assert!(!d.lines().join("\n").contains("the ball is too large"));
+    // c_r at W's least value on ∂X: it is, and the advice is a smaller r
+    d.set_ball(&probe, &model, 0.1, w);
+    let b = d.ball.clone().expect("the ball as the limit");
+    assert_eq!((b.r, b.c_r, b.boundary_w), (0.1, w, w));
+    let text = d.lines().join("\n");
+    assert!(
+        text.starts_with("limit: the ball is too large for W: W on B_r (r = 0.1)"),
+        "{text}"
+    );
+    assert!(text.contains("try: a smaller `r`"), "{text}");
+}
+
+#[test]
 fn least_w_on_the_boundary_is_on_the_boundary_and_below_the_corners() {
     use frontend::diagnosis::boundary_min_w;
     let model = fixture();

@@ -115,5 +115,8 @@ pub(super) fn run_diagnosis(
         )
     });
     d.set_limit(&probe, model, limiting);
+    if let Some(cl) = closed.filter(|cl| cl.verdict != verify::VerdictKind::Proved) {
+        d.set_ball(&probe, model, cl.r, cl.c_r);
+    }
     Ok(Some((proved, d)))
 }
