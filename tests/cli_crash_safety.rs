@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Kill runs; with the full run first this is ≈ 1 + RUNS/2 full-run times.
+/// Kill runs; with the full run first and [`WORKERS`] at a time this is
+/// ≈ 1 + RUNS/(2·WORKERS) full-run times.
 const RUNS: usize = 24;
 
 fn run_cmd(out: &Path) -> Command {
@@ -116,30 +117,34 @@ fn torn(path: &Path) -> Option<String> {
     check.err()
 }
 
-#[test]
-fn sigkill_at_random_moments_never_tears_an_output() {
-    let base = tempfile::tempdir().unwrap();
-    // A full run: its duration spans the kill times, and its folder is the
-    // "previous version" that later killed runs overwrite.
-    let shared = base.path().join("shared");
-    let t0 = Instant::now();
-    let st = run_cmd(&shared).status().unwrap();
-    let full = t0.elapsed();
-    // 0 proved, 2 counterexample, 3 unknown: all finish with every output; 1 is an error.
-    assert!(
-        matches!(st.code(), Some(0 | 2 | 3)),
-        "the full run failed: {st}"
-    );
-    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_0015);
-    let (mut checked, mut torn_files, mut leftovers, mut killed) =
-        (0usize, Vec::new(), 0usize, 0usize);
-    for i in 0..RUNS {
-        // Alternate a fresh folder (outputs absent or complete) and the shared
-        // one (previous version or complete).
-        let out = if i % 2 == 0 {
-            base.path().join(format!("fresh{i}"))
+/// Kill runs at once (each run uses one thread).
+const WORKERS: usize = 2;
+
+/// What one worker's kill runs found.
+struct KillRuns {
+    checked: usize,
+    torn: Vec<String>,
+    leftovers: usize,
+    killed: usize,
+}
+
+/// Worker `w`'s share of the [`RUNS`] kill runs: each starts `run` and
+/// SIGKILLs it at a seeded random moment within 1.05 × `full`, alternating a
+/// fresh folder (outputs absent or complete) and `shared` (previous version
+/// or complete), then checks every output for completeness.
+fn kill_runs(w: usize, base: &Path, shared: &Path, full: Duration) -> KillRuns {
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_0015 + w as u64);
+    let mut r = KillRuns {
+        checked: 0,
+        torn: Vec::new(),
+        leftovers: 0,
+        killed: 0,
+    };
+    for i in (w..RUNS).step_by(WORKERS) {
+        let out = if (i / WORKERS) % 2 == 0 {
+            base.join(format!("fresh{i}"))
         } else {
-            shared.clone()
+            shared.to_path_buf()
         };
         let at = full.mul_f64(rng.random_range(0.0..1.05));
         let mut child = run_cmd(&out).spawn().unwrap();
@@ -150,7 +155,7 @@ fn sigkill_at_random_moments_never_tears_an_output() {
             }
             if start.elapsed() >= at {
                 child.kill().unwrap(); // SIGKILL on unix
-                killed += 1;
+                r.killed += 1;
                 break;
             }
             std::thread::sleep(Duration::from_millis(2));
@@ -158,13 +163,62 @@ fn sigkill_at_random_moments_never_tears_an_output() {
         child.wait().unwrap();
         let (mut outputs, mut hidden) = (Vec::new(), Vec::new());
         walk(&out, &mut outputs, &mut hidden);
-        leftovers += hidden.len();
+        r.leftovers += hidden.len();
         for p in outputs {
-            checked += 1;
+            r.checked += 1;
             if let Some(why) = torn(&p) {
-                torn_files.push(format!("run {i} ({at:?}): {}: {why}", p.display()));
+                r.torn
+                    .push(format!("run {i} ({at:?}): {}: {why}", p.display()));
             }
         }
+    }
+    r
+}
+
+#[test]
+fn sigkill_at_random_moments_never_tears_an_output() {
+    let base = tempfile::tempdir().unwrap();
+    // A full run: its duration spans the kill times, and its folder is the
+    // "previous version" that later killed runs overwrite.
+    // Full runs, one per worker and all at once (as the kill runs will be):
+    // the longest one's duration spans the kill times, and each folder is
+    // the "previous version" that its worker's killed runs overwrite.
+    let shared_of: Vec<PathBuf> = (0..WORKERS)
+        .map(|w| base.path().join(format!("shared{w}")))
+        .collect();
+    let t0 = Instant::now();
+    let mut children: Vec<_> = shared_of
+        .iter()
+        .map(|d| run_cmd(d).spawn().unwrap())
+        .collect();
+    let mut full = Duration::ZERO;
+    for c in &mut children {
+        let st = c.wait().unwrap();
+        full = full.max(t0.elapsed());
+        // 0 proved, 2 counterexample, 3 unknown: all finish with every output; 1 is an error.
+        assert!(
+            matches!(st.code(), Some(0 | 2 | 3)),
+            "a full run failed: {st}"
+        );
+    }
+    let per_worker: Vec<KillRuns> = std::thread::scope(|scope| {
+        let handles: Vec<_> = shared_of
+            .iter()
+            .enumerate()
+            .map(|(w, shared)| {
+                let base = base.path();
+                scope.spawn(move || kill_runs(w, base, shared, full))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let (mut checked, mut torn_files, mut leftovers, mut killed) =
+        (0usize, Vec::new(), 0usize, 0usize);
+    for r in per_worker {
+        checked += r.checked;
+        torn_files.extend(r.torn);
+        leftovers += r.leftovers;
+        killed += r.killed;
     }
     eprintln!(
         "crash safety: {RUNS} runs ({killed} killed, full run {full:?}), {checked} output files checked, \
