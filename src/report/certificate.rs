@@ -138,8 +138,10 @@ pub fn closed_loop_markdown(cl: &verify::closed_loop::ClosedLoopCertificate) -> 
     s
 }
 
-/// [`certificate_markdown`] of a certificate already in memory as JSON
-/// (`path` is where it was written, named in the summary).
+/// A certificate's summary as Markdown lines, from its JSON (`path` is
+/// where it was written, named in the summary): the verdict first, then
+/// every other top-level scalar field (the format belongs to the verifier;
+/// unknown fields are shown as they are).
 pub fn certificate_markdown_of(path: &Path, v: &serde_json::Value) -> anyhow::Result<String> {
     let obj = v
         .as_object()
