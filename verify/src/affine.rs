@@ -21,7 +21,7 @@
 //! interval evaluation at the point. With refined steps ([`AffineTape::refined`])
 //! `tanh`, `exp` and `atan` may instead be written
 //! `f(x) = α x + g(x)` with the chord's slope `α` and `g = f − α·id` enclosed
-//! piecewise over the range ([`chord_unary`]), whichever error term is smaller,
+//! piecewise over the range (`chord_unary`), whichever error term is smaller,
 //! and products keep the midpoint of their diagonal terms (`ε_i² ∈ [0, 1]`). Where `f'` is unbounded on that range
 //! (division or sqrt near 0, `|x|` across 0) the node falls back to its
 //! interval enclosure `mid ± rad`; `sign` is the constant ±1 on one side of
@@ -100,9 +100,9 @@ impl AffineTape {
 
     /// The same evaluator with refined steps: the chord linearisation of
     /// the increasing smooth unary operations (`tanh`, `exp`, `atan`; see
-    /// [`chord_unary`]), whose error terms are several times smaller than
+    /// `chord_unary`), whose error terms are several times smaller than
     /// the mean-value ones on wide arguments, and products that keep their
-    /// diagonal terms apart ([`mul_diagonal`]). Off by default because the
+    /// diagonal terms apart (`mul_diagonal`). Off by default because the
     /// per-box lemma writer states the plain steps. The closed-loop
     /// conditions used it by default before the second-order forms
     /// ([`AffineTape::second_order`]); they still do with

@@ -156,7 +156,7 @@ pub(crate) fn project(x: &[f64], n: usize, out: &mut [f64]) {
 /// `a − Σ_j t_j b_j` for second-order forms `a`, `b_j` of one pass (over `n`
 /// symbols) and f64 weights `t_j`: the combination's form, every rounded
 /// product and difference adding its error bound, and the upper end of its
-/// [`range`]. NaN when a form is not finite.
+/// `range`. NaN when a form is not finite.
 pub fn combination_upper(a: &[f64], b: &[&[f64]], t: &[f64], n: usize) -> f64 {
     let mut d = vec![0.0; a.len()];
     let e = a.len() - 1;

@@ -7,7 +7,7 @@
 //! loss with dfdx ops and calls `backward()`.
 //!
 //! Reuse of an intermediate: dfdx moves the tape with the tensor, so a value
-//! used several times is split once ([`Ctx::keep`]): its tape goes into a bank
+//! used several times is split once (`Ctx::keep2`, `Ctx::keep1`): its tape goes into a bank
 //! that is merged into the final loss, and every use takes a freshly retaped
 //! copy with the same id. dfdx keys gradients by tensor id and sorts backward
 //! operations by creation order, so the merged tape is the exact reverse pass.

@@ -309,7 +309,7 @@ const LOG10_Q_GRID: [f64; 13] = [
 /// `Q = I` and move to weights whose quadratic covers more of the sampled
 /// plant ([`quadratic_region_fraction`]; a move must gain 1 % of its
 /// figure and one sample): first one q for every state, then one state at a
-/// time, over [`LOG10_Q_GRID`], until a sweep gains nothing (at most 3).
+/// time, over `LOG10_Q_GRID`, until a sweep gains nothing (at most 3).
 /// The weights found are kept only if they cover at least 10 % more than
 /// Bryson's (and one sample); otherwise the result is Bryson's.
 /// Why: Bryson's unit cost everywhere ignores the input bound, so its
@@ -392,14 +392,14 @@ const MAX_LOG10_Q_SPREAD: f64 = 3.0;
 /// Weights for a second quadratic CLF candidate, searched more widely than
 /// [`choose_weights`]: from Bryson's `Q = I`, one weight for every state over
 /// `10^-6 … 10^3`, then in each sweep (at most 3) one state's weight lowered
-/// and two states' weights moved by the same factor ([`PAIR_SHIFTS`]: states
+/// and two states' weights moved by the same factor (`PAIR_SHIFTS`: states
 /// on separate axes, such as a spacecraft's two speeds, gain only together,
 /// since the region is bounded by the worse axis), never more than
-/// [`MAX_LOG10_Q_SPREAD`] decades apart, each move kept on a gain of 1 % of
+/// `MAX_LOG10_Q_SPREAD` decades apart, each move kept on a gain of 1 % of
 /// the figure and one sample. `None` unless the result also gains so on
 /// `chosen` (the trainer's weights, on the same samples): its quadratic is
 /// then predicted to certify more than the one the run already tries. A
-/// gain, not [`ADOPT_GAIN`]: heater's 42.91 % against 40.54 % sampled
+/// gain, not `ADOPT_GAIN`: heater's 42.91 % against 40.54 % sampled
 /// (1.06×) certified 42.03 % against the run's 36.00 % (session 26).
 ///
 /// Why not the trainer's choice itself: weights above Bryson's help some

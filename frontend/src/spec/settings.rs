@@ -12,7 +12,7 @@ use super::SpecError;
 pub struct NetworkSettings {
     /// Lifted dimension N.
     pub lifted_dim: usize,
-    /// Hidden layer widths of the encoder E (paper: [6] or [32, 32]).
+    /// Hidden layer widths of the encoder E (paper: `[6]` or `[32, 32]`).
     pub encoder_hidden: Vec<usize>,
     /// Zero-bias encoder (odd observables) instead of `E(x) − E(0)` with biases.
     pub encoder_zero_bias: bool,

@@ -458,7 +458,7 @@ impl ClosedLoopConditions {
 
     /// An upper bound of `a − ū‖b‖₂` on the box whose affine forms are in
     /// `s`: the least of `a − t·b` over multipliers `‖t‖ ≤ ū` that
-    /// [`best_multiplier_upper`] finds (its points include `t = 0`, so it is
+    /// [`crate::affine::best_multiplier_upper`] finds (its points include `t = 0`, so it is
     /// never above `a`'s own form, and with one input it is the least over
     /// every multiplier; with second-order forms that `t` is also bounded
     /// on them, the lesser kept), or the bound along b's centre direction

@@ -84,7 +84,7 @@ pub struct ClProof {
     /// The lifted-decrease disjunct and its argument (Lin–Sontag only).
     pub lifted: Option<(LiftedDisjunct, Argument)>,
     /// `Some(L)`: the decrease was proved only on the part of the leaf where
-    /// `W ≤ L` ([`ClosedLoopConditions::tighten_to_level`]), which holds all
+    /// `W ≤ L` ([`ClosedLoopConditions::tighten_to_band`]), which holds all
     /// of the leaf's part of Ω_c because the certified level is at most L
     /// (the search keeps `c < L`; the checker re-proves the leaf with
     /// `W ≤ c` and refuses `c > L`). `None` (not written): on the whole leaf.
