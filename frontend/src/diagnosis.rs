@@ -145,19 +145,7 @@ pub struct PointReport {
     pub cause: Cause,
 }
 
-/// Where a point lies in X.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Place {
-    /// Within 2r of the origin.
-    NearBall,
-    /// Within [`BOUNDARY_BAND`] of the width of X from a face.
-    NearBoundary,
-    /// Elsewhere.
-    Interior,
-}
-
-/// Fraction of the width of X, per coordinate, counted as "near the boundary".
-pub const BOUNDARY_BAND: f64 = 0.05;
+pub use symbolic::model::{place, Place, BOUNDARY_BAND};
 
 /// ‖k‖/ū from which the controller counts as saturating (Lin–Sontag's
 /// bounded law stays below 1 by construction).
@@ -353,22 +341,6 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     Some(v[v.len() / 2])
-}
-
-/// Where `x` lies in X = [lb, ub] with ball radius r.
-pub fn place(x: &[f64], lb: &[f64], ub: &[f64], r: f64) -> Place {
-    let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if norm <= 2.0 * r {
-        return Place::NearBall;
-    }
-    let near = x.iter().zip(lb.iter().zip(ub)).any(|(&v, (&l, &u))| {
-        (v - l) <= BOUNDARY_BAND * (u - l) || (u - v) <= BOUNDARY_BAND * (u - l)
-    });
-    if near {
-        Place::NearBoundary
-    } else {
-        Place::Interior
-    }
 }
 
 /// Number of uniform samples behind [`Diagnosis::model_error_typical`].

@@ -214,3 +214,80 @@ impl Model {
         Ok(())
     }
 }
+
+/// Where a state lies in X, for the reports of counterexamples (the run's
+/// rounds, the diagnosis): within 2r of the origin, within [`BOUNDARY_BAND`]
+/// of X's width from a face, or elsewhere.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Place {
+    /// Within 2r of the origin.
+    NearBall,
+    /// Within [`BOUNDARY_BAND`] of the width of X from a face.
+    NearBoundary,
+    /// Elsewhere.
+    Interior,
+}
+
+/// Fraction of the width of X, per coordinate, counted as "near the boundary".
+pub const BOUNDARY_BAND: f64 = 0.05;
+
+/// The [`Place`] of `x` in `X = [lb, ub]` with the excluded ball of radius `r`.
+pub fn place(x: &[f64], lb: &[f64], ub: &[f64], r: f64) -> Place {
+    let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if norm <= 2.0 * r {
+        return Place::NearBall;
+    }
+    let near = x.iter().zip(lb.iter().zip(ub)).any(|(&v, (&l, &u))| {
+        (v - l) <= BOUNDARY_BAND * (u - l) || (u - v) <= BOUNDARY_BAND * (u - l)
+    });
+    if near {
+        Place::NearBoundary
+    } else {
+        Place::Interior
+    }
+}
+
+/// How many of `points` lie near the ball, near ∂X and inside ([`place`]).
+pub fn places<'a>(
+    points: impl IntoIterator<Item = &'a [f64]>,
+    lb: &[f64],
+    ub: &[f64],
+    r: f64,
+) -> [usize; 3] {
+    let mut out = [0; 3];
+    for x in points {
+        out[match place(x, lb, ub, r) {
+            Place::NearBall => 0,
+            Place::NearBoundary => 1,
+            Place::Interior => 2,
+        }] += 1;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// 2r around the origin first, then 5 % of X's width from any face, else inside.
+    #[test]
+    fn places_of_points_in_x() {
+        let (lb, ub, r) = ([-1.0, -2.0], [1.0, 2.0], 0.1);
+        assert_eq!(place(&[0.19, 0.0], &lb, &ub, r), Place::NearBall);
+        assert_eq!(place(&[0.21, 0.0], &lb, &ub, r), Place::Interior);
+        // 5 % of the widths: 0.1 in x, 0.2 in y
+        assert_eq!(place(&[0.91, 0.0], &lb, &ub, r), Place::NearBoundary);
+        assert_eq!(place(&[0.0, -1.81], &lb, &ub, r), Place::NearBoundary);
+        assert_eq!(place(&[0.0, -1.7], &lb, &ub, r), Place::Interior);
+        let pts = [
+            vec![0.0, 0.1],
+            vec![1.0, 0.0],
+            vec![0.5, 0.5],
+            vec![0.5, -0.5],
+        ];
+        assert_eq!(
+            places(pts.iter().map(|p| p.as_slice()), &lb, &ub, r),
+            [1, 1, 2]
+        );
+    }
+}

@@ -360,18 +360,27 @@ pub struct ClosedLoopRound {
     pub roa_percent: f64,
     /// Closed-loop counterexamples.
     pub counterexamples: usize,
+    /// Where they lie: near the ball (‖x‖ ≤ 2r), near ∂X, inside
+    /// ([`symbolic::model::place`]).
+    pub places: [usize; 3],
 }
 
 impl ClosedLoopRound {
     /// The one-line summary printed per round.
     pub fn line(&self) -> String {
+        let [ball, edge, inside] = self.places;
         format!(
-            "{}  | closed loop: {} c={} ROA={:.2}% cex={}",
+            "{}  | closed loop: {} c={} ROA={:.2}% cex={}{}",
             self.lifted.line(),
             self.verdict,
             self.c.map_or("-".into(), |c| format!("{c:.3e}")),
             self.roa_percent,
-            self.counterexamples
+            self.counterexamples,
+            if self.counterexamples > 0 {
+                format!(" ({ball} near the ball, {edge} near the boundary of X, {inside} inside)")
+            } else {
+                String::new()
+            }
         )
     }
 }
@@ -616,6 +625,12 @@ pub fn run_closed_loop<L: Learner>(
             c: roa.c,
             roa_percent: 100.0 * roa.certified_fraction.max(0.0),
             counterexamples: roa.counterexamples.len(),
+            places: symbolic::model::places(
+                roa.counterexamples.iter().map(|c| c.x.as_slice()),
+                &region.x_lb,
+                &region.x_ub,
+                region.r,
+            ),
         };
         on_round(&report);
         rounds.push(report);

@@ -192,6 +192,17 @@ fn closed_loop_loop_stops_at_the_round_budget_when_nothing_is_certified() {
     let out = run_closed_loop(&mut learner, |_| proof(), |_| roa(None), &cfg, |_| {}).unwrap();
     assert_eq!(out.rounds.len(), 4);
     assert_eq!(out.ended, LoopEnd::MaxRounds);
+    // each round says where its counterexample lies: (0.5, 0.5) in X = [−1, 1]²
+    // with r = 0.1 is neither within 2r of 0 nor within 5 % of X's width of a face
+    for r in &out.rounds {
+        assert_eq!((r.counterexamples, r.places), (1, [0, 0, 1]));
+        assert!(
+            r.line()
+                .ends_with("cex=1 (0 near the ball, 0 near the boundary of X, 1 inside)"),
+            "{}",
+            r.line()
+        );
+    }
     assert_eq!(out.roa.verdict, RoaVerdict::Counterexample);
 }
 
