@@ -411,9 +411,10 @@ pub struct ClosedLoopOutcome {
 /// these that held, in this order).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LoopEnd {
-    /// The round's level was set by W on ∂X alone: this W's level set
-    /// reaches the edge of X, and no counterexample inside it is left for a
-    /// next round to train on.
+    /// The round's level was set by W on ∂X: this W's level set reaches the
+    /// edge of X, which the stopping rule takes as nothing left to grow
+    /// (measured on a 4-state plant, session 27: one more round certified
+    /// 2.17 % against 2.18 %).
     LevelAtBoundary,
     /// The run's budget stopped it ([`ClosedLoopOutcome::stopped`]).
     Stopped,
@@ -434,7 +435,7 @@ impl LoopEnd {
     pub fn describe(self) -> &'static str {
         match self {
             LoopEnd::LevelAtBoundary => {
-                "its certified level is set by W on the boundary of X (the level set reaches the edge of X, with no counterexample inside it for another round to train on)"
+                "its certified level is set by W on the boundary of X (this W's level set reaches the edge of X; the stopping rule takes that as nothing left for another round to grow)"
             }
             LoopEnd::Stopped => "the run's budget stopped it",
             LoopEnd::NoGrowth => "its certified ROA did not grow by more than the stopping rule's threshold",
