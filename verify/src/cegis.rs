@@ -110,10 +110,35 @@ pub struct RoundReport {
     pub leaves: usize,
     /// Re-checked counterexamples.
     pub counterexamples: usize,
+    /// Where they lie: near the ball (‖x‖ ≤ 2r), near ∂X, inside
+    /// ([`symbolic::model::place`]).
+    pub places: [usize; 3],
     /// Points handed to the learner after this round (with jitter).
     pub points_added: usize,
     /// Seconds since the loop started.
     pub seconds: f64,
+}
+
+/// ` (a near the ball, b near the boundary of X, c inside)` after a
+/// count of counterexamples, or nothing when there are none.
+fn where_they_lie(count: usize, [ball, edge, inside]: [usize; 3]) -> String {
+    if count == 0 {
+        return String::new();
+    }
+    format!(" ({ball} near the ball, {edge} near the boundary of X, {inside} inside)")
+}
+
+/// [`RoundReport::places`] of a proof's counterexamples.
+fn lifted_places(proof: &ProofResult, region: &Region) -> [usize; 3] {
+    match &proof.verdict {
+        Verdict::Counterexample(c) => symbolic::model::places(
+            c.iter().map(|c| c.x.as_slice()),
+            &region.x_lb,
+            &region.x_ub,
+            region.r,
+        ),
+        _ => [0; 3],
+    }
 }
 
 impl RoundReport {
@@ -125,13 +150,14 @@ impl RoundReport {
             .map(|(k, v)| format!("{k}={v:.3e}"))
             .collect();
         format!(
-            "round {:>2}  {}  verdict={} boxes={} leaves={} counterexamples={} added={}  t={:.1}s",
+            "round {:>2}  {}  verdict={} boxes={} leaves={} counterexamples={}{} added={}  t={:.1}s",
             self.round,
             losses.join(" "),
             self.verdict,
             self.boxes,
             self.leaves,
             self.counterexamples,
+            where_they_lie(self.counterexamples, self.places),
             self.points_added,
             self.seconds
         )
@@ -325,6 +351,7 @@ pub fn run<L: Learner>(
             boxes: proof.boxes,
             leaves: proof.leaves.len(),
             counterexamples: n_cex,
+            places: lifted_places(&proof, &region),
             points_added: points.len(),
             seconds: start.elapsed().as_secs_f64(),
         };
@@ -368,7 +395,6 @@ pub struct ClosedLoopRound {
 impl ClosedLoopRound {
     /// The one-line summary printed per round.
     pub fn line(&self) -> String {
-        let [ball, edge, inside] = self.places;
         format!(
             "{}  | closed loop: {} c={} ROA={:.2}% cex={}{}",
             self.lifted.line(),
@@ -376,11 +402,7 @@ impl ClosedLoopRound {
             self.c.map_or("-".into(), |c| format!("{c:.3e}")),
             self.roa_percent,
             self.counterexamples,
-            if self.counterexamples > 0 {
-                format!(" ({ball} near the ball, {edge} near the boundary of X, {inside} inside)")
-            } else {
-                String::new()
-            }
+            where_they_lie(self.counterexamples, self.places)
         )
     }
 }
@@ -619,6 +641,7 @@ pub fn run_closed_loop<L: Learner>(
                 boxes: proof.boxes,
                 leaves: proof.leaves.len(),
                 counterexamples: n_cex,
+                places: lifted_places(&proof, &region),
                 points_added: points.len(),
                 seconds: start.elapsed().as_secs_f64(),
             },

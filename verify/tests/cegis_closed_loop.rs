@@ -192,6 +192,37 @@ fn closed_loop_loop_stops_at_the_round_budget_when_nothing_is_certified() {
     let out = run_closed_loop(&mut learner, |_| proof(), |_| roa(None), &cfg, |_| {}).unwrap();
     assert_eq!(out.rounds.len(), 4);
     assert_eq!(out.ended, LoopEnd::MaxRounds);
+    // the lifted proof's counterexamples too: (0.97, 0) lies within 5 % of
+    // X's width of the face x1 = 1, (0.05, 0.05) within 2r of the origin
+    let lifted_cex = || {
+        let mut p = proof();
+        p.verdict = Verdict::Counterexample(
+            [vec![0.97, 0.0], vec![0.05, 0.05]]
+                .into_iter()
+                .map(|x| verify::prover::Counterexample {
+                    x,
+                    positivity_fails: false,
+                    decrease_fails: true,
+                    values: [0.0; verify::conditions::NUM_CONDITIONS],
+                })
+                .collect(),
+        );
+        p
+    };
+    let mut learner = Scripted {
+        at: 0,
+        starts: Vec::new(),
+    };
+    let out = run_closed_loop(&mut learner, |_| lifted_cex(), |_| roa(None), &cfg, |_| {}).unwrap();
+    let lifted = &out.rounds[0].lifted;
+    assert_eq!((lifted.counterexamples, lifted.places), (2, [1, 1, 0]));
+    assert!(
+        lifted.line().contains(
+            "counterexamples=2 (1 near the ball, 1 near the boundary of X, 0 inside) added="
+        ),
+        "{}",
+        lifted.line()
+    );
     // each round says where its counterexample lies: (0.5, 0.5) in X = [−1, 1]²
     // with r = 0.1 is neither within 2r of 0 nor within 5 % of X's width of a face
     for r in &out.rounds {
