@@ -246,6 +246,30 @@ fn wing_rock_runs_end_to_end_with_a_small_budget() {
         md[headline..lifted].contains(&format!("- verdict: **{closed}**")),
         "{md}"
     );
+    // ... and keeps the CEGIS rounds the terminal printed: one table row per
+    // round line, then why the loop ended, as the terminal said it
+    let round_lines = stderr.lines().filter(|l| l.starts_with("round ")).count();
+    let table = md
+        .split("### CEGIS rounds\n")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no rounds table in report.md:\n{md}"));
+    let rows = table
+        .lines()
+        .take_while(|l| !l.starts_with("The loop ended"))
+        .filter(|l| l.starts_with("| ") && l.as_bytes().get(2).is_some_and(u8::is_ascii_digit))
+        .count();
+    assert!(
+        round_lines >= 1 && rows == round_lines,
+        "{round_lines} round lines\n{md}"
+    );
+    let ended = stderr
+        .lines()
+        .find_map(|l| l.trim_start().strip_prefix("the loop ended after round "))
+        .unwrap_or_else(|| panic!("no loop end in\n{stderr}"));
+    assert!(
+        table.contains(&format!("The loop ended after round {ended}.")),
+        "{ended}\n{md}"
+    );
     if closed == "proved" {
         // the terminal summary says how the sampled starts inside Omega_c
         // behave under the hold, with report.md's counts

@@ -73,6 +73,50 @@ struct ClosedLoopPart {
     horizon: f64,
 }
 
+/// The closed-loop CEGIS loop of a run, for the report's rounds table.
+#[derive(Clone, Copy, Debug)]
+pub struct CegisRounds<'a> {
+    /// One entry per round, in order.
+    pub rounds: &'a [verify::cegis::ClosedLoopRound],
+    /// Why the loop ended.
+    pub ended: verify::cegis::LoopEnd,
+}
+
+/// The rounds as a Markdown table (verdicts, level, ROA, counterexamples and
+/// where they lie) and the line saying why the loop ended.
+fn rounds_markdown(r: &CegisRounds<'_>) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "### CEGIS rounds\n\nCounterexamples as near the ball (‖x‖ ≤ 2r) / near the boundary of X / inside.\n\n\
+         | round | lifted model | its counterexamples | closed loop | level c | certified ROA | its counterexamples |\n\
+         |---|---|---|---|---|---|---|"
+    );
+    for round in r.rounds {
+        let l = &round.lifted;
+        let [a, b, c] = l.places;
+        let [d, e, f] = round.places;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} ({a} / {b} / {c}) | {} | {} | {:.2} % | {} ({d} / {e} / {f}) |",
+            l.round,
+            l.verdict.name(),
+            l.counterexamples,
+            round.verdict.name(),
+            round.c.map_or("–".into(), |c| format!("{c:.4e}")),
+            round.roa_percent,
+            round.counterexamples,
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nThe loop ended after round {}: {}.\n",
+        r.rounds.len().saturating_sub(1),
+        r.ended.describe()
+    );
+    s
+}
+
 /// Write the run's report artefacts into `dir`: closed-loop runs from the
 /// paper-style 10 random initial states (seeded by the model's seed) and
 /// `samples` more over X (horizon: the spec's `closed_loop_horizon`) when the
@@ -97,7 +141,7 @@ pub fn write_run_artifacts(
     cert: Option<ReportCertificate<'_>>,
     samples: usize,
     timings: &[(String, f64)],
-    evidence: Option<&DataEvidence>,
+    (evidence, rounds): (Option<&DataEvidence>, Option<CegisRounds<'_>>),
     time_left: Option<std::time::Duration>,
 ) -> anyhow::Result<ReportOutcome> {
     let start = std::time::Instant::now();
@@ -393,6 +437,9 @@ pub fn write_run_artifacts(
             let _ = writeln!(s, "The model has no training history.\n");
         }
     }
+    if let Some(r) = rounds {
+        s.push_str(&rounds_markdown(&r));
+    }
     let _ = writeln!(s, "## Model error and metrics\n");
     if model.metrics.is_empty() {
         let _ = writeln!(s, "No metrics recorded.");
@@ -642,7 +689,7 @@ mod tests {
             }),
             samples,
             &[],
-            None,
+            (None, None),
             time_left,
         )
         .unwrap();
@@ -729,7 +776,7 @@ mod tests {
                 }),
                 3,
                 &[],
-                None,
+                (None, None),
                 left,
             )
             .unwrap();

@@ -266,6 +266,10 @@ struct LoopOutcome {
     /// Wall-clock seconds of the loop's parts (training, searches, artifact
     /// builds), summed over the rounds.
     parts: Vec<(String, f64)>,
+    /// The closed-loop loop's rounds and why it ended, for the report
+    /// (empty and `None` without a plant).
+    history: Vec<cegis::ClosedLoopRound>,
+    ended: Option<cegis::LoopEnd>,
 }
 
 /// Why a data-only run has no closed-loop certificate (in the certificate,
@@ -494,6 +498,8 @@ fn step_cegis(
             stopped: outcome.stopped,
             artifact: None,
             parts: parts(&learner),
+            history: Vec::new(),
+            ended: None,
         });
     };
     let closed_search = |m: &Model, what: &str| {
@@ -737,6 +743,8 @@ fn step_cegis(
         stopped: outcome.stopped,
         artifact,
         parts,
+        ended: Some(outcome.ended),
+        history: outcome.rounds,
     })
 }
 
@@ -1058,7 +1066,7 @@ fn step_report(
     samples: usize,
     timings: &[(String, f64)],
     evidence: &frontend::evidence::DataEvidence,
-    has_plant: bool,
+    (has_plant, rounds): (bool, Option<crate::report::CegisRounds<'_>>),
     time_left: Option<Duration>,
 ) -> anyhow::Result<crate::report::ReportOutcome> {
     let (diagnosis, parts, study) = crate::report::write_run_artifacts(
@@ -1072,7 +1080,7 @@ fn step_report(
         }),
         samples,
         timings,
-        Some(evidence),
+        (Some(evidence), rounds),
         time_left,
     )?;
     eprintln!(
@@ -1217,7 +1225,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.samples,
         &timings,
         &evidence,
-        spec.has_plant(),
+        (
+            spec.has_plant(),
+            outcome.ended.map(|ended| crate::report::CegisRounds {
+                rounds: &outcome.history,
+                ended,
+            }),
+        ),
         budget.remaining(),
     )?;
     // timings.json again with the report's parts (report.md holds the ones before it)
