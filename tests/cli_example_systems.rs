@@ -608,5 +608,15 @@ fn heater_ships_the_raised_weight_quadratic_when_it_certifies_more() {
         "{metrics}"
     );
     assert!(metrics.get("clf_learned_term_scale").is_none(), "{metrics}");
+    // report.md's rounds table says which model was shipped
+    let k = metrics["clf_learned_term_off_round"].as_f64().unwrap() as usize;
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains(&format!(
+            "Shipped: round {k}'s Φ with the raised-weight quadratic (the CLF's learned term off, \
+             Riccati weights log10 Q = \\[1, 1\\])."
+        )),
+        "{md}"
+    );
     assert_check_confirms(&out);
 }

@@ -74,12 +74,15 @@ struct ClosedLoopPart {
 }
 
 /// The closed-loop CEGIS loop of a run, for the report's rounds table.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct CegisRounds<'a> {
     /// One entry per round, in order.
     pub rounds: &'a [verify::cegis::ClosedLoopRound],
     /// Why the loop ended.
     pub ended: verify::cegis::LoopEnd,
+    /// Which model was shipped, in words (a trained round or a post-loop
+    /// candidate built from one).
+    pub shipped: String,
 }
 
 /// The rounds as a Markdown table (verdicts, level, ROA, counterexamples and
@@ -110,9 +113,10 @@ fn rounds_markdown(r: &CegisRounds<'_>) -> String {
     }
     let _ = writeln!(
         s,
-        "\nThe loop ended after round {}: {}.\n",
+        "\nThe loop ended after round {}: {}. Shipped: {}.\n",
         r.rounds.len().saturating_sub(1),
-        r.ended.describe()
+        r.ended.describe(),
+        md_text(&r.shipped)
     );
     s
 }

@@ -204,6 +204,35 @@ pub const CLF_LEARNED_TERM_SCALE_ROUND: &str = "clf_learned_term_scale_round";
 /// [`CLF_LEARNED_TERM_OFF`] naming the round whose Φ it uses.
 pub const CLF_ORIGIN_LOG10_Q: &str = "clf_origin_log10_q";
 
+/// Which model a closed-loop run shipped, in words, from the metrics that
+/// mark the post-loop candidates (`best_round`: the round shipped when none
+/// is marked): the raised-weight quadratic, the learned term off or scaled,
+/// or a trained round as it is.
+pub fn shipped_description(model: &Model, best_round: usize) -> String {
+    let metric = |k: &str| model.metrics.get(k).copied();
+    let round = |v: Option<f64>| v.map_or(best_round, |r| r as usize);
+    let q: Vec<f64> = (0..model.system.states.len())
+        .map_while(|i| metric(&format!("{CLF_ORIGIN_LOG10_Q}_{i}")))
+        .collect();
+    if let Some(k) = metric(CLF_LEARNED_TERM_OFF) {
+        let k = round(Some(k));
+        if !q.is_empty() && q.len() == model.system.states.len() {
+            let q: Vec<String> = q.iter().map(|v| format!("{v}")).collect();
+            return format!(
+                "round {k}'s Φ with the raised-weight quadratic (the CLF's learned term off, \
+                 Riccati weights log10 Q = [{}])",
+                q.join(", ")
+            );
+        }
+        return format!("round {k}'s CLF with its learned term off");
+    }
+    if let Some(s) = metric(CLF_LEARNED_TERM_SCALE) {
+        let k = round(metric(CLF_LEARNED_TERM_SCALE_ROUND));
+        return format!("round {k}'s CLF with its learned term scaled by s = {s:.4}");
+    }
+    format!("round {best_round}'s model as trained")
+}
+
 /// Default of `--cegis-boxes`: about 8 minutes of 4-state closed-loop
 /// searches on 2 cores (the cart-pole's run 2,500 boxes/s), so that a run
 /// ends within about 10 minutes; 2-state runs take a few thousand boxes a
@@ -1230,6 +1259,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             outcome.ended.map(|ended| crate::report::CegisRounds {
                 rounds: &outcome.history,
                 ended,
+                shipped: shipped_description(&model, outcome.best_round),
             }),
         ),
         budget.remaining(),
@@ -1327,5 +1357,46 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         VerdictKind::Proved => Ok(()),
         VerdictKind::Counterexample => std::process::exit(2),
         VerdictKind::Unknown => std::process::exit(3),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each post-loop candidate is named from the metrics that mark it.
+    #[test]
+    fn the_shipped_model_is_named_from_its_metrics() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pendulum_run/model.json");
+        let mut m = koopcert_io::load_model(&path).unwrap().0;
+        for k in [
+            CLF_LEARNED_TERM_OFF,
+            CLF_LEARNED_TERM_SCALE,
+            CLF_LEARNED_TERM_SCALE_ROUND,
+        ] {
+            m.metrics.remove(k);
+        }
+        m.metrics.retain(|k, _| !k.starts_with(CLF_ORIGIN_LOG10_Q));
+        assert_eq!(shipped_description(&m, 2), "round 2's model as trained");
+        m.metrics.insert(CLF_LEARNED_TERM_SCALE.into(), 0.5);
+        m.metrics.insert(CLF_LEARNED_TERM_SCALE_ROUND.into(), 1.0);
+        assert_eq!(
+            shipped_description(&m, 2),
+            "round 1's CLF with its learned term scaled by s = 0.5000"
+        );
+        m.metrics.remove(CLF_LEARNED_TERM_SCALE);
+        m.metrics.insert(CLF_LEARNED_TERM_OFF.into(), 3.0);
+        assert_eq!(
+            shipped_description(&m, 2),
+            "round 3's CLF with its learned term off"
+        );
+        m.metrics.insert(format!("{CLF_ORIGIN_LOG10_Q}_0"), -1.0);
+        m.metrics.insert(format!("{CLF_ORIGIN_LOG10_Q}_1"), 0.5);
+        assert_eq!(
+            shipped_description(&m, 2),
+            "round 3's Φ with the raised-weight quadratic (the CLF's learned term off, \
+             Riccati weights log10 Q = [-1, 0.5])"
+        );
     }
 }
