@@ -350,15 +350,9 @@ pub const TYPICAL_SAMPLES: usize = 512;
 pub fn diagnose(model: &Model, probe: &Probe<'_>, points: &[FailurePoint], seed: u64) -> Diagnosis {
     let (lb, ub, r) = (&model.system.x_lb, &model.system.x_ub, model.system.r);
     let reports: Vec<PointReport> = points.iter().map(|p| probe.point(p)).collect();
-    let mut places = [0usize; 3];
+    let places = symbolic::model::places(reports.iter().map(|p| p.point.x.as_slice()), lb, ub, r);
     let mut faces: Vec<(usize, bool, usize)> = Vec::new();
     for p in &reports {
-        let k = match place(&p.point.x, lb, ub, r) {
-            Place::NearBall => 0,
-            Place::NearBoundary => 1,
-            Place::Interior => 2,
-        };
-        places[k] += 1;
         for (i, &v) in p.point.x.iter().enumerate() {
             let band = BOUNDARY_BAND * (ub[i] - lb[i]);
             for (upper, near) in [(false, v - lb[i] <= band), (true, ub[i] - v <= band)] {
