@@ -557,7 +557,8 @@ enum Decision {
 /// search.
 fn decide(
     p: &Processed,
-    (b, min_widths): (&[Interval], &[f64]),
+    b: &[Interval],
+    min_widths: &[f64],
     cfg: &RoaConfig,
     limit: f64,
     may_split: bool,
@@ -696,7 +697,7 @@ fn certify_lowest_first(
         }
         for (b, mut p) in batch.into_iter().zip(done) {
             let limit = threshold(c_hi.min(c_leaves));
-            match decide(&p, (&b, &worker.min_widths), cfg, limit, !last) {
+            match decide(&p, &b, &worker.min_widths, cfg, limit, !last) {
                 Decision::Split => {
                     let side = split_side(&p, &b, cfg);
                     let key = p.enc.iv[CL_W].lo;
@@ -829,7 +830,7 @@ fn certify_level_by_level(
                 }
             }
             for (b, mut p) in level[pos..end].iter().zip(done) {
-                match decide(&p, (b, &worker.min_widths), cfg, threshold(c_hi), true) {
+                match decide(&p, b, &worker.min_widths, cfg, threshold(c_hi), true) {
                     Decision::Split => {
                         let (l, r) = bisect_at(b, split_side(&p, b, cfg));
                         next.push(l);
