@@ -7,6 +7,12 @@ use std::path::Path;
 use anyhow::Context as _;
 use emit::escape::{md_code, md_text};
 
+/// The title of the closed-loop certificate's section (report.md, the crate's README).
+pub const HEADLINE_TITLE: &str = "Closed-loop certificate on the true plant (the headline)";
+
+/// The title of the lifted-model certificate's section beside it.
+pub const LIFTED_TITLE: &str = "Lifted-model certificate (the paper's claim, a step)";
+
 /// The certificate summary of a controller crate's README: the closed-loop
 /// certificate first (the headline) when there is one, then the lifted-model
 /// one ([`certificate_markdown_of`] of `head`).
@@ -18,8 +24,7 @@ pub fn crate_certificate_summary(
     let lifted = certificate_markdown_of(path, head)?;
     Ok(match closed {
         Some(cl) => format!(
-            "### Closed-loop certificate on the true plant (the headline)\n\n{}\n\
-             ### Lifted-model certificate (the paper's claim, a step)\n\n{lifted}",
+            "### {HEADLINE_TITLE}\n\n{}\n### {LIFTED_TITLE}\n\n{lifted}",
             closed_loop_markdown(cl)
         ),
         None => lifted,

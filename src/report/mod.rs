@@ -19,7 +19,7 @@ mod simulate;
 
 pub use certificate::{
     certificate_head, certificate_markdown_of, closed_loop_markdown, crate_certificate_summary,
-    crate_certificate_summary_of_file, ReportCertificate,
+    crate_certificate_summary_of_file, ReportCertificate, HEADLINE_TITLE, LIFTED_TITLE,
 };
 pub use simulate::simulate_closed_loop;
 
@@ -145,7 +145,8 @@ pub fn write_run_artifacts(
     cert: Option<ReportCertificate<'_>>,
     samples: usize,
     timings: &[(String, f64)],
-    (evidence, rounds): (Option<&DataEvidence>, Option<CegisRounds<'_>>),
+    evidence: Option<&DataEvidence>,
+    rounds: Option<CegisRounds<'_>>,
     time_left: Option<std::time::Duration>,
 ) -> anyhow::Result<ReportOutcome> {
     let start = std::time::Instant::now();
@@ -383,14 +384,11 @@ pub fn write_run_artifacts(
         );
     }
     if let Some(cl) = cert.and_then(|c| c.closed_loop) {
-        let _ = writeln!(
-            s,
-            "## Closed-loop certificate on the true plant (the headline)\n"
-        );
+        let _ = writeln!(s, "## {HEADLINE_TITLE}\n");
         s.push_str(&closed_loop_markdown(cl));
         let _ = writeln!(
             s,
-            "\n## Lifted-model certificate (the paper's claim, a step)\n\n\
+            "\n## {LIFTED_TITLE}\n\n\
              About the learned lifted model on all of X outside the ball, not about the plant.\n"
         );
     } else {
@@ -693,7 +691,8 @@ mod tests {
             }),
             samples,
             &[],
-            (None, None),
+            None,
+            None,
             time_left,
         )
         .unwrap();
@@ -780,7 +779,8 @@ mod tests {
                 }),
                 3,
                 &[],
-                (None, None),
+                None,
+                None,
                 left,
             )
             .unwrap();

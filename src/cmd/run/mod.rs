@@ -1095,7 +1095,8 @@ fn step_report(
     samples: usize,
     timings: &[(String, f64)],
     evidence: &frontend::evidence::DataEvidence,
-    (has_plant, rounds): (bool, Option<crate::report::CegisRounds<'_>>),
+    has_plant: bool,
+    rounds: Option<crate::report::CegisRounds<'_>>,
     time_left: Option<Duration>,
 ) -> anyhow::Result<crate::report::ReportOutcome> {
     let (diagnosis, parts, study) = crate::report::write_run_artifacts(
@@ -1109,7 +1110,8 @@ fn step_report(
         }),
         samples,
         timings,
-        (Some(evidence), rounds),
+        Some(evidence),
+        rounds,
         time_left,
     )?;
     eprintln!(
@@ -1254,14 +1256,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.samples,
         &timings,
         &evidence,
-        (
-            spec.has_plant(),
-            outcome.ended.map(|ended| crate::report::CegisRounds {
-                rounds: &outcome.history,
-                ended,
-                shipped: shipped_description(&model, outcome.best_round),
-            }),
-        ),
+        spec.has_plant(),
+        outcome.ended.map(|ended| crate::report::CegisRounds {
+            rounds: &outcome.history,
+            ended,
+            shipped: shipped_description(&model, outcome.best_round),
+        }),
         budget.remaining(),
     )?;
     // timings.json again with the report's parts (report.md holds the ones before it)
