@@ -19,6 +19,16 @@ struct Scripted {
     starts: Vec<Vec<f64>>,
 }
 
+impl Scripted {
+    /// Before its first training call.
+    fn new() -> Self {
+        Scripted {
+            at: 0,
+            starts: Vec::new(),
+        }
+    }
+}
+
 impl Learner for Scripted {
     fn train(&mut self, _epochs: usize) -> Result<BTreeMap<String, f64>, String> {
         self.at += 1;
@@ -95,10 +105,7 @@ fn closed_loop_loop_ships_the_best_round_and_stops_when_the_roa_stalls() {
         Some(0.495),
         Some(0.9),
     ];
-    let mut learner = Scripted {
-        at: 0,
-        starts: Vec::new(),
-    };
+    let mut learner = Scripted::new();
     let cfg = CegisConfig {
         max_rounds: 20,
         roa_patience: 2,
@@ -136,10 +143,7 @@ fn run_script_with_work(
     cfg: &CegisConfig,
     work: &[u64],
 ) -> verify::cegis::ClosedLoopOutcome {
-    let mut learner = Scripted {
-        at: 0,
-        starts: Vec::new(),
-    };
+    let mut learner = Scripted::new();
     run_closed_loop(
         &mut learner,
         |_| proof(),
@@ -181,10 +185,7 @@ fn the_default_rule_stops_at_the_first_round_without_growth_and_ships_the_larges
 
 #[test]
 fn closed_loop_loop_stops_at_the_round_budget_when_nothing_is_certified() {
-    let mut learner = Scripted {
-        at: 0,
-        starts: Vec::new(),
-    };
+    let mut learner = Scripted::new();
     let cfg = CegisConfig {
         max_rounds: 4,
         ..CegisConfig::default()
@@ -209,10 +210,7 @@ fn closed_loop_loop_stops_at_the_round_budget_when_nothing_is_certified() {
         );
         p
     };
-    let mut learner = Scripted {
-        at: 0,
-        starts: Vec::new(),
-    };
+    let mut learner = Scripted::new();
     let out = run_closed_loop(&mut learner, |_| lifted_cex(), |_| roa(None), &cfg, |_| {}).unwrap();
     let lifted = &out.rounds[0].lifted;
     assert_eq!((lifted.counterexamples, lifted.places), (2, [1, 1, 0]));
@@ -276,10 +274,7 @@ fn no_round_starts_that_the_costliest_round_says_would_pass_the_round_budget() {
 
 #[test]
 fn the_loop_ends_when_a_level_is_set_by_the_boundary_of_x_and_says_so() {
-    let mut learner = Scripted {
-        at: 0,
-        starts: Vec::new(),
-    };
+    let mut learner = Scripted::new();
     let cfg = CegisConfig {
         max_rounds: 10,
         ..CegisConfig::default()
@@ -304,10 +299,7 @@ fn the_loop_ends_when_a_level_is_set_by_the_boundary_of_x_and_says_so() {
     assert_eq!(out.ended, LoopEnd::LevelAtBoundary);
     assert!(out.ended.describe().contains("boundary of X"));
     // the same rounds without it go on to the round limit
-    let mut learner = Scripted {
-        at: 0,
-        starts: Vec::new(),
-    };
+    let mut learner = Scripted::new();
     let out = run_closed_loop(
         &mut learner,
         |_| proof(),
